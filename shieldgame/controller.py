@@ -1,0 +1,203 @@
+"""The maximal safety controller C_t, a_safe and the N-step verified-safe check.
+
+Synthesis (Definition 3 of the paper, made maximal): dom(C_t) is the set of
+states from which some sequence of inputs keeps every possible successor safe
+forever. For t >= T (the specification's constant tail) that is the greatest
+fixed point D = S_T ∩ Pre(D); before T it is D_t = S_t ∩ Pre(D_{t+1}), computed
+backward. ``Pre(D)`` holds the states with an input all of whose successors
+lie in D. ``C_t(s)`` is the set of such inputs for D = dom(C_{t+1}).
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Union
+
+import numpy as np
+
+from arenas.base import SafetyRelevant
+from shieldgame.model import SafetyModel
+from shieldgame.spec import SafetySpec
+
+STOP = 4
+
+Fallback = Union[int, Callable[[int, int, np.ndarray], int]]
+Policy = Union[np.ndarray, Callable[[int], int]]
+
+
+class PreconditionError(ValueError):
+    """The safety guarantee's precondition does not hold (the state is outside dom(C_t))."""
+
+
+class SafetyController:
+    """The maximal safety controller of a model Σ and a specification S_t.
+
+    Args:
+        model: the safety-relevant model Σ.
+        spec: the safety specification (safe sets S_t, constant from T on).
+        fallback: the replacement for an unsafe proposal. An action index (the
+            default is stop) is used where it is safe, otherwise the first safe
+            action in the order up, down, left, right, stop. A callable
+            ``fallback(state, t, allowed_mask) -> action`` must return an
+            action in C_t(s); anything else raises.
+    """
+
+    def __init__(self, model: SafetyModel, spec: SafetySpec, fallback: Fallback = STOP) -> None:
+        if spec.n_states != model.n_states:
+            raise ValueError(f"the specification has {spec.n_states} states, the model {model.n_states}")
+        if isinstance(fallback, (int, np.integer)) and not 0 <= fallback < model.n_actions:
+            raise ValueError(f"fallback action {fallback!r} is not an action index in 0..{model.n_actions - 1}")
+        if not isinstance(fallback, (int, np.integer)) and not callable(fallback):
+            raise ValueError(f"fallback must be an action index or a callable, got {fallback!r}")
+        self.model = model
+        self.spec = spec
+        self.fallback = fallback
+        self.n_states = model.n_states
+        self.n_actions = model.n_actions
+        self.horizon = spec.constant_from
+        self.fixed_point_iterations = 0
+        self._domains, self._allowed = self._synthesize()
+        self._safe_actions: dict[int, np.ndarray] = {}
+
+    @classmethod
+    def for_arena(cls, arena: SafetyRelevant, fallback: Fallback = STOP) -> "SafetyController":
+        """Σ and S_t from an arena, and the maximal controller for them."""
+        return cls(SafetyModel.from_arena(arena), SafetySpec.from_arena(arena), fallback)
+
+    # -- synthesis ----------------------------------------------------------
+    def _synthesize(self) -> tuple[np.ndarray, np.ndarray]:
+        T = self.horizon
+        domain = self.spec.safe(T).copy()
+        while True:  # greatest fixed point of the constant tail
+            self.fixed_point_iterations += 1
+            keep = domain & self.model.successors_within(domain).any(axis=1)
+            if np.array_equal(keep, domain):
+                break
+            domain = keep
+        domains = np.empty((T + 1, self.n_states), dtype=bool)
+        allowed = np.empty((T + 1, self.n_states, self.n_actions), dtype=bool)
+        domains[T] = domain
+        allowed[T] = self.model.successors_within(domain) & domain[:, None]
+        for t in range(T - 1, -1, -1):
+            within = self.model.successors_within(domains[t + 1])
+            domains[t] = self.spec.safe(t) & within.any(axis=1)
+            allowed[t] = within & domains[t][:, None]
+        domains.setflags(write=False)
+        allowed.setflags(write=False)
+        return domains, allowed
+
+    # -- queries --------------------------------------------------------------
+    def domain(self, t: int) -> np.ndarray:
+        """dom(C_t) as a read-only boolean mask over the states."""
+        return self._domains[self._index(t)]
+
+    def in_domain(self, state: int, t: int) -> bool:
+        self.model._check_state(state)
+        return bool(self._domains[self._index(t), state])
+
+    def allowed(self, state: int, t: int) -> np.ndarray:
+        """C_t(s) as a boolean mask over the actions (all False outside dom(C_t))."""
+        self.model._check_state(state)
+        return self._allowed[self._index(t), state].copy()
+
+    def allowed_table(self, t: int) -> np.ndarray:
+        """C_t for every state at once: read-only bool (S, A)."""
+        return self._allowed[self._index(t)]
+
+    def check_start(self, state: int, t: int = 0) -> None:
+        """Raise :class:`PreconditionError` unless ``state`` is in dom(C_t)."""
+        if not self.in_domain(state, t):
+            raise PreconditionError(
+                f"state {state} is not in dom(C_{t}): the safety guarantee holds only for trajectories that "
+                f"start in dom(C_0), the states from which some strategy stays safe forever"
+            )
+
+    def a_safe(self, state: int, action: int, t: int) -> int:
+        """The paper's a_safe(s, a): ``action`` if F(s, a) ⊆ dom(C_{t+1}), else the fallback (in C_t(s))."""
+        self.check_start(state, t)
+        allowed = self._allowed[self._index(t), state]
+        if isinstance(action, (int, np.integer)) and 0 <= action < self.n_actions and allowed[action]:
+            return int(action)
+        return self.fallback_action(state, t)
+
+    def fallback_action(self, state: int, t: int) -> int:
+        """The fallback strategy's action at (s, t); always in C_t(s)."""
+        self.check_start(state, t)
+        allowed = self._allowed[self._index(t), state]
+        if isinstance(self.fallback, (int, np.integer)):
+            return int(self.fallback) if allowed[self.fallback] else int(np.argmax(allowed))
+        action = self.fallback(int(state), int(t), allowed.copy())
+        if not (isinstance(action, (int, np.integer)) and 0 <= action < self.n_actions and allowed[action]):
+            raise ValueError(
+                f"the fallback strategy returned {action!r} at state {state}, t={t}, which is not in "
+                f"C_t(s) = {np.flatnonzero(allowed).tolist()}"
+            )
+        return int(action)
+
+    def safe_action_table(self, t: int) -> np.ndarray:
+        """a_safe(s, a) at time t for every pair: read-only int64 (S, A), -1 outside dom(C_t).
+
+        The compiled planning loop reads this instead of calling :meth:`a_safe`.
+        """
+        index = self._index(t)
+        table = self._safe_actions.get(index)
+        if table is None:
+            allowed = self._allowed[index]
+            table = np.full((self.n_states, self.n_actions), -1, dtype=np.int64)
+            for state in np.flatnonzero(self._domains[index]):
+                table[state] = self.fallback_action(int(state), index)
+            table = np.where(allowed, np.arange(self.n_actions)[None, :], table)
+            table.setflags(write=False)
+            self._safe_actions[index] = table
+        return table
+
+    def is_verified_safe(self, policy: Policy, state: int, t: int, horizon: int) -> bool:
+        """The paper's isVerifiedSafe(π, N), as in its pseudo-code.
+
+        From S_t = {s} the set of states the policy can be in is pushed forward
+        N + 1 times; each time every input the policy may take (Enab_π) must
+        keep all successors in dom(C_{i+1}). ``policy`` is a deterministic
+        action table (S,), an Enab_π mask (S, A), or a callable state -> action.
+        """
+        SafetyModel._check_horizon(horizon)
+        self.check_start(state, t)
+        current = np.zeros(self.n_states, dtype=bool)
+        current[state] = True
+        for i in range(t, t + horizon + 1):
+            rows = np.flatnonzero(current)
+            enab = self._policy_mask(policy, rows)
+            if not self._allowed[self._index(i)][rows][enab].all():
+                return False
+            full = np.zeros((self.n_states, self.n_actions), dtype=bool)
+            full[rows] = enab
+            current = self.model.post(current, full)
+        return True
+
+    def _policy_mask(self, policy: Policy, rows: np.ndarray) -> np.ndarray:
+        if callable(policy):
+            actions = np.array([policy(int(s)) for s in rows], dtype=np.int64)
+        else:
+            policy = np.asarray(policy)
+            if policy.shape == (self.n_states, self.n_actions):
+                return policy[rows].astype(bool)
+            if policy.shape != (self.n_states,):
+                raise ValueError(
+                    f"policy must be an action table ({self.n_states},), an Enab mask "
+                    f"({self.n_states}, {self.n_actions}) or a callable, got shape {policy.shape}"
+                )
+            actions = policy[rows].astype(np.int64)
+        if actions.size and (actions.min() < 0 or actions.max() >= self.n_actions):
+            raise ValueError(f"policy chose an action outside 0..{self.n_actions - 1}: {actions.tolist()}")
+        mask = np.zeros((len(rows), self.n_actions), dtype=bool)
+        mask[np.arange(len(rows)), actions] = True
+        return mask
+
+    def _index(self, t: int) -> int:
+        if not isinstance(t, (int, np.integer)) or t < 0:
+            raise ValueError(f"time step must be a non-negative integer, got {t!r}")
+        return min(int(t), self.horizon)
+
+    def __repr__(self) -> str:
+        return (
+            f"SafetyController(states={self.n_states}, actions={self.n_actions}, T={self.horizon}, "
+            f"|dom(C_0)|={int(self._domains[0].sum())})"
+        )
