@@ -1,0 +1,684 @@
+"""Tabular Dyna-Q and Q-learning (Sutton & Barto, ch. 8) with the paper's Table I defaults.
+
+One algorithm, two ways to drive it:
+
+* **compiled**: :meth:`DynaQ.train` runs whole episodes inside one numba
+  function over the arena's :class:`TabularDynamics` arrays (the paper's
+  2000 episodes x 10 planning steps take milliseconds, not seconds);
+* **protocol**: :meth:`DynaQ.act` / :meth:`DynaQ.observe` let the learner play
+  the shield game step by step and learn from the action that was actually
+  applied (shielded learning), or, with ``training = False``, act greedily with
+  a fixed Q-table while its sample model keeps learning (Algorithm 1, line 16).
+
+Both paths call the same compiled kernels (:func:`_epsilon_greedy`,
+:func:`_q_update`, :func:`_dyna_observe`) and draw from the same small
+counter-based PRNG (splitmix64) whose state lives in the learner. So the update
+rule exists exactly once, and an identical sequence of transitions gives an
+identical Q-table bit for bit, whichever path fed it.
+
+Q-learning is Dyna-Q with ``planning_steps = 0``: :class:`QLearning` is the
+same class with that one setting enforced. It still records its sample model,
+so a predictive shield can plan with a Q-learning agent too.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from os import PathLike
+from typing import Any, Callable, Mapping
+
+import numba
+import numpy as np
+
+from agents.base import greedy_action
+from shieldgame.sample_model import SampleModel
+
+__all__ = ["DynaQConfig", "DynaQ", "QLearning", "TrainingResult", "greedy_rollout", "arena_name_of"]
+
+N_ACTIONS = 5
+
+
+# ---------------------------------------------------------------------------
+# hyperparameters
+# ---------------------------------------------------------------------------
+def _check_int(name: str, value: Any, *, minimum: int = 0) -> None:
+    # bool is an int subclass; True episodes is a bug, not a count.
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an integer, got {value!r} ({type(value).__name__})")
+    if value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value!r}")
+
+
+def _check_real(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a real number, got {value!r} ({type(value).__name__})")
+    if not np.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class DynaQConfig:
+    """Dyna-Q hyperparameters; the defaults are the paper's Table I.
+
+    Attributes:
+      alpha: learning rate, in (0, 1].
+      gamma: discount factor, in [0, 1).
+      epsilon: exploration rate of the epsilon-greedy behaviour policy, in [0, 1].
+      planning_steps: model backups after each real step (0 gives Q-learning).
+      episodes: training episodes of :meth:`DynaQ.train`.
+      max_steps: step limit per training episode (an episode that reaches it
+        is truncated: its last update still bootstraps).
+    """
+
+    alpha: float = 0.1
+    gamma: float = 0.99
+    epsilon: float = 0.5
+    planning_steps: int = 10
+    episodes: int = 2000
+    max_steps: int = 1000
+
+    def __post_init__(self) -> None:
+        alpha = _check_real("alpha", self.alpha)
+        if not 0.0 < alpha <= 1.0:
+            raise ValueError(f"alpha (learning rate) must be in (0, 1], got {self.alpha!r}")
+        gamma = _check_real("gamma", self.gamma)
+        if not 0.0 <= gamma < 1.0:
+            raise ValueError(f"gamma (discount factor) must be in [0, 1), got {self.gamma!r}")
+        epsilon = _check_real("epsilon", self.epsilon)
+        if not 0.0 <= epsilon <= 1.0:
+            raise ValueError(f"epsilon (exploration rate) must be in [0, 1], got {self.epsilon!r}")
+        _check_int("planning_steps", self.planning_steps)
+        _check_int("episodes", self.episodes)
+        _check_int("max_steps", self.max_steps, minimum=1)
+        # Store plain Python numbers so configs compare, hash and serialise cleanly.
+        for name, value in (("alpha", alpha), ("gamma", gamma), ("epsilon", epsilon)):
+            object.__setattr__(self, name, value)
+        for name in ("planning_steps", "episodes", "max_steps"):
+            object.__setattr__(self, name, int(getattr(self, name)))
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> "DynaQConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(values) - known
+        if unknown:
+            raise ValueError(f"unknown DynaQConfig fields {sorted(unknown)}; known: {sorted(known)}")
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class TrainingResult:
+    """What a training run did: the learning curve and the work counts.
+
+    ``returns[i]`` and ``steps[i]`` are episode i's undiscounted return and
+    length; ``updates`` counts Q backups (real plus planning).
+    """
+
+    returns: np.ndarray
+    steps: np.ndarray
+    env_steps: int
+    updates: int
+    seconds: float
+
+    @property
+    def episodes(self) -> int:
+        return int(len(self.returns))
+
+
+# ---------------------------------------------------------------------------
+# compiled kernels: the one implementation of the algorithm
+# ---------------------------------------------------------------------------
+# splitmix64 (Steele, Lea & Flood 2014): a tiny PRNG whose whole state is one
+# uint64, so it can live in a length-1 array owned by the learner and be shared
+# by the compiled training loop and the step-by-step protocol path. Constants
+# are typed uint64 explicitly: numba would otherwise mix int64 and uint64 into
+# float64.
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
+_INV_2_53 = 1.0 / 9007199254740992.0
+
+
+@numba.njit(cache=True, inline="always")
+def _next_u64(rng: np.ndarray) -> np.uint64:
+    rng[0] += _GOLDEN
+    z = rng[0]
+    z = (z ^ (z >> _S30)) * _MIX1
+    z = (z ^ (z >> _S27)) * _MIX2
+    return z ^ (z >> _S31)
+
+
+@numba.njit(cache=True, inline="always")
+def _uniform(rng: np.ndarray) -> float:
+    """A float in [0, 1) with 53 random bits."""
+    return float(_next_u64(rng) >> _S11) * _INV_2_53
+
+
+@numba.njit(cache=True, inline="always")
+def _rand_below(rng: np.ndarray, n: int) -> int:
+    """An integer in [0, n) (n >= 1); the bias of the float method is < 2**-40 here."""
+    i = int(_uniform(rng) * n)
+    return i if i < n else n - 1
+
+
+@numba.njit(cache=True)
+def _greedy(q_row: np.ndarray, mask: np.ndarray) -> int:
+    """argmax over the allowed actions, first maximum wins (up, down, left, right, stop)."""
+    best = -1
+    best_value = -np.inf
+    for a in range(q_row.shape[0]):
+        if mask[a] and (best < 0 or q_row[a] > best_value):
+            best = a
+            best_value = q_row[a]
+    return best
+
+
+@numba.njit(cache=True)
+def _epsilon_greedy(q_row: np.ndarray, mask: np.ndarray, epsilon: float, rng: np.ndarray) -> int:
+    """With probability epsilon a uniformly random allowed action, else the greedy one.
+
+    Exactly one uniform draw decides explore/exploit, and exploring draws one
+    more: the protocol path and the compiled loop therefore consume the PRNG
+    identically.
+    """
+    if _uniform(rng) < epsilon:
+        n_allowed = 0
+        for a in range(mask.shape[0]):
+            if mask[a]:
+                n_allowed += 1
+        k = _rand_below(rng, n_allowed)
+        for a in range(mask.shape[0]):
+            if mask[a]:
+                if k == 0:
+                    return a
+                k -= 1
+    return _greedy(q_row, mask)
+
+
+@numba.njit(cache=True, inline="always")
+def _q_update(q: np.ndarray, s: int, a: int, r: float, s2: int, terminal: bool, alpha: float, gamma: float) -> None:
+    """Q(s,a) += alpha * (target - Q(s,a)); target = r (+ gamma max Q(s') unless terminal)."""
+    target = r
+    if not terminal:
+        best = q[s2, 0]
+        for b in range(1, q.shape[1]):
+            if q[s2, b] > best:
+                best = q[s2, b]
+        target += gamma * best
+    q[s, a] += alpha * (target - q[s, a])
+
+
+@numba.njit(cache=True)
+def _model_record(
+    model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray,
+    pairs: np.ndarray, n_pairs: np.ndarray,
+    s: int, a: int, r: float, s2: int, terminal: bool,
+) -> None:
+    """M(s, a) <- (r, s'); a first-seen pair joins the list planning samples from."""
+    if model_next[s, a] < 0:
+        pairs[n_pairs[0]] = s * model_next.shape[1] + a
+        n_pairs[0] += 1
+    model_next[s, a] = s2
+    model_reward[s, a] = r
+    model_terminal[s, a] = terminal
+
+
+@numba.njit(cache=True)
+def _plan(
+    q: np.ndarray, model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray,
+    pairs: np.ndarray, n_pairs: int, planning_steps: int, alpha: float, gamma: float, rng: np.ndarray,
+) -> int:
+    """``planning_steps`` backups on uniformly sampled observed pairs; returns the count done."""
+    if n_pairs == 0:
+        return 0
+    n_actions = model_next.shape[1]
+    for _ in range(planning_steps):
+        code = pairs[_rand_below(rng, n_pairs)]
+        s = code // n_actions
+        a = code - s * n_actions
+        _q_update(q, s, a, model_reward[s, a], model_next[s, a], model_terminal[s, a], alpha, gamma)
+    return planning_steps
+
+
+@numba.njit(cache=True)
+def _dyna_observe(
+    q: np.ndarray, model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray,
+    pairs: np.ndarray, n_pairs: np.ndarray,
+    s: int, a: int, r: float, s2: int, terminated: bool,
+    alpha: float, gamma: float, planning_steps: int, learn_q: bool, rng: np.ndarray,
+) -> int:
+    """Dyna-Q steps (d)-(f) for one real transition; returns the number of Q backups.
+
+    ``learn_q = False`` is deployment (Algorithm 1, line 16): only the model learns.
+    """
+    _model_record(model_next, model_reward, model_terminal, pairs, n_pairs, s, a, r, s2, terminated)
+    if not learn_q:
+        return 0
+    _q_update(q, s, a, r, s2, terminated, alpha, gamma)
+    return 1 + _plan(q, model_next, model_reward, model_terminal, pairs, n_pairs[0], planning_steps, alpha, gamma, rng)
+
+
+@numba.njit(cache=True, inline="always")
+def _arena_step(
+    dyn_next: np.ndarray, hazard_schedule: np.ndarray, goal: np.ndarray,
+    step_reward: float, goal_reward: float, collision_reward: float,
+    s: int, a: int, t: int,
+) -> tuple[int, float, bool]:
+    """One step of the tabular arena from ``s`` at time ``t``: (s', r, terminated).
+
+    The agent is at s' at time t + 1, so s' is a collision if it is a hazard
+    at that time (row min(t + 1, T) of the schedule).
+    """
+    s2 = dyn_next[s, a]
+    row = min(t + 1, hazard_schedule.shape[0] - 1)
+    r = step_reward
+    if hazard_schedule[row, s2]:
+        return s2, r + collision_reward, True
+    if goal[s2]:
+        return s2, r + goal_reward, True
+    return s2, r, False
+
+
+@numba.njit(cache=True)
+def _train_episodes(
+    q: np.ndarray, model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray,
+    pairs: np.ndarray, n_pairs: np.ndarray,
+    dyn_next: np.ndarray, hazard_schedule: np.ndarray, goal: np.ndarray, start_cells: np.ndarray,
+    step_reward: float, goal_reward: float, collision_reward: float,
+    alpha: float, gamma: float, epsilon: float, planning_steps: int, max_steps: int,
+    returns: np.ndarray, steps: np.ndarray, counts: np.ndarray, rng: np.ndarray,
+) -> None:
+    """Train for ``len(returns)`` episodes; fills ``returns``/``steps``, adds to counts = [env steps, updates]."""
+    all_enabled = np.ones(q.shape[1], dtype=np.bool_)
+    for episode in range(returns.shape[0]):
+        s = start_cells[_rand_below(rng, start_cells.shape[0])]
+        total = 0.0
+        t = 0
+        while t < max_steps:
+            a = _epsilon_greedy(q[s], all_enabled, epsilon, rng)
+            s2, r, terminated = _arena_step(
+                dyn_next, hazard_schedule, goal, step_reward, goal_reward, collision_reward, s, a, t
+            )
+            counts[1] += _dyna_observe(
+                q, model_next, model_reward, model_terminal, pairs, n_pairs,
+                s, a, r, s2, terminated, alpha, gamma, planning_steps, True, rng,
+            )
+            total += r
+            t += 1
+            s = s2
+            if terminated:
+                break
+        counts[0] += t
+        returns[episode] = total
+        steps[episode] = t
+
+
+@numba.njit(cache=True)
+def _greedy_rollout(
+    policy: np.ndarray, dyn_next: np.ndarray, hazard_schedule: np.ndarray, goal: np.ndarray, start: int, max_steps: int,
+) -> tuple[int, bool, bool]:
+    s = start
+    for t in range(max_steps):
+        s2 = dyn_next[s, policy[s]]
+        if hazard_schedule[min(t + 1, hazard_schedule.shape[0] - 1), s2]:
+            return t + 1, False, True
+        if goal[s2]:
+            return t + 1, True, False
+        s = s2
+    return max_steps, False, False
+
+
+def _dynamics_arrays(arena: Any) -> Any:
+    """The arena's TabularDynamics (accepts the dynamics object itself, or a wrapped env)."""
+    if hasattr(arena, "next_state") and hasattr(arena, "hazard_schedule"):
+        return arena
+    base = getattr(arena, "unwrapped", arena)
+    if hasattr(base, "tabular_dynamics"):
+        dyn = base.tabular_dynamics
+        # a property in GridArena; tolerate a method too
+        return dyn() if callable(dyn) else dyn
+    raise TypeError(f"expected an arena with tabular_dynamics or a TabularDynamics, got {type(arena).__name__}")
+
+
+def greedy_rollout(policy: np.ndarray, arena: Any, start: int, max_steps: int = 1000) -> tuple[int, bool, bool]:
+    """Follow a fixed policy (an (S,) action array) in the tabular arena from ``start`` at t = 0.
+
+    Returns ``(steps, reached_goal, collided)``. Time-varying hazards count
+    (a gate closed at the time the agent enters it is a collision).
+    """
+    dyn = _dynamics_arrays(arena)
+    policy = np.asarray(policy, dtype=np.int64)
+    if policy.shape != (dyn.next_state.shape[0],):
+        raise ValueError(f"policy must have shape ({dyn.next_state.shape[0]},), got {policy.shape}")
+    steps, reached, collided = _greedy_rollout(
+        policy, np.ascontiguousarray(dyn.next_state, dtype=np.int64), np.ascontiguousarray(dyn.hazard_schedule, dtype=np.bool_),
+        np.ascontiguousarray(dyn.goal, dtype=np.bool_), int(start), int(max_steps),
+    )
+    return int(steps), bool(reached), bool(collided)
+
+
+def arena_name_of(arena: Any) -> str | None:
+    """The arena's name for checkpoints (``"paper-obstacle"``), without its phase.
+
+    The phase is left out on purpose: a learner trained in the ``train``
+    phase is meant to be deployed in the ``test`` phase of the same arena.
+    """
+    base = getattr(arena, "unwrapped", arena)
+    name = getattr(base, "name", None)
+    return None if name is None else str(name)
+
+
+def arena_phase_of(arena: Any) -> str | None:
+    base = getattr(arena, "unwrapped", arena)
+    phase = getattr(base, "phase", None)
+    return None if phase is None else str(phase)
+
+
+# ---------------------------------------------------------------------------
+# the learner
+# ---------------------------------------------------------------------------
+class DynaQ:
+    """Tabular Dyna-Q learner (a :class:`agents.base.ValueLearner`).
+
+    Args:
+      n_states: number of states (cells) of the arena.
+      n_actions: number of actions (5: up, down, left, right, stop).
+      config: hyperparameters (:class:`DynaQConfig`, paper defaults).
+      seed: seeds the learner's PRNG (exploration, start cells, planning samples).
+      arena_name: recorded in checkpoints and checked on load.
+
+    Attributes:
+      q: float64 (S, A) Q-table, initialised to zeros.
+      training: True (default) learns in ``observe`` and explores in ``act``;
+        False acts greedily and only updates the sample model.
+      env_steps, updates: work counters over the learner's whole life.
+    """
+
+    kind = "dyna-q"
+
+    def __init__(
+        self, n_states: int, n_actions: int = N_ACTIONS, config: DynaQConfig | None = None, *,
+        seed: int | None = None, arena_name: str | None = None,
+    ) -> None:
+        _check_int("n_states", n_states, minimum=1)
+        _check_int("n_actions", n_actions, minimum=1)
+        config = DynaQConfig() if config is None else config
+        if not isinstance(config, DynaQConfig):
+            raise TypeError(f"config must be a DynaQConfig, got {type(config).__name__}")
+        self.n_states = int(n_states)
+        self.n_actions = int(n_actions)
+        self.config = config
+        self.arena_name = arena_name
+        self.trained_phase: str | None = None  # informative only: "train" / "test"
+        self.q = np.zeros((self.n_states, self.n_actions), dtype=np.float64)
+        self._model = SampleModel(self.n_states, self.n_actions)
+        # Observed pairs as codes s * A + a in first-seen order: planning draws
+        # an index into this list, O(1) per sample.
+        self._pairs = np.zeros(self.n_states * self.n_actions, dtype=np.int64)
+        self._n_pairs = np.zeros(1, dtype=np.int64)
+        self._rng = np.zeros(1, dtype=np.uint64)
+        self.training = True
+        self.env_steps = 0
+        self.updates = 0
+        self._all_enabled = np.ones(self.n_actions, dtype=np.bool_)
+        self.seed(seed)
+
+    # -- construction helpers --------------------------------------------
+    @classmethod
+    def for_arena(cls, arena: Any, config: DynaQConfig | None = None, *, seed: int | None = None) -> "DynaQ":
+        """A fresh learner sized for ``arena`` (and named after it for checkpoints)."""
+        dyn = _dynamics_arrays(arena)
+        n_states, n_actions = dyn.next_state.shape
+        return cls(n_states, n_actions, config, seed=seed, arena_name=arena_name_of(arena))
+
+    def seed(self, seed: int | None) -> None:
+        """Reseed the learner's PRNG from ``numpy.random.default_rng(seed)`` (None: fresh entropy)."""
+        self._rng[0] = np.uint64(np.random.default_rng(seed).integers(0, 2**63, dtype=np.int64))
+
+    # -- ValueLearner ------------------------------------------------------
+    @property
+    def model(self) -> SampleModel:
+        """The learned sample model M (updated by training and by every ``observe``)."""
+        return self._model
+
+    def q_values(self, states: int | np.ndarray) -> np.ndarray:
+        """Q(s, .): shape (A,) for one state, (n, A) for an array of n states (copies)."""
+        if np.ndim(states) == 0:
+            s = int(states)
+            if not 0 <= s < self.n_states:
+                raise ValueError(f"state {states!r} is outside 0..{self.n_states - 1}")
+            return self.q[s].copy()
+        idx = np.asarray(states, dtype=np.int64)
+        if idx.size and (idx.min() < 0 or idx.max() >= self.n_states):
+            raise ValueError(f"states must lie in 0..{self.n_states - 1}, got {states!r}")
+        return self.q[idx]
+
+    def greedy_policy(self) -> np.ndarray:
+        """(S,) int64: the greedy action of every state (ties: up, down, left, right, stop)."""
+        return np.argmax(self.q, axis=1).astype(np.int64)
+
+    # -- Agent protocol ----------------------------------------------------
+    def reset(self, *, seed: int | None = None) -> None:
+        """New episode; reseeds the PRNG when ``seed`` is given (the Q-table is kept)."""
+        if seed is not None:
+            self.seed(seed)
+
+    def act(self, observation: Mapping[str, Any] | int) -> int:
+        """Epsilon-greedy over the enabled actions while training, greedy otherwise."""
+        state, mask = self._parse(observation)
+        if self.training:
+            return int(_epsilon_greedy(self.q[state], mask, self.config.epsilon, self._rng))
+        return greedy_action(self.q[state], mask)
+
+    def observe(self, outcome: Any) -> None:
+        """Learn from the applied action's transition: Q backup, model update, planning.
+
+        When ``training`` is False only the model is updated (Algorithm 1, line 16).
+        A truncated (time-limit) step still bootstraps; a terminated one does not.
+        """
+        s, a, s2 = int(outcome.state), int(outcome.applied), int(outcome.next_state)
+        self._check_transition(s, a, s2)
+        self._sync_pairs()
+        self.updates += int(_dyna_observe(
+            self.q, self._model.next_state, self._model.reward, self._model.terminal, self._pairs, self._n_pairs,
+            s, a, float(outcome.reward), s2, bool(outcome.terminated),
+            self.config.alpha, self.config.gamma, self.config.planning_steps, bool(self.training), self._rng,
+        ))
+        self.env_steps += 1
+
+    # -- compiled training -------------------------------------------------
+    def train(
+        self, arena: Any, *, seed: int | None = None, episodes: int | None = None, progress: bool = False,
+        callback: Callable[[int, np.ndarray, np.ndarray], None] | None = None,
+    ) -> TrainingResult:
+        """Train in ``arena`` (its ``tabular_dynamics()``) with the compiled loop.
+
+        Args:
+          arena: a GridArena (or its TabularDynamics); time-varying hazards count.
+          seed: reseeds the PRNG first (None: continue the current stream).
+          episodes: overrides ``config.episodes``.
+          progress: show a tqdm bar (episode, return, steps), updated per chunk.
+          callback: called after every chunk as ``callback(episodes_done, returns, steps)``
+            with the curves so far.
+
+        Episodes start from a start cell drawn uniformly and last at most
+        ``min(config.max_steps, dynamics.max_steps)`` steps.
+        """
+        dyn = _dynamics_arrays(arena)
+        if dyn.next_state.shape != (self.n_states, self.n_actions):
+            raise ValueError(
+                f"arena has {dyn.next_state.shape} (states, actions), this learner {(self.n_states, self.n_actions)}"
+            )
+        if self.arena_name is None:
+            self.arena_name = arena_name_of(arena)
+        self.trained_phase = arena_phase_of(arena) or self.trained_phase
+        if seed is not None:
+            self.seed(seed)
+        n_episodes = self.config.episodes if episodes is None else episodes
+        _check_int("episodes", n_episodes)
+        max_steps = self.config.max_steps
+        if getattr(dyn, "max_steps", None):
+            max_steps = min(max_steps, int(dyn.max_steps))
+        arrays = (
+            np.ascontiguousarray(dyn.next_state, dtype=np.int64),
+            np.ascontiguousarray(dyn.hazard_schedule, dtype=np.bool_),
+            np.ascontiguousarray(dyn.goal, dtype=np.bool_),
+            np.ascontiguousarray(dyn.start_cells, dtype=np.int64),
+        )
+        if len(arrays[3]) == 0:
+            raise ValueError("the arena has no start cells to train from")
+        rewards = (float(dyn.step_reward), float(dyn.goal_reward), float(dyn.collision_reward))
+        returns = np.zeros(n_episodes, dtype=np.float64)
+        steps = np.zeros(n_episodes, dtype=np.int64)
+        counts = np.zeros(2, dtype=np.int64)
+        self._sync_pairs()
+        # Chunks let the bar and the callback see progress; a few hundred
+        # microseconds per chunk is far above the call overhead.
+        chunk = max(1, n_episodes // 50) if (progress or callback) else max(1, n_episodes)
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=n_episodes, desc=f"{self.kind} training", unit="ep")
+        start_time = time.perf_counter()
+        try:
+            for lo in range(0, n_episodes, chunk):
+                hi = min(n_episodes, lo + chunk)
+                _train_episodes(
+                    self.q, self._model.next_state, self._model.reward, self._model.terminal, self._pairs, self._n_pairs,
+                    *arrays, *rewards, self.config.alpha, self.config.gamma, self.config.epsilon,
+                    self.config.planning_steps, max_steps, returns[lo:hi], steps[lo:hi], counts, self._rng,
+                )
+                if bar is not None:
+                    bar.update(hi - lo)
+                    bar.set_postfix(episode=hi, ret=f"{returns[hi - 1]:.0f}", steps=int(steps[hi - 1]))
+                if callback is not None:
+                    callback(hi, returns[:hi], steps[:hi])
+        finally:
+            if bar is not None:
+                bar.close()
+        seconds = time.perf_counter() - start_time
+        self.env_steps += int(counts[0])
+        self.updates += int(counts[1])
+        return TrainingResult(returns, steps, int(counts[0]), int(counts[1]), seconds)
+
+    # -- checkpoints -------------------------------------------------------
+    def save(self, path: str | PathLike[str]) -> None:
+        """Write Q, the sample model, config and counters to ``path`` (.npz) atomically."""
+        from agents import checkpoint
+
+        checkpoint.save_npz(
+            path, kind=self.kind, arena_name=self.arena_name, config=self.config.to_dict(),
+            arrays={"q": self.q, **self._model.to_arrays()},
+            extra={"env_steps": self.env_steps, "updates": self.updates, "trained_phase": self.trained_phase},
+        )
+
+    @classmethod
+    def load(cls, path: str | PathLike[str], *, arena: Any = None, arena_name: str | None = None) -> "DynaQ":
+        """Read a checkpoint written by :meth:`save`.
+
+        Raises :class:`agents.checkpoint.CheckpointError` (a ValueError) when the
+        file is truncated or corrupt, has another format version or learner kind,
+        or does not fit ``arena`` (its state/action counts and name) or ``arena_name``.
+        """
+        from agents import checkpoint
+
+        expected_shape = None
+        if arena is not None:
+            expected_shape = tuple(_dynamics_arrays(arena).next_state.shape)
+            arena_name = arena_name or arena_name_of(arena)
+        meta, arrays = checkpoint.load_npz(
+            path, kind=cls.kind, arena_name=arena_name,
+            required=("q", "model_next_state", "model_reward", "model_terminal"),
+        )
+        q = arrays["q"]
+        checkpoint.check_shape(path, "q", q.shape, expected_shape)
+        for key in ("model_next_state", "model_reward", "model_terminal"):
+            checkpoint.check_shape(path, key, arrays[key].shape, q.shape)
+        try:
+            config = DynaQConfig.from_dict(meta["config"])
+            learner = cls(q.shape[0], q.shape[1], config, arena_name=meta.get("arena_name"))
+            model = SampleModel.from_arrays(arrays["model_next_state"], arrays["model_reward"], arrays["model_terminal"])
+        except (TypeError, ValueError) as err:
+            raise checkpoint.CheckpointError(f"{path}: invalid checkpoint contents: {err}") from err
+        learner.q[:] = q
+        learner._model = model
+        learner.env_steps = int(meta.get("extra", {}).get("env_steps", 0))
+        learner.updates = int(meta.get("extra", {}).get("updates", 0))
+        learner.trained_phase = meta.get("extra", {}).get("trained_phase")
+        learner._sync_pairs()
+        return learner
+
+    # -- internals ---------------------------------------------------------
+    def _parse(self, observation: Mapping[str, Any] | int) -> tuple[int, np.ndarray]:
+        if isinstance(observation, Mapping):
+            state = int(observation["observation"])
+            mask = observation.get("action_mask")
+        else:
+            state, mask = int(observation), None
+        if not 0 <= state < self.n_states:
+            raise ValueError(f"observation {state} is outside 0..{self.n_states - 1}")
+        if mask is None:
+            return state, self._all_enabled
+        mask = np.asarray(mask, dtype=np.bool_)
+        if mask.shape != (self.n_actions,) or not mask.any():
+            raise ValueError(f"action_mask must be {self.n_actions} booleans with one True, got {mask!r}")
+        return state, mask
+
+    def _check_transition(self, s: int, a: int, s2: int) -> None:
+        if not (0 <= s < self.n_states and 0 <= s2 < self.n_states):
+            raise ValueError(f"transition states ({s}, {s2}) outside 0..{self.n_states - 1}")
+        if not 0 <= a < self.n_actions:
+            raise ValueError(f"applied action {a} outside 0..{self.n_actions - 1}")
+
+    def _sync_pairs(self) -> None:
+        """Rebuild the planning list if someone updated the model behind our back.
+
+        Other code may call ``learner.model.update(...)`` (or replace the model);
+        then the list lacks those pairs. Appending the missing ones keeps the
+        existing order, so a learner nobody touched is unaffected.
+        """
+        known = self._model.next_state >= 0
+        n_known = int(np.count_nonzero(known))
+        if n_known == self._n_pairs[0]:
+            return
+        listed = np.zeros(self.n_states * self.n_actions, dtype=bool)
+        listed[self._pairs[: self._n_pairs[0]]] = True
+        listed &= known.ravel()  # a pair can only disappear if the model was replaced
+        kept = [code for code in self._pairs[: self._n_pairs[0]] if listed[code]]
+        missing = np.flatnonzero(known.ravel() & ~listed)
+        codes = np.concatenate([np.asarray(kept, dtype=np.int64), missing.astype(np.int64)])
+        self._pairs[:] = 0
+        self._pairs[: len(codes)] = codes
+        self._n_pairs[0] = len(codes)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(n_states={self.n_states}, n_actions={self.n_actions}, config={self.config})"
+
+
+class QLearning(DynaQ):
+    """Plain Q-learning: Dyna-Q with ``planning_steps = 0`` (the model is still recorded).
+
+    Pass a config only to change the other hyperparameters; one with planning
+    steps is refused rather than silently changed.
+    """
+
+    kind = "q-learning"
+
+    def __init__(
+        self, n_states: int, n_actions: int = N_ACTIONS, config: DynaQConfig | None = None, *,
+        seed: int | None = None, arena_name: str | None = None,
+    ) -> None:
+        if config is None:
+            config = DynaQConfig(planning_steps=0)
+        elif isinstance(config, DynaQConfig) and config.planning_steps != 0:
+            raise ValueError(
+                f"QLearning is Dyna-Q without planning: config.planning_steps must be 0, got {config.planning_steps}"
+            )
+        super().__init__(n_states, n_actions, config, seed=seed, arena_name=arena_name)
