@@ -114,8 +114,9 @@ class SafetyController:
     def a_safe(self, state: int, action: int, t: int) -> int:
         """The paper's a_safe(s, a): ``action`` if F(s, a) ⊆ dom(C_{t+1}), else the fallback (in C_t(s))."""
         self.check_start(state, t)
+        self.model._check_action(action)  # an out-of-range proposal is bad input, not a silent fallback
         allowed = self._allowed[self._index(t), state]
-        if isinstance(action, (int, np.integer)) and 0 <= action < self.n_actions and allowed[action]:
+        if allowed[action]:
             return int(action)
         return self.fallback_action(state, t)
 
