@@ -245,6 +245,24 @@ class MiniGridArena(gymnasium.Env):
         """MiniGrid's own rgb frame (make the arena with ``render_mode="rgb_array"``)."""
         return self.env.render()
 
+    def render_rgb(self, state: int | None = None, t: int | None = None, **_: Any) -> np.ndarray:
+        """MiniGrid's own full-grid picture with the agent in ``state`` (default: where it is).
+
+        The shield game's ``rgb_array`` mode calls this; MiniGrid draws its
+        agent from ``agent_pos``/``agent_dir``, so those are set for the frame
+        and put back afterwards. Proposed/applied arrows are not drawn (a
+        heading-based agent has no arrow per action).
+        """
+        base = self.env.unwrapped
+        saved = (base.agent_pos, base.agent_dir)
+        try:
+            if state is not None:
+                (x, y), d = self.pos_dir(state)
+                base.agent_pos, base.agent_dir = (x, y), d
+            return base.get_frame(highlight=False, tile_size=getattr(base, "tile_size", 32), agent_pov=False)
+        finally:
+            base.agent_pos, base.agent_dir = saved
+
     def close(self) -> None:
         self.env.close()
 

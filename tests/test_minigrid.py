@@ -106,6 +106,11 @@ def test_rgb_render_comes_from_minigrid() -> None:
     arena.reset()
     frame = arena.render()
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    # render_rgb draws any state without moving the real agent
+    elsewhere = arena.render_rgb(arena.state_of((2, 3), 1))
+    assert elsewhere.shape == frame.shape and (elsewhere != frame).any()
+    assert tuple(arena.env.unwrapped.agent_pos) == (1, 1)
+    assert np.array_equal(arena.render_rgb(), frame)
 
 
 def test_bad_input() -> None:
