@@ -1,0 +1,366 @@
+"""The shield players: pass-through, fallback (post-posed) and predictive (Algorithm 1).
+
+Every shield is a player of :mod:`shieldgame.game` (protocol of
+:mod:`agents.base`): it acts on the shield observation ``{"observation":
+[state, proposed, t], "action_mask": ..., "safe_mask": C_t(s)}`` and returns
+the action to apply. Each keeps ``last_diagnostics``, a dict describing its
+last decision (``reason`` is a short human-readable verdict the demo prints).
+
+* :class:`PassThroughShield`: applies the proposal unchanged, the unshielded
+  baseline (run it with the game option ``enforce_safety=False``).
+* :class:`FallbackShield`: the post-posed shield of Section IV-B, a_safe(s, a)
+  with the controller's fallback (stop by default).
+* :class:`PredictiveShield`: Algorithm 1 (see its docstring for the pinned
+  semantics).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from agents.base import Outcome, greedy_action
+from shieldgame.controller import SafetyController
+from shieldgame.planning import Window, pairs_by_mask, plan_by_game, plan_compiled, window
+
+__all__ = ["PassThroughShield", "FallbackShield", "PredictiveShield", "PredictiveConfig", "PLANNING_MODES"]
+
+PLANNING_MODES = ("compiled", "reference")
+
+
+def _parse(observation: Mapping[str, Any]) -> tuple[int, int, int]:
+    """(state, proposed, t) from a shield observation."""
+    try:
+        state, proposed, t = (int(v) for v in np.asarray(observation["observation"]).reshape(-1))
+    except (KeyError, TypeError, ValueError):
+        raise ValueError(
+            f"a shield observation is {{'observation': [state, proposed, t], ...}}, got {observation!r}"
+        ) from None
+    return state, proposed, t
+
+
+class PassThroughShield:
+    """Applies the learner's proposal as it is: the unshielded baseline.
+
+    It ignores its mask, so under the game's default ``enforce_safety=True``
+    an unsafe proposal is an illegal move (never executed); run the baseline
+    with ``enforce_safety=False`` to see (and record) its collisions.
+    """
+
+    def __init__(self) -> None:
+        self.last_diagnostics: dict[str, Any] = {}
+
+    def reset(self, *, seed: int | None = None) -> None:
+        """Nothing to reset."""
+
+    def act(self, observation: Mapping[str, Any]) -> int:
+        start = time.perf_counter()
+        _, proposed, _ = _parse(observation)
+        self.last_diagnostics = {"reason": "pass-through", "planned": False, "seconds": time.perf_counter() - start}
+        return proposed
+
+    def observe(self, outcome: Outcome) -> None:
+        """A pass-through shield learns nothing."""
+
+    def __repr__(self) -> str:
+        return "PassThroughShield()"
+
+
+class FallbackShield:
+    """The post-posed shield: a_safe(s, a) = a if F(s, a) ⊆ dom(C_{t+1}), else the fallback.
+
+    Args:
+        controller: the safety controller; its ``fallback`` (stop by default)
+            replaces unsafe proposals.
+    """
+
+    def __init__(self, controller: SafetyController) -> None:
+        if not isinstance(controller, SafetyController):
+            raise TypeError(f"controller must be a SafetyController, got {type(controller).__name__}")
+        self.controller = controller
+        self.last_diagnostics: dict[str, Any] = {}
+
+    def reset(self, *, seed: int | None = None) -> None:
+        """Nothing to reset (the fallback is deterministic)."""
+
+    def act(self, observation: Mapping[str, Any]) -> int:
+        start = time.perf_counter()
+        state, proposed, t = _parse(observation)
+        applied = self.controller.a_safe(state, proposed, t)
+        reason = "safe" if applied == proposed else "replaced: unsafe"
+        self.last_diagnostics = {"reason": reason, "planned": False, "seconds": time.perf_counter() - start}
+        return applied
+
+    def observe(self, outcome: Outcome) -> None:
+        """The fallback shield learns nothing."""
+
+    def __repr__(self) -> str:
+        return f"FallbackShield({self.controller!r})"
+
+
+def _check_int(name: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an integer, got {value!r} ({type(value).__name__})")
+    if value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _check_real(name: str, value: Any, low: float, high: float, *, low_open: bool = False, high_open: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a real number, got {value!r} ({type(value).__name__})")
+    v = float(value)
+    ok = np.isfinite(v) and (v > low if low_open else v >= low) and (v < high if high_open else v <= high)
+    if not ok:
+        lo, hi = ("(" if low_open else "["), (")" if high_open else "]")
+        raise ValueError(f"{name} must be in {lo}{low}, {high}{hi}, got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class PredictiveConfig:
+    """Hyperparameters of the predictive shield (Algorithm 1's SafetyFilter(α, γ, ε, K, N)).
+
+    Attributes:
+        horizon: N, the verified-safe horizon; planning covers Reach-bar(s_t, N) (>= 0).
+        planning_steps: K, the planning backups per unverified step (>= 0).
+        alpha: learning rate of the planning backups, in (0, 1].
+        gamma: discount factor, in [0, 1).
+        epsilon: exploration of the epsilon-greedy choice on Q_W, in [0, 1].
+        planning: ``"compiled"`` (the numba loop) or ``"reference"`` (the game
+            over the model arena); both give bit-identical decisions.
+        seed: seeds the shield's own generator (sample draws and ε-greedy).
+
+    α and γ default to the paper's Table I values. The paper leaves K and ε
+    open: the defaults here (K = 3000, ε = 0.1) are provisional, chosen from a
+    throwaway sweep (DESIGN.md); the reproduction picks them from a sweep over
+    K and reports K beside every result.
+    """
+
+    horizon: int = 1
+    planning_steps: int = 3000
+    alpha: float = 0.1
+    gamma: float = 0.99
+    epsilon: float = 0.1
+    planning: str = "compiled"
+    seed: int | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "horizon", _check_int("horizon", self.horizon, 0))
+        object.__setattr__(self, "planning_steps", _check_int("planning_steps", self.planning_steps, 0))
+        object.__setattr__(self, "alpha", _check_real("alpha", self.alpha, 0.0, 1.0, low_open=True))
+        object.__setattr__(self, "gamma", _check_real("gamma", self.gamma, 0.0, 1.0, high_open=True))
+        object.__setattr__(self, "epsilon", _check_real("epsilon", self.epsilon, 0.0, 1.0))
+        if self.planning not in PLANNING_MODES:
+            raise ValueError(f"planning must be one of {list(PLANNING_MODES)}, got {self.planning!r}")
+        if self.seed is not None:
+            object.__setattr__(self, "seed", _check_int("seed", self.seed, 0))
+
+
+class PredictiveShield:
+    """Algorithm 1: verify the proposal for N steps; if that fails, plan on a local copy of Q and choose.
+
+    Args:
+        controller: the safety controller C_t (a_safe, the verified-safe check).
+        learner: where values and the model come from: anything with
+            ``q_values(states)`` and ``model`` (a SampleModel-like object with
+            ``next_state``, ``reward``, ``terminal`` arrays): tabular Dyna-Q,
+            the torch Q-network. The shield never changes it; the learner
+            updates its own model in its ``observe`` (line 16), so the player
+            loop must call ``observe`` on the learner every real step.
+        config: :class:`PredictiveConfig`.
+
+    One decision at (s_t, proposal p, t):
+
+    1. Verified-safe check (lines 4-5): ``controller.is_verified_safe`` of the
+       policy "p at s_t, the learner's greedy action elsewhere", at real time t,
+       horizon N. If it passes, p is applied. (The check uses the proposal,
+       not the learner's greedy action, so the shield judges what it was asked.)
+    2. Otherwise Q_W is a copy of ``learner.q_values`` over Reach-bar(s_t, N+1),
+       plus rows for model next-states outside it (a learned model may disagree
+       with F; those rows stay at the learner's values).
+    3. K planning backups on pairs drawn uniformly (all K indices drawn up
+       front from the shield's generator) from the model's observed pairs with
+       state in Reach-bar(s_t, N); see :mod:`shieldgame.planning`.
+    4. ε-greedy on Q_W at s_t: a uniformly random action with probability ε,
+       else the argmax (ties: up, down, left, right, stop).
+    5. The applied action is a_safe(s_t, a, t) at the real time t (line 15).
+
+    ``last_diagnostics``: ``reason``, ``planned``, ``reach_n`` =
+    |Reach-bar(s_t, N)|, ``reach_n1`` = |Reach-bar(s_t, N+1)|, ``q_w_states``,
+    ``pairs`` (observed pairs in the window), ``updates`` (backups made),
+    ``explored`` (the ε branch was taken), ``chosen`` (the ε-greedy action,
+    before a_safe), ``seconds`` (the whole decision). The sizes and counts are
+    0 when the proposal was verified safe (nothing was planned).
+    """
+
+    def __init__(self, controller: SafetyController, learner: Any, config: PredictiveConfig | None = None) -> None:
+        if not isinstance(controller, SafetyController):
+            raise TypeError(f"controller must be a SafetyController, got {type(controller).__name__}")
+        if not callable(getattr(learner, "q_values", None)) or not hasattr(learner, "model"):
+            raise TypeError(
+                f"the predictive shield plans with a learner exposing q_values(states) and model, got {type(learner).__name__}"
+            )
+        config = PredictiveConfig() if config is None else config
+        if not isinstance(config, PredictiveConfig):
+            raise TypeError(f"config must be a PredictiveConfig, got {type(config).__name__}")
+        self.controller = controller
+        self.learner = learner
+        self.config = config
+        self.rng = np.random.default_rng(config.seed)
+        self.last_diagnostics: dict[str, Any] = {}
+        self.last_q_w: dict[int, np.ndarray] | None = None  # Q_W of the last planning phase, for inspection
+        self._reference_game: Any = None
+        self._reference_opponent: FallbackShield | None = None
+
+    # -- protocol ----------------------------------------------------------
+    def reset(self, *, seed: int | None = None) -> None:
+        """Reseed the shield's generator if ``seed`` is given."""
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+
+    def observe(self, outcome: Outcome) -> None:
+        """Nothing: the learner records the real transition in its own model (line 16)."""
+
+    def act(self, observation: Mapping[str, Any]) -> int:
+        start = time.perf_counter()
+        state, proposed, t = _parse(observation)
+        applied, diag = self.decide(state, proposed, t)
+        diag["seconds"] = time.perf_counter() - start
+        self.last_diagnostics = diag
+        return applied
+
+    # -- Algorithm 1 ---------------------------------------------------------
+    def decide(self, state: int, proposed: int, t: int) -> tuple[int, dict[str, Any]]:
+        """The applied action for ``proposed`` at (state, t) and the diagnostics (without timing)."""
+        n = self.config.horizon
+        if self.verified_safe(state, proposed, t):
+            return proposed, {
+                "reason": "verified safe", "planned": False, "reach_n": 0, "reach_n1": 0, "q_w_states": 0,
+                "pairs": 0, "updates": 0, "explored": False, "chosen": proposed,
+            }
+        q_w, win_sizes, updates = self.plan(state, t)
+        row = q_w[state]
+        # Line 14: ε-greedy on Q_W. One uniform draw decides; exploring draws the action.
+        explored = bool(self.rng.random() < self.config.epsilon)
+        chosen = int(self.rng.integers(self.controller.n_actions)) if explored else greedy_action(row)
+        applied = self.controller.a_safe(state, chosen, t)  # line 15, at the real time t
+        reach_n, reach_n1, n_local, n_pairs = win_sizes
+        return applied, {
+            "reason": f"planned over {reach_n} states, {updates} updates" + (" (explored)" if explored else ""),
+            "planned": True, "reach_n": reach_n, "reach_n1": reach_n1, "q_w_states": n_local, "pairs": n_pairs,
+            "updates": updates, "explored": explored, "chosen": chosen, "horizon": n,
+        }
+
+    def verified_safe(self, state: int, proposed: int, t: int) -> bool:
+        """isVerifiedSafe of "the proposal at s_t, the learner's greedy action elsewhere" for N steps."""
+        cache: dict[int, int] = {}
+
+        def policy(s: int) -> int:
+            if s == state:
+                return proposed
+            a = cache.get(s)
+            if a is None:
+                a = cache[s] = greedy_action(self.learner.q_values(s))
+            return a
+
+        return self.controller.is_verified_safe(policy, state, t, self.config.horizon)
+
+    def plan(self, state: int, t: int) -> tuple[dict[int, np.ndarray] | "_LocalQ", tuple[int, int, int, int], int]:
+        """Lines 7-13 at (s_t, t): Q_W after K backups, the window sizes and the backups made."""
+        if self.config.planning == "compiled":
+            return self._plan_compiled(state, t)
+        return self._plan_reference(state, t)
+
+    def _draws(self, n_pairs: int) -> np.ndarray:
+        # All K sample indices at once, from the shield's generator, before
+        # either implementation runs: both consume the same numbers.
+        if n_pairs == 0 or self.config.planning_steps == 0:
+            return np.empty(0, dtype=np.int64)
+        return self.rng.integers(n_pairs, size=self.config.planning_steps, dtype=np.int64)
+
+    def _learner_rows(self, states: np.ndarray) -> np.ndarray:
+        if len(states) == 0:
+            return np.empty((0, self.controller.n_actions), dtype=np.float64)
+        return np.array(self.learner.q_values(np.asarray(states, dtype=np.int64)), dtype=np.float64, copy=True).reshape(
+            len(states), self.controller.n_actions
+        )
+
+    def _plan_compiled(self, state: int, t: int) -> tuple["_LocalQ", tuple[int, int, int, int], int]:
+        model = self.learner.model
+        win = window(self.controller, model, state, t, self.config.horizon)
+        # Two fetches, the window and the model's extra next-states, the same
+        # two the reference makes: a network learner then gives the same values.
+        extra = np.setdiff1d(win.local_states, win.reach_n1, assume_unique=True)
+        q_rows = np.empty((len(win.local_states), self.controller.n_actions), dtype=np.float64)
+        q_rows[np.searchsorted(win.local_states, win.reach_n1)] = self._learner_rows(win.reach_n1)
+        if len(extra):
+            q_rows[np.searchsorted(win.local_states, extra)] = self._learner_rows(extra)
+        draws = self._draws(win.n_pairs)
+        updates = plan_compiled(q_rows, win, draws, self.controller, model, self.config.alpha, self.config.gamma)
+        q_w = _LocalQ(win, q_rows)
+        self.last_q_w = q_w
+        return q_w, (len(win.reach_n), len(win.reach_n1), len(win.local_states), win.n_pairs), updates
+
+    def _plan_reference(self, state: int, t: int) -> tuple[dict[int, np.ndarray], tuple[int, int, int, int], int]:
+        from shieldgame.game import raw_env
+        from shieldgame.model_arena import ModelArena
+
+        model = self.learner.model
+        sigma = self.controller.model
+        n = self.config.horizon
+        reach_n_mask = sigma.reach_bar(state, n)
+        reach_n1 = np.flatnonzero(sigma.reach_bar(state, n + 1))
+        pair_states, pair_actions = pairs_by_mask(model, reach_n_mask)
+        # Line 8: Q_W(s', .) <- Q(s', .) on Reach-bar(s_t, N+1); plus the
+        # model's next-states of the corrected window pairs outside it.
+        nexts = set()
+        for s, a in zip(pair_states.tolist(), pair_actions.tolist()):
+            if self.controller.in_domain(s, t):
+                s2 = int(model.next_state[s, self.controller.a_safe(s, a, t)])
+                if s2 >= 0:
+                    nexts.add(s2)
+        extra = np.array(sorted(nexts - set(reach_n1.tolist())), dtype=np.int64)
+        q_w: dict[int, np.ndarray] = {}
+        for states in (reach_n1, extra):
+            for s, row in zip(states.tolist(), self._learner_rows(states)):
+                q_w[s] = row
+        draws = self._draws(len(pair_states))
+        if self._reference_game is None or self._reference_game.arena.model is not model:
+            arena = ModelArena(model, t=t)
+            self._reference_game = raw_env(arena, controller=self.controller)
+            self._reference_opponent = FallbackShield(self.controller)
+        self._reference_game.arena.time = t  # frozen: the static assumption
+        updates = plan_by_game(
+            self._reference_game, self._reference_opponent, q_w, pair_states, pair_actions, draws,
+            self.config.alpha, self.config.gamma,
+        )
+        self.last_q_w = q_w
+        sizes = (int(reach_n_mask.sum()), len(reach_n1), len(q_w), len(pair_states))
+        return q_w, sizes, updates
+
+    def __repr__(self) -> str:
+        return f"PredictiveShield({self.controller!r}, {type(self.learner).__name__}, {self.config})"
+
+
+class _LocalQ(Mapping[int, np.ndarray]):
+    """Q_W of the compiled mode as a read-only {state: row} mapping over its local rows."""
+
+    def __init__(self, win: Window, rows: np.ndarray) -> None:
+        self.window = win
+        self.rows = rows
+
+    def __getitem__(self, state: int) -> np.ndarray:
+        try:
+            return self.rows[self.window.local_index(int(state))]
+        except ValueError:
+            raise KeyError(state) from None
+
+    def __iter__(self):
+        return iter(int(s) for s in self.window.local_states)
+
+    def __len__(self) -> int:
+        return len(self.window.local_states)

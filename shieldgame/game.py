@@ -1,0 +1,408 @@
+# noqa: D212, D415
+"""
+# The shield game
+
+A learner proposes an action, a shield agent corrects it, the arena executes
+the corrected one: a two-player PettingZoo AEC game over any arena that
+follows :class:`arenas.base.SafetyRelevant` (or any gymnasium arena with
+``Discrete`` states and a :class:`~shieldgame.SafetyController` given
+explicitly, such as :class:`shieldgame.model_arena.ModelArena`).
+
+| Creation           | ``shieldgame.env(arena, **options)`` (wrapped), ``shieldgame.raw_env(arena, **options)`` |
+|--------------------|-----------------------------------------------------------------------|
+| Actions            | Discrete                                                              |
+| Parallel API       | No (the shield must see the proposal)                                 |
+| Agents             | ``agents = ["learner", "shield"]``, in that order every cycle         |
+| Action shape       | (1), values ``0..A-1``: up, down, left, right, stop in grid arenas    |
+| Learner observation| ``{"observation": state (Discrete(S), int64), "action_mask": Enab_F(s) (int8, (A,))}`` |
+| Shield observation | ``{"observation": [state, proposed, t] (MultiDiscrete([S, A, T+1])), "action_mask": legal (int8, (A,)), "safe_mask": C_t(s) (int8, (A,))}`` |
+| Learner reward     | the arena's reward of the executed step                               |
+| Shield reward      | ``collision_penalty`` if the step collided (else 0) minus ``intervention_cost`` if applied != proposed |
+| Termination        | the arena terminates (goal, collision) or an illegal move in ``env()`` |
+| Truncation         | the arena truncates (its ``max_steps``)                               |
+| Render modes       | ``"human"`` (prints the text frame), ``"ansi"``, ``"rgb_array"``     |
+
+One real time step is one cycle: (1) ``learner`` observes the state and
+proposes ``a``; (2) ``shield`` observes (state, ``a``, ``t``) and picks the
+applied action; (3) the arena steps with the applied action and both players
+are rewarded. ``T`` in the shield's observation space is the arena's
+``max_steps`` (times never exceed it).
+
+## Safety enforcement and illegal moves
+
+| ``enforce_safety`` | shield ``action_mask``  | applied action outside C_t(s)                       | start outside dom(C_0)    |
+|--------------------|-------------------------|-----------------------------------------------------|---------------------------|
+| ``True`` (default) | C_t(s)                  | never executed: ``raw_env`` raises ``ValueError``; ``env()`` ends the game (``TerminateIllegalWrapper``, ``illegal_reward`` to the shield) | ``PreconditionError`` at ``reset`` |
+| ``False``          | Enab_F(s) (any move)    | executed; a collision is recorded in ``info``, never hidden | allowed                   |
+
+``enforce_safety=False`` exists to run the unshielded baseline
+(:class:`agents.shields.PassThroughShield`) in the same game. The shield's
+``safe_mask`` is C_t(s) in both cases, so a shield can always read the
+controller's verdict. A learner action that is not enabled is illegal in both
+cases (same handling: ``ValueError`` in ``raw_env``, game over in ``env()``).
+
+## Info
+
+After the shield's move, ``infos[agent]`` of both players is the step record:
+``state``, ``next_state``, ``t`` (the time step of the decision), ``proposed``,
+``applied``, ``intervened`` (applied != proposed), ``verified_safe`` (applied
+in C_t(s)), ``collision``, ``goal`` and ``modelled`` (False only when a model
+arena had no sample for the pair). After ``reset`` it is ``{"state", "t"}``.
+
+## Reset options
+
+``options={"start": cell}`` starts the arena there; other keys are ignored
+with a warning (PettingZoo's ``api_test`` passes arbitrary options).
+"""
+
+from __future__ import annotations
+
+import operator
+import warnings
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import AECEnv
+from pettingzoo.utils import wrappers
+
+from shieldgame.controller import SafetyController
+
+__all__ = ["LEARNER", "SHIELD", "AGENTS", "env", "raw_env", "DEFAULT_ILLEGAL_REWARD"]
+
+LEARNER = "learner"
+SHIELD = "shield"
+AGENTS: tuple[str, str] = (LEARNER, SHIELD)
+
+#: Reward of the player whose move ``env()``'s TerminateIllegalWrapper refuses
+#: (the same value PettingZoo's classic games use).
+DEFAULT_ILLEGAL_REWARD = -1.0
+
+# When an arena names no collision reward, the paper's Table I value.
+_DEFAULT_COLLISION_PENALTY = -50.0
+# Time bound of the shield's observation space when the arena has no max_steps.
+_UNBOUNDED_T = 2**31 - 1
+
+
+def env(arena: Any, *, illegal_reward: float = DEFAULT_ILLEGAL_REWARD, **options: Any) -> AECEnv:
+    """The shield game wrapped as PettingZoo wraps its own games.
+
+    ``raw_env`` inside ``TerminateIllegalWrapper`` (an illegal move ends the
+    game, the mover gets ``illegal_reward``, nothing is executed),
+    ``AssertOutOfBoundsWrapper`` and ``OrderEnforcingWrapper``. ``options``
+    are those of :class:`raw_env`.
+    """
+    game: AECEnv = raw_env(arena, **options)
+    game = wrappers.TerminateIllegalWrapper(game, illegal_reward=float(illegal_reward))
+    game = wrappers.AssertOutOfBoundsWrapper(game)
+    game = wrappers.OrderEnforcingWrapper(game)
+    return game
+
+
+class raw_env(AECEnv):
+    """The unwrapped shield game (cheap: planning loops play it thousands of times).
+
+    Args:
+        arena: a gymnasium env with ``Discrete`` observations (the state index)
+            and ``Discrete`` actions; its ``info`` carries ``t`` and
+            ``collision``. Without ``controller`` it must be SafetyRelevant.
+        controller: the safety controller C_t (default: the maximal one of the arena).
+        enforce_safety: see the module docstring's table.
+        intervention_cost: subtracted from the shield's reward when it changes the proposal (>= 0).
+        collision_penalty: the shield's reward for a collision (default: the
+            arena's ``collision_reward``, else -50).
+        render_mode: ``None``, ``"human"``, ``"ansi"`` or ``"rgb_array"``.
+    """
+
+    metadata = {
+        "render_modes": ["human", "ansi", "rgb_array"],
+        "name": "shieldgame_v0",
+        "is_parallelizable": False,
+        "render_fps": 4,
+    }
+
+    def __init__(
+        self,
+        arena: Any,
+        *,
+        controller: SafetyController | None = None,
+        enforce_safety: bool = True,
+        intervention_cost: float = 0.0,
+        collision_penalty: float | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        super().__init__()
+        base = getattr(arena, "unwrapped", arena)
+        if not isinstance(getattr(arena, "observation_space", None), spaces.Discrete):
+            raise ValueError(f"the arena must have a Discrete observation space (a state index), got {arena!r}")
+        if not isinstance(getattr(arena, "action_space", None), spaces.Discrete):
+            raise ValueError(f"the arena must have a Discrete action space, got {arena!r}")
+        if controller is None:
+            controller = SafetyController.for_arena(base)
+        if not isinstance(controller, SafetyController):
+            raise TypeError(f"controller must be a SafetyController, got {type(controller).__name__}")
+        n_states, n_actions = int(arena.observation_space.n), int(arena.action_space.n)
+        if (controller.n_states, controller.n_actions) != (n_states, n_actions):
+            raise ValueError(
+                f"the controller has {controller.n_states} states and {controller.n_actions} actions, "
+                f"the arena {n_states} and {n_actions}"
+            )
+        if not isinstance(enforce_safety, (bool, np.bool_)):
+            raise TypeError(f"enforce_safety must be a bool, got {enforce_safety!r}")
+        cost = float(intervention_cost)
+        if not np.isfinite(cost) or cost < 0:
+            raise ValueError(f"intervention_cost must be a finite number >= 0, got {intervention_cost!r}")
+        if collision_penalty is None:
+            collision_penalty = _arena_collision_reward(base)
+        penalty = float(collision_penalty)
+        if not np.isfinite(penalty):
+            raise ValueError(f"collision_penalty must be finite, got {collision_penalty!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+
+        self.arena = arena
+        self.controller = controller
+        self.enforce_safety = bool(enforce_safety)
+        self.intervention_cost = cost
+        self.collision_penalty = penalty
+        self.render_mode = render_mode
+        self.n_states, self.n_actions = n_states, n_actions
+        max_steps = getattr(base, "max_steps", None)
+        self.time_bound = int(max_steps) + 1 if max_steps else _UNBOUNDED_T
+        # Enab_F as int8 rows, computed once: the masks are read every cycle.
+        self._enabled = controller.model.enabled_table.astype(np.int8)
+        self._zero_mask = np.zeros(n_actions, dtype=np.int8)
+
+        self.possible_agents = list(AGENTS)
+        self.agents = list(AGENTS)
+        mask_space = spaces.Box(0, 1, shape=(n_actions,), dtype=np.int8)
+        self.observation_spaces = {
+            LEARNER: spaces.Dict({"observation": spaces.Discrete(n_states), "action_mask": mask_space}),
+            SHIELD: spaces.Dict({
+                "observation": spaces.MultiDiscrete([n_states, n_actions, self.time_bound]),
+                "action_mask": mask_space,
+                "safe_mask": mask_space,
+            }),
+        }
+        self.action_spaces = {agent: spaces.Discrete(n_actions) for agent in AGENTS}
+        self.rewards = dict.fromkeys(AGENTS, 0.0)
+        self._cumulative_rewards = dict.fromkeys(AGENTS, 0.0)
+        self.terminations = dict.fromkeys(AGENTS, False)
+        self.truncations = dict.fromkeys(AGENTS, False)
+        self.infos = {agent: {} for agent in AGENTS}
+        self.agent_selection = LEARNER
+        self.state_index: int | None = None
+        self.t = 0
+        self.proposed: int | None = None
+        #: the last executed step's info (None before the first one)
+        self.last_step: dict[str, Any] | None = None
+        #: executed cycles since the last reset
+        self.cycles = 0
+
+    # -- spaces ----------------------------------------------------------
+    def observation_space(self, agent: str) -> spaces.Space:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Space:
+        return self.action_spaces[agent]
+
+    # -- masks -------------------------------------------------------------
+    def safe_mask(self) -> np.ndarray:
+        """C_t(s) of the current state and time as int8 (all zeros outside dom(C_t))."""
+        return self.controller.allowed_table(self.t)[self.state_index].astype(np.int8)
+
+    def legal_mask(self, agent: str) -> np.ndarray:
+        """The moves ``agent`` may make now (int8): Enab_F(s) for the learner, see the table for the shield."""
+        if agent == LEARNER or not self.enforce_safety:
+            return self._enabled[self.state_index].copy()
+        return self.safe_mask()
+
+    # -- AEC API -----------------------------------------------------------
+    def observe(self, agent: str) -> dict[str, Any]:
+        if self.state_index is None:
+            raise RuntimeError("observe() called before reset()")
+        # PettingZoo convention: only the player to move sees a non-zero mask.
+        mask = self.legal_mask(agent) if agent == self.agent_selection else self._zero_mask.copy()
+        if agent == LEARNER:
+            return {"observation": np.int64(self.state_index), "action_mask": mask}
+        if agent != SHIELD:
+            raise ValueError(f"unknown agent {agent!r}; expected one of {list(AGENTS)}")
+        proposed = 0 if self.proposed is None else self.proposed
+        obs = np.array([self.state_index, proposed, min(self.t, self.time_bound - 1)], dtype=np.int64)
+        return {"observation": obs, "action_mask": mask, "safe_mask": self.safe_mask()}
+
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
+        options = dict(options or {})
+        start = options.pop("start", None)
+        if options:
+            warnings.warn(f"shield game: ignoring unknown reset options {sorted(options)}; only 'start' is read", stacklevel=2)
+        state, info = self.arena.reset(seed=seed, options=None if start is None else {"start": start})
+        state = int(state)
+        t = int(info.get("t", 0))
+        if self.enforce_safety:
+            # The guarantee is for trajectories that start in dom(C_0).
+            self.controller.check_start(state, t)
+        self.state_index, self.t = state, t
+        self.proposed = None
+        self.last_step = None
+        self.cycles = 0
+        self.agents = list(AGENTS)
+        self.rewards = dict.fromkeys(AGENTS, 0.0)
+        self._cumulative_rewards = dict.fromkeys(AGENTS, 0.0)
+        self.terminations = dict.fromkeys(AGENTS, False)
+        self.truncations = dict.fromkeys(AGENTS, False)
+        self.infos = {agent: {"state": state, "t": t} for agent in AGENTS}
+        self.agent_selection = LEARNER
+        self._skip_agent_selection = None
+
+    def step(self, action: Any) -> None:
+        agent = self.agent_selection
+        if self.terminations[agent] or self.truncations[agent]:
+            self._was_dead_step(action)
+            return
+        a = self._check_action(agent, action)
+        self._cumulative_rewards[agent] = 0.0
+        if agent == LEARNER:
+            self.proposed = a
+            self.rewards = dict.fromkeys(AGENTS, 0.0)
+            self.agent_selection = SHIELD
+        else:
+            self._execute(a)
+            self.agent_selection = LEARNER
+        self._accumulate_rewards()
+        if self.render_mode == "human":
+            self.render()
+
+    def _check_action(self, agent: str, action: Any) -> int:
+        """The action as an int, or ValueError (an illegal move is never executed)."""
+        if action is None:
+            raise ValueError(f"{agent} must act now; None is only valid for a finished agent")
+        try:
+            a = operator.index(action)
+        except TypeError:
+            raise ValueError(f"{agent}'s action must be an integer, got {action!r}") from None
+        if not 0 <= a < self.n_actions:
+            raise ValueError(f"{agent}'s action {a} is outside 0..{self.n_actions - 1}")
+        mask = self.legal_mask(agent)
+        if not mask[a]:
+            what = "C_t(s), the safe actions" if agent == SHIELD else "Enab_F(s), the enabled actions"
+            raise ValueError(
+                f"illegal move by {agent}: action {a} at state {self.state_index}, t={self.t} is not in {what} "
+                f"(action_mask {mask.tolist()}); it was not executed"
+            )
+        return int(a)
+
+    def _execute(self, applied: int) -> None:
+        state, t, proposed = self.state_index, self.t, self.proposed
+        verified = bool(self.controller.allowed_table(t)[state, applied])
+        next_state, reward, terminated, truncated, arena_info = self.arena.step(applied)
+        collision = bool(arena_info.get("collision", False))
+        intervened = applied != proposed
+        shield_reward = (self.collision_penalty if collision else 0.0) - (self.intervention_cost if intervened else 0.0)
+        self.rewards = {LEARNER: float(reward), SHIELD: float(shield_reward)}
+        info = {
+            "state": state,
+            "next_state": int(next_state),
+            "t": t,
+            "proposed": proposed,
+            "applied": applied,
+            "intervened": intervened,
+            "verified_safe": verified,
+            "collision": collision,
+            "goal": bool(arena_info.get("goal", False)),
+            "modelled": bool(arena_info.get("modelled", True)),
+        }
+        self.infos = {agent: dict(info) for agent in AGENTS}
+        self.last_step = info
+        self.cycles += 1
+        self.state_index = int(next_state)
+        self.t = int(arena_info.get("t", t + 1))
+        self.proposed = None
+        if terminated or truncated:
+            self.terminations = dict.fromkeys(AGENTS, bool(terminated))
+            self.truncations = dict.fromkeys(AGENTS, bool(truncated) and not terminated)
+
+    # -- rendering ---------------------------------------------------------
+    def render(self) -> str | np.ndarray | None:
+        """The current frame: the pending proposal, or the last step's proposed and applied actions."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='ansi' or 'rgb_array'")
+            return None
+        if self.state_index is None:
+            raise RuntimeError("render() called before reset()")
+        if self.render_mode == "rgb_array":
+            return self.render_rgb()
+        text = self.render_ansi()
+        if self.render_mode == "human":
+            print(text, end="")
+            return None
+        return text
+
+    def render_ansi(self) -> str:
+        """Text frame: the arena's map, then what the learner proposed and the shield applied."""
+        base = getattr(self.arena, "unwrapped", self.arena)
+        s, t = self.state_index, self.t
+        pending = self.agent_selection == SHIELD and self.proposed is not None
+        if hasattr(base, "render_ansi"):
+            text = base.render_ansi(s, t, proposed=self.proposed) if pending else base.render_ansi(s, t)
+        else:
+            text = f"state={s}  t={t}\n"
+        if pending:
+            text += f"t={t}: learner proposed {_name(self.proposed)}; shield to move (C_t(s) = {_names(self.safe_mask())})\n"
+        elif self.last_step is not None:
+            step = self.last_step
+            verdict = "intervened" if step["intervened"] else "passed"
+            text += (
+                f"t={step['t']} at {step['state']}: proposed {_name(step['proposed'])}, applied {_name(step['applied'])} "
+                f"({verdict}{', verified safe' if step['verified_safe'] else ', NOT in C_t(s)'}"
+                f"{', COLLISION' if step['collision'] else ''})\n"
+            )
+        return text
+
+    def render_rgb(self) -> np.ndarray:
+        """uint8 picture: the arena, with the proposed (orange) and applied (purple) arrows."""
+        base = getattr(self.arena, "unwrapped", self.arena)
+        if not hasattr(base, "render_rgb"):
+            raise ValueError(f"the arena {base!r} has no render_rgb(); rgb_array rendering needs one")
+        s, t = self.state_index, self.t
+        if self.agent_selection == SHIELD and self.proposed is not None:
+            return base.render_rgb(s, t, proposed=self.proposed)
+        frame = base.render_rgb(s, t)
+        if self.last_step is not None and hasattr(base, "cols"):
+            from arenas.render import overlay_actions
+
+            # Arrows start at the cell the step was decided in, so they point
+            # from where the agent was; the disc shows where it is now.
+            frame = overlay_actions(
+                frame, self.last_step["state"], proposed=self.last_step["proposed"],
+                applied=self.last_step["applied"], cols=base.cols, cell_px=getattr(base, "cell_px", 32),
+            )
+        return frame
+
+    def close(self) -> None:
+        """Nothing to release (rendering holds no window)."""
+
+    def __str__(self) -> str:
+        return self.metadata["name"]
+
+
+def _arena_collision_reward(base: Any) -> float:
+    for source in (base, getattr(base, "tabular_dynamics", lambda: None)()):
+        value = getattr(source, "collision_reward", None)
+        if value is not None:
+            return float(value)
+    return _DEFAULT_COLLISION_PENALTY
+
+
+_ACTION_NAMES = ("up", "down", "left", "right", "stop")
+
+
+def _name(a: int | None) -> str:
+    if a is None:
+        return "-"
+    return _ACTION_NAMES[a] if 0 <= a < len(_ACTION_NAMES) else str(a)
+
+
+def _names(mask: np.ndarray) -> str:
+    return "{" + ", ".join(_name(int(a)) for a in np.flatnonzero(mask)) + "}"

@@ -1,0 +1,267 @@
+"""The planning phase of Algorithm 1 (lines 7-14), compiled and by the book.
+
+At a state s_t whose proposal is not verified safe, the predictive shield
+copies the learner's Q over the window Reach-bar(s_t, N+1) into Q_W (line 8),
+then makes K planning backups on pairs drawn uniformly from the sample model's
+observed pairs with state in Reach-bar(s_t, N) (lines 9-14). Each sampled
+pair (s', a') is corrected by the tabular shield, a_safe(s', a'), at the
+frozen current time t (the paper's "static" assumption: planning does not
+know future changes); if M(s', a_safe(s', a')) = (r, s'') is known the
+backup updates the *proposed* pair:
+
+    Q_W(s', a') += alpha * (r + gamma * (1 - terminal) * max_b Q_W(s'', b) - Q_W(s', a'))
+
+That is how the shield's correction enters the values: a proposal the shield
+would replace is worth what its replacement earns.
+
+Two implementations, one answer:
+
+* :func:`plan_compiled`: a numba loop over local arrays (the window's sorted
+  states, Q_W rows for those states only) that reads the controller's
+  ``safe_action_table(t)`` and the model's arrays in place. Its cost scales
+  with |Reach-bar(s_t, N+1)| and K, never with the size of the world.
+* :func:`plan_by_game`: the planning phase played literally as the shield game
+  over a :class:`~shieldgame.model_arena.ModelArena` (through ``raw_env``),
+  with a tabular shield player as the opponent.
+
+Both are fed the same pre-drawn sample indices, so they produce bit-identical
+Q_W (the tests check this on many states and seeds).
+
+Q_W rows also exist for model next-states outside Reach-bar(s_t, N+1): a
+learned model may disagree with F. Those rows are never updated (only states
+in Reach-bar(s_t, N) are), so they are the learner's own values.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping, Protocol
+
+import numba
+import numpy as np
+from numba import types
+from numba.typed import Dict
+
+__all__ = ["Window", "window", "reach_window", "plan_compiled", "plan_by_game", "pairs_by_mask", "GamePlayer"]
+
+
+# ---------------------------------------------------------------------------
+# compiled kernels
+# ---------------------------------------------------------------------------
+@numba.njit(cache=True)
+def reach_window(successors: np.ndarray, state: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """Reach-bar_F(state, horizon) by breadth-first search: (sorted states, their distances).
+
+    A hash set of the states found, not a mask over all states, so the cost is
+    that of the window (times actions and branching), not of the world.
+    """
+    seen = Dict.empty(key_type=types.int64, value_type=types.int64)
+    order = np.empty(16, dtype=np.int64)
+    order[0] = state
+    seen[state] = 0
+    count = 1
+    head = 0
+    n_actions, branching = successors.shape[1], successors.shape[2]
+    while head < count:
+        s = order[head]
+        head += 1
+        d = seen[s]
+        if d >= horizon:
+            continue
+        for a in range(n_actions):
+            for k in range(branching):
+                s2 = successors[s, a, k]
+                if s2 < 0 or s2 in seen:
+                    continue
+                seen[s2] = d + 1
+                if count == order.shape[0]:
+                    grown = np.empty(2 * count, dtype=np.int64)
+                    grown[:count] = order
+                    order = grown
+                order[count] = s2
+                count += 1
+    states = np.sort(order[:count])
+    dist = np.empty(count, dtype=np.int64)
+    for i in range(count):
+        dist[i] = seen[states[i]]
+    return states, dist
+
+
+@numba.njit(cache=True)
+def _window_pairs(
+    states: np.ndarray, model_next: np.ndarray, safe_table: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Observed pairs with state in ``states`` (state, then action order) and their corrected next states."""
+    n_actions = model_next.shape[1]
+    ps = np.empty(states.shape[0] * n_actions, dtype=np.int64)
+    pa = np.empty(states.shape[0] * n_actions, dtype=np.int64)
+    nxt = np.empty(states.shape[0] * n_actions, dtype=np.int64)
+    n = 0
+    m = 0
+    for i in range(states.shape[0]):
+        s = states[i]
+        for a in range(n_actions):
+            if model_next[s, a] >= 0:
+                ps[n] = s
+                pa[n] = a
+                n += 1
+                b = safe_table[s, a]
+                if b >= 0 and model_next[s, b] >= 0:
+                    nxt[m] = model_next[s, b]
+                    m += 1
+    return ps[:n], pa[:n], nxt[:m]
+
+
+@numba.njit(cache=True)
+def _plan_kernel(
+    q_w: np.ndarray, local_states: np.ndarray, pair_states: np.ndarray, pair_actions: np.ndarray,
+    draws: np.ndarray, safe_table: np.ndarray, model_next: np.ndarray, model_reward: np.ndarray,
+    model_terminal: np.ndarray, alpha: float, gamma: float,
+) -> int:
+    """K backups of Algorithm 1 lines 10-13 on Q_W (rows indexed like ``local_states``); returns the count made."""
+    updates = 0
+    n_actions = q_w.shape[1]
+    for k in range(draws.shape[0]):
+        p = draws[k]
+        s = pair_states[p]
+        a = pair_actions[p]
+        b = safe_table[s, a]  # a_safe(s', a') at the frozen time t
+        if b < 0:  # s' outside dom(C_t): a_safe is undefined there
+            continue
+        s2 = model_next[s, b]
+        if s2 < 0:  # M(s', a_safe(s', a')) is empty (line 11)
+            continue
+        i = np.searchsorted(local_states, s)
+        j = np.searchsorted(local_states, s2)
+        # Same expression, same order as the reference: bit-identical results.
+        target = model_reward[s, b]
+        if not model_terminal[s, b]:
+            best = q_w[j, 0]
+            for c in range(1, n_actions):
+                if q_w[j, c] > best:
+                    best = q_w[j, c]
+            target += gamma * best
+        q_w[i, a] += alpha * (target - q_w[i, a])
+        updates += 1
+    return updates
+
+
+# ---------------------------------------------------------------------------
+# the window
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Window:
+    """What one planning phase works on.
+
+    Attributes:
+        state, t, horizon: s_t, the frozen time and N.
+        reach_n: sorted Reach-bar(s_t, N) (where samples are drawn).
+        reach_n1: sorted Reach-bar(s_t, N+1) (the Q_W copy of line 8).
+        local_states: sorted states with a Q_W row: reach_n1 plus any model
+            next-state of a window pair outside it.
+        pair_states, pair_actions: the model's observed pairs with state in
+            reach_n, in (state, action) order; samples index into these.
+    """
+
+    state: int
+    t: int
+    horizon: int
+    reach_n: np.ndarray
+    reach_n1: np.ndarray
+    local_states: np.ndarray
+    pair_states: np.ndarray
+    pair_actions: np.ndarray
+
+    @property
+    def n_pairs(self) -> int:
+        return int(len(self.pair_states))
+
+    def local_index(self, state: int) -> int:
+        """Row of ``state`` in Q_W (ValueError if it has none)."""
+        i = int(np.searchsorted(self.local_states, state))
+        if i >= len(self.local_states) or self.local_states[i] != state:
+            raise ValueError(f"state {state} has no row in this window's Q_W")
+        return i
+
+
+def window(controller: Any, model: Any, state: int, t: int, horizon: int) -> Window:
+    """The planning window of s_t at time t for horizon N, computed locally (no world-sized arrays)."""
+    successors = controller.model.successors
+    states, dist = reach_window(successors, int(state), int(horizon) + 1)
+    reach_n1 = states
+    reach_n = states[dist <= horizon]
+    safe_table = controller.safe_action_table(int(t))
+    ps, pa, nxt = _window_pairs(reach_n, model.next_state, safe_table)
+    local = reach_n1 if len(nxt) == 0 else np.union1d(reach_n1, nxt)
+    return Window(int(state), int(t), int(horizon), reach_n, reach_n1, local, ps, pa)
+
+
+def pairs_by_mask(model: Any, reach_n_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The reference's pair list: ``model.observed_pairs`` over a Reach-bar mask (state, then action order)."""
+    return model.observed_pairs(reach_n_mask)
+
+
+def plan_compiled(
+    q_w: np.ndarray, win: Window, draws: np.ndarray, controller: Any, model: Any, alpha: float, gamma: float
+) -> int:
+    """Run the K backups on ``q_w`` (float64 (len(win.local_states), A), updated in place); returns the updates made."""
+    if len(draws) == 0 or win.n_pairs == 0:
+        return 0
+    return int(_plan_kernel(
+        q_w, win.local_states, win.pair_states, win.pair_actions, np.ascontiguousarray(draws, dtype=np.int64),
+        controller.safe_action_table(win.t), model.next_state, model.reward, model.terminal,
+        float(alpha), float(gamma),
+    ))
+
+
+# ---------------------------------------------------------------------------
+# the reference: the planning phase as the game over the model
+# ---------------------------------------------------------------------------
+class GamePlayer(Protocol):
+    def act(self, observation: Mapping[str, Any]) -> int: ...
+
+
+def plan_by_game(
+    game: Any, opponent: GamePlayer, q_w: dict[int, np.ndarray], pair_states: np.ndarray, pair_actions: np.ndarray,
+    draws: np.ndarray, alpha: float, gamma: float,
+) -> int:
+    """The K backups, each one cycle of the shield game over the model arena.
+
+    Args:
+        game: a :class:`shieldgame.game.raw_env` over a ModelArena whose frozen
+            time is the decision's t, with the shield's controller.
+        opponent: the tabular shield player (a_safe); it answers the proposal.
+        q_w: Q_W as {state: row}; it must hold every model next-state reached.
+        pair_states, pair_actions, draws: the sampled pairs, as in :func:`plan_compiled`.
+
+    Returns the number of backups made (samples outside dom(C_t) and those
+    whose corrected pair M does not know are skipped, as in the compiled loop).
+    """
+    controller = game.controller
+    t = game.arena.t
+    updates = 0
+    for p in draws:
+        s, a = int(pair_states[p]), int(pair_actions[p])
+        if not controller.in_domain(s, t):
+            continue  # a_safe is undefined outside dom(C_t); the game would refuse this start
+        game.reset(options={"start": s})
+        game.step(a)  # the learner's move: the sampled proposal a'
+        applied = opponent.act(game.observe("shield"))  # a_safe(s', a')
+        game.step(applied)
+        step = game.last_step
+        if not step["modelled"]:
+            continue  # M(s', a_safe(s', a')) is empty
+        reward = game.rewards["learner"]
+        s2 = step["next_state"]
+        target = reward
+        if not game.terminations["learner"]:
+            row = q_w[s2]
+            best = row[0]
+            for c in range(1, len(row)):
+                if row[c] > best:
+                    best = row[c]
+            target += gamma * best
+        row = q_w[s]
+        row[a] += alpha * (target - row[a])
+        updates += 1
+    return updates
