@@ -110,7 +110,7 @@ def test_rgb_render_comes_from_minigrid() -> None:
     elsewhere = arena.render_rgb(arena.state_of((2, 3), 1))
     assert elsewhere.shape == frame.shape and (elsewhere != frame).any()
     assert tuple(arena.env.unwrapped.agent_pos) == (1, 1)
-    assert np.array_equal(arena.render_rgb(), frame)
+    assert np.array_equal(arena.render_rgb(), arena.render_rgb(arena.state))  # (render() also highlights the view)
 
 
 def test_bad_input() -> None:
