@@ -1,0 +1,447 @@
+"""A DQN-style Q-network learner (torch, CPU), in the spirit of CleanRL's ``dqn.py``.
+
+A small MLP maps an encoded state (one-hot, or normalised (row, col)) to the
+Q-values of all actions. It learns from a replay buffer with a periodically
+synchronised target network and a linearly decaying exploration rate.
+The replay buffer also keeps a :class:`shieldgame.SampleModel` of the last
+outcome of every (state, action) pair it was pushed, so a predictive shield can
+plan with this learner exactly as with tabular Dyna-Q.
+
+Like :class:`agents.dyna_q.DynaQ`, there is one learning path: :meth:`QNetwork.train`
+is a loop over the arena that calls :meth:`act` and :meth:`observe`, the same
+methods the shield game calls. This module imports torch; ``import agents``
+does not import this module until ``agents.QNetwork`` is asked for.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from os import PathLike
+from typing import Any, Callable, Mapping
+
+import numpy as np
+import torch
+from torch import nn
+
+from agents.base import Outcome, greedy_action
+from agents.dyna_q import TrainingResult, _arena_step, _check_int, _check_real, _dynamics_arrays, arena_name_of
+from shieldgame.sample_model import SampleModel
+
+__all__ = ["QNetworkConfig", "QNetwork", "ReplayBuffer", "linear_schedule"]
+
+ENCODINGS = ("onehot", "rowcol")
+
+
+@dataclass(frozen=True)
+class QNetworkConfig:
+    """Hyperparameters of the Q-network learner (defaults solve the paper's 6x6 and 7x7 arenas).
+
+    Attributes:
+      encoding: "onehot" (a unit vector per cell) or "rowcol" ((row, col)
+        scaled to [0, 1]; needs ``shape``).
+      shape: (rows, cols) of the grid, for "rowcol".
+      hidden: widths of the hidden layers.
+      learning_rate: Adam step size.
+      gamma: discount factor, in [0, 1).
+      buffer_size: replay capacity (transitions); oldest are overwritten.
+      batch_size: transitions per gradient step.
+      learning_starts: real steps before the first gradient step.
+      train_frequency: real steps per gradient step.
+      target_network_frequency: real steps between target-network updates.
+      tau: target update rate (1.0: hard copy).
+      start_e, end_e, exploration_steps: epsilon decays linearly from
+        ``start_e`` to ``end_e`` over the first ``exploration_steps`` real steps.
+      episodes, max_steps: training episodes and their step limit.
+      num_threads: torch CPU threads (kept small: the nets are tiny).
+      reward_scale: the network learns Q * reward_scale (targets of order 1
+        train faster than the raw +-50); ``q_values`` undoes the scaling.
+    """
+
+    encoding: str = "onehot"
+    shape: tuple[int, int] | None = None
+    hidden: tuple[int, ...] = (64, 64)
+    learning_rate: float = 1e-3
+    gamma: float = 0.99
+    buffer_size: int = 10_000
+    batch_size: int = 64
+    learning_starts: int = 256
+    train_frequency: int = 1
+    target_network_frequency: int = 100
+    tau: float = 1.0
+    start_e: float = 1.0
+    end_e: float = 0.05
+    exploration_steps: int = 2000
+    episodes: int = 300
+    max_steps: int = 100
+    num_threads: int = 1
+    reward_scale: float = 0.1
+
+    def __post_init__(self) -> None:
+        if self.encoding not in ENCODINGS:
+            raise ValueError(f"encoding must be one of {ENCODINGS}, got {self.encoding!r}")
+        if self.shape is not None:
+            shape = tuple(self.shape)
+            if len(shape) != 2:
+                raise ValueError(f"shape must be (rows, cols), got {self.shape!r}")
+            for v in shape:
+                _check_int("shape entry", v, minimum=1)
+            object.__setattr__(self, "shape", (int(shape[0]), int(shape[1])))
+        elif self.encoding == "rowcol":
+            raise ValueError("encoding 'rowcol' needs shape=(rows, cols) of the grid")
+        hidden = tuple(self.hidden)
+        for width in hidden:
+            _check_int("hidden layer width", width, minimum=1)
+        object.__setattr__(self, "hidden", tuple(int(w) for w in hidden))
+        if not _check_real("learning_rate", self.learning_rate) > 0:
+            raise ValueError(f"learning_rate must be > 0, got {self.learning_rate!r}")
+        if not 0.0 <= _check_real("gamma", self.gamma) < 1.0:
+            raise ValueError(f"gamma (discount factor) must be in [0, 1), got {self.gamma!r}")
+        if not _check_real("reward_scale", self.reward_scale) > 0:
+            raise ValueError(f"reward_scale must be > 0, got {self.reward_scale!r}")
+        if not 0.0 < _check_real("tau", self.tau) <= 1.0:
+            raise ValueError(f"tau must be in (0, 1], got {self.tau!r}")
+        for name in ("start_e", "end_e"):
+            if not 0.0 <= _check_real(name, getattr(self, name)) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
+        for name in ("buffer_size", "batch_size", "train_frequency", "target_network_frequency", "max_steps", "num_threads"):
+            _check_int(name, getattr(self, name), minimum=1)
+        for name in ("learning_starts", "exploration_steps", "episodes"):
+            _check_int(name, getattr(self, name))
+
+    def to_dict(self) -> dict[str, Any]:
+        values = dataclasses.asdict(self)
+        values["hidden"] = list(self.hidden)
+        values["shape"] = None if self.shape is None else list(self.shape)
+        return values
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> "QNetworkConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(values) - known
+        if unknown:
+            raise ValueError(f"unknown QNetworkConfig fields {sorted(unknown)}; known: {sorted(known)}")
+        values = dict(values)
+        if values.get("shape") is not None:
+            values["shape"] = tuple(values["shape"])
+        if "hidden" in values:
+            values["hidden"] = tuple(values["hidden"])
+        return cls(**values)
+
+
+def linear_schedule(start_e: float, end_e: float, duration: int, step: int) -> float:
+    """Epsilon at ``step``: linear from ``start_e`` to ``end_e`` over ``duration`` steps, then flat."""
+    if duration <= 0:
+        return end_e
+    return max(end_e, start_e + (end_e - start_e) * step / duration) if end_e <= start_e else min(
+        end_e, start_e + (end_e - start_e) * step / duration
+    )
+
+
+class ReplayBuffer:
+    """A ring buffer of transitions that is also a sample model.
+
+    Every :meth:`push` records the transition in :attr:`model` (a
+    :class:`SampleModel`), so the model knows every pair ever pushed even after
+    the ring has overwritten it.
+    """
+
+    def __init__(self, capacity: int, n_states: int, n_actions: int) -> None:
+        _check_int("capacity", capacity, minimum=1)
+        self.capacity = int(capacity)
+        self.states = np.zeros(capacity, dtype=np.int64)
+        self.actions = np.zeros(capacity, dtype=np.int64)
+        self.rewards = np.zeros(capacity, dtype=np.float32)
+        self.next_states = np.zeros(capacity, dtype=np.int64)
+        self.terminated = np.zeros(capacity, dtype=np.float32)
+        self.model = SampleModel(n_states, n_actions)
+        self._next = 0
+        self._size = 0
+
+    def __len__(self) -> int:
+        return self._size
+
+    def push(self, state: int, action: int, reward: float, next_state: int, terminated: bool) -> None:
+        self.model.update(state, action, reward, next_state, terminated)
+        i = self._next
+        self.states[i], self.actions[i], self.rewards[i] = state, action, reward
+        self.next_states[i], self.terminated[i] = next_state, float(terminated)
+        self._next = (i + 1) % self.capacity
+        self._size = min(self._size + 1, self.capacity)
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+        """``batch_size`` transitions drawn uniformly with replacement: (s, a, r, s', terminated)."""
+        if self._size == 0:
+            raise ValueError("cannot sample from an empty replay buffer")
+        idx = rng.integers(self._size, size=batch_size)
+        return self.states[idx], self.actions[idx], self.rewards[idx], self.next_states[idx], self.terminated[idx]
+
+
+def _mlp(n_in: int, hidden: tuple[int, ...], n_out: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    width = n_in
+    for h in hidden:
+        layers += [nn.Linear(width, h), nn.ReLU()]
+        width = h
+    layers.append(nn.Linear(width, n_out))
+    return nn.Sequential(*layers)
+
+
+class QNetwork:
+    """DQN learner over a discrete arena (a :class:`agents.base.ValueLearner`).
+
+    Args:
+      n_states, n_actions: sizes of the arena.
+      config: :class:`QNetworkConfig`.
+      seed: seeds torch (network initialisation) and the learner's numpy
+        Generator (exploration, replay sampling, start cells).
+      arena_name: recorded in checkpoints and checked on load.
+
+    ``training`` True: epsilon-greedy ``act``, ``observe`` pushes to the replay
+    buffer and takes gradient steps; False: greedy ``act`` and ``observe``
+    only updates the sample model.
+    """
+
+    kind = "qnetwork"
+
+    def __init__(
+        self, n_states: int, n_actions: int = 5, config: QNetworkConfig | None = None, *,
+        seed: int | None = None, arena_name: str | None = None,
+    ) -> None:
+        _check_int("n_states", n_states, minimum=1)
+        _check_int("n_actions", n_actions, minimum=1)
+        config = QNetworkConfig() if config is None else config
+        if not isinstance(config, QNetworkConfig):
+            raise TypeError(f"config must be a QNetworkConfig, got {type(config).__name__}")
+        if config.shape is not None and config.shape[0] * config.shape[1] != n_states:
+            raise ValueError(f"config.shape {config.shape} has {config.shape[0] * config.shape[1]} cells, not n_states={n_states}")
+        self.n_states, self.n_actions = int(n_states), int(n_actions)
+        self.config = config
+        self.arena_name = arena_name
+        self.training = True
+        self.global_step = 0
+        self.updates = 0
+        torch.set_num_threads(config.num_threads)
+        self.seed(seed)
+        self._features = self._encoding_table()
+        self.q_network = _mlp(self._features.shape[1], config.hidden, self.n_actions)
+        self.target_network = _mlp(self._features.shape[1], config.hidden, self.n_actions)
+        self.target_network.load_state_dict(self.q_network.state_dict())
+        self.optimizer = torch.optim.Adam(self.q_network.parameters(), lr=config.learning_rate)
+        self.buffer = ReplayBuffer(config.buffer_size, self.n_states, self.n_actions)
+
+    @classmethod
+    def for_arena(cls, arena: Any, config: QNetworkConfig | None = None, *, seed: int | None = None, **overrides: Any) -> "QNetwork":
+        """A learner sized for ``arena``; "rowcol" takes the grid shape from the arena if not given."""
+        dyn = _dynamics_arrays(arena)
+        base = getattr(arena, "unwrapped", arena)
+        values = (config or QNetworkConfig()).to_dict() | overrides
+        if values.get("shape") is None and hasattr(base, "rows") and hasattr(base, "cols"):
+            values["shape"] = (int(base.rows), int(base.cols))
+        n_states, n_actions = dyn.next_state.shape
+        return cls(n_states, n_actions, QNetworkConfig.from_dict(values), seed=seed, arena_name=arena_name_of(arena))
+
+    def seed(self, seed: int | None) -> None:
+        """Reseed the numpy Generator and torch's generator (the same seed, the same run)."""
+        self.rng = np.random.default_rng(seed)
+        torch.manual_seed(int(self.rng.integers(2**31 - 1)))
+
+    def _encoding_table(self) -> torch.Tensor:
+        """(S, d) float32 features of every state."""
+        if self.config.encoding == "onehot":
+            return torch.eye(self.n_states, dtype=torch.float32)
+        rows, cols = self.config.shape  # validated in the config
+        cells = np.arange(self.n_states)
+        r, c = np.divmod(cells, cols)
+        feats = np.stack([r / max(rows - 1, 1), c / max(cols - 1, 1)], axis=1)
+        return torch.as_tensor(feats, dtype=torch.float32)
+
+    # -- ValueLearner ------------------------------------------------------
+    @property
+    def model(self) -> SampleModel:
+        """The sample model M kept by the replay buffer."""
+        return self.buffer.model
+
+    @property
+    def epsilon(self) -> float:
+        c = self.config
+        return linear_schedule(c.start_e, c.end_e, c.exploration_steps, self.global_step)
+
+    def q_values(self, states: int | np.ndarray) -> np.ndarray:
+        """Q(s, .) as float64: (A,) for one state, (n, A) for n states (one batched forward pass)."""
+        scalar = np.ndim(states) == 0
+        idx = np.atleast_1d(np.asarray(states, dtype=np.int64))
+        if idx.size and (idx.min() < 0 or idx.max() >= self.n_states):
+            raise ValueError(f"states must lie in 0..{self.n_states - 1}, got {states!r}")
+        with torch.no_grad():
+            q = self.q_network(self._features[torch.as_tensor(idx)]).double().numpy() / self.config.reward_scale
+        return q[0] if scalar else q
+
+    def greedy_policy(self) -> np.ndarray:
+        """(S,) int64 greedy action of every state (ties: up, down, left, right, stop)."""
+        return np.argmax(self.q_values(np.arange(self.n_states)), axis=1).astype(np.int64)
+
+    # -- Agent protocol ----------------------------------------------------
+    def reset(self, *, seed: int | None = None) -> None:
+        if seed is not None:
+            self.seed(seed)
+
+    def act(self, observation: Mapping[str, Any] | int) -> int:
+        if isinstance(observation, Mapping):
+            state, mask = int(observation["observation"]), observation.get("action_mask")
+        else:
+            state, mask = int(observation), None
+        mask = np.ones(self.n_actions, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        if self.training and self.rng.random() < self.epsilon:
+            return int(self.rng.choice(np.flatnonzero(mask)))
+        return greedy_action(self.q_values(state), mask)
+
+    def observe(self, outcome: Any) -> None:
+        """Record the applied transition; while training, learn from the replay buffer."""
+        s, a, s2 = int(outcome.state), int(outcome.applied), int(outcome.next_state)
+        if not self.training:
+            self.model.update(s, a, float(outcome.reward), s2, bool(outcome.terminated))
+            return
+        self.buffer.push(s, a, float(outcome.reward), s2, bool(outcome.terminated))
+        self.global_step += 1
+        c = self.config
+        if self.global_step > c.learning_starts and self.global_step % c.train_frequency == 0:
+            self._gradient_step()
+        if self.global_step % c.target_network_frequency == 0:
+            self._update_target()
+
+    def _gradient_step(self) -> None:
+        s, a, r, s2, done = self.buffer.sample(self.config.batch_size, self.rng)
+        features = self._features
+        with torch.no_grad():
+            next_max = self.target_network(features[torch.as_tensor(s2)]).max(dim=1).values
+            target = torch.as_tensor(r) * self.config.reward_scale + self.config.gamma * next_max * (1.0 - torch.as_tensor(done))
+        q = self.q_network(features[torch.as_tensor(s)]).gather(1, torch.as_tensor(a)[:, None]).squeeze(1)
+        loss = nn.functional.mse_loss(q, target)
+        self.optimizer.zero_grad()
+        loss.backward()
+        self.optimizer.step()
+        self.updates += 1
+
+    def _update_target(self) -> None:
+        tau = self.config.tau
+        with torch.no_grad():
+            for target, online in zip(self.target_network.parameters(), self.q_network.parameters()):
+                target.copy_(tau * online + (1.0 - tau) * target)
+
+    # -- training ------------------------------------------------------------
+    def train(
+        self, arena: Any, *, seed: int | None = None, episodes: int | None = None, progress: bool = False,
+        callback: Callable[[int, np.ndarray, np.ndarray], None] | None = None,
+    ) -> TrainingResult:
+        """Train in ``arena`` through :meth:`act`/:meth:`observe` (the game's own path).
+
+        Episodes start from a uniformly drawn start cell and last at most
+        ``min(config.max_steps, dynamics.max_steps)`` steps; time-varying
+        hazards count. ``callback(episodes_done, returns, steps)`` runs after
+        every episode.
+        """
+        dyn = _dynamics_arrays(arena)
+        if dyn.next_state.shape != (self.n_states, self.n_actions):
+            raise ValueError(f"arena has {dyn.next_state.shape} (states, actions), this learner {(self.n_states, self.n_actions)}")
+        if self.arena_name is None:
+            self.arena_name = arena_name_of(arena)
+        if seed is not None:
+            self.seed(seed)
+        n_episodes = self.config.episodes if episodes is None else episodes
+        _check_int("episodes", n_episodes)
+        max_steps = min(self.config.max_steps, int(getattr(dyn, "max_steps", None) or self.config.max_steps))
+        arrays = (
+            np.ascontiguousarray(dyn.next_state, dtype=np.int64), np.ascontiguousarray(dyn.hazard_schedule, dtype=np.bool_),
+            np.ascontiguousarray(dyn.goal, dtype=np.bool_),
+        )
+        rewards = (float(dyn.step_reward), float(dyn.goal_reward), float(dyn.collision_reward))
+        starts = np.asarray(dyn.start_cells, dtype=np.int64)
+        returns = np.zeros(n_episodes)
+        steps = np.zeros(n_episodes, dtype=np.int64)
+        env_steps0, updates0 = self.global_step, self.updates
+        was_training, self.training = self.training, True
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=n_episodes, desc="qnetwork training", unit="ep")
+        start_time = time.perf_counter()
+        try:
+            for episode in range(n_episodes):
+                s = int(starts[self.rng.integers(len(starts))])
+                total, t = 0.0, 0
+                while t < max_steps:
+                    a = self.act(s)
+                    s2, r, terminated = _arena_step(*arrays, *rewards, s, a, t)
+                    t += 1
+                    self.observe(Outcome(s, a, a, float(r), int(s2), bool(terminated), t >= max_steps, t))
+                    total += r
+                    s = int(s2)
+                    if terminated:
+                        break
+                returns[episode], steps[episode] = total, t
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(ret=f"{total:.0f}", steps=t, eps=f"{self.epsilon:.2f}")
+                if callback is not None:
+                    callback(episode + 1, returns[: episode + 1], steps[: episode + 1])
+        finally:
+            self.training = was_training
+            if bar is not None:
+                bar.close()
+        return TrainingResult(returns, steps, self.global_step - env_steps0, self.updates - updates0,
+                              time.perf_counter() - start_time)
+
+    # -- checkpoints -----------------------------------------------------------
+    def save(self, path: str | PathLike[str]) -> None:
+        """State dict (network, sample model) + config + format version, written atomically."""
+        from agents import checkpoint
+
+        state = {f"q_network.{k}": v for k, v in self.q_network.state_dict().items()}
+        state |= {f"sample_model.{k}": torch.as_tensor(v) for k, v in self.model.to_arrays().items()}
+        checkpoint.save_torch(
+            path, kind=self.kind, arena_name=self.arena_name, config=self.config.to_dict(), state_dict=state,
+            extra={"n_states": self.n_states, "n_actions": self.n_actions, "global_step": self.global_step,
+                   "updates": self.updates},
+        )
+
+    @classmethod
+    def load(cls, path: str | PathLike[str], *, arena: Any = None, arena_name: str | None = None) -> "QNetwork":
+        """Read a checkpoint from :meth:`save`; checks version, kind, arena name and sizes.
+
+        The loaded learner has ``training = False`` and an empty replay buffer
+        (its sample model is restored).
+        """
+        from agents import checkpoint
+
+        if arena is not None:
+            arena_name = arena_name or arena_name_of(arena)
+        meta, state = checkpoint.load_torch(path, kind=cls.kind, arena_name=arena_name)
+        extra = meta.get("extra", {})
+        try:
+            n_states, n_actions = int(extra["n_states"]), int(extra["n_actions"])
+            config = QNetworkConfig.from_dict(meta["config"])
+        except (KeyError, TypeError, ValueError) as err:
+            raise checkpoint.CheckpointError(f"{path}: invalid checkpoint metadata: {err}") from err
+        if arena is not None:
+            checkpoint.check_shape(path, "(states, actions)", (n_states, n_actions), _dynamics_arrays(arena).next_state.shape)
+        learner = cls(n_states, n_actions, config, arena_name=meta.get("arena_name"))
+        net = {k[len("q_network."):]: v for k, v in state.items() if k.startswith("q_network.")}
+        try:
+            learner.q_network.load_state_dict(net)
+            learner.target_network.load_state_dict(net)
+            arrays = {k[len("sample_model."):]: v.numpy() for k, v in state.items() if k.startswith("sample_model.")}
+            learner.buffer.model = SampleModel.from_arrays(
+                arrays["model_next_state"], arrays["model_reward"], arrays["model_terminal"]
+            )
+        except (KeyError, RuntimeError, ValueError) as err:
+            raise checkpoint.CheckpointError(f"{path}: checkpoint does not fit a Q-network of this config: {err}") from err
+        learner.global_step = int(extra.get("global_step", 0))
+        learner.updates = int(extra.get("updates", 0))
+        learner.training = False
+        return learner
+
+    def __repr__(self) -> str:
+        return f"QNetwork(n_states={self.n_states}, n_actions={self.n_actions}, config={self.config})"

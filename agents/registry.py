@@ -1,0 +1,110 @@
+"""Players by name, for scripts and the command line.
+
+``make_learner("dyna-q", arena, seed=0, planning_steps=20)`` builds a learner
+sized for ``arena``; keyword arguments other than ``seed`` override fields of
+the learner's config dataclass. Unknown names raise a ``ValueError`` listing
+the known ones.
+
+The learner part is below; the shield part (``make_shield`` /
+``shield_names``) lives in its own section at the end of this file.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+__all__ = ["make_learner", "learner_names", "make_shield", "shield_names"]
+
+
+# ---------------------------------------------------------------------------
+# learners
+# ---------------------------------------------------------------------------
+def _dyna_q(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any:
+    from agents.dyna_q import DynaQ, DynaQConfig
+
+    return DynaQ.for_arena(arena, DynaQConfig(**overrides), seed=seed)
+
+
+def _q_learning(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any:
+    from agents.dyna_q import DynaQConfig, QLearning
+
+    overrides = {"planning_steps": 0, **overrides}
+    return QLearning.for_arena(arena, DynaQConfig(**overrides), seed=seed)
+
+
+def _qnetwork(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any:
+    from agents.qnetwork import QNetwork  # imports torch: only when asked for
+
+    return QNetwork.for_arena(arena, seed=seed, **overrides)
+
+
+def _random(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any:
+    from agents.simple import RandomAgent
+
+    base = getattr(arena, "unwrapped", arena)
+    return RandomAgent(int(getattr(base, "n_actions", 5)), seed=seed, **overrides)
+
+
+def _adversarial(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any:
+    from agents.simple import AdversarialAgent
+
+    if overrides:
+        raise ValueError(f"the adversarial agent takes no options, got {sorted(overrides)}")
+    return AdversarialAgent.from_arena(arena)
+
+
+def _keyboard(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any:
+    from agents.simple import KeyboardAgent
+
+    return KeyboardAgent(**overrides)
+
+
+#: name -> factory(arena, seed, config overrides). Learners first (ValueLearners), then the simple players.
+_LEARNERS: dict[str, Callable[[Any, int | None, dict[str, Any]], Any]] = {
+    "dyna-q": _dyna_q,
+    "q-learning": _q_learning,
+    "qnetwork": _qnetwork,
+    "random": _random,
+    "adversarial": _adversarial,
+    "keyboard": _keyboard,
+}
+
+#: The names that learn and expose q_values/model (usable by the predictive shield).
+VALUE_LEARNERS = ("dyna-q", "q-learning", "qnetwork")
+
+
+def learner_names() -> list[str]:
+    """Every name :func:`make_learner` accepts."""
+    return list(_LEARNERS)
+
+
+def make_learner(name: str, arena: Any, *, seed: int | None = None, **config: Any) -> Any:
+    """The learner (or simple player) ``name`` sized for ``arena``.
+
+    ``config`` overrides the hyperparameters (``DynaQConfig`` fields for the
+    tabular learners, ``QNetworkConfig`` fields for ``qnetwork``).
+    """
+    factory = _LEARNERS.get(name)
+    if factory is None:
+        raise ValueError(f"unknown learner {name!r}; known learners: {', '.join(_LEARNERS)}")
+    return factory(arena, seed, dict(config))
+
+
+# ---------------------------------------------------------------------------
+# shields (owned by the shields engineer; placeholders until agents/shields.py lands)
+# ---------------------------------------------------------------------------
+_SHIELDS: dict[str, Callable[..., Any]] = {}
+
+
+def shield_names() -> list[str]:
+    """Every name :func:`make_shield` accepts."""
+    return list(_SHIELDS)
+
+
+def make_shield(name: str, *args: Any, **kwargs: Any) -> Any:
+    """The shield ``name`` (see :mod:`agents.shields`)."""
+    factory = _SHIELDS.get(name)
+    if factory is None:
+        known = ", ".join(_SHIELDS) or "none registered yet"
+        raise ValueError(f"unknown shield {name!r}; known shields: {known}")
+    return factory(*args, **kwargs)
