@@ -91,9 +91,41 @@ def make_learner(name: str, arena: Any, *, seed: int | None = None, **config: An
 
 
 # ---------------------------------------------------------------------------
-# shields (owned by the shields engineer; placeholders until agents/shields.py lands)
+# shields
 # ---------------------------------------------------------------------------
-_SHIELDS: dict[str, Callable[..., Any]] = {}
+# Every shield factory takes (controller, learner=None, **config) so callers
+# can build any of them the same way; unused arguments are accepted, unknown
+# config keys are refused.
+def _pass_through(controller: Any = None, learner: Any = None, **config: Any) -> Any:
+    from agents.shields import PassThroughShield
+
+    if config:
+        raise ValueError(f"the pass-through shield takes no options, got {sorted(config)}")
+    return PassThroughShield()
+
+
+def _fallback(controller: Any, learner: Any = None, **config: Any) -> Any:
+    from agents.shields import FallbackShield
+
+    if config:
+        raise ValueError(f"the fallback shield takes no options (the fallback is the controller's), got {sorted(config)}")
+    return FallbackShield(controller)
+
+
+def _predictive(controller: Any, learner: Any = None, **config: Any) -> Any:
+    from agents.shields import PredictiveConfig, PredictiveShield
+
+    if learner is None:
+        raise ValueError("the predictive shield needs the learner whose q_values and model it plans with")
+    return PredictiveShield(controller, learner, PredictiveConfig(**config))
+
+
+#: name -> factory(controller, learner=None, **PredictiveConfig fields)
+_SHIELDS: dict[str, Callable[..., Any]] = {
+    "pass-through": _pass_through,
+    "fallback": _fallback,
+    "predictive": _predictive,
+}
 
 
 def shield_names() -> list[str]:
@@ -102,7 +134,11 @@ def shield_names() -> list[str]:
 
 
 def make_shield(name: str, *args: Any, **kwargs: Any) -> Any:
-    """The shield ``name`` (see :mod:`agents.shields`)."""
+    """The shield ``name`` (see :mod:`agents.shields`).
+
+    ``make_shield("predictive", controller, learner, horizon=2, planning_steps=3000)``;
+    keyword arguments of ``predictive`` are :class:`agents.shields.PredictiveConfig` fields.
+    """
     factory = _SHIELDS.get(name)
     if factory is None:
         known = ", ".join(_SHIELDS) or "none registered yet"

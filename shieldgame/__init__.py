@@ -12,3 +12,29 @@ from shieldgame.spec import SafetySpec
 
 __all__ = ["PreconditionError", "SafetyController", "SafetyModel", "SafetySpec", "SampleModel"]
 __version__ = "0.1.0"
+
+# The game and the runner (issue 4), imported lazily: ``import shieldgame``
+# stays cheap and does not load PettingZoo or numba until they are used.
+_LAZY = {
+    "env": "shieldgame.game",
+    "raw_env": "shieldgame.game",
+    "LEARNER": "shieldgame.game",
+    "SHIELD": "shieldgame.game",
+    "play": "shieldgame.play",
+    "Trace": "shieldgame.play",
+    "StepRecord": "shieldgame.play",
+    "EpisodeSummary": "shieldgame.play",
+    "ModelArena": "shieldgame.model_arena",
+}
+__all__ += list(_LAZY)
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'shieldgame' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
