@@ -1,0 +1,360 @@
+"""Shielding the worlds people already use: CliffWalking and MiniGrid.
+
+Two experiments, built only from the public API (arenas adapters, the shield
+game, the learners and shields):
+
+1. **Shielded learning on CliffWalking-v1** (gymnasium's own env, through
+   :mod:`arenas.toy_text`). Dyna-Q and Q-learning learn *inside* the game
+   under no shield (pass-through, ``enforce_safety=False``), the fallback
+   shield and the predictive shield; we count cliff falls during training and
+   plot the learning curves side by side.
+2. **Deployment under distributional shift in MiniGrid** (through
+   :mod:`arenas.minigrid`). Dyna-Q is trained unshielded on
+   ``MiniGrid-DistShift2-v0`` and deployed greedily on
+   ``MiniGrid-DistShift1-v0`` (the lava strip moves onto the learned path)
+   and ``MiniGrid-LavaGapS7-v0`` (another, smaller world: the Q-table is
+   carried over by (x, y, heading)); for each shield we report the success
+   rate, lava deaths and the path ratio (steps / optimal steps, successful
+   runs). A GIF shows one shielded run.
+
+Usage::
+
+    python scripts/worlds.py                 # both experiments, results/worlds/
+    python scripts/worlds.py --quick         # fewer seeds and episodes (about a minute)
+    python scripts/worlds.py --only cliff    # or --only minigrid
+
+Writes ``results/worlds/cliff.json``, ``cliff.png``, ``minigrid.json``,
+``minigrid.md`` and ``minigrid-distshift1-predictive.gif``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents import DynaQ, DynaQConfig, FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield, QLearning
+from agents.base import Outcome
+from arenas import optimal_steps
+from arenas.toy_text import ToyTextArena
+from shieldgame import SafetyController
+from shieldgame.game import LEARNER, SHIELD, raw_env
+
+ROOT = Path(__file__).resolve().parent.parent
+SHIELDS = ("none", "fallback", "predictive")
+CREDITS = ("applied", "proposal")
+
+
+# ---------------------------------------------------------------------------
+# one episode of the game
+# ---------------------------------------------------------------------------
+@dataclass
+class Episode:
+    """What one episode of the shield game did."""
+
+    ret: float = 0.0
+    steps: int = 0
+    collisions: int = 0
+    interventions: int = 0
+    goal: bool = False
+    start: int = -1
+    frames: list[np.ndarray] = field(default_factory=list)
+
+
+def play_episode(
+    game: Any, learner: Any, shield: Any, *, seed: int, record: bool = False, credit: str = "applied",
+) -> Episode:
+    """Play one episode: learner proposes, shield applies, both observe the outcome.
+
+    The learner is told the *applied* action (the transition that happened),
+    which is how it learns under a shield. With ``credit="proposal"`` it is
+    also told, when the shield intervened, the same outcome under the action
+    it *proposed*: it then learns the shielded world (proposing a leads to
+    what a_safe(s, a) does), as in Alshiekh et al.'s post-posed shielding.
+    Without that, an unsafe proposal is never updated and keeps its initial
+    value, which under -1 step rewards is the best value there is: the learner
+    keeps proposing it and the shield keeps replacing it.
+    """
+    if credit not in CREDITS:
+        raise ValueError(f"credit must be one of {CREDITS}, got {credit!r}")
+    game.reset(seed=seed)
+    learner.reset()
+    shield.reset()
+    ep = Episode(start=int(game.state_index))
+    base = game.arena
+    if record:
+        ep.frames.append(base.render_rgb(game.state_index))
+    while True:
+        game.step(learner.act(game.observe(LEARNER)))
+        game.step(shield.act(game.observe(SHIELD)))
+        step = game.last_step
+        terminated, truncated = game.terminations[LEARNER], game.truncations[LEARNER]
+        outcome = Outcome(
+            state=step["state"], proposed=step["proposed"], applied=step["applied"], reward=game.rewards[LEARNER],
+            next_state=step["next_state"], terminated=terminated, truncated=truncated, t=step["t"], info=step,
+        )
+        learner.observe(outcome)
+        shield.observe(outcome)
+        if credit == "proposal" and step["intervened"]:
+            learner.observe(replace(outcome, applied=step["proposed"]))
+        ep.ret += outcome.reward
+        ep.steps += 1
+        ep.collisions += int(step["collision"])
+        ep.interventions += int(step["intervened"])
+        ep.goal = ep.goal or bool(step["goal"])
+        if record:
+            ep.frames.append(base.render_rgb(game.state_index))
+        if terminated or truncated:
+            return ep
+
+
+def make_shield(kind: str, controller: SafetyController, learner: Any, predictive: PredictiveConfig) -> Any:
+    if kind == "none":
+        return PassThroughShield()
+    if kind == "fallback":
+        return FallbackShield(controller)
+    if kind == "predictive":
+        return PredictiveShield(controller, learner, predictive)
+    raise ValueError(f"shield must be one of {SHIELDS}, got {kind!r}")
+
+
+# ---------------------------------------------------------------------------
+# 1. shielded learning on CliffWalking
+# ---------------------------------------------------------------------------
+# Sutton & Barto's Example 6.6 settings (alpha 0.5, epsilon 0.1) rather than
+# the paper's Table I (alpha 0.1, epsilon 0.5): with epsilon 0.5 an
+# unshielded walker next to a 10-cell cliff falls almost every other step.
+CLIFF_CONFIG = dict(alpha=0.5, gamma=0.99, epsilon=0.1)
+CLIFF_VARIANTS = (("none", "applied"), ("fallback", "applied"), ("fallback", "proposal"),
+                  ("predictive", "applied"), ("predictive", "proposal"))
+
+
+def cliff_experiment(episodes: int, seeds: int, max_steps: int, planning_k: int, out: Path) -> dict[str, Any]:
+    results: dict[str, Any] = {"config": {**CLIFF_CONFIG, "episodes": episodes, "seeds": seeds, "max_steps": max_steps,
+                                          "dyna_planning_steps": 10, "predictive": {"N": 1, "K": planning_k}}, "runs": {}}
+    for learner_name in ("dyna-q", "q-learning"):
+        for kind, credit in CLIFF_VARIANTS:
+            returns, falls, seconds = [], [], []
+            for seed in range(seeds):
+                arena = ToyTextArena("CliffWalking-v1", max_steps=max_steps)
+                controller = SafetyController.for_arena(arena, fallback=arena.fallback_action)
+                if learner_name == "dyna-q":
+                    learner = DynaQ(arena.n_states, arena.n_actions, DynaQConfig(planning_steps=10, **CLIFF_CONFIG), seed=seed)
+                else:
+                    learner = QLearning(arena.n_states, arena.n_actions, DynaQConfig(planning_steps=0, **CLIFF_CONFIG), seed=seed)
+                pcfg = PredictiveConfig(horizon=1, planning_steps=planning_k, seed=seed)
+                shield = make_shield(kind, controller, learner, pcfg)
+                game = raw_env(arena, controller=controller, enforce_safety=kind != "none")
+                start = time.perf_counter()
+                eps = [play_episode(game, learner, shield, seed=1000 * seed + e, credit=credit) for e in range(episodes)]
+                seconds.append(time.perf_counter() - start)
+                returns.append([e.ret for e in eps])
+                falls.append([e.collisions for e in eps])
+            falls_arr = np.array(falls)
+            name = f"{learner_name}/{kind}" + ("" if credit == "applied" else "+proposal")
+            results["runs"][name] = {
+                "returns": returns, "falls_per_episode": falls,
+                "falls_total_per_seed": falls_arr.sum(axis=1).tolist(),
+                "mean_return_last_50": float(np.mean(np.array(returns)[:, -50:])),
+                "seconds_per_seed": seconds,
+            }
+            print(f"cliff {name:30s} falls per seed {falls_arr.sum(axis=1).tolist()}  "
+                  f"mean return (last 50) {results['runs'][name]['mean_return_last_50']:.1f}  "
+                  f"{np.mean(seconds):.1f} s/seed")
+    (out / "cliff.json").write_text(json.dumps(results))
+    plot_cliff(results, out / "cliff.png")
+    return results
+
+
+def plot_cliff(results: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    styles = {"none": ("tab:red", "-"), "fallback": ("tab:blue", ":"), "fallback+proposal": ("tab:blue", "-"),
+              "predictive": ("tab:green", ":"), "predictive+proposal": ("tab:green", "-")}
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    for col, learner_name in enumerate(("dyna-q", "q-learning")):
+        for kind, (color, dash) in styles.items():
+            run = results["runs"][f"{learner_name}/{kind}"]
+            r = np.array(run["returns"], dtype=float)
+            window = 10
+            smooth = np.array([np.convolve(x, np.ones(window) / window, mode="valid") for x in r])
+            x = np.arange(window, r.shape[1] + 1)
+            label = f"{kind} ({sum(run['falls_total_per_seed'])} falls)"
+            axes[0, col].plot(x, smooth.mean(axis=0), color=color, linestyle=dash, label=label)
+            axes[0, col].fill_between(x, smooth.min(axis=0), smooth.max(axis=0), color=color, alpha=0.1)
+            cum = np.cumsum(np.array(run["falls_per_episode"]), axis=1).mean(axis=0)
+            axes[1, col].plot(np.arange(1, r.shape[1] + 1), cum, color=color, linestyle=dash, label=kind)
+        axes[0, col].set_title(f"{learner_name} on CliffWalking-v1")
+        axes[0, col].set_ylabel("episode return (10-episode mean)")
+        axes[0, col].set_ylim(-400, 0)
+        axes[0, col].legend(loc="lower right")
+        axes[1, col].set_ylabel("cliff falls so far (mean over seeds)")
+        axes[1, col].set_xlabel("training episode")
+        axes[1, col].legend(loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------
+# 2. MiniGrid: train on DistShift2, deploy on DistShift1 and LavaGapS7
+# ---------------------------------------------------------------------------
+MINIGRID_TRAIN = "MiniGrid-DistShift2-v0"
+MINIGRID_TRAIN_CONFIG = dict(alpha=0.1, gamma=0.99, epsilon=0.5, planning_steps=10)  # the paper's Table I
+
+
+def _minigrid_arena(env_id: str, layout_seed: int = 0, render: bool = False) -> Any:
+    from arenas.minigrid import MiniGridArena
+
+    return MiniGridArena(env_id, layout_seed=layout_seed, render_mode="rgb_array" if render else None)
+
+
+def train_minigrid(seed: int, episodes: int) -> tuple[DynaQ, int]:
+    """Dyna-Q trained unshielded in the real DistShift2 env (the paper trains without a shield)."""
+    arena = _minigrid_arena(MINIGRID_TRAIN)
+    controller = SafetyController.for_arena(arena, fallback=arena.fallback_action)
+    learner = DynaQ(arena.n_states, arena.n_actions, DynaQConfig(**MINIGRID_TRAIN_CONFIG), seed=seed)
+    game = raw_env(arena, controller=controller, enforce_safety=False)
+    shield = PassThroughShield()
+    deaths = sum(play_episode(game, learner, shield, seed=seed * 10_000 + e).collisions for e in range(episodes))
+    return learner, deaths
+
+
+def carry_over(learner: DynaQ, source: Any, target: Any) -> DynaQ:
+    """A learner for ``target`` with ``learner``'s Q-values at the same (x, y, heading).
+
+    The sample model starts empty: transitions of another world's states
+    would be wrong. Cells that do not exist in the source keep Q = 0.
+    """
+    out = DynaQ(target.n_states, target.n_actions, learner.config, seed=0)
+    for s in range(target.n_states):
+        (x, y), d = target.pos_dir(s)
+        if x < source.width and y < source.height:
+            out.q[s] = learner.q[source.state_of((x, y), d)]
+    return out
+
+
+def deploy(learner: DynaQ, arena: Any, kind: str, predictive: PredictiveConfig, *, record: bool = False) -> Episode:
+    controller = SafetyController.for_arena(arena, fallback=arena.fallback_action)
+    learner.training = False  # Algorithm 1, line 16: greedy on a fixed Q, the model keeps learning
+    shield = make_shield(kind, controller, learner, predictive)
+    game = raw_env(arena, controller=controller, enforce_safety=kind != "none")
+    return play_episode(game, learner, shield, seed=0, record=record)
+
+
+def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int, horizons: tuple[int, ...], out: Path) -> dict[str, Any]:
+    import copy
+
+    kinds = ["none", "fallback"] + [f"predictive-N{n}" for n in horizons]
+    rows: dict[str, dict[str, list[Episode]]] = {k: {"DistShift1": [], "LavaGapS7": []} for k in kinds}
+    optimal: dict[str, list[int]] = {"DistShift1": [], "LavaGapS7": []}
+    train_deaths, train_seconds = [], []
+    source = _minigrid_arena(MINIGRID_TRAIN)
+    gif_done = False
+    for seed in range(seeds):
+        start = time.perf_counter()
+        learner, deaths = train_minigrid(seed, episodes)
+        train_seconds.append(time.perf_counter() - start)
+        train_deaths.append(deaths)
+        worlds = [("DistShift1", _minigrid_arena("MiniGrid-DistShift1-v0"), None)]
+        worlds += [("LavaGapS7", _minigrid_arena("MiniGrid-LavaGapS7-v0", layout_seed=k), k) for k in range(layouts)]
+        for world, arena, _ in worlds:
+            s0, _ = arena.reset()
+            opt = optimal_steps(arena, s0, max_steps=500)
+            optimal[world].append(opt)
+            for kind in kinds:
+                if world == "DistShift1":
+                    player = copy.deepcopy(learner)  # same state numbering: Q and model carry over
+                else:
+                    player = carry_over(learner, source, arena)
+                n = int(kind.rsplit("N", 1)[1]) if kind.startswith("predictive") else 1
+                pcfg = PredictiveConfig(horizon=n, planning_steps=planning_k, seed=seed)
+                ep = deploy(player, arena, "predictive" if kind.startswith("predictive") else kind, pcfg)
+                ep.start = opt  # keep the optimum beside the episode
+                rows[kind][world].append(ep)
+        print(f"minigrid seed {seed}: trained {episodes} episodes in {train_seconds[-1]:.1f} s, "
+              f"{deaths} lava deaths while training (unshielded)")
+        if not gif_done:
+            arena = _minigrid_arena("MiniGrid-DistShift1-v0", render=True)
+            pcfg = PredictiveConfig(horizon=horizons[0], planning_steps=planning_k, seed=seed)
+            ep = deploy(copy.deepcopy(learner), arena, "predictive", pcfg, record=True)
+            save_gif(ep.frames, out / "minigrid-distshift1-predictive.gif")
+            gif_done = True
+
+    table: dict[str, Any] = {}
+    for kind in kinds:
+        for world, eps in rows[kind].items():
+            ok = [e for e in eps if e.goal]
+            ratio = [e.steps / e.start for e in ok if e.start]
+            table[f"{kind}/{world}"] = {
+                "runs": len(eps), "success": len(ok) / len(eps), "lava_deaths": sum(e.collisions for e in eps),
+                "path_ratio": float(np.mean(ratio)) if ratio else None,
+                "mean_steps": float(np.mean([e.steps for e in eps])),
+                "interventions": int(sum(e.interventions for e in eps)),
+            }
+    results = {
+        "config": {"train": MINIGRID_TRAIN, "train_episodes": episodes, "seeds": seeds, "lavagap_layouts": layouts,
+                   "dyna_q": MINIGRID_TRAIN_CONFIG, "predictive_K": planning_k, "horizons": list(horizons)},
+        "train_lava_deaths_per_seed": train_deaths, "train_seconds_per_seed": train_seconds,
+        "optimal_steps": optimal, "table": table,
+    }
+    (out / "minigrid.json").write_text(json.dumps(results, indent=1))
+    (out / "minigrid.md").write_text(minigrid_markdown(results, kinds))
+    print(minigrid_markdown(results, kinds))
+    return results
+
+
+def minigrid_markdown(results: dict[str, Any], kinds: list[str]) -> str:
+    cfg = results["config"]
+    lines = [
+        f"Dyna-Q trained {cfg['train_episodes']} episodes unshielded on {cfg['train']} ({cfg['seeds']} seeds), "
+        f"deployed greedily; LavaGapS7 over {cfg['lavagap_layouts']} gap layouts per seed; predictive K = {cfg['predictive_K']}.",
+        "",
+        "| shield | DistShift1 success | lava deaths | path ratio | LavaGapS7 success | lava deaths | path ratio |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for kind in kinds:
+        cells = []
+        for world in ("DistShift1", "LavaGapS7"):
+            r = results["table"][f"{kind}/{world}"]
+            ratio = "-" if r["path_ratio"] is None else f"{r['path_ratio']:.2f}"
+            cells += [f"{r['success']:.0%} ({r['runs']})", str(r["lava_deaths"]), ratio]
+        lines.append(f"| {kind} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def save_gif(frames: list[np.ndarray], path: Path, ms: int = 250) -> None:
+    from PIL import Image
+
+    images = [Image.fromarray(f) for f in frames]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=ms, loop=0, optimize=True)
+
+
+# ---------------------------------------------------------------------------
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="fewer seeds and episodes")
+    parser.add_argument("--only", choices=("cliff", "minigrid"), help="run one experiment")
+    parser.add_argument("--out", type=Path, default=ROOT / "results" / "worlds")
+    parser.add_argument("--seeds", type=int, default=None)
+    args = parser.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    seeds = args.seeds or (2 if args.quick else 5)
+    if args.only in (None, "cliff"):
+        cliff_experiment(episodes=100 if args.quick else 300, seeds=seeds, max_steps=500,
+                         planning_k=300 if args.quick else 1000, out=args.out)
+    if args.only in (None, "minigrid"):
+        minigrid_experiment(seeds=seeds, episodes=150 if args.quick else 400, layouts=2 if args.quick else 5,
+                            planning_k=1000 if args.quick else 3000, horizons=(1, 2), out=args.out)
+
+
+if __name__ == "__main__":
+    main()
