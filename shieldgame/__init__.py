@@ -13,20 +13,20 @@ from shieldgame.spec import SafetySpec
 __all__ = ["PreconditionError", "SafetyController", "SafetyModel", "SafetySpec", "SampleModel"]
 __version__ = "0.1.0"
 
-# The game and the runner (issue 4), imported lazily: ``import shieldgame``
-# stays cheap and does not load PettingZoo or numba until they are used.
+# The game and the runner (issue 4). ``play`` is imported eagerly because the
+# function shares its name with its module (a lazy import would be shadowed by
+# the submodule); the rest lazily, so ``import shieldgame`` does not load
+# PettingZoo or numba until they are used.
+from shieldgame.play import EpisodeSummary, StepRecord, Trace, play  # noqa: E402
+
 _LAZY = {
     "env": "shieldgame.game",
     "raw_env": "shieldgame.game",
     "LEARNER": "shieldgame.game",
     "SHIELD": "shieldgame.game",
-    "play": "shieldgame.play",
-    "Trace": "shieldgame.play",
-    "StepRecord": "shieldgame.play",
-    "EpisodeSummary": "shieldgame.play",
     "ModelArena": "shieldgame.model_arena",
 }
-__all__ += list(_LAZY)
+__all__ += ["play", "Trace", "StepRecord", "EpisodeSummary", *_LAZY]
 
 
 def __getattr__(name: str):

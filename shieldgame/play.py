@@ -22,7 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from shieldgame.game import LEARNER, SHIELD
+# The game's agent names (shieldgame.game.AGENTS), spelled out so that
+# importing this module (done by ``import shieldgame``) does not load PettingZoo.
+LEARNER, SHIELD = "learner", "shield"
 
 __all__ = ["StepRecord", "EpisodeSummary", "Trace", "play"]
 
