@@ -283,3 +283,29 @@ def test_qnetwork_is_seeded_and_validates_its_config() -> None:
         QNetworkConfig(encoding="pixels")
     with pytest.raises(ValueError, match="gamma"):
         QNetworkConfig(gamma=1.0)
+
+
+# -- scripts ----------------------------------------------------------------------------
+def test_train_script_writes_a_checkpoint_and_a_curve(tmp_path) -> None:
+    from scripts.train import main
+
+    assert main(["--learner", "q-learning", "--arena", "paper-gate", "--episodes", "50", "--seed", "2",
+                 "--out", str(tmp_path), "--no-progress"]) == 0
+    checkpoint = tmp_path / "q-learning-paper-gate-train-seed2.npz"
+    assert checkpoint.is_file() and (tmp_path / "q-learning-paper-gate-train-seed2-curve.png").is_file()
+    assert QLearning.load(checkpoint, arena=arenas.make("paper-gate", phase="test")).env_steps > 0
+    with pytest.raises(SystemExit):
+        main(["--arena", "nowhere", "--out", str(tmp_path)])
+
+
+def test_bench_sections_merge_into_the_results_file(tmp_path, monkeypatch) -> None:
+    import json
+
+    from scripts import bench
+
+    out = tmp_path / "bench.json"
+    out.write_text(json.dumps({"someone-elses-section": {"x": 1}}))
+    monkeypatch.setitem(bench.SECTIONS, "tiny", lambda quick: {"value": 1.5})
+    assert bench.main(["--quick", "--section", "tiny", "--out", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["someone-elses-section"] == {"x": 1} and data["tiny"]["value"] == 1.5
