@@ -20,7 +20,7 @@ game, the learners and shields):
 Usage::
 
     python scripts/worlds.py                 # both experiments, results/worlds/
-    python scripts/worlds.py --quick         # fewer seeds and episodes (about a minute)
+    python scripts/worlds.py --quick         # one seed, fewer episodes (about a minute)
     python scripts/worlds.py --only cliff    # or --only minigrid
 
 Writes ``results/worlds/cliff.json``, ``cliff.png``, ``minigrid.json``,
@@ -347,13 +347,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seeds", type=int, default=None)
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    seeds = args.seeds or (2 if args.quick else 5)
+    seeds = args.seeds or (1 if args.quick else 3)
     if args.only in (None, "cliff"):
-        cliff_experiment(episodes=100 if args.quick else 300, seeds=seeds, max_steps=500,
-                         planning_k=300 if args.quick else 1000, out=args.out)
+        # K = 300 while training: an applied-only learner keeps proposing the cliff, so
+        # nearly every step is planned; 300 backups cover the 1-step window many times.
+        cliff_experiment(episodes=60 if args.quick else 200, seeds=seeds, max_steps=500, planning_k=300, out=args.out)
     if args.only in (None, "minigrid"):
-        minigrid_experiment(seeds=seeds, episodes=150 if args.quick else 400, layouts=2 if args.quick else 5,
-                            planning_k=1000 if args.quick else 3000, horizons=(1, 2), out=args.out)
+        # 3000 episodes: MiniGrid's reward is sparse (only at the goal); with 1000
+        # episodes the greedy policy did not yet reach the goal of the training world.
+        minigrid_experiment(seeds=seeds, episodes=3000, layouts=2 if args.quick else 5,
+                            planning_k=3000, horizons=(1, 2), out=args.out)
 
 
 if __name__ == "__main__":

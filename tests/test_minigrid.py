@@ -126,3 +126,23 @@ def test_bad_input() -> None:
         arena.reset(options={"start": arena.state_of((3, 1), 0)})  # lava
     with pytest.raises(TypeError, match="MiniGrid"):
         MiniGridArena(__import__("gymnasium").make("FrozenLake-v1"))
+
+
+def test_in_the_shield_game_with_rgb_frames() -> None:
+    """The MiniGrid arena plays in the game unchanged, and the game's rgb_array mode draws it."""
+    from agents import FallbackShield
+    from shieldgame.game import LEARNER, SHIELD, raw_env
+
+    arena = MiniGridArena("MiniGrid-LavaGapS7-v0")
+    controller = SafetyController.for_arena(arena, fallback=arena.fallback_action)
+    game = raw_env(arena, controller=controller, render_mode="rgb_array")
+    shield = FallbackShield(controller)
+    rng = np.random.default_rng(1)
+    game.reset(seed=0)
+    assert game.render().shape == arena.render_rgb().shape
+    deaths = 0
+    while not (game.terminations[LEARNER] or game.truncations[LEARNER]):
+        game.step(int(rng.integers(arena.n_actions)))
+        game.step(shield.act(game.observe(SHIELD)))
+        deaths += game.last_step["collision"]
+    assert deaths == 0 and game.cycles > 10

@@ -159,3 +159,27 @@ def test_custom_hazard_rule() -> None:
     arena = ToyTextArena("FrozenLake-v1", is_slippery=False, hazard_outcome=lambda s, a, p, n, r, t: n == 15)
     bad = arena.hazard_transitions()
     assert bad[14, 2] and bad.sum() == 1 + 4  # into 15 from 14 (11 is a hole, a self-loop), plus 15's own self-loops
+
+
+def test_in_the_shield_game_every_fall_is_prevented_and_the_baseline_records_them() -> None:
+    """The adapter plays in the game unchanged: FallbackShield never falls, pass-through does (recorded)."""
+    from agents import FallbackShield, PassThroughShield
+    from shieldgame.game import LEARNER, SHIELD, raw_env
+
+    counts = {}
+    for name, enforce in (("fallback", True), ("none", False)):
+        arena = ToyTextArena("CliffWalking-v1", is_slippery=True, max_steps=100)
+        controller = _controller(arena)
+        shield = FallbackShield(controller) if enforce else PassThroughShield()
+        game = raw_env(arena, controller=controller, enforce_safety=enforce)
+        rng = np.random.default_rng(0)
+        falls = 0
+        for episode in range(10):
+            game.reset(seed=episode)
+            while not (game.terminations[LEARNER] or game.truncations[LEARNER]):
+                mask = game.observe(LEARNER)["action_mask"]
+                game.step(int(rng.choice(np.flatnonzero(mask))))
+                game.step(shield.act(game.observe(SHIELD)))
+                falls += game.last_step["collision"]
+        counts[name] = falls
+    assert counts["fallback"] == 0 and counts["none"] > 0
