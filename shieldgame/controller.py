@@ -20,7 +20,7 @@ from shieldgame.spec import SafetySpec
 
 STOP = 4
 
-Fallback = Union[int, Callable[[int, int, np.ndarray], int]]
+Fallback = Union[int, None, Callable[[int, int, np.ndarray], int]]
 Policy = Union[np.ndarray, Callable[[int], int]]
 
 
@@ -35,13 +35,16 @@ class SafetyController:
         model: the safety-relevant model Σ.
         spec: the safety specification (safe sets S_t, constant from T on).
         fallback: the replacement for an unsafe proposal. An action index (the
-            default is stop) is used where it is safe, otherwise the first safe
+            default ``None`` means stop, action 4, in worlds that have it, else
+            the first action) is used where it is safe, otherwise the first safe
             action in the order up, down, left, right, stop. A callable
             ``fallback(state, t, allowed_mask) -> action`` must return an
             action in C_t(s); anything else raises.
     """
 
-    def __init__(self, model: SafetyModel, spec: SafetySpec, fallback: Fallback = STOP) -> None:
+    def __init__(self, model: SafetyModel, spec: SafetySpec, fallback: Fallback = None) -> None:
+        if fallback is None:
+            fallback = STOP if model.n_actions > STOP else 0
         if spec.n_states != model.n_states:
             raise ValueError(f"the specification has {spec.n_states} states, the model {model.n_states}")
         if isinstance(fallback, (int, np.integer)) and not 0 <= fallback < model.n_actions:
@@ -59,7 +62,7 @@ class SafetyController:
         self._safe_actions: dict[int, np.ndarray] = {}
 
     @classmethod
-    def for_arena(cls, arena: SafetyRelevant, fallback: Fallback = STOP) -> "SafetyController":
+    def for_arena(cls, arena: SafetyRelevant, fallback: Fallback = None) -> "SafetyController":
         """Σ and S_t from an arena, and the maximal controller for them."""
         return cls(SafetyModel.from_arena(arena), SafetySpec.from_arena(arena), fallback)
 
