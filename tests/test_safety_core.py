@@ -303,8 +303,8 @@ def test_controller_bad_input():
     spec = SafetySpec.static(np.array([True, True, False, True]))
     with pytest.raises(ValueError, match=r"specification has 3 states, the model 4"):
         SafetyController(m, SafetySpec.static(np.ones(3, dtype=bool)))
-    with pytest.raises(ValueError, match=r"fallback action 4 is not an action index in 0\.\.1"):
-        SafetyController(m, spec)  # the default (stop) needs five actions
+    # the default fallback is stop where a world has it, else the first action
+    assert SafetyController(m, spec).fallback == 0
     with pytest.raises(ValueError, match=r"fallback action 7 is not an action index"):
         SafetyController(m, spec, fallback=7)
     with pytest.raises(ValueError, match=r"fallback must be an action index or a callable, got 'stop'"):
