@@ -129,8 +129,8 @@ def test_no_safe_strategy_refuses_with_the_precondition() -> None:
 def test_actions_keep_the_env_indices_and_there_is_no_stop() -> None:
     arena = ToyTextArena("CliffWalking-v1")
     assert arena.n_actions == 4 and arena.fallback_action == 0
-    with pytest.raises(ValueError, match="fallback action 4"):
-        SafetyController.for_arena(arena)  # the paper's stop (4) does not exist here
+    # the paper's stop (4) does not exist here: the default fallback is the first action
+    assert SafetyController.for_arena(arena).fallback == 0
 
 
 def test_bad_input() -> None:
