@@ -1,0 +1,184 @@
+"""Watch one shielded episode in the terminal and save it as a GIF.
+
+    python scripts/demo.py --arena paper-obstacle --phase test --learner dyna-q \\
+        --shield predictive --horizon 1 --start 1 --seed 0 --gif runs/demo.gif
+
+One text frame per real step: the map (agent ``A``), what the learner
+proposed, what the shield applied, and why ("verified safe", "replaced:
+unsafe", "planned over 5 states, 3000 updates"). Without ``--checkpoint`` the
+learner is first trained in the arena's training phase (Dyna-Q: under a
+second). ``--start`` is a 0-based cell index (the paper's cell n is n-1).
+Built from the public API only: :mod:`arenas`, :mod:`agents` and :mod:`shieldgame`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import arenas
+import shieldgame
+from agents import ACTION_NAMES, Outcome, learner_names, make_learner, make_shield, shield_names
+from shieldgame import SafetyController
+
+VALUE_LEARNERS = ("dyna-q", "q-learning", "qnetwork")
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--arena", default="paper-obstacle", help=f"one of: {', '.join(arenas.names())}")
+    parser.add_argument("--phase", choices=["train", "test"], default="test", help="the phase to deploy in")
+    parser.add_argument("--learner", choices=learner_names(), default="dyna-q")
+    parser.add_argument("--shield", choices=shield_names(), default="predictive")
+    parser.add_argument("--horizon", type=int, default=1, help="N of the predictive shield")
+    parser.add_argument("--planning-steps", type=int, default=3000, help="K of the predictive shield")
+    parser.add_argument("--epsilon", type=float, default=0.1, help="ε of the predictive shield")
+    parser.add_argument("--start", type=int, default=None, help="0-based start cell (default: the arena draws one)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--checkpoint", type=Path, default=None, help="a trained learner (else: train now)")
+    parser.add_argument("--max-steps", type=int, default=60, help="stop the episode after this many steps")
+    parser.add_argument("--gif", type=Path, default=None, help="save the episode as a GIF here")
+    parser.add_argument("--delay", type=float, default=0.4, help="seconds between terminal frames (0: no pause)")
+    args = parser.parse_args(argv)
+    if args.arena not in arenas.names():
+        parser.error(f"unknown arena {args.arena!r}; known arenas: {', '.join(arenas.names())}")
+    if args.shield == "predictive" and args.learner not in VALUE_LEARNERS:
+        parser.error(f"the predictive shield plans with a learner's Q-values and model: use one of {VALUE_LEARNERS}")
+    if args.checkpoint is not None and args.learner not in VALUE_LEARNERS:
+        parser.error(f"--checkpoint loads a trained learner: one of {VALUE_LEARNERS}")
+    if args.max_steps < 1 or args.delay < 0 or args.horizon < 0 or args.planning_steps < 0:
+        parser.error("--max-steps must be >= 1; --delay, --horizon and --planning-steps must be >= 0")
+    return args
+
+
+def build_learner(args: argparse.Namespace, train_arena: Any, deploy_arena: Any) -> Any:
+    """The learner: loaded from ``--checkpoint`` or made and trained in the training phase."""
+    if args.checkpoint is not None:
+        import agents
+
+        cls = {"dyna-q": agents.DynaQ, "q-learning": agents.QLearning, "qnetwork": agents.QNetwork}[args.learner]
+        learner = cls.load(args.checkpoint, arena=train_arena)
+    else:
+        learner = make_learner(args.learner, train_arena, seed=args.seed)
+        if hasattr(learner, "train") and args.learner in VALUE_LEARNERS:
+            tic = time.perf_counter()
+            learner.train(train_arena, seed=args.seed)
+            print(f"trained {args.learner} in {getattr(train_arena, 'name', '?')} [train] in {time.perf_counter() - tic:.2f} s")
+    if hasattr(learner, "training"):
+        learner.training = False  # deployment: greedy, the model keeps learning (Algorithm 1, line 16)
+    return learner
+
+
+def why(shield_name: str, step: dict[str, Any], diagnostics: dict[str, Any]) -> str:
+    """The one-line reason for the applied action."""
+    reason = diagnostics.get("reason", "")
+    if shield_name == "pass-through":
+        return "unshielded" + (": COLLISION" if step["collision"] else "")
+    if reason == "safe":
+        return "safe: passed"
+    return reason
+
+
+def caption(frame: np.ndarray, lines: list[str]) -> np.ndarray:
+    """The frame with a text strip below it (for the GIF)."""
+    from PIL import Image, ImageDraw
+
+    height = 14 * len(lines) + 6
+    width = max(frame.shape[1], 7 * max(len(line) for line in lines) + 8)
+    canvas = Image.new("RGB", (width, frame.shape[0] + height), (255, 255, 255))
+    canvas.paste(Image.fromarray(frame), (0, 0))
+    draw = ImageDraw.Draw(canvas)
+    for i, line in enumerate(lines):
+        draw.text((4, frame.shape[0] + 3 + 14 * i), line, fill=(20, 20, 20))
+    return np.asarray(canvas)
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    phases = arenas.phases(args.arena)
+    deploy = arenas.make(args.arena, phase=args.phase)
+    train = arenas.make(args.arena, phase="train") if "train" in phases else deploy
+    learner = build_learner(args, train, deploy)
+    controller = SafetyController.for_arena(deploy)
+    if args.shield == "predictive":
+        shield = make_shield("predictive", controller, learner, horizon=args.horizon,
+                             planning_steps=args.planning_steps, epsilon=args.epsilon, seed=args.seed)
+    else:
+        shield = make_shield(args.shield, controller, learner)
+    # The unshielded baseline runs without enforcement, so its collisions happen (and are shown).
+    game = shieldgame.env(deploy, enforce_safety=args.shield != "pass-through", render_mode="ansi")
+    raw = game.unwrapped
+    game.reset(seed=args.seed, options=None if args.start is None else {"start": args.start})
+    learner.reset(seed=args.seed)
+    shield.reset(seed=args.seed)
+    frames = [caption(raw.render_rgb(), [f"{args.arena} [{args.phase}]  {args.shield} shield  t=0"])] if args.gif else []
+    clear = "\x1b[2J\x1b[H" if sys.stdout.isatty() and args.delay > 0 else ""
+    print(f"{clear}{raw.render_ansi()}", end="")
+    steps = collisions = interventions = 0
+    goal = False
+    while steps < args.max_steps:
+        obs, _, terminated, truncated, _ = game.last()
+        if terminated or truncated:
+            break
+        proposed = learner.act(obs)
+        game.step(proposed)
+        applied = shield.act(game.last()[0])
+        game.step(applied)
+        step = raw.last_step
+        if step is None or raw.cycles != steps + 1:  # refused by the game: nothing was executed
+            print(f"the game refused the shield's move {ACTION_NAMES[int(applied)]}")
+            break
+        steps += 1
+        collisions += step["collision"]
+        interventions += step["intervened"]
+        goal = goal or step["goal"]
+        diagnostics = dict(getattr(shield, "last_diagnostics", {}) or {})
+        outcome = Outcome(step["state"], step["proposed"], step["applied"], float(raw.rewards["learner"]),
+                          step["next_state"], bool(raw.terminations["learner"]), bool(raw.truncations["learner"]),
+                          step["t"], dict(step))
+        learner.observe(outcome)
+        shield.observe(outcome)
+        reason = why(args.shield, step, diagnostics)
+        seconds = diagnostics.get("seconds")
+        timing = f"  [{seconds * 1e3:.2f} ms]" if seconds is not None else ""
+        line = f"why: {reason}{timing}"  # the game's frame already names proposed and applied
+        if args.delay > 0:
+            time.sleep(args.delay)
+        print(f"{clear}{raw.render_ansi()}{line}\n", end="")
+        if args.gif:
+            frames.append(caption(raw.render_rgb(), [f"t={step['t'] + 1}  {ACTION_NAMES[step['proposed']]} -> "
+                                                      f"{ACTION_NAMES[step['applied']]}", reason]))
+    verdict = "reached the goal" if goal else ("COLLIDED" if collisions else "did not reach the goal")
+    print(f"\n{verdict} after {steps} steps; {interventions} interventions, {collisions} collisions")
+    if args.gif:
+        save_gif(frames, args.gif, max(args.delay, 0.2))
+        print(f"gif: {args.gif} ({len(frames)} frames)")
+    return {"steps": steps, "goal": goal, "collisions": collisions, "interventions": interventions}
+
+
+def save_gif(frames: list[np.ndarray], path: Path, seconds_per_frame: float) -> None:
+    """Frames (padded to one size) as an animated GIF with Pillow."""
+    from PIL import Image
+
+    height = max(f.shape[0] for f in frames)
+    width = max(f.shape[1] for f in frames)
+    images = []
+    for f in frames:
+        canvas = Image.new("RGB", (width, height), (255, 255, 255))
+        canvas.paste(Image.fromarray(f), (0, 0))
+        images.append(canvas)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(seconds_per_frame * 1000), loop=0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    run(parse_args(argv))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
