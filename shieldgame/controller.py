@@ -146,9 +146,17 @@ class SafetyController:
         table = self._safe_actions.get(index)
         if table is None:
             allowed = self._allowed[index]
+            domain = self._domains[index]
             table = np.full((self.n_states, self.n_actions), -1, dtype=np.int64)
-            for state in np.flatnonzero(self._domains[index]):
-                table[state] = self.fallback_action(int(state), index)
+            if isinstance(self.fallback, (int, np.integer)):
+                # fallback_action for every state at once: the fixed action where
+                # it is allowed, else the first allowed one (argmax of the mask).
+                fixed = allowed[:, int(self.fallback)]
+                first = np.argmax(allowed, axis=1)
+                table[domain] = np.where(fixed, int(self.fallback), first)[domain][:, None]
+            else:
+                for state in np.flatnonzero(domain):
+                    table[state] = self.fallback_action(int(state), index)
             table = np.where(allowed, np.arange(self.n_actions)[None, :], table)
             table.setflags(write=False)
             self._safe_actions[index] = table
@@ -164,16 +172,17 @@ class SafetyController:
         """
         SafetyModel._check_horizon(horizon)
         self.check_start(state, t)
-        current = np.zeros(self.n_states, dtype=bool)
-        current[state] = True
+        # The frontier is kept as the sorted array of its states (what
+        # ``np.flatnonzero`` of the pseudo-code's mask would give), so a check
+        # costs what the visited states cost, not the size of the world.
+        rows = np.array([state], dtype=np.int64)
+        successors = self.model.successors
         for i in range(t, t + horizon + 1):
-            rows = np.flatnonzero(current)
             enab = self._policy_mask(policy, rows)
             if not self._allowed[self._index(i)][rows][enab].all():
                 return False
-            full = np.zeros((self.n_states, self.n_actions), dtype=bool)
-            full[rows] = enab
-            current = self.model.post(current, full)
+            nxt = successors[rows][enab].ravel()  # F(s, a) for every s in the frontier and a in Enab_π(s)
+            rows = np.unique(nxt[nxt >= 0])
         return True
 
     def _policy_mask(self, policy: Policy, rows: np.ndarray) -> np.ndarray:

@@ -76,12 +76,13 @@ class SafetyModel:
         image under a policy's enabled actions Enab_π.
         """
         states = self._state_mask(states)
-        rows = self.successors[states]
+        idx = np.flatnonzero(states)
+        rows = self.successors[idx]
         if actions is not None:
             actions = np.asarray(actions, dtype=bool)
             if actions.shape != (self.n_states, self.n_actions):
                 raise ValueError(f"actions must be a bool mask of shape ({self.n_states}, {self.n_actions}), got {actions.shape}")
-            rows = np.where(actions[states][:, :, None], rows, -1)
+            rows = rows[actions[idx]]
         out = np.zeros(self.n_states, dtype=bool)
         flat = rows.ravel()
         out[flat[flat >= 0]] = True
@@ -90,21 +91,29 @@ class SafetyModel:
     def reach(self, state: int, steps: int) -> np.ndarray:
         """Reach_F(s, N): the states reachable in exactly N steps (bool mask)."""
         self._check_horizon(steps)
-        current = self._single(state)
+        self._check_state(state)
+        # The frontier is an index array: the cost is that of the states
+        # visited, plus one mask for the answer.
+        current = np.array([state], dtype=np.int64)
         for _ in range(steps):
-            current = self.post(current)
-        return current
+            nxt = self.successors[current].ravel()
+            current = np.unique(nxt[nxt >= 0])
+        out = np.zeros(self.n_states, dtype=bool)
+        out[current] = True
+        return out
 
     def reach_bar(self, state: int, steps: int) -> np.ndarray:
         """Reach-bar_F(s, N): all states within N steps, ``s`` itself included."""
         self._check_horizon(steps)
-        frontier = self._single(state)
-        seen = frontier.copy()
-        for _ in range(steps):
-            frontier = self.post(frontier) & ~seen
-            if not frontier.any():
+        seen = self._single(state)
+        frontier = np.array([state], dtype=np.int64)
+        for _ in range(steps):  # breadth-first over successor indices
+            nxt = self.successors[frontier].ravel()
+            nxt = np.unique(nxt[nxt >= 0])
+            frontier = nxt[~seen[nxt]]
+            if frontier.size == 0:
                 break
-            seen |= frontier
+            seen[frontier] = True
         return seen
 
     def successors_within(self, target: np.ndarray) -> np.ndarray:
