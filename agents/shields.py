@@ -204,6 +204,12 @@ class PredictiveShield:
             raise TypeError(
                 f"the predictive shield plans with a learner exposing q_values(states) and model, got {type(learner).__name__}"
             )
+        shape = np.shape(getattr(learner.model, "next_state", None))
+        if shape != (controller.n_states, controller.n_actions):
+            raise ValueError(
+                f"the learner's sample model must cover ({controller.n_states}, {controller.n_actions}) "
+                f"(states, actions) like the controller, got next_state of shape {shape}"
+            )
         config = PredictiveConfig() if config is None else config
         if not isinstance(config, PredictiveConfig):
             raise TypeError(f"config must be a PredictiveConfig, got {type(config).__name__}")

@@ -78,6 +78,8 @@ def test_registry_builds_every_shield():
         make_shield("magic", ctrl)
     with pytest.raises(TypeError, match="q_values"):
         PredictiveShield(ctrl, RandomAgent(5))
+    with pytest.raises(ValueError, match="sample model"):
+        PredictiveShield(ctrl, _trained("paper-obstacle"))  # 49 states, the gate arena has 36
 
 
 # ---------------------------------------------------------------------------
