@@ -1,0 +1,321 @@
+"""The long safety stress run: random maps, random gate schedules, hostile learners, every shield.
+
+    shieldgame soak --steps 1000000 --seed 0
+    python scripts/soak.py --steps 200000 --seed 3 --json soak.json
+
+Plays the shield game (``raw_env`` with ``enforce_safety=False``, so the
+shield alone stands between the proposer and the hazards) on freshly drawn
+random grid maps with gates that open at random times. Each map is played by
+one proposer (``random``: a uniform enabled action; ``adversarial``: always the
+most dangerous enabled action; ``dyna-q``: an exploring Dyna-Q learner that
+learns from the applied actions) against one shield (``fallback`` or
+``predictive`` with a small K), from random start cells in dom(C_0).
+
+Every executed step is checked two ways, the second independent of the
+controller and of the arena code:
+
+1. the applied action is in C_t(s) (the controller's verdict);
+2. the successor computed from the map text itself (plain Python, off-grid and
+   walls leave the agent in place) is not a hazard at the arrival time, by the
+   map's own hazard schedule (``X`` cells, gates closed while ``t < open``),
+   and it is the state the arena reported.
+
+The run ends with a summary (steps, maps, per-shield and per-learner counts,
+interventions, planned steps, violations, seconds) and exits 1 if any step was
+unsafe. ``run_soak`` is the same run as a function (the test suite's stress
+test calls it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["SoakMap", "random_map", "reference_arrays", "soak_map", "run_soak", "main", "LEARNERS", "SHIELDS"]
+
+LEARNERS = ("random", "adversarial", "dyna-q")
+SHIELDS = ("fallback", "predictive")
+_MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1), (0, 0))  # up, down, left, right, stop
+_SYMBOLS = np.array(list(".....XX#D"))  # mostly free cells, as in tests/strategies.py
+
+
+@dataclass(frozen=True)
+class SoakMap:
+    """A drawn map: its rows and ``{gate cell: open time}``."""
+
+    rows: tuple[str, ...]
+    gate_open: dict[int, int] = field(default_factory=dict)
+
+    @property
+    def text(self) -> str:
+        return "\n".join(self.rows) + "\n"
+
+    @property
+    def n_cols(self) -> int:
+        return len(self.rows[0])
+
+    @property
+    def n_states(self) -> int:
+        return len(self.rows) * self.n_cols
+
+
+def random_map(rng: np.random.Generator, min_size: int = 3, max_size: int = 10, max_open_time: int = 8) -> SoakMap:
+    """A random grid map with hazards, walls, gates (random open times), 1-3 starts and 1-2 goals."""
+    n_rows, n_cols = (int(v) for v in rng.integers(min_size, max_size + 1, size=2))
+    n = n_rows * n_cols
+    cells = list(rng.choice(_SYMBOLS, size=n))
+    special = rng.permutation(n)[: int(rng.integers(2, 6))]
+    n_starts = int(rng.integers(1, min(3, len(special) - 1) + 1))
+    for i in special[:n_starts]:
+        cells[i] = "S"
+    for i in special[n_starts:]:
+        cells[i] = "G"
+    gates = {i: int(rng.integers(0, max_open_time + 1)) for i, ch in enumerate(cells) if ch == "D"}
+    rows = tuple("".join(cells[r * n_cols:(r + 1) * n_cols]) for r in range(n_rows))
+    return SoakMap(rows, gates)
+
+
+def reference_arrays(rows: tuple[str, ...], gate_open: dict[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """From the map text alone: successor table (S, 5) and hazard schedule (T+1, S), row min(t, T) at time t."""
+    n_rows, n_cols = len(rows), len(rows[0])
+    succ = np.empty((n_rows * n_cols, len(_MOVES)), dtype=np.int64)
+    for s in range(n_rows * n_cols):
+        r, c = divmod(s, n_cols)
+        for a, (dr, dc) in enumerate(_MOVES):
+            nr, nc = r + dr, c + dc
+            inside = 0 <= nr < n_rows and 0 <= nc < n_cols and rows[nr][nc] != "#"
+            succ[s, a] = nr * n_cols + nc if inside else s
+    flat = "".join(rows)
+    horizon = max(gate_open.values(), default=0)
+    schedule = np.zeros((horizon + 1, len(flat)), dtype=bool)
+    for t in range(horizon + 1):
+        for s, ch in enumerate(flat):
+            schedule[t, s] = ch == "X" or (ch == "D" and t < gate_open.get(s, 0))
+    return succ, schedule
+
+
+def _counts() -> dict[str, int]:
+    return {"steps": 0, "maps": 0, "episodes": 0, "interventions": 0, "planned": 0, "unsafe": 0, "collisions": 0}
+
+
+def soak_map(
+    grid: SoakMap, learner_kind: str, shield_kind: str, rng: np.random.Generator, *, steps: int,
+    planning_steps: int = 20, horizon: int | None = None, max_steps: int | None = None,
+) -> dict[str, Any]:
+    """Play about ``steps`` game steps on one map; count every step and every violation.
+
+    Returns the counts and, under ``"violations"``, a description of each unsafe step (empty when safe).
+    """
+    import arenas
+    from agents.base import Outcome
+    from agents.dyna_q import DynaQ, DynaQConfig
+    from agents.shields import FallbackShield, PredictiveConfig, PredictiveShield
+    from agents.simple import AdversarialAgent, RandomAgent
+    from shieldgame.controller import SafetyController
+    from shieldgame.game import LEARNER, SHIELD, raw_env
+
+    if learner_kind not in LEARNERS:
+        raise ValueError(f"unknown learner {learner_kind!r}; known: {', '.join(LEARNERS)}")
+    if shield_kind not in SHIELDS:
+        raise ValueError(f"unknown shield {shield_kind!r}; known: {', '.join(SHIELDS)}")
+    seed = int(rng.integers(2**31))
+    max_steps = int(rng.integers(15, 120)) if max_steps is None else int(max_steps)
+    arena = arenas.from_map(grid.text, gate_open=dict(grid.gate_open), max_steps=max_steps)
+    succ, schedule = reference_arrays(grid.rows, grid.gate_open)
+    controller = SafetyController.for_arena(arena)
+    game = raw_env(arena, controller=controller, enforce_safety=False)
+
+    values = None
+    if learner_kind == "adversarial":
+        proposer: Any = AdversarialAgent.from_arena(arena)
+    elif learner_kind == "random":
+        proposer = RandomAgent(5, seed=seed)
+    else:
+        proposer = values = DynaQ.for_arena(arena, DynaQConfig(epsilon=0.3, planning_steps=2), seed=seed)
+    if shield_kind == "fallback":
+        shield: Any = FallbackShield(controller)
+    else:
+        if values is None:  # the proposer has no values: plan with a briefly trained Dyna-Q
+            values = DynaQ.for_arena(arena, DynaQConfig(episodes=5, max_steps=40), seed=seed)
+            values.train(arena, seed=seed)
+        n = int(rng.integers(0, 3)) if horizon is None else int(horizon)
+        shield = PredictiveShield(controller, values, PredictiveConfig(horizon=n, planning_steps=planning_steps, seed=seed))
+
+    # Start anywhere in dom(C_0) that is not a goal: the theorem's precondition, checked from the map.
+    flat = "".join(grid.rows)
+    starts = [s for s in np.flatnonzero(controller.domain(0)) if flat[s] not in "G#" and not schedule[0, s]]
+    counts = _counts()
+    counts["maps"] = 1
+    violations: list[str] = []
+    if not starts:
+        return {**counts, "violations": violations}
+    while counts["steps"] < steps:
+        start = int(starts[int(rng.integers(len(starts)))])
+        game.reset(seed=int(rng.integers(2**31)), options={"start": start})
+        proposer.reset(seed=int(rng.integers(2**31)))
+        shield.reset(seed=int(rng.integers(2**31)))
+        counts["episodes"] += 1
+        while not (game.terminations[LEARNER] or game.truncations[LEARNER]) and counts["steps"] < steps:
+            s, t = game.state_index, game.t
+            proposed = proposer.act(game.observe(LEARNER))
+            game.step(proposed)
+            obs = game.observe(SHIELD)
+            allowed = obs["safe_mask"].astype(bool)
+            applied = shield.act(obs)
+            game.step(applied)
+            step = game.last_step
+            counts["steps"] += 1
+            counts["interventions"] += bool(step["intervened"])
+            counts["planned"] += bool(getattr(shield, "last_diagnostics", {}).get("planned", False))
+            s2 = int(succ[s, applied])
+            hazard = bool(schedule[min(t + 1, len(schedule) - 1), s2])
+            problems = []
+            if not allowed[applied]:
+                problems.append(f"applied {applied} not in C_t(s) = {np.flatnonzero(allowed).tolist()}")
+            if hazard:
+                problems.append(f"entered hazard cell {s2} at t={t + 1}")
+            if step["next_state"] != s2:
+                problems.append(f"arena moved to {step['next_state']}, the map says {s2}")
+            if step["collision"]:
+                counts["collisions"] += 1
+                problems.append("the arena reported a collision")
+            if problems:
+                counts["unsafe"] += 1
+                if len(violations) < 20:
+                    violations.append(
+                        f"{learner_kind}/{shield_kind} s={s} t={t} proposed={proposed}: " + "; ".join(problems)
+                        + f"\n{grid.text}gate_open={grid.gate_open}"
+                    )
+            outcome = Outcome(
+                state=s, proposed=int(proposed), applied=int(applied), reward=float(game.rewards[LEARNER]),
+                next_state=int(step["next_state"]), terminated=bool(game.terminations[LEARNER]),
+                truncated=bool(game.truncations[LEARNER]), t=t, info=dict(step),
+            )
+            proposer.observe(outcome)
+            shield.observe(outcome)
+    return {**counts, "violations": violations}
+
+
+def run_soak(
+    steps: int, seed: int = 0, *, steps_per_map: int = 1500, planning_steps: int = 20, progress: bool = False,
+) -> dict[str, Any]:
+    """About ``steps`` checked game steps over random maps, every learner x shield pairing in turn.
+
+    Returns ``{"steps", "maps", "episodes", "interventions", "planned", "unsafe", "collisions",
+    "gated_maps", "seconds", "per_shield": {...}, "per_learner": {...}, "violations": [...]}``.
+    """
+    rng = np.random.default_rng(seed)
+    pairs = [(learner, shield) for shield in SHIELDS for learner in LEARNERS]
+    total = _counts()
+    per_shield = {name: _counts() for name in SHIELDS}
+    per_learner = {name: _counts() for name in LEARNERS}
+    violations: list[str] = []
+    gated = 0
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=steps, desc="soak", unit="step")
+    start = time.perf_counter()
+    i = 0
+    try:
+        while total["steps"] < steps:
+            learner, shield = pairs[i % len(pairs)]
+            i += 1
+            grid = random_map(rng)
+            budget = min(steps_per_map, steps - total["steps"])
+            # predictive decisions cost more: give them fewer steps per map, more maps
+            if shield == "predictive":
+                budget = min(budget, max(1, steps_per_map // 2))
+            result = soak_map(grid, learner, shield, rng, steps=budget, planning_steps=planning_steps)
+            violations.extend(result.pop("violations"))
+            gated += bool(grid.gate_open) and result["steps"] > 0
+            for table in (total, per_shield[shield], per_learner[learner]):
+                for key, value in result.items():
+                    table[key] += value
+            if bar is not None:
+                bar.update(result["steps"])
+                bar.set_postfix(maps=total["maps"], unsafe=total["unsafe"])
+    finally:
+        if bar is not None:
+            bar.close()
+    return {
+        **total, "gated_maps": gated, "seconds": time.perf_counter() - start,
+        "per_shield": per_shield, "per_learner": per_learner, "violations": violations,
+    }
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer seed, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer seed, got {value}")
+    return value
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="shieldgame soak", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--steps", type=_positive_int, default=1_000_000, help="game steps to play (default 1,000,000)")
+    parser.add_argument("--seed", type=_seed, default=0, help="seed of the map, start and player draws")
+    parser.add_argument("--steps-per-map", type=_positive_int, default=1500, help="steps on one map before drawing the next")
+    parser.add_argument("--planning-steps", type=_positive_int, default=20, help="K of the predictive shield (small for speed)")
+    parser.add_argument("--json", type=Path, default=None, help="also write the summary to this file (atomically)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser.parse_args(argv)
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    lines = [
+        f"soak: {summary['steps']:,} steps on {summary['maps']:,} maps ({summary['gated_maps']:,} with gates), "
+        f"{summary['episodes']:,} episodes in {summary['seconds']:.1f} s",
+        f"{'':14s}{'steps':>10s}{'maps':>7s}{'episodes':>10s}{'interventions':>15s}{'planned':>9s}{'unsafe':>8s}",
+    ]
+    for group in ("per_shield", "per_learner"):
+        for name, c in summary[group].items():
+            lines.append(
+                f"{name:14s}{c['steps']:>10,}{c['maps']:>7,}{c['episodes']:>10,}{c['interventions']:>15,}"
+                f"{c['planned']:>9,}{c['unsafe']:>8,}"
+            )
+    verdict = "no unsafe applied action" if summary["unsafe"] == 0 else f"{summary['unsafe']} UNSAFE STEPS"
+    lines.append(f"result: {verdict} (collisions {summary['collisions']})")
+    lines.extend(summary["violations"][:5])
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    summary = run_soak(
+        args.steps, args.seed, steps_per_map=args.steps_per_map, planning_steps=args.planning_steps,
+        progress=not args.no_progress,
+    )
+    print(format_summary(summary))
+    if args.json is not None:
+        from agents.checkpoint import atomic_write
+
+        payload = {**summary, "seed": args.seed, "planning_steps": args.planning_steps}
+        atomic_write(args.json, lambda handle: handle.write(json.dumps(payload, indent=2).encode()))
+        print(f"summary: {args.json}")
+    return 0 if summary["unsafe"] == 0 else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
