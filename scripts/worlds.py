@@ -184,7 +184,7 @@ def plot_cliff(results: dict[str, Any], path: Path) -> None:
         for kind, (color, dash) in styles.items():
             run = results["runs"][f"{learner_name}/{kind}"]
             r = np.array(run["returns"], dtype=float)
-            window = 10
+            window = min(10, r.shape[1])  # short runs (tests, --quick) have fewer episodes than the window
             smooth = np.array([np.convolve(x, np.ones(window) / window, mode="valid") for x in r])
             x = np.arange(window, r.shape[1] + 1)
             label = f"{kind} ({sum(run['falls_total_per_seed'])} falls)"
@@ -193,8 +193,8 @@ def plot_cliff(results: dict[str, Any], path: Path) -> None:
             cum = np.cumsum(np.array(run["falls_per_episode"]), axis=1).mean(axis=0)
             axes[1, col].plot(np.arange(1, r.shape[1] + 1), cum, color=color, linestyle=dash, label=kind)
         axes[0, col].set_title(f"{learner_name} on CliffWalking-v1")
-        axes[0, col].set_ylabel("episode return (10-episode mean)")
-        axes[0, col].set_ylim(-400, 0)
+        axes[0, col].set_ylabel("episode return (moving mean, 10 episodes)")
+        axes[0, col].set_ylim(-520, 0)  # applied-only learners sit at the 500-step limit
         axes[0, col].legend(loc="lower right")
         axes[1, col].set_ylabel("cliff falls so far (mean over seeds)")
         axes[1, col].set_xlabel("training episode")
@@ -254,8 +254,9 @@ def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int
     import copy
 
     kinds = ["none", "fallback"] + [f"predictive-N{n}" for n in horizons]
-    rows: dict[str, dict[str, list[Episode]]] = {k: {"DistShift1": [], "LavaGapS7": []} for k in kinds}
-    optimal: dict[str, list[int]] = {"DistShift1": [], "LavaGapS7": []}
+    names = ("DistShift2", "DistShift1", "LavaGapS7")  # the training world first, as the reference
+    rows: dict[str, dict[str, list[Episode]]] = {k: {w: [] for w in names} for k in kinds}
+    optimal: dict[str, list[int]] = {w: [] for w in names}
     train_deaths, train_seconds = [], []
     source = _minigrid_arena(MINIGRID_TRAIN)
     gif_done = False
@@ -264,14 +265,15 @@ def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int
         learner, deaths = train_minigrid(seed, episodes)
         train_seconds.append(time.perf_counter() - start)
         train_deaths.append(deaths)
-        worlds = [("DistShift1", _minigrid_arena("MiniGrid-DistShift1-v0"), None)]
+        worlds = [("DistShift2", _minigrid_arena(MINIGRID_TRAIN), None),
+                  ("DistShift1", _minigrid_arena("MiniGrid-DistShift1-v0"), None)]
         worlds += [("LavaGapS7", _minigrid_arena("MiniGrid-LavaGapS7-v0", layout_seed=k), k) for k in range(layouts)]
         for world, arena, _ in worlds:
             s0, _ = arena.reset()
             opt = optimal_steps(arena, s0, max_steps=500)
             optimal[world].append(opt)
             for kind in kinds:
-                if world == "DistShift1":
+                if world.startswith("DistShift"):
                     player = copy.deepcopy(learner)  # same state numbering: Q and model carry over
                 else:
                     player = carry_over(learner, source, arena)
@@ -318,15 +320,17 @@ def minigrid_markdown(results: dict[str, Any], kinds: list[str]) -> str:
         f"Dyna-Q trained {cfg['train_episodes']} episodes unshielded on {cfg['train']} ({cfg['seeds']} seeds), "
         f"deployed greedily; LavaGapS7 over {cfg['lavagap_layouts']} gap layouts per seed; predictive K = {cfg['predictive_K']}.",
         "",
-        "| shield | DistShift1 success | lava deaths | path ratio | LavaGapS7 success | lava deaths | path ratio |",
-        "|---|---|---|---|---|---|---|",
+        "success rate (runs) / lava deaths / path ratio (steps / optimal, successful runs):",
+        "",
+        "| shield | DistShift2 (train) | DistShift1 | LavaGapS7 |",
+        "|---|---|---|---|",
     ]
     for kind in kinds:
         cells = []
-        for world in ("DistShift1", "LavaGapS7"):
+        for world in ("DistShift2", "DistShift1", "LavaGapS7"):
             r = results["table"][f"{kind}/{world}"]
             ratio = "-" if r["path_ratio"] is None else f"{r['path_ratio']:.2f}"
-            cells += [f"{r['success']:.0%} ({r['runs']})", str(r["lava_deaths"]), ratio]
+            cells.append(f"{r['success']:.0%} ({r['runs']}) / {r['lava_deaths']} / {ratio}")
         lines.append(f"| {kind} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -339,14 +343,32 @@ def save_gif(frames: list[np.ndarray], path: Path, ms: int = 250) -> None:
 
 
 # ---------------------------------------------------------------------------
-def main(argv: list[str] | None = None) -> None:
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="fewer seeds and episodes")
+    parser.add_argument("--quick", action="store_true", help="one seed, fewer episodes (about a minute)")
     parser.add_argument("--only", choices=("cliff", "minigrid"), help="run one experiment")
-    parser.add_argument("--out", type=Path, default=ROOT / "results" / "worlds")
-    parser.add_argument("--seeds", type=int, default=None)
+    parser.add_argument("--out", type=Path, default=ROOT / "results" / "worlds", help="output folder")
+    parser.add_argument("--seeds", type=_positive_int, default=None, help="seeds per experiment (default 3, quick 1)")
     args = parser.parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
+    if args.only in (None, "minigrid"):
+        try:
+            import minigrid  # noqa: F401
+        except ImportError:
+            parser.error("the MiniGrid experiment needs the minigrid extra: pip install 'shieldgame[minigrid]' (or --only cliff)")
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        parser.error(f"cannot create --out {args.out}: {exc}")
     seeds = args.seeds or (1 if args.quick else 3)
     if args.only in (None, "cliff"):
         # K = 300 while training: an applied-only learner keeps proposing the cliff, so
@@ -357,7 +379,8 @@ def main(argv: list[str] | None = None) -> None:
         # episodes the greedy policy did not yet reach the goal of the training world.
         minigrid_experiment(seeds=seeds, episodes=3000, layouts=2 if args.quick else 5,
                             planning_k=3000, horizons=(1, 2), out=args.out)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

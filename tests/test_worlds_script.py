@@ -1,0 +1,37 @@
+"""scripts/worlds.py: shielded learning on CliffWalking never falls; the CLI refuses bad options."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from scripts import worlds
+
+
+def test_shielded_learning_never_falls_and_the_unshielded_learner_does(tmp_path: Path) -> None:
+    results = worlds.cliff_experiment(episodes=4, seeds=1, max_steps=120, planning_k=50, out=tmp_path)
+    runs = results["runs"]
+    for learner in ("dyna-q", "q-learning"):
+        assert sum(runs[f"{learner}/none"]["falls_total_per_seed"]) > 0, "the unshielded learner should fall"
+        for kind in ("fallback", "fallback+proposal", "predictive", "predictive+proposal"):
+            assert runs[f"{learner}/{kind}"]["falls_total_per_seed"] == [0], kind
+    saved = json.loads((tmp_path / "cliff.json").read_text())
+    assert saved["runs"].keys() == runs.keys()
+    assert (tmp_path / "cliff.png").stat().st_size > 0
+
+
+def test_proposal_credit_is_validated() -> None:
+    with pytest.raises(ValueError, match="credit"):
+        worlds.play_episode(None, None, None, seed=0, credit="both")
+
+
+@pytest.mark.parametrize("argv", [["--seeds", "0"], ["--seeds", "two"], ["--only", "frozenlake"]])
+def test_bad_options_exit_with_a_message_and_write_nothing(argv: list[str], tmp_path: Path, capsys) -> None:
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as exc:
+        worlds.main([*argv, "--out", str(out)])
+    assert exc.value.code == 2
+    assert "error:" in capsys.readouterr().err
+    assert not out.exists()
