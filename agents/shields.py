@@ -204,12 +204,7 @@ class PredictiveShield:
             raise TypeError(
                 f"the predictive shield plans with a learner exposing q_values(states) and model, got {type(learner).__name__}"
             )
-        shape = np.shape(getattr(learner.model, "next_state", None))
-        if shape != (controller.n_states, controller.n_actions):
-            raise ValueError(
-                f"the learner's sample model must cover ({controller.n_states}, {controller.n_actions}) "
-                f"(states, actions) like the controller, got next_state of shape {shape}"
-            )
+        _check_model(learner.model, controller.n_states, controller.n_actions)
         config = PredictiveConfig() if config is None else config
         if not isinstance(config, PredictiveConfig):
             raise TypeError(f"config must be a PredictiveConfig, got {type(config).__name__}")
@@ -270,7 +265,7 @@ class PredictiveShield:
                 return proposed
             a = cache.get(s)
             if a is None:
-                a = cache[s] = greedy_action(self.learner.q_values(s))
+                a = cache[s] = greedy_action(self._learner_row(s))
             return a
 
         return self.controller.is_verified_safe(policy, state, t, self.config.horizon)
@@ -288,16 +283,35 @@ class PredictiveShield:
             return np.empty(0, dtype=np.int64)
         return self.rng.integers(n_pairs, size=self.config.planning_steps, dtype=np.int64)
 
+    def _learner_row(self, state: int) -> np.ndarray:
+        # A learner is untrusted input: a row of the wrong shape is refused by
+        # name (NaN, inf or huge values are accepted: a_safe makes any choice safe).
+        row = np.asarray(self.learner.q_values(state))
+        if row.shape != (self.controller.n_actions,):
+            raise ValueError(
+                f"{type(self.learner).__name__}.q_values({state}) returned shape {row.shape}, "
+                f"expected ({self.controller.n_actions},)"
+            )
+        return row
+
     def _learner_rows(self, states: np.ndarray) -> np.ndarray:
         if len(states) == 0:
             return np.empty((0, self.controller.n_actions), dtype=np.float64)
-        return np.array(self.learner.q_values(np.asarray(states, dtype=np.int64)), dtype=np.float64, copy=True).reshape(
-            len(states), self.controller.n_actions
-        )
+        rows = np.array(self.learner.q_values(np.asarray(states, dtype=np.int64)), dtype=np.float64, copy=True)
+        if rows.shape != (len(states), self.controller.n_actions):
+            raise ValueError(
+                f"{type(self.learner).__name__}.q_values(<{len(states)} states>) returned shape {rows.shape}, "
+                f"expected ({len(states)}, {self.controller.n_actions})"
+            )
+        return rows
 
     def _plan_compiled(self, state: int, t: int) -> tuple["_LocalQ", tuple[int, int, int, int], int]:
         model = self.learner.model
+        # Checked every phase (shapes only, no world-sized work): the compiled
+        # loop reads these arrays without bounds checks.
+        _check_model(model, self.controller.n_states, self.controller.n_actions)
         win = window(self.controller, model, state, t, self.config.horizon)
+        _check_successors(win.local_states, self.controller.n_states)
         # Two fetches, the window and the model's extra next-states, the same
         # two the reference makes: a network learner then gives the same values.
         extra = np.setdiff1d(win.local_states, win.reach_n1, assume_unique=True)
@@ -316,6 +330,7 @@ class PredictiveShield:
         from shieldgame.model_arena import ModelArena
 
         model = self.learner.model
+        _check_model(model, self.controller.n_states, self.controller.n_actions)
         sigma = self.controller.model
         n = self.config.horizon
         reach_n_mask = sigma.reach_bar(state, n)
@@ -330,6 +345,7 @@ class PredictiveShield:
                 if s2 >= 0:
                     nexts.add(s2)
         extra = np.array(sorted(nexts - set(reach_n1.tolist())), dtype=np.int64)
+        _check_successors(extra, self.controller.n_states)
         q_w: dict[int, np.ndarray] = {}
         for states in (reach_n1, extra):
             for s, row in zip(states.tolist(), self._learner_rows(states)):
@@ -350,6 +366,29 @@ class PredictiveShield:
 
     def __repr__(self) -> str:
         return f"PredictiveShield({self.controller!r}, {type(self.learner).__name__}, {self.config})"
+
+
+def _check_model(model: Any, n_states: int, n_actions: int) -> None:
+    """Refuse a sample model whose arrays the planning loops cannot read safely (shapes, index dtype)."""
+    shape = (n_states, n_actions)
+    for name in ("next_state", "reward", "terminal"):
+        value = getattr(model, name, None)
+        if not isinstance(value, np.ndarray) or value.shape != shape:
+            got = f"shape {np.shape(value)}" if isinstance(value, np.ndarray) else repr(type(value).__name__)
+            raise ValueError(
+                f"the learner's sample model must cover {shape} (states, actions) like the controller: "
+                f"model.{name} is {got}"
+            )
+    if not np.issubdtype(model.next_state.dtype, np.integer):
+        raise ValueError(f"the learner's sample model.next_state must hold state indices (integers), got {model.next_state.dtype}")
+
+
+def _check_successors(states: np.ndarray, n_states: int) -> None:
+    """A model successor outside 0..S-1 is corrupt input, named rather than read out of bounds."""
+    if len(states) and int(states[-1]) >= n_states:
+        raise ValueError(
+            f"the learner's sample model claims successor state {int(states[-1])}, outside 0..{n_states - 1}"
+        )
 
 
 class _LocalQ(Mapping[int, np.ndarray]):
