@@ -38,6 +38,9 @@ from typing import Any
 
 import numpy as np
 
+from scripts.options import positive_int
+from scripts.options import seed as seed_type
+
 __all__ = ["SoakMap", "random_map", "reference_arrays", "soak_map", "run_soak", "main", "LEARNERS", "SHIELDS"]
 
 LEARNERS = ("random", "adversarial", "dyna-q")
@@ -252,32 +255,12 @@ def run_soak(
     }
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer seed, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer seed, got {value}")
-    return value
-
-
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="shieldgame soak", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--steps", type=_positive_int, default=1_000_000, help="game steps to play (default 1,000,000)")
-    parser.add_argument("--seed", type=_seed, default=0, help="seed of the map, start and player draws")
-    parser.add_argument("--steps-per-map", type=_positive_int, default=1500, help="steps on one map before drawing the next")
-    parser.add_argument("--planning-steps", type=_positive_int, default=20, help="K of the predictive shield (small for speed)")
+    parser.add_argument("--steps", type=positive_int, default=1_000_000, help="game steps to play (default 1,000,000)")
+    parser.add_argument("--seed", type=seed_type, default=0, help="seed of the map, start and player draws")
+    parser.add_argument("--steps-per-map", type=positive_int, default=1500, help="steps on one map before drawing the next")
+    parser.add_argument("--planning-steps", type=positive_int, default=20, help="K of the predictive shield (small for speed)")
     parser.add_argument("--json", type=Path, default=None, help="also write the summary to this file (atomically)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser.parse_args(argv)

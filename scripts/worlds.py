@@ -42,6 +42,7 @@ from agents import DynaQ, DynaQConfig, FallbackShield, PassThroughShield, Predic
 from agents.base import Outcome
 from arenas import optimal_steps
 from arenas.toy_text import ToyTextArena
+from scripts.options import positive_int
 from shieldgame import SafetyController
 from shieldgame.game import LEARNER, SHIELD, raw_env
 
@@ -343,22 +344,12 @@ def save_gif(frames: list[np.ndarray], path: Path, ms: int = 250) -> None:
 
 
 # ---------------------------------------------------------------------------
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="one seed, fewer episodes (about a minute)")
     parser.add_argument("--only", choices=("cliff", "minigrid"), help="run one experiment")
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "worlds", help="output folder")
-    parser.add_argument("--seeds", type=_positive_int, default=None, help="seeds per experiment (default 3, quick 1)")
+    parser.add_argument("--seeds", type=positive_int, default=None, help="seeds per experiment (default 3, quick 1)")
     args = parser.parse_args(argv)
     if args.only in (None, "minigrid"):
         try:
