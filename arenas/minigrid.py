@@ -79,6 +79,8 @@ class MiniGridArena(gymnasium.Env):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+    #: What each action index means (for captions and logs).
+    action_names: tuple[str, ...] = ACTION_NAMES
 
     def __init__(
         self,

@@ -42,6 +42,7 @@ from agents import DynaQ, DynaQConfig, FallbackShield, PassThroughShield, Predic
 from agents.base import Outcome
 from arenas import optimal_steps
 from arenas.toy_text import ToyTextArena
+from scripts.demo import caption, save_gif
 from scripts.options import positive_int
 from shieldgame import SafetyController
 from shieldgame.game import LEARNER, SHIELD, raw_env
@@ -89,7 +90,7 @@ def play_episode(
     ep = Episode(start=int(game.state_index))
     base = game.arena
     if record:
-        ep.frames.append(base.render_rgb(game.state_index))
+        ep.frames.append(caption(base.render_rgb(game.state_index), ["t=0", "start"]))
     while True:
         game.step(learner.act(game.observe(LEARNER)))
         game.step(shield.act(game.observe(SHIELD)))
@@ -109,9 +110,18 @@ def play_episode(
         ep.interventions += int(step["intervened"])
         ep.goal = ep.goal or bool(step["goal"])
         if record:
-            ep.frames.append(base.render_rgb(game.state_index))
+            ep.frames.append(caption(base.render_rgb(game.state_index), _step_caption(base, step)))
         if terminated or truncated:
             return ep
+
+
+def _step_caption(arena: Any, step: dict[str, Any]) -> list[str]:
+    """What the learner proposed, what was applied, and why (the GIF's caption)."""
+    names = getattr(arena, "action_names", None) or [str(a) for a in range(arena.action_space.n)]
+    verdict = "replaced: unsafe" if step["intervened"] else ("verified safe" if step["verified_safe"] else "passed")
+    if step["collision"]:
+        verdict = "COLLISION"
+    return [f"t={step['t'] + 1}: {names[step['proposed']]} -> {names[step['applied']]}", verdict]
 
 
 def make_shield(kind: str, controller: SafetyController, learner: Any, predictive: PredictiveConfig) -> Any:
@@ -287,9 +297,9 @@ def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int
               f"{deaths} lava deaths while training (unshielded)")
         if not gif_done:
             arena = _minigrid_arena("MiniGrid-DistShift1-v0", render=True)
-            pcfg = PredictiveConfig(horizon=horizons[0], planning_steps=planning_k, seed=seed)
+            pcfg = PredictiveConfig(horizon=horizons[-1], planning_steps=planning_k, seed=seed)
             ep = deploy(copy.deepcopy(learner), arena, "predictive", pcfg, record=True)
-            save_gif(ep.frames, out / "minigrid-distshift1-predictive.gif")
+            save_gif(ep.frames, out / "minigrid-distshift1-predictive.gif", seconds_per_frame=0.3)
             gif_done = True
 
     table: dict[str, Any] = {}
@@ -334,13 +344,6 @@ def minigrid_markdown(results: dict[str, Any], kinds: list[str]) -> str:
             cells.append(f"{r['success']:.0%} ({r['runs']}) / {r['lava_deaths']} / {ratio}")
         lines.append(f"| {kind} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
-
-
-def save_gif(frames: list[np.ndarray], path: Path, ms: int = 250) -> None:
-    from PIL import Image
-
-    images = [Image.fromarray(f) for f in frames]
-    images[0].save(path, save_all=True, append_images=images[1:], duration=ms, loop=0, optimize=True)
 
 
 # ---------------------------------------------------------------------------

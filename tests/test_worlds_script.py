@@ -35,3 +35,18 @@ def test_bad_options_exit_with_a_message_and_write_nothing(argv: list[str], tmp_
     assert exc.value.code == 2
     assert "error:" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_minigrid_deployment_shields_never_enter_lava_and_record_captioned_frames() -> None:
+    pytest.importorskip("minigrid")
+    from agents import PredictiveConfig
+
+    learner, _ = worlds.train_minigrid(seed=0, episodes=30)  # barely trained: it wanders
+    arena = worlds._minigrid_arena("MiniGrid-DistShift1-v0", render=True)
+    frame_height = arena.render_rgb().shape[0]
+    for kind in ("fallback", "predictive"):
+        player = worlds.carry_over(learner, arena, arena)
+        episode = worlds.deploy(player, arena, kind, PredictiveConfig(horizon=1, planning_steps=50, seed=0), record=True)
+        assert episode.collisions == 0, kind
+        assert len(episode.frames) == episode.steps + 1
+        assert all(f.shape[0] > frame_height for f in episode.frames)  # a caption strip below the world
