@@ -15,6 +15,12 @@ them with what the caller expects and raises :class:`CheckpointError` (a
 Writes go to a temporary file in the target directory, are flushed to disk,
 then moved over the target with ``os.replace`` (atomic on POSIX and Windows):
 an interrupted save leaves the previous checkpoint intact, never half a file.
+
+Tabular checkpoints may also carry the training state (``planning_pairs``,
+``rng_state``, ``curve_*`` arrays and ``extra["progress"]``) that makes a run
+resumable; these are optional entries of format version 1 (a reader that does
+not know them ignores them, and :meth:`agents.dyna_q.DynaQ.load` still reads
+files without them), so the version did not change.
 """
 
 from __future__ import annotations
@@ -53,6 +59,8 @@ def atomic_write(path: str | PathLike[str], write: Callable[[Any], None]) -> Pat
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        # mkstemp makes the file private (0600); give it the mode a plain open() would.
+        os.chmod(tmp_name, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as handle:
             write(handle)
             handle.flush()
@@ -65,6 +73,12 @@ def atomic_write(path: str | PathLike[str], write: Callable[[Any], None]) -> Pat
             pass
         raise
     return path
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def _meta(kind: str, arena_name: str | None, config: Mapping[str, Any], shapes: Mapping[str, tuple[int, ...]],

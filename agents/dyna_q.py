@@ -426,6 +426,8 @@ class DynaQ:
         self.training = True
         self.env_steps = 0
         self.updates = 0
+        #: set by :meth:`load`: ``{"progress": ..., "curves": ...}`` from a resumable checkpoint, else None
+        self.resume_state: dict[str, Any] | None = None
         self._all_enabled = np.ones(self.n_actions, dtype=np.bool_)
         self.seed(seed)
 
@@ -569,15 +571,31 @@ class DynaQ:
         return TrainingResult(returns, steps, int(counts[0]), int(counts[1]), seconds)
 
     # -- checkpoints -------------------------------------------------------
-    def save(self, path: str | PathLike[str]) -> None:
-        """Write Q, the sample model, config and counters to ``path`` (.npz) atomically."""
+    def save(self, path: str | PathLike[str], *, progress: Mapping[str, Any] | None = None,
+             curves: Mapping[str, np.ndarray] | None = None) -> None:
+        """Write Q, the sample model, config, counters and the training state to ``path`` (.npz) atomically.
+
+        The training state (the planning list's first-seen order and the PRNG
+        state) makes the file resumable: a learner loaded from it continues
+        the same random stream, so training on gives the same Q-table bit for
+        bit as if it had never stopped. ``progress`` (JSON-able, e.g. the
+        episodes done) and ``curves`` (1-d arrays, e.g. the returns so far) are
+        the training script's own bookkeeping, returned by :meth:`load` in
+        :attr:`resume_state`.
+        """
         from agents import checkpoint
 
-        checkpoint.save_npz(
-            path, kind=self.kind, arena_name=self.arena_name, config=self.config.to_dict(),
-            arrays={"q": self.q, **self._model.to_arrays()},
-            extra={"env_steps": self.env_steps, "updates": self.updates, "trained_phase": self.trained_phase},
-        )
+        arrays = {
+            "q": self.q, **self._model.to_arrays(),
+            "planning_pairs": self._pairs[: int(self._n_pairs[0])].copy(), "rng_state": self._rng.copy(),
+        }
+        for name, values in (curves or {}).items():
+            arrays[f"curve_{name}"] = np.asarray(values)
+        extra = {"env_steps": self.env_steps, "updates": self.updates, "trained_phase": self.trained_phase}
+        if progress is not None:
+            extra["progress"] = dict(progress)
+        checkpoint.save_npz(path, kind=self.kind, arena_name=self.arena_name, config=self.config.to_dict(),
+                            arrays=arrays, extra=extra)
 
     @classmethod
     def load(cls, path: str | PathLike[str], *, arena: Any = None, arena_name: str | None = None) -> "DynaQ":
@@ -586,6 +604,12 @@ class DynaQ:
         Raises :class:`agents.checkpoint.CheckpointError` (a ValueError) when the
         file is truncated or corrupt, has another format version or learner kind,
         or does not fit ``arena`` (its state/action counts and name) or ``arena_name``.
+
+        A file with the training state (written since it was added; format
+        version 1 either way) restores the planning order and the PRNG, and
+        :attr:`resume_state` is ``{"progress": ..., "curves": ...}``. An older
+        file without it loads for deployment (the planning list is rebuilt in
+        (state, action) order, the PRNG is unseeded) and ``resume_state`` is None.
         """
         from agents import checkpoint
 
@@ -601,19 +625,49 @@ class DynaQ:
         checkpoint.check_shape(path, "q", q.shape, expected_shape)
         for key in ("model_next_state", "model_reward", "model_terminal"):
             checkpoint.check_shape(path, key, arrays[key].shape, q.shape)
+        extra = meta.get("extra", {})
         try:
             config = DynaQConfig.from_dict(meta["config"])
             learner = cls(q.shape[0], q.shape[1], config, arena_name=meta.get("arena_name"))
             model = SampleModel.from_arrays(arrays["model_next_state"], arrays["model_reward"], arrays["model_terminal"])
-        except (TypeError, ValueError) as err:
+            if not isinstance(extra, Mapping):
+                raise ValueError(f"metadata 'extra' must be a mapping, got {type(extra).__name__}")
+        except (KeyError, TypeError, ValueError) as err:
             raise checkpoint.CheckpointError(f"{path}: invalid checkpoint contents: {err}") from err
         learner.q[:] = q
         learner._model = model
-        learner.env_steps = int(meta.get("extra", {}).get("env_steps", 0))
-        learner.updates = int(meta.get("extra", {}).get("updates", 0))
-        learner.trained_phase = meta.get("extra", {}).get("trained_phase")
-        learner._sync_pairs()
+        learner.env_steps = int(extra.get("env_steps", 0))
+        learner.updates = int(extra.get("updates", 0))
+        learner.trained_phase = extra.get("trained_phase")
+        learner.resume_state = None
+        if "planning_pairs" in arrays or "rng_state" in arrays:
+            learner._restore_training_state(path, arrays.get("planning_pairs"), arrays.get("rng_state"))
+            curves = {k[len("curve_"):]: v for k, v in arrays.items() if k.startswith("curve_")}
+            learner.resume_state = {"progress": extra.get("progress"), "curves": curves}
+        else:
+            learner._sync_pairs()
         return learner
+
+    def _restore_training_state(self, path: Any, pairs: np.ndarray | None, rng_state: np.ndarray | None) -> None:
+        from agents.checkpoint import CheckpointError
+
+        if pairs is None or rng_state is None:
+            raise CheckpointError(f"{path}: checkpoint has only part of the training state (planning_pairs and rng_state)")
+        if rng_state.shape != (1,) or rng_state.dtype != np.uint64:
+            raise CheckpointError(f"{path}: rng_state must be one uint64, got {rng_state.dtype} {rng_state.shape}")
+        n_codes = self.n_states * self.n_actions
+        codes = np.asarray(pairs)
+        known = np.flatnonzero((self._model.next_state >= 0).ravel())
+        if (codes.ndim != 1 or not np.issubdtype(codes.dtype, np.integer) or len(codes) > n_codes
+                or not np.array_equal(np.sort(codes), known)):
+            raise CheckpointError(
+                f"{path}: planning_pairs must list each observed (state, action) pair of the model once "
+                f"({len(known)} pairs), got {codes.dtype} {codes.shape}"
+            )
+        self._pairs[:] = 0
+        self._pairs[: len(codes)] = codes
+        self._n_pairs[0] = len(codes)
+        self._rng[:] = rng_state
 
     # -- internals ---------------------------------------------------------
     def _parse(self, observation: Mapping[str, Any] | int) -> tuple[int, np.ndarray]:

@@ -5,13 +5,26 @@
 Writes ``<out>/<learner>-<arena>-<phase>-seed<seed>.npz`` (``.pt`` for the
 Q-network) and ``...-curve.png`` (episode return and steps per episode).
 Built from the public API only: :func:`agents.make_learner` and :func:`arenas.make`.
+
+Durable runs (tabular learners): ``--checkpoint-every E`` also writes the
+checkpoint (atomically, over the previous one) after every E episodes, with
+the learner's PRNG state and the episodes done. After an interruption, the
+same command with ``--resume`` continues from that checkpoint and ends with
+the same Q-table and sample model, bit for bit, as a run that was never
+interrupted (the options must match the interrupted run; a mismatch is refused).
+
+    python scripts/train.py --learner dyna-q --episodes 2000 --checkpoint-every 100 --out runs/a
+    python scripts/train.py --learner dyna-q --episodes 2000 --checkpoint-every 100 --out runs/a --resume
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -19,25 +32,52 @@ import arenas
 from agents import learner_names, make_learner
 
 TRAINABLE = ("dyna-q", "q-learning", "qnetwork")
+#: learners whose checkpoints carry the training state (--resume, --checkpoint-every)
+RESUMABLE = ("dyna-q", "q-learning")
+#: fault injection for the tests: kill this process (SIGKILL, no clean-up) right after the n-th periodic checkpoint
+_KILL_AFTER_ENV = "SHIELDGAME_TRAIN_KILL_AFTER_CHECKPOINTS"
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    value = _non_negative_int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="shieldgame train", description=__doc__.split("\n\n")[0])
     parser.add_argument("--learner", choices=[n for n in TRAINABLE if n in learner_names()], default="dyna-q")
     parser.add_argument("--arena", default="paper-obstacle", help=f"one of: {', '.join(arenas.names())}")
     parser.add_argument("--phase", choices=["train", "test"], default="train")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--episodes", type=int, default=None, help="default: the learner's config (2000 for Dyna-Q)")
-    parser.add_argument("--planning-steps", type=int, default=None, help="Dyna-Q planning steps (default 10)")
+    parser.add_argument("--seed", type=_non_negative_int, default=0)
+    parser.add_argument("--episodes", type=_positive_int, default=None, help="default: the learner's config (2000 for Dyna-Q)")
+    parser.add_argument("--planning-steps", type=_non_negative_int, default=None, help="Dyna-Q planning steps (default 10)")
     parser.add_argument("--out", type=Path, default=Path("runs"))
+    parser.add_argument("--checkpoint-every", type=_positive_int, default=None, metavar="E",
+                        help="also write the checkpoint every E episodes (tabular learners)")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue from the checkpoint in --out written by the same command (tabular learners)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     if args.arena not in arenas.names():
         parser.error(f"unknown arena {args.arena!r}; known arenas: {', '.join(arenas.names())}")
-    if args.episodes is not None and args.episodes < 1:
-        parser.error(f"--episodes must be >= 1, got {args.episodes}")
     if args.planning_steps is not None and args.learner != "dyna-q":
         parser.error("--planning-steps applies to --learner dyna-q only")
+    if args.learner not in RESUMABLE and (args.resume or args.checkpoint_every is not None):
+        parser.error(f"--resume and --checkpoint-every apply to the tabular learners ({', '.join(RESUMABLE)}) only")
+    if args.out.exists() and not args.out.is_dir():
+        parser.error(f"--out {str(args.out)!r} exists and is not a directory")
     return args
 
 
@@ -67,24 +107,105 @@ def plot_curve(returns: np.ndarray, steps: np.ndarray, path: Path, title: str) -
     plt.close(fig)
 
 
+def _stem(args: argparse.Namespace) -> str:
+    return f"{args.learner}-{args.arena}-{args.phase}-seed{args.seed}"
+
+
+def _progress(args: argparse.Namespace, learner: Any, done: int, total: int) -> dict[str, Any]:
+    """What a resumed run must agree on, and how far the run got."""
+    return {"learner": args.learner, "arena": args.arena, "phase": args.phase, "seed": args.seed,
+            "config": learner.config.to_dict(), "episodes": total, "episodes_done": done}
+
+
+def _resume(args: argparse.Namespace, checkpoint: Path, arena: Any, fresh: Any, total: int) -> tuple[Any, int, list, list]:
+    """The learner and curves from ``checkpoint``; SystemExit(2) with the reason if it cannot be continued."""
+    from agents.checkpoint import CheckpointError
+
+    cls = type(fresh)
+    try:
+        learner = cls.load(checkpoint, arena=arena)
+    except (CheckpointError, FileNotFoundError) as err:
+        _fail(f"cannot resume: {err}")
+    state = learner.resume_state
+    progress = (state or {}).get("progress")
+    if not isinstance(progress, dict):
+        _fail(f"cannot resume: {checkpoint} has no training progress (written without --checkpoint-every "
+              "or by an older version); start again without --resume")
+    expected = _progress(args, fresh, 0, total)
+    diffs = [f"{k}: checkpoint {progress.get(k)!r}, now {v!r}" for k, v in expected.items()
+             if k != "episodes_done" and progress.get(k) != v]
+    if diffs:
+        _fail(f"cannot resume {checkpoint}: it was written with other options ({'; '.join(diffs)})")
+    done = progress.get("episodes_done")
+    curves = state.get("curves", {})
+    returns, steps = curves.get("returns"), curves.get("steps")
+    if (not isinstance(done, int) or not 0 <= done <= total or returns is None or steps is None
+            or len(returns) != done or len(steps) != done):
+        _fail(f"cannot resume: {checkpoint} has inconsistent progress (episodes_done {done!r})")
+    return learner, done, [np.asarray(returns, dtype=np.float64)], [np.asarray(steps, dtype=np.int64)]
+
+
+def _fail(message: str) -> None:
+    print(f"shieldgame train: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     arena = arenas.make(args.arena, phase=args.phase)
     options = {} if args.planning_steps is None else {"planning_steps": args.planning_steps}
     learner = make_learner(args.learner, arena, seed=args.seed, **options)
-    result = learner.train(arena, seed=args.seed, episodes=args.episodes, progress=not args.no_progress)
-    args.out.mkdir(parents=True, exist_ok=True)
-    stem = f"{args.learner}-{args.arena}-{args.phase}-seed{args.seed}"
+    total = learner.config.episodes if args.episodes is None else args.episodes
+    stem = _stem(args)
     checkpoint = args.out / f"{stem}{'.pt' if args.learner == 'qnetwork' else '.npz'}"
-    learner.save(checkpoint)
     curve = args.out / f"{stem}-curve.png"
-    plot_curve(result.returns, result.steps, curve, f"{args.learner} on {args.arena} ({args.phase}), seed {args.seed}")
-    print(
-        f"{result.episodes} episodes, {result.env_steps} env steps, {result.updates} updates in {result.seconds:.3f} s; "
-        f"last return {result.returns[-1]:.0f}, last steps {result.steps[-1]}"
-    )
+    returns: list[np.ndarray] = []
+    steps: list[np.ndarray] = []
+    done = 0
+    if args.resume and checkpoint.is_file():
+        learner, done, returns, steps = _resume(args, checkpoint, arena, learner, total)
+        print(f"resuming {checkpoint} at episode {done} of {total}")
+    elif args.resume:
+        print(f"no checkpoint at {checkpoint} to resume; starting from episode 0")
+    every = args.checkpoint_every or total
+    kill_after = int(os.environ.get(_KILL_AFTER_ENV, "0") or 0)
+    written = 0
+    seconds = 0.0
+    while done < total:
+        n = min(every, total - done)
+        # The first segment seeds the learner; later ones (and a resumed run) continue its
+        # PRNG stream, so segmenting never changes the result.
+        result = learner.train(arena, seed=args.seed if done == 0 else None, episodes=n,
+                               progress=not args.no_progress)
+        returns.append(result.returns)
+        steps.append(result.steps)
+        seconds += result.seconds
+        done += n
+        if args.checkpoint_every is not None and done < total:
+            _save(learner, checkpoint, args, done, total, returns, steps)
+            written += 1
+            if kill_after and written >= kill_after:
+                os.kill(os.getpid(), signal.SIGKILL)  # an interruption, not a shutdown: nothing else runs
+    all_returns = np.concatenate(returns) if returns else np.zeros(0)
+    all_steps = np.concatenate(steps) if steps else np.zeros(0, dtype=np.int64)
+    _save(learner, checkpoint, args, done, total, returns, steps)
+    plot_curve(all_returns, all_steps, curve, f"{args.learner} on {args.arena} ({args.phase}), seed {args.seed}")
+    last = f"last return {all_returns[-1]:.0f}, last steps {all_steps[-1]}" if len(all_returns) else "no episodes"
+    env_steps = getattr(learner, "env_steps", getattr(learner, "global_step", 0))
+    print(f"{len(all_returns)} episodes, {env_steps} env steps, {learner.updates} updates "
+          f"in {seconds:.3f} s; {last}")
     print(f"checkpoint: {checkpoint}\ncurve: {curve}")
     return 0
+
+
+def _save(learner: Any, path: Path, args: argparse.Namespace, done: int, total: int,
+          returns: list[np.ndarray], steps: list[np.ndarray]) -> None:
+    if args.learner not in RESUMABLE:
+        learner.save(path)
+        return
+    learner.save(path, progress=_progress(args, learner, done, total),
+                 curves={"returns": np.concatenate(returns) if returns else np.zeros(0),
+                         "steps": np.concatenate(steps) if steps else np.zeros(0, dtype=np.int64)})
 
 
 if __name__ == "__main__":
