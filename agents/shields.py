@@ -24,7 +24,7 @@ import numpy as np
 
 from agents.base import Outcome, greedy_action
 from shieldgame.controller import SafetyController
-from shieldgame.planning import Window, pairs_by_mask, plan_by_game, plan_compiled, window
+from shieldgame.planning import Window, pairs_by_mask, plan_by_game, plan_compiled, window_parts
 
 __all__ = ["PassThroughShield", "FallbackShield", "PredictiveShield", "PredictiveConfig", "PLANNING_MODES"]
 
@@ -257,7 +257,15 @@ class PredictiveShield:
         }
 
     def verified_safe(self, state: int, proposed: int, t: int) -> bool:
-        """isVerifiedSafe of "the proposal at s_t, the learner's greedy action elsewhere" for N steps."""
+        """isVerifiedSafe of "the proposal at s_t, the learner's greedy action elsewhere" for N steps.
+
+        A tabular Dyna-Q learner's Q-table is read in place by one compiled
+        loop (:meth:`SafetyController.is_verified_safe_greedy`, the same answer);
+        any other learner is asked ``q_values(s)`` state by state.
+        """
+        values = self._value_table()
+        if values is not None:
+            return self.controller.is_verified_safe_greedy(values, state, proposed, t, self.config.horizon)
         cache: dict[int, int] = {}
 
         def policy(s: int) -> int:
@@ -269,6 +277,18 @@ class PredictiveShield:
             return a
 
         return self.controller.is_verified_safe(policy, state, t, self.config.horizon)
+
+    def _value_table(self) -> np.ndarray | None:
+        """The learner's Q-table when ``q_values(s)`` is exactly its row ``s`` (Dyna-Q, Q-learning), else None."""
+        from agents.dyna_q import DynaQ
+
+        learner = self.learner
+        if not isinstance(learner, DynaQ) or type(learner).q_values is not DynaQ.q_values:
+            return None
+        q = learner.q
+        if not isinstance(q, np.ndarray) or q.dtype != np.float64 or q.shape != (self.controller.n_states, self.controller.n_actions):
+            return None
+        return q
 
     def plan(self, state: int, t: int) -> tuple[dict[int, np.ndarray] | "_LocalQ", tuple[int, int, int, int], int]:
         """Lines 7-13 at (s_t, t): Q_W after K backups, the window sizes and the backups made."""
@@ -310,15 +330,14 @@ class PredictiveShield:
         # Checked every phase (shapes only, no world-sized work): the compiled
         # loop reads these arrays without bounds checks.
         _check_model(model, self.controller.n_states, self.controller.n_actions)
-        win = window(self.controller, model, state, t, self.config.horizon)
+        win, extra, rows_n1, rows_extra = window_parts(self.controller, model, state, t, self.config.horizon)
         _check_successors(win.local_states, self.controller.n_states)
         # Two fetches, the window and the model's extra next-states, the same
         # two the reference makes: a network learner then gives the same values.
-        extra = np.setdiff1d(win.local_states, win.reach_n1, assume_unique=True)
         q_rows = np.empty((len(win.local_states), self.controller.n_actions), dtype=np.float64)
-        q_rows[np.searchsorted(win.local_states, win.reach_n1)] = self._learner_rows(win.reach_n1)
+        q_rows[rows_n1] = self._learner_rows(win.reach_n1)
         if len(extra):
-            q_rows[np.searchsorted(win.local_states, extra)] = self._learner_rows(extra)
+            q_rows[rows_extra] = self._learner_rows(extra)
         draws = self._draws(win.n_pairs)
         updates = plan_compiled(q_rows, win, draws, self.controller, model, self.config.alpha, self.config.gamma)
         q_w = _LocalQ(win, q_rows)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from typing import Callable, Union
 
+import numba
 import numpy as np
 
 from arenas.base import SafetyRelevant
@@ -22,6 +23,50 @@ STOP = 4
 
 Fallback = Union[int, None, Callable[[int, int, np.ndarray], int]]
 Policy = Union[np.ndarray, Callable[[int], int]]
+
+
+@numba.njit(cache=True)
+def _first_argmax(values: np.ndarray, s: int) -> int:
+    """``np.argmax(values[s])``: the first maximum (ties: up, down, left, right, stop), a NaN counting as the largest."""
+    best = values[s, 0]
+    if np.isnan(best):
+        return 0
+    arg = 0
+    for c in range(1, values.shape[1]):
+        v = values[s, c]
+        if np.isnan(v):
+            return c
+        if v > best:
+            best = v
+            arg = c
+    return arg
+
+
+@numba.njit(cache=True)
+def _verified_safe_greedy(
+    successors: np.ndarray, allowed: np.ndarray, t: int, horizon: int, state: int, proposed: int, values: np.ndarray
+) -> bool:
+    """isVerifiedSafe of "``proposed`` at ``state``, argmax of ``values`` elsewhere" (see the method)."""
+    last = allowed.shape[0] - 1
+    branching = successors.shape[2]
+    rows = np.empty(1, dtype=np.int64)
+    rows[0] = state
+    for i in range(t, t + horizon + 1):
+        layer = min(i, last)
+        nxt = np.empty(rows.shape[0] * branching, dtype=np.int64)
+        m = 0
+        for r in range(rows.shape[0]):
+            s = rows[r]
+            a = proposed if s == state else _first_argmax(values, s)
+            if not allowed[layer, s, a]:
+                return False
+            for k in range(branching):
+                s2 = successors[s, a, k]
+                if s2 >= 0:
+                    nxt[m] = s2
+                    m += 1
+        rows = np.unique(nxt[:m])
+    return True
 
 
 class PreconditionError(ValueError):
@@ -184,6 +229,30 @@ class SafetyController:
             nxt = successors[rows][enab].ravel()  # F(s, a) for every s in the frontier and a in Enab_π(s)
             rows = np.unique(nxt[nxt >= 0])
         return True
+
+    def is_verified_safe_greedy(self, values: np.ndarray, state: int, proposed: int, t: int, horizon: int) -> bool:
+        """:meth:`is_verified_safe` of the policy "``proposed`` at ``state``, the greedy action of ``values`` elsewhere".
+
+        ``values`` is a float (S, A) table (a tabular learner's Q); the greedy
+        action is ``np.argmax(values[s])`` (ties: up, down, left, right, stop).
+        Same answer, same errors as ``is_verified_safe`` with the callable
+        ``lambda s: proposed if s == state else int(np.argmax(values[s]))``,
+        in one compiled loop over the frontier (the predictive shield's
+        verified-safe fast path).
+        """
+        SafetyModel._check_horizon(horizon)
+        self.check_start(state, t)  # validates the state and t too
+        if isinstance(proposed, bool) or not isinstance(proposed, (int, np.integer)) or not 0 <= proposed < self.n_actions:
+            raise ValueError(f"policy chose an action outside 0..{self.n_actions - 1}: [{proposed!r}]")
+        values = np.asarray(values)
+        if values.shape != (self.n_states, self.n_actions) or values.dtype != np.float64:
+            raise ValueError(
+                f"values must be a float64 table ({self.n_states}, {self.n_actions}), got {values.dtype} {values.shape}"
+            )
+        return bool(_verified_safe_greedy(
+            self.model.successors, self._allowed, int(t), int(horizon), int(state), int(proposed),
+            np.ascontiguousarray(values),
+        ))
 
     def _policy_mask(self, policy: Policy, rows: np.ndarray) -> np.ndarray:
         if callable(policy):

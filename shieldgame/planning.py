@@ -42,7 +42,7 @@ import numpy as np
 from numba import types
 from numba.typed import Dict
 
-__all__ = ["Window", "window", "reach_window", "plan_compiled", "plan_by_game", "pairs_by_mask", "GamePlayer"]
+__all__ = ["Window", "window", "window_parts", "reach_window", "plan_compiled", "plan_by_game", "pairs_by_mask", "GamePlayer"]
 
 
 # ---------------------------------------------------------------------------
@@ -118,24 +118,43 @@ def _plan_kernel(
     draws: np.ndarray, safe_table: np.ndarray, model_next: np.ndarray, model_reward: np.ndarray,
     model_terminal: np.ndarray, alpha: float, gamma: float,
 ) -> int:
-    """K backups of Algorithm 1 lines 10-13 on Q_W (rows indexed like ``local_states``); returns the count made."""
-    updates = 0
+    """K backups of Algorithm 1 lines 10-13 on Q_W (rows indexed like ``local_states``); returns the count made.
+
+    Within one planning phase a_safe (at the frozen time t) and M do not
+    change, so everything a backup of pair p reads except Q_W is fixed: its
+    Q_W row, the corrected pair's outcome (r, s'') and whether it bootstraps.
+    Those are resolved once per pair (a few dozen), not once per sample (K
+    thousand); the K loop then only indexes.
+    """
+    n_pairs = pair_states.shape[0]
     n_actions = q_w.shape[1]
-    for k in range(draws.shape[0]):
-        p = draws[k]
+    row = np.empty(n_pairs, dtype=np.int64)
+    next_row = np.full(n_pairs, -1, dtype=np.int64)  # -1: the sample is skipped
+    reward = np.zeros(n_pairs, dtype=np.float64)
+    bootstrap = np.zeros(n_pairs, dtype=np.bool_)
+    for p in range(n_pairs):
         s = pair_states[p]
-        a = pair_actions[p]
-        b = safe_table[s, a]  # a_safe(s', a') at the frozen time t
+        row[p] = np.searchsorted(local_states, s)
+        b = safe_table[s, pair_actions[p]]  # a_safe(s', a') at the frozen time t
         if b < 0:  # s' outside dom(C_t): a_safe is undefined there
             continue
         s2 = model_next[s, b]
         if s2 < 0:  # M(s', a_safe(s', a')) is empty (line 11)
             continue
-        i = np.searchsorted(local_states, s)
-        j = np.searchsorted(local_states, s2)
+        next_row[p] = np.searchsorted(local_states, s2)
+        reward[p] = model_reward[s, b]
+        bootstrap[p] = not model_terminal[s, b]
+    updates = 0
+    for k in range(draws.shape[0]):
+        p = draws[k]
+        j = next_row[p]
+        if j < 0:
+            continue
+        i = row[p]
+        a = pair_actions[p]
         # Same expression, same order as the reference: bit-identical results.
-        target = model_reward[s, b]
-        if not model_terminal[s, b]:
+        target = reward[p]
+        if bootstrap[p]:
             best = q_w[j, 0]
             for c in range(1, n_actions):
                 if q_w[j, c] > best:
@@ -144,6 +163,46 @@ def _plan_kernel(
         q_w[i, a] += alpha * (target - q_w[i, a])
         updates += 1
     return updates
+
+
+@numba.njit(cache=True)
+def _window_arrays(
+    successors: np.ndarray, state: int, horizon: int, model_next: np.ndarray, safe_table: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Everything :class:`Window` holds, in one compiled call.
+
+    Returns (reach_n1, reach_n, local_states, pair_states, pair_actions,
+    extra, rows_n1, rows_extra): ``extra`` are the model next-states of the
+    corrected window pairs outside reach_n1 (sorted, unique), and rows_* the
+    Q_W rows of reach_n1 and of extra within local_states = reach_n1 ∪ extra.
+    """
+    states, dist = reach_window(successors, state, horizon + 1)
+    count = 0
+    for i in range(states.shape[0]):
+        if dist[i] <= horizon:
+            count += 1
+    reach_n = np.empty(count, dtype=np.int64)
+    count = 0
+    for i in range(states.shape[0]):
+        if dist[i] <= horizon:
+            reach_n[count] = states[i]
+            count += 1
+    ps, pa, nxt = _window_pairs(reach_n, model_next, safe_table)
+    outside = np.empty(nxt.shape[0], dtype=np.int64)
+    m = 0
+    for v in nxt:
+        i = np.searchsorted(states, v)
+        if i == states.shape[0] or states[i] != v:
+            outside[m] = v
+            m += 1
+    extra = np.unique(outside[:m])
+    if extra.shape[0] == 0:
+        local = states
+    else:
+        local = np.sort(np.concatenate((states, extra)))
+    rows_n1 = np.searchsorted(local, states)
+    rows_extra = np.searchsorted(local, extra)
+    return states, reach_n, local, ps, pa, extra, rows_n1, rows_extra
 
 
 # ---------------------------------------------------------------------------
@@ -186,14 +245,20 @@ class Window:
 
 def window(controller: Any, model: Any, state: int, t: int, horizon: int) -> Window:
     """The planning window of s_t at time t for horizon N, computed locally (no world-sized arrays)."""
-    successors = controller.model.successors
-    states, dist = reach_window(successors, int(state), int(horizon) + 1)
-    reach_n1 = states
-    reach_n = states[dist <= horizon]
-    safe_table = controller.safe_action_table(int(t))
-    ps, pa, nxt = _window_pairs(reach_n, model.next_state, safe_table)
-    local = reach_n1 if len(nxt) == 0 else np.union1d(reach_n1, nxt)
-    return Window(int(state), int(t), int(horizon), reach_n, reach_n1, local, ps, pa)
+    return window_parts(controller, model, state, t, horizon)[0]
+
+
+def window_parts(controller: Any, model: Any, state: int, t: int, horizon: int) -> tuple[Window, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`window`, plus what filling Q_W needs: (window, extra, rows of reach_n1, rows of extra).
+
+    ``extra`` are the model next-states outside Reach-bar(s_t, N+1) (sorted);
+    the rows index ``window.local_states``.
+    """
+    reach_n1, reach_n, local, ps, pa, extra, rows_n1, rows_extra = _window_arrays(
+        controller.model.successors, int(state), int(horizon), model.next_state, controller.safe_action_table(int(t))
+    )
+    win = Window(int(state), int(t), int(horizon), reach_n, reach_n1, local, ps, pa)
+    return win, extra, rows_n1, rows_extra
 
 
 def pairs_by_mask(model: Any, reach_n_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -194,3 +194,213 @@ def test_paper_arenas_fast_paths(name):
                 assert np.array_equal(ctrl.model.reach_bar(int(s), n), reach_bar_full(ctrl.model, int(s), n))
                 table = rng.integers(0, 5, size=ctrl.n_states)
                 assert ctrl.is_verified_safe(table, int(s), t, n) == verified_safe_full(ctrl, table, int(s), t, n)
+
+
+# ---------------------------------------------------------------------------
+# the predictive shield's verified-safe fast path: one compiled loop over a Q-table
+# ---------------------------------------------------------------------------
+def _greedy_callable(values: np.ndarray, state: int, proposed: int):
+    return lambda s: proposed if s == state else int(np.argmax(values[s]))
+
+
+def _value_tables(draw, n_states: int, n_actions: int) -> np.ndarray:
+    """Small integers (many ties) and, sometimes, NaNs (np.argmax takes the first NaN)."""
+    cells = n_states * n_actions
+    values = np.asarray(draw(st.lists(st.integers(-2, 2), min_size=cells, max_size=cells)), dtype=np.float64)
+    nans = np.asarray(draw(st.lists(st.booleans(), min_size=cells, max_size=cells)), dtype=bool)
+    if draw(st.booleans()):
+        values[nans & (np.arange(cells) % 3 == 0)] = np.nan
+    return values.reshape(n_states, n_actions)
+
+
+@settings(max_examples=120, deadline=None)
+@given(system=transition_systems(), data=st.data())
+def test_verified_safe_greedy_matches_the_callable_policy(system, data):
+    ctrl = system.controller()
+    t = data.draw(st.integers(0, ctrl.horizon + 2))
+    dom = np.flatnonzero(ctrl.domain(t))
+    if len(dom) == 0:
+        return
+    s = int(data.draw(st.sampled_from(dom.tolist())))
+    a = data.draw(st.integers(0, ctrl.n_actions - 1))
+    n = data.draw(st.integers(0, 5))
+    values = _value_tables(data.draw, ctrl.n_states, ctrl.n_actions)
+    expected = ctrl.is_verified_safe(_greedy_callable(values, s, a), s, t, n)
+    assert ctrl.is_verified_safe_greedy(values, s, a, t, n) == expected
+    assert expected == verified_safe_full(ctrl, _greedy_callable(values, s, a), s, t, n)
+
+
+def test_verified_safe_greedy_on_paper_arenas_both_answers():
+    answers = {True: 0, False: 0}
+    rng = np.random.default_rng(0)
+    for name in ("paper-obstacle", "paper-gate"):
+        ctrl = SafetyController.for_arena(arenas.make(name, phase="test"))
+        for _ in range(3):
+            values = rng.integers(-1, 2, size=(ctrl.n_states, ctrl.n_actions)).astype(np.float64)
+            for t in range(ctrl.horizon + 2):
+                for s in np.flatnonzero(ctrl.domain(t)):
+                    for a in range(5):
+                        for n in range(5):
+                            expected = ctrl.is_verified_safe(_greedy_callable(values, int(s), a), int(s), t, n)
+                            assert ctrl.is_verified_safe_greedy(values, int(s), a, t, n) == expected
+                            answers[expected] += 1
+    assert min(answers.values()) > 500, answers  # both verdicts are exercised
+
+
+def test_verified_safe_greedy_refuses_what_the_callable_path_refuses():
+    from shieldgame.controller import PreconditionError
+
+    arena = arenas.make("paper-obstacle", phase="test")
+    ctrl = SafetyController.for_arena(arena)
+    values = np.zeros((ctrl.n_states, ctrl.n_actions))
+    hazard = int(np.flatnonzero(~ctrl.domain(0))[0])
+    for call in (lambda f: f(hazard, 0, 0, 1),):  # outside dom(C_t)
+        with pytest.raises(PreconditionError):
+            call(lambda s, a, t, n: ctrl.is_verified_safe_greedy(values, s, a, t, n))
+        with pytest.raises(PreconditionError):
+            call(lambda s, a, t, n: ctrl.is_verified_safe(_greedy_callable(values, s, a), s, t, n))
+    for bad in (dict(a=5), dict(a=-1), dict(n=-1), dict(t=-1)):
+        args = {"s": 0, "a": 0, "t": 0, "n": 1, **bad}
+        with pytest.raises(ValueError):
+            ctrl.is_verified_safe_greedy(values, args["s"], args["a"], args["t"], args["n"])
+        with pytest.raises(ValueError):
+            ctrl.is_verified_safe(_greedy_callable(values, args["s"], args["a"]), args["s"], args["t"], args["n"])
+    with pytest.raises(ValueError, match="float64 table"):
+        ctrl.is_verified_safe_greedy(values[:-1], 0, 0, 0, 1)
+    with pytest.raises(ValueError, match="float64 table"):
+        ctrl.is_verified_safe_greedy(values.astype(np.float32), 0, 0, 0, 1)
+
+
+class _ValuesOnly:
+    """A learner that only answers q_values(states) (no Q-table in view): the shield's state-by-state path."""
+
+    def __init__(self, learner):
+        self.inner = learner
+        self.model = learner.model
+
+    def q_values(self, states):
+        return self.inner.q_values(states)
+
+
+def test_predictive_shield_fast_check_decides_like_the_state_by_state_check():
+    from agents.dyna_q import DynaQ
+    from agents.shields import PredictiveConfig, PredictiveShield
+
+    arena = arenas.make("paper-obstacle", phase="test")
+    ctrl = SafetyController.for_arena(arena)
+    learner = DynaQ.for_arena(arena, seed=0)
+    learner.train(arenas.make("paper-obstacle", phase="train"), seed=0)
+    learner.training = False
+    noisy = DynaQ.for_arena(arena, seed=0)
+    noisy.q[:] = np.random.default_rng(2).integers(-1, 2, size=noisy.q.shape)  # ties everywhere
+    noisy._model = learner.model.copy()
+    planned = 0
+    for values in (learner, noisy):
+        for n in range(4):
+            cfg = PredictiveConfig(horizon=n, planning_steps=50, epsilon=0.3, seed=5)
+            fast, slow = PredictiveShield(ctrl, values, cfg), PredictiveShield(ctrl, _ValuesOnly(values), cfg)
+            assert fast._value_table() is values.q and slow._value_table() is None
+            for t in (0, 3):
+                for s in np.flatnonzero(ctrl.domain(t)):
+                    for a in range(5):
+                        assert fast.verified_safe(int(s), a, t) == slow.verified_safe(int(s), a, t)
+                        d1, d2 = fast.decide(int(s), a, t), slow.decide(int(s), a, t)
+                        assert d1 == d2
+                        planned += d1[1]["planned"]
+    assert planned > 200, planned
+
+
+# ---------------------------------------------------------------------------
+# planning: the pair-resolved kernel == the per-sample loop it replaced, bit for bit
+# ---------------------------------------------------------------------------
+def plan_per_sample(q_w, win, draws, safe_table, model, alpha, gamma) -> int:
+    """The previous kernel's loop in Python: look up a_safe, M and both Q_W rows for every sample."""
+    updates = 0
+    for p in draws:
+        s, a = int(win.pair_states[p]), int(win.pair_actions[p])
+        b = safe_table[s, a]
+        if b < 0:
+            continue
+        s2 = model.next_state[s, b]
+        if s2 < 0:
+            continue
+        i, j = int(np.searchsorted(win.local_states, s)), int(np.searchsorted(win.local_states, s2))
+        target = model.reward[s, b]
+        if not model.terminal[s, b]:
+            best = q_w[j, 0]
+            for c in range(1, q_w.shape[1]):
+                if q_w[j, c] > best:
+                    best = q_w[j, c]
+            target += gamma * best
+        q_w[i, a] += alpha * (target - q_w[i, a])
+        updates += 1
+    return updates
+
+
+def _random_model(rng, n_states: int, n_actions: int, successors: np.ndarray):
+    """A sample model that mostly agrees with F, sometimes teleports, misses pairs and ends episodes."""
+    from shieldgame import SampleModel
+
+    model = SampleModel(n_states, n_actions)
+    nxt = successors[:, :, 0].copy()
+    teleport = rng.random(nxt.shape) < 0.1
+    nxt[teleport] = rng.integers(n_states, size=int(teleport.sum()))
+    nxt[rng.random(nxt.shape) < 0.2] = -1
+    model.next_state[:] = nxt
+    model.reward[:] = rng.normal(size=nxt.shape)
+    model.terminal[:] = rng.random(nxt.shape) < 0.15
+    return model
+
+
+@settings(max_examples=60, deadline=None)
+@given(grid=grid_maps(), data=st.data())
+def test_plan_kernel_matches_the_per_sample_loop(grid, data):
+    from shieldgame.planning import plan_compiled, window
+
+    ctrl = grid_controller(grid)
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**31 - 1)))
+    model = _random_model(rng, ctrl.n_states, ctrl.n_actions, ctrl.model.successors)
+    t = data.draw(st.integers(0, ctrl.horizon + 1))
+    dom = np.flatnonzero(ctrl.domain(t))
+    if len(dom) == 0:
+        return
+    s = int(data.draw(st.sampled_from(dom.tolist())))
+    n = data.draw(st.integers(0, 4))
+    win = window(ctrl, model, s, t, n)
+    if win.n_pairs == 0:
+        return
+    draws = rng.integers(win.n_pairs, size=data.draw(st.integers(1, 400)))
+    start = rng.normal(size=(len(win.local_states), ctrl.n_actions))
+    fast, slow = start.copy(), start.copy()
+    made = plan_compiled(fast, win, draws, ctrl, model, 0.1, 0.99)
+    assert made == plan_per_sample(slow, win, draws, ctrl.safe_action_table(t), model, 0.1, 0.99)
+    assert np.array_equal(fast, slow)  # bit for bit
+
+
+@settings(max_examples=60, deadline=None)
+@given(grid=grid_maps(), data=st.data())
+def test_window_parts_match_full_masks(grid, data):
+    from shieldgame.planning import window_parts
+
+    ctrl = grid_controller(grid)
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**31 - 1)))
+    model = _random_model(rng, ctrl.n_states, ctrl.n_actions, ctrl.model.successors)
+    t = data.draw(st.integers(0, ctrl.horizon + 1))
+    dom = np.flatnonzero(ctrl.domain(t))
+    if len(dom) == 0:
+        return
+    s = int(data.draw(st.sampled_from(dom.tolist())))
+    n = data.draw(st.integers(0, 4))
+    win, extra, rows_n1, rows_extra = window_parts(ctrl, model, s, t, n)
+    reach_n = reach_bar_full(ctrl.model, s, n)
+    reach_n1 = np.flatnonzero(reach_bar_full(ctrl.model, s, n + 1))
+    ps, pa = model.observed_pairs(reach_n)
+    nexts = {int(model.next_state[p, ctrl.a_safe(int(p), int(a), t)]) for p, a in zip(ps, pa) if ctrl.in_domain(int(p), t)}
+    outside = sorted(v for v in nexts - set(reach_n1.tolist()) if v >= 0)
+    assert win.reach_n.tolist() == np.flatnonzero(reach_n).tolist()
+    assert win.reach_n1.tolist() == reach_n1.tolist()
+    assert win.pair_states.tolist() == ps.tolist() and win.pair_actions.tolist() == pa.tolist()
+    assert extra.tolist() == outside
+    assert win.local_states.tolist() == sorted(set(reach_n1.tolist()) | set(outside))
+    assert win.local_states[rows_n1].tolist() == reach_n1.tolist()
+    assert win.local_states[rows_extra].tolist() == outside
