@@ -172,6 +172,8 @@ class raw_env(AECEnv):
         self.time_bound = int(max_steps) + 1 if max_steps else _UNBOUNDED_T
         # Enab_F as int8 rows, computed once: the masks are read every cycle.
         self._enabled = controller.model.enabled_table.astype(np.int8)
+        # C_t for t = 0..T as int8 rows, for the same reason (T + 1 layers, S x A each).
+        self._safe = np.stack([controller.allowed_table(t) for t in range(controller.horizon + 1)]).astype(np.int8)
         self._zero_mask = np.zeros(n_actions, dtype=np.int8)
 
         self.possible_agents = list(AGENTS)
@@ -210,7 +212,7 @@ class raw_env(AECEnv):
     # -- masks -------------------------------------------------------------
     def safe_mask(self) -> np.ndarray:
         """C_t(s) of the current state and time as int8 (all zeros outside dom(C_t))."""
-        return self.controller.allowed_table(self.t)[self.state_index].astype(np.int8)
+        return self._safe[min(self.t, self.controller.horizon), self.state_index].copy()
 
     def legal_mask(self, agent: str) -> np.ndarray:
         """The moves ``agent`` may make now (int8): Enab_F(s) for the learner, see the table for the shield."""
@@ -295,7 +297,7 @@ class raw_env(AECEnv):
 
     def _execute(self, applied: int) -> None:
         state, t, proposed = self.state_index, self.t, self.proposed
-        verified = bool(self.controller.allowed_table(t)[state, applied])
+        verified = bool(self._safe[min(t, self.controller.horizon), state, applied])
         next_state, reward, terminated, truncated, arena_info = self.arena.step(applied)
         collision = bool(arena_info.get("collision", False))
         intervened = applied != proposed
