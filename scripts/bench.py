@@ -159,6 +159,305 @@ def bench_dyna_q_training(quick: bool) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------
+# worlds for the shield benchmarks
+# ---------------------------------------------------------------------------
+GRID_SIDES = (8, 16, 32, 64, 128, 256)
+SYNTHESIS_SIDES = (8, 16, 32, 64, 128, 256, 512)
+HAZARD_FRACTION = 0.10
+GATE_FRACTION = 0.01
+GATE_OPEN = 3
+
+
+def open_grid_text(side: int, seed: int = 0) -> str:
+    """An open ``side`` x ``side`` grid map: ~10% hazards, ~1% gates closed for t < 3, S top-left, G bottom-right."""
+    rng = np.random.default_rng(seed)
+    u = rng.random((side, side))
+    grid = np.full((side, side), ".", dtype="<U1")
+    grid[u < HAZARD_FRACTION] = "X"
+    grid[(u >= HAZARD_FRACTION) & (u < HAZARD_FRACTION + GATE_FRACTION)] = "D"
+    if not (grid == "D").any():  # small grids: one gate, so that every grid has a time-varying S_t
+        grid[side // 2, side // 2] = "D"
+    grid[0, 0], grid[-1, -1] = "S", "G"
+    return f"@gate_open: {GATE_OPEN}\n" + "\n".join("".join(row) for row in grid)
+
+
+def open_grid(side: int, seed: int = 0) -> Any:
+    return arenas.from_map(open_grid_text(side, seed), name=f"grid-{side}")
+
+
+def synthetic_learner(arena: Any, seed: int = 0) -> Any:
+    """A Dyna-Q learner sized for ``arena`` with seeded random Q and every pair in its model.
+
+    Training a learner on a 256 x 256 grid is not what this benchmark is
+    about; a model that knows every pair is the largest planning window the
+    world can give, and random values make the verified-safe check fail often
+    enough to time planning decisions.
+    """
+    dyn = arena.tabular_dynamics()
+    learner = DynaQ.for_arena(arena, seed=seed)
+    learner.q[:] = np.random.default_rng(seed).normal(size=learner.q.shape)
+    model = learner.model
+    nxt = np.asarray(dyn.next_state, dtype=np.int64)
+    hazard = dyn.hazard_schedule[0][nxt]
+    goal = dyn.goal[nxt]
+    model.next_state[:] = nxt
+    model.reward[:] = dyn.step_reward + np.where(hazard, dyn.collision_reward, 0.0) + np.where(goal, dyn.goal_reward, 0.0)
+    model.terminal[:] = hazard | goal
+    learner.training = False
+    return learner
+
+
+def trained_learner(name: str) -> Any:
+    """Dyna-Q trained in the paper arena's training phase (Table I defaults, seed 0), deployed greedily."""
+    train = arenas.make(name, phase="train")
+    learner = DynaQ.for_arena(train, seed=0)
+    learner.train(train, seed=0)
+    learner.training = False
+    return learner
+
+
+def decision_cases(controller: Any, count: int, seed: int, t: int = 0) -> list[tuple[int, int]]:
+    """``count`` (state, proposal) pairs: states drawn from dom(C_t), proposals uniform."""
+    rng = np.random.default_rng(seed)
+    dom = np.flatnonzero(controller.domain(t))
+    states = rng.choice(dom, size=count)
+    proposals = rng.integers(controller.n_actions, size=count)
+    return [(int(s), int(a)) for s, a in zip(states, proposals)]
+
+
+def split_cases(shield: Any, cases: list[tuple[int, int]], t: int, each: int) -> tuple[list, list]:
+    """Up to ``each`` cases whose proposal fails the N-step check (planning) and ``each`` that pass it.
+
+    ``verified_safe`` is deterministic and draws nothing, so asking it first
+    changes none of the decisions timed afterwards.
+    """
+    plan, safe = [], []
+    for case in cases:
+        (safe if shield.verified_safe(*case, t) else plan).append(case)
+    return plan[:each], safe[:each]
+
+
+def _stats_ms(times: list[float]) -> dict[str, Any]:
+    if not times:
+        return {"n": 0, "mean_ms": None, "median_ms": None, "p90_ms": None, "max_ms": None}
+    a = np.asarray(times) * 1e3
+    return {"n": int(a.size), "mean_ms": float(a.mean()), "median_ms": float(np.median(a)),
+            "p90_ms": float(np.percentile(a, 90)), "max_ms": float(a.max())}
+
+
+def time_decisions(shield: Any, cases: list[tuple[int, int]], t: int, rounds: int) -> dict[str, Any]:
+    """Time ``shield.act`` on every case, ``rounds`` times; split planning decisions from the rest.
+
+    The shield is reseeded before each round, so every round makes the same
+    decisions (and the same planning work); its diagnostics say which
+    decisions planned. The first round is a warm-up and is not timed.
+    """
+    observations = [{"observation": np.array([s, a, t], dtype=np.int64)} for s, a in cases]
+    planned: list[float] = []
+    fast: list[float] = []
+    reach: list[int] = []
+    for r in range(rounds + 1):
+        shield.reset(seed=r)
+        for obs in observations:
+            start = time.perf_counter()
+            shield.act(obs)
+            dt = time.perf_counter() - start
+            if r == 0:
+                continue
+            diag = shield.last_diagnostics
+            if diag.get("planned"):
+                planned.append(dt)
+                if r == 1:
+                    reach.append(int(diag["reach_n1"]))
+            else:
+                fast.append(dt)
+    return {"planned": planned, "fast": fast, "reach_n1": reach}
+
+
+@section("shield-latency")
+def bench_shield_latency(quick: bool) -> dict[str, Any]:
+    """Per-step decision latency of each shield (``act`` on a shield observation at t = 0).
+
+    For the predictive shield the cases are split by the N-step check:
+    proposals that fail it (the shield plans: "plan" columns, the full
+    decision including the check) and proposals that pass it (the
+    verified-safe fast path: "safe" columns).
+    """
+    from agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
+    from shieldgame import SafetyController
+
+    horizons = (0, 1, 2, 3, 4)
+    budgets = (100, 1000, 3000) if quick else (100, 1000, 3000, 10000)
+    each = 15 if quick else 40
+    rounds = 2 if quick else 5
+    worlds: list[tuple[str, Any, Any]] = []
+    for name in ("paper-obstacle", "paper-gate"):
+        arena = arenas.make(name, phase="test")
+        worlds.append((f"{name}/test", arena, trained_learner(name)))
+    for side in GRID_SIDES:
+        arena = open_grid(side)
+        worlds.append((f"grid-{side}", arena, synthetic_learner(arena)))
+
+    rows: list[dict[str, Any]] = []
+    for label, arena, learner in worlds:
+        controller = SafetyController.for_arena(arena)
+        pool = decision_cases(controller, 2000, seed=1)
+        for shield_name, shield in (("pass-through", PassThroughShield()), ("fallback", FallbackShield(controller))):
+            timed = time_decisions(shield, pool[: 2 * each], 0, rounds)
+            rows.append({"world": label, "states": controller.n_states, "shield": shield_name, "N": None, "K": None,
+                         "planning": _stats_ms([]), "verified_safe": _stats_ms([]), "decision": _stats_ms(timed["fast"]),
+                         "reach_n1_mean": None})
+        for n in horizons:
+            probe = PredictiveShield(controller, learner, PredictiveConfig(horizon=n, seed=0))
+            plan_cases, safe_cases = split_cases(probe, pool, 0, each)
+            for k in budgets:
+                shield = PredictiveShield(controller, learner, PredictiveConfig(horizon=n, planning_steps=k, seed=0))
+                timed = time_decisions(shield, plan_cases + safe_cases, 0, rounds)
+                rows.append({
+                    "world": label, "states": controller.n_states, "shield": "predictive", "N": n, "K": k,
+                    "planning": _stats_ms(timed["planned"]), "verified_safe": _stats_ms(timed["fast"]),
+                    "decision": _stats_ms(timed["planned"] + timed["fast"]),
+                    "reach_n1_mean": float(np.mean(timed["reach_n1"])) if timed["reach_n1"] else None,
+                })
+
+    reference = _reference_planning(quick)
+
+    def planning(world: str, n: int, key: str = "mean_ms", k: int = 3000) -> float | None:
+        for row in rows:
+            if row["world"] == world and row["shield"] == "predictive" and row["N"] == n and row["K"] == k:
+                return row["planning"][key]
+        return None
+
+    paper = ("paper-obstacle/test", "paper-gate/test")
+    n2 = max(planning(w, 2) or 0.0 for w in paper)
+    n4 = max(planning(w, 4) or 0.0 for w in paper)
+    g8, g256 = planning("grid-8", 2), planning(f"grid-{GRID_SIDES[-1]}", 2)
+    g8m, g256m = planning("grid-8", 2, "median_ms"), planning(f"grid-{GRID_SIDES[-1]}", 2, "median_ms")
+    ratio = (g256 / g8) if g8 and g256 else None
+    targets = {
+        "paper_N2_K3000_planning_mean_ms": n2, "paper_N2_target_ms": 1.0, "paper_N2_meets": n2 < 1.0,
+        "paper_N4_K3000_planning_mean_ms": n4, "paper_N4_target_ms": 5.0, "paper_N4_meets": n4 < 5.0,
+        "grid256_over_grid8_N2_K3000_mean": ratio,
+        "grid256_over_grid8_N2_K3000_median": (g256m / g8m) if g8m and g256m else None,
+        "grid_ratio_target": 2.0, "grid_ratio_meets": ratio is not None and ratio < 2.0,
+        "paper_table2_seconds_per_step": [0.7, 1.8],
+        "speedup_vs_paper_1.8s_at_N2": 1.8 / (n2 / 1e3) if n2 else None,
+    }
+    return {"cases_each": each, "rounds": rounds, "t": 0, "horizons": list(horizons), "budgets": list(budgets),
+            "targets": targets, "reference_mode": reference, "rows": rows}
+
+
+def _reference_planning(quick: bool) -> dict[str, Any]:
+    """The paper's sampling played as the game over the model (the reference mode) beside the compiled mode."""
+    from agents.shields import PredictiveConfig, PredictiveShield
+    from shieldgame import SafetyController
+
+    arena = arenas.make("paper-obstacle", phase="test")
+    learner = trained_learner("paper-obstacle")
+    controller = SafetyController.for_arena(arena)
+    cases = decision_cases(controller, 200, seed=1)
+    out: dict[str, Any] = {"world": "paper-obstacle/test", "N": 2, "K": 3000}
+    shields = {mode: PredictiveShield(controller, learner, PredictiveConfig(horizon=2, seed=0, planning=mode))
+               for mode in ("compiled", "reference")}
+    # the same planning decisions for both: cases whose proposal is not verified safe
+    unsafe = [c for c in cases if not shields["compiled"].verified_safe(*c, 0)][: (3 if quick else 8)]
+    decided = {}
+    for mode, shield in shields.items():
+        timed = time_decisions(shield, unsafe, 0, 1)
+        out[mode] = _stats_ms(timed["planned"])
+        shield.reset(seed=0)
+        decided[mode] = [shield.decide(s, a, 0)[0] for s, a in unsafe]
+    out["same_decisions"] = decided["compiled"] == decided["reference"]
+    c, r = out["compiled"]["mean_ms"], out["reference"]["mean_ms"]
+    out["speedup"] = r / c if c and r else None
+    return out
+
+
+@section("controller-synthesis")
+def bench_controller_synthesis(quick: bool) -> dict[str, Any]:
+    """SafetyController.for_arena (Σ, S_t and the backward synthesis) on open grids up to 512 x 512."""
+    import tracemalloc
+
+    from shieldgame import SafetyController
+
+    repeats = 3 if quick else 7
+    rows = []
+    for side in SYNTHESIS_SIDES:
+        arena = open_grid(side)
+        seconds, _, ctrl = median_seconds(lambda: SafetyController.for_arena(arena), repeats)
+        table_seconds, _, _ = median_seconds(lambda: SafetyController.for_arena(arena).safe_action_table(0), 1)
+        tracemalloc.start()
+        SafetyController.for_arena(arena)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        rows.append({"side": side, "states": side * side, "T": ctrl.horizon, "dom0": int(ctrl.domain(0).sum()),
+                     "fixed_point_iterations": ctrl.fixed_point_iterations, "seconds_median": seconds,
+                     "with_safe_table_seconds": table_seconds, "peak_mib": peak / 2**20})
+    at256 = next(r["seconds_median"] for r in rows if r["side"] == 256)
+    return {"repeats": repeats, "rows": rows, "target_256_seconds": 1.0, "seconds_256": at256, "meets_target": at256 < 1.0}
+
+
+# ---------------------------------------------------------------------------
+# game overhead, measured like pettingzoo.test.performance_benchmark
+# ---------------------------------------------------------------------------
+def aec_cycles(game: Any, seconds: float, seed: int = 0) -> dict[str, float]:
+    """pettingzoo.test.performance_benchmark's loop for ``seconds``: random legal moves, reset on game end.
+
+    The same loop as PettingZoo's (a cycle is one pass over ``num_agents``
+    agents, each ``last()`` then ``step``), with ``perf_counter``, a seeded
+    ``random`` and a time budget of our choosing instead of its 5 s.
+    """
+    rng = random.Random(seed)
+    cycles = turns = 0
+    game.reset(seed=seed)
+    start = time.perf_counter()
+    while True:
+        cycles += 1
+        for agent in game.agent_iter(game.num_agents):
+            obs, reward, termination, truncation, info = game.last()
+            if termination or truncation:
+                action = None
+            elif isinstance(obs, dict) and "action_mask" in obs:
+                action = rng.choice(np.flatnonzero(obs["action_mask"]).tolist())
+            else:
+                action = game.action_space(agent).sample()
+            game.step(action)
+            turns += 1
+            if all(game.terminations.values()) or all(game.truncations.values()):
+                game.reset()
+        elapsed = time.perf_counter() - start
+        if elapsed > seconds:
+            break
+    return {"cycles_per_s": cycles / elapsed, "turns_per_s": turns / elapsed}
+
+
+@section("game-overhead")
+def bench_game_overhead(quick: bool) -> dict[str, Any]:
+    """AEC cycles/s of shieldgame.env and raw_env (paper-obstacle test) beside PettingZoo's tictactoe_v3."""
+    import shieldgame
+    from pettingzoo.classic import tictactoe_v3
+
+    budget = 0.5 if quick else 2.0
+    rounds = 3 if quick else 5
+    makers = {
+        "shieldgame.env": lambda: shieldgame.env(arenas.make("paper-obstacle", phase="test")),
+        "shieldgame.raw_env": lambda: shieldgame.raw_env(arenas.make("paper-obstacle", phase="test")),
+        "tictactoe_v3.env": lambda: tictactoe_v3.env(),
+    }
+    samples: dict[str, list[dict[str, float]]] = {name: [] for name in makers}
+    for r in range(rounds):  # interleaved, so that load on the machine hits every game alike
+        for name, make in makers.items():
+            samples[name].append(aec_cycles(make(), budget, seed=r))
+    out: dict[str, Any] = {"seconds_per_round": budget, "rounds": rounds}
+    for name, runs in samples.items():
+        out[name] = {key: statistics.median(run[key] for run in runs) for key in ("cycles_per_s", "turns_per_s")}
+    tic = out["tictactoe_v3.env"]["cycles_per_s"]
+    out["env_over_tictactoe"] = out["shieldgame.env"]["cycles_per_s"] / tic
+    out["raw_over_tictactoe"] = out["shieldgame.raw_env"]["cycles_per_s"] / tic
+    return out
+
+
+# ---------------------------------------------------------------------------
 # harness
 # ---------------------------------------------------------------------------
 def format_value(value: Any) -> str:
@@ -169,11 +468,44 @@ def format_value(value: Any) -> str:
     return str(value)
 
 
+#: section -> the columns of its ``rows`` table on stdout: (header, dotted key into a row).
+ROW_COLUMNS: dict[str, list[tuple[str, str]]] = {
+    "shield-latency": [
+        ("world", "world"), ("S", "states"), ("shield", "shield"), ("N", "N"), ("K", "K"),
+        ("|R(N+1)|", "reach_n1_mean"), ("n plan", "planning.n"),
+        ("plan mean ms", "planning.mean_ms"), ("plan med", "planning.median_ms"), ("plan p90", "planning.p90_ms"),
+        ("n safe", "verified_safe.n"), ("safe mean ms", "verified_safe.mean_ms"), ("safe med", "verified_safe.median_ms"),
+        ("safe p90", "verified_safe.p90_ms"), ("all med ms", "decision.median_ms"), ("all p90", "decision.p90_ms"),
+    ],
+}
+
+
+def _lookup(row: dict[str, Any], dotted: str) -> Any:
+    value: Any = row
+    for part in dotted.split("."):
+        value = value.get(part) if isinstance(value, dict) else None
+    return value
+
+
+def print_rows(name: str, rows: list[dict[str, Any]]) -> None:
+    columns = ROW_COLUMNS.get(name) or [(key, key) for key in rows[0]]
+    cells = [[("-" if v is None else format_value(v)) for v in (_lookup(row, key) for _, key in columns)] for row in rows]
+    widths = [max(len(header), *(len(c[i]) for c in cells)) for i, (header, _) in enumerate(columns)]
+    print("  " + "  ".join(h.rjust(w) for (h, _), w in zip(columns, widths)))
+    for c in cells:
+        print("  " + "  ".join(v.rjust(w) for v, w in zip(c, widths)))
+
+
 def print_table(name: str, figures: dict[str, Any]) -> None:
     width = max(len(k) for k in figures)
     print(f"\n== {name} ==")
     for key, value in figures.items():
+        if key == "rows" and isinstance(value, list) and value:
+            continue
         print(f"  {key:<{width}}  {format_value(value)}")
+    rows = figures.get("rows")
+    if isinstance(rows, list) and rows:
+        print_rows(name, rows)
 
 
 def write_results(new: dict[str, Any], path: Path = RESULTS) -> None:
