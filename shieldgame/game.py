@@ -299,6 +299,7 @@ class raw_env(AECEnv):
         state, t, proposed = self.state_index, self.t, self.proposed
         verified = bool(self._safe[min(t, self.controller.horizon), state, applied])
         next_state, reward, terminated, truncated, arena_info = self.arena.step(applied)
+        next_state, reward = self._check_arena_step(state, applied, next_state, reward)
         collision = bool(arena_info.get("collision", False))
         intervened = applied != proposed
         shield_reward = (self.collision_penalty if collision else 0.0) - (self.intervention_cost if intervened else 0.0)
@@ -324,6 +325,21 @@ class raw_env(AECEnv):
         if terminated or truncated:
             self.terminations = dict.fromkeys(AGENTS, bool(terminated))
             self.truncations = dict.fromkeys(AGENTS, bool(truncated) and not terminated)
+
+    def _check_arena_step(self, state: int, applied: int, next_state: Any, reward: Any) -> tuple[int, float]:
+        """A custom arena's step is input too: a non-finite reward or an impossible state is named, not recorded."""
+        try:
+            s2 = operator.index(next_state.item() if isinstance(next_state, np.ndarray) and next_state.ndim == 0 else next_state)
+            r = float(reward)
+        except (TypeError, ValueError):
+            s2, r = None, float("nan")
+        finite_only = getattr(getattr(self.arena, "unwrapped", self.arena), "finite_rewards_only", True)
+        if s2 is None or not 0 <= s2 < self.n_states or (finite_only and not np.isfinite(r)):
+            raise ValueError(
+                f"the arena {self.arena!r} returned (next_state={next_state!r}, reward={reward!r}) for action {applied} "
+                f"at state {state}, t={self.t}; expected a state in 0..{self.n_states - 1} and a finite reward"
+            )
+        return int(s2), r
 
     # -- rendering ---------------------------------------------------------
     def render(self) -> str | np.ndarray | None:

@@ -45,6 +45,12 @@ class ModelArena(gymnasium.Env):
             space covers times up to it); planning games last one step.
     """
 
+    #: The game refuses non-finite rewards from real arenas; a model arena
+    #: replays whatever the (possibly corrupt) sample model holds, exactly as
+    #: the compiled planning loop reads it, so the two planning modes agree.
+    #: The safety of the applied action never depends on these values.
+    finite_rewards_only = False
+
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
 
     def __init__(self, model: SampleModel, *, t: int = 0, base: Any = None, max_steps: int = 2**31 - 2) -> None:
