@@ -53,6 +53,11 @@ class SafetyModel:
     def from_arena(cls, arena: SafetyRelevant) -> "SafetyModel":
         """Σ of an arena that follows :class:`arenas.base.SafetyRelevant`."""
         arena = getattr(arena, "unwrapped", arena)
+        if not callable(getattr(arena, "successors", None)) or not callable(getattr(arena, "hazard_transitions", None)):
+            raise TypeError(
+                f"{type(arena).__name__} is not a SafetyRelevant arena (it needs successors() and hazard_transitions()); "
+                "pass the safety controller explicitly for other environments"
+            )
         return cls(arena.successors(), arena.hazard_transitions())
 
     # -- the paper's operators ---------------------------------------------

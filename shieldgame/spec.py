@@ -62,6 +62,10 @@ class SafetySpec:
     def from_arena(cls, arena: SafetyRelevant) -> "SafetySpec":
         """S_t = the complement of the arena's hazards at time t."""
         arena = getattr(arena, "unwrapped", arena)
+        if not callable(getattr(arena, "hazards", None)) or not hasattr(arena, "hazards_constant_from"):
+            raise TypeError(
+                f"{type(arena).__name__} is not a SafetyRelevant arena (it needs hazards(t) and hazards_constant_from)"
+            )
         return cls(lambda t: ~np.asarray(arena.hazards(t), dtype=bool), arena.n_states, arena.hazards_constant_from)
 
     def safe(self, t: int) -> np.ndarray:
