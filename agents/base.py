@@ -10,6 +10,7 @@ not.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import operator
 from typing import Any, Mapping, Protocol, runtime_checkable
 
 import numpy as np
@@ -80,3 +81,37 @@ def greedy_action(q: np.ndarray, mask: np.ndarray | None = None) -> int:
             raise ValueError("greedy_action: the action mask allows no action")
         q = np.where(mask, q, -np.inf)
     return int(np.argmax(q))
+
+
+def parse_observation(
+    observation: Mapping[str, Any] | int, n_actions: int, n_states: int | None = None
+) -> tuple[int, np.ndarray]:
+    """``(state, bool action mask)`` from a learner observation, or ValueError naming what is wrong.
+
+    Accepts the game's ``{"observation": state, "action_mask": mask}`` or a
+    bare state (all actions allowed). The state must be one integer (a numpy
+    integer or 0-d integer array too; a float is refused, not truncated) in
+    ``0..n_states-1`` when ``n_states`` is given; the mask must have shape
+    ``(n_actions,)`` and allow at least one action.
+    """
+    if isinstance(observation, Mapping):
+        if "observation" not in observation:
+            raise ValueError(f"a learner observation is {{'observation': state, 'action_mask': mask}}, got keys {sorted(observation)}")
+        raw, mask = observation["observation"], observation.get("action_mask")
+    else:
+        raw, mask = observation, None
+    try:
+        state = operator.index(raw.item() if isinstance(raw, np.ndarray) and raw.ndim == 0 else raw)
+    except TypeError:
+        raise ValueError(f"the observed state must be one integer, got {raw!r}") from None
+    if n_states is not None and not 0 <= state < n_states:
+        raise ValueError(f"the observed state {state} is outside 0..{n_states - 1}")
+    if mask is None:
+        return int(state), np.ones(n_actions, dtype=bool)
+    mask = np.asarray(mask)
+    if mask.shape != (n_actions,):
+        raise ValueError(f"action_mask must have shape ({n_actions},), got {mask.shape}")
+    mask = mask.astype(bool)
+    if not mask.any():
+        raise ValueError("the action mask allows no action")
+    return int(state), mask

@@ -32,7 +32,7 @@ from typing import Any, Callable, Mapping
 import numba
 import numpy as np
 
-from agents.base import greedy_action
+from agents.base import greedy_action, parse_observation
 from shieldgame.sample_model import SampleModel
 
 __all__ = ["DynaQConfig", "DynaQ", "QLearning", "TrainingResult", "greedy_rollout", "arena_name_of"]
@@ -486,10 +486,14 @@ class DynaQ:
         """
         s, a, s2 = int(outcome.state), int(outcome.applied), int(outcome.next_state)
         self._check_transition(s, a, s2)
+        reward = float(outcome.reward)
+        if not np.isfinite(reward):
+            raise ValueError(f"reward must be finite, got {outcome.reward!r} for the transition ({s}, {a}) -> {s2}")
+        self._check_table()
         self._sync_pairs()
         self.updates += int(_dyna_observe(
             self.q, self._model.next_state, self._model.reward, self._model.terminal, self._pairs, self._n_pairs,
-            s, a, float(outcome.reward), s2, bool(outcome.terminated),
+            s, a, reward, s2, bool(outcome.terminated),
             self.config.alpha, self.config.gamma, self.config.planning_steps, bool(self.training), self._rng,
         ))
         self.env_steps += 1
@@ -536,6 +540,9 @@ class DynaQ:
         if len(arrays[3]) == 0:
             raise ValueError("the arena has no start cells to train from")
         rewards = (float(dyn.step_reward), float(dyn.goal_reward), float(dyn.collision_reward))
+        if not np.isfinite(rewards).all():
+            raise ValueError(f"the arena's rewards (step, goal, collision) must be finite, got {rewards}")
+        self._check_table()
         returns = np.zeros(n_episodes, dtype=np.float64)
         steps = np.zeros(n_episodes, dtype=np.int64)
         counts = np.zeros(2, dtype=np.int64)
@@ -671,19 +678,19 @@ class DynaQ:
 
     # -- internals ---------------------------------------------------------
     def _parse(self, observation: Mapping[str, Any] | int) -> tuple[int, np.ndarray]:
-        if isinstance(observation, Mapping):
-            state = int(observation["observation"])
-            mask = observation.get("action_mask")
-        else:
-            state, mask = int(observation), None
-        if not 0 <= state < self.n_states:
-            raise ValueError(f"observation {state} is outside 0..{self.n_states - 1}")
-        if mask is None:
-            return state, self._all_enabled
-        mask = np.asarray(mask, dtype=np.bool_)
-        if mask.shape != (self.n_actions,) or not mask.any():
-            raise ValueError(f"action_mask must be {self.n_actions} booleans with one True, got {mask!r}")
-        return state, mask
+        self._check_table()
+        return parse_observation(observation, self.n_actions, self.n_states)
+
+    def _check_table(self) -> None:
+        """The compiled kernels index ``q`` without bounds checks: refuse a replaced table that does not fit."""
+        q = self.q
+        if (not isinstance(q, np.ndarray) or q.shape != (self.n_states, self.n_actions) or q.dtype != np.float64
+                or not q.flags.c_contiguous or not q.flags.writeable):
+            got = f"{q.dtype} {q.shape}" if isinstance(q, np.ndarray) else type(q).__name__
+            raise ValueError(
+                f"{type(self).__name__}.q must be a writable C-contiguous float64 array of shape "
+                f"({self.n_states}, {self.n_actions}), got {got}"
+            )
 
     def _check_transition(self, s: int, a: int, s2: int) -> None:
         if not (0 <= s < self.n_states and 0 <= s2 < self.n_states):

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.base import Outcome, greedy_action
+from agents.base import Outcome, greedy_action, parse_observation
 from agents.dyna_q import TrainingResult, _arena_step, _check_int, _check_real, _dynamics_arrays, arena_name_of
 from shieldgame.sample_model import SampleModel
 
@@ -288,11 +288,7 @@ class QNetwork:
             self.seed(seed)
 
     def act(self, observation: Mapping[str, Any] | int) -> int:
-        if isinstance(observation, Mapping):
-            state, mask = int(observation["observation"]), observation.get("action_mask")
-        else:
-            state, mask = int(observation), None
-        mask = np.ones(self.n_actions, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        state, mask = parse_observation(observation, self.n_actions, self.n_states)
         if self.training and self.rng.random() < self.epsilon:
             return int(self.rng.choice(np.flatnonzero(mask)))
         return greedy_action(self.q_values(state), mask)
@@ -300,6 +296,8 @@ class QNetwork:
     def observe(self, outcome: Any) -> None:
         """Record the applied transition; while training, learn from the replay buffer."""
         s, a, s2 = int(outcome.state), int(outcome.applied), int(outcome.next_state)
+        if not (0 <= s < self.n_states and 0 <= s2 < self.n_states and 0 <= a < self.n_actions):
+            raise ValueError(f"transition ({s}, {a}) -> {s2} is outside {self.n_states} states and {self.n_actions} actions")
         if not self.training:
             self.model.update(s, a, float(outcome.reward), s2, bool(outcome.terminated))
             return

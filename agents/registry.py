@@ -22,14 +22,14 @@ __all__ = ["make_learner", "learner_names", "make_shield", "shield_names"]
 def _dyna_q(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any:
     from agents.dyna_q import DynaQ, DynaQConfig
 
-    return DynaQ.for_arena(arena, DynaQConfig(**overrides), seed=seed)
+    return DynaQ.for_arena(arena, DynaQConfig.from_dict(overrides), seed=seed)  # from_dict lists the known fields
 
 
 def _q_learning(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any:
     from agents.dyna_q import DynaQConfig, QLearning
 
     overrides = {"planning_steps": 0, **overrides}
-    return QLearning.for_arena(arena, DynaQConfig(**overrides), seed=seed)
+    return QLearning.for_arena(arena, DynaQConfig.from_dict(overrides), seed=seed)
 
 
 def _qnetwork(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any:

@@ -14,26 +14,14 @@ from typing import Any, Mapping, TextIO
 
 import numpy as np
 
-from agents.base import ACTION_NAMES, DOWN, LEFT, RIGHT, STOP, UP
+from agents.base import ACTION_NAMES, DOWN, LEFT, RIGHT, STOP, UP, parse_observation
 
 __all__ = ["RandomAgent", "AdversarialAgent", "KeyboardAgent", "KEY_ACTIONS"]
 
 
-def _state_and_mask(observation: Mapping[str, Any] | int, n_actions: int) -> tuple[int, np.ndarray]:
-    """(state, bool mask) from a PettingZoo-style observation dict or a bare state."""
-    if isinstance(observation, Mapping):
-        state = int(observation["observation"])
-        mask = observation.get("action_mask")
-    else:
-        state, mask = int(observation), None
-    if mask is None:
-        return state, np.ones(n_actions, dtype=bool)
-    mask = np.asarray(mask, dtype=bool)
-    if mask.shape != (n_actions,):
-        raise ValueError(f"action_mask must have shape ({n_actions},), got {mask.shape}")
-    if not mask.any():
-        raise ValueError("the action mask allows no action")
-    return state, mask
+def _state_and_mask(observation: Mapping[str, Any] | int, n_actions: int, n_states: int | None = None) -> tuple[int, np.ndarray]:
+    """(state, bool mask) from a PettingZoo-style observation dict or a bare state (validated)."""
+    return parse_observation(observation, n_actions, n_states)
 
 
 class RandomAgent:
@@ -139,7 +127,7 @@ class AdversarialAgent:
         self.t = 0
 
     def act(self, observation: Mapping[str, Any] | int) -> int:
-        state, mask = _state_and_mask(observation, self.n_actions)
+        state, mask = _state_and_mask(observation, self.n_actions, self.n_states)
         t = int(observation.get("t", self.t)) if isinstance(observation, Mapping) else self.t
         scores = np.where(mask, self.danger(state, t), np.iinfo(np.int64).max)
         return int(np.argmin(scores))  # first minimum: up, down, left, right, stop
