@@ -1,0 +1,168 @@
+"""scripts/reproduce.py: the table's schema, determinism across runs and --jobs, the CLI's errors.
+
+Runs tiny configurations (2 seeds, small K, no Q-network unless asked) so the
+whole file stays within a few seconds.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import arenas
+from scripts import reproduce
+from shieldgame.metrics import without_timing
+
+TINY = ["--seeds", "2", "--qnetwork-seeds", "0", "--k", "200", "--max-steps", "40", "--no-progress"]
+REQUIRED = {"ratio_mean", "ratio_ci", "success_rate", "collisions", "stuck", "seconds_per_step",
+            "planning_seconds_mean", "runs"}
+
+
+@pytest.fixture(scope="module")
+def tiny_runs(tmp_path_factory):
+    """The tiny table written twice with --jobs 1 and once with --jobs 2."""
+    outs = []
+    for i, jobs in enumerate(["1", "1", "2"]):
+        out = tmp_path_factory.mktemp(f"run{i}")
+        assert reproduce.main([*TINY, "--jobs", jobs, "--out", str(out)]) == 0
+        outs.append(out)
+    return outs
+
+
+def test_outputs_and_schema(tiny_runs):
+    out = tiny_runs[0]
+    for name in ["table2.json", "table2.md", "decision_time.png",
+                 "trajectories-paper-obstacle.png", "trajectories-paper-gate.png"]:
+        assert (out / name).stat().st_size > 0, name
+    assert not list(out.glob(".*.tmp"))  # no temporary files left behind
+    data = json.loads((out / "table2.json").read_text())
+    assert list(data) == list(reproduce.ARENAS)
+    for name, methods in data.items():
+        assert list(methods) == list(reproduce.METHODS)
+        for method, row in methods.items():
+            assert REQUIRED <= set(row), (name, method)
+        # the figures that apply are there, the others are null
+        assert methods["optimal"]["ratio_mean"] == 1.0 and methods["optimal"]["seconds_per_step"] is None
+        assert methods["dyna-q"]["planning_seconds_mean"] is None
+        assert methods["predictive-n1-qnetwork"]["runs"] == 0  # skipped with --qnetwork-seeds 0
+        assert methods["predictive-n1-qnetwork"]["ratio_mean"] is None
+        assert methods["predictive-n1"]["runs"] == 2 * 6 and methods["predictive-n1"]["K"] == 200
+        assert methods["retrained-dyna-q"]["training"]["episodes"] == 2000
+        # zero collisions for every shielded method, in every run
+        for m in reproduce.SHIELDED:
+            assert methods[m]["collisions"] in (0, None), (name, m)
+    # the unshielded learner collides in both scenarios (the paper's premise)
+    assert data["paper-gate"]["dyna-q"]["collisions"] > 0 and data["paper-obstacle"]["dyna-q"]["collisions"] > 0
+    md = (out / "table2.md").read_text()
+    assert "K = 200" in md and "ε = 0.1" in md and "∞" in md and "1.062" in md  # the paper's numbers beside ours
+
+
+def test_identical_across_runs_and_jobs(tiny_runs):
+    tables = [json.loads((out / "table2.json").read_text()) for out in tiny_runs]
+    stripped = [without_timing(t) for t in tables]
+    assert stripped[0] == stripped[1] == stripped[2]
+    # ... and the timing fields are the only ones dropped
+    assert "seconds_per_step" in tables[0]["paper-gate"]["predictive-n1"]
+    assert "seconds_per_step" not in stripped[0]["paper-gate"]["predictive-n1"]
+
+
+def test_per_run_seeds_do_not_depend_on_order():
+    s = reproduce.derived_seed(reproduce.arena_key("paper-gate"), 3, 2, 4, 10)
+    assert s == reproduce.derived_seed(reproduce.arena_key("paper-gate"), 3, 2, 4, 10)
+    assert s != reproduce.derived_seed(reproduce.arena_key("paper-gate"), 4, 2, 4, 10)
+    settings = reproduce.Settings(seeds=(0,), qnetwork_seeds=(), k=100, max_steps=30)
+    a = reproduce.run_dyna_task("paper-gate", 1, settings)
+    reproduce.run_dyna_task("paper-gate", 0, settings)  # something else in between
+    b = reproduce.run_dyna_task("paper-gate", 1, settings)
+    assert without_timing(_paths(a)) == without_timing(_paths(b))
+
+
+def _paths(result):
+    return {m: [(o.path, o.steps, o.goal, o.collisions) for o in outs] for m, outs in result["outcomes"].items()}
+
+
+@pytest.mark.parametrize("name", reproduce.ARENAS)
+def test_optimal_paths_match_the_search(name):
+    test = arenas.make(name, phase="test")
+    for o in reproduce.optimal_outcomes(name):
+        assert len(o.path) - 1 == o.steps == arenas.optimal_steps(test, o.start)
+        assert not any(test.hazards(t)[c] for t, c in enumerate(o.path))
+        assert test.goal_mask[o.path[-1]]
+        nxt = np.asarray(test.successors())[:, :, 0]
+        assert all(b in nxt[a] for a, b in zip(o.path, o.path[1:]))  # legal moves only
+
+
+def test_qnetwork_row_is_deterministic():
+    settings = reproduce.Settings(seeds=(0,), qnetwork_seeds=(0,), k=100, max_steps=20, qnetwork_episodes=5)
+    a = reproduce.run_qnetwork_task("paper-gate", 0, settings)
+    b = reproduce.run_qnetwork_task("paper-gate", 0, settings)
+    assert _paths(a) == _paths(b)
+    assert len(a["outcomes"]["predictive-n1-qnetwork"]) == 6
+    assert all(o.collisions == 0 for o in a["outcomes"]["predictive-n1-qnetwork"])
+
+
+def test_sweep_tiny(tmp_path):
+    out = tmp_path / "sweep"
+    assert reproduce.main(["--sweep-k", "50,100", "--sweep-epsilons", "0.1", "--seeds", "1", "--max-steps", "30",
+                           "--no-progress", "--out", str(out)]) == 0
+    data = json.loads((out / "sweep_k.json").read_text())
+    assert set(data) == set(reproduce.ARENAS)
+    assert set(data["paper-gate"]) == {f"K={k},eps=0.1,N={n}" for k in (50, 100) for n in (0, 1, 2)}
+    row = data["paper-obstacle"]["K=100,eps=0.1,N=1"]
+    assert REQUIRED <= set(row) and row["K"] == 100 and row["runs"] == 6 and row["collisions"] == 0
+    assert (out / "sweep_k.png").stat().st_size > 0 and (out / "sweep_k.md").exists()
+    assert not (out / "table2.json").exists()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--seeds", "0"], "positive integer"),
+    (["--seeds", "x"], "positive integer"),
+    (["--k", "-1"], "integer >= 0"),
+    (["--epsilon", "1.5"], r"\[0, 1\]"),
+    (["--epsilon", "nan"], r"\[0, 1\]"),
+    (["--jobs", "0"], "positive integer"),
+    (["--quick", "--full"], "not allowed with"),
+    (["--sweep-k", "100,abc"], "positive integer"),
+    (["--sweep-k", "100", "--qnetwork-seeds", "1"], "applies to the table"),
+    (["--seeds", "2", "--qnetwork-seeds", "3"], "cannot exceed"),
+    (["--bogus"], "unrecognized arguments"),
+])
+def test_bad_options_fail_clearly_and_write_nothing(argv, message, tmp_path, capsys):
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as err:
+        reproduce.main([*argv, "--out", str(out)])
+    assert err.value.code == 2
+    assert __import__("re").search(message, capsys.readouterr().err)
+    assert not out.exists()
+
+
+def test_out_that_is_a_file_is_refused(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("keep me")
+    with pytest.raises(SystemExit) as err:
+        reproduce.main(["--seeds", "1", "--out", str(f)])
+    assert err.value.code == 2 and "not a folder" in capsys.readouterr().err
+    assert f.read_text() == "keep me"
+
+
+def test_failure_midway_writes_nothing(tmp_path, monkeypatch):
+    out = tmp_path / "out"
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("figure failed")
+
+    monkeypatch.setattr(reproduce, "plot_decision_time", boom)
+    with pytest.raises(RuntimeError, match="figure failed"):
+        reproduce.main([*TINY, "--seeds", "1", "--out", str(out)])
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_cli_dispatches_reproduce(capsys):
+    from scripts import cli
+
+    with pytest.raises(SystemExit) as err:
+        cli.main(["reproduce", "--help"])
+    assert err.value.code == 0
+    assert "--sweep-k" in capsys.readouterr().out
