@@ -14,6 +14,7 @@ Built from the public API only: :mod:`arenas`, :mod:`agents` and :mod:`shieldgam
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -53,7 +54,39 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error(f"--checkpoint loads a trained learner: one of {VALUE_LEARNERS}")
     if args.max_steps < 1 or args.delay < 0 or args.horizon < 0 or args.planning_steps < 0:
         parser.error("--max-steps must be >= 1; --delay, --horizon and --planning-steps must be >= 0")
+    if args.seed < 0:
+        parser.error(f"--seed must be >= 0, got {args.seed}")
+    if not 0.0 <= args.epsilon <= 1.0:
+        parser.error(f"--epsilon must be in [0, 1], got {args.epsilon}")
+    if args.checkpoint is not None and not args.checkpoint.is_file():
+        parser.error(f"--checkpoint {str(args.checkpoint)!r}: no such file")
+    if args.gif is not None:
+        problem = _unwritable(args.gif)
+        if problem:
+            parser.error(f"--gif {str(args.gif)!r}: {problem}")
+    if args.start is not None:
+        deploy = arenas.make(args.arena, phase=args.phase)
+        try:
+            deploy.reset(options={"start": args.start})
+        except ValueError as err:
+            parser.error(f"--start {args.start}: {err}")
+        if args.shield != "pass-through" and not SafetyController.for_arena(deploy).in_domain(args.start, 0):
+            parser.error(f"--start {args.start} is not in dom(C_0): no strategy keeps it safe, so the shield's "
+                         "guarantee does not apply there (the pass-through baseline may start there)")
     return args
+
+
+def _unwritable(path: Path) -> str | None:
+    """Why a file cannot be written at ``path`` (checked before any work is done), or None."""
+    if path.is_dir():
+        return "is a directory"
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        return f"cannot create its directory: {err}"
+    if not os.access(path.parent, os.W_OK | os.X_OK):
+        return f"{str(path.parent)!r} is not writable"
+    return None
 
 
 def build_learner(args: argparse.Namespace, train_arena: Any, deploy_arena: Any) -> Any:
@@ -171,12 +204,22 @@ def save_gif(frames: list[np.ndarray], path: Path, seconds_per_frame: float) -> 
         canvas = Image.new("RGB", (width, height), (255, 255, 255))
         canvas.paste(Image.fromarray(f), (0, 0))
         images.append(canvas)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    images[0].save(path, save_all=True, append_images=images[1:], duration=int(seconds_per_frame * 1000), loop=0)
+    from agents.checkpoint import atomic_write
+
+    # atomically: an interrupted save never leaves half a GIF
+    atomic_write(path, lambda handle: images[0].save(handle, format="GIF", save_all=True, append_images=images[1:],
+                                                     duration=int(seconds_per_frame * 1000), loop=0))
 
 
 def main(argv: list[str] | None = None) -> int:
-    run(parse_args(argv))
+    args = parse_args(argv)
+    from agents.checkpoint import CheckpointError
+
+    try:
+        run(args)
+    except CheckpointError as err:  # a file that exists but does not fit: a usage error, not a crash
+        print(f"demo: error: --checkpoint: {err}", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -78,6 +78,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error(f"--resume and --checkpoint-every apply to the tabular learners ({', '.join(RESUMABLE)}) only")
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {str(args.out)!r} exists and is not a directory")
+    try:  # fail now, not after the training
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        parser.error(f"--out {str(args.out)!r}: cannot create the directory: {err}")
+    if not os.access(args.out, os.W_OK | os.X_OK):
+        parser.error(f"--out {str(args.out)!r} is not writable")
     return args
 
 
