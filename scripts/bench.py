@@ -245,33 +245,31 @@ def _stats_ms(times: list[float]) -> dict[str, Any]:
             "p90_ms": float(np.percentile(a, 90)), "max_ms": float(a.max())}
 
 
-def time_decisions(shield: Any, cases: list[tuple[int, int]], t: int, rounds: int) -> dict[str, Any]:
+def time_decisions(shield: Any, cases: list[tuple[int, int]], t: int, rounds: int,
+                   into: dict[str, list] | None = None, first_round: int = 0) -> dict[str, list]:
     """Time ``shield.act`` on every case, ``rounds`` times; split planning decisions from the rest.
 
-    The shield is reseeded before each round, so every round makes the same
-    decisions (and the same planning work); its diagnostics say which
-    decisions planned. The first round is a warm-up and is not timed.
+    The shield is reseeded before each round (with the round's number), so
+    every round makes the same decisions and the same planning work; its
+    diagnostics say which decisions planned. Timings are appended to ``into``
+    (a fresh dict by default), so rounds can be interleaved between shields.
     """
+    into = {"planned": [], "fast": [], "reach_n1": []} if into is None else into
     observations = [{"observation": np.array([s, a, t], dtype=np.int64)} for s, a in cases]
-    planned: list[float] = []
-    fast: list[float] = []
-    reach: list[int] = []
-    for r in range(rounds + 1):
+    for r in range(first_round, first_round + rounds):
         shield.reset(seed=r)
         for obs in observations:
             start = time.perf_counter()
             shield.act(obs)
             dt = time.perf_counter() - start
-            if r == 0:
-                continue
             diag = shield.last_diagnostics
             if diag.get("planned"):
-                planned.append(dt)
+                into["planned"].append(dt)
                 if r == 1:
-                    reach.append(int(diag["reach_n1"]))
+                    into["reach_n1"].append(int(diag["reach_n1"]))
             else:
-                fast.append(dt)
-    return {"planned": planned, "fast": fast, "reach_n1": reach}
+                into["fast"].append(dt)
+    return into
 
 
 @section("shield-latency")
@@ -281,7 +279,10 @@ def bench_shield_latency(quick: bool) -> dict[str, Any]:
     For the predictive shield the cases are split by the N-step check:
     proposals that fail it (the shield plans: "plan" columns, the full
     decision including the check) and proposals that pass it (the
-    verified-safe fast path: "safe" columns).
+    verified-safe fast path: "safe" columns). Every configuration is timed
+    once per round and the rounds go over all configurations in turn, so a
+    change of load on the (shared) machine falls on all of them alike; round
+    0 is an untimed warm-up (it also loads the compiled kernels).
     """
     from agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
     from shieldgame import SafetyController
@@ -298,27 +299,30 @@ def bench_shield_latency(quick: bool) -> dict[str, Any]:
         arena = open_grid(side)
         worlds.append((f"grid-{side}", arena, synthetic_learner(arena)))
 
-    rows: list[dict[str, Any]] = []
+    configs: list[tuple[dict[str, Any], Any, list[tuple[int, int]]]] = []
     for label, arena, learner in worlds:
         controller = SafetyController.for_arena(arena)
         pool = decision_cases(controller, 2000, seed=1)
+        base = {"world": label, "states": controller.n_states}
         for shield_name, shield in (("pass-through", PassThroughShield()), ("fallback", FallbackShield(controller))):
-            timed = time_decisions(shield, pool[: 2 * each], 0, rounds)
-            rows.append({"world": label, "states": controller.n_states, "shield": shield_name, "N": None, "K": None,
-                         "planning": _stats_ms([]), "verified_safe": _stats_ms([]), "decision": _stats_ms(timed["fast"]),
-                         "reach_n1_mean": None})
+            configs.append(({**base, "shield": shield_name, "N": None, "K": None}, shield, pool[: 2 * each]))
         for n in horizons:
             probe = PredictiveShield(controller, learner, PredictiveConfig(horizon=n, seed=0))
             plan_cases, safe_cases = split_cases(probe, pool, 0, each)
             for k in budgets:
                 shield = PredictiveShield(controller, learner, PredictiveConfig(horizon=n, planning_steps=k, seed=0))
-                timed = time_decisions(shield, plan_cases + safe_cases, 0, rounds)
-                rows.append({
-                    "world": label, "states": controller.n_states, "shield": "predictive", "N": n, "K": k,
-                    "planning": _stats_ms(timed["planned"]), "verified_safe": _stats_ms(timed["fast"]),
-                    "decision": _stats_ms(timed["planned"] + timed["fast"]),
-                    "reach_n1_mean": float(np.mean(timed["reach_n1"])) if timed["reach_n1"] else None,
-                })
+                configs.append(({**base, "shield": "predictive", "N": n, "K": k}, shield, plan_cases + safe_cases))
+    timings = [{"planned": [], "fast": [], "reach_n1": []} for _ in configs]
+    for r in range(rounds + 1):
+        for (_, shield, cases), into in zip(configs, timings):
+            time_decisions(shield, cases, 0, 1, into if r else None, first_round=r)
+    rows: list[dict[str, Any]] = []
+    for (row, _, _), timed in zip(configs, timings):
+        rows.append({
+            **row, "planning": _stats_ms(timed["planned"]), "verified_safe": _stats_ms(timed["fast"]),
+            "decision": _stats_ms(timed["planned"] + timed["fast"]),
+            "reach_n1_mean": float(np.mean(timed["reach_n1"])) if timed["reach_n1"] else None,
+        })
 
     reference = _reference_planning(quick)
 
@@ -363,6 +367,7 @@ def _reference_planning(quick: bool) -> dict[str, Any]:
     unsafe = [c for c in cases if not shields["compiled"].verified_safe(*c, 0)][: (3 if quick else 8)]
     decided = {}
     for mode, shield in shields.items():
+        time_decisions(shield, unsafe[:1], 0, 1)  # warm-up
         timed = time_decisions(shield, unsafe, 0, 1)
         out[mode] = _stats_ms(timed["planned"])
         shield.reset(seed=0)
@@ -529,6 +534,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--section", action="append", choices=sorted(SECTIONS), help="run only these (repeatable)")
     parser.add_argument("--out", type=Path, default=RESULTS, help="results file (merged)")
     args = parser.parse_args(argv)
+    if args.out.is_dir():  # fail before the (minutes of) measuring, not at the write
+        parser.error(f"--out {str(args.out)!r} is a directory; expected a results file")
+    try:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        parser.error(f"--out {str(args.out)!r}: cannot create its directory: {err}")
     machine = {"python": platform.python_version(), "machine": platform.machine(), "processor": platform.processor(),
                "numpy": np.__version__}
     results: dict[str, Any] = {}
