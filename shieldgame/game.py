@@ -35,6 +35,12 @@ are rewarded. ``T`` in the shield's observation space is the arena's
 | ``True`` (default) | C_t(s)                  | never executed: ``raw_env`` raises ``ValueError``; ``env()`` ends the game (``TerminateIllegalWrapper``, ``illegal_reward`` to the shield) | ``PreconditionError`` at ``reset`` |
 | ``False``          | Enab_F(s) (any move)    | executed; a collision is recorded in ``info``, never hidden | allowed                   |
 
+While safety is enforced, every executed move is also checked against the
+model: an arena that moves to a state outside F(s, a) violates the theorem's
+precondition (F over-approximates the arena) and ``step`` raises
+``PreconditionError`` (a model arena, which replays a learned sample model, is
+exempt: ``ModelArena.follows_F = False``).
+
 ``enforce_safety=False`` exists to run the unshielded baseline
 (:class:`agents.shields.PassThroughShield`) in the same game. The shield's
 ``safe_mask`` is C_t(s) in both cases, so a shield can always read the
@@ -67,7 +73,7 @@ from gymnasium import spaces
 from pettingzoo import AECEnv
 from pettingzoo.utils import wrappers
 
-from shieldgame.controller import SafetyController
+from shieldgame.controller import PreconditionError, SafetyController
 
 __all__ = ["LEARNER", "SHIELD", "AGENTS", "env", "raw_env", "DEFAULT_ILLEGAL_REWARD"]
 
@@ -172,6 +178,10 @@ class raw_env(AECEnv):
         self.time_bound = int(max_steps) + 1 if max_steps else _UNBOUNDED_T
         # Enab_F as int8 rows, computed once: the masks are read every cycle.
         self._enabled = controller.model.enabled_table.astype(np.int8)
+        # Every executed move is checked against F (the guarantee's precondition)
+        # while safety is enforced; a model arena replays M, which may disagree with F.
+        self._successors = controller.model.successors
+        self._arena_follows_f = bool(getattr(base, "follows_F", True))
         # C_t for t = 0..T as int8 rows, for the same reason (T + 1 layers, S x A each).
         self._safe = np.stack([controller.allowed_table(t) for t in range(controller.horizon + 1)]).astype(np.int8)
         self._zero_mask = np.zeros(n_actions, dtype=np.int8)
@@ -300,6 +310,15 @@ class raw_env(AECEnv):
         verified = bool(self._safe[min(t, self.controller.horizon), state, applied])
         next_state, reward, terminated, truncated, arena_info = self.arena.step(applied)
         next_state, reward = self._check_arena_step(state, applied, next_state, reward)
+        if self.enforce_safety and self._arena_follows_f and next_state not in self._successors[state, applied]:
+            # The theorem's precondition: F over-approximates the arena. A move F
+            # does not allow voids the guarantee; say so instead of carrying on.
+            succ = self._successors[state, applied]
+            raise PreconditionError(
+                f"the arena moved from state {state} with action {applied} to {next_state}, which F(s, a) = "
+                f"{sorted(set(succ[succ >= 0].tolist()))} does not allow: the safety-relevant model does not "
+                "over-approximate this arena, so the safety guarantee does not hold for it"
+            )
         collision = bool(arena_info.get("collision", False))
         intervened = applied != proposed
         shield_reward = (self.collision_penalty if collision else 0.0) - (self.intervention_cost if intervened else 0.0)

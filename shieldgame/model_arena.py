@@ -50,6 +50,8 @@ class ModelArena(gymnasium.Env):
     #: the compiled planning loop reads it, so the two planning modes agree.
     #: The safety of the applied action never depends on these values.
     finite_rewards_only = False
+    #: Likewise the game does not check its moves against F: M may disagree with F.
+    follows_F = False
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
 

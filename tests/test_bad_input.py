@@ -224,6 +224,25 @@ def test_the_game_refuses_a_custom_arenas_bad_step(arena, kw, match):
     assert game.last_step is None and game.rewards["learner"] == 0.0 and game.state_index == 3
 
 
+def test_an_arena_that_moves_outside_f_voids_the_precondition_and_is_stopped(arena):
+    """F must over-approximate the arena: a move F does not allow is a PreconditionError while safety is enforced."""
+    from shieldgame import PreconditionError
+
+    controller = SafetyController.for_arena(arena)
+    teleport = CustomArena(arena, next_state=35)  # "stop" at cell 9 lands in the far corner
+    game = raw_env(teleport, controller=controller)
+    game.reset(seed=0, options={"start": 9})
+    game.step(4)
+    with pytest.raises(PreconditionError, match=r"F\(s, a\) = \[9\] does not allow.*does not over-approximate"):
+        game.step(4)
+    assert game.last_step is None
+    baseline = raw_env(teleport, controller=controller, enforce_safety=False)  # the baseline records, never judges
+    baseline.reset(seed=0, options={"start": 9})
+    baseline.step(4)
+    baseline.step(4)
+    assert baseline.state_index == 35
+
+
 def test_an_arena_that_is_not_safety_relevant_is_named(arena):
     with pytest.raises(TypeError, match="not a SafetyRelevant arena"):
         raw_env(CustomArena(arena))  # no controller given, and it cannot be derived
