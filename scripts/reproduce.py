@@ -725,7 +725,7 @@ def plot_trajectories(name: str, runs: dict[str, list[RunOutcome]], path: Path, 
     right.grid(alpha=0.3)
     right.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
+    fig.savefig(path, dpi=130, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -754,9 +754,10 @@ def plot_decision_time(settings: Settings, result: dict[str, Any], path: Path) -
         ax.grid(alpha=0.3, which="both")
     axes[0].set_title(f"decision time per step (dotted: fallback shield), K={settings.k}", fontsize=9)
     axes[1].set_title("mean decision time of a planning step", fontsize=9)
-    axes[1].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
+    handles, labels = axes[1].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    fig.savefig(path, dpi=130, bbox_inches="tight")
     plt.close(fig)
 
 
