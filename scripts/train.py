@@ -109,7 +109,9 @@ def plot_curve(returns: np.ndarray, steps: np.ndarray, path: Path, title: str) -
     bottom.set_xlabel("episode")
     top.set_title(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    from agents.checkpoint import atomic_write
+
+    atomic_write(path, lambda handle: fig.savefig(handle, format="png", dpi=120))  # never half a picture
     plt.close(fig)
 
 
