@@ -970,16 +970,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--jobs", type=_positive_int, default=DEFAULT_JOBS,
                         help=f"worker processes (default {DEFAULT_JOBS}: the CPU count, at most 4); the results "
                              "do not depend on it")
-    parser.add_argument("--k", type=_non_negative_int, default=DEFAULT_K,
+    parser.add_argument("--k", type=_non_negative_int, default=None,
                         help=f"planning backups K of the predictive shield (default {DEFAULT_K})")
-    parser.add_argument("--epsilon", type=_probability, default=DEFAULT_EPSILON,
+    parser.add_argument("--epsilon", type=_probability, default=None,
                         help=f"exploration ε of the shield's choice on Q_W, in [0, 1] (default {DEFAULT_EPSILON})")
     parser.add_argument("--max-steps", type=_positive_int, default=DEFAULT_MAX_STEPS,
                         help=f"step limit of a deployment episode (default {DEFAULT_MAX_STEPS}); beyond it a run is stuck")
     parser.add_argument("--sweep-k", nargs="?", const=SWEEP_KS, default=None, type=_int_list, metavar="K1,K2,...",
                         help="run the sweep over K instead of the table (default grid: "
                              + ",".join(map(str, SWEEP_KS)) + f"; {SWEEP_SEEDS} seeds unless --seeds)")
-    parser.add_argument("--sweep-epsilons", type=_prob_list, default=SWEEP_EPSILONS, metavar="E1,E2,...",
+    parser.add_argument("--sweep-epsilons", type=_prob_list, default=None, metavar="E1,E2,...",
                         help="ε values of the sweep (default " + ",".join(f"{e:g}" for e in SWEEP_EPSILONS) + ")")
     parser.add_argument("--qnetwork-episodes", type=_positive_int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -991,8 +991,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {str(args.out)!r} exists and is not a folder")
-    if args.sweep_k is not None and args.qnetwork_seeds is not None:
-        parser.error("--qnetwork-seeds applies to the table, not to --sweep-k")
+    if args.sweep_k is not None:
+        for option, value in (("--qnetwork-seeds", args.qnetwork_seeds), ("--k", args.k),
+                              ("--epsilon", args.epsilon), ("--full", args.full or None)):
+            if value is not None:
+                parser.error(f"{option} applies to the table, not to --sweep-k (the sweep takes --sweep-k K1,K2,..., "
+                             "--sweep-epsilons and --seeds)")
+    elif args.sweep_epsilons is not None:
+        parser.error("--sweep-epsilons needs --sweep-k")
+    args.k = DEFAULT_K if args.k is None else args.k
+    args.epsilon = DEFAULT_EPSILON if args.epsilon is None else args.epsilon
+    args.sweep_epsilons = SWEEP_EPSILONS if args.sweep_epsilons is None else args.sweep_epsilons
     full = bool(args.full)
     n_seeds = args.seeds if args.seeds is not None else (FULL_SEEDS if full else QUICK_SEEDS)
     if args.qnetwork_seeds is None:

@@ -126,6 +126,11 @@ def test_sweep_tiny(tmp_path):
     (["--quick", "--full"], "not allowed with"),
     (["--sweep-k", "100,abc"], "positive integer"),
     (["--sweep-k", "100", "--qnetwork-seeds", "1"], "applies to the table"),
+    (["--sweep-k", "--k", "100"], "--k applies to the table"),
+    (["--sweep-k", "--full"], "--full applies to the table"),
+    (["--sweep-epsilons", "0.1"], "needs --sweep-k"),
+    (["--sweep-k", "--sweep-epsilons", "0.1,2"], r"\[0, 1\]"),
+    (["--max-steps", "0"], "positive integer"),
     (["--seeds", "2", "--qnetwork-seeds", "3"], "cannot exceed"),
     (["--bogus"], "unrecognized arguments"),
 ])
