@@ -20,6 +20,12 @@ controller and of the arena code:
    map's own hazard schedule (``X`` cells, gates closed while ``t < open``),
    and it is the state the arena reported.
 
+With ``--lying-models`` the predictive shield plans with a learner that lies:
+its sample model claims hazards are safe, or that every move leads into a
+hazard "goal", or successors F says are impossible with NaN/inf/huge rewards,
+or knows nothing, and its Q-values are NaN, hostile or huge (the four lies x
+three Q-tables in turn). The applied action must still be in C_t(s).
+
 The run ends with a summary (steps, maps, per-shield and per-learner counts,
 interventions, planned steps, violations, seconds) and exits 1 if any step was
 unsafe. ``run_soak`` is the same run as a function (the test suite's stress
@@ -41,7 +47,10 @@ import numpy as np
 from scripts.options import positive_int
 from scripts.options import seed as seed_type
 
-__all__ = ["SoakMap", "random_map", "reference_arrays", "soak_map", "run_soak", "main", "LEARNERS", "SHIELDS"]
+__all__ = [
+    "SoakMap", "random_map", "reference_arrays", "soak_map", "run_soak", "main", "LEARNERS", "SHIELDS",
+    "LyingLearner", "lying_model", "hostile_q", "LIES", "HOSTILE_Q", "HOSTILE_VALUES",
+]
 
 LEARNERS = ("random", "adversarial", "dyna-q")
 SHIELDS = ("fallback", "predictive")
@@ -104,6 +113,79 @@ def reference_arrays(rows: tuple[str, ...], gate_open: dict[int, int]) -> tuple[
     return succ, schedule
 
 
+# ---------------------------------------------------------------------------
+# learners that lie to the predictive shield
+#: the sample model's lies (see :func:`lying_model`)
+LIES = ("hazards-safe", "hazards-attract", "impossible", "empty")
+#: the Q-tables' kinds of hostility (see :func:`hostile_q`)
+HOSTILE_Q = ("nan", "mixed", "huge")
+#: values a hostile learner or model may hand the shield
+HOSTILE_VALUES = (np.nan, np.inf, -np.inf, 1e308, -1e308, 0.0, 1.0, -50.0, 5e6)
+
+
+class LyingLearner:
+    """A value learner whose Q-table and sample model are whatever it was given (it learns nothing)."""
+
+    def __init__(self, q: np.ndarray, model: Any) -> None:
+        self.q = q
+        self.model = model
+        self.n_states, self.n_actions = q.shape
+
+    def q_values(self, states: Any) -> np.ndarray:
+        if np.ndim(states) == 0:
+            return self.q[int(states)].copy()
+        return self.q[np.asarray(states, dtype=np.int64)]
+
+    def reset(self, *, seed: int | None = None) -> None:
+        pass
+
+    def act(self, observation: Any) -> int:
+        return 0
+
+    def observe(self, outcome: Any) -> None:
+        pass
+
+
+def lying_model(flat: str, controller: Any, rng: np.random.Generator, style: str) -> Any:
+    """A sample model of the right size whose contents lie in the way ``style`` (one of :data:`LIES`) names.
+
+    ``flat`` is the map text without line breaks (``X`` and ``D`` cells are the hazards it lies about).
+    """
+    from shieldgame.sample_model import SampleModel
+
+    n, a = controller.n_states, controller.n_actions
+    hazards = np.flatnonzero(np.array([ch in "XD" for ch in flat]))
+    domain = controller.domain(0)
+    safe_cells = np.flatnonzero(domain) if domain.any() else np.arange(n)
+    m = SampleModel(n, a)
+    if style == "hazards-safe":  # every move into a hazard "leads to a safe cell, with a big reward"
+        succ = controller.model.successors[:, :, 0]
+        danger = np.isin(succ, hazards)
+        m.next_state[danger] = rng.choice(safe_cells, size=int(danger.sum()))
+        m.reward[danger] = 1e6
+    elif style == "hazards-attract":  # every move "leads into a hazard", which pays
+        m.next_state[:] = rng.choice(hazards if len(hazards) else np.arange(n), size=(n, a))
+        m.reward[:] = 1e6
+    elif style == "impossible":  # successors F rules out, missing entries, hostile rewards and flags
+        m.next_state[:] = rng.integers(-1, n, size=(n, a))
+        m.reward[:] = rng.choice(HOSTILE_VALUES, size=(n, a))
+        m.terminal[:] = rng.random((n, a)) < 0.3
+    elif style != "empty":  # "empty": M knows nothing, every planning backup is skipped
+        raise ValueError(f"unknown lie {style!r}; known: {', '.join(LIES)}")
+    return m
+
+
+def hostile_q(rng: np.random.Generator, n_states: int, n_actions: int, style: str) -> np.ndarray:
+    """A Q-table that is all NaN, a mix of :data:`HOSTILE_VALUES`, or huge random values (``style`` in :data:`HOSTILE_Q`)."""
+    if style == "nan":
+        return np.full((n_states, n_actions), np.nan)
+    if style == "mixed":
+        return rng.choice(HOSTILE_VALUES, size=(n_states, n_actions))
+    if style == "huge":
+        return rng.normal(0, 1e300, size=(n_states, n_actions))
+    raise ValueError(f"unknown Q-table style {style!r}; known: {', '.join(HOSTILE_Q)}")
+
+
 def _counts() -> dict[str, int]:
     return {"steps": 0, "maps": 0, "episodes": 0, "interventions": 0, "planned": 0, "unsafe": 0, "collisions": 0}
 
@@ -111,8 +193,12 @@ def _counts() -> dict[str, int]:
 def soak_map(
     grid: SoakMap, learner_kind: str, shield_kind: str, rng: np.random.Generator, *, steps: int,
     planning_steps: int = 20, horizon: int | None = None, max_steps: int | None = None,
+    lies: tuple[str, str] | None = None,
 ) -> dict[str, Any]:
     """Play about ``steps`` game steps on one map; count every step and every violation.
+
+    ``lies = (model lie, Q-table style)`` makes a predictive shield plan with a
+    :class:`LyingLearner` (see :func:`lying_model`, :func:`hostile_q`).
 
     Returns the counts and, under ``"violations"``, a description of each unsafe step (empty when safe).
     """
@@ -145,6 +231,9 @@ def soak_map(
     if shield_kind == "fallback":
         shield: Any = FallbackShield(controller)
     else:
+        if lies is not None:
+            values = LyingLearner(hostile_q(rng, controller.n_states, controller.n_actions, lies[1]),
+                                  lying_model("".join(grid.rows), controller, rng, lies[0]))
         if values is None:  # the proposer has no values: plan with a briefly trained Dyna-Q
             values = DynaQ.for_arena(arena, DynaQConfig(episodes=5, max_steps=40), seed=seed)
             values.train(arena, seed=seed)
@@ -171,7 +260,8 @@ def soak_map(
             game.step(proposed)
             obs = game.observe(SHIELD)
             allowed = obs["safe_mask"].astype(bool)
-            applied = shield.act(obs)
+            with np.errstate(all="ignore"):  # a lying learner's NaN/inf arithmetic is expected
+                applied = shield.act(obs)
             game.step(applied)
             step = game.last_step
             counts["steps"] += 1
@@ -208,8 +298,12 @@ def soak_map(
 
 def run_soak(
     steps: int, seed: int = 0, *, steps_per_map: int = 1500, planning_steps: int = 20, progress: bool = False,
+    lying_models: bool = False,
 ) -> dict[str, Any]:
     """About ``steps`` checked game steps over random maps, every learner x shield pairing in turn.
+
+    With ``lying_models`` every predictive map plans with the next of the
+    :data:`LIES` x :data:`HOSTILE_Q` lying learners (counted under ``"lying"``).
 
     Returns ``{"steps", "maps", "episodes", "interventions", "planned", "unsafe", "collisions",
     "gated_maps", "seconds", "per_shield": {...}, "per_learner": {...}, "violations": [...]}``.
@@ -228,6 +322,9 @@ def run_soak(
         bar = tqdm(total=steps, desc="soak", unit="step")
     start = time.perf_counter()
     i = 0
+    combos = [(lie, q) for lie in LIES for q in HOSTILE_Q]
+    n_lying = 0
+    lying = _counts()
     try:
         while total["steps"] < steps:
             learner, shield = pairs[i % len(pairs)]
@@ -237,7 +334,15 @@ def run_soak(
             # predictive decisions cost more: give them fewer steps per map, more maps
             if shield == "predictive":
                 budget = min(budget, max(1, steps_per_map // 2))
-            result = soak_map(grid, learner, shield, rng, steps=budget, planning_steps=planning_steps)
+            lies = None
+            if lying_models and shield == "predictive":
+                lies = combos[n_lying % len(combos)]
+                n_lying += 1
+            result = soak_map(grid, learner, shield, rng, steps=budget, planning_steps=planning_steps, lies=lies)
+            if lies is not None:
+                for key, value in result.items():
+                    if key != "violations":
+                        lying[key] += value
             violations.extend(result.pop("violations"))
             gated += bool(grid.gate_open) and result["steps"] > 0
             for table in (total, per_shield[shield], per_learner[learner]):
@@ -252,6 +357,7 @@ def run_soak(
     return {
         **total, "gated_maps": gated, "seconds": time.perf_counter() - start,
         "per_shield": per_shield, "per_learner": per_learner, "violations": violations,
+        **({"lying": lying} if lying_models else {}),
     }
 
 
@@ -262,6 +368,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--steps-per-map", type=positive_int, default=1500, help="steps on one map before drawing the next")
     parser.add_argument("--planning-steps", type=positive_int, default=20, help="K of the predictive shield (small for speed)")
     parser.add_argument("--json", type=Path, default=None, help="also write the summary to this file (atomically)")
+    parser.add_argument("--lying-models", action="store_true",
+                        help="the predictive shield plans with lying sample models and hostile Q-values")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser.parse_args(argv)
 
@@ -278,6 +386,12 @@ def format_summary(summary: dict[str, Any]) -> str:
                 f"{name:14s}{c['steps']:>10,}{c['maps']:>7,}{c['episodes']:>10,}{c['interventions']:>15,}"
                 f"{c['planned']:>9,}{c['unsafe']:>8,}"
             )
+    if "lying" in summary:
+        c = summary["lying"]
+        lines.append(
+            f"{'lying models':14s}{c['steps']:>10,}{c['maps']:>7,}{c['episodes']:>10,}{c['interventions']:>15,}"
+            f"{c['planned']:>9,}{c['unsafe']:>8,}"
+        )
     verdict = "no unsafe applied action" if summary["unsafe"] == 0 else f"{summary['unsafe']} UNSAFE STEPS"
     lines.append(f"result: {verdict} (collisions {summary['collisions']})")
     lines.extend(summary["violations"][:5])
@@ -288,13 +402,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     summary = run_soak(
         args.steps, args.seed, steps_per_map=args.steps_per_map, planning_steps=args.planning_steps,
-        progress=not args.no_progress,
+        progress=not args.no_progress, lying_models=args.lying_models,
     )
     print(format_summary(summary))
     if args.json is not None:
         from agents.checkpoint import atomic_write
 
-        payload = {**summary, "seed": args.seed, "planning_steps": args.planning_steps}
+        payload = {**summary, "seed": args.seed, "planning_steps": args.planning_steps, "lying_models": args.lying_models}
         atomic_write(args.json, lambda handle: handle.write(json.dumps(payload, indent=2).encode()))
         print(f"summary: {args.json}")
     return 0 if summary["unsafe"] == 0 else 1

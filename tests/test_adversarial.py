@@ -28,76 +28,20 @@ from agents.shields import PredictiveConfig, PredictiveShield
 from shieldgame import raw_env
 from shieldgame.controller import SafetyController
 from shieldgame.sample_model import SampleModel
+# The lying learner, its lies and hostile Q-tables live with the soak run (``shieldgame soak --lying-models``).
+from scripts.soak import HOSTILE_Q, LIES, LyingLearner, hostile_q
+from scripts.soak import lying_model as _lying_model
 from tests.strategies import GridMap, grid_controller, grid_maps
 
 SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
-# Values a hostile learner or model may hand the shield.
-HOSTILE = (np.nan, np.inf, -np.inf, 1e308, -1e308, 0.0, 1.0, -50.0, 5e6)
-
-
-class LyingLearner:
-    """A ValueLearner whose Q-table and sample model are whatever the test says."""
-
-    def __init__(self, q: np.ndarray, model: SampleModel) -> None:
-        self.q = q
-        self.model = model
-        self.n_states, self.n_actions = q.shape
-
-    def q_values(self, states):
-        if np.ndim(states) == 0:
-            return self.q[int(states)].copy()
-        return self.q[np.asarray(states, dtype=np.int64)]
-
-    def reset(self, *, seed=None):
-        pass
-
-    def act(self, observation):
-        return 0
-
-    def observe(self, outcome):
-        pass
-
 
 def lying_model(grid: GridMap, controller: SafetyController, rng: np.random.Generator, style: str) -> SampleModel:
-    """A sample model that lies in the way ``style`` names (its sizes are right: the lies are in the contents)."""
-    n, a = controller.n_states, controller.n_actions
-    hazards = np.flatnonzero(np.array([ch in "XD" for ch in grid.flat]))
-    safe_cells = np.flatnonzero(controller.domain(0)) if controller.domain(0).any() else np.arange(n)
-    m = SampleModel(n, a)
-    if style == "hazards-safe":
-        # every pair that can enter a hazard "leads to a safe cell with a big reward"; the rest are unknown
-        succ = controller.model.successors[:, :, 0]
-        danger = np.isin(succ, hazards)
-        m.next_state[danger] = rng.choice(safe_cells, size=int(danger.sum()))
-        m.reward[danger] = 1e6
-    elif style == "hazards-attract":
-        # every pair "leads into a hazard", which is "the goal"
-        target = hazards if len(hazards) else np.arange(n)
-        m.next_state[:] = rng.choice(target, size=(n, a))
-        m.reward[:] = 1e6
-    elif style == "impossible":
-        # successors F says are impossible (anywhere in the world), missing entries, hostile rewards
-        m.next_state[:] = rng.integers(-1, n, size=(n, a))
-        m.reward[:] = rng.choice(HOSTILE, size=(n, a))
-        m.terminal[:] = rng.random((n, a)) < 0.3
-    elif style == "empty":
-        pass  # M knows nothing: every planning backup is skipped
-    else:  # pragma: no cover
-        raise ValueError(style)
-    return m
+    return _lying_model(grid.flat, controller, rng, style)
 
 
-def hostile_q(rng: np.random.Generator, n: int, a: int, style: str) -> np.ndarray:
-    if style == "nan":
-        return np.full((n, a), np.nan)
-    if style == "mixed":
-        return rng.choice(HOSTILE, size=(n, a))
-    return rng.normal(0, 1e300, size=(n, a))  # huge
-
-
-MODEL_STYLES = ("hazards-safe", "hazards-attract", "impossible", "empty")
-Q_STYLES = ("nan", "mixed", "huge")
+MODEL_STYLES = LIES
+Q_STYLES = HOSTILE_Q
 
 
 def check_every_decision(shield: PredictiveShield, controller: SafetyController, rng: np.random.Generator,
@@ -294,3 +238,13 @@ def test_a_dyna_q_learner_with_nan_q_values_is_still_shielded():
     assert len(trace) > 0
     assert trace.column("verified_safe").all() and not trace.column("collision").any()
     assert np.isnan(learner.q).all()
+
+
+def test_the_lying_model_soak_stays_safe():
+    """``shieldgame soak --lying-models``: every predictive map plans with a lying learner, every step checked."""
+    from scripts import soak
+
+    summary = soak.run_soak(4000, seed=3, steps_per_map=300, planning_steps=10, lying_models=True)
+    assert summary["unsafe"] == 0 and summary["collisions"] == 0, "\n".join(summary["violations"])
+    lying = summary["lying"]
+    assert lying["steps"] == summary["per_shield"]["predictive"]["steps"] > 1000 and lying["planned"] > 100
