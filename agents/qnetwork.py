@@ -188,6 +188,9 @@ def _mlp(n_in: int, hidden: tuple[int, ...], n_out: int) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+_BUFFER_ARRAYS = ("states", "actions", "rewards", "next_states", "terminated")
+
+
 class QNetwork:
     """DQN learner over a discrete arena (a :class:`agents.base.ValueLearner`).
 
@@ -222,6 +225,8 @@ class QNetwork:
         self.training = True
         self.global_step = 0
         self.updates = 0
+        #: set by :meth:`load`: ``{"progress": ..., "curves": ...}`` from a resumable checkpoint, else None
+        self.resume_state: dict[str, Any] | None = None
         torch.set_num_threads(config.num_threads)
         self.seed(seed)
         self._features = self._encoding_table()
@@ -393,24 +398,41 @@ class QNetwork:
                               time.perf_counter() - start_time)
 
     # -- checkpoints -----------------------------------------------------------
-    def save(self, path: str | PathLike[str]) -> None:
-        """State dict (network, sample model) + config + format version, written atomically."""
+    def save(self, path: str | PathLike[str], *, progress: Mapping[str, Any] | None = None,
+             curves: Mapping[str, np.ndarray] | None = None) -> None:
+        """State dict (network, sample model) + config + format version, written atomically.
+
+        The file also carries the training state (target network, Adam state,
+        replay buffer, the numpy generator's state), so a learner loaded from
+        it trains on exactly as if it had never stopped; ``progress`` and
+        ``curves`` are the training script's bookkeeping (see
+        :meth:`agents.dyna_q.DynaQ.save`), returned by :meth:`load` in
+        :attr:`resume_state`.
+        """
         from agents import checkpoint
 
         state = {f"q_network.{k}": v for k, v in self.q_network.state_dict().items()}
         state |= {f"sample_model.{k}": torch.as_tensor(v) for k, v in self.model.to_arrays().items()}
-        checkpoint.save_torch(
-            path, kind=self.kind, arena_name=self.arena_name, config=self.config.to_dict(), state_dict=state,
-            extra={"n_states": self.n_states, "n_actions": self.n_actions, "global_step": self.global_step,
-                   "updates": self.updates},
-        )
+        state |= {f"target_network.{k}": v for k, v in self.target_network.state_dict().items()}
+        state |= {f"buffer.{k}": torch.as_tensor(getattr(self.buffer, k)) for k in _BUFFER_ARRAYS}
+        state |= {f"curve.{k}": torch.as_tensor(np.asarray(v)) for k, v in (curves or {}).items()}
+        state["optimizer"] = self.optimizer.state_dict()
+        extra = {"n_states": self.n_states, "n_actions": self.n_actions, "global_step": self.global_step,
+                 "updates": self.updates, "buffer_next": self.buffer._next, "buffer_size": self.buffer._size,
+                 "rng_state": self.rng.bit_generator.state}
+        if progress is not None:
+            extra["progress"] = dict(progress)
+        checkpoint.save_torch(path, kind=self.kind, arena_name=self.arena_name, config=self.config.to_dict(),
+                              state_dict=state, extra=extra)
 
     @classmethod
     def load(cls, path: str | PathLike[str], *, arena: Any = None, arena_name: str | None = None) -> "QNetwork":
         """Read a checkpoint from :meth:`save`; checks version, kind, arena name and sizes.
 
-        The loaded learner has ``training = False`` and an empty replay buffer
-        (its sample model is restored).
+        The loaded learner has ``training = False``. A file with the training
+        state restores the target network, the optimizer, the replay buffer and
+        the generator (``resume_state`` is then set); an older one restores the
+        network and the sample model only (empty replay buffer, ``resume_state`` None).
         """
         from agents import checkpoint
 
@@ -434,12 +456,32 @@ class QNetwork:
             learner.buffer.model = SampleModel.from_arrays(
                 arrays["model_next_state"], arrays["model_reward"], arrays["model_terminal"]
             )
-        except (KeyError, RuntimeError, ValueError) as err:
+            learner.resume_state = None
+            if "optimizer" in state:
+                learner._restore_training_state(state, extra)
+        except (KeyError, RuntimeError, ValueError, TypeError) as err:
             raise checkpoint.CheckpointError(f"{path}: checkpoint does not fit a Q-network of this config: {err}") from err
         learner.global_step = int(extra.get("global_step", 0))
         learner.updates = int(extra.get("updates", 0))
         learner.training = False
         return learner
+
+    def _restore_training_state(self, state: Mapping[str, Any], extra: Mapping[str, Any]) -> None:
+        target = {k[len("target_network."):]: v for k, v in state.items() if k.startswith("target_network.")}
+        self.target_network.load_state_dict(target)
+        self.optimizer.load_state_dict(state["optimizer"])
+        buffer = self.buffer
+        for name in _BUFFER_ARRAYS:
+            values = state[f"buffer.{name}"].numpy()
+            if values.shape != getattr(buffer, name).shape:
+                raise ValueError(f"replay buffer {name} has shape {values.shape}, expected {getattr(buffer, name).shape}")
+            getattr(buffer, name)[:] = values
+        buffer._next, buffer._size = int(extra["buffer_next"]), int(extra["buffer_size"])
+        if not (0 <= buffer._next < buffer.capacity and 0 <= buffer._size <= buffer.capacity):
+            raise ValueError(f"replay buffer position {buffer._next}/{buffer._size} outside its capacity {buffer.capacity}")
+        self.rng.bit_generator.state = extra["rng_state"]
+        curves = {k[len("curve."):]: v.numpy() for k, v in state.items() if k.startswith("curve.")}
+        self.resume_state = {"progress": extra.get("progress"), "curves": curves}
 
     def __repr__(self) -> str:
         return f"QNetwork(n_states={self.n_states}, n_actions={self.n_actions}, config={self.config})"

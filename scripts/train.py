@@ -6,11 +6,12 @@ Writes ``<out>/<learner>-<arena>-<phase>-seed<seed>.npz`` (``.pt`` for the
 Q-network) and ``...-curve.png`` (episode return and steps per episode).
 Built from the public API only: :func:`agents.make_learner` and :func:`arenas.make`.
 
-Durable runs (tabular learners): ``--checkpoint-every E`` also writes the
-checkpoint (atomically, over the previous one) after every E episodes, with
-the learner's PRNG state and the episodes done. After an interruption, the
+Durable runs: ``--checkpoint-every E`` also writes the checkpoint
+(atomically, over the previous one) after every E episodes, with the
+learner's training state (PRNG state, planning order; for the Q-network also
+the target network, Adam state and replay buffer) and the episodes done. After an interruption, the
 same command with ``--resume`` continues from that checkpoint and ends with
-the same Q-table and sample model, bit for bit, as a run that was never
+the same Q-table (or network) and sample model, bit for bit, as a run that was never
 interrupted (the options must match the interrupted run; a mismatch is refused).
 
     python scripts/train.py --learner dyna-q --episodes 2000 --checkpoint-every 100 --out runs/a
@@ -33,7 +34,7 @@ from agents import learner_names, make_learner
 
 TRAINABLE = ("dyna-q", "q-learning", "qnetwork")
 #: learners whose checkpoints carry the training state (--resume, --checkpoint-every)
-RESUMABLE = ("dyna-q", "q-learning")
+RESUMABLE = ("dyna-q", "q-learning", "qnetwork")
 #: fault injection for the tests: kill this process (SIGKILL, no clean-up) right after the n-th periodic checkpoint
 _KILL_AFTER_ENV = "SHIELDGAME_TRAIN_KILL_AFTER_CHECKPOINTS"
 
@@ -65,9 +66,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--planning-steps", type=_non_negative_int, default=None, help="Dyna-Q planning steps (default 10)")
     parser.add_argument("--out", type=Path, default=Path("runs"))
     parser.add_argument("--checkpoint-every", type=_positive_int, default=None, metavar="E",
-                        help="also write the checkpoint every E episodes (tabular learners)")
+                        help="also write the checkpoint every E episodes")
     parser.add_argument("--resume", action="store_true",
-                        help="continue from the checkpoint in --out written by the same command (tabular learners)")
+                        help="continue from the checkpoint in --out written by the same command")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     if args.arena not in arenas.names():
@@ -75,7 +76,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if args.planning_steps is not None and args.learner != "dyna-q":
         parser.error("--planning-steps applies to --learner dyna-q only")
     if args.learner not in RESUMABLE and (args.resume or args.checkpoint_every is not None):
-        parser.error(f"--resume and --checkpoint-every apply to the tabular learners ({', '.join(RESUMABLE)}) only")
+        parser.error(f"--resume and --checkpoint-every apply to {', '.join(RESUMABLE)} only")
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {str(args.out)!r} exists and is not a directory")
     try:  # fail now, not after the training

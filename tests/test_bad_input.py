@@ -291,7 +291,7 @@ BAD_OPTIONS = [
     ("train", ["--learner", "sarsa"]),
     ("train", ["--phase", "prod"]),
     ("train", ["--checkpoint-every", "0"]),
-    ("train", ["--learner", "qnetwork", "--resume"]),
+    ("train", ["--resume", "--checkpoint-every", "-5"]),
     ("train", ["--out", "{file}"]),
     ("train", ["--bogus"]),
     ("demo", ["--seed", "-1"]),

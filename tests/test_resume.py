@@ -221,3 +221,73 @@ def test_checkpoint_files_get_the_usual_permissions(tmp_path) -> None:
         assert path.stat().st_mode & 0o777 == 0o644
     finally:
         os.umask(mask)
+
+
+# -- the Q-network ---------------------------------------------------------------------
+def _torch_state(learner) -> dict:
+    return {**{f"q.{k}": v for k, v in learner.q_network.state_dict().items()},
+            **{f"target.{k}": v for k, v in learner.target_network.state_dict().items()},
+            **{f"adam.{i}.{k}": v for i, s in learner.optimizer.state_dict()["state"].items() for k, v in s.items()}}
+
+
+def test_qnetwork_save_load_continue_is_bit_identical() -> None:
+    """Weights, target network, Adam state, replay buffer and generator all come back."""
+    torch = pytest.importorskip("torch")
+    import tempfile
+
+    from agents.qnetwork import QNetwork
+
+    arena = arenas.make("paper-gate", phase="train")
+    kw = dict(hidden=(8,), learning_starts=16, batch_size=8, target_network_frequency=10, max_steps=25)
+    whole = QNetwork.for_arena(arena, seed=4, **kw)
+    whole.train(arena, seed=4, episodes=10)
+    first = QNetwork.for_arena(arena, seed=4, **kw)
+    first.train(arena, seed=4, episodes=4)
+    assert first.updates > 0  # it stops with Adam state and a part-filled buffer to restore
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "half.pt"
+        first.save(path)
+        second = QNetwork.load(path, arena=arena)
+    assert second.resume_state is not None and len(second.buffer) == len(first.buffer)
+    second.train(arena, episodes=6)
+    a, b = _torch_state(whole), _torch_state(second)
+    assert a.keys() == b.keys()
+    for key in a:
+        assert torch.equal(a[key], b[key]), key
+    assert (whole.global_step, whole.updates) == (second.global_step, second.updates)
+    assert whole.model.next_state.tobytes() == second.model.next_state.tobytes()
+    assert whole.rng.bit_generator.state == second.rng.bit_generator.state
+
+
+def test_qnetwork_training_resumes_through_the_script(tmp_path, monkeypatch) -> None:
+    torch = pytest.importorskip("torch")
+    from agents.qnetwork import QNetwork
+
+    def argv(out, *extra):
+        return ["--learner", "qnetwork", "--arena", "paper-gate", "--episodes", "30", "--seed", "1",
+                "--out", str(out), "--no-progress", *extra]
+
+    path = "qnetwork-paper-gate-train-seed1.pt"
+    assert train.main(argv(tmp_path / "whole")) == 0
+    real_save = train._save
+    calls = []
+
+    def failing_save(*args, **kwargs):
+        real_save(*args, **kwargs)
+        calls.append(1)
+        if len(calls) == 2:
+            raise Interrupted
+
+    monkeypatch.setattr(train, "_save", failing_save)
+    with pytest.raises(Interrupted):
+        train.main(argv(tmp_path / "cut", "--checkpoint-every", "10"))
+    monkeypatch.setattr(train, "_save", real_save)
+    assert QNetwork.load(tmp_path / "cut" / path).resume_state["progress"]["episodes_done"] == 20
+    assert train.main(argv(tmp_path / "cut", "--checkpoint-every", "10", "--resume")) == 0
+    whole, resumed = QNetwork.load(tmp_path / "whole" / path), QNetwork.load(tmp_path / "cut" / path)
+    assert whole.updates > 0
+    a, b = _torch_state(whole), _torch_state(resumed)
+    for key in a:
+        assert torch.equal(a[key], b[key]), key
+    for key in ("returns", "steps"):
+        assert whole.resume_state["curves"][key].tobytes() == resumed.resume_state["curves"][key].tobytes()
