@@ -181,6 +181,7 @@ class raw_env(AECEnv):
         # Every executed move is checked against F (the guarantee's precondition)
         # while safety is enforced; a model arena replays M, which may disagree with F.
         self._successors = controller.model.successors
+        self._deterministic_f = self._successors[:, :, 0] if self._successors.shape[2] == 1 else None
         self._arena_follows_f = bool(getattr(base, "follows_F", True))
         # C_t for t = 0..T as int8 rows, for the same reason (T + 1 layers, S x A each).
         self._safe = np.stack([controller.allowed_table(t) for t in range(controller.horizon + 1)]).astype(np.int8)
@@ -310,7 +311,7 @@ class raw_env(AECEnv):
         verified = bool(self._safe[min(t, self.controller.horizon), state, applied])
         next_state, reward, terminated, truncated, arena_info = self.arena.step(applied)
         next_state, reward = self._check_arena_step(state, applied, next_state, reward)
-        if self.enforce_safety and self._arena_follows_f and next_state not in self._successors[state, applied]:
+        if self.enforce_safety and self._arena_follows_f and not self._in_f(state, applied, next_state):
             # The theorem's precondition: F over-approximates the arena. A move F
             # does not allow voids the guarantee; say so instead of carrying on.
             succ = self._successors[state, applied]
@@ -344,6 +345,12 @@ class raw_env(AECEnv):
         if terminated or truncated:
             self.terminations = dict.fromkeys(AGENTS, bool(terminated))
             self.truncations = dict.fromkeys(AGENTS, bool(truncated) and not terminated)
+
+    def _in_f(self, state: int, action: int, next_state: int) -> bool:
+        """next_state ∈ F(state, action); a plain comparison for deterministic F (every step pays for this)."""
+        if self._deterministic_f is not None:
+            return int(self._deterministic_f[state, action]) == next_state
+        return next_state in self._successors[state, action]
 
     def _check_arena_step(self, state: int, applied: int, next_state: Any, reward: Any) -> tuple[int, float]:
         """A custom arena's step is input too: a non-finite reward or an impossible state is named, not recorded."""
