@@ -31,6 +31,7 @@ import numpy as np
 
 import arenas
 from agents import learner_names, make_learner
+from scripts.options import non_negative_int, positive_int, seed
 
 TRAINABLE = ("dyna-q", "q-learning", "qnetwork")
 #: learners whose checkpoints carry the training state (--resume, --checkpoint-every)
@@ -39,33 +40,16 @@ RESUMABLE = ("dyna-q", "q-learning", "qnetwork")
 _KILL_AFTER_ENV = "SHIELDGAME_TRAIN_KILL_AFTER_CHECKPOINTS"
 
 
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value}")
-    return value
-
-
-def _positive_int(text: str) -> int:
-    value = _non_negative_int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="shieldgame train", description=__doc__.split("\n\n")[0])
     parser.add_argument("--learner", choices=[n for n in TRAINABLE if n in learner_names()], default="dyna-q")
     parser.add_argument("--arena", default="paper-obstacle", help=f"one of: {', '.join(arenas.names())}")
     parser.add_argument("--phase", choices=["train", "test"], default="train")
-    parser.add_argument("--seed", type=_non_negative_int, default=0)
-    parser.add_argument("--episodes", type=_positive_int, default=None, help="default: the learner's config (2000 for Dyna-Q)")
-    parser.add_argument("--planning-steps", type=_non_negative_int, default=None, help="Dyna-Q planning steps (default 10)")
+    parser.add_argument("--seed", type=seed, default=0)
+    parser.add_argument("--episodes", type=positive_int, default=None, help="default: the learner's config (2000 for Dyna-Q)")
+    parser.add_argument("--planning-steps", type=non_negative_int, default=None, help="Dyna-Q planning steps (default 10)")
     parser.add_argument("--out", type=Path, default=Path("runs"))
-    parser.add_argument("--checkpoint-every", type=_positive_int, default=None, metavar="E",
+    parser.add_argument("--checkpoint-every", type=positive_int, default=None, metavar="E",
                         help="also write the checkpoint every E episodes")
     parser.add_argument("--resume", action="store_true",
                         help="continue from the checkpoint in --out written by the same command")
