@@ -171,3 +171,21 @@ def test_a_fresh_interpreter_with_another_hash_seed_agrees():
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == h.hexdigest()
+
+
+def test_train_script_outputs_repeat(tmp_path):
+    """``shieldgame train`` twice with one seed: the same checkpoint contents and the same curve, byte for byte."""
+    from agents import checkpoint
+    from scripts import train
+
+    outs = []
+    for run in ("a", "b", "c"):
+        seed = "2" if run != "c" else "3"
+        assert train.main(["--learner", "q-learning", "--arena", "paper-gate", "--episodes", "40", "--seed", seed,
+                           "--out", str(tmp_path / run), "--no-progress"]) == 0
+        stem = tmp_path / run / f"q-learning-paper-gate-train-seed{seed}"
+        meta, arrays = checkpoint.load_npz(stem.with_suffix(".npz"))
+        outs.append((json.dumps(meta, sort_keys=True), {k: v.tobytes() for k, v in arrays.items()},
+                     Path(f"{stem}-curve.png").read_bytes()))
+    assert outs[0] == outs[1]
+    assert outs[0][1]["q"] != outs[2][1]["q"]
