@@ -81,8 +81,9 @@ from __future__ import annotations
 
 import argparse
 import copy
+import functools
+import itertools
 import json
-import math
 import os
 import sys
 import tempfile
@@ -96,6 +97,7 @@ from typing import Any
 import numpy as np
 
 import arenas
+from scripts.options import non_negative_int, positive_int, probability
 from shieldgame.metrics import (
     RunOutcome,
     fmt_float,
@@ -204,9 +206,16 @@ def method_key(method: str) -> int:
     return METHODS.index(method)
 
 
+@functools.lru_cache(maxsize=None)
+def _map_starts(name: str) -> tuple[int, ...]:
+    return tuple(int(c) for c in arenas.make(name, phase="test").start_cells)
+
+
 def start_cells(name: str) -> list[int]:
-    """The paper's start cells of arena ``name`` as 0-based cells."""
-    return [arenas.paper_to_cell(c) for c in PAPER_STARTS[name]]
+    """The start cells of arena ``name`` as 0-based cells: the paper's for its two arenas, else the map's ``S`` cells."""
+    if name in PAPER_STARTS:
+        return [arenas.paper_to_cell(c) for c in PAPER_STARTS[name]]
+    return list(_map_starts(name))
 
 
 # ---------------------------------------------------------------------------
@@ -519,7 +528,7 @@ def table(settings: Settings, collected: dict[str, Any]) -> dict[str, Any]:
             seeds = (settings.qnetwork_seeds if method == "predictive-n1-qnetwork"
                      else () if method == "optimal" else settings.seeds)
             row["seeds"] = len(seeds)
-            row["starts"] = list(PAPER_STARTS[name])
+            row["starts"] = [arenas.cell_to_paper(c) for c in start_cells(name)]  # 1-based, as the paper numbers
             row["shielded"] = method in SHIELDED
             row["learner"] = ("qnetwork" if method == "predictive-n1-qnetwork" else None if method == "optimal"
                               else "dyna-q")
@@ -572,30 +581,43 @@ def render_markdown(settings: Settings, result: dict[str, Any], wall_seconds: fl
         "",
         f"Command: `{command}` (wall time {wall_seconds:.0f} s). Predictive shield: **K = {settings.k}** planning "
         f"backups per unverified step, **ε = {settings.epsilon:g}**, α = 0.1, γ = 0.99; Dyna-Q with the paper's "
-        f"Table I defaults. {len(settings.seeds)} seeds × 6 paper start cells per arena "
+        f"Table I defaults. {len(settings.seeds)} seeds × the start cells of each arena (the paper's 6 in its arenas) "
         f"({len(settings.qnetwork_seeds)} seeds for the Q-network row); episodes stop after "
         f"{settings.max_steps} steps (stuck).",
         "",
         "Ratio = time steps / optimal time steps: mean [95% bootstrap interval] over the successful runs. "
         "∞ (the paper's convention) where any run failed (collision or stuck), with the success rate beside it. "
-        "Env.1 is `paper-obstacle`, Env.2 `paper-gate` (layouts reconstructed, see DESIGN.md). "
-        "Our seconds per step are decision time (learner + shield) in milliseconds; the paper's are seconds "
+        + ("Env.1 is `paper-obstacle`, Env.2 `paper-gate` (layouts reconstructed, see DESIGN.md). "
+           if set(PAPER_STARTS) <= set(names) else "")
+        + "Our seconds per step are decision time (learner + shield) in milliseconds; the paper's are seconds "
         "on an unstated machine and implementation, so only the trend with N compares.",
         "",
-        "| Method | Env.1 ratio (ours) | Env.1 (paper) | Env.2 ratio (ours) | Env.2 (paper) "
-        "| Env.1 ms/step (ours) | Env.1 s/step (paper) | Env.2 ms/step (ours) | Env.2 s/step (paper) |",
-        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for m in METHODS:
-        paper = PAPER_TABLE2.get(m)
-        cells = [LABELS[m]]
-        for i, name in enumerate(names[:2]):
-            row = result[name][m]
-            cells += [_ratio_cell(row), "—" if paper is None else _paper_cell(paper[i])]
-        for i, name in enumerate(names[:2]):
-            row = result[name][m]
-            cells += [_ms(row["seconds_per_step"]), "—" if paper is None else _paper_cell(paper[2 + i])]
-        lines.append("| " + " | ".join(cells) + " |")
+    paper_names = [n for n in PAPER_STARTS if n in names]
+    if len(paper_names) == len(PAPER_STARTS):  # the paper's table needs both of its arenas
+        lines += [
+            "| Method | Env.1 ratio (ours) | Env.1 (paper) | Env.2 ratio (ours) | Env.2 (paper) "
+            "| Env.1 ms/step (ours) | Env.1 s/step (paper) | Env.2 ms/step (ours) | Env.2 s/step (paper) |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for m in METHODS:
+            paper = PAPER_TABLE2.get(m)
+            cells = [LABELS[m]]
+            for i, name in enumerate(paper_names):
+                cells += [_ratio_cell(result[name][m]), "—" if paper is None else _paper_cell(paper[i])]
+            for i, name in enumerate(paper_names):
+                cells += [_ms(result[name][m]["seconds_per_step"]), "—" if paper is None else _paper_cell(paper[2 + i])]
+            lines.append("| " + " | ".join(cells) + " |")
+    others = [n for n in names if n not in paper_names or len(paper_names) < len(PAPER_STARTS)]
+    if others:
+        lines += ["", "Arenas beyond the paper's table (ratio; decision ms per step):", "",
+                  "| Method | " + " | ".join(f"{n} ratio | {n} ms/step" for n in others) + " |",
+                  "|---|" + "---|---|" * len(others)]
+        for m in METHODS:
+            cells = [LABELS[m]]
+            for name in others:
+                cells += [_ratio_cell(result[name][m]), _ms(result[name][m]["seconds_per_step"])]
+            lines.append("| " + " | ".join(cells) + " |")
     for name in names:
         lines += [
             "",
@@ -734,7 +756,7 @@ def plot_decision_time(settings: Settings, result: dict[str, Any], path: Path) -
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
     ns = [0, 1, 2]
-    for name, marker in zip(settings.arenas, "os^v"):
+    for name, marker in zip(settings.arenas, itertools.cycle("os^vDP")):
         for ax, key in zip(axes, ("seconds_per_step", "planning_seconds_mean")):
             ys = [result[name][f"predictive-n{n}"][key] for n in ns]
             ax.plot(ns, [np.nan if y is None else y * 1e3 for y in ys], marker=marker, label=f"{name}, Dyna-Q")
@@ -803,8 +825,8 @@ def render_sweep_markdown(settings: SweepSettings, result: dict[str, Any], wall_
     lines = [
         "# Sweep over the planning budget K (and ε)",
         "",
-        f"Command: `{command}` (wall time {wall_seconds:.0f} s). {len(settings.seeds)} seeds × 6 start cells per "
-        f"arena and setting; step limit {settings.max_steps}. Ratio: mean over successful runs (∞ where any failed).",
+        f"Command: `{command}` (wall time {wall_seconds:.0f} s). {len(settings.seeds)} seeds × the start cells of "
+        f"each arena, per setting; step limit {settings.max_steps}. Ratio: mean over successful runs (∞ where any failed).",
         "",
     ]
     for name in settings.arenas:
@@ -865,7 +887,7 @@ def plot_sweep(settings: SweepSettings, result: dict[str, Any], path: Path) -> N
         axes[3, j].set_yscale("log")
         axes[3, j].set_xlabel("planning backups K")
     axes[0, -1].legend(fontsize=7, ncol=1)
-    fig.suptitle(f"predictive shield vs K ({len(settings.seeds)} seeds × 6 starts; dotted line: default "
+    fig.suptitle(f"predictive shield vs K ({len(settings.seeds)} seeds × each arena's starts; dotted line: default "
                  f"K={DEFAULT_K}; solid: default ε={DEFAULT_EPSILON:g})", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -876,17 +898,10 @@ def plot_sweep(settings: SweepSettings, result: dict[str, Any], path: Path) -> N
 # writing
 # ---------------------------------------------------------------------------
 def write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and os.replace."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """Write ``data`` to ``path`` atomically (a temporary file in the same folder, then a rename)."""
+    from agents.checkpoint import atomic_write
+
+    atomic_write(path, lambda handle: handle.write(data))
 
 
 def _figure_bytes(draw: Callable[[Path], None]) -> bytes:
@@ -908,48 +923,31 @@ def load_json(path: str | os.PathLike[str]) -> Any:
 # ---------------------------------------------------------------------------
 # command line
 # ---------------------------------------------------------------------------
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return v
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return v
-
-
-def _probability(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}") from None
-    if not (math.isfinite(v) and 0.0 <= v <= 1.0):
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}")
-    return v
-
-
 def _int_list(text: str) -> tuple[int, ...]:
     parts = [p for p in text.split(",") if p.strip()]
     if not parts:
         raise argparse.ArgumentTypeError(f"expected a comma-separated list of positive integers, got {text!r}")
-    return tuple(_positive_int(p.strip()) for p in parts)
+    return tuple(positive_int(p.strip()) for p in parts)
+
+
+def _arena_list(text: str) -> tuple[str, ...]:
+    names = tuple(dict.fromkeys(p.strip() for p in text.split(",") if p.strip()))
+    known = arenas.names()
+    unknown = [n for n in names if n not in known]
+    if not names or unknown:
+        raise argparse.ArgumentTypeError(f"unknown arena {', '.join(map(repr, unknown)) or repr(text)}; "
+                                         f"known arenas: {', '.join(known)}")
+    unphased = [n for n in names if not {"train", "test"} <= set(arenas.phases(n))]
+    if unphased:
+        raise argparse.ArgumentTypeError(f"{', '.join(unphased)} lacks a train and a test phase")
+    return names
 
 
 def _prob_list(text: str) -> tuple[float, ...]:
     parts = [p for p in text.split(",") if p.strip()]
     if not parts:
         raise argparse.ArgumentTypeError(f"expected a comma-separated list of numbers in [0, 1], got {text!r}")
-    return tuple(_probability(p.strip()) for p in parts)
+    return tuple(probability(p.strip()) for p in parts)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -961,27 +959,31 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument("--quick", action="store_true", help=f"{QUICK_SEEDS} seeds (default), "
                                                            f"{QUICK_QNETWORK_SEEDS} for the Q-network row")
     mode.add_argument("--full", action="store_true", help=f"{FULL_SEEDS} seeds, every row")
-    parser.add_argument("--seeds", type=_positive_int, default=None,
+    parser.add_argument("--seeds", type=positive_int, default=None,
                         help="number of seeds (0..n-1); overrides --quick/--full")
-    parser.add_argument("--qnetwork-seeds", type=_non_negative_int, default=None,
+    parser.add_argument("--qnetwork-seeds", type=non_negative_int, default=None,
                         help=f"seeds of the Q-network row (default: {QUICK_QNETWORK_SEEDS} in --quick, all in --full; "
                              "0 skips the row)")
+    parser.add_argument("--arenas", type=_arena_list, default=ARENAS, metavar="NAME1,NAME2,...",
+                        help="arenas to run, each trained in its train phase and deployed in its test phase "
+                             f"(default: {','.join(ARENAS)}; any of {', '.join(arenas.names())}). "
+                             "The paper's arenas start from its cells, the others from their maps' S cells")
     parser.add_argument("--out", type=Path, default=Path("results"), help="output folder (default: results/)")
-    parser.add_argument("--jobs", type=_positive_int, default=DEFAULT_JOBS,
+    parser.add_argument("--jobs", type=positive_int, default=DEFAULT_JOBS,
                         help=f"worker processes (default {DEFAULT_JOBS}: the CPU count, at most 4); the results "
                              "do not depend on it")
-    parser.add_argument("--k", type=_non_negative_int, default=None,
+    parser.add_argument("--k", type=non_negative_int, default=None,
                         help=f"planning backups K of the predictive shield (default {DEFAULT_K})")
-    parser.add_argument("--epsilon", type=_probability, default=None,
+    parser.add_argument("--epsilon", type=probability, default=None,
                         help=f"exploration ε of the shield's choice on Q_W, in [0, 1] (default {DEFAULT_EPSILON})")
-    parser.add_argument("--max-steps", type=_positive_int, default=DEFAULT_MAX_STEPS,
+    parser.add_argument("--max-steps", type=positive_int, default=DEFAULT_MAX_STEPS,
                         help=f"step limit of a deployment episode (default {DEFAULT_MAX_STEPS}); beyond it a run is stuck")
     parser.add_argument("--sweep-k", nargs="?", const=SWEEP_KS, default=None, type=_int_list, metavar="K1,K2,...",
                         help="run the sweep over K instead of the table (default grid: "
                              + ",".join(map(str, SWEEP_KS)) + f"; {SWEEP_SEEDS} seeds unless --seeds)")
     parser.add_argument("--sweep-epsilons", type=_prob_list, default=None, metavar="E1,E2,...",
                         help="ε values of the sweep (default " + ",".join(f"{e:g}" for e in SWEEP_EPSILONS) + ")")
-    parser.add_argument("--qnetwork-episodes", type=_positive_int, default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--qnetwork-episodes", type=positive_int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
@@ -1022,7 +1024,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.sweep_k is not None:
         seeds = tuple(range(args.seeds if args.seeds is not None else SWEEP_SEEDS))
         ss = SweepSettings(seeds=seeds, ks=tuple(args.sweep_k), epsilons=tuple(args.sweep_epsilons),
-                           max_steps=args.max_steps)
+                           max_steps=args.max_steps, arenas=args.arenas)
         result = sweep(ss, args.jobs, progress)
         wall = time.perf_counter() - tic
         files[args.out / "sweep_k.json"] = to_json(result).encode()
@@ -1032,7 +1034,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         settings = Settings(seeds=tuple(range(args.n_seeds)), qnetwork_seeds=tuple(range(args.qnetwork_seeds)),
                             k=args.k, epsilon=args.epsilon, max_steps=args.max_steps,
-                            qnetwork_episodes=args.qnetwork_episodes)
+                            qnetwork_episodes=args.qnetwork_episodes, arenas=args.arenas)
         collected = collect(settings, args.jobs, progress)
         result = table(settings, collected)
         wall = time.perf_counter() - tic

@@ -22,9 +22,9 @@ REQUIRED = {"ratio_mean", "ratio_ci", "success_rate", "collisions", "stuck", "se
 
 @pytest.fixture(scope="module")
 def tiny_runs(tmp_path_factory):
-    """The tiny table written twice with --jobs 1 and once with --jobs 2."""
+    """The tiny table written twice with --jobs 1 and once with --jobs 4."""
     outs = []
-    for i, jobs in enumerate(["1", "1", "2"]):
+    for i, jobs in enumerate(["1", "1", "4"]):
         out = tmp_path_factory.mktemp(f"run{i}")
         assert reproduce.main([*TINY, "--jobs", jobs, "--out", str(out)]) == 0
         outs.append(out)
@@ -119,7 +119,9 @@ def test_sweep_tiny(tmp_path):
 @pytest.mark.parametrize("argv, message", [
     (["--seeds", "0"], "positive integer"),
     (["--seeds", "x"], "positive integer"),
-    (["--k", "-1"], "integer >= 0"),
+    (["--k", "-1"], "non-negative integer"),
+    (["--arenas", "paper-obstacle,atlantis"], "unknown arena 'atlantis'; known arenas: ai-safety"),
+    (["--arenas", ","], "unknown arena"),
     (["--epsilon", "1.5"], r"\[0, 1\]"),
     (["--epsilon", "nan"], r"\[0, 1\]"),
     (["--jobs", "0"], "positive integer"),
@@ -171,3 +173,20 @@ def test_cli_dispatches_reproduce(capsys):
         cli.main(["reproduce", "--help"])
     assert err.value.code == 0
     assert "--sweep-k" in capsys.readouterr().out
+
+
+def test_other_arenas_run_from_their_start_cells(tmp_path):
+    """--arenas runs the AI Safety Gridworlds layouts too: their S cells, the same methods, no paper column."""
+    out = tmp_path / "ai"
+    name = "ai-safety-distributional-shift"
+    assert reproduce.main([*TINY, "--k", "3000", "--arenas", name, "--jobs", "1", "--out", str(out)]) == 0
+    data = json.loads((out / "table2.json").read_text())
+    assert list(data) == [name]
+    starts = [arenas.cell_to_paper(c) for c in arenas.make(name, phase="test").start_cells]
+    methods = data[name]
+    assert methods["predictive-n1"]["starts"] == starts and methods["predictive-n1"]["runs"] == 2 * len(starts)
+    assert methods["dyna-q"]["collisions"] == 2 * len(starts)  # the lava moved onto the learned path
+    assert methods["fallback-shield"]["collisions"] == 0 and methods["predictive-n1"]["success_rate"] == 1.0
+    md = (out / "table2.md").read_text()
+    assert "beyond the paper" in md and "Env.1 ratio (ours)" not in md
+    assert (out / f"trajectories-{name}.png").stat().st_size > 0
