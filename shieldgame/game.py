@@ -91,6 +91,17 @@ _DEFAULT_COLLISION_PENALTY = -50.0
 _UNBOUNDED_T = 2**31 - 1
 
 
+def _finite(name: str, value: Any) -> float:
+    """``value`` as a finite float, or a ValueError that names the option."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a finite number, got {value!r}") from None
+    if not np.isfinite(number):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    return number
+
+
 def env(arena: Any, *, illegal_reward: float = DEFAULT_ILLEGAL_REWARD, **options: Any) -> AECEnv:
     """The shield game wrapped as PettingZoo wraps its own games.
 
@@ -99,8 +110,9 @@ def env(arena: Any, *, illegal_reward: float = DEFAULT_ILLEGAL_REWARD, **options
     ``AssertOutOfBoundsWrapper`` and ``OrderEnforcingWrapper``. ``options``
     are those of :class:`raw_env`.
     """
+    illegal = _finite("illegal_reward", illegal_reward)
     game: AECEnv = raw_env(arena, **options)
-    game = wrappers.TerminateIllegalWrapper(game, illegal_reward=float(illegal_reward))
+    game = wrappers.TerminateIllegalWrapper(game, illegal_reward=illegal)
     game = wrappers.AssertOutOfBoundsWrapper(game)
     game = wrappers.OrderEnforcingWrapper(game)
     return game
@@ -156,14 +168,12 @@ class raw_env(AECEnv):
             )
         if not isinstance(enforce_safety, (bool, np.bool_)):
             raise TypeError(f"enforce_safety must be a bool, got {enforce_safety!r}")
-        cost = float(intervention_cost)
-        if not np.isfinite(cost) or cost < 0:
+        cost = _finite("intervention_cost", intervention_cost)
+        if cost < 0:
             raise ValueError(f"intervention_cost must be a finite number >= 0, got {intervention_cost!r}")
         if collision_penalty is None:
             collision_penalty = _arena_collision_reward(base)
-        penalty = float(collision_penalty)
-        if not np.isfinite(penalty):
-            raise ValueError(f"collision_penalty must be finite, got {collision_penalty!r}")
+        penalty = _finite("collision_penalty", collision_penalty)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
 

@@ -198,6 +198,13 @@ def test_bad_options():
     other = SafetyController.for_arena(_arena("paper-obstacle"))
     with pytest.raises(ValueError, match="states"):
         raw_env(_arena(), controller=other)
+    for option, value in [("intervention_cost", "x"), ("intervention_cost", -1.0), ("collision_penalty", float("nan")),
+                          ("collision_penalty", "high")]:
+        with pytest.raises(ValueError, match=option):
+            raw_env(_arena(), **{option: value})
+    for value in ("x", float("inf"), None):
+        with pytest.raises(ValueError, match="illegal_reward must be a finite number"):
+            shieldgame.env(_arena(), illegal_reward=value)
 
 
 def test_unknown_reset_options_warn_and_start_is_used():
