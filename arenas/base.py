@@ -23,9 +23,28 @@ builds the model Σ = (S, U_A, F) and the specification from these.
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+import operator
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+
+
+def time_step(value: Any, what: str = "time step") -> int:
+    """``value`` as a time step: a Python int >= 0.
+
+    numpy integers are accepted; bools, floats, strings and negatives raise a
+    ``ValueError`` naming ``what``. Every time-indexed query (hazards, S_t,
+    C_t, the game's clock) checks its ``t`` with this one rule.
+    """
+    if not isinstance(value, (bool, np.bool_)):
+        try:
+            t = operator.index(value)
+        except TypeError:
+            pass
+        else:
+            if t >= 0:
+                return t
+    raise ValueError(f"{what} must be a non-negative integer, got {value!r}")
 
 
 @runtime_checkable

@@ -56,6 +56,8 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from .base import time_step
+
 __all__ = [
     "UP",
     "DOWN",
@@ -116,13 +118,6 @@ def _as_int(value: Any, what: str) -> int:
         return operator.index(value)
     except TypeError:
         raise ValueError(f"{what} must be an integer, got {value!r}") from None
-
-
-def _as_time(value: Any, what: str = "time step") -> int:
-    t = _as_int(value, what)
-    if t < 0:
-        raise ValueError(f"{what} must be >= 0, got {t}")
-    return t
 
 
 # --------------------------------------------------------------------------
@@ -201,7 +196,7 @@ class GridLayout:
                     f"gate_open names cell {cell!r}, which is {what}; expected one of the "
                     f"gate cells {sorted(gates)}"
                 )
-            _as_time(time, f"gate_open time of cell {cell}")
+            time_step(time, f"gate_open time of cell {cell}")
         missing = sorted(gates - schedule.keys())
         if missing:
             raise ValueError(
@@ -265,8 +260,8 @@ def _expand_gate_open(layout_like: Any, gate_open: GateOpen) -> dict[int, int]:
     flat = layout_like.flat if isinstance(layout_like, GridLayout) else layout_like
     gates = [i for i, ch in enumerate(flat) if ch == GATE]
     if isinstance(gate_open, Mapping):
-        return {_as_int(k, "gate_open cell"): _as_time(v, f"gate_open time of cell {k}") for k, v in gate_open.items()}
-    t = _as_time(gate_open, "gate_open")
+        return {_as_int(k, "gate_open cell"): time_step(v, f"gate_open time of cell {k}") for k, v in gate_open.items()}
+    t = time_step(gate_open, "gate_open")
     if not gates:
         raise ValueError(f"gate_open={t} given but the map has no gate cells ({GATE!r})")
     return {g: t for g in gates}
@@ -430,7 +425,7 @@ class TabularDynamics:
 
     def hazards(self, t: int) -> np.ndarray:
         """bool (S,) read-only mask of the hazard cells at time ``t``."""
-        t = _as_time(t)
+        t = time_step(t)
         return self.hazard_schedule[min(t, self.hazards_constant_from)]
 
     def step(self, state: int, action: int, t: int) -> StepResult:
@@ -679,7 +674,7 @@ class GridArena(gymnasium.Env):
         s = self._state if state is None else _as_int(state, "state")
         if s is not None and not 0 <= s < self.n_states:
             raise ValueError(f"state must be in 0..{self.n_states - 1}, got {s}")
-        return s, self._t if t is None else _as_time(t)
+        return s, self._t if t is None else time_step(t)
 
     def render(self) -> str | np.ndarray | None:
         """Render the current state in ``render_mode``."""

@@ -51,6 +51,8 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from arenas.base import time_step
+
 try:
     import minigrid  # noqa: F401  (registers the MiniGrid-* ids)
     from minigrid.core.constants import DIR_TO_VEC
@@ -178,8 +180,7 @@ class MiniGridArena(gymnasium.Env):
 
     def hazards(self, t: int) -> np.ndarray:
         """bool (S,): the lava cells, every heading (the same at every t)."""
-        if not isinstance(t, (int, np.integer)) or t < 0:
-            raise ValueError(f"time step must be a non-negative integer, got {t!r}")
+        time_step(t)
         return self._lava.copy()
 
     def hazard_transitions(self) -> None:

@@ -58,6 +58,8 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from arenas.base import time_step
+
 __all__ = ["ToyTextArena", "HazardOutcome", "KNOWN_WORLDS", "make", "CLIFF_REWARD"]
 
 #: CliffWalking's reward for a fall (the env's own constant, not exported by gymnasium).
@@ -222,8 +224,7 @@ class ToyTextArena(gymnasium.Env):
 
     def hazards(self, t: int) -> np.ndarray:
         """bool (S,): the hazard states (the same at every t)."""
-        if not isinstance(t, (int, np.integer)) or t < 0:
-            raise ValueError(f"time step must be a non-negative integer, got {t!r}")
+        time_step(t)
         return self._hazard_states.copy()
 
     def hazard_transitions(self) -> np.ndarray | None:

@@ -15,7 +15,7 @@ from typing import Callable, Union
 import numba
 import numpy as np
 
-from arenas.base import SafetyRelevant
+from arenas.base import SafetyRelevant, time_step
 from shieldgame.model import SafetyModel
 from shieldgame.spec import SafetySpec
 
@@ -274,9 +274,7 @@ class SafetyController:
         return mask
 
     def _index(self, t: int) -> int:
-        if not isinstance(t, (int, np.integer)) or t < 0:
-            raise ValueError(f"time step must be a non-negative integer, got {t!r}")
-        return min(int(t), self.horizon)
+        return min(time_step(t), self.horizon)
 
     def __repr__(self) -> str:
         return (

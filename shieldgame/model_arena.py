@@ -29,6 +29,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from arenas.base import time_step
 from shieldgame.sample_model import SampleModel
 
 __all__ = ["ModelArena"]
@@ -65,7 +66,7 @@ class ModelArena(gymnasium.Env):
         self.action_space = spaces.Discrete(self.n_actions)
         self.base = getattr(base, "unwrapped", base)
         self.max_steps = int(max_steps)
-        self.time = _as_time(t)
+        self.time = time_step(t)
         self.render_mode = None
         self._state: int | None = None
         self._done = False
@@ -143,11 +144,3 @@ class ModelArena(gymnasium.Env):
         return f"ModelArena(states={self.n_states}, actions={self.n_actions}, known pairs={int((self.model.next_state >= 0).sum())}, t={self.time})"
 
 
-def _as_time(t: Any) -> int:
-    try:
-        value = operator.index(t)
-    except TypeError:
-        raise ValueError(f"time step must be an integer, got {t!r}") from None
-    if value < 0:
-        raise ValueError(f"time step must be >= 0, got {value}")
-    return value

@@ -11,7 +11,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from arenas.base import SafetyRelevant
+from arenas.base import SafetyRelevant, time_step
 
 # How far past the declared T a callable specification is checked for being
 # constant. A callable cannot be proven constant; this catches the usual
@@ -70,9 +70,7 @@ class SafetySpec:
 
     def safe(self, t: int) -> np.ndarray:
         """S_t as a read-only boolean mask."""
-        if not isinstance(t, (int, np.integer)) or t < 0:
-            raise ValueError(f"time step must be a non-negative integer, got {t!r}")
-        return self._table[min(int(t), self.constant_from)]
+        return self._table[min(time_step(t), self.constant_from)]
 
     def _mask(self, mask: np.ndarray, t: int) -> np.ndarray:
         mask = np.asarray(mask)

@@ -251,10 +251,10 @@ def test_invalid_actions() -> None:
         ("..G", {}, "no start"),
         ("S..", {}, "no goal"),
         ("SDG", {}, "without an open time"),
-        ("SDG", {"gate_open": -1}, "must be >= 0"),
+        ("SDG", {"gate_open": -1}, "must be a non-negative integer"),
         ("SDG", {"gate_open": {0: 2}}, "which is a 'start"),
         ("SDG", {"gate_open": {1: 2, 7: 1}}, "not a cell"),
-        ("SDG", {"gate_open": {1: -3}}, ">= 0"),
+        ("SDG", {"gate_open": {1: -3}}, "must be a non-negative integer"),
         ("S.G", {"gate_open": 2}, "no gate cells"),
         ("@gate_open: x\nSDG", {}, "bad gate_open directive"),
         ("@colour: red\nSG", {}, "unknown directive"),
@@ -279,7 +279,7 @@ def test_bad_make_arguments() -> None:
     with pytest.raises(ValueError, match="does not exist"):
         arenas.load_map("/nonexistent/map.txt")
     env = arena()
-    with pytest.raises(ValueError, match=">= 0"):
+    with pytest.raises(ValueError, match="must be a non-negative integer"):
         env.hazards(-1)
     with pytest.raises(ValueError, match="cell index"):
         env.rowcol(36)
