@@ -384,6 +384,21 @@ def _call(task: tuple[str, Callable[..., dict[str, Any]], tuple[Any, ...]]) -> t
     return key, fn(*args)
 
 
+def _start_method() -> str:
+    """How worker processes start: fork where it is safe (fast: the compiled kernels come along), else a fresh interpreter.
+
+    A process that has already used torch may hold its OpenMP thread pool, and
+    a forked child that then runs torch can hang; a library caller (or the test
+    suite) that imported torch gets ``forkserver``/``spawn`` instead.
+    """
+    import multiprocessing
+
+    methods = multiprocessing.get_all_start_methods()
+    if "fork" in methods and "torch" not in sys.modules:
+        return "fork"
+    return "forkserver" if "forkserver" in methods else "spawn"
+
+
 def run_tasks(tasks: list[tuple[str, Callable[..., dict[str, Any]], tuple[Any, ...]]], sizes: dict[str, int],
               jobs: int, progress: bool, desc: str) -> dict[str, dict[str, Any]]:
     """Run ``(key, fn, args)`` tasks, in ``jobs`` processes; results by key (order never matters).
@@ -404,8 +419,7 @@ def run_tasks(tasks: list[tuple[str, Callable[..., dict[str, Any]], tuple[Any, .
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor, as_completed
 
-            methods = multiprocessing.get_all_start_methods()
-            ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+            ctx = multiprocessing.get_context(_start_method())
             with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
                 futures = [pool.submit(_call, task) for task in tasks]
                 for fut in as_completed(futures):

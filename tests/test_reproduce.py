@@ -190,3 +190,15 @@ def test_other_arenas_run_from_their_start_cells(tmp_path):
     md = (out / "table2.md").read_text()
     assert "beyond the paper" in md and "Env.1 ratio (ours)" not in md
     assert (out / f"trajectories-{name}.png").stat().st_size > 0
+
+
+def test_workers_are_not_forked_from_a_process_that_imported_torch(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "torch", object())
+    assert reproduce._start_method() in ("forkserver", "spawn")
+    monkeypatch.delitem(sys.modules, "torch")
+    import multiprocessing
+
+    if "fork" in multiprocessing.get_all_start_methods():
+        assert reproduce._start_method() == "fork"
