@@ -136,15 +136,10 @@ def grid_controller(grid: GridMap, **kwargs) -> SafetyController:
 
 
 def arena_from_map(grid: GridMap):
-    """``arenas.from_map`` for the map, or ``None`` while that API does not exist."""
-    try:
-        import arenas
-    except Exception:  # pragma: no cover - the arenas package is still being written
-        return None
-    from_map = getattr(arenas, "from_map", None)
-    if from_map is None:
-        return None
-    return from_map(grid.text, gate_open=grid.schedule)
+    """The map as a real arena, through ``arenas.from_map``."""
+    import arenas
+
+    return arenas.from_map(grid.text, gate_open=grid.schedule)
 
 
 _CELL_SYMBOLS = ".....XX#D"  # weights: mostly free; shrinks towards "."

@@ -182,9 +182,7 @@ def test_training_refuses_an_arena_with_non_finite_rewards(arena):
 
     dyn = arena.unwrapped.tabular_dynamics
     dyn = dyn() if callable(dyn) else dyn
-    bad = dataclasses.replace(dyn, step_reward=float("nan")) if dataclasses.is_dataclass(dyn) else None
-    if bad is None:  # pragma: no cover
-        pytest.skip("TabularDynamics is not a dataclass")
+    bad = dataclasses.replace(dyn, step_reward=float("nan"))
     learner = DynaQ.for_arena(arena, seed=0)
     with pytest.raises(ValueError, match="rewards .* must be finite"):
         learner.train(bad, episodes=3)

@@ -10,6 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+import arenas
 from shieldgame.controller import PreconditionError, SafetyController
 from shieldgame.model import SafetyModel
 from shieldgame.spec import SafetySpec
@@ -158,7 +159,6 @@ def test_controller_repr_and_queries_are_read_only():
 
 
 def test_paper_gate_arena_controller():
-    arenas = pytest.importorskip("arenas")
     env = arenas.make("paper-gate", phase="test")
     ctrl = SafetyController.for_arena(env)
     gate, above = arenas.paper_to_cell(16), arenas.paper_to_cell(10)
@@ -181,8 +181,6 @@ _ARENA_SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check
 @given(grid=grid_maps())
 def test_arena_from_map_matches_reference_arrays(grid: GridMap):
     arena = arena_from_map(grid)
-    if arena is None:
-        pytest.skip("arenas.from_map is not available yet")
     succ, schedule = grid_arrays(grid)
     np.testing.assert_array_equal(SafetyModel.from_arena(arena).successors, succ)
     spec = SafetySpec.from_arena(arena)
@@ -193,17 +191,12 @@ def test_arena_from_map_matches_reference_arrays(grid: GridMap):
     for t in range(grid.horizon + 2):
         np.testing.assert_array_equal(ctrl.allowed_table(t), ref.allowed_table(t))
     if grid.gate_open:  # the same map as a file with an @gate_open directive
-        import arenas
-
         again = arenas.from_map(grid.text_with_header)
         np.testing.assert_array_equal(SafetySpec.from_arena(again).safe(0), spec.safe(0))
 
 
 def test_shielded_episodes_in_real_arenas_never_collide():
     """End to end through GridArena.step: random proposals via a_safe, zero collisions."""
-    arenas = pytest.importorskip("arenas")
-    if not hasattr(arenas, "from_map"):
-        pytest.skip("arenas.from_map is not available yet")
     count = {"steps": 0}
 
     @_ARENA_SETTINGS
