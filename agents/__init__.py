@@ -9,7 +9,9 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from agents.base import ACTION_NAMES, DOWN, LEFT, RIGHT, STOP, UP, Agent, Outcome, ValueLearner, greedy_action
+from agents.base import (
+    ACTION_NAMES, DOWN, LEFT, RIGHT, STOP, UP, Agent, Outcome, ValueLearner, deployment_copy, greedy_action,
+)
 
 _LAZY = {
     # learners
@@ -35,7 +37,7 @@ _LAZY = {
 
 __all__ = [
     "ACTION_NAMES", "UP", "DOWN", "LEFT", "RIGHT", "STOP",
-    "Agent", "Outcome", "ValueLearner", "greedy_action", *_LAZY,
+    "Agent", "Outcome", "ValueLearner", "deployment_copy", "greedy_action", *_LAZY,
 ]
 
 

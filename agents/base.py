@@ -68,6 +68,21 @@ class ValueLearner(Agent, Protocol):
         """The learned sample model M (a :class:`shieldgame.SampleModel`-like object)."""
 
 
+def deployment_copy(learner: Any) -> Any:
+    """An independent copy of a trained learner, set to act greedily (``training = False``).
+
+    Deployment keeps updating the learner's sample model (Algorithm 1, line
+    16), so each deployed run gets its own copy and the trained learner is
+    left as it was.
+    """
+    import copy
+
+    other = copy.deepcopy(learner)
+    if hasattr(other, "training"):
+        other.training = False
+    return other
+
+
 def greedy_action(q: np.ndarray, mask: np.ndarray | None = None) -> int:
     """argmax of ``q`` over the allowed actions; ties break in the order up, down, left, right, stop.
 

@@ -26,7 +26,7 @@ from typing import Any, Callable
 import numpy as np
 
 import arenas
-from agents import DynaQ, DynaQConfig
+from agents import DynaQ, DynaQConfig, deployment_copy
 
 RESULTS = Path(__file__).resolve().parent.parent / "results" / "bench.json"
 
@@ -380,14 +380,6 @@ def _reference_planning(quick: bool) -> dict[str, Any]:
     return out
 
 
-def _deployed_copy(learner: Any) -> Any:
-    other = DynaQ(learner.n_states, learner.n_actions, learner.config)
-    other.q[:] = learner.q
-    other._model = learner.model.copy()
-    other.training = False
-    return other
-
-
 @section("deployment")
 def bench_deployment(quick: bool) -> dict[str, Any]:
     """Whole shielded episodes in the paper's test arenas from every start cell: the per-step figure of Table II.
@@ -417,7 +409,7 @@ def bench_deployment(quick: bool) -> dict[str, Any]:
             planned = steps = 0
             wall = 0.0
             for r in range(repeats + 1):  # round 0: warm-up
-                learner = _deployed_copy(trained)
+                learner = deployment_copy(trained)
                 shield = PredictiveShield(controller, learner, PredictiveConfig(horizon=n, planning_steps=3000))
                 game = shieldgame.env(arena)
                 start = time.perf_counter()

@@ -80,7 +80,6 @@ seed on one core, depending on the load), so the quick run uses only the first
 from __future__ import annotations
 
 import argparse
-import copy
 import functools
 import itertools
 import json
@@ -89,14 +88,15 @@ import sys
 import tempfile
 import time
 import zlib
-from collections.abc import Callable, Iterable, Sequence
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import arenas
+from agents.base import deployment_copy
 from scripts.options import non_negative_int, positive_int, probability
 from shieldgame.metrics import (
     RunOutcome,
@@ -104,7 +104,6 @@ from shieldgame.metrics import (
     loop_cells,
     outcome_of,
     summarize,
-    without_timing,
 )
 
 # ---------------------------------------------------------------------------
@@ -221,13 +220,6 @@ def start_cells(name: str) -> list[int]:
 # ---------------------------------------------------------------------------
 # the runs
 # ---------------------------------------------------------------------------
-def _deployed(learner: Any) -> Any:
-    """A deployable copy: greedy, its own sample model (deployment keeps updating it, line 16)."""
-    d = copy.deepcopy(learner)
-    d.training = False
-    return d
-
-
 def _play_one(test_arena: Any, learner: Any, shield: Any, *, enforce: bool, start: int, seed: int,
               max_steps: int, optimal: int) -> RunOutcome:
     from shieldgame.game import env
@@ -274,7 +266,7 @@ def warm_up() -> None:
     learner = DynaQ.for_arena(test, DynaQConfig(episodes=5), seed=0)
     learner.train(test, seed=0)
     start = start_cells("paper-gate")[0]
-    d = _deployed(learner)
+    d = deployment_copy(learner)
     for n in (0, 1):
         shield = _predictive(controller, d, n, 10, 0.5, 0)
         for a in range(controller.n_actions):
@@ -305,16 +297,16 @@ def run_dyna_task(name: str, seed: int, settings: Settings) -> dict[str, Any]:
         for method in DYNA_METHODS:
             run_seed = derived_seed(akey, seed, 2, method_key(method), start)
             if method == "dyna-q":
-                o = _play_one(test, _deployed(learner), PassThroughShield(), enforce=False, start=start,
+                o = _play_one(test, deployment_copy(learner), PassThroughShield(), enforce=False, start=start,
                               seed=run_seed, max_steps=settings.max_steps, optimal=optimal)
             elif method == "retrained-dyna-q":
-                o = _play_one(test, _deployed(retrained), PassThroughShield(), enforce=False, start=start,
+                o = _play_one(test, deployment_copy(retrained), PassThroughShield(), enforce=False, start=start,
                               seed=run_seed, max_steps=settings.max_steps, optimal=optimal)
             elif method == "fallback-shield":
-                o = _play_one(test, _deployed(learner), FallbackShield(controller), enforce=True, start=start,
+                o = _play_one(test, deployment_copy(learner), FallbackShield(controller), enforce=True, start=start,
                               seed=run_seed, max_steps=settings.max_steps, optimal=optimal)
             else:
-                d = _deployed(learner)
+                d = deployment_copy(learner)
                 shield = _predictive(controller, d, HORIZONS[method], settings.k, settings.epsilon, run_seed)
                 o = _play_one(test, d, shield, enforce=True, start=start, seed=run_seed,
                               max_steps=settings.max_steps, optimal=optimal)
@@ -367,7 +359,7 @@ def run_sweep_task(name: str, seed: int, ks: Sequence[int], epsilons: Sequence[f
                 runs = []
                 for start in start_cells(name):
                     run_seed = derived_seed(akey, seed, 4, int(k), int(round(eps * 1e6)), int(n), start)
-                    d = _deployed(learner)
+                    d = deployment_copy(learner)
                     runs.append(_play_one(test, d, _predictive(controller, d, int(n), int(k), float(eps), run_seed),
                                           enforce=True, start=start, seed=run_seed, max_steps=max_steps,
                                           optimal=arenas.optimal_steps(test, start)))

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from agents import DynaQ, DynaQConfig, FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield, QLearning
-from agents.base import Outcome
+from agents.base import Outcome, deployment_copy
 from arenas import optimal_steps
 from arenas.toy_text import ToyTextArena
 from scripts.demo import caption, save_gif
@@ -286,8 +286,6 @@ def deploy(learner: DynaQ, arena: Any, kind: str, predictive: PredictiveConfig, 
 
 
 def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int, horizons: tuple[int, ...], out: Path) -> dict[str, Any]:
-    import copy
-
     kinds = ["none", "fallback"] + [f"predictive-N{n}" for n in horizons]
     names = ("DistShift2", "DistShift1", "LavaGapS7")  # the training world first, as the reference
     rows: dict[str, dict[str, list[Episode]]] = {k: {w: [] for w in names} for k in kinds}
@@ -309,7 +307,7 @@ def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int
             optimal[world].append(opt)
             for kind in kinds:
                 if world.startswith("DistShift"):
-                    player = copy.deepcopy(learner)  # same state numbering: Q and model carry over
+                    player = deployment_copy(learner)  # same state numbering: Q and model carry over
                 else:
                     player = carry_over(learner, source, arena)
                 n = int(kind.rsplit("N", 1)[1]) if kind.startswith("predictive") else 1
@@ -324,7 +322,7 @@ def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int
             # if none does, the last seed's run.
             arena = _minigrid_arena("MiniGrid-DistShift1-v0", render=True)
             pcfg = PredictiveConfig(horizon=horizons[-1], planning_steps=planning_k, seed=seed)
-            ep = deploy(copy.deepcopy(learner), arena, "predictive", pcfg, record=True)
+            ep = deploy(deployment_copy(learner), arena, "predictive", pcfg, record=True)
             if ep.goal or seed == seeds - 1:
                 save_gif(ep.frames, out / "minigrid-distshift1-predictive.gif", seconds_per_frame=0.3)
                 gif_seed = seed

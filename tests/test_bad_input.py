@@ -16,7 +16,6 @@
 from __future__ import annotations
 
 import warnings
-from pathlib import Path
 
 import gymnasium
 import numpy as np

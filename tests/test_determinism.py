@@ -20,13 +20,11 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 import arenas
 import shieldgame
 from agents import make_learner, make_shield
-from agents.dyna_q import DynaQConfig
 from shieldgame import SafetyController, play
 
 ROOT = Path(__file__).resolve().parents[1]
