@@ -309,3 +309,17 @@ def test_bench_sections_merge_into_the_results_file(tmp_path, monkeypatch) -> No
     assert bench.main(["--quick", "--section", "tiny", "--out", str(out)]) == 0
     data = json.loads(out.read_text())
     assert data["someone-elses-section"] == {"x": 1} and data["tiny"]["value"] == 1.5
+
+
+def test_deployment_copy_is_greedy_and_independent():
+    from agents import deployment_copy
+
+    arena = arenas.make("paper-gate", phase="train")
+    trained = DynaQ.for_arena(arena, seed=0)
+    trained.train(arena, seed=0, episodes=20)
+    deployed = deployment_copy(trained)
+    assert trained.training and not deployed.training
+    assert np.array_equal(deployed.q, trained.q)
+    deployed.q[:] = 0.0
+    deployed.model.next_state[:] = -1  # deployment updates its own model (Algorithm 1, line 16)
+    assert trained.q.any() and (trained.model.next_state >= 0).any()
