@@ -9,30 +9,30 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from agents.base import (
+from shieldgame.agents.base import (
     ACTION_NAMES, DOWN, LEFT, RIGHT, STOP, UP, Agent, Outcome, ValueLearner, deployment_copy, greedy_action,
 )
 
 _LAZY = {
     # learners
-    "DynaQ": "agents.dyna_q",
-    "DynaQConfig": "agents.dyna_q",
-    "QLearning": "agents.dyna_q",
-    "QNetwork": "agents.qnetwork",
-    "QNetworkConfig": "agents.qnetwork",
-    "RandomAgent": "agents.simple",
-    "AdversarialAgent": "agents.simple",
-    "KeyboardAgent": "agents.simple",
+    "DynaQ": "shieldgame.agents.dyna_q",
+    "DynaQConfig": "shieldgame.agents.dyna_q",
+    "QLearning": "shieldgame.agents.dyna_q",
+    "QNetwork": "shieldgame.agents.qnetwork",
+    "QNetworkConfig": "shieldgame.agents.qnetwork",
+    "RandomAgent": "shieldgame.agents.simple",
+    "AdversarialAgent": "shieldgame.agents.simple",
+    "KeyboardAgent": "shieldgame.agents.simple",
     # shields
-    "PassThroughShield": "agents.shields",
-    "FallbackShield": "agents.shields",
-    "PredictiveShield": "agents.shields",
-    "PredictiveConfig": "agents.shields",
+    "PassThroughShield": "shieldgame.agents.shields",
+    "FallbackShield": "shieldgame.agents.shields",
+    "PredictiveShield": "shieldgame.agents.shields",
+    "PredictiveConfig": "shieldgame.agents.shields",
     # registry by name
-    "make_learner": "agents.registry",
-    "make_shield": "agents.registry",
-    "learner_names": "agents.registry",
-    "shield_names": "agents.registry",
+    "make_learner": "shieldgame.agents.registry",
+    "make_shield": "shieldgame.agents.registry",
+    "learner_names": "shieldgame.agents.registry",
+    "shield_names": "shieldgame.agents.registry",
 }
 
 __all__ = [

@@ -32,7 +32,7 @@ from typing import Any, Callable, Mapping
 import numba
 import numpy as np
 
-from agents.base import greedy_action, parse_observation
+from shieldgame.agents.base import greedy_action, parse_observation
 from shieldgame.sample_model import SampleModel
 
 __all__ = ["DynaQConfig", "DynaQ", "QLearning", "TrainingResult", "greedy_rollout", "arena_name_of"]
@@ -590,7 +590,7 @@ class DynaQ:
         the training script's own bookkeeping, returned by :meth:`load` in
         :attr:`resume_state`.
         """
-        from agents import checkpoint
+        from shieldgame.agents import checkpoint
 
         arrays = {
             "q": self.q, **self._model.to_arrays(),
@@ -618,7 +618,7 @@ class DynaQ:
         file without it loads for deployment (the planning list is rebuilt in
         (state, action) order, the PRNG is unseeded) and ``resume_state`` is None.
         """
-        from agents import checkpoint
+        from shieldgame.agents import checkpoint
 
         expected_shape = None
         if arena is not None:
@@ -656,7 +656,7 @@ class DynaQ:
         return learner
 
     def _restore_training_state(self, path: Any, pairs: np.ndarray | None, rng_state: np.ndarray | None) -> None:
-        from agents.checkpoint import CheckpointError
+        from shieldgame.agents.checkpoint import CheckpointError
 
         if pairs is None or rng_state is None:
             raise CheckpointError(f"{path}: checkpoint has only part of the training state (planning_pairs and rng_state)")

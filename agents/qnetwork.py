@@ -25,8 +25,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.base import Outcome, greedy_action, parse_observation
-from agents.dyna_q import TrainingResult, _arena_step, _check_int, _check_real, _dynamics_arrays, arena_name_of
+from shieldgame.agents.base import Outcome, greedy_action, parse_observation
+from shieldgame.agents.dyna_q import TrainingResult, _arena_step, _check_int, _check_real, _dynamics_arrays, arena_name_of
 from shieldgame.sample_model import SampleModel
 
 __all__ = ["QNetworkConfig", "QNetwork", "ReplayBuffer", "linear_schedule"]
@@ -409,7 +409,7 @@ class QNetwork:
         :meth:`agents.dyna_q.DynaQ.save`), returned by :meth:`load` in
         :attr:`resume_state`.
         """
-        from agents import checkpoint
+        from shieldgame.agents import checkpoint
 
         state = {f"q_network.{k}": v for k, v in self.q_network.state_dict().items()}
         state |= {f"sample_model.{k}": torch.as_tensor(v) for k, v in self.model.to_arrays().items()}
@@ -434,7 +434,7 @@ class QNetwork:
         the generator (``resume_state`` is then set); an older one restores the
         network and the sample model only (empty replay buffer, ``resume_state`` None).
         """
-        from agents import checkpoint
+        from shieldgame.agents import checkpoint
 
         if arena is not None:
             arena_name = arena_name or arena_name_of(arena)

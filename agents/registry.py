@@ -20,33 +20,33 @@ __all__ = ["make_learner", "learner_names", "make_shield", "shield_names"]
 # learners
 # ---------------------------------------------------------------------------
 def _dyna_q(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any:
-    from agents.dyna_q import DynaQ, DynaQConfig
+    from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
 
     return DynaQ.for_arena(arena, DynaQConfig.from_dict(overrides), seed=seed)  # from_dict lists the known fields
 
 
 def _q_learning(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any:
-    from agents.dyna_q import DynaQConfig, QLearning
+    from shieldgame.agents.dyna_q import DynaQConfig, QLearning
 
     overrides = {"planning_steps": 0, **overrides}
     return QLearning.for_arena(arena, DynaQConfig.from_dict(overrides), seed=seed)
 
 
 def _qnetwork(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any:
-    from agents.qnetwork import QNetwork  # imports torch: only when asked for
+    from shieldgame.agents.qnetwork import QNetwork  # imports torch: only when asked for
 
     return QNetwork.for_arena(arena, seed=seed, **overrides)
 
 
 def _random(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any:
-    from agents.simple import RandomAgent
+    from shieldgame.agents.simple import RandomAgent
 
     base = getattr(arena, "unwrapped", arena)
     return RandomAgent(int(getattr(base, "n_actions", 5)), seed=seed, **overrides)
 
 
 def _adversarial(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any:
-    from agents.simple import AdversarialAgent
+    from shieldgame.agents.simple import AdversarialAgent
 
     if overrides:
         raise ValueError(f"the adversarial agent takes no options, got {sorted(overrides)}")
@@ -54,7 +54,7 @@ def _adversarial(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any
 
 
 def _keyboard(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any:
-    from agents.simple import KeyboardAgent
+    from shieldgame.agents.simple import KeyboardAgent
 
     return KeyboardAgent(**overrides)
 
@@ -97,7 +97,7 @@ def make_learner(name: str, arena: Any, *, seed: int | None = None, **config: An
 # can build any of them the same way; unused arguments are accepted, unknown
 # config keys are refused.
 def _pass_through(controller: Any = None, learner: Any = None, **config: Any) -> Any:
-    from agents.shields import PassThroughShield
+    from shieldgame.agents.shields import PassThroughShield
 
     if config:
         raise ValueError(f"the pass-through shield takes no options, got {sorted(config)}")
@@ -105,7 +105,7 @@ def _pass_through(controller: Any = None, learner: Any = None, **config: Any) ->
 
 
 def _fallback(controller: Any, learner: Any = None, **config: Any) -> Any:
-    from agents.shields import FallbackShield
+    from shieldgame.agents.shields import FallbackShield
 
     if config:
         raise ValueError(f"the fallback shield takes no options (the fallback is the controller's), got {sorted(config)}")
@@ -113,7 +113,7 @@ def _fallback(controller: Any, learner: Any = None, **config: Any) -> Any:
 
 
 def _predictive(controller: Any, learner: Any = None, **config: Any) -> Any:
-    from agents.shields import PredictiveConfig, PredictiveShield
+    from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
 
     if learner is None:
         raise ValueError("the predictive shield needs the learner whose q_values and model it plans with")

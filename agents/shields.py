@@ -22,7 +22,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from agents.base import Outcome, greedy_action
+from shieldgame.agents.base import Outcome, greedy_action
 from shieldgame.controller import SafetyController
 from shieldgame.planning import Window, pairs_by_mask, plan_by_game, plan_compiled, window_parts
 
@@ -280,7 +280,7 @@ class PredictiveShield:
 
     def _value_table(self) -> np.ndarray | None:
         """The learner's Q-table when ``q_values(s)`` is exactly its row ``s`` (Dyna-Q, Q-learning), else None."""
-        from agents.dyna_q import DynaQ
+        from shieldgame.agents.dyna_q import DynaQ
 
         learner = self.learner
         if not isinstance(learner, DynaQ) or type(learner).q_values is not DynaQ.q_values:

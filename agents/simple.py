@@ -14,7 +14,7 @@ from typing import Any, Mapping, TextIO
 
 import numpy as np
 
-from agents.base import ACTION_NAMES, DOWN, LEFT, RIGHT, STOP, UP, parse_observation
+from shieldgame.agents.base import ACTION_NAMES, DOWN, LEFT, RIGHT, STOP, UP, parse_observation
 
 __all__ = ["RandomAgent", "AdversarialAgent", "KeyboardAgent", "KEY_ACTIONS"]
 

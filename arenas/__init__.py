@@ -192,7 +192,7 @@ _gym_entry.metadata = GridArena.metadata  # type: ignore[attr-defined]
 def _register_gym(name: str) -> None:
     env_id = gym_id(name)
     if env_id not in gymnasium.registry:
-        gymnasium.register(id=env_id, entry_point="arenas:_gym_entry", kwargs={"name": name})
+        gymnasium.register(id=env_id, entry_point="shieldgame.arenas:_gym_entry", kwargs={"name": name})
 
 
 def register_arena(name: str, factory: Callable[..., gymnasium.Env], *, replace: bool = False) -> None:

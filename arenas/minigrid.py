@@ -51,13 +51,13 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from arenas.base import time_step
+from shieldgame.arenas.base import time_step
 
 try:
     import minigrid  # noqa: F401  (registers the MiniGrid-* ids)
     from minigrid.core.constants import DIR_TO_VEC
 except ImportError as exc:  # pragma: no cover - exercised only without the extra
-    raise ImportError("arenas.minigrid needs the minigrid extra: pip install 'shieldgame[minigrid]'") from exc
+    raise ImportError("shieldgame.arenas.minigrid needs the minigrid extra: pip install 'shieldgame[minigrid]'") from exc
 
 __all__ = ["MiniGridArena", "ACTION_NAMES", "TURN_LEFT", "TURN_RIGHT", "FORWARD", "STOP", "ENV_ACTIONS", "make"]
 

@@ -58,7 +58,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from arenas.base import time_step
+from shieldgame.arenas.base import time_step
 
 __all__ = ["ToyTextArena", "HazardOutcome", "KNOWN_WORLDS", "make", "CLIFF_REWARD"]
 

@@ -25,8 +25,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-import arenas
-from agents import DynaQ, DynaQConfig, deployment_copy
+from shieldgame import arenas
+from shieldgame.agents import DynaQ, DynaQConfig, deployment_copy
 
 RESULTS = Path(__file__).resolve().parent.parent / "results" / "bench.json"
 
@@ -284,7 +284,7 @@ def bench_shield_latency(quick: bool) -> dict[str, Any]:
     change of load on the (shared) machine falls on all of them alike; round
     0 is an untimed warm-up (it also loads the compiled kernels).
     """
-    from agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
+    from shieldgame.agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
     from shieldgame import SafetyController
 
     horizons = (0, 1, 2, 3, 4)
@@ -355,7 +355,7 @@ def bench_shield_latency(quick: bool) -> dict[str, Any]:
 
 def _reference_planning(quick: bool) -> dict[str, Any]:
     """The paper's sampling played as the game over the model (the reference mode) beside the compiled mode."""
-    from agents.shields import PredictiveConfig, PredictiveShield
+    from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
     from shieldgame import SafetyController
 
     arena = arenas.make("paper-obstacle", phase="test")
@@ -390,7 +390,7 @@ def bench_deployment(quick: bool) -> dict[str, Any]:
     shield, arena, model update, records) from ``shieldgame.play``.
     """
     import shieldgame
-    from agents.shields import PredictiveConfig, PredictiveShield
+    from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
     from shieldgame import SafetyController
 
     horizons = (0, 1, 2) if quick else (0, 1, 2, 3, 4)

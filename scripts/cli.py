@@ -16,12 +16,12 @@ import importlib
 import sys
 
 COMMANDS = {
-    "reproduce": "scripts.reproduce",
-    "demo": "scripts.demo",
-    "train": "scripts.train",
-    "bench": "scripts.bench",
-    "worlds": "scripts.worlds",
-    "soak": "scripts.soak",
+    "reproduce": "shieldgame.scripts.reproduce",
+    "demo": "shieldgame.scripts.demo",
+    "train": "shieldgame.scripts.train",
+    "bench": "shieldgame.scripts.bench",
+    "worlds": "shieldgame.scripts.worlds",
+    "soak": "shieldgame.scripts.soak",
 }
 
 

@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-import arenas
+from shieldgame import arenas
 import shieldgame
-from agents import ACTION_NAMES, Outcome, learner_names, make_learner, make_shield, shield_names
+from shieldgame.agents import ACTION_NAMES, Outcome, learner_names, make_learner, make_shield, shield_names
 from shieldgame import SafetyController
 
 VALUE_LEARNERS = ("dyna-q", "q-learning", "qnetwork")
@@ -92,7 +92,7 @@ def _unwritable(path: Path) -> str | None:
 def build_learner(args: argparse.Namespace, train_arena: Any, deploy_arena: Any) -> Any:
     """The learner: loaded from ``--checkpoint`` or made and trained in the training phase."""
     if args.checkpoint is not None:
-        import agents
+        from shieldgame import agents
 
         cls = {"dyna-q": agents.DynaQ, "q-learning": agents.QLearning, "qnetwork": agents.QNetwork}[args.learner]
         learner = cls.load(args.checkpoint, arena=train_arena)
@@ -204,7 +204,7 @@ def save_gif(frames: list[np.ndarray], path: Path, seconds_per_frame: float) -> 
         canvas = Image.new("RGB", (width, height), (255, 255, 255))
         canvas.paste(Image.fromarray(f), (0, 0))
         images.append(canvas)
-    from agents.checkpoint import atomic_write
+    from shieldgame.agents.checkpoint import atomic_write
 
     # atomically: an interrupted save never leaves half a GIF
     atomic_write(path, lambda handle: images[0].save(handle, format="GIF", save_all=True, append_images=images[1:],
@@ -213,7 +213,7 @@ def save_gif(frames: list[np.ndarray], path: Path, seconds_per_frame: float) -> 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    from agents.checkpoint import CheckpointError
+    from shieldgame.agents.checkpoint import CheckpointError
 
     try:
         run(args)

@@ -4,7 +4,7 @@
     shieldgame reproduce --full          # 100 seeds
     shieldgame reproduce --sweep-k       # the sweep over K (and epsilon) that chose the defaults
 
-(``python -m scripts.reproduce`` is the same.) For every seed, Dyna-Q (paper
+(``python -m shieldgame.scripts.reproduce`` is the same.) For every seed, Dyna-Q (paper
 Table I defaults) is trained in each training arena and deployed from every
 paper start cell of the matching test arena with each method of Table II:
 
@@ -95,9 +95,9 @@ from typing import Any
 
 import numpy as np
 
-import arenas
-from agents.base import deployment_copy
-from scripts.options import non_negative_int, positive_int, probability
+from shieldgame import arenas
+from shieldgame.agents.base import deployment_copy
+from shieldgame.scripts.options import non_negative_int, positive_int, probability
 from shieldgame.metrics import (
     RunOutcome,
     fmt_float,
@@ -231,14 +231,14 @@ def _play_one(test_arena: Any, learner: Any, shield: Any, *, enforce: bool, star
 
 
 def _predictive(controller: Any, learner: Any, horizon: int, k: int, epsilon: float, seed: int) -> Any:
-    from agents.shields import PredictiveConfig, PredictiveShield
+    from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
 
     return PredictiveShield(controller, learner, PredictiveConfig(
         horizon=horizon, planning_steps=k, epsilon=epsilon, seed=seed))
 
 
 def _train_dyna(arena: Any, seed: int) -> tuple[Any, Any]:
-    from agents.dyna_q import DynaQ
+    from shieldgame.agents.dyna_q import DynaQ
 
     learner = DynaQ.for_arena(arena, seed=seed)
     result = learner.train(arena, seed=seed)
@@ -257,8 +257,8 @@ def warm_up() -> None:
     global _WARM
     if _WARM:
         return
-    from agents.dyna_q import DynaQ, DynaQConfig
-    from agents.shields import FallbackShield
+    from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
+    from shieldgame.agents.shields import FallbackShield
     from shieldgame import SafetyController
 
     test = arenas.make("paper-gate", phase="test")
@@ -283,7 +283,7 @@ def run_dyna_task(name: str, seed: int, settings: Settings) -> dict[str, Any]:
     Returns ``{"outcomes": {method: [RunOutcome per start]}, "training": {...}}``.
     """
     warm_up()
-    from agents.shields import FallbackShield, PassThroughShield
+    from shieldgame.agents.shields import FallbackShield, PassThroughShield
     from shieldgame import SafetyController
 
     train, test = arenas.make(name, phase="train"), arenas.make(name, phase="test")
@@ -319,7 +319,7 @@ def run_dyna_task(name: str, seed: int, settings: Settings) -> dict[str, Any]:
 def run_qnetwork_task(name: str, seed: int, settings: Settings) -> dict[str, Any]:
     """The predictive shield (N=1) over the torch Q-network learner, one arena and seed, every start."""
     warm_up()
-    from agents.qnetwork import QNetwork
+    from shieldgame.agents.qnetwork import QNetwork
     from shieldgame import SafetyController
 
     train, test = arenas.make(name, phase="train"), arenas.make(name, phase="test")
@@ -905,7 +905,7 @@ def plot_sweep(settings: SweepSettings, result: dict[str, Any], path: Path) -> N
 # ---------------------------------------------------------------------------
 def write_atomic(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically (a temporary file in the same folder, then a rename)."""
-    from agents.checkpoint import atomic_write
+    from shieldgame.agents.checkpoint import atomic_write
 
     atomic_write(path, lambda handle: handle.write(data))
 

@@ -43,8 +43,8 @@ from typing import Any
 
 import numpy as np
 
-from scripts.options import positive_int
-from scripts.options import seed as seed_type
+from shieldgame.scripts.options import positive_int
+from shieldgame.scripts.options import seed as seed_type
 
 __all__ = [
     "SoakMap", "random_map", "reference_arrays", "soak_map", "run_soak", "main", "LEARNERS", "SHIELDS",
@@ -201,11 +201,11 @@ def soak_map(
 
     Returns the counts and, under ``"violations"``, a description of each unsafe step (empty when safe).
     """
-    import arenas
-    from agents.base import Outcome
-    from agents.dyna_q import DynaQ, DynaQConfig
-    from agents.shields import FallbackShield, PredictiveConfig, PredictiveShield
-    from agents.simple import AdversarialAgent, RandomAgent
+    from shieldgame import arenas
+    from shieldgame.agents.base import Outcome
+    from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
+    from shieldgame.agents.shields import FallbackShield, PredictiveConfig, PredictiveShield
+    from shieldgame.agents.simple import AdversarialAgent, RandomAgent
     from shieldgame.controller import SafetyController
     from shieldgame.game import LEARNER, SHIELD, raw_env
 
@@ -405,7 +405,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(format_summary(summary))
     if args.json is not None:
-        from agents.checkpoint import atomic_write
+        from shieldgame.agents.checkpoint import atomic_write
 
         payload = {**summary, "seed": args.seed, "planning_steps": args.planning_steps, "lying_models": args.lying_models}
         atomic_write(args.json, lambda handle: handle.write(json.dumps(payload, indent=2).encode()))

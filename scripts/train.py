@@ -29,9 +29,9 @@ from typing import Any
 
 import numpy as np
 
-import arenas
-from agents import learner_names, make_learner
-from scripts.options import non_negative_int, positive_int, seed
+from shieldgame import arenas
+from shieldgame.agents import learner_names, make_learner
+from shieldgame.scripts.options import non_negative_int, positive_int, seed
 
 TRAINABLE = ("dyna-q", "q-learning", "qnetwork")
 #: learners whose checkpoints carry the training state (--resume, --checkpoint-every)
@@ -94,7 +94,7 @@ def plot_curve(returns: np.ndarray, steps: np.ndarray, path: Path, title: str) -
     bottom.set_xlabel("episode")
     top.set_title(title)
     fig.tight_layout()
-    from agents.checkpoint import atomic_write
+    from shieldgame.agents.checkpoint import atomic_write
 
     atomic_write(path, lambda handle: fig.savefig(handle, format="png", dpi=120))  # never half a picture
     plt.close(fig)
@@ -112,7 +112,7 @@ def _progress(args: argparse.Namespace, learner: Any, done: int, total: int) -> 
 
 def _resume(args: argparse.Namespace, checkpoint: Path, arena: Any, fresh: Any, total: int) -> tuple[Any, int, list, list]:
     """The learner and curves from ``checkpoint``; SystemExit(2) with the reason if it cannot be continued."""
-    from agents.checkpoint import CheckpointError
+    from shieldgame.agents.checkpoint import CheckpointError
 
     cls = type(fresh)
     try:

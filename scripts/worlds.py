@@ -38,12 +38,12 @@ from typing import Any
 
 import numpy as np
 
-from agents import DynaQ, DynaQConfig, FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield, QLearning
-from agents.base import Outcome, deployment_copy
-from arenas import optimal_steps
-from arenas.toy_text import ToyTextArena
-from scripts.demo import caption, save_gif
-from scripts.options import positive_int
+from shieldgame.agents import DynaQ, DynaQConfig, FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield, QLearning
+from shieldgame.agents.base import Outcome, deployment_copy
+from shieldgame.arenas import optimal_steps
+from shieldgame.arenas.toy_text import ToyTextArena
+from shieldgame.scripts.demo import caption, save_gif
+from shieldgame.scripts.options import positive_int
 from shieldgame import SafetyController
 from shieldgame.game import LEARNER, SHIELD, raw_env
 
@@ -223,7 +223,7 @@ MINIGRID_TRAIN_CONFIG = dict(alpha=0.1, gamma=0.99, epsilon=0.5, planning_steps=
 
 
 def _minigrid_arena(env_id: str, layout_seed: int = 0, render: bool = False) -> Any:
-    from arenas.minigrid import MiniGridArena
+    from shieldgame.arenas.minigrid import MiniGridArena
 
     return MiniGridArena(env_id, layout_seed=layout_seed, render_mode="rgb_array" if render else None)
 

@@ -15,7 +15,7 @@ from typing import Callable, Union
 import numba
 import numpy as np
 
-from arenas.base import SafetyRelevant, time_step
+from shieldgame.arenas.base import SafetyRelevant, time_step
 from shieldgame.model import SafetyModel
 from shieldgame.spec import SafetySpec
 

@@ -424,7 +424,7 @@ class raw_env(AECEnv):
             return base.render_rgb(s, t, proposed=self.proposed)
         frame = base.render_rgb(s, t)
         if self.last_step is not None and hasattr(base, "cols"):
-            from arenas.render import overlay_actions
+            from shieldgame.arenas.render import overlay_actions
 
             # Arrows start at the cell the step was decided in, so they point
             # from where the agent was; the disc shows where it is now.

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from arenas.base import SafetyRelevant
+from shieldgame.arenas.base import SafetyRelevant
 
 
 class SafetyModel:

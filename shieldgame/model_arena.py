@@ -29,7 +29,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from arenas.base import time_step
+from shieldgame.arenas.base import time_step
 from shieldgame.sample_model import SampleModel
 
 __all__ = ["ModelArena"]

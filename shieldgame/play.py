@@ -275,7 +275,7 @@ def _play_episode(env: Any, raw: Any, learner: Any, shield: Any, episode: int, t
         trace.append(record)
         # The protocol's message type lives with the players (agents.base);
         # imported here, lazily, so that shieldgame does not load agents on import.
-        from agents.base import Outcome
+        from shieldgame.agents.base import Outcome
 
         outcome = Outcome(
             state=record.state, proposed=record.proposed, applied=record.applied, reward=reward,

@@ -11,7 +11,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from arenas.base import SafetyRelevant, time_step
+from shieldgame.arenas.base import SafetyRelevant, time_step
 
 # How far past the declared T a callable specification is checked for being
 # constant. A callable cannot be proven constant; this catches the usual

@@ -137,7 +137,7 @@ def grid_controller(grid: GridMap, **kwargs) -> SafetyController:
 
 def arena_from_map(grid: GridMap):
     """The map as a real arena, through ``arenas.from_map``."""
-    import arenas
+    from shieldgame import arenas
 
     return arenas.from_map(grid.text, gate_open=grid.schedule)
 

@@ -23,14 +23,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import arenas
-from agents.shields import PredictiveConfig, PredictiveShield
+from shieldgame import arenas
+from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
 from shieldgame import raw_env
 from shieldgame.controller import SafetyController
 from shieldgame.sample_model import SampleModel
 # The lying learner, its lies and hostile Q-tables live with the soak run (``shieldgame soak --lying-models``).
-from scripts.soak import HOSTILE_Q, LIES, LyingLearner, hostile_q
-from scripts.soak import lying_model as _lying_model
+from shieldgame.scripts.soak import HOSTILE_Q, LIES, LyingLearner, hostile_q
+from shieldgame.scripts.soak import lying_model as _lying_model
 from tests.strategies import GridMap, grid_controller, grid_maps
 
 SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -223,7 +223,7 @@ def test_a_model_successor_outside_the_states_is_refused(planning):
 
 def test_a_dyna_q_learner_with_nan_q_values_is_still_shielded():
     """The real learner class, its Q-table poisoned: the game stays safe (and the poison is not hidden)."""
-    from agents import DynaQ
+    from shieldgame.agents import DynaQ
 
     arena = arenas.from_map("S..X\n.X..\n...G\n", max_steps=30)
     learner = DynaQ.for_arena(arena, seed=0)
@@ -242,7 +242,7 @@ def test_a_dyna_q_learner_with_nan_q_values_is_still_shielded():
 
 def test_the_lying_model_soak_stays_safe():
     """``shieldgame soak --lying-models``: every predictive map plans with a lying learner, every step checked."""
-    from scripts import soak
+    from shieldgame.scripts import soak
 
     summary = soak.run_soak(4000, seed=3, steps_per_map=300, planning_steps=10, lying_models=True)
     assert summary["unsafe"] == 0 and summary["collisions"] == 0, "\n".join(summary["violations"])

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import arenas
-from arenas import DOWN, LEFT, RIGHT, STOP, UP, GridArena, paper_to_cell
-from arenas.base import SafetyRelevant
+from shieldgame import arenas
+from shieldgame.arenas import DOWN, LEFT, RIGHT, STOP, UP, GridArena, paper_to_cell
+from shieldgame.arenas.base import SafetyRelevant
 
 P = paper_to_cell  # paper's 1-based cell numbers, as in DESIGN.md
 

@@ -22,12 +22,12 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 
-import arenas
+from shieldgame import arenas
 import shieldgame
-from agents import DynaQ, QLearning, make_learner, make_shield
-from agents.base import Outcome
-from agents.shields import PredictiveConfig
-from agents.simple import AdversarialAgent, RandomAgent
+from shieldgame.agents import DynaQ, QLearning, make_learner, make_shield
+from shieldgame.agents.base import Outcome
+from shieldgame.agents.shields import PredictiveConfig
+from shieldgame.agents.simple import AdversarialAgent, RandomAgent
 from shieldgame import SafetyController, raw_env
 
 GATE = "paper-gate"
@@ -92,7 +92,7 @@ def test_env_ends_the_game_on_a_masked_out_move(arena):
 
 # -- players: observations, Q-tables, rewards ----------------------------------------
 def _players(arena):
-    from agents.qnetwork import QNetwork
+    from shieldgame.agents.qnetwork import QNetwork
 
     return [make_learner("dyna-q", arena, seed=0), make_learner("q-learning", arena, seed=0),
             QNetwork.for_arena(arena, seed=0, hidden=(4,)), RandomAgent(5, seed=0), AdversarialAgent.from_arena(arena)]
@@ -154,7 +154,7 @@ def test_a_replaced_q_table_of_the_wrong_shape_or_type_is_refused(arena, table):
 
 
 def test_policies_of_the_wrong_shape_are_refused(arena):
-    from agents.dyna_q import greedy_rollout
+    from shieldgame.agents.dyna_q import greedy_rollout
 
     controller = SafetyController.for_arena(arena)
     with pytest.raises(ValueError, match="policy must be"):
@@ -167,7 +167,7 @@ def test_policies_of_the_wrong_shape_are_refused(arena):
 
 @pytest.mark.parametrize("reward", [np.nan, np.inf, -np.inf])
 def test_learners_refuse_non_finite_rewards_and_keep_their_tables(arena, reward):
-    from agents.qnetwork import QNetwork
+    from shieldgame.agents.qnetwork import QNetwork
 
     for learner in (make_learner("dyna-q", arena, seed=0), QNetwork.for_arena(arena, seed=0, hidden=(4,))):
         before = learner.model.reward.copy()
@@ -270,7 +270,7 @@ def test_unknown_names_list_the_known_ones(arena):
 
 
 def test_the_command_names_its_subcommands(capsys):
-    from scripts import cli
+    from shieldgame.scripts import cli
 
     assert cli.main(["frobnicate"]) == 2
     err = capsys.readouterr().err
@@ -328,7 +328,7 @@ def test_bad_command_line_options_are_usage_errors(command, argv, tmp_path, monk
         argv += ["--out", str(work / "out")]
     if command == "bench" and "--out" not in argv:
         argv += ["--out", str(work / "bench.json")]
-    module = importlib.import_module(f"scripts.{command}")
+    module = importlib.import_module(f"shieldgame.scripts.{command}")
     with pytest.raises(SystemExit) as exc:
         module.main(argv)
     assert exc.value.code == 2
@@ -340,7 +340,7 @@ def test_bad_command_line_options_are_usage_errors(command, argv, tmp_path, monk
 
 def test_demo_reports_a_checkpoint_that_does_not_fit(tmp_path, capsys):
     """A file that exists but is no checkpoint is found after parsing: exit status 2 and the reason, no traceback."""
-    from scripts import demo
+    from shieldgame.scripts import demo
 
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"PK\x03\x04 truncated")

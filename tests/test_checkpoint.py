@@ -8,10 +8,10 @@ import os
 import numpy as np
 import pytest
 
-import arenas
-from agents import checkpoint
-from agents.checkpoint import CheckpointError
-from agents.dyna_q import DynaQ, DynaQConfig, QLearning
+from shieldgame import arenas
+from shieldgame.agents import checkpoint
+from shieldgame.agents.checkpoint import CheckpointError
+from shieldgame.agents.dyna_q import DynaQ, DynaQConfig, QLearning
 
 
 @pytest.fixture(scope="module")
@@ -125,7 +125,7 @@ def test_atomic_write_leaves_the_old_file_when_writing_fails(trained: DynaQ, tmp
 
 def test_torch_checkpoint_checks(tmp_path) -> None:
     pytest.importorskip("torch")
-    from agents.qnetwork import QNetwork
+    from shieldgame.agents.qnetwork import QNetwork
 
     arena = arenas.make("paper-gate")
     learner = QNetwork.for_arena(arena, seed=0)

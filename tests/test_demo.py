@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from scripts import demo
+from shieldgame.scripts import demo
 
 
 def _run(argv: list[str]) -> dict:

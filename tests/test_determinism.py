@@ -22,9 +22,9 @@ from pathlib import Path
 
 import pytest
 
-import arenas
+from shieldgame import arenas
 import shieldgame
-from agents import make_learner, make_shield
+from shieldgame.agents import make_learner, make_shield
 from shieldgame import SafetyController, play
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -114,7 +114,7 @@ def test_protocol_path_learning_repeats():
 
 def test_qnetwork_state_dicts_repeat():
     torch = pytest.importorskip("torch")
-    from agents.qnetwork import QNetwork
+    from shieldgame.agents.qnetwork import QNetwork
 
     arena = arenas.make("paper-gate", phase="train")
 
@@ -137,7 +137,7 @@ def test_qnetwork_state_dicts_repeat():
 
 
 def test_soak_summaries_repeat():
-    from scripts import soak
+    from shieldgame.scripts import soak
 
     def run(seed):
         s = soak.run_soak(1500, seed=seed, steps_per_map=250, planning_steps=5)
@@ -173,8 +173,8 @@ def test_a_fresh_interpreter_with_another_hash_seed_agrees():
 
 def test_train_script_outputs_repeat(tmp_path):
     """``shieldgame train`` twice with one seed: the same checkpoint contents and the same curve, byte for byte."""
-    from agents import checkpoint
-    from scripts import train
+    from shieldgame.agents import checkpoint
+    from shieldgame.scripts import train
 
     outs = []
     for run in ("a", "b", "c"):

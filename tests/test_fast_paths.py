@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import arenas
+from shieldgame import arenas
 from shieldgame import SafetyController
 from shieldgame.model import SafetyModel
 from shieldgame.planning import reach_window
@@ -283,8 +283,8 @@ class _ValuesOnly:
 
 
 def test_predictive_shield_fast_check_decides_like_the_state_by_state_check():
-    from agents.dyna_q import DynaQ
-    from agents.shields import PredictiveConfig, PredictiveShield
+    from shieldgame.agents.dyna_q import DynaQ
+    from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
 
     arena = arenas.make("paper-obstacle", phase="test")
     ctrl = SafetyController.for_arena(arena)

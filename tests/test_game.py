@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from pettingzoo.test import api_test, render_test, seed_test
 
-import arenas
+from shieldgame import arenas
 import shieldgame
-from agents.shields import FallbackShield, PassThroughShield
+from shieldgame.agents.shields import FallbackShield, PassThroughShield
 from shieldgame import PreconditionError, SafetyController, SafetyModel, SafetySpec, SampleModel
 from shieldgame.game import LEARNER, SHIELD, env, raw_env
 from shieldgame.model_arena import ModelArena
@@ -306,7 +306,7 @@ def test_play_records_and_observe_on_both_players():
 
 
 def test_play_is_deterministic_and_records_baseline_collisions():
-    from agents.simple import RandomAgent
+    from shieldgame.agents.simple import RandomAgent
 
     def run():
         arena = _arena()

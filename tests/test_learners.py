@@ -9,11 +9,11 @@ import sys
 import numpy as np
 import pytest
 
-import arenas
-from agents import Outcome, ValueLearner
-from agents.dyna_q import DynaQ, DynaQConfig, QLearning, _rand_below, greedy_rollout
-from agents.registry import learner_names, make_learner
-from agents.simple import AdversarialAgent, KeyboardAgent, RandomAgent
+from shieldgame import arenas
+from shieldgame.agents import Outcome, ValueLearner
+from shieldgame.agents.dyna_q import DynaQ, DynaQConfig, QLearning, _rand_below, greedy_rollout
+from shieldgame.agents.registry import learner_names, make_learner
+from shieldgame.agents.simple import AdversarialAgent, KeyboardAgent, RandomAgent
 
 PAPER_ARENAS = ("paper-obstacle", "paper-gate")
 
@@ -247,7 +247,7 @@ def test_keyboard_agent_reads_wasd_and_space() -> None:
 @pytest.mark.parametrize("name", PAPER_ARENAS)
 def test_qnetwork_reaches_the_goal_from_every_start(name: str, tmp_path) -> None:
     pytest.importorskip("torch")
-    from agents.qnetwork import QNetwork
+    from shieldgame.agents.qnetwork import QNetwork
 
     arena = arenas.make(name, phase="train")
     learner = QNetwork.for_arena(arena, seed=0)
@@ -268,7 +268,7 @@ def test_qnetwork_reaches_the_goal_from_every_start(name: str, tmp_path) -> None
 
 def test_qnetwork_is_seeded_and_validates_its_config() -> None:
     pytest.importorskip("torch")
-    from agents.qnetwork import QNetwork, QNetworkConfig
+    from shieldgame.agents.qnetwork import QNetwork, QNetworkConfig
 
     arena = arenas.make("paper-gate")
     a = QNetwork.for_arena(arena, seed=4, episodes=5, learning_starts=16)
@@ -287,7 +287,7 @@ def test_qnetwork_is_seeded_and_validates_its_config() -> None:
 
 # -- scripts ----------------------------------------------------------------------------
 def test_train_script_writes_a_checkpoint_and_a_curve(tmp_path) -> None:
-    from scripts.train import main
+    from shieldgame.scripts.train import main
 
     assert main(["--learner", "q-learning", "--arena", "paper-gate", "--episodes", "50", "--seed", "2",
                  "--out", str(tmp_path), "--no-progress"]) == 0
@@ -301,7 +301,7 @@ def test_train_script_writes_a_checkpoint_and_a_curve(tmp_path) -> None:
 def test_bench_sections_merge_into_the_results_file(tmp_path, monkeypatch) -> None:
     import json
 
-    from scripts import bench
+    from shieldgame.scripts import bench
 
     out = tmp_path / "bench.json"
     out.write_text(json.dumps({"someone-elses-section": {"x": 1}}))
@@ -312,7 +312,7 @@ def test_bench_sections_merge_into_the_results_file(tmp_path, monkeypatch) -> No
 
 
 def test_deployment_copy_is_greedy_and_independent():
-    from agents import deployment_copy
+    from shieldgame.agents import deployment_copy
 
     arena = arenas.make("paper-gate", phase="train")
     trained = DynaQ.for_arena(arena, seed=0)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import arenas
-from agents.dyna_q import DynaQ, DynaQConfig
-from agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
+from shieldgame import arenas
+from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
+from shieldgame.agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
 from shieldgame import SafetyController
 from shieldgame.game import env
 from shieldgame.metrics import (

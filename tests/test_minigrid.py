@@ -7,7 +7,7 @@ import pytest
 
 pytest.importorskip("minigrid")
 
-from arenas.minigrid import ENV_ACTIONS, FORWARD, STOP, TURN_LEFT, MiniGridArena  # noqa: E402
+from shieldgame.arenas.minigrid import ENV_ACTIONS, FORWARD, STOP, TURN_LEFT, MiniGridArena  # noqa: E402
 from shieldgame import SafetyController  # noqa: E402
 
 WORLDS = ["MiniGrid-DistShift1-v0", "MiniGrid-DistShift2-v0", "MiniGrid-LavaGapS7-v0", "MiniGrid-LavaCrossingS9N1-v0"]
@@ -130,7 +130,7 @@ def test_bad_input() -> None:
 
 def test_in_the_shield_game_with_rgb_frames() -> None:
     """The MiniGrid arena plays in the game unchanged, and the game's rgb_array mode draws it."""
-    from agents import FallbackShield
+    from shieldgame.agents import FallbackShield
     from shieldgame.game import LEARNER, SHIELD, raw_env
 
     arena = MiniGridArena("MiniGrid-LavaGapS7-v0")

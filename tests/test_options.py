@@ -1,4 +1,4 @@
-"""scripts.options: argparse types turn bad text into a clear argparse error."""
+"""shieldgame.scripts.options: argparse types turn bad text into a clear argparse error."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import argparse
 
 import pytest
 
-from scripts import options
+from shieldgame.scripts import options
 
 
 @pytest.mark.parametrize(

@@ -10,9 +10,9 @@ import functools
 import numpy as np
 import pytest
 
-import arenas
-from agents.dyna_q import DynaQ
-from agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
+from shieldgame import arenas
+from shieldgame.agents.dyna_q import DynaQ
+from shieldgame.agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
 from shieldgame import SafetyController
 from shieldgame.game import env
 from shieldgame.play import play

@@ -11,8 +11,8 @@ import json
 import numpy as np
 import pytest
 
-import arenas
-from scripts import reproduce
+from shieldgame import arenas
+from shieldgame.scripts import reproduce
 from shieldgame.metrics import without_timing
 
 TINY = ["--seeds", "2", "--qnetwork-seeds", "0", "--k", "200", "--max-steps", "40", "--no-progress"]
@@ -167,7 +167,7 @@ def test_failure_midway_writes_nothing(tmp_path, monkeypatch):
 
 
 def test_cli_dispatches_reproduce(capsys):
-    from scripts import cli
+    from shieldgame.scripts import cli
 
     with pytest.raises(SystemExit) as err:
         cli.main(["reproduce", "--help"])

@@ -20,11 +20,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import arenas
-from agents import checkpoint
-from agents.checkpoint import CheckpointError
-from agents.dyna_q import DynaQ, DynaQConfig, QLearning
-from scripts import train
+from shieldgame import arenas
+from shieldgame.agents import checkpoint
+from shieldgame.agents.checkpoint import CheckpointError
+from shieldgame.agents.dyna_q import DynaQ, DynaQConfig, QLearning
+from shieldgame.scripts import train
 
 ROOT = Path(__file__).resolve().parents[1]
 EPISODES = 120
@@ -69,7 +69,7 @@ def reference(tmp_path_factory) -> dict[str, DynaQ]:
 def test_a_killed_subprocess_resumes_to_the_same_result(tmp_path: Path, reference) -> None:
     out = tmp_path / "run"
     env = {**os.environ, train._KILL_AFTER_ENV: "2", "PYTHONPATH": str(ROOT)}
-    proc = subprocess.run([sys.executable, "-m", "scripts.train", *_argv(out, "dyna-q", "--checkpoint-every", str(EVERY))],
+    proc = subprocess.run([sys.executable, "-m", "shieldgame.scripts.train", *_argv(out, "dyna-q", "--checkpoint-every", str(EVERY))],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == -signal.SIGKILL, proc.stderr
     # killed after the second checkpoint: only that checkpoint exists (no curve, no temporary file)
@@ -235,7 +235,7 @@ def test_qnetwork_save_load_continue_is_bit_identical() -> None:
     torch = pytest.importorskip("torch")
     import tempfile
 
-    from agents.qnetwork import QNetwork
+    from shieldgame.agents.qnetwork import QNetwork
 
     arena = arenas.make("paper-gate", phase="train")
     kw = dict(hidden=(8,), learning_starts=16, batch_size=8, target_network_frequency=10, max_steps=25)
@@ -261,7 +261,7 @@ def test_qnetwork_save_load_continue_is_bit_identical() -> None:
 
 def test_qnetwork_training_resumes_through_the_script(tmp_path, monkeypatch) -> None:
     torch = pytest.importorskip("torch")
-    from agents.qnetwork import QNetwork
+    from shieldgame.agents.qnetwork import QNetwork
 
     def argv(out, *extra):
         return ["--learner", "qnetwork", "--arena", "paper-gate", "--episodes", "30", "--seed", "1",

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import arenas
+from shieldgame import arenas
 from shieldgame.controller import PreconditionError, SafetyController
 from shieldgame.model import SafetyModel
 from shieldgame.spec import SafetySpec

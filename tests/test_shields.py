@@ -9,11 +9,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import arenas
-from agents import make_shield, shield_names
-from agents.dyna_q import DynaQ, DynaQConfig
-from agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
-from agents.simple import AdversarialAgent, RandomAgent
+from shieldgame import arenas
+from shieldgame.agents import make_shield, shield_names
+from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
+from shieldgame.agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
+from shieldgame.agents.simple import AdversarialAgent, RandomAgent
 from shieldgame import SafetyController, SampleModel
 from shieldgame.game import env
 from shieldgame.planning import reach_window, window
@@ -274,7 +274,7 @@ def test_compiled_and_reference_give_the_same_deployment_trace():
 
 def test_works_with_the_torch_q_network():
     pytest.importorskip("torch")
-    from agents.qnetwork import QNetwork
+    from shieldgame.agents.qnetwork import QNetwork
 
     train, test_arena = arenas.make("paper-gate", phase="train"), arenas.make("paper-gate", phase="test")
     ctrl = SafetyController.for_arena(test_arena)

@@ -96,7 +96,7 @@ def test_grid_domains_match_storm(grid: GridMap, tmp_path):
 
 
 def test_paper_gate_arena_matches_storm(tmp_path):
-    import arenas
+    from shieldgame import arenas
 
     env = arenas.make("paper-gate", phase="test").unwrapped
     system = TransitionSystem(env.successors(), np.stack([~env.hazards(t) for t in range(env.hazards_constant_from + 1)]))

@@ -18,7 +18,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from scripts import soak
+from shieldgame.scripts import soak
 from tests.strategies import GridMap, grid_arrays, grid_maps
 
 SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -74,10 +74,10 @@ def test_random_maps_are_valid_and_seeded():
 
 def test_the_checks_catch_an_unshielded_adversary(monkeypatch: pytest.MonkeyPatch):
     """Mutation check: with the fallback shield replaced by a pass-through, the adversary's collisions are caught."""
-    import agents.shields
-    from agents.shields import PassThroughShield
+    import shieldgame.agents.shields as shields_module
+    from shieldgame.agents.shields import PassThroughShield
 
-    monkeypatch.setattr(agents.shields, "FallbackShield", lambda controller: PassThroughShield())
+    monkeypatch.setattr(shields_module, "FallbackShield", lambda controller: PassThroughShield())
     grid = soak.SoakMap(("S.X", "...", "..G"))
     result = soak.soak_map(grid, "adversarial", "fallback", np.random.default_rng(0), steps=50)
     assert result["unsafe"] > 0 and result["collisions"] > 0

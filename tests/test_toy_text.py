@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from arenas.toy_text import CLIFF_REWARD, ToyTextArena
+from shieldgame.arenas.toy_text import CLIFF_REWARD, ToyTextArena
 from shieldgame import PreconditionError, SafetyController
 
 # (id, make kwargs): deterministic and slippery, state hazards and transition hazards.
@@ -163,7 +163,7 @@ def test_custom_hazard_rule() -> None:
 
 def test_in_the_shield_game_every_fall_is_prevented_and_the_baseline_records_them() -> None:
     """The adapter plays in the game unchanged: FallbackShield never falls, pass-through does (recorded)."""
-    from agents import FallbackShield, PassThroughShield
+    from shieldgame.agents import FallbackShield, PassThroughShield
     from shieldgame.game import LEARNER, SHIELD, raw_env
 
     counts = {}

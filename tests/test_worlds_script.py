@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from scripts import worlds
+from shieldgame.scripts import worlds
 
 
 def test_shielded_learning_never_falls_and_the_unshielded_learner_does(tmp_path: Path) -> None:
@@ -39,7 +39,7 @@ def test_bad_options_exit_with_a_message_and_write_nothing(argv: list[str], tmp_
 
 def test_minigrid_deployment_shields_never_enter_lava_and_record_captioned_frames() -> None:
     pytest.importorskip("minigrid")
-    from agents import PredictiveConfig
+    from shieldgame.agents import PredictiveConfig
 
     learner, _ = worlds.train_minigrid(seed=0, episodes=30)  # barely trained: it wanders
     arena = worlds._minigrid_arena("MiniGrid-DistShift1-v0", render=True)
