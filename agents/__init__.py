@@ -1,7 +1,9 @@
 """The players of the shield game: learners and shields behind one protocol.
 
-Names are imported lazily so that ``import agents`` stays cheap and the torch
-learner only loads torch when it is asked for.
+The protocol (:class:`Agent`, :class:`Outcome`, ...) is :mod:`shieldgame.protocol`
+and the action vocabulary :mod:`shieldgame.arenas.base`; both are re-exported
+here. Players are imported lazily so that ``import shieldgame.agents`` stays
+cheap and the torch learner only loads torch when it is asked for.
 """
 
 from __future__ import annotations
@@ -9,9 +11,9 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from shieldgame.agents.base import (
-    ACTION_NAMES, DOWN, LEFT, RIGHT, STOP, UP, Agent, Outcome, ValueLearner, deployment_copy, greedy_action,
-)
+from shieldgame.agents.base import deployment_copy, greedy_action
+from shieldgame.arenas.base import ACTION_NAMES, DOWN, LEFT, RIGHT, STOP, UP
+from shieldgame.protocol import Agent, Outcome, ValueLearner
 
 _LAZY = {
     # learners
@@ -44,7 +46,7 @@ __all__ = [
 def __getattr__(name: str) -> Any:
     module = _LAZY.get(name)
     if module is None:
-        raise AttributeError(f"module 'agents' has no attribute {name!r}")
+        raise AttributeError(f"module 'shieldgame.agents' has no attribute {name!r}")
     value = getattr(importlib.import_module(module), name)
     globals()[name] = value
     return value

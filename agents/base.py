@@ -1,71 +1,23 @@
-"""The one protocol every player of the game follows.
+"""What every player shares: greedy choice, observation parsing, deployment copies.
 
-A player is asked to ``act`` on an observation dict (PettingZoo convention:
-``{"observation": ..., "action_mask": ...}``), is told what happened with
-``observe`` and is ``reset`` between episodes. Learners and shields are both
-players; what they see differs (see :mod:`shieldgame.game`), the protocol does
-not.
+The protocol itself (:class:`Agent`, :class:`ValueLearner`, :class:`Outcome`,
+the agent names) is the game's contract and lives in :mod:`shieldgame.protocol`;
+it is re-exported here for the players.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 import operator
-from typing import Any, Mapping, Protocol, runtime_checkable
+from typing import Any, Mapping
 
 import numpy as np
 
-UP, DOWN, LEFT, RIGHT, STOP = range(5)
-ACTION_NAMES = ("up", "down", "left", "right", "stop")
+from shieldgame.protocol import AGENTS, LEARNER, SHIELD, Agent, Outcome, ValueLearner
 
-
-@dataclass(frozen=True)
-class Outcome:
-    """What one real time step did, as told to every player after it.
-
-    ``proposed`` is the learner's action, ``applied`` the one the shield let
-    through (and the arena executed). Learners learn from ``applied``: that is
-    the transition that actually happened.
-    """
-
-    state: int
-    proposed: int
-    applied: int
-    reward: float
-    next_state: int
-    terminated: bool
-    truncated: bool
-    t: int
-    info: Mapping[str, Any] = field(default_factory=dict)
-
-
-@runtime_checkable
-class Agent(Protocol):
-    """A player: learner, shield, random walker or a person at a keyboard."""
-
-    def reset(self, *, seed: int | None = None) -> None:
-        """Start a new episode (and reseed the player's own generator if given)."""
-
-    def act(self, observation: Mapping[str, Any]) -> int:
-        """Choose an action for ``observation`` (a dict with an ``action_mask``)."""
-
-    def observe(self, outcome: Outcome) -> None:
-        """Learn from (or just record) the outcome of the last time step."""
-
-
-@runtime_checkable
-class ValueLearner(Agent, Protocol):
-    """A learner a predictive shield can plan with: Q-values and a sample model."""
-
-    n_states: int
-    n_actions: int
-
-    def q_values(self, states: int | np.ndarray) -> np.ndarray:
-        """Q(s, .) as shape (n_actions,) for one state, (len(states), n_actions) for many."""
-
-    @property
-    def model(self) -> Any:
-        """The learned sample model M (a :class:`shieldgame.SampleModel`-like object)."""
+__all__ = [
+    "Agent", "ValueLearner", "Outcome", "LEARNER", "SHIELD", "AGENTS",
+    "deployment_copy", "greedy_action", "parse_observation",
+]
 
 
 def deployment_copy(learner: Any) -> Any:

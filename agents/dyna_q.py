@@ -2,9 +2,13 @@
 
 One algorithm, two ways to drive it:
 
-* **compiled**: :meth:`DynaQ.train` runs whole episodes inside one numba
-  function over the arena's :class:`TabularDynamics` arrays (the paper's
-  2000 episodes x 10 planning steps take milliseconds, not seconds);
+* **training**: :meth:`DynaQ.train` runs whole episodes inside one numba
+  function over the arena's :class:`~shieldgame.arenas.dynamics.TabularDynamics`
+  with its one step rule (the paper's 2000 episodes x 10 planning steps take
+  milliseconds, not seconds) where the arena has deterministic tabular
+  dynamics, and steps the arena itself everywhere else (stochastic toy_text
+  worlds, MiniGrid with its time-dependent reward): slower, and faithful to
+  the world;
 * **protocol**: :meth:`DynaQ.act` / :meth:`DynaQ.observe` let the learner play
   the shield game step by step and learn from the action that was actually
   applied (shielded learning), or, with ``training = False``, act greedily with
@@ -24,6 +28,7 @@ so a predictive shield can plan with a Q-learning agent too.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from dataclasses import dataclass
 from os import PathLike
@@ -33,32 +38,18 @@ import numba
 import numpy as np
 
 from shieldgame.agents.base import greedy_action, parse_observation
+from shieldgame.arenas.base import ACTION_NAMES, arena_name_of, arena_phase_of, integer, real, sizes_of
+from shieldgame.arenas.dynamics import tabular_dynamics_of, tabular_step
 from shieldgame.sample_model import SampleModel
 
-__all__ = ["DynaQConfig", "DynaQ", "QLearning", "TrainingResult", "greedy_rollout", "arena_name_of"]
+__all__ = ["DynaQConfig", "DynaQ", "QLearning", "TrainingResult"]
 
-N_ACTIONS = 5
+N_ACTIONS = len(ACTION_NAMES)  # the grid worlds' up, down, left, right, stop
 
 
 # ---------------------------------------------------------------------------
 # hyperparameters
 # ---------------------------------------------------------------------------
-def _check_int(name: str, value: Any, *, minimum: int = 0) -> None:
-    # bool is an int subclass; True episodes is a bug, not a count.
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name} must be an integer, got {value!r} ({type(value).__name__})")
-    if value < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {value!r}")
-
-
-def _check_real(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name} must be a real number, got {value!r} ({type(value).__name__})")
-    if not np.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return float(value)
-
-
 @dataclass(frozen=True)
 class DynaQConfig:
     """Dyna-Q hyperparameters; the defaults are the paper's Table I.
@@ -81,23 +72,13 @@ class DynaQConfig:
     max_steps: int = 1000
 
     def __post_init__(self) -> None:
-        alpha = _check_real("alpha", self.alpha)
-        if not 0.0 < alpha <= 1.0:
-            raise ValueError(f"alpha (learning rate) must be in (0, 1], got {self.alpha!r}")
-        gamma = _check_real("gamma", self.gamma)
-        if not 0.0 <= gamma < 1.0:
-            raise ValueError(f"gamma (discount factor) must be in [0, 1), got {self.gamma!r}")
-        epsilon = _check_real("epsilon", self.epsilon)
-        if not 0.0 <= epsilon <= 1.0:
-            raise ValueError(f"epsilon (exploration rate) must be in [0, 1], got {self.epsilon!r}")
-        _check_int("planning_steps", self.planning_steps)
-        _check_int("episodes", self.episodes)
-        _check_int("max_steps", self.max_steps, minimum=1)
         # Store plain Python numbers so configs compare, hash and serialise cleanly.
-        for name, value in (("alpha", alpha), ("gamma", gamma), ("epsilon", epsilon)):
-            object.__setattr__(self, name, value)
-        for name in ("planning_steps", "episodes", "max_steps"):
-            object.__setattr__(self, name, int(getattr(self, name)))
+        object.__setattr__(self, "alpha", real(self.alpha, "alpha (learning rate)", low=0, high=1, low_open=True))
+        object.__setattr__(self, "gamma", real(self.gamma, "gamma (discount factor)", low=0, high=1, high_open=True))
+        object.__setattr__(self, "epsilon", real(self.epsilon, "epsilon (exploration rate)", low=0, high=1))
+        object.__setattr__(self, "planning_steps", integer(self.planning_steps, "planning_steps", minimum=0))
+        object.__setattr__(self, "episodes", integer(self.episodes, "episodes", minimum=0))
+        object.__setattr__(self, "max_steps", integer(self.max_steps, "max_steps", minimum=1))
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -264,27 +245,6 @@ def _dyna_observe(
     return 1 + _plan(q, model_next, model_reward, model_terminal, pairs, n_pairs[0], planning_steps, alpha, gamma, rng)
 
 
-@numba.njit(cache=True, inline="always")
-def _arena_step(
-    dyn_next: np.ndarray, hazard_schedule: np.ndarray, goal: np.ndarray,
-    step_reward: float, goal_reward: float, collision_reward: float,
-    s: int, a: int, t: int,
-) -> tuple[int, float, bool]:
-    """One step of the tabular arena from ``s`` at time ``t``: (s', r, terminated).
-
-    The agent is at s' at time t + 1, so s' is a collision if it is a hazard
-    at that time (row min(t + 1, T) of the schedule).
-    """
-    s2 = dyn_next[s, a]
-    row = min(t + 1, hazard_schedule.shape[0] - 1)
-    r = step_reward
-    if hazard_schedule[row, s2]:
-        return s2, r + collision_reward, True
-    if goal[s2]:
-        return s2, r + goal_reward, True
-    return s2, r, False
-
-
 @numba.njit(cache=True)
 def _train_episodes(
     q: np.ndarray, model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray,
@@ -302,9 +262,10 @@ def _train_episodes(
         t = 0
         while t < max_steps:
             a = _epsilon_greedy(q[s], all_enabled, epsilon, rng)
-            s2, r, terminated = _arena_step(
+            s2, r, collision, reached = tabular_step(
                 dyn_next, hazard_schedule, goal, step_reward, goal_reward, collision_reward, s, a, t
             )
+            terminated = collision or reached
             counts[1] += _dyna_observe(
                 q, model_next, model_reward, model_terminal, pairs, n_pairs,
                 s, a, r, s2, terminated, alpha, gamma, planning_steps, True, rng,
@@ -320,64 +281,9 @@ def _train_episodes(
 
 
 @numba.njit(cache=True)
-def _greedy_rollout(
-    policy: np.ndarray, dyn_next: np.ndarray, hazard_schedule: np.ndarray, goal: np.ndarray, start: int, max_steps: int,
-) -> tuple[int, bool, bool]:
-    s = start
-    for t in range(max_steps):
-        s2 = dyn_next[s, policy[s]]
-        if hazard_schedule[min(t + 1, hazard_schedule.shape[0] - 1), s2]:
-            return t + 1, False, True
-        if goal[s2]:
-            return t + 1, True, False
-        s = s2
-    return max_steps, False, False
-
-
-def _dynamics_arrays(arena: Any) -> Any:
-    """The arena's TabularDynamics (accepts the dynamics object itself, or a wrapped env)."""
-    if hasattr(arena, "next_state") and hasattr(arena, "hazard_schedule"):
-        return arena
-    base = getattr(arena, "unwrapped", arena)
-    if hasattr(base, "tabular_dynamics"):
-        dyn = base.tabular_dynamics
-        # a property in GridArena; tolerate a method too
-        return dyn() if callable(dyn) else dyn
-    raise TypeError(f"expected an arena with tabular_dynamics or a TabularDynamics, got {type(arena).__name__}")
-
-
-def greedy_rollout(policy: np.ndarray, arena: Any, start: int, max_steps: int = 1000) -> tuple[int, bool, bool]:
-    """Follow a fixed policy (an (S,) action array) in the tabular arena from ``start`` at t = 0.
-
-    Returns ``(steps, reached_goal, collided)``. Time-varying hazards count
-    (a gate closed at the time the agent enters it is a collision).
-    """
-    dyn = _dynamics_arrays(arena)
-    policy = np.asarray(policy, dtype=np.int64)
-    if policy.shape != (dyn.next_state.shape[0],):
-        raise ValueError(f"policy must have shape ({dyn.next_state.shape[0]},), got {policy.shape}")
-    steps, reached, collided = _greedy_rollout(
-        policy, np.ascontiguousarray(dyn.next_state, dtype=np.int64), np.ascontiguousarray(dyn.hazard_schedule, dtype=np.bool_),
-        np.ascontiguousarray(dyn.goal, dtype=np.bool_), int(start), int(max_steps),
-    )
-    return int(steps), bool(reached), bool(collided)
-
-
-def arena_name_of(arena: Any) -> str | None:
-    """The arena's name for checkpoints (``"paper-obstacle"``), without its phase.
-
-    The phase is left out on purpose: a learner trained in the ``train``
-    phase is meant to be deployed in the ``test`` phase of the same arena.
-    """
-    base = getattr(arena, "unwrapped", arena)
-    name = getattr(base, "name", None)
-    return None if name is None else str(name)
-
-
-def arena_phase_of(arena: Any) -> str | None:
-    base = getattr(arena, "unwrapped", arena)
-    phase = getattr(base, "phase", None)
-    return None if phase is None else str(phase)
+def _draw_seed(rng: np.ndarray) -> int:
+    """A seed in [0, 2**31) from the learner's stream (for an arena's reset)."""
+    return int(_next_u64(rng) >> np.uint64(33))
 
 
 # ---------------------------------------------------------------------------
@@ -406,8 +312,8 @@ class DynaQ:
         self, n_states: int, n_actions: int = N_ACTIONS, config: DynaQConfig | None = None, *,
         seed: int | None = None, arena_name: str | None = None,
     ) -> None:
-        _check_int("n_states", n_states, minimum=1)
-        _check_int("n_actions", n_actions, minimum=1)
+        integer(n_states, "n_states", minimum=1)
+        integer(n_actions, "n_actions", minimum=1)
         config = DynaQConfig() if config is None else config
         if not isinstance(config, DynaQConfig):
             raise TypeError(f"config must be a DynaQConfig, got {type(config).__name__}")
@@ -435,8 +341,7 @@ class DynaQ:
     @classmethod
     def for_arena(cls, arena: Any, config: DynaQConfig | None = None, *, seed: int | None = None) -> "DynaQ":
         """A fresh learner sized for ``arena`` (and named after it for checkpoints)."""
-        dyn = _dynamics_arrays(arena)
-        n_states, n_actions = dyn.next_state.shape
+        n_states, n_actions = sizes_of(arena)
         return cls(n_states, n_actions, config, seed=seed, arena_name=arena_name_of(arena))
 
     def seed(self, seed: int | None) -> None:
@@ -448,6 +353,11 @@ class DynaQ:
     def model(self) -> SampleModel:
         """The learned sample model M (updated by training and by every ``observe``)."""
         return self._model
+
+    @property
+    def q_table(self) -> np.ndarray:
+        """The float64 (S, A) Q-table itself (``q_values(s)`` is its row ``s``); read it, do not resize it."""
+        return self.q
 
     def q_values(self, states: int | np.ndarray) -> np.ndarray:
         """Q(s, .): shape (A,) for one state, (n, A) for an array of n states (copies)."""
@@ -498,50 +408,46 @@ class DynaQ:
         ))
         self.env_steps += 1
 
-    # -- compiled training -------------------------------------------------
+    # -- training ----------------------------------------------------------
     def train(
         self, arena: Any, *, seed: int | None = None, episodes: int | None = None, progress: bool = False,
         callback: Callable[[int, np.ndarray, np.ndarray], None] | None = None,
     ) -> TrainingResult:
-        """Train in ``arena`` (its ``tabular_dynamics()``) with the compiled loop.
+        """Train in ``arena``: compiled over its tabular dynamics, or by stepping it.
 
         Args:
-          arena: a GridArena (or its TabularDynamics); time-varying hazards count.
+          arena: a GridArena (or its TabularDynamics): the compiled loop, from
+            a start cell drawn uniformly, time-varying hazards counted; any
+            other discrete arena (ToyTextArena, MiniGridArena, ...): the
+            arena's own ``reset`` (seeded from the learner's stream) and
+            ``step``, so its own dynamics and rewards decide.
           seed: reseeds the PRNG first (None: continue the current stream).
           episodes: overrides ``config.episodes``.
           progress: show a tqdm bar (episode, return, steps), updated per chunk.
           callback: called after every chunk as ``callback(episodes_done, returns, steps)``
             with the curves so far.
 
-        Episodes start from a start cell drawn uniformly and last at most
-        ``min(config.max_steps, dynamics.max_steps)`` steps.
+        Episodes last at most ``min(config.max_steps, arena max_steps)`` steps
+        (or end when the arena ends them).
         """
-        dyn = _dynamics_arrays(arena)
-        if dyn.next_state.shape != (self.n_states, self.n_actions):
-            raise ValueError(
-                f"arena has {dyn.next_state.shape} (states, actions), this learner {(self.n_states, self.n_actions)}"
-            )
+        dyn = tabular_dynamics_of(arena)
+        sizes = (dyn.n_states, dyn.n_actions) if dyn is not None else sizes_of(arena)
+        if sizes != (self.n_states, self.n_actions):
+            raise ValueError(f"arena has {sizes} (states, actions), this learner {(self.n_states, self.n_actions)}")
         if self.arena_name is None:
             self.arena_name = arena_name_of(arena)
         self.trained_phase = arena_phase_of(arena) or self.trained_phase
         if seed is not None:
             self.seed(seed)
-        n_episodes = self.config.episodes if episodes is None else episodes
-        _check_int("episodes", n_episodes)
+        n_episodes = integer(self.config.episodes if episodes is None else episodes, "episodes", minimum=0)
         max_steps = self.config.max_steps
-        if getattr(dyn, "max_steps", None):
-            max_steps = min(max_steps, int(dyn.max_steps))
-        arrays = (
-            np.ascontiguousarray(dyn.next_state, dtype=np.int64),
-            np.ascontiguousarray(dyn.hazard_schedule, dtype=np.bool_),
-            np.ascontiguousarray(dyn.goal, dtype=np.bool_),
-            np.ascontiguousarray(dyn.start_cells, dtype=np.int64),
-        )
-        if len(arrays[3]) == 0:
-            raise ValueError("the arena has no start cells to train from")
-        rewards = (float(dyn.step_reward), float(dyn.goal_reward), float(dyn.collision_reward))
-        if not np.isfinite(rewards).all():
-            raise ValueError(f"the arena's rewards (step, goal, collision) must be finite, got {rewards}")
+        arena_limit = dyn.max_steps if dyn is not None else getattr(getattr(arena, "unwrapped", arena), "max_steps", None)
+        if arena_limit:
+            max_steps = min(max_steps, int(arena_limit))
+        if dyn is not None:
+            run = self._compiled_episodes(dyn, max_steps)
+        else:
+            run = functools.partial(self._stepped_episodes, arena, max_steps)
         self._check_table()
         returns = np.zeros(n_episodes, dtype=np.float64)
         steps = np.zeros(n_episodes, dtype=np.int64)
@@ -559,11 +465,7 @@ class DynaQ:
         try:
             for lo in range(0, n_episodes, chunk):
                 hi = min(n_episodes, lo + chunk)
-                _train_episodes(
-                    self.q, self._model.next_state, self._model.reward, self._model.terminal, self._pairs, self._n_pairs,
-                    *arrays, *rewards, self.config.alpha, self.config.gamma, self.config.epsilon,
-                    self.config.planning_steps, max_steps, returns[lo:hi], steps[lo:hi], counts, self._rng,
-                )
+                run(returns[lo:hi], steps[lo:hi], counts)
                 if bar is not None:
                     bar.update(hi - lo)
                     bar.set_postfix(episode=hi, ret=f"{returns[hi - 1]:.0f}", steps=int(steps[hi - 1]))
@@ -576,6 +478,60 @@ class DynaQ:
         self.env_steps += int(counts[0])
         self.updates += int(counts[1])
         return TrainingResult(returns, steps, int(counts[0]), int(counts[1]), seconds)
+
+    def _compiled_episodes(self, dyn: Any, max_steps: int) -> Callable[[np.ndarray, np.ndarray, np.ndarray], None]:
+        """The compiled loop over tabular dynamics, as ``run(returns, steps, counts)``."""
+        arrays = (
+            np.ascontiguousarray(dyn.next_state, dtype=np.int64),
+            np.ascontiguousarray(dyn.hazard_schedule, dtype=np.bool_),
+            np.ascontiguousarray(dyn.goal, dtype=np.bool_),
+            np.ascontiguousarray(dyn.start_cells, dtype=np.int64),
+        )
+        if len(arrays[3]) == 0:
+            raise ValueError("the arena has no start cells to train from")
+        rewards = (float(dyn.step_reward), float(dyn.goal_reward), float(dyn.collision_reward))
+        if not np.isfinite(rewards).all():
+            raise ValueError(f"the arena's rewards (step, goal, collision) must be finite, got {rewards}")
+
+        def run(returns: np.ndarray, steps: np.ndarray, counts: np.ndarray) -> None:
+            _train_episodes(
+                self.q, self._model.next_state, self._model.reward, self._model.terminal, self._pairs, self._n_pairs,
+                *arrays, *rewards, self.config.alpha, self.config.gamma, self.config.epsilon,
+                self.config.planning_steps, max_steps, returns, steps, counts, self._rng,
+            )
+
+        return run
+
+    def _stepped_episodes(self, arena: Any, max_steps: int, returns: np.ndarray, steps: np.ndarray, counts: np.ndarray) -> None:
+        """Episodes in the arena itself: its reset and step, the same kernels and PRNG as the compiled loop."""
+        c = self.config
+        for episode in range(returns.shape[0]):
+            s = self._arena_state(arena.reset(seed=int(_draw_seed(self._rng)))[0])
+            total, t = 0.0, 0
+            while t < max_steps:
+                a = int(_epsilon_greedy(self.q[s], self._all_enabled, c.epsilon, self._rng))
+                obs, reward, terminated, truncated, _ = arena.step(a)
+                s2, r = self._arena_state(obs), float(reward)
+                if not np.isfinite(r):
+                    raise ValueError(f"the arena returned a non-finite reward {reward!r} for ({s}, {a}) -> {s2}")
+                counts[1] += _dyna_observe(
+                    self.q, self._model.next_state, self._model.reward, self._model.terminal, self._pairs, self._n_pairs,
+                    s, a, r, s2, bool(terminated), c.alpha, c.gamma, c.planning_steps, True, self._rng,
+                )
+                total += r
+                t += 1
+                s = s2
+                if terminated or truncated:
+                    break
+            counts[0] += t
+            returns[episode] = total
+            steps[episode] = t
+
+    def _arena_state(self, obs: Any) -> int:
+        state = integer(obs.item() if isinstance(obs, np.ndarray) else obs, "the arena's state")
+        if not 0 <= state < self.n_states:
+            raise ValueError(f"the arena's state {state} is outside 0..{self.n_states - 1}")
+        return state
 
     # -- checkpoints -------------------------------------------------------
     def save(self, path: str | PathLike[str], *, progress: Mapping[str, Any] | None = None,
@@ -622,7 +578,7 @@ class DynaQ:
 
         expected_shape = None
         if arena is not None:
-            expected_shape = tuple(_dynamics_arrays(arena).next_state.shape)
+            expected_shape = sizes_of(arena)
             arena_name = arena_name or arena_name_of(arena)
         meta, arrays = checkpoint.load_npz(
             path, kind=cls.kind, arena_name=arena_name,

@@ -25,8 +25,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from shieldgame.agents.base import Outcome, greedy_action, parse_observation
-from shieldgame.agents.dyna_q import TrainingResult, _arena_step, _check_int, _check_real, _dynamics_arrays, arena_name_of
+from shieldgame.agents.base import greedy_action, parse_observation
+from shieldgame.agents.dyna_q import TrainingResult
+from shieldgame.arenas.base import arena_name_of, integer, real, sizes_of
+from shieldgame.arenas.dynamics import tabular_dynamics_of, tabular_step
+from shieldgame.protocol import Outcome
 from shieldgame.sample_model import SampleModel
 
 __all__ = ["QNetworkConfig", "QNetwork", "ReplayBuffer", "linear_schedule"]
@@ -86,29 +89,24 @@ class QNetworkConfig:
             if len(shape) != 2:
                 raise ValueError(f"shape must be (rows, cols), got {self.shape!r}")
             for v in shape:
-                _check_int("shape entry", v, minimum=1)
+                integer(v, "shape entry", minimum=1)
             object.__setattr__(self, "shape", (int(shape[0]), int(shape[1])))
         elif self.encoding == "rowcol":
             raise ValueError("encoding 'rowcol' needs shape=(rows, cols) of the grid")
         hidden = tuple(self.hidden)
         for width in hidden:
-            _check_int("hidden layer width", width, minimum=1)
+            integer(width, "hidden layer width", minimum=1)
         object.__setattr__(self, "hidden", tuple(int(w) for w in hidden))
-        if not _check_real("learning_rate", self.learning_rate) > 0:
-            raise ValueError(f"learning_rate must be > 0, got {self.learning_rate!r}")
-        if not 0.0 <= _check_real("gamma", self.gamma) < 1.0:
-            raise ValueError(f"gamma (discount factor) must be in [0, 1), got {self.gamma!r}")
-        if not _check_real("reward_scale", self.reward_scale) > 0:
-            raise ValueError(f"reward_scale must be > 0, got {self.reward_scale!r}")
-        if not 0.0 < _check_real("tau", self.tau) <= 1.0:
-            raise ValueError(f"tau must be in (0, 1], got {self.tau!r}")
+        real(self.learning_rate, "learning_rate", low=0, low_open=True)
+        real(self.gamma, "gamma (discount factor)", low=0, high=1, high_open=True)
+        real(self.reward_scale, "reward_scale", low=0, low_open=True)
+        real(self.tau, "tau", low=0, high=1, low_open=True)
         for name in ("start_e", "end_e"):
-            if not 0.0 <= _check_real(name, getattr(self, name)) <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
+            real(getattr(self, name), name, low=0, high=1)
         for name in ("buffer_size", "batch_size", "train_frequency", "target_network_frequency", "max_steps", "num_threads"):
-            _check_int(name, getattr(self, name), minimum=1)
+            integer(getattr(self, name), name, minimum=1)
         for name in ("learning_starts", "exploration_steps", "episodes"):
-            _check_int(name, getattr(self, name))
+            integer(getattr(self, name), name, minimum=0)
 
     def to_dict(self) -> dict[str, Any]:
         values = dataclasses.asdict(self)
@@ -148,7 +146,7 @@ class ReplayBuffer:
     """
 
     def __init__(self, capacity: int, n_states: int, n_actions: int) -> None:
-        _check_int("capacity", capacity, minimum=1)
+        integer(capacity, "capacity", minimum=1)
         self.capacity = int(capacity)
         self.states = np.zeros(capacity, dtype=np.int64)
         self.actions = np.zeros(capacity, dtype=np.int64)
@@ -212,8 +210,8 @@ class QNetwork:
         self, n_states: int, n_actions: int = 5, config: QNetworkConfig | None = None, *,
         seed: int | None = None, arena_name: str | None = None,
     ) -> None:
-        _check_int("n_states", n_states, minimum=1)
-        _check_int("n_actions", n_actions, minimum=1)
+        integer(n_states, "n_states", minimum=1)
+        integer(n_actions, "n_actions", minimum=1)
         config = QNetworkConfig() if config is None else config
         if not isinstance(config, QNetworkConfig):
             raise TypeError(f"config must be a QNetworkConfig, got {type(config).__name__}")
@@ -239,12 +237,11 @@ class QNetwork:
     @classmethod
     def for_arena(cls, arena: Any, config: QNetworkConfig | None = None, *, seed: int | None = None, **overrides: Any) -> "QNetwork":
         """A learner sized for ``arena``; "rowcol" takes the grid shape from the arena if not given."""
-        dyn = _dynamics_arrays(arena)
         base = getattr(arena, "unwrapped", arena)
         values = (config or QNetworkConfig()).to_dict() | overrides
         if values.get("shape") is None and hasattr(base, "rows") and hasattr(base, "cols"):
             values["shape"] = (int(base.rows), int(base.cols))
-        n_states, n_actions = dyn.next_state.shape
+        n_states, n_actions = sizes_of(arena)
         return cls(n_states, n_actions, QNetworkConfig.from_dict(values), seed=seed, arena_name=arena_name_of(arena))
 
     def seed(self, seed: int | None) -> None:
@@ -267,6 +264,11 @@ class QNetwork:
     def model(self) -> SampleModel:
         """The sample model M kept by the replay buffer."""
         return self.buffer.model
+
+    @property
+    def q_table(self) -> None:
+        """None: the values come from the network (``q_values``), there is no table."""
+        return None
 
     @property
     def epsilon(self) -> float:
@@ -314,6 +316,12 @@ class QNetwork:
         if self.global_step % c.target_network_frequency == 0:
             self._update_target()
 
+    def _arena_state(self, obs: Any) -> int:
+        state = integer(obs.item() if isinstance(obs, np.ndarray) else obs, "the arena's state")
+        if not 0 <= state < self.n_states:
+            raise ValueError(f"the arena's state {state} is outside 0..{self.n_states - 1}")
+        return state
+
     def _gradient_step(self) -> None:
         s, a, r, s2, done = self.buffer.sample(self.config.batch_size, self.rng)
         features = self._features
@@ -340,27 +348,42 @@ class QNetwork:
     ) -> TrainingResult:
         """Train in ``arena`` through :meth:`act`/:meth:`observe` (the game's own path).
 
-        Episodes start from a uniformly drawn start cell and last at most
-        ``min(config.max_steps, dynamics.max_steps)`` steps; time-varying
-        hazards count. ``callback(episodes_done, returns, steps)`` runs after
-        every episode.
+        In an arena with tabular dynamics episodes start from a uniformly
+        drawn start cell and follow its step rule (time-varying hazards
+        count); any other discrete arena is reset (seeded from the learner's
+        generator) and stepped itself. Episodes last at most
+        ``min(config.max_steps, arena max_steps)`` steps.
+        ``callback(episodes_done, returns, steps)`` runs after every episode.
         """
-        dyn = _dynamics_arrays(arena)
-        if dyn.next_state.shape != (self.n_states, self.n_actions):
-            raise ValueError(f"arena has {dyn.next_state.shape} (states, actions), this learner {(self.n_states, self.n_actions)}")
+        dyn = tabular_dynamics_of(arena)
+        sizes = (dyn.n_states, dyn.n_actions) if dyn is not None else sizes_of(arena)
+        if sizes != (self.n_states, self.n_actions):
+            raise ValueError(f"arena has {sizes} (states, actions), this learner {(self.n_states, self.n_actions)}")
         if self.arena_name is None:
             self.arena_name = arena_name_of(arena)
         if seed is not None:
             self.seed(seed)
         n_episodes = self.config.episodes if episodes is None else episodes
-        _check_int("episodes", n_episodes)
-        max_steps = min(self.config.max_steps, int(getattr(dyn, "max_steps", None) or self.config.max_steps))
-        arrays = (
-            np.ascontiguousarray(dyn.next_state, dtype=np.int64), np.ascontiguousarray(dyn.hazard_schedule, dtype=np.bool_),
-            np.ascontiguousarray(dyn.goal, dtype=np.bool_),
-        )
-        rewards = (float(dyn.step_reward), float(dyn.goal_reward), float(dyn.collision_reward))
-        starts = np.asarray(dyn.start_cells, dtype=np.int64)
+        integer(n_episodes, "episodes", minimum=0)
+        arena_limit = dyn.max_steps if dyn is not None else getattr(getattr(arena, "unwrapped", arena), "max_steps", None)
+        max_steps = min(self.config.max_steps, int(arena_limit or self.config.max_steps))
+        if dyn is not None:
+            kernel_args = dyn.kernel_args()
+            starts = np.asarray(dyn.start_cells, dtype=np.int64)
+
+            def begin() -> int:
+                return int(starts[self.rng.integers(len(starts))])
+
+            def step(s: int, a: int, t: int) -> tuple[int, float, bool, bool]:
+                s2, r, collision, reached = tabular_step(*kernel_args, s, a, t)
+                return int(s2), float(r), bool(collision or reached), False
+        else:  # no tabular dynamics: the arena itself, seeded from the learner's generator
+            def begin() -> int:
+                return self._arena_state(arena.reset(seed=int(self.rng.integers(2**31)))[0])
+
+            def step(s: int, a: int, t: int) -> tuple[int, float, bool, bool]:
+                obs, r, terminated, truncated, _ = arena.step(a)
+                return self._arena_state(obs), float(r), bool(terminated), bool(truncated)
         returns = np.zeros(n_episodes)
         steps = np.zeros(n_episodes, dtype=np.int64)
         env_steps0, updates0 = self.global_step, self.updates
@@ -373,16 +396,16 @@ class QNetwork:
         start_time = time.perf_counter()
         try:
             for episode in range(n_episodes):
-                s = int(starts[self.rng.integers(len(starts))])
+                s = begin()
                 total, t = 0.0, 0
                 while t < max_steps:
                     a = self.act(s)
-                    s2, r, terminated = _arena_step(*arrays, *rewards, s, a, t)
+                    s2, r, terminated, truncated = step(s, a, t)
                     t += 1
-                    self.observe(Outcome(s, a, a, float(r), int(s2), bool(terminated), t >= max_steps, t))
+                    self.observe(Outcome(s, a, a, r, s2, terminated, truncated or t >= max_steps, t))
                     total += r
-                    s = int(s2)
-                    if terminated:
+                    s = s2
+                    if terminated or truncated:
                         break
                 returns[episode], steps[episode] = total, t
                 if bar is not None:
@@ -446,7 +469,7 @@ class QNetwork:
         except (KeyError, TypeError, ValueError) as err:
             raise checkpoint.CheckpointError(f"{path}: invalid checkpoint metadata: {err}") from err
         if arena is not None:
-            checkpoint.check_shape(path, "(states, actions)", (n_states, n_actions), _dynamics_arrays(arena).next_state.shape)
+            checkpoint.check_shape(path, "(states, actions)", (n_states, n_actions), sizes_of(arena))
         learner = cls(n_states, n_actions, config, arena_name=meta.get("arena_name"))
         net = {k[len("q_network."):]: v for k, v in state.items() if k.startswith("q_network.")}
         try:

@@ -13,7 +13,9 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
-__all__ = ["make_learner", "learner_names", "make_shield", "shield_names"]
+from shieldgame.arenas.base import sizes_of
+
+__all__ = ["make_learner", "learner_names", "make_shield", "shield_names", "VALUE_LEARNERS"]
 
 
 # ---------------------------------------------------------------------------
@@ -41,8 +43,7 @@ def _qnetwork(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any:
 def _random(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any:
     from shieldgame.agents.simple import RandomAgent
 
-    base = getattr(arena, "unwrapped", arena)
-    return RandomAgent(int(getattr(base, "n_actions", 5)), seed=seed, **overrides)
+    return RandomAgent(sizes_of(arena)[1], seed=seed, **overrides)
 
 
 def _adversarial(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any:

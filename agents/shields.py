@@ -1,7 +1,7 @@
 """The shield players: pass-through, fallback (post-posed) and predictive (Algorithm 1).
 
 Every shield is a player of :mod:`shieldgame.game` (protocol of
-:mod:`agents.base`): it acts on the shield observation ``{"observation":
+:mod:`shieldgame.protocol`): it acts on the shield observation ``{"observation":
 [state, proposed, t], "action_mask": ..., "safe_mask": C_t(s)}`` and returns
 the action to apply. Each keeps ``last_diagnostics``, a dict describing its
 last decision (``reason`` is a short human-readable verdict the demo prints).
@@ -22,8 +22,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from shieldgame.agents.base import Outcome, greedy_action
+from shieldgame.agents.base import greedy_action
+from shieldgame.arenas.base import integer, real
 from shieldgame.controller import SafetyController
+from shieldgame.protocol import Outcome
 from shieldgame.planning import Window, pairs_by_mask, plan_by_game, plan_compiled, window_parts
 
 __all__ = ["PassThroughShield", "FallbackShield", "PredictiveShield", "PredictiveConfig", "PLANNING_MODES"]
@@ -101,25 +103,6 @@ class FallbackShield:
         return f"FallbackShield({self.controller!r})"
 
 
-def _check_int(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name} must be an integer, got {value!r} ({type(value).__name__})")
-    if value < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {value!r}")
-    return int(value)
-
-
-def _check_real(name: str, value: Any, low: float, high: float, *, low_open: bool = False, high_open: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name} must be a real number, got {value!r} ({type(value).__name__})")
-    v = float(value)
-    ok = np.isfinite(v) and (v > low if low_open else v >= low) and (v < high if high_open else v <= high)
-    if not ok:
-        lo, hi = ("(" if low_open else "["), (")" if high_open else "]")
-        raise ValueError(f"{name} must be in {lo}{low}, {high}{hi}, got {value!r}")
-    return v
-
-
 @dataclass(frozen=True)
 class PredictiveConfig:
     """Hyperparameters of the predictive shield (Algorithm 1's SafetyFilter(α, γ, ε, K, N)).
@@ -135,9 +118,9 @@ class PredictiveConfig:
         seed: seeds the shield's own generator (sample draws and ε-greedy).
 
     α and γ default to the paper's Table I values. The paper leaves K and ε
-    open: the defaults here (K = 3000, ε = 0.1) are provisional, chosen from a
-    throwaway sweep (DESIGN.md); the reproduction picks them from a sweep over
-    K and reports K beside every result.
+    open: K = 3000 and ε = 0.1 are what ``shieldgame reproduce --sweep-k``
+    chose (the smallest K at which N = 1 and N = 2 converge in the obstacle
+    arena; the ε > 0 with the shorter paths; docs/results.md).
     """
 
     horizon: int = 1
@@ -149,15 +132,15 @@ class PredictiveConfig:
     seed: int | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "horizon", _check_int("horizon", self.horizon, 0))
-        object.__setattr__(self, "planning_steps", _check_int("planning_steps", self.planning_steps, 0))
-        object.__setattr__(self, "alpha", _check_real("alpha", self.alpha, 0.0, 1.0, low_open=True))
-        object.__setattr__(self, "gamma", _check_real("gamma", self.gamma, 0.0, 1.0, high_open=True))
-        object.__setattr__(self, "epsilon", _check_real("epsilon", self.epsilon, 0.0, 1.0))
+        object.__setattr__(self, "horizon", integer(self.horizon, "horizon", minimum=0))
+        object.__setattr__(self, "planning_steps", integer(self.planning_steps, "planning_steps", minimum=0))
+        object.__setattr__(self, "alpha", real(self.alpha, "alpha", low=0.0, high=1.0, low_open=True))
+        object.__setattr__(self, "gamma", real(self.gamma, "gamma", low=0.0, high=1.0, high_open=True))
+        object.__setattr__(self, "epsilon", real(self.epsilon, "epsilon", low=0.0, high=1.0))
         if self.planning not in PLANNING_MODES:
             raise ValueError(f"planning must be one of {list(PLANNING_MODES)}, got {self.planning!r}")
         if self.seed is not None:
-            object.__setattr__(self, "seed", _check_int("seed", self.seed, 0))
+            object.__setattr__(self, "seed", integer(self.seed, "seed", minimum=0))
 
 
 class PredictiveShield:
@@ -259,9 +242,9 @@ class PredictiveShield:
     def verified_safe(self, state: int, proposed: int, t: int) -> bool:
         """isVerifiedSafe of "the proposal at s_t, the learner's greedy action elsewhere" for N steps.
 
-        A tabular Dyna-Q learner's Q-table is read in place by one compiled
-        loop (:meth:`SafetyController.is_verified_safe_greedy`, the same answer);
-        any other learner is asked ``q_values(s)`` state by state.
+        A learner's ``q_table`` (tabular Dyna-Q, Q-learning) is read in place by
+        one compiled loop (:meth:`SafetyController.is_verified_safe_greedy`, the
+        same answer); a learner without one is asked ``q_values(s)`` state by state.
         """
         values = self._value_table()
         if values is not None:
@@ -279,13 +262,8 @@ class PredictiveShield:
         return self.controller.is_verified_safe(policy, state, t, self.config.horizon)
 
     def _value_table(self) -> np.ndarray | None:
-        """The learner's Q-table when ``q_values(s)`` is exactly its row ``s`` (Dyna-Q, Q-learning), else None."""
-        from shieldgame.agents.dyna_q import DynaQ
-
-        learner = self.learner
-        if not isinstance(learner, DynaQ) or type(learner).q_values is not DynaQ.q_values:
-            return None
-        q = learner.q
+        """The learner's ``q_table`` (the protocol's: ``q_values(s)`` is its row ``s``) when it fits, else None."""
+        q = getattr(self.learner, "q_table", None)
         if not isinstance(q, np.ndarray) or q.dtype != np.float64 or q.shape != (self.controller.n_states, self.controller.n_actions):
             return None
         return q

@@ -14,7 +14,8 @@ from typing import Any, Mapping, TextIO
 
 import numpy as np
 
-from shieldgame.agents.base import ACTION_NAMES, DOWN, LEFT, RIGHT, STOP, UP, parse_observation
+from shieldgame.agents.base import parse_observation
+from shieldgame.arenas.base import ACTION_NAMES, DOWN, LEFT, RIGHT, STOP, UP
 
 __all__ = ["RandomAgent", "AdversarialAgent", "KeyboardAgent", "KEY_ACTIONS"]
 

@@ -1,11 +1,11 @@
-"""arenas: the worlds of shieldgame, deterministic discrete MDPs as gymnasium Envs.
+"""shieldgame.arenas: the worlds of shieldgame, discrete MDPs as gymnasium Envs.
 
-Every arena implements :class:`arenas.base.SafetyRelevant` (``successors()``,
-``hazards(t)``, ``hazards_constant_from``, ``hazard_transitions()``) besides
-the gymnasium API. Grid arenas are data: a map file
+Every arena implements :class:`shieldgame.arenas.base.SafetyRelevant` (``successors()``,
+``hazards(t)``, ``hazards_constant_from``, ``hazard_transitions()``, and it names
+its actions, ``action_names``, and its ``fallback_action``) besides the gymnasium API. Grid arenas are data: a map file
 ``arenas/maps/<name>-<phase>.txt`` (or ``<name>.txt`` for an arena that is the
 same in every phase) is all it takes to add one; :func:`names` and
-:func:`make` find it and ``import arenas`` registers it with gymnasium as
+:func:`make` find it and importing ``shieldgame.arenas`` registers it with gymnasium as
 ``arenas/<CamelName>-v0``. Arenas that are not map files (adapters) join with
 :func:`register_arena`.
 
@@ -14,9 +14,9 @@ same in every phase) is all it takes to add one; :func:`names` and
 | ``paper-obstacle`` | 7x7 | 1-3, 8-10            | 47   | hazards in cells 23-26         |
 | ``paper-gate``     | 6x6 | 3-5, 9-11            | 34   | gate in cell 16 closed for t<3 |
 
-See :mod:`arenas.grid` for the map format, spaces, rewards and termination.
+See :mod:`shieldgame.arenas.grid` for the map format, spaces, rewards and termination.
 
->>> import arenas
+>>> from shieldgame import arenas
 >>> env = arenas.make("paper-gate", phase="test")
 >>> obs, info = env.reset(seed=0, options={"start": arenas.paper_to_cell(4)})
 >>> env.step(arenas.DOWN)[0], env.step(arenas.DOWN)[4]["collision"]
@@ -33,24 +33,21 @@ from typing import Any
 
 import gymnasium
 
-from .base import SafetyRelevant
-from .grid import (
-    ACTION_NAMES,
+from .base import ACTION_NAMES, DOWN, LEFT, MOVES, RIGHT, STOP, UP, SafetyRelevant, action_names_of, fallback_action_of
+from .dynamics import (
     COLLISION_REWARD,
     DEFAULT_MAX_STEPS,
-    DOWN,
     GOAL_REWARD,
-    LEFT,
-    LEGEND,
-    MOVES,
-    RIGHT,
     STEP_REWARD,
-    STOP,
-    UP,
-    GridArena,
-    GridLayout,
     StepResult,
     TabularDynamics,
+    greedy_rollout,
+    tabular_dynamics_of,
+)
+from .grid import (
+    LEGEND,
+    GridArena,
+    GridLayout,
     cell_to_paper,
     optimal_steps,
     paper_to_cell,
@@ -63,6 +60,10 @@ __all__ = [
     "GridLayout",
     "TabularDynamics",
     "StepResult",
+    "tabular_dynamics_of",
+    "greedy_rollout",
+    "action_names_of",
+    "fallback_action_of",
     "UP",
     "DOWN",
     "LEFT",

@@ -1,4 +1,4 @@
-"""What every shieldable arena tells the safety core.
+"""What every shieldable arena tells the safety core, and the small shared vocabulary.
 
 An arena is a gymnasium ``Env`` with ``Discrete`` observations (a state index)
 and ``Discrete`` actions that also describes its safety-relevant behaviour:
@@ -12,6 +12,10 @@ and ``Discrete`` actions that also describes its safety-relevant behaviour:
   changes (0 for a static world).
 * ``hazard_transitions()``: bool array (S, A) of actions that are unsafe in
   themselves whatever state they lead to (CliffWalking's fall), or ``None``.
+* ``action_names``: what each action index means, for frames and logs, and
+  ``fallback_action``: the arena's natural fallback (its stop-like action),
+  which the controller uses by default. :func:`action_names_of` and
+  :func:`fallback_action_of` read them with defaults for arenas that lack them.
 
 ``info`` of ``reset`` and ``step`` carries at least ``t`` (the time step after
 the call), ``collision`` (whether the step entered a hazard) and ``hazards``
@@ -19,14 +23,94 @@ the call), ``collision`` (whether the step entered a hazard) and ``hazards``
 
 The arena knows nothing of shields: the safety core in :mod:`shieldgame`
 builds the model Σ = (S, U_A, F) and the specification from these.
+
+This module is the bottom floor, so it also holds what every layer shares:
+the grid action vocabulary (:data:`UP` ... :data:`STOP`, the paper's order,
+which is also the tie-breaking order of every argmax) and the validators of
+plain numbers (:func:`integer`, :func:`real`, :func:`time_step`).
 """
 
 from __future__ import annotations
 
+import math
 import operator
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+
+__all__ = [
+    "UP", "DOWN", "LEFT", "RIGHT", "STOP", "ACTION_NAMES", "MOVES",
+    "SafetyRelevant", "BadType", "integer", "real", "time_step",
+    "action_names_of", "fallback_action_of", "sizes_of", "arena_name_of", "arena_phase_of",
+]
+
+# --------------------------------------------------------------------------
+# the action vocabulary of grid worlds (the paper's)
+
+UP, DOWN, LEFT, RIGHT, STOP = 0, 1, 2, 3, 4
+ACTION_NAMES: tuple[str, ...] = ("up", "down", "left", "right", "stop")
+#: (d_row, d_col) of each grid action, indexed by action.
+MOVES: tuple[tuple[int, int], ...] = ((-1, 0), (1, 0), (0, -1), (0, 1), (0, 0))
+
+
+# --------------------------------------------------------------------------
+# validators of plain numbers
+
+
+class BadType(TypeError, ValueError):
+    """A value of the wrong type (a bool or a float where an integer belongs, a string for a number).
+
+    Both a ``TypeError`` and a ``ValueError``: callers that treat every bad
+    input as a ``ValueError`` catch it as well as those that tell types apart.
+    """
+
+
+def integer(value: Any, what: str, *, minimum: int | None = None, maximum: int | None = None) -> int:
+    """``value`` as a Python int within ``[minimum, maximum]`` (either bound optional).
+
+    numpy integers (and 0-d integer arrays) are accepted; bools, floats and
+    strings raise :class:`BadType`, an integer out of range ``ValueError``,
+    both naming ``what`` and the value.
+    """
+    if isinstance(value, (bool, np.bool_)):
+        raise BadType(f"{what} must be an integer, got {value!r}")
+    try:
+        number = operator.index(value)
+    except TypeError:
+        raise BadType(f"{what} must be an integer, got {value!r} ({type(value).__name__})") from None
+    if minimum is not None and number < minimum:
+        raise ValueError(f"{what} must be >= {minimum}, got {value!r}")
+    if maximum is not None and number > maximum:
+        raise ValueError(f"{what} must be <= {maximum}, got {value!r}")
+    return int(number)
+
+
+def real(
+    value: Any, what: str, *, low: float = -math.inf, high: float = math.inf,
+    low_open: bool = False, high_open: bool = False,
+) -> float:
+    """``value`` as a finite Python float within the interval from ``low`` to ``high``.
+
+    Ints, floats and their numpy kinds are accepted; bools and strings raise
+    :class:`BadType`; NaN, infinities and values outside the interval
+    (``low_open``/``high_open`` exclude an end) raise ``ValueError``.
+    """
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise BadType(f"{what} must be a finite number, got {value!r} ({type(value).__name__})")
+    number = float(value)
+    if not math.isfinite(number):
+        raise ValueError(f"{what} must be a finite number, got {value!r}")
+    above = number > low if low_open else number >= low
+    below = number < high if high_open else number <= high
+    if not (above and below):
+        if math.isinf(high):
+            bound = f"> {low}" if low_open else f">= {low}"
+        elif math.isinf(low):
+            bound = f"< {high}" if high_open else f"<= {high}"
+        else:
+            bound = f"in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
+        raise ValueError(f"{what} must be {bound}, got {value!r}")
+    return number
 
 
 def time_step(value: Any, what: str = "time step") -> int:
@@ -58,3 +142,62 @@ class SafetyRelevant(Protocol):
     def hazards(self, t: int) -> np.ndarray: ...
 
     def hazard_transitions(self) -> np.ndarray | None: ...
+
+
+# --------------------------------------------------------------------------
+# what an arena says about itself, with defaults
+
+
+def _base(arena: Any) -> Any:
+    return getattr(arena, "unwrapped", arena)
+
+
+def action_names_of(arena: Any) -> tuple[str, ...]:
+    """The arena's ``action_names``, or the action indices as text when it names none."""
+    base = _base(arena)
+    names = getattr(base, "action_names", None)
+    n = int(getattr(base, "n_actions", 0) or getattr(getattr(base, "action_space", None), "n", 0))
+    if names is None:
+        return tuple(str(a) for a in range(n))
+    names = tuple(str(v) for v in names)
+    if n and len(names) != n:
+        raise ValueError(f"{base!r}.action_names has {len(names)} names for {n} actions")
+    return names
+
+
+def fallback_action_of(arena: Any, n_actions: int) -> int:
+    """The arena's ``fallback_action``; without one, stop (4) where the world has it, else action 0."""
+    value = getattr(_base(arena), "fallback_action", None)
+    if value is None:
+        return STOP if n_actions > STOP else 0
+    return integer(value, "the arena's fallback_action", minimum=0, maximum=n_actions - 1)
+
+
+def sizes_of(arena: Any) -> tuple[int, int]:
+    """(n_states, n_actions) of an arena: its attributes, else its ``Discrete`` spaces."""
+    base = _base(arena)
+    sizes = []
+    for attr, space in (("n_states", "observation_space"), ("n_actions", "action_space")):
+        value = getattr(base, attr, None)
+        if value is None:
+            value = getattr(getattr(base, space, None), "n", None)
+        if value is None:
+            raise TypeError(f"{base!r} has neither {attr} nor a Discrete {space}; expected a discrete arena")
+        sizes.append(integer(value, f"the arena's {attr}", minimum=1))
+    return sizes[0], sizes[1]
+
+
+def arena_name_of(arena: Any) -> str | None:
+    """The arena's name (``"paper-obstacle"``), without its phase; None when it has none.
+
+    Checkpoints record it: a learner trained in one phase of an arena is meant
+    to be deployed in another phase of the same arena.
+    """
+    name = getattr(_base(arena), "name", None)
+    return None if name is None else str(name)
+
+
+def arena_phase_of(arena: Any) -> str | None:
+    """The arena's phase label (``"train"``/``"test"``), or None."""
+    phase = getattr(_base(arena), "phase", None)
+    return None if phase is None else str(phase)

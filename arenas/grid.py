@@ -40,23 +40,26 @@ arrival time, i.e. the state at time ``t`` must not be in ``hazards(t)``.
 ``info`` of ``reset`` and ``step`` is ``{"t": t, "collision": bool,
 "hazards": bool (S,) mask at t, "goal": bool}``.
 
-The step logic lives in one place, :meth:`TabularDynamics.step`, over the same
-arrays that compiled trainers read from :meth:`GridArena.tabular_dynamics`.
+The step rule lives in one place, :func:`shieldgame.arenas.dynamics.tabular_step`,
+over the arrays that compiled trainers read from :meth:`GridArena.tabular_dynamics`.
 """
 
 from __future__ import annotations
 
-import operator
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any
 
 import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from .base import time_step
+from shieldgame.arenas.base import ACTION_NAMES, DOWN, LEFT, MOVES, RIGHT, STOP, UP, integer, time_step
+from shieldgame.arenas.dynamics import (
+    COLLISION_REWARD, DEFAULT_MAX_STEPS, GOAL_REWARD, STEP_REWARD, StepResult, TabularDynamics,
+)
+from shieldgame.arenas.render import ansi_frame, rgb_frame
 
 __all__ = [
     "UP",
@@ -81,11 +84,6 @@ __all__ = [
     "optimal_steps",
 ]
 
-UP, DOWN, LEFT, RIGHT, STOP = 0, 1, 2, 3, 4
-ACTION_NAMES: tuple[str, ...] = ("up", "down", "left", "right", "stop")
-#: (d_row, d_col) of each action, indexed by action.
-MOVES: tuple[tuple[int, int], ...] = ((-1, 0), (1, 0), (0, -1), (0, 1), (0, 0))
-
 FREE, START, GOAL, HAZARD, GATE, WALL = ".", "S", "G", "X", "D", "#"
 LEGEND: dict[str, str] = {
     FREE: "free",
@@ -96,28 +94,9 @@ LEGEND: dict[str, str] = {
     WALL: "wall",
 }
 
-DEFAULT_MAX_STEPS = 1000
-STEP_REWARD = -1.0
-GOAL_REWARD = 50.0
-COLLISION_REWARD = -50.0
-
 _DIRECTIVE = re.compile(r"^@\s*([A-Za-z_][A-Za-z0-9_]*)\s*:\s*(.*?)\s*$")
 
 GateOpen = int | Mapping[int, int]
-
-
-# --------------------------------------------------------------------------
-# validation helpers
-
-
-def _as_int(value: Any, what: str) -> int:
-    """``value`` as a Python int (numpy integers accepted, bools and floats not)."""
-    if isinstance(value, bool | np.bool_):
-        raise ValueError(f"{what} must be an integer, got {value!r}")
-    try:
-        return operator.index(value)
-    except TypeError:
-        raise ValueError(f"{what} must be an integer, got {value!r}") from None
 
 
 # --------------------------------------------------------------------------
@@ -129,7 +108,7 @@ def paper_to_cell(number: int, n_cells: int | None = None) -> int:
 
     With ``n_cells`` the number is also checked against the grid size.
     """
-    n = _as_int(number, "paper cell number")
+    n = integer(number, "paper cell number")
     if n < 1 or (n_cells is not None and n > n_cells):
         upper = "" if n_cells is None else f"..{n_cells}"
         raise ValueError(f"paper cell number must be in 1{upper}, got {n}")
@@ -138,7 +117,7 @@ def paper_to_cell(number: int, n_cells: int | None = None) -> int:
 
 def cell_to_paper(cell: int, n_cells: int | None = None) -> int:
     """The paper's 1-based cell number of the 0-based cell index ``cell``."""
-    c = _as_int(cell, "cell index")
+    c = integer(cell, "cell index")
     if c < 0 or (n_cells is not None and c >= n_cells):
         upper = "" if n_cells is None else f"..{n_cells - 1}"
         raise ValueError(f"cell index must be in 0{upper}, got {c}")
@@ -226,14 +205,14 @@ class GridLayout:
 
     def rowcol(self, cell: int) -> tuple[int, int]:
         """(row, col) of the 0-based cell index."""
-        c = _as_int(cell, "cell index")
+        c = integer(cell, "cell index")
         if not 0 <= c < self.n_cells:
             raise ValueError(f"cell index must be in 0..{self.n_cells - 1}, got {c}")
         return divmod(c, self.cols)
 
     def cell(self, row: int, col: int) -> int:
         """0-based cell index of (row, col)."""
-        r, c = _as_int(row, "row"), _as_int(col, "col")
+        r, c = integer(row, "row"), integer(col, "col")
         if not (0 <= r < self.rows and 0 <= c < self.cols):
             raise ValueError(
                 f"(row, col) must be within {self.rows}x{self.cols}, got ({r}, {c})"
@@ -260,7 +239,7 @@ def _expand_gate_open(layout_like: Any, gate_open: GateOpen) -> dict[int, int]:
     flat = layout_like.flat if isinstance(layout_like, GridLayout) else layout_like
     gates = [i for i, ch in enumerate(flat) if ch == GATE]
     if isinstance(gate_open, Mapping):
-        return {_as_int(k, "gate_open cell"): time_step(v, f"gate_open time of cell {k}") for k, v in gate_open.items()}
+        return {integer(k, "gate_open cell"): time_step(v, f"gate_open time of cell {k}") for k, v in gate_open.items()}
     t = time_step(gate_open, "gate_open")
     if not gates:
         raise ValueError(f"gate_open={t} given but the map has no gate cells ({GATE!r})")
@@ -340,107 +319,6 @@ def parse_map(text: str, *, name: str = "grid", gate_open: GateOpen | None = Non
 # dynamics
 
 
-class StepResult(NamedTuple):
-    """What one step of :meth:`TabularDynamics.step` produced."""
-
-    next_state: int
-    reward: float
-    terminated: bool
-    collision: bool
-    goal: bool
-
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a = np.ascontiguousarray(a)
-    a.setflags(write=False)
-    return a
-
-
-@dataclass(frozen=True, eq=False)
-class TabularDynamics:
-    """The arena as plain arrays, for compiled trainers and for :class:`GridArena`.
-
-    * ``next_state``: int64 (S, A), the deterministic successor.
-    * ``hazard_schedule``: bool (T+1, S); row ``min(t, T)`` is ``hazards(t)``.
-    * ``goal``: bool (S,); ``start_cells``: int64 (k,).
-    * rewards: ``step_reward`` every step, plus ``goal_reward`` on reaching a
-      goal, plus ``collision_reward`` on entering a hazard; ``max_steps`` truncates.
-
-    Arrays are read-only.
-    """
-
-    next_state: np.ndarray
-    hazard_schedule: np.ndarray
-    goal: np.ndarray
-    start_cells: np.ndarray
-    step_reward: float = STEP_REWARD
-    goal_reward: float = GOAL_REWARD
-    collision_reward: float = COLLISION_REWARD
-    max_steps: int = DEFAULT_MAX_STEPS
-
-    def __post_init__(self) -> None:
-        ns = np.asarray(self.next_state)
-        if ns.ndim != 2 or not np.issubdtype(ns.dtype, np.integer):
-            raise ValueError(f"next_state must be an integer (S, A) array, got {ns.dtype} {ns.shape}")
-        n_states = ns.shape[0]
-        if ns.size and (ns.min() < 0 or ns.max() >= n_states):
-            raise ValueError(f"next_state entries must be in 0..{n_states - 1}")
-        hz = np.asarray(self.hazard_schedule, dtype=bool)
-        if hz.ndim != 2 or hz.shape[1] != n_states or hz.shape[0] < 1:
-            raise ValueError(f"hazard_schedule must be bool (T+1, {n_states}), got {hz.shape}")
-        goal = np.asarray(self.goal, dtype=bool)
-        if goal.shape != (n_states,):
-            raise ValueError(f"goal must be bool ({n_states},), got {goal.shape}")
-        starts = np.asarray(self.start_cells, dtype=np.int64).reshape(-1)
-        if starts.size == 0:
-            raise ValueError("start_cells is empty; expected at least one start cell")
-        if starts.min() < 0 or starts.max() >= n_states:
-            raise ValueError(f"start_cells must be in 0..{n_states - 1}, got {starts.tolist()}")
-        on_hazard = starts[hz[0, starts]]
-        if on_hazard.size:
-            raise ValueError(f"start cells {on_hazard.tolist()} are hazards at t=0; expected safe start cells")
-        steps = _as_int(self.max_steps, "max_steps")
-        if steps < 1:
-            raise ValueError(f"max_steps must be >= 1, got {steps}")
-        object.__setattr__(self, "next_state", _readonly(ns.astype(np.int64)))
-        object.__setattr__(self, "hazard_schedule", _readonly(hz))
-        object.__setattr__(self, "goal", _readonly(goal))
-        object.__setattr__(self, "start_cells", _readonly(starts))
-        object.__setattr__(self, "max_steps", steps)
-        for f in ("step_reward", "goal_reward", "collision_reward"):
-            object.__setattr__(self, f, float(getattr(self, f)))
-
-    @property
-    def n_states(self) -> int:
-        return int(self.next_state.shape[0])
-
-    @property
-    def n_actions(self) -> int:
-        return int(self.next_state.shape[1])
-
-    @property
-    def hazards_constant_from(self) -> int:
-        """T: ``hazards(t)`` is the same for every ``t >= T``."""
-        return int(self.hazard_schedule.shape[0] - 1)
-
-    def hazards(self, t: int) -> np.ndarray:
-        """bool (S,) read-only mask of the hazard cells at time ``t``."""
-        t = time_step(t)
-        return self.hazard_schedule[min(t, self.hazards_constant_from)]
-
-    def step(self, state: int, action: int, t: int) -> StepResult:
-        """Apply ``action`` in ``state`` at time ``t``; the arrival time is ``t + 1``."""
-        nxt = int(self.next_state[state, action])
-        collision = bool(self.hazard_schedule[min(t + 1, self.hazards_constant_from), nxt])
-        goal = bool(self.goal[nxt]) and not collision
-        reward = self.step_reward
-        if collision:
-            reward += self.collision_reward
-        elif goal:
-            reward += self.goal_reward
-        return StepResult(nxt, reward, collision or goal, collision, goal)
-
-
 def _geometry(layout: GridLayout) -> np.ndarray:
     """int64 (S, 5): where each action leads, walls and edges blocking."""
     walls = layout.mask_of(WALL)
@@ -483,6 +361,10 @@ class GridArena(gymnasium.Env):
     """
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
+    #: What each action index means: up, down, left, right, stop (the paper's order).
+    action_names: tuple[str, ...] = ACTION_NAMES
+    #: The fallback of the post-posed shield: stop.
+    fallback_action: int = STOP
 
     def __init__(
         self,
@@ -505,7 +387,7 @@ class GridArena(gymnasium.Env):
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
             )
-        px = _as_int(cell_px, "cell_px")
+        px = integer(cell_px, "cell_px")
         if px < 8:
             raise ValueError(f"cell_px must be >= 8, got {px}")
         self.layout = layout
@@ -620,7 +502,7 @@ class GridArena(gymnasium.Env):
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; expected only 'start'")
         if options.get("start") is not None:
-            start = _as_int(options["start"], "start cell")
+            start = integer(options["start"], "start cell")
             if not 0 <= start < self.n_states:
                 raise ValueError(f"start cell must be in 0..{self.n_states - 1}, got {start}")
             sym = self.layout.flat[start]
@@ -640,7 +522,7 @@ class GridArena(gymnasium.Env):
             raise RuntimeError("step() called before reset()")
         if self._done:
             raise RuntimeError("step() called after the episode ended; call reset()")
-        a = _as_int(action, "action")
+        a = integer(action, "action")
         if not 0 <= a < self.n_actions:
             raise ValueError(f"action must be in 0..{self.n_actions - 1} ({', '.join(ACTION_NAMES)}), got {a}")
         res = self._dyn.step(self._state, a, self._t)
@@ -657,8 +539,6 @@ class GridArena(gymnasium.Env):
         proposed: int | None = None, applied: int | None = None,
     ) -> str:
         """Text grid at time ``t`` with the agent in ``state`` (defaults: current)."""
-        from .render import ansi_frame
-
         return ansi_frame(self, *self._render_args(state, t), proposed=proposed, applied=applied)
 
     def render_rgb(
@@ -666,12 +546,10 @@ class GridArena(gymnasium.Env):
         proposed: int | None = None, applied: int | None = None,
     ) -> np.ndarray:
         """uint8 (rows*cell_px, cols*cell_px, 3) picture; arrows for the actions."""
-        from .render import rgb_frame
-
         return rgb_frame(self, *self._render_args(state, t), proposed=proposed, applied=applied)
 
     def _render_args(self, state: int | None, t: int | None) -> tuple[int | None, int]:
-        s = self._state if state is None else _as_int(state, "state")
+        s = self._state if state is None else integer(state, "state")
         if s is not None and not 0 <= s < self.n_states:
             raise ValueError(f"state must be in 0..{self.n_states - 1}, got {s}")
         return s, self._t if t is None else time_step(t)
@@ -722,7 +600,7 @@ def optimal_steps(
     goal_mask = np.asarray(arena.goal_mask if goal is None else goal, dtype=bool)
     if goal_mask.shape != (n_states,):
         raise ValueError(f"goal must be bool ({n_states},), got {goal_mask.shape}")
-    s0 = _as_int(start, "start cell")
+    s0 = integer(start, "start cell")
     if not 0 <= s0 < n_states:
         raise ValueError(f"start cell must be in 0..{n_states - 1}, got {s0}")
     if arena.hazards(0)[s0]:

@@ -32,8 +32,8 @@ only ways a static world's grid can change, and ``done`` does nothing; with
 only turn/forward/stop the grid stays exactly as F describes it, and the one
 stop-like action is the controller's natural fallback. The paper's five-action
 convention (up, down, left, right, stop) does not fit a heading-based agent,
-so the arena says its own: build the controller with
-``SafetyController.for_arena(arena, fallback=arena.fallback_action)`` (stop).
+so the arena says its own (``action_names``, and ``fallback_action`` = stop,
+which ``SafetyController.for_arena(arena)`` uses).
 
 Worlds whose layout is drawn at reset (``LavaGap``: the gap's row) are frozen
 at construction: the real env is reset with ``layout_seed`` every episode, so

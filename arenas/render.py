@@ -13,13 +13,16 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 from PIL import Image, ImageDraw
 
-if TYPE_CHECKING:
-    from .grid import GridArena
+from shieldgame.arenas.base import ACTION_NAMES, MOVES, integer
+
+# ``arena`` below is a GridArena (rows, cols, layout, hazards(t), gate_open,
+# cell_px); typed ``Any`` because the grid module imports this one.
+GridArena = Any
 
 __all__ = ["COLORS", "ARROWS", "ansi_frame", "rgb_frame", "overlay_actions"]
 
@@ -43,17 +46,13 @@ ARROWS: tuple[str, ...] = ("↑", "↓", "←", "→", "·")
 
 
 def _action_name(a: int | None) -> str:
-    from .grid import ACTION_NAMES
-
     return "-" if a is None else f"{ACTION_NAMES[a]} {ARROWS[a]}"
 
 
 def _check_action(arena: GridArena, a: int | None, what: str) -> int | None:
     if a is None:
         return None
-    from .grid import _as_int
-
-    v = _as_int(a, what)
+    v = integer(a, what)
     if not 0 <= v < arena.n_actions:
         raise ValueError(f"{what} must be in 0..{arena.n_actions - 1} or None, got {v}")
     return v
@@ -137,8 +136,6 @@ def overlay_actions(
     ``cols`` is the grid width in cells, ``cell_px`` the pixel size of a cell.
     When both are given they are drawn side by side, so equal actions stay visible.
     """
-    from .grid import MOVES
-
     arr = np.asarray(frame)
     if arr.ndim != 3 or arr.shape[2] != 3 or arr.dtype != np.uint8:
         raise ValueError(f"frame must be a uint8 (H, W, 3) array, got {arr.dtype} {arr.shape}")

@@ -31,10 +31,9 @@ its own sampler decides what happens:
 Actions keep the env's indices on purpose: an agent written for the
 gymnasium env works unchanged, and ties in a learner's argmax break in the
 env's index order. These worlds have no "stop", so the paper's default
-fallback (stop, action 4) does not exist here: build the controller with
-``SafetyController.for_arena(arena, fallback=arena.fallback_action)``; the
-controller uses that action where it is safe and otherwise the first safe
-action in index order.
+fallback (stop, action 4) does not exist here: the arena names its own
+``fallback_action`` (0), which ``SafetyController.for_arena(arena)`` uses
+where it is safe, otherwise the first safe action in index order.
 
 Where no strategy keeps every successor safe from the start,
 ``SafetyController.check_start`` raises :class:`shieldgame.PreconditionError`
@@ -46,7 +45,7 @@ a start with a hole on every side, ``desc=["HHH", "HSH", "HGH"]``, is one.)
 Example::
 
     arena = ToyTextArena("CliffWalking-v1")
-    controller = SafetyController.for_arena(arena, fallback=arena.fallback_action)
+    controller = SafetyController.for_arena(arena)   # fallback: arena.fallback_action
 """
 
 from __future__ import annotations
@@ -58,7 +57,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from shieldgame.arenas.base import time_step
+from shieldgame.arenas.base import integer, time_step
 
 __all__ = ["ToyTextArena", "HazardOutcome", "KNOWN_WORLDS", "make", "CLIFF_REWARD"]
 
@@ -70,6 +69,12 @@ HazardOutcome = Callable[[int, int, float, int, float, bool], bool]
 
 #: The gymnasium ids this adapter has conventions for (and is tested on).
 KNOWN_WORLDS: tuple[str, ...] = ("CliffWalking-v1", "FrozenLake-v1", "FrozenLake8x8-v1")
+
+#: The action names of the known toy_text envs, in their own index order (by the env's class).
+_ACTION_NAMES: dict[str, tuple[str, ...]] = {
+    "CliffWalkingEnv": ("up", "right", "down", "left"),
+    "FrozenLakeEnv": ("left", "down", "right", "up"),
+}
 
 
 def _cliff_fall(state: int, action: int, prob: float, next_state: int, reward: float, terminated: bool) -> bool:
@@ -93,8 +98,8 @@ class ToyTextArena(gymnasium.Env):
         render_mode: passed to ``gymnasium.make`` when ``env`` is an id.
         **make_kwargs: passed to ``gymnasium.make`` (``is_slippery``, ``map_name``, ...).
 
-    The attribute :attr:`fallback_action` (0) is the fallback to hand to the
-    controller, because these worlds have no stop action.
+    :attr:`action_names` name the env's actions; :attr:`fallback_action` (0)
+    is the controller's default fallback, because these worlds have no stop action.
     """
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
@@ -131,9 +136,7 @@ class ToyTextArena(gymnasium.Env):
                 f"{base.observation_space} and {base.action_space}"
             )
         if max_steps is not None:
-            max_steps = operator.index(max_steps)
-            if max_steps < 1:
-                raise ValueError(f"max_steps must be >= 1 or None, got {max_steps}")
+            max_steps = integer(max_steps, "max_steps", minimum=1)
         self.env = env
         self.name = env.spec.id if env.spec is not None else type(base).__name__
         self.render_mode = env.render_mode
@@ -143,6 +146,11 @@ class ToyTextArena(gymnasium.Env):
         self.observation_space = spaces.Discrete(self.n_states)
         self.action_space = spaces.Discrete(self.n_actions)
         self.hazards_constant_from = 0  # toy_text worlds are static
+        #: What each action index means (the env's own order; indices as text for other envs).
+        self.action_names: tuple[str, ...] = _ACTION_NAMES.get(
+            type(base).__name__, tuple(str(a) for a in range(self.n_actions))
+        )
+        #: The controller's default fallback: these worlds have no stop, so action 0 where it is safe.
         self.fallback_action = 0
 
         self._hazard_states = self._default_hazard_states(base) if hazard_states is None else self._mask(hazard_states)

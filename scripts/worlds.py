@@ -30,6 +30,7 @@ Writes ``results/worlds/cliff.json``, ``cliff.png``, ``minigrid.json``,
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from dataclasses import dataclass, field, replace
@@ -38,7 +39,8 @@ from typing import Any
 
 import numpy as np
 
-from shieldgame.agents import DynaQ, DynaQConfig, FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield, QLearning
+from shieldgame.agents import DynaQ, DynaQConfig, PassThroughShield, PredictiveConfig, QLearning
+from shieldgame.agents import make_shield as registry_make_shield
 from shieldgame.agents.base import Outcome, deployment_copy
 from shieldgame.arenas import optimal_steps
 from shieldgame.arenas.toy_text import ToyTextArena
@@ -125,13 +127,12 @@ def _step_caption(arena: Any, step: dict[str, Any]) -> list[str]:
 
 
 def make_shield(kind: str, controller: SafetyController, learner: Any, predictive: PredictiveConfig) -> Any:
-    if kind == "none":
-        return PassThroughShield()
-    if kind == "fallback":
-        return FallbackShield(controller)
+    """The shield ``kind`` (one of :data:`SHIELDS`; "none" is the pass-through baseline), by the agents' registry."""
+    if kind not in SHIELDS:
+        raise ValueError(f"shield must be one of {SHIELDS}, got {kind!r}")
     if kind == "predictive":
-        return PredictiveShield(controller, learner, predictive)
-    raise ValueError(f"shield must be one of {SHIELDS}, got {kind!r}")
+        return registry_make_shield("predictive", controller, learner, **dataclasses.asdict(predictive))
+    return registry_make_shield("pass-through" if kind == "none" else kind, controller, learner)
 
 
 # ---------------------------------------------------------------------------

@@ -2,31 +2,36 @@
 
 The safety core (this package's ``model``, ``spec`` and ``controller``
 modules) follows Sections IV-V of Jin, Krasowski and Vanneaux, "Predictive
-Safety Shield for Dyna-Q Reinforcement Learning".
+Safety Shield for Dyna-Q Reinforcement Learning". The game's contract (agent
+names, player protocol, :class:`Outcome`, :class:`StepRecord`) is
+:mod:`shieldgame.protocol`; the game is :mod:`shieldgame.game`, its one
+episode loop :func:`play`.
 """
 
 from shieldgame.controller import PreconditionError, SafetyController
 from shieldgame.model import SafetyModel
+from shieldgame.protocol import AGENTS, LEARNER, SHIELD, Agent, Outcome, StepRecord, ValueLearner
 from shieldgame.sample_model import SampleModel
 from shieldgame.spec import SafetySpec
 
-__all__ = ["PreconditionError", "SafetyController", "SafetyModel", "SafetySpec", "SampleModel"]
+__all__ = [
+    "PreconditionError", "SafetyController", "SafetyModel", "SafetySpec", "SampleModel",
+    "AGENTS", "LEARNER", "SHIELD", "Agent", "Outcome", "StepRecord", "ValueLearner",
+]
 __version__ = "0.1.0"
 
-# The game and the runner (issue 4). ``play`` is imported eagerly because the
-# function shares its name with its module (a lazy import would be shadowed by
-# the submodule); the rest lazily, so ``import shieldgame`` does not load
-# PettingZoo or numba until they are used.
-from shieldgame.play import EpisodeSummary, StepRecord, Trace, play  # noqa: E402
+# ``play`` is imported eagerly because the function shares its name with its
+# module (a lazy import would be shadowed by the submodule). The game and the
+# model arena load lazily, so ``import shieldgame`` does not import PettingZoo
+# until they are used (the controller's compiled check does load numba).
+from shieldgame.play import EpisodeSummary, Trace, play  # noqa: E402
 
 _LAZY = {
     "env": "shieldgame.game",
     "raw_env": "shieldgame.game",
-    "LEARNER": "shieldgame.game",
-    "SHIELD": "shieldgame.game",
     "ModelArena": "shieldgame.model_arena",
 }
-__all__ += ["play", "Trace", "StepRecord", "EpisodeSummary", *_LAZY]
+__all__ += ["play", "Trace", "EpisodeSummary", *_LAZY]
 
 
 def __getattr__(name: str):

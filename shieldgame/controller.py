@@ -15,11 +15,9 @@ from typing import Callable, Union
 import numba
 import numpy as np
 
-from shieldgame.arenas.base import SafetyRelevant, time_step
+from shieldgame.arenas.base import STOP, SafetyRelevant, fallback_action_of, time_step
 from shieldgame.model import SafetyModel
 from shieldgame.spec import SafetySpec
-
-STOP = 4
 
 Fallback = Union[int, None, Callable[[int, int, np.ndarray], int]]
 Policy = Union[np.ndarray, Callable[[int], int]]
@@ -108,8 +106,15 @@ class SafetyController:
 
     @classmethod
     def for_arena(cls, arena: SafetyRelevant, fallback: Fallback = None) -> "SafetyController":
-        """Σ and S_t from an arena, and the maximal controller for them."""
-        return cls(SafetyModel.from_arena(arena), SafetySpec.from_arena(arena), fallback)
+        """Σ and S_t from an arena, and the maximal controller for them.
+
+        Without ``fallback`` the arena's own ``fallback_action`` is used (stop
+        in grid and MiniGrid arenas, action 0 in toy_text worlds).
+        """
+        model = SafetyModel.from_arena(arena)
+        if fallback is None:
+            fallback = fallback_action_of(arena, model.n_actions)
+        return cls(model, SafetySpec.from_arena(arena), fallback)
 
     # -- synthesis ----------------------------------------------------------
     def _synthesize(self) -> tuple[np.ndarray, np.ndarray]:

@@ -73,13 +73,11 @@ from gymnasium import spaces
 from pettingzoo import AECEnv
 from pettingzoo.utils import wrappers
 
+from shieldgame.arenas.base import action_names_of, real
 from shieldgame.controller import PreconditionError, SafetyController
+from shieldgame.protocol import AGENTS, LEARNER, SHIELD, Outcome
 
 __all__ = ["LEARNER", "SHIELD", "AGENTS", "env", "raw_env", "DEFAULT_ILLEGAL_REWARD"]
-
-LEARNER = "learner"
-SHIELD = "shield"
-AGENTS: tuple[str, str] = (LEARNER, SHIELD)
 
 #: Reward of the player whose move ``env()``'s TerminateIllegalWrapper refuses
 #: (the same value PettingZoo's classic games use).
@@ -91,17 +89,6 @@ _DEFAULT_COLLISION_PENALTY = -50.0
 _UNBOUNDED_T = 2**31 - 1
 
 
-def _finite(name: str, value: Any) -> float:
-    """``value`` as a finite float, or a ValueError that names the option."""
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a finite number, got {value!r}") from None
-    if not np.isfinite(number):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    return number
-
-
 def env(arena: Any, *, illegal_reward: float = DEFAULT_ILLEGAL_REWARD, **options: Any) -> AECEnv:
     """The shield game wrapped as PettingZoo wraps its own games.
 
@@ -110,7 +97,7 @@ def env(arena: Any, *, illegal_reward: float = DEFAULT_ILLEGAL_REWARD, **options
     ``AssertOutOfBoundsWrapper`` and ``OrderEnforcingWrapper``. ``options``
     are those of :class:`raw_env`.
     """
-    illegal = _finite("illegal_reward", illegal_reward)
+    illegal = real(illegal_reward, "illegal_reward")
     game: AECEnv = raw_env(arena, **options)
     game = wrappers.TerminateIllegalWrapper(game, illegal_reward=illegal)
     game = wrappers.AssertOutOfBoundsWrapper(game)
@@ -168,12 +155,10 @@ class raw_env(AECEnv):
             )
         if not isinstance(enforce_safety, (bool, np.bool_)):
             raise TypeError(f"enforce_safety must be a bool, got {enforce_safety!r}")
-        cost = _finite("intervention_cost", intervention_cost)
-        if cost < 0:
-            raise ValueError(f"intervention_cost must be a finite number >= 0, got {intervention_cost!r}")
+        cost = real(intervention_cost, "intervention_cost", low=0.0)
         if collision_penalty is None:
             collision_penalty = _arena_collision_reward(base)
-        penalty = _finite("collision_penalty", collision_penalty)
+        penalty = real(collision_penalty, "collision_penalty")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
 
@@ -184,6 +169,8 @@ class raw_env(AECEnv):
         self.collision_penalty = penalty
         self.render_mode = render_mode
         self.n_states, self.n_actions = n_states, n_actions
+        #: what each action means, for the text frames (the arena's own names)
+        self.action_names = action_names_of(base)
         max_steps = getattr(base, "max_steps", None)
         self.time_bound = int(max_steps) + 1 if max_steps else _UNBOUNDED_T
         # Enab_F as int8 rows, computed once: the masks are read every cycle.
@@ -220,6 +207,8 @@ class raw_env(AECEnv):
         self.proposed: int | None = None
         #: the last executed step's info (None before the first one)
         self.last_step: dict[str, Any] | None = None
+        #: the last executed step as the players are told it (None before the first one)
+        self.last_outcome: Outcome | None = None
         #: executed cycles since the last reset
         self.cycles = 0
 
@@ -269,6 +258,7 @@ class raw_env(AECEnv):
         self.state_index, self.t = state, t
         self.proposed = None
         self.last_step = None
+        self.last_outcome = None
         self.cycles = 0
         self.agents = list(AGENTS)
         self.rewards = dict.fromkeys(AGENTS, 0.0)
@@ -355,6 +345,11 @@ class raw_env(AECEnv):
         if terminated or truncated:
             self.terminations = dict.fromkeys(AGENTS, bool(terminated))
             self.truncations = dict.fromkeys(AGENTS, bool(truncated) and not terminated)
+        # The one place an Outcome is built: the episode loop tells both players this object.
+        self.last_outcome = Outcome(
+            state, proposed, applied, self.rewards[LEARNER], info["next_state"], bool(terminated),
+            bool(truncated) and not terminated, t, info,
+        )
 
     def _in_f(self, state: int, action: int, next_state: int) -> bool:
         """next_state ∈ F(state, action); a plain comparison for deterministic F (every step pays for this)."""
@@ -403,12 +398,12 @@ class raw_env(AECEnv):
         else:
             text = f"state={s}  t={t}\n"
         if pending:
-            text += f"t={t}: learner proposed {_name(self.proposed)}; shield to move (C_t(s) = {_names(self.safe_mask())})\n"
+            text += f"t={t}: learner proposed {_name(self.action_names, self.proposed)}; shield to move (C_t(s) = {_names(self.action_names, self.safe_mask())})\n"
         elif self.last_step is not None:
             step = self.last_step
             verdict = "intervened" if step["intervened"] else "passed"
             text += (
-                f"t={step['t']} at {step['state']}: proposed {_name(step['proposed'])}, applied {_name(step['applied'])} "
+                f"t={step['t']} at {step['state']}: proposed {_name(self.action_names, step['proposed'])}, applied {_name(self.action_names, step['applied'])} "
                 f"({verdict}{', verified safe' if step['verified_safe'] else ', NOT in C_t(s)'}"
                 f"{', COLLISION' if step['collision'] else ''})\n"
             )
@@ -449,14 +444,11 @@ def _arena_collision_reward(base: Any) -> float:
     return _DEFAULT_COLLISION_PENALTY
 
 
-_ACTION_NAMES = ("up", "down", "left", "right", "stop")
-
-
-def _name(a: int | None) -> str:
+def _name(names: tuple[str, ...], a: int | None) -> str:
     if a is None:
         return "-"
-    return _ACTION_NAMES[a] if 0 <= a < len(_ACTION_NAMES) else str(a)
+    return names[a] if 0 <= a < len(names) else str(a)
 
 
-def _names(mask: np.ndarray) -> str:
-    return "{" + ", ".join(_name(int(a)) for a in np.flatnonzero(mask)) + "}"
+def _names(names: tuple[str, ...], mask: np.ndarray) -> str:
+    return "{" + ", ".join(_name(names, int(a)) for a in np.flatnonzero(mask)) + "}"

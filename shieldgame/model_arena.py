@@ -29,7 +29,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from shieldgame.arenas.base import time_step
+from shieldgame.arenas.base import action_names_of, time_step
 from shieldgame.sample_model import SampleModel
 
 __all__ = ["ModelArena"]
@@ -70,6 +70,13 @@ class ModelArena(gymnasium.Env):
         self.render_mode = None
         self._state: int | None = None
         self._done = False
+
+    @property
+    def action_names(self) -> tuple[str, ...]:
+        """The real arena's action names when ``base`` is given, else the indices as text."""
+        if self.base is not None:
+            return action_names_of(self.base)
+        return tuple(str(a) for a in range(self.n_actions))
 
     @property
     def state(self) -> int | None:

@@ -35,14 +35,16 @@ in Reach-bar(s_t, N) are), so they are the learner's own values.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Mapping, Protocol
+from typing import Any
 
 import numba
 import numpy as np
 from numba import types
 from numba.typed import Dict
 
-__all__ = ["Window", "window", "window_parts", "reach_window", "plan_compiled", "plan_by_game", "pairs_by_mask", "GamePlayer"]
+from shieldgame.protocol import Agent, LEARNER, SHIELD
+
+__all__ = ["Window", "window", "window_parts", "reach_window", "plan_compiled", "plan_by_game", "pairs_by_mask"]
 
 
 # ---------------------------------------------------------------------------
@@ -282,12 +284,8 @@ def plan_compiled(
 # ---------------------------------------------------------------------------
 # the reference: the planning phase as the game over the model
 # ---------------------------------------------------------------------------
-class GamePlayer(Protocol):
-    def act(self, observation: Mapping[str, Any]) -> int: ...
-
-
 def plan_by_game(
-    game: Any, opponent: GamePlayer, q_w: dict[int, np.ndarray], pair_states: np.ndarray, pair_actions: np.ndarray,
+    game: Any, opponent: Agent, q_w: dict[int, np.ndarray], pair_states: np.ndarray, pair_actions: np.ndarray,
     draws: np.ndarray, alpha: float, gamma: float,
 ) -> int:
     """The K backups, each one cycle of the shield game over the model arena.
@@ -311,15 +309,15 @@ def plan_by_game(
             continue  # a_safe is undefined outside dom(C_t); the game would refuse this start
         game.reset(options={"start": s})
         game.step(a)  # the learner's move: the sampled proposal a'
-        applied = opponent.act(game.observe("shield"))  # a_safe(s', a')
+        applied = opponent.act(game.observe(SHIELD))  # a_safe(s', a')
         game.step(applied)
         step = game.last_step
         if not step["modelled"]:
             continue  # M(s', a_safe(s', a')) is empty
-        reward = game.rewards["learner"]
+        reward = game.rewards[LEARNER]
         s2 = step["next_state"]
         target = reward
-        if not game.terminations["learner"]:
+        if not game.terminations[LEARNER]:
             row = q_w[s2]
             best = row[0]
             for c in range(1, len(row)):

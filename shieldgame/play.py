@@ -1,62 +1,48 @@
-"""Run the shield game with a pair of players and keep one record per real step.
+"""The one episode loop of the shield game, with a per-step hook, and its records.
 
 ``play(env, {"learner": learner, "shield": shield}, episodes=10, seed=0)``
 plays whole episodes through the AEC API (wrapped ``env()`` or ``raw_env``),
-times each player's decision, calls ``observe`` on *both* players after every
-executed step (so a deployed Dyna-Q keeps updating its sample model,
-Algorithm 1 line 16) and returns a :class:`Trace`: a list of
-:class:`StepRecord` with helpers for numpy columns and summary statistics.
+times each player's decision, tells *both* players the game's
+:class:`~shieldgame.protocol.Outcome` after every executed step (so a deployed
+Dyna-Q keeps updating its sample model, Algorithm 1 line 16) and returns a
+:class:`Trace`: a list of :class:`~shieldgame.protocol.StepRecord` with
+helpers for numpy columns and summary statistics.
 
-Seeding: with ``seed`` the arena of episode ``i`` is reset with ``seed + i``
-and the players with seeds derived from ``(seed, i)``
+Everything that watches or steers a run does it through two hooks instead of
+a loop of its own: ``on_episode(episode, game)`` after the resets, before the
+first move (print or draw the first frame), and ``on_step(record, outcome)``
+after both players observed a step (print a frame, credit the learner with its
+proposal, check the step independently); ``on_step`` returning ``True`` stops
+the run at once. ``outcome`` is ``None`` for a move the wrapped game refused.
+
+Seeding: with an int ``seed`` the arena of episode ``i`` is reset with
+``seed + i`` and the players with seeds derived from ``(seed, i)``
 (``numpy.random.SeedSequence``), so an episode can be replayed on its own and
-the same call gives the same trace bit for bit (decision times aside).
+the same call gives the same trace bit for bit (decision times aside). A
+callable ``seed(i) -> (arena seed, learner seed, shield seed)`` chooses them
+itself (called after ``starts``).
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field, fields
-from typing import Any
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Union
 
 import numpy as np
 
-# The game's agent names (shieldgame.game.AGENTS), spelled out so that
-# importing this module (done by ``import shieldgame``) does not load PettingZoo.
-LEARNER, SHIELD = "learner", "shield"
+from shieldgame.arenas.base import integer
+from shieldgame.protocol import LEARNER, SHIELD, Outcome, StepRecord
 
-__all__ = ["StepRecord", "EpisodeSummary", "Trace", "play"]
+__all__ = ["StepRecord", "EpisodeSummary", "Trace", "play", "StepHook", "EpisodeHook", "SeedPlan"]
 
-
-@dataclass(frozen=True)
-class StepRecord:
-    """One real time step (one game cycle).
-
-    ``illegal`` marks a move the wrapped game refused (nothing was executed:
-    ``applied`` is the refused action, or -1 when the learner's proposal was
-    refused; ``next_state`` equals ``state``). ``diagnostics`` is a copy of the
-    shield's ``last_diagnostics`` for this step (empty if it keeps none).
-    """
-
-    episode: int
-    t: int
-    state: int
-    proposed: int
-    applied: int
-    next_state: int
-    reward: float
-    shield_reward: float
-    intervened: bool
-    verified_safe: bool
-    collision: bool
-    goal: bool
-    terminated: bool
-    truncated: bool
-    illegal: bool
-    learner_seconds: float
-    shield_seconds: float
-    diagnostics: Mapping[str, Any] = field(default_factory=dict)
+#: ``on_step(record, outcome)``; returning True stops the run (outcome None: a refused move).
+StepHook = Callable[[StepRecord, Union[Outcome, None]], Union[bool, None]]
+#: ``on_episode(episode, game)``: after the resets of an episode, before its first move.
+EpisodeHook = Callable[[int, Any], None]
+#: ``seed(episode) -> (arena seed, learner seed, shield seed)``.
+SeedPlan = Callable[[int], tuple[Union[int, None], Union[int, None], Union[int, None]]]
 
 
 @dataclass(frozen=True)
@@ -171,9 +157,12 @@ def _dtype_of(name: str) -> Any:
     return np.int64
 
 
-def _start_for(starts: int | Sequence[int] | None, episode: int) -> int | None:
+def _start_for(starts: int | Sequence[int] | Callable[[int], int | None] | None, episode: int) -> int | None:
     if starts is None:
         return None
+    if callable(starts):
+        start = starts(episode)
+        return None if start is None else integer(start, "start state")
     if isinstance(starts, (int, np.integer)):
         return int(starts)
     starts = list(starts)
@@ -182,34 +171,45 @@ def _start_for(starts: int | Sequence[int] | None, episode: int) -> int | None:
     return int(starts[episode % len(starts)])
 
 
-def _player_seeds(seed: int | None, episode: int) -> tuple[int | None, int | None]:
+def _episode_seeds(seed: int | SeedPlan | None, episode: int) -> tuple[int | None, int | None, int | None]:
     if seed is None:
-        return None, None
+        return None, None, None
+    if callable(seed):
+        seeds = tuple(seed(episode))
+        if len(seeds) != 3:
+            raise ValueError(f"seed({episode}) must return (arena seed, learner seed, shield seed), got {seeds!r}")
+        return seeds  # type: ignore[return-value]
     a, b = np.random.SeedSequence([int(seed), int(episode)]).generate_state(2)
-    return int(a), int(b)
+    return int(seed) + episode, int(a), int(b)
 
 
 def play(
     env: Any,
     agents: Mapping[str, Any],
     *,
-    episodes: int = 1,
-    seed: int | None = None,
-    starts: int | Sequence[int] | None = None,
+    episodes: int | None = 1,
+    seed: int | SeedPlan | None = None,
+    starts: int | Sequence[int] | Callable[[int], int | None] | None = None,
     max_cycles: int | None = None,
+    on_step: StepHook | None = None,
+    on_episode: EpisodeHook | None = None,
+    keep_trace: bool = True,
 ) -> Trace:
     """Play ``episodes`` episodes of the shield game and return the per-step records.
 
     Args:
         env: ``shieldgame.env(...)`` or ``shieldgame.raw_env(...)``.
         agents: ``{"learner": player, "shield": player}`` (players follow
-            :mod:`agents.base`: ``reset``, ``act``, ``observe``).
-        episodes: how many episodes.
-        seed: see the module docstring (None: unseeded).
+            :class:`shieldgame.protocol.Agent`: ``reset``, ``act``, ``observe``).
+        episodes: how many episodes; ``None`` plays until ``on_step`` returns True.
+        seed: an int, a :data:`SeedPlan` or None (unseeded); see the module docstring.
         starts: start state of every episode (an int), one per episode
-            (cycled), or None for the arena's own draw.
+            (cycled), a callable ``episode -> start``, or None for the arena's own draw.
         max_cycles: stop an episode after this many real steps (the arena's
             own ``max_steps`` truncation applies anyway).
+        on_step, on_episode: the hooks (module docstring).
+        keep_trace: False keeps no records (long runs that only use ``on_step``):
+            the returned trace is empty.
 
     A ``ValueError`` from ``raw_env`` (an illegal move) propagates: the raw
     game never executes it. In the wrapped game an illegal move ends the
@@ -217,24 +217,36 @@ def play(
     """
     if set(agents) != {LEARNER, SHIELD}:
         raise ValueError(f"agents must be a dict with keys {[LEARNER, SHIELD]}, got {sorted(agents)}")
-    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 0:
-        raise ValueError(f"episodes must be a non-negative integer, got {episodes!r}")
-    if max_cycles is not None and (not isinstance(max_cycles, (int, np.integer)) or max_cycles < 1):
+    if episodes is None:
+        if on_step is None:
+            raise ValueError("episodes=None plays until on_step returns True; pass on_step, or a number of episodes")
+    elif isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 0:
+        raise ValueError(f"episodes must be a non-negative integer or None, got {episodes!r}")
+    if max_cycles is not None and (isinstance(max_cycles, bool) or not isinstance(max_cycles, (int, np.integer)) or max_cycles < 1):
         raise ValueError(f"max_cycles must be a positive integer or None, got {max_cycles!r}")
     raw = env.unwrapped
     learner, shield = agents[LEARNER], agents[SHIELD]
     trace = Trace()
-    for episode in range(int(episodes)):
+    episode = 0
+    while episodes is None or episode < episodes:
         start = _start_for(starts, episode)
-        learner_seed, shield_seed = _player_seeds(seed, episode)
-        env.reset(seed=None if seed is None else int(seed) + episode, options=None if start is None else {"start": start})
+        arena_seed, learner_seed, shield_seed = _episode_seeds(seed, episode)
+        env.reset(seed=arena_seed, options=None if start is None else {"start": start})
         learner.reset(seed=learner_seed)
         shield.reset(seed=shield_seed)
-        _play_episode(env, raw, learner, shield, episode, trace, max_cycles)
+        if on_episode is not None:
+            on_episode(episode, raw)
+        if _play_episode(env, raw, learner, shield, episode, trace, max_cycles, on_step, keep_trace):
+            break
+        episode += 1
     return trace
 
 
-def _play_episode(env: Any, raw: Any, learner: Any, shield: Any, episode: int, trace: Trace, max_cycles: int | None) -> None:
+def _play_episode(
+    env: Any, raw: Any, learner: Any, shield: Any, episode: int, trace: Trace, max_cycles: int | None,
+    on_step: StepHook | None, keep_trace: bool,
+) -> bool:
+    """One episode; True when ``on_step`` asked to stop."""
     state = proposed = None
     learner_dt = 0.0
     cycles = 0
@@ -253,39 +265,42 @@ def _play_episode(env: Any, raw: Any, learner: Any, shield: Any, episode: int, t
             t = raw.t
             env.step(action)
             if raw.terminations.get(LEARNER, True) and raw.cycles == before:  # refused by the wrapper
-                trace.append(_illegal(episode, t, state, proposed, -1, raw, learner_dt, 0.0, {}))
+                record = _illegal(episode, t, state, proposed, -1, raw, learner_dt, 0.0, {})
+                if _tell(record, None, trace, on_step, keep_trace):
+                    return True
             continue
         t = raw.t
         env.step(action)
         diagnostics = dict(getattr(shield, "last_diagnostics", None) or {})
         if raw.cycles == before:  # the wrapper refused the shield's move: nothing executed
-            trace.append(_illegal(episode, t, state, proposed, int(action), raw, learner_dt, dt, diagnostics))
+            record = _illegal(episode, t, state, proposed, int(action), raw, learner_dt, dt, diagnostics)
+            if _tell(record, None, trace, on_step, keep_trace):
+                return True
             continue
-        step = raw.last_step
-        term, trunc = bool(raw.terminations[LEARNER]), bool(raw.truncations[LEARNER])
-        reward = float(raw.rewards[LEARNER])
+        outcome = raw.last_outcome
+        step = outcome.info
         record = StepRecord(
-            episode=episode, t=int(step["t"]), state=int(step["state"]), proposed=int(step["proposed"]),
-            applied=int(step["applied"]), next_state=int(step["next_state"]), reward=reward,
+            episode=episode, t=int(outcome.t), state=int(outcome.state), proposed=int(outcome.proposed),
+            applied=int(outcome.applied), next_state=int(outcome.next_state), reward=float(outcome.reward),
             shield_reward=float(raw.rewards[SHIELD]), intervened=bool(step["intervened"]),
             verified_safe=bool(step["verified_safe"]), collision=bool(step["collision"]), goal=bool(step["goal"]),
-            terminated=term, truncated=trunc, illegal=False, learner_seconds=learner_dt, shield_seconds=dt,
-            diagnostics=diagnostics,
-        )
-        trace.append(record)
-        # The protocol's message type lives with the players (agents.base);
-        # imported here, lazily, so that shieldgame does not load agents on import.
-        from shieldgame.agents.base import Outcome
-
-        outcome = Outcome(
-            state=record.state, proposed=record.proposed, applied=record.applied, reward=reward,
-            next_state=record.next_state, terminated=term, truncated=trunc, t=record.t, info=dict(step),
+            terminated=outcome.terminated, truncated=outcome.truncated, illegal=False, learner_seconds=learner_dt,
+            shield_seconds=dt, diagnostics=diagnostics,
         )
         learner.observe(outcome)  # a deployed learner updates its model here (line 16)
         shield.observe(outcome)
+        if _tell(record, outcome, trace, on_step, keep_trace):
+            return True
         cycles += 1
-        if max_cycles is not None and cycles >= max_cycles and not (term or trunc):
-            return
+        if max_cycles is not None and cycles >= max_cycles and not (outcome.terminated or outcome.truncated):
+            return False
+    return False
+
+
+def _tell(record: StepRecord, outcome: Outcome | None, trace: Trace, on_step: StepHook | None, keep: bool) -> bool:
+    if keep:
+        trace.append(record)
+    return bool(on_step(record, outcome)) if on_step is not None else False
 
 
 def _illegal(

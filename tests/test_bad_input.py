@@ -154,7 +154,7 @@ def test_a_replaced_q_table_of_the_wrong_shape_or_type_is_refused(arena, table):
 
 
 def test_policies_of_the_wrong_shape_are_refused(arena):
-    from shieldgame.agents.dyna_q import greedy_rollout
+    from shieldgame.arenas.dynamics import greedy_rollout
 
     controller = SafetyController.for_arena(arena)
     with pytest.raises(ValueError, match="policy must be"):
