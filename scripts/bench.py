@@ -502,6 +502,8 @@ def bench_game_overhead(quick: bool) -> dict[str, Any]:
     makers = {
         "shieldgame.env": lambda: shieldgame.env(arenas.make("paper-obstacle", phase="test")),
         "shieldgame.raw_env": lambda: shieldgame.raw_env(arenas.make("paper-obstacle", phase="test")),
+        "shieldgame.env(shared_observation)": lambda: shieldgame.env(arenas.make("paper-obstacle", phase="test"),
+                                                                     shared_observation=True),
         "tictactoe_v3.env": lambda: tictactoe_v3.env(),
     }
     samples: dict[str, list[dict[str, float]]] = {name: [] for name in makers}
@@ -514,6 +516,36 @@ def bench_game_overhead(quick: bool) -> dict[str, Any]:
     tic = out["tictactoe_v3.env"]["cycles_per_s"]
     out["env_over_tictactoe"] = out["shieldgame.env"]["cycles_per_s"] / tic
     out["raw_over_tictactoe"] = out["shieldgame.raw_env"]["cycles_per_s"] / tic
+    out["shared_over_env"] = out["shieldgame.env(shared_observation)"]["cycles_per_s"] / out["shieldgame.env"]["cycles_per_s"]
+    return out
+
+
+@section("pettingzoo-performance")
+def bench_pettingzoo_performance(quick: bool) -> dict[str, Any]:
+    """pettingzoo.test.performance_benchmark itself (its fixed 5 s loop) on the game, both observation modes.
+
+    Its printed "turns per second" and "cycles per second" are read back; quick
+    mode runs the default game only.
+    """
+    import contextlib
+    import io
+    import re
+
+    import shieldgame
+    from pettingzoo.test import performance_benchmark
+
+    games = {"shieldgame.env": {}, "shieldgame.env(shared_observation)": {"shared_observation": True}}
+    if quick:
+        games = dict(list(games.items())[:1])
+    out: dict[str, Any] = {"seconds_each": 5}
+    for name, options in games.items():
+        printed = io.StringIO()
+        with contextlib.redirect_stdout(printed):
+            performance_benchmark(shieldgame.env(arenas.make("paper-obstacle", phase="test"), **options))
+        text = printed.getvalue()
+        figures = {key: float(m.group(1)) for key in ("turns", "cycles")
+                   if (m := re.search(rf"([0-9.e+]+) {key} per second", text))}
+        out[name] = {"turns_per_s": figures.get("turns"), "cycles_per_s": figures.get("cycles")}
     return out
 
 

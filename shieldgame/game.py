@@ -20,6 +20,7 @@ explicitly, such as :class:`shieldgame.model_arena.ModelArena`).
 | Shield reward      | ``collision_penalty`` if the step collided (else 0) minus ``intervention_cost`` if applied != proposed |
 | Termination        | the arena terminates (goal, collision) or an illegal move in ``env()`` |
 | Truncation         | the arena truncates (its ``max_steps``)                               |
+| Truncation (cycles)| after ``max_cycles`` cycles, if given (PettingZoo's convention)       |
 | Render modes       | ``"human"`` (prints the text frame), ``"ansi"``, ``"rgb_array"``     |
 
 One real time step is one cycle: (1) ``learner`` observes the state and
@@ -27,6 +28,38 @@ proposes ``a``; (2) ``shield`` observes (state, ``a``, ``t``) and picks the
 applied action; (3) the arena steps with the applied action and both players
 are rewarded. ``T`` in the shield's observation space is the arena's
 ``max_steps`` (times never exceed it).
+
+## One observation space for both seats (``shared_observation=True``)
+
+Libraries that train one policy per seat from a common interface (Tianshou's
+``PettingZooEnv``, SuperSuit's wrappers) need every seat to have the same
+observation space. With ``shared_observation=True`` both seats see the same
+``Box`` vector (float32), built from the arena's state and the game's clock:
+
+| part          | length | value                                                                 |
+|---------------|--------|-----------------------------------------------------------------------|
+| state         | E      | the state in the ``encoding`` of :class:`shieldgame.encoding.StateEncoder` (``"one-hot"`` by default, ``"rowcol"``, ``"index"``) |
+| proposal      | A      | one-hot of the learner's pending proposal; all zeros on the learner's turn |
+| time          | 1      | ``min(t / T, 1)``, ``T`` the arena's ``max_steps`` (else the controller's horizon) |
+
+and each seat its own ``action_mask`` (Enab_F(s) for the learner, C_t(s) for
+the shield while safety is enforced; zeros for the seat not to move). Where
+the mask goes is ``mask_in``:
+
+* ``"observation"`` (default): ``{"observation": Box, "action_mask": int8 (A,)}``
+  for both seats, what Tianshou and RLlib read;
+* ``"info"``: the observation *is* the ``Box`` (so SuperSuit's Box wrappers,
+  ``dtype_v0``, ``flatten_v0``, ``normalize_obs_v0``, and PettingZoo's
+  ``bombardment_test`` accept it) and the mask is ``infos[agent]["action_mask"]``
+  (PettingZoo's other convention, which ``TerminateIllegalWrapper`` reads).
+
+In both, ``infos[agent]`` also carries ``action_mask`` and ``safe_mask``
+(C_t(s)) after every move. A shield that *learns* needs a reward that
+teaches: with ``intervention_cost`` 0 a learned shield gains nothing by
+passing a safe proposal through, so in this mode the cost defaults to
+:data:`SHARED_INTERVENTION_COST` (0.1, small beside the arena's -1 a step and
+-50 a collision). The library's own players read the default observations;
+this mode is for third-party learners.
 
 ## Safety enforcement and illegal moves
 
@@ -73,15 +106,22 @@ from gymnasium import spaces
 from pettingzoo import AECEnv
 from pettingzoo.utils import wrappers
 
-from shieldgame.arenas.base import action_names_of, real
+from shieldgame.arenas.base import action_names_of, integer, real
 from shieldgame.controller import PreconditionError, SafetyController
 from shieldgame.protocol import AGENTS, LEARNER, SHIELD, Outcome
 
-__all__ = ["LEARNER", "SHIELD", "AGENTS", "env", "raw_env", "DEFAULT_ILLEGAL_REWARD"]
+__all__ = ["LEARNER", "SHIELD", "AGENTS", "env", "raw_env", "DEFAULT_ILLEGAL_REWARD", "SHARED_INTERVENTION_COST",
+           "MASK_PLACES"]
 
 #: Reward of the player whose move ``env()``'s TerminateIllegalWrapper refuses
 #: (the same value PettingZoo's classic games use).
 DEFAULT_ILLEGAL_REWARD = -1.0
+
+#: The shield's intervention cost with ``shared_observation=True`` when none is given:
+#: small beside a step's -1, but a learned shield needs some reason to pass safe proposals through.
+SHARED_INTERVENTION_COST = 0.1
+#: Where ``shared_observation=True`` puts each seat's action mask (``mask_in``).
+MASK_PLACES: tuple[str, ...] = ("observation", "info")
 
 # When an arena names no collision reward, the paper's Table I value.
 _DEFAULT_COLLISION_PENALTY = -50.0
@@ -114,10 +154,20 @@ class raw_env(AECEnv):
             ``collision``. Without ``controller`` it must be SafetyRelevant.
         controller: the safety controller C_t (default: the maximal one of the arena).
         enforce_safety: see the module docstring's table.
-        intervention_cost: subtracted from the shield's reward when it changes the proposal (>= 0).
+        intervention_cost: subtracted from the shield's reward when it changes
+            the proposal (>= 0; default 0, or :data:`SHARED_INTERVENTION_COST`
+            with ``shared_observation=True``).
         collision_penalty: the shield's reward for a collision (default: the
             arena's ``collision_reward``, else -50).
         render_mode: ``None``, ``"human"``, ``"ansi"`` or ``"rgb_array"``.
+        shared_observation: one ``Box`` observation space for both seats (see
+            the module docstring).
+        encoding: the state part of the shared observation, one of
+            :data:`shieldgame.encoding.ENCODINGS`.
+        mask_in: where the shared observation's action mask goes, one of
+            :data:`MASK_PLACES`.
+        max_cycles: truncate the game after this many cycles (real steps), or
+            ``None`` for the arena's own truncation only.
     """
 
     metadata = {
@@ -133,9 +183,13 @@ class raw_env(AECEnv):
         *,
         controller: SafetyController | None = None,
         enforce_safety: bool = True,
-        intervention_cost: float = 0.0,
+        intervention_cost: float | None = None,
         collision_penalty: float | None = None,
         render_mode: str | None = None,
+        shared_observation: bool = False,
+        encoding: str = "one-hot",
+        mask_in: str = "observation",
+        max_cycles: int | None = None,
     ) -> None:
         super().__init__()
         base = getattr(arena, "unwrapped", arena)
@@ -155,6 +209,16 @@ class raw_env(AECEnv):
             )
         if not isinstance(enforce_safety, (bool, np.bool_)):
             raise TypeError(f"enforce_safety must be a bool, got {enforce_safety!r}")
+        if not isinstance(shared_observation, (bool, np.bool_)):
+            raise TypeError(f"shared_observation must be a bool, got {shared_observation!r}")
+        if mask_in not in MASK_PLACES:
+            raise ValueError(f"mask_in must be one of {list(MASK_PLACES)}, got {mask_in!r}")
+        if not shared_observation and (mask_in != "observation" or encoding != "one-hot"):
+            raise ValueError("encoding and mask_in apply to shared_observation=True only")
+        if max_cycles is not None:
+            max_cycles = integer(max_cycles, "max_cycles", minimum=1)
+        if intervention_cost is None:
+            intervention_cost = SHARED_INTERVENTION_COST if shared_observation else 0.0
         cost = real(intervention_cost, "intervention_cost", low=0.0)
         if collision_penalty is None:
             collision_penalty = _arena_collision_reward(base)
@@ -168,6 +232,9 @@ class raw_env(AECEnv):
         self.intervention_cost = cost
         self.collision_penalty = penalty
         self.render_mode = render_mode
+        self.max_cycles = None if max_cycles is None else int(max_cycles)
+        self.shared_observation = bool(shared_observation)
+        self.mask_in = mask_in
         self.n_states, self.n_actions = n_states, n_actions
         #: what each action means, for the text frames (the arena's own names)
         self.action_names = action_names_of(base)
@@ -187,14 +254,17 @@ class raw_env(AECEnv):
         self.possible_agents = list(AGENTS)
         self.agents = list(AGENTS)
         mask_space = spaces.Box(0, 1, shape=(n_actions,), dtype=np.int8)
-        self.observation_spaces = {
-            LEARNER: spaces.Dict({"observation": spaces.Discrete(n_states), "action_mask": mask_space}),
-            SHIELD: spaces.Dict({
-                "observation": spaces.MultiDiscrete([n_states, n_actions, self.time_bound]),
-                "action_mask": mask_space,
-                "safe_mask": mask_space,
-            }),
-        }
+        if self.shared_observation:
+            self.observation_spaces = {agent: self._shared_space(arena, encoding, max_steps) for agent in AGENTS}
+        else:
+            self.observation_spaces = {
+                LEARNER: spaces.Dict({"observation": spaces.Discrete(n_states), "action_mask": mask_space}),
+                SHIELD: spaces.Dict({
+                    "observation": spaces.MultiDiscrete([n_states, n_actions, self.time_bound]),
+                    "action_mask": mask_space,
+                    "safe_mask": mask_space,
+                }),
+            }
         self.action_spaces = {agent: spaces.Discrete(n_actions) for agent in AGENTS}
         self.rewards = dict.fromkeys(AGENTS, 0.0)
         self._cumulative_rewards = dict.fromkeys(AGENTS, 0.0)
@@ -213,6 +283,22 @@ class raw_env(AECEnv):
         self.cycles = 0
 
     # -- spaces ----------------------------------------------------------
+    def _shared_space(self, arena: Any, encoding: str, max_steps: Any) -> spaces.Space:
+        """One seat's space in ``shared_observation`` mode (both seats get equal ones)."""
+        from shieldgame.encoding import StateEncoder
+
+        if not hasattr(self, "_encoder"):
+            self._encoder = StateEncoder.for_arena(arena, encoding)
+            # The clock is read as a fraction of the episode (C_t depends on t only up to the horizon).
+            self._time_scale = float(max_steps) if max_steps else float(max(self.controller.horizon, 1))
+        enc = self._encoder
+        low = np.concatenate([enc.low, np.zeros(self.n_actions + 1, dtype=np.float32)])
+        high = np.concatenate([enc.high, np.ones(self.n_actions + 1, dtype=np.float32)])
+        box = spaces.Box(low, high, dtype=np.float32)
+        if self.mask_in == "info":
+            return box
+        return spaces.Dict({"observation": box, "action_mask": spaces.Box(0, 1, shape=(self.n_actions,), dtype=np.int8)})
+
     def observation_space(self, agent: str) -> spaces.Space:
         return self.observation_spaces[agent]
 
@@ -231,18 +317,38 @@ class raw_env(AECEnv):
         return self.safe_mask()
 
     # -- AEC API -----------------------------------------------------------
-    def observe(self, agent: str) -> dict[str, Any]:
+    def observe(self, agent: str) -> Any:
         if self.state_index is None:
             raise RuntimeError("observe() called before reset()")
+        if agent not in AGENTS:
+            raise ValueError(f"unknown agent {agent!r}; expected one of {list(AGENTS)}")
         # PettingZoo convention: only the player to move sees a non-zero mask.
         mask = self.legal_mask(agent) if agent == self.agent_selection else self._zero_mask.copy()
+        if self.shared_observation:
+            vector = self._shared_vector()
+            return vector if self.mask_in == "info" else {"observation": vector, "action_mask": mask}
         if agent == LEARNER:
             return {"observation": np.int64(self.state_index), "action_mask": mask}
-        if agent != SHIELD:
-            raise ValueError(f"unknown agent {agent!r}; expected one of {list(AGENTS)}")
         proposed = 0 if self.proposed is None else self.proposed
         obs = np.array([self.state_index, proposed, min(self.t, self.time_bound - 1)], dtype=np.int64)
         return {"observation": obs, "action_mask": mask, "safe_mask": self.safe_mask()}
+
+    def _shared_vector(self) -> np.ndarray:
+        """The observation both seats share: state encoding, pending proposal one-hot, clock."""
+        size = self._encoder.size
+        vector = np.zeros(size + self.n_actions + 1, dtype=np.float32)
+        self._encoder.write(self.state_index, vector[:size])
+        if self.agent_selection == SHIELD and self.proposed is not None:
+            vector[size + self.proposed] = 1.0
+        vector[-1] = min(self.t / self._time_scale, 1.0)
+        return vector
+
+    def _refresh_info_masks(self) -> None:
+        """Shared mode: each seat's info carries its action mask (as ``observe``) and C_t(s)."""
+        safe = self.safe_mask()
+        for agent, info in self.infos.items():
+            info["action_mask"] = self.legal_mask(agent) if agent == self.agent_selection else self._zero_mask.copy()
+            info["safe_mask"] = safe.copy()
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
         options = dict(options or {})
@@ -268,6 +374,8 @@ class raw_env(AECEnv):
         self.infos = {agent: {"state": state, "t": t} for agent in AGENTS}
         self.agent_selection = LEARNER
         self._skip_agent_selection = None
+        if self.shared_observation:
+            self._refresh_info_masks()
 
     def step(self, action: Any) -> None:
         agent = self.agent_selection
@@ -284,6 +392,8 @@ class raw_env(AECEnv):
             self._execute(a)
             self.agent_selection = LEARNER
         self._accumulate_rewards()
+        if self.shared_observation:
+            self._refresh_info_masks()
         if self.render_mode == "human":
             self.render()
 
@@ -342,6 +452,8 @@ class raw_env(AECEnv):
         self.state_index = int(next_state)
         self.t = int(arena_info.get("t", t + 1))
         self.proposed = None
+        if self.max_cycles is not None and self.cycles >= self.max_cycles:
+            truncated = True  # PettingZoo's max_cycles: every agent has acted max_cycles times
         if terminated or truncated:
             self.terminations = dict.fromkeys(AGENTS, bool(terminated))
             self.truncations = dict.fromkeys(AGENTS, bool(truncated) and not terminated)

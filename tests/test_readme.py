@@ -26,3 +26,6 @@ def test_readme_example_runs(index: int, capsys) -> None:
     info = namespace.get("info")
     if isinstance(info, dict) and "applied" in info:  # the AEC loop: a random proposer, never a collision
         assert info["collision"] is False
+    collisions = namespace.get("collisions")
+    if collisions is not None:  # the Tianshou example: a DQN learner under a masked DQN shield
+        assert collisions == 0 and len(namespace["shield_moves"]) == 500
