@@ -28,7 +28,8 @@ import numpy as np
 from shieldgame import arenas
 from shieldgame.agents import DynaQ, DynaQConfig, deployment_copy
 
-RESULTS = Path(__file__).resolve().parent.parent / "results" / "bench.json"
+#: Default output file, relative to the current directory (never inside the installed package).
+RESULTS = Path("results") / "bench.json"
 
 SectionFn = Callable[[bool], dict[str, Any]]
 #: name -> benchmark function; other engineers add theirs with @section("name").

@@ -8,7 +8,8 @@ proposed, what the shield applied, and why ("verified safe", "replaced:
 unsafe", "planned over 5 states, 3000 updates"). Without ``--checkpoint`` the
 learner is first trained in the arena's training phase (Dyna-Q: under a
 second). ``--start`` is a 0-based cell index (the paper's cell n is n-1).
-Built from the public API only: :mod:`arenas`, :mod:`agents` and :mod:`shieldgame`.
+Built from the public API only (:mod:`shieldgame.arenas`, :mod:`shieldgame.agents`, :mod:`shieldgame`);
+the episode is :func:`shieldgame.play` with a per-step hook that prints.
 """
 
 from __future__ import annotations
@@ -24,10 +25,9 @@ import numpy as np
 
 from shieldgame import arenas
 import shieldgame
-from shieldgame.agents import ACTION_NAMES, Outcome, learner_names, make_learner, make_shield, shield_names
+from shieldgame.agents import learner_names, make_learner, make_shield, shield_names
+from shieldgame.agents.registry import VALUE_LEARNERS
 from shieldgame import SafetyController
-
-VALUE_LEARNERS = ("dyna-q", "q-learning", "qnetwork")
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -145,46 +145,38 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     # The unshielded baseline runs without enforcement, so its collisions happen (and are shown).
     game = shieldgame.env(deploy, enforce_safety=args.shield != "pass-through", render_mode="ansi")
     raw = game.unwrapped
-    game.reset(seed=args.seed, options=None if args.start is None else {"start": args.start})
-    learner.reset(seed=args.seed)
-    shield.reset(seed=args.seed)
-    frames = [caption(raw.render_rgb(), [f"{args.arena} [{args.phase}]  {args.shield} shield  t=0"])] if args.gif else []
+    names = raw.action_names
+    frames: list[np.ndarray] = []
     clear = "\x1b[2J\x1b[H" if sys.stdout.isatty() and args.delay > 0 else ""
-    print(f"{clear}{raw.render_ansi()}", end="")
-    steps = collisions = interventions = 0
-    goal = False
-    while steps < args.max_steps:
-        obs, _, terminated, truncated, _ = game.last()
-        if terminated or truncated:
-            break
-        proposed = learner.act(obs)
-        game.step(proposed)
-        applied = shield.act(game.last()[0])
-        game.step(applied)
-        step = raw.last_step
-        if step is None or raw.cycles != steps + 1:  # refused by the game: nothing was executed
-            print(f"the game refused the shield's move {ACTION_NAMES[int(applied)]}")
-            break
-        steps += 1
-        collisions += step["collision"]
-        interventions += step["intervened"]
-        goal = goal or step["goal"]
-        diagnostics = dict(getattr(shield, "last_diagnostics", {}) or {})
-        outcome = Outcome(step["state"], step["proposed"], step["applied"], float(raw.rewards["learner"]),
-                          step["next_state"], bool(raw.terminations["learner"]), bool(raw.truncations["learner"]),
-                          step["t"], dict(step))
-        learner.observe(outcome)
-        shield.observe(outcome)
-        reason = why(args.shield, step, diagnostics)
-        seconds = diagnostics.get("seconds")
+
+    def first_frame(episode: int, game_raw: Any) -> None:
+        if args.gif:
+            frames.append(caption(game_raw.render_rgb(), [f"{args.arena} [{args.phase}]  {args.shield} shield  t=0"]))
+        print(f"{clear}{game_raw.render_ansi()}", end="")
+
+    def show(record: Any, outcome: Any) -> None:
+        if outcome is None:  # refused by the game: nothing was executed
+            print(f"the game refused the shield's move {names[record.applied] if record.applied >= 0 else '-'}")
+            return
+        step = outcome.info
+        reason = why(args.shield, step, dict(record.diagnostics))
+        seconds = record.diagnostics.get("seconds")
         timing = f"  [{seconds * 1e3:.2f} ms]" if seconds is not None else ""
-        line = f"why: {reason}{timing}"  # the game's frame already names proposed and applied
         if args.delay > 0:
             time.sleep(args.delay)
-        print(f"{clear}{raw.render_ansi()}{line}\n", end="")
+        # the game's frame already names proposed and applied
+        print(f"{clear}{raw.render_ansi()}why: {reason}{timing}\n", end="")
         if args.gif:
-            frames.append(caption(raw.render_rgb(), [f"t={step['t'] + 1}  {ACTION_NAMES[step['proposed']]} -> "
-                                                      f"{ACTION_NAMES[step['applied']]}", reason]))
+            frames.append(caption(raw.render_rgb(), [f"t={step['t'] + 1}  {names[step['proposed']]} -> "
+                                                     f"{names[step['applied']]}", reason]))
+
+    trace = shieldgame.play(
+        game, {"learner": learner, "shield": shield}, episodes=1, seed=lambda _: (args.seed, args.seed, args.seed),
+        starts=args.start, max_cycles=args.max_steps, on_step=show, on_episode=first_frame,
+    )
+    executed = [r for r in trace if not r.illegal]
+    steps, collisions = len(executed), sum(r.collision for r in executed)
+    interventions, goal = sum(r.intervened for r in executed), any(r.goal for r in executed)
     verdict = "reached the goal" if goal else ("COLLIDED" if collisions else "did not reach the goal")
     print(f"\n{verdict} after {steps} steps; {interventions} interventions, {collisions} collisions")
     if args.gif:

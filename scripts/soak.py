@@ -11,8 +11,9 @@ most dangerous enabled action; ``dyna-q``: an exploring Dyna-Q learner that
 learns from the applied actions) against one shield (``fallback`` or
 ``predictive`` with a small K), from random start cells in dom(C_0).
 
-Every executed step is checked two ways, the second independent of the
-controller and of the arena code:
+The episodes are :func:`shieldgame.play`'s; every executed step is checked
+in its per-step hook, two ways, the second independent of the controller and
+of the arena code:
 
 1. the applied action is in C_t(s) (the controller's verdict);
 2. the successor computed from the map text itself (plain Python, off-grid and
@@ -201,13 +202,13 @@ def soak_map(
 
     Returns the counts and, under ``"violations"``, a description of each unsafe step (empty when safe).
     """
-    from shieldgame import arenas
-    from shieldgame.agents.base import Outcome
+    from shieldgame import arenas, play
     from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
     from shieldgame.agents.shields import FallbackShield, PredictiveConfig, PredictiveShield
     from shieldgame.agents.simple import AdversarialAgent, RandomAgent
     from shieldgame.controller import SafetyController
-    from shieldgame.game import LEARNER, SHIELD, raw_env
+    from shieldgame.game import raw_env
+    from shieldgame.protocol import LEARNER, SHIELD
 
     if learner_kind not in LEARNERS:
         raise ValueError(f"unknown learner {learner_kind!r}; known: {', '.join(LEARNERS)}")
@@ -245,53 +246,47 @@ def soak_map(
     counts = _counts()
     counts["maps"] = 1
     violations: list[str] = []
-    if not starts:
+    if not starts or steps < 1:
         return {**counts, "violations": violations}
-    while counts["steps"] < steps:
-        start = int(starts[int(rng.integers(len(starts)))])
-        game.reset(seed=int(rng.integers(2**31)), options={"start": start})
-        proposer.reset(seed=int(rng.integers(2**31)))
-        shield.reset(seed=int(rng.integers(2**31)))
+
+    def next_start(episode: int) -> int:
         counts["episodes"] += 1
-        while not (game.terminations[LEARNER] or game.truncations[LEARNER]) and counts["steps"] < steps:
-            s, t = game.state_index, game.t
-            proposed = proposer.act(game.observe(LEARNER))
-            game.step(proposed)
-            obs = game.observe(SHIELD)
-            allowed = obs["safe_mask"].astype(bool)
-            with np.errstate(all="ignore"):  # a lying learner's NaN/inf arithmetic is expected
-                applied = shield.act(obs)
-            game.step(applied)
-            step = game.last_step
-            counts["steps"] += 1
-            counts["interventions"] += bool(step["intervened"])
-            counts["planned"] += bool(getattr(shield, "last_diagnostics", {}).get("planned", False))
-            s2 = int(succ[s, applied])
-            hazard = bool(schedule[min(t + 1, len(schedule) - 1), s2])
-            problems = []
-            if not allowed[applied]:
-                problems.append(f"applied {applied} not in C_t(s) = {np.flatnonzero(allowed).tolist()}")
-            if hazard:
-                problems.append(f"entered hazard cell {s2} at t={t + 1}")
-            if step["next_state"] != s2:
-                problems.append(f"arena moved to {step['next_state']}, the map says {s2}")
-            if step["collision"]:
-                counts["collisions"] += 1
-                problems.append("the arena reported a collision")
-            if problems:
-                counts["unsafe"] += 1
-                if len(violations) < 20:
-                    violations.append(
-                        f"{learner_kind}/{shield_kind} s={s} t={t} proposed={proposed}: " + "; ".join(problems)
-                        + f"\n{grid.text}gate_open={grid.gate_open}"
-                    )
-            outcome = Outcome(
-                state=s, proposed=int(proposed), applied=int(applied), reward=float(game.rewards[LEARNER]),
-                next_state=int(step["next_state"]), terminated=bool(game.terminations[LEARNER]),
-                truncated=bool(game.truncations[LEARNER]), t=t, info=dict(step),
-            )
-            proposer.observe(outcome)
-            shield.observe(outcome)
+        return int(starts[int(rng.integers(len(starts)))])
+
+    def check(record: Any, outcome: Any) -> bool:
+        """The independent checks of one executed step; True (stop) once the step budget is spent."""
+        s, t, applied = record.state, record.t, record.applied
+        counts["steps"] += 1
+        counts["interventions"] += bool(record.intervened)
+        counts["planned"] += bool(record.diagnostics.get("planned", False))
+        s2 = int(succ[s, applied])
+        hazard = bool(schedule[min(t + 1, len(schedule) - 1), s2])
+        problems = []
+        if not record.verified_safe:
+            allowed = np.flatnonzero(controller.allowed(s, t)).tolist()
+            problems.append(f"applied {applied} not in C_t(s) = {allowed}")
+        if hazard:
+            problems.append(f"entered hazard cell {s2} at t={t + 1}")
+        if record.next_state != s2:
+            problems.append(f"arena moved to {record.next_state}, the map says {s2}")
+        if record.collision:
+            counts["collisions"] += 1
+            problems.append("the arena reported a collision")
+        if problems:
+            counts["unsafe"] += 1
+            if len(violations) < 20:
+                violations.append(
+                    f"{learner_kind}/{shield_kind} s={s} t={t} proposed={record.proposed}: " + "; ".join(problems)
+                    + f"\n{grid.text}gate_open={grid.gate_open}"
+                )
+        return counts["steps"] >= steps
+
+    def episode_seeds(episode: int) -> tuple[int, int, int]:
+        return int(rng.integers(2**31)), int(rng.integers(2**31)), int(rng.integers(2**31))
+
+    with np.errstate(all="ignore"):  # a lying learner's NaN/inf arithmetic is expected
+        play(game, {LEARNER: proposer, SHIELD: shield}, episodes=None, seed=episode_seeds, starts=next_start,
+             on_step=check, keep_trace=False)
     return {**counts, "violations": violations}
 
 

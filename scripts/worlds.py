@@ -41,15 +41,17 @@ import numpy as np
 
 from shieldgame.agents import DynaQ, DynaQConfig, PassThroughShield, PredictiveConfig, QLearning
 from shieldgame.agents import make_shield as registry_make_shield
-from shieldgame.agents.base import Outcome, deployment_copy
+from shieldgame.agents.base import deployment_copy
 from shieldgame.arenas import optimal_steps
 from shieldgame.arenas.toy_text import ToyTextArena
 from shieldgame.scripts.demo import caption, save_gif
 from shieldgame.scripts.options import positive_int
-from shieldgame import SafetyController
-from shieldgame.game import LEARNER, SHIELD, raw_env
+from shieldgame import SafetyController, play
+from shieldgame.game import raw_env
+from shieldgame.protocol import LEARNER, SHIELD
 
-ROOT = Path(__file__).resolve().parent.parent
+#: Default output folder, relative to the current directory (never inside the installed package).
+DEFAULT_OUT = Path("results") / "worlds"
 SHIELDS = ("none", "fallback", "predictive")
 CREDITS = ("applied", "proposal")
 
@@ -73,7 +75,7 @@ class Episode:
 def play_episode(
     game: Any, learner: Any, shield: Any, *, seed: int, record: bool = False, credit: str = "applied",
 ) -> Episode:
-    """Play one episode: learner proposes, shield applies, both observe the outcome.
+    """Play one episode (:func:`shieldgame.play`): learner proposes, shield applies, both observe the outcome.
 
     The learner is told the *applied* action (the transition that happened),
     which is how it learns under a shield. With ``credit="proposal"`` it is
@@ -83,38 +85,34 @@ def play_episode(
     Without that, an unsafe proposal is never updated and keeps its initial
     value, which under -1 step rewards is the best value there is: the learner
     keeps proposing it and the shield keeps replacing it.
+
+    The arena is reset with ``seed``; the players keep their own streams
+    (they are reset unseeded), so a learner's exploration runs on across episodes.
     """
     if credit not in CREDITS:
         raise ValueError(f"credit must be one of {CREDITS}, got {credit!r}")
-    game.reset(seed=seed)
-    learner.reset()
-    shield.reset()
-    ep = Episode(start=int(game.state_index))
+    ep = Episode()
     base = game.arena
-    if record:
-        ep.frames.append(caption(base.render_rgb(game.state_index), ["t=0", "start"]))
-    while True:
-        game.step(learner.act(game.observe(LEARNER)))
-        game.step(shield.act(game.observe(SHIELD)))
-        step = game.last_step
-        terminated, truncated = game.terminations[LEARNER], game.truncations[LEARNER]
-        outcome = Outcome(
-            state=step["state"], proposed=step["proposed"], applied=step["applied"], reward=game.rewards[LEARNER],
-            next_state=step["next_state"], terminated=terminated, truncated=truncated, t=step["t"], info=step,
-        )
-        learner.observe(outcome)
-        shield.observe(outcome)
-        if credit == "proposal" and step["intervened"]:
-            learner.observe(replace(outcome, applied=step["proposed"]))
+
+    def begin(episode: int, raw: Any) -> None:
+        ep.start = int(raw.state_index)
+        if record:
+            ep.frames.append(caption(base.render_rgb(raw.state_index), ["t=0", "start"]))
+
+    def credit_and_count(rec: Any, outcome: Any) -> None:
+        if credit == "proposal" and rec.intervened:
+            learner.observe(replace(outcome, applied=rec.proposed))
         ep.ret += outcome.reward
         ep.steps += 1
-        ep.collisions += int(step["collision"])
-        ep.interventions += int(step["intervened"])
-        ep.goal = ep.goal or bool(step["goal"])
+        ep.collisions += int(rec.collision)
+        ep.interventions += int(rec.intervened)
+        ep.goal = ep.goal or rec.goal
         if record:
-            ep.frames.append(caption(base.render_rgb(game.state_index), _step_caption(base, step)))
-        if terminated or truncated:
-            return ep
+            ep.frames.append(caption(base.render_rgb(game.state_index), _step_caption(base, outcome.info)))
+
+    play(game, {LEARNER: learner, SHIELD: shield}, episodes=1, seed=lambda _: (seed, None, None),
+         on_step=credit_and_count, on_episode=begin, keep_trace=False)
+    return ep
 
 
 def _step_caption(arena: Any, step: dict[str, Any]) -> list[str]:
@@ -379,7 +377,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="one seed, fewer episodes (about a minute)")
     parser.add_argument("--only", choices=("cliff", "minigrid"), help="run one experiment")
-    parser.add_argument("--out", type=Path, default=ROOT / "results" / "worlds", help="output folder")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: results/worlds under the current directory)")
     parser.add_argument("--seeds", type=positive_int, default=None, help="seeds per experiment (default 3, quick 1)")
     args = parser.parse_args(argv)
     if args.only in (None, "minigrid"):
