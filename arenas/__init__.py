@@ -49,6 +49,7 @@ from .grid import (
     GridArena,
     GridLayout,
     cell_to_paper,
+    optimal_path,
     optimal_steps,
     paper_to_cell,
     parse_map,
@@ -90,6 +91,7 @@ __all__ = [
     "paper_to_cell",
     "cell_to_paper",
     "optimal_steps",
+    "optimal_path",
 ]
 
 PHASES: tuple[str, ...] = ("train", "test")

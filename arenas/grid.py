@@ -82,6 +82,7 @@ __all__ = [
     "paper_to_cell",
     "cell_to_paper",
     "optimal_steps",
+    "optimal_path",
 ]
 
 FREE, START, GOAL, HAZARD, GATE, WALL = ".", "S", "G", "X", "D", "#"
@@ -574,21 +575,23 @@ class GridArena(gymnasium.Env):
 # search
 
 
-def optimal_steps(
+def optimal_path(
     arena: Any,
     start: int,
     *,
     goal: np.ndarray | None = None,
     max_steps: int | None = None,
-) -> int | None:
-    """Fewest steps from ``start`` at t=0 to a goal without entering a hazard.
+) -> list[int] | None:
+    """A shortest hazard-free path (cells at t = 0, 1, ...) from ``start`` at t=0 to a goal.
 
     Breadth-first search over (cell, t), waiting allowed, using only
     ``successors()``, ``hazards(t)``, ``hazards_constant_from`` and
     ``hazard_transitions()``; the goal mask comes from ``goal`` or
-    ``arena.goal_mask``. Needs a deterministic arena (branching 1). Returns
-    ``None`` if no goal is reachable within ``max_steps`` (default:
-    ``arena.max_steps`` if it has one).
+    ``arena.goal_mask``. Needs a deterministic arena (branching 1). Ties
+    break in the order cells are first reached, actions in index order (up,
+    down, left, right, stop), the lowest goal cell first. Returns ``None`` if
+    no goal is reachable within ``max_steps`` (default: ``arena.max_steps``
+    if it has one).
     """
     succ = np.asarray(arena.successors())
     if succ.ndim != 3:
@@ -606,29 +609,55 @@ def optimal_steps(
     if arena.hazards(0)[s0]:
         raise ValueError(f"start cell {s0} is a hazard at t=0")
     if goal_mask[s0]:
-        return 0
+        return [s0]
     bad_tr = arena.hazard_transitions()
     enabled = nxt >= 0
     if bad_tr is not None:
         enabled &= ~np.asarray(bad_tr, dtype=bool)
+    moves = [[int(s2) for s2, ok in zip(nxt[s], enabled[s]) if ok] for s in range(n_states)]
     limit = max_steps if max_steps is not None else getattr(arena, "max_steps", None)
     horizon = int(arena.hazards_constant_from)
     if limit is None:
         limit = horizon + n_states
-    frontier = np.zeros(n_states, dtype=bool)
-    frontier[s0] = True
-    seen = np.zeros(n_states, dtype=bool)  # cells reached once the hazards are constant
+    layer: dict[int, int | None] = {s0: None}  # cell -> its parent one step earlier
+    parents: list[dict[int, int | None]] = [layer]
+    seen: set[int] = set()  # cells reached at some time >= T: once a layer adds none, no goal is reachable
     for t in range(int(limit)):
-        reach = np.zeros(n_states, dtype=bool)
-        src, act = np.nonzero(frontier[:, None] & enabled)
-        reach[nxt[src, act]] = True
-        reach &= ~np.asarray(arena.hazards(t + 1), dtype=bool)
-        if (reach & goal_mask).any():
-            return t + 1
-        if t + 1 >= horizon:
-            reach &= ~seen
-            seen |= reach
-        if not reach.any():
+        hazard = np.asarray(arena.hazards(t + 1), dtype=bool)
+        new: dict[int, int | None] = {}
+        for s in layer:
+            for s2 in moves[s]:
+                if not hazard[s2] and s2 not in new:
+                    new[s2] = s
+        if not new:
             return None
-        frontier = reach
+        parents.append(new)
+        hits = [s for s in new if goal_mask[s]]
+        if hits:
+            path = [min(hits)]
+            for depth in range(len(parents) - 1, 0, -1):
+                path.append(int(parents[depth][path[-1]]))  # type: ignore[arg-type]
+            return path[::-1]
+        if t + 1 >= horizon:
+            # Hazards no longer change, so layers only map into what was reached before.
+            if seen.issuperset(new):
+                return None
+            seen.update(new)
+        layer = new
     return None
+
+
+def optimal_steps(
+    arena: Any,
+    start: int,
+    *,
+    goal: np.ndarray | None = None,
+    max_steps: int | None = None,
+) -> int | None:
+    """Fewest steps from ``start`` at t=0 to a goal without entering a hazard: the length of :func:`optimal_path`.
+
+    ``None`` if no goal is reachable within ``max_steps`` (default:
+    ``arena.max_steps`` if it has one).
+    """
+    path = optimal_path(arena, start, goal=goal, max_steps=max_steps)
+    return None if path is None else len(path) - 1

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from shieldgame.metrics import without_timing
 from shieldgame.scripts import reproduce
+from shieldgame.scripts.reproduce_runs import ARENAS
 
 PINNED = Path(__file__).resolve().parent / "data" / "table2-seeds2.json"
 
@@ -26,5 +27,5 @@ def test_a_two_seed_reproduction_makes_the_pinned_decisions(tmp_path: Path) -> N
     pinned = json.loads(PINNED.read_text(encoding="utf-8"))
     assert produced == pinned
     # the comparison is not vacuous: both arenas, every method, runs that planned
-    assert set(pinned) == set(reproduce.ARENAS)
+    assert set(pinned) == set(ARENAS)
     assert pinned["paper-obstacle"]["predictive-n2"]["runs"] == 12

@@ -1,4 +1,4 @@
-"""scripts/reproduce.py: the table's schema, determinism across runs and --jobs, the CLI's errors.
+"""scripts/reproduce*.py: the table's schema, determinism across runs and --jobs, the CLI's errors.
 
 Runs tiny configurations (2 seeds, small K, no Q-network unless asked) so the
 whole file stays within a few seconds.
@@ -13,6 +13,7 @@ import pytest
 
 from shieldgame import arenas
 from shieldgame.scripts import reproduce
+from shieldgame.scripts import reproduce_runs as runs
 from shieldgame.metrics import without_timing
 
 TINY = ["--seeds", "2", "--qnetwork-seeds", "0", "--k", "200", "--max-steps", "40", "--no-progress"]
@@ -38,9 +39,9 @@ def test_outputs_and_schema(tiny_runs):
         assert (out / name).stat().st_size > 0, name
     assert not list(out.glob(".*.tmp"))  # no temporary files left behind
     data = json.loads((out / "table2.json").read_text())
-    assert list(data) == list(reproduce.ARENAS)
+    assert list(data) == list(runs.ARENAS)
     for name, methods in data.items():
-        assert list(methods) == list(reproduce.METHODS)
+        assert list(methods) == list(runs.METHODS)
         for method, row in methods.items():
             assert REQUIRED <= set(row), (name, method)
         # the figures that apply are there, the others are null
@@ -51,7 +52,7 @@ def test_outputs_and_schema(tiny_runs):
         assert methods["predictive-n1"]["runs"] == 2 * 6 and methods["predictive-n1"]["K"] == 200
         assert methods["retrained-dyna-q"]["training"]["episodes"] == 2000
         # zero collisions for every shielded method, in every run
-        for m in reproduce.SHIELDED:
+        for m in runs.SHIELDED:
             assert methods[m]["collisions"] in (0, None), (name, m)
     # the unshielded learner collides in both scenarios (the paper's premise)
     assert data["paper-gate"]["dyna-q"]["collisions"] > 0 and data["paper-obstacle"]["dyna-q"]["collisions"] > 0
@@ -69,13 +70,13 @@ def test_identical_across_runs_and_jobs(tiny_runs):
 
 
 def test_per_run_seeds_do_not_depend_on_order():
-    s = reproduce.derived_seed(reproduce.arena_key("paper-gate"), 3, 2, 4, 10)
-    assert s == reproduce.derived_seed(reproduce.arena_key("paper-gate"), 3, 2, 4, 10)
-    assert s != reproduce.derived_seed(reproduce.arena_key("paper-gate"), 4, 2, 4, 10)
-    settings = reproduce.Settings(seeds=(0,), qnetwork_seeds=(), k=100, max_steps=30)
-    a = reproduce.run_dyna_task("paper-gate", 1, settings)
-    reproduce.run_dyna_task("paper-gate", 0, settings)  # something else in between
-    b = reproduce.run_dyna_task("paper-gate", 1, settings)
+    s = runs.derived_seed(runs.arena_key("paper-gate"), 3, 2, 4, 10)
+    assert s == runs.derived_seed(runs.arena_key("paper-gate"), 3, 2, 4, 10)
+    assert s != runs.derived_seed(runs.arena_key("paper-gate"), 4, 2, 4, 10)
+    settings = runs.Settings(seeds=(0,), qnetwork_seeds=(), k=100, max_steps=30)
+    a = runs.run_dyna_task("paper-gate", 1, settings)
+    runs.run_dyna_task("paper-gate", 0, settings)  # something else in between
+    b = runs.run_dyna_task("paper-gate", 1, settings)
     assert without_timing(_paths(a)) == without_timing(_paths(b))
 
 
@@ -83,10 +84,10 @@ def _paths(result):
     return {m: [(o.path, o.steps, o.goal, o.collisions) for o in outs] for m, outs in result["outcomes"].items()}
 
 
-@pytest.mark.parametrize("name", reproduce.ARENAS)
+@pytest.mark.parametrize("name", runs.ARENAS)
 def test_optimal_paths_match_the_search(name):
     test = arenas.make(name, phase="test")
-    for o in reproduce.optimal_outcomes(name):
+    for o in runs.optimal_outcomes(name):
         assert len(o.path) - 1 == o.steps == arenas.optimal_steps(test, o.start)
         assert not any(test.hazards(t)[c] for t, c in enumerate(o.path))
         assert test.goal_mask[o.path[-1]]
@@ -95,9 +96,9 @@ def test_optimal_paths_match_the_search(name):
 
 
 def test_qnetwork_row_is_deterministic():
-    settings = reproduce.Settings(seeds=(0,), qnetwork_seeds=(0,), k=100, max_steps=20, qnetwork_episodes=5)
-    a = reproduce.run_qnetwork_task("paper-gate", 0, settings)
-    b = reproduce.run_qnetwork_task("paper-gate", 0, settings)
+    settings = runs.Settings(seeds=(0,), qnetwork_seeds=(0,), k=100, max_steps=20, qnetwork_episodes=5)
+    a = runs.run_qnetwork_task("paper-gate", 0, settings)
+    b = runs.run_qnetwork_task("paper-gate", 0, settings)
     assert _paths(a) == _paths(b)
     assert len(a["outcomes"]["predictive-n1-qnetwork"]) == 6
     assert all(o.collisions == 0 for o in a["outcomes"]["predictive-n1-qnetwork"])
@@ -108,7 +109,7 @@ def test_sweep_tiny(tmp_path):
     assert reproduce.main(["--sweep-k", "50,100", "--sweep-epsilons", "0.1", "--seeds", "1", "--max-steps", "30",
                            "--no-progress", "--out", str(out)]) == 0
     data = json.loads((out / "sweep_k.json").read_text())
-    assert set(data) == set(reproduce.ARENAS)
+    assert set(data) == set(runs.ARENAS)
     assert set(data["paper-gate"]) == {f"K={k},eps=0.1,N={n}" for k in (50, 100) for n in (0, 1, 2)}
     row = data["paper-obstacle"]["K=100,eps=0.1,N=1"]
     assert REQUIRED <= set(row) and row["K"] == 100 and row["runs"] == 6 and row["collisions"] == 0
@@ -196,9 +197,9 @@ def test_workers_are_not_forked_from_a_process_that_imported_torch(monkeypatch):
     import sys
 
     monkeypatch.setitem(sys.modules, "torch", object())
-    assert reproduce._start_method() in ("forkserver", "spawn")
+    assert runs._start_method() in ("forkserver", "spawn")
     monkeypatch.delitem(sys.modules, "torch")
     import multiprocessing
 
     if "fork" in multiprocessing.get_all_start_methods():
-        assert reproduce._start_method() == "fork"
+        assert runs._start_method() == "fork"

@@ -1,0 +1,222 @@
+"""The reproduction's figures: trajectories (the paper's Figures 3-4), decision time against N, the sweep.
+
+Each ``plot_*`` draws from the runs (:mod:`shieldgame.scripts.reproduce_runs`)
+or the table (:mod:`shieldgame.scripts.reproduce_report`) into a PNG file;
+:func:`figure_bytes` gives a figure as bytes, so the command line writes
+every output at the very end, atomically.
+"""
+
+from __future__ import annotations
+
+import itertools
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shieldgame import arenas
+from shieldgame.metrics import RunOutcome, loop_cells
+from shieldgame.scripts.reproduce_report import LABELS
+from shieldgame.scripts.reproduce_runs import DEFAULT_EPSILON, DEFAULT_K, METHODS, Settings, SweepSettings, start_cells, sweep_key
+
+__all__ = ["COLORS", "plot_trajectories", "plot_decision_time", "plot_sweep", "figure_bytes"]
+
+#: Colours follow the paper's text where it names them (blue Dyna-Q, yellow
+#: retrained, green fallback, red N=0, purple N=1).
+COLORS: dict[str, str] = {
+    "dyna-q": "tab:blue",
+    "retrained-dyna-q": "gold",
+    "fallback-shield": "tab:green",
+    "predictive-n0": "tab:red",
+    "predictive-n1": "tab:purple",
+    "predictive-n2": "tab:orange",
+    "optimal": "black",
+    "predictive-n1-qnetwork": "tab:cyan",
+}
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+def _draw_arena(ax: Any, arena: Any) -> None:
+    from matplotlib.patches import Rectangle
+
+    rows, cols = arena.rows, arena.cols
+    hazards = np.asarray(arena.hazards(0), dtype=bool)
+    gates = dict(arena.gate_open)
+    starts = set(int(s) for s in arena.start_cells)
+    goal = np.asarray(arena.goal_mask, dtype=bool)
+    walls = np.asarray(arena.wall_mask, dtype=bool)
+    for cell in range(rows * cols):
+        r, c = divmod(cell, cols)
+        color = "#eeeeee"
+        if cell in starts:
+            color = "#96befa"
+        if goal[cell]:
+            color = "#3caf4b"
+        if hazards[cell]:
+            color = "#d72828"
+        if cell in gates:
+            color = "#7d238c"
+        if walls[cell]:
+            color = "#2d2d37"
+        ax.add_patch(Rectangle((c - 0.5, r - 0.5), 1, 1, facecolor=color, edgecolor="#bbbbbb", lw=0.8, zorder=0))
+        label = str(cell + 1) + (f"\nopen t≥{gates[cell]}" if cell in gates else "")
+        ax.text(c - 0.42, r - 0.42, label, fontsize=5.5, va="top", ha="left", color="#555555", zorder=1)
+    ax.set_xlim(-0.5, cols - 0.5)
+    ax.set_ylim(rows - 0.5, -0.5)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+def plot_trajectories(name: str, runs: dict[str, list[RunOutcome]], path: Path, seed_label: int) -> None:
+    """Figures 3/4: one representative run per method over the test arena, and distance to goal over time.
+
+    The representative start is the first paper start cell (in order) from
+    which unshielded Dyna-Q collided in the first seed (the scenario of the
+    paper's figures), else the first start; every method is shown from it,
+    first seed. Loops (cells returned to at least twice) are red crosses,
+    collisions black stars, a stuck run's last cell a square.
+    """
+    plt = _pyplot()
+    test = arenas.make(name, phase="test")
+    starts = start_cells(name)
+    first = {m: {o.start: o for o in runs[m][: len(starts)]} for m in METHODS if runs[m]}
+    start = next((s for s in starts if first["dyna-q"][s].collisions), starts[0])
+    goal_cells = np.flatnonzero(test.goal_mask)
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 5), gridspec_kw={"width_ratios": [1, 1.25]})
+    _draw_arena(left, test)
+    shown = [m for m in METHODS if m in first and start in first[m]]
+    offsets = np.linspace(-0.22, 0.22, len(shown))
+    for off, m in zip(offsets, shown):
+        o = first[m][start]
+        cells = np.asarray(o.path)
+        r, c = np.divmod(cells, test.cols)
+        style = "--" if m == "optimal" else "-"
+        left.plot(c + off, r + off, style, color=COLORS[m], lw=1.8, alpha=0.9, zorder=3,
+                  label=f"{LABELS[m]}: {o.steps} steps" + (" collision" if o.collisions else
+                                                            " stuck" if o.stuck else ""))
+        for cell in loop_cells(o.path, min_returns=2):
+            rr, cc = divmod(cell, test.cols)
+            left.plot(cc + off, rr + off, "x", color="red", ms=9, mew=2.2, zorder=5)
+        if o.collisions:
+            left.plot(c[-1], r[-1], "*", color="black", ms=16, zorder=6)
+        elif o.stuck:
+            left.plot(c[-1] + off, r[-1] + off, "s", mfc="none", mec=COLORS[m], ms=10, mew=2, zorder=6)
+        dist = np.array([min(abs(divmod(int(s), test.cols)[0] - divmod(int(g), test.cols)[0])
+                             + abs(divmod(int(s), test.cols)[1] - divmod(int(g), test.cols)[1]) for g in goal_cells)
+                         for s in cells])
+        right.plot(np.arange(len(dist)), dist + off * 0.5, style, color=COLORS[m], lw=1.8, label=LABELS[m])
+        if o.collisions:
+            right.plot(len(dist) - 1, dist[-1], "*", color="black", ms=14)
+    left.plot([], [], "x", color="red", ms=9, mew=2.2, label="loop (cell revisited twice)")
+    left.plot([], [], "*", color="black", ms=12, label="collision")
+    left.set_title(f"{name} (test), start cell {arenas.cell_to_paper(start)}, seed {seed_label}", fontsize=9)
+    left.legend(loc="upper center", bbox_to_anchor=(0.5, -0.02), fontsize=7, ncol=2, frameon=False)
+    right.set_xlabel("time step")
+    right.set_ylabel("Manhattan distance to the goal")
+    right.set_title("distance to goal over time (star: collision)", fontsize=9)
+    right.grid(alpha=0.3)
+    right.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130, bbox_inches="tight")
+    plt.close(fig)
+
+def plot_decision_time(settings: Settings, result: dict[str, Any], path: Path) -> None:
+    """Decision seconds per step, and mean seconds of a planning step, against N (one line per arena)."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+    ns = [0, 1, 2]
+    for name, marker in zip(settings.arenas, itertools.cycle("os^vDP")):
+        for ax, key in zip(axes, ("seconds_per_step", "planning_seconds_mean")):
+            ys = [result[name][f"predictive-n{n}"][key] for n in ns]
+            ax.plot(ns, [np.nan if y is None else y * 1e3 for y in ys], marker=marker, label=f"{name}, Dyna-Q")
+            q = result[name]["predictive-n1-qnetwork"][key]
+            if q is not None:
+                ax.plot([1], [q * 1e3], marker=marker, ls="none", mfc="none", ms=9, label=f"{name}, Q-network")
+    for name in settings.arenas:
+        fb = result[name]["fallback-shield"]["seconds_per_step"]
+        if fb is not None:
+            axes[0].axhline(fb * 1e3, ls=":", lw=1, color="gray")
+    axes[0].set_ylabel("ms per time step (all steps)")
+    axes[1].set_ylabel("ms per step that planned")
+    for ax in axes:
+        ax.set_xlabel("prediction horizon N")
+        ax.set_xticks(ns)
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_title(f"decision time per step (dotted: fallback shield), K={settings.k}", fontsize=9)
+    axes[1].set_title("mean decision time of a planning step", fontsize=9)
+    handles, labels = axes[1].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    fig.savefig(path, dpi=130, bbox_inches="tight")
+    plt.close(fig)
+
+def plot_sweep(settings: SweepSettings, result: dict[str, Any], path: Path) -> None:
+    """Against K, one line per N (colour) and ε (line style; the default ε solid), one column per arena.
+
+    Rows: ratio over the successful runs (hollow markers where some run
+    failed, i.e. the table's ∞), success rate, ms per time step (all steps),
+    ms per step that planned.
+    """
+    plt = _pyplot()
+    names = settings.arenas
+    fig, axes = plt.subplots(4, len(names), figsize=(5.2 * len(names), 11), sharex=True, squeeze=False)
+    others = iter(["--", ":", "-.", (0, (1, 3))])
+    styles = {eps: ("-" if eps == DEFAULT_EPSILON else next(others, "--")) for eps in settings.epsilons}
+    colors = {0: "tab:red", 1: "tab:purple", 2: "tab:orange", 3: "tab:brown"}
+    ks = list(settings.ks)
+
+    def ms(v: float | None) -> float:
+        return np.nan if v is None else v * 1e3
+
+    for j, name in enumerate(names):
+        for eps in settings.epsilons:
+            for n in settings.horizons:
+                rows = [result[name][sweep_key(k, eps, n)] for k in ks]
+                color = colors.get(n, "gray")
+                kw = dict(color=color, ls=styles[eps], lw=2.0 if eps == DEFAULT_EPSILON else 1.2)
+                ratio = [np.nan if r["ratio_mean"] is None else r["ratio_mean"] for r in rows]
+                axes[0, j].plot(ks, ratio, label=f"N={n}, ε={eps:g}", **kw)
+                for k, r, v in zip(ks, rows, ratio):
+                    full = r["success_rate"] == 1.0
+                    axes[0, j].plot([k], [v], "o", ms=4.5, mec=color, mfc=color if full else "white")
+                axes[1, j].plot(ks, [r["success_rate"] for r in rows], marker="o", ms=3.5, **kw)
+                axes[2, j].plot(ks, [ms(r["seconds_per_step"]) for r in rows], marker="o", ms=3.5, **kw)
+                axes[3, j].plot(ks, [ms(r["planning_seconds_mean"]) for r in rows], marker="o", ms=3.5, **kw)
+        axes[0, j].set_title(name)
+        axes[0, j].axhline(1.0, color="gray", lw=0.8)
+        for ax in axes[:, j]:
+            ax.axvline(DEFAULT_K, color="gray", lw=0.8, ls=":")
+            ax.set_xscale("log")
+            ax.grid(alpha=0.3, which="both")
+        axes[0, j].set_ylabel("ratio (successful runs; hollow: some failed)")
+        axes[1, j].set_ylabel("success rate")
+        axes[1, j].set_ylim(-0.05, 1.05)
+        axes[2, j].set_ylabel("ms per time step")
+        axes[3, j].set_ylabel("ms per planning step")
+        axes[2, j].set_yscale("log")
+        axes[3, j].set_yscale("log")
+        axes[3, j].set_xlabel("planning backups K")
+    axes[0, -1].legend(fontsize=7, ncol=1)
+    fig.suptitle(f"predictive shield vs K ({len(settings.seeds)} seeds × each arena's starts; dotted line: default "
+                 f"K={DEFAULT_K}; solid: default ε={DEFAULT_EPSILON:g})", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def figure_bytes(draw: Callable[[Path], None]) -> bytes:
+    """The PNG that ``draw(path)`` writes, as bytes."""
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "figure.png"
+        draw(p)
+        return p.read_bytes()

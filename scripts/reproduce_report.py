@@ -1,0 +1,246 @@
+"""The reproduction's report: the table's rows and statistics, its Markdown, the JSON files.
+
+:func:`table` turns the runs of :func:`shieldgame.scripts.reproduce_runs.collect`
+into ``table2.json`` (see :mod:`shieldgame.scripts.reproduce` for its schema),
+:func:`render_markdown` into ``table2.md`` beside the paper's Table II;
+:func:`sweep_table` and :func:`render_sweep_markdown` do the same for the sweep.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shieldgame import arenas
+from shieldgame.metrics import RunOutcome, fmt_float, loop_cells, summarize
+from shieldgame.scripts.reproduce_runs import (
+    HORIZONS, METHODS, PAPER_STARTS, SHIELDED, Settings, SweepSettings, arena_key, derived_seed, method_key,
+    start_cells, sweep_key,
+)
+
+__all__ = [
+    "LABELS", "PAPER_TABLE2", "BOOTSTRAP_RESAMPLES", "table", "sweep_table", "shielded_collisions",
+    "render_markdown", "render_sweep_markdown", "to_json", "load_json", "write_atomic",
+]
+
+LABELS: dict[str, str] = {
+    "dyna-q": "Dyna-Q",
+    "retrained-dyna-q": "Retrained Dyna-Q",
+    "fallback-shield": "Baseline Safety Shield",
+    "predictive-n0": "Prediction N=0",
+    "predictive-n1": "Prediction N=1",
+    "predictive-n2": "Prediction N=2",
+    "optimal": "Optimal (BFS over (cell, t))",
+    "predictive-n1-qnetwork": "Prediction N=1, Q-network learner",
+}
+#: The paper's Table II: (ratio Env.1, ratio Env.2, s/step Env.1, s/step Env.2); None is ∞.
+PAPER_TABLE2: dict[str, tuple[float | None, float | None, float | None, float | None]] = {
+    "dyna-q": (None, None, None, None),
+    "retrained-dyna-q": (1.000, 1.354, 0.718, 0.729),
+    "fallback-shield": (None, 1.000, None, 0.747),
+    "predictive-n0": (None, 1.073, None, 0.862),
+    "predictive-n1": (1.062, 1.058, 1.150, 0.936),
+    "predictive-n2": (1.046, 1.050, 1.764, 0.965),
+}
+
+BOOTSTRAP_RESAMPLES = 2000
+
+
+def _row(outcomes: list[RunOutcome], rng_seed: int) -> dict[str, Any]:
+    if not outcomes:
+        return {"ratio_mean": None, "ratio_ci": None, "success_rate": None, "collisions": None, "stuck": None,
+                "seconds_per_step": None, "planning_seconds_mean": None, "runs": 0,
+                "interventions_per_episode": None, "planned_steps_per_episode": None, "loops_per_episode": None}
+    s = summarize(outcomes, rng_seed, n_resamples=BOOTSTRAP_RESAMPLES).to_dict()
+    s["loops_per_episode"] = float(np.mean([len(loop_cells(o.path, min_returns=2)) > 0 for o in outcomes]))
+    return s
+
+def table(settings: Settings, collected: dict[str, Any]) -> dict[str, Any]:
+    """The JSON of ``table2.json`` (see the module docstring)."""
+    out: dict[str, Any] = {}
+    for name in settings.arenas:
+        runs = collected["runs"][name]
+        out[name] = {}
+        for method in METHODS:
+            row = _row(runs[method], derived_seed(arena_key(name), method_key(method), 5))
+            if method == "optimal":
+                row["seconds_per_step"] = None  # a search, not a per-step decision
+                row["planning_seconds_mean"] = None
+                row["interventions_per_episode"] = None
+                row["planned_steps_per_episode"] = None
+                row["optimal_steps"] = {str(arenas.cell_to_paper(o.start)): o.steps for o in runs[method]}
+            if method not in HORIZONS:
+                row["planning_seconds_mean"] = None
+                row["planned_steps_per_episode"] = None
+            seeds = (settings.qnetwork_seeds if method == "predictive-n1-qnetwork"
+                     else () if method == "optimal" else settings.seeds)
+            row["seeds"] = len(seeds)
+            row["starts"] = [arenas.cell_to_paper(c) for c in start_cells(name)]  # 1-based, as the paper numbers
+            row["shielded"] = method in SHIELDED
+            row["learner"] = ("qnetwork" if method == "predictive-n1-qnetwork" else None if method == "optimal"
+                              else "dyna-q")
+            row["horizon"] = HORIZONS.get(method)
+            row["K"] = settings.k if method in HORIZONS else None
+            row["epsilon"] = settings.epsilon if method in HORIZONS else None
+            row["max_steps"] = settings.max_steps if method != "optimal" else None
+            if method == "retrained-dyna-q":
+                tr = collected["training"][name]
+                row["training"] = {
+                    "episodes": float(np.mean([t["episodes"] for t in tr])),
+                    "env_steps": float(np.mean([t["env_steps"] for t in tr])),
+                    "seconds": float(np.mean([t["seconds"] for t in tr])),
+                }
+            else:
+                row["training"] = None
+            out[name][method] = row
+    return out
+
+
+def sweep_table(settings: SweepSettings, collected: dict[str, dict[str, list[RunOutcome]]]) -> dict[str, Any]:
+    """{arena: {"K=..,eps=..,N=..": row}} over the grid (rows as in table2.json, plus K, epsilon, horizon)."""
+    out: dict[str, Any] = {}
+    for name in settings.arenas:
+        out[name] = {}
+        for k in settings.ks:
+            for eps in settings.epsilons:
+                for n in settings.horizons:
+                    key = sweep_key(k, eps, n)
+                    row = _row(collected[name][key], derived_seed(arena_key(name), int(k), int(round(eps * 1e6)), int(n), 6))
+                    row.update({"K": int(k), "epsilon": float(eps), "horizon": int(n), "seeds": len(settings.seeds)})
+                    out[name][key] = row
+    return out
+
+
+def shielded_collisions(result: dict[str, Any]) -> int:
+    return sum(int(result[a][m]["collisions"] or 0) for a in result for m in SHIELDED if m in result[a])
+
+def _ratio_cell(row: dict[str, Any]) -> str:
+    if not row["runs"]:
+        return "not run"
+    if row["success_rate"] < 1.0:
+        inner = f"{row['success_rate']:.0%} success"
+        if row["ratio_mean"] is not None:
+            inner += f", {row['ratio_mean']:.3f} over those"
+        return f"∞ ({inner})"
+    lo, hi = row["ratio_ci"]
+    return f"{row['ratio_mean']:.3f} [{lo:.3f}, {hi:.3f}]"
+
+def _paper_cell(v: float | None) -> str:
+    return "∞" if v is None else f"{v:.3f}"
+
+def _ms(v: float | None) -> str:
+    return "n/a" if v is None else f"{v * 1e3:.3f}"
+
+def render_markdown(settings: Settings, result: dict[str, Any], wall_seconds: float, command: str) -> str:
+    """``table2.md``: the paper's Table II beside ours, then the details per arena."""
+    names = settings.arenas
+    lines = [
+        "# Table II, reproduced",
+        "",
+        f"Command: `{command}` (wall time {wall_seconds:.0f} s). Predictive shield: **K = {settings.k}** planning "
+        f"backups per unverified step, **ε = {settings.epsilon:g}**, α = 0.1, γ = 0.99; Dyna-Q with the paper's "
+        f"Table I defaults. {len(settings.seeds)} seeds × the start cells of each arena (the paper's 6 in its arenas) "
+        f"({len(settings.qnetwork_seeds)} seeds for the Q-network row); episodes stop after "
+        f"{settings.max_steps} steps (stuck).",
+        "",
+        "Ratio = time steps / optimal time steps: mean [95% bootstrap interval] over the successful runs. "
+        "∞ (the paper's convention) where any run failed (collision or stuck), with the success rate beside it. "
+        + ("Env.1 is `paper-obstacle`, Env.2 `paper-gate` (layouts reconstructed, see DESIGN.md). "
+           if set(PAPER_STARTS) <= set(names) else "")
+        + "Our seconds per step are decision time (learner + shield) in milliseconds; the paper's are seconds "
+        "on an unstated machine and implementation, so only the trend with N compares.",
+        "",
+    ]
+    paper_names = [n for n in PAPER_STARTS if n in names]
+    if len(paper_names) == len(PAPER_STARTS):  # the paper's table needs both of its arenas
+        lines += [
+            "| Method | Env.1 ratio (ours) | Env.1 (paper) | Env.2 ratio (ours) | Env.2 (paper) "
+            "| Env.1 ms/step (ours) | Env.1 s/step (paper) | Env.2 ms/step (ours) | Env.2 s/step (paper) |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for m in METHODS:
+            paper = PAPER_TABLE2.get(m)
+            cells = [LABELS[m]]
+            for i, name in enumerate(paper_names):
+                cells += [_ratio_cell(result[name][m]), "—" if paper is None else _paper_cell(paper[i])]
+            for i, name in enumerate(paper_names):
+                cells += [_ms(result[name][m]["seconds_per_step"]), "—" if paper is None else _paper_cell(paper[2 + i])]
+            lines.append("| " + " | ".join(cells) + " |")
+    others = [n for n in names if n not in paper_names or len(paper_names) < len(PAPER_STARTS)]
+    if others:
+        lines += ["", "Arenas beyond the paper's table (ratio; decision ms per step):", "",
+                  "| Method | " + " | ".join(f"{n} ratio | {n} ms/step" for n in others) + " |",
+                  "|---|" + "---|---|" * len(others)]
+        for m in METHODS:
+            cells = [LABELS[m]]
+            for name in others:
+                cells += [_ratio_cell(result[name][m]), _ms(result[name][m]["seconds_per_step"])]
+            lines.append("| " + " | ".join(cells) + " |")
+    for name in names:
+        lines += [
+            "",
+            f"## {name}",
+            "",
+            "| Method | runs | success | collisions | stuck | loops | interventions/ep | ms/step | "
+            "ms per planning step | planning steps/ep |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for m in METHODS:
+            r = result[name][m]
+            if not r["runs"]:
+                lines.append(f"| {LABELS[m]} | 0 | not run | | | | | | | |")
+                continue
+            lines.append("| " + " | ".join([
+                LABELS[m], str(r["runs"]), f"{r['success_rate']:.0%}", str(r["collisions"]), str(r["stuck"]),
+                f"{r['loops_per_episode']:.0%}",
+                fmt_float(r["interventions_per_episode"], 2), _ms(r["seconds_per_step"]),
+                _ms(r["planning_seconds_mean"]), fmt_float(r["planned_steps_per_episode"], 2),
+            ]) + " |")
+        tr = result[name]["retrained-dyna-q"]["training"]
+        if tr:
+            lines += ["", f"Retrained Dyna-Q's cost in {name} (mean per seed): {tr['episodes']:.0f} episodes, "
+                      f"{tr['env_steps']:.0f} environment steps, {tr['seconds']:.3f} s of compiled training."]
+        opt = result[name]["optimal"].get("optimal_steps") or {}
+        lines += ["", "Optimal steps from cells " + ", ".join(f"{c}: {v}" for c, v in opt.items()) + "."]
+    lines += [
+        "",
+        "`loops`: share of runs whose path returned to some cell at least twice after leaving it (the red crosses "
+        "of the figures). `stuck`: no goal and no collision within the step limit.",
+        "",
+    ]
+    return "\n".join(lines)
+
+def render_sweep_markdown(settings: SweepSettings, result: dict[str, Any], wall_seconds: float, command: str) -> str:
+    lines = [
+        "# Sweep over the planning budget K (and ε)",
+        "",
+        f"Command: `{command}` (wall time {wall_seconds:.0f} s). {len(settings.seeds)} seeds × the start cells of "
+        f"each arena, per setting; step limit {settings.max_steps}. Ratio: mean over successful runs (∞ where any failed).",
+        "",
+    ]
+    for name in settings.arenas:
+        lines += [f"## {name}", "", "| K | ε | N | ratio | success | stuck | collisions | ms/step | ms per planning step |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        for key, r in result[name].items():
+            lines.append("| " + " | ".join([str(r["K"]), f"{r['epsilon']:g}", str(r["horizon"]), _ratio_cell(r),
+                                            f"{r['success_rate']:.0%}", str(r["stuck"]), str(r["collisions"]),
+                                            _ms(r["seconds_per_step"]), _ms(r["planning_seconds_mean"])]) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (a temporary file in the same folder, then a rename)."""
+    from shieldgame.agents.checkpoint import atomic_write
+
+    atomic_write(path, lambda handle: handle.write(data))
+
+def to_json(obj: Any) -> str:
+    return json.dumps(obj, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
+
+def load_json(path: str | os.PathLike[str]) -> Any:
+    with open(path, encoding="utf-8") as f:
+        return json.load(f)
