@@ -26,11 +26,14 @@ from shieldgame.agents.base import greedy_action
 from shieldgame.arenas.base import integer, real
 from shieldgame.controller import SafetyController
 from shieldgame.protocol import Outcome
-from shieldgame.planning import Window, pairs_by_mask, plan_by_game, plan_compiled, window_parts
+from shieldgame.planning import (
+    Convergence, Window, pairs_by_mask, plan_by_game, plan_compiled, plan_converged, window_parts,
+)
 
-__all__ = ["PassThroughShield", "FallbackShield", "PredictiveShield", "PredictiveConfig", "PLANNING_MODES"]
+__all__ = ["PassThroughShield", "FallbackShield", "PredictiveShield", "PredictiveConfig", "PLANNING_MODES", "PLANNERS"]
 
 PLANNING_MODES = ("compiled", "reference")
+PLANNERS = ("sampler", "converged")
 
 
 def _parse(observation: Mapping[str, Any]) -> tuple[int, int, int]:
@@ -116,6 +119,24 @@ class PredictiveConfig:
         planning: ``"compiled"`` (the numba loop) or ``"reference"`` (the game
             over the model arena); both give bit-identical decisions.
         seed: seeds the shield's own generator (sample draws and ε-greedy).
+        planner: ``"sampler"``, the paper's K backups on uniformly drawn
+            window pairs, or ``"converged"``: the same backups swept over
+            every observed window pair (Gauss-Seidel, full steps) until the
+            largest change is below ``tolerance``; K is not used. The
+            converged planner breaks ties among exact maxima of Q_W(s_t, .)
+            at random (the shield's generator): a converged window keeps the
+            learner's exact ties between equally short routes, and the fixed
+            order would send the agent back and forth between them.
+        tolerance: the converged planner's stopping rule (> 0). When the last
+            sweep changed no value by more than ``tolerance``, Q_W is within
+            ``gamma * tolerance / (1 - gamma)`` of the window's fixed point
+            (about 1e-6 at the defaults).
+        max_sweeps: the converged planner's cap on sweeps (>= 1); a decision
+            that hits it reports ``converged: False`` in its diagnostics.
+        window_margin: extra steps of the planning window beyond N (>= 0):
+            Q_W is copied on Reach-bar(s_t, N + margin + 1) and backups run on
+            Reach-bar(s_t, N + margin), while the verified-safe check keeps
+            horizon N. 0 is Algorithm 1.
 
     α and γ default to the paper's Table I values. The paper leaves K and ε
     open: K = 3000 and ε = 0.1 are what ``shieldgame reproduce --sweep-k``
@@ -130,6 +151,10 @@ class PredictiveConfig:
     epsilon: float = 0.1
     planning: str = "compiled"
     seed: int | None = None
+    planner: str = "sampler"
+    tolerance: float = 1e-8
+    max_sweeps: int = 10_000
+    window_margin: int = 0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "horizon", integer(self.horizon, "horizon", minimum=0))
@@ -141,6 +166,11 @@ class PredictiveConfig:
             raise ValueError(f"planning must be one of {list(PLANNING_MODES)}, got {self.planning!r}")
         if self.seed is not None:
             object.__setattr__(self, "seed", integer(self.seed, "seed", minimum=0))
+        if self.planner not in PLANNERS:
+            raise ValueError(f"planner must be one of {list(PLANNERS)}, got {self.planner!r}")
+        object.__setattr__(self, "tolerance", real(self.tolerance, "tolerance", low=0.0, low_open=True))
+        object.__setattr__(self, "max_sweeps", integer(self.max_sweeps, "max_sweeps", minimum=1))
+        object.__setattr__(self, "window_margin", integer(self.window_margin, "window_margin", minimum=0))
 
 
 class PredictiveShield:
@@ -197,6 +227,7 @@ class PredictiveShield:
         self.rng = np.random.default_rng(config.seed)
         self.last_diagnostics: dict[str, Any] = {}
         self.last_q_w: dict[int, np.ndarray] | None = None  # Q_W of the last planning phase, for inspection
+        self.last_convergence: Convergence | None = None  # how the last converged planning phase ended
         self._reference_game: Any = None
         self._reference_opponent: FallbackShield | None = None
 
@@ -230,14 +261,25 @@ class PredictiveShield:
         row = q_w[state]
         # Line 14: ε-greedy on Q_W. One uniform draw decides; exploring draws the action.
         explored = bool(self.rng.random() < self.config.epsilon)
-        chosen = int(self.rng.integers(self.controller.n_actions)) if explored else greedy_action(row)
+        if explored:
+            chosen = int(self.rng.integers(self.controller.n_actions))
+        elif self.config.planner == "converged":
+            chosen = _argmax_random_ties(row, self.rng)
+        else:
+            chosen = greedy_action(row)
         applied = self.controller.a_safe(state, chosen, t)  # line 15, at the real time t
         reach_n, reach_n1, n_local, n_pairs = win_sizes
-        return applied, {
+        diag = {
             "reason": f"planned over {reach_n} states, {updates} updates" + (" (explored)" if explored else ""),
             "planned": True, "reach_n": reach_n, "reach_n1": reach_n1, "q_w_states": n_local, "pairs": n_pairs,
             "updates": updates, "explored": explored, "chosen": chosen, "horizon": n,
         }
+        if self.last_convergence is not None:
+            c = self.last_convergence
+            diag.update(sweeps=c.sweeps, converged=c.converged, change=c.change)
+            if not c.converged:
+                diag["reason"] += f" (sweep cap {self.config.max_sweeps} hit)"
+        return applied, diag
 
     def verified_safe(self, state: int, proposed: int, t: int) -> bool:
         """isVerifiedSafe of "the proposal at s_t, the learner's greedy action elsewhere" for N steps.
@@ -308,7 +350,7 @@ class PredictiveShield:
         # Checked every phase (shapes only, no world-sized work): the compiled
         # loop reads these arrays without bounds checks.
         _check_model(model, self.controller.n_states, self.controller.n_actions)
-        win, extra, rows_n1, rows_extra = window_parts(self.controller, model, state, t, self.config.horizon)
+        win, extra, rows_n1, rows_extra = window_parts(self.controller, model, state, t, self._planning_horizon)
         _check_successors(win.local_states, self.controller.n_states)
         # Two fetches, the window and the model's extra next-states, the same
         # two the reference makes: a network learner then gives the same values.
@@ -316,8 +358,15 @@ class PredictiveShield:
         q_rows[rows_n1] = self._learner_rows(win.reach_n1)
         if len(extra):
             q_rows[rows_extra] = self._learner_rows(extra)
-        draws = self._draws(win.n_pairs)
-        updates = plan_compiled(q_rows, win, draws, self.controller, model, self.config.alpha, self.config.gamma)
+        if self.config.planner == "converged":
+            conv = plan_converged(
+                q_rows, win, self.controller, model, self.config.gamma, self.config.tolerance, self.config.max_sweeps
+            )
+            self.last_convergence = conv
+            updates = conv.backups
+        else:
+            draws = self._draws(win.n_pairs)
+            updates = plan_compiled(q_rows, win, draws, self.controller, model, self.config.alpha, self.config.gamma)
         q_w = _LocalQ(win, q_rows)
         self.last_q_w = q_w
         return q_w, (len(win.reach_n), len(win.reach_n1), len(win.local_states), win.n_pairs), updates
@@ -329,7 +378,7 @@ class PredictiveShield:
         model = self.learner.model
         _check_model(model, self.controller.n_states, self.controller.n_actions)
         sigma = self.controller.model
-        n = self.config.horizon
+        n = self._planning_horizon
         reach_n_mask = sigma.reach_bar(state, n)
         reach_n1 = np.flatnonzero(sigma.reach_bar(state, n + 1))
         pair_states, pair_actions = pairs_by_mask(model, reach_n_mask)
@@ -347,22 +396,61 @@ class PredictiveShield:
         for states in (reach_n1, extra):
             for s, row in zip(states.tolist(), self._learner_rows(states)):
                 q_w[s] = row
-        draws = self._draws(len(pair_states))
         if self._reference_game is None or self._reference_game.arena.model is not model:
             arena = ModelArena(model, t=t)
             self._reference_game = raw_env(arena, controller=self.controller)
             self._reference_opponent = FallbackShield(self.controller)
         self._reference_game.arena.time = t  # frozen: the static assumption
-        updates = plan_by_game(
-            self._reference_game, self._reference_opponent, q_w, pair_states, pair_actions, draws,
-            self.config.alpha, self.config.gamma,
-        )
+        if self.config.planner == "converged":
+            updates = self._sweep_by_game(q_w, pair_states, pair_actions)
+        else:
+            updates = plan_by_game(
+                self._reference_game, self._reference_opponent, q_w, pair_states, pair_actions,
+                self._draws(len(pair_states)), self.config.alpha, self.config.gamma,
+            )
         self.last_q_w = q_w
         sizes = (int(reach_n_mask.sum()), len(reach_n1), len(q_w), len(pair_states))
         return q_w, sizes, updates
 
+    def _sweep_by_game(self, q_w: dict[int, np.ndarray], pair_states: np.ndarray, pair_actions: np.ndarray) -> int:
+        """The converged planner as the game: one full-step backup per pair and sweep, as the compiled sweeps."""
+        config = self.config
+        every_pair = np.arange(len(pair_states), dtype=np.int64)
+        sweeps = backups = 0
+        change = float("inf")
+        while len(pair_states) and sweeps < config.max_sweeps:
+            before = np.array([q_w[int(s)][int(a)] for s, a in zip(pair_states, pair_actions)])
+            backups += plan_by_game(
+                self._reference_game, self._reference_opponent, q_w, pair_states, pair_actions, every_pair,
+                None, config.gamma,
+            )
+            after = np.array([q_w[int(s)][int(a)] for s, a in zip(pair_states, pair_actions)])
+            change = float(np.max(np.abs(after - before)))  # each pair is backed up once a sweep; NaN propagates
+            sweeps += 1
+            if change < config.tolerance:
+                break
+        if not len(pair_states):
+            change = 0.0
+        converged = change < config.tolerance
+        bound = config.gamma * change / (1.0 - config.gamma)
+        self.last_convergence = Convergence(sweeps, backups, change, converged, bound)
+        return backups
+
+    @property
+    def _planning_horizon(self) -> int:
+        return self.config.horizon + self.config.window_margin
+
     def __repr__(self) -> str:
         return f"PredictiveShield({self.controller!r}, {type(self.learner).__name__}, {self.config})"
+
+
+def _argmax_random_ties(row: np.ndarray, rng: np.random.Generator) -> int:
+    """An action of largest value, uniformly among exact ties (no draw when the maximum is unique)."""
+    row = np.asarray(row, dtype=np.float64)
+    best = np.flatnonzero(row == row.max())
+    if len(best) <= 1:  # unique maximum, or NaN everywhere: the first index, as greedy_action
+        return int(best[0]) if len(best) else int(np.argmax(row))
+    return int(best[rng.integers(len(best))])
 
 
 def _check_model(model: Any, n_states: int, n_actions: int) -> None:

@@ -354,6 +354,62 @@ def bench_shield_latency(quick: bool) -> dict[str, Any]:
             "targets": targets, "reference_mode": reference, "rows": rows}
 
 
+@section("planners")
+def bench_planners(quick: bool) -> dict[str, Any]:
+    """The converged planner beside the paper's sampler (K = 3000): the same planning decisions, timed in turns.
+
+    Both shields see the same cases (proposals that fail the N-step check at
+    t = 0), one round each in turn, so load on the shared machine falls on
+    both alike; round 0 is an untimed warm-up. Sweeps and backups per decision
+    come from the converged shield's diagnostics.
+    """
+    from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
+    from shieldgame import SafetyController
+
+    each = 30 if quick else 60
+    rounds = 3 if quick else 7
+    rows: list[dict[str, Any]] = []
+    for name in ("paper-obstacle", "paper-gate"):
+        arena = arenas.make(name, phase="test")
+        learner = trained_learner(name)
+        controller = SafetyController.for_arena(arena)
+        pool = decision_cases(controller, 2000, seed=1)
+        for n in (0, 1, 2):
+            probe = PredictiveShield(controller, learner, PredictiveConfig(horizon=n, seed=0))
+            cases = split_cases(probe, pool, 0, each)[0]
+            shields = {
+                "sampler": PredictiveShield(controller, learner, PredictiveConfig(horizon=n, seed=0)),
+                "converged": PredictiveShield(controller, learner, PredictiveConfig(horizon=n, planner="converged", seed=0)),
+            }
+            timed = {key: {"planned": [], "fast": [], "reach_n1": []} for key in shields}
+            sweeps: list[int] = []
+            backups: list[int] = []
+            for r in range(rounds + 1):
+                for key, shield in shields.items():
+                    time_decisions(shield, cases, 0, 1, timed[key] if r else None, first_round=r)
+            conv = shields["converged"]
+            conv.reset(seed=0)
+            for s, a in cases:
+                conv.act({"observation": np.array([s, a, 0], dtype=np.int64)})
+                diag = conv.last_diagnostics
+                if diag.get("planned"):
+                    sweeps.append(int(diag["sweeps"]))
+                    backups.append(int(diag["updates"]))
+            sampler_ms = _stats_ms(timed["sampler"]["planned"])
+            converged_ms = _stats_ms(timed["converged"]["planned"])
+            speedup = (sampler_ms["median_ms"] / converged_ms["median_ms"]) if converged_ms["median_ms"] else None
+            rows.append({
+                "world": f"{name}/test", "N": n, "sampler_K3000": sampler_ms, "converged": converged_ms,
+                "speedup_median": speedup,
+                "sweeps_mean": float(np.mean(sweeps)) if sweeps else None, "sweeps_max": max(sweeps, default=None),
+                "backups_mean": float(np.mean(backups)) if backups else None,
+            })
+    n2 = [row["speedup_median"] for row in rows if row["N"] == 2 and row["speedup_median"] is not None]
+    worst = min(n2) if n2 else None
+    targets = {"N2_speedup_min": worst, "N2_speedup_target": 3.0, "N2_meets": worst is not None and worst >= 3.0}
+    return {"cases_each": each, "rounds": rounds, "t": 0, "targets": targets, "rows": rows}
+
+
 def _reference_planning(quick: bool) -> dict[str, Any]:
     """The paper's sampling played as the game over the model (the reference mode) beside the compiled mode."""
     from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
@@ -569,6 +625,11 @@ ROW_COLUMNS: dict[str, list[tuple[str, str]]] = {
         ("plan mean ms", "planning.mean_ms"), ("plan med", "planning.median_ms"), ("plan p90", "planning.p90_ms"),
         ("n safe", "verified_safe.n"), ("safe mean ms", "verified_safe.mean_ms"), ("safe med", "verified_safe.median_ms"),
         ("safe p90", "verified_safe.p90_ms"), ("all med ms", "decision.median_ms"), ("all p90", "decision.p90_ms"),
+    ],
+    "planners": [
+        ("world", "world"), ("N", "N"), ("n", "converged.n"), ("sampler med ms", "sampler_K3000.median_ms"),
+        ("converged med ms", "converged.median_ms"), ("speed-up", "speedup_median"),
+        ("sweeps mean", "sweeps_mean"), ("sweeps max", "sweeps_max"), ("backups mean", "backups_mean"),
     ],
 }
 

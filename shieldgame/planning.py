@@ -44,7 +44,10 @@ from numba.typed import Dict
 
 from shieldgame.protocol import Agent, LEARNER, SHIELD
 
-__all__ = ["Window", "window", "window_parts", "reach_window", "plan_compiled", "plan_by_game", "pairs_by_mask"]
+__all__ = [
+    "Window", "window", "window_parts", "reach_window", "plan_compiled", "plan_converged", "Convergence",
+    "plan_by_game", "pairs_by_mask",
+]
 
 
 # ---------------------------------------------------------------------------
@@ -115,23 +118,21 @@ def _window_pairs(
 
 
 @numba.njit(cache=True)
-def _plan_kernel(
-    q_w: np.ndarray, local_states: np.ndarray, pair_states: np.ndarray, pair_actions: np.ndarray,
-    draws: np.ndarray, safe_table: np.ndarray, model_next: np.ndarray, model_reward: np.ndarray,
-    model_terminal: np.ndarray, alpha: float, gamma: float,
-) -> int:
-    """K backups of Algorithm 1 lines 10-13 on Q_W (rows indexed like ``local_states``); returns the count made.
+def _pair_outcomes(
+    local_states: np.ndarray, pair_states: np.ndarray, pair_actions: np.ndarray, safe_table: np.ndarray,
+    model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What a backup of each window pair reads besides Q_W: (row, next_row, reward, bootstrap).
 
     Within one planning phase a_safe (at the frozen time t) and M do not
-    change, so everything a backup of pair p reads except Q_W is fixed: its
-    Q_W row, the corrected pair's outcome (r, s'') and whether it bootstraps.
-    Those are resolved once per pair (a few dozen), not once per sample (K
-    thousand); the K loop then only indexes.
+    change, so a pair's Q_W row, its corrected outcome (r, s'') and whether it
+    bootstraps are fixed; both planners resolve them once per pair (a few
+    dozen) instead of once per backup. ``next_row`` is -1 where the backup is
+    skipped: the state is outside dom(C_t) or M(s', a_safe(s', a')) is empty.
     """
     n_pairs = pair_states.shape[0]
-    n_actions = q_w.shape[1]
     row = np.empty(n_pairs, dtype=np.int64)
-    next_row = np.full(n_pairs, -1, dtype=np.int64)  # -1: the sample is skipped
+    next_row = np.full(n_pairs, -1, dtype=np.int64)
     reward = np.zeros(n_pairs, dtype=np.float64)
     bootstrap = np.zeros(n_pairs, dtype=np.bool_)
     for p in range(n_pairs):
@@ -146,6 +147,32 @@ def _plan_kernel(
         next_row[p] = np.searchsorted(local_states, s2)
         reward[p] = model_reward[s, b]
         bootstrap[p] = not model_terminal[s, b]
+    return row, next_row, reward, bootstrap
+
+
+@numba.njit(cache=True)
+def _backup_target(q_w: np.ndarray, j: int, reward: float, bootstrap: bool, gamma: float) -> float:
+    """r + gamma * max_b Q_W(s'', b) (just r at a terminal outcome), in one fixed evaluation order."""
+    target = reward
+    if bootstrap:
+        best = q_w[j, 0]
+        for c in range(1, q_w.shape[1]):
+            if q_w[j, c] > best:
+                best = q_w[j, c]
+        target += gamma * best
+    return target
+
+
+@numba.njit(cache=True)
+def _plan_kernel(
+    q_w: np.ndarray, local_states: np.ndarray, pair_states: np.ndarray, pair_actions: np.ndarray,
+    draws: np.ndarray, safe_table: np.ndarray, model_next: np.ndarray, model_reward: np.ndarray,
+    model_terminal: np.ndarray, alpha: float, gamma: float,
+) -> int:
+    """K backups of Algorithm 1 lines 10-13 on Q_W (rows indexed like ``local_states``); returns the count made."""
+    row, next_row, reward, bootstrap = _pair_outcomes(
+        local_states, pair_states, pair_actions, safe_table, model_next, model_reward, model_terminal
+    )
     updates = 0
     for k in range(draws.shape[0]):
         p = draws[k]
@@ -155,16 +182,51 @@ def _plan_kernel(
         i = row[p]
         a = pair_actions[p]
         # Same expression, same order as the reference: bit-identical results.
-        target = reward[p]
-        if bootstrap[p]:
-            best = q_w[j, 0]
-            for c in range(1, n_actions):
-                if q_w[j, c] > best:
-                    best = q_w[j, c]
-            target += gamma * best
+        target = _backup_target(q_w, j, reward[p], bootstrap[p], gamma)
         q_w[i, a] += alpha * (target - q_w[i, a])
         updates += 1
     return updates
+
+
+@numba.njit(cache=True)
+def _converged_kernel(
+    q_w: np.ndarray, local_states: np.ndarray, pair_states: np.ndarray, pair_actions: np.ndarray,
+    safe_table: np.ndarray, model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray,
+    gamma: float, tolerance: float, max_sweeps: int,
+) -> tuple[int, int, float]:
+    """Gauss-Seidel sweeps of the window's backups until the largest change is below ``tolerance``.
+
+    Each sweep backs up every pair once, in (state, action) order, with the
+    full step (the fixed point of Algorithm 1's update does not depend on
+    alpha). Returns (sweeps, backups, largest change of the last sweep); the
+    last is not below ``tolerance`` when ``max_sweeps`` stopped the loop. A
+    NaN change (a learner's infinite values) never counts as converged.
+    """
+    row, next_row, reward, bootstrap = _pair_outcomes(
+        local_states, pair_states, pair_actions, safe_table, model_next, model_reward, model_terminal
+    )
+    n_pairs = pair_states.shape[0]
+    sweeps = 0
+    backups = 0
+    change = np.inf
+    while sweeps < max_sweeps:
+        change = 0.0
+        for p in range(n_pairs):
+            j = next_row[p]
+            if j < 0:
+                continue
+            i = row[p]
+            a = pair_actions[p]
+            target = _backup_target(q_w, j, reward[p], bootstrap[p], gamma)
+            d = abs(target - q_w[i, a])
+            if change == change and (d != d or d > change):  # a NaN change stays NaN
+                change = d
+            q_w[i, a] = target
+            backups += 1
+        sweeps += 1
+        if change < tolerance:
+            break
+    return sweeps, backups, change
 
 
 @numba.njit(cache=True)
@@ -281,12 +343,48 @@ def plan_compiled(
     ))
 
 
+@dataclass(frozen=True)
+class Convergence:
+    """How a converged planning phase ended.
+
+    Attributes:
+        sweeps: Gauss-Seidel sweeps made over the window's pairs.
+        backups: single backups made (sweeps times the pairs M knows).
+        change: the largest change of the last sweep.
+        converged: ``change < tolerance``; False when the sweep cap stopped it.
+        error_bound: an upper bound on the distance (max norm) of Q_W to the
+            window's fixed point, ``gamma * change / (1 - gamma)``.
+    """
+
+    sweeps: int
+    backups: int
+    change: float
+    converged: bool
+    error_bound: float
+
+
+def plan_converged(
+    q_w: np.ndarray, win: Window, controller: Any, model: Any, gamma: float, tolerance: float, max_sweeps: int
+) -> Convergence:
+    """Sweep the window's backups on ``q_w`` (updated in place) to their fixed point; see :func:`_converged_kernel`."""
+    if win.n_pairs == 0:
+        return Convergence(0, 0, 0.0, True, 0.0)
+    sweeps, backups, change = _converged_kernel(
+        q_w, win.local_states, win.pair_states, win.pair_actions, controller.safe_action_table(win.t),
+        model.next_state, model.reward, model.terminal, float(gamma), float(tolerance), int(max_sweeps),
+    )
+    change = float(change)
+    converged = change < tolerance
+    bound = gamma * change / (1.0 - gamma) if converged or np.isfinite(change) else float("inf")
+    return Convergence(int(sweeps), int(backups), change, bool(converged), float(bound))
+
+
 # ---------------------------------------------------------------------------
 # the reference: the planning phase as the game over the model
 # ---------------------------------------------------------------------------
 def plan_by_game(
     game: Any, opponent: Agent, q_w: dict[int, np.ndarray], pair_states: np.ndarray, pair_actions: np.ndarray,
-    draws: np.ndarray, alpha: float, gamma: float,
+    draws: np.ndarray, alpha: float | None, gamma: float,
 ) -> int:
     """The K backups, each one cycle of the shield game over the model arena.
 
@@ -296,6 +394,8 @@ def plan_by_game(
         opponent: the tabular shield player (a_safe); it answers the proposal.
         q_w: Q_W as {state: row}; it must hold every model next-state reached.
         pair_states, pair_actions, draws: the sampled pairs, as in :func:`plan_compiled`.
+        alpha: the step size; ``None`` is the full step Q_W(s', a') <- target
+            (the converged planner's backup).
 
     Returns the number of backups made (samples outside dom(C_t) and those
     whose corrected pair M does not know are skipped, as in the compiled loop).
@@ -325,6 +425,9 @@ def plan_by_game(
                     best = row[c]
             target += gamma * best
         row = q_w[s]
-        row[a] += alpha * (target - row[a])
+        if alpha is None:
+            row[a] = target
+        else:
+            row[a] += alpha * (target - row[a])
         updates += 1
     return updates
