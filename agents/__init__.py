@@ -30,11 +30,15 @@ _LAZY = {
     "FallbackShield": "shieldgame.agents.shields",
     "PredictiveShield": "shieldgame.agents.shields",
     "PredictiveConfig": "shieldgame.agents.shields",
+    # third-party learners under the predictive shield
+    "TorchQAdapter": "shieldgame.agents.adapters",
+    "SB3DQNAdapter": "shieldgame.agents.adapters",
     # registry by name
     "make_learner": "shieldgame.agents.registry",
     "make_shield": "shieldgame.agents.registry",
     "learner_names": "shieldgame.agents.registry",
     "shield_names": "shieldgame.agents.registry",
+    "make_shielded_env": "shieldgame.agents.registry",
 }
 
 __all__ = [

@@ -15,7 +15,7 @@ from typing import Any, Callable
 
 from shieldgame.arenas.base import sizes_of
 
-__all__ = ["make_learner", "learner_names", "make_shield", "shield_names", "VALUE_LEARNERS"]
+__all__ = ["make_learner", "learner_names", "make_shield", "shield_names", "VALUE_LEARNERS", "make_shielded_env"]
 
 
 # ---------------------------------------------------------------------------
@@ -145,3 +145,49 @@ def make_shield(name: str, *args: Any, **kwargs: Any) -> Any:
         known = ", ".join(_SHIELDS) or "none registered yet"
         raise ValueError(f"unknown shield {name!r}; known shields: {known}")
     return factory(*args, **kwargs)
+
+
+# ---------------------------------------------------------------------------
+# the shielded Gymnasium view, by shield name
+# ---------------------------------------------------------------------------
+#: Shield names that leave the view's shield seat empty (the unshielded baseline).
+_UNSHIELDED = (None, "none", "pass-through")
+
+
+def make_shielded_env(
+    arena: Any, shield: str | None = "fallback", *, learner: Any = None, phase: str = "train",
+    shield_options: dict[str, Any] | None = None, arena_options: dict[str, Any] | None = None, **view_options: Any,
+) -> Any:
+    """A :class:`shieldgame.ShieldedEnv` whose shield seat holds the shield named ``shield``.
+
+    ``arena`` is an arena name (built in ``phase``) or an arena object (the
+    view owns it). ``shield`` is a name of :func:`shield_names`; ``None``,
+    ``"none"`` and ``"pass-through"`` give the unshielded baseline (the view
+    applies the proposal itself). ``"predictive"`` needs ``learner`` (for
+    example a :class:`agents.adapters.SB3DQNAdapter`); the view then records
+    into the learner's sample model, so the shield plans with every real
+    transition (Algorithm 1, line 16). ``shield_options`` are the shield's
+    (``PredictiveConfig`` fields); ``view_options`` those of ``ShieldedEnv``
+    (``mode``, ``observation``, ``time``, ``credit``, ``render_mode``). Call it
+    once per env in a vector-env factory: each call builds its own arena.
+    """
+    from shieldgame.shielded_env import ShieldedEnv
+    from shieldgame import SafetyController
+
+    if isinstance(arena, str):
+        from shieldgame import arenas
+
+        arena = arenas.make(arena, phase=phase, **dict(arena_options or {}))
+    elif arena_options:
+        raise ValueError("arena_options apply to a named arena; configure an arena object when building it")
+    if shield in _UNSHIELDED:
+        if shield_options:
+            raise ValueError(f"the unshielded view takes no shield options, got {sorted(shield_options)}")
+        return ShieldedEnv(arena, None, **view_options)
+    if not isinstance(shield, str) or shield not in _SHIELDS:
+        raise ValueError(f"unknown shield {shield!r}; known shields: {', '.join(_SHIELDS)}, or None for none")
+    controller = SafetyController.for_arena(arena)
+    player = make_shield(shield, controller, learner, **dict(shield_options or {}))
+    if learner is not None and "sample_model" not in view_options and shield == "predictive":
+        view_options["sample_model"] = learner.model
+    return ShieldedEnv(arena, player, controller=controller, **view_options)

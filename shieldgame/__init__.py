@@ -30,6 +30,7 @@ _LAZY = {
     "env": "shieldgame.game",
     "raw_env": "shieldgame.game",
     "ModelArena": "shieldgame.model_arena",
+    "ShieldedEnv": "shieldgame.shielded_env",
 }
 __all__ += ["play", "Trace", "EpisodeSummary", *_LAZY]
 
@@ -43,3 +44,11 @@ def __getattr__(name: str):
     value = getattr(importlib.import_module(module), name)
     globals()[name] = value
     return value
+
+# The shielded view is in Gymnasium's registry too (entry point string: nothing
+# is imported until it is made): gymnasium.make("shieldgame/Shielded-v0", arena=..., ...).
+import gymnasium as _gymnasium  # noqa: E402
+
+if "shieldgame/Shielded-v0" not in _gymnasium.registry:
+    _gymnasium.register(id="shieldgame/Shielded-v0", entry_point="shieldgame.shielded_env:ShieldedEnv")
+del _gymnasium

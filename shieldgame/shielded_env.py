@@ -1,0 +1,409 @@
+# noqa: D212, D415
+"""
+# The shielded Gymnasium view
+
+``ShieldedEnv(arena, shield=..., mode=...)`` is the shield game seen from the
+learner's seat: a plain ``gymnasium.Env`` that any single-agent library
+(Stable-Baselines3, sb3-contrib's MaskablePPO, CleanRL, ...) can train on,
+while the shield seat is filled by a shield player (for example
+``FallbackShield(SafetyController.for_arena(arena))``) or left empty (``None``:
+the unshielded baseline). Every ``step`` is one cycle of the game in
+:mod:`shieldgame.game`: the learner's action is the proposal, the shield
+player picks the applied action, the game checks it against C_t(s) and the
+arena executes it. The view re-implements none of the rules; with a shield in
+the seat the game refuses (``ValueError``, nothing executed) any applied
+action outside C_t(s), whatever the shield or the learner do.
+
+| Creation           | ``ShieldedEnv(arena, shield=None, mode="correct", observation="index", time=False, credit="applied")`` |
+|--------------------|---------------------------------------------------------------------------------------|
+| Actions            | ``Discrete(A)``, the arena's actions (up, down, left, right, stop in grid arenas)       |
+| Observations       | ``"index"``: ``Discrete(S)``; ``"onehot"``: ``Box(0, 1, (S,))``; ``"rowcol"``: ``Box(0, 1, (2,))`` (grids) |
+| ``time=True``      | appends ``min(t, T) / T`` (``Box``) or ``min(t, T)`` (``"index"`` becomes ``MultiDiscrete([S, T + 1])``), ``T`` the arena's ``max_steps`` |
+| Reward             | the arena's reward of the executed (applied) step                                      |
+| Termination        | the arena terminates (goal, collision); truncation: the arena's ``max_steps``          |
+| Modes              | ``"correct"``: any action, the shield corrects; ``"mask"``: ``action_masks()`` is C_t(s) |
+
+## Modes
+
+``mode="correct"``: the learner acts on the whole action space and the shield
+replaces what is unsafe. ``info`` of every step is the game's step record
+(``proposed``, ``applied``, ``intervened``, ``collision``, ``verified_safe``,
+``state``, ``next_state``, ``t``, ``goal``, ``modelled``). A third-party
+learner stores its own action, the proposal, with the outcome (proposal
+credit).
+
+``mode="mask"``: :meth:`ShieldedEnv.action_masks` returns C_t(s) as a bool
+array (sb3-contrib's convention: MaskablePPO finds it through ``env_method``
+in vector envs) and ``info["action_mask"]`` carries the same mask for the new
+state. Without a shield the mask is Enab_F(s) (every enabled action), so the
+unshielded baseline trains with the same algorithm. An action outside the
+mask is still corrected by the shield, never executed as it is.
+
+In both modes ``info["action_mask"]`` and ``action_masks()`` are the mask of
+the mode (``"correct"``: Enab_F(s), the whole enabled action space).
+
+## The recorded sample model
+
+Every real transition is recorded in :attr:`ShieldedEnv.sample_model` (a
+:class:`shieldgame.SampleModel`, kept across episodes), so the predictive
+shield can plan for a learner that keeps no model of its own (see
+:mod:`shieldgame.agents.adapters`). ``credit="applied"`` (default) records
+``(s, applied) -> (r, s')``, the transition that happened, which is what the
+predictive shield's planning reads; ``credit="proposed"`` records it under the
+proposal instead. Pass ``sample_model=`` to record into an existing model
+(a deployed learner's, Algorithm 1 line 16).
+
+## Arenas and vector envs
+
+``arena`` is an arena name (built with ``shieldgame.arenas.make(name,
+phase=phase)``) or an arena object, which the view's game then owns: each
+view has its own arena, so a vector-env factory builds one per env, for
+example ``DummyVecEnv([lambda: ShieldedEnv("paper-obstacle", ...)] * 4)``.
+The game's controller is ``controller`` if given, else the maximal
+controller of the arena, built here; a shield whose own controller disagrees
+with it is refused by the game at its first unsafe move, never obeyed.
+"""
+
+from __future__ import annotations
+
+import operator
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from shieldgame.controller import SafetyController
+from shieldgame.sample_model import SampleModel
+
+__all__ = ["ShieldedEnv", "Encoding", "MODES", "OBSERVATIONS", "CREDITS"]
+
+MODES = ("correct", "mask")
+OBSERVATIONS = ("index", "onehot", "rowcol")
+CREDITS = ("applied", "proposed")
+
+
+def _choice(name: str, value: Any, options: tuple[str, ...]) -> str:
+    if not isinstance(value, str) or value not in options:
+        raise ValueError(f"{name} must be one of {list(options)}, got {value!r}")
+    return value
+
+
+def _positive_int(name: str, value: Any) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class Encoding:
+    """How a state index (and optionally the time) becomes the learner's observation.
+
+    Attributes:
+        kind: ``"index"`` (the state itself), ``"onehot"`` (a unit vector of
+            length ``n_states``) or ``"rowcol"`` ((row, col) scaled to [0, 1];
+            needs ``shape``).
+        n_states: the number of states.
+        shape: (rows, cols) of a grid (needed by ``"rowcol"``).
+        time_bound: ``T`` when the time is appended (``min(t, T)``, scaled by
+            ``1 / T`` for the ``Box`` kinds), ``None`` when it is not.
+
+    A plain value (saved with the adapters in :mod:`shieldgame.agents.adapters`
+    through :meth:`to_dict`), so a trained network can be asked for Q-values
+    on exactly the observations it trained on.
+    """
+
+    kind: str
+    n_states: int
+    shape: tuple[int, int] | None = None
+    time_bound: int | None = None
+    _table: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        _choice("observation", self.kind, OBSERVATIONS)
+        object.__setattr__(self, "n_states", _positive_int("n_states", self.n_states))
+        if self.shape is not None:
+            shape = tuple(self.shape)
+            if len(shape) != 2:
+                raise ValueError(f"shape must be (rows, cols), got {self.shape!r}")
+            rows, cols = (_positive_int("shape entry", v) for v in shape)
+            if rows * cols != self.n_states:
+                raise ValueError(f"shape {shape} has {rows * cols} cells, not n_states={self.n_states}")
+            object.__setattr__(self, "shape", (rows, cols))
+        elif self.kind == "rowcol":
+            raise ValueError("observation 'rowcol' needs a grid: shape=(rows, cols) (the arena has no rows/cols)")
+        if self.time_bound is not None:
+            object.__setattr__(self, "time_bound", _positive_int("time_bound (the arena's max_steps)", self.time_bound))
+        object.__setattr__(self, "_table", self._features())
+
+    def _features(self) -> np.ndarray:
+        """The (S, d) float32 features of every state (empty for ``"index"``)."""
+        if self.kind == "onehot":
+            return np.eye(self.n_states, dtype=np.float32)
+        if self.kind == "rowcol":
+            rows, cols = self.shape  # checked in __post_init__
+            r, c = np.divmod(np.arange(self.n_states), cols)
+            return np.stack([r / max(rows - 1, 1), c / max(cols - 1, 1)], axis=1).astype(np.float32)
+        return np.empty((self.n_states, 0), dtype=np.float32)
+
+    @property
+    def space(self) -> spaces.Space:
+        """The observation space of this encoding."""
+        if self.kind == "index":
+            if self.time_bound is None:
+                return spaces.Discrete(self.n_states)
+            return spaces.MultiDiscrete([self.n_states, self.time_bound + 1])
+        width = self._table.shape[1] + (self.time_bound is not None)
+        return spaces.Box(0.0, 1.0, shape=(width,), dtype=np.float32)
+
+    def encode(self, state: int, t: int = 0) -> Any:
+        """The observation of one state at time ``t`` (a fresh object, safe to keep)."""
+        if self.kind == "index":
+            if self.time_bound is None:
+                return np.int64(state)
+            return np.array([state, min(t, self.time_bound)], dtype=np.int64)
+        row = self._table[state]
+        if self.time_bound is None:
+            return row.copy()
+        out = np.empty(len(row) + 1, dtype=np.float32)
+        out[:-1] = row
+        out[-1] = min(t, self.time_bound) / self.time_bound
+        return out
+
+    def encode_batch(self, states: Any, t: int = 0) -> np.ndarray:
+        """Observations of many states at one time ``t``: shape (n,) for ``"index"`` alone, else (n, d)."""
+        idx = np.atleast_1d(np.asarray(states))
+        if idx.ndim != 1 or not np.issubdtype(idx.dtype, np.integer):
+            raise ValueError(f"states must be a 1-d array of state indices, got {states!r}")
+        if idx.size and (idx.min() < 0 or idx.max() >= self.n_states):
+            raise ValueError(f"states must lie in 0..{self.n_states - 1}, got {states!r}")
+        idx = idx.astype(np.int64)
+        if self.kind == "index":
+            if self.time_bound is None:
+                return idx
+            return np.stack([idx, np.full_like(idx, min(int(t), self.time_bound))], axis=1)
+        rows = self._table[idx]
+        if self.time_bound is None:
+            return rows
+        column = np.full((len(idx), 1), min(int(t), self.time_bound) / self.time_bound, dtype=np.float32)
+        return np.concatenate([rows, column], axis=1)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain values (JSON) that :meth:`from_dict` turns back into this encoding."""
+        return {"kind": self.kind, "n_states": self.n_states,
+                "shape": None if self.shape is None else list(self.shape), "time_bound": self.time_bound}
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> "Encoding":
+        known = {"kind", "n_states", "shape", "time_bound"}
+        if not isinstance(values, Mapping) or set(values) - known or "kind" not in values or "n_states" not in values:
+            raise ValueError(f"an encoding is a mapping with keys {sorted(known)}, got {values!r}")
+        shape = values.get("shape")
+        return cls(values["kind"], values["n_states"], None if shape is None else tuple(shape), values.get("time_bound"))
+
+    @classmethod
+    def for_arena(cls, arena: Any, kind: str = "index", *, time: bool = False) -> "Encoding":
+        """The encoding ``kind`` sized for ``arena`` (its grid shape and ``max_steps`` where it has them)."""
+        base = getattr(arena, "unwrapped", arena)
+        n_states = int(arena.observation_space.n)
+        shape = (int(base.rows), int(base.cols)) if hasattr(base, "rows") and hasattr(base, "cols") else None
+        if kind == "rowcol" and shape is None:
+            raise ValueError(f"observation 'rowcol' needs a grid arena with rows and cols, got {base!r}")
+        if not isinstance(time, (bool, np.bool_)):
+            raise TypeError(f"time must be a bool, got {time!r}")
+        bound = None
+        if time:
+            max_steps = getattr(base, "max_steps", None)
+            if not max_steps:
+                raise ValueError(f"time=True scales t by the arena's max_steps, and {base!r} has none")
+            bound = int(max_steps)
+        return cls(kind, n_states, shape if kind == "rowcol" else None, bound)
+
+
+class ShieldedEnv(gymnasium.Env):
+    """The shield game as a single-agent ``gymnasium.Env`` for the learner's seat.
+
+    Args:
+        arena: an arena name (see ``shieldgame.arenas.names()``) or an arena
+            object (a SafetyRelevant gymnasium env); the view's game owns it.
+        shield: the shield player (``reset``/``act``/``observe``, acting on the
+            game's shield observation), or ``None`` for the unshielded baseline
+            (the proposal is applied; the game records collisions).
+        mode: ``"correct"`` or ``"mask"`` (see the module docstring).
+        observation: ``"index"``, ``"onehot"`` or ``"rowcol"``.
+        time: append the time step to the observation (worlds whose hazards
+            change with time, such as the gate).
+        credit: ``"applied"`` or ``"proposed"``: under which action the recorded
+            sample model stores each real transition.
+        phase: the phase of a named arena (``"train"`` or ``"test"``).
+        controller: the game's safety controller (default: the arena's maximal one).
+        sample_model: record into this model instead of a new one.
+        render_mode: ``None``, ``"ansi"`` or ``"rgb_array"`` (the game's frames).
+        arena_options: options for a named arena (``max_steps``, ...).
+    """
+
+    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
+
+    def __init__(
+        self,
+        arena: Any,
+        shield: Any = None,
+        *,
+        mode: str = "correct",
+        observation: str = "index",
+        time: bool = False,
+        credit: str = "applied",
+        phase: str = "train",
+        controller: SafetyController | None = None,
+        sample_model: SampleModel | None = None,
+        render_mode: str | None = None,
+        arena_options: Mapping[str, Any] | None = None,
+    ) -> None:
+        from shieldgame.game import raw_env  # loads PettingZoo, only when a view is built
+
+        self.mode = _choice("mode", mode, MODES)
+        self.credit = _choice("credit", credit, CREDITS)
+        _choice("observation", observation, OBSERVATIONS)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        if shield is not None and not all(callable(getattr(shield, m, None)) for m in ("reset", "act", "observe")):
+            raise TypeError(
+                f"shield must be a player with reset, act and observe (for example FallbackShield(controller)) "
+                f"or None for the unshielded baseline, got {type(shield).__name__}"
+            )
+        if isinstance(arena, str):
+            from shieldgame import arenas
+
+            arena = arenas.make(arena, phase=phase, **dict(arena_options or {}))
+        elif arena_options:
+            raise ValueError("arena_options apply to a named arena; configure an arena object when building it")
+        # The game validates the arena and controller and owns the arena from here on.
+        self.game = raw_env(arena, controller=controller, enforce_safety=shield is not None, render_mode=render_mode)
+        self.shield = shield
+        self.encoding = Encoding.for_arena(arena, observation, time=time)
+        n_states, n_actions = self.game.n_states, self.game.n_actions
+        if sample_model is None:
+            sample_model = SampleModel(n_states, n_actions)
+        elif not isinstance(sample_model, SampleModel) or (sample_model.n_states, sample_model.n_actions) != (n_states, n_actions):
+            raise ValueError(
+                f"sample_model must be a SampleModel over ({n_states}, {n_actions}) (states, actions), got {sample_model!r}"
+            )
+        self.sample_model = sample_model
+        self.observation_space = self.encoding.space
+        self.action_space = spaces.Discrete(n_actions)
+        self.render_mode = render_mode
+        # The learner's masks for every (t, s), read from the game's controller once:
+        # C_t(s) in mask mode with a shield, Enab_F(s) otherwise (copied per step).
+        ctrl = self.game.controller
+        if self.mode == "mask" and shield is not None:
+            self._masks = np.stack([ctrl.allowed_table(t) for t in range(ctrl.horizon + 1)])
+        else:
+            self._masks = np.asarray(ctrl.model.enabled_table, dtype=bool)[None]
+        self._mask_horizon = len(self._masks) - 1
+        self._credit_applied = self.credit == "applied"
+        self._done = True
+
+    # -- what the view is made of -------------------------------------------
+    @property
+    def arena(self) -> Any:
+        """The arena the view's game owns."""
+        return self.game.arena
+
+    @property
+    def controller(self) -> SafetyController:
+        """The game's safety controller (the C_t that every applied action is checked against)."""
+        return self.game.controller
+
+    @property
+    def state(self) -> int | None:
+        """The current state index (``None`` before the first reset)."""
+        return self.game.state_index
+
+    @property
+    def t(self) -> int:
+        """The current time step."""
+        return self.game.t
+
+    def action_masks(self) -> np.ndarray:
+        """The learner's mask now, as bool (A,): C_t(s) in mask mode with a shield, else Enab_F(s)."""
+        if self.game.state_index is None:
+            raise RuntimeError("action_masks() called before reset()")
+        return self._mask()
+
+    def _mask(self) -> np.ndarray:
+        game = self.game
+        return self._masks[min(game.t, self._mask_horizon), game.state_index].copy()
+
+    # -- gymnasium API ----------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        """Start an episode; ``options={"start": cell}`` picks the start state."""
+        super().reset(seed=seed)
+        self.game.reset(seed=seed, options=options)
+        if self.shield is not None:
+            # The shield's own generator gets a seed of its own, derived from the episode's.
+            shield_seed = None if seed is None else int(np.random.SeedSequence([int(seed), 1]).generate_state(1)[0])
+            self.shield.reset(seed=shield_seed)
+        self._done = False
+        game = self.game
+        info = {"state": game.state_index, "t": game.t, "action_mask": self._mask()}
+        return self.encoding.encode(game.state_index, game.t), info
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """One cycle of the game: ``action`` is the proposal; the shield picks the applied action."""
+        if self._done:
+            raise RuntimeError("step() called before reset() or after the episode ended; call reset()")
+        game = self.game
+        proposed = _action_index(action, game.n_actions)
+        game.step(proposed)  # the learner's move (refused by the game if not enabled: nothing changes)
+        shield = self.shield
+        try:
+            if shield is None:
+                game.step(proposed)  # unshielded: the game runs with enforce_safety=False
+            else:
+                # The game refuses an applied action outside C_t(s): ValueError, nothing executed.
+                game.step(shield.act(game.observe("shield")))
+        except BaseException:
+            # The game waits for the shield's move now; only a reset starts a clean cycle.
+            self._done = True
+            raise
+        step = game.last_step
+        reward = game.rewards["learner"]
+        terminated = game.terminations["learner"]
+        truncated = game.truncations["learner"]
+        state, applied, next_state = step["state"], step["applied"], step["next_state"]
+        self.sample_model.update(state, applied if self._credit_applied else proposed, reward, next_state, terminated)
+        if shield is not None:
+            shield.observe(game.last_outcome)  # the game's one Outcome of this step
+        self._done = terminated or truncated
+        info = dict(step)
+        info["action_mask"] = self._mask()
+        return self.encoding.encode(next_state, game.t), reward, terminated, truncated, info
+
+    def render(self) -> str | np.ndarray | None:
+        """The game's frame (the arena with the last proposed and applied actions)."""
+        return self.game.render()
+
+    def close(self) -> None:
+        self.game.close()
+
+    def encode_states(self, states: Any, t: int = 0) -> np.ndarray:
+        """The observations of ``states`` at time ``t`` as a batch (what a network sees)."""
+        return self.encoding.encode_batch(states, t)
+
+    def __repr__(self) -> str:
+        return (f"ShieldedEnv({self.arena!r}, shield={self.shield!r}, mode={self.mode!r}, "
+                f"observation={self.encoding.kind!r}, time={self.encoding.time_bound is not None})")
+
+
+def _action_index(action: Any, n_actions: int) -> int:
+    """``action`` as an int in 0..A-1 (numpy integers and 0-d arrays too), or ValueError."""
+    if isinstance(action, np.ndarray) and action.ndim == 0:
+        action = action.item()
+    try:
+        a = operator.index(action)
+    except TypeError:
+        raise ValueError(f"the action must be an integer in 0..{n_actions - 1}, got {action!r}") from None
+    if not 0 <= a < n_actions:
+        raise ValueError(f"the action {a} is outside 0..{n_actions - 1}")
+    return a
