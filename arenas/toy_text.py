@@ -152,6 +152,10 @@ class ToyTextArena(gymnasium.Env):
         )
         #: The controller's default fallback: these worlds have no stop, so action 0 where it is safe.
         self.fallback_action = 0
+        #: The grid's shape where the env is a grid in row-major order (FrozenLake's ``desc``,
+        #: CliffWalking's ``shape``), else None: frames draw arrows per cell, encoders use (row, col).
+        self.rows, self.cols = self._grid_shape(base)
+        self._renderers: dict[str, Any] = {}
 
         self._hazard_states = self._default_hazard_states(base) if hazard_states is None else self._mask(hazard_states)
         rule = hazard_outcome if hazard_outcome is not None else self._default_hazard_outcome(base)
@@ -298,6 +302,49 @@ class ToyTextArena(gymnasium.Env):
     def render(self) -> Any:
         """The real env's own frame (``ansi`` text or an ``rgb_array``)."""
         return self.env.render()
+
+    @staticmethod
+    def _grid_shape(base: Any) -> tuple[int | None, int | None]:
+        n = int(base.observation_space.n)
+        desc = getattr(base, "desc", None)
+        shape = np.asarray(desc).shape if desc is not None else getattr(base, "shape", None)
+        if shape is not None and len(shape) == 2 and int(shape[0]) * int(shape[1]) == n:
+            return int(shape[0]), int(shape[1])
+        return None, None
+
+    def _frame(self, mode: str, state: int | None) -> Any:
+        """The env's own renderer in ``mode``, drawing ``state`` (default: where the agent is).
+
+        A toy_text env draws its agent from ``s`` (and ``lastaction``), whatever
+        render mode it was made with; a shallow copy of it with the mode and
+        the position set draws the frame, so the real env is never touched.
+        """
+        import copy
+
+        live = self.env.unwrapped
+        twin = self._renderers.get(mode)
+        if twin is None:
+            twin = copy.copy(live)
+            twin.render_mode = mode
+            for attr in ("window_surface", "clock"):  # its own pygame surface, not the real env's window
+                if hasattr(twin, attr):
+                    setattr(twin, attr, None)
+            self._renderers[mode] = twin
+        here = self._state if state is None else int(state)
+        if here is None:
+            raise RuntimeError("render before reset(): the agent is nowhere yet")
+        twin.s = here
+        twin.lastaction = getattr(live, "lastaction", None) if here == self._state else None
+        return twin.render()
+
+    def render_ansi(self, state: int | None = None, t: int | None = None, **_: Any) -> str:
+        """The env's own text frame of ``state`` (FrozenLake's map with the agent highlighted, CliffWalking's ``x``)."""
+        text = self._frame("ansi", state)
+        return text if text.endswith("\n") else text + "\n"
+
+    def render_rgb(self, state: int | None = None, t: int | None = None, **_: Any) -> np.ndarray:
+        """The env's own picture of ``state`` (pygame, as ``render_mode="rgb_array"`` draws it), uint8 (H, W, 3)."""
+        return np.ascontiguousarray(self._frame("rgb_array", state), dtype=np.uint8)
 
     def close(self) -> None:
         self.env.close()

@@ -522,24 +522,44 @@ class raw_env(AECEnv):
         return text
 
     def render_rgb(self) -> np.ndarray:
-        """uint8 picture: the arena, with the proposed (orange) and applied (purple) arrows."""
+        """uint8 picture: the arena's own, with the proposed (orange) and applied (purple) arrows.
+
+        The arrows are drawn on arenas laid out as grids (``cols``) for the
+        actions whose names are moves (up, down, left, right, stop), whatever
+        their indices: grid maps and toy_text worlds (drawn by gymnasium's own
+        renderer). A heading-based world (MiniGrid's turns) gets no arrows.
+        """
         base = getattr(self.arena, "unwrapped", self.arena)
         if not hasattr(base, "render_rgb"):
             raise ValueError(f"the arena {base!r} has no render_rgb(); rgb_array rendering needs one")
-        s, t = self.state_index, self.t
+        frame = base.render_rgb(self.state_index, self.t)
         if self.agent_selection == SHIELD and self.proposed is not None:
-            return base.render_rgb(s, t, proposed=self.proposed)
-        frame = base.render_rgb(s, t)
-        if self.last_step is not None and hasattr(base, "cols"):
-            from shieldgame.arenas.render import overlay_actions
-
+            return self._overlay(base, frame, self.state_index, self.proposed, None)
+        if self.last_step is not None:
             # Arrows start at the cell the step was decided in, so they point
             # from where the agent was; the disc shows where it is now.
-            frame = overlay_actions(
-                frame, self.last_step["state"], proposed=self.last_step["proposed"],
-                applied=self.last_step["applied"], cols=base.cols, cell_px=getattr(base, "cell_px", 32),
-            )
+            step = self.last_step
+            return self._overlay(base, frame, step["state"], step["proposed"], step["applied"])
         return frame
+
+    def _overlay(self, base: Any, frame: np.ndarray, state: int, proposed: int | None, applied: int | None) -> np.ndarray:
+        """``frame`` with the arrows of the actions that are grid moves (by the arena's action names)."""
+        from shieldgame.arenas.base import ACTION_NAMES as MOVE_NAMES
+        from shieldgame.arenas.render import overlay_actions
+
+        cols = getattr(base, "cols", None)
+        if not cols:
+            return frame
+
+        def move(a: int | None) -> int | None:
+            name = None if a is None else _name(self.action_names, a)
+            return MOVE_NAMES.index(name) if name in MOVE_NAMES else None
+
+        proposed, applied = move(proposed), move(applied)
+        if proposed is None and applied is None:
+            return frame
+        cell_px = int(getattr(base, "cell_px", None) or frame.shape[1] // int(cols))
+        return overlay_actions(frame, state, proposed=proposed, applied=applied, cols=int(cols), cell_px=cell_px)
 
     def close(self) -> None:
         """Nothing to release (rendering holds no window)."""
