@@ -27,7 +27,7 @@ from shieldgame.arenas.base import integer, real
 from shieldgame.controller import SafetyController
 from shieldgame.protocol import Outcome
 from shieldgame.planning import (
-    Convergence, Window, pairs_by_mask, plan_by_game, plan_compiled, plan_converged, window_parts,
+    Convergence, Window, pairs_by_mask, plan_by_game, plan_compiled, plan_converged, warm_up, window_parts,
 )
 
 __all__ = ["PassThroughShield", "FallbackShield", "PredictiveShield", "PredictiveConfig", "PLANNING_MODES", "PLANNERS"]
@@ -230,6 +230,8 @@ class PredictiveShield:
         self.last_convergence: Convergence | None = None  # how the last converged planning phase ended
         self._reference_game: Any = None
         self._reference_opponent: FallbackShield | None = None
+        # Compiled now, not in the first decision: decisions are timed (diagnostics["seconds"]).
+        warm_up(controller, learner.model, self._planning_horizon, config.planner)
 
     # -- protocol ----------------------------------------------------------
     def reset(self, *, seed: int | None = None) -> None:

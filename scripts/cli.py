@@ -7,7 +7,7 @@
     shieldgame worlds ...               shields on toy_text and MiniGrid worlds
     shieldgame soak ...                 the long safety stress run
 
-Every subcommand takes ``--help``.
+Every subcommand takes ``--help``; ``shieldgame --version`` prints the version.
 """
 
 from __future__ import annotations
@@ -25,17 +25,38 @@ COMMANDS = {
 }
 
 
+def usage() -> str:
+    """The top-level help: the commands and what they do, as plain text."""
+    from shieldgame.scripts.console import plain
+
+    body = plain(__doc__.strip())
+    return f"usage: shieldgame [--version] [-h] <command> [options]\n\n{body}\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0] in ("-h", "--help"):
-        print(__doc__.strip())
+    if not argv:  # a command is required: the help, and the status of a usage error
+        print(usage(), end="", file=sys.stderr)
+        return 2
+    if argv[0] in ("-h", "--help"):
+        print(usage(), end="")
+        return 0
+    if argv[0] in ("-V", "--version"):
+        from shieldgame import __version__
+
+        print(f"shieldgame {__version__}")
         return 0
     name, rest = argv[0], argv[1:]
     if name not in COMMANDS:
         print(f"shieldgame: unknown command {name!r}; known commands: {', '.join(COMMANDS)}", file=sys.stderr)
         return 2
     module = importlib.import_module(COMMANDS[name])
-    return int(module.main(rest) or 0)
+    from shieldgame.scripts.console import MissingExtra
+
+    try:
+        return int(module.main(rest) or 0)
+    except MissingExtra as stop:  # its one line is printed already
+        return int(stop.code)
 
 
 if __name__ == "__main__":

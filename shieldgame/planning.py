@@ -46,7 +46,7 @@ from shieldgame.protocol import Agent, LEARNER, SHIELD
 
 __all__ = [
     "Window", "window", "window_parts", "reach_window", "plan_compiled", "plan_converged", "Convergence",
-    "plan_by_game", "pairs_by_mask",
+    "plan_by_game", "pairs_by_mask", "warm_up",
 ]
 
 
@@ -377,6 +377,34 @@ def plan_converged(
     converged = change < tolerance
     bound = gamma * change / (1.0 - gamma) if converged or np.isfinite(change) else float("inf")
     return Convergence(int(sweeps), int(backups), change, bool(converged), float(bound))
+
+
+def warm_up(controller: Any, model: Any, horizon: int, planner: str = "sampler") -> None:
+    """Compile the loops a planning decision runs, for these arrays' types, on scratch data.
+
+    numba compiles a loop at its first call (about 15 s for all of them on a
+    fresh install, a fraction of a second when its on-disk cache is warm); a
+    shield calls this when it is built, so no decision it times pays for
+    compilation. ``planner`` is the shield's (``"sampler"``: :func:`plan_compiled`,
+    ``"converged"``: :func:`plan_converged`). Nothing of ``controller`` or
+    ``model`` is changed.
+    """
+    domain = np.flatnonzero(controller.allowed_table(0).any(axis=1))
+    if len(domain) == 0:  # nothing is safe: the shield will refuse every start, and never plan
+        return
+    state = int(domain[0])
+    controller.is_verified_safe_greedy(
+        np.zeros((controller.n_states, controller.n_actions), dtype=np.float64), state, 0, 0, int(horizon)
+    )
+    win = window(controller, model, state, 0, int(horizon))
+    # One pair, one draw: enough for the kernel to be compiled (an unobserved pair is skipped).
+    scratch = Window(state, 0, int(horizon), win.reach_n, win.reach_n1, win.local_states,
+                     win.local_states[:1].copy(), np.zeros(1, dtype=np.int64))
+    q_w = np.zeros((len(win.local_states), controller.n_actions), dtype=np.float64)
+    if planner == "converged":
+        plan_converged(q_w, scratch, controller, model, 0.99, 1.0, 1)
+    else:
+        plan_compiled(q_w, scratch, np.zeros(1, dtype=np.int64), controller, model, 0.1, 0.99)
 
 
 # ---------------------------------------------------------------------------
