@@ -266,6 +266,18 @@ class MiniGridArena(gymnasium.Env):
         finally:
             base.agent_pos, base.agent_dir = saved
 
+    def render_ansi(self, state: int | None = None, t: int | None = None, **_: Any) -> str:
+        """MiniGrid's own text grid (``pprint_grid``: walls ``WG``, lava ``VR``, the agent an arrow) for ``state``."""
+        base = self.env.unwrapped
+        saved = (base.agent_pos, base.agent_dir)
+        try:
+            if state is not None:
+                (x, y), d = self.pos_dir(state)
+                base.agent_pos, base.agent_dir = (x, y), d
+            return base.pprint_grid() + "\n"
+        finally:
+            base.agent_pos, base.agent_dir = saved
+
     def close(self) -> None:
         self.env.close()
 

@@ -27,6 +27,7 @@ import numpy as np
 
 from shieldgame import arenas
 from shieldgame.agents import DynaQ, DynaQConfig, deployment_copy
+from shieldgame.scripts.console import parser as command_parser
 
 #: Default output file, relative to the current directory (never inside the installed package).
 RESULTS = Path("results") / "bench.json"
@@ -678,10 +679,11 @@ def write_results(new: dict[str, Any], path: Path = RESULTS) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description="shieldgame benchmarks")
+    parser = command_parser("bench", __doc__)
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
     parser.add_argument("--section", action="append", choices=sorted(SECTIONS), help="run only these (repeatable)")
-    parser.add_argument("--out", type=Path, default=RESULTS, help="results file (merged)")
+    parser.add_argument("--out", type=Path, default=RESULTS,
+                        help="results file, merged with the sections already in it (default: %(default)s)")
     args = parser.parse_args(argv)
     if args.out.is_dir():  # fail before the (minutes of) measuring, not at the write
         parser.error(f"--out {str(args.out)!r} is a directory; expected a results file")

@@ -3,6 +3,8 @@
     python scripts/demo.py --arena paper-obstacle --phase test --learner dyna-q \\
         --shield predictive --horizon 1 --start 1 --seed 0 --gif runs/demo.gif
 
+``--arena`` also takes Gymnasium toy_text and MiniGrid ids (``CliffWalking-v1``,
+``FrozenLake-v1``, ``MiniGrid-LavaGapS7-v0``), drawn by their own renderers.
 One text frame per real step: the map (agent ``A``), what the learner
 proposed, what the shield applied, and why ("verified safe", "replaced:
 unsafe", "planned over 5 states, 3000 updates"). Without ``--checkpoint`` the
@@ -23,16 +25,18 @@ from typing import Any
 
 import numpy as np
 
-from shieldgame import arenas
 import shieldgame
 from shieldgame.agents import learner_names, make_learner, make_shield, shield_names
 from shieldgame.agents.registry import VALUE_LEARNERS
 from shieldgame import SafetyController
+from shieldgame.scripts import arena_ids
+from shieldgame.scripts.console import parser as command_parser
+from shieldgame.scripts.console import require_extra
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--arena", default="paper-obstacle", help=f"one of: {', '.join(arenas.names())}")
+    parser = command_parser("demo", __doc__)
+    parser.add_argument("--arena", default="paper-obstacle", help=f"{arena_ids.ARENA_HELP} (default: %(default)s)")
     parser.add_argument("--phase", choices=["train", "test"], default="test", help="the phase to deploy in")
     parser.add_argument("--learner", choices=learner_names(), default="dyna-q")
     parser.add_argument("--shield", choices=shield_names(), default="predictive")
@@ -46,8 +50,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--gif", type=Path, default=None, help="save the episode as a GIF here")
     parser.add_argument("--delay", type=float, default=0.4, help="seconds between terminal frames (0: no pause)")
     args = parser.parse_args(argv)
-    if args.arena not in arenas.names():
-        parser.error(f"unknown arena {args.arena!r}; known arenas: {', '.join(arenas.names())}")
+    problem = arena_ids.check(args.arena)
+    if problem:
+        parser.error(problem)
+    if args.learner == "qnetwork":
+        require_extra("torch", "torch", command="demo", what="--learner qnetwork")
     if args.shield == "predictive" and args.learner not in VALUE_LEARNERS:
         parser.error(f"the predictive shield plans with a learner's Q-values and model: use one of {VALUE_LEARNERS}")
     if args.checkpoint is not None and args.learner not in VALUE_LEARNERS:
@@ -65,7 +72,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         if problem:
             parser.error(f"--gif {str(args.gif)!r}: {problem}")
     if args.start is not None:
-        deploy = arenas.make(args.arena, phase=args.phase)
+        deploy = arena_ids.make(args.arena, phase=args.phase)
         try:
             deploy.reset(options={"start": args.start})
         except ValueError as err:
@@ -132,9 +139,9 @@ def caption(frame: np.ndarray, lines: list[str]) -> np.ndarray:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    phases = arenas.phases(args.arena)
-    deploy = arenas.make(args.arena, phase=args.phase)
-    train = arenas.make(args.arena, phase="train") if "train" in phases else deploy
+    phases = arena_ids.phases(args.arena)
+    deploy = arena_ids.make(args.arena, phase=args.phase)
+    train = arena_ids.make(args.arena, phase="train") if "train" in phases else deploy
     learner = build_learner(args, train, deploy)
     controller = SafetyController.for_arena(deploy)
     if args.shield == "predictive":

@@ -88,6 +88,7 @@ import time
 from pathlib import Path
 
 from shieldgame import arenas
+from shieldgame.scripts.console import require_extra
 from shieldgame.scripts.options import non_negative_int, positive_int, probability
 from shieldgame.scripts.reproduce_figures import figure_bytes, plot_decision_time, plot_sweep, plot_trajectories
 from shieldgame.scripts.reproduce_report import (
@@ -185,6 +186,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if args.qnetwork_seeds > n_seeds:
         parser.error(f"--qnetwork-seeds ({args.qnetwork_seeds}) cannot exceed the number of seeds ({n_seeds})")
     args.n_seeds = n_seeds
+    if args.sweep_k is None and args.qnetwork_seeds > 0:  # one line now, not a traceback from a worker later
+        require_extra("torch", "torch", command="reproduce", what="the Q-network row (--qnetwork-seeds 0 skips it)")
     return args
 
 def main(argv: list[str] | None = None) -> int:

@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from shieldgame.scripts.console import parser as command_parser
 from shieldgame.scripts.options import positive_int
 from shieldgame.scripts.options import seed as seed_type
 
@@ -356,7 +357,7 @@ def run_soak(
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="shieldgame soak", description=__doc__.split("\n\n")[0])
+    parser = command_parser("soak", __doc__)
     parser.add_argument("--steps", type=positive_int, default=1_000_000, help="game steps to play (default 1,000,000)")
     parser.add_argument("--seed", type=seed_type, default=0, help="seed of the map, start and player draws")
     parser.add_argument("--steps-per-map", type=positive_int, default=1500, help="steps on one map before drawing the next")

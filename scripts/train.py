@@ -4,7 +4,8 @@
 
 Writes ``<out>/<learner>-<arena>-<phase>-seed<seed>.npz`` (``.pt`` for the
 Q-network) and ``...-curve.png`` (episode return and steps per episode).
-Built from the public API only: :func:`agents.make_learner` and :func:`arenas.make`.
+Built from the public API only: :func:`agents.make_learner` and :func:`arenas.make`. ``--arena`` also
+takes Gymnasium toy_text and MiniGrid ids (``CliffWalking-v1``, ``MiniGrid-LavaGapS7-v0``).
 
 Durable runs: ``--checkpoint-every E`` also writes the checkpoint
 (atomically, over the previous one) after every E episodes, with the
@@ -29,8 +30,10 @@ from typing import Any
 
 import numpy as np
 
-from shieldgame import arenas
 from shieldgame.agents import learner_names, make_learner
+from shieldgame.scripts import arena_ids
+from shieldgame.scripts.console import parser as command_parser
+from shieldgame.scripts.console import require_extra
 from shieldgame.scripts.options import non_negative_int, positive_int, seed
 
 TRAINABLE = ("dyna-q", "q-learning", "qnetwork")
@@ -41,22 +44,26 @@ _KILL_AFTER_ENV = "SHIELDGAME_TRAIN_KILL_AFTER_CHECKPOINTS"
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="shieldgame train", description=__doc__.split("\n\n")[0])
+    parser = command_parser("train", __doc__)
     parser.add_argument("--learner", choices=[n for n in TRAINABLE if n in learner_names()], default="dyna-q")
-    parser.add_argument("--arena", default="paper-obstacle", help=f"one of: {', '.join(arenas.names())}")
+    parser.add_argument("--arena", default="paper-obstacle", help=f"{arena_ids.ARENA_HELP} (default: %(default)s)")
     parser.add_argument("--phase", choices=["train", "test"], default="train")
     parser.add_argument("--seed", type=seed, default=0)
     parser.add_argument("--episodes", type=positive_int, default=None, help="default: the learner's config (2000 for Dyna-Q)")
     parser.add_argument("--planning-steps", type=non_negative_int, default=None, help="Dyna-Q planning steps (default 10)")
-    parser.add_argument("--out", type=Path, default=Path("runs"))
+    parser.add_argument("--out", type=Path, default=Path("runs"),
+                        help="folder for the checkpoint and the curve (default: %(default)s)")
     parser.add_argument("--checkpoint-every", type=positive_int, default=None, metavar="E",
                         help="also write the checkpoint every E episodes")
     parser.add_argument("--resume", action="store_true",
                         help="continue from the checkpoint in --out written by the same command")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
-    if args.arena not in arenas.names():
-        parser.error(f"unknown arena {args.arena!r}; known arenas: {', '.join(arenas.names())}")
+    problem = arena_ids.check(args.arena)
+    if problem:
+        parser.error(problem)
+    if args.learner == "qnetwork":
+        require_extra("torch", "torch", command="train", what="--learner qnetwork")
     if args.planning_steps is not None and args.learner != "dyna-q":
         parser.error("--planning-steps applies to --learner dyna-q only")
     if args.learner not in RESUMABLE and (args.resume or args.checkpoint_every is not None):
@@ -145,7 +152,7 @@ def _fail(message: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    arena = arenas.make(args.arena, phase=args.phase)
+    arena = arena_ids.make(args.arena, phase=args.phase)
     options = {} if args.planning_steps is None else {"planning_steps": args.planning_steps}
     learner = make_learner(args.learner, arena, seed=args.seed, **options)
     total = learner.config.episodes if args.episodes is None else args.episodes

@@ -29,9 +29,9 @@ Writes ``results/worlds/cliff.json``, ``cliff.png``, ``minigrid.json``,
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
+import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -45,6 +45,7 @@ from shieldgame.agents.base import deployment_copy
 from shieldgame.arenas import optimal_steps
 from shieldgame.arenas.toy_text import ToyTextArena
 from shieldgame.scripts.demo import caption, save_gif
+from shieldgame.scripts.console import parser as command_parser
 from shieldgame.scripts.options import positive_int
 from shieldgame import SafetyController, play
 from shieldgame.game import raw_env
@@ -144,7 +145,27 @@ CLIFF_VARIANTS = (("none", "applied"), ("fallback", "applied"), ("fallback", "pr
                   ("predictive", "applied"), ("predictive", "proposal"))
 
 
-def cliff_experiment(episodes: int, seeds: int, max_steps: int, planning_k: int, out: Path) -> dict[str, Any]:
+def _bar(total: int, desc: str, progress: bool) -> Any:
+    """A progress bar on stderr, drawn from the start (numba's first compilation makes the first run slow)."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="episode", disable=not progress, file=sys.stderr, mininterval=0.5)
+
+
+def _say(bar: Any, line: str) -> None:
+    """A result line that leaves the progress bar intact."""
+    if bar.disable:
+        print(line, flush=True)
+    else:
+        bar.write(line, file=sys.stdout)
+
+
+def cliff_experiment(episodes: int, seeds: int, max_steps: int, planning_k: int, out: Path,
+                     progress: bool = True) -> dict[str, Any]:
+    rows = 2 * len(CLIFF_VARIANTS)
+    print(f"cliff: CliffWalking-v1, {rows} learner/shield rows x {seeds} seed{'' if seeds == 1 else 's'} "
+          f"x {episodes} episodes", flush=True)
+    bar = _bar(rows * seeds * episodes, "cliff", progress)
     results: dict[str, Any] = {"config": {**CLIFF_CONFIG, "episodes": episodes, "seeds": seeds, "max_steps": max_steps,
                                           "dyna_planning_steps": 10, "predictive": {"N": 1, "K": planning_k}}, "runs": {}}
     for learner_name in ("dyna-q", "q-learning"):
@@ -161,7 +182,10 @@ def cliff_experiment(episodes: int, seeds: int, max_steps: int, planning_k: int,
                 shield = make_shield(kind, controller, learner, pcfg)
                 game = raw_env(arena, controller=controller, enforce_safety=kind != "none")
                 start = time.perf_counter()
-                eps = [play_episode(game, learner, shield, seed=1000 * seed + e, credit=credit) for e in range(episodes)]
+                eps = []
+                for e in range(episodes):
+                    eps.append(play_episode(game, learner, shield, seed=1000 * seed + e, credit=credit))
+                    bar.update()
                 seconds.append(time.perf_counter() - start)
                 returns.append([e.ret for e in eps])
                 falls.append([e.collisions for e in eps])
@@ -173,15 +197,26 @@ def cliff_experiment(episodes: int, seeds: int, max_steps: int, planning_k: int,
                 "mean_return_last_50": float(np.mean(np.array(returns)[:, -50:])),
                 "seconds_per_seed": seconds,
             }
-            print(f"cliff {name:30s} falls per seed {falls_arr.sum(axis=1).tolist()}  "
-                  f"mean return (last 50) {results['runs'][name]['mean_return_last_50']:.1f}  "
-                  f"{np.mean(seconds):.1f} s/seed")
+            _say(bar, f"cliff {name:30s} falls per seed {falls_arr.sum(axis=1).tolist()}  "
+                      f"mean return (last 50) {results['runs'][name]['mean_return_last_50']:.1f}  "
+                      f"{np.mean(seconds):.1f} s/seed")
+    bar.close()
     (out / "cliff.json").write_text(json.dumps(results))
     plot_cliff(results, out / "cliff.png")
     return results
 
 
 def plot_cliff(results: dict[str, Any], path: Path) -> None:
+    """:func:`cliff_figure`, saved as ``path``."""
+    import matplotlib.pyplot as plt
+
+    fig = cliff_figure(results)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def cliff_figure(results: dict[str, Any]) -> Any:
+    """Learning curves (top) and cliff falls so far (bottom), one column per learner; one legend below."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -189,29 +224,34 @@ def plot_cliff(results: dict[str, Any], path: Path) -> None:
 
     styles = {"none": ("tab:red", "-"), "fallback": ("tab:blue", ":"), "fallback+proposal": ("tab:blue", "-"),
               "predictive": ("tab:green", ":"), "predictive+proposal": ("tab:green", "-")}
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), sharex=True)
     for col, learner_name in enumerate(("dyna-q", "q-learning")):
+        falls: dict[str, int] = {}
         for kind, (color, dash) in styles.items():
             run = results["runs"][f"{learner_name}/{kind}"]
             r = np.array(run["returns"], dtype=float)
             window = min(10, r.shape[1])  # short runs (tests, --quick) have fewer episodes than the window
             smooth = np.array([np.convolve(x, np.ones(window) / window, mode="valid") for x in r])
             x = np.arange(window, r.shape[1] + 1)
-            label = f"{kind} ({sum(run['falls_total_per_seed'])} falls)"
-            axes[0, col].plot(x, smooth.mean(axis=0), color=color, linestyle=dash, label=label)
+            falls[kind] = int(sum(run["falls_total_per_seed"]))
+            axes[0, col].plot(x, smooth.mean(axis=0), color=color, linestyle=dash, label=kind)
             axes[0, col].fill_between(x, smooth.min(axis=0), smooth.max(axis=0), color=color, alpha=0.1)
             cum = np.cumsum(np.array(run["falls_per_episode"]), axis=1).mean(axis=0)
             axes[1, col].plot(np.arange(1, r.shape[1] + 1), cum, color=color, linestyle=dash, label=kind)
-        axes[0, col].set_title(f"{learner_name} on CliffWalking-v1")
+        shielded = {k: v for k, v in falls.items() if k != "none"}
+        told = "every shield 0" if not any(shielded.values()) else ", ".join(f"{k} {v}" for k, v in shielded.items())
+        # The fall counts go in the title and the styles in one legend below the panels,
+        # so that no legend sits on a curve (the applied-only runs lie along the bottom).
+        axes[0, col].set_title(f"{learner_name} on CliffWalking-v1\ncliff falls in training: none {falls.get('none', 0)}, {told}",
+                               fontsize=10)
         axes[0, col].set_ylabel("episode return (moving mean, 10 episodes)")
         axes[0, col].set_ylim(-520, 0)  # applied-only learners sit at the 500-step limit
-        axes[0, col].legend(loc="lower right")
         axes[1, col].set_ylabel("cliff falls so far (mean over seeds)")
         axes[1, col].set_xlabel("training episode")
-        axes[1, col].legend(loc="upper left")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), frameon=False)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    return fig
 
 
 # ---------------------------------------------------------------------------
@@ -251,14 +291,18 @@ class MovesOnly:
         return getattr(self.learner, name)
 
 
-def train_minigrid(seed: int, episodes: int) -> tuple[DynaQ, int]:
+def train_minigrid(seed: int, episodes: int, bar: Any = None) -> tuple[DynaQ, int]:
     """Dyna-Q trained unshielded in the real DistShift2 env (the paper trains without a shield)."""
     arena = _minigrid_arena(MINIGRID_TRAIN)
     controller = SafetyController.for_arena(arena, fallback=arena.fallback_action)
     learner = DynaQ(arena.n_states, arena.n_actions, DynaQConfig(**MINIGRID_TRAIN_CONFIG), seed=seed)
     game = raw_env(arena, controller=controller, enforce_safety=False)
     shield, player = PassThroughShield(), MovesOnly(learner, arena.fallback_action)
-    deaths = sum(play_episode(game, player, shield, seed=seed * 10_000 + e).collisions for e in range(episodes))
+    deaths = 0
+    for e in range(episodes):
+        deaths += play_episode(game, player, shield, seed=seed * 10_000 + e).collisions
+        if bar is not None:
+            bar.update()
     return learner, deaths
 
 
@@ -284,8 +328,12 @@ def deploy(learner: DynaQ, arena: Any, kind: str, predictive: PredictiveConfig, 
     return play_episode(game, learner, shield, seed=0, record=record)
 
 
-def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int, horizons: tuple[int, ...], out: Path) -> dict[str, Any]:
+def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int, horizons: tuple[int, ...], out: Path,
+                        progress: bool = True) -> dict[str, Any]:
     kinds = ["none", "fallback"] + [f"predictive-N{n}" for n in horizons]
+    print(f"minigrid: Dyna-Q trained {episodes} episodes on {MINIGRID_TRAIN} and deployed under {len(kinds)} shields, "
+          f"{seeds} seed{'' if seeds == 1 else 's'}", flush=True)
+    bar = _bar(seeds * episodes, "minigrid training", progress)
     names = ("DistShift2", "DistShift1", "LavaGapS7")  # the training world first, as the reference
     rows: dict[str, dict[str, list[Episode]]] = {k: {w: [] for w in names} for k in kinds}
     optimal: dict[str, list[int]] = {w: [] for w in names}
@@ -294,7 +342,7 @@ def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int
     gif_done, gif_seed = False, None
     for seed in range(seeds):
         start = time.perf_counter()
-        learner, deaths = train_minigrid(seed, episodes)
+        learner, deaths = train_minigrid(seed, episodes, bar)
         train_seconds.append(time.perf_counter() - start)
         train_deaths.append(deaths)
         worlds = [("DistShift2", _minigrid_arena(MINIGRID_TRAIN), None),
@@ -314,8 +362,8 @@ def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int
                 ep = deploy(player, arena, "predictive" if kind.startswith("predictive") else kind, pcfg)
                 ep.start = opt  # keep the optimum beside the episode
                 rows[kind][world].append(ep)
-        print(f"minigrid seed {seed}: trained {episodes} episodes in {train_seconds[-1]:.1f} s, "
-              f"{deaths} lava deaths while training (unshielded)")
+        _say(bar, f"minigrid seed {seed}: trained {episodes} episodes in {train_seconds[-1]:.1f} s, "
+                  f"{deaths} lava deaths while training (unshielded)")
         if not gif_done:
             # The GIF shows the first seed whose run reaches the goal (the table counts every seed);
             # if none does, the last seed's run.
@@ -327,6 +375,7 @@ def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int
                 gif_seed = seed
                 gif_done = True
 
+    bar.close()
     table: dict[str, Any] = {}
     for kind in kinds:
         for world, eps in rows[kind].items():
@@ -354,7 +403,7 @@ def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int
 def minigrid_markdown(results: dict[str, Any], kinds: list[str]) -> str:
     cfg = results["config"]
     lines = [
-        f"Dyna-Q trained {cfg['train_episodes']} episodes unshielded on {cfg['train']} ({cfg['seeds']} seeds), "
+        f"Dyna-Q trained {cfg['train_episodes']} episodes unshielded on {cfg['train']} ({cfg['seeds']} seed{'' if cfg['seeds'] == 1 else 's'}), "
         f"deployed greedily; LavaGapS7 over {cfg['lavagap_layouts']} gap layouts per seed; predictive K = {cfg['predictive_K']}.",
         "",
         "success rate (runs) / lava deaths / path ratio (steps / optimal, successful runs):",
@@ -374,11 +423,12 @@ def minigrid_markdown(results: dict[str, Any], kinds: list[str]) -> str:
 
 # ---------------------------------------------------------------------------
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = command_parser("worlds", __doc__)
     parser.add_argument("--quick", action="store_true", help="one seed, fewer episodes (about a minute)")
     parser.add_argument("--only", choices=("cliff", "minigrid"), help="run one experiment")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: results/worlds under the current directory)")
     parser.add_argument("--seeds", type=positive_int, default=None, help="seeds per experiment (default 3, quick 1)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
     if args.only in (None, "minigrid"):
         try:
@@ -393,12 +443,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.only in (None, "cliff"):
         # K = 300 while training: an applied-only learner keeps proposing the cliff, so
         # nearly every step is planned; 300 backups cover the 1-step window many times.
-        cliff_experiment(episodes=60 if args.quick else 200, seeds=seeds, max_steps=500, planning_k=300, out=args.out)
+        cliff_experiment(episodes=60 if args.quick else 200, seeds=seeds, max_steps=500, planning_k=300, out=args.out,
+                         progress=not args.no_progress)
     if args.only in (None, "minigrid"):
         # 3000 episodes: MiniGrid's reward is sparse (only at the goal); with 1000
         # episodes the greedy policy did not yet reach the goal of the training world.
         minigrid_experiment(seeds=seeds, episodes=3000, layouts=2 if args.quick else 5,
-                            planning_k=3000, horizons=(1, 2), out=args.out)
+                            planning_k=3000, horizons=(1, 2), out=args.out, progress=not args.no_progress)
     return 0
 
 
