@@ -156,7 +156,8 @@ def test_one_seed_is_one_seed_in_the_minigrid_table():
     assert "(1 seed)" in text and "seeds)" not in text
 
 
-def test_the_first_planning_decision_compiles_nothing(tmp_path):
+@pytest.mark.parametrize("planner,kernel", [("sampler", "_plan_kernel"), ("converged", "_converged_kernel")])
+def test_the_first_planning_decision_compiles_nothing(planner, kernel, tmp_path):
     # numba compiles a loop at its first call: the predictive shield compiles its loops when
     # it is built, so the decisions it times (diagnostics["seconds"]) never include compilation.
     code = """
@@ -168,10 +169,10 @@ test = arenas.make("paper-obstacle", phase="test")
 learner = DynaQ.for_arena(train, seed=0)
 learner.train(train, episodes=50)
 learner.training = False
-shield = PredictiveShield(SafetyController.for_arena(test), learner, PredictiveConfig(horizon=1, planning_steps=100))
+shield = PredictiveShield(SafetyController.for_arena(test), learner, PredictiveConfig(horizon=1, planning_steps=100, planner=PLANNER))
 loops = [v for m in (planning, controller) for v in vars(m).values() if hasattr(v, "signatures") and hasattr(v, "py_func")]
 before = {f.py_func.__name__: len(f.signatures) for f in loops}
-assert before["_plan_kernel"] and before["_verified_safe_greedy"], before
+assert before[KERNEL] and before["_verified_safe_greedy"], before
 planned = 0
 for state in range(test.observation_space.n):
     for action in range(5):
@@ -182,5 +183,6 @@ after = {f.py_func.__name__: len(f.signatures) for f in loops}
 assert planned and after == before, (planned, before, after)
 print("ok", planned)
 """
+    code = code.replace("PLANNER", repr(planner)).replace("KERNEL", repr(kernel))
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert done.returncode == 0 and done.stdout.startswith("ok"), done.stderr[-2000:]
