@@ -3,6 +3,7 @@
     shieldgame reproduce                 # quick: 20 seeds x 6 starts per arena
     shieldgame reproduce --full          # 100 seeds
     shieldgame reproduce --sweep-k       # the sweep over K (and epsilon) that chose the defaults
+    shieldgame reproduce --planner converged --epsilon 0   # the converged planner instead of K draws
 
 (``python -m shieldgame.scripts.reproduce`` is the same.) This module is the
 command line; the runs are :mod:`shieldgame.scripts.reproduce_runs`, the table
@@ -89,14 +90,15 @@ from pathlib import Path
 
 from shieldgame import arenas
 from shieldgame.scripts.console import require_extra
-from shieldgame.scripts.options import non_negative_int, positive_int, probability
+from shieldgame.scripts.options import non_negative_int, positive_float, positive_int, probability
 from shieldgame.scripts.reproduce_figures import figure_bytes, plot_decision_time, plot_sweep, plot_trajectories
 from shieldgame.scripts.reproduce_report import (
     render_markdown, render_sweep_markdown, shielded_collisions, sweep_table, table, to_json, write_atomic,
 )
 from shieldgame.scripts.reproduce_runs import (
-    ARENAS, DEFAULT_EPSILON, DEFAULT_JOBS, DEFAULT_K, DEFAULT_MAX_STEPS, FULL_SEEDS, QUICK_QNETWORK_SEEDS,
-    QUICK_SEEDS, SWEEP_EPSILONS, SWEEP_KS, SWEEP_SEEDS, Settings, SweepSettings, collect, collect_sweep,
+    ARENAS, DEFAULT_EPSILON, DEFAULT_JOBS, DEFAULT_K, DEFAULT_TOLERANCE, DEFAULT_MAX_STEPS, FULL_SEEDS, QUICK_QNETWORK_SEEDS,
+    QUICK_SEEDS, SWEEP_EPSILONS, SWEEP_KS, SWEEP_SEEDS, SWEEP_TOLERANCES, Settings, SweepSettings, collect,
+    collect_sweep,
 )
 
 __all__ = ["build_parser", "parse_args", "main"]
@@ -119,6 +121,16 @@ def _arena_list(text: str) -> tuple[str, ...]:
     if unphased:
         raise argparse.ArgumentTypeError(f"{', '.join(unphased)} lacks a train and a test phase")
     return names
+
+def _float_list(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated positive numbers, got {text!r}") from None
+    if not values or not all(0 < v < float("inf") for v in values):
+        raise argparse.ArgumentTypeError(f"expected comma-separated positive numbers, got {text!r}")
+    return values
+
 
 def _prob_list(text: str) -> tuple[float, ...]:
     parts = [p for p in text.split(",") if p.strip()]
@@ -144,7 +156,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="arenas to run, each trained in its train phase and deployed in its test phase "
                              f"(default: {','.join(ARENAS)}; any of {', '.join(arenas.names())}). "
                              "The paper's arenas start from its cells, the others from their maps' S cells")
-    parser.add_argument("--out", type=Path, default=Path("results"), help="output folder (default: results/)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="output folder (default: results/, or results/converged/ with --planner converged)")
     parser.add_argument("--jobs", type=positive_int, default=DEFAULT_JOBS,
                         help=f"worker processes (default {DEFAULT_JOBS}: the CPU count, at most 4); the results "
                              "do not depend on it")
@@ -152,11 +165,19 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"planning backups K of the predictive shield (default {DEFAULT_K})")
     parser.add_argument("--epsilon", type=probability, default=None,
                         help=f"exploration ε of the shield's choice on Q_W, in [0, 1] (default {DEFAULT_EPSILON})")
+    parser.add_argument("--planner", choices=("sampler", "converged"), default="sampler",
+                        help="the predictive shield's planner: the paper's K random backups (default) or sweeps to "
+                             "the window's fixed point (default output folder then results/converged/)")
+    parser.add_argument("--tolerance", type=positive_float, default=None,
+                        help="the converged planner's stopping rule: the largest change of a sweep (default 1e-8; the error bound is gamma * tolerance / (1 - gamma))")
     parser.add_argument("--max-steps", type=positive_int, default=DEFAULT_MAX_STEPS,
                         help=f"step limit of a deployment episode (default {DEFAULT_MAX_STEPS}); beyond it a run is stuck")
     parser.add_argument("--sweep-k", nargs="?", const=SWEEP_KS, default=None, type=_int_list, metavar="K1,K2,...",
                         help="run the sweep over K instead of the table (default grid: "
                              + ",".join(map(str, SWEEP_KS)) + f"; {SWEEP_SEEDS} seeds unless --seeds)")
+    parser.add_argument("--sweep-tolerance", nargs="?", const=SWEEP_TOLERANCES, default=None, type=_float_list,
+                        metavar="T1,T2,...", help="with --planner converged: run the sweep over the tolerance instead "
+                        "of the table (default grid: " + ",".join(f"{t:g}" for t in SWEEP_TOLERANCES) + ")")
     parser.add_argument("--sweep-epsilons", type=_prob_list, default=None, metavar="E1,E2,...",
                         help="ε values of the sweep (default " + ",".join(f"{e:g}" for e in SWEEP_EPSILONS) + ")")
     parser.add_argument("--qnetwork-episodes", type=positive_int, default=None, help=argparse.SUPPRESS)
@@ -166,17 +187,30 @@ def build_parser() -> argparse.ArgumentParser:
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.out is None:
+        args.out = Path("results") / ("converged" if args.planner == "converged" else "")
+    if args.planner == "converged":
+        for option, value in (("--k", args.k), ("--sweep-k", args.sweep_k)):
+            if value is not None:
+                parser.error(f"{option} is the sampler's planning budget; the converged planner takes --tolerance")
+    else:
+        for option, value in (("--tolerance", args.tolerance), ("--sweep-tolerance", args.sweep_tolerance)):
+            if value is not None:
+                parser.error(f"{option} applies to --planner converged")
+    sweeping = args.sweep_k is not None or args.sweep_tolerance is not None
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {str(args.out)!r} exists and is not a folder")
-    if args.sweep_k is not None:
-        for option, value in (("--qnetwork-seeds", args.qnetwork_seeds), ("--k", args.k),
+    if sweeping:
+        flag = "--sweep-k" if args.sweep_k is not None else "--sweep-tolerance"
+        for option, value in (("--qnetwork-seeds", args.qnetwork_seeds), ("--k", args.k), ("--tolerance", args.tolerance),
                               ("--epsilon", args.epsilon), ("--full", args.full or None)):
             if value is not None:
-                parser.error(f"{option} applies to the table, not to --sweep-k (the sweep takes --sweep-k K1,K2,..., "
+                parser.error(f"{option} applies to the table, not to {flag} (the sweep takes {flag} V1,V2,..., "
                              "--sweep-epsilons and --seeds)")
     elif args.sweep_epsilons is not None:
-        parser.error("--sweep-epsilons needs --sweep-k")
+        parser.error("--sweep-epsilons needs --sweep-k or --sweep-tolerance")
     args.k = DEFAULT_K if args.k is None else args.k
+    args.tolerance = DEFAULT_TOLERANCE if args.tolerance is None else args.tolerance
     args.epsilon = DEFAULT_EPSILON if args.epsilon is None else args.epsilon
     args.sweep_epsilons = SWEEP_EPSILONS if args.sweep_epsilons is None else args.sweep_epsilons
     full = bool(args.full)
@@ -197,20 +231,27 @@ def main(argv: list[str] | None = None) -> int:
     progress = not args.no_progress
     tic = time.perf_counter()
     files: dict[Path, bytes] = {}
-    if args.sweep_k is not None:
+    if args.sweep_k is not None or args.sweep_tolerance is not None:
         seeds = tuple(range(args.seeds if args.seeds is not None else SWEEP_SEEDS))
-        ss = SweepSettings(seeds=seeds, ks=tuple(args.sweep_k), epsilons=tuple(args.sweep_epsilons),
-                           max_steps=args.max_steps, arenas=args.arenas)
+        if args.sweep_k is not None:
+            ss = SweepSettings(seeds=seeds, ks=tuple(args.sweep_k), epsilons=tuple(args.sweep_epsilons),
+                               max_steps=args.max_steps, arenas=args.arenas)
+            stem = "sweep_k"
+        else:
+            ss = SweepSettings(seeds=seeds, epsilons=tuple(args.sweep_epsilons), max_steps=args.max_steps,
+                               arenas=args.arenas, planner=args.planner, tolerances=tuple(args.sweep_tolerance))
+            stem = "sweep_tolerance"
         result = sweep_table(ss, collect_sweep(ss, args.jobs, progress))
         wall = time.perf_counter() - tic
-        files[args.out / "sweep_k.json"] = to_json(result).encode()
-        files[args.out / "sweep_k.md"] = render_sweep_markdown(ss, result, wall, command).encode()
-        files[args.out / "sweep_k.png"] = figure_bytes(lambda p: plot_sweep(ss, result, p))
+        files[args.out / f"{stem}.json"] = to_json(result).encode()
+        files[args.out / f"{stem}.md"] = render_sweep_markdown(ss, result, wall, command).encode()
+        files[args.out / f"{stem}.png"] = figure_bytes(lambda p: plot_sweep(ss, result, p))
         bad = sum(int(r["collisions"]) for rows in result.values() for r in rows.values())  # all shielded
     else:
         settings = Settings(seeds=tuple(range(args.n_seeds)), qnetwork_seeds=tuple(range(args.qnetwork_seeds)),
                             k=args.k, epsilon=args.epsilon, max_steps=args.max_steps,
-                            qnetwork_episodes=args.qnetwork_episodes, arenas=args.arenas)
+                            qnetwork_episodes=args.qnetwork_episodes, arenas=args.arenas,
+                            planner=args.planner, tolerance=args.tolerance)
         collected = collect(settings, args.jobs, progress)
         result = table(settings, collected)
         wall = time.perf_counter() - tic

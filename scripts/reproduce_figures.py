@@ -19,7 +19,7 @@ import numpy as np
 from shieldgame import arenas
 from shieldgame.metrics import RunOutcome, loop_cells
 from shieldgame.scripts.reproduce_report import LABELS
-from shieldgame.scripts.reproduce_runs import DEFAULT_EPSILON, DEFAULT_K, METHODS, Settings, SweepSettings, start_cells, sweep_key
+from shieldgame.scripts.reproduce_runs import DEFAULT_EPSILON, DEFAULT_K, DEFAULT_TOLERANCE, METHODS, Settings, SweepSettings, start_cells, sweep_key
 
 __all__ = ["COLORS", "plot_trajectories", "plot_decision_time", "plot_sweep", "figure_bytes"]
 
@@ -173,7 +173,9 @@ def plot_sweep(settings: SweepSettings, result: dict[str, Any], path: Path) -> N
     others = iter(["--", ":", "-.", (0, (1, 3))])
     styles = {eps: ("-" if eps == DEFAULT_EPSILON else next(others, "--")) for eps in settings.epsilons}
     colors = {0: "tab:red", 1: "tab:purple", 2: "tab:orange", 3: "tab:brown"}
-    ks = list(settings.ks)
+    ks = list(settings.budgets)
+    converged = settings.planner != "sampler"
+    default_budget = DEFAULT_TOLERANCE if converged else DEFAULT_K
 
     def ms(v: float | None) -> float:
         return np.nan if v is None else v * 1e3
@@ -181,7 +183,7 @@ def plot_sweep(settings: SweepSettings, result: dict[str, Any], path: Path) -> N
     for j, name in enumerate(names):
         for eps in settings.epsilons:
             for n in settings.horizons:
-                rows = [result[name][sweep_key(k, eps, n)] for k in ks]
+                rows = [result[name][sweep_key(k, eps, n, settings.planner)] for k in ks]
                 color = colors.get(n, "gray")
                 kw = dict(color=color, ls=styles[eps], lw=2.0 if eps == DEFAULT_EPSILON else 1.2)
                 ratio = [np.nan if r["ratio_mean"] is None else r["ratio_mean"] for r in rows]
@@ -195,7 +197,7 @@ def plot_sweep(settings: SweepSettings, result: dict[str, Any], path: Path) -> N
         axes[0, j].set_title(name)
         axes[0, j].axhline(1.0, color="gray", lw=0.8)
         for ax in axes[:, j]:
-            ax.axvline(DEFAULT_K, color="gray", lw=0.8, ls=":")
+            ax.axvline(default_budget, color="gray", lw=0.8, ls=":")
             ax.set_xscale("log")
             ax.grid(alpha=0.3, which="both")
         axes[0, j].set_ylabel("ratio (successful runs; hollow: some failed)")
@@ -205,10 +207,13 @@ def plot_sweep(settings: SweepSettings, result: dict[str, Any], path: Path) -> N
         axes[3, j].set_ylabel("ms per planning step")
         axes[2, j].set_yscale("log")
         axes[3, j].set_yscale("log")
-        axes[3, j].set_xlabel("planning backups K")
+        axes[3, j].set_xlabel("converged planner's tolerance" if converged else "planning backups K")
+        if converged:
+            axes[3, j].invert_xaxis()  # tighter tolerance (more work) to the right, as larger K
     axes[0, -1].legend(fontsize=7, ncol=1)
-    fig.suptitle(f"predictive shield vs K ({len(settings.seeds)} seeds × each arena's starts; dotted line: default "
-                 f"K={DEFAULT_K}; solid: default ε={DEFAULT_EPSILON:g})", fontsize=10)
+    what = f"tolerance={DEFAULT_TOLERANCE:g}" if converged else f"K={DEFAULT_K}"
+    fig.suptitle(f"predictive shield vs {'tolerance' if converged else 'K'} ({len(settings.seeds)} seeds × each arena's "
+                 f"starts; dotted line: default {what}; solid: default ε={DEFAULT_EPSILON:g})", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

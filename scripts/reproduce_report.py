@@ -59,6 +59,15 @@ def _row(outcomes: list[RunOutcome], rng_seed: int) -> dict[str, Any]:
     s["loops_per_episode"] = float(np.mean([len(loop_cells(o.path, min_returns=2)) > 0 for o in outcomes]))
     return s
 
+def _planning_work(outcomes: list[RunOutcome]) -> dict[str, float | None]:
+    """Mean sweeps and backups per planning decision over the runs (None where nothing was planned)."""
+    planned = sum(o.planned_steps for o in outcomes)
+    if not planned:
+        return {"sweeps_per_decision": None, "backups_per_decision": None}
+    return {"sweeps_per_decision": sum(o.extra.get("sweeps", 0) for o in outcomes) / planned,
+            "backups_per_decision": sum(o.extra.get("backups", 0) for o in outcomes) / planned}
+
+
 def table(settings: Settings, collected: dict[str, Any]) -> dict[str, Any]:
     """The JSON of ``table2.json`` (see the module docstring)."""
     out: dict[str, Any] = {}
@@ -84,7 +93,12 @@ def table(settings: Settings, collected: dict[str, Any]) -> dict[str, Any]:
             row["learner"] = ("qnetwork" if method == "predictive-n1-qnetwork" else None if method == "optimal"
                               else "dyna-q")
             row["horizon"] = HORIZONS.get(method)
-            row["K"] = settings.k if method in HORIZONS else None
+            row["K"] = settings.k if method in HORIZONS and settings.planner == "sampler" else None
+            if settings.planner != "sampler":  # the sampler's rows keep their schema (the pinned table)
+                row["planner"] = settings.planner if method in HORIZONS else None
+                row["tolerance"] = settings.tolerance if method in HORIZONS else None
+                row.update(_planning_work(runs[method]) if method in HORIZONS else
+                           {"sweeps_per_decision": None, "backups_per_decision": None})
             row["epsilon"] = settings.epsilon if method in HORIZONS else None
             row["max_steps"] = settings.max_steps if method != "optimal" else None
             if method == "retrained-dyna-q":
@@ -105,12 +119,20 @@ def sweep_table(settings: SweepSettings, collected: dict[str, dict[str, list[Run
     out: dict[str, Any] = {}
     for name in settings.arenas:
         out[name] = {}
-        for k in settings.ks:
+        for k in settings.budgets:
             for eps in settings.epsilons:
                 for n in settings.horizons:
-                    key = sweep_key(k, eps, n)
-                    row = _row(collected[name][key], derived_seed(arena_key(name), int(k), int(round(eps * 1e6)), int(n), 6))
-                    row.update({"K": int(k), "epsilon": float(eps), "horizon": int(n), "seeds": len(settings.seeds)})
+                    key = sweep_key(k, eps, n, settings.planner)
+                    if settings.planner == "sampler":
+                        budget = {"K": int(k)}
+                        stats_seed = derived_seed(arena_key(name), int(k), int(round(eps * 1e6)), int(n), 6)
+                    else:
+                        budget = {"tolerance": float(k), "planner": settings.planner}
+                        stats_seed = derived_seed(arena_key(name), arena_key(f"{k:g}"), int(round(eps * 1e6)), int(n), 8)
+                    row = _row(collected[name][key], stats_seed)
+                    row.update({**budget, "epsilon": float(eps), "horizon": int(n), "seeds": len(settings.seeds)})
+                    if settings.planner != "sampler":
+                        row.update(_planning_work(collected[name][key]))
                     out[name][key] = row
     return out
 
@@ -135,14 +157,22 @@ def _paper_cell(v: float | None) -> str:
 def _ms(v: float | None) -> str:
     return "n/a" if v is None else f"{v * 1e3:.3f}"
 
+def _planner_text(settings: Settings) -> str:
+    if settings.planner == "sampler":
+        return f"**K = {settings.k}** planning backups per unverified step"
+    return (f"the **converged planner** (sweeps of the window's backups until the largest change is below "
+            f"{settings.tolerance:g}; K is not used; ties among exact maxima broken at random)")
+
+
 def render_markdown(settings: Settings, result: dict[str, Any], wall_seconds: float, command: str) -> str:
     """``table2.md``: the paper's Table II beside ours, then the details per arena."""
     names = settings.arenas
+    converged = settings.planner != "sampler"
     lines = [
-        "# Table II, reproduced",
+        "# Table II, reproduced" + (" (converged planner)" if converged else ""),
         "",
-        f"Command: `{command}` (wall time {wall_seconds:.0f} s). Predictive shield: **K = {settings.k}** planning "
-        f"backups per unverified step, **ε = {settings.epsilon:g}**, α = 0.1, γ = 0.99; Dyna-Q with the paper's "
+        f"Command: `{command}` (wall time {wall_seconds:.0f} s). Predictive shield: " + _planner_text(settings)
+        + f", **ε = {settings.epsilon:g}**, α = 0.1, γ = 0.99; Dyna-Q with the paper's "
         f"Table I defaults. {len(settings.seeds)} seeds × the start cells of each arena (the paper's 6 in its arenas) "
         f"({len(settings.qnetwork_seeds)} seeds for the Q-network row); episodes stop after "
         f"{settings.max_steps} steps (stuck).",
@@ -186,20 +216,23 @@ def render_markdown(settings: Settings, result: dict[str, Any], wall_seconds: fl
             f"## {name}",
             "",
             "| Method | runs | success | collisions | stuck | loops | interventions/ep | ms/step | "
-            "ms per planning step | planning steps/ep |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "ms per planning step | planning steps/ep |" + (" sweeps/decision | backups/decision |" if converged else ""),
+            "|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if converged else ""),
         ]
         for m in METHODS:
             r = result[name][m]
             if not r["runs"]:
-                lines.append(f"| {LABELS[m]} | 0 | not run | | | | | | | |")
+                lines.append(f"| {LABELS[m]} | 0 | not run | | | | | | | |" + (" | |" if converged else ""))
                 continue
-            lines.append("| " + " | ".join([
+            cells = [
                 LABELS[m], str(r["runs"]), f"{r['success_rate']:.0%}", str(r["collisions"]), str(r["stuck"]),
                 f"{r['loops_per_episode']:.0%}",
                 fmt_float(r["interventions_per_episode"], 2), _ms(r["seconds_per_step"]),
                 _ms(r["planning_seconds_mean"]), fmt_float(r["planned_steps_per_episode"], 2),
-            ]) + " |")
+            ]
+            if converged:
+                cells += [fmt_float(r.get("sweeps_per_decision"), 1), fmt_float(r.get("backups_per_decision"), 0)]
+            lines.append("| " + " | ".join(cells) + " |")
         tr = result[name]["retrained-dyna-q"]["training"]
         if tr:
             lines += ["", f"Retrained Dyna-Q's cost in {name} (mean per seed): {tr['episodes']:.0f} episodes, "
@@ -215,20 +248,26 @@ def render_markdown(settings: Settings, result: dict[str, Any], wall_seconds: fl
     return "\n".join(lines)
 
 def render_sweep_markdown(settings: SweepSettings, result: dict[str, Any], wall_seconds: float, command: str) -> str:
+    converged = settings.planner != "sampler"
+    budget = "tolerance" if converged else "K"
     lines = [
-        "# Sweep over the planning budget K (and ε)",
+        "# Sweep over the converged planner's tolerance (and ε)" if converged else "# Sweep over the planning budget K (and ε)",
         "",
         f"Command: `{command}` (wall time {wall_seconds:.0f} s). {len(settings.seeds)} seeds × the start cells of "
         f"each arena, per setting; step limit {settings.max_steps}. Ratio: mean over successful runs (∞ where any failed).",
         "",
     ]
     for name in settings.arenas:
-        lines += [f"## {name}", "", "| K | ε | N | ratio | success | stuck | collisions | ms/step | ms per planning step |",
-                  "|---|---|---|---|---|---|---|---|---|"]
+        extra_head = " sweeps/decision | backups/decision |" if converged else ""
+        lines += [f"## {name}", "", f"| {budget} | ε | N | ratio | success | stuck | collisions | ms/step | "
+                  "ms per planning step |" + extra_head, "|---|---|---|---|---|---|---|---|---|" + ("---|---|" if converged else "")]
         for key, r in result[name].items():
-            lines.append("| " + " | ".join([str(r["K"]), f"{r['epsilon']:g}", str(r["horizon"]), _ratio_cell(r),
-                                            f"{r['success_rate']:.0%}", str(r["stuck"]), str(r["collisions"]),
-                                            _ms(r["seconds_per_step"]), _ms(r["planning_seconds_mean"])]) + " |")
+            cells = [f"{r[budget]:g}", f"{r['epsilon']:g}", str(r["horizon"]), _ratio_cell(r),
+                     f"{r['success_rate']:.0%}", str(r["stuck"]), str(r["collisions"]),
+                     _ms(r["seconds_per_step"]), _ms(r["planning_seconds_mean"])]
+            if converged:
+                cells += [fmt_float(r.get("sweeps_per_decision"), 1), fmt_float(r.get("backups_per_decision"), 0)]
+            lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
 

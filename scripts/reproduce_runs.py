@@ -28,7 +28,7 @@ from shieldgame.metrics import RunOutcome, outcome_of
 __all__ = [
     "ARENAS", "PAPER_STARTS", "METHODS", "HORIZONS", "SHIELDED", "DYNA_METHODS", "DEFAULT_K", "DEFAULT_EPSILON",
     "QUICK_SEEDS", "FULL_SEEDS", "QUICK_QNETWORK_SEEDS", "DEFAULT_MAX_STEPS", "SWEEP_KS", "SWEEP_EPSILONS",
-    "SWEEP_SEEDS", "SWEEP_HORIZONS", "ROOT_SEED", "DEFAULT_JOBS", "Settings", "SweepSettings", "derived_seed",
+    "SWEEP_SEEDS", "SWEEP_HORIZONS", "SWEEP_TOLERANCES", "DEFAULT_TOLERANCE", "ROOT_SEED", "DEFAULT_JOBS", "Settings", "SweepSettings", "derived_seed",
     "arena_key", "method_key", "start_cells", "warm_up", "run_dyna_task", "run_qnetwork_task", "run_sweep_task",
     "sweep_key", "run_tasks", "optimal_outcomes", "collect", "collect_sweep",
 ]
@@ -66,6 +66,9 @@ DEFAULT_MAX_STEPS = 100
 SWEEP_KS: tuple[int, ...] = (100, 300, 1000, 3000, 10000)
 SWEEP_EPSILONS: tuple[float, ...] = (0.0, 0.1, 0.2)
 SWEEP_SEEDS = 10
+#: The converged planner's sweep grid: its stopping tolerance plays the part of the sampler's K.
+SWEEP_TOLERANCES: tuple[float, ...] = (1e-1, 1e-2, 1e-4, 1e-6, 1e-8)
+DEFAULT_TOLERANCE = 1e-8
 SWEEP_HORIZONS: tuple[int, ...] = (0, 1, 2)
 #: Root of every derived seed (changing it changes every run, nothing else does).
 ROOT_SEED = 20240501
@@ -83,15 +86,26 @@ class Settings:
     max_steps: int = DEFAULT_MAX_STEPS
     arenas: tuple[str, ...] = ARENAS
     qnetwork_episodes: int | None = None  # None: the learner's default (300)
+    planner: str = "sampler"  # the predictive shield's planner: the paper's K draws, or "converged" sweeps
+    tolerance: float = DEFAULT_TOLERANCE  # the converged planner's stopping rule
 
 @dataclass(frozen=True)
 class SweepSettings:
+    """A sweep over the planning budget (K for the sampler, the tolerance for the converged planner), ε and N."""
+
     seeds: tuple[int, ...]
     ks: tuple[int, ...] = SWEEP_KS
     epsilons: tuple[float, ...] = SWEEP_EPSILONS
     horizons: tuple[int, ...] = SWEEP_HORIZONS
     max_steps: int = DEFAULT_MAX_STEPS
     arenas: tuple[str, ...] = ARENAS
+    planner: str = "sampler"
+    tolerances: tuple[float, ...] = SWEEP_TOLERANCES
+
+    @property
+    def budgets(self) -> tuple[float, ...]:
+        """The swept budget axis: the K values, or the converged planner's tolerances."""
+        return self.ks if self.planner == "sampler" else self.tolerances
 
 def derived_seed(*keys: int) -> int:
     """A 32-bit seed from (ROOT_SEED, *keys): the same keys, the same seed, in any process."""
@@ -127,11 +141,12 @@ def _play_one(test_arena: Any, learner: Any, shield: Any, *, enforce: bool, star
                  episodes=1, seed=seed, starts=start, max_cycles=max_steps)
     return outcome_of(trace, optimal, seed=seed)
 
-def _predictive(controller: Any, learner: Any, horizon: int, k: int, epsilon: float, seed: int) -> Any:
+def _predictive(controller: Any, learner: Any, horizon: int, k: int, epsilon: float, seed: int,
+                planner: str = "sampler", tolerance: float = 1e-8) -> Any:
     from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
 
     return PredictiveShield(controller, learner, PredictiveConfig(
-        horizon=horizon, planning_steps=k, epsilon=epsilon, seed=seed))
+        horizon=horizon, planning_steps=k, epsilon=epsilon, seed=seed, planner=planner, tolerance=tolerance))
 
 def _train_dyna(arena: Any, seed: int) -> tuple[Any, Any]:
     from shieldgame.agents.dyna_q import DynaQ
@@ -163,11 +178,12 @@ def warm_up() -> None:
     learner.train(test, seed=0)
     start = start_cells("paper-gate")[0]
     d = deployment_copy(learner)
-    for n in (0, 1):
-        shield = _predictive(controller, d, n, 10, 0.5, 0)
-        for a in range(controller.n_actions):
-            shield.decide(start, a, 0)
-        shield.plan(start, 0)
+    for planner in ("sampler", "converged"):
+        for n in (0, 1):
+            shield = _predictive(controller, d, n, 10, 0.5, 0, planner)
+            for a in range(controller.n_actions):
+                shield.decide(start, a, 0)
+            shield.plan(start, 0)
     _play_one(test, d, FallbackShield(controller), enforce=True, start=start, seed=0, max_steps=3,
               optimal=arenas.optimal_steps(test, start))
     _WARM = True
@@ -202,7 +218,8 @@ def run_dyna_task(name: str, seed: int, settings: Settings) -> dict[str, Any]:
                               seed=run_seed, max_steps=settings.max_steps, optimal=optimal)
             else:
                 d = deployment_copy(learner)
-                shield = _predictive(controller, d, HORIZONS[method], settings.k, settings.epsilon, run_seed)
+                shield = _predictive(controller, d, HORIZONS[method], settings.k, settings.epsilon, run_seed,
+                                     settings.planner, settings.tolerance)
                 o = _play_one(test, d, shield, enforce=True, start=start, seed=run_seed,
                               max_steps=settings.max_steps, optimal=optimal)
             outcomes[method].append(o)
@@ -230,14 +247,18 @@ def run_qnetwork_task(name: str, seed: int, settings: Settings) -> dict[str, Any
     for start in start_cells(name):
         run_seed = derived_seed(akey, seed, 2, method_key(method), start)
         learner.buffer.model = trained_model.copy()  # each run starts from the trained sample model
-        shield = _predictive(controller, learner, HORIZONS[method], settings.k, settings.epsilon, run_seed)
+        shield = _predictive(controller, learner, HORIZONS[method], settings.k, settings.epsilon, run_seed,
+                             settings.planner, settings.tolerance)
         out.append(_play_one(test, learner, shield, enforce=True, start=start, seed=run_seed,
                              max_steps=settings.max_steps, optimal=arenas.optimal_steps(test, start)))
     return {"outcomes": {method: out}, "training": None}
 
-def run_sweep_task(name: str, seed: int, ks: Sequence[int], epsilons: Sequence[float], horizons: Sequence[int],
-                   max_steps: int) -> dict[str, Any]:
-    """The predictive shield over a grid of (K, epsilon, N), one arena and seed, every start."""
+def run_sweep_task(name: str, seed: int, ks: Sequence[float], epsilons: Sequence[float], horizons: Sequence[int],
+                   max_steps: int, planner: str = "sampler") -> dict[str, Any]:
+    """The predictive shield over a grid of (budget, epsilon, N), one arena and seed, every start.
+
+    The budget is K for the sampler and the stopping tolerance for the converged planner.
+    """
     warm_up()
     from shieldgame import SafetyController
 
@@ -251,16 +272,25 @@ def run_sweep_task(name: str, seed: int, ks: Sequence[int], epsilons: Sequence[f
             for n in horizons:
                 runs = []
                 for start in start_cells(name):
-                    run_seed = derived_seed(akey, seed, 4, int(k), int(round(eps * 1e6)), int(n), start)
+                    if planner == "sampler":
+                        run_seed = derived_seed(akey, seed, 4, int(k), int(round(eps * 1e6)), int(n), start)
+                        shield_args = (int(k), float(eps))
+                    else:
+                        run_seed = derived_seed(akey, seed, 7, arena_key(f"{k:g}"), int(round(eps * 1e6)), int(n), start)
+                        shield_args = (0, float(eps))
                     d = deployment_copy(learner)
-                    runs.append(_play_one(test, d, _predictive(controller, d, int(n), int(k), float(eps), run_seed),
-                                          enforce=True, start=start, seed=run_seed, max_steps=max_steps,
-                                          optimal=arenas.optimal_steps(test, start)))
-                out[sweep_key(k, eps, n)] = runs
+                    shield = _predictive(controller, d, int(n), *shield_args, run_seed, planner,
+                                         float(k) if planner != "sampler" else DEFAULT_TOLERANCE)
+                    runs.append(_play_one(test, d, shield, enforce=True, start=start, seed=run_seed,
+                                          max_steps=max_steps, optimal=arenas.optimal_steps(test, start)))
+                out[sweep_key(k, eps, n, planner)] = runs
     return {"outcomes": out}
 
-def sweep_key(k: int, eps: float, n: int) -> str:
-    return f"K={int(k)},eps={float(eps):g},N={int(n)}"
+def sweep_key(budget: float, eps: float, n: int, planner: str = "sampler") -> str:
+    """The sweep's row key: ``K=..,eps=..,N=..`` (sampler) or ``tol=..,eps=..,N=..`` (converged planner)."""
+    if planner == "sampler":
+        return f"K={int(budget)},eps={float(eps):g},N={int(n)}"
+    return f"tol={float(budget):g},eps={float(eps):g},N={int(n)}"
 
 def _call(task: tuple[str, Callable[..., dict[str, Any]], tuple[Any, ...]]) -> tuple[str, dict[str, Any]]:
     key, fn, args = task
@@ -366,21 +396,21 @@ def collect(settings: Settings, jobs: int, progress: bool) -> dict[str, Any]:
 def collect_sweep(settings: SweepSettings, jobs: int, progress: bool) -> dict[str, dict[str, list[RunOutcome]]]:
     """Every run of the sweep: {arena: {"K=..,eps=..,N=..": [RunOutcome over seeds and starts]}}."""
     tasks, sizes = [], {}
-    per_task = len(settings.ks) * len(settings.epsilons) * len(settings.horizons)
+    per_task = len(settings.budgets) * len(settings.epsilons) * len(settings.horizons)
     for name in settings.arenas:
         for seed in settings.seeds:
             key = f"sweep|{name}|{seed}"
-            tasks.append((key, run_sweep_task, (name, seed, settings.ks, settings.epsilons, settings.horizons,
-                                                settings.max_steps)))
+            tasks.append((key, run_sweep_task, (name, seed, settings.budgets, settings.epsilons, settings.horizons,
+                                                settings.max_steps, settings.planner)))
             sizes[key] = per_task * len(start_cells(name))
     results = run_tasks(tasks, sizes, jobs, progress, "sweep")
     out: dict[str, dict[str, list[RunOutcome]]] = {}
     for name in settings.arenas:
         out[name] = {}
-        for k in settings.ks:
+        for k in settings.budgets:
             for eps in settings.epsilons:
                 for n in settings.horizons:
-                    key = sweep_key(k, eps, n)
+                    key = sweep_key(k, eps, n, settings.planner)
                     out[name][key] = [o for seed in settings.seeds
                                       for o in results[f"sweep|{name}|{seed}"]["outcomes"][key]]
     return out

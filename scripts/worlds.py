@@ -161,13 +161,13 @@ def _say(bar: Any, line: str) -> None:
 
 
 def cliff_experiment(episodes: int, seeds: int, max_steps: int, planning_k: int, out: Path,
-                     progress: bool = True) -> dict[str, Any]:
+                     progress: bool = True, planner: str = "sampler") -> dict[str, Any]:
     rows = 2 * len(CLIFF_VARIANTS)
     print(f"cliff: CliffWalking-v1, {rows} learner/shield rows x {seeds} seed{'' if seeds == 1 else 's'} "
           f"x {episodes} episodes", flush=True)
     bar = _bar(rows * seeds * episodes, "cliff", progress)
     results: dict[str, Any] = {"config": {**CLIFF_CONFIG, "episodes": episodes, "seeds": seeds, "max_steps": max_steps,
-                                          "dyna_planning_steps": 10, "predictive": {"N": 1, "K": planning_k}}, "runs": {}}
+                                          "dyna_planning_steps": 10, "predictive": {"N": 1, "K": planning_k, "planner": planner}}, "runs": {}}
     for learner_name in ("dyna-q", "q-learning"):
         for kind, credit in CLIFF_VARIANTS:
             returns, falls, seconds = [], [], []
@@ -178,7 +178,7 @@ def cliff_experiment(episodes: int, seeds: int, max_steps: int, planning_k: int,
                     learner = DynaQ(arena.n_states, arena.n_actions, DynaQConfig(planning_steps=10, **CLIFF_CONFIG), seed=seed)
                 else:
                     learner = QLearning(arena.n_states, arena.n_actions, DynaQConfig(planning_steps=0, **CLIFF_CONFIG), seed=seed)
-                pcfg = PredictiveConfig(horizon=1, planning_steps=planning_k, seed=seed)
+                pcfg = PredictiveConfig(horizon=1, planning_steps=planning_k, seed=seed, planner=planner)
                 shield = make_shield(kind, controller, learner, pcfg)
                 game = raw_env(arena, controller=controller, enforce_safety=kind != "none")
                 start = time.perf_counter()
@@ -329,7 +329,7 @@ def deploy(learner: DynaQ, arena: Any, kind: str, predictive: PredictiveConfig, 
 
 
 def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int, horizons: tuple[int, ...], out: Path,
-                        progress: bool = True) -> dict[str, Any]:
+                        progress: bool = True, planner: str = "sampler") -> dict[str, Any]:
     kinds = ["none", "fallback"] + [f"predictive-N{n}" for n in horizons]
     print(f"minigrid: Dyna-Q trained {episodes} episodes on {MINIGRID_TRAIN} and deployed under {len(kinds)} shields, "
           f"{seeds} seed{'' if seeds == 1 else 's'}", flush=True)
@@ -358,7 +358,7 @@ def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int
                 else:
                     player = carry_over(learner, source, arena)
                 n = int(kind.rsplit("N", 1)[1]) if kind.startswith("predictive") else 1
-                pcfg = PredictiveConfig(horizon=n, planning_steps=planning_k, seed=seed)
+                pcfg = PredictiveConfig(horizon=n, planning_steps=planning_k, seed=seed, planner=planner)
                 ep = deploy(player, arena, "predictive" if kind.startswith("predictive") else kind, pcfg)
                 ep.start = opt  # keep the optimum beside the episode
                 rows[kind][world].append(ep)
@@ -368,7 +368,7 @@ def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int
             # The GIF shows the first seed whose run reaches the goal (the table counts every seed);
             # if none does, the last seed's run.
             arena = _minigrid_arena("MiniGrid-DistShift1-v0", render=True)
-            pcfg = PredictiveConfig(horizon=horizons[-1], planning_steps=planning_k, seed=seed)
+            pcfg = PredictiveConfig(horizon=horizons[-1], planning_steps=planning_k, seed=seed, planner=planner)
             ep = deploy(deployment_copy(learner), arena, "predictive", pcfg, record=True)
             if ep.goal or seed == seeds - 1:
                 save_gif(ep.frames, out / "minigrid-distshift1-predictive.gif", seconds_per_frame=0.3)
@@ -389,7 +389,7 @@ def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int
             }
     results = {
         "config": {"train": MINIGRID_TRAIN, "train_episodes": episodes, "seeds": seeds, "lavagap_layouts": layouts,
-                   "dyna_q": MINIGRID_TRAIN_CONFIG, "predictive_K": planning_k, "horizons": list(horizons),
+                   "dyna_q": MINIGRID_TRAIN_CONFIG, "predictive_K": planning_k, "planner": planner, "horizons": list(horizons),
                    "gif_seed": gif_seed},
         "train_lava_deaths_per_seed": train_deaths, "train_seconds_per_seed": train_seconds,
         "optimal_steps": optimal, "table": table,
@@ -404,7 +404,9 @@ def minigrid_markdown(results: dict[str, Any], kinds: list[str]) -> str:
     cfg = results["config"]
     lines = [
         f"Dyna-Q trained {cfg['train_episodes']} episodes unshielded on {cfg['train']} ({cfg['seeds']} seed{'' if cfg['seeds'] == 1 else 's'}), "
-        f"deployed greedily; LavaGapS7 over {cfg['lavagap_layouts']} gap layouts per seed; predictive K = {cfg['predictive_K']}.",
+        f"deployed greedily; LavaGapS7 over {cfg['lavagap_layouts']} gap layouts per seed; predictive shield: "
+        + (f"K = {cfg['predictive_K']}." if cfg.get("planner", "sampler") == "sampler"
+           else "the converged planner (sweeps to the window's fixed point; K not used)."),
         "",
         "success rate (runs) / lava deaths / path ratio (steps / optimal, successful runs):",
         "",
@@ -429,7 +431,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: results/worlds under the current directory)")
     parser.add_argument("--seeds", type=positive_int, default=None, help="seeds per experiment (default 3, quick 1)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.add_argument("--planner", choices=("sampler", "converged"), default="sampler",
+                        help="the predictive shield's planner (default: sampler, the paper's K random backups); "
+                             "converged writes under <out>/converged by default")
     args = parser.parse_args(argv)
+    if args.planner == "converged" and args.out == DEFAULT_OUT:
+        args.out = DEFAULT_OUT / "converged"
     if args.only in (None, "minigrid"):
         try:
             import minigrid  # noqa: F401
@@ -444,12 +451,13 @@ def main(argv: list[str] | None = None) -> int:
         # K = 300 while training: an applied-only learner keeps proposing the cliff, so
         # nearly every step is planned; 300 backups cover the 1-step window many times.
         cliff_experiment(episodes=60 if args.quick else 200, seeds=seeds, max_steps=500, planning_k=300, out=args.out,
-                         progress=not args.no_progress)
+                         progress=not args.no_progress, planner=args.planner)
     if args.only in (None, "minigrid"):
         # 3000 episodes: MiniGrid's reward is sparse (only at the goal); with 1000
         # episodes the greedy policy did not yet reach the goal of the training world.
         minigrid_experiment(seeds=seeds, episodes=3000, layouts=2 if args.quick else 5,
-                            planning_k=3000, horizons=(1, 2), out=args.out, progress=not args.no_progress)
+                            planning_k=3000, horizons=(1, 2), out=args.out, progress=not args.no_progress,
+                            planner=args.planner)
     return 0
 
 

@@ -128,7 +128,9 @@ class RunOutcome:
         planned_steps, planned_seconds: the steps on which a predictive shield
             planned, and their summed decision time.
         path: the visited cells, start first (len = steps + 1).
-        seed, start: identify the run; ``extra`` holds anything else.
+        seed, start: identify the run; ``extra`` holds anything else (from
+            :func:`outcome_of`: ``backups`` and ``sweeps``, the planning work
+            summed over the planned steps).
     """
 
     steps: int
@@ -196,6 +198,10 @@ def outcome_of(trace: Any, optimal: int | None, *, seed: int | None = None) -> R
         path=path,
         seed=seed,
         start=int(records[0].state),
+        extra={
+            "backups": int(sum(r.diagnostics.get("updates", 0) for r in planned)),
+            "sweeps": int(sum(r.diagnostics.get("sweeps", 0) for r in planned)),
+        },
     )
 
 

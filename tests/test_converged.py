@@ -188,3 +188,76 @@ def test_converged_planner_never_applies_an_unsafe_action(grid: GridMap, seed, a
                             episodes=2, seed=seed, max_cycles=120)
     assert not trace.column("collision").any()
     assert trace.column("verified_safe").all()
+
+
+# ---------------------------------------------------------------------------
+# the command lines
+# ---------------------------------------------------------------------------
+def test_reproduce_writes_the_table_and_figures_for_the_converged_planner(tmp_path):
+    import json
+
+    from shieldgame.scripts import reproduce
+
+    out = tmp_path / "conv"
+    argv = ["--planner", "converged", "--epsilon", "0", "--seeds", "1", "--qnetwork-seeds", "0", "--max-steps", "40",
+            "--jobs", "1", "--no-progress", "--out", str(out)]
+    assert reproduce.main(argv) == 0
+    data = json.loads((out / "table2.json").read_text())
+    row = data["paper-obstacle"]["predictive-n2"]
+    assert row["planner"] == "converged" and row["tolerance"] == 1e-8 and row["K"] is None
+    assert row["collisions"] == 0 and row["success_rate"] == 1.0
+    assert row["sweeps_per_decision"] >= 1 and row["backups_per_decision"] > 0
+    assert data["paper-obstacle"]["fallback-shield"]["planner"] is None  # not a planning method
+    for name in ("table2.md", "trajectories-paper-obstacle.png", "trajectories-paper-gate.png", "decision_time.png"):
+        assert (out / name).stat().st_size > 0, name
+    assert "converged planner" in (out / "table2.md").read_text()
+
+
+def test_reproduce_sweeps_the_tolerance(tmp_path):
+    import json
+
+    from shieldgame.scripts import reproduce
+
+    out = tmp_path / "sweep"
+    assert reproduce.main(["--planner", "converged", "--sweep-tolerance", "1e-2,1e-8", "--sweep-epsilons", "0",
+                           "--seeds", "1", "--max-steps", "30", "--jobs", "1", "--no-progress", "--out", str(out)]) == 0
+    data = json.loads((out / "sweep_tolerance.json").read_text())
+    assert set(data["paper-gate"]) == {f"tol={t},eps=0,N={n}" for t in ("0.01", "1e-08") for n in (0, 1, 2)}
+    row = data["paper-obstacle"]["tol=1e-08,eps=0,N=2"]
+    assert row["tolerance"] == 1e-8 and row["runs"] == 6 and row["collisions"] == 0 and row["backups_per_decision"] > 0
+    assert (out / "sweep_tolerance.png").stat().st_size > 0 and not (out / "sweep_k.json").exists()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--planner", "converged", "--k", "100"], "sampler's planning budget"),
+    (["--planner", "converged", "--sweep-k"], "sampler's planning budget"),
+    (["--tolerance", "1e-6"], "applies to --planner converged"),
+    (["--sweep-tolerance"], "applies to --planner converged"),
+    (["--planner", "converged", "--tolerance", "0"], "positive"),
+    (["--planner", "converged", "--sweep-tolerance", "1e-3,-1"], "positive numbers"),
+    (["--planner", "converged", "--sweep-tolerance", "--tolerance", "1e-3"], "--tolerance applies to the table"),
+    (["--planner", "fast"], "invalid choice"),
+])
+def test_reproduce_refuses_planner_options_that_do_not_fit(argv, message, tmp_path, capsys):
+    import re
+
+    from shieldgame.scripts import reproduce
+
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as err:
+        reproduce.main([*argv, "--out", str(out)])
+    assert err.value.code == 2
+    assert re.search(re.escape(message), capsys.readouterr().err)
+    assert not out.exists()
+
+
+def test_worlds_runs_the_converged_planner(tmp_path):
+    import json
+
+    from shieldgame.scripts import worlds
+
+    results = worlds.cliff_experiment(episodes=3, seeds=1, max_steps=100, planning_k=50, out=tmp_path, planner="converged")
+    assert results["config"]["predictive"]["planner"] == "converged"
+    for learner in ("dyna-q", "q-learning"):
+        assert results["runs"][f"{learner}/predictive"]["falls_total_per_seed"] == [0]
+    assert json.loads((tmp_path / "cliff.json").read_text())["config"]["predictive"]["planner"] == "converged"
