@@ -170,6 +170,9 @@ def build_parser() -> argparse.ArgumentParser:
                              "the window's fixed point (default output folder then results/converged/)")
     parser.add_argument("--tolerance", type=positive_float, default=None,
                         help="the converged planner's stopping rule: the largest change of a sweep (default 1e-8; the error bound is gamma * tolerance / (1 - gamma))")
+    parser.add_argument("--window-margin", type=non_negative_int, default=0,
+                        help="plan on Reach-bar(s, N + margin) while the verified-safe check keeps N (default 0: "
+                             "Algorithm 1)")
     parser.add_argument("--max-steps", type=positive_int, default=DEFAULT_MAX_STEPS,
                         help=f"step limit of a deployment episode (default {DEFAULT_MAX_STEPS}); beyond it a run is stuck")
     parser.add_argument("--sweep-k", nargs="?", const=SWEEP_KS, default=None, type=_int_list, metavar="K1,K2,...",
@@ -203,7 +206,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if sweeping:
         flag = "--sweep-k" if args.sweep_k is not None else "--sweep-tolerance"
         for option, value in (("--qnetwork-seeds", args.qnetwork_seeds), ("--k", args.k), ("--tolerance", args.tolerance),
-                              ("--epsilon", args.epsilon), ("--full", args.full or None)):
+                              ("--epsilon", args.epsilon), ("--full", args.full or None),
+                              ("--window-margin", args.window_margin or None)):
             if value is not None:
                 parser.error(f"{option} applies to the table, not to {flag} (the sweep takes {flag} V1,V2,..., "
                              "--sweep-epsilons and --seeds)")
@@ -251,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
         settings = Settings(seeds=tuple(range(args.n_seeds)), qnetwork_seeds=tuple(range(args.qnetwork_seeds)),
                             k=args.k, epsilon=args.epsilon, max_steps=args.max_steps,
                             qnetwork_episodes=args.qnetwork_episodes, arenas=args.arenas,
-                            planner=args.planner, tolerance=args.tolerance)
+                            planner=args.planner, tolerance=args.tolerance, window_margin=args.window_margin)
         collected = collect(settings, args.jobs, progress)
         result = table(settings, collected)
         wall = time.perf_counter() - tic

@@ -99,6 +99,8 @@ def table(settings: Settings, collected: dict[str, Any]) -> dict[str, Any]:
                 row["tolerance"] = settings.tolerance if method in HORIZONS else None
                 row.update(_planning_work(runs[method]) if method in HORIZONS else
                            {"sweeps_per_decision": None, "backups_per_decision": None})
+            if settings.window_margin:
+                row["window_margin"] = settings.window_margin if method in HORIZONS else None
             row["epsilon"] = settings.epsilon if method in HORIZONS else None
             row["max_steps"] = settings.max_steps if method != "optimal" else None
             if method == "retrained-dyna-q":
@@ -158,10 +160,12 @@ def _ms(v: float | None) -> str:
     return "n/a" if v is None else f"{v * 1e3:.3f}"
 
 def _planner_text(settings: Settings) -> str:
+    margin = (f", planning window N + {settings.window_margin} (the verified-safe check keeps N)"
+              if settings.window_margin else "")
     if settings.planner == "sampler":
-        return f"**K = {settings.k}** planning backups per unverified step"
+        return f"**K = {settings.k}** planning backups per unverified step" + margin
     return (f"the **converged planner** (sweeps of the window's backups until the largest change is below "
-            f"{settings.tolerance:g}; K is not used; ties among exact maxima broken at random)")
+            f"{settings.tolerance:g}; K is not used; ties among exact maxima broken at random)" + margin)
 
 
 def render_markdown(settings: Settings, result: dict[str, Any], wall_seconds: float, command: str) -> str:

@@ -88,6 +88,7 @@ class Settings:
     qnetwork_episodes: int | None = None  # None: the learner's default (300)
     planner: str = "sampler"  # the predictive shield's planner: the paper's K draws, or "converged" sweeps
     tolerance: float = DEFAULT_TOLERANCE  # the converged planner's stopping rule
+    window_margin: int = 0  # planning window beyond N (PredictiveConfig.window_margin); 0 is Algorithm 1
 
 @dataclass(frozen=True)
 class SweepSettings:
@@ -142,11 +143,12 @@ def _play_one(test_arena: Any, learner: Any, shield: Any, *, enforce: bool, star
     return outcome_of(trace, optimal, seed=seed)
 
 def _predictive(controller: Any, learner: Any, horizon: int, k: int, epsilon: float, seed: int,
-                planner: str = "sampler", tolerance: float = 1e-8) -> Any:
+                planner: str = "sampler", tolerance: float = DEFAULT_TOLERANCE, window_margin: int = 0) -> Any:
     from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
 
     return PredictiveShield(controller, learner, PredictiveConfig(
-        horizon=horizon, planning_steps=k, epsilon=epsilon, seed=seed, planner=planner, tolerance=tolerance))
+        horizon=horizon, planning_steps=k, epsilon=epsilon, seed=seed, planner=planner, tolerance=tolerance,
+        window_margin=window_margin))
 
 def _train_dyna(arena: Any, seed: int) -> tuple[Any, Any]:
     from shieldgame.agents.dyna_q import DynaQ
@@ -219,7 +221,7 @@ def run_dyna_task(name: str, seed: int, settings: Settings) -> dict[str, Any]:
             else:
                 d = deployment_copy(learner)
                 shield = _predictive(controller, d, HORIZONS[method], settings.k, settings.epsilon, run_seed,
-                                     settings.planner, settings.tolerance)
+                                     settings.planner, settings.tolerance, settings.window_margin)
                 o = _play_one(test, d, shield, enforce=True, start=start, seed=run_seed,
                               max_steps=settings.max_steps, optimal=optimal)
             outcomes[method].append(o)
@@ -248,7 +250,7 @@ def run_qnetwork_task(name: str, seed: int, settings: Settings) -> dict[str, Any
         run_seed = derived_seed(akey, seed, 2, method_key(method), start)
         learner.buffer.model = trained_model.copy()  # each run starts from the trained sample model
         shield = _predictive(controller, learner, HORIZONS[method], settings.k, settings.epsilon, run_seed,
-                             settings.planner, settings.tolerance)
+                             settings.planner, settings.tolerance, settings.window_margin)
         out.append(_play_one(test, learner, shield, enforce=True, start=start, seed=run_seed,
                              max_steps=settings.max_steps, optimal=arenas.optimal_steps(test, start)))
     return {"outcomes": {method: out}, "training": None}
