@@ -152,9 +152,11 @@ class ToyTextArena(gymnasium.Env):
         )
         #: The controller's default fallback: these worlds have no stop, so action 0 where it is safe.
         self.fallback_action = 0
-        #: The grid's shape where the env is a grid in row-major order (FrozenLake's ``desc``,
-        #: CliffWalking's ``shape``), else None: frames draw arrows per cell, encoders use (row, col).
-        self.rows, self.cols = self._grid_shape(base)
+        # ``rows`` and ``cols`` exist only where the env is a grid in row-major order (FrozenLake's
+        # ``desc``, CliffWalking's ``shape``): frames draw arrows per cell, encoders use (row, col).
+        rows, cols = self._grid_shape(base)
+        if rows is not None:
+            self.rows, self.cols = rows, cols
         self._renderers: dict[str, Any] = {}
 
         self._hazard_states = self._default_hazard_states(base) if hazard_states is None else self._mask(hazard_states)

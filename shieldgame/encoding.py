@@ -7,13 +7,16 @@ into a caller's buffer so a game can fill its observation without allocating:
 
 | ``kind``    | size | values                                                   | arenas          |
 |-------------|------|----------------------------------------------------------|-----------------|
-| ``"one-hot"`` | S  | 1 at the state's index, 0 elsewhere                      | every arena     |
+| ``"onehot"`` | S  | 1 at the state's index, 0 elsewhere                      | every arena     |
 | ``"index"``   | 1  | the state index as a float, in ``[0, S-1]``              | every arena     |
 | ``"rowcol"``  | 2  | (row / (rows-1), col / (cols-1)), each in ``[0, 1]``     | grids (``rows``, ``cols``) |
 
 ``"rowcol"`` needs an arena whose states are the cells of a grid in row-major
 order and that says its shape (``rows`` and ``cols``, as grid arenas do); a
 heading-based world (MiniGrid: cell and direction) is not such an arena.
+The kind names are those of :class:`shieldgame.shielded_env.ShieldedEnv`'s
+``observation``; the one-hot vector is written per state, never tabulated,
+so a world of any size can be encoded.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ import numpy as np
 __all__ = ["ENCODINGS", "StateEncoder"]
 
 #: the encodings :class:`StateEncoder` knows
-ENCODINGS: tuple[str, ...] = ("one-hot", "index", "rowcol")
+ENCODINGS: tuple[str, ...] = ("onehot", "index", "rowcol")
 
 
 class StateEncoder:
@@ -43,7 +46,7 @@ class StateEncoder:
             (for a ``gymnasium.spaces.Box``).
     """
 
-    def __init__(self, n_states: int, kind: str = "one-hot", *, shape: tuple[int, int] | None = None) -> None:
+    def __init__(self, n_states: int, kind: str = "onehot", *, shape: tuple[int, int] | None = None) -> None:
         if isinstance(n_states, bool) or not isinstance(n_states, (int, np.integer)) or n_states < 1:
             raise ValueError(f"n_states must be a positive integer, got {n_states!r}")
         if kind not in ENCODINGS:
@@ -59,12 +62,12 @@ class StateEncoder:
             self._cols = cols
             # A 1-wide axis has a single coordinate: 0, not a division by zero.
             self._scale = np.array([1.0 / max(rows - 1, 1), 1.0 / max(cols - 1, 1)], dtype=np.float32)
-        self.size = {"one-hot": self.n_states, "index": 1, "rowcol": 2}[kind]
+        self.size = {"onehot": self.n_states, "index": 1, "rowcol": 2}[kind]
         self.low = np.zeros(self.size, dtype=np.float32)
         self.high = np.full(self.size, float(self.n_states - 1) if kind == "index" else 1.0, dtype=np.float32)
 
     @classmethod
-    def for_arena(cls, arena: Any, kind: str = "one-hot") -> StateEncoder:
+    def for_arena(cls, arena: Any, kind: str = "onehot") -> StateEncoder:
         """The encoder of ``arena`` (its ``Discrete`` observation space; ``rows``/``cols`` for ``"rowcol"``)."""
         base = getattr(arena, "unwrapped", arena)
         n = getattr(getattr(arena, "observation_space", None), "n", None)
@@ -76,7 +79,7 @@ class StateEncoder:
 
     def write(self, state: int, out: np.ndarray) -> None:
         """Write the encoding of ``state`` into ``out`` (a float32 view of length ``size``)."""
-        if self.kind == "one-hot":
+        if self.kind == "onehot":
             out[:] = 0.0
             out[state] = 1.0
         elif self.kind == "index":

@@ -38,7 +38,7 @@ observation space. With ``shared_observation=True`` both seats see the same
 
 | part          | length | value                                                                 |
 |---------------|--------|-----------------------------------------------------------------------|
-| state         | E      | the state in the ``encoding`` of :class:`shieldgame.encoding.StateEncoder` (``"one-hot"`` by default, ``"rowcol"``, ``"index"``) |
+| state         | E      | the state in the ``encoding`` of :class:`shieldgame.encoding.StateEncoder` (``"onehot"`` by default, ``"rowcol"``, ``"index"``) |
 | proposal      | A      | one-hot of the learner's pending proposal; all zeros on the learner's turn |
 | time          | 1      | ``min(t / T, 1)``, ``T`` the arena's ``max_steps`` (else the controller's horizon) |
 
@@ -187,7 +187,7 @@ class raw_env(AECEnv):
         collision_penalty: float | None = None,
         render_mode: str | None = None,
         shared_observation: bool = False,
-        encoding: str = "one-hot",
+        encoding: str = "onehot",
         mask_in: str = "observation",
         max_cycles: int | None = None,
     ) -> None:
@@ -213,7 +213,7 @@ class raw_env(AECEnv):
             raise TypeError(f"shared_observation must be a bool, got {shared_observation!r}")
         if mask_in not in MASK_PLACES:
             raise ValueError(f"mask_in must be one of {list(MASK_PLACES)}, got {mask_in!r}")
-        if not shared_observation and (mask_in != "observation" or encoding != "one-hot"):
+        if not shared_observation and (mask_in != "observation" or encoding != "onehot"):
             raise ValueError("encoding and mask_in apply to shared_observation=True only")
         if max_cycles is not None:
             max_cycles = integer(max_cycles, "max_cycles", minimum=1)

@@ -77,7 +77,7 @@ def test_mask_in_info_gives_the_box_itself_and_masks_in_info():
     assert game.unwrapped.cycles == 0 and game.terminations[SHIELD]
 
 
-@pytest.mark.parametrize("encoding,size", [("one-hot", 49), ("rowcol", 2), ("index", 1)])
+@pytest.mark.parametrize("encoding,size", [("onehot", 49), ("rowcol", 2), ("index", 1)])
 def test_encodings(encoding, size):
     arena = arenas.make("paper-obstacle", phase="test")
     game = raw_env(arena, shared_observation=True, encoding=encoding)
@@ -89,7 +89,7 @@ def test_encodings(encoding, size):
 
 
 def test_state_encoder_values():
-    assert StateEncoder(4, "one-hot")(2).tolist() == [0, 0, 1, 0]
+    assert StateEncoder(4, "onehot")(2).tolist() == [0, 0, 1, 0]
     assert StateEncoder(4, "index")(3).tolist() == [3.0]
     assert StateEncoder(6, "rowcol", shape=(2, 3))(5).tolist() == [1.0, 1.0]
     assert StateEncoder(3, "rowcol", shape=(1, 3))(1).tolist() == [0.0, 0.5]
