@@ -608,6 +608,103 @@ def bench_pettingzoo_performance(quick: bool) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------
+# the shielded Gymnasium view (third-party learners)
+# ---------------------------------------------------------------------------
+def view_steps(env: Any, actions: list[int]) -> float:
+    """Mean seconds per ``env.step`` over ``actions`` (reset on episode end, resets not timed)."""
+    env.reset(seed=0)
+    total = 0.0
+    step = env.step
+    i, n = 0, len(actions)
+    while i < n:
+        tic = time.perf_counter()
+        while i < n:
+            _, _, terminated, truncated, _ = step(actions[i])
+            i += 1
+            if terminated or truncated:
+                break
+        total += time.perf_counter() - tic
+        env.reset()
+    return total / n
+
+
+@section("shielded-env")
+def bench_shielded_env(quick: bool) -> dict[str, Any]:
+    """ShieldedEnv.step with the fallback shield (paper-obstacle, test) and MaskablePPO's wall time in mask mode.
+
+    The step target: under 40 us mean over 100,000 random proposals. The
+    training target: MaskablePPO on the shielded mask-mode view within 1.05x
+    of the same training (seed, steps) on the unshielded mask-mode view, one
+    run each, interleaved with a warm-up run so neither pays for first calls.
+    """
+    import torch
+    from sb3_contrib import MaskablePPO
+
+    from shieldgame.agents import make_shielded_env
+
+    steps = 20_000 if quick else 100_000
+    rounds = 3 if quick else 5
+    actions = np.random.default_rng(0).integers(5, size=steps).tolist()
+    means = []
+    for _ in range(rounds):
+        env = make_shielded_env("paper-obstacle", "fallback", phase="test")
+        means.append(view_steps(env, actions))
+    raw_means = []
+    for _ in range(rounds):  # the game's own cycle, the same proposals, for scale
+        raw_means.append(_raw_cycles(actions))
+    out: dict[str, Any] = {
+        "steps": steps, "rounds": rounds, "step_us_median": 1e6 * statistics.median(means),
+        "step_us_rounds": [1e6 * m for m in means], "raw_env_cycle_us_median": 1e6 * statistics.median(raw_means),
+        "target_step_us": 40.0,
+    }
+    out["meets_step_target"] = out["step_us_median"] < 40.0
+
+    train_steps = 2048 if quick else 8192
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        def train(shield: str | None) -> float:
+            env = make_shielded_env("paper-obstacle", shield, phase="test", mode="mask", observation="onehot",
+                                    arena_options={"max_steps": 100})
+            model = MaskablePPO("MlpPolicy", env, n_steps=256, batch_size=64, seed=0, device="cpu")
+            tic = time.perf_counter()
+            model.learn(train_steps)
+            return time.perf_counter() - tic
+
+        train(None)  # warm-up: torch's and the policy's first calls
+        unshielded = train(None)
+        shielded = train("fallback")
+    finally:
+        torch.set_num_threads(threads)
+    out.update({
+        "maskable_ppo_steps": train_steps, "maskable_ppo_unshielded_seconds": unshielded,
+        "maskable_ppo_shielded_seconds": shielded, "maskable_ppo_ratio": shielded / unshielded,
+        "target_ratio": 1.05,
+    })
+    out["meets_training_target"] = out["maskable_ppo_ratio"] <= 1.05
+    return out
+
+
+def _raw_cycles(actions: list[int]) -> float:
+    """Mean seconds per raw_env cycle (learner move, shield observation, fallback decision, shield move)."""
+    import shieldgame
+    from shieldgame import SafetyController
+    from shieldgame.agents import FallbackShield
+
+    arena = arenas.make("paper-obstacle", phase="test")
+    shield = FallbackShield(SafetyController.for_arena(arena))
+    game = shieldgame.raw_env(arena)
+    game.reset(seed=0)
+    tic = time.perf_counter()
+    for a in actions:
+        game.step(a)
+        game.step(shield.act(game.observe("shield")))
+        if game.terminations["learner"] or game.truncations["learner"]:
+            game.reset()
+    return (time.perf_counter() - tic) / len(actions)
+
+
+# ---------------------------------------------------------------------------
 # harness
 # ---------------------------------------------------------------------------
 def format_value(value: Any) -> str:

@@ -15,6 +15,20 @@ def test_the_readme_has_examples() -> None:
     assert len(BLOCKS) >= 3
 
 
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    # The examples' networks are tiny: on the 2 shared cores more threads only contend.
+    try:
+        import torch
+    except ModuleNotFoundError:
+        yield
+        return
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.mark.parametrize("index", range(len(BLOCKS)))
 def test_readme_example_runs(index: int, capsys) -> None:
     namespace: dict = {"__name__": "readme_example"}
@@ -23,9 +37,14 @@ def test_readme_example_runs(index: int, capsys) -> None:
     if trace is not None:  # the quick start: the shield takes the learner round the obstacle
         summary = trace.summary()
         assert summary["collisions"] == 0 and summary["goal_rate"] == 1.0 and summary["steps"] == 11
+    runs = namespace.get("runs")
+    if runs is not None:  # a third-party learner deployed under the predictive shield
+        assert runs.summary()["collisions"] == 0
     info = namespace.get("info")
     if isinstance(info, dict) and "applied" in info:  # the AEC loop: a random proposer, never a collision
         assert info["collision"] is False
     collisions = namespace.get("collisions")
-    if collisions is not None:  # the Tianshou example: a DQN learner under a masked DQN shield
-        assert collisions == 0 and len(namespace["shield_moves"]) == 500
+    if collisions is not None:  # the Tianshou and PPO examples: a masked or correcting shield, never a collision
+        assert collisions == 0
+    if "shield_moves" in namespace:  # the Tianshou example collects 500 real steps
+        assert len(namespace["shield_moves"]) == 500

@@ -185,3 +185,15 @@ def test_adapter_bad_input_is_named(trained_dqn) -> None:
         TorchQAdapter.from_view(lambda x: x, view)
     with pytest.raises(ValueError, match="returned shape"):
         TorchQAdapter.from_view(torch.nn.Linear(49, 3), view).q_values(0)
+
+
+def test_the_sb3_deploy_script_writes_its_row(tmp_path) -> None:
+    import json
+
+    from shieldgame.scripts import sb3_deploy
+
+    assert sb3_deploy.main(["--seeds", "1", "--steps", "600", "--arena", "paper-gate", "--out", str(tmp_path)]) == 0
+    result = json.loads((tmp_path / "sb3_dqn.json").read_text())
+    row = result["paper-gate"]["predictive-n1-sb3-dqn"]
+    assert row["runs"] == 6 and row["collisions"] == 0
+    assert "Prediction N=1, SB3 DQN learner" in (tmp_path / "sb3_dqn.md").read_text()
