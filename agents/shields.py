@@ -24,7 +24,7 @@ import numpy as np
 
 from shieldgame.agents.base import greedy_action
 from shieldgame.arenas.base import integer, real
-from shieldgame.controller import SafetyController
+from shieldgame.controller_protocol import Controller
 from shieldgame.protocol import Outcome
 from shieldgame.planning import (
     Convergence, Window, pairs_by_mask, plan_by_game, plan_compiled, plan_converged, warm_up, window_parts,
@@ -82,9 +82,8 @@ class FallbackShield:
             replaces unsafe proposals.
     """
 
-    def __init__(self, controller: SafetyController) -> None:
-        if not isinstance(controller, SafetyController):
-            raise TypeError(f"controller must be a SafetyController, got {type(controller).__name__}")
+    def __init__(self, controller: Controller) -> None:
+        _check_controller(controller)
         self.controller = controller
         self.last_diagnostics: dict[str, Any] = {}
 
@@ -104,6 +103,14 @@ class FallbackShield:
 
     def __repr__(self) -> str:
         return f"FallbackShield({self.controller!r})"
+
+
+def _check_controller(controller: Any) -> None:
+    if not isinstance(controller, Controller):
+        raise TypeError(
+            "controller must implement shieldgame.Controller (a SafetyController or a ProbabilisticController), "
+            f"got {type(controller).__name__}"
+        )
 
 
 @dataclass(frozen=True)
@@ -210,9 +217,8 @@ class PredictiveShield:
     0 when the proposal was verified safe (nothing was planned).
     """
 
-    def __init__(self, controller: SafetyController, learner: Any, config: PredictiveConfig | None = None) -> None:
-        if not isinstance(controller, SafetyController):
-            raise TypeError(f"controller must be a SafetyController, got {type(controller).__name__}")
+    def __init__(self, controller: Controller, learner: Any, config: PredictiveConfig | None = None) -> None:
+        _check_controller(controller)
         if not callable(getattr(learner, "q_values", None)) or not hasattr(learner, "model"):
             raise TypeError(
                 f"the predictive shield plans with a learner exposing q_values(states) and model, got {type(learner).__name__}"
@@ -287,7 +293,7 @@ class PredictiveShield:
         """isVerifiedSafe of "the proposal at s_t, the learner's greedy action elsewhere" for N steps.
 
         A learner's ``q_table`` (tabular Dyna-Q, Q-learning) is read in place by
-        one compiled loop (:meth:`SafetyController.is_verified_safe_greedy`, the
+        one compiled loop (:meth:`shieldgame.Controller.is_verified_safe_greedy`, the
         same answer); a learner without one is asked ``q_values(s)`` state by state.
         """
         values = self._value_table()

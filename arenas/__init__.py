@@ -33,7 +33,19 @@ from typing import Any
 
 import gymnasium
 
-from .base import ACTION_NAMES, DOWN, LEFT, MOVES, RIGHT, STOP, UP, SafetyRelevant, action_names_of, fallback_action_of
+from .base import (
+    ACTION_NAMES,
+    DOWN,
+    LEFT,
+    MOVES,
+    RIGHT,
+    STOP,
+    UP,
+    SafetyRelevant,
+    action_names_of,
+    fallback_action_of,
+    transition_probabilities,
+)
 from .dynamics import (
     COLLISION_REWARD,
     DEFAULT_MAX_STEPS,
@@ -57,6 +69,7 @@ from .grid import (
 
 __all__ = [
     "SafetyRelevant",
+    "transition_probabilities",
     "GridArena",
     "GridLayout",
     "TabularDynamics",

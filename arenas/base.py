@@ -17,6 +17,12 @@ and ``Discrete`` actions that also describes its safety-relevant behaviour:
   which the controller uses by default. :func:`action_names_of` and
   :func:`fallback_action_of` read them with defaults for arenas that lack them.
 
+An arena that knows its transition probabilities also has
+``transition_probabilities()``: the successor table and a float64 (S, A, B)
+array of P(s' | s, a) aligned with it. :func:`transition_probabilities` is the
+one way to ask any arena: it calls that method, or, for a deterministic arena
+(every enabled action has one successor), gives probability 1.
+
 ``info`` of ``reset`` and ``step`` carries at least ``t`` (the time step after
 the call), ``collision`` (whether the step entered a hazard) and ``hazards``
 (the hazard mask at ``t``).
@@ -129,6 +135,51 @@ def time_step(value: Any, what: str = "time step") -> int:
             if t >= 0:
                 return t
     raise ValueError(f"{what} must be a non-negative integer, got {value!r}")
+
+
+# How far a row of probabilities may add up away from 1 (float rounding).
+_SUM_TOLERANCE = 1e-9
+
+
+def transition_probabilities(arena: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``(successors, probabilities)`` of a SafetyRelevant arena, both (S, A, B).
+
+    ``successors`` is the arena's padded successor table (int64, -1 padding);
+    ``probabilities[s, a, k]`` is P(successors[s, a, k] | s, a), 0 in the
+    padding. An arena with ``transition_probabilities()`` (the toy_text
+    adapter) gives its own; a deterministic arena (at most one successor per
+    pair: grid maps, MiniGrid) gives 1 for each successor. A set-valued arena
+    without probabilities raises ``TypeError``; rows of an enabled pair that
+    do not add up to 1, negative entries or mass on padding raise ``ValueError``.
+    """
+    base = getattr(arena, "unwrapped", arena)
+    own = getattr(base, "transition_probabilities", None)
+    if callable(own):
+        succ, probs = own()
+        succ, probs = np.asarray(succ), np.asarray(probs, dtype=np.float64)
+    else:
+        if not callable(getattr(base, "successors", None)):
+            raise TypeError(f"{type(base).__name__} is not a SafetyRelevant arena (it has no successors())")
+        succ = np.asarray(base.successors())
+        if succ.ndim != 3:
+            raise ValueError(f"successors() must be (S, A, B), got shape {succ.shape}")
+        if ((succ >= 0).sum(axis=2) > 1).any():
+            raise TypeError(
+                f"{type(base).__name__} is set-valued (some pair has several successors) and has no "
+                "transition_probabilities(); probabilities cannot be made up for it"
+            )
+        probs = (succ >= 0).astype(np.float64)
+    if succ.ndim != 3 or probs.shape != succ.shape:
+        raise ValueError(f"successors and probabilities must both be (S, A, B), got {succ.shape} and {probs.shape}")
+    if not np.isfinite(probs).all() or (probs < 0).any() or (probs[succ < 0] != 0).any():
+        raise ValueError("probabilities must be finite, >= 0 and 0 where there is no successor (-1)")
+    enabled = (succ >= 0).any(axis=2)
+    sums = probs.sum(axis=2)
+    off = enabled & (np.abs(sums - 1.0) > _SUM_TOLERANCE)
+    if off.any():
+        s, a = np.argwhere(off)[0]
+        raise ValueError(f"the probabilities of (state {s}, action {a}) add up to {float(sums[s, a])!r}, expected 1")
+    return succ.astype(np.int64), probs
 
 
 @runtime_checkable

@@ -9,7 +9,11 @@ its own sampler decides what happens:
 
 * ``successors()``: F(s, a) is the set of next states with nonzero
   probability. Slippery worlds therefore give a set-valued F (branching 3),
-  and the controller must keep *every* possible successor safe.
+  and the exact controller must keep *every* possible successor safe.
+* ``transition_probabilities()``: the same successor table and, aligned with
+  it, the probability of each successor (outcomes of ``P`` that share a next
+  state are added up), for the probabilistic controller
+  (:class:`shieldgame.ProbabilisticController`).
 * A hazard is either a **state** (FrozenLake's holes: being there is the
   accident, ``hazards(t)``) or a **transition** (CliffWalking's fall: the
   outcome has reward -100 and teleports to the start, a perfectly safe state,
@@ -66,6 +70,9 @@ CLIFF_REWARD = -100
 
 #: ``rule(state, action, prob, next_state, reward, terminated) -> bool``: is this outcome a hazard?
 HazardOutcome = Callable[[int, int, float, int, float, bool], bool]
+
+# How far the probabilities of one P[s][a] may add up away from 1 (float rounding of p = 1/3 and the like).
+_SUM_TOLERANCE = 1e-9
 
 #: The gymnasium ids this adapter has conventions for (and is tested on).
 KNOWN_WORLDS: tuple[str, ...] = ("CliffWalking-v1", "FrozenLake-v1", "FrozenLake8x8-v1")
@@ -189,7 +196,7 @@ class ToyTextArena(gymnasium.Env):
     def _read_table(self, table: dict, rule: HazardOutcome | None) -> None:
         """Build F, the hazard transitions, the goal mask and the outcome index from P."""
         S, A = self.n_states, self.n_actions
-        succ_sets: list[list[list[int]]] = []
+        succ_sets: list[list[dict[int, float]]] = []
         bad = np.zeros((S, A), dtype=bool)
         goal = np.zeros(S, dtype=bool)
         # (s, a) -> list of (next, reward, terminated, is_hazard): how step() tells a fall from a plain move.
@@ -200,7 +207,7 @@ class ToyTextArena(gymnasium.Env):
                 raise ValueError(f"P[{s}] must have an entry for each of the {A} actions, got {row!r:.80}")
             succ_sets.append([])
             for a in range(A):
-                nexts: list[int] = []
+                nexts: dict[int, float] = {}  # next state -> its total probability
                 outs = []
                 for prob, nxt, reward, terminated in row[a]:
                     if prob <= 0:  # F is the support of the distribution
@@ -213,20 +220,27 @@ class ToyTextArena(gymnasium.Env):
                     bad[s, a] |= hazard and not self._hazard_states[nxt]  # a state hazard is already in S_t
                     if terminated and not hazard:
                         goal[nxt] = True
-                    if nxt not in nexts:
-                        nexts.append(nxt)
+                    nexts[nxt] = nexts.get(nxt, 0.0) + float(prob)
                     outs.append((nxt, float(reward), bool(terminated), hazard))
                 if not nexts:
                     raise ValueError(f"P[{s}][{a}] has no outcome with nonzero probability")
-                succ_sets[s].append(sorted(nexts))
+                total = sum(nexts.values())
+                if abs(total - 1.0) > _SUM_TOLERANCE:
+                    raise ValueError(f"the probabilities of P[{s}][{a}] add up to {total!r}, expected 1")
+                succ_sets[s].append(dict(sorted(nexts.items())))
                 self._outcomes[(s, a)] = outs
         width = max(len(n) for row in succ_sets for n in row)
         succ = np.full((S, A, width), -1, dtype=np.int64)
+        probs = np.zeros((S, A, width), dtype=np.float64)
         for s in range(S):
             for a in range(A):
-                succ[s, a, : len(succ_sets[s][a])] = succ_sets[s][a]
+                row = succ_sets[s][a]
+                succ[s, a, : len(row)] = list(row)
+                probs[s, a, : len(row)] = list(row.values())
         succ.setflags(write=False)
+        probs.setflags(write=False)
         self._succ = succ
+        self._probs = probs
         self._bad = bad if bad.any() else None
         self.goal_mask = goal & ~self._hazard_states
         self.goal_mask.setflags(write=False)
@@ -235,6 +249,15 @@ class ToyTextArena(gymnasium.Env):
     def successors(self) -> np.ndarray:
         """int64 (S, A, B): the nonzero-probability successors of P, padded with -1."""
         return self._succ.copy()
+
+    def transition_probabilities(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(successors, probabilities)``: :meth:`successors` and float64 (S, A, B) P(s' | s, a) beside it.
+
+        Entry ``[s, a, k]`` of the second array is the probability of the
+        successor ``successors[s, a, k]`` (0 in the -1 padding); each row adds
+        up to 1 (checked when ``P`` is read, to within 1e-9).
+        """
+        return self._succ.copy(), self._probs.copy()
 
     def hazards(self, t: int) -> np.ndarray:
         """bool (S,): the hazard states (the same at every t)."""

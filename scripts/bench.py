@@ -516,6 +516,51 @@ def bench_controller_synthesis(quick: bool) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------
+# the probabilistic controller: safety values and the δ-mask
+# ---------------------------------------------------------------------------
+def slippery_lake(side: int, hole_fraction: float = 0.1, seed: int = 0) -> Any:
+    """A side x side slippery FrozenLake (gymnasium's own P) with holes at random cells: 3 successors per move."""
+    from shieldgame.arenas.toy_text import ToyTextArena
+
+    rng = np.random.default_rng(seed)
+    cells = np.where(rng.random((side, side)) < hole_fraction, "H", "F")
+    cells[0, 0], cells[-1, -1] = "S", "G"
+    return ToyTextArena("FrozenLake-v1", desc=["".join(row) for row in cells], is_slippery=True)
+
+
+@section("probabilistic-controller")
+def bench_probabilistic_controller(quick: bool) -> dict[str, Any]:
+    """value_H for a 256 x 256 slippery lake at H = 100 (target < 0.5 s) and allowed_t(s) of one state (< 2 us)."""
+    from shieldgame import ProbabilisticController, SafetyModel, SafetySpec
+    from shieldgame.arenas import transition_probabilities
+
+    repeats = 3 if quick else 7
+    rows = []
+    for side in (64, 256):
+        arena = slippery_lake(side)
+        model, spec = SafetyModel.from_arena(arena), SafetySpec.from_arena(arena)
+        _, probs = transition_probabilities(arena)
+        goal = arena.goal_mask
+        ProbabilisticController(model, spec, probs, horizon=2, goal=goal)  # compile outside the timing
+        seconds, _, ctrl = median_seconds(lambda: ProbabilisticController(model, spec, probs, horizon=100, goal=goal), repeats)
+        rows.append({"side": side, "states": side * side, "actions": arena.n_actions, "branching": model.branching,
+                     "H": 100, "seconds_median": seconds, "unmet_states_delta_0_99": int(ctrl.unmet_states(0).sum())})
+    calls = 20_000 if quick else 200_000
+    states = np.random.default_rng(0).integers(ctrl.n_states, size=calls).tolist()
+    batches = []
+    for _ in range(5):
+        start = time.perf_counter()
+        for s in states:
+            ctrl.allowed(s, 0)
+        batches.append((time.perf_counter() - start) / calls)
+    mask_us = 1e6 * statistics.median(batches)
+    at256 = rows[-1]["seconds_median"]
+    return {"repeats": repeats, "rows": rows, "values_256_H100_seconds": at256, "values_target_seconds": 0.5,
+            "values_meets": at256 < 0.5, "mask_one_state_us": mask_us, "mask_target_us": 2.0, "mask_meets": mask_us < 2.0,
+            "mask_calls": calls}
+
+
+# ---------------------------------------------------------------------------
 # game overhead, measured like pettingzoo.test.performance_benchmark
 # ---------------------------------------------------------------------------
 def aec_cycles(game: Any, seconds: float, seed: int = 0) -> dict[str, float]:

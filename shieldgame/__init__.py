@@ -9,13 +9,15 @@ episode loop :func:`play`.
 """
 
 from shieldgame.controller import PreconditionError, SafetyController
+from shieldgame.controller_protocol import Controller
 from shieldgame.model import SafetyModel
 from shieldgame.protocol import AGENTS, LEARNER, SHIELD, Agent, Outcome, StepRecord, ValueLearner
+from shieldgame.probabilistic import ProbabilisticController
 from shieldgame.sample_model import SampleModel
 from shieldgame.spec import SafetySpec
 
 __all__ = [
-    "PreconditionError", "SafetyController", "SafetyModel", "SafetySpec", "SampleModel",
+    "PreconditionError", "SafetyController", "ProbabilisticController", "Controller", "SafetyModel", "SafetySpec", "SampleModel",
     "AGENTS", "LEARNER", "SHIELD", "Agent", "Outcome", "StepRecord", "ValueLearner",
 ]
 __version__ = "0.1.0"

@@ -83,7 +83,13 @@ class SafetyController:
             action in the order up, down, left, right, stop. A callable
             ``fallback(state, t, allowed_mask) -> action`` must return an
             action in C_t(s); anything else raises.
+
+    It implements :class:`shieldgame.Controller` with ``exact = True``: its
+    action values are 1.0 on C_t(s) and 0.0 elsewhere.
     """
+
+    #: An allowed action is surely safe (see :class:`shieldgame.Controller`).
+    exact = True
 
     def __init__(self, model: SafetyModel, spec: SafetySpec, fallback: Fallback = None) -> None:
         if fallback is None:
@@ -103,6 +109,8 @@ class SafetyController:
         self.fixed_point_iterations = 0
         self._domains, self._allowed = self._synthesize()
         self._safe_actions: dict[int, np.ndarray] = {}
+        self._values: dict[int, np.ndarray] = {}
+        self._no_unmet: np.ndarray | None = None
 
     @classmethod
     def for_arena(cls, arena: SafetyRelevant, fallback: Fallback = None) -> "SafetyController":
@@ -155,6 +163,24 @@ class SafetyController:
     def allowed_table(self, t: int) -> np.ndarray:
         """C_t for every state at once: read-only bool (S, A)."""
         return self._allowed[self._index(t)]
+
+    def action_values(self, t: int = 0) -> np.ndarray:
+        """C_t as values: read-only float64 (S, A), 1.0 for the safe actions, 0.0 for the others."""
+        index = self._index(t)
+        table = self._values.get(index)
+        if table is None:
+            table = self._allowed[index].astype(np.float64)
+            table.setflags(write=False)
+            self._values[index] = table
+        return table
+
+    def unmet_states(self, t: int = 0) -> np.ndarray:
+        """No threshold to miss: all False (outside dom(C_t) nothing is allowed at all)."""
+        time_step(t)
+        if self._no_unmet is None:
+            self._no_unmet = np.zeros(self.n_states, dtype=bool)
+            self._no_unmet.setflags(write=False)
+        return self._no_unmet
 
     def check_start(self, state: int, t: int = 0) -> None:
         """Raise :class:`PreconditionError` unless ``state`` is in dom(C_t)."""

@@ -85,7 +85,11 @@ cases (same handling: ``ValueError`` in ``raw_env``, game over in ``env()``).
 After the shield's move, ``infos[agent]`` of both players is the step record:
 ``state``, ``next_state``, ``t`` (the time step of the decision), ``proposed``,
 ``applied``, ``intervened`` (applied != proposed), ``verified_safe`` (applied
-in C_t(s)), ``collision``, ``goal`` and ``modelled`` (False only when a model
+in C_t(s), the controller's allowed set), ``value`` (the controller's value of
+the applied action: 1.0 or 0.0 for the exact controller, value_H(t, s, a) for
+a :class:`~shieldgame.ProbabilisticController`), ``below_threshold`` (no
+action met the probabilistic threshold at (s, t), so only the safest were
+allowed), ``collision``, ``goal`` and ``modelled`` (False only when a model
 arena had no sample for the pair). After ``reset`` it is ``{"state", "t"}``.
 
 ## Reset options
@@ -109,6 +113,7 @@ from pettingzoo.utils import wrappers
 from shieldgame.arenas.base import action_names_of, integer, real
 from shieldgame.controller import PreconditionError, SafetyController
 from shieldgame.protocol import AGENTS, LEARNER, SHIELD, Outcome
+from shieldgame.controller_protocol import Controller
 
 __all__ = ["LEARNER", "SHIELD", "AGENTS", "env", "raw_env", "DEFAULT_ILLEGAL_REWARD", "SHARED_INTERVENTION_COST",
            "MASK_PLACES"]
@@ -152,7 +157,9 @@ class raw_env(AECEnv):
         arena: a gymnasium env with ``Discrete`` observations (the state index)
             and ``Discrete`` actions; its ``info`` carries ``t`` and
             ``collision``. Without ``controller`` it must be SafetyRelevant.
-        controller: the safety controller C_t (default: the maximal one of the arena).
+        controller: the safety controller (anything implementing
+            :class:`shieldgame.Controller`; default: the maximal exact one of
+            the arena). Its allowed set is the shield's ``action_mask``.
         enforce_safety: see the module docstring's table.
         intervention_cost: subtracted from the shield's reward when it changes
             the proposal (>= 0; default 0, or :data:`SHARED_INTERVENTION_COST`
@@ -181,7 +188,7 @@ class raw_env(AECEnv):
         self,
         arena: Any,
         *,
-        controller: SafetyController | None = None,
+        controller: Controller | None = None,
         enforce_safety: bool = True,
         intervention_cost: float | None = None,
         collision_penalty: float | None = None,
@@ -199,8 +206,11 @@ class raw_env(AECEnv):
             raise ValueError(f"the arena must have a Discrete action space, got {arena!r}")
         if controller is None:
             controller = SafetyController.for_arena(base)
-        if not isinstance(controller, SafetyController):
-            raise TypeError(f"controller must be a SafetyController, got {type(controller).__name__}")
+        if not isinstance(controller, Controller):
+            raise TypeError(
+                f"controller must implement shieldgame.Controller (a SafetyController or a ProbabilisticController), "
+                f"got {type(controller).__name__}"
+            )
         n_states, n_actions = int(arena.observation_space.n), int(arena.action_space.n)
         if (controller.n_states, controller.n_actions) != (n_states, n_actions):
             raise ValueError(
@@ -249,6 +259,9 @@ class raw_env(AECEnv):
         self._arena_follows_f = bool(getattr(base, "follows_F", True))
         # C_t for t = 0..T as int8 rows, for the same reason (T + 1 layers, S x A each).
         self._safe = np.stack([controller.allowed_table(t) for t in range(controller.horizon + 1)]).astype(np.int8)
+        # The value of each action and where no action met the threshold, for the step record.
+        self._values = np.stack([controller.action_values(t) for t in range(controller.horizon + 1)])
+        self._unmet = np.stack([controller.unmet_states(t) for t in range(controller.horizon + 1)])
         self._zero_mask = np.zeros(n_actions, dtype=np.int8)
 
         self.possible_agents = list(AGENTS)
@@ -418,7 +431,8 @@ class raw_env(AECEnv):
 
     def _execute(self, applied: int) -> None:
         state, t, proposed = self.state_index, self.t, self.proposed
-        verified = bool(self._safe[min(t, self.controller.horizon), state, applied])
+        layer = min(t, self.controller.horizon)
+        verified = bool(self._safe[layer, state, applied])
         next_state, reward, terminated, truncated, arena_info = self.arena.step(applied)
         next_state, reward = self._check_arena_step(state, applied, next_state, reward)
         if self.enforce_safety and self._arena_follows_f and not self._in_f(state, applied, next_state):
@@ -442,6 +456,8 @@ class raw_env(AECEnv):
             "applied": applied,
             "intervened": intervened,
             "verified_safe": verified,
+            "value": float(self._values[layer, state, applied]),
+            "below_threshold": bool(self._unmet[layer, state]),
             "collision": collision,
             "goal": bool(arena_info.get("goal", False)),
             "modelled": bool(arena_info.get("modelled", True)),
