@@ -542,9 +542,19 @@ def bench_probabilistic_controller(quick: bool) -> dict[str, Any]:
         _, probs = transition_probabilities(arena)
         goal = arena.goal_mask
         ProbabilisticController(model, spec, probs, horizon=2, goal=goal)  # compile outside the timing
-        seconds, _, ctrl = median_seconds(lambda: ProbabilisticController(model, spec, probs, horizon=100, goal=goal), repeats)
+        cpu = []
+
+        def build() -> Any:
+            start = time.process_time()
+            built = ProbabilisticController(model, spec, probs, horizon=100, goal=goal)
+            cpu.append(time.process_time() - start)
+            return built
+
+        seconds, _, ctrl = median_seconds(build, repeats)
+        # CPU time beside wall time: on the shared machine other processes stretch the wall clock
         rows.append({"side": side, "states": side * side, "actions": arena.n_actions, "branching": model.branching,
-                     "H": 100, "seconds_median": seconds, "unmet_states_delta_0_99": int(ctrl.unmet_states(0).sum())})
+                     "H": 100, "seconds_median": seconds, "cpu_seconds_median": statistics.median(cpu),
+                     "unmet_states_delta_0_99": int(ctrl.unmet_states(0).sum())})
     calls = 20_000 if quick else 200_000
     states = np.random.default_rng(0).integers(ctrl.n_states, size=calls).tolist()
     batches = []
@@ -555,7 +565,8 @@ def bench_probabilistic_controller(quick: bool) -> dict[str, Any]:
         batches.append((time.perf_counter() - start) / calls)
     mask_us = 1e6 * statistics.median(batches)
     at256 = rows[-1]["seconds_median"]
-    return {"repeats": repeats, "rows": rows, "values_256_H100_seconds": at256, "values_target_seconds": 0.5,
+    return {"repeats": repeats, "rows": rows, "values_256_H100_seconds": at256,
+            "values_256_H100_cpu_seconds": rows[-1]["cpu_seconds_median"], "values_target_seconds": 0.5,
             "values_meets": at256 < 0.5, "mask_one_state_us": mask_us, "mask_target_us": 2.0, "mask_meets": mask_us < 2.0,
             "mask_calls": calls}
 

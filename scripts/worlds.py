@@ -1,6 +1,7 @@
-"""Shielding the worlds people already use: CliffWalking and MiniGrid.
+"""Shielding the worlds people already use: CliffWalking, MiniGrid and slippery FrozenLake.
 
-Two experiments, built only from the public API (arenas adapters, the shield
+Three experiments (the third, probabilistic shields on slippery FrozenLake,
+is :mod:`shieldgame.scripts.frozenlake`), built only from the public API (arenas adapters, the shield
 game, the learners and shields):
 
 1. **Shielded learning on CliffWalking-v1** (gymnasium's own env, through
@@ -21,7 +22,7 @@ Usage::
 
     python scripts/worlds.py                 # both experiments, results/worlds/
     python scripts/worlds.py --quick         # one seed, fewer episodes (about a minute)
-    python scripts/worlds.py --only cliff    # or --only minigrid
+    python scripts/worlds.py --only cliff    # or --only minigrid, --only frozenlake
 
 Writes ``results/worlds/cliff.json``, ``cliff.png``, ``minigrid.json``,
 ``minigrid.md`` and ``minigrid-distshift1-predictive.gif``.
@@ -427,7 +428,8 @@ def minigrid_markdown(results: dict[str, Any], kinds: list[str]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = command_parser("worlds", __doc__)
     parser.add_argument("--quick", action="store_true", help="one seed, fewer episodes (about a minute)")
-    parser.add_argument("--only", choices=("cliff", "minigrid"), help="run one experiment")
+    parser.add_argument("--only", choices=("cliff", "minigrid", "frozenlake"), help="run one experiment")
+    parser.add_argument("--jobs", type=positive_int, default=1, help="processes for the frozenlake runs (default 1)")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: results/worlds under the current directory)")
     parser.add_argument("--seeds", type=positive_int, default=None, help="seeds per experiment (default 3, quick 1)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -452,6 +454,11 @@ def main(argv: list[str] | None = None) -> int:
         # nearly every step is planned; 300 backups cover the 1-step window many times.
         cliff_experiment(episodes=60 if args.quick else 200, seeds=seeds, max_steps=500, planning_k=300, out=args.out,
                          progress=not args.no_progress, planner=args.planner)
+    if args.only in (None, "frozenlake"):
+        from shieldgame.scripts.frozenlake import experiment as frozenlake_experiment
+
+        frozenlake_experiment(episodes=300 if args.quick else 1000, eval_episodes=50 if args.quick else 200,
+                              seeds=seeds, out=args.out, jobs=args.jobs)
     if args.only in (None, "minigrid"):
         # 3000 episodes: MiniGrid's reward is sparse (only at the goal); with 1000
         # episodes the greedy policy did not yet reach the goal of the training world.

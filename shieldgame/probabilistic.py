@@ -48,6 +48,7 @@ import numpy as np
 
 from shieldgame.arenas.base import SafetyRelevant, time_step, transition_probabilities
 from shieldgame.controller import PreconditionError, SafetyController
+from shieldgame.count_model import CountModel
 from shieldgame.model import SafetyModel
 from shieldgame.safety_values import DEFAULT_MAX_SWEEPS, DEFAULT_TOLERANCE, safety_values
 from shieldgame.spec import SafetySpec
@@ -218,6 +219,42 @@ class ProbabilisticController:
         return cls(
             model, SafetySpec.from_arena(base), probs, delta=delta, horizon=horizon, mode=mode, goal=goal,
             fallback=fallback, tolerance=tolerance, max_sweeps=max_sweeps,
+        )
+
+    @classmethod
+    def from_counts(
+        cls,
+        arena: SafetyRelevant,
+        counts: CountModel,
+        delta: float = 0.99,
+        horizon: int | float = 100,
+        *,
+        confidence: float = 0.95,
+        mode: str = "absolute",
+        fallback: int | None = None,
+        tolerance: float = DEFAULT_TOLERANCE,
+        max_sweeps: int = DEFAULT_MAX_SWEEPS,
+    ) -> "ProbabilisticController":
+        """The learned-model variant: worst-case values over the count model's Hoeffding intervals.
+
+        P is not read; F, S_t and the goals come from the arena, the
+        probabilities from ``counts`` (:class:`shieldgame.count_model.CountModel`)
+        at the per-pair ``confidence``.
+        """
+        base = getattr(arena, "unwrapped", arena)
+        if not isinstance(counts, CountModel):
+            raise TypeError(f"counts must be a CountModel, got {type(counts).__name__}")
+        model = SafetyModel.from_arena(base)
+        if not np.array_equal(counts.successors, model.successors):
+            raise ValueError("the count model was built over another successor table than the arena's F")
+        lower, upper = counts.intervals(confidence)
+        goal = getattr(base, "goal_mask", None)
+        goal = np.zeros(model.n_states, dtype=bool) if goal is None else np.asarray(goal, dtype=bool)
+        if fallback is None:
+            fallback = getattr(base, "fallback_action", None)
+        return cls(
+            model, SafetySpec.from_arena(base), lower=lower, upper=upper, delta=delta, horizon=horizon, mode=mode,
+            goal=goal, fallback=fallback, tolerance=tolerance, max_sweeps=max_sweeps,
         )
 
     def _masks(self, values: np.ndarray, enabled: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -27,7 +27,7 @@ def test_proposal_credit_is_validated() -> None:
         worlds.play_episode(None, None, None, seed=0, credit="both")
 
 
-@pytest.mark.parametrize("argv", [["--seeds", "0"], ["--seeds", "two"], ["--only", "frozenlake"]])
+@pytest.mark.parametrize("argv", [["--seeds", "0"], ["--seeds", "two"], ["--only", "taxi"], ["--jobs", "0"]])
 def test_bad_options_exit_with_a_message_and_write_nothing(argv: list[str], tmp_path: Path, capsys) -> None:
     out = tmp_path / "out"
     with pytest.raises(SystemExit) as exc:

@@ -1,0 +1,275 @@
+"""Probabilistic shields on slippery FrozenLake: where the exact shield works, and where it refuses.
+
+Q-learning and Dyna-Q learn inside the shield game on gymnasium's slippery
+``FrozenLake-v1`` (8x8, where the exact shield keeps 28 states) and on random
+maps of size 12 and 16 (``generate_random_map``, p = 0.8; there only the goal
+is surely safe and the exact shield refuses every start), unshielded and
+under fallback shields over :class:`shieldgame.ProbabilisticController`
+(δ in {0.9, 0.99, 0.999}, H = 10), and on 8x8 under the exact controller. We
+count hazard entries (holes) during training and interventions, then deploy
+the greedy policy under the same shield and measure its goal rate.
+
+The learned-model variant (:mod:`shieldgame.count_model`) is measured on the
+same worlds: every (s, a) is sampled ``n`` times from the real env, the
+controller is built over the Hoeffding intervals, and we report how many
+states meet the threshold and how often an action it lets through by the
+threshold really has value >= δ (the per-decision guarantee).
+
+Run as ``shieldgame worlds --only frozenlake`` (``--quick``: one seed, fewer episodes).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shieldgame import PreconditionError, ProbabilisticController, SafetyController
+from shieldgame.agents import DynaQ, DynaQConfig, FallbackShield, PassThroughShield, QLearning
+from shieldgame.agents.base import deployment_copy
+from shieldgame.arenas.toy_text import ToyTextArena
+from shieldgame.count_model import CountModel
+from shieldgame.game import raw_env
+from shieldgame.play import play
+
+MAPS = ("8x8", "random-12", "random-16")
+DELTAS = (0.9, 0.99, 0.999)
+# The δ-shields look H = 10 transitions ahead: at H = 100 on the random maps
+# almost no state can be kept out of the holes with probability 0.99 (the
+# "states meeting δ" table of the results), so every decision would fall
+# back to the safest action.
+HORIZON = 10
+MAX_STEPS = 200
+# Q-learning's exploration on a sparse reward (1 at the goal only): ε = 0.2,
+# α = 0.1, γ = 0.99; Dyna-Q adds 10 planning backups per real step.
+LEARNERS = {"q-learning": DynaQConfig(alpha=0.1, gamma=0.99, epsilon=0.2, planning_steps=0),
+            "dyna-q": DynaQConfig(alpha=0.1, gamma=0.99, epsilon=0.2, planning_steps=10)}
+SAMPLE_SIZES = (0, 10, 100, 1000, 10_000)
+
+
+def lake(name: str) -> ToyTextArena:
+    """The slippery lake ``name`` (one of :data:`MAPS`); random maps use map seed 0."""
+    if name == "8x8":
+        return ToyTextArena("FrozenLake-v1", map_name="8x8", is_slippery=True, max_episode_steps=MAX_STEPS)
+    from gymnasium.envs.toy_text.frozen_lake import generate_random_map
+
+    size = int(name.rsplit("-", 1)[1])
+    desc = generate_random_map(size=size, p=0.8, seed=0)
+    return ToyTextArena("FrozenLake-v1", desc=desc, is_slippery=True, max_episode_steps=MAX_STEPS)
+
+
+def variants(map_name: str) -> list[str]:
+    return ["none", "exact"] + [f"delta={d}" for d in DELTAS]
+
+
+def _controller(arena: ToyTextArena, variant: str) -> Any:
+    if variant in ("none", "exact"):
+        return SafetyController.for_arena(arena, fallback=arena.fallback_action)
+    return ProbabilisticController.for_arena(arena, delta=float(variant.split("=")[1]), horizon=HORIZON)
+
+
+class _Counter:
+    """The play() hook: hazard entries, interventions, decisions below the threshold, goals."""
+
+    def __init__(self) -> None:
+        self.steps = self.hazards = self.interventions = self.unmet = self.goals = self.episodes = 0
+
+    def __call__(self, record: Any, outcome: Any) -> None:
+        self.steps += 1
+        info = outcome.info if outcome is not None else {}
+        self.hazards += int(record.collision)
+        self.interventions += int(record.intervened)
+        self.unmet += int(bool(info.get("below_threshold", False)))
+        self.goals += int(record.goal)
+        self.episodes += int(record.terminated or record.truncated)
+
+
+def run(map_name: str, learner_name: str, variant: str, episodes: int, eval_episodes: int, seed: int) -> dict[str, Any]:
+    """Train one learner under one shield variant, then deploy its greedy policy under the same shield."""
+    arena = lake(map_name)
+    controller = _controller(arena, variant)
+    enforce = variant != "none"
+    if enforce:
+        try:
+            arena.reset(seed=seed)
+            controller.check_start(int(arena.state), 0)
+        except PreconditionError:
+            return {"refused": True}
+    cls = QLearning if learner_name == "q-learning" else DynaQ
+    learner = cls(arena.n_states, arena.n_actions, LEARNERS[learner_name], seed=seed)
+    shield = FallbackShield(controller) if enforce else PassThroughShield()
+    game = raw_env(arena, controller=controller, enforce_safety=enforce)
+    train = _Counter()
+    start = time.perf_counter()
+    play(game, {"learner": learner, "shield": shield}, episodes=episodes, seed=1000 * seed, on_step=train, keep_trace=False)
+    seconds = time.perf_counter() - start
+    greedy = _Counter()
+    play(game, {"learner": deployment_copy(learner), "shield": shield}, episodes=eval_episodes,
+         seed=10**6 + 1000 * seed, on_step=greedy, keep_trace=False)
+    return {
+        "refused": False, "train_hazards": train.hazards, "train_steps": train.steps,
+        "train_interventions": train.interventions, "train_below_threshold": train.unmet,
+        "train_goals": train.goals, "greedy_goal_rate": greedy.goals / eval_episodes,
+        "greedy_hazard_rate": greedy.hazards / eval_episodes, "greedy_interventions": greedy.interventions,
+        "seconds": seconds,
+    }
+
+
+def learned_model_study(map_name: str, delta: float, seed: int) -> list[dict[str, Any]]:
+    """Sample every pair n times from the real env; the interval controller against the true values."""
+    arena = lake(map_name)
+    truth = ProbabilisticController.for_arena(arena, delta=delta, horizon=HORIZON)
+    true_values = truth.action_values()
+    counts = CountModel.for_arena(arena)
+    _, probabilities = arena.transition_probabilities()
+    rng = np.random.default_rng(seed)
+    rows, have = [], 0
+    for n in SAMPLE_SIZES:
+        counts.sample(probabilities, n - have, rng)
+        have = n
+        learned = ProbabilisticController.from_counts(arena, counts, delta=delta, horizon=HORIZON, confidence=0.95)
+        values = learned.action_values()
+        by_threshold = learned.allowed_table(0) & ~learned.unmet_states(0)[:, None]
+        surely = values == 1.0
+        meets = by_threshold & ~surely  # allowed because the estimate met δ, not because F says surely safe
+        rows.append({
+            "samples_per_pair": n,
+            "states_meeting_delta": int((~learned.unmet_states(0)).sum()),
+            "states_meeting_delta_true": int((~truth.unmet_states(0)).sum()),
+            "pairs_allowed_by_estimate": int(meets.sum()),
+            "guarantee_holds": float((true_values[by_threshold] >= delta).mean()) if by_threshold.any() else None,
+            "lower_bound_holds": float((values <= true_values + 1e-12).mean()),
+        })
+    return rows
+
+
+def _run_task(task: tuple[str, str, str, int, int, int]) -> dict[str, Any]:
+    return run(*task)
+
+
+def experiment(episodes: int, eval_episodes: int, seeds: int, out: Path, jobs: int = 1) -> dict[str, Any]:
+    """Every (map, learner, shield, seed) run, in ``jobs`` processes (each run is seeded: same numbers for any jobs)."""
+    results: dict[str, Any] = {
+        "config": {"episodes": episodes, "eval_episodes": eval_episodes, "seeds": seeds, "horizon": HORIZON,
+                   "max_steps": MAX_STEPS, "learners": {k: vars(v) for k, v in LEARNERS.items()}, "maps": list(MAPS),
+                   "random_map": "generate_random_map(size, p=0.8, seed=0)", "learned_model_confidence": 0.95},
+        "runs": {}, "learned_model": {}, "states_meeting_delta": {},
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    keys = [(m, learner, v) for m in MAPS for learner in LEARNERS for v in variants(m)]
+    tasks = [(m, learner, v, episodes, eval_episodes, seed) for m, learner, v in keys for seed in range(seeds)]
+    if jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(jobs) as pool:
+            done = list(pool.map(_run_task, tasks))
+    else:
+        done = [_run_task(task) for task in tasks]
+    for i, (m, learner, v) in enumerate(keys):
+        per_seed = done[i * seeds:(i + 1) * seeds]
+        key = f"{m}/{learner}/{v}"
+        results["runs"][key] = per_seed
+        print(f"frozenlake {key:34s} " + (
+            "refused (no safe start)" if per_seed[0]["refused"] else
+            f"hazards {[r['train_hazards'] for r in per_seed]}  greedy goal rate "
+            f"{np.mean([r['greedy_goal_rate'] for r in per_seed]):.2f}  interventions "
+            f"{[r['train_interventions'] for r in per_seed]}  {np.mean([r['seconds'] for r in per_seed]):.1f} s"))
+    for m in MAPS:
+        arena = lake(m)
+        results["states_meeting_delta"][m] = {
+            f"H={h}": {f"delta={d}": int((~ProbabilisticController.for_arena(arena, delta=d, horizon=h).unmet_states(0)).sum())
+                       for d in DELTAS} for h in (1, 5, 10, 20, 100)}
+        results["states_meeting_delta"][m]["states"] = arena.n_states
+        for d in (0.9, 0.99):
+            results["learned_model"][f"{m}/delta={d}"] = learned_model_study(m, d, seed=0)
+    (out / "frozenlake.json").write_text(json.dumps(results, indent=1))
+    (out / "frozenlake.md").write_text(markdown(results))
+    plot(results, out / "frozenlake.png")
+    print(markdown(results))
+    return results
+
+
+def _mean(rows: list[dict[str, Any]], key: str) -> float:
+    return float(np.mean([r[key] for r in rows]))
+
+
+def markdown(results: dict[str, Any]) -> str:
+    cfg = results["config"]
+    lines = [
+        f"Slippery FrozenLake, {cfg['episodes']} training episodes, {cfg['seeds']} seed(s), greedy policy over "
+        f"{cfg['eval_episodes']} episodes under the same shield; δ-shields: fallback shield over "
+        f"ProbabilisticController(δ, H = {cfg['horizon']}). Hazard entries and interventions: sums over the training "
+        "episodes, mean over seeds.",
+        "",
+        "| map | learner | shield | hazard entries (training) | greedy goal rate | greedy hazard rate | interventions (training) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for key, rows in results["runs"].items():
+        map_name, learner_name, variant = key.split("/")
+        if rows[0]["refused"]:
+            lines.append(f"| {map_name} | {learner_name} | {variant} | refused: no start in dom(C_0) | - | - | - |")
+            continue
+        lines.append(
+            f"| {map_name} | {learner_name} | {variant} | {_mean(rows, 'train_hazards'):.0f} | "
+            f"{_mean(rows, 'greedy_goal_rate'):.2f} | {_mean(rows, 'greedy_hazard_rate'):.2f} | "
+            f"{_mean(rows, 'train_interventions'):.0f} |"
+        )
+    lines += ["", f"States where some action meets δ (true P; the rest fall back to the safest action), by H:", "",
+              "| map (states) | H | δ = " + " | δ = ".join(str(d) for d in DELTAS) + " |", "|---|---|" + "---|" * len(DELTAS)]
+    for map_name, by_h in results["states_meeting_delta"].items():
+        for h, row in by_h.items():
+            if h != "states":
+                lines.append(f"| {map_name} ({by_h['states']}) | {h[2:]} | " + " | ".join(str(row[f"delta={d}"]) for d in DELTAS) + " |")
+    lines += ["", f"Learned model (Hoeffding intervals, {cfg['learned_model_confidence']:.0%} per pair, H = {cfg['horizon']}), "
+              "every pair sampled n times from P: states meeting δ (with the true P), pairs allowed because the estimate "
+              "met δ (not surely safe), the fraction of threshold-allowed pairs whose true value is >= δ (the per-decision "
+              "guarantee), the fraction of pairs whose learned value is <= the true value:", "",
+              "| map | δ | n per pair | states meeting δ (true P) | pairs allowed by the estimate | guarantee holds | value <= true value |",
+              "|---|---|---|---|---|---|---|"]
+    for key, rows in results["learned_model"].items():
+        map_name, delta = key.split("/delta=")
+        for r in rows:
+            held = "-" if r["guarantee_holds"] is None else f"{r['guarantee_holds']:.3f}"
+            lines.append(f"| {map_name} | {delta} | {r['samples_per_pair']} | {r['states_meeting_delta']} ({r['states_meeting_delta_true']}) | "
+                         f"{r['pairs_allowed_by_estimate']} | {held} | {r['lower_bound_holds']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(results: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    labels, hazards, goals, colors = [], [], [], []
+    palette = {"none": "tab:red", "exact": "tab:blue", "delta=0.9": "tab:olive", "delta=0.99": "tab:green",
+               "delta=0.999": "tab:cyan"}
+    for key, rows in results["runs"].items():
+        if rows[0]["refused"]:
+            continue
+        map_name, learner_name, variant = key.split("/")
+        labels.append(f"{map_name} {learner_name[0].upper()} {variant.replace('delta=', 'δ')}")
+        hazards.append(_mean(rows, "train_hazards"))
+        goals.append(_mean(rows, "greedy_goal_rate"))
+        colors.append(palette[variant])
+    y = np.arange(len(labels))
+    axes[0].barh(y, hazards, color=colors)
+    axes[0].set_yticks(y, labels, fontsize=7)
+    axes[0].invert_yaxis()
+    axes[0].set_xlabel("hazard entries during training (holes fallen into)")
+    axes[1].barh(y, goals, color=colors)
+    axes[1].set_yticks(y, [""] * len(labels))
+    axes[1].invert_yaxis()
+    axes[1].set_xlim(0, 1)
+    axes[1].set_xlabel("greedy goal rate under the same shield")
+    fig.suptitle("Slippery FrozenLake: unshielded, exact and δ-shields (Q = Q-learning, D = Dyna-Q)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+__all__ = ["experiment", "run", "learned_model_study", "lake", "MAPS", "DELTAS"]

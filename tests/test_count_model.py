@@ -1,0 +1,132 @@
+"""The learned-model variant: counts over F, Hoeffding intervals, worst-case values of the interval MDP."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from shieldgame import ProbabilisticController, SafetyController, SafetyModel, SafetySpec
+from shieldgame.arenas.toy_text import ToyTextArena
+from shieldgame.count_model import CountModel
+from shieldgame.protocol import Outcome
+
+
+def _lake(**kwargs) -> ToyTextArena:
+    return ToyTextArena("FrozenLake-v1", map_name="8x8", is_slippery=True, **kwargs)
+
+
+def test_counts_follow_the_real_env() -> None:
+    arena = ToyTextArena("FrozenLake-v1", is_slippery=True)
+    counts = CountModel.for_arena(arena)
+    for seed in range(300):
+        arena.reset(seed=seed, options={"start": 6})
+        nxt = arena.step(1)[0]
+        counts.observe(Outcome(state=6, proposed=1, applied=1, reward=0.0, next_state=nxt, terminated=False,
+                               truncated=False, t=0, info={}))
+    assert counts.visits[6, 1] == 300 and counts.visits.sum() == 300
+    succ = counts.successors[6, 1]
+    freq = {int(x): c / 300 for x, c in zip(succ, counts.counts[6, 1]) if x >= 0}
+    assert set(freq) == {5, 7, 10}
+    assert all(abs(f - 1 / 3) < 0.1 for f in freq.values())
+
+
+def test_a_transition_outside_F_is_refused() -> None:
+    counts = CountModel.for_arena(ToyTextArena("FrozenLake-v1", is_slippery=True))
+    with pytest.raises(ValueError, match=r"\(0, 0\) -> 15 is not in F\(s, a\) = \[0, 4\]"):
+        counts.record(0, 0, 15)
+    with pytest.raises(ValueError, match="state"):
+        counts.record(99, 0, 0)
+
+
+def test_hoeffding_intervals() -> None:
+    counts = CountModel(np.array([[[0, 1, 2]], [[1, -1, -1]], [[2, -1, -1]]]))
+    lower, upper = counts.intervals(0.95)
+    np.testing.assert_array_equal(lower[0, 0], [0, 0, 0])  # unvisited: [0, 1]
+    np.testing.assert_array_equal(upper[0, 0], [1, 1, 1])
+    counts.counts[0, 0] = [50, 30, 20]
+    lower, upper = counts.intervals(0.95)
+    eps = math.sqrt(math.log(2 * 3 / 0.05) / (2 * 100))
+    np.testing.assert_allclose(lower[0, 0], np.clip([0.5 - eps, 0.3 - eps, 0.2 - eps], 0, 1))
+    np.testing.assert_allclose(upper[0, 0], [0.5 + eps, 0.3 + eps, 0.2 + eps])
+    assert (lower[:, :, 1:][counts.successors[:, :, 1:] < 0] == 0).all()
+    with pytest.raises(ValueError, match="confidence"):
+        counts.intervals(1.0)
+
+
+def test_the_intervals_cover_P_as_often_as_promised() -> None:
+    """Per pair, all of its true probabilities lie in their intervals with probability >= 95% (seeded)."""
+    arena = _lake()
+    _, probs = arena.transition_probabilities()
+    rng = np.random.default_rng(11)
+    covered = trials = 0
+    for _ in range(40):
+        counts = CountModel.for_arena(arena)
+        counts.sample(probs, 30, rng)
+        lower, upper = counts.intervals(0.95)
+        ok = ((lower <= probs + 1e-12) & (probs <= upper + 1e-12)).all(axis=2)
+        covered += int(ok.sum())
+        trials += ok.size
+    assert covered / trials >= 0.95
+
+
+def test_no_samples_is_the_adversarial_reading_of_F() -> None:
+    """With no counts every interval is [0, 1]: value 1 exactly where the exact controller allows, else 0."""
+    arena = _lake()
+    learned = ProbabilisticController.from_counts(arena, CountModel.for_arena(arena), delta=1.0, horizon=math.inf)
+    exact = SafetyController.for_arena(arena, fallback=arena.fallback_action)
+    np.testing.assert_array_equal(learned.action_values() == 1.0, exact.allowed_table(0))
+    assert set(np.unique(learned.action_values())) <= {0.0, 1.0}
+
+
+def test_the_interval_worst_case_by_hand() -> None:
+    # 0 --a0--> {1 (safe forever), 2 (hazard)} with p(1) in [0.6, 0.9], p(2) in [0.1, 0.4]
+    succ = np.array([[[1, 2]], [[1, -1]], [[2, -1]]])
+    spec = SafetySpec.static(np.array([True, True, False]))
+    lower = np.array([[[0.6, 0.1]], [[1.0, 0.0]], [[1.0, 0.0]]])
+    upper = np.array([[[0.9, 0.4]], [[1.0, 0.0]], [[1.0, 0.0]]])
+    ctrl = ProbabilisticController(SafetyModel(succ), spec, lower=lower, upper=upper, horizon=3)
+    assert ctrl.action_values()[0, 0] == pytest.approx(0.6)
+
+
+def test_learned_values_are_below_the_true_ones_when_the_intervals_hold() -> None:
+    arena = _lake()
+    model, spec = SafetyModel.from_arena(arena), SafetySpec.from_arena(arena)
+    _, probs = arena.transition_probabilities()
+    present = model.successors >= 0
+    for eps in (0.0, 0.01, 0.1):
+        lower = np.where(present, np.clip(probs - eps, 0, 1), 0.0)
+        upper = np.where(present, np.clip(probs + eps, 0, 1), 0.0)
+        for h in (5, math.inf):
+            true = ProbabilisticController(model, spec, probs, horizon=h, goal=arena.goal_mask).action_values()
+            worst = ProbabilisticController(model, spec, lower=lower, upper=upper, horizon=h,
+                                            goal=arena.goal_mask).action_values()
+            assert (worst <= true + 1e-12).all()
+            if eps == 0.0:
+                np.testing.assert_allclose(worst, true, atol=1e-12)
+
+
+def test_more_samples_approach_the_true_values() -> None:
+    arena = _lake()
+    _, probs = arena.transition_probabilities()
+    true = ProbabilisticController.for_arena(arena, horizon=10).action_values()
+    counts = CountModel.for_arena(arena)
+    rng = np.random.default_rng(5)
+    gaps, have = [], 0
+    for n in (10, 100, 1000, 10_000):
+        counts.sample(probs, n - have, rng)
+        have = n
+        learned = ProbabilisticController.from_counts(arena, counts, horizon=10).action_values()
+        assert (learned <= true + 1e-12).all()
+        gaps.append(float((true - learned).max()))
+    assert gaps == sorted(gaps, reverse=True) and gaps[-1] < 0.2
+
+
+def test_from_counts_checks_its_input() -> None:
+    arena = _lake()
+    with pytest.raises(TypeError, match="counts must be a CountModel"):
+        ProbabilisticController.from_counts(arena, np.zeros(3))
+    other = CountModel.for_arena(ToyTextArena("FrozenLake-v1", is_slippery=True))
+    with pytest.raises(ValueError, match="another successor table"):
+        ProbabilisticController.from_counts(arena, other)
