@@ -229,12 +229,17 @@ def markdown(results: dict[str, Any]) -> str:
               "guarantee), the fraction of pairs whose learned value is <= the true value:", "",
               "| map | δ | n per pair | states meeting δ (true P) | pairs allowed by the estimate | guarantee holds | value <= true value |",
               "|---|---|---|---|---|---|---|"]
+    firsts = []
     for key, rows in results["learned_model"].items():
         map_name, delta = key.split("/delta=")
+        first = next((r["samples_per_pair"] for r in rows if r["pairs_allowed_by_estimate"]), None)
+        firsts.append(f"{map_name}, δ = {delta}: " + (f"{first} per pair" if first is not None else
+                                                         f"more than {rows[-1]['samples_per_pair']} per pair"))
         for r in rows:
             held = "-" if r["guarantee_holds"] is None else f"{r['guarantee_holds']:.3f}"
             lines.append(f"| {map_name} | {delta} | {r['samples_per_pair']} | {r['states_meeting_delta']} ({r['states_meeting_delta_true']}) | "
                          f"{r['pairs_allowed_by_estimate']} | {held} | {r['lower_bound_holds']:.3f} |")
+    lines += ["", "Samples before the estimate allows anything that is not surely safe: " + "; ".join(firsts) + "."]
     return "\n".join(lines) + "\n"
 
 
