@@ -557,18 +557,21 @@ def bench_probabilistic_controller(quick: bool) -> dict[str, Any]:
                      "unmet_states_delta_0_99": int(ctrl.unmet_states(0).sum())})
     calls = 20_000 if quick else 200_000
     states = np.random.default_rng(0).integers(ctrl.n_states, size=calls).tolist()
-    batches = []
+    batches, cpu_batches = [], []
     for _ in range(5):
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         for s in states:
             ctrl.allowed(s, 0)
         batches.append((time.perf_counter() - start) / calls)
-    mask_us = 1e6 * statistics.median(batches)
-    at256 = rows[-1]["seconds_median"]
-    return {"repeats": repeats, "rows": rows, "values_256_H100_seconds": at256,
-            "values_256_H100_cpu_seconds": rows[-1]["cpu_seconds_median"], "values_target_seconds": 0.5,
-            "values_meets": at256 < 0.5, "mask_one_state_us": mask_us, "mask_target_us": 2.0, "mask_meets": mask_us < 2.0,
-            "mask_calls": calls}
+        cpu_batches.append((time.process_time() - cpu_start) / calls)
+    mask_us, mask_cpu_us = 1e6 * statistics.median(batches), 1e6 * statistics.median(cpu_batches)
+    at256, cpu256 = rows[-1]["seconds_median"], rows[-1]["cpu_seconds_median"]
+    # Judged on wall time and, separately, on CPU time: on the shared machine the
+    # wall clock also counts the time other jobs hold the cores.
+    return {"repeats": repeats, "rows": rows, "values_256_H100_seconds": at256, "values_256_H100_cpu_seconds": cpu256,
+            "values_target_seconds": 0.5, "values_meets": at256 < 0.5, "values_meets_in_cpu_time": cpu256 < 0.5,
+            "mask_one_state_us": mask_us, "mask_one_state_cpu_us": mask_cpu_us, "mask_target_us": 2.0,
+            "mask_meets": mask_us < 2.0, "mask_meets_in_cpu_time": mask_cpu_us < 2.0, "mask_calls": calls}
 
 
 # ---------------------------------------------------------------------------
