@@ -27,7 +27,8 @@ def _dqn(env: PettingZooEnv) -> DQN:
 
     net = Net(state_shape=env.observation_space["observation"].shape, action_shape=env.action_space.n,
               hidden_sizes=[64, 64])
-    policy = DiscreteQLearningPolicy(model=net, action_space=env.action_space, eps_training=0.2)
+    # a Collector outside a Trainer is not in a training step: eps_inference is its exploration
+    policy = DiscreteQLearningPolicy(model=net, action_space=env.action_space, eps_training=0.2, eps_inference=0.2)
     return DQN(policy=policy, optim=AdamOptimizerFactory(lr=1e-3), gamma=0.9, target_update_freq=100)
 
 
