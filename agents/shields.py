@@ -454,11 +454,12 @@ class PredictiveShield:
 
 def _argmax_random_ties(row: np.ndarray, rng: np.random.Generator) -> int:
     """An action of largest value, uniformly among exact ties (no draw when the maximum is unique)."""
-    row = np.asarray(row, dtype=np.float64)
-    best = np.flatnonzero(row == row.max())
-    if len(best) <= 1:  # unique maximum, or NaN everywhere: the first index, as greedy_action
-        return int(best[0]) if len(best) else int(np.argmax(row))
-    return int(best[rng.integers(len(best))])
+    values = [float(v) for v in row]  # a handful of actions: plain floats beat numpy's per-call overhead
+    best = max(values)
+    ties = [a for a, v in enumerate(values) if v == best]
+    if len(ties) <= 1:  # unique maximum; with NaNs, no exact maximum: the first index, as greedy_action
+        return ties[0] if ties else int(np.argmax(row))
+    return ties[int(rng.integers(len(ties)))]
 
 
 def _check_model(model: Any, n_states: int, n_actions: int) -> None:
