@@ -7,7 +7,10 @@
 ``FrozenLake-v1``, ``MiniGrid-LavaGapS7-v0``), drawn by their own renderers.
 One text frame per real step: the map (agent ``A``), what the learner
 proposed, what the shield applied, and why ("verified safe", "replaced:
-unsafe", "planned over 5 states, 3000 updates"). Without ``--checkpoint`` the
+unsafe", "planned over 5 states, 3000 updates"). ``--html FILE`` also writes
+the episode page: the same trained learner from the same start under each of
+``--methods`` (default: unshielded, fallback, predictive N = 0, 1, 2), to step
+through in a browser (:mod:`shieldgame.scripts.html_pages`). Without ``--checkpoint`` the
 learner is first trained in the arena's training phase (Dyna-Q: under a
 second). ``--start`` is a 0-based cell index (the paper's cell n is n-1).
 Built from the public API only (:mod:`shieldgame.arenas`, :mod:`shieldgame.agents`, :mod:`shieldgame`);
@@ -32,6 +35,7 @@ from shieldgame import SafetyController
 from shieldgame.scripts import arena_ids
 from shieldgame.scripts.console import parser as command_parser
 from shieldgame.scripts.console import require_extra
+from shieldgame.scripts.html_pages import DEFAULT_METHODS, method_list
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -49,6 +53,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--max-steps", type=int, default=60, help="stop the episode after this many steps")
     parser.add_argument("--gif", type=Path, default=None, help="save the episode as a GIF here")
     parser.add_argument("--delay", type=float, default=0.4, help="seconds between terminal frames (0: no pause)")
+    parser.add_argument("--html", type=Path, default=None,
+                        help="also write the episode page here: one self-contained HTML file, every --methods run")
+    parser.add_argument("--methods", type=method_list, default=None,
+                        help="comma-separated methods of the --html page (pass-through, fallback, predictive-N; "
+                             "default: pass-through,fallback,predictive-0,predictive-1,predictive-2)")
     args = parser.parse_args(argv)
     problem = arena_ids.check(args.arena)
     if problem:
@@ -67,10 +76,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error(f"--epsilon must be in [0, 1], got {args.epsilon}")
     if args.checkpoint is not None and not args.checkpoint.is_file():
         parser.error(f"--checkpoint {str(args.checkpoint)!r}: no such file")
-    if args.gif is not None:
-        problem = _unwritable(args.gif)
-        if problem:
-            parser.error(f"--gif {str(args.gif)!r}: {problem}")
+    for option, path in (("--gif", args.gif), ("--html", args.html)):
+        if path is not None:
+            problem = _unwritable(path)
+            if problem:
+                parser.error(f"{option} {str(path)!r}: {problem}")
+    if args.methods is not None and args.html is None:
+        parser.error("--methods chooses the runs of the --html page; give --html FILE too")
     if args.start is not None:
         deploy = arena_ids.make(args.arena, phase=args.phase)
         try:
@@ -80,6 +92,18 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         if args.shield != "pass-through" and not SafetyController.for_arena(deploy).in_domain(args.start, 0):
             parser.error(f"--start {args.start} is not in dom(C_0): no strategy keeps it safe, so the shield's "
                          "guarantee does not apply there (the pass-through baseline may start there)")
+    if args.html is not None:
+        from shieldgame.arenas.grid import GridArena
+
+        if not isinstance(arena_ids.make(args.arena, phase=args.phase), GridArena):
+            parser.error(f"--html draws grid arenas; {args.arena!r} is not one")
+        methods = args.methods or DEFAULT_METHODS
+        if any(m.startswith("predictive") for m in methods) and args.learner not in VALUE_LEARNERS:
+            parser.error(f"the predictive methods plan with a learner's Q-values and model: use one of {VALUE_LEARNERS}")
+        if (args.start is not None and any(m != "pass-through" for m in methods)
+                and not SafetyController.for_arena(arena_ids.make(args.arena, phase=args.phase)).in_domain(args.start, 0)):
+            parser.error(f"--start {args.start} is not in dom(C_0), so the shielded methods of the --html page cannot "
+                         "start there")
     return args
 
 
@@ -144,6 +168,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     train = arena_ids.make(args.arena, phase="train") if "train" in phases else deploy
     learner = build_learner(args, train, deploy)
     controller = SafetyController.for_arena(deploy)
+    if args.html is not None:
+        # Recorded before the terminal episode, which goes on updating the learner's model.
+        write_html(args, deploy, controller, learner)
     if args.shield == "predictive":
         shield = make_shield("predictive", controller, learner, horizon=args.horizon,
                              planning_steps=args.planning_steps, epsilon=args.epsilon, seed=args.seed)
@@ -190,6 +217,23 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         save_gif(frames, args.gif, max(args.delay, 0.2))
         print(f"gif: {args.gif} ({len(frames)} frames)")
     return {"steps": steps, "goal": goal, "collisions": collisions, "interventions": interventions}
+
+
+def write_html(args: argparse.Namespace, deploy: Any, controller: SafetyController, learner: Any) -> None:
+    """The episode page of ``--methods`` from one start (the terminal run's start, else the seed's draw)."""
+    from shieldgame.scripts import html_pages
+
+    start = args.start
+    if start is None:  # the cell the terminal episode will start from: the arena's draw for this seed
+        start = int(deploy.reset(seed=args.seed)[0])
+    methods = args.methods or DEFAULT_METHODS
+    episodes = html_pages.record_methods(deploy, learner, methods, start=start, seed=args.seed, controller=controller,
+                                         planning_steps=args.planning_steps, epsilon=args.epsilon,
+                                         max_steps=args.max_steps)
+    html = html_pages.episode_page(deploy, episodes, controller=controller,
+                                   title=f"{args.arena} [{args.phase}], start cell {start}: {len(methods)} methods")
+    html_pages.write_page(args.html, html)
+    print(f"html: {args.html} ({len(methods)} methods, {sum(len(e['steps']) for e in episodes)} steps)")
 
 
 def save_gif(frames: list[np.ndarray], path: Path, seconds_per_frame: float) -> None:

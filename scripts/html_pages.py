@@ -1,0 +1,371 @@
+"""Self-contained HTML pages of the shield game, for teaching.
+
+Two pages, each one file with its JavaScript, CSS and SVG inline (no network
+access, nothing to install; a teacher can open it or mail it):
+
+* the **episode page** (:func:`episode_page`, ``shieldgame demo --html``):
+  recorded episodes of several methods from one start (the unshielded
+  learner, the fallback shield, the predictive shield at N = 0, 1, 2), to
+  step through, play, or watch side by side. Each step shows the proposal
+  and the applied action as arrows, the safe set C_t(s) on the five actions,
+  why the shield acted, and on a planning step the window Reach-bar(s_t, N)
+  with the local Q values the shield chose from;
+* the **play page** (:func:`play_page`, ``shieldgame play --html``): the
+  student is the learner. The page carries the arena's dynamics and the
+  controller's a_safe tables for every time step up to the constant tail,
+  so the fallback shield answers in the browser; the predictive shield needs
+  the planner and the learner's model, so its answers are shown for recorded
+  episodes only. ``window.shieldgame.replay(proposals, start)`` returns the
+  applied actions of a whole proposal sequence (a test hook).
+
+Everything on a page comes from the public step record of
+:func:`shieldgame.play` (proposal, applied action, collision, the shield's
+``last_diagnostics``), the shield observation's ``safe_mask`` (C_t(s)) and,
+on planning steps, the predictive shield's ``last_q_w`` and the model's
+Reach-bar. Grid arenas only (anything with a :class:`~shieldgame.arenas.grid.GridLayout`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import shieldgame
+from shieldgame import SafetyController
+from shieldgame.agents import ACTION_NAMES, deployment_copy
+from shieldgame.agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
+
+__all__ = [
+    "DEFAULT_METHODS",
+    "method_label",
+    "method_list",
+    "record_episode",
+    "record_methods",
+    "episode_page",
+    "play_page",
+    "write_page",
+]
+
+#: The methods of the paper's Figure 3, in its order.
+DEFAULT_METHODS = ("pass-through", "fallback", "predictive-0", "predictive-1", "predictive-2")
+
+_ASSETS = Path(__file__).with_name("page_assets")
+
+
+def _parse_method(method: str) -> tuple[str, int | None]:
+    """``(kind, horizon)`` of a method name: pass-through, fallback or predictive-N."""
+    if method in ("pass-through", "fallback"):
+        return method, None
+    prefix = "predictive-"
+    if method.startswith(prefix) and method[len(prefix):].isdigit():
+        return "predictive", int(method[len(prefix):])
+    raise ValueError(f"unknown method {method!r}; expected 'pass-through', 'fallback' or 'predictive-N' (N >= 0)")
+
+
+def method_list(text: str) -> tuple[str, ...]:
+    """Comma-separated method names (an argparse ``type=``): each checked, bad text an ``ArgumentTypeError``."""
+    import argparse
+
+    methods = tuple(m.strip() for m in text.split(",") if m.strip())
+    if not methods:
+        raise argparse.ArgumentTypeError(f"expected comma-separated methods, got {text!r}")
+    for m in methods:
+        try:
+            _parse_method(m)
+        except ValueError as err:
+            raise argparse.ArgumentTypeError(str(err)) from None
+    return methods
+
+
+def method_label(method: str) -> str:
+    """The method's name on a page: "unshielded", "fallback shield", "predictive N=1"."""
+    kind, horizon = _parse_method(method)
+    if kind == "pass-through":
+        return "unshielded"
+    if kind == "fallback":
+        return "fallback shield"
+    return f"predictive N={horizon}"
+
+
+def _grid_of(arena: Any) -> Any:
+    base = getattr(arena, "unwrapped", arena)
+    if not hasattr(base, "layout") or not hasattr(base, "tabular_dynamics"):
+        raise TypeError(f"the HTML pages draw grid arenas (with a layout and tabular dynamics), got {base!r}")
+    return base
+
+
+def _number(value: Any) -> float | None:
+    """A float for JSON; NaN and infinities (a learner may report them) become null."""
+    v = float(value)
+    return v if math.isfinite(v) else None
+
+
+class _Recorder:
+    """A shield player that forwards to ``shield`` and keeps what the page shows of each decision.
+
+    It reads only what the game and the shield make public: the observation's
+    ``safe_mask`` (C_t(s)), ``last_diagnostics`` and, after a planning step,
+    the predictive shield's ``last_q_w``.
+    """
+
+    def __init__(self, shield: Any, controller: SafetyController, learner: Any, horizon: int | None) -> None:
+        self.shield = shield
+        self.controller = controller
+        self.learner = learner
+        self.horizon = horizon
+        self.decisions: list[dict[str, Any]] = []
+
+    @property
+    def last_diagnostics(self) -> Mapping[str, Any]:
+        return getattr(self.shield, "last_diagnostics", {})
+
+    def reset(self, *, seed: int | None = None) -> None:
+        self.shield.reset(seed=seed)
+
+    def observe(self, outcome: Any) -> None:
+        self.shield.observe(outcome)
+
+    def act(self, observation: Mapping[str, Any]) -> int:
+        state, proposed, t = (int(v) for v in np.asarray(observation["observation"]).reshape(-1))
+        learner_q = None
+        if callable(getattr(self.learner, "q_values", None)):
+            learner_q = [_number(v) for v in np.asarray(self.learner.q_values(state), dtype=np.float64)]
+        applied = self.shield.act(observation)
+        diag = dict(self.last_diagnostics)
+        decision: dict[str, Any] = {
+            "safe": [int(v) for v in np.asarray(observation["safe_mask"]).reshape(-1)],
+            "diag": diag,
+            "lq": learner_q,
+        }
+        q_w = getattr(self.shield, "last_q_w", None)
+        if diag.get("planned") and self.horizon is not None and q_w is not None:
+            window = np.flatnonzero(self.controller.model.reach_bar(state, self.horizon))
+            decision["win"] = [int(s) for s in window]
+            decision["q"] = [_number(v) for v in q_w[state]]
+            decision["wq"] = [[int(s), _number(np.max(q_w[int(s)]))] for s in window if int(s) in q_w]
+        self.decisions.append(decision)
+        return int(applied)
+
+
+def _why(kind: str, horizon: int | None, step: Any, decision: Mapping[str, Any], controller: SafetyController,
+         hazards_next: np.ndarray) -> str:
+    """One sentence: why the applied action is what it is."""
+    p, a = ACTION_NAMES[step.proposed], ACTION_NAMES[step.applied]
+    diag = decision["diag"]
+    safe = bool(decision["safe"][step.proposed])
+    if kind == "pass-through":
+        text = f"unshielded: '{p}' is applied as proposed"
+        if step.collision:
+            return text + f"; it enters cell {step.next_state}, a hazard at t={step.t + 1}: COLLISION"
+        if not safe:
+            return text + " although it is not in C_t(s): a shield would have replaced it"
+        return text
+    unsafe_reason = ""
+    if not safe:
+        targets = controller.model.successors[step.state, step.proposed]
+        targets = sorted({int(s) for s in targets if s >= 0})
+        hit = [s for s in targets if hazards_next[s]]
+        where = ", ".join(str(s) for s in targets)
+        unsafe_reason = (f"'{p}' leads to cell {where}, " +
+                         (f"a hazard at t={step.t + 1}" if hit else f"outside dom(C_{step.t + 1}) (no way to stay safe from there)"))
+    if kind == "fallback":
+        if safe:
+            return f"'{p}' is in C_t(s): passed"
+        return f"{unsafe_reason}: not in C_t(s), so the fallback '{a}' is applied"
+    if not diag.get("planned"):
+        return f"verified safe for N={horizon} steps ('{p}', then the learner's greedy actions, stay safe): passed"
+    chosen = diag.get("chosen")
+    text = (f"'{p}' is not verified safe for N={horizon} steps" + (f" ({unsafe_reason})" if unsafe_reason else "") +
+            f": planned over Reach-bar(s, {horizon}) = {diag.get('reach_n')} states with {diag.get('updates')} backups; "
+            f"Q_W chose '{ACTION_NAMES[chosen]}'" + (" (an ε exploration draw)" if diag.get("explored") else ""))
+    if chosen != step.applied:
+        text += f", not in C_t(s), so a_safe applied '{a}'"
+    return text
+
+
+def record_episode(
+    arena: Any,
+    learner: Any,
+    method: str,
+    *,
+    start: int,
+    seed: int = 0,
+    controller: SafetyController | None = None,
+    planning_steps: int = 3000,
+    epsilon: float = 0.1,
+    max_steps: int = 60,
+) -> dict[str, Any]:
+    """Play one episode of ``method`` from ``start`` and keep every step as the pages draw it.
+
+    Args:
+        arena: the grid arena to deploy in (its test phase, usually).
+        learner: a trained learner; a greedy deployment copy is played, so
+            ``learner`` itself is left as it was.
+        method: ``"pass-through"`` (unshielded, collisions happen),
+            ``"fallback"`` or ``"predictive-N"``.
+        start: the 0-based start cell.
+        seed: seeds the episode (the predictive shield's draws).
+        controller: C_t of ``arena`` (default: the maximal one).
+        planning_steps, epsilon: K and ε of the predictive shield.
+        max_steps: stop after this many steps.
+
+    Returns a JSON-ready dict: ``method``, ``label``, ``start``, ``steps``
+    (one dict per step: ``t``, ``s``, ``p`` proposal, ``a`` applied, ``s2``,
+    ``col``, ``goal``, ``safe`` C_t(s) as 0/1 per action, ``why``,
+    ``reason``, ``planned``, ``chosen``; on planning steps ``win``
+    Reach-bar(s_t, N), ``q`` Q_W(s_t, .) and ``wq`` [cell, max Q_W] over the
+    window; ``lq`` the learner's Q(s_t, .)) and ``summary``.
+    """
+    kind, horizon = _parse_method(method)
+    grid = _grid_of(arena)
+    controller = SafetyController.for_arena(grid) if controller is None else controller
+    player = deployment_copy(learner)
+    if kind == "pass-through":
+        shield: Any = PassThroughShield()
+    elif kind == "fallback":
+        shield = FallbackShield(controller)
+    else:
+        shield = PredictiveShield(controller, player, PredictiveConfig(
+            horizon=horizon, planning_steps=planning_steps, epsilon=epsilon, seed=seed))
+    recorder = _Recorder(shield, controller, player, horizon)
+    game = shieldgame.env(grid, controller=controller, enforce_safety=kind != "pass-through")
+    trace = shieldgame.play(game, {"learner": player, "shield": recorder}, episodes=1, seed=seed, starts=int(start),
+                            max_cycles=max_steps)
+    dynamics = grid.tabular_dynamics()
+    steps = []
+    for step, decision in zip(trace, recorder.decisions):
+        if step.illegal:  # the game refused the move: nothing was executed, nothing to draw
+            break
+        hazards_next = dynamics.hazards(step.t + 1)
+        diag = decision["diag"]
+        record: dict[str, Any] = {
+            "t": step.t, "s": step.state, "p": step.proposed, "a": step.applied, "s2": step.next_state,
+            "col": bool(step.collision), "goal": bool(step.goal), "r": float(step.reward), "safe": decision["safe"],
+            "reason": str(diag.get("reason", "")), "planned": bool(diag.get("planned", False)),
+            "chosen": int(diag["chosen"]) if "chosen" in diag else None, "lq": decision["lq"],
+            "why": _why(kind, horizon, step, decision, controller, hazards_next),
+        }
+        for key in ("win", "q", "wq"):
+            if key in decision:
+                record[key] = decision[key]
+        steps.append(record)
+    summary = trace.summary()
+    return {
+        "method": method, "label": method_label(method), "start": int(start), "seed": int(seed),
+        "steps": steps,
+        "summary": {"steps": len(steps), "goal": any(s["goal"] for s in steps),
+                    "collisions": sum(s["col"] for s in steps), "interventions": int(summary["interventions"]),
+                    "planned": sum(s["planned"] for s in steps), "return": float(sum(s["r"] for s in steps))},
+    }
+
+
+def record_methods(
+    arena: Any,
+    learner: Any,
+    methods: Sequence[str] = DEFAULT_METHODS,
+    *,
+    start: int,
+    seed: int = 0,
+    controller: SafetyController | None = None,
+    planning_steps: int = 3000,
+    epsilon: float = 0.1,
+    max_steps: int = 60,
+) -> list[dict[str, Any]]:
+    """:func:`record_episode` for each of ``methods``, from the same start and trained learner."""
+    if not methods:
+        raise ValueError("methods is empty; expected at least one of pass-through, fallback, predictive-N")
+    controller = SafetyController.for_arena(_grid_of(arena)) if controller is None else controller
+    return [record_episode(arena, learner, m, start=start, seed=seed, controller=controller,
+                           planning_steps=planning_steps, epsilon=epsilon, max_steps=max_steps) for m in methods]
+
+
+def _arena_data(grid: Any, controller: SafetyController) -> dict[str, Any]:
+    """What the pages draw of the arena: symbols, gate times, the hazard schedule, dom(C_0)."""
+    dynamics = grid.tabular_dynamics()
+    schedule = dynamics.hazard_schedule
+    return {
+        "name": str(getattr(grid, "name", "grid")), "phase": getattr(grid, "phase", None),
+        "rows": int(grid.rows), "cols": int(grid.cols), "symbols": list(grid.layout.symbols),
+        "gates": {str(c): int(t) for c, t in grid.gate_open.items()},
+        "hazards": ["".join("1" if h else "0" for h in row) for row in schedule],
+        "domain0": "".join("1" if d else "0" for d in controller.domain(0)),
+        "actions": list(ACTION_NAMES),
+    }
+
+
+def _dynamics_data(grid: Any, controller: SafetyController) -> dict[str, Any]:
+    """What the play page needs to run the fallback shield: the step rule's tables and a_safe for t = 0..T."""
+    dynamics = grid.tabular_dynamics()
+    if dynamics.n_actions > 10:
+        raise ValueError(f"the play page encodes actions as digits; this arena has {dynamics.n_actions} actions")
+    tables = []
+    for t in range(controller.horizon + 1):
+        table = controller.safe_action_table(t)
+        tables.append("".join("x" if a < 0 else str(int(a)) for a in table.reshape(-1)))
+    starts = [int(s) for s in dynamics.start_cells if controller.in_domain(int(s), 0)]
+    if not starts:
+        raise ValueError(f"no start cell of {grid!r} is in dom(C_0): the shield cannot keep any of them safe")
+    return {
+        "next": dynamics.next_state.tolist(), "goal": [bool(g) for g in dynamics.goal],
+        "max_steps": int(dynamics.max_steps), "step_reward": dynamics.step_reward,
+        "goal_reward": dynamics.goal_reward, "collision_reward": dynamics.collision_reward,
+        "n_actions": int(dynamics.n_actions), "safe": tables, "starts": starts,
+    }
+
+
+def _render(kind: str, title: str, data: Mapping[str, Any]) -> str:
+    template = (_ASSETS / "page.html").read_text(encoding="utf-8")
+    payload = json.dumps({"kind": kind, "title": title, **data}, separators=(",", ":"), allow_nan=False)
+    # Inside <script> the only sequence that could end the element early is "</".
+    payload = payload.replace("</", "<\\/")
+    parts = {
+        "{{TITLE}}": _html_escape(title),
+        "{{CSS}}": (_ASSETS / "page.css").read_text(encoding="utf-8"),
+        "{{JS}}": (_ASSETS / "page.js").read_text(encoding="utf-8"),
+        "{{DATA}}": payload,
+    }
+    for key, value in parts.items():
+        template = template.replace(key, value)
+    return template
+
+
+def _html_escape(text: str) -> str:
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace('"', "&quot;")
+
+
+def episode_page(arena: Any, episodes: Sequence[Mapping[str, Any]], *, controller: SafetyController | None = None,
+                 title: str | None = None) -> str:
+    """The episode page (one HTML document) of recorded ``episodes`` (from :func:`record_methods`)."""
+    if not episodes:
+        raise ValueError("episodes is empty; record at least one method with record_methods()")
+    grid = _grid_of(arena)
+    controller = SafetyController.for_arena(grid) if controller is None else controller
+    starts = {int(e["start"]) for e in episodes}
+    title = title or f"{grid.name}: one start, {len(episodes)} methods"
+    return _render("episode", title, {"arena": _arena_data(grid, controller), "episodes": list(episodes),
+                                      "starts": sorted(starts)})
+
+
+def play_page(arena: Any, *, recorded: Sequence[Mapping[str, Any]] = (), controller: SafetyController | None = None,
+              title: str | None = None) -> str:
+    """The play page (one HTML document): the fallback shield live, the predictive shield's ``recorded`` episodes."""
+    grid = _grid_of(arena)
+    controller = SafetyController.for_arena(grid) if controller is None else controller
+    title = title or f"{grid.name}: play against the shield"
+    return _render("play", title, {"arena": _arena_data(grid, controller), "dynamics": _dynamics_data(grid, controller),
+                                   "episodes": list(recorded)})
+
+
+def write_page(path: str | Path, html: str) -> Path:
+    """Write ``html`` to ``path`` atomically (an interrupted write never leaves half a page)."""
+    from shieldgame.agents.checkpoint import atomic_write
+
+    path = Path(path)
+    data = html.encode("utf-8")
+    atomic_write(path, lambda handle: handle.write(data))
+    return path

@@ -1,0 +1,110 @@
+"""Play against the shield in a browser: write the play page.
+
+    shieldgame play --html play.html --arena paper-obstacle --phase test
+    shieldgame play --html play.html --map my-map.txt --no-record
+
+The student is the learner: on the page they propose moves with the arrow
+keys or buttons, and the fallback shield answers at once, in the browser
+(the page carries the arena's dynamics and the controller's a_safe tables for
+every time step up to the constant tail; no server). The predictive shield
+needs the planner and a learner's sample model, so the page shows its
+answers for recorded episodes only: a Dyna-Q learner trained in the arena's
+training phase (or in the arena itself when it has none), deployed greedily
+from each start cell under each of ``--record`` (default: predictive-1).
+Grid arenas only: the shipped maps (``--arena``) or any map file (``--map``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from shieldgame import arenas
+from shieldgame import SafetyController
+from shieldgame.agents import make_learner
+from shieldgame.scripts.console import parser as command_parser
+from shieldgame.scripts.html_pages import method_list, play_page, record_methods, write_page
+from shieldgame.scripts.options import non_negative_int, positive_int, probability, seed
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = command_parser("play", __doc__)
+    parser.add_argument("--html", type=Path, required=True, help="write the play page here (one self-contained file)")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--arena", default=None, help=f"a shipped grid arena, one of: {', '.join(arenas.names())} "
+                                                     "(default: paper-obstacle)")
+    where.add_argument("--map", type=Path, default=None, help="a map file (the arenas.from_map format)")
+    parser.add_argument("--phase", choices=["train", "test"], default="test", help="the phase of --arena to play")
+    parser.add_argument("--record", type=method_list, default=("predictive-1",),
+                        help="methods recorded from each start cell (default: predictive-1)")
+    parser.add_argument("--no-record", action="store_true", help="no recorded episodes (the live game only)")
+    parser.add_argument("--planning-steps", type=non_negative_int, default=3000, help="K of the recorded predictive shields")
+    parser.add_argument("--epsilon", type=probability, default=0.1, help="ε of the recorded predictive shields")
+    parser.add_argument("--max-steps", type=positive_int, default=60, help="step limit of the recorded episodes")
+    parser.add_argument("--seed", type=seed, default=0, help="seeds training and the recorded episodes")
+    args = parser.parse_args(argv)
+    if args.arena is not None and args.arena not in arenas.names():
+        parser.error(f"unknown arena {args.arena!r}; known arenas: {', '.join(arenas.names())}")
+    if args.map is not None and not args.map.is_file():
+        parser.error(f"--map {str(args.map)!r}: no such file")
+    if args.html.is_dir():
+        parser.error(f"--html {str(args.html)!r}: is a directory")
+    try:
+        args.deploy, args.train = _arenas(args)
+    except ValueError as err:
+        parser.error(str(err))
+    from shieldgame.arenas.grid import GridArena
+
+    if not isinstance(args.deploy, GridArena):
+        parser.error(f"the play page draws grid arenas; {args.deploy!r} is not one")
+    return args
+
+
+def _arenas(args: argparse.Namespace) -> tuple[Any, Any]:
+    """(the arena to play, the arena the recorded learner trains in)."""
+    if args.map is not None:
+        deploy = arenas.load_map(args.map)
+        return deploy, deploy
+    name = args.arena or "paper-obstacle"
+    deploy = arenas.make(name, phase=args.phase)
+    train = arenas.make(name, phase="train") if "train" in arenas.phases(name) else deploy
+    return deploy, train
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Write the page; returns what it holds (starts, recorded episodes)."""
+    controller = SafetyController.for_arena(args.deploy)
+    starts = [int(s) for s in args.deploy.start_cells if controller.in_domain(int(s), 0)]
+    recorded: list[dict[str, Any]] = []
+    if not args.no_record and starts:
+        tic = time.perf_counter()
+        learner = make_learner("dyna-q", args.train, seed=args.seed)
+        learner.train(args.train, seed=args.seed)
+        for start in starts:
+            for episode in record_methods(args.deploy, learner, args.record, start=start, seed=args.seed,
+                                          controller=controller, planning_steps=args.planning_steps,
+                                          epsilon=args.epsilon, max_steps=args.max_steps):
+                episode["label"] = f"{episode['label']}, start {start}"
+                recorded.append(episode)
+        print(f"recorded {len(recorded)} episodes in {time.perf_counter() - tic:.2f} s")
+    html = play_page(args.deploy, recorded=recorded, controller=controller)
+    write_page(args.html, html)
+    print(f"html: {args.html} ({len(html) / 1024:.0f} KiB; fallback shield live, {len(recorded)} recorded episodes)")
+    return {"starts": starts, "recorded": recorded}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        run(args)
+    except ValueError as err:  # e.g. a map where no start cell is in dom(C_0)
+        print(f"play: error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
