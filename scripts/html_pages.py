@@ -18,11 +18,10 @@ access, nothing to install; a teacher can open it or mail it):
   episodes only. ``window.shieldgame.replay(proposals, start)`` returns the
   applied actions of a whole proposal sequence (a test hook).
 
-Everything on a page comes from the public step record of
-:func:`shieldgame.play` (proposal, applied action, collision, the shield's
-``last_diagnostics``), the shield observation's ``safe_mask`` (C_t(s)) and,
-on planning steps, the predictive shield's ``last_q_w`` and the model's
-Reach-bar. Grid arenas only (anything with a :class:`~shieldgame.arenas.grid.GridLayout`).
+Everything on a page comes from the step records of :func:`shieldgame.play`
+(its ``on_step`` hook: proposal, applied action, collision, the shield's
+diagnostics), the controller's C_t(s) and, on planning steps, the predictive
+shield's ``last_q_w`` and the model's Reach-bar. Grid arenas only (anything with a :class:`~shieldgame.arenas.grid.GridLayout`).
 """
 
 from __future__ import annotations
@@ -105,58 +104,11 @@ def _number(value: Any) -> float | None:
     return v if math.isfinite(v) else None
 
 
-class _Recorder:
-    """A shield player that forwards to ``shield`` and keeps what the page shows of each decision.
-
-    It reads only what the game and the shield make public: the observation's
-    ``safe_mask`` (C_t(s)), ``last_diagnostics`` and, after a planning step,
-    the predictive shield's ``last_q_w``.
-    """
-
-    def __init__(self, shield: Any, controller: SafetyController, learner: Any, horizon: int | None) -> None:
-        self.shield = shield
-        self.controller = controller
-        self.learner = learner
-        self.horizon = horizon
-        self.decisions: list[dict[str, Any]] = []
-
-    @property
-    def last_diagnostics(self) -> Mapping[str, Any]:
-        return getattr(self.shield, "last_diagnostics", {})
-
-    def reset(self, *, seed: int | None = None) -> None:
-        self.shield.reset(seed=seed)
-
-    def observe(self, outcome: Any) -> None:
-        self.shield.observe(outcome)
-
-    def act(self, observation: Mapping[str, Any]) -> int:
-        state, proposed, t = (int(v) for v in np.asarray(observation["observation"]).reshape(-1))
-        learner_q = None
-        if callable(getattr(self.learner, "q_values", None)):
-            learner_q = [_number(v) for v in np.asarray(self.learner.q_values(state), dtype=np.float64)]
-        applied = self.shield.act(observation)
-        diag = dict(self.last_diagnostics)
-        decision: dict[str, Any] = {
-            "safe": [int(v) for v in np.asarray(observation["safe_mask"]).reshape(-1)],
-            "diag": diag,
-            "lq": learner_q,
-        }
-        q_w = getattr(self.shield, "last_q_w", None)
-        if diag.get("planned") and self.horizon is not None and q_w is not None:
-            window = np.flatnonzero(self.controller.model.reach_bar(state, self.horizon))
-            decision["win"] = [int(s) for s in window]
-            decision["q"] = [_number(v) for v in q_w[state]]
-            decision["wq"] = [[int(s), _number(np.max(q_w[int(s)]))] for s in window if int(s) in q_w]
-        self.decisions.append(decision)
-        return int(applied)
-
-
 def _why(kind: str, horizon: int | None, step: Any, decision: Mapping[str, Any], controller: SafetyController,
          hazards_next: np.ndarray) -> str:
     """One sentence: why the applied action is what it is."""
     p, a = ACTION_NAMES[step.proposed], ACTION_NAMES[step.applied]
-    diag = decision["diag"]
+    diag = step.diagnostics
     safe = bool(decision["safe"][step.proposed])
     if kind == "pass-through":
         text = f"unshielded: '{p}' is applied as proposed"
@@ -232,34 +184,42 @@ def record_episode(
     else:
         shield = PredictiveShield(controller, player, PredictiveConfig(
             horizon=horizon, planning_steps=planning_steps, epsilon=epsilon, seed=seed))
-    recorder = _Recorder(shield, controller, player, horizon)
-    game = shieldgame.env(grid, controller=controller, enforce_safety=kind != "pass-through")
-    trace = shieldgame.play(game, {"learner": player, "shield": recorder}, episodes=1, seed=seed, starts=int(start),
-                            max_cycles=max_steps)
     dynamics = grid.tabular_dynamics()
-    steps = []
-    for step, decision in zip(trace, recorder.decisions):
-        if step.illegal:  # the game refused the move: nothing was executed, nothing to draw
-            break
-        hazards_next = dynamics.hazards(step.t + 1)
-        diag = decision["diag"]
-        record: dict[str, Any] = {
+    steps: list[dict[str, Any]] = []
+
+    def keep(step: Any, outcome: Any) -> bool:
+        if outcome is None:  # the game refused the move: nothing was executed, nothing to draw
+            return True
+        diag = step.diagnostics
+        decision: dict[str, Any] = {
             "t": step.t, "s": step.state, "p": step.proposed, "a": step.applied, "s2": step.next_state,
-            "col": bool(step.collision), "goal": bool(step.goal), "r": float(step.reward), "safe": decision["safe"],
+            "col": bool(step.collision), "goal": bool(step.goal), "r": float(step.reward),
+            # C_t(s): the controller's verdict, the shield's safe_mask of this step
+            "safe": [int(v) for v in controller.allowed(step.state, step.t)],
             "reason": str(diag.get("reason", "")), "planned": bool(diag.get("planned", False)),
-            "chosen": int(diag["chosen"]) if "chosen" in diag else None, "lq": decision["lq"],
-            "why": _why(kind, horizon, step, decision, controller, hazards_next),
+            "chosen": int(diag["chosen"]) if "chosen" in diag else None, "lq": None,
         }
-        for key in ("win", "q", "wq"):
-            if key in decision:
-                record[key] = decision[key]
-        steps.append(record)
-    summary = trace.summary()
+        if callable(getattr(player, "q_values", None)):
+            decision["lq"] = [_number(v) for v in np.asarray(player.q_values(step.state), dtype=np.float64)]
+        q_w = getattr(shield, "last_q_w", None)
+        if decision["planned"] and q_w is not None:  # Q_W of this decision: the shield's last planning phase
+            window = [int(c) for c in np.flatnonzero(controller.model.reach_bar(step.state, horizon))]
+            decision["win"] = window
+            decision["q"] = [_number(v) for v in q_w[step.state]]
+            decision["wq"] = [[c, _number(np.max(q_w[c]))] for c in window if c in q_w]
+        decision["why"] = _why(kind, horizon, step, decision, controller, dynamics.hazards(step.t + 1))
+        steps.append(decision)
+        return False
+
+    game = shieldgame.env(grid, controller=controller, enforce_safety=kind != "pass-through")
+    # One seed for the arena, the learner and the shield, as ``shieldgame demo`` plays its terminal episode.
+    shieldgame.play(game, {"learner": player, "shield": shield}, episodes=1,
+                            seed=lambda _: (seed, seed, seed), starts=int(start), max_cycles=max_steps, on_step=keep)
     return {
         "method": method, "label": method_label(method), "start": int(start), "seed": int(seed),
         "steps": steps,
         "summary": {"steps": len(steps), "goal": any(s["goal"] for s in steps),
-                    "collisions": sum(s["col"] for s in steps), "interventions": int(summary["interventions"]),
+                    "collisions": sum(s["col"] for s in steps), "interventions": sum(s["a"] != s["p"] for s in steps),
                     "planned": sum(s["planned"] for s in steps), "return": float(sum(s["r"] for s in steps))},
     }
 

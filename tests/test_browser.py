@@ -157,8 +157,8 @@ def _python_trace(arena: Any, controller: SafetyController, learner: Any, method
                                                                         seed=SEED))
         enforce = True
     game = shieldgame.env(arena, controller=controller, enforce_safety=enforce)
-    return shieldgame.play(game, {"learner": player, "shield": shield}, episodes=1, seed=SEED, starts=start,
-                           max_cycles=60)
+    return shieldgame.play(game, {"learner": player, "shield": shield}, episodes=1,
+                           seed=lambda _: (SEED, SEED, SEED), starts=start, max_cycles=60)
 
 
 class Scripted:
