@@ -133,7 +133,7 @@ def _why(kind: str, horizon: int | None, step: Any, decision: Mapping[str, Any],
         return f"verified safe for N={horizon} steps ('{p}', then the learner's greedy actions, stay safe): passed"
     chosen = diag.get("chosen")
     text = (f"'{p}' is not verified safe for N={horizon} steps" + (f" ({unsafe_reason})" if unsafe_reason else "") +
-            f": planned over Reach-bar(s, {horizon}) = {diag.get('reach_n')} states with {diag.get('updates')} backups; "
+            f": planned over {diag.get('reach_n')} states of Reach-bar(s, N) with {diag.get('updates')} backups; "
             f"Q_W chose '{ACTION_NAMES[chosen]}'" + (" (an ε exploration draw)" if diag.get("explored") else ""))
     if chosen != step.applied:
         text += f", not in C_t(s), so a_safe applied '{a}'"
@@ -151,6 +151,8 @@ def record_episode(
     planning_steps: int = 3000,
     epsilon: float = 0.1,
     max_steps: int = 60,
+    episode_seed: Any = None,
+    planner_options: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Play one episode of ``method`` from ``start`` and keep every step as the pages draw it.
 
@@ -165,6 +167,13 @@ def record_episode(
         controller: C_t of ``arena`` (default: the maximal one).
         planning_steps, epsilon: K and ε of the predictive shield.
         max_steps: stop after this many steps.
+        episode_seed: :func:`shieldgame.play`'s ``seed`` (an int or a seed
+            plan); default: ``seed`` for the arena, the learner and the shield
+            alike, as ``shieldgame demo`` plays its terminal episode.
+        planner_options: further :class:`PredictiveConfig` fields of the
+            predictive shield (``planner``, ``tolerance``, ``window_margin``).
+            The window drawn is the one the shield plans on, Reach-bar(s_t,
+            N + window_margin).
 
     Returns a JSON-ready dict: ``method``, ``label``, ``start``, ``steps``
     (one dict per step: ``t``, ``s``, ``p`` proposal, ``a`` applied, ``s2``,
@@ -177,13 +186,16 @@ def record_episode(
     grid = _grid_of(arena)
     controller = SafetyController.for_arena(grid) if controller is None else controller
     player = deployment_copy(learner)
+    window_steps = horizon
     if kind == "pass-through":
         shield: Any = PassThroughShield()
     elif kind == "fallback":
         shield = FallbackShield(controller)
     else:
-        shield = PredictiveShield(controller, player, PredictiveConfig(
-            horizon=horizon, planning_steps=planning_steps, epsilon=epsilon, seed=seed))
+        config = PredictiveConfig(horizon=horizon, planning_steps=planning_steps, epsilon=epsilon, seed=seed,
+                                  **dict(planner_options or {}))
+        shield = PredictiveShield(controller, player, config)
+        window_steps = config.horizon + config.window_margin
     dynamics = grid.tabular_dynamics()
     steps: list[dict[str, Any]] = []
 
@@ -203,7 +215,7 @@ def record_episode(
             decision["lq"] = [_number(v) for v in np.asarray(player.q_values(step.state), dtype=np.float64)]
         q_w = getattr(shield, "last_q_w", None)
         if decision["planned"] and q_w is not None:  # Q_W of this decision: the shield's last planning phase
-            window = [int(c) for c in np.flatnonzero(controller.model.reach_bar(step.state, horizon))]
+            window = [int(c) for c in np.flatnonzero(controller.model.reach_bar(step.state, window_steps))]
             decision["win"] = window
             decision["q"] = [_number(v) for v in q_w[step.state]]
             decision["wq"] = [[c, _number(np.max(q_w[c]))] for c in window if c in q_w]
@@ -212,9 +224,9 @@ def record_episode(
         return False
 
     game = shieldgame.env(grid, controller=controller, enforce_safety=kind != "pass-through")
-    # One seed for the arena, the learner and the shield, as ``shieldgame demo`` plays its terminal episode.
-    shieldgame.play(game, {"learner": player, "shield": shield}, episodes=1,
-                            seed=lambda _: (seed, seed, seed), starts=int(start), max_cycles=max_steps, on_step=keep)
+    plan = (lambda _: (seed, seed, seed)) if episode_seed is None else episode_seed
+    shieldgame.play(game, {"learner": player, "shield": shield}, episodes=1, seed=plan, starts=int(start),
+                    max_cycles=max_steps, on_step=keep)
     return {
         "method": method, "label": method_label(method), "start": int(start), "seed": int(seed),
         "steps": steps,
@@ -235,13 +247,15 @@ def record_methods(
     planning_steps: int = 3000,
     epsilon: float = 0.1,
     max_steps: int = 60,
+    planner_options: Mapping[str, Any] | None = None,
 ) -> list[dict[str, Any]]:
     """:func:`record_episode` for each of ``methods``, from the same start and trained learner."""
     if not methods:
         raise ValueError("methods is empty; expected at least one of pass-through, fallback, predictive-N")
     controller = SafetyController.for_arena(_grid_of(arena)) if controller is None else controller
     return [record_episode(arena, learner, m, start=start, seed=seed, controller=controller,
-                           planning_steps=planning_steps, epsilon=epsilon, max_steps=max_steps) for m in methods]
+                           planning_steps=planning_steps, epsilon=epsilon, max_steps=max_steps,
+                           planner_options=planner_options) for m in methods]
 
 
 def _arena_data(grid: Any, controller: SafetyController) -> dict[str, Any]:

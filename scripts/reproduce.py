@@ -36,7 +36,9 @@ decision time (the arena's own simulation is not counted).
 Outputs (under ``--out``, default ``results/``; all written at the very end,
 each file atomically, so a failed or interrupted run leaves no half-written
 results): ``table2.json``, ``table2.md``, ``trajectories-<arena>.png``
-(Figures 3-4), ``decision_time.png``; with ``--sweep-k`` instead
+(Figures 3-4), ``episodes-<arena>.html`` (the figure's runs as an episode
+page to step through in a browser, :mod:`shieldgame.scripts.html_pages`),
+``decision_time.png``; with ``--sweep-k`` instead
 ``sweep_k.json``, ``sweep_k.md``, ``sweep_k.png``.
 
 ``table2.json`` maps arena -> method -> {"ratio_mean", "ratio_ci",
@@ -91,7 +93,9 @@ from pathlib import Path
 from shieldgame import arenas
 from shieldgame.scripts.console import require_extra
 from shieldgame.scripts.options import non_negative_int, positive_float, positive_int, probability
-from shieldgame.scripts.reproduce_figures import figure_bytes, plot_decision_time, plot_sweep, plot_trajectories
+from shieldgame.scripts.reproduce_figures import (
+    episode_page, figure_bytes, plot_decision_time, plot_sweep, plot_trajectories,
+)
 from shieldgame.scripts.reproduce_report import (
     render_markdown, render_sweep_markdown, shielded_collisions, sweep_table, table, to_json, write_atomic,
 )
@@ -264,6 +268,7 @@ def main(argv: list[str] | None = None) -> int:
         for name in settings.arenas:
             files[args.out / f"trajectories-{name}.png"] = figure_bytes(
                 lambda p, name=name: plot_trajectories(name, collected["runs"][name], p, settings.seeds[0]))
+            files[args.out / f"episodes-{name}.html"] = episode_page(name, collected["runs"][name], settings).encode()
         files[args.out / "decision_time.png"] = figure_bytes(lambda p: plot_decision_time(settings, result, p))
         bad = shielded_collisions(result)
     for path, data in files.items():

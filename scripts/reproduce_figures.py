@@ -19,9 +19,13 @@ import numpy as np
 from shieldgame import arenas
 from shieldgame.metrics import RunOutcome, loop_cells
 from shieldgame.scripts.reproduce_report import LABELS
-from shieldgame.scripts.reproduce_runs import DEFAULT_EPSILON, DEFAULT_K, DEFAULT_TOLERANCE, METHODS, Settings, SweepSettings, start_cells, sweep_key
+from shieldgame.scripts.reproduce_runs import (
+    DEFAULT_EPSILON, DEFAULT_K, DEFAULT_TOLERANCE, METHODS, Settings, SweepSettings, arena_key, derived_seed,
+    method_key, start_cells, sweep_key,
+)
 
-__all__ = ["COLORS", "plot_trajectories", "plot_decision_time", "plot_sweep", "figure_bytes"]
+__all__ = ["COLORS", "plot_trajectories", "plot_decision_time", "plot_sweep", "figure_bytes", "episode_page",
+           "figure_start", "PAGE_METHODS"]
 
 #: Colours follow the paper's text where it names them (blue Dyna-Q, yellow
 #: retrained, green fallback, red N=0, purple N=1).
@@ -89,7 +93,7 @@ def plot_trajectories(name: str, runs: dict[str, list[RunOutcome]], path: Path, 
     test = arenas.make(name, phase="test")
     starts = start_cells(name)
     first = {m: {o.start: o for o in runs[m][: len(starts)]} for m in METHODS if runs[m]}
-    start = next((s for s in starts if first["dyna-q"][s].collisions), starts[0])
+    start = figure_start(name, runs)
     goal_cells = np.flatnonzero(test.goal_mask)
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 5), gridspec_kw={"width_ratios": [1, 1.25]})
     _draw_arena(left, test)
@@ -225,3 +229,45 @@ def figure_bytes(draw: Callable[[Path], None]) -> bytes:
         p = Path(d) / "figure.png"
         draw(p)
         return p.read_bytes()
+
+
+def figure_start(name: str, runs: dict[str, list[RunOutcome]]) -> int:
+    """The start of Figures 3-4: the first start cell from which unshielded Dyna-Q collided in the first seed, else the first."""
+    starts = start_cells(name)
+    first = {o.start: o for o in runs["dyna-q"][: len(starts)]}
+    return next((s for s in starts if s in first and first[s].collisions), starts[0])
+
+
+#: The page's methods (:mod:`shieldgame.scripts.html_pages` names) for the figure's Dyna-Q methods.
+PAGE_METHODS: dict[str, str] = {
+    "dyna-q": "pass-through", "fallback-shield": "fallback",
+    "predictive-n0": "predictive-0", "predictive-n1": "predictive-1", "predictive-n2": "predictive-2",
+}
+
+
+def episode_page(name: str, runs: dict[str, list[RunOutcome]], settings: Settings) -> str:
+    """The episode page of the figure's runs: every Dyna-Q method from the figure's start, first seed, animated.
+
+    The learner is trained and each method played with the seeds the runs
+    themselves used, so the page shows the very episodes the figure draws.
+    """
+    from shieldgame import SafetyController
+    from shieldgame.agents.dyna_q import DynaQ
+    from shieldgame.scripts import html_pages
+
+    train, test = arenas.make(name, phase="train"), arenas.make(name, phase="test")
+    controller = SafetyController.for_arena(test)
+    akey, seed = arena_key(name), settings.seeds[0]
+    learner = DynaQ.for_arena(train, seed=derived_seed(akey, seed, 0))
+    learner.train(train, seed=derived_seed(akey, seed, 0))
+    start = figure_start(name, runs)
+    episodes = []
+    for method, page_method in PAGE_METHODS.items():
+        run_seed = derived_seed(akey, seed, 2, method_key(method), start)
+        episodes.append(html_pages.record_episode(
+            test, learner, page_method, start=start, seed=run_seed, controller=controller, planning_steps=settings.k,
+            epsilon=settings.epsilon, max_steps=settings.max_steps, episode_seed=run_seed,
+            planner_options={"planner": settings.planner, "tolerance": settings.tolerance,
+                             "window_margin": settings.window_margin}))
+    title = f"{name} (test), start cell {arenas.cell_to_paper(start)} (paper numbering), seed {seed}: the runs of the figure"
+    return html_pages.episode_page(test, episodes, controller=controller, title=title)

@@ -282,7 +282,7 @@ def test_episode_page_shows_the_planning_window_and_local_q(page, episode_file, 
     cells = driver.find_elements(By.CSS_SELECTOR, "#app > .layout svg .window-cell")
     assert len(cells) == len(window) == step.diagnostics["reach_n"]
     assert _text(driver, "planned").startswith("yes")
-    assert "planned over Reach-bar" in _text(driver, "why")
+    assert "planned over 5 states of Reach-bar(s, N)" in _text(driver, "why")
     # The five actions: C_t(s) and the local Q values the shield chose from.
     boxes = driver.find_elements(By.CSS_SELECTOR, "#actions .act")
     safe = obstacle["controller"].allowed(step.state, step.t)
@@ -327,6 +327,7 @@ def test_episode_page_play_slider_side_by_side_and_screenshot(page, episode_file
 
 def test_demo_html_writes_every_method_of_one_start(page, tmp_path, capsys) -> None:
     from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
 
     out = tmp_path / "demo.html"
     assert demo.main(["--arena", "paper-gate", "--start", "3", "--delay", "0", "--html", str(out),
@@ -335,8 +336,14 @@ def test_demo_html_writes_every_method_of_one_start(page, tmp_path, capsys) -> N
     driver = page(out)
     tabs = driver.find_elements(By.CSS_SELECTOR, "button[data-method]")
     assert [t.get_attribute("data-method") for t in tabs] == ["pass-through", "fallback", "predictive-1"]
-    gate_labels = [t.text for t in driver.find_elements(By.CSS_SELECTOR, "svg text") if t.text.startswith("opens")]
-    assert gate_labels == ["opens t=3"]  # the gate of paper-gate, closed at t=0
+
+    def gate_labels() -> list[str]:
+        return [" ".join(span.text for span in label.find_elements(By.TAG_NAME, "tspan")).strip()
+                for label in driver.find_elements(By.CSS_SELECTOR, "#app > .layout svg .gate-label")]
+
+    assert gate_labels() == ["opens t=3"]  # the gate of paper-gate, closed at t=0
+    _press(driver, "2", Keys.END)  # the end of the fallback shield's run: t >= 3, the gate is open
+    assert gate_labels() == ["open"]
 
 
 # ---------------------------------------------------------------------------

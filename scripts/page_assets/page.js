@@ -62,9 +62,12 @@
         svg("text", { x: (rc[1] + 0.5) * px, y: (rc[0] + 0.62) * px, "text-anchor": "middle",
           "font-size": Math.max(9, px * 0.38), fill: "#fff", "font-weight": "bold" }, base, "G");
       }
-      if (s === "D") {
-        this.gateLabels[c] = svg("text", { x: (rc[1] + 0.5) * px, y: (rc[0] + 0.6) * px, "text-anchor": "middle",
-          "font-size": Math.max(7, px * 0.24) }, base, "");
+      if (s === "D") {  // two lines: "opens" over "t=3" (or "open" once it is)
+        var label = svg("text", { x: (rc[1] + 0.5) * px, y: (rc[0] + 0.45) * px, "text-anchor": "middle",
+          "font-size": Math.max(7, px * 0.22), "class": "gate-label" }, base);
+        this.gateLabels[c] = [svg("tspan", { x: (rc[1] + 0.5) * px }, label, ""),
+          svg("tspan", { x: (rc[1] + 0.5) * px, dy: "1.15em" }, label, "")];
+        this.gateLabels[c].text = label;
       }
     }
     this.overlay = svg("g", {}, this.svg);
@@ -81,9 +84,10 @@
       this.cells[c].setAttribute("fill", fill);
       if (s === "D") {
         var open = ARENA.gates[String(c)];
-        var label = this.gateLabels[c];
-        label.textContent = hazardAt(t, c) ? "opens t=" + open : "open";
-        label.setAttribute("fill", hazardAt(t, c) ? "#fff" : "#333");
+        var lines = this.gateLabels[c], closed = hazardAt(t, c);
+        lines[0].textContent = closed ? "opens" : "open";
+        lines[1].textContent = closed ? "t=" + open : "";
+        lines.text.setAttribute("fill", closed ? "#fff" : "#333");
       }
     }
   };
@@ -452,7 +456,6 @@
     this.fWhy.className = "why";
     this.fReturn = row("return", "return");
     this.fStatus = row("episode", "status");
-    el("div", { "class": "k" }, panel, "C_t(s) of the cell you are in now (what your next proposal faces):");
     this.actions = new ActionPanel(panel, "");
     this.history = el("ol", { id: "history", "class": "why" }, panel);
     document.addEventListener("keydown", function (ev) {
@@ -506,6 +509,8 @@
     this.fStatus.textContent = status;
     this.fStatus.className = cls;
     this.actions.show(this.done ? null : safeSet(this.state, this.t), null, null, null, "");
+    this.actions.caption.textContent = this.done ? "the episode is over" :
+      "C_t(s) of the cell you are in now, what your next proposal faces (green: safe)";
   };
 
   // -- the page -----------------------------------------------------------------
