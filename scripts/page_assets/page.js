@@ -521,7 +521,8 @@
   if (DATA.kind === "episode") {
     var info = el("p", { "class": "sub" }, app, "");
     info.textContent = ARENA.name + (ARENA.phase ? " [" + ARENA.phase + "]" : "") + ", start cell " +
-      DATA.starts.join(", ") + ": the same trained learner under each method. C_t(s) is the maximal safe controller's " +
+      DATA.starts.join(", ") + " (cells count from 0, row by row; the paper counts from 1): the same trained " +
+      "learner under each method. C_t(s) is the maximal safe controller's " +
       "set of actions that keep every future safe.";
     api.viewer = new Viewer(app, DATA.episodes, "", function () { return true; });
   } else if (DATA.kind === "play") {
