@@ -40,6 +40,7 @@ import numpy as np
 from shieldgame.agents.base import greedy_action, parse_observation
 from shieldgame.arenas.base import ACTION_NAMES, arena_name_of, arena_phase_of, integer, real, sizes_of
 from shieldgame.arenas.dynamics import tabular_dynamics_of, tabular_step
+from shieldgame.kernel_args import ModelArrays, kernel_array, model_arrays
 from shieldgame.sample_model import SampleModel
 
 __all__ = ["DynaQConfig", "DynaQ", "QLearning", "TrainingResult"]
@@ -203,8 +204,12 @@ def _model_record(
 ) -> None:
     """M(s, a) <- (r, s'); a first-seen pair joins the list planning samples from."""
     if model_next[s, a] < 0:
-        pairs[n_pairs[0]] = s * model_next.shape[1] + a
-        n_pairs[0] += 1
+        n = n_pairs[0]
+        if n < 0 or n >= pairs.shape[0]:
+            raise ValueError("the planning list's length " + str(n) + " is outside 0.." + str(pairs.shape[0] - 1)
+                             + " with a new pair to add")
+        pairs[n] = s * model_next.shape[1] + a
+        n_pairs[0] = n + 1
     model_next[s, a] = s2
     model_reward[s, a] = r
     model_terminal[s, a] = terminal
@@ -215,15 +220,28 @@ def _plan(
     q: np.ndarray, model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray,
     pairs: np.ndarray, n_pairs: int, planning_steps: int, alpha: float, gamma: float, rng: np.ndarray,
 ) -> int:
-    """``planning_steps`` backups on uniformly sampled observed pairs; returns the count done."""
+    """``planning_steps`` backups on uniformly sampled observed pairs; returns the count done.
+
+    The pair codes and the model's successors are range-checked where they
+    are read (a corrupt planning list or model raises, never indexes out of
+    bounds); the caller checks the arrays' shapes.
+    """
     if n_pairs == 0:
         return 0
-    n_actions = model_next.shape[1]
+    if n_pairs < 0 or n_pairs > pairs.shape[0]:
+        raise ValueError("the planning list's length " + str(n_pairs) + " is outside 0.." + str(pairs.shape[0]))
+    n_states, n_actions = model_next.shape
     for _ in range(planning_steps):
         code = pairs[_rand_below(rng, n_pairs)]
+        if code < 0 or code >= n_states * n_actions:
+            raise ValueError("planning pair code " + str(code) + " is outside 0.." + str(n_states * n_actions - 1))
         s = code // n_actions
         a = code - s * n_actions
-        _q_update(q, s, a, model_reward[s, a], model_next[s, a], model_terminal[s, a], alpha, gamma)
+        s2 = model_next[s, a]
+        if s2 < 0 or s2 >= n_states:
+            raise ValueError("the sample model's successor of the planning pair (" + str(s) + ", " + str(a) + ") is "
+                             + str(s2) + ", not a state in 0.." + str(n_states - 1))
+        _q_update(q, s, a, model_reward[s, a], s2, model_terminal[s, a], alpha, gamma)
     return planning_steps
 
 
@@ -328,13 +346,11 @@ class DynaQ:
         # an index into this list, O(1) per sample.
         self._pairs = np.zeros(self.n_states * self.n_actions, dtype=np.int64)
         self._n_pairs = np.zeros(1, dtype=np.int64)
-        self._rng = np.zeros(1, dtype=np.uint64)
         self.training = True
         self.env_steps = 0
         self.updates = 0
         #: set by :meth:`load`: ``{"progress": ..., "curves": ...}`` from a resumable checkpoint, else None
         self.resume_state: dict[str, Any] | None = None
-        self._all_enabled = np.ones(self.n_actions, dtype=np.bool_)
         self.seed(seed)
 
     # -- construction helpers --------------------------------------------
@@ -346,7 +362,9 @@ class DynaQ:
 
     def seed(self, seed: int | None) -> None:
         """Reseed the learner's PRNG from ``numpy.random.default_rng(seed)`` (None: fresh entropy)."""
-        self._rng[0] = np.uint64(np.random.default_rng(seed).integers(0, 2**63, dtype=np.int64))
+        # A new state array, not a write into the old one: reseeding also
+        # repairs a state array that was replaced by one of the wrong shape.
+        self._rng = np.array([np.random.default_rng(seed).integers(0, 2**63, dtype=np.int64)], dtype=np.uint64)
 
     # -- ValueLearner ------------------------------------------------------
     @property
@@ -361,15 +379,17 @@ class DynaQ:
 
     def q_values(self, states: int | np.ndarray) -> np.ndarray:
         """Q(s, .): shape (A,) for one state, (n, A) for an array of n states (copies)."""
+        q = kernel_array(self.q, f"{type(self).__name__}.q", (self.n_states, self.n_actions), np.float64)
         if np.ndim(states) == 0:
             s = int(states)
             if not 0 <= s < self.n_states:
                 raise ValueError(f"state {states!r} is outside 0..{self.n_states - 1}")
-            return self.q[s].copy()
+            return q[s].copy()
         idx = np.asarray(states, dtype=np.int64)
         if idx.size and (idx.min() < 0 or idx.max() >= self.n_states):
             raise ValueError(f"states must lie in 0..{self.n_states - 1}, got {states!r}")
-        return self.q[idx]
+        return q[idx]
+
 
     def greedy_policy(self) -> np.ndarray:
         """(S,) int64: the greedy action of every state (ties: up, down, left, right, stop)."""
@@ -383,10 +403,14 @@ class DynaQ:
 
     def act(self, observation: Mapping[str, Any] | int) -> int:
         """Epsilon-greedy over the enabled actions while training, greedy otherwise."""
-        state, mask = self._parse(observation)
+        state, mask = parse_observation(observation, self.n_actions, self.n_states)
+        epsilon = float(self.config.epsilon)
         if self.training:
-            return int(_epsilon_greedy(self.q[state], mask, self.config.epsilon, self._rng))
-        return greedy_action(self.q[state], mask)
+            q, _, _, _, rng = self._kernel_arrays()
+            return int(_epsilon_greedy(q[state], kernel_array(mask, "action_mask", (self.n_actions,), np.bool_),
+                                       epsilon, rng))
+        q = self._checked_q()
+        return greedy_action(q[state], mask)
 
     def observe(self, outcome: Any) -> None:
         """Learn from the applied action's transition: Q backup, model update, planning.
@@ -399,12 +423,12 @@ class DynaQ:
         reward = float(outcome.reward)
         if not np.isfinite(reward):
             raise ValueError(f"reward must be finite, got {outcome.reward!r} for the transition ({s}, {a}) -> {s2}")
-        self._check_table()
-        self._sync_pairs()
+        terminated, learn_q = bool(outcome.terminated), bool(self.training)
+        alpha, gamma, planning_steps = float(self.config.alpha), float(self.config.gamma), int(self.config.planning_steps)
+        q, model, pairs, n_pairs, rng = self._sync_pairs()  # last, right before the kernel
         self.updates += int(_dyna_observe(
-            self.q, self._model.next_state, self._model.reward, self._model.terminal, self._pairs, self._n_pairs,
-            s, a, reward, s2, bool(outcome.terminated),
-            self.config.alpha, self.config.gamma, self.config.planning_steps, bool(self.training), self._rng,
+            q, model.next_state, model.reward, model.terminal, pairs, n_pairs,
+            s, a, reward, s2, terminated, alpha, gamma, planning_steps, learn_q, rng,
         ))
         self.env_steps += 1
 
@@ -448,11 +472,10 @@ class DynaQ:
             run = self._compiled_episodes(dyn, max_steps)
         else:
             run = functools.partial(self._stepped_episodes, arena, max_steps)
-        self._check_table()
+        self._kernel_arrays()  # refuse a broken learner before any work
         returns = np.zeros(n_episodes, dtype=np.float64)
         steps = np.zeros(n_episodes, dtype=np.int64)
         counts = np.zeros(2, dtype=np.int64)
-        self._sync_pairs()
         # Chunks let the bar and the callback see progress; a few hundred
         # microseconds per chunk is far above the call overhead.
         chunk = max(1, n_episodes // 50) if (progress or callback) else max(1, n_episodes)
@@ -493,11 +516,16 @@ class DynaQ:
         if not np.isfinite(rewards).all():
             raise ValueError(f"the arena's rewards (step, goal, collision) must be finite, got {rewards}")
 
+        alpha, gamma, epsilon = float(self.config.alpha), float(self.config.gamma), float(self.config.epsilon)
+        planning_steps = int(self.config.planning_steps)
+
         def run(returns: np.ndarray, steps: np.ndarray, counts: np.ndarray) -> None:
+            # Fetched and checked for every chunk: the callback (or the bar)
+            # runs between chunks and may have replaced them.
+            q, model, pairs, n_pairs, rng = self._sync_pairs()
             _train_episodes(
-                self.q, self._model.next_state, self._model.reward, self._model.terminal, self._pairs, self._n_pairs,
-                *arrays, *rewards, self.config.alpha, self.config.gamma, self.config.epsilon,
-                self.config.planning_steps, max_steps, returns, steps, counts, self._rng,
+                q, model.next_state, model.reward, model.terminal, pairs, n_pairs,
+                *arrays, *rewards, alpha, gamma, epsilon, planning_steps, max_steps, returns, steps, counts, rng,
             )
 
         return run
@@ -505,18 +533,25 @@ class DynaQ:
     def _stepped_episodes(self, arena: Any, max_steps: int, returns: np.ndarray, steps: np.ndarray, counts: np.ndarray) -> None:
         """Episodes in the arena itself: its reset and step, the same kernels and PRNG as the compiled loop."""
         c = self.config
+        alpha, gamma, epsilon, planning_steps = float(c.alpha), float(c.gamma), float(c.epsilon), int(c.planning_steps)
+        all_enabled = np.ones(self.n_actions, dtype=np.bool_)
+        self._sync_pairs()
         for episode in range(returns.shape[0]):
-            s = self._arena_state(arena.reset(seed=int(_draw_seed(self._rng)))[0])
+            _, _, _, _, rng = self._kernel_arrays()
+            s = self._arena_state(arena.reset(seed=int(_draw_seed(rng)))[0])
             total, t = 0.0, 0
             while t < max_steps:
-                a = int(_epsilon_greedy(self.q[s], self._all_enabled, c.epsilon, self._rng))
+                q, _, _, _, rng = self._kernel_arrays()  # after the arena's code, right before the kernel
+                a = int(_epsilon_greedy(q[s], all_enabled, epsilon, rng))
                 obs, reward, terminated, truncated, _ = arena.step(a)
                 s2, r = self._arena_state(obs), float(reward)
                 if not np.isfinite(r):
                     raise ValueError(f"the arena returned a non-finite reward {reward!r} for ({s}, {a}) -> {s2}")
+                terminated = bool(terminated)
+                q, model, pairs, n_pairs, rng = self._kernel_arrays()
                 counts[1] += _dyna_observe(
-                    self.q, self._model.next_state, self._model.reward, self._model.terminal, self._pairs, self._n_pairs,
-                    s, a, r, s2, bool(terminated), c.alpha, c.gamma, c.planning_steps, True, self._rng,
+                    q, model.next_state, model.reward, model.terminal, pairs, n_pairs,
+                    s, a, r, s2, terminated, alpha, gamma, planning_steps, True, rng,
                 )
                 total += r
                 t += 1
@@ -633,20 +668,26 @@ class DynaQ:
         self._rng[:] = rng_state
 
     # -- internals ---------------------------------------------------------
-    def _parse(self, observation: Mapping[str, Any] | int) -> tuple[int, np.ndarray]:
-        self._check_table()
-        return parse_observation(observation, self.n_actions, self.n_states)
+    def _checked_q(self) -> np.ndarray:
+        """``q``, read once and refused unless the compiled kernels can index it (they do not bounds-check)."""
+        return kernel_array(self.q, f"{type(self).__name__}.q", (self.n_states, self.n_actions), np.float64, writable=True)
 
-    def _check_table(self) -> None:
-        """The compiled kernels index ``q`` without bounds checks: refuse a replaced table that does not fit."""
-        q = self.q
-        if (not isinstance(q, np.ndarray) or q.shape != (self.n_states, self.n_actions) or q.dtype != np.float64
-                or not q.flags.c_contiguous or not q.flags.writeable):
-            got = f"{q.dtype} {q.shape}" if isinstance(q, np.ndarray) else type(q).__name__
-            raise ValueError(
-                f"{type(self).__name__}.q must be a writable C-contiguous float64 array of shape "
-                f"({self.n_states}, {self.n_actions}), got {got}"
-            )
+    def _kernel_arrays(self) -> tuple[np.ndarray, ModelArrays, np.ndarray, np.ndarray, np.ndarray]:
+        """Everything the compiled kernels read or write: (q, model arrays, pairs, n_pairs, rng).
+
+        Each attribute is read once and checked (shape, dtype, layout,
+        writable); callers fetch them after their last call into code they
+        do not control and hand exactly these objects to the kernel. Index
+        values inside them (pair codes, model successors) are checked by the
+        kernels where they read them.
+        """
+        name, n, a = type(self).__name__, self.n_states, self.n_actions
+        q = self._checked_q()
+        model = model_arrays(self._model, n, a, owner=f"{name}'s sample model", writable=True)
+        pairs = kernel_array(self._pairs, f"{name}._pairs", (n * a,), np.int64, writable=True)
+        n_pairs = kernel_array(self._n_pairs, f"{name}._n_pairs", (1,), np.int64, writable=True)
+        rng = kernel_array(self._rng, f"{name}._rng", (1,), np.uint64, writable=True)
+        return q, model, pairs, n_pairs, rng
 
     def _check_transition(self, s: int, a: int, s2: int) -> None:
         if not (0 <= s < self.n_states and 0 <= s2 < self.n_states):
@@ -654,26 +695,34 @@ class DynaQ:
         if not 0 <= a < self.n_actions:
             raise ValueError(f"applied action {a} outside 0..{self.n_actions - 1}")
 
-    def _sync_pairs(self) -> None:
-        """Rebuild the planning list if someone updated the model behind our back.
+    def _sync_pairs(self) -> tuple[np.ndarray, ModelArrays, np.ndarray, np.ndarray, np.ndarray]:
+        """Rebuild the planning list if someone updated the model behind our back; returns :meth:`_kernel_arrays`.
 
         Other code may call ``learner.model.update(...)`` (or replace the model);
         then the list lacks those pairs. Appending the missing ones keeps the
         existing order, so a learner nobody touched is unaffected.
         """
-        known = self._model.next_state >= 0
+        arrays = q, model, pairs, n_pairs, rng = self._kernel_arrays()
+        known = model.next_state >= 0
         n_known = int(np.count_nonzero(known))
-        if n_known == self._n_pairs[0]:
-            return
-        listed = np.zeros(self.n_states * self.n_actions, dtype=bool)
-        listed[self._pairs[: self._n_pairs[0]]] = True
+        n_listed = int(n_pairs[0])
+        if n_known == n_listed:
+            return arrays
+        if not 0 <= n_listed <= len(pairs):
+            raise ValueError(f"{type(self).__name__}._n_pairs is {n_listed}, outside 0..{len(pairs)}")
+        listed_codes = pairs[:n_listed]
+        if n_listed and (listed_codes.min() < 0 or listed_codes.max() >= len(pairs)):
+            raise ValueError(f"{type(self).__name__}._pairs holds codes outside 0..{len(pairs) - 1}")
+        listed = np.zeros(len(pairs), dtype=bool)
+        listed[listed_codes] = True
         listed &= known.ravel()  # a pair can only disappear if the model was replaced
-        kept = [code for code in self._pairs[: self._n_pairs[0]] if listed[code]]
+        kept = [code for code in listed_codes if listed[code]]
         missing = np.flatnonzero(known.ravel() & ~listed)
         codes = np.concatenate([np.asarray(kept, dtype=np.int64), missing.astype(np.int64)])
-        self._pairs[:] = 0
-        self._pairs[: len(codes)] = codes
-        self._n_pairs[0] = len(codes)
+        pairs[:] = 0
+        pairs[: len(codes)] = codes
+        n_pairs[0] = len(codes)
+        return arrays
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(n_states={self.n_states}, n_actions={self.n_actions}, config={self.config})"

@@ -25,6 +25,7 @@ import numpy as np
 from shieldgame.agents.base import greedy_action
 from shieldgame.arenas.base import integer, real
 from shieldgame.controller_protocol import Controller
+from shieldgame.kernel_args import ModelArrays, model_arrays
 from shieldgame.protocol import Outcome
 from shieldgame.planning import (
     Convergence, Window, pairs_by_mask, plan_by_game, plan_compiled, plan_converged, warm_up, window_parts,
@@ -223,7 +224,7 @@ class PredictiveShield:
             raise TypeError(
                 f"the predictive shield plans with a learner exposing q_values(states) and model, got {type(learner).__name__}"
             )
-        _check_model(learner.model, controller.n_states, controller.n_actions)
+        model_arrays(learner.model, controller.n_states, controller.n_actions)
         config = PredictiveConfig() if config is None else config
         if not isinstance(config, PredictiveConfig):
             raise TypeError(f"config must be a PredictiveConfig, got {type(config).__name__}")
@@ -354,27 +355,29 @@ class PredictiveShield:
         return rows
 
     def _plan_compiled(self, state: int, t: int) -> tuple["_LocalQ", tuple[int, int, int, int], int]:
-        model = self.learner.model
-        # Checked every phase (shapes only, no world-sized work): the compiled
-        # loop reads these arrays without bounds checks.
-        _check_model(model, self.controller.n_states, self.controller.n_actions)
-        win, extra, rows_n1, rows_extra = window_parts(self.controller, model, state, t, self._planning_horizon)
-        _check_successors(win.local_states, self.controller.n_states)
+        # The learner's model arrays are read once, here: the window and the
+        # backups use exactly these objects, whatever the learner does to its
+        # model attributes in q_values below. Each compiled call checks them
+        # again (shapes, dtypes: O(1)) right before it runs, and the loops
+        # range-check the indices they read from them.
+        arrays = model_arrays(self.learner.model, self.controller.n_states, self.controller.n_actions)
+        win, extra, rows_n1, rows_extra = window_parts(self.controller, arrays, state, t, self._planning_horizon)
         # Two fetches, the window and the model's extra next-states, the same
         # two the reference makes: a network learner then gives the same values.
         q_rows = np.empty((len(win.local_states), self.controller.n_actions), dtype=np.float64)
         q_rows[rows_n1] = self._learner_rows(win.reach_n1)
         if len(extra):
             q_rows[rows_extra] = self._learner_rows(extra)
-        if self.config.planner == "converged":
+        draws = self._draws(win.n_pairs) if self.config.planner != "converged" else None
+        _same_model(self.learner, arrays)  # the learner's code has run for the last time in this phase
+        if draws is None:
             conv = plan_converged(
-                q_rows, win, self.controller, model, self.config.gamma, self.config.tolerance, self.config.max_sweeps
+                q_rows, win, self.controller, arrays, self.config.gamma, self.config.tolerance, self.config.max_sweeps
             )
             self.last_convergence = conv
             updates = conv.backups
         else:
-            draws = self._draws(win.n_pairs)
-            updates = plan_compiled(q_rows, win, draws, self.controller, model, self.config.alpha, self.config.gamma)
+            updates = plan_compiled(q_rows, win, draws, self.controller, arrays, self.config.alpha, self.config.gamma)
         q_w = _LocalQ(win, q_rows)
         self.last_q_w = q_w
         return q_w, (len(win.reach_n), len(win.reach_n1), len(win.local_states), win.n_pairs), updates
@@ -384,7 +387,7 @@ class PredictiveShield:
         from shieldgame.model_arena import ModelArena
 
         model = self.learner.model
-        _check_model(model, self.controller.n_states, self.controller.n_actions)
+        model_arrays(model, self.controller.n_states, self.controller.n_actions)
         sigma = self.controller.model
         n = self._planning_horizon
         reach_n_mask = sigma.reach_bar(state, n)
@@ -462,19 +465,20 @@ def _argmax_random_ties(row: np.ndarray, rng: np.random.Generator) -> int:
     return ties[int(rng.integers(len(ties)))]
 
 
-def _check_model(model: Any, n_states: int, n_actions: int) -> None:
-    """Refuse a sample model whose arrays the planning loops cannot read safely (shapes, index dtype)."""
-    shape = (n_states, n_actions)
-    for name in ("next_state", "reward", "terminal"):
-        value = getattr(model, name, None)
-        if not isinstance(value, np.ndarray) or value.shape != shape:
-            got = f"shape {np.shape(value)}" if isinstance(value, np.ndarray) else repr(type(value).__name__)
+def _same_model(learner: Any, arrays: ModelArrays) -> None:
+    """Refuse a learner whose sample model arrays were replaced while the shield read its Q-values.
+
+    The planning loop reads ``arrays`` (what the window was built from, and
+    checked again right before the loop) either way; a learner that swaps
+    its model in the middle of a decision is broken, and is told so.
+    """
+    model = learner.model
+    for name, before in zip(ModelArrays._fields, arrays):
+        if getattr(model, name, None) is not before:
             raise ValueError(
-                f"the learner's sample model must cover {shape} (states, actions) like the controller: "
-                f"model.{name} is {got}"
+                f"{type(learner).__name__}.model.{name} was replaced during the planning phase "
+                f"(while the shield read q_values); a learner's sample model must not change within a decision"
             )
-    if not np.issubdtype(model.next_state.dtype, np.integer):
-        raise ValueError(f"the learner's sample model.next_state must hold state indices (integers), got {model.next_state.dtype}")
 
 
 def _check_successors(states: np.ndarray, n_states: int) -> None:

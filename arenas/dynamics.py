@@ -46,8 +46,19 @@ def tabular_step(
     The agent is at s' at time t + 1, so s' is a collision if it is a hazard
     at that time (row min(t + 1, T) of the schedule); a goal reached by a
     collision does not count. The episode ends on either.
+
+    ``s``, ``a`` and ``t`` come from callers' code (a learner's action, a
+    caller's state) and are range-checked here, where they index; the arrays
+    themselves are a validated :class:`TabularDynamics`'s.
     """
+    n_states, n_actions = next_state.shape
+    if s < 0 or s >= n_states or a < 0 or a >= n_actions or t < 0:
+        raise ValueError("tabular step from state " + str(s) + " with action " + str(a) + " at t=" + str(t)
+                         + ": expected a state in 0.." + str(n_states - 1) + ", an action in 0.."
+                         + str(n_actions - 1) + " and t >= 0")
     s2 = next_state[s, a]
+    if s2 < 0 or s2 >= hazard_schedule.shape[1] or s2 >= goal.shape[0]:
+        raise ValueError("the dynamics' successor " + str(s2) + " of (" + str(s) + ", " + str(a) + ") is not a state")
     r = step_reward
     if hazard_schedule[min(t + 1, hazard_schedule.shape[0] - 1), s2]:
         return s2, r + collision_reward, True, False

@@ -42,6 +42,8 @@ import numpy as np
 from numba import types
 from numba.typed import Dict
 
+from shieldgame.kernel_args import ModelArrays, kernel_array, model_arrays
+
 from shieldgame.protocol import Agent, LEARNER, SHIELD
 
 __all__ = [
@@ -78,6 +80,9 @@ def reach_window(successors: np.ndarray, state: int, horizon: int) -> tuple[np.n
                 s2 = successors[s, a, k]
                 if s2 < 0 or s2 in seen:
                     continue
+                if s2 >= successors.shape[0]:
+                    raise ValueError("the safety model's successor " + str(s2) + " of (" + str(s) + ", " + str(a)
+                                     + ") is outside 0.." + str(successors.shape[0] - 1))
                 seen[s2] = d + 1
                 if count == order.shape[0]:
                     grown = np.empty(2 * count, dtype=np.int64)
@@ -93,11 +98,24 @@ def reach_window(successors: np.ndarray, state: int, horizon: int) -> tuple[np.n
 
 
 @numba.njit(cache=True)
+def _claims(s2: int, n_states: int) -> str:
+    return "the learner's sample model claims successor state " + str(s2) + ", outside 0.." + str(n_states - 1)
+
+
+@numba.njit(cache=True)
+def _not_an_action(s: int, a: int, b: int) -> str:
+    return "the controller's a_safe(" + str(s) + ", " + str(a) + ") = " + str(b) + " is not an action"
+
+
+@numba.njit(cache=True)
 def _window_pairs(
     states: np.ndarray, model_next: np.ndarray, safe_table: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Observed pairs with state in ``states`` (state, then action order) and their corrected next states."""
-    n_actions = model_next.shape[1]
+    """Observed pairs with state in ``states`` (state, then action order) and their corrected next states.
+
+    A successor the model claims is range-checked here, where it is read.
+    """
+    n_states, n_actions = model_next.shape
     ps = np.empty(states.shape[0] * n_actions, dtype=np.int64)
     pa = np.empty(states.shape[0] * n_actions, dtype=np.int64)
     nxt = np.empty(states.shape[0] * n_actions, dtype=np.int64)
@@ -111,9 +129,15 @@ def _window_pairs(
                 pa[n] = a
                 n += 1
                 b = safe_table[s, a]
-                if b >= 0 and model_next[s, b] >= 0:
-                    nxt[m] = model_next[s, b]
-                    m += 1
+                if b >= n_actions:
+                    raise ValueError(_not_an_action(s, a, b))
+                if b >= 0:
+                    s2 = model_next[s, b]
+                    if s2 >= n_states:
+                        raise ValueError(_claims(s2, n_states))
+                    if s2 >= 0:
+                        nxt[m] = s2
+                        m += 1
     return ps[:n], pa[:n], nxt[:m]
 
 
@@ -129,22 +153,45 @@ def _pair_outcomes(
     bootstraps are fixed; both planners resolve them once per pair (a few
     dozen) instead of once per backup. ``next_row`` is -1 where the backup is
     skipped: the state is outside dom(C_t) or M(s', a_safe(s', a')) is empty.
+
+    Every index read from an input array is range-checked here, where it is
+    read (once per pair), so arrays that disagree with one another raise
+    instead of reading out of bounds; the callers check shapes and dtypes.
+    The planners' loops then index only rows resolved here.
     """
     n_pairs = pair_states.shape[0]
+    n_states, n_actions = model_next.shape
+    n_local = local_states.shape[0]
     row = np.empty(n_pairs, dtype=np.int64)
     next_row = np.full(n_pairs, -1, dtype=np.int64)
     reward = np.zeros(n_pairs, dtype=np.float64)
     bootstrap = np.zeros(n_pairs, dtype=np.bool_)
     for p in range(n_pairs):
         s = pair_states[p]
-        row[p] = np.searchsorted(local_states, s)
-        b = safe_table[s, pair_actions[p]]  # a_safe(s', a') at the frozen time t
+        a = pair_actions[p]
+        if s < 0 or s >= n_states or a < 0 or a >= n_actions:
+            raise ValueError("window pair (" + str(s) + ", " + str(a) + ") is not a (state, action) pair")
+        i = np.searchsorted(local_states, s)
+        if i == n_local or local_states[i] != s:
+            raise ValueError("window pair state " + str(s) + " has no Q_W row")
+        row[p] = i
+        b = safe_table[s, a]  # a_safe(s', a') at the frozen time t
         if b < 0:  # s' outside dom(C_t): a_safe is undefined there
             continue
+        if b >= n_actions:
+            raise ValueError(_not_an_action(s, a, b))
         s2 = model_next[s, b]
         if s2 < 0:  # M(s', a_safe(s', a')) is empty (line 11)
             continue
-        next_row[p] = np.searchsorted(local_states, s2)
+        if s2 >= n_states:
+            raise ValueError(_claims(s2, n_states))
+        j = np.searchsorted(local_states, s2)
+        if j == n_local or local_states[j] != s2:
+            # The window was built from other model contents: the model was
+            # changed between the window and the backups.
+            raise ValueError("the learner's sample model changed during the planning phase: successor "
+                             + str(s2) + " of (" + str(s) + ", " + str(b) + ") has no Q_W row")
+        next_row[p] = j
         reward[p] = model_reward[s, b]
         bootstrap[p] = not model_terminal[s, b]
     return row, next_row, reward, bootstrap
@@ -173,9 +220,12 @@ def _plan_kernel(
     row, next_row, reward, bootstrap = _pair_outcomes(
         local_states, pair_states, pair_actions, safe_table, model_next, model_reward, model_terminal
     )
+    n_pairs = pair_states.shape[0]
     updates = 0
     for k in range(draws.shape[0]):
         p = draws[k]
+        if p < 0 or p >= n_pairs:
+            raise ValueError("planning draw " + str(p) + " is not an index of the window's " + str(n_pairs) + " pairs")
         j = next_row[p]
         if j < 0:
             continue
@@ -315,14 +365,50 @@ def window(controller: Any, model: Any, state: int, t: int, horizon: int) -> Win
 def window_parts(controller: Any, model: Any, state: int, t: int, horizon: int) -> tuple[Window, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`window`, plus what filling Q_W needs: (window, extra, rows of reach_n1, rows of extra).
 
-    ``extra`` are the model next-states outside Reach-bar(s_t, N+1) (sorted);
-    the rows index ``window.local_states``.
+    ``model`` is a SampleModel-like object or the :class:`~shieldgame.kernel_args.ModelArrays`
+    already taken from one. ``extra`` are the model next-states outside
+    Reach-bar(s_t, N+1) (sorted); the rows index ``window.local_states``.
+    Raises ValueError for model arrays the compiled loop cannot read, and for
+    a model successor outside the states.
     """
+    state, t, horizon = int(state), int(t), int(horizon)
+    safe_table, successors = _controller_tables(controller, t)
+    arrays = model_arrays(model, controller.n_states, controller.n_actions)  # last, right before the loop
     reach_n1, reach_n, local, ps, pa, extra, rows_n1, rows_extra = _window_arrays(
-        controller.model.successors, int(state), int(horizon), model.next_state, controller.safe_action_table(int(t))
+        successors, state, horizon, arrays.next_state, safe_table
     )
-    win = Window(int(state), int(t), int(horizon), reach_n, reach_n1, local, ps, pa)
+    win = Window(state, t, horizon, reach_n, reach_n1, local, ps, pa)
     return win, extra, rows_n1, rows_extra
+
+
+def _controller_tables(controller: Any, t: int) -> tuple[np.ndarray, np.ndarray]:
+    """a_safe at time t and F's successor table, checked for the compiled loops."""
+    n_states, n_actions = controller.n_states, controller.n_actions
+    safe_table = kernel_array(controller.safe_action_table(t), "controller.safe_action_table(t)", (n_states, n_actions), np.int64)
+    successors = controller.model.successors
+    if not isinstance(successors, np.ndarray) or successors.ndim != 3:
+        raise ValueError(f"controller.model.successors must be an int64 (S, A, B) array, got {type(successors).__name__}")
+    kernel_array(successors, "controller.model.successors", (n_states, n_actions, successors.shape[2]), np.int64)
+    return safe_table, successors
+
+
+def _planning_arrays(
+    q_w: np.ndarray, win: Window, controller: Any, model: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, ModelArrays]:
+    """The window's arrays, a_safe at its time and the model's arrays, checked for a planning kernel.
+
+    Returns (local_states, pair_states, pair_actions, safe_table, model
+    arrays); ``q_w`` is checked (float64 (len(local_states), A), writable) too.
+    Called last before the kernel: nothing after it runs a learner's code.
+    """
+    n_states, n_actions = controller.n_states, controller.n_actions
+    safe_table, _ = _controller_tables(controller, win.t)
+    n_local, n_pairs = len(win.local_states), len(win.pair_states)
+    local_states = kernel_array(win.local_states, "window.local_states", (n_local,), np.int64)
+    pair_states = kernel_array(win.pair_states, "window.pair_states", (n_pairs,), np.int64)
+    pair_actions = kernel_array(win.pair_actions, "window.pair_actions", (n_pairs,), np.int64)
+    kernel_array(q_w, "q_w", (n_local, n_actions), np.float64, writable=True)
+    return local_states, pair_states, pair_actions, safe_table, model_arrays(model, n_states, n_actions)
 
 
 def pairs_by_mask(model: Any, reach_n_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -333,13 +419,21 @@ def pairs_by_mask(model: Any, reach_n_mask: np.ndarray) -> tuple[np.ndarray, np.
 def plan_compiled(
     q_w: np.ndarray, win: Window, draws: np.ndarray, controller: Any, model: Any, alpha: float, gamma: float
 ) -> int:
-    """Run the K backups on ``q_w`` (float64 (len(win.local_states), A), updated in place); returns the updates made."""
+    """Run the K backups on ``q_w`` (float64 (len(win.local_states), A), updated in place); returns the updates made.
+
+    ``model`` is the SampleModel-like object the window was built from, or
+    its :class:`~shieldgame.kernel_args.ModelArrays`. Every array is checked
+    (shape, dtype, layout) immediately before the loop, after everything
+    else this call does; indices read from them are checked inside it.
+    """
     if len(draws) == 0 or win.n_pairs == 0:
         return 0
+    alpha, gamma = float(alpha), float(gamma)
+    draws = kernel_array(np.ascontiguousarray(draws, dtype=np.int64), "draws", (len(draws),), np.int64)
+    local_states, pair_states, pair_actions, safe_table, arrays = _planning_arrays(q_w, win, controller, model)
     return int(_plan_kernel(
-        q_w, win.local_states, win.pair_states, win.pair_actions, np.ascontiguousarray(draws, dtype=np.int64),
-        controller.safe_action_table(win.t), model.next_state, model.reward, model.terminal,
-        float(alpha), float(gamma),
+        q_w, local_states, pair_states, pair_actions, draws, safe_table,
+        arrays.next_state, arrays.reward, arrays.terminal, alpha, gamma,
     ))
 
 
@@ -369,9 +463,11 @@ def plan_converged(
     """Sweep the window's backups on ``q_w`` (updated in place) to their fixed point; see :func:`_converged_kernel`."""
     if win.n_pairs == 0:
         return Convergence(0, 0, 0.0, True, 0.0)
+    gamma, tolerance, max_sweeps = float(gamma), float(tolerance), int(max_sweeps)
+    local_states, pair_states, pair_actions, safe_table, arrays = _planning_arrays(q_w, win, controller, model)
     sweeps, backups, change = _converged_kernel(
-        q_w, win.local_states, win.pair_states, win.pair_actions, controller.safe_action_table(win.t),
-        model.next_state, model.reward, model.terminal, float(gamma), float(tolerance), int(max_sweeps),
+        q_w, local_states, pair_states, pair_actions, safe_table,
+        arrays.next_state, arrays.reward, arrays.terminal, gamma, tolerance, max_sweeps,
     )
     change = float(change)
     converged = change < tolerance

@@ -147,20 +147,88 @@ def test_planning_updates_proposed_pair_with_corrected_outcome():
         assert shield.act(_obs(9, DOWN, 0)) == STOP
         assert shield.last_diagnostics["updates"] == 0
     learner.model.update(9, STOP, -2.0, 9)
-    draw = int(np.random.default_rng(0).integers(2, size=1)[0])  # the pairs are (9, down), (9, stop)
-    for mode in ("compiled", "reference"):
-        cfg = PredictiveConfig(horizon=0, planning_steps=1, epsilon=0, planning=mode, seed=0)
-        shield = PredictiveShield(ctrl, learner, cfg)
-        shield.act(_obs(9, DOWN, 0))
-        assert shield.last_diagnostics["updates"] == 1
-        row = shield.last_q_w[9]
-        target = -2.0 + 0.99 * 10  # the corrected pair's outcome: stop, back in 9
-        if draw == 0:  # the proposed pair (9, down) takes the value of stopping
-            assert row.tolist() == [0, 10 + 0.1 * (target - 10), 0, 0, 0]
-        else:
-            assert row.tolist() == [0, 10, 0, 0, 0.1 * target]
-        assert shield.last_q_w[15][STOP] == 100.0  # in Reach-bar(9, 1) but not in Reach-bar(9, 0): not updated
+    target = -2.0 + 0.99 * 10  # the corrected pair's outcome: stop, back in 9
+    # The pairs are (9, down), (9, stop); one backup each, on a seed whose single draw picks it.
+    for pair, row_after in ((0, [0, 10 + 0.1 * (target - 10), 0, 0, 0]), (1, [0, 10, 0, 0, 0.1 * target])):
+        seed = _seed_drawing(pair, n_pairs=2)
+        for mode in ("compiled", "reference"):
+            cfg = PredictiveConfig(horizon=0, planning_steps=1, epsilon=0, planning=mode, seed=seed)
+            shield = PredictiveShield(ctrl, learner, cfg)
+            shield.act(_obs(9, DOWN, 0))
+            assert shield.last_diagnostics["updates"] == 1
+            # pair 0: the proposed pair (9, down), whose correction is stop, takes the value of
+            # stopping; the corrected pair (9, stop) itself is left alone
+            assert shield.last_q_w[9].tolist() == row_after, (pair, mode)
+            assert shield.last_q_w[15][STOP] == 100.0  # in Reach-bar(9, 1) but not in Reach-bar(9, 0): not updated
     assert learner.q[9].tolist() == [0, 10, 0, 0, 0]  # the learner's Q is never touched
+
+
+def _seed_drawing(index: int, n_pairs: int) -> int:
+    """The first shield seed whose first planning draw (K = 1) is pair ``index``."""
+    return next(s for s in range(1000) if np.random.default_rng(s).integers(n_pairs, size=1, dtype=np.int64)[0] == index)
+
+
+def test_planning_corrects_with_c_t_at_the_decision_time_not_c_0():
+    """The gate (cell 15) is closed until t = 3: a_safe(9, down) is stop at t = 0 and down at t = 2.
+
+    Planning at t = 2 must back up the proposal (9, down) with M(9, down), the
+    move C_2 allows; with C_0 it would take M(9, stop)'s value instead.
+    """
+    arena = arenas.make("paper-gate", phase="test")
+    ctrl = SafetyController.for_arena(arena)
+    assert ctrl.a_safe(9, DOWN, 0) == STOP and ctrl.a_safe(9, DOWN, 2) == DOWN  # C_0 and C_2 differ on the window
+
+    class Learner:
+        def __init__(self):
+            self.q = np.zeros((36, 5))
+            self.q[9] = [0, 10, 0, 0, 0]
+            self.q[15] = [0, 0, 0, 0, 100.0]
+            self.model = SampleModel(36, 5)
+            self.model.update(9, DOWN, -1.0, 15)
+            self.model.update(9, STOP, -2.0, 9)
+
+        def q_values(self, s):
+            return self.q[s].copy()
+
+    through_gate = 10 + 0.1 * ((-1.0 + 0.99 * 100.0) - 10)  # M(9, down): into the open gate, Q(15) = 100
+    stopping = 10 + 0.1 * ((-2.0 + 0.99 * 10.0) - 10)  # M(9, stop): stay in 9
+    seed = _seed_drawing(0, n_pairs=2)  # the one backup is on (9, down)
+    for mode in ("compiled", "reference"):
+        for t, expected in ((2, through_gate), (0, stopping), (3, through_gate), (7, through_gate)):
+            shield = PredictiveShield(ctrl, Learner(), PredictiveConfig(horizon=0, planning_steps=1, planning=mode, seed=seed))
+            q_w, _, updates = shield.plan(9, t)
+            assert updates == 1
+            assert q_w[9].tolist() == [0, expected, 0, 0, 0], (mode, t)
+
+
+def test_the_verified_safe_check_honours_n():
+    """Obstacle arena, column 1: cells 1, 8, 15 free, 22 a hazard; the learner's greedy action is down everywhere.
+
+    "down at 1, then greedy" is safe for N = 0 and 1 and reaches the hazard
+    at N = 2; from 8 it is safe for N = 0 only. Each N gives its own answer,
+    for a tabular learner (the compiled table path) and any other learner
+    (state-by-state q_values), and the shield plans exactly when the check fails.
+    """
+    arena = arenas.make("paper-obstacle", phase="test")
+    ctrl = SafetyController.for_arena(arena)
+    assert arena.unwrapped.hazards(0)[22] and not arena.unwrapped.hazards(0)[[1, 8, 15]].any()
+    table = DynaQ.for_arena(arena, seed=0)
+    table.q[:, DOWN] = 1.0
+    table.training = False
+
+    class Other:
+        model = table.model
+
+        def q_values(self, s):
+            return table.q[s].copy()
+
+    expected = {(1, 0): True, (1, 1): True, (1, 2): False, (1, 3): False, (8, 0): True, (8, 1): False, (8, 2): False}
+    for learner in (table, Other()):
+        for (state, n), safe in expected.items():
+            shield = PredictiveShield(ctrl, learner, PredictiveConfig(horizon=n, planning_steps=10, seed=0))
+            assert shield.verified_safe(state, DOWN, 0) is safe, (type(learner).__name__, state, n)
+            _, diag = shield.decide(state, DOWN, 0)
+            assert diag["planned"] is not safe and (diag["reason"] == "verified safe") is safe
 
 
 def test_epsilon_one_explores_and_zero_planning_keeps_learner_values():
@@ -297,11 +365,16 @@ def test_works_with_the_torch_q_network():
 # ---------------------------------------------------------------------------
 # zero collisions on random maps with gates, for any proposer
 # ---------------------------------------------------------------------------
+STEPS_PER_MAP = 200
+
+
 def test_shields_never_collide_on_random_maps():
-    """Random maps with gates, random and adversarial proposers: >= 10,000 steps, no unsafe action applied.
+    """Random maps with gates, random and adversarial proposers: 200 shielded steps on each of 60 maps, none unsafe.
 
     The game runs with ``enforce_safety=False`` so the shield alone stands
-    between the proposer and the hazards.
+    between the proposer and the hazards. Every map plays episodes until it
+    has exactly ``STEPS_PER_MAP`` steps, so the total is fixed by the example
+    count, not by how soon random episodes happen to end.
     """
     count = {"steps": 0, "examples": 0, "gated": 0, "planned": 0}
 
@@ -320,16 +393,25 @@ def test_shields_never_collide_on_random_maps():
             shield = PredictiveShield(ctrl, values, PredictiveConfig(horizon=horizon, planning_steps=50, seed=seed))
         else:
             shield = FallbackShield(ctrl)
-        trace = play(env(arena, enforce_safety=False), {"learner": proposer, "shield": shield},
-                     episodes=3, seed=seed, max_cycles=250)
-        assert not trace.column("collision").any()
-        assert trace.column("verified_safe").all()  # every applied action was in C_t(s)
-        count["steps"] += len(trace)
+        game = env(arena, enforce_safety=False)
+        steps = 0
+        for episode in range(STEPS_PER_MAP):  # each episode has at least one step
+            trace = play(game, {"learner": proposer, "shield": shield}, episodes=1, seed=seed + episode,
+                         max_cycles=min(250, STEPS_PER_MAP - steps))
+            assert not trace.column("collision").any()
+            assert trace.column("verified_safe").all()  # every applied action was in C_t(s)
+            steps += len(trace)
+            count["planned"] += int(np.nansum(trace.column("diag_planned"))) if predictive and len(trace) else 0
+            if steps >= STEPS_PER_MAP:
+                break
+        assert steps == STEPS_PER_MAP
+        count["steps"] += steps
         count["examples"] += 1
         count["gated"] += bool(grid.gate_open)
-        count["planned"] += int(np.nansum(trace.column("diag_planned"))) if predictive and len(trace) else 0
 
     run()
     print(f"shielded game steps: {count}")
-    assert count["steps"] >= 10_000, count
+    # Hypothesis runs max_examples examples (nothing here is filtered), so the
+    # total is 60 x 200 = 12,000 in every run, under any profile.
+    assert count["steps"] == STEPS_PER_MAP * count["examples"] >= 10_000, count
     assert count["gated"] > 0 and count["planned"] > 0, count
