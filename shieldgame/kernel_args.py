@@ -55,19 +55,18 @@ def kernel_array(
             expected. (One exception type for all of them: to the caller it
             is one mistake, an array the loop cannot take.)
     """
+    if _fits(value, shape, dtype, writable):  # the message is built only on failure
+        return value
     expected = f"a {'writable ' if writable else ''}C-contiguous {np.dtype(dtype)} array of shape {shape}"
     if not isinstance(value, np.ndarray):
         raise ValueError(f"{name} must be {expected}, got {type(value).__name__}")
     flags = value.flags
-    if (value.shape != shape or value.dtype != dtype or not flags.c_contiguous or not flags.aligned
-            or (writable and not flags.writeable)):
-        layout = "C-contiguous" if flags.c_contiguous else "not C-contiguous"
-        if not flags.aligned:
-            layout += ", unaligned"
-        if writable and not flags.writeable:
-            layout += ", read-only"
-        raise ValueError(f"{name} must be {expected}, got {value.dtype} {value.shape} ({layout})")
-    return value
+    layout = "C-contiguous" if flags.c_contiguous else "not C-contiguous"
+    if not flags.aligned:
+        layout += ", unaligned"
+    if writable and not flags.writeable:
+        layout += ", read-only"
+    raise ValueError(f"{name} must be {expected}, got {value.dtype} {value.shape} ({layout})")
 
 
 class ModelArrays(NamedTuple):
@@ -96,16 +95,26 @@ def model_arrays(
     terminal flags, C-contiguous, writable when ``writable``).
     """
     shape = (int(n_states), int(n_actions))
-    if isinstance(model, ModelArrays):
-        values = tuple(model)
-    else:
-        values = tuple(getattr(model, name, None) for name in ModelArrays._fields)
-    for value, name, dtype in zip(values, ModelArrays._fields, (np.int64, np.float64, np.bool_)):
+    values = tuple(model) if isinstance(model, ModelArrays) else tuple(getattr(model, name, None) for name in _FIELDS)
+    if all(_fits(value, shape, dtype, writable) for value, dtype in zip(values, _DTYPES)):
+        return ModelArrays(*values)
+    for value, name, dtype in zip(values, _FIELDS, _DTYPES):  # the first problem, by name
         if not isinstance(value, np.ndarray) or value.shape != shape:
             got = f"shape {np.shape(value)}" if isinstance(value, np.ndarray) else repr(type(value).__name__)
             raise ValueError(f"{owner} must cover {shape} (states, actions) like the controller: model.{name} is {got}")
         if value.dtype != dtype:
-            what = "state indices" if name == "next_state" else ("rewards" if name == "reward" else "terminal flags")
-            raise ValueError(f"{owner}'s model.{name} must hold {what} as {np.dtype(dtype)}, got {value.dtype}")
+            what = {"next_state": "state indices", "reward": "rewards", "terminal": "terminal flags"}[name]
+            raise ValueError(f"{owner}'s model.{name} must hold {what} as {dtype}, got {value.dtype}")
         kernel_array(value, f"{owner}'s model.{name}", shape, dtype, writable=writable)
-    return ModelArrays(*values)
+    raise AssertionError("unreachable: some array did not fit")
+
+
+_FIELDS = ModelArrays._fields
+_DTYPES = (np.dtype(np.int64), np.dtype(np.float64), np.dtype(np.bool_))
+
+
+def _fits(value: Any, shape: tuple[int, ...], dtype: np.dtype, writable: bool) -> bool:
+    if not (isinstance(value, np.ndarray) and value.shape == shape and value.dtype == dtype):
+        return False
+    flags = value.flags
+    return flags.c_contiguous and flags.aligned and (flags.writeable or not writable)

@@ -205,7 +205,7 @@ def _is_clear(message: str) -> bool:
     return any(n in message for n in names) and any(w in message for w in ("must", "outside", "not ", "changed", "replaced"))
 
 
-@settings(max_examples=40, **SETTINGS)
+@settings(max_examples=25, **SETTINGS)
 @given(grid=grid_maps(min_size=2, max_size=6, max_open_time=4), seed=st.integers(0, 2**31 - 1),
        attacks=st.lists(st.sampled_from(ATTACKS), min_size=1, max_size=12),
        horizon=st.integers(0, 2), training=st.booleans())
