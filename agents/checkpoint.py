@@ -25,8 +25,11 @@ files without them), so the version did not change.
 
 from __future__ import annotations
 
+import errno
 import json
+import math
 import os
+import re
 import tempfile
 import zipfile
 from os import PathLike
@@ -36,7 +39,8 @@ from typing import Any, Callable, Iterable, Mapping
 import numpy as np
 
 __all__ = [
-    "FORMAT_VERSION", "CheckpointError", "atomic_write", "save_npz", "load_npz",
+    "FORMAT_VERSION", "CheckpointError", "atomic_write", "stage_file", "sync_directory", "clean_stale_temps",
+    "save_npz", "load_npz",
     "check_meta", "check_shape", "save_torch", "load_torch",
 ]
 
@@ -48,6 +52,34 @@ class CheckpointError(ValueError):
     """A checkpoint that cannot be used: unreadable, wrong version, or not for this learner/arena."""
 
 
+#: a temporary file of :func:`stage_file`/:func:`atomic_write`: ``.<name>.<pid>-<random>.tmp``
+_TEMP_NAME = re.compile(r"^\..+\.(?P<pid>[0-9]+)-[A-Za-z0-9_]+\.tmp$")
+
+
+def stage_file(path: str | PathLike[str], write: Callable[[Any], None]) -> Path:
+    """Call ``write(binary_file)`` on a new temporary file beside ``path``, flushed to disk; returns its path.
+
+    The temporary name (``.<name>.<pid>-<random>.tmp``) carries the writer's
+    process id, so :func:`clean_stale_temps` can tell a killed writer's
+    leftovers from a live one's. On any error the temporary file is removed.
+    The caller moves it into place (``os.replace``) or removes it.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}-", suffix=".tmp", dir=path.parent)
+    try:
+        # mkstemp makes the file private (0600); give it the mode a plain open() would.
+        os.chmod(tmp_name, 0o666 & ~_umask())
+        with os.fdopen(fd, "wb") as handle:
+            write(handle)
+            handle.flush()
+            os.fsync(handle.fileno())
+    except BaseException:
+        _unlink_quietly(tmp_name)
+        raise
+    return Path(tmp_name)
+
+
 def atomic_write(path: str | PathLike[str], write: Callable[[Any], None]) -> Path:
     """Call ``write(binary_file)`` on a temporary file, then rename it onto ``path``.
 
@@ -56,23 +88,72 @@ def atomic_write(path: str | PathLike[str], write: Callable[[Any], None]) -> Pat
     old ``path`` (if any) is untouched.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp = stage_file(path, write)
     try:
-        # mkstemp makes the file private (0600); give it the mode a plain open() would.
-        os.chmod(tmp_name, 0o666 & ~_umask())
-        with os.fdopen(fd, "wb") as handle:
-            write(handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp_name, path)
+        os.replace(tmp, path)
     except BaseException:
-        try:
-            os.unlink(tmp_name)
-        except FileNotFoundError:
-            pass
+        _unlink_quietly(tmp)
         raise
+    sync_directory(path.parent)
     return path
+
+
+def sync_directory(folder: str | PathLike[str]) -> None:
+    """Flush a directory's entries (renames, new files) to disk where the platform allows it."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:  # Windows cannot open a directory; its renames are durable without this
+        return
+    try:
+        os.fsync(fd)
+    except OSError as err:
+        if err.errno not in (errno.EINVAL, errno.ENOTSUP, errno.EBADF):  # file systems that cannot sync a directory
+            raise
+    finally:
+        os.close(fd)
+
+
+def clean_stale_temps(folder: str | PathLike[str]) -> list[Path]:
+    """Remove the temporary files that killed writers left in ``folder``; returns what was removed.
+
+    Only names made by :func:`stage_file` whose process is no longer running
+    are removed (a live writer's, this process's included, are kept).
+    """
+    removed = []
+    try:
+        entries = list(Path(folder).iterdir())
+    except OSError:
+        return removed
+    for entry in entries:
+        match = _TEMP_NAME.match(entry.name)
+        if match is None or _alive(int(match["pid"])):
+            continue
+        try:
+            if entry.is_file() and not entry.is_symlink():
+                entry.unlink()
+                removed.append(entry)
+        except OSError:
+            pass
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, OSError):
+        return True  # someone else's process, or a pid we cannot ask about: keep its files
+    return True
+
+
+def _unlink_quietly(name: str | PathLike[str]) -> None:
+    try:
+        os.unlink(name)
+    except FileNotFoundError:
+        pass
 
 
 def _umask() -> int:
@@ -140,33 +221,125 @@ def load_npz(
     """Read a checkpoint written by :func:`save_npz`: ``(meta, arrays)``.
 
     Checks the format version, ``kind``, ``arena_name``, that the ``required``
-    arrays are present and that every array has its recorded shape.
+    arrays are present and that every array has its recorded shape. Only the
+    small array headers and the metadata are read before these checks: an
+    array that its metadata does not list, whose header disagrees with the
+    metadata or with the size the archive declares for it, or arrays that
+    together exceed the memory budget (:mod:`shieldgame.arenas.budget`) are
+    refused before anything is decompressed.
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint at {path}")
     try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as err:
+        with zipfile.ZipFile(path) as archive:
+            headers = _npz_headers(path, archive)
+            if _META_KEY not in headers:
+                raise CheckpointError(f"{path}: no {_META_KEY!r} entry; not a shieldgame checkpoint")
+            info, shape, dtype = headers.pop(_META_KEY)
+            if shape != () or dtype.kind != "U" or info.file_size > _MAX_META_BYTES:
+                raise CheckpointError(f"{path}: the {_META_KEY!r} entry is not a JSON string of at most "
+                                      f"{_MAX_META_BYTES} bytes (got {dtype} {shape}, {info.file_size} bytes)")
+            meta = _parse_meta(path, str(_read_member(archive, info)))
+            check_meta(path, meta, kind=kind, arena_name=arena_name)
+            shapes = meta["shapes"]
+            missing = [k for k in required if k not in headers]
+            if missing:
+                raise CheckpointError(f"{path}: checkpoint lacks arrays {missing}")
+            for key in shapes:
+                if key not in headers:
+                    raise CheckpointError(f"{path}: checkpoint lacks array {key!r} listed in its metadata")
+            for key, (_, shape, _) in headers.items():
+                if key not in shapes:
+                    raise CheckpointError(f"{path}: array {key!r} is not listed in the checkpoint's metadata")
+                check_shape(path, key, shape, shapes[key])
+            _check_budget(path, sum(info.file_size for info, _, _ in headers.values()))
+            arrays = {key: _read_member(archive, info) for key, (info, _, _) in headers.items()}
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, OSError, ValueError, KeyError) as err:
+        if isinstance(err, CheckpointError):
+            raise
         raise CheckpointError(f"{path}: not a readable checkpoint (truncated or corrupt file?): {err}") from err
-    if _META_KEY not in arrays:
-        raise CheckpointError(f"{path}: no {_META_KEY!r} entry; not a shieldgame checkpoint")
-    try:
-        meta = json.loads(str(arrays.pop(_META_KEY)))
-    except json.JSONDecodeError as err:
-        raise CheckpointError(f"{path}: corrupt checkpoint metadata: {err}") from err
-    if not isinstance(meta, dict):
-        raise CheckpointError(f"{path}: corrupt checkpoint metadata (not a mapping)")
-    check_meta(path, meta, kind=kind, arena_name=arena_name)
-    missing = [k for k in required if k not in arrays]
-    if missing:
-        raise CheckpointError(f"{path}: checkpoint lacks arrays {missing}")
-    for key, shape in meta.get("shapes", {}).items():
-        if key not in arrays:
-            raise CheckpointError(f"{path}: checkpoint lacks array {key!r} listed in its metadata")
-        check_shape(path, key, arrays[key].shape, shape)
     return meta, arrays
+
+
+_MAX_META_BYTES = 16 * 2**20
+#: integer counters a checkpoint's ``extra`` may carry; each must be an int >= 0
+_COUNTERS = ("env_steps", "updates", "global_step", "buffer_next", "buffer_size", "n_states", "n_actions")
+
+
+def _npz_headers(path: Path, archive: zipfile.ZipFile) -> dict[str, tuple[zipfile.ZipInfo, tuple[int, ...], np.dtype]]:
+    """``{array name: (zip entry, shape, dtype)}`` from the .npy headers alone, each checked against its entry size."""
+    out = {}
+    for info in archive.infolist():
+        if not info.filename.endswith(".npy"):
+            raise CheckpointError(f"{path}: unexpected entry {info.filename!r}; not a shieldgame checkpoint")
+        with archive.open(info) as handle:
+            version = np.lib.format.read_magic(handle)
+            read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+            shape, _, dtype = read(handle)
+            header_bytes = handle.tell()
+        if dtype.hasobject:
+            raise CheckpointError(f"{path}: array {info.filename[:-4]!r} holds Python objects; refused (no pickle)")
+        declared = header_bytes + math.prod(shape) * dtype.itemsize
+        if info.file_size != declared:
+            raise CheckpointError(f"{path}: array {info.filename[:-4]!r} declares shape {shape} ({declared} bytes) but "
+                                  f"its archive entry holds {info.file_size} bytes; corrupt or tampered file")
+        out[info.filename[:-4]] = (info, tuple(shape), dtype)
+    return out
+
+
+def _read_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo) -> np.ndarray:
+    with archive.open(info) as handle:
+        return np.lib.format.read_array(handle, allow_pickle=False)
+
+
+def _check_budget(path: Path, n_bytes: int) -> None:
+    from shieldgame.arenas.budget import MemoryBudgetError, check_fits
+
+    try:
+        check_fits(f"the arrays of checkpoint {path}", n_bytes)
+    except MemoryBudgetError as err:
+        raise CheckpointError(str(err)) from None
+
+
+def _parse_meta(path: Any, text: Any) -> dict[str, Any]:
+    """The metadata JSON as a dict with well-formed ``shapes``, ``config`` and ``extra``; CheckpointError otherwise."""
+    if not isinstance(text, str):
+        raise CheckpointError(f"{path}: corrupt checkpoint metadata: expected a JSON string, got {type(text).__name__}")
+    if len(text) > _MAX_META_BYTES:
+        raise CheckpointError(f"{path}: checkpoint metadata of {len(text)} characters; at most {_MAX_META_BYTES} expected")
+    try:
+        meta = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as err:
+        reason = "nested too deeply" if isinstance(err, RecursionError) else str(err)
+        raise CheckpointError(f"{path}: corrupt checkpoint metadata: {reason}") from None
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"{path}: corrupt checkpoint metadata (expected a JSON object, got {type(meta).__name__})")
+    shapes = meta.get("shapes", {})
+    if not isinstance(shapes, dict) or not all(
+            isinstance(v, list) and all(isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in v)
+            for v in shapes.values()):
+        raise CheckpointError(f"{path}: corrupt checkpoint metadata: 'shapes' must map array names to lists of "
+                              f"non-negative integers, got {_brief(shapes)}")
+    meta["shapes"] = {k: tuple(v) for k, v in shapes.items()}
+    for key in ("config", "extra"):
+        if not isinstance(meta.get(key, {}), dict):
+            raise CheckpointError(f"{path}: corrupt checkpoint metadata: {key!r} must be a JSON object, "
+                                  f"got {_brief(meta[key])}")
+    extra = meta.setdefault("extra", {})
+    for key in _COUNTERS:
+        if key in extra and (not isinstance(extra[key], int) or isinstance(extra[key], bool) or extra[key] < 0):
+            raise CheckpointError(f"{path}: corrupt checkpoint metadata: extra.{key} must be an integer >= 0, "
+                                  f"got {_brief(extra[key])}")
+    if "progress" in extra and not isinstance(extra["progress"], dict):
+        raise CheckpointError(f"{path}: corrupt checkpoint metadata: extra.progress must be a JSON object, "
+                              f"got {_brief(extra['progress'])}")
+    return meta
+
+
+def _brief(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 # -- torch (the Q-network) ---------------------------------------------------
@@ -184,8 +357,13 @@ def save_torch(
 
 def load_torch(
     path: str | PathLike[str], *, kind: str | None = None, arena_name: str | None = None,
+    nested: Iterable[str] = ("optimizer",),
 ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Read a checkpoint written by :func:`save_torch`: ``(meta, state_dict)`` with the same checks."""
+    """Read a checkpoint written by :func:`save_torch`: ``(meta, state_dict)`` with the same checks.
+
+    Every state-dict entry must be a tensor of its recorded shape, except the
+    ``nested`` ones (an optimizer's own state dict), which must be mappings.
+    """
     import pickle
 
     import torch
@@ -199,14 +377,24 @@ def load_torch(
         raise CheckpointError(f"{path}: not a readable checkpoint (truncated or corrupt file?): {err}") from err
     if not isinstance(payload, dict) or "meta" not in payload or "state_dict" not in payload:
         raise CheckpointError(f"{path}: not a shieldgame torch checkpoint (expected keys 'meta' and 'state_dict')")
-    try:
-        meta = json.loads(payload["meta"])
-    except (TypeError, json.JSONDecodeError) as err:
-        raise CheckpointError(f"{path}: corrupt checkpoint metadata: {err}") from err
+    meta = _parse_meta(path, payload["meta"])
     check_meta(path, meta, kind=kind, arena_name=arena_name)
     state_dict = payload["state_dict"]
-    for key, shape in meta.get("shapes", {}).items():
+    if not isinstance(state_dict, dict):
+        raise CheckpointError(f"{path}: the state dict is a {type(state_dict).__name__}, expected a mapping")
+    nested = set(nested)
+    for key, value in state_dict.items():
+        if key in nested:
+            if not isinstance(value, dict):
+                raise CheckpointError(f"{path}: state dict entry {key!r} must be a mapping, got {type(value).__name__}")
+        elif not isinstance(value, torch.Tensor):
+            raise CheckpointError(f"{path}: state dict entry {key!r} is a {type(value).__name__}, expected a tensor")
+        elif key not in meta["shapes"]:
+            raise CheckpointError(f"{path}: state dict entry {key!r} is not listed in the checkpoint's metadata")
+    for key, shape in meta["shapes"].items():
         if key not in state_dict:
             raise CheckpointError(f"{path}: state dict lacks {key!r} listed in its metadata")
+        if key in nested:
+            raise CheckpointError(f"{path}: state dict entry {key!r} cannot have a shape")
         check_shape(path, key, state_dict[key].shape, shape)
     return meta, state_dict

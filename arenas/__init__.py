@@ -170,10 +170,19 @@ def from_map(text: str, **options: Any) -> GridArena:
 def load_map(path: str | os.PathLike[str], **options: Any) -> GridArena:
     """A :class:`GridArena` from a map file; the name defaults to the file's stem."""
     p = Path(path)
+    if p.is_dir():
+        raise ValueError(f"map file {str(p)!r} is a directory; expected a path to a .txt map")
     if not p.is_file():
         raise ValueError(f"map file {str(p)!r} does not exist; expected a path to a .txt map")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        raise ValueError(f"map file {str(p)!r} is not UTF-8 text ({err.reason} at byte {err.start}); "
+                         "expected an ASCII map") from None
+    except OSError as err:
+        raise ValueError(f"map file {str(p)!r} cannot be read: {err.strerror or err}") from None
     options.setdefault("name", p.stem)
-    return GridArena(p.read_text(encoding="utf-8"), **options)
+    return GridArena(text, **options)
 
 
 def make(name: str, phase: str = "train", **options: Any) -> gymnasium.Env:

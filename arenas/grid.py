@@ -60,6 +60,7 @@ from shieldgame.arenas.dynamics import (
     COLLISION_REWARD, DEFAULT_MAX_STEPS, GOAL_REWARD, STEP_REWARD, StepResult, TabularDynamics,
 )
 from shieldgame.arenas.render import ansi_frame, rgb_frame
+from shieldgame.arenas.budget import check_time_tables
 
 __all__ = [
     "UP",
@@ -184,6 +185,10 @@ class GridLayout:
                 "expected a gate_open schedule (an int for every gate, or cell=time pairs)"
             )
         object.__setattr__(self, "gate_open", {int(k): int(v) for k, v in sorted(schedule.items())})
+        if self.gate_open:  # every table of the world has a layer per time step up to the last opening
+            cell, latest = max(self.gate_open.items(), key=lambda item: item[1])
+            check_time_tables(f"map {self.name!r}: gate_open time {latest:,} of cell {cell}", latest,
+                              self.rows * self.cols, len(MOVES))
 
     # -- views -------------------------------------------------------------
 

@@ -819,22 +819,50 @@ def print_table(name: str, figures: dict[str, Any]) -> None:
         print_rows(name, rows)
 
 
-def write_results(new: dict[str, Any], path: Path = RESULTS) -> None:
-    """Merge ``new`` sections into ``path`` (keeping the others), atomically."""
-    existing: dict[str, Any] = {}
-    if path.is_file():
-        try:
-            existing = json.loads(path.read_text())
-        except json.JSONDecodeError:
-            print(f"warning: {path} was not valid JSON; starting it afresh", file=sys.stderr)
+def read_results(path: Path) -> dict[str, Any]:
+    """The sections already in ``path`` ({} if there is no file); ValueError naming the file if it is not ours.
+
+    A file listed in a result-set manifest must still match it (see
+    :mod:`shieldgame.scripts.resultset`).
+    """
+    from shieldgame.scripts.resultset import check_output
+
+    if not path.is_file():
+        return {}
+    check_output(path)
+    try:
+        existing = json.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as err:
+        raise ValueError(f"{path} is not UTF-8 text ({err.reason} at byte {err.start}); not a benchmark results file") from None
+    except (ValueError, RecursionError) as err:
+        raise ValueError(f"{path} is not valid JSON ({err}); not a benchmark results file") from None
+    if not isinstance(existing, dict):
+        raise ValueError(f"{path} holds a JSON {type(existing).__name__}, expected an object of benchmark sections")
+    return existing
+
+
+def results_set(path: Path, argv: list[str]) -> Any:
+    """The results file as a result set of its own (``<stem>.manifest.json`` beside it)."""
+    from shieldgame.scripts.resultset import ResultSet
+
+    return ResultSet(path.parent, path.stem, command=" ".join(["shieldgame bench", *argv]),
+                     options={"argv": argv}, files=[path.name])
+
+
+def write_results(new: dict[str, Any], path: Path = RESULTS, argv: list[str] | None = None) -> None:
+    """Merge ``new`` sections into ``path`` (keeping the others), with its manifest written last."""
+    existing = read_results(path)
     existing.update(new)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(existing, indent=2, sort_keys=True) + "\n")
-    tmp.replace(path)
+    with results_set(path, list(argv or [])) as results:
+        results.prepare()
+        results.add(path.name, (json.dumps(existing, indent=2, sort_keys=True) + "\n").encode())
+        results.commit()
 
 
 def main(argv: list[str] | None = None) -> int:
+    from shieldgame.scripts.resultset import ResultSetError
+
+    argv = list(sys.argv[1:] if argv is None else argv)
     parser = command_parser("bench", __doc__)
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
     parser.add_argument("--section", action="append", choices=sorted(SECTIONS), help="run only these (repeatable)")
@@ -844,9 +872,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.out.is_dir():  # fail before the (minutes of) measuring, not at the write
         parser.error(f"--out {str(args.out)!r} is a directory; expected a results file")
     try:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        parser.error(f"--out {str(args.out)!r}: cannot create its directory: {err}")
+        read_results(args.out)  # the sections to keep must be readable now, not after the run
+        results_set(args.out, argv).prepare()
+    except (ResultSetError, ValueError) as err:
+        parser.error(f"--out {str(args.out)!r}: {err}")
     machine = {"python": platform.python_version(), "machine": platform.machine(), "processor": platform.processor(),
                "numpy": np.__version__}
     results: dict[str, Any] = {}
@@ -857,7 +886,7 @@ def main(argv: list[str] | None = None) -> int:
         figures["timestamp"] = time.strftime("%Y-%m-%dT%H:%M:%S")
         print_table(name, figures)
         results[name] = figures
-    write_results(results, args.out)
+    write_results(results, args.out, argv)
     print(f"\nwrote {args.out}")
     return 0
 

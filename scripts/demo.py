@@ -15,6 +15,12 @@ learner is first trained in the arena's training phase (Dyna-Q: under a
 second). ``--start`` is a 0-based cell index (the paper's cell n is n-1).
 Built from the public API only (:mod:`shieldgame.arenas`, :mod:`shieldgame.agents`, :mod:`shieldgame`);
 the episode is :func:`shieldgame.play` with a per-step hook that prints.
+
+``--checkpoint`` is checked before it is used: a file listed in a result-set
+manifest must match it (see :mod:`shieldgame.scripts.resultset`), and a
+checkpoint of an interrupted ``shieldgame train`` (fewer episodes done than
+asked for) is refused as incomplete unless ``--allow-incomplete``. The GIF is a
+result set of its own (``<name>.manifest.json`` beside it).
 """
 
 from __future__ import annotations
@@ -36,6 +42,11 @@ from shieldgame.scripts import arena_ids
 from shieldgame.scripts.console import parser as command_parser
 from shieldgame.scripts.console import require_extra
 from shieldgame.scripts.html_pages import DEFAULT_METHODS, method_list
+from shieldgame.scripts.options import (
+    add_memory_budget, check_budgets, non_negative_float, non_negative_int, positive_int, probability,
+)
+from shieldgame.scripts.options import seed as seed_type
+from shieldgame.scripts.resultset import ResultSet, ResultSetError, check_output
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -44,21 +55,28 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--phase", choices=["train", "test"], default="test", help="the phase to deploy in")
     parser.add_argument("--learner", choices=learner_names(), default="dyna-q")
     parser.add_argument("--shield", choices=shield_names(), default="predictive")
-    parser.add_argument("--horizon", type=int, default=1, help="N of the predictive shield")
-    parser.add_argument("--planning-steps", type=int, default=3000, help="K of the predictive shield")
-    parser.add_argument("--epsilon", type=float, default=0.1, help="ε of the predictive shield")
+    parser.add_argument("--horizon", type=non_negative_int, default=1, help="N of the predictive shield")
+    parser.add_argument("--planning-steps", type=non_negative_int, default=3000, help="K of the predictive shield")
+    parser.add_argument("--epsilon", type=probability, default=0.1, help="ε of the predictive shield")
     parser.add_argument("--start", type=int, default=None, help="0-based start cell (default: the arena draws one)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_type, default=0)
     parser.add_argument("--checkpoint", type=Path, default=None, help="a trained learner (else: train now)")
-    parser.add_argument("--max-steps", type=int, default=60, help="stop the episode after this many steps")
+    parser.add_argument("--allow-incomplete", action="store_true",
+                        help="load a --checkpoint of an interrupted training run anyway")
+    parser.add_argument("--max-steps", type=positive_int, default=60, help="stop the episode after this many steps")
     parser.add_argument("--gif", type=Path, default=None, help="save the episode as a GIF here")
-    parser.add_argument("--delay", type=float, default=0.4, help="seconds between terminal frames (0: no pause)")
+    parser.add_argument("--delay", type=non_negative_float, default=0.4,
+                        help="seconds between terminal frames (0: no pause)")
     parser.add_argument("--html", type=Path, default=None,
                         help="also write the episode page here: one self-contained HTML file, every --methods run")
     parser.add_argument("--methods", type=method_list, default=None,
                         help="comma-separated methods of the --html page (pass-through, fallback, predictive-N; "
                              "default: pass-through,fallback,predictive-0,predictive-1,predictive-2)")
+    add_memory_budget(parser)
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
+    # the predictive shield draws its K sampled pairs as one int64 array per planning decision
+    check_budgets(parser, args, {"--planning-steps": (args.planning_steps, 8, "the sampled pairs of one planning decision")})
     problem = arena_ids.check(args.arena)
     if problem:
         parser.error(problem)
@@ -68,15 +86,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error(f"the predictive shield plans with a learner's Q-values and model: use one of {VALUE_LEARNERS}")
     if args.checkpoint is not None and args.learner not in VALUE_LEARNERS:
         parser.error(f"--checkpoint loads a trained learner: one of {VALUE_LEARNERS}")
-    if args.max_steps < 1 or args.delay < 0 or args.horizon < 0 or args.planning_steps < 0:
-        parser.error("--max-steps must be >= 1; --delay, --horizon and --planning-steps must be >= 0")
-    if args.seed < 0:
-        parser.error(f"--seed must be >= 0, got {args.seed}")
-    if not 0.0 <= args.epsilon <= 1.0:
-        parser.error(f"--epsilon must be in [0, 1], got {args.epsilon}")
+    if args.checkpoint is not None and args.checkpoint.is_dir():
+        parser.error(f"--checkpoint {str(args.checkpoint)!r} is a directory; expected a checkpoint file")
     if args.checkpoint is not None and not args.checkpoint.is_file():
         parser.error(f"--checkpoint {str(args.checkpoint)!r}: no such file")
-    for option, path in (("--gif", args.gif), ("--html", args.html)):
+    if args.checkpoint is not None:
+        try:
+            check_output(args.checkpoint)
+        except ResultSetError as err:
+            parser.error(f"--checkpoint: {err}")
+    for option, path in (("--html", args.html),):
         if path is not None:
             problem = _unwritable(path)
             if problem:
@@ -104,6 +123,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                 and not SafetyController.for_arena(arena_ids.make(args.arena, phase=args.phase)).in_domain(args.start, 0)):
             parser.error(f"--start {args.start} is not in dom(C_0), so the shielded methods of the --html page cannot "
                          "start there")
+    if args.gif is not None:  # last: it makes the folder
+        try:
+            gif_set(args).prepare()
+        except ResultSetError as err:
+            parser.error(f"--gif {str(args.gif)!r}: {err}")
     return args
 
 
@@ -120,6 +144,25 @@ def _unwritable(path: Path) -> str | None:
     return None
 
 
+def gif_set(args: argparse.Namespace) -> ResultSet:
+    """The GIF's result set: the one file, named after it."""
+    options = {k: v for k, v in vars(args).items() if k != "argv"}
+    return ResultSet(args.gif.parent, args.gif.stem, command=" ".join(["shieldgame demo", *args.argv]),
+                     options=options, files=[args.gif.name])
+
+
+def check_complete(learner: Any, path: Path) -> None:
+    """Refuse the checkpoint of an interrupted training run (CheckpointError naming how far it got)."""
+    from shieldgame.agents.checkpoint import CheckpointError
+
+    progress = (getattr(learner, "resume_state", None) or {}).get("progress") or {}
+    done, total = progress.get("episodes_done"), progress.get("episodes")
+    if isinstance(done, int) and isinstance(total, int) and done < total:
+        raise CheckpointError(
+            f"{path} is incomplete: an interrupted training run wrote it after {done} of {total} episodes "
+            "(finish it with `shieldgame train ... --resume`, or pass --allow-incomplete to watch it anyway)")
+
+
 def build_learner(args: argparse.Namespace, train_arena: Any, deploy_arena: Any) -> Any:
     """The learner: loaded from ``--checkpoint`` or made and trained in the training phase."""
     if args.checkpoint is not None:
@@ -127,6 +170,8 @@ def build_learner(args: argparse.Namespace, train_arena: Any, deploy_arena: Any)
 
         cls = {"dyna-q": agents.DynaQ, "q-learning": agents.QLearning, "qnetwork": agents.QNetwork}[args.learner]
         learner = cls.load(args.checkpoint, arena=train_arena)
+        if not args.allow_incomplete:
+            check_complete(learner, args.checkpoint)
     else:
         learner = make_learner(args.learner, train_arena, seed=args.seed)
         if hasattr(learner, "train") and args.learner in VALUE_LEARNERS:
@@ -214,7 +259,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     verdict = "reached the goal" if goal else ("COLLIDED" if collisions else "did not reach the goal")
     print(f"\n{verdict} after {steps} steps; {interventions} interventions, {collisions} collisions")
     if args.gif:
-        save_gif(frames, args.gif, max(args.delay, 0.2))
+        save_gif(frames, args, max(args.delay, 0.2))
         print(f"gif: {args.gif} ({len(frames)} frames)")
     return {"steps": steps, "goal": goal, "collisions": collisions, "interventions": interventions}
 
@@ -236,8 +281,8 @@ def write_html(args: argparse.Namespace, deploy: Any, controller: SafetyControll
     print(f"html: {args.html} ({len(methods)} methods, {sum(len(e['steps']) for e in episodes)} steps)")
 
 
-def save_gif(frames: list[np.ndarray], path: Path, seconds_per_frame: float) -> None:
-    """Frames (padded to one size) as an animated GIF with Pillow."""
+def save_gif(frames: list[np.ndarray], args: argparse.Namespace, seconds_per_frame: float) -> None:
+    """Frames (padded to one size) as an animated GIF with Pillow at ``args.gif``, with its manifest."""
     from PIL import Image
 
     height = max(f.shape[0] for f in frames)
@@ -247,11 +292,12 @@ def save_gif(frames: list[np.ndarray], path: Path, seconds_per_frame: float) -> 
         canvas = Image.new("RGB", (width, height), (255, 255, 255))
         canvas.paste(Image.fromarray(f), (0, 0))
         images.append(canvas)
-    from shieldgame.agents.checkpoint import atomic_write
-
-    # atomically: an interrupted save never leaves half a GIF
-    atomic_write(path, lambda handle: images[0].save(handle, format="GIF", save_all=True, append_images=images[1:],
-                                                     duration=int(seconds_per_frame * 1000), loop=0))
+    # staged, then moved into place with its manifest: an interrupted save never leaves half a GIF
+    with gif_set(args) as gif:
+        gif.add(args.gif.name, lambda handle: images[0].save(handle, format="GIF", save_all=True,
+                                                             append_images=images[1:],
+                                                             duration=int(seconds_per_frame * 1000), loop=0))
+        gif.commit()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -261,7 +307,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         run(args)
     except CheckpointError as err:  # a file that exists but does not fit: a usage error, not a crash
-        print(f"demo: error: --checkpoint: {err}", file=sys.stderr)
+        print(f"shieldgame demo: error: --checkpoint: {err}", file=sys.stderr)
         return 2
     return 0
 

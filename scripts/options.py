@@ -2,6 +2,11 @@
 
 Each turns bad text into an ``argparse.ArgumentTypeError``, so argparse prints
 ``error: argument --x: ...`` and exits with status 2 instead of a traceback.
+Counts are at most :data:`MAX_COUNT` (the compiled loops count in 64-bit
+integers, and no run of 2**31 episodes, steps or backups per decision ends);
+counts that size arrays are also checked against the memory budget
+(:mod:`shieldgame.arenas.budget`) by :func:`check_budgets` after parsing,
+since ``--memory-budget`` may come later on the command line.
 """
 
 from __future__ import annotations
@@ -9,7 +14,11 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ["positive_int", "non_negative_int", "seed", "probability", "positive_float"]
+__all__ = ["MAX_COUNT", "positive_int", "non_negative_int", "seed", "probability", "positive_float",
+           "non_negative_float", "memory_size", "add_memory_budget", "check_budgets"]
+
+#: the largest count an option takes (episodes, steps, planning backups, horizons)
+MAX_COUNT = 2**31 - 1
 
 
 def _int(text: str, what: str) -> int:
@@ -19,20 +28,26 @@ def _int(text: str, what: str) -> int:
         raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
 
 
+def _bounded(value: int, what: str) -> int:
+    if value > MAX_COUNT:
+        raise argparse.ArgumentTypeError(f"expected {what} of at most {MAX_COUNT:,}, got {value:,}")
+    return value
+
+
 def positive_int(text: str) -> int:
-    """An integer >= 1."""
+    """An integer in 1..MAX_COUNT."""
     value = _int(text, "a positive integer")
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
+    return _bounded(value, "a positive integer")
 
 
 def non_negative_int(text: str) -> int:
-    """An integer >= 0."""
+    """An integer in 0..MAX_COUNT."""
     value = _int(text, "a non-negative integer")
     if value < 0:
         raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value}")
-    return value
+    return _bounded(value, "a non-negative integer")
 
 
 def seed(text: str) -> int:
@@ -67,3 +82,52 @@ def positive_float(text: str) -> float:
     if value <= 0.0:
         raise argparse.ArgumentTypeError(f"expected a positive number, got {value}")
     return value
+
+
+def non_negative_float(text: str) -> float:
+    """A finite real number >= 0 (a delay in seconds)."""
+    value = _float(text, "a finite non-negative number")
+    if value < 0.0:
+        raise argparse.ArgumentTypeError(f"expected a finite non-negative number, got {value}")
+    return value
+
+
+def memory_size(text: str) -> int:
+    """A size in bytes: ``8GiB``, ``512MiB``, ``16G`` or a plain number of bytes."""
+    from shieldgame.arenas.budget import parse_size
+
+    try:
+        return parse_size(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def add_memory_budget(parser: argparse.ArgumentParser) -> None:
+    """The ``--memory-budget`` option (see :func:`check_budgets`)."""
+    from shieldgame.arenas.budget import BUDGET_ENV
+
+    parser.add_argument("--memory-budget", type=memory_size, default=None, metavar="SIZE",
+                        help=f"the most memory the run's tables may take (e.g. 8GiB; default ${BUDGET_ENV} or 4GiB); "
+                             "bigger inputs are refused up front")
+
+
+def check_budgets(parser: argparse.ArgumentParser, args: argparse.Namespace,
+                  sized: dict[str, tuple[int | None, int, str]]) -> None:
+    """Apply ``--memory-budget`` and refuse counts whose arrays exceed the budget (argparse error, exit 2).
+
+    ``sized`` maps an option to ``(value, bytes per unit, what the array holds)``.
+    """
+    import os
+
+    from shieldgame.arenas.budget import BUDGET_ENV, MemoryBudgetError, check_fits
+
+    budget = getattr(args, "memory_budget", None)
+    if budget is not None:
+        os.environ[BUDGET_ENV] = str(budget)  # read by every table check of this run and its worker processes
+    for option, (value, each, what) in sized.items():
+        if value is None:
+            continue
+        try:
+            check_fits(f"{option} {value:,} ({what})", value * each)
+        except (MemoryBudgetError, ValueError) as err:
+            parser.error(str(err))

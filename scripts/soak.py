@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,8 +46,9 @@ from typing import Any
 import numpy as np
 
 from shieldgame.scripts.console import parser as command_parser
-from shieldgame.scripts.options import positive_int
+from shieldgame.scripts.options import add_memory_budget, check_budgets, positive_int
 from shieldgame.scripts.options import seed as seed_type
+from shieldgame.scripts.resultset import ResultSet, ResultSetError
 
 __all__ = [
     "SoakMap", "random_map", "reference_arrays", "soak_map", "run_soak", "main", "LEARNERS", "SHIELDS",
@@ -362,11 +364,29 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--seed", type=seed_type, default=0, help="seed of the map, start and player draws")
     parser.add_argument("--steps-per-map", type=positive_int, default=1500, help="steps on one map before drawing the next")
     parser.add_argument("--planning-steps", type=positive_int, default=20, help="K of the predictive shield (small for speed)")
-    parser.add_argument("--json", type=Path, default=None, help="also write the summary to this file (atomically)")
+    parser.add_argument("--json", type=Path, default=None,
+                        help="also write the summary to this file (with its result-set manifest beside it)")
     parser.add_argument("--lying-models", action="store_true",
                         help="the predictive shield plans with lying sample models and hostile Q-values")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    return parser.parse_args(argv)
+    add_memory_budget(parser)
+    args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
+    # the predictive shield draws its K sampled pairs as one int64 array per planning decision
+    check_budgets(parser, args, {"--planning-steps": (args.planning_steps, 8, "the sampled pairs of one planning decision")})
+    if args.json is not None:  # before the run, not after it
+        try:
+            summary_set(args).prepare()
+        except ResultSetError as err:
+            parser.error(f"--json {str(args.json)!r}: {err}")
+    return args
+
+
+def summary_set(args: argparse.Namespace) -> ResultSet:
+    """The summary's result set: the one JSON file, named after it."""
+    options = {k: v for k, v in vars(args).items() if k != "argv"}
+    return ResultSet(args.json.parent, args.json.stem, command=" ".join(["shieldgame soak", *args.argv]),
+                     options=options, files=[args.json.name])
 
 
 def format_summary(summary: dict[str, Any]) -> str:
@@ -401,10 +421,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(format_summary(summary))
     if args.json is not None:
-        from shieldgame.agents.checkpoint import atomic_write
-
         payload = {**summary, "seed": args.seed, "planning_steps": args.planning_steps, "lying_models": args.lying_models}
-        atomic_write(args.json, lambda handle: handle.write(json.dumps(payload, indent=2).encode()))
+        with summary_set(args) as results:
+            results.add(args.json.name, json.dumps(payload, indent=2).encode())
+            results.commit()
         print(f"summary: {args.json}")
     return 0 if summary["unsafe"] == 0 else 1
 

@@ -34,7 +34,8 @@ from shieldgame.agents import learner_names, make_learner
 from shieldgame.scripts import arena_ids
 from shieldgame.scripts.console import parser as command_parser
 from shieldgame.scripts.console import require_extra
-from shieldgame.scripts.options import non_negative_int, positive_int, seed
+from shieldgame.scripts.options import add_memory_budget, check_budgets, non_negative_int, positive_int, seed
+from shieldgame.scripts.resultset import ResultSet, ResultSetError, check_output
 
 TRAINABLE = ("dyna-q", "q-learning", "qnetwork")
 #: learners whose checkpoints carry the training state (--resume, --checkpoint-every)
@@ -58,6 +59,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--resume", action="store_true",
                         help="continue from the checkpoint in --out written by the same command")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_memory_budget(parser)
     args = parser.parse_args(argv)
     problem = arena_ids.check(args.arena)
     if problem:
@@ -68,19 +70,32 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error("--planning-steps applies to --learner dyna-q only")
     if args.learner not in RESUMABLE and (args.resume or args.checkpoint_every is not None):
         parser.error(f"--resume and --checkpoint-every apply to {', '.join(RESUMABLE)} only")
+    # the learning curves hold a float64 return and an int64 step count per episode
+    check_budgets(parser, args, {"--episodes": (args.episodes, 16, "the learning curves")})
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {str(args.out)!r} exists and is not a directory")
+    args.argv = list(sys.argv[1:] if argv is None else argv)
     try:  # fail now, not after the training
-        args.out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        parser.error(f"--out {str(args.out)!r}: cannot create the directory: {err}")
-    if not os.access(args.out, os.W_OK | os.X_OK):
-        parser.error(f"--out {str(args.out)!r} is not writable")
+        result_set(args).prepare()
+    except ResultSetError as err:
+        parser.error(f"--out {str(args.out)!r}: {err}")
     return args
 
 
-def plot_curve(returns: np.ndarray, steps: np.ndarray, path: Path, title: str) -> None:
-    """Episode return and steps per episode, raw and smoothed, one panel each."""
+def result_set(args: argparse.Namespace) -> ResultSet:
+    """The run's result set: the checkpoint and the curve, under the stem's name."""
+    stem = _stem(args)
+    options = {k: v for k, v in vars(args).items() if k != "argv"}
+    return ResultSet(args.out, stem, command=" ".join(["shieldgame train", *args.argv]), options=options,
+                     files=[_checkpoint_name(args), f"{stem}-curve.png"])
+
+
+def _checkpoint_name(args: argparse.Namespace) -> str:
+    return f"{_stem(args)}{'.pt' if args.learner == 'qnetwork' else '.npz'}"
+
+
+def plot_curve(returns: np.ndarray, steps: np.ndarray, out: Any, title: str) -> None:
+    """Episode return and steps per episode, raw and smoothed, one panel each, as PNG to ``out`` (a binary file)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -97,14 +112,15 @@ def plot_curve(returns: np.ndarray, steps: np.ndarray, path: Path, title: str) -
                     label=f"mean of {window}")
             ax.legend(loc="best")
         ax.set_ylabel(label)
-    bottom.set_yscale("log")
+    if len(steps) and np.min(steps) > 0:  # a log axis needs positive values
+        bottom.set_yscale("log")
     bottom.set_xlabel("episode")
     top.set_title(title)
     fig.tight_layout()
-    from shieldgame.agents.checkpoint import atomic_write
-
-    atomic_write(path, lambda handle: fig.savefig(handle, format="png", dpi=120))  # never half a picture
-    plt.close(fig)
+    try:
+        fig.savefig(out, format="png", dpi=120)
+    finally:
+        plt.close(fig)
 
 
 def _stem(args: argparse.Namespace) -> str:
@@ -122,6 +138,12 @@ def _resume(args: argparse.Namespace, checkpoint: Path, arena: Any, fresh: Any, 
     from shieldgame.agents.checkpoint import CheckpointError
 
     cls = type(fresh)
+    try:
+        # a checkpoint of a finished run must still match its set's manifest; one without a
+        # manifest is an interrupted run's, which is what --resume is for
+        check_output(checkpoint)
+    except ResultSetError as err:
+        _fail(f"cannot resume: {err}")
     try:
         learner = cls.load(checkpoint, arena=arena)
     except (CheckpointError, FileNotFoundError) as err:
@@ -157,7 +179,8 @@ def main(argv: list[str] | None = None) -> int:
     learner = make_learner(args.learner, arena, seed=args.seed, **options)
     total = learner.config.episodes if args.episodes is None else args.episodes
     stem = _stem(args)
-    checkpoint = args.out / f"{stem}{'.pt' if args.learner == 'qnetwork' else '.npz'}"
+    results = result_set(args)
+    checkpoint = args.out / _checkpoint_name(args)
     curve = args.out / f"{stem}-curve.png"
     returns: list[np.ndarray] = []
     steps: list[np.ndarray] = []
@@ -171,31 +194,36 @@ def main(argv: list[str] | None = None) -> int:
     kill_after = int(os.environ.get(_KILL_AFTER_ENV, "0") or 0)
     written = 0
     seconds = 0.0
-    while done < total:
-        n = min(every, total - done)
-        # The first segment seeds the learner; later ones (and a resumed run) continue its
-        # PRNG stream, so segmenting never changes the result.
-        result = learner.train(arena, seed=args.seed if done == 0 else None, episodes=n,
-                               progress=not args.no_progress)
-        returns.append(result.returns)
-        steps.append(result.steps)
-        seconds += result.seconds
-        done += n
-        if args.checkpoint_every is not None and done < total:
-            _save(learner, checkpoint, args, done, total, returns, steps)
-            written += 1
-            if kill_after and written >= kill_after:
-                os.kill(os.getpid(), signal.SIGKILL)  # an interruption, not a shutdown: nothing else runs
-    all_returns = np.concatenate(returns) if returns else np.zeros(0)
-    all_steps = np.concatenate(steps) if steps else np.zeros(0, dtype=np.int64)
-    _save(learner, checkpoint, args, done, total, returns, steps)
-    plot_curve(all_returns, all_steps, curve, f"{args.learner} on {args.arena} ({args.phase}), seed {args.seed}")
+    with results:
+        while done < total:
+            n = min(every, total - done)
+            # The first segment seeds the learner; later ones (and a resumed run) continue its
+            # PRNG stream, so segmenting never changes the result.
+            result = learner.train(arena, seed=args.seed if done == 0 else None, episodes=n,
+                                   progress=not args.no_progress)
+            returns.append(result.returns)
+            steps.append(result.steps)
+            seconds += result.seconds
+            done += n
+            if args.checkpoint_every is not None and done < total:
+                results.replace_now(checkpoint.name, lambda path: _save(learner, path, args, done, total, returns, steps))
+                written += 1
+                if kill_after and written >= kill_after:
+                    os.kill(os.getpid(), signal.SIGKILL)  # an interruption, not a shutdown: nothing else runs
+        all_returns = np.concatenate(returns) if returns else np.zeros(0)
+        all_steps = np.concatenate(steps) if steps else np.zeros(0, dtype=np.int64)
+        results.add_file(checkpoint.name, lambda path: _save(learner, path, args, done, total, returns, steps))
+        results.add(curve.name, lambda handle: plot_curve(
+            all_returns, all_steps, handle, f"{args.learner} on {args.arena} ({args.phase}), seed {args.seed}"),
+            optional=True)
+        results.commit()
     last = f"last return {all_returns[-1]:.0f}, last steps {all_steps[-1]}" if len(all_returns) else "no episodes"
     env_steps = getattr(learner, "env_steps", getattr(learner, "global_step", 0))
     print(f"{len(all_returns)} episodes, {env_steps} env steps, {learner.updates} updates "
           f"in {seconds:.3f} s; {last}")
-    print(f"checkpoint: {checkpoint}\ncurve: {curve}")
-    return 0
+    print(f"checkpoint: {checkpoint}\ncurve: {curve if curve.name not in results.failed else '(failed)'}")
+    print(f"manifest: {results.manifest}")
+    return 1 if results.failed else 0
 
 
 def _save(learner: Any, path: Path, args: argparse.Namespace, done: int, total: int,

@@ -16,6 +16,7 @@ import numba
 import numpy as np
 
 from shieldgame.arenas.base import STOP, SafetyRelevant, fallback_action_of, time_step
+from shieldgame.arenas.budget import check_time_tables
 from shieldgame.model import SafetyModel
 from shieldgame.spec import SafetySpec
 
@@ -107,6 +108,7 @@ class SafetyController:
         self.n_actions = model.n_actions
         self.horizon = spec.constant_from
         self.fixed_point_iterations = 0
+        check_time_tables("the safety controller's tables", self.horizon, self.n_states, self.n_actions)
         self._domains, self._allowed = self._synthesize()
         self._safe_actions: dict[int, np.ndarray] = {}
         self._values: dict[int, np.ndarray] = {}

@@ -95,7 +95,11 @@ def test_soak_cli_summary(capsys: pytest.CaptureFixture[str], tmp_path):
 
     data = json.loads(out.read_text())
     assert data["steps"] == 3000 and data["unsafe"] == 0 and data["seed"] == 5
-    assert list(tmp_path.iterdir()) == [out]  # no temporary file left behind
+    # no temporary file left behind; the manifest lists the summary
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["soak.json", "soak.manifest.json"]
+    from shieldgame.scripts import resultset
+
+    assert list(resultset.verify(tmp_path, "soak")["files"]) == ["soak.json"]
 
 
 @pytest.mark.parametrize("argv", [["--steps", "0"], ["--steps", "many"], ["--seed", "-1"], ["--bogus"]])
