@@ -33,13 +33,18 @@ convention) beside the success rate. Seconds per step is the paper's running
 time over time steps, with running time = the learner's plus the shield's
 decision time (the arena's own simulation is not counted).
 
-Outputs (under ``--out``, default ``results/``; all written at the very end,
-each file atomically, so a failed or interrupted run leaves no half-written
-results): ``table2.json``, ``table2.md``, ``trajectories-<arena>.png``
-(Figures 3-4), ``episodes-<arena>.html`` (the figure's runs as an episode
-page to step through in a browser, :mod:`shieldgame.scripts.html_pages`),
-``decision_time.png``; with ``--sweep-k`` instead
-``sweep_k.json``, ``sweep_k.md``, ``sweep_k.png``.
+Outputs (under ``--out``, default ``results/``): ``table2.json``, ``table2.md``,
+``trajectories-<arena>.png`` (Figures 3-4), ``episodes-<arena>.html`` (the figure's runs as an
+episode page to step through in a browser, :mod:`shieldgame.scripts.html_pages`),
+``decision_time.png`` and last
+``table2.manifest.json``; with ``--sweep-k`` instead ``sweep_k.json``,
+``sweep_k.md``, ``sweep_k.png`` and ``sweep_k.manifest.json``. They are one
+result set (:mod:`shieldgame.scripts.resultset`): the folder is checked before
+the run, the files are written at the very end with the data before the
+figures, and the manifest (the command, its options, every file's hash) last,
+so an interrupted run is recognisably incomplete and never mixes with an
+earlier run's files; a figure that fails is recorded in the manifest and the
+data is kept. ``--jobs`` is capped at the number of tasks and of CPUs.
 
 ``table2.json`` maps arena -> method -> {"ratio_mean", "ratio_ci",
 "success_rate", "collisions", "stuck", "seconds_per_step",
@@ -88,17 +93,19 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from shieldgame import arenas
 from shieldgame.scripts.console import require_extra
-from shieldgame.scripts.options import non_negative_int, positive_float, positive_int, probability
+from shieldgame.scripts.options import add_memory_budget, check_budgets, non_negative_int, positive_float, positive_int, probability
 from shieldgame.scripts.reproduce_figures import (
     episode_page, figure_bytes, plot_decision_time, plot_sweep, plot_trajectories,
 )
 from shieldgame.scripts.reproduce_report import (
-    render_markdown, render_sweep_markdown, shielded_collisions, sweep_table, table, to_json, write_atomic,
+    render_markdown, render_sweep_markdown, shielded_collisions, sweep_table, table, to_json,
 )
+from shieldgame.scripts.resultset import ResultSet, ResultSetError
 from shieldgame.scripts.reproduce_runs import (
     ARENAS, DEFAULT_EPSILON, DEFAULT_JOBS, DEFAULT_K, DEFAULT_TOLERANCE, DEFAULT_MAX_STEPS, FULL_SEEDS, QUICK_QNETWORK_SEEDS,
     QUICK_SEEDS, SWEEP_EPSILONS, SWEEP_KS, SWEEP_SEEDS, SWEEP_TOLERANCES, Settings, SweepSettings, collect,
@@ -189,6 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="ε values of the sweep (default " + ",".join(f"{e:g}" for e in SWEEP_EPSILONS) + ")")
     parser.add_argument("--qnetwork-episodes", type=positive_int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_memory_budget(parser)
     return parser
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -230,7 +238,52 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args.n_seeds = n_seeds
     if args.sweep_k is None and args.qnetwork_seeds > 0:  # one line now, not a traceback from a worker later
         require_extra("torch", "torch", command="reproduce", what="the Q-network row (--qnetwork-seeds 0 skips it)")
+    # the predictive shield draws its K sampled pairs as one int64 array per planning decision
+    k_max = max(args.sweep_k) if args.sweep_k is not None else args.k
+    check_budgets(parser, args, {"--sweep-k" if args.sweep_k is not None else "--k":
+                                 (k_max, 8, "the sampled pairs of one planning decision")})
+    args.argv = list(sys.argv[1:] if argv is None else argv)
+    try:  # the output folder must take the results now, not after the run
+        result_set(args).prepare()
+    except ResultSetError as err:
+        parser.error(f"--out {str(args.out)!r}: {err}")
     return args
+
+
+def result_set(args: argparse.Namespace) -> ResultSet:
+    """The run's result set: the table's (``table2``) or a sweep's (``sweep_k``, ``sweep_tolerance``) files."""
+    if args.sweep_k is not None or args.sweep_tolerance is not None:
+        name = "sweep_k" if args.sweep_k is not None else "sweep_tolerance"
+        files = [f"{name}.json", f"{name}.md", f"{name}.png"]
+    else:
+        name = "table2"
+        files = ["table2.json", "table2.md", *(f"trajectories-{a}.png" for a in args.arenas),
+                 *(f"episodes-{a}.html" for a in args.arenas), "decision_time.png"]
+    options = {k: v for k, v in vars(args).items() if k != "argv"}
+    return ResultSet(args.out, name, command=" ".join(["shieldgame reproduce", *args.argv]), options=options,
+                     files=files)
+
+def _render(draws: dict[str, Callable[[Path], None]]) -> dict[str, bytes | Exception]:
+    """Each figure's PNG bytes, or the error that stopped it (a figure never costs the data)."""
+    out: dict[str, bytes | Exception] = {}
+    for filename, draw in draws.items():
+        try:
+            out[filename] = figure_bytes(draw)
+        except Exception as err:
+            out[filename] = err
+    return out
+
+
+def _stage(results: ResultSet, data: dict[str, bytes], figures: dict[str, bytes | Exception]) -> None:
+    """The data files first, then the figures; a figure that failed is recorded in the manifest instead."""
+    for filename, payload in data.items():
+        results.add(filename, payload)
+    for filename, png in figures.items():
+        if isinstance(png, Exception):
+            results.record_failure(filename, png)
+        else:
+            results.add(filename, png)
+
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -238,46 +291,53 @@ def main(argv: list[str] | None = None) -> int:
     command = "shieldgame reproduce" + ("" if not argv else " " + " ".join(argv))
     progress = not args.no_progress
     tic = time.perf_counter()
-    files: dict[Path, bytes] = {}
-    if args.sweep_k is not None or args.sweep_tolerance is not None:
-        seeds = tuple(range(args.seeds if args.seeds is not None else SWEEP_SEEDS))
-        if args.sweep_k is not None:
-            ss = SweepSettings(seeds=seeds, ks=tuple(args.sweep_k), epsilons=tuple(args.sweep_epsilons),
-                               max_steps=args.max_steps, arenas=args.arenas)
-            stem = "sweep_k"
+    results = result_set(args)
+    # a figure that fails is recorded in the manifest; the data is kept
+    with results:
+        if args.sweep_k is not None or args.sweep_tolerance is not None:
+            seeds = tuple(range(args.seeds if args.seeds is not None else SWEEP_SEEDS))
+            if args.sweep_k is not None:
+                ss = SweepSettings(seeds=seeds, ks=tuple(args.sweep_k), epsilons=tuple(args.sweep_epsilons),
+                                   max_steps=args.max_steps, arenas=args.arenas)
+            else:
+                ss = SweepSettings(seeds=seeds, epsilons=tuple(args.sweep_epsilons), max_steps=args.max_steps,
+                                   arenas=args.arenas, planner=args.planner, tolerances=tuple(args.sweep_tolerance))
+            stem = results.name
+            result = sweep_table(ss, collect_sweep(ss, args.jobs, progress))
+            wall = time.perf_counter() - tic
+            data = {f"{stem}.json": to_json(result).encode(),
+                    f"{stem}.md": render_sweep_markdown(ss, result, wall, command).encode()}
+            _stage(results, data, _render({f"{stem}.png": lambda p: plot_sweep(ss, result, p)}))
+            bad = sum(int(r["collisions"]) for rows in result.values() for r in rows.values())  # all shielded
         else:
-            ss = SweepSettings(seeds=seeds, epsilons=tuple(args.sweep_epsilons), max_steps=args.max_steps,
-                               arenas=args.arenas, planner=args.planner, tolerances=tuple(args.sweep_tolerance))
-            stem = "sweep_tolerance"
-        result = sweep_table(ss, collect_sweep(ss, args.jobs, progress))
-        wall = time.perf_counter() - tic
-        files[args.out / f"{stem}.json"] = to_json(result).encode()
-        files[args.out / f"{stem}.md"] = render_sweep_markdown(ss, result, wall, command).encode()
-        files[args.out / f"{stem}.png"] = figure_bytes(lambda p: plot_sweep(ss, result, p))
-        bad = sum(int(r["collisions"]) for rows in result.values() for r in rows.values())  # all shielded
-    else:
-        settings = Settings(seeds=tuple(range(args.n_seeds)), qnetwork_seeds=tuple(range(args.qnetwork_seeds)),
-                            k=args.k, epsilon=args.epsilon, max_steps=args.max_steps,
-                            qnetwork_episodes=args.qnetwork_episodes, arenas=args.arenas,
-                            planner=args.planner, tolerance=args.tolerance, window_margin=args.window_margin)
-        collected = collect(settings, args.jobs, progress)
-        result = table(settings, collected)
-        wall = time.perf_counter() - tic
-        files[args.out / "table2.json"] = to_json(result).encode()
-        files[args.out / "table2.md"] = render_markdown(settings, result, wall, command).encode()
-        for name in settings.arenas:
-            files[args.out / f"trajectories-{name}.png"] = figure_bytes(
-                lambda p, name=name: plot_trajectories(name, collected["runs"][name], p, settings.seeds[0]))
-            files[args.out / f"episodes-{name}.html"] = episode_page(name, collected["runs"][name], settings).encode()
-        files[args.out / "decision_time.png"] = figure_bytes(lambda p: plot_decision_time(settings, result, p))
-        bad = shielded_collisions(result)
-    for path, data in files.items():
-        write_atomic(path, data)
-    print(f"wrote {', '.join(str(p) for p in files)} in {time.perf_counter() - tic:.1f} s")
+            settings = Settings(seeds=tuple(range(args.n_seeds)), qnetwork_seeds=tuple(range(args.qnetwork_seeds)),
+                                k=args.k, epsilon=args.epsilon, max_steps=args.max_steps,
+                                qnetwork_episodes=args.qnetwork_episodes, arenas=args.arenas,
+                                planner=args.planner, tolerance=args.tolerance, window_margin=args.window_margin)
+            collected = collect(settings, args.jobs, progress)
+            result = table(settings, collected)
+            wall = time.perf_counter() - tic
+            data = {"table2.json": to_json(result).encode(),
+                    "table2.md": render_markdown(settings, result, wall, command).encode()}
+            for name in settings.arenas:
+                data[f"episodes-{name}.html"] = episode_page(name, collected["runs"][name], settings).encode()
+            draws: dict[str, Callable[[Path], None]] = {
+                f"trajectories-{name}.png":
+                    lambda p, name=name: plot_trajectories(name, collected["runs"][name], p, settings.seeds[0])
+                for name in settings.arenas}
+            draws["decision_time.png"] = lambda p: plot_decision_time(settings, result, p)
+            _stage(results, data, _render(draws))
+            bad = shielded_collisions(result)
+        manifest = results.commit()
+    written = [str(p) for p in results.paths]
+    print(f"wrote {', '.join(written)} and {manifest} in {time.perf_counter() - tic:.1f} s")
+    if results.failed:
+        print(f"shieldgame reproduce: error: could not write {', '.join(results.failed)} (the data is written; "
+              "the manifest records the failure)", file=sys.stderr)
     if bad:
         print(f"SAFETY VIOLATION: shielded methods collided {bad} times", file=sys.stderr)
         return 1
-    return 0
+    return 1 if results.failed else 0
 
 
 if __name__ == "__main__":

@@ -133,6 +133,19 @@ def plot_trajectories(name: str, runs: dict[str, list[RunOutcome]], path: Path, 
     fig.savefig(path, dpi=130, bbox_inches="tight")
     plt.close(fig)
 
+def log_scale_where_possible(ax: Any) -> None:
+    """A log y axis if every finite value drawn on ``ax`` is positive, else linear.
+
+    Decision times can be 0 (a world where no step planned, or a timer's
+    resolution); a log axis over them fails in ``savefig`` ("Data cannot be
+    log-scaled"), after the whole run. Constant data is fine either way.
+    """
+    ys = [np.asarray(line.get_ydata(), dtype=float) for line in ax.get_lines()]
+    values = np.concatenate([y[np.isfinite(y)] for y in ys]) if ys else np.zeros(0)
+    if len(values) and (values > 0).all():
+        ax.set_yscale("log")
+
+
 def plot_decision_time(settings: Settings, result: dict[str, Any], path: Path) -> None:
     """Decision seconds per step, and mean seconds of a planning step, against N (one line per arena)."""
     plt = _pyplot()
@@ -154,7 +167,7 @@ def plot_decision_time(settings: Settings, result: dict[str, Any], path: Path) -
     for ax in axes:
         ax.set_xlabel("prediction horizon N")
         ax.set_xticks(ns)
-        ax.set_yscale("log")
+        log_scale_where_possible(ax)
         ax.grid(alpha=0.3, which="both")
     axes[0].set_title(f"decision time per step (dotted: fallback shield), K={settings.k}", fontsize=9)
     axes[1].set_title("mean decision time of a planning step", fontsize=9)
@@ -209,8 +222,8 @@ def plot_sweep(settings: SweepSettings, result: dict[str, Any], path: Path) -> N
         axes[1, j].set_ylim(-0.05, 1.05)
         axes[2, j].set_ylabel("ms per time step")
         axes[3, j].set_ylabel("ms per planning step")
-        axes[2, j].set_yscale("log")
-        axes[3, j].set_yscale("log")
+        log_scale_where_possible(axes[2, j])
+        log_scale_where_possible(axes[3, j])
         axes[3, j].set_xlabel("converged planner's tolerance" if converged else "planning backups K")
         if converged:
             axes[3, j].invert_xaxis()  # tighter tolerance (more work) to the right, as larger K

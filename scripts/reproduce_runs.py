@@ -312,6 +312,14 @@ def _start_method() -> str:
         return "fork"
     return "forkserver" if "forkserver" in methods else "spawn"
 
+def pool_size(jobs: int, n_tasks: int) -> int:
+    """The worker processes for ``n_tasks`` tasks when ``jobs`` are asked for: at most one per task and per CPU.
+
+    More workers than tasks or than CPUs only cost start-up time and memory.
+    """
+    return max(1, min(int(jobs), int(n_tasks), os.cpu_count() or 1))
+
+
 def run_tasks(tasks: list[tuple[str, Callable[..., dict[str, Any]], tuple[Any, ...]]], sizes: dict[str, int],
               jobs: int, progress: bool, desc: str) -> dict[str, dict[str, Any]]:
     """Run ``(key, fn, args)`` tasks, in ``jobs`` processes; results by key (order never matters).
@@ -320,6 +328,7 @@ def run_tasks(tasks: list[tuple[str, Callable[..., dict[str, Any]], tuple[Any, .
     """
     from tqdm.auto import tqdm
 
+    jobs = pool_size(jobs, len(tasks))
     results: dict[str, dict[str, Any]] = {}
     bar = tqdm(total=sum(sizes.values()), desc=desc, unit="run", disable=not progress, file=sys.stderr)
     try:

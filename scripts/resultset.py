@@ -269,15 +269,20 @@ class ResultSet:
         except Exception as err:
             if not optional:
                 raise
-            self._failed[filename] = f"{type(err).__name__}: {err}"
-            print(f"{self.command.split(' --')[0]}: warning: could not write {self.folder / filename}: "
-                  f"{type(err).__name__}: {err}; the rest of the results are kept", file=sys.stderr)
+            self.record_failure(filename, err)
             return False
         old = self._staged.pop(filename, None)
         if old is not None:
             old.unlink(missing_ok=True)
         self._staged[filename] = tmp
         return True
+
+    def record_failure(self, filename: str, error: BaseException) -> None:
+        """Record that ``filename`` (an optional file) could not be made, and say so on stderr."""
+        self._check_name(filename)
+        self._failed[filename] = f"{type(error).__name__}: {error}"
+        print(f"{self.command.split(' --')[0]}: warning: could not write {self.folder / filename}: "
+              f"{type(error).__name__}: {error}; the rest of the results are kept", file=sys.stderr)
 
     def add_file(self, filename: str, write_to: Callable[[Path], None]) -> None:
         """Stage ``filename`` through ``write_to(path)``, for writers that take a path (``learner.save``).

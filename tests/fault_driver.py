@@ -50,15 +50,15 @@ def _train_spec(out: Path) -> dict:
 def _reproduce_spec(out: Path) -> dict:
     from shieldgame.scripts import reproduce
 
-    def argv(folder: Path, k: int, *extra: str) -> list[str]:
-        return ["--seeds", "1", "--qnetwork-seeds", "0", "--arenas", "paper-gate", "--k", str(k), "--jobs", "1",
-                "--max-steps", "30", "--out", str(folder), "--no-progress", *extra]
+    def argv(folder: Path, *extra: str) -> list[str]:
+        return ["--seeds", "1", "--arenas", "paper-gate", "--jobs", "1", "--max-steps", "30", "--out", str(folder),
+                "--no-progress", *extra]
 
     return {
         "main": reproduce.main,
-        "previous": argv(out, 5),
-        "other": argv(out, 5, "--sweep-k", "5", "--sweep-epsilons", "0.1"),
-        "new": argv(out, 7),
+        "previous": argv(out, "--qnetwork-seeds", "0", "--k", "5"),
+        "other": argv(out, "--sweep-k", "5", "--sweep-epsilons", "0.1"),
+        "new": argv(out, "--qnetwork-seeds", "0", "--k", "7"),
         "name": "table2",
         "other_name": "sweep_k",
     }
@@ -127,40 +127,109 @@ def _run(main, argv: list[str], fail_at: int | None = None, mode: str = "exit", 
     return os.waitstatus_to_exitcode(status)
 
 
+def _serve_from_first_call(main, argv: list[str], out: Path, work: Path, plan: list[tuple[str, int]],
+                           name: str, other: str) -> list[dict]:
+    """Run the command once; at its first os.replace/os.fsync, fork one case of ``plan`` after another.
+
+    Everything before the first call (the command's whole computation) is
+    done once; every case then starts from that moment with the folder as it
+    was then (restored from a copy before each case).
+    """
+    report = work / "cases.json"
+    pid = os.fork()
+    if pid:
+        _, status = os.waitpid(pid, 0)
+        if os.waitstatus_to_exitcode(status) != 0 or not report.is_file():
+            raise RuntimeError(f"the fork-point process failed ({os.waitstatus_to_exitcode(status)})")
+        return json.loads(report.read_text())
+    real = {"replace": os.replace, "fsync": os.fsync}
+    state = {"calls": 0, "fail_at": None, "mode": None}
+
+    def serve() -> None:
+        frozen = work / "at-first-call"
+        shutil.copytree(out, frozen)
+        cases = []
+        for mode, n in plan:
+            shutil.rmtree(out)
+            shutil.copytree(frozen, out)
+            child = os.fork()
+            if child == 0:
+                state["fail_at"], state["mode"] = n, mode
+                return  # this grandchild goes on with the command from its first call
+            _, status = os.waitpid(child, 0)
+            rc = os.waitstatus_to_exitcode(status)
+            cases.append({"mode": mode, "n": n, "rc": rc, "files": _snapshot(out), "failed": _failed(out, name),
+                          "status": _status(out, name), "other_status": _status(out, other)})
+            if mode == "exit":  # kept for the next run, which must clean up after the kill
+                shutil.copytree(out, work / f"left-by-kill-{n}")
+        report.write_text(json.dumps(cases))
+        os._exit(0)
+
+    def hooked(op):
+        def call(*args, **kwargs):
+            if state["fail_at"] is None:
+                serve()
+            state["calls"] += 1
+            if state["calls"] == state["fail_at"]:
+                if state["mode"] == "exit":
+                    os._exit(KILLED)
+                raise OSError(f"injected failure of os.{op} (call {state['calls']})")
+            return real[op](*args, **kwargs)
+        return call
+
+    os.replace = hooked("replace")
+    os.fsync = hooked("fsync")
+    code = CRASHED
+    try:
+        sys.stdout = sys.stderr = open(os.devnull, "w")
+        code = int(main(argv) or 0)
+    except SystemExit as err:
+        code = err.code if isinstance(err.code, int) else CRASHED
+    except OSError as err:
+        code = RAISED if "injected failure" in str(err) else CRASHED
+    except BaseException:
+        code = CRASHED
+    finally:
+        os._exit(code)
+
+
 def drive(command: str, work: Path) -> dict:
     work.mkdir(parents=True, exist_ok=True)
     template, out = work / "template", work / "out"
     spec = (_train_spec if command == "train" else _reproduce_spec)(template)
     main = spec["main"]
+    import contextlib
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot  # noqa: F401  (loaded once here, not in every child)
 
-    import contextlib
-
     with contextlib.redirect_stdout(sys.stderr):  # stdout carries the report alone
         for key in ("previous", "other"):  # in this process: compiles the kernels before the children fork
             assert main(spec[key]) == 0, f"the {key} run failed"
     before = _snapshot(template)
-    spec_out = (_train_spec if command == "train" else _reproduce_spec)(out)
+    new = (_train_spec if command == "train" else _reproduce_spec)(out)["new"]
     counter = work / "calls"
     shutil.copytree(template, out)
-    assert _run(main, spec_out["new"], counter_file=counter) == 0, "the unhindered run failed"
+    assert _run(main, new, counter_file=counter) == 0, "the unhindered run failed"
     total = int(counter.read_text())
-    report = {"template": before, "name": spec["name"], "other_name": spec["other_name"], "total": total, "cases": []}
-    for mode in ("exit", "raise"):
-        for n in range(1, total + 1):
-            shutil.rmtree(out)
-            shutil.copytree(template, out)
-            rc = _run(main, spec_out["new"], fail_at=n, mode=mode)
-            case = {"mode": mode, "n": n, "rc": rc, "files": _snapshot(out), "failed": _failed(out, spec["name"]),
-                    "status": _status(out, spec["name"]), "other_status": _status(out, spec["other_name"])}
-            if mode == "exit":  # the next run cleans up after a killed one
-                rerun = _run(main, spec_out["new"])
-                case["rerun"] = {"rc": rerun, "files": _snapshot(out), "status": _status(out, spec["name"])}
-            report["cases"].append(case)
-    return report
+    shutil.rmtree(out)
+    shutil.copytree(template, out)
+    plan = [(mode, n) for mode in ("exit", "raise") for n in range(1, total + 1)]
+    cases = _serve_from_first_call(main, new, out, work, plan, spec["name"], spec["other_name"])
+    # the next run cleans up after a killed one (every kill for train; for reproduce, whose run is
+    # longer, the kills that left most behind and the last one)
+    killed = sorted((c for c in cases if c["mode"] == "exit"), key=lambda c: -sum(f.endswith(".tmp") for f in c["files"]))
+    if command != "train":
+        killed = killed[:2] + [c for c in killed[2:] if c["n"] == total]
+    for case in killed:
+        shutil.rmtree(out)
+        shutil.copytree(work / f"left-by-kill-{case['n']}", out)
+        rerun = _run(main, new)
+        case["rerun"] = {"rc": rerun, "files": _snapshot(out), "status": _status(out, spec["name"])}
+    return {"template": before, "name": spec["name"], "other_name": spec["other_name"], "total": total,
+            "cases": cases}
 
 
 if __name__ == "__main__":

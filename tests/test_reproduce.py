@@ -38,6 +38,10 @@ def test_outputs_and_schema(tiny_runs):
                  "trajectories-paper-obstacle.png", "trajectories-paper-gate.png"]:
         assert (out / name).stat().st_size > 0, name
     assert not list(out.glob(".*.tmp"))  # no temporary files left behind
+    from shieldgame.scripts import resultset
+
+    manifest = resultset.verify(out, "table2")  # the manifest lists every file with its hash
+    assert sorted(manifest["files"]) == sorted(p.name for p in out.iterdir() if not p.name.endswith(".manifest.json"))
     data = json.loads((out / "table2.json").read_text())
     assert list(data) == list(runs.ARENAS)
     for name, methods in data.items():
@@ -159,12 +163,30 @@ def test_failure_midway_writes_nothing(tmp_path, monkeypatch):
     out = tmp_path / "out"
 
     def boom(*args, **kwargs):
-        raise RuntimeError("figure failed")
+        raise RuntimeError("report failed")
 
-    monkeypatch.setattr(reproduce, "plot_decision_time", boom)
-    with pytest.raises(RuntimeError, match="figure failed"):
+    monkeypatch.setattr(reproduce, "render_markdown", boom)
+    with pytest.raises(RuntimeError, match="report failed"):
         reproduce.main([*TINY, "--seeds", "1", "--out", str(out)])
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_a_figure_that_fails_keeps_the_data(tmp_path, monkeypatch, capsys):
+    """The figures are drawn after the data is staged; one that fails is named in the manifest, the rest is written."""
+    from shieldgame.scripts import resultset
+
+    out = tmp_path / "out"
+
+    def boom(*args, **kwargs):
+        raise ValueError("Data has no positive values, and therefore cannot be log-scaled.")
+
+    monkeypatch.setattr(reproduce, "plot_decision_time", boom)
+    assert reproduce.main([*TINY, "--seeds", "1", "--out", str(out)]) == 1
+    assert "could not write decision_time.png" in capsys.readouterr().err
+    manifest = resultset.verify(out, "table2")
+    assert "table2.json" in manifest["files"] and "decision_time.png" not in manifest["files"]
+    assert "log-scaled" in manifest["failed"]["decision_time.png"]
+    assert json.loads((out / "table2.json").read_text())["paper-gate"]["optimal"]["ratio_mean"] == 1.0
 
 
 def test_cli_dispatches_reproduce(capsys):
@@ -203,3 +225,47 @@ def test_workers_are_not_forked_from_a_process_that_imported_torch(monkeypatch):
 
     if "fork" in multiprocessing.get_all_start_methods():
         assert runs._start_method() == "fork"
+
+
+def test_an_arena_without_planning_times_still_gets_its_figures(tmp_path):
+    """Island navigation: decision times that a log axis cannot show used to lose every result after the run."""
+    from shieldgame.scripts import resultset
+
+    out = tmp_path / "island"
+    name = "ai-safety-island-navigation"
+    assert reproduce.main([*TINY, "--seeds", "1", "--k", "50", "--arenas", name, "--jobs", "1", "--out", str(out)]) == 0
+    manifest = resultset.verify(out, "table2")
+    assert "decision_time.png" in manifest["files"] and "failed" not in manifest
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--k", str(10**12)], "--k"),
+    (["--k", "1000000000"], "memory budget"),
+    (["--sweep-k", "10,1000000000"], "memory budget"),
+    (["--seeds", str(2**63)], "--seeds"),
+])
+def test_huge_counts_are_refused_before_the_run(argv, message, tmp_path, capsys):
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as err:
+        reproduce.main([*argv, "--out", str(out)])
+    assert err.value.code == 2
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert line.startswith("shieldgame reproduce: error:") and message in line
+    assert not out.exists()
+
+
+def test_an_out_folder_that_cannot_be_made_is_refused_before_the_run(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("keep me")
+    with pytest.raises(SystemExit) as err:
+        reproduce.main([*TINY, "--out", str(blocker / "x")])
+    assert err.value.code == 2 and "cannot create the folder" in capsys.readouterr().err
+    assert blocker.read_text() == "keep me"
+
+
+def test_jobs_are_capped_at_the_tasks_and_the_cpus():
+    import os
+
+    assert runs.pool_size(48, 4) == min(4, os.cpu_count() or 1)
+    assert runs.pool_size(48, 100) == (os.cpu_count() or 1)
+    assert runs.pool_size(3, 0) == 1

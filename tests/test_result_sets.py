@@ -62,13 +62,14 @@ def _judge(report: dict) -> None:
         if case["mode"] == "raise":
             assert temps == [], f"{where}: a failure that raised left {temps}"
         assert set(files) - set(temps) <= set(template) | {f for f in files if f.startswith(name)}, where
-        if case["mode"] == "exit":
+        if "rerun" in case:
             rerun = case["rerun"]
             assert rerun["rc"] == 0 and rerun["status"] == "ok", f"{where}: the next run: {rerun}"
             assert not [f for f in rerun["files"] if f.endswith(TEMP_SUFFIX)], f"{where}: temporary files not cleaned"
             assert {f: rerun["files"].get(f) for f in other_files} == other_files, where
     # some kills land after the old manifest went and before the new one: those must be seen as incomplete
     assert any(c["status"].startswith("error:") for c in report["cases"])
+    assert sum("rerun" in c for c in report["cases"]) >= 3
 
 
 def _drive(command: str, tmp_path: Path) -> dict:
@@ -89,6 +90,11 @@ def _drive(command: str, tmp_path: Path) -> dict:
 @pytest.mark.slow
 def test_train_is_all_or_nothing_under_a_kill_at_every_rename_and_fsync(tmp_path: Path) -> None:
     _judge(_drive("train", tmp_path))
+
+
+@pytest.mark.slow
+def test_reproduce_is_all_or_nothing_under_a_kill_at_every_rename_and_fsync(tmp_path: Path) -> None:
+    _judge(_drive("reproduce", tmp_path))
 
 
 # -- the result-set module ---------------------------------------------------------------
