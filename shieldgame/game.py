@@ -145,9 +145,23 @@ def env(arena: Any, *, illegal_reward: float = DEFAULT_ILLEGAL_REWARD, **options
     illegal = real(illegal_reward, "illegal_reward")
     game: AECEnv = raw_env(arena, **options)
     game = wrappers.TerminateIllegalWrapper(game, illegal_reward=illegal)
+    game = _IndexActions(game)
     game = wrappers.AssertOutOfBoundsWrapper(game)
     game = wrappers.OrderEnforcingWrapper(game)
     return game
+
+
+class _IndexActions(wrappers.BaseWrapper):
+    """Passes a ``bool`` or numpy integer action on as a plain int (``True`` is read as 1, like ``raw_env``).
+
+    ``TerminateIllegalWrapper`` indexes the action mask with the action, and a
+    bool there would select a boolean mask instead of an element.
+    """
+
+    def step(self, action: Any) -> None:
+        if isinstance(action, (bool, np.bool_, np.integer)):
+            action = int(action)
+        super().step(action)
 
 
 class raw_env(AECEnv):
@@ -391,6 +405,8 @@ class raw_env(AECEnv):
             self._refresh_info_masks()
 
     def step(self, action: Any) -> None:
+        if self.state_index is None:
+            raise ValueError("step() before reset(): the game has no state yet; call reset() first")
         agent = self.agent_selection
         if self.terminations[agent] or self.truncations[agent]:
             self._was_dead_step(action)

@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any, Union
 
 import numpy as np
+from pettingzoo import AECEnv
 
 from shieldgame.arenas.base import integer
 from shieldgame.protocol import LEARNER, SHIELD, Outcome, StepRecord
@@ -215,6 +216,10 @@ def play(
     game never executes it. In the wrapped game an illegal move ends the
     episode and is recorded with ``illegal=True``.
     """
+    if not isinstance(getattr(env, "unwrapped", None), AECEnv) or not hasattr(env.unwrapped, "last_outcome"):
+        raise TypeError(f"env must be a shield game (shieldgame.env(...) or shieldgame.raw_env(...)), got {env!r}")
+    if not isinstance(agents, Mapping):
+        raise TypeError(f"agents must be a dict with keys {[LEARNER, SHIELD]}, got {agents!r}")
     if set(agents) != {LEARNER, SHIELD}:
         raise ValueError(f"agents must be a dict with keys {[LEARNER, SHIELD]}, got {sorted(agents)}")
     if episodes is None:

@@ -325,3 +325,35 @@ def test_readers_name_a_stale_file_of_a_complete_set(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         train.main(_train_argv(tmp_path, "--resume"))
     assert exc.value.code == 2 and "stale" in capsys.readouterr().err
+
+
+# -- the game's entry points -----------------------------------------------------------------
+def test_true_as_an_action_through_env_is_read_as_1():
+    import shieldgame
+
+    game = shieldgame.env(arenas.make("paper-gate", phase="test"))
+    game.reset(seed=0, options={"start": 3})
+    game.step(True)
+    assert game.unwrapped.proposed == 1 and game.agent_selection == "shield"
+
+
+def test_raw_env_step_before_reset_is_named():
+    from shieldgame import raw_env
+
+    game = raw_env(arenas.make("paper-gate", phase="test"))
+    with pytest.raises(ValueError, match=r"step\(\) before reset\(\)"):
+        game.step(1)
+
+
+@pytest.mark.parametrize("bad", [None, np.array([1])], ids=["None", "array"])
+def test_play_refuses_what_is_not_a_game_or_players(bad):
+    import shieldgame
+    from shieldgame import SafetyController
+    from shieldgame.agents import make_learner, make_shield
+
+    arena = arenas.make("paper-gate", phase="test")
+    players = {"learner": make_learner("dyna-q", arena, seed=0), "shield": make_shield("fallback", SafetyController.for_arena(arena))}
+    with pytest.raises(TypeError, match="env must be a shield game"):
+        shieldgame.play(bad, players, episodes=1)
+    with pytest.raises(TypeError, match="agents must be a dict"):
+        shieldgame.play(shieldgame.env(arena), bad, episodes=1)
