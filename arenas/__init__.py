@@ -16,6 +16,16 @@ same in every phase) is all it takes to add one; :func:`names` and
 
 See :mod:`shieldgame.arenas.grid` for the map format, spaces, rewards and termination.
 
+Worlds shared by several learners (:mod:`shieldgame.arenas.multi`) are map files
+in ``arenas/maps/multi/``: :func:`multi_names` lists them, :func:`make_multi`
+(or :func:`make`) builds a :class:`MultiGridArena`; they are not single-learner
+gymnasium Envs, so :func:`names` and gymnasium's registry leave them out.
+
+| arena              | grid | learners | what they must do                                |
+|--------------------|------|----------|--------------------------------------------------|
+| ``multi-corridor``   | 3x9  | 2        | swap the ends of a corridor, passing in its bay  |
+| ``multi-crossroads`` | 8x8  | 4        | cross one junction from the four directions      |
+
 >>> from shieldgame import arenas
 >>> env = arenas.make("paper-gate", phase="test")
 >>> obs, info = env.reset(seed=0, options={"start": arenas.paper_to_cell(4)})
@@ -66,6 +76,7 @@ from .grid import (
     paper_to_cell,
     parse_map,
 )
+from .multi import MultiGridArena, MultiLayout, parse_multi_map, random_multi_map
 
 __all__ = [
     "SafetyRelevant",
@@ -105,10 +116,18 @@ __all__ = [
     "cell_to_paper",
     "optimal_steps",
     "optimal_path",
+    "MultiGridArena",
+    "MultiLayout",
+    "parse_multi_map",
+    "random_multi_map",
+    "MULTI_MAPS_DIR",
+    "multi_names",
+    "make_multi",
 ]
 
 PHASES: tuple[str, ...] = ("train", "test")
 MAPS_DIR: Path = Path(__file__).resolve().parent / "maps"
+MULTI_MAPS_DIR: Path = MAPS_DIR / "multi"
 
 #: name -> factory(phase, **options) for arenas that are not map files
 _FACTORIES: dict[str, Callable[..., gymnasium.Env]] = {}
@@ -185,13 +204,36 @@ def load_map(path: str | os.PathLike[str], **options: Any) -> GridArena:
     return GridArena(text, **options)
 
 
+def multi_names() -> list[str]:
+    """Sorted names of the shipped multi-learner maps (``arenas/maps/multi/*.txt``)."""
+    return sorted(p.stem for p in MULTI_MAPS_DIR.glob("*.txt"))
+
+
+def make_multi(name: str, phase: str = "test", **options: Any) -> MultiGridArena:
+    """The multi-learner arena ``name`` (see :func:`multi_names`).
+
+    Options: ``max_steps``, ``gate_open``, ``render_mode`` (see
+    :class:`MultiGridArena`); ``phase`` is a label, passed on to each
+    learner's :meth:`MultiGridArena.learner_arena`.
+    """
+    _check_phase(phase)
+    path = MULTI_MAPS_DIR / f"{name}.txt"
+    if not isinstance(name, str) or not path.is_file():
+        raise ValueError(f"unknown multi-learner arena {name!r}; known: {multi_names()}")
+    options.setdefault("name", name)
+    return MultiGridArena(path.read_text(encoding="utf-8"), phase=phase, **options)
+
+
 def make(name: str, phase: str = "train", **options: Any) -> gymnasium.Env:
     """Arena ``name`` in ``phase`` (``"train"`` or ``"test"``).
 
     Options for map arenas: ``max_steps``, ``render_mode``, ``gate_open``
-    (overrides the file's schedule), ``cell_px``.
+    (overrides the file's schedule), ``cell_px``. A multi-learner map's name
+    gives its :class:`MultiGridArena` (:func:`make_multi`).
     """
     _check_phase(phase)
+    if name in multi_names() and name not in _FACTORIES and name not in _map_files():
+        return make_multi(name, phase, **options)
     if name in _FACTORIES:
         return _FACTORIES[name](phase, **options)
     path = map_path(name, phase)
