@@ -33,6 +33,9 @@ _LAZY = {
     "raw_env": "shieldgame.game",
     "ModelArena": "shieldgame.model_arena",
     "ShieldedEnv": "shieldgame.shielded_env",
+    "JointController": "shieldgame.joint_controller",
+    "CentralizedController": "shieldgame.joint_controller",
+    "FactoredController": "shieldgame.joint_controller",
 }
 __all__ += ["play", "Trace", "EpisodeSummary", *_LAZY]
 

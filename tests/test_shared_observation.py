@@ -220,7 +220,7 @@ def test_supersuits_box_wrappers_accept_the_game():
 
 
 def test_the_rllib_renaming_of_docs_multi_agent_gives_what_rllibs_masking_module_reads():
-    # docs/multi-agent.md's rllib_masked_view, as written there (RLlib itself is not installed in CI).
+    # docs/shared-observation.md's rllib_masked_view, as written there (RLlib itself is not installed in CI).
     import gymnasium
 
     supersuit = pytest.importorskip("supersuit", reason="the supersuit extra: pip install 'shieldgame[supersuit]'")

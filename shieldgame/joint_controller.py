@@ -1,0 +1,540 @@
+"""Safety controllers for several learners in one world: centralized and factored.
+
+A joint controller answers, for the joint state ``joint`` (one cell per
+learner, -1 for a learner that has left) at time ``t``, which action each
+learner may take, one learner after another: :meth:`JointController.answer_mask`
+for learner ``i`` holds the actions for which a safe completion of the joint
+action still exists given the answers of learners ``0 .. i-1``. So any
+sequence of masked answers is a safe joint action: no collision at this step,
+and the successor joint state is again in the controller's domain, from which
+the same holds at the next step (the induction that makes the guarantee hold
+forever). The world's rule is :meth:`shieldgame.arenas.MultiGridArena.joint_step`.
+
+Two structures:
+
+* :class:`CentralizedController`: the maximal safe controller of the product
+  world. Its domain at ``t`` is the set of joint states from which some joint
+  strategy never collides (the greatest fixed point of the one-step
+  controllable predecessor on the constant tail ``t >= T``, then backward to
+  ``t = 0``, as :class:`shieldgame.SafetyController` does for one learner);
+  a joint action is allowed iff it does not collide and leads into the domain
+  at ``t + 1``. Exact and maximal, and exponential in the number of learners
+  ((cells + 1) ** k joint states, 5 ** k joint actions).
+* :class:`FactoredController`: one single-learner controller per learner (its
+  world alone, the others' cells treated as moving hazards) and the turn order
+  resolving conflicts. Linear in the number of learners; sound (every joint
+  action it allows is one the centralized controller allows), more
+  conservative. Its soundness argument is in its docstring.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, Protocol, runtime_checkable
+
+import numba
+import numpy as np
+
+from shieldgame.arenas.base import STOP, integer, time_step
+from shieldgame.arenas.budget import check_fits
+from shieldgame.arenas.multi import MultiGridArena, joint_step_kernel
+from shieldgame.controller import PreconditionError, SafetyController
+
+__all__ = ["JointController", "CentralizedController", "FactoredController", "is_joint_controller", "controller_for",
+           "STRUCTURES"]
+
+STRUCTURES: tuple[str, ...] = ("centralized", "factored")
+
+
+@runtime_checkable
+class JointController(Protocol):
+    """What the k-learner game and its shields need of a joint safety controller.
+
+    Attributes:
+        n_learners, n_actions: k and the actions of one learner.
+        exact: True: an allowed joint action surely keeps every learner safe.
+        structure: ``"centralized"`` or ``"factored"``.
+        horizon: T, the time from which the tables no longer change.
+        fingerprint: the fingerprint of the world it was synthesized for
+            (:attr:`shieldgame.arenas.MultiGridArena.fingerprint`).
+    """
+
+    n_learners: int
+    n_actions: int
+    exact: bool
+    structure: str
+    horizon: int
+    fingerprint: str
+
+    def answer_mask(self, joint: Sequence[int], t: int, answered: Sequence[int]) -> np.ndarray:
+        """bool (n_actions,): learner ``len(answered)``'s actions that still have a safe completion."""
+        ...
+
+    def is_safe_joint(self, joint: Sequence[int], t: int, joint_action: Sequence[int]) -> bool: ...
+
+    def in_domain(self, joint: Sequence[int], t: int) -> bool: ...
+
+    def check_start(self, joint: Sequence[int], t: int = 0) -> None: ...
+
+    def fallback_answer(self, joint: Sequence[int], t: int, answered: Sequence[int]) -> int: ...
+
+
+def is_joint_controller(value: Any) -> bool:
+    """Whether ``value`` implements :class:`JointController`."""
+    return isinstance(value, JointController)
+
+
+class _Base:
+    """Argument checks and the queries both structures derive from ``answer_mask``."""
+
+    exact = True
+    structure = ""
+
+    def __init__(self, arena: MultiGridArena) -> None:
+        arena = getattr(arena, "unwrapped", arena)
+        if not isinstance(arena, MultiGridArena):
+            raise TypeError(f"a joint controller needs a MultiGridArena, got {type(arena).__name__}")
+        self.arena = arena
+        self.n_learners = arena.n_learners
+        self.n_actions = arena.n_actions
+        self.n_cells = arena.n_cells
+        self.horizon = arena.hazards_constant_from
+        self.fingerprint = arena.fingerprint
+
+    def _layer(self, t: int) -> int:
+        return min(time_step(t), self.horizon)
+
+    def _answered(self, joint: tuple[int, ...], answered: Sequence[int]) -> tuple[int, ...]:
+        if isinstance(answered, (str, bytes)) or not isinstance(answered, (Sequence, np.ndarray)):
+            raise ValueError(f"answered must be a sequence of the actions already answered, got {answered!r}")
+        if len(answered) >= self.n_learners:
+            raise ValueError(f"answered holds {len(answered)} actions; with {self.n_learners} learners at most "
+                             f"{self.n_learners - 1} are answered before the one asked about")
+        out = []
+        for m, a in enumerate(answered):
+            if joint[m] < 0:
+                out.append(STOP)  # a learner that left: its answer is ignored
+            else:
+                out.append(integer(a, f"answer of learner {m}", minimum=0, maximum=self.n_actions - 1))
+        return tuple(out)
+
+    def check_start(self, joint: Sequence[int], t: int = 0) -> None:
+        """Raise :class:`shieldgame.PreconditionError` unless ``joint`` is in the domain at ``t``."""
+        if not self.in_domain(joint, t):
+            raise PreconditionError(
+                f"joint state {tuple(joint)!r} is not in the {self.structure} controller's domain at t={t}: the "
+                "safety guarantee holds only for episodes that start where some joint strategy stays safe forever"
+            )
+
+    def fallback_answer(self, joint: Sequence[int], t: int, answered: Sequence[int]) -> int:
+        """An action in :meth:`answer_mask`: stop where it is allowed, else the first allowed action."""
+        mask = self.answer_mask(joint, t, answered)
+        if mask[STOP]:
+            return STOP
+        if not mask.any():
+            self.check_start(joint, t)
+            raise PreconditionError(
+                f"no action of learner {len(answered)} completes answers {tuple(answered)!r} safely in joint state "
+                f"{tuple(joint)!r} at t={t}: an earlier answer was outside its mask"
+            )
+        return int(np.argmax(mask))
+
+    def is_safe_joint(self, joint: Sequence[int], t: int, joint_action: Sequence[int]) -> bool:
+        """Whether the controller allows ``joint_action``: every answer in its mask given the ones before it."""
+        cells = self.arena.check_joint(joint)
+        actions = self.arena.check_joint_action(joint_action, cells)
+        return all(self.answer_mask(cells, t, actions[:i])[actions[i]] for i in range(self.n_learners))
+
+    def allowed_joint_actions(self, joint: Sequence[int], t: int) -> np.ndarray:
+        """bool array of shape ``(n_actions,) * k``: ``[a_0, ..., a_{k-1}]`` is :meth:`is_safe_joint`.
+
+        Built from the masks, one learner after another (learners that left
+        have every entry of their axis alike).
+        """
+        cells = self.arena.check_joint(joint)
+        out = np.zeros((self.n_actions,) * self.n_learners, dtype=bool)
+
+        def fill(prefix: tuple[int, ...]) -> None:
+            if len(prefix) == self.n_learners:
+                out[prefix] = True
+                return
+            mask = self.answer_mask(cells, t, prefix)
+            for a in np.flatnonzero(mask):
+                fill((*prefix, int(a)))
+
+        fill(())
+        return out
+
+
+# --------------------------------------------------------------------------
+# centralized
+
+
+@numba.njit(cache=True)
+def _decode(code: int, base: int, cells: np.ndarray) -> None:
+    for i in range(cells.shape[0]):
+        cells[i] = code % base - 1
+        code //= base
+
+
+@numba.njit(cache=True)
+def _encode_next(arrival: np.ndarray, collided: np.ndarray, reached: np.ndarray, base: int) -> int:
+    code = 0
+    scale = 1
+    for i in range(arrival.shape[0]):
+        if arrival[i] >= 0 and not collided[i] and not reached[i]:
+            code += (arrival[i] + 1) * scale
+        scale *= base
+    return code
+
+
+@numba.njit(cache=True)
+def _valid_at(cells: np.ndarray, hazards: np.ndarray) -> bool:
+    """A joint state that may exist at a time with these hazards: no learner on a hazard, none sharing a cell."""
+    k = cells.shape[0]
+    for i in range(k):
+        if cells[i] < 0:
+            continue
+        if hazards[cells[i]]:
+            return False
+        for j in range(i + 1, k):
+            if cells[j] == cells[i]:
+                return False
+    return True
+
+
+@numba.njit(cache=True)
+def _actions_of(index: int, cells: np.ndarray, first: int, actions: np.ndarray, n_actions: int, stop: int) -> bool:
+    """Digits of ``index`` as the actions of learners ``first..k-1`` (digit 0 is stop, then up, down, ...).
+
+    False when a learner that has left would get anything but stop (its
+    action is ignored, so only one of its choices is enumerated).
+    """
+    for i in range(first, cells.shape[0]):
+        d = index % n_actions
+        index //= n_actions
+        if cells[i] < 0 and d != 0:
+            return False
+        actions[i] = (d + stop) % n_actions
+    return True
+
+
+@numba.njit(cache=True)
+def _has_safe_completion(
+    next_state: np.ndarray, hazard_schedule: np.ndarray, goals: np.ndarray,
+    step_reward: float, goal_reward: float, collision_reward: float,
+    cells: np.ndarray, actions: np.ndarray, first: int, t: int, base: int, target: np.ndarray,
+    arrival: np.ndarray, collided: np.ndarray, reached: np.ndarray, rewards: np.ndarray,
+) -> bool:
+    """Whether some choice of the actions of learners ``first..k-1`` (the earlier ones fixed in
+    ``actions``) collides with nothing and leads into ``target``."""
+    n_actions = next_state.shape[1]
+    count = 1
+    for _ in range(first, cells.shape[0]):
+        count *= n_actions
+    for index in range(count):
+        if not _actions_of(index, cells, first, actions, n_actions, 4):
+            continue
+        if joint_step_kernel(next_state, hazard_schedule, goals, step_reward, goal_reward, collision_reward,
+                             cells, actions, t, arrival, collided, reached, rewards):
+            continue
+        if target[_encode_next(arrival, collided, reached, base)]:
+            return True
+    return False
+
+
+@numba.njit(cache=True)
+def _synthesize_joint(
+    next_state: np.ndarray, hazard_schedule: np.ndarray, goals: np.ndarray,
+    step_reward: float, goal_reward: float, collision_reward: float,
+    base: int, domains: np.ndarray,
+) -> int:
+    """Fill ``domains`` (T+1, base**k): the joint states from which some joint strategy never collides.
+
+    Row T is the greatest fixed point on the constant tail (updated in place:
+    a state only ever leaves, and only when no joint action leads into a
+    superset of the final domain); rows T-1 .. 0 are one backward step each.
+    Returns the number of passes over the tail.
+    """
+    k = goals.shape[0]
+    horizon = domains.shape[0] - 1
+    n_joint = domains.shape[1]
+    cells = np.empty(k, dtype=np.int64)
+    actions = np.empty(k, dtype=np.int64)
+    arrival = np.empty(k, dtype=np.int64)
+    collided = np.empty(k, dtype=np.bool_)
+    reached = np.empty(k, dtype=np.bool_)
+    rewards = np.empty(k, dtype=np.float64)
+    last = hazard_schedule.shape[0] - 1
+    tail_passes = 0
+    for t in range(horizon, -1, -1):
+        hazards = hazard_schedule[min(t, last)]
+        row = domains[t]
+        for code in range(n_joint):
+            _decode(code, base, cells)
+            row[code] = _valid_at(cells, hazards)
+        target = row if t == horizon else domains[t + 1]
+        passes = 0
+        while True:
+            passes += 1
+            changed = False
+            for code in range(n_joint):
+                if not row[code]:
+                    continue
+                _decode(code, base, cells)
+                if not _has_safe_completion(next_state, hazard_schedule, goals, step_reward, goal_reward,
+                                            collision_reward, cells, actions, 0, t, base, target,
+                                            arrival, collided, reached, rewards):
+                    row[code] = False
+                    changed = True
+            if t < horizon or not changed:
+                break
+        if t == horizon:
+            tail_passes = passes
+    return tail_passes
+
+
+@numba.njit(cache=True)
+def _centralized_mask(
+    next_state: np.ndarray, hazard_schedule: np.ndarray, goals: np.ndarray,
+    step_reward: float, goal_reward: float, collision_reward: float,
+    cells: np.ndarray, prefix: np.ndarray, t: int, base: int, target: np.ndarray, out: np.ndarray,
+) -> None:
+    k = cells.shape[0]
+    i = prefix.shape[0]
+    actions = np.empty(k, dtype=np.int64)
+    arrival = np.empty(k, dtype=np.int64)
+    collided = np.empty(k, dtype=np.bool_)
+    reached = np.empty(k, dtype=np.bool_)
+    rewards = np.empty(k, dtype=np.float64)
+    for m in range(i):
+        actions[m] = prefix[m]
+    if cells[i] < 0:  # a learner that has left: its answer is ignored, every answer is alike
+        actions[i] = 4
+        ok = _has_safe_completion(next_state, hazard_schedule, goals, step_reward, goal_reward, collision_reward,
+                                  cells, actions, i + 1, t, base, target, arrival, collided, reached, rewards)
+        out[:] = ok
+        return
+    for a in range(next_state.shape[1]):
+        actions[i] = a
+        out[a] = _has_safe_completion(next_state, hazard_schedule, goals, step_reward, goal_reward, collision_reward,
+                                      cells, actions, i + 1, t, base, target, arrival, collided, reached, rewards)
+
+
+class CentralizedController(_Base):
+    """The maximal safe controller of the product world of k learners (exact, exponential in k).
+
+    Joint states are numbered in mixed radix, ``sum_i (cell_i + 1) * (S + 1) ** i``
+    (0 for a learner that has left), so the domain at each time is one bool
+    array of ``(S + 1) ** k`` entries; the masks enumerate the completions of
+    the joint action on the fly (5 ** (k - i - 1) joint steps for learner i).
+    Synthesis is compiled; its tables are ``(T + 1) * (S + 1) ** k`` bytes.
+    A k = 1 instance equals :class:`shieldgame.SafetyController` on the
+    learner's world (a goal reached is a learner that has left, always safe).
+    """
+
+    structure = "centralized"
+
+    def __init__(self, arena: MultiGridArena) -> None:
+        super().__init__(arena)
+        self.base = self.n_cells + 1
+        self.n_joint_states = self.base ** self.n_learners
+        check_fits(f"the centralized controller's domains ({self.n_learners} learners, "
+                   f"{self.n_joint_states:,} joint states x {self.horizon + 1} time steps)",
+                   (self.horizon + 1) * self.n_joint_states)
+        self._args = self.arena.kernel_args()
+        self._domains = np.zeros((self.horizon + 1, self.n_joint_states), dtype=np.bool_)
+        self.fixed_point_iterations = int(_synthesize_joint(*self._args, self.base, self._domains))
+        self._domains.setflags(write=False)
+
+    @classmethod
+    def for_arena(cls, arena: MultiGridArena) -> "CentralizedController":
+        """The maximal controller of ``arena``'s joint world."""
+        return cls(arena)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the synthesized tables."""
+        return int(self._domains.nbytes)
+
+    def encode(self, joint: Sequence[int]) -> int:
+        """The index of joint state ``joint`` in :meth:`domain`."""
+        cells = self.arena.check_joint(joint)
+        return int(sum((c + 1) * self.base ** i for i, c in enumerate(cells)))
+
+    def decode(self, code: int) -> tuple[int, ...]:
+        """The joint state of index ``code`` (learners may share a cell: such codes are never in the domain)."""
+        code = integer(code, "joint state index", minimum=0, maximum=self.n_joint_states - 1)
+        out = []
+        for _ in range(self.n_learners):
+            out.append(code % self.base - 1)
+            code //= self.base
+        return tuple(out)
+
+    def domain(self, t: int) -> np.ndarray:
+        """bool ((S + 1) ** k,), read-only: the domain at ``t`` over joint state indices (:meth:`encode`)."""
+        return self._domains[self._layer(t)]
+
+    def in_domain(self, joint: Sequence[int], t: int) -> bool:
+        return bool(self._domains[self._layer(t), self.encode(joint)])
+
+    def answer_mask(self, joint: Sequence[int], t: int, answered: Sequence[int]) -> np.ndarray:
+        cells = self.arena.check_joint(joint)
+        prefix = self._answered(cells, answered)
+        out = np.zeros(self.n_actions, dtype=bool)
+        layer = self._layer(t)
+        if not self._domains[layer, self.encode(cells)]:
+            return out
+        _centralized_mask(*self._args, np.array(cells, dtype=np.int64), np.array(prefix, dtype=np.int64),
+                          int(t), self.base, self._domains[min(layer + 1, self.horizon)], out)
+        return out
+
+    def is_safe_joint(self, joint: Sequence[int], t: int, joint_action: Sequence[int]) -> bool:
+        """Collision-free, and the successor is in the domain at ``t + 1`` (from a state in the domain at ``t``)."""
+        cells = self.arena.check_joint(joint)
+        if not self.in_domain(cells, t):
+            return False
+        nxt, collisions = self.arena.joint_step(cells, joint_action, t)
+        return not any(collisions) and self.in_domain(nxt, time_step(t) + 1)
+
+    def __repr__(self) -> str:
+        return (f"CentralizedController({self.n_learners} learners, {self.n_joint_states:,} joint states, "
+                f"T={self.horizon}, |domain_0|={int(self._domains[0].sum()):,})")
+
+
+# --------------------------------------------------------------------------
+# factored
+
+
+class FactoredController(_Base):
+    """One single-learner controller per learner, the turn order resolving conflicts (sound, linear in k).
+
+    Each learner's controller is :class:`shieldgame.SafetyController` of its
+    world alone (:meth:`MultiGridArena.learner_arena`); goals play no part in
+    safety, so in one map these are the same tables and are synthesized once.
+    From it come the *parking* sets ``P_t``: cells from which stopping is
+    allowed now and at every later time (``P_T`` = the cells of dom(C_T) where
+    stop is in C_T; ``P_t = dom(C_t) ∩ {stop ∈ C_t} ∩ P_{t+1}``). In a grid map
+    hazards only disappear (gates open), so ``P_t = dom(C_t)``.
+
+    The factored domain at ``t``: every learner still in the world is in
+    ``P_t`` (and no two share a cell). Learner ``i``'s mask, given the answers
+    of learners ``0 .. i-1``: the actions ``a`` in ``C_t(s_i)`` whose arrival
+    cell ``s'`` is in ``P_{t+1}``, is not the arrival cell of an earlier
+    learner, is not a swap with an earlier learner, and is not the current
+    cell of a later learner (the others' cells as moving hazards: earlier
+    learners where they are going, later ones where they are).
+
+    Soundness. (1) Completion: after any masked answers of learners ``0 .. i``,
+    letting every later learner stop is safe: a stopping learner ``j`` stays in
+    ``s_j ∈ P_t``, so stop is in ``C_t(s_j)`` and ``s_j ∈ P_{t+1}``; no
+    earlier learner arrives in ``s_j`` (their masks excluded later learners'
+    cells), so no earlier learner ends in ``s_j`` or swaps with ``j``; stopping
+    learners keep their distinct cells. Hence stop is always in a later
+    learner's mask and every mask in the domain is non-empty. (2) Safety: when
+    all k answers are masked, no learner enters a hazard (each arrival is in
+    ``C_t``'s successors, ``P_{t+1} ⊆ dom(C_{t+1}) ⊆ S_{t+1}``), no two arrive
+    in one cell and none swap (for every pair ``m < i`` learner i's mask
+    excluded both), so the step collides with nothing and every learner still
+    in the world is in ``P_{t+1}``: the successor is in the factored domain at
+    ``t + 1``. (3) Inclusion: from a factored state every learner may stop
+    forever without colliding, so the factored domain lies inside the
+    centralized (maximal) domain; so by (2) every joint action the factored
+    masks allow is collision-free and leads into the centralized domain, i.e.
+    the centralized controller allows it too.
+
+    It is more conservative than centralized: learner ``i`` may not enter the
+    cell a *later* learner is leaving in the same step (an earlier one's, it
+    may), and a move whose only continuation is to keep moving (never a grid
+    map's case) is refused. A k = 1 instance equals
+    :class:`shieldgame.SafetyController` wherever ``P_t = dom(C_t)``.
+    """
+
+    structure = "factored"
+
+    def __init__(self, arena: MultiGridArena) -> None:
+        super().__init__(arena)
+        self.learner_controller = SafetyController.for_arena(self.arena.learner_arena(0))
+        single = self.learner_controller
+        T = self.horizon
+        next_state = np.asarray(single.model.successors[:, :, 0])
+        parking = np.empty((T + 1, self.n_cells), dtype=bool)
+        parking[T] = single.domain(T) & single.allowed_table(T)[:, STOP]
+        for t in range(T - 1, -1, -1):
+            parking[t] = single.domain(t) & single.allowed_table(t)[:, STOP] & parking[t + 1]
+        entering = np.empty((T + 1, self.n_cells, self.n_actions), dtype=bool)
+        for t in range(T + 1):
+            entering[t] = single.allowed_table(t) & parking[min(t + 1, T)][next_state]
+        parking.setflags(write=False)
+        entering.setflags(write=False)
+        self.parking = parking
+        self.entering = entering
+        # The masks run once per learner per step: plain lists index faster than numpy from Python.
+        self._next = next_state.tolist()
+        self._parking = parking.tolist()
+        self._entering = entering.tolist()
+
+    @classmethod
+    def for_arena(cls, arena: MultiGridArena) -> "FactoredController":
+        """The factored controller of ``arena``'s joint world."""
+        return cls(arena)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the synthesized tables (the learners' controller, the parking and entering sets)."""
+        single = self.learner_controller
+        return int(single._domains.nbytes + single._allowed.nbytes + self.parking.nbytes + self.entering.nbytes)
+
+    def in_domain(self, joint: Sequence[int], t: int) -> bool:
+        cells = self.arena.check_joint(joint)
+        parking = self._parking[self._layer(t)]
+        return all(c < 0 or parking[c] for c in cells)
+
+    def _mask_of(self, cells: tuple[int, ...], layer: int, prefix: tuple[int, ...]) -> list[bool]:
+        """Learner ``len(prefix)``'s mask (the prefix assumed masked)."""
+        i = len(prefix)
+        s = cells[i]
+        if s < 0:
+            return [True] * self.n_actions
+        entering = self._entering[layer][s]
+        moves = self._next[s]
+        earlier = [(cells[m], self._next[cells[m]][prefix[m]]) for m in range(i) if cells[m] >= 0]
+        later = {cells[j] for j in range(i + 1, self.n_learners) if cells[j] >= 0}
+        out = []
+        for a in range(self.n_actions):
+            ok = entering[a]
+            if ok:
+                arrive = moves[a]
+                if arrive in later:
+                    ok = False
+                else:
+                    for s_m, arrive_m in earlier:
+                        if arrive == arrive_m or (arrive == s_m and arrive_m == s):
+                            ok = False
+                            break
+            out.append(ok)
+        return out
+
+    def answer_mask(self, joint: Sequence[int], t: int, answered: Sequence[int]) -> np.ndarray:
+        cells = self.arena.check_joint(joint)
+        prefix = self._answered(cells, answered)
+        layer = self._layer(t)
+        if not self.in_domain(cells, t):
+            return np.zeros(self.n_actions, dtype=bool)
+        for m in range(len(prefix)):  # an earlier answer outside its own mask leaves no safe completion
+            if not self._mask_of(cells, layer, prefix[:m])[prefix[m]]:
+                return np.zeros(self.n_actions, dtype=bool)
+        return np.array(self._mask_of(cells, layer, prefix), dtype=bool)
+
+    def __repr__(self) -> str:
+        return f"FactoredController({self.n_learners} learners, {self.n_cells} cells, T={self.horizon})"
+
+
+def controller_for(arena: MultiGridArena, structure: str) -> _Base:
+    """The joint controller of ``structure`` (``"centralized"`` or ``"factored"``) for ``arena``."""
+    if structure == "centralized":
+        return CentralizedController.for_arena(arena)
+    if structure == "factored":
+        return FactoredController.for_arena(arena)
+    raise ValueError(f"structure must be one of {list(STRUCTURES)}, got {structure!r}")
+
