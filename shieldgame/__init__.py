@@ -36,6 +36,9 @@ _LAZY = {
     "JointController": "shieldgame.joint_controller",
     "CentralizedController": "shieldgame.joint_controller",
     "FactoredController": "shieldgame.joint_controller",
+    "multi_env": "shieldgame.multi_game",
+    "raw_multi_env": "shieldgame.multi_game",
+    "play_multi": "shieldgame.multi_play",
 }
 __all__ += ["play", "Trace", "EpisodeSummary", *_LAZY]
 

@@ -1,0 +1,598 @@
+# noqa: D212, D415
+"""
+# The shield game for k learners
+
+Several learners share one world (:class:`shieldgame.arenas.multi.MultiGridArena`);
+each has its own shield seat, and a joint controller
+(:mod:`shieldgame.joint_controller`) decides which answers keep the joint
+state safe. A PettingZoo AEC game:
+
+| Creation           | ``shieldgame.multi_env(arena, structure="centralized" | "factored", **options)`` (wrapped), ``shieldgame.raw_multi_env(...)`` |
+|--------------------|-----------------------------------------------------------------------|
+| Actions            | Discrete(A): up, down, left, right, stop                              |
+| Parallel API       | No (each shield must see every proposal and the answers before it)    |
+| Agents             | ``learner_0 .. learner_{k-1}``, then ``shield_0 .. shield_{k-1}``, every cycle; ``learner`` and ``shield`` for k = 1 |
+| Learner observation| ``{"observation": own cell (Discrete(S)), "joint": every learner's cell (-1: left), "action_mask": Enab_F(cell)}`` |
+| Shield observation | ``{"observation": [own cell, own proposal, t], "joint", "proposals", "answers" (-1: not yet, or left), "action_mask", "safe_mask"}`` |
+| Learner reward     | the arena's reward of that learner in the executed step               |
+| Shield reward      | ``collision_penalty`` if its learner collided (else 0) minus ``intervention_cost`` if it changed its learner's proposal |
+| Termination        | a learner reaches its goal or collides: it leaves, and its shield with it |
+| Truncation         | the arena truncates (its ``max_steps``), or after ``max_cycles`` cycles |
+| Render modes       | ``"human"`` (prints the text frame), ``"ansi"``                        |
+
+One cycle is one real time step: every learner still in the game proposes
+(in index order), then every shield answers in turn, each seeing the joint
+state, all proposals and the answers already given this cycle; then the
+world moves all learners at once with the answers. For k = 1 the spaces and
+names are those of the two-player game (:mod:`shieldgame.game`).
+
+## Masks
+
+``safe_mask`` of ``shield_i`` is ``controller.answer_mask(joint, t,
+answers so far)``: the actions for which a safe completion of the joint
+action still exists, given the answers before it. So any sequence of masked
+answers is a joint action whose successor stays in the controller's winning
+domain. While safety is enforced (the default) that is the shield's
+``action_mask`` too, and an answer outside it is never executed (``raw``
+raises ``ValueError``; ``multi_env()`` ends the game). With
+``enforce_safety=False`` any enabled move may be answered (the unshielded
+baseline: :class:`shieldgame.agents.PassThroughShield` reads only the
+proposal), collisions are recorded, never hidden.
+
+While safety is enforced every executed step is also checked: the arena must
+be where the game left it (joint state and time), it must move as the one
+step rule (``arena.joint_step``) says, and no learner may collide; each
+violation raises :class:`shieldgame.PreconditionError` naming it.
+
+## Info
+
+After the world moves, ``infos`` of ``learner_i`` and ``shield_i`` hold the
+step record of learner i: ``state`` and ``next_state`` (its cells; the goal
+cell when it arrived there), ``t``, ``proposed``, ``applied``,
+``intervened``, ``collision``, ``goal``, ``verified_safe`` (the applied joint
+action is in the controller's safe set) and the joint view ``joint``,
+``next_joint`` (-1 for learners that have left), ``joint_proposed``,
+``joint_applied``. After ``reset`` it is ``{"state", "t", "joint"}``.
+
+## Reset options
+
+``options={"starts": (cell_0, ..., cell_{k-1})}`` starts the learners there
+(``"start"`` for k = 1 is read the same way); other keys are ignored with a
+warning.
+"""
+
+from __future__ import annotations
+
+import operator
+import warnings
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import AECEnv
+from pettingzoo.utils import wrappers
+
+from shieldgame.arenas.base import STOP, integer, real
+from shieldgame.controller import PreconditionError
+from shieldgame.protocol import LEARNER, SHIELD
+
+__all__ = ["multi_env", "raw_multi_env", "STRUCTURES", "learner_names", "shield_names", "LEFT"]
+
+#: The joint controllers a game can be built on.
+STRUCTURES: tuple[str, ...] = ("centralized", "factored")
+#: A learner that has left the world (goal or collision), in joint states and answer vectors.
+LEFT = -1
+
+_DEFAULT_COLLISION_PENALTY = -50.0
+_DEFAULT_ILLEGAL_REWARD = -1.0
+
+
+def learner_names(k: int) -> list[str]:
+    """The learner seats of a k-learner game (``learner`` alone for k = 1)."""
+    return [LEARNER] if k == 1 else [f"{LEARNER}_{i}" for i in range(k)]
+
+
+def shield_names(k: int) -> list[str]:
+    """The shield seats of a k-learner game (``shield`` alone for k = 1)."""
+    return [SHIELD] if k == 1 else [f"{SHIELD}_{i}" for i in range(k)]
+
+
+def multi_env(arena: Any, *, illegal_reward: float = _DEFAULT_ILLEGAL_REWARD, **options: Any) -> AECEnv:
+    """The k-learner shield game wrapped as PettingZoo wraps its own games.
+
+    ``raw_multi_env`` inside ``TerminateIllegalWrapper`` (an illegal move ends
+    the game, the mover gets ``illegal_reward``, nothing is executed),
+    ``AssertOutOfBoundsWrapper`` and ``OrderEnforcingWrapper``; ``options``
+    are those of :class:`raw_multi_env`.
+    """
+    from shieldgame.game import _IndexActions
+
+    illegal = real(illegal_reward, "illegal_reward")
+    game: AECEnv = raw_multi_env(arena, **options)
+    game = wrappers.TerminateIllegalWrapper(game, illegal_reward=illegal)
+    game = _IndexActions(game)
+    game = wrappers.AssertOutOfBoundsWrapper(game)
+    game = wrappers.OrderEnforcingWrapper(game)
+    return game
+
+
+def joint_controller_for(arena: Any, structure: str) -> Any:
+    """The joint controller of ``arena`` for ``structure`` (one of :data:`STRUCTURES`)."""
+    from shieldgame.joint_controller import CentralizedController, FactoredController
+
+    if structure == "centralized":
+        return CentralizedController.for_arena(arena)
+    if structure == "factored":
+        return FactoredController.for_arena(arena)
+    raise ValueError(f"structure must be one of {list(STRUCTURES)}, got {structure!r}")
+
+
+class raw_multi_env(AECEnv):
+    """The unwrapped k-learner shield game.
+
+    Args:
+        arena: a joint world such as :class:`shieldgame.arenas.multi.MultiGridArena`
+            (``n_learners``, ``n_cells``, ``n_actions``, ``reset``, ``step``,
+            ``joint_step``, ``state`` and ``t``).
+        structure: ``"centralized"`` or ``"factored"``: which joint controller
+            gives the masks (ignored when ``controller`` is given, except that
+            it must then name the controller's own structure or be left out).
+        controller: a :class:`shieldgame.joint_controller.JointController`
+            built for this arena (default: the one ``structure`` names).
+        enforce_safety: the shields' masks are the safe answers (True) or
+            every enabled move (False, the unshielded baseline).
+        intervention_cost: subtracted from a shield's reward when it changes
+            its learner's proposal (>= 0, default 0).
+        collision_penalty: a shield's reward when its learner collides
+            (default: the arena's ``collision_reward``, else -50).
+        render_mode: ``None``, ``"human"`` or ``"ansi"``.
+        max_cycles: truncate the game after this many cycles, or ``None``.
+    """
+
+    metadata = {
+        "render_modes": ["human", "ansi"],
+        "name": "shieldgame_multi_v0",
+        "is_parallelizable": False,
+        "render_fps": 4,
+    }
+
+    def __init__(
+        self,
+        arena: Any,
+        *,
+        structure: str | None = None,
+        controller: Any = None,
+        enforce_safety: bool = True,
+        intervention_cost: float = 0.0,
+        collision_penalty: float | None = None,
+        render_mode: str | None = None,
+        max_cycles: int | None = None,
+    ) -> None:
+        super().__init__()
+        base = getattr(arena, "unwrapped", arena)
+        for attribute in ("n_learners", "n_cells", "n_actions", "joint_step", "reset", "step"):
+            if not hasattr(base, attribute):
+                raise TypeError(
+                    f"the k-learner game needs a joint world (n_learners, n_cells, n_actions, joint_step, reset, step), "
+                    f"such as shieldgame.arenas.multi.MultiGridArena; {type(base).__name__} has no {attribute!r}"
+                )
+        if structure is not None and structure not in STRUCTURES:
+            raise ValueError(f"structure must be one of {list(STRUCTURES)}, got {structure!r}")
+        if controller is None:
+            controller = joint_controller_for(base, structure or "centralized")
+        elif structure is not None and getattr(controller, "structure", None) != structure:
+            raise ValueError(
+                f"structure={structure!r} but the controller given is {getattr(controller, 'structure', None)!r}; "
+                "leave structure out when passing a controller"
+            )
+        k, n_cells, n_actions = int(base.n_learners), int(base.n_cells), int(base.n_actions)
+        if (int(controller.n_learners), int(controller.n_actions)) != (k, n_actions):
+            raise ValueError(
+                f"the controller is for {controller.n_learners} learners and {controller.n_actions} actions, "
+                f"the arena has {k} and {n_actions}"
+            )
+        _check_binding(controller, base)
+        if not isinstance(enforce_safety, (bool, np.bool_)):
+            raise TypeError(f"enforce_safety must be a bool, got {enforce_safety!r}")
+        if max_cycles is not None:
+            max_cycles = integer(max_cycles, "max_cycles", minimum=1)
+        cost = real(intervention_cost, "intervention_cost", low=0.0)
+        if collision_penalty is None:
+            collision_penalty = getattr(base, "collision_reward", None)
+            collision_penalty = _DEFAULT_COLLISION_PENALTY if collision_penalty is None else collision_penalty
+        penalty = real(collision_penalty, "collision_penalty")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+
+        self.arena = arena
+        self._world = base
+        self.controller = controller
+        self.structure = getattr(controller, "structure", structure)
+        self.enforce_safety = bool(enforce_safety)
+        self.intervention_cost = cost
+        self.collision_penalty = penalty
+        self.render_mode = render_mode
+        self.max_cycles = None if max_cycles is None else int(max_cycles)
+        self.n_learners, self.n_cells, self.n_actions = k, n_cells, n_actions
+        self.action_names = tuple(getattr(base, "action_names", ())) or tuple(str(a) for a in range(n_actions))
+        max_steps = getattr(base, "max_steps", None)
+        self.time_bound = int(max_steps) + 1 if max_steps else 2**31 - 1
+        self.learners = learner_names(k)
+        self.shields = shield_names(k)
+        self._index = {name: i for i, name in enumerate(self.learners)}
+        self._index.update({name: i for i, name in enumerate(self.shields)})
+        self._is_shield = dict.fromkeys(self.learners, False) | dict.fromkeys(self.shields, True)
+        # One learner's moves (every learner moves on the same grid): F(cell, a) and Enab_F(cell).
+        self._moves = _single_moves(base, n_cells, n_actions)
+        self._enabled = (self._moves >= 0).astype(np.int8)
+        self._zero_mask = np.zeros(n_actions, dtype=np.int8)
+        self._goals = tuple(int(g) for g in getattr(base, "goals", (LEFT,) * k))
+
+        self.possible_agents = self.learners + self.shields
+        self.agents = list(self.possible_agents)
+        mask_space = spaces.Box(0, 1, shape=(n_actions,), dtype=np.int8)
+        cells_space = spaces.Box(LEFT, n_cells - 1, shape=(k,), dtype=np.int64)
+        actions_space = spaces.Box(LEFT, n_actions - 1, shape=(k,), dtype=np.int64)
+        learner_space: dict[str, spaces.Space] = {"observation": spaces.Discrete(n_cells), "action_mask": mask_space}
+        shield_space: dict[str, spaces.Space] = {
+            "observation": spaces.MultiDiscrete([n_cells, n_actions, self.time_bound]),
+            "action_mask": mask_space,
+            "safe_mask": mask_space,
+        }
+        if k > 1:  # k = 1 keeps the two-player game's spaces exactly
+            learner_space["joint"] = cells_space
+            shield_space.update(joint=cells_space, proposals=actions_space, answers=actions_space)
+        self.observation_spaces = {name: spaces.Dict(learner_space) for name in self.learners}
+        self.observation_spaces.update({name: spaces.Dict(shield_space) for name in self.shields})
+        self.action_spaces = {name: spaces.Discrete(n_actions) for name in self.possible_agents}
+        self.rewards = dict.fromkeys(self.possible_agents, 0.0)
+        self._cumulative_rewards = dict.fromkeys(self.possible_agents, 0.0)
+        self.terminations = dict.fromkeys(self.possible_agents, False)
+        self.truncations = dict.fromkeys(self.possible_agents, False)
+        self.infos = {name: {} for name in self.possible_agents}
+        self.agent_selection = self.learners[0]
+        self._skip_agent_selection = None
+        #: every learner's cell (LEFT once it has left), None before reset
+        self.joint: tuple[int, ...] | None = None
+        self.t = 0
+        #: this cycle's proposals and answers (LEFT: not given yet, or the learner has left)
+        self.proposals = [LEFT] * k
+        self.answers = [LEFT] * k
+        #: where each learner was last (its goal cell after it arrived), for its last observation
+        self.last_cells = [0] * k
+        #: the last executed step's joint record (None before the first one)
+        self.last_step: dict[str, Any] | None = None
+        #: the last executed step as each learner is told it (tuple of Outcome, None before the first one)
+        self.last_outcomes: tuple[Any, ...] | None = None
+        #: executed cycles since the last reset
+        self.cycles = 0
+        self._mask_for: tuple[int, np.ndarray] | None = None  # (shield index, its safe answers) this turn
+        self._rewards_set = False
+        self._first_live = 0  # the learner that opens the current cycle
+        self._answers_safe = True  # every answer of this cycle so far was in its safe mask
+
+    # -- spaces ------------------------------------------------------------
+    def observation_space(self, agent: str) -> spaces.Space:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Space:
+        return self.action_spaces[agent]
+
+    # -- masks -------------------------------------------------------------
+    def answered(self, i: int) -> list[int]:
+        """The answers before learner i, as the controller reads them (stop for learners that have left)."""
+        return [STOP if a == LEFT else a for a in self.answers[:i]]
+
+    def safe_mask(self, i: int) -> np.ndarray:
+        """int8 mask of shield i's safe answers now: a safe completion of the joint action exists for each.
+
+        All zeros when the joint state is outside the controller's domain
+        (only possible with ``enforce_safety=False``) or learner i has left.
+        """
+        cached = self._mask_for
+        if cached is not None and cached[0] == i:
+            return cached[1].copy()
+        joint = self.joint
+        # While safety is enforced the joint state stays in the domain (checked at reset, kept by the masks).
+        if joint is None or joint[i] == LEFT or (not self.enforce_safety and not self.controller.in_domain(joint, self.t)):
+            mask = self._zero_mask.copy()
+        else:
+            mask = np.asarray(self.controller.answer_mask(self.joint, self.t, self.answered(i))).astype(np.int8)
+        self._mask_for = (i, mask)
+        return mask.copy()
+
+    def legal_mask(self, agent: str) -> np.ndarray:
+        """The moves ``agent`` may make now (int8): Enab_F(cell) for a learner, the safe answers for a shield."""
+        i = self._index[agent]
+        if not self._is_shield[agent] or not self.enforce_safety:
+            return self._enabled[self._cell(i)].copy()
+        return self.safe_mask(i)
+
+    def _cell(self, i: int) -> int:
+        cell = self.joint[i] if self.joint is not None else LEFT
+        return self.last_cells[i] if cell == LEFT else cell
+
+    # -- AEC API -------------------------------------------------------------
+    def observe(self, agent: str) -> Any:
+        if self.joint is None:
+            raise RuntimeError("observe() called before reset()")
+        if agent not in self._index:
+            raise ValueError(f"unknown agent {agent!r}; expected one of {self.possible_agents}")
+        i = self._index[agent]
+        to_move = agent == self.agent_selection and agent in self.terminations and not (
+            self.terminations[agent] or self.truncations[agent])
+        mask = self.legal_mask(agent) if to_move else self._zero_mask.copy()
+        cell = self._cell(i)
+        if not self._is_shield[agent]:
+            obs: dict[str, Any] = {"observation": np.int64(cell), "action_mask": mask}
+            if self.n_learners > 1:
+                obs["joint"] = np.array(self.joint, dtype=np.int64)
+            return obs
+        proposed = self.proposals[i]
+        own = np.array([cell, 0 if proposed == LEFT else proposed, min(self.t, self.time_bound - 1)], dtype=np.int64)
+        live = self.joint[i] != LEFT
+        obs = {"observation": own, "action_mask": mask, "safe_mask": self.safe_mask(i) if live else self._zero_mask.copy()}
+        if self.n_learners > 1:
+            obs["joint"] = np.array(self.joint, dtype=np.int64)
+            obs["proposals"] = np.array(self.proposals, dtype=np.int64)
+            obs["answers"] = np.array(self.answers, dtype=np.int64)
+        return obs
+
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
+        options = dict(options or {})
+        starts = options.pop("starts", None)
+        if "start" in options and self.n_learners == 1:
+            single = options.pop("start")
+            starts = starts if single is None else (single,)
+        if options:
+            warnings.warn(f"k-learner shield game: ignoring unknown reset options {sorted(options)}; only 'starts' is read",
+                          stacklevel=2)
+        joint, info = self.arena.reset(seed=seed, options=None if starts is None else {"starts": tuple(starts)})
+        joint = tuple(int(c) for c in joint)
+        t = int(info.get("t", 0))
+        if self.enforce_safety:
+            self.controller.check_start(joint, t)  # the guarantee is for runs that start in the winning domain
+        self.joint, self.t = joint, t
+        self.last_cells = list(joint)
+        self.proposals = [LEFT] * self.n_learners
+        self.answers = [LEFT] * self.n_learners
+        self.last_step = None
+        self.last_outcomes = None
+        self.cycles = 0
+        self._mask_for = None
+        self.agents = list(self.possible_agents)
+        self.rewards = dict.fromkeys(self.agents, 0.0)
+        self._cumulative_rewards = dict.fromkeys(self.agents, 0.0)
+        self.terminations = dict.fromkeys(self.agents, False)
+        self.truncations = dict.fromkeys(self.agents, False)
+        self.infos = {name: {"state": joint[self._index[name]], "t": t, "joint": joint} for name in self.agents}
+        self._rewards_set = False
+        self._first_live = 0
+        self._answers_safe = True
+        self.agent_selection = self.learners[0]
+        self._skip_agent_selection = None
+
+    def step(self, action: Any) -> None:
+        if self.joint is None:
+            raise ValueError("step() before reset(): the game has no state yet; call reset() first")
+        agent = self.agent_selection
+        if self.terminations[agent] or self.truncations[agent]:
+            self._was_dead_step(action)
+            return
+        a = self._check_action(agent, action)
+        self._cumulative_rewards[agent] = 0.0
+        if self._rewards_set:  # the last step's rewards were accumulated once; they are not paid again
+            self.rewards = dict.fromkeys(self.agents, 0.0)
+            self._rewards_set = False
+        i = self._index[agent]
+        if not self._is_shield[agent]:
+            if i == self._first_live:
+                self._answers_safe = True
+            self.proposals[i] = a
+            self.agent_selection = self._next_live(self.learners, i) or self._next_live(self.shields, -1)
+        else:
+            self.answers[i] = a
+            self._mask_for = None
+            following = self._next_live(self.shields, i)
+            if following is None:
+                self._execute()
+            else:
+                self.agent_selection = following
+        self._accumulate_rewards()
+        if self.render_mode == "human":
+            self.render()
+
+    def _next_live(self, seats: list[str], after: int) -> str | None:
+        """The first seat of ``seats`` after index ``after`` whose learner is still in the world."""
+        joint = self.joint
+        for j in range(after + 1, self.n_learners):
+            if joint[j] != LEFT:
+                return seats[j]
+        return None
+
+    def _check_action(self, agent: str, action: Any) -> int:
+        """The action as an int, or ValueError (an illegal move is never executed)."""
+        if action is None:
+            raise ValueError(f"{agent} must act now; None is only valid for a finished agent")
+        try:
+            a = operator.index(action)
+        except TypeError:
+            raise ValueError(f"{agent}'s action must be an integer, got {action!r}") from None
+        if not 0 <= a < self.n_actions:
+            raise ValueError(f"{agent}'s action {a} is outside 0..{self.n_actions - 1}")
+        mask = self.legal_mask(agent)
+        if self._is_shield[agent]:
+            safe = mask if self.enforce_safety else self.safe_mask(self._index[agent])
+            self._answers_safe = self._answers_safe and bool(safe[a])
+        if not mask[a]:
+            what = ("the safe answers given the answers before it" if self._is_shield[agent] and self.enforce_safety
+                    else "Enab_F(cell), the enabled actions")
+            raise ValueError(
+                f"illegal move by {agent}: action {a} at joint state {self.joint}, t={self.t}, answers so far "
+                f"{self.answers[:self._index[agent]]} is not in {what} (action_mask {mask.tolist()}); it was not executed"
+            )
+        return int(a)
+
+    def _execute(self) -> None:
+        """Move the world with this cycle's answers, check the move, reward and record it."""
+        joint, t = self.joint, self.t
+        k = self.n_learners
+        applied = tuple(STOP if joint[i] == LEFT else self.answers[i] for i in range(k))
+        proposed = tuple(self.proposals)
+        world = self._world
+        if self.enforce_safety:
+            # Nothing is executed from a world that was reset or stepped behind the game's back.
+            w_state, w_t = getattr(world, "state", joint), getattr(world, "t", t)
+            if w_state is not None and (tuple(w_state) != joint or int(w_t) != t):
+                raise PreconditionError(
+                    f"the arena is at joint state {None if w_state is None else tuple(w_state)}, t={w_t}, but the game is at "
+                    f"{joint}, t={t}: it was reset or stepped outside this game; nothing was executed"
+                )
+        # Every answer was in its safe mask given the answers before it: that is the joint action being safe.
+        verified = self._answers_safe
+        next_joint, rewards, terminated, truncated, world_info = self.arena.step(applied)
+        next_joint = tuple(int(c) for c in next_joint)
+        collisions = tuple(bool(c) for c in world_info.get("collisions", (False,) * k))
+        goals = tuple(bool(g) for g in world_info.get("goals", (False,) * k))
+        moves = self._moves
+        if self.enforce_safety:
+            # Without collisions the one step rule moves each learner by F or takes it off at its goal.
+            for i in range(k):
+                if joint[i] == LEFT:
+                    continue
+                arrival = int(moves[joint[i], applied[i]])
+                if next_joint[i] != arrival and not (next_joint[i] == LEFT and arrival == self._goals[i]):
+                    expected, _ = world.joint_step(joint, applied, t)
+                    raise PreconditionError(
+                        f"the arena moved from {joint} with {applied} at t={t} to {next_joint}, but the one step rule "
+                        f"gives {tuple(expected)}: the controllers' model does not describe this arena, so the safety "
+                        "guarantee does not hold for it"
+                    )
+            if any(collisions):
+                raise PreconditionError(
+                    f"learners {[i for i in range(k) if collisions[i]]} collided at t={t} after the safe joint action "
+                    f"{applied} from {joint}: the controller's precondition (its model of the world) is broken"
+                )
+        cells_after = tuple(
+            LEFT if joint[i] == LEFT else (next_joint[i] if next_joint[i] != LEFT else int(moves[joint[i], applied[i]]))
+            for i in range(k)
+        )
+        self.cycles += 1
+        if self.max_cycles is not None and self.cycles >= self.max_cycles:
+            truncated = True
+        from shieldgame.protocol import Outcome
+
+        self.rewards = dict.fromkeys(self.agents, 0.0)
+        outcomes = []
+        record = {
+            "t": t, "joint": joint, "next_joint": next_joint, "joint_proposed": proposed, "joint_applied": applied,
+            "collisions": collisions, "goals": goals, "verified_safe": verified,
+        }
+        for i in range(k):
+            if joint[i] == LEFT:
+                outcomes.append(None)
+                continue
+            learner, shield = self.learners[i], self.shields[i]
+            intervened = applied[i] != proposed[i]
+            reward = float(rewards[i])
+            self.rewards[learner] = reward
+            self.rewards[shield] = (self.collision_penalty if collisions[i] else 0.0) - (self.intervention_cost if intervened else 0.0)
+            info = {
+                "state": joint[i], "next_state": cells_after[i], "t": t, "proposed": proposed[i], "applied": applied[i],
+                "intervened": intervened, "verified_safe": verified, "collision": collisions[i], "goal": goals[i],
+                "joint": joint, "next_joint": next_joint, "joint_proposed": proposed, "joint_applied": applied,
+            }
+            self.infos[learner] = info
+            self.infos[shield] = dict(info)
+            left = bool(terminated[i]) or next_joint[i] == LEFT
+            if left:
+                self.terminations[learner] = self.terminations[shield] = True
+            elif truncated:
+                self.truncations[learner] = self.truncations[shield] = True
+            outcomes.append(Outcome(joint[i], proposed[i], applied[i], reward, cells_after[i], left,
+                                    bool(truncated) and not left, t, info))
+            self.last_cells[i] = cells_after[i]
+        self._rewards_set = True
+        self.last_step = record
+        self.last_outcomes = tuple(outcomes)
+        self.joint = next_joint if not truncated else next_joint
+        self.t = int(world_info.get("t", t + 1))
+        self.proposals = [LEFT] * k
+        self.answers = [LEFT] * k
+        self._mask_for = None
+        first = self._next_live(self.learners, -1)
+        self.agent_selection = first if first is not None else self.learners[0]
+        self._first_live = self._index[self.agent_selection]
+        self._deads_step_first()
+
+    # -- rendering -----------------------------------------------------------
+    def render(self) -> str | None:
+        """The current frame: the map with every learner, the pending proposals and answers or the last step."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='ansi'")
+            return None
+        if self.joint is None:
+            raise RuntimeError("render() called before reset()")
+        text = self.render_ansi()
+        if self.render_mode == "human":
+            print(text, end="")
+            return None
+        return text
+
+    def render_ansi(self) -> str:
+        """Text frame: the arena's map (when it draws one), then this cycle's moves or the last step's."""
+        world = self._world
+        if hasattr(world, "render_ansi"):
+            try:
+                text = world.render_ansi(self.joint, self.t)
+            except TypeError:
+                text = world.render_ansi()
+        else:
+            text = f"joint={self.joint}  t={self.t}\n"
+        names = self.action_names
+        if any(p != LEFT for p in self.proposals):
+            text += f"t={self.t}: proposed {_names(names, self.proposals)}, answered {_names(names, self.answers)}\n"
+        elif self.last_step is not None:
+            step = self.last_step
+            text += (f"t={step['t']} at {step['joint']}: proposed {_names(names, step['joint_proposed'])}, applied "
+                     f"{_names(names, step['joint_applied'])}{'' if step['verified_safe'] else ' (NOT safe)'}"
+                     f"{' COLLISION ' + str([i for i, c in enumerate(step['collisions']) if c]) if any(step['collisions']) else ''}\n")
+        return text
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+    def __str__(self) -> str:
+        return self.metadata["name"]
+
+
+def _names(names: tuple[str, ...], actions: Sequence[int]) -> str:
+    return "(" + ", ".join("-" if a == LEFT else (names[a] if 0 <= a < len(names) else str(a)) for a in actions) + ")"
+
+
+def _single_moves(world: Any, n_cells: int, n_actions: int) -> np.ndarray:
+    """F(cell, a) of one learner (int64 (cells, actions), -1 where disabled), from learner 0's own world."""
+    single = world.learner_arena(0)
+    successors = np.asarray(getattr(single, "unwrapped", single).successors())
+    if successors.shape[:2] != (n_cells, n_actions):
+        raise ValueError(
+            f"learner 0's world has successors of shape {successors.shape}, expected ({n_cells}, {n_actions}, ...)"
+        )
+    if successors.ndim == 3:
+        successors = successors[:, :, 0]
+    return np.ascontiguousarray(successors, dtype=np.int64)
+
+
+def _check_binding(controller: Any, world: Any) -> None:
+    """A controller synthesised for another world is refused when the arena can say which one it is."""
+    mine = getattr(world, "fingerprint", None)
+    theirs = getattr(controller, "fingerprint", None)
+    if callable(mine):
+        mine = mine()
+    if mine is not None and theirs is not None and mine != theirs:
+        raise ValueError(
+            "the joint controller was synthesised for another world (its fingerprint differs from the arena's): "
+            "build it with for_arena(arena) on this arena"
+        )
