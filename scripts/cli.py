@@ -1,6 +1,7 @@
 """The ``shieldgame`` command: one entry point for the experiment scripts.
 
     shieldgame reproduce [--full] ...   Table II and Figures 3-4 of the paper
+    shieldgame multi ...                several learners in one world, k-learner shields
     shieldgame demo ...                 watch a shielded episode, save a GIF
     shieldgame train ...                train a learner, write a checkpoint
     shieldgame bench ...                the performance benchmark
@@ -18,6 +19,7 @@ import sys
 
 COMMANDS = {
     "reproduce": "shieldgame.scripts.reproduce",
+    "multi": "shieldgame.scripts.multi",
     "demo": "shieldgame.scripts.demo",
     "train": "shieldgame.scripts.train",
     "bench": "shieldgame.scripts.bench",
