@@ -318,24 +318,32 @@ class raw_multi_env(AECEnv):
     def observe(self, agent: str) -> Any:
         if self.joint is None:
             raise RuntimeError("observe() called before reset()")
-        if agent not in self._index:
+        i = self._index.get(agent)
+        if i is None:
             raise ValueError(f"unknown agent {agent!r}; expected one of {self.possible_agents}")
-        i = self._index[agent]
-        to_move = agent == self.agent_selection and agent in self.terminations and not (
-            self.terminations[agent] or self.truncations[agent])
-        mask = self.legal_mask(agent) if to_move else self._zero_mask.copy()
+        # PettingZoo's convention: only the seat to move sees a non-zero action mask.
+        to_move = agent == self.agent_selection and not (self.terminations.get(agent, True) or self.truncations[agent])
+        joint = self.joint
         cell = self._cell(i)
+        k = self.n_learners
         if not self._is_shield[agent]:
-            obs: dict[str, Any] = {"observation": np.int64(cell), "action_mask": mask}
-            if self.n_learners > 1:
-                obs["joint"] = np.array(self.joint, dtype=np.int64)
+            obs: dict[str, Any] = {
+                "observation": np.int64(cell),
+                "action_mask": self._enabled[cell].copy() if to_move else self._zero_mask.copy(),
+            }
+            if k > 1:
+                obs["joint"] = np.array(joint, dtype=np.int64)
             return obs
+        safe = self.safe_mask(i) if joint[i] != LEFT else self._zero_mask.copy()
+        if not to_move:
+            mask = self._zero_mask.copy()
+        else:
+            mask = safe.copy() if self.enforce_safety else self._enabled[cell].copy()
         proposed = self.proposals[i]
         own = np.array([cell, 0 if proposed == LEFT else proposed, min(self.t, self.time_bound - 1)], dtype=np.int64)
-        live = self.joint[i] != LEFT
-        obs = {"observation": own, "action_mask": mask, "safe_mask": self.safe_mask(i) if live else self._zero_mask.copy()}
-        if self.n_learners > 1:
-            obs["joint"] = np.array(self.joint, dtype=np.int64)
+        obs = {"observation": own, "action_mask": mask, "safe_mask": safe}
+        if k > 1:
+            obs["joint"] = np.array(joint, dtype=np.int64)
             obs["proposals"] = np.array(self.proposals, dtype=np.int64)
             obs["answers"] = np.array(self.answers, dtype=np.int64)
         return obs
