@@ -53,7 +53,7 @@ _PLANNING_CACHE = 64
 def parse_seat(observation: Mapping[str, Any], index: int) -> tuple[tuple[int, ...], int, int, int, list[int], np.ndarray]:
     """(joint, cell, proposed, t, answers before this seat (stop for learners that left), safe_mask) of a shield seat."""
     try:
-        cell, proposed, t = (int(v) for v in np.asarray(observation["observation"]).reshape(-1))
+        cell, proposed, t = np.asarray(observation["observation"]).reshape(-1).tolist()
         mask = np.asarray(observation["safe_mask"])
     except (KeyError, TypeError, ValueError):
         raise ValueError(
@@ -61,8 +61,8 @@ def parse_seat(observation: Mapping[str, Any], index: int) -> tuple[tuple[int, .
             f"got {observation!r}"
         ) from None
     if "joint" in observation:
-        joint = tuple(int(c) for c in observation["joint"])
-        answers = [STOP if a == LEFT else int(a) for a in np.asarray(observation["answers"])[:index]]
+        joint = tuple(np.asarray(observation["joint"]).tolist())
+        answers = [STOP if a == LEFT else a for a in np.asarray(observation["answers"])[:index].tolist()]
     else:  # the one-learner game keeps the two-player spaces
         joint, answers = (cell,), []
     return joint, cell, proposed, t, answers, mask

@@ -76,7 +76,7 @@ from pettingzoo.utils import wrappers
 
 from shieldgame.arenas.base import STOP, integer, real
 from shieldgame.controller import PreconditionError
-from shieldgame.protocol import LEARNER, SHIELD
+from shieldgame.protocol import LEARNER, SHIELD, Outcome
 
 __all__ = ["multi_env", "raw_multi_env", "STRUCTURES", "learner_names", "shield_names", "LEFT"]
 
@@ -227,6 +227,7 @@ class raw_multi_env(AECEnv):
         # One learner's moves (every learner moves on the same grid): F(cell, a) and Enab_F(cell).
         self._moves = _single_moves(base, n_cells, n_actions)
         self._enabled = (self._moves >= 0).astype(np.int8)
+        self._move_rows = self._moves.tolist()  # plain lists: the step reads a handful of entries
         self._zero_mask = np.zeros(n_actions, dtype=np.int8)
         self._goals = tuple(int(g) for g in getattr(base, "goals", (LEFT,) * k))
 
@@ -256,6 +257,7 @@ class raw_multi_env(AECEnv):
         self._skip_agent_selection = None
         #: every learner's cell (LEFT once it has left), None before reset
         self.joint: tuple[int, ...] | None = None
+        self._joint_array = np.full(k, LEFT, dtype=np.int64)  # the joint state as the observations carry it
         self.t = 0
         #: this cycle's proposals and answers (LEFT: not given yet, or the learner has left)
         self.proposals = [LEFT] * k
@@ -291,9 +293,13 @@ class raw_multi_env(AECEnv):
         All zeros when the joint state is outside the controller's domain
         (only possible with ``enforce_safety=False``) or learner i has left.
         """
+        return self._safe_answers(i).copy()
+
+    def _safe_answers(self, i: int) -> np.ndarray:
+        """:meth:`safe_mask` itself, computed once per seat and turn (callers must not change it)."""
         cached = self._mask_for
         if cached is not None and cached[0] == i:
-            return cached[1].copy()
+            return cached[1]
         joint = self.joint
         # While safety is enforced the joint state stays in the domain (checked at reset, kept by the masks).
         if joint is None or joint[i] == LEFT or (not self.enforce_safety and not self.controller.in_domain(joint, self.t)):
@@ -301,7 +307,7 @@ class raw_multi_env(AECEnv):
         else:
             mask = np.asarray(self.controller.answer_mask(self.joint, self.t, self.answered(i))).astype(np.int8)
         self._mask_for = (i, mask)
-        return mask.copy()
+        return mask
 
     def legal_mask(self, agent: str) -> np.ndarray:
         """The moves ``agent`` may make now (int8): Enab_F(cell) for a learner, the safe answers for a shield."""
@@ -332,9 +338,9 @@ class raw_multi_env(AECEnv):
                 "action_mask": self._enabled[cell].copy() if to_move else self._zero_mask.copy(),
             }
             if k > 1:
-                obs["joint"] = np.array(joint, dtype=np.int64)
+                obs["joint"] = self._joint_array.copy()
             return obs
-        safe = self.safe_mask(i) if joint[i] != LEFT else self._zero_mask.copy()
+        safe = self._safe_answers(i).copy() if joint[i] != LEFT else self._zero_mask.copy()
         if not to_move:
             mask = self._zero_mask.copy()
         else:
@@ -343,7 +349,7 @@ class raw_multi_env(AECEnv):
         own = np.array([cell, 0 if proposed == LEFT else proposed, min(self.t, self.time_bound - 1)], dtype=np.int64)
         obs = {"observation": own, "action_mask": mask, "safe_mask": safe}
         if k > 1:
-            obs["joint"] = np.array(joint, dtype=np.int64)
+            obs["joint"] = self._joint_array.copy()
             obs["proposals"] = np.array(self.proposals, dtype=np.int64)
             obs["answers"] = np.array(self.answers, dtype=np.int64)
         return obs
@@ -363,6 +369,7 @@ class raw_multi_env(AECEnv):
         if self.enforce_safety:
             self.controller.check_start(joint, t)  # the guarantee is for runs that start in the winning domain
         self.joint, self.t = joint, t
+        self._joint_array = np.array(joint, dtype=np.int64)
         self.last_cells = list(joint)
         self.proposals = [LEFT] * self.n_learners
         self.answers = [LEFT] * self.n_learners
@@ -430,10 +437,13 @@ class raw_multi_env(AECEnv):
             raise ValueError(f"{agent}'s action must be an integer, got {action!r}") from None
         if not 0 <= a < self.n_actions:
             raise ValueError(f"{agent}'s action {a} is outside 0..{self.n_actions - 1}")
-        mask = self.legal_mask(agent)
+        i = self._index[agent]
         if self._is_shield[agent]:
-            safe = mask if self.enforce_safety else self.safe_mask(self._index[agent])
+            safe = self._safe_answers(i)
+            mask = safe if self.enforce_safety else self._enabled[self._cell(i)]
             self._answers_safe = self._answers_safe and bool(safe[a])
+        else:
+            mask = self._enabled[self._cell(i)]
         if not mask[a]:
             what = ("the safe answers given the answers before it" if self._is_shield[agent] and self.enforce_safety
                     else "Enab_F(cell), the enabled actions")
@@ -464,68 +474,65 @@ class raw_multi_env(AECEnv):
         next_joint = tuple(int(c) for c in next_joint)
         collisions = tuple(bool(c) for c in world_info.get("collisions", (False,) * k))
         goals = tuple(bool(g) for g in world_info.get("goals", (False,) * k))
-        moves = self._moves
-        if self.enforce_safety:
-            # Without collisions the one step rule moves each learner by F or takes it off at its goal.
-            for i in range(k):
-                if joint[i] == LEFT:
-                    continue
-                arrival = int(moves[joint[i], applied[i]])
-                if next_joint[i] != arrival and not (next_joint[i] == LEFT and arrival == self._goals[i]):
-                    expected, _ = world.joint_step(joint, applied, t)
-                    raise PreconditionError(
-                        f"the arena moved from {joint} with {applied} at t={t} to {next_joint}, but the one step rule "
-                        f"gives {tuple(expected)}: the controllers' model does not describe this arena, so the safety "
-                        "guarantee does not hold for it"
-                    )
-            if any(collisions):
-                raise PreconditionError(
-                    f"learners {[i for i in range(k) if collisions[i]]} collided at t={t} after the safe joint action "
-                    f"{applied} from {joint}: the controller's precondition (its model of the world) is broken"
-                )
-        cells_after = tuple(
-            LEFT if joint[i] == LEFT else (next_joint[i] if next_joint[i] != LEFT else int(moves[joint[i], applied[i]]))
-            for i in range(k)
-        )
+        moves = self._move_rows
+        goal_cells = self._goals
+        enforce = self.enforce_safety
+        if enforce and any(collisions):
+            raise PreconditionError(
+                f"learners {[i for i in range(k) if collisions[i]]} collided at t={t} after the safe joint action "
+                f"{applied} from {joint}: the controller's precondition (its model of the world) is broken"
+            )
         self.cycles += 1
         if self.max_cycles is not None and self.cycles >= self.max_cycles:
             truncated = True
-        from shieldgame.protocol import Outcome
-
-        self.rewards = dict.fromkeys(self.agents, 0.0)
-        outcomes = []
+        rewards_now = dict.fromkeys(self.agents, 0.0)
+        outcomes: list[Outcome | None] = []
         record = {
             "t": t, "joint": joint, "next_joint": next_joint, "joint_proposed": proposed, "joint_applied": applied,
             "collisions": collisions, "goals": goals, "verified_safe": verified,
         }
+        penalty, cost = self.collision_penalty, self.intervention_cost
         for i in range(k):
-            if joint[i] == LEFT:
+            cell = joint[i]
+            if cell == LEFT:
                 outcomes.append(None)
                 continue
+            arrival = moves[cell][applied[i]]
+            now = next_joint[i]
+            # Without collisions the one step rule moves each learner by F or takes it off at its goal.
+            if enforce and now != arrival and not (now == LEFT and arrival == goal_cells[i]):
+                expected, _ = world.joint_step(joint, applied, t)
+                raise PreconditionError(
+                    f"the arena moved from {joint} with {applied} at t={t} to {next_joint}, but the one step rule "
+                    f"gives {tuple(expected)}: the controllers' model does not describe this arena, so the safety "
+                    "guarantee does not hold for it"
+                )
+            after = now if now != LEFT else arrival
             learner, shield = self.learners[i], self.shields[i]
             intervened = applied[i] != proposed[i]
             reward = float(rewards[i])
-            self.rewards[learner] = reward
-            self.rewards[shield] = (self.collision_penalty if collisions[i] else 0.0) - (self.intervention_cost if intervened else 0.0)
+            rewards_now[learner] = reward
+            rewards_now[shield] = (penalty if collisions[i] else 0.0) - (cost if intervened else 0.0)
             info = {
-                "state": joint[i], "next_state": cells_after[i], "t": t, "proposed": proposed[i], "applied": applied[i],
+                "state": cell, "next_state": after, "t": t, "proposed": proposed[i], "applied": applied[i],
                 "intervened": intervened, "verified_safe": verified, "collision": collisions[i], "goal": goals[i],
                 "joint": joint, "next_joint": next_joint, "joint_proposed": proposed, "joint_applied": applied,
             }
             self.infos[learner] = info
-            self.infos[shield] = dict(info)
-            left = bool(terminated[i]) or next_joint[i] == LEFT
+            self.infos[shield] = info.copy()
+            left = now == LEFT or bool(terminated[i])
             if left:
                 self.terminations[learner] = self.terminations[shield] = True
             elif truncated:
                 self.truncations[learner] = self.truncations[shield] = True
-            outcomes.append(Outcome(joint[i], proposed[i], applied[i], reward, cells_after[i], left,
-                                    bool(truncated) and not left, t, info))
-            self.last_cells[i] = cells_after[i]
+            outcomes.append(Outcome(cell, proposed[i], applied[i], reward, after, left, bool(truncated) and not left, t, info))
+            self.last_cells[i] = after
+        self.rewards = rewards_now
         self._rewards_set = True
         self.last_step = record
         self.last_outcomes = tuple(outcomes)
-        self.joint = next_joint if not truncated else next_joint
+        self.joint = next_joint
+        self._joint_array = np.array(next_joint, dtype=np.int64)
         self.t = int(world_info.get("t", t + 1))
         self.proposals = [LEFT] * k
         self.answers = [LEFT] * k
