@@ -152,14 +152,14 @@ def _episode(world: Any, method: str, learners: list[Any], controllers: dict[str
 def run_arena(name: str, seeds: int, k: int, horizon: int, max_steps: int,
               progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Every method on arena ``name`` for ``seeds`` training seeds: the table rows and the first seed's paths."""
-    from shieldgame.multi_game import joint_controller_for
+    from shieldgame.joint_controller import controller_for
 
     world = arenas.make_multi(name, max_steps=max_steps)
     optimal = [arenas.optimal_steps(world.learner_arena(i), world.starts[i]) for i in range(world.n_learners)]
     controllers, synthesis = {}, {}
     for structure in ("centralized", "factored"):
         tic = time.perf_counter()
-        controllers[structure] = joint_controller_for(world, structure)
+        controllers[structure] = controller_for(world, structure)
         synthesis[structure] = time.perf_counter() - tic
     episodes: dict[str, list[dict[str, Any]]] = {m: [] for m in METHODS}
     for seed in range(seeds):

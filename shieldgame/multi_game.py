@@ -76,12 +76,11 @@ from pettingzoo.utils import wrappers
 
 from shieldgame.arenas.base import STOP, integer, real
 from shieldgame.controller import PreconditionError
+from shieldgame.joint_controller import STRUCTURES, controller_for
 from shieldgame.protocol import LEARNER, SHIELD, Outcome
 
-__all__ = ["multi_env", "raw_multi_env", "STRUCTURES", "learner_names", "shield_names", "LEFT"]
+__all__ = ["multi_env", "raw_multi_env", "learner_names", "shield_names", "LEFT"]
 
-#: The joint controllers a game can be built on.
-STRUCTURES: tuple[str, ...] = ("centralized", "factored")
 #: A learner that has left the world (goal or collision), in joint states and answer vectors.
 LEFT = -1
 
@@ -116,17 +115,6 @@ def multi_env(arena: Any, *, illegal_reward: float = _DEFAULT_ILLEGAL_REWARD, **
     game = wrappers.AssertOutOfBoundsWrapper(game)
     game = wrappers.OrderEnforcingWrapper(game)
     return game
-
-
-def joint_controller_for(arena: Any, structure: str) -> Any:
-    """The joint controller of ``arena`` for ``structure`` (one of :data:`STRUCTURES`)."""
-    from shieldgame.joint_controller import CentralizedController, FactoredController
-
-    if structure == "centralized":
-        return CentralizedController.for_arena(arena)
-    if structure == "factored":
-        return FactoredController.for_arena(arena)
-    raise ValueError(f"structure must be one of {list(STRUCTURES)}, got {structure!r}")
 
 
 class raw_multi_env(AECEnv):
@@ -181,7 +169,7 @@ class raw_multi_env(AECEnv):
         if structure is not None and structure not in STRUCTURES:
             raise ValueError(f"structure must be one of {list(STRUCTURES)}, got {structure!r}")
         if controller is None:
-            controller = joint_controller_for(base, structure or "centralized")
+            controller = controller_for(base, structure or "centralized")
         elif structure is not None and getattr(controller, "structure", None) != structure:
             raise ValueError(
                 f"structure={structure!r} but the controller given is {getattr(controller, 'structure', None)!r}; "

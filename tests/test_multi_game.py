@@ -263,3 +263,40 @@ def test_play_multi_tells_each_learner_its_own_outcome(controllers):
                        {"learner_0": Recorder(RIGHT), "learner_1": Recorder(LEFT)}
                        | fallback_shields(game.unwrapped.controller), episodes=2, seed=3, starts=(5, 9))
     assert [(r.joint, r.applied) for r in trace] == [(r.joint, r.applied) for r in again]
+
+
+@settings(max_examples=20)
+@given(seed=st.integers(0, 2**16))
+def test_one_learner_game_plays_as_the_two_player_game(seed):
+    """k = 1: the same observations, masks, rewards and step records as shieldgame.raw_env on the learner's world."""
+    world = MultiGridArena("@gate_open: 3\n1..X\n.#D.\n...a\n", max_steps=30)
+    multi = raw_multi_env(world)
+    single = shieldgame.raw_env(world.learner_arena(0))
+    rng = np.random.default_rng(seed)
+    multi.reset()
+    single.reset(options={"start": world.starts[0]})
+    for _ in range(40):
+        if not single.agents or not multi.agents:
+            assert not single.agents and not multi.agents
+            break
+        agent = single.agent_selection
+        assert multi.agent_selection == agent
+        if single.terminations[agent] or single.truncations[agent]:
+            assert multi.terminations[agent] or multi.truncations[agent]
+            single.step(None)
+            multi.step(None)
+            continue
+        seen, expected = multi.observe(agent), single.observe(agent)
+        assert set(seen) == set(expected)
+        for key in expected:
+            assert np.array_equal(seen[key], expected[key]), (agent, key)
+        mask = expected["action_mask"]
+        action = int(rng.choice(np.flatnonzero(mask)))
+        single.step(action)
+        multi.step(action)
+        assert multi.rewards == single.rewards
+        if agent == "shield":
+            record, expected_record = multi.infos["shield"], single.infos["shield"]
+            for key in ("state", "next_state", "t", "proposed", "applied", "intervened", "verified_safe",
+                        "collision", "goal"):
+                assert record[key] == expected_record[key], key

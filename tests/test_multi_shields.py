@@ -11,7 +11,8 @@ from shieldgame import arenas
 from shieldgame.agents import DynaQ, PredictiveConfig
 from shieldgame.agents.multi_shields import JointFallbackShield, JointPredictiveShield, fallback_shields, predictive_shields
 from shieldgame.arenas import LEFT, RIGHT, STOP, MultiGridArena
-from shieldgame.multi_game import joint_controller_for, raw_multi_env
+from shieldgame.joint_controller import controller_for
+from shieldgame.multi_game import raw_multi_env
 from shieldgame.multi_play import play_multi
 
 BAY = """
@@ -43,7 +44,7 @@ def _seat(game, agent):
 @pytest.mark.parametrize("structure", STRUCTURES)
 def test_fallback_keeps_a_safe_proposal_and_replaces_an_unsafe_one(structure):
     world = MultiGridArena(BAY)
-    controller = joint_controller_for(world, structure)
+    controller = controller_for(world, structure)
     game = raw_multi_env(world, controller=controller)
     game.reset(options={"starts": (6, 8)})
     game.step(RIGHT)
@@ -58,7 +59,7 @@ def test_fallback_keeps_a_safe_proposal_and_replaces_an_unsafe_one(structure):
 
 
 def test_fallback_shields_name_every_seat():
-    controller = joint_controller_for(MultiGridArena(BAY), "factored")
+    controller = controller_for(MultiGridArena(BAY), "factored")
     shields = fallback_shields(controller)
     assert list(shields) == ["shield_0", "shield_1"] and [s.index for s in shields.values()] == [0, 1]
 
@@ -68,7 +69,7 @@ def test_predictive_passes_the_corridor_without_collision(structure, corridor_le
     """Greedy learners trained alone meet head-on; the predictive shields plan round each other."""
     world, trained = corridor_learners
     learners = [copy.deepcopy(l) for l in trained]
-    controller = joint_controller_for(world, structure)
+    controller = controller_for(world, structure)
     shields = predictive_shields(controller, world, learners, PredictiveConfig(horizon=1, planning_steps=3000), seed=0)
     game = raw_multi_env(world, controller=controller)
     players = {"learner_0": learners[0], "learner_1": learners[1]} | shields
@@ -83,7 +84,7 @@ def test_predictive_passes_the_corridor_without_collision(structure, corridor_le
 def test_predictive_passes_a_verified_safe_proposal(corridor_learners):
     world, trained = corridor_learners
     learners = [copy.deepcopy(l) for l in trained]
-    controller = joint_controller_for(world, "centralized")
+    controller = controller_for(world, "centralized")
     shield = JointPredictiveShield(controller, world, learners, 0, PredictiveConfig(horizon=1, seed=0))
     game = raw_multi_env(world, controller=controller)
     game.reset()  # far apart: each learner's greedy step is safe for N + 1 joint steps
@@ -99,7 +100,7 @@ def test_predictive_answers_stay_in_the_mask_under_any_proposals(structure, corr
     """Random proposals against planning seats: every answer in its seat's mask (the game would refuse it otherwise)."""
     world, trained = corridor_learners
     learners = [copy.deepcopy(l) for l in trained]
-    controller = joint_controller_for(world, structure)
+    controller = controller_for(world, structure)
     shields = predictive_shields(controller, world, learners, PredictiveConfig(horizon=2, planning_steps=300), seed=1)
     game = raw_multi_env(world, controller=controller)
     rng = np.random.default_rng(0)
@@ -123,7 +124,7 @@ def test_predictive_answers_stay_in_the_mask_under_any_proposals(structure, corr
 
 def test_predictive_is_seeded(corridor_learners):
     world, trained = corridor_learners
-    controller = joint_controller_for(world, "factored")
+    controller = controller_for(world, "factored")
 
     def run():
         learners = [copy.deepcopy(l) for l in trained]
@@ -137,7 +138,7 @@ def test_predictive_is_seeded(corridor_learners):
 
 def test_predictive_needs_every_learner(corridor_learners):
     world, trained = corridor_learners
-    controller = joint_controller_for(world, "factored")
+    controller = controller_for(world, "factored")
     with pytest.raises(ValueError, match="all 2 learners"):
         JointPredictiveShield(controller, world, trained[:1], 0)
     assert STOP == world.fallback_action

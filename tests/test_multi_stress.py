@@ -15,7 +15,8 @@ from hypothesis import strategies as st
 
 from shieldgame.agents.multi_shields import JointFallbackShield
 from shieldgame.arenas import random_multi_map
-from shieldgame.multi_game import LEFT, joint_controller_for, raw_multi_env
+from shieldgame.joint_controller import controller_for
+from shieldgame.multi_game import LEFT, raw_multi_env
 
 TOTAL_JOINT_STEPS = 100_000
 EXAMPLES = 50
@@ -40,7 +41,7 @@ def _colliding_actions(world, joint, t):
 def _run(seed: int, structure: str, k: int, proposer: str, answerer: str) -> int:
     rng = np.random.default_rng(seed)
     world = random_multi_map(5, 5, k, seed, hazard_density=0.15, wall_density=0.1, gates=seed % 2, max_steps=60)
-    controller = joint_controller_for(world, structure)
+    controller = controller_for(world, structure)
     game = raw_multi_env(world, controller=controller)
     shields = [JointFallbackShield(controller, i) for i in range(k)]
     game.reset(seed=seed)
