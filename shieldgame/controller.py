@@ -17,6 +17,7 @@ import numpy as np
 
 from shieldgame.arenas.base import STOP, SafetyRelevant, fallback_action_of, time_step
 from shieldgame.arenas.budget import check_time_tables
+from shieldgame.arenas.fingerprint import safety_fingerprint
 from shieldgame.model import SafetyModel
 from shieldgame.spec import SafetySpec
 
@@ -72,6 +73,19 @@ class PreconditionError(ValueError):
     """The safety guarantee's precondition does not hold (the state is outside dom(C_t))."""
 
 
+def model_fingerprint(model: SafetyModel, spec: SafetySpec) -> str:
+    """The fingerprint of (F, hazard schedule, transition hazards) of a model and specification.
+
+    The same hash as :func:`shieldgame.arenas.fingerprint.arena_fingerprint`
+    of an arena with that F, those hazards (the complements of S_t) and
+    those transition hazards.
+    """
+    return safety_fingerprint(
+        model.successors, (~spec.safe(t) for t in range(spec.constant_from + 1)), model.hazard_transitions,
+        model.n_states, model.n_actions,
+    )
+
+
 class SafetyController:
     """The maximal safety controller of a model Σ and a specification S_t.
 
@@ -125,6 +139,20 @@ class SafetyController:
         if fallback is None:
             fallback = fallback_action_of(arena, model.n_actions)
         return cls(model, SafetySpec.from_arena(arena), fallback)
+
+    @property
+    def fingerprint(self) -> str:
+        """A hash of F, the hazard schedule and the transition hazards this controller was synthesised from.
+
+        It equals :func:`shieldgame.arenas.fingerprint.arena_fingerprint` of the
+        arena it was built for; the game and the shielded view refuse a
+        controller whose fingerprint is not their arena's (another phase's
+        controller on a world of the same size).
+        """
+        cached = getattr(self, "_fingerprint", None)
+        if cached is None:
+            cached = self._fingerprint = model_fingerprint(self.model, self.spec)
+        return cached
 
     # -- synthesis ----------------------------------------------------------
     def _synthesize(self) -> tuple[np.ndarray, np.ndarray]:

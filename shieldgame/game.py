@@ -100,8 +100,10 @@ with a warning (PettingZoo's ``api_test`` passes arbitrary options).
 
 from __future__ import annotations
 
+import gc
 import operator
 import warnings
+import weakref
 from typing import Any
 
 import gymnasium
@@ -111,6 +113,7 @@ from pettingzoo import AECEnv
 from pettingzoo.utils import wrappers
 
 from shieldgame.arenas.base import action_names_of, integer, real
+from shieldgame.arenas.fingerprint import arena_fingerprint, has_safety_model
 from shieldgame.controller import PreconditionError, SafetyController
 from shieldgame.protocol import AGENTS, LEARNER, SHIELD, Outcome
 from shieldgame.controller_protocol import Controller
@@ -133,6 +136,34 @@ _DEFAULT_COLLISION_PENALTY = -50.0
 # Time bound of the shield's observation space when the arena has no max_steps.
 _UNBOUNDED_T = 2**31 - 1
 
+# Which game holds which arena object (keyed by the arena's id): weak, so a game
+# that is garbage-collected frees its arena without being closed.
+_HOLDERS: "weakref.WeakValueDictionary[int, raw_env]" = weakref.WeakValueDictionary()
+
+
+def _claim(game: "raw_env", arena: Any) -> None:
+    """Make ``game`` the holder of ``arena``, or raise ValueError if another unclosed game holds it."""
+    key = id(arena)
+    holder = _HOLDERS.get(key)
+    if holder is not None and holder is not game:
+        # An unreachable game in a reference cycle still counts until the
+        # collector runs; collect once before calling the arena taken.
+        del holder
+        gc.collect()
+        holder = _HOLDERS.get(key)
+    if holder is not None and holder is not game:
+        raise ValueError(
+            f"the arena {arena!r} is already held by another shield game that has not been closed: two games over "
+            "one arena object desynchronise it (one game's reset or step moves the other's world behind its back). "
+            "close() the other game first, or give this one its own arena (make it again, or copy.deepcopy(arena))"
+        )
+    _HOLDERS[key] = game
+
+
+def _release(game: "raw_env", arena: Any) -> None:
+    if _HOLDERS.get(id(arena)) is game:
+        del _HOLDERS[id(arena)]
+
 
 def env(arena: Any, *, illegal_reward: float = DEFAULT_ILLEGAL_REWARD, **options: Any) -> AECEnv:
     """The shield game wrapped as PettingZoo wraps its own games.
@@ -147,8 +178,18 @@ def env(arena: Any, *, illegal_reward: float = DEFAULT_ILLEGAL_REWARD, **options
     game = wrappers.TerminateIllegalWrapper(game, illegal_reward=illegal)
     game = _IndexActions(game)
     game = wrappers.AssertOutOfBoundsWrapper(game)
-    game = wrappers.OrderEnforcingWrapper(game)
+    game = _OrderEnforcing(game)
     return game
+
+
+class _OrderEnforcing(wrappers.OrderEnforcingWrapper):
+    """PettingZoo's order enforcing, and a shallow copy refused as ``raw_env`` refuses it (it would share the game)."""
+
+    def __copy__(self) -> "_OrderEnforcing":
+        raise ValueError(
+            "copy.copy(game) would give two games over one arena object (see raw_env); "
+            "copy.deepcopy(game) or pickle copies the arena with the game"
+        )
 
 
 class _IndexActions(wrappers.BaseWrapper):
@@ -218,6 +259,7 @@ class raw_env(AECEnv):
             raise ValueError(f"the arena must have a Discrete observation space (a state index), got {arena!r}")
         if not isinstance(getattr(arena, "action_space", None), spaces.Discrete):
             raise ValueError(f"the arena must have a Discrete action space, got {arena!r}")
+        given = controller is not None
         if controller is None:
             controller = SafetyController.for_arena(base)
         if not isinstance(controller, Controller):
@@ -231,6 +273,8 @@ class raw_env(AECEnv):
                 f"the controller has {controller.n_states} states and {controller.n_actions} actions, "
                 f"the arena {n_states} and {n_actions}"
             )
+        if given:
+            check_controller_for_arena(controller, base)
         if not isinstance(enforce_safety, (bool, np.bool_)):
             raise TypeError(f"enforce_safety must be a bool, got {enforce_safety!r}")
         if not isinstance(shared_observation, (bool, np.bool_)):
@@ -251,6 +295,7 @@ class raw_env(AECEnv):
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
 
         self.arena = arena
+        self._base = base
         self.controller = controller
         self.enforce_safety = bool(enforce_safety)
         self.intervention_cost = cost
@@ -271,6 +316,11 @@ class raw_env(AECEnv):
         self._successors = controller.model.successors
         self._deterministic_f = self._successors[:, :, 0] if self._successors.shape[2] == 1 else None
         self._arena_follows_f = bool(getattr(base, "follows_F", True))
+        # Before every move the arena must be where the game is (state and time):
+        # read from the arena's own ``state`` and ``t`` where it has them.
+        self._arena_reports_position = hasattr(base, "state") and hasattr(base, "t")
+        # Under an exact controller an allowed action cannot collide: one that does breaks the model.
+        self._exact = bool(controller.exact)
         # C_t for t = 0..T as int8 rows, for the same reason (T + 1 layers, S x A each).
         self._safe = np.stack([controller.allowed_table(t) for t in range(controller.horizon + 1)]).astype(np.int8)
         # The value of each action and where no action met the threshold, for the step record.
@@ -308,6 +358,9 @@ class raw_env(AECEnv):
         self.last_outcome: Outcome | None = None
         #: executed cycles since the last reset
         self.cycles = 0
+        # Last: the game holds its arena from here until close().
+        _claim(self, base)
+        self._holds_arena = True
 
     # -- spaces ----------------------------------------------------------
     def _shared_space(self, arena: Any, encoding: str, max_steps: Any) -> spaces.Space:
@@ -378,6 +431,9 @@ class raw_env(AECEnv):
             info["safe_mask"] = safe.copy()
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
+        if not self._holds_arena:  # closed: take the arena back (unless another game holds it now)
+            _claim(self, self._base)
+            self._holds_arena = True
         options = dict(options or {})
         start = options.pop("start", None)
         if options:
@@ -447,6 +503,16 @@ class raw_env(AECEnv):
 
     def _execute(self, applied: int) -> None:
         state, t, proposed = self.state_index, self.t, self.proposed
+        if not self._holds_arena:
+            raise ValueError("step() on a closed game: its arena is no longer held; reset() takes it back")
+        if self._arena_reports_position:
+            base = self._base
+            if base.state != state or base.t != t:
+                raise PreconditionError(
+                    f"the arena is at state {base.state}, t={base.t}, but the game is at state {state}, t={t}: the arena "
+                    "was reset or stepped behind the game's back (another game or a direct call), so C_t(s) of the "
+                    f"game's state says nothing about it; action {applied} was not executed. reset() the game"
+                )
         layer = min(t, self.controller.horizon)
         verified = bool(self._safe[layer, state, applied])
         next_state, reward, terminated, truncated, arena_info = self.arena.step(applied)
@@ -461,6 +527,14 @@ class raw_env(AECEnv):
                 "over-approximate this arena, so the safety guarantee does not hold for it"
             )
         collision = bool(arena_info.get("collision", False))
+        if collision and self.enforce_safety and self._exact:
+            # C_t(s) only holds actions all of whose successors stay out of every
+            # hazard: a collision means S_t (or F) does not describe this arena.
+            raise PreconditionError(
+                f"the arena reported a collision for action {applied} at state {state}, t={t}, which the exact "
+                f"controller allowed (it is in C_t(s)): the specification's hazards or F do not describe this arena, "
+                "so the safety guarantee's precondition is broken and the step is not reported as verified safe"
+            )
         intervened = applied != proposed
         shield_reward = (self.collision_penalty if collision else 0.0) - (self.intervention_cost if intervened else 0.0)
         self.rewards = {LEARNER: float(reward), SHIELD: float(shield_reward)}
@@ -594,10 +668,74 @@ class raw_env(AECEnv):
         return overlay_actions(frame, state, proposed=proposed, applied=applied, cols=int(cols), cell_px=cell_px)
 
     def close(self) -> None:
-        """Nothing to release (rendering holds no window)."""
+        """Release the arena, so that another game may be built over it (rendering holds no window)."""
+        if getattr(self, "_holds_arena", False):
+            _release(self, self._base)
+            self._holds_arena = False
+
+    def __copy__(self) -> "raw_env":
+        raise ValueError(
+            "copy.copy(game) would give two games over one arena object (see raw_env); "
+            "copy.deepcopy(game) or pickle copies the arena with the game"
+        )
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # deepcopy and unpickling: the copy holds its own copy of the arena.
+        self.__dict__.update(state)
+        if self.__dict__.get("_holds_arena"):
+            _claim(self, self._base)
 
     def __str__(self) -> str:
         return self.metadata["name"]
+
+
+def check_controller_for_arena(controller: Any, arena: Any) -> None:
+    """Raise ValueError unless ``controller`` was synthesised for ``arena`` (same fingerprint).
+
+    The fingerprint (:mod:`shieldgame.arenas.fingerprint`) covers F, the
+    hazard schedule and the transition hazards, so a controller of another
+    phase of the same-sized world is refused. An arena that does not describe
+    its safety model (a model arena, a plain gymnasium env) has nothing to
+    compare with; the controller given for it is taken as it is.
+    """
+    base = getattr(arena, "unwrapped", arena)
+    if not has_safety_model(base):
+        return
+    own = getattr(controller, "fingerprint", None)
+    if not isinstance(own, str):
+        raise ValueError(
+            f"{type(controller).__name__} has no fingerprint, so it cannot be checked against the arena {base!r}; "
+            "give it a ``fingerprint`` attribute (shieldgame.arenas.fingerprint.arena_fingerprint of its arena)"
+        )
+    expected = arena_fingerprint(base)
+    if own != expected:
+        raise ValueError(
+            f"the controller was not synthesised for the arena {base!r}: its fingerprint {own[:12]}... differs from "
+            f"the arena's {expected[:12]}... (F, the hazard schedule or the transition hazards differ, for example a "
+            "controller of another phase); build it for this arena, e.g. SafetyController.for_arena(arena)"
+        )
+
+
+def check_shield_for_game(game: Any, shield: Any) -> None:
+    """Raise ValueError if ``shield`` decides with a controller that was not synthesised for the game's arena.
+
+    A shield without a ``controller`` (the pass-through one, a third-party
+    player) is not checked: the game's own mask refuses what it must.
+    """
+    raw = getattr(game, "unwrapped", game)
+    theirs = getattr(shield, "controller", None)
+    ours = getattr(raw, "controller", None)
+    if theirs is None or theirs is ours or ours is None or not has_safety_model(raw.arena):
+        return
+    # The game's controller was built for its arena or checked against it: compare with that.
+    own, expected = getattr(theirs, "fingerprint", None), ours.fingerprint
+    if own != expected:
+        base = getattr(raw.arena, "unwrapped", raw.arena)
+        raise ValueError(
+            f"the shield's controller was not synthesised for the arena {base!r}: its fingerprint "
+            f"{str(own)[:12]}... differs from the arena's {expected[:12]}... (F, the hazard schedule or the transition "
+            "hazards differ, for example a controller of another phase); build the shield over this arena's controller"
+        )
 
 
 def _arena_collision_reward(base: Any) -> float:

@@ -231,6 +231,9 @@ def play(
         raise ValueError(f"max_cycles must be a positive integer or None, got {max_cycles!r}")
     raw = env.unwrapped
     learner, shield = agents[LEARNER], agents[SHIELD]
+    from shieldgame.game import check_shield_for_game  # the game module is loaded lazily (see shieldgame/__init__)
+
+    check_shield_for_game(raw, shield)  # a shield of another arena's controller is refused before any move
     trace = Trace()
     episode = 0
     while episodes is None or episode < episodes:

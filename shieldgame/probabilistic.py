@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from shieldgame.arenas.base import SafetyRelevant, time_step, transition_probabilities
-from shieldgame.controller import PreconditionError, SafetyController
+from shieldgame.controller import PreconditionError, SafetyController, model_fingerprint
 from shieldgame.count_model import CountModel
 from shieldgame.model import SafetyModel
 from shieldgame.safety_values import DEFAULT_MAX_SWEEPS, DEFAULT_TOLERANCE, safety_values
@@ -220,6 +220,19 @@ class ProbabilisticController:
             model, SafetySpec.from_arena(base), probs, delta=delta, horizon=horizon, mode=mode, goal=goal,
             fallback=fallback, tolerance=tolerance, max_sweeps=max_sweeps,
         )
+
+    @property
+    def fingerprint(self) -> str:
+        """A hash of F, the hazard schedule and the transition hazards (as :attr:`SafetyController.fingerprint`).
+
+        The probabilities are not part of it: they may be learned
+        (:meth:`from_counts`), and the game checks the world the controller
+        was built over, not how well its probabilities were estimated.
+        """
+        cached = getattr(self, "_fingerprint", None)
+        if cached is None:
+            cached = self._fingerprint = model_fingerprint(self.model, self.spec)
+        return cached
 
     @classmethod
     def from_counts(

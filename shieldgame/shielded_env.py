@@ -260,7 +260,7 @@ class ShieldedEnv(gymnasium.Env):
         render_mode: str | None = None,
         arena_options: Mapping[str, Any] | None = None,
     ) -> None:
-        from shieldgame.game import raw_env  # loads PettingZoo, only when a view is built
+        from shieldgame.game import check_shield_for_game, raw_env  # loads PettingZoo, only when a view is built
 
         self.mode = _choice("mode", mode, MODES)
         self.credit = _choice("credit", credit, CREDITS)
@@ -280,6 +280,11 @@ class ShieldedEnv(gymnasium.Env):
             raise ValueError("arena_options apply to a named arena; configure an arena object when building it")
         # The game validates the arena and controller and owns the arena from here on.
         self.game = raw_env(arena, controller=controller, enforce_safety=shield is not None, render_mode=render_mode)
+        try:
+            check_shield_for_game(self.game, shield)
+        except ValueError:
+            self.game.close()  # refused: the arena is free again
+            raise
         self.shield = shield
         self.encoding = Encoding.for_arena(arena, observation, time=time)
         n_states, n_actions = self.game.n_states, self.game.n_actions
