@@ -74,6 +74,29 @@ precondition (F over-approximates the arena) and ``step`` raises
 ``PreconditionError`` (a model arena, which replays a learned sample model, is
 exempt: ``ModelArena.follows_F = False``).
 
+Under an exact controller (``controller.exact``) an allowed action cannot
+enter a hazard, so a collision while safety is enforced breaks the same
+precondition (S_t describes the arena's hazards): ``step`` raises
+``PreconditionError`` instead of recording it as verified safe. Under a
+:class:`~shieldgame.ProbabilisticController` an allowed action collides with
+a known probability, and the collision is recorded in ``info``.
+
+## One game per arena
+
+A game holds its arena object from construction until ``close()``: building
+another game over it (``env``, ``raw_env``, ``ShieldedEnv``, anything built
+on ``raw_env``) or ``copy.copy(game)`` raises ``ValueError``, because one
+game's ``reset`` or step would move the other's world. ``copy.deepcopy`` and
+pickling copy the arena with the game. A garbage-collected game frees its
+arena; a closed one takes it back at its next ``reset``. Before every
+executed move the game compares the arena's ``state`` and ``t`` with its
+own, so an arena reset or stepped behind its back raises
+``PreconditionError`` and nothing is executed. A controller given explicitly
+must carry the arena's ``fingerprint`` (F, the hazard schedule and the
+transition hazards; :mod:`shieldgame.arenas.fingerprint`), else
+``ValueError``: a controller of another phase of a same-sized world is
+refused.
+
 ``enforce_safety=False`` exists to run the unshielded baseline
 (:class:`agents.shields.PassThroughShield`) in the same game. The shield's
 ``safe_mask`` is C_t(s) in both cases, so a shield can always read the

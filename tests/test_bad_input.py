@@ -233,6 +233,7 @@ def test_an_arena_that_moves_outside_f_voids_the_precondition_and_is_stopped(are
     with pytest.raises(PreconditionError, match=r"F\(s, a\) = \[9\] does not allow.*does not over-approximate"):
         game.step(4)
     assert game.last_step is None
+    game.close()
     baseline = raw_env(teleport, controller=controller, enforce_safety=False)  # the baseline records, never judges
     baseline.reset(seed=0, options={"start": 9})
     baseline.step(4)

@@ -14,6 +14,7 @@ from shieldgame.agents.shields import FallbackShield, PassThroughShield
 from shieldgame import PreconditionError, SafetyController, SafetyModel, SafetySpec, SampleModel
 from shieldgame.game import LEARNER, SHIELD, env, raw_env
 from shieldgame.model_arena import ModelArena
+from shieldgame.arenas.grid import GridArena
 from shieldgame.play import Trace, play
 
 UP, DOWN, LEFT, RIGHT, STOP = range(5)
@@ -155,21 +156,24 @@ def test_wrapped_env_terminates_on_unsafe_applied_action():
     assert term and game.unwrapped._cumulative_rewards[SHIELD] == -3.0
 
 
-def _blocked_model_controller(arena):
-    """The arena's controller, except that ``right`` is not enabled in cell 0."""
-    succ = arena.successors().copy()
-    succ[0, RIGHT, :] = -1
-    return SafetyController(SafetyModel(succ), SafetySpec.from_arena(arena))
+class _BlockedRight(GridArena):
+    """paper-obstacle whose F says ``right`` is not enabled in cell 0 (its controller is built from that F)."""
+
+    def successors(self) -> np.ndarray:
+        succ = super().successors()
+        succ[0, RIGHT, :] = -1
+        return succ
 
 
 def test_learner_illegal_move_in_both_envs():
-    arena = _arena("paper-obstacle")
-    ctrl = _blocked_model_controller(arena)
+    arena = _BlockedRight(_arena("paper-obstacle").layout, name="paper-obstacle", phase="test")
+    ctrl = SafetyController.for_arena(arena)
     game = raw_env(arena, controller=ctrl)
     game.reset(options={"start": 0})
     assert game.observe(LEARNER)["action_mask"].tolist() == [1, 1, 1, 0, 1]
     with pytest.raises(ValueError, match="illegal move by learner: action 3"):
         game.step(RIGHT)
+    game.close()
     wrapped = env(arena, controller=ctrl)
     wrapped.reset(options={"start": 0})
     with warnings.catch_warnings():
@@ -178,13 +182,22 @@ def test_learner_illegal_move_in_both_envs():
     assert all(wrapped.terminations.values()) and arena.t == 0
 
 
+class _Trap(GridArena):
+    """paper-obstacle (train) where cell 0 and every cell it can reach are hazards from t = 1 on."""
+
+    hazards_constant_from = property(lambda self: 1, lambda self, value: None)
+
+    def hazards(self, t: int) -> np.ndarray:
+        hazards = super().hazards(t).copy()
+        if t >= 1:
+            hazards[[0, 1, 7]] = True
+        return hazards
+
+
 def test_start_outside_domain_raises_precondition_error():
-    arena = _arena("paper-obstacle", "train")
-    # cell 0 and every cell it can reach become unsafe at t=1: no strategy survives from 0
-    safe1 = np.ones(arena.n_states, dtype=bool)
-    safe1[[0, 1, 7]] = False
-    spec = SafetySpec.from_sequence([np.ones(arena.n_states, dtype=bool), safe1])
-    ctrl = SafetyController(SafetyModel.from_arena(arena), spec)
+    arena = _Trap(_arena("paper-obstacle", "train").layout, name="paper-obstacle", phase="train")
+    # no strategy survives from cell 0
+    ctrl = SafetyController.for_arena(arena)
     with pytest.raises(PreconditionError, match="dom"):
         raw_env(arena, controller=ctrl).reset(options={"start": 0})
     raw_env(arena, controller=ctrl, enforce_safety=False).reset(options={"start": 0})  # the baseline may

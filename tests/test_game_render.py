@@ -79,6 +79,7 @@ def test_minigrid_frames_through_the_game():
     plain = game.render()
     game.step(2)  # forward: a heading has no arrow per action, so the frame is MiniGrid's own
     assert np.array_equal(game.render(), plain)
+    game.close()
     text = shieldgame.raw_env(arena, render_mode="ansi")
     text.reset(seed=0)
     text.step(2)
