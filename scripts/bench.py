@@ -474,6 +474,7 @@ def bench_deployment(quick: bool) -> dict[str, Any]:
                 trace = shieldgame.play(game, {"learner": learner, "shield": shield}, episodes=len(starts), seed=r,
                                         starts=starts, max_cycles=200)
                 elapsed = time.perf_counter() - start
+                game.close()  # the next round's game takes the arena
                 if r == 0:
                     continue
                 wall += elapsed
