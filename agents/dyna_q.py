@@ -46,6 +46,9 @@ from shieldgame.sample_model import SampleModel
 __all__ = ["DynaQConfig", "DynaQ", "QLearning", "TrainingResult"]
 
 N_ACTIONS = len(ACTION_NAMES)  # the grid worlds' up, down, left, right, stop
+#: The largest count a config accepts (episodes, steps, planning backups), as on the command line:
+#: the compiled loops count in 64-bit integers, and no run of 2**31 of anything ends.
+MAX_COUNT = 2**31 - 1
 
 
 # ---------------------------------------------------------------------------
@@ -77,9 +80,9 @@ class DynaQConfig:
         object.__setattr__(self, "alpha", real(self.alpha, "alpha (learning rate)", low=0, high=1, low_open=True))
         object.__setattr__(self, "gamma", real(self.gamma, "gamma (discount factor)", low=0, high=1, high_open=True))
         object.__setattr__(self, "epsilon", real(self.epsilon, "epsilon (exploration rate)", low=0, high=1))
-        object.__setattr__(self, "planning_steps", integer(self.planning_steps, "planning_steps", minimum=0))
-        object.__setattr__(self, "episodes", integer(self.episodes, "episodes", minimum=0))
-        object.__setattr__(self, "max_steps", integer(self.max_steps, "max_steps", minimum=1))
+        object.__setattr__(self, "planning_steps", integer(self.planning_steps, "planning_steps", minimum=0, maximum=MAX_COUNT))
+        object.__setattr__(self, "episodes", integer(self.episodes, "episodes", minimum=0, maximum=MAX_COUNT))
+        object.__setattr__(self, "max_steps", integer(self.max_steps, "max_steps", minimum=1, maximum=MAX_COUNT))
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -346,6 +349,8 @@ class DynaQ:
         # an index into this list, O(1) per sample.
         self._pairs = np.zeros(self.n_states * self.n_actions, dtype=np.int64)
         self._n_pairs = np.zeros(1, dtype=np.int64)
+        # What the planning list was last known to agree with (see _sync_pairs); None: check it.
+        self._pairs_agree_with: tuple[Any, ...] | None = None
         self.training = True
         self.env_steps = 0
         self.updates = 0
@@ -430,6 +435,7 @@ class DynaQ:
             q, model.next_state, model.reward, model.terminal, pairs, n_pairs,
             s, a, reward, s2, terminated, alpha, gamma, planning_steps, learn_q, rng,
         ))
+        self._note_pairs_agree(model, pairs, n_pairs)  # the kernel listed the pair it recorded, if new
         self.env_steps += 1
 
     # -- training ----------------------------------------------------------
@@ -463,7 +469,8 @@ class DynaQ:
         self.trained_phase = arena_phase_of(arena) or self.trained_phase
         if seed is not None:
             self.seed(seed)
-        n_episodes = integer(self.config.episodes if episodes is None else episodes, "episodes", minimum=0)
+        n_episodes = integer(self.config.episodes if episodes is None else episodes, "episodes", minimum=0,
+                             maximum=MAX_COUNT)
         max_steps = self.config.max_steps
         arena_limit = dyn.max_steps if dyn is not None else getattr(getattr(arena, "unwrapped", arena), "max_steps", None)
         if arena_limit:
@@ -527,6 +534,7 @@ class DynaQ:
                 q, model.next_state, model.reward, model.terminal, pairs, n_pairs,
                 *arrays, *rewards, alpha, gamma, epsilon, planning_steps, max_steps, returns, steps, counts, rng,
             )
+            self._note_pairs_agree(model, pairs, n_pairs)
 
         return run
 
@@ -698,15 +706,26 @@ class DynaQ:
     def _sync_pairs(self) -> tuple[np.ndarray, ModelArrays, np.ndarray, np.ndarray, np.ndarray]:
         """Rebuild the planning list if someone updated the model behind our back; returns :meth:`_kernel_arrays`.
 
-        Other code may call ``learner.model.update(...)`` (or replace the model);
-        then the list lacks those pairs. Appending the missing ones keeps the
-        existing order, so a learner nobody touched is unaffected.
+        Other code may call ``learner.model.update(...)`` (or replace the model
+        or its arrays); then the list lacks those pairs. Appending the missing
+        ones keeps the existing order, so a learner nobody touched is unaffected.
+
+        The whole-model comparison runs only when something may have changed
+        since the list was last known to agree with the model: another model
+        object or array, a ``SampleModel.update`` (its ``revision``), another
+        list or list length. The learner's own kernels keep the list in step
+        with what they record, so a step of the game loop costs O(1) here, not
+        a scan of every (state, action) pair. Values written straight into the
+        model's arrays are not watched (the kernels range-check what they read).
         """
         arrays = q, model, pairs, n_pairs, rng = self._kernel_arrays()
+        if self._pairs_agree_with is not None and self._pairs_agree_with == self._agreement(model, pairs, n_pairs):
+            return arrays
         known = model.next_state >= 0
         n_known = int(np.count_nonzero(known))
         n_listed = int(n_pairs[0])
         if n_known == n_listed:
+            self._note_pairs_agree(model, pairs, n_pairs)
             return arrays
         if not 0 <= n_listed <= len(pairs):
             raise ValueError(f"{type(self).__name__}._n_pairs is {n_listed}, outside 0..{len(pairs)}")
@@ -722,10 +741,35 @@ class DynaQ:
         pairs[:] = 0
         pairs[: len(codes)] = codes
         n_pairs[0] = len(codes)
+        self._note_pairs_agree(model, pairs, n_pairs)
         return arrays
+
+    def _agreement(self, model: ModelArrays, pairs: np.ndarray, n_pairs: np.ndarray) -> tuple[Any, ...]:
+        """What the planning list's agreement with the model depends on (objects compared by identity)."""
+        owner = self._model
+        return (_Same(owner), getattr(owner, "revision", None), _Same(model.next_state), _Same(pairs),
+                _Same(n_pairs), int(n_pairs[0]))
+
+    def _note_pairs_agree(self, model: ModelArrays, pairs: np.ndarray, n_pairs: np.ndarray) -> None:
+        """Record that the planning list lists exactly the model's observed pairs now."""
+        self._pairs_agree_with = self._agreement(model, pairs, n_pairs)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(n_states={self.n_states}, n_actions={self.n_actions}, config={self.config})"
+
+
+class _Same:
+    """An object compared by identity (a numpy array's ``==`` compares elements)."""
+
+    __slots__ = ("value",)
+
+    def __init__(self, value: Any) -> None:
+        self.value = value
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, _Same) and other.value is self.value
+
+    __hash__ = None  # type: ignore[assignment]
 
 
 class QLearning(DynaQ):

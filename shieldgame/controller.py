@@ -6,17 +6,25 @@ forever. For t >= T (the specification's constant tail) that is the greatest
 fixed point D = S_T ∩ Pre(D); before T it is D_t = S_t ∩ Pre(D_{t+1}), computed
 backward. ``Pre(D)`` holds the states with an input all of whose successors
 lie in D. ``C_t(s)`` is the set of such inputs for D = dom(C_{t+1}).
+
+Storage: the tables of t and t' are one *layer* when dom(C_t), C_t (and so
+a_safe) are the same. A gate that opens at T gives a handful of layers, not
+T + 1: every t >= T shares the tail's, and the long stretch before the
+opening shares one. Each distinct layer is stored once and ``t -> layer`` is a
+small index array, so the controller's memory follows the number of
+different layers, and a decision at time t reads rows of its layer only.
 """
 
 from __future__ import annotations
 
-from typing import Callable, Union
+from collections import OrderedDict
+from typing import Any, Callable, NamedTuple, Union
 
 import numba
 import numpy as np
 
 from shieldgame.arenas.base import STOP, SafetyRelevant, fallback_action_of, time_step
-from shieldgame.arenas.budget import check_time_tables
+from shieldgame.arenas.budget import check_fits, check_time_tables
 from shieldgame.arenas.fingerprint import safety_fingerprint
 from shieldgame.model import SafetyModel
 from shieldgame.spec import SafetySpec
@@ -44,15 +52,19 @@ def _first_argmax(values: np.ndarray, s: int) -> int:
 
 @numba.njit(cache=True)
 def _verified_safe_greedy(
-    successors: np.ndarray, allowed: np.ndarray, t: int, horizon: int, state: int, proposed: int, values: np.ndarray
+    successors: np.ndarray, allowed: np.ndarray, layer_of: np.ndarray, t: int, horizon: int, state: int,
+    proposed: int, values: np.ndarray,
 ) -> bool:
-    """isVerifiedSafe of "``proposed`` at ``state``, argmax of ``values`` elsewhere" (see the method)."""
-    last = allowed.shape[0] - 1
+    """isVerifiedSafe of "``proposed`` at ``state``, argmax of ``values`` elsewhere" (see the method).
+
+    ``allowed`` holds the distinct layers of C_t and ``layer_of[min(i, T)]`` the layer of time i.
+    """
+    last = layer_of.shape[0] - 1
     branching = successors.shape[2]
     rows = np.empty(1, dtype=np.int64)
     rows[0] = state
     for i in range(t, t + horizon + 1):
-        layer = min(i, last)
+        layer = layer_of[min(i, last)]
         nxt = np.empty(rows.shape[0] * branching, dtype=np.int64)
         m = 0
         for r in range(rows.shape[0]):
@@ -67,6 +79,10 @@ def _verified_safe_greedy(
                     m += 1
         rows = np.unique(nxt[:m])
     return True
+
+
+#: How many a_safe tables of a callable fallback (one per time step) are kept.
+_CALLABLE_TABLES_KEPT = 4
 
 
 class PreconditionError(ValueError):
@@ -101,6 +117,13 @@ class SafetyController:
 
     It implements :class:`shieldgame.Controller` with ``exact = True``: its
     action values are 1.0 on C_t(s) and 0.0 elsewhere.
+
+    The tables are stored once per distinct layer (see the module docstring):
+    :attr:`n_layers` says how many, :meth:`layer` which one a time step reads.
+    With an action-index fallback, a_safe of every layer is built with the
+    layer, so no decision builds a world-sized table; a callable fallback may
+    depend on t, so its a_safe tables are built per time step when asked for
+    and only the last few are kept.
     """
 
     #: An allowed action is surely safe (see :class:`shieldgame.Controller`).
@@ -123,10 +146,19 @@ class SafetyController:
         self.horizon = spec.constant_from
         self.fixed_point_iterations = 0
         check_time_tables("the safety controller's tables", self.horizon, self.n_states, self.n_actions)
-        self._domains, self._allowed = self._synthesize()
-        self._safe_actions: dict[int, np.ndarray] = {}
-        self._values: dict[int, np.ndarray] = {}
+        # _domains (L, S) and _allowed (L, S, A) hold the distinct layers, _layer_of (T + 1,) the layer of each t.
+        self._domains, self._allowed, self._layer_of = self._synthesize()
+        self._values: dict[int, np.ndarray] = {}  # per layer, built when asked for
         self._no_unmet: np.ndarray | None = None
+        # a_safe: one table per layer for an action-index fallback (built now), or, for a
+        # callable one, per time step on demand, the most recently used few kept.
+        self._safe_actions: dict[int, np.ndarray] = {}
+        self._safe_actions_by_time: OrderedDict[int, np.ndarray] = OrderedDict()
+        if isinstance(self.fallback, (int, np.integer)):
+            check_fits(f"the safety controller's a_safe tables ({self.n_layers:,} distinct layers x "
+                       f"{self.n_states:,} states)", self.n_layers * self.n_states * self.n_actions * 8)
+            for layer in range(self.n_layers):
+                self._safe_actions[layer] = self._safe_action_layer(layer)
 
     @classmethod
     def for_arena(cls, arena: SafetyRelevant, fallback: Fallback = None) -> "SafetyController":
@@ -155,7 +187,15 @@ class SafetyController:
         return cached
 
     # -- synthesis ----------------------------------------------------------
-    def _synthesize(self) -> tuple[np.ndarray, np.ndarray]:
+    def _synthesize(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(distinct dom(C_t) layers, distinct C_t layers, the layer of each t = 0..T).
+
+        Backward from T as in the module docstring. ``within`` =
+        successors_within(dom(C_{t+1})) is recomputed only when dom(C_{t+1})
+        differs from the one it was computed for, and a time whose (dom(C_t),
+        C_t) equals a stored layer's maps to that layer; so a stretch of
+        identical times costs two state masks per t and stores nothing.
+        """
         T = self.horizon
         domain = self.spec.safe(T).copy()
         while True:  # greatest fixed point of the constant tail
@@ -164,17 +204,52 @@ class SafetyController:
             if np.array_equal(keep, domain):
                 break
             domain = keep
-        domains = np.empty((T + 1, self.n_states), dtype=bool)
-        allowed = np.empty((T + 1, self.n_states, self.n_actions), dtype=bool)
-        domains[T] = domain
-        allowed[T] = self.model.successors_within(domain) & domain[:, None]
+        within = self.model.successors_within(domain)
+        pre = within.any(axis=1)  # Pre(dom(C_{t+1})) for the domain ``within`` was computed for
+        within_for, version = domain, 0
+        domains, allowed = [domain], [within & domain[:, None]]
+        versions = [version]  # which ``within`` each layer's C_t was cut from
+        by_domain: dict[bytes, list[int]] = {domain.tobytes(): [0]}
+        layer_of = np.empty(T + 1, dtype=np.int64)
+        layer_of[T] = 0
         for t in range(T - 1, -1, -1):
-            within = self.model.successors_within(domains[t + 1])
-            domains[t] = self.spec.safe(t) & within.any(axis=1)
-            allowed[t] = within & domains[t][:, None]
-        domains.setflags(write=False)
-        allowed.setflags(write=False)
-        return domains, allowed
+            following = domains[layer_of[t + 1]]
+            if following is not within_for and not np.array_equal(following, within_for):
+                within = self.model.successors_within(following)
+                pre = within.any(axis=1)
+                within_for, version = following, version + 1
+            domain = self.spec.safe(t) & pre
+            key = domain.tobytes()
+            candidates = by_domain.setdefault(key, [])
+            table = None
+            for layer in candidates:
+                if versions[layer] == version:  # same domain, cut from the same ``within``: the same C_t
+                    break
+                if table is None:
+                    table = within & domain[:, None]
+                if np.array_equal(allowed[layer], table):
+                    break
+            else:
+                layer = len(domains)
+                domains.append(domain)
+                allowed.append(within & domain[:, None] if table is None else table)
+                versions.append(version)
+                candidates.append(layer)
+            layer_of[t] = layer
+        stacked_domains, stacked_allowed = np.stack(domains), np.stack(allowed)
+        for table in (stacked_domains, stacked_allowed, layer_of):
+            table.setflags(write=False)
+        return stacked_domains, stacked_allowed, layer_of
+
+    # -- layers ---------------------------------------------------------------
+    @property
+    def n_layers(self) -> int:
+        """How many distinct (dom(C_t), C_t) layers are stored (at most T + 1)."""
+        return int(len(self._allowed))
+
+    def layer(self, t: int) -> int:
+        """The stored layer time step ``t`` reads (every t >= T reads the tail's)."""
+        return self._index(t)
 
     # -- queries --------------------------------------------------------------
     def domain(self, t: int) -> np.ndarray:
@@ -195,13 +270,16 @@ class SafetyController:
         return self._allowed[self._index(t)]
 
     def action_values(self, t: int = 0) -> np.ndarray:
-        """C_t as values: read-only float64 (S, A), 1.0 for the safe actions, 0.0 for the others."""
-        index = self._index(t)
-        table = self._values.get(index)
+        """C_t as values: read-only float64 (S, A), 1.0 for the safe actions, 0.0 for the others.
+
+        One table per layer, built the first time one of its times asks.
+        """
+        layer = self._index(t)
+        table = self._values.get(layer)
         if table is None:
-            table = self._allowed[index].astype(np.float64)
+            table = self._allowed[layer].astype(np.float64)
             table.setflags(write=False)
-            self._values[index] = table
+            self._values[layer] = table
         return table
 
     def unmet_states(self, t: int = 0) -> np.ndarray:
@@ -247,25 +325,41 @@ class SafetyController:
         """a_safe(s, a) at time t for every pair: read-only int64 (S, A), -1 outside dom(C_t).
 
         The compiled planning loop reads this instead of calling :meth:`a_safe`.
+        With an action-index fallback it is the layer's table, built with the
+        controller (a lookup here); a callable fallback's table is built for
+        ``min(t, T)`` on first use, and only the last few of those are kept.
         """
-        index = self._index(t)
-        table = self._safe_actions.get(index)
+        layer = self._index(t)
+        table = self._safe_actions.get(layer)
+        if table is not None:
+            return table
+        time = min(time_step(t), self.horizon)
+        table = self._safe_actions_by_time.get(time)
         if table is None:
-            allowed = self._allowed[index]
-            domain = self._domains[index]
-            table = np.full((self.n_states, self.n_actions), -1, dtype=np.int64)
-            if isinstance(self.fallback, (int, np.integer)):
-                # fallback_action for every state at once: the fixed action where
-                # it is allowed, else the first allowed one (argmax of the mask).
-                fixed = allowed[:, int(self.fallback)]
-                first = np.argmax(allowed, axis=1)
-                table[domain] = np.where(fixed, int(self.fallback), first)[domain][:, None]
-            else:
-                for state in np.flatnonzero(domain):
-                    table[state] = self.fallback_action(int(state), index)
-            table = np.where(allowed, np.arange(self.n_actions)[None, :], table)
-            table.setflags(write=False)
-            self._safe_actions[index] = table
+            table = self._safe_action_layer(layer, time)
+            self._safe_actions_by_time[time] = table
+            while len(self._safe_actions_by_time) > _CALLABLE_TABLES_KEPT:
+                self._safe_actions_by_time.popitem(last=False)
+        else:
+            self._safe_actions_by_time.move_to_end(time)
+        return table
+
+    def _safe_action_layer(self, layer: int, t: int | None = None) -> np.ndarray:
+        """a_safe of every pair over a stored layer (``t``: the time a callable fallback is asked at)."""
+        allowed = self._allowed[layer]
+        domain = self._domains[layer]
+        table = np.full((self.n_states, self.n_actions), -1, dtype=np.int64)
+        if isinstance(self.fallback, (int, np.integer)):
+            # fallback_action for every state at once: the fixed action where
+            # it is allowed, else the first allowed one (argmax of the mask).
+            fixed = allowed[:, int(self.fallback)]
+            first = np.argmax(allowed, axis=1)
+            table[domain] = np.where(fixed, int(self.fallback), first)[domain][:, None]
+        else:
+            for state in np.flatnonzero(domain):
+                table[state] = self.fallback_action(int(state), t)
+        table = np.where(allowed, np.arange(self.n_actions)[None, :], table)
+        table.setflags(write=False)
         return table
 
     def is_verified_safe(self, policy: Policy, state: int, t: int, horizon: int) -> bool:
@@ -311,7 +405,7 @@ class SafetyController:
                 f"values must be a float64 table ({self.n_states}, {self.n_actions}), got {values.dtype} {values.shape}"
             )
         return bool(_verified_safe_greedy(
-            self.model.successors, self._allowed, int(t), int(horizon), int(state), int(proposed),
+            self.model.successors, self._allowed, self._layer_of, int(t), int(horizon), int(state), int(proposed),
             np.ascontiguousarray(values),
         ))
 
@@ -335,10 +429,61 @@ class SafetyController:
         return mask
 
     def _index(self, t: int) -> int:
-        return min(time_step(t), self.horizon)
+        """The stored layer of time ``t`` (the tables' first index)."""
+        return int(self._layer_of[min(time_step(t), self.horizon)])
 
     def __repr__(self) -> str:
         return (
             f"SafetyController(states={self.n_states}, actions={self.n_actions}, T={self.horizon}, "
+            f"layers={self.n_layers}, "
             f"|dom(C_0)|={int(self._domains[0].sum())})"
         )
+
+
+class TimeLayers(NamedTuple):
+    """Any controller's per-time tables for t = 0..T, each distinct layer once (see :func:`time_layers`).
+
+    ``layer_of[min(t, T)]`` is the layer of time t; ``allowed`` is C_t as int8
+    rows (L, S, A); ``values[layer]`` and ``unmet[layer]`` are the
+    controller's own read-only ``action_values`` and ``unmet_states`` arrays.
+    """
+
+    layer_of: np.ndarray
+    allowed: np.ndarray
+    values: tuple[np.ndarray, ...]
+    unmet: tuple[np.ndarray, ...]
+
+
+def time_layers(controller: Any) -> TimeLayers:
+    """The tables a game reads at every step, stored once per distinct layer of ``controller``.
+
+    A time step joins a stored layer when its three tables (``allowed_table``,
+    ``action_values``, ``unmet_states``) are the very arrays of that layer
+    (a :class:`SafetyController` hands out one array per layer, so this
+    costs nothing) or equal, element for element, to the previous time's.
+    So the exact controller of a gate opening at T = 100 gives its handful of
+    layers, and a controller whose tables change with every t gives T + 1.
+    """
+    layer_of = np.empty(controller.horizon + 1, dtype=np.int64)
+    stored: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # kept alive, so their memory is not reused
+    by_memory: dict[tuple, int] = {}
+    for t in range(controller.horizon + 1):
+        tables = tuple(np.asarray(table) for table in (
+            controller.allowed_table(t), controller.action_values(t), controller.unmet_states(t)))
+        key = tuple(map(_memory_key, tables))
+        layer = by_memory.get(key)
+        if layer is None and t > 0 and all(map(np.array_equal, tables, stored[layer_of[t - 1]])):
+            layer = int(layer_of[t - 1])
+        if layer is None:
+            layer = len(stored)
+            stored.append(tables)
+            by_memory[key] = layer
+        layer_of[t] = layer
+    layer_of.setflags(write=False)
+    allowed = np.stack([tables[0] for tables in stored]).astype(np.int8)
+    return TimeLayers(layer_of, allowed, tuple(tables[1] for tables in stored), tuple(tables[2] for tables in stored))
+
+
+def _memory_key(a: np.ndarray) -> tuple:
+    """What makes two arrays views of the same elements: memory address, layout and type."""
+    return (a.__array_interface__["data"][0], a.shape, a.strides, a.dtype.str)

@@ -137,7 +137,7 @@ from pettingzoo.utils import wrappers
 
 from shieldgame.arenas.base import action_names_of, integer, real
 from shieldgame.arenas.fingerprint import arena_fingerprint, has_safety_model
-from shieldgame.controller import PreconditionError, SafetyController
+from shieldgame.controller import PreconditionError, SafetyController, time_layers
 from shieldgame.protocol import AGENTS, LEARNER, SHIELD, Outcome
 from shieldgame.controller_protocol import Controller
 
@@ -344,11 +344,10 @@ class raw_env(AECEnv):
         self._arena_reports_position = hasattr(base, "state") and hasattr(base, "t")
         # Under an exact controller an allowed action cannot collide: one that does breaks the model.
         self._exact = bool(controller.exact)
-        # C_t for t = 0..T as int8 rows, for the same reason (T + 1 layers, S x A each).
-        self._safe = np.stack([controller.allowed_table(t) for t in range(controller.horizon + 1)]).astype(np.int8)
-        # The value of each action and where no action met the threshold, for the step record.
-        self._values = np.stack([controller.action_values(t) for t in range(controller.horizon + 1)])
-        self._unmet = np.stack([controller.unmet_states(t) for t in range(controller.horizon + 1)])
+        # C_t as int8 rows, for the same reason, with the value of each action and where no action
+        # met the threshold (for the step record): once per distinct layer of the controller's
+        # tables (a gate opening at T gives a few, not T + 1); _layer_of[min(t, T)] is t's layer.
+        self._layer_of, self._safe, self._values, self._unmet = time_layers(controller)
         self._zero_mask = np.zeros(n_actions, dtype=np.int8)
 
         self.possible_agents = list(AGENTS)
@@ -411,7 +410,7 @@ class raw_env(AECEnv):
     # -- masks -------------------------------------------------------------
     def safe_mask(self) -> np.ndarray:
         """C_t(s) of the current state and time as int8 (all zeros outside dom(C_t))."""
-        return self._safe[min(self.t, self.controller.horizon), self.state_index].copy()
+        return self._safe[self._layer_of[min(self.t, self.controller.horizon)], self.state_index].copy()
 
     def legal_mask(self, agent: str) -> np.ndarray:
         """The moves ``agent`` may make now (int8): Enab_F(s) for the learner, see the table for the shield."""
@@ -536,7 +535,7 @@ class raw_env(AECEnv):
                     "was reset or stepped behind the game's back (another game or a direct call), so C_t(s) of the "
                     f"game's state says nothing about it; action {applied} was not executed. reset() the game"
                 )
-        layer = min(t, self.controller.horizon)
+        layer = self._layer_of[min(t, self.controller.horizon)]
         verified = bool(self._safe[layer, state, applied])
         next_state, reward, terminated, truncated, arena_info = self.arena.step(applied)
         next_state, reward = self._check_arena_step(state, applied, next_state, reward)
@@ -569,8 +568,8 @@ class raw_env(AECEnv):
             "applied": applied,
             "intervened": intervened,
             "verified_safe": verified,
-            "value": float(self._values[layer, state, applied]),
-            "below_threshold": bool(self._unmet[layer, state]),
+            "value": float(self._values[layer][state, applied]),
+            "below_threshold": bool(self._unmet[layer][state]),
             "collision": collision,
             "goal": bool(arena_info.get("goal", False)),
             "modelled": bool(arena_info.get("modelled", True)),

@@ -189,6 +189,9 @@ class ProbabilisticController:
         self._allowed, self._unmet, self._fallback = self._masks(values, enabled)
         self._domains = self._allowed.any(axis=2)
         self._domains.setflags(write=False)
+        # One layer per time step (the values differ from t to t): what the shared verified-safe loop reads.
+        self._layer_of = np.arange(self.horizon + 1, dtype=np.int64)
+        self._layer_of.setflags(write=False)
         self._safe_actions: dict[int, np.ndarray] = {}
 
     @classmethod

@@ -20,6 +20,9 @@ class SampleModel:
       reward:     float64 (S, A).
       terminal:   bool (S, A), whether the observed transition ended the episode
                   (a goal or a collision), so planning does not bootstrap past it.
+      revision:   how many times :meth:`update` has run, so a learner that keeps
+                  its own list of the observed pairs can tell, without scanning
+                  the arrays, that someone else recorded a transition.
     """
 
     def __init__(self, n_states: int, n_actions: int) -> None:
@@ -30,6 +33,7 @@ class SampleModel:
         self.next_state = np.full((n_states, n_actions), -1, dtype=np.int64)
         self.reward = np.zeros((n_states, n_actions), dtype=np.float64)
         self.terminal = np.zeros((n_states, n_actions), dtype=bool)
+        self.revision = 0
 
     # -- queries -----------------------------------------------------------
     def __call__(self, state: int, action: int) -> tuple[float, int] | None:
@@ -78,6 +82,7 @@ class SampleModel:
         self.next_state[state, action] = next_state
         self.reward[state, action] = reward
         self.terminal[state, action] = bool(terminal)
+        self.revision += 1
 
     def copy(self) -> "SampleModel":
         other = SampleModel(self.n_states, self.n_actions)
