@@ -719,14 +719,20 @@ class DynaQ:
         model's arrays are not watched (the kernels range-check what they read).
         """
         arrays = q, model, pairs, n_pairs, rng = self._kernel_arrays()
-        if self._pairs_agree_with is not None and self._pairs_agree_with == self._agreement(model, pairs, n_pairs):
+        agreed = getattr(self, "_pairs_agree_with", None)  # absent in a learner pickled before it existed
+        if agreed is not None and agreed == self._agreement(model, pairs, n_pairs):
             return arrays
+        self._match_pairs_to_model(model, pairs, n_pairs)
+        self._note_pairs_agree(model, pairs, n_pairs)
+        return arrays
+
+    def _match_pairs_to_model(self, model: ModelArrays, pairs: np.ndarray, n_pairs: np.ndarray) -> None:
+        """The whole-model comparison of :meth:`_sync_pairs`: append the model's pairs the list lacks."""
         known = model.next_state >= 0
         n_known = int(np.count_nonzero(known))
         n_listed = int(n_pairs[0])
         if n_known == n_listed:
-            self._note_pairs_agree(model, pairs, n_pairs)
-            return arrays
+            return
         if not 0 <= n_listed <= len(pairs):
             raise ValueError(f"{type(self).__name__}._n_pairs is {n_listed}, outside 0..{len(pairs)}")
         listed_codes = pairs[:n_listed]
@@ -741,14 +747,18 @@ class DynaQ:
         pairs[:] = 0
         pairs[: len(codes)] = codes
         n_pairs[0] = len(codes)
-        self._note_pairs_agree(model, pairs, n_pairs)
-        return arrays
 
-    def _agreement(self, model: ModelArrays, pairs: np.ndarray, n_pairs: np.ndarray) -> tuple[Any, ...]:
-        """What the planning list's agreement with the model depends on (objects compared by identity)."""
+    def _agreement(self, model: ModelArrays, pairs: np.ndarray, n_pairs: np.ndarray) -> tuple[Any, ...] | None:
+        """What the planning list's agreement with the model depends on (objects compared by identity).
+
+        None for a model without an integer ``revision``: its updates cannot
+        be seen without a scan, so every sync compares the whole model.
+        """
         owner = self._model
-        return (_Same(owner), getattr(owner, "revision", None), _Same(model.next_state), _Same(pairs),
-                _Same(n_pairs), int(n_pairs[0]))
+        revision = getattr(owner, "revision", None)
+        if type(revision) is not int:
+            return None
+        return (_Same(owner), revision, _Same(model.next_state), _Same(pairs), _Same(n_pairs), int(n_pairs[0]))
 
     def _note_pairs_agree(self, model: ModelArrays, pairs: np.ndarray, n_pairs: np.ndarray) -> None:
         """Record that the planning list lists exactly the model's observed pairs now."""
