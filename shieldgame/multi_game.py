@@ -401,9 +401,9 @@ class raw_multi_env(AECEnv):
             following = self._next_live(self.shields, i)
             if following is None:
                 self._execute()
+                self._accumulate_rewards()  # only an executed step pays rewards; the other moves pay nothing
             else:
                 self.agent_selection = following
-        self._accumulate_rewards()
         if self.render_mode == "human":
             self.render()
 
