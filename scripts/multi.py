@@ -132,7 +132,10 @@ def _episode(world: Any, method: str, learners: list[Any], controllers: dict[str
             config = PredictiveConfig(horizon=horizon, planning_steps=k)
             shields = predictive_shields(controllers[structure], world, players_learners, config, seed=seed)
     players = dict(zip(learner_names(n), players_learners)) | shields
-    trace = play_multi(game, players, episodes=1, seed=seed)
+    try:
+        trace = play_multi(game, players, episodes=1, seed=seed)
+    finally:
+        game.close()  # the next method's game holds the same world
     episode = trace.episodes()[0]
     path = [list(r.joint) for r in trace] + ([list(trace[-1].next_joint)] if len(trace) else [])
     arrived_cells = {i: [r.joint[i] for r in trace if r.joint[i] >= 0] for i in range(n)}

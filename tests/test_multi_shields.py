@@ -74,6 +74,7 @@ def test_predictive_passes_the_corridor_without_collision(structure, corridor_le
     game = raw_multi_env(world, controller=controller)
     players = {"learner_0": learners[0], "learner_1": learners[1]} | shields
     trace = play_multi(game, players, episodes=1, seed=0)
+    game.close()
     summary = trace.summary()
     assert summary["collisions"] == 0 and summary["success_rate"] == 1.0
     assert summary["interventions"] > 0  # they would have met: the shields had to act
@@ -91,6 +92,7 @@ def test_predictive_passes_a_verified_safe_proposal(corridor_learners):
     game.step(learners[0].act(game.observe("learner_0")))
     game.step(learners[1].act(game.observe("learner_1")))
     observation = game.observe("shield_0")
+    game.close()
     applied = shield.act(observation)
     assert applied == observation["observation"][1] and shield.last_diagnostics["reason"] == "verified safe"
 
@@ -120,6 +122,7 @@ def test_predictive_answers_stay_in_the_mask_under_any_proposals(structure, corr
         else:
             action = int(rng.integers(world.n_actions))
         game.step(action)
+    game.close()
 
 
 def test_predictive_is_seeded(corridor_learners):
@@ -130,8 +133,10 @@ def test_predictive_is_seeded(corridor_learners):
         learners = [copy.deepcopy(l) for l in trained]
         shields = predictive_shields(controller, world, learners, PredictiveConfig(planning_steps=500, epsilon=0.3), seed=7)
         players = {"learner_0": learners[0], "learner_1": learners[1]} | shields
-        return [(r.joint, r.applied) for r in play_multi(raw_multi_env(world, controller=controller), players,
-                                                         episodes=2, seed=5)]
+        game = raw_multi_env(world, controller=controller)
+        records = [(r.joint, r.applied) for r in play_multi(game, players, episodes=2, seed=5)]
+        game.close()
+        return records
 
     assert run() == run()
 
