@@ -44,6 +44,10 @@ be where the game left it (joint state and time), it must move as the one
 step rule (``arena.joint_step``) says, and no learner may collide; each
 violation raises :class:`shieldgame.PreconditionError` naming it.
 
+A game holds its world until ``close()`` (as :mod:`shieldgame.game` holds its
+arena): a second game over the same world object, or ``copy.copy(game)``,
+raises ``ValueError``.
+
 ## Info
 
 After the world moves, ``infos`` of ``learner_i`` and ``shield_i`` hold the
@@ -76,6 +80,7 @@ from pettingzoo.utils import wrappers
 
 from shieldgame.arenas.base import STOP, integer, real
 from shieldgame.controller import PreconditionError
+from shieldgame.game import _claim, _release
 from shieldgame.joint_controller import STRUCTURES, controller_for
 from shieldgame.protocol import LEARNER, SHIELD, Outcome
 
@@ -106,14 +111,14 @@ def multi_env(arena: Any, *, illegal_reward: float = _DEFAULT_ILLEGAL_REWARD, **
     ``AssertOutOfBoundsWrapper`` and ``OrderEnforcingWrapper``; ``options``
     are those of :class:`raw_multi_env`.
     """
-    from shieldgame.game import _IndexActions
+    from shieldgame.game import _IndexActions, _OrderEnforcing
 
     illegal = real(illegal_reward, "illegal_reward")
     game: AECEnv = raw_multi_env(arena, **options)
     game = wrappers.TerminateIllegalWrapper(game, illegal_reward=illegal)
     game = _IndexActions(game)
     game = wrappers.AssertOutOfBoundsWrapper(game)
-    game = wrappers.OrderEnforcingWrapper(game)
+    game = _OrderEnforcing(game)
     return game
 
 
@@ -262,6 +267,9 @@ class raw_multi_env(AECEnv):
         self._rewards_set = False
         self._first_live = 0  # the learner that opens the current cycle
         self._answers_safe = True  # every answer of this cycle so far was in its safe mask
+        # Last: the game holds its world from here until close(), as the two-player game does.
+        _claim(self, base)
+        self._holds_arena = True
 
     # -- spaces ------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Space:
@@ -343,6 +351,9 @@ class raw_multi_env(AECEnv):
         return obs
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
+        if not self._holds_arena:  # closed: take the world back (unless another game holds it now)
+            _claim(self, self._world)
+            self._holds_arena = True
         options = dict(options or {})
         starts = options.pop("starts", None)
         if "start" in options and self.n_learners == 1:
@@ -448,6 +459,8 @@ class raw_multi_env(AECEnv):
         applied = tuple(STOP if joint[i] == LEFT else self.answers[i] for i in range(k))
         proposed = tuple(self.proposals)
         world = self._world
+        if not self._holds_arena:
+            raise ValueError("step() on a closed game: its arena is no longer held; reset() takes it back")
         if self.enforce_safety:
             # Nothing is executed from a world that was reset or stepped behind the game's back.
             w_state, w_t = getattr(world, "state", joint), getattr(world, "t", t)
@@ -565,7 +578,22 @@ class raw_multi_env(AECEnv):
         return text
 
     def close(self) -> None:
-        """Nothing to release."""
+        """Release the world, so that another game may be built over it."""
+        if getattr(self, "_holds_arena", False):
+            _release(self, self._world)
+            self._holds_arena = False
+
+    def __copy__(self) -> "raw_multi_env":
+        raise ValueError(
+            "copy.copy(game) would give two games over one arena object; "
+            "copy.deepcopy(game) or pickle copies the arena with the game"
+        )
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # deepcopy and unpickling: the copy holds its own copy of the world.
+        self.__dict__.update(state)
+        if self.__dict__.get("_holds_arena"):
+            _claim(self, self._world)
 
     def __str__(self) -> str:
         return self.metadata["name"]

@@ -300,3 +300,23 @@ def test_one_learner_game_plays_as_the_two_player_game(seed):
             for key in ("state", "next_state", "t", "proposed", "applied", "intervened", "verified_safe",
                         "collision", "goal"):
                 assert record[key] == expected_record[key], key
+
+
+def test_a_game_owns_its_world(controllers):
+    import copy
+
+    world = MultiGridArena(BAY)
+    game = raw_multi_env(world, controller=controllers("bay", "centralized"))
+    with pytest.raises(ValueError, match="already held"):
+        raw_multi_env(world, controller=controllers("bay", "centralized"))
+    with pytest.raises(ValueError, match="copy.copy"):
+        copy.copy(game)
+    twin = copy.deepcopy(game)  # copies the world with the game
+    assert twin.arena is not world
+    game.close()
+    other = raw_multi_env(world, controller=controllers("bay", "centralized"))  # released: a new game may hold it
+    other.reset()
+    other.close()
+    with pytest.raises(ValueError):
+        wrapped = multi_env(MultiGridArena(BAY), controller=controllers("bay", "centralized"))
+        copy.copy(wrapped)
