@@ -100,9 +100,18 @@ class _Base:
         self.n_cells = arena.n_cells
         self.horizon = arena.hazards_constant_from
         self.fingerprint = arena.fingerprint
+        self._last_cells: tuple[int, ...] | None = None
 
     def _layer(self, t: int) -> int:
         return min(time_step(t), self.horizon)
+
+    def _cells(self, joint: Sequence[int]) -> tuple[int, ...]:
+        """The checked joint state; the shields of one cycle ask about the same one, checked once."""
+        if joint.__class__ is tuple and joint == self._last_cells:
+            return self._last_cells
+        cells = self.arena.check_joint(joint)
+        self._last_cells = cells
+        return cells
 
     def _answered(self, joint: tuple[int, ...], answered: Sequence[int]) -> tuple[int, ...]:
         if isinstance(answered, (str, bytes)) or not isinstance(answered, (Sequence, np.ndarray)):
@@ -114,6 +123,8 @@ class _Base:
         for m, a in enumerate(answered):
             if joint[m] < 0:
                 out.append(STOP)  # a learner that left: its answer is ignored
+            elif a.__class__ is int and 0 <= a < self.n_actions:
+                out.append(a)
             else:
                 out.append(integer(a, f"answer of learner {m}", minimum=0, maximum=self.n_actions - 1))
         return tuple(out)
@@ -151,7 +162,7 @@ class _Base:
         Built from the masks, one learner after another (learners that left
         have every entry of their axis alike).
         """
-        cells = self.arena.check_joint(joint)
+        cells = self._cells(joint)
         out = np.zeros((self.n_actions,) * self.n_learners, dtype=bool)
 
         def fill(prefix: tuple[int, ...]) -> None:
@@ -321,6 +332,31 @@ def _centralized_mask(
                                       cells, actions, i + 1, t, base, target, arrival, collided, reached, rewards)
 
 
+@numba.njit(cache=True)
+def _centralized_table(
+    next_state: np.ndarray, hazard_schedule: np.ndarray, goals: np.ndarray,
+    step_reward: float, goal_reward: float, collision_reward: float,
+    cells: np.ndarray, t: int, base: int, target: np.ndarray, out: np.ndarray,
+) -> None:
+    """``out`` (n_actions ** k,), C order: whether each joint action collides with nothing and leads into ``target``."""
+    k = cells.shape[0]
+    n_actions = next_state.shape[1]
+    actions = np.empty(k, dtype=np.int64)
+    arrival = np.empty(k, dtype=np.int64)
+    collided = np.empty(k, dtype=np.bool_)
+    reached = np.empty(k, dtype=np.bool_)
+    rewards = np.empty(k, dtype=np.float64)
+    for index in range(out.shape[0]):
+        rest = index
+        for i in range(k - 1, -1, -1):  # learner k-1 is the last (fastest) digit
+            actions[i] = rest % n_actions if cells[i] >= 0 else 4
+            rest //= n_actions
+        out[index] = False
+        if not joint_step_kernel(next_state, hazard_schedule, goals, step_reward, goal_reward, collision_reward,
+                                 cells, actions, t, arrival, collided, reached, rewards):
+            out[index] = target[_encode_next(arrival, collided, reached, base)]
+
+
 class CentralizedController(_Base):
     """The maximal safe controller of the product world of k learners (exact, exponential in k).
 
@@ -359,7 +395,7 @@ class CentralizedController(_Base):
 
     def encode(self, joint: Sequence[int]) -> int:
         """The index of joint state ``joint`` in :meth:`domain`."""
-        cells = self.arena.check_joint(joint)
+        cells = self._cells(joint)
         return int(sum((c + 1) * self.base ** i for i, c in enumerate(cells)))
 
     def decode(self, code: int) -> tuple[int, ...]:
@@ -379,7 +415,7 @@ class CentralizedController(_Base):
         return bool(self._domains[self._layer(t), self.encode(joint)])
 
     def answer_mask(self, joint: Sequence[int], t: int, answered: Sequence[int]) -> np.ndarray:
-        cells = self.arena.check_joint(joint)
+        cells = self._cells(joint)
         prefix = self._answered(cells, answered)
         out = np.zeros(self.n_actions, dtype=bool)
         layer = self._layer(t)
@@ -389,9 +425,19 @@ class CentralizedController(_Base):
                           int(t), self.base, self._domains[min(layer + 1, self.horizon)], out)
         return out
 
+    def allowed_joint_actions(self, joint: Sequence[int], t: int) -> np.ndarray:
+        """bool ``(n_actions,) * k``: every joint action's :meth:`is_safe_joint`, in one compiled pass."""
+        cells = self._cells(joint)
+        out = np.zeros(self.n_actions ** self.n_learners, dtype=bool)
+        layer = self._layer(t)
+        if self._domains[layer, self.encode(cells)]:
+            _centralized_table(*self._args, np.array(cells, dtype=np.int64), int(t), self.base,
+                               self._domains[min(layer + 1, self.horizon)], out)
+        return out.reshape((self.n_actions,) * self.n_learners)
+
     def is_safe_joint(self, joint: Sequence[int], t: int, joint_action: Sequence[int]) -> bool:
         """Collision-free, and the successor is in the domain at ``t + 1`` (from a state in the domain at ``t``)."""
-        cells = self.arena.check_joint(joint)
+        cells = self._cells(joint)
         if not self.in_domain(cells, t):
             return False
         nxt, collisions = self.arena.joint_step(cells, joint_action, t)
@@ -473,6 +519,7 @@ class FactoredController(_Base):
         self._next = next_state.tolist()
         self._parking = parking.tolist()
         self._entering = entering.tolist()
+        self._memo: tuple | None = None
 
     @classmethod
     def for_arena(cls, arena: MultiGridArena) -> "FactoredController":
@@ -486,7 +533,7 @@ class FactoredController(_Base):
         return int(single._domains.nbytes + single._allowed.nbytes + self.parking.nbytes + self.entering.nbytes)
 
     def in_domain(self, joint: Sequence[int], t: int) -> bool:
-        cells = self.arena.check_joint(joint)
+        cells = self._cells(joint)
         parking = self._parking[self._layer(t)]
         return all(c < 0 or parking[c] for c in cells)
 
@@ -516,15 +563,21 @@ class FactoredController(_Base):
         return out
 
     def answer_mask(self, joint: Sequence[int], t: int, answered: Sequence[int]) -> np.ndarray:
-        cells = self.arena.check_joint(joint)
+        cells = self._cells(joint)
         prefix = self._answered(cells, answered)
         layer = self._layer(t)
-        if not self.in_domain(cells, t):
-            return np.zeros(self.n_actions, dtype=bool)
-        for m in range(len(prefix)):  # an earlier answer outside its own mask leaves no safe completion
-            if not self._mask_of(cells, layer, prefix[:m])[prefix[m]]:
-                return np.zeros(self.n_actions, dtype=bool)
-        return np.array(self._mask_of(cells, layer, prefix), dtype=bool)
+        # An earlier answer outside its own mask leaves no safe completion. The shields of one cycle
+        # ask in turn, each with one more answer: the previous call's mask decides the new answer.
+        memo = self._memo
+        if memo is not None and memo[0] is cells and memo[1] == layer and memo[2] == prefix[:-1] and prefix:
+            ok = memo[3] and memo[4][prefix[-1]]
+        else:
+            parking = self._parking[layer]
+            ok = all(c < 0 or parking[c] for c in cells) and all(
+                self._mask_of(cells, layer, prefix[:m])[prefix[m]] for m in range(len(prefix)))
+        mask = self._mask_of(cells, layer, prefix) if ok else [False] * self.n_actions
+        self._memo = (cells, layer, prefix, ok, mask)
+        return np.array(mask, dtype=bool)
 
     def __repr__(self) -> str:
         return f"FactoredController({self.n_learners} learners, {self.n_cells} cells, T={self.horizon})"

@@ -107,15 +107,18 @@ def brute_force_joint(ref: Reference) -> tuple[list[set], list[dict]]:
     def ok_now(joint, t):
         return not any(c >= 0 and ref.hazard(c, t) for c in joint)
 
-    def safe_actions(joint, t, target):
-        out = set()
-        for acts in actions:
-            nxt, col = reference_step(ref, joint, acts, t)
-            if not any(col) and nxt in target:
-                out.add(acts)
-        return out
-
     T = ref.horizon
+    outcomes: dict[tuple, list] = {}  # (joint, arrival layer) -> the next joint of each action, None on a collision
+
+    def safe_actions(joint, t, target):
+        key = (joint, min(t + 1, T))
+        if key not in outcomes:
+            outcomes[key] = []
+            for acts in actions:
+                nxt, col = reference_step(ref, joint, acts, t)
+                outcomes[key].append(None if any(col) else nxt)
+        return {acts for acts, nxt in zip(actions, outcomes[key]) if nxt is not None and nxt in target}
+
     domain = {j for j in states if ok_now(j, T)}
     while True:
         keep = {j for j in domain if safe_actions(j, T, domain)}
