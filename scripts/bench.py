@@ -517,6 +517,85 @@ def bench_controller_synthesis(quick: bool) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------
+# joint controllers for several learners
+# ---------------------------------------------------------------------------
+#: (structure, k, side) of the multi-synthesis table
+MULTI_SYNTHESIS_CASES = [("centralized", 2, 8), ("centralized", 3, 8)] + [("factored", k, 16) for k in range(2, 9)]
+MULTI_SYNTHESIS_TARGETS = {"centralized_k3_8x8_seconds": 2.0, "factored_k8_16x16_seconds": 1.0}
+#: where sections write their figures: beside the results file (main sets it from --out)
+FIGURES_DIR = RESULTS.parent
+
+
+def multi_world(side: int, k: int, seed: int = 0) -> Any:
+    """A random side x side map with k start/goal pairs, a tenth of its cells hazards, one gate opening at t = 3."""
+    return arenas.random_multi_map(side, side, k, seed, hazard_density=0.1, wall_density=0.05, gates=1, gate_open=3)
+
+
+def plot_multi_synthesis(rows: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_time, ax_mem) = plt.subplots(1, 2, figsize=(10, 4))
+    for structure, marker in (("centralized", "o"), ("factored", "s")):
+        mine = [r for r in rows if r["structure"] == structure]
+        label = f"{structure} ({mine[0]['side']}x{mine[0]['side']})"
+        ax_time.plot([r["k"] for r in mine], [r["seconds_median"] for r in mine], marker=marker, label=label)
+        ax_mem.plot([r["k"] for r in mine], [r["peak_mib"] for r in mine], marker=marker, label=label)
+    ax_time.axhline(MULTI_SYNTHESIS_TARGETS["centralized_k3_8x8_seconds"], color="C0", ls=":", lw=1,
+                    label="target centralized k=3 (2 s)")
+    ax_time.axhline(MULTI_SYNTHESIS_TARGETS["factored_k8_16x16_seconds"], color="C1", ls=":", lw=1,
+                    label="target factored k=8 (1 s)")
+    for ax, what in ((ax_time, "synthesis time, median (s)"), (ax_mem, "peak memory during synthesis (MiB)")):
+        ax.set_yscale("log")
+        ax.set_xlabel("learners k")
+        ax.set_ylabel(what)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("Joint controller synthesis against the number of learners")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+@section("multi-synthesis")
+def bench_multi_synthesis(quick: bool) -> dict[str, Any]:
+    """Centralized (k = 2, 3 on 8x8) and factored (k = 2..8 on 16x16) joint controller synthesis: time and memory."""
+    import tracemalloc
+
+    from shieldgame.joint_controller import controller_for
+
+    repeats = 3 if quick else 7
+    controller_for(multi_world(4, 2), "centralized")  # compile (or load from the cache) outside the timings
+    controller_for(multi_world(4, 2), "factored")
+    rows = []
+    for structure, k, side in MULTI_SYNTHESIS_CASES:
+        world = multi_world(side, k)
+        seconds, times, ctrl = median_seconds(lambda: controller_for(world, structure), repeats)
+        tracemalloc.start()
+        controller_for(world, structure)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        rows.append({"structure": structure, "k": k, "side": side, "cells": side * side, "T": ctrl.horizon,
+                     "joint_states": (side * side + 1) ** k if structure == "centralized" else None,
+                     "seconds_median": seconds, "seconds_min": min(times), "table_mib": ctrl.nbytes / 2**20,
+                     "peak_mib": peak / 2**20})
+    centralized = next(r for r in rows if (r["structure"], r["k"]) == ("centralized", 3))
+    factored = next(r for r in rows if (r["structure"], r["k"]) == ("factored", 8))
+    figure = FIGURES_DIR / "multi_synthesis.png"
+    plot_multi_synthesis(rows, figure)
+    return {
+        "repeats": repeats, "rows": rows, "figure": str(figure), **MULTI_SYNTHESIS_TARGETS,
+        "centralized_k3_8x8_median": centralized["seconds_median"],
+        "factored_k8_16x16_median": factored["seconds_median"],
+        "meets_centralized_target": centralized["seconds_median"] < MULTI_SYNTHESIS_TARGETS["centralized_k3_8x8_seconds"],
+        "meets_factored_target": factored["seconds_median"] < MULTI_SYNTHESIS_TARGETS["factored_k8_16x16_seconds"],
+    }
+
+
+# ---------------------------------------------------------------------------
 # the probabilistic controller: safety values and the δ-mask
 # ---------------------------------------------------------------------------
 def slippery_lake(side: int, hole_fraction: float = 0.1, seed: int = 0) -> Any:
@@ -1022,6 +1101,11 @@ ROW_COLUMNS: dict[str, list[tuple[str, str]]] = {
         ("n safe", "verified_safe.n"), ("safe mean ms", "verified_safe.mean_ms"), ("safe med", "verified_safe.median_ms"),
         ("safe p90", "verified_safe.p90_ms"), ("all med ms", "decision.median_ms"), ("all p90", "decision.p90_ms"),
     ],
+    "multi-synthesis": [
+        ("structure", "structure"), ("k", "k"), ("grid", "side"), ("T", "T"), ("joint states", "joint_states"),
+        ("median s", "seconds_median"), ("min s", "seconds_min"), ("tables MiB", "table_mib"),
+        ("peak MiB", "peak_mib"),
+    ],
     "planners": [
         ("world", "world"), ("N", "N"), ("n", "converged.n"), ("sampler med ms", "sampler_K3000.median_ms"),
         ("converged med ms", "converged.median_ms"), ("speed-up", "speedup_median"),
@@ -1115,6 +1199,8 @@ def main(argv: list[str] | None = None) -> int:
         results_set(args.out, argv).prepare()
     except (ResultSetError, ValueError) as err:
         parser.error(f"--out {str(args.out)!r}: {err}")
+    global FIGURES_DIR
+    FIGURES_DIR = args.out.parent
     machine = {"python": platform.python_version(), "machine": platform.machine(), "processor": platform.processor(),
                "numpy": np.__version__}
     results: dict[str, Any] = {}
