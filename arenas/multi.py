@@ -44,7 +44,7 @@ learner that had already left.
 >>> from shieldgame import arenas
 >>> world = arenas.make_multi("multi-corridor")
 >>> world.n_learners, world.starts, world.goals
-(2, (9, 17), (16, 10))
+(2, (10, 16), (17, 9))
 >>> world.joint_step((12, 13), (arenas.RIGHT, arenas.LEFT), t=0)   # a swap
 ((-1, -1), (True, True))
 >>> world.joint_step((12, 13), (arenas.RIGHT, arenas.RIGHT), t=0)  # following into a vacated cell
@@ -323,6 +323,7 @@ class MultiGridArena(gymnasium.Env):
         self._reached = np.empty(self.n_learners, dtype=np.bool_)
         self._rewards = np.empty(self.n_learners, dtype=np.float64)
         self._state: tuple[int, ...] | None = None
+        self._checked_joint: tuple[int, ...] | None = None
         self._t = 0
         self._done = False
 
@@ -380,6 +381,8 @@ class MultiGridArena(gymnasium.Env):
 
     def check_joint(self, joint: Sequence[int]) -> tuple[int, ...]:
         """``joint`` as a tuple of ints after checking it is a joint state of this world."""
+        if joint.__class__ is tuple and joint == self._checked_joint:
+            return self._checked_joint  # the state of this step, asked about by every seat of the game
         if isinstance(joint, (str, bytes)) or not isinstance(joint, (Sequence, np.ndarray)):
             raise ValueError(f"joint state must be a sequence of {self.n_learners} cells, got {joint!r}")
         if len(joint) != self.n_learners:
@@ -394,6 +397,7 @@ class MultiGridArena(gymnasium.Env):
                     raise ValueError(f"joint state {cells!r} puts learners {seen[c]} and {i} in cell {c}; "
                                      "expected at most one learner per cell")
                 seen[c] = i
+        self._checked_joint = cells
         return cells
 
     def check_joint_action(self, joint_action: Sequence[int], joint: Sequence[int] | None = None) -> tuple[int, ...]:
@@ -407,8 +411,10 @@ class MultiGridArena(gymnasium.Env):
         for i, a in enumerate(joint_action):
             if joint is not None and joint[i] < 0:
                 out.append(STOP)  # a learner that left: its action is ignored
-                continue
-            out.append(integer(a, f"action of learner {i}", minimum=0, maximum=self.n_actions - 1))
+            elif a.__class__ is int and 0 <= a < self.n_actions:
+                out.append(a)
+            else:
+                out.append(integer(a, f"action of learner {i}", minimum=0, maximum=self.n_actions - 1))
         return tuple(out)
 
     def _kernel_step(self, cells: tuple[int, ...], actions: tuple[int, ...], t: int) -> bool:

@@ -191,13 +191,38 @@ def test_centralized_refuses_what_does_not_fit(monkeypatch):
     FactoredController.for_arena(arenas.make_multi("multi-crossroads"))
 
 
+def _both_can_finish(world: MultiGridArena) -> bool:
+    """Whether safe joint actions lead from the starts to every learner at its goal (breadth-first search)."""
+    ctrl = CentralizedController.for_arena(world)
+    assert world.hazards_constant_from == 0
+    seen, frontier = {world.starts}, [world.starts]
+    while frontier:
+        joint = frontier.pop()
+        if all(c < 0 for c in joint):
+            return True
+        for actions in np.argwhere(ctrl.allowed_joint_actions(joint, 0)):
+            nxt, _ = world.joint_step(joint, tuple(int(a) for a in actions), 0)
+            if nxt not in seen:
+                seen.add(nxt)
+                frontier.append(nxt)
+    return False
+
+
+def test_in_the_corridor_the_learners_must_pass_each_other_in_the_bay():
+    world = arenas.make_multi("multi-corridor")
+    assert _both_can_finish(world)
+    blocked = MultiGridArena(world.multi_layout.to_text().replace("XXXX.XXXX", "XXXXXXXXX"))
+    assert CentralizedController.for_arena(blocked).in_domain(blocked.starts, 0)  # safe, but stuck
+    assert not _both_can_finish(blocked)
+
+
 def test_the_corridor_is_passable_under_both_structures():
     world = arenas.make_multi("multi-corridor")
     for ctrl in (CentralizedController.for_arena(world), FactoredController.for_arena(world)):
         # learner 0 waits in the bay while learner 1 passes below it
         joint, t = world.starts, 0
-        plan = ([(RIGHT, LEFT)] * 3 + [(RIGHT, STOP), (UP, STOP)] + [(STOP, LEFT)] * 4
-                + [(DOWN, STOP)] + [(RIGHT, STOP)] * 3)
+        plan = ([(RIGHT, LEFT)] * 2 + [(RIGHT, STOP), (UP, STOP)] + [(STOP, LEFT)] * 5
+                + [(DOWN, STOP)] + [(RIGHT, STOP)] * 4)
         for actions in plan:
             assert ctrl.is_safe_joint(joint, t, actions), (joint, t, actions)
             joint, collisions = world.joint_step(joint, actions, t)

@@ -202,14 +202,14 @@ def test_shipped_maps():
             assert optimal_steps(w.learner_arena(i), w.starts[i]) is not None
     with pytest.raises(ValueError, match="unknown multi-learner arena"):
         arenas.make_multi("multi-nowhere")
-    assert corridor.render_ansi(corridor.starts, 0) == "t=0\nXXXX.XXXX\n1b.....a2\nXXXXXXXXX\n"
+    assert corridor.render_ansi(corridor.starts, 0) == "t=0\nXXXX.XXXX\nb1.....2a\nXXXXXXXXX\n"
 
 
 def test_learners_of_the_corridor_collide_on_their_own_shortest_paths():
     w = arenas.make_multi("multi-corridor")
     w.reset()
     collided = False
-    for _ in range(7):
+    for _ in range(6):
         joint, _, terminated, _, info = w.step((RIGHT, LEFT))
         collided |= any(info["collisions"])
         if all(terminated):
@@ -235,3 +235,12 @@ def test_random_map_arguments_are_checked():
         arenas.random_multi_map(4, 4, 2, 0, hazard_density=1.5)
     gated = arenas.random_multi_map(5, 5, 2, 1, gates=2, gate_open=4)
     assert len(gated.gate_open) == 2 and set(gated.gate_open.values()) == {4}
+
+
+def test_the_module_docstring_examples_hold():
+    import doctest
+
+    import shieldgame.arenas.multi as module
+
+    result = doctest.testmod(module)
+    assert result.attempted >= 4 and result.failed == 0
