@@ -381,7 +381,7 @@ class MultiGridArena(gymnasium.Env):
 
     def check_joint(self, joint: Sequence[int]) -> tuple[int, ...]:
         """``joint`` as a tuple of ints after checking it is a joint state of this world."""
-        if joint.__class__ is tuple and joint == self._checked_joint:
+        if joint.__class__ is tuple and joint == self._checked_joint and all(c.__class__ is int for c in joint):
             return self._checked_joint  # the state of this step, asked about by every seat of the game
         if isinstance(joint, (str, bytes)) or not isinstance(joint, (Sequence, np.ndarray)):
             raise ValueError(f"joint state must be a sequence of {self.n_learners} cells, got {joint!r}")

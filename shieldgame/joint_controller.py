@@ -107,7 +107,7 @@ class _Base:
 
     def _cells(self, joint: Sequence[int]) -> tuple[int, ...]:
         """The checked joint state; the shields of one cycle ask about the same one, checked once."""
-        if joint.__class__ is tuple and joint == self._last_cells:
+        if joint.__class__ is tuple and joint == self._last_cells and all(c.__class__ is int for c in joint):
             return self._last_cells
         cells = self.arena.check_joint(joint)
         self._last_cells = cells

@@ -244,3 +244,10 @@ def test_the_module_docstring_examples_hold():
 
     result = doctest.testmod(module)
     assert result.attempted >= 4 and result.failed == 0
+
+
+def test_a_joint_state_checked_before_is_still_checked_by_type():
+    w = world(LANES)
+    assert w.joint_step((1, 8), (STOP, STOP), 0)[0] == (1, 8)
+    with pytest.raises(ValueError, match="cell of learner 0"):
+        w.joint_step((True, 8), (STOP, STOP), 0)  # equal to (1, 8), but a bool is not a cell
