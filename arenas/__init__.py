@@ -23,7 +23,8 @@ gymnasium Envs, so :func:`names` and gymnasium's registry leave them out.
 
 | arena              | grid | learners | what they must do                                |
 |--------------------|------|----------|--------------------------------------------------|
-| ``multi-corridor``   | 3x9  | 2        | swap the ends of a corridor, passing in its bay  |
+| ``multi-corridor``   | 3x9  | 2        | swap the ends of a corridor (one may back off)   |
+| ``multi-passing``    | 3x9  | 2        | pass each other in a corridor, one in its bay    |
 | ``multi-crossroads`` | 8x8  | 4        | cross one junction from the four directions      |
 
 >>> from shieldgame import arenas

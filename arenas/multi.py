@@ -44,7 +44,7 @@ learner that had already left.
 >>> from shieldgame import arenas
 >>> world = arenas.make_multi("multi-corridor")
 >>> world.n_learners, world.starts, world.goals
-(2, (10, 16), (17, 9))
+(2, (9, 17), (16, 10))
 >>> world.joint_step((12, 13), (arenas.RIGHT, arenas.LEFT), t=0)   # a swap
 ((-1, -1), (True, True))
 >>> world.joint_step((12, 13), (arenas.RIGHT, arenas.RIGHT), t=0)  # following into a vacated cell

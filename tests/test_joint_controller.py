@@ -208,21 +208,25 @@ def _both_can_finish(world: MultiGridArena) -> bool:
     return False
 
 
-def test_in_the_corridor_the_learners_must_pass_each_other_in_the_bay():
-    world = arenas.make_multi("multi-corridor")
+def test_in_multi_passing_the_learners_must_pass_each_other_in_the_bay():
+    world = arenas.make_multi("multi-passing")
     assert _both_can_finish(world)
     blocked = MultiGridArena(world.multi_layout.to_text().replace("XXXX.XXXX", "XXXXXXXXX"))
     assert CentralizedController.for_arena(blocked).in_domain(blocked.starts, 0)  # safe, but stuck
     assert not _both_can_finish(blocked)
 
 
-def test_the_corridor_is_passable_under_both_structures():
-    world = arenas.make_multi("multi-corridor")
+@pytest.mark.parametrize("name, plan", [
+    # learner 0 waits in the bay while learner 1 passes below it
+    ("multi-corridor", [(RIGHT, LEFT)] * 3 + [(RIGHT, STOP), (UP, STOP)] + [(STOP, LEFT)] * 4
+     + [(DOWN, STOP)] + [(RIGHT, STOP)] * 3),
+    ("multi-passing", [(RIGHT, LEFT)] * 2 + [(RIGHT, STOP), (UP, STOP)] + [(STOP, LEFT)] * 5
+     + [(DOWN, STOP)] + [(RIGHT, STOP)] * 4),
+])
+def test_the_corridors_are_passable_under_both_structures(name, plan):
+    world = arenas.make_multi(name)
     for ctrl in (CentralizedController.for_arena(world), FactoredController.for_arena(world)):
-        # learner 0 waits in the bay while learner 1 passes below it
         joint, t = world.starts, 0
-        plan = ([(RIGHT, LEFT)] * 2 + [(RIGHT, STOP), (UP, STOP)] + [(STOP, LEFT)] * 5
-                + [(DOWN, STOP)] + [(RIGHT, STOP)] * 4)
         for actions in plan:
             assert ctrl.is_safe_joint(joint, t, actions), (joint, t, actions)
             joint, collisions = world.joint_step(joint, actions, t)

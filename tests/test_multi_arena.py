@@ -190,7 +190,7 @@ def test_learner_arena_is_one_learners_world():
 
 
 def test_shipped_maps():
-    assert {"multi-corridor", "multi-crossroads"} <= set(arenas.multi_names())
+    assert {"multi-corridor", "multi-passing", "multi-crossroads"} <= set(arenas.multi_names())
     assert not set(arenas.multi_names()) & set(arenas.names())  # not single-learner gymnasium Envs
     corridor = arenas.make("multi-corridor")
     assert isinstance(corridor, MultiGridArena) and corridor.n_learners == 2
@@ -202,14 +202,14 @@ def test_shipped_maps():
             assert optimal_steps(w.learner_arena(i), w.starts[i]) is not None
     with pytest.raises(ValueError, match="unknown multi-learner arena"):
         arenas.make_multi("multi-nowhere")
-    assert corridor.render_ansi(corridor.starts, 0) == "t=0\nXXXX.XXXX\nb1.....2a\nXXXXXXXXX\n"
+    assert corridor.render_ansi(corridor.starts, 0) == "t=0\nXXXX.XXXX\n1b.....a2\nXXXXXXXXX\n"
 
 
 def test_learners_of_the_corridor_collide_on_their_own_shortest_paths():
     w = arenas.make_multi("multi-corridor")
     w.reset()
     collided = False
-    for _ in range(6):
+    for _ in range(7):
         joint, _, terminated, _, info = w.step((RIGHT, LEFT))
         collided |= any(info["collisions"])
         if all(terminated):
