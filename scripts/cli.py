@@ -4,6 +4,7 @@
     shieldgame multi ...                several learners in one world, k-learner shields
     shieldgame demo ...                 watch a shielded episode, save a GIF
     shieldgame train ...                train a learner, write a checkpoint
+    shieldgame sweep GRID.toml ...      an experiment grid, locally or on Ray (resumable)
     shieldgame bench ...                the performance benchmark
     shieldgame worlds ...               shields on toy_text and MiniGrid worlds
     shieldgame soak ...                 the long safety stress run
@@ -20,6 +21,7 @@ import sys
 COMMANDS = {
     "reproduce": "shieldgame.scripts.reproduce",
     "multi": "shieldgame.scripts.multi",
+    "sweep": "shieldgame.scripts.sweep",
     "demo": "shieldgame.scripts.demo",
     "train": "shieldgame.scripts.train",
     "bench": "shieldgame.scripts.bench",

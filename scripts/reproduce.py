@@ -106,10 +106,10 @@ from shieldgame.scripts.reproduce_report import (
     render_markdown, render_sweep_markdown, shielded_collisions, sweep_table, table, to_json,
 )
 from shieldgame.scripts.resultset import ResultSet, ResultSetError
+from shieldgame.scripts.reproduce_grid import collect_grid, collect_sweep_grid
 from shieldgame.scripts.reproduce_runs import (
     ARENAS, DEFAULT_EPSILON, DEFAULT_JOBS, DEFAULT_K, DEFAULT_TOLERANCE, DEFAULT_MAX_STEPS, FULL_SEEDS, QUICK_QNETWORK_SEEDS,
-    QUICK_SEEDS, SWEEP_EPSILONS, SWEEP_KS, SWEEP_SEEDS, SWEEP_TOLERANCES, Settings, SweepSettings, collect,
-    collect_sweep,
+    QUICK_SEEDS, SWEEP_EPSILONS, SWEEP_KS, SWEEP_SEEDS, SWEEP_TOLERANCES, Settings, SweepSettings, collect_sweep,
 )
 
 __all__ = ["build_parser", "parse_args", "main"]
@@ -303,7 +303,9 @@ def main(argv: list[str] | None = None) -> int:
                 ss = SweepSettings(seeds=seeds, epsilons=tuple(args.sweep_epsilons), max_steps=args.max_steps,
                                    arenas=args.arenas, planner=args.planner, tolerances=tuple(args.sweep_tolerance))
             stem = results.name
-            result = sweep_table(ss, collect_sweep(ss, args.jobs, progress))
+            # the K/ε sweep is a shipped grid; the converged planner's tolerance sweep keeps its own loop
+            gather = collect_sweep_grid if ss.planner == "sampler" else collect_sweep
+            result = sweep_table(ss, gather(ss, args.jobs, progress))
             wall = time.perf_counter() - tic
             data = {f"{stem}.json": to_json(result).encode(),
                     f"{stem}.md": render_sweep_markdown(ss, result, wall, command).encode()}
@@ -314,7 +316,7 @@ def main(argv: list[str] | None = None) -> int:
                                 k=args.k, epsilon=args.epsilon, max_steps=args.max_steps,
                                 qnetwork_episodes=args.qnetwork_episodes, arenas=args.arenas,
                                 planner=args.planner, tolerance=args.tolerance, window_margin=args.window_margin)
-            collected = collect(settings, args.jobs, progress)
+            collected = collect_grid(settings, args.jobs, progress)  # the shipped grid grids/table2.toml
             result = table(settings, collected)
             wall = time.perf_counter() - tic
             data = {"table2.json": to_json(result).encode(),

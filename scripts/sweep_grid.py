@@ -1,0 +1,480 @@
+"""Experiment grids: the TOML file of ``shieldgame sweep``, checked and expanded into runs.
+
+A grid names the worlds, the seeds, the learners and the shields, each
+learner or shield with fixed options and optional ``axes`` (option -> list of
+values, expanded as a product), and the deployment protocol. A *run* is one
+training (world, learner configuration, seed) followed by the deployments of
+every shield configuration that shares that learner, from every start cell;
+each deployment is one row of the results table.
+
+Every run is keyed by a hash of its configuration (:attr:`RunSpec.key`), so a
+result stored under that key belongs to exactly that configuration: a sweep
+resumed or extended (more seeds, another world) reruns only the keys it does
+not find.
+
+Seeds. Training uses ``derived_seed(arena_key(world), seed, learner.seed_key)``
+and a deployment ``derived_seed(arena_key(world), seed, *shield.seed_keys,
+start)`` (:func:`shieldgame.scripts.reproduce_runs.derived_seed`): a
+function of the configuration alone, never of the order in which runs
+finish, so every backend and every ``--jobs`` give the same rows. The shipped
+``table2.toml`` gives each method the keys the reproduction has always used.
+
+The grid file (``shieldgame sweep --example`` prints a commented one)::
+
+    name = "mine"                     # the result set's name (files mine.csv, ...)
+    worlds = ["paper-obstacle", "CliffWalking-v1"]
+    seeds = 10                        # 0..9, or a list [0, 4, 7]
+
+    [protocol]
+    train_phase = "train"             # where learners train (a learner may override)
+    test_phase = "test"               # where shields deploy
+    max_steps = 100                   # a deployment episode's step limit (beyond it: stuck)
+    starts = "default"                # the paper's cells, else the map's S cells; or a list of 0-based cells
+
+    [[learner]]
+    name = "dyna-q"
+    kind = "dyna-q"                   # shieldgame.agents.learner_names()
+    options = { episodes = 2000 }     # the learner's config fields
+
+    [[shield]]
+    name = "predictive"
+    kind = "predictive"               # pass-through | fallback | predictive
+    options = { epsilon = 0.1 }       # PredictiveConfig fields
+    axes = { horizon = [0, 1, 2], planning_steps = [300, 3000] }
+
+    [summary]
+    group_by = ["world", "shield.horizon", "shield.planning_steps"]
+    plot_axis = "shield.planning_steps"
+    metrics = ["success", "ratio", "seconds_per_step"]
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import tomllib
+import zlib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "GridError", "LearnerSpec", "ShieldSpec", "Protocol", "Summary", "Grid", "RunSpec", "METRICS",
+    "DEFAULT_METRICS", "SHIELD_KINDS", "load_grid", "parse_grid", "shipped_grid", "shipped_grid_path",
+    "example_text", "RUN_FORMAT",
+]
+
+#: Bumped whenever a run's rows would change for the same configuration (it enters every run key).
+RUN_FORMAT = 1
+
+SHIELD_KINDS = ("pass-through", "fallback", "predictive")
+
+#: The numeric per-deployment columns a summary or a plot can take (timings contain ``seconds``).
+METRICS: dict[str, str] = {
+    "success": "reached the goal without a collision (0/1)",
+    "ratio": "time steps / optimal time steps, successful runs only",
+    "collision": "entered a hazard (0/1)",
+    "stuck": "neither goal nor collision within max_steps (0/1)",
+    "steps": "real time steps of the episode",
+    "interventions": "steps on which the shield changed the proposal",
+    "planned_steps": "steps on which a predictive shield planned",
+    "backups": "planning backups over the episode",
+    "seconds_per_step": "decision time (learner + shield) per time step",
+    "planning_seconds": "decision time of the planning steps over their number",
+    "training_seconds": "the learner's training time (the same for every deployment of a run)",
+}
+DEFAULT_METRICS = ("success", "ratio", "collision", "stuck", "interventions", "seconds_per_step")
+
+_TOP_KEYS = {"name", "worlds", "seeds", "protocol", "learner", "shield", "summary"}
+_LEARNER_KEYS = {"name", "kind", "options", "axes", "train_phase", "seed_key", "seeds"}
+_SHIELD_KEYS = {"name", "kind", "options", "axes", "learners", "seed_keys"}
+_PROTOCOL_KEYS = {"train_phase", "test_phase", "max_steps", "starts"}
+_SUMMARY_KEYS = {"group_by", "plot_axis", "metrics"}
+
+
+class GridError(ValueError):
+    """A grid file that cannot be run; the message names the file and the entry."""
+
+
+def _freeze(value: Any) -> Any:
+    """TOML values as hashable, order-independent Python values (dicts become sorted item tuples)."""
+    if isinstance(value, Mapping):
+        return tuple(sorted((str(k), _freeze(v)) for k, v in value.items()))
+    if isinstance(value, (list, tuple)):
+        return tuple(_freeze(v) for v in value)
+    return value
+
+
+def _thaw(value: Any) -> Any:
+    if isinstance(value, tuple) and all(isinstance(v, tuple) and len(v) == 2 and isinstance(v[0], str)
+                                        for v in value) and value:
+        return {k: _thaw(v) for k, v in value}
+    if isinstance(value, tuple):
+        return [_thaw(v) for v in value]
+    return value
+
+
+@dataclass(frozen=True)
+class LearnerSpec:
+    """One learner configuration: ``kind`` built by ``agents.make_learner`` with ``options``, trained once per run."""
+
+    name: str
+    kind: str
+    options: tuple[tuple[str, Any], ...] = ()
+    train_phase: str | None = None  # None: the protocol's
+    seed_key: int = 0
+    seeds: int | None = None  # at most this many of the grid's seeds (the first ones)
+    base: str = ""  # the grid entry's name before its axes were expanded
+
+    @property
+    def option_dict(self) -> dict[str, Any]:
+        return {k: _thaw(v) for k, v in self.options}
+
+    def config(self) -> dict[str, Any]:
+        """What the run's rows depend on (the key's part)."""
+        return {"name": self.name, "kind": self.kind, "options": self.option_dict, "train_phase": self.train_phase,
+                "seed_key": self.seed_key}
+
+
+@dataclass(frozen=True)
+class ShieldSpec:
+    """One shield configuration deployed after the training of every learner it names."""
+
+    name: str
+    kind: str
+    options: tuple[tuple[str, Any], ...] = ()
+    learners: tuple[str, ...] = ()  # () : every learner
+    seed_keys: tuple[Any, ...] = ()  # () : (2, crc32 of the name)
+    base: str = ""
+
+    @property
+    def option_dict(self) -> dict[str, Any]:
+        return {k: _thaw(v) for k, v in self.options}
+
+    @property
+    def enforce(self) -> bool:
+        """The game refuses unsafe actions for every shield but the pass-through one (whose collisions are recorded)."""
+        return self.kind != "pass-through"
+
+    def applies_to(self, learner: LearnerSpec) -> bool:
+        return not self.learners or learner.name in self.learners or learner.base in self.learners
+
+    def resolved_seed_keys(self) -> tuple[int, ...]:
+        """The integers of the deployment seeds: given ones, option values (``"epsilon*1e6"`` scales), or defaults."""
+        if not self.seed_keys:
+            return (2, zlib.crc32(self.name.encode("utf-8")))
+        options = self.option_dict
+        out = []
+        for key in self.seed_keys:
+            if isinstance(key, int):
+                out.append(key)
+                continue
+            option, _, scale = str(key).partition("*")
+            value = options[option]
+            out.append(int(round(float(value) * float(scale))) if scale else int(value))
+        return tuple(out)
+
+    def config(self) -> dict[str, Any]:
+        return {"name": self.name, "kind": self.kind, "options": self.option_dict,
+                "seed_keys": list(self.resolved_seed_keys())}
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """How a run trains and deploys (shared by every run of the grid)."""
+
+    train_phase: str = "train"
+    test_phase: str = "test"
+    max_steps: int = 100
+    starts: str | tuple[int, ...] = "default"
+
+    def config(self) -> dict[str, Any]:
+        return {"train_phase": self.train_phase, "test_phase": self.test_phase, "max_steps": self.max_steps,
+                "starts": self.starts if isinstance(self.starts, str) else list(self.starts)}
+
+
+@dataclass(frozen=True)
+class Summary:
+    """The summary tables and plots: grouping columns, the plot's x axis, the metrics."""
+
+    group_by: tuple[str, ...] = ("world", "learner", "shield")
+    plot_axis: str | None = None
+    metrics: tuple[str, ...] = DEFAULT_METRICS
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run: a training of ``learner`` in ``world`` with ``seed``, then every deployment of ``shields``."""
+
+    world: str
+    learner: LearnerSpec
+    seed: int
+    shields: tuple[ShieldSpec, ...]
+    protocol: Protocol
+
+    def config(self) -> dict[str, Any]:
+        return {"format": RUN_FORMAT, "world": self.world, "seed": self.seed, "learner": self.learner.config(),
+                "shields": [s.config() for s in self.shields], "protocol": self.protocol.config()}
+
+    @property
+    def key(self) -> str:
+        """The hash of the configuration: the run's name in a store (20 hex digits of SHA-256)."""
+        text = json.dumps(self.config(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode("utf-8")).hexdigest()[:20]
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A checked grid: worlds x seeds x learner configurations, each with the shields it deploys."""
+
+    name: str
+    worlds: tuple[str, ...]
+    seeds: tuple[int, ...]
+    learners: tuple[LearnerSpec, ...]
+    shields: tuple[ShieldSpec, ...]
+    protocol: Protocol = field(default_factory=Protocol)
+    summary: Summary = field(default_factory=Summary)
+    source: str = ""
+
+    def runs(self) -> list[RunSpec]:
+        """Every run, in the grid's order (world, learner, seed): the order of the results table."""
+        out = []
+        for world in self.worlds:
+            for learner in self.learners:
+                shields = tuple(s for s in self.shields if s.applies_to(learner))
+                if not shields:
+                    continue
+                seeds = self.seeds if learner.seeds is None else self.seeds[:learner.seeds]
+                for seed in seeds:
+                    out.append(RunSpec(world, learner, seed, shields, self.protocol))
+        return out
+
+    def with_(self, **changes: Any) -> "Grid":
+        return replace(self, **changes)
+
+
+# ---------------------------------------------------------------------------
+# reading a grid file
+# ---------------------------------------------------------------------------
+def _fail(where: str, message: str) -> GridError:
+    return GridError(f"{where}: {message}")
+
+
+def _check_keys(where: str, table: Any, allowed: set[str]) -> Mapping[str, Any]:
+    if not isinstance(table, Mapping):
+        raise _fail(where, f"expected a table, got {type(table).__name__}")
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise _fail(where, f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}; "
+                           f"known: {', '.join(sorted(allowed))}")
+    return table
+
+
+def _count(where: str, value: Any, *, minimum: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum or value > 2**31 - 1:
+        raise _fail(where, f"expected an integer >= {minimum}, got {value!r}")
+    return value
+
+
+def _name(where: str, value: Any) -> str:
+    if not isinstance(value, str) or not value.strip():
+        raise _fail(where, f"expected a non-empty name, got {value!r}")
+    return value
+
+
+def _expand(where: str, entry: Mapping[str, Any]) -> list[tuple[str, dict[str, Any]]]:
+    """(name, options) for every point of the entry's axes (the product, in the file's order)."""
+    name = _name(f"{where}.name", entry.get("name", entry.get("kind")))
+    options = dict(entry.get("options", {}) or {})
+    if not isinstance(entry.get("options", {}), Mapping):
+        raise _fail(f"{where}.options", "expected a table of option = value")
+    axes = entry.get("axes", {}) or {}
+    if not isinstance(axes, Mapping):
+        raise _fail(f"{where}.axes", "expected a table of option = [values]")
+    for axis, values in axes.items():
+        if not isinstance(values, list) or not values:
+            raise _fail(f"{where}.axes.{axis}", f"expected a non-empty list of values, got {values!r}")
+        if axis in options:
+            raise _fail(f"{where}.axes.{axis}", "is both a fixed option and an axis")
+    if not axes:
+        return [(name, options)]
+    out = []
+    for point in itertools.product(*axes.values()):
+        values = dict(zip(axes, point))
+        if "{" in name:
+            try:
+                label = name.format(**values)
+            except (KeyError, IndexError, ValueError) as err:
+                raise _fail(f"{where}.name", f"{name!r} names an unknown axis: {err}") from None
+        else:
+            label = f"{name}[" + ",".join(f"{k}={v}" for k, v in values.items()) + "]"
+        out.append((label, {**options, **values}))
+    return out
+
+
+def _check_world(where: str, world: Any) -> str:
+    from shieldgame.scripts import arena_ids
+
+    world = _name(where, world)
+    problem = arena_ids.check(world)
+    if problem:
+        raise _fail(where, problem)
+    return world
+
+
+def parse_grid(data: Mapping[str, Any], *, source: str = "<grid>") -> Grid:
+    """A :class:`Grid` from the parsed TOML ``data``; GridError naming ``source`` and the entry otherwise."""
+    from shieldgame.agents import learner_names
+
+    top = _check_keys(source, data, _TOP_KEYS)
+    worlds = top.get("worlds")
+    if isinstance(worlds, str):
+        worlds = [worlds]
+    if not isinstance(worlds, list) or not worlds:
+        raise _fail(f"{source}: worlds", "expected a non-empty list of arena names or Gymnasium ids")
+    worlds = tuple(dict.fromkeys(_check_world(f"{source}: worlds[{i}]", w) for i, w in enumerate(worlds)))
+    seeds_value = top.get("seeds", 1)
+    if isinstance(seeds_value, list):
+        if not seeds_value:
+            raise _fail(f"{source}: seeds", "expected a count or a non-empty list of seeds")
+        seeds = tuple(dict.fromkeys(_count(f"{source}: seeds", s, minimum=0) for s in seeds_value))
+    else:
+        seeds = tuple(range(_count(f"{source}: seeds", seeds_value)))
+
+    proto = _check_keys(f"{source}: [protocol]", top.get("protocol", {}), _PROTOCOL_KEYS)
+    starts = proto.get("starts", "default")
+    if isinstance(starts, list):
+        if not starts:
+            raise _fail(f"{source}: [protocol] starts", "expected \"default\" or a non-empty list of cells")
+        starts = tuple(_count(f"{source}: [protocol] starts", c, minimum=0) for c in starts)
+    elif starts != "default":
+        raise _fail(f"{source}: [protocol] starts", f"expected \"default\" or a list of 0-based cells, got {starts!r}")
+    protocol = Protocol(train_phase=_name(f"{source}: [protocol] train_phase", proto.get("train_phase", "train")),
+                        test_phase=_name(f"{source}: [protocol] test_phase", proto.get("test_phase", "test")),
+                        max_steps=_count(f"{source}: [protocol] max_steps", proto.get("max_steps", 100)),
+                        starts=starts)
+
+    learner_entries = top.get("learner")
+    if not isinstance(learner_entries, list) or not learner_entries:
+        raise _fail(source, "needs at least one [[learner]]")
+    learners: list[LearnerSpec] = []
+    for i, entry in enumerate(learner_entries):
+        where = f"{source}: [[learner]] {i + 1}"
+        entry = _check_keys(where, entry, _LEARNER_KEYS)
+        kind = _name(f"{where}.kind", entry.get("kind"))
+        if kind not in learner_names():
+            raise _fail(f"{where}.kind", f"unknown learner {kind!r}; known learners: {', '.join(learner_names())}")
+        seed_key = entry.get("seed_key")
+        limit = entry.get("seeds")
+        for label, options in _expand(where, entry):
+            learners.append(LearnerSpec(
+                name=label, kind=kind, options=_freeze(options),
+                train_phase=None if entry.get("train_phase") is None else _name(f"{where}.train_phase",
+                                                                                 entry["train_phase"]),
+                seed_key=(zlib.crc32(label.encode("utf-8")) if seed_key is None
+                          else _count(f"{where}.seed_key", seed_key, minimum=0)),
+                seeds=None if limit is None else _count(f"{where}.seeds", limit, minimum=0),
+                base=str(entry.get("name", kind))))
+    _unique(source, "learner", [lr.name for lr in learners])
+
+    shield_entries = top.get("shield")
+    if not isinstance(shield_entries, list) or not shield_entries:
+        raise _fail(source, "needs at least one [[shield]]")
+    shields: list[ShieldSpec] = []
+    known_learners = {lr.name for lr in learners} | {lr.base for lr in learners}
+    for i, entry in enumerate(shield_entries):
+        where = f"{source}: [[shield]] {i + 1}"
+        entry = _check_keys(where, entry, _SHIELD_KEYS)
+        kind = _name(f"{where}.kind", entry.get("kind"))
+        if kind not in SHIELD_KINDS:
+            raise _fail(f"{where}.kind", f"unknown shield {kind!r}; known shields: {', '.join(SHIELD_KINDS)}")
+        names = entry.get("learners", [])
+        if isinstance(names, str):
+            names = [names]
+        unknown = [n for n in names if n not in known_learners]
+        if unknown:
+            raise _fail(f"{where}.learners", f"no learner named {', '.join(map(repr, unknown))}")
+        seed_keys = entry.get("seed_keys", [])
+        if not isinstance(seed_keys, list) or not all(
+                (isinstance(k, int) and not isinstance(k, bool) and k >= 0) or isinstance(k, str) for k in seed_keys):
+            raise _fail(f"{where}.seed_keys", "expected a list of non-negative integers or option names")
+        for label, options in _expand(where, entry):
+            spec = ShieldSpec(name=label, kind=kind, options=_freeze(options), learners=tuple(names),
+                              seed_keys=tuple(seed_keys), base=str(entry.get("name", kind)))
+            try:
+                spec.resolved_seed_keys()
+            except (KeyError, ValueError, TypeError) as err:
+                raise _fail(f"{where}.seed_keys", f"names no numeric option of the shield: {err}") from None
+            shields.append(spec)
+    _unique(source, "shield", [s.name for s in shields])
+    _check_phases(source, worlds, protocol, learners)
+
+    summary_table = _check_keys(f"{source}: [summary]", top.get("summary", {}), _SUMMARY_KEYS)
+    metrics = tuple(summary_table.get("metrics", DEFAULT_METRICS))
+    bad = [m for m in metrics if m not in METRICS]
+    if bad:
+        raise _fail(f"{source}: [summary] metrics", f"unknown metric {', '.join(map(repr, bad))}; known: "
+                                                    f"{', '.join(METRICS)}")
+    group_by = summary_table.get("group_by", ["world", "learner", "shield"])
+    if isinstance(group_by, str):
+        group_by = [group_by]
+    plot_axis = summary_table.get("plot_axis")
+    summary = Summary(group_by=tuple(group_by), plot_axis=plot_axis, metrics=metrics)
+    name = top.get("name", Path(source).stem if source != "<grid>" else "sweep")
+    if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
+        raise _fail(f"{source}: name", f"expected a plain file name stem, got {name!r}")
+    return Grid(name=name, worlds=worlds, seeds=seeds, learners=tuple(learners), shields=tuple(shields),
+                protocol=protocol, summary=summary, source=source)
+
+
+def _check_phases(source: str, worlds: Sequence[str], protocol: Protocol, learners: Sequence[LearnerSpec]) -> None:
+    from shieldgame.scripts import arena_ids
+
+    needed = {protocol.test_phase, protocol.train_phase} | {lr.train_phase for lr in learners if lr.train_phase}
+    for world in worlds:
+        missing = sorted(needed - set(arena_ids.phases(world)))
+        if missing:
+            raise _fail(f"{source}: worlds", f"{world} has no phase {', '.join(map(repr, missing))} "
+                                             f"(its phases: {', '.join(arena_ids.phases(world))})")
+
+
+def _unique(source: str, what: str, names: Sequence[str]) -> None:
+    seen: set[str] = set()
+    for n in names:
+        if n in seen:
+            raise _fail(source, f"two [[{what}]] configurations are named {n!r} (names label the rows)")
+        seen.add(n)
+
+
+def load_grid(path: str | Path) -> Grid:
+    """The grid in the TOML file ``path`` (GridError naming the file for anything wrong in it)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise GridError(f"{path}: no such grid file (shieldgame sweep --example prints one)") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise GridError(f"{path}: cannot read the grid file: {err}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise GridError(f"{path}: not valid TOML: {err}") from None
+    return parse_grid(data, source=str(path))
+
+
+def shipped_grid_path(name: str) -> Path:
+    """The path of a grid shipped with the package (``table2``, ``sweep_k``, ``example``)."""
+    return Path(str(resources.files("shieldgame.scripts") / "grids" / f"{name}.toml"))
+
+
+def shipped_grid(name: str) -> Grid:
+    """A grid shipped with the package, by name."""
+    return load_grid(shipped_grid_path(name))
+
+
+def example_text() -> str:
+    """The commented example grid (``shieldgame sweep --example``)."""
+    return shipped_grid_path("example").read_text(encoding="utf-8")
