@@ -1182,6 +1182,14 @@ def write_results(new: dict[str, Any], path: Path = RESULTS, argv: list[str] | N
         results.commit()
 
 
+@section("sweep")
+def bench_sweep(quick: bool) -> dict[str, Any]:
+    """The sweep engine against the reproduction's own loops, Ray against the local pool (scripts/sweep_bench.py)."""
+    from shieldgame.scripts.sweep_bench import measure
+
+    return measure(quick)
+
+
 def main(argv: list[str] | None = None) -> int:
     from shieldgame.scripts.resultset import ResultSetError
 

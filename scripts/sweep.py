@@ -57,7 +57,8 @@ _SLOW_LEARNERS = ("qnetwork",)
 
 
 class SweepStats(dict):
-    """What a sweep did: ``runs``, ``executed``, ``reused``, ``seconds``, and the backend's details."""
+    """What a sweep did: ``runs``, ``executed``, ``reused``, ``seconds``, ``run_seconds`` (key -> seconds of each
+    executed run, in its worker) and the backend's details (Ray: ``cpus``, ``batch``, ``tasks``)."""
 
 
 def run_grid(grid: Grid, *, backend: str = "local", jobs: int = 1, progress: bool = False,
@@ -86,10 +87,13 @@ def run_grid(grid: Grid, *, backend: str = "local", jobs: int = 1, progress: boo
     bar = tqdm(total=len(runs), initial=reused, desc=f"sweep {grid.name}", unit="run", disable=not progress,
                file=sys.stderr, smoothing=0.1)
 
+    run_seconds: dict[str, float] = {}
+
     def on_done(run: RunSpec, rows: list[dict[str, Any]], seconds: float) -> None:
         if store is not None:
             store.save(run, rows, seconds)
         found[run.key] = rows
+        run_seconds[run.key] = seconds
         if on_run is not None:
             on_run(run)
         bar.update(1)
@@ -107,7 +111,7 @@ def run_grid(grid: Grid, *, backend: str = "local", jobs: int = 1, progress: boo
         bar.close()
     rows = [row for run in runs for row in found[run.key]]
     stats = SweepStats(runs=len(runs), executed=len(todo), reused=reused, seconds=time.perf_counter() - tic,
-                       backend=backend, **details)
+                       backend=backend, run_seconds=run_seconds, **details)
     return rows, stats
 
 
