@@ -190,8 +190,15 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         grid = grid.with_(seeds=tuple(range(args.seeds)))
     group_by = tuple(args.group_by or grid.summary.group_by)
     plot_axis = args.plot_axis or grid.summary.plot_axis or group_by[-1]
-    if plot_axis not in group_by and f"shield.{plot_axis}" not in group_by and f"learner.{plot_axis}" not in group_by:
-        group_by = group_by + (plot_axis,)
+    group_by = group_by + (plot_axis,)  # the plots' axis is a grouping column (duplicates dropped below)
+    from shieldgame.scripts.sweep_runs import row_columns
+
+    known = row_columns(grid)
+    try:  # a typo in a column is an error now, not after the runs
+        group_by = tuple(dict.fromkeys(resolve_column(g, known) for g in group_by))
+        plot_axis = resolve_column(plot_axis, known)
+    except ValueError as err:
+        parser.error(f"--group-by/--plot-axis: {err}")
     args.grid_spec, args.group_by, args.plot_axis = grid, group_by, plot_axis
     args.out = args.out or Path("results") / "sweeps" / grid.name
     if args.out.exists() and not args.out.is_dir():
@@ -235,13 +242,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                            store=store, address=args.address, num_cpus=args.num_cpus, batch=args.batch)
     name, metrics = grid.name, grid.summary.metrics
     available = columns(rows)
-    try:
-        group_by = [resolve_column(g, available) for g in args.group_by]
-        axis = resolve_column(args.plot_axis, available)
-    except ValueError as err:
-        print(f"shieldgame sweep: error: --group-by/--plot-axis: {err} (the runs are kept in {store.folder})",
-              file=sys.stderr)
-        return 2
+    group_by, axis = list(args.group_by), args.plot_axis
     summary = summarize_rows(rows, group_by, metrics)
     meta = {"grid": name, "source": grid.source, "runs": stats["runs"], "columns": available}
     from shieldgame.scripts.reproduce_figures import figure_bytes

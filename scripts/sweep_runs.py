@@ -27,7 +27,7 @@ from shieldgame.scripts import arena_ids
 from shieldgame.scripts.reproduce_runs import arena_key, derived_seed, start_cells, warm_up
 from shieldgame.scripts.sweep_grid import RunSpec
 
-__all__ = ["execute_run", "execute_batch", "world_starts", "outcome_from_row", "ROW_TIMINGS"]
+__all__ = ["execute_run", "execute_batch", "world_starts", "outcome_from_row", "row_columns", "ROW_TIMINGS"]
 
 #: The timing columns of a row (what differs between two executions of the same run).
 ROW_TIMINGS = ("decision_seconds", "planned_seconds", "seconds_per_step", "planning_seconds", "training_seconds")
@@ -107,6 +107,22 @@ def _row(run: RunSpec, shield: Any, start: int, run_seed: int, outcome: RunOutco
         "training_seconds": training["seconds"],
     })
     return row
+
+
+#: The columns every row has, in order (the options' columns ``learner.*``/``shield.*`` come from the grid).
+FIXED_COLUMNS = (
+    "run", "world", "learner", "learner_kind", "train_phase", "shield", "shield_kind", "enforced", "test_phase",
+    "max_steps", "seed", "start", "run_seed", "steps", "optimal", "goal", "collision", "success", "stuck", "ratio",
+    "interventions", "planned_steps", "backups", "sweeps", "training_episodes", "training_env_steps", "path",
+    "decision_seconds", "planned_seconds", "seconds_per_step", "planning_seconds", "training_seconds",
+)
+
+
+def row_columns(grid: Any) -> list[str]:
+    """The columns a grid's rows can have, known before any run (to check ``--group-by`` up front)."""
+    options = [f"learner.{k}" for lr in grid.learners for k, _ in lr.options]
+    options += [f"shield.{k}" for s in grid.shields for k, _ in s.options]
+    return list(FIXED_COLUMNS) + list(dict.fromkeys(options))
 
 
 def execute_run(run: RunSpec) -> list[dict[str, Any]]:

@@ -129,6 +129,8 @@ def test_bad_grids_are_refused_naming_the_entry(text, message, tmp_path, capsys)
     (["table2", "--address", "auto"], "--address applies to --backend ray"),
     (["table2", "--backend", "ray", "--address", "auto", "--num-cpus", "2"], "--num-cpus sizes a local Ray"),
     (["table2", "--jobs", "0"], "positive integer"),
+    (["table2", "--group-by", "world,colour"], "no column 'colour'"),
+    (["table2", "--plot-axis", "depth"], "no column 'depth'"),
 ])
 def test_bad_options_are_usage_errors(argv, message, tmp_path, capsys):
     with pytest.raises(SystemExit) as stop:
