@@ -41,7 +41,7 @@ from typing import Any
 
 from shieldgame.scripts.options import positive_int
 from shieldgame.scripts.resultset import ResultSet, ResultSetError
-from shieldgame.scripts.sweep_backends import BACKENDS, run_local, run_ray
+from shieldgame.scripts.sweep_backends import BACKENDS, SLOW_LEARNERS, run_local, run_ray
 from shieldgame.scripts.sweep_grid import (
     Grid, GridError, RunSpec, example_text, load_grid, shipped_grid_path,
 )
@@ -51,10 +51,6 @@ from shieldgame.scripts.sweep_report import (
 from shieldgame.scripts.sweep_store import RunStore
 
 __all__ = ["build_parser", "parse_args", "main", "run_grid", "SweepStats", "result_files"]
-
-#: Learners that train for seconds (a network) rather than milliseconds: their runs start first.
-_SLOW_LEARNERS = ("qnetwork",)
-
 
 class SweepStats(dict):
     """What a sweep did: ``runs``, ``executed``, ``reused``, ``seconds``, ``run_seconds`` (key -> seconds of each
@@ -82,7 +78,7 @@ def run_grid(grid: Grid, *, backend: str = "local", jobs: int = 1, progress: boo
             if rows is not None:
                 found[run.key] = rows
     todo = [run for run in runs if run.key not in found]
-    todo.sort(key=lambda run: run.learner.kind not in _SLOW_LEARNERS)  # stable: the grid's order otherwise
+    todo.sort(key=lambda run: run.learner.kind not in SLOW_LEARNERS)  # stable: the grid's order otherwise
     reused = len(found)
     bar = tqdm(total=len(runs), initial=reused, desc=f"sweep {grid.name}", unit="run", disable=not progress,
                file=sys.stderr, smoothing=0.1)

@@ -9,7 +9,8 @@ once timings are dropped.
 * ``local``: one task per run in ``jobs`` worker processes (forked, or a
   forkserver once torch is loaded, as ``reproduce`` does); ``jobs = 1`` runs
   in this process.
-* ``ray``: the runs batched into Ray tasks of ``batch`` runs (Ray's own
+* ``ray``: the runs batched into Ray tasks of ``batch`` runs (a network
+  learner's run, seconds long, is a task of its own; Ray's own
   guidance: tasks of a few milliseconds lose to their scheduling overhead; a
   run here is 0.1-1 s, so a task of several keeps the overhead small while
   leaving enough tasks to balance the cluster). ``ray.init()`` starts a local
@@ -32,6 +33,9 @@ from shieldgame.scripts.sweep_runs import execute_run
 __all__ = ["BACKENDS", "run_local", "run_ray", "default_batch", "timed_batch"]
 
 BACKENDS = ("local", "ray")
+
+#: Learners that train for seconds (a network) rather than milliseconds: their runs start first, one per Ray task.
+SLOW_LEARNERS = ("qnetwork",)
 
 OnDone = Callable[[RunSpec, list[dict[str, Any]], float], None]
 
@@ -91,9 +95,12 @@ def run_ray(runs: Sequence[RunSpec], on_done: OnDone, *, address: str | None, nu
         cpus = int(ray.cluster_resources().get("CPU", 1))
         size = batch or default_batch(len(runs), cpus)
         remote = ray.remote(num_cpus=1)(timed_batch)
+        slow = [run for run in runs if run.learner.kind in SLOW_LEARNERS]
+        fast = [run for run in runs if run.learner.kind not in SLOW_LEARNERS]
+        # a slow run is a task of its own (batched, it would be the one task everything waits for)
+        chunks = [[run] for run in slow] + [fast[i:i + size] for i in range(0, len(fast), size)]
         pending: dict[Any, list[RunSpec]] = {}
-        for i in range(0, len(runs), size):
-            chunk = list(runs[i:i + size])
+        for chunk in chunks:
             pending[remote.remote(chunk)] = chunk
         tasks = len(pending)
         while pending:
