@@ -68,8 +68,12 @@ def _play(test: Any, learner: Any, shield: Any, *, enforce: bool, start: int, se
     from shieldgame.game import env
     from shieldgame.play import play
 
-    trace = play(env(test, enforce_safety=enforce), {"learner": learner, "shield": shield},
-                 episodes=1, seed=seed, starts=start, max_cycles=max_steps)
+    game = env(test, enforce_safety=enforce)
+    try:
+        trace = play(game, {"learner": learner, "shield": shield}, episodes=1, seed=seed, starts=start,
+                     max_cycles=max_steps)
+    finally:
+        game.close()  # the next deployment builds its game over the same arena
     return outcome_of(trace, optimal, seed=seed)
 
 
