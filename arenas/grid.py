@@ -57,7 +57,7 @@ from gymnasium import spaces
 
 from shieldgame.arenas.base import ACTION_NAMES, DOWN, LEFT, MOVES, RIGHT, STOP, UP, integer, time_step
 from shieldgame.arenas.dynamics import (
-    COLLISION_REWARD, DEFAULT_MAX_STEPS, GOAL_REWARD, STEP_REWARD, StepResult, TabularDynamics,
+    COLLISION_REWARD, DEFAULT_MAX_STEPS, GOAL_REWARD, STEP_REWARD, StepResult, TabularDynamics, tabular_step,
 )
 from shieldgame.arenas.render import ansi_frame, rgb_frame
 from shieldgame.arenas.budget import check_time_tables
@@ -411,6 +411,10 @@ class GridArena(gymnasium.Env):
         self.n_states = layout.n_cells
         self.n_actions = len(MOVES)
         self.hazards_constant_from = self._dyn.hazards_constant_from
+        # What step reads every call, looked up once.
+        self._step_args = self._dyn.kernel_args()
+        self._schedule, self._constant_from = self._dyn.hazard_schedule, self._dyn.hazards_constant_from
+        self._max_steps = self._dyn.max_steps
         self.observation_space = spaces.Discrete(self.n_states)
         self.action_space = spaces.Discrete(self.n_actions)
         self._state: int | None = None
@@ -528,15 +532,19 @@ class GridArena(gymnasium.Env):
             raise RuntimeError("step() called before reset()")
         if self._done:
             raise RuntimeError("step() called after the episode ended; call reset()")
-        a = integer(action, "action")
+        a = action if type(action) is int else integer(action, "action")  # a plain int needs no conversion
         if not 0 <= a < self.n_actions:
             raise ValueError(f"action must be in 0..{self.n_actions - 1} ({', '.join(ACTION_NAMES)}), got {a}")
-        res = self._dyn.step(self._state, a, self._t)
-        self._state, self._t = res.next_state, self._t + 1
-        truncated = not res.terminated and self._t >= self._dyn.max_steps
-        self._done = res.terminated or truncated
-        self._last_collision = res.collision
-        return res.next_state, res.reward, res.terminated, truncated, self._info(res.collision, res.goal)
+        # The dynamics' one step rule, called directly: the shielded view steps through here every cycle.
+        next_state, reward, collision, goal = tabular_step(*self._step_args, self._state, a, self._t)
+        terminated = collision or goal
+        t = self._t + 1
+        self._state, self._t = next_state, t
+        truncated = not terminated and t >= self._max_steps
+        self._done = terminated or truncated
+        self._last_collision = collision
+        hazards = self._schedule[t if t < self._constant_from else self._constant_from].copy()
+        return next_state, reward, terminated, truncated, {"t": t, "collision": collision, "hazards": hazards, "goal": goal}
 
     # -- rendering -----------------------------------------------------------
 

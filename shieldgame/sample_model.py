@@ -9,6 +9,8 @@ Python objects in the way.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -77,7 +79,7 @@ class SampleModel:
         self._check(state, action)
         if not 0 <= next_state < self.n_states:
             raise ValueError(f"next_state {next_state} is outside 0..{self.n_states - 1}")
-        if not np.isfinite(reward):
+        if not math.isfinite(reward):  # math's test: numpy's costs a microsecond per real step
             raise ValueError(f"reward must be finite, got {reward!r} for ({state}, {action})")
         self.next_state[state, action] = next_state
         self.reward[state, action] = reward
