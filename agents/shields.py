@@ -39,6 +39,9 @@ PLANNERS = ("sampler", "converged")
 
 def _parse(observation: Mapping[str, Any]) -> tuple[int, int, int]:
     """(state, proposed, t) from a shield observation."""
+    vector = observation.get("observation") if type(observation) is dict else None
+    if type(vector) is np.ndarray and vector.shape == (3,) and vector.dtype == np.int64:
+        return tuple(vector.tolist())  # the game's own observation: plain ints without a loop
     try:
         state, proposed, t = (int(v) for v in np.asarray(observation["observation"]).reshape(-1))
     except (KeyError, TypeError, ValueError):
@@ -63,8 +66,11 @@ class PassThroughShield:
         """Nothing to reset."""
 
     def act(self, observation: Mapping[str, Any]) -> int:
+        return self.decide(*_parse(observation))
+
+    def decide(self, state: int, proposed: int, t: int) -> int:
+        """What :meth:`act` answers on the observation ``[state, proposed, t]``: the proposal."""
         start = time.perf_counter()
-        _, proposed, _ = _parse(observation)
         self.last_diagnostics = {"reason": "pass-through", "planned": False, "seconds": time.perf_counter() - start}
         return proposed
 
@@ -87,17 +93,52 @@ class FallbackShield:
         _check_controller(controller)
         self.controller = controller
         self.last_diagnostics: dict[str, Any] = {}
+        # a_safe for every (s, a) of a time layer, read from the controller's own
+        # table the first time the layer is met (plain lists: one lookup a step).
+        # A callable fallback is asked only when a proposal is unsafe, as a_safe
+        # asks it, so the table holds C_t(s) membership alone in that case.
+        self._tables: dict[int, list[list[int]]] = {}
+        self._fallback_is_callable = callable(getattr(controller, "fallback", None))
+        self._n_states, self._n_actions, self._horizon = controller.n_states, controller.n_actions, controller.horizon
 
     def reset(self, *, seed: int | None = None) -> None:
         """Nothing to reset (the fallback is deterministic)."""
 
     def act(self, observation: Mapping[str, Any]) -> int:
+        return self.decide(*_parse(observation))
+
+    def decide(self, state: int, proposed: int, t: int) -> int:
+        """What :meth:`act` answers on the observation ``[state, proposed, t]``: a_safe(state, proposed) at ``t``.
+
+        Same answers and errors as ``controller.a_safe`` (an out-of-range
+        state or action, a state outside dom(C_t)), from a table lookup.
+        """
         start = time.perf_counter()
-        state, proposed, t = _parse(observation)
-        applied = self.controller.a_safe(state, proposed, t)
+        if type(state) is int and type(proposed) is int and type(t) is int and (
+                0 <= state < self._n_states and 0 <= proposed < self._n_actions and t >= 0):
+            layer = t if t < self._horizon else self._horizon
+            table = self._tables.get(layer)
+            if table is None:
+                table = self._table(layer)
+            applied = table[state][proposed]
+            if applied < 0:  # outside dom(C_t), or a callable fallback's turn: the controller decides (or raises)
+                applied = self.controller.a_safe(state, proposed, t)
+        else:
+            applied = self.controller.a_safe(state, proposed, t)  # names the bad value
         reason = "safe" if applied == proposed else "replaced: unsafe"
         self.last_diagnostics = {"reason": reason, "planned": False, "seconds": time.perf_counter() - start}
         return applied
+
+    def _table(self, layer: int) -> list[list[int]]:
+        """Layer ``layer``'s lookup: a_safe(s, a), or -1 where the controller must be asked."""
+        if self._fallback_is_callable:
+            allowed = np.asarray(self.controller.allowed_table(layer), dtype=bool)
+            table = np.where(allowed, np.arange(self._n_actions)[None, :], -1)
+        else:
+            table = np.asarray(self.controller.safe_action_table(layer))
+        rows = table.astype(np.int64).tolist()
+        self._tables[layer] = rows
+        return rows
 
     def observe(self, outcome: Outcome) -> None:
         """The fallback shield learns nothing."""
