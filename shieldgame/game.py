@@ -127,7 +127,7 @@ import gc
 import operator
 import warnings
 import weakref
-from typing import Any
+from typing import Any, Callable
 
 import gymnasium
 import numpy as np
@@ -503,6 +503,50 @@ class raw_env(AECEnv):
             self._refresh_info_masks()
         if self.render_mode == "human":
             self.render()
+
+    def step_cycle(self, proposed: Any, decide: Callable[[int, int, int], Any] | None = None) -> None:
+        """One whole cycle in one call: the learner's move ``proposed``, then the shield's.
+
+        The shield's move is ``decide(state, proposed, t)`` (the three numbers
+        of the shield's observation), or the proposal itself when ``decide`` is
+        ``None``. The same checks, errors and resulting game as
+        ``step(proposed)`` followed by ``step(shield's move)``: a proposal
+        outside Enab_F(s) or a shield move outside the shield's mask is refused
+        with nothing executed (an exception from ``decide`` or a refused shield
+        move leaves the shield to move, as after the first ``step``). It skips
+        what the two calls build and nobody reads in between (the learner's
+        ``legal_mask`` copy, the dict of zero rewards); with
+        ``shared_observation`` or ``render_mode="human"``, whose half-steps do
+        more, and whenever the learner is not to move, it is those two calls.
+        """
+        state = self.state_index
+        if (state is None or self.agent_selection != LEARNER or self.shared_observation or self.render_mode == "human"
+                or self.terminations[LEARNER] or self.truncations[LEARNER]):
+            self.step(proposed)
+            self.step(proposed if decide is None else decide(self.state_index, self.proposed, min(self.t, self.time_bound - 1)))
+            return
+        n_actions = self.n_actions
+        # A plain int inside Enab_F(s) is legal; anything else gets step()'s full check (and its error).
+        if type(proposed) is int and 0 <= proposed < n_actions and self._enabled[state, proposed]:
+            a = proposed
+        else:
+            a = self._check_action(LEARNER, proposed)
+        # The learner's half-step, as step() leaves the game.
+        self._cumulative_rewards[LEARNER] = 0.0
+        self.proposed = a
+        self.rewards = {LEARNER: 0.0, SHIELD: 0.0}
+        self.agent_selection = SHIELD
+        self._accumulate_rewards()
+        applied = a if decide is None else decide(state, a, min(self.t, self.time_bound - 1))
+        # The shield's half-step: its mask is C_t(s) while safety is enforced, else Enab_F(s) (legal_mask).
+        if not (type(applied) is int and 0 <= applied < n_actions and (
+                self._safe[min(self.t, self.controller.horizon), state, applied] if self.enforce_safety
+                else self._enabled[state, applied])):
+            applied = self._check_action(SHIELD, applied)
+        self._cumulative_rewards[SHIELD] = 0.0
+        self._execute(applied)
+        self.agent_selection = LEARNER
+        self._accumulate_rewards()
 
     def _check_action(self, agent: str, action: Any) -> int:
         """The action as an int, or ValueError (an illegal move is never executed)."""
