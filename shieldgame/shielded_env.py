@@ -75,6 +75,7 @@ import numpy as np
 from gymnasium import spaces
 
 from shieldgame.controller import SafetyController
+from shieldgame.protocol import LEARNER
 from shieldgame.sample_model import SampleModel
 
 __all__ = ["ShieldedEnv", "Encoding", "MODES", "OBSERVATIONS", "CREDITS"]
@@ -229,7 +230,12 @@ class ShieldedEnv(gymnasium.Env):
             object (a SafetyRelevant gymnasium env); the view's game owns it.
         shield: the shield player (``reset``/``act``/``observe``, acting on the
             game's shield observation), or ``None`` for the unshielded baseline
-            (the proposal is applied; the game records collisions).
+            (the proposal is applied; the game records collisions). A shield
+            that also offers ``decide(state, proposed, t)``, the answer ``act``
+            gives on the observation ``[state, proposed, t]`` (the fallback and
+            pass-through shields do), is asked through it, so the cycle runs
+            in one game call without building that observation; a subclass
+            that overrides ``act`` alone is asked through its ``act``.
         mode: ``"correct"`` or ``"mask"`` (see the module docstring).
         observation: ``"index"``, ``"onehot"`` or ``"rowcol"``.
         time: append the time step to the observation (worlds whose hazards
@@ -307,6 +313,8 @@ class ShieldedEnv(gymnasium.Env):
             self._masks = np.asarray(ctrl.model.enabled_table, dtype=bool)[None]
         self._mask_horizon = len(self._masks) - 1
         self._credit_applied = self.credit == "applied"
+        self._decide = _decision_of(shield)
+        self._n_actions = n_actions
         self._done = True
 
     # -- what the view is made of -------------------------------------------
@@ -359,16 +367,22 @@ class ShieldedEnv(gymnasium.Env):
         if self._done:
             raise RuntimeError("step() called before reset() or after the episode ended; call reset()")
         game = self.game
-        proposed = _action_index(action, game.n_actions)
-        game.step(proposed)  # the learner's move (refused by the game if not enabled: nothing changes)
+        # A plain int in range is what learners pass; anything else goes through the full conversion.
+        proposed = action if type(action) is int and 0 <= action < self._n_actions else _action_index(action, self._n_actions)
         shield = self.shield
         try:
-            if shield is None:
-                game.step(proposed)  # unshielded: the game runs with enforce_safety=False
-            else:
+            if shield is None or self._decide is not None:
+                # One call for the whole cycle: the learner's move (refused if not enabled: nothing changes),
+                # then the shield's answer to [state, proposed, t] without the observation being built (the
+                # proposal itself when unshielded, where the game runs with enforce_safety=False).
                 # The game refuses an applied action outside C_t(s): ValueError, nothing executed.
+                game.step_cycle(proposed, self._decide)
+            else:
+                game.step(proposed)
                 game.step(shield.act(game.observe("shield")))
         except BaseException:
+            if game.agent_selection == LEARNER:
+                raise  # the proposal itself was refused: the game still waits for the learner
             # The game waits for the shield's move now; only a reset starts a clean cycle.
             self._done = True
             raise
@@ -399,6 +413,28 @@ class ShieldedEnv(gymnasium.Env):
     def __repr__(self) -> str:
         return (f"ShieldedEnv({self.arena!r}, shield={self.shield!r}, mode={self.mode!r}, "
                 f"observation={self.encoding.kind!r}, time={self.encoding.time_bound is not None})")
+
+
+def _decision_of(shield: Any) -> Any:
+    """``shield.decide`` when it is the same decision as ``shield.act``, else ``None``.
+
+    A shield player may offer ``decide(state, proposed, t)``: the action
+    ``act`` returns on the shield observation ``[state, proposed, t]``, without
+    the observation being built (the library's fallback and pass-through
+    shields do). It counts only where one class defines both methods, so a
+    subclass that overrides ``act`` alone (or an instance given its own
+    ``act``) is still asked through ``act``.
+    """
+    if shield is None or {"act", "decide"} & set(getattr(shield, "__dict__", ())):
+        return None
+
+    def owner(name: str) -> type | None:
+        return next((klass for klass in type(shield).__mro__ if name in vars(klass)), None)
+
+    decide = getattr(shield, "decide", None)
+    if not callable(decide) or owner("decide") is not owner("act"):
+        return None
+    return decide
 
 
 def _action_index(action: Any, n_actions: int) -> int:
