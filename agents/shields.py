@@ -66,9 +66,9 @@ class PassThroughShield:
         """Nothing to reset."""
 
     def act(self, observation: Mapping[str, Any]) -> int:
-        return self.decide(*_parse(observation))
+        return self.act_on(*_parse(observation))
 
-    def decide(self, state: int, proposed: int, t: int) -> int:
+    def act_on(self, state: int, proposed: int, t: int) -> int:
         """What :meth:`act` answers on the observation ``[state, proposed, t]``: the proposal."""
         start = time.perf_counter()
         self.last_diagnostics = {"reason": "pass-through", "planned": False, "seconds": time.perf_counter() - start}
@@ -105,9 +105,9 @@ class FallbackShield:
         """Nothing to reset (the fallback is deterministic)."""
 
     def act(self, observation: Mapping[str, Any]) -> int:
-        return self.decide(*_parse(observation))
+        return self.act_on(*_parse(observation))
 
-    def decide(self, state: int, proposed: int, t: int) -> int:
+    def act_on(self, state: int, proposed: int, t: int) -> int:
         """What :meth:`act` answers on the observation ``[state, proposed, t]``: a_safe(state, proposed) at ``t``.
 
         Same answers and errors as ``controller.a_safe`` (an out-of-range

@@ -231,7 +231,7 @@ class ShieldedEnv(gymnasium.Env):
         shield: the shield player (``reset``/``act``/``observe``, acting on the
             game's shield observation), or ``None`` for the unshielded baseline
             (the proposal is applied; the game records collisions). A shield
-            that also offers ``decide(state, proposed, t)``, the answer ``act``
+            that also offers ``act_on(state, proposed, t)``, the answer ``act``
             gives on the observation ``[state, proposed, t]`` (the fallback and
             pass-through shields do), is asked through it, so the cycle runs
             in one game call without building that observation; a subclass
@@ -313,7 +313,7 @@ class ShieldedEnv(gymnasium.Env):
             self._masks = np.asarray(ctrl.model.enabled_table, dtype=bool)[None]
         self._mask_horizon = len(self._masks) - 1
         self._credit_applied = self.credit == "applied"
-        self._decide = _decision_of(shield)
+        self._act_on = _decision_of(shield)
         self._n_actions = n_actions
         self._done = True
 
@@ -371,12 +371,12 @@ class ShieldedEnv(gymnasium.Env):
         proposed = action if type(action) is int and 0 <= action < self._n_actions else _action_index(action, self._n_actions)
         shield = self.shield
         try:
-            if shield is None or self._decide is not None:
+            if shield is None or self._act_on is not None:
                 # One call for the whole cycle: the learner's move (refused if not enabled: nothing changes),
                 # then the shield's answer to [state, proposed, t] without the observation being built (the
                 # proposal itself when unshielded, where the game runs with enforce_safety=False).
                 # The game refuses an applied action outside C_t(s): ValueError, nothing executed.
-                game.step_cycle(proposed, self._decide)
+                game.step_cycle(proposed, self._act_on)
             else:
                 game.step(proposed)
                 game.step(shield.act(game.observe("shield")))
@@ -416,25 +416,25 @@ class ShieldedEnv(gymnasium.Env):
 
 
 def _decision_of(shield: Any) -> Any:
-    """``shield.decide`` when it is the same decision as ``shield.act``, else ``None``.
+    """``shield.act_on`` when it is the same decision as ``shield.act``, else ``None``.
 
-    A shield player may offer ``decide(state, proposed, t)``: the action
+    A shield player may offer ``act_on(state, proposed, t)``: the action
     ``act`` returns on the shield observation ``[state, proposed, t]``, without
     the observation being built (the library's fallback and pass-through
     shields do). It counts only where one class defines both methods, so a
     subclass that overrides ``act`` alone (or an instance given its own
     ``act``) is still asked through ``act``.
     """
-    if shield is None or {"act", "decide"} & set(getattr(shield, "__dict__", ())):
+    if shield is None or {"act", "act_on"} & set(getattr(shield, "__dict__", ())):
         return None
 
     def owner(name: str) -> type | None:
         return next((klass for klass in type(shield).__mro__ if name in vars(klass)), None)
 
-    decide = getattr(shield, "decide", None)
-    if not callable(decide) or owner("decide") is not owner("act"):
+    act_on = getattr(shield, "act_on", None)
+    if not callable(act_on) or owner("act_on") is not owner("act"):
         return None
-    return decide
+    return act_on
 
 
 def _action_index(action: Any, n_actions: int) -> int:

@@ -1,7 +1,7 @@
 """The shielded view's fast paths do what the general code they stand in for does.
 
 Equality only, never timing (timings live in ``scripts/bench.py``):
-``FallbackShield.decide`` answers as ``controller.a_safe``;
+``FallbackShield.act_on`` answers as ``controller.a_safe``;
 ``raw_env.step_cycle`` leaves the game (and raises) exactly as the two AEC
 half-steps do; the grid arena's step is its dynamics' step; a shield whose
 ``act`` is its own is asked through ``act``.
@@ -32,7 +32,7 @@ def _outcome(call: Any) -> tuple[str, Any]:
 
 @settings(max_examples=25, deadline=None)
 @given(grid=grid_maps(max_size=6))
-def test_fallback_decide_answers_as_a_safe(grid) -> None:
+def test_fallback_act_on_answers_as_a_safe(grid) -> None:
     arena = arena_from_map(grid)
     controllers = [SafetyController.for_arena(arena)]
     # A callable fallback is asked only where a proposal is unsafe, as a_safe asks it.
@@ -43,14 +43,14 @@ def test_fallback_decide_answers_as_a_safe(grid) -> None:
         for t in range(ctrl.horizon + 3):
             for s in range(ctrl.n_states):
                 for a in range(ctrl.n_actions):
-                    assert _outcome(lambda: shield.decide(s, a, t)) == _outcome(lambda: ctrl.a_safe(s, a, t))
+                    assert _outcome(lambda: shield.act_on(s, a, t)) == _outcome(lambda: ctrl.a_safe(s, a, t))
         # Bad input is refused with a_safe's own errors.
         for s, a, t in [(-1, 0, 0), (ctrl.n_states, 0, 0), (0, -1, 0), (0, ctrl.n_actions, 0), (0, 0, -1),
                         (0, 1.5, 0), (np.int64(0), np.int64(1), np.int64(0))]:
-            assert _outcome(lambda: shield.decide(s, a, t)) == _outcome(lambda: ctrl.a_safe(s, a, t))
+            assert _outcome(lambda: shield.act_on(s, a, t)) == _outcome(lambda: ctrl.a_safe(s, a, t))
 
 
-def test_decide_is_what_act_answers_on_the_observation() -> None:
+def test_act_on_is_what_act_answers_on_the_observation() -> None:
     arena = arenas.make("paper-gate", phase="test")
     ctrl = SafetyController.for_arena(arena)
     fallback, passthrough = FallbackShield(ctrl), PassThroughShield()
@@ -58,9 +58,9 @@ def test_decide_is_what_act_answers_on_the_observation() -> None:
         for a in range(ctrl.n_actions):
             for t in (0, 2, 3, 7):
                 obs = {"observation": np.array([s, a, t], dtype=np.int64)}
-                assert _outcome(lambda: fallback.decide(s, a, t)) == _outcome(lambda: fallback.act(obs))
-                assert passthrough.decide(s, a, t) == passthrough.act(obs) == a
-    fallback.decide(9, arenas.DOWN, 0)
+                assert _outcome(lambda: fallback.act_on(s, a, t)) == _outcome(lambda: fallback.act(obs))
+                assert passthrough.act_on(s, a, t) == passthrough.act(obs) == a
+    fallback.act_on(9, arenas.DOWN, 0)
     assert fallback.last_diagnostics["reason"] == "replaced: unsafe" and fallback.last_diagnostics["seconds"] >= 0
 
 
