@@ -67,7 +67,6 @@ with it is refused by the game at its first unsafe move, never obeyed.
 from __future__ import annotations
 
 import operator
-from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 import gymnasium
@@ -75,151 +74,14 @@ import numpy as np
 from gymnasium import spaces
 
 from shieldgame.controller import SafetyController
+from shieldgame.encoding import OBSERVATIONS, Encoding, _choice
 from shieldgame.protocol import LEARNER
 from shieldgame.sample_model import SampleModel
 
 __all__ = ["ShieldedEnv", "Encoding", "MODES", "OBSERVATIONS", "CREDITS"]
 
 MODES = ("correct", "mask")
-OBSERVATIONS = ("index", "onehot", "rowcol")
 CREDITS = ("applied", "proposed")
-
-
-def _choice(name: str, value: Any, options: tuple[str, ...]) -> str:
-    if not isinstance(value, str) or value not in options:
-        raise ValueError(f"{name} must be one of {list(options)}, got {value!r}")
-    return value
-
-
-def _positive_int(name: str, value: Any) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
-
-
-@dataclass(frozen=True)
-class Encoding:
-    """How a state index (and optionally the time) becomes the learner's observation.
-
-    Attributes:
-        kind: ``"index"`` (the state itself), ``"onehot"`` (a unit vector of
-            length ``n_states``) or ``"rowcol"`` ((row, col) scaled to [0, 1];
-            needs ``shape``).
-        n_states: the number of states.
-        shape: (rows, cols) of a grid (needed by ``"rowcol"``).
-        time_bound: ``T`` when the time is appended (``min(t, T)``, scaled by
-            ``1 / T`` for the ``Box`` kinds), ``None`` when it is not.
-
-    A plain value (saved with the adapters in :mod:`shieldgame.agents.adapters`
-    through :meth:`to_dict`), so a trained network can be asked for Q-values
-    on exactly the observations it trained on.
-    """
-
-    kind: str
-    n_states: int
-    shape: tuple[int, int] | None = None
-    time_bound: int | None = None
-    _table: np.ndarray = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        _choice("observation", self.kind, OBSERVATIONS)
-        object.__setattr__(self, "n_states", _positive_int("n_states", self.n_states))
-        if self.shape is not None:
-            shape = tuple(self.shape)
-            if len(shape) != 2:
-                raise ValueError(f"shape must be (rows, cols), got {self.shape!r}")
-            rows, cols = (_positive_int("shape entry", v) for v in shape)
-            if rows * cols != self.n_states:
-                raise ValueError(f"shape {shape} has {rows * cols} cells, not n_states={self.n_states}")
-            object.__setattr__(self, "shape", (rows, cols))
-        elif self.kind == "rowcol":
-            raise ValueError("observation 'rowcol' needs a grid: shape=(rows, cols) (the arena has no rows/cols)")
-        if self.time_bound is not None:
-            object.__setattr__(self, "time_bound", _positive_int("time_bound (the arena's max_steps)", self.time_bound))
-        object.__setattr__(self, "_table", self._features())
-
-    def _features(self) -> np.ndarray:
-        """The (S, d) float32 features of every state (empty for ``"index"``)."""
-        if self.kind == "onehot":
-            return np.eye(self.n_states, dtype=np.float32)
-        if self.kind == "rowcol":
-            rows, cols = self.shape  # checked in __post_init__
-            r, c = np.divmod(np.arange(self.n_states), cols)
-            return np.stack([r / max(rows - 1, 1), c / max(cols - 1, 1)], axis=1).astype(np.float32)
-        return np.empty((self.n_states, 0), dtype=np.float32)
-
-    @property
-    def space(self) -> spaces.Space:
-        """The observation space of this encoding."""
-        if self.kind == "index":
-            if self.time_bound is None:
-                return spaces.Discrete(self.n_states)
-            return spaces.MultiDiscrete([self.n_states, self.time_bound + 1])
-        width = self._table.shape[1] + (self.time_bound is not None)
-        return spaces.Box(0.0, 1.0, shape=(width,), dtype=np.float32)
-
-    def encode(self, state: int, t: int = 0) -> Any:
-        """The observation of one state at time ``t`` (a fresh object, safe to keep)."""
-        if self.kind == "index":
-            if self.time_bound is None:
-                return np.int64(state)
-            return np.array([state, min(t, self.time_bound)], dtype=np.int64)
-        row = self._table[state]
-        if self.time_bound is None:
-            return row.copy()
-        out = np.empty(len(row) + 1, dtype=np.float32)
-        out[:-1] = row
-        out[-1] = min(t, self.time_bound) / self.time_bound
-        return out
-
-    def encode_batch(self, states: Any, t: int = 0) -> np.ndarray:
-        """Observations of many states at one time ``t``: shape (n,) for ``"index"`` alone, else (n, d)."""
-        idx = np.atleast_1d(np.asarray(states))
-        if idx.ndim != 1 or not np.issubdtype(idx.dtype, np.integer):
-            raise ValueError(f"states must be a 1-d array of state indices, got {states!r}")
-        if idx.size and (idx.min() < 0 or idx.max() >= self.n_states):
-            raise ValueError(f"states must lie in 0..{self.n_states - 1}, got {states!r}")
-        idx = idx.astype(np.int64)
-        if self.kind == "index":
-            if self.time_bound is None:
-                return idx
-            return np.stack([idx, np.full_like(idx, min(int(t), self.time_bound))], axis=1)
-        rows = self._table[idx]
-        if self.time_bound is None:
-            return rows
-        column = np.full((len(idx), 1), min(int(t), self.time_bound) / self.time_bound, dtype=np.float32)
-        return np.concatenate([rows, column], axis=1)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain values (JSON) that :meth:`from_dict` turns back into this encoding."""
-        return {"kind": self.kind, "n_states": self.n_states,
-                "shape": None if self.shape is None else list(self.shape), "time_bound": self.time_bound}
-
-    @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> "Encoding":
-        known = {"kind", "n_states", "shape", "time_bound"}
-        if not isinstance(values, Mapping) or set(values) - known or "kind" not in values or "n_states" not in values:
-            raise ValueError(f"an encoding is a mapping with keys {sorted(known)}, got {values!r}")
-        shape = values.get("shape")
-        return cls(values["kind"], values["n_states"], None if shape is None else tuple(shape), values.get("time_bound"))
-
-    @classmethod
-    def for_arena(cls, arena: Any, kind: str = "index", *, time: bool = False) -> "Encoding":
-        """The encoding ``kind`` sized for ``arena`` (its grid shape and ``max_steps`` where it has them)."""
-        base = getattr(arena, "unwrapped", arena)
-        n_states = int(arena.observation_space.n)
-        shape = (int(base.rows), int(base.cols)) if hasattr(base, "rows") and hasattr(base, "cols") else None
-        if kind == "rowcol" and shape is None:
-            raise ValueError(f"observation 'rowcol' needs a grid arena with rows and cols, got {base!r}")
-        if not isinstance(time, (bool, np.bool_)):
-            raise TypeError(f"time must be a bool, got {time!r}")
-        bound = None
-        if time:
-            max_steps = getattr(base, "max_steps", None)
-            if not max_steps:
-                raise ValueError(f"time=True scales t by the arena's max_steps, and {base!r} has none")
-            bound = int(max_steps)
-        return cls(kind, n_states, shape if kind == "rowcol" else None, bound)
 
 
 class ShieldedEnv(gymnasium.Env):

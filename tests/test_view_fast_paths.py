@@ -198,3 +198,33 @@ def test_a_shield_whose_act_is_its_own_is_asked_through_act() -> None:
     env.reset(seed=0)
     _, _, _, _, info = env.step(1)
     assert len(calls) == 1 and info["applied"] == 4 and calls[0]["observation"].tolist() == [info["state"], 1, 0]
+
+
+def test_one_encoder_serves_the_view_and_the_shared_observation() -> None:
+    from shieldgame.encoding import Encoding as SharedEncoding, StateEncoder
+
+    assert SharedEncoding is ShieldedEnv("paper-gate").encoding.__class__
+    arena = arenas.make("paper-obstacle", phase="test")
+    states = np.arange(arena.n_states)
+    for kind in ("onehot", "rowcol"):
+        vector = StateEncoder.for_arena(arena, kind)
+        encoding = SharedEncoding.for_arena(arena, kind, time=True)
+        batch = encoding.encode_batch(states, t=5)
+        for s in states:
+            # The view's observation is the shared observation's state part, then the clock.
+            np.testing.assert_array_equal(encoding.encode(int(s), 5)[:-1], vector(int(s)))
+            np.testing.assert_array_equal(batch[s], encoding.encode(int(s), 5))
+        np.testing.assert_array_equal(vector.encode_batch(states), batch[:, :-1])
+    # rowcol coordinates are the quotients rounded once to float32 (cell 40: row 5 of 7).
+    assert StateEncoder(49, "rowcol", shape=(7, 7))(40).tolist() == [np.float32(5 / 6), np.float32(5 / 6)]
+
+
+def test_one_hot_encodings_of_a_huge_world_need_no_table() -> None:
+    from shieldgame.encoding import Encoding as SharedEncoding
+
+    n = 3_000_000  # an S x S float32 identity would be 36 TB
+    encoding = SharedEncoding("onehot", n)
+    obs = encoding.encode(n - 1)
+    assert obs.shape == (n,) and obs[n - 1] == 1.0 and obs.sum() == 1.0
+    batch = encoding.encode_batch(np.array([0, 7]))
+    assert batch.shape == (2, n) and batch[1, 7] == 1.0 and batch.sum() == 2.0
