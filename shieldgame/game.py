@@ -124,6 +124,7 @@ with a warning (PettingZoo's ``api_test`` passes arbitrary options).
 from __future__ import annotations
 
 import gc
+import math
 import operator
 import warnings
 import weakref
@@ -536,17 +537,21 @@ class raw_env(AECEnv):
         self.proposed = a
         self.rewards = {LEARNER: 0.0, SHIELD: 0.0}
         self.agent_selection = SHIELD
-        self._accumulate_rewards()
+        cumulative = self._cumulative_rewards  # _accumulate_rewards, for the two seats
+        cumulative[LEARNER] += 0.0
+        cumulative[SHIELD] += 0.0
         applied = a if decide is None else decide(state, a, min(self.t, self.time_bound - 1))
         # The shield's half-step: its mask is C_t(s) while safety is enforced, else Enab_F(s) (legal_mask).
         if not (type(applied) is int and 0 <= applied < n_actions and (
                 self._safe[min(self.t, self.controller.horizon), state, applied] if self.enforce_safety
                 else self._enabled[state, applied])):
             applied = self._check_action(SHIELD, applied)
-        self._cumulative_rewards[SHIELD] = 0.0
+        cumulative[SHIELD] = 0.0
         self._execute(applied)
         self.agent_selection = LEARNER
-        self._accumulate_rewards()
+        rewards = self.rewards
+        cumulative[LEARNER] += rewards[LEARNER]
+        cumulative[SHIELD] += rewards[SHIELD]
 
     def _check_action(self, agent: str, action: Any) -> int:
         """The action as an int, or ValueError (an illegal move is never executed)."""
@@ -582,7 +587,9 @@ class raw_env(AECEnv):
         layer = self._layer_of[min(t, self.controller.horizon)]
         verified = bool(self._safe[layer, state, applied])
         next_state, reward, terminated, truncated, arena_info = self.arena.step(applied)
-        next_state, reward = self._check_arena_step(state, applied, next_state, reward)
+        if not (type(next_state) is int and 0 <= next_state < self.n_states and type(reward) is float
+                and math.isfinite(reward)):  # what a well-behaved arena returns needs no further conversion
+            next_state, reward = self._check_arena_step(state, applied, next_state, reward)
         if self.enforce_safety and self._arena_follows_f and not self._in_f(state, applied, next_state):
             # The theorem's precondition: F over-approximates the arena. A move F
             # does not allow voids the guarantee; say so instead of carrying on.
@@ -618,7 +625,7 @@ class raw_env(AECEnv):
             "goal": bool(arena_info.get("goal", False)),
             "modelled": bool(arena_info.get("modelled", True)),
         }
-        self.infos = {agent: dict(info) for agent in AGENTS}
+        self.infos = {LEARNER: info.copy(), SHIELD: info.copy()}
         self.last_step = info
         self.cycles += 1
         self.state_index = int(next_state)
