@@ -543,7 +543,7 @@ class raw_env(AECEnv):
         applied = a if decide is None else decide(state, a, min(self.t, self.time_bound - 1))
         # The shield's half-step: its mask is C_t(s) while safety is enforced, else Enab_F(s) (legal_mask).
         if not (type(applied) is int and 0 <= applied < n_actions and (
-                self._safe[min(self.t, self.controller.horizon), state, applied] if self.enforce_safety
+                self._safe[self._layer_of[min(self.t, self.controller.horizon)], state, applied] if self.enforce_safety
                 else self._enabled[state, applied])):
             applied = self._check_action(SHIELD, applied)
         cumulative[SHIELD] = 0.0
