@@ -98,6 +98,7 @@ class FallbackShield:
         # A callable fallback is asked only when a proposal is unsafe, as a_safe
         # asks it, so the table holds C_t(s) membership alone in that case.
         self._tables: dict[int, list[list[int]]] = {}
+        self._by_source: dict[int, tuple[np.ndarray, list[list[int]]]] = {}
         self._fallback_is_callable = callable(getattr(controller, "fallback", None))
         self._n_states, self._n_actions, self._horizon = controller.n_states, controller.n_actions, controller.horizon
 
@@ -129,16 +130,26 @@ class FallbackShield:
         self.last_diagnostics = {"reason": reason, "planned": False, "seconds": time.perf_counter() - start}
         return applied
 
-    def _table(self, layer: int) -> list[list[int]]:
-        """Layer ``layer``'s lookup: a_safe(s, a), or -1 where the controller must be asked."""
+    def _table(self, when: int) -> list[list[int]]:
+        """The lookup of time ``when`` (at most T): a_safe(s, a), or -1 where the controller must be asked.
+
+        Times whose controller table is one array (the controller's distinct
+        layers) share one lookup, so a late-opening gate costs its layers, not T.
+        """
         if self._fallback_is_callable:
-            allowed = np.asarray(self.controller.allowed_table(layer), dtype=bool)
-            table = np.where(allowed, np.arange(self._n_actions)[None, :], -1)
+            source = self.controller.allowed_table(when)
         else:
-            table = np.asarray(self.controller.safe_action_table(layer))
-        rows = table.astype(np.int64).tolist()
-        self._tables[layer] = rows
-        return rows
+            source = self.controller.safe_action_table(when)
+        shared = self._by_source.get(id(source))
+        if shared is None or shared[0] is not source:
+            if self._fallback_is_callable:
+                table = np.where(np.asarray(source, dtype=bool), np.arange(self._n_actions)[None, :], -1)
+            else:
+                table = np.asarray(source)
+            shared = (source, table.astype(np.int64).tolist())  # the source is kept, so its id stays its own
+            self._by_source[id(source)] = shared
+        self._tables[when] = shared[1]
+        return shared[1]
 
     def observe(self, outcome: Outcome) -> None:
         """The fallback shield learns nothing."""

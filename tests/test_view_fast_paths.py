@@ -228,3 +228,14 @@ def test_one_hot_encodings_of_a_huge_world_need_no_table() -> None:
     assert obs.shape == (n,) and obs[n - 1] == 1.0 and obs.sum() == 1.0
     batch = encoding.encode_batch(np.array([0, 7]))
     assert batch.shape == (2, n) and batch[1, 7] == 1.0 and batch.sum() == 2.0
+
+
+def test_a_late_gate_costs_the_fallback_shield_its_layers_not_its_times() -> None:
+    arena = arenas.make("paper-gate", phase="test", gate_open=300, max_steps=400)
+    ctrl = SafetyController.for_arena(arena)
+    shield = FallbackShield(ctrl)
+    for t in range(0, 305, 3):
+        for s in (2, 9, 15):
+            for a in range(ctrl.n_actions):
+                assert _outcome(lambda: shield.act_on(s, a, t)) == _outcome(lambda: ctrl.a_safe(s, a, t))
+    assert len({id(rows) for rows in shield._tables.values()}) <= 4  # the few distinct layers of C_t
