@@ -826,32 +826,38 @@ def bench_multi_game(quick: bool) -> dict[str, Any]:
 # ---------------------------------------------------------------------------
 # the shielded Gymnasium view (third-party learners)
 # ---------------------------------------------------------------------------
-def view_steps(env: Any, actions: list[int]) -> float:
-    """Mean seconds per ``env.step`` over ``actions`` (reset on episode end, resets not timed)."""
+def view_steps(env: Any, actions: list[int]) -> tuple[float, float]:
+    """Mean (wall, CPU) seconds per ``env.step`` over ``actions`` (reset on episode end, resets not timed)."""
     env.reset(seed=0)
-    total = 0.0
+    wall = cpu = 0.0
     step = env.step
     i, n = 0, len(actions)
     while i < n:
-        tic = time.perf_counter()
+        tic, cpu_tic = time.perf_counter(), time.process_time()
         while i < n:
             _, _, terminated, truncated, _ = step(actions[i])
             i += 1
             if terminated or truncated:
                 break
-        total += time.perf_counter() - tic
+        wall += time.perf_counter() - tic
+        cpu += time.process_time() - cpu_tic
         env.reset()
-    return total / n
+    return wall / n, cpu / n
 
 
 @section("shielded-env")
 def bench_shielded_env(quick: bool) -> dict[str, Any]:
     """ShieldedEnv.step with the fallback shield (paper-obstacle, test) and MaskablePPO's wall time in mask mode.
 
-    The step target: under 40 us mean over 100,000 random proposals. The
-    training target: MaskablePPO on the shielded mask-mode view within 1.05x
-    of the same training (seed, steps) on the unshielded mask-mode view, one
-    run each, interleaved with a warm-up run so neither pays for first calls.
+    The step target: under 40 us mean over 100,000 random proposals, beside
+    the game's own two-call cycle on the same proposals (raw_env, the shield's
+    observation, FallbackShield.act), rounds interleaved, wall and CPU time
+    (CPU time is what a loaded machine distorts least). The training target:
+    MaskablePPO on the shielded mask-mode view within 1.05x of the same
+    training (seed, steps) on the unshielded mask-mode view: a warm-up pair,
+    then pairs in alternating order, the median of the per-pair ratios. The
+    view's own step in the training configuration (one-hot, mask mode),
+    shielded and unshielded, says how much of a ratio the view itself explains.
     """
     import torch
     from sb3_contrib import MaskablePPO
@@ -861,48 +867,73 @@ def bench_shielded_env(quick: bool) -> dict[str, Any]:
     steps = 20_000 if quick else 100_000
     rounds = 3 if quick else 5
     actions = np.random.default_rng(0).integers(5, size=steps).tolist()
-    means = []
-    for _ in range(rounds):
-        env = make_shielded_env("paper-obstacle", "fallback", phase="test")
-        means.append(view_steps(env, actions))
-    raw_means = []
-    for _ in range(rounds):  # the game's own cycle, the same proposals, for scale
-        raw_means.append(_raw_cycles(actions))
+    view: list[tuple[float, float]] = []
+    raw: list[tuple[float, float]] = []
+    for _ in range(rounds):  # interleaved, so that load on the machine hits both alike
+        view.append(view_steps(make_shielded_env("paper-obstacle", "fallback", phase="test"), actions))
+        raw.append(_raw_cycles(actions))
     out: dict[str, Any] = {
-        "steps": steps, "rounds": rounds, "step_us_median": 1e6 * statistics.median(means),
-        "step_us_rounds": [1e6 * m for m in means], "raw_env_cycle_us_median": 1e6 * statistics.median(raw_means),
+        "steps": steps, "rounds": rounds,
+        "step_us_median": 1e6 * statistics.median(w for w, _ in view),
+        "step_us_rounds": [1e6 * w for w, _ in view],
+        "step_cpu_us_median": 1e6 * statistics.median(c for _, c in view),
+        "raw_env_cycle_us_median": 1e6 * statistics.median(w for w, _ in raw),
+        "raw_env_cycle_cpu_us_median": 1e6 * statistics.median(c for _, c in raw),
+        "step_over_raw_cycle": statistics.median(v[0] / r[0] for v, r in zip(view, raw)),
         "target_step_us": 40.0,
     }
     out["meets_step_target"] = out["step_us_median"] < 40.0
 
+    # The view as MaskablePPO drives it: what the shield adds to a training step.
+    train_options = dict(phase="test", mode="mask", observation="onehot", arena_options={"max_steps": 100})
+    short = actions[: steps // 4]
+    per_step = {name: [] for name in ("shielded", "unshielded")}
+    for _ in range(rounds):
+        per_step["shielded"].append(view_steps(make_shielded_env("paper-obstacle", "fallback", **train_options), short)[0])
+        per_step["unshielded"].append(view_steps(make_shielded_env("paper-obstacle", None, **train_options), short)[0])
+    out["mask_view_step_us"] = {name: 1e6 * statistics.median(v) for name, v in per_step.items()}
+
     train_steps = 2048 if quick else 8192
+    pairs = 2 if quick else 5
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        def train(shield: str | None) -> float:
-            env = make_shielded_env("paper-obstacle", shield, phase="test", mode="mask", observation="onehot",
-                                    arena_options={"max_steps": 100})
+        def train(shield: str | None) -> tuple[float, float]:
+            env = make_shielded_env("paper-obstacle", shield, **train_options)
             model = MaskablePPO("MlpPolicy", env, n_steps=256, batch_size=64, seed=0, device="cpu")
-            tic = time.perf_counter()
+            tic, cpu_tic = time.perf_counter(), time.process_time()
             model.learn(train_steps)
-            return time.perf_counter() - tic
+            return time.perf_counter() - tic, time.process_time() - cpu_tic
 
-        train(None)  # warm-up: torch's and the policy's first calls
-        unshielded = train(None)
-        shielded = train("fallback")
+        train(None), train("fallback")  # warm-up: torch's and the policy's first calls, both views
+        runs: list[dict[str | None, tuple[float, float]]] = []
+        for r in range(pairs):
+            order = (None, "fallback") if r % 2 == 0 else ("fallback", None)
+            runs.append({shield: train(shield) for shield in order})
     finally:
         torch.set_num_threads(threads)
+    wall_ratios = [run["fallback"][0] / run[None][0] for run in runs]
+    cpu_ratios = [run["fallback"][1] / run[None][1] for run in runs]
+    unshielded = statistics.median(run[None][0] for run in runs)
+    view_extra = (out["mask_view_step_us"]["shielded"] - out["mask_view_step_us"]["unshielded"]) * 1e-6 * train_steps
     out.update({
-        "maskable_ppo_steps": train_steps, "maskable_ppo_unshielded_seconds": unshielded,
-        "maskable_ppo_shielded_seconds": shielded, "maskable_ppo_ratio": shielded / unshielded,
+        "maskable_ppo_steps": train_steps, "maskable_ppo_pairs": pairs,
+        "maskable_ppo_unshielded_seconds": unshielded,
+        "maskable_ppo_shielded_seconds": statistics.median(run["fallback"][0] for run in runs),
+        "maskable_ppo_ratio": statistics.median(wall_ratios),
+        "maskable_ppo_ratios": wall_ratios,
+        "maskable_ppo_cpu_ratio": statistics.median(cpu_ratios),
+        "maskable_ppo_step_ms_unshielded": 1e3 * unshielded / train_steps,
+        # 1 + (what the shielded view's step costs beyond the unshielded one) / the unshielded training time
+        "ratio_from_view_step": 1.0 + view_extra / unshielded,
         "target_ratio": 1.05,
     })
     out["meets_training_target"] = out["maskable_ppo_ratio"] <= 1.05
     return out
 
 
-def _raw_cycles(actions: list[int]) -> float:
-    """Mean seconds per raw_env cycle (learner move, shield observation, fallback decision, shield move)."""
+def _raw_cycles(actions: list[int]) -> tuple[float, float]:
+    """Mean (wall, CPU) seconds per raw_env cycle (learner move, shield observation, fallback decision, shield move)."""
     import shieldgame
     from shieldgame import SafetyController
     from shieldgame.agents import FallbackShield
@@ -911,13 +942,13 @@ def _raw_cycles(actions: list[int]) -> float:
     shield = FallbackShield(SafetyController.for_arena(arena))
     game = shieldgame.raw_env(arena)
     game.reset(seed=0)
-    tic = time.perf_counter()
+    tic, cpu_tic = time.perf_counter(), time.process_time()
     for a in actions:
         game.step(a)
         game.step(shield.act(game.observe("shield")))
         if game.terminations["learner"] or game.truncations["learner"]:
             game.reset()
-    return (time.perf_counter() - tic) / len(actions)
+    return (time.perf_counter() - tic) / len(actions), (time.process_time() - cpu_tic) / len(actions)
 
 
 # ---------------------------------------------------------------------------
