@@ -16,6 +16,7 @@ last decision (``reason`` is a short human-readable verdict the demo prints).
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 from typing import Any, Mapping
@@ -27,8 +28,10 @@ from shieldgame.arenas.base import integer, real
 from shieldgame.controller_protocol import Controller
 from shieldgame.kernel_args import ModelArrays, model_arrays
 from shieldgame.protocol import Outcome
+from shieldgame.bitgen import MAX_BOUND, GeneratorHandle, generator_handle
 from shieldgame.planning import (
-    Convergence, Window, pairs_by_mask, plan_by_game, plan_compiled, plan_converged, warm_up, window_parts,
+    Convergence, LocalQ, PlanResult, plan_and_choose, plan_by_game, plan_compiled, plan_converged, warm_up,
+    window_by_masks, window_parts,
 )
 
 __all__ = ["PassThroughShield", "FallbackShield", "PredictiveShield", "PredictiveConfig", "PLANNING_MODES", "PLANNERS"]
@@ -43,7 +46,11 @@ def _parse(observation: Mapping[str, Any]) -> tuple[int, int, int]:
     if type(vector) is np.ndarray and vector.shape == (3,) and vector.dtype == np.int64:
         return tuple(vector.tolist())  # the game's own observation: plain ints without a loop
     try:
-        state, proposed, t = (int(v) for v in np.asarray(observation["observation"]).reshape(-1))
+        values = observation["observation"]
+        if type(values) is np.ndarray and values.shape == (3,) and values.dtype.kind in "iu":
+            state, proposed, t = values.tolist()  # the game's own observation: Python ints at once
+        else:
+            state, proposed, t = (int(v) for v in np.asarray(values).reshape(-1))
     except (KeyError, TypeError, ValueError):
         raise ValueError(
             f"a shield observation is {{'observation': [state, proposed, t], ...}}, got {observation!r}"
@@ -268,6 +275,10 @@ class PredictiveShield:
     ``explored`` (the ε branch was taken), ``chosen`` (the ε-greedy action,
     before a_safe), ``seconds`` (the whole decision). The sizes and counts are
     0 when the proposal was verified safe (nothing was planned).
+    ``last_plan`` is the last planning phase (a
+    :class:`~shieldgame.planning.PlanResult`: its window, Q_W, the backups
+    made and, for the converged planner, how its sweeps ended); ``last_q_w``
+    its Q_W.
     """
 
     def __init__(self, controller: Controller, learner: Any, config: PredictiveConfig | None = None) -> None:
@@ -285,12 +296,20 @@ class PredictiveShield:
         self.config = config
         self.rng = np.random.default_rng(config.seed)
         self.last_diagnostics: dict[str, Any] = {}
-        self.last_q_w: dict[int, np.ndarray] | None = None  # Q_W of the last planning phase, for inspection
+        self.last_plan: PlanResult | None = None  # the last planning phase, for inspection
         self.last_convergence: Convergence | None = None  # how the last converged planning phase ended
         self._reference_game: Any = None
         self._reference_opponent: FallbackShield | None = None
+        self._handle: tuple[np.random.Generator, GeneratorHandle | None] | None = None
+        # Decisions on a Q-table run in one compiled call, which draws at most 2**32 pairs.
+        self._one_call = controller.n_states * controller.n_actions <= MAX_BOUND
         # Compiled now, not in the first decision: decisions are timed (diagnostics["seconds"]).
         warm_up(controller, learner.model, self._planning_horizon, config.planner)
+
+    @property
+    def last_q_w(self) -> Mapping[int, np.ndarray] | None:
+        """Q_W of the last planning phase as {state: row} (None before the first)."""
+        return None if self.last_plan is None else self.last_plan.q_w
 
     # -- protocol ----------------------------------------------------------
     def reset(self, *, seed: int | None = None) -> None:
@@ -311,35 +330,60 @@ class PredictiveShield:
 
     # -- Algorithm 1 ---------------------------------------------------------
     def decide(self, state: int, proposed: int, t: int) -> tuple[int, dict[str, Any]]:
-        """The applied action for ``proposed`` at (state, t) and the diagnostics (without timing)."""
-        n = self.config.horizon
-        if self.verified_safe(state, proposed, t):
+        """The applied action for ``proposed`` at (state, t) and the diagnostics (without timing).
+
+        With a learner's Q-table (read in place, as the verified-safe check
+        reads it) and the compiled planning, a decision is two compiled calls:
+        the verified-safe check, and if it fails the whole planning phase with
+        its ε-greedy choice (:func:`shieldgame.planning.plan_and_choose`).
+        Otherwise (no table, a ``q_values`` that is not the table's own, the
+        reference planning) the steps run one by one (:meth:`plan`, then
+        ε-greedy here). Both make the same decisions, bit for bit, from the
+        same draws.
+        """
+        config = self.config
+        values = self._value_table()
+        if self._verified(values, state, proposed, t):
             return proposed, {
                 "reason": "verified safe", "planned": False, "reach_n": 0, "reach_n1": 0, "q_w_states": 0,
                 "pairs": 0, "updates": 0, "explored": False, "chosen": proposed,
             }
-        q_w, win_sizes, updates = self.plan(state, t)
-        row = q_w[state]
-        # Line 14: ε-greedy on Q_W. One uniform draw decides; exploring draws the action.
-        explored = bool(self.rng.random() < self.config.epsilon)
-        if explored:
-            chosen = int(self.rng.integers(self.controller.n_actions))
-        elif self.config.planner == "converged":
-            chosen = _argmax_random_ties(row, self.rng)
+        handle = None
+        if (values is not None and self._one_call and config.planning == "compiled" and values.flags.c_contiguous
+                and _values_are_the_table(self.learner)):
+            handle = self._generator_handle()
+        if handle is not None:
+            choice = plan_and_choose(
+                values, self.controller, self.learner.model, state, t, self._planning_horizon,
+                planner=config.planner, planning_steps=config.planning_steps, alpha=config.alpha,
+                gamma=config.gamma, epsilon=config.epsilon, tolerance=config.tolerance,
+                max_sweeps=config.max_sweeps, rng=self.rng, handle=handle,
+            )
+            plan = self._keep(choice.plan)
+            applied, chosen, explored = choice.applied, choice.chosen, choice.explored
         else:
-            chosen = greedy_action(row)
-        applied = self.controller.a_safe(state, chosen, t)  # line 15, at the real time t
-        reach_n, reach_n1, n_local, n_pairs = win_sizes
+            plan = self.plan(state, t)
+            row = plan.q_w[state]
+            # Line 14: ε-greedy on Q_W. One uniform draw decides; exploring draws the action.
+            explored = bool(self.rng.random() < config.epsilon)
+            if explored:
+                chosen = int(self.rng.integers(self.controller.n_actions))
+            elif config.planner == "converged":
+                chosen = _argmax_random_ties(row, self.rng)
+            else:
+                chosen = greedy_action(row)
+            applied = self.controller.a_safe(state, chosen, t)  # line 15, at the real time t
         diag = {
-            "reason": f"planned over {reach_n} states, {updates} updates" + (" (explored)" if explored else ""),
-            "planned": True, "reach_n": reach_n, "reach_n1": reach_n1, "q_w_states": n_local, "pairs": n_pairs,
-            "updates": updates, "explored": explored, "chosen": chosen, "horizon": n,
+            "reason": f"planned over {plan.reach_n} states, {plan.updates} updates" + (" (explored)" if explored else ""),
+            "planned": True, "reach_n": plan.reach_n, "reach_n1": plan.reach_n1, "q_w_states": plan.q_w_states,
+            "pairs": plan.pairs, "updates": plan.updates, "explored": explored, "chosen": chosen,
+            "horizon": config.horizon,
         }
-        if self.last_convergence is not None:
-            c = self.last_convergence
+        c = plan.convergence
+        if c is not None:
             diag.update(sweeps=c.sweeps, converged=c.converged, change=c.change)
             if not c.converged:
-                diag["reason"] += f" (sweep cap {self.config.max_sweeps} hit)"
+                diag["reason"] += f" (sweep cap {config.max_sweeps} hit)"
         return applied, diag
 
     def verified_safe(self, state: int, proposed: int, t: int) -> bool:
@@ -349,7 +393,9 @@ class PredictiveShield:
         one compiled loop (:meth:`shieldgame.Controller.is_verified_safe_greedy`, the
         same answer); a learner without one is asked ``q_values(s)`` state by state.
         """
-        values = self._value_table()
+        return self._verified(self._value_table(), state, proposed, t)
+
+    def _verified(self, values: np.ndarray | None, state: int, proposed: int, t: int) -> bool:
         if values is not None:
             return self.controller.is_verified_safe_greedy(values, state, proposed, t, self.config.horizon)
         cache: dict[int, int] = {}
@@ -371,11 +417,29 @@ class PredictiveShield:
             return None
         return q
 
-    def plan(self, state: int, t: int) -> tuple[dict[int, np.ndarray] | "_LocalQ", tuple[int, int, int, int], int]:
-        """Lines 7-13 at (s_t, t): Q_W after K backups, the window sizes and the backups made."""
+    def _generator_handle(self) -> GeneratorHandle | None:
+        """The C entry points of the shield's generator (None if it is not a numpy Generator), kept per generator."""
+        rng = self.rng
+        if self._handle is None or self._handle[0] is not rng:
+            self._handle = (rng, generator_handle(rng))  # holding rng keeps the addresses valid
+        return self._handle[1]
+
+    def plan(self, state: int, t: int) -> PlanResult:
+        """Lines 7-13 at (s_t, t): Q_W after the planner's backups, with the window and the backups made.
+
+        Each step is its own call here (the window, the learner's
+        ``q_values`` over it, the backups); :meth:`decide` makes the same
+        phase in one compiled call where the learner has a Q-table.
+        """
         if self.config.planning == "compiled":
-            return self._plan_compiled(state, t)
-        return self._plan_reference(state, t)
+            return self._keep(self._plan_compiled(state, t))
+        return self._keep(self._plan_reference(state, t))
+
+    def _keep(self, plan: PlanResult) -> PlanResult:
+        self.last_plan = plan
+        if plan.convergence is not None:
+            self.last_convergence = plan.convergence
+        return plan
 
     def _draws(self, n_pairs: int) -> np.ndarray:
         # All K sample indices at once, from the shield's generator, before
@@ -406,7 +470,7 @@ class PredictiveShield:
             )
         return rows
 
-    def _plan_compiled(self, state: int, t: int) -> tuple["_LocalQ", tuple[int, int, int, int], int]:
+    def _plan_compiled(self, state: int, t: int) -> PlanResult:
         # The learner's model arrays are read once, here: the window and the
         # backups use exactly these objects, whatever the learner does to its
         # model attributes in q_values below. Each compiled call checks them
@@ -426,37 +490,20 @@ class PredictiveShield:
             conv = plan_converged(
                 q_rows, win, self.controller, arrays, self.config.gamma, self.config.tolerance, self.config.max_sweeps
             )
-            self.last_convergence = conv
-            updates = conv.backups
-        else:
-            updates = plan_compiled(q_rows, win, draws, self.controller, arrays, self.config.alpha, self.config.gamma)
-        q_w = _LocalQ(win, q_rows)
-        self.last_q_w = q_w
-        return q_w, (len(win.reach_n), len(win.reach_n1), len(win.local_states), win.n_pairs), updates
+            return PlanResult(win, LocalQ(win, q_rows), conv.backups, conv)
+        updates = plan_compiled(q_rows, win, draws, self.controller, arrays, self.config.alpha, self.config.gamma)
+        return PlanResult(win, LocalQ(win, q_rows), updates)
 
-    def _plan_reference(self, state: int, t: int) -> tuple[dict[int, np.ndarray], tuple[int, int, int, int], int]:
+    def _plan_reference(self, state: int, t: int) -> PlanResult:
         from shieldgame.game import raw_env
         from shieldgame.model_arena import ModelArena
 
         model = self.learner.model
-        model_arrays(model, self.controller.n_states, self.controller.n_actions)
-        sigma = self.controller.model
-        n = self._planning_horizon
-        reach_n_mask = sigma.reach_bar(state, n)
-        reach_n1 = np.flatnonzero(sigma.reach_bar(state, n + 1))
-        pair_states, pair_actions = pairs_by_mask(model, reach_n_mask)
         # Line 8: Q_W(s', .) <- Q(s', .) on Reach-bar(s_t, N+1); plus the
         # model's next-states of the corrected window pairs outside it.
-        nexts = set()
-        for s, a in zip(pair_states.tolist(), pair_actions.tolist()):
-            if self.controller.in_domain(s, t):
-                s2 = int(model.next_state[s, self.controller.a_safe(s, a, t)])
-                if s2 >= 0:
-                    nexts.add(s2)
-        extra = np.array(sorted(nexts - set(reach_n1.tolist())), dtype=np.int64)
-        _check_successors(extra, self.controller.n_states)
+        win, extra, _, _ = window_by_masks(self.controller, model, state, t, self._planning_horizon)
         q_w: dict[int, np.ndarray] = {}
-        for states in (reach_n1, extra):
+        for states in (win.reach_n1, extra):
             for s, row in zip(states.tolist(), self._learner_rows(states)):
                 q_w[s] = row
         if self._reference_game is None or self._reference_game.arena.model is not model:
@@ -465,17 +512,15 @@ class PredictiveShield:
             self._reference_opponent = FallbackShield(self.controller)
         self._reference_game.arena.time = t  # frozen: the static assumption
         if self.config.planner == "converged":
-            updates = self._sweep_by_game(q_w, pair_states, pair_actions)
-        else:
-            updates = plan_by_game(
-                self._reference_game, self._reference_opponent, q_w, pair_states, pair_actions,
-                self._draws(len(pair_states)), self.config.alpha, self.config.gamma,
-            )
-        self.last_q_w = q_w
-        sizes = (int(reach_n_mask.sum()), len(reach_n1), len(q_w), len(pair_states))
-        return q_w, sizes, updates
+            conv = self._sweep_by_game(q_w, win.pair_states, win.pair_actions)
+            return PlanResult(win, q_w, conv.backups, conv)
+        updates = plan_by_game(
+            self._reference_game, self._reference_opponent, q_w, win.pair_states, win.pair_actions,
+            self._draws(win.n_pairs), self.config.alpha, self.config.gamma,
+        )
+        return PlanResult(win, q_w, updates)
 
-    def _sweep_by_game(self, q_w: dict[int, np.ndarray], pair_states: np.ndarray, pair_actions: np.ndarray) -> int:
+    def _sweep_by_game(self, q_w: dict[int, np.ndarray], pair_states: np.ndarray, pair_actions: np.ndarray) -> Convergence:
         """The converged planner as the game: one full-step backup per pair and sweep, as the compiled sweeps."""
         config = self.config
         every_pair = np.arange(len(pair_states), dtype=np.int64)
@@ -496,8 +541,7 @@ class PredictiveShield:
             change = 0.0
         converged = change < config.tolerance
         bound = config.gamma * change / (1.0 - config.gamma)
-        self.last_convergence = Convergence(sweeps, backups, change, converged, bound)
-        return backups
+        return Convergence(sweeps, backups, change, converged, bound)
 
     @property
     def _planning_horizon(self) -> int:
@@ -505,6 +549,27 @@ class PredictiveShield:
 
     def __repr__(self) -> str:
         return f"PredictiveShield({self.controller!r}, {type(self.learner).__name__}, {self.config})"
+
+
+def _values_are_the_table(learner: Any) -> bool:
+    """Whether ``q_values`` is the one written beside ``q_table``, so the protocol's promise holds.
+
+    The class that defines both promises that ``q_values(s)`` is row ``s`` of
+    the table, and the shield then reads the table in place. A subclass or an
+    instance that replaces ``q_values`` may compute something else, or do
+    something whenever it is asked; the shield then asks it, as it asks a
+    learner without a table.
+    """
+    if "q_values" in getattr(learner, "__dict__", ()):
+        return False
+    cls = type(learner)
+    return _defined_by(cls, "q_values") is _defined_by(cls, "q_table")
+
+
+@functools.lru_cache(maxsize=256)
+def _defined_by(cls: type, name: str) -> type | None:
+    """The class of ``cls``'s method resolution order whose body defines ``name``."""
+    return next((klass for klass in cls.__mro__ if name in vars(klass)), None)
 
 
 def _argmax_random_ties(row: np.ndarray, rng: np.random.Generator) -> int:
@@ -531,31 +596,3 @@ def _same_model(learner: Any, arrays: ModelArrays) -> None:
                 f"{type(learner).__name__}.model.{name} was replaced during the planning phase "
                 f"(while the shield read q_values); a learner's sample model must not change within a decision"
             )
-
-
-def _check_successors(states: np.ndarray, n_states: int) -> None:
-    """A model successor outside 0..S-1 is corrupt input, named rather than read out of bounds."""
-    if len(states) and int(states[-1]) >= n_states:
-        raise ValueError(
-            f"the learner's sample model claims successor state {int(states[-1])}, outside 0..{n_states - 1}"
-        )
-
-
-class _LocalQ(Mapping[int, np.ndarray]):
-    """Q_W of the compiled mode as a read-only {state: row} mapping over its local rows."""
-
-    def __init__(self, win: Window, rows: np.ndarray) -> None:
-        self.window = win
-        self.rows = rows
-
-    def __getitem__(self, state: int) -> np.ndarray:
-        try:
-            return self.rows[self.window.local_index(int(state))]
-        except ValueError:
-            raise KeyError(state) from None
-
-    def __iter__(self):
-        return iter(int(s) for s in self.window.local_states)
-
-    def __len__(self) -> int:
-        return len(self.window.local_states)

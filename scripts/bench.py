@@ -247,6 +247,12 @@ def _stats_ms(times: list[float]) -> dict[str, Any]:
             "p90_ms": float(np.percentile(a, 90)), "max_ms": float(a.max())}
 
 
+def _stats_us(times: list[float]) -> dict[str, Any]:
+    """:func:`_stats_ms` in microseconds (the decision-glue figures are a few to a few tens of them)."""
+    return {key.replace("_ms", "_us"): (v * 1e3 if key.endswith("_ms") and v is not None else v)
+            for key, v in _stats_ms(times).items()}
+
+
 def time_decisions(shield: Any, cases: list[tuple[int, int]], t: int, rounds: int,
                    into: dict[str, list] | None = None, first_round: int = 0) -> dict[str, list]:
     """Time ``shield.act`` on every case, ``rounds`` times; split planning decisions from the rest.
@@ -436,6 +442,90 @@ def _reference_planning(quick: bool) -> dict[str, Any]:
     c, r = out["compiled"]["mean_ms"], out["reference"]["mean_ms"]
     out["speedup"] = r / c if c and r else None
     return out
+
+
+class _RowsOnly:
+    """A learner's values through ``q_values`` only (no ``q_table``): the shield then decides step by step."""
+
+    def __init__(self, learner: Any) -> None:
+        self.inner = learner
+        self.model = learner.model
+
+    def q_values(self, states: Any) -> np.ndarray:
+        return self.inner.q_values(states)
+
+
+@section("decision-glue")
+def bench_decision_glue(quick: bool) -> dict[str, Any]:
+    """One predictive decision end to end against its compiled work (paper-obstacle/test, N = 2, K = 3000).
+
+    Timed per ``act`` call, as in ``shield-latency``: "one call" is the
+    shield on Dyna-Q's Q-table (the verified-safe check, then window,
+    backups and ε-greedy in one compiled call), "step by step" the same
+    learner seen through ``q_values`` only (the window, the learner's rows,
+    the draws and the backups as separate calls: the path of a learner
+    without a table). "compiled work" times the one compiled planning call
+    alone on the same cases, so "glue" (decision median minus it) is the
+    Python around it. Both shields make the same decisions; the rounds go
+    over all of them in turn, round 0 untimed.
+    """
+    import os
+
+    from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
+    from shieldgame import SafetyController, planning
+    from shieldgame.bitgen import generator_handle
+
+    each = 20 if quick else 40
+    rounds = 5 if quick else 15
+    arena = arenas.make("paper-obstacle", phase="test")
+    learner = trained_learner("paper-obstacle")
+    controller = SafetyController.for_arena(arena)
+    config = PredictiveConfig(horizon=2, planning_steps=3000, seed=0)
+    shields = {"one call": PredictiveShield(controller, learner, config),
+               "step by step": PredictiveShield(controller, _RowsOnly(learner), config)}
+    plan_cases, safe_cases = split_cases(shields["one call"], decision_cases(controller, 2000, seed=1), 0, each)
+    timed = {key: {"planned": [], "fast": [], "reach_n1": []} for key in shields}
+    kernel: list[float] = []
+    successors, safe_table = controller.model.successors, controller.safe_action_table(0)
+    arrays = planning.model_arrays(learner.model, controller.n_states, controller.n_actions)
+    scratch = np.random.default_rng(0)
+    handle = generator_handle(scratch)
+    load_before = os.getloadavg()[0]
+    for r in range(rounds + 1):
+        for key, shield in shields.items():
+            time_decisions(shield, plan_cases + safe_cases, 0, 1, timed[key] if r else None, first_round=r)
+        for s, _ in plan_cases:
+            start = time.perf_counter()
+            planning._decision_kernel(
+                learner.q, successors, safe_table, arrays.next_state, arrays.reward, arrays.terminal, s, 2, 3000,
+                0.1, 0.99, 0.1, False, 1e-8, 10_000, handle.state, handle.next_uint32, handle.next_double)
+            if r:
+                kernel.append(time.perf_counter() - start)
+    decided = {}
+    for key, shield in shields.items():
+        shield.reset(seed=0)
+        decided[key] = [shield.decide(s, a, 0)[0] for s, a in plan_cases + safe_cases]
+    rows = []
+    for key in shields:
+        rows.append({"path": key, "planning": _stats_us(timed[key]["planned"]), "verified_safe": _stats_us(timed[key]["fast"])})
+    rows.append({"path": "compiled work", "planning": _stats_us(kernel), "verified_safe": _stats_us([])})
+    one = rows[0]
+    plan_mean_us, plan_median_us = one["planning"]["mean_us"], one["planning"]["median_us"]
+    safe_median_us = one["verified_safe"]["median_us"]
+    kernel_median_us = rows[2]["planning"]["median_us"]
+    step_median_us = rows[1]["planning"]["median_us"]
+    targets = {
+        "planning_mean_us": plan_mean_us, "planning_median_us": plan_median_us, "planning_target_us": 40.0,
+        "meets_planning_mean": plan_mean_us < 40.0, "meets_planning_median": plan_median_us < 40.0,
+        "verified_safe_median_us": safe_median_us, "verified_safe_target_us": 5.0,
+        "meets_verified_safe_median": safe_median_us < 5.0,
+        "compiled_work_median_us": kernel_median_us, "glue_median_us": plan_median_us - kernel_median_us,
+        "step_by_step_over_one_call_median": step_median_us / plan_median_us,
+    }
+    return {"world": "paper-obstacle/test", "N": 2, "K": 3000, "cases_each": each, "rounds": rounds,
+            "same_decisions": decided["one call"] == decided["step by step"],
+            "load_average_1min": [load_before, os.getloadavg()[0]], "targets": targets,
+            "rows": rows}
 
 
 @section("deployment")
@@ -1136,6 +1226,11 @@ ROW_COLUMNS: dict[str, list[tuple[str, str]]] = {
         ("structure", "structure"), ("k", "k"), ("grid", "side"), ("T", "T"), ("joint states", "joint_states"),
         ("median s", "seconds_median"), ("min s", "seconds_min"), ("tables MiB", "table_mib"),
         ("peak MiB", "peak_mib"),
+    ],
+    "decision-glue": [
+        ("path", "path"), ("n plan", "planning.n"), ("plan mean us", "planning.mean_us"),
+        ("plan med", "planning.median_us"), ("plan p90", "planning.p90_us"), ("n safe", "verified_safe.n"),
+        ("safe med us", "verified_safe.median_us"), ("safe p90", "verified_safe.p90_us"),
     ],
     "planners": [
         ("world", "world"), ("N", "N"), ("n", "converged.n"), ("sampler med ms", "sampler_K3000.median_ms"),

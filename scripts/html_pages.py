@@ -186,7 +186,6 @@ def record_episode(
     grid = _grid_of(arena)
     controller = SafetyController.for_arena(grid) if controller is None else controller
     player = deployment_copy(learner)
-    window_steps = horizon
     if kind == "pass-through":
         shield: Any = PassThroughShield()
     elif kind == "fallback":
@@ -195,7 +194,6 @@ def record_episode(
         config = PredictiveConfig(horizon=horizon, planning_steps=planning_steps, epsilon=epsilon, seed=seed,
                                   **dict(planner_options or {}))
         shield = PredictiveShield(controller, player, config)
-        window_steps = config.horizon + config.window_margin
     dynamics = grid.tabular_dynamics()
     steps: list[dict[str, Any]] = []
 
@@ -213,12 +211,12 @@ def record_episode(
         }
         if callable(getattr(player, "q_values", None)):
             decision["lq"] = [_number(v) for v in np.asarray(player.q_values(step.state), dtype=np.float64)]
-        q_w = getattr(shield, "last_q_w", None)
-        if decision["planned"] and q_w is not None:  # Q_W of this decision: the shield's last planning phase
-            window = [int(c) for c in np.flatnonzero(controller.model.reach_bar(step.state, window_steps))]
+        plan = getattr(shield, "last_plan", None)
+        if decision["planned"] and plan is not None:  # this decision's planning phase (the shield's last)
+            window = [int(c) for c in plan.window.reach_n]  # Reach-bar(s_t, N + window_margin)
             decision["win"] = window
-            decision["q"] = [_number(v) for v in q_w[step.state]]
-            decision["wq"] = [[c, _number(np.max(q_w[c]))] for c in window if c in q_w]
+            decision["q"] = [_number(v) for v in plan.q_w[step.state]]
+            decision["wq"] = [[c, _number(np.max(plan.q_w[c]))] for c in window]
         decision["why"] = _why(kind, horizon, step, decision, controller, dynamics.hazards(step.t + 1))
         steps.append(decision)
         return False

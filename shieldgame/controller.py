@@ -395,15 +395,14 @@ class SafetyController:
         in one compiled loop over the frontier (the predictive shield's
         verified-safe fast path).
         """
-        SafetyModel._check_horizon(horizon)
-        self.check_start(state, t)  # validates the state and t too
-        if isinstance(proposed, bool) or not isinstance(proposed, (int, np.integer)) or not 0 <= proposed < self.n_actions:
-            raise ValueError(f"policy chose an action outside 0..{self.n_actions - 1}: [{proposed!r}]")
-        values = np.asarray(values)
-        if values.shape != (self.n_states, self.n_actions) or values.dtype != np.float64:
-            raise ValueError(
-                f"values must be a float64 table ({self.n_states}, {self.n_actions}), got {values.dtype} {values.shape}"
-            )
+        # The shield asks this at every step: the common case (Python ints, a
+        # float64 table, a state in dom(C_t)) is one expression; anything else
+        # goes through the checks that name what is wrong.
+        if not (type(state) is int and type(proposed) is int and type(t) is int and type(horizon) is int
+                and 0 <= state < self.n_states and 0 <= proposed < self.n_actions and t >= 0 and horizon >= 0
+                and type(values) is np.ndarray and values.dtype == np.float64
+                and values.shape == (self.n_states, self.n_actions) and self.domain(t)[state]):
+            values = self._greedy_inputs(values, state, proposed, t, horizon)
         return bool(_verified_safe_greedy(
             self.model.successors, self._allowed, self._layer_of, int(t), int(horizon), int(state), int(proposed),
             np.ascontiguousarray(values),
@@ -427,6 +426,19 @@ class SafetyController:
         mask = np.zeros((len(rows), self.n_actions), dtype=bool)
         mask[np.arange(len(rows)), actions] = True
         return mask
+
+    def _greedy_inputs(self, values: np.ndarray, state: int, proposed: int, t: int, horizon: int) -> np.ndarray:
+        """The checks of :meth:`is_verified_safe_greedy` one by one (raising by name); ``values`` as an array."""
+        SafetyModel._check_horizon(horizon)
+        self.check_start(state, t)  # validates the state and t too
+        if isinstance(proposed, bool) or not isinstance(proposed, (int, np.integer)) or not 0 <= proposed < self.n_actions:
+            raise ValueError(f"policy chose an action outside 0..{self.n_actions - 1}: [{proposed!r}]")
+        values = np.asarray(values)
+        if values.shape != (self.n_states, self.n_actions) or values.dtype != np.float64:
+            raise ValueError(
+                f"values must be a float64 table ({self.n_states}, {self.n_actions}), got {values.dtype} {values.shape}"
+            )
+        return values
 
     def _index(self, t: int) -> int:
         """The stored layer of time ``t`` (the tables' first index)."""

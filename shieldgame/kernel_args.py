@@ -95,8 +95,13 @@ def model_arrays(
     terminal flags, C-contiguous, writable when ``writable``).
     """
     shape = (int(n_states), int(n_actions))
-    values = tuple(model) if isinstance(model, ModelArrays) else tuple(getattr(model, name, None) for name in _FIELDS)
-    if all(_fits(value, shape, dtype, writable) for value, dtype in zip(values, _DTYPES)):
+    if isinstance(model, ModelArrays):
+        values = tuple(model)
+    else:
+        values = (getattr(model, "next_state", None), getattr(model, "reward", None), getattr(model, "terminal", None))
+    # unrolled: this runs at every planning decision
+    if (_fits(values[0], shape, _INT64, writable) and _fits(values[1], shape, _FLOAT64, writable)
+            and _fits(values[2], shape, _BOOL, writable)):
         return ModelArrays(*values)
     for value, name, dtype in zip(values, _FIELDS, _DTYPES):  # the first problem, by name
         if not isinstance(value, np.ndarray) or value.shape != shape:
@@ -110,7 +115,8 @@ def model_arrays(
 
 
 _FIELDS = ModelArrays._fields
-_DTYPES = (np.dtype(np.int64), np.dtype(np.float64), np.dtype(np.bool_))
+_INT64, _FLOAT64, _BOOL = np.dtype(np.int64), np.dtype(np.float64), np.dtype(np.bool_)
+_DTYPES = (_INT64, _FLOAT64, _BOOL)
 
 
 def _fits(value: Any, shape: tuple[int, ...], dtype: np.dtype, writable: bool) -> bool:

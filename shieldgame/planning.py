@@ -14,18 +14,24 @@ backup updates the *proposed* pair:
 That is how the shield's correction enters the values: a proposal the shield
 would replace is worth what its replacement earns.
 
-Two implementations, one answer:
+Two implementations, one answer, and both windows are built here:
 
-* :func:`plan_compiled`: a numba loop over local arrays (the window's sorted
-  states, Q_W rows for those states only) that reads the controller's
-  ``safe_action_table(t)`` and the model's arrays in place. Its cost scales
-  with |Reach-bar(s_t, N+1)| and K, never with the size of the world.
-* :func:`plan_by_game`: the planning phase played literally as the shield game
-  over a :class:`~shieldgame.model_arena.ModelArena` (through ``raw_env``),
-  with a tabular shield player as the opponent.
+* :func:`window_parts` (one compiled call, local arrays only) and
+  :func:`plan_compiled` / :func:`plan_converged`: numba loops over the
+  window's sorted states and Q_W rows for those states only, reading the
+  controller's ``safe_action_table(t)`` and the model's arrays in place.
+  Their cost scales with |Reach-bar(s_t, N+1)| and K, never with the size of
+  the world. :func:`plan_and_choose` runs the whole decision (window, Q_W
+  from a learner's Q-table, backups, ε-greedy, a_safe) in one compiled call,
+  drawing from the shield's generator inside it (:mod:`shieldgame.bitgen`).
+* :func:`window_by_masks` (world-sized masks and ``a_safe`` calls, by the
+  book) and :func:`plan_by_game`: the planning phase played literally as the
+  shield game over a :class:`~shieldgame.model_arena.ModelArena` (through
+  ``raw_env``), with a tabular shield player as the opponent.
 
-Both are fed the same pre-drawn sample indices, so they produce bit-identical
-Q_W (the tests check this on many states and seeds).
+Both are fed the same sample indices, so they produce bit-identical Q_W (the
+tests check this on many states and seeds); a planning phase's outcome is a
+:class:`PlanResult` either way.
 
 Q_W rows also exist for model next-states outside Reach-bar(s_t, N+1): a
 learned model may disagree with F. Those rows are never updated (only states
@@ -35,19 +41,19 @@ in Reach-bar(s_t, N) are), so they are the learner's own values.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Mapping, NamedTuple
 
 import numba
 import numpy as np
-from numba import types
-from numba.typed import Dict
 
+from shieldgame.bitgen import MAX_BOUND, GeneratorHandle, bounded, generator_handle, uniform
 from shieldgame.kernel_args import ModelArrays, kernel_array, model_arrays
 
 from shieldgame.protocol import Agent, LEARNER, SHIELD
 
 __all__ = [
-    "Window", "window", "window_parts", "reach_window", "plan_compiled", "plan_converged", "Convergence",
+    "Window", "WindowParts", "window", "window_parts", "window_by_masks", "reach_window", "plan_compiled",
+    "plan_converged", "Convergence", "PlanResult", "PlannedChoice", "LocalQ", "plan_and_choose",
     "plan_by_game", "pairs_by_mask", "warm_up",
 ]
 
@@ -56,45 +62,68 @@ __all__ = [
 # compiled kernels
 # ---------------------------------------------------------------------------
 @numba.njit(cache=True)
+def _slot(keys: np.ndarray, s: int) -> int:
+    """The slot of ``s`` in the open-addressing set ``keys`` (-1 marks a free slot): where it is or would go."""
+    mask = keys.shape[0] - 1
+    i = s & mask
+    while keys[i] != -1 and keys[i] != s:
+        i = (i + 1) & mask
+    return i
+
+
+@numba.njit(cache=True)
 def reach_window(successors: np.ndarray, state: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
     """Reach-bar_F(state, horizon) by breadth-first search: (sorted states, their distances).
 
-    A hash set of the states found, not a mask over all states, so the cost is
-    that of the window (times actions and branching), not of the world.
+    A hash set of the states found (open addressing in a small array that
+    doubles when half full), not a mask over all states, so the cost is that
+    of the window (times actions and branching), not of the world.
     """
-    seen = Dict.empty(key_type=types.int64, value_type=types.int64)
+    n_states, n_actions, branching = successors.shape[0], successors.shape[1], successors.shape[2]
+    if state < 0 or state >= n_states:
+        raise ValueError("state " + str(state) + " is outside 0.." + str(n_states - 1))
+    keys = np.full(64, -1, dtype=np.int64)
     order = np.empty(16, dtype=np.int64)
+    dist = np.empty(16, dtype=np.int64)
+    keys[_slot(keys, state)] = state
     order[0] = state
-    seen[state] = 0
+    dist[0] = 0
     count = 1
     head = 0
-    n_actions, branching = successors.shape[1], successors.shape[2]
     while head < count:
         s = order[head]
+        d = dist[head]
         head += 1
-        d = seen[s]
         if d >= horizon:
             continue
         for a in range(n_actions):
             for k in range(branching):
                 s2 = successors[s, a, k]
-                if s2 < 0 or s2 in seen:
+                if s2 < 0:
                     continue
-                if s2 >= successors.shape[0]:
+                if s2 >= n_states:
                     raise ValueError("the safety model's successor " + str(s2) + " of (" + str(s) + ", " + str(a)
-                                     + ") is outside 0.." + str(successors.shape[0] - 1))
-                seen[s2] = d + 1
+                                     + ") is outside 0.." + str(n_states - 1))
+                i = _slot(keys, s2)
+                if keys[i] == s2:
+                    continue
+                keys[i] = s2
                 if count == order.shape[0]:
                     grown = np.empty(2 * count, dtype=np.int64)
                     grown[:count] = order
                     order = grown
+                    grown = np.empty(2 * count, dtype=np.int64)
+                    grown[:count] = dist
+                    dist = grown
                 order[count] = s2
+                dist[count] = d + 1
                 count += 1
-    states = np.sort(order[:count])
-    dist = np.empty(count, dtype=np.int64)
-    for i in range(count):
-        dist[i] = seen[states[i]]
-    return states, dist
+                if 2 * count > keys.shape[0]:  # keep it at most half full: short probes
+                    keys = np.full(2 * keys.shape[0], -1, dtype=np.int64)
+                    for r in range(count):
+                        keys[_slot(keys, order[r])] = order[r]
+    by_state = np.argsort(order[:count])
+    return order[by_state], dist[by_state]
 
 
 @numba.njit(cache=True)
@@ -198,19 +227,6 @@ def _pair_outcomes(
 
 
 @numba.njit(cache=True)
-def _backup_target(q_w: np.ndarray, j: int, reward: float, bootstrap: bool, gamma: float) -> float:
-    """r + gamma * max_b Q_W(s'', b) (just r at a terminal outcome), in one fixed evaluation order."""
-    target = reward
-    if bootstrap:
-        best = q_w[j, 0]
-        for c in range(1, q_w.shape[1]):
-            if q_w[j, c] > best:
-                best = q_w[j, c]
-        target += gamma * best
-    return target
-
-
-@numba.njit(cache=True)
 def _plan_kernel(
     q_w: np.ndarray, local_states: np.ndarray, pair_states: np.ndarray, pair_actions: np.ndarray,
     draws: np.ndarray, safe_table: np.ndarray, model_next: np.ndarray, model_reward: np.ndarray,
@@ -221,18 +237,31 @@ def _plan_kernel(
         local_states, pair_states, pair_actions, safe_table, model_next, model_reward, model_terminal
     )
     n_pairs = pair_states.shape[0]
+    n_actions = q_w.shape[1]
     updates = 0
+    # Indices are unsigned once checked (numba then leaves out its negative-index
+    # wraparound), and the target is written out here rather than in a helper:
+    # both halve the time of a backup. The converged loop repeats the target's
+    # expression, in the same order as the reference: bit-identical results.
     for k in range(draws.shape[0]):
         p = draws[k]
         if p < 0 or p >= n_pairs:
             raise ValueError("planning draw " + str(p) + " is not an index of the window's " + str(n_pairs) + " pairs")
-        j = next_row[p]
+        up = np.uint64(p)
+        j = next_row[up]
         if j < 0:
             continue
-        i = row[p]
-        a = pair_actions[p]
-        # Same expression, same order as the reference: bit-identical results.
-        target = _backup_target(q_w, j, reward[p], bootstrap[p], gamma)
+        uj = np.uint64(j)
+        i = np.uint64(row[up])
+        a = np.uint64(pair_actions[up])
+        target = reward[up]  # r + gamma * max_b Q_W(s'', b), just r at a terminal outcome
+        if bootstrap[up]:
+            best = q_w[uj, 0]
+            for c in range(1, n_actions):
+                v = q_w[uj, np.uint64(c)]
+                if v > best:
+                    best = v
+            target += gamma * best
         q_w[i, a] += alpha * (target - q_w[i, a])
         updates += 1
     return updates
@@ -256,6 +285,7 @@ def _converged_kernel(
         local_states, pair_states, pair_actions, safe_table, model_next, model_reward, model_terminal
     )
     n_pairs = pair_states.shape[0]
+    n_actions = q_w.shape[1]
     sweeps = 0
     backups = 0
     change = np.inf
@@ -265,9 +295,17 @@ def _converged_kernel(
             j = next_row[p]
             if j < 0:
                 continue
-            i = row[p]
-            a = pair_actions[p]
-            target = _backup_target(q_w, j, reward[p], bootstrap[p], gamma)
+            uj = np.uint64(j)
+            i = np.uint64(row[p])
+            a = np.uint64(pair_actions[p])
+            target = reward[p]  # the sampler's target, the same expression in the same order
+            if bootstrap[p]:
+                best = q_w[uj, 0]
+                for c in range(1, n_actions):
+                    v = q_w[uj, np.uint64(c)]
+                    if v > best:
+                        best = v
+                target += gamma * best
             d = abs(target - q_w[i, a])
             if change == change and (d != d or d > change):  # a NaN change stays NaN
                 change = d
@@ -322,9 +360,8 @@ def _window_arrays(
 # ---------------------------------------------------------------------------
 # the window
 # ---------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Window:
-    """What one planning phase works on.
+class Window(NamedTuple):
+    """What one planning phase works on (a record: built once per planning decision, so a cheap one).
 
     Attributes:
         state, t, horizon: s_t, the frozen time and N.
@@ -357,19 +394,34 @@ class Window:
         return i
 
 
+class WindowParts(NamedTuple):
+    """A window and what filling its Q_W needs.
+
+    Attributes:
+        window: the :class:`Window`.
+        extra: the model next-states of the corrected window pairs outside
+            Reach-bar(s_t, N+1) (sorted; a learned model may disagree with F).
+        rows_n1, rows_extra: the Q_W rows (indices into
+            ``window.local_states``) of ``window.reach_n1`` and of ``extra``.
+    """
+
+    window: Window
+    extra: np.ndarray
+    rows_n1: np.ndarray
+    rows_extra: np.ndarray
+
+
 def window(controller: Any, model: Any, state: int, t: int, horizon: int) -> Window:
     """The planning window of s_t at time t for horizon N, computed locally (no world-sized arrays)."""
-    return window_parts(controller, model, state, t, horizon)[0]
+    return window_parts(controller, model, state, t, horizon).window
 
 
-def window_parts(controller: Any, model: Any, state: int, t: int, horizon: int) -> tuple[Window, np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`window`, plus what filling Q_W needs: (window, extra, rows of reach_n1, rows of extra).
+def window_parts(controller: Any, model: Any, state: int, t: int, horizon: int) -> WindowParts:
+    """:func:`window`, plus what filling Q_W needs (:class:`WindowParts`), in one compiled call.
 
     ``model`` is a SampleModel-like object or the :class:`~shieldgame.kernel_args.ModelArrays`
-    already taken from one. ``extra`` are the model next-states outside
-    Reach-bar(s_t, N+1) (sorted); the rows index ``window.local_states``.
-    Raises ValueError for model arrays the compiled loop cannot read, and for
-    a model successor outside the states.
+    already taken from one. Raises ValueError for model arrays the compiled
+    loop cannot read, and for a model successor outside the states.
     """
     state, t, horizon = int(state), int(t), int(horizon)
     safe_table, successors = _controller_tables(controller, t)
@@ -377,8 +429,38 @@ def window_parts(controller: Any, model: Any, state: int, t: int, horizon: int) 
     reach_n1, reach_n, local, ps, pa, extra, rows_n1, rows_extra = _window_arrays(
         successors, state, horizon, arrays.next_state, safe_table
     )
-    win = Window(state, t, horizon, reach_n, reach_n1, local, ps, pa)
-    return win, extra, rows_n1, rows_extra
+    return WindowParts(Window(state, t, horizon, reach_n, reach_n1, local, ps, pa), extra, rows_n1, rows_extra)
+
+
+def window_by_masks(controller: Any, model: Any, state: int, t: int, horizon: int) -> WindowParts:
+    """The same :class:`WindowParts` as :func:`window_parts`, by the book: world-sized masks and ``a_safe`` calls.
+
+    The reference implementation's window: Reach-bar from the safety model's
+    ``reach_bar`` masks, the pairs from ``model.observed_pairs`` over the
+    mask, each pair's corrected successor through ``controller.a_safe``. Its
+    cost grows with the world; the tests compare it with :func:`window_parts`.
+    """
+    state, t, horizon = int(state), int(t), int(horizon)
+    arrays = model_arrays(model, controller.n_states, controller.n_actions)
+    sigma = controller.model
+    reach_n_mask = sigma.reach_bar(state, horizon)
+    reach_n = np.flatnonzero(reach_n_mask)
+    reach_n1 = np.flatnonzero(sigma.reach_bar(state, horizon + 1))
+    pair_states, pair_actions = pairs_by_mask(model, reach_n_mask)
+    nexts = set()
+    for s, a in zip(pair_states.tolist(), pair_actions.tolist()):
+        if controller.in_domain(s, t):
+            s2 = int(arrays.next_state[s, controller.a_safe(s, a, t)])
+            if s2 >= 0:
+                nexts.add(s2)
+    extra = np.array(sorted(nexts - set(reach_n1.tolist())), dtype=np.int64)
+    if len(extra) and int(extra[-1]) >= controller.n_states:  # corrupt input, named rather than read out of bounds
+        raise ValueError(
+            f"the learner's sample model claims successor state {int(extra[-1])}, outside 0..{controller.n_states - 1}"
+        )
+    local = np.union1d(reach_n1, extra).astype(np.int64)
+    win = Window(state, t, horizon, reach_n, reach_n1, local, pair_states, pair_actions)
+    return WindowParts(win, extra, np.searchsorted(local, reach_n1), np.searchsorted(local, extra))
 
 
 def _controller_tables(controller: Any, t: int) -> tuple[np.ndarray, np.ndarray]:
@@ -469,10 +551,234 @@ def plan_converged(
         q_w, local_states, pair_states, pair_actions, safe_table,
         arrays.next_state, arrays.reward, arrays.terminal, gamma, tolerance, max_sweeps,
     )
+    return _convergence(sweeps, backups, change, tolerance, gamma)
+
+
+def _convergence(sweeps: int, backups: int, change: float, tolerance: float, gamma: float) -> Convergence:
     change = float(change)
     converged = change < tolerance
     bound = gamma * change / (1.0 - gamma) if converged or np.isfinite(change) else float("inf")
     return Convergence(int(sweeps), int(backups), change, bool(converged), float(bound))
+
+
+# ---------------------------------------------------------------------------
+# one planning phase's result
+# ---------------------------------------------------------------------------
+class LocalQ(Mapping[int, np.ndarray]):
+    """Q_W of the compiled planners as a read-only {state: row} mapping over the window's local rows."""
+
+    def __init__(self, win: Window, rows: np.ndarray) -> None:
+        self.window = win
+        self.rows = rows
+
+    def __getitem__(self, state: int) -> np.ndarray:
+        try:
+            return self.rows[self.window.local_index(int(state))]
+        except ValueError:
+            raise KeyError(state) from None
+
+    def __iter__(self):
+        return iter(int(s) for s in self.window.local_states)
+
+    def __len__(self) -> int:
+        return len(self.window.local_states)
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """What one planning phase (Algorithm 1, lines 7-13) produced.
+
+    Attributes:
+        window: the :class:`Window` planned on (the compiled and the reference
+            implementation build the same one).
+        q_w: Q_W after the backups, as {state: row} over ``window.local_states``.
+        updates: the backups made (samples outside dom(C_t), and those whose
+            corrected pair the model does not know, make none).
+        convergence: how the converged planner's sweeps ended; None for the sampler.
+    """
+
+    window: Window
+    q_w: Mapping[int, np.ndarray]
+    updates: int
+    convergence: Convergence | None = None
+
+    @property
+    def reach_n(self) -> int:
+        """|Reach-bar(s_t, N)|, where the backups are."""
+        return len(self.window.reach_n)
+
+    @property
+    def reach_n1(self) -> int:
+        """|Reach-bar(s_t, N+1)|, the copy of line 8."""
+        return len(self.window.reach_n1)
+
+    @property
+    def q_w_states(self) -> int:
+        """States with a Q_W row (reach_n1 plus model next-states outside it)."""
+        return len(self.window.local_states)
+
+    @property
+    def pairs(self) -> int:
+        """The model's observed pairs in the window."""
+        return self.window.n_pairs
+
+
+class PlannedChoice(NamedTuple):
+    """A whole planning decision (lines 7-15) made by :func:`plan_and_choose`.
+
+    ``chosen`` is the ε-greedy action on Q_W(s_t, .), ``applied`` its
+    correction a_safe(s_t, chosen) at the real time t, ``explored`` whether
+    the ε branch was taken.
+    """
+
+    applied: int
+    chosen: int
+    explored: bool
+    plan: PlanResult
+
+
+@numba.njit(cache=True)
+def _first_argmax_row(q_w: np.ndarray, row: int) -> int:
+    """``np.argmax(q_w[row])``: the first maximum (ties: up, down, left, right, stop), the first NaN if any."""
+    best = q_w[row, 0]
+    if best != best:
+        return 0
+    arg = 0
+    for c in range(1, q_w.shape[1]):
+        v = q_w[row, c]
+        if v != v:
+            return c
+        if v > best:
+            best = v
+            arg = c
+    return arg
+
+
+@numba.njit(cache=True)
+def _argmax_random_ties(q_w: np.ndarray, row: int, rng_state: int, next_uint32: int) -> int:
+    """An action of largest value, uniformly among exact ties, one draw only when there are several.
+
+    The same comparisons as the shield's Python rule: the maximum is taken
+    with ``>`` from the first value on (a NaN there stays the maximum, and
+    then no value equals it: action 0, as ``np.argmax``).
+    """
+    n_actions = q_w.shape[1]
+    best = q_w[row, 0]
+    for c in range(1, n_actions):
+        if q_w[row, c] > best:
+            best = q_w[row, c]
+    ties = np.empty(n_actions, dtype=np.int64)
+    count = 0
+    for c in range(n_actions):
+        if q_w[row, c] == best:
+            ties[count] = c
+            count += 1
+    if count == 0:
+        return 0
+    if count == 1:
+        return ties[0]
+    return ties[bounded(rng_state, next_uint32, count)]
+
+
+@numba.njit(cache=True)
+def _decision_kernel(
+    values: np.ndarray, successors: np.ndarray, safe_table: np.ndarray, model_next: np.ndarray,
+    model_reward: np.ndarray, model_terminal: np.ndarray, state: int, horizon: int, planning_steps: int,
+    alpha: float, gamma: float, epsilon: float, converged: bool, tolerance: float, max_sweeps: int,
+    rng_state: int, next_uint32: int, next_double: int,
+):
+    """Lines 7-15 in one compiled call: window, Q_W from ``values``, the planner's backups, ε-greedy, a_safe.
+
+    The same steps, in the same order, with the same draws from the
+    generator as the separate calls (window_parts, the learner's rows,
+    :func:`_plan_kernel` or :func:`_converged_kernel`, then the shield's
+    ε-greedy in Python), so the decisions are bit-identical. Returns
+    (applied, chosen, explored, updates, sweeps, change, q_w, parts, sizes):
+    ``parts`` holds reach_n1, reach_n, local_states, pair_states and
+    pair_actions one after the other, ``sizes`` their lengths.
+    """
+    n_states, n_actions = successors.shape[0], successors.shape[1]
+    if values.shape[0] != n_states or values.shape[1] != n_actions:
+        raise ValueError("the learner's Q-table does not cover the controller's (states, actions)")
+    reach_n1, reach_n, local, ps, pa, _, _, _ = _window_arrays(successors, state, horizon, model_next, safe_table)
+    n_local = local.shape[0]
+    q_w = np.empty((n_local, n_actions), dtype=np.float64)
+    for r in range(n_local):
+        s = np.uint64(local[r])  # range-checked where it was found (F's successors, the model's)
+        for c in range(n_actions):
+            q_w[r, c] = values[s, c]
+    n_pairs = ps.shape[0]
+    updates = 0
+    sweeps = 0
+    change = 0.0
+    if converged:
+        if n_pairs > 0:
+            sweeps, updates, change = _converged_kernel(
+                q_w, local, ps, pa, safe_table, model_next, model_reward, model_terminal, gamma, tolerance, max_sweeps
+            )
+    elif n_pairs > 0 and planning_steps > 0:
+        # all K sample indices first, then the backups: the order of the separate calls
+        draws = np.empty(planning_steps, dtype=np.int64)
+        for k in range(planning_steps):
+            draws[k] = bounded(rng_state, next_uint32, n_pairs)
+        updates = _plan_kernel(
+            q_w, local, ps, pa, draws, safe_table, model_next, model_reward, model_terminal, alpha, gamma
+        )
+    row = np.searchsorted(local, state)  # s_t is in Reach-bar(s_t, 0)
+    explored = uniform(rng_state, next_double) < epsilon  # line 14: one uniform draw decides
+    if explored:
+        chosen = bounded(rng_state, next_uint32, n_actions)
+    elif converged:
+        chosen = _argmax_random_ties(q_w, row, rng_state, next_uint32)
+    else:
+        chosen = _first_argmax_row(q_w, row)
+    applied = safe_table[state, chosen]  # line 15, at the real time t
+    if applied < 0 or applied >= n_actions:
+        raise ValueError(_not_an_action(state, chosen, applied))
+    sizes = np.array([reach_n1.shape[0], reach_n.shape[0], n_local, n_pairs, n_pairs], dtype=np.int64)
+    parts = np.concatenate((reach_n1, reach_n, local, ps, pa))
+    return applied, chosen, explored, updates, sweeps, change, q_w, parts, sizes
+
+
+def plan_and_choose(
+    values: np.ndarray, controller: Any, model: Any, state: int, t: int, horizon: int, *, planner: str,
+    planning_steps: int, alpha: float, gamma: float, epsilon: float, tolerance: float, max_sweeps: int,
+    rng: np.random.Generator, handle: GeneratorHandle,
+) -> PlannedChoice:
+    """A planning decision at (s_t, t) on a learner's Q-table, in one compiled call.
+
+    Args:
+        values: the learner's float64 (S, A) Q-table, read in place (its rows
+            over the window are Q_W's starting values).
+        model: the learner's sample model, or its :class:`~shieldgame.kernel_args.ModelArrays`.
+        planner: ``"sampler"`` (K = ``planning_steps`` drawn backups) or ``"converged"``.
+        rng, handle: the shield's generator and its :func:`~shieldgame.bitgen.generator_handle`;
+            the draws are exactly those numpy would make, in the same order.
+
+    Every array is checked (shape, dtype, layout) here, after the last call
+    into anyone's code and right before the loop; the loop range-checks the
+    indices it reads from them. Raises ValueError for arrays or contents the
+    loop cannot take, and for worlds with more than 2**32 (state, action)
+    pairs (draws of that size are numpy's 64-bit path; plan in separate calls).
+    """
+    n_states, n_actions = controller.n_states, controller.n_actions
+    if n_states * n_actions > MAX_BOUND:
+        raise ValueError(f"plan_and_choose draws at most {MAX_BOUND} pairs; this world has {n_states * n_actions}")
+    safe_table, successors = _controller_tables(controller, t)
+    values = kernel_array(values, "the learner's q_table", (n_states, n_actions), np.float64)
+    arrays = model_arrays(model, n_states, n_actions)
+    with rng.bit_generator.lock:  # numpy's own methods hold it while they draw
+        applied, chosen, explored, updates, sweeps, change, q_w, parts, sizes = _decision_kernel(
+            values, successors, safe_table, arrays.next_state, arrays.reward, arrays.terminal,
+            int(state), int(horizon), int(planning_steps), float(alpha), float(gamma), float(epsilon),
+            planner == "converged", float(tolerance), int(max_sweeps), handle.state, handle.next_uint32,
+            handle.next_double,
+        )
+    n1, n0, nl, npairs, _ = sizes.tolist()
+    a, b, c, d = n1, n1 + n0, n1 + n0 + nl, n1 + n0 + nl + npairs
+    win = Window(int(state), int(t), int(horizon), parts[a:b], parts[:a], parts[b:c], parts[c:d], parts[d:])
+    convergence = _convergence(sweeps, updates, change, tolerance, gamma) if planner == "converged" else None
+    return PlannedChoice(int(applied), int(chosen), bool(explored), PlanResult(win, LocalQ(win, q_w), int(updates), convergence))
 
 
 def warm_up(controller: Any, model: Any, horizon: int, planner: str = "sampler") -> None:
@@ -489,9 +795,8 @@ def warm_up(controller: Any, model: Any, horizon: int, planner: str = "sampler")
     if len(domain) == 0:  # nothing is safe: the shield will refuse every start, and never plan
         return
     state = int(domain[0])
-    controller.is_verified_safe_greedy(
-        np.zeros((controller.n_states, controller.n_actions), dtype=np.float64), state, 0, 0, int(horizon)
-    )
+    values = np.zeros((controller.n_states, controller.n_actions), dtype=np.float64)
+    controller.is_verified_safe_greedy(values, state, 0, 0, int(horizon))
     win = window(controller, model, state, 0, int(horizon))
     # One pair, one draw: enough for the kernel to be compiled (an unobserved pair is skipped).
     scratch = Window(state, 0, int(horizon), win.reach_n, win.reach_n1, win.local_states,
@@ -501,6 +806,11 @@ def warm_up(controller: Any, model: Any, horizon: int, planner: str = "sampler")
         plan_converged(q_w, scratch, controller, model, 0.99, 1.0, 1)
     else:
         plan_compiled(q_w, scratch, np.zeros(1, dtype=np.int64), controller, model, 0.1, 0.99)
+    if controller.n_states * controller.n_actions <= MAX_BOUND:  # the one-call decision on a Q-table
+        scratch_rng = np.random.default_rng(0)  # its own generator: the shield's draws are not touched
+        plan_and_choose(values, controller, model, state, 0, int(horizon), planner=planner, planning_steps=1,
+                        alpha=0.1, gamma=0.99, epsilon=0.0, tolerance=1.0, max_sweeps=1, rng=scratch_rng,
+                        handle=generator_handle(scratch_rng))
 
 
 # ---------------------------------------------------------------------------

@@ -196,9 +196,9 @@ def test_planning_corrects_with_c_t_at_the_decision_time_not_c_0():
     for mode in ("compiled", "reference"):
         for t, expected in ((2, through_gate), (0, stopping), (3, through_gate), (7, through_gate)):
             shield = PredictiveShield(ctrl, Learner(), PredictiveConfig(horizon=0, planning_steps=1, planning=mode, seed=seed))
-            q_w, _, updates = shield.plan(9, t)
-            assert updates == 1
-            assert q_w[9].tolist() == [0, expected, 0, 0, 0], (mode, t)
+            plan = shield.plan(9, t)
+            assert plan.updates == 1 and plan.window.t == t
+            assert plan.q_w[9].tolist() == [0, expected, 0, 0, 0], (mode, t)
 
 
 def test_the_verified_safe_check_honours_n():
