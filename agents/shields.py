@@ -30,8 +30,8 @@ from shieldgame.kernel_args import ModelArrays, model_arrays
 from shieldgame.protocol import Outcome
 from shieldgame.bitgen import MAX_BOUND, GeneratorHandle, generator_handle
 from shieldgame.planning import (
-    Convergence, LocalQ, PlanResult, plan_and_choose, plan_by_game, plan_compiled, plan_converged, warm_up,
-    window_by_masks, window_parts,
+    Convergence, LocalQ, PlanningSettings, PlanResult, plan_and_choose, plan_by_game, plan_compiled,
+    plan_converged, warm_up, window_by_masks, window_parts,
 )
 
 __all__ = ["PassThroughShield", "FallbackShield", "PredictiveShield", "PredictiveConfig", "PLANNING_MODES", "PLANNERS"]
@@ -303,6 +303,10 @@ class PredictiveShield:
         self._handle: tuple[np.random.Generator, GeneratorHandle | None] | None = None
         # Decisions on a Q-table run in one compiled call, which draws at most 2**32 pairs.
         self._one_call = controller.n_states * controller.n_actions <= MAX_BOUND
+        self._settings = PlanningSettings(
+            self._planning_horizon, config.planner, config.planning_steps, config.alpha, config.gamma,
+            config.epsilon, config.tolerance, config.max_sweeps,
+        )
         # Compiled now, not in the first decision: decisions are timed (diagnostics["seconds"]).
         warm_up(controller, learner.model, self._planning_horizon, config.planner)
 
@@ -353,12 +357,7 @@ class PredictiveShield:
                 and _values_are_the_table(self.learner)):
             handle = self._generator_handle()
         if handle is not None:
-            choice = plan_and_choose(
-                values, self.controller, self.learner.model, state, t, self._planning_horizon,
-                planner=config.planner, planning_steps=config.planning_steps, alpha=config.alpha,
-                gamma=config.gamma, epsilon=config.epsilon, tolerance=config.tolerance,
-                max_sweeps=config.max_sweeps, rng=self.rng, handle=handle,
-            )
+            choice = plan_and_choose(values, self.controller, self.learner.model, state, t, self._settings, self.rng, handle)
             plan = self._keep(choice.plan)
             applied, chosen, explored = choice.applied, choice.chosen, choice.explored
         else:

@@ -53,7 +53,7 @@ from shieldgame.protocol import Agent, LEARNER, SHIELD
 
 __all__ = [
     "Window", "WindowParts", "window", "window_parts", "window_by_masks", "reach_window", "plan_compiled",
-    "plan_converged", "Convergence", "PlanResult", "PlannedChoice", "LocalQ", "plan_and_choose",
+    "plan_converged", "Convergence", "PlanResult", "PlannedChoice", "PlanningSettings", "LocalQ", "plan_and_choose",
     "plan_by_game", "pairs_by_mask", "warm_up",
 ]
 
@@ -584,9 +584,8 @@ class LocalQ(Mapping[int, np.ndarray]):
         return len(self.window.local_states)
 
 
-@dataclass(frozen=True)
-class PlanResult:
-    """What one planning phase (Algorithm 1, lines 7-13) produced.
+class PlanResult(NamedTuple):
+    """What one planning phase (Algorithm 1, lines 7-13) produced (a record, built at every planning decision).
 
     Attributes:
         window: the :class:`Window` planned on (the compiled and the reference
@@ -740,9 +739,27 @@ def _decision_kernel(
     return applied, chosen, explored, updates, sweeps, change, q_w, parts, sizes
 
 
+class PlanningSettings(NamedTuple):
+    """A shield's planning parameters, as :func:`plan_and_choose` takes them (built once per shield).
+
+    ``horizon`` is the planning window's (N plus any window margin);
+    ``planner`` is ``"sampler"`` (K = ``planning_steps`` drawn backups with
+    step ``alpha``) or ``"converged"`` (sweeps until a change below
+    ``tolerance``, at most ``max_sweeps``); ``epsilon`` the ε-greedy choice's.
+    """
+
+    horizon: int
+    planner: str
+    planning_steps: int
+    alpha: float
+    gamma: float
+    epsilon: float
+    tolerance: float
+    max_sweeps: int
+
+
 def plan_and_choose(
-    values: np.ndarray, controller: Any, model: Any, state: int, t: int, horizon: int, *, planner: str,
-    planning_steps: int, alpha: float, gamma: float, epsilon: float, tolerance: float, max_sweeps: int,
+    values: np.ndarray, controller: Any, model: Any, state: int, t: int, settings: PlanningSettings,
     rng: np.random.Generator, handle: GeneratorHandle,
 ) -> PlannedChoice:
     """A planning decision at (s_t, t) on a learner's Q-table, in one compiled call.
@@ -751,7 +768,7 @@ def plan_and_choose(
         values: the learner's float64 (S, A) Q-table, read in place (its rows
             over the window are Q_W's starting values).
         model: the learner's sample model, or its :class:`~shieldgame.kernel_args.ModelArrays`.
-        planner: ``"sampler"`` (K = ``planning_steps`` drawn backups) or ``"converged"``.
+        settings: the :class:`PlanningSettings`.
         rng, handle: the shield's generator and its :func:`~shieldgame.bitgen.generator_handle`;
             the draws are exactly those numpy would make, in the same order.
 
@@ -764,21 +781,23 @@ def plan_and_choose(
     n_states, n_actions = controller.n_states, controller.n_actions
     if n_states * n_actions > MAX_BOUND:
         raise ValueError(f"plan_and_choose draws at most {MAX_BOUND} pairs; this world has {n_states * n_actions}")
+    horizon, planner, planning_steps, alpha, gamma, epsilon, tolerance, max_sweeps = settings
+    converged = planner == "converged"
+    state, t = int(state), int(t)
     safe_table, successors = _controller_tables(controller, t)
     values = kernel_array(values, "the learner's q_table", (n_states, n_actions), np.float64)
     arrays = model_arrays(model, n_states, n_actions)
     with rng.bit_generator.lock:  # numpy's own methods hold it while they draw
         applied, chosen, explored, updates, sweeps, change, q_w, parts, sizes = _decision_kernel(
-            values, successors, safe_table, arrays.next_state, arrays.reward, arrays.terminal,
-            int(state), int(horizon), int(planning_steps), float(alpha), float(gamma), float(epsilon),
-            planner == "converged", float(tolerance), int(max_sweeps), handle.state, handle.next_uint32,
-            handle.next_double,
+            values, successors, safe_table, arrays.next_state, arrays.reward, arrays.terminal, state, horizon,
+            planning_steps, alpha, gamma, epsilon, converged, tolerance, max_sweeps,
+            handle.state, handle.next_uint32, handle.next_double,
         )
     n1, n0, nl, npairs, _ = sizes.tolist()
     a, b, c, d = n1, n1 + n0, n1 + n0 + nl, n1 + n0 + nl + npairs
-    win = Window(int(state), int(t), int(horizon), parts[a:b], parts[:a], parts[b:c], parts[c:d], parts[d:])
-    convergence = _convergence(sweeps, updates, change, tolerance, gamma) if planner == "converged" else None
-    return PlannedChoice(int(applied), int(chosen), bool(explored), PlanResult(win, LocalQ(win, q_w), int(updates), convergence))
+    win = Window(state, t, horizon, parts[a:b], parts[:a], parts[b:c], parts[c:d], parts[d:])
+    convergence = _convergence(sweeps, updates, change, tolerance, gamma) if converged else None
+    return PlannedChoice(applied, chosen, explored, PlanResult(win, LocalQ(win, q_w), updates, convergence))
 
 
 def warm_up(controller: Any, model: Any, horizon: int, planner: str = "sampler") -> None:
@@ -808,9 +827,8 @@ def warm_up(controller: Any, model: Any, horizon: int, planner: str = "sampler")
         plan_compiled(q_w, scratch, np.zeros(1, dtype=np.int64), controller, model, 0.1, 0.99)
     if controller.n_states * controller.n_actions <= MAX_BOUND:  # the one-call decision on a Q-table
         scratch_rng = np.random.default_rng(0)  # its own generator: the shield's draws are not touched
-        plan_and_choose(values, controller, model, state, 0, int(horizon), planner=planner, planning_steps=1,
-                        alpha=0.1, gamma=0.99, epsilon=0.0, tolerance=1.0, max_sweeps=1, rng=scratch_rng,
-                        handle=generator_handle(scratch_rng))
+        settings = PlanningSettings(int(horizon), planner, 1, 0.1, 0.99, 0.0, 1.0, 1)
+        plan_and_choose(values, controller, model, state, 0, settings, scratch_rng, generator_handle(scratch_rng))
 
 
 # ---------------------------------------------------------------------------
