@@ -459,7 +459,7 @@ class _RowsOnly:
 def bench_decision_glue(quick: bool) -> dict[str, Any]:
     """One predictive decision end to end against its compiled work (paper-obstacle/test, N = 2, K = 3000).
 
-    Timed per ``act`` call, as in ``shield-latency``: "one call" is the
+    Timed per ``act`` call (wall and CPU time), as in ``shield-latency``: "one call" is the
     shield on Dyna-Q's Q-table (the verified-safe check, then window,
     backups and ε-greedy in one compiled call), "step by step" the same
     learner seen through ``q_values`` only (the window, the learner's rows,
@@ -484,31 +484,43 @@ def bench_decision_glue(quick: bool) -> dict[str, Any]:
     shields = {"one call": PredictiveShield(controller, learner, config),
                "step by step": PredictiveShield(controller, _RowsOnly(learner), config)}
     plan_cases, safe_cases = split_cases(shields["one call"], decision_cases(controller, 2000, seed=1), 0, each)
-    timed = {key: {"planned": [], "fast": [], "reach_n1": []} for key in shields}
-    kernel: list[float] = []
+    # wall and CPU time of each call: on a loaded machine the CPU time is the steadier figure
+    timed = {key: {kind: ([], []) for kind in ("planned", "fast")} for key in (*shields, "compiled work")}
     successors, safe_table = controller.model.successors, controller.safe_action_table(0)
     arrays = planning.model_arrays(learner.model, controller.n_states, controller.n_actions)
     scratch = np.random.default_rng(0)
     handle = generator_handle(scratch)
+    observations = [{"observation": np.array([s, a, 0], dtype=np.int64)} for s, a in plan_cases + safe_cases]
     load_before = os.getloadavg()[0]
+
+    def record(into: tuple[list[float], list[float]], wall: float, cpu: int) -> None:
+        into[0].append(wall)
+        into[1].append(cpu / 1e9)
+
     for r in range(rounds + 1):
         for key, shield in shields.items():
-            time_decisions(shield, plan_cases + safe_cases, 0, 1, timed[key] if r else None, first_round=r)
+            shield.reset(seed=r)
+            for obs in observations:
+                cpu, start = time.thread_time_ns(), time.perf_counter()
+                shield.act(obs)
+                wall, cpu = time.perf_counter() - start, time.thread_time_ns() - cpu
+                if r:
+                    record(timed[key]["planned" if shield.last_diagnostics["planned"] else "fast"], wall, cpu)
         for s, _ in plan_cases:
-            start = time.perf_counter()
+            cpu, start = time.thread_time_ns(), time.perf_counter()
             planning._decision_kernel(
                 learner.q, successors, safe_table, arrays.next_state, arrays.reward, arrays.terminal, s, 2, 3000,
                 0.1, 0.99, 0.1, False, 1e-8, 10_000, handle.state, handle.next_uint32, handle.next_double)
+            wall, cpu = time.perf_counter() - start, time.thread_time_ns() - cpu
             if r:
-                kernel.append(time.perf_counter() - start)
+                record(timed["compiled work"]["planned"], wall, cpu)
     decided = {}
     for key, shield in shields.items():
         shield.reset(seed=0)
         decided[key] = [shield.decide(s, a, 0)[0] for s, a in plan_cases + safe_cases]
-    rows = []
-    for key in shields:
-        rows.append({"path": key, "planning": _stats_us(timed[key]["planned"]), "verified_safe": _stats_us(timed[key]["fast"])})
-    rows.append({"path": "compiled work", "planning": _stats_us(kernel), "verified_safe": _stats_us([])})
+    rows = [{"path": key, "planning": _stats_us(timed[key]["planned"][0]), "verified_safe": _stats_us(timed[key]["fast"][0]),
+             "planning_cpu": _stats_us(timed[key]["planned"][1]), "verified_safe_cpu": _stats_us(timed[key]["fast"][1])}
+            for key in timed]
     one = rows[0]
     plan_mean_us, plan_median_us = one["planning"]["mean_us"], one["planning"]["median_us"]
     safe_median_us = one["verified_safe"]["median_us"]
@@ -521,6 +533,9 @@ def bench_decision_glue(quick: bool) -> dict[str, Any]:
         "meets_verified_safe_median": safe_median_us < 5.0,
         "compiled_work_median_us": kernel_median_us, "glue_median_us": plan_median_us - kernel_median_us,
         "step_by_step_over_one_call_median": step_median_us / plan_median_us,
+        "cpu_planning_median_us": one["planning_cpu"]["median_us"],
+        "cpu_verified_safe_median_us": one["verified_safe_cpu"]["median_us"],
+        "cpu_compiled_work_median_us": rows[2]["planning_cpu"]["median_us"],
     }
     return {"world": "paper-obstacle/test", "N": 2, "K": 3000, "cases_each": each, "rounds": rounds,
             "same_decisions": decided["one call"] == decided["step by step"],
@@ -1231,6 +1246,7 @@ ROW_COLUMNS: dict[str, list[tuple[str, str]]] = {
         ("path", "path"), ("n plan", "planning.n"), ("plan mean us", "planning.mean_us"),
         ("plan med", "planning.median_us"), ("plan p90", "planning.p90_us"), ("n safe", "verified_safe.n"),
         ("safe med us", "verified_safe.median_us"), ("safe p90", "verified_safe.p90_us"),
+        ("cpu plan med", "planning_cpu.median_us"), ("cpu safe med", "verified_safe_cpu.median_us"),
     ],
     "planners": [
         ("world", "world"), ("N", "N"), ("n", "converged.n"), ("sampler med ms", "sampler_K3000.median_ms"),
