@@ -191,8 +191,9 @@ class JointPredictiveShield:
         row = None
         if planner is not None and planner.controller.in_domain(cell, t):
             planner.rng = self.rng  # one seeded generator for the draws and the ε choice
-            q_w, _, updates = planner.plan(cell, t)
-            row = np.asarray(q_w[cell])
+            plan = planner.plan(cell, t)
+            updates = plan.updates
+            row = np.asarray(plan.q_w[cell])
         explored = bool(self.rng.random() < self.config.epsilon)
         if explored:
             chosen = int(self.rng.integers(len(mask)))
