@@ -73,7 +73,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from shieldgame.controller import SafetyController
+from shieldgame.controller import SafetyController, time_layers
 from shieldgame.encoding import OBSERVATIONS, Encoding, _choice
 from shieldgame.protocol import LEARNER
 from shieldgame.sample_model import SampleModel
@@ -166,14 +166,19 @@ class ShieldedEnv(gymnasium.Env):
         self.observation_space = self.encoding.space
         self.action_space = spaces.Discrete(n_actions)
         self.render_mode = render_mode
-        # The learner's masks for every (t, s), read from the game's controller once:
-        # C_t(s) in mask mode with a shield, Enab_F(s) otherwise (copied per step).
+        # The learner's masks, read from the game's controller once: C_t(s) in mask
+        # mode with a shield, stored once per distinct layer of the controller (a
+        # gate opening at T = 100 gives a few layers, not T + 1), Enab_F(s)
+        # otherwise; _mask_layer_of[min(t, T)] is t's layer (copied per step).
         ctrl = self.game.controller
         if self.mode == "mask" and shield is not None:
-            self._masks = np.stack([ctrl.allowed_table(t) for t in range(ctrl.horizon + 1)])
+            layers = time_layers(ctrl)
+            self._mask_layer_of = layers.layer_of
+            self._masks = layers.allowed.astype(bool)
         else:
+            self._mask_layer_of = np.zeros(1, dtype=np.int64)
             self._masks = np.asarray(ctrl.model.enabled_table, dtype=bool)[None]
-        self._mask_horizon = len(self._masks) - 1
+        self._mask_horizon = len(self._mask_layer_of) - 1
         self._credit_applied = self.credit == "applied"
         self._act_on = _decision_of(shield)
         self._n_actions = n_actions
@@ -208,7 +213,7 @@ class ShieldedEnv(gymnasium.Env):
 
     def _mask(self) -> np.ndarray:
         game = self.game
-        return self._masks[min(game.t, self._mask_horizon), game.state_index].copy()
+        return self._masks[self._mask_layer_of[min(game.t, self._mask_horizon)], game.state_index].copy()
 
     # -- gymnasium API ----------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:

@@ -305,3 +305,21 @@ def test_config_counts_are_capped_as_on_the_command_line(field):
     assert getattr(DynaQConfig(**{field: 2**31 - 1}), field) == 2**31 - 1
     with pytest.raises(ValueError, match=rf"{field} must be <= 2147483647, got {2**63}"):
         DynaQConfig(**{field: 2**63})
+
+
+def test_the_shielded_view_stores_its_masks_once_per_layer_and_reads_each_times_mask():
+    from shieldgame import ShieldedEnv
+    from shieldgame.agents import FallbackShield
+
+    arena = arenas.from_map(gated_map(6, 9), name="gated")
+    ctrl = SafetyController.for_arena(arena)
+    view = ShieldedEnv(arena, shield=FallbackShield(ctrl), mode="mask")
+    assert view._masks.shape == (ctrl.n_layers, 36, 5)  # not T + 1 = 10 copies of C_t
+    view.reset(seed=0, options={"start": 0})
+    for _ in range(ctrl.horizon + 3):
+        game = view.game
+        assert np.array_equal(view.action_masks(), ctrl.allowed(game.state_index, game.t))
+        _, _, terminated, truncated, _ = view.step(int(np.flatnonzero(view.action_masks())[-1]))
+        if terminated or truncated:
+            break
+    view.close()
