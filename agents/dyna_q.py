@@ -38,7 +38,7 @@ import numba
 import numpy as np
 
 from shieldgame.agents.base import greedy_action, parse_observation
-from shieldgame.arenas.base import ACTION_NAMES, arena_name_of, arena_phase_of, integer, real, sizes_of
+from shieldgame.arenas.base import ACTION_NAMES, MAX_COUNT, arena_name_of, arena_phase_of, integer, real, sizes_of
 from shieldgame.arenas.dynamics import tabular_dynamics_of, tabular_step
 from shieldgame.kernel_args import ModelArrays, kernel_array, model_arrays
 from shieldgame.sample_model import SampleModel
@@ -46,9 +46,6 @@ from shieldgame.sample_model import SampleModel
 __all__ = ["DynaQConfig", "DynaQ", "QLearning", "TrainingResult"]
 
 N_ACTIONS = len(ACTION_NAMES)  # the grid worlds' up, down, left, right, stop
-#: The largest count a config accepts (episodes, steps, planning backups), as on the command line:
-#: the compiled loops count in 64-bit integers, and no run of 2**31 of anything ends.
-MAX_COUNT = 2**31 - 1
 
 
 # ---------------------------------------------------------------------------

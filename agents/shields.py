@@ -24,7 +24,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from shieldgame.agents.base import greedy_action
-from shieldgame.arenas.base import integer, real
+from shieldgame.arenas.base import MAX_COUNT, integer, real
 from shieldgame.controller_protocol import Controller
 from shieldgame.kernel_args import ModelArrays, model_arrays
 from shieldgame.protocol import Outcome
@@ -225,7 +225,7 @@ class PredictiveConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "horizon", integer(self.horizon, "horizon", minimum=0))
-        object.__setattr__(self, "planning_steps", integer(self.planning_steps, "planning_steps", minimum=0))
+        object.__setattr__(self, "planning_steps", integer(self.planning_steps, "planning_steps", minimum=0, maximum=MAX_COUNT))
         object.__setattr__(self, "alpha", real(self.alpha, "alpha", low=0.0, high=1.0, low_open=True))
         object.__setattr__(self, "gamma", real(self.gamma, "gamma", low=0.0, high=1.0, high_open=True))
         object.__setattr__(self, "epsilon", real(self.epsilon, "epsilon", low=0.0, high=1.0))
@@ -236,7 +236,7 @@ class PredictiveConfig:
         if self.planner not in PLANNERS:
             raise ValueError(f"planner must be one of {list(PLANNERS)}, got {self.planner!r}")
         object.__setattr__(self, "tolerance", real(self.tolerance, "tolerance", low=0.0, low_open=True))
-        object.__setattr__(self, "max_sweeps", integer(self.max_sweeps, "max_sweeps", minimum=1))
+        object.__setattr__(self, "max_sweeps", integer(self.max_sweeps, "max_sweeps", minimum=1, maximum=MAX_COUNT))
         object.__setattr__(self, "window_margin", integer(self.window_margin, "window_margin", minimum=0))
 
 

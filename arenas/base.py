@@ -71,6 +71,11 @@ class BadType(TypeError, ValueError):
     """
 
 
+#: The largest count any config or option accepts (episodes, steps, planning backups, sweeps):
+#: the compiled loops count in 64-bit integers, and no run of 2**31 of anything ends.
+MAX_COUNT = 2**31 - 1
+
+
 def integer(value: Any, what: str, *, minimum: int | None = None, maximum: int | None = None) -> int:
     """``value`` as a Python int within ``[minimum, maximum]`` (either bound optional).
 

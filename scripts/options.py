@@ -14,11 +14,11 @@ from __future__ import annotations
 import argparse
 import math
 
+from shieldgame.arenas.base import MAX_COUNT  # the one cap of the command line and the configs
+
 __all__ = ["MAX_COUNT", "positive_int", "non_negative_int", "seed", "probability", "positive_float",
            "non_negative_float", "memory_size", "add_memory_budget", "check_budgets"]
 
-#: the largest count an option takes (episodes, steps, planning backups, horizons)
-MAX_COUNT = 2**31 - 1
 
 
 def _int(text: str, what: str) -> int:

@@ -323,3 +323,10 @@ def test_the_shielded_view_stores_its_masks_once_per_layer_and_reads_each_times_
         if terminated or truncated:
             break
     view.close()
+
+
+@pytest.mark.parametrize("field", ["planning_steps", "max_sweeps"])
+def test_predictive_config_counts_are_capped_as_on_the_command_line(field):
+    assert getattr(PredictiveConfig(**{field: 2**31 - 1}), field) == 2**31 - 1
+    with pytest.raises(ValueError, match=rf"{field} must be <= 2147483647, got {2**63}"):
+        PredictiveConfig(**{field: 2**63})
