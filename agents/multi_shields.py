@@ -53,7 +53,11 @@ _PLANNING_CACHE = 64
 def parse_seat(observation: Mapping[str, Any], index: int) -> tuple[tuple[int, ...], int, int, int, list[int], np.ndarray]:
     """(joint, cell, proposed, t, answers before this seat (stop for learners that left), safe_mask) of a shield seat."""
     try:
-        cell, proposed, t = np.asarray(observation["observation"]).reshape(-1).tolist()
+        own = observation["observation"]
+        if own.__class__ is np.ndarray and own.ndim == 1:  # the game's own arrays: no conversions
+            cell, proposed, t = own.tolist()
+        else:
+            cell, proposed, t = np.asarray(own).reshape(-1).tolist()
         mask = np.asarray(observation["safe_mask"])
     except (KeyError, TypeError, ValueError):
         raise ValueError(
@@ -62,7 +66,9 @@ def parse_seat(observation: Mapping[str, Any], index: int) -> tuple[tuple[int, .
         ) from None
     if "joint" in observation:
         joint = tuple(np.asarray(observation["joint"]).tolist())
-        answers = [STOP if a == LEFT else a for a in np.asarray(observation["answers"])[:index].tolist()]
+        answers = np.asarray(observation["answers"])[:index].tolist()
+        if LEFT in answers:
+            answers = [STOP if a == LEFT else a for a in answers]
     else:  # the one-learner game keeps the two-player spaces
         joint, answers = (cell,), []
     return joint, cell, proposed, t, answers, mask

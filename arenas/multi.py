@@ -318,6 +318,7 @@ class MultiGridArena(gymnasium.Env):
         self.observation_space = spaces.MultiDiscrete([self.n_cells + 1] * self.n_learners,
                                                       start=[-1] * self.n_learners)
         self.action_space = spaces.MultiDiscrete([self.n_actions] * self.n_learners)
+        self._kernel_args = self.kernel_args()  # built once: every step passes the same arrays
         self._arrival = np.empty(self.n_learners, dtype=np.int64)
         self._collided = np.empty(self.n_learners, dtype=np.bool_)
         self._reached = np.empty(self.n_learners, dtype=np.bool_)
@@ -380,9 +381,18 @@ class MultiGridArena(gymnasium.Env):
     # -- the step rule -----------------------------------------------------------
 
     def check_joint(self, joint: Sequence[int]) -> tuple[int, ...]:
-        """``joint`` as a tuple of ints after checking it is a joint state of this world."""
-        if joint.__class__ is tuple and joint == self._checked_joint and all(c.__class__ is int for c in joint):
-            return self._checked_joint  # the state of this step, asked about by every seat of the game
+        """``joint`` as a tuple of ints after checking it is a joint state of this world.
+
+        A tuple of ints equal to the last one checked (or to the state the
+        last :meth:`step` produced, valid by construction) is returned
+        without checking its cells again: the seats of one step ask about the
+        same state. Anything else is checked in full.
+        """
+        checked = self._checked_joint
+        if joint is checked and checked is not None:
+            return checked
+        if joint.__class__ is tuple and joint == checked and all(c.__class__ is int for c in joint):
+            return checked  # the state of this step, asked about by every seat of the game
         if isinstance(joint, (str, bytes)) or not isinstance(joint, (Sequence, np.ndarray)):
             raise ValueError(f"joint state must be a sequence of {self.n_learners} cells, got {joint!r}")
         if len(joint) != self.n_learners:
@@ -401,29 +411,42 @@ class MultiGridArena(gymnasium.Env):
         return cells
 
     def check_joint_action(self, joint_action: Sequence[int], joint: Sequence[int] | None = None) -> tuple[int, ...]:
-        """``joint_action`` as a tuple of ints; entries of learners that left (``-1`` in ``joint``) become stop."""
+        """``joint_action`` as a tuple of ints; entries of learners that left (``-1`` in ``joint``) become stop.
+
+        ``joint``, when given, must be a checked joint state (:meth:`check_joint`).
+        """
+        n_actions = self.n_actions
+        if (joint_action.__class__ is tuple or joint_action.__class__ is list) and len(joint_action) == self.n_learners:
+            # The common case, a tuple or list of Python ints, without the generic validator.
+            out = tuple(joint_action) if joint is None else tuple(
+                STOP if c < 0 else a for c, a in zip(joint, joint_action))
+            if all(a.__class__ is int and 0 <= a < n_actions for a in out):
+                return out
         if isinstance(joint_action, (str, bytes)) or not isinstance(joint_action, (Sequence, np.ndarray)):
             raise ValueError(f"joint action must be a sequence of {self.n_learners} actions, got {joint_action!r}")
         if len(joint_action) != self.n_learners:
             raise ValueError(f"joint action must have {self.n_learners} actions (one per learner), got "
                              f"{len(joint_action)}: {tuple(joint_action)!r}")
-        out = []
+        checked = []
         for i, a in enumerate(joint_action):
             if joint is not None and joint[i] < 0:
-                out.append(STOP)  # a learner that left: its action is ignored
-            elif a.__class__ is int and 0 <= a < self.n_actions:
-                out.append(a)
+                checked.append(STOP)  # a learner that left: its action is ignored
             else:
-                out.append(integer(a, f"action of learner {i}", minimum=0, maximum=self.n_actions - 1))
-        return tuple(out)
+                checked.append(integer(a, f"action of learner {i}", minimum=0, maximum=n_actions - 1))
+        return tuple(checked)
 
-    def _kernel_step(self, cells: tuple[int, ...], actions: tuple[int, ...], t: int) -> bool:
-        return bool(joint_step_kernel(*self.kernel_args(), np.array(cells, dtype=np.int64),
-                                      np.array(actions, dtype=np.int64), t, self._arrival, self._collided,
-                                      self._reached, self._rewards))
+    def _kernel_step(self, cells: tuple[int, ...], actions: tuple[int, ...], t: int
+                     ) -> tuple[list[int], list[bool], list[bool]]:
+        """Run :func:`joint_step_kernel` on checked input: (next joint, collided, reached) as plain lists.
 
-    def _next_joint(self) -> tuple[int, ...]:
-        return tuple(-1 if (c or g) else int(a) for a, c, g in zip(self._arrival, self._collided, self._reached))
+        Plain Python values from ``tolist()``: iterating the kernel's numpy
+        outputs element by element costs more than the kernel itself.
+        """
+        joint_step_kernel(*self._kernel_args, np.array(cells, dtype=np.int64), np.array(actions, dtype=np.int64), t,
+                          self._arrival, self._collided, self._reached, self._rewards)
+        collided, reached = self._collided.tolist(), self._reached.tolist()
+        nxt = [-1 if (c or g) else a for a, c, g in zip(self._arrival.tolist(), collided, reached)]
+        return nxt, collided, reached
 
     def joint_step(self, joint: Sequence[int], joint_action: Sequence[int], t: int) -> tuple[tuple[int, ...], tuple[bool, ...]]:
         """The deterministic rule: ``(next joint state, collision of each learner)`` of ``joint_action`` in ``joint`` at ``t``.
@@ -433,8 +456,8 @@ class MultiGridArena(gymnasium.Env):
         """
         cells = self.check_joint(joint)
         actions = self.check_joint_action(joint_action, cells)
-        self._kernel_step(cells, actions, time_step(t))
-        return self._next_joint(), tuple(bool(c) for c in self._collided)
+        nxt, collided, _ = self._kernel_step(cells, actions, time_step(t))
+        return tuple(nxt), tuple(collided)
 
     # -- gymnasium API -------------------------------------------------------
 
@@ -471,7 +494,8 @@ class MultiGridArena(gymnasium.Env):
                     why = ("no cell" if c < 0 else "a wall" if walls[c] else "a hazard at t=0" if hazards0[c]
                            else "its own goal")
                     raise ValueError(f"start of learner {i} is {c}, {why}; expected a free cell that is not its goal")
-        self._state, self._t, self._done = tuple(int(c) for c in starts), 0, False
+        self._state = self._checked_joint = tuple(int(c) for c in starts)  # map starts, or checked above
+        self._t, self._done = 0, False
         return self._state, self._info((False,) * self.n_learners, (False,) * self.n_learners)
 
     def _info(self, collisions: tuple[bool, ...], goals: tuple[bool, ...]) -> dict[str, Any]:
@@ -491,11 +515,13 @@ class MultiGridArena(gymnasium.Env):
         if self._done:
             raise RuntimeError("step() called after the episode ended; call reset()")
         actions = self.check_joint_action(joint_action, self._state)
-        self._kernel_step(self._state, actions, self._t)
-        self._state, self._t = self._next_joint(), self._t + 1
-        collisions = tuple(bool(c) for c in self._collided)
-        goals = tuple(bool(g) for g in self._reached)
-        rewards = tuple(float(r) for r in self._rewards)
+        nxt, collided, reached = self._kernel_step(self._state, actions, self._t)
+        # The kernel's successor is a joint state by construction (cells of the grid, learners that
+        # would share a cell collided and left): the next seats' check_joint recognises it.
+        self._state = self._checked_joint = tuple(nxt)
+        self._t += 1
+        collisions, goals = tuple(collided), tuple(reached)
+        rewards = tuple(self._rewards.tolist())
         terminated = tuple(c < 0 for c in self._state)
         truncated = not all(terminated) and self._t >= self._max_steps
         self._done = all(terminated) or truncated

@@ -101,33 +101,84 @@ class _Base:
         self.horizon = arena.hazards_constant_from
         self.fingerprint = arena.fingerprint
         self._last_cells: tuple[int, ...] | None = None
+        self._last_joint: tuple[Any, ...] | None = None  # the tuple object that was checked into _last_cells
+
+    @staticmethod
+    def _time(t: int) -> int:
+        """``t`` checked as a time step (a Python int >= 0 passes without the generic validator)."""
+        return t if t.__class__ is int and t >= 0 else time_step(t)
 
     def _layer(self, t: int) -> int:
-        return min(time_step(t), self.horizon)
+        return min(self._time(t), self.horizon)
 
     def _cells(self, joint: Sequence[int]) -> tuple[int, ...]:
         """The checked joint state; the shields of one cycle ask about the same one, checked once."""
-        if joint.__class__ is tuple and joint == self._last_cells and all(c.__class__ is int for c in joint):
-            return self._last_cells
+        last = self._last_cells
+        if last is not None and (joint is last or joint is self._last_joint):
+            return last  # the same tuple object (immutable) as the last one checked, or what it was checked into
+        if joint.__class__ is tuple and joint == last:
+            for c in joint:
+                if c.__class__ is not int:
+                    break
+            else:
+                self._last_joint = joint
+                return last
         cells = self.arena.check_joint(joint)
         self._last_cells = cells
+        self._last_joint = joint if joint.__class__ is tuple else cells  # a list may change: never kept
         return cells
 
     def _answered(self, joint: tuple[int, ...], answered: Sequence[int]) -> tuple[int, ...]:
+        """The answers before the learner asked about, checked: ints in range, stop for learners that left."""
+        n_actions = self.n_actions
+        if (answered.__class__ is tuple or answered.__class__ is list) and len(answered) < self.n_learners:
+            # The common case, Python ints (a game's answers), without the generic validator.
+            out = tuple(answered)
+            if -1 in joint[:len(out)]:
+                out = tuple(STOP if joint[m] < 0 else a for m, a in enumerate(out))
+            for a in out:
+                if a.__class__ is not int or a < 0 or a >= n_actions:
+                    break
+            else:
+                return out
         if isinstance(answered, (str, bytes)) or not isinstance(answered, (Sequence, np.ndarray)):
             raise ValueError(f"answered must be a sequence of the actions already answered, got {answered!r}")
         if len(answered) >= self.n_learners:
             raise ValueError(f"answered holds {len(answered)} actions; with {self.n_learners} learners at most "
                              f"{self.n_learners - 1} are answered before the one asked about")
-        out = []
+        checked = []
         for m, a in enumerate(answered):
             if joint[m] < 0:
-                out.append(STOP)  # a learner that left: its answer is ignored
-            elif a.__class__ is int and 0 <= a < self.n_actions:
-                out.append(a)
+                checked.append(STOP)  # a learner that left: its answer is ignored
             else:
-                out.append(integer(a, f"answer of learner {m}", minimum=0, maximum=self.n_actions - 1))
-        return tuple(out)
+                checked.append(integer(a, f"answer of learner {m}", minimum=0, maximum=n_actions - 1))
+        return tuple(checked)
+
+    def answer_mask(self, joint: Sequence[int], t: int, answered: Sequence[int]) -> np.ndarray:
+        """bool (n_actions,): learner ``len(answered)``'s actions that still have a safe completion.
+
+        Every argument is checked (a learner's or a shield's input is
+        untrusted): ``joint`` by the arena's :meth:`~MultiGridArena.check_joint`,
+        ``t`` as a time step, ``answered`` as actions in range (stop for
+        learners that have left). Empty when ``joint`` is outside the domain
+        or an earlier answer was outside its own mask.
+        """
+        cells = self._cells(joint)
+        return self.answer_mask_trusted(cells, self._time(t), self._answered(cells, answered))
+
+    def answer_mask_trusted(self, cells: tuple[int, ...], t: int, prefix: tuple[int, ...]) -> np.ndarray:
+        """:meth:`answer_mask` of arguments the caller has already checked, without checking them again.
+
+        For internal callers only (the game, whose joint state comes from the
+        arena and whose answers it has checked): ``cells`` a tuple returned by
+        the arena's :meth:`~MultiGridArena.check_joint` (or the state its
+        ``step`` returned), ``t`` a Python int >= 0, ``prefix`` a tuple of
+        Python ints in ``0 .. n_actions - 1`` with stop for learners that have
+        left, shorter than ``n_learners``. Input from learners or shields must
+        go through :meth:`answer_mask`: a wrong argument here gives a wrong
+        mask, not an error.
+        """
+        raise NotImplementedError  # each structure's own
 
     def check_start(self, joint: Sequence[int], t: int = 0) -> None:
         """Raise :class:`shieldgame.PreconditionError` unless ``joint`` is in the domain at ``t``."""
@@ -152,9 +203,10 @@ class _Base:
 
     def is_safe_joint(self, joint: Sequence[int], t: int, joint_action: Sequence[int]) -> bool:
         """Whether the controller allows ``joint_action``: every answer in its mask given the ones before it."""
-        cells = self.arena.check_joint(joint)
+        cells = self._cells(joint)
         actions = self.arena.check_joint_action(joint_action, cells)
-        return all(self.answer_mask(cells, t, actions[:i])[actions[i]] for i in range(self.n_learners))
+        t = self._time(t)
+        return all(self.answer_mask_trusted(cells, t, actions[:i])[actions[i]] for i in range(self.n_learners))
 
     def allowed_joint_actions(self, joint: Sequence[int], t: int) -> np.ndarray:
         """bool array of shape ``(n_actions,) * k``: ``[a_0, ..., a_{k-1}]`` is :meth:`is_safe_joint`.
@@ -395,8 +447,7 @@ class CentralizedController(_Base):
 
     def encode(self, joint: Sequence[int]) -> int:
         """The index of joint state ``joint`` in :meth:`domain`."""
-        cells = self._cells(joint)
-        return int(sum((c + 1) * self.base ** i for i, c in enumerate(cells)))
+        return self._code(self._cells(joint))
 
     def decode(self, code: int) -> tuple[int, ...]:
         """The joint state of index ``code`` (learners may share a cell: such codes are never in the domain)."""
@@ -414,15 +465,20 @@ class CentralizedController(_Base):
     def in_domain(self, joint: Sequence[int], t: int) -> bool:
         return bool(self._domains[self._layer(t), self.encode(joint)])
 
-    def answer_mask(self, joint: Sequence[int], t: int, answered: Sequence[int]) -> np.ndarray:
-        cells = self._cells(joint)
-        prefix = self._answered(cells, answered)
+    def _code(self, cells: tuple[int, ...]) -> int:
+        code, scale, base = 0, 1, self.base
+        for c in cells:
+            code += (c + 1) * scale
+            scale *= base
+        return code
+
+    def answer_mask_trusted(self, cells: tuple[int, ...], t: int, prefix: tuple[int, ...]) -> np.ndarray:
         out = np.zeros(self.n_actions, dtype=bool)
-        layer = self._layer(t)
-        if not self._domains[layer, self.encode(cells)]:
+        layer = t if t < self.horizon else self.horizon
+        if not self._domains[layer, self._code(cells)]:
             return out
         _centralized_mask(*self._args, np.array(cells, dtype=np.int64), np.array(prefix, dtype=np.int64),
-                          int(t), self.base, self._domains[min(layer + 1, self.horizon)], out)
+                          t, self.base, self._domains[min(layer + 1, self.horizon)], out)
         return out
 
     def allowed_joint_actions(self, joint: Sequence[int], t: int) -> np.ndarray:
@@ -515,11 +571,23 @@ class FactoredController(_Base):
         entering.setflags(write=False)
         self.parking = parking
         self.entering = entering
-        # The masks run once per learner per step: plain lists index faster than numpy from Python.
+        # The masks run once per learner per step, from Python: plain lists index faster than numpy,
+        # and a mask is a bit set (bit a: action a) of each (time, cell)'s entering actions less the
+        # actions that arrive where the other learners forbid (each cell's arrivals as bit sets).
         self._next = next_state.tolist()
         self._parking = parking.tolist()
         self._entering = entering.tolist()
-        self._memo: tuple | None = None
+        self._enter_bits = [[sum(1 << a for a, ok in enumerate(row) if ok) for row in layer] for layer in self._entering]
+        self._arrive_bits: list[dict[int, int]] = []
+        for moves in self._next:
+            arrivals: dict[int, int] = {}
+            for a, cell in enumerate(moves):
+                arrivals[cell] = arrivals.get(cell, 0) | (1 << a)
+            self._arrive_bits.append(arrivals)
+        self._all_bits = (1 << self.n_actions) - 1
+        self._mask_rows = [[bool(bits >> a & 1) for a in range(self.n_actions)] for bits in range(self._all_bits + 1)]
+        self._mask_arrays = [np.array(row, dtype=bool) for row in self._mask_rows]  # [bits]: that bit set as a mask
+        self._memo: tuple | None = None  # (cells, layer, prefix, bits of that prefix's mask)
 
     @classmethod
     def for_arena(cls, arena: MultiGridArena) -> "FactoredController":
@@ -539,45 +607,60 @@ class FactoredController(_Base):
 
     def _mask_of(self, cells: tuple[int, ...], layer: int, prefix: tuple[int, ...]) -> list[bool]:
         """Learner ``len(prefix)``'s mask (the prefix assumed masked)."""
+        return list(self._mask_rows[self._mask_bits(cells, layer, prefix)])
+
+    def _mask_bits(self, cells: tuple[int, ...], layer: int, prefix: tuple[int, ...]) -> int:
+        """:meth:`_mask_of` as a bit set: the entering actions less those arriving in a forbidden cell.
+
+        Forbidden: a later learner's current cell, an earlier learner's
+        arrival cell, and an earlier learner's current cell when it arrives
+        in this learner's cell (a swap).
+        """
         i = len(prefix)
         s = cells[i]
         if s < 0:
-            return [True] * self.n_actions
-        entering = self._entering[layer][s]
-        moves = self._next[s]
-        earlier = [(cells[m], self._next[cells[m]][prefix[m]]) for m in range(i) if cells[m] >= 0]
-        later = {cells[j] for j in range(i + 1, self.n_learners) if cells[j] >= 0}
-        out = []
-        for a in range(self.n_actions):
-            ok = entering[a]
-            if ok:
-                arrive = moves[a]
-                if arrive in later:
-                    ok = False
-                else:
-                    for s_m, arrive_m in earlier:
-                        if arrive == arrive_m or (arrive == s_m and arrive_m == s):
-                            ok = False
-                            break
-            out.append(ok)
-        return out
+            return self._all_bits
+        bits = self._enter_bits[layer][s]
+        if not bits:
+            return 0
+        arrive = self._arrive_bits[s]  # only a handful of cells: s and its neighbours
+        for j in range(i + 1, len(cells)):
+            c = cells[j]
+            if c >= 0 and c in arrive:
+                bits &= ~arrive[c]
+        moves = self._next
+        for m in range(i):
+            c = cells[m]
+            if c >= 0:
+                to = moves[c][prefix[m]]
+                if to in arrive:
+                    bits &= ~arrive[to]
+                if to == s and c in arrive:
+                    bits &= ~arrive[c]
+        return bits
 
-    def answer_mask(self, joint: Sequence[int], t: int, answered: Sequence[int]) -> np.ndarray:
-        cells = self._cells(joint)
-        prefix = self._answered(cells, answered)
-        layer = self._layer(t)
-        # An earlier answer outside its own mask leaves no safe completion. The shields of one cycle
-        # ask in turn, each with one more answer: the previous call's mask decides the new answer.
+    def _answer_bits(self, cells: tuple[int, ...], t: int, prefix: tuple[int, ...]) -> int:
+        """The bits of :meth:`answer_mask_trusted`; 0 outside the domain or after an answer outside its mask."""
+        layer = t if t < self.horizon else self.horizon
+        # The shields of one cycle ask in turn, each with one more answer: the previous call's mask
+        # decides the new answer (and a seat asking twice, as fallback_answer does, gets the same bits).
         memo = self._memo
-        if memo is not None and memo[0] is cells and memo[1] == layer and memo[2] == prefix[:-1] and prefix:
-            ok = memo[3] and memo[4][prefix[-1]]
-        else:
-            parking = self._parking[layer]
-            ok = all(c < 0 or parking[c] for c in cells) and all(
-                self._mask_of(cells, layer, prefix[:m])[prefix[m]] for m in range(len(prefix)))
-        mask = self._mask_of(cells, layer, prefix) if ok else [False] * self.n_actions
-        self._memo = (cells, layer, prefix, ok, mask)
-        return np.array(mask, dtype=bool)
+        if memo is not None and memo[0] is cells and memo[1] == layer:
+            if memo[2] == prefix:
+                return memo[3]
+            if prefix and memo[2] == prefix[:-1]:
+                bits = self._mask_bits(cells, layer, prefix) if memo[3] >> prefix[-1] & 1 else 0
+                self._memo = (cells, layer, prefix, bits)
+                return bits
+        parking = self._parking[layer]
+        ok = all(c < 0 or parking[c] for c in cells) and all(
+            self._mask_bits(cells, layer, prefix[:m]) >> prefix[m] & 1 for m in range(len(prefix)))
+        bits = self._mask_bits(cells, layer, prefix) if ok else 0
+        self._memo = (cells, layer, prefix, bits)
+        return bits
+
+    def answer_mask_trusted(self, cells: tuple[int, ...], t: int, prefix: tuple[int, ...]) -> np.ndarray:
+        return self._mask_arrays[self._answer_bits(cells, t, prefix)].copy()
 
     def __repr__(self) -> str:
         return f"FactoredController({self.n_learners} learners, {self.n_cells} cells, T={self.horizon})"
