@@ -20,7 +20,10 @@ their own masks), so each shield needs only its own seat's view.
   :class:`~shieldgame.agents.shields.PredictiveShield`), with the other
   learners' next cells (the answers already given, the later learners'
   proposals assumed) as hazards of the planning world, frozen as the paper
-  freezes time; then ε-greedy on Q_W and the joint a_safe.
+  freezes time; then ε-greedy on Q_W and the joint a_safe. Either planner of
+  :class:`~shieldgame.agents.shields.PredictiveConfig`: the sampler (K
+  backups on drawn pairs) or the converged planner (sweeps until
+  ``tolerance``, exact ties of Q_W broken at random by the seat's generator).
 
 :func:`fallback_shields` and :func:`predictive_shields` give the players of
 every seat of a game.
@@ -44,7 +47,8 @@ from shieldgame.multi_game import LEFT, shield_names
 from shieldgame.protocol import Outcome
 from shieldgame.spec import SafetySpec
 
-__all__ = ["JointFallbackShield", "JointPredictiveShield", "fallback_shields", "predictive_shields", "parse_seat"]
+__all__ = ["JointFallbackShield", "JointPredictiveShield", "fallback_shields", "predictive_shields", "parse_seat",
+           "argmax_random_ties"]
 
 # Planning worlds (others' cells as hazards) kept per learner; the cells rarely repeat beyond this.
 _PLANNING_CACHE = 64
@@ -72,6 +76,21 @@ def parse_seat(observation: Mapping[str, Any], index: int) -> tuple[tuple[int, .
     else:  # the one-learner game keeps the two-player spaces
         joint, answers = (cell,), []
     return joint, cell, proposed, t, answers, mask
+
+
+def argmax_random_ties(row: Sequence[float], rng: np.random.Generator) -> int:
+    """An action of largest value, uniformly among exact ties by ``rng`` (no draw when the maximum is unique).
+
+    The two-player predictive shield's rule: the maximum is taken with ``>``
+    from the first value on, so a NaN first leaves no exact maximum (then
+    action 0, as ``np.argmax``) and a later NaN is passed over.
+    """
+    values = [float(v) for v in row]  # a handful of actions: plain floats beat numpy's per-call overhead
+    best = max(values)
+    ties = [a for a, v in enumerate(values) if v == best]
+    if len(ties) <= 1:
+        return ties[0] if ties else int(np.argmax(row))
+    return ties[int(rng.integers(len(ties)))]
 
 
 class JointFallbackShield:
@@ -130,10 +149,16 @@ class JointPredictiveShield:
        (:meth:`~shieldgame.agents.shields.PredictiveShield.plan`) in the
        learner's own world with the other learners' next cells as hazards.
     3. ε-greedy on Q_W at the learner's cell, then the joint a_safe: the
-       chosen action if it is a safe answer, else ``fallback_answer``.
+       chosen action if it is a safe answer, else ``fallback_answer``. With
+       the converged planner the greedy choice breaks exact ties of Q_W at
+       random (the seat's generator), as the two-player predictive shield
+       does: a converged window keeps the learner's ties between equally
+       short routes.
 
     ``last_diagnostics``: ``reason``, ``planned``, ``chosen``, ``explored``,
-    ``updates``, ``blocked`` (the cells treated as hazards), ``seconds``.
+    ``updates``, ``blocked`` (the cells treated as hazards), ``seconds``;
+    after a converged planning phase also ``sweeps``, ``converged`` and
+    ``change`` (the last sweep's largest change).
     """
 
     def __init__(self, controller: Any, arena: Any, learners: Sequence[Any], index: int,
@@ -146,8 +171,9 @@ class JointPredictiveShield:
         config = PredictiveConfig() if config is None else config
         if not isinstance(config, PredictiveConfig):
             raise TypeError(f"config must be a PredictiveConfig, got {type(config).__name__}")
-        if config.planning != "compiled" or config.planner != "sampler":
-            raise ValueError("the k-learner predictive shield plans with the compiled sampler (planning='compiled', planner='sampler')")
+        if config.planning != "compiled":
+            raise ValueError("the k-learner predictive shield plans with the compiled planners (planning='compiled'), "
+                             f"got planning={config.planning!r}")
         self.controller = controller
         self.world = world
         self.learners = list(learners)
@@ -195,14 +221,18 @@ class JointPredictiveShield:
         cell = joint[i]
         updates = 0
         row = None
+        convergence = None
         if planner is not None and planner.controller.in_domain(cell, t):
             planner.rng = self.rng  # one seeded generator for the draws and the ε choice
             plan = planner.plan(cell, t)
             updates = plan.updates
+            convergence = plan.convergence
             row = np.asarray(plan.q_w[cell])
         explored = bool(self.rng.random() < self.config.epsilon)
         if explored:
             chosen = int(self.rng.integers(len(mask)))
+        elif row is not None and self.config.planner == "converged":
+            chosen = argmax_random_ties(row, self.rng)
         elif row is not None:
             chosen = greedy_action(row)
         else:
@@ -213,8 +243,13 @@ class JointPredictiveShield:
             applied = int(self.controller.fallback_answer(joint, t, list(answers)))
         reason = (f"planned, {updates} updates" if row is not None else "no planning world (cell blocked)") + \
             (" (explored)" if explored else "")
-        return applied, {"reason": reason, "planned": row is not None, "chosen": chosen, "explored": explored,
-                         "updates": updates, "blocked": tuple(sorted(blocked))}
+        diag = {"reason": reason, "planned": row is not None, "chosen": chosen, "explored": explored,
+                "updates": updates, "blocked": tuple(sorted(blocked))}
+        if convergence is not None:
+            diag.update(sweeps=convergence.sweeps, converged=convergence.converged, change=convergence.change)
+            if not convergence.converged:
+                diag["reason"] += f" (sweep cap {self.config.max_sweeps} hit)"
+        return applied, diag
 
     def verified_safe(self, joint: tuple[int, ...], t: int, first: tuple[int, ...]) -> bool:
         """The joint action ``first``, then every learner's greedy action, safe for N + 1 joint steps."""

@@ -2,6 +2,7 @@
 
     shieldgame multi                       # 10 seeds on multi-corridor and multi-crossroads
     shieldgame multi --seeds 3 --out /tmp/multi
+    shieldgame multi --planner converged --out results/multi-converged
 
 For every seed each learner of the arena is trained alone with Dyna-Q (the
 paper's Table I defaults) in its own world (``learner_arena(i)``: its start
@@ -19,6 +20,11 @@ are deployed together, greedy, from the map's starts, once per method:
                            conflicts; fallback seats
 ``factored-predictive``    the factored controller, predictive seats
 =========================  ===================================================
+
+The predictive seats plan with ``--planner``: ``sampler`` (the paper's K
+backups on drawn pairs, the default) or ``converged`` (sweeps over the
+window until the values settle, K unused; exact ties broken at random by the
+seat's seeded generator), as for the two-player predictive shield.
 
 Columns: ``success`` is the share of episodes in which every learner reached
 its goal within ``--max-steps`` and nobody collided; ``collisions`` counts
@@ -59,6 +65,7 @@ DEFAULT_SEEDS = 10
 DEFAULT_K = 3000
 DEFAULT_HORIZON = 1
 DEFAULT_MAX_STEPS = 100
+PLANNERS = ("sampler", "converged")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -71,6 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--arenas", default=",".join(ARENAS),
                         help=f"comma-separated multi-learner arenas (default: %(default)s; known: {', '.join(arenas.multi_names())})")
     parser.add_argument("--k", type=non_negative_int, default=DEFAULT_K, help="predictive planning backups K (default: %(default)s)")
+    parser.add_argument("--planner", choices=PLANNERS, default=PLANNERS[0],
+                        help="the predictive seats' planner (default: %(default)s)")
     parser.add_argument("--horizon", type=non_negative_int, default=DEFAULT_HORIZON,
                         help="predictive verified-safe horizon N (default: %(default)s)")
     parser.add_argument("--max-steps", type=positive_int, default=DEFAULT_MAX_STEPS,
@@ -109,7 +118,7 @@ def train_alone(world: Any, seed: int) -> list[Any]:
 
 
 def _episode(world: Any, method: str, learners: list[Any], controllers: dict[str, Any], k: int, horizon: int,
-             seed: int) -> dict[str, Any]:
+             seed: int, planner: str = PLANNERS[0]) -> dict[str, Any]:
     """One deployment of copies of ``learners`` under ``method``: the episode's figures and joint path."""
     from shieldgame.agents import PredictiveConfig
     from shieldgame.agents.multi_shields import fallback_shields, predictive_shields
@@ -129,7 +138,7 @@ def _episode(world: Any, method: str, learners: list[Any], controllers: dict[str
         if kind == "fallback":
             shields = fallback_shields(controllers[structure])
         else:
-            config = PredictiveConfig(horizon=horizon, planning_steps=k)
+            config = PredictiveConfig(horizon=horizon, planning_steps=k, planner=planner)
             shields = predictive_shields(controllers[structure], world, players_learners, config, seed=seed)
     players = dict(zip(learner_names(n), players_learners)) | shields
     try:
@@ -153,7 +162,7 @@ def _episode(world: Any, method: str, learners: list[Any], controllers: dict[str
 
 
 def run_arena(name: str, seeds: int, k: int, horizon: int, max_steps: int,
-              progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+              progress: Callable[[str], None] | None = None, planner: str = PLANNERS[0]) -> dict[str, Any]:
     """Every method on arena ``name`` for ``seeds`` training seeds: the table rows and the first seed's paths."""
     from shieldgame.joint_controller import controller_for
 
@@ -168,7 +177,7 @@ def run_arena(name: str, seeds: int, k: int, horizon: int, max_steps: int,
     for seed in range(seeds):
         learners = train_alone(world, seed)
         for method in METHODS:
-            episodes[method].append(_episode(world, method, learners, controllers, k, horizon, seed))
+            episodes[method].append(_episode(world, method, learners, controllers, k, horizon, seed, planner))
         if progress is not None:
             progress(f"{name}: seed {seed + 1}/{seeds}")
     rows = {}
@@ -190,15 +199,17 @@ def run_arena(name: str, seeds: int, k: int, horizon: int, max_steps: int,
     return {
         "arena": name, "learners": world.n_learners, "optimal_steps": optimal, "rows": rows,
         "first_seed": {m: episodes[m][0] for m in METHODS}, "K": k, "N": horizon, "max_steps": max_steps,
-        "seeds": seeds,
+        "seeds": seeds, "planner": planner,
     }
 
 
 def render_markdown(results: dict[str, Any], command: str, wall: float) -> str:
     """The table of every arena and method, with the command that made it."""
+    first = next(iter(results.values()))
+    planning = (f"K = {first['K']}" if first.get("planner", PLANNERS[0]) == "sampler"
+                else "the converged planner (K unused)")
     lines = [f"Made by `{command}` in {wall:.0f} s. Greedy Dyna-Q learners trained alone (Table I defaults), "
-             "deployed together; predictive shields with "
-             f"N = {next(iter(results.values()))['N']}, K = {next(iter(results.values()))['K']}.", ""]
+             f"deployed together; predictive shields with N = {first['N']}, {planning}.", ""]
     for name, result in results.items():
         lines += [f"**{name}** ({result['learners']} learners, {result['seeds']} seeds, shortest paths alone "
                   f"{result['optimal_steps']}, stuck after {result['max_steps']} joint steps)", "",
@@ -259,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
     command = "shieldgame multi" + ("" if not argv else " " + " ".join(argv))
     files = ["multi.json", "multi.md", *(f"trajectories-{n}.png" for n in args.arenas)]
     options = {"seeds": args.seeds, "arenas": list(args.arenas), "k": args.k, "horizon": args.horizon,
-               "max_steps": args.max_steps}
+               "max_steps": args.max_steps, "planner": args.planner}
     results_set = ResultSet(args.out, "multi", command=command, options=options, files=files)
     try:
         results_set.prepare()
@@ -269,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
     tic = time.perf_counter()
     with results_set:
         results = {name: run_arena(name, args.seeds, args.k, args.horizon, args.max_steps,
-                                   progress=lambda text: print(text, file=sys.stderr, flush=True))
+                                   progress=lambda text: print(text, file=sys.stderr, flush=True), planner=args.planner)
                    for name in args.arenas}
         wall = time.perf_counter() - tic
         table = {name: {key: value for key, value in r.items() if key != "first_seed"} for name, r in results.items()}
