@@ -51,34 +51,84 @@ def _first_argmax(values: np.ndarray, s: int) -> int:
 
 
 @numba.njit(cache=True)
+def _frontier_slot(keys: np.ndarray, key: int) -> int:
+    """The slot of ``key`` in the open-addressing set ``keys`` (-1 marks a free slot): where it is or would go."""
+    mask = keys.shape[0] - 1
+    i = key & mask
+    while keys[i] != -1 and keys[i] != key:
+        i = (i + 1) & mask
+    return i
+
+
+@numba.njit(cache=True)
+def verified_safe_core(
+    successors: np.ndarray, allowed: np.ndarray, layer_of: np.ndarray, t: int, horizon: int, state: int,
+    proposed: int, values: np.ndarray,
+) -> int:
+    """isVerifiedSafe of "``proposed`` at ``state``, argmax of ``values`` elsewhere": 1 safe, 0 not, -1 outside dom(C_t).
+
+    ``allowed`` holds the distinct layers of C_t and ``layer_of[min(i, T)]``
+    the layer of time i; the caller checks the arguments' ranges and that
+    ``values`` covers the (states, actions) of ``successors``. dom(C_t) is
+    the set of states with some allowed action. The frontier of step i is
+    kept as a list of distinct states, deduplicated by one small hash set of
+    (step, state) keys for the whole check, so a check allocates two small
+    arrays whatever N is (the verdict does not depend on the frontier's order).
+    """
+    n_states, n_actions, branching = successors.shape[0], successors.shape[1], successors.shape[2]
+    last = layer_of.shape[0] - 1
+    layer = layer_of[min(t, last)]
+    inside = False
+    for c in range(n_actions):
+        if allowed[layer, state, c]:
+            inside = True
+            break
+    if not inside:
+        return -1
+    frontier = np.empty(16, dtype=np.int64)  # the current step's states, then the next step's after them
+    keys = np.full(32, -1, dtype=np.int64)
+    frontier[0] = state
+    start, count = 0, 1
+    for i in range(t, t + horizon + 1):
+        layer = layer_of[min(i, last)]
+        end = count
+        step_key = (i - t + 1) * n_states  # keys of the next step's states
+        for r in range(start, end):
+            s = frontier[r]
+            a = proposed if s == state else _first_argmax(values, s)
+            if not allowed[layer, s, a]:
+                return 0
+            if i == t + horizon:
+                continue  # the last step's successors are not checked
+            for k in range(branching):
+                s2 = successors[s, a, k]
+                if s2 < 0:
+                    continue
+                slot = _frontier_slot(keys, step_key + s2)
+                if keys[slot] != -1:
+                    continue
+                keys[slot] = step_key + s2
+                if count == frontier.shape[0]:
+                    grown = np.empty(2 * count, dtype=np.int64)
+                    grown[:count] = frontier
+                    frontier = grown
+                frontier[count] = s2
+                count += 1
+                if 2 * count > keys.shape[0]:  # at most half full: short probes
+                    keys = np.full(4 * keys.shape[0], -1, dtype=np.int64)
+                    for q in range(end, count):  # only the next step's keys are looked up again
+                        keys[_frontier_slot(keys, step_key + frontier[q])] = step_key + frontier[q]
+        start = end
+    return 1
+
+
+@numba.njit(cache=True)
 def _verified_safe_greedy(
     successors: np.ndarray, allowed: np.ndarray, layer_of: np.ndarray, t: int, horizon: int, state: int,
     proposed: int, values: np.ndarray,
-) -> bool:
-    """isVerifiedSafe of "``proposed`` at ``state``, argmax of ``values`` elsewhere" (see the method).
-
-    ``allowed`` holds the distinct layers of C_t and ``layer_of[min(i, T)]`` the layer of time i.
-    """
-    last = layer_of.shape[0] - 1
-    branching = successors.shape[2]
-    rows = np.empty(1, dtype=np.int64)
-    rows[0] = state
-    for i in range(t, t + horizon + 1):
-        layer = layer_of[min(i, last)]
-        nxt = np.empty(rows.shape[0] * branching, dtype=np.int64)
-        m = 0
-        for r in range(rows.shape[0]):
-            s = rows[r]
-            a = proposed if s == state else _first_argmax(values, s)
-            if not allowed[layer, s, a]:
-                return False
-            for k in range(branching):
-                s2 = successors[s, a, k]
-                if s2 >= 0:
-                    nxt[m] = s2
-                    m += 1
-        rows = np.unique(nxt[:m])
-    return True
+) -> int:
+    """:func:`verified_safe_core` as its own compiled entry (the controller's method calls this)."""
+    return verified_safe_core(successors, allowed, layer_of, t, horizon, state, proposed, values)
 
 
 #: How many a_safe tables of a callable fallback (one per time step) are kept.
@@ -395,18 +445,27 @@ class SafetyController:
         in one compiled loop over the frontier (the predictive shield's
         verified-safe fast path).
         """
-        # The shield asks this at every step: the common case (Python ints, a
-        # float64 table, a state in dom(C_t)) is one expression; anything else
-        # goes through the checks that name what is wrong.
-        if not (type(state) is int and type(proposed) is int and type(t) is int and type(horizon) is int
+        # The shield asks this at every step: the common case (Python ints in range, a
+        # C-contiguous float64 table) is one expression and one compiled call, which
+        # also says whether the state is in dom(C_t); anything else goes through the
+        # checks that name what is wrong.
+        if (type(state) is int and type(proposed) is int and type(t) is int and type(horizon) is int
                 and 0 <= state < self.n_states and 0 <= proposed < self.n_actions and t >= 0 and horizon >= 0
                 and type(values) is np.ndarray and values.dtype == np.float64
-                and values.shape == (self.n_states, self.n_actions) and self.domain(t)[state]):
-            values = self._greedy_inputs(values, state, proposed, t, horizon)
-        return bool(_verified_safe_greedy(
+                and values.shape == (self.n_states, self.n_actions) and values.flags.c_contiguous):
+            verdict = _verified_safe_greedy(
+                self.model.successors, self._allowed, self._layer_of, t, horizon, state, proposed, values)
+            if verdict >= 0:
+                return verdict == 1
+        values = self._greedy_inputs(values, state, proposed, t, horizon)  # raises for what is wrong
+        return _verified_safe_greedy(
             self.model.successors, self._allowed, self._layer_of, int(t), int(horizon), int(state), int(proposed),
             np.ascontiguousarray(values),
-        ))
+        ) == 1
+
+    def verification_tables(self) -> "VerificationTables":
+        """The read-only tables the compiled verified-safe check reads: C_t's distinct layers and t's layer."""
+        return VerificationTables(self._allowed, self._layer_of)
 
     def _policy_mask(self, policy: Policy, rows: np.ndarray) -> np.ndarray:
         if callable(policy):
@@ -450,6 +509,14 @@ class SafetyController:
             f"layers={self.n_layers}, "
             f"|dom(C_0)|={int(self._domains[0].sum())})"
         )
+
+
+class VerificationTables(NamedTuple):
+    """C_t as the compiled checks read it: ``allowed`` (L, S, A) bool, one row per distinct layer, and
+    ``layer_of`` (T + 1,), the layer of time t at ``layer_of[min(t, T)]`` (both read-only)."""
+
+    allowed: np.ndarray
+    layer_of: np.ndarray
 
 
 class TimeLayers(NamedTuple):
