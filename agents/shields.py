@@ -26,32 +26,32 @@ import numpy as np
 from shieldgame.agents.base import greedy_action
 from shieldgame.arenas.base import MAX_COUNT, integer, real
 from shieldgame.controller_protocol import Controller
-from shieldgame.kernel_args import ModelArrays, model_arrays
+from shieldgame.kernel_args import ModelArrays, kernel_array, model_arrays
 from shieldgame.protocol import Outcome
 from shieldgame.bitgen import MAX_BOUND, GeneratorHandle, generator_handle
+from shieldgame.controller import SafetyController
 from shieldgame.planning import (
-    Convergence, LocalQ, PlanningSettings, PlanResult, plan_and_choose, plan_by_game, plan_compiled,
-    plan_converged, warm_up, window_by_masks, window_parts,
+    GROW, NOT_FAST, VERIFIED, Convergence, LocalQ, OneCallWorkspace, PlanningSettings, PlanResult, convergence_of,
+    one_call_decision, one_call_kernel, plan_and_choose, plan_by_game, plan_compiled, plan_converged, planned_result, warm_up,
+    window_by_masks, window_parts,
 )
 
 __all__ = ["PassThroughShield", "FallbackShield", "PredictiveShield", "PredictiveConfig", "PLANNING_MODES", "PLANNERS"]
 
 PLANNING_MODES = ("compiled", "reference")
+_FLOAT64, _INT64, _BOOL = np.dtype(np.float64), np.dtype(np.int64), np.dtype(np.bool_)
 PLANNERS = ("sampler", "converged")
 
 
 def _parse(observation: Mapping[str, Any]) -> tuple[int, int, int]:
     """(state, proposed, t) from a shield observation."""
-    vector = observation.get("observation") if type(observation) is dict else None
-    if type(vector) is np.ndarray and vector.shape == (3,) and vector.dtype == np.int64:
-        return tuple(vector.tolist())  # the game's own observation: plain ints without a loop
     try:
         values = observation["observation"]
         if type(values) is np.ndarray and values.shape == (3,) and values.dtype.kind in "iu":
             state, proposed, t = values.tolist()  # the game's own observation: Python ints at once
         else:
             state, proposed, t = (int(v) for v in np.asarray(values).reshape(-1))
-    except (KeyError, TypeError, ValueError):
+    except (KeyError, TypeError, ValueError, IndexError):
         raise ValueError(
             f"a shield observation is {{'observation': [state, proposed, t], ...}}, got {observation!r}"
         ) from None
@@ -296,8 +296,9 @@ class PredictiveShield:
         self.config = config
         self.rng = np.random.default_rng(config.seed)
         self.last_diagnostics: dict[str, Any] = {}
-        self.last_plan: PlanResult | None = None  # the last planning phase, for inspection
-        self.last_convergence: Convergence | None = None  # how the last converged planning phase ended
+        self._last_plan: PlanResult | None = None
+        self._last_convergence: Convergence | None = None
+        self._pending: tuple | None = None  # a one-call planning phase not yet copied out (see last_plan)
         self._reference_game: Any = None
         self._reference_opponent: FallbackShield | None = None
         self._handle: tuple[np.random.Generator, GeneratorHandle | None] | None = None
@@ -309,11 +310,49 @@ class PredictiveShield:
         )
         # Compiled now, not in the first decision: decisions are timed (diagnostics["seconds"]).
         warm_up(controller, learner.model, self._planning_horizon, config.planner)
+        # The whole decision in one compiled call (check, window, backups, choice) where the
+        # controller is the exact one with an action-index fallback (its a_safe tables are
+        # per layer and never change) and the learner has a Q-table; see _decide_in_one_call.
+        self._one_call_ok = (self._one_call and config.planning == "compiled" and type(controller) is SafetyController
+                             and isinstance(controller.fallback, (int, np.integer)))
+        self._workspace = OneCallWorkspace(self._settings, config.horizon, controller.n_actions)
+        self._checked: tuple | None = None  # the arrays last checked for the one call, by identity
+        self._safe_tables: dict[int, np.ndarray] = {}  # min(t, T) -> the controller's a_safe table at t
+        self._last_time = controller.horizon  # T: every t >= T reads the same tables
+        if self._one_call_ok:
+            self._warm_up_one_call()
+
+    @property
+    def last_plan(self) -> PlanResult | None:
+        """The last planning phase (None before the first), for inspection.
+
+        A decision made in one compiled call leaves its window and Q_W in the
+        shield's workspace; they are copied into a :class:`PlanResult` here,
+        the first time it is asked for (the same record either way).
+        """
+        if self._pending is not None:
+            self._materialize()
+        return self._last_plan
+
+    @property
+    def last_convergence(self) -> Convergence | None:
+        """How the last converged planning phase ended (None before the first)."""
+        if self._pending is not None:
+            self._materialize()
+        return self._last_convergence
 
     @property
     def last_q_w(self) -> Mapping[int, np.ndarray] | None:
         """Q_W of the last planning phase as {state: row} (None before the first)."""
-        return None if self.last_plan is None else self.last_plan.q_w
+        plan = self.last_plan
+        return None if plan is None else plan.q_w
+
+    def _materialize(self) -> None:
+        work_i, work_q, state, t, sizes, updates, sweeps_change = self._pending
+        convergence = None
+        if sweeps_change is not None:
+            convergence = convergence_of(sweeps_change[0], updates, sweeps_change[1], self.config.tolerance, self.config.gamma)
+        self._keep(planned_result(work_i, work_q, state, t, self._planning_horizon, sizes, updates, convergence))
 
     # -- protocol ----------------------------------------------------------
     def reset(self, *, seed: int | None = None) -> None:
@@ -336,15 +375,25 @@ class PredictiveShield:
     def decide(self, state: int, proposed: int, t: int) -> tuple[int, dict[str, Any]]:
         """The applied action for ``proposed`` at (state, t) and the diagnostics (without timing).
 
-        With a learner's Q-table (read in place, as the verified-safe check
-        reads it) and the compiled planning, a decision is two compiled calls:
-        the verified-safe check, and if it fails the whole planning phase with
-        its ε-greedy choice (:func:`shieldgame.planning.plan_and_choose`).
-        Otherwise (no table, a ``q_values`` that is not the table's own, the
-        reference planning) the steps run one by one (:meth:`plan`, then
-        ε-greedy here). Both make the same decisions, bit for bit, from the
-        same draws.
+        With a learner's Q-table (read in place), the compiled planning and a
+        :class:`~shieldgame.SafetyController` with an action-index fallback, a
+        decision is one compiled call: the verified-safe check and, if it
+        fails, the whole planning phase with its ε-greedy choice
+        (:func:`shieldgame.planning.one_call_kernel`). With another controller
+        it is two: the controller's verified-safe check, then
+        :func:`shieldgame.planning.plan_and_choose`. Otherwise (no table, a
+        ``q_values`` that is not the table's own, the reference planning) the
+        steps run one by one (:meth:`plan`, then ε-greedy here). All make the
+        same decisions, bit for bit, from the same draws.
         """
+        if self._one_call_ok and type(state) is int and type(proposed) is int and type(t) is int:
+            decided = self._decide_in_one_call(state, proposed, t)
+            if decided is not None:
+                return decided
+        return self._decide_step_by_step(state, proposed, t)
+
+    def _decide_step_by_step(self, state: int, proposed: int, t: int) -> tuple[int, dict[str, Any]]:
+        """:meth:`decide` where the one compiled call does not apply (and where it would raise: named errors)."""
         config = self.config
         values = self._value_table()
         if self._verified(values, state, proposed, t):
@@ -384,6 +433,122 @@ class PredictiveShield:
             if not c.converged:
                 diag["reason"] += f" (sweep cap {config.max_sweeps} hit)"
         return applied, diag
+
+    def _decide_in_one_call(self, state: int, proposed: int, t: int) -> tuple[int, dict[str, Any]] | None:
+        """:meth:`decide` in one compiled call (:func:`shieldgame.planning.one_call_kernel`), or None.
+
+        None where the call does not take these inputs (no Q-table, arrays it
+        cannot read, a generator that is not numpy's, a state outside
+        dom(C_t)): the checked path then decides, or raises by name. The
+        learner's arrays are checked when they are new objects (shape, dtype,
+        layout, by :func:`~shieldgame.kernel_args.model_arrays` and
+        :func:`~shieldgame.kernel_args.kernel_array`) and recognised by
+        identity afterwards; the compiled call checks every shape again, so
+        an array resized in place is refused there, never read out of bounds.
+        (This runs at every step: it is written for the interpreter's speed.)
+        """
+        learner = self.learner
+        values = getattr(learner, "q_table", None)  # the learner's code runs here and in its model's attributes,
+        model = learner.model  # before the arrays handed to the loop are fetched
+        nxt = getattr(model, "next_state", None)
+        reward = getattr(model, "reward", None)
+        terminal = getattr(model, "terminal", None)
+        controller = self.controller
+        successors = controller.model.successors
+        checked = self._checked
+        if (checked is None or values is not checked[0] or nxt is not checked[1] or reward is not checked[2]
+                or terminal is not checked[3] or successors is not checked[4] or controller is not checked[5]
+                or type(learner) is not checked[8] or "q_values" in getattr(learner, "__dict__", ())
+                # an array retyped or reshaped in place is the same object: its dtype and rank are read again
+                or values.dtype is not _FLOAT64 or nxt.dtype is not _INT64 or reward.dtype is not _FLOAT64
+                or terminal.dtype is not _BOOL or values.ndim != 2 or nxt.ndim != 2 or reward.ndim != 2
+                or terminal.ndim != 2):
+            checked = self._check_one_call(values, nxt, reward, terminal, successors)
+            if checked is None:
+                return None
+        work = self._workspace
+        if self.rng is not work.generator and not work.use(self.rng):
+            return None
+        safe_table = self._safe_tables.get(t if t < self._last_time else self._last_time)
+        if safe_table is None:
+            safe_table = self._safe_table(t)
+        with work.lock:  # numpy's own methods hold it while they draw
+            out = one_call_kernel(values, successors, checked[6], checked[7], safe_table, nxt, reward, terminal,
+                                  work.settings_i, work.settings_f, work.work_i, work.work_q, state, proposed, t)
+            if out[0] == GROW:  # nothing was drawn: the same call again, with room for the window
+                work.grow(*out[7:])
+                out = one_call_kernel(values, successors, checked[6], checked[7], safe_table, nxt, reward, terminal,
+                                      work.settings_i, work.settings_f, work.work_i, work.work_q, state, proposed, t)
+        status = out[0]
+        if status == VERIFIED:
+            return proposed, {
+                "reason": "verified safe", "planned": False, "reach_n": 0, "reach_n1": 0, "q_w_states": 0,
+                "pairs": 0, "updates": 0, "explored": False, "chosen": proposed,
+            }
+        if status == NOT_FAST:
+            return None
+        return self._planned_in_one_call(out, state, t)
+
+    def _planned_in_one_call(self, out: tuple, state: int, t: int) -> tuple[int, dict[str, Any]]:
+        """The applied action and diagnostics of a one-call planning decision; its PlanResult is left pending."""
+        _, applied, chosen, explored, updates, sweeps, change, n1, n0, n_local, n_pairs = out
+        config = self.config
+        diag = {
+            "reason": f"planned over {n0} states, {updates} updates" + (" (explored)" if explored else ""),
+            "planned": True, "reach_n": n0, "reach_n1": n1, "q_w_states": n_local, "pairs": n_pairs,
+            "updates": updates, "explored": explored, "chosen": chosen, "horizon": config.horizon,
+        }
+        sweeps_change = None  # the planner's record is built with the PlanResult, when that is asked for
+        if config.planner == "converged":
+            converged = change < config.tolerance  # as Convergence.converged
+            diag["sweeps"], diag["converged"], diag["change"] = sweeps, converged, change
+            if not converged:
+                diag["reason"] += f" (sweep cap {config.max_sweeps} hit)"
+            sweeps_change = (sweeps, change)
+        work = self._workspace
+        self._pending = (work.work_i, work.work_q, state, t, (n1, n0, n_local, n_pairs), updates, sweeps_change)
+        return applied, diag
+
+    def _safe_table(self, t: int) -> np.ndarray:
+        """The controller's a_safe table at t, checked, kept per min(t, T) (an action-index fallback's never change)."""
+        controller = self.controller
+        table = kernel_array(controller.safe_action_table(t), "controller.safe_action_table(t)",
+                             (controller.n_states, controller.n_actions), np.int64)
+        self._safe_tables[min(t, self._last_time)] = table
+        return table
+
+    def _check_one_call(self, values: Any, nxt: Any, reward: Any, terminal: Any, successors: Any) -> tuple | None:
+        """The arrays for the one compiled call, checked, or None if it cannot take them (kept for the next calls)."""
+        controller, learner = self.controller, self.learner
+        shape = (controller.n_states, controller.n_actions)
+        if not (isinstance(values, np.ndarray) and values.dtype is _FLOAT64 and values.shape == shape
+                and values.flags.c_contiguous and values.flags.aligned and _values_are_the_table(learner)):
+            return None
+        try:
+            model_arrays(ModelArrays(nxt, reward, terminal), *shape)
+            kernel_array(successors, "controller.model.successors", (*shape, successors.shape[-1]), np.int64)
+        except (ValueError, AttributeError, IndexError):
+            return None
+        if not (nxt.dtype is _INT64 and reward.dtype is _FLOAT64 and terminal.dtype is _BOOL):
+            return None  # equal dtypes that are not numpy's own objects: the per-decision recheck would always miss
+        tables = controller.verification_tables()
+        self._checked = (values, nxt, reward, terminal, successors, controller, tables.allowed, tables.layer_of,
+                         type(learner))
+        return self._checked
+
+    def _warm_up_one_call(self) -> None:
+        """Compile the one call for this shield's array types, on scratch values and a scratch generator."""
+        controller = self.controller
+        domain = np.flatnonzero(controller.allowed_table(0).any(axis=1))
+        if len(domain) == 0:
+            return
+        arrays = model_arrays(self.learner.model, controller.n_states, controller.n_actions)
+        scratch = OneCallWorkspace(self._settings, self.config.horizon, controller.n_actions)
+        scratch.use(np.random.default_rng(0))  # its own generator: the shield's draws are not touched
+        tables = controller.verification_tables()
+        values = np.zeros((controller.n_states, controller.n_actions), dtype=np.float64)
+        one_call_decision(values, controller.model.successors, tables.allowed, tables.layer_of,
+                          controller.safe_action_table(0), tuple(arrays), scratch, int(domain[0]), 0, 0)
 
     def verified_safe(self, state: int, proposed: int, t: int) -> bool:
         """isVerifiedSafe of "the proposal at s_t, the learner's greedy action elsewhere" for N steps.
@@ -435,9 +600,10 @@ class PredictiveShield:
         return self._keep(self._plan_reference(state, t))
 
     def _keep(self, plan: PlanResult) -> PlanResult:
-        self.last_plan = plan
+        self._pending = None
+        self._last_plan = plan
         if plan.convergence is not None:
-            self.last_convergence = plan.convergence
+            self._last_convergence = plan.convergence
         return plan
 
     def _draws(self, n_pairs: int) -> np.ndarray:

@@ -460,20 +460,19 @@ def bench_decision_glue(quick: bool) -> dict[str, Any]:
     """One predictive decision end to end against its compiled work (paper-obstacle/test, N = 2, K = 3000).
 
     Timed per ``act`` call (wall and CPU time), as in ``shield-latency``: "one call" is the
-    shield on Dyna-Q's Q-table (the verified-safe check, then window,
-    backups and ε-greedy in one compiled call), "step by step" the same
-    learner seen through ``q_values`` only (the window, the learner's rows,
-    the draws and the backups as separate calls: the path of a learner
-    without a table). "compiled work" times the one compiled planning call
-    alone on the same cases, so "glue" (decision median minus it) is the
-    Python around it. Both shields make the same decisions; the rounds go
+    shield on Dyna-Q's Q-table (the verified-safe check and, when it fails,
+    window, backups and ε-greedy, all in one compiled call), "step by step"
+    the same learner seen through ``q_values`` only (the window, the
+    learner's rows, the draws and the backups as separate calls: the path
+    of a learner without a table). "compiled work" times that one compiled
+    call alone (with its lock and argument passing) on the same cases, so
+    "glue" (decision median minus it) is the Python around it. Both shields make the same decisions; the rounds go
     over all of them in turn, round 0 untimed.
     """
     import os
 
     from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
     from shieldgame import SafetyController, planning
-    from shieldgame.bitgen import generator_handle
 
     each = 20 if quick else 40
     rounds = 5 if quick else 15
@@ -486,10 +485,12 @@ def bench_decision_glue(quick: bool) -> dict[str, Any]:
     plan_cases, safe_cases = split_cases(shields["one call"], decision_cases(controller, 2000, seed=1), 0, each)
     # wall and CPU time of each call: on a loaded machine the CPU time is the steadier figure
     timed = {key: {kind: ([], []) for kind in ("planned", "fast")} for key in (*shields, "compiled work")}
+    # the one compiled call a decision makes, on the shield's own arrays, drawing from a scratch generator
     successors, safe_table = controller.model.successors, controller.safe_action_table(0)
-    arrays = planning.model_arrays(learner.model, controller.n_states, controller.n_actions)
-    scratch = np.random.default_rng(0)
-    handle = generator_handle(scratch)
+    tables = controller.verification_tables()
+    arrays = tuple(planning.model_arrays(learner.model, controller.n_states, controller.n_actions))
+    workspace = planning.OneCallWorkspace(shields["one call"]._settings, config.horizon, controller.n_actions)
+    workspace.use(np.random.default_rng(0))
     observations = [{"observation": np.array([s, a, 0], dtype=np.int64)} for s, a in plan_cases + safe_cases]
     load_before = os.getloadavg()[0]
 
@@ -506,14 +507,13 @@ def bench_decision_glue(quick: bool) -> dict[str, Any]:
                 wall, cpu = time.perf_counter() - start, time.thread_time_ns() - cpu
                 if r:
                     record(timed[key]["planned" if shield.last_diagnostics["planned"] else "fast"], wall, cpu)
-        for s, _ in plan_cases:
+        for s, a in plan_cases + safe_cases:
             cpu, start = time.thread_time_ns(), time.perf_counter()
-            planning._decision_kernel(
-                learner.q, successors, safe_table, arrays.next_state, arrays.reward, arrays.terminal, s, 2, 3000,
-                0.1, 0.99, 0.1, False, 1e-8, 10_000, handle.state, handle.next_uint32, handle.next_double)
+            status = planning.one_call_decision(learner.q, successors, tables.allowed, tables.layer_of, safe_table,
+                                                arrays, workspace, s, a, 0)[0]
             wall, cpu = time.perf_counter() - start, time.thread_time_ns() - cpu
             if r:
-                record(timed["compiled work"]["planned"], wall, cpu)
+                record(timed["compiled work"]["planned" if status == planning.PLANNED else "fast"], wall, cpu)
     decided = {}
     for key, shield in shields.items():
         shield.reset(seed=0)
@@ -532,6 +532,8 @@ def bench_decision_glue(quick: bool) -> dict[str, Any]:
         "verified_safe_median_us": safe_median_us, "verified_safe_target_us": 5.0,
         "meets_verified_safe_median": safe_median_us < 5.0,
         "compiled_work_median_us": kernel_median_us, "glue_median_us": plan_median_us - kernel_median_us,
+        "compiled_work_verified_safe_median_us": rows[2]["verified_safe"]["median_us"],
+        "glue_verified_safe_median_us": safe_median_us - rows[2]["verified_safe"]["median_us"],
         "step_by_step_over_one_call_median": step_median_us / plan_median_us,
         "cpu_planning_median_us": one["planning_cpu"]["median_us"],
         "cpu_verified_safe_median_us": one["verified_safe_cpu"]["median_us"],

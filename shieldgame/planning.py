@@ -47,6 +47,7 @@ import numba
 import numpy as np
 
 from shieldgame.bitgen import MAX_BOUND, GeneratorHandle, bounded, generator_handle, uniform
+from shieldgame.controller import verified_safe_core
 from shieldgame.kernel_args import ModelArrays, kernel_array, model_arrays
 
 from shieldgame.protocol import Agent, LEARNER, SHIELD
@@ -54,7 +55,8 @@ from shieldgame.protocol import Agent, LEARNER, SHIELD
 __all__ = [
     "Window", "WindowParts", "window", "window_parts", "window_by_masks", "reach_window", "plan_compiled",
     "plan_converged", "Convergence", "PlanResult", "PlannedChoice", "PlanningSettings", "LocalQ", "plan_and_choose",
-    "plan_by_game", "pairs_by_mask", "warm_up",
+    "plan_by_game", "pairs_by_mask", "warm_up", "OneCallWorkspace", "one_call_decision", "planned_result",
+    "convergence_of", "one_call_kernel", "VERIFIED", "PLANNED", "GROW", "NOT_FAST",
 ]
 
 
@@ -76,15 +78,17 @@ def reach_window(successors: np.ndarray, state: int, horizon: int) -> tuple[np.n
     """Reach-bar_F(state, horizon) by breadth-first search: (sorted states, their distances).
 
     A hash set of the states found (open addressing in a small array that
-    doubles when half full), not a mask over all states, so the cost is that
-    of the window (times actions and branching), not of the world.
+    grows when half full), not a mask over all states, so the cost is that
+    of the window (times actions and branching), not of the world. The
+    buffers start at the size of a typical planning window, and a window of
+    up to 64 states is sorted by insertion (fewer steps than a general sort).
     """
     n_states, n_actions, branching = successors.shape[0], successors.shape[1], successors.shape[2]
     if state < 0 or state >= n_states:
         raise ValueError("state " + str(state) + " is outside 0.." + str(n_states - 1))
-    keys = np.full(64, -1, dtype=np.int64)
-    order = np.empty(16, dtype=np.int64)
-    dist = np.empty(16, dtype=np.int64)
+    keys = np.full(128, -1, dtype=np.int64)
+    order = np.empty(64, dtype=np.int64)
+    dist = np.empty(64, dtype=np.int64)
     keys[_slot(keys, state)] = state
     order[0] = state
     dist[0] = 0
@@ -122,8 +126,19 @@ def reach_window(successors: np.ndarray, state: int, horizon: int) -> tuple[np.n
                     keys = np.full(2 * keys.shape[0], -1, dtype=np.int64)
                     for r in range(count):
                         keys[_slot(keys, order[r])] = order[r]
-    by_state = np.argsort(order[:count])
-    return order[by_state], dist[by_state]
+    if count > 64:
+        by_state = np.argsort(order[:count])
+        return order[by_state], dist[by_state]
+    for i in range(1, count):  # the states are distinct: any sort gives the same order
+        s, d = order[i], dist[i]
+        j = i - 1
+        while j >= 0 and order[j] > s:
+            order[j + 1] = order[j]
+            dist[j + 1] = dist[j]
+            j -= 1
+        order[j + 1] = s
+        dist[j + 1] = d
+    return order[:count], dist[:count]
 
 
 @numba.njit(cache=True)
@@ -318,16 +333,10 @@ def _converged_kernel(
 
 
 @numba.njit(cache=True)
-def _window_arrays(
+def _window_core(
     successors: np.ndarray, state: int, horizon: int, model_next: np.ndarray, safe_table: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Everything :class:`Window` holds, in one compiled call.
-
-    Returns (reach_n1, reach_n, local_states, pair_states, pair_actions,
-    extra, rows_n1, rows_extra): ``extra`` are the model next-states of the
-    corrected window pairs outside reach_n1 (sorted, unique), and rows_* the
-    Q_W rows of reach_n1 and of extra within local_states = reach_n1 ∪ extra.
-    """
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(reach_n1, reach_n, local_states, pair_states, pair_actions, extra): see :func:`_window_arrays`."""
     states, dist = reach_window(successors, state, horizon + 1)
     count = 0
     for i in range(states.shape[0]):
@@ -347,11 +356,24 @@ def _window_arrays(
         if i == states.shape[0] or states[i] != v:
             outside[m] = v
             m += 1
+    if m == 0:  # the model agrees with F on the window (the common case): no extra rows
+        return states, reach_n, states, ps, pa, outside[:0]
     extra = np.unique(outside[:m])
-    if extra.shape[0] == 0:
-        local = states
-    else:
-        local = np.sort(np.concatenate((states, extra)))
+    return states, reach_n, np.sort(np.concatenate((states, extra))), ps, pa, extra
+
+
+@numba.njit(cache=True)
+def _window_arrays(
+    successors: np.ndarray, state: int, horizon: int, model_next: np.ndarray, safe_table: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Everything :class:`Window` holds, in one compiled call.
+
+    Returns (reach_n1, reach_n, local_states, pair_states, pair_actions,
+    extra, rows_n1, rows_extra): ``extra`` are the model next-states of the
+    corrected window pairs outside reach_n1 (sorted, unique), and rows_* the
+    Q_W rows of reach_n1 and of extra within local_states = reach_n1 ∪ extra.
+    """
+    states, reach_n, local, ps, pa, extra = _window_core(successors, state, horizon, model_next, safe_table)
     rows_n1 = np.searchsorted(local, states)
     rows_extra = np.searchsorted(local, extra)
     return states, reach_n, local, ps, pa, extra, rows_n1, rows_extra
@@ -680,32 +702,32 @@ def _argmax_random_ties(q_w: np.ndarray, row: int, rng_state: int, next_uint32: 
 
 
 @numba.njit(cache=True)
-def _decision_kernel(
-    values: np.ndarray, successors: np.ndarray, safe_table: np.ndarray, model_next: np.ndarray,
-    model_reward: np.ndarray, model_terminal: np.ndarray, state: int, horizon: int, planning_steps: int,
-    alpha: float, gamma: float, epsilon: float, converged: bool, tolerance: float, max_sweeps: int,
-    rng_state: int, next_uint32: int, next_double: int,
+def _window_q(
+    values: np.ndarray, successors: np.ndarray, safe_table: np.ndarray, model_next: np.ndarray, state: int, horizon: int,
 ):
-    """Lines 7-15 in one compiled call: window, Q_W from ``values``, the planner's backups, ε-greedy, a_safe.
-
-    The same steps, in the same order, with the same draws from the
-    generator as the separate calls (window_parts, the learner's rows,
-    :func:`_plan_kernel` or :func:`_converged_kernel`, then the shield's
-    ε-greedy in Python), so the decisions are bit-identical. Returns
-    (applied, chosen, explored, updates, sweeps, change, q_w, parts, sizes):
-    ``parts`` holds reach_n1, reach_n, local_states, pair_states and
-    pair_actions one after the other, ``sizes`` their lengths.
-    """
+    """Lines 7-8: the window and Q_W copied from ``values`` (no draws): (reach_n1, reach_n, local, pairs, q_w)."""
     n_states, n_actions = successors.shape[0], successors.shape[1]
     if values.shape[0] != n_states or values.shape[1] != n_actions:
         raise ValueError("the learner's Q-table does not cover the controller's (states, actions)")
-    reach_n1, reach_n, local, ps, pa, _, _, _ = _window_arrays(successors, state, horizon, model_next, safe_table)
+    reach_n1, reach_n, local, ps, pa, _ = _window_core(successors, state, horizon, model_next, safe_table)
     n_local = local.shape[0]
     q_w = np.empty((n_local, n_actions), dtype=np.float64)
     for r in range(n_local):
         s = np.uint64(local[r])  # range-checked where it was found (F's successors, the model's)
         for c in range(n_actions):
             q_w[r, c] = values[s, c]
+    return reach_n1, reach_n, local, ps, pa, q_w
+
+
+@numba.njit(cache=True)
+def _plan_choose(
+    q_w: np.ndarray, local: np.ndarray, ps: np.ndarray, pa: np.ndarray, safe_table: np.ndarray, model_next: np.ndarray,
+    model_reward: np.ndarray, model_terminal: np.ndarray, state: int, planning_steps: int, alpha: float, gamma: float,
+    epsilon: float, converged: bool, tolerance: float, max_sweeps: int, rng_state: int, next_uint32: int,
+    next_double: int,
+):
+    """Lines 9-15 on a window's Q_W: the planner's backups, ε-greedy, a_safe: (applied, chosen, explored, updates, sweeps, change)."""
+    n_actions = q_w.shape[1]
     n_pairs = ps.shape[0]
     updates = 0
     sweeps = 0
@@ -734,9 +756,111 @@ def _decision_kernel(
     applied = safe_table[state, chosen]  # line 15, at the real time t
     if applied < 0 or applied >= n_actions:
         raise ValueError(_not_an_action(state, chosen, applied))
-    sizes = np.array([reach_n1.shape[0], reach_n.shape[0], n_local, n_pairs, n_pairs], dtype=np.int64)
+    return applied, chosen, explored, updates, sweeps, change
+
+
+@numba.njit(cache=True)
+def _decision_kernel(
+    values: np.ndarray, successors: np.ndarray, safe_table: np.ndarray, model_next: np.ndarray,
+    model_reward: np.ndarray, model_terminal: np.ndarray, state: int, horizon: int, planning_steps: int,
+    alpha: float, gamma: float, epsilon: float, converged: bool, tolerance: float, max_sweeps: int,
+    rng_state: int, next_uint32: int, next_double: int,
+):
+    """Lines 7-15 in one compiled call: window, Q_W from ``values``, the planner's backups, ε-greedy, a_safe.
+
+    The same steps, in the same order, with the same draws from the
+    generator as the separate calls (window_parts, the learner's rows,
+    :func:`_plan_kernel` or :func:`_converged_kernel`, then the shield's
+    ε-greedy in Python), so the decisions are bit-identical. Returns
+    (applied, chosen, explored, updates, sweeps, change, q_w, parts, sizes):
+    ``parts`` holds reach_n1, reach_n, local_states, pair_states and
+    pair_actions one after the other, ``sizes`` their lengths.
+    """
+    reach_n1, reach_n, local, ps, pa, q_w = _window_q(values, successors, safe_table, model_next, state, horizon)
+    applied, chosen, explored, updates, sweeps, change = _plan_choose(
+        q_w, local, ps, pa, safe_table, model_next, model_reward, model_terminal, state, planning_steps, alpha, gamma,
+        epsilon, converged, tolerance, max_sweeps, rng_state, next_uint32, next_double,
+    )
+    n_pairs = ps.shape[0]
+    sizes = np.array([reach_n1.shape[0], reach_n.shape[0], local.shape[0], n_pairs, n_pairs], dtype=np.int64)
     parts = np.concatenate((reach_n1, reach_n, local, ps, pa))
     return applied, chosen, explored, updates, sweeps, change, q_w, parts, sizes
+
+
+#: What :func:`one_call_kernel` answers first: the proposal passed the N-step check,
+#: the shield planned, the workspace is too small for this window (nothing was drawn;
+#: grow it and call again), or the inputs are not the fast path's (nothing was drawn;
+#: the checked path names what is wrong).
+VERIFIED, PLANNED, GROW, NOT_FAST = 0, 1, 2, 3
+
+# the layout of OneCallWorkspace.settings_i and .settings_f
+_N, _HORIZON, _STEPS, _CONVERGED, _MAX_SWEEPS, _RNG_STATE, _NEXT_UINT32, _NEXT_DOUBLE = range(8)
+_ALPHA, _GAMMA, _EPSILON, _TOLERANCE = range(4)
+
+
+@numba.njit(cache=True)
+def one_call_kernel(
+    values: np.ndarray, successors: np.ndarray, allowed: np.ndarray, layer_of: np.ndarray, safe_table: np.ndarray,
+    model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray, settings_i: np.ndarray,
+    settings_f: np.ndarray, work_i: np.ndarray, work_q: np.ndarray, state: int, proposed: int, t: int,
+):
+    """A whole decision of Algorithm 1 (lines 4-15) in one compiled call, on a learner's Q-table.
+
+    The verified-safe check (:func:`shieldgame.controller.verified_safe_core`,
+    the controller's own) and, when it fails, :func:`_decision_kernel`'s
+    planning: the same steps and draws, so the same decisions, bit for bit.
+    The scalar settings come packed in ``settings_i`` and ``settings_f``
+    (filled once per shield and generator), and a planning phase's window
+    and Q_W are written into the caller's ``work_i`` (reach_n1, reach_n,
+    local_states, pair_states, pair_actions one after the other) and
+    ``work_q`` (Q_W's rows), so nothing is allocated for Python.
+
+    Every shape is checked here, first (an array changed in place since the
+    caller checked it is refused, not read out of bounds), then the indices
+    read from the arrays as in the separate kernels. Returns (status,
+    applied, chosen, explored, updates, sweeps, change, |reach_n1|,
+    |reach_n|, |local_states|, |pairs|) with status one of
+    :data:`VERIFIED`, :data:`PLANNED`, :data:`GROW` (the sizes say what the
+    workspace needs) or :data:`NOT_FAST`.
+    """
+    n_states, n_actions = successors.shape[0], successors.shape[1]
+    fits = (
+        values.shape[0] == n_states and values.shape[1] == n_actions
+        and allowed.shape[1] == n_states and allowed.shape[2] == n_actions and layer_of.shape[0] > 0
+        and safe_table.shape[0] == n_states and safe_table.shape[1] == n_actions
+        and model_next.shape[0] == n_states and model_next.shape[1] == n_actions
+        and model_reward.shape[0] == n_states and model_reward.shape[1] == n_actions
+        and model_terminal.shape[0] == n_states and model_terminal.shape[1] == n_actions
+        and settings_i.shape[0] == 8 and settings_f.shape[0] == 4 and work_q.shape[1] == n_actions
+        and n_states * n_actions <= MAX_BOUND
+        and 0 <= state < n_states and 0 <= proposed < n_actions and t >= 0 and settings_i[_N] >= 0
+    )
+    if not fits:  # (the controller's own tables, allowed and layer_of, are read as its method reads them)
+        return NOT_FAST, 0, 0, False, 0, 0, 0.0, 0, 0, 0, 0
+    verdict = verified_safe_core(successors, allowed, layer_of, t, settings_i[_N], state, proposed, values)
+    if verdict == 1:
+        return VERIFIED, proposed, proposed, False, 0, 0, 0.0, 0, 0, 0, 0
+    if verdict < 0:  # outside dom(C_t): the checked path raises the precondition's error
+        return NOT_FAST, 0, 0, False, 0, 0, 0.0, 0, 0, 0, 0
+    reach_n1, reach_n, local, ps, pa, q_w = _window_q(values, successors, safe_table, model_next, state, settings_i[_HORIZON])
+    n1, n0, n_local, n_pairs = reach_n1.shape[0], reach_n.shape[0], local.shape[0], ps.shape[0]
+    if work_i.shape[0] < n1 + n0 + n_local + 2 * n_pairs or work_q.shape[0] < n_local:
+        return GROW, 0, 0, False, 0, 0, 0.0, n1, n0, n_local, n_pairs
+    applied, chosen, explored, updates, sweeps, change = _plan_choose(
+        q_w, local, ps, pa, safe_table, model_next, model_reward, model_terminal, state, settings_i[_STEPS],
+        settings_f[_ALPHA], settings_f[_GAMMA], settings_f[_EPSILON], settings_i[_CONVERGED] != 0,
+        settings_f[_TOLERANCE], settings_i[_MAX_SWEEPS], settings_i[_RNG_STATE], settings_i[_NEXT_UINT32],
+        settings_i[_NEXT_DOUBLE],
+    )
+    at = 0
+    for part in (reach_n1, reach_n, local, ps, pa):
+        for k in range(part.shape[0]):
+            work_i[at + k] = part[k]
+        at += part.shape[0]
+    for r in range(n_local):
+        for c in range(n_actions):
+            work_q[r, c] = q_w[r, c]
+    return PLANNED, applied, chosen, explored, updates, sweeps, change, n1, n0, n_local, n_pairs
 
 
 class PlanningSettings(NamedTuple):
@@ -798,6 +922,84 @@ def plan_and_choose(
     win = Window(state, t, horizon, parts[a:b], parts[:a], parts[b:c], parts[c:d], parts[d:])
     convergence = _convergence(sweeps, updates, change, tolerance, gamma) if converged else None
     return PlannedChoice(applied, chosen, explored, PlanResult(win, LocalQ(win, q_w), updates, convergence))
+
+
+class OneCallWorkspace:
+    """What one shield's :func:`one_call_kernel` reads besides the world's arrays, and writes its window into.
+
+    ``settings_i`` packs (N, the planning window's horizon, K, converged,
+    max_sweeps, and the generator's three entry points), ``settings_f``
+    (alpha, gamma, epsilon, tolerance): two arguments across the compiled
+    boundary instead of eleven. ``work_i`` and ``work_q`` receive a planning
+    phase's window and Q_W; :meth:`grow` enlarges them when a window does not fit.
+    """
+
+    def __init__(self, settings: PlanningSettings, verify_horizon: int, n_actions: int) -> None:
+        self.settings_i = np.zeros(8, dtype=np.int64)
+        self.settings_i[:_RNG_STATE] = (int(verify_horizon), settings.horizon, settings.planning_steps,
+                                        settings.planner == "converged", settings.max_sweeps)
+        self.settings_f = np.array([settings.alpha, settings.gamma, settings.epsilon, settings.tolerance], dtype=np.float64)
+        self.work_i = np.empty(256, dtype=np.int64)
+        self.work_q = np.empty((64, int(n_actions)), dtype=np.float64)
+        self.generator: np.random.Generator | None = None  # whose entry points settings_i holds (kept alive here)
+        self.lock: Any = None
+
+    def use(self, rng: Any) -> bool:
+        """Draw from ``rng`` from now on; False if it is not a numpy Generator (the caller decides step by step)."""
+        handle = generator_handle(rng)
+        if handle is None:
+            return False
+        self.settings_i[_RNG_STATE:] = handle
+        self.generator, self.lock = rng, rng.bit_generator.lock  # numpy's own methods hold the lock while they draw
+        return True
+
+    def grow(self, n1: int, n0: int, n_local: int, n_pairs: int) -> None:
+        """Room for a window of these sizes (doubling, so a growing window costs few reallocations)."""
+        need_i, need_q = n1 + n0 + n_local + 2 * n_pairs, n_local
+        if need_i > len(self.work_i):
+            self.work_i = np.empty(max(need_i, 2 * len(self.work_i)), dtype=np.int64)
+        if need_q > len(self.work_q):
+            self.work_q = np.empty((max(need_q, 2 * len(self.work_q)), self.work_q.shape[1]), dtype=np.float64)
+
+
+def one_call_decision(
+    values: np.ndarray, successors: np.ndarray, allowed: np.ndarray, layer_of: np.ndarray, safe_table: np.ndarray,
+    arrays: tuple[np.ndarray, np.ndarray, np.ndarray], workspace: OneCallWorkspace, state: int, proposed: int, t: int,
+) -> tuple:
+    """:func:`one_call_kernel` with ``workspace``'s settings and generator, growing it when a window needs more.
+
+    The caller has checked every array (shape, dtype, layout; the kernel
+    checks the shapes again) and handed exactly those objects. Returns the
+    kernel's tuple; on :data:`PLANNED` the window and Q_W are in ``workspace``
+    until its next planning call (:func:`planned_result` copies them out).
+    """
+    with workspace.lock:
+        out = one_call_kernel(values, successors, allowed, layer_of, safe_table, arrays[0], arrays[1], arrays[2],
+                                 workspace.settings_i, workspace.settings_f, workspace.work_i, workspace.work_q,
+                                 state, proposed, t)
+        if out[0] == GROW:  # nothing was drawn: the same call again, with room for the window
+            workspace.grow(*out[7:])
+            out = one_call_kernel(values, successors, allowed, layer_of, safe_table, arrays[0], arrays[1], arrays[2],
+                                     workspace.settings_i, workspace.settings_f, workspace.work_i, workspace.work_q,
+                                     state, proposed, t)
+    return out
+
+
+def planned_result(
+    work_i: np.ndarray, work_q: np.ndarray, state: int, t: int, horizon: int, sizes: tuple[int, int, int, int],
+    updates: int, convergence: Convergence | None,
+) -> PlanResult:
+    """The :class:`PlanResult` of a one-call planning phase, copied out of its workspace arrays."""
+    n1, n0, n_local, n_pairs = sizes
+    a, b, c, d = n1, n1 + n0, n1 + n0 + n_local, n1 + n0 + n_local + n_pairs
+    parts = work_i[:d + n_pairs].copy()
+    win = Window(state, t, horizon, parts[a:b], parts[:a], parts[b:c], parts[c:d], parts[d:])
+    return PlanResult(win, LocalQ(win, work_q[:n_local].copy()), updates, convergence)
+
+
+def convergence_of(sweeps: int, backups: int, change: float, tolerance: float, gamma: float) -> Convergence:
+    """The :class:`Convergence` record of a converged planning phase's counts."""
+    return _convergence(sweeps, backups, change, tolerance, gamma)
 
 
 def warm_up(controller: Any, model: Any, horizon: int, planner: str = "sampler") -> None:
