@@ -315,10 +315,8 @@ class PredictiveShield:
         # per layer and never change) and the learner has a Q-table; see _decide_in_one_call.
         self._one_call_ok = (self._one_call and config.planning == "compiled" and type(controller) is SafetyController
                              and isinstance(controller.fallback, (int, np.integer)))
-        self._workspace = OneCallWorkspace(self._settings, config.horizon, controller.n_actions)
+        self._workspace = OneCallWorkspace(self._settings, config.horizon)
         self._checked: tuple | None = None  # the arrays last checked for the one call, by identity
-        self._safe_tables: dict[int, np.ndarray] = {}  # min(t, T) -> the controller's a_safe table at t
-        self._last_time = controller.horizon  # T: every t >= T reads the same tables
         if self._one_call_ok:
             self._warm_up_one_call()
 
@@ -348,11 +346,12 @@ class PredictiveShield:
         return None if plan is None else plan.q_w
 
     def _materialize(self) -> None:
-        work_i, work_q, state, t, sizes, updates, sweeps_change = self._pending
+        work, state, t, sizes, updates, sweeps_change = self._pending
         convergence = None
         if sweeps_change is not None:
             convergence = convergence_of(sweeps_change[0], updates, sweeps_change[1], self.config.tolerance, self.config.gamma)
-        self._keep(planned_result(work_i, work_q, state, t, self._planning_horizon, sizes, updates, convergence))
+        self._keep(planned_result(work, self.controller.n_actions, state, t, self._planning_horizon, sizes, updates,
+                                  convergence))
 
     # -- protocol ----------------------------------------------------------
     def reset(self, *, seed: int | None = None) -> None:
@@ -469,16 +468,13 @@ class PredictiveShield:
         work = self._workspace
         if self.rng is not work.generator and not work.use(self.rng):
             return None
-        safe_table = self._safe_tables.get(t if t < self._last_time else self._last_time)
-        if safe_table is None:
-            safe_table = self._safe_table(t)
         with work.lock:  # numpy's own methods hold it while they draw
-            out = one_call_kernel(values, successors, checked[6], checked[7], safe_table, nxt, reward, terminal,
-                                  work.settings_i, work.settings_f, work.work_i, work.work_q, state, proposed, t)
+            out = one_call_kernel(values, successors, checked[6], checked[7], nxt, reward, terminal, work.array,
+                                  state, proposed, t)
             if out[0] == GROW:  # nothing was drawn: the same call again, with room for the window
-                work.grow(*out[7:])
-                out = one_call_kernel(values, successors, checked[6], checked[7], safe_table, nxt, reward, terminal,
-                                      work.settings_i, work.settings_f, work.work_i, work.work_q, state, proposed, t)
+                work.grow(*out[7:], controller.n_actions)
+                out = one_call_kernel(values, successors, checked[6], checked[7], nxt, reward, terminal, work.array,
+                                      state, proposed, t)
         status = out[0]
         if status == VERIFIED:
             return proposed, {
@@ -505,17 +501,8 @@ class PredictiveShield:
             if not converged:
                 diag["reason"] += f" (sweep cap {config.max_sweeps} hit)"
             sweeps_change = (sweeps, change)
-        work = self._workspace
-        self._pending = (work.work_i, work.work_q, state, t, (n1, n0, n_local, n_pairs), updates, sweeps_change)
+        self._pending = (self._workspace.array, state, t, (n1, n0, n_local, n_pairs), updates, sweeps_change)
         return applied, diag
-
-    def _safe_table(self, t: int) -> np.ndarray:
-        """The controller's a_safe table at t, checked, kept per min(t, T) (an action-index fallback's never change)."""
-        controller = self.controller
-        table = kernel_array(controller.safe_action_table(t), "controller.safe_action_table(t)",
-                             (controller.n_states, controller.n_actions), np.int64)
-        self._safe_tables[min(t, self._last_time)] = table
-        return table
 
     def _check_one_call(self, values: Any, nxt: Any, reward: Any, terminal: Any, successors: Any) -> tuple | None:
         """The arrays for the one compiled call, checked, or None if it cannot take them (kept for the next calls)."""
@@ -532,7 +519,9 @@ class PredictiveShield:
         if not (nxt.dtype is _INT64 and reward.dtype is _FLOAT64 and terminal.dtype is _BOOL):
             return None  # equal dtypes that are not numpy's own objects: the per-decision recheck would always miss
         tables = controller.verification_tables()
-        self._checked = (values, nxt, reward, terminal, successors, controller, tables.allowed, tables.layer_of,
+        if tables.safe_actions is None:
+            return None
+        self._checked = (values, nxt, reward, terminal, successors, controller, tables.safe_actions, tables.layer_of,
                          type(learner))
         return self._checked
 
@@ -543,12 +532,12 @@ class PredictiveShield:
         if len(domain) == 0:
             return
         arrays = model_arrays(self.learner.model, controller.n_states, controller.n_actions)
-        scratch = OneCallWorkspace(self._settings, self.config.horizon, controller.n_actions)
+        scratch = OneCallWorkspace(self._settings, self.config.horizon)
         scratch.use(np.random.default_rng(0))  # its own generator: the shield's draws are not touched
         tables = controller.verification_tables()
         values = np.zeros((controller.n_states, controller.n_actions), dtype=np.float64)
-        one_call_decision(values, controller.model.successors, tables.allowed, tables.layer_of,
-                          controller.safe_action_table(0), tuple(arrays), scratch, int(domain[0]), 0, 0)
+        one_call_decision(values, controller.model.successors, tables.safe_actions, tables.layer_of, tuple(arrays),
+                          scratch, int(domain[0]), 0, 0)
 
     def verified_safe(self, state: int, proposed: int, t: int) -> bool:
         """isVerifiedSafe of "the proposal at s_t, the learner's greedy action elsewhere" for N steps.

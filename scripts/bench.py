@@ -486,10 +486,9 @@ def bench_decision_glue(quick: bool) -> dict[str, Any]:
     # wall and CPU time of each call: on a loaded machine the CPU time is the steadier figure
     timed = {key: {kind: ([], []) for kind in ("planned", "fast")} for key in (*shields, "compiled work")}
     # the one compiled call a decision makes, on the shield's own arrays, drawing from a scratch generator
-    successors, safe_table = controller.model.successors, controller.safe_action_table(0)
-    tables = controller.verification_tables()
+    successors, tables = controller.model.successors, controller.verification_tables()
     arrays = tuple(planning.model_arrays(learner.model, controller.n_states, controller.n_actions))
-    workspace = planning.OneCallWorkspace(shields["one call"]._settings, config.horizon, controller.n_actions)
+    workspace = planning.OneCallWorkspace(shields["one call"]._settings, config.horizon)
     workspace.use(np.random.default_rng(0))
     observations = [{"observation": np.array([s, a, 0], dtype=np.int64)} for s, a in plan_cases + safe_cases]
     load_before = os.getloadavg()[0]
@@ -509,8 +508,8 @@ def bench_decision_glue(quick: bool) -> dict[str, Any]:
                     record(timed[key]["planned" if shield.last_diagnostics["planned"] else "fast"], wall, cpu)
         for s, a in plan_cases + safe_cases:
             cpu, start = time.thread_time_ns(), time.perf_counter()
-            status = planning.one_call_decision(learner.q, successors, tables.allowed, tables.layer_of, safe_table,
-                                                arrays, workspace, s, a, 0)[0]
+            status = planning.one_call_decision(learner.q, successors, tables.safe_actions, tables.layer_of, arrays,
+                                                workspace, s, a, 0)[0]
             wall, cpu = time.perf_counter() - start, time.thread_time_ns() - cpu
             if r:
                 record(timed["compiled work"]["planned" if status == planning.PLANNED else "fast"], wall, cpu)

@@ -22,6 +22,8 @@ from typing import Any, Callable, NamedTuple, Union
 
 import numba
 import numpy as np
+from numba import types
+from numba.core.extending import overload
 
 from shieldgame.arenas.base import STOP, SafetyRelevant, fallback_action_of, time_step
 from shieldgame.arenas.budget import check_fits, check_time_tables
@@ -60,6 +62,18 @@ def _frontier_slot(keys: np.ndarray, key: int) -> int:
     return i
 
 
+def _permits(table: np.ndarray, layer: int, s: int, a: int) -> bool:
+    """Whether ``a`` is in C_t(s) by one of the controller's tables: ``allowed`` (bool) or a_safe (int)."""
+    raise NotImplementedError("compiled only (numba overload)")
+
+
+@overload(_permits)
+def _permits_compiled(table, layer, s, a):
+    if isinstance(table.dtype, types.Boolean):
+        return lambda table, layer, s, a: table[layer, s, a]
+    return lambda table, layer, s, a: table[layer, s, a] == a  # a_safe(s, a) == a exactly on C_t(s)
+
+
 @numba.njit(cache=True)
 def verified_safe_core(
     successors: np.ndarray, allowed: np.ndarray, layer_of: np.ndarray, t: int, horizon: int, state: int,
@@ -67,8 +81,9 @@ def verified_safe_core(
 ) -> int:
     """isVerifiedSafe of "``proposed`` at ``state``, argmax of ``values`` elsewhere": 1 safe, 0 not, -1 outside dom(C_t).
 
-    ``allowed`` holds the distinct layers of C_t and ``layer_of[min(i, T)]``
-    the layer of time i; the caller checks the arguments' ranges and that
+    ``allowed`` holds the distinct layers of C_t, as booleans or as a_safe's
+    tables (an action is allowed where a_safe keeps it), and
+    ``layer_of[min(i, T)]`` the layer of time i; the caller checks the arguments' ranges and that
     ``values`` covers the (states, actions) of ``successors``. dom(C_t) is
     the set of states with some allowed action. The frontier of step i is
     kept as a list of distinct states, deduplicated by one small hash set of
@@ -80,7 +95,7 @@ def verified_safe_core(
     layer = layer_of[min(t, last)]
     inside = False
     for c in range(n_actions):
-        if allowed[layer, state, c]:
+        if _permits(allowed, layer, state, c):
             inside = True
             break
     if not inside:
@@ -96,7 +111,7 @@ def verified_safe_core(
         for r in range(start, end):
             s = frontier[r]
             a = proposed if s == state else _first_argmax(values, s)
-            if not allowed[layer, s, a]:
+            if not _permits(allowed, layer, s, a):
                 return 0
             if i == t + horizon:
                 continue  # the last step's successors are not checked
@@ -207,8 +222,17 @@ class SafetyController:
         if isinstance(self.fallback, (int, np.integer)):
             check_fits(f"the safety controller's a_safe tables ({self.n_layers:,} distinct layers x "
                        f"{self.n_states:,} states)", self.n_layers * self.n_states * self.n_actions * 8)
+            # one (L, S, A) stack, each layer's table a read-only view of it: the compiled
+            # decision reads the stack (a_safe(s, a) == a exactly where a is in C_t(s))
+            stack = np.empty((self.n_layers, self.n_states, self.n_actions), dtype=np.int64)
             for layer in range(self.n_layers):
-                self._safe_actions[layer] = self._safe_action_layer(layer)
+                stack[layer] = self._safe_action_layer(layer)
+            stack.setflags(write=False)
+            self._safe_stack: np.ndarray | None = stack
+            for layer in range(self.n_layers):
+                self._safe_actions[layer] = stack[layer]
+        else:
+            self._safe_stack = None
 
     @classmethod
     def for_arena(cls, arena: SafetyRelevant, fallback: Fallback = None) -> "SafetyController":
@@ -464,8 +488,8 @@ class SafetyController:
         ) == 1
 
     def verification_tables(self) -> "VerificationTables":
-        """The read-only tables the compiled verified-safe check reads: C_t's distinct layers and t's layer."""
-        return VerificationTables(self._allowed, self._layer_of)
+        """The read-only tables the compiled checks read: C_t's distinct layers, t's layer, a_safe's layers."""
+        return VerificationTables(self._allowed, self._layer_of, self._safe_stack)
 
     def _policy_mask(self, policy: Policy, rows: np.ndarray) -> np.ndarray:
         if callable(policy):
@@ -512,11 +536,17 @@ class SafetyController:
 
 
 class VerificationTables(NamedTuple):
-    """C_t as the compiled checks read it: ``allowed`` (L, S, A) bool, one row per distinct layer, and
-    ``layer_of`` (T + 1,), the layer of time t at ``layer_of[min(t, T)]`` (both read-only)."""
+    """C_t as the compiled checks read it (all read-only).
+
+    ``allowed`` is (L, S, A) bool, one row per distinct layer; ``layer_of``
+    (T + 1,) holds the layer of time t at ``layer_of[min(t, T)]``;
+    ``safe_actions`` is a_safe of every layer, (L, S, A) int64 (-1 outside
+    dom(C_t)), or None for a callable fallback (its tables are per time step).
+    """
 
     allowed: np.ndarray
     layer_of: np.ndarray
+    safe_actions: np.ndarray | None
 
 
 class TimeLayers(NamedTuple):

@@ -793,27 +793,29 @@ def _decision_kernel(
 #: the checked path names what is wrong).
 VERIFIED, PLANNED, GROW, NOT_FAST = 0, 1, 2, 3
 
-# the layout of OneCallWorkspace.settings_i and .settings_f
+# The layout of a one-call workspace (OneCallWorkspace.array, int64): the settings' integers,
+# then the float settings' bits, then the last planning phase's window and Q_W (float bits).
 _N, _HORIZON, _STEPS, _CONVERGED, _MAX_SWEEPS, _RNG_STATE, _NEXT_UINT32, _NEXT_DOUBLE = range(8)
-_ALPHA, _GAMMA, _EPSILON, _TOLERANCE = range(4)
+_ALPHA, _GAMMA, _EPSILON, _TOLERANCE = range(8, 12)
+_WINDOW_AT = 12
 
 
 @numba.njit(cache=True)
 def one_call_kernel(
-    values: np.ndarray, successors: np.ndarray, allowed: np.ndarray, layer_of: np.ndarray, safe_table: np.ndarray,
-    model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray, settings_i: np.ndarray,
-    settings_f: np.ndarray, work_i: np.ndarray, work_q: np.ndarray, state: int, proposed: int, t: int,
+    values: np.ndarray, successors: np.ndarray, safe_actions: np.ndarray, layer_of: np.ndarray,
+    model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray, work: np.ndarray,
+    state: int, proposed: int, t: int,
 ):
     """A whole decision of Algorithm 1 (lines 4-15) in one compiled call, on a learner's Q-table.
 
-    The verified-safe check (:func:`shieldgame.controller.verified_safe_core`,
-    the controller's own) and, when it fails, :func:`_decision_kernel`'s
-    planning: the same steps and draws, so the same decisions, bit for bit.
-    The scalar settings come packed in ``settings_i`` and ``settings_f``
-    (filled once per shield and generator), and a planning phase's window
-    and Q_W are written into the caller's ``work_i`` (reach_n1, reach_n,
-    local_states, pair_states, pair_actions one after the other) and
-    ``work_q`` (Q_W's rows), so nothing is allocated for Python.
+    The verified-safe check (:func:`shieldgame.controller.verified_safe_core`
+    on the controller's a_safe layers ``safe_actions``, (L, S, A), and
+    ``layer_of``) and, when it fails, :func:`_decision_kernel`'s planning
+    with a_safe of time t: the same steps and draws, so the same decisions,
+    bit for bit. ``work`` (see :class:`OneCallWorkspace`) holds the packed
+    settings and receives the planning phase's window (reach_n1, reach_n,
+    local_states, pair_states, pair_actions one after the other) and Q_W's
+    rows, so the call takes few arguments and hands Python no new arrays.
 
     Every shape is checked here, first (an array changed in place since the
     caller checked it is refused, not read out of bounds), then the indices
@@ -821,45 +823,46 @@ def one_call_kernel(
     applied, chosen, explored, updates, sweeps, change, |reach_n1|,
     |reach_n|, |local_states|, |pairs|) with status one of
     :data:`VERIFIED`, :data:`PLANNED`, :data:`GROW` (the sizes say what the
-    workspace needs) or :data:`NOT_FAST`.
+    workspace needs; nothing was drawn) or :data:`NOT_FAST` (nothing was drawn).
     """
     n_states, n_actions = successors.shape[0], successors.shape[1]
     fits = (
         values.shape[0] == n_states and values.shape[1] == n_actions
-        and allowed.shape[1] == n_states and allowed.shape[2] == n_actions and layer_of.shape[0] > 0
-        and safe_table.shape[0] == n_states and safe_table.shape[1] == n_actions
+        and safe_actions.shape[1] == n_states and safe_actions.shape[2] == n_actions and layer_of.shape[0] > 0
         and model_next.shape[0] == n_states and model_next.shape[1] == n_actions
         and model_reward.shape[0] == n_states and model_reward.shape[1] == n_actions
         and model_terminal.shape[0] == n_states and model_terminal.shape[1] == n_actions
-        and settings_i.shape[0] == 8 and settings_f.shape[0] == 4 and work_q.shape[1] == n_actions
-        and n_states * n_actions <= MAX_BOUND
-        and 0 <= state < n_states and 0 <= proposed < n_actions and t >= 0 and settings_i[_N] >= 0
+        and work.shape[0] >= _WINDOW_AT and n_states * n_actions <= MAX_BOUND
+        and 0 <= state < n_states and 0 <= proposed < n_actions and t >= 0 and work[_N] >= 0
     )
-    if not fits:  # (the controller's own tables, allowed and layer_of, are read as its method reads them)
+    if not fits:  # (the controller's own tables, safe_actions and layer_of, are read as its method reads them)
         return NOT_FAST, 0, 0, False, 0, 0, 0.0, 0, 0, 0, 0
-    verdict = verified_safe_core(successors, allowed, layer_of, t, settings_i[_N], state, proposed, values)
+    verdict = verified_safe_core(successors, safe_actions, layer_of, t, work[_N], state, proposed, values)
     if verdict == 1:
         return VERIFIED, proposed, proposed, False, 0, 0, 0.0, 0, 0, 0, 0
     if verdict < 0:  # outside dom(C_t): the checked path raises the precondition's error
         return NOT_FAST, 0, 0, False, 0, 0, 0.0, 0, 0, 0, 0
-    reach_n1, reach_n, local, ps, pa, q_w = _window_q(values, successors, safe_table, model_next, state, settings_i[_HORIZON])
+    safe_table = safe_actions[layer_of[min(t, layer_of.shape[0] - 1)]]  # a_safe at the real (and frozen) time t
+    reach_n1, reach_n, local, ps, pa, q_w = _window_q(values, successors, safe_table, model_next, state, work[_HORIZON])
     n1, n0, n_local, n_pairs = reach_n1.shape[0], reach_n.shape[0], local.shape[0], ps.shape[0]
-    if work_i.shape[0] < n1 + n0 + n_local + 2 * n_pairs or work_q.shape[0] < n_local:
+    q_at = _WINDOW_AT + n1 + n0 + n_local + 2 * n_pairs
+    if work.shape[0] < q_at + n_local * n_actions:
         return GROW, 0, 0, False, 0, 0, 0.0, n1, n0, n_local, n_pairs
+    floats = work[_ALPHA:_WINDOW_AT].view(np.float64)
     applied, chosen, explored, updates, sweeps, change = _plan_choose(
-        q_w, local, ps, pa, safe_table, model_next, model_reward, model_terminal, state, settings_i[_STEPS],
-        settings_f[_ALPHA], settings_f[_GAMMA], settings_f[_EPSILON], settings_i[_CONVERGED] != 0,
-        settings_f[_TOLERANCE], settings_i[_MAX_SWEEPS], settings_i[_RNG_STATE], settings_i[_NEXT_UINT32],
-        settings_i[_NEXT_DOUBLE],
+        q_w, local, ps, pa, safe_table, model_next, model_reward, model_terminal, state, work[_STEPS],
+        floats[0], floats[1], floats[2], work[_CONVERGED] != 0, floats[3], work[_MAX_SWEEPS],
+        work[_RNG_STATE], work[_NEXT_UINT32], work[_NEXT_DOUBLE],
     )
-    at = 0
+    at = _WINDOW_AT
     for part in (reach_n1, reach_n, local, ps, pa):
         for k in range(part.shape[0]):
-            work_i[at + k] = part[k]
+            work[at + k] = part[k]
         at += part.shape[0]
+    rows = work[q_at:q_at + n_local * n_actions].view(np.float64)
     for r in range(n_local):
         for c in range(n_actions):
-            work_q[r, c] = q_w[r, c]
+            rows[r * n_actions + c] = q_w[r, c]
     return PLANNED, applied, chosen, explored, updates, sweeps, change, n1, n0, n_local, n_pairs
 
 
@@ -925,23 +928,22 @@ def plan_and_choose(
 
 
 class OneCallWorkspace:
-    """What one shield's :func:`one_call_kernel` reads besides the world's arrays, and writes its window into.
+    """The one int64 array a shield's :func:`one_call_kernel` reads its settings from and writes its window into.
 
-    ``settings_i`` packs (N, the planning window's horizon, K, converged,
-    max_sweeps, and the generator's three entry points), ``settings_f``
-    (alpha, gamma, epsilon, tolerance): two arguments across the compiled
-    boundary instead of eleven. ``work_i`` and ``work_q`` receive a planning
-    phase's window and Q_W; :meth:`grow` enlarges them when a window does not fit.
+    ``array`` holds (N, the planning window's horizon, K, converged,
+    max_sweeps, the generator's three entry points), then the bits of
+    (alpha, gamma, epsilon, tolerance), then room for a planning phase's
+    window and Q_W: one argument across the compiled boundary instead of
+    thirteen. :meth:`grow` enlarges it when a window does not fit.
     """
 
-    def __init__(self, settings: PlanningSettings, verify_horizon: int, n_actions: int) -> None:
-        self.settings_i = np.zeros(8, dtype=np.int64)
-        self.settings_i[:_RNG_STATE] = (int(verify_horizon), settings.horizon, settings.planning_steps,
-                                        settings.planner == "converged", settings.max_sweeps)
-        self.settings_f = np.array([settings.alpha, settings.gamma, settings.epsilon, settings.tolerance], dtype=np.float64)
-        self.work_i = np.empty(256, dtype=np.int64)
-        self.work_q = np.empty((64, int(n_actions)), dtype=np.float64)
-        self.generator: np.random.Generator | None = None  # whose entry points settings_i holds (kept alive here)
+    def __init__(self, settings: PlanningSettings, verify_horizon: int) -> None:
+        self.array = np.zeros(1024, dtype=np.int64)
+        self.array[:_RNG_STATE] = (int(verify_horizon), settings.horizon, settings.planning_steps,
+                                   settings.planner == "converged", settings.max_sweeps)
+        self.array[_ALPHA:_WINDOW_AT].view(np.float64)[:] = (settings.alpha, settings.gamma, settings.epsilon,
+                                                              settings.tolerance)
+        self.generator: np.random.Generator | None = None  # whose entry points the array holds (kept alive here)
         self.lock: Any = None
 
     def use(self, rng: Any) -> bool:
@@ -949,52 +951,54 @@ class OneCallWorkspace:
         handle = generator_handle(rng)
         if handle is None:
             return False
-        self.settings_i[_RNG_STATE:] = handle
+        self.array[_RNG_STATE:_ALPHA] = handle
         self.generator, self.lock = rng, rng.bit_generator.lock  # numpy's own methods hold the lock while they draw
         return True
 
-    def grow(self, n1: int, n0: int, n_local: int, n_pairs: int) -> None:
-        """Room for a window of these sizes (doubling, so a growing window costs few reallocations)."""
-        need_i, need_q = n1 + n0 + n_local + 2 * n_pairs, n_local
-        if need_i > len(self.work_i):
-            self.work_i = np.empty(max(need_i, 2 * len(self.work_i)), dtype=np.int64)
-        if need_q > len(self.work_q):
-            self.work_q = np.empty((max(need_q, 2 * len(self.work_q)), self.work_q.shape[1]), dtype=np.float64)
+    def grow(self, n1: int, n0: int, n_local: int, n_pairs: int, n_actions: int) -> None:
+        """Room for a window of these sizes (at least doubling: a growing window costs few reallocations)."""
+        need = _WINDOW_AT + n1 + n0 + n_local * (1 + n_actions) + 2 * n_pairs
+        if need > len(self.array):
+            grown = np.zeros(max(need, 2 * len(self.array)), dtype=np.int64)
+            grown[:_WINDOW_AT] = self.array[:_WINDOW_AT]
+            self.array = grown
 
 
 def one_call_decision(
-    values: np.ndarray, successors: np.ndarray, allowed: np.ndarray, layer_of: np.ndarray, safe_table: np.ndarray,
+    values: np.ndarray, successors: np.ndarray, safe_actions: np.ndarray, layer_of: np.ndarray,
     arrays: tuple[np.ndarray, np.ndarray, np.ndarray], workspace: OneCallWorkspace, state: int, proposed: int, t: int,
 ) -> tuple:
-    """:func:`one_call_kernel` with ``workspace``'s settings and generator, growing it when a window needs more.
+    """:func:`one_call_kernel` with ``workspace``, holding its generator's lock, growing it when a window needs more.
 
     The caller has checked every array (shape, dtype, layout; the kernel
-    checks the shapes again) and handed exactly those objects. Returns the
-    kernel's tuple; on :data:`PLANNED` the window and Q_W are in ``workspace``
-    until its next planning call (:func:`planned_result` copies them out).
+    checks the shapes again) and hands exactly those objects. Returns the
+    kernel's tuple; on :data:`PLANNED` the window and Q_W are in
+    ``workspace.array`` until its next planning call (:func:`planned_result`
+    copies them out).
     """
+    nxt, reward, terminal = arrays
     with workspace.lock:
-        out = one_call_kernel(values, successors, allowed, layer_of, safe_table, arrays[0], arrays[1], arrays[2],
-                                 workspace.settings_i, workspace.settings_f, workspace.work_i, workspace.work_q,
-                                 state, proposed, t)
+        out = one_call_kernel(values, successors, safe_actions, layer_of, nxt, reward, terminal, workspace.array,
+                              state, proposed, t)
         if out[0] == GROW:  # nothing was drawn: the same call again, with room for the window
-            workspace.grow(*out[7:])
-            out = one_call_kernel(values, successors, allowed, layer_of, safe_table, arrays[0], arrays[1], arrays[2],
-                                     workspace.settings_i, workspace.settings_f, workspace.work_i, workspace.work_q,
-                                     state, proposed, t)
+            workspace.grow(*out[7:], successors.shape[1])
+            out = one_call_kernel(values, successors, safe_actions, layer_of, nxt, reward, terminal, workspace.array,
+                                  state, proposed, t)
     return out
 
 
 def planned_result(
-    work_i: np.ndarray, work_q: np.ndarray, state: int, t: int, horizon: int, sizes: tuple[int, int, int, int],
+    work: np.ndarray, n_actions: int, state: int, t: int, horizon: int, sizes: tuple[int, int, int, int],
     updates: int, convergence: Convergence | None,
 ) -> PlanResult:
-    """The :class:`PlanResult` of a one-call planning phase, copied out of its workspace arrays."""
+    """The :class:`PlanResult` of a one-call planning phase, copied out of its workspace array."""
     n1, n0, n_local, n_pairs = sizes
     a, b, c, d = n1, n1 + n0, n1 + n0 + n_local, n1 + n0 + n_local + n_pairs
-    parts = work_i[:d + n_pairs].copy()
+    parts = work[_WINDOW_AT:_WINDOW_AT + d + n_pairs].copy()
+    q_at = _WINDOW_AT + d + n_pairs
+    q_w = work[q_at:q_at + n_local * n_actions].view(np.float64).reshape(n_local, n_actions).copy()
     win = Window(state, t, horizon, parts[a:b], parts[:a], parts[b:c], parts[c:d], parts[d:])
-    return PlanResult(win, LocalQ(win, work_q[:n_local].copy()), updates, convergence)
+    return PlanResult(win, LocalQ(win, q_w), updates, convergence)
 
 
 def convergence_of(sweeps: int, backups: int, change: float, tolerance: float, gamma: float) -> Convergence:

@@ -226,3 +226,96 @@ def test_a_q_values_replaced_beside_the_table_is_asked():
     decisions = [shield.decide(state, proposed, 0) for shield in (base, overriding, patched)]
     assert Counting.calls == 1 and len(asked) == 1  # the window's rows (the model agrees with F: no extra rows)
     assert decisions[0] == decisions[1] == decisions[2]
+
+
+def _open_grid(side: int):
+    """An open ``side`` x ``side`` grid (a few hazards, S and G in the corners) and its controller."""
+    rows = ["." * side for _ in range(side)]
+    rows[0] = "S" + rows[0][1:]
+    rows[-1] = rows[-1][:-1] + "G"
+    rows[side // 2] = "X" * (side - 3) + "..."  # a wall of hazards with a way around it
+    arena = arenas.from_map("\n".join(rows))
+    return SafetyController.for_arena(arena)
+
+
+def _plans_equal(a: PlanResult, b: PlanResult) -> bool:
+    return (all(np.array_equal(getattr(a.window, f), getattr(b.window, f)) for f in Window._fields)
+            and a.updates == b.updates and a.convergence == b.convergence
+            and sorted(a.q_w) == sorted(b.q_w) and all(a.q_w[s].tolist() == b.q_w[s].tolist() for s in a.q_w))
+
+
+@pytest.mark.parametrize("planner", ["sampler", "converged"])
+def test_a_window_larger_than_the_workspace_grows_it_and_decides_the_same(planner):
+    ctrl = _open_grid(21)
+    model = SampleModel(ctrl.n_states, ctrl.n_actions)
+    model.next_state[:] = ctrl.model.successors[:, :, 0]
+    model.reward[:] = -1.0
+    q = np.random.default_rng(1).normal(size=(ctrl.n_states, ctrl.n_actions))
+    config = PredictiveConfig(horizon=6, planning_steps=500, planner=planner, seed=4)
+    one_call, steps = PredictiveShield(ctrl, TableLearner(q, model), config), PredictiveShield(ctrl, RowsLearner(q, model), config)
+    before = len(one_call._workspace.array)
+    cases = [(s, a) for s in np.flatnonzero(ctrl.domain(0)).tolist() for a in range(5)
+             if not one_call.verified_safe(s, a, 0)][::23]
+    planned = 0
+    for state, proposed in cases:
+        fast, slow = one_call.decide(state, proposed, 0), steps.decide(state, proposed, 0)
+        assert repr(fast) == repr(slow)
+        if fast[1]["planned"]:
+            planned += 1
+            assert _plans_equal(one_call.last_plan, steps.last_plan)
+    assert planned and len(one_call._workspace.array) > before  # windows of ~85 states did not fit at first
+    assert one_call.rng.bit_generator.state == steps.rng.bit_generator.state
+
+
+def test_the_plan_result_is_copied_out_and_outlives_the_next_decisions():
+    ctrl, model, q = _obstacle()
+    config = PredictiveConfig(horizon=2, seed=0)
+    one_call, steps = PredictiveShield(ctrl, TableLearner(q, model), config), PredictiveShield(ctrl, RowsLearner(q, model), config)
+    cases = [(int(s), a) for s in np.flatnonzero(ctrl.domain(0)) for a in range(5)
+             if not one_call.verified_safe(int(s), a, 0)][:6]
+    kept = []
+    for state, proposed in cases:
+        one_call.decide(state, proposed, 0)
+        steps.decide(state, proposed, 0)
+        kept.append((one_call.last_plan, steps.last_plan))
+        assert one_call.last_plan is kept[-1][0] and one_call.last_q_w is kept[-1][0].q_w  # built once, then kept
+    for fast, slow in kept:  # later decisions reused the workspace; the records own their arrays
+        assert _plans_equal(fast, slow)
+    one_call.decide(*next((int(s), a) for s in np.flatnonzero(ctrl.domain(0)) for a in range(5)
+                          if one_call.verified_safe(int(s), a, 0)), 0)
+    assert one_call.last_plan is kept[-1][0]  # a verified decision plans nothing: the last plan stays
+
+
+def test_the_controllers_a_safe_layers_are_its_tables():
+    ctrl = _open_grid(6)
+    tables = ctrl.verification_tables()
+    for t in range(ctrl.horizon + 2):
+        layer = tables.layer_of[min(t, ctrl.horizon)]
+        assert tables.safe_actions[layer] is not None and np.array_equal(tables.safe_actions[layer], ctrl.safe_action_table(t))
+        # an action is allowed exactly where a_safe keeps it: what the compiled check reads
+        assert np.array_equal(tables.safe_actions[layer] == np.arange(ctrl.n_actions), ctrl.allowed_table(t))
+    assert not tables.safe_actions.flags.writeable
+    callable_fallback = SafetyController(ctrl.model, ctrl.spec, fallback=lambda s, t, mask: int(np.argmax(mask)))
+    assert callable_fallback.verification_tables().safe_actions is None  # per time step: decided in two calls
+
+
+def test_arrays_changed_in_place_are_refused_by_name_not_read():
+    """The one call recognises a learner's arrays by identity; what can change in place is read again."""
+    ctrl, model, q = _obstacle()
+    learner = TableLearner(q, model)
+    shield = PredictiveShield(ctrl, learner, PredictiveConfig(horizon=1, seed=0))
+    state, proposed = _planning_case(shield, ctrl)
+    assert shield.decide(state, proposed, 0)[1]["planned"]
+    model.next_state.resize((ctrl.n_states - 9, ctrl.n_actions), refcheck=False)  # the same object, fewer rows
+    with pytest.raises(ValueError, match=r"model\.next_state is shape \(40, 5\)"):
+        shield.decide(state, proposed, 0)
+    model.next_state.resize((ctrl.n_states, ctrl.n_actions), refcheck=False)
+    model.next_state[:] = ctrl.model.successors[:, :, 0]
+    assert shield.decide(state, proposed, 0)[1]["planned"]
+    model.reward.dtype = np.int64  # retyped in place (same item size)
+    with pytest.raises(ValueError, match=r"model\.reward must hold rewards as float64, got int64"):
+        shield.decide(state, proposed, 0)
+    model.reward.dtype = np.float64
+    q.shape = (ctrl.n_states * ctrl.n_actions,)  # the same table, another rank: not a table the call can read
+    with pytest.raises(ValueError, match=r"returned shape"):
+        shield.decide(state, proposed, 0)
