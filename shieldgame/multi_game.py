@@ -81,7 +81,7 @@ from pettingzoo.utils import wrappers
 from shieldgame.arenas.base import STOP, integer, real
 from shieldgame.controller import PreconditionError
 from shieldgame.game import _claim, _release
-from shieldgame.joint_controller import STRUCTURES, controller_for
+from shieldgame.joint_controller import STRUCTURES, CentralizedController, FactoredController, controller_for
 from shieldgame.protocol import LEARNER, SHIELD, Outcome
 
 __all__ = ["multi_env", "raw_multi_env", "learner_names", "shield_names", "LEFT"]
@@ -221,6 +221,10 @@ class raw_multi_env(AECEnv):
         self._moves = _single_moves(base, n_cells, n_actions)
         self._enabled = (self._moves >= 0).astype(np.int8)
         self._move_rows = self._moves.tolist()  # plain lists: the step reads a handful of entries
+        self._enabled_rows = self._enabled.tolist()
+        # Each seat's observation carries its cell as a numpy scalar: immutable, so made once per cell.
+        self._cell_scalars = [np.int64(c) for c in range(n_cells)]
+        self._no_moves = np.full(k, LEFT, dtype=np.int64)
         self._zero_mask = np.zeros(n_actions, dtype=np.int8)
         self._goals = tuple(int(g) for g in getattr(base, "goals", (LEFT,) * k))
 
@@ -259,17 +263,36 @@ class raw_multi_env(AECEnv):
         self.last_cells = [0] * k
         #: the last executed step's joint record (None before the first one)
         self.last_step: dict[str, Any] | None = None
-        #: the last executed step as each learner is told it (tuple of Outcome, None before the first one)
-        self.last_outcomes: tuple[Any, ...] | None = None
+        # The last executed step as each learner is told it: the fields of each Outcome, made into
+        # Outcome objects only when read (last_outcomes); most cycles nobody reads them.
+        self._outcome_rows: tuple[tuple | None, ...] | None = None
+        self._outcomes: tuple[Outcome | None, ...] | None = None
         #: executed cycles since the last reset
         self.cycles = 0
-        self._mask_for: tuple[int, np.ndarray] | None = None  # (shield index, its safe answers) this turn
+        # The cycle's safe answers, one int8 mask per seat, computed at most once per answer given
+        # (a seat's mask depends on the answers before it only): observe and step share them.
+        self._masks: list[np.ndarray | None] = [None] * k
+        # The first seat of this cycle whose answer was outside its safe mask (k: none): every later
+        # seat then has no safe completion left.
+        self._first_unsafe = k
+        self._outside_domain = False
         self._rewards_set = False
-        self._first_live = 0  # the learner that opens the current cycle
-        self._answers_safe = True  # every answer of this cycle so far was in its safe mask
+        # The library's controllers answer without re-checking the joint state and the answers: the game
+        # checks the joint state once per cycle (it is the arena's own, checked after each move) and each
+        # answer against its seat's mask. Any other controller is asked through answer_mask.
+        self._trusted_mask = (controller.answer_mask_trusted
+                              if type(controller) in (CentralizedController, FactoredController) else None)
         # Last: the game holds its world from here until close(), as the two-player game does.
         _claim(self, base)
         self._holds_arena = True
+
+    @property
+    def last_outcomes(self) -> tuple[Outcome | None, ...] | None:
+        """The last executed step as each learner is told it (an Outcome per learner, None for one that had
+        left; None before the first step)."""
+        if self._outcomes is None and self._outcome_rows is not None:
+            self._outcomes = tuple(None if row is None else Outcome(*row) for row in self._outcome_rows)
+        return self._outcomes
 
     # -- spaces ------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Space:
@@ -292,18 +315,32 @@ class raw_multi_env(AECEnv):
         return self._safe_answers(i).copy()
 
     def _safe_answers(self, i: int) -> np.ndarray:
-        """:meth:`safe_mask` itself, computed once per seat and turn (callers must not change it)."""
-        cached = self._mask_for
-        if cached is not None and cached[0] == i:
-            return cached[1]
+        """:meth:`safe_mask` itself, computed once per seat and answer given (callers must not change it)."""
+        mask = self._masks[i]
+        if mask is not None:
+            return mask
         joint = self.joint
-        # While safety is enforced the joint state stays in the domain (checked at reset, kept by the masks).
-        if joint is None or joint[i] == LEFT or (not self.enforce_safety and not self.controller.in_domain(joint, self.t)):
+        if joint is None or joint[i] == LEFT or self._first_unsafe < i or self._outside_domain:
+            # No safe completion: an earlier answer of this cycle was outside its own mask, or the
+            # joint state is outside the controller's domain.
             mask = self._zero_mask.copy()
+        elif self._trusted_mask is not None:
+            # A fresh bool array of 0/1 bytes: read as int8 without another copy.
+            prefix = tuple(STOP if a == LEFT else a for a in self.answers[:i])
+            mask = self._trusted_mask(joint, self.t, prefix).view(np.int8)
         else:
-            mask = np.asarray(self.controller.answer_mask(self.joint, self.t, self.answered(i))).astype(np.int8)
-        self._mask_for = (i, mask)
+            mask = np.asarray(self.controller.answer_mask(joint, self.t, self.answered(i))).astype(np.int8)
+        self._masks[i] = mask
         return mask
+
+    def _validate_cycle(self) -> None:
+        """Once per cycle: no stale masks, no unsafe answer yet."""
+        self._masks = [None] * self.n_learners
+        self._first_unsafe = self.n_learners
+        # Without the shields' masks enforced the joint state may leave the domain, where no answer is safe
+        # (the library's controllers say so themselves).
+        self._outside_domain = (not self.enforce_safety and self._trusted_mask is None
+                                and not self.controller.in_domain(self.joint, self.t))
 
     def legal_mask(self, agent: str) -> np.ndarray:
         """The moves ``agent`` may make now (int8): Enab_F(cell) for a learner, the safe answers for a shield."""
@@ -325,29 +362,30 @@ class raw_multi_env(AECEnv):
             raise ValueError(f"unknown agent {agent!r}; expected one of {self.possible_agents}")
         # PettingZoo's convention: only the seat to move sees a non-zero action mask.
         to_move = agent == self.agent_selection and not (self.terminations.get(agent, True) or self.truncations[agent])
-        joint = self.joint
-        cell = self._cell(i)
+        cell = self.joint[i]
+        if cell == LEFT:
+            cell = self.last_cells[i]
         k = self.n_learners
         if not self._is_shield[agent]:
             obs: dict[str, Any] = {
-                "observation": np.int64(cell),
+                "observation": self._cell_scalars[cell],
                 "action_mask": self._enabled[cell].copy() if to_move else self._zero_mask.copy(),
             }
             if k > 1:
                 obs["joint"] = self._joint_array.copy()
             return obs
-        safe = self._safe_answers(i).copy() if joint[i] != LEFT else self._zero_mask.copy()
+        safe = self._safe_answers(i).copy()
         if not to_move:
             mask = self._zero_mask.copy()
         else:
             mask = safe.copy() if self.enforce_safety else self._enabled[cell].copy()
         proposed = self.proposals[i]
-        own = np.array([cell, 0 if proposed == LEFT else proposed, min(self.t, self.time_bound - 1)], dtype=np.int64)
+        own = np.array((cell, 0 if proposed == LEFT else proposed, min(self.t, self.time_bound - 1)), dtype=np.int64)
         obs = {"observation": own, "action_mask": mask, "safe_mask": safe}
         if k > 1:
             obs["joint"] = self._joint_array.copy()
-            obs["proposals"] = np.array(self.proposals, dtype=np.int64)
-            obs["answers"] = np.array(self.answers, dtype=np.int64)
+            obs["proposals"] = self._proposals_array.copy()
+            obs["answers"] = self._answers_array.copy()
         return obs
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
@@ -363,19 +401,18 @@ class raw_multi_env(AECEnv):
             warnings.warn(f"k-learner shield game: ignoring unknown reset options {sorted(options)}; only 'starts' is read",
                           stacklevel=2)
         joint, info = self.arena.reset(seed=seed, options=None if starts is None else {"starts": tuple(starts)})
-        joint = tuple(int(c) for c in joint)
+        # Checked once here, and after every move: the masks read the joint state unchecked.
+        joint = self._world.check_joint(joint) if hasattr(self._world, "check_joint") else tuple(int(c) for c in joint)
         t = int(info.get("t", 0))
         if self.enforce_safety:
             self.controller.check_start(joint, t)  # the guarantee is for runs that start in the winning domain
         self.joint, self.t = joint, t
         self._joint_array = np.array(joint, dtype=np.int64)
         self.last_cells = list(joint)
-        self.proposals = [LEFT] * self.n_learners
-        self.answers = [LEFT] * self.n_learners
+        self._clear_moves()
         self.last_step = None
-        self.last_outcomes = None
+        self._outcome_rows = self._outcomes = None
         self.cycles = 0
-        self._mask_for = None
         self.agents = list(self.possible_agents)
         self.rewards = dict.fromkeys(self.agents, 0.0)
         self._cumulative_rewards = dict.fromkeys(self.agents, 0.0)
@@ -383,10 +420,17 @@ class raw_multi_env(AECEnv):
         self.truncations = dict.fromkeys(self.agents, False)
         self.infos = {name: {"state": joint[self._index[name]], "t": t, "joint": joint} for name in self.agents}
         self._rewards_set = False
-        self._first_live = 0
-        self._answers_safe = True
+        self._validate_cycle()
         self.agent_selection = self.learners[0]
         self._skip_agent_selection = None
+
+    def _clear_moves(self) -> None:
+        """No proposal and no answer yet (a new cycle)."""
+        k = self.n_learners
+        self.proposals = [LEFT] * k
+        self.answers = [LEFT] * k
+        self._proposals_array = self._no_moves.copy()
+        self._answers_array = self._no_moves.copy()
 
     def step(self, action: Any) -> None:
         if self.joint is None:
@@ -395,20 +439,35 @@ class raw_multi_env(AECEnv):
         if self.terminations[agent] or self.truncations[agent]:
             self._was_dead_step(action)
             return
-        a = self._check_action(agent, action)
+        i = self._index[agent]
+        shield = self._is_shield[agent]
+        # A plain int inside the seat's mask is legal; anything else gets the full check (and its error).
+        if shield:
+            safe = self._safe_answers(i)
+            if not (action.__class__ is int and 0 <= action < self.n_actions and (
+                    safe[action] if self.enforce_safety else self._enabled_rows[self._cell(i)][action])):
+                action = self._check_action(agent, action)
+        elif not (action.__class__ is int and 0 <= action < self.n_actions
+                  and self._enabled_rows[self._cell(i)][action]):
+            action = self._check_action(agent, action)
+        a = action
         self._cumulative_rewards[agent] = 0.0
         if self._rewards_set:  # the last step's rewards were accumulated once; they are not paid again
             self.rewards = dict.fromkeys(self.agents, 0.0)
             self._rewards_set = False
-        i = self._index[agent]
-        if not self._is_shield[agent]:
-            if i == self._first_live:
-                self._answers_safe = True
+        if not shield:
             self.proposals[i] = a
+            self._proposals_array[i] = a
             self.agent_selection = self._next_live(self.learners, i) or self._next_live(self.shields, -1)
         else:
+            if not safe[a] and i < self._first_unsafe:
+                self._first_unsafe = i  # possible only with enforce_safety=False: no later seat has a safe completion
             self.answers[i] = a
-            self._mask_for = None
+            self._answers_array[i] = a
+            # Only the seats after this one depend on its answer.
+            masks = self._masks
+            for j in range(i + 1, self.n_learners):
+                masks[j] = None
             following = self._next_live(self.shields, i)
             if following is None:
                 self._execute()
@@ -437,10 +496,8 @@ class raw_multi_env(AECEnv):
         if not 0 <= a < self.n_actions:
             raise ValueError(f"{agent}'s action {a} is outside 0..{self.n_actions - 1}")
         i = self._index[agent]
-        if self._is_shield[agent]:
-            safe = self._safe_answers(i)
-            mask = safe if self.enforce_safety else self._enabled[self._cell(i)]
-            self._answers_safe = self._answers_safe and bool(safe[a])
+        if self._is_shield[agent] and self.enforce_safety:
+            mask = self._safe_answers(i)
         else:
             mask = self._enabled[self._cell(i)]
         if not mask[a]:
@@ -456,43 +513,62 @@ class raw_multi_env(AECEnv):
         """Move the world with this cycle's answers, check the move, reward and record it."""
         joint, t = self.joint, self.t
         k = self.n_learners
-        applied = tuple(STOP if joint[i] == LEFT else self.answers[i] for i in range(k))
+        answers = self.answers
+        applied = tuple(STOP if joint[i] == LEFT else answers[i] for i in range(k))
         proposed = tuple(self.proposals)
         world = self._world
         if not self._holds_arena:
             raise ValueError("step() on a closed game: its arena is no longer held; reset() takes it back")
-        if self.enforce_safety:
+        enforce = self.enforce_safety
+        if enforce:
             # Nothing is executed from a world that was reset or stepped behind the game's back.
             w_state, w_t = getattr(world, "state", joint), getattr(world, "t", t)
-            if w_state is not None and (tuple(w_state) != joint or int(w_t) != t):
+            if w_state is not None and (w_state != joint or w_t != t) and (tuple(w_state) != joint or int(w_t) != t):
                 raise PreconditionError(
                     f"the arena is at joint state {None if w_state is None else tuple(w_state)}, t={w_t}, but the game is at "
                     f"{joint}, t={t}: it was reset or stepped outside this game; nothing was executed"
                 )
         # Every answer was in its safe mask given the answers before it: that is the joint action being safe.
-        verified = self._answers_safe
+        verified = self._first_unsafe == k
         next_joint, rewards, terminated, truncated, world_info = self.arena.step(applied)
-        next_joint = tuple(int(c) for c in next_joint)
-        collisions = tuple(bool(c) for c in world_info.get("collisions", (False,) * k))
-        goals = tuple(bool(g) for g in world_info.get("goals", (False,) * k))
+        if next_joint.__class__ is not tuple or not all(c.__class__ is int for c in next_joint):
+            next_joint = tuple(int(c) for c in next_joint)
+        collisions = world_info.get("collisions", (False,) * k)
+        if collisions.__class__ is not tuple or not all(c.__class__ is bool for c in collisions):
+            collisions = tuple(bool(c) for c in collisions)
+        goals = world_info.get("goals", (False,) * k)
+        if goals.__class__ is not tuple or not all(g.__class__ is bool for g in goals):
+            goals = tuple(bool(g) for g in goals)
         moves = self._move_rows
         goal_cells = self._goals
-        enforce = self.enforce_safety
-        if enforce and any(collisions):
+        if enforce and True in collisions:
             raise PreconditionError(
                 f"learners {[i for i in range(k) if collisions[i]]} collided at t={t} after the safe joint action "
                 f"{applied} from {joint}: the controller's precondition (its model of the world) is broken"
             )
+        if enforce:
+            live = [c for c in next_joint if c != LEFT]
+            if len(next_joint) != k or len(set(live)) != len(live):  # the masks exclude it: the model is broken
+                raise PreconditionError(
+                    f"the arena moved from {joint} with {applied} at t={t} to {next_joint}: two learners in one cell "
+                    "without a collision, or not one cell per learner; the controllers' model does not describe it"
+                )
+        elif hasattr(world, "check_joint"):
+            next_joint = world.check_joint(next_joint)  # the next cycle's masks read it unchecked
         self.cycles += 1
         if self.max_cycles is not None and self.cycles >= self.max_cycles:
             truncated = True
+        truncated = bool(truncated)
         rewards_now = dict.fromkeys(self.agents, 0.0)
-        outcomes: list[Outcome | None] = []
+        outcomes: list[tuple | None] = []
+        ended = False  # some learner left or the game was truncated: its seats step out first
         record = {
             "t": t, "joint": joint, "next_joint": next_joint, "joint_proposed": proposed, "joint_applied": applied,
             "collisions": collisions, "goals": goals, "verified_safe": verified,
         }
         penalty, cost = self.collision_penalty, self.intervention_cost
+        infos, terminations, truncations = self.infos, self.terminations, self.truncations
+        learners, shields, last_cells = self.learners, self.shields, self.last_cells
         for i in range(k):
             cell = joint[i]
             if cell == LEFT:
@@ -509,7 +585,7 @@ class raw_multi_env(AECEnv):
                     "guarantee does not hold for it"
                 )
             after = now if now != LEFT else arrival
-            learner, shield = self.learners[i], self.shields[i]
+            learner, shield = learners[i], shields[i]
             intervened = applied[i] != proposed[i]
             reward = float(rewards[i])
             rewards_now[learner] = reward
@@ -519,29 +595,28 @@ class raw_multi_env(AECEnv):
                 "intervened": intervened, "verified_safe": verified, "collision": collisions[i], "goal": goals[i],
                 "joint": joint, "next_joint": next_joint, "joint_proposed": proposed, "joint_applied": applied,
             }
-            self.infos[learner] = info
-            self.infos[shield] = info.copy()
+            infos[learner] = info
+            infos[shield] = info.copy()
             left = now == LEFT or bool(terminated[i])
             if left:
-                self.terminations[learner] = self.terminations[shield] = True
+                terminations[learner] = terminations[shield] = ended = True
             elif truncated:
-                self.truncations[learner] = self.truncations[shield] = True
-            outcomes.append(Outcome(cell, proposed[i], applied[i], reward, after, left, bool(truncated) and not left, t, info))
-            self.last_cells[i] = after
+                truncations[learner] = truncations[shield] = ended = True
+            outcomes.append((cell, proposed[i], applied[i], reward, after, left, truncated and not left, t, info))
+            last_cells[i] = after
         self.rewards = rewards_now
         self._rewards_set = True
         self.last_step = record
-        self.last_outcomes = tuple(outcomes)
+        self._outcome_rows, self._outcomes = tuple(outcomes), None
         self.joint = next_joint
         self._joint_array = np.array(next_joint, dtype=np.int64)
         self.t = int(world_info.get("t", t + 1))
-        self.proposals = [LEFT] * k
-        self.answers = [LEFT] * k
-        self._mask_for = None
+        self._clear_moves()
+        self._validate_cycle()
         first = self._next_live(self.learners, -1)
         self.agent_selection = first if first is not None else self.learners[0]
-        self._first_live = self._index[self.agent_selection]
-        self._deads_step_first()
+        if ended:  # earlier finished seats have all stepped out before this cycle could be played
+            self._deads_step_first()
 
     # -- rendering -----------------------------------------------------------
     def render(self) -> str | None:

@@ -320,3 +320,36 @@ def test_a_game_owns_its_world(controllers):
     with pytest.raises(ValueError):
         wrapped = multi_env(MultiGridArena(BAY), controller=controllers("bay", "centralized"))
         copy.copy(wrapped)
+
+
+@settings(max_examples=30)
+@given(seed=st.integers(0, 2**16), k=st.integers(2, 5), enforce=st.booleans())
+def test_every_seat_mask_is_the_controllers_answer_mask(seed, k, enforce):
+    """The game asks the controller once per seat and answer, without re-checking the joint state: its masks must be
+    answer_mask's own, for the seat to move and for every seat observed out of turn, shielded or not."""
+    world = arenas.random_multi_map(5, 5, k, seed, gates=1, gate_open=2, max_steps=25)
+    controller = FactoredController.for_arena(world)
+    game = raw_multi_env(world, controller=controller, enforce_safety=enforce)
+    rng = np.random.default_rng(seed)
+    game.reset(seed=seed)
+    for _ in range(60):
+        if not game.agents:
+            break
+        agent = game.agent_selection
+        if game.terminations[agent] or game.truncations[agent]:
+            game.step(None)
+            continue
+        joint = game.joint
+        for i, name in enumerate(game.shields):
+            seen = game.observe(name)["safe_mask"]
+            if joint[i] == -1:
+                assert not seen.any()
+                continue
+            # The controller reads answers not given yet as stop; the game's answers say -1 for them.
+            expected = controller.answer_mask(joint, game.t, [STOP if a == -1 else a for a in game.answers[:i]])
+            assert np.array_equal(seen, expected.astype(np.int8)), (name, joint, game.answers)
+        mask = game.observe(agent)["action_mask"]
+        game.step(int(rng.choice(np.flatnonzero(mask))) if mask.any() else STOP)
+        if agent.startswith("shield") and game.last_step is not None and game.cycles:
+            step = game.last_step
+            assert step["verified_safe"] == controller.is_safe_joint(step["joint"], step["t"], step["joint_applied"])
