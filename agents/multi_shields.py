@@ -56,6 +56,19 @@ _PLANNING_CACHE = 64
 
 def parse_seat(observation: Mapping[str, Any], index: int) -> tuple[tuple[int, ...], int, int, int, list[int], np.ndarray]:
     """(joint, cell, proposed, t, answers before this seat (stop for learners that left), safe_mask) of a shield seat."""
+    cell, proposed, t, mask = _own_view(observation)
+    if "joint" in observation:
+        joint = tuple(np.asarray(observation["joint"]).tolist())
+        answers = np.asarray(observation["answers"])[:index].tolist()
+        if LEFT in answers:
+            answers = [STOP if a == LEFT else a for a in answers]
+    else:  # the one-learner game keeps the two-player spaces
+        joint, answers = (cell,), []
+    return joint, cell, proposed, t, answers, mask
+
+
+def _own_view(observation: Mapping[str, Any]) -> tuple[int, int, int, np.ndarray]:
+    """(cell, proposed, t, safe_mask) of a shield seat: the part every decision reads."""
     try:
         own = observation["observation"]
         if own.__class__ is np.ndarray and own.ndim == 1:  # the game's own arrays: no conversions
@@ -68,14 +81,7 @@ def parse_seat(observation: Mapping[str, Any], index: int) -> tuple[tuple[int, .
             f"a k-learner shield observation is {{'observation': [cell, proposed, t], 'safe_mask': ..., ...}}, "
             f"got {observation!r}"
         ) from None
-    if "joint" in observation:
-        joint = tuple(np.asarray(observation["joint"]).tolist())
-        answers = np.asarray(observation["answers"])[:index].tolist()
-        if LEFT in answers:
-            answers = [STOP if a == LEFT else a for a in answers]
-    else:  # the one-learner game keeps the two-player spaces
-        joint, answers = (cell,), []
-    return joint, cell, proposed, t, answers, mask
+    return cell, proposed, t, mask
 
 
 def argmax_random_ties(row: Sequence[float], rng: np.random.Generator) -> int:
@@ -111,10 +117,11 @@ class JointFallbackShield:
 
     def act(self, observation: Mapping[str, Any]) -> int:
         start = time.perf_counter()
-        joint, _, proposed, t, answers, mask = parse_seat(observation, self.index)
-        if mask[proposed]:
+        _, proposed, t, mask = _own_view(observation)
+        if mask[proposed]:  # a safe proposal: the joint state and the answers before it are not needed
             applied, reason = proposed, "safe"
         else:
+            joint, _, proposed, t, answers, mask = parse_seat(observation, self.index)
             applied, reason = int(self.controller.fallback_answer(joint, t, answers)), "replaced: unsafe"
         self.last_diagnostics = {"reason": reason, "planned": False, "seconds": time.perf_counter() - start}
         return applied

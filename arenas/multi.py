@@ -418,9 +418,14 @@ class MultiGridArena(gymnasium.Env):
         n_actions = self.n_actions
         if (joint_action.__class__ is tuple or joint_action.__class__ is list) and len(joint_action) == self.n_learners:
             # The common case, a tuple or list of Python ints, without the generic validator.
-            out = tuple(joint_action) if joint is None else tuple(
-                STOP if c < 0 else a for c, a in zip(joint, joint_action))
-            if all(a.__class__ is int and 0 <= a < n_actions for a in out):
+            if joint is None or min(joint) >= 0:
+                out = tuple(joint_action)
+            else:
+                out = tuple(STOP if c < 0 else a for c, a in zip(joint, joint_action))
+            for a in out:
+                if a.__class__ is not int or a < 0 or a >= n_actions:
+                    break
+            else:
                 return out
         if isinstance(joint_action, (str, bytes)) or not isinstance(joint_action, (Sequence, np.ndarray)):
             raise ValueError(f"joint action must be a sequence of {self.n_learners} actions, got {joint_action!r}")

@@ -164,7 +164,9 @@ class _Base:
         or an earlier answer was outside its own mask.
         """
         cells = self._cells(joint)
-        return self.answer_mask_trusted(cells, self._time(t), self._answered(cells, answered))
+        if t.__class__ is not int or t < 0:
+            t = time_step(t)
+        return self.answer_mask_trusted(cells, t, self._answered(cells, answered))
 
     def answer_mask_trusted(self, cells: tuple[int, ...], t: int, prefix: tuple[int, ...]) -> np.ndarray:
         """:meth:`answer_mask` of arguments the caller has already checked, without checking them again.
@@ -624,15 +626,13 @@ class FactoredController(_Base):
         if not bits:
             return 0
         arrive = self._arrive_bits[s]  # only a handful of cells: s and its neighbours
-        for j in range(i + 1, len(cells)):
-            c = cells[j]
+        for c in cells[i + 1:]:
             if c >= 0 and c in arrive:
                 bits &= ~arrive[c]
         moves = self._next
-        for m in range(i):
-            c = cells[m]
+        for c, a in zip(cells, prefix):
             if c >= 0:
-                to = moves[c][prefix[m]]
+                to = moves[c][a]
                 if to in arrive:
                     bits &= ~arrive[to]
                 if to == s and c in arrive:
