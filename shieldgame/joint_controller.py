@@ -178,7 +178,8 @@ class _Base:
         Python ints in ``0 .. n_actions - 1`` with stop for learners that have
         left, shorter than ``n_learners``. Input from learners or shields must
         go through :meth:`answer_mask`: a wrong argument here gives a wrong
-        mask, not an error.
+        mask, not an error. The array is a fresh one, the caller's to keep or
+        view (the game reads it as int8 in place).
         """
         raise NotImplementedError  # each structure's own
 
