@@ -31,7 +31,7 @@ from shieldgame.protocol import Outcome
 from shieldgame.bitgen import MAX_BOUND, GeneratorHandle, generator_handle
 from shieldgame.controller import SafetyController
 from shieldgame.planning import (
-    GROW, NOT_FAST, VERIFIED, Convergence, LocalQ, OneCallWorkspace, PlanningSettings, PlanResult, convergence_of,
+    GROW, PLANNED, VERIFIED, Convergence, LocalQ, OneCallWorkspace, PlanningSettings, PlanResult, convergence_of,
     one_call_decision, one_call_kernel, plan_and_choose, plan_by_game, plan_compiled, plan_converged, planned_result, warm_up,
     window_by_masks, window_parts,
 )
@@ -312,11 +312,12 @@ class PredictiveShield:
         warm_up(controller, learner.model, self._planning_horizon, config.planner)
         # The whole decision in one compiled call (check, window, backups, choice) where the
         # controller is the exact one with an action-index fallback (its a_safe tables are
-        # per layer and never change) and the learner has a Q-table; see _decide_in_one_call.
+        # per layer and never change) and the learner has a Q-table; see decide.
         self._one_call_ok = (self._one_call and config.planning == "compiled" and type(controller) is SafetyController
                              and isinstance(controller.fallback, (int, np.integer)))
         self._workspace = OneCallWorkspace(self._settings, config.horizon)
         self._checked: tuple | None = None  # the arrays last checked for the one call, by identity
+        self._converged = config.planner == "converged"
         if self._one_call_ok:
             self._warm_up_one_call()
 
@@ -386,9 +387,62 @@ class PredictiveShield:
         same decisions, bit for bit, from the same draws.
         """
         if self._one_call_ok and type(state) is int and type(proposed) is int and type(t) is int:
-            decided = self._decide_in_one_call(state, proposed, t)
-            if decided is not None:
-                return decided
+            # The one compiled call. The learner's arrays are checked when they are new
+            # objects (shape, dtype, layout: _check_one_call) and recognised by identity
+            # afterwards, their dtype and rank read again (what can change in place); the
+            # compiled call checks every shape, so an array resized in place is refused
+            # there, never read out of bounds. Anything the call does not take (no
+            # Q-table, arrays it cannot read, a generator that is not numpy's, a state
+            # outside dom(C_t): NOT_FAST, nothing drawn) is decided, or refused by name,
+            # step by step. This runs at every step: it is written for the interpreter.
+            learner = self.learner
+            values = getattr(learner, "q_table", None)  # the learner's code runs here and in its model's
+            model = learner.model  # attributes, before the arrays handed to the loop are fetched
+            nxt = getattr(model, "next_state", None)
+            reward = getattr(model, "reward", None)
+            terminal = getattr(model, "terminal", None)
+            controller = self.controller
+            successors = controller.model.successors
+            checked = self._checked
+            if (checked is None or values is not checked[0] or nxt is not checked[1] or reward is not checked[2]
+                    or terminal is not checked[3] or successors is not checked[4] or controller is not checked[5]
+                    or type(learner) is not checked[8] or "q_values" in getattr(learner, "__dict__", ())
+                    or values.dtype is not _FLOAT64 or nxt.dtype is not _INT64 or reward.dtype is not _FLOAT64
+                    or terminal.dtype is not _BOOL or values.ndim != 2 or nxt.ndim != 2 or reward.ndim != 2
+                    or terminal.ndim != 2):
+                checked = self._check_one_call(values, nxt, reward, terminal, successors)
+            work = self._workspace
+            if checked is not None and (self.rng is work.generator or work.use(self.rng)):
+                with work.lock:  # numpy's own methods hold it while they draw
+                    out = one_call_kernel(values, successors, checked[6], checked[7], nxt, reward, terminal,
+                                          work.array, state, proposed, t)
+                    if out[0] == GROW:  # nothing was drawn: the same call again, with room for the window
+                        work.grow(*out[7:], controller.n_actions)
+                        out = one_call_kernel(values, successors, checked[6], checked[7], nxt, reward, terminal,
+                                              work.array, state, proposed, t)
+                status, applied, chosen, explored, updates, sweeps, change, n1, n0, n_local, n_pairs = out
+                if status == VERIFIED:
+                    return proposed, {
+                        "reason": "verified safe", "planned": False, "reach_n": 0, "reach_n1": 0, "q_w_states": 0,
+                        "pairs": 0, "updates": 0, "explored": False, "chosen": proposed,
+                    }
+                if status == PLANNED:
+                    config = self.config
+                    diag = {
+                        "reason": f"planned over {n0} states, {updates} updates" + (" (explored)" if explored else ""),
+                        "planned": True, "reach_n": n0, "reach_n1": n1, "q_w_states": n_local, "pairs": n_pairs,
+                        "updates": updates, "explored": explored, "chosen": chosen, "horizon": config.horizon,
+                    }
+                    sweeps_change = None  # the planner's record is built with the PlanResult, when asked for
+                    if self._converged:
+                        converged = change < config.tolerance  # as Convergence.converged
+                        diag["sweeps"], diag["converged"], diag["change"] = sweeps, converged, change
+                        if not converged:
+                            diag["reason"] += f" (sweep cap {config.max_sweeps} hit)"
+                        sweeps_change = (sweeps, change)
+                    # the window and Q_W stay in the workspace until last_plan copies them out
+                    self._pending = (work.array, state, t, (n1, n0, n_local, n_pairs), updates, sweeps_change)
+                    return applied, diag
         return self._decide_step_by_step(state, proposed, t)
 
     def _decide_step_by_step(self, state: int, proposed: int, t: int) -> tuple[int, dict[str, Any]]:
@@ -431,77 +485,6 @@ class PredictiveShield:
             diag.update(sweeps=c.sweeps, converged=c.converged, change=c.change)
             if not c.converged:
                 diag["reason"] += f" (sweep cap {config.max_sweeps} hit)"
-        return applied, diag
-
-    def _decide_in_one_call(self, state: int, proposed: int, t: int) -> tuple[int, dict[str, Any]] | None:
-        """:meth:`decide` in one compiled call (:func:`shieldgame.planning.one_call_kernel`), or None.
-
-        None where the call does not take these inputs (no Q-table, arrays it
-        cannot read, a generator that is not numpy's, a state outside
-        dom(C_t)): the checked path then decides, or raises by name. The
-        learner's arrays are checked when they are new objects (shape, dtype,
-        layout, by :func:`~shieldgame.kernel_args.model_arrays` and
-        :func:`~shieldgame.kernel_args.kernel_array`) and recognised by
-        identity afterwards; the compiled call checks every shape again, so
-        an array resized in place is refused there, never read out of bounds.
-        (This runs at every step: it is written for the interpreter's speed.)
-        """
-        learner = self.learner
-        values = getattr(learner, "q_table", None)  # the learner's code runs here and in its model's attributes,
-        model = learner.model  # before the arrays handed to the loop are fetched
-        nxt = getattr(model, "next_state", None)
-        reward = getattr(model, "reward", None)
-        terminal = getattr(model, "terminal", None)
-        controller = self.controller
-        successors = controller.model.successors
-        checked = self._checked
-        if (checked is None or values is not checked[0] or nxt is not checked[1] or reward is not checked[2]
-                or terminal is not checked[3] or successors is not checked[4] or controller is not checked[5]
-                or type(learner) is not checked[8] or "q_values" in getattr(learner, "__dict__", ())
-                # an array retyped or reshaped in place is the same object: its dtype and rank are read again
-                or values.dtype is not _FLOAT64 or nxt.dtype is not _INT64 or reward.dtype is not _FLOAT64
-                or terminal.dtype is not _BOOL or values.ndim != 2 or nxt.ndim != 2 or reward.ndim != 2
-                or terminal.ndim != 2):
-            checked = self._check_one_call(values, nxt, reward, terminal, successors)
-            if checked is None:
-                return None
-        work = self._workspace
-        if self.rng is not work.generator and not work.use(self.rng):
-            return None
-        with work.lock:  # numpy's own methods hold it while they draw
-            out = one_call_kernel(values, successors, checked[6], checked[7], nxt, reward, terminal, work.array,
-                                  state, proposed, t)
-            if out[0] == GROW:  # nothing was drawn: the same call again, with room for the window
-                work.grow(*out[7:], controller.n_actions)
-                out = one_call_kernel(values, successors, checked[6], checked[7], nxt, reward, terminal, work.array,
-                                      state, proposed, t)
-        status = out[0]
-        if status == VERIFIED:
-            return proposed, {
-                "reason": "verified safe", "planned": False, "reach_n": 0, "reach_n1": 0, "q_w_states": 0,
-                "pairs": 0, "updates": 0, "explored": False, "chosen": proposed,
-            }
-        if status == NOT_FAST:
-            return None
-        return self._planned_in_one_call(out, state, t)
-
-    def _planned_in_one_call(self, out: tuple, state: int, t: int) -> tuple[int, dict[str, Any]]:
-        """The applied action and diagnostics of a one-call planning decision; its PlanResult is left pending."""
-        _, applied, chosen, explored, updates, sweeps, change, n1, n0, n_local, n_pairs = out
-        config = self.config
-        diag = {
-            "reason": f"planned over {n0} states, {updates} updates" + (" (explored)" if explored else ""),
-            "planned": True, "reach_n": n0, "reach_n1": n1, "q_w_states": n_local, "pairs": n_pairs,
-            "updates": updates, "explored": explored, "chosen": chosen, "horizon": config.horizon,
-        }
-        sweeps_change = None  # the planner's record is built with the PlanResult, when that is asked for
-        if config.planner == "converged":
-            converged = change < config.tolerance  # as Convergence.converged
-            diag["sweeps"], diag["converged"], diag["change"] = sweeps, converged, change
-            if not converged:
-                diag["reason"] += f" (sweep cap {config.max_sweeps} hit)"
-            sweeps_change = (sweeps, change)
-        self._pending = (self._workspace.array, state, t, (n1, n0, n_local, n_pairs), updates, sweeps_change)
         return applied, diag
 
     def _check_one_call(self, values: Any, nxt: Any, reward: Any, terminal: Any, successors: Any) -> tuple | None:

@@ -210,14 +210,16 @@ def _pair_outcomes(
     next_row = np.full(n_pairs, -1, dtype=np.int64)
     reward = np.zeros(n_pairs, dtype=np.float64)
     bootstrap = np.zeros(n_pairs, dtype=np.bool_)
+    i = n_local
     for p in range(n_pairs):
         s = pair_states[p]
         a = pair_actions[p]
         if s < 0 or s >= n_states or a < 0 or a >= n_actions:
             raise ValueError("window pair (" + str(s) + ", " + str(a) + ") is not a (state, action) pair")
-        i = np.searchsorted(local_states, s)
-        if i == n_local or local_states[i] != s:
-            raise ValueError("window pair state " + str(s) + " has no Q_W row")
+        if i == n_local or local_states[i] != s:  # a window's pairs come state by state: the last row, mostly
+            i = np.searchsorted(local_states, s)
+            if i == n_local or local_states[i] != s:
+                raise ValueError("window pair state " + str(s) + " has no Q_W row")
         row[p] = i
         b = safe_table[s, a]  # a_safe(s', a') at the frozen time t
         if b < 0:  # s' outside dom(C_t): a_safe is undefined there
@@ -688,17 +690,22 @@ def _argmax_random_ties(q_w: np.ndarray, row: int, rng_state: int, next_uint32: 
     for c in range(1, n_actions):
         if q_w[row, c] > best:
             best = q_w[row, c]
-    ties = np.empty(n_actions, dtype=np.int64)
     count = 0
+    first = 0
     for c in range(n_actions):
         if q_w[row, c] == best:
-            ties[count] = c
+            if count == 0:
+                first = c
             count += 1
-    if count == 0:
-        return 0
-    if count == 1:
-        return ties[0]
-    return ties[bounded(rng_state, next_uint32, count)]
+    if count <= 1:
+        return first
+    k = bounded(rng_state, next_uint32, count)  # the k-th tie, counting from 0
+    for c in range(n_actions):
+        if q_w[row, c] == best:
+            if k == 0:
+                return c
+            k -= 1
+    return first  # not reached: k < count
 
 
 @numba.njit(cache=True)
@@ -854,6 +861,8 @@ def one_call_kernel(
         floats[0], floats[1], floats[2], work[_CONVERGED] != 0, floats[3], work[_MAX_SWEEPS],
         work[_RNG_STATE], work[_NEXT_UINT32], work[_NEXT_DOUBLE],
     )
+    # written only now, after everything that can raise: until then the workspace still holds
+    # the previous planning phase, which the shield copies out when asked for
     at = _WINDOW_AT
     for part in (reach_n1, reach_n, local, ps, pa):
         for k in range(part.shape[0]):

@@ -319,3 +319,18 @@ def test_arrays_changed_in_place_are_refused_by_name_not_read():
     q.shape = (ctrl.n_states * ctrl.n_actions,)  # the same table, another rank: not a table the call can read
     with pytest.raises(ValueError, match=r"returned shape"):
         shield.decide(state, proposed, 0)
+
+
+def test_a_refused_decision_leaves_the_last_plan_as_it_was():
+    ctrl, model, q = _obstacle()
+    config = PredictiveConfig(horizon=2, seed=0)
+    one_call, steps = PredictiveShield(ctrl, TableLearner(q, model), config), PredictiveShield(ctrl, RowsLearner(q, model), config)
+    cases = [(int(s), a) for s in np.flatnonzero(ctrl.domain(0)) for a in range(5) if not one_call.verified_safe(int(s), a, 0)]
+    (first, proposed), (other, other_proposed) = cases[0], next(c for c in cases if c[0] != cases[0][0])
+    one_call.decide(first, proposed, 0)
+    steps.decide(first, proposed, 0)
+    model.next_state[other, :] = 10**6  # corrupt in place: the next planning call raises half-way through its window
+    with pytest.raises(ValueError, match="claims successor state 1000000"):
+        one_call.decide(other, other_proposed, 0)
+    model.next_state[other, :] = ctrl.model.successors[other, :, 0]
+    assert _plans_equal(one_call.last_plan, steps.last_plan)  # copied out of the workspace only now, intact
