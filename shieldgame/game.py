@@ -119,6 +119,22 @@ arena had no sample for the pair). After ``reset`` it is ``{"state", "t"}``.
 
 ``options={"start": cell}`` starts the arena there; other keys are ignored
 with a warning (PettingZoo's ``api_test`` passes arbitrary options).
+
+## One game for one learner and for k
+
+:class:`ShieldGame` is the one implementation of the shield game for k
+learners (:mod:`shieldgame.multi_game`), and this two-player game is its
+k = 1 case: the seats (``learner``, ``shield`` for k = 1), their order, the
+step and its checks, dead seats, the rewards, terminations and truncations,
+the step infos, holding the arena and checking that it is where the game
+left it, and the render dispatch are written once there. What depends on the
+world comes from the "seat world", the subclass: :class:`raw_env` is one
+arena and its :class:`~shieldgame.SafetyController` (any arena with
+``Discrete`` states, probabilistic controllers, model arenas, the shared
+observation, pictures); :class:`shieldgame.multi_game.raw_multi_env` is a
+joint world and a joint controller. Each gives its seats' observations and
+masks (given the answers before them) and its move (the arena's step and its
+checks against the model); :class:`ShieldGame`'s docstring lists the hooks.
 """
 
 from __future__ import annotations
@@ -142,8 +158,8 @@ from shieldgame.controller import PreconditionError, SafetyController, time_laye
 from shieldgame.protocol import AGENTS, LEARNER, SHIELD, Outcome
 from shieldgame.controller_protocol import Controller
 
-__all__ = ["LEARNER", "SHIELD", "AGENTS", "env", "raw_env", "DEFAULT_ILLEGAL_REWARD", "SHARED_INTERVENTION_COST",
-           "MASK_PLACES"]
+__all__ = ["LEARNER", "SHIELD", "AGENTS", "env", "raw_env", "ShieldGame", "DEFAULT_ILLEGAL_REWARD",
+           "SHARED_INTERVENTION_COST", "MASK_PLACES", "LEFT", "learner_names", "shield_names"]
 
 #: Reward of the player whose move ``env()``'s TerminateIllegalWrapper refuses
 #: (the same value PettingZoo's classic games use).
@@ -229,7 +245,332 @@ class _IndexActions(wrappers.BaseWrapper):
         super().step(action)
 
 
-class raw_env(AECEnv):
+#: A learner that has left the world (goal or collision), in joint states and answer vectors; also "no
+#: proposal or answer yet" in a cycle's proposals and answers.
+LEFT = -1
+
+
+def learner_names(k: int) -> list[str]:
+    """The learner seats of a k-learner game (``learner`` alone for k = 1)."""
+    return [LEARNER] if k == 1 else [f"{LEARNER}_{i}" for i in range(k)]
+
+
+def shield_names(k: int) -> list[str]:
+    """The shield seats of a k-learner game (``shield`` alone for k = 1)."""
+    return [SHIELD] if k == 1 else [f"{SHIELD}_{i}" for i in range(k)]
+
+
+class ShieldGame(AECEnv):
+    """The shield game for k learners: the one AEC implementation behind ``raw_env`` and ``raw_multi_env``.
+
+    Each cycle the learners still in the world propose in index order, then
+    their shields answer in index order, then the world moves them all with
+    the answers. Written once here: the seats and their order, the step and
+    its checks (a move outside the seat's mask is never executed), dead
+    seats, rewards (the world's for a learner; ``collision_penalty`` and
+    ``intervention_cost`` for its shield), terminations and truncations
+    (``max_cycles`` too), the step infos, the arena held from construction
+    until ``close()`` and checked to be where the game left it before each
+    move, and the render dispatch.
+
+    What depends on the world comes from the subclass, which is the "seat
+    world": a single arena and its :class:`SafetyController` for one learner
+    (:class:`raw_env`, k = 1), or a joint world and a joint controller
+    (:class:`shieldgame.multi_game.raw_multi_env`). It provides:
+
+    * ``_learner_observation(i, to_move)``, ``_shield_observation(i, to_move)``;
+    * ``_legal_row(i, shield)``: the seat's mask now (indexable by action);
+      ``_safe_row(i)``: shield i's safe answers (its mask while safety is
+      enforced), and ``_illegal(agent, a, mask)``, the error of a refused move;
+    * ``_start(seed, options)``: reset the world, return the reset infos;
+    * ``_move(applied)``: check that the world is where the game left it,
+      move it, check the move against the model; returns each learner's
+      reward, step info (``None`` for one that had left; with ``state``,
+      ``next_state``, ``t``, ``proposed``, ``applied``, ``intervened``,
+      ``collision``), whether it left, whether the world truncated, and the
+      step record (``last_step``);
+    * ``_live(j)``: whether learner j is still in the world;
+    * ``render_ansi()`` and, where it draws pictures, ``render_rgb()``.
+    """
+
+    #: every learner's seat, then every shield's (set by _init_seats)
+    learners: list[str]
+    shields: list[str]
+
+    def _init_seats(self, k: int, arena_owner: Any, space_of: Callable[[bool], spaces.Space], n_actions: int, *, enforce_safety: bool, intervention_cost: float, collision_penalty: float,
+                    render_mode: str | None, max_cycles: int | None, after_move: bool = False) -> None:
+        """The seats, spaces and bookkeeping of a game of k learners (the subclass has checked its options).
+
+        ``after_move``: the world's ``_after_move`` has work to do after every move (it is called in
+        the human render mode anyway, for the frame).
+        """
+        self.n_learners = k
+        self._single = k == 1
+        self.n_actions = n_actions
+        self.enforce_safety = bool(enforce_safety)
+        self.intervention_cost = intervention_cost
+        self.collision_penalty = collision_penalty
+        self.render_mode = render_mode
+        self.max_cycles = None if max_cycles is None else int(max_cycles)
+        self._watch_moves = bool(after_move)
+        self.learners = learner_names(k)
+        self.shields = shield_names(k)
+        self._index = {name: i for i, name in enumerate(self.learners)} | {name: i for i, name in enumerate(self.shields)}
+        self._is_shield = dict.fromkeys(self.learners, False) | dict.fromkeys(self.shields, True)
+        self.possible_agents = self.learners + self.shields
+        self.agents = list(self.possible_agents)
+        self.observation_spaces = {name: space_of(self._is_shield[name]) for name in self.possible_agents}
+        self.action_spaces = {name: spaces.Discrete(n_actions) for name in self.possible_agents}
+        self.rewards = dict.fromkeys(self.possible_agents, 0.0)
+        self._cumulative_rewards = dict.fromkeys(self.possible_agents, 0.0)
+        self.terminations = dict.fromkeys(self.possible_agents, False)
+        self.truncations = dict.fromkeys(self.possible_agents, False)
+        self.infos = {name: {} for name in self.possible_agents}
+        self.agent_selection = self.learners[0]
+        self._skip_agent_selection = None
+        #: this cycle's proposals and answers (LEFT: not given yet, or the learner has left)
+        self.proposals = [LEFT] * k
+        self.answers = [LEFT] * k
+        #: the last executed step's record (None before the first one)
+        self.last_step: dict[str, Any] | None = None
+        # The last executed step as each learner is told it: the fields of each Outcome, made into
+        # Outcome objects only when read (last_outcomes); many loops never read them.
+        self._outcome_rows: tuple[tuple | None, ...] | None = None
+        self._outcomes: tuple[Outcome | None, ...] | None = None
+        #: executed cycles since the last reset
+        self.cycles = 0
+        self._started = False
+        self._rewards_set = False  # the rewards of the last executed step are still in self.rewards
+        # Last: the game holds its arena from here until close().
+        self._owned = arena_owner
+        _claim(self, arena_owner)
+        self._holds_arena = True
+
+    # -- spaces ------------------------------------------------------------
+    def observation_space(self, agent: str) -> spaces.Space:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Space:
+        return self.action_spaces[agent]
+
+    # -- the step's outcome --------------------------------------------------
+    @property
+    def last_outcomes(self) -> tuple[Outcome | None, ...] | None:
+        """The last executed step as each learner is told it (an Outcome per learner, None for one that had
+        left; None before the first step)."""
+        if self._outcomes is None and self._outcome_rows is not None:
+            self._outcomes = tuple(None if row is None else Outcome(*row) for row in self._outcome_rows)
+        return self._outcomes
+
+    # -- AEC API -------------------------------------------------------------
+    def observe(self, agent: str) -> Any:
+        if not self._started:
+            raise RuntimeError("observe() called before reset()")
+        i = self._index.get(agent)
+        if i is None:
+            raise ValueError(f"unknown agent {agent!r}; expected one of {list(self.possible_agents)}")
+        # PettingZoo's convention: only the seat to move sees a non-zero action mask.
+        if self._is_shield[agent]:
+            return self._shield_observation(i, agent == self.agent_selection)
+        return self._learner_observation(i, agent == self.agent_selection)
+
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
+        if not self._holds_arena:  # closed: take the arena back (unless another game holds it now)
+            _claim(self, self._owned)
+            self._holds_arena = True
+        infos = self._start(seed, dict(options or {}))
+        self._started = True
+        self.proposals = [LEFT] * self.n_learners
+        self.answers = [LEFT] * self.n_learners
+        self.last_step = None
+        self._outcome_rows = self._outcomes = None
+        self.cycles = 0
+        self.agents = list(self.possible_agents)
+        self.rewards = dict.fromkeys(self.agents, 0.0)
+        self._cumulative_rewards = dict.fromkeys(self.agents, 0.0)
+        self.terminations = dict.fromkeys(self.agents, False)
+        self.truncations = dict.fromkeys(self.agents, False)
+        self.infos = infos
+        self._rewards_set = False
+        self.agent_selection = self.learners[0]
+        self._skip_agent_selection = None
+        self._after_reset()
+
+    def step(self, action: Any) -> None:
+        if not self._started:
+            raise ValueError("step() before reset(): the game has no state yet; call reset() first")
+        agent = self.agent_selection
+        if self.terminations[agent] or self.truncations[agent]:
+            self._was_dead_step(action)
+            return
+        i = self._index[agent]
+        shield = self._is_shield[agent]
+        # A plain int inside the seat's mask is legal; anything else gets the full check (and its error).
+        if not (action.__class__ is int and 0 <= action < self.n_actions and self._legal_row(i, shield)[action]):
+            action = self._check_action(agent, action)
+        self._cumulative_rewards[agent] = 0.0
+        if self._rewards_set:  # the last step's rewards were accumulated once; they are not paid again
+            self.rewards = dict.fromkeys(self.agents, 0.0)
+            self._rewards_set = False
+        if not shield:
+            self._propose(i, action)
+            # One learner (still playing, since it moves): its shield follows it.
+            self.agent_selection = self.shields[0] if self._single else (
+                self._next_live(self.learners, i) or self._next_live(self.shields, -1))
+        else:
+            self._answer(i, action)
+            following = None if self._single else self._next_live(self.shields, i)
+            if following is None:
+                self._execute()
+                self._accumulate_rewards()  # only an executed step pays rewards; the other moves pay nothing
+            else:
+                self.agent_selection = following
+        if self._watch_moves or self.render_mode == "human":
+            self._after_move()
+
+    def _propose(self, i: int, a: int) -> None:
+        self.proposals[i] = a
+
+    def _answer(self, i: int, a: int) -> None:
+        self.answers[i] = a
+
+    def _after_reset(self) -> None:
+        """What the world does after a reset (nothing by default)."""
+
+    def _after_move(self) -> None:
+        """What the world does after every move and reset (the human render mode prints the frame)."""
+        if self.render_mode == "human":
+            self.render()
+
+    def _next_live(self, seats: list[str], after: int) -> str | None:
+        """The first seat of ``seats`` after index ``after`` whose learner is still in the world."""
+        live = self._live
+        for j in range(after + 1, self.n_learners):
+            if live(j):
+                return seats[j]
+        return None
+
+    def _check_action(self, agent: str, action: Any) -> int:
+        """The action as an int, or ValueError (an illegal move is never executed)."""
+        if action is None:
+            raise ValueError(f"{agent} must act now; None is only valid for a finished agent")
+        try:
+            a = operator.index(action)
+        except TypeError:
+            raise ValueError(f"{agent}'s action must be an integer, got {action!r}") from None
+        if not 0 <= a < self.n_actions:
+            raise ValueError(f"{agent}'s action {a} is outside 0..{self.n_actions - 1}")
+        i = self._index[agent]
+        mask = self._legal_row(i, self._is_shield[agent])
+        if not mask[a]:
+            raise self._illegal(agent, int(a), np.asarray(mask))
+        return int(a)
+
+    def _check_in_sync(self, arena_state: Any, arena_t: Any, state: Any, t: int, what: str, applied: Any) -> None:
+        """Nothing is executed from an arena that was reset or stepped behind the game's back."""
+        if arena_state != state or arena_t != t:
+            raise PreconditionError(
+                f"the arena is at {what} {arena_state}, t={arena_t}, but the game is at {what} {state}, t={t}: the "
+                "arena was reset or stepped outside this game, behind the game's back (another game or a direct "
+                f"call), so the controller's verdict on the game's state says nothing about it; action {applied} "
+                "was not executed. reset() the game"
+            )
+
+    def _execute(self) -> None:
+        """Move the world with this cycle's answers, then reward, record and end seats as the move says."""
+        if not self._holds_arena:
+            raise ValueError("step() on a closed game: its arena is no longer held; reset() takes it back")
+        rewards, infos, left, truncated, record = self._move()
+        k = self.n_learners
+        self.cycles += 1
+        if self.max_cycles is not None and self.cycles >= self.max_cycles:
+            truncated = True  # PettingZoo's max_cycles: every seat has acted max_cycles times
+        rewards_now = dict.fromkeys(self.agents, 0.0)
+        penalty, cost = self.collision_penalty, self.intervention_cost
+        seat_infos, terminations, truncations = self.infos, self.terminations, self.truncations
+        learners, shields = self.learners, self.shields
+        rows: list[tuple | None] = []
+        ended = False  # some learner left or the game was truncated: its seats step out first
+        for i in range(k):
+            info = infos[i]
+            if info is None:  # the learner had left before this step
+                rows.append(None)
+                continue
+            learner, shield = learners[i], shields[i]
+            reward = rewards[i]
+            rewards_now[learner] = reward
+            rewards_now[shield] = (penalty if info["collision"] else 0.0) - (cost if info["intervened"] else 0.0)
+            seat_infos[learner] = info.copy()
+            seat_infos[shield] = info.copy()
+            gone = left[i]
+            if gone:
+                terminations[learner] = terminations[shield] = ended = True
+            elif truncated:
+                truncations[learner] = truncations[shield] = ended = True
+            rows.append((info["state"], info["proposed"], info["applied"], reward, info["next_state"], gone,
+                         truncated and not gone, info["t"], info))
+        self.rewards = rewards_now
+        self._rewards_set = True
+        self.last_step = record
+        self._outcome_rows, self._outcomes = tuple(rows), None
+        self.proposals = [LEFT] * k
+        self.answers = [LEFT] * k
+        self._new_cycle()
+        first = None if self._single else self._next_live(self.learners, -1)
+        self.agent_selection = first if first is not None else self.learners[0]
+        if ended:  # earlier finished seats have all stepped out before this cycle could be played
+            self._deads_step_first()
+
+    def _new_cycle(self) -> None:
+        """After a move: the world's per-cycle state (masks, ...) for the new state."""
+
+    # -- rendering -----------------------------------------------------------
+    def render(self) -> str | np.ndarray | None:
+        """The current frame (see the subclass's ``render_ansi`` and ``render_rgb``)."""
+        if self.render_mode is None:
+            modes = " or ".join(repr(m) for m in self.metadata["render_modes"] if m != "human")
+            gymnasium.logger.warn(f"render() called without a render_mode; pass render_mode={modes}")
+            return None
+        if not self._started:
+            raise RuntimeError("render() called before reset()")
+        if self.render_mode == "rgb_array":
+            return self.render_rgb()
+        text = self.render_ansi()
+        if self.render_mode == "human":
+            print(text, end="")
+            return None
+        return text
+
+    def render_ansi(self) -> str:
+        raise NotImplementedError
+
+    def render_rgb(self) -> np.ndarray:
+        raise NotImplementedError
+
+    # -- holding the arena -----------------------------------------------------
+    def close(self) -> None:
+        """Release the arena, so that another game may be built over it (rendering holds no window)."""
+        if getattr(self, "_holds_arena", False):
+            _release(self, self._owned)
+            self._holds_arena = False
+
+    def __copy__(self) -> "ShieldGame":
+        raise ValueError(
+            "copy.copy(game) would give two games over one arena object (see raw_env); "
+            "copy.deepcopy(game) or pickle copies the arena with the game"
+        )
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # deepcopy and unpickling: the copy holds its own copy of the arena.
+        self.__dict__.update(state)
+        if self.__dict__.get("_holds_arena"):
+            _claim(self, self._owned)
+
+    def __str__(self) -> str:
+        return self.metadata["name"]
+
+
+class raw_env(ShieldGame):
     """The unwrapped shield game (cheap: planning loops play it thousands of times).
 
     Args:
@@ -321,11 +662,6 @@ class raw_env(AECEnv):
         self.arena = arena
         self._base = base
         self.controller = controller
-        self.enforce_safety = bool(enforce_safety)
-        self.intervention_cost = cost
-        self.collision_penalty = penalty
-        self.render_mode = render_mode
-        self.max_cycles = None if max_cycles is None else int(max_cycles)
         self.shared_observation = bool(shared_observation)
         self.mask_in = mask_in
         self.n_states, self.n_actions = n_states, n_actions
@@ -349,41 +685,28 @@ class raw_env(AECEnv):
         # met the threshold (for the step record): once per distinct layer of the controller's
         # tables (a gate opening at T gives a few, not T + 1); _layer_of[min(t, T)] is t's layer.
         self._layer_of, self._safe, self._values, self._unmet = time_layers(controller)
+        self._horizon = int(controller.horizon)
         self._zero_mask = np.zeros(n_actions, dtype=np.int8)
-
-        self.possible_agents = list(AGENTS)
-        self.agents = list(AGENTS)
-        mask_space = spaces.Box(0, 1, shape=(n_actions,), dtype=np.int8)
-        if self.shared_observation:
-            self.observation_spaces = {agent: self._shared_space(arena, encoding, max_steps) for agent in AGENTS}
-        else:
-            self.observation_spaces = {
-                LEARNER: spaces.Dict({"observation": spaces.Discrete(n_states), "action_mask": mask_space}),
-                SHIELD: spaces.Dict({
-                    "observation": spaces.MultiDiscrete([n_states, n_actions, self.time_bound]),
-                    "action_mask": mask_space,
-                    "safe_mask": mask_space,
-                }),
-            }
-        self.action_spaces = {agent: spaces.Discrete(n_actions) for agent in AGENTS}
-        self.rewards = dict.fromkeys(AGENTS, 0.0)
-        self._cumulative_rewards = dict.fromkeys(AGENTS, 0.0)
-        self.terminations = dict.fromkeys(AGENTS, False)
-        self.truncations = dict.fromkeys(AGENTS, False)
-        self.infos = {agent: {} for agent in AGENTS}
-        self.agent_selection = LEARNER
         self.state_index: int | None = None
         self.t = 0
         self.proposed: int | None = None
-        #: the last executed step's info (None before the first one)
-        self.last_step: dict[str, Any] | None = None
-        #: the last executed step as the players are told it (None before the first one)
-        self.last_outcome: Outcome | None = None
-        #: executed cycles since the last reset
-        self.cycles = 0
-        # Last: the game holds its arena from here until close().
-        _claim(self, base)
-        self._holds_arena = True
+        mask_space = spaces.Box(0, 1, shape=(n_actions,), dtype=np.int8)
+
+        def space_of(shield: bool) -> spaces.Space:
+            if self.shared_observation:
+                return self._shared_space(arena, encoding, max_steps)
+            if not shield:
+                return spaces.Dict({"observation": spaces.Discrete(n_states), "action_mask": mask_space})
+            return spaces.Dict({
+                "observation": spaces.MultiDiscrete([n_states, n_actions, self.time_bound]),
+                "action_mask": mask_space,
+                "safe_mask": mask_space,
+            })
+
+        # Last: the seats, and the game holds its arena from here until close().
+        self._init_seats(1, base, space_of, n_actions, enforce_safety=enforce_safety, intervention_cost=cost,
+                         collision_penalty=penalty, render_mode=render_mode, max_cycles=max_cycles,
+                         after_move=self.shared_observation)
 
     # -- spaces ----------------------------------------------------------
     def _shared_space(self, arena: Any, encoding: str, max_steps: Any) -> spaces.Space:
@@ -402,16 +725,16 @@ class raw_env(AECEnv):
             return box
         return spaces.Dict({"observation": box, "action_mask": spaces.Box(0, 1, shape=(self.n_actions,), dtype=np.int8)})
 
-    def observation_space(self, agent: str) -> spaces.Space:
-        return self.observation_spaces[agent]
-
-    def action_space(self, agent: str) -> spaces.Space:
-        return self.action_spaces[agent]
+    @property
+    def last_outcome(self) -> Outcome | None:
+        """The last executed step as the players are told it (None before the first one)."""
+        outcomes = self.last_outcomes
+        return None if outcomes is None else outcomes[0]
 
     # -- masks -------------------------------------------------------------
     def safe_mask(self) -> np.ndarray:
         """C_t(s) of the current state and time as int8 (all zeros outside dom(C_t))."""
-        return self._safe[self._layer_of[min(self.t, self.controller.horizon)], self.state_index].copy()
+        return self._safe[self._layer_of[min(self.t, self._horizon)], self.state_index].copy()
 
     def legal_mask(self, agent: str) -> np.ndarray:
         """The moves ``agent`` may make now (int8): Enab_F(s) for the learner, see the table for the shield."""
@@ -419,19 +742,40 @@ class raw_env(AECEnv):
             return self._enabled[self.state_index].copy()
         return self.safe_mask()
 
-    # -- AEC API -----------------------------------------------------------
-    def observe(self, agent: str) -> Any:
-        if self.state_index is None:
-            raise RuntimeError("observe() called before reset()")
-        if agent not in AGENTS:
-            raise ValueError(f"unknown agent {agent!r}; expected one of {list(AGENTS)}")
-        # PettingZoo convention: only the player to move sees a non-zero mask.
-        mask = self.legal_mask(agent) if agent == self.agent_selection else self._zero_mask.copy()
+    # -- the seat world: one learner in one arena ------------------------------
+    def _legal_row(self, i: int, shield: bool) -> np.ndarray:
+        if shield and self.enforce_safety:
+            return self._safe[self._layer_of[min(self.t, self._horizon)], self.state_index]
+        return self._enabled[self.state_index]
+
+    def _live(self, j: int) -> bool:
+        return True  # the one learner leaves only when the game ends
+
+    def _next_live(self, seats: list[str], after: int) -> str | None:
+        return seats[0] if after < 0 else None
+
+    def _propose(self, i: int, a: int) -> None:
+        self.proposals[0] = self.proposed = a
+
+    def _illegal(self, agent: str, a: int, mask: np.ndarray) -> ValueError:
+        what = "C_t(s), the safe actions" if agent == SHIELD else "Enab_F(s), the enabled actions"
+        return ValueError(
+            f"illegal move by {agent}: action {a} at state {self.state_index}, t={self.t} is not in {what} "
+            f"(action_mask {mask.tolist()}); it was not executed"
+        )
+
+    def _learner_observation(self, i: int, to_move: bool) -> Any:
+        mask = self._enabled[self.state_index].copy() if to_move else self._zero_mask.copy()
         if self.shared_observation:
             vector = self._shared_vector()
             return vector if self.mask_in == "info" else {"observation": vector, "action_mask": mask}
-        if agent == LEARNER:
-            return {"observation": np.int64(self.state_index), "action_mask": mask}
+        return {"observation": np.int64(self.state_index), "action_mask": mask}
+
+    def _shield_observation(self, i: int, to_move: bool) -> Any:
+        mask = self.legal_mask(SHIELD) if to_move else self._zero_mask.copy()
+        if self.shared_observation:
+            vector = self._shared_vector()
+            return vector if self.mask_in == "info" else {"observation": vector, "action_mask": mask}
         proposed = 0 if self.proposed is None else self.proposed
         obs = np.array([self.state_index, proposed, min(self.t, self.time_bound - 1)], dtype=np.int64)
         return {"observation": obs, "action_mask": mask, "safe_mask": self.safe_mask()}
@@ -453,14 +797,20 @@ class raw_env(AECEnv):
             info["action_mask"] = self.legal_mask(agent) if agent == self.agent_selection else self._zero_mask.copy()
             info["safe_mask"] = safe.copy()
 
-    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
-        if not self._holds_arena:  # closed: take the arena back (unless another game holds it now)
-            _claim(self, self._base)
-            self._holds_arena = True
-        options = dict(options or {})
+    def _after_reset(self) -> None:
+        if self.shared_observation:
+            self._refresh_info_masks()
+
+    def _after_move(self) -> None:
+        if self.shared_observation:
+            self._refresh_info_masks()
+        if self.render_mode == "human":
+            self.render()
+
+    def _start(self, seed: int | None, options: dict[str, Any]) -> dict[str, dict[str, Any]]:
         start = options.pop("start", None)
         if options:
-            warnings.warn(f"shield game: ignoring unknown reset options {sorted(options)}; only 'start' is read", stacklevel=2)
+            warnings.warn(f"shield game: ignoring unknown reset options {sorted(options)}; only 'start' is read", stacklevel=3)
         state, info = self.arena.reset(seed=seed, options=None if start is None else {"start": start})
         state = int(state)
         t = int(info.get("t", 0))
@@ -469,41 +819,7 @@ class raw_env(AECEnv):
             self.controller.check_start(state, t)
         self.state_index, self.t = state, t
         self.proposed = None
-        self.last_step = None
-        self.last_outcome = None
-        self.cycles = 0
-        self.agents = list(AGENTS)
-        self.rewards = dict.fromkeys(AGENTS, 0.0)
-        self._cumulative_rewards = dict.fromkeys(AGENTS, 0.0)
-        self.terminations = dict.fromkeys(AGENTS, False)
-        self.truncations = dict.fromkeys(AGENTS, False)
-        self.infos = {agent: {"state": state, "t": t} for agent in AGENTS}
-        self.agent_selection = LEARNER
-        self._skip_agent_selection = None
-        if self.shared_observation:
-            self._refresh_info_masks()
-
-    def step(self, action: Any) -> None:
-        if self.state_index is None:
-            raise ValueError("step() before reset(): the game has no state yet; call reset() first")
-        agent = self.agent_selection
-        if self.terminations[agent] or self.truncations[agent]:
-            self._was_dead_step(action)
-            return
-        a = self._check_action(agent, action)
-        self._cumulative_rewards[agent] = 0.0
-        if agent == LEARNER:
-            self.proposed = a
-            self.rewards = dict.fromkeys(AGENTS, 0.0)
-            self.agent_selection = SHIELD
-        else:
-            self._execute(a)
-            self.agent_selection = LEARNER
-        self._accumulate_rewards()
-        if self.shared_observation:
-            self._refresh_info_masks()
-        if self.render_mode == "human":
-            self.render()
+        return {agent: {"state": state, "t": t} for agent in AGENTS}
 
     def step_cycle(self, proposed: Any, decide: Callable[[int, int, int], Any] | None = None) -> None:
         """One whole cycle in one call: the learner's move ``proposed``, then the shield's.
@@ -515,10 +831,10 @@ class raw_env(AECEnv):
         outside Enab_F(s) or a shield move outside the shield's mask is refused
         with nothing executed (an exception from ``decide`` or a refused shield
         move leaves the shield to move, as after the first ``step``). It skips
-        what the two calls build and nobody reads in between (the learner's
-        ``legal_mask`` copy, the dict of zero rewards); with
-        ``shared_observation`` or ``render_mode="human"``, whose half-steps do
-        more, and whenever the learner is not to move, it is those two calls.
+        what the two calls build and nobody reads in between (the observation,
+        the dict of zero rewards); with ``shared_observation`` or
+        ``render_mode="human"``, whose half-steps do more, and whenever the
+        learner is not to move, it is those two calls.
         """
         state = self.state_index
         if (state is None or self.agent_selection != LEARNER or self.shared_observation or self.render_mode == "human"
@@ -533,58 +849,34 @@ class raw_env(AECEnv):
         else:
             a = self._check_action(LEARNER, proposed)
         # The learner's half-step, as step() leaves the game.
-        self._cumulative_rewards[LEARNER] = 0.0
-        self.proposed = a
-        self.rewards = {LEARNER: 0.0, SHIELD: 0.0}
+        cumulative = self._cumulative_rewards
+        cumulative[LEARNER] = 0.0
+        self.proposals[0] = self.proposed = a
+        if self._rewards_set:
+            self.rewards = {LEARNER: 0.0, SHIELD: 0.0}
+            self._rewards_set = False
         self.agent_selection = SHIELD
-        cumulative = self._cumulative_rewards  # _accumulate_rewards, for the two seats
-        cumulative[LEARNER] += 0.0
-        cumulative[SHIELD] += 0.0
         applied = a if decide is None else decide(state, a, min(self.t, self.time_bound - 1))
         # The shield's half-step: its mask is C_t(s) while safety is enforced, else Enab_F(s) (legal_mask).
         if not (type(applied) is int and 0 <= applied < n_actions and (
-                self._safe[self._layer_of[min(self.t, self.controller.horizon)], state, applied] if self.enforce_safety
+                self._safe[self._layer_of[min(self.t, self._horizon)], state, applied] if self.enforce_safety
                 else self._enabled[state, applied])):
             applied = self._check_action(SHIELD, applied)
         cumulative[SHIELD] = 0.0
-        self._execute(applied)
-        self.agent_selection = LEARNER
-        rewards = self.rewards
+        self.answers[0] = applied
+        self._execute()
+        rewards = self.rewards  # _accumulate_rewards, for the two seats
         cumulative[LEARNER] += rewards[LEARNER]
         cumulative[SHIELD] += rewards[SHIELD]
 
-    def _check_action(self, agent: str, action: Any) -> int:
-        """The action as an int, or ValueError (an illegal move is never executed)."""
-        if action is None:
-            raise ValueError(f"{agent} must act now; None is only valid for a finished agent")
-        try:
-            a = operator.index(action)
-        except TypeError:
-            raise ValueError(f"{agent}'s action must be an integer, got {action!r}") from None
-        if not 0 <= a < self.n_actions:
-            raise ValueError(f"{agent}'s action {a} is outside 0..{self.n_actions - 1}")
-        mask = self.legal_mask(agent)
-        if not mask[a]:
-            what = "C_t(s), the safe actions" if agent == SHIELD else "Enab_F(s), the enabled actions"
-            raise ValueError(
-                f"illegal move by {agent}: action {a} at state {self.state_index}, t={self.t} is not in {what} "
-                f"(action_mask {mask.tolist()}); it was not executed"
-            )
-        return int(a)
-
-    def _execute(self, applied: int) -> None:
+    def _move(self) -> tuple[tuple[float], tuple[dict[str, Any]], tuple[bool], bool, dict[str, Any]]:
         state, t, proposed = self.state_index, self.t, self.proposed
-        if not self._holds_arena:
-            raise ValueError("step() on a closed game: its arena is no longer held; reset() takes it back")
+        applied = self.answers[0]
         if self._arena_reports_position:
             base = self._base
             if base.state != state or base.t != t:
-                raise PreconditionError(
-                    f"the arena is at state {base.state}, t={base.t}, but the game is at state {state}, t={t}: the arena "
-                    "was reset or stepped behind the game's back (another game or a direct call), so C_t(s) of the "
-                    f"game's state says nothing about it; action {applied} was not executed. reset() the game"
-                )
-        layer = self._layer_of[min(t, self.controller.horizon)]
+                self._check_in_sync(base.state, base.t, state, t, "state", applied)
+        layer = self._layer_of[min(t, self._horizon)]
         verified = bool(self._safe[layer, state, applied])
         next_state, reward, terminated, truncated, arena_info = self.arena.step(applied)
         if not (type(next_state) is int and 0 <= next_state < self.n_states and type(reward) is float
@@ -608,16 +900,13 @@ class raw_env(AECEnv):
                 f"controller allowed (it is in C_t(s)): the specification's hazards or F do not describe this arena, "
                 "so the safety guarantee's precondition is broken and the step is not reported as verified safe"
             )
-        intervened = applied != proposed
-        shield_reward = (self.collision_penalty if collision else 0.0) - (self.intervention_cost if intervened else 0.0)
-        self.rewards = {LEARNER: float(reward), SHIELD: float(shield_reward)}
         info = {
             "state": state,
             "next_state": int(next_state),
             "t": t,
             "proposed": proposed,
             "applied": applied,
-            "intervened": intervened,
+            "intervened": applied != proposed,
             "verified_safe": verified,
             "value": float(self._values[layer][state, applied]),
             "below_threshold": bool(self._unmet[layer][state]),
@@ -625,22 +914,10 @@ class raw_env(AECEnv):
             "goal": bool(arena_info.get("goal", False)),
             "modelled": bool(arena_info.get("modelled", True)),
         }
-        self.infos = {LEARNER: info.copy(), SHIELD: info.copy()}
-        self.last_step = info
-        self.cycles += 1
         self.state_index = int(next_state)
         self.t = int(arena_info.get("t", t + 1))
         self.proposed = None
-        if self.max_cycles is not None and self.cycles >= self.max_cycles:
-            truncated = True  # PettingZoo's max_cycles: every agent has acted max_cycles times
-        if terminated or truncated:
-            self.terminations = dict.fromkeys(AGENTS, bool(terminated))
-            self.truncations = dict.fromkeys(AGENTS, bool(truncated) and not terminated)
-        # The one place an Outcome is built: the episode loop tells both players this object.
-        self.last_outcome = Outcome(
-            state, proposed, applied, self.rewards[LEARNER], info["next_state"], bool(terminated),
-            bool(truncated) and not terminated, t, info,
-        )
+        return (float(reward),), (info,), (bool(terminated),), bool(truncated), info
 
     def _in_f(self, state: int, action: int, next_state: int) -> bool:
         """next_state ∈ F(state, action); a plain comparison for deterministic F (every step pays for this)."""
@@ -664,21 +941,6 @@ class raw_env(AECEnv):
         return int(s2), r
 
     # -- rendering ---------------------------------------------------------
-    def render(self) -> str | np.ndarray | None:
-        """The current frame: the pending proposal, or the last step's proposed and applied actions."""
-        if self.render_mode is None:
-            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='ansi' or 'rgb_array'")
-            return None
-        if self.state_index is None:
-            raise RuntimeError("render() called before reset()")
-        if self.render_mode == "rgb_array":
-            return self.render_rgb()
-        text = self.render_ansi()
-        if self.render_mode == "human":
-            print(text, end="")
-            return None
-        return text
-
     def render_ansi(self) -> str:
         """Text frame: the arena's map, then what the learner proposed and the shield applied."""
         base = getattr(self.arena, "unwrapped", self.arena)
@@ -739,27 +1001,6 @@ class raw_env(AECEnv):
             return frame
         cell_px = int(getattr(base, "cell_px", None) or frame.shape[1] // int(cols))
         return overlay_actions(frame, state, proposed=proposed, applied=applied, cols=int(cols), cell_px=cell_px)
-
-    def close(self) -> None:
-        """Release the arena, so that another game may be built over it (rendering holds no window)."""
-        if getattr(self, "_holds_arena", False):
-            _release(self, self._base)
-            self._holds_arena = False
-
-    def __copy__(self) -> "raw_env":
-        raise ValueError(
-            "copy.copy(game) would give two games over one arena object (see raw_env); "
-            "copy.deepcopy(game) or pickle copies the arena with the game"
-        )
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        # deepcopy and unpickling: the copy holds its own copy of the arena.
-        self.__dict__.update(state)
-        if self.__dict__.get("_holds_arena"):
-            _claim(self, self._base)
-
-    def __str__(self) -> str:
-        return self.metadata["name"]
 
 
 def check_controller_for_arena(controller: Any, arena: Any) -> None:

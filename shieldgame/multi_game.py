@@ -26,6 +26,11 @@ state, all proposals and the answers already given this cycle; then the
 world moves all learners at once with the answers. For k = 1 the spaces and
 names are those of the two-player game (:mod:`shieldgame.game`).
 
+The game loop is :class:`shieldgame.game.ShieldGame`'s, the same code as
+the two-player game's (which is its k = 1 case over one arena); this module
+is the joint world's part of it: the seats' observations, the masks given
+the answers before them, and the joint move with its checks.
+
 ## Masks
 
 ``safe_mask`` of ``shield_i`` is ``controller.answer_mask(joint, t,
@@ -67,12 +72,10 @@ warning.
 
 from __future__ import annotations
 
-import operator
 import warnings
 from collections.abc import Sequence
 from typing import Any
 
-import gymnasium
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import AECEnv
@@ -80,27 +83,13 @@ from pettingzoo.utils import wrappers
 
 from shieldgame.arenas.base import STOP, integer, real
 from shieldgame.controller import PreconditionError
-from shieldgame.game import _claim, _release
+from shieldgame.game import LEFT, ShieldGame, learner_names, shield_names
 from shieldgame.joint_controller import STRUCTURES, CentralizedController, FactoredController, controller_for
-from shieldgame.protocol import LEARNER, SHIELD, Outcome
 
 __all__ = ["multi_env", "raw_multi_env", "learner_names", "shield_names", "LEFT"]
 
-#: A learner that has left the world (goal or collision), in joint states and answer vectors.
-LEFT = -1
-
 _DEFAULT_COLLISION_PENALTY = -50.0
 _DEFAULT_ILLEGAL_REWARD = -1.0
-
-
-def learner_names(k: int) -> list[str]:
-    """The learner seats of a k-learner game (``learner`` alone for k = 1)."""
-    return [LEARNER] if k == 1 else [f"{LEARNER}_{i}" for i in range(k)]
-
-
-def shield_names(k: int) -> list[str]:
-    """The shield seats of a k-learner game (``shield`` alone for k = 1)."""
-    return [SHIELD] if k == 1 else [f"{SHIELD}_{i}" for i in range(k)]
 
 
 def multi_env(arena: Any, *, illegal_reward: float = _DEFAULT_ILLEGAL_REWARD, **options: Any) -> AECEnv:
@@ -122,7 +111,7 @@ def multi_env(arena: Any, *, illegal_reward: float = _DEFAULT_ILLEGAL_REWARD, **
     return game
 
 
-class raw_multi_env(AECEnv):
+class raw_multi_env(ShieldGame):
     """The unwrapped k-learner shield game.
 
     Args:
@@ -203,20 +192,10 @@ class raw_multi_env(AECEnv):
         self._world = base
         self.controller = controller
         self.structure = getattr(controller, "structure", structure)
-        self.enforce_safety = bool(enforce_safety)
-        self.intervention_cost = cost
-        self.collision_penalty = penalty
-        self.render_mode = render_mode
-        self.max_cycles = None if max_cycles is None else int(max_cycles)
-        self.n_learners, self.n_cells, self.n_actions = k, n_cells, n_actions
+        self.n_cells = n_cells
         self.action_names = tuple(getattr(base, "action_names", ())) or tuple(str(a) for a in range(n_actions))
         max_steps = getattr(base, "max_steps", None)
         self.time_bound = int(max_steps) + 1 if max_steps else 2**31 - 1
-        self.learners = learner_names(k)
-        self.shields = shield_names(k)
-        self._index = {name: i for i, name in enumerate(self.learners)}
-        self._index.update({name: i for i, name in enumerate(self.shields)})
-        self._is_shield = dict.fromkeys(self.learners, False) | dict.fromkeys(self.shields, True)
         # One learner's moves (every learner moves on the same grid): F(cell, a) and Enab_F(cell).
         self._moves = _single_moves(base, n_cells, n_actions)
         self._enabled = (self._moves >= 0).astype(np.int8)
@@ -227,48 +206,33 @@ class raw_multi_env(AECEnv):
         self._no_moves = np.full(k, LEFT, dtype=np.int64)
         self._zero_mask = np.zeros(n_actions, dtype=np.int8)
         self._goals = tuple(int(g) for g in getattr(base, "goals", (LEFT,) * k))
-
-        self.possible_agents = self.learners + self.shields
-        self.agents = list(self.possible_agents)
         mask_space = spaces.Box(0, 1, shape=(n_actions,), dtype=np.int8)
-        cells_space = spaces.Box(LEFT, n_cells - 1, shape=(k,), dtype=np.int64)
-        actions_space = spaces.Box(LEFT, n_actions - 1, shape=(k,), dtype=np.int64)
-        learner_space: dict[str, spaces.Space] = {"observation": spaces.Discrete(n_cells), "action_mask": mask_space}
-        shield_space: dict[str, spaces.Space] = {
-            "observation": spaces.MultiDiscrete([n_cells, n_actions, self.time_bound]),
-            "action_mask": mask_space,
-            "safe_mask": mask_space,
-        }
-        if k > 1:  # k = 1 keeps the two-player game's spaces exactly
-            learner_space["joint"] = cells_space
-            shield_space.update(joint=cells_space, proposals=actions_space, answers=actions_space)
-        self.observation_spaces = {name: spaces.Dict(learner_space) for name in self.learners}
-        self.observation_spaces.update({name: spaces.Dict(shield_space) for name in self.shields})
-        self.action_spaces = {name: spaces.Discrete(n_actions) for name in self.possible_agents}
-        self.rewards = dict.fromkeys(self.possible_agents, 0.0)
-        self._cumulative_rewards = dict.fromkeys(self.possible_agents, 0.0)
-        self.terminations = dict.fromkeys(self.possible_agents, False)
-        self.truncations = dict.fromkeys(self.possible_agents, False)
-        self.infos = {name: {} for name in self.possible_agents}
-        self.agent_selection = self.learners[0]
-        self._skip_agent_selection = None
+
+        def space_of(shield: bool) -> spaces.Space:
+            cells_space = spaces.Box(LEFT, n_cells - 1, shape=(k,), dtype=np.int64)
+            actions_space = spaces.Box(LEFT, n_actions - 1, shape=(k,), dtype=np.int64)
+            if not shield:
+                seat: dict[str, spaces.Space] = {"observation": spaces.Discrete(n_cells), "action_mask": mask_space}
+                if k > 1:  # k = 1 keeps the two-player game's spaces exactly
+                    seat["joint"] = cells_space
+                return spaces.Dict(seat)
+            seat = {
+                "observation": spaces.MultiDiscrete([n_cells, n_actions, self.time_bound]),
+                "action_mask": mask_space,
+                "safe_mask": mask_space,
+            }
+            if k > 1:
+                seat.update(joint=cells_space, proposals=actions_space, answers=actions_space)
+            return spaces.Dict(seat)
+
         #: every learner's cell (LEFT once it has left), None before reset
         self.joint: tuple[int, ...] | None = None
         self._joint_array = np.full(k, LEFT, dtype=np.int64)  # the joint state as the observations carry it
         self.t = 0
-        #: this cycle's proposals and answers (LEFT: not given yet, or the learner has left)
-        self.proposals = [LEFT] * k
-        self.answers = [LEFT] * k
         #: where each learner was last (its goal cell after it arrived), for its last observation
         self.last_cells = [0] * k
-        #: the last executed step's joint record (None before the first one)
-        self.last_step: dict[str, Any] | None = None
-        # The last executed step as each learner is told it: the fields of each Outcome, made into
-        # Outcome objects only when read (last_outcomes); most cycles nobody reads them.
-        self._outcome_rows: tuple[tuple | None, ...] | None = None
-        self._outcomes: tuple[Outcome | None, ...] | None = None
-        #: executed cycles since the last reset
-        self.cycles = 0
+        self._proposals_array = self._no_moves.copy()
+        self._answers_array = self._no_moves.copy()
         # The cycle's safe answers, one int8 mask per seat, computed at most once per answer given
         # (a seat's mask depends on the answers before it only): observe and step share them.
         self._masks: list[np.ndarray | None] = [None] * k
@@ -276,30 +240,14 @@ class raw_multi_env(AECEnv):
         # seat then has no safe completion left.
         self._first_unsafe = k
         self._outside_domain = False
-        self._rewards_set = False
         # The library's controllers answer without re-checking the joint state and the answers: the game
         # checks the joint state once per cycle (it is the arena's own, checked after each move) and each
         # answer against its seat's mask. Any other controller is asked through answer_mask.
         self._trusted_mask = (controller.answer_mask_trusted
                               if type(controller) in (CentralizedController, FactoredController) else None)
-        # Last: the game holds its world from here until close(), as the two-player game does.
-        _claim(self, base)
-        self._holds_arena = True
-
-    @property
-    def last_outcomes(self) -> tuple[Outcome | None, ...] | None:
-        """The last executed step as each learner is told it (an Outcome per learner, None for one that had
-        left; None before the first step)."""
-        if self._outcomes is None and self._outcome_rows is not None:
-            self._outcomes = tuple(None if row is None else Outcome(*row) for row in self._outcome_rows)
-        return self._outcomes
-
-    # -- spaces ------------------------------------------------------------
-    def observation_space(self, agent: str) -> spaces.Space:
-        return self.observation_spaces[agent]
-
-    def action_space(self, agent: str) -> spaces.Space:
-        return self.action_spaces[agent]
+        # Last: the seats, and the game holds its world from here until close().
+        self._init_seats(k, base, space_of, n_actions, enforce_safety=enforce_safety, intervention_cost=cost,
+                         collision_penalty=penalty, render_mode=render_mode, max_cycles=max_cycles)
 
     # -- masks -------------------------------------------------------------
     def answered(self, i: int) -> list[int]:
@@ -333,14 +281,18 @@ class raw_multi_env(AECEnv):
         self._masks[i] = mask
         return mask
 
-    def _validate_cycle(self) -> None:
-        """Once per cycle: no stale masks, no unsafe answer yet."""
-        self._masks = [None] * self.n_learners
-        self._first_unsafe = self.n_learners
+    def _new_cycle(self) -> None:
+        """Once per cycle: no moves yet, the joint state's domain membership and time layer, no stale masks."""
+        joint, t = self.joint, self.t
+        k = self.n_learners
+        self._proposals_array = self._no_moves.copy()
+        self._answers_array = self._no_moves.copy()
+        self._masks = [None] * k
+        self._first_unsafe = k
         # Without the shields' masks enforced the joint state may leave the domain, where no answer is safe
         # (the library's controllers say so themselves).
         self._outside_domain = (not self.enforce_safety and self._trusted_mask is None
-                                and not self.controller.in_domain(self.joint, self.t))
+                                and not self.controller.in_domain(joint, t))
 
     def legal_mask(self, agent: str) -> np.ndarray:
         """The moves ``agent`` may make now (int8): Enab_F(cell) for a learner, the safe answers for a shield."""
@@ -353,27 +305,63 @@ class raw_multi_env(AECEnv):
         cell = self.joint[i] if self.joint is not None else LEFT
         return self.last_cells[i] if cell == LEFT else cell
 
-    # -- AEC API -------------------------------------------------------------
-    def observe(self, agent: str) -> Any:
-        if self.joint is None:
-            raise RuntimeError("observe() called before reset()")
-        i = self._index.get(agent)
-        if i is None:
-            raise ValueError(f"unknown agent {agent!r}; expected one of {self.possible_agents}")
-        # PettingZoo's convention: only the seat to move sees a non-zero action mask.
-        to_move = agent == self.agent_selection and not (self.terminations.get(agent, True) or self.truncations[agent])
+    # -- the seat world: k learners in one joint world ----------------------------
+    def _legal_row(self, i: int, shield: bool) -> Any:
+        if shield and self.enforce_safety:
+            return self._safe_answers(i)
+        return self._enabled_rows[self._cell(i)]
+
+    def _live(self, j: int) -> bool:
+        return self.joint[j] != LEFT
+
+    def _next_live(self, seats: list[str], after: int) -> str | None:
+        joint = self.joint
+        for j in range(after + 1, self.n_learners):
+            if joint[j] != LEFT:
+                return seats[j]
+        return None
+
+    def _propose(self, i: int, a: int) -> None:
+        self.proposals[i] = a
+        self._proposals_array[i] = a
+
+    def _answer(self, i: int, a: int) -> None:
+        if i < self._first_unsafe and not self._safe_answers(i)[a]:
+            self._first_unsafe = i  # possible only with enforce_safety=False: no later seat has a safe completion
+        self.answers[i] = a
+        self._answers_array[i] = a
+        masks = self._masks  # only the seats after this one depend on its answer
+        for j in range(i + 1, self.n_learners):
+            masks[j] = None
+
+    def _illegal(self, agent: str, a: int, mask: np.ndarray) -> ValueError:
+        what = ("the safe answers given the answers before it" if self._is_shield[agent] and self.enforce_safety
+                else "Enab_F(cell), the enabled actions")
+        return ValueError(
+            f"illegal move by {agent}: action {a} at joint state {self.joint}, t={self.t}, answers so far "
+            f"{self.answers[:self._index[agent]]} is not in {what} (action_mask {mask.tolist()}); it was not executed"
+        )
+
+    def _learner_observation(self, i: int, to_move: bool) -> Any:
+        agent = self.learners[i]
+        to_move = to_move and not (self.terminations.get(agent, True) or self.truncations[agent])
         cell = self.joint[i]
         if cell == LEFT:
             cell = self.last_cells[i]
-        k = self.n_learners
-        if not self._is_shield[agent]:
-            obs: dict[str, Any] = {
-                "observation": self._cell_scalars[cell],
-                "action_mask": self._enabled[cell].copy() if to_move else self._zero_mask.copy(),
-            }
-            if k > 1:
-                obs["joint"] = self._joint_array.copy()
-            return obs
+        obs: dict[str, Any] = {
+            "observation": self._cell_scalars[cell],
+            "action_mask": self._enabled[cell].copy() if to_move else self._zero_mask.copy(),
+        }
+        if self.n_learners > 1:
+            obs["joint"] = self._joint_array.copy()
+        return obs
+
+    def _shield_observation(self, i: int, to_move: bool) -> Any:
+        agent = self.shields[i]
+        to_move = to_move and not (self.terminations.get(agent, True) or self.truncations[agent])
+        cell = self.joint[i]
+        if cell == LEFT:
+            cell = self.last_cells[i]
         safe = self._safe_answers(i).copy()
         if not to_move:
             mask = self._zero_mask.copy()
@@ -382,24 +370,20 @@ class raw_multi_env(AECEnv):
         proposed = self.proposals[i]
         own = np.array((cell, 0 if proposed == LEFT else proposed, min(self.t, self.time_bound - 1)), dtype=np.int64)
         obs = {"observation": own, "action_mask": mask, "safe_mask": safe}
-        if k > 1:
+        if self.n_learners > 1:
             obs["joint"] = self._joint_array.copy()
             obs["proposals"] = self._proposals_array.copy()
             obs["answers"] = self._answers_array.copy()
         return obs
 
-    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
-        if not self._holds_arena:  # closed: take the world back (unless another game holds it now)
-            _claim(self, self._world)
-            self._holds_arena = True
-        options = dict(options or {})
+    def _start(self, seed: int | None, options: dict[str, Any]) -> dict[str, dict[str, Any]]:
         starts = options.pop("starts", None)
         if "start" in options and self.n_learners == 1:
             single = options.pop("start")
             starts = starts if single is None else (single,)
         if options:
             warnings.warn(f"k-learner shield game: ignoring unknown reset options {sorted(options)}; only 'starts' is read",
-                          stacklevel=2)
+                          stacklevel=3)
         joint, info = self.arena.reset(seed=seed, options=None if starts is None else {"starts": tuple(starts)})
         # Checked once here, and after every move: the masks read the joint state unchecked.
         joint = self._world.check_joint(joint) if hasattr(self._world, "check_joint") else tuple(int(c) for c in joint)
@@ -409,125 +393,21 @@ class raw_multi_env(AECEnv):
         self.joint, self.t = joint, t
         self._joint_array = np.array(joint, dtype=np.int64)
         self.last_cells = list(joint)
-        self._clear_moves()
-        self.last_step = None
-        self._outcome_rows = self._outcomes = None
-        self.cycles = 0
-        self.agents = list(self.possible_agents)
-        self.rewards = dict.fromkeys(self.agents, 0.0)
-        self._cumulative_rewards = dict.fromkeys(self.agents, 0.0)
-        self.terminations = dict.fromkeys(self.agents, False)
-        self.truncations = dict.fromkeys(self.agents, False)
-        self.infos = {name: {"state": joint[self._index[name]], "t": t, "joint": joint} for name in self.agents}
-        self._rewards_set = False
-        self._validate_cycle()
-        self.agent_selection = self.learners[0]
-        self._skip_agent_selection = None
+        self._new_cycle()
+        return {name: {"state": joint[self._index[name]], "t": t, "joint": joint} for name in self.possible_agents}
 
-    def _clear_moves(self) -> None:
-        """No proposal and no answer yet (a new cycle)."""
-        k = self.n_learners
-        self.proposals = [LEFT] * k
-        self.answers = [LEFT] * k
-        self._proposals_array = self._no_moves.copy()
-        self._answers_array = self._no_moves.copy()
-
-    def step(self, action: Any) -> None:
-        if self.joint is None:
-            raise ValueError("step() before reset(): the game has no state yet; call reset() first")
-        agent = self.agent_selection
-        if self.terminations[agent] or self.truncations[agent]:
-            self._was_dead_step(action)
-            return
-        i = self._index[agent]
-        shield = self._is_shield[agent]
-        # A plain int inside the seat's mask is legal; anything else gets the full check (and its error).
-        if shield:
-            safe = self._safe_answers(i)
-            if not (action.__class__ is int and 0 <= action < self.n_actions and (
-                    safe[action] if self.enforce_safety else self._enabled_rows[self._cell(i)][action])):
-                action = self._check_action(agent, action)
-        elif not (action.__class__ is int and 0 <= action < self.n_actions
-                  and self._enabled_rows[self._cell(i)][action]):
-            action = self._check_action(agent, action)
-        a = action
-        self._cumulative_rewards[agent] = 0.0
-        if self._rewards_set:  # the last step's rewards were accumulated once; they are not paid again
-            self.rewards = dict.fromkeys(self.agents, 0.0)
-            self._rewards_set = False
-        if not shield:
-            self.proposals[i] = a
-            self._proposals_array[i] = a
-            self.agent_selection = self._next_live(self.learners, i) or self._next_live(self.shields, -1)
-        else:
-            if not safe[a] and i < self._first_unsafe:
-                self._first_unsafe = i  # possible only with enforce_safety=False: no later seat has a safe completion
-            self.answers[i] = a
-            self._answers_array[i] = a
-            # Only the seats after this one depend on its answer.
-            masks = self._masks
-            for j in range(i + 1, self.n_learners):
-                masks[j] = None
-            following = self._next_live(self.shields, i)
-            if following is None:
-                self._execute()
-                self._accumulate_rewards()  # only an executed step pays rewards; the other moves pay nothing
-            else:
-                self.agent_selection = following
-        if self.render_mode == "human":
-            self.render()
-
-    def _next_live(self, seats: list[str], after: int) -> str | None:
-        """The first seat of ``seats`` after index ``after`` whose learner is still in the world."""
-        joint = self.joint
-        for j in range(after + 1, self.n_learners):
-            if joint[j] != LEFT:
-                return seats[j]
-        return None
-
-    def _check_action(self, agent: str, action: Any) -> int:
-        """The action as an int, or ValueError (an illegal move is never executed)."""
-        if action is None:
-            raise ValueError(f"{agent} must act now; None is only valid for a finished agent")
-        try:
-            a = operator.index(action)
-        except TypeError:
-            raise ValueError(f"{agent}'s action must be an integer, got {action!r}") from None
-        if not 0 <= a < self.n_actions:
-            raise ValueError(f"{agent}'s action {a} is outside 0..{self.n_actions - 1}")
-        i = self._index[agent]
-        if self._is_shield[agent] and self.enforce_safety:
-            mask = self._safe_answers(i)
-        else:
-            mask = self._enabled[self._cell(i)]
-        if not mask[a]:
-            what = ("the safe answers given the answers before it" if self._is_shield[agent] and self.enforce_safety
-                    else "Enab_F(cell), the enabled actions")
-            raise ValueError(
-                f"illegal move by {agent}: action {a} at joint state {self.joint}, t={self.t}, answers so far "
-                f"{self.answers[:self._index[agent]]} is not in {what} (action_mask {mask.tolist()}); it was not executed"
-            )
-        return int(a)
-
-    def _execute(self) -> None:
-        """Move the world with this cycle's answers, check the move, reward and record it."""
+    def _move(self) -> tuple[list[float], list[dict[str, Any] | None], list[bool], bool, dict[str, Any]]:
         joint, t = self.joint, self.t
         k = self.n_learners
         answers = self.answers
         applied = tuple(STOP if joint[i] == LEFT else answers[i] for i in range(k))
         proposed = tuple(self.proposals)
         world = self._world
-        if not self._holds_arena:
-            raise ValueError("step() on a closed game: its arena is no longer held; reset() takes it back")
         enforce = self.enforce_safety
         if enforce:
-            # Nothing is executed from a world that was reset or stepped behind the game's back.
             w_state, w_t = getattr(world, "state", joint), getattr(world, "t", t)
             if w_state is not None and (w_state != joint or w_t != t) and (tuple(w_state) != joint or int(w_t) != t):
-                raise PreconditionError(
-                    f"the arena is at joint state {None if w_state is None else tuple(w_state)}, t={w_t}, but the game is at "
-                    f"{joint}, t={t}: it was reset or stepped outside this game; nothing was executed"
-                )
+                self._check_in_sync(tuple(w_state), w_t, joint, t, "joint state", applied)
         # Every answer was in its safe mask given the answers before it: that is the joint action being safe.
         verified = self._first_unsafe == k
         next_joint, rewards, terminated, truncated, world_info = self.arena.step(applied)
@@ -539,14 +419,12 @@ class raw_multi_env(AECEnv):
         goals = world_info.get("goals", (False,) * k)
         if goals.__class__ is not tuple or not all(g.__class__ is bool for g in goals):
             goals = tuple(bool(g) for g in goals)
-        moves = self._move_rows
-        goal_cells = self._goals
-        if enforce and True in collisions:
-            raise PreconditionError(
-                f"learners {[i for i in range(k) if collisions[i]]} collided at t={t} after the safe joint action "
-                f"{applied} from {joint}: the controller's precondition (its model of the world) is broken"
-            )
         if enforce:
+            if True in collisions:
+                raise PreconditionError(
+                    f"learners {[i for i in range(k) if collisions[i]]} collided at t={t} after the safe joint action "
+                    f"{applied} from {joint}: the controller's precondition (its model of the world) is broken"
+                )
             live = [c for c in next_joint if c != LEFT]
             if len(next_joint) != k or len(set(live)) != len(live):  # the masks exclude it: the model is broken
                 raise PreconditionError(
@@ -555,24 +433,16 @@ class raw_multi_env(AECEnv):
                 )
         elif hasattr(world, "check_joint"):
             next_joint = world.check_joint(next_joint)  # the next cycle's masks read it unchecked
-        self.cycles += 1
-        if self.max_cycles is not None and self.cycles >= self.max_cycles:
-            truncated = True
-        truncated = bool(truncated)
-        rewards_now = dict.fromkeys(self.agents, 0.0)
-        outcomes: list[tuple | None] = []
-        ended = False  # some learner left or the game was truncated: its seats step out first
-        record = {
-            "t": t, "joint": joint, "next_joint": next_joint, "joint_proposed": proposed, "joint_applied": applied,
-            "collisions": collisions, "goals": goals, "verified_safe": verified,
-        }
-        penalty, cost = self.collision_penalty, self.intervention_cost
-        infos, terminations, truncations = self.infos, self.terminations, self.truncations
-        learners, shields, last_cells = self.learners, self.shields, self.last_cells
+        moves, goal_cells, last_cells = self._move_rows, self._goals, self.last_cells
+        infos: list[dict[str, Any] | None] = []
+        rewards_out: list[float] = []
+        left: list[bool] = []
         for i in range(k):
             cell = joint[i]
             if cell == LEFT:
-                outcomes.append(None)
+                infos.append(None)
+                rewards_out.append(0.0)
+                left.append(True)
                 continue
             arrival = moves[cell][applied[i]]
             now = next_joint[i]
@@ -585,53 +455,25 @@ class raw_multi_env(AECEnv):
                     "guarantee does not hold for it"
                 )
             after = now if now != LEFT else arrival
-            learner, shield = learners[i], shields[i]
-            intervened = applied[i] != proposed[i]
-            reward = float(rewards[i])
-            rewards_now[learner] = reward
-            rewards_now[shield] = (penalty if collisions[i] else 0.0) - (cost if intervened else 0.0)
-            info = {
+            infos.append({
                 "state": cell, "next_state": after, "t": t, "proposed": proposed[i], "applied": applied[i],
-                "intervened": intervened, "verified_safe": verified, "collision": collisions[i], "goal": goals[i],
-                "joint": joint, "next_joint": next_joint, "joint_proposed": proposed, "joint_applied": applied,
-            }
-            infos[learner] = info
-            infos[shield] = info.copy()
-            left = now == LEFT or bool(terminated[i])
-            if left:
-                terminations[learner] = terminations[shield] = ended = True
-            elif truncated:
-                truncations[learner] = truncations[shield] = ended = True
-            outcomes.append((cell, proposed[i], applied[i], reward, after, left, truncated and not left, t, info))
+                "intervened": applied[i] != proposed[i], "verified_safe": verified, "collision": collisions[i],
+                "goal": goals[i], "joint": joint, "next_joint": next_joint, "joint_proposed": proposed,
+                "joint_applied": applied,
+            })
+            rewards_out.append(float(rewards[i]))
+            left.append(now == LEFT or bool(terminated[i]))
             last_cells[i] = after
-        self.rewards = rewards_now
-        self._rewards_set = True
-        self.last_step = record
-        self._outcome_rows, self._outcomes = tuple(outcomes), None
+        record = {
+            "t": t, "joint": joint, "next_joint": next_joint, "joint_proposed": proposed, "joint_applied": applied,
+            "collisions": collisions, "goals": goals, "verified_safe": verified,
+        }
         self.joint = next_joint
         self._joint_array = np.array(next_joint, dtype=np.int64)
         self.t = int(world_info.get("t", t + 1))
-        self._clear_moves()
-        self._validate_cycle()
-        first = self._next_live(self.learners, -1)
-        self.agent_selection = first if first is not None else self.learners[0]
-        if ended:  # earlier finished seats have all stepped out before this cycle could be played
-            self._deads_step_first()
+        return rewards_out, infos, left, bool(truncated), record
 
     # -- rendering -----------------------------------------------------------
-    def render(self) -> str | None:
-        """The current frame: the map with every learner, the pending proposals and answers or the last step."""
-        if self.render_mode is None:
-            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='ansi'")
-            return None
-        if self.joint is None:
-            raise RuntimeError("render() called before reset()")
-        text = self.render_ansi()
-        if self.render_mode == "human":
-            print(text, end="")
-            return None
-        return text
-
     def render_ansi(self) -> str:
         """Text frame: the arena's map (when it draws one), then this cycle's moves or the last step's."""
         world = self._world
@@ -651,27 +493,6 @@ class raw_multi_env(AECEnv):
                      f"{_names(names, step['joint_applied'])}{'' if step['verified_safe'] else ' (NOT safe)'}"
                      f"{' COLLISION ' + str([i for i, c in enumerate(step['collisions']) if c]) if any(step['collisions']) else ''}\n")
         return text
-
-    def close(self) -> None:
-        """Release the world, so that another game may be built over it."""
-        if getattr(self, "_holds_arena", False):
-            _release(self, self._world)
-            self._holds_arena = False
-
-    def __copy__(self) -> "raw_multi_env":
-        raise ValueError(
-            "copy.copy(game) would give two games over one arena object; "
-            "copy.deepcopy(game) or pickle copies the arena with the game"
-        )
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        # deepcopy and unpickling: the copy holds its own copy of the world.
-        self.__dict__.update(state)
-        if self.__dict__.get("_holds_arena"):
-            _claim(self, self._world)
-
-    def __str__(self) -> str:
-        return self.metadata["name"]
 
 
 def _names(names: tuple[str, ...], actions: Sequence[int]) -> str:

@@ -265,6 +265,20 @@ def test_play_multi_tells_each_learner_its_own_outcome(controllers):
     assert [(r.joint, r.applied) for r in trace] == [(r.joint, r.applied) for r in again]
 
 
+def test_the_two_player_game_and_the_k_learner_game_are_one_loop():
+    """raw_env and raw_multi_env run ShieldGame's loop; each gives only its seat world (observations, masks, move)."""
+    from shieldgame.game import ShieldGame
+
+    for name in ("observe", "reset", "step", "_execute", "_check_action", "_check_in_sync", "render", "close",
+                 "__copy__", "__setstate__", "last_outcomes"):
+        assert getattr(shieldgame.raw_env, name) is getattr(ShieldGame, name), name
+        assert getattr(raw_multi_env, name) is getattr(ShieldGame, name), name
+    world = MultiGridArena("1...\n.X.a\n")
+    single, multi = shieldgame.raw_env(world.learner_arena(0)), raw_multi_env(world)
+    assert isinstance(single, ShieldGame) and isinstance(multi, ShieldGame)
+    assert single.learners == multi.learners == ["learner"] and single.shields == multi.shields == ["shield"]
+
+
 @settings(max_examples=20)
 @given(seed=st.integers(0, 2**16))
 def test_one_learner_game_plays_as_the_two_player_game(seed):
