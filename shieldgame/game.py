@@ -139,6 +139,7 @@ checks against the model); :class:`ShieldGame`'s docstring lists the hooks.
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import math
 import operator
@@ -179,6 +180,18 @@ _UNBOUNDED_T = 2**31 - 1
 # Which game holds which arena object (keyed by the arena's id): weak, so a game
 # that is garbage-collected frees its arena without being closed.
 _HOLDERS: "weakref.WeakValueDictionary[int, raw_env]" = weakref.WeakValueDictionary()
+
+
+# Outcome is a frozen dataclass: its __init__ sets each of its nine fields through object.__setattr__.
+# The game makes one per learner and step, so it fills the instance's fields directly (the same object).
+_OUTCOME_FIELDS = tuple(f.name for f in dataclasses.fields(Outcome))
+
+
+def _outcome(row: tuple) -> Outcome:
+    """``Outcome(*row)``, without the frozen dataclass's per-field setattr."""
+    outcome = object.__new__(Outcome)
+    outcome.__dict__.update(zip(_OUTCOME_FIELDS, row))
+    return outcome
 
 
 def _claim(game: "raw_env", arena: Any) -> None:
@@ -335,7 +348,7 @@ class ShieldGame(AECEnv):
         self.last_step: dict[str, Any] | None = None
         # The last executed step as each learner is told it: the fields of each Outcome, made into
         # Outcome objects only when read (last_outcomes); many loops never read them.
-        self._outcome_rows: tuple[tuple | None, ...] | None = None
+        self._outcome_rows: list[tuple | None] | None = None
         self._outcomes: tuple[Outcome | None, ...] | None = None
         #: executed cycles since the last reset
         self.cycles = 0
@@ -359,7 +372,7 @@ class ShieldGame(AECEnv):
         """The last executed step as each learner is told it (an Outcome per learner, None for one that had
         left; None before the first step)."""
         if self._outcomes is None and self._outcome_rows is not None:
-            self._outcomes = tuple(None if row is None else Outcome(*row) for row in self._outcome_rows)
+            self._outcomes = tuple(None if row is None else _outcome(row) for row in self._outcome_rows)
         return self._outcomes
 
     # -- AEC API -------------------------------------------------------------
@@ -481,38 +494,34 @@ class ShieldGame(AECEnv):
         if not self._holds_arena:
             raise ValueError("step() on a closed game: its arena is no longer held; reset() takes it back")
         rewards, infos, left, truncated, record = self._move()
-        k = self.n_learners
-        self.cycles += 1
-        if self.max_cycles is not None and self.cycles >= self.max_cycles:
+        self.cycles = cycles = self.cycles + 1
+        if self.max_cycles is not None and cycles >= self.max_cycles:
             truncated = True  # PettingZoo's max_cycles: every seat has acted max_cycles times
         rewards_now = dict.fromkeys(self.agents, 0.0)
         penalty, cost = self.collision_penalty, self.intervention_cost
-        seat_infos, terminations, truncations = self.infos, self.terminations, self.truncations
-        learners, shields = self.learners, self.shields
+        seat_infos, learners, shields = self.infos, self.learners, self.shields
         rows: list[tuple | None] = []
         ended = False  # some learner left or the game was truncated: its seats step out first
-        for i in range(k):
-            info = infos[i]
+        for i, info in enumerate(infos):
             if info is None:  # the learner had left before this step
                 rows.append(None)
                 continue
-            learner, shield = learners[i], shields[i]
-            reward = rewards[i]
+            learner, shield, reward, gone = learners[i], shields[i], rewards[i], left[i]
             rewards_now[learner] = reward
             rewards_now[shield] = (penalty if info["collision"] else 0.0) - (cost if info["intervened"] else 0.0)
             seat_infos[learner] = info.copy()
             seat_infos[shield] = info.copy()
-            gone = left[i]
             if gone:
-                terminations[learner] = terminations[shield] = ended = True
+                self.terminations[learner] = self.terminations[shield] = ended = True
             elif truncated:
-                truncations[learner] = truncations[shield] = ended = True
+                self.truncations[learner] = self.truncations[shield] = ended = True
             rows.append((info["state"], info["proposed"], info["applied"], reward, info["next_state"], gone,
                          truncated and not gone, info["t"], info))
         self.rewards = rewards_now
         self._rewards_set = True
         self.last_step = record
-        self._outcome_rows, self._outcomes = tuple(rows), None
+        self._outcome_rows, self._outcomes = rows, None
+        k = self.n_learners
         self.proposals = [LEFT] * k
         self.answers = [LEFT] * k
         self._new_cycle()
@@ -728,8 +737,13 @@ class raw_env(ShieldGame):
     @property
     def last_outcome(self) -> Outcome | None:
         """The last executed step as the players are told it (None before the first one)."""
-        outcomes = self.last_outcomes
-        return None if outcomes is None else outcomes[0]
+        outcomes = self._outcomes
+        if outcomes is None:  # last_outcomes, for the one learner (read after every step by the episode loops)
+            rows = self._outcome_rows
+            if rows is None:
+                return None
+            outcomes = self._outcomes = (_outcome(rows[0]),)
+        return outcomes[0]
 
     # -- masks -------------------------------------------------------------
     def safe_mask(self) -> np.ndarray:
