@@ -321,6 +321,12 @@ class PredictiveShield:
         if self._one_call_ok:
             self._warm_up_one_call()
 
+    def __getstate__(self) -> dict[str, Any]:
+        # A copy draws from its own generator: the C entry points of this one's are not copied.
+        state = dict(self.__dict__)
+        state["_handle"] = None
+        return state
+
     @property
     def last_plan(self) -> PlanResult | None:
         """The last planning phase (None before the first), for inspection.

@@ -955,6 +955,13 @@ class OneCallWorkspace:
         self.generator: np.random.Generator | None = None  # whose entry points the array holds (kept alive here)
         self.lock: Any = None
 
+    def __getstate__(self) -> dict[str, Any]:
+        # A copy (deepcopy, pickle) must not draw through the original generator's
+        # addresses, and a lock does not pickle: the copy takes its generator anew.
+        state = dict(self.__dict__)
+        state["generator"] = state["lock"] = None
+        return state
+
     def use(self, rng: Any) -> bool:
         """Draw from ``rng`` from now on; False if it is not a numpy Generator (the caller decides step by step)."""
         handle = generator_handle(rng)

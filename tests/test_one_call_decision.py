@@ -334,3 +334,19 @@ def test_a_refused_decision_leaves_the_last_plan_as_it_was():
         one_call.decide(other, other_proposed, 0)
     model.next_state[other, :] = ctrl.model.successors[other, :, 0]
     assert _plans_equal(one_call.last_plan, steps.last_plan)  # copied out of the workspace only now, intact
+
+
+def test_a_copied_shield_draws_from_its_own_generator():
+    """deepcopy and pickle copy the generator; the copy must not draw through the original's addresses."""
+    import copy
+    import pickle
+
+    ctrl, model, q = _obstacle()
+    shield = PredictiveShield(ctrl, TableLearner(q, model), PredictiveConfig(horizon=2, epsilon=0.5, seed=3))
+    state, proposed = _planning_case(shield, ctrl)
+    shield.decide(state, proposed, 0)  # the workspace now holds this generator's entry points
+    copies = [copy.deepcopy(shield), pickle.loads(pickle.dumps(shield))]
+    expected = [shield.decide(state, proposed, 0) for _ in range(10)]
+    for twin in copies:
+        assert [twin.decide(state, proposed, 0) for _ in range(10)] == expected  # same stream, its own
+        assert twin.rng.bit_generator.state == shield.rng.bit_generator.state
