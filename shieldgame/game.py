@@ -509,7 +509,9 @@ class ShieldGame(AECEnv):
             learner, shield, reward, gone = learners[i], shields[i], rewards[i], left[i]
             rewards_now[learner] = reward
             rewards_now[shield] = (penalty if info["collision"] else 0.0) - (cost if info["intervened"] else 0.0)
-            seat_infos[learner] = info.copy()
+            # Each seat's info is its own dict (the shared observation adds its masks to them); the
+            # learner keeps the one the world made unless that is also the step record.
+            seat_infos[learner] = info.copy() if info is record else info
             seat_infos[shield] = info.copy()
             if gone:
                 self.terminations[learner] = self.terminations[shield] = ended = True
