@@ -308,13 +308,14 @@ class PredictiveShield:
             self._planning_horizon, config.planner, config.planning_steps, config.alpha, config.gamma,
             config.epsilon, config.tolerance, config.max_sweeps,
         )
-        # Compiled now, not in the first decision: decisions are timed (diagnostics["seconds"]).
-        warm_up(controller, learner.model, self._planning_horizon, config.planner)
         # The whole decision in one compiled call (check, window, backups, choice) where the
         # controller is the exact one with an action-index fallback (its a_safe tables are
         # per layer and never change) and the learner has a Q-table; see decide.
         self._one_call_ok = (self._one_call and config.planning == "compiled" and type(controller) is SafetyController
                              and isinstance(controller.fallback, (int, np.integer)))
+        # Compiled now, not in the first decision: decisions are timed (diagnostics["seconds"]).
+        # (A shield that decides in one call does not compile the two-call decision.)
+        warm_up(controller, learner.model, self._planning_horizon, config.planner, two_calls=not self._one_call_ok)
         self._workspace = OneCallWorkspace(self._settings, config.horizon)
         self._checked: tuple | None = None  # the arrays last checked for the one call, by identity
         self._converged = config.planner == "converged"

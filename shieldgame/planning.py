@@ -1022,15 +1022,17 @@ def convergence_of(sweeps: int, backups: int, change: float, tolerance: float, g
     return _convergence(sweeps, backups, change, tolerance, gamma)
 
 
-def warm_up(controller: Any, model: Any, horizon: int, planner: str = "sampler") -> None:
+def warm_up(controller: Any, model: Any, horizon: int, planner: str = "sampler", two_calls: bool = True) -> None:
     """Compile the loops a planning decision runs, for these arrays' types, on scratch data.
 
     numba compiles a loop at its first call (about 15 s for all of them on a
     fresh install, a fraction of a second when its on-disk cache is warm); a
     shield calls this when it is built, so no decision it times pays for
     compilation. ``planner`` is the shield's (``"sampler"``: :func:`plan_compiled`,
-    ``"converged"``: :func:`plan_converged`). Nothing of ``controller`` or
-    ``model`` is changed.
+    ``"converged"``: :func:`plan_converged`); ``two_calls`` compiles the
+    verified-safe check followed by :func:`plan_and_choose` too (a shield
+    that decides in :func:`one_call_kernel` compiles that itself). Nothing of
+    ``controller`` or ``model`` is changed.
     """
     domain = np.flatnonzero(controller.allowed_table(0).any(axis=1))
     if len(domain) == 0:  # nothing is safe: the shield will refuse every start, and never plan
@@ -1047,7 +1049,7 @@ def warm_up(controller: Any, model: Any, horizon: int, planner: str = "sampler")
         plan_converged(q_w, scratch, controller, model, 0.99, 1.0, 1)
     else:
         plan_compiled(q_w, scratch, np.zeros(1, dtype=np.int64), controller, model, 0.1, 0.99)
-    if controller.n_states * controller.n_actions <= MAX_BOUND:  # the one-call decision on a Q-table
+    if two_calls and controller.n_states * controller.n_actions <= MAX_BOUND:  # check, then plan_and_choose
         scratch_rng = np.random.default_rng(0)  # its own generator: the shield's draws are not touched
         settings = PlanningSettings(int(horizon), planner, 1, 0.1, 0.99, 0.0, 1.0, 1)
         plan_and_choose(values, controller, model, state, 0, settings, scratch_rng, generator_handle(scratch_rng))
