@@ -29,6 +29,11 @@ STRUCTURES = ("centralized", "factored")
 def corridor_learners():
     """Dyna-Q learners trained alone on their own routes of multi-corridor (greedy, the model keeps learning)."""
     world = arenas.make_multi("multi-corridor", max_steps=100)
+    return world, _trained_alone(world)
+
+
+def _trained_alone(world):
+    """One Dyna-Q learner per seat, trained alone on its own route (greedy after, the model keeps learning)."""
     learners = []
     for i in range(world.n_learners):
         alone = world.learner_arena(i)
@@ -36,7 +41,7 @@ def corridor_learners():
         learner.train(alone)
         learner.training = False
         learners.append(learner)
-    return world, learners
+    return learners
 
 
 def _seat(game, agent):
@@ -148,13 +153,7 @@ def test_converged_seats_take_four_learners_through_the_crossroads(structure):
     symmetry; docs/multi-agent.md.)
     """
     world = arenas.make_multi("multi-crossroads", max_steps=100)
-    learners = []
-    for i in range(world.n_learners):
-        alone = world.learner_arena(i)
-        learner = DynaQ.for_arena(alone, seed=i)
-        learner.train(alone)
-        learner.training = False
-        learners.append(learner)
+    learners = _trained_alone(world)
     controller = controller_for(world, structure)
     shields = predictive_shields(controller, world, learners, PredictiveConfig(horizon=1, planner="converged"), seed=0)
     game = raw_multi_env(world, controller=controller)
