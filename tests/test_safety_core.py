@@ -321,7 +321,7 @@ def test_controller_bad_input():
 
 @pytest.mark.parametrize("action", [-1, 2, 99])
 def test_a_safe_rejects_out_of_range_actions(action):
-    """An out-of-range proposal is bad input (issue 2, DESIGN: nothing fails silently), not a silent fallback."""
+    """An out-of-range proposal is bad input (DESIGN: nothing fails silently), not a silent fallback."""
     ctrl = SafetyController(_model(SET_VALUED), SafetySpec.static(np.array([True, True, False, True])), fallback=0)
     with pytest.raises(ValueError, match=rf"action {action} is not an action index in 0\.\.1"):
         ctrl.a_safe(0, action, 0)

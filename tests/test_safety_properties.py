@@ -1,4 +1,4 @@
-"""Property tests of the safety core (issue 2): shielded runs never visit an
+"""Property tests of the safety core: shielded runs never visit an
 unsafe state, the controller is the maximal one, Reach/Reach-bar agree with
 breadth-first search, and is_verified_safe agrees with the paper's pseudo-code.
 

@@ -1,4 +1,4 @@
-"""dom(C_t) against the Storm model checker (issue 2).
+"""dom(C_t) against the Storm model checker.
 
 Each model is written as a PRISM MDP: the state ``s`` and a time counter
 ``k`` in 0..T that saturates at T (the product with the specification's
