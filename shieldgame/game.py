@@ -552,12 +552,6 @@ class ShieldGame(AECEnv):
             return None
         return text
 
-    def render_ansi(self) -> str:
-        raise NotImplementedError
-
-    def render_rgb(self) -> np.ndarray:
-        raise NotImplementedError
-
     # -- holding the arena -----------------------------------------------------
     def close(self) -> None:
         """Release the arena, so that another game may be built over it (rendering holds no window)."""
