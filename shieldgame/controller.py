@@ -53,7 +53,7 @@ def _first_argmax(values: np.ndarray, s: int) -> int:
 
 
 @numba.njit(cache=True)
-def _frontier_slot(keys: np.ndarray, key: int) -> int:
+def hash_slot(keys: np.ndarray, key: int) -> int:
     """The slot of ``key`` in the open-addressing set ``keys`` (-1 marks a free slot): where it is or would go."""
     mask = keys.shape[0] - 1
     i = key & mask
@@ -119,7 +119,7 @@ def verified_safe_core(
                 s2 = successors[s, a, k]
                 if s2 < 0:
                     continue
-                slot = _frontier_slot(keys, step_key + s2)
+                slot = hash_slot(keys, step_key + s2)
                 if keys[slot] != -1:
                     continue
                 keys[slot] = step_key + s2
@@ -132,7 +132,7 @@ def verified_safe_core(
                 if 2 * count > keys.shape[0]:  # at most half full: short probes
                     keys = np.full(4 * keys.shape[0], -1, dtype=np.int64)
                     for q in range(end, count):  # only the next step's keys are looked up again
-                        keys[_frontier_slot(keys, step_key + frontier[q])] = step_key + frontier[q]
+                        keys[hash_slot(keys, step_key + frontier[q])] = step_key + frontier[q]
         start = end
     return 1
 

@@ -47,7 +47,7 @@ import numba
 import numpy as np
 
 from shieldgame.bitgen import MAX_BOUND, GeneratorHandle, bounded, generator_handle, uniform
-from shieldgame.controller import verified_safe_core
+from shieldgame.controller import hash_slot, verified_safe_core
 from shieldgame.kernel_args import ModelArrays, kernel_array, model_arrays
 
 from shieldgame.protocol import Agent, LEARNER, SHIELD
@@ -64,16 +64,6 @@ __all__ = [
 # compiled kernels
 # ---------------------------------------------------------------------------
 @numba.njit(cache=True)
-def _slot(keys: np.ndarray, s: int) -> int:
-    """The slot of ``s`` in the open-addressing set ``keys`` (-1 marks a free slot): where it is or would go."""
-    mask = keys.shape[0] - 1
-    i = s & mask
-    while keys[i] != -1 and keys[i] != s:
-        i = (i + 1) & mask
-    return i
-
-
-@numba.njit(cache=True)
 def reach_window(successors: np.ndarray, state: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
     """Reach-bar_F(state, horizon) by breadth-first search: (sorted states, their distances).
 
@@ -89,7 +79,7 @@ def reach_window(successors: np.ndarray, state: int, horizon: int) -> tuple[np.n
     keys = np.full(128, -1, dtype=np.int64)
     order = np.empty(64, dtype=np.int64)
     dist = np.empty(64, dtype=np.int64)
-    keys[_slot(keys, state)] = state
+    keys[hash_slot(keys, state)] = state
     order[0] = state
     dist[0] = 0
     count = 1
@@ -108,7 +98,7 @@ def reach_window(successors: np.ndarray, state: int, horizon: int) -> tuple[np.n
                 if s2 >= n_states:
                     raise ValueError("the safety model's successor " + str(s2) + " of (" + str(s) + ", " + str(a)
                                      + ") is outside 0.." + str(n_states - 1))
-                i = _slot(keys, s2)
+                i = hash_slot(keys, s2)
                 if keys[i] == s2:
                     continue
                 keys[i] = s2
@@ -125,7 +115,7 @@ def reach_window(successors: np.ndarray, state: int, horizon: int) -> tuple[np.n
                 if 2 * count > keys.shape[0]:  # keep it at most half full: short probes
                     keys = np.full(2 * keys.shape[0], -1, dtype=np.int64)
                     for r in range(count):
-                        keys[_slot(keys, order[r])] = order[r]
+                        keys[hash_slot(keys, order[r])] = order[r]
     if count > 64:
         by_state = np.argsort(order[:count])
         return order[by_state], dist[by_state]
