@@ -352,20 +352,28 @@ def _random_model(rng, n_states: int, n_actions: int, successors: np.ndarray):
     return model
 
 
-@settings(max_examples=60, deadline=None)
-@given(grid=grid_maps(), data=st.data())
-def test_plan_kernel_matches_the_per_sample_loop(grid, data):
-    from shieldgame.planning import plan_compiled, window
-
+def planning_case(grid, data):
+    """(controller, rng, model, s, t, N) for a planning window at a state of dom(C_t); None if dom(C_t) is empty."""
     ctrl = grid_controller(grid)
     rng = np.random.default_rng(data.draw(st.integers(0, 2**31 - 1)))
     model = _random_model(rng, ctrl.n_states, ctrl.n_actions, ctrl.model.successors)
     t = data.draw(st.integers(0, ctrl.horizon + 1))
     dom = np.flatnonzero(ctrl.domain(t))
     if len(dom) == 0:
-        return
+        return None
     s = int(data.draw(st.sampled_from(dom.tolist())))
-    n = data.draw(st.integers(0, 4))
+    return ctrl, rng, model, s, t, data.draw(st.integers(0, 4))
+
+
+@settings(max_examples=60, deadline=None)
+@given(grid=grid_maps(), data=st.data())
+def test_plan_kernel_matches_the_per_sample_loop(grid, data):
+    from shieldgame.planning import plan_compiled, window
+
+    case = planning_case(grid, data)
+    if case is None:
+        return
+    ctrl, rng, model, s, t, n = case
     win = window(ctrl, model, s, t, n)
     if win.n_pairs == 0:
         return
@@ -382,15 +390,10 @@ def test_plan_kernel_matches_the_per_sample_loop(grid, data):
 def test_window_parts_match_full_masks(grid, data):
     from shieldgame.planning import window_parts
 
-    ctrl = grid_controller(grid)
-    rng = np.random.default_rng(data.draw(st.integers(0, 2**31 - 1)))
-    model = _random_model(rng, ctrl.n_states, ctrl.n_actions, ctrl.model.successors)
-    t = data.draw(st.integers(0, ctrl.horizon + 1))
-    dom = np.flatnonzero(ctrl.domain(t))
-    if len(dom) == 0:
+    case = planning_case(grid, data)
+    if case is None:
         return
-    s = int(data.draw(st.sampled_from(dom.tolist())))
-    n = data.draw(st.integers(0, 4))
+    ctrl, rng, model, s, t, n = case
     win, extra, rows_n1, rows_extra = window_parts(ctrl, model, s, t, n)
     reach_n = reach_bar_full(ctrl.model, s, n)
     reach_n1 = np.flatnonzero(reach_bar_full(ctrl.model, s, n + 1))

@@ -20,7 +20,7 @@ from shieldgame.agents import PredictiveConfig, PredictiveShield
 from shieldgame.bitgen import MAX_BOUND, bounded, generator_handle, uniform
 from shieldgame.planning import LocalQ, PlanResult, Window, window_by_masks, window_parts
 from tests.strategies import grid_controller, grid_maps
-from tests.test_fast_paths import _random_model
+from tests.test_fast_paths import _random_model, planning_case
 
 import numba
 
@@ -63,15 +63,10 @@ def test_bounds_outside_the_32_bit_path_are_refused():
 @settings(max_examples=60, deadline=None)
 @given(grid=grid_maps(), data=st.data())
 def test_the_reference_window_is_the_compiled_one(grid, data):
-    ctrl = grid_controller(grid)
-    rng = np.random.default_rng(data.draw(st.integers(0, 2**31 - 1)))
-    model = _random_model(rng, ctrl.n_states, ctrl.n_actions, ctrl.model.successors)
-    t = data.draw(st.integers(0, ctrl.horizon + 1))
-    dom = np.flatnonzero(ctrl.domain(t))
-    if len(dom) == 0:
+    case = planning_case(grid, data)
+    if case is None:
         return
-    s = int(data.draw(st.sampled_from(dom.tolist())))
-    n = data.draw(st.integers(0, 4))
+    ctrl, rng, model, s, t, n = case
     compiled, by_masks = window_parts(ctrl, model, s, t, n), window_by_masks(ctrl, model, s, t, n)
     for name in Window._fields:
         assert np.array_equal(getattr(compiled.window, name), getattr(by_masks.window, name)), name
