@@ -30,8 +30,9 @@ FORBIDDEN = {
 def _modules() -> dict[str, Path]:
     out = {}
     for folder, package in PACKAGES.items():
-        for path in sorted((ROOT / folder).glob("*.py")):
-            out[package if path.stem == "__init__" else f"{package}.{path.stem}"] = path
+        for path in sorted((ROOT / folder).rglob("*.py")):  # subpackages too (``scripts/bench/``)
+            parts = path.relative_to(ROOT / folder).with_suffix("").parts
+            out[".".join((package, *(parts[:-1] if parts[-1] == "__init__" else parts)))] = path
     return out
 
 
@@ -117,4 +118,5 @@ def test_the_checker_sees_a_planted_cycle_and_resolves_imports() -> None:
     assert len(cycles) == 1 and set(cycles[0]) == {"shieldgame.arenas.grid", "shieldgame.arenas.render"}
     assert "shieldgame.arenas.grid" in GRAPH["shieldgame.arenas"]  # ``from .grid import ...`` resolved
     assert "shieldgame.protocol" in GRAPH["shieldgame.play"]
-    assert "shieldgame.arenas" in GRAPH["shieldgame.scripts.bench"]  # ``from shieldgame import arenas``
+    assert "shieldgame.arenas" in GRAPH["shieldgame.scripts.bench.fixtures"]  # ``from shieldgame import arenas``
+    assert "shieldgame.scripts.bench.training" in GRAPH["shieldgame.scripts.bench"]  # ``from . import training``
