@@ -1,6 +1,6 @@
 """The fast paths give the same answers as the straightforward full-mask code they replace.
 
-Equality only, never timing (timings live in ``scripts/bench.py``). Each
+Equality only, never timing (timings live in ``scripts/bench/``). Each
 reference below is the previous implementation, kept here verbatim in spirit:
 world-sized boolean masks pushed forward by ``post``.
 """

@@ -312,6 +312,19 @@ def test_bench_sections_merge_into_the_results_file(tmp_path, monkeypatch) -> No
     assert data["someone-elses-section"] == {"x": 1} and data["tiny"]["value"] == 1.5
 
 
+def test_bench_sections_run_in_module_order_then_definition_order() -> None:
+    """The package imports its section modules in any order; SECTIONS follows SECTION_MODULES, then each module's lines."""
+    import inspect
+
+    from shieldgame.scripts import bench
+
+    place = {module.__name__: i for i, module in enumerate(bench.SECTION_MODULES)}
+    found = [(place.get(fn.__module__, len(place)), inspect.getsourcelines(fn)[1]) for fn in bench.SECTIONS.values()]
+    assert len(bench.SECTIONS) >= len(place) + 1 and found == sorted(found)
+    assert {fn.__module__ for fn in bench.SECTIONS.values()} == {*place, bench.__name__}  # every module has one
+    assert list(bench.SECTIONS)[0] == "dyna-q-training" and list(bench.SECTIONS)[-1] == "sweep"
+
+
 def test_deployment_copy_is_greedy_and_independent():
     from shieldgame.agents import deployment_copy
 

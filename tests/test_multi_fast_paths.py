@@ -1,6 +1,6 @@
 """The k-learner fast paths give the answers of the checked, straightforward code they replace.
 
-Equality only, never timing (timings live in ``scripts/bench.py``). The
+Equality only, never timing (timings live in ``scripts/bench/``). The
 references are the previous implementations: the factored mask as a loop over
 the actions with the other learners' cells in a set, every earlier answer
 re-checked from scratch; the generic per-element validators.

@@ -1,6 +1,6 @@
 """The shielded view's fast paths do what the general code they stand in for does.
 
-Equality only, never timing (timings live in ``scripts/bench.py``):
+Equality only, never timing (timings live in ``scripts/bench/``):
 ``FallbackShield.act_on`` answers as ``controller.a_safe``;
 ``raw_env.step_cycle`` leaves the game (and raises) exactly as the two AEC
 half-steps do; the grid arena's step is its dynamics' step; a shield whose
