@@ -34,7 +34,7 @@ def _record(into: tuple[list[float], list[float]], wall: float, cpu: int) -> Non
 
 
 def _time_acts(shield: Any, observations: list[dict[str, Any]], seed: int, into: Timed | None) -> None:
-    """Wall and CPU time of ``shield.act`` on each observation (reseeded with ``seed``); kept in ``into`` unless None."""
+    """Wall and CPU time of ``shield.act`` on each observation (reseeded with ``seed``), into ``into`` if given."""
     shield.reset(seed=seed)
     for obs in observations:
         cpu, start = time.thread_time_ns(), time.perf_counter()
@@ -135,9 +135,9 @@ def bench_decision_glue(quick: bool) -> dict[str, Any]:
     for key, shield in shields.items():
         shield.reset(seed=0)
         decided[key] = [shield.decide(s, a, 0)[0] for s, a in cases]
-    rows = [{"path": key, "planning": stats_us(timed[key]["planned"][0]), "verified_safe": stats_us(timed[key]["fast"][0]),
-             "planning_cpu": stats_us(timed[key]["planned"][1]), "verified_safe_cpu": stats_us(timed[key]["fast"][1])}
-            for key in timed]
+    rows = [{"path": key, "planning": stats_us(timed[key]["planned"][0]),
+             "verified_safe": stats_us(timed[key]["fast"][0]), "planning_cpu": stats_us(timed[key]["planned"][1]),
+             "verified_safe_cpu": stats_us(timed[key]["fast"][1])} for key in timed]
     return {"world": "paper-obstacle/test", "N": 2, "K": 3000, "cases_each": each, "rounds": rounds,
             "same_decisions": decided["one call"] == decided["step by step"],
             "load_average_1min": [load_before, os.getloadavg()[0]], "targets": _glue_targets(rows),

@@ -1,4 +1,4 @@
-"""Deployment and synthesis in the paper's worlds: ``deployment`` (whole shielded episodes, Table II's per-step figure) and ``controller-synthesis``."""
+"""``deployment`` (whole shielded episodes: Table II's per-step figure) and ``controller-synthesis``."""
 
 from __future__ import annotations
 

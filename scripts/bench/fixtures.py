@@ -1,4 +1,4 @@
-"""The worlds and learners the sections measure: open grids, gated and multi-learner maps, slippery lakes, Dyna-Q learners."""
+"""The worlds and learners measured: open, gated and multi-learner grids, slippery lakes, Dyna-Q learners."""
 
 from __future__ import annotations
 

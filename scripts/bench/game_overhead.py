@@ -1,4 +1,4 @@
-"""Game overhead, measured like ``pettingzoo.test.performance_benchmark``: ``game-overhead`` and ``pettingzoo-performance``."""
+"""Game overhead as PettingZoo's ``performance_benchmark`` times it: ``game-overhead``, ``pettingzoo-performance``."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The ``gated-world`` section: planning decisions and memory in a world whose gates open late, small map against very large."""
+"""The ``gated-world`` section: planning decisions and memory where gates open late, a small map against a huge one."""
 
 from __future__ import annotations
 

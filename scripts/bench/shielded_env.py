@@ -77,8 +77,8 @@ def _mask_view_steps(actions: list[int], rounds: int, train_options: dict[str, A
 
     per_step: dict[str, list[float]] = {name: [] for name in ("shielded", "unshielded")}
     for _ in range(rounds):
-        per_step["shielded"].append(view_steps(make_shielded_env("paper-obstacle", "fallback", **train_options), actions)[0])
-        per_step["unshielded"].append(view_steps(make_shielded_env("paper-obstacle", None, **train_options), actions)[0])
+        for name, shield in (("shielded", "fallback"), ("unshielded", None)):
+            per_step[name].append(view_steps(make_shielded_env("paper-obstacle", shield, **train_options), actions)[0])
     return {name: 1e6 * statistics.median(v) for name, v in per_step.items()}
 
 
