@@ -14,7 +14,8 @@ same in every phase) is all it takes to add one; :func:`names` and
 | ``paper-obstacle`` | 7x7 | 1-3, 8-10            | 47   | hazards in cells 23-26         |
 | ``paper-gate``     | 6x6 | 3-5, 9-11            | 34   | gate in cell 16 closed for t<3 |
 
-See :mod:`shieldgame.arenas.grid` for the map format, spaces, rewards and termination.
+See :mod:`shieldgame.arenas.map_format` for the map format and :mod:`shieldgame.arenas.grid`
+for the spaces, rewards and termination.
 
 Worlds shared by several learners (:mod:`shieldgame.arenas.multi`) are map files
 in ``arenas/maps/multi/``: :func:`multi_names` lists them, :func:`make_multi`
@@ -67,16 +68,10 @@ from .dynamics import (
     greedy_rollout,
     tabular_dynamics_of,
 )
-from .grid import (
-    LEGEND,
-    GridArena,
-    GridLayout,
-    cell_to_paper,
-    optimal_path,
-    optimal_steps,
-    paper_to_cell,
-    parse_map,
-)
+from .grid import GridArena
+from .layout import LEGEND, GridLayout, cell_to_paper, paper_to_cell
+from .map_format import parse_map
+from .paths import optimal_path, optimal_steps
 from .multi import MultiGridArena, MultiLayout, parse_multi_map, random_multi_map
 
 __all__ = [

@@ -5,21 +5,11 @@ read from an ASCII map. It also implements the :class:`arenas.base.SafetyRelevan
 protocol, so the safety core can build the paper's model F and safe sets S_t
 from it without knowing anything about grids.
 
-## Map legend
-
-| symbol | cell  | meaning                                                  |
-|--------|-------|----------------------------------------------------------|
-| ``.``  | free  |                                                          |
-| ``S``  | start | a free cell that ``reset`` may draw as the initial state |
-| ``G``  | goal  | reaching it ends the episode with the goal bonus         |
-| ``X``  | hazard| entering it is a collision and ends the episode          |
-| ``D``  | gate  | a hazard while closed (``t < gate_open``), free after    |
-| ``#``  | wall  | blocks movement; bumping into it is not a collision      |
-
-A map file may start with header lines: ``;`` starts a comment and
-``@key: value`` sets a directive. The only directive is ``gate_open``: either
-one integer (the open time of every ``D``) or comma-separated
-``cell=time`` pairs with 0-based cell indices (``@gate_open: 15=3, 20=5``).
+Map files: the legend and the header directives are in
+:mod:`shieldgame.arenas.map_format`, which parses them into a
+:class:`~shieldgame.arenas.layout.GridLayout` (the symbols, the gate schedule and
+the cell numbering). Shortest paths: :mod:`shieldgame.arenas.paths`. The names
+of those modules listed in this one's ``__all__`` are importable from here too.
 
 ## The environment
 
@@ -46,9 +36,7 @@ over the arrays that compiled trainers read from :meth:`GridArena.tabular_dynami
 
 from __future__ import annotations
 
-import re
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium
@@ -59,8 +47,13 @@ from shieldgame.arenas.base import ACTION_NAMES, DOWN, LEFT, MOVES, RIGHT, STOP,
 from shieldgame.arenas.dynamics import (
     COLLISION_REWARD, DEFAULT_MAX_STEPS, GOAL_REWARD, STEP_REWARD, StepResult, TabularDynamics, tabular_step,
 )
+# The map's names are importable from here as well: those in __all__, the symbols and GateOpen.
+from shieldgame.arenas.layout import (
+    GATE, GOAL, HAZARD, LEGEND, START, WALL, GateOpen, GridLayout, cell_to_paper, paper_to_cell,
+)
+from shieldgame.arenas.map_format import parse_map
+from shieldgame.arenas.paths import optimal_path, optimal_steps
 from shieldgame.arenas.render import ansi_frame, rgb_frame
-from shieldgame.arenas.budget import check_time_tables
 
 __all__ = [
     "UP",
@@ -85,240 +78,6 @@ __all__ = [
     "optimal_steps",
     "optimal_path",
 ]
-
-FREE, START, GOAL, HAZARD, GATE, WALL = ".", "S", "G", "X", "D", "#"
-LEGEND: dict[str, str] = {
-    FREE: "free",
-    START: "start (free)",
-    GOAL: "goal",
-    HAZARD: "hazard",
-    GATE: "gate (hazard while closed)",
-    WALL: "wall",
-}
-
-_DIRECTIVE = re.compile(r"^@\s*([A-Za-z_][A-Za-z0-9_]*)\s*:\s*(.*?)\s*$")
-
-GateOpen = int | Mapping[int, int]
-
-
-# --------------------------------------------------------------------------
-# cell numbering
-
-
-def paper_to_cell(number: int, n_cells: int | None = None) -> int:
-    """The 0-based cell index of the paper's 1-based, row-major cell ``number``.
-
-    With ``n_cells`` the number is also checked against the grid size.
-    """
-    n = integer(number, "paper cell number")
-    if n < 1 or (n_cells is not None and n > n_cells):
-        upper = "" if n_cells is None else f"..{n_cells}"
-        raise ValueError(f"paper cell number must be in 1{upper}, got {n}")
-    return n - 1
-
-
-def cell_to_paper(cell: int, n_cells: int | None = None) -> int:
-    """The paper's 1-based cell number of the 0-based cell index ``cell``."""
-    c = integer(cell, "cell index")
-    if c < 0 or (n_cells is not None and c >= n_cells):
-        upper = "" if n_cells is None else f"..{n_cells - 1}"
-        raise ValueError(f"cell index must be in 0{upper}, got {c}")
-    return c + 1
-
-
-# --------------------------------------------------------------------------
-# layout
-
-
-@dataclass(frozen=True)
-class GridLayout:
-    """A parsed ASCII map: the grid of symbols and the gate schedule.
-
-    ``gate_open`` maps every gate cell (0-based index) to the first time step
-    at which it is open; it is empty when the map has no ``D``.
-    """
-
-    rows: int
-    cols: int
-    symbols: tuple[str, ...]  # one string per row
-    gate_open: Mapping[int, int] = field(default_factory=dict)
-    name: str = "grid"
-
-    def __post_init__(self) -> None:
-        if self.rows < 1 or self.cols < 1:
-            raise ValueError(f"grid must be at least 1x1, got {self.rows}x{self.cols}")
-        if len(self.symbols) != self.rows or any(len(r) != self.cols for r in self.symbols):
-            raise ValueError(
-                f"symbols must be {self.rows} rows of {self.cols} characters, "
-                f"got row lengths {[len(r) for r in self.symbols]}"
-            )
-        for r, row in enumerate(self.symbols):
-            for c, ch in enumerate(row):
-                if ch not in LEGEND:
-                    raise ValueError(
-                        f"unknown map symbol {ch!r} at row {r}, col {c}; "
-                        f"expected one of {''.join(LEGEND)!r}"
-                    )
-        flat = self.flat
-        if START not in flat:
-            raise ValueError(f"map {self.name!r} has no start cell ({START!r}); expected at least one")
-        if GOAL not in flat:
-            raise ValueError(f"map {self.name!r} has no goal cell ({GOAL!r}); expected at least one")
-        gates = {i for i, ch in enumerate(flat) if ch == GATE}
-        schedule = dict(self.gate_open)
-        for cell, time in schedule.items():
-            if cell not in gates:
-                what = (
-                    f"a {LEGEND[flat[cell]]!r} cell ({flat[cell]!r})"
-                    if isinstance(cell, int) and 0 <= cell < len(flat)
-                    else "not a cell of the grid"
-                )
-                raise ValueError(
-                    f"gate_open names cell {cell!r}, which is {what}; expected one of the "
-                    f"gate cells {sorted(gates)}"
-                )
-            time_step(time, f"gate_open time of cell {cell}")
-        missing = sorted(gates - schedule.keys())
-        if missing:
-            raise ValueError(
-                f"map {self.name!r} has gate cells {missing} without an open time; "
-                "expected a gate_open schedule (an int for every gate, or cell=time pairs)"
-            )
-        object.__setattr__(self, "gate_open", {int(k): int(v) for k, v in sorted(schedule.items())})
-        if self.gate_open:  # every table of the world has a layer per time step up to the last opening
-            cell, latest = max(self.gate_open.items(), key=lambda item: item[1])
-            check_time_tables(f"map {self.name!r}: gate_open time {latest:,} of cell {cell}", latest,
-                              self.rows * self.cols, len(MOVES))
-
-    # -- views -------------------------------------------------------------
-
-    @property
-    def flat(self) -> str:
-        """All symbols, row-major."""
-        return "".join(self.symbols)
-
-    @property
-    def n_cells(self) -> int:
-        return self.rows * self.cols
-
-    def cells_of(self, symbol: str) -> np.ndarray:
-        """int64 indices of the cells showing ``symbol``."""
-        return np.array([i for i, ch in enumerate(self.flat) if ch == symbol], dtype=np.int64)
-
-    def mask_of(self, symbol: str) -> np.ndarray:
-        """bool (S,) mask of the cells showing ``symbol``."""
-        return np.frombuffer(self.flat.encode("ascii"), dtype=np.uint8) == ord(symbol)
-
-    def rowcol(self, cell: int) -> tuple[int, int]:
-        """(row, col) of the 0-based cell index."""
-        c = integer(cell, "cell index")
-        if not 0 <= c < self.n_cells:
-            raise ValueError(f"cell index must be in 0..{self.n_cells - 1}, got {c}")
-        return divmod(c, self.cols)
-
-    def cell(self, row: int, col: int) -> int:
-        """0-based cell index of (row, col)."""
-        r, c = integer(row, "row"), integer(col, "col")
-        if not (0 <= r < self.rows and 0 <= c < self.cols):
-            raise ValueError(
-                f"(row, col) must be within {self.rows}x{self.cols}, got ({r}, {c})"
-            )
-        return r * self.cols + c
-
-    def with_gate_open(self, gate_open: GateOpen | None) -> GridLayout:
-        """A copy with a new gate schedule (``None`` keeps the current one)."""
-        if gate_open is None:
-            return self
-        return GridLayout(self.rows, self.cols, self.symbols, _expand_gate_open(self, gate_open), self.name)
-
-    def to_text(self) -> str:
-        """The map in the file format (round-trips through :func:`parse_map`)."""
-        lines = [f"; {self.name}"]
-        if self.gate_open:
-            pairs = ", ".join(f"{k}={v}" for k, v in self.gate_open.items())
-            lines.append(f"@gate_open: {pairs}")
-        return "\n".join([*lines, *self.symbols]) + "\n"
-
-
-def _expand_gate_open(layout_like: Any, gate_open: GateOpen) -> dict[int, int]:
-    """An int or a mapping as a full {gate cell: open time} schedule."""
-    flat = layout_like.flat if isinstance(layout_like, GridLayout) else layout_like
-    gates = [i for i, ch in enumerate(flat) if ch == GATE]
-    if isinstance(gate_open, Mapping):
-        return {integer(k, "gate_open cell"): time_step(v, f"gate_open time of cell {k}") for k, v in gate_open.items()}
-    t = time_step(gate_open, "gate_open")
-    if not gates:
-        raise ValueError(f"gate_open={t} given but the map has no gate cells ({GATE!r})")
-    return {g: t for g in gates}
-
-
-def _parse_gate_directive(value: str) -> GateOpen:
-    value = value.strip()
-    if re.fullmatch(r"-?\d+", value):
-        return int(value)
-    out: dict[int, int] = {}
-    for part in value.split(","):
-        m = re.fullmatch(r"\s*(-?\d+)\s*=\s*(-?\d+)\s*", part)
-        if not m:
-            raise ValueError(
-                f"bad gate_open directive {value!r}; expected an integer or 'cell=time, ...' pairs"
-            )
-        out[int(m.group(1))] = int(m.group(2))
-    return out
-
-
-def parse_map(text: str, *, name: str = "grid", gate_open: GateOpen | None = None) -> GridLayout:
-    """Parse map ``text`` (header lines, then grid rows) into a :class:`GridLayout`.
-
-    ``gate_open`` overrides the map's own ``@gate_open`` directive.
-    """
-    if not isinstance(text, str):
-        raise ValueError(f"map text must be a str, got {type(text).__name__}")
-    directives: dict[str, str] = {}
-    rows: list[str] = []
-    lines = text.splitlines()
-    # blank lines are allowed around the grid, not inside it
-    for lineno, raw in enumerate(lines, 1):
-        line = raw.strip()
-        if not rows and (not line or line.startswith(";")):
-            continue
-        if not rows and line.startswith("@"):
-            m = _DIRECTIVE.match(line)
-            if not m:
-                raise ValueError(f"line {lineno}: bad directive {line!r}; expected '@key: value'")
-            key, value = m.group(1), m.group(2)
-            if key != "gate_open":
-                raise ValueError(f"line {lineno}: unknown directive {key!r}; expected 'gate_open'")
-            directives[key] = value
-            continue
-        if not line:
-            if any(rest.strip() for rest in lines[lineno:]):
-                raise ValueError(f"line {lineno}: blank line inside the grid of map {name!r}")
-            break
-        if line.startswith(";") or line.startswith("@"):
-            raise ValueError(f"line {lineno}: header line {line!r} after the grid started")
-        rows.append(line)
-    if not rows:
-        raise ValueError(f"map {name!r} has no grid rows")
-    widths = sorted({len(r) for r in rows})
-    if len(widths) > 1:
-        raise ValueError(
-            f"map {name!r} is not rectangular: row lengths {[len(r) for r in rows]}; "
-            "expected every row to have the same length"
-        )
-    flat = "".join(rows)
-    for i, ch in enumerate(flat):
-        if ch not in LEGEND:
-            r, c = divmod(i, widths[0])
-            raise ValueError(
-                f"unknown map symbol {ch!r} at row {r}, col {c} of map {name!r}; "
-                f"expected one of {''.join(LEGEND)!r}"
-            )
-    schedule_src = gate_open if gate_open is not None else (
-        _parse_gate_directive(directives["gate_open"]) if "gate_open" in directives else None
-    )
-    schedule = {} if schedule_src is None else _expand_gate_open(flat, schedule_src)
-    return GridLayout(len(rows), widths[0], tuple(rows), schedule, name)
 
 
 # --------------------------------------------------------------------------
@@ -582,95 +341,3 @@ class GridArena(gymnasium.Env):
     def __repr__(self) -> str:
         phase = f", phase={self.phase!r}" if self.phase else ""
         return f"GridArena({self.name!r}{phase}, {self.rows}x{self.cols})"
-
-
-# --------------------------------------------------------------------------
-# search
-
-
-def optimal_path(
-    arena: Any,
-    start: int,
-    *,
-    goal: np.ndarray | None = None,
-    max_steps: int | None = None,
-) -> list[int] | None:
-    """A shortest hazard-free path (cells at t = 0, 1, ...) from ``start`` at t=0 to a goal.
-
-    Breadth-first search over (cell, t), waiting allowed, using only
-    ``successors()``, ``hazards(t)``, ``hazards_constant_from`` and
-    ``hazard_transitions()``; the goal mask comes from ``goal`` or
-    ``arena.goal_mask``. Needs a deterministic arena (branching 1). Ties
-    break in the order cells are first reached, actions in index order (up,
-    down, left, right, stop), the lowest goal cell first. Returns ``None`` if
-    no goal is reachable within ``max_steps`` (default: ``arena.max_steps``
-    if it has one).
-    """
-    succ = np.asarray(arena.successors())
-    if succ.ndim != 3:
-        raise ValueError(f"successors() must be (S, A, B), got shape {succ.shape}")
-    if succ.shape[2] > 1 and (succ[:, :, 1:] >= 0).any():
-        raise ValueError("optimal_steps needs a deterministic arena (branching 1)")
-    nxt = succ[:, :, 0]
-    n_states = nxt.shape[0]
-    goal_mask = np.asarray(arena.goal_mask if goal is None else goal, dtype=bool)
-    if goal_mask.shape != (n_states,):
-        raise ValueError(f"goal must be bool ({n_states},), got {goal_mask.shape}")
-    s0 = integer(start, "start cell")
-    if not 0 <= s0 < n_states:
-        raise ValueError(f"start cell must be in 0..{n_states - 1}, got {s0}")
-    if arena.hazards(0)[s0]:
-        raise ValueError(f"start cell {s0} is a hazard at t=0")
-    if goal_mask[s0]:
-        return [s0]
-    bad_tr = arena.hazard_transitions()
-    enabled = nxt >= 0
-    if bad_tr is not None:
-        enabled &= ~np.asarray(bad_tr, dtype=bool)
-    moves = [[int(s2) for s2, ok in zip(nxt[s], enabled[s]) if ok] for s in range(n_states)]
-    limit = max_steps if max_steps is not None else getattr(arena, "max_steps", None)
-    horizon = int(arena.hazards_constant_from)
-    if limit is None:
-        limit = horizon + n_states
-    layer: dict[int, int | None] = {s0: None}  # cell -> its parent one step earlier
-    parents: list[dict[int, int | None]] = [layer]
-    seen: set[int] = set()  # cells reached at some time >= T: once a layer adds none, no goal is reachable
-    for t in range(int(limit)):
-        hazard = np.asarray(arena.hazards(t + 1), dtype=bool)
-        new: dict[int, int | None] = {}
-        for s in layer:
-            for s2 in moves[s]:
-                if not hazard[s2] and s2 not in new:
-                    new[s2] = s
-        if not new:
-            return None
-        parents.append(new)
-        hits = [s for s in new if goal_mask[s]]
-        if hits:
-            path = [min(hits)]
-            for depth in range(len(parents) - 1, 0, -1):
-                path.append(int(parents[depth][path[-1]]))  # type: ignore[arg-type]
-            return path[::-1]
-        if t + 1 >= horizon:
-            # Hazards no longer change, so layers only map into what was reached before.
-            if seen.issuperset(new):
-                return None
-            seen.update(new)
-        layer = new
-    return None
-
-
-def optimal_steps(
-    arena: Any,
-    start: int,
-    *,
-    goal: np.ndarray | None = None,
-    max_steps: int | None = None,
-) -> int | None:
-    """Fewest steps from ``start`` at t=0 to a goal without entering a hazard: the length of :func:`optimal_path`.
-
-    ``None`` if no goal is reachable within ``max_steps`` (default:
-    ``arena.max_steps`` if it has one).
-    """
-    path = optimal_path(arena, start, goal=goal, max_steps=max_steps)
-    return None if path is None else len(path) - 1

@@ -1,0 +1,197 @@
+"""The layout of a grid arena: its symbols, its gate schedule and its cell numbering.
+
+A :class:`GridLayout` is the parsed form of an ASCII map (the file format is
+:mod:`shieldgame.arenas.map_format`): ``rows`` strings of ``cols`` symbols
+from :data:`LEGEND` and, for every gate ``D``, the first time step at which it
+is open. Cells are numbered 0-based, row-major; the paper numbers them from 1
+(:func:`paper_to_cell`, :func:`cell_to_paper`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from shieldgame.arenas.base import MOVES, integer, time_step
+from shieldgame.arenas.budget import check_time_tables
+
+__all__ = ["LEGEND", "GateOpen", "GridLayout", "paper_to_cell", "cell_to_paper", "expand_gate_open"]
+
+FREE, START, GOAL, HAZARD, GATE, WALL = ".", "S", "G", "X", "D", "#"
+LEGEND: dict[str, str] = {
+    FREE: "free",
+    START: "start (free)",
+    GOAL: "goal",
+    HAZARD: "hazard",
+    GATE: "gate (hazard while closed)",
+    WALL: "wall",
+}
+
+#: A gate schedule as given: one open time for every gate, or {gate cell: open time}.
+GateOpen = int | Mapping[int, int]
+
+
+# --------------------------------------------------------------------------
+# cell numbering
+
+
+def paper_to_cell(number: int, n_cells: int | None = None) -> int:
+    """The 0-based cell index of the paper's 1-based, row-major cell ``number``.
+
+    With ``n_cells`` the number is also checked against the grid size.
+    """
+    n = integer(number, "paper cell number")
+    if n < 1 or (n_cells is not None and n > n_cells):
+        upper = "" if n_cells is None else f"..{n_cells}"
+        raise ValueError(f"paper cell number must be in 1{upper}, got {n}")
+    return n - 1
+
+
+def cell_to_paper(cell: int, n_cells: int | None = None) -> int:
+    """The paper's 1-based cell number of the 0-based cell index ``cell``."""
+    c = integer(cell, "cell index")
+    if c < 0 or (n_cells is not None and c >= n_cells):
+        upper = "" if n_cells is None else f"..{n_cells - 1}"
+        raise ValueError(f"cell index must be in 0{upper}, got {c}")
+    return c + 1
+
+
+# --------------------------------------------------------------------------
+# layout
+
+
+@dataclass(frozen=True)
+class GridLayout:
+    """A parsed ASCII map: the grid of symbols and the gate schedule.
+
+    ``gate_open`` maps every gate cell (0-based index) to the first time step
+    at which it is open; it is empty when the map has no ``D``.
+    """
+
+    rows: int
+    cols: int
+    symbols: tuple[str, ...]  # one string per row
+    gate_open: Mapping[int, int] = field(default_factory=dict)
+    name: str = "grid"
+
+    def __post_init__(self) -> None:
+        self._check_symbols()
+        object.__setattr__(self, "gate_open", self._checked_gate_open())
+        if self.gate_open:  # every table of the world has a layer per time step up to the last opening
+            cell, latest = max(self.gate_open.items(), key=lambda item: item[1])
+            check_time_tables(f"map {self.name!r}: gate_open time {latest:,} of cell {cell}", latest,
+                              self.rows * self.cols, len(MOVES))
+
+    def _check_symbols(self) -> None:
+        """The grid is rows x cols symbols of the legend, with a start cell and a goal cell."""
+        if self.rows < 1 or self.cols < 1:
+            raise ValueError(f"grid must be at least 1x1, got {self.rows}x{self.cols}")
+        if len(self.symbols) != self.rows or any(len(r) != self.cols for r in self.symbols):
+            raise ValueError(
+                f"symbols must be {self.rows} rows of {self.cols} characters, "
+                f"got row lengths {[len(r) for r in self.symbols]}"
+            )
+        for r, row in enumerate(self.symbols):
+            for c, ch in enumerate(row):
+                if ch not in LEGEND:
+                    raise ValueError(
+                        f"unknown map symbol {ch!r} at row {r}, col {c}; "
+                        f"expected one of {''.join(LEGEND)!r}"
+                    )
+        flat = self.flat
+        if START not in flat:
+            raise ValueError(f"map {self.name!r} has no start cell ({START!r}); expected at least one")
+        if GOAL not in flat:
+            raise ValueError(f"map {self.name!r} has no goal cell ({GOAL!r}); expected at least one")
+
+    def _checked_gate_open(self) -> dict[int, int]:
+        """``gate_open`` checked (exactly the gate cells, each with a time step), as sorted plain ints."""
+        flat = self.flat
+        gates = {i for i, ch in enumerate(flat) if ch == GATE}
+        schedule = dict(self.gate_open)
+        for cell, time in schedule.items():
+            if cell not in gates:
+                what = (
+                    f"a {LEGEND[flat[cell]]!r} cell ({flat[cell]!r})"
+                    if isinstance(cell, int) and 0 <= cell < len(flat)
+                    else "not a cell of the grid"
+                )
+                raise ValueError(
+                    f"gate_open names cell {cell!r}, which is {what}; expected one of the "
+                    f"gate cells {sorted(gates)}"
+                )
+            time_step(time, f"gate_open time of cell {cell}")
+        missing = sorted(gates - schedule.keys())
+        if missing:
+            raise ValueError(
+                f"map {self.name!r} has gate cells {missing} without an open time; "
+                "expected a gate_open schedule (an int for every gate, or cell=time pairs)"
+            )
+        return {int(k): int(v) for k, v in sorted(schedule.items())}
+
+    # -- views -------------------------------------------------------------
+
+    @property
+    def flat(self) -> str:
+        """All symbols, row-major."""
+        return "".join(self.symbols)
+
+    @property
+    def n_cells(self) -> int:
+        return self.rows * self.cols
+
+    def cells_of(self, symbol: str) -> np.ndarray:
+        """int64 indices of the cells showing ``symbol``."""
+        return np.array([i for i, ch in enumerate(self.flat) if ch == symbol], dtype=np.int64)
+
+    def mask_of(self, symbol: str) -> np.ndarray:
+        """bool (S,) mask of the cells showing ``symbol``."""
+        return np.frombuffer(self.flat.encode("ascii"), dtype=np.uint8) == ord(symbol)
+
+    def rowcol(self, cell: int) -> tuple[int, int]:
+        """(row, col) of the 0-based cell index."""
+        c = integer(cell, "cell index")
+        if not 0 <= c < self.n_cells:
+            raise ValueError(f"cell index must be in 0..{self.n_cells - 1}, got {c}")
+        return divmod(c, self.cols)
+
+    def cell(self, row: int, col: int) -> int:
+        """0-based cell index of (row, col)."""
+        r, c = integer(row, "row"), integer(col, "col")
+        if not (0 <= r < self.rows and 0 <= c < self.cols):
+            raise ValueError(
+                f"(row, col) must be within {self.rows}x{self.cols}, got ({r}, {c})"
+            )
+        return r * self.cols + c
+
+    def with_gate_open(self, gate_open: GateOpen | None) -> GridLayout:
+        """A copy with a new gate schedule (``None`` keeps the current one)."""
+        if gate_open is None:
+            return self
+        return GridLayout(self.rows, self.cols, self.symbols, expand_gate_open(self, gate_open), self.name)
+
+    def to_text(self) -> str:
+        """The map in the file format (round-trips through :func:`shieldgame.arenas.map_format.parse_map`)."""
+        lines = [f"; {self.name}"]
+        if self.gate_open:
+            pairs = ", ".join(f"{k}={v}" for k, v in self.gate_open.items())
+            lines.append(f"@gate_open: {pairs}")
+        return "\n".join([*lines, *self.symbols]) + "\n"
+
+
+def expand_gate_open(layout_like: Any, gate_open: GateOpen) -> dict[int, int]:
+    """An int or a mapping as a full {gate cell: open time} schedule.
+
+    ``layout_like`` is a :class:`GridLayout` or its row-major symbols (a str).
+    """
+    flat = layout_like.flat if isinstance(layout_like, GridLayout) else layout_like
+    gates = [i for i, ch in enumerate(flat) if ch == GATE]
+    if isinstance(gate_open, Mapping):
+        return {integer(k, "gate_open cell"): time_step(v, f"gate_open time of cell {k}") for k, v in gate_open.items()}
+    t = time_step(gate_open, "gate_open")
+    if not gates:
+        raise ValueError(f"gate_open={t} given but the map has no gate cells ({GATE!r})")
+    return {g: t for g in gates}
