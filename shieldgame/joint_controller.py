@@ -32,13 +32,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any, Protocol, runtime_checkable
 
-import numba
 import numpy as np
 
 from shieldgame.arenas.base import STOP, integer, time_step
 from shieldgame.arenas.budget import check_fits
-from shieldgame.arenas.multi import MultiGridArena, joint_step_kernel
+from shieldgame.arenas.multi import MultiGridArena
 from shieldgame.controller import PreconditionError, SafetyController
+from shieldgame.joint_synthesis import centralized_mask, centralized_table, synthesize_joint
 
 __all__ = ["JointController", "CentralizedController", "FactoredController", "is_joint_controller", "controller_for",
            "STRUCTURES"]
@@ -141,6 +141,11 @@ class _Base:
                     break
             else:
                 return out
+        return self._answered_checked(joint, answered)
+
+    def _answered_checked(self, joint: tuple[int, ...], answered: Any) -> tuple[int, ...]:
+        """:meth:`_answered` of any input, through the generic validator."""
+        n_actions = self.n_actions
         if isinstance(answered, (str, bytes)) or not isinstance(answered, (Sequence, np.ndarray)):
             raise ValueError(f"answered must be a sequence of the actions already answered, got {answered!r}")
         if len(answered) >= self.n_learners:
@@ -236,182 +241,6 @@ class _Base:
 # centralized
 
 
-@numba.njit(cache=True)
-def _decode(code: int, base: int, cells: np.ndarray) -> None:
-    for i in range(cells.shape[0]):
-        cells[i] = code % base - 1
-        code //= base
-
-
-@numba.njit(cache=True)
-def _encode_next(arrival: np.ndarray, collided: np.ndarray, reached: np.ndarray, base: int) -> int:
-    code = 0
-    scale = 1
-    for i in range(arrival.shape[0]):
-        if arrival[i] >= 0 and not collided[i] and not reached[i]:
-            code += (arrival[i] + 1) * scale
-        scale *= base
-    return code
-
-
-@numba.njit(cache=True)
-def _valid_at(cells: np.ndarray, hazards: np.ndarray) -> bool:
-    """A joint state that may exist at a time with these hazards: no learner on a hazard, none sharing a cell."""
-    k = cells.shape[0]
-    for i in range(k):
-        if cells[i] < 0:
-            continue
-        if hazards[cells[i]]:
-            return False
-        for j in range(i + 1, k):
-            if cells[j] == cells[i]:
-                return False
-    return True
-
-
-@numba.njit(cache=True)
-def _actions_of(index: int, cells: np.ndarray, first: int, actions: np.ndarray, n_actions: int, stop: int) -> bool:
-    """Digits of ``index`` as the actions of learners ``first..k-1`` (digit 0 is stop, then up, down, ...).
-
-    False when a learner that has left would get anything but stop (its
-    action is ignored, so only one of its choices is enumerated).
-    """
-    for i in range(first, cells.shape[0]):
-        d = index % n_actions
-        index //= n_actions
-        if cells[i] < 0 and d != 0:
-            return False
-        actions[i] = (d + stop) % n_actions
-    return True
-
-
-@numba.njit(cache=True)
-def _has_safe_completion(
-    next_state: np.ndarray, hazard_schedule: np.ndarray, goals: np.ndarray,
-    step_reward: float, goal_reward: float, collision_reward: float,
-    cells: np.ndarray, actions: np.ndarray, first: int, t: int, base: int, target: np.ndarray,
-    arrival: np.ndarray, collided: np.ndarray, reached: np.ndarray, rewards: np.ndarray,
-) -> bool:
-    """Whether some choice of the actions of learners ``first..k-1`` (the earlier ones fixed in
-    ``actions``) collides with nothing and leads into ``target``."""
-    n_actions = next_state.shape[1]
-    count = 1
-    for _ in range(first, cells.shape[0]):
-        count *= n_actions
-    for index in range(count):
-        if not _actions_of(index, cells, first, actions, n_actions, 4):
-            continue
-        if joint_step_kernel(next_state, hazard_schedule, goals, step_reward, goal_reward, collision_reward,
-                             cells, actions, t, arrival, collided, reached, rewards):
-            continue
-        if target[_encode_next(arrival, collided, reached, base)]:
-            return True
-    return False
-
-
-@numba.njit(cache=True)
-def _synthesize_joint(
-    next_state: np.ndarray, hazard_schedule: np.ndarray, goals: np.ndarray,
-    step_reward: float, goal_reward: float, collision_reward: float,
-    base: int, domains: np.ndarray,
-) -> int:
-    """Fill ``domains`` (T+1, base**k): the joint states from which some joint strategy never collides.
-
-    Row T is the greatest fixed point on the constant tail (updated in place:
-    a state only ever leaves, and only when no joint action leads into a
-    superset of the final domain); rows T-1 .. 0 are one backward step each.
-    Returns the number of passes over the tail.
-    """
-    k = goals.shape[0]
-    horizon = domains.shape[0] - 1
-    n_joint = domains.shape[1]
-    cells = np.empty(k, dtype=np.int64)
-    actions = np.empty(k, dtype=np.int64)
-    arrival = np.empty(k, dtype=np.int64)
-    collided = np.empty(k, dtype=np.bool_)
-    reached = np.empty(k, dtype=np.bool_)
-    rewards = np.empty(k, dtype=np.float64)
-    last = hazard_schedule.shape[0] - 1
-    tail_passes = 0
-    for t in range(horizon, -1, -1):
-        hazards = hazard_schedule[min(t, last)]
-        row = domains[t]
-        for code in range(n_joint):
-            _decode(code, base, cells)
-            row[code] = _valid_at(cells, hazards)
-        target = row if t == horizon else domains[t + 1]
-        passes = 0
-        while True:
-            passes += 1
-            changed = False
-            for code in range(n_joint):
-                if not row[code]:
-                    continue
-                _decode(code, base, cells)
-                if not _has_safe_completion(next_state, hazard_schedule, goals, step_reward, goal_reward,
-                                            collision_reward, cells, actions, 0, t, base, target,
-                                            arrival, collided, reached, rewards):
-                    row[code] = False
-                    changed = True
-            if t < horizon or not changed:
-                break
-        if t == horizon:
-            tail_passes = passes
-    return tail_passes
-
-
-@numba.njit(cache=True)
-def _centralized_mask(
-    next_state: np.ndarray, hazard_schedule: np.ndarray, goals: np.ndarray,
-    step_reward: float, goal_reward: float, collision_reward: float,
-    cells: np.ndarray, prefix: np.ndarray, t: int, base: int, target: np.ndarray, out: np.ndarray,
-) -> None:
-    k = cells.shape[0]
-    i = prefix.shape[0]
-    actions = np.empty(k, dtype=np.int64)
-    arrival = np.empty(k, dtype=np.int64)
-    collided = np.empty(k, dtype=np.bool_)
-    reached = np.empty(k, dtype=np.bool_)
-    rewards = np.empty(k, dtype=np.float64)
-    for m in range(i):
-        actions[m] = prefix[m]
-    if cells[i] < 0:  # a learner that has left: its answer is ignored, every answer is alike
-        actions[i] = 4
-        ok = _has_safe_completion(next_state, hazard_schedule, goals, step_reward, goal_reward, collision_reward,
-                                  cells, actions, i + 1, t, base, target, arrival, collided, reached, rewards)
-        out[:] = ok
-        return
-    for a in range(next_state.shape[1]):
-        actions[i] = a
-        out[a] = _has_safe_completion(next_state, hazard_schedule, goals, step_reward, goal_reward, collision_reward,
-                                      cells, actions, i + 1, t, base, target, arrival, collided, reached, rewards)
-
-
-@numba.njit(cache=True)
-def _centralized_table(
-    next_state: np.ndarray, hazard_schedule: np.ndarray, goals: np.ndarray,
-    step_reward: float, goal_reward: float, collision_reward: float,
-    cells: np.ndarray, t: int, base: int, target: np.ndarray, out: np.ndarray,
-) -> None:
-    """``out`` (n_actions ** k,), C order: whether each joint action collides with nothing and leads into ``target``."""
-    k = cells.shape[0]
-    n_actions = next_state.shape[1]
-    actions = np.empty(k, dtype=np.int64)
-    arrival = np.empty(k, dtype=np.int64)
-    collided = np.empty(k, dtype=np.bool_)
-    reached = np.empty(k, dtype=np.bool_)
-    rewards = np.empty(k, dtype=np.float64)
-    for index in range(out.shape[0]):
-        rest = index
-        for i in range(k - 1, -1, -1):  # learner k-1 is the last (fastest) digit
-            actions[i] = rest % n_actions if cells[i] >= 0 else 4
-            rest //= n_actions
-        out[index] = False
-        if not joint_step_kernel(next_state, hazard_schedule, goals, step_reward, goal_reward, collision_reward,
-                                 cells, actions, t, arrival, collided, reached, rewards):
-            out[index] = target[_encode_next(arrival, collided, reached, base)]
-
-
 class CentralizedController(_Base):
     """The maximal safe controller of the product world of k learners (exact, exponential in k).
 
@@ -419,7 +248,7 @@ class CentralizedController(_Base):
     (0 for a learner that has left), so the domain at each time is one bool
     array of ``(S + 1) ** k`` entries; the masks enumerate the completions of
     the joint action on the fly (5 ** (k - i - 1) joint steps for learner i).
-    Synthesis is compiled; its tables are ``(T + 1) * (S + 1) ** k`` bytes.
+    Synthesis is compiled (:mod:`shieldgame.joint_synthesis`); its tables are ``(T + 1) * (S + 1) ** k`` bytes.
     A k = 1 instance equals :class:`shieldgame.SafetyController` on the
     learner's world (a goal reached is a learner that has left, always safe).
     """
@@ -435,7 +264,7 @@ class CentralizedController(_Base):
                    (self.horizon + 1) * self.n_joint_states)
         self._args = self.arena.kernel_args()
         self._domains = np.zeros((self.horizon + 1, self.n_joint_states), dtype=np.bool_)
-        self.fixed_point_iterations = int(_synthesize_joint(*self._args, self.base, self._domains))
+        self.fixed_point_iterations = int(synthesize_joint(*self._args, self.base, self._domains))
         self._domains.setflags(write=False)
 
     @classmethod
@@ -480,7 +309,7 @@ class CentralizedController(_Base):
         layer = t if t < self.horizon else self.horizon
         if not self._domains[layer, self._code(cells)]:
             return out
-        _centralized_mask(*self._args, np.array(cells, dtype=np.int64), np.array(prefix, dtype=np.int64),
+        centralized_mask(*self._args, np.array(cells, dtype=np.int64), np.array(prefix, dtype=np.int64),
                           t, self.base, self._domains[min(layer + 1, self.horizon)], out)
         return out
 
@@ -490,7 +319,7 @@ class CentralizedController(_Base):
         out = np.zeros(self.n_actions ** self.n_learners, dtype=bool)
         layer = self._layer(t)
         if self._domains[layer, self.encode(cells)]:
-            _centralized_table(*self._args, np.array(cells, dtype=np.int64), int(t), self.base,
+            centralized_table(*self._args, np.array(cells, dtype=np.int64), int(t), self.base,
                                self._domains[min(layer + 1, self.horizon)], out)
         return out.reshape((self.n_actions,) * self.n_learners)
 
