@@ -72,6 +72,13 @@ def _actions_of(index: int, cells: np.ndarray, first: int, actions: np.ndarray, 
 
 
 @numba.njit(cache=True)
+def _step_buffers(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The arrays one joint step of ``k`` learners reads and writes: actions, arrival cells, collided, reached, rewards."""
+    return (np.empty(k, dtype=np.int64), np.empty(k, dtype=np.int64), np.empty(k, dtype=np.bool_),
+            np.empty(k, dtype=np.bool_), np.empty(k, dtype=np.float64))
+
+
+@numba.njit(cache=True)
 def _has_safe_completion(
     next_state: np.ndarray, hazard_schedule: np.ndarray, goals: np.ndarray,
     step_reward: float, goal_reward: float, collision_reward: float,
@@ -112,11 +119,7 @@ def synthesize_joint(
     horizon = domains.shape[0] - 1
     n_joint = domains.shape[1]
     cells = np.empty(k, dtype=np.int64)
-    actions = np.empty(k, dtype=np.int64)
-    arrival = np.empty(k, dtype=np.int64)
-    collided = np.empty(k, dtype=np.bool_)
-    reached = np.empty(k, dtype=np.bool_)
-    rewards = np.empty(k, dtype=np.float64)
+    actions, arrival, collided, reached, rewards = _step_buffers(k)
     last = hazard_schedule.shape[0] - 1
     tail_passes = 0
     for t in range(horizon, -1, -1):
@@ -154,11 +157,7 @@ def centralized_mask(
 ) -> None:
     k = cells.shape[0]
     i = prefix.shape[0]
-    actions = np.empty(k, dtype=np.int64)
-    arrival = np.empty(k, dtype=np.int64)
-    collided = np.empty(k, dtype=np.bool_)
-    reached = np.empty(k, dtype=np.bool_)
-    rewards = np.empty(k, dtype=np.float64)
+    actions, arrival, collided, reached, rewards = _step_buffers(k)
     for m in range(i):
         actions[m] = prefix[m]
     if cells[i] < 0:  # a learner that has left: its answer is ignored, every answer is alike
@@ -182,11 +181,7 @@ def centralized_table(
     """``out`` (n_actions ** k,), C order: whether each joint action collides with nothing and leads into ``target``."""
     k = cells.shape[0]
     n_actions = next_state.shape[1]
-    actions = np.empty(k, dtype=np.int64)
-    arrival = np.empty(k, dtype=np.int64)
-    collided = np.empty(k, dtype=np.bool_)
-    reached = np.empty(k, dtype=np.bool_)
-    rewards = np.empty(k, dtype=np.float64)
+    actions, arrival, collided, reached, rewards = _step_buffers(k)
     for index in range(out.shape[0]):
         rest = index
         for i in range(k - 1, -1, -1):  # learner k-1 is the last (fastest) digit
