@@ -49,7 +49,7 @@ from shieldgame.arenas.dynamics import (
 )
 # The map's names are importable from here as well: those in __all__, the symbols and GateOpen.
 from shieldgame.arenas.layout import (
-    GATE, GOAL, HAZARD, LEGEND, START, WALL, GateOpen, GridLayout, cell_to_paper, paper_to_cell,
+    FREE, GATE, GOAL, HAZARD, LEGEND, START, WALL, GateOpen, GridLayout, cell_to_paper, paper_to_cell,
 )
 from shieldgame.arenas.map_format import parse_map
 from shieldgame.arenas.paths import optimal_path, optimal_steps
