@@ -7,7 +7,12 @@
   run, each test's own example count multiplied by ``HYPOTHESIS_SOAK_FACTOR``
   (default 20), failures kept in the local example database
   (``.hypothesis/``) so the next run tries them first.
-* unset: Hypothesis's own default profile (random, with the database).
+* ``dev`` (loaded when ``HYPOTHESIS_PROFILE`` is unset, what ``bash
+  scripts/test.sh`` gets): random examples with the example database, like
+  Hypothesis's own default, but no deadline and no too-slow health check, so
+  a loaded machine cannot fail a test that a quiet one passes.
+
+No profile has a deadline: no test may depend on the machine's speed.
 
 A test's own ``@settings(max_examples=...)`` is its CI budget; the soak
 profile scales it rather than replacing it, so a test that is cheap at 60
@@ -28,8 +33,10 @@ settings.register_profile(
 settings.register_profile("soak", derandomize=False, deadline=None, print_blob=True,
                           suppress_health_check=[HealthCheck.too_slow])
 
-if os.environ.get("HYPOTHESIS_PROFILE"):
-    settings.load_profile(os.environ["HYPOTHESIS_PROFILE"])
+settings.register_profile("dev", deadline=None, print_blob=True,
+                          suppress_health_check=[HealthCheck.too_slow])
+
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE") or "dev")
 
 
 def _soak_factor() -> int:
