@@ -49,6 +49,15 @@ def test_the_wheel_has_one_top_level_name(wheel: Path) -> None:
     assert any(n.startswith("shieldgame/arenas/maps/") and n.endswith(".txt") for n in names)
 
 
+def test_the_wheel_carries_the_mit_license(wheel: Path) -> None:
+    with zipfile.ZipFile(wheel) as z:
+        (licence,) = [n for n in z.namelist() if n.endswith(".dist-info/licenses/LICENSE")]
+        text = z.read(licence).decode()
+        metadata = z.read(next(n for n in z.namelist() if n.endswith(".dist-info/METADATA"))).decode()
+    assert text.startswith("MIT License") and "The shieldgame developers" in text
+    assert "License-Expression: MIT" in metadata and "License-File: LICENSE" in metadata
+
+
 def test_shieldgame_lives_beside_openai_agents_and_scripts(wheel: Path, tmp_path: Path) -> None:
     env = tmp_path / "fresh"
     made = _run(sys.executable, "-m", "venv", "--without-pip", env)
