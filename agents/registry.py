@@ -155,15 +155,18 @@ _UNSHIELDED = (None, "none", "pass-through")
 
 
 def make_shielded_env(
-    arena: Any, shield: str | None = "fallback", *, learner: Any = None, phase: str = "train",
+    arena: Any, shield: Any = "fallback", *, learner: Any = None, phase: str = "train",
     shield_options: dict[str, Any] | None = None, arena_options: dict[str, Any] | None = None, **view_options: Any,
 ) -> Any:
     """A :class:`shieldgame.ShieldedEnv` whose shield seat holds the shield named ``shield``.
 
-    ``arena`` is an arena name (built in ``phase``) or an arena object (the
-    view owns it). ``shield`` is a name of :func:`shield_names`; ``None``,
-    ``"none"`` and ``"pass-through"`` give the unshielded baseline (the view
-    applies the proposal itself). ``"predictive"`` needs ``learner`` (for
+    This is the entry point of ``gymnasium.make("shieldgame/Shielded-v0",
+    arena=...)``, so the registered id is shielded by default (the fallback
+    shield over the arena's maximal controller). ``arena`` is an arena name
+    (built in ``phase``) or an arena object (the view owns it). ``shield`` is
+    a name of :func:`shield_names`, or a shield player object (put in the seat
+    as it is); ``None``, ``"none"`` and ``"pass-through"`` give the unshielded
+    baseline (the view applies the proposal itself). ``"predictive"`` needs ``learner`` (for
     example a :class:`agents.adapters.SB3DQNAdapter`); the view then records
     into the learner's sample model, so the shield plans with every real
     transition (Algorithm 1, line 16). ``shield_options`` are the shield's
@@ -184,8 +187,13 @@ def make_shielded_env(
         if shield_options:
             raise ValueError(f"the unshielded view takes no shield options, got {sorted(shield_options)}")
         return ShieldedEnv(arena, None, **view_options)
-    if not isinstance(shield, str) or shield not in _SHIELDS:
-        raise ValueError(f"unknown shield {shield!r}; known shields: {', '.join(_SHIELDS)}, or None for none")
+    if not isinstance(shield, str):  # a shield player: ShieldedEnv checks it has reset, act and observe
+        if shield_options:
+            raise ValueError(f"shield_options configure a shield given by name, got a {type(shield).__name__} object")
+        return ShieldedEnv(arena, shield, **view_options)
+    if shield not in _SHIELDS:
+        raise ValueError(f"unknown shield {shield!r}; known shields: {', '.join(_SHIELDS)}, "
+                         f"or 'none' (None) for the unshielded view")
     controller = SafetyController.for_arena(arena)
     player = make_shield(shield, controller, learner, **dict(shield_options or {}))
     if learner is not None and "sample_model" not in view_options and shield == "predictive":

@@ -55,8 +55,11 @@ def __getattr__(name: str):
 
 # The shielded view is in Gymnasium's registry too (entry point string: nothing
 # is imported until it is made): gymnasium.make("shieldgame/Shielded-v0", arena=..., ...).
+# The entry point is the by-name factory of the players' layer, so the id is
+# shielded by default (the fallback shield over the arena's maximal controller)
+# and takes shield names ("fallback", "predictive", "none") as well as players.
 import gymnasium as _gymnasium  # noqa: E402
 
 if "shieldgame/Shielded-v0" not in _gymnasium.registry:
-    _gymnasium.register(id="shieldgame/Shielded-v0", entry_point="shieldgame.shielded_env:ShieldedEnv")
+    _gymnasium.register(id="shieldgame/Shielded-v0", entry_point="shieldgame.agents.registry:make_shielded_env")
 del _gymnasium

@@ -28,7 +28,9 @@ action outside C_t(s), whatever the shield or the learner do.
 ``mode="correct"``: the learner acts on the whole action space and the shield
 replaces what is unsafe. ``info`` of every step is the game's step record
 (``proposed``, ``applied``, ``intervened``, ``collision``, ``verified_safe``,
-``state``, ``next_state``, ``t``, ``goal``, ``modelled``). A third-party
+``state``, ``next_state``, ``t``, ``goal``, ``modelled``), with
+``info["shielded"]`` (in ``reset``'s info too): whether a shield is in the
+seat (the ``repr`` says it as well). A third-party
 learner stores its own action, the proposal, with the outcome (proposal
 credit).
 
@@ -52,6 +54,15 @@ shield can plan for a learner that keeps no model of its own (see
 predictive shield's planning reads; ``credit="proposed"`` records it under the
 proposal instead. Pass ``sample_model=`` to record into an existing model
 (a deployed learner's, Algorithm 1 line 16).
+
+## The registered id
+
+``gymnasium.make("shieldgame/Shielded-v0", arena=..., ...)`` builds the view
+through :func:`shieldgame.agents.make_shielded_env`, which is safe by default:
+without ``shield=`` the seat holds the fallback shield over the arena's
+maximal controller. It takes shield names (``"fallback"``, ``"predictive"``
+with ``learner=``, ``"none"`` for the unshielded baseline) or a shield player.
+``ShieldedEnv(arena)`` itself keeps ``shield=None``: the unshielded baseline.
 
 ## Arenas and vector envs
 
@@ -226,7 +237,7 @@ class ShieldedEnv(gymnasium.Env):
             self.shield.reset(seed=shield_seed)
         self._done = False
         game = self.game
-        info = {"state": game.state_index, "t": game.t, "action_mask": self._mask()}
+        info = {"state": game.state_index, "t": game.t, "action_mask": self._mask(), "shielded": self.shield is not None}
         return self.encoding.encode(game.state_index, game.t), info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
@@ -264,6 +275,7 @@ class ShieldedEnv(gymnasium.Env):
         self._done = terminated or truncated
         info = dict(step)
         info["action_mask"] = self._mask()
+        info["shielded"] = shield is not None
         return self.encoding.encode(next_state, game.t), reward, terminated, truncated, info
 
     def render(self) -> str | np.ndarray | None:
@@ -278,7 +290,8 @@ class ShieldedEnv(gymnasium.Env):
         return self.encoding.encode_batch(states, t)
 
     def __repr__(self) -> str:
-        return (f"ShieldedEnv({self.arena!r}, shield={self.shield!r}, mode={self.mode!r}, "
+        seat = "None (unshielded)" if self.shield is None else type(self.shield).__name__
+        return (f"ShieldedEnv(arena={self.arena!r}, shield={seat}, mode={self.mode!r}, "
                 f"observation={self.encoding.kind!r}, time={self.encoding.time_bound is not None})")
 
 
