@@ -31,12 +31,37 @@ def _run(*cmd: str | Path, cwd: Path | None = None, timeout: int = 300) -> subpr
 
 
 @pytest.fixture(scope="module")
-def wheel(tmp_path_factory) -> Path:
+def built(tmp_path_factory) -> tuple[Path, str]:
+    """The wheel and the build's log (verbose, so setuptools' warnings are in it)."""
     out = tmp_path_factory.mktemp("wheel")
-    done = _run(sys.executable, "-m", "pip", "wheel", ROOT, "--no-deps", "--no-build-isolation", "-q", "-w", out)
+    done = _run(sys.executable, "-m", "pip", "wheel", ROOT, "--no-deps", "--no-build-isolation", "-v", "-w", out)
     assert done.returncode == 0, done.stderr
     (path,) = out.glob("shieldgame-*.whl")
-    return path
+    return path, done.stdout + done.stderr
+
+
+@pytest.fixture(scope="module")
+def wheel(built: tuple[Path, str]) -> Path:
+    return built[0]
+
+
+def test_the_build_has_no_packaging_warnings(built: tuple[Path, str]) -> None:
+    """Every folder the wheel carries is in pyproject's packages: setuptools has nothing to warn about."""
+    log = built[1]
+    assert "BuildBackendWarning" not in log and "absent from the `packages` configuration" not in log, log
+
+
+def test_the_wheel_carries_every_data_file(wheel: Path) -> None:
+    """The maps, the sweep grids and the HTML page's assets, every one of the clone's files."""
+    with zipfile.ZipFile(wheel) as z:
+        names = set(z.namelist())
+    folders = {"arenas/maps": "shieldgame/arenas/maps", "scripts/grids": "shieldgame/scripts/grids",
+               "scripts/page_assets": "shieldgame/scripts/page_assets"}
+    for folder, inside in folders.items():
+        files = [p for p in (ROOT / folder).rglob("*") if p.is_file() and "__pycache__" not in p.parts]
+        assert files, folder
+        for path in files:
+            assert f"{inside}/{path.relative_to(ROOT / folder).as_posix()}" in names
 
 
 def test_the_wheel_has_one_top_level_name(wheel: Path) -> None:
