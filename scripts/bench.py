@@ -30,7 +30,7 @@ from shieldgame.agents import DynaQ, DynaQConfig, deployment_copy
 from shieldgame.scripts.console import parser as command_parser
 
 #: Default output file, relative to the current directory (never inside the installed package).
-RESULTS = Path("results") / "bench.json"
+RESULTS = Path("runs") / "bench" / "bench.json"  # git-ignored; --out results/bench.json regenerates the committed file
 
 SectionFn = Callable[[bool], dict[str, Any]]
 #: name -> benchmark function; other engineers add theirs with @section("name").

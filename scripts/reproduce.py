@@ -33,7 +33,9 @@ convention) beside the success rate. Seconds per step is the paper's running
 time over time steps, with running time = the learner's plus the shield's
 decision time (the arena's own simulation is not counted).
 
-Outputs (under ``--out``, default ``results/``): ``table2.json``, ``table2.md``,
+Outputs (under ``--out``, default ``runs/reproduce/``, a git-ignored folder, so
+a run leaves the clone clean; ``--out results`` regenerates the committed
+set): ``table2.json``, ``table2.md``,
 ``trajectories-<arena>.png`` (Figures 3-4), ``episodes-<arena>.html`` (the figure's runs as an
 episode page to step through in a browser, :mod:`shieldgame.scripts.html_pages`),
 ``decision_time.png`` and last
@@ -103,7 +105,7 @@ from shieldgame.scripts.reproduce_figures import (
     episode_page, figure_bytes, plot_decision_time, plot_sweep, plot_trajectories,
 )
 from shieldgame.scripts.reproduce_report import (
-    render_markdown, render_sweep_markdown, shielded_collisions, sweep_table, table, to_json,
+    render_markdown, render_sweep_markdown, shielded_collisions, summary_lines, sweep_table, table, to_json,
 )
 from shieldgame.scripts.resultset import ResultSet, ResultSetError
 from shieldgame.scripts.reproduce_grid import collect_grid, collect_sweep_grid
@@ -112,7 +114,11 @@ from shieldgame.scripts.reproduce_runs import (
     QUICK_SEEDS, SWEEP_EPSILONS, SWEEP_KS, SWEEP_SEEDS, SWEEP_TOLERANCES, Settings, SweepSettings, collect_sweep,
 )
 
-__all__ = ["build_parser", "parse_args", "main"]
+__all__ = ["build_parser", "parse_args", "main", "DEFAULT_OUT"]
+
+#: the default output folder: git-ignored, so a run leaves the clone clean (``--out results`` regenerates the
+#: committed set)
+DEFAULT_OUT = Path("runs") / "reproduce"
 
 
 def _int_list(text: str) -> tuple[int, ...]:
@@ -168,7 +174,8 @@ def build_parser() -> argparse.ArgumentParser:
                              f"(default: {','.join(ARENAS)}; any of {', '.join(arenas.names())}). "
                              "The paper's arenas start from its cells, the others from their maps' S cells")
     parser.add_argument("--out", type=Path, default=None,
-                        help="output folder (default: results/, or results/converged/ with --planner converged)")
+                        help=f"output folder (default: {DEFAULT_OUT}/, git-ignored, or {DEFAULT_OUT}/converged/ with "
+                             "--planner converged; --out results regenerates the committed files)")
     parser.add_argument("--jobs", type=positive_int, default=DEFAULT_JOBS,
                         help=f"worker processes (default {DEFAULT_JOBS}: the CPU count, at most 4); the results "
                              "do not depend on it")
@@ -178,7 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"exploration ε of the shield's choice on Q_W, in [0, 1] (default {DEFAULT_EPSILON})")
     parser.add_argument("--planner", choices=("sampler", "converged"), default="sampler",
                         help="the predictive shield's planner: the paper's K random backups (default) or sweeps to "
-                             "the window's fixed point (default output folder then results/converged/)")
+                             f"the window's fixed point (default output folder then {DEFAULT_OUT}/converged/)")
     parser.add_argument("--tolerance", type=positive_float, default=None,
                         help="the converged planner's stopping rule: the largest change of a sweep (default 1e-8; the error bound is gamma * tolerance / (1 - gamma))")
     parser.add_argument("--window-margin", type=non_negative_int, default=0,
@@ -203,7 +210,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.out is None:
-        args.out = Path("results") / ("converged" if args.planner == "converged" else "")
+        args.out = DEFAULT_OUT / ("converged" if args.planner == "converged" else "")
     if args.planner == "converged":
         for option, value in (("--k", args.k), ("--sweep-k", args.sweep_k)):
             if value is not None:
@@ -292,6 +299,7 @@ def main(argv: list[str] | None = None) -> int:
     progress = not args.no_progress
     tic = time.perf_counter()
     results = result_set(args)
+    summary: list[str] = []
     # a figure that fails is recorded in the manifest; the data is kept
     with results:
         if args.sweep_k is not None or args.sweep_tolerance is not None:
@@ -330,7 +338,10 @@ def main(argv: list[str] | None = None) -> int:
             draws["decision_time.png"] = lambda p: plot_decision_time(settings, result, p)
             _stage(results, data, _render(draws))
             bad = shielded_collisions(result)
+            summary = summary_lines(settings, result)
         manifest = results.commit()
+    if summary:  # Table II as computed (the sweeps' tables are in their .md files)
+        print("\n".join(["Table II (ratio = time steps / optimal time steps; decision ms per step):", "", *summary, ""]))
     written = [str(p) for p in results.paths]
     print(f"wrote {', '.join(written)} and {manifest} in {time.perf_counter() - tic:.1f} s")
     if results.failed:

@@ -24,7 +24,7 @@ from shieldgame.scripts.reproduce_runs import (
 
 __all__ = [
     "LABELS", "PAPER_TABLE2", "BOOTSTRAP_RESAMPLES", "table", "sweep_table", "shielded_collisions",
-    "render_markdown", "render_sweep_markdown", "to_json", "load_json", "write_atomic",
+    "render_markdown", "render_sweep_markdown", "summary_lines", "to_json", "load_json", "write_atomic",
 ]
 
 LABELS: dict[str, str] = {
@@ -168,27 +168,13 @@ def _planner_text(settings: Settings) -> str:
             f"{settings.tolerance:g}; K is not used; ties among exact maxima broken at random)" + margin)
 
 
-def render_markdown(settings: Settings, result: dict[str, Any], wall_seconds: float, command: str) -> str:
-    """``table2.md``: the paper's Table II beside ours, then the details per arena."""
+def summary_lines(settings: Settings, result: dict[str, Any]) -> list[str]:
+    """The Markdown of Table II itself: ours beside the paper's, then the arenas beyond the paper's table.
+
+    ``table2.md`` opens with it, and ``shieldgame reproduce`` prints it.
+    """
     names = settings.arenas
-    converged = settings.planner != "sampler"
-    lines = [
-        "# Table II, reproduced" + (" (converged planner)" if converged else ""),
-        "",
-        f"Command: `{command}` (wall time {wall_seconds:.0f} s). Predictive shield: " + _planner_text(settings)
-        + f", **ε = {settings.epsilon:g}**, α = 0.1, γ = 0.99; Dyna-Q with the paper's "
-        f"Table I defaults. {len(settings.seeds)} seeds × the start cells of each arena (the paper's 6 in its arenas) "
-        f"({len(settings.qnetwork_seeds)} seeds for the Q-network row); episodes stop after "
-        f"{settings.max_steps} steps (stuck).",
-        "",
-        "Ratio = time steps / optimal time steps: mean [95% bootstrap interval] over the successful runs. "
-        "∞ (the paper's convention) where any run failed (collision or stuck), with the success rate beside it. "
-        + ("Env.1 is `paper-obstacle`, Env.2 `paper-gate` (layouts reconstructed, see DESIGN.md). "
-           if set(PAPER_STARTS) <= set(names) else "")
-        + "Our seconds per step are decision time (learner + shield) in milliseconds; the paper's are seconds "
-        "on an unstated machine and implementation, so only the trend with N compares.",
-        "",
-    ]
+    lines: list[str] = []
     paper_names = [n for n in PAPER_STARTS if n in names]
     if len(paper_names) == len(PAPER_STARTS):  # the paper's table needs both of its arenas
         lines += [
@@ -214,6 +200,31 @@ def render_markdown(settings: Settings, result: dict[str, Any], wall_seconds: fl
             for name in others:
                 cells += [_ratio_cell(result[name][m]), _ms(result[name][m]["seconds_per_step"])]
             lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def render_markdown(settings: Settings, result: dict[str, Any], wall_seconds: float, command: str) -> str:
+    """``table2.md``: the paper's Table II beside ours, then the details per arena."""
+    names = settings.arenas
+    converged = settings.planner != "sampler"
+    lines = [
+        "# Table II, reproduced" + (" (converged planner)" if converged else ""),
+        "",
+        f"Command: `{command}` (wall time {wall_seconds:.0f} s). Predictive shield: " + _planner_text(settings)
+        + f", **ε = {settings.epsilon:g}**, α = 0.1, γ = 0.99; Dyna-Q with the paper's "
+        f"Table I defaults. {len(settings.seeds)} seeds × the start cells of each arena (the paper's 6 in its arenas) "
+        f"({len(settings.qnetwork_seeds)} seeds for the Q-network row); episodes stop after "
+        f"{settings.max_steps} steps (stuck).",
+        "",
+        "Ratio = time steps / optimal time steps: mean [95% bootstrap interval] over the successful runs. "
+        "∞ (the paper's convention) where any run failed (collision or stuck), with the success rate beside it. "
+        + ("Env.1 is `paper-obstacle`, Env.2 `paper-gate` (layouts reconstructed, see docs/architecture.md). "
+           if set(PAPER_STARTS) <= set(names) else "")
+        + "Our seconds per step are decision time (learner + shield) in milliseconds; the paper's are seconds "
+        "on an unstated machine and implementation, so only the trend with N compares.",
+        "",
+    ]
+    lines += summary_lines(settings, result)
     for name in names:
         lines += [
             "",

@@ -269,3 +269,31 @@ def test_jobs_are_capped_at_the_tasks_and_the_cpus():
     assert runs.pool_size(48, 4) == min(4, os.cpu_count() or 1)
     assert runs.pool_size(48, 100) == (os.cpu_count() or 1)
     assert runs.pool_size(3, 0) == 1
+
+
+def test_the_run_prints_table_ii_and_where_it_wrote(tmp_path, capsys):
+    """The printed table is the one table2.md opens with, row for row."""
+    out = tmp_path / "out"
+    assert reproduce.main([*TINY, "--seeds", "1", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out.splitlines()
+    rows = [line for line in printed if line.startswith("|")]
+    assert rows[0].startswith("| Method | Env.1 ratio (ours)") and len(rows) == 2 + len(runs.METHODS)
+    assert any(line.startswith("| Prediction N=1 | ") for line in rows)
+    md = (out / "table2.md").read_text().splitlines()
+    start = md.index(rows[0])
+    assert md[start:start + len(rows)] == rows
+    assert printed[-1].startswith("wrote ") and str(out / "table2.json") in printed[-1]
+
+
+@pytest.mark.parametrize("extra, folder", [([], "runs/reproduce"), (["--planner", "converged"], "runs/reproduce/converged")])
+def test_the_default_output_folder_is_git_ignored(extra, folder, tmp_path, monkeypatch):
+    """Without --out the run writes under runs/ (ignored), not over the committed results/."""
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    monkeypatch.chdir(tmp_path)
+    args = reproduce.parse_args(["--seeds", "2", "--qnetwork-seeds", "0", *extra])  # --k is the sampler's only
+    assert args.out == Path(folder)
+    ignored = subprocess.run(["git", "check-ignore", "-q", f"{folder}/table2.json"], cwd=root)
+    assert ignored.returncode == 0, f"{folder} is not git-ignored"
