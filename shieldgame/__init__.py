@@ -6,29 +6,34 @@ Safety Shield for Dyna-Q Reinforcement Learning". The game's contract (agent
 names, player protocol, :class:`Outcome`, :class:`StepRecord`) is
 :mod:`shieldgame.protocol`; the game is :mod:`shieldgame.game`, its one
 episode loop :func:`play`.
+
+Every name below loads on first use, so ``import shieldgame`` (and
+``shieldgame --help``) imports neither numba (the compiled arenas and
+controllers) nor PettingZoo until they are used.
 """
 
-from shieldgame.controller import PreconditionError, SafetyController
-from shieldgame.controller_protocol import Controller
-from shieldgame.model import SafetyModel
-from shieldgame.protocol import AGENTS, LEARNER, SHIELD, Agent, Outcome, StepRecord, ValueLearner
-from shieldgame.probabilistic import ProbabilisticController
-from shieldgame.sample_model import SampleModel
-from shieldgame.spec import SafetySpec
+from __future__ import annotations
 
-__all__ = [
-    "PreconditionError", "SafetyController", "ProbabilisticController", "Controller", "SafetyModel", "SafetySpec", "SampleModel",
-    "AGENTS", "LEARNER", "SHIELD", "Agent", "Outcome", "StepRecord", "ValueLearner",
-]
+import importlib
+import importlib.util
+import types
+
 __version__ = "0.1.0"
 
-# ``play`` is imported eagerly because the function shares its name with its
-# module (a lazy import would be shadowed by the submodule). The game and the
-# model arena load lazily, so ``import shieldgame`` does not import PettingZoo
-# until they are used (the controller's compiled check does load numba).
-from shieldgame.play import EpisodeSummary, Trace, play  # noqa: E402
-
+#: public name -> the module that defines it (imported on first use)
 _LAZY = {
+    "Controller": "shieldgame.controller_protocol",
+    "SafetyModel": "shieldgame.model",
+    "SafetySpec": "shieldgame.spec",
+    "SampleModel": "shieldgame.sample_model",
+    "PreconditionError": "shieldgame.controller",
+    "SafetyController": "shieldgame.controller",
+    "ProbabilisticController": "shieldgame.probabilistic",
+    **{name: "shieldgame.protocol" for name in ("AGENTS", "LEARNER", "SHIELD", "Agent", "Outcome", "StepRecord",
+                                                "ValueLearner")},
+    "play": "shieldgame.play",
+    "Trace": "shieldgame.play",
+    "EpisodeSummary": "shieldgame.play",
     "env": "shieldgame.game",
     "raw_env": "shieldgame.game",
     "ModelArena": "shieldgame.model_arena",
@@ -40,18 +45,57 @@ _LAZY = {
     "raw_multi_env": "shieldgame.multi_game",
     "play_multi": "shieldgame.multi_play",
 }
-__all__ += ["play", "Trace", "EpisodeSummary", *_LAZY]
+__all__ = list(_LAZY)
+
+# The repository's folders are the package's subpackages (agents/ is
+# shieldgame.agents, arenas/ shieldgame.arenas, scripts/ shieldgame.scripts),
+# joined by the install. Imported from the clone's own shieldgame/ folder
+# without the editable install (a plain ``pip install .`` run from the clone's
+# root), the folder shadows the installed package and has no subpackages.
+if importlib.util.find_spec("shieldgame.arenas") is None:
+    raise ImportError(
+        f"shieldgame was imported from the source folder {__path__[0]} without the editable install, "
+        "so its subpackages (shieldgame.arenas, shieldgame.agents, shieldgame.scripts) are missing. "
+        "Run `bash scripts/setup.sh` in the clone (an editable install into .venv that works from anywhere), "
+        "or run your code from outside the clone so that the installed package is imported.",
+        name="shieldgame.arenas",
+    )
+
+
+class _Package(types.ModuleType):
+    """The package's module type: ``shieldgame.play`` stays the function when its submodule is imported.
+
+    The episode loop :func:`play` shares its name with its module; the
+    import system sets a package attribute for every submodule it loads, which
+    would replace the function by the module (``sys.modules["shieldgame.play"]``
+    is the module either way).
+    """
+
+    def __setattr__(self, name: str, value: object) -> None:
+        if name == "play" and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
 
 
 def __getattr__(name: str):
     module = _LAZY.get(name)
     if module is None:
-        raise AttributeError(f"module 'shieldgame' has no attribute {name!r}")
-    import importlib
-
+        if name.startswith("__") or importlib.util.find_spec(f"shieldgame.{name}") is None:
+            raise AttributeError(f"module 'shieldgame' has no attribute {name!r}")
+        return importlib.import_module(f"shieldgame.{name}")  # a submodule, as after ``import shieldgame.<name>``
     value = getattr(importlib.import_module(module), name)
     globals()[name] = value
     return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
+
+import sys as _sys  # noqa: E402
+
+_sys.modules[__name__].__class__ = _Package
+del _sys
 
 # The shielded view is in Gymnasium's registry too (entry point string: nothing
 # is imported until it is made): gymnasium.make("shieldgame/Shielded-v0", arena=..., ...).
