@@ -17,7 +17,7 @@ import numpy as np
 from shieldgame.agents.base import parse_observation
 from shieldgame.arenas.base import ACTION_NAMES, DOWN, LEFT, RIGHT, STOP, UP
 
-__all__ = ["RandomAgent", "AdversarialAgent", "KeyboardAgent", "KEY_ACTIONS"]
+__all__ = ["RandomAgent", "AdversarialAgent", "KeyboardAgent", "KeyboardQuit", "KEY_ACTIONS", "KEY_LEGEND"]
 
 
 def _state_and_mask(observation: Mapping[str, Any] | int, n_actions: int, n_states: int | None = None) -> tuple[int, np.ndarray]:
@@ -139,6 +139,13 @@ class AdversarialAgent:
 
 #: Keys of the keyboard agent (WASD and space to wait).
 KEY_ACTIONS: dict[str, int] = {"w": UP, "s": DOWN, "a": LEFT, "d": RIGHT, " ": STOP}
+#: what the keys do, said once before the first prompt
+KEY_LEGEND = ("keys: w up, a left, s down, d right, space stop, q quit "
+              "(then Enter; several keys on one line are read in turn)")
+
+
+class KeyboardQuit(KeyboardInterrupt):
+    """The person pressed ``q``: a wish to stop, told apart from Ctrl-C (a plain ``KeyboardInterrupt``)."""
 
 
 class KeyboardAgent:
@@ -146,10 +153,11 @@ class KeyboardAgent:
 
     Reads one character at a time from ``stream`` (default ``sys.stdin``;
     tests pass an ``io.StringIO``), skipping newlines and unknown keys.
-    ``q`` quits (raises ``KeyboardInterrupt``), an exhausted stream raises
-    ``EOFError``. A key for an action the mask disables is refused with a
-    message and the next key is read. Prompts go to ``prompt_stream``
-    (default: none).
+    ``q`` quits (raises :class:`KeyboardQuit`, a ``KeyboardInterrupt``), an
+    exhausted stream raises ``EOFError``. A key for an action the mask
+    disables is refused with a message and the next key is read. Prompts go
+    to ``prompt_stream`` (default: none), the first one after the key legend
+    (:data:`KEY_LEGEND`).
     """
 
     def __init__(self, stream: TextIO | None = None, *, prompt_stream: TextIO | None = None, n_actions: int = 5) -> None:
@@ -157,6 +165,7 @@ class KeyboardAgent:
         self.prompt_stream = prompt_stream
         self.n_actions = int(n_actions)
         self.t = 0
+        self._legend_said = False
 
     def reset(self, *, seed: int | None = None) -> None:
         self.t = 0
@@ -169,6 +178,9 @@ class KeyboardAgent:
     def act(self, observation: Mapping[str, Any] | int) -> int:
         state, mask = _state_and_mask(observation, self.n_actions)
         allowed = "/".join(k if k != " " else "space" for k, a in KEY_ACTIONS.items() if mask[a])
+        if not self._legend_said:
+            self._say(KEY_LEGEND + "\n")
+            self._legend_said = True
         self._say(f"t={self.t} state={state} [{allowed}, q quits]: ")
         while True:
             key = self.stream.read(1)
@@ -176,7 +188,7 @@ class KeyboardAgent:
                 raise EOFError("keyboard input ended before an action was chosen")
             key = key.lower()
             if key == "q":
-                raise KeyboardInterrupt("quit from the keyboard")
+                raise KeyboardQuit("quit from the keyboard")
             if key not in KEY_ACTIONS:
                 continue  # newlines and stray keys
             action = KEY_ACTIONS[key]

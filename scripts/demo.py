@@ -52,21 +52,25 @@ from shieldgame.scripts.resultset import ResultSet, ResultSetError, check_output
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = command_parser("demo", __doc__)
     parser.add_argument("--arena", default="paper-obstacle", help=f"{arena_ids.ARENA_HELP} (default: %(default)s)")
-    parser.add_argument("--phase", choices=["train", "test"], default="test", help="the phase to deploy in")
-    parser.add_argument("--learner", choices=learner_names(), default="dyna-q")
-    parser.add_argument("--shield", choices=shield_names(), default="predictive")
-    parser.add_argument("--horizon", type=non_negative_int, default=1, help="N of the predictive shield")
-    parser.add_argument("--planning-steps", type=non_negative_int, default=3000, help="K of the predictive shield")
-    parser.add_argument("--epsilon", type=probability, default=0.1, help="ε of the predictive shield")
+    parser.add_argument("--phase", choices=["train", "test"], default="test",
+                        help="the arena's phase to deploy in (the learner trains in the train phase; default: %(default)s)")
+    parser.add_argument("--learner", choices=learner_names(), default="dyna-q",
+                        help="who proposes the actions (keyboard: you, with w/a/s/d, space and q; default: %(default)s)")
+    parser.add_argument("--shield", choices=shield_names(), default="predictive",
+                        help="who corrects them (pass-through: unshielded; default: %(default)s)")
+    parser.add_argument("--horizon", type=non_negative_int, default=1, help="N of the predictive shield (default: %(default)s)")
+    parser.add_argument("--planning-steps", type=non_negative_int, default=3000, help="K of the predictive shield (default: %(default)s)")
+    parser.add_argument("--epsilon", type=probability, default=0.1, help="ε of the predictive shield (default: %(default)s)")
     parser.add_argument("--start", type=int, default=None, help="0-based start cell (default: the arena draws one)")
-    parser.add_argument("--seed", type=seed_type, default=0)
+    parser.add_argument("--seed", type=seed_type, default=0,
+                        help="seed of the training, the start draw and the shield (default: %(default)s)")
     parser.add_argument("--checkpoint", type=Path, default=None, help="a trained learner (else: train now)")
     parser.add_argument("--allow-incomplete", action="store_true",
                         help="load a --checkpoint of an interrupted training run anyway")
-    parser.add_argument("--max-steps", type=positive_int, default=60, help="stop the episode after this many steps")
+    parser.add_argument("--max-steps", type=positive_int, default=60, help="stop the episode after this many steps (default: %(default)s)")
     parser.add_argument("--gif", type=Path, default=None, help="save the episode as a GIF here")
     parser.add_argument("--delay", type=non_negative_float, default=0.4,
-                        help="seconds between terminal frames (0: no pause)")
+                        help="seconds between terminal frames (0: no pause) (default: %(default)s)")
     parser.add_argument("--html", type=Path, default=None,
                         help="also write the episode page here: one self-contained HTML file, every --methods run")
     parser.add_argument("--methods", type=method_list, default=None,
@@ -173,7 +177,9 @@ def build_learner(args: argparse.Namespace, train_arena: Any, deploy_arena: Any)
         if not args.allow_incomplete:
             check_complete(learner, args.checkpoint)
     else:
-        learner = make_learner(args.learner, train_arena, seed=args.seed)
+        # the keyboard learner prompts on the terminal (its key legend first)
+        options = {"prompt_stream": sys.stdout} if args.learner == "keyboard" else {}
+        learner = make_learner(args.learner, train_arena, seed=args.seed, **options)
         if hasattr(learner, "train") and args.learner in VALUE_LEARNERS:
             tic = time.perf_counter()
             learner.train(train_arena, seed=args.seed)
@@ -303,12 +309,24 @@ def save_gif(frames: list[np.ndarray], args: argparse.Namespace, seconds_per_fra
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     from shieldgame.agents.checkpoint import CheckpointError
+    from shieldgame.agents.simple import KeyboardQuit
 
     try:
         run(args)
     except CheckpointError as err:  # a file that exists but does not fit: a usage error, not a crash
         print(f"shieldgame demo: error: --checkpoint: {err}", file=sys.stderr)
         return 2
+    except KeyboardQuit:  # q from the keyboard learner: a normal end
+        print("\nshieldgame demo: quit")
+        return 0
+    except EOFError:
+        if args.learner != "keyboard":
+            raise
+        print("\nshieldgame demo: keyboard input ended")
+        return 0
+    except KeyboardInterrupt:  # Ctrl-C
+        print("\nshieldgame demo: interrupted", file=sys.stderr)
+        return 130
     return 0
 
 

@@ -46,10 +46,12 @@ _KILL_AFTER_ENV = "SHIELDGAME_TRAIN_KILL_AFTER_CHECKPOINTS"
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = command_parser("train", __doc__)
-    parser.add_argument("--learner", choices=[n for n in TRAINABLE if n in learner_names()], default="dyna-q")
+    parser.add_argument("--learner", choices=[n for n in TRAINABLE if n in learner_names()], default="dyna-q",
+                        help="the learner to train (default: %(default)s)")
     parser.add_argument("--arena", default="paper-obstacle", help=f"{arena_ids.ARENA_HELP} (default: %(default)s)")
-    parser.add_argument("--phase", choices=["train", "test"], default="train")
-    parser.add_argument("--seed", type=seed, default=0)
+    parser.add_argument("--phase", choices=["train", "test"], default="train",
+                        help="the arena's phase to train in (default: %(default)s)")
+    parser.add_argument("--seed", type=seed, default=0, help="seed of the learner and the arena (default: %(default)s)")
     parser.add_argument("--episodes", type=positive_int, default=None, help="default: the learner's config (2000 for Dyna-Q)")
     parser.add_argument("--planning-steps", type=non_negative_int, default=None, help="Dyna-Q planning steps (default 10)")
     parser.add_argument("--out", type=Path, default=Path("runs"),
