@@ -6,8 +6,9 @@
 
 Each section is a function ``section(quick: bool) -> dict`` registered in
 :data:`SECTIONS` with :func:`section`; its dict is printed as a table and stored
-under the section's name in ``results/bench.json`` (other sections' entries
-already in the file are kept). Ratios are only ever formed between figures
+under the section's name in the results file (``--out``, default
+``runs/bench/bench.json``; ``--out results/bench.json`` updates the committed
+one; other sections' entries already in the file are kept). Ratios are only ever formed between figures
 measured in the same run on the same machine.
 
 One module per section (or per pair of sections on one subject), in the

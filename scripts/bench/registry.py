@@ -14,7 +14,7 @@ from types import ModuleType
 from typing import Any, Callable, Sequence
 
 #: Default output file, relative to the current directory (never inside the installed package).
-RESULTS = Path("results") / "bench.json"
+RESULTS = Path("runs") / "bench" / "bench.json"  # git-ignored; --out results/bench.json regenerates the committed file
 #: where sections write their figures: beside the results file (main sets it from --out)
 FIGURES_DIR = RESULTS.parent
 
