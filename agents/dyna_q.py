@@ -39,6 +39,7 @@ import numpy as np
 
 from shieldgame.agents.base import greedy_action, parse_observation
 from shieldgame.arenas.base import ACTION_NAMES, MAX_COUNT, arena_name_of, arena_phase_of, integer, real, sizes_of
+from shieldgame.arenas.budget import check_fits
 from shieldgame.arenas.dynamics import tabular_dynamics_of, tabular_step
 from shieldgame.kernel_args import ModelArrays, kernel_array, model_arrays
 from shieldgame.sample_model import SampleModel
@@ -477,6 +478,7 @@ class DynaQ:
         else:
             run = functools.partial(self._stepped_episodes, arena, max_steps)
         self._kernel_arrays()  # refuse a broken learner before any work
+        check_fits(f"the learning curve of {n_episodes:,} episodes (return and length of each)", 16 * n_episodes)
         returns = np.zeros(n_episodes, dtype=np.float64)
         steps = np.zeros(n_episodes, dtype=np.int64)
         counts = np.zeros(2, dtype=np.int64)

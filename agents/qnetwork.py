@@ -27,7 +27,8 @@ from torch import nn
 
 from shieldgame.agents.base import greedy_action, parse_observation
 from shieldgame.agents.dyna_q import TrainingResult
-from shieldgame.arenas.base import arena_name_of, integer, real, sizes_of
+from shieldgame.arenas.base import MAX_COUNT, arena_name_of, integer, real, sizes_of
+from shieldgame.arenas.budget import check_fits
 from shieldgame.arenas.dynamics import tabular_dynamics_of, tabular_step
 from shieldgame.protocol import Outcome
 from shieldgame.sample_model import SampleModel
@@ -95,7 +96,7 @@ class QNetworkConfig:
             raise ValueError("encoding 'rowcol' needs shape=(rows, cols) of the grid")
         hidden = tuple(self.hidden)
         for width in hidden:
-            integer(width, "hidden layer width", minimum=1)
+            integer(width, "hidden layer width", minimum=1, maximum=MAX_COUNT)
         object.__setattr__(self, "hidden", tuple(int(w) for w in hidden))
         real(self.learning_rate, "learning_rate", low=0, low_open=True)
         real(self.gamma, "gamma (discount factor)", low=0, high=1, high_open=True)
@@ -104,9 +105,9 @@ class QNetworkConfig:
         for name in ("start_e", "end_e"):
             real(getattr(self, name), name, low=0, high=1)
         for name in ("buffer_size", "batch_size", "train_frequency", "target_network_frequency", "max_steps", "num_threads"):
-            integer(getattr(self, name), name, minimum=1)
+            integer(getattr(self, name), name, minimum=1, maximum=MAX_COUNT)
         for name in ("learning_starts", "exploration_steps", "episodes"):
-            integer(getattr(self, name), name, minimum=0)
+            integer(getattr(self, name), name, minimum=0, maximum=MAX_COUNT)
 
     def to_dict(self) -> dict[str, Any]:
         values = dataclasses.asdict(self)
@@ -187,6 +188,15 @@ def _mlp(n_in: int, hidden: tuple[int, ...], n_out: int) -> nn.Sequential:
 
 
 _BUFFER_ARRAYS = ("states", "actions", "rewards", "next_states", "terminated")
+#: bytes per replay transition: three int64 and two float32 entries
+_TRANSITION_BYTES = 3 * 8 + 2 * 4
+
+
+def _learner_bytes(n_states: int, n_actions: int, config: QNetworkConfig) -> int:
+    """About what a learner allocates up front: the replay buffer, and two networks plus Adam's two moments (float32)."""
+    widths = (n_states, *config.hidden, n_actions)  # the one-hot input is the widest encoding
+    weights = sum((a + 1) * b for a, b in zip(widths, widths[1:]))
+    return config.buffer_size * _TRANSITION_BYTES + 4 * weights * 4
 
 
 class QNetwork:
@@ -218,6 +228,8 @@ class QNetwork:
         if config.shape is not None and config.shape[0] * config.shape[1] != n_states:
             raise ValueError(f"config.shape {config.shape} has {config.shape[0] * config.shape[1]} cells, not n_states={n_states}")
         self.n_states, self.n_actions = int(n_states), int(n_actions)
+        check_fits(f"the Q-network learner's replay buffer ({config.buffer_size:,} transitions) and networks",
+                   _learner_bytes(self.n_states, self.n_actions, config))
         self.config = config
         self.arena_name = arena_name
         self.training = True

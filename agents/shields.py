@@ -16,6 +16,7 @@ last decision (``reason`` is a short human-readable verdict the demo prints).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 from dataclasses import dataclass
@@ -24,7 +25,8 @@ from typing import Any, Mapping
 import numpy as np
 
 from shieldgame.agents.base import greedy_action
-from shieldgame.arenas.base import MAX_COUNT, integer, real
+from shieldgame.arenas.base import MAX_COUNT, MAX_HORIZON, integer, real
+from shieldgame.arenas.budget import check_fits
 from shieldgame.controller_protocol import Controller
 from shieldgame.kernel_args import ModelArrays, kernel_array, model_arrays
 from shieldgame.protocol import Outcome
@@ -178,8 +180,10 @@ class PredictiveConfig:
     """Hyperparameters of the predictive shield (Algorithm 1's SafetyFilter(α, γ, ε, K, N)).
 
     Attributes:
-        horizon: N, the verified-safe horizon; planning covers Reach-bar(s_t, N) (>= 0).
-        planning_steps: K, the planning backups per unverified step (>= 0).
+        horizon: N, the verified-safe horizon; planning covers Reach-bar(s_t, N)
+            (0..MAX_HORIZON = 2**20 of :mod:`shieldgame.arenas.base`).
+        planning_steps: K, the planning backups per unverified step (0..MAX_COUNT; the
+            shield also refuses K whose draws, 8 bytes each, exceed the memory budget).
         alpha: learning rate of the planning backups, in (0, 1].
         gamma: discount factor, in [0, 1).
         epsilon: exploration of the epsilon-greedy choice on Q_W, in [0, 1].
@@ -198,12 +202,12 @@ class PredictiveConfig:
             sweep changed no value by more than ``tolerance``, Q_W is within
             ``gamma * tolerance / (1 - gamma)`` of the window's fixed point
             (about 1e-6 at the defaults).
-        max_sweeps: the converged planner's cap on sweeps (>= 1); a decision
+        max_sweeps: the converged planner's cap on sweeps (1..MAX_COUNT); a decision
             that hits it reports ``converged: False`` in its diagnostics.
         window_margin: extra steps of the planning window beyond N (>= 0):
             Q_W is copied on Reach-bar(s_t, N + margin + 1) and backups run on
             Reach-bar(s_t, N + margin), while the verified-safe check keeps
-            horizon N. 0 is Algorithm 1.
+            horizon N. 0 is Algorithm 1. N + margin is at most MAX_HORIZON.
 
     α and γ default to the paper's Table I values. The paper leaves K and ε
     open: K = 3000 and ε = 0.1 are what ``shieldgame reproduce --sweep-k``
@@ -224,7 +228,7 @@ class PredictiveConfig:
     window_margin: int = 0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "horizon", integer(self.horizon, "horizon", minimum=0))
+        object.__setattr__(self, "horizon", integer(self.horizon, "horizon", minimum=0, maximum=MAX_HORIZON))
         object.__setattr__(self, "planning_steps", integer(self.planning_steps, "planning_steps", minimum=0, maximum=MAX_COUNT))
         object.__setattr__(self, "alpha", real(self.alpha, "alpha", low=0.0, high=1.0, low_open=True))
         object.__setattr__(self, "gamma", real(self.gamma, "gamma", low=0.0, high=1.0, high_open=True))
@@ -237,7 +241,9 @@ class PredictiveConfig:
             raise ValueError(f"planner must be one of {list(PLANNERS)}, got {self.planner!r}")
         object.__setattr__(self, "tolerance", real(self.tolerance, "tolerance", low=0.0, low_open=True))
         object.__setattr__(self, "max_sweeps", integer(self.max_sweeps, "max_sweeps", minimum=1, maximum=MAX_COUNT))
-        object.__setattr__(self, "window_margin", integer(self.window_margin, "window_margin", minimum=0))
+        object.__setattr__(self, "window_margin", integer(
+            self.window_margin, f"window_margin (horizon + window_margin is at most MAX_HORIZON = {MAX_HORIZON})",
+            minimum=0, maximum=MAX_HORIZON - self.horizon))
 
 
 class PredictiveShield:
@@ -291,6 +297,9 @@ class PredictiveShield:
         config = PredictiveConfig() if config is None else config
         if not isinstance(config, PredictiveConfig):
             raise TypeError(f"config must be a PredictiveConfig, got {type(config).__name__}")
+        dataclasses.replace(config)  # its checks once more: a frozen config can still be changed behind them
+        check_fits(f"the predictive shield's K = {config.planning_steps:,} planning draws per decision",
+                   8 * config.planning_steps)
         self.controller = controller
         self.learner = learner
         self.config = config

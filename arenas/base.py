@@ -33,7 +33,7 @@ builds the model Σ = (S, U_A, F) and the specification from these.
 This module is the bottom floor, so it also holds what every layer shares:
 the grid action vocabulary (:data:`UP` ... :data:`STOP`, the paper's order,
 which is also the tie-breaking order of every argmax) and the validators of
-plain numbers (:func:`integer`, :func:`real`, :func:`time_step`).
+plain numbers and flags (:func:`integer`, :func:`real`, :func:`boolean`, :func:`time_step`).
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ import numpy as np
 
 __all__ = [
     "UP", "DOWN", "LEFT", "RIGHT", "STOP", "ACTION_NAMES", "MOVES",
-    "SafetyRelevant", "BadType", "integer", "real", "time_step",
+    "SafetyRelevant", "BadType", "MAX_COUNT", "MAX_HORIZON", "integer", "real", "boolean", "time_step",
     "action_names_of", "fallback_action_of", "sizes_of", "arena_name_of", "arena_phase_of",
 ]
 
@@ -74,6 +74,12 @@ class BadType(TypeError, ValueError):
 #: The largest count any config or option accepts (episodes, steps, planning backups, sweeps):
 #: the compiled loops count in 64-bit integers, and no run of 2**31 of anything ends.
 MAX_COUNT = 2**31 - 1
+
+#: The largest look-ahead any config or query accepts (the verified-safe horizon N, N plus a
+#: planning window's margin, the steps of a reach set): a check of horizon N walks N + 1 time
+#: steps at every decision, so 2**20 steps is already a slow decision, and every sum the compiled
+#: loops form from it (t + N + 1, N + margin + 1) stays far inside 64 bits.
+MAX_HORIZON = 2**20
 
 
 def integer(value: Any, what: str, *, minimum: int | None = None, maximum: int | None = None) -> int:
@@ -122,6 +128,17 @@ def real(
             bound = f"in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
         raise ValueError(f"{what} must be {bound}, got {value!r}")
     return number
+
+
+def boolean(value: Any, what: str) -> bool:
+    """``value`` as a Python bool: ``True``/``False`` and numpy's bools are accepted.
+
+    Anything else (an int such as 1, a string such as ``"yes"``, None) raises
+    :class:`BadType` naming ``what`` and the value: a flag is never guessed.
+    """
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise BadType(f"{what} must be a bool (True or False), got {value!r} ({type(value).__name__})")
 
 
 def time_step(value: Any, what: str = "time step") -> int:

@@ -22,7 +22,7 @@ from typing import Any, NamedTuple
 import numba
 import numpy as np
 
-from shieldgame.arenas.base import integer, time_step
+from shieldgame.arenas.base import MAX_COUNT, integer, time_step
 
 __all__ = [
     "STEP_REWARD", "GOAL_REWARD", "COLLISION_REWARD", "DEFAULT_MAX_STEPS",
@@ -126,7 +126,7 @@ class TabularDynamics:
         on_hazard = starts[hz[0, starts]]
         if on_hazard.size:
             raise ValueError(f"start cells {on_hazard.tolist()} are hazards at t=0; expected safe start cells")
-        steps = integer(self.max_steps, "max_steps")
+        steps = integer(self.max_steps, "max_steps", maximum=MAX_COUNT)
         if steps < 1:
             raise ValueError(f"max_steps must be >= 1, got {steps}")
         object.__setattr__(self, "next_state", _readonly(ns.astype(np.int64)))
@@ -216,6 +216,6 @@ def greedy_rollout(policy: np.ndarray, arena: Any, start: int, max_steps: int = 
         raise ValueError(f"policy actions must be in 0..{dyn.n_actions - 1}, got {sorted(set(policy.tolist()))}")
     s0 = integer(start, "start cell", minimum=0, maximum=dyn.n_states - 1)
     steps, reached, collided = _rollout(
-        np.ascontiguousarray(policy), *dyn.kernel_args(), s0, integer(max_steps, "max_steps", minimum=0),
+        np.ascontiguousarray(policy), *dyn.kernel_args(), s0, integer(max_steps, "max_steps", minimum=0, maximum=MAX_COUNT),
     )
     return int(steps), bool(reached), bool(collided)

@@ -63,7 +63,7 @@ import numba
 import numpy as np
 from gymnasium import spaces
 
-from shieldgame.arenas.base import ACTION_NAMES, MOVES, STOP, integer, time_step
+from shieldgame.arenas.base import ACTION_NAMES, MAX_COUNT, MOVES, STOP, integer, time_step
 from shieldgame.arenas.dynamics import (
     COLLISION_REWARD, DEFAULT_MAX_STEPS, GOAL_REWARD, STEP_REWARD, tabular_step,
 )
@@ -298,7 +298,7 @@ class MultiGridArena(gymnasium.Env):
         self.name = name or layout.name
         self.phase = phase
         self.render_mode = render_mode
-        self._max_steps = integer(max_steps, "max_steps", minimum=1)
+        self._max_steps = integer(max_steps, "max_steps", minimum=1, maximum=MAX_COUNT)
         # One learner's moves are a grid arena's: every learner's world has the same
         # geometry and hazards, only the goal differs.
         self._alone = [GridArena(layout.learner_layout(i), max_steps=self._max_steps, phase=phase)
@@ -590,7 +590,7 @@ def random_multi_map(
         raise ValueError("hazard_density + wall_density must be < 1")
     rng = np.random.default_rng(seed)
     options.setdefault("name", f"random-multi-{rows}x{cols}-k{k}-seed{seed}")
-    for _ in range(integer(max_tries, "max_tries", minimum=1)):
+    for _ in range(integer(max_tries, "max_tries", minimum=1, maximum=MAX_COUNT)):
         u = rng.random(rows * cols)
         flat = np.where(u < hazard_density, HAZARD, np.where(u < hazard_density + wall_density, WALL, FREE))
         free = np.flatnonzero(flat == FREE)

@@ -61,7 +61,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from shieldgame.arenas.base import integer, time_step
+from shieldgame.arenas.base import MAX_COUNT, integer, time_step
 
 __all__ = ["ToyTextArena", "HazardOutcome", "KNOWN_WORLDS", "make", "CLIFF_REWARD"]
 
@@ -143,7 +143,7 @@ class ToyTextArena(gymnasium.Env):
                 f"{base.observation_space} and {base.action_space}"
             )
         if max_steps is not None:
-            max_steps = integer(max_steps, "max_steps", minimum=1)
+            max_steps = integer(max_steps, "max_steps", minimum=1, maximum=MAX_COUNT)
         self.env = env
         self.name = env.spec.id if env.spec is not None else type(base).__name__
         self.render_mode = env.render_mode

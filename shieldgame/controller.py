@@ -25,7 +25,7 @@ import numpy as np
 from numba import types
 from numba.core.extending import overload
 
-from shieldgame.arenas.base import STOP, SafetyRelevant, fallback_action_of, time_step
+from shieldgame.arenas.base import MAX_HORIZON, STOP, SafetyRelevant, fallback_action_of, time_step
 from shieldgame.arenas.budget import check_fits, check_time_tables
 from shieldgame.arenas.fingerprint import safety_fingerprint
 from shieldgame.model import SafetyModel
@@ -85,14 +85,22 @@ def verified_safe_core(
     tables (an action is allowed where a_safe keeps it), and
     ``layer_of[min(i, T)]`` the layer of time i; the caller checks the arguments' ranges and that
     ``values`` covers the (states, actions) of ``successors``. dom(C_t) is
-    the set of states with some allowed action. The frontier of step i is
-    kept as a list of distinct states, deduplicated by one small hash set of
-    (step, state) keys for the whole check, so a check allocates two small
-    arrays whatever N is (the verdict does not depend on the frontier's order).
+    the set of states with some allowed action. Each step's frontier is kept
+    as a list of distinct states, deduplicated by one small hash set that is
+    emptied again after the step, so a check holds two steps' states whatever
+    N is (the verdict does not depend on the frontier's order). A horizon
+    outside 0..MAX_HORIZON raises ``ValueError`` (the step count and the time
+    arithmetic stay in range); the steps are counted from 0, so a late ``t``
+    cannot overflow either.
     """
-    n_states, n_actions, branching = successors.shape[0], successors.shape[1], successors.shape[2]
+    if horizon < 0 or horizon > MAX_HORIZON:
+        raise ValueError("the verified-safe horizon is outside 0..MAX_HORIZON (shieldgame.arenas.base)")
+    if t < 0:
+        raise ValueError("the verified-safe check's time step is negative")
+    n_actions, branching = successors.shape[1], successors.shape[2]
     last = layer_of.shape[0] - 1
-    layer = layer_of[min(t, last)]
+    first = min(t, last)  # time t + j reads layer_of[min(first + j, last)]: no t + N to overflow
+    layer = layer_of[first]
     inside = False
     for c in range(n_actions):
         if _permits(allowed, layer, state, c):
@@ -100,40 +108,45 @@ def verified_safe_core(
             break
     if not inside:
         return -1
-    frontier = np.empty(16, dtype=np.int64)  # the current step's states, then the next step's after them
-    keys = np.full(32, -1, dtype=np.int64)
+    frontier = np.empty(16, dtype=np.int64)  # this step's distinct states
+    following = np.empty(16, dtype=np.int64)  # the next step's
+    keys = np.full(32, -1, dtype=np.int64)  # the next step's states, as a set
     frontier[0] = state
-    start, count = 0, 1
-    for i in range(t, t + horizon + 1):
-        layer = layer_of[min(i, last)]
-        end = count
-        step_key = (i - t + 1) * n_states  # keys of the next step's states
-        for r in range(start, end):
+    count = 1
+    for j in range(horizon + 1):
+        layer = layer_of[min(first + j, last)]
+        found = 0
+        for r in range(count):
             s = frontier[r]
             a = proposed if s == state else _first_argmax(values, s)
             if not _permits(allowed, layer, s, a):
                 return 0
-            if i == t + horizon:
+            if j == horizon:
                 continue  # the last step's successors are not checked
             for k in range(branching):
                 s2 = successors[s, a, k]
                 if s2 < 0:
                     continue
-                slot = hash_slot(keys, step_key + s2)
+                slot = hash_slot(keys, s2)
                 if keys[slot] != -1:
                     continue
-                keys[slot] = step_key + s2
-                if count == frontier.shape[0]:
-                    grown = np.empty(2 * count, dtype=np.int64)
-                    grown[:count] = frontier
-                    frontier = grown
-                frontier[count] = s2
-                count += 1
-                if 2 * count > keys.shape[0]:  # at most half full: short probes
+                keys[slot] = s2
+                if found == following.shape[0]:
+                    grown = np.empty(2 * found, dtype=np.int64)
+                    grown[:found] = following
+                    following = grown
+                following[found] = s2
+                found += 1
+                if 2 * found > keys.shape[0]:  # at most half full: short probes
                     keys = np.full(4 * keys.shape[0], -1, dtype=np.int64)
-                    for q in range(end, count):  # only the next step's keys are looked up again
-                        keys[hash_slot(keys, step_key + frontier[q])] = step_key + frontier[q]
-        start = end
+                    for q in range(found):
+                        keys[hash_slot(keys, following[q])] = following[q]
+        # Empty the set for the step after: removing the keys in the reverse order of their
+        # insertion undoes each insertion exactly (no probe chain is cut before it is walked).
+        for q in range(found - 1, -1, -1):
+            keys[hash_slot(keys, following[q])] = -1
+        frontier, following = following, frontier
+        count = found
     return 1
 
 
@@ -444,7 +457,7 @@ class SafetyController:
         keep all successors in dom(C_{i+1}). ``policy`` is a deterministic
         action table (S,), an Enab_π mask (S, A), or a callable state -> action.
         """
-        SafetyModel._check_horizon(horizon)
+        SafetyModel._check_horizon(horizon, MAX_HORIZON)
         self.check_start(state, t)
         # The frontier is kept as the sorted array of its states (what
         # ``np.flatnonzero`` of the pseudo-code's mask would give), so a check
@@ -474,7 +487,7 @@ class SafetyController:
         # also says whether the state is in dom(C_t); anything else goes through the
         # checks that name what is wrong.
         if (type(state) is int and type(proposed) is int and type(t) is int and type(horizon) is int
-                and 0 <= state < self.n_states and 0 <= proposed < self.n_actions and t >= 0 and horizon >= 0
+                and 0 <= state < self.n_states and 0 <= proposed < self.n_actions and t >= 0 and 0 <= horizon <= MAX_HORIZON
                 and type(values) is np.ndarray and values.dtype == np.float64
                 and values.shape == (self.n_states, self.n_actions) and values.flags.c_contiguous):
             verdict = _verified_safe_greedy(
@@ -512,7 +525,7 @@ class SafetyController:
 
     def _greedy_inputs(self, values: np.ndarray, state: int, proposed: int, t: int, horizon: int) -> np.ndarray:
         """The checks of :meth:`is_verified_safe_greedy` one by one (raising by name); ``values`` as an array."""
-        SafetyModel._check_horizon(horizon)
+        SafetyModel._check_horizon(horizon, MAX_HORIZON)
         self.check_start(state, t)  # validates the state and t too
         if isinstance(proposed, bool) or not isinstance(proposed, (int, np.integer)) or not 0 <= proposed < self.n_actions:
             raise ValueError(f"policy chose an action outside 0..{self.n_actions - 1}: [{proposed!r}]")

@@ -153,7 +153,7 @@ from gymnasium import spaces
 from pettingzoo import AECEnv
 from pettingzoo.utils import wrappers
 
-from shieldgame.arenas.base import action_names_of, integer, real
+from shieldgame.arenas.base import MAX_COUNT, action_names_of, boolean, integer, real
 from shieldgame.arenas.fingerprint import arena_fingerprint, has_safety_model
 from shieldgame.controller import PreconditionError, SafetyController, time_layers
 from shieldgame.protocol import AGENTS, LEARNER, SHIELD, Outcome
@@ -645,16 +645,14 @@ class raw_env(ShieldGame):
             )
         if given:
             check_controller_for_arena(controller, base)
-        if not isinstance(enforce_safety, (bool, np.bool_)):
-            raise TypeError(f"enforce_safety must be a bool, got {enforce_safety!r}")
-        if not isinstance(shared_observation, (bool, np.bool_)):
-            raise TypeError(f"shared_observation must be a bool, got {shared_observation!r}")
+        enforce_safety = boolean(enforce_safety, "enforce_safety")
+        shared_observation = boolean(shared_observation, "shared_observation")
         if mask_in not in MASK_PLACES:
             raise ValueError(f"mask_in must be one of {list(MASK_PLACES)}, got {mask_in!r}")
         if not shared_observation and (mask_in != "observation" or encoding != "onehot"):
             raise ValueError("encoding and mask_in apply to shared_observation=True only")
         if max_cycles is not None:
-            max_cycles = integer(max_cycles, "max_cycles", minimum=1)
+            max_cycles = integer(max_cycles, "max_cycles", minimum=1, maximum=MAX_COUNT)
         if intervention_cost is None:
             intervention_cost = SHARED_INTERVENTION_COST if shared_observation else 0.0
         cost = real(intervention_cost, "intervention_cost", low=0.0)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shieldgame.arenas.base import SafetyRelevant
+from shieldgame.arenas.base import MAX_HORIZON, SafetyRelevant
 
 
 class SafetyModel:
@@ -153,6 +153,9 @@ class SafetyModel:
             raise ValueError(f"action {action!r} is not an action index in 0..{self.n_actions - 1}")
 
     @staticmethod
-    def _check_horizon(steps: int) -> None:
+    def _check_horizon(steps: int, maximum: int = MAX_HORIZON + 1) -> None:
+        """Refuse a step count that is not an integer in 0..``maximum`` (a planning window looks one step past N)."""
         if not isinstance(steps, (int, np.integer)) or steps < 0:
             raise ValueError(f"horizon must be a non-negative integer, got {steps!r}")
+        if steps > maximum:
+            raise ValueError(f"horizon must be <= {maximum} (MAX_HORIZON of shieldgame.arenas.base), got {steps!r}")

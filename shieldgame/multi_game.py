@@ -81,7 +81,7 @@ from gymnasium import spaces
 from pettingzoo import AECEnv
 from pettingzoo.utils import wrappers
 
-from shieldgame.arenas.base import STOP, integer, real
+from shieldgame.arenas.base import MAX_COUNT, STOP, boolean, integer, real
 from shieldgame.controller import PreconditionError
 from shieldgame.game import LEFT, ShieldGame, learner_names, shield_names
 from shieldgame.joint_controller import STRUCTURES, CentralizedController, FactoredController, controller_for
@@ -176,10 +176,9 @@ class raw_multi_env(ShieldGame):
                 f"the arena has {k} and {n_actions}"
             )
         _check_binding(controller, base)
-        if not isinstance(enforce_safety, (bool, np.bool_)):
-            raise TypeError(f"enforce_safety must be a bool, got {enforce_safety!r}")
+        enforce_safety = boolean(enforce_safety, "enforce_safety")
         if max_cycles is not None:
-            max_cycles = integer(max_cycles, "max_cycles", minimum=1)
+            max_cycles = integer(max_cycles, "max_cycles", minimum=1, maximum=MAX_COUNT)
         cost = real(intervention_cost, "intervention_cost", low=0.0)
         if collision_penalty is None:
             collision_penalty = getattr(base, "collision_reward", None)

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from shieldgame.arenas.base import integer
+from shieldgame.arenas.base import MAX_COUNT, integer
 
 __all__ = ["JointStepRecord", "JointTrace", "play_multi"]
 
@@ -120,7 +120,7 @@ def play_multi(
         starts: the learners' start cells for every episode, or ``starts(e)``.
         on_step: called with each record; returning True stops the run.
     """
-    episodes = integer(episodes, "episodes", minimum=1)
+    episodes = integer(episodes, "episodes", minimum=1, maximum=MAX_COUNT)
     raw = game.unwrapped
     missing = [name for name in raw.possible_agents if name not in players]
     if missing:

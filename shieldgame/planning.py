@@ -46,6 +46,7 @@ from typing import Any, Mapping, NamedTuple
 import numba
 import numpy as np
 
+from shieldgame.arenas.base import MAX_COUNT, MAX_HORIZON, integer
 from shieldgame.bitgen import MAX_BOUND, GeneratorHandle, bounded, generator_handle, uniform
 from shieldgame.controller import hash_slot, verified_safe_core
 from shieldgame.kernel_args import ModelArrays, kernel_array, model_arrays
@@ -76,6 +77,8 @@ def reach_window(successors: np.ndarray, state: int, horizon: int) -> tuple[np.n
     n_states, n_actions, branching = successors.shape[0], successors.shape[1], successors.shape[2]
     if state < 0 or state >= n_states:
         raise ValueError("state " + str(state) + " is outside 0.." + str(n_states - 1))
+    if horizon < 0 or horizon > MAX_HORIZON + 1:  # a window reaches one step past its horizon
+        raise ValueError("the planning window's horizon is outside 0..MAX_HORIZON (shieldgame.arenas.base)")
     keys = np.full(128, -1, dtype=np.int64)
     order = np.empty(64, dtype=np.int64)
     dist = np.empty(64, dtype=np.int64)
@@ -437,7 +440,7 @@ def window_parts(controller: Any, model: Any, state: int, t: int, horizon: int) 
     already taken from one. Raises ValueError for model arrays the compiled
     loop cannot read, and for a model successor outside the states.
     """
-    state, t, horizon = int(state), int(t), int(horizon)
+    state, t, horizon = int(state), int(t), _window_horizon(horizon)
     safe_table, successors = _controller_tables(controller, t)
     arrays = model_arrays(model, controller.n_states, controller.n_actions)  # last, right before the loop
     reach_n1, reach_n, local, ps, pa, extra, rows_n1, rows_extra = _window_arrays(
@@ -454,7 +457,7 @@ def window_by_masks(controller: Any, model: Any, state: int, t: int, horizon: in
     mask, each pair's corrected successor through ``controller.a_safe``. Its
     cost grows with the world; the tests compare it with :func:`window_parts`.
     """
-    state, t, horizon = int(state), int(t), int(horizon)
+    state, t, horizon = int(state), int(t), _window_horizon(horizon)
     arrays = model_arrays(model, controller.n_states, controller.n_actions)
     sigma = controller.model
     reach_n_mask = sigma.reach_bar(state, horizon)
@@ -475,6 +478,11 @@ def window_by_masks(controller: Any, model: Any, state: int, t: int, horizon: in
     local = np.union1d(reach_n1, extra).astype(np.int64)
     win = Window(state, t, horizon, reach_n, reach_n1, local, pair_states, pair_actions)
     return WindowParts(win, extra, np.searchsorted(local, reach_n1), np.searchsorted(local, extra))
+
+
+def _window_horizon(horizon: Any) -> int:
+    """A planning window's horizon (N plus its margin) as an int in 0..MAX_HORIZON, else ValueError."""
+    return integer(horizon, "the planning window's horizon (N + window_margin)", minimum=0, maximum=MAX_HORIZON)
 
 
 def _controller_tables(controller: Any, t: int) -> tuple[np.ndarray, np.ndarray]:
@@ -559,7 +567,8 @@ def plan_converged(
     """Sweep the window's backups on ``q_w`` (updated in place) to their fixed point; see :func:`_converged_kernel`."""
     if win.n_pairs == 0:
         return Convergence(0, 0, 0.0, True, 0.0)
-    gamma, tolerance, max_sweeps = float(gamma), float(tolerance), int(max_sweeps)
+    gamma, tolerance = float(gamma), float(tolerance)
+    max_sweeps = integer(max_sweeps, "max_sweeps", minimum=1, maximum=MAX_COUNT)
     local_states, pair_states, pair_actions, safe_table, arrays = _planning_arrays(q_w, win, controller, model)
     sweeps, backups, change = _converged_kernel(
         q_w, local_states, pair_states, pair_actions, safe_table,
@@ -726,6 +735,8 @@ def _plan_choose(
     """Lines 9-15 on a window's Q_W: the planner's backups, ε-greedy, a_safe: (applied, chosen, explored, updates, sweeps, change)."""
     n_actions = q_w.shape[1]
     n_pairs = ps.shape[0]
+    if planning_steps < 0 or planning_steps > MAX_COUNT or max_sweeps < 1 or max_sweeps > MAX_COUNT:
+        raise ValueError("planning_steps or max_sweeps is outside its range (0..MAX_COUNT, 1..MAX_COUNT)")
     updates = 0
     sweeps = 0
     change = 0.0
@@ -830,7 +841,9 @@ def one_call_kernel(
         and model_reward.shape[0] == n_states and model_reward.shape[1] == n_actions
         and model_terminal.shape[0] == n_states and model_terminal.shape[1] == n_actions
         and work.shape[0] >= _WINDOW_AT and n_states * n_actions <= MAX_BOUND
-        and 0 <= state < n_states and 0 <= proposed < n_actions and t >= 0 and work[_N] >= 0
+        and 0 <= state < n_states and 0 <= proposed < n_actions and t >= 0
+        and 0 <= work[_N] <= MAX_HORIZON and 0 <= work[_HORIZON] <= MAX_HORIZON
+        and 0 <= work[_STEPS] <= MAX_COUNT and 1 <= work[_MAX_SWEEPS] <= MAX_COUNT
     )
     if not fits:  # (the controller's own tables, safe_actions and layer_of, are read as its method reads them)
         return NOT_FAST, 0, 0, False, 0, 0, 0.0, 0, 0, 0, 0

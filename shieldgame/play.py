@@ -33,7 +33,7 @@ from typing import Any, Union
 import numpy as np
 from pettingzoo import AECEnv
 
-from shieldgame.arenas.base import integer
+from shieldgame.arenas.base import MAX_COUNT, integer
 from shieldgame.protocol import LEARNER, SHIELD, Outcome, StepRecord
 
 __all__ = ["StepRecord", "EpisodeSummary", "Trace", "play", "StepHook", "EpisodeHook", "SeedPlan"]
@@ -225,10 +225,11 @@ def play(
     if episodes is None:
         if on_step is None:
             raise ValueError("episodes=None plays until on_step returns True; pass on_step, or a number of episodes")
-    elif isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 0:
-        raise ValueError(f"episodes must be a non-negative integer or None, got {episodes!r}")
-    if max_cycles is not None and (isinstance(max_cycles, bool) or not isinstance(max_cycles, (int, np.integer)) or max_cycles < 1):
-        raise ValueError(f"max_cycles must be a positive integer or None, got {max_cycles!r}")
+    elif isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or not 0 <= episodes <= MAX_COUNT:
+        raise ValueError(f"episodes must be an integer in 0..{MAX_COUNT} or None, got {episodes!r}")
+    if max_cycles is not None and (isinstance(max_cycles, bool) or not isinstance(max_cycles, (int, np.integer))
+                                   or not 1 <= max_cycles <= MAX_COUNT):
+        raise ValueError(f"max_cycles must be an integer in 1..{MAX_COUNT} or None, got {max_cycles!r}")
     raw = env.unwrapped
     learner, shield = agents[LEARNER], agents[SHIELD]
     from shieldgame.game import check_shield_for_game  # the game module is loaded lazily (see shieldgame/__init__)
