@@ -409,6 +409,8 @@ class raw_multi_env(ShieldGame):
                 self._check_in_sync(tuple(w_state), w_t, joint, t, "joint state", applied)
         # Every answer was in its safe mask given the answers before it: that is the joint action being safe.
         verified = self._first_unsafe == k
+        if enforce:
+            self._check_before_moving(joint, applied, t, verified)
         next_joint, rewards, terminated, truncated, world_info = self.arena.step(applied)
         if next_joint.__class__ is not tuple or not all(c.__class__ is int for c in next_joint):
             next_joint = tuple(int(c) for c in next_joint)
@@ -472,6 +474,27 @@ class raw_multi_env(ShieldGame):
         self.t = int(world_info.get("t", t + 1))
         return rewards_out, infos, left, bool(truncated), record
 
+    def _check_before_moving(self, joint: tuple[int, ...], applied: tuple[int, ...], t: int, verified: bool) -> None:
+        """Refuse, before the world moves, a joint action the controller does not allow or the step rule says collides.
+
+        Each answer was in its seat's mask (the controller's safe answers given
+        the answers before it), and the world's own one step rule
+        (``joint_step``, pure) predicts the move: a controller whose model is
+        not this world's (the precondition broken) is caught here, with the
+        world where it was.
+        """
+        if not verified:
+            raise PreconditionError(
+                f"the joint action {applied} from {joint} at t={t} is not safe by the controller; it was not executed"
+            )
+        _, collisions = self._world.joint_step(joint, applied, t)
+        if True in collisions:
+            raise PreconditionError(
+                f"learners {[i for i, c in enumerate(collisions) if c]} would collide at t={t} with the joint action "
+                f"{applied} from {joint}, which the controller allows: its model is not this world's (the safety "
+                "guarantee's precondition is broken); it was not executed"
+            )
+
     # -- rendering -----------------------------------------------------------
     def render_ansi(self) -> str:
         """Text frame: the arena's map (when it draws one), then this cycle's moves or the last step's."""
@@ -512,12 +535,24 @@ def _single_moves(world: Any, n_cells: int, n_actions: int) -> np.ndarray:
 
 
 def _check_binding(controller: Any, world: Any) -> None:
-    """A controller synthesised for another world is refused when the arena can say which one it is."""
+    """A controller synthesised for another world is refused when the arena can say which one it is.
+
+    A world with a fingerprint binds its controller: one without a fingerprint
+    (None, missing, not a string) cannot be checked and is refused, as
+    :func:`shieldgame.game.check_controller_for_arena` refuses it for one learner.
+    """
     mine = getattr(world, "fingerprint", None)
     theirs = getattr(controller, "fingerprint", None)
     if callable(mine):
         mine = mine()
-    if mine is not None and theirs is not None and mine != theirs:
+    if mine is None:
+        return  # the world does not describe itself: nothing to compare with
+    if not isinstance(theirs, str):
+        raise ValueError(
+            f"{type(controller).__name__} has no fingerprint (got {theirs!r}), so it cannot be checked against the "
+            "joint world; build it with for_arena(arena) on this arena"
+        )
+    if mine != theirs:
         raise ValueError(
             "the joint controller was synthesised for another world (its fingerprint differs from the arena's): "
             "build it with for_arena(arena) on this arena"
