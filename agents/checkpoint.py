@@ -216,7 +216,7 @@ def save_npz(
 
 def load_npz(
     path: str | PathLike[str], *, kind: str | None = None, arena_name: str | None = None,
-    required: Iterable[str] = (),
+    required: Iterable[str] = (), check_shapes: Callable[[Mapping[str, tuple[int, ...]]], None] | None = None,
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Read a checkpoint written by :func:`save_npz`: ``(meta, arrays)``.
 
@@ -224,9 +224,11 @@ def load_npz(
     arrays are present and that every array has its recorded shape. Only the
     small array headers and the metadata are read before these checks: an
     array that its metadata does not list, whose header disagrees with the
-    metadata or with the size the archive declares for it, or arrays that
-    together exceed the memory budget (:mod:`shieldgame.arenas.budget`) are
-    refused before anything is decompressed.
+    metadata or with the size the archive declares for it, a shape that
+    ``check_shapes`` refuses (it is called with ``{name: declared shape}``
+    and raises :class:`CheckpointError`: the caller's arena decides), or
+    arrays that together exceed the memory budget
+    (:mod:`shieldgame.arenas.budget`) are refused before anything is decompressed.
     """
     path = Path(path)
     if not path.is_file():
@@ -253,6 +255,8 @@ def load_npz(
                 if key not in shapes:
                     raise CheckpointError(f"{path}: array {key!r} is not listed in the checkpoint's metadata")
                 check_shape(path, key, shape, shapes[key])
+            if check_shapes is not None:
+                check_shapes({key: shape for key, (_, shape, _) in headers.items()})
             _check_budget(path, sum(info.file_size for info, _, _ in headers.values()))
             arrays = {key: _read_member(archive, info) for key, (info, _, _) in headers.items()}
     except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, OSError, ValueError, KeyError) as err:

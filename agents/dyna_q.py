@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import time
 from dataclasses import dataclass
 from os import PathLike
@@ -622,9 +623,24 @@ class DynaQ:
         if arena is not None:
             expected_shape = sizes_of(arena)
             arena_name = arena_name or arena_name_of(arena)
+        def check_shapes(shapes: Mapping[str, tuple[int, ...]]) -> None:
+            # the declared shapes, before anything is decompressed: a small file may declare huge arrays
+            q_shape = shapes["q"]
+            checkpoint.check_shape(path, "q", q_shape, expected_shape)
+            for key in ("model_next_state", "model_reward", "model_terminal"):
+                checkpoint.check_shape(path, key, shapes[key], q_shape)
+            for key, shape in shapes.items():
+                if key == "rng_state":
+                    checkpoint.check_shape(path, key, shape, (1,))
+                elif key == "planning_pairs" and (len(shape) != 1 or shape[0] > math.prod(q_shape)):
+                    raise checkpoint.CheckpointError(
+                        f"{path}: planning_pairs has shape {shape}, expected at most {math.prod(q_shape)} pair codes")
+                elif key.startswith("curve_") and len(shape) != 1:
+                    raise checkpoint.CheckpointError(f"{path}: {key} has shape {shape}, expected a 1-d learning curve")
+
         meta, arrays = checkpoint.load_npz(
             path, kind=cls.kind, arena_name=arena_name,
-            required=("q", "model_next_state", "model_reward", "model_terminal"),
+            required=("q", "model_next_state", "model_reward", "model_terminal"), check_shapes=check_shapes,
         )
         q = arrays["q"]
         checkpoint.check_shape(path, "q", q.shape, expected_shape)
