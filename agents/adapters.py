@@ -75,6 +75,14 @@ def _view_parts(view: Any) -> tuple[Encoding, SampleModel]:
     return encoding, model
 
 
+def _check_not_meta(module: Any) -> None:
+    """Refuse a module with parameters or buffers on the meta device: it has shapes but no values to answer with."""
+    for name, tensor in (*module.named_parameters(), *module.named_buffers()):
+        if tensor.is_meta:
+            raise ValueError(f"the Q-network's {name!r} is on the meta device (shapes only, no values); "
+                             "load its weights onto a real device first")
+
+
 class TorchQAdapter:
     """A :class:`~shieldgame.agents.base.ValueLearner` over a torch module mapping observations to Q-values.
 
@@ -96,6 +104,7 @@ class TorchQAdapter:
         torch = _torch()
         if not isinstance(module, torch.nn.Module):
             raise TypeError(f"module must be a torch.nn.Module mapping observations to Q-values, got {type(module).__name__}")
+        _check_not_meta(module)
         if not isinstance(encoding, Encoding):
             raise TypeError(f"encoding must be a shieldgame.shielded_env.Encoding, got {type(encoding).__name__}")
         if model is not None and not isinstance(model, SampleModel):
@@ -159,6 +168,11 @@ class TorchQAdapter:
         torch = _torch()
         with torch.no_grad():
             q = self._forward(torch.as_tensor(obs, device=self._device()))
+        if not isinstance(q, torch.Tensor):
+            raise TypeError(f"the Q-network must return a torch.Tensor of Q-values, got {type(q).__name__}")
+        if q.is_meta:
+            raise ValueError("the Q-network returned a tensor on the meta device (shapes only, no values); "
+                             "load its weights onto a real device first")
         q = np.asarray(q.detach().to("cpu").double().numpy()) / self.reward_scale
         n = len(np.atleast_1d(states))
         if q.shape != (n, self.n_actions):

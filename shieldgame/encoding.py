@@ -35,6 +35,8 @@ from typing import Any, Mapping
 import numpy as np
 from gymnasium import spaces
 
+from shieldgame.arenas.base import boolean
+
 __all__ = ["ENCODINGS", "OBSERVATIONS", "StateEncoder", "Encoding"]
 
 #: the encodings :class:`StateEncoder` knows
@@ -247,8 +249,7 @@ class Encoding:
         shape = (int(base.rows), int(base.cols)) if hasattr(base, "rows") and hasattr(base, "cols") else None
         if kind == "rowcol" and shape is None:
             raise ValueError(f"observation 'rowcol' needs a grid arena with rows and cols, got {base!r}")
-        if not isinstance(time, (bool, np.bool_)):
-            raise TypeError(f"time must be a bool, got {time!r}")
+        time = boolean(time, "time")
         bound = None
         if time:
             max_steps = getattr(base, "max_steps", None)

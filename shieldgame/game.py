@@ -145,7 +145,7 @@ import math
 import operator
 import warnings
 import weakref
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import gymnasium
 import numpy as np
@@ -391,7 +391,7 @@ class ShieldGame(AECEnv):
         if not self._holds_arena:  # closed: take the arena back (unless another game holds it now)
             _claim(self, self._owned)
             self._holds_arena = True
-        infos = self._start(seed, dict(options or {}))
+        infos = self._start(seed, reset_options(options))
         self._started = True
         self.proposals = [LEFT] * self.n_learners
         self.answers = [LEFT] * self.n_learners
@@ -467,6 +467,8 @@ class ShieldGame(AECEnv):
         """The action as an int, or ValueError (an illegal move is never executed)."""
         if action is None:
             raise ValueError(f"{agent} must act now; None is only valid for a finished agent")
+        if isinstance(action, np.bool_):  # read as Python's True is (1), as the wrapped env reads both
+            action = bool(action)
         try:
             a = operator.index(action)
         except TypeError:
@@ -1009,6 +1011,16 @@ class raw_env(ShieldGame):
             return frame
         cell_px = int(getattr(base, "cell_px", None) or frame.shape[1] // int(cols))
         return overlay_actions(frame, state, proposed=proposed, applied=applied, cols=int(cols), cell_px=cell_px)
+
+
+def reset_options(options: Any) -> dict[str, Any]:
+    """A copy of ``reset``'s ``options`` (None: no options); anything but a mapping raises ``TypeError`` naming it."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise TypeError(f"options must be a dict of reset options (e.g. {{'start': 9}}) or None, got {options!r} "
+                        f"({type(options).__name__})")
+    return dict(options)
 
 
 def check_controller_for_arena(controller: Any, arena: Any) -> None:

@@ -73,6 +73,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from shieldgame.arenas.base import integer
 from shieldgame.controller import SafetyController, time_layers
 from shieldgame.encoding import OBSERVATIONS, Encoding, _choice
 from shieldgame.protocol import LEARNER
@@ -217,7 +218,15 @@ class ShieldedEnv(gymnasium.Env):
 
     # -- gymnasium API ----------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
-        """Start an episode; ``options={"start": cell}`` picks the start state."""
+        """Start an episode; ``options={"start": cell}`` picks the start state.
+
+        ``seed`` is None or an integer >= 0 (a bool, numpy's or Python's, is
+        neither), ``options`` None or a dict; anything else raises before any work.
+        """
+        from shieldgame.game import reset_options
+
+        seed = None if seed is None else integer(seed, "seed", minimum=0)
+        options = reset_options(options)
         super().reset(seed=seed)
         self.game.reset(seed=seed, options=options)
         if self.shield is not None:
@@ -308,6 +317,8 @@ def _action_index(action: Any, n_actions: int) -> int:
     """``action`` as an int in 0..A-1 (numpy integers and 0-d arrays too), or ValueError."""
     if isinstance(action, np.ndarray) and action.ndim == 0:
         action = action.item()
+    if isinstance(action, np.bool_):  # read as Python's True is (1), as the game reads both
+        action = bool(action)
     try:
         a = operator.index(action)
     except TypeError:
