@@ -347,6 +347,22 @@ def _brief(value: Any) -> str:
 
 
 # -- torch (the Q-network) ---------------------------------------------------
+def _check_torch_archive(path: Path) -> None:
+    """Refuse a torch zip archive with compressed entries or entries over the memory budget, from its directory."""
+    try:
+        if not zipfile.is_zipfile(path):
+            return  # not torch's zip format: torch.load names what is wrong
+        with zipfile.ZipFile(path) as archive:
+            infos = archive.infolist()
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError) as err:
+        raise CheckpointError(f"{path}: not a readable checkpoint (truncated or corrupt file?): {err}") from err
+    packed = [info.filename for info in infos if info.compress_type != zipfile.ZIP_STORED]
+    if packed:
+        raise CheckpointError(f"{path}: archive entries {packed[:3]} are compressed; torch.save stores its entries "
+                              "uncompressed, so this file is refused unread (a compressed entry may inflate to any size)")
+    _check_budget(path, sum(info.file_size for info in infos))
+
+
 def save_torch(
     path: str | PathLike[str], *, kind: str, arena_name: str | None, config: Mapping[str, Any],
     state_dict: Mapping[str, Any], extra: Mapping[str, Any] | None = None,
@@ -367,6 +383,10 @@ def load_torch(
 
     Every state-dict entry must be a tensor of its recorded shape, except the
     ``nested`` ones (an optimizer's own state dict), which must be mappings.
+    Before torch reads anything, the archive's directory is checked: every
+    entry must be stored uncompressed, as ``torch.save`` writes them (so the
+    file is at least as large as what it holds; a deflated entry could inflate
+    to any size), and the entries together must fit the memory budget.
     """
     import pickle
 
@@ -375,6 +395,7 @@ def load_torch(
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint at {path}")
+    _check_torch_archive(path)
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except (RuntimeError, EOFError, OSError, ValueError, pickle.UnpicklingError, zipfile.BadZipFile) as err:

@@ -185,3 +185,21 @@ def test_flags_refuse_ints_and_strings(bad):
         ShieldedEnv("paper-gate", time=bad)
     with pytest.raises(TypeError, match="enforce_safety must be a bool"):
         raw_multi_env(MultiGridArena(BAY, max_steps=40), enforce_safety=bad)
+
+
+def test_a_torch_checkpoint_with_compressed_entries_is_refused_unread(tmp_path):
+    """torch.save stores its entries; a deflated one (32 MiB of zeros in a small file) is refused from the directory."""
+    import zipfile
+
+    from shieldgame.agents.checkpoint import load_torch, save_torch
+
+    plain = tmp_path / "plain.pt"
+    save_torch(plain, kind="qnetwork", arena_name=None, config={}, state_dict={"x": torch.zeros(2**23)})
+    assert load_torch(plain, kind="qnetwork")[1]["x"].shape == (2**23,)  # what torch.save wrote loads
+    packed = tmp_path / "packed.pt"
+    with zipfile.ZipFile(plain) as source, zipfile.ZipFile(packed, "w", compression=zipfile.ZIP_DEFLATED) as out:
+        for info in source.infolist():
+            out.writestr(info.filename, source.read(info.filename))
+    assert packed.stat().st_size < 2**20
+    with pytest.raises(CheckpointError, match="compressed"):
+        load_torch(packed, kind="qnetwork")
