@@ -388,10 +388,12 @@ class ShieldGame(AECEnv):
         return self._learner_observation(i, agent == self.agent_selection)
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
+        seed = None if seed is None else integer(seed, "seed", minimum=0)  # a bool of either kind is no seed
+        options = reset_options(options)
         if not self._holds_arena:  # closed: take the arena back (unless another game holds it now)
             _claim(self, self._owned)
             self._holds_arena = True
-        infos = self._start(seed, reset_options(options))
+        infos = self._start(seed, options)
         self._started = True
         self.proposals = [LEFT] * self.n_learners
         self.answers = [LEFT] * self.n_learners

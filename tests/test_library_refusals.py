@@ -165,7 +165,9 @@ def test_python_and_numpy_bools_are_read_alike(flag):
     env.reset(seed=np.int64(3), options={"start": 3})
     assert env.step(flag)[4]["proposed"] == 1
     game = raw_env(arenas.make("paper-gate", phase="test"))
-    game.reset(seed=0, options={"start": 3})
+    with pytest.raises(ValueError, match="seed must be an integer"):
+        game.reset(seed=flag)
+    game.reset(seed=np.int64(0), options={"start": 3})
     game.step(flag)
     assert game.proposed == 1
 
