@@ -216,7 +216,7 @@ def save_npz(
 
 def load_npz(
     path: str | PathLike[str], *, kind: str | None = None, arena_name: str | None = None,
-    required: Iterable[str] = (),
+    required: Iterable[str] = (), check_shapes: Callable[[Mapping[str, tuple[int, ...]]], None] | None = None,
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Read a checkpoint written by :func:`save_npz`: ``(meta, arrays)``.
 
@@ -224,9 +224,11 @@ def load_npz(
     arrays are present and that every array has its recorded shape. Only the
     small array headers and the metadata are read before these checks: an
     array that its metadata does not list, whose header disagrees with the
-    metadata or with the size the archive declares for it, or arrays that
-    together exceed the memory budget (:mod:`shieldgame.arenas.budget`) are
-    refused before anything is decompressed.
+    metadata or with the size the archive declares for it, a shape that
+    ``check_shapes`` refuses (it is called with ``{name: declared shape}``
+    and raises :class:`CheckpointError`: the caller's arena decides), or
+    arrays that together exceed the memory budget
+    (:mod:`shieldgame.arenas.budget`) are refused before anything is decompressed.
     """
     path = Path(path)
     if not path.is_file():
@@ -253,6 +255,8 @@ def load_npz(
                 if key not in shapes:
                     raise CheckpointError(f"{path}: array {key!r} is not listed in the checkpoint's metadata")
                 check_shape(path, key, shape, shapes[key])
+            if check_shapes is not None:
+                check_shapes({key: shape for key, (_, shape, _) in headers.items()})
             _check_budget(path, sum(info.file_size for info, _, _ in headers.values()))
             arrays = {key: _read_member(archive, info) for key, (info, _, _) in headers.items()}
     except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, OSError, ValueError, KeyError) as err:
@@ -343,6 +347,22 @@ def _brief(value: Any) -> str:
 
 
 # -- torch (the Q-network) ---------------------------------------------------
+def _check_torch_archive(path: Path) -> None:
+    """Refuse a torch zip archive with compressed entries or entries over the memory budget, from its directory."""
+    try:
+        if not zipfile.is_zipfile(path):
+            return  # not torch's zip format: torch.load names what is wrong
+        with zipfile.ZipFile(path) as archive:
+            infos = archive.infolist()
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError) as err:
+        raise CheckpointError(f"{path}: not a readable checkpoint (truncated or corrupt file?): {err}") from err
+    packed = [info.filename for info in infos if info.compress_type != zipfile.ZIP_STORED]
+    if packed:
+        raise CheckpointError(f"{path}: archive entries {packed[:3]} are compressed; torch.save stores its entries "
+                              "uncompressed, so this file is refused unread (a compressed entry may inflate to any size)")
+    _check_budget(path, sum(info.file_size for info in infos))
+
+
 def save_torch(
     path: str | PathLike[str], *, kind: str, arena_name: str | None, config: Mapping[str, Any],
     state_dict: Mapping[str, Any], extra: Mapping[str, Any] | None = None,
@@ -363,6 +383,10 @@ def load_torch(
 
     Every state-dict entry must be a tensor of its recorded shape, except the
     ``nested`` ones (an optimizer's own state dict), which must be mappings.
+    Before torch reads anything, the archive's directory is checked: every
+    entry must be stored uncompressed, as ``torch.save`` writes them (so the
+    file is at least as large as what it holds; a deflated entry could inflate
+    to any size), and the entries together must fit the memory budget.
     """
     import pickle
 
@@ -371,6 +395,7 @@ def load_torch(
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint at {path}")
+    _check_torch_archive(path)
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except (RuntimeError, EOFError, OSError, ValueError, pickle.UnpicklingError, zipfile.BadZipFile) as err:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import time
 from dataclasses import dataclass
 from os import PathLike
@@ -39,6 +40,7 @@ import numpy as np
 
 from shieldgame.agents.base import greedy_action, parse_observation
 from shieldgame.arenas.base import ACTION_NAMES, MAX_COUNT, arena_name_of, arena_phase_of, integer, real, sizes_of
+from shieldgame.arenas.budget import check_fits
 from shieldgame.arenas.dynamics import tabular_dynamics_of, tabular_step
 from shieldgame.kernel_args import ModelArrays, kernel_array, model_arrays
 from shieldgame.sample_model import SampleModel
@@ -477,6 +479,7 @@ class DynaQ:
         else:
             run = functools.partial(self._stepped_episodes, arena, max_steps)
         self._kernel_arrays()  # refuse a broken learner before any work
+        check_fits(f"the learning curve of {n_episodes:,} episodes (return and length of each)", 16 * n_episodes)
         returns = np.zeros(n_episodes, dtype=np.float64)
         steps = np.zeros(n_episodes, dtype=np.int64)
         counts = np.zeros(2, dtype=np.int64)
@@ -620,9 +623,24 @@ class DynaQ:
         if arena is not None:
             expected_shape = sizes_of(arena)
             arena_name = arena_name or arena_name_of(arena)
+        def check_shapes(shapes: Mapping[str, tuple[int, ...]]) -> None:
+            # the declared shapes, before anything is decompressed: a small file may declare huge arrays
+            q_shape = shapes["q"]
+            checkpoint.check_shape(path, "q", q_shape, expected_shape)
+            for key in ("model_next_state", "model_reward", "model_terminal"):
+                checkpoint.check_shape(path, key, shapes[key], q_shape)
+            for key, shape in shapes.items():
+                if key == "rng_state":
+                    checkpoint.check_shape(path, key, shape, (1,))
+                elif key == "planning_pairs" and (len(shape) != 1 or shape[0] > math.prod(q_shape)):
+                    raise checkpoint.CheckpointError(
+                        f"{path}: planning_pairs has shape {shape}, expected at most {math.prod(q_shape)} pair codes")
+                elif key.startswith("curve_") and len(shape) != 1:
+                    raise checkpoint.CheckpointError(f"{path}: {key} has shape {shape}, expected a 1-d learning curve")
+
         meta, arrays = checkpoint.load_npz(
             path, kind=cls.kind, arena_name=arena_name,
-            required=("q", "model_next_state", "model_reward", "model_terminal"),
+            required=("q", "model_next_state", "model_reward", "model_terminal"), check_shapes=check_shapes,
         )
         q = arrays["q"]
         checkpoint.check_shape(path, "q", q.shape, expected_shape)

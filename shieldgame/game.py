@@ -145,7 +145,7 @@ import math
 import operator
 import warnings
 import weakref
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import gymnasium
 import numpy as np
@@ -153,7 +153,7 @@ from gymnasium import spaces
 from pettingzoo import AECEnv
 from pettingzoo.utils import wrappers
 
-from shieldgame.arenas.base import action_names_of, integer, real
+from shieldgame.arenas.base import MAX_COUNT, action_names_of, boolean, integer, real
 from shieldgame.arenas.fingerprint import arena_fingerprint, has_safety_model
 from shieldgame.controller import PreconditionError, SafetyController, time_layers
 from shieldgame.protocol import AGENTS, LEARNER, SHIELD, Outcome
@@ -388,10 +388,12 @@ class ShieldGame(AECEnv):
         return self._learner_observation(i, agent == self.agent_selection)
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
+        seed = None if seed is None else integer(seed, "seed", minimum=0)  # a bool of either kind is no seed
+        options = reset_options(options)
         if not self._holds_arena:  # closed: take the arena back (unless another game holds it now)
             _claim(self, self._owned)
             self._holds_arena = True
-        infos = self._start(seed, dict(options or {}))
+        infos = self._start(seed, options)
         self._started = True
         self.proposals = [LEFT] * self.n_learners
         self.answers = [LEFT] * self.n_learners
@@ -467,6 +469,8 @@ class ShieldGame(AECEnv):
         """The action as an int, or ValueError (an illegal move is never executed)."""
         if action is None:
             raise ValueError(f"{agent} must act now; None is only valid for a finished agent")
+        if isinstance(action, np.bool_):  # read as Python's True is (1), as the wrapped env reads both
+            action = bool(action)
         try:
             a = operator.index(action)
         except TypeError:
@@ -645,16 +649,14 @@ class raw_env(ShieldGame):
             )
         if given:
             check_controller_for_arena(controller, base)
-        if not isinstance(enforce_safety, (bool, np.bool_)):
-            raise TypeError(f"enforce_safety must be a bool, got {enforce_safety!r}")
-        if not isinstance(shared_observation, (bool, np.bool_)):
-            raise TypeError(f"shared_observation must be a bool, got {shared_observation!r}")
+        enforce_safety = boolean(enforce_safety, "enforce_safety")
+        shared_observation = boolean(shared_observation, "shared_observation")
         if mask_in not in MASK_PLACES:
             raise ValueError(f"mask_in must be one of {list(MASK_PLACES)}, got {mask_in!r}")
         if not shared_observation and (mask_in != "observation" or encoding != "onehot"):
             raise ValueError("encoding and mask_in apply to shared_observation=True only")
         if max_cycles is not None:
-            max_cycles = integer(max_cycles, "max_cycles", minimum=1)
+            max_cycles = integer(max_cycles, "max_cycles", minimum=1, maximum=MAX_COUNT)
         if intervention_cost is None:
             intervention_cost = SHARED_INTERVENTION_COST if shared_observation else 0.0
         cost = real(intervention_cost, "intervention_cost", low=0.0)
@@ -1011,6 +1013,16 @@ class raw_env(ShieldGame):
             return frame
         cell_px = int(getattr(base, "cell_px", None) or frame.shape[1] // int(cols))
         return overlay_actions(frame, state, proposed=proposed, applied=applied, cols=int(cols), cell_px=cell_px)
+
+
+def reset_options(options: Any) -> dict[str, Any]:
+    """A copy of ``reset``'s ``options`` (None: no options); anything but a mapping raises ``TypeError`` naming it."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise TypeError(f"options must be a dict of reset options (e.g. {{'start': 9}}) or None, got {options!r} "
+                        f"({type(options).__name__})")
+    return dict(options)
 
 
 def check_controller_for_arena(controller: Any, arena: Any) -> None:
