@@ -217,6 +217,23 @@ class SafetyAutomaton:
                 return False
         return True
 
+    def with_atoms(self, atoms: Sequence[str]) -> SafetyAutomaton:
+        """The same property over a larger alphabet: ``atoms`` (a superset of these, any order) in bit order.
+
+        The extra atoms do not change any step; a product over a world's own
+        label list can index every property by one mask per world state.
+        """
+        names = atom_names(atoms)
+        missing = [name for name in self._atoms if name not in names]
+        if missing:
+            raise ValueError(f"with_atoms needs every atom of the automaton, {missing!r} missing from {names!r}")
+        masks = np.arange(2 ** len(names))
+        old = np.zeros_like(masks)
+        for i, name in enumerate(names):
+            if name in self._bit:
+                old |= ((masks >> i) & 1) * self._bit[name]
+        return SafetyAutomaton(names, self._transitions[:, old], self._rejecting, self._initial, self._formula)
+
     # ------------------------------------------------------------------ minimisation
 
     def reachable(self) -> np.ndarray:

@@ -335,3 +335,16 @@ def test_the_automaton_is_immutable():
 def test_bad_tables_are_refused(args, error, message):
     with pytest.raises(error, match=message):
         SafetyAutomaton.from_table(*args)
+
+
+def test_with_atoms_widens_the_alphabet_without_changing_any_step():
+    automaton = compile_safety("G (door -> O key)")
+    wide = automaton.with_atoms(["bomb", "key", "door"])
+    assert wide.atoms == ("bomb", "key", "door") and wide.n_labels == 8
+    for trace in (trace_of("key", "door bomb"), trace_of("bomb door", "key"), trace_of("", "bomb", "door key")):
+        assert wide.run(trace).tolist() == automaton.run(trace).tolist()
+    assert automaton.with_atoms(["door", "key"]) == automaton
+    swapped = automaton.with_atoms(["key", "door"])
+    assert swapped.transitions[:, 0b10].tolist() == automaton.transitions[:, 0b01].tolist()  # door alone
+    with pytest.raises(ValueError, match=r"\['door'\] missing"):
+        automaton.with_atoms(["key"])
