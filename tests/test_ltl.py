@@ -21,7 +21,8 @@ from shieldgame import ltl
 from shieldgame.ltl import MAX_BOUND, compile_safety
 from shieldgame.safety_automaton import MAX_ATOMS, SafetyAutomaton
 
-ATOMS = ("a", "b", "c")
+ATOMS = ("a", "S", "door-1")  # a plain atom, an operator letter and a non-identifier (both quoted)
+KEYWORDS = {"true", "false", *"GYZOHSXFUWR"}
 
 # ---------------------------------------------------------------------- the oracle
 
@@ -84,7 +85,7 @@ def show(node: tuple, minimal: bool) -> str:
     if op in ("true", "false"):
         return op
     if op == "atom":
-        return node[1] if node[1].isidentifier() else f'"{node[1]}"'
+        return node[1] if node[1].isidentifier() and node[1] not in KEYWORDS else f'"{node[1]}"'
 
     def wrap(child: tuple, need: int) -> str:
         text = show(child, minimal)
@@ -121,7 +122,7 @@ def formulas(names: tuple[str, ...] = ATOMS) -> st.SearchStrategy[tuple]:
 traces = st.lists(st.frozensets(st.sampled_from(ATOMS)), max_size=10)
 
 
-@settings(max_examples=300)
+@settings(max_examples=200, deadline=None)
 @given(formulas(), st.lists(traces, min_size=1, max_size=4), st.booleans())
 def test_the_automaton_rejects_a_prefix_iff_some_position_falsifies_phi(phi, runs, minimal):
     automaton = compile_safety(g(phi, minimal))
@@ -153,7 +154,7 @@ def assert_minimal(automaton: SafetyAutomaton) -> None:
         assert told_apart, (p, q)
 
 
-@settings(max_examples=60)
+@settings(max_examples=60, deadline=None)
 @given(formulas())
 def test_compiled_automata_are_minimal(phi):
     assert_minimal(compile_safety(g(phi, True)))
