@@ -286,6 +286,12 @@ def _core(node: Formula) -> Formula:
     return (kind, *args)
 
 
+def _atoms_of(node: Formula) -> set[str]:
+    if node[0] == "atom":
+        return {node[1]}
+    return set().union(*(_atoms_of(c) for c in node[1:] if isinstance(c, tuple)))
+
+
 def _slots(node: Formula, out: dict[Formula, int]) -> None:
     """The temporal subformulas of ``node`` (children first), each given a slot in the state vector."""
     for child in node[1:]:
@@ -340,6 +346,9 @@ def _evaluate(node: Formula, prev: tuple[int, ...], slots: dict[Formula, int], b
 def compile_past(body: Formula, atoms: tuple[str, ...], formula: str | None = None) -> SafetyAutomaton:
     """The minimal safety automaton of ``G body`` (``body`` an AST of :func:`parse_safety`) over ``atoms``."""
     names = atom_names(atoms)
+    missing = sorted(_atoms_of(body) - set(names))
+    if missing:
+        raise ValueError(f"compile_past needs every atom of the formula, {missing!r} missing from {names!r}")
     core = _core(body)
     slots: dict[Formula, int] = {}
     _slots(core, slots)

@@ -185,6 +185,12 @@ def test_a_door_only_after_a_key():
 
 
 def test_never_more_than_three_steps_without_a_charger():
+    """``G O[<=3] charger``: at every step i a charger at one of the steps max(0, i-3)..i.
+
+    So the run starts on a charger and never has 4 consecutive steps without
+    one; the weak form ``G (O[<=3] charger | !Y Y Y true)`` drops the start
+    condition (``!Y Y Y true`` holds exactly at steps 0..2).
+    """
     strict = compile_safety("G O[<=3] charger")
     assert strict.n_states == 5
     assert strict.accepts_prefix(trace_of("charger", "", "", "", "charger", "", "", ""))
@@ -270,6 +276,14 @@ def test_unknown_atoms_are_refused_when_the_atoms_are_given():
         compile_safety(["G a"])
     with pytest.raises(TypeError, match="atoms must be"):
         compile_safety("G a", atoms="a")
+
+
+def test_compile_past_needs_every_atom():
+    body, used = ltl.parse_safety("G (a -> O b)")
+    assert body == ("imp", ("atom", "a"), ("O", ("atom", "b"))) and used == ("a", "b")
+    assert ltl.compile_past(body, ("b", "a")) == compile_safety("G (a -> O b)", atoms=["b", "a"])
+    with pytest.raises(ValueError, match=r"\['b'\] missing"):
+        ltl.compile_past(body, ("a",))
 
 
 def test_too_many_atoms_or_states_are_refused(monkeypatch):
