@@ -38,6 +38,7 @@ built, and the result is minimised.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable
 
 import numpy as np
@@ -90,7 +91,13 @@ QUOTED: /"[^"\\\n]+"/
 %ignore /[ \t\r\n]+/
 """
 
-_PARSER = Lark(_GRAMMAR, parser="lalr", maybe_placeholders=False)
+
+
+@functools.cache
+def _parser() -> Lark:
+    """The LALR parser, built on first use (importing the module stays cheap)."""
+    return Lark(_GRAMMAR, parser="lalr", maybe_placeholders=False)
+
 
 #: readable names of the grammar's terminals, for syntax errors
 _TERMINALS = {
@@ -221,7 +228,7 @@ def parse_safety(formula: str, atoms: Iterable[str] | None = None) -> tuple[Form
         raise TypeError(f"a safety formula must be a string, got {formula!r} ({type(formula).__name__})")
     known = None if atoms is None else frozenset(_known_atoms(atoms))
     try:
-        tree = _PARSER.parse(formula)
+        tree = _parser().parse(formula)
     except UnexpectedInput as error:
         raise _syntax_error(formula, error) from None
     builder = _ToAst(known)
@@ -246,7 +253,7 @@ def parse_safety(formula: str, atoms: Iterable[str] | None = None) -> tuple[Form
 def _column_of_inner_g(text: str) -> int:
     """The column of the second ``G`` token of ``text``."""
     seen = 0
-    for token in _PARSER.lex(text):
+    for token in _parser().lex(text):
         if token.type == "G":
             seen += 1
             if seen == 2:
