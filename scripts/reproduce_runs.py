@@ -338,11 +338,11 @@ def run_tasks(tasks: list[tuple[str, Callable[..., dict[str, Any]], tuple[Any, .
                 results[key] = res
                 bar.update(sizes[key])
         else:
-            import multiprocessing
-            from concurrent.futures import ProcessPoolExecutor, as_completed
+            from concurrent.futures import as_completed
 
-            ctx = multiprocessing.get_context(_start_method())
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+            from shieldgame.scripts.workers import worker_pool
+
+            with worker_pool(jobs, _start_method()) as pool:  # the workers die with this process
                 futures = [pool.submit(_call, task) for task in tasks]
                 for fut in as_completed(futures):
                     key, res = fut.result()

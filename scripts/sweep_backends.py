@@ -61,11 +61,11 @@ def run_local(runs: Sequence[RunSpec], on_done: OnDone, *, jobs: int) -> None:
             rows, seconds = _timed(run)
             on_done(run, rows, seconds)
         return
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import as_completed
 
-    ctx = multiprocessing.get_context(_start_method())
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+    from shieldgame.scripts.workers import worker_pool
+
+    with worker_pool(jobs, _start_method()) as pool:  # the workers die with this process
         futures = {pool.submit(_timed, run): run for run in runs}
         for future in as_completed(futures):
             rows, seconds = future.result()
