@@ -1334,7 +1334,7 @@ def bench_sweep(quick: bool) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from shieldgame.scripts.resultset import ResultSetError
+    from shieldgame.scripts.resultset import ResultSetError, check_target
 
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = command_parser("bench", __doc__)
@@ -1346,6 +1346,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out.is_dir():  # fail before the (minutes of) measuring, not at the write
         parser.error(f"--out {str(args.out)!r} is a directory; expected a results file")
     try:
+        check_target(args.out)  # a device, FIFO or link is refused before it is read (a FIFO would block)
         read_results(args.out)  # the sections to keep must be readable now, not after the run
         results_set(args.out, argv).prepare()
     except (ResultSetError, ValueError) as err:

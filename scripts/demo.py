@@ -26,10 +26,10 @@ result set of its own (``<name>.manifest.json`` beside it).
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -43,7 +43,7 @@ from shieldgame.scripts.console import parser as command_parser
 from shieldgame.scripts.console import require_extra
 from shieldgame.scripts.html_pages import DEFAULT_METHODS, method_list
 from shieldgame.scripts.options import (
-    add_memory_budget, check_budgets, non_negative_float, non_negative_int, positive_int, probability,
+    add_memory_budget, check_budgets, planning_pairs, non_negative_float, non_negative_int, output_path, positive_int, probability,
 )
 from shieldgame.scripts.options import seed as seed_type
 from shieldgame.scripts.resultset import ResultSet, ResultSetError, check_output
@@ -64,10 +64,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--allow-incomplete", action="store_true",
                         help="load a --checkpoint of an interrupted training run anyway")
     parser.add_argument("--max-steps", type=positive_int, default=60, help="stop the episode after this many steps")
-    parser.add_argument("--gif", type=Path, default=None, help="save the episode as a GIF here")
+    parser.add_argument("--gif", type=output_path, default=None, help="save the episode as a GIF here")
     parser.add_argument("--delay", type=non_negative_float, default=0.4,
                         help="seconds between terminal frames (0: no pause)")
-    parser.add_argument("--html", type=Path, default=None,
+    parser.add_argument("--html", type=output_path, default=None,
                         help="also write the episode page here: one self-contained HTML file, every --methods run")
     parser.add_argument("--methods", type=method_list, default=None,
                         help="comma-separated methods of the --html page (pass-through, fallback, predictive-N; "
@@ -76,7 +76,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
     # the predictive shield draws its K sampled pairs as one int64 array per planning decision
-    check_budgets(parser, args, {"--planning-steps": (args.planning_steps, 8, "the sampled pairs of one planning decision")})
+    check_budgets(parser, args, {"--planning-steps": planning_pairs(args.planning_steps)})
     problem = arena_ids.check(args.arena)
     if problem:
         parser.error(problem)
@@ -95,11 +95,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             check_output(args.checkpoint)
         except ResultSetError as err:
             parser.error(f"--checkpoint: {err}")
-    for option, path in (("--html", args.html),):
-        if path is not None:
-            problem = _unwritable(path)
-            if problem:
-                parser.error(f"{option} {str(path)!r}: {problem}")
     if args.methods is not None and args.html is None:
         parser.error("--methods chooses the runs of the --html page; give --html FILE too")
     if args.start is not None:
@@ -123,32 +118,22 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                 and not SafetyController.for_arena(arena_ids.make(args.arena, phase=args.phase)).in_domain(args.start, 0)):
             parser.error(f"--start {args.start} is not in dom(C_0), so the shielded methods of the --html page cannot "
                          "start there")
-    if args.gif is not None:  # last: it makes the folder
+    outputs = [(option, path) for option, path in (("--gif", args.gif), ("--html", args.html)) if path is not None]
+    for option, path in outputs:  # last, before any work: it makes the folders
         try:
-            gif_set(args).prepare()
-        except ResultSetError as err:
-            parser.error(f"--gif {str(args.gif)!r}: {err}")
+            output_set(args, path).prepare()
+        except (ResultSetError, ValueError) as err:
+            parser.error(f"{option} {str(path)!r}: {err}")
     return args
 
 
-def _unwritable(path: Path) -> str | None:
-    """Why a file cannot be written at ``path`` (checked before any work is done), or None."""
-    if path.is_dir():
-        return "is a directory"
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        return f"cannot create its directory: {err}"
-    if not os.access(path.parent, os.W_OK | os.X_OK):
-        return f"{str(path.parent)!r} is not writable"
-    return None
-
-
-def gif_set(args: argparse.Namespace) -> ResultSet:
-    """The GIF's result set: the one file, named after it."""
+def output_set(args: argparse.Namespace, path: Path) -> ResultSet:
+    """The result set that holds the output ``path``: one per folder, named after its first output (GIF, page)."""
+    outputs = [p for p in (args.gif, args.html) if p is not None]
+    mates = [p for p in outputs if p.parent == path.parent]
     options = {k: v for k, v in vars(args).items() if k != "argv"}
-    return ResultSet(args.gif.parent, args.gif.stem, command=" ".join(["shieldgame demo", *args.argv]),
-                     options=options, files=[args.gif.name])
+    return ResultSet(path.parent, mates[0].stem, command=" ".join(["shieldgame demo", *args.argv]),
+                     options=options, files=[p.name for p in mates])
 
 
 def check_complete(learner: Any, path: Path) -> None:
@@ -213,9 +198,27 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     train = arena_ids.make(args.arena, phase="train") if "train" in phases else deploy
     learner = build_learner(args, train, deploy)
     controller = SafetyController.for_arena(deploy)
+    sets: dict[Path, ResultSet] = {}
+    for path in (args.gif, args.html):
+        if path is not None and path.parent not in sets:
+            sets[path.parent] = output_set(args, path)
+    try:
+        result = _run(args, deploy, train, learner, controller, sets)
+        for results in sets.values():
+            manifest = results.commit()
+            print(f"wrote {', '.join(str(p) for p in results.paths)} and {manifest}")
+    finally:
+        for results in sets.values():
+            results.discard()
+    return result
+
+
+def _run(args: argparse.Namespace, deploy: Any, train: Any, learner: Any, controller: SafetyController,
+         sets: dict[Path, ResultSet]) -> dict[str, Any]:
+    """The terminal episode (and the page before it), staging the outputs into ``sets``."""
     if args.html is not None:
         # Recorded before the terminal episode, which goes on updating the learner's model.
-        write_html(args, deploy, controller, learner)
+        write_html(args, deploy, controller, learner, sets[args.html.parent])
     if args.shield == "predictive":
         shield = make_shield("predictive", controller, learner, horizon=args.horizon,
                              planning_steps=args.planning_steps, epsilon=args.epsilon, seed=args.seed)
@@ -259,13 +262,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     verdict = "reached the goal" if goal else ("COLLIDED" if collisions else "did not reach the goal")
     print(f"\n{verdict} after {steps} steps; {interventions} interventions, {collisions} collisions")
     if args.gif:
-        save_gif(frames, args, max(args.delay, 0.2))
+        save_gif(frames, args, max(args.delay, 0.2), sets[args.gif.parent])
         print(f"gif: {args.gif} ({len(frames)} frames)")
     return {"steps": steps, "goal": goal, "collisions": collisions, "interventions": interventions}
 
 
-def write_html(args: argparse.Namespace, deploy: Any, controller: SafetyController, learner: Any) -> None:
-    """The episode page of ``--methods`` from one start (the terminal run's start, else the seed's draw)."""
+def write_html(args: argparse.Namespace, deploy: Any, controller: SafetyController, learner: Any,
+               results: ResultSet) -> None:
+    """The episode page of ``--methods`` from one start (the terminal run's start, else the seed's draw), staged in ``results``."""
     from shieldgame.scripts import html_pages
 
     start = args.start
@@ -277,12 +281,12 @@ def write_html(args: argparse.Namespace, deploy: Any, controller: SafetyControll
                                          max_steps=args.max_steps)
     html = html_pages.episode_page(deploy, episodes, controller=controller,
                                    title=f"{args.arena} [{args.phase}], start cell {start}: {len(methods)} methods")
-    html_pages.write_page(args.html, html)
+    results.add(args.html.name, html.encode("utf-8"))
     print(f"html: {args.html} ({len(methods)} methods, {sum(len(e['steps']) for e in episodes)} steps)")
 
 
-def save_gif(frames: list[np.ndarray], args: argparse.Namespace, seconds_per_frame: float) -> None:
-    """Frames (padded to one size) as an animated GIF with Pillow at ``args.gif``, with its manifest."""
+def gif_writer(frames: list[np.ndarray], seconds_per_frame: float) -> Callable[[Any], None]:
+    """``write(binary_file)`` of the frames (padded to one size) as an animated GIF (Pillow), for a result set."""
     from PIL import Image
 
     height = max(f.shape[0] for f in frames)
@@ -292,12 +296,13 @@ def save_gif(frames: list[np.ndarray], args: argparse.Namespace, seconds_per_fra
         canvas = Image.new("RGB", (width, height), (255, 255, 255))
         canvas.paste(Image.fromarray(f), (0, 0))
         images.append(canvas)
-    # staged, then moved into place with its manifest: an interrupted save never leaves half a GIF
-    with gif_set(args) as gif:
-        gif.add(args.gif.name, lambda handle: images[0].save(handle, format="GIF", save_all=True,
-                                                             append_images=images[1:],
-                                                             duration=int(seconds_per_frame * 1000), loop=0))
-        gif.commit()
+    return lambda handle: images[0].save(handle, format="GIF", save_all=True, append_images=images[1:],
+                                         duration=int(seconds_per_frame * 1000), loop=0)
+
+
+def save_gif(frames: list[np.ndarray], args: argparse.Namespace, seconds_per_frame: float, results: ResultSet) -> None:
+    """The frames as the GIF ``args.gif``, staged in ``results`` (an interrupted save never leaves half a GIF)."""
+    results.add(args.gif.name, gif_writer(frames, seconds_per_frame))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -150,21 +150,35 @@ def _run_task(task: tuple[str, str, str, int, int, int]) -> dict[str, Any]:
     return run(*task)
 
 
-def experiment(episodes: int, eval_episodes: int, seeds: int, out: Path, jobs: int = 1) -> dict[str, Any]:
-    """Every (map, learner, shield, seed) run, in ``jobs`` processes (each run is seeded: same numbers for any jobs)."""
+#: The files of the experiment's result set ``frozenlake``.
+FILES = ["frozenlake.json", "frozenlake.md", "frozenlake.png"]
+
+
+def experiment(episodes: int, eval_episodes: int, seeds: int, out: Path, jobs: int = 1,
+               results_set: Any = None) -> dict[str, Any]:
+    """Every (map, learner, shield, seed) run, in ``jobs`` processes (each run is seeded: same numbers for any jobs).
+
+    The files are the result set ``frozenlake`` in ``out`` (``results_set``, a
+    prepared :class:`~shieldgame.scripts.resultset.ResultSet`, if given).
+    """
+    from shieldgame.scripts.resultset import ResultSet
+
+    if results_set is None:
+        results_set = ResultSet(out, "frozenlake", command="shieldgame worlds --only frozenlake", files=FILES)
+        results_set.prepare()
     results: dict[str, Any] = {
         "config": {"episodes": episodes, "eval_episodes": eval_episodes, "seeds": seeds, "horizon": HORIZON,
                    "max_steps": MAX_STEPS, "learners": {k: vars(v) for k, v in LEARNERS.items()}, "maps": list(MAPS),
                    "random_map": "generate_random_map(size, p=0.8, seed=0)", "learned_model_confidence": 0.95},
         "runs": {}, "learned_model": {}, "states_meeting_delta": {},
     }
-    out.mkdir(parents=True, exist_ok=True)
     keys = [(m, learner, v) for m in MAPS for learner in LEARNERS for v in variants(m)]
     tasks = [(m, learner, v, episodes, eval_episodes, seed) for m, learner, v in keys for seed in range(seeds)]
     if jobs > 1:
-        from concurrent.futures import ProcessPoolExecutor
+        from shieldgame.scripts.reproduce_runs import _start_method
+        from shieldgame.scripts.workers import worker_pool
 
-        with ProcessPoolExecutor(jobs) as pool:
+        with worker_pool(jobs, _start_method()) as pool:  # the workers die with this process
             done = list(pool.map(_run_task, tasks))
     else:
         done = [_run_task(task) for task in tasks]
@@ -185,10 +199,16 @@ def experiment(episodes: int, eval_episodes: int, seeds: int, out: Path, jobs: i
         results["states_meeting_delta"][m]["states"] = arena.n_states
         for d in (0.9, 0.99):
             results["learned_model"][f"{m}/delta={d}"] = learned_model_study(m, d, seed=0)
-    (out / "frozenlake.json").write_text(json.dumps(results, indent=1))
-    (out / "frozenlake.md").write_text(markdown(results))
-    plot(results, out / "frozenlake.png")
-    print(markdown(results))
+    from shieldgame.scripts.reproduce_figures import figure_bytes
+
+    with results_set:
+        results_set.add("frozenlake.json", json.dumps(results, indent=1).encode())
+        results_set.add("frozenlake.md", markdown(results).encode())
+        results_set.add("frozenlake.png", lambda handle: handle.write(figure_bytes(lambda p: plot(results, p))),
+                        optional=True)
+        print(markdown(results))
+        manifest = results_set.commit()
+    print(f"frozenlake: wrote {', '.join(str(p) for p in results_set.paths)} and {manifest}")
     return results
 
 

@@ -55,7 +55,7 @@ from typing import Any
 import numpy as np
 
 from shieldgame import arenas
-from shieldgame.scripts.options import non_negative_int, positive_int
+from shieldgame.scripts.options import add_memory_budget, check_budgets, planning_pairs, non_negative_int, output_path, positive_int
 
 __all__ = ["METHODS", "build_parser", "run_arena", "main"]
 
@@ -84,13 +84,16 @@ def build_parser() -> argparse.ArgumentParser:
                         help="predictive verified-safe horizon N (default: %(default)s)")
     parser.add_argument("--max-steps", type=positive_int, default=DEFAULT_MAX_STEPS,
                         help="joint steps before an episode counts as stuck (default: %(default)s)")
-    parser.add_argument("--out", type=Path, default=Path("results/multi"), help="output folder (default: %(default)s)")
+    parser.add_argument("--out", type=output_path, default=Path("results/multi"), help="output folder (default: %(default)s)")
+    add_memory_budget(parser)
     return parser
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = build_parser()
     args = parser.parse_args(argv)
+    # each predictive seat draws its K sampled pairs as one int64 array per planning decision
+    check_budgets(parser, args, {"--k": planning_pairs(args.k)})
     names = [n.strip() for n in args.arenas.split(",") if n.strip()]
     unknown = [n for n in names if n not in arenas.multi_names()]
     if not names or unknown:

@@ -13,12 +13,17 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import TypeVar
 
 from shieldgame.arenas.base import MAX_COUNT  # the one cap of the command line and the configs
 
 __all__ = ["MAX_COUNT", "positive_int", "non_negative_int", "seed", "probability", "positive_float",
-           "non_negative_float", "memory_size", "add_memory_budget", "check_budgets"]
+           "non_negative_float", "memory_size", "add_memory_budget", "check_budgets", "output_path", "comma_list",
+           "planning_pairs"]
 
+T = TypeVar("T")
 
 
 def _int(text: str, what: str) -> int:
@@ -92,6 +97,32 @@ def non_negative_float(text: str) -> float:
     return value
 
 
+def output_path(text: str) -> Path:
+    """An output file or folder: a non-empty path without NUL bytes (``''`` is not the current folder).
+
+    What is at the path is checked by the result set before any work
+    (:func:`shieldgame.scripts.resultset.check_target`).
+    """
+    if not text or not text.strip():
+        raise argparse.ArgumentTypeError(f"expected an output path, got {text!r}")
+    if "\0" in text:
+        raise argparse.ArgumentTypeError(f"expected an output path without NUL bytes, got {text!r}")
+    return Path(text)
+
+
+def comma_list(item: Callable[[str], T], what: str) -> Callable[[str], tuple[T, ...]]:
+    """A ``type=`` for ``A,B,C``: each part through ``item``; an empty list or an empty part is refused."""
+
+    def parse(text: str) -> tuple[T, ...]:
+        parts = [p.strip() for p in text.split(",")]
+        if not text.strip() or any(not p for p in parts):
+            raise argparse.ArgumentTypeError(f"expected a comma-separated list of {what} (no empty entries), "
+                                             f"got {text!r}")
+        return tuple(item(p) for p in parts)
+
+    return parse
+
+
 def memory_size(text: str) -> int:
     """A size in bytes: ``8GiB``, ``512MiB``, ``16G`` or a plain number of bytes."""
     from shieldgame.arenas.budget import parse_size
@@ -109,6 +140,11 @@ def add_memory_budget(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--memory-budget", type=memory_size, default=None, metavar="SIZE",
                         help=f"the most memory the run's tables may take (e.g. 8GiB; default ${BUDGET_ENV} or 4GiB); "
                              "bigger inputs are refused up front")
+
+
+def planning_pairs(k: int | None) -> tuple[int | None, int, str]:
+    """The ``check_budgets`` entry of a predictive shield's K: its sampled pairs, one int64 array per decision."""
+    return k, 8, "the sampled pairs of one planning decision"
 
 
 def check_budgets(parser: argparse.ArgumentParser, args: argparse.Namespace,

@@ -26,13 +26,16 @@ from shieldgame import arenas
 from shieldgame import SafetyController
 from shieldgame.agents import make_learner
 from shieldgame.scripts.console import parser as command_parser
-from shieldgame.scripts.html_pages import method_list, play_page, record_methods, write_page
-from shieldgame.scripts.options import non_negative_int, positive_int, probability, seed
+from shieldgame.scripts.resultset import ResultSet, ResultSetError
+from shieldgame.scripts.html_pages import method_list, play_page, record_methods
+from shieldgame.scripts.options import (
+    add_memory_budget, check_budgets, planning_pairs, non_negative_int, output_path, positive_int, probability, seed,
+)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = command_parser("play", __doc__)
-    parser.add_argument("--html", type=Path, required=True, help="write the play page here (one self-contained file)")
+    parser.add_argument("--html", type=output_path, required=True, help="write the play page here (one self-contained file)")
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--arena", default=None, help=f"a shipped grid arena, one of: {', '.join(arenas.names())} "
                                                      "(default: paper-obstacle)")
@@ -45,13 +48,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--epsilon", type=probability, default=0.1, help="ε of the recorded predictive shields")
     parser.add_argument("--max-steps", type=positive_int, default=60, help="step limit of the recorded episodes")
     parser.add_argument("--seed", type=seed, default=0, help="seeds training and the recorded episodes")
+    add_memory_budget(parser)
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
+    # the recorded predictive shields draw their K sampled pairs as one int64 array per planning decision
+    check_budgets(parser, args, {"--planning-steps": planning_pairs(args.planning_steps)})
     if args.arena is not None and args.arena not in arenas.names():
         parser.error(f"unknown arena {args.arena!r}; known arenas: {', '.join(arenas.names())}")
     if args.map is not None and not args.map.is_file():
         parser.error(f"--map {str(args.map)!r}: no such file")
-    if args.html.is_dir():
-        parser.error(f"--html {str(args.html)!r}: is a directory")
     try:
         args.deploy, args.train = _arenas(args)
     except ValueError as err:
@@ -60,7 +65,18 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
     if not isinstance(args.deploy, GridArena):
         parser.error(f"the play page draws grid arenas; {args.deploy!r} is not one")
+    try:  # last, before any work: it makes the folder
+        page_set(args).prepare()
+    except (ResultSetError, ValueError) as err:
+        parser.error(f"--html {str(args.html)!r}: {err}")
     return args
+
+
+def page_set(args: argparse.Namespace) -> ResultSet:
+    """The page's result set: the one HTML file, named after it."""
+    options = {k: v for k, v in vars(args).items() if k not in ("argv", "deploy", "train")}
+    return ResultSet(args.html.parent, args.html.stem, command=" ".join(["shieldgame play", *args.argv]),
+                     options=options, files=[args.html.name])
 
 
 def _arenas(args: argparse.Namespace) -> tuple[Any, Any]:
@@ -91,8 +107,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 recorded.append(episode)
         print(f"recorded {len(recorded)} episodes in {time.perf_counter() - tic:.2f} s")
     html = play_page(args.deploy, recorded=recorded, controller=controller)
-    write_page(args.html, html)
-    print(f"html: {args.html} ({len(html) / 1024:.0f} KiB; fallback shield live, {len(recorded)} recorded episodes)")
+    with page_set(args) as page:
+        page.add(args.html.name, html.encode("utf-8"))
+        manifest = page.commit()
+    print(f"html: {args.html} ({len(html) / 1024:.0f} KiB; fallback shield live, {len(recorded)} recorded episodes; manifest {manifest})")
     return {"starts": starts, "recorded": recorded}
 
 

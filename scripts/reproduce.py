@@ -98,7 +98,9 @@ from pathlib import Path
 
 from shieldgame import arenas
 from shieldgame.scripts.console import require_extra
-from shieldgame.scripts.options import add_memory_budget, check_budgets, non_negative_int, positive_float, positive_int, probability
+from shieldgame.scripts.options import (
+    add_memory_budget, check_budgets, comma_list, planning_pairs, non_negative_int, output_path, positive_float, positive_int, probability,
+)
 from shieldgame.scripts.reproduce_figures import (
     episode_page, figure_bytes, plot_decision_time, plot_sweep, plot_trajectories,
 )
@@ -115,11 +117,7 @@ from shieldgame.scripts.reproduce_runs import (
 __all__ = ["build_parser", "parse_args", "main"]
 
 
-def _int_list(text: str) -> tuple[int, ...]:
-    parts = [p for p in text.split(",") if p.strip()]
-    if not parts:
-        raise argparse.ArgumentTypeError(f"expected a comma-separated list of positive integers, got {text!r}")
-    return tuple(positive_int(p.strip()) for p in parts)
+_int_list = comma_list(positive_int, "positive integers")
 
 def _arena_list(text: str) -> tuple[str, ...]:
     names = tuple(dict.fromkeys(p.strip() for p in text.split(",") if p.strip()))
@@ -143,11 +141,7 @@ def _float_list(text: str) -> tuple[float, ...]:
     return values
 
 
-def _prob_list(text: str) -> tuple[float, ...]:
-    parts = [p for p in text.split(",") if p.strip()]
-    if not parts:
-        raise argparse.ArgumentTypeError(f"expected a comma-separated list of numbers in [0, 1], got {text!r}")
-    return tuple(probability(p.strip()) for p in parts)
+_prob_list = comma_list(probability, "numbers in [0, 1]")
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -167,7 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="arenas to run, each trained in its train phase and deployed in its test phase "
                              f"(default: {','.join(ARENAS)}; any of {', '.join(arenas.names())}). "
                              "The paper's arenas start from its cells, the others from their maps' S cells")
-    parser.add_argument("--out", type=Path, default=None,
+    parser.add_argument("--out", type=output_path, default=None,
                         help="output folder (default: results/, or results/converged/ with --planner converged)")
     parser.add_argument("--jobs", type=positive_int, default=DEFAULT_JOBS,
                         help=f"worker processes (default {DEFAULT_JOBS}: the CPU count, at most 4); the results "
@@ -240,8 +234,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         require_extra("torch", "torch", command="reproduce", what="the Q-network row (--qnetwork-seeds 0 skips it)")
     # the predictive shield draws its K sampled pairs as one int64 array per planning decision
     k_max = max(args.sweep_k) if args.sweep_k is not None else args.k
-    check_budgets(parser, args, {"--sweep-k" if args.sweep_k is not None else "--k":
-                                 (k_max, 8, "the sampled pairs of one planning decision")})
+    check_budgets(parser, args, {"--sweep-k" if args.sweep_k is not None else "--k": planning_pairs(k_max)})
     args.argv = list(sys.argv[1:] if argv is None else argv)
     try:  # the output folder must take the results now, not after the run
         result_set(args).prepare()

@@ -33,6 +33,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import stat
 import sys
 import time
 from collections.abc import Callable, Iterable, Mapping
@@ -42,7 +43,7 @@ from typing import Any
 from shieldgame.agents.checkpoint import atomic_write, clean_stale_temps, stage_file, sync_directory
 
 __all__ = ["MANIFEST_SUFFIX", "ResultSetError", "ResultSet", "manifest_path", "read_manifest", "verify",
-           "find_set", "check_output", "jsonable"]
+           "find_set", "check_output", "jsonable", "check_target"]
 
 MANIFEST_SUFFIX = ".manifest.json"
 FORMAT = "shieldgame-result-set"
@@ -51,6 +52,35 @@ FORMAT_VERSION = 1
 
 class ResultSetError(ValueError):
     """A result set that cannot be written (a claimed name, an unwritable folder) or read (missing or stale files)."""
+
+
+def check_target(path: str | os.PathLike[str]) -> None:
+    """Refuse an output path the atomic rename must not replace: anything but a regular file or a new path.
+
+    A character or block device (``/dev/null``), a FIFO, a socket, a folder
+    and a symbolic link (to anything: the rename would replace the link, not
+    what it names) are refused with a ResultSetError naming the path and what
+    it is; a path below a regular file is refused too. Every command that
+    writes calls this (through :meth:`ResultSet.prepare`) before any work.
+    """
+    path = Path(path)
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return
+    except NotADirectoryError:
+        raise ResultSetError(f"{path}: cannot create the folder {path.parent}: a path above it is not a folder") from None
+    except ValueError as err:  # an embedded NUL byte
+        raise ResultSetError(f"{str(path)!r}: not a usable path: {err}") from None
+    except OSError as err:
+        raise ResultSetError(f"{path}: cannot inspect it: {err.strerror or err}") from None
+    if stat.S_ISREG(mode):
+        return
+    kinds = ((stat.S_ISLNK, "a symbolic link"), (stat.S_ISDIR, "a folder"), (stat.S_ISCHR, "a character device"),
+             (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"))
+    what = next((text for test, text in kinds if test(mode)), "not a regular file")
+    raise ResultSetError(f"{path} is {what}; an output must be a regular file or a new path (it would be "
+                         "replaced by the output)")
 
 
 def manifest_path(folder: str | os.PathLike[str], name: str) -> Path:
@@ -223,15 +253,15 @@ class ResultSet:
         folder = self.folder
         if folder.exists() and not folder.is_dir():
             raise ResultSetError(f"{folder} exists and is not a folder")
+        for name in self.planned + [self.manifest.name]:
+            check_target(folder / name)
         try:
             folder.mkdir(parents=True, exist_ok=True)
-        except OSError as err:
-            raise ResultSetError(f"cannot create the folder {folder}: {err.strerror or err}") from None
+        except (OSError, ValueError) as err:
+            reason = getattr(err, "strerror", None) or err
+            raise ResultSetError(f"cannot create the folder {folder}: {reason}") from None
         if not os.access(folder, os.W_OK | os.X_OK):
             raise ResultSetError(f"the folder {folder} is not writable")
-        for name in self.planned + [self.manifest.name]:
-            if (folder / name).is_dir():
-                raise ResultSetError(f"{folder / name} is a folder; it would be overwritten by a file of this run")
         self._check_claims(self.planned)
         return clean_stale_temps(folder)
 
@@ -330,6 +360,7 @@ class ResultSet:
         if not filename or Path(filename).name != filename or filename.endswith(MANIFEST_SUFFIX):
             raise ValueError(f"a result-set file must be a plain file name (not a manifest), got {filename!r}")
         if filename not in self.planned:
+            check_target(self.folder / filename)
             self._check_claims([filename])
             self.planned.append(filename)
 
@@ -356,6 +387,8 @@ class ResultSet:
         }
         if self._failed:
             manifest["failed"] = dict(sorted(self._failed.items()))
+        for filename in list(self._staged) + [self.manifest.name]:  # again: a path may have changed while it worked
+            check_target(self.folder / filename)
         self.invalidate()
         for filename in list(self._staged):
             os.replace(self._staged[filename], self.folder / filename)

@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from shieldgame.scripts.console import parser as command_parser
-from shieldgame.scripts.options import add_memory_budget, check_budgets, positive_int
+from shieldgame.scripts.options import add_memory_budget, check_budgets, planning_pairs, output_path, positive_int
 from shieldgame.scripts.options import seed as seed_type
 from shieldgame.scripts.resultset import ResultSet, ResultSetError
 
@@ -364,7 +364,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--seed", type=seed_type, default=0, help="seed of the map, start and player draws")
     parser.add_argument("--steps-per-map", type=positive_int, default=1500, help="steps on one map before drawing the next")
     parser.add_argument("--planning-steps", type=positive_int, default=20, help="K of the predictive shield (small for speed)")
-    parser.add_argument("--json", type=Path, default=None,
+    parser.add_argument("--json", type=output_path, default=None,
                         help="also write the summary to this file (with its result-set manifest beside it)")
     parser.add_argument("--lying-models", action="store_true",
                         help="the predictive shield plans with lying sample models and hostile Q-values")
@@ -373,7 +373,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
     # the predictive shield draws its K sampled pairs as one int64 array per planning decision
-    check_budgets(parser, args, {"--planning-steps": (args.planning_steps, 8, "the sampled pairs of one planning decision")})
+    check_budgets(parser, args, {"--planning-steps": planning_pairs(args.planning_steps)})
     if args.json is not None:  # before the run, not after it
         try:
             summary_set(args).prepare()

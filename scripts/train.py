@@ -34,7 +34,7 @@ from shieldgame.agents import learner_names, make_learner
 from shieldgame.scripts import arena_ids
 from shieldgame.scripts.console import parser as command_parser
 from shieldgame.scripts.console import require_extra
-from shieldgame.scripts.options import add_memory_budget, check_budgets, non_negative_int, positive_int, seed
+from shieldgame.scripts.options import add_memory_budget, check_budgets, non_negative_int, output_path, positive_int, seed
 from shieldgame.scripts.resultset import ResultSet, ResultSetError, check_output
 
 TRAINABLE = ("dyna-q", "q-learning", "qnetwork")
@@ -52,7 +52,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--seed", type=seed, default=0)
     parser.add_argument("--episodes", type=positive_int, default=None, help="default: the learner's config (2000 for Dyna-Q)")
     parser.add_argument("--planning-steps", type=non_negative_int, default=None, help="Dyna-Q planning steps (default 10)")
-    parser.add_argument("--out", type=Path, default=Path("runs"),
+    parser.add_argument("--out", type=output_path, default=Path("runs"),
                         help="folder for the checkpoint and the curve (default: %(default)s)")
     parser.add_argument("--checkpoint-every", type=positive_int, default=None, metavar="E",
                         help="also write the checkpoint every E episodes")

@@ -45,9 +45,10 @@ from shieldgame.agents import make_shield as registry_make_shield
 from shieldgame.agents.base import deployment_copy
 from shieldgame.arenas import optimal_steps
 from shieldgame.arenas.toy_text import ToyTextArena
-from shieldgame.scripts.demo import caption, save_gif
+from shieldgame.scripts.demo import caption, gif_writer
 from shieldgame.scripts.console import parser as command_parser
-from shieldgame.scripts.options import positive_int
+from shieldgame.scripts.options import add_memory_budget, check_budgets, output_path, positive_int
+from shieldgame.scripts.resultset import ResultSet, ResultSetError
 from shieldgame import SafetyController, play
 from shieldgame.game import raw_env
 from shieldgame.protocol import LEARNER, SHIELD
@@ -161,8 +162,28 @@ def _say(bar: Any, line: str) -> None:
         bar.write(line, file=sys.stdout)
 
 
+def experiment_set(out: Path, name: str, files: list[str], command: str = "shieldgame worlds",
+                   options: dict[str, Any] | None = None) -> ResultSet:
+    """The result set of one experiment (``cliff``, ``minigrid``, ``frozenlake``) in ``out``, prepared."""
+    results = ResultSet(out, name, command=command, options=options, files=files)
+    results.prepare()
+    return results
+
+
+CLIFF_FILES = ["cliff.json", "cliff.png"]
+MINIGRID_FILES = ["minigrid.json", "minigrid.md", "minigrid-distshift1-predictive.gif"]
+
+
+def _commit(results: ResultSet, name: str) -> None:
+    manifest = results.commit()
+    print(f"{name}: wrote {', '.join(str(p) for p in results.paths)} and {manifest}", flush=True)
+
+
 def cliff_experiment(episodes: int, seeds: int, max_steps: int, planning_k: int, out: Path,
-                     progress: bool = True, planner: str = "sampler") -> dict[str, Any]:
+                     progress: bool = True, planner: str = "sampler", results_set: ResultSet | None = None,
+                     ) -> dict[str, Any]:
+    """The CliffWalking experiment; its files are the result set ``cliff`` in ``out`` (``results_set`` if given)."""
+    results_set = results_set or experiment_set(out, "cliff", CLIFF_FILES)
     rows = 2 * len(CLIFF_VARIANTS)
     print(f"cliff: CliffWalking-v1, {rows} learner/shield rows x {seeds} seed{'' if seeds == 1 else 's'} "
           f"x {episodes} episodes", flush=True)
@@ -202,8 +223,13 @@ def cliff_experiment(episodes: int, seeds: int, max_steps: int, planning_k: int,
                       f"mean return (last 50) {results['runs'][name]['mean_return_last_50']:.1f}  "
                       f"{np.mean(seconds):.1f} s/seed")
     bar.close()
-    (out / "cliff.json").write_text(json.dumps(results))
-    plot_cliff(results, out / "cliff.png")
+    from shieldgame.scripts.reproduce_figures import figure_bytes
+
+    with results_set:
+        results_set.add("cliff.json", json.dumps(results).encode())
+        results_set.add("cliff.png", lambda handle: handle.write(figure_bytes(lambda p: plot_cliff(results, p))),
+                        optional=True)
+        _commit(results_set, "cliff")
     return results
 
 
@@ -330,7 +356,10 @@ def deploy(learner: DynaQ, arena: Any, kind: str, predictive: PredictiveConfig, 
 
 
 def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int, horizons: tuple[int, ...], out: Path,
-                        progress: bool = True, planner: str = "sampler") -> dict[str, Any]:
+                        progress: bool = True, planner: str = "sampler", results_set: ResultSet | None = None,
+                        ) -> dict[str, Any]:
+    """The MiniGrid experiment; its files are the result set ``minigrid`` in ``out`` (``results_set`` if given)."""
+    results_set = results_set or experiment_set(out, "minigrid", MINIGRID_FILES)
     kinds = ["none", "fallback"] + [f"predictive-N{n}" for n in horizons]
     print(f"minigrid: Dyna-Q trained {episodes} episodes on {MINIGRID_TRAIN} and deployed under {len(kinds)} shields, "
           f"{seeds} seed{'' if seeds == 1 else 's'}", flush=True)
@@ -340,7 +369,7 @@ def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int
     optimal: dict[str, list[int]] = {w: [] for w in names}
     train_deaths, train_seconds = [], []
     source = _minigrid_arena(MINIGRID_TRAIN)
-    gif_done, gif_seed = False, None
+    gif_done, gif_seed, gif = False, None, None
     for seed in range(seeds):
         start = time.perf_counter()
         learner, deaths = train_minigrid(seed, episodes, bar)
@@ -372,7 +401,7 @@ def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int
             pcfg = PredictiveConfig(horizon=horizons[-1], planning_steps=planning_k, seed=seed, planner=planner)
             ep = deploy(deployment_copy(learner), arena, "predictive", pcfg, record=True)
             if ep.goal or seed == seeds - 1:
-                save_gif(ep.frames, out / "minigrid-distshift1-predictive.gif", seconds_per_frame=0.3)
+                gif = gif_writer(ep.frames, seconds_per_frame=0.3)
                 gif_seed = seed
                 gif_done = True
 
@@ -395,9 +424,13 @@ def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int
         "train_lava_deaths_per_seed": train_deaths, "train_seconds_per_seed": train_seconds,
         "optimal_steps": optimal, "table": table,
     }
-    (out / "minigrid.json").write_text(json.dumps(results, indent=1))
-    (out / "minigrid.md").write_text(minigrid_markdown(results, kinds))
-    print(minigrid_markdown(results, kinds))
+    with results_set:
+        results_set.add("minigrid.json", json.dumps(results, indent=1).encode())
+        results_set.add("minigrid.md", minigrid_markdown(results, kinds).encode())
+        if gif is not None:
+            results_set.add("minigrid-distshift1-predictive.gif", gif, optional=True)
+        print(minigrid_markdown(results, kinds))
+        _commit(results_set, "minigrid")
     return results
 
 
@@ -430,13 +463,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="one seed, fewer episodes (about a minute)")
     parser.add_argument("--only", choices=("cliff", "minigrid", "frozenlake"), help="run one experiment")
     parser.add_argument("--jobs", type=positive_int, default=1, help="processes for the frozenlake runs (default 1)")
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: results/worlds under the current directory)")
+    parser.add_argument("--out", type=output_path, default=DEFAULT_OUT, help="output folder (default: results/worlds under the current directory)")
     parser.add_argument("--seeds", type=positive_int, default=None, help="seeds per experiment (default 3, quick 1)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_memory_budget(parser)
     parser.add_argument("--planner", choices=("sampler", "converged"), default="sampler",
                         help="the predictive shield's planner (default: sampler, the paper's K random backups); "
                              "converged writes under <out>/converged by default")
     args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    check_budgets(parser, args, {})
     if args.planner == "converged" and args.out == DEFAULT_OUT:
         args.out = DEFAULT_OUT / "converged"
     if args.only in (None, "minigrid"):
@@ -444,27 +480,35 @@ def main(argv: list[str] | None = None) -> int:
             import minigrid  # noqa: F401
         except ImportError:
             parser.error("the MiniGrid experiment needs the minigrid extra: pip install 'shieldgame[minigrid]' (or --only cliff)")
-    try:
-        args.out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        parser.error(f"cannot create --out {args.out}: {exc}")
+    from shieldgame.scripts.frozenlake import FILES as FROZENLAKE_FILES
+
+    command = " ".join(["shieldgame worlds", *argv])
+    options = {k: v for k, v in vars(args).items()}
+    planned = {"cliff": CLIFF_FILES, "frozenlake": FROZENLAKE_FILES, "minigrid": MINIGRID_FILES}
+    sets = {}
+    try:  # every experiment's files, checked before any work
+        for name, files in planned.items():
+            if args.only in (None, name):
+                sets[name] = experiment_set(args.out, name, files, command=command, options=options)
+    except (ResultSetError, ValueError) as err:
+        parser.error(f"--out {str(args.out)!r}: {err}")
     seeds = args.seeds or (1 if args.quick else 3)
     if args.only in (None, "cliff"):
         # K = 300 while training: an applied-only learner keeps proposing the cliff, so
         # nearly every step is planned; 300 backups cover the 1-step window many times.
         cliff_experiment(episodes=60 if args.quick else 200, seeds=seeds, max_steps=500, planning_k=300, out=args.out,
-                         progress=not args.no_progress, planner=args.planner)
+                         progress=not args.no_progress, planner=args.planner, results_set=sets["cliff"])
     if args.only in (None, "frozenlake"):
         from shieldgame.scripts.frozenlake import experiment as frozenlake_experiment
 
         frozenlake_experiment(episodes=300 if args.quick else 1000, eval_episodes=50 if args.quick else 200,
-                              seeds=seeds, out=args.out, jobs=args.jobs)
+                              seeds=seeds, out=args.out, jobs=args.jobs, results_set=sets["frozenlake"])
     if args.only in (None, "minigrid"):
         # 3000 episodes: MiniGrid's reward is sparse (only at the goal); with 1000
         # episodes the greedy policy did not yet reach the goal of the training world.
         minigrid_experiment(seeds=seeds, episodes=3000, layouts=2 if args.quick else 5,
                             planning_k=3000, horizons=(1, 2), out=args.out, progress=not args.no_progress,
-                            planner=args.planner)
+                            planner=args.planner, results_set=sets["minigrid"])
     return 0
 
 

@@ -128,7 +128,8 @@ def test_worlds_says_what_it_runs_before_the_first_result(tmp_path, capsys):
     worlds.cliff_experiment(episodes=2, seeds=1, max_steps=30, planning_k=10, out=tmp_path, progress=False)
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == "cliff: CliffWalking-v1, 10 learner/shield rows x 1 seed x 2 episodes"
-    assert len(lines) == 11 and lines[1].startswith("cliff dyna-q/none")
+    assert len(lines) == 12 and lines[1].startswith("cliff dyna-q/none")
+    assert lines[-1].startswith(f"cliff: wrote {tmp_path / 'cliff.json'}")  # and says where
 
 
 def test_worlds_plots_keep_legends_off_the_curves(tmp_path):
