@@ -39,11 +39,11 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from shieldgame.scripts.options import positive_int
+from shieldgame.scripts.options import add_memory_budget, check_budgets, output_path, positive_int
 from shieldgame.scripts.resultset import ResultSet, ResultSetError
 from shieldgame.scripts.sweep_backends import BACKENDS, SLOW_LEARNERS, run_local, run_ray
 from shieldgame.scripts.sweep_grid import (
-    Grid, GridError, RunSpec, example_text, load_grid, shipped_grid_path,
+    MAX_RUNS, Grid, GridError, RunSpec, example_text, load_grid, shipped_grid_path,
 )
 from shieldgame.scripts.sweep_report import (
     columns, plot_metric, resolve_column, rows_csv, rows_json, rows_parquet, summarize_rows, summary_markdown,
@@ -140,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--jobs", type=positive_int, default=DEFAULT_JOBS,
                         help=f"with --backend local: worker processes (default {DEFAULT_JOBS}); the rows do not "
                              "depend on it")
-    parser.add_argument("--out", type=Path, default=None, help="output folder (default: results/sweeps/<name>/)")
+    parser.add_argument("--out", type=output_path, default=None, help="output folder (default: results/sweeps/<name>/)")
     parser.add_argument("--seeds", type=positive_int, default=None,
                         help="run seeds 0..n-1 instead of the grid's (more seeds reuse the runs already done)")
     parser.add_argument("--group-by", type=_names, default=None, metavar="COL1,COL2,...",
@@ -149,6 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="the plots' x axis, a grouping column (default: the grid's plot_axis, else the last "
                              "grouping column)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_memory_budget(parser)
     return parser
 
 
@@ -178,12 +179,18 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         from shieldgame.scripts.console import require_extra
 
         require_extra("ray", "ray", command="sweep", what="--backend ray")
+    check_budgets(parser, args, {})
+    if args.seeds is not None and args.seeds > MAX_RUNS:
+        parser.error(f"argument --seeds: {args.seeds:,} seeds; a grid holds at most {MAX_RUNS:,} runs")
+    from shieldgame.scripts.sweep_check import check_grid
+
     try:
         grid = load_grid(_grid_path(args.grid))
+        if args.seeds is not None:
+            grid = grid.with_(seeds=tuple(range(args.seeds)))
+        check_grid(grid)  # every run's configuration, before the first run
     except GridError as err:
         parser.error(str(err))
-    if args.seeds is not None:
-        grid = grid.with_(seeds=tuple(range(args.seeds)))
     group_by = tuple(args.group_by or grid.summary.group_by)
     plot_axis = args.plot_axis or grid.summary.plot_axis or group_by[-1]
     group_by = group_by + (plot_axis,)  # the plots' axis is a grouping column (duplicates dropped below)
@@ -200,9 +207,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {str(args.out)!r} exists and is not a folder")
     args.argv = list(sys.argv[1:] if argv is None else argv)
-    try:  # the output folder must take the results now, not after the run
+    try:  # the output folder and its run store must take the results now, not after the runs
+        RunStore(args.out / "runs").check(grid.runs())
         result_set(args).prepare()
-    except ResultSetError as err:
+    except (ResultSetError, ValueError) as err:
         parser.error(f"--out {str(args.out)!r}: {err}")
     return args
 

@@ -53,6 +53,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 import tomllib
 import zlib
 from collections.abc import Mapping, Sequence
@@ -64,13 +65,20 @@ from typing import Any
 __all__ = [
     "GridError", "LearnerSpec", "ShieldSpec", "Protocol", "Summary", "Grid", "RunSpec", "METRICS",
     "DEFAULT_METRICS", "SHIELD_KINDS", "load_grid", "parse_grid", "shipped_grid", "shipped_grid_path",
-    "example_text", "RUN_FORMAT",
+    "example_text", "RUN_FORMAT", "MAX_RUNS", "MAX_ROWS", "MAX_NAME",
 ]
 
 #: Bumped whenever a run's rows would change for the same configuration (it enters every run key).
 RUN_FORMAT = 1
 
 SHIELD_KINDS = ("pass-through", "fallback", "predictive")
+
+#: The most runs (trainings) a grid may hold: counted before any run is made, a larger grid is refused.
+MAX_RUNS = 100_000
+#: The most deployments (rows of the results table) a grid may hold.
+MAX_ROWS = 1_000_000
+#: The longest grid name (it names files: ``<name>-summary.json`` must fit a file name).
+MAX_NAME = 100
 
 #: The numeric per-deployment columns a summary or a plot can take (timings contain ``seconds``).
 METRICS: dict[str, str] = {
@@ -174,7 +182,10 @@ class ShieldSpec:
                 continue
             option, _, scale = str(key).partition("*")
             value = options[option]
-            out.append(int(round(float(value) * float(scale))) if scale else int(value))
+            resolved = int(round(float(value) * float(scale))) if scale else int(value)
+            if not 0 <= resolved < 2**63:
+                raise ValueError(f"seed key {key!r} is {resolved}; a seed key is an integer in 0..2**63-1")
+            out.append(resolved)
         return tuple(out)
 
     def config(self) -> dict[str, Any]:
@@ -288,9 +299,9 @@ def _name(where: str, value: Any) -> str:
 def _expand(where: str, entry: Mapping[str, Any]) -> list[tuple[str, dict[str, Any]]]:
     """(name, options) for every point of the entry's axes (the product, in the file's order)."""
     name = _name(f"{where}.name", entry.get("name", entry.get("kind")))
-    options = dict(entry.get("options", {}) or {})
     if not isinstance(entry.get("options", {}), Mapping):
-        raise _fail(f"{where}.options", "expected a table of option = value")
+        raise _fail(f"{where}.options", f"expected a table of option = value, got {entry.get('options')!r}")
+    options = dict(entry.get("options", {}) or {})
     axes = entry.get("axes", {}) or {}
     if not isinstance(axes, Mapping):
         raise _fail(f"{where}.axes", "expected a table of option = [values]")
@@ -301,6 +312,9 @@ def _expand(where: str, entry: Mapping[str, Any]) -> list[tuple[str, dict[str, A
             raise _fail(f"{where}.axes.{axis}", "is both a fixed option and an axis")
     if not axes:
         return [(name, options)]
+    points = math.prod(len(values) for values in axes.values())
+    if points > MAX_RUNS:  # counted before the product is made
+        raise _fail(f"{where}.axes", f"{points:,} configurations; a grid holds at most {MAX_RUNS:,} runs")
     out = []
     for point in itertools.product(*axes.values()):
         values = dict(zip(axes, point))
@@ -342,7 +356,10 @@ def parse_grid(data: Mapping[str, Any], *, source: str = "<grid>") -> Grid:
             raise _fail(f"{source}: seeds", "expected a count or a non-empty list of seeds")
         seeds = tuple(dict.fromkeys(_count(f"{source}: seeds", s, minimum=0) for s in seeds_value))
     else:
-        seeds = tuple(range(_count(f"{source}: seeds", seeds_value)))
+        count = _count(f"{source}: seeds", seeds_value)
+        if count > MAX_RUNS:  # refused before the seeds are made
+            raise _fail(f"{source}: seeds", f"{count:,} seeds; a grid holds at most {MAX_RUNS:,} runs")
+        seeds = tuple(range(count))
 
     proto = _check_keys(f"{source}: [protocol]", top.get("protocol", {}), _PROTOCOL_KEYS)
     starts = proto.get("starts", "default")
@@ -406,26 +423,28 @@ def parse_grid(data: Mapping[str, Any], *, source: str = "<grid>") -> Grid:
                               seed_keys=tuple(seed_keys), base=str(entry.get("name", kind)))
             try:
                 spec.resolved_seed_keys()
-            except (KeyError, ValueError, TypeError) as err:
+            except (KeyError, ValueError, TypeError, OverflowError) as err:
                 raise _fail(f"{where}.seed_keys", f"names no numeric option of the shield: {err}") from None
             shields.append(spec)
     _unique(source, "shield", [s.name for s in shields])
     _check_phases(source, worlds, protocol, learners)
 
     summary_table = _check_keys(f"{source}: [summary]", top.get("summary", {}), _SUMMARY_KEYS)
-    metrics = tuple(summary_table.get("metrics", DEFAULT_METRICS))
+    metrics = _names(f"{source}: [summary] metrics", summary_table.get("metrics", list(DEFAULT_METRICS)))
     bad = [m for m in metrics if m not in METRICS]
     if bad:
         raise _fail(f"{source}: [summary] metrics", f"unknown metric {', '.join(map(repr, bad))}; known: "
                                                     f"{', '.join(METRICS)}")
-    group_by = summary_table.get("group_by", ["world", "learner", "shield"])
-    if isinstance(group_by, str):
-        group_by = [group_by]
+    group_by = _names(f"{source}: [summary] group_by", summary_table.get("group_by", ["world", "learner", "shield"]))
     plot_axis = summary_table.get("plot_axis")
-    summary = Summary(group_by=tuple(group_by), plot_axis=plot_axis, metrics=metrics)
+    if plot_axis is not None and (not isinstance(plot_axis, str) or not plot_axis):
+        raise _fail(f"{source}: [summary] plot_axis", f"expected a column name, got {plot_axis!r}")
+    summary = Summary(group_by=group_by, plot_axis=plot_axis, metrics=metrics)
     name = top.get("name", Path(source).stem if source != "<grid>" else "sweep")
-    if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
-        raise _fail(f"{source}: name", f"expected a plain file name stem, got {name!r}")
+    if (not isinstance(name, str) or not name or "/" in name or "\\" in name or name.startswith(".")
+            or len(name) > MAX_NAME or not name.isprintable()):
+        raise _fail(f"{source}: name", f"expected a plain file name stem of at most {MAX_NAME} printable "
+                                       f"characters, got {name!r}")
     return Grid(name=name, worlds=worlds, seeds=seeds, learners=tuple(learners), shields=tuple(shields),
                 protocol=protocol, summary=summary, source=source)
 
@@ -439,6 +458,15 @@ def _check_phases(source: str, worlds: Sequence[str], protocol: Protocol, learne
         if missing:
             raise _fail(f"{source}: worlds", f"{world} has no phase {', '.join(map(repr, missing))} "
                                              f"(its phases: {', '.join(arena_ids.phases(world))})")
+
+
+def _names(where: str, value: Any) -> tuple[str, ...]:
+    """A name or a non-empty list of names (column or metric names)."""
+    if isinstance(value, str):
+        value = [value]
+    if not isinstance(value, list) or not value or not all(isinstance(v, str) and v for v in value):
+        raise _fail(where, f"expected a name or a non-empty list of names, got {value!r}")
+    return tuple(value)
 
 
 def _unique(source: str, what: str, names: Sequence[str]) -> None:
@@ -462,7 +490,12 @@ def load_grid(path: str | Path) -> Grid:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise GridError(f"{path}: not valid TOML: {err}") from None
-    return parse_grid(data, source=str(path))
+    except RecursionError:
+        raise GridError(f"{path}: not a grid: its tables or arrays are nested too deeply") from None
+    try:
+        return parse_grid(data, source=str(path))
+    except RecursionError:
+        raise GridError(f"{path}: not a grid: an option's value is nested too deeply") from None
 
 
 def shipped_grid_path(name: str) -> Path:
