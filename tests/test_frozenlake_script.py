@@ -54,4 +54,6 @@ def test_worlds_only_frozenlake_runs_this_experiment(tmp_path: Path, monkeypatch
     calls = []
     monkeypatch.setattr(frozenlake, "experiment", lambda **kwargs: calls.append(kwargs))
     assert worlds.main(["--only", "frozenlake", "--seeds", "2", "--jobs", "2", "--out", str(tmp_path)]) == 0
+    results_set = calls[0].pop("results_set")  # prepared up front: the experiment's result set in --out
+    assert (results_set.folder, results_set.name) == (tmp_path, "frozenlake")
     assert calls == [{"episodes": 1000, "eval_episodes": 200, "seeds": 2, "out": tmp_path, "jobs": 2}]
