@@ -97,6 +97,10 @@ def _check_world(grid: Grid, world: str) -> None:
         learners_seen.add((spec.kind, spec.options, phase))
         if phase not in trains:
             trains[phase] = arena_ids.make(world, phase=phase)
+        if spec.kind == "qnetwork":  # one line naming the extra, not an ImportError
+            from shieldgame.scripts.console import require_extra
+
+            require_extra("torch", "torch", command="sweep", what=f"[[learner]] {spec.name!r} (qnetwork)")
         try:
             learner = make_learner(spec.kind, trains[phase], seed=0, **spec.option_dict)
         except (ValueError, TypeError, OverflowError) as err:

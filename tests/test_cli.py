@@ -58,6 +58,7 @@ def _without(module: str, argv: list[str], cwd: Path) -> subprocess.CompletedPro
     ["train", "--learner", "qnetwork", "--out", "out"],
     ["demo", "--learner", "qnetwork"],
     ["reproduce", "--out", "out"],
+    ["sweep", "table2", "--out", "out"],  # its Q-network learner, checked with the grid before any run
 ])
 def test_a_missing_torch_is_one_line_with_the_install_command(argv, tmp_path):
     done = _without("torch", argv, tmp_path)
