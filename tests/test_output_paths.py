@@ -174,3 +174,11 @@ def test_every_command_that_sizes_tables_takes_the_memory_budget(capsys):
 def test_a_list_option_with_an_empty_entry_is_refused(tmp_path, capsys):
     err = _refused(["reproduce", "--sweep-k", "1,,2", "--out", str(tmp_path / "o")], capsys)
     assert "no empty entries" in err
+
+
+def test_the_demo_gif_and_page_of_one_folder_are_one_result_set(tmp_path, capsys):
+    argv = ["demo", "--delay", "0", "--gif", str(tmp_path / "demo.gif"), "--html", str(tmp_path / "demo.html")]
+    assert cli.main(argv) == 0
+    manifest = resultset.verify(tmp_path, "demo")
+    assert set(manifest["files"]) == {"demo.gif", "demo.html"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["demo.gif", "demo.html", "demo.manifest.json"]
