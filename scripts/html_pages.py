@@ -37,6 +37,7 @@ import numpy as np
 import shieldgame
 from shieldgame import SafetyController
 from shieldgame.agents import ACTION_NAMES, deployment_copy
+from shieldgame.arenas.base import MAX_HORIZON
 from shieldgame.agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
 
 __all__ = [
@@ -62,7 +63,10 @@ def _parse_method(method: str) -> tuple[str, int | None]:
         return method, None
     prefix = "predictive-"
     if method.startswith(prefix) and method[len(prefix):].isdigit():
-        return "predictive", int(method[len(prefix):])
+        n = int(method[len(prefix):])
+        if n > MAX_HORIZON:  # refused here, before training, not by the shield's config afterwards
+            raise ValueError(f"method {method!r}: the horizon N must be at most {MAX_HORIZON:,}")
+        return "predictive", n
     raise ValueError(f"unknown method {method!r}; expected 'pass-through', 'fallback' or 'predictive-N' (N >= 0)")
 
 
