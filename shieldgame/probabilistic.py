@@ -41,7 +41,6 @@ Example::
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -50,7 +49,9 @@ from shieldgame.arenas.base import SafetyRelevant, time_step, transition_probabi
 from shieldgame.controller import PreconditionError, SafetyController, model_fingerprint
 from shieldgame.count_model import CountModel
 from shieldgame.model import SafetyModel
-from shieldgame.safety_values import DEFAULT_MAX_SWEEPS, DEFAULT_TOLERANCE, safety_values
+from shieldgame.safety_values import (
+    DEFAULT_MAX_SWEEPS, DEFAULT_TOLERANCE, check_horizon, check_stopping_rule, safety_values,
+)
 from shieldgame.spec import SafetySpec
 
 __all__ = ["ProbabilisticController", "MODES"]
@@ -65,16 +66,6 @@ def _check_delta(delta: Any) -> float:
     if not 0.0 <= d <= 1.0:
         raise ValueError(f"delta must be in [0, 1], got {delta!r}")
     return d
-
-
-def _check_horizon(horizon: Any) -> float | int:
-    if isinstance(horizon, (float, np.floating)) and math.isinf(horizon) and horizon > 0:
-        return math.inf
-    if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)):
-        raise TypeError(f"horizon must be an integer >= 1 or math.inf, got {horizon!r} ({type(horizon).__name__})")
-    if horizon < 1:
-        raise ValueError(f"horizon must be an integer >= 1 or math.inf, got {horizon!r}")
-    return int(horizon)
 
 
 def _probability_table(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
@@ -97,18 +88,25 @@ class ProbabilisticController:
         lower, upper: instead of ``probabilities``, a probability interval per
             successor (an interval MDP; the values are the worst case over it).
         delta: the threshold δ in [0, 1].
-        horizon: H, the number of transitions the value looks ahead (>= 1), or
-            ``math.inf``.
+        horizon: H, the number of transitions the value looks ahead (1 to
+            :data:`shieldgame.safety_values.MAX_VALUE_HORIZON`), or ``math.inf``.
         mode: ``"absolute"`` (value >= δ) or ``"relative"`` (value >= δ · best value).
         goal: bool (S,), absorbing goal states that count as safe forever
             (default: none).
         fallback: the action preferred among equally safe ones (default: the first).
-        tolerance, max_sweeps: the stopping rule of H = ∞ (largest change of a
-            value iteration sweep; RuntimeError past max_sweeps).
+        tolerance, max_sweeps: the stopping rule of H = ∞: the certified gap
+            between the upper and lower bound of every value, in (0, 1), and
+            a cap on sweeps (1..MAX_COUNT) past which
+            :class:`shieldgame.safety_values.ValueIterationError` names the gap reached.
 
-    Attributes beyond :class:`shieldgame.Controller`: ``delta``, ``mode``,
-    ``value_horizon`` (H; the protocol's ``horizon`` is T), ``values``
-    (float64 (T + 1, S, A), read-only), ``sweeps`` (value iteration sweeps).
+    Every argument is checked before any work. Attributes beyond
+    :class:`shieldgame.Controller`: ``delta``, ``mode``, ``value_horizon``
+    (H; the protocol's ``horizon`` is T), ``values`` (float64 (T + 1, S, A),
+    read-only, never above the true values: rounded down for a finite H, the
+    certified lower bound for H = ∞), ``value_gap`` (H = ∞: the largest
+    upper - lower bound of a value; 0.0 for a finite H), ``sweeps``,
+    ``confidence`` and ``simultaneous`` (the learned model's, see
+    :meth:`from_counts`; None and False for a known P or given intervals).
     """
 
     #: An allowed action is safe with a probability, not surely (see :class:`shieldgame.Controller`).
@@ -130,6 +128,9 @@ class ProbabilisticController:
         tolerance: float = DEFAULT_TOLERANCE,
         max_sweeps: int = DEFAULT_MAX_SWEEPS,
     ) -> None:
+        value_horizon = check_horizon(horizon)
+        tolerance, max_sweeps = check_stopping_rule(tolerance, max_sweeps)
+        delta = _check_delta(delta)
         if not isinstance(model, SafetyModel):
             raise TypeError(f"model must be a SafetyModel, got {type(model).__name__}")
         if not isinstance(spec, SafetySpec):
@@ -172,15 +173,17 @@ class ProbabilisticController:
         self.n_states = model.n_states
         self.n_actions = model.n_actions
         self.horizon = spec.constant_from
-        self.delta = _check_delta(delta)
-        self.value_horizon = _check_horizon(horizon)
+        self.delta = delta
+        self.value_horizon = value_horizon
+        self.confidence: float | None = None
+        self.simultaneous = False
         self.mode = mode
         self.fallback = None if fallback is None else int(fallback)
         self.goal = goal.copy()
         self.goal.setflags(write=False)
         hazards = np.stack([~spec.safe(t) for t in range(self.horizon + 1)])
         usable = enabled & ~model.hazard_transitions
-        values, self.sweeps = safety_values(
+        values, self.sweeps, self.value_gap = safety_values(
             model.successors, lower, upper, usable, hazards, self.goal, self.value_horizon,
             tolerance=tolerance, max_sweeps=max_sweeps,
         )
@@ -210,6 +213,9 @@ class ProbabilisticController:
 
         ``fallback`` defaults to the arena's ``fallback_action`` if it has one.
         """
+        check_horizon(horizon)
+        check_stopping_rule(tolerance, max_sweeps)
+        _check_delta(delta)
         base = getattr(arena, "unwrapped", arena)
         model = SafetyModel.from_arena(base)
         succ, probs = transition_probabilities(base)
@@ -245,7 +251,8 @@ class ProbabilisticController:
         delta: float = 0.99,
         horizon: int | float = 100,
         *,
-        confidence: float = 0.95,
+        confidence: float | None = None,
+        simultaneous_confidence: float | None = None,
         mode: str = "absolute",
         fallback: int | None = None,
         tolerance: float = DEFAULT_TOLERANCE,
@@ -254,24 +261,46 @@ class ProbabilisticController:
         """The learned-model variant: worst-case values over the count model's Hoeffding intervals.
 
         P is not read; F, S_t and the goals come from the arena, the
-        probabilities from ``counts`` (:class:`shieldgame.count_model.CountModel`)
-        at the per-pair ``confidence``.
+        probabilities from ``counts`` (:class:`shieldgame.count_model.CountModel`):
+
+        * ``confidence`` (default 0.95 when neither is given): per pair, as
+          :meth:`CountModel.intervals`; each pair's intervals hold with that
+          probability, not all pairs together.
+        * ``simultaneous_confidence`` = 1 - α: :meth:`CountModel.simultaneous_intervals`,
+          which hold for every pair of F at once, for any number of samples
+          per pair (also chosen by what was seen); then with probability at
+          least 1 - α every value of this controller is at most the true one.
+
+        Give at most one of the two.
         """
+        if confidence is not None and simultaneous_confidence is not None:
+            raise ValueError("give confidence (per pair) or simultaneous_confidence (all pairs at once), not both")
+        check_horizon(horizon)
+        check_stopping_rule(tolerance, max_sweeps)
+        _check_delta(delta)
         base = getattr(arena, "unwrapped", arena)
         if not isinstance(counts, CountModel):
             raise TypeError(f"counts must be a CountModel, got {type(counts).__name__}")
         model = SafetyModel.from_arena(base)
         if not np.array_equal(counts.successors, model.successors):
             raise ValueError("the count model was built over another successor table than the arena's F")
-        lower, upper = counts.intervals(confidence)
+        if simultaneous_confidence is not None:
+            level, simultaneous = simultaneous_confidence, True
+            lower, upper = counts.simultaneous_intervals(simultaneous_confidence)
+        else:
+            level, simultaneous = (0.95 if confidence is None else confidence), False
+            lower, upper = counts.intervals(level)
         goal = getattr(base, "goal_mask", None)
         goal = np.zeros(model.n_states, dtype=bool) if goal is None else np.asarray(goal, dtype=bool)
         if fallback is None:
             fallback = getattr(base, "fallback_action", None)
-        return cls(
+        controller = cls(
             model, SafetySpec.from_arena(base), lower=lower, upper=upper, delta=delta, horizon=horizon, mode=mode,
             goal=goal, fallback=fallback, tolerance=tolerance, max_sweeps=max_sweeps,
         )
+        controller.confidence = float(level)
+        controller.simultaneous = simultaneous
+        return controller
 
     def _masks(self, values: np.ndarray, enabled: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """allowed (T+1, S, A), unmet (T+1, S) and the safest action (T+1, S; -1 where nothing is enabled)."""

@@ -20,89 +20,77 @@ largest float below 1, so rounding in probabilities that add up to
 0.999... or 1.000...1 never turns "safe with probability 1" on or off. The
 states of value 1 are therefore exactly the exact controller's dom(C_t).
 
+Soundness: no value is above the truth. Every backup is rounded outward
+(:mod:`shieldgame.sound_values`), so a finite H gives, per (t, s, a), a
+value never above the exact rational value of the same recursion over the
+same float inputs (and within a few ulps per step below it). H = ∞ is
+interval iteration after a graph analysis (:func:`shieldgame.sound_values.unbounded_values`):
+the value is the certified lower bound, the reported gap bounds how far below
+the truth it can be.
+
 The compiled kernel (:func:`safety_values`) sweeps every (s, a) pair once per
-step of the horizon; H = ∞ is value iteration from above (values start at 1
-and only decrease towards the fixed point), in place, until the largest
-change of a sweep is at most ``tolerance``.
+step of the horizon.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba
 import numpy as np
 
-__all__ = ["safety_values", "BELOW_ONE", "DEFAULT_TOLERANCE", "DEFAULT_MAX_SWEEPS"]
+from shieldgame.arenas.base import MAX_COUNT, integer, real
+from shieldgame.sound_values import ValueIterationError, bound, outward, unbounded_values
+
+__all__ = [
+    "safety_values", "check_horizon", "BELOW_ONE", "DEFAULT_TOLERANCE", "DEFAULT_MAX_SWEEPS", "MAX_VALUE_HORIZON",
+    "ValueIterationError",
+]
 
 #: The largest float64 below 1: the ceiling of a value that is not surely 1.
 BELOW_ONE = float(np.nextafter(1.0, 0.0))
-#: H = ∞: stop when no value changed by more than this in one sweep.
-DEFAULT_TOLERANCE = 1e-13
-#: H = ∞: give up (RuntimeError) after this many sweeps.
-DEFAULT_MAX_SWEEPS = 1_000_000
+#: H = ∞: stop when the certified gap between the upper and lower bound of every state is at most this.
+DEFAULT_TOLERANCE = 1e-10
+#: H = ∞: give up (ValueIterationError, naming the gap reached) after this many sweeps.
+DEFAULT_MAX_SWEEPS = 100_000
+#: The largest finite horizon H: H sweeps over every pair of every time layer, one after another
+#: (a 256 x 256 slippery lake takes a few ms a sweep, so 10^5 sweeps are minutes); beyond it use H = ∞.
+MAX_VALUE_HORIZON = 100_000
 
 
-@numba.njit(cache=True)
-def _interval_backup(succ, lower, upper, s, a, hazard_next, w, below_one, vals, order):
-    """Worst case over the intervals of Σ_k p_k · v_k (nature minimises); v_k = 0 for a hazard successor, else w[s'].
+def check_horizon(horizon: Any) -> float | int:
+    """H as an int in 1..MAX_VALUE_HORIZON, or ``math.inf`` (any positive float infinity); else ValueError/TypeError."""
+    if isinstance(horizon, (float, np.floating)) and not isinstance(horizon, bool):
+        if math.isinf(horizon) and horizon > 0:
+            return math.inf
+        raise TypeError(
+            f"horizon must be an integer in 1..{MAX_VALUE_HORIZON} or math.inf, got {horizon!r} ({type(horizon).__name__})"
+        )
+    try:
+        return integer(horizon, "horizon", minimum=1, maximum=MAX_VALUE_HORIZON)
+    except ValueError as error:
+        if isinstance(error, TypeError):
+            raise TypeError(f"horizon must be an integer in 1..{MAX_VALUE_HORIZON} or math.inf, got {horizon!r}") from None
+        raise ValueError(f"horizon must be an integer in 1..{MAX_VALUE_HORIZON} or math.inf, got {horizon!r}") from None
 
-    ``vals`` and ``order`` are scratch arrays of length B (allocated once per sweep, not per pair).
-    """
-    m = 0
-    all_one = True
-    for k in range(succ.shape[2]):
-        s2 = succ[s, a, k]
-        if s2 < 0:
-            continue
-        v = 0.0 if hazard_next[s2] else w[s2]
-        if v != 1.0:
-            all_one = False
-        vals[m] = v
-        order[m] = k
-        m += 1
-    if all_one:
-        return 1.0
-    total = 0.0
-    rest = 1.0
-    for i in range(m):
-        lo = lower[s, a, order[i]]
-        total += lo * vals[i]
-        rest -= lo
-    if rest > 0.0:
-        # Nature puts the free mass on the worst successors first: insertion
-        # sort of the (at most B) successors by value, ascending.
-        for i in range(1, m):
-            v, k = vals[i], order[i]
-            j = i - 1
-            while j >= 0 and vals[j] > v:
-                vals[j + 1] = vals[j]
-                order[j + 1] = order[j]
-                j -= 1
-            vals[j + 1] = v
-            order[j + 1] = k
-        for i in range(m):
-            if rest <= 0.0:
-                break
-            k = order[i]
-            extra = min(upper[s, a, k] - lower[s, a, k], rest)
-            total += extra * vals[i]
-            rest -= extra
-    return min(max(total, 0.0), below_one)
+
+def check_stopping_rule(tolerance: Any, max_sweeps: Any) -> tuple[float, int]:
+    """H = ∞'s stopping rule: tolerance a finite float in (0, 1), max_sweeps an int in 1..MAX_COUNT."""
+    return (real(tolerance, "tolerance", low=0.0, high=1.0, low_open=True, high_open=True),
+            integer(max_sweeps, "max_sweeps", minimum=1, maximum=MAX_COUNT))
 
 
 @numba.njit(cache=True)
 def _layer(succ, lower, upper, point, usable, hazard_next, w_next, goal, q_out, w_out, below_one, write_q):
-    """Q of one time layer from the next layer's state values; writes the state values of this layer to ``w_out``.
+    """Q of one time layer from the next layer's state values, rounded down; the layer's state values go to ``w_out``.
 
     ``q_out`` is written only with ``write_q`` (sweeps before the last need the
-    state values alone). Passing ``w_out`` = ``w_next`` updates in place (Gauss-Seidel). Returns the
-    largest |w_out[s] - w_next[s]| seen at the time of each write.
+    state values alone).
     """
     n_states, n_actions = usable.shape
     vals = np.empty(succ.shape[2], dtype=np.float64)
     order = np.empty(succ.shape[2], dtype=np.int64)
-    change = 0.0
     for s in range(n_states):
         best = 0.0
         for a in range(n_actions):
@@ -114,6 +102,8 @@ def _layer(succ, lower, upper, point, usable, hazard_next, w_next, goal, q_out, 
                 # and a call with this many array arguments costs more than the sum.
                 total = 0.0
                 all_one = True
+                terms = 0
+                exact = True
                 for k in range(succ.shape[2]):
                     s2 = succ[s, a, k]
                     if s2 < 0:
@@ -121,21 +111,22 @@ def _layer(succ, lower, upper, point, usable, hazard_next, w_next, goal, q_out, 
                     v = 0.0 if hazard_next[s2] else w_next[s2]
                     if v != 1.0:
                         all_one = False
-                    total += lower[s, a, k] * v
-                q = 1.0 if all_one else min(max(total, 0.0), below_one)
+                    p = lower[s, a, k]
+                    if p != 0.0 and v != 0.0:
+                        terms += 1
+                        exact = p == 1.0 or v == 1.0
+                        total += p * v
+                if all_one:
+                    q = 1.0
+                else:
+                    q = min(outward(total, -1 if terms == 0 or (terms == 1 and exact) else terms, 0.0, False), below_one)
             else:
-                q = _interval_backup(succ, lower, upper, s, a, hazard_next, w_next, below_one, vals, order)
+                q = bound(succ, lower, upper, point, s, a, hazard_next, w_next, below_one, False, vals, order)
             if write_q:
                 q_out[s, a] = q
             if q > best:
                 best = q
-        if goal[s]:
-            best = 1.0
-        d = abs(best - w_next[s])
-        if d > change:
-            change = d
-        w_out[s] = best
-    return change
+        w_out[s] = 1.0 if goal[s] else best
 
 
 @numba.njit(cache=True)
@@ -155,32 +146,6 @@ def _bounded(succ, lower, upper, point, usable, hazards, goal, steps, below_one)
     return q
 
 
-@numba.njit(cache=True)
-def _unbounded(succ, lower, upper, point, usable, hazards, goal, tolerance, max_sweeps, below_one):
-    """Q_∞ for every layer: in-place value iteration from 1 on the tail, then one backward pass to t = 0.
-
-    Returns (q, sweeps, last change); sweeps = -1 when the tail did not converge within max_sweeps.
-    """
-    n_layers = hazards.shape[0]
-    last = n_layers - 1
-    n_states, n_actions = usable.shape
-    q = np.zeros((n_layers, n_states, n_actions), dtype=np.float64)
-    w = np.ones((n_layers, n_states), dtype=np.float64)
-    sweeps = 0
-    change = 1.0
-    while change > tolerance:
-        if sweeps >= max_sweeps:
-            return q, -1, change
-        sweeps += 1
-        change = _layer(succ, lower, upper, point, usable, hazards[last], w[last], goal, q[last], w[last], below_one, False)
-    # one Jacobi pass, so the tail's Q is the backup of the converged values themselves
-    scratch = np.empty(n_states, dtype=np.float64)
-    _layer(succ, lower, upper, point, usable, hazards[last], w[last], goal, q[last], scratch, below_one, True)
-    for t in range(last - 1, -1, -1):
-        _layer(succ, lower, upper, point, usable, hazards[t + 1], w[t + 1], goal, q[t], w[t], below_one, True)
-    return q, sweeps, change
-
-
 def safety_values(
     successors: np.ndarray,
     lower: np.ndarray,
@@ -188,12 +153,12 @@ def safety_values(
     usable: np.ndarray,
     hazards: np.ndarray,
     goal: np.ndarray,
-    horizon: float,
+    horizon: Any,
     *,
-    tolerance: float = DEFAULT_TOLERANCE,
-    max_sweeps: int = DEFAULT_MAX_SWEEPS,
-) -> tuple[np.ndarray, int]:
-    """value_H(t, s, a) for t = 0..T: float64 (T + 1, S, A), and the sweeps it took.
+    tolerance: Any = DEFAULT_TOLERANCE,
+    max_sweeps: Any = DEFAULT_MAX_SWEEPS,
+) -> tuple[np.ndarray, int, float]:
+    """value_H(t, s, a) for t = 0..T: float64 (T + 1, S, A); the sweeps it took; the certified gap.
 
     Args:
         successors: int64 (S, A, B), F padded with -1.
@@ -201,12 +166,17 @@ def safety_values(
         usable: bool (S, A), enabled and not a hazard transition (others get value 0).
         hazards: bool (T + 1, S), row ``min(t, T)`` is the hazard set at time t.
         goal: bool (S,), absorbing states that count as safe forever.
-        horizon: H >= 1, or ``math.inf``.
-        tolerance, max_sweeps: stopping rule of H = ∞ (see the module docstring).
+        horizon: H in 1..MAX_VALUE_HORIZON, or ``math.inf``.
+        tolerance, max_sweeps: H = ∞'s stopping rule (the certified gap, a cap on sweeps).
 
-    The last layer holds every t >= T. Sweeps are H for a finite horizon.
-    Raises ``RuntimeError`` when H = ∞ does not converge within ``max_sweeps``.
+    The last layer holds every t >= T. Sweeps are H for a finite horizon,
+    whose gap is 0.0 (the values are rounded down, not bracketed). For H = ∞
+    the values are the lower bound and the gap is max(upper - lower) over
+    every (t, s, a); :class:`ValueIterationError` when the tolerance is not
+    certified within ``max_sweeps``. The arguments are checked before any work.
     """
+    horizon = check_horizon(horizon)
+    tolerance, max_sweeps = check_stopping_rule(tolerance, max_sweeps)
     args = (
         np.ascontiguousarray(successors, dtype=np.int32),  # half the memory traffic of int64 per sweep
         np.ascontiguousarray(lower, dtype=np.float64),
@@ -217,11 +187,5 @@ def safety_values(
         np.ascontiguousarray(goal, dtype=np.bool_),
     )
     if math.isinf(horizon):
-        q, sweeps, change = _unbounded(*args, float(tolerance), int(max_sweeps), BELOW_ONE)
-        if sweeps < 0:
-            raise RuntimeError(
-                f"the H = inf safety values did not converge in {max_sweeps} sweeps (last change {change:.3g} > "
-                f"tolerance {tolerance:g}); use a finite horizon or a larger max_sweeps"
-            )
-        return q, int(sweeps)
-    return _bounded(*args, int(horizon), BELOW_ONE), int(horizon)
+        return unbounded_values(args, tolerance, max_sweeps, BELOW_ONE)
+    return _bounded(*args, horizon, BELOW_ONE), horizon, 0.0

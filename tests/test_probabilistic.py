@@ -253,7 +253,7 @@ def test_bad_input_is_named() -> None:
         ProbabilisticController.for_arena(arena, delta=1.5)
     with pytest.raises(TypeError, match="delta must be a real number"):
         ProbabilisticController.for_arena(arena, delta="0.9")
-    with pytest.raises(ValueError, match="horizon must be an integer >= 1 or math.inf, got 0"):
+    with pytest.raises(ValueError, match=r"horizon must be an integer in 1..100000 or math.inf, got 0"):
         ProbabilisticController.for_arena(arena, horizon=0)
     with pytest.raises(TypeError, match="horizon must be an integer"):
         ProbabilisticController.for_arena(arena, horizon=2.5)
