@@ -130,3 +130,99 @@ def test_from_counts_checks_its_input() -> None:
     other = CountModel.for_arena(ToyTextArena("FrozenLake-v1", is_slippery=True))
     with pytest.raises(ValueError, match="another successor table"):
         ProbabilisticController.from_counts(arena, other)
+
+
+@pytest.mark.parametrize(
+    ("bad", "message"),
+    [
+        (lambda c: c.__setitem__((0, 0, 0), -1), "counts must be >= 0, got -1"),
+        (lambda c: c.__setitem__((0, 0, 0), 2**62), "counts must be <= 2147483647, got 4611686018427387904"),
+        (lambda c: c.__setitem__((0, 0, slice(0, 2)), 2**31 - 1), "more than 2147483647"),
+        (lambda c: c.__setitem__((0, 0, 2), 1), "0 where the successor table has no successor"),
+    ],
+)
+def test_mutated_counts_are_refused(bad, message: str) -> None:
+    arena = ToyTextArena("FrozenLake-v1", is_slippery=True)
+    counts = CountModel.for_arena(arena)
+    counts.counts[0, 0, :2] = 5  # pair (0, 0) has two successors (0, 4)
+    bad(counts.counts)
+    for build in (lambda: counts.intervals(), lambda: counts.simultaneous_intervals(),
+                  lambda: ProbabilisticController.from_counts(arena, counts)):
+        with pytest.raises(ValueError, match=message):
+            build()
+
+
+def test_counts_replaced_by_a_float_or_overflowing_table_are_refused() -> None:
+    arena = ToyTextArena("FrozenLake-v1", is_slippery=True)
+    counts = CountModel.for_arena(arena)
+    counts.counts = np.full(counts.successors.shape, np.nan)
+    with pytest.raises(ValueError, match="counts must be an integer array"):
+        ProbabilisticController.from_counts(arena, counts)
+    counts.counts = np.zeros(counts.successors.shape, dtype=np.uint64)
+    counts.counts[0, 0, 0] = 2**64 - 1  # -1 once cast to int64
+    with pytest.raises(ValueError, match="counts must be <="):
+        ProbabilisticController.from_counts(arena, counts)
+    counts.counts = [[0]]
+    with pytest.raises(ValueError, match="counts must be an integer array"):
+        counts.intervals()
+    with pytest.raises(ValueError, match="n must be <="):
+        CountModel.for_arena(arena).sample(np.zeros(counts.successors.shape), 2**31, np.random.default_rng(0))
+
+
+def test_simultaneous_intervals_by_hand_and_their_keyword() -> None:
+    counts = CountModel(np.array([[[0, 1, 2]], [[1, -1, -1]], [[2, -1, -1]]]))
+    counts.counts[0, 0] = [50, 30, 20]
+    lower, upper = counts.simultaneous_intervals(0.95)
+    # N = 1 pair with two or more successors, m = 3, n = 100
+    eps = math.sqrt(math.log(2 * 3 * 1 * math.pi**2 * 100**2 / (6 * 0.05)) / (2 * 100))
+    np.testing.assert_allclose(upper[0, 0], [0.5 + eps, 0.3 + eps, 0.2 + eps])
+    np.testing.assert_allclose(lower[0, 0], np.clip([0.5 - eps, 0.3 - eps, 0.2 - eps], 0, 1))
+    per_pair = counts.intervals(0.95)[1][0, 0]
+    assert (upper[0, 0] > per_pair).all()
+    arena = _lake()
+    learned = CountModel.for_arena(arena)
+    learned.sample(arena.transition_probabilities()[1], 50, np.random.default_rng(0))
+    ctrl = ProbabilisticController.from_counts(arena, learned, simultaneous_confidence=0.9, horizon=5)
+    assert ctrl.simultaneous and ctrl.confidence == 0.9
+    plain = ProbabilisticController.from_counts(arena, learned, horizon=5)
+    assert not plain.simultaneous and plain.confidence == 0.95
+    assert (ctrl.action_values() <= plain.action_values()).all()
+    with pytest.raises(ValueError, match="not both"):
+        ProbabilisticController.from_counts(arena, learned, confidence=0.9, simultaneous_confidence=0.9)
+    with pytest.raises(ValueError, match="confidence"):
+        ProbabilisticController.from_counts(arena, learned, simultaneous_confidence=1.0)
+
+
+def _binomial_upper(n: int, p: float, level: float = 0.999) -> int:
+    """The smallest k with P(Binomial(n, p) <= k) >= level."""
+    cdf, k = 0.0, 0
+    while True:
+        cdf += math.comb(n, k) * p**k * (1 - p) ** (n - k)
+        if cdf >= level:
+            return k
+        k += 1
+
+
+def test_simultaneous_values_are_lower_bounds_in_all_but_alpha_of_the_runs() -> None:
+    """Every learned value of a run at most the true one (H = 10 and H = inf), in >= 1 - alpha of the runs (seeded)."""
+    arena = ToyTextArena("FrozenLake-v1", is_slippery=True)
+    _, probs = arena.transition_probabilities()
+    alpha, runs = 0.2, 30
+    # the sound values of the true P, raised by their certified gap: at least the truth
+    truth = {}
+    for h in (10, math.inf):
+        exact = ProbabilisticController.for_arena(arena, horizon=h)
+        truth[h] = exact.action_values() + exact.value_gap
+    for n in (5, 200):
+        failures = 0
+        rng = np.random.default_rng(1000 + n)
+        for _ in range(runs):
+            counts = CountModel.for_arena(arena)
+            counts.sample(probs, n, rng)
+            lower, upper = counts.simultaneous_intervals(1 - alpha)
+            covered = bool(((lower <= probs) & (probs <= upper)).all())
+            below = all((ProbabilisticController.from_counts(arena, counts, horizon=h, simultaneous_confidence=1 - alpha)
+                         .action_values() <= truth[h]).all() for h in truth)
+            assert below or not covered  # covered intervals imply lower bounds
+            failures += not below
+        assert failures <= _binomial_upper(runs, alpha), f"n={n}: {failures} of {runs} runs had a value above the truth"

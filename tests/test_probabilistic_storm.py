@@ -52,22 +52,27 @@ def prism_program(arena: ToyTextArena) -> str:
     return "\n".join(lines) + "\n"
 
 
-def storm_values(arena: ToyTextArena, formula: str, tmp_path) -> np.ndarray:
+def storm_values(arena: ToyTextArena, formula: str, tmp_path, exact: bool = False) -> np.ndarray:
+    """Storm's exact-engine value of every state (floats, or Fractions with ``exact``)."""
+    return storm_program_values(prism_program(arena), arena.n_states, formula, tmp_path, exact)
+
+
+def storm_program_values(text: str, n_states: int, formula: str, tmp_path, exact: bool = False) -> np.ndarray:
     stormpy = pytest.importorskip("stormpy")
     path = tmp_path / "lake.prism"
-    path.write_text(prism_program(arena))
+    path.write_text(text)
     program = stormpy.parse_prism_program(str(path))
     prop = stormpy.parse_properties(formula, program)[0]
     options = stormpy.BuilderOptions([prop.get_raw_formula()])
     options.set_build_state_valuations()
     model = stormpy.build_model[stormpy.Rational](program, options=options)  # Storm's exact engine
     result = stormpy.model_checking(model, prop).get_value_vector()
-    out = np.full(arena.n_states, np.nan)
+    out = np.full(n_states, None, dtype=object)
     for i in range(model.nr_states):
         s = int(json.loads(str(model.state_valuations.to_json(i)))["s"])
-        out[s] = float(result[i])
-    assert not np.isnan(out).any(), "every state is initial"
-    return out
+        out[s] = Fraction(str(result[i])) if exact else float(result[i])
+    assert not any(x is None for x in out), "every state is initial"
+    return out if exact else out.astype(np.float64)
 
 
 @settings(max_examples=12, deadline=None, derandomize=True,
@@ -96,6 +101,40 @@ def test_the_stock_maps_match_storm(tmp_path) -> None:
         values = ProbabilisticController.for_arena(arena, horizon=30).action_values().max(axis=1)
         storm = 1.0 - storm_values(arena, 'Pmin=? [ F<=30 "unsafe" ]', tmp_path)
         np.testing.assert_allclose(values[safe], storm[safe], rtol=0, atol=1e-9)
+
+
+@settings(max_examples=8, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(size=st.integers(3, 6), p=st.sampled_from([0.6, 0.8]), seed=st.integers(0, 10_000))
+def test_unbounded_values_are_never_above_storms_exact_ones(size: int, p: float, seed: int, tmp_path) -> None:
+    """value_inf <= Storm's exact rational Pmax [G !unsafe] + 4 ulps of 1, and below it by at most the certified gap.
+
+    Storm reads gymnasium's slip probabilities as exact thirds, the arena's
+    floats are within an ulp of them (0.33333333333333337 among them), hence
+    the 4 ulps; the 0-ulp check against the exact value of the floats
+    themselves is tests/test_sound_values.py's.
+    """
+    arena = _random_lake(size, p, seed)
+    ctrl = ProbabilisticController.for_arena(arena, horizon=math.inf)
+    values = ctrl.action_values().max(axis=1)
+    storm = storm_values(arena, 'Pmax=? [ G !"unsafe" ]', tmp_path, exact=True)
+    for s in np.flatnonzero(~arena.hazards(0)):
+        got = Fraction(float(values[s]))
+        assert got <= storm[s] + Fraction(4, 2**53), f"state {s}: {float(got)!r} above Storm's {storm[s]}"
+        assert storm[s] - got <= Fraction(ctrl.value_gap) + Fraction(1, 2**50)
+
+
+def test_the_counterexample_against_storm(tmp_path) -> None:
+    """A hazard probability of 5e-14 a step: Storm's exact value is 0, and so is the controller's."""
+    from shieldgame import SafetyModel, SafetySpec
+
+    text = ("mdp\n\nmodule m\n  s : [0..1];\n  [] s=0 -> 99999999999995/100000000000000:(s'=0) + "
+            "5/100000000000000:(s'=1);\n  [] s=1 -> 1:(s'=1);\nendmodule\n\ninit true endinit\n\nlabel \"unsafe\" = s=1;\n")
+    storm = storm_program_values(text, 2, 'Pmax=? [ G !"unsafe" ]', tmp_path, exact=True)
+    assert storm[0] == 0
+    ctrl = ProbabilisticController(SafetyModel(np.array([[[0, 1]], [[1, -1]]])), SafetySpec.static(np.array([True, False])),
+                                   np.array([[[1 - 5e-14, 5e-14]], [[1.0, 0.0]]]), horizon=math.inf, delta=0.99)
+    assert ctrl.value(0, 0) == 0.0
 
 
 # ---------------------------------------------------------------------------
