@@ -25,7 +25,11 @@ H = ∞ (:func:`unbounded_values`), Pmax [G !hazard] in Storm's words:
    the largest float below 1 (0 on ``never``, 1 on ``sure``); Gauss-Seidel
    sweeps raise the one and lower the other with outward-rounded backups
    until, on every state, upper - lower <= ``tolerance``. Past ``max_sweeps``
-   a :class:`ValueIterationError` names the gap reached.
+   a :class:`ValueIterationError` names the gap reached; so it does earlier,
+   after at least two windows of 1024 sweeps, when the gap shrank so little in
+   the last window that at that rate it would take more than 100 times
+   ``max_sweeps`` (near-end-components: states that can stay out of hazards
+   for 10^4 steps with probability 1 - 10^-9, but not forever).
 3. **Why the lower bound is sound.** Every lower iterate v satisfies
    v <= f(v) for the exact Bellman operator f of the safety objective, whose
    greatest fixed point is the true value; by Knaster-Tarski, every such v is
@@ -362,8 +366,18 @@ def _certify(succ, lower, upper, point, usable, hazard, fixed, lo, hi, eps, belo
     return True
 
 
+#: sweeps between two looks at how fast the gap shrinks
+_WINDOW = 1024
+
+
 @numba.njit(cache=True)
 def _iterate(succ, lower, upper, point, usable, hazard, fixed, lo, hi, tolerance, max_sweeps, below_one):
+    """Sweeps until the gap is at most ``tolerance``: (sweeps, gap, status).
+
+    status 0: certified; 1: ``max_sweeps`` reached; 2: given up early because
+    the gap shrank so slowly over the last window that, at that rate, more
+    than 100 × ``max_sweeps`` sweeps would be needed (or it did not shrink).
+    """
     vals = np.empty(succ.shape[2], dtype=np.float64)
     order = np.empty(succ.shape[2], dtype=np.int64)
     sweeps = 0
@@ -371,9 +385,10 @@ def _iterate(succ, lower, upper, point, usable, hazard, fixed, lo, hi, tolerance
     for s in range(fixed.shape[0]):
         if hi[s] - lo[s] > gap:
             gap = hi[s] - lo[s]
+    window_gap = gap
     while gap > tolerance:
         if sweeps >= max_sweeps:
-            return sweeps, gap, False
+            return sweeps, gap, 1
         sweeps += 1
         gap, drop = _sweep(succ, lower, upper, point, usable, hazard, fixed, lo, hi, below_one, vals, order, sweeps % 2 == 0)
         if gap > tolerance and drop <= 0.25 * tolerance and sweeps % 8 == 0:
@@ -382,7 +397,13 @@ def _iterate(succ, lower, upper, point, usable, hazard, fixed, lo, hi, tolerance
                 for s in range(fixed.shape[0]):
                     if hi[s] - lo[s] > gap:
                         gap = hi[s] - lo[s]
-    return sweeps, gap, True
+        if sweeps % _WINDOW == 0 and gap > tolerance:
+            if sweeps >= 2 * _WINDOW:
+                ratio = gap / window_gap
+                if ratio >= 1.0 or _WINDOW * np.log(tolerance / gap) / np.log(ratio) > 100.0 * max_sweeps:
+                    return sweeps, gap, 2
+            window_gap = gap
+    return sweeps, gap, 0
 
 
 @numba.njit(cache=True)
@@ -433,12 +454,15 @@ def unbounded_values(args: tuple, tolerance: float, max_sweeps: int, below_one: 
     fixed = sure | never
     lo = np.where(sure, 1.0, 0.0)
     hi = np.where(sure, 1.0, np.where(never, 0.0, below_one))
-    sweeps, gap, ok = _iterate(succ, lower, upper, point, usable, hazard, fixed, lo, hi, tolerance, max_sweeps, below_one)
-    if not ok:
+    sweeps, gap, status = _iterate(succ, lower, upper, point, usable, hazard, fixed, lo, hi, tolerance, max_sweeps,
+                                   below_one)
+    if status:
+        why = (f"in {max_sweeps} sweeps" if status == 1 else
+               f"after {sweeps} sweeps (it shrinks too slowly to reach the tolerance within 100 x max_sweeps)")
         raise ValueIterationError(
-            f"the H = inf safety values were not certified in {max_sweeps} sweeps: the gap between the upper and "
-            f"lower bounds is {gap:.3g} > tolerance {tolerance:g}; use a finite horizon, a larger tolerance or a "
-            "larger max_sweeps", gap, sweeps,
+            f"the H = inf safety values were not certified {why}: the gap between the upper and lower bounds is "
+            f"{gap:.3g} > tolerance {tolerance:g}; use a finite horizon, a larger tolerance or a larger max_sweeps",
+            gap, sweeps,
         )
     q_lo = _layers(succ, lower, upper, point, usable, hazards, goal, lo, below_one, False)
     q_hi = _layers(succ, lower, upper, point, usable, hazards, goal, hi, below_one, True)

@@ -68,6 +68,18 @@ def test_a_cap_on_sweeps_names_the_gap() -> None:
     assert 0.5 - 1e-9 - 1e-15 <= ctrl.value(0, 0) <= 0.5
 
 
+def test_a_near_end_component_is_given_up_early_with_its_gap() -> None:
+    """0 can stay with 1 - 1e-12 (else hazard) or gamble 0.5 on a safe sink: value 0.5, and the upper bound crawls."""
+    succ = np.array([[[0, 1], [1, 2]], [[1, -1], [1, -1]], [[2, -1], [2, -1]]])
+    probs = np.array([[[1 - 1e-12, 1e-12], [0.5, 0.5]], [[1.0, 0.0]] * 2, [[1.0, 0.0]] * 2])
+    model, spec = SafetyModel(succ), SafetySpec.static(np.array([True, False, True]))
+    with pytest.raises(ValueIterationError, match="after 2048 sweeps .*shrinks too slowly.* is 0.5 > tolerance") as info:
+        ProbabilisticController(model, spec, probs, horizon=math.inf)
+    assert info.value.sweeps == 2048 and info.value.gap == pytest.approx(0.5)
+    # a finite horizon still answers, and no value of it is below the H = inf truth (0.5)
+    assert ProbabilisticController(model, spec, probs, horizon=1000).value(0, 0) > 0.5
+
+
 @pytest.mark.parametrize("horizon", [2**63, 2**63 - 1, 10**18, MAX_VALUE_HORIZON + 1, 0, -1])
 def test_a_horizon_out_of_range_is_refused_before_any_work(horizon: int) -> None:
     arena = ToyTextArena("FrozenLake-v1", is_slippery=True)
