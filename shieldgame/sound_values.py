@@ -41,7 +41,10 @@ H = ∞ (:func:`unbounded_values`), Pmax [G !hazard] in Storm's words:
    counts reaching ``sure``, stalls below the truth there. When the upper
    bound has settled, a candidate max(lower, upper - tolerance / 2) is tried
    and accepted only if it passes the same v <= f(v) check (outward rounded,
-   over every undecided state), as in optimistic value iteration.
+   over every undecided state), as in optimistic value iteration. An
+   interval backup is also clamped between the least and the largest value
+   of its successors of positive upper probability (exact: every
+   distribution of the intervals puts its mass there).
 
 The upper bound converges to the true value wherever every successor of F
 that has positive upper probability can be given positive probability by
@@ -161,6 +164,17 @@ def bound(succ, lower, upper, point, s, a, hazard_next, w, below_one, up, vals, 
             for i in range(m):
                 vmax = max(vmax, vals[i])
             absolute = 4.0 * (m + 1) * _U * vmax
+            # Exact bounds whatever the rounding: every distribution of the intervals puts its
+            # mass on successors of positive upper probability, so the sum lies between their
+            # least and largest value (a cycle of equal values stays exactly that value).
+            least, most = 1.0, 0.0
+            for i in range(m):
+                if upper[s, a, order[i]] > 0.0:
+                    least = min(least, vals[i])
+                    most = max(most, vals[i])
+            value = outward(total, terms, absolute, up)
+            value = min(value, most) if up else max(value, least)
+            return min(max(value, 0.0), below_one)
     value = outward(total, terms, absolute, up)
     return min(max(value, 0.0), below_one)
 

@@ -226,3 +226,16 @@ def test_simultaneous_values_are_lower_bounds_in_all_but_alpha_of_the_runs() -> 
             assert below or not covered  # covered intervals imply lower bounds
             failures += not below
         assert failures <= _binomial_upper(runs, alpha), f"n={n}: {failures} of {runs} runs had a value above the truth"
+
+
+def test_a_learned_model_with_few_samples_is_certified_at_H_inf() -> None:
+    """Wide intervals (5 and 20 samples a pair): the H = inf values are certified and below the true ones."""
+    arena = _lake()
+    _, probs = arena.transition_probabilities()
+    exact = ProbabilisticController.for_arena(arena, horizon=math.inf)
+    for n, seed in ((5, 0), (20, 1)):
+        counts = CountModel.for_arena(arena)
+        counts.sample(probs, n, np.random.default_rng(seed))
+        learned = ProbabilisticController.from_counts(arena, counts, horizon=math.inf, simultaneous_confidence=0.95)
+        assert learned.value_gap <= 1e-10 + 1e-15
+        assert (learned.action_values() <= exact.action_values() + exact.value_gap).all()
