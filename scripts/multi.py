@@ -35,7 +35,7 @@ the world costs; ``interventions`` are per episode; the decision time is the
 mean seconds of one shield seat's decision, and the synthesis time the
 controller's (once per arena, on the first seed).
 
-Outputs (under ``--out``, default ``results/multi``): ``multi.json``,
+Outputs (under ``--out``, default ``runs/multi``, a git-ignored folder; ``--out results/multi`` regenerates the committed set): ``multi.json``,
 ``multi.md``, ``trajectories-<arena>.png`` (every method's joint trajectory
 for the first seed) and last ``multi.manifest.json``: one result set
 (:mod:`shieldgame.scripts.resultset`).
@@ -84,7 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="predictive verified-safe horizon N (default: %(default)s)")
     parser.add_argument("--max-steps", type=positive_int, default=DEFAULT_MAX_STEPS,
                         help="joint steps before an episode counts as stuck (default: %(default)s)")
-    parser.add_argument("--out", type=output_path, default=Path("results/multi"), help="output folder (default: %(default)s)")
+    parser.add_argument("--out", type=output_path, default=Path("runs") / "multi", help="output folder (default: %(default)s)")
     add_memory_budget(parser)
     return parser
 

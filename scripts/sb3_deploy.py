@@ -15,7 +15,7 @@ reproduction's K and ε), each run on its own copy of the model. The rows use
 collisions, stuck, ratio over the optimum with a 95% bootstrap interval).
 
 Writes ``sb3_dqn.json`` and ``sb3_dqn.md`` under ``--out`` (default
-``results/sb3``).
+``runs/sb3``, git-ignored; ``--out results/sb3`` regenerates the committed set).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from shieldgame import arenas
-from shieldgame.scripts.options import positive_int
+from shieldgame.scripts.options import output_path, positive_int
 from shieldgame.scripts.reproduce_runs import (
     DEFAULT_EPSILON, DEFAULT_K, DEFAULT_MAX_STEPS, arena_key, derived_seed, start_cells, warm_up,
 )
@@ -133,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=positive_int, default=5, help="training seeds per arena (default: 5)")
     parser.add_argument("--steps", type=positive_int, default=8000, help="DQN training steps per seed (default: 8000)")
     parser.add_argument("--arena", action="append", choices=ARENAS, help="only these arenas (repeatable; default: both)")
-    parser.add_argument("--out", type=Path, default=Path("results/sb3"), help="output folder (default: results/sb3)")
+    parser.add_argument("--out", type=output_path, default=Path("runs") / "sb3", help="output folder (default: %(default)s)")
     args = parser.parse_args(argv)
     names = tuple(args.arena or ARENAS)
     result = run(args.seeds, args.steps, names)

@@ -12,7 +12,7 @@ training followed by the deployments of every shield configuration that
 shares it (:mod:`shieldgame.scripts.sweep_runs`); the backends are
 :mod:`shieldgame.scripts.sweep_backends`.
 
-Outputs under ``--out`` (default ``results/sweeps/<grid name>/``):
+Outputs under ``--out`` (default ``runs/sweeps/<grid name>/``, git-ignored):
 
 * ``runs/<key>.json``: each finished run, written atomically under the hash
   of its configuration (:mod:`shieldgame.scripts.sweep_store`). A sweep that
@@ -140,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--jobs", type=positive_int, default=DEFAULT_JOBS,
                         help=f"with --backend local: worker processes (default {DEFAULT_JOBS}); the rows do not "
                              "depend on it")
-    parser.add_argument("--out", type=output_path, default=None, help="output folder (default: results/sweeps/<name>/)")
+    parser.add_argument("--out", type=output_path, default=None, help="output folder (default: runs/sweeps/<name>/)")
     parser.add_argument("--seeds", type=positive_int, default=None,
                         help="run seeds 0..n-1 instead of the grid's (more seeds reuse the runs already done)")
     parser.add_argument("--group-by", type=_names, default=None, metavar="COL1,COL2,...",
@@ -203,7 +203,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     except ValueError as err:
         parser.error(f"--group-by/--plot-axis: {err}")
     args.grid_spec, args.group_by, args.plot_axis = grid, group_by, plot_axis
-    args.out = args.out or Path("results") / "sweeps" / grid.name
+    args.out = args.out or Path("runs") / "sweeps" / grid.name
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {str(args.out)!r} exists and is not a folder")
     args.argv = list(sys.argv[1:] if argv is None else argv)

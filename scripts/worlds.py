@@ -20,11 +20,11 @@ game, the learners and shields):
 
 Usage::
 
-    python scripts/worlds.py                 # both experiments, results/worlds/
-    python scripts/worlds.py --quick         # one seed, fewer episodes (about a minute)
-    python scripts/worlds.py --only cliff    # or --only minigrid, --only frozenlake
+    shieldgame worlds                        # every experiment, into runs/worlds/ (git-ignored)
+    shieldgame worlds --quick                # one seed, fewer episodes (about a minute)
+    shieldgame worlds --only cliff           # or --only minigrid, --only frozenlake
 
-Writes ``results/worlds/cliff.json``, ``cliff.png``, ``minigrid.json``,
+Writes (``--out results/worlds`` for the committed set) ``runs/worlds/cliff.json``, ``cliff.png``, ``minigrid.json``,
 ``minigrid.md`` and ``minigrid-distshift1-predictive.gif``.
 """
 
@@ -54,7 +54,7 @@ from shieldgame.game import raw_env
 from shieldgame.protocol import LEARNER, SHIELD
 
 #: Default output folder, relative to the current directory (never inside the installed package).
-DEFAULT_OUT = Path("results") / "worlds"
+DEFAULT_OUT = Path("runs") / "worlds"
 SHIELDS = ("none", "fallback", "predictive")
 CREDITS = ("applied", "proposal")
 
@@ -463,7 +463,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="one seed, fewer episodes (about a minute)")
     parser.add_argument("--only", choices=("cliff", "minigrid", "frozenlake"), help="run one experiment")
     parser.add_argument("--jobs", type=positive_int, default=1, help="processes for the frozenlake runs (default 1)")
-    parser.add_argument("--out", type=output_path, default=DEFAULT_OUT, help="output folder (default: results/worlds under the current directory)")
+    parser.add_argument("--out", type=output_path, default=DEFAULT_OUT, help="output folder (default: runs/worlds under the current directory)")
     parser.add_argument("--seeds", type=positive_int, default=None, help="seeds per experiment (default 3, quick 1)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     add_memory_budget(parser)

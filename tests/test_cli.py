@@ -43,7 +43,15 @@ def test_help_names_the_subcommand_has_no_markup_and_gives_every_out_default(com
     options = re.split(r"\n  (?=-)", text.split("options:", 1)[1])
     for entry in options:
         if entry.startswith("--out"):
-            assert "(default:" in " ".join(entry.split()), entry
+            flat = " ".join(entry.split())
+            assert "(default:" in flat, entry
+            # a run with the defaults writes under runs/, which git ignores: the clone stays clean
+            assert re.search(r"\(default: runs[/)]", flat), entry
+
+
+def test_runs_folder_is_git_ignored():
+    root = Path(__file__).resolve().parents[1]
+    assert "/runs/" in (root / ".gitignore").read_text().split()
 
 
 def _without(module: str, argv: list[str], cwd: Path) -> subprocess.CompletedProcess:
