@@ -13,7 +13,7 @@ if [ ! -x .venv/bin/python ]; then
   echo "setup: creating .venv with $("$PYTHON" --version 2>&1)"
   "$PYTHON" -m venv .venv
 fi
-# setuptools >= 77 (pyproject's license-files): tests/test_wheel.py builds the wheel without isolation
+# setuptools >= 77 (pyproject's license-files): tests/external/test_wheel.py builds the wheel without isolation
 .venv/bin/python -m pip install -qq --upgrade pip "setuptools>=77" >/dev/null 2>&1 || true
 echo "setup: installing torch 2.13.0 (CPU) and shieldgame[dev] (editable) into .venv"
 .venv/bin/python -m pip install -qq "torch==2.13.0"

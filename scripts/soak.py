@@ -58,7 +58,7 @@ __all__ = [
 LEARNERS = ("random", "adversarial", "dyna-q")
 SHIELDS = ("fallback", "predictive")
 _MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1), (0, 0))  # up, down, left, right, stop
-_SYMBOLS = np.array(list(".....XX#D"))  # mostly free cells, as in tests/strategies.py
+_SYMBOLS = np.array(list(".....XX#D"))  # mostly free cells, as in tests/helpers/strategies.py
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,64 @@
+"""``import shieldgame`` and ``shieldgame --help`` load no heavy dependency; the lazy names still resolve;
+the clone's source folder imported without the editable install says what to do.
+
+Checked by the modules loaded (in a fresh interpreter), never by the time taken.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+HEAVY = ("numba", "torch", "pettingzoo", "matplotlib")
+
+
+def _loaded_after(code: str) -> list[str]:
+    probe = code + f"\nimport sys; print(' '.join(m for m in {HEAVY!r} if m in sys.modules))"
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    return done.stdout.split("\n")[-2].split()
+
+
+def test_import_shieldgame_loads_no_heavy_dependency() -> None:
+    assert _loaded_after("import shieldgame") == []
+
+
+def test_the_top_level_help_and_version_load_no_heavy_dependency() -> None:
+    code = ("import contextlib, io\nfrom shieldgame.scripts import cli\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    assert cli.main(['--help']) == 0 and cli.main(['--version']) == 0")
+    assert _loaded_after(code) == []
+
+
+def test_the_lazy_names_resolve_and_play_stays_the_function() -> None:
+    import shieldgame
+    import shieldgame.game  # imports the submodule shieldgame.play
+    from shieldgame.controller import SafetyController
+
+    assert shieldgame.SafetyController is SafetyController
+    assert callable(shieldgame.play) and shieldgame.play.__module__ == "shieldgame.play"
+    assert sys.modules["shieldgame.play"].play is shieldgame.play
+    assert shieldgame.controller is sys.modules["shieldgame.controller"]  # a submodule by attribute
+    assert set(shieldgame.__all__) <= set(dir(shieldgame))
+    for name in shieldgame.__all__:
+        assert getattr(shieldgame, name) is not None
+    with pytest.raises(AttributeError, match="no_such_name"):
+        shieldgame.no_such_name  # noqa: B018
+
+
+def test_the_source_folder_without_the_editable_install_says_what_to_do(tmp_path: Path) -> None:
+    """A plain ``pip install .`` run from the clone's root imports the clone's shieldgame/ folder alone."""
+    shutil.copytree(ROOT / "shieldgame", tmp_path / "shieldgame", ignore=shutil.ignore_patterns("__pycache__"))
+    # -S: no site-packages, so no editable install maps the subpackages in (as after a plain install)
+    done = subprocess.run([sys.executable, "-S", "-c", "import shieldgame"], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 1
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith("ImportError: shieldgame was imported from the source folder")
+    assert "bash scripts/setup.sh" in last and "outside the clone" in last
