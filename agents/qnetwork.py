@@ -15,31 +15,34 @@ does not import this module until ``agents.QNetwork`` is asked for.
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass
 from os import PathLike
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, ClassVar, Mapping
 
 import numpy as np
 import torch
 from torch import nn
 
 from shieldgame.agents.base import greedy_action, parse_observation
-from shieldgame.agents.dyna_q import TrainingResult
-from shieldgame.arenas.base import MAX_COUNT, arena_name_of, integer, real, sizes_of
+from shieldgame.agents.config import Config, Rules, count, custom, number, one_of
+from shieldgame.agents.replay_buffer import ReplayBuffer
+from shieldgame.agents.training import TrainingResult, episode_count, fit_arena, progress_bar, step_limit
+from shieldgame.arenas.base import MAX_COUNT, arena_name_of, integer, sizes_of
 from shieldgame.arenas.budget import check_fits
-from shieldgame.arenas.dynamics import tabular_dynamics_of, tabular_step
+from shieldgame.arenas.dynamics import tabular_step
 from shieldgame.protocol import Outcome
 from shieldgame.sample_model import SampleModel
 
 __all__ = ["QNetworkConfig", "QNetwork", "ReplayBuffer", "linear_schedule"]
 
 ENCODINGS = ("onehot", "rowcol")
+#: what a training step gives: (next state, reward, terminated, truncated)
+_Step = tuple[int, float, bool, bool]
 
 
 @dataclass(frozen=True)
-class QNetworkConfig:
+class QNetworkConfig(Config):
     """Hyperparameters of the Q-network learner (defaults solve the paper's 6x6 and 7x7 arenas).
 
     Attributes:
@@ -63,6 +66,28 @@ class QNetworkConfig:
         train faster than the raw +-50); ``q_values`` undoes the scaling.
     """
 
+    RULES: ClassVar[Rules] = {
+        "encoding": one_of(ENCODINGS),
+        "shape": custom(lambda value, config: _grid_shape(value, config.encoding)),
+        "hidden": custom(lambda value, config: tuple(
+            integer(w, "hidden layer width", minimum=1, maximum=MAX_COUNT) for w in tuple(value))),
+        "learning_rate": number(low=0, low_open=True),
+        "gamma": number(low=0, high=1, high_open=True, what="gamma (discount factor)"),
+        "buffer_size": count(minimum=1),
+        "batch_size": count(minimum=1),
+        "learning_starts": count(),
+        "train_frequency": count(minimum=1),
+        "target_network_frequency": count(minimum=1),
+        "tau": number(low=0, high=1, low_open=True),
+        "start_e": number(low=0, high=1),
+        "end_e": number(low=0, high=1),
+        "exploration_steps": count(),
+        "episodes": count(),
+        "max_steps": count(minimum=1),
+        "num_threads": count(minimum=1),
+        "reward_scale": number(low=0, low_open=True),
+    }
+
     encoding: str = "onehot"
     shape: tuple[int, int] | None = None
     hidden: tuple[int, ...] = (64, 64)
@@ -82,51 +107,18 @@ class QNetworkConfig:
     num_threads: int = 1
     reward_scale: float = 0.1
 
-    def __post_init__(self) -> None:
-        if self.encoding not in ENCODINGS:
-            raise ValueError(f"encoding must be one of {ENCODINGS}, got {self.encoding!r}")
-        if self.shape is not None:
-            shape = tuple(self.shape)
-            if len(shape) != 2:
-                raise ValueError(f"shape must be (rows, cols), got {self.shape!r}")
-            for v in shape:
-                integer(v, "shape entry", minimum=1)
-            object.__setattr__(self, "shape", (int(shape[0]), int(shape[1])))
-        elif self.encoding == "rowcol":
+
+def _grid_shape(value: Any, encoding: str) -> tuple[int, int] | None:
+    """The config's ``shape`` as (rows, cols) of positive ints; None only where the encoding needs no grid."""
+    if value is None:
+        if encoding == "rowcol":
             raise ValueError("encoding 'rowcol' needs shape=(rows, cols) of the grid")
-        hidden = tuple(self.hidden)
-        for width in hidden:
-            integer(width, "hidden layer width", minimum=1, maximum=MAX_COUNT)
-        object.__setattr__(self, "hidden", tuple(int(w) for w in hidden))
-        real(self.learning_rate, "learning_rate", low=0, low_open=True)
-        real(self.gamma, "gamma (discount factor)", low=0, high=1, high_open=True)
-        real(self.reward_scale, "reward_scale", low=0, low_open=True)
-        real(self.tau, "tau", low=0, high=1, low_open=True)
-        for name in ("start_e", "end_e"):
-            real(getattr(self, name), name, low=0, high=1)
-        for name in ("buffer_size", "batch_size", "train_frequency", "target_network_frequency", "max_steps", "num_threads"):
-            integer(getattr(self, name), name, minimum=1, maximum=MAX_COUNT)
-        for name in ("learning_starts", "exploration_steps", "episodes"):
-            integer(getattr(self, name), name, minimum=0, maximum=MAX_COUNT)
-
-    def to_dict(self) -> dict[str, Any]:
-        values = dataclasses.asdict(self)
-        values["hidden"] = list(self.hidden)
-        values["shape"] = None if self.shape is None else list(self.shape)
-        return values
-
-    @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> "QNetworkConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(values) - known
-        if unknown:
-            raise ValueError(f"unknown QNetworkConfig fields {sorted(unknown)}; known: {sorted(known)}")
-        values = dict(values)
-        if values.get("shape") is not None:
-            values["shape"] = tuple(values["shape"])
-        if "hidden" in values:
-            values["hidden"] = tuple(values["hidden"])
-        return cls(**values)
+        return None
+    shape = tuple(value)
+    if len(shape) != 2:
+        raise ValueError(f"shape must be (rows, cols), got {value!r}")
+    rows, cols = (integer(v, "shape entry", minimum=1) for v in shape)
+    return rows, cols
 
 
 def linear_schedule(start_e: float, end_e: float, duration: int, step: int) -> float:
@@ -136,45 +128,6 @@ def linear_schedule(start_e: float, end_e: float, duration: int, step: int) -> f
     return max(end_e, start_e + (end_e - start_e) * step / duration) if end_e <= start_e else min(
         end_e, start_e + (end_e - start_e) * step / duration
     )
-
-
-class ReplayBuffer:
-    """A ring buffer of transitions that is also a sample model.
-
-    Every :meth:`push` records the transition in :attr:`model` (a
-    :class:`SampleModel`), so the model knows every pair ever pushed even after
-    the ring has overwritten it.
-    """
-
-    def __init__(self, capacity: int, n_states: int, n_actions: int) -> None:
-        integer(capacity, "capacity", minimum=1)
-        self.capacity = int(capacity)
-        self.states = np.zeros(capacity, dtype=np.int64)
-        self.actions = np.zeros(capacity, dtype=np.int64)
-        self.rewards = np.zeros(capacity, dtype=np.float32)
-        self.next_states = np.zeros(capacity, dtype=np.int64)
-        self.terminated = np.zeros(capacity, dtype=np.float32)
-        self.model = SampleModel(n_states, n_actions)
-        self._next = 0
-        self._size = 0
-
-    def __len__(self) -> int:
-        return self._size
-
-    def push(self, state: int, action: int, reward: float, next_state: int, terminated: bool) -> None:
-        self.model.update(state, action, reward, next_state, terminated)
-        i = self._next
-        self.states[i], self.actions[i], self.rewards[i] = state, action, reward
-        self.next_states[i], self.terminated[i] = next_state, float(terminated)
-        self._next = (i + 1) % self.capacity
-        self._size = min(self._size + 1, self.capacity)
-
-    def sample(self, batch_size: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
-        """``batch_size`` transitions drawn uniformly with replacement: (s, a, r, s', terminated)."""
-        if self._size == 0:
-            raise ValueError("cannot sample from an empty replay buffer")
-        idx = rng.integers(self._size, size=batch_size)
-        return self.states[idx], self.actions[idx], self.rewards[idx], self.next_states[idx], self.terminated[idx]
 
 
 def _mlp(n_in: int, hidden: tuple[int, ...], n_out: int) -> nn.Sequential:
@@ -367,18 +320,38 @@ class QNetwork:
         ``min(config.max_steps, arena max_steps)`` steps.
         ``callback(episodes_done, returns, steps)`` runs after every episode.
         """
-        dyn = tabular_dynamics_of(arena)
-        sizes = (dyn.n_states, dyn.n_actions) if dyn is not None else sizes_of(arena)
-        if sizes != (self.n_states, self.n_actions):
-            raise ValueError(f"arena has {sizes} (states, actions), this learner {(self.n_states, self.n_actions)}")
-        if self.arena_name is None:
-            self.arena_name = arena_name_of(arena)
+        dyn = fit_arena(self, arena)
         if seed is not None:
             self.seed(seed)
-        n_episodes = self.config.episodes if episodes is None else episodes
-        integer(n_episodes, "episodes", minimum=0)
-        arena_limit = dyn.max_steps if dyn is not None else getattr(getattr(arena, "unwrapped", arena), "max_steps", None)
-        max_steps = min(self.config.max_steps, int(arena_limit or self.config.max_steps))
+        n_episodes = episode_count(self.config.episodes, episodes)
+        max_steps = step_limit(self.config.max_steps, dyn, arena)
+        begin, step = self._episode_source(arena, dyn)
+        returns = np.zeros(n_episodes)
+        steps = np.zeros(n_episodes, dtype=np.int64)
+        env_steps0, updates0 = self.global_step, self.updates
+        was_training, self.training = self.training, True
+        start_time = time.perf_counter()
+        try:
+            with progress_bar(progress, n_episodes, "qnetwork training") as bar:
+                for episode in range(n_episodes):
+                    total, t = self._episode(begin, step, max_steps)
+                    returns[episode], steps[episode] = total, t
+                    if bar is not None:
+                        bar.update(1)
+                        bar.set_postfix(ret=f"{total:.0f}", steps=t, eps=f"{self.epsilon:.2f}")
+                    if callback is not None:
+                        callback(episode + 1, returns[: episode + 1], steps[: episode + 1])
+        finally:
+            self.training = was_training
+        return TrainingResult(returns, steps, self.global_step - env_steps0, self.updates - updates0,
+                              time.perf_counter() - start_time)
+
+    def _episode_source(self, arena: Any, dyn: Any) -> tuple[Callable[[], int], Callable[[int, int, int], _Step]]:
+        """``(begin, step)`` of a training episode: the tabular step rule where the arena has one, else the arena.
+
+        ``begin()`` gives the start state; ``step(s, a, t)`` gives
+        ``(s', reward, terminated, truncated)``.
+        """
         if dyn is not None:
             kernel_args = dyn.kernel_args()
             starts = np.asarray(dyn.start_cells, dtype=np.int64)
@@ -386,51 +359,35 @@ class QNetwork:
             def begin() -> int:
                 return int(starts[self.rng.integers(len(starts))])
 
-            def step(s: int, a: int, t: int) -> tuple[int, float, bool, bool]:
+            def step(s: int, a: int, t: int) -> _Step:
                 s2, r, collision, reached = tabular_step(*kernel_args, s, a, t)
                 return int(s2), float(r), bool(collision or reached), False
-        else:  # no tabular dynamics: the arena itself, seeded from the learner's generator
-            def begin() -> int:
-                return self._arena_state(arena.reset(seed=int(self.rng.integers(2**31)))[0])
 
-            def step(s: int, a: int, t: int) -> tuple[int, float, bool, bool]:
-                obs, r, terminated, truncated, _ = arena.step(a)
-                return self._arena_state(obs), float(r), bool(terminated), bool(truncated)
-        returns = np.zeros(n_episodes)
-        steps = np.zeros(n_episodes, dtype=np.int64)
-        env_steps0, updates0 = self.global_step, self.updates
-        was_training, self.training = self.training, True
-        bar = None
-        if progress:
-            from tqdm.auto import tqdm
+            return begin, step
 
-            bar = tqdm(total=n_episodes, desc="qnetwork training", unit="ep")
-        start_time = time.perf_counter()
-        try:
-            for episode in range(n_episodes):
-                s = begin()
-                total, t = 0.0, 0
-                while t < max_steps:
-                    a = self.act(s)
-                    s2, r, terminated, truncated = step(s, a, t)
-                    t += 1
-                    self.observe(Outcome(s, a, a, r, s2, terminated, truncated or t >= max_steps, t))
-                    total += r
-                    s = s2
-                    if terminated or truncated:
-                        break
-                returns[episode], steps[episode] = total, t
-                if bar is not None:
-                    bar.update(1)
-                    bar.set_postfix(ret=f"{total:.0f}", steps=t, eps=f"{self.epsilon:.2f}")
-                if callback is not None:
-                    callback(episode + 1, returns[: episode + 1], steps[: episode + 1])
-        finally:
-            self.training = was_training
-            if bar is not None:
-                bar.close()
-        return TrainingResult(returns, steps, self.global_step - env_steps0, self.updates - updates0,
-                              time.perf_counter() - start_time)
+        def begin_arena() -> int:  # no tabular dynamics: the arena itself, seeded from the learner's generator
+            return self._arena_state(arena.reset(seed=int(self.rng.integers(2**31)))[0])
+
+        def step_arena(s: int, a: int, t: int) -> _Step:
+            obs, r, terminated, truncated, _ = arena.step(a)
+            return self._arena_state(obs), float(r), bool(terminated), bool(truncated)
+
+        return begin_arena, step_arena
+
+    def _episode(self, begin: Callable[[], int], step: Callable[[int, int, int], _Step], max_steps: int) -> tuple[float, int]:
+        """One training episode through :meth:`act` and :meth:`observe`; returns (return, length)."""
+        s = begin()
+        total, t = 0.0, 0
+        while t < max_steps:
+            a = self.act(s)
+            s2, r, terminated, truncated = step(s, a, t)
+            t += 1
+            self.observe(Outcome(s, a, a, r, s2, terminated, truncated or t >= max_steps, t))
+            total += r
+            s = s2
+            if terminated or truncated:
+                break
+        return total, t
 
     # -- checkpoints -----------------------------------------------------------
     def save(self, path: str | PathLike[str], *, progress: Mapping[str, Any] | None = None,

@@ -11,7 +11,8 @@ import pytest
 
 from shieldgame import arenas
 from shieldgame.agents import Outcome, ValueLearner
-from shieldgame.agents.dyna_q import DynaQ, DynaQConfig, QLearning, _rand_below
+from shieldgame.agents._dyna_q_kernels import _rand_below
+from shieldgame.agents.dyna_q import DynaQ, DynaQConfig, QLearning
 from shieldgame.arenas.dynamics import greedy_rollout
 from shieldgame.agents.registry import learner_names, make_learner
 from shieldgame.agents.simple import AdversarialAgent, KeyboardAgent, RandomAgent
