@@ -43,8 +43,8 @@ from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
 from shieldgame.arenas.base import STOP, integer
 from shieldgame.controller import SafetyController
 from shieldgame.model import SafetyModel
-from shieldgame.multi_game import LEFT, shield_names
 from shieldgame.protocol import Outcome
+from shieldgame.seats import DEPARTED, shield_seats
 from shieldgame.spec import SafetySpec
 
 __all__ = ["JointFallbackShield", "JointPredictiveShield", "fallback_shields", "predictive_shields", "parse_seat",
@@ -60,8 +60,8 @@ def parse_seat(observation: Mapping[str, Any], index: int) -> tuple[tuple[int, .
     if "joint" in observation:
         joint = tuple(np.asarray(observation["joint"]).tolist())
         answers = np.asarray(observation["answers"])[:index].tolist()
-        if LEFT in answers:
-            answers = [STOP if a == LEFT else a for a in answers]
+        if DEPARTED in answers:
+            answers = [STOP if a == DEPARTED else a for a in answers]
     else:  # the one-learner game keeps the two-player spaces
         joint, answers = (cell,), []
     return joint, cell, proposed, t, answers, mask
@@ -223,7 +223,7 @@ class JointPredictiveShield:
         if mask[proposed] and self.verified_safe(joint, t, first):
             return proposed, {"reason": "verified safe", "planned": False, "chosen": proposed, "explored": False,
                               "updates": 0, "blocked": ()}
-        blocked = frozenset(int(self._moves[joint[j], first[j]]) for j in range(len(joint)) if j != i and joint[j] != LEFT)
+        blocked = frozenset(int(self._moves[joint[j], first[j]]) for j in range(len(joint)) if j != i and joint[j] != DEPARTED)
         planner = self._planner(blocked)
         cell = joint[i]
         updates = 0
@@ -263,7 +263,7 @@ class JointPredictiveShield:
         controller, world = self.controller, self.world
         action = first
         for step in range(self.config.horizon + 1):
-            if all(c == LEFT for c in joint):
+            if all(c == DEPARTED for c in joint):
                 return True
             if not controller.in_domain(joint, t + step) or not controller.is_safe_joint(joint, t + step, action):
                 return False
@@ -277,19 +277,19 @@ class JointPredictiveShield:
         i = self.index
         action = []
         for j in range(len(joint)):
-            if joint[j] == LEFT:
+            if joint[j] == DEPARTED:
                 action.append(STOP)
             elif j < i:
                 action.append(int(answers[j]))
             elif j == i:
                 action.append(int(proposed))
             else:
-                p = int(proposals[j]) if j < len(proposals) else LEFT
-                action.append(STOP if p == LEFT else p)
+                p = int(proposals[j]) if j < len(proposals) else DEPARTED
+                action.append(STOP if p == DEPARTED else p)
         return tuple(action)
 
     def _greedy_joint(self, joint: tuple[int, ...]) -> tuple[int, ...]:
-        return tuple(STOP if c == LEFT else greedy_action(np.asarray(self.learners[j].q_values(c)))
+        return tuple(STOP if c == DEPARTED else greedy_action(np.asarray(self.learners[j].q_values(c)))
                      for j, c in enumerate(joint))
 
     def _planner(self, blocked: frozenset[int]) -> PredictiveShield | None:
@@ -322,7 +322,7 @@ class JointPredictiveShield:
 def fallback_shields(controller: Any) -> dict[str, JointFallbackShield]:
     """One :class:`JointFallbackShield` per shield seat of a game over ``controller``."""
     k = int(controller.n_learners)
-    return {name: JointFallbackShield(controller, i) for i, name in enumerate(shield_names(k))}
+    return {name: JointFallbackShield(controller, i) for i, name in enumerate(shield_seats(k))}
 
 
 def predictive_shields(controller: Any, arena: Any, learners: Sequence[Any],
@@ -332,7 +332,7 @@ def predictive_shields(controller: Any, arena: Any, learners: Sequence[Any],
     config = PredictiveConfig() if config is None else config
     seeds = np.random.SeedSequence(seed).spawn(k) if seed is not None else [None] * k
     shields = {}
-    for i, name in enumerate(shield_names(k)):
+    for i, name in enumerate(shield_seats(k)):
         seat_config = config if seeds[i] is None else _with_seed(config, int(seeds[i].generate_state(1)[0]))
         shields[name] = JointPredictiveShield(controller, arena, learners, i, seat_config)
     return shields

@@ -123,7 +123,8 @@ def _episode(world: Any, method: str, learners: list[Any], controllers: dict[str
     from shieldgame.agents import PredictiveConfig
     from shieldgame.agents.multi_shields import fallback_shields, predictive_shields
     from shieldgame.agents.shields import PassThroughShield
-    from shieldgame.multi_game import learner_names, raw_multi_env, shield_names
+    from shieldgame.multi_game import raw_multi_env
+    from shieldgame.seats import learner_seats, shield_seats
     from shieldgame.multi_play import play_multi
 
     players_learners = [copy.deepcopy(learner) for learner in learners]  # deployed models keep learning
@@ -131,7 +132,7 @@ def _episode(world: Any, method: str, learners: list[Any], controllers: dict[str
     if method == "unshielded":
         game = raw_multi_env(world, controller=controllers["centralized"] if "centralized" in controllers
                              else controllers["factored"], enforce_safety=False)
-        shields = {name: PassThroughShield() for name in shield_names(n)}
+        shields = {name: PassThroughShield() for name in shield_seats(n)}
     else:
         structure, kind = method.split("-")
         game = raw_multi_env(world, controller=controllers[structure])
@@ -140,7 +141,7 @@ def _episode(world: Any, method: str, learners: list[Any], controllers: dict[str
         else:
             config = PredictiveConfig(horizon=horizon, planning_steps=k, planner=planner)
             shields = predictive_shields(controllers[structure], world, players_learners, config, seed=seed)
-    players = dict(zip(learner_names(n), players_learners)) | shields
+    players = dict(zip(learner_seats(n), players_learners)) | shields
     try:
         trace = play_multi(game, players, episodes=1, seed=seed)
     finally:

@@ -26,7 +26,7 @@ state, all proposals and the answers already given this cycle; then the
 world moves all learners at once with the answers. For k = 1 the spaces and
 names are those of the two-player game (:mod:`shieldgame.game`).
 
-The game loop is :class:`shieldgame.game.ShieldGame`'s, the same code as
+The game loop is :class:`shieldgame.game_engine.ShieldGame`'s, the same code as
 the two-player game's (which is its k = 1 case over one arena); this module
 is the joint world's part of it: the seats' observations, the masks given
 the answers before them, and the joint move with its checks.
@@ -79,36 +79,36 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import AECEnv
-from pettingzoo.utils import wrappers
 
-from shieldgame.arenas.base import MAX_COUNT, STOP, boolean, integer, real
+from shieldgame.arenas.base import STOP
 from shieldgame.controller import PreconditionError
-from shieldgame.game import LEFT, ShieldGame, learner_names, shield_names
+from shieldgame.deprecation import deprecated_aliases
+from shieldgame.game_checks import game_options
+from shieldgame.game_engine import ShieldGame
 from shieldgame.joint_controller import STRUCTURES, CentralizedController, FactoredController, controller_for
+from shieldgame.seats import DEPARTED, learner_seats, shield_seats
+from shieldgame.wrappers import DEFAULT_ILLEGAL_REWARD, wrap
 
-__all__ = ["multi_env", "raw_multi_env", "learner_names", "shield_names", "LEFT"]
+__all__ = ["multi_env", "raw_multi_env"]
 
-_DEFAULT_COLLISION_PENALTY = -50.0
-_DEFAULT_ILLEGAL_REWARD = -1.0
+# The names this module re-exported for the seat helpers and the departed sentinel (shieldgame.seats),
+# for one release.
+__getattr__ = deprecated_aliases(__name__, {
+    "LEFT": ("shieldgame.seats.DEPARTED", DEPARTED),
+    "learner_names": ("shieldgame.seats.learner_seats", learner_seats),
+    "shield_names": ("shieldgame.seats.shield_seats", shield_seats),
+})
 
 
-def multi_env(arena: Any, *, illegal_reward: float = _DEFAULT_ILLEGAL_REWARD, **options: Any) -> AECEnv:
-    """The k-learner shield game wrapped as PettingZoo wraps its own games.
+def multi_env(arena: Any, *, illegal_reward: float = DEFAULT_ILLEGAL_REWARD, **options: Any) -> AECEnv:
+    """The k-learner shield game wrapped as PettingZoo wraps its own games (:func:`shieldgame.wrappers.wrap`).
 
     ``raw_multi_env`` inside ``TerminateIllegalWrapper`` (an illegal move ends
     the game, the mover gets ``illegal_reward``, nothing is executed),
     ``AssertOutOfBoundsWrapper`` and ``OrderEnforcingWrapper``; ``options``
     are those of :class:`raw_multi_env`.
     """
-    from shieldgame.game import _IndexActions, _OrderEnforcing
-
-    illegal = real(illegal_reward, "illegal_reward")
-    game: AECEnv = raw_multi_env(arena, **options)
-    game = wrappers.TerminateIllegalWrapper(game, illegal_reward=illegal)
-    game = _IndexActions(game)
-    game = wrappers.AssertOutOfBoundsWrapper(game)
-    game = _OrderEnforcing(game)
-    return game
+    return wrap(raw_multi_env, arena, illegal_reward=illegal_reward, **options)
 
 
 class raw_multi_env(ShieldGame):
@@ -176,16 +176,10 @@ class raw_multi_env(ShieldGame):
                 f"the arena has {k} and {n_actions}"
             )
         _check_binding(controller, base)
-        enforce_safety = boolean(enforce_safety, "enforce_safety")
-        if max_cycles is not None:
-            max_cycles = integer(max_cycles, "max_cycles", minimum=1, maximum=MAX_COUNT)
-        cost = real(intervention_cost, "intervention_cost", low=0.0)
-        if collision_penalty is None:
-            collision_penalty = getattr(base, "collision_reward", None)
-            collision_penalty = _DEFAULT_COLLISION_PENALTY if collision_penalty is None else collision_penalty
-        penalty = real(collision_penalty, "collision_penalty")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        options = game_options(enforce_safety=enforce_safety, intervention_cost=intervention_cost,
+                               collision_penalty=collision_penalty, render_mode=render_mode, max_cycles=max_cycles,
+                               render_modes=self.metadata["render_modes"],
+                               collision_default=lambda: getattr(base, "collision_reward", None))
 
         self.arena = arena
         self._world = base
@@ -202,14 +196,14 @@ class raw_multi_env(ShieldGame):
         self._enabled_rows = self._enabled.tolist()
         # Each seat's observation carries its cell as a numpy scalar: immutable, so made once per cell.
         self._cell_scalars = [np.int64(c) for c in range(n_cells)]
-        self._no_moves = np.full(k, LEFT, dtype=np.int64)
+        self._no_moves = np.full(k, DEPARTED, dtype=np.int64)
         self._zero_mask = np.zeros(n_actions, dtype=np.int8)
-        self._goals = tuple(int(g) for g in getattr(base, "goals", (LEFT,) * k))
+        self._goals = tuple(int(g) for g in getattr(base, "goals", (DEPARTED,) * k))
         mask_space = spaces.Box(0, 1, shape=(n_actions,), dtype=np.int8)
 
         def space_of(shield: bool) -> spaces.Space:
-            cells_space = spaces.Box(LEFT, n_cells - 1, shape=(k,), dtype=np.int64)
-            actions_space = spaces.Box(LEFT, n_actions - 1, shape=(k,), dtype=np.int64)
+            cells_space = spaces.Box(DEPARTED, n_cells - 1, shape=(k,), dtype=np.int64)
+            actions_space = spaces.Box(DEPARTED, n_actions - 1, shape=(k,), dtype=np.int64)
             if not shield:
                 seat: dict[str, spaces.Space] = {"observation": spaces.Discrete(n_cells), "action_mask": mask_space}
                 if k > 1:  # k = 1 keeps the two-player game's spaces exactly
@@ -224,9 +218,9 @@ class raw_multi_env(ShieldGame):
                 seat.update(joint=cells_space, proposals=actions_space, answers=actions_space)
             return spaces.Dict(seat)
 
-        #: every learner's cell (LEFT once it has left), None before reset
+        #: every learner's cell (DEPARTED once it has left), None before reset
         self.joint: tuple[int, ...] | None = None
-        self._joint_array = np.full(k, LEFT, dtype=np.int64)  # the joint state as the observations carry it
+        self._joint_array = np.full(k, DEPARTED, dtype=np.int64)  # the joint state as the observations carry it
         self.t = 0
         #: where each learner was last (its goal cell after it arrived), for its last observation
         self.last_cells = [0] * k
@@ -245,13 +239,12 @@ class raw_multi_env(ShieldGame):
         self._trusted_mask = (controller.answer_mask_trusted
                               if type(controller) in (CentralizedController, FactoredController) else None)
         # Last: the seats, and the game holds its world from here until close().
-        self._init_seats(k, base, space_of, n_actions, enforce_safety=enforce_safety, intervention_cost=cost,
-                         collision_penalty=penalty, render_mode=render_mode, max_cycles=max_cycles)
+        self._init_seats(k, base, space_of, n_actions, options)
 
     # -- masks -------------------------------------------------------------
     def answered(self, i: int) -> list[int]:
         """The answers before learner i, as the controller reads them (stop for learners that have left)."""
-        return [STOP if a == LEFT else a for a in self.answers[:i]]
+        return [STOP if a == DEPARTED else a for a in self.answers[:i]]
 
     def safe_mask(self, i: int) -> np.ndarray:
         """int8 mask of shield i's safe answers now: a safe completion of the joint action exists for each.
@@ -267,13 +260,13 @@ class raw_multi_env(ShieldGame):
         if mask is not None:
             return mask
         joint = self.joint
-        if joint is None or joint[i] == LEFT or self._first_unsafe < i or self._outside_domain:
+        if joint is None or joint[i] == DEPARTED or self._first_unsafe < i or self._outside_domain:
             # No safe completion: an earlier answer of this cycle was outside its own mask, or the
             # joint state is outside the controller's domain.
             mask = self._zero_mask.copy()
         elif self._trusted_mask is not None:
             # A fresh bool array of 0/1 bytes: read as int8 without another copy.
-            prefix = tuple(STOP if a == LEFT else a for a in self.answers[:i])
+            prefix = tuple(STOP if a == DEPARTED else a for a in self.answers[:i])
             mask = self._trusted_mask(joint, self.t, prefix).view(np.int8)
         else:
             mask = np.asarray(self.controller.answer_mask(joint, self.t, self.answered(i))).astype(np.int8)
@@ -301,8 +294,8 @@ class raw_multi_env(ShieldGame):
         return self.safe_mask(i)
 
     def _cell(self, i: int) -> int:
-        cell = self.joint[i] if self.joint is not None else LEFT
-        return self.last_cells[i] if cell == LEFT else cell
+        cell = self.joint[i] if self.joint is not None else DEPARTED
+        return self.last_cells[i] if cell == DEPARTED else cell
 
     # -- the seat world: k learners in one joint world ----------------------------
     def _legal_row(self, i: int, shield: bool) -> Any:
@@ -311,12 +304,12 @@ class raw_multi_env(ShieldGame):
         return self._enabled_rows[self._cell(i)]
 
     def _live(self, j: int) -> bool:
-        return self.joint[j] != LEFT
+        return self.joint[j] != DEPARTED
 
     def _next_live(self, seats: list[str], after: int) -> str | None:
         joint = self.joint
         for j in range(after + 1, self.n_learners):
-            if joint[j] != LEFT:
+            if joint[j] != DEPARTED:
                 return seats[j]
         return None
 
@@ -345,7 +338,7 @@ class raw_multi_env(ShieldGame):
         agent = self.learners[i]
         to_move = to_move and not (self.terminations.get(agent, True) or self.truncations[agent])
         cell = self.joint[i]
-        if cell == LEFT:
+        if cell == DEPARTED:
             cell = self.last_cells[i]
         obs: dict[str, Any] = {
             "observation": self._cell_scalars[cell],
@@ -359,7 +352,7 @@ class raw_multi_env(ShieldGame):
         agent = self.shields[i]
         to_move = to_move and not (self.terminations.get(agent, True) or self.truncations[agent])
         cell = self.joint[i]
-        if cell == LEFT:
+        if cell == DEPARTED:
             cell = self.last_cells[i]
         safe = self._safe_answers(i).copy()
         if not to_move:
@@ -367,7 +360,7 @@ class raw_multi_env(ShieldGame):
         else:
             mask = safe.copy() if self.enforce_safety else self._enabled[cell].copy()
         proposed = self.proposals[i]
-        own = np.array((cell, 0 if proposed == LEFT else proposed, min(self.t, self.time_bound - 1)), dtype=np.int64)
+        own = np.array((cell, 0 if proposed == DEPARTED else proposed, min(self.t, self.time_bound - 1)), dtype=np.int64)
         obs = {"observation": own, "action_mask": mask, "safe_mask": safe}
         if self.n_learners > 1:
             obs["joint"] = self._joint_array.copy()
@@ -399,7 +392,7 @@ class raw_multi_env(ShieldGame):
         joint, t = self.joint, self.t
         k = self.n_learners
         answers = self.answers
-        applied = tuple(STOP if joint[i] == LEFT else answers[i] for i in range(k))
+        applied = tuple(STOP if joint[i] == DEPARTED else answers[i] for i in range(k))
         proposed = tuple(self.proposals)
         world = self._world
         enforce = self.enforce_safety
@@ -426,7 +419,7 @@ class raw_multi_env(ShieldGame):
                     f"learners {[i for i in range(k) if collisions[i]]} collided at t={t} after the safe joint action "
                     f"{applied} from {joint}: the controller's precondition (its model of the world) is broken"
                 )
-            live = [c for c in next_joint if c != LEFT]
+            live = [c for c in next_joint if c != DEPARTED]
             if len(next_joint) != k or len(set(live)) != len(live):  # the masks exclude it: the model is broken
                 raise PreconditionError(
                     f"the arena moved from {joint} with {applied} at t={t} to {next_joint}: two learners in one cell "
@@ -440,7 +433,7 @@ class raw_multi_env(ShieldGame):
         left: list[bool] = []
         for i in range(k):
             cell = joint[i]
-            if cell == LEFT:
+            if cell == DEPARTED:
                 infos.append(None)
                 rewards_out.append(0.0)
                 left.append(True)
@@ -448,14 +441,14 @@ class raw_multi_env(ShieldGame):
             arrival = moves[cell][applied[i]]
             now = next_joint[i]
             # Without collisions the one step rule moves each learner by F or takes it off at its goal.
-            if enforce and now != arrival and not (now == LEFT and arrival == goal_cells[i]):
+            if enforce and now != arrival and not (now == DEPARTED and arrival == goal_cells[i]):
                 expected, _ = world.joint_step(joint, applied, t)
                 raise PreconditionError(
                     f"the arena moved from {joint} with {applied} at t={t} to {next_joint}, but the one step rule "
                     f"gives {tuple(expected)}: the controllers' model does not describe this arena, so the safety "
                     "guarantee does not hold for it"
                 )
-            after = now if now != LEFT else arrival
+            after = now if now != DEPARTED else arrival
             infos.append({
                 "state": cell, "next_state": after, "t": t, "proposed": proposed[i], "applied": applied[i],
                 "intervened": applied[i] != proposed[i], "verified_safe": verified, "collision": collisions[i],
@@ -463,7 +456,7 @@ class raw_multi_env(ShieldGame):
                 "joint_applied": applied,
             })
             rewards_out.append(float(rewards[i]))
-            left.append(now == LEFT or bool(terminated[i]))
+            left.append(now == DEPARTED or bool(terminated[i]))
             last_cells[i] = after
         record = {
             "t": t, "joint": joint, "next_joint": next_joint, "joint_proposed": proposed, "joint_applied": applied,
@@ -507,7 +500,7 @@ class raw_multi_env(ShieldGame):
         else:
             text = f"joint={self.joint}  t={self.t}\n"
         names = self.action_names
-        if any(p != LEFT for p in self.proposals):
+        if any(p != DEPARTED for p in self.proposals):
             text += f"t={self.t}: proposed {_names(names, self.proposals)}, answered {_names(names, self.answers)}\n"
         elif self.last_step is not None:
             step = self.last_step
@@ -518,7 +511,7 @@ class raw_multi_env(ShieldGame):
 
 
 def _names(names: tuple[str, ...], actions: Sequence[int]) -> str:
-    return "(" + ", ".join("-" if a == LEFT else (names[a] if 0 <= a < len(names) else str(a)) for a in actions) + ")"
+    return "(" + ", ".join("-" if a == DEPARTED else (names[a] if 0 <= a < len(names) else str(a)) for a in actions) + ")"
 
 
 def _single_moves(world: Any, n_cells: int, n_actions: int) -> np.ndarray:

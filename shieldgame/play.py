@@ -34,6 +34,7 @@ import numpy as np
 from pettingzoo import AECEnv
 
 from shieldgame.arenas.base import MAX_COUNT, integer
+from shieldgame.game_checks import check_shield_for_game
 from shieldgame.protocol import LEARNER, SHIELD, Outcome, StepRecord
 
 __all__ = ["StepRecord", "EpisodeSummary", "Trace", "play", "StepHook", "EpisodeHook", "SeedPlan"]
@@ -232,8 +233,6 @@ def play(
         raise ValueError(f"max_cycles must be an integer in 1..{MAX_COUNT} or None, got {max_cycles!r}")
     raw = env.unwrapped
     learner, shield = agents[LEARNER], agents[SHIELD]
-    from shieldgame.game import check_shield_for_game  # the game module is loaded lazily (see shieldgame/__init__)
-
     check_shield_for_game(raw, shield)  # a shield of another arena's controller is refused before any move
     trace = Trace()
     episode = 0

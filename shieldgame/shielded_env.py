@@ -140,7 +140,8 @@ class ShieldedEnv(gymnasium.Env):
         render_mode: str | None = None,
         arena_options: Mapping[str, Any] | None = None,
     ) -> None:
-        from shieldgame.game import check_shield_for_game, raw_env  # loads PettingZoo, only when a view is built
+        from shieldgame.game import raw_env  # loads PettingZoo, only when a view is built
+        from shieldgame.game_checks import check_shield_for_game
 
         self.mode = _choice("mode", mode, MODES)
         self.credit = _choice("credit", credit, CREDITS)
@@ -234,7 +235,7 @@ class ShieldedEnv(gymnasium.Env):
         ``seed`` is None or an integer >= 0 (a bool, numpy's or Python's, is
         neither), ``options`` None or a dict; anything else raises before any work.
         """
-        from shieldgame.game import reset_options
+        from shieldgame.game_checks import reset_options
 
         seed = None if seed is None else integer(seed, "seed", minimum=0)
         options = reset_options(options)

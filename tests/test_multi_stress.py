@@ -16,7 +16,8 @@ from hypothesis import strategies as st
 from shieldgame.agents.multi_shields import JointFallbackShield
 from shieldgame.arenas import random_multi_map
 from shieldgame.joint_controller import controller_for
-from shieldgame.multi_game import LEFT, raw_multi_env
+from shieldgame.multi_game import raw_multi_env
+from shieldgame.seats import DEPARTED
 
 TOTAL_JOINT_STEPS = 100_000
 EXAMPLES = 50
@@ -27,10 +28,10 @@ def _colliding_actions(world, joint, t):
     """Per learner, the actions that would make it collide alone (hazard) or meet a standing learner."""
     moves = world.kernel_args()[0]
     hazards = world.hazards(t + 1)
-    occupied = {c for c in joint if c != LEFT}
+    occupied = {c for c in joint if c != DEPARTED}
     bad = []
     for c in joint:
-        if c == LEFT:
+        if c == DEPARTED:
             bad.append([])
             continue
         bad.append([a for a in range(world.n_actions)
