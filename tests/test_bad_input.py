@@ -295,6 +295,10 @@ BAD_OPTIONS = [
     ("demo", ["--seed", "-1"]),
     ("demo", ["--epsilon", "2"]),
     ("demo", ["--horizon", "-1"]),
+    ("demo", ["--horizon", "1048577"]),  # one past MAX_HORIZON
+    ("demo", ["--horizon", "9223372036854775807"]),
+    ("demo", ["--learner", "random", "--shield", "fallback", "--html", "{tmp}/p.html",
+              "--methods", "predictive-9223372036854775807"]),
     ("demo", ["--max-steps", "0"]),
     ("demo", ["--start", "999"]),
     ("demo", ["--start", "3", "--arena", "paper-gate", "--phase", "test", "--shield", "fallback",

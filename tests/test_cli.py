@@ -43,7 +43,15 @@ def test_help_names_the_subcommand_has_no_markup_and_gives_every_out_default(com
     options = re.split(r"\n  (?=-)", text.split("options:", 1)[1])
     for entry in options:
         if entry.startswith("--out"):
-            assert "(default:" in " ".join(entry.split()), entry
+            flat = " ".join(entry.split())
+            assert "(default:" in flat, entry
+            # a run with the defaults writes under runs/, which git ignores: the clone stays clean
+            assert re.search(r"\(default: runs[/)]", flat), entry
+
+
+def test_runs_folder_is_git_ignored():
+    root = Path(__file__).resolve().parents[1]
+    assert "/runs/" in (root / ".gitignore").read_text().split()
 
 
 def _without(module: str, argv: list[str], cwd: Path) -> subprocess.CompletedProcess:
@@ -58,6 +66,7 @@ def _without(module: str, argv: list[str], cwd: Path) -> subprocess.CompletedPro
     ["train", "--learner", "qnetwork", "--out", "out"],
     ["demo", "--learner", "qnetwork"],
     ["reproduce", "--out", "out"],
+    ["sweep", "table2", "--out", "out"],  # its Q-network learner, checked with the grid before any run
 ])
 def test_a_missing_torch_is_one_line_with_the_install_command(argv, tmp_path):
     done = _without("torch", argv, tmp_path)
@@ -128,7 +137,8 @@ def test_worlds_says_what_it_runs_before_the_first_result(tmp_path, capsys):
     worlds.cliff_experiment(episodes=2, seeds=1, max_steps=30, planning_k=10, out=tmp_path, progress=False)
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == "cliff: CliffWalking-v1, 10 learner/shield rows x 1 seed x 2 episodes"
-    assert len(lines) == 11 and lines[1].startswith("cliff dyna-q/none")
+    assert len(lines) == 12 and lines[1].startswith("cliff dyna-q/none")
+    assert lines[-1].startswith(f"cliff: wrote {tmp_path / 'cliff.json'}")  # and says where
 
 
 def test_worlds_plots_keep_legends_off_the_curves(tmp_path):

@@ -59,18 +59,20 @@ order_by_module(SECTION_MODULES)
 
 def main(argv: list[str] | None = None) -> int:
     """``shieldgame bench``: run the chosen sections, print each, merge them into the results file."""
-    from shieldgame.scripts.resultset import ResultSetError
+    from shieldgame.scripts.options import output_path
+    from shieldgame.scripts.resultset import ResultSetError, check_target
 
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = command_parser("bench", __doc__)
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
     parser.add_argument("--section", action="append", choices=sorted(SECTIONS), help="run only these (repeatable)")
-    parser.add_argument("--out", type=Path, default=RESULTS,
+    parser.add_argument("--out", type=output_path, default=RESULTS,
                         help="results file, merged with the sections already in it (default: %(default)s)")
     args = parser.parse_args(argv)
     if args.out.is_dir():  # fail before the (minutes of) measuring, not at the write
         parser.error(f"--out {str(args.out)!r} is a directory; expected a results file")
     try:
+        check_target(args.out)  # a device, FIFO or link is refused before it is read (a FIFO would block)
         read_results(args.out)  # the sections to keep must be readable now, not after the run
         results_set(args.out, argv).prepare()
     except (ResultSetError, ValueError) as err:
