@@ -280,9 +280,11 @@ def test_the_planning_list_is_what_checking_the_whole_model_every_step_gives(ops
 
 
 def test_a_deployed_step_compares_the_model_only_after_it_was_changed_from_outside(monkeypatch):
+    import shieldgame.agents.dyna_q as dyna_q_module
+
     calls = []
-    original = DynaQ._match_pairs_to_model
-    monkeypatch.setattr(DynaQ, "_match_pairs_to_model", lambda self, *args: calls.append(1) or original(self, *args))
+    original = dyna_q_module.append_missing_pairs
+    monkeypatch.setattr(dyna_q_module, "append_missing_pairs", lambda *args: calls.append(1) or original(*args))
     learner = DynaQ(50, 5, seed=0)
     learner.training = False
     step = Outcome(3, 1, 1, -1.0, 8, False, False, 0)
