@@ -26,10 +26,10 @@ _LAZY = {
     "AdversarialAgent": "shieldgame.agents.simple",
     "KeyboardAgent": "shieldgame.agents.simple",
     # shields
-    "PassThroughShield": "shieldgame.agents.shields",
-    "FallbackShield": "shieldgame.agents.shields",
-    "PredictiveShield": "shieldgame.agents.shields",
-    "PredictiveConfig": "shieldgame.agents.shields",
+    "PassThroughShield": "shieldgame.agents.fallback",
+    "FallbackShield": "shieldgame.agents.fallback",
+    "PredictiveShield": "shieldgame.agents.predictive",
+    "PredictiveConfig": "shieldgame.agents.predictive_config",
     # third-party learners under the predictive shield
     "TorchQAdapter": "shieldgame.agents.adapters",
     "SB3DQNAdapter": "shieldgame.agents.adapters",

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from shieldgame.agents.base import greedy_action
+from shieldgame.agents.predictive import argmax_random_ties
 from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
 from shieldgame.arenas.base import STOP, integer
 from shieldgame.controller import SafetyController
@@ -82,21 +83,6 @@ def _own_view(observation: Mapping[str, Any]) -> tuple[int, int, int, np.ndarray
             f"got {observation!r}"
         ) from None
     return cell, proposed, t, mask
-
-
-def argmax_random_ties(row: Sequence[float], rng: np.random.Generator) -> int:
-    """An action of largest value, uniformly among exact ties by ``rng`` (no draw when the maximum is unique).
-
-    The two-player predictive shield's rule: the maximum is taken with ``>``
-    from the first value on, so a NaN first leaves no exact maximum (then
-    action 0, as ``np.argmax``) and a later NaN is passed over.
-    """
-    values = [float(v) for v in row]  # a handful of actions: plain floats beat numpy's per-call overhead
-    best = max(values)
-    ties = [a for a, v in enumerate(values) if v == best]
-    if len(ties) <= 1:
-        return ties[0] if ties else int(np.argmax(row))
-    return ties[int(rng.integers(len(ties)))]
 
 
 class JointFallbackShield:

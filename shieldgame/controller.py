@@ -28,38 +28,12 @@ from numba.core.extending import overload
 from shieldgame.arenas.base import MAX_HORIZON, STOP, SafetyRelevant, fallback_action_of, time_step
 from shieldgame.arenas.budget import check_fits, check_time_tables
 from shieldgame.arenas.fingerprint import safety_fingerprint
+from shieldgame.kernels import first_argmax, hash_slot
 from shieldgame.model import SafetyModel
 from shieldgame.spec import SafetySpec
 
 Fallback = Union[int, None, Callable[[int, int, np.ndarray], int]]
 Policy = Union[np.ndarray, Callable[[int], int]]
-
-
-@numba.njit(cache=True)
-def _first_argmax(values: np.ndarray, s: int) -> int:
-    """``np.argmax(values[s])``: the first maximum (ties: up, down, left, right, stop), a NaN counting as the largest."""
-    best = values[s, 0]
-    if np.isnan(best):
-        return 0
-    arg = 0
-    for c in range(1, values.shape[1]):
-        v = values[s, c]
-        if np.isnan(v):
-            return c
-        if v > best:
-            best = v
-            arg = c
-    return arg
-
-
-@numba.njit(cache=True)
-def hash_slot(keys: np.ndarray, key: int) -> int:
-    """The slot of ``key`` in the open-addressing set ``keys`` (-1 marks a free slot): where it is or would go."""
-    mask = keys.shape[0] - 1
-    i = key & mask
-    while keys[i] != -1 and keys[i] != key:
-        i = (i + 1) & mask
-    return i
 
 
 def _permits(table: np.ndarray, layer: int, s: int, a: int) -> bool:
@@ -118,7 +92,7 @@ def verified_safe_core(
         found = 0
         for r in range(count):
             s = frontier[r]
-            a = proposed if s == state else _first_argmax(values, s)
+            a = proposed if s == state else first_argmax(values, s)
             if not _permits(allowed, layer, s, a):
                 return 0
             if j == horizon:

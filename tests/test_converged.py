@@ -14,7 +14,7 @@ from shieldgame import SafetyController, arenas
 from shieldgame.agents import DynaQ, PredictiveConfig, PredictiveShield, deployment_copy
 from shieldgame.agents.dyna_q import DynaQConfig
 from shieldgame.agents.simple import AdversarialAgent, RandomAgent
-from shieldgame.agents.shields import _argmax_random_ties
+from shieldgame.agents.predictive import argmax_random_ties
 from shieldgame.planning import plan_converged, window_parts
 from tests.strategies import GridMap, grid_maps
 
@@ -146,13 +146,13 @@ def test_same_inputs_and_seed_give_the_same_decisions_bit_for_bit():
 
 def test_ties_among_exact_maxima_are_broken_by_the_generator():
     row = np.array([1.0, 3.0, 3.0, -2.0, 3.0])
-    picks = {_argmax_random_ties(row, np.random.default_rng(seed)) for seed in range(40)}
+    picks = {argmax_random_ties(row, np.random.default_rng(seed)) for seed in range(40)}
     assert picks == {1, 2, 4}  # every exact maximum, nothing else
     rng = np.random.default_rng(5)
     before = rng.bit_generator.state
-    assert _argmax_random_ties(np.array([0.0, 2.0, 1.0, 1.0, 1.0]), rng) == 1
+    assert argmax_random_ties(np.array([0.0, 2.0, 1.0, 1.0, 1.0]), rng) == 1
     assert rng.bit_generator.state == before  # a unique maximum draws nothing
-    assert _argmax_random_ties(np.full(5, np.nan), np.random.default_rng(0)) == 0
+    assert argmax_random_ties(np.full(5, np.nan), np.random.default_rng(0)) == 0
 
 
 @pytest.mark.parametrize("name", ["paper-obstacle", "paper-gate"])

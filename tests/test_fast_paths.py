@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from shieldgame import arenas
 from shieldgame import SafetyController
 from shieldgame.model import SafetyModel
-from shieldgame.planning import reach_window
+from shieldgame.window import reach_window
 from tests.strategies import grid_controller, grid_maps, transition_systems
 
 

@@ -16,7 +16,7 @@ from shieldgame.agents.shields import FallbackShield, PassThroughShield, Predict
 from shieldgame.agents.simple import AdversarialAgent, RandomAgent
 from shieldgame import SafetyController, SampleModel
 from shieldgame.game import env
-from shieldgame.planning import reach_window, window
+from shieldgame.window import reach_window, window
 from shieldgame.play import play
 from tests.strategies import GridMap, grid_maps
 
