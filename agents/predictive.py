@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Sequence
-from typing import Any, Mapping, NamedTuple
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -25,7 +25,7 @@ from shieldgame.agents.predictive_config import PredictiveConfig
 from shieldgame.arenas.budget import check_fits
 from shieldgame.bitgen import MAX_BOUND, GeneratorHandle, generator_handle
 from shieldgame.compiled_decision import (
-    PLANNED, VERIFIED, OneCallOutcome, OneCallWorkspace, PlanningSettings, one_call_decision, plan_and_choose,
+    PLANNED, VERIFIED, DecisionOutcome, OneCallWorkspace, PlanningSettings, one_call_decision, plan_and_choose,
     planned_result, warm_up, warm_up_one_call,
 )
 from shieldgame.controller import SafetyController
@@ -38,7 +38,9 @@ from shieldgame.window import window_parts
 
 __all__ = ["PredictiveShield", "argmax_random_ties"]
 
+# the dtypes (numpy's own objects) and ranks of the arrays the one compiled call was built for
 _FLOAT64, _INT64, _BOOL = np.dtype(np.float64), np.dtype(np.int64), np.dtype(np.bool_)
+_RANKS = (2, 2, 2, 2)
 
 
 class PredictiveShield:
@@ -102,7 +104,9 @@ class PredictiveShield:
         self.last_diagnostics: dict[str, Any] = {}
         self._last_plan: PlanResult | None = None
         self._last_convergence: Convergence | None = None
-        self._pending: _PendingPlan | None = None  # a one-call planning phase not yet copied out (see last_plan)
+        # a one-call planning phase not yet copied out (see last_plan), and the workspace array holding it
+        self._pending: DecisionOutcome | None = None
+        self._pending_work: np.ndarray | None = None
         self._reference_game: Any = None
         self._reference_opponent: FallbackShield | None = None
         self._handle: tuple[np.random.Generator, GeneratorHandle | None] | None = None
@@ -158,13 +162,11 @@ class PredictiveShield:
         return None if plan is None else plan.q_w
 
     def _materialize(self) -> None:
-        pending, config = self._pending, self.config
-        out = pending.outcome
+        out, config = self._pending, self.config
         convergence = None
         if self._converged:
             convergence = convergence_of(out.sweeps, out.updates, out.change, config.tolerance, config.gamma)
-        self._keep(planned_result(pending.work, self.controller.n_actions, pending.state, pending.t,
-                                  self._planning_horizon, out, convergence))
+        self._keep(planned_result(self._pending_work, self.controller.n_actions, self._planning_horizon, out, convergence))
 
     # -- protocol ----------------------------------------------------------
     def reset(self, *, seed: int | None = None) -> None:
@@ -204,11 +206,12 @@ class PredictiveShield:
             if arrays is not None and (self.rng is work.generator or work.use(self.rng)):
                 out = one_call_decision(arrays.values, arrays.successors, arrays.safe_actions, arrays.layer_of,
                                         arrays.model, work, state, proposed, t)
-                if out.status == VERIFIED:
+                status = out.status
+                if status == VERIFIED:
                     return proposed, _verified(proposed)
-                if out.status == PLANNED:
+                if status == PLANNED:
                     # the window and Q_W stay in the workspace until last_plan copies them out
-                    self._pending = _PendingPlan(work.array, state, t, out)
+                    self._pending, self._pending_work = out, work.array
                     return out.applied, self._planned(out)
         return self._decide_step_by_step(state, proposed, t)
 
@@ -233,20 +236,21 @@ class PredictiveShield:
         if (c is None or values is not c.values or nxt is not c.next_state or reward is not c.reward
                 or terminal is not c.terminal or successors is not c.successors or self.controller is not c.controller
                 or type(learner) is not c.learner_type or "q_values" in getattr(learner, "__dict__", ())
-                or not _kernel_types(values, nxt, reward, terminal)):
+                or values.dtype is not _FLOAT64 or nxt.dtype is not _INT64 or reward.dtype is not _FLOAT64
+                or terminal.dtype is not _BOOL or (values.ndim, nxt.ndim, reward.ndim, terminal.ndim) != _RANKS):
             c = self._check_one_call(values, nxt, reward, terminal, successors)
         return c
 
-    def _planned(self, out: OneCallOutcome) -> dict[str, Any]:
-        """The diagnostics of a planning decision made in one compiled call."""
+    def _planned(self, out: DecisionOutcome) -> dict[str, Any]:
+        """The diagnostics of a planning decision (a converged planner's Convergence is built with its PlanResult)."""
         config = self.config
+        reach_n, updates, explored = out.reach_n, out.updates, out.explored
         diag = {
-            "reason": f"planned over {out.reach_n} states, {out.updates} updates" + (" (explored)" if out.explored else ""),
-            "planned": True, "reach_n": out.reach_n, "reach_n1": out.reach_n1, "q_w_states": out.q_w_states,
-            "pairs": out.pairs, "updates": out.updates, "explored": out.explored, "chosen": out.chosen,
-            "horizon": config.horizon,
+            "reason": f"planned over {reach_n} states, {updates} updates" + (" (explored)" if explored else ""),
+            "planned": True, "reach_n": reach_n, "reach_n1": out.reach_n1, "q_w_states": out.q_w_states,
+            "pairs": out.pairs, "updates": updates, "explored": explored, "chosen": out.chosen, "horizon": config.horizon,
         }
-        if self._converged:  # the planner's Convergence is built with the PlanResult, when asked for
+        if self._converged:
             converged = out.change < config.tolerance  # as Convergence.converged
             diag["sweeps"], diag["converged"], diag["change"] = out.sweeps, converged, out.change
             if not converged:
@@ -254,43 +258,52 @@ class PredictiveShield:
         return diag
 
     def _decide_step_by_step(self, state: int, proposed: int, t: int) -> tuple[int, dict[str, Any]]:
-        """:meth:`decide` where the one compiled call does not apply (and where it would raise: named errors)."""
-        config = self.config
+        """:meth:`decide` where the one compiled call does not apply (and where it would raise: named errors).
+
+        Algorithm 1 as it reads, at (s_t, proposal p, t): lines 4-5, p at s_t
+        and the learner's greedy action elsewhere verified safe for N steps,
+        then p is applied; else lines 7-13, the planning phase (:meth:`plan`:
+        Q_W copied from Q over the window, then the planner's backups,
+        compiled or as the shield game over the model), and lines 14-15,
+        ε-greedy on Q_W(s_t, .) corrected by a_safe at the real time t
+        (:meth:`_choose`). Where the learner's Q-table can be read in place,
+        lines 7-15 are one compiled call after the controller's own check
+        (:func:`~shieldgame.compiled_decision.plan_and_choose`, the same draws).
+        """
         values = self._value_table()
-        if self._verified(values, state, proposed, t):
+        if self._verified(values, state, proposed, t):  # lines 4-5
             return proposed, _verified(proposed)
-        handle = None
-        if (values is not None and self._one_call and config.planning == "compiled" and values.flags.c_contiguous
-                and values_are_the_table(self.learner)):
-            handle = self._generator_handle()
-        if handle is not None:
+        handle = self._two_call_handle(values)
+        if handle is not None:  # lines 7-15 in one compiled call
             choice = plan_and_choose(values, self.controller, self.learner.model, state, t, self._settings, self.rng, handle)
             plan = self._keep(choice.plan)
             applied, chosen, explored = choice.applied, choice.chosen, choice.explored
         else:
-            plan = self.plan(state, t)
-            row = plan.q_w[state]
-            # Line 14: ε-greedy on Q_W. One uniform draw decides; exploring draws the action.
-            explored = bool(self.rng.random() < config.epsilon)
-            if explored:
-                chosen = int(self.rng.integers(self.controller.n_actions))
-            elif config.planner == "converged":
-                chosen = argmax_random_ties(row, self.rng)
-            else:
-                chosen = greedy_action(row)
-            applied = self.controller.a_safe(state, chosen, t)  # line 15, at the real time t
-        diag = {
-            "reason": f"planned over {plan.reach_n} states, {plan.updates} updates" + (" (explored)" if explored else ""),
-            "planned": True, "reach_n": plan.reach_n, "reach_n1": plan.reach_n1, "q_w_states": plan.q_w_states,
-            "pairs": plan.pairs, "updates": plan.updates, "explored": explored, "chosen": chosen,
-            "horizon": config.horizon,
-        }
-        c = plan.convergence
-        if c is not None:
-            diag.update(sweeps=c.sweeps, converged=c.converged, change=c.change)
-            if not c.converged:
-                diag["reason"] += f" (sweep cap {config.max_sweeps} hit)"
-        return applied, diag
+            plan = self.plan(state, t)  # lines 7-13
+            applied, chosen, explored = self._choose(plan.q_w[state], state, t)  # lines 14-15
+        return applied, self._planned(_planned_outcome(plan, applied, chosen, explored))
+
+    def _two_call_handle(self, values: np.ndarray | None) -> GeneratorHandle | None:
+        """The generator handle for :func:`~shieldgame.compiled_decision.plan_and_choose` on ``values``, if it applies."""
+        if (values is not None and self._one_call and self.config.planning == "compiled" and values.flags.c_contiguous
+                and values_are_the_table(self.learner)):
+            return self._generator_handle()
+        return None
+
+    def _choose(self, row: np.ndarray, state: int, t: int) -> tuple[int, int, bool]:
+        """Lines 14-15 on Q_W(s_t, .): ε-greedy, then a_safe at the real time t: (applied, chosen, explored).
+
+        One uniform draw decides; exploring draws the action. The sampler
+        takes the first maximum, the converged planner breaks exact ties at random.
+        """
+        explored = bool(self.rng.random() < self.config.epsilon)
+        if explored:
+            chosen = int(self.rng.integers(self.controller.n_actions))
+        elif self._converged:
+            chosen = argmax_random_ties(row, self.rng)
+        else:
+            chosen = greedy_action(row)
+        return self.controller.a_safe(state, chosen, t), chosen, explored
 
     def _check_one_call(
         self, values: Any, nxt: Any, reward: Any, terminal: Any, successors: Any
@@ -365,7 +378,7 @@ class PredictiveShield:
         return self._keep(self._plan_reference(state, t))
 
     def _keep(self, plan: PlanResult) -> PlanResult:
-        self._pending = None
+        self._pending = self._pending_work = None
         self._last_plan = plan
         if plan.convergence is not None:
             self._last_convergence = plan.convergence
@@ -454,18 +467,27 @@ def argmax_random_ties(row: Sequence[float], rng: np.random.Generator) -> int:
     return ties[int(rng.integers(len(ties)))]
 
 
+_VERIFIED = {
+    "reason": "verified safe", "planned": False, "reach_n": 0, "reach_n1": 0, "q_w_states": 0, "pairs": 0,
+    "updates": 0, "explored": False,
+}
+
+
+def _planned_outcome(plan: PlanResult, applied: int, chosen: int, explored: bool) -> DecisionOutcome:
+    """A planning decision made step by step, as the record the one compiled call answers."""
+    c = plan.convergence
+    return DecisionOutcome(
+        status=PLANNED, applied=applied, chosen=chosen, explored=explored, updates=plan.updates,
+        sweeps=0 if c is None else c.sweeps, change=0.0 if c is None else c.change, reach_n1=plan.reach_n1,
+        reach_n=plan.reach_n, q_w_states=plan.q_w_states, pairs=plan.pairs,
+    )
+
+
 def _verified(proposed: int) -> dict[str, Any]:
-    """The diagnostics of a decision whose proposal passed the N-step check (nothing was planned)."""
-    return {
-        "reason": "verified safe", "planned": False, "reach_n": 0, "reach_n1": 0, "q_w_states": 0,
-        "pairs": 0, "updates": 0, "explored": False, "chosen": proposed,
-    }
-
-
-def _kernel_types(values: Any, nxt: Any, reward: Any, terminal: Any) -> bool:
-    """Whether the arrays still have the dtypes (numpy's own objects) and rank the one compiled call was built for."""
-    return (values.dtype is _FLOAT64 and nxt.dtype is _INT64 and reward.dtype is _FLOAT64 and terminal.dtype is _BOOL
-            and values.ndim == 2 and nxt.ndim == 2 and reward.ndim == 2 and terminal.ndim == 2)
+    """The diagnostics of a decision whose proposal passed the N-step check (nothing was planned): a new dict."""
+    diag = _VERIFIED.copy()  # a copy beats a literal of nine keys, at every verified step
+    diag["chosen"] = proposed
+    return diag
 
 
 class _OneCallArrays:
@@ -481,12 +503,3 @@ class _OneCallArrays:
         self.successors, self.controller, self.learner_type = successors, controller, learner_type
         self.safe_actions, self.layer_of = safe_actions, layer_of
         self.model = (next_state, reward, terminal)  # as one_call_decision takes them
-
-
-class _PendingPlan(NamedTuple):
-    """A one-call planning phase whose window and Q_W are still in the workspace array ``work``."""
-
-    work: np.ndarray
-    state: int
-    t: int
-    outcome: OneCallOutcome

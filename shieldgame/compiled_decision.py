@@ -5,7 +5,7 @@
   backups, ε-greedy, a_safe) in one numba call, drawing from the shield's
   generator inside it (:mod:`shieldgame.bitgen`); its settings and the last
   window live in a :class:`OneCallWorkspace`, its answer is a
-  :class:`OneCallOutcome`. It takes the exact controller's a_safe layers.
+  :class:`DecisionOutcome`. It takes the exact controller's a_safe layers.
 * :func:`plan_and_choose`: the planning decision alone (lines 7-15) in one
   call, after a controller's own verified-safe check: for controllers whose
   a_safe is not a fixed table per layer.
@@ -36,7 +36,7 @@ from shieldgame.planners import (
 from shieldgame.window import Window, _controller_tables, _not_an_action, _window_core, window
 
 __all__ = [
-    "PlanningSettings", "PlannedChoice", "plan_and_choose", "OneCallWorkspace", "OneCallOutcome", "one_call_decision",
+    "PlanningSettings", "PlannedChoice", "plan_and_choose", "OneCallWorkspace", "DecisionOutcome", "one_call_decision",
     "planned_result", "warm_up", "warm_up_one_call",
 ]
 
@@ -55,7 +55,6 @@ class PlannedChoice(NamedTuple):
     chosen: int
     explored: bool
     plan: PlanResult
-
 
 
 @numba.njit(cache=True)
@@ -187,16 +186,17 @@ VERIFIED, PLANNED, GROW, NOT_FAST = 0, 1, 2, 3
 # then the float settings' bits, then the last planning phase's window and Q_W (float bits).
 _N, _HORIZON, _STEPS, _CONVERGED, _MAX_SWEEPS, _RNG_STATE, _NEXT_UINT32, _NEXT_DOUBLE = range(8)
 _ALPHA, _GAMMA, _EPSILON, _TOLERANCE = range(8, 12)
-_WINDOW_AT = 12
+_STATE, _TIME = 12, 13  # where the last planning phase was: s_t and t
+_WINDOW_AT = 14
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _covers(array: np.ndarray, n_states: int, n_actions: int) -> bool:
     """Whether a 2-d array's shape is (n_states, n_actions)."""
     return array.shape[0] == n_states and array.shape[1] == n_actions
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _fits(
     values: np.ndarray, successors: np.ndarray, safe_actions: np.ndarray, layer_of: np.ndarray,
     model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray, work: np.ndarray,
@@ -216,7 +216,7 @@ def _fits(
     )
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _settings_fit(work: np.ndarray) -> bool:
     """Whether a workspace array holds its settings and they are in range (N, the window's horizon, K, the sweep cap)."""
     return (
@@ -263,7 +263,7 @@ def _one_call_kernel(
     Every shape is checked here, first (:func:`_fits`: an array changed in
     place since the caller checked it is refused, not read out of bounds),
     then the indices read from the arrays as in the separate kernels.
-    Returns the fields of :class:`OneCallOutcome`, in its order.
+    Returns the fields of :class:`DecisionOutcome`, in its order.
     """
     if not _fits(values, successors, safe_actions, layer_of, model_next, model_reward, model_terminal, work,
                  state, proposed, t):
@@ -278,7 +278,7 @@ def _one_call_kernel(
     n1, n0, n_local, n_pairs = reach_n1.shape[0], reach_n.shape[0], local.shape[0], ps.shape[0]
     if work.shape[0] < _WINDOW_AT + n1 + n0 + n_local * (1 + q_w.shape[1]) + 2 * n_pairs:
         return GROW, 0, 0, False, 0, 0, 0.0, n1, n0, n_local, n_pairs
-    floats = work[_ALPHA:_WINDOW_AT].view(np.float64)
+    floats = work[_ALPHA:_STATE].view(np.float64)
     applied, chosen, explored, updates, sweeps, change = _plan_choose(
         q_w, local, ps, pa, safe_table, model_next, model_reward, model_terminal, state, work[_STEPS],
         floats[0], floats[1], floats[2], work[_CONVERGED] != 0, floats[3], work[_MAX_SWEEPS],
@@ -287,10 +287,11 @@ def _one_call_kernel(
     # written only now, after everything that can raise: until then the workspace still holds
     # the previous planning phase, which the shield copies out when asked for
     _store_window(work, reach_n1, reach_n, local, ps, pa, q_w)
+    work[_STATE], work[_TIME] = state, t
     return PLANNED, applied, chosen, explored, updates, sweeps, change, n1, n0, n_local, n_pairs
 
 
-class OneCallOutcome(NamedTuple):
+class DecisionOutcome(NamedTuple):
     """What one decision in :func:`one_call_decision` answered.
 
     Attributes:
@@ -389,16 +390,16 @@ class OneCallWorkspace:
 
     ``array`` holds (N, the planning window's horizon, K, converged,
     max_sweeps, the generator's three entry points), then the bits of
-    (alpha, gamma, epsilon, tolerance), then room for a planning phase's
-    window and Q_W: one argument across the compiled boundary instead of
-    thirteen. :meth:`grow` enlarges it when a window does not fit.
+    (alpha, gamma, epsilon, tolerance), then the last planning phase's
+    state and time, and room for its window and Q_W: one argument across the
+    compiled boundary instead of thirteen. :meth:`grow` enlarges it when a window does not fit.
     """
 
     def __init__(self, settings: PlanningSettings, verify_horizon: int) -> None:
         self.array = np.zeros(1024, dtype=np.int64)
         self.array[:_RNG_STATE] = (int(verify_horizon), settings.horizon, settings.planning_steps,
                                    settings.planner == "converged", settings.max_sweeps)
-        self.array[_ALPHA:_WINDOW_AT].view(np.float64)[:] = (settings.alpha, settings.gamma, settings.epsilon,
+        self.array[_ALPHA:_STATE].view(np.float64)[:] = (settings.alpha, settings.gamma, settings.epsilon,
                                                               settings.tolerance)
         self.generator: np.random.Generator | None = None  # whose entry points the array holds (kept alive here)
         self.lock: Any = None
@@ -431,7 +432,7 @@ class OneCallWorkspace:
 def one_call_decision(
     values: np.ndarray, successors: np.ndarray, safe_actions: np.ndarray, layer_of: np.ndarray,
     arrays: tuple[np.ndarray, np.ndarray, np.ndarray], workspace: OneCallWorkspace, state: int, proposed: int, t: int,
-) -> OneCallOutcome:
+) -> DecisionOutcome:
     """One decision of Algorithm 1 (lines 4-15) in one compiled call, with ``workspace``'s settings and generator.
 
     ``arrays`` are the learner's model arrays (next_state, reward, terminal).
@@ -444,18 +445,19 @@ def one_call_decision(
     """
     nxt, reward, terminal = arrays
     with workspace.lock:
-        out = _one_call_kernel(values, successors, safe_actions, layer_of, nxt, reward, terminal, workspace.array,
-                               state, proposed, t)
-        if out[0] == GROW:
-            workspace.grow(out[7], out[8], out[9], out[10], successors.shape[1])
-            out = _one_call_kernel(values, successors, safe_actions, layer_of, nxt, reward, terminal, workspace.array,
-                                   state, proposed, t)
-    return _outcome(OneCallOutcome, out)  # tuple.__new__: the record without the field-by-field constructor's cost
+        # tuple.__new__: the kernel answers DecisionOutcome's fields in order; the record without
+        # the field-by-field constructor's cost
+        out = _outcome(DecisionOutcome, _one_call_kernel(values, successors, safe_actions, layer_of, nxt, reward,
+                                                         terminal, workspace.array, state, proposed, t))
+        if out.status == GROW:  # nothing was drawn: the same call again, with room for the window
+            workspace.grow(out.reach_n1, out.reach_n, out.q_w_states, out.pairs, successors.shape[1])
+            out = _outcome(DecisionOutcome, _one_call_kernel(values, successors, safe_actions, layer_of, nxt, reward,
+                                                             terminal, workspace.array, state, proposed, t))
+    return out
 
 
 def planned_result(
-    work: np.ndarray, n_actions: int, state: int, t: int, horizon: int, outcome: OneCallOutcome,
-    convergence: Convergence | None,
+    work: np.ndarray, n_actions: int, horizon: int, outcome: DecisionOutcome, convergence: Convergence | None,
 ) -> PlanResult:
     """The :class:`PlanResult` of a :data:`PLANNED` one-call decision, copied out of its workspace array ``work``."""
     n1, n0, n_local, n_pairs = outcome.reach_n1, outcome.reach_n, outcome.q_w_states, outcome.pairs
@@ -463,9 +465,8 @@ def planned_result(
     parts = work[_WINDOW_AT:_WINDOW_AT + d + n_pairs].copy()
     q_at = _WINDOW_AT + d + n_pairs
     q_w = work[q_at:q_at + n_local * n_actions].view(np.float64).reshape(n_local, n_actions).copy()
-    win = Window(state, t, horizon, parts[a:b], parts[:a], parts[b:c], parts[c:d], parts[d:])
+    win = Window(int(work[_STATE]), int(work[_TIME]), horizon, parts[a:b], parts[:a], parts[b:c], parts[c:d], parts[d:])
     return PlanResult(win, LocalQ(win, q_w), outcome.updates, convergence)
-
 
 
 def warm_up(controller: Any, model: Any, horizon: int, planner: str = "sampler", two_calls: bool = True) -> None:
@@ -499,8 +500,6 @@ def warm_up(controller: Any, model: Any, horizon: int, planner: str = "sampler",
         scratch_rng = np.random.default_rng(0)  # its own generator: the shield's draws are not touched
         settings = PlanningSettings(int(horizon), planner, 1, 0.1, 0.99, 0.0, 1.0, 1)
         plan_and_choose(values, controller, model, state, 0, settings, scratch_rng, generator_handle(scratch_rng))
-
-
 
 
 def warm_up_one_call(controller: Any, model: Any, settings: PlanningSettings, verify_horizon: int) -> None:

@@ -39,7 +39,7 @@ from shieldgame.window import Window, _claims, _controller_tables, _not_an_actio
 __all__ = ["plan_compiled", "plan_converged", "Convergence", "PlanResult", "LocalQ", "convergence_of"]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _row_of(local_states: np.ndarray, s: int, last: int) -> int:
     """The Q_W row of state ``s``: ``last`` (the previous pair's row) when it is s's, else found by search.
 

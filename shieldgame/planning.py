@@ -23,7 +23,7 @@ bit-identical Q_W; a planning phase's outcome is a :class:`PlanResult` either wa
 from __future__ import annotations
 
 from shieldgame.compiled_decision import (
-    GROW, NOT_FAST, PLANNED, VERIFIED, OneCallOutcome, OneCallWorkspace, PlannedChoice, PlanningSettings,
+    GROW, NOT_FAST, PLANNED, VERIFIED, DecisionOutcome, OneCallWorkspace, PlannedChoice, PlanningSettings,
     _one_call_kernel as one_call_kernel, one_call_decision, plan_and_choose, planned_result, warm_up,
     warm_up_one_call,
 )
@@ -37,7 +37,7 @@ from shieldgame.window import Window, WindowParts, reach_window, window, window_
 __all__ = [
     "Window", "WindowParts", "window", "window_parts", "window_by_masks", "plan_compiled", "plan_converged",
     "Convergence", "PlanResult", "PlannedChoice", "PlanningSettings", "LocalQ", "plan_and_choose", "plan_by_game",
-    "sweep_by_game", "pairs_by_mask", "warm_up", "warm_up_one_call", "OneCallWorkspace", "OneCallOutcome",
+    "sweep_by_game", "pairs_by_mask", "warm_up", "warm_up_one_call", "OneCallWorkspace", "DecisionOutcome",
     "one_call_decision", "planned_result", "convergence_of",
 ]
 

@@ -79,7 +79,7 @@ def reach_window(successors: np.ndarray, state: int, horizon: int) -> tuple[np.n
     return _sorted_by_state(order, dist, count)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _doubled(values: np.ndarray, count: int) -> np.ndarray:
     """A buffer twice ``count`` long holding the first ``count`` of ``values``."""
     grown = np.empty(2 * count, dtype=np.int64)
@@ -87,7 +87,7 @@ def _doubled(values: np.ndarray, count: int) -> np.ndarray:
     return grown
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _rehashed(order: np.ndarray, count: int, size: int) -> np.ndarray:
     """The hash set of the first ``count`` states of ``order`` in ``size`` slots (a power of two)."""
     keys = np.full(size, -1, dtype=np.int64)
@@ -96,7 +96,7 @@ def _rehashed(order: np.ndarray, count: int, size: int) -> np.ndarray:
     return keys
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _sorted_by_state(order: np.ndarray, dist: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
     """The first ``count`` (state, distance) pairs in state order: by insertion up to 64 states, else argsort."""
     if count > 64:
