@@ -35,7 +35,7 @@ the world costs; ``interventions`` are per episode; the decision time is the
 mean seconds of one shield seat's decision, and the synthesis time the
 controller's (once per arena, on the first seed).
 
-Outputs (under ``--out``, default ``results/multi``): ``multi.json``,
+Outputs (under ``--out``, default ``runs/multi``, a git-ignored folder; ``--out results/multi`` regenerates the committed set): ``multi.json``,
 ``multi.md``, ``trajectories-<arena>.png`` (every method's joint trajectory
 for the first seed) and last ``multi.manifest.json``: one result set
 (:mod:`shieldgame.scripts.resultset`).
@@ -55,7 +55,7 @@ from typing import Any
 import numpy as np
 
 from shieldgame import arenas
-from shieldgame.scripts.options import non_negative_int, positive_int
+from shieldgame.scripts.options import add_memory_budget, check_budgets, planning_pairs, non_negative_int, output_path, positive_int
 
 __all__ = ["METHODS", "build_parser", "run_arena", "main"]
 
@@ -84,13 +84,16 @@ def build_parser() -> argparse.ArgumentParser:
                         help="predictive verified-safe horizon N (default: %(default)s)")
     parser.add_argument("--max-steps", type=positive_int, default=DEFAULT_MAX_STEPS,
                         help="joint steps before an episode counts as stuck (default: %(default)s)")
-    parser.add_argument("--out", type=Path, default=Path("results/multi"), help="output folder (default: %(default)s)")
+    parser.add_argument("--out", type=output_path, default=Path("runs") / "multi", help="output folder (default: %(default)s)")
+    add_memory_budget(parser)
     return parser
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = build_parser()
     args = parser.parse_args(argv)
+    # each predictive seat draws its K sampled pairs as one int64 array per planning decision
+    check_budgets(parser, args, {"--k": planning_pairs(args.k)})
     names = [n.strip() for n in args.arenas.split(",") if n.strip()]
     unknown = [n for n in names if n not in arenas.multi_names()]
     if not names or unknown:
@@ -123,7 +126,8 @@ def _episode(world: Any, method: str, learners: list[Any], controllers: dict[str
     from shieldgame.agents import PredictiveConfig
     from shieldgame.agents.multi_shields import fallback_shields, predictive_shields
     from shieldgame.agents.shields import PassThroughShield
-    from shieldgame.multi_game import learner_names, raw_multi_env, shield_names
+    from shieldgame.multi_game import raw_multi_env
+    from shieldgame.seats import learner_seats, shield_seats
     from shieldgame.multi_play import play_multi
 
     players_learners = [copy.deepcopy(learner) for learner in learners]  # deployed models keep learning
@@ -131,7 +135,7 @@ def _episode(world: Any, method: str, learners: list[Any], controllers: dict[str
     if method == "unshielded":
         game = raw_multi_env(world, controller=controllers["centralized"] if "centralized" in controllers
                              else controllers["factored"], enforce_safety=False)
-        shields = {name: PassThroughShield() for name in shield_names(n)}
+        shields = {name: PassThroughShield() for name in shield_seats(n)}
     else:
         structure, kind = method.split("-")
         game = raw_multi_env(world, controller=controllers[structure])
@@ -140,7 +144,7 @@ def _episode(world: Any, method: str, learners: list[Any], controllers: dict[str
         else:
             config = PredictiveConfig(horizon=horizon, planning_steps=k, planner=planner)
             shields = predictive_shields(controllers[structure], world, players_learners, config, seed=seed)
-    players = dict(zip(learner_names(n), players_learners)) | shields
+    players = dict(zip(learner_seats(n), players_learners)) | shields
     try:
         trace = play_multi(game, players, episodes=1, seed=seed)
     finally:
