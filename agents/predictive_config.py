@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
-from shieldgame.arenas.base import MAX_COUNT, MAX_HORIZON, integer, real
+from shieldgame.agents.config import Config, Rules, count, custom, number, one_of, optional
+from shieldgame.arenas.base import MAX_HORIZON, integer
 
 __all__ = ["PredictiveConfig", "PLANNING_MODES", "PLANNERS"]
 
@@ -12,8 +14,14 @@ PLANNING_MODES = ("compiled", "reference")
 PLANNERS = ("sampler", "converged")
 
 
+def _window_margin(value: Any, config: PredictiveConfig) -> int:
+    """The margin beyond N: horizon + window_margin stays within MAX_HORIZON."""
+    return integer(value, f"window_margin (horizon + window_margin is at most MAX_HORIZON = {MAX_HORIZON})",
+                   minimum=0, maximum=MAX_HORIZON - config.horizon)
+
+
 @dataclass(frozen=True)
-class PredictiveConfig:
+class PredictiveConfig(Config):
     """Hyperparameters of the predictive shield (Algorithm 1's SafetyFilter(α, γ, ε, K, N)).
 
     Attributes:
@@ -50,7 +58,24 @@ class PredictiveConfig:
     open: K = 3000 and ε = 0.1 are what ``shieldgame reproduce --sweep-k``
     chose (the smallest K at which N = 1 and N = 2 converge in the obstacle
     arena; the ε > 0 with the shorter paths; docs/results.md).
+
+    Checked on construction by ``RULES`` (:mod:`shieldgame.agents.config`);
+    :meth:`to_dict` and :meth:`from_dict` give and take plain dicts.
     """
+
+    RULES: ClassVar[Rules] = {
+        "horizon": count(maximum=MAX_HORIZON),
+        "planning_steps": count(),
+        "alpha": number(low=0.0, high=1.0, low_open=True),
+        "gamma": number(low=0.0, high=1.0, high_open=True),
+        "epsilon": number(low=0.0, high=1.0),
+        "planning": one_of(list(PLANNING_MODES)),
+        "seed": optional(count(maximum=None)),
+        "planner": one_of(list(PLANNERS)),
+        "tolerance": number(low=0.0, low_open=True),
+        "max_sweeps": count(minimum=1),
+        "window_margin": custom(_window_margin),
+    }
 
     horizon: int = 1
     planning_steps: int = 3000
@@ -63,21 +88,3 @@ class PredictiveConfig:
     tolerance: float = 1e-8
     max_sweeps: int = 10_000
     window_margin: int = 0
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "horizon", integer(self.horizon, "horizon", minimum=0, maximum=MAX_HORIZON))
-        object.__setattr__(self, "planning_steps", integer(self.planning_steps, "planning_steps", minimum=0, maximum=MAX_COUNT))
-        object.__setattr__(self, "alpha", real(self.alpha, "alpha", low=0.0, high=1.0, low_open=True))
-        object.__setattr__(self, "gamma", real(self.gamma, "gamma", low=0.0, high=1.0, high_open=True))
-        object.__setattr__(self, "epsilon", real(self.epsilon, "epsilon", low=0.0, high=1.0))
-        if self.planning not in PLANNING_MODES:
-            raise ValueError(f"planning must be one of {list(PLANNING_MODES)}, got {self.planning!r}")
-        if self.seed is not None:
-            object.__setattr__(self, "seed", integer(self.seed, "seed", minimum=0))
-        if self.planner not in PLANNERS:
-            raise ValueError(f"planner must be one of {list(PLANNERS)}, got {self.planner!r}")
-        object.__setattr__(self, "tolerance", real(self.tolerance, "tolerance", low=0.0, low_open=True))
-        object.__setattr__(self, "max_sweeps", integer(self.max_sweeps, "max_sweeps", minimum=1, maximum=MAX_COUNT))
-        object.__setattr__(self, "window_margin", integer(
-            self.window_margin, f"window_margin (horizon + window_margin is at most MAX_HORIZON = {MAX_HORIZON})",
-            minimum=0, maximum=MAX_HORIZON - self.horizon))

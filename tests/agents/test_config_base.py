@@ -101,3 +101,21 @@ def test_qnetwork_config_stores_plain_numbers_so_its_dict_is_json() -> None:
     c = QNetworkConfig(batch_size=np.int64(8), learning_rate=np.float64(0.01), hidden=[np.int64(4)], shape=None)
     assert json.loads(json.dumps(c.to_dict()))["batch_size"] == 8
     assert QNetworkConfig.from_dict(c.to_dict()) == c
+
+
+def test_predictive_config_keeps_its_messages_and_goes_through_dicts() -> None:
+    from shieldgame.agents.predictive_config import PredictiveConfig
+
+    assert _message(PredictiveConfig, alpha=0) == "alpha must be in (0.0, 1.0], got 0"
+    assert _message(PredictiveConfig, gamma=1) == "gamma must be in [0.0, 1.0), got 1"
+    assert _message(PredictiveConfig, planning="fast") == "planning must be one of ['compiled', 'reference'], got 'fast'"
+    assert _message(PredictiveConfig, planner="exact") == "planner must be one of ['sampler', 'converged'], got 'exact'"
+    assert _message(PredictiveConfig, seed=-1) == "seed must be >= 0, got -1"
+    assert _message(PredictiveConfig, tolerance=0) == "tolerance must be > 0.0, got 0"
+    assert _message(PredictiveConfig, horizon=MAX_HORIZON - 3, window_margin=4) == (
+        f"window_margin (horizon + window_margin is at most MAX_HORIZON = {MAX_HORIZON}) must be <= 3, got 4")
+    c = PredictiveConfig(horizon=np.int64(3), seed=np.int32(7), epsilon=np.float32(0.5), planner="converged")
+    assert [type(v) for v in (c.horizon, c.seed, c.epsilon)] == [int, int, float]
+    assert PredictiveConfig.from_dict(json.loads(json.dumps(c.to_dict()))) == c
+    with pytest.raises(ValueError, match=re.escape("unknown PredictiveConfig fields ['K']")):
+        PredictiveConfig.from_dict({"K": 5})
