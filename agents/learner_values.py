@@ -4,7 +4,8 @@ A learner hands the shield its values (``q_values``, or ``q_table`` read in
 place when ``q_values`` is the table's own) and its sample model's arrays.
 Rows of the wrong shape are refused by name; NaN, inf or huge values are
 accepted (a_safe makes any choice safe); a model whose arrays are replaced
-in the middle of a decision is refused.
+in the middle of a decision is refused. :func:`one_call_arrays` says which
+arrays the shield's one compiled call may read in place.
 """
 
 from __future__ import annotations
@@ -14,9 +15,12 @@ from typing import Any
 
 import numpy as np
 
-from shieldgame.kernel_args import ModelArrays
+from shieldgame.kernel_args import ModelArrays, kernel_array, model_arrays
 
 __all__: list[str] = []  # internal to shieldgame.agents.predictive
+
+#: numpy's own dtype objects: the one compiled call's arrays are recognised by them, by identity
+FLOAT64, INT64, BOOL = np.dtype(np.float64), np.dtype(np.int64), np.dtype(np.bool_)
 
 
 def learner_row(learner: Any, state: int, n_actions: int) -> np.ndarray:
@@ -77,3 +81,46 @@ def same_model(learner: Any, arrays: ModelArrays) -> None:
                 f"{type(learner).__name__}.model.{name} was replaced during the planning phase "
                 f"(while the shield read q_values); a learner's sample model must not change within a decision"
             )
+
+
+class OneCallArrays:
+    """The arrays last checked for the one compiled call, recognised by identity at each decision."""
+
+    __slots__ = ("values", "next_state", "reward", "terminal", "successors", "controller", "safe_actions",
+                 "layer_of", "learner_type", "model")
+
+    def __init__(self, values: np.ndarray, next_state: np.ndarray, reward: np.ndarray, terminal: np.ndarray,
+                 successors: np.ndarray, controller: Any, safe_actions: np.ndarray, layer_of: np.ndarray,
+                 learner_type: type) -> None:
+        self.values, self.next_state, self.reward, self.terminal = values, next_state, reward, terminal
+        self.successors, self.controller, self.learner_type = successors, controller, learner_type
+        self.safe_actions, self.layer_of = safe_actions, layer_of
+        self.model = (next_state, reward, terminal)  # as one_call_decision takes them
+
+
+def one_call_arrays(
+    learner: Any, controller: Any, values: Any, nxt: Any, reward: Any, terminal: Any, successors: Any,
+) -> OneCallArrays | None:
+    """The arrays for the one compiled call, checked (shape, dtype, layout), or None if it cannot take them.
+
+    ``values`` is the learner's ``q_table``, read in place only where
+    ``q_values`` is the table's own; ``nxt``, ``reward``, ``terminal`` its
+    model's arrays, ``successors`` the controller's F. The controller's a_safe
+    layers must be a fixed stack (an action-index fallback).
+    """
+    shape = (controller.n_states, controller.n_actions)
+    if not (isinstance(values, np.ndarray) and values.dtype is FLOAT64 and values.shape == shape
+            and values.flags.c_contiguous and values.flags.aligned and values_are_the_table(learner)):
+        return None
+    try:
+        model_arrays(ModelArrays(nxt, reward, terminal), *shape)
+        kernel_array(successors, "controller.model.successors", (*shape, successors.shape[-1]), np.int64)
+    except (ValueError, AttributeError, IndexError):
+        return None
+    if not (nxt.dtype is INT64 and reward.dtype is FLOAT64 and terminal.dtype is BOOL):
+        return None  # equal dtypes that are not numpy's own objects: the per-decision recheck would always miss
+    tables = controller.verification_tables()
+    if tables.safe_actions is None:
+        return None
+    return OneCallArrays(values, nxt, reward, terminal, successors, controller, tables.safe_actions, tables.layer_of,
+                         type(learner))

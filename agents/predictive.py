@@ -20,27 +20,29 @@ import numpy as np
 
 from shieldgame.agents.base import greedy_action
 from shieldgame.agents.fallback import FallbackShield, _check_controller, _parse
-from shieldgame.agents.learner_values import learner_row, learner_rows, same_model, values_are_the_table
+from shieldgame.agents.learner_values import (
+    BOOL, FLOAT64, INT64, OneCallArrays, learner_row, learner_rows, one_call_arrays, same_model, values_are_the_table,
+)
 from shieldgame.agents.predictive_config import PredictiveConfig
 from shieldgame.arenas.budget import check_fits
 from shieldgame.bitgen import MAX_BOUND, GeneratorHandle, generator_handle
 from shieldgame.compiled_decision import (
     PLANNED, VERIFIED, DecisionOutcome, OneCallWorkspace, PlanningSettings, one_call_decision, plan_and_choose,
-    planned_result, warm_up, warm_up_one_call,
+    planned_result,
 )
 from shieldgame.controller import SafetyController
 from shieldgame.controller_protocol import Controller
-from shieldgame.kernel_args import ModelArrays, kernel_array, model_arrays
+from shieldgame.kernel_args import model_arrays
 from shieldgame.planners import Convergence, LocalQ, PlanResult, convergence_of, plan_compiled, plan_converged
 from shieldgame.protocol import Outcome
 from shieldgame.reference_planning import plan_by_game, sweep_by_game, window_by_masks
+from shieldgame.warm_up import warm_up, warm_up_one_call
 from shieldgame.window import window_parts
 
 __all__ = ["PredictiveShield", "argmax_random_ties"]
 
-# the dtypes (numpy's own objects) and ranks of the arrays the one compiled call was built for
-_FLOAT64, _INT64, _BOOL = np.dtype(np.float64), np.dtype(np.int64), np.dtype(np.bool_)
-_RANKS = (2, 2, 2, 2)
+# the dtypes and ranks of (q_table, next_state, reward, terminal) the one compiled call was built for
+_KERNEL_TYPES = (FLOAT64, INT64, FLOAT64, BOOL, 2, 2, 2, 2)
 
 
 class PredictiveShield:
@@ -125,7 +127,7 @@ class PredictiveShield:
         # (A shield that decides in one call does not compile the two-call decision.)
         warm_up(controller, learner.model, self._planning_horizon, config.planner, two_calls=not self._one_call_ok)
         self._workspace = OneCallWorkspace(self._settings, config.horizon)
-        self._checked: _OneCallArrays | None = None  # the arrays last checked for the one call, by identity
+        self._checked: OneCallArrays | None = None  # the arrays last checked for the one call, by identity
         self._converged = config.planner == "converged"
         if self._one_call_ok:
             warm_up_one_call(controller, learner.model, self._settings, config.horizon)
@@ -215,12 +217,13 @@ class PredictiveShield:
                     return out.applied, self._planned(out)
         return self._decide_step_by_step(state, proposed, t)
 
-    def _one_call_arrays(self) -> _OneCallArrays | None:
+    def _one_call_arrays(self) -> OneCallArrays | None:
         """The arrays the one compiled call reads, or None if it cannot take them.
 
         They are checked when they are new objects (shape, dtype, layout:
-        :meth:`_check_one_call`) and recognised by identity afterwards, their
-        dtype and rank read again (what can change in place); the compiled
+        :func:`~shieldgame.agents.learner_values.one_call_arrays`) and
+        recognised by identity afterwards, their dtype and rank read again
+        (what can change in place); the compiled
         call checks every shape, so an array resized in place is refused
         there, never read out of bounds. The learner's code runs here (its
         ``q_table`` and model attributes), before the arrays are handed over.
@@ -236,9 +239,11 @@ class PredictiveShield:
         if (c is None or values is not c.values or nxt is not c.next_state or reward is not c.reward
                 or terminal is not c.terminal or successors is not c.successors or self.controller is not c.controller
                 or type(learner) is not c.learner_type or "q_values" in getattr(learner, "__dict__", ())
-                or values.dtype is not _FLOAT64 or nxt.dtype is not _INT64 or reward.dtype is not _FLOAT64
-                or terminal.dtype is not _BOOL or (values.ndim, nxt.ndim, reward.ndim, terminal.ndim) != _RANKS):
-            c = self._check_one_call(values, nxt, reward, terminal, successors)
+                or (values.dtype, nxt.dtype, reward.dtype, terminal.dtype, values.ndim, nxt.ndim, reward.ndim,
+                    terminal.ndim) != _KERNEL_TYPES):
+            c = one_call_arrays(learner, self.controller, values, nxt, reward, terminal, successors)
+            if c is not None:
+                self._checked = c  # kept for the next decisions
         return c
 
     def _planned(self, out: DecisionOutcome) -> dict[str, Any]:
@@ -304,29 +309,6 @@ class PredictiveShield:
         else:
             chosen = greedy_action(row)
         return self.controller.a_safe(state, chosen, t), chosen, explored
-
-    def _check_one_call(
-        self, values: Any, nxt: Any, reward: Any, terminal: Any, successors: Any
-    ) -> _OneCallArrays | None:
-        """The arrays for the one compiled call, checked, or None if it cannot take them (kept for the next calls)."""
-        controller, learner = self.controller, self.learner
-        shape = (controller.n_states, controller.n_actions)
-        if not (isinstance(values, np.ndarray) and values.dtype is _FLOAT64 and values.shape == shape
-                and values.flags.c_contiguous and values.flags.aligned and values_are_the_table(learner)):
-            return None
-        try:
-            model_arrays(ModelArrays(nxt, reward, terminal), *shape)
-            kernel_array(successors, "controller.model.successors", (*shape, successors.shape[-1]), np.int64)
-        except (ValueError, AttributeError, IndexError):
-            return None
-        if not (nxt.dtype is _INT64 and reward.dtype is _FLOAT64 and terminal.dtype is _BOOL):
-            return None  # equal dtypes that are not numpy's own objects: the per-decision recheck would always miss
-        tables = controller.verification_tables()
-        if tables.safe_actions is None:
-            return None
-        self._checked = _OneCallArrays(values, nxt, reward, terminal, successors, controller, tables.safe_actions,
-                                       tables.layer_of, type(learner))
-        return self._checked
 
     def verified_safe(self, state: int, proposed: int, t: int) -> bool:
         """isVerifiedSafe of "the proposal at s_t, the learner's greedy action elsewhere" for N steps.
@@ -488,18 +470,3 @@ def _verified(proposed: int) -> dict[str, Any]:
     diag = _VERIFIED.copy()  # a copy beats a literal of nine keys, at every verified step
     diag["chosen"] = proposed
     return diag
-
-
-class _OneCallArrays:
-    """The arrays last checked for the one compiled call, recognised by identity at each decision."""
-
-    __slots__ = ("values", "next_state", "reward", "terminal", "successors", "controller", "safe_actions",
-                 "layer_of", "learner_type", "model")
-
-    def __init__(self, values: np.ndarray, next_state: np.ndarray, reward: np.ndarray, terminal: np.ndarray,
-                 successors: np.ndarray, controller: Any, safe_actions: np.ndarray, layer_of: np.ndarray,
-                 learner_type: type) -> None:
-        self.values, self.next_state, self.reward, self.terminal = values, next_state, reward, terminal
-        self.successors, self.controller, self.learner_type = successors, controller, learner_type
-        self.safe_actions, self.layer_of = safe_actions, layer_of
-        self.model = (next_state, reward, terminal)  # as one_call_decision takes them

@@ -15,7 +15,7 @@ Both make the steps of the separate calls (:func:`shieldgame.window.window_parts
 :func:`~shieldgame.planners.plan_converged`, then ε-greedy) in the same
 order with the same draws, so their decisions are bit-identical to those of
 the step-by-step path and of the reference (:mod:`shieldgame.reference_planning`).
-:func:`warm_up` and :func:`warm_up_one_call` compile the loops when a shield is built.
+:mod:`shieldgame.warm_up` compiles them when a shield is built.
 """
 
 from __future__ import annotations
@@ -27,17 +27,15 @@ import numpy as np
 
 from shieldgame.arenas.base import MAX_COUNT, MAX_HORIZON
 from shieldgame.bitgen import MAX_BOUND, GeneratorHandle, bounded, generator_handle, uniform
-from shieldgame.controller import verified_safe_core
 from shieldgame.kernel_args import kernel_array, model_arrays
 from shieldgame.kernels import first_argmax
-from shieldgame.planners import (
-    Convergence, LocalQ, PlanResult, _convergence, _converged_kernel, _plan_kernel, plan_compiled, plan_converged,
-)
-from shieldgame.window import Window, _controller_tables, _not_an_action, _window_core, window
+from shieldgame.planners import Convergence, LocalQ, PlanResult, _convergence, _converged_kernel, _plan_kernel
+from shieldgame.verified_safe import verified_safe_core
+from shieldgame.window import Window, _controller_tables, _not_an_action, _window_core
 
 __all__ = [
     "PlanningSettings", "PlannedChoice", "plan_and_choose", "OneCallWorkspace", "DecisionOutcome", "one_call_decision",
-    "planned_result", "warm_up", "warm_up_one_call",
+    "planned_result",
 ]
 
 _outcome = tuple.__new__
@@ -251,7 +249,7 @@ def _one_call_kernel(
 ):
     """A whole decision of Algorithm 1 (lines 4-15) in one compiled call, on a learner's Q-table.
 
-    The verified-safe check (:func:`shieldgame.controller.verified_safe_core`
+    The verified-safe check (:func:`shieldgame.verified_safe.verified_safe_core`
     on the controller's a_safe layers ``safe_actions``, (L, S, A), and
     ``layer_of``) and, when it fails, :func:`_decision_kernel`'s planning
     with a_safe of time t: the same steps and draws, so the same decisions,
@@ -467,55 +465,3 @@ def planned_result(
     q_w = work[q_at:q_at + n_local * n_actions].view(np.float64).reshape(n_local, n_actions).copy()
     win = Window(int(work[_STATE]), int(work[_TIME]), horizon, parts[a:b], parts[:a], parts[b:c], parts[c:d], parts[d:])
     return PlanResult(win, LocalQ(win, q_w), outcome.updates, convergence)
-
-
-def warm_up(controller: Any, model: Any, horizon: int, planner: str = "sampler", two_calls: bool = True) -> None:
-    """Compile the loops a planning decision runs, for these arrays' types, on scratch data.
-
-    numba compiles a loop at its first call (about 15 s for all of them on a
-    fresh install, a fraction of a second when its on-disk cache is warm); a
-    shield calls this when it is built, so no decision it times pays for
-    compilation. ``planner`` is the shield's (``"sampler"``: :func:`plan_compiled`,
-    ``"converged"``: :func:`plan_converged`); ``two_calls`` compiles the
-    verified-safe check followed by :func:`plan_and_choose` too (a shield
-    that decides in :func:`one_call_decision` compiles that with :func:`warm_up_one_call`). Nothing of
-    ``controller`` or ``model`` is changed.
-    """
-    domain = np.flatnonzero(controller.allowed_table(0).any(axis=1))
-    if len(domain) == 0:  # nothing is safe: the shield will refuse every start, and never plan
-        return
-    state = int(domain[0])
-    values = np.zeros((controller.n_states, controller.n_actions), dtype=np.float64)
-    controller.is_verified_safe_greedy(values, state, 0, 0, int(horizon))
-    win = window(controller, model, state, 0, int(horizon))
-    # One pair, one draw: enough for the kernel to be compiled (an unobserved pair is skipped).
-    scratch = Window(state, 0, int(horizon), win.reach_n, win.reach_n1, win.local_states,
-                     win.local_states[:1].copy(), np.zeros(1, dtype=np.int64))
-    q_w = np.zeros((len(win.local_states), controller.n_actions), dtype=np.float64)
-    if planner == "converged":
-        plan_converged(q_w, scratch, controller, model, 0.99, 1.0, 1)
-    else:
-        plan_compiled(q_w, scratch, np.zeros(1, dtype=np.int64), controller, model, 0.1, 0.99)
-    if two_calls and controller.n_states * controller.n_actions <= MAX_BOUND:  # check, then plan_and_choose
-        scratch_rng = np.random.default_rng(0)  # its own generator: the shield's draws are not touched
-        settings = PlanningSettings(int(horizon), planner, 1, 0.1, 0.99, 0.0, 1.0, 1)
-        plan_and_choose(values, controller, model, state, 0, settings, scratch_rng, generator_handle(scratch_rng))
-
-
-def warm_up_one_call(controller: Any, model: Any, settings: PlanningSettings, verify_horizon: int) -> None:
-    """Compile :func:`one_call_decision` for these arrays' types, on scratch values and a scratch generator.
-
-    ``controller`` is the exact one (a :class:`~shieldgame.SafetyController`
-    whose ``verification_tables()`` hold a_safe layers); nothing of it or of
-    ``model`` is changed, and no shield's generator is drawn from.
-    """
-    domain = np.flatnonzero(controller.allowed_table(0).any(axis=1))
-    if len(domain) == 0:
-        return
-    arrays = model_arrays(model, controller.n_states, controller.n_actions)
-    scratch = OneCallWorkspace(settings, verify_horizon)
-    scratch.use(np.random.default_rng(0))  # its own generator: the shield's draws are not touched
-    tables = controller.verification_tables()
-    values = np.zeros((controller.n_states, controller.n_actions), dtype=np.float64)
-    one_call_decision(values, controller.model.successors, tables.safe_actions, tables.layer_of, tuple(arrays),
-                      scratch, int(domain[0]), 0, 0)

@@ -20,117 +20,17 @@ from __future__ import annotations
 from collections import OrderedDict
 from typing import Any, Callable, NamedTuple, Union
 
-import numba
 import numpy as np
-from numba import types
-from numba.core.extending import overload
 
 from shieldgame.arenas.base import MAX_HORIZON, STOP, SafetyRelevant, fallback_action_of, time_step
 from shieldgame.arenas.budget import check_fits, check_time_tables
 from shieldgame.arenas.fingerprint import safety_fingerprint
-from shieldgame.kernels import first_argmax, hash_slot
 from shieldgame.model import SafetyModel
 from shieldgame.spec import SafetySpec
+from shieldgame.verified_safe import verified_safe_greedy_kernel
 
 Fallback = Union[int, None, Callable[[int, int, np.ndarray], int]]
 Policy = Union[np.ndarray, Callable[[int], int]]
-
-
-def _permits(table: np.ndarray, layer: int, s: int, a: int) -> bool:
-    """Whether ``a`` is in C_t(s) by one of the controller's tables: ``allowed`` (bool) or a_safe (int)."""
-    raise NotImplementedError("compiled only (numba overload)")
-
-
-@overload(_permits)
-def _permits_compiled(table, layer, s, a):
-    if isinstance(table.dtype, types.Boolean):
-        return lambda table, layer, s, a: table[layer, s, a]
-    return lambda table, layer, s, a: table[layer, s, a] == a  # a_safe(s, a) == a exactly on C_t(s)
-
-
-@numba.njit(cache=True)
-def verified_safe_core(
-    successors: np.ndarray, allowed: np.ndarray, layer_of: np.ndarray, t: int, horizon: int, state: int,
-    proposed: int, values: np.ndarray,
-) -> int:
-    """isVerifiedSafe of "``proposed`` at ``state``, argmax of ``values`` elsewhere": 1 safe, 0 not, -1 outside dom(C_t).
-
-    ``allowed`` holds the distinct layers of C_t, as booleans or as a_safe's
-    tables (an action is allowed where a_safe keeps it), and
-    ``layer_of[min(i, T)]`` the layer of time i; the caller checks the arguments' ranges and that
-    ``values`` covers the (states, actions) of ``successors``. dom(C_t) is
-    the set of states with some allowed action. Each step's frontier is kept
-    as a list of distinct states, deduplicated by one small hash set that is
-    emptied again after the step, so a check holds two steps' states whatever
-    N is (the verdict does not depend on the frontier's order). A horizon
-    outside 0..MAX_HORIZON raises ``ValueError`` (the step count and the time
-    arithmetic stay in range); the steps are counted from 0, so a late ``t``
-    cannot overflow either.
-    """
-    if horizon < 0 or horizon > MAX_HORIZON:
-        raise ValueError("the verified-safe horizon is outside 0..MAX_HORIZON (shieldgame.arenas.base)")
-    if t < 0:
-        raise ValueError("the verified-safe check's time step is negative")
-    n_actions, branching = successors.shape[1], successors.shape[2]
-    last = layer_of.shape[0] - 1
-    first = min(t, last)  # time t + j reads layer_of[min(first + j, last)]: no t + N to overflow
-    layer = layer_of[first]
-    inside = False
-    for c in range(n_actions):
-        if _permits(allowed, layer, state, c):
-            inside = True
-            break
-    if not inside:
-        return -1
-    frontier = np.empty(16, dtype=np.int64)  # this step's distinct states
-    following = np.empty(16, dtype=np.int64)  # the next step's
-    keys = np.full(32, -1, dtype=np.int64)  # the next step's states, as a set
-    frontier[0] = state
-    count = 1
-    for j in range(horizon + 1):
-        layer = layer_of[min(first + j, last)]
-        found = 0
-        for r in range(count):
-            s = frontier[r]
-            a = proposed if s == state else first_argmax(values, s)
-            if not _permits(allowed, layer, s, a):
-                return 0
-            if j == horizon:
-                continue  # the last step's successors are not checked
-            for k in range(branching):
-                s2 = successors[s, a, k]
-                if s2 < 0:
-                    continue
-                slot = hash_slot(keys, s2)
-                if keys[slot] != -1:
-                    continue
-                keys[slot] = s2
-                if found == following.shape[0]:
-                    grown = np.empty(2 * found, dtype=np.int64)
-                    grown[:found] = following
-                    following = grown
-                following[found] = s2
-                found += 1
-                if 2 * found > keys.shape[0]:  # at most half full: short probes
-                    keys = np.full(4 * keys.shape[0], -1, dtype=np.int64)
-                    for q in range(found):
-                        keys[hash_slot(keys, following[q])] = following[q]
-        # Empty the set for the step after: removing the keys in the reverse order of their
-        # insertion undoes each insertion exactly (no probe chain is cut before it is walked).
-        for q in range(found - 1, -1, -1):
-            keys[hash_slot(keys, following[q])] = -1
-        frontier, following = following, frontier
-        count = found
-    return 1
-
-
-@numba.njit(cache=True)
-def _verified_safe_greedy(
-    successors: np.ndarray, allowed: np.ndarray, layer_of: np.ndarray, t: int, horizon: int, state: int,
-    proposed: int, values: np.ndarray,
-) -> int:
-    """:func:`verified_safe_core` as its own compiled entry (the controller's method calls this)."""
-    return verified_safe_core(successors, allowed, layer_of, t, horizon, state, proposed, values)
 
 
 #: How many a_safe tables of a callable fallback (one per time step) are kept.
@@ -464,12 +364,12 @@ class SafetyController:
                 and 0 <= state < self.n_states and 0 <= proposed < self.n_actions and t >= 0 and 0 <= horizon <= MAX_HORIZON
                 and type(values) is np.ndarray and values.dtype == np.float64
                 and values.shape == (self.n_states, self.n_actions) and values.flags.c_contiguous):
-            verdict = _verified_safe_greedy(
+            verdict = verified_safe_greedy_kernel(
                 self.model.successors, self._allowed, self._layer_of, t, horizon, state, proposed, values)
             if verdict >= 0:
                 return verdict == 1
         values = self._greedy_inputs(values, state, proposed, t, horizon)  # raises for what is wrong
-        return _verified_safe_greedy(
+        return verified_safe_greedy_kernel(
             self.model.successors, self._allowed, self._layer_of, int(t), int(horizon), int(state), int(proposed),
             np.ascontiguousarray(values),
         ) == 1

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__: list[str] = []  # internal: imported by name from shieldgame.controller and the planning modules
+__all__: list[str] = []  # internal: imported by name from shieldgame.verified_safe and the planning modules
 
 
 @numba.njit(cache=True)
@@ -33,3 +33,20 @@ def hash_slot(keys: np.ndarray, key: int) -> int:
     while keys[i] != -1 and keys[i] != key:
         i = (i + 1) & mask
     return i
+
+
+@numba.njit(cache=True, inline="always")
+def doubled(values: np.ndarray, count: int) -> np.ndarray:
+    """A buffer twice ``count`` long holding the first ``count`` of ``values``."""
+    grown = np.empty(2 * count, dtype=np.int64)
+    grown[:count] = values[:count]
+    return grown
+
+
+@numba.njit(cache=True, inline="always")
+def rehashed(order: np.ndarray, count: int, size: int) -> np.ndarray:
+    """The hash set of the first ``count`` states of ``order`` in ``size`` slots (a power of two)."""
+    keys = np.full(size, -1, dtype=np.int64)
+    for r in range(count):
+        keys[hash_slot(keys, order[r])] = order[r]
+    return keys

@@ -12,7 +12,7 @@ corrects the choice (line 15). The parts, one idea a module:
   :func:`plan_converged`) and a phase's result (:class:`PlanResult`);
 * :mod:`shieldgame.compiled_decision`: the whole decision in one compiled
   call (:func:`one_call_decision` with its :class:`OneCallWorkspace`,
-  :func:`plan_and_choose`) and the warm-up;
+  :func:`plan_and_choose`), and :mod:`shieldgame.warm_up` that compiles it;
 * :mod:`shieldgame.reference_planning`: the reference, by the book
   (:func:`window_by_masks`, :func:`plan_by_game`), the tests' oracle.
 
@@ -24,12 +24,12 @@ from __future__ import annotations
 
 from shieldgame.compiled_decision import (
     GROW, NOT_FAST, PLANNED, VERIFIED, DecisionOutcome, OneCallWorkspace, PlannedChoice, PlanningSettings,
-    _one_call_kernel as one_call_kernel, one_call_decision, plan_and_choose, planned_result, warm_up,
-    warm_up_one_call,
+    _one_call_kernel as one_call_kernel, one_call_decision, plan_and_choose, planned_result,
 )
 from shieldgame.kernel_args import model_arrays
 from shieldgame.planners import Convergence, LocalQ, PlanResult, convergence_of, plan_compiled, plan_converged
 from shieldgame.reference_planning import pairs_by_mask, plan_by_game, sweep_by_game, window_by_masks
+from shieldgame.warm_up import warm_up, warm_up_one_call
 from shieldgame.window import Window, WindowParts, reach_window, window, window_parts
 
 # The compiled loops (reach_window, one_call_kernel), the status codes (VERIFIED, PLANNED, GROW,

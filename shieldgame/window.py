@@ -23,7 +23,7 @@ import numpy as np
 
 from shieldgame.arenas.base import MAX_HORIZON, integer
 from shieldgame.kernel_args import kernel_array, model_arrays
-from shieldgame.kernels import hash_slot
+from shieldgame.kernels import doubled, hash_slot, rehashed
 
 __all__ = ["Window", "WindowParts", "window", "window_parts"]  # reach_window: the compiled search, internal
 
@@ -70,30 +70,13 @@ def reach_window(successors: np.ndarray, state: int, horizon: int) -> tuple[np.n
                     continue
                 keys[i] = s2
                 if count == order.shape[0]:
-                    order, dist = _doubled(order, count), _doubled(dist, count)
+                    order, dist = doubled(order, count), doubled(dist, count)
                 order[count] = s2
                 dist[count] = d + 1
                 count += 1
                 if 2 * count > keys.shape[0]:  # keep it at most half full: short probes
-                    keys = _rehashed(order, count, 2 * keys.shape[0])
+                    keys = rehashed(order, count, 2 * keys.shape[0])
     return _sorted_by_state(order, dist, count)
-
-
-@numba.njit(cache=True, inline="always")
-def _doubled(values: np.ndarray, count: int) -> np.ndarray:
-    """A buffer twice ``count`` long holding the first ``count`` of ``values``."""
-    grown = np.empty(2 * count, dtype=np.int64)
-    grown[:count] = values[:count]
-    return grown
-
-
-@numba.njit(cache=True, inline="always")
-def _rehashed(order: np.ndarray, count: int, size: int) -> np.ndarray:
-    """The hash set of the first ``count`` states of ``order`` in ``size`` slots (a power of two)."""
-    keys = np.full(size, -1, dtype=np.int64)
-    for r in range(count):
-        keys[hash_slot(keys, order[r])] = order[r]
-    return keys
 
 
 @numba.njit(cache=True, inline="always")
