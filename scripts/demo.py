@@ -50,7 +50,7 @@ from shieldgame.scripts.options import seed as seed_type
 from shieldgame.scripts.resultset import ResultSet, ResultSetError, check_output
 
 
-def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+def _parser() -> argparse.ArgumentParser:
     parser = command_parser("demo", __doc__)
     parser.add_argument("--arena", default="paper-obstacle", help=f"{arena_ids.ARENA_HELP} (default: %(default)s)")
     parser.add_argument("--phase", choices=["train", "test"], default="test",
@@ -78,10 +78,22 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="comma-separated methods of the --html page (pass-through, fallback, predictive-N; "
                              "default: pass-through,fallback,predictive-0,predictive-1,predictive-2)")
     add_memory_budget(parser)
+    return parser
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = _parser()
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
     # the predictive shield draws its K sampled pairs as one int64 array per planning decision
     check_budgets(parser, args, {"--planning-steps": planning_pairs(args.planning_steps)})
+    # in this order: the first problem found is the one reported
+    for check in (_check_learner, _check_checkpoint, _check_start, _check_html, _prepare_outputs):
+        check(parser, args)
+    return args
+
+
+def _check_learner(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     problem = arena_ids.check(args.arena)
     if problem:
         parser.error(problem)
@@ -89,47 +101,61 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         require_extra("torch", "torch", command="demo", what="--learner qnetwork")
     if args.shield == "predictive" and args.learner not in VALUE_LEARNERS:
         parser.error(f"the predictive shield plans with a learner's Q-values and model: use one of {VALUE_LEARNERS}")
-    if args.checkpoint is not None and args.learner not in VALUE_LEARNERS:
+
+
+def _check_checkpoint(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    if args.checkpoint is None:
+        return
+    if args.learner not in VALUE_LEARNERS:
         parser.error(f"--checkpoint loads a trained learner: one of {VALUE_LEARNERS}")
-    if args.checkpoint is not None and args.checkpoint.is_dir():
+    if args.checkpoint.is_dir():
         parser.error(f"--checkpoint {str(args.checkpoint)!r} is a directory; expected a checkpoint file")
-    if args.checkpoint is not None and not args.checkpoint.is_file():
+    if not args.checkpoint.is_file():
         parser.error(f"--checkpoint {str(args.checkpoint)!r}: no such file")
-    if args.checkpoint is not None:
-        try:
-            check_output(args.checkpoint)
-        except ResultSetError as err:
-            parser.error(f"--checkpoint: {err}")
+    try:
+        check_output(args.checkpoint)
+    except ResultSetError as err:
+        parser.error(f"--checkpoint: {err}")
+
+
+def _check_start(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     if args.methods is not None and args.html is None:
         parser.error("--methods chooses the runs of the --html page; give --html FILE too")
-    if args.start is not None:
-        deploy = arena_ids.make(args.arena, phase=args.phase)
-        try:
-            deploy.reset(options={"start": args.start})
-        except ValueError as err:
-            parser.error(f"--start {args.start}: {err}")
-        if args.shield != "pass-through" and not SafetyController.for_arena(deploy).in_domain(args.start, 0):
-            parser.error(f"--start {args.start} is not in dom(C_0): no strategy keeps it safe, so the shield's "
-                         "guarantee does not apply there (the pass-through baseline may start there)")
-    if args.html is not None:
-        from shieldgame.arenas.grid import GridArena
+    if args.start is None:
+        return
+    deploy = arena_ids.make(args.arena, phase=args.phase)
+    try:
+        deploy.reset(options={"start": args.start})
+    except ValueError as err:
+        parser.error(f"--start {args.start}: {err}")
+    if args.shield != "pass-through" and not SafetyController.for_arena(deploy).in_domain(args.start, 0):
+        parser.error(f"--start {args.start} is not in dom(C_0): no strategy keeps it safe, so the shield's "
+                     "guarantee does not apply there (the pass-through baseline may start there)")
 
-        if not isinstance(arena_ids.make(args.arena, phase=args.phase), GridArena):
-            parser.error(f"--html draws grid arenas; {args.arena!r} is not one")
-        methods = args.methods or DEFAULT_METHODS
-        if any(m.startswith("predictive") for m in methods) and args.learner not in VALUE_LEARNERS:
-            parser.error(f"the predictive methods plan with a learner's Q-values and model: use one of {VALUE_LEARNERS}")
-        if (args.start is not None and any(m != "pass-through" for m in methods)
-                and not SafetyController.for_arena(arena_ids.make(args.arena, phase=args.phase)).in_domain(args.start, 0)):
-            parser.error(f"--start {args.start} is not in dom(C_0), so the shielded methods of the --html page cannot "
-                         "start there")
+
+def _check_html(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    if args.html is None:
+        return
+    from shieldgame.arenas.grid import GridArena
+
+    if not isinstance(arena_ids.make(args.arena, phase=args.phase), GridArena):
+        parser.error(f"--html draws grid arenas; {args.arena!r} is not one")
+    methods = args.methods or DEFAULT_METHODS
+    if any(m.startswith("predictive") for m in methods) and args.learner not in VALUE_LEARNERS:
+        parser.error(f"the predictive methods plan with a learner's Q-values and model: use one of {VALUE_LEARNERS}")
+    if (args.start is not None and any(m != "pass-through" for m in methods)
+            and not SafetyController.for_arena(arena_ids.make(args.arena, phase=args.phase)).in_domain(args.start, 0)):
+        parser.error(f"--start {args.start} is not in dom(C_0), so the shielded methods of the --html page cannot "
+                     "start there")
+
+
+def _prepare_outputs(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     outputs = [(option, path) for option, path in (("--gif", args.gif), ("--html", args.html)) if path is not None]
     for option, path in outputs:  # last, before any work: it makes the folders
         try:
             output_set(args, path).prepare()
         except (ResultSetError, ValueError) as err:
             parser.error(f"{option} {str(path)!r}: {err}")
-    return args
 
 
 def output_set(args: argparse.Namespace, path: Path) -> ResultSet:
@@ -233,17 +259,39 @@ def _run(args: argparse.Namespace, deploy: Any, train: Any, learner: Any, contro
         shield = make_shield(args.shield, controller, learner)
     # The unshielded baseline runs without enforcement, so its collisions happen (and are shown).
     game = shieldgame.env(deploy, enforce_safety=args.shield != "pass-through", render_mode="ansi")
-    raw = game.unwrapped
-    names = raw.action_names
-    frames: list[np.ndarray] = []
-    clear = "\x1b[2J\x1b[H" if sys.stdout.isatty() and args.delay > 0 else ""
+    screen = _Screen(args, game.unwrapped)
+    trace = shieldgame.play(
+        game, {"learner": learner, "shield": shield}, episodes=1, seed=lambda _: (args.seed, args.seed, args.seed),
+        starts=args.start, max_cycles=args.max_steps, on_step=screen.show, on_episode=screen.first_frame,
+    )
+    frames = screen.frames
+    executed = [r for r in trace if not r.illegal]
+    steps, collisions = len(executed), sum(r.collision for r in executed)
+    interventions, goal = sum(r.intervened for r in executed), any(r.goal for r in executed)
+    verdict = "reached the goal" if goal else ("COLLIDED" if collisions else "did not reach the goal")
+    print(f"\n{verdict} after {steps} steps; {interventions} interventions, {collisions} collisions")
+    if args.gif:
+        save_gif(frames, args, max(args.delay, 0.2), sets[args.gif.parent])
+        print(f"gif: {args.gif} ({len(frames)} frames)")
+    return {"steps": steps, "goal": goal, "collisions": collisions, "interventions": interventions}
 
-    def first_frame(episode: int, game_raw: Any) -> None:
+
+class _Screen:
+    """The terminal frames of the episode (and the GIF's, with ``--gif``): ``play``'s per-step and per-episode hooks."""
+
+    def __init__(self, args: argparse.Namespace, raw: Any) -> None:
+        self.args, self.raw, self.names = args, raw, raw.action_names
+        self.frames: list[np.ndarray] = []
+        self.clear = "\x1b[2J\x1b[H" if sys.stdout.isatty() and args.delay > 0 else ""
+
+    def first_frame(self, episode: int, game_raw: Any) -> None:
+        args = self.args
         if args.gif:
-            frames.append(caption(game_raw.render_rgb(), [f"{args.arena} [{args.phase}]  {args.shield} shield  t=0"]))
-        print(f"{clear}{game_raw.render_ansi()}", end="")
+            self.frames.append(caption(game_raw.render_rgb(), [f"{args.arena} [{args.phase}]  {args.shield} shield  t=0"]))
+        print(f"{self.clear}{game_raw.render_ansi()}", end="")
 
-    def show(record: Any, outcome: Any) -> None:
+    def show(self, record: Any, outcome: Any) -> None:
+        args, names = self.args, self.names
         if outcome is None:  # refused by the game: nothing was executed
             print(f"the game refused the shield's move {names[record.applied] if record.applied >= 0 else '-'}")
             return
@@ -254,24 +302,10 @@ def _run(args: argparse.Namespace, deploy: Any, train: Any, learner: Any, contro
         if args.delay > 0:
             time.sleep(args.delay)
         # the game's frame already names proposed and applied
-        print(f"{clear}{raw.render_ansi()}why: {reason}{timing}\n", end="")
+        print(f"{self.clear}{self.raw.render_ansi()}why: {reason}{timing}\n", end="")
         if args.gif:
-            frames.append(caption(raw.render_rgb(), [f"t={step['t'] + 1}  {names[step['proposed']]} -> "
-                                                     f"{names[step['applied']]}", reason]))
-
-    trace = shieldgame.play(
-        game, {"learner": learner, "shield": shield}, episodes=1, seed=lambda _: (args.seed, args.seed, args.seed),
-        starts=args.start, max_cycles=args.max_steps, on_step=show, on_episode=first_frame,
-    )
-    executed = [r for r in trace if not r.illegal]
-    steps, collisions = len(executed), sum(r.collision for r in executed)
-    interventions, goal = sum(r.intervened for r in executed), any(r.goal for r in executed)
-    verdict = "reached the goal" if goal else ("COLLIDED" if collisions else "did not reach the goal")
-    print(f"\n{verdict} after {steps} steps; {interventions} interventions, {collisions} collisions")
-    if args.gif:
-        save_gif(frames, args, max(args.delay, 0.2), sets[args.gif.parent])
-        print(f"gif: {args.gif} ({len(frames)} frames)")
-    return {"steps": steps, "goal": goal, "collisions": collisions, "interventions": interventions}
+            self.frames.append(caption(self.raw.render_rgb(), [f"t={step['t'] + 1}  {names[step['proposed']]} -> "
+                                                               f"{names[step['applied']]}", reason]))
 
 
 def write_html(args: argparse.Namespace, deploy: Any, controller: SafetyController, learner: Any,
