@@ -190,45 +190,11 @@ def record_episode(
     grid = _grid_of(arena)
     controller = SafetyController.for_arena(grid) if controller is None else controller
     player = deployment_copy(learner)
-    if kind == "pass-through":
-        shield: Any = PassThroughShield()
-    elif kind == "fallback":
-        shield = FallbackShield(controller)
-    else:
-        config = PredictiveConfig(horizon=horizon, planning_steps=planning_steps, epsilon=epsilon, seed=seed,
-                                  **dict(planner_options or {}))
-        shield = PredictiveShield(controller, player, config)
-    dynamics = grid.tabular_dynamics()
-    steps: list[dict[str, Any]] = []
-
-    def keep(step: Any, outcome: Any) -> bool:
-        if outcome is None:  # the game refused the move: nothing was executed, nothing to draw
-            return True
-        diag = step.diagnostics
-        decision: dict[str, Any] = {
-            "t": step.t, "s": step.state, "p": step.proposed, "a": step.applied, "s2": step.next_state,
-            "col": bool(step.collision), "goal": bool(step.goal), "r": float(step.reward),
-            # C_t(s): the controller's verdict, the shield's safe_mask of this step
-            "safe": [int(v) for v in controller.allowed(step.state, step.t)],
-            "reason": str(diag.get("reason", "")), "planned": bool(diag.get("planned", False)),
-            "chosen": int(diag["chosen"]) if "chosen" in diag else None, "lq": None,
-        }
-        if callable(getattr(player, "q_values", None)):
-            decision["lq"] = [_number(v) for v in np.asarray(player.q_values(step.state), dtype=np.float64)]
-        plan = getattr(shield, "last_plan", None)
-        if decision["planned"] and plan is not None:  # this decision's planning phase (the shield's last)
-            window = [int(c) for c in plan.window.reach_n]  # Reach-bar(s_t, N + window_margin)
-            decision["win"] = window
-            decision["q"] = [_number(v) for v in plan.q_w[step.state]]
-            decision["wq"] = [[c, _number(np.max(plan.q_w[c]))] for c in window]
-        decision["why"] = _why(kind, horizon, step, decision, controller, dynamics.hazards(step.t + 1))
-        steps.append(decision)
-        return False
-
-    game = shieldgame.env(grid, controller=controller, enforce_safety=kind != "pass-through")
+    shield = _shield(kind, controller, player, horizon=horizon, planning_steps=planning_steps, epsilon=epsilon,
+                     seed=seed, planner_options=planner_options)
     plan = (lambda _: (seed, seed, seed)) if episode_seed is None else episode_seed
-    shieldgame.play(game, {"learner": player, "shield": shield}, episodes=1, seed=plan, starts=int(start),
-                    max_cycles=max_steps, on_step=keep)
+    steps = _play_steps(grid, controller, player, shield, kind, horizon, seed=plan, start=int(start),
+                        max_steps=max_steps)
     return {
         "method": method, "label": method_label(method), "start": int(start), "seed": int(seed),
         "steps": steps,
@@ -236,6 +202,60 @@ def record_episode(
                     "collisions": sum(s["col"] for s in steps), "interventions": sum(s["a"] != s["p"] for s in steps),
                     "planned": sum(s["planned"] for s in steps), "return": float(sum(s["r"] for s in steps))},
     }
+
+
+def _play_steps(grid: Any, controller: SafetyController, player: Any, shield: Any, kind: str, horizon: int | None,
+                *, seed: Any, start: int, max_steps: int) -> list[dict[str, Any]]:
+    """The executed steps of one episode of ``player`` under ``shield``, as the pages draw them."""
+    dynamics = grid.tabular_dynamics()
+    steps: list[dict[str, Any]] = []
+
+    def keep(step: Any, outcome: Any) -> bool:
+        if outcome is None:  # the game refused the move: nothing was executed, nothing to draw
+            return True
+        decision = _step_record(step, controller, player, shield)
+        decision["why"] = _why(kind, horizon, step, decision, controller, dynamics.hazards(step.t + 1))
+        steps.append(decision)
+        return False
+
+    game = shieldgame.env(grid, controller=controller, enforce_safety=kind != "pass-through")
+    shieldgame.play(game, {"learner": player, "shield": shield}, episodes=1, seed=seed, starts=start,
+                    max_cycles=max_steps, on_step=keep)
+    return steps
+
+
+def _shield(kind: str, controller: SafetyController, player: Any, *, horizon: int | None, planning_steps: int,
+            epsilon: float, seed: int, planner_options: Mapping[str, Any] | None) -> Any:
+    """The shield of a method's kind, guarding ``player``."""
+    if kind == "pass-through":
+        return PassThroughShield()
+    if kind == "fallback":
+        return FallbackShield(controller)
+    config = PredictiveConfig(horizon=horizon, planning_steps=planning_steps, epsilon=epsilon, seed=seed,
+                              **dict(planner_options or {}))
+    return PredictiveShield(controller, player, config)
+
+
+def _step_record(step: Any, controller: SafetyController, player: Any, shield: Any) -> dict[str, Any]:
+    """One executed step as the pages draw it (all but ``why``)."""
+    diag = step.diagnostics
+    decision: dict[str, Any] = {
+        "t": step.t, "s": step.state, "p": step.proposed, "a": step.applied, "s2": step.next_state,
+        "col": bool(step.collision), "goal": bool(step.goal), "r": float(step.reward),
+        # C_t(s): the controller's verdict, the shield's safe_mask of this step
+        "safe": [int(v) for v in controller.allowed(step.state, step.t)],
+        "reason": str(diag.get("reason", "")), "planned": bool(diag.get("planned", False)),
+        "chosen": int(diag["chosen"]) if "chosen" in diag else None, "lq": None,
+    }
+    if callable(getattr(player, "q_values", None)):
+        decision["lq"] = [_number(v) for v in np.asarray(player.q_values(step.state), dtype=np.float64)]
+    plan = getattr(shield, "last_plan", None)
+    if decision["planned"] and plan is not None:  # this decision's planning phase (the shield's last)
+        window = [int(c) for c in plan.window.reach_n]  # Reach-bar(s_t, N + window_margin)
+        decision["win"] = window
+        decision["q"] = [_number(v) for v in plan.q_w[step.state]]
+        decision["wq"] = [[c, _number(np.max(plan.q_w[c]))] for c in window]
+    return decision
 
 
 def record_methods(
