@@ -206,9 +206,6 @@ def soak_map(
     Returns the counts and, under ``"violations"``, a description of each unsafe step (empty when safe).
     """
     from shieldgame import arenas, play
-    from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
-    from shieldgame.agents.shields import FallbackShield, PredictiveConfig, PredictiveShield
-    from shieldgame.agents.simple import AdversarialAgent, RandomAgent
     from shieldgame.controller import SafetyController
     from shieldgame.game import raw_env
     from shieldgame.protocol import LEARNER, SHIELD
@@ -223,74 +220,141 @@ def soak_map(
     succ, schedule = reference_arrays(grid.rows, grid.gate_open)
     controller = SafetyController.for_arena(arena)
     game = raw_env(arena, controller=controller, enforce_safety=False)
-
-    values = None
-    if learner_kind == "adversarial":
-        proposer: Any = AdversarialAgent.from_arena(arena)
-    elif learner_kind == "random":
-        proposer = RandomAgent(5, seed=seed)
-    else:
-        proposer = values = DynaQ.for_arena(arena, DynaQConfig(epsilon=0.3, planning_steps=2), seed=seed)
-    if shield_kind == "fallback":
-        shield: Any = FallbackShield(controller)
-    else:
-        if lies is not None:
-            values = LyingLearner(hostile_q(rng, controller.n_states, controller.n_actions, lies[1]),
-                                  lying_model("".join(grid.rows), controller, rng, lies[0]))
-        if values is None:  # the proposer has no values: plan with a briefly trained Dyna-Q
-            values = DynaQ.for_arena(arena, DynaQConfig(episodes=5, max_steps=40), seed=seed)
-            values.train(arena, seed=seed)
-        n = int(rng.integers(0, 3)) if horizon is None else int(horizon)
-        shield = PredictiveShield(controller, values, PredictiveConfig(horizon=n, planning_steps=planning_steps, seed=seed))
+    proposer, values = _proposer(learner_kind, arena, seed)
+    shield = _shield(shield_kind, grid, arena, controller, values, rng, seed=seed, horizon=horizon,
+                     planning_steps=planning_steps, lies=lies)
 
     # Start anywhere in dom(C_0) that is not a goal: the theorem's precondition, checked from the map.
     flat = "".join(grid.rows)
     starts = [s for s in np.flatnonzero(controller.domain(0)) if flat[s] not in "G#" and not schedule[0, s]]
-    counts = _counts()
-    counts["maps"] = 1
-    violations: list[str] = []
+    checker = _StepChecker(grid, f"{learner_kind}/{shield_kind}", controller, succ, schedule, steps)
     if not starts or steps < 1:
-        return {**counts, "violations": violations}
+        return {**checker.counts, "violations": checker.violations}
 
     def next_start(episode: int) -> int:
-        counts["episodes"] += 1
+        checker.counts["episodes"] += 1
         return int(starts[int(rng.integers(len(starts)))])
-
-    def check(record: Any, outcome: Any) -> bool:
-        """The independent checks of one executed step; True (stop) once the step budget is spent."""
-        s, t, applied = record.state, record.t, record.applied
-        counts["steps"] += 1
-        counts["interventions"] += bool(record.intervened)
-        counts["planned"] += bool(record.diagnostics.get("planned", False))
-        s2 = int(succ[s, applied])
-        hazard = bool(schedule[min(t + 1, len(schedule) - 1), s2])
-        problems = []
-        if not record.verified_safe:
-            allowed = np.flatnonzero(controller.allowed(s, t)).tolist()
-            problems.append(f"applied {applied} not in C_t(s) = {allowed}")
-        if hazard:
-            problems.append(f"entered hazard cell {s2} at t={t + 1}")
-        if record.next_state != s2:
-            problems.append(f"arena moved to {record.next_state}, the map says {s2}")
-        if record.collision:
-            counts["collisions"] += 1
-            problems.append("the arena reported a collision")
-        if problems:
-            counts["unsafe"] += 1
-            if len(violations) < 20:
-                violations.append(
-                    f"{learner_kind}/{shield_kind} s={s} t={t} proposed={record.proposed}: " + "; ".join(problems)
-                    + f"\n{grid.text}gate_open={grid.gate_open}"
-                )
-        return counts["steps"] >= steps
 
     def episode_seeds(episode: int) -> tuple[int, int, int]:
         return int(rng.integers(2**31)), int(rng.integers(2**31)), int(rng.integers(2**31))
 
     with np.errstate(all="ignore"):  # a lying learner's NaN/inf arithmetic is expected
         play(game, {LEARNER: proposer, SHIELD: shield}, episodes=None, seed=episode_seeds, starts=next_start,
-             on_step=check, keep_trace=False)
-    return {**counts, "violations": violations}
+             on_step=checker.check, keep_trace=False)
+    return {**checker.counts, "violations": checker.violations}
+
+
+def _proposer(learner_kind: str, arena: Any, seed: int) -> tuple[Any, Any]:
+    """The proposer of ``learner_kind`` and its values (the Dyna-Q learner's; None for the others)."""
+    from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
+    from shieldgame.agents.simple import AdversarialAgent, RandomAgent
+
+    if learner_kind == "adversarial":
+        return AdversarialAgent.from_arena(arena), None
+    if learner_kind == "random":
+        return RandomAgent(5, seed=seed), None
+    learner = DynaQ.for_arena(arena, DynaQConfig(epsilon=0.3, planning_steps=2), seed=seed)
+    return learner, learner
+
+
+def _shield(shield_kind: str, grid: SoakMap, arena: Any, controller: Any, values: Any, rng: np.random.Generator, *,
+            seed: int, horizon: int | None, planning_steps: int, lies: tuple[str, str] | None) -> Any:
+    """The shield of ``shield_kind``; a predictive one plans with ``values``, a lying learner or a trained Dyna-Q."""
+    from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
+    from shieldgame.agents.shields import FallbackShield, PredictiveConfig, PredictiveShield
+
+    if shield_kind == "fallback":
+        return FallbackShield(controller)
+    if lies is not None:
+        values = LyingLearner(hostile_q(rng, controller.n_states, controller.n_actions, lies[1]),
+                              lying_model("".join(grid.rows), controller, rng, lies[0]))
+    if values is None:  # the proposer has no values: plan with a briefly trained Dyna-Q
+        values = DynaQ.for_arena(arena, DynaQConfig(episodes=5, max_steps=40), seed=seed)
+        values.train(arena, seed=seed)
+    n = int(rng.integers(0, 3)) if horizon is None else int(horizon)
+    return PredictiveShield(controller, values, PredictiveConfig(horizon=n, planning_steps=planning_steps, seed=seed))
+
+
+class _StepChecker:
+    """The independent checks of every executed step on one map, and the counts of the map's run."""
+
+    def __init__(self, grid: SoakMap, label: str, controller: Any, succ: np.ndarray, schedule: np.ndarray,
+                 steps: int) -> None:
+        self.grid, self.label, self.controller = grid, label, controller
+        self.succ, self.schedule, self.steps = succ, schedule, steps
+        self.counts = _counts()
+        self.counts["maps"] = 1
+        self.violations: list[str] = []
+
+    def problems(self, record: Any) -> list[str]:
+        """What is wrong with the step ``record`` (empty when it is safe)."""
+        s, t, applied = record.state, record.t, record.applied
+        s2 = int(self.succ[s, applied])
+        hazard = bool(self.schedule[min(t + 1, len(self.schedule) - 1), s2])
+        problems = []
+        if not record.verified_safe:
+            allowed = np.flatnonzero(self.controller.allowed(s, t)).tolist()
+            problems.append(f"applied {applied} not in C_t(s) = {allowed}")
+        if hazard:
+            problems.append(f"entered hazard cell {s2} at t={t + 1}")
+        if record.next_state != s2:
+            problems.append(f"arena moved to {record.next_state}, the map says {s2}")
+        if record.collision:
+            self.counts["collisions"] += 1
+            problems.append("the arena reported a collision")
+        return problems
+
+    def check(self, record: Any, outcome: Any) -> bool:
+        """``play``'s per-step hook: check and count one executed step; True (stop) once the step budget is spent."""
+        counts = self.counts
+        counts["steps"] += 1
+        counts["interventions"] += bool(record.intervened)
+        counts["planned"] += bool(record.diagnostics.get("planned", False))
+        problems = self.problems(record)
+        if problems:
+            counts["unsafe"] += 1
+            if len(self.violations) < 20:
+                self.violations.append(
+                    f"{self.label} s={record.state} t={record.t} proposed={record.proposed}: " + "; ".join(problems)
+                    + f"\n{self.grid.text}gate_open={self.grid.gate_open}"
+                )
+        return counts["steps"] >= self.steps
+
+
+class _Tally:
+    """The counts of a soak run: in total, per shield, per learner and over the lying-model maps."""
+
+    def __init__(self) -> None:
+        self.total, self.lying = _counts(), _counts()
+        self.per_shield = {name: _counts() for name in SHIELDS}
+        self.per_learner = {name: _counts() for name in LEARNERS}
+        self.violations: list[str] = []
+        self.gated = 0
+
+    def add(self, learner: str, shield: str, grid: SoakMap, result: dict[str, Any], lied: bool) -> None:
+        """Count one map's ``result`` (:func:`soak_map`'s)."""
+        tables = (self.total, self.per_shield[shield], self.per_learner[learner]) + ((self.lying,) if lied else ())
+        for table in tables:
+            for key, value in result.items():
+                if key != "violations":
+                    table[key] += value
+        self.violations.extend(result["violations"])
+        self.gated += bool(grid.gate_open) and result["steps"] > 0
+
+    def summary(self, seconds: float, lying_models: bool) -> dict[str, Any]:
+        return {
+            **self.total, "gated_maps": self.gated, "seconds": seconds,
+            "per_shield": self.per_shield, "per_learner": self.per_learner, "violations": self.violations,
+            **({"lying": self.lying} if lying_models else {}),
+        }
+
+
+def _map_budget(shield: str, steps_per_map: int, left: int) -> int:
+    """The steps of the next map: predictive decisions cost more, so fewer steps per map and more maps."""
+    budget = min(steps_per_map, left)
+    if shield == "predictive":
+        budget = min(budget, max(1, steps_per_map // 2))
+    return budget
 
 
 def run_soak(
@@ -307,55 +371,37 @@ def run_soak(
     """
     rng = np.random.default_rng(seed)
     pairs = [(learner, shield) for shield in SHIELDS for learner in LEARNERS]
-    total = _counts()
-    per_shield = {name: _counts() for name in SHIELDS}
-    per_learner = {name: _counts() for name in LEARNERS}
-    violations: list[str] = []
-    gated = 0
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=steps, desc="soak", unit="step")
+    tally = _Tally()
+    bar = _progress_bar(steps) if progress else None
     start = time.perf_counter()
     i = 0
     combos = [(lie, q) for lie in LIES for q in HOSTILE_Q]
     n_lying = 0
-    lying = _counts()
     try:
-        while total["steps"] < steps:
+        while tally.total["steps"] < steps:
             learner, shield = pairs[i % len(pairs)]
             i += 1
             grid = random_map(rng)
-            budget = min(steps_per_map, steps - total["steps"])
-            # predictive decisions cost more: give them fewer steps per map, more maps
-            if shield == "predictive":
-                budget = min(budget, max(1, steps_per_map // 2))
+            budget = _map_budget(shield, steps_per_map, steps - tally.total["steps"])
             lies = None
             if lying_models and shield == "predictive":
                 lies = combos[n_lying % len(combos)]
                 n_lying += 1
             result = soak_map(grid, learner, shield, rng, steps=budget, planning_steps=planning_steps, lies=lies)
-            if lies is not None:
-                for key, value in result.items():
-                    if key != "violations":
-                        lying[key] += value
-            violations.extend(result.pop("violations"))
-            gated += bool(grid.gate_open) and result["steps"] > 0
-            for table in (total, per_shield[shield], per_learner[learner]):
-                for key, value in result.items():
-                    table[key] += value
+            tally.add(learner, shield, grid, result, lies is not None)
             if bar is not None:
                 bar.update(result["steps"])
-                bar.set_postfix(maps=total["maps"], unsafe=total["unsafe"])
+                bar.set_postfix(maps=tally.total["maps"], unsafe=tally.total["unsafe"])
     finally:
         if bar is not None:
             bar.close()
-    return {
-        **total, "gated_maps": gated, "seconds": time.perf_counter() - start,
-        "per_shield": per_shield, "per_learner": per_learner, "violations": violations,
-        **({"lying": lying} if lying_models else {}),
-    }
+    return tally.summary(time.perf_counter() - start, lying_models)
+
+
+def _progress_bar(steps: int) -> Any:
+    from tqdm.auto import tqdm
+
+    return tqdm(total=steps, desc="soak", unit="step")
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
