@@ -42,17 +42,12 @@ def cluster_estimate(run_seconds: list[float], overhead: float, batch: int, cpus
     return startup + max(loads)
 
 
-def measure(quick: bool) -> dict[str, Any]:
+def _reproduce_times(settings: Any, jobs: int, repeats: int) -> tuple[float, float]:
+    """Median seconds of the quick reproduction through its own loops and through the grid."""
     from shieldgame.scripts import reproduce_runs as rr
-    from shieldgame.scripts.reproduce_grid import collect_grid, table2_grid
+    from shieldgame.scripts.reproduce_grid import collect_grid
     from shieldgame.scripts.reproduce_report import table
-    from shieldgame.scripts.sweep import run_grid
 
-    seeds, qseeds = (4, 1) if quick else (rr.QUICK_SEEDS, rr.QUICK_QNETWORK_SEEDS)
-    settings = rr.Settings(seeds=tuple(range(seeds)), qnetwork_seeds=tuple(range(qseeds)))
-    repeats = 1 if quick else 3
-    jobs = 2
-    rr.warm_up()
     old_times, new_times = [], []
     for _ in range(repeats):  # alternating, so a change of load hits both paths alike
         tic = time.perf_counter()
@@ -61,11 +56,15 @@ def measure(quick: bool) -> dict[str, Any]:
         tic = time.perf_counter()
         table(settings, collect_grid(settings, jobs, False))
         new_times.append(time.perf_counter() - tic)
-    old, new = statistics.median(old_times), statistics.median(new_times)
+    return statistics.median(old_times), statistics.median(new_times)
 
+
+def _ray_times(grid: Any, jobs: int, repeats: int) -> dict[str, Any]:
+    """Median seconds of the grid on the local pool, on a fresh local Ray (start-up apart) and its run statistics."""
     import ray
 
-    grid = table2_grid(settings)
+    from shieldgame.scripts.sweep import run_grid
+
     local_times, ray_times, warm_times, startups = [], [], [], []
     stats: dict[str, Any] = {}
     run_seconds: list[float] = []
@@ -85,7 +84,23 @@ def measure(quick: bool) -> dict[str, Any]:
             ray.shutdown()
         ray_times.append(startups[-1] + warm_times[-1])
     local, cold, warm = (statistics.median(x) for x in (local_times, ray_times, warm_times))
-    startup = statistics.median(startups)
+    return {"local": local, "cold": cold, "warm": warm, "startup": statistics.median(startups), "stats": stats,
+            "run_seconds": run_seconds}
+
+
+def measure(quick: bool) -> dict[str, Any]:
+    from shieldgame.scripts import reproduce_runs as rr
+    from shieldgame.scripts.reproduce_grid import table2_grid
+
+    seeds, qseeds = (4, 1) if quick else (rr.QUICK_SEEDS, rr.QUICK_QNETWORK_SEEDS)
+    settings = rr.Settings(seeds=tuple(range(seeds)), qnetwork_seeds=tuple(range(qseeds)))
+    repeats = 1 if quick else 3
+    jobs = 2
+    rr.warm_up()
+    old, new = _reproduce_times(settings, jobs, repeats)
+    timed = _ray_times(table2_grid(settings), jobs, repeats)
+    local, cold, warm, startup = timed["local"], timed["cold"], timed["warm"], timed["startup"]
+    stats, run_seconds = timed["stats"], timed["run_seconds"]
     overhead = max(0.0, (warm * stats["cpus"] - sum(run_seconds)) / stats["tasks"])
     estimates = {str(c): round(cluster_estimate(sorted(run_seconds, reverse=True), overhead, stats["batch"], c,
                                                 startup), 2) for c in (2, 8, 32, 128)}
