@@ -174,29 +174,14 @@ def experiment(episodes: int, eval_episodes: int, seeds: int, out: Path, jobs: i
     }
     keys = [(m, learner, v) for m in MAPS for learner in LEARNERS for v in variants(m)]
     tasks = [(m, learner, v, episodes, eval_episodes, seed) for m, learner, v in keys for seed in range(seeds)]
-    if jobs > 1:
-        from shieldgame.scripts.reproduce_runs import _start_method
-        from shieldgame.scripts.workers import worker_pool
-
-        with worker_pool(jobs, _start_method()) as pool:  # the workers die with this process
-            done = list(pool.map(_run_task, tasks))
-    else:
-        done = [_run_task(task) for task in tasks]
+    done = _run_tasks(tasks, jobs)
     for i, (m, learner, v) in enumerate(keys):
         per_seed = done[i * seeds:(i + 1) * seeds]
         key = f"{m}/{learner}/{v}"
         results["runs"][key] = per_seed
-        print(f"frozenlake {key:34s} " + (
-            "refused (no safe start)" if per_seed[0]["refused"] else
-            f"hazards {[r['train_hazards'] for r in per_seed]}  greedy goal rate "
-            f"{np.mean([r['greedy_goal_rate'] for r in per_seed]):.2f}  interventions "
-            f"{[r['train_interventions'] for r in per_seed]}  {np.mean([r['seconds'] for r in per_seed]):.1f} s"))
+        print(f"frozenlake {key:34s} " + _run_line(per_seed))
     for m in MAPS:
-        arena = lake(m)
-        results["states_meeting_delta"][m] = {
-            f"H={h}": {f"delta={d}": int((~ProbabilisticController.for_arena(arena, delta=d, horizon=h).unmet_states(0)).sum())
-                       for d in DELTAS} for h in (1, 5, 10, 20, 100)}
-        results["states_meeting_delta"][m]["states"] = arena.n_states
+        results["states_meeting_delta"][m] = _states_meeting_delta(lake(m))
         for d in (0.9, 0.99):
             results["learned_model"][f"{m}/delta={d}"] = learned_model_study(m, d, seed=0)
     from shieldgame.scripts.reproduce_figures import figure_bytes
@@ -210,6 +195,35 @@ def experiment(episodes: int, eval_episodes: int, seeds: int, out: Path, jobs: i
         manifest = results_set.commit()
     print(f"frozenlake: wrote {', '.join(str(p) for p in results_set.paths)} and {manifest}")
     return results
+
+
+def _run_tasks(tasks: list[tuple[str, str, str, int, int, int]], jobs: int) -> list[dict[str, Any]]:
+    """The runs of ``tasks``, in their order, in ``jobs`` processes (or this one)."""
+    if jobs <= 1:
+        return [_run_task(task) for task in tasks]
+    from shieldgame.scripts.reproduce_runs import _start_method
+    from shieldgame.scripts.workers import worker_pool
+
+    with worker_pool(jobs, _start_method()) as pool:  # the workers die with this process
+        return list(pool.map(_run_task, tasks))
+
+
+def _run_line(per_seed: list[dict[str, Any]]) -> str:
+    """One (map, learner, shield)'s runs on one line: hazards, greedy goal rate, interventions, seconds."""
+    if per_seed[0]["refused"]:
+        return "refused (no safe start)"
+    return (f"hazards {[r['train_hazards'] for r in per_seed]}  greedy goal rate "
+            f"{np.mean([r['greedy_goal_rate'] for r in per_seed]):.2f}  interventions "
+            f"{[r['train_interventions'] for r in per_seed]}  {np.mean([r['seconds'] for r in per_seed]):.1f} s")
+
+
+def _states_meeting_delta(arena: Any) -> dict[str, Any]:
+    """By H and δ, the states where some action meets δ under the true P; and the number of states."""
+    table: dict[str, Any] = {
+        f"H={h}": {f"delta={d}": int((~ProbabilisticController.for_arena(arena, delta=d, horizon=h).unmet_states(0)).sum())
+                   for d in DELTAS} for h in (1, 5, 10, 20, 100)}
+    table["states"] = arena.n_states
+    return table
 
 
 def _mean(rows: list[dict[str, Any]], key: str) -> float:

@@ -30,11 +30,13 @@ Writes (``--out results/worlds`` for the committed set) ``runs/worlds/cliff.json
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import sys
 import time
 from dataclasses import dataclass, field, replace
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -286,6 +288,8 @@ def cliff_figure(results: dict[str, Any]) -> Any:
 # ---------------------------------------------------------------------------
 MINIGRID_TRAIN = "MiniGrid-DistShift2-v0"
 MINIGRID_TRAIN_CONFIG = dict(alpha=0.1, gamma=0.99, epsilon=0.5, planning_steps=10)  # the paper's Table I
+#: The deployment worlds, the training world first, as the reference.
+MINIGRID_WORLDS = ("DistShift2", "DistShift1", "LavaGapS7")
 
 
 def _minigrid_arena(env_id: str, layout_seed: int = 0, render: bool = False) -> Any:
@@ -364,48 +368,79 @@ def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int
     print(f"minigrid: Dyna-Q trained {episodes} episodes on {MINIGRID_TRAIN} and deployed under {len(kinds)} shields, "
           f"{seeds} seed{'' if seeds == 1 else 's'}", flush=True)
     bar = _bar(seeds * episodes, "minigrid training", progress)
-    names = ("DistShift2", "DistShift1", "LavaGapS7")  # the training world first, as the reference
-    rows: dict[str, dict[str, list[Episode]]] = {k: {w: [] for w in names} for k in kinds}
-    optimal: dict[str, list[int]] = {w: [] for w in names}
+    rows: dict[str, dict[str, list[Episode]]] = {k: {w: [] for w in MINIGRID_WORLDS} for k in kinds}
+    optimal: dict[str, list[int]] = {w: [] for w in MINIGRID_WORLDS}
     train_deaths, train_seconds = [], []
     source = _minigrid_arena(MINIGRID_TRAIN)
-    gif_done, gif_seed, gif = False, None, None
+    gif_seed, gif = None, None
     for seed in range(seeds):
         start = time.perf_counter()
         learner, deaths = train_minigrid(seed, episodes, bar)
         train_seconds.append(time.perf_counter() - start)
         train_deaths.append(deaths)
-        worlds = [("DistShift2", _minigrid_arena(MINIGRID_TRAIN), None),
-                  ("DistShift1", _minigrid_arena("MiniGrid-DistShift1-v0"), None)]
-        worlds += [("LavaGapS7", _minigrid_arena("MiniGrid-LavaGapS7-v0", layout_seed=k), k) for k in range(layouts)]
-        for world, arena, _ in worlds:
-            s0, _ = arena.reset()
-            opt = optimal_steps(arena, s0, max_steps=500)
+        for world, arena, opt in _minigrid_worlds(layouts):
             optimal[world].append(opt)
             for kind in kinds:
-                if world.startswith("DistShift"):
-                    player = deployment_copy(learner)  # same state numbering: Q and model carry over
-                else:
-                    player = carry_over(learner, source, arena)
-                n = int(kind.rsplit("N", 1)[1]) if kind.startswith("predictive") else 1
-                pcfg = PredictiveConfig(horizon=n, planning_steps=planning_k, seed=seed, planner=planner)
-                ep = deploy(player, arena, "predictive" if kind.startswith("predictive") else kind, pcfg)
-                ep.start = opt  # keep the optimum beside the episode
-                rows[kind][world].append(ep)
+                rows[kind][world].append(_deploy_minigrid(learner, source, world, arena, kind, opt, seed=seed,
+                                                          planning_k=planning_k, planner=planner))
         _say(bar, f"minigrid seed {seed}: trained {episodes} episodes in {train_seconds[-1]:.1f} s, "
                   f"{deaths} lava deaths while training (unshielded)")
-        if not gif_done:
+        if gif_seed is None:
             # The GIF shows the first seed whose run reaches the goal (the table counts every seed);
             # if none does, the last seed's run.
             arena = _minigrid_arena("MiniGrid-DistShift1-v0", render=True)
             pcfg = PredictiveConfig(horizon=horizons[-1], planning_steps=planning_k, seed=seed, planner=planner)
             ep = deploy(deployment_copy(learner), arena, "predictive", pcfg, record=True)
             if ep.goal or seed == seeds - 1:
-                gif = gif_writer(ep.frames, seconds_per_frame=0.3)
-                gif_seed = seed
-                gif_done = True
+                gif, gif_seed = gif_writer(ep.frames, seconds_per_frame=0.3), seed
 
     bar.close()
+    results = {
+        "config": {"train": MINIGRID_TRAIN, "train_episodes": episodes, "seeds": seeds, "lavagap_layouts": layouts,
+                   "dyna_q": MINIGRID_TRAIN_CONFIG, "predictive_K": planning_k, "planner": planner, "horizons": list(horizons),
+                   "gif_seed": gif_seed},
+        "train_lava_deaths_per_seed": train_deaths, "train_seconds_per_seed": train_seconds,
+        "optimal_steps": optimal, "table": _minigrid_table(rows, kinds),
+    }
+    with results_set:
+        results_set.add("minigrid.json", json.dumps(results, indent=1).encode())
+        results_set.add("minigrid.md", minigrid_markdown(results, kinds).encode())
+        if gif is not None:
+            results_set.add("minigrid-distshift1-predictive.gif", gif, optional=True)
+        print(minigrid_markdown(results, kinds))
+        _commit(results_set, "minigrid")
+    return results
+
+
+def _minigrid_worlds(layouts: int) -> Iterator[tuple[str, Any, int]]:
+    """(world, arena, optimal steps from its start) of every deployment: both DistShifts, ``layouts`` LavaGaps.
+
+    The arenas are made first; each is reset when its turn comes (after the deployments in the one before).
+    """
+    worlds = [("DistShift2", _minigrid_arena(MINIGRID_TRAIN)),
+              ("DistShift1", _minigrid_arena("MiniGrid-DistShift1-v0"))]
+    worlds += [("LavaGapS7", _minigrid_arena("MiniGrid-LavaGapS7-v0", layout_seed=k)) for k in range(layouts)]
+    for world, arena in worlds:
+        s0, _ = arena.reset()
+        yield world, arena, optimal_steps(arena, s0, max_steps=500)
+
+
+def _deploy_minigrid(learner: DynaQ, source: Any, world: str, arena: Any, kind: str, opt: int, *, seed: int,
+                     planning_k: int, planner: str) -> Episode:
+    """One greedy deployment of ``learner`` (trained in ``source``) in ``arena`` under the shield ``kind``."""
+    if world.startswith("DistShift"):
+        player = deployment_copy(learner)  # same state numbering: Q and model carry over
+    else:
+        player = carry_over(learner, source, arena)
+    n = int(kind.rsplit("N", 1)[1]) if kind.startswith("predictive") else 1
+    pcfg = PredictiveConfig(horizon=n, planning_steps=planning_k, seed=seed, planner=planner)
+    ep = deploy(player, arena, "predictive" if kind.startswith("predictive") else kind, pcfg)
+    ep.start = opt  # keep the optimum beside the episode
+    return ep
+
+
+def _minigrid_table(rows: dict[str, dict[str, list[Episode]]], kinds: list[str]) -> dict[str, Any]:
+    """The results table: one row per shield and world."""
     table: dict[str, Any] = {}
     for kind in kinds:
         for world, eps in rows[kind].items():
@@ -417,21 +452,7 @@ def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int
                 "mean_steps": float(np.mean([e.steps for e in eps])),
                 "interventions": int(sum(e.interventions for e in eps)),
             }
-    results = {
-        "config": {"train": MINIGRID_TRAIN, "train_episodes": episodes, "seeds": seeds, "lavagap_layouts": layouts,
-                   "dyna_q": MINIGRID_TRAIN_CONFIG, "predictive_K": planning_k, "planner": planner, "horizons": list(horizons),
-                   "gif_seed": gif_seed},
-        "train_lava_deaths_per_seed": train_deaths, "train_seconds_per_seed": train_seconds,
-        "optimal_steps": optimal, "table": table,
-    }
-    with results_set:
-        results_set.add("minigrid.json", json.dumps(results, indent=1).encode())
-        results_set.add("minigrid.md", minigrid_markdown(results, kinds).encode())
-        if gif is not None:
-            results_set.add("minigrid-distshift1-predictive.gif", gif, optional=True)
-        print(minigrid_markdown(results, kinds))
-        _commit(results_set, "minigrid")
-    return results
+    return table
 
 
 def minigrid_markdown(results: dict[str, Any], kinds: list[str]) -> str:
@@ -458,7 +479,7 @@ def minigrid_markdown(results: dict[str, Any], kinds: list[str]) -> str:
 
 
 # ---------------------------------------------------------------------------
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     parser = command_parser("worlds", __doc__)
     parser.add_argument("--quick", action="store_true", help="one seed, fewer episodes (about a minute)")
     parser.add_argument("--only", choices=("cliff", "minigrid", "frozenlake"), help="run one experiment")
@@ -470,6 +491,28 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--planner", choices=("sampler", "converged"), default="sampler",
                         help="the predictive shield's planner (default: sampler, the paper's K random backups); "
                              "converged writes under <out>/converged by default")
+    return parser
+
+
+def _result_sets(parser: argparse.ArgumentParser, args: argparse.Namespace, argv: list[str]) -> dict[str, ResultSet]:
+    """Every chosen experiment's result set, prepared (checked before any work; an argparse error otherwise)."""
+    from shieldgame.scripts.frozenlake import FILES as FROZENLAKE_FILES
+
+    command = " ".join(["shieldgame worlds", *argv])
+    options = {k: v for k, v in vars(args).items()}
+    planned = {"cliff": CLIFF_FILES, "frozenlake": FROZENLAKE_FILES, "minigrid": MINIGRID_FILES}
+    sets = {}
+    try:
+        for name, files in planned.items():
+            if args.only in (None, name):
+                sets[name] = experiment_set(args.out, name, files, command=command, options=options)
+    except (ResultSetError, ValueError) as err:
+        parser.error(f"--out {str(args.out)!r}: {err}")
+    return sets
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
     args = parser.parse_args(argv)
     argv = list(sys.argv[1:] if argv is None else argv)
     check_budgets(parser, args, {})
@@ -480,18 +523,7 @@ def main(argv: list[str] | None = None) -> int:
             import minigrid  # noqa: F401
         except ImportError:
             parser.error("the MiniGrid experiment needs the minigrid extra: pip install 'shieldgame[minigrid]' (or --only cliff)")
-    from shieldgame.scripts.frozenlake import FILES as FROZENLAKE_FILES
-
-    command = " ".join(["shieldgame worlds", *argv])
-    options = {k: v for k, v in vars(args).items()}
-    planned = {"cliff": CLIFF_FILES, "frozenlake": FROZENLAKE_FILES, "minigrid": MINIGRID_FILES}
-    sets = {}
-    try:  # every experiment's files, checked before any work
-        for name, files in planned.items():
-            if args.only in (None, name):
-                sets[name] = experiment_set(args.out, name, files, command=command, options=options)
-    except (ResultSetError, ValueError) as err:
-        parser.error(f"--out {str(args.out)!r}: {err}")
+    sets = _result_sets(parser, args, argv)
     seeds = args.seeds or (1 if args.quick else 3)
     if args.only in (None, "cliff"):
         # K = 300 while training: an applied-only learner keeps proposing the cliff, so
