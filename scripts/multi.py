@@ -123,27 +123,12 @@ def train_alone(world: Any, seed: int) -> list[Any]:
 def _episode(world: Any, method: str, learners: list[Any], controllers: dict[str, Any], k: int, horizon: int,
              seed: int, planner: str = PLANNERS[0]) -> dict[str, Any]:
     """One deployment of copies of ``learners`` under ``method``: the episode's figures and joint path."""
-    from shieldgame.agents import PredictiveConfig
-    from shieldgame.agents.multi_shields import fallback_shields, predictive_shields
-    from shieldgame.agents.shields import PassThroughShield
-    from shieldgame.multi_game import raw_multi_env
-    from shieldgame.seats import learner_seats, shield_seats
     from shieldgame.multi_play import play_multi
+    from shieldgame.seats import learner_seats
 
     players_learners = [copy.deepcopy(learner) for learner in learners]  # deployed models keep learning
     n = world.n_learners
-    if method == "unshielded":
-        game = raw_multi_env(world, controller=controllers["centralized"] if "centralized" in controllers
-                             else controllers["factored"], enforce_safety=False)
-        shields = {name: PassThroughShield() for name in shield_seats(n)}
-    else:
-        structure, kind = method.split("-")
-        game = raw_multi_env(world, controller=controllers[structure])
-        if kind == "fallback":
-            shields = fallback_shields(controllers[structure])
-        else:
-            config = PredictiveConfig(horizon=horizon, planning_steps=k, planner=planner)
-            shields = predictive_shields(controllers[structure], world, players_learners, config, seed=seed)
+    game, shields = _game_and_shields(world, method, controllers, players_learners, k, horizon, seed, planner)
     players = dict(zip(learner_seats(n), players_learners)) | shields
     try:
         trace = play_multi(game, players, episodes=1, seed=seed)
@@ -151,32 +136,82 @@ def _episode(world: Any, method: str, learners: list[Any], controllers: dict[str
         game.close()  # the next method's game holds the same world
     episode = trace.episodes()[0]
     path = [list(r.joint) for r in trace] + ([list(trace[-1].next_joint)] if len(trace) else [])
-    arrived_cells = {i: [r.joint[i] for r in trace if r.joint[i] >= 0] for i in range(n)}
-    for r in trace:  # the goal cell a learner stepped onto is not in the joint state any more
-        for i in range(n):
-            if r.goals[i] or r.collisions[i]:
-                arrived_cells[i].append(int(world.kernel_args()[0][r.joint[i], r.applied[i]]))
     shield_seconds = [s for r in trace for s, c in zip(r.shield_seconds, r.joint) if c >= 0]
     return {
         "steps": episode["steps"], "learner_steps": episode["learner_steps"], "goals": episode["goals"],
         "collisions": episode["collisions"], "interventions": episode["interventions"],
         "success": bool(episode["success"]), "shield_seconds": shield_seconds,
-        "paths": [arrived_cells[i] for i in range(n)], "joint_path": path,
+        "paths": _learner_paths(world, trace), "joint_path": path,
+    }
+
+
+def _game_and_shields(world: Any, method: str, controllers: dict[str, Any], players_learners: list[Any], k: int,
+                      horizon: int, seed: int, planner: str) -> tuple[Any, dict[str, Any]]:
+    """The joint game of ``method`` and its shield seats (``unshielded``: pass-through, safety not enforced)."""
+    from shieldgame.agents import PredictiveConfig
+    from shieldgame.agents.multi_shields import fallback_shields, predictive_shields
+    from shieldgame.agents.shields import PassThroughShield
+    from shieldgame.multi_game import raw_multi_env
+    from shieldgame.seats import shield_seats
+
+    if method == "unshielded":
+        game = raw_multi_env(world, controller=controllers["centralized"] if "centralized" in controllers
+                             else controllers["factored"], enforce_safety=False)
+        return game, {name: PassThroughShield() for name in shield_seats(world.n_learners)}
+    structure, kind = method.split("-")
+    game = raw_multi_env(world, controller=controllers[structure])
+    if kind == "fallback":
+        return game, fallback_shields(controllers[structure])
+    config = PredictiveConfig(horizon=horizon, planning_steps=k, planner=planner)
+    return game, predictive_shields(controllers[structure], world, players_learners, config, seed=seed)
+
+
+def _learner_paths(world: Any, trace: Any) -> list[list[int]]:
+    """Each learner's cells over the episode, with the goal or hazard cell it stepped onto last."""
+    n = world.n_learners
+    arrived_cells = {i: [r.joint[i] for r in trace if r.joint[i] >= 0] for i in range(n)}
+    for r in trace:  # the goal cell a learner stepped onto is not in the joint state any more
+        for i in range(n):
+            if r.goals[i] or r.collisions[i]:
+                arrived_cells[i].append(int(world.kernel_args()[0][r.joint[i], r.applied[i]]))
+    return [arrived_cells[i] for i in range(n)]
+
+
+def _synthesize(world: Any) -> tuple[dict[str, Any], dict[str, float]]:
+    """The centralized and factored controllers of ``world`` and the seconds each took."""
+    from shieldgame.joint_controller import controller_for
+
+    controllers, synthesis = {}, {}
+    for structure in ("centralized", "factored"):
+        tic = time.perf_counter()
+        controllers[structure] = controller_for(world, structure)
+        synthesis[structure] = time.perf_counter() - tic
+    return controllers, synthesis
+
+
+def _row(runs: list[dict[str, Any]], optimal: list[int], synthesis_seconds: float | None) -> dict[str, Any]:
+    """One method's row of the table, over its episodes ``runs``."""
+    ratios = [steps / optimal[i] for run in runs for i, (steps, goal) in enumerate(zip(run["learner_steps"], run["goals"]))
+              if goal and optimal[i]]
+    seconds = [s for run in runs for s in run["shield_seconds"]]
+    return {
+        "success_rate": float(np.mean([run["success"] for run in runs])),
+        "goal_rate": float(np.mean([g for run in runs for g in run["goals"]])),
+        "collisions": int(sum(run["collisions"] for run in runs)),
+        "path_ratio_mean": float(np.mean(ratios)) if ratios else None,
+        "interventions_per_episode": float(np.mean([run["interventions"] for run in runs])),
+        "decision_seconds_mean": float(np.mean(seconds)) if seconds else None,
+        "synthesis_seconds": synthesis_seconds,
+        "episodes": len(runs),
     }
 
 
 def run_arena(name: str, seeds: int, k: int, horizon: int, max_steps: int,
               progress: Callable[[str], None] | None = None, planner: str = PLANNERS[0]) -> dict[str, Any]:
     """Every method on arena ``name`` for ``seeds`` training seeds: the table rows and the first seed's paths."""
-    from shieldgame.joint_controller import controller_for
-
     world = arenas.make_multi(name, max_steps=max_steps)
     optimal = [arenas.optimal_steps(world.learner_arena(i), world.starts[i]) for i in range(world.n_learners)]
-    controllers, synthesis = {}, {}
-    for structure in ("centralized", "factored"):
-        tic = time.perf_counter()
-        controllers[structure] = controller_for(world, structure)
-        synthesis[structure] = time.perf_counter() - tic
+    controllers, synthesis = _synthesize(world)
     episodes: dict[str, list[dict[str, Any]]] = {m: [] for m in METHODS}
     for seed in range(seeds):
         learners = train_alone(world, seed)
@@ -184,22 +219,7 @@ def run_arena(name: str, seeds: int, k: int, horizon: int, max_steps: int,
             episodes[method].append(_episode(world, method, learners, controllers, k, horizon, seed, planner))
         if progress is not None:
             progress(f"{name}: seed {seed + 1}/{seeds}")
-    rows = {}
-    for method, runs in episodes.items():
-        ratios = [steps / optimal[i] for run in runs for i, (steps, goal) in enumerate(zip(run["learner_steps"], run["goals"]))
-                  if goal and optimal[i]]
-        seconds = [s for run in runs for s in run["shield_seconds"]]
-        structure = method.split("-")[0]
-        rows[method] = {
-            "success_rate": float(np.mean([run["success"] for run in runs])),
-            "goal_rate": float(np.mean([g for run in runs for g in run["goals"]])),
-            "collisions": int(sum(run["collisions"] for run in runs)),
-            "path_ratio_mean": float(np.mean(ratios)) if ratios else None,
-            "interventions_per_episode": float(np.mean([run["interventions"] for run in runs])),
-            "decision_seconds_mean": float(np.mean(seconds)) if seconds else None,
-            "synthesis_seconds": synthesis.get(structure),
-            "episodes": len(runs),
-        }
+    rows = {method: _row(runs, optimal, synthesis.get(method.split("-")[0])) for method, runs in episodes.items()}
     return {
         "arena": name, "learners": world.n_learners, "optimal_steps": optimal, "rows": rows,
         "first_seed": {m: episodes[m][0] for m in METHODS}, "K": k, "N": horizon, "max_steps": max_steps,
@@ -265,17 +285,38 @@ def plot_joint_trajectories(name: str, result: dict[str, Any], path: Path) -> No
     plt.close(fig)
 
 
-def main(argv: list[str] | None = None) -> int:
+def _results_set(args: argparse.Namespace, command: str) -> Any:
+    from shieldgame.scripts.resultset import ResultSet
+
+    files = ["multi.json", "multi.md", *(f"trajectories-{n}.png" for n in args.arenas)]
+    options = {"seeds": args.seeds, "arenas": list(args.arenas), "k": args.k, "horizon": args.horizon,
+               "max_steps": args.max_steps, "planner": args.planner}
+    return ResultSet(args.out, "multi", command=command, options=options, files=files)
+
+
+def _add_outputs(results_set: Any, results: dict[str, Any], command: str, wall: float) -> None:
+    """Stage the table (JSON and Markdown) and each arena's trajectory figure (a failed figure is recorded)."""
     from shieldgame.scripts.reproduce_figures import figure_bytes
-    from shieldgame.scripts.resultset import ResultSet, ResultSetError, jsonable
+    from shieldgame.scripts.resultset import jsonable
+
+    table = {name: {key: value for key, value in r.items() if key != "first_seed"} for name, r in results.items()}
+    results_set.add("multi.json", (json.dumps(jsonable(table), indent=2, sort_keys=True) + "\n").encode())
+    results_set.add("multi.md", render_markdown(results, command, wall).encode())
+    for name, result in results.items():
+        filename = f"trajectories-{name}.png"
+        try:
+            results_set.add(filename, figure_bytes(lambda p, n=name, r=result: plot_joint_trajectories(n, r, p)))
+        except Exception as err:  # a figure never costs the data
+            results_set.record_failure(filename, err)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from shieldgame.scripts.resultset import ResultSetError
 
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parse_args(argv)
     command = "shieldgame multi" + ("" if not argv else " " + " ".join(argv))
-    files = ["multi.json", "multi.md", *(f"trajectories-{n}.png" for n in args.arenas)]
-    options = {"seeds": args.seeds, "arenas": list(args.arenas), "k": args.k, "horizon": args.horizon,
-               "max_steps": args.max_steps, "planner": args.planner}
-    results_set = ResultSet(args.out, "multi", command=command, options=options, files=files)
+    results_set = _results_set(args, command)
     try:
         results_set.prepare()
     except ResultSetError as err:
@@ -287,15 +328,7 @@ def main(argv: list[str] | None = None) -> int:
                                    progress=lambda text: print(text, file=sys.stderr, flush=True), planner=args.planner)
                    for name in args.arenas}
         wall = time.perf_counter() - tic
-        table = {name: {key: value for key, value in r.items() if key != "first_seed"} for name, r in results.items()}
-        results_set.add("multi.json", (json.dumps(jsonable(table), indent=2, sort_keys=True) + "\n").encode())
-        results_set.add("multi.md", render_markdown(results, command, wall).encode())
-        for name, result in results.items():
-            filename = f"trajectories-{name}.png"
-            try:
-                results_set.add(filename, figure_bytes(lambda p, n=name, r=result: plot_joint_trajectories(n, r, p)))
-            except Exception as err:  # a figure never costs the data
-                results_set.record_failure(filename, err)
+        _add_outputs(results_set, results, command, wall)
         manifest = results_set.commit()
     print(render_markdown(results, command, wall))
     print(f"wrote {', '.join(str(p) for p in results_set.paths)} and {manifest}")
