@@ -205,38 +205,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.out is None:
         args.out = DEFAULT_OUT / ("converged" if args.planner == "converged" else "")
-    if args.planner == "converged":
-        for option, value in (("--k", args.k), ("--sweep-k", args.sweep_k)):
-            if value is not None:
-                parser.error(f"{option} is the sampler's planning budget; the converged planner takes --tolerance")
-    else:
-        for option, value in (("--tolerance", args.tolerance), ("--sweep-tolerance", args.sweep_tolerance)):
-            if value is not None:
-                parser.error(f"{option} applies to --planner converged")
-    sweeping = args.sweep_k is not None or args.sweep_tolerance is not None
+    _check_planner_options(parser, args)
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {str(args.out)!r} exists and is not a folder")
-    if sweeping:
-        flag = "--sweep-k" if args.sweep_k is not None else "--sweep-tolerance"
-        for option, value in (("--qnetwork-seeds", args.qnetwork_seeds), ("--k", args.k), ("--tolerance", args.tolerance),
-                              ("--epsilon", args.epsilon), ("--full", args.full or None),
-                              ("--window-margin", args.window_margin or None)):
-            if value is not None:
-                parser.error(f"{option} applies to the table, not to {flag} (the sweep takes {flag} V1,V2,..., "
-                             "--sweep-epsilons and --seeds)")
-    elif args.sweep_epsilons is not None:
-        parser.error("--sweep-epsilons needs --sweep-k or --sweep-tolerance")
+    _check_sweep_options(parser, args)
     args.k = DEFAULT_K if args.k is None else args.k
     args.tolerance = DEFAULT_TOLERANCE if args.tolerance is None else args.tolerance
     args.epsilon = DEFAULT_EPSILON if args.epsilon is None else args.epsilon
     args.sweep_epsilons = SWEEP_EPSILONS if args.sweep_epsilons is None else args.sweep_epsilons
-    full = bool(args.full)
-    n_seeds = args.seeds if args.seeds is not None else (FULL_SEEDS if full else QUICK_SEEDS)
-    if args.qnetwork_seeds is None:
-        args.qnetwork_seeds = n_seeds if full else min(QUICK_QNETWORK_SEEDS, n_seeds)
-    if args.qnetwork_seeds > n_seeds:
-        parser.error(f"--qnetwork-seeds ({args.qnetwork_seeds}) cannot exceed the number of seeds ({n_seeds})")
-    args.n_seeds = n_seeds
+    _set_seeds(parser, args)
     if args.sweep_k is None and args.qnetwork_seeds > 0:  # one line now, not a traceback from a worker later
         require_extra("torch", "torch", command="reproduce", what="the Q-network row (--qnetwork-seeds 0 skips it)")
     # the predictive shield draws its K sampled pairs as one int64 array per planning decision
@@ -248,6 +225,44 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     except ResultSetError as err:
         parser.error(f"--out {str(args.out)!r}: {err}")
     return args
+
+
+def _check_planner_options(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """The sampler's options (--k, --sweep-k) and the converged planner's (--tolerance, --sweep-tolerance) apart."""
+    if args.planner == "converged":
+        for option, value in (("--k", args.k), ("--sweep-k", args.sweep_k)):
+            if value is not None:
+                parser.error(f"{option} is the sampler's planning budget; the converged planner takes --tolerance")
+    else:
+        for option, value in (("--tolerance", args.tolerance), ("--sweep-tolerance", args.sweep_tolerance)):
+            if value is not None:
+                parser.error(f"{option} applies to --planner converged")
+
+
+def _check_sweep_options(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """A sweep takes none of the table's options; --sweep-epsilons needs a sweep."""
+    if args.sweep_k is None and args.sweep_tolerance is None:
+        if args.sweep_epsilons is not None:
+            parser.error("--sweep-epsilons needs --sweep-k or --sweep-tolerance")
+        return
+    flag = "--sweep-k" if args.sweep_k is not None else "--sweep-tolerance"
+    for option, value in (("--qnetwork-seeds", args.qnetwork_seeds), ("--k", args.k), ("--tolerance", args.tolerance),
+                          ("--epsilon", args.epsilon), ("--full", args.full or None),
+                          ("--window-margin", args.window_margin or None)):
+        if value is not None:
+            parser.error(f"{option} applies to the table, not to {flag} (the sweep takes {flag} V1,V2,..., "
+                         "--sweep-epsilons and --seeds)")
+
+
+def _set_seeds(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """``args.n_seeds`` and ``args.qnetwork_seeds`` from --seeds, --qnetwork-seeds and --full."""
+    full = bool(args.full)
+    n_seeds = args.seeds if args.seeds is not None else (FULL_SEEDS if full else QUICK_SEEDS)
+    if args.qnetwork_seeds is None:
+        args.qnetwork_seeds = n_seeds if full else min(QUICK_QNETWORK_SEEDS, n_seeds)
+    if args.qnetwork_seeds > n_seeds:
+        parser.error(f"--qnetwork-seeds ({args.qnetwork_seeds}) cannot exceed the number of seeds ({n_seeds})")
+    args.n_seeds = n_seeds
 
 
 def result_set(args: argparse.Namespace) -> ResultSet:
@@ -285,6 +300,49 @@ def _stage(results: ResultSet, data: dict[str, bytes], figures: dict[str, bytes 
             results.add(filename, png)
 
 
+def _run_sweep(args: argparse.Namespace, results: ResultSet, command: str, tic: float, progress: bool) -> int:
+    """The K/ε or tolerance sweep, staged in ``results``; the shielded collisions."""
+    seeds = tuple(range(args.seeds if args.seeds is not None else SWEEP_SEEDS))
+    if args.sweep_k is not None:
+        ss = SweepSettings(seeds=seeds, ks=tuple(args.sweep_k), epsilons=tuple(args.sweep_epsilons),
+                           max_steps=args.max_steps, arenas=args.arenas)
+    else:
+        ss = SweepSettings(seeds=seeds, epsilons=tuple(args.sweep_epsilons), max_steps=args.max_steps,
+                           arenas=args.arenas, planner=args.planner, tolerances=tuple(args.sweep_tolerance))
+    stem = results.name
+    # the K/ε sweep is a shipped grid; the converged planner's tolerance sweep keeps its own loop
+    gather = collect_sweep_grid if ss.planner == "sampler" else collect_sweep
+    result = sweep_table(ss, gather(ss, args.jobs, progress))
+    wall = time.perf_counter() - tic
+    data = {f"{stem}.json": to_json(result).encode(),
+            f"{stem}.md": render_sweep_markdown(ss, result, wall, command).encode()}
+    _stage(results, data, _render({f"{stem}.png": lambda p: plot_sweep(ss, result, p)}))
+    return sum(int(r["collisions"]) for rows in result.values() for r in rows.values())  # all shielded
+
+
+def _run_table(args: argparse.Namespace, results: ResultSet, command: str, tic: float,
+               progress: bool) -> tuple[int, list[str]]:
+    """Table II and its figures and pages, staged in ``results``; the shielded collisions and the summary lines."""
+    settings = Settings(seeds=tuple(range(args.n_seeds)), qnetwork_seeds=tuple(range(args.qnetwork_seeds)),
+                        k=args.k, epsilon=args.epsilon, max_steps=args.max_steps,
+                        qnetwork_episodes=args.qnetwork_episodes, arenas=args.arenas,
+                        planner=args.planner, tolerance=args.tolerance, window_margin=args.window_margin)
+    collected = collect_grid(settings, args.jobs, progress)  # the shipped grid grids/table2.toml
+    result = table(settings, collected)
+    wall = time.perf_counter() - tic
+    data = {"table2.json": to_json(result).encode(),
+            "table2.md": render_markdown(settings, result, wall, command).encode()}
+    for name in settings.arenas:
+        data[f"episodes-{name}.html"] = episode_page(name, collected["runs"][name], settings).encode()
+    draws: dict[str, Callable[[Path], None]] = {
+        f"trajectories-{name}.png":
+            lambda p, name=name: plot_trajectories(name, collected["runs"][name], p, settings.seeds[0])
+        for name in settings.arenas}
+    draws["decision_time.png"] = lambda p: plot_decision_time(settings, result, p)
+    _stage(results, data, _render(draws))
+    return shielded_collisions(result), summary_lines(settings, result)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parse_args(argv)
@@ -296,42 +354,9 @@ def main(argv: list[str] | None = None) -> int:
     # a figure that fails is recorded in the manifest; the data is kept
     with results:
         if args.sweep_k is not None or args.sweep_tolerance is not None:
-            seeds = tuple(range(args.seeds if args.seeds is not None else SWEEP_SEEDS))
-            if args.sweep_k is not None:
-                ss = SweepSettings(seeds=seeds, ks=tuple(args.sweep_k), epsilons=tuple(args.sweep_epsilons),
-                                   max_steps=args.max_steps, arenas=args.arenas)
-            else:
-                ss = SweepSettings(seeds=seeds, epsilons=tuple(args.sweep_epsilons), max_steps=args.max_steps,
-                                   arenas=args.arenas, planner=args.planner, tolerances=tuple(args.sweep_tolerance))
-            stem = results.name
-            # the K/ε sweep is a shipped grid; the converged planner's tolerance sweep keeps its own loop
-            gather = collect_sweep_grid if ss.planner == "sampler" else collect_sweep
-            result = sweep_table(ss, gather(ss, args.jobs, progress))
-            wall = time.perf_counter() - tic
-            data = {f"{stem}.json": to_json(result).encode(),
-                    f"{stem}.md": render_sweep_markdown(ss, result, wall, command).encode()}
-            _stage(results, data, _render({f"{stem}.png": lambda p: plot_sweep(ss, result, p)}))
-            bad = sum(int(r["collisions"]) for rows in result.values() for r in rows.values())  # all shielded
+            bad = _run_sweep(args, results, command, tic, progress)
         else:
-            settings = Settings(seeds=tuple(range(args.n_seeds)), qnetwork_seeds=tuple(range(args.qnetwork_seeds)),
-                                k=args.k, epsilon=args.epsilon, max_steps=args.max_steps,
-                                qnetwork_episodes=args.qnetwork_episodes, arenas=args.arenas,
-                                planner=args.planner, tolerance=args.tolerance, window_margin=args.window_margin)
-            collected = collect_grid(settings, args.jobs, progress)  # the shipped grid grids/table2.toml
-            result = table(settings, collected)
-            wall = time.perf_counter() - tic
-            data = {"table2.json": to_json(result).encode(),
-                    "table2.md": render_markdown(settings, result, wall, command).encode()}
-            for name in settings.arenas:
-                data[f"episodes-{name}.html"] = episode_page(name, collected["runs"][name], settings).encode()
-            draws: dict[str, Callable[[Path], None]] = {
-                f"trajectories-{name}.png":
-                    lambda p, name=name: plot_trajectories(name, collected["runs"][name], p, settings.seeds[0])
-                for name in settings.arenas}
-            draws["decision_time.png"] = lambda p: plot_decision_time(settings, result, p)
-            _stage(results, data, _render(draws))
-            bad = shielded_collisions(result)
-            summary = summary_lines(settings, result)
+            bad, summary = _run_table(args, results, command, tic, progress)
         manifest = results.commit()
     if summary:  # Table II as computed (the sweeps' tables are in their .md files)
         print("\n".join(["Table II (ratio = time steps / optimal time steps; decision ms per step):", "", *summary, ""]))
