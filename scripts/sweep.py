@@ -169,40 +169,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         return args
     if args.grid is None:
         parser.error("a grid file is required (shieldgame sweep --example prints one)")
-    if args.backend != "ray":
-        for option, value in (("--address", args.address), ("--num-cpus", args.num_cpus), ("--batch", args.batch)):
-            if value is not None:
-                parser.error(f"{option} applies to --backend ray")
-    elif args.address and args.num_cpus is not None:
-        parser.error("--num-cpus sizes a local Ray; a cluster (--address) has its own")
-    else:  # one line now, not after the folder is prepared
-        from shieldgame.scripts.console import require_extra
-
-        require_extra("ray", "ray", command="sweep", what="--backend ray")
+    _check_backend(parser, args)
     check_budgets(parser, args, {})
     if args.seeds is not None and args.seeds > MAX_RUNS:
         parser.error(f"argument --seeds: {args.seeds:,} seeds; a grid holds at most {MAX_RUNS:,} runs")
-    from shieldgame.scripts.sweep_check import check_grid
-
-    try:
-        grid = load_grid(_grid_path(args.grid))
-        if args.seeds is not None:
-            grid = grid.with_(seeds=tuple(range(args.seeds)))
-        check_grid(grid)  # every run's configuration, before the first run
-    except GridError as err:
-        parser.error(str(err))
-    group_by = tuple(args.group_by or grid.summary.group_by)
-    plot_axis = args.plot_axis or grid.summary.plot_axis or group_by[-1]
-    group_by = group_by + (plot_axis,)  # the plots' axis is a grouping column (duplicates dropped below)
-    from shieldgame.scripts.sweep_runs import row_columns
-
-    known = row_columns(grid)
-    try:  # a typo in a column is an error now, not after the runs
-        group_by = tuple(dict.fromkeys(resolve_column(g, known) for g in group_by))
-        plot_axis = resolve_column(plot_axis, known)
-    except ValueError as err:
-        parser.error(f"--group-by/--plot-axis: {err}")
-    args.grid_spec, args.group_by, args.plot_axis = grid, group_by, plot_axis
+    grid = _load_checked_grid(parser, args)
+    args.grid_spec = grid
+    args.group_by, args.plot_axis = _summary_columns(parser, args, grid)
     args.out = args.out or Path("runs") / "sweeps" / grid.name
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {str(args.out)!r} exists and is not a folder")
@@ -213,6 +186,51 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     except (ResultSetError, ValueError) as err:
         parser.error(f"--out {str(args.out)!r}: {err}")
     return args
+
+
+def _check_backend(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """The Ray options only with --backend ray, and Ray installed for it."""
+    if args.backend != "ray":
+        for option, value in (("--address", args.address), ("--num-cpus", args.num_cpus), ("--batch", args.batch)):
+            if value is not None:
+                parser.error(f"{option} applies to --backend ray")
+    elif args.address and args.num_cpus is not None:
+        parser.error("--num-cpus sizes a local Ray; a cluster (--address) has its own")
+    else:  # one line now, not after the folder is prepared
+        from shieldgame.scripts.console import require_extra
+
+        require_extra("ray", "ray", command="sweep", what="--backend ray")
+
+
+def _load_checked_grid(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Grid:
+    """The grid file with ``--seeds`` applied, every run's configuration checked (an argparse error otherwise)."""
+    from shieldgame.scripts.sweep_check import check_grid
+
+    try:
+        grid = load_grid(_grid_path(args.grid))
+        if args.seeds is not None:
+            grid = grid.with_(seeds=tuple(range(args.seeds)))
+        check_grid(grid)  # every run's configuration, before the first run
+    except GridError as err:
+        parser.error(str(err))
+    return grid
+
+
+def _summary_columns(parser: argparse.ArgumentParser, args: argparse.Namespace,
+                     grid: Grid) -> tuple[tuple[str, ...], str]:
+    """The summary's grouping columns (the plot axis last) and the plot axis, resolved against the rows' columns."""
+    from shieldgame.scripts.sweep_runs import row_columns
+
+    group_by = tuple(args.group_by or grid.summary.group_by)
+    plot_axis = args.plot_axis or grid.summary.plot_axis or group_by[-1]
+    group_by = group_by + (plot_axis,)  # the plots' axis is a grouping column (duplicates dropped below)
+    known = row_columns(grid)
+    try:  # a typo in a column is an error now, not after the runs
+        group_by = tuple(dict.fromkeys(resolve_column(g, known) for g in group_by))
+        plot_axis = resolve_column(plot_axis, known)
+    except ValueError as err:
+        parser.error(f"--group-by/--plot-axis: {err}")
+    return group_by, plot_axis
 
 
 def result_files(name: str, metrics: Sequence[str], *, parquet: bool) -> list[str]:

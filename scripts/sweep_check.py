@@ -71,22 +71,11 @@ def _refusal(err: BaseException) -> str:
 def _check_world(grid: Grid, world: str) -> None:
     from shieldgame import SafetyController
     from shieldgame.agents import make_learner
-    from shieldgame.arenas.budget import check_fits
     from shieldgame.scripts import arena_ids
-    from shieldgame.scripts.options import planning_pairs
-    from shieldgame.scripts.sweep_runs import _shield
 
     test = arena_ids.make(world, phase=grid.protocol.test_phase)
     controller = SafetyController.for_arena(test)
-    enforced = any(s.enforce for s in grid.shields)
-    for start in _starts(grid, world):
-        try:
-            test.reset(options={"start": int(start)})
-        except (ValueError, TypeError) as err:
-            raise GridError(f"{grid.source}: [protocol] starts: cell {start} in {world}: {_refusal(err)}") from None
-        if enforced and not controller.in_domain(int(start), 0):
-            raise GridError(f"{grid.source}: [protocol] starts: cell {start} of {world} is not in dom(C_0): no "
-                            "strategy keeps it safe, so a shield cannot deploy from it")
+    _check_starts(grid, world, test, controller)
     trains: dict[str, Any] = {}
     learners_seen: set[Any] = set()
     shields_seen: set[Any] = set()
@@ -105,19 +94,41 @@ def _check_world(grid: Grid, world: str) -> None:
             learner = make_learner(spec.kind, trains[phase], seed=0, **spec.option_dict)
         except (ValueError, TypeError, OverflowError) as err:
             raise GridError(f"{grid.source}: [[learner]] {spec.name!r} in {world}: {_refusal(err)}") from None
-        for shield in grid.shields:
-            if not shield.applies_to(spec) or (shield.kind, shield.options, spec.kind) in shields_seen:
-                continue
-            shields_seen.add((shield.kind, shield.options, spec.kind))
-            try:
-                steps = shield.option_dict.get("planning_steps")
-                if shield.kind == "predictive" and isinstance(steps, int) and not isinstance(steps, bool):
-                    _, each, what = planning_pairs(steps)
-                    check_fits(f"planning_steps {steps:,} ({what})", steps * each)
-                _shield(shield, controller, learner, 0)
-            except (ValueError, TypeError, OverflowError) as err:
-                raise GridError(f"{grid.source}: [[shield]] {shield.name!r} with {spec.name!r} in {world}: "
-                                f"{_refusal(err)}") from None
+        _check_shields(grid, world, spec, learner, controller, shields_seen)
+
+
+def _check_starts(grid: Grid, world: str, test: Any, controller: Any) -> None:
+    """Every start cell exists in ``world`` and, when a shield is enforced, lies in dom(C_0)."""
+    enforced = any(s.enforce for s in grid.shields)
+    for start in _starts(grid, world):
+        try:
+            test.reset(options={"start": int(start)})
+        except (ValueError, TypeError) as err:
+            raise GridError(f"{grid.source}: [protocol] starts: cell {start} in {world}: {_refusal(err)}") from None
+        if enforced and not controller.in_domain(int(start), 0):
+            raise GridError(f"{grid.source}: [protocol] starts: cell {start} of {world} is not in dom(C_0): no "
+                            "strategy keeps it safe, so a shield cannot deploy from it")
+
+
+def _check_shields(grid: Grid, world: str, spec: Any, learner: Any, controller: Any, seen: set[Any]) -> None:
+    """Every shield configuration that deploys after ``spec`` can be made (once per configuration and learner kind)."""
+    from shieldgame.arenas.budget import check_fits
+    from shieldgame.scripts.options import planning_pairs
+    from shieldgame.scripts.sweep_runs import _shield
+
+    for shield in grid.shields:
+        if not shield.applies_to(spec) or (shield.kind, shield.options, spec.kind) in seen:
+            continue
+        seen.add((shield.kind, shield.options, spec.kind))
+        try:
+            steps = shield.option_dict.get("planning_steps")
+            if shield.kind == "predictive" and isinstance(steps, int) and not isinstance(steps, bool):
+                _, each, what = planning_pairs(steps)
+                check_fits(f"planning_steps {steps:,} ({what})", steps * each)
+            _shield(shield, controller, learner, 0)
+        except (ValueError, TypeError, OverflowError) as err:
+            raise GridError(f"{grid.source}: [[shield]] {shield.name!r} with {spec.name!r} in {world}: "
+                            f"{_refusal(err)}") from None
 
 
 def check_grid(grid: Grid) -> None:
