@@ -174,6 +174,43 @@ def _fail(message: str) -> None:
     raise SystemExit(2)
 
 
+def _start(args: argparse.Namespace, checkpoint: Path, arena: Any, learner: Any,
+           total: int) -> tuple[Any, int, list[np.ndarray], list[np.ndarray]]:
+    """The learner, episodes done and curves to go on from: the checkpoint's with ``--resume``, else a fresh start."""
+    if args.resume and checkpoint.is_file():
+        learner, done, returns, steps = _resume(args, checkpoint, arena, learner, total)
+        print(f"resuming {checkpoint} at episode {done} of {total}")
+        return learner, done, returns, steps
+    if args.resume:
+        print(f"no checkpoint at {checkpoint} to resume; starting from episode 0")
+    return learner, 0, [], []
+
+
+def _train(args: argparse.Namespace, learner: Any, arena: Any, results: ResultSet, checkpoint: Path, done: int,
+           total: int, returns: list[np.ndarray], steps: list[np.ndarray]) -> tuple[int, float]:
+    """Train up to ``total`` episodes in segments of ``--checkpoint-every``, extending the curves; (done, seconds)."""
+    every = args.checkpoint_every or total
+    kill_after = int(os.environ.get(_KILL_AFTER_ENV, "0") or 0)
+    written = 0
+    seconds = 0.0
+    while done < total:
+        n = min(every, total - done)
+        # The first segment seeds the learner; later ones (and a resumed run) continue its
+        # PRNG stream, so segmenting never changes the result.
+        result = learner.train(arena, seed=args.seed if done == 0 else None, episodes=n,
+                               progress=not args.no_progress)
+        returns.append(result.returns)
+        steps.append(result.steps)
+        seconds += result.seconds
+        done += n
+        if args.checkpoint_every is not None and done < total:
+            results.replace_now(checkpoint.name, lambda path: _save(learner, path, args, done, total, returns, steps))
+            written += 1
+            if kill_after and written >= kill_after:
+                os.kill(os.getpid(), signal.SIGKILL)  # an interruption, not a shutdown: nothing else runs
+    return done, seconds
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     arena = arena_ids.make(args.arena, phase=args.phase)
@@ -184,34 +221,9 @@ def main(argv: list[str] | None = None) -> int:
     results = result_set(args)
     checkpoint = args.out / _checkpoint_name(args)
     curve = args.out / f"{stem}-curve.png"
-    returns: list[np.ndarray] = []
-    steps: list[np.ndarray] = []
-    done = 0
-    if args.resume and checkpoint.is_file():
-        learner, done, returns, steps = _resume(args, checkpoint, arena, learner, total)
-        print(f"resuming {checkpoint} at episode {done} of {total}")
-    elif args.resume:
-        print(f"no checkpoint at {checkpoint} to resume; starting from episode 0")
-    every = args.checkpoint_every or total
-    kill_after = int(os.environ.get(_KILL_AFTER_ENV, "0") or 0)
-    written = 0
-    seconds = 0.0
+    learner, done, returns, steps = _start(args, checkpoint, arena, learner, total)
     with results:
-        while done < total:
-            n = min(every, total - done)
-            # The first segment seeds the learner; later ones (and a resumed run) continue its
-            # PRNG stream, so segmenting never changes the result.
-            result = learner.train(arena, seed=args.seed if done == 0 else None, episodes=n,
-                                   progress=not args.no_progress)
-            returns.append(result.returns)
-            steps.append(result.steps)
-            seconds += result.seconds
-            done += n
-            if args.checkpoint_every is not None and done < total:
-                results.replace_now(checkpoint.name, lambda path: _save(learner, path, args, done, total, returns, steps))
-                written += 1
-                if kill_after and written >= kill_after:
-                    os.kill(os.getpid(), signal.SIGKILL)  # an interruption, not a shutdown: nothing else runs
+        done, seconds = _train(args, learner, arena, results, checkpoint, done, total, returns, steps)
         all_returns = np.concatenate(returns) if returns else np.zeros(0)
         all_steps = np.concatenate(steps) if steps else np.zeros(0, dtype=np.int64)
         results.add_file(checkpoint.name, lambda path: _save(learner, path, args, done, total, returns, steps))
