@@ -194,39 +194,12 @@ def plot_sweep(settings: SweepSettings, result: dict[str, Any], path: Path) -> N
     converged = settings.planner != "sampler"
     default_budget = DEFAULT_TOLERANCE if converged else DEFAULT_K
 
-    def ms(v: float | None) -> float:
-        return np.nan if v is None else v * 1e3
-
     for j, name in enumerate(names):
         for eps in settings.epsilons:
             for n in settings.horizons:
                 rows = [result[name][sweep_key(k, eps, n, settings.planner)] for k in ks]
-                color = colors.get(n, "gray")
-                kw = dict(color=color, ls=styles[eps], lw=2.0 if eps == DEFAULT_EPSILON else 1.2)
-                ratio = [np.nan if r["ratio_mean"] is None else r["ratio_mean"] for r in rows]
-                axes[0, j].plot(ks, ratio, label=f"N={n}, ε={eps:g}", **kw)
-                for k, r, v in zip(ks, rows, ratio):
-                    full = r["success_rate"] == 1.0
-                    axes[0, j].plot([k], [v], "o", ms=4.5, mec=color, mfc=color if full else "white")
-                axes[1, j].plot(ks, [r["success_rate"] for r in rows], marker="o", ms=3.5, **kw)
-                axes[2, j].plot(ks, [ms(r["seconds_per_step"]) for r in rows], marker="o", ms=3.5, **kw)
-                axes[3, j].plot(ks, [ms(r["planning_seconds_mean"]) for r in rows], marker="o", ms=3.5, **kw)
-        axes[0, j].set_title(name)
-        axes[0, j].axhline(1.0, color="gray", lw=0.8)
-        for ax in axes[:, j]:
-            ax.axvline(default_budget, color="gray", lw=0.8, ls=":")
-            ax.set_xscale("log")
-            ax.grid(alpha=0.3, which="both")
-        axes[0, j].set_ylabel("ratio (successful runs; hollow: some failed)")
-        axes[1, j].set_ylabel("success rate")
-        axes[1, j].set_ylim(-0.05, 1.05)
-        axes[2, j].set_ylabel("ms per time step")
-        axes[3, j].set_ylabel("ms per planning step")
-        log_scale_where_possible(axes[2, j])
-        log_scale_where_possible(axes[3, j])
-        axes[3, j].set_xlabel("converged planner's tolerance" if converged else "planning backups K")
-        if converged:
-            axes[3, j].invert_xaxis()  # tighter tolerance (more work) to the right, as larger K
+                _sweep_lines(axes[:, j], ks, rows, colors.get(n, "gray"), styles[eps], eps, n)
+        _sweep_column(axes[:, j], name, default_budget, converged)
     axes[0, -1].legend(fontsize=7, ncol=1)
     what = f"tolerance={DEFAULT_TOLERANCE:g}" if converged else f"K={DEFAULT_K}"
     fig.suptitle(f"predictive shield vs {'tolerance' if converged else 'K'} ({len(settings.seeds)} seeds × each arena's "
@@ -234,6 +207,44 @@ def plot_sweep(settings: SweepSettings, result: dict[str, Any], path: Path) -> N
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _ms(v: float | None) -> float:
+    return np.nan if v is None else v * 1e3
+
+
+def _sweep_lines(column: Any, ks: list[Any], rows: list[dict[str, Any]], color: str, style: Any, eps: float,
+                 n: int) -> None:
+    """One (N, ε) line in each of the sweep figure's four rows of one arena's column."""
+    kw = dict(color=color, ls=style, lw=2.0 if eps == DEFAULT_EPSILON else 1.2)
+    ratio = [np.nan if r["ratio_mean"] is None else r["ratio_mean"] for r in rows]
+    column[0].plot(ks, ratio, label=f"N={n}, ε={eps:g}", **kw)
+    for k, r, v in zip(ks, rows, ratio):
+        full = r["success_rate"] == 1.0
+        column[0].plot([k], [v], "o", ms=4.5, mec=color, mfc=color if full else "white")
+    column[1].plot(ks, [r["success_rate"] for r in rows], marker="o", ms=3.5, **kw)
+    column[2].plot(ks, [_ms(r["seconds_per_step"]) for r in rows], marker="o", ms=3.5, **kw)
+    column[3].plot(ks, [_ms(r["planning_seconds_mean"]) for r in rows], marker="o", ms=3.5, **kw)
+
+
+def _sweep_column(column: Any, name: str, default_budget: float, converged: bool) -> None:
+    """The titles, scales and labels of one arena's column of the sweep figure."""
+    column[0].set_title(name)
+    column[0].axhline(1.0, color="gray", lw=0.8)
+    for ax in column:
+        ax.axvline(default_budget, color="gray", lw=0.8, ls=":")
+        ax.set_xscale("log")
+        ax.grid(alpha=0.3, which="both")
+    column[0].set_ylabel("ratio (successful runs; hollow: some failed)")
+    column[1].set_ylabel("success rate")
+    column[1].set_ylim(-0.05, 1.05)
+    column[2].set_ylabel("ms per time step")
+    column[3].set_ylabel("ms per planning step")
+    log_scale_where_possible(column[2])
+    log_scale_where_possible(column[3])
+    column[3].set_xlabel("converged planner's tolerance" if converged else "planning backups K")
+    if converged:
+        column[3].invert_xaxis()  # tighter tolerance (more work) to the right, as larger K
 
 
 def figure_bytes(draw: Callable[[Path], None]) -> bytes:

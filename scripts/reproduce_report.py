@@ -70,50 +70,65 @@ def _planning_work(outcomes: list[RunOutcome]) -> dict[str, float | None]:
 
 def table(settings: Settings, collected: dict[str, Any]) -> dict[str, Any]:
     """The JSON of ``table2.json`` (see the module docstring)."""
-    out: dict[str, Any] = {}
-    for name in settings.arenas:
-        runs = collected["runs"][name]
-        out[name] = {}
-        for method in METHODS:
-            row = _row(runs[method], derived_seed(arena_key(name), method_key(method), 5))
-            if method == "optimal":
-                row["seconds_per_step"] = None  # a search, not a per-step decision
-                row["planning_seconds_mean"] = None
-                row["interventions_per_episode"] = None
-                row["planned_steps_per_episode"] = None
-                row["optimal_steps"] = {str(arenas.cell_to_paper(o.start)): o.steps for o in runs[method]}
-            if method not in HORIZONS:
-                row["planning_seconds_mean"] = None
-                row["planned_steps_per_episode"] = None
-            seeds = (settings.qnetwork_seeds if method == "predictive-n1-qnetwork"
-                     else () if method == "optimal" else settings.seeds)
-            row["seeds"] = len(seeds)
-            row["starts"] = [arenas.cell_to_paper(c) for c in start_cells(name)]  # 1-based, as the paper numbers
-            row["shielded"] = method in SHIELDED
-            row["learner"] = ("qnetwork" if method == "predictive-n1-qnetwork" else None if method == "optimal"
-                              else "dyna-q")
-            row["horizon"] = HORIZONS.get(method)
-            row["K"] = settings.k if method in HORIZONS and settings.planner == "sampler" else None
-            if settings.planner != "sampler":  # the sampler's rows keep their schema (the pinned table)
-                row["planner"] = settings.planner if method in HORIZONS else None
-                row["tolerance"] = settings.tolerance if method in HORIZONS else None
-                row.update(_planning_work(runs[method]) if method in HORIZONS else
-                           {"sweeps_per_decision": None, "backups_per_decision": None})
-            if settings.window_margin:
-                row["window_margin"] = settings.window_margin if method in HORIZONS else None
-            row["epsilon"] = settings.epsilon if method in HORIZONS else None
-            row["max_steps"] = settings.max_steps if method != "optimal" else None
-            if method == "retrained-dyna-q":
-                tr = collected["training"][name]
-                row["training"] = {
-                    "episodes": float(np.mean([t["episodes"] for t in tr])),
-                    "env_steps": float(np.mean([t["env_steps"] for t in tr])),
-                    "seconds": float(np.mean([t["seconds"] for t in tr])),
-                }
-            else:
-                row["training"] = None
-            out[name][method] = row
-    return out
+    return {name: {method: _table_row(settings, collected, name, method) for method in METHODS}
+            for name in settings.arenas}
+
+
+def _table_row(settings: Settings, collected: dict[str, Any], name: str, method: str) -> dict[str, Any]:
+    """The row of ``method`` on arena ``name``: its figures, then what it is (the fields in the pinned order)."""
+    runs = collected["runs"][name][method]
+    row = _row(runs, derived_seed(arena_key(name), method_key(method), 5))
+    if method == "optimal":
+        row["seconds_per_step"] = None  # a search, not a per-step decision
+        row["planning_seconds_mean"] = None
+        row["interventions_per_episode"] = None
+        row["planned_steps_per_episode"] = None
+        row["optimal_steps"] = {str(arenas.cell_to_paper(o.start)): o.steps for o in runs}
+    if method not in HORIZONS:
+        row["planning_seconds_mean"] = None
+        row["planned_steps_per_episode"] = None
+    row.update(_method_fields(settings, name, method))
+    row.update(_planner_fields(settings, method, runs))
+    if method == "retrained-dyna-q":
+        tr = collected["training"][name]
+        row["training"] = {
+            "episodes": float(np.mean([t["episodes"] for t in tr])),
+            "env_steps": float(np.mean([t["env_steps"] for t in tr])),
+            "seconds": float(np.mean([t["seconds"] for t in tr])),
+        }
+    else:
+        row["training"] = None
+    return row
+
+
+def _method_fields(settings: Settings, name: str, method: str) -> dict[str, Any]:
+    """Seeds, starts, shielded, learner, horizon and K of a method's row."""
+    seeds = (settings.qnetwork_seeds if method == "predictive-n1-qnetwork"
+             else () if method == "optimal" else settings.seeds)
+    return {
+        "seeds": len(seeds),
+        "starts": [arenas.cell_to_paper(c) for c in start_cells(name)],  # 1-based, as the paper numbers
+        "shielded": method in SHIELDED,
+        "learner": ("qnetwork" if method == "predictive-n1-qnetwork" else None if method == "optimal"
+                    else "dyna-q"),
+        "horizon": HORIZONS.get(method),
+        "K": settings.k if method in HORIZONS and settings.planner == "sampler" else None,
+    }
+
+
+def _planner_fields(settings: Settings, method: str, runs: list[RunOutcome]) -> dict[str, Any]:
+    """The planner's fields of a method's row (None for methods that do not plan), ε and the step limit."""
+    plans = method in HORIZONS
+    fields: dict[str, Any] = {}
+    if settings.planner != "sampler":  # the sampler's rows keep their schema (the pinned table)
+        fields["planner"] = settings.planner if plans else None
+        fields["tolerance"] = settings.tolerance if plans else None
+        fields.update(_planning_work(runs) if plans else {"sweeps_per_decision": None, "backups_per_decision": None})
+    if settings.window_margin:
+        fields["window_margin"] = settings.window_margin if plans else None
+    fields["epsilon"] = settings.epsilon if plans else None
+    fields["max_steps"] = settings.max_steps if method != "optimal" else None
+    return fields
 
 
 def sweep_table(settings: SweepSettings, collected: dict[str, dict[str, list[RunOutcome]]]) -> dict[str, Any]:

@@ -153,35 +153,18 @@ def plot_metric(summary: Sequence[dict[str, Any]], axis: str, metric: str, path:
     from shieldgame.scripts.reproduce_figures import _pyplot
 
     plt = _pyplot()
-    others = [k for k in (summary[0] if summary else {})
-              if not k.endswith(("_mean", "_ci", "_n")) and k not in ("rows", axis)]
-    summary = [e for e in summary if e.get(axis) is not None]  # rows the axis does not apply to (an unshielded run's K)
-    xs_all = list(dict.fromkeys(e[axis] for e in summary))
+    others, xs_all, lines = _metric_lines(summary, axis)
     numeric = all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in xs_all)
     positions = {x: (float(x) if numeric else i) for i, x in enumerate(xs_all)}
-    lines: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
-    for e in summary:
-        lines.setdefault(tuple(e[k] for k in others), []).append(e)
     scale = 1e3 if "seconds" in metric else 1.0
     fig, ax = plt.subplots(figsize=(7, 4.2))
     try:
         for label, entries in lines.items():
             pts = [(positions[e[axis]], e[f"{metric}_mean"] * scale, e[f"{metric}_ci"]) for e in entries
                    if e.get(f"{metric}_mean") is not None]
-            if not pts:
-                continue
-            pts.sort(key=lambda p: p[0])
-            x = [p[0] for p in pts]
-            y = [p[1] for p in pts]
-            lo = [p[1] - (p[2][0] * scale if p[2] else p[1]) for p in pts]
-            hi = [(p[2][1] * scale if p[2] else p[1]) - p[1] for p in pts]
-            ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3,
-                        label=", ".join(_key_text(v) for v in label) or metric)
-        if numeric and all(float(x) > 0 for x in xs_all) and len(xs_all) > 2 and \
-                max(map(float, xs_all)) / min(map(float, xs_all)) >= 50:
-            ax.set_xscale("log")
-        if not numeric:
-            ax.set_xticks(list(positions.values()), [_key_text(x) for x in xs_all], rotation=20, ha="right")
+            if pts:
+                _errorbar(ax, pts, scale, ", ".join(_key_text(v) for v in label) or metric)
+        _metric_axes(ax, xs_all, numeric, positions)
         ax.set_xlabel(axis)
         ax.set_ylabel(f"{metric} (ms)" if scale != 1.0 else metric)
         ax.grid(alpha=0.3)
@@ -191,3 +174,35 @@ def plot_metric(summary: Sequence[dict[str, Any]], axis: str, metric: str, path:
         fig.savefig(path, dpi=110)
     finally:
         plt.close(fig)
+
+
+def _metric_lines(summary: Sequence[dict[str, Any]],
+                  axis: str) -> tuple[list[str], list[Any], dict[tuple[Any, ...], list[dict[str, Any]]]]:
+    """The other grouping columns, the axis values in order, and the entries of each line (by the other columns)."""
+    others = [k for k in (summary[0] if summary else {})
+              if not k.endswith(("_mean", "_ci", "_n")) and k not in ("rows", axis)]
+    summary = [e for e in summary if e.get(axis) is not None]  # rows the axis does not apply to (an unshielded run's K)
+    xs_all = list(dict.fromkeys(e[axis] for e in summary))
+    lines: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
+    for e in summary:
+        lines.setdefault(tuple(e[k] for k in others), []).append(e)
+    return others, xs_all, lines
+
+
+def _errorbar(ax: Any, pts: list[tuple[float, float, Any]], scale: float, label: str) -> None:
+    """One line of (x, mean, interval) points, in x order, with its interval as error bars."""
+    pts.sort(key=lambda p: p[0])
+    x = [p[0] for p in pts]
+    y = [p[1] for p in pts]
+    lo = [p[1] - (p[2][0] * scale if p[2] else p[1]) for p in pts]
+    hi = [(p[2][1] * scale if p[2] else p[1]) - p[1] for p in pts]
+    ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, label=label)
+
+
+def _metric_axes(ax: Any, xs_all: list[Any], numeric: bool, positions: dict[Any, float]) -> None:
+    """The x axis: logarithmic for a wide positive numeric range, else the values themselves as ticks."""
+    if numeric and all(float(x) > 0 for x in xs_all) and len(xs_all) > 2 and \
+            max(map(float, xs_all)) / min(map(float, xs_all)) >= 50:
+        ax.set_xscale("log")
+    if not numeric:
+        ax.set_xticks(list(positions.values()), [_key_text(x) for x in xs_all], rotation=20, ha="right")
