@@ -4,23 +4,15 @@ A :class:`MultiGridArena` is the joint world of ``k`` learners on one grid
 map. Walls, hazards and gates are those of :mod:`shieldgame.arenas.grid` (the
 same parser, the same geometry and hazard schedule); one learner's move is the
 grid's own step rule (:func:`shieldgame.arenas.dynamics.tabular_step`), and
-:meth:`MultiGridArena.joint_step` adds what several learners do to each other.
+:meth:`MultiGridArena.joint_step` adds what several learners do to each other
+(:func:`shieldgame.arenas.multi_kernel.joint_step_kernel`, compiled).
 
 ## Map notation
 
-The grid map format of :mod:`shieldgame.arenas.grid` (``;`` comments,
-``@gate_open`` directive, ``.`` ``X`` ``D`` ``#``), with one start/goal pair
-per learner in place of ``S`` and ``G``:
-
-| symbol        | meaning                                                        |
-|---------------|----------------------------------------------------------------|
-| ``1`` .. ``9`` | the start cell of learner 0 .. 8 (a free cell)                |
-| ``a`` .. ``i`` | the goal cell of learner 0 .. 8 (``a`` pairs with ``1``, ...) |
-
-Learners are numbered from 0 in code (``learner_0`` starts at ``1`` and heads
-for ``a``). A map with ``k`` learners uses exactly the digits ``1`` .. ``k``
-and the letters ``a`` .. the k-th letter, each once; the plain ``S`` and
-``G`` of single-learner maps are refused (they belong to no learner).
+The grid map format with one start digit (``1`` .. ``9``) and one goal
+letter (``a`` .. ``i``) per learner in place of ``S`` and ``G``, ``a`` pairing
+with ``1``: :mod:`shieldgame.arenas.multi_map`. Learners are numbered from 0
+in code (``learner_0`` starts at ``1`` and heads for ``a``).
 
 ## The rules (one step, all learners at once)
 
@@ -54,193 +46,26 @@ learner that had already left.
 from __future__ import annotations
 
 import hashlib
+import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import gymnasium
-import numba
 import numpy as np
 from gymnasium import spaces
 
 from shieldgame.arenas.base import ACTION_NAMES, MAX_COUNT, MOVES, STOP, integer, time_step
-from shieldgame.arenas.dynamics import (
-    COLLISION_REWARD, DEFAULT_MAX_STEPS, GOAL_REWARD, STEP_REWARD, tabular_step,
+from shieldgame.arenas.dynamics import DEFAULT_MAX_STEPS
+from shieldgame.arenas.grid import GATE, GOAL, HAZARD, START, WALL, GateOpen, GridArena, optimal_steps
+from shieldgame.arenas.multi_kernel import joint_step_kernel
+from shieldgame.arenas.multi_map import (
+    FREE, GOAL_SYMBOLS, MAX_LEARNERS, START_SYMBOLS, MultiLayout, parse_multi_map,
 )
-from shieldgame.arenas.grid import GATE, GOAL, HAZARD, START, WALL, GateOpen, GridArena, GridLayout, optimal_steps, parse_map
 
 __all__ = [
     "START_SYMBOLS", "GOAL_SYMBOLS", "MAX_LEARNERS", "MultiLayout", "MultiGridArena", "parse_multi_map",
     "joint_step_kernel", "random_multi_map",
 ]
-
-#: start symbol of learner i is START_SYMBOLS[i], its goal GOAL_SYMBOLS[i]
-START_SYMBOLS = "123456789"
-GOAL_SYMBOLS = "abcdefghi"
-MAX_LEARNERS = len(START_SYMBOLS)
-FREE = "."
-
-
-# --------------------------------------------------------------------------
-# the map
-
-
-@dataclass(frozen=True)
-class MultiLayout:
-    """A parsed multi-learner map: the grid (a :class:`GridLayout` whose start/goal
-    cells read ``S``/``G``) and each learner's start and goal cell."""
-
-    grid: GridLayout
-    starts: tuple[int, ...]
-    goals: tuple[int, ...]
-
-    @property
-    def n_learners(self) -> int:
-        return len(self.starts)
-
-    @property
-    def name(self) -> str:
-        return self.grid.name
-
-    def learner_layout(self, i: int) -> GridLayout:
-        """Learner ``i``'s world alone: its start is the only ``S``, its goal the only ``G``."""
-        flat = list(self.grid.flat)
-        for cell in (*self.starts, *self.goals):
-            flat[cell] = FREE
-        flat[self.starts[i]], flat[self.goals[i]] = START, GOAL
-        cols = self.grid.cols
-        rows = tuple("".join(flat[r * cols:(r + 1) * cols]) for r in range(self.grid.rows))
-        return GridLayout(self.grid.rows, cols, rows, dict(self.grid.gate_open), f"{self.grid.name}[{i}]")
-
-    def to_text(self) -> str:
-        """The map in the file format (round-trips through :func:`parse_multi_map`)."""
-        flat = list(self.grid.flat)
-        for i, (s, g) in enumerate(zip(self.starts, self.goals)):
-            flat[s], flat[g] = START_SYMBOLS[i], GOAL_SYMBOLS[i]
-        cols = self.grid.cols
-        lines = [f"; {self.grid.name}"]
-        if self.grid.gate_open:
-            lines.append("@gate_open: " + ", ".join(f"{c}={t}" for c, t in self.grid.gate_open.items()))
-        lines += ["".join(flat[r * cols:(r + 1) * cols]) for r in range(self.grid.rows)]
-        return "\n".join(lines) + "\n"
-
-
-def _is_header(line: str) -> bool:
-    return not line or line.startswith(";") or line.startswith("@")
-
-
-def parse_multi_map(text: str, *, name: str = "multi-grid", gate_open: GateOpen | None = None) -> MultiLayout:
-    """Parse a multi-learner map (see the module docstring) into a :class:`MultiLayout`.
-
-    The grid itself goes through :func:`shieldgame.arenas.grid.parse_map`
-    (every learner's start read as ``S``, its goal as ``G``), so the grid
-    format's errors are its errors; the pairs are checked here.
-    """
-    if not isinstance(text, str):
-        raise ValueError(f"map text must be a str, got {type(text).__name__}")
-    translate = str.maketrans({**{c: START for c in START_SYMBOLS}, **{c: GOAL for c in GOAL_SYMBOLS}})
-    grid_rows: list[str] = []
-    lines = []
-    for lineno, raw in enumerate(text.splitlines(), 1):
-        line = raw.strip()
-        if _is_header(line):
-            lines.append(raw)
-            continue
-        for ch in (START, GOAL):
-            col = line.find(ch)
-            if col >= 0:
-                raise ValueError(
-                    f"line {lineno}: symbol {ch!r} at col {col} of multi-learner map {name!r} belongs to no "
-                    f"learner; expected start digits {START_SYMBOLS[0]!r}..{START_SYMBOLS[-1]!r} and goal letters "
-                    f"{GOAL_SYMBOLS[0]!r}..{GOAL_SYMBOLS[-1]!r}"
-                )
-        grid_rows.append(line)
-        lines.append(line.translate(translate))
-    # the pairs are read off the untranslated rows; parse_map has checked they form a rectangle
-    found: dict[str, list[int]] = {}
-    width = len(grid_rows[0]) if grid_rows else 0
-    for r, row in enumerate(grid_rows):
-        for c, ch in enumerate(row):
-            if ch in START_SYMBOLS or ch in GOAL_SYMBOLS:
-                found.setdefault(ch, []).append(r * width + c)
-    if grid_rows and not any(ch in found for ch in START_SYMBOLS):
-        raise ValueError(f"map {name!r} has no start digit; expected learners' starts "
-                         f"{START_SYMBOLS[0]!r}, {START_SYMBOLS[1]!r}, ... each with its goal letter")
-    grid = parse_map("\n".join(lines), name=name, gate_open=gate_open)
-    for ch, cells in found.items():
-        if len(cells) > 1:
-            where = ", ".join(str(grid.rowcol(c)) for c in cells)
-            raise ValueError(f"map {name!r} has symbol {ch!r} {len(cells)} times (at {where}); expected it once")
-    k = sum(1 for ch in START_SYMBOLS if ch in found)
-    expected_starts, expected_goals = START_SYMBOLS[:k], GOAL_SYMBOLS[:k]
-    for ch in START_SYMBOLS[k:] + GOAL_SYMBOLS[k:]:
-        if ch in found:
-            if ch in START_SYMBOLS:
-                raise ValueError(f"map {name!r} has start {ch!r} but not start "
-                                 f"{START_SYMBOLS[START_SYMBOLS.index(ch) - 1]!r}; learners are numbered without gaps "
-                                 f"from {START_SYMBOLS[0]!r}")
-            raise ValueError(f"map {name!r} has goal {ch!r} but no start {START_SYMBOLS[GOAL_SYMBOLS.index(ch)]!r}; "
-                             "expected one start digit for every goal letter")
-    missing = [g for g in expected_goals if g not in found]
-    if missing:
-        raise ValueError(f"map {name!r} has no goal {missing[0]!r} for start "
-                         f"{START_SYMBOLS[GOAL_SYMBOLS.index(missing[0])]!r}; expected one goal letter for every start digit")
-    starts = tuple(found[ch][0] for ch in expected_starts)
-    goals = tuple(found[ch][0] for ch in expected_goals)
-    return MultiLayout(grid, starts, goals)
-
-
-# --------------------------------------------------------------------------
-# the one joint step rule
-
-
-@numba.njit(cache=True)
-def joint_step_kernel(
-    next_state: np.ndarray, hazard_schedule: np.ndarray, goals: np.ndarray,
-    step_reward: float, goal_reward: float, collision_reward: float,
-    cells: np.ndarray, actions: np.ndarray, t: int,
-    arrival: np.ndarray, collided: np.ndarray, reached: np.ndarray, rewards: np.ndarray,
-) -> bool:
-    """One simultaneous step of every learner in ``cells`` (-1: left) with ``actions``, from time ``t``.
-
-    Writes, per learner, the cell it arrives in (``arrival``; -1 for a learner
-    that had left), whether it collided, whether it reached its own goal
-    (``goals[i]`` is learner i's goal mask) and its reward; returns whether
-    anyone collided. Each learner's move is :func:`tabular_step`; on top of it
-    two learners collide when they arrive in one cell or swap cells. The next
-    joint state is ``arrival`` with -1 for every learner that collided or
-    reached its goal. The controllers' synthesis calls this same function.
-    """
-    k = cells.shape[0]
-    for i in range(k):
-        if cells[i] < 0:
-            arrival[i] = -1
-            collided[i] = False
-            reached[i] = False
-            rewards[i] = 0.0
-            continue
-        s2, r, col, goal = tabular_step(next_state, hazard_schedule, goals[i], step_reward, goal_reward,
-                                        collision_reward, cells[i], actions[i], t)
-        arrival[i] = s2
-        collided[i] = col
-        reached[i] = goal
-        rewards[i] = r
-    anyone = False
-    for i in range(k):
-        if cells[i] < 0:
-            continue
-        for j in range(i + 1, k):
-            if cells[j] < 0:
-                continue
-            if arrival[i] == arrival[j] or (arrival[i] == cells[j] and arrival[j] == cells[i]):
-                collided[i] = True
-                collided[j] = True
-        if collided[i]:
-            anyone = True
-            reached[i] = False
-            rewards[i] = step_reward + collision_reward
-    return anyone
-
 
 # --------------------------------------------------------------------------
 # the environment
@@ -415,17 +240,9 @@ class MultiGridArena(gymnasium.Env):
 
         ``joint``, when given, must be a checked joint state (:meth:`check_joint`).
         """
-        n_actions = self.n_actions
         if (joint_action.__class__ is tuple or joint_action.__class__ is list) and len(joint_action) == self.n_learners:
-            # The common case, a tuple or list of Python ints, without the generic validator.
-            if joint is None or min(joint) >= 0:
-                out = tuple(joint_action)
-            else:
-                out = tuple(STOP if c < 0 else a for c, a in zip(joint, joint_action))
-            for a in out:
-                if a.__class__ is not int or a < 0 or a >= n_actions:
-                    break
-            else:
+            out = self._plain_joint_action(joint_action, joint)
+            if out is not None:
                 return out
         if isinstance(joint_action, (str, bytes)) or not isinstance(joint_action, (Sequence, np.ndarray)):
             raise ValueError(f"joint action must be a sequence of {self.n_learners} actions, got {joint_action!r}")
@@ -437,8 +254,20 @@ class MultiGridArena(gymnasium.Env):
             if joint is not None and joint[i] < 0:
                 checked.append(STOP)  # a learner that left: its action is ignored
             else:
-                checked.append(integer(a, f"action of learner {i}", minimum=0, maximum=n_actions - 1))
+                checked.append(integer(a, f"action of learner {i}", minimum=0, maximum=self.n_actions - 1))
         return tuple(checked)
+
+    def _plain_joint_action(self, joint_action: Sequence[int], joint: Sequence[int] | None) -> tuple[int, ...] | None:
+        """The common case, a tuple or list of Python ints in range, without the generic validator (None: not it)."""
+        if joint is None or min(joint) >= 0:
+            out = tuple(joint_action)
+        else:
+            out = tuple(STOP if c < 0 else a for c, a in zip(joint, joint_action))
+        n_actions = self.n_actions
+        for a in out:
+            if a.__class__ is not int or a < 0 or a >= n_actions:
+                return None
+        return out
 
     def _kernel_step(self, cells: tuple[int, ...], actions: tuple[int, ...], t: int
                      ) -> tuple[list[int], list[bool], list[bool]]:
@@ -477,17 +306,18 @@ class MultiGridArena(gymnasium.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[tuple[int, ...], dict[str, Any]]:
-        """Start an episode at ``t = 0`` in the map's starts, or ``options={"starts": (cell, ...)}``.
+        """Start an episode at ``t = 0`` in the map's starts, or ``options={"start": (cell, ...)}``.
 
         Given starts must be distinct cells that are not walls, not hazards at
-        t = 0 and not the learner's own goal.
+        t = 0 and not the learner's own goal. ``"starts"`` is read as
+        ``"start"`` with a ``DeprecationWarning``.
         """
         super().reset(seed=seed)
         options = dict(options or {})
-        unknown = set(options) - {"starts"}
+        unknown = set(options) - {"start", "starts"}
         if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; expected only 'starts'")
-        starts = options.get("starts")
+            raise ValueError(f"unknown reset options {sorted(unknown)}; expected only 'start'")
+        starts = _start_option(options)
         if starts is None:
             starts = self.starts
         else:
@@ -559,6 +389,17 @@ class MultiGridArena(gymnasium.Env):
     def __repr__(self) -> str:
         phase = f", phase={self.phase!r}" if self.phase else ""
         return f"MultiGridArena({self.name!r}{phase}, {self.rows}x{self.cols}, {self.n_learners} learners)"
+
+
+def _start_option(options: dict[str, Any]) -> Any:
+    """The reset option ``"start"``, or the old spelling ``"starts"`` with a ``DeprecationWarning`` (not both)."""
+    if "starts" not in options:
+        return options.get("start")
+    if "start" in options:
+        raise ValueError("reset options 'start' and 'starts' are one option; give only 'start'")
+    warnings.warn("MultiGridArena.reset: option 'starts' is deprecated and will be removed in the next release; "
+                  "use 'start'", DeprecationWarning, stacklevel=3)
+    return options["starts"]
 
 
 # --------------------------------------------------------------------------

@@ -140,15 +140,23 @@ def test_reset_starts_and_truncation():
     joint, info = w.reset(seed=3)
     assert joint == w.starts == w.state and w.t == 0 and info == {"t": 0, "collisions": (False, False),
                                                                      "goals": (False, False)}
-    assert w.reset(options={"starts": (1, 8)})[0] == (1, 8)
+    assert w.reset(options={"start": (1, 8)})[0] == (1, 8)
     w.step((STOP, STOP))
     *_, truncated, info = w.step((STOP, STOP))
     assert truncated and info["t"] == 2
     for starts, message in [((4, 8), "its own goal"), ((1, 1), "share|learners 0 and 1"), ((1,), "2 cells")]:
         with pytest.raises(ValueError, match=message):
-            w.reset(options={"starts": starts})
+            w.reset(options={"start": starts})
     with pytest.raises(ValueError, match="unknown reset options"):
-        w.reset(options={"start": 1})
+        w.reset(options={"begin": (1, 8)})
+
+
+def test_the_old_spelling_starts_still_works_with_a_deprecation_warning():
+    w = world(LANES)
+    with pytest.warns(DeprecationWarning, match="'starts' is deprecated.*use 'start'"):
+        assert w.reset(options={"starts": (1, 8)})[0] == (1, 8)
+    with pytest.raises(ValueError, match="one option"):
+        w.reset(options={"start": (1, 8), "starts": (1, 8)})
 
 
 def test_bad_joint_input_is_refused():
