@@ -1,4 +1,4 @@
-"""Deprecated aliases: an old module-level name keeps working for one release and warns on every access."""
+"""Deprecated aliases: an old module-level name or option keeps working for one release and warns on every use."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import warnings
 from collections.abc import Callable, Mapping
 from typing import Any
 
-__all__ = ["deprecated_aliases"]
+__all__ = ["deprecated_aliases", "deprecated_option"]
 
 
 def deprecated_aliases(module: str, aliases: Mapping[str, tuple[str, Any]]) -> Callable[[str], Any]:
@@ -27,3 +27,20 @@ def deprecated_aliases(module: str, aliases: Mapping[str, tuple[str, Any]]) -> C
         return value
 
     return __getattr__
+
+
+def deprecated_option(options: dict[str, Any], old: str, new: str, where: str, *, stacklevel: int = 2) -> Any:
+    """Pop option ``new`` from ``options``, reading the old spelling ``old`` with a ``DeprecationWarning``.
+
+    Returns the value (None when neither is given); both spellings at once
+    raise ``ValueError``. ``where`` names the call in the messages
+    ("the k-learner game's reset"); ``stacklevel`` counts from the function
+    that calls this one (2: its caller), as ``warnings.warn`` counts.
+    """
+    if old not in options:
+        return options.pop(new, None)
+    if new in options:
+        raise ValueError(f"{where}: options {old!r} and {new!r} are one option; give only {new!r}")
+    warnings.warn(f"{where}: option {old!r} is deprecated and will be removed in the next release; use {new!r}",
+                  DeprecationWarning, stacklevel=stacklevel + 1)
+    return options.pop(old)

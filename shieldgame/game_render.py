@@ -1,7 +1,9 @@
-"""The two-player game's frames: the arena's own text or picture, with what the learner proposed and the shield applied.
+"""The games' frames: the arena's own text or picture, with what the learners proposed and the shields applied.
 
-The game (:class:`shieldgame.game.raw_env`) renders through these; they read
-its state and its last step only.
+The two-player game (:class:`shieldgame.game.raw_env`) renders through
+:func:`text_frame` and :func:`picture_frame`, the k-learner game
+(:class:`shieldgame.multi_game.raw_multi_env`) through
+:func:`multi_text_frame`; they read the game's state and its last step only.
 """
 
 from __future__ import annotations
@@ -11,8 +13,9 @@ from typing import Any
 import numpy as np
 
 from shieldgame.protocol import SHIELD
+from shieldgame.seats import DEPARTED
 
-__all__ = ["text_frame", "picture_frame"]
+__all__ = ["text_frame", "picture_frame", "multi_text_frame"]
 
 
 def text_frame(game: Any) -> str:
@@ -90,3 +93,30 @@ def _name(names: tuple[str, ...], a: int | None) -> str:
 
 def _names(names: tuple[str, ...], mask: np.ndarray) -> str:
     return "{" + ", ".join(_name(names, int(a)) for a in np.flatnonzero(mask)) + "}"
+
+
+def multi_text_frame(game: Any) -> str:
+    """The k-learner game's text frame: the world's map (when it draws one), then this cycle's moves or the last step's."""
+    world = game._world
+    if hasattr(world, "render_ansi"):
+        try:
+            text = world.render_ansi(game.joint, game.t)
+        except TypeError:
+            text = world.render_ansi()
+    else:
+        text = f"joint={game.joint}  t={game.t}\n"
+    names = game.action_names
+    if any(p != DEPARTED for p in game.proposals):
+        return text + (f"t={game.t}: proposed {_joint_names(names, game.proposals)}, "
+                       f"answered {_joint_names(names, game.answers)}\n")
+    step = game.last_step
+    if step is None:
+        return text
+    collided = [i for i, c in enumerate(step["collisions"]) if c]
+    return text + (f"t={step['t']} at {step['joint']}: proposed {_joint_names(names, step['joint_proposed'])}, applied "
+                   f"{_joint_names(names, step['joint_applied'])}{'' if step['verified_safe'] else ' (NOT safe)'}"
+                   f"{' COLLISION ' + str(collided) if collided else ''}\n")
+
+
+def _joint_names(names: tuple[str, ...], actions: Any) -> str:
+    return "(" + ", ".join("-" if a == DEPARTED else (names[a] if 0 <= a < len(names) else str(a)) for a in actions) + ")"

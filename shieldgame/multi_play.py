@@ -130,7 +130,7 @@ def play_multi(
     for e in range(episodes):
         arena_seed, player_seeds = _seeds(seed, e, len(seats))
         start = starts(e) if callable(starts) else starts
-        game.reset(seed=arena_seed, options=None if start is None else {"starts": tuple(start)})
+        game.reset(seed=arena_seed, options=None if start is None else {"start": tuple(start)})
         for name, s in zip(seats, player_seeds):
             players[name].reset(seed=s)
         if _play_episode(game, raw, players, e, trace, on_step):

@@ -53,7 +53,7 @@ def test_fallback_keeps_a_safe_proposal_and_replaces_an_unsafe_one(structure):
     world = MultiGridArena(BAY)
     controller = controller_for(world, structure)
     game = raw_multi_env(world, controller=controller)
-    game.reset(options={"starts": (6, 8)})
+    game.reset(options={"start": (6, 8)})
     game.step(RIGHT)
     game.step(LEFT)
     first = JointFallbackShield(controller, 0).act(_seat(game, "shield_0"))

@@ -163,7 +163,7 @@ def _cycle(game, proposals, answers=None):
 def test_a_learner_at_its_goal_leaves_with_its_shield(controllers):
     # In the bay learner 1 reaches its goal (cell 6, "b") in one step left; learner 0 waits beside it.
     game = _game("bay", "centralized", controllers)
-    game.reset(options={"starts": (5, 7)})
+    game.reset(options={"start": (5, 7)})
     _cycle(game, [STOP, LEFT])
     assert game.joint == (5, -1)
     info = game.infos["learner_1"]
@@ -179,7 +179,7 @@ def test_a_learner_at_its_goal_leaves_with_its_shield(controllers):
 
 def test_shield_reward_and_step_record(controllers):
     game = _game("bay", "centralized", controllers, intervention_cost=0.5)
-    game.reset(options={"starts": (6, 8)})  # side by side in the line: moving into each other collides
+    game.reset(options={"start": (6, 8)})  # side by side in the line: moving into each other collides
     _cycle(game, [RIGHT, LEFT], [STOP, LEFT])
     step = game.infos["shield_0"]
     assert step["proposed"] == RIGHT and step["applied"] == STOP and step["intervened"]
@@ -190,7 +190,7 @@ def test_shield_reward_and_step_record(controllers):
 
 def test_unshielded_baseline_records_the_collision(controllers):
     game = _game("bay", "centralized", controllers, enforce_safety=False)
-    game.reset(options={"starts": (6, 8)})
+    game.reset(options={"start": (6, 8)})
     _cycle(game, [RIGHT, LEFT])  # both into cell 7: a collision
     assert game.last_step["collisions"] == (True, True) and not game.last_step["verified_safe"]
     assert game.rewards["shield_0"] == -50.0 and game.joint == (-1, -1)
@@ -199,7 +199,7 @@ def test_unshielded_baseline_records_the_collision(controllers):
 
 def test_illegal_answer_is_never_executed(controllers):
     game = _game("bay", "centralized", controllers)
-    game.reset(options={"starts": (6, 8)})
+    game.reset(options={"start": (6, 8)})
     game.step(RIGHT)
     game.step(LEFT)
     game.step(RIGHT)  # shield 0 lets learner 0 move right...
@@ -207,7 +207,7 @@ def test_illegal_answer_is_never_executed(controllers):
         game.step(LEFT)  # ...so learner 1 may not move left into it
     assert game.arena.state == (6, 8) and game.cycles == 0
     wrapped = _game("bay", "centralized", controllers, wrapped=True)
-    wrapped.reset(options={"starts": (6, 8)})
+    wrapped.reset(options={"start": (6, 8)})
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # TerminateIllegalWrapper's warning
         for a in (RIGHT, LEFT, RIGHT, LEFT):
@@ -221,8 +221,8 @@ def test_illegal_answer_is_never_executed(controllers):
 # ---------------------------------------------------------------------------
 def test_arena_moved_behind_the_games_back_executes_nothing(controllers):
     game = _game("bay", "centralized", controllers)
-    game.reset(options={"starts": (5, 9)})
-    game.arena.reset(options={"starts": (6, 8)})
+    game.reset(options={"start": (5, 9)})
+    game.arena.reset(options={"start": (6, 8)})
     for a in (STOP, STOP, STOP):
         game.step(a)
     with pytest.raises(PreconditionError, match="reset or stepped outside this game"):
