@@ -43,6 +43,7 @@ _LAZY = {
     "FactoredController": "shieldgame.joint_controller",
     "multi_env": "shieldgame.multi_game",
     "raw_multi_env": "shieldgame.multi_game",
+    "multi_parallel_env": "shieldgame.multi_parallel",
     "play_multi": "shieldgame.multi_play",
 }
 __all__ = list(_LAZY)

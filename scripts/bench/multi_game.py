@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import random
 import statistics
 import time
@@ -43,15 +44,38 @@ def shielded_cycles(game: Any, shields: dict[str, Any], seconds: float, seed: in
     return spent / max(cycles, 1)
 
 
+def parallel_steps(view: Any, seconds: float, seed: int = 0) -> float:
+    """Mean seconds per step of the Parallel API view: uniform proposals of every learner still in it.
+
+    One ``step`` is one cycle (the proposals, the shields' answers inside the
+    view, the world's move, every learner's observation); resets are not timed.
+    """
+    rng = random.Random(seed)
+    n_actions = int(view.action_space(view.possible_agents[0]).n)
+    steps, spent = 0, 0.0
+    view.reset(seed=seed)
+    while spent < seconds:
+        start = time.perf_counter()
+        for _ in range(1000):
+            if not view.agents:
+                break
+            view.step({agent: rng.randrange(n_actions) for agent in view.agents})
+            steps += 1
+        spent += time.perf_counter() - start
+        if not view.agents:
+            view.reset(seed=rng.randrange(2**31))
+    return spent / max(steps, 1)
+
+
 @section("multi-game")
 def bench_multi_game(quick: bool) -> dict[str, Any]:
-    """A shielded joint step, 4 learners on a random 16x16 map (factored, fallback shields, raw game), beside the two-player cycle.
+    """A shielded joint step, 4 learners on a random 16x16 map (factored, fallback shields), beside the two-player cycle.
 
-    Target: the joint step within 4x of the two-player unwrapped cycle
-    (paper-obstacle test, the fallback shield), measured in the same run,
-    interleaved rounds, medians. Also the synthesis times of both
-    controllers on that map (centralized only up to 2 learners there: its
-    table grows as (S+1)^k).
+    The joint step twice: a cycle of the raw AEC game (every seat observes and
+    moves) and a step of the Parallel API view (``multi_parallel_env``: the
+    learners at once, the fallback shields inside). Target: each within 4x of
+    the two-player unwrapped cycle (paper-obstacle test, the fallback shield),
+    measured in the same run, interleaved rounds, medians.
     """
     import shieldgame
     from shieldgame import SafetyController
@@ -59,6 +83,7 @@ def bench_multi_game(quick: bool) -> dict[str, Any]:
     from shieldgame.agents.shields import FallbackShield
     from shieldgame.joint_controller import FactoredController
     from shieldgame.multi_game import raw_multi_env
+    from shieldgame.multi_parallel import multi_parallel_env
 
     budget = 0.5 if quick else 2.0
     rounds = 3 if quick else 5
@@ -71,16 +96,24 @@ def bench_multi_game(quick: bool) -> dict[str, Any]:
     single_arena = arenas.make("paper-obstacle", phase="test")
     single = shieldgame.raw_env(single_arena)
     single_shields = {"shield": FallbackShield(SafetyController.for_arena(single_arena))}
+    # The same map again: a game holds its world, and the view plays its own game (the controller fits both).
+    view = multi_parallel_env(arenas.random_multi_map(16, 16, 4, 0, max_steps=200), controller=factored)
     shielded_cycles(multi, multi_shields, 0.1)  # first calls (compiled code, caches) outside the timing
     shielded_cycles(single, single_shields, 0.1)
-    joint, two = [], []
+    parallel_steps(view, 0.1)
+    joint, parallel, two = [], [], []
     for r in range(rounds):
         joint.append(shielded_cycles(multi, multi_shields, budget, seed=r))
+        parallel.append(parallel_steps(view, budget, seed=r))
         two.append(shielded_cycles(single, single_shields, budget, seed=r))
     joint_us, two_us = 1e6 * statistics.median(joint), 1e6 * statistics.median(two)
+    parallel_us = 1e6 * statistics.median(parallel)
     return {
         "world": world.name, "learners": world.n_learners, "rounds": rounds, "seconds_per_round": budget,
         "factored_synthesis_s": synthesis,
         "joint_step_us": joint_us, "two_player_cycle_us": two_us, "ratio": joint_us / two_us, "target_ratio": 4.0,
         "meets_target": joint_us / two_us <= 4.0,
+        "parallel_step_us": parallel_us, "parallel_ratio": parallel_us / two_us,
+        "parallel_meets_target": parallel_us / two_us <= 4.0,
+        "load_average": os.getloadavg()[0],
     }
