@@ -224,30 +224,9 @@ class JointPredictiveShield:
             return proposed, {"reason": "verified safe", "planned": False, "chosen": proposed, "explored": False,
                               "updates": 0, "blocked": ()}
         blocked = frozenset(int(self._moves[joint[j], first[j]]) for j in range(len(joint)) if j != i and joint[j] != DEPARTED)
-        planner = self._planner(blocked)
-        cell = joint[i]
-        updates = 0
-        row = None
-        convergence = None
-        if planner is not None and planner.controller.in_domain(cell, t):
-            planner.rng = self.rng  # one seeded generator for the draws and the ε choice
-            plan = planner.plan(cell, t)
-            updates = plan.updates
-            convergence = plan.convergence
-            row = np.asarray(plan.q_w[cell])
-        explored = bool(self.rng.random() < self.config.epsilon)
-        if explored:
-            chosen = int(self.rng.integers(len(mask)))
-        elif row is not None and self.config.planner == "converged":
-            chosen = argmax_random_ties(row, self.rng)
-        elif row is not None:
-            chosen = greedy_action(row)
-        else:
-            chosen = proposed
-        if mask[chosen]:
-            applied = chosen
-        else:
-            applied = int(self.controller.fallback_answer(joint, t, list(answers)))
+        row, updates, convergence = self._planned_row(blocked, joint[i], t)
+        explored, chosen = self._choose(row, proposed, len(mask))
+        applied = chosen if mask[chosen] else int(self.controller.fallback_answer(joint, t, list(answers)))
         reason = (f"planned, {updates} updates" if row is not None else "no planning world (cell blocked)") + \
             (" (explored)" if explored else "")
         diag = {"reason": reason, "planned": row is not None, "chosen": chosen, "explored": explored,
@@ -257,6 +236,27 @@ class JointPredictiveShield:
             if not convergence.converged:
                 diag["reason"] += f" (sweep cap {self.config.max_sweeps} hit)"
         return applied, diag
+
+    def _planned_row(self, blocked: frozenset[int], cell: int, t: int) -> tuple[np.ndarray | None, int, Any]:
+        """(Q_W at ``cell``, the planning updates, the converged planner's record) in the world with ``blocked``
+        as hazards; (None, 0, None) when there is no planning world or ``cell`` is outside its domain."""
+        planner = self._planner(blocked)
+        if planner is None or not planner.controller.in_domain(cell, t):
+            return None, 0, None
+        planner.rng = self.rng  # one seeded generator for the draws and the ε choice
+        plan = planner.plan(cell, t)
+        return np.asarray(plan.q_w[cell]), plan.updates, plan.convergence
+
+    def _choose(self, row: np.ndarray | None, proposed: int, n_actions: int) -> tuple[bool, int]:
+        """(explored, chosen): ε-greedy on Q_W (exact ties at random with the converged planner), else the proposal."""
+        explored = bool(self.rng.random() < self.config.epsilon)
+        if explored:
+            return True, int(self.rng.integers(n_actions))
+        if row is None:
+            return False, proposed
+        if self.config.planner == "converged":
+            return False, argmax_random_ties(row, self.rng)
+        return False, greedy_action(row)
 
     def verified_safe(self, joint: tuple[int, ...], t: int, first: tuple[int, ...]) -> bool:
         """The joint action ``first``, then every learner's greedy action, safe for N + 1 joint steps."""

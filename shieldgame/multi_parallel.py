@@ -153,17 +153,24 @@ class MultiParallelEnv(ParallelEnv):
             for i, outcome in enumerate(game.last_outcomes):
                 if outcome is not None:
                     self.shields[game.shields[i]].observe(outcome)
-        names = [game.learners[i] for i in acting]
-        observations = {name: self._observation(i) for i, name in zip(acting, names)}
-        rewards = {name: game.rewards[name] for name in names}
-        terminations = {name: game.terminations[name] for name in names}
-        truncations = {name: game.truncations[name] for name in names}
-        infos = {name: self._info(i, game.infos[name]) for i, name in zip(acting, names)}
+        results = self._results(acting)
         while game.agents and (game.terminations[game.agent_selection] or game.truncations[game.agent_selection]):
             game.step(None)  # the seats of learners that left step out, as PettingZoo's AEC loop does
-        self.agents = [name for name in names if not (terminations[name] or truncations[name])]
+        _, _, terminations, truncations, _ = results
+        self.agents = [name for name in terminations if not (terminations[name] or truncations[name])]
         self._after_move()
-        return observations, rewards, terminations, truncations, infos
+        return results
+
+    def _results(self, acting: list[int]) -> tuple[dict[str, Any], dict[str, float], dict[str, bool],
+                                                   dict[str, bool], dict[str, dict[str, Any]]]:
+        """The step's observations, rewards, terminations, truncations and infos of the learners that acted."""
+        game = self.game
+        names = [game.learners[i] for i in acting]
+        return ({name: self._observation(i) for i, name in zip(acting, names)},
+                {name: game.rewards[name] for name in names},
+                {name: game.terminations[name] for name in names},
+                {name: game.truncations[name] for name in names},
+                {name: self._info(i, game.infos[name]) for i, name in zip(acting, names)})
 
     def _proposals(self, actions: Mapping[str, Any]) -> list[int]:
         """Every acting learner's proposal, in index order, checked before anything is played."""

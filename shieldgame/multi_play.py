@@ -141,8 +141,7 @@ def play_multi(
 def _play_episode(game: Any, raw: Any, players: Mapping[str, Any], episode: int, trace: JointTrace,
                   on_step: Callable[[JointStepRecord], bool | None] | None) -> bool:
     k = raw.n_learners
-    learner_seconds = [0.0] * k
-    shield_seconds = [0.0] * k
+    seconds = ([0.0] * k, [0.0] * k)  # each learner's, each shield's decision time this cycle
     cycles = raw.cycles
     index = {name: i for i, name in enumerate(raw.learners)} | {name: i for i, name in enumerate(raw.shields)}
     shields = set(raw.shields)
@@ -151,42 +150,52 @@ def _play_episode(game: Any, raw: Any, players: Mapping[str, Any], episode: int,
         if terminated or truncated:
             game.step(None)
             continue
-        player = players[agent]
         tic = time.perf_counter()
-        action = player.act(obs)
-        spent = time.perf_counter() - tic
-        (shield_seconds if agent in shields else learner_seconds)[index[agent]] = spent
-        joint_before, t_before = raw.joint, raw.t
-        answers_before = list(raw.answers)
-        proposals_before = list(raw.proposals)
+        action = players[agent].act(obs)
+        seconds[agent in shields][index[agent]] = time.perf_counter() - tic
+        before = (raw.joint, raw.t, list(raw.proposals), list(raw.answers))
         game.step(action)
         if raw.cycles != cycles:  # the world moved
             cycles = raw.cycles
-            step, outcomes = raw.last_step, raw.last_outcomes
-            for i, outcome in enumerate(outcomes):
-                if outcome is not None:
-                    players[raw.learners[i]].observe(outcome)
-                    players[raw.shields[i]].observe(outcome)
-            record = JointStepRecord(
-                episode, step["t"], step["joint"], step["next_joint"], step["joint_proposed"], step["joint_applied"],
-                tuple(0.0 if o is None else o.reward for o in outcomes),
-                tuple(a != p and c >= 0 for a, p, c in zip(step["joint_applied"], step["joint_proposed"], step["joint"])),
-                step["collisions"], step["goals"], step["verified_safe"], False,
-                tuple(learner_seconds), tuple(shield_seconds),
-            )
-            learner_seconds, shield_seconds = [0.0] * k, [0.0] * k
-            trace.append(record)
-            if on_step is not None and on_step(record):
-                return True
+            record = _executed(raw, players, episode, seconds)
+            seconds = ([0.0] * k, [0.0] * k)
         elif game.agents and all(game.terminations.get(a, False) for a in game.agents):
             # The wrapped game refused the move (TerminateIllegalWrapper): game over, nothing executed.
-            if agent in shields:
-                answers_before[index[agent]] = int(action)
-            trace.append(JointStepRecord(
-                episode, t_before, joint_before, joint_before, tuple(proposals_before), tuple(answers_before),
-                (0.0,) * k, (False,) * k, (False,) * k, (False,) * k, False, True,
-                tuple(learner_seconds), tuple(shield_seconds),
-            ))
-            if on_step is not None and on_step(trace[-1]):
-                return True
+            record = _refused(episode, before, index[agent] if agent in shields else None, action, seconds)
+        else:
+            continue
+        trace.append(record)
+        if on_step is not None and on_step(record):
+            return True
     return False
+
+
+def _executed(raw: Any, players: Mapping[str, Any], episode: int, seconds: tuple[list[float], list[float]]
+              ) -> JointStepRecord:
+    """The record of the joint step just executed, after telling learner i and shield i learner i's outcome."""
+    step, outcomes = raw.last_step, raw.last_outcomes
+    for i, outcome in enumerate(outcomes):
+        if outcome is not None:
+            players[raw.learners[i]].observe(outcome)
+            players[raw.shields[i]].observe(outcome)
+    return JointStepRecord(
+        episode, step["t"], step["joint"], step["next_joint"], step["joint_proposed"], step["joint_applied"],
+        tuple(0.0 if o is None else o.reward for o in outcomes),
+        tuple(a != p and c >= 0 for a, p, c in zip(step["joint_applied"], step["joint_proposed"], step["joint"])),
+        step["collisions"], step["goals"], step["verified_safe"], False,
+        tuple(seconds[0]), tuple(seconds[1]),
+    )
+
+
+def _refused(episode: int, before: tuple, shield: int | None, action: Any,
+             seconds: tuple[list[float], list[float]]) -> JointStepRecord:
+    """The record of a cycle the wrapped game ended on a refused move (``shield``: the refused shield's index)."""
+    joint, t, proposals, answers = before
+    k = len(joint)
+    if shield is not None:
+        answers[shield] = int(action)
+    return JointStepRecord(
+        episode, t, joint, joint, tuple(proposals), tuple(answers),
+        (0.0,) * k, (False,) * k, (False,) * k, (False,) * k, False, True,
+        tuple(seconds[0]), tuple(seconds[1]),
+    )
