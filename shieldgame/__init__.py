@@ -77,6 +77,11 @@ class _Package(types.ModuleType):
             return
         super().__setattr__(name, value)
 
+    def __reduce__(self) -> tuple:
+        # Pickled by name, as cloudpickle pickles a plain module: Ray, RLlib and SuperSuit's vector envs
+        # pickle closures that name the package (a module subclass is otherwise refused).
+        return importlib.import_module, (self.__name__,)
+
 
 def __getattr__(name: str):
     module = _LAZY.get(name)

@@ -321,3 +321,18 @@ def test_shield_players_are_reset_seeded_and_told_every_outcome():
     assert shields["shield_0"].seeds[0] == shields["shield_0"].seeds[1] is not None
     assert shields["shield_0"].seeds[0] != shields["shield_1"].seeds[0]
     assert [o.applied for o in shields["shield_1"].outcomes] == [STOP]
+
+
+def test_a_closure_that_builds_the_view_survives_cloudpickle_as_ray_and_supersuit_pickle_it():
+    import pickle
+
+    import cloudpickle
+
+    def make():
+        return shieldgame.multi_parallel_env(MultiGridArena(CORRIDOR), structure="factored")
+
+    rebuilt = cloudpickle.loads(cloudpickle.dumps(make))
+    view = rebuilt()
+    obs, _ = view.reset()
+    assert set(obs) == {"learner_0", "learner_1"}
+    assert pickle.loads(pickle.dumps(shieldgame)) is shieldgame  # the package pickles by name
