@@ -148,6 +148,7 @@ class MultiGridArena(gymnasium.Env):
         self._collided = np.empty(self.n_learners, dtype=np.bool_)
         self._reached = np.empty(self.n_learners, dtype=np.bool_)
         self._rewards = np.empty(self.n_learners, dtype=np.float64)
+        self._last_kernel_step: tuple | None = None  # ((cells, actions, t), result) of the last kernel call
         self._state: tuple[int, ...] | None = None
         self._checked_joint: tuple[int, ...] | None = None
         self._t = 0
@@ -270,17 +271,27 @@ class MultiGridArena(gymnasium.Env):
         return out
 
     def _kernel_step(self, cells: tuple[int, ...], actions: tuple[int, ...], t: int
-                     ) -> tuple[list[int], list[bool], list[bool]]:
-        """Run :func:`joint_step_kernel` on checked input: (next joint, collided, reached) as plain lists.
+                     ) -> tuple[tuple[int, ...], tuple[bool, ...], tuple[bool, ...], tuple[float, ...]]:
+        """Run :func:`joint_step_kernel` on checked input: (next joint, collided, reached, rewards) as tuples.
 
         Plain Python values from ``tolist()``: iterating the kernel's numpy
-        outputs element by element costs more than the kernel itself.
+        outputs element by element costs more than the kernel itself. The
+        rule is a pure function of its input (the world's tables never
+        change), so the last call's result is kept: a game that predicts a
+        joint step with :meth:`joint_step` before it takes it with
+        :meth:`step` runs the kernel once.
         """
+        key = (cells, actions, t)
+        last = self._last_kernel_step
+        if last is not None and last[0] == key:
+            return last[1]
         joint_step_kernel(*self._kernel_args, np.array(cells, dtype=np.int64), np.array(actions, dtype=np.int64), t,
                           self._arrival, self._collided, self._reached, self._rewards)
         collided, reached = self._collided.tolist(), self._reached.tolist()
-        nxt = [-1 if (c or g) else a for a, c, g in zip(self._arrival.tolist(), collided, reached)]
-        return nxt, collided, reached
+        nxt = tuple(-1 if (c or g) else a for a, c, g in zip(self._arrival.tolist(), collided, reached))
+        result = (nxt, tuple(collided), tuple(reached), tuple(self._rewards.tolist()))
+        self._last_kernel_step = (key, result)
+        return result
 
     def joint_step(self, joint: Sequence[int], joint_action: Sequence[int], t: int) -> tuple[tuple[int, ...], tuple[bool, ...]]:
         """The deterministic rule: ``(next joint state, collision of each learner)`` of ``joint_action`` in ``joint`` at ``t``.
@@ -290,8 +301,8 @@ class MultiGridArena(gymnasium.Env):
         """
         cells = self.check_joint(joint)
         actions = self.check_joint_action(joint_action, cells)
-        nxt, collided, _ = self._kernel_step(cells, actions, time_step(t))
-        return tuple(nxt), tuple(collided)
+        nxt, collided, _, _ = self._kernel_step(cells, actions, time_step(t))
+        return nxt, collided
 
     # -- gymnasium API -------------------------------------------------------
 
@@ -350,13 +361,11 @@ class MultiGridArena(gymnasium.Env):
         if self._done:
             raise RuntimeError("step() called after the episode ended; call reset()")
         actions = self.check_joint_action(joint_action, self._state)
-        nxt, collided, reached = self._kernel_step(self._state, actions, self._t)
+        nxt, collisions, goals, rewards = self._kernel_step(self._state, actions, self._t)
         # The kernel's successor is a joint state by construction (cells of the grid, learners that
         # would share a cell collided and left): the next seats' check_joint recognises it.
-        self._state = self._checked_joint = tuple(nxt)
+        self._state = self._checked_joint = nxt
         self._t += 1
-        collisions, goals = tuple(collided), tuple(reached)
-        rewards = tuple(self._rewards.tolist())
         terminated = tuple(c < 0 for c in self._state)
         truncated = not all(terminated) and self._t >= self._max_steps
         self._done = all(terminated) or truncated

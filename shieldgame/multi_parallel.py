@@ -39,7 +39,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from shieldgame.arenas.base import MAX_COUNT, integer
+from shieldgame.arenas.base import MAX_COUNT, STOP, integer
 from shieldgame.game_render import multi_text_frame
 from shieldgame.multi_game import raw_multi_env
 from shieldgame.multi_shared import SharedObservation, check_shared_options
@@ -200,8 +200,12 @@ class MultiParallelEnv(ParallelEnv):
             seat = game.shields[i]
             return self.shields[seat].act(game.observe(seat))
         proposed = game.proposals[i]
-        if game._safe_answers(i)[proposed]:
+        mask = game._safe_answers(i)
+        if mask[proposed]:
             return proposed
+        if game._trusted_mask is not None and mask.any():
+            # The library's controllers' fallback_answer, read off the seat's mask the game holds already.
+            return STOP if mask[STOP] else int(np.argmax(mask))
         return operator.index(self.controller.fallback_answer(game.joint, game.t, game.answered(i)))
 
     def _observation(self, i: int) -> Any:
@@ -287,7 +291,7 @@ def _play_cycle(game: raw_multi_env, acting: list[int], proposals: list[int], an
         seat = shields[i]
         game.agent_selection = seat
         a = answer(i)
-        if not (a.__class__ is int and 0 <= a < n_actions and game._legal_row(i, True)[a]):
+        if not (a.__class__ is int and 0 <= a < n_actions and game._safe_answers(i)[a]):
             a = game._check_action(seat, a)  # the full check and its error
         cumulative[seat] = 0.0
         game._answer(i, a)
