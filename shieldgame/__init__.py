@@ -43,6 +43,7 @@ _LAZY = {
     "FactoredController": "shieldgame.joint_controller",
     "multi_env": "shieldgame.multi_game",
     "raw_multi_env": "shieldgame.multi_game",
+    "multi_parallel_env": "shieldgame.multi_parallel",
     "play_multi": "shieldgame.multi_play",
 }
 __all__ = list(_LAZY)
@@ -75,6 +76,11 @@ class _Package(types.ModuleType):
         if name == "play" and isinstance(value, types.ModuleType):
             return
         super().__setattr__(name, value)
+
+    def __reduce__(self) -> tuple:
+        # Pickled by name, as cloudpickle pickles a plain module: Ray, RLlib and SuperSuit's vector envs
+        # pickle closures that name the package (a module subclass is otherwise refused).
+        return importlib.import_module, (self.__name__,)
 
 
 def __getattr__(name: str):
