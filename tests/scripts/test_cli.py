@@ -172,7 +172,8 @@ def test_the_first_planning_decision_compiles_nothing(planner, kernel, tmp_path)
     # it is built, so the decisions it times (diagnostics["seconds"]) never include compilation.
     code = """
 import numpy as np
-from shieldgame import arenas, SafetyController, planning, controller
+import sys
+from shieldgame import arenas, SafetyController
 from shieldgame.agents import DynaQ, PredictiveConfig, PredictiveShield
 train = arenas.make("paper-obstacle", phase="train")
 test = arenas.make("paper-obstacle", phase="test")
@@ -180,9 +181,10 @@ learner = DynaQ.for_arena(train, seed=0)
 learner.train(train, episodes=50)
 learner.training = False
 shield = PredictiveShield(SafetyController.for_arena(test), learner, PredictiveConfig(horizon=1, planning_steps=100, planner=PLANNER))
-loops = [v for m in (planning, controller) for v in vars(m).values() if hasattr(v, "signatures") and hasattr(v, "py_func")]
+modules = [m for name, m in list(sys.modules.items()) if name.startswith("shieldgame.")]
+loops = {id(v): v for m in modules for v in vars(m).values() if hasattr(v, "signatures") and hasattr(v, "py_func")}.values()
 before = {f.py_func.__name__: len(f.signatures) for f in loops}
-assert before[KERNEL] and before["_verified_safe_greedy"], before
+assert before[KERNEL] and before["verified_safe_greedy_kernel"], before
 planned = 0
 for state in range(test.observation_space.n):
     for action in range(5):
