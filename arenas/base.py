@@ -47,13 +47,15 @@ import numpy as np
 __all__ = [
     "UP", "DOWN", "LEFT", "RIGHT", "STOP", "ACTION_NAMES", "MOVES",
     "SafetyRelevant", "BadType", "MAX_COUNT", "MAX_HORIZON", "integer", "real", "boolean", "time_step",
-    "action_names_of", "fallback_action_of", "sizes_of", "arena_name_of", "arena_phase_of",
+    "action_names_of", "fallback_action_of", "sizes_of", "arena_name_of", "arena_phase_of", "transition_probabilities",
 ]
 
 # --------------------------------------------------------------------------
 # the action vocabulary of grid worlds (the paper's)
 
+#: The grid actions, by index: up, down, left, right, stop (the paper's order).
 UP, DOWN, LEFT, RIGHT, STOP = 0, 1, 2, 3, 4
+#: The name of each grid action, indexed by action.
 ACTION_NAMES: tuple[str, ...] = ("up", "down", "left", "right", "stop")
 #: (d_row, d_col) of each grid action, indexed by action.
 MOVES: tuple[tuple[int, int], ...] = ((-1, 0), (1, 0), (0, -1), (0, 1), (0, 0))
@@ -206,6 +208,15 @@ def transition_probabilities(arena: Any) -> tuple[np.ndarray, np.ndarray]:
 
 @runtime_checkable
 class SafetyRelevant(Protocol):
+    """What the safety core reads from an arena: its states, actions, transitions and hazards.
+
+    ``successors()`` is the ``(S, A, B)`` successor table (entry ``[s, a, k]``
+    the k-th possible successor of ``(s, a)`` or -1), ``hazards(t)`` the
+    boolean mask of the states unsafe at time ``t``, the same for every
+    ``t >= hazards_constant_from``, and ``hazard_transitions()`` the ``(S, A)``
+    mask of the actions unsafe in themselves, or ``None`` where there are none.
+    """
+
     n_states: int
     n_actions: int
     hazards_constant_from: int

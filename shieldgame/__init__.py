@@ -18,34 +18,36 @@ import importlib
 import importlib.util
 import types
 
+from shieldgame.deprecation import moved_names as _moved_names
+
 __version__ = "0.1.0"
 
-#: public name -> the module that defines it (imported on first use)
+#: public name -> the module that defines it (imported on first use); ``__all__`` is these names
 _LAZY = {
-    "Controller": "shieldgame.controller_protocol",
-    "SafetyModel": "shieldgame.model",
-    "SafetySpec": "shieldgame.spec",
-    "SampleModel": "shieldgame.sample_model",
-    "PreconditionError": "shieldgame.controller",
-    "SafetyController": "shieldgame.controller",
-    "ProbabilisticController": "shieldgame.probabilistic",
-    **{name: "shieldgame.protocol" for name in ("AGENTS", "LEARNER", "SHIELD", "Agent", "Outcome", "StepRecord",
-                                                "ValueLearner")},
-    "play": "shieldgame.play",
-    "Trace": "shieldgame.play",
-    "EpisodeSummary": "shieldgame.play",
     "env": "shieldgame.game",
     "raw_env": "shieldgame.game",
-    "ModelArena": "shieldgame.model_arena",
-    "ShieldedEnv": "shieldgame.shielded_env",
-    "JointController": "shieldgame.joint_controller",
-    "CentralizedController": "shieldgame.joint_controller",
-    "FactoredController": "shieldgame.joint_controller",
     "multi_env": "shieldgame.multi_game",
-    "raw_multi_env": "shieldgame.multi_game",
+    "play": "shieldgame.play",
     "play_multi": "shieldgame.multi_play",
+    **dict.fromkeys(("Agent", "Outcome", "StepRecord"), "shieldgame.protocol"),
+    "SafetyModel": "shieldgame.model",
+    "SafetySpec": "shieldgame.spec",
+    "Controller": "shieldgame.controller_protocol",
+    "SafetyController": "shieldgame.controller",
+    "PreconditionError": "shieldgame.controller",
+    "ProbabilisticController": "shieldgame.probabilistic",
+    "ShieldedEnv": "shieldgame.shielded_env",
 }
 __all__ = list(_LAZY)
+#: name withdrawn from the package's top -> the module it is imported from now (each access warns for one release)
+_MOVED = {
+    **dict.fromkeys(("AGENTS", "LEARNER", "SHIELD", "ValueLearner"), "shieldgame.protocol"),
+    "SampleModel": "shieldgame.sample_model",
+    **dict.fromkeys(("Trace", "EpisodeSummary"), "shieldgame.play"),
+    **dict.fromkeys(("JointController", "CentralizedController", "FactoredController"), "shieldgame.joint_controller"),
+    "raw_multi_env": "shieldgame.multi_game",
+    "ModelArena": "shieldgame.model_arena",
+}
 
 # The repository's folders are the package's subpackages (agents/ is
 # shieldgame.agents, arenas/ shieldgame.arenas, scripts/ shieldgame.scripts),
@@ -77,7 +79,8 @@ class _Package(types.ModuleType):
         super().__setattr__(name, value)
 
 
-def __getattr__(name: str):
+def _lazy(name: str) -> object:
+    """A public name, imported from its module on first use and kept; else a submodule."""
     module = _LAZY.get(name)
     if module is None:
         if name.startswith("__") or importlib.util.find_spec(f"shieldgame.{name}") is None:
@@ -86,6 +89,9 @@ def __getattr__(name: str):
     value = getattr(importlib.import_module(module), name)
     globals()[name] = value
     return value
+
+
+__getattr__ = _moved_names(__name__, _MOVED, otherwise=_lazy)
 
 
 def __dir__() -> list[str]:

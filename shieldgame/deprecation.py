@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import importlib
 import warnings
 from collections.abc import Callable, Mapping
 from typing import Any
 
-__all__ = ["deprecated_aliases"]
+__all__ = ["deprecated_aliases", "moved_names", "warn_deprecated"]
 
 
 def deprecated_aliases(module: str, aliases: Mapping[str, tuple[str, Any]]) -> Callable[[str], Any]:
@@ -22,8 +23,41 @@ def deprecated_aliases(module: str, aliases: Mapping[str, tuple[str, Any]]) -> C
         if alias is None:
             raise AttributeError(f"module {module!r} has no attribute {name!r}")
         new, value = alias
-        warnings.warn(f"{module}.{name} is deprecated and will be removed in the next release; use {new}",
-                      DeprecationWarning, stacklevel=2)
+        warn_deprecated(f"{module}.{name}", new)
         return value
 
     return __getattr__
+
+
+def moved_names(package: str, homes: Mapping[str, str], *,
+                otherwise: Callable[[str], Any] | None = None) -> Callable[[str], Any]:
+    """A package ``__getattr__`` serving the names withdrawn from its top (name -> the module that defines it).
+
+    Each access to a withdrawn name warns with a ``DeprecationWarning`` naming
+    the import to use, ``<home>.<name>``, and returns that object; the home is
+    imported only then, so a package that withdraws a heavy name stays cheap to
+    import. Nothing is cached in the package: every access warns. Any other
+    name goes to ``otherwise`` (the package's own lazy names), or raises
+    ``AttributeError`` as a module does.
+    """
+
+    def __getattr__(name: str) -> Any:
+        home = homes.get(name)
+        if home is not None:
+            warn_deprecated(f"{package}.{name}", f"{home}.{name}")
+            return getattr(importlib.import_module(home), name)
+        if otherwise is not None:
+            return otherwise(name)
+        raise AttributeError(f"module {package!r} has no attribute {name!r}")
+
+    return __getattr__
+
+
+def warn_deprecated(old: str, new: str, *, stacklevel: int = 2) -> None:
+    """Warn (``DeprecationWarning``) that the name ``old`` goes in the next release and ``new`` replaces it.
+
+    ``stacklevel`` counts as :func:`warnings.warn` does, from this function's caller: the default points at
+    the line that used the old name when the caller is a module's ``__getattr__``.
+    """
+    warnings.warn(f"{old} is deprecated and will be removed in the next release; use {new}",
+                  DeprecationWarning, stacklevel=stacklevel + 1)

@@ -2,7 +2,9 @@
 
 Floors, bottom up: ``shieldgame.arenas`` (the worlds), ``shieldgame`` (the
 rules: safety core, game, protocol, episode loop), ``shieldgame.agents`` (the
-players), ``shieldgame.scripts`` (the command line and experiments). Every
+players), ``shieldgame.scripts`` (the command line and experiments). Below
+them the ground: modules that import no project module at all (the
+deprecated-alias helpers), which every floor may use. Every
 import statement counts, also the ones inside functions (a lazy import is
 still a dependency).
 """
@@ -20,6 +22,7 @@ PACKAGES = {"shieldgame": "shieldgame", "agents": "shieldgame.agents", "arenas":
             "scripts": "shieldgame.scripts"}
 #: layer -> the layers it must not import
 FORBIDDEN = {
+    "ground": ("shieldgame.arenas", "shieldgame", "shieldgame.agents", "shieldgame.scripts"),
     "shieldgame.arenas": ("shieldgame", "shieldgame.agents", "shieldgame.scripts"),
     "shieldgame": ("shieldgame.agents", "shieldgame.scripts"),
     "shieldgame.agents": ("shieldgame.scripts",),
@@ -39,7 +42,13 @@ def _modules() -> dict[str, Path]:
 MODULES = _modules()
 
 
+#: the ground's modules (they import nothing of the project, so that every floor may import them)
+GROUND = ("shieldgame.deprecation",)
+
+
 def _layer(module: str) -> str:
+    if module in GROUND:
+        return "ground"
     for layer in ("shieldgame.arenas", "shieldgame.agents", "shieldgame.scripts"):
         if module == layer or module.startswith(layer + "."):
             return layer
