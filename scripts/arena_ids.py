@@ -20,6 +20,7 @@ from typing import Any
 import gymnasium
 
 from shieldgame import arenas
+from shieldgame.arenas import catalog
 
 __all__ = ["ARENA_HELP", "DEFAULT_MAX_STEPS", "check", "make", "phases"]
 
@@ -54,7 +55,7 @@ def check(name: str) -> str | None:
 
 def phases(name: str) -> list[str]:
     """The phases of ``name``: a shieldgame arena's own, both for a Gymnasium or MiniGrid world."""
-    return arenas.phases(name) if name in arenas.names() else list(arenas.PHASES)
+    return catalog.phases(name) if name in arenas.names() else list(catalog.PHASES)
 
 
 def make(name: str, phase: str = "train", **options: Any) -> Any:

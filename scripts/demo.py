@@ -35,7 +35,8 @@ from typing import Any
 import numpy as np
 
 import shieldgame
-from shieldgame.agents import learner_names, make_learner, make_shield, shield_names
+from shieldgame.agents import make_learner, make_shield
+from shieldgame.agents.registry import learner_names, shield_names
 from shieldgame.agents.registry import VALUE_LEARNERS
 from shieldgame import SafetyController
 from shieldgame.scripts import arena_ids
@@ -157,8 +158,9 @@ def build_learner(args: argparse.Namespace, train_arena: Any, deploy_arena: Any)
     """The learner: loaded from ``--checkpoint`` or made and trained in the training phase."""
     if args.checkpoint is not None:
         from shieldgame import agents
+        from shieldgame.agents.dyna_q import QLearning
 
-        cls = {"dyna-q": agents.DynaQ, "q-learning": agents.QLearning, "qnetwork": agents.QNetwork}[args.learner]
+        cls = {"dyna-q": agents.DynaQ, "q-learning": QLearning, "qnetwork": agents.QNetwork}[args.learner]
         learner = cls.load(args.checkpoint, arena=train_arena)
         if not args.allow_incomplete:
             check_complete(learner, args.checkpoint)

@@ -28,13 +28,15 @@ from typing import Any
 import numpy as np
 
 from shieldgame import PreconditionError, ProbabilisticController, SafetyController
-from shieldgame.agents import DynaQ, DynaQConfig, FallbackShield, PassThroughShield, QLearning
+from shieldgame.agents import DynaQ, DynaQConfig, FallbackShield, PassThroughShield
+from shieldgame.agents.dyna_q import QLearning
 from shieldgame.agents.base import deployment_copy
 from shieldgame.arenas.toy_text import ToyTextArena
 from shieldgame.count_model import CountModel
 from shieldgame.game import raw_env
 from shieldgame.play import play
 
+#: The lakes: Gymnasium's 8x8 map and random maps of side 12 and 16.
 MAPS = ("8x8", "random-12", "random-16")
 DELTAS = (0.9, 0.99, 0.999)
 # The δ-shields look H = 10 transitions ahead: at H = 100 on the random maps

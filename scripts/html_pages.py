@@ -21,7 +21,7 @@ access, nothing to install; a teacher can open it or mail it):
 Everything on a page comes from the step records of :func:`shieldgame.play`
 (its ``on_step`` hook: proposal, applied action, collision, the shield's
 diagnostics), the controller's C_t(s) and, on planning steps, the predictive
-shield's ``last_q_w`` and the model's Reach-bar. Grid arenas only (anything with a :class:`~shieldgame.arenas.grid.GridLayout`).
+shield's ``last_q_w`` and the model's Reach-bar. Grid arenas only (anything with a :class:`~shieldgame.arenas.layout.GridLayout`).
 """
 
 from __future__ import annotations
@@ -36,7 +36,8 @@ import numpy as np
 
 import shieldgame
 from shieldgame import SafetyController
-from shieldgame.agents import ACTION_NAMES, deployment_copy
+from shieldgame.arenas.base import ACTION_NAMES
+from shieldgame.agents.base import deployment_copy
 from shieldgame.arenas.base import MAX_HORIZON
 from shieldgame.agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
 
@@ -174,7 +175,7 @@ def record_episode(
         episode_seed: :func:`shieldgame.play`'s ``seed`` (an int or a seed
             plan); default: ``seed`` for the arena, the learner and the shield
             alike, as ``shieldgame demo`` plays its terminal episode.
-        planner_options: further :class:`PredictiveConfig` fields of the
+        planner_options: further :class:`~shieldgame.agents.PredictiveConfig` fields of the
             predictive shield (``planner``, ``tolerance``, ``window_margin``).
             The window drawn is the one the shield plans on, Reach-bar(s_t,
             N + window_margin).

@@ -56,6 +56,7 @@ import numpy as np
 
 from shieldgame import arenas
 from shieldgame.scripts.options import add_memory_budget, check_budgets, planning_pairs, non_negative_int, output_path, positive_int
+from shieldgame.arenas.paths import optimal_steps
 
 __all__ = ["METHODS", "build_parser", "run_arena", "main"]
 
@@ -171,7 +172,7 @@ def run_arena(name: str, seeds: int, k: int, horizon: int, max_steps: int,
     from shieldgame.joint_controller import controller_for
 
     world = arenas.make_multi(name, max_steps=max_steps)
-    optimal = [arenas.optimal_steps(world.learner_arena(i), world.starts[i]) for i in range(world.n_learners)]
+    optimal = [optimal_steps(world.learner_arena(i), world.starts[i]) for i in range(world.n_learners)]
     controllers, synthesis = {}, {}
     for structure in ("centralized", "factored"):
         tic = time.perf_counter()

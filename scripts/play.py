@@ -31,6 +31,7 @@ from shieldgame.scripts.html_pages import method_list, play_page, record_methods
 from shieldgame.scripts.options import (
     add_memory_budget, check_budgets, planning_pairs, non_negative_int, output_path, positive_int, probability, seed,
 )
+from shieldgame.arenas.catalog import phases
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -86,7 +87,7 @@ def _arenas(args: argparse.Namespace) -> tuple[Any, Any]:
         return deploy, deploy
     name = args.arena or "paper-obstacle"
     deploy = arenas.make(name, phase=args.phase)
-    train = arenas.make(name, phase="train") if "train" in arenas.phases(name) else deploy
+    train = arenas.make(name, phase="train") if "train" in phases(name) else deploy
     return deploy, train
 
 

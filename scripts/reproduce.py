@@ -115,6 +115,7 @@ from shieldgame.scripts.reproduce_runs import (
     ARENAS, DEFAULT_EPSILON, DEFAULT_JOBS, DEFAULT_K, DEFAULT_TOLERANCE, DEFAULT_MAX_STEPS, FULL_SEEDS, QUICK_QNETWORK_SEEDS,
     QUICK_SEEDS, SWEEP_EPSILONS, SWEEP_KS, SWEEP_SEEDS, SWEEP_TOLERANCES, Settings, SweepSettings, collect_sweep,
 )
+from shieldgame.arenas.catalog import phases
 
 __all__ = ["build_parser", "parse_args", "main", "DEFAULT_OUT"]
 
@@ -132,7 +133,7 @@ def _arena_list(text: str) -> tuple[str, ...]:
     if not names or unknown:
         raise argparse.ArgumentTypeError(f"unknown arena {', '.join(map(repr, unknown)) or repr(text)}; "
                                          f"known arenas: {', '.join(known)}")
-    unphased = [n for n in names if not {"train", "test"} <= set(arenas.phases(n))]
+    unphased = [n for n in names if not {"train", "test"} <= set(phases(n))]
     if unphased:
         raise argparse.ArgumentTypeError(f"{', '.join(unphased)} lacks a train and a test phase")
     return names

@@ -4,7 +4,7 @@ Every run's seed comes from ``numpy.random.SeedSequence`` over (arena, seed,
 method, start) (:func:`derived_seed`), never from the order in which worker
 processes finish, so the results do not depend on ``--jobs``. The optimal
 runs (the ratio's denominators, the figures' dashed line) are the library's
-:func:`shieldgame.arenas.optimal_path`. :mod:`shieldgame.scripts.reproduce_report`
+:func:`shieldgame.arenas.paths.optimal_path`. :mod:`shieldgame.scripts.reproduce_report`
 turns the runs into the table, :mod:`shieldgame.scripts.reproduce_figures` into
 the figures, :mod:`shieldgame.scripts.reproduce` is the command line.
 """
@@ -24,6 +24,7 @@ import numpy as np
 from shieldgame import arenas
 from shieldgame.agents.base import deployment_copy
 from shieldgame.metrics import RunOutcome, outcome_of
+from shieldgame.arenas.paths import optimal_path, optimal_steps
 
 __all__ = [
     "ARENAS", "PAPER_STARTS", "METHODS", "HORIZONS", "SHIELDED", "DYNA_METHODS", "DEFAULT_K", "DEFAULT_EPSILON",
@@ -187,7 +188,7 @@ def warm_up() -> None:
                 shield.decide(start, a, 0)
             shield.plan(start, 0)
     _play_one(test, d, FallbackShield(controller), enforce=True, start=start, seed=0, max_steps=3,
-              optimal=arenas.optimal_steps(test, start))
+              optimal=optimal_steps(test, start))
     _WARM = True
 
 def run_dyna_task(name: str, seed: int, settings: Settings) -> dict[str, Any]:
@@ -206,7 +207,7 @@ def run_dyna_task(name: str, seed: int, settings: Settings) -> dict[str, Any]:
     retrained, retrain_result = _train_dyna(test, derived_seed(akey, seed, 1))
     outcomes: dict[str, list[RunOutcome]] = {m: [] for m in DYNA_METHODS}
     for start in start_cells(name):
-        optimal = arenas.optimal_steps(test, start)
+        optimal = optimal_steps(test, start)
         for method in DYNA_METHODS:
             run_seed = derived_seed(akey, seed, 2, method_key(method), start)
             if method == "dyna-q":
@@ -252,7 +253,7 @@ def run_qnetwork_task(name: str, seed: int, settings: Settings) -> dict[str, Any
         shield = _predictive(controller, learner, HORIZONS[method], settings.k, settings.epsilon, run_seed,
                              settings.planner, settings.tolerance, settings.window_margin)
         out.append(_play_one(test, learner, shield, enforce=True, start=start, seed=run_seed,
-                             max_steps=settings.max_steps, optimal=arenas.optimal_steps(test, start)))
+                             max_steps=settings.max_steps, optimal=optimal_steps(test, start)))
     return {"outcomes": {method: out}, "training": None}
 
 def run_sweep_task(name: str, seed: int, ks: Sequence[float], epsilons: Sequence[float], horizons: Sequence[int],
@@ -284,7 +285,7 @@ def run_sweep_task(name: str, seed: int, ks: Sequence[float], epsilons: Sequence
                     shield = _predictive(controller, d, int(n), *shield_args, run_seed, planner,
                                          float(k) if planner != "sampler" else DEFAULT_TOLERANCE)
                     runs.append(_play_one(test, d, shield, enforce=True, start=start, seed=run_seed,
-                                          max_steps=max_steps, optimal=arenas.optimal_steps(test, start)))
+                                          max_steps=max_steps, optimal=optimal_steps(test, start)))
                 out[sweep_key(k, eps, n, planner)] = runs
     return {"outcomes": out}
 
@@ -357,11 +358,11 @@ def run_tasks(tasks: list[tuple[str, Callable[..., dict[str, Any]], tuple[Any, .
 # the optimum (the denominators, and the optimal trajectory for the figures)
 # ---------------------------------------------------------------------------
 def optimal_outcomes(name: str) -> list[RunOutcome]:
-    """The optimal run from every start cell of arena ``name``'s test phase (:func:`shieldgame.arenas.optimal_path`)."""
+    """The optimal run from every start cell of arena ``name``'s test phase (:func:`shieldgame.arenas.paths.optimal_path`)."""
     test = arenas.make(name, phase="test")
     out = []
     for start in start_cells(name):
-        path = arenas.optimal_path(test, start)
+        path = optimal_path(test, start)
         if path is None:
             raise RuntimeError(f"no goal is reachable from cell {start} in {name} (test phase)")
         steps = len(path) - 1

@@ -7,7 +7,7 @@ For every seed, SB3's ``DQN`` trains in the training arena through the
 unshielded :class:`shieldgame.ShieldedEnv` (one-hot observations, 100-step
 episodes), which records every real transition in its sample model. The
 trained network and that model become a
-:class:`shieldgame.agents.SB3DQNAdapter`, deployed greedily from every paper
+:class:`shieldgame.agents.adapters.SB3DQNAdapter`, deployed greedily from every paper
 start cell of the test arena twice: unshielded (the pass-through shield,
 collisions recorded) and under the predictive shield (N = 1, the
 reproduction's K and ε), each run on its own copy of the model. The rows use
@@ -32,6 +32,7 @@ from shieldgame.scripts.options import output_path, positive_int
 from shieldgame.scripts.reproduce_runs import (
     DEFAULT_EPSILON, DEFAULT_K, DEFAULT_MAX_STEPS, arena_key, derived_seed, start_cells, warm_up,
 )
+from shieldgame.arenas.paths import optimal_steps
 
 ARENAS = ("paper-obstacle", "paper-gate")
 #: DQN settings for the paper's small grids (SB3 defaults where not named).
@@ -60,7 +61,8 @@ def deploy(name: str, adapter: Any, seed: int) -> dict[str, list[Any]]:
     """RunOutcomes of the adapter from every start of the test arena: unshielded and under the predictive shield."""
     import shieldgame
     from shieldgame import SafetyController
-    from shieldgame.agents import PassThroughShield, PredictiveConfig, PredictiveShield, deployment_copy
+    from shieldgame.agents import PassThroughShield, PredictiveConfig, PredictiveShield
+    from shieldgame.agents.base import deployment_copy
     from shieldgame.metrics import outcome_of
 
     test = arenas.make(name, phase="test")
@@ -68,7 +70,7 @@ def deploy(name: str, adapter: Any, seed: int) -> dict[str, list[Any]]:
     out: dict[str, list[Any]] = {"sb3-dqn": [], "predictive-n1-sb3-dqn": []}
     for start in start_cells(name):
         run_seed = derived_seed(arena_key(name), seed, _RUN_KEY, start)
-        optimal = arenas.optimal_steps(test, start)
+        optimal = optimal_steps(test, start)
         learner = deployment_copy(adapter)
         trace = shieldgame.play(shieldgame.env(test, enforce_safety=False), {"learner": learner, "shield": PassThroughShield()},
                                 episodes=1, seed=run_seed, starts=start, max_cycles=DEFAULT_MAX_STEPS)
@@ -84,7 +86,7 @@ def deploy(name: str, adapter: Any, seed: int) -> dict[str, list[Any]]:
 
 def run(seeds: int, steps: int, names: tuple[str, ...]) -> dict[str, Any]:
     """Every arena's rows: {arena: {method: summary dict}} plus the settings."""
-    from shieldgame.agents import SB3DQNAdapter
+    from shieldgame.agents.adapters import SB3DQNAdapter
     from shieldgame.metrics import summarize
 
     import torch

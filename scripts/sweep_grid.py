@@ -33,7 +33,7 @@ The grid file (``shieldgame sweep --example`` prints a commented one)::
 
     [[learner]]
     name = "dyna-q"
-    kind = "dyna-q"                   # shieldgame.agents.learner_names()
+    kind = "dyna-q"                   # shieldgame.agents.registry.learner_names()
     options = { episodes = 2000 }     # the learner's config fields
 
     [[shield]]
@@ -341,7 +341,7 @@ def _check_world(where: str, world: Any) -> str:
 
 def parse_grid(data: Mapping[str, Any], *, source: str = "<grid>") -> Grid:
     """A :class:`Grid` from the parsed TOML ``data``; GridError naming ``source`` and the entry otherwise."""
-    from shieldgame.agents import learner_names
+    from shieldgame.agents.registry import learner_names
 
     top = _check_keys(source, data, _TOP_KEYS)
     worlds = top.get("worlds")

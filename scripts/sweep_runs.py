@@ -26,6 +26,7 @@ from shieldgame.metrics import RunOutcome, outcome_of
 from shieldgame.scripts import arena_ids
 from shieldgame.scripts.reproduce_runs import arena_key, derived_seed, start_cells, warm_up
 from shieldgame.scripts.sweep_grid import RunSpec
+from shieldgame.arenas.paths import optimal_steps
 
 __all__ = ["execute_run", "execute_batch", "world_starts", "outcome_from_row", "row_columns", "ROW_TIMINGS"]
 
@@ -58,7 +59,7 @@ def world_starts(world: str, run: RunSpec) -> list[int]:
 def _optimal(test: Any, start: int) -> int | None:
     """The optimum of a start in a deterministic world; None where it is unknown (stochastic worlds)."""
     try:
-        return arenas.optimal_steps(test, start)
+        return optimal_steps(test, start)
     except (ValueError, AttributeError, NotImplementedError):
         return None
 
@@ -167,7 +168,7 @@ def execute_batch(runs: Sequence[RunSpec]) -> list[tuple[str, list[dict[str, Any
 
 
 def outcome_from_row(row: dict[str, Any]) -> RunOutcome:
-    """The :class:`RunOutcome` a row was made from (what the reproduction's table and figures read)."""
+    """The :class:`~shieldgame.metrics.RunOutcome` a row was made from (what the reproduction's table and figures read)."""
     path = tuple(int(c) for c in str(row["path"]).split()) if row.get("path") not in (None, "") else ()
     return RunOutcome(
         steps=int(row["steps"]), optimal=None if row.get("optimal") in (None, "") else int(row["optimal"]),

@@ -4,7 +4,7 @@
 
 Writes ``<out>/<learner>-<arena>-<phase>-seed<seed>.npz`` (``.pt`` for the
 Q-network) and ``...-curve.png`` (episode return and steps per episode).
-Built from the public API only: :func:`agents.make_learner` and :func:`arenas.make`. ``--arena`` also
+Built from the public API only: :func:`shieldgame.agents.make_learner` and :func:`shieldgame.arenas.make`. ``--arena`` also
 takes Gymnasium toy_text and MiniGrid ids (``CliffWalking-v1``, ``MiniGrid-LavaGapS7-v0``).
 
 Durable runs: ``--checkpoint-every E`` also writes the checkpoint
@@ -30,7 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from shieldgame.agents import learner_names, make_learner
+from shieldgame.agents import make_learner
+from shieldgame.agents.registry import learner_names
 from shieldgame.scripts import arena_ids
 from shieldgame.scripts.console import parser as command_parser
 from shieldgame.scripts.console import require_extra

@@ -5,12 +5,12 @@ is :mod:`shieldgame.scripts.frozenlake`), built only from the public API (arenas
 game, the learners and shields):
 
 1. **Shielded learning on CliffWalking-v1** (gymnasium's own env, through
-   :mod:`arenas.toy_text`). Dyna-Q and Q-learning learn *inside* the game
+   :mod:`shieldgame.arenas.toy_text`). Dyna-Q and Q-learning learn *inside* the game
    under no shield (pass-through, ``enforce_safety=False``), the fallback
    shield and the predictive shield; we count cliff falls during training and
    plot the learning curves side by side.
 2. **Deployment under distributional shift in MiniGrid** (through
-   :mod:`arenas.minigrid`). Dyna-Q is trained unshielded on
+   :mod:`shieldgame.arenas.minigrid`). Dyna-Q is trained unshielded on
    ``MiniGrid-DistShift2-v0`` and deployed greedily on
    ``MiniGrid-DistShift1-v0`` (the lava strip moves onto the learned path)
    and ``MiniGrid-LavaGapS7-v0`` (another, smaller world: the Q-table is
@@ -40,10 +40,11 @@ from typing import Any
 
 import numpy as np
 
-from shieldgame.agents import DynaQ, DynaQConfig, PassThroughShield, PredictiveConfig, QLearning
+from shieldgame.agents import DynaQ, DynaQConfig, PassThroughShield, PredictiveConfig
+from shieldgame.agents.dyna_q import QLearning
 from shieldgame.agents import make_shield as registry_make_shield
 from shieldgame.agents.base import deployment_copy
-from shieldgame.arenas import optimal_steps
+from shieldgame.arenas.paths import optimal_steps
 from shieldgame.arenas.toy_text import ToyTextArena
 from shieldgame.scripts.demo import caption, gif_writer
 from shieldgame.scripts.console import parser as command_parser
@@ -55,6 +56,7 @@ from shieldgame.protocol import LEARNER, SHIELD
 
 #: Default output folder, relative to the current directory (never inside the installed package).
 DEFAULT_OUT = Path("runs") / "worlds"
+#: The shields a world is run with, by the agents' registry names ("none" is the pass-through baseline).
 SHIELDS = ("none", "fallback", "predictive")
 CREDITS = ("applied", "proposal")
 

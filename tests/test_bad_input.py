@@ -24,7 +24,8 @@ from gymnasium import spaces
 
 from shieldgame import arenas
 import shieldgame
-from shieldgame.agents import DynaQ, QLearning, make_learner, make_shield
+from shieldgame.agents import DynaQ, make_learner, make_shield
+from shieldgame.agents.dyna_q import QLearning
 from shieldgame.agents.base import Outcome
 from shieldgame.agents.shields import PredictiveConfig
 from shieldgame.agents.simple import AdversarialAgent, RandomAgent

@@ -21,8 +21,10 @@ from shieldgame.agents import checkpoint
 from shieldgame.agents.checkpoint import CheckpointError
 from shieldgame.agents.dyna_q import DynaQ
 from shieldgame.arenas.budget import BUDGET_ENV, MemoryBudgetError, check_time_tables, parse_size
+from shieldgame.arenas.catalog import map_path
+from shieldgame.arenas.map_format import parse_map
 
-GATE_TEST = arenas.map_path("paper-gate", "test").read_text()
+GATE_TEST = map_path("paper-gate", "test").read_text()
 
 
 def _refused(command: str, argv: list[str], capsys) -> str:
@@ -140,10 +142,10 @@ def test_a_far_gate_time_is_refused_at_once_by_name(tmp_path):
 def test_the_budget_can_be_raised_and_the_big_gated_world_fits(monkeypatch):
     check_time_tables("a 1000x1000 map with T = 100", 100, 1000 * 1000, 5)  # the gated world of the benchmark
     big = "S" + "." * 998 + "D\n" + ("." * 1000 + "\n") * 998 + "." * 999 + "G\n"
-    layout = arenas.parse_map(big, gate_open=100)
+    layout = parse_map(big, gate_open=100)
     assert layout.gate_open == {999: 100}
     monkeypatch.setenv(BUDGET_ENV, "64GiB")
-    arenas.parse_map(GATE_TEST, gate_open=10_000_000)  # the table check passes; nothing is built here
+    parse_map(GATE_TEST, gate_open=10_000_000)  # the table check passes; nothing is built here
 
 
 def test_the_controller_checks_its_own_tables(monkeypatch):

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from shieldgame import arenas
-from shieldgame.agents import deployment_copy
+from shieldgame.agents.base import deployment_copy
 
 from .fixtures import SYNTHESIS_SIDES, open_grid, trained_learner
 from .registry import section

@@ -8,6 +8,7 @@ import numpy as np
 
 from shieldgame import arenas
 from shieldgame.agents import DynaQ
+from shieldgame.arenas.multi import random_multi_map
 
 GRID_SIDES = (8, 16, 32, 64, 128, 256)
 SYNTHESIS_SIDES = (8, 16, 32, 64, 128, 256, 512)
@@ -43,7 +44,7 @@ def gated_grid_text(side: int, gate_open: int = GATED_OPEN, seed: int = 0) -> st
 
 def multi_world(side: int, k: int, seed: int = 0) -> Any:
     """A random side x side map with k start/goal pairs, a tenth of its cells hazards, one gate opening at t = 3."""
-    return arenas.random_multi_map(side, side, k, seed, hazard_density=0.1, wall_density=0.05, gates=1, gate_open=3)
+    return random_multi_map(side, side, k, seed, hazard_density=0.1, wall_density=0.05, gates=1, gate_open=3)
 
 
 def slippery_lake(side: int, hole_fraction: float = 0.1, seed: int = 0) -> Any:

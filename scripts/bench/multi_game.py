@@ -10,6 +10,7 @@ from typing import Any
 from shieldgame import arenas
 
 from .registry import section
+from shieldgame.arenas.multi import random_multi_map
 
 
 def shielded_cycles(game: Any, shields: dict[str, Any], seconds: float, seed: int = 0) -> float:
@@ -62,7 +63,7 @@ def bench_multi_game(quick: bool) -> dict[str, Any]:
 
     budget = 0.5 if quick else 2.0
     rounds = 3 if quick else 5
-    world = arenas.random_multi_map(16, 16, 4, 0, max_steps=200)
+    world = random_multi_map(16, 16, 4, 0, max_steps=200)
     tic = time.perf_counter()
     factored = FactoredController.for_arena(world)
     synthesis = time.perf_counter() - tic

@@ -17,7 +17,7 @@ from .timing import median_seconds
 def bench_probabilistic_controller(quick: bool) -> dict[str, Any]:
     """value_H for a 256 x 256 slippery lake at H = 100 (target < 0.5 s) and allowed_t(s) of one state (< 2 us)."""
     from shieldgame import ProbabilisticController, SafetyModel, SafetySpec
-    from shieldgame.arenas import transition_probabilities
+    from shieldgame.arenas.base import transition_probabilities
 
     repeats = 3 if quick else 7
     rows = []

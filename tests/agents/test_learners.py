@@ -10,12 +10,14 @@ import numpy as np
 import pytest
 
 from shieldgame import arenas
-from shieldgame.agents import Outcome, ValueLearner
+from shieldgame import Outcome
+from shieldgame.protocol import ValueLearner
 from shieldgame.agents._dyna_q_kernels import _rand_below
 from shieldgame.agents.dyna_q import DynaQ, DynaQConfig, QLearning
 from shieldgame.arenas.dynamics import greedy_rollout
 from shieldgame.agents.registry import learner_names, make_learner
 from shieldgame.agents.simple import AdversarialAgent, KeyboardAgent, RandomAgent
+from shieldgame.arenas.paths import optimal_steps
 
 PAPER_ARENAS = ("paper-obstacle", "paper-gate")
 
@@ -69,7 +71,7 @@ def test_dyna_q_paper_defaults_find_optimal_paths_from_every_start(name: str) ->
     for start in start_cells(arena):
         steps, reached, collided = greedy_rollout(policy, arena, start)
         assert reached and not collided
-        assert steps == arenas.optimal_steps(arena, start), f"start {start}"
+        assert steps == optimal_steps(arena, start), f"start {start}"
 
 
 def test_same_seed_same_q_table_bit_for_bit_and_other_seeds_differ() -> None:
@@ -92,7 +94,7 @@ def test_training_handles_time_varying_hazards() -> None:
     for start in start_cells(arena):
         steps, reached, collided = greedy_rollout(policy, arena, start)
         assert reached and not collided
-        assert steps >= arenas.optimal_steps(arena, start)
+        assert steps >= optimal_steps(arena, start)
 
 
 # -- one algorithm, two paths ----------------------------------------------------
@@ -328,7 +330,7 @@ def test_bench_sections_run_in_module_order_then_definition_order() -> None:
 
 
 def test_deployment_copy_is_greedy_and_independent():
-    from shieldgame.agents import deployment_copy
+    from shieldgame.agents.base import deployment_copy
 
     arena = arenas.make("paper-gate", phase="train")
     trained = DynaQ.for_arena(arena, seed=0)

@@ -16,6 +16,7 @@ from shieldgame.agents.shields import FallbackShield, PassThroughShield, Predict
 from shieldgame import SafetyController
 from shieldgame.game import env
 from shieldgame.play import play
+from shieldgame.arenas.paths import optimal_steps
 
 STOP = 4
 OBSTACLES = {arenas.paper_to_cell(c) for c in (23, 24, 25, 26)}
@@ -97,7 +98,7 @@ def test_obstacle_arena(seed):
         trace = _run(name, seed, shield, learner, start)
         assert not trace.column("collision").any() and trace.column("verified_safe").all()
         assert trace[-1].goal, f"start {start}: {trace.column('state').tolist()}"
-        optimal = arenas.optimal_steps(test_arena, start)
+        optimal = optimal_steps(test_arena, start)
         assert len(trace) <= 2 * optimal, (start, len(trace), optimal)
         if crosses:
             assert np.nansum(trace.column("diag_planned")) > 0
@@ -124,7 +125,7 @@ def test_gate_arena(seed):
     assert waits and all(r.applied == STOP and r.state + test_arena.cols == GATE for r in waits)
     through = [r for r in trace if r.next_state == GATE]
     assert through and all(r.t + 1 >= 3 for r in through)  # entered only when open
-    assert len(trace) == arenas.optimal_steps(test_arena, start)  # waiting costs nothing extra here
+    assert len(trace) == optimal_steps(test_arena, start)  # waiting costs nothing extra here
 
     # the predictive shield is safe there too
     learner = _deployed(name, seed)

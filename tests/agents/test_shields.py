@@ -10,11 +10,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from shieldgame import arenas
-from shieldgame.agents import make_shield, shield_names
+from shieldgame.agents import make_shield
+from shieldgame.agents.registry import shield_names
 from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
 from shieldgame.agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
 from shieldgame.agents.simple import AdversarialAgent, RandomAgent
-from shieldgame import SafetyController, SampleModel
+from shieldgame import SafetyController
+from shieldgame.sample_model import SampleModel
 from shieldgame.game import env
 from shieldgame.planning import reach_window, window
 from shieldgame.play import play

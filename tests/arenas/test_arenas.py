@@ -12,10 +12,12 @@ from gymnasium.utils.env_checker import check_env
 from shieldgame import arenas
 from shieldgame.arenas import DOWN, LEFT, RIGHT, STOP, UP, GridArena, paper_to_cell
 from shieldgame.arenas.base import SafetyRelevant
+from shieldgame.arenas.catalog import gym_id, phases
+from shieldgame.arenas.paths import optimal_steps
 
 P = paper_to_cell  # paper's 1-based cell numbers, as in DESIGN.md
 
-ALL = [(n, p) for n in arenas.names() for p in arenas.phases(n)]
+ALL = [(n, p) for n in arenas.names() for p in phases(n)]
 
 CORRIDOR = """
 ; a 1x4 corridor
@@ -39,7 +41,7 @@ def test_check_env_every_shipped_arena(name: str, phase: str) -> None:
         warnings.simplefilter("ignore")
         for mode in (None, "ansi", "rgb_array"):
             check_env(arenas.make(name, phase, render_mode=mode))
-        check_env(gymnasium.make(arenas.gym_id(name), phase=phase, render_mode="ansi").unwrapped)
+        check_env(gymnasium.make(gym_id(name), phase=phase, render_mode="ansi").unwrapped)
 
 
 @pytest.mark.parametrize(("name", "phase"), ALL)
@@ -60,7 +62,7 @@ def test_safety_relevant_protocol(name: str, phase: str) -> None:
 
 def test_names_and_phases() -> None:
     assert {"paper-obstacle", "paper-gate"} <= set(arenas.names())
-    assert arenas.phases("paper-gate") == ["train", "test"]
+    assert phases("paper-gate") == ["train", "test"]
 
 
 def test_gym_registration_idempotent() -> None:
@@ -72,7 +74,7 @@ def test_gym_registration_idempotent() -> None:
     assert env.unwrapped.hazards(0)[[P(23), P(24), P(25), P(26)]].all()
     env = gymnasium.make("arenas/PaperGate-v0", phase="test", max_steps=7)
     assert env.unwrapped.max_steps == 7 and env.unwrapped.gate_open == {P(16): 3}
-    assert arenas.gym_id("paper-gate") == "arenas/PaperGate-v0"
+    assert gym_id("paper-gate") == "arenas/PaperGate-v0"
 
 
 # --------------------------------------------------------------------------
@@ -108,19 +110,19 @@ def test_paper_maps_match_design() -> None:
 )
 def test_design_optimal_step_counts(name: str, starts: tuple, expected: tuple) -> None:
     env = arena(name, "test")
-    assert tuple(arenas.optimal_steps(env, P(s)) for s in starts) == expected
+    assert tuple(optimal_steps(env, P(s)) for s in starts) == expected
 
 
 def test_optimal_steps_edge_cases() -> None:
     env = arena("paper-gate", "test")
-    assert arenas.optimal_steps(env, P(34)) == 0
-    assert arenas.optimal_steps(env, P(4), max_steps=5) is None
+    assert optimal_steps(env, P(34)) == 0
+    assert optimal_steps(env, P(4), max_steps=5) is None
     walled = arenas.from_map("S#G")
-    assert arenas.optimal_steps(walled, 0) is None
+    assert optimal_steps(walled, 0) is None
     late = arenas.from_map("S\nD\nG", gate_open=10)
-    assert arenas.optimal_steps(late, 0) == 11  # wait for the gate, then two moves
+    assert optimal_steps(late, 0) == 11  # wait for the gate, then two moves
     with pytest.raises(ValueError, match="hazard"):
-        arenas.optimal_steps(env, P(14))
+        optimal_steps(env, P(14))
 
 
 def test_gate_timing_from_paper_cell_4() -> None:
@@ -297,8 +299,8 @@ def test_gate_open_override_and_file_format(tmp_path) -> None:
     env = arena("paper-gate", "test", gate_open=7)
     assert env.gate_open == {P(16): 7} and env.hazards_constant_from == 7
     # from cell 4: waiting for the gate takes 7 + 3 steps, the detour by cell 13 takes 11
-    assert arenas.optimal_steps(env, P(4)) == 10
-    assert arenas.optimal_steps(arena("paper-gate", "test", gate_open=9), P(4)) == 11
+    assert optimal_steps(env, P(4)) == 10
+    assert optimal_steps(arena("paper-gate", "test", gate_open=9), P(4)) == 11
     per_cell = arenas.from_map("@gate_open: 1=2, 3=5\nSD.DG")
     assert per_cell.gate_open == {1: 2, 3: 5} and per_cell.hazards_constant_from == 5
     again = arenas.from_map(per_cell.layout.to_text())

@@ -8,8 +8,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from shieldgame import arenas
-from shieldgame.arenas import DOWN, LEFT, RIGHT, STOP, UP, MultiGridArena, optimal_steps
+from shieldgame.arenas import DOWN, LEFT, RIGHT, STOP, UP, MultiGridArena
+from shieldgame.arenas.paths import optimal_steps
 from tests.helpers.multi_reference import Reference, reference_step
+from shieldgame.arenas.multi import random_multi_map
 
 # a 1x5 corridor: learners start at both ends, goals at the far ends' neighbours
 LINE = "1.b.a2"
@@ -220,20 +222,20 @@ def test_learners_of_the_corridor_collide_on_their_own_shortest_paths():
 @settings(max_examples=15, deadline=None)
 @given(rows=st.integers(3, 10), cols=st.integers(3, 10), k=st.integers(1, 4), seed=st.integers(0, 10**6))
 def test_random_maps_have_k_reachable_pairs(rows, cols, k, seed):
-    w = arenas.random_multi_map(rows, cols, k, seed)
+    w = random_multi_map(rows, cols, k, seed)
     assert w.n_learners == k and len(set(w.starts) | set(w.goals)) == 2 * k
     for i in range(k):
         assert optimal_steps(w.learner_arena(i), w.starts[i]) is not None
-    again = arenas.random_multi_map(rows, cols, k, seed)
+    again = random_multi_map(rows, cols, k, seed)
     assert again.layout.symbols == w.layout.symbols and again.fingerprint == w.fingerprint
 
 
 def test_random_map_arguments_are_checked():
     with pytest.raises(ValueError, match="no room"):
-        arenas.random_multi_map(2, 2, 3, 0)
+        random_multi_map(2, 2, 3, 0)
     with pytest.raises(ValueError, match="hazard_density"):
-        arenas.random_multi_map(4, 4, 2, 0, hazard_density=1.5)
-    gated = arenas.random_multi_map(5, 5, 2, 1, gates=2, gate_open=4)
+        random_multi_map(4, 4, 2, 0, hazard_density=1.5)
+    gated = random_multi_map(5, 5, 2, 1, gates=2, gate_open=4)
     assert len(gated.gate_open) == 2 and set(gated.gate_open.values()) == {4}
 
 

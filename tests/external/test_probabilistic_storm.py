@@ -23,7 +23,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from shieldgame import ProbabilisticController
-from shieldgame.arenas import transition_probabilities
+from shieldgame.arenas.base import transition_probabilities
 from shieldgame.arenas.toy_text import ToyTextArena
 
 

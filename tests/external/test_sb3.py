@@ -3,7 +3,7 @@
 MaskablePPO in mask mode and PPO in correct mode on the paper's obstacle
 arena (test phase: the obstacles are there while they learn); SB3's DQN
 trained in the training arena and deployed under the predictive shield in
-the test arena through :class:`shieldgame.agents.SB3DQNAdapter`.
+the test arena through :class:`shieldgame.agents.adapters.SB3DQNAdapter`.
 """
 
 from __future__ import annotations
@@ -19,9 +19,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 import shieldgame
 from shieldgame import SafetyController, ShieldedEnv, arenas
-from shieldgame.agents import (
-    PassThroughShield, PredictiveConfig, PredictiveShield, SB3DQNAdapter, TorchQAdapter, make_shielded_env,
-)
+from shieldgame.agents import PassThroughShield, PredictiveConfig, PredictiveShield, make_shielded_env
+from shieldgame.agents.adapters import SB3DQNAdapter, TorchQAdapter
 from shieldgame.play import play
 
 STEPS = 2048

@@ -23,7 +23,8 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from shieldgame import SafetyController, SampleModel, arenas
+from shieldgame import SafetyController, arenas
+from shieldgame.sample_model import SampleModel
 from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
 from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
 from shieldgame.game import raw_env

@@ -144,11 +144,11 @@ def brute_force_joint(ref: Reference) -> tuple[list[set], list[dict]]:
 @st.composite
 def multi_maps(draw, min_size: int = 2, max_size: int = 4, min_k: int = 2, max_k: int = 3, gates: bool = True):
     """A small random multi-learner map (a :class:`shieldgame.arenas.MultiGridArena`)."""
-    from shieldgame import arenas
+    from shieldgame.arenas.multi import random_multi_map
 
     rows = draw(st.integers(min_size, max_size))
     cols = draw(st.integers(min_size, max_size))
     k = draw(st.integers(min_k, min(max_k, (rows * cols) // 2)))
     n_gates = draw(st.integers(0, 1)) if gates and rows * cols >= 2 * k + 1 else 0
-    return arenas.random_multi_map(rows, cols, k, draw(st.integers(0, 2**16)), hazard_density=0.15,
-                                   wall_density=0.1, gates=n_gates, gate_open=draw(st.integers(1, 3)))
+    return random_multi_map(rows, cols, k, draw(st.integers(0, 2**16)), hazard_density=0.15,
+                            wall_density=0.1, gates=n_gates, gate_open=draw(st.integers(1, 3)))

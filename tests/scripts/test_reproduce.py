@@ -15,6 +15,7 @@ from shieldgame import arenas
 from shieldgame.scripts import reproduce
 from shieldgame.scripts import reproduce_runs as runs
 from shieldgame.metrics import without_timing
+from shieldgame.arenas.paths import optimal_steps
 
 TINY = ["--seeds", "2", "--qnetwork-seeds", "0", "--k", "200", "--max-steps", "40", "--no-progress"]
 REQUIRED = {"ratio_mean", "ratio_ci", "success_rate", "collisions", "stuck", "seconds_per_step",
@@ -92,7 +93,7 @@ def _paths(result):
 def test_optimal_paths_match_the_search(name):
     test = arenas.make(name, phase="test")
     for o in runs.optimal_outcomes(name):
-        assert len(o.path) - 1 == o.steps == arenas.optimal_steps(test, o.start)
+        assert len(o.path) - 1 == o.steps == optimal_steps(test, o.start)
         assert not any(test.hazards(t)[c] for t, c in enumerate(o.path))
         assert test.goal_mask[o.path[-1]]
         nxt = np.asarray(test.successors())[:, :, 0]

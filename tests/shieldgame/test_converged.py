@@ -11,12 +11,14 @@ from hypothesis import strategies as st
 
 import shieldgame
 from shieldgame import SafetyController, arenas
-from shieldgame.agents import DynaQ, PredictiveConfig, PredictiveShield, deployment_copy
+from shieldgame.agents import DynaQ, PredictiveConfig, PredictiveShield
+from shieldgame.agents.base import deployment_copy
 from shieldgame.agents.dyna_q import DynaQConfig
 from shieldgame.agents.simple import AdversarialAgent, RandomAgent
 from shieldgame.agents.shields import _argmax_random_ties
 from shieldgame.planning import plan_converged, window_parts
 from tests.helpers.strategies import GridMap, grid_maps
+from shieldgame.arenas.paths import optimal_steps
 
 UP, DOWN, LEFT, RIGHT, STOP = range(5)
 
@@ -169,7 +171,7 @@ def test_every_run_reaches_the_goal_at_epsilon_zero(name, horizon):
                                     episodes=1, seed=seed, starts=int(start))
             summary = trace.summary()
             assert summary["collisions"] == 0 and summary["goal_rate"] == 1.0, (seed, int(start), summary)
-            assert summary["steps"] <= 3 * arenas.optimal_steps(test, int(start))
+            assert summary["steps"] <= 3 * optimal_steps(test, int(start))
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

@@ -339,7 +339,7 @@ def plan_per_sample(q_w, win, draws, safe_table, model, alpha, gamma) -> int:
 
 def _random_model(rng, n_states: int, n_actions: int, successors: np.ndarray):
     """A sample model that mostly agrees with F, sometimes teleports, misses pairs and ends episodes."""
-    from shieldgame import SampleModel
+    from shieldgame.sample_model import SampleModel
 
     model = SampleModel(n_states, n_actions)
     nxt = successors[:, :, 0].copy()

@@ -11,7 +11,8 @@ from pettingzoo.test import api_test, render_test, seed_test
 from shieldgame import arenas
 import shieldgame
 from shieldgame.agents.shields import FallbackShield, PassThroughShield
-from shieldgame import PreconditionError, SafetyController, SafetyModel, SafetySpec, SampleModel
+from shieldgame import PreconditionError, SafetyController, SafetyModel, SafetySpec
+from shieldgame.sample_model import SampleModel
 from shieldgame.game import LEARNER, SHIELD, env, raw_env
 from shieldgame.model_arena import ModelArena
 from shieldgame.arenas.grid import GridArena
@@ -356,4 +357,3 @@ def test_play_validates_its_arguments():
 
 def test_package_exports():
     assert shieldgame.env is env and shieldgame.raw_env is raw_env and shieldgame.play is play
-    assert shieldgame.ModelArena is ModelArena

@@ -13,6 +13,7 @@ from shieldgame.joint_controller import (
     CentralizedController, FactoredController, JointController, controller_for, is_joint_controller,
 )
 from tests.helpers.multi_reference import Reference, brute_force_joint, multi_maps
+from shieldgame.arenas.multi import random_multi_map
 
 TINY = [
     "1.X2\n.#..\nb..a\n",              # k = 2, a hazard and a wall
@@ -118,7 +119,7 @@ def test_any_sequence_of_masked_answers_is_safe(structure, world, data):
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(k=st.integers(4, 8), seed=st.integers(0, 10**5), data=st.data())
 def test_factored_masks_are_safe_with_many_learners(k, seed, data):
-    world = arenas.random_multi_map(9, 9, k, seed, gates=2, gate_open=2)
+    world = random_multi_map(9, 9, k, seed, gates=2, gate_open=2)
     ctrl = FactoredController.for_arena(world)
     joint = world.starts
     for t in range(12):

@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shieldgame import SafetyController, SampleModel, arenas
+from shieldgame import SafetyController, arenas
+from shieldgame.sample_model import SampleModel
 from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
 from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
 from shieldgame.kernel_args import ModelArrays, kernel_array, model_arrays

@@ -26,6 +26,7 @@ from shieldgame.metrics import (
     without_timing,
 )
 from shieldgame.play import play
+from shieldgame.arenas.paths import optimal_steps
 
 
 # -- path_ratio ----------------------------------------------------------------
@@ -133,14 +134,14 @@ def test_outcome_of_collision_and_success(gate):
     # unshielded: straight down into the closed gate
     trace = play(env(test, enforce_safety=False), {"learner": learner, "shield": PassThroughShield()},
                  episodes=1, seed=0, starts=start)
-    o = outcome_of(trace, arenas.optimal_steps(test, start), seed=0)
+    o = outcome_of(trace, optimal_steps(test, start), seed=0)
     assert o.collisions == 1 and not o.goal and not o.success and o.ratio is None
     assert o.path[0] == start and o.path[-1] == arenas.paper_to_cell(16) and len(o.path) == o.steps + 1
     assert o.start == start and o.seed == 0 and o.decision_seconds > 0
     # the fallback shield waits for the gate: optimal here
     trace = play(env(test), {"learner": learner, "shield": FallbackShield(controller)}, episodes=1, seed=0,
                  starts=start)
-    o = outcome_of(trace, arenas.optimal_steps(test, start))
+    o = outcome_of(trace, optimal_steps(test, start))
     assert o.success and o.ratio == 1.0 and o.interventions >= 1 and o.planned_steps == 0
 
 
@@ -149,7 +150,7 @@ def test_outcome_of_counts_planning_steps(gate):
     start = arenas.paper_to_cell(4)
     shield = PredictiveShield(controller, learner, PredictiveConfig(horizon=1, planning_steps=200))
     trace = play(env(test), {"learner": learner, "shield": shield}, episodes=1, seed=0, starts=start)
-    o = outcome_of(trace, arenas.optimal_steps(test, start))
+    o = outcome_of(trace, optimal_steps(test, start))
     planned = int(np.nansum(trace.column("diag_planned")))
     assert o.planned_steps == planned >= 1
     assert 0 < o.planned_seconds <= o.decision_seconds

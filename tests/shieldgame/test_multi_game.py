@@ -17,6 +17,7 @@ from shieldgame.arenas import DOWN, LEFT, RIGHT, STOP, MultiGridArena
 from shieldgame.joint_controller import CentralizedController, FactoredController
 from shieldgame.multi_game import multi_env, raw_multi_env
 from shieldgame.multi_play import play_multi
+from shieldgame.arenas.multi import random_multi_map
 
 # Two learners swap the ends of a line with a bay above its middle (the corridor, small).
 BAY = """
@@ -341,7 +342,7 @@ def test_a_game_owns_its_world(controllers):
 def test_every_seat_mask_is_the_controllers_answer_mask(seed, k, enforce):
     """The game asks the controller once per seat and answer, without re-checking the joint state: its masks must be
     answer_mask's own, for the seat to move and for every seat observed out of turn, shielded or not."""
-    world = arenas.random_multi_map(5, 5, k, seed, gates=1, gate_open=2, max_steps=25)
+    world = random_multi_map(5, 5, k, seed, gates=1, gate_open=2, max_steps=25)
     controller = FactoredController.for_arena(world)
     game = raw_multi_env(world, controller=controller, enforce_safety=enforce)
     rng = np.random.default_rng(seed)

@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from shieldgame.agents.multi_shields import JointFallbackShield
-from shieldgame.arenas import random_multi_map
+from shieldgame.arenas.multi import random_multi_map
 from shieldgame.joint_controller import controller_for
 from shieldgame.multi_game import raw_multi_env
 from shieldgame.seats import DEPARTED

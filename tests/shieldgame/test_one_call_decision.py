@@ -15,7 +15,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shieldgame import SafetyController, SampleModel, arenas
+from shieldgame import SafetyController, arenas
+from shieldgame.sample_model import SampleModel
 from shieldgame.agents import PredictiveConfig, PredictiveShield
 from shieldgame.bitgen import MAX_BOUND, bounded, generator_handle, uniform
 from shieldgame.planning import LocalQ, PlanResult, Window, window_by_masks, window_parts

@@ -153,7 +153,8 @@ def test_an_arena_moved_behind_the_games_back_stops_the_next_step(meddle):
 
 
 def test_the_planning_model_arena_keeps_its_exemption_from_f():
-    from shieldgame import ModelArena, SampleModel
+    from shieldgame.model_arena import ModelArena
+    from shieldgame.sample_model import SampleModel
 
     model = SampleModel(4, 2)
     model.update(0, 1, -1.0, 3, False)  # F of the controller below says (0, 1) stays at 0

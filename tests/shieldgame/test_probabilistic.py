@@ -13,8 +13,9 @@ from shieldgame.agents import DynaQ, DynaQConfig, FallbackShield, PredictiveConf
 from shieldgame.arenas.toy_text import ToyTextArena
 from shieldgame.game import LEARNER, SHIELD, raw_env
 from tests.helpers.strategies import arena_from_map, grid_maps
+from shieldgame.arenas.catalog import phases
 
-SHIPPED = [(name, phase) for name in arenas.names() for phase in arenas.phases(name)]
+SHIPPED = [(name, phase) for name in arenas.names() for phase in phases(name)]
 TOY = [
     ("FrozenLake-v1", {"is_slippery": True}),
     ("FrozenLake-v1", {"map_name": "8x8", "is_slippery": True}),

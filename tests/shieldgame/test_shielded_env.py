@@ -13,7 +13,8 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-from shieldgame import SafetyController, SampleModel, ShieldedEnv, arenas
+from shieldgame import SafetyController, ShieldedEnv, arenas
+from shieldgame.sample_model import SampleModel
 from shieldgame.agents import FallbackShield, make_shielded_env
 from shieldgame.shielded_env import Encoding
 

@@ -1,4 +1,4 @@
-"""arenas.transition_probabilities: P(s' | s, a) beside F for every arena kind that has it."""
+"""shieldgame.arenas.base.transition_probabilities: P(s' | s, a) beside F for every arena kind that has it."""
 
 from __future__ import annotations
 
@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from shieldgame import arenas
-from shieldgame.arenas import transition_probabilities
+from shieldgame.arenas.base import transition_probabilities
 from shieldgame.arenas.toy_text import ToyTextArena
+from shieldgame.arenas.catalog import phases
 
 TOY_WORLDS = [
     ("CliffWalking-v1", {}),
@@ -59,7 +60,7 @@ def test_the_arrays_are_copies() -> None:
 
 @pytest.mark.parametrize("name", arenas.names())
 def test_grid_arenas_have_probability_one(name: str) -> None:
-    for phase in arenas.phases(name):
+    for phase in phases(name):
         arena = arenas.make(name, phase)
         succ, probs = transition_probabilities(arena)
         np.testing.assert_array_equal(succ, arena.successors())
