@@ -24,9 +24,9 @@ import numpy as np
 
 from shieldgame.arenas.base import MAX_COUNT, integer, time_step
 
-__all__ = [
+__all__ = [  # tabular_step: the compiled step rule, internal
     "STEP_REWARD", "GOAL_REWARD", "COLLISION_REWARD", "DEFAULT_MAX_STEPS",
-    "StepResult", "TabularDynamics", "tabular_step", "tabular_dynamics_of", "greedy_rollout",
+    "StepResult", "TabularDynamics", "tabular_dynamics_of", "greedy_rollout",
 ]
 
 DEFAULT_MAX_STEPS = 1000

@@ -3,7 +3,7 @@
 A :class:`MultiGridArena` is the joint world of ``k`` learners on one grid
 map. Walls, hazards and gates are those of :mod:`shieldgame.arenas.grid` (the
 same parser, the same geometry and hazard schedule); one learner's move is the
-grid's own step rule (:func:`shieldgame.arenas.dynamics.tabular_step`), and
+grid's own step rule (``shieldgame.arenas.dynamics.tabular_step``), and
 :meth:`MultiGridArena.joint_step` adds what several learners do to each other.
 
 ## Map notation
@@ -69,9 +69,9 @@ from shieldgame.arenas.dynamics import (
 )
 from shieldgame.arenas.grid import GATE, GOAL, HAZARD, START, WALL, GateOpen, GridArena, GridLayout, optimal_steps, parse_map
 
-__all__ = [
+__all__ = [  # joint_step_kernel: the compiled joint step, internal
     "START_SYMBOLS", "GOAL_SYMBOLS", "MAX_LEARNERS", "MultiLayout", "MultiGridArena", "parse_multi_map",
-    "joint_step_kernel", "random_multi_map",
+    "random_multi_map",
 ]
 
 #: start symbol of learner i is START_SYMBOLS[i], its goal GOAL_SYMBOLS[i]
@@ -87,7 +87,7 @@ FREE = "."
 
 @dataclass(frozen=True)
 class MultiLayout:
-    """A parsed multi-learner map: the grid (a :class:`GridLayout` whose start/goal
+    """A parsed multi-learner map: the grid (a :class:`~shieldgame.arenas.layout.GridLayout` whose start/goal
     cells read ``S``/``G``) and each learner's start and goal cell."""
 
     grid: GridLayout
@@ -130,9 +130,9 @@ def _is_header(line: str) -> bool:
 
 
 def parse_multi_map(text: str, *, name: str = "multi-grid", gate_open: GateOpen | None = None) -> MultiLayout:
-    """Parse a multi-learner map (see the module docstring) into a :class:`MultiLayout`.
+    """Parse a multi-learner map (see the module docstring) into a :class:`~shieldgame.arenas.multi.MultiLayout`.
 
-    The grid itself goes through :func:`shieldgame.arenas.grid.parse_map`
+    The grid itself goes through :func:`shieldgame.arenas.map_format.parse_map`
     (every learner's start read as ``S``, its goal as ``G``), so the grid
     format's errors are its errors; the pairs are checked here.
     """
@@ -206,7 +206,7 @@ def joint_step_kernel(
     Writes, per learner, the cell it arrives in (``arrival``; -1 for a learner
     that had left), whether it collided, whether it reached its own goal
     (``goals[i]`` is learner i's goal mask) and its reward; returns whether
-    anyone collided. Each learner's move is :func:`tabular_step`; on top of it
+    anyone collided. Each learner's move is ``tabular_step``; on top of it
     two learners collide when they arrive in one cell or swap cells. The next
     joint state is ``arrival`` with -1 for every learner that collided or
     reached its goal. The controllers' synthesis calls this same function.
@@ -259,7 +259,7 @@ class MultiGridArena(gymnasium.Env):
     """The joint world of several learners on one grid map (see the module docstring).
 
     Args:
-        layout: a :class:`MultiLayout` or multi-learner map text.
+        layout: a :class:`~shieldgame.arenas.multi.MultiLayout` or multi-learner map text.
         gate_open: overrides the map's gate schedule (an int for every ``D`` or ``{cell: time}``).
         max_steps: truncation limit (default 1000).
         name: the arena's name (used when ``layout`` is text).
@@ -360,7 +360,7 @@ class MultiGridArena(gymnasium.Env):
         return self._dyn.hazards(t).copy()
 
     def kernel_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float]:
-        """The leading arguments of :func:`joint_step_kernel` (read-only arrays)."""
+        """The leading arguments of ``joint_step_kernel`` (read-only arrays)."""
         d = self._dyn
         return d.next_state, d.hazard_schedule, self._goal_masks, d.step_reward, d.goal_reward, d.collision_reward
 
@@ -368,7 +368,7 @@ class MultiGridArena(gymnasium.Env):
         """Learner ``i``'s world alone: its start and goal, the same walls, hazards and gates.
 
         For training a learner by itself and for its own shortest path.
-        Options as for :class:`GridArena` (``max_steps`` defaults to this arena's).
+        Options as for :class:`~shieldgame.arenas.GridArena` (``max_steps`` defaults to this arena's).
         """
         i = self._learner(i)
         options.setdefault("max_steps", self._max_steps)
@@ -442,7 +442,7 @@ class MultiGridArena(gymnasium.Env):
 
     def _kernel_step(self, cells: tuple[int, ...], actions: tuple[int, ...], t: int
                      ) -> tuple[list[int], list[bool], list[bool]]:
-        """Run :func:`joint_step_kernel` on checked input: (next joint, collided, reached) as plain lists.
+        """Run ``joint_step_kernel`` on checked input: (next joint, collided, reached) as plain lists.
 
         Plain Python values from ``tolist()``: iterating the kernel's numpy
         outputs element by element costs more than the kernel itself.
@@ -575,7 +575,7 @@ def random_multi_map(
     Cells are hazards with probability ``hazard_density``, walls with
     ``wall_density``; ``gates`` free cells become gates that open at
     ``gate_open``. Starts and goals are distinct free cells, and every
-    learner can reach its goal alone (:func:`optimal_steps` in its
+    learner can reach its goal alone (:func:`~shieldgame.arenas.paths.optimal_steps` in its
     :meth:`MultiGridArena.learner_arena`). Options go to :class:`MultiGridArena`.
     """
     rows, cols = integer(rows, "rows", minimum=1), integer(cols, "cols", minimum=1)

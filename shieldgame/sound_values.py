@@ -58,7 +58,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["ValueIterationError", "outward", "sure_and_never", "unbounded_values"]
+__all__ = ["ValueIterationError", "sure_and_never", "unbounded_values"]  # outward: a compiled helper, internal
 
 #: the unit roundoff of float64
 _U = 2.0**-53
