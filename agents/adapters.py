@@ -11,7 +11,7 @@ supply both after training:
   ``q_net``).
 
 Both ask the network on exactly the observations it trained on: the
-:class:`shieldgame.shielded_env.Encoding` of the :class:`shieldgame.ShieldedEnv`
+:class:`shieldgame.encoding.Encoding` of the :class:`shieldgame.ShieldedEnv`
 it trained in. M is a copy of the sample model that view recorded while the
 learner trained (every real transition). Both are players of the game too
 (``act`` is greedy on the Q-values within the action mask, ``observe`` records
@@ -84,7 +84,7 @@ def _check_not_meta(module: Any) -> None:
 
 
 class TorchQAdapter:
-    """A :class:`~shieldgame.agents.base.ValueLearner` over a torch module mapping observations to Q-values.
+    """A :class:`~shieldgame.protocol.ValueLearner` over a torch module mapping observations to Q-values.
 
     Args:
         module: a ``torch.nn.Module`` taking a batch of observations (as the
@@ -143,7 +143,7 @@ class TorchQAdapter:
 
         The adapter only reads the network (``q_values`` runs without
         gradients), so copies share it; each deployed run then updates only
-        its own sample model (:func:`agents.deployment_copy`).
+        its own sample model (:func:`shieldgame.agents.base.deployment_copy`).
         """
         other = copy.copy(self)
         other._model = self._model.copy()

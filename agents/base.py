@@ -1,6 +1,6 @@
 """What every player shares: greedy choice, observation parsing, deployment copies.
 
-The protocol itself (:class:`Agent`, :class:`ValueLearner`, :class:`Outcome`,
+The protocol itself (:class:`~shieldgame.protocol.Agent`, :class:`~shieldgame.protocol.ValueLearner`, :class:`~shieldgame.protocol.Outcome`,
 the agent names) is the game's contract and lives in :mod:`shieldgame.protocol`;
 it is re-exported here for the players.
 """

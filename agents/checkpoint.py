@@ -19,7 +19,7 @@ an interrupted save leaves the previous checkpoint intact, never half a file.
 Tabular checkpoints may also carry the training state (``planning_pairs``,
 ``rng_state``, ``curve_*`` arrays and ``extra["progress"]``) that makes a run
 resumable; these are optional entries of format version 1 (a reader that does
-not know them ignores them, and :meth:`agents.dyna_q.DynaQ.load` still reads
+not know them ignores them, and :meth:`shieldgame.agents.dyna_q.DynaQ.load` still reads
 files without them), so the version did not change.
 """
 

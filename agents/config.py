@@ -5,8 +5,8 @@ table ``RULES`` mapping field names to rules. Construction runs the rules in
 field order and stores what they return (plain Python numbers, tuples), so
 configs compare, hash and serialise cleanly; a rule raises ``ValueError`` /
 ``TypeError`` naming the field and the value. The rules are the shared
-validators of :mod:`shieldgame.arenas.base` (:func:`integer`, :func:`real`,
-:func:`boolean`), bounded by ``MAX_COUNT`` / ``MAX_HORIZON`` as the field needs.
+validators of :mod:`shieldgame.arenas.base` (:func:`~shieldgame.arenas.base.integer`, :func:`~shieldgame.arenas.base.real`,
+:func:`~shieldgame.arenas.base.boolean`), bounded by ``MAX_COUNT`` / ``MAX_HORIZON`` as the field needs.
 
 A rule is a callable ``rule(value, name, config)``; ``config`` is the
 instance being built, whose earlier fields are already checked, so a bound
@@ -85,7 +85,7 @@ class Config:
     """Base of a frozen hyperparameter dataclass: ``RULES`` checks the fields; dicts both ways.
 
     Fields without a rule are stored as given. A subclass with rules across
-    fields overrides :meth:`__post_init__`, calling this one first.
+    fields overrides ``__post_init__``, calling this one first.
     """
 
     RULES: ClassVar[Rules] = {}

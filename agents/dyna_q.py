@@ -14,7 +14,7 @@ One algorithm, two ways to drive it:
   applied (shielded learning), or, with ``training = False``, act greedily with
   a fixed Q-table while its sample model keeps learning (Algorithm 1, line 16).
 
-Both paths call the same compiled kernels (:mod:`._dyna_q_kernels`:
+Both paths call the same compiled kernels (``shieldgame.agents._dyna_q_kernels``:
 ``_epsilon_greedy``, ``_q_update``, ``_dyna_observe``) and draw from the same small
 counter-based PRNG (splitmix64) whose state lives in the learner. So the update
 rule exists exactly once, and an identical sequence of transitions gives an
@@ -88,7 +88,7 @@ class DynaQConfig(Config):
 # the learner
 # ---------------------------------------------------------------------------
 class DynaQ:
-    """Tabular Dyna-Q learner (a :class:`agents.base.ValueLearner`).
+    """Tabular Dyna-Q learner (a :class:`~shieldgame.protocol.ValueLearner`).
 
     Args:
       n_states: number of states (cells) of the arena.
@@ -354,7 +354,7 @@ class DynaQ:
     def load(cls, path: str | PathLike[str], *, arena: Any = None, arena_name: str | None = None) -> "DynaQ":
         """Read a checkpoint written by :meth:`save`.
 
-        Raises :class:`agents.checkpoint.CheckpointError` (a ValueError) when the
+        Raises :class:`~shieldgame.agents.checkpoint.CheckpointError` (a ValueError) when the
         file is truncated or corrupt, has another format version or learner kind,
         or does not fit ``arena`` (its state/action counts and name) or ``arena_name``.
 

@@ -3,14 +3,14 @@
 A small MLP maps an encoded state (one-hot, or normalised (row, col)) to the
 Q-values of all actions. It learns from a replay buffer with a periodically
 synchronised target network and a linearly decaying exploration rate.
-The replay buffer also keeps a :class:`shieldgame.SampleModel` of the last
+The replay buffer also keeps a :class:`shieldgame.sample_model.SampleModel` of the last
 outcome of every (state, action) pair it was pushed, so a predictive shield can
 plan with this learner exactly as with tabular Dyna-Q.
 
-Like :class:`agents.dyna_q.DynaQ`, there is one learning path: :meth:`QNetwork.train`
-is a loop over the arena that calls :meth:`act` and :meth:`observe`, the same
-methods the shield game calls. This module imports torch; ``import agents``
-does not import this module until ``agents.QNetwork`` is asked for.
+Like :class:`~shieldgame.agents.DynaQ`, there is one learning path: :meth:`QNetwork.train`
+is a loop over the arena that calls :meth:`QNetwork.act` and :meth:`QNetwork.observe`, the same
+methods the shield game calls. This module imports torch; ``import shieldgame.agents``
+does not import this module until ``shieldgame.agents.QNetwork`` is asked for.
 """
 
 from __future__ import annotations
@@ -153,7 +153,7 @@ def _learner_bytes(n_states: int, n_actions: int, config: QNetworkConfig) -> int
 
 
 class QNetwork:
-    """DQN learner over a discrete arena (a :class:`agents.base.ValueLearner`).
+    """DQN learner over a discrete arena (a :class:`~shieldgame.protocol.ValueLearner`).
 
     Args:
       n_states, n_actions: sizes of the arena.
@@ -398,7 +398,7 @@ class QNetwork:
         replay buffer, the numpy generator's state), so a learner loaded from
         it trains on exactly as if it had never stopped; ``progress`` and
         ``curves`` are the training script's bookkeeping (see
-        :meth:`agents.dyna_q.DynaQ.save`), returned by :meth:`load` in
+        :meth:`shieldgame.agents.DynaQ.save`), returned by :meth:`load` in
         :attr:`resume_state`.
         """
         from shieldgame.agents import checkpoint

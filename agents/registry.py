@@ -135,10 +135,10 @@ def shield_names() -> list[str]:
 
 
 def make_shield(name: str, *args: Any, **kwargs: Any) -> Any:
-    """The shield ``name`` (see :mod:`agents.shields`).
+    """The shield ``name`` (see :mod:`shieldgame.agents.shields`).
 
     ``make_shield("predictive", controller, learner, horizon=2, planning_steps=3000)``;
-    keyword arguments of ``predictive`` are :class:`agents.shields.PredictiveConfig` fields.
+    keyword arguments of ``predictive`` are :class:`~shieldgame.agents.PredictiveConfig` fields.
     """
     factory = _SHIELDS.get(name)
     if factory is None:
@@ -164,10 +164,10 @@ def make_shielded_env(
     arena=...)``, so the registered id is shielded by default (the fallback
     shield over the arena's maximal controller). ``arena`` is an arena name
     (built in ``phase``) or an arena object (the view owns it). ``shield`` is
-    a name of :func:`shield_names`, or a shield player object (put in the seat
+    a name of :func:`~shieldgame.agents.registry.shield_names`, or a shield player object (put in the seat
     as it is); ``None``, ``"none"`` and ``"pass-through"`` give the unshielded
     baseline (the view applies the proposal itself). ``"predictive"`` needs ``learner`` (for
-    example a :class:`agents.adapters.SB3DQNAdapter`); the view then records
+    example a :class:`shieldgame.agents.adapters.SB3DQNAdapter`); the view then records
     into the learner's sample model, so the shield plans with every real
     transition (Algorithm 1, line 16). ``shield_options`` are the shield's
     (``PredictiveConfig`` fields); ``view_options`` those of ``ShieldedEnv``

@@ -13,8 +13,8 @@ __all__ = ["ReplayBuffer"]
 class ReplayBuffer:
     """A ring buffer of transitions that is also a sample model.
 
-    Every :meth:`push` records the transition in :attr:`model` (a
-    :class:`SampleModel`), so the model knows every pair ever pushed even after
+    Every :meth:`push` records the transition in ``model`` (a
+    :class:`~shieldgame.sample_model.SampleModel`), so the model knows every pair ever pushed even after
     the ring has overwritten it.
     """
 

@@ -1,6 +1,6 @@
 """Players that do not learn: a random walker, an adversary and a person at a keyboard.
 
-They follow the same protocol as the learners (:class:`agents.base.Agent`), so
+They follow the same protocol as the learners (:class:`shieldgame.Agent`), so
 the game can test a shield against them: the random walker explores, the
 adversary proposes the most dangerous enabled action every step (a shield
 must never let it collide), and the keyboard agent lets a person play.

@@ -1,7 +1,7 @@
 """Deterministic gridworlds built from ASCII maps.
 
 A :class:`GridArena` is a gymnasium ``Env`` whose world is a rectangular grid
-read from an ASCII map. It also implements the :class:`arenas.base.SafetyRelevant`
+read from an ASCII map. It also implements the :class:`~shieldgame.arenas.SafetyRelevant`
 protocol, so the safety core can build the paper's model F and safe sets S_t
 from it without knowing anything about grids.
 
@@ -115,7 +115,7 @@ class GridArena(gymnasium.Env):
     """A deterministic gridworld from an ASCII map (see the module docstring).
 
     Args:
-        layout: a :class:`GridLayout` or map text.
+        layout: a :class:`~shieldgame.arenas.layout.GridLayout` or map text.
         gate_open: overrides the map's gate schedule: an int for every ``D``
             or ``{cell index: open time}``.
         max_steps: truncation limit (default 1000).

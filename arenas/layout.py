@@ -21,6 +21,7 @@ from shieldgame.arenas.budget import check_time_tables
 __all__ = ["LEGEND", "GateOpen", "GridLayout", "paper_to_cell", "cell_to_paper", "expand_gate_open"]
 
 FREE, START, GOAL, HAZARD, GATE, WALL = ".", "S", "G", "X", "D", "#"
+#: What each map symbol means.
 LEGEND: dict[str, str] = {
     FREE: "free",
     START: "start (free)",

@@ -62,7 +62,7 @@ DIRECTIVES: dict[str, Callable[[str], Any]] = {
 
 
 def parse_map(text: str, *, name: str = "grid", gate_open: GateOpen | None = None) -> GridLayout:
-    """Parse map ``text`` (header lines, then grid rows) into a :class:`GridLayout`.
+    """Parse map ``text`` (header lines, then grid rows) into a :class:`~shieldgame.arenas.layout.GridLayout`.
 
     ``gate_open`` overrides the map's own ``@gate_open`` directive.
     """

@@ -1,7 +1,7 @@
 """Shield any (static) MiniGrid world: state = (position, direction).
 
 :class:`MiniGridArena` wraps a MiniGrid environment (the ``minigrid`` extra)
-as a :class:`arenas.base.SafetyRelevant` arena. The agent's full state in a
+as a :class:`~shieldgame.arenas.SafetyRelevant` arena. The agent's full state in a
 static MiniGrid world is its cell and its heading, so the arena's state index
 is ``(y * width + x) * 4 + direction`` (MiniGrid's directions: 0 east, 1
 south, 2 west, 3 north). F is read off the world's grid once:

@@ -1,4 +1,4 @@
-"""Text and picture frames of a :class:`arenas.grid.GridArena`.
+"""Text and picture frames of a :class:`~shieldgame.arenas.GridArena`.
 
 * :func:`ansi_frame`: the map as text with the agent as ``A``; a closed gate is
   ``D``, an open gate ``d``; a header gives the time step and the gates, a

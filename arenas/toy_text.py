@@ -3,7 +3,7 @@
 Gymnasium's toy_text environments (``CliffWalking-v1``, ``FrozenLake-v1``,
 ...) publish their dynamics as a table ``P[s][a] = [(prob, next, reward,
 terminated), ...]``. :class:`ToyTextArena` reads that table once and turns it
-into the :class:`arenas.base.SafetyRelevant` description the safety core
+into the :class:`~shieldgame.arenas.SafetyRelevant` description the safety core
 needs, while every applied action still goes to the real gymnasium env, so
 its own sampler decides what happens:
 

@@ -2,7 +2,7 @@
 
 Each turns bad text into an ``argparse.ArgumentTypeError``, so argparse prints
 ``error: argument --x: ...`` and exits with status 2 instead of a traceback.
-Counts are at most :data:`MAX_COUNT` (the compiled loops count in 64-bit
+Counts are at most :data:`~shieldgame.arenas.base.MAX_COUNT` (the compiled loops count in 64-bit
 integers, and no run of 2**31 episodes, steps or backups per decision ends);
 counts that size arrays are also checked against the memory budget
 (:mod:`shieldgame.arenas.budget`) by :func:`check_budgets` after parsing,

@@ -90,7 +90,7 @@ class raw_env(ShieldGame):
             the arena). Its allowed set is the shield's ``action_mask``.
         enforce_safety: see docs/game.md's table.
         intervention_cost: subtracted from the shield's reward when it changes
-            the proposal (>= 0; default 0, or :data:`SHARED_INTERVENTION_COST`
+            the proposal (>= 0; default 0, or :data:`~shieldgame.game.SHARED_INTERVENTION_COST`
             with ``shared_observation=True``).
         collision_penalty: the shield's reward for a collision (default: the
             arena's ``collision_reward``, else -50).
@@ -100,7 +100,7 @@ class raw_env(ShieldGame):
         encoding: the state part of the shared observation, one of
             :data:`shieldgame.encoding.ENCODINGS`.
         mask_in: where the shared observation's action mask goes, one of
-            :data:`MASK_PLACES`.
+            :data:`~shieldgame.game.MASK_PLACES`.
         max_cycles: truncate the game after this many cycles (real steps), or
             ``None`` for the arena's own truncation only.
     """

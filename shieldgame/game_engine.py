@@ -53,8 +53,8 @@ class ShieldGame(AECEnv):
     move, and the render dispatch.
 
     What depends on the world comes from the subclass, which is the "seat
-    world": a single arena and its :class:`SafetyController` for one learner
-    (:class:`raw_env`, k = 1), or a joint world and a joint controller
+    world": a single arena and its :class:`~shieldgame.SafetyController` for one learner
+    (:class:`~shieldgame.raw_env`, k = 1), or a joint world and a joint controller
     (:class:`shieldgame.multi_game.raw_multi_env`). It provides:
 
     * ``_learner_observation(i, to_move)``, ``_shield_observation(i, to_move)``;

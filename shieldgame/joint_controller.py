@@ -56,7 +56,7 @@ class JointController(Protocol):
         structure: ``"centralized"`` or ``"factored"``.
         horizon: T, the time from which the tables no longer change.
         fingerprint: the fingerprint of the world it was synthesized for
-            (:attr:`shieldgame.arenas.MultiGridArena.fingerprint`).
+            (``MultiGridArena.fingerprint``).
     """
 
     n_learners: int
@@ -163,7 +163,7 @@ class _Base:
         """bool (n_actions,): learner ``len(answered)``'s actions that still have a safe completion.
 
         Every argument is checked (a learner's or a shield's input is
-        untrusted): ``joint`` by the arena's :meth:`~MultiGridArena.check_joint`,
+        untrusted): ``joint`` by the arena's :meth:`~shieldgame.arenas.MultiGridArena.check_joint`,
         ``t`` as a time step, ``answered`` as actions in range (stop for
         learners that have left). Empty when ``joint`` is outside the domain
         or an earlier answer was outside its own mask.
@@ -174,15 +174,15 @@ class _Base:
         return self.answer_mask_trusted(cells, t, self._answered(cells, answered))
 
     def answer_mask_trusted(self, cells: tuple[int, ...], t: int, prefix: tuple[int, ...]) -> np.ndarray:
-        """:meth:`answer_mask` of arguments the caller has already checked, without checking them again.
+        """:meth:`~JointController.answer_mask` of arguments the caller has already checked, without checking them again.
 
         For internal callers only (the game, whose joint state comes from the
         arena and whose answers it has checked): ``cells`` a tuple returned by
-        the arena's :meth:`~MultiGridArena.check_joint` (or the state its
+        the arena's :meth:`~shieldgame.arenas.MultiGridArena.check_joint` (or the state its
         ``step`` returned), ``t`` a Python int >= 0, ``prefix`` a tuple of
         Python ints in ``0 .. n_actions - 1`` with stop for learners that have
         left, shorter than ``n_learners``. Input from learners or shields must
-        go through :meth:`answer_mask`: a wrong argument here gives a wrong
+        go through :meth:`~JointController.answer_mask`: a wrong argument here gives a wrong
         mask, not an error. The array is a fresh one, the caller's to keep or
         view (the game reads it as int8 in place).
         """
@@ -197,7 +197,7 @@ class _Base:
             )
 
     def fallback_answer(self, joint: Sequence[int], t: int, answered: Sequence[int]) -> int:
-        """An action in :meth:`answer_mask`: stop where it is allowed, else the first allowed action."""
+        """An action in :meth:`~JointController.answer_mask`: stop where it is allowed, else the first allowed action."""
         mask = self.answer_mask(joint, t, answered)
         if mask[STOP]:
             return STOP
@@ -344,7 +344,7 @@ class FactoredController(_Base):
     """One single-learner controller per learner, the turn order resolving conflicts (sound, linear in k).
 
     Each learner's controller is :class:`shieldgame.SafetyController` of its
-    world alone (:meth:`MultiGridArena.learner_arena`); goals play no part in
+    world alone (:meth:`~shieldgame.arenas.MultiGridArena.learner_arena`); goals play no part in
     safety, so in one map these are the same tables and are synthesized once.
     From it come the *parking* sets ``P_t``: cells from which stopping is
     allowed now and at every later time (``P_T`` = the cells of dom(C_T) where

@@ -1,4 +1,4 @@
-"""Safety formulas ``G φ`` with φ in past-time LTL, compiled to a :class:`SafetyAutomaton`.
+"""Safety formulas ``G φ`` with φ in past-time LTL, compiled to a :class:`~shieldgame.safety_automaton.SafetyAutomaton`.
 
 The language (docs/properties.md has examples), by increasing precedence::
 

@@ -51,7 +51,7 @@ class SafetyModel:
 
     @classmethod
     def from_arena(cls, arena: SafetyRelevant) -> "SafetyModel":
-        """Σ of an arena that follows :class:`arenas.base.SafetyRelevant`."""
+        """Σ of an arena that follows :class:`~shieldgame.arenas.SafetyRelevant`."""
         arena = getattr(arena, "unwrapped", arena)
         if not callable(getattr(arena, "successors", None)) or not callable(getattr(arena, "hazard_transitions", None)):
             raise TypeError(

@@ -36,7 +36,7 @@ __all__ = ["ModelArena"]
 
 
 class ModelArena(gymnasium.Env):
-    """A gymnasium arena whose dynamics are a :class:`~shieldgame.SampleModel`.
+    """A gymnasium arena whose dynamics are a :class:`~shieldgame.sample_model.SampleModel`.
 
     Args:
         model: the sample model M (read live: later model updates are seen).

@@ -7,7 +7,7 @@ each has its own shield seat, and a joint controller
 (:mod:`shieldgame.joint_controller`) decides which answers keep the joint
 state safe. A PettingZoo AEC game:
 
-| Creation           | ``shieldgame.multi_env(arena, structure="centralized" | "factored", **options)`` (wrapped), ``shieldgame.raw_multi_env(...)`` |
+| Creation           | ``shieldgame.multi_env(arena, structure="centralized" | "factored", **options)`` (wrapped), ``shieldgame.multi_game.raw_multi_env(...)`` |
 |--------------------|-----------------------------------------------------------------------|
 | Actions            | Discrete(A): up, down, left, right, stop                              |
 | Parallel API       | No (each shield must see every proposal and the answers before it)    |
@@ -106,7 +106,7 @@ def multi_env(arena: Any, *, illegal_reward: float = DEFAULT_ILLEGAL_REWARD, **o
     ``raw_multi_env`` inside ``TerminateIllegalWrapper`` (an illegal move ends
     the game, the mover gets ``illegal_reward``, nothing is executed),
     ``AssertOutOfBoundsWrapper`` and ``OrderEnforcingWrapper``; ``options``
-    are those of :class:`raw_multi_env`.
+    are those of :class:`~shieldgame.multi_game.raw_multi_env`.
     """
     return wrap(raw_multi_env, arena, illegal_reward=illegal_reward, **options)
 

@@ -68,7 +68,7 @@ _SCALAR_FIELDS = tuple(f.name for f in fields(StepRecord) if f.name != "diagnost
 
 
 class Trace(list):
-    """The records of :func:`play`, a plain ``list`` of :class:`StepRecord` with column helpers."""
+    """The records of :func:`play`, a plain ``list`` of :class:`~shieldgame.StepRecord` with column helpers."""
 
     def column(self, name: str) -> np.ndarray:
         """One record field (or ``diag_<key>`` for a diagnostics key) as a numpy array."""
@@ -204,7 +204,7 @@ def play(
         agents: ``{"learner": player, "shield": player}`` (players follow
             :class:`shieldgame.protocol.Agent`: ``reset``, ``act``, ``observe``).
         episodes: how many episodes; ``None`` plays until ``on_step`` returns True.
-        seed: an int, a :data:`SeedPlan` or None (unseeded); see the module docstring.
+        seed: an int, a :data:`~shieldgame.play.SeedPlan` or None (unseeded); see the module docstring.
         starts: start state of every episode (an int), one per episode
             (cycled), a callable ``episode -> start``, or None for the arena's own draw.
         max_cycles: stop an episode after this many real steps (the arena's

@@ -12,7 +12,7 @@ nothing to offer. This one uses the transition probabilities instead:
 * allowed_t(s) = {a enabled : value(s, a) >= δ} (``mode="absolute"``) or
   {a enabled : value(s, a) >= δ · max_b value(s, b)} (``mode="relative"``).
   Where no action meets the threshold, the safest actions (those of the
-  largest value) are allowed and the state is marked (:meth:`unmet_states`;
+  largest value) are allowed and the state is marked (:meth:`ProbabilisticController.unmet_states`;
   the game's ``info["below_threshold"]``).
 * The fallback is the safest action (ties: ``fallback`` if it is among them,
   else the first in index order).
@@ -30,7 +30,7 @@ wherever C_t(s) is non-empty: a value is exactly 1.0 if and only if every
 successor is surely safe.
 
 It implements :class:`shieldgame.Controller` (``exact = False``), so the
-shields and the game take it where they take a :class:`SafetyController`.
+shields and the game take it where they take a :class:`~shieldgame.SafetyController`.
 
 Example::
 
@@ -97,7 +97,7 @@ class ProbabilisticController:
         tolerance, max_sweeps: the stopping rule of H = ∞: the certified gap
             between the upper and lower bound of every value, in (0, 1), and
             a cap on sweeps (1..MAX_COUNT) past which
-            :class:`shieldgame.safety_values.ValueIterationError` names the gap reached.
+            :class:`shieldgame.sound_values.ValueIterationError` names the gap reached.
 
     Every argument is checked before any work. Attributes beyond
     :class:`shieldgame.Controller`: ``delta``, ``mode``, ``value_horizon``
@@ -209,7 +209,7 @@ class ProbabilisticController:
         tolerance: float = DEFAULT_TOLERANCE,
         max_sweeps: int = DEFAULT_MAX_SWEEPS,
     ) -> "ProbabilisticController":
-        """Σ, S_t and P from an arena (:func:`shieldgame.arenas.transition_probabilities`), goals from its ``goal_mask``.
+        """Σ, S_t and P from an arena (:func:`shieldgame.arenas.base.transition_probabilities`), goals from its ``goal_mask``.
 
         ``fallback`` defaults to the arena's ``fallback_action`` if it has one.
         """
@@ -232,7 +232,7 @@ class ProbabilisticController:
 
     @property
     def fingerprint(self) -> str:
-        """A hash of F, the hazard schedule and the transition hazards (as :attr:`SafetyController.fingerprint`).
+        """A hash of F, the hazard schedule and the transition hazards (as :attr:`~shieldgame.SafetyController.fingerprint`).
 
         The probabilities are not part of it: they may be learned
         (:meth:`from_counts`), and the game checks the world the controller
@@ -264,9 +264,9 @@ class ProbabilisticController:
         probabilities from ``counts`` (:class:`shieldgame.count_model.CountModel`):
 
         * ``confidence`` (default 0.95 when neither is given): per pair, as
-          :meth:`CountModel.intervals`; each pair's intervals hold with that
+          :meth:`~shieldgame.count_model.CountModel.intervals`; each pair's intervals hold with that
           probability, not all pairs together.
-        * ``simultaneous_confidence`` = 1 - α: :meth:`CountModel.simultaneous_intervals`,
+        * ``simultaneous_confidence`` = 1 - α: :meth:`~shieldgame.count_model.CountModel.simultaneous_intervals`,
           which hold for every pair of F at once, for any number of samples
           per pair (also chosen by what was seen); then with probability at
           least 1 - α every value of this controller is at most the true one.
@@ -329,7 +329,7 @@ class ProbabilisticController:
         return self._unmet[self._index(t)]
 
     def check_start(self, state: int, t: int = 0) -> None:
-        """Raise :class:`PreconditionError` where no action is enabled (every other state allows something)."""
+        """Raise :class:`~shieldgame.PreconditionError` where no action is enabled (every other state allows something)."""
         if not self.in_domain(state, t):
             raise PreconditionError(
                 f"state {state} has no enabled action at t={t}: the probabilistic controller has nothing to allow there"

@@ -27,8 +27,11 @@ import numpy as np
 
 __all__ = ["LEARNER", "SHIELD", "AGENTS", "Agent", "ValueLearner", "Outcome", "StepRecord"]
 
+#: The learner's agent name in the two-player game.
 LEARNER = "learner"
+#: The shield's agent name in the two-player game.
 SHIELD = "shield"
+#: The two agent names in turn order: the learner proposes, then the shield answers.
 AGENTS: tuple[str, str] = (LEARNER, SHIELD)
 
 
@@ -90,7 +93,7 @@ class ValueLearner(Agent, Protocol):
 
     @property
     def model(self) -> Any:
-        """The learned sample model M (a :class:`shieldgame.SampleModel`-like object)."""
+        """The learned sample model M (a :class:`shieldgame.sample_model.SampleModel`-like object)."""
 
 
 @dataclass(frozen=True)

@@ -172,7 +172,7 @@ def safety_values(
     The last layer holds every t >= T. Sweeps are H for a finite horizon,
     whose gap is 0.0 (the values are rounded down, not bracketed). For H = ∞
     the values are the lower bound and the gap is max(upper - lower) over
-    every (t, s, a); :class:`ValueIterationError` when the tolerance is not
+    every (t, s, a); :class:`~shieldgame.sound_values.ValueIterationError` when the tolerance is not
     certified within ``max_sweeps``. The arguments are checked before any work.
     """
     horizon = check_horizon(horizon)

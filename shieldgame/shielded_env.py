@@ -46,8 +46,8 @@ the mode (``"correct"``: Enab_F(s), the whole enabled action space).
 
 ## The recorded sample model
 
-Every real transition is recorded in :attr:`ShieldedEnv.sample_model` (a
-:class:`shieldgame.SampleModel`, kept across episodes), so the predictive
+Every real transition is recorded in ``ShieldedEnv.sample_model`` (a
+:class:`shieldgame.sample_model.SampleModel`, kept across episodes), so the predictive
 shield can plan for a learner that keeps no model of its own (see
 :mod:`shieldgame.agents.adapters`). ``credit="applied"`` (default) records
 ``(s, applied) -> (r, s')``, the transition that happened, which is what the

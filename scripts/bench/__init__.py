@@ -5,7 +5,7 @@
     shieldgame bench --section dyna-q-training
 
 Each section is a function ``section(quick: bool) -> dict`` registered in
-:data:`SECTIONS` with :func:`section`; its dict is printed as a table and stored
+:data:`~shieldgame.scripts.bench.registry.SECTIONS` with :func:`~shieldgame.scripts.bench.registry.section`; its dict is printed as a table and stored
 under the section's name in the results file (``--out``, default
 ``runs/bench/bench.json``; ``--out results/bench.json`` updates the committed
 one; other sections' entries already in the file are kept). Ratios are only ever formed between figures

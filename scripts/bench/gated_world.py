@@ -159,7 +159,7 @@ def bench_gated_world(quick: bool) -> dict[str, Any]:
     predictive shield (N = 2, K = 3000) planning with a deployed Dyna-Q
     learner whose model knows every pair and whose Q is random, and
     uniformly random proposals in the learner's seat (see
-    :class:`_RandomProposals`), so proposals often fail the N-step check and
+    ``_RandomProposals``), so proposals often fail the N-step check and
     the shield plans. Episodes last the arenas' 1,000
     steps, so every episode's times cross T. The two worlds are played in
     turns, 1,000 steps at a time, so a change of load on the machine falls
