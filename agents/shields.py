@@ -342,7 +342,7 @@ class PredictiveShield:
         """The last planning phase (None before the first), for inspection.
 
         A decision made in one compiled call leaves its window and Q_W in the
-        shield's workspace; they are copied into a :class:`PlanResult` here,
+        shield's workspace; they are copied into a :class:`~shieldgame.planning.PlanResult` here,
         the first time it is asked for (the same record either way).
         """
         if self._pending is not None:

@@ -564,7 +564,7 @@ class Convergence:
 def plan_converged(
     q_w: np.ndarray, win: Window, controller: Any, model: Any, gamma: float, tolerance: float, max_sweeps: int
 ) -> Convergence:
-    """Sweep the window's backups on ``q_w`` (updated in place) to their fixed point; see :func:`_converged_kernel`."""
+    """Sweep the window's backups on ``q_w`` (updated in place) to their fixed point; see ``_converged_kernel``."""
     if win.n_pairs == 0:
         return Convergence(0, 0, 0.0, True, 0.0)
     gamma, tolerance = float(gamma), float(tolerance)
@@ -778,7 +778,7 @@ def _decision_kernel(
 
     The same steps, in the same order, with the same draws from the
     generator as the separate calls (window_parts, the learner's rows,
-    :func:`_plan_kernel` or :func:`_converged_kernel`, then the shield's
+    ``_plan_kernel`` or ``_converged_kernel``, then the shield's
     ε-greedy in Python), so the decisions are bit-identical. Returns
     (applied, chosen, explored, updates, sweeps, change, q_w, parts, sizes):
     ``parts`` holds reach_n1, reach_n, local_states, pair_states and
@@ -818,7 +818,7 @@ def one_call_kernel(
 
     The verified-safe check (:func:`shieldgame.controller.verified_safe_core`
     on the controller's a_safe layers ``safe_actions``, (L, S, A), and
-    ``layer_of``) and, when it fails, :func:`_decision_kernel`'s planning
+    ``layer_of``) and, when it fails, ``_decision_kernel``'s planning
     with a_safe of time t: the same steps and draws, so the same decisions,
     bit for bit. ``work`` (see :class:`OneCallWorkspace`) holds the packed
     settings and receives the planning phase's window (reach_n1, reach_n,
