@@ -24,10 +24,10 @@ _LAZY = {
     "QNetworkConfig": "shieldgame.agents.qnetwork",
     "RandomAgent": "shieldgame.agents.simple",
     # shields
-    "PassThroughShield": "shieldgame.agents.shields",
-    "FallbackShield": "shieldgame.agents.shields",
-    "PredictiveShield": "shieldgame.agents.shields",
-    "PredictiveConfig": "shieldgame.agents.shields",
+    "PassThroughShield": "shieldgame.agents.fallback",
+    "FallbackShield": "shieldgame.agents.fallback",
+    "PredictiveShield": "shieldgame.agents.predictive",
+    "PredictiveConfig": "shieldgame.agents.predictive_config",
     # by name
     "make_learner": "shieldgame.agents.registry",
     "make_shield": "shieldgame.agents.registry",

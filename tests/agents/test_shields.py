@@ -18,7 +18,7 @@ from shieldgame.agents.simple import AdversarialAgent, RandomAgent
 from shieldgame import SafetyController
 from shieldgame.sample_model import SampleModel
 from shieldgame.game import env
-from shieldgame.planning import reach_window, window
+from shieldgame.window import reach_window, window
 from shieldgame.play import play
 from tests.helpers.strategies import GridMap, grid_maps
 
