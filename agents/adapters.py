@@ -1,6 +1,6 @@
 """Third-party learners under the predictive shield: Q-values from a torch network, M from the view.
 
-The predictive shield (:class:`shieldgame.agents.shields.PredictiveShield`)
+The predictive shield (:class:`shieldgame.agents.PredictiveShield`)
 plans with a learner's ``q_values(states)`` and its sample model ``model``. A
 learner trained by another library has neither in that form; these adapters
 supply both after training:

@@ -17,11 +17,11 @@ their own masks), so each shield needs only its own seat's view.
   model for N steps, each joint action in the controller's safe set. When it
   fails the shield plans for its learner on that learner's own sample model
   (the single-agent planning of :mod:`shieldgame.planning`, through
-  :class:`~shieldgame.agents.shields.PredictiveShield`), with the other
+  :class:`~shieldgame.agents.PredictiveShield`), with the other
   learners' next cells (the answers already given, the later learners'
   proposals assumed) as hazards of the planning world, frozen as the paper
   freezes time; then ε-greedy on Q_W and the joint a_safe. Either planner of
-  :class:`~shieldgame.agents.shields.PredictiveConfig`: the sampler (K
+  :class:`~shieldgame.agents.PredictiveConfig`: the sampler (K
   backups on drawn pairs) or the converged planner (sweeps until
   ``tolerance``, exact ties of Q_W broken at random by the seat's generator).
 
@@ -129,7 +129,7 @@ class JointPredictiveShield:
             give the greedy actions of the verified-safe check; learner
             ``index``'s sample model is what this shield plans on).
         index: the learner this shield answers for.
-        config: :class:`~shieldgame.agents.shields.PredictiveConfig` (N, K, α, γ, ε, seed).
+        config: :class:`~shieldgame.agents.PredictiveConfig` (N, K, α, γ, ε, seed).
 
     One decision at (joint, proposals, answers so far, t):
 
@@ -139,7 +139,7 @@ class JointPredictiveShield:
        action must be in the controller's safe set. If it holds the proposal
        is applied.
     2. Otherwise Q_W is planned on the learner's own sample model
-       (:meth:`~shieldgame.agents.shields.PredictiveShield.plan`) in the
+       (:meth:`~shieldgame.agents.PredictiveShield.plan`) in the
        learner's own world with the other learners' next cells as hazards.
     3. ε-greedy on Q_W at the learner's cell, then the joint a_safe: the
        chosen action if it is a safe answer, else ``fallback_answer``. With

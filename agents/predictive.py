@@ -56,7 +56,7 @@ class PredictiveShield:
             the torch Q-network. The shield never changes it; the learner
             updates its own model in its ``observe`` (line 16), so the player
             loop must call ``observe`` on the learner every real step.
-        config: :class:`PredictiveConfig`.
+        config: :class:`~shieldgame.agents.PredictiveConfig`.
 
     One decision at (s_t, proposal p, t):
 
@@ -81,7 +81,7 @@ class PredictiveShield:
     before a_safe), ``seconds`` (the whole decision). The sizes and counts are
     0 when the proposal was verified safe (nothing was planned).
     ``last_plan`` is the last planning phase (a
-    :class:`~shieldgame.planning.PlanResult`: its window, Q_W, the backups
+    :class:`~shieldgame.planners.PlanResult`: its window, Q_W, the backups
     made and, for the converged planner, how its sweeps ended); ``last_q_w``
     its Q_W.
     """
@@ -143,7 +143,7 @@ class PredictiveShield:
         """The last planning phase (None before the first), for inspection.
 
         A decision made in one compiled call leaves its window and Q_W in the
-        shield's workspace; they are copied into a :class:`PlanResult` here,
+        shield's workspace; they are copied into a :class:`~shieldgame.planners.PlanResult` here,
         the first time it is asked for (the same record either way).
         """
         if self._pending is not None:
@@ -198,7 +198,7 @@ class PredictiveShield:
         (:func:`shieldgame.compiled_decision.one_call_decision`). Anything that
         call does not take (no Q-table, arrays it cannot read, a generator that
         is not numpy's, a state outside dom(C_t): nothing drawn) is decided, or
-        refused by name, by :meth:`_decide_step_by_step`. All make the same
+        refused by name, by ``_decide_step_by_step``. All make the same
         decisions, bit for bit, from the same draws. This runs at every step:
         it is written for the interpreter.
         """

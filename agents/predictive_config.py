@@ -60,7 +60,8 @@ class PredictiveConfig(Config):
     arena; the ε > 0 with the shorter paths; docs/results.md).
 
     Checked on construction by ``RULES`` (:mod:`shieldgame.agents.config`);
-    :meth:`to_dict` and :meth:`from_dict` give and take plain dicts.
+    :meth:`~shieldgame.agents.config.Config.to_dict` and
+    :meth:`~shieldgame.agents.config.Config.from_dict` give and take plain dicts.
     """
 
     RULES: ClassVar[Rules] = {

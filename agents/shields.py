@@ -1,8 +1,9 @@
 """The shield players: pass-through, fallback (post-posed) and predictive (Algorithm 1), in one import.
 
-* :class:`PassThroughShield` and :class:`FallbackShield`: :mod:`shieldgame.agents.fallback`;
-* :class:`PredictiveShield`: :mod:`shieldgame.agents.predictive`, its
-  hyperparameters :class:`PredictiveConfig` in :mod:`shieldgame.agents.predictive_config`.
+* :class:`~shieldgame.agents.PassThroughShield` and :class:`~shieldgame.agents.FallbackShield`:
+  :mod:`shieldgame.agents.fallback`;
+* :class:`~shieldgame.agents.PredictiveShield`: :mod:`shieldgame.agents.predictive`, its
+  hyperparameters :class:`~shieldgame.agents.PredictiveConfig` in :mod:`shieldgame.agents.predictive_config`.
 """
 
 from __future__ import annotations

@@ -174,7 +174,7 @@ def _decision_kernel(
     return applied, chosen, explored, updates, sweeps, change, q_w, parts, sizes
 
 
-#: What :func:`_one_call_kernel` answers first: the proposal passed the N-step check,
+#: What ``_one_call_kernel`` answers first: the proposal passed the N-step check,
 #: the shield planned, the workspace is too small for this window (nothing was drawn;
 #: grow it and call again), or the inputs are not the fast path's (nothing was drawn;
 #: the checked path names what is wrong).
@@ -200,7 +200,7 @@ def _fits(
     model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray, work: np.ndarray,
     state: int, proposed: int, t: int,
 ) -> bool:
-    """Whether :func:`_one_call_kernel` can take these arguments: every shape, the workspace's settings, the ranges.
+    """Whether ``_one_call_kernel`` can take these arguments: every shape, the workspace's settings, the ranges.
 
     (The controller's own tables, safe_actions and layer_of, are read as its method reads them.)
     """
@@ -457,7 +457,7 @@ def one_call_decision(
 def planned_result(
     work: np.ndarray, n_actions: int, horizon: int, outcome: DecisionOutcome, convergence: Convergence | None,
 ) -> PlanResult:
-    """The :class:`PlanResult` of a :data:`PLANNED` one-call decision, copied out of its workspace array ``work``."""
+    """The :class:`~shieldgame.planners.PlanResult` of a :data:`PLANNED` one-call decision, read from ``work``."""
     n1, n0, n_local, n_pairs = outcome.reach_n1, outcome.reach_n, outcome.q_w_states, outcome.pairs
     a, b, c, d = n1, n1 + n0, n1 + n0 + n_local, n1 + n0 + n_local + n_pairs
     parts = work[_WINDOW_AT:_WINDOW_AT + d + n_pairs].copy()

@@ -264,7 +264,7 @@ class Convergence:
 def plan_converged(
     q_w: np.ndarray, win: Window, controller: Any, model: Any, gamma: float, tolerance: float, max_sweeps: int
 ) -> Convergence:
-    """Sweep the window's backups on ``q_w`` (updated in place) to their fixed point; see :func:`_converged_kernel`."""
+    """Sweep the window's backups on ``q_w`` (updated in place) to their fixed point; see ``_converged_kernel``."""
     if win.n_pairs == 0:
         return Convergence(0, 0, 0.0, True, 0.0)
     gamma, tolerance = float(gamma), float(tolerance)
@@ -309,7 +309,7 @@ class PlanResult(NamedTuple):
     """What one planning phase (Algorithm 1, lines 7-13) produced (a record, built at every planning decision).
 
     Attributes:
-        window: the :class:`Window` planned on (the compiled and the reference
+        window: the :class:`~shieldgame.window.Window` planned on (the compiled and the reference
             implementation build the same one).
         q_w: Q_W after the backups, as {state: row} over ``window.local_states``.
         updates: the backups made (samples outside dom(C_t), and those whose

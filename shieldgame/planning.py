@@ -7,17 +7,19 @@ observed pairs with state in Reach-bar(s_t, N) (lines 9-14), each corrected by
 a_safe at the frozen time t, and chooses ε-greedily on Q_W (line 14); a_safe
 corrects the choice (line 15). The parts, one idea a module:
 
-* :mod:`shieldgame.window`: the window (:func:`window_parts`, :class:`Window`);
-* :mod:`shieldgame.planners`: the compiled planners (:func:`plan_compiled`,
-  :func:`plan_converged`) and a phase's result (:class:`PlanResult`);
+* :mod:`shieldgame.window`: the window (:func:`~shieldgame.window.window_parts`, :class:`~shieldgame.window.Window`);
+* :mod:`shieldgame.planners`: the compiled planners (:func:`~shieldgame.planners.plan_compiled`,
+  :func:`~shieldgame.planners.plan_converged`) and a phase's result (:class:`~shieldgame.planners.PlanResult`);
 * :mod:`shieldgame.compiled_decision`: the whole decision in one compiled
-  call (:func:`one_call_decision` with its :class:`OneCallWorkspace`,
-  :func:`plan_and_choose`), and :mod:`shieldgame.warm_up` that compiles it;
+  call (:func:`~shieldgame.compiled_decision.one_call_decision` with its
+  :class:`~shieldgame.compiled_decision.OneCallWorkspace`,
+  :func:`~shieldgame.compiled_decision.plan_and_choose`), and :mod:`shieldgame.warm_up` that compiles it;
 * :mod:`shieldgame.reference_planning`: the reference, by the book
-  (:func:`window_by_masks`, :func:`plan_by_game`), the tests' oracle.
+  (:func:`~shieldgame.reference_planning.window_by_masks`,
+  :func:`~shieldgame.reference_planning.plan_by_game`), the tests' oracle.
 
 Fed the same sample indices, the compiled and the reference planning produce
-bit-identical Q_W; a planning phase's outcome is a :class:`PlanResult` either way.
+bit-identical Q_W; a planning phase's outcome is a :class:`~shieldgame.planners.PlanResult` either way.
 """
 
 from __future__ import annotations

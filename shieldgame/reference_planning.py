@@ -31,12 +31,13 @@ __all__ = ["window_by_masks", "pairs_by_mask", "plan_by_game", "sweep_by_game"]
 
 
 def window_by_masks(controller: Any, model: Any, state: int, t: int, horizon: int) -> WindowParts:
-    """The same :class:`WindowParts` as :func:`window_parts`, by the book: world-sized masks and ``a_safe`` calls.
+    """The same :class:`~shieldgame.window.WindowParts` as :func:`~shieldgame.window.window_parts`, by the book.
 
-    The reference implementation's window: Reach-bar from the safety model's
-    ``reach_bar`` masks, the pairs from ``model.observed_pairs`` over the
-    mask, each pair's corrected successor through ``controller.a_safe``. Its
-    cost grows with the world; the tests compare it with :func:`shieldgame.window.window_parts`.
+    The reference implementation's window, from world-sized masks and
+    ``a_safe`` calls: Reach-bar from the safety model's ``reach_bar`` masks,
+    the pairs from ``model.observed_pairs`` over the mask, each pair's
+    corrected successor through ``controller.a_safe``. Its cost grows with
+    the world; the tests compare it with :func:`shieldgame.window.window_parts`.
     """
     state, t, horizon = int(state), int(t), _window_horizon(horizon)
     arrays = model_arrays(model, controller.n_states, controller.n_actions)

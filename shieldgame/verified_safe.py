@@ -5,7 +5,7 @@ forward N + 1 times and asks, at each step i, that every input π takes is
 in C_i. Here π is "``proposed`` at ``state``, the first argmax of a Q-table
 elsewhere" (the predictive shield's question at every step), and C_i is
 read from the controller's distinct layers: a boolean ``allowed`` stack or
-a_safe's int64 stack (:func:`_permits` reads either). The
+a_safe's int64 stack (``_permits`` reads either). The
 :class:`~shieldgame.controller.SafetyController` calls
 :func:`verified_safe_greedy_kernel`; the one-call decision
 (:mod:`shieldgame.compiled_decision`) inlines :func:`verified_safe_core`.

@@ -31,10 +31,11 @@ def warm_up(controller: Any, model: Any, horizon: int, planner: str = "sampler",
     numba compiles a loop at its first call (about 15 s for all of them on a
     fresh install, a fraction of a second when its on-disk cache is warm); a
     shield calls this when it is built, so no decision it times pays for
-    compilation. ``planner`` is the shield's (``"sampler"``: :func:`plan_compiled`,
-    ``"converged"``: :func:`plan_converged`); ``two_calls`` compiles the
-    verified-safe check followed by :func:`plan_and_choose` too (a shield
-    that decides in :func:`one_call_decision` compiles that with :func:`warm_up_one_call`). Nothing of
+    compilation. ``planner`` is the shield's (``"sampler"``: :func:`~shieldgame.planners.plan_compiled`,
+    ``"converged"``: :func:`~shieldgame.planners.plan_converged`); ``two_calls`` compiles the
+    verified-safe check followed by :func:`~shieldgame.compiled_decision.plan_and_choose` too (a shield
+    that decides in :func:`~shieldgame.compiled_decision.one_call_decision` compiles that with
+    :func:`warm_up_one_call`). Nothing of
     ``controller`` or ``model`` is changed.
     """
     domain = np.flatnonzero(controller.allowed_table(0).any(axis=1))
@@ -59,10 +60,11 @@ def warm_up(controller: Any, model: Any, horizon: int, planner: str = "sampler",
 
 
 def warm_up_one_call(controller: Any, model: Any, settings: PlanningSettings, verify_horizon: int) -> None:
-    """Compile :func:`one_call_decision` for these arrays' types, on scratch values and a scratch generator.
+    """Compile :func:`~shieldgame.compiled_decision.one_call_decision` for these arrays' types.
 
-    ``controller`` is the exact one (a :class:`~shieldgame.SafetyController`
-    whose ``verification_tables()`` hold a_safe layers); nothing of it or of
+    It runs on scratch values and a scratch generator. ``controller`` is the
+    exact one (a :class:`~shieldgame.SafetyController` whose
+    ``verification_tables()`` hold a_safe layers); nothing of it or of
     ``model`` is changed, and no shield's generator is drawn from.
     """
     domain = np.flatnonzero(controller.allowed_table(0).any(axis=1))
