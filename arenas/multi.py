@@ -3,9 +3,9 @@
 A :class:`MultiGridArena` is the joint world of ``k`` learners on one grid
 map. Walls, hazards and gates are those of :mod:`shieldgame.arenas.grid` (the
 same parser, the same geometry and hazard schedule); one learner's move is the
-grid's own step rule (:func:`shieldgame.arenas.dynamics.tabular_step`), and
+grid's own step rule (``shieldgame.arenas.dynamics.tabular_step``), and
 :meth:`MultiGridArena.joint_step` adds what several learners do to each other
-(:func:`shieldgame.arenas.multi_kernel.joint_step_kernel`, compiled).
+(``shieldgame.arenas.multi_kernel.joint_step_kernel``, compiled).
 
 ## Map notation
 
@@ -62,9 +62,9 @@ from shieldgame.arenas.multi_map import (
     FREE, GOAL_SYMBOLS, MAX_LEARNERS, START_SYMBOLS, MultiLayout, parse_multi_map,
 )
 
-__all__ = [
+__all__ = [  # joint_step_kernel: the compiled joint step, internal
     "START_SYMBOLS", "GOAL_SYMBOLS", "MAX_LEARNERS", "MultiLayout", "MultiGridArena", "parse_multi_map",
-    "joint_step_kernel", "random_multi_map",
+    "random_multi_map",
 ]
 
 # --------------------------------------------------------------------------
@@ -84,7 +84,7 @@ class MultiGridArena(gymnasium.Env):
     """The joint world of several learners on one grid map (see the module docstring).
 
     Args:
-        layout: a :class:`MultiLayout` or multi-learner map text.
+        layout: a :class:`~shieldgame.arenas.multi.MultiLayout` or multi-learner map text.
         gate_open: overrides the map's gate schedule (an int for every ``D`` or ``{cell: time}``).
         max_steps: truncation limit (default 1000).
         name: the arena's name (used when ``layout`` is text).
@@ -186,7 +186,7 @@ class MultiGridArena(gymnasium.Env):
         return self._dyn.hazards(t).copy()
 
     def kernel_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float]:
-        """The leading arguments of :func:`joint_step_kernel` (read-only arrays)."""
+        """The leading arguments of ``joint_step_kernel`` (read-only arrays)."""
         d = self._dyn
         return d.next_state, d.hazard_schedule, self._goal_masks, d.step_reward, d.goal_reward, d.collision_reward
 
@@ -194,7 +194,7 @@ class MultiGridArena(gymnasium.Env):
         """Learner ``i``'s world alone: its start and goal, the same walls, hazards and gates.
 
         For training a learner by itself and for its own shortest path.
-        Options as for :class:`GridArena` (``max_steps`` defaults to this arena's).
+        Options as for :class:`~shieldgame.arenas.GridArena` (``max_steps`` defaults to this arena's).
         """
         i = self._learner(i)
         options.setdefault("max_steps", self._max_steps)
@@ -272,7 +272,7 @@ class MultiGridArena(gymnasium.Env):
 
     def _kernel_step(self, cells: tuple[int, ...], actions: tuple[int, ...], t: int
                      ) -> tuple[tuple[int, ...], tuple[bool, ...], tuple[bool, ...], tuple[float, ...]]:
-        """Run :func:`joint_step_kernel` on checked input: (next joint, collided, reached, rewards) as tuples.
+        """Run ``joint_step_kernel`` on checked input: (next joint, collided, reached, rewards) as tuples.
 
         Plain Python values from ``tolist()``: iterating the kernel's numpy
         outputs element by element costs more than the kernel itself. The
@@ -425,7 +425,7 @@ def random_multi_map(
     Cells are hazards with probability ``hazard_density``, walls with
     ``wall_density``; ``gates`` free cells become gates that open at
     ``gate_open``. Starts and goals are distinct free cells, and every
-    learner can reach its goal alone (:func:`optimal_steps` in its
+    learner can reach its goal alone (:func:`~shieldgame.arenas.paths.optimal_steps` in its
     :meth:`MultiGridArena.learner_arena`). Options go to :class:`MultiGridArena`.
     """
     rows, cols = integer(rows, "rows", minimum=1), integer(cols, "cols", minimum=1)

@@ -56,6 +56,7 @@ import numpy as np
 
 from shieldgame import arenas
 from shieldgame.scripts.options import add_memory_budget, check_budgets, planning_pairs, non_negative_int, output_path, positive_int
+from shieldgame.arenas.paths import optimal_steps
 
 __all__ = ["METHODS", "build_parser", "run_arena", "main"]
 
@@ -210,7 +211,7 @@ def run_arena(name: str, seeds: int, k: int, horizon: int, max_steps: int,
               progress: Callable[[str], None] | None = None, planner: str = PLANNERS[0]) -> dict[str, Any]:
     """Every method on arena ``name`` for ``seeds`` training seeds: the table rows and the first seed's paths."""
     world = arenas.make_multi(name, max_steps=max_steps)
-    optimal = [arenas.optimal_steps(world.learner_arena(i), world.starts[i]) for i in range(world.n_learners)]
+    optimal = [optimal_steps(world.learner_arena(i), world.starts[i]) for i in range(world.n_learners)]
     controllers, synthesis = _synthesize(world)
     episodes: dict[str, list[dict[str, Any]]] = {m: [] for m in METHODS}
     for seed in range(seeds):

@@ -33,7 +33,7 @@ The grid file (``shieldgame sweep --example`` prints a commented one)::
 
     [[learner]]
     name = "dyna-q"
-    kind = "dyna-q"                   # shieldgame.agents.learner_names()
+    kind = "dyna-q"                   # shieldgame.agents.registry.learner_names()
     options = { episodes = 2000 }     # the learner's config fields
 
     [[shield]]
@@ -399,7 +399,7 @@ def _entries(source: str, entries: Any, what: str) -> list[Any]:
 
 def _learner_specs(where: str, entry: Any) -> list[LearnerSpec]:
     """The learner configurations of one ``[[learner]]`` entry (one per point of its axes)."""
-    from shieldgame.agents import learner_names
+    from shieldgame.agents.registry import learner_names
 
     entry = _check_keys(where, entry, _LEARNER_KEYS)
     kind = _name(f"{where}.kind", entry.get("kind"))
