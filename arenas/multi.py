@@ -84,7 +84,7 @@ class MultiGridArena(gymnasium.Env):
     """The joint world of several learners on one grid map (see the module docstring).
 
     Args:
-        layout: a :class:`~shieldgame.arenas.multi.MultiLayout` or multi-learner map text.
+        layout: a :class:`~shieldgame.arenas.multi_map.MultiLayout` or multi-learner map text.
         gate_open: overrides the map's gate schedule (an int for every ``D`` or ``{cell: time}``).
         max_steps: truncation limit (default 1000).
         name: the arena's name (used when ``layout`` is text).

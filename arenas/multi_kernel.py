@@ -28,7 +28,7 @@ def joint_step_kernel(
     Writes, per learner, the cell it arrives in (``arrival``; -1 for a learner
     that had left), whether it collided, whether it reached its own goal
     (``goals[i]`` is learner i's goal mask) and its reward; returns whether
-    anyone collided. Each learner's move is :func:`tabular_step`; on top of it
+    anyone collided. Each learner's move is ``tabular_step``; on top of it
     two learners collide when they arrive in one cell or swap cells. The next
     joint state is ``arrival`` with -1 for every learner that collided or
     reached its goal. The controllers' synthesis calls this same function.

@@ -27,7 +27,7 @@ FREE = "."
 
 @dataclass(frozen=True)
 class MultiLayout:
-    """A parsed multi-learner map: the grid (a :class:`GridLayout` whose start/goal
+    """A parsed multi-learner map: the grid (a :class:`~shieldgame.arenas.layout.GridLayout` whose start/goal
     cells read ``S``/``G``) and each learner's start and goal cell."""
 
     grid: GridLayout
@@ -72,7 +72,7 @@ def _is_header(line: str) -> bool:
 def parse_multi_map(text: str, *, name: str = "multi-grid", gate_open: GateOpen | None = None) -> MultiLayout:
     """Parse a multi-learner map (see the module docstring) into a :class:`MultiLayout`.
 
-    The grid itself goes through :func:`shieldgame.arenas.grid.parse_map`
+    The grid itself goes through :func:`shieldgame.arenas.map_format.parse_map`
     (every learner's start read as ``S``, its goal as ``G``), so the grid
     format's errors are its errors; the pairs are checked here.
     """

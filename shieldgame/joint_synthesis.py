@@ -4,7 +4,7 @@ Joint states are numbered in mixed radix, ``sum_i (cell_i + 1) * base ** i``
 with ``base = S + 1`` (digit 0 for a learner that has left). Every kernel takes
 the world's arrays first, as :meth:`shieldgame.arenas.MultiGridArena.kernel_args`
 gives them, and steps the joint world through
-:func:`shieldgame.arenas.multi.joint_step_kernel`, the world's own rule.
+:func:`shieldgame.arenas.multi_kernel.joint_step_kernel`, the world's own rule.
 
 * :func:`synthesize_joint`: the domains, the joint states from which some
   joint strategy never collides, at every time ``0 .. T``.

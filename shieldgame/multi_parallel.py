@@ -49,7 +49,7 @@ __all__ = ["multi_parallel_env", "MultiParallelEnv"]
 
 
 def multi_parallel_env(world: Any, **options: Any) -> "MultiParallelEnv":
-    """The learners' Parallel API view of the k-learner game over ``world`` (see :class:`MultiParallelEnv`)."""
+    """The learners' Parallel API view of the k-learner game over ``world`` (see :class:`~shieldgame.multi_parallel.MultiParallelEnv`)."""
     return MultiParallelEnv(world, **options)
 
 

@@ -98,7 +98,7 @@ def bench_multi_game(quick: bool) -> dict[str, Any]:
     single = shieldgame.raw_env(single_arena)
     single_shields = {"shield": FallbackShield(SafetyController.for_arena(single_arena))}
     # The same map again: a game holds its world, and the view plays its own game (the controller fits both).
-    view = multi_parallel_env(arenas.random_multi_map(16, 16, 4, 0, max_steps=200), controller=factored)
+    view = multi_parallel_env(random_multi_map(16, 16, 4, 0, max_steps=200), controller=factored)
     shielded_cycles(multi, multi_shields, 0.1)  # first calls (compiled code, caches) outside the timing
     shielded_cycles(single, single_shields, 0.1)
     parallel_steps(view, 0.1)

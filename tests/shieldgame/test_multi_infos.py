@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from shieldgame import arenas
+from shieldgame.arenas.multi import random_multi_map
 from shieldgame.arenas import LEFT, RIGHT, STOP, MultiGridArena
 from shieldgame.multi_game import raw_multi_env
 
@@ -22,7 +23,7 @@ RESET_FORM = {"state", "t", "joint"}
 def test_a_loop_reading_last_before_every_move_sees_each_step_record_once(seed, k, shared):
     """Summing ``intervened`` over what last() shows counts every intervention once: the test's own count of the
     answers it gave that differ from the proposals it gave (dead seats stepping out included)."""
-    world = arenas.random_multi_map(5, 5, k, seed, gates=1, gate_open=2, max_steps=30)
+    world = random_multi_map(5, 5, k, seed, gates=1, gate_open=2, max_steps=30)
     game = raw_multi_env(world, structure="factored", shared_observation=shared)
     rng = np.random.default_rng(seed)
     counted = interventions = records_seen = records_made = 0

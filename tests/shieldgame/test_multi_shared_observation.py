@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 import shieldgame
 from shieldgame import arenas
+from shieldgame.arenas.multi import random_multi_map
 from shieldgame.arenas import MultiGridArena
 from shieldgame.multi_game import SHARED_INTERVENTION_COST, multi_env, raw_multi_env
 
@@ -40,7 +41,7 @@ def _expected_vector(game, seat: int, n_cells: int) -> np.ndarray:
 @settings(max_examples=20)
 @given(seed=st.integers(0, 2**16), k=st.integers(2, 4), mask_in=st.sampled_from(["observation", "info"]))
 def test_every_seat_sees_the_documented_vector_in_one_space(seed, k, mask_in):
-    world = arenas.random_multi_map(4, 4, k, seed, gates=1, gate_open=2, max_steps=20)
+    world = random_multi_map(4, 4, k, seed, gates=1, gate_open=2, max_steps=20)
     game = raw_multi_env(world, structure="factored", shared_observation=True, encoding="index", mask_in=mask_in)
     spaces = [game.observation_space(name) for name in game.possible_agents]
     assert all(space == spaces[0] for space in spaces)
