@@ -94,7 +94,7 @@ def _learner_from(cls: type, config_type: type, path: Any, meta: Mapping[str, An
     q = arrays["q"]
     extra = meta.get("extra", {})
     try:
-        config = config_type.from_dict(meta["config"])
+        config = config_type.from_dict(checkpoint.config_of_file(meta["config"]))
         learner = cls(q.shape[0], q.shape[1], config, arena_name=meta.get("arena_name"))
         model = SampleModel.from_arrays(*(arrays[key] for key in _MODEL_KEYS))
         if not isinstance(extra, Mapping):

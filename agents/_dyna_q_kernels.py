@@ -144,6 +144,10 @@ def _plan(
     return planning_steps
 
 
+#: credit rules as the kernels read them (the order of shieldgame.credit.CREDITS)
+CREDIT_APPLIED, CREDIT_PROPOSED, CREDIT_BOTH = 0, 1, 2
+
+
 @numba.njit(cache=True)
 def _dyna_observe(
     q: np.ndarray, model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray,
@@ -151,15 +155,44 @@ def _dyna_observe(
     s: int, a: int, r: float, s2: int, terminated: bool,
     alpha: float, gamma: float, planning_steps: int, learn_q: bool, rng: np.ndarray,
 ) -> int:
-    """Dyna-Q steps (d)-(f) for one real transition; returns the number of Q backups.
+    """Dyna-Q steps (d)-(f) for one real transition of action ``a``; returns the number of Q backups.
 
     ``learn_q = False`` is deployment (Algorithm 1, line 16): only the model learns.
     """
-    _model_record(model_next, model_reward, model_terminal, pairs, n_pairs, s, a, r, s2, terminated)
+    return _credited_observe(q, model_next, model_reward, model_terminal, pairs, n_pairs, s, a, a, r, s2,
+                             terminated, CREDIT_APPLIED, 0.0, alpha, gamma, planning_steps, learn_q, rng)
+
+
+@numba.njit(cache=True)
+def _credited_observe(
+    q: np.ndarray, model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray,
+    pairs: np.ndarray, n_pairs: np.ndarray,
+    s: int, applied: int, proposed: int, r: float, s2: int, terminated: bool, credit: int, penalty: float,
+    alpha: float, gamma: float, planning_steps: int, learn_q: bool, rng: np.ndarray,
+) -> int:
+    """One real step under a credit rule (shieldgame.credit); returns the number of Q backups.
+
+    The model records the applied transition whatever the rule (it is what
+    happened, and what the predictive shield plans with), so planning
+    replays applied transitions only. The real step's backups are the
+    rule's: the applied pair (CREDIT_APPLIED), the proposed pair with the
+    applied step's reward and successor (CREDIT_PROPOSED), or the applied
+    pair and then, when they differ, the proposed pair with ``r - penalty``
+    (CREDIT_BOTH). CREDIT_APPLIED makes exactly the backups of plain Dyna-Q.
+    """
+    _model_record(model_next, model_reward, model_terminal, pairs, n_pairs, s, applied, r, s2, terminated)
     if not learn_q:
         return 0
-    _q_update(q, s, a, r, s2, terminated, alpha, gamma)
-    return 1 + _plan(q, model_next, model_reward, model_terminal, pairs, n_pairs[0], planning_steps, alpha, gamma, rng)
+    done = 0
+    if credit != CREDIT_PROPOSED or proposed == applied:
+        _q_update(q, s, applied, r, s2, terminated, alpha, gamma)
+        done += 1
+    if proposed != applied and credit != CREDIT_APPLIED:
+        reward = r - penalty if credit == CREDIT_BOTH else r
+        _q_update(q, s, proposed, reward, s2, terminated, alpha, gamma)
+        done += 1
+    return done + _plan(q, model_next, model_reward, model_terminal, pairs, n_pairs[0], planning_steps, alpha, gamma,
+                        rng)
 
 
 @numba.njit(cache=True)

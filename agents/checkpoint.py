@@ -21,6 +21,11 @@ Tabular checkpoints may also carry the training state (``planning_pairs``,
 resumable; these are optional entries of format version 1 (a reader that does
 not know them ignores them, and :meth:`agents.dyna_q.DynaQ.load` still reads
 files without them), so the version did not change.
+
+A learner's ``config`` carries its credit rule and proposal penalty
+(:mod:`shieldgame.credit`) with its other options. A file written before
+they existed holds neither; :func:`config_of_file` reads it with the rule its
+learner used then, ``"applied"``, not with today's default.
 """
 
 from __future__ import annotations
@@ -41,11 +46,13 @@ import numpy as np
 __all__ = [
     "FORMAT_VERSION", "CheckpointError", "atomic_write", "stage_file", "sync_directory", "clean_stale_temps",
     "save_npz", "load_npz",
-    "check_meta", "check_shape", "save_torch", "load_torch",
+    "check_meta", "check_shape", "save_torch", "load_torch", "config_of_file",
 ]
 
 FORMAT_VERSION = 1
 _META_KEY = "__meta__"
+#: the credit rule of a learner saved before configs carried one: it learned from the applied action
+_CREDIT_BEFORE_IT_WAS_STORED = "applied"
 
 
 class CheckpointError(ValueError):
@@ -188,6 +195,16 @@ def check_meta(path: Any, meta: Mapping[str, Any], *, kind: str | None = None, a
     stored = meta.get("arena_name")
     if arena_name is not None and stored is not None and stored != arena_name:
         raise CheckpointError(f"{path}: checkpoint was trained on arena {stored!r}, expected {arena_name!r}")
+
+
+def config_of_file(config: Any) -> Any:
+    """A file's stored config with ``credit`` filled in as ``"applied"`` where a file written before it lacks it.
+
+    Anything but a mapping is returned as it is (the config's own ``from_dict`` refuses it).
+    """
+    if not isinstance(config, Mapping) or "credit" in config:
+        return config
+    return {**config, "credit": _CREDIT_BEFORE_IT_WAS_STORED}
 
 
 def check_shape(path: Any, name: str, actual: Iterable[int], expected: Iterable[int] | None) -> None:

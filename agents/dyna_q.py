@@ -35,13 +35,15 @@ from typing import Any, Callable, ClassVar, Mapping
 
 import numpy as np
 
-from shieldgame.agents._dyna_q_kernels import _draw_seed, _dyna_observe, _epsilon_greedy, _train_episodes
+from shieldgame.agents._dyna_q_kernels import _credited_observe, _draw_seed, _dyna_observe, _epsilon_greedy, _train_episodes
 from shieldgame.agents._planning_list import Same, append_missing_pairs
 from shieldgame.agents.base import greedy_action, parse_observation
-from shieldgame.agents.config import Config, Rules, count, number
+from shieldgame.agents.config import Config, Rules, count, custom, number
 from shieldgame.agents.training import TrainingResult, episode_count, fit_arena, progress_bar, step_limit
 from shieldgame.arenas.base import ACTION_NAMES, arena_name_of, arena_phase_of, integer, sizes_of
 from shieldgame.arenas.budget import check_fits
+from shieldgame.credit import CREDITS, DEFAULT_CREDIT, DEFAULT_PROPOSAL_PENALTY, credit_rule
+from shieldgame.credit import proposal_penalty as _penalty
 from shieldgame.kernel_args import ModelArrays, kernel_array, model_arrays
 from shieldgame.sample_model import SampleModel
 
@@ -65,6 +67,16 @@ class DynaQConfig(Config):
       episodes: training episodes of :meth:`DynaQ.train`.
       max_steps: step limit per training episode (an episode that reaches it
         is truncated: its last update still bootstraps).
+      credit: what a real step of the shield game updates when the shield
+        replaced the proposal: ``"applied"``, ``"proposed"`` or ``"both"``
+        (:mod:`shieldgame.credit`). The sample model records the applied
+        transition under every rule, and planning replays the model, so
+        under ``"proposed"`` and ``"both"`` the proposal's backup happens on
+        the real step only: planning never replays a replaced proposal (its
+        pair has no model entry unless the action was applied there once).
+        Without a shield (training, unshielded play) the rules coincide.
+      proposal_penalty: under ``"both"``, subtracted from the reward of the
+        replaced proposal's backup (>= 0).
     """
 
     RULES: ClassVar[Rules] = {
@@ -74,6 +86,8 @@ class DynaQConfig(Config):
         "planning_steps": count(),
         "episodes": count(),
         "max_steps": count(minimum=1),
+        "credit": custom(lambda value, config: credit_rule(value)),
+        "proposal_penalty": custom(lambda value, config: _penalty(value)),
     }
 
     alpha: float = 0.1
@@ -82,6 +96,8 @@ class DynaQConfig(Config):
     planning_steps: int = 10
     episodes: int = 2000
     max_steps: int = 1000
+    credit: str = DEFAULT_CREDIT
+    proposal_penalty: float = DEFAULT_PROPOSAL_PENALTY
 
 
 # ---------------------------------------------------------------------------
@@ -194,23 +210,32 @@ class DynaQ:
         q = self._checked_q()
         return greedy_action(q[state], mask)
 
-    def observe(self, outcome: Any) -> None:
-        """Learn from the applied action's transition: Q backup, model update, planning.
+    def observe(self, outcome: Any, *, credit: str | None = None, proposal_penalty: float | None = None) -> None:
+        """Learn from one real step: model update, the credit rule's Q backups, planning.
 
-        When ``training`` is False only the model is updated (Algorithm 1, line 16).
-        A truncated (time-limit) step still bootstraps; a terminated one does not.
+        The model records the applied transition; ``credit`` and
+        ``proposal_penalty`` (default: the config's) choose the backups
+        (:mod:`shieldgame.credit`; the config's docstring says what planning
+        replays). When ``training`` is False only the model is updated
+        (Algorithm 1, line 16). A truncated (time-limit) step still
+        bootstraps; a terminated one does not.
         """
         s, a, s2 = int(outcome.state), int(outcome.applied), int(outcome.next_state)
         self._check_transition(s, a, s2)
+        proposed = integer(outcome.proposed, "the proposed action")
+        if not 0 <= proposed < self.n_actions:
+            raise ValueError(f"proposed action {proposed} outside 0..{self.n_actions - 1}")
         reward = float(outcome.reward)
         if not np.isfinite(reward):
             raise ValueError(f"reward must be finite, got {outcome.reward!r} for the transition ({s}, {a}) -> {s2}")
+        rule = CREDITS.index(self.config.credit if credit is None else credit_rule(credit))
+        penalty = float(self.config.proposal_penalty if proposal_penalty is None else _penalty(proposal_penalty))
         terminated, learn_q = bool(outcome.terminated), bool(self.training)
         alpha, gamma, planning_steps = float(self.config.alpha), float(self.config.gamma), int(self.config.planning_steps)
         q, model, pairs, n_pairs, rng = self._sync_pairs()  # last, right before the kernel
-        self.updates += int(_dyna_observe(
+        self.updates += int(_credited_observe(
             q, model.next_state, model.reward, model.terminal, pairs, n_pairs,
-            s, a, reward, s2, terminated, alpha, gamma, planning_steps, learn_q, rng,
+            s, a, proposed, reward, s2, terminated, rule, penalty, alpha, gamma, planning_steps, learn_q, rng,
         ))
         self._note_pairs_agree(model, pairs, n_pairs)  # the kernel listed the pair it recorded, if new
         self.env_steps += 1

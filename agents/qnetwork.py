@@ -31,6 +31,8 @@ from shieldgame.agents.training import TrainingResult, episode_count, fit_arena,
 from shieldgame.arenas.base import MAX_COUNT, arena_name_of, integer, sizes_of
 from shieldgame.arenas.budget import check_fits
 from shieldgame.arenas.dynamics import tabular_step
+from shieldgame.credit import DEFAULT_CREDIT, DEFAULT_PROPOSAL_PENALTY, credit_rule, credited_transitions
+from shieldgame.credit import proposal_penalty as _penalty
 from shieldgame.protocol import Outcome
 from shieldgame.sample_model import SampleModel
 
@@ -64,6 +66,12 @@ class QNetworkConfig(Config):
       num_threads: torch CPU threads (kept small: the nets are tiny).
       reward_scale: the network learns Q * reward_scale (targets of order 1
         train faster than the raw +-50); ``q_values`` undoes the scaling.
+      credit: which transitions a real step of the shield game pushes to the
+        replay buffer when the shield replaced the proposal: ``"applied"``,
+        ``"proposed"`` or ``"both"`` (:mod:`shieldgame.credit`). The sample
+        model records the applied transition under every rule.
+      proposal_penalty: under ``"both"``, subtracted from the reward of the
+        replaced proposal's transition (>= 0).
     """
 
     RULES: ClassVar[Rules] = {
@@ -86,6 +94,8 @@ class QNetworkConfig(Config):
         "max_steps": count(minimum=1),
         "num_threads": count(minimum=1),
         "reward_scale": number(low=0, low_open=True),
+        "credit": custom(lambda value, config: credit_rule(value)),
+        "proposal_penalty": custom(lambda value, config: _penalty(value)),
     }
 
     encoding: str = "onehot"
@@ -106,6 +116,8 @@ class QNetworkConfig(Config):
     max_steps: int = 100
     num_threads: int = 1
     reward_scale: float = 0.1
+    credit: str = DEFAULT_CREDIT
+    proposal_penalty: float = DEFAULT_PROPOSAL_PENALTY
 
 
 def _grid_shape(value: Any, encoding: str) -> tuple[int, int] | None:
@@ -265,15 +277,26 @@ class QNetwork:
             return int(self.rng.choice(np.flatnonzero(mask)))
         return greedy_action(self.q_values(state), mask)
 
-    def observe(self, outcome: Any) -> None:
-        """Record the applied transition; while training, learn from the replay buffer."""
+    def observe(self, outcome: Any, *, credit: str | None = None, proposal_penalty: float | None = None) -> None:
+        """Record the applied transition in M; while training, push the credited ones and learn.
+
+        ``credit`` and ``proposal_penalty`` (default: the config's) choose the
+        transitions pushed to the replay buffer (:mod:`shieldgame.credit`);
+        one real step is one step of the schedules whatever they push.
+        """
         s, a, s2 = int(outcome.state), int(outcome.applied), int(outcome.next_state)
-        if not (0 <= s < self.n_states and 0 <= s2 < self.n_states and 0 <= a < self.n_actions):
-            raise ValueError(f"transition ({s}, {a}) -> {s2} is outside {self.n_states} states and {self.n_actions} actions")
+        p = int(outcome.proposed)
+        if not (0 <= s < self.n_states and 0 <= s2 < self.n_states and 0 <= a < self.n_actions
+                and 0 <= p < self.n_actions):
+            raise ValueError(f"transition ({s}, {a}) -> {s2} (proposed {p}) is outside {self.n_states} states and "
+                             f"{self.n_actions} actions")
+        rule = self.config.credit if credit is None else credit_rule(credit)
+        penalty = self.config.proposal_penalty if proposal_penalty is None else _penalty(proposal_penalty)
+        self.model.update(s, a, float(outcome.reward), s2, bool(outcome.terminated))
         if not self.training:
-            self.model.update(s, a, float(outcome.reward), s2, bool(outcome.terminated))
             return
-        self.buffer.push(s, a, float(outcome.reward), s2, bool(outcome.terminated))
+        for step in credited_transitions(outcome, rule, penalty):
+            self.buffer.add(*step)
         self.global_step += 1
         c = self.config
         if self.global_step > c.learning_starts and self.global_step % c.train_frequency == 0:
@@ -434,7 +457,7 @@ class QNetwork:
         extra = meta.get("extra", {})
         try:
             n_states, n_actions = int(extra["n_states"]), int(extra["n_actions"])
-            config = QNetworkConfig.from_dict(meta["config"])
+            config = QNetworkConfig.from_dict(checkpoint.config_of_file(meta["config"]))
         except (KeyError, TypeError, ValueError) as err:
             raise checkpoint.CheckpointError(f"{path}: invalid checkpoint metadata: {err}") from err
         if arena is not None:

@@ -15,7 +15,8 @@ class ReplayBuffer:
 
     Every :meth:`push` records the transition in :attr:`model` (a
     :class:`SampleModel`), so the model knows every pair ever pushed even after
-    the ring has overwritten it.
+    the ring has overwritten it; :meth:`add` fills the ring alone, for the
+    transitions a credit rule adds beside what happened.
     """
 
     def __init__(self, capacity: int, n_states: int, n_actions: int) -> None:
@@ -34,7 +35,12 @@ class ReplayBuffer:
         return self._size
 
     def push(self, state: int, action: int, reward: float, next_state: int, terminated: bool) -> None:
+        """Record a real transition in :attr:`model` and add it to the ring."""
         self.model.update(state, action, reward, next_state, terminated)
+        self.add(state, action, reward, next_state, terminated)
+
+    def add(self, state: int, action: int, reward: float, next_state: int, terminated: bool) -> None:
+        """Add a transition to the ring only (a credited one: the model keeps what happened)."""
         i = self._next
         self.states[i], self.actions[i], self.rewards[i] = state, action, reward
         self.next_states[i], self.terminated[i] = next_state, float(terminated)

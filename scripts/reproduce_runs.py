@@ -133,13 +133,18 @@ def start_cells(name: str) -> list[int]:
 # ---------------------------------------------------------------------------
 # the runs
 # ---------------------------------------------------------------------------
+#: The paper's credit rule, given explicitly so that the library's default moves no run of the table
+#: (its deployed learners do not update Q, so no rule changes their decisions either).
+PAPER_CREDIT = "applied"
+
+
 def _play_one(test_arena: Any, learner: Any, shield: Any, *, enforce: bool, start: int, seed: int,
               max_steps: int, optimal: int) -> RunOutcome:
     from shieldgame.game import env
     from shieldgame.play import play
 
     trace = play(env(test_arena, enforce_safety=enforce), {"learner": learner, "shield": shield},
-                 episodes=1, seed=seed, starts=start, max_cycles=max_steps)
+                 episodes=1, seed=seed, starts=start, max_cycles=max_steps, credit=PAPER_CREDIT)
     return outcome_of(trace, optimal, seed=seed)
 
 def _predictive(controller: Any, learner: Any, horizon: int, k: int, epsilon: float, seed: int,

@@ -34,7 +34,7 @@ import dataclasses
 import json
 import sys
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -50,13 +50,13 @@ from shieldgame.scripts.console import parser as command_parser
 from shieldgame.scripts.options import add_memory_budget, check_budgets, output_path, positive_int
 from shieldgame.scripts.resultset import ResultSet, ResultSetError
 from shieldgame import SafetyController, play
+from shieldgame.credit import credit_rule
 from shieldgame.game import raw_env
 from shieldgame.protocol import LEARNER, SHIELD
 
 #: Default output folder, relative to the current directory (never inside the installed package).
 DEFAULT_OUT = Path("runs") / "worlds"
 SHIELDS = ("none", "fallback", "predictive")
-CREDITS = ("applied", "proposal")
 
 
 # ---------------------------------------------------------------------------
@@ -80,20 +80,18 @@ def play_episode(
 ) -> Episode:
     """Play one episode (:func:`shieldgame.play`): learner proposes, shield applies, both observe the outcome.
 
-    The learner is told the *applied* action (the transition that happened),
-    which is how it learns under a shield. With ``credit="proposal"`` it is
-    also told, when the shield intervened, the same outcome under the action
-    it *proposed*: it then learns the shielded world (proposing a leads to
-    what a_safe(s, a) does), as in Alshiekh et al.'s post-posed shielding.
-    Without that, an unsafe proposal is never updated and keeps its initial
-    value, which under -1 step rewards is the best value there is: the learner
-    keeps proposing it and the shield keeps replacing it.
+    ``credit`` is the learner's credit rule for the episode
+    (:mod:`shieldgame.credit`; ``"proposal"`` is the deprecated spelling of
+    ``"proposed"``). Under ``"applied"`` an unsafe proposal is never
+    updated and keeps its initial value, which under -1 step rewards is the
+    best value there is: the learner keeps proposing it and the shield keeps
+    replacing it. ``"proposed"`` and ``"both"`` teach it that the proposal
+    led to what the shield made of it.
 
     The arena is reset with ``seed``; the players keep their own streams
     (they are reset unseeded), so a learner's exploration runs on across episodes.
     """
-    if credit not in CREDITS:
-        raise ValueError(f"credit must be one of {CREDITS}, got {credit!r}")
+    credit = credit_rule(credit)
     ep = Episode()
     base = game.arena
 
@@ -102,9 +100,7 @@ def play_episode(
         if record:
             ep.frames.append(caption(base.render_rgb(raw.state_index), ["t=0", "start"]))
 
-    def credit_and_count(rec: Any, outcome: Any) -> None:
-        if credit == "proposal" and rec.intervened:
-            learner.observe(replace(outcome, applied=rec.proposed))
+    def count(rec: Any, outcome: Any) -> None:
         ep.ret += outcome.reward
         ep.steps += 1
         ep.collisions += int(rec.collision)
@@ -114,7 +110,7 @@ def play_episode(
             ep.frames.append(caption(base.render_rgb(game.state_index), _step_caption(base, outcome.info)))
 
     play(game, {LEARNER: learner, SHIELD: shield}, episodes=1, seed=lambda _: (seed, None, None),
-         on_step=credit_and_count, on_episode=begin, keep_trace=False)
+         on_step=count, on_episode=begin, keep_trace=False, credit=credit)
     return ep
 
 
@@ -143,8 +139,8 @@ def make_shield(kind: str, controller: SafetyController, learner: Any, predictiv
 # the paper's Table I (alpha 0.1, epsilon 0.5): with epsilon 0.5 an
 # unshielded walker next to a 10-cell cliff falls almost every other step.
 CLIFF_CONFIG = dict(alpha=0.5, gamma=0.99, epsilon=0.1)
-CLIFF_VARIANTS = (("none", "applied"), ("fallback", "applied"), ("fallback", "proposal"),
-                  ("predictive", "applied"), ("predictive", "proposal"))
+CLIFF_VARIANTS = (("none", "applied"), ("fallback", "applied"), ("fallback", "proposed"),
+                  ("predictive", "applied"), ("predictive", "proposed"))
 
 
 def _bar(total: int, desc: str, progress: bool) -> Any:

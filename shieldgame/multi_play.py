@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from shieldgame.arenas.base import MAX_COUNT, integer
+from shieldgame.credit import with_credit
 
 __all__ = ["JointStepRecord", "JointTrace", "play_multi"]
 
@@ -109,6 +110,8 @@ def play_multi(
     seed: int | None = None,
     starts: Sequence[int] | Callable[[int], Sequence[int] | None] | None = None,
     on_step: Callable[[JointStepRecord], bool | None] | None = None,
+    credit: str | None = None,
+    proposal_penalty: float | None = None,
 ) -> JointTrace:
     """Play ``episodes`` episodes of a k-learner game with one player per seat.
 
@@ -119,6 +122,9 @@ def play_multi(
         seed: seeds the arena and the players (see the module docstring).
         starts: the learners' start cells for every episode, or ``starts(e)``.
         on_step: called with each record; returning True stops the run.
+        credit, proposal_penalty: every learner's credit rule for this run and
+            the penalty of a replaced proposal under ``"both"``, as in
+            :func:`shieldgame.play` (None: each learner's own config).
     """
     episodes = integer(episodes, "episodes", minimum=1, maximum=MAX_COUNT)
     raw = game.unwrapped
@@ -126,6 +132,8 @@ def play_multi(
     if missing:
         raise ValueError(f"play_multi needs a player for every seat; missing {missing}")
     seats = list(raw.possible_agents)
+    players = {name: with_credit(player, credit, proposal_penalty, "play_multi") if name in raw.learners else player
+               for name, player in players.items()}
     trace = JointTrace()
     for e in range(episodes):
         arena_seed, player_seeds = _seeds(seed, e, len(seats))

@@ -34,6 +34,7 @@ import numpy as np
 from pettingzoo import AECEnv
 
 from shieldgame.arenas.base import MAX_COUNT, integer
+from shieldgame.credit import with_credit
 from shieldgame.game_checks import check_shield_for_game
 from shieldgame.protocol import LEARNER, SHIELD, Outcome, StepRecord
 
@@ -196,6 +197,8 @@ def play(
     on_step: StepHook | None = None,
     on_episode: EpisodeHook | None = None,
     keep_trace: bool = True,
+    credit: str | None = None,
+    proposal_penalty: float | None = None,
 ) -> Trace:
     """Play ``episodes`` episodes of the shield game and return the per-step records.
 
@@ -212,6 +215,12 @@ def play(
         on_step, on_episode: the hooks (module docstring).
         keep_trace: False keeps no records (long runs that only use ``on_step``):
             the returned trace is empty.
+        credit, proposal_penalty: the learner's credit rule for this run,
+            ``"applied"``, ``"proposed"`` or ``"both"``, and the penalty of a
+            replaced proposal under ``"both"`` (:mod:`shieldgame.credit`);
+            None (default) leaves each to the learner's own config. Given, they
+            need a learner whose ``observe`` takes them (DynaQ, QLearning,
+            QNetwork); any other learner is refused.
 
     A ``ValueError`` from ``raw_env`` (an illegal move) propagates: the raw
     game never executes it. In the wrapped game an illegal move ends the
@@ -232,7 +241,7 @@ def play(
                                    or not 1 <= max_cycles <= MAX_COUNT):
         raise ValueError(f"max_cycles must be an integer in 1..{MAX_COUNT} or None, got {max_cycles!r}")
     raw = env.unwrapped
-    learner, shield = agents[LEARNER], agents[SHIELD]
+    learner, shield = with_credit(agents[LEARNER], credit, proposal_penalty), agents[SHIELD]
     check_shield_for_game(raw, shield)  # a shield of another arena's controller is refused before any move
     trace = Trace()
     episode = 0

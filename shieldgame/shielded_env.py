@@ -14,12 +14,12 @@ arena executes it. The view re-implements none of the rules; with a shield in
 the seat the game refuses (``ValueError``, nothing executed) any applied
 action outside C_t(s), whatever the shield or the learner do.
 
-| Creation           | ``ShieldedEnv(arena, shield=None, mode="correct", observation="index", time=False, credit="applied")`` |
+| Creation           | ``ShieldedEnv(arena, shield=None, mode="correct", observation="index", time=False, credit="both", intervention_reward=0.0)`` |
 |--------------------|---------------------------------------------------------------------------------------|
 | Actions            | ``Discrete(A)``, the arena's actions (up, down, left, right, stop in grid arenas)       |
 | Observations       | ``"index"``: ``Discrete(S)``; ``"onehot"``: ``Box(0, 1, (S,))``; ``"rowcol"``: ``Box(0, 1, (2,))`` (grids) |
 | ``time=True``      | appends ``min(t, T) / T`` (``Box``) or ``min(t, T)`` (``"index"`` becomes ``MultiDiscrete([S, T + 1])``), ``T`` the arena's ``max_steps`` |
-| Reward             | the arena's reward of the executed (applied) step                                      |
+| Reward             | the arena's reward of the executed (applied) step, plus ``intervention_reward`` when the shield replaced the proposal |
 | Termination        | the arena terminates (goal, collision); truncation: the arena's ``max_steps``          |
 | Modes              | ``"correct"``: any action, the shield corrects; ``"mask"``: ``action_masks()`` is C_t(s) |
 
@@ -33,6 +33,24 @@ replaces what is unsafe. ``info`` of every step is the game's step record
 seat (the ``repr`` says it as well). A third-party
 learner stores its own action, the proposal, with the outcome (proposal
 credit).
+
+## Reward and credit
+
+The reward is the world's (``info["world_reward"]``) plus
+``intervention_reward`` on a step where the shield replaced the proposal
+(``info["intervention_reward"]``, 0.0 on every other step). The term is off
+(0.0) by default; a negative one tells any learner, on-policy ones included,
+that its proposal was replaced, so it learns to propose safe moves.
+
+``credit`` (``"applied"``, ``"proposed"`` or ``"both"``, :mod:`shieldgame.credit`)
+and ``proposal_penalty`` say which transitions the learner should store for
+the step: ``info["credited"]`` lists them as ``(action, reward)`` pairs, each
+with the step's observation, next observation and ending. The applied
+action is credited with the world's reward, the proposal with the step's
+reward (minus ``proposal_penalty`` under ``"both"``). A learner that stores
+its own action with the step's reward has proposal credit whatever the
+view says; :class:`shieldgame.agents.sb3_credit.CreditReplayBuffer` makes an
+off-policy Stable-Baselines3 learner (DQN) store ``info["credited"]`` instead.
 
 ``mode="mask"``: :meth:`ShieldedEnv.action_masks` returns C_t(s) as a bool
 array (sb3-contrib's convention: MaskablePPO finds it through ``env_method``
@@ -49,11 +67,11 @@ the mode (``"correct"``: Enab_F(s), the whole enabled action space).
 Every real transition is recorded in :attr:`ShieldedEnv.sample_model` (a
 :class:`shieldgame.SampleModel`, kept across episodes), so the predictive
 shield can plan for a learner that keeps no model of its own (see
-:mod:`shieldgame.agents.adapters`). ``credit="applied"`` (default) records
-``(s, applied) -> (r, s')``, the transition that happened, which is what the
-predictive shield's planning reads; ``credit="proposed"`` records it under the
-proposal instead. Pass ``sample_model=`` to record into an existing model
-(a deployed learner's, Algorithm 1 line 16).
+:mod:`shieldgame.agents.adapters`). It records ``(s, applied) -> (r, s')``
+with the world's reward, the transition that happened, which is what the
+predictive shield's planning reads, whatever the credit. Pass
+``sample_model=`` to record into an existing model (a deployed learner's,
+Algorithm 1 line 16).
 
 ## The registered id
 
@@ -84,16 +102,22 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from shieldgame.arenas.base import integer
+from shieldgame.arenas.base import integer, real
 from shieldgame.controller import SafetyController, time_layers
+from shieldgame.credit import CREDITS as _CREDITS
+from shieldgame.credit import DEFAULT_CREDIT, DEFAULT_PROPOSAL_PENALTY, credit_rule
+from shieldgame.credit import proposal_penalty as _penalty
+from shieldgame.deprecation import deprecated_aliases
 from shieldgame.encoding import OBSERVATIONS, Encoding, _choice
 from shieldgame.protocol import LEARNER
 from shieldgame.sample_model import SampleModel
 
-__all__ = ["ShieldedEnv", "Encoding", "MODES", "OBSERVATIONS", "CREDITS"]
+__all__ = ["ShieldedEnv", "Encoding", "MODES", "OBSERVATIONS"]
 
 MODES = ("correct", "mask")
-CREDITS = ("applied", "proposed")
+
+# The credit rules are shieldgame.credit's, for every place a learner learns; the name this module had, for one release.
+__getattr__ = deprecated_aliases(__name__, {"CREDITS": ("shieldgame.credit.CREDITS", _CREDITS)})
 
 
 class ShieldedEnv(gymnasium.Env):
@@ -114,8 +138,13 @@ class ShieldedEnv(gymnasium.Env):
         observation: ``"index"``, ``"onehot"`` or ``"rowcol"``.
         time: append the time step to the observation (worlds whose hazards
             change with time, such as the gate).
-        credit: ``"applied"`` or ``"proposed"``: under which action the recorded
-            sample model stores each real transition.
+        credit: ``"applied"``, ``"proposed"`` or ``"both"``: the transitions
+            ``info["credited"]`` lists for the learner to store (module docstring).
+        proposal_penalty: under ``"both"``, subtracted from the replaced
+            proposal's reward in ``info["credited"]`` (>= 0).
+        intervention_reward: added to the reward of a step where the shield
+            replaced the proposal (default 0.0: off); reported in
+            ``info["intervention_reward"]``, apart from ``info["world_reward"]``.
         phase: the phase of a named arena (``"train"`` or ``"test"``).
         controller: the game's safety controller (default: the arena's maximal one).
         sample_model: record into this model instead of a new one.
@@ -133,7 +162,9 @@ class ShieldedEnv(gymnasium.Env):
         mode: str = "correct",
         observation: str = "index",
         time: bool = False,
-        credit: str = "applied",
+        credit: str = DEFAULT_CREDIT,
+        proposal_penalty: float = DEFAULT_PROPOSAL_PENALTY,
+        intervention_reward: float = 0.0,
         phase: str = "train",
         controller: SafetyController | None = None,
         sample_model: SampleModel | None = None,
@@ -144,7 +175,9 @@ class ShieldedEnv(gymnasium.Env):
         from shieldgame.game_checks import check_shield_for_game
 
         self.mode = _choice("mode", mode, MODES)
-        self.credit = _choice("credit", credit, CREDITS)
+        self.credit = credit_rule(credit)
+        self.proposal_penalty = _penalty(proposal_penalty)
+        self.intervention_reward = real(intervention_reward, "intervention_reward")
         _choice("observation", observation, OBSERVATIONS)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
@@ -192,7 +225,6 @@ class ShieldedEnv(gymnasium.Env):
             self._mask_layer_of = np.zeros(1, dtype=np.int64)
             self._masks = np.asarray(ctrl.model.enabled_table, dtype=bool)[None]
         self._mask_horizon = len(self._mask_layer_of) - 1
-        self._credit_applied = self.credit == "applied"
         self._act_on = _decision_of(shield)
         self._n_actions = n_actions
         self._done = True
@@ -279,14 +311,31 @@ class ShieldedEnv(gymnasium.Env):
         terminated = game.terminations["learner"]
         truncated = game.truncations["learner"]
         state, applied, next_state = step["state"], step["applied"], step["next_state"]
-        self.sample_model.update(state, applied if self._credit_applied else proposed, reward, next_state, terminated)
+        self.sample_model.update(state, applied, reward, next_state, terminated)  # what happened, whatever the credit
         if shield is not None:
             shield.observe(game.last_outcome)  # the game's one Outcome of this step
         self._done = terminated or truncated
         info = dict(step)
         info["action_mask"] = self._mask()
         info["shielded"] = shield is not None
+        reward = self._credit(info, reward)
         return self.encoding.encode(next_state, game.t), reward, terminated, truncated, info
+
+    def _credit(self, info: dict[str, Any], world_reward: float) -> float:
+        """The step's reward (the world's, plus the intervention term); fills the reward and credit entries of ``info``."""
+        proposed, applied = info["proposed"], info["applied"]
+        term = self.intervention_reward if proposed != applied else 0.0
+        reward = world_reward + term
+        info["world_reward"], info["intervention_reward"] = world_reward, term
+        if proposed == applied:
+            info["credited"] = ((applied, reward),)
+        elif self.credit == "applied":
+            info["credited"] = ((applied, world_reward),)
+        elif self.credit == "proposed":
+            info["credited"] = ((proposed, reward),)
+        else:
+            info["credited"] = ((applied, world_reward), (proposed, reward - self.proposal_penalty))
+        return reward
 
     def render(self) -> str | np.ndarray | None:
         """The game's frame (the arena with the last proposed and applied actions)."""

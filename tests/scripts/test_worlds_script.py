@@ -24,7 +24,22 @@ def test_shielded_learning_never_falls_and_the_unshielded_learner_does(tmp_path:
 
 def test_proposal_credit_is_validated() -> None:
     with pytest.raises(ValueError, match="credit"):
-        worlds.play_episode(None, None, None, seed=0, credit="both")
+        worlds.play_episode(None, None, None, seed=0, credit="all")
+
+
+def test_the_old_proposal_spelling_still_plays_with_a_deprecation_warning() -> None:
+    from shieldgame import SafetyController
+    from shieldgame.agents import FallbackShield, QLearning
+    from shieldgame.arenas.toy_text import ToyTextArena
+    from shieldgame.game import raw_env
+
+    arena = ToyTextArena("CliffWalking-v1", max_steps=30)
+    controller = SafetyController.for_arena(arena, fallback=arena.fallback_action)
+    learner = QLearning(arena.n_states, arena.n_actions, seed=0)
+    game = raw_env(arena, controller=controller)
+    with pytest.warns(DeprecationWarning, match="credit='proposal' is deprecated.*'proposed'"):
+        episode = worlds.play_episode(game, learner, FallbackShield(controller), seed=0, credit="proposal")
+    assert episode.steps > 0 and episode.collisions == 0
 
 
 @pytest.mark.parametrize("argv", [["--seeds", "0"], ["--seeds", "two"], ["--only", "taxi"], ["--jobs", "0"]])

@@ -108,21 +108,49 @@ def test_the_unshielded_views_masks_are_the_enabled_actions() -> None:
         assert np.array_equal(env.action_masks(), env.controller.model.enabled(env.state))
 
 
-@pytest.mark.parametrize("credit", ["applied", "proposed"])
-def test_every_real_transition_is_recorded_in_the_sample_model(credit: str) -> None:
+@pytest.mark.parametrize("credit", ["applied", "proposed", "both"])
+def test_every_real_transition_is_recorded_in_the_sample_model_under_every_credit(credit: str) -> None:
     env = _view(credit=credit)
     run = _random_run(env, 2000, seed=11)
     last: dict[tuple[int, int], int] = {}
     for state, _, info in run:
-        last[(state, info[credit])] = info["next_state"]
+        last[(state, info["applied"])] = info["next_state"]
     model = env.sample_model
     assert len(model) == len(last)
     for (s, a), s2 in last.items():
         assert model.next_state[s, a] == s2
-    if credit == "applied":  # the arena is deterministic: M agrees with F wherever it has a sample
-        f = env.controller.model.successors[:, :, 0]
-        known = model.known
-        assert np.array_equal(model.next_state[known], f[known])
+    # the arena is deterministic: M agrees with F wherever it has a sample (no proposal was recorded as applied)
+    f = env.controller.model.successors[:, :, 0]
+    known = model.known
+    assert np.array_equal(model.next_state[known], f[known])
+    assert sum(info["intervened"] for _, _, info in run) > 0  # the credit had proposals to misrecord
+
+
+@pytest.mark.parametrize("credit", ["applied", "proposed", "both"])
+def test_the_credited_transitions_and_the_intervention_reward_follow_the_rule(credit: str) -> None:
+    env = _view(credit=credit, proposal_penalty=0.5, intervention_reward=-2.0)
+    run = _random_run(env, 1000, seed=4)
+    replaced = 0
+    for _, _, info in run:
+        world, p, a = info["world_reward"], info["proposed"], info["applied"]
+        if p == a:
+            assert info["intervention_reward"] == 0.0 and info["credited"] == ((a, world),)
+            continue
+        replaced += 1
+        assert info["intervention_reward"] == -2.0
+        expected = {"applied": ((a, world),), "proposed": ((p, world - 2.0),),
+                    "both": ((a, world), (p, world - 2.0 - 0.5))}[credit]
+        assert info["credited"] == expected
+    assert replaced > 0
+
+
+def test_the_intervention_reward_is_off_by_default_and_added_to_the_step_reward() -> None:
+    for term in (0.0, -1.5):
+        env = _view(intervention_reward=term) if term else _view()
+        env.reset(options={"start": arenas.paper_to_cell(17)})  # above cell 24, an obstacle of the test arena
+        _, reward, _, _, info = env.step(arenas.DOWN)
+        assert info["intervened"]
+        assert info["intervention_reward"] == term and reward == info["world_reward"] + term
 
 
 def test_a_given_sample_model_is_recorded_into() -> None:
@@ -205,7 +233,11 @@ def test_bad_input_is_named() -> None:
     with pytest.raises(ValueError, match="observation must be one of"):
         ShieldedEnv("paper-obstacle", observation="pixels")
     with pytest.raises(ValueError, match="credit must be one of"):
-        ShieldedEnv("paper-obstacle", credit="both")
+        ShieldedEnv("paper-obstacle", credit="all")
+    with pytest.raises(ValueError, match="proposal_penalty"):
+        ShieldedEnv("paper-obstacle", proposal_penalty=-1.0)
+    with pytest.raises(ValueError, match="intervention_reward"):
+        ShieldedEnv("paper-obstacle", intervention_reward=float("nan"))
     with pytest.raises(TypeError, match="shield must be a player"):
         ShieldedEnv("paper-obstacle", shield="fallback")
     with pytest.raises(ValueError, match="rowcol"):
