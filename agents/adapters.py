@@ -98,6 +98,12 @@ class TorchQAdapter:
     """
 
     kind = "torch-q"
+    #: The predictive shield's settings for a network's values (PredictiveConfig fields), chosen by
+    #: ``shieldgame learn`` and the README's examples: a network's Q-values are rough away from the
+    #: states it visited, and the paper's K = 3000 random backups on a one-step window leave the
+    #: shield shuttling between two cells; the converged planner on a window two steps wider reaches
+    #: the goal (docs/training.md, "Under the predictive shield").
+    PREDICTIVE_DEFAULTS: Mapping[str, Any] = {"planner": "converged", "window_margin": 2}
 
     def __init__(self, module: Any, encoding: Encoding, model: SampleModel | None = None, *,
                  n_actions: int | None = None, reward_scale: float = 1.0) -> None:
@@ -149,6 +155,17 @@ class TorchQAdapter:
         other._model = self._model.copy()
         memo[id(self)] = other
         return other
+
+    def predictive_config(self, **options: Any) -> Any:
+        """The :class:`~shieldgame.agents.PredictiveConfig` for this learner: :attr:`PREDICTIVE_DEFAULTS` and ``options``.
+
+        ``make_shield("predictive", controller, adapter, ...)`` and
+        ``make_shielded_env(..., "predictive", learner=adapter)`` use it;
+        ``options`` (any PredictiveConfig field) override the defaults.
+        """
+        from shieldgame.agents import PredictiveConfig
+
+        return PredictiveConfig(**{**self.PREDICTIVE_DEFAULTS, **options})
 
     # -- ValueLearner ----------------------------------------------------------
     @property

@@ -118,7 +118,9 @@ def _predictive(controller: Any, learner: Any = None, **config: Any) -> Any:
 
     if learner is None:
         raise ValueError("the predictive shield needs the learner whose q_values and model it plans with")
-    return PredictiveShield(controller, learner, PredictiveConfig(**config))
+    # A learner that names its own planner settings (the adapters of third-party networks) gets them.
+    settings = getattr(learner, "predictive_config", None)
+    return PredictiveShield(controller, learner, settings(**config) if callable(settings) else PredictiveConfig(**config))
 
 
 #: name -> factory(controller, learner=None, **PredictiveConfig fields)
@@ -138,7 +140,8 @@ def make_shield(name: str, *args: Any, **kwargs: Any) -> Any:
     """The shield ``name`` (see :mod:`agents.shields`).
 
     ``make_shield("predictive", controller, learner, horizon=2, planning_steps=3000)``;
-    keyword arguments of ``predictive`` are :class:`agents.shields.PredictiveConfig` fields.
+    keyword arguments of ``predictive`` are :class:`agents.shields.PredictiveConfig` fields,
+    over the learner's own ``predictive_config()`` where it has one (the adapters).
     """
     factory = _SHIELDS.get(name)
     if factory is None:
