@@ -65,6 +65,8 @@ class Budget:
     episodes: int = 200
     qnetwork_episodes: int = 200
     sb3_steps: int = 20_000
+    #: overrides of the play() learners' configs (``DynaQConfig`` / ``QNetworkConfig`` fields), as (name, value) pairs
+    learner_options: tuple[tuple[str, float], ...] = ()
 
 
 SMOKE = Budget(episodes=30, qnetwork_episodes=10, sb3_steps=1_000)
@@ -183,7 +185,7 @@ def _play_learner(run: Run, budget: Budget) -> dict[str, Any]:
     from shieldgame.game import raw_env
 
     arena, controller, starts = make_world(run.world)
-    learner = make_learner(run.learner, arena, seed=run.seed)
+    learner = make_learner(run.learner, arena, seed=run.seed, **dict(budget.learner_options))
     shield = _shield_factory(run.shield, controller, {"seed": run.seed})
     train = _Tally(controller)
     game = raw_env(arena, controller=controller, enforce_safety=run.shield != "none")
@@ -377,9 +379,24 @@ def _parser() -> Any:
     parser.add_argument("--credits", type=comma_list(_one_of(CREDITS, "credit"), "credit rules"), default=CREDITS)
     parser.add_argument("--episodes", type=positive_int, default=None, help="episodes of the play() learners")
     parser.add_argument("--sb3-steps", type=positive_int, default=None, help="steps of the SB3 learners")
+    parser.add_argument("--learner-options", type=comma_list(_option, "NAME=NUMBER options"), default=(),
+                        help="config overrides of dyna-q, q-learning and qnetwork, e.g. alpha=0.5,epsilon=0.1")
     parser.add_argument("--out", type=output_path, default=DEFAULT_OUT, help="output folder (default runs/learn)")
     parser.add_argument("--no-progress", action="store_true", help="no line per run")
     return parser
+
+
+def _option(text: str) -> tuple[str, float]:
+    import argparse
+
+    name, sep, value = text.partition("=")
+    try:
+        number = float(value)
+    except ValueError:
+        number = float("nan")
+    if not sep or not name or not np.isfinite(number):
+        raise argparse.ArgumentTypeError(f"expected NAME=NUMBER, got {text!r}")
+    return name, int(number) if number.is_integer() and "." not in value else number
 
 
 def _one_of(options: tuple[str, ...], what: str) -> Callable[[str], str]:
@@ -399,6 +416,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     budget = SMOKE if args.smoke else Budget()
     overrides = {k: v for k, v in (("episodes", args.episodes), ("sb3_steps", args.sb3_steps)) if v is not None}
+    overrides["learner_options"] = tuple(args.learner_options)
     budget = Budget(**{**asdict(budget), **overrides})
     worlds = args.worlds or (("cliff",) if args.smoke else WORLDS)
     learners = args.learners or (("dyna-q", "q-learning", "sb3-dqn") if args.smoke else LEARNERS)

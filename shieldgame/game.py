@@ -34,7 +34,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import AECEnv
 
-from shieldgame.arenas.base import action_names_of, boolean
+from shieldgame.arenas.base import action_names_of, boolean, real
 from shieldgame.controller import PreconditionError, SafetyController, time_layers
 from shieldgame.controller_protocol import Controller
 from shieldgame.deprecation import deprecated_aliases
@@ -92,6 +92,11 @@ class raw_env(ShieldGame):
         intervention_cost: subtracted from the shield's reward when it changes
             the proposal (>= 0; default 0, or :data:`SHARED_INTERVENTION_COST`
             with ``shared_observation=True``).
+        intervention_reward: added to the learner's reward when the shield
+            changed its proposal (default 0.0: off; a negative one tells a
+            learning learner that its proposal was replaced); reported in the
+            learner's ``infos["learner"]["intervention_reward"]`` when set.
+            The learner's ``Outcome`` keeps the world's reward.
         collision_penalty: the shield's reward for a collision (default: the
             arena's ``collision_reward``, else -50).
         render_mode: ``None``, ``"human"``, ``"ansi"`` or ``"rgb_array"``.
@@ -119,6 +124,7 @@ class raw_env(ShieldGame):
         controller: Controller | None = None,
         enforce_safety: bool = True,
         intervention_cost: float | None = None,
+        intervention_reward: float = 0.0,
         collision_penalty: float | None = None,
         render_mode: str | None = None,
         shared_observation: bool = False,
@@ -138,6 +144,7 @@ class raw_env(ShieldGame):
                                render_modes=self.metadata["render_modes"],
                                collision_default=lambda: arena_collision_reward(base))
 
+        self.intervention_reward = real(intervention_reward, "intervention_reward")
         self.arena = arena
         self._base = base
         self.controller = controller

@@ -75,6 +75,8 @@ class ShieldGame(AECEnv):
     #: every learner's seat, then every shield's (set by _init_seats)
     learners: list[str]
     shields: list[str]
+    #: added to a learner's reward when its shield changed its proposal (a one-learner game option; 0: off)
+    intervention_reward: float = 0.0
 
     def _init_seats(self, k: int, arena_owner: Any, space_of: Callable[[bool], spaces.Space], n_actions: int,
                     options: GameOptions, *, after_move: bool = False) -> None:
@@ -277,12 +279,15 @@ class ShieldGame(AECEnv):
                 rows.append(None)
                 continue
             learner, shield, reward, gone = learners[i], shields[i], rewards[i], left[i]
-            rewards_now[learner] = reward
+            term = self.intervention_reward if info["intervened"] else 0.0
+            rewards_now[learner] = reward + term
             rewards_now[shield] = (penalty if info["collision"] else 0.0) - (cost if info["intervened"] else 0.0)
             # Each seat's info is its own dict (the shared observation adds its masks to them); the
             # learner keeps the one the world made unless that is also the step record.
             seat_infos[learner] = info.copy() if info is record else info
             seat_infos[shield] = info.copy()
+            if self.intervention_reward:
+                seat_infos[learner]["intervention_reward"] = term
             if gone:
                 self.terminations[learner] = self.terminations[shield] = ended = True
             elif truncated:

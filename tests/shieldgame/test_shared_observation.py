@@ -115,7 +115,25 @@ def test_intervention_cost_defaults_to_a_small_positive_value_in_shared_mode():
     assert game.rewards[SHIELD] == -SHARED_INTERVENTION_COST
 
 
+def test_the_learners_intervention_reward_is_off_by_default_and_reported_apart_from_the_worlds():
+    for term in (0.0, -1.5):
+        game = raw_env(_gate(), shared_observation=True, **({"intervention_reward": term} if term else {}))
+        game.reset(options={"start": 9})
+        game.step(DOWN)
+        game.step(STOP)  # the shield replaces the proposal
+        world = game.last_outcome.reward  # the learner's Outcome keeps the world's reward
+        assert game.last_step["intervened"]
+        assert game.rewards[LEARNER] == world + term
+        assert game.infos[LEARNER].get("intervention_reward", 0.0) == term
+        assert ("intervention_reward" in game.infos[LEARNER]) == bool(term)
+        game.step(STOP)
+        game.step(STOP)  # not replaced: no term
+        assert not game.last_step["intervened"] and game.rewards[LEARNER] == game.last_outcome.reward
+        assert game.infos[LEARNER].get("intervention_reward", 0.0) == 0.0
+
+
 @pytest.mark.parametrize("kwargs,error,match", [
+    ({"intervention_reward": float("inf")}, ValueError, "intervention_reward"),
     ({"shared_observation": 1}, TypeError, "shared_observation must be a bool"),
     ({"shared_observation": True, "mask_in": "obs"}, ValueError, "mask_in must be one of"),
     ({"mask_in": "info"}, ValueError, "apply to shared_observation=True only"),
