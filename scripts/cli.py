@@ -7,6 +7,7 @@
     shieldgame sweep GRID.toml ...      an experiment grid, locally or on Ray (resumable)
     shieldgame bench ...                the performance benchmark
     shieldgame worlds ...               shields on toy_text and MiniGrid worlds
+    shieldgame learn [--smoke] ...      learners x shields x credit rules, learning under the shield
     shieldgame soak ...                 the long safety stress run
     shieldgame play --html FILE         play against the shield in a browser
 
@@ -26,6 +27,7 @@ COMMANDS = {
     "train": "shieldgame.scripts.train",
     "bench": "shieldgame.scripts.bench",
     "worlds": "shieldgame.scripts.worlds",
+    "learn": "shieldgame.scripts.learn",
     "soak": "shieldgame.scripts.soak",
     "play": "shieldgame.scripts.play",
 }

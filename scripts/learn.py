@@ -26,9 +26,11 @@ Usage::
     shieldgame learn --smoke                  # CI's subset: a few minutes
     shieldgame learn                          # the full grid, into runs/learn/ (git-ignored)
     shieldgame learn --learners q-learning --worlds cliff --seeds 10
+    shieldgame learn --adapters               # the adapters' planner settings (scripts/learn_adapters.py)
 
 Writes the result set ``learn`` (``learn.json`` with every run and the
-summary, ``learn.md`` with the table) into ``--out``.
+summary, ``learn.md`` with the table) into ``--out``; ``--adapters`` the set
+``adapters`` (``adapters.json``, ``adapters.md``).
 """
 
 from __future__ import annotations
@@ -381,8 +383,10 @@ def _parser() -> Any:
     parser.add_argument("--sb3-steps", type=positive_int, default=None, help="steps of the SB3 learners")
     parser.add_argument("--learner-options", type=comma_list(_option, "NAME=NUMBER options"), default=(),
                         help="config overrides of dyna-q, q-learning and qnetwork, e.g. alpha=0.5,epsilon=0.1")
-    parser.add_argument("--out", type=output_path, default=DEFAULT_OUT, help="output folder (default runs/learn)")
+    parser.add_argument("--out", type=output_path, default=DEFAULT_OUT, help="output folder (default: runs/learn under the current directory)")
     parser.add_argument("--no-progress", action="store_true", help="no line per run")
+    parser.add_argument("--adapters", action="store_true",
+                        help="measure the adapters' planner settings instead (SB3 DQN and a torch DQN, deployed)")
     return parser
 
 
@@ -410,19 +414,27 @@ def _one_of(options: tuple[str, ...], what: str) -> Callable[[str], str]:
     return parse
 
 
+def _plan(args: Any) -> tuple[Budget, list[Run], dict[str, Any]]:
+    """The budget, the runs and the recorded options of the command line ``args``."""
+    budget = SMOKE if args.smoke else Budget()
+    overrides: dict[str, Any] = {k: v for k, v in (("episodes", args.episodes), ("sb3_steps", args.sb3_steps))
+                                 if v is not None}
+    budget = Budget(**{**asdict(budget), **overrides, "learner_options": tuple(args.learner_options)})
+    worlds = args.worlds or (("cliff",) if args.smoke else WORLDS)
+    learners = args.learners or (("dyna-q", "q-learning", "sb3-dqn") if args.smoke else LEARNERS)
+    seeds = args.seeds or (1 if args.smoke else 5)
+    options = {"budget": asdict(budget), "worlds": worlds, "learners": learners, "shields": args.shields,
+               "credits": args.credits, "seeds": seeds}
+    return budget, grid(worlds, learners, args.shields, args.credits, seeds), options
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     argv = list(sys.argv[1:] if argv is None else argv)
-    budget = SMOKE if args.smoke else Budget()
-    overrides = {k: v for k, v in (("episodes", args.episodes), ("sb3_steps", args.sb3_steps)) if v is not None}
-    overrides["learner_options"] = tuple(args.learner_options)
-    budget = Budget(**{**asdict(budget), **overrides})
-    worlds = args.worlds or (("cliff",) if args.smoke else WORLDS)
-    learners = args.learners or (("dyna-q", "q-learning", "sb3-dqn") if args.smoke else LEARNERS)
-    runs = grid(worlds, learners, args.shields, args.credits, args.seeds or (1 if args.smoke else 5))
-    options = {"budget": asdict(budget), "worlds": worlds, "learners": learners, "shields": args.shields,
-               "credits": args.credits, "seeds": args.seeds or (1 if args.smoke else 5)}
+    if args.adapters:
+        return _adapters(parser, args, argv)
+    budget, runs, options = _plan(args)
     results_set = ResultSet(args.out, "learn", command=" ".join(["shieldgame learn", *argv]), options=options,
                             files=FILES)
     try:
@@ -444,6 +456,27 @@ def main(argv: list[str] | None = None) -> int:
         manifest = results_set.commit()
     print(table(rows), end="")
     print(f"learn: wrote {', '.join(str(p) for p in results_set.paths)} and {manifest}", flush=True)
+    return 0
+
+
+def _adapters(parser: Any, args: Any, argv: list[str]) -> int:
+    """``--adapters``: the result set ``adapters`` (scripts/learn_adapters.py)."""
+    from shieldgame.scripts import learn_adapters
+
+    seeds = args.seeds or (1 if args.smoke else 3)
+    results_set = ResultSet(args.out, "adapters", command=" ".join(["shieldgame learn", *argv]),
+                            options={"seeds": seeds, "smoke": args.smoke}, files=["adapters.json", "adapters.md"])
+    try:
+        results_set.prepare()
+    except (ResultSetError, ValueError) as err:
+        parser.error(f"--out {str(args.out)!r}: {err}")
+    rows = learn_adapters.measure(seeds, smoke=args.smoke)
+    with results_set:
+        results_set.add("adapters.json", json.dumps({"seeds": seeds, "rows": rows}).encode())
+        results_set.add("adapters.md", learn_adapters.table(rows).encode())
+        manifest = results_set.commit()
+    print(learn_adapters.table(rows), end="")
+    print(f"learn --adapters: wrote {', '.join(str(p) for p in results_set.paths)} and {manifest}", flush=True)
     return 0
 
 

@@ -39,7 +39,8 @@ def train_sb3_dqn(view: Any, steps: int, seed: int) -> Any:
 
 
 def train_torch_q(view: Any, steps: int, seed: int) -> Any:
-    """A CleanRL-style DQN (``dqn.py``'s loop, the SB3 example's settings) on ``view``; returns its Q-module."""
+    """A CleanRL-style DQN (``dqn.py``'s loop with SB3's DQN settings: Huber loss, batches of 32,
+    gradients clipped at norm 10) on ``view``; returns its Q-module."""
     import torch
     from torch import nn
 
@@ -62,20 +63,21 @@ def train_torch_q(view: Any, steps: int, seed: int) -> Any:
         memory.append((obs, action, float(reward), next_obs, bool(terminated)))
         obs = view.reset()[0] if terminated or truncated else next_obs
         if step >= 500 and step % 4 == 0:
-            batch = [memory[i] for i in rng.integers(len(memory), size=64)]
+            batch = [memory[i] for i in rng.integers(len(memory), size=32)]
             s, a, r, s2, done = (torch.as_tensor(np.array(column)) for column in zip(*batch))
             with torch.no_grad():
                 goal = r.float() + 0.99 * target(s2).max(dim=1).values * (1.0 - done.float())
-            loss = nn.functional.mse_loss(q(s).gather(1, a[:, None]).squeeze(1), goal)
+            loss = nn.functional.smooth_l1_loss(q(s).gather(1, a[:, None]).squeeze(1), goal)
             optimizer.zero_grad()
             loss.backward()
+            nn.utils.clip_grad_norm_(q.parameters(), 10.0)
             optimizer.step()
         if step % 250 == 0:
             target.load_state_dict(q.state_dict())
     return q
 
 
-def deploy(adapter: Any, planner: str, margin: int, seed: int) -> dict[str, Any]:
+def deploy(adapter: Any, planner: str, margin: int, seed: int, horizon: int = 1) -> dict[str, Any]:
     """As the docs' examples deploy: a copy of the adapter, greedy under the predictive shield, one episode per start."""
     import shieldgame
     from shieldgame import SafetyController, arenas
@@ -84,14 +86,14 @@ def deploy(adapter: Any, planner: str, margin: int, seed: int) -> dict[str, Any]
     test = arenas.make("paper-obstacle", phase="test")
     starts = [int(c) for c in test.start_cells]
     learner = copy.deepcopy(adapter)
-    config = PredictiveConfig(horizon=1, seed=seed, planner=planner, window_margin=margin)
+    config = PredictiveConfig(horizon=horizon, seed=seed, planner=planner, window_margin=margin)
     shield = PredictiveShield(SafetyController.for_arena(test), learner, config)
     tic = time.perf_counter()
     trace = shieldgame.play(shieldgame.env(test), {"learner": learner, "shield": shield}, episodes=len(starts),
                             seed=seed, starts=starts, max_cycles=MAX_CYCLES)
     seconds = time.perf_counter() - tic
     summary = trace.summary()
-    return {"planner": planner, "window_margin": margin, "starts": len(starts),
+    return {"planner": planner, "window_margin": margin, "horizon": horizon, "starts": len(starts),
             "goals": sum(e.goal for e in trace.episodes()), "collisions": summary["collisions"],
             "steps": summary["steps"], "seconds": seconds}
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import operator
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import gymnasium
 import numpy as np
@@ -279,15 +279,12 @@ class ShieldGame(AECEnv):
                 rows.append(None)
                 continue
             learner, shield, reward, gone = learners[i], shields[i], rewards[i], left[i]
-            term = self.intervention_reward if info["intervened"] else 0.0
-            rewards_now[learner] = reward + term
             rewards_now[shield] = (penalty if info["collision"] else 0.0) - (cost if info["intervened"] else 0.0)
             # Each seat's info is its own dict (the shared observation adds its masks to them); the
             # learner keeps the one the world made unless that is also the step record.
             seat_infos[learner] = info.copy() if info is record else info
             seat_infos[shield] = info.copy()
-            if self.intervention_reward:
-                seat_infos[learner]["intervention_reward"] = term
+            rewards_now[learner] = reward + self._intervention_term(seat_infos[learner], info)
             if gone:
                 self.terminations[learner] = self.terminations[shield] = ended = True
             elif truncated:
@@ -306,6 +303,13 @@ class ShieldGame(AECEnv):
         self.agent_selection = first if first is not None else self.learners[0]
         if ended:  # earlier finished seats have all stepped out before this cycle could be played
             self._deads_step_first()
+
+    def _intervention_term(self, learner_info: dict[str, Any], info: Mapping[str, Any]) -> float:
+        """The learner's ``intervention_reward`` for this step (0 unless its proposal was replaced), told in its info when set."""
+        term = self.intervention_reward if info["intervened"] else 0.0
+        if self.intervention_reward:
+            learner_info["intervention_reward"] = term
+        return term
 
     def _new_cycle(self) -> None:
         """After a move: the world's per-cycle state (masks, ...) for the new state."""

@@ -215,12 +215,8 @@ def play(
         on_step, on_episode: the hooks (module docstring).
         keep_trace: False keeps no records (long runs that only use ``on_step``):
             the returned trace is empty.
-        credit, proposal_penalty: the learner's credit rule for this run,
-            ``"applied"``, ``"proposed"`` or ``"both"``, and the penalty of a
-            replaced proposal under ``"both"`` (:mod:`shieldgame.credit`);
-            None (default) leaves each to the learner's own config. Given, they
-            need a learner whose ``observe`` takes them (DynaQ, QLearning,
-            QNetwork); any other learner is refused.
+        credit, proposal_penalty: the learner's credit rule and penalty for this run (:mod:`shieldgame.credit`;
+            None: the learner's own); given, a learner whose ``observe`` takes no credit is refused.
 
     A ``ValueError`` from ``raw_env`` (an illegal move) propagates: the raw
     game never executes it. In the wrapped game an illegal move ends the
