@@ -21,8 +21,8 @@ from typing import Any
 import numpy as np
 
 #: (planner, window margin) pairs measured; the paper's sampler (K = 3000) and the converged planner
-SETTINGS = (("sampler", 0), ("sampler", 2), ("converged", 0), ("converged", 1), ("converged", 2), ("converged", 3))
-SMOKE_SETTINGS = (("converged", 0), ("converged", 2))
+SETTINGS = (("sampler", 0), ("converged", 0), ("converged", 2), ("converged", 3), ("converged", 4))
+SMOKE_SETTINGS = (("converged", 3),)
 TRAIN_STEPS = 5000
 MAX_CYCLES = 100
 DQN_OPTIONS = dict(learning_rate=1e-3, learning_starts=500, train_freq=4, target_update_interval=250,
