@@ -10,9 +10,10 @@ One algorithm, two ways to drive it:
   worlds, MiniGrid with its time-dependent reward): slower, and faithful to
   the world;
 * **protocol**: :meth:`DynaQ.act` / :meth:`DynaQ.observe` let the learner play
-  the shield game step by step and learn from the action that was actually
-  applied (shielded learning), or, with ``training = False``, act greedily with
-  a fixed Q-table while its sample model keeps learning (Algorithm 1, line 16).
+  the shield game step by step and learn by its credit rule (the applied
+  move, the proposal, or both: :mod:`shieldgame.credit`), or, with
+  ``training = False``, act greedily with a fixed Q-table while its sample
+  model keeps learning (Algorithm 1, line 16).
 
 Both paths call the same compiled kernels (:mod:`._dyna_q_kernels`:
 ``_epsilon_greedy``, ``_q_update``, ``_dyna_observe``) and draw from the same small

@@ -174,7 +174,8 @@ def make_shielded_env(
     into the learner's sample model, so the shield plans with every real
     transition (Algorithm 1, line 16). ``shield_options`` are the shield's
     (``PredictiveConfig`` fields); ``view_options`` those of ``ShieldedEnv``
-    (``mode``, ``observation``, ``time``, ``credit``, ``render_mode``). Call it
+    (``mode``, ``observation``, ``time``, ``credit``, ``proposal_penalty``,
+    ``intervention_reward``, ``render_mode``). Call it
     once per env in a vector-env factory: each call builds its own arena.
     """
     from shieldgame.shielded_env import ShieldedEnv

@@ -352,6 +352,9 @@ def summarize(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
                      "goal_rate": goals / n, "goal_low": low, "goal_high": high,
                      "accidents": int(sum(r["accidents"] for r in rs)),
                      "unsafe_rate": float(np.mean([r["unsafe_rate"] for r in rs])),
+                     "unshielded_goal_rate": float(np.mean([r["unshielded_goal_rate"] for r in rs])),
+                     "unshielded_accidents": int(sum(r["unshielded_accidents"] for r in rs)),
+                     "train_steps": float(np.mean([r["train_steps"] for r in rs])),
                      "seconds": float(np.mean([r["seconds"] for r in rs]))})
     return rows
 
@@ -359,11 +362,13 @@ def summarize(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
 def table(rows: list[dict[str, Any]]) -> str:
     """The summary as a Markdown table."""
     lines = ["| world | learner | shield | credit | seeds | greedy goal rate [95%] | accidents while learning "
-             "| unsafe proposals without the shield | s/run |", "|---|---|---|---|---|---|---|---|---|"]
+             "| steps learning | without the shield: unsafe proposals, goal rate, accidents | s/run |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['world']} | {r['learner']} | {r['shield']} | {r['credit']} | {r['seeds']} "
                      f"| {r['goal_rate']:.2f} [{r['goal_low']:.2f}, {r['goal_high']:.2f}] | {r['accidents']} "
-                     f"| {r['unsafe_rate']:.3f} | {r['seconds']:.1f} |")
+                     f"| {r['train_steps']:.0f} | {r['unsafe_rate']:.3f}, {r['unshielded_goal_rate']:.2f}, "
+                     f"{r['unshielded_accidents']} | {r['seconds']:.1f} |")
     return "\n".join(lines) + "\n"
 
 

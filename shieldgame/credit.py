@@ -42,9 +42,9 @@ __all__ = ["CREDITS", "DEFAULT_CREDIT", "DEFAULT_PROPOSAL_PENALTY", "Transition"
 
 #: The credit rules, in the order of the table above.
 CREDITS: tuple[str, ...] = ("applied", "proposed", "both")
-#: The rule a learner uses when none is given. Chosen by ``shieldgame learn``: under a shield,
-#: "both" reached the goal at least as often as the other rules on every world measured
-#: (docs/training.md, "Credit").
+#: The rule a learner uses when none is given, chosen by ``shieldgame learn`` (docs/training.md,
+#: "Credit"): "applied" never reached CliffWalking's goal under the fallback shield; "both" reached
+#: it as often as "proposed", and its policies proposed the fewest unsafe moves once unshielded.
 DEFAULT_CREDIT = "both"
 #: The penalty on a replaced proposal under "both", in reward units: one step's cost in the
 #: paper arenas and CliffWalking (-1 a step), so a replaced proposal looks one step worse than
