@@ -118,7 +118,9 @@ def _predictive(controller: Any, learner: Any = None, **config: Any) -> Any:
 
     if learner is None:
         raise ValueError("the predictive shield needs the learner whose q_values and model it plans with")
-    return PredictiveShield(controller, learner, PredictiveConfig(**config))
+    # A learner that names its own planner settings (the adapters of third-party networks) gets them.
+    settings = getattr(learner, "predictive_config", None)
+    return PredictiveShield(controller, learner, settings(**config) if callable(settings) else PredictiveConfig(**config))
 
 
 #: name -> factory(controller, learner=None, **PredictiveConfig fields)
@@ -138,7 +140,8 @@ def make_shield(name: str, *args: Any, **kwargs: Any) -> Any:
     """The shield ``name`` (see :mod:`shieldgame.agents.shields`).
 
     ``make_shield("predictive", controller, learner, horizon=2, planning_steps=3000)``;
-    keyword arguments of ``predictive`` are :class:`~shieldgame.agents.PredictiveConfig` fields.
+    keyword arguments of ``predictive`` are :class:`~shieldgame.agents.PredictiveConfig` fields,
+    over the learner's own ``predictive_config()`` where it has one (the adapters).
     """
     factory = _SHIELDS.get(name)
     if factory is None:
@@ -171,7 +174,8 @@ def make_shielded_env(
     into the learner's sample model, so the shield plans with every real
     transition (Algorithm 1, line 16). ``shield_options`` are the shield's
     (``PredictiveConfig`` fields); ``view_options`` those of ``ShieldedEnv``
-    (``mode``, ``observation``, ``time``, ``credit``, ``render_mode``). Call it
+    (``mode``, ``observation``, ``time``, ``credit``, ``proposal_penalty``,
+    ``intervention_reward``, ``render_mode``). Call it
     once per env in a vector-env factory: each call builds its own arena.
     """
     from shieldgame.shielded_env import ShieldedEnv
