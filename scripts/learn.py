@@ -240,7 +240,7 @@ def _sb3_learner(run: Run, budget: Budget) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(1)  # tiny networks: more threads only contend
-    from shieldgame.agents import SB3DQNAdapter
+    from shieldgame.agents.adapters import SB3DQNAdapter
     from shieldgame.agents.base import deployment_copy
 
     arena, controller, starts = make_world(run.world)
@@ -291,7 +291,8 @@ def _sb3_setup(run: Run, arena: Any, controller: Any) -> tuple[Any, Any, _StepCo
     from stable_baselines3 import DQN, PPO
 
     from shieldgame import ShieldedEnv
-    from shieldgame.agents import SB3DQNAdapter, make_shield
+    from shieldgame.agents import make_shield
+    from shieldgame.agents.adapters import SB3DQNAdapter
     from shieldgame.agents.sb3_credit import CreditReplayBuffer
 
     credit = "proposed" if run.credit == "-" else run.credit

@@ -103,7 +103,7 @@ def measure(seeds: int, smoke: bool = False) -> list[dict[str, Any]]:
     import torch
 
     from shieldgame import ShieldedEnv
-    from shieldgame.agents import SB3DQNAdapter, TorchQAdapter
+    from shieldgame.agents.adapters import SB3DQNAdapter, TorchQAdapter
 
     torch.set_num_threads(1)  # tiny networks: more threads only contend
     rows = []

@@ -14,7 +14,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from shieldgame import Outcome, SafetyController, arenas, play, play_multi
-from shieldgame.agents import DynaQ, DynaQConfig, FallbackShield, PredictiveConfig, PredictiveShield, QLearning
+from shieldgame.agents import DynaQ, DynaQConfig, FallbackShield, PredictiveConfig, PredictiveShield
+from shieldgame.agents.dyna_q import QLearning
 from shieldgame.agents.simple import RandomAgent
 from shieldgame.credit import CREDITS, DEFAULT_CREDIT, credit_rule, credited_transitions
 from shieldgame.game import raw_env

@@ -29,7 +29,8 @@ def test_proposal_credit_is_validated() -> None:
 
 def test_the_old_proposal_spelling_still_plays_with_a_deprecation_warning() -> None:
     from shieldgame import SafetyController
-    from shieldgame.agents import FallbackShield, QLearning
+    from shieldgame.agents import FallbackShield
+    from shieldgame.agents.dyna_q import QLearning
     from shieldgame.arenas.toy_text import ToyTextArena
     from shieldgame.game import raw_env
 
