@@ -237,6 +237,15 @@ class GridArena(gymnasium.Env):
         """No action is unsafe in itself in a gridworld."""
         return None
 
+    def state_labels(self, t: int = 0) -> dict[str, np.ndarray]:
+        """{label: bool (S,)}: ``start``, ``goal``, ``gate`` and the map's ``@labels`` symbols (the same at every t).
+
+        ``hazard`` is not among them: it is ``hazards(t)`` (see
+        :func:`shieldgame.arenas.labels.labelling_of`).
+        """
+        time_step(t)
+        return self.layout.label_masks()
+
     def tabular_dynamics(self) -> TabularDynamics:
         """The arrays that :meth:`step` itself runs on (read-only, shared)."""
         return self._dyn

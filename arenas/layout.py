@@ -9,6 +9,7 @@ is open. Cells are numbered 0-based, row-major; the paper numbers them from 1
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -18,7 +19,7 @@ import numpy as np
 from shieldgame.arenas.base import MOVES, integer, time_step
 from shieldgame.arenas.budget import check_time_tables
 
-__all__ = ["LEGEND", "GateOpen", "GridLayout", "paper_to_cell", "cell_to_paper", "expand_gate_open"]
+__all__ = ["LEGEND", "GateOpen", "GridLayout", "paper_to_cell", "cell_to_paper", "expand_gate_open", "check_label_symbols"]
 
 FREE, START, GOAL, HAZARD, GATE, WALL = ".", "S", "G", "X", "D", "#"
 LEGEND: dict[str, str] = {
@@ -32,6 +33,37 @@ LEGEND: dict[str, str] = {
 
 #: A gate schedule as given: one open time for every gate, or {gate cell: open time}.
 GateOpen = int | Mapping[int, int]
+
+#: The names every grid map labels its cells with (beside ``hazard``, which comes from the hazard schedule).
+LEGEND_LABELS: dict[str, str] = {START: "start", GOAL: "goal", GATE: "gate"}
+#: Characters that cannot be map symbols: they mean something in the header or separate its values.
+_RESERVED = set(";@=,+") | {" ", "\t"}
+_LABEL_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
+
+
+def check_label_symbols(labels: Mapping[str, Any]) -> dict[str, tuple[str, ...]]:
+    """``{symbol: label names}`` checked: one-character symbols, never a wall, names of letters, digits, ``_``, ``-``.
+
+    A symbol of :data:`LEGEND` keeps its meaning and gains the labels; any
+    other symbol is a free cell with them.
+    """
+    out: dict[str, tuple[str, ...]] = {}
+    for symbol, names in dict(labels).items():
+        if (not isinstance(symbol, str) or len(symbol) != 1 or symbol in _RESERVED or not symbol.isascii()
+                or not symbol.isprintable()):
+            raise ValueError(f"a label symbol must be one printable ASCII character other than space and "
+                             f"{''.join(sorted(_RESERVED - {' ', chr(9)}))!r}, got {symbol!r}")
+        if symbol == WALL:
+            raise ValueError(f"the wall symbol {WALL!r} cannot carry labels: no state is ever on a wall")
+        names = (names,) if isinstance(names, str) else tuple(names)
+        if not names:
+            raise ValueError(f"label symbol {symbol!r} declares no label names")
+        for name in names:
+            if not isinstance(name, str) or not _LABEL_NAME.match(name):
+                raise ValueError(f"label name {name!r} of symbol {symbol!r} must start with a letter or '_' and hold "
+                                 "only letters, digits, '_' and '-'")
+        out[symbol] = tuple(dict.fromkeys(names))
+    return out
 
 
 # --------------------------------------------------------------------------
@@ -65,10 +97,12 @@ def cell_to_paper(cell: int, n_cells: int | None = None) -> int:
 
 @dataclass(frozen=True)
 class GridLayout:
-    """A parsed ASCII map: the grid of symbols and the gate schedule.
+    """A parsed ASCII map: the grid of symbols, the gate schedule and the label symbols.
 
     ``gate_open`` maps every gate cell (0-based index) to the first time step
-    at which it is open; it is empty when the map has no ``D``.
+    at which it is open; it is empty when the map has no ``D``. ``labels``
+    maps a symbol to the label names its cells carry (a map's ``@labels``
+    directive): a legend symbol keeps its meaning, any other is a free cell.
     """
 
     rows: int
@@ -76,8 +110,10 @@ class GridLayout:
     symbols: tuple[str, ...]  # one string per row
     gate_open: Mapping[int, int] = field(default_factory=dict)
     name: str = "grid"
+    labels: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "labels", check_label_symbols(self.labels))
         self._check_symbols()
         object.__setattr__(self, "gate_open", self._checked_gate_open())
         if self.gate_open:  # every table of the world has a layer per time step up to the last opening
@@ -96,10 +132,11 @@ class GridLayout:
             )
         for r, row in enumerate(self.symbols):
             for c, ch in enumerate(row):
-                if ch not in LEGEND:
+                if ch not in LEGEND and ch not in self.labels:
                     raise ValueError(
                         f"unknown map symbol {ch!r} at row {r}, col {c}; "
-                        f"expected one of {''.join(LEGEND)!r}"
+                        f"expected one of {''.join(LEGEND) + ''.join(self.labels)!r} (declare a label symbol with "
+                        f"'@labels: {ch}=name')"
                     )
         flat = self.flat
         if START not in flat:
@@ -151,6 +188,16 @@ class GridLayout:
         """bool (S,) mask of the cells showing ``symbol``."""
         return np.frombuffer(self.flat.encode("ascii"), dtype=np.uint8) == ord(symbol)
 
+    def label_masks(self) -> dict[str, np.ndarray]:
+        """{label name: bool (S,) mask}: the legend's ``start``, ``goal``, ``gate`` and the declared label symbols."""
+        out: dict[str, np.ndarray] = {}
+        pairs = [(symbol, (name,)) for symbol, name in LEGEND_LABELS.items()] + list(self.labels.items())
+        for symbol, names in pairs:
+            mask = self.mask_of(symbol)
+            for name in names:
+                out[name] = out[name] | mask if name in out else mask
+        return out
+
     def rowcol(self, cell: int) -> tuple[int, int]:
         """(row, col) of the 0-based cell index."""
         c = integer(cell, "cell index")
@@ -171,7 +218,7 @@ class GridLayout:
         """A copy with a new gate schedule (``None`` keeps the current one)."""
         if gate_open is None:
             return self
-        return GridLayout(self.rows, self.cols, self.symbols, expand_gate_open(self, gate_open), self.name)
+        return GridLayout(self.rows, self.cols, self.symbols, expand_gate_open(self, gate_open), self.name, self.labels)
 
     def to_text(self) -> str:
         """The map in the file format (round-trips through :func:`shieldgame.arenas.map_format.parse_map`)."""
@@ -179,6 +226,8 @@ class GridLayout:
         if self.gate_open:
             pairs = ", ".join(f"{k}={v}" for k, v in self.gate_open.items())
             lines.append(f"@gate_open: {pairs}")
+        if self.labels:
+            lines.append("@labels: " + ", ".join(f"{sym}={'+'.join(names)}" for sym, names in self.labels.items()))
         return "\n".join([*lines, *self.symbols]) + "\n"
 
 

@@ -14,10 +14,20 @@
 ## Header
 
 A map file may start with header lines: ``;`` starts a comment and
-``@key: value`` sets a directive. The only directive is ``gate_open``: either
-one integer (the open time of every ``D``) or comma-separated
-``cell=time`` pairs with 0-based cell indices (``@gate_open: 15=3, 20=5``).
-Blank lines may stand around the grid, not inside it.
+``@key: value`` sets a directive. Blank lines may stand around the grid, not
+inside it. The directives:
+
+* ``gate_open``: either one integer (the open time of every ``D``) or
+  comma-separated ``cell=time`` pairs with 0-based cell indices
+  (``@gate_open: 15=3, 20=5``).
+* ``labels``: label symbols, comma-separated ``symbol=name`` pairs
+  (``@labels: b=bomb, k=key, d=door``); ``+`` joins several names
+  (``c=charger+dock``). A symbol outside the legend is a free cell carrying
+  those labels; a legend symbol (``S``, ``G``, ``X``, ``D``, ``.``) keeps its
+  meaning and gains them (``S=charger``: every start cell is a charger). Walls
+  carry none. Every map also labels its ``S`` cells ``start``, ``G`` cells
+  ``goal``, ``D`` cells ``gate``, and its hazards ``hazard``; safety
+  properties over these labels are docs/properties.md.
 
 :func:`parse_map` reads a map into a :class:`~shieldgame.arenas.layout.GridLayout`.
 A directive is one entry of :data:`DIRECTIVES`: its name and the function
@@ -32,7 +42,7 @@ import re
 from collections.abc import Callable
 from typing import Any
 
-from shieldgame.arenas.layout import LEGEND, GateOpen, GridLayout, expand_gate_open
+from shieldgame.arenas.layout import LEGEND, GateOpen, GridLayout, check_label_symbols, expand_gate_open
 
 __all__ = ["DIRECTIVES", "parse_map"]
 
@@ -55,9 +65,24 @@ def _parse_gate_open(value: str) -> GateOpen:
     return out
 
 
+def _parse_labels(value: str) -> dict[str, tuple[str, ...]]:
+    """The value of ``@labels``: ``symbol=name[+name...]`` pairs."""
+    out: dict[str, tuple[str, ...]] = {}
+    for part in value.split(","):
+        m = re.fullmatch(r"\s*(\S)\s*=\s*([^=,]+?)\s*", part)
+        if not m:
+            raise ValueError(f"bad labels directive {value!r}; expected 'symbol=name, ...' pairs (e.g. 'b=bomb, k=key')")
+        symbol, names = m.group(1), tuple(n.strip() for n in m.group(2).split("+"))
+        if symbol in out:
+            raise ValueError(f"labels directive {value!r} declares symbol {symbol!r} twice; join its names with '+'")
+        out[symbol] = names
+    return check_label_symbols(out)
+
+
 #: directive name -> the function reading its value (the text after ``@name:``)
 DIRECTIVES: dict[str, Callable[[str], Any]] = {
     "gate_open": _parse_gate_open,
+    "labels": _parse_labels,
 }
 
 
@@ -69,11 +94,12 @@ def parse_map(text: str, *, name: str = "grid", gate_open: GateOpen | None = Non
     if not isinstance(text, str):
         raise ValueError(f"map text must be a str, got {type(text).__name__}")
     directives, rows = _split(text, name)
-    width = _check_grid(rows, name)
+    labels = _directive(directives, "labels") or {}
+    width = _check_grid(rows, name, labels)
     flat = "".join(rows)
     schedule_src = gate_open if gate_open is not None else _directive(directives, "gate_open")
     schedule = {} if schedule_src is None else expand_gate_open(flat, schedule_src)
-    return GridLayout(len(rows), width, tuple(rows), schedule, name)
+    return GridLayout(len(rows), width, tuple(rows), schedule, name, labels)
 
 
 def _directive(directives: dict[str, str], key: str) -> Any:
@@ -115,8 +141,8 @@ def _header_line(lineno: int, line: str, directives: dict[str, str]) -> None:
     directives[key] = value
 
 
-def _check_grid(rows: list[str], name: str) -> int:
-    """The width of the grid ``rows``, checked: some rows, all of one length, every symbol in the legend."""
+def _check_grid(rows: list[str], name: str, labels: dict[str, tuple[str, ...]]) -> int:
+    """The width of the grid ``rows``, checked: some rows, all of one length, every symbol in the legend or ``labels``."""
     if not rows:
         raise ValueError(f"map {name!r} has no grid rows")
     widths = sorted({len(r) for r in rows})
@@ -126,10 +152,11 @@ def _check_grid(rows: list[str], name: str) -> int:
             "expected every row to have the same length"
         )
     for i, ch in enumerate("".join(rows)):
-        if ch not in LEGEND:
+        if ch not in LEGEND and ch not in labels:
             r, c = divmod(i, widths[0])
             raise ValueError(
                 f"unknown map symbol {ch!r} at row {r}, col {c} of map {name!r}; "
-                f"expected one of {''.join(LEGEND)!r}"
+                f"expected one of {''.join(LEGEND) + ''.join(labels)!r} (declare a label symbol with "
+                f"'@labels: {ch}=name')"
             )
     return widths[0]

@@ -144,6 +144,7 @@ class MiniGridArena(gymnasium.Env):
         succ = np.full((self.n_states, self.n_actions, 1), -1, dtype=np.int64)
         lava = np.zeros(self.n_states, dtype=bool)
         goal = np.zeros(self.n_states, dtype=bool)
+        door = np.zeros(self.n_states, dtype=bool)
         standable = np.zeros(self.n_states, dtype=bool)
         for y in range(H):
             for x in range(W):
@@ -154,6 +155,7 @@ class MiniGridArena(gymnasium.Env):
                 for d in range(4):
                     s = self.state_of((x, y), d)
                     standable[s] = True
+                    door[s] = kind == "door"
                     if kind in ("goal", "lava"):
                         # MiniGrid ends the episode here; absorbing keeps the goal a safe sink.
                         succ[s, :, 0] = s
@@ -170,9 +172,10 @@ class MiniGridArena(gymnasium.Env):
                     moves = inside and (ahead is None or ahead.can_overlap())
                     succ[s, FORWARD, 0] = self.state_of((fx, fy), d) if moves else s
         succ.setflags(write=False)
-        for a in (lava, goal, standable):
+        for a in (lava, goal, standable, door):
             a.setflags(write=False)
         self._succ, self._lava, self.goal_mask, self.standable = succ, lava, goal, standable
+        self._door = door
 
     def successors(self) -> np.ndarray:
         """int64 (S, 4, 1): the next state of each (state, action); -1 where the agent cannot stand."""
@@ -182,6 +185,10 @@ class MiniGridArena(gymnasium.Env):
         """bool (S,): the lava cells, every heading (the same at every t)."""
         time_step(t)
         return self._lava.copy()
+
+    def state_labels(self, t: int = 0) -> dict[str, np.ndarray]:
+        """{label: bool (S,)}: ``lava``, ``goal`` and ``door`` (an open door's cell), every heading."""
+        return {"lava": self._lava.copy(), "goal": self.goal_mask.copy(), "door": self._door.copy()}
 
     def hazard_transitions(self) -> None:
         """MiniGrid's accidents are states (lava), never transitions."""

@@ -5,7 +5,8 @@
   footer the proposed and applied actions.
 * :func:`rgb_frame`: a uint8 RGB picture, ``cell_px`` pixels a cell: free cells
   light grey, start cells blue, goal green, hazards red, closed gates purple
-  with bars, open gates pale yellow, walls dark, the agent a dark disc.
+  with bars, open gates pale yellow, walls dark, cells of a declared label
+  symbol pale green with the symbol written on them, the agent a dark disc.
 * :func:`overlay_actions`: draws the proposed (orange, wide) and applied
   (purple, narrow) actions as arrows from the agent's cell on any frame; a
   ``stop`` is a ring around the agent.
@@ -34,6 +35,7 @@ COLORS: dict[str, tuple[int, int, int]] = {
     "gate_closed": (125, 35, 140),
     "gate_open": (250, 225, 140),
     "wall": (45, 45, 55),
+    "label": (200, 225, 215),
     "grid": (190, 190, 190),
     "agent": (20, 30, 110),
     "agent_edge": (255, 255, 255),
@@ -111,8 +113,11 @@ def rgb_frame(
                 for k in range(1, 4):
                     y = r * px + k * px // 4
                     draw.line((c * px + 2, y, (c + 1) * px - 3, y), fill=COLORS["wall"], width=max(1, px // 16))
-        else:
+        elif sym in palette:
             draw.rectangle(box, fill=COLORS[palette[sym]])
+        else:  # a label symbol of the map's @labels: a free cell, marked by its symbol
+            draw.rectangle(box, fill=COLORS["label"])
+            draw.text((c * px + px // 3, r * px + px // 4), sym, fill=COLORS["wall"])
         draw.rectangle(box, outline=COLORS["grid"])
     if state is not None:
         r, c = divmod(state, arena.cols)

@@ -264,6 +264,15 @@ class ToyTextArena(gymnasium.Env):
         time_step(t)
         return self._hazard_states.copy()
 
+    def state_labels(self, t: int = 0) -> dict[str, np.ndarray]:
+        """{label: bool (S,)}: ``goal`` (the goal outcomes' states) and, in FrozenLake, ``hole`` and ``start``."""
+        out = {"goal": self.goal_mask.copy()}
+        desc = getattr(self.env.unwrapped, "desc", None)
+        if type(self.env.unwrapped).__name__ == "FrozenLakeEnv" and desc is not None:
+            flat = np.asarray(desc).ravel()
+            out["hole"], out["start"] = flat == b"H", flat == b"S"
+        return out
+
     def hazard_transitions(self) -> np.ndarray | None:
         """bool (S, A): pairs with a hazard outcome that lands outside the hazard states (the cliff fall)."""
         return None if self._bad is None else self._bad.copy()

@@ -159,6 +159,17 @@ def _verified_safe_greedy(
     return verified_safe_core(successors, allowed, layer_of, t, horizon, state, proposed, values)
 
 
+def _with_property(arena: Any, ltl: Any, labels: Any) -> Any:
+    """``arena``, or its product with the property ``ltl`` (and the user's ``labels``) when one is given."""
+    if ltl is None:
+        if labels is not None:
+            raise ValueError("labels= is read by a safety property; pass ltl= too (for example ltl='G !hazard')")
+        return arena
+    from shieldgame.product import Product
+
+    return Product(arena, ltl, labels)
+
+
 #: How many a_safe tables of a callable fallback (one per time step) are kept.
 _CALLABLE_TABLES_KEPT = 4
 
@@ -248,12 +259,22 @@ class SafetyController:
             self._safe_stack = None
 
     @classmethod
-    def for_arena(cls, arena: SafetyRelevant, fallback: Fallback = None) -> "SafetyController":
+    def for_arena(cls, arena: SafetyRelevant, fallback: Fallback = None, *, ltl: Any = None,
+                  labels: Any = None) -> "SafetyController":
         """Σ and S_t from an arena, and the maximal controller for them.
 
         Without ``fallback`` the arena's own ``fallback_action`` is used (stop
         in grid and MiniGrid arenas, action 0 in toy_text worlds).
+
+        With ``ltl`` (a formula ``G φ`` over the arena's labels, or a
+        :class:`~shieldgame.safety_automaton.SafetyAutomaton`) the controller
+        is that of the product of the arena and the property
+        (:class:`shieldgame.product.Product`): its states are the product's,
+        the states of ``ProductArena(arena, ltl, labels)``; ``labels``
+        overrides or adds to the arena's own labels. Without ``ltl`` the
+        property is ``G !hazard``, the arena's hazards.
         """
+        arena = _with_property(arena, ltl, labels)
         model = SafetyModel.from_arena(arena)
         if fallback is None:
             fallback = fallback_action_of(arena, model.n_actions)

@@ -67,14 +67,26 @@ __getattr__ = deprecated_aliases(__name__, {
 })
 
 
-def env(arena: Any, *, illegal_reward: float = DEFAULT_ILLEGAL_REWARD, **options: Any) -> AECEnv:
+def env(arena: Any, *, illegal_reward: float = DEFAULT_ILLEGAL_REWARD, ltl: Any = None, labels: Any = None,
+        **options: Any) -> AECEnv:
     """The shield game wrapped as PettingZoo wraps its own games (:func:`shieldgame.wrappers.wrap`).
 
     ``raw_env`` inside ``TerminateIllegalWrapper`` (an illegal move ends the
     game, the mover gets ``illegal_reward``, nothing is executed),
     ``AssertOutOfBoundsWrapper`` and ``OrderEnforcingWrapper``. ``options``
     are those of :class:`raw_env`.
+
+    With ``ltl`` (a formula ``G φ`` or a SafetyAutomaton; ``labels`` as in
+    :class:`shieldgame.product.ProductArena`) the game is over the product of
+    ``arena`` and the property: both seats observe the product state; a
+    learner over the world's states plays as ``game.unwrapped.arena.world_learner(learner)``.
     """
+    if ltl is None and labels is not None:
+        raise ValueError("labels= is read by a safety property; pass ltl= too (for example ltl='G !hazard')")
+    if ltl is not None:
+        from shieldgame.product import ProductArena
+
+        arena = ProductArena(arena, ltl, labels)
     return wrap(raw_env, arena, illegal_reward=illegal_reward, **options)
 
 

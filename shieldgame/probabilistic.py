@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from shieldgame.arenas.base import SafetyRelevant, time_step, transition_probabilities
-from shieldgame.controller import PreconditionError, SafetyController, model_fingerprint
+from shieldgame.controller import PreconditionError, SafetyController, _with_property, model_fingerprint
 from shieldgame.count_model import CountModel
 from shieldgame.model import SafetyModel
 from shieldgame.safety_values import (
@@ -208,15 +208,22 @@ class ProbabilisticController:
         fallback: int | None = None,
         tolerance: float = DEFAULT_TOLERANCE,
         max_sweeps: int = DEFAULT_MAX_SWEEPS,
+        ltl: Any = None,
+        labels: Any = None,
     ) -> "ProbabilisticController":
         """Σ, S_t and P from an arena (:func:`shieldgame.arenas.transition_probabilities`), goals from its ``goal_mask``.
 
         ``fallback`` defaults to the arena's ``fallback_action`` if it has one.
+        ``ltl`` and ``labels`` as in :meth:`shieldgame.SafetyController.for_arena`:
+        the controller of the product of the arena and the property, where δ
+        bounds ``Pmax=? [G<=H !"bad"]``, the probability of no violation
+        within H steps.
         """
         check_horizon(horizon)
         check_stopping_rule(tolerance, max_sweeps)
         _check_delta(delta)
-        base = getattr(arena, "unwrapped", arena)
+        target = _with_property(arena, ltl, labels)
+        base = getattr(target, "unwrapped", target)
         model = SafetyModel.from_arena(base)
         succ, probs = transition_probabilities(base)
         if not np.array_equal(succ, model.successors):

@@ -121,6 +121,14 @@ class ShieldedEnv(gymnasium.Env):
         sample_model: record into this model instead of a new one.
         render_mode: ``None``, ``"ansi"`` or ``"rgb_array"`` (the game's frames).
         arena_options: options for a named arena (``max_steps``, ...).
+        ltl: a safety property (a formula ``G φ`` over the arena's labels, or a
+            SafetyAutomaton): the view's game is over the product of the arena
+            and the property, whose violations are its collisions
+            (docs/properties.md); None: the arena's hazards.
+        labels: the user's labels for ``ltl`` (override or add to the arena's).
+        learner_sees: with ``ltl``, what the learner's observation encodes:
+            ``"world"`` (the world state, default) or ``"product"`` (the
+            product state, which includes the automaton state).
     """
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
@@ -139,6 +147,9 @@ class ShieldedEnv(gymnasium.Env):
         sample_model: SampleModel | None = None,
         render_mode: str | None = None,
         arena_options: Mapping[str, Any] | None = None,
+        ltl: Any = None,
+        labels: Any = None,
+        learner_sees: str = "world",
     ) -> None:
         from shieldgame.game import raw_env  # loads PettingZoo, only when a view is built
         from shieldgame.game_checks import check_shield_for_game
@@ -159,6 +170,7 @@ class ShieldedEnv(gymnasium.Env):
             arena = arenas.make(arena, phase=phase, **dict(arena_options or {}))
         elif arena_options:
             raise ValueError("arena_options apply to a named arena; configure an arena object when building it")
+        arena, seen_arena, self._seen = _with_property(arena, ltl, labels, learner_sees)
         # The game validates the arena and controller and owns the arena from here on.
         self.game = raw_env(arena, controller=controller, enforce_safety=shield is not None, render_mode=render_mode)
         try:
@@ -167,7 +179,7 @@ class ShieldedEnv(gymnasium.Env):
             self.game.close()  # refused: the arena is free again
             raise
         self.shield = shield
-        self.encoding = Encoding.for_arena(arena, observation, time=time)
+        self.encoding = Encoding.for_arena(seen_arena, observation, time=time)
         n_states, n_actions = self.game.n_states, self.game.n_actions
         if sample_model is None:
             sample_model = SampleModel(n_states, n_actions)
@@ -248,7 +260,7 @@ class ShieldedEnv(gymnasium.Env):
         self._done = False
         game = self.game
         info = {"state": game.state_index, "t": game.t, "action_mask": self._mask(), "shielded": self.shield is not None}
-        return self.encoding.encode(game.state_index, game.t), info
+        return self.encoding.encode(self._seen_state(game.state_index), game.t), info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         """One cycle of the game: ``action`` is the proposal; the shield picks the applied action."""
@@ -286,7 +298,11 @@ class ShieldedEnv(gymnasium.Env):
         info = dict(step)
         info["action_mask"] = self._mask()
         info["shielded"] = shield is not None
-        return self.encoding.encode(next_state, game.t), reward, terminated, truncated, info
+        return self.encoding.encode(self._seen_state(next_state), game.t), reward, terminated, truncated, info
+
+    def _seen_state(self, state: int) -> int:
+        """The state the learner observes: the world state of a product state where it sees the world."""
+        return state if self._seen is None else int(self._seen[state])
 
     def render(self) -> str | np.ndarray | None:
         """The game's frame (the arena with the last proposed and applied actions)."""
@@ -303,6 +319,30 @@ class ShieldedEnv(gymnasium.Env):
         seat = "None (unshielded)" if self.shield is None else type(self.shield).__name__
         return (f"ShieldedEnv(arena={self.arena!r}, shield={seat}, mode={self.mode!r}, "
                 f"observation={self.encoding.kind!r}, time={self.encoding.time_bound is not None})")
+
+
+LEARNER_VIEWS = ("world", "product")
+
+
+def _with_property(arena: Any, ltl: Any, labels: Any, learner_sees: str) -> tuple[Any, Any, np.ndarray | None]:
+    """(the game's arena, the arena the learner's observation encodes, product -> observed state or None).
+
+    With ``ltl`` the game's arena is the product of ``arena`` and the property
+    (:class:`shieldgame.product.ProductArena`); the learner observes the
+    world state (``learner_sees="world"``, the paper's Dyna-Q) or the product
+    state (``"product"``, world and automaton state in one index).
+    """
+    _choice("learner_sees", learner_sees, LEARNER_VIEWS)
+    if ltl is None:
+        if labels is not None:
+            raise ValueError("labels= is read by a safety property; pass ltl= too (for example ltl='G !hazard')")
+        return arena, arena, None
+    from shieldgame.product import ProductArena
+
+    product = ProductArena(arena, ltl, labels)
+    if learner_sees == "product":
+        return product, product, None
+    return product, arena, product.world_of
 
 
 def _decision_of(shield: Any) -> Any:

@@ -1,0 +1,135 @@
+"""A learner over the world's states in a seat of a product arena: it sees, and learns, the world state only.
+
+The shield of a product arena (:class:`shieldgame.product.ProductArena`)
+observes the product state (world state and automaton state); a learner
+such as the paper's Dyna-Q keeps its Q-table and sample model over the
+world's states. :class:`WorldLearner` sits between them: it hands the
+learner the world state of every observation and outcome, and shows the
+shield the learner's values and model lifted to the product, so a predictive
+shield verifies and plans over the product with the learner's own values:
+
+* ``q_table[p] = learner.q_table[world_of[p]]`` (a fresh copy each time it is
+  read: the learner's values change every step);
+* the sample model's ``next_state[p, a]`` is the product successor of
+  (p, a) whose world state is the one the learner recorded for
+  (world_of[p], a), or -1 (unknown) where F has none such; reward and
+  terminal flag are the learner's. It is rebuilt when the learner's model
+  arrays change, and is otherwise the same objects from one read to the next.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from shieldgame.kernel_args import ModelArrays
+
+__all__ = ["WorldLearner"]
+
+
+class WorldLearner:
+    """``learner`` (over the world's states) playing in a seat of ``product`` (see the module docstring).
+
+    Other attributes (``training``, ``config``, ``save``, ...) are the learner's own.
+    """
+
+    def __init__(self, learner: Any, product: Any) -> None:
+        world_of = np.asarray(getattr(product, "world_of", None))
+        if world_of.ndim != 1 or not callable(getattr(product, "successors", None)):
+            raise TypeError(f"product must be a ProductArena, got {type(product).__name__}")
+        for name in ("act", "observe", "reset"):
+            if not callable(getattr(learner, name, None)):
+                raise TypeError(f"learner must be a player with reset, act and observe, got {type(learner).__name__}")
+        n_world = int(world_of.max()) + 1
+        own = getattr(learner, "n_states", n_world)
+        if own != n_world:
+            raise ValueError(f"the learner has {own} states, the product's world {n_world}")
+        object.__setattr__(self, "learner", learner)
+        object.__setattr__(self, "product", product)
+        object.__setattr__(self, "world_of", world_of)
+        object.__setattr__(self, "n_states", int(world_of.shape[0]))
+        object.__setattr__(self, "n_actions", int(product.n_actions))
+        object.__setattr__(self, "_lifted", None)
+
+    # -- the player protocol ------------------------------------------------
+    def reset(self, *, seed: int | None = None) -> None:
+        self.learner.reset(seed=seed)
+
+    def act(self, observation: Mapping[str, Any] | int) -> int:
+        """The learner's action for the world state of the observation."""
+        if isinstance(observation, Mapping):
+            seen = dict(observation)
+            seen["observation"] = self._world(seen["observation"])
+            return self.learner.act(seen)
+        return self.learner.act(self._world(observation))
+
+    def observe(self, outcome: Any) -> None:
+        """The learner learns the outcome with world states in place of the product's."""
+        self.learner.observe(dataclasses.replace(
+            outcome, state=self._world(outcome.state), next_state=self._world(outcome.next_state)))
+
+    # -- values and model, lifted to the product ---------------------------
+    @property
+    def q_table(self) -> np.ndarray | None:
+        """The learner's Q-table lifted to the product's states (a fresh copy), or None when it keeps none."""
+        q = getattr(self.learner, "q_table", None)
+        if not isinstance(q, np.ndarray):
+            return None
+        return np.ascontiguousarray(q[self.world_of])
+
+    def q_values(self, states: int | np.ndarray) -> np.ndarray:
+        """The learner's Q(world state of s, .)."""
+        if np.ndim(states) == 0:
+            return self.learner.q_values(self._world(states))
+        return self.learner.q_values(self.world_of[np.asarray(states, dtype=np.int64)])
+
+    @property
+    def model(self) -> ModelArrays:
+        """The learner's sample model lifted to the product (rebuilt when the learner's arrays change)."""
+        inner = self.learner.model
+        arrays = tuple(np.asarray(getattr(inner, name)) for name in ModelArrays._fields)
+        cached = self._lifted
+        if cached is not None and all(np.array_equal(a, b) for a, b in zip(arrays, cached[0])):
+            return cached[1]
+        lifted = self._lift(*arrays)
+        object.__setattr__(self, "_lifted", (tuple(a.copy() for a in arrays), lifted))
+        return lifted
+
+    def _lift(self, next_state: np.ndarray, reward: np.ndarray, terminal: np.ndarray) -> ModelArrays:
+        succ = self.product.layers[-1].successors  # (N, A, B) product successors
+        world_next = np.where(succ >= 0, self.world_of[np.maximum(succ, 0)], -2)
+        recorded = next_state[self.world_of]  # (N, A): the world state the learner recorded, -1 unknown
+        match = (world_next == recorded[:, :, None]) & (recorded[:, :, None] >= 0)
+        first = np.argmax(match, axis=2)
+        lifted = np.where(match.any(axis=2), np.take_along_axis(succ, first[:, :, None], axis=2)[:, :, 0], -1)
+        return ModelArrays(np.ascontiguousarray(lifted, dtype=np.int64),
+                           np.ascontiguousarray(reward[self.world_of], dtype=np.float64),
+                           np.ascontiguousarray(terminal[self.world_of], dtype=bool))
+
+    def _world(self, state: Any) -> int:
+        s = int(state.item() if isinstance(state, np.ndarray) else state)
+        if not 0 <= s < self.n_states:
+            raise ValueError(f"state {state!r} is not a product state in 0..{self.n_states - 1}")
+        return int(self.world_of[s])
+
+    # -- everything else is the learner's -------------------------------------
+    def __getattr__(self, name: str) -> Any:
+        learner = self.__dict__.get("learner")
+        if learner is None or name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(learner, name)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        setattr(self.learner, name, value)
+
+    def __getstate__(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+
+    def __repr__(self) -> str:
+        return f"WorldLearner({self.learner!r}, product states={self.n_states})"
