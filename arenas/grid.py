@@ -219,6 +219,11 @@ class GridArena(gymnasium.Env):
         return self.layout.mask_of(WALL)
 
     @property
+    def safety_property(self) -> str | None:
+        """The map's ``@property`` formula (text; applied only where passed as ``ltl=``), or None."""
+        return self.layout.safety_property
+
+    @property
     def gate_open(self) -> Mapping[int, int]:
         """{gate cell: first open time step}."""
         return dict(self.layout.gate_open)

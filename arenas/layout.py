@@ -103,6 +103,7 @@ class GridLayout:
     at which it is open; it is empty when the map has no ``D``. ``labels``
     maps a symbol to the label names its cells carry (a map's ``@labels``
     directive): a legend symbol keeps its meaning, any other is a free cell.
+    ``safety_property`` is the ``@property`` directive's formula, as text.
     """
 
     rows: int
@@ -111,9 +112,14 @@ class GridLayout:
     gate_open: Mapping[int, int] = field(default_factory=dict)
     name: str = "grid"
     labels: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    safety_property: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "labels", check_label_symbols(self.labels))
+        if self.safety_property is not None and (not isinstance(self.safety_property, str)
+                                                 or not self.safety_property.strip()):
+            raise ValueError(f"map {self.name!r}: the safety property must be a formula 'G ...', "
+                             f"got {self.safety_property!r}")
         self._check_symbols()
         object.__setattr__(self, "gate_open", self._checked_gate_open())
         if self.gate_open:  # every table of the world has a layer per time step up to the last opening
@@ -218,7 +224,8 @@ class GridLayout:
         """A copy with a new gate schedule (``None`` keeps the current one)."""
         if gate_open is None:
             return self
-        return GridLayout(self.rows, self.cols, self.symbols, expand_gate_open(self, gate_open), self.name, self.labels)
+        return GridLayout(self.rows, self.cols, self.symbols, expand_gate_open(self, gate_open), self.name, self.labels,
+                          self.safety_property)
 
     def to_text(self) -> str:
         """The map in the file format (round-trips through :func:`shieldgame.arenas.map_format.parse_map`)."""
@@ -228,6 +235,8 @@ class GridLayout:
             lines.append(f"@gate_open: {pairs}")
         if self.labels:
             lines.append("@labels: " + ", ".join(f"{sym}={'+'.join(names)}" for sym, names in self.labels.items()))
+        if self.safety_property:
+            lines.append(f"@property: {self.safety_property}")
         return "\n".join([*lines, *self.symbols]) + "\n"
 
 

@@ -28,6 +28,11 @@ inside it. The directives:
   carry none. Every map also labels its ``S`` cells ``start``, ``G`` cells
   ``goal``, ``D`` cells ``gate``, and its hazards ``hazard``; safety
   properties over these labels are docs/properties.md.
+* ``property``: the safety property the map is meant to be played with, a
+  formula ``G φ`` over its labels (``@property: G (door -> O key)``). It is
+  kept as text (``GridArena.safety_property``) and applies only where it is
+  passed on (``ltl=arena.safety_property``): without ``ltl=`` a map's meaning
+  of safe is still its hazards.
 
 :func:`parse_map` reads a map into a :class:`~shieldgame.arenas.layout.GridLayout`.
 A directive is one entry of :data:`DIRECTIVES`: its name and the function
@@ -83,6 +88,7 @@ def _parse_labels(value: str) -> dict[str, tuple[str, ...]]:
 DIRECTIVES: dict[str, Callable[[str], Any]] = {
     "gate_open": _parse_gate_open,
     "labels": _parse_labels,
+    "property": str.strip,
 }
 
 
@@ -99,7 +105,7 @@ def parse_map(text: str, *, name: str = "grid", gate_open: GateOpen | None = Non
     flat = "".join(rows)
     schedule_src = gate_open if gate_open is not None else _directive(directives, "gate_open")
     schedule = {} if schedule_src is None else expand_gate_open(flat, schedule_src)
-    return GridLayout(len(rows), width, tuple(rows), schedule, name, labels)
+    return GridLayout(len(rows), width, tuple(rows), schedule, name, labels, _directive(directives, "property"))
 
 
 def _directive(directives: dict[str, str], key: str) -> Any:

@@ -58,6 +58,8 @@ class Layer:
         bad: bool (N,): the states that are violations.
         world_of: int64 (N,): the world state of each layer state.
         start_of: int64 (S,): the layer state a run that starts in world state s starts in (at t = 0).
+        final: bool (N,): where the run has ended (the world's goals): every enabled action keeps
+            such a state as it is, and no component moves there.
     """
 
     successors: np.ndarray
@@ -66,9 +68,10 @@ class Layer:
     bad: np.ndarray
     world_of: np.ndarray
     start_of: np.ndarray
+    final: np.ndarray
 
     def __post_init__(self) -> None:
-        for array in (self.successors, self.probabilities, self.bad, self.world_of, self.start_of):
+        for array in (self.successors, self.probabilities, self.bad, self.world_of, self.start_of, self.final):
             if array is not None:
                 array.setflags(write=False)
 
@@ -87,7 +90,8 @@ class Component:
     A subclass gives :meth:`extend` (the tables over a whole layer, through
     :func:`extend`) and :meth:`advance` (the value after one real step), which
     must agree: the value :meth:`advance` returns is one of the next values
-    :meth:`extend` lists for that step.
+    :meth:`extend` lists for that step. (:func:`extend` itself keeps every
+    value where the run has ended; no step is taken from there.)
     """
 
     #: what the component is, for frames and errors
@@ -132,12 +136,18 @@ def extend(layer: Layer, n_values: int, next_values: np.ndarray, start_values: n
         raise ValueError(f"next_values must be (N, V, A, B[, K]) = ({N}, {V}, {A}, {B}, K) values in -1..{V - 1}, "
                          f"got shape {nxt.shape}")
     K = nxt.shape[4]
+    if layer.final.any():  # the run has ended there: no component moves
+        nxt = nxt.copy()
+        nxt[layer.final] = -1
+        nxt[layer.final, :, :, 0, 0] = np.arange(V)[None, :, None]
     check_fits(f"the product's successor table ({N * V:,} states x {A} actions x {B * K} successors)", N * V * A * B * K * 8)
     succ = layer.successors[:, None, :, :, None]  # (N, 1, A, B, 1)
     table = np.where((succ >= 0) & (nxt >= 0), succ * V + nxt, -1).reshape(N * V, A, B * K)
     probabilities = None
     if layer.probabilities is not None and (K == 1 or next_probabilities is not None):
-        nature = np.ones(nxt.shape) if next_probabilities is None else np.asarray(next_probabilities, dtype=np.float64)
+        nature = np.ones(nxt.shape) if next_probabilities is None else np.array(next_probabilities, dtype=np.float64)
+        nature[layer.final] = 0.0
+        nature[layer.final, :, :, 0, 0] = 1.0
         probs = layer.probabilities[:, None, :, :, None] * nature
         probabilities = np.where(table.reshape(nxt.shape) >= 0, probs, 0.0).reshape(N * V, A, B * K)
     if labelling is None:
@@ -151,7 +161,7 @@ def extend(layer: Layer, n_values: int, next_values: np.ndarray, start_values: n
     return Layer(
         successors=table, probabilities=probabilities, labelling=labelling,
         bad=(layer.bad[:, None] | more_bad).reshape(N * V), world_of=np.repeat(layer.world_of, V),
-        start_of=layer.start_of * V + starts[layer.start_of],
+        start_of=layer.start_of * V + starts[layer.start_of], final=np.repeat(layer.final, V),
     )
 
 

@@ -75,8 +75,19 @@ def base_layer(world: Any, labelling: Labelling) -> Layer:
     except TypeError:  # set-valued without probabilities
         probabilities = None
     n = successors.shape[0]
-    return Layer(successors.copy(), probabilities, labelling, np.zeros(n, dtype=bool), np.arange(n, dtype=np.int64),
-                 np.arange(n, dtype=np.int64))
+    successors = successors.copy()
+    goal = getattr(base, "goal_mask", None)
+    final = np.zeros(n, dtype=bool) if goal is None else np.array(goal, dtype=bool).reshape(n)
+    if final.any():  # the episode ends at a goal: every enabled action stays there, nothing more is read
+        enabled = (successors[final] >= 0).any(axis=2)
+        successors[final] = -1
+        successors[final, :, 0] = np.where(enabled, np.flatnonzero(final)[:, None], -1)
+        if probabilities is not None:
+            probabilities = probabilities.copy()
+            probabilities[final] = 0.0
+            probabilities[final, :, 0] = enabled.astype(np.float64)
+    return Layer(successors, probabilities, labelling, np.zeros(n, dtype=bool), np.arange(n, dtype=np.int64),
+                 np.arange(n, dtype=np.int64), final)
 
 
 class Product:
@@ -309,7 +320,7 @@ class ProductArena(Product, gymnasium.Env):
         reward = float(reward)
         if violation and not world_collision:
             reward += self.violation_reward
-        terminated = bool(terminated) or (violation and self.end_on_violation)
+        terminated = bool(terminated) or (violation and self.end_on_violation) or bool(self.layers[-1].final[n2])
         self._state, self._values = n2, tuple(values)
         self._done = terminated or bool(truncated)
         return n2, reward, terminated, bool(truncated), self._info(info, violation)

@@ -8,7 +8,8 @@ action per (state, input) of the world; the monitor's update reads the
 current ``s``, ``k`` and ``h`` (PRISM updates read the old values), so it
 steps the automaton one step behind the world: ``m' = δ(m, L(s, k) | h)``.
 A state is ``"bad"`` when ``δ(m, L(s, k) | h)`` is rejecting, and a state
-with no enabled input leads to a bad sink. The labels and δ come from the
+with no enabled input leads to a bad sink; from a goal (where the episode
+ends) the world moves to a safe sink. The labels and δ come from the
 map text or the transition system and the automaton's table, not from the
 product code. A product state (s, k, q) of the library corresponds to every
 Storm state (s, k, m, h) with ``q = δ(m, L(s, k) | h)``:
@@ -130,7 +131,7 @@ def library_state(product: Product, world: World, automaton, key: tuple[int, int
 def check_domains(world_arena, world: World, automaton, tmp_path) -> None:
     controller = SafetyController.for_arena(world_arena, ltl=automaton)
     product = Product(world_arena, automaton)
-    text, _ = prism_program(world, automaton)
+    text, _ = prism_program(world, automaton, goals=world.goals)
     values = storm_values(text, 'Pmax=? [ G !"bad" ]', tmp_path)
     compared = 0
     for key, value in values.items():
@@ -174,7 +175,7 @@ def lake_world(arena, a_states: np.ndarray) -> tuple[World, list]:
                     P[s][a][int(x)] = P[s][a].get(int(x), 0.0) + float(p)
     labels = [[frozenset(({"hazard"} if holes[s] else set()) | ({"a"} if a_states[s] else set())) for s in range(S)]]
     pairs = [[frozenset() for _ in range(A)] for _ in range(S)]
-    return World(S, A, 0, F, labels, pairs), P
+    return World(S, A, 0, F, labels, pairs, frozenset(np.flatnonzero(arena.goal_mask).tolist())), P
 
 
 @settings(max_examples=8, **STORM_SETTINGS)
@@ -192,7 +193,7 @@ def test_delta_values_on_a_product_match_storm(size, seed, horizon, formula, dat
     product = Product(arena, formula, labels)
     controller = ProbabilisticController.for_arena(arena, horizon=horizon, ltl=formula, labels=labels)
     world, probabilities = lake_world(arena, a_states)
-    goals = frozenset(np.flatnonzero(arena.goal_mask).tolist())
+    goals = world.goals
     text, bad = prism_program(world, product.automaton, probabilities, goals)
     values = storm_values(text, f'Pmin=? [ F<={horizon} "bad" ]', tmp_path)
     best = controller.action_values().max(axis=1)

@@ -7,7 +7,8 @@ the greatest fixed point of "some enabled action keeps every successor in"
 over it. A step to s' by (s, a), arriving at time t', moves q to
 ``table[q][letter]``, the letter being the automaton's bitmask of the labels
 of s' at t' and of the pair (s, a); a run starting in s starts in
-``table[initial][letter of s at 0]``.
+``table[initial][letter of s at 0]``. At a goal the episode has ended: every
+enabled action keeps (s, c, q) as it is.
 
 * :func:`labelled_grids` draws grid maps (:func:`tests.helpers.strategies.grid_maps`)
   with label letters ``a`` (label ``a``), ``b`` (``b``) and ``c`` (both) on
@@ -87,6 +88,7 @@ class World:
     F: list[list[frozenset[int]]]  # F[s][a]
     state_labels: list[list[frozenset[str]]]  # state_labels[t][s], t = 0..T
     pair_labels: list[list[frozenset[str]]]  # pair_labels[s][a]
+    goals: frozenset[int] = frozenset()  # the run ends here: nothing moves any more
 
     def labels(self, s: int, t: int) -> frozenset[str]:
         return self.state_labels[min(t, self.horizon)][s]
@@ -110,7 +112,7 @@ def grid_world(labelled: LabelledGrid) -> World:
         rows.append(row)
     F = [[frozenset(int(x) for x in succ[s, a] if x >= 0) for a in range(5)] for s in range(grid.n_states)]
     pairs = [[frozenset() for _ in range(5)] for _ in range(grid.n_states)]
-    return World(grid.n_states, 5, grid.horizon, F, rows, pairs)
+    return World(grid.n_states, 5, grid.horizon, F, rows, pairs, frozenset(grid.cells("G")))
 
 
 def system_world(system: TransitionSystem, a_states: np.ndarray) -> World:
@@ -160,6 +162,8 @@ def product_oracle(world: World, automaton: SafetyAutomaton) -> tuple[dict, dict
 
     def successors(x: tuple[int, int, int], a: int) -> set[tuple[int, int, int]]:
         s, c, q = x
+        if s in world.goals:  # the episode has ended: every enabled action stays
+            return {x} if world.F[s][a] else set()
         c2 = min(c + 1, T)
         return {(s2, c2, table[q][letter(automaton, world.labels(s2, c2) | world.pair_labels[s][a])])
                 for s2 in world.F[s][a]}

@@ -90,13 +90,15 @@ def test_g_not_hazard_is_todays_controller(grid) -> None:
     controller = SafetyController.for_arena(world, ltl="G !hazard")
     product = Product(world, "G !hazard")
     ok = 0 if not product.automaton.rejecting[0] else 1
+    goal = world.goal_mask
     for t in range(grid.horizon + 2):
         c = min(t, grid.horizon)
         for s in np.flatnonzero(~world.hazards(t)):
             values = (c, ok) if len(product.components) == 2 else (ok,)
             p = product.product_state(int(s), values)
             assert today.in_domain(int(s), t) == controller.in_domain(p, 0), (s, t)
-            np.testing.assert_array_equal(today.allowed(int(s), t), controller.allowed(p, 0))
+            if not goal[s]:  # at a goal the product's episode has ended: every action stays there
+                np.testing.assert_array_equal(today.allowed(int(s), t), controller.allowed(p, 0))
 
 
 @pytest.mark.parametrize("name", [n for n in arenas.names() if n.startswith(("paper", "ai-safety"))])
@@ -106,7 +108,7 @@ def test_g_not_hazard_is_todays_controller_on_the_shipped_arenas(name: str, phas
     today = SafetyController.for_arena(world)
     product = Product(world, "G !hazard")
     controller = SafetyController.for_arena(world, ltl="G !hazard")
-    for s in np.flatnonzero(~world.hazards(0)):
+    for s in np.flatnonzero(~world.hazards(0) & ~world.goal_mask):
         p = product.start_state(int(s))
         assert today.in_domain(int(s), 0) == controller.in_domain(p, 0)
         np.testing.assert_array_equal(today.allowed(int(s), 0), controller.allowed(p, 0))
@@ -138,6 +140,8 @@ def test_the_product_arena_steps_as_the_automaton_reads_the_labels(labelled: Lab
         assert state in successors[before, a]  # the step is one F of the product allows
         (s2,) = world.F[s][a]
         q2 = int(table[q, letter(automaton, world.labels(s2, t))])
+        if s2 in world.goals:
+            assert terminated  # the run ends at a goal
         assert (arena.world_state(state), arena.values(state)[-1]) == (s2, q2)
         violated = bool(automaton.rejecting[q2]) and not bool(automaton.rejecting[q])
         assert info["collision"] == violated
