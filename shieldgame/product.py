@@ -117,6 +117,10 @@ class Product:
             raise ValueError("world is a product already; give all its components to one product")
         labelling = labelling_of(base, labels)
         automaton = None if ltl is None else safety_automaton(ltl, labelling)
+        missing = [] if automaton is None else [atom for atom in automaton.atoms if atom not in labelling.names]
+        if missing:
+            raise ValueError(f"the safety property {automaton.formula or automaton!r} reads {missing!r}, which this "
+                             f"world does not label (its labels: {', '.join(labelling.names)})")
         components = list(components)
         for component in components:
             if not isinstance(component, Component):
