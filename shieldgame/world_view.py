@@ -8,13 +8,14 @@ learner the world state of every observation and outcome, and shows the
 shield the learner's values and model lifted to the product, so a predictive
 shield verifies and plans over the product with the learner's own values:
 
-* ``q_table[p] = learner.q_table[world_of[p]]`` (a fresh copy each time it is
-  read: the learner's values change every step);
+* ``q_table[p] = learner.q_table[world_of[p]]`` (one array, refilled each
+  time it is read: the learner's values change every step);
 * the sample model's ``next_state[p, a]`` is the product successor of
   (p, a) whose world state is the one the learner recorded for
   (world_of[p], a), or -1 (unknown) where F has none such; reward and
-  terminal flag are the learner's. It is rebuilt when the learner's model
-  arrays change, and is otherwise the same objects from one read to the next.
+  terminal flag are the learner's. The lifted arrays are refilled when the
+  learner's model arrays change, and stay the same objects from one read to
+  the next.
 """
 
 from __future__ import annotations
@@ -23,9 +24,35 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
+import numba
 import numpy as np
 
 from shieldgame.kernel_args import ModelArrays
+
+_INT64, _FLOAT64, _BOOL = np.dtype(np.int64), np.dtype(np.float64), np.dtype(np.bool_)
+
+
+@numba.njit(cache=True)
+def _lift_rows(values: np.ndarray, world_of: np.ndarray, out: np.ndarray) -> None:
+    """``out[p] = values[world_of[p]]`` (the caller checked the shapes)."""
+    for p in range(out.shape[0]):
+        s = world_of[p]
+        for a in range(out.shape[1]):
+            out[p, a] = values[s, a]
+
+
+@numba.njit(cache=True)
+def _model_differs(next_state: np.ndarray, reward: np.ndarray, terminal: np.ndarray, seen_next: np.ndarray,
+                   seen_reward: np.ndarray, seen_terminal: np.ndarray) -> bool:
+    """Whether the model arrays differ from the copies seen last (a NaN reward equals a NaN)."""
+    for s in range(next_state.shape[0]):
+        for a in range(next_state.shape[1]):
+            if next_state[s, a] != seen_next[s, a] or terminal[s, a] != seen_terminal[s, a]:
+                return True
+            r, seen = reward[s, a], seen_reward[s, a]
+            if r != seen and not (np.isnan(r) and np.isnan(seen)):
+                return True
+    return False
 
 __all__ = ["WorldLearner"]
 
@@ -52,6 +79,7 @@ class WorldLearner:
         object.__setattr__(self, "world_of", world_of)
         object.__setattr__(self, "n_states", int(world_of.shape[0]))
         object.__setattr__(self, "n_actions", int(product.n_actions))
+        object.__setattr__(self, "_top", n_world - 1)
         object.__setattr__(self, "_lifted", None)
 
     # -- the player protocol ------------------------------------------------
@@ -74,11 +102,24 @@ class WorldLearner:
     # -- values and model, lifted to the product ---------------------------
     @property
     def q_table(self) -> np.ndarray | None:
-        """The learner's Q-table lifted to the product's states (a fresh copy), or None when it keeps none."""
+        """The learner's Q-table lifted to the product's states, or None when it keeps none.
+
+        One array, refilled from the learner's table at every read (the
+        learner's values change every step), so a shield that recognises the
+        table by identity keeps recognising it.
+        """
         q = getattr(self.learner, "q_table", None)
-        if not isinstance(q, np.ndarray):
+        if not isinstance(q, np.ndarray) or q.ndim != 2 or q.shape[0] <= self._top:
             return None
-        return np.ascontiguousarray(q[self.world_of])
+        buffer = self.__dict__.get("_q_buffer")
+        if buffer is None or buffer.shape != (self.n_states, q.shape[1]) or buffer.dtype != q.dtype:
+            buffer = np.empty((self.n_states, q.shape[1]), dtype=q.dtype)
+            object.__setattr__(self, "_q_buffer", buffer)
+        if q.dtype == np.float64:
+            _lift_rows(q, self.world_of, buffer)
+        else:
+            np.take(q, self.world_of, axis=0, out=buffer)
+        return buffer
 
     def q_values(self, states: int | np.ndarray) -> np.ndarray:
         """The learner's Q(world state of s, .)."""
@@ -88,15 +129,27 @@ class WorldLearner:
 
     @property
     def model(self) -> ModelArrays:
-        """The learner's sample model lifted to the product (rebuilt when the learner's arrays change)."""
+        """The learner's sample model lifted to the product: the same arrays, refilled when the learner's change."""
         inner = self.learner.model
-        arrays = tuple(np.asarray(getattr(inner, name)) for name in ModelArrays._fields)
+        nxt, reward, terminal = inner.next_state, inner.reward, inner.terminal
         cached = self._lifted
-        if cached is not None and all(np.array_equal(a, b) for a, b in zip(arrays, cached[0])):
-            return cached[1]
-        lifted = self._lift(*arrays)
-        object.__setattr__(self, "_lifted", (tuple(a.copy() for a in arrays), lifted))
-        return lifted
+        if cached is not None:  # the common case, at every decision: one compiled comparison
+            seen, lifted = cached
+            if (type(nxt) is np.ndarray and type(reward) is np.ndarray and type(terminal) is np.ndarray
+                    and nxt.dtype == _INT64 and reward.dtype == _FLOAT64 and terminal.dtype == _BOOL
+                    and nxt.shape == seen[0].shape and reward.shape == seen[1].shape and terminal.shape == seen[2].shape
+                    and not _model_differs(nxt, reward, terminal, *seen)):
+                return lifted
+        else:
+            lifted = None
+        arrays = (np.asarray(nxt), np.asarray(reward), np.asarray(terminal))
+        fresh = self._lift(*arrays)
+        if lifted is not None and all(a.shape == b.shape and a.dtype == b.dtype for a, b in zip(fresh, lifted)):
+            for old, new in zip(lifted, fresh):
+                old[...] = new  # in place: the lifted arrays stay the same objects
+            fresh = lifted
+        object.__setattr__(self, "_lifted", (tuple(a.copy() for a in arrays), fresh))
+        return fresh
 
     def _lift(self, next_state: np.ndarray, reward: np.ndarray, terminal: np.ndarray) -> ModelArrays:
         succ = self.product.layers[-1].successors  # (N, A, B) product successors
