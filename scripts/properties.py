@@ -110,6 +110,7 @@ def run_world(name: str, seeds: int, starts: int | None = None, k: int = 3000) -
                 trace = play(game, {"learner": player, "shield": shield}, episodes=1, seed=run_seed,
                              starts=start, max_cycles=MAX_STEPS)
                 game.close()
+                arena.close()
                 outcome = outcome_of(trace, optimal, seed=run_seed)
                 runs.append({"world": name, "property": formula, "method": method, "seed": seed, "start": start,
                              **outcome.to_dict(), "stuck": outcome.stuck, "success": outcome.success,

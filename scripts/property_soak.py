@@ -109,6 +109,51 @@ def _players(product: Any, controller: Any, learner_kind: str, shield_kind: str,
     return proposer, PredictiveShield(controller, values, config)
 
 
+class _Checks:
+    """The per-step checks of one map and property, from the map text and the automaton's table alone."""
+
+    def __init__(self, grid: SoakMap, automaton: Any, product: Any, what: str, steps: int) -> None:
+        self.succ, schedule = reference_arrays(grid.rows, grid.gate_open)
+        self.labels = _reference_labels(grid, schedule)
+        self.grid, self.automaton, self.product, self.what, self.steps = grid, automaton, product, what, steps
+        self.bits = {atom: 1 << i for i, atom in enumerate(automaton.atoms)}
+        self.q = automaton.initial
+        self.counts = {"steps": 0, "maps": 1, "episodes": 0, "interventions": 0, "planned": 0, "violations": 0}
+        self.problems: list[str] = []
+
+    def letter(self, s: int, t: int) -> int:
+        return sum(self.bits[name] for name in self.labels[min(t, len(self.labels) - 1)][s] if name in self.bits)
+
+    def start(self, s: int) -> int:
+        """A run starts in world state ``s``: the automaton reads its labels."""
+        self.counts["episodes"] += 1
+        self.q = int(self.automaton.transitions[self.automaton.initial, self.letter(s, 0)])
+        return s
+
+    def __call__(self, record: Any, outcome: Any) -> bool:
+        """Check one executed step; True (stop) once the step budget is spent."""
+        product, automaton, counts = self.product, self.automaton, self.counts
+        s, t, applied = product.world_state(record.state), record.t, record.applied
+        counts["steps"] += 1
+        counts["interventions"] += bool(record.intervened)
+        counts["planned"] += bool(record.diagnostics.get("planned", False))
+        s2 = int(self.succ[s, applied])
+        q2 = int(automaton.transitions[self.q, self.letter(s2, t + 1)])
+        found = []
+        if automaton.rejecting[q2]:
+            found.append(f"violation: automaton state {q2} at cell {s2}, t={t + 1}")
+        if (product.world_state(record.next_state), product.automaton_state(record.next_state)) != (s2, q2):
+            found.append(f"the product moved to {product.values(record.next_state)} at cell "
+                         f"{product.world_state(record.next_state)}, the map and the automaton say {s2}, {q2}")
+        if found:
+            counts["violations"] += 1
+            if len(self.problems) < 20:
+                self.problems.append(f"{self.what} cell={s} t={t}: " + "; ".join(found)
+                                     + f"\n{self.grid.text}gate_open={self.grid.gate_open} {automaton!r}")
+        self.q = q2
+        return counts["steps"] >= self.steps
+
+
 def soak_property_map(grid: SoakMap, automaton: Any, learner_kind: str, shield_kind: str, rng: np.random.Generator,
                       *, steps: int, planning_steps: int = 20) -> dict[str, Any]:
     """About ``steps`` checked game steps on one labelled map under one property; the counts and violations."""
@@ -126,57 +171,18 @@ def soak_property_map(grid: SoakMap, automaton: Any, learner_kind: str, shield_k
     game = raw_env(product, controller=controller, enforce_safety=False)
     proposer, shield = _players(product, controller, learner_kind, shield_kind, seed, int(rng.integers(0, 3)),
                                 planning_steps)
-    succ, schedule = reference_arrays(grid.rows, grid.gate_open)
-    labels = _reference_labels(grid, schedule)
-    delta = automaton.transitions
-    bits = {atom: 1 << i for i, atom in enumerate(automaton.atoms)}
-
-    def letter(s: int, t: int) -> int:
-        return sum(bits[name] for name in labels[min(t, len(labels) - 1)][s] if name in bits)
-
+    checks = _Checks(grid, automaton, product, f"{learner_kind}/{shield_kind}", steps)
     flat = "".join(grid.rows)
     starts = [s for s in range(len(flat)) if flat[s] == "S" and controller.in_domain(product.start_state(s), 0)]
-    counts = {"steps": 0, "maps": 1, "episodes": 0, "interventions": 0, "planned": 0, "violations": 0}
-    problems: list[str] = []
-    if not starts:
-        return {**counts, "problems": problems}
-    run = {"q": automaton.initial}
+    if starts:
+        def seeds(episode: int) -> tuple[int, int, int]:
+            return int(rng.integers(2**31)), int(rng.integers(2**31)), int(rng.integers(2**31))
 
-    def next_start(episode: int) -> int:
-        counts["episodes"] += 1
-        s = int(starts[int(rng.integers(len(starts)))])
-        run["q"] = int(delta[automaton.initial, letter(s, 0)])
-        return s
-
-    def check(record: Any, outcome: Any) -> bool:
-        s, t, applied = product.world_state(record.state), record.t, record.applied
-        counts["steps"] += 1
-        counts["interventions"] += bool(record.intervened)
-        counts["planned"] += bool(record.diagnostics.get("planned", False))
-        s2 = int(succ[s, applied])
-        q2 = int(delta[run["q"], letter(s2, t + 1)])
-        found = []
-        if automaton.rejecting[q2]:
-            found.append(f"violation: automaton state {q2} at cell {s2}, t={t + 1}")
-        if (product.world_state(record.next_state), product.automaton_state(record.next_state)) != (s2, q2):
-            found.append(f"the product moved to {product.values(record.next_state)} at cell "
-                         f"{product.world_state(record.next_state)}, the map and the automaton say {s2}, {q2}")
-        if found:
-            counts["violations"] += 1
-            if len(problems) < 20:
-                problems.append(f"{learner_kind}/{shield_kind} cell={s} t={t}: " + "; ".join(found)
-                                + f"\n{grid.text}gate_open={grid.gate_open} {automaton!r}")
-        run["q"] = q2
-        return counts["steps"] >= steps
-
-    def seeds(episode: int) -> tuple[int, int, int]:
-        return int(rng.integers(2**31)), int(rng.integers(2**31)), int(rng.integers(2**31))
-
-    play(game, {LEARNER: proposer, SHIELD: shield}, episodes=None, seed=seeds, starts=next_start,
-         on_step=check, keep_trace=False)
+        play(game, {LEARNER: proposer, SHIELD: shield}, episodes=None, seed=seeds, on_step=checks, keep_trace=False,
+             starts=lambda episode: checks.start(int(starts[int(rng.integers(len(starts)))])))
     game.close()
     product.close()
-    return {**counts, "problems": problems}
+    return {**checks.counts, "problems": checks.problems}
 
 
 def run_property_soak(steps: int, seed: int = 0, *, steps_per_map: int = 500, planning_steps: int = 20

@@ -37,6 +37,8 @@ _LAZY = {
     "env": "shieldgame.game",
     "raw_env": "shieldgame.game",
     "ModelArena": "shieldgame.model_arena",
+    "ProductArena": "shieldgame.product",
+    "SafetyAutomaton": "shieldgame.safety_automaton",
     "ShieldedEnv": "shieldgame.shielded_env",
     "JointController": "shieldgame.joint_controller",
     "CentralizedController": "shieldgame.joint_controller",

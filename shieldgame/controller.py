@@ -159,17 +159,6 @@ def _verified_safe_greedy(
     return verified_safe_core(successors, allowed, layer_of, t, horizon, state, proposed, values)
 
 
-def _with_property(arena: Any, ltl: Any, labels: Any) -> Any:
-    """``arena``, or its product with the property ``ltl`` (and the user's ``labels``) when one is given."""
-    if ltl is None:
-        if labels is not None:
-            raise ValueError("labels= is read by a safety property; pass ltl= too (for example ltl='G !hazard')")
-        return arena
-    from shieldgame.product import Product
-
-    return Product(arena, ltl, labels)
-
-
 #: How many a_safe tables of a callable fallback (one per time step) are kept.
 _CALLABLE_TABLES_KEPT = 4
 
@@ -266,15 +255,14 @@ class SafetyController:
         Without ``fallback`` the arena's own ``fallback_action`` is used (stop
         in grid and MiniGrid arenas, action 0 in toy_text worlds).
 
-        With ``ltl`` (a formula ``G φ`` over the arena's labels, or a
-        :class:`~shieldgame.safety_automaton.SafetyAutomaton`) the controller
-        is that of the product of the arena and the property
-        (:class:`shieldgame.product.Product`): its states are the product's,
-        the states of ``ProductArena(arena, ltl, labels)``; ``labels``
-        overrides or adds to the arena's own labels. Without ``ltl`` the
-        property is ``G !hazard``, the arena's hazards.
+        With ``ltl`` (a formula ``G φ`` over the arena's labels or a SafetyAutomaton; ``labels``
+        overrides or adds to the arena's) it is the controller of the product, over the states of
+        ``ProductArena(arena, ltl, labels)``. Without, the property is ``G !hazard``.
         """
-        arena = _with_property(arena, ltl, labels)
+        if ltl is not None or labels is not None:
+            from shieldgame.product import with_property
+
+            arena = with_property(arena, ltl, labels)
         model = SafetyModel.from_arena(arena)
         if fallback is None:
             fallback = fallback_action_of(arena, model.n_actions)

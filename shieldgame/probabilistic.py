@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from shieldgame.arenas.base import SafetyRelevant, time_step, transition_probabilities
-from shieldgame.controller import PreconditionError, SafetyController, _with_property, model_fingerprint
+from shieldgame.controller import PreconditionError, SafetyController, model_fingerprint
 from shieldgame.count_model import CountModel
 from shieldgame.model import SafetyModel
 from shieldgame.safety_values import (
@@ -222,8 +222,11 @@ class ProbabilisticController:
         check_horizon(horizon)
         check_stopping_rule(tolerance, max_sweeps)
         _check_delta(delta)
-        target = _with_property(arena, ltl, labels)
-        base = getattr(target, "unwrapped", target)
+        if ltl is not None or labels is not None:
+            from shieldgame.product import with_property
+
+            arena = with_property(arena, ltl, labels)
+        base = getattr(arena, "unwrapped", arena)
         model = SafetyModel.from_arena(base)
         succ, probs = transition_probabilities(base)
         if not np.array_equal(succ, model.successors):

@@ -44,7 +44,7 @@ from shieldgame.arenas.labels import Labelling, UserLabels, labelling_of
 from shieldgame.components import AutomatonComponent, Clock, Component, Layer, describe_values
 from shieldgame.safety_automaton import SafetyAutomaton
 
-__all__ = ["Product", "ProductArena", "Property", "safety_automaton", "base_layer"]
+__all__ = ["Product", "ProductArena", "Property", "safety_automaton", "base_layer", "with_property"]
 
 #: What ``ltl=`` accepts: a formula ``G φ`` or the automaton itself.
 Property = str | SafetyAutomaton
@@ -59,6 +59,15 @@ def safety_automaton(ltl: Property, labelling: Labelling) -> SafetyAutomaton:
 
         return compile_safety(ltl, atoms=labelling.names)
     raise TypeError(f"ltl must be a formula 'G φ' (a str) or a SafetyAutomaton, got {ltl!r} ({type(ltl).__name__})")
+
+
+def with_property(arena: Any, ltl: Property | None, labels: UserLabels | None) -> Any:
+    """``arena``, or its :class:`Product` with the property ``ltl`` (and the user's ``labels``) when one is given."""
+    if ltl is None:
+        if labels is not None:
+            raise ValueError("labels= is read by a safety property; pass ltl= too (for example ltl='G !hazard')")
+        return arena
+    return Product(arena, ltl, labels)
 
 
 def base_layer(world: Any, labelling: Labelling) -> Layer:
@@ -90,6 +99,30 @@ def base_layer(world: Any, labelling: Labelling) -> Layer:
                  np.arange(n, dtype=np.int64), final)
 
 
+def _components(labelling: Labelling, automaton: SafetyAutomaton | None, given: Sequence[Component]
+                ) -> tuple[list[Component], Labelling]:
+    """The product's components in order (a clock where what is read changes with time, ``given``, the
+    automaton), and the labels its base layer carries (those the automaton reads, or all without one)."""
+    if automaton is not None:
+        missing = [atom for atom in automaton.atoms if atom not in labelling.names]
+        if missing:
+            raise ValueError(f"the safety property {automaton.formula or automaton!r} reads {missing!r}, which this "
+                             f"world does not label (its labels: {', '.join(labelling.names)})")
+    components = list(given)
+    for component in components:
+        if not isinstance(component, Component):
+            raise TypeError(f"components must be Component objects, got {type(component).__name__}")
+    # Time is a component only where what is read changes with it (the labels the property reads).
+    read = labelling if automaton is None else labelling.restricted(automaton.atoms)
+    if read.time_dependent and not any(isinstance(c, Clock) for c in components):
+        components.insert(0, Clock(read.constant_from, read.period))
+    if automaton is not None:
+        components.append(AutomatonComponent(automaton))
+    if not components:
+        raise ValueError("a product needs a property (ltl=) or components")
+    return components, read
+
+
 class Product:
     """The product of a world with a safety property and other components, as the safety core reads it.
 
@@ -117,23 +150,8 @@ class Product:
             raise ValueError("world is a product already; give all its components to one product")
         labelling = labelling_of(base, labels)
         automaton = None if ltl is None else safety_automaton(ltl, labelling)
-        missing = [] if automaton is None else [atom for atom in automaton.atoms if atom not in labelling.names]
-        if missing:
-            raise ValueError(f"the safety property {automaton.formula or automaton!r} reads {missing!r}, which this "
-                             f"world does not label (its labels: {', '.join(labelling.names)})")
-        components = list(components)
-        for component in components:
-            if not isinstance(component, Component):
-                raise TypeError(f"components must be Component objects, got {type(component).__name__}")
-        # Time is a component only where what is read changes with it (the labels the property reads).
-        read = labelling if automaton is None else labelling.restricted(automaton.atoms)
-        if read.time_dependent and not any(isinstance(c, Clock) for c in components):
-            components.insert(0, Clock(read.constant_from, read.period))
-        if automaton is not None:
-            components.append(AutomatonComponent(automaton))
-        if not components:
-            raise ValueError("a product needs a property (ltl=) or components")
-        layers = [base_layer(base, read if automaton is not None else labelling)]
+        components, read = _components(labelling, automaton, components)
+        layers = [base_layer(base, read)]
         for component in components:
             layers.append(component.extend(layers[-1]))
         self._base = base

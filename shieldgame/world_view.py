@@ -57,6 +57,14 @@ def _model_differs(next_state: np.ndarray, reward: np.ndarray, terminal: np.ndar
 __all__ = ["WorldLearner"]
 
 
+def _unchanged(nxt: Any, reward: Any, terminal: Any, seen: tuple[np.ndarray, ...]) -> bool:
+    """Whether the learner's model arrays hold what they held when last lifted (numpy's own types only)."""
+    return (type(nxt) is np.ndarray and type(reward) is np.ndarray and type(terminal) is np.ndarray
+            and nxt.dtype == _INT64 and reward.dtype == _FLOAT64 and terminal.dtype == _BOOL
+            and nxt.shape == seen[0].shape and reward.shape == seen[1].shape and terminal.shape == seen[2].shape
+            and not _model_differs(nxt, reward, terminal, *seen))
+
+
 class WorldLearner:
     """``learner`` (over the world's states) playing in a seat of ``product`` (see the module docstring).
 
@@ -133,15 +141,9 @@ class WorldLearner:
         inner = self.learner.model
         nxt, reward, terminal = inner.next_state, inner.reward, inner.terminal
         cached = self._lifted
-        if cached is not None:  # the common case, at every decision: one compiled comparison
-            seen, lifted = cached
-            if (type(nxt) is np.ndarray and type(reward) is np.ndarray and type(terminal) is np.ndarray
-                    and nxt.dtype == _INT64 and reward.dtype == _FLOAT64 and terminal.dtype == _BOOL
-                    and nxt.shape == seen[0].shape and reward.shape == seen[1].shape and terminal.shape == seen[2].shape
-                    and not _model_differs(nxt, reward, terminal, *seen)):
-                return lifted
-        else:
-            lifted = None
+        if cached is not None and _unchanged(nxt, reward, terminal, cached[0]):
+            return cached[1]  # the common case, at every decision: one compiled comparison
+        lifted = None if cached is None else cached[1]
         arrays = (np.asarray(nxt), np.asarray(reward), np.asarray(terminal))
         fresh = self._lift(*arrays)
         if lifted is not None and all(a.shape == b.shape and a.dtype == b.dtype for a, b in zip(fresh, lifted)):
