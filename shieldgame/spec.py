@@ -3,6 +3,14 @@
 A specification must become constant from some time T on (a gate that opens
 for good, a static world); the controller synthesis works backward from that
 constant tail, so T is part of the specification, not a guess.
+
+What a user says is safe is a property (``ltl=`` of the controllers, a
+formula ``G φ`` or a safety automaton: docs/properties.md); a SafetySpec is
+what a controller reads of it, the safe sets of the world it is built over.
+:meth:`SafetySpec.from_arena` of a world is the property ``G !hazard``
+computed directly (equal, state for state, to the product of the world with
+``G !hazard``); of a product (:class:`shieldgame.ProductArena`) it is the
+complement of the property's violations.
 """
 
 from __future__ import annotations

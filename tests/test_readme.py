@@ -14,7 +14,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
 #: the pages whose examples the README's sections point to (moved there from the README)
-PAGES = [README, ROOT / "docs" / "training.md", ROOT / "docs" / "worlds.md"]
+PAGES = [README, ROOT / "docs" / "training.md", ROOT / "docs" / "worlds.md", ROOT / "docs" / "properties.md"]
 
 
 def _blocks(path: Path) -> list[str]:
