@@ -299,7 +299,7 @@ class DynaQ:
         """Episodes in the arena itself: its reset and step, the same kernels and PRNG as the compiled loop."""
         c = self.config
         alpha, gamma, epsilon, planning_steps = float(c.alpha), float(c.gamma), float(c.epsilon), int(c.planning_steps)
-        all_enabled = np.ones(self.n_actions, dtype=np.bool_)
+        enabled = _enabled_rows(arena, self.n_states, self.n_actions)
         self._sync_pairs()
         for episode in range(returns.shape[0]):
             _, _, _, _, rng = self._kernel_arrays()
@@ -307,7 +307,7 @@ class DynaQ:
             total, t = 0.0, 0
             while t < max_steps:
                 q, _, _, _, rng = self._kernel_arrays()  # after the arena's code, right before the kernel
-                a = int(_epsilon_greedy(q[s], all_enabled, epsilon, rng))
+                a = int(_epsilon_greedy(q[s], enabled[s], epsilon, rng))
                 obs, reward, terminated, truncated, _ = arena.step(a)
                 s2, r = self._arena_state(obs), float(reward)
                 if not np.isfinite(r):
@@ -437,6 +437,20 @@ class DynaQ:
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(n_states={self.n_states}, n_actions={self.n_actions}, config={self.config})"
+
+
+def _enabled_rows(arena: Any, n_states: int, n_actions: int) -> np.ndarray:
+    """bool (S, A): the actions an arena offers in each state (its F's enabled pairs), every action where it has no F.
+
+    A state that offers none keeps every action (the arena's step decides what they do there).
+    """
+    base = getattr(arena, "unwrapped", arena)
+    succ = np.asarray(base.successors()) if callable(getattr(base, "successors", None)) else None
+    if succ is None or succ.ndim != 3 or succ.shape[:2] != (n_states, n_actions):
+        return np.ones((n_states, n_actions), dtype=np.bool_)
+    enabled = (succ >= 0).any(axis=2)
+    enabled[~enabled.any(axis=1)] = True
+    return np.ascontiguousarray(enabled)
 
 
 def _report_chunk(

@@ -119,11 +119,14 @@ __all__ = [
     "MULTI_MAPS_DIR",
     "multi_names",
     "make_multi",
+    "from_prism",
 ]
 
 PHASES: tuple[str, ...] = ("train", "test")
 MAPS_DIR: Path = Path(__file__).resolve().parent / "maps"
 MULTI_MAPS_DIR: Path = MAPS_DIR / "multi"
+#: the shipped PRISM models (``slippery-line.prism``, ``warehouse.prism``), for :func:`from_prism`
+MODELS_DIR: Path = Path(__file__).resolve().parent / "models"
 
 #: name -> factory(phase, **options) for arenas that are not map files
 _FACTORIES: dict[str, Callable[..., gymnasium.Env]] = {}
@@ -198,6 +201,17 @@ def load_map(path: str | os.PathLike[str], **options: Any) -> GridArena:
         raise ValueError(f"map file {str(p)!r} cannot be read: {err.strerror or err}") from None
     options.setdefault("name", p.stem)
     return GridArena(text, **options)
+
+
+def from_prism(path: str | os.PathLike[str], constants: Any = None, **options: Any) -> gymnasium.Env:
+    """A PRISM MDP as an arena, built by Storm (the ``verify`` extra): :func:`shieldgame.arenas.prism.from_prism`.
+
+    Options: ``avoid`` (the label to avoid, default ``'"bad"'``), ``goal``,
+    ``reward``, ``max_steps``, ``fallback``, ``name``.
+    """
+    from .prism import from_prism as build
+
+    return build(path, constants, **options)
 
 
 def multi_names() -> list[str]:

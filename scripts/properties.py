@@ -3,7 +3,9 @@
 The worlds are map files with a property (``@property``): ``property-bomb``
 (``G !(bomb & Y bomb & Y Y bomb)``: never on a bomb three steps running),
 ``property-keydoor`` (``G (door -> O key)``) and ``property-charger``
-(``G O[<=4] charger``). As in the paper's Table II, Dyna-Q learns the world
+(``G O[<=7] charger``), and the PRISM model ``warehouse.prism`` (a robot
+and a shutter that opens and closes at random; ``G !hazard`` over its
+``"bad"`` label). As in the paper's Table II, Dyna-Q learns the world
 without the property (its rewards do not mention it), then is deployed with
 the property in force: unshielded (a violation ends the episode, as a
 collision does), behind the fallback shield, and behind the predictive
@@ -16,6 +18,7 @@ Usage::
 
     shieldgame properties                  # every world, 10 seeds, into runs/properties/ (git-ignored)
     shieldgame properties --smoke          # one seed, one start per world (seconds)
+    shieldgame properties --only property-bomb
     shieldgame properties --out results/properties   # the committed set
 
 Writes ``properties.json`` (every run) and ``properties.md`` (the table) as a
@@ -38,7 +41,9 @@ from shieldgame.scripts.resultset import ResultSet, ResultSetError
 
 __all__ = ["WORLDS", "METHODS", "DEFAULT_OUT", "product_optimum", "run_world", "summarise", "markdown", "main"]
 
-WORLDS: tuple[str, ...] = ("property-bomb", "property-keydoor", "property-charger")
+WORLDS: tuple[str, ...] = ("property-bomb", "property-keydoor", "property-charger", "prism-warehouse")
+#: the PRISM models among the worlds: (file in shieldgame.arenas' models folder, the property)
+PRISM_WORLDS = {"prism-warehouse": ("warehouse.prism", "G !hazard")}
 METHODS: tuple[str, ...] = ("dyna-q", "fallback-shield", "predictive-n0", "predictive-n1", "predictive-n2")
 HORIZONS = {"predictive-n0": 0, "predictive-n1": 1, "predictive-n2": 2}
 DEFAULT_OUT = Path("runs") / "properties"
@@ -70,6 +75,27 @@ def _seed(*keys: int) -> int:
     return int(np.random.SeedSequence([ROOT_SEED, *keys]).generate_state(1)[0])
 
 
+def _world(name: str, phase: str = "test") -> tuple[Any, str]:
+    """A fresh arena of world ``name`` in ``phase`` (a map, or a PRISM model: the ``verify`` extra) and its property.
+
+    A map is the same in both phases (the learner trains without its property); a PRISM model's training
+    phase has nothing to avoid (``avoid=None``: its "bad" states are ordinary ones there).
+    """
+    from shieldgame import arenas
+
+    if name in PRISM_WORLDS:
+        path, formula = PRISM_WORLDS[name]
+        avoid = '"bad"' if phase == "test" else None
+        return arenas.from_prism(arenas.MODELS_DIR / path, avoid=avoid, max_steps=MAX_STEPS, name=name), formula
+    world = arenas.make(name, phase="test", max_steps=MAX_STEPS)
+    return world, world.safety_property
+
+
+def _starts(world: Any) -> list[int]:
+    cells = getattr(world, "start_cells", None)
+    return [int(c) for c in (cells if cells is not None else world.initial_states)]
+
+
 def _shield(method: str, controller: Any, learner: Any, seed: int, k: int) -> Any:
     from shieldgame.agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
 
@@ -83,27 +109,26 @@ def _shield(method: str, controller: Any, learner: Any, seed: int, k: int) -> An
 
 def run_world(name: str, seeds: int, starts: int | None = None, k: int = 3000) -> list[dict[str, Any]]:
     """Every method on world ``name``: one run per seed, start and method (dicts of :class:`RunOutcome` fields)."""
-    from shieldgame import SafetyController, arenas, play
+    from shieldgame import SafetyController, play
     from shieldgame.agents.base import deployment_copy
     from shieldgame.agents.dyna_q import DynaQ
     from shieldgame.game import env
     from shieldgame.metrics import outcome_of
     from shieldgame.product import Product, ProductArena
 
-    world = arenas.make(name, phase="test", max_steps=MAX_STEPS)
-    formula = world.safety_property
+    world, formula = _world(name)
     product = Product(world, formula)
     controller = SafetyController.for_arena(world, ltl=formula)
-    cells = [int(c) for c in world.start_cells][:starts]
+    cells = _starts(world)[:starts]
     runs = []
     for seed in range(seeds):
         learner = DynaQ.for_arena(world, seed=_seed(WORLDS.index(name), seed, 0))
-        learner.train(world, seed=_seed(WORLDS.index(name), seed, 1))  # the world alone: no property
+        learner.train(_world(name, "train")[0], seed=_seed(WORLDS.index(name), seed, 1))  # without the property
         for start in cells:
             optimal = product_optimum(product, start)
             for method in METHODS:
                 run_seed = _seed(WORLDS.index(name), seed, 2, METHODS.index(method), start)
-                arena = ProductArena(arenas.make(name, phase="test", max_steps=MAX_STEPS), formula)
+                arena = ProductArena(_world(name)[0], formula)
                 player = arena.world_learner(deployment_copy(learner))
                 shield = _shield(method, controller, player, run_seed, k)
                 game = env(arena, controller=controller, enforce_safety=method != "dyna-q")
