@@ -156,6 +156,20 @@ def _tables(model: Any, program: Any, text: str, actions: list[str], path: Path)
     return successors, probabilities
 
 
+def _chosen_labels(model: Any, avoid: str | None, goal: str | None) -> tuple[list[str], str | None, str | None]:
+    """(the model's labels but ``init``, the label to avoid, the goal label), checked against them."""
+    labels = sorted(model.labeling.get_labels() - {"init"})
+    avoid_label = None if avoid is None else _label(avoid, "avoid")
+    if avoid_label is not None and avoid_label not in labels:
+        raise ValueError(f"the PRISM model has no label {avoid_label!r} to avoid; its labels: {labels}")
+    goal_label = None if goal is None else _label(goal, "goal")
+    if goal_label is not None and goal_label not in labels:
+        if goal != '"goal"':
+            raise ValueError(f"the PRISM model has no goal label {goal_label!r}; its labels: {labels}")
+        goal_label = None  # the default goal label is optional
+    return labels, avoid_label, goal_label
+
+
 class PrismArena(gymnasium.Env):
     """A PRISM MDP built by Storm, as a shieldable arena (see the module docstring); made by :func:`from_prism`."""
 
@@ -168,15 +182,7 @@ class PrismArena(gymnasium.Env):
         if not path.is_file():
             raise ValueError(f"PRISM model {str(path)!r} does not exist; expected a path to a .prism file")
         program, model, text = _build(path, constants)
-        labels = sorted(model.labeling.get_labels() - {"init"})
-        avoid_label = None if avoid is None else _label(avoid, "avoid")
-        if avoid_label is not None and avoid_label not in labels:
-            raise ValueError(f"the PRISM model has no label {avoid_label!r} to avoid; its labels: {labels}")
-        goal_label = None if goal is None else _label(goal, "goal")
-        if goal_label is not None and goal_label not in labels:
-            if goal != '"goal"':
-                raise ValueError(f"the PRISM model has no goal label {goal_label!r}; its labels: {labels}")
-            goal_label = None  # the default goal label is optional
+        labels, avoid_label, goal_label = _chosen_labels(model, avoid, goal)
         self.action_names = tuple(_action_order(program))
         if not self.action_names:
             raise ValueError(f"{path.name}: no labelled command; the arena's actions are the action labels")
