@@ -219,6 +219,11 @@ class GridArena(gymnasium.Env):
         return self.layout.mask_of(WALL)
 
     @property
+    def safety_property(self) -> str | None:
+        """The map's ``@property`` formula (text; applied only where passed as ``ltl=``), or None."""
+        return self.layout.safety_property
+
+    @property
     def gate_open(self) -> Mapping[int, int]:
         """{gate cell: first open time step}."""
         return dict(self.layout.gate_open)
@@ -236,6 +241,15 @@ class GridArena(gymnasium.Env):
     def hazard_transitions(self) -> None:
         """No action is unsafe in itself in a gridworld."""
         return None
+
+    def state_labels(self, t: int = 0) -> dict[str, np.ndarray]:
+        """{label: bool (S,)}: ``start``, ``goal``, ``gate`` and the map's ``@labels`` symbols (the same at every t).
+
+        ``hazard`` is not among them: it is ``hazards(t)`` (see
+        :func:`shieldgame.arenas.labels.labelling_of`).
+        """
+        time_step(t)
+        return self.layout.label_masks()
 
     def tabular_dynamics(self) -> TabularDynamics:
         """The arrays that :meth:`step` itself runs on (read-only, shared)."""

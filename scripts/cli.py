@@ -9,6 +9,7 @@
     shieldgame worlds ...               shields on toy_text and MiniGrid worlds
     shieldgame learn [--smoke] ...      learners x shields x credit rules, learning under the shield
     shieldgame soak ...                 the long safety stress run
+    shieldgame properties ...           safety properties over time on labelled worlds
     shieldgame play --html FILE         play against the shield in a browser
 
 Every subcommand takes ``--help``; ``shieldgame --version`` prints the version.
@@ -29,6 +30,7 @@ COMMANDS = {
     "worlds": "shieldgame.scripts.worlds",
     "learn": "shieldgame.scripts.learn",
     "soak": "shieldgame.scripts.soak",
+    "properties": "shieldgame.scripts.properties",
     "play": "shieldgame.scripts.play",
 }
 

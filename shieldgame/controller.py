@@ -122,12 +122,21 @@ class SafetyController:
             self._safe_stack = None
 
     @classmethod
-    def for_arena(cls, arena: SafetyRelevant, fallback: Fallback = None) -> "SafetyController":
+    def for_arena(cls, arena: SafetyRelevant, fallback: Fallback = None, *, ltl: Any = None,
+                  labels: Any = None) -> "SafetyController":
         """Σ and S_t from an arena, and the maximal controller for them.
 
         Without ``fallback`` the arena's own ``fallback_action`` is used (stop
         in grid and MiniGrid arenas, action 0 in toy_text worlds).
+
+        With ``ltl`` (a formula ``G φ`` over the arena's labels or a SafetyAutomaton; ``labels``
+        overrides or adds to the arena's) it is the controller of the product, over the states of
+        ``ProductArena(arena, ltl, labels)``. Without, the property is ``G !hazard``.
         """
+        if ltl is not None or labels is not None:
+            from shieldgame.product import with_property
+
+            arena = with_property(arena, ltl, labels)
         model = SafetyModel.from_arena(arena)
         if fallback is None:
             fallback = fallback_action_of(arena, model.n_actions)
