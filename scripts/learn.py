@@ -15,7 +15,7 @@ Learners: ``dyna-q`` and ``q-learning`` (the library's, Table I settings),
 ``qnetwork`` (the library's torch Q-module), all through :func:`shieldgame.play`
 with ``credit=``; ``sb3-dqn`` (Stable-Baselines3 DQN on :class:`shieldgame.ShieldedEnv`
 with :class:`shieldgame.agents.sb3_credit.CreditReplayBuffer`, under the
-predictive shield through :class:`shieldgame.agents.SB3DQNAdapter`) and
+predictive shield through :class:`shieldgame.agents.adapters.SB3DQNAdapter`) and
 ``sb3-ppo`` (on-policy: it stores its own proposal, so its credit rules are
 ``"proposed"`` and ``"both"``, the latter as the view's intervention reward
 ``-proposal_penalty``; no Q-values, so no predictive shield). Without a shield

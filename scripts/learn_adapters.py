@@ -8,7 +8,7 @@ over the first half). It then deploys each, greedily, in the test arena (the
 obstacles on its route) under the predictive shield (N = 1), once from each
 of the paper's six start cells, for every planner setting of
 :data:`SETTINGS`. Measured: goals out of the starts, collisions, steps and
-seconds. The adapters' :attr:`~shieldgame.agents.TorchQAdapter.PREDICTIVE_DEFAULTS`
+seconds. The adapters' ``TorchQAdapter.PREDICTIVE_DEFAULTS``
 are the setting that reached the goal from every start, fastest.
 """
 

@@ -108,7 +108,7 @@ def _shield(method: str, controller: Any, learner: Any, seed: int, k: int) -> An
 
 
 def run_world(name: str, seeds: int, starts: int | None = None, k: int = 3000) -> list[dict[str, Any]]:
-    """Every method on world ``name``: one run per seed, start and method (dicts of :class:`RunOutcome` fields)."""
+    """Every method on world ``name``: one run per seed, start and method (dicts of ``RunOutcome`` fields)."""
     from shieldgame import SafetyController, play
     from shieldgame.agents.base import deployment_copy
     from shieldgame.agents.dyna_q import DynaQ

@@ -18,7 +18,7 @@ memories, such as moving obstacles), then the property's
 
 | property          | value                                                                    |
 |-------------------|--------------------------------------------------------------------------|
-| Observation space | ``Discrete(N)``, N = world states x component values; :meth:`world_state`, :meth:`values` decode it |
+| Observation space | ``Discrete(N)``, N = world states x component values; :meth:`~shieldgame.product.Product.world_state`, :meth:`~shieldgame.product.Product.values` decode it |
 | Action space      | the world's                                                              |
 | Starting state    | ``options={"start": world state}`` or the world's own draw; the automaton reads the start's labels |
 | Step              | the world's step; each component moves (the automaton reads the labels of the step) |
@@ -26,7 +26,7 @@ memories, such as moving obstacles), then the property's
 | ``info``          | the world's, with ``collision`` the violation, ``world_collision`` the world's own, ``values`` the component values |
 
 The learner sees the world state by default (the paper's Dyna-Q): wrap it
-with :meth:`ProductArena.world_learner`; :class:`shieldgame.ShieldedEnv`
+with :meth:`~shieldgame.product.Product.world_learner`; :class:`shieldgame.ShieldedEnv`
 with ``ltl=`` does that through its observation (``learner_sees``).
 """
 
@@ -62,7 +62,7 @@ def safety_automaton(ltl: Property, labelling: Labelling) -> SafetyAutomaton:
 
 
 def with_property(arena: Any, ltl: Property | None, labels: UserLabels | None) -> Any:
-    """``arena``, or its :class:`Product` with the property ``ltl`` (and the user's ``labels``) when one is given."""
+    """``arena``, or its :class:`~shieldgame.product.Product` with the property ``ltl`` (and the user's ``labels``) when one is given."""
     if ltl is None:
         if labels is not None:
             raise ValueError("labels= is read by a safety property; pass ltl= too (for example ltl='G !hazard')")
@@ -130,7 +130,7 @@ class Product:
         world: a SafetyRelevant arena (a grid map, a toy_text or MiniGrid
             adapter, any arena).
         ltl: the property: a formula ``G φ`` over the world's labels
-            (docs/properties.md) or a :class:`SafetyAutomaton`. None: no
+            (docs/properties.md) or a :class:`~shieldgame.safety_automaton.SafetyAutomaton`. None: no
             property (the product of the world with ``components`` only).
         labels: the user's labels, overriding or adding to the world's own
             (:func:`shieldgame.arenas.labels.labelling_of`).
@@ -197,7 +197,7 @@ class Product:
         return int(self.world_of[self._checked(state)])
 
     def values(self, state: int) -> tuple[int, ...]:
-        """The component values of product state ``state`` (in the order of :attr:`components`)."""
+        """The component values of product state ``state`` (in the order of ``components``)."""
         rest = self._checked(state)
         out = []
         for component in reversed(self.components):
@@ -265,7 +265,7 @@ class Product:
 class ProductArena(Product, gymnasium.Env):
     """A world and a safety property (and other components) as one arena (see the module docstring).
 
-    Args: those of :class:`Product`, and
+    Args: those of :class:`~shieldgame.product.Product`, and
 
         violation_reward: added to the world's reward on a violation the world
             did not report as a collision itself (default: the world's

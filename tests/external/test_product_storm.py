@@ -33,7 +33,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from shieldgame import ProbabilisticController, SafetyController, arenas
-from shieldgame.arenas import transition_probabilities
+from shieldgame.arenas.base import transition_probabilities
 from shieldgame.product import Product
 from tests.helpers.property_oracle import (
     SystemArena, World, grid_world, labelled_grids, letter, random_automata, system_world,

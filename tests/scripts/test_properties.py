@@ -7,6 +7,7 @@ import json
 import pytest
 
 from shieldgame import arenas
+from shieldgame.arenas.paths import optimal_steps
 from shieldgame.product import Product
 from shieldgame.scripts import properties
 from shieldgame.scripts.resultset import verify
@@ -17,7 +18,7 @@ def test_the_product_optimum_of_g_not_hazard_is_the_arenas_optimum(name: str) ->
     world = arenas.make(name, phase="test")
     product = Product(world, "G !hazard")
     for start in world.start_cells:
-        assert properties.product_optimum(product, int(start)) == arenas.optimal_steps(world, int(start))
+        assert properties.product_optimum(product, int(start)) == optimal_steps(world, int(start))
 
 
 def test_the_smoke_run_writes_a_result_set_and_no_shield_violates(tmp_path, capsys) -> None:
