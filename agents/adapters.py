@@ -101,9 +101,9 @@ class TorchQAdapter:
     #: The predictive shield's settings for a network's values (PredictiveConfig fields), chosen by
     #: ``shieldgame learn --adapters``: a network's Q-values are rough away from the states it
     #: visited, and the paper's K = 3000 random backups on a one-step window left SB3's DQN
-    #: shuttling between two cells (no goal from any start); the converged planner on a window three
-    #: steps wider reached the goal most often, for SB3's DQN and a CleanRL-style torch DQN alike
-    #: (docs/training.md, "Under the predictive shield").
+    #: shuttling between two cells; the converged planner on a window three steps wider reached the
+    #: goal most often over SB3's DQN and a CleanRL-style torch DQN (27 of 48 deployments from the
+    #: obstacle arena's starts, the sampler 6: docs/training.md, "Under the predictive shield").
     PREDICTIVE_DEFAULTS: Mapping[str, Any] = {"planner": "converged", "window_margin": 3}
 
     def __init__(self, module: Any, encoding: Encoding, model: SampleModel | None = None, *,

@@ -193,7 +193,7 @@ def _play_learner(run: Run, budget: Budget) -> dict[str, Any]:
     game = raw_env(arena, controller=controller, enforce_safety=run.shield != "none")
     episodes = budget.qnetwork_episodes if run.learner == "qnetwork" else budget.episodes
     credit = None if run.credit == "-" else run.credit
-    guard = make_guard(shield, learner)
+    guard = _guard(shield, learner)
     try:
         play(game, {"learner": learner, "shield": guard}, episodes=episodes, seed=run.seed, on_step=train,
              keep_trace=False, credit=credit)
@@ -203,7 +203,7 @@ def _play_learner(run: Run, budget: Budget) -> dict[str, Any]:
             **_measure(lambda: deployment_copy(learner), arena, controller, shield, starts, run.seed + 1)}
 
 
-def make_guard(shield: Callable[[Any], Any] | None, learner: Any) -> Any:
+def _guard(shield: Callable[[Any], Any] | None, learner: Any) -> Any:
     """The shield seat's player for ``learner``: the pass-through one where there is no shield."""
     from shieldgame.agents import PassThroughShield
 
