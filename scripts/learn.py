@@ -15,7 +15,7 @@ Learners: ``dyna-q`` and ``q-learning`` (the library's, Table I settings),
 ``qnetwork`` (the library's torch Q-module), all through :func:`shieldgame.play`
 with ``credit=``; ``sb3-dqn`` (Stable-Baselines3 DQN on :class:`shieldgame.ShieldedEnv`
 with :class:`shieldgame.agents.sb3_credit.CreditReplayBuffer`, under the
-predictive shield through :class:`shieldgame.agents.SB3DQNAdapter`) and
+predictive shield through :class:`shieldgame.agents.adapters.SB3DQNAdapter`) and
 ``sb3-ppo`` (on-policy: it stores its own proposal, so its credit rules are
 ``"proposed"`` and ``"both"``, the latter as the view's intervention reward
 ``-proposal_penalty``; no Q-values, so no predictive shield). Without a shield
@@ -240,7 +240,7 @@ def _sb3_learner(run: Run, budget: Budget) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(1)  # tiny networks: more threads only contend
-    from shieldgame.agents import SB3DQNAdapter
+    from shieldgame.agents.adapters import SB3DQNAdapter
     from shieldgame.agents.base import deployment_copy
 
     arena, controller, starts = make_world(run.world)
@@ -291,7 +291,8 @@ def _sb3_setup(run: Run, arena: Any, controller: Any) -> tuple[Any, Any, _StepCo
     from stable_baselines3 import DQN, PPO
 
     from shieldgame import ShieldedEnv
-    from shieldgame.agents import SB3DQNAdapter, make_shield
+    from shieldgame.agents import make_shield
+    from shieldgame.agents.adapters import SB3DQNAdapter
     from shieldgame.agents.sb3_credit import CreditReplayBuffer
 
     credit = "proposed" if run.credit == "-" else run.credit

@@ -32,10 +32,10 @@ episode loop (:func:`shieldgame.play`, :func:`shieldgame.play_multi`).
 from __future__ import annotations
 
 import inspect
-import warnings
 from typing import Any, NamedTuple
 
 from shieldgame.arenas.base import real
+from shieldgame.deprecation import deprecated_value
 
 __all__ = ["CREDITS", "DEFAULT_CREDIT", "DEFAULT_PROPOSAL_PENALTY", "Transition", "credit_rule", "proposal_penalty",
            "credited_transitions", "takes_credit", "with_credit"]
@@ -70,11 +70,7 @@ def credit_rule(value: Any, what: str = "credit") -> str:
 
     ``"proposal"`` (the older spelling) returns ``"proposed"`` and warns.
     """
-    if isinstance(value, str) and value in _OLD_SPELLINGS:
-        new = _OLD_SPELLINGS[value]
-        warnings.warn(f"{what}={value!r} is deprecated and will be removed in the next release; use {what}={new!r}",
-                      DeprecationWarning, stacklevel=3)
-        return new
+    value = deprecated_value(value, _OLD_SPELLINGS, what, stacklevel=3)
     if not isinstance(value, str) or value not in CREDITS:
         raise ValueError(f"{what} must be one of {list(CREDITS)}, got {value!r}")
     return value

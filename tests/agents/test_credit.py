@@ -14,7 +14,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from shieldgame import Outcome, SafetyController, arenas, play, play_multi
-from shieldgame.agents import DynaQ, DynaQConfig, FallbackShield, PredictiveConfig, PredictiveShield, QLearning
+from shieldgame.agents import DynaQ, DynaQConfig, FallbackShield, PredictiveConfig, PredictiveShield
+from shieldgame.agents.dyna_q import QLearning
 from shieldgame.agents.simple import RandomAgent
 from shieldgame.credit import CREDITS, DEFAULT_CREDIT, credit_rule, credited_transitions
 from shieldgame.game import raw_env
@@ -96,6 +97,11 @@ def test_the_default_rule_is_the_documented_one_and_bad_rules_are_named() -> Non
         DynaQConfig(proposal_penalty=-1.0)
     with pytest.warns(DeprecationWarning, match="credit='proposal' is deprecated.*credit='proposed'"):
         assert credit_rule("proposal") == "proposed"
+    import shieldgame.shielded_env as shielded_env
+
+    with pytest.warns(DeprecationWarning, match=r"shieldgame\.shielded_env\.CREDITS is deprecated.*shieldgame\.credit\.CREDITS"):
+        assert shielded_env.CREDITS is CREDITS
+    assert "CREDITS" not in shielded_env.__all__
     arena = arenas.make("paper-obstacle", phase="test")
     game = raw_env(arena)
     players = {"learner": RandomAgent(5, seed=0), "shield": FallbackShield(game.controller)}
