@@ -7,7 +7,7 @@ import warnings
 from collections.abc import Callable, Mapping
 from typing import Any
 
-__all__ = ["deprecated_aliases", "deprecated_option", "moved_names", "warn_deprecated"]
+__all__ = ["deprecated_aliases", "deprecated_option", "deprecated_value", "moved_names", "warn_deprecated"]
 
 
 def deprecated_aliases(module: str, aliases: Mapping[str, tuple[str, Any]]) -> Callable[[str], Any]:
@@ -44,6 +44,20 @@ def deprecated_option(options: dict[str, Any], old: str, new: str, where: str, *
     warnings.warn(f"{where}: option {old!r} is deprecated and will be removed in the next release; use {new!r}",
                   DeprecationWarning, stacklevel=stacklevel + 1)
     return options.pop(old)
+
+
+def deprecated_value(value: Any, renamed: Mapping[str, str], what: str, *, stacklevel: int = 2) -> Any:
+    """``value``, or the new spelling of an old one (``renamed``: old -> new), read with a ``DeprecationWarning``.
+
+    ``what`` names the option in the message (``"credit"``); ``stacklevel`` counts as in
+    :func:`deprecated_option`.
+    """
+    if not isinstance(value, str) or value not in renamed:
+        return value
+    new = renamed[value]
+    warnings.warn(f"{what}={value!r} is deprecated and will be removed in the next release; use {what}={new!r}",
+                  DeprecationWarning, stacklevel=stacklevel + 1)
+    return new
 
 
 def moved_names(package: str, homes: Mapping[str, str], *,

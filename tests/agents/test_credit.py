@@ -97,6 +97,11 @@ def test_the_default_rule_is_the_documented_one_and_bad_rules_are_named() -> Non
         DynaQConfig(proposal_penalty=-1.0)
     with pytest.warns(DeprecationWarning, match="credit='proposal' is deprecated.*credit='proposed'"):
         assert credit_rule("proposal") == "proposed"
+    import shieldgame.shielded_env as shielded_env
+
+    with pytest.warns(DeprecationWarning, match=r"shieldgame\.shielded_env\.CREDITS is deprecated.*shieldgame\.credit\.CREDITS"):
+        assert shielded_env.CREDITS is CREDITS
+    assert "CREDITS" not in shielded_env.__all__
     arena = arenas.make("paper-obstacle", phase="test")
     game = raw_env(arena)
     players = {"learner": RandomAgent(5, seed=0), "shield": FallbackShield(game.controller)}
