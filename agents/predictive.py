@@ -41,9 +41,6 @@ from shieldgame.window import window_parts
 
 __all__ = ["PredictiveShield", "argmax_random_ties"]
 
-# the dtypes and ranks of (q_table, next_state, reward, terminal) the one compiled call was built for
-_KERNEL_TYPES = (FLOAT64, INT64, FLOAT64, BOOL, 2, 2, 2, 2)
-
 
 class PredictiveShield:
     """Algorithm 1: verify the proposal for N steps; if that fails, plan on a local copy of Q and choose.
@@ -195,56 +192,60 @@ class PredictiveShield:
         :class:`~shieldgame.SafetyController` with an action-index fallback, a
         decision is one compiled call: the verified-safe check and, if it
         fails, the whole planning phase with its ε-greedy choice
-        (:func:`shieldgame.compiled_decision.one_call_decision`). Anything that
-        call does not take (no Q-table, arrays it cannot read, a generator that
-        is not numpy's, a state outside dom(C_t): nothing drawn) is decided, or
-        refused by name, by :meth:`_decide_step_by_step`. All make the same
-        decisions, bit for bit, from the same draws. This runs at every step:
-        it is written for the interpreter.
+        (:func:`shieldgame.compiled_decision.one_call_decision`, whose answer
+        is a named :class:`~shieldgame.compiled_decision.DecisionOutcome`).
+        The learner's arrays are checked when they are new objects (shape,
+        dtype, layout: :func:`~shieldgame.agents.learner_values.one_call_arrays`)
+        and recognised by identity afterwards, their dtype and rank read again
+        (what can change in place); the compiled call checks every shape, so
+        an array resized in place is refused there, never read out of bounds.
+        Anything that call does not take (no Q-table, arrays it cannot read, a
+        generator that is not numpy's, a state outside dom(C_t): nothing
+        drawn) is decided, or refused by name, by :meth:`_decide_step_by_step`.
+        All make the same decisions, bit for bit, from the same draws.
+
+        This runs at every step and is written for the interpreter: the
+        recognition is inline, one condition (a method call, or a tuple of
+        the eight dtypes and ranks, costs a verified-safe decision a
+        measurable few per cent).
         """
         if self._one_call_ok and type(state) is int and type(proposed) is int and type(t) is int:
-            arrays = self._one_call_arrays()
+            learner = self.learner
+            values = getattr(learner, "q_table", None)  # the learner's code runs here and in its model's
+            model = learner.model  # attributes, before the arrays handed to the loop are fetched
+            nxt, reward, terminal = (getattr(model, "next_state", None), getattr(model, "reward", None),
+                                     getattr(model, "terminal", None))
+            c = self._checked
+            if (c is None or values is not c.values or nxt is not c.next_state or reward is not c.reward
+                    or terminal is not c.terminal or self.controller is not c.controller
+                    or self.controller.model.successors is not c.successors or type(learner) is not c.learner_type
+                    or "q_values" in getattr(learner, "__dict__", ())
+                    or values.dtype is not FLOAT64 or nxt.dtype is not INT64 or reward.dtype is not FLOAT64
+                    or terminal.dtype is not BOOL or values.ndim != 2 or nxt.ndim != 2 or reward.ndim != 2
+                    or terminal.ndim != 2):
+                c = self._recheck(values, nxt, reward, terminal)
             work = self._workspace
-            if arrays is not None and (self.rng is work.generator or work.use(self.rng)):
-                out = one_call_decision(arrays.values, arrays.successors, arrays.safe_actions, arrays.layer_of,
-                                        arrays.model, work, state, proposed, t)
+            if c is not None and (self.rng is work.generator or work.use(self.rng)):
+                out = one_call_decision(c.values, c.successors, c.safe_actions, c.layer_of, c.model, work, state,
+                                        proposed, t)
                 status = out.status
                 if status == VERIFIED:
-                    return proposed, _verified(proposed)
+                    diag = _VERIFIED.copy()  # a copy beats a literal of nine keys, at every verified step
+                    diag["chosen"] = proposed
+                    return proposed, diag
                 if status == PLANNED:
                     # the window and Q_W stay in the workspace until last_plan copies them out
                     self._pending, self._pending_work = out, work.array
                     return out.applied, self._planned(out)
         return self._decide_step_by_step(state, proposed, t)
 
-    def _one_call_arrays(self) -> OneCallArrays | None:
-        """The arrays the one compiled call reads, or None if it cannot take them.
-
-        They are checked when they are new objects (shape, dtype, layout:
-        :func:`~shieldgame.agents.learner_values.one_call_arrays`) and
-        recognised by identity afterwards, their dtype and rank read again
-        (what can change in place); the compiled
-        call checks every shape, so an array resized in place is refused
-        there, never read out of bounds. The learner's code runs here (its
-        ``q_table`` and model attributes), before the arrays are handed over.
-        """
-        learner = self.learner
-        values = getattr(learner, "q_table", None)
-        model = learner.model
-        nxt = getattr(model, "next_state", None)
-        reward = getattr(model, "reward", None)
-        terminal = getattr(model, "terminal", None)
-        successors = self.controller.model.successors
-        c = self._checked
-        if (c is None or values is not c.values or nxt is not c.next_state or reward is not c.reward
-                or terminal is not c.terminal or successors is not c.successors or self.controller is not c.controller
-                or type(learner) is not c.learner_type or "q_values" in getattr(learner, "__dict__", ())
-                or (values.dtype, nxt.dtype, reward.dtype, terminal.dtype, values.ndim, nxt.ndim, reward.ndim,
-                    terminal.ndim) != _KERNEL_TYPES):
-            c = one_call_arrays(learner, self.controller, values, nxt, reward, terminal, successors)
-            if c is not None:
-                self._checked = c  # kept for the next decisions
-        return c
+    def _recheck(self, values: Any, nxt: Any, reward: Any, terminal: Any) -> OneCallArrays | None:
+        """The arrays for the one compiled call, checked anew (kept for the next decisions), or None."""
+        checked = one_call_arrays(self.learner, self.controller, values, nxt, reward, terminal,
+                                  self.controller.model.successors)
+        if checked is not None:
+            self._checked = checked
+        return checked
 
     def _planned(self, out: DecisionOutcome) -> dict[str, Any]:
         """The diagnostics of a planning decision (a converged planner's Convergence is built with its PlanResult)."""

@@ -188,41 +188,6 @@ _STATE, _TIME = 12, 13  # where the last planning phase was: s_t and t
 _WINDOW_AT = 14
 
 
-@numba.njit(cache=True, inline="always")
-def _covers(array: np.ndarray, n_states: int, n_actions: int) -> bool:
-    """Whether a 2-d array's shape is (n_states, n_actions)."""
-    return array.shape[0] == n_states and array.shape[1] == n_actions
-
-
-@numba.njit(cache=True, inline="always")
-def _fits(
-    values: np.ndarray, successors: np.ndarray, safe_actions: np.ndarray, layer_of: np.ndarray,
-    model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray, work: np.ndarray,
-    state: int, proposed: int, t: int,
-) -> bool:
-    """Whether :func:`_one_call_kernel` can take these arguments: every shape, the workspace's settings, the ranges.
-
-    (The controller's own tables, safe_actions and layer_of, are read as its method reads them.)
-    """
-    n_states, n_actions = successors.shape[0], successors.shape[1]
-    return (
-        _covers(values, n_states, n_actions) and _covers(model_next, n_states, n_actions)
-        and _covers(model_reward, n_states, n_actions) and _covers(model_terminal, n_states, n_actions)
-        and safe_actions.shape[1] == n_states and safe_actions.shape[2] == n_actions and layer_of.shape[0] > 0
-        and n_states * n_actions <= MAX_BOUND and 0 <= state < n_states and 0 <= proposed < n_actions and t >= 0
-        and _settings_fit(work)
-    )
-
-
-@numba.njit(cache=True, inline="always")
-def _settings_fit(work: np.ndarray) -> bool:
-    """Whether a workspace array holds its settings and they are in range (N, the window's horizon, K, the sweep cap)."""
-    return (
-        work.shape[0] >= _WINDOW_AT and 0 <= work[_N] <= MAX_HORIZON and 0 <= work[_HORIZON] <= MAX_HORIZON
-        and 0 <= work[_STEPS] <= MAX_COUNT and 1 <= work[_MAX_SWEEPS] <= MAX_COUNT
-    )
-
-
 @numba.njit(cache=True)
 def _store_window(
     work: np.ndarray, reach_n1: np.ndarray, reach_n: np.ndarray, local: np.ndarray, ps: np.ndarray, pa: np.ndarray,
@@ -258,13 +223,27 @@ def _one_call_kernel(
     (:func:`_store_window`), so the call takes few arguments and hands
     Python no new arrays.
 
-    Every shape is checked here, first (:func:`_fits`: an array changed in
-    place since the caller checked it is refused, not read out of bounds),
+    Every shape is checked here, first (an array changed in place since
+    the caller checked it is refused, not read out of bounds),
     then the indices read from the arrays as in the separate kernels.
     Returns the fields of :class:`DecisionOutcome`, in its order.
     """
-    if not _fits(values, successors, safe_actions, layer_of, model_next, model_reward, model_terminal, work,
-                 state, proposed, t):
+    # Every shape, the workspace's settings, the ranges (the controller's own tables, safe_actions and
+    # layer_of, are read as its method reads them). One expression in the kernel: the same checks in
+    # a helper function cost the verified-safe decision a measurable 5 % (docs/performance.md).
+    n_states, n_actions = successors.shape[0], successors.shape[1]
+    fits = (
+        values.shape[0] == n_states and values.shape[1] == n_actions
+        and safe_actions.shape[1] == n_states and safe_actions.shape[2] == n_actions and layer_of.shape[0] > 0
+        and model_next.shape[0] == n_states and model_next.shape[1] == n_actions
+        and model_reward.shape[0] == n_states and model_reward.shape[1] == n_actions
+        and model_terminal.shape[0] == n_states and model_terminal.shape[1] == n_actions
+        and work.shape[0] >= _WINDOW_AT and n_states * n_actions <= MAX_BOUND
+        and 0 <= state < n_states and 0 <= proposed < n_actions and t >= 0
+        and 0 <= work[_N] <= MAX_HORIZON and 0 <= work[_HORIZON] <= MAX_HORIZON
+        and 0 <= work[_STEPS] <= MAX_COUNT and 1 <= work[_MAX_SWEEPS] <= MAX_COUNT
+    )
+    if not fits:
         return NOT_FAST, 0, 0, False, 0, 0, 0.0, 0, 0, 0, 0
     verdict = verified_safe_core(successors, safe_actions, layer_of, t, work[_N], state, proposed, values)
     if verdict == 1:
@@ -443,15 +422,30 @@ def one_call_decision(
     """
     nxt, reward, terminal = arrays
     with workspace.lock:
-        # tuple.__new__: the kernel answers DecisionOutcome's fields in order; the record without
-        # the field-by-field constructor's cost
-        out = _outcome(DecisionOutcome, _one_call_kernel(values, successors, safe_actions, layer_of, nxt, reward,
-                                                         terminal, workspace.array, state, proposed, t))
-        if out.status == GROW:  # nothing was drawn: the same call again, with room for the window
-            workspace.grow(out.reach_n1, out.reach_n, out.q_w_states, out.pairs, successors.shape[1])
-            out = _outcome(DecisionOutcome, _one_call_kernel(values, successors, safe_actions, layer_of, nxt, reward,
-                                                             terminal, workspace.array, state, proposed, t))
-    return out
+        out = _one_call_kernel(values, successors, safe_actions, layer_of, nxt, reward, terminal, workspace.array,
+                               state, proposed, t)  # DecisionOutcome's fields, in order
+        status = out[0]
+        if status == GROW:  # nothing was drawn: the same call again, with room for the window
+            sizes = _outcome(DecisionOutcome, out)
+            workspace.grow(sizes.reach_n1, sizes.reach_n, sizes.q_w_states, sizes.pairs, successors.shape[1])
+            out = _one_call_kernel(values, successors, safe_actions, layer_of, nxt, reward, terminal, workspace.array,
+                                   state, proposed, t)
+            status = out[0]
+    if status == VERIFIED:  # the common case: one record per proposal, built once
+        return _VERIFIED_OUTCOMES.get(proposed) or _verified_outcome(proposed)
+    return _outcome(DecisionOutcome, out)  # tuple.__new__: the record without the field-by-field constructor's cost
+
+
+#: the outcome of a verified-safe proposal (immutable), by proposal
+_VERIFIED_OUTCOMES: dict[int, DecisionOutcome] = {}
+
+
+def _verified_outcome(proposed: int) -> DecisionOutcome:
+    """The record of a verified-safe ``proposed``, kept for the next time for the first 256 actions."""
+    outcome = DecisionOutcome(VERIFIED, proposed, proposed, False, 0, 0, 0.0, 0, 0, 0, 0)
+    if proposed < 256:
+        _VERIFIED_OUTCOMES[proposed] = outcome
+    return outcome
 
 
 def planned_result(
