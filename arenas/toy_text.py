@@ -268,6 +268,15 @@ class ToyTextArena(gymnasium.Env):
         """bool (S, A): pairs with a hazard outcome that lands outside the hazard states (the cliff fall)."""
         return None if self._bad is None else self._bad.copy()
 
+    @property
+    def start_cells(self) -> np.ndarray | None:
+        """int64: the states ``reset`` may draw (the env's ``initial_state_distrib`` support), or None if it has none."""
+        distribution = getattr(self.env.unwrapped, "initial_state_distrib", None)
+        if distribution is None:
+            return None
+        cells = np.flatnonzero(np.asarray(distribution) > 0).astype(np.int64)
+        return cells if len(cells) else None
+
     # -- gymnasium API ------------------------------------------------------
     @property
     def state(self) -> int | None:

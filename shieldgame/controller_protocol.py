@@ -13,6 +13,17 @@ allowed.
 ``exact`` tells the two apart where the meaning differs: under an exact
 controller an allowed action can never lead to a hazard, under a
 probabilistic one it can (with probability at most 1 - δ per decision).
+
+:class:`MemoryController` is the protocol beside it for controllers whose
+decision depends on the episode's history, not only on (state, t): the
+risk-budget controller (:class:`shieldgame.risk_budget.RiskBudgetController`,
+the remaining budget), and in the same way a product with a safety automaton
+(the automaton's state). The game carries the memory: ``initial_memory`` at
+``reset``, ``allowed(state, t, memory)`` for the shield's mask every cycle,
+``advance`` after every executed move; the shield's observation carries it as
+``memory_vector(memory)`` (a point of ``memory_space``). A memory is an
+immutable value the controller defines (a tuple of numbers), so a product of
+two memories is the tuple of both.
 """
 
 from __future__ import annotations
@@ -23,7 +34,7 @@ import numpy as np
 
 from shieldgame.model import SafetyModel
 
-__all__ = ["Controller", "is_controller"]
+__all__ = ["Controller", "is_controller", "MemoryController", "has_memory"]
 
 Policy = Union[np.ndarray, Callable[[int], int]]
 
@@ -91,3 +102,57 @@ class Controller(Protocol):
 def is_controller(value: Any) -> bool:
     """Whether ``value`` implements :class:`Controller` (every attribute and method is there)."""
     return isinstance(value, Controller)
+
+
+@runtime_checkable
+class MemoryController(Protocol):
+    """A safety controller whose allowed actions depend on a memory the game carries along the episode.
+
+    Attributes:
+        model, n_states, n_actions, horizon, exact: as :class:`Controller`'s.
+        memory_space: a ``gymnasium.spaces.Box``: where :meth:`memory_vector` puts a memory.
+    """
+
+    model: SafetyModel
+    n_states: int
+    n_actions: int
+    horizon: int
+    exact: bool
+    memory_space: Any
+
+    def initial_memory(self, state: int, t: int = 0) -> Any:
+        """The memory an episode starts with at (state, t); :class:`shieldgame.PreconditionError` if none can."""
+        ...
+
+    def allowed(self, state: int, t: int, memory: Any) -> np.ndarray:
+        """bool (A,): the allowed actions at (state, t) with this memory (some, wherever the memory came from the game)."""
+        ...
+
+    def action_values(self, state: int, t: int, memory: Any) -> np.ndarray:
+        """float64 (A,): the value of each action at (state, t) with this memory (what the step record reports)."""
+        ...
+
+    def a_safe(self, state: int, action: int, t: int, memory: Any) -> int:
+        """``action`` if allowed, else the fallback action."""
+        ...
+
+    def fallback_action(self, state: int, t: int, memory: Any) -> int: ...
+
+    def advance(self, memory: Any, state: int, action: int, next_state: int, t: int) -> Any:
+        """The memory after the allowed move (state, action) -> next_state at time t."""
+        ...
+
+    def memory_vector(self, memory: Any) -> np.ndarray:
+        """The memory as a point of :attr:`memory_space` (exact: :meth:`memory_of` reads it back)."""
+        ...
+
+    def memory_of(self, vector: Any) -> Any: ...
+
+    def memory_info(self, memory: Any) -> dict[str, Any]:
+        """What the game's step record says about the memory (for example the remaining risk budget)."""
+        ...
+
+
+def has_memory(controller: Any) -> bool:
+    """Whether ``controller`` carries a memory (it has :class:`MemoryController`'s ``initial_memory`` and ``advance``)."""
+    return callable(getattr(controller, "initial_memory", None)) and callable(getattr(controller, "advance", None))

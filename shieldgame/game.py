@@ -36,12 +36,13 @@ from pettingzoo import AECEnv
 
 from shieldgame.arenas.base import action_names_of, boolean
 from shieldgame.controller import PreconditionError, SafetyController, time_layers
-from shieldgame.controller_protocol import Controller
+from shieldgame.controller_protocol import Controller, has_memory
 from shieldgame.deprecation import deprecated_aliases
 from shieldgame.game_checks import arena_collision_reward, check_controller_for_arena, game_options
 from shieldgame.game_checks import check_shield_for_game as check_shield_for_game  # importable from here as before
 from shieldgame.game_checks import reset_options as reset_options  # importable from here as before
 from shieldgame.game_engine import ShieldGame, outcome_from_row
+from shieldgame.game_memory import build_risk_budget, check_some_start, memory_tables, refresh_row, refused_start
 from shieldgame.game_render import picture_frame, text_frame
 from shieldgame.protocol import AGENTS, LEARNER, SHIELD, Outcome
 from shieldgame.seats import DEPARTED, learner_seats, shield_seats
@@ -103,6 +104,17 @@ class raw_env(ShieldGame):
             :data:`MASK_PLACES`.
         max_cycles: truncate the game after this many cycles (real steps), or
             ``None`` for the arena's own truncation only.
+        risk_budget: p in [0, 1]: the controller is the arena's
+            :class:`shieldgame.risk_budget.RiskBudgetController` (P(the episode
+            ever enters a hazard) <= p; instead of ``controller``).
+
+    A memory controller (``risk_budget``, or any
+    :class:`shieldgame.controller_protocol.MemoryController`) is carried by
+    the game: ``memory`` is its current memory, the shield's mask is
+    ``allowed(state, t, memory)`` and its observation has a ``"memory"``
+    entry (``memory_vector``); the step record adds ``memory_info``. An exact
+    controller over an arena that names its start states and has none in
+    dom(C_0) is refused here, naming each start's least achievable risk.
     """
 
     metadata = {
@@ -125,12 +137,22 @@ class raw_env(ShieldGame):
         encoding: str = "onehot",
         mask_in: str = "observation",
         max_cycles: int | None = None,
+        risk_budget: float | None = None,
     ) -> None:
         super().__init__()
         base = getattr(arena, "unwrapped", arena)
+        if risk_budget is not None:
+            controller = build_risk_budget(base, controller, risk_budget)
         controller, n_states, n_actions = _checked_controller(arena, base, controller)
         shared_observation = boolean(shared_observation, "shared_observation")
         _check_shared_view(shared_observation, encoding, mask_in)
+        self._with_memory = has_memory(controller)
+        enforce = boolean(enforce_safety, "enforce_safety")
+        if self._with_memory and (shared_observation or not enforce):
+            raise ValueError("a memory controller (a risk budget) needs enforce_safety=True and "
+                             "shared_observation=False: the game carries its memory for the shield")
+        if enforce and not self._with_memory and controller.exact:
+            check_some_start(controller, base)  # refused here, not at the first reset
         if intervention_cost is None:
             intervention_cost = SHARED_INTERVENTION_COST if shared_observation else 0.0
         options = game_options(enforce_safety=enforce_safety, intervention_cost=intervention_cost,
@@ -152,6 +174,8 @@ class raw_env(ShieldGame):
         self.state_index: int | None = None
         self.t = 0
         self.proposed: int | None = None
+        #: a memory controller's memory now (None for a memoryless controller, or before a reset)
+        self.memory: Any = None
         if shared_observation:
             from shieldgame.encoding import StateEncoder
 
@@ -178,7 +202,8 @@ class raw_env(ShieldGame):
         # C_t as int8 rows, for the same reason, with the value of each action and where no action
         # met the threshold (for the step record): once per distinct layer of the controller's
         # tables (a gate opening at T gives a few, not T + 1); _layer_of[min(t, T)] is t's layer.
-        self._layer_of, self._safe, self._values, self._unmet = time_layers(controller)
+        tables = memory_tables(controller) if self._with_memory else time_layers(controller)
+        self._layer_of, self._safe, self._values, self._unmet = tables
         self._horizon = int(controller.horizon)
         self._zero_mask = np.zeros(self.n_actions, dtype=np.int8)
 
@@ -190,11 +215,14 @@ class raw_env(ShieldGame):
         mask_space = spaces.Box(0, 1, shape=(self.n_actions,), dtype=np.int8)
         if not shield:
             return spaces.Dict({"observation": spaces.Discrete(self.n_states), "action_mask": mask_space})
-        return spaces.Dict({
+        seat = {
             "observation": spaces.MultiDiscrete([self.n_states, self.n_actions, self.time_bound]),
             "action_mask": mask_space,
             "safe_mask": mask_space,
-        })
+        }
+        if self._with_memory:
+            seat["memory"] = self.controller.memory_space
+        return spaces.Dict(seat)
 
     def _shared_space(self) -> spaces.Space:
         """One seat's space in ``shared_observation`` mode: the Box of the shared vector, with the mask or not."""
@@ -264,6 +292,9 @@ class raw_env(ShieldGame):
             return vector if self.mask_in == "info" else {"observation": vector, "action_mask": mask}
         proposed = 0 if self.proposed is None else self.proposed
         obs = np.array([self.state_index, proposed, min(self.t, self.time_bound - 1)], dtype=np.int64)
+        if self._with_memory:
+            return {"observation": obs, "action_mask": mask, "safe_mask": self.safe_mask(),
+                    "memory": self.controller.memory_vector(self.memory)}
         return {"observation": obs, "action_mask": mask, "safe_mask": self.safe_mask()}
 
     def _shared_vector(self) -> np.ndarray:
@@ -300,11 +331,19 @@ class raw_env(ShieldGame):
         state, info = self.arena.reset(seed=seed, options=None if start is None else {"start": start})
         state = int(state)
         t = int(info.get("t", 0))
-        if self.enforce_safety:
+        if self._with_memory:
+            self.memory = self.controller.initial_memory(state, t)  # refuses a start the budget cannot afford
+        elif self.enforce_safety and self._exact and not self.controller.in_domain(state, t):
+            raise refused_start(self.controller, self._base, state, t)
+        elif self.enforce_safety:
             # The guarantee is for trajectories that start in dom(C_0).
             self.controller.check_start(state, t)
         self.state_index, self.t = state, t
         self.proposed = None
+        if self._with_memory:
+            refresh_row(self)
+            info = self.controller.memory_info(self.memory)
+            return {agent: {"state": state, "t": t, **info} for agent in AGENTS}
         return {agent: {"state": state, "t": t} for agent in AGENTS}
 
     def step_cycle(self, proposed: Any, decide: Callable[[int, int, int], Any] | None = None) -> None:
@@ -407,6 +446,10 @@ class raw_env(ShieldGame):
         self.state_index = int(next_state)
         self.t = int(arena_info.get("t", t + 1))
         self.proposed = None
+        if self._with_memory:
+            self.memory = self.controller.advance(self.memory, state, applied, int(next_state), t)
+            info.update(self.controller.memory_info(self.memory))
+            refresh_row(self)
         return (float(reward),), (info,), (bool(terminated),), bool(truncated), info
 
     def _in_f(self, state: int, action: int, next_state: int) -> bool:
@@ -449,10 +492,10 @@ def _checked_controller(arena: Any, base: Any, controller: Controller | None) ->
     given = controller is not None
     if controller is None:
         controller = SafetyController.for_arena(base)
-    if not isinstance(controller, Controller):
+    if not isinstance(controller, Controller) and not has_memory(controller):
         raise TypeError(
-            f"controller must implement shieldgame.Controller (a SafetyController or a ProbabilisticController), "
-            f"got {type(controller).__name__}"
+            f"controller must implement shieldgame.Controller (a SafetyController or a ProbabilisticController) "
+            f"or shieldgame.controller_protocol.MemoryController (a RiskBudgetController), got {type(controller).__name__}"
         )
     n_states, n_actions = int(arena.observation_space.n), int(arena.action_space.n)
     if (controller.n_states, controller.n_actions) != (n_states, n_actions):

@@ -86,7 +86,9 @@ from gymnasium import spaces
 
 from shieldgame.arenas.base import integer
 from shieldgame.controller import SafetyController, time_layers
+from shieldgame.controller_protocol import has_memory
 from shieldgame.encoding import OBSERVATIONS, Encoding, _choice
+from shieldgame.memory_view import DEFAULT_BUDGET_BINS, BudgetObservation, MemoryFallback
 from shieldgame.protocol import LEARNER
 from shieldgame.sample_model import SampleModel
 
@@ -121,6 +123,13 @@ class ShieldedEnv(gymnasium.Env):
         sample_model: record into this model instead of a new one.
         render_mode: ``None``, ``"ansi"`` or ``"rgb_array"`` (the game's frames).
         arena_options: options for a named arena (``max_steps``, ...).
+        risk_budget: p in [0, 1]: the game's controller is the arena's
+            :class:`shieldgame.risk_budget.RiskBudgetController` (P(the episode
+            ever enters a hazard) <= p), and the shield seat holds the fallback
+            shield over it unless ``shield`` is given.
+        observe_budget: append the remaining risk budget to the observation
+            (:mod:`shieldgame.memory_view`; ``"index"``: as one of
+            ``budget_bins`` bins of [0, p]).
     """
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
@@ -139,6 +148,9 @@ class ShieldedEnv(gymnasium.Env):
         sample_model: SampleModel | None = None,
         render_mode: str | None = None,
         arena_options: Mapping[str, Any] | None = None,
+        risk_budget: float | None = None,
+        observe_budget: bool = False,
+        budget_bins: int = DEFAULT_BUDGET_BINS,
     ) -> None:
         from shieldgame.game import raw_env  # loads PettingZoo, only when a view is built
         from shieldgame.game_checks import check_shield_for_game
@@ -160,14 +172,19 @@ class ShieldedEnv(gymnasium.Env):
         elif arena_options:
             raise ValueError("arena_options apply to a named arena; configure an arena object when building it")
         # The game validates the arena and controller and owns the arena from here on.
-        self.game = raw_env(arena, controller=controller, enforce_safety=shield is not None, render_mode=render_mode)
+        memory = risk_budget is not None or has_memory(controller)  # the game carries a memory: always shielded
+        self.game = raw_env(arena, controller=controller, enforce_safety=shield is not None or memory,
+                            render_mode=render_mode, risk_budget=risk_budget)
+        if memory and shield is None:
+            shield = MemoryFallback(self.game.controller)
         try:
             check_shield_for_game(self.game, shield)
+            self.encoding = Encoding.for_arena(arena, observation, time=time)
+            self._budget_view = _budget_view(self.game, self.encoding, observe_budget, budget_bins)
         except ValueError:
             self.game.close()  # refused: the arena is free again
             raise
         self.shield = shield
-        self.encoding = Encoding.for_arena(arena, observation, time=time)
         n_states, n_actions = self.game.n_states, self.game.n_actions
         if sample_model is None:
             sample_model = SampleModel(n_states, n_actions)
@@ -176,7 +193,7 @@ class ShieldedEnv(gymnasium.Env):
                 f"sample_model must be a SampleModel over ({n_states}, {n_actions}) (states, actions), got {sample_model!r}"
             )
         self.sample_model = sample_model
-        self.observation_space = self.encoding.space
+        self.observation_space = self.encoding.space if self._budget_view is None else self._budget_view.space
         self.action_space = spaces.Discrete(n_actions)
         self.render_mode = render_mode
         # The learner's masks, read from the game's controller once: C_t(s) in mask
@@ -184,7 +201,8 @@ class ShieldedEnv(gymnasium.Env):
         # gate opening at T = 100 gives a few layers, not T + 1), Enab_F(s)
         # otherwise; _mask_layer_of[min(t, T)] is t's layer (copied per step).
         ctrl = self.game.controller
-        if self.mode == "mask" and shield is not None:
+        self._live_mask = memory and self.mode == "mask"  # a memory's mask is the game's, cycle by cycle
+        if self.mode == "mask" and shield is not None and not memory:
             layers = time_layers(ctrl)
             self._mask_layer_of = layers.layer_of
             self._masks = layers.allowed.astype(bool)
@@ -194,6 +212,8 @@ class ShieldedEnv(gymnasium.Env):
         self._mask_horizon = len(self._mask_layer_of) - 1
         self._credit_applied = self.credit == "applied"
         self._act_on = _decision_of(shield)
+        if memory:
+            self._act_on = _with_memory(self.game, shield, self._act_on)
         self._n_actions = n_actions
         self._done = True
 
@@ -226,6 +246,8 @@ class ShieldedEnv(gymnasium.Env):
 
     def _mask(self) -> np.ndarray:
         game = self.game
+        if self._live_mask:
+            return game.safe_mask().astype(bool)
         return self._masks[self._mask_layer_of[min(game.t, self._mask_horizon)], game.state_index].copy()
 
     # -- gymnasium API ----------------------------------------------------------
@@ -248,7 +270,9 @@ class ShieldedEnv(gymnasium.Env):
         self._done = False
         game = self.game
         info = {"state": game.state_index, "t": game.t, "action_mask": self._mask(), "shielded": self.shield is not None}
-        return self.encoding.encode(game.state_index, game.t), info
+        if game.memory is not None:
+            info.update(game.controller.memory_info(game.memory))
+        return self._observe(game.state_index, game.t), info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         """One cycle of the game: ``action`` is the proposal; the shield picks the applied action."""
@@ -286,7 +310,13 @@ class ShieldedEnv(gymnasium.Env):
         info = dict(step)
         info["action_mask"] = self._mask()
         info["shielded"] = shield is not None
-        return self.encoding.encode(next_state, game.t), reward, terminated, truncated, info
+        return self._observe(next_state, game.t), reward, terminated, truncated, info
+
+    def _observe(self, state: int, t: int) -> Any:
+        if self._budget_view is None:
+            return self.encoding.encode(state, t)
+        game = self.game
+        return self._budget_view.encode(state, t, game.controller.risk(game.memory))
 
     def render(self) -> str | np.ndarray | None:
         """The game's frame (the arena with the last proposed and applied actions)."""
@@ -325,6 +355,24 @@ def _decision_of(shield: Any) -> Any:
     if not callable(act_on) or owner("act_on") is not owner("act"):
         return None
     return act_on
+
+
+def _with_memory(game: Any, shield: Any, act_on: Any) -> Any:
+    """The one-call decision over a memory controller: ``act_on`` given the game's memory, if the shield takes it."""
+    if act_on is None or not getattr(shield, "takes_memory", False):
+        return None
+    return lambda state, proposed, t: act_on(state, proposed, t, game.memory)
+
+
+def _budget_view(game: Any, encoding: Encoding, observe: Any, bins: Any) -> BudgetObservation | None:
+    """The observation with the budget appended (``observe_budget=True``), or None."""
+    from shieldgame.arenas.base import boolean
+
+    if not boolean(observe, "observe_budget"):
+        return None
+    if not callable(getattr(game.controller, "risk", None)):
+        raise ValueError("observe_budget=True needs a risk budget (risk_budget=p or a RiskBudgetController)")
+    return BudgetObservation(encoding, game.controller.risk_budget, bins)
 
 
 def _action_index(action: Any, n_actions: int) -> int:

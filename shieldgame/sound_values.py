@@ -58,7 +58,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["ValueIterationError", "outward", "sure_and_never", "unbounded_values"]
+__all__ = ["ValueIterationError", "outward", "sure_and_never", "tail_bounds", "unbounded_values"]
 
 #: the unit roundoff of float64
 _U = 2.0**-53
@@ -454,13 +454,14 @@ def _layers(succ, lower, upper, point, usable, hazards, goal, tail, below_one, u
     return q
 
 
-def unbounded_values(args: tuple, tolerance: float, max_sweeps: int, below_one: float) -> tuple[np.ndarray, int, float]:
-    """value_∞ (T + 1, S, A): the certified lower bound; the sweeps; the gap max(upper - lower) over every (t, s, a).
+def tail_bounds(args: tuple, tolerance: float, max_sweeps: int, below_one: float) -> tuple[np.ndarray, np.ndarray, int, float, int]:
+    """The constant tail's state bounds after graph analysis and interval iteration, certified or not.
 
-    ``args`` are :func:`shieldgame.safety_values.safety_values`'s compiled
-    arguments (succ, lower, upper, point, usable, hazards, goal). Raises
-    :class:`ValueIterationError` when the gap is still above ``tolerance``
-    after ``max_sweeps`` sweeps.
+    Returns (lower, upper, sweeps, gap, status): float64 (S,) twice, status as
+    ``_iterate``'s (0: certified within ``tolerance``). Every lower iterate is
+    sound (step 3 of the module docstring) and satisfies v <= f(v) with the
+    outward-rounded backup, whatever the status: a caller that needs a lower
+    bound and no certificate (the risk-budget controller) may use it as it is.
     """
     succ, lower, upper, point, usable, hazards, goal = args
     hazard = hazards[-1]
@@ -470,6 +471,19 @@ def unbounded_values(args: tuple, tolerance: float, max_sweeps: int, below_one: 
     hi = np.where(sure, 1.0, np.where(never, 0.0, below_one))
     sweeps, gap, status = _iterate(succ, lower, upper, point, usable, hazard, fixed, lo, hi, tolerance, max_sweeps,
                                    below_one)
+    return lo, hi, int(sweeps), float(gap), int(status)
+
+
+def unbounded_values(args: tuple, tolerance: float, max_sweeps: int, below_one: float) -> tuple[np.ndarray, int, float]:
+    """value_∞ (T + 1, S, A): the certified lower bound; the sweeps; the gap max(upper - lower) over every (t, s, a).
+
+    ``args`` are :func:`shieldgame.safety_values.safety_values`'s compiled
+    arguments (succ, lower, upper, point, usable, hazards, goal). Raises
+    :class:`ValueIterationError` when the gap is still above ``tolerance``
+    after ``max_sweeps`` sweeps.
+    """
+    succ, lower, upper, point, usable, hazards, goal = args
+    lo, hi, sweeps, gap, status = tail_bounds(args, tolerance, max_sweeps, below_one)
     if status:
         why = (f"in {max_sweeps} sweeps" if status == 1 else
                f"after {sweeps} sweeps (it shrinks too slowly to reach the tolerance within 100 x max_sweeps)")
