@@ -18,6 +18,9 @@ statistics around them:
   episode, timings).
 * :func:`loop_cells`, :func:`find_cycle` and :func:`stay_cells`: loop
   detection on a trajectory (the paper's red crosses in its Figure 3).
+* :func:`clopper_pearson`: the exact binomial interval of a rate (the episode
+  hazard rate of the risk-budget experiment), Bonferroni-corrected by the
+  caller's ``confidence``.
 
 Definitions (used throughout the reproduction):
 
@@ -49,6 +52,7 @@ __all__ = [
     "MethodSummary",
     "path_ratio",
     "bootstrap_ci",
+    "clopper_pearson",
     "outcome_of",
     "seconds_per_step",
     "planning_seconds_mean",
@@ -166,6 +170,71 @@ class RunOutcome:
         d = asdict(self)
         d["path"] = list(self.path)
         return d
+
+
+def _beta_fraction(a: float, b: float, x: float) -> float:
+    """The continued fraction of the regularized incomplete beta function (modified Lentz)."""
+    tiny = 1e-300
+    c, d = 1.0, 1.0 - (a + b) * x / (a + 1.0)
+    d = 1.0 / (d if abs(d) > tiny else tiny)
+    h = d
+    for m in range(1, 10_000):
+        for numerator in (m * (b - m) * x / ((a + 2 * m - 1) * (a + 2 * m)),
+                          -(a + m) * (a + b + m) * x / ((a + 2 * m) * (a + 2 * m + 1))):
+            d = 1.0 + numerator * d
+            d = 1.0 / (d if abs(d) > tiny else tiny)
+            c = 1.0 + numerator / c
+            c = c if abs(c) > tiny else tiny
+            h *= d * c
+        if abs(d * c - 1.0) < 1e-15:
+            break
+    return h
+
+
+def _beta_cdf(a: float, b: float, x: float) -> float:
+    """I_x(a, b), the regularized incomplete beta function (the Beta(a, b) distribution function at x)."""
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    front = math.exp(math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x))
+    if x < (a + 1.0) / (a + b + 2.0):
+        return front * _beta_fraction(a, b, x) / a
+    return 1.0 - front * _beta_fraction(b, a, 1.0 - x) / b
+
+
+def _beta_quantile(a: float, b: float, level: float) -> float:
+    """The x with I_x(a, b) = level, by bisection (to the float resolution)."""
+    low, high = 0.0, 1.0
+    for _ in range(200):
+        middle = 0.5 * (low + high)
+        if middle in (low, high):
+            break
+        if _beta_cdf(a, b, middle) < level:
+            low = middle
+        else:
+            high = middle
+    return 0.5 * (low + high)
+
+
+def clopper_pearson(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
+    """The Clopper-Pearson (exact binomial) interval of a rate with ``successes`` out of ``trials``.
+
+    The bounds are Beta quantiles: the lower is Beta(α/2; k, n - k + 1)
+    (0 for k = 0), the upper Beta(1 - α/2; k + 1, n - k) (1 for k = n), with
+    α = 1 - ``confidence``. For m intervals that must hold together pass
+    ``confidence = 1 - 0.05 / m`` (Bonferroni).
+    """
+    if isinstance(trials, bool) or not isinstance(trials, (int, np.integer)) or trials < 1:
+        raise ValueError(f"trials must be a positive integer, got {trials!r}")
+    if isinstance(successes, bool) or not isinstance(successes, (int, np.integer)) or not 0 <= successes <= trials:
+        raise ValueError(f"successes must be an integer in 0..{trials}, got {successes!r}")
+    if not 0.0 < float(confidence) < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    k, n, alpha = int(successes), int(trials), 1.0 - float(confidence)
+    low = 0.0 if k == 0 else _beta_quantile(k, n - k + 1, alpha / 2)
+    high = 1.0 if k == n else _beta_quantile(k + 1, n - k, 1.0 - alpha / 2)
+    return low, high
 
 
 def outcome_of(trace: Any, optimal: int | None, *, seed: int | None = None) -> RunOutcome:
