@@ -9,6 +9,7 @@
     shieldgame worlds ...               shields on toy_text and MiniGrid worlds
     shieldgame soak ...                 the long safety stress run
     shieldgame play --html FILE         play against the shield in a browser
+    shieldgame risk-budget ...          episode risk budgets against the per-decision δ-shield
 
 Every subcommand takes ``--help``; ``shieldgame --version`` prints the version.
 """
@@ -28,6 +29,7 @@ COMMANDS = {
     "worlds": "shieldgame.scripts.worlds",
     "soak": "shieldgame.scripts.soak",
     "play": "shieldgame.scripts.play",
+    "risk-budget": "shieldgame.scripts.risk_budget",
 }
 
 
