@@ -161,6 +161,8 @@ class RiskBudgetController:
         self._successors = model.successors
         self._successor_lists = model.successors.tolist()  # membership of one row per step: lists beat numpy
         self._q, self._wt, self._mass = self.tables.q, self.tables.w, self.tables.mass
+        self._hazard_move_lists = model.hazard_transitions.tolist()
+        self._fast: dict[int, tuple] = {}  # H = inf: a layer's tables as lists, made when first met
         self._safest = self._safest_actions()
         self.memory_space = spaces.Box(
             low=np.array([0.0, -1.0]), high=np.array([1.0, float(max(self._h0, 0))]), dtype=np.float64)
@@ -212,6 +214,14 @@ class RiskBudgetController:
         if self.fallback is not None:
             out = np.where(safest[..., self.fallback], self.fallback, out)
         return np.where(self._enabled.any(axis=1), out, -1)
+
+    def _lists(self, layer: int) -> tuple[list, list, list, list, list]:
+        """H = inf, one layer: q (-1 where not enabled), mass, the successors' w and hazards at arrival, the safest."""
+        arrival = layer + 1 if layer < self.horizon else layer
+        lists = (np.where(self._enabled, self._q[0, layer], -1.0).tolist(), self._mass[layer].tolist(),
+                 self._wt[0, arrival].tolist(), self._hazards[arrival].tolist(), self._safest[0, layer].tolist())
+        self._fast[layer] = lists
+        return lists
 
     def least_risk(self, state: int, t: int = 0, steps_left: int | None = None) -> float:
         """The least achievable risk from ``state`` at ``t`` (H finite: within ``steps_left``, default H), rounded up."""
@@ -306,7 +316,13 @@ class RiskBudgetController:
             t = time_step(t)
         c, h = memory
         layer = t if t < self.horizon else self.horizon
-        if self._q.item(h if h > 0 else 0, layer, state, action) >= c and self._enabled.item(state, action):
+        if h < 0:  # H = inf: plain lists, one lookup a step
+            lists = self._fast.get(layer) or self._lists(layer)
+            if lists[0][state][action] >= c:
+                return action
+            safest = lists[4][state]
+            return safest if safest >= 0 else self.fallback_action(state, t, memory)  # none enabled: it says so
+        if self._q.item(h, layer, state, action) >= c and self._enabled.item(state, action):
             return action
         return self.fallback_action(state, t, memory)
 
@@ -316,6 +332,13 @@ class RiskBudgetController:
         if h == 0:
             return memory  # the horizon is spent: nothing is required any more
         layer = t if t < self.horizon else self.horizon
+        if h < 0:
+            lists = self._fast.get(layer) or self._lists(layer)
+            q = lists[0][state][action]
+            if q >= c and next_state in self._successor_lists[state][action]:
+                if lists[3][next_state] or self._hazard_move_lists[state][action]:
+                    return (0.0, h)  # the episode has met a hazard: nothing is left to keep
+                return (_passed_on(q, c, lists[1][state][action], lists[2][next_state]), h)
         q = self._q.item(h if h > 0 else 0, layer, state, action)
         if not (q >= c and self._enabled.item(state, action)):
             raise ValueError(

@@ -35,15 +35,15 @@ import numpy as np
 from shieldgame.scripts.console import parser as command_parser
 
 from . import (decision_glue, deployment, game_overhead, gated_world, latency, multi_game, multi_synthesis,
-               probabilistic, registry, shielded_env, training)
+               probabilistic, registry, risk_budget, shielded_env, training)
 from .registry import RESULTS, SECTIONS, order_by_module, section
 from .report import print_table, read_results, results_set, write_results
 
 __all__ = ["RESULTS", "SECTIONS", "section", "main"]
 
 #: the section modules, in the order their sections run (this module's own, ``sweep``, last)
-SECTION_MODULES = (training, latency, decision_glue, deployment, multi_synthesis, probabilistic, game_overhead,
-                   multi_game, shielded_env, gated_world)
+SECTION_MODULES = (training, latency, decision_glue, deployment, multi_synthesis, probabilistic, risk_budget,
+                   game_overhead, multi_game, shielded_env, gated_world)
 
 
 @section("sweep")
