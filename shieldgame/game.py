@@ -42,7 +42,7 @@ from shieldgame.game_checks import arena_collision_reward, check_controller_for_
 from shieldgame.game_checks import check_shield_for_game as check_shield_for_game  # importable from here as before
 from shieldgame.game_checks import reset_options as reset_options  # importable from here as before
 from shieldgame.game_engine import ShieldGame, outcome_from_row
-from shieldgame.game_memory import build_risk_budget, check_some_start, memory_tables, refresh_row, refused_start
+from shieldgame.game_memory import build_risk_budget, check_some_start, memory_tables, refresh_row, start_memory
 from shieldgame.game_render import picture_frame, text_frame
 from shieldgame.protocol import AGENTS, LEARNER, SHIELD, Outcome
 from shieldgame.seats import DEPARTED, learner_seats, shield_seats
@@ -104,17 +104,12 @@ class raw_env(ShieldGame):
             :data:`MASK_PLACES`.
         max_cycles: truncate the game after this many cycles (real steps), or
             ``None`` for the arena's own truncation only.
-        risk_budget: p in [0, 1]: the controller is the arena's
-            :class:`shieldgame.risk_budget.RiskBudgetController` (P(the episode
-            ever enters a hazard) <= p; instead of ``controller``).
+        risk_budget: p in [0, 1], instead of ``controller``: the arena's
+            :class:`~shieldgame.risk_budget.RiskBudgetController`, P(ever a hazard) <= p.
 
-    A memory controller (``risk_budget``, or any
-    :class:`shieldgame.controller_protocol.MemoryController`) is carried by
-    the game: ``memory`` is its current memory, the shield's mask is
-    ``allowed(state, t, memory)`` and its observation has a ``"memory"``
-    entry (``memory_vector``); the step record adds ``memory_info``. An exact
-    controller over an arena that names its start states and has none in
-    dom(C_0) is refused here, naming each start's least achievable risk.
+    A memory controller's memory is carried by the game (``memory``; see
+    :mod:`shieldgame.game_memory`). An exact controller over an arena whose
+    known start states are all outside dom(C_0) is refused here.
     """
 
     metadata = {
@@ -331,20 +326,14 @@ class raw_env(ShieldGame):
         state, info = self.arena.reset(seed=seed, options=None if start is None else {"start": start})
         state = int(state)
         t = int(info.get("t", 0))
-        if self._with_memory:
-            self.memory = self.controller.initial_memory(state, t)  # refuses a start the budget cannot afford
-        elif self.enforce_safety and self._exact and not self.controller.in_domain(state, t):
-            raise refused_start(self.controller, self._base, state, t)
-        elif self.enforce_safety:
-            # The guarantee is for trajectories that start in dom(C_0).
-            self.controller.check_start(state, t)
+        start_memory(self, state, t)  # the guarantee is for trajectories that start where it can be kept
         self.state_index, self.t = state, t
         self.proposed = None
+        extra = {}
         if self._with_memory:
             refresh_row(self)
-            info = self.controller.memory_info(self.memory)
-            return {agent: {"state": state, "t": t, **info} for agent in AGENTS}
-        return {agent: {"state": state, "t": t} for agent in AGENTS}
+            extra = self.controller.memory_info(self.memory)
+        return {agent: {"state": state, "t": t, **extra} for agent in AGENTS}
 
     def step_cycle(self, proposed: Any, decide: Callable[[int, int, int], Any] | None = None) -> None:
         """One whole cycle in one call: the learner's move ``proposed``, then the shield's.

@@ -26,7 +26,7 @@ import numpy as np
 from shieldgame.controller import PreconditionError
 from shieldgame.starts import known_starts, unwinnable_message
 
-__all__ = ["memory_tables", "refresh_row", "check_some_start", "refused_start", "build_risk_budget"]
+__all__ = ["memory_tables", "refresh_row", "start_memory", "check_some_start", "refused_start", "build_risk_budget"]
 
 
 def memory_tables(controller: Any) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray], tuple[np.ndarray]]:
@@ -43,6 +43,22 @@ def refresh_row(game: Any) -> None:
     state, t, memory, controller = game.state_index, game.t, game.memory, game.controller
     game._safe[0, state] = controller.allowed(state, t, memory)
     game._values[0][state] = controller.action_values(state, t, memory)
+
+
+def start_memory(game: Any, state: int, t: int) -> None:
+    """At ``reset``: a memory controller's initial memory (it refuses a start it cannot afford); else the start check.
+
+    An exact controller's refusal names the start and the other known starts
+    without a sure strategy, with their least achievable risks
+    (:func:`refused_start`); the δ-controller refuses only where nothing is enabled.
+    """
+    controller = game.controller
+    if game._with_memory:
+        game.memory = controller.initial_memory(state, t)
+    elif game.enforce_safety and game._exact and not controller.in_domain(state, t):
+        raise refused_start(controller, game._base, state, t)
+    elif game.enforce_safety:
+        controller.check_start(state, t)
 
 
 def check_some_start(controller: Any, base: Any) -> None:

@@ -333,12 +333,9 @@ class RiskBudgetController:
             return memory  # the horizon is spent: nothing is required any more
         layer = t if t < self.horizon else self.horizon
         if h < 0:
-            lists = self._fast.get(layer) or self._lists(layer)
-            q = lists[0][state][action]
-            if q >= c and next_state in self._successor_lists[state][action]:
-                if lists[3][next_state] or self._hazard_move_lists[state][action]:
-                    return (0.0, h)  # the episode has met a hazard: nothing is left to keep
-                return (_passed_on(q, c, lists[1][state][action], lists[2][next_state]), h)
+            passed = self._advance_unbounded(c, state, action, next_state, layer)
+            if passed is not None:
+                return (passed, h)
         q = self._q.item(h if h > 0 else 0, layer, state, action)
         if not (q >= c and self._enabled.item(state, action)):
             raise ValueError(
@@ -353,6 +350,16 @@ class RiskBudgetController:
             return (0.0, after)  # the episode has met a hazard: nothing is left to keep
         return (_passed_on(q, c, self._mass.item(layer, state, action),
                            self._wt.item(after if after > 0 else 0, arrival, next_state)), after)
+
+    def _advance_unbounded(self, c: float, state: int, action: int, next_state: int, layer: int) -> float | None:
+        """H = inf's :meth:`advance` from the layer's lists; None where the general path must decide (or refuse)."""
+        lists = self._fast.get(layer) or self._lists(layer)
+        q = lists[0][state][action]
+        if not (q >= c and next_state in self._successor_lists[state][action]):
+            return None
+        if lists[3][next_state] or self._hazard_move_lists[state][action]:
+            return 0.0  # the episode has met a hazard: nothing is left to keep
+        return _passed_on(q, c, lists[1][state][action], lists[2][next_state])
 
     def __repr__(self) -> str:
         return (f"RiskBudgetController(states={self.n_states}, actions={self.n_actions}, "

@@ -172,11 +172,10 @@ class ShieldedEnv(gymnasium.Env):
         elif arena_options:
             raise ValueError("arena_options apply to a named arena; configure an arena object when building it")
         # The game validates the arena and controller and owns the arena from here on.
-        memory = risk_budget is not None or has_memory(controller)  # the game carries a memory: always shielded
+        memory = _carries_memory(controller, risk_budget)  # the game carries a memory: always shielded
         self.game = raw_env(arena, controller=controller, enforce_safety=shield is not None or memory,
                             render_mode=render_mode, risk_budget=risk_budget)
-        if memory and shield is None:
-            shield = MemoryFallback(self.game.controller)
+        shield = _seat_shield(self.game, shield, memory)
         try:
             check_shield_for_game(self.game, shield)
             self.encoding = Encoding.for_arena(arena, observation, time=time)
@@ -193,16 +192,26 @@ class ShieldedEnv(gymnasium.Env):
                 f"sample_model must be a SampleModel over ({n_states}, {n_actions}) (states, actions), got {sample_model!r}"
             )
         self.sample_model = sample_model
-        self.observation_space = self.encoding.space if self._budget_view is None else self._budget_view.space
+        self.observation_space = (self._budget_view or self.encoding).space
         self.action_space = spaces.Discrete(n_actions)
         self.render_mode = render_mode
-        # The learner's masks, read from the game's controller once: C_t(s) in mask
-        # mode with a shield, stored once per distinct layer of the controller (a
-        # gate opening at T = 100 gives a few layers, not T + 1), Enab_F(s)
-        # otherwise; _mask_layer_of[min(t, T)] is t's layer (copied per step).
+        self._read_masks(shield is not None, memory)
+        self._credit_applied = self.credit == "applied"
+        self._act_on = _with_memory(self.game, shield, _decision_of(shield), memory)
+        self._n_actions = n_actions
+        self._done = True
+
+    def _read_masks(self, shielded: bool, memory: bool) -> None:
+        """The learner's masks, read from the game's controller once.
+
+        C_t(s) in mask mode with a shield, stored once per distinct layer of
+        the controller (a gate opening at T = 100 gives a few layers, not
+        T + 1), Enab_F(s) otherwise; _mask_layer_of[min(t, T)] is t's layer
+        (copied per step). A memory controller's mask is the game's, cycle by cycle.
+        """
         ctrl = self.game.controller
-        self._live_mask = memory and self.mode == "mask"  # a memory's mask is the game's, cycle by cycle
-        if self.mode == "mask" and shield is not None and not memory:
+        self._live_mask = memory and self.mode == "mask"
+        if self.mode == "mask" and shielded and not memory:
             layers = time_layers(ctrl)
             self._mask_layer_of = layers.layer_of
             self._masks = layers.allowed.astype(bool)
@@ -210,12 +219,6 @@ class ShieldedEnv(gymnasium.Env):
             self._mask_layer_of = np.zeros(1, dtype=np.int64)
             self._masks = np.asarray(ctrl.model.enabled_table, dtype=bool)[None]
         self._mask_horizon = len(self._mask_layer_of) - 1
-        self._credit_applied = self.credit == "applied"
-        self._act_on = _decision_of(shield)
-        if memory:
-            self._act_on = _with_memory(self.game, shield, self._act_on)
-        self._n_actions = n_actions
-        self._done = True
 
     # -- what the view is made of -------------------------------------------
     @property
@@ -357,8 +360,20 @@ def _decision_of(shield: Any) -> Any:
     return act_on
 
 
-def _with_memory(game: Any, shield: Any, act_on: Any) -> Any:
-    """The one-call decision over a memory controller: ``act_on`` given the game's memory, if the shield takes it."""
+def _carries_memory(controller: Any, risk_budget: Any) -> bool:
+    """Whether the view's game will carry a memory (a risk budget, or a given memory controller)."""
+    return risk_budget is not None or has_memory(controller)
+
+
+def _seat_shield(game: Any, shield: Any, memory: bool) -> Any:
+    """The shield seat: ``shield``, or the fallback over the game's memory controller when none is given."""
+    return MemoryFallback(game.controller) if memory and shield is None else shield
+
+
+def _with_memory(game: Any, shield: Any, act_on: Any, memory: bool) -> Any:
+    """The one-call decision: ``act_on``, over a memory controller given the game's memory if the shield takes it."""
+    if not memory:
+        return act_on
     if act_on is None or not getattr(shield, "takes_memory", False):
         return None
     return lambda state, proposed, t: act_on(state, proposed, t, game.memory)
