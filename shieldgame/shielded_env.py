@@ -55,6 +55,15 @@ predictive shield's planning reads; ``credit="proposed"`` records it under the
 proposal instead. Pass ``sample_model=`` to record into an existing model
 (a deployed learner's, Algorithm 1 line 16).
 
+## The risk budget
+
+``ShieldedEnv(arena, risk_budget=p)`` keeps P(the episode ever enters a
+hazard) <= p (:mod:`shieldgame.risk_budget`): the game carries the remaining
+budget, the seat holds the fallback shield over it unless ``shield`` is
+given, ``info`` has ``risk_budget`` and ``steps_left``, and
+``observe_budget=True`` shows the learner the budget
+(:mod:`shieldgame.memory_view`). An infeasible budget is refused here.
+
 ## The registered id
 
 ``gymnasium.make("shieldgame/Shielded-v0", arena=..., ...)`` builds the view
