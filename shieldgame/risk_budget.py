@@ -159,6 +159,8 @@ class RiskBudgetController:
         self._h0 = int(value_horizon) if self._finite else -1
         self._c0 = required_safety(p)
         self._successors = model.successors
+        self._planning_args = (probs, tolerance, max_sweeps)
+        self._planning: Any = None
         self._successor_lists = model.successors.tolist()  # membership of one row per step: lists beat numpy
         self._q, self._wt, self._mass = self.tables.q, self.tables.w, self.tables.mass
         self._hazard_move_lists = model.hazard_transitions.tolist()
@@ -360,6 +362,22 @@ class RiskBudgetController:
         if lists[3][next_state] or self._hazard_move_lists[state][action]:
             return 0.0  # the episode has met a hazard: nothing is left to keep
         return _passed_on(q, c, lists[1][state][action], lists[2][next_state])
+
+    def planning_controller(self) -> Any:
+        """A memoryless controller of the same world for a planner's window: δ = the start's required safety.
+
+        The :class:`shieldgame.ProbabilisticController` over the same P, H and
+        goals with δ = 1 - p (rounded up): what the predictive shield plans
+        with. It decides nothing the game executes; the budget does.
+        """
+        if self._planning is None:
+            from shieldgame.probabilistic import ProbabilisticController
+
+            probs, tolerance, max_sweeps = self._planning_args
+            self._planning = ProbabilisticController(
+                self.model, self.spec, probs, delta=self._c0, horizon=self.value_horizon, goal=np.asarray(self.goal),
+                fallback=self.fallback, tolerance=tolerance, max_sweeps=max_sweeps)
+        return self._planning
 
     def __repr__(self) -> str:
         return (f"RiskBudgetController(states={self.n_states}, actions={self.n_actions}, "
