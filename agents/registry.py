@@ -171,7 +171,9 @@ def make_shielded_env(
     into the learner's sample model, so the shield plans with every real
     transition (Algorithm 1, line 16). ``shield_options`` are the shield's
     (``PredictiveConfig`` fields); ``view_options`` those of ``ShieldedEnv``
-    (``mode``, ``observation``, ``time``, ``credit``, ``render_mode``). Call it
+    (``mode``, ``observation``, ``time``, ``credit``, ``render_mode``,
+    ``risk_budget``: the named shield then decides over the arena's
+    :class:`~shieldgame.risk_budget.RiskBudgetController`). Call it
     once per env in a vector-env factory: each call builds its own arena.
     """
     from shieldgame.shielded_env import ShieldedEnv
@@ -186,6 +188,8 @@ def make_shielded_env(
     if shield in _UNSHIELDED:
         if shield_options:
             raise ValueError(f"the unshielded view takes no shield options, got {sorted(shield_options)}")
+        if view_options.get("risk_budget") is not None:
+            raise ValueError("risk_budget is kept by a shield; the unshielded view ('none') has none")
         return ShieldedEnv(arena, None, **view_options)
     if not isinstance(shield, str):  # a shield player: ShieldedEnv checks it has reset, act and observe
         if shield_options:
@@ -194,7 +198,13 @@ def make_shielded_env(
     if shield not in _SHIELDS:
         raise ValueError(f"unknown shield {shield!r}; known shields: {', '.join(_SHIELDS)}, "
                          f"or 'none' (None) for the unshielded view")
-    controller = SafetyController.for_arena(arena)
+    budget = view_options.pop("risk_budget", None)
+    if budget is None:
+        controller = SafetyController.for_arena(arena)
+    else:
+        from shieldgame.risk_budget import RiskBudgetController
+
+        controller = RiskBudgetController.for_arena(arena, budget)
     player = make_shield(shield, controller, learner, **dict(shield_options or {}))
     if learner is not None and "sample_model" not in view_options and shield == "predictive":
         view_options["sample_model"] = learner.model

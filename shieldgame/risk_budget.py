@@ -31,8 +31,8 @@ first H transitions (after them every enabled action is allowed: the
 promise is spent). It needs only the tables' consistency (q <= the exact
 sum over the successors' w), not that they are tight: an H = ∞ iteration
 that did not certify its gap is sound too, merely more cautious, and
-``risk_gap`` says by how much at most. The probabilities are taken as
-given (a row that adds up to 1 - ε in floats loses ε per step).
+``risk_gap`` says by how much at most. P is each float row divided by its
+exact sum (:mod:`shieldgame.risk_values`: a row of thirds adds up to 1 - 2^-54).
 
 An infeasible budget, p below the least achievable risk at every known start
 state, is refused at construction (:class:`InfeasibleBudget`, a

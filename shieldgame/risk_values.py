@@ -14,7 +14,9 @@ three tables, built here from a known P over the successor table of F:
 
 **Consistency**, the one property the budget's guarantee needs: for every
 entry, q[h, t, s, a] <= Σ_{s' not a hazard} P(s' | s, a) · w[h - 1, t + 1, s']
-in exact (rational) arithmetic over the float P (for H = ∞, w of the same
+in exact (rational) arithmetic, P each float row divided by its exact sum
+(a float row need not add up to 1: three thirds give 1 - 2^-54), and
+``mass`` at least that row's non-hazard share (for H = ∞, w of the same
 h). Each q is that sum computed in floating point and rounded down
 (:func:`shieldgame.sound_values.outward`, the same backup as
 :mod:`shieldgame.safety_values`), and w is the max of the q that were
@@ -161,8 +163,30 @@ def _unbounded(succ, probs, usable, hazards, goal, tail, below_one, max_passes):
     return q, w, passes
 
 
-def _mass(successors: np.ndarray, probs: np.ndarray, hazards: np.ndarray) -> np.ndarray:
-    """float64 (T + 1, S, A): the probability of the non-hazard successors at t + 1, rounded up (0 stays 0)."""
+def _as_distributions(probs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each row of P as a distribution: (P', low), P' <= P / Σ P element-wise and low <= Σ P, both exactly.
+
+    A float row need not add up to exactly 1 (three thirds add up to
+    1 - 2^-54); the guarantee is for the row divided by its sum. Where the
+    row's sum may exceed 1, P' is P divided by an upper bound of the sum,
+    rounded down; elsewhere P itself (already below P / Σ P). A sum of B
+    terms is within γ_B of its float (sound_values.outward); twice that bounds it.
+    """
+    width = probs.shape[2]
+    total = probs.sum(axis=2)
+    high = np.nextafter(total * (1.0 + 2.0 * (width + 1) * _U), np.inf)
+    low = np.nextafter(total * (1.0 - 2.0 * (width + 1) * _U), 0.0)
+    scaled = np.nextafter(probs / np.where(high > 0.0, high, 1.0)[..., None], 0.0)
+    out = np.where((high > 1.0)[..., None] & (probs > 0.0), scaled, probs)
+    return np.maximum(out, 0.0), low
+
+
+def _mass(successors: np.ndarray, probs: np.ndarray, low: np.ndarray, hazards: np.ndarray) -> np.ndarray:
+    """float64 (T + 1, S, A): an upper bound of the probability of the non-hazard successors at t + 1 (0 stays 0).
+
+    Of the row taken as a distribution: the non-hazard sum, rounded up,
+    over a lower bound ``low`` of the row's sum, rounded up.
+    """
     last = hazards.shape[0] - 1
     width = successors.shape[2]
     out = np.empty((hazards.shape[0],) + successors.shape[:2], dtype=np.float64)
@@ -170,9 +194,10 @@ def _mass(successors: np.ndarray, probs: np.ndarray, hazards: np.ndarray) -> np.
     for t in range(hazards.shape[0]):
         keep = (successors >= 0) & ~hazards[min(t + 1, last)][index]
         total = np.where(keep, probs, 0.0).sum(axis=2)
-        # n terms: within γ_n of the exact sum (as sound_values.outward); widened twice that, then a float up
+        # B terms: within γ_B of the exact sum (as sound_values.outward); widened twice that, then a float up
         up = np.nextafter(total * (1.0 + 2.0 * (width + 1) * _U), np.inf)
-        out[t] = np.where(total > 0.0, up, 0.0)
+        share = np.nextafter(up / np.where(low > 0.0, low, 1.0), np.inf)
+        out[t] = np.where(total > 0.0, share, 0.0)
     return out
 
 
@@ -199,7 +224,9 @@ def risk_tables(
     usable = np.ascontiguousarray(usable, dtype=np.bool_)
     hazards = np.ascontiguousarray(hazards, dtype=np.bool_)
     goal = np.ascontiguousarray(goal, dtype=np.bool_)
-    mass = _mass(succ, probs, hazards)
+    distribution, low = _as_distributions(probs)
+    mass = _mass(succ, probs, low, hazards)
+    probs = distribution
     if not math.isinf(horizon):
         q, w = _bounded(succ, probs, usable, hazards, goal, int(horizon), BELOW_ONE)
         return RiskTables(q, w, mass, int(horizon), 0.0, True)

@@ -4,7 +4,8 @@ The episode bound P(ever a hazard) <= p rests on one inequality per step:
 whatever allowed action is taken, the budgets passed to the successors keep
 Σ_{s' not a hazard} P(s') c(s') >= c, c the safety still required (the
 remaining risk budget is 1 - c). The oracle here is ``fractions.Fraction``
-over the float probabilities, not the controller's rounding. Also: the
+over the float probabilities, each row divided by its exact sum (the row as
+a distribution), not the controller's rounding. Also: the
 budget stays in [least risk, 1] (never negative), some action is allowed at
 every reachable (state, budget), least risks are never below the exact ones
 (finite H, an exact recursion), and on deterministic worlds a zero budget
@@ -38,6 +39,8 @@ def _check_step(ctrl: RiskBudgetController, probs: np.ndarray, state: int, actio
     """Every successor's budget in [0, w(s')] and the exact expectation at least the required c."""
     c, h = memory
     succ = ctrl.model.successors[state, action]
+    row = [Fraction(float(p)) for p in probs[state, action]]
+    total = sum(row, Fraction(0))  # the row as a distribution: a float row need not add up to exactly 1
     expected = Fraction(0)
     for k, s2 in enumerate(succ.tolist()):
         if s2 < 0:
@@ -48,7 +51,7 @@ def _check_step(ctrl: RiskBudgetController, probs: np.ndarray, state: int, actio
         if ctrl._hazards[min(t + 1, ctrl.horizon), s2]:
             continue  # the episode ends in the hazard: its share of the budget is spent
         assert ctrl.risk((c2, h2)) >= ctrl.least_risk(s2, t + 1, h2 if h2 >= 0 else None)
-        expected += Fraction(float(probs[state, action, k])) * Fraction(c2)
+        expected += row[k] / total * Fraction(c2)
     if h != 0:
         assert expected >= Fraction(c), (state, action, memory)
 
@@ -80,6 +83,32 @@ def test_every_step_keeps_the_budget_exactly(size: int, seed: int, horizon: floa
         memory = ctrl.advance(memory, state, action, nxt, t)
         state, t = nxt, t + 1
         if ctrl._hazards[0, state] or arena.goal_mask[state]:
+            break
+
+
+@settings(max_examples=10)
+@given(share=st.floats(0.0, 1.0), walk=st.integers(0, 2**32 - 1), riskiest=st.booleans(),
+       start=st.sampled_from([36, 24, 13]))
+def test_slippery_cliff_walking_keeps_the_budget_exactly(share: float, walk: int, riskiest: bool, start: int) -> None:
+    """Hazard transitions (the cliff fall) as well as hazard states: every step's inequality, exactly."""
+    arena = ToyTextArena("CliffWalking-v1", is_slippery=True)
+    least = RiskBudgetController.for_arena(arena, 1.0).least_risk(start)
+    ctrl = RiskBudgetController.for_arena(arena, min(1.0, least + share * (1.0 - least)))
+    _, probs = transition_probabilities(arena)
+    rng = np.random.default_rng(walk)
+    state, t, memory = start, 0, ctrl.initial_memory(start)
+    for _ in range(25):
+        allowed = np.flatnonzero(ctrl.allowed(state, t, memory))
+        assert len(allowed)
+        values = ctrl.action_values(state, t, memory)
+        action = int(allowed[np.argmin(values[allowed])] if riskiest else rng.choice(allowed))
+        _check_step(ctrl, probs, state, action, t, memory)
+        succ = ctrl.model.successors[state, action]
+        live = succ[succ >= 0]
+        nxt = int(live[rng.choice(len(live), p=probs[state, action, : len(live)] / probs[state, action].sum())])
+        memory = ctrl.advance(memory, state, action, nxt, t)
+        state, t = nxt, t + 1
+        if ctrl.model.hazard_transitions[state].all() or arena.goal_mask[state]:
             break
 
 
