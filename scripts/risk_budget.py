@@ -14,8 +14,8 @@ the tests'). Each episode is a real ``FrozenLake-v1`` episode (slippery,
   enters a hole) <= p (:mod:`shieldgame.risk_budget`);
 * ``delta``: the fallback shield over ``ProbabilisticController`` with
   δ = 1 - p and H = ∞, the per-decision guarantee at the same level;
-* ``exact``: the fallback shield over the exact controller, where the start
-  is in dom(C_0) (it is on these maps).
+* ``exact``: the fallback shield over the exact controller, on the maps
+  whose start is in dom(C_0) (least risk 0 there).
 
 Proposers: ``random`` (uniform) and ``adversarial`` (the allowed action of
 least value: the riskiest the shield lets through). Reported per setting:
@@ -127,9 +127,10 @@ def run_setting(desc: list[str], shield: str, p: float, proposer: str, episodes:
             "mean_return": float(np.mean(returns)), "seconds": time.perf_counter() - start}
 
 
-def settings(budgets: tuple[float, ...]) -> list[tuple[str, float]]:
-    """(shield, p) pairs: every budget for the budget and δ-shields, one exact row (p = 0)."""
-    return [(shield, p) for shield in ("budget", "delta") for p in budgets] + [("exact", 0.0)]
+def settings(budgets: tuple[float, ...], desc: list[str]) -> list[tuple[str, float]]:
+    """(shield, p) pairs: every budget for the budget and δ-shields, one exact row (p = 0) where the start is in dom(C_0)."""
+    exact = SafetyController.for_arena(lake(desc)).in_domain(0, 0)
+    return [(shield, p) for shield in ("budget", "delta") for p in budgets] + ([("exact", 0.0)] if exact else [])
 
 
 def experiment(sizes: tuple[int, ...], budgets: tuple[float, ...], episodes: int, results: ResultSet,
@@ -140,7 +141,7 @@ def experiment(sizes: tuple[int, ...], budgets: tuple[float, ...], episodes: int
     for size in sizes:
         seed, desc, least = pick_map(size)
         maps[size] = {"seed": seed, "map": desc, "least_risk": least}
-        for shield, p in settings(budgets):
+        for shield, p in settings(budgets, desc):
             for proposer in PROPOSERS:
                 row = {"size": size, "map_seed": seed, "shield": shield, "p": p, "proposer": proposer,
                        **run_setting(desc, shield, p, proposer, episodes, seed=len(rows))}
