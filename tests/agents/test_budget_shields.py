@@ -17,7 +17,7 @@ import pytest
 import shieldgame
 from shieldgame import ShieldedEnv
 from shieldgame.agents import DynaQ, DynaQConfig, FallbackShield, PredictiveConfig, PredictiveShield, make_shielded_env
-from shieldgame.agents.simple import RandomLearner
+from shieldgame.agents.simple import RandomAgent
 from shieldgame.arenas.toy_text import ToyTextArena
 from shieldgame.risk_budget import RiskBudgetController
 
@@ -38,7 +38,7 @@ def test_the_fallback_shield_answers_within_the_budget() -> None:
     game = shieldgame.raw_env(arena, risk_budget=0.2)
     shield = FallbackShield(game.controller)
     assert shield.takes_memory
-    trace = _every_step_within_the_budget(game, RandomLearner(arena.n_actions, seed=1), shield, 60)
+    trace = _every_step_within_the_budget(game, RandomAgent(arena.n_actions, seed=1), shield, 60)
     assert any(r.intervened for r in trace)  # the budget replaced some proposals
 
 
