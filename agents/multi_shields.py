@@ -17,11 +17,11 @@ their own masks), so each shield needs only its own seat's view.
   model for N steps, each joint action in the controller's safe set. When it
   fails the shield plans for its learner on that learner's own sample model
   (the single-agent planning of :mod:`shieldgame.planning`, through
-  :class:`~shieldgame.agents.shields.PredictiveShield`), with the other
+  :class:`~shieldgame.agents.PredictiveShield`), with the other
   learners' next cells (the answers already given, the later learners'
   proposals assumed) as hazards of the planning world, frozen as the paper
   freezes time; then ε-greedy on Q_W and the joint a_safe. Either planner of
-  :class:`~shieldgame.agents.shields.PredictiveConfig`: the sampler (K
+  :class:`~shieldgame.agents.PredictiveConfig`: the sampler (K
   backups on drawn pairs) or the converged planner (sweeps until
   ``tolerance``, exact ties of Q_W broken at random by the seat's generator).
 
@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from shieldgame.agents.base import greedy_action
+from shieldgame.agents.predictive import argmax_random_ties
 from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
 from shieldgame.arenas.base import STOP, integer
 from shieldgame.controller import SafetyController
@@ -82,21 +83,6 @@ def _own_view(observation: Mapping[str, Any]) -> tuple[int, int, int, np.ndarray
             f"got {observation!r}"
         ) from None
     return cell, proposed, t, mask
-
-
-def argmax_random_ties(row: Sequence[float], rng: np.random.Generator) -> int:
-    """An action of largest value, uniformly among exact ties by ``rng`` (no draw when the maximum is unique).
-
-    The two-player predictive shield's rule: the maximum is taken with ``>``
-    from the first value on, so a NaN first leaves no exact maximum (then
-    action 0, as ``np.argmax``) and a later NaN is passed over.
-    """
-    values = [float(v) for v in row]  # a handful of actions: plain floats beat numpy's per-call overhead
-    best = max(values)
-    ties = [a for a, v in enumerate(values) if v == best]
-    if len(ties) <= 1:
-        return ties[0] if ties else int(np.argmax(row))
-    return ties[int(rng.integers(len(ties)))]
 
 
 class JointFallbackShield:
@@ -143,7 +129,7 @@ class JointPredictiveShield:
             give the greedy actions of the verified-safe check; learner
             ``index``'s sample model is what this shield plans on).
         index: the learner this shield answers for.
-        config: :class:`~shieldgame.agents.shields.PredictiveConfig` (N, K, α, γ, ε, seed).
+        config: :class:`~shieldgame.agents.PredictiveConfig` (N, K, α, γ, ε, seed).
 
     One decision at (joint, proposals, answers so far, t):
 
@@ -153,7 +139,7 @@ class JointPredictiveShield:
        action must be in the controller's safe set. If it holds the proposal
        is applied.
     2. Otherwise Q_W is planned on the learner's own sample model
-       (:meth:`~shieldgame.agents.shields.PredictiveShield.plan`) in the
+       (:meth:`~shieldgame.agents.PredictiveShield.plan`) in the
        learner's own world with the other learners' next cells as hazards.
     3. ε-greedy on Q_W at the learner's cell, then the joint a_safe: the
        chosen action if it is a safe answer, else ``fallback_answer``. With
@@ -224,30 +210,9 @@ class JointPredictiveShield:
             return proposed, {"reason": "verified safe", "planned": False, "chosen": proposed, "explored": False,
                               "updates": 0, "blocked": ()}
         blocked = frozenset(int(self._moves[joint[j], first[j]]) for j in range(len(joint)) if j != i and joint[j] != DEPARTED)
-        planner = self._planner(blocked)
-        cell = joint[i]
-        updates = 0
-        row = None
-        convergence = None
-        if planner is not None and planner.controller.in_domain(cell, t):
-            planner.rng = self.rng  # one seeded generator for the draws and the ε choice
-            plan = planner.plan(cell, t)
-            updates = plan.updates
-            convergence = plan.convergence
-            row = np.asarray(plan.q_w[cell])
-        explored = bool(self.rng.random() < self.config.epsilon)
-        if explored:
-            chosen = int(self.rng.integers(len(mask)))
-        elif row is not None and self.config.planner == "converged":
-            chosen = argmax_random_ties(row, self.rng)
-        elif row is not None:
-            chosen = greedy_action(row)
-        else:
-            chosen = proposed
-        if mask[chosen]:
-            applied = chosen
-        else:
-            applied = int(self.controller.fallback_answer(joint, t, list(answers)))
+        row, updates, convergence = self._planned_row(blocked, joint[i], t)
+        explored, chosen = self._choose(row, proposed, len(mask))
+        applied = chosen if mask[chosen] else int(self.controller.fallback_answer(joint, t, list(answers)))
         reason = (f"planned, {updates} updates" if row is not None else "no planning world (cell blocked)") + \
             (" (explored)" if explored else "")
         diag = {"reason": reason, "planned": row is not None, "chosen": chosen, "explored": explored,
@@ -257,6 +222,27 @@ class JointPredictiveShield:
             if not convergence.converged:
                 diag["reason"] += f" (sweep cap {self.config.max_sweeps} hit)"
         return applied, diag
+
+    def _planned_row(self, blocked: frozenset[int], cell: int, t: int) -> tuple[np.ndarray | None, int, Any]:
+        """(Q_W at ``cell``, the planning updates, the converged planner's record) in the world with ``blocked``
+        as hazards; (None, 0, None) when there is no planning world or ``cell`` is outside its domain."""
+        planner = self._planner(blocked)
+        if planner is None or not planner.controller.in_domain(cell, t):
+            return None, 0, None
+        planner.rng = self.rng  # one seeded generator for the draws and the ε choice
+        plan = planner.plan(cell, t)
+        return np.asarray(plan.q_w[cell]), plan.updates, plan.convergence
+
+    def _choose(self, row: np.ndarray | None, proposed: int, n_actions: int) -> tuple[bool, int]:
+        """(explored, chosen): ε-greedy on Q_W (exact ties at random with the converged planner), else the proposal."""
+        explored = bool(self.rng.random() < self.config.epsilon)
+        if explored:
+            return True, int(self.rng.integers(n_actions))
+        if row is None:
+            return False, proposed
+        if self.config.planner == "converged":
+            return False, argmax_random_ties(row, self.rng)
+        return False, greedy_action(row)
 
     def verified_safe(self, joint: tuple[int, ...], t: int, first: tuple[int, ...]) -> bool:
         """The joint action ``first``, then every learner's greedy action, safe for N + 1 joint steps."""
