@@ -21,7 +21,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from shieldgame.controller_protocol import Controller
+from shieldgame.controller_protocol import Controller, has_memory
 from shieldgame.protocol import Outcome
 
 __all__ = ["PassThroughShield", "FallbackShield"]
@@ -77,12 +77,17 @@ class FallbackShield:
 
     Args:
         controller: the safety controller; its ``fallback`` (stop by default)
-            replaces unsafe proposals.
+            replaces unsafe proposals. A memory controller (the risk budget,
+            :class:`~shieldgame.controller_protocol.MemoryController`) is asked
+            a_safe(s, a, t, memory) with the game's memory, read from the
+            observation's ``"memory"`` (``act``) or given (``act_on``).
     """
 
     def __init__(self, controller: Controller) -> None:
         _check_controller(controller)
         self.controller = controller
+        #: the decision needs the game's memory (the view then hands it to act_on)
+        self.takes_memory = has_memory(controller)
         self.last_diagnostics: dict[str, Any] = {}
         # a_safe for every (s, a) of a time layer, read from the controller's own
         # table the first time the layer is met (plain lists: one lookup a step).
@@ -97,16 +102,23 @@ class FallbackShield:
         """Nothing to reset (the fallback is deterministic)."""
 
     def act(self, observation: Mapping[str, Any]) -> int:
+        if self.takes_memory:
+            return self.act_on(*_parse(observation), memory_of(self.controller, observation))
         return self.act_on(*_parse(observation))
 
-    def act_on(self, state: int, proposed: int, t: int) -> int:
+    def act_on(self, state: int, proposed: int, t: int, memory: Any = None) -> int:
         """What :meth:`act` answers on the observation ``[state, proposed, t]``: a_safe(state, proposed) at ``t``.
 
         Same answers and errors as ``controller.a_safe`` (an out-of-range
-        state or action, a state outside dom(C_t)), from a table lookup.
+        state or action, a state outside dom(C_t)), from a table lookup. A
+        memory controller needs ``memory`` (the game's).
         """
         start = time.perf_counter()
-        if type(state) is int and type(proposed) is int and type(t) is int and (
+        if self.takes_memory:
+            if memory is None:
+                raise ValueError("a fallback shield over a memory controller (a risk budget) needs the game's memory")
+            applied = self.controller.a_safe(state, proposed, t, memory)
+        elif type(state) is int and type(proposed) is int and type(t) is int and (
                 0 <= state < self._n_states and 0 <= proposed < self._n_actions and t >= 0):
             layer = t if t < self._horizon else self._horizon
             table = self._tables.get(layer)
@@ -150,8 +162,19 @@ class FallbackShield:
 
 
 def _check_controller(controller: Any) -> None:
-    if not isinstance(controller, Controller):
+    if not isinstance(controller, Controller) and not has_memory(controller):
         raise TypeError(
-            "controller must implement shieldgame.Controller (a SafetyController or a ProbabilisticController), "
-            f"got {type(controller).__name__}"
+            "controller must implement shieldgame.Controller (a SafetyController or a ProbabilisticController) "
+            f"or a memory controller (a RiskBudgetController), got {type(controller).__name__}"
         )
+
+
+def memory_of(controller: Any, observation: Mapping[str, Any]) -> Any:
+    """The game's memory from a shield observation's ``"memory"`` (ValueError naming what is missing)."""
+    try:
+        return controller.memory_of(observation["memory"])
+    except (KeyError, TypeError):
+        raise ValueError(
+            "a shield over a memory controller (a risk budget) acts on an observation with the game's 'memory', "
+            f"got {observation!r}"
+        ) from None

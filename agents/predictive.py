@@ -19,7 +19,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from shieldgame.agents.base import greedy_action
-from shieldgame.agents.fallback import FallbackShield, _check_controller, _parse
+from shieldgame.agents.fallback import FallbackShield, _check_controller, _parse, memory_of
 from shieldgame.agents.learner_values import (
     BOOL, FLOAT64, INT64, OneCallArrays, learner_row, learner_rows, one_call_arrays, same_model, values_are_the_table,
 )
@@ -31,7 +31,7 @@ from shieldgame.compiled_decision import (
     planned_result,
 )
 from shieldgame.controller import SafetyController
-from shieldgame.controller_protocol import Controller
+from shieldgame.controller_protocol import Controller, has_memory
 from shieldgame.kernel_args import model_arrays
 from shieldgame.planners import Convergence, LocalQ, PlanResult, convergence_of, plan_compiled, plan_converged
 from shieldgame.protocol import Outcome
@@ -84,10 +84,21 @@ class PredictiveShield:
     :class:`~shieldgame.planners.PlanResult`: its window, Q_W, the backups
     made and, for the converged planner, how its sweeps ended); ``last_q_w``
     its Q_W.
+
+    Over a memory controller (the risk budget) the shield plans with its
+    memoryless ``planning_controller()`` (``controller`` is that one; the
+    memory controller is ``memory_controller``): the proposal is applied when
+    the game's memory allows it and the planning controller verifies it for
+    N steps, otherwise the ε-greedy choice on Q_W(s_t, .) is made among the
+    actions the memory allows (:meth:`decide_with_memory`).
     """
 
     def __init__(self, controller: Controller, learner: Any, config: PredictiveConfig | None = None) -> None:
         _check_controller(controller)
+        #: the memory controller whose memory decides (None for a memoryless controller)
+        self.memory_controller = controller if has_memory(controller) else None
+        if self.memory_controller is not None:
+            controller = self.memory_controller.planning_controller()
         if not callable(getattr(learner, "q_values", None)) or not hasattr(learner, "model"):
             raise TypeError(
                 f"the predictive shield plans with a learner exposing q_values(states) and model, got {type(learner).__name__}"
@@ -182,7 +193,10 @@ class PredictiveShield:
     def act(self, observation: Mapping[str, Any]) -> int:
         start = time.perf_counter()
         state, proposed, t = _parse(observation)
-        applied, diag = self.decide(state, proposed, t)
+        if self.memory_controller is not None:
+            applied, diag = self.decide_with_memory(state, proposed, t, memory_of(self.memory_controller, observation))
+        else:
+            applied, diag = self.decide(state, proposed, t)
         diag["seconds"] = time.perf_counter() - start
         self.last_diagnostics = diag
         return applied
@@ -216,6 +230,27 @@ class PredictiveShield:
                     self._pending, self._pending_work = out, work.array
                     return out.applied, self._planned(out)
         return self._decide_step_by_step(state, proposed, t)
+
+    def decide_with_memory(self, state: int, proposed: int, t: int, memory: Any) -> tuple[int, dict[str, Any]]:
+        """:meth:`decide` over the memory controller with the game's ``memory`` (the class docstring's last paragraph).
+
+        The choice draws as :meth:`_choose` does (one uniform draw, then the
+        action), among the allowed actions in index order.
+        """
+        allowed = np.flatnonzero(self.memory_controller.allowed(state, t, memory))
+        if proposed in allowed and self._verified(self._value_table(), state, proposed, t):
+            return proposed, _verified(proposed)
+        plan = self.plan(state, t)
+        row = np.asarray(plan.q_w[state])[allowed]
+        explored = bool(self.rng.random() < self.config.epsilon)
+        if explored:
+            chosen = int(allowed[self.rng.integers(len(allowed))])
+        elif self._converged:
+            chosen = int(allowed[argmax_random_ties(row, self.rng)])
+        else:
+            chosen = int(allowed[greedy_action(row)])
+        applied = self.memory_controller.a_safe(state, chosen, t, memory)  # the chosen action: it is allowed
+        return applied, self._planned(_planned_outcome(plan, applied, chosen, explored))
 
     def _one_call_arrays(self) -> OneCallArrays | None:
         """The arrays the one compiled call reads, or None if it cannot take them.
