@@ -85,12 +85,9 @@ class PredictiveShield:
     made and, for the converged planner, how its sweeps ended); ``last_q_w``
     its Q_W.
 
-    Over a memory controller (the risk budget) the shield plans with its
-    memoryless ``planning_controller()`` (``controller`` is that one; the
-    memory controller is ``memory_controller``): the proposal is applied when
-    the game's memory allows it and the planning controller verifies it for
-    N steps, otherwise the ε-greedy choice on Q_W(s_t, .) is made among the
-    actions the memory allows (:meth:`decide_with_memory`).
+    Over a memory controller (the risk budget, ``memory_controller``) the shield
+    plans with its memoryless ``planning_controller()`` (``controller``) and
+    chooses among the actions the game's memory allows (:meth:`decide_with_memory`).
     """
 
     def __init__(self, controller: Controller, learner: Any, config: PredictiveConfig | None = None) -> None:
@@ -193,10 +190,8 @@ class PredictiveShield:
     def act(self, observation: Mapping[str, Any]) -> int:
         start = time.perf_counter()
         state, proposed, t = _parse(observation)
-        if self.memory_controller is not None:
-            applied, diag = self.decide_with_memory(state, proposed, t, memory_of(self.memory_controller, observation))
-        else:
-            applied, diag = self.decide(state, proposed, t)
+        memory = None if self.memory_controller is None else memory_of(self.memory_controller, observation)
+        applied, diag = self.decide(state, proposed, t) if memory is None else self.decide_with_memory(state, proposed, t, memory)
         diag["seconds"] = time.perf_counter() - start
         self.last_diagnostics = diag
         return applied
@@ -232,11 +227,7 @@ class PredictiveShield:
         return self._decide_step_by_step(state, proposed, t)
 
     def decide_with_memory(self, state: int, proposed: int, t: int, memory: Any) -> tuple[int, dict[str, Any]]:
-        """:meth:`decide` over the memory controller with the game's ``memory`` (the class docstring's last paragraph).
-
-        The choice draws as :meth:`_choose` does (one uniform draw, then the
-        action), among the allowed actions in index order.
-        """
+        """:meth:`decide` with the game's ``memory``: the proposal if allowed and verified, else :meth:`_choose` among the allowed."""
         allowed = np.flatnonzero(self.memory_controller.allowed(state, t, memory))
         if proposed in allowed and self._verified(self._value_table(), state, proposed, t):
             return proposed, _verified(proposed)
