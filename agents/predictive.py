@@ -19,7 +19,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from shieldgame.agents.base import greedy_action
-from shieldgame.agents.fallback import FallbackShield, _check_controller, _parse
+from shieldgame.agents.fallback import FallbackShield, _check_controller, _parse, memory_of
 from shieldgame.agents.learner_values import (
     BOOL, FLOAT64, INT64, OneCallArrays, learner_row, learner_rows, one_call_arrays, same_model, values_are_the_table,
 )
@@ -31,7 +31,7 @@ from shieldgame.compiled_decision import (
     planned_result,
 )
 from shieldgame.controller import SafetyController
-from shieldgame.controller_protocol import Controller
+from shieldgame.controller_protocol import Controller, has_memory
 from shieldgame.kernel_args import model_arrays
 from shieldgame.planners import Convergence, LocalQ, PlanResult, convergence_of, plan_compiled, plan_converged
 from shieldgame.protocol import Outcome
@@ -81,10 +81,18 @@ class PredictiveShield:
     :class:`~shieldgame.planners.PlanResult`: its window, Q_W, the backups
     made and, for the converged planner, how its sweeps ended); ``last_q_w``
     its Q_W.
+
+    Over a memory controller (the risk budget, ``memory_controller``) the shield
+    plans with its memoryless ``planning_controller()`` (``controller``) and
+    chooses among the actions the game's memory allows (:meth:`decide_with_memory`).
     """
 
     def __init__(self, controller: Controller, learner: Any, config: PredictiveConfig | None = None) -> None:
         _check_controller(controller)
+        #: the memory controller whose memory decides (None for a memoryless controller)
+        self.memory_controller = controller if has_memory(controller) else None
+        if self.memory_controller is not None:
+            controller = self.memory_controller.planning_controller()
         if not callable(getattr(learner, "q_values", None)) or not hasattr(learner, "model"):
             raise TypeError(
                 f"the predictive shield plans with a learner exposing q_values(states) and model, got {type(learner).__name__}"
@@ -179,7 +187,8 @@ class PredictiveShield:
     def act(self, observation: Mapping[str, Any]) -> int:
         start = time.perf_counter()
         state, proposed, t = _parse(observation)
-        applied, diag = self.decide(state, proposed, t)
+        memory = None if self.memory_controller is None else memory_of(self.memory_controller, observation)
+        applied, diag = self.decide(state, proposed, t) if memory is None else self.decide_with_memory(state, proposed, t, memory)
         diag["seconds"] = time.perf_counter() - start
         self.last_diagnostics = diag
         return applied
@@ -238,6 +247,23 @@ class PredictiveShield:
                     self._pending, self._pending_work = out, work.array
                     return out.applied, self._planned(out)
         return self._decide_step_by_step(state, proposed, t)
+
+    def decide_with_memory(self, state: int, proposed: int, t: int, memory: Any) -> tuple[int, dict[str, Any]]:
+        """:meth:`decide` with the game's ``memory``: the proposal if allowed and verified, else :meth:`_choose` among the allowed."""
+        allowed = np.flatnonzero(self.memory_controller.allowed(state, t, memory))
+        if proposed in allowed and self._verified(self._value_table(), state, proposed, t):
+            return proposed, _verified(proposed)
+        plan = self.plan(state, t)
+        row = np.asarray(plan.q_w[state])[allowed]
+        explored = bool(self.rng.random() < self.config.epsilon)
+        if explored:
+            chosen = int(allowed[self.rng.integers(len(allowed))])
+        elif self._converged:
+            chosen = int(allowed[argmax_random_ties(row, self.rng)])
+        else:
+            chosen = int(allowed[greedy_action(row)])
+        applied = self.memory_controller.a_safe(state, chosen, t, memory)  # the chosen action: it is allowed
+        return applied, self._planned(_planned_outcome(plan, applied, chosen, explored))
 
     def _recheck(self, values: Any, nxt: Any, reward: Any, terminal: Any) -> OneCallArrays | None:
         """The arrays for the one compiled call, checked anew (kept for the next decisions), or None."""

@@ -11,6 +11,7 @@
     shieldgame soak ...                 the long safety stress run
     shieldgame properties ...           safety properties over time on labelled worlds
     shieldgame play --html FILE         play against the shield in a browser
+    shieldgame risk-budget ...          episode risk budgets against the per-decision δ-shield
 
 Every subcommand takes ``--help``; ``shieldgame --version`` prints the version.
 """
@@ -32,6 +33,7 @@ COMMANDS = {
     "soak": "shieldgame.scripts.soak",
     "properties": "shieldgame.scripts.properties",
     "play": "shieldgame.scripts.play",
+    "risk-budget": "shieldgame.scripts.risk_budget",
 }
 
 

@@ -73,6 +73,15 @@ predictive shield's planning reads, whatever the credit. Pass
 ``sample_model=`` to record into an existing model (a deployed learner's,
 Algorithm 1 line 16).
 
+## The risk budget
+
+``ShieldedEnv(arena, risk_budget=p)`` keeps P(the episode ever enters a
+hazard) <= p (:mod:`shieldgame.risk_budget`): the game carries the remaining
+budget, the seat holds the fallback shield over it unless ``shield`` is
+given, ``info`` has ``risk_budget`` and ``steps_left``, and
+``observe_budget=True`` shows the learner the budget
+(:mod:`shieldgame.memory_view`). An infeasible budget is refused here.
+
 ## The registered id
 
 ``gymnasium.make("shieldgame/Shielded-v0", arena=..., ...)`` builds the view
@@ -104,11 +113,13 @@ from gymnasium import spaces
 
 from shieldgame.arenas.base import integer, real
 from shieldgame.controller import SafetyController, time_layers
+from shieldgame.controller_protocol import has_memory
 from shieldgame.credit import CREDITS as _CREDITS
 from shieldgame.credit import DEFAULT_CREDIT, DEFAULT_PROPOSAL_PENALTY, credit_rule
 from shieldgame.credit import proposal_penalty as _penalty
 from shieldgame.deprecation import deprecated_aliases
 from shieldgame.encoding import OBSERVATIONS, Encoding, _choice
+from shieldgame.memory_view import DEFAULT_BUDGET_BINS, BudgetObservation, MemoryFallback
 from shieldgame.protocol import LEARNER
 from shieldgame.sample_model import SampleModel
 
@@ -158,6 +169,13 @@ class ShieldedEnv(gymnasium.Env):
         learner_sees: with ``ltl``, what the learner's observation encodes:
             ``"world"`` (the world state, default) or ``"product"`` (the
             product state, which includes the automaton state).
+        risk_budget: p in [0, 1]: the game's controller is the arena's
+            :class:`shieldgame.risk_budget.RiskBudgetController` (P(the episode
+            ever enters a hazard) <= p), and the shield seat holds the fallback
+            shield over it unless ``shield`` is given.
+        observe_budget: append the remaining risk budget to the observation
+            (:mod:`shieldgame.memory_view`; ``"index"``: as one of
+            ``budget_bins`` bins of [0, p]).
     """
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
@@ -181,6 +199,9 @@ class ShieldedEnv(gymnasium.Env):
         ltl: Any = None,
         labels: Any = None,
         learner_sees: str = "world",
+        risk_budget: float | None = None,
+        observe_budget: bool = False,
+        budget_bins: int = DEFAULT_BUDGET_BINS,
     ) -> None:
         from shieldgame.game import raw_env  # loads PettingZoo, only when a view is built
         from shieldgame.game_checks import check_shield_for_game
@@ -205,14 +226,18 @@ class ShieldedEnv(gymnasium.Env):
             raise ValueError("arena_options apply to a named arena; configure an arena object when building it")
         arena, seen_arena, self._seen = _with_property(arena, ltl, labels, learner_sees)
         # The game validates the arena and controller and owns the arena from here on.
-        self.game = raw_env(arena, controller=controller, enforce_safety=shield is not None, render_mode=render_mode)
+        memory = _carries_memory(controller, risk_budget)  # the game carries a memory: always shielded
+        self.game = raw_env(arena, controller=controller, enforce_safety=shield is not None or memory,
+                            render_mode=render_mode, risk_budget=risk_budget)
+        shield = _seat_shield(self.game, shield, memory)
         try:
             check_shield_for_game(self.game, shield)
+            self.encoding = Encoding.for_arena(seen_arena, observation, time=time)
+            self._budget_view = _budget_view(self.game, self.encoding, observe_budget, budget_bins)
         except ValueError:
             self.game.close()  # refused: the arena is free again
             raise
         self.shield = shield
-        self.encoding = Encoding.for_arena(seen_arena, observation, time=time)
         n_states, n_actions = self.game.n_states, self.game.n_actions
         if sample_model is None:
             sample_model = SampleModel(n_states, n_actions)
@@ -221,15 +246,25 @@ class ShieldedEnv(gymnasium.Env):
                 f"sample_model must be a SampleModel over ({n_states}, {n_actions}) (states, actions), got {sample_model!r}"
             )
         self.sample_model = sample_model
-        self.observation_space = self.encoding.space
+        self.observation_space = (self._budget_view or self.encoding).space
         self.action_space = spaces.Discrete(n_actions)
         self.render_mode = render_mode
-        # The learner's masks, read from the game's controller once: C_t(s) in mask
-        # mode with a shield, stored once per distinct layer of the controller (a
-        # gate opening at T = 100 gives a few layers, not T + 1), Enab_F(s)
-        # otherwise; _mask_layer_of[min(t, T)] is t's layer (copied per step).
+        self._read_masks(shield is not None, memory)
+        self._act_on = _with_memory(self.game, shield, _decision_of(shield), memory)
+        self._n_actions = n_actions
+        self._done = True
+
+    def _read_masks(self, shielded: bool, memory: bool) -> None:
+        """The learner's masks, read from the game's controller once.
+
+        C_t(s) in mask mode with a shield, stored once per distinct layer of
+        the controller (a gate opening at T = 100 gives a few layers, not
+        T + 1), Enab_F(s) otherwise; _mask_layer_of[min(t, T)] is t's layer
+        (copied per step). A memory controller's mask is the game's, cycle by cycle.
+        """
         ctrl = self.game.controller
-        if self.mode == "mask" and shield is not None:
+        self._live_mask = memory and self.mode == "mask"
+        if self.mode == "mask" and shielded and not memory:
             layers = time_layers(ctrl)
             self._mask_layer_of = layers.layer_of
             self._masks = layers.allowed.astype(bool)
@@ -237,9 +272,6 @@ class ShieldedEnv(gymnasium.Env):
             self._mask_layer_of = np.zeros(1, dtype=np.int64)
             self._masks = np.asarray(ctrl.model.enabled_table, dtype=bool)[None]
         self._mask_horizon = len(self._mask_layer_of) - 1
-        self._act_on = _decision_of(shield)
-        self._n_actions = n_actions
-        self._done = True
 
     # -- what the view is made of -------------------------------------------
     @property
@@ -270,6 +302,8 @@ class ShieldedEnv(gymnasium.Env):
 
     def _mask(self) -> np.ndarray:
         game = self.game
+        if self._live_mask:
+            return game.safe_mask().astype(bool)
         return self._masks[self._mask_layer_of[min(game.t, self._mask_horizon)], game.state_index].copy()
 
     # -- gymnasium API ----------------------------------------------------------
@@ -292,7 +326,9 @@ class ShieldedEnv(gymnasium.Env):
         self._done = False
         game = self.game
         info = {"state": game.state_index, "t": game.t, "action_mask": self._mask(), "shielded": self.shield is not None}
-        return self.encoding.encode(self._seen_state(game.state_index), game.t), info
+        if game.memory is not None:
+            info.update(game.controller.memory_info(game.memory))
+        return self._observe(game.state_index, game.t), info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         """One cycle of the game: ``action`` is the proposal; the shield picks the applied action."""
@@ -331,7 +367,15 @@ class ShieldedEnv(gymnasium.Env):
         info["action_mask"] = self._mask()
         info["shielded"] = shield is not None
         reward = self._credit(info, reward)
-        return self.encoding.encode(self._seen_state(next_state), game.t), reward, terminated, truncated, info
+        return self._observe(next_state, game.t), reward, terminated, truncated, info
+
+    def _observe(self, state: int, t: int) -> Any:
+        """The learner's observation of ``state`` (the world state where it sees the world), with the budget if shown."""
+        seen = self._seen_state(state)
+        if self._budget_view is None:
+            return self.encoding.encode(seen, t)
+        game = self.game
+        return self._budget_view.encode(seen, t, game.controller.risk(game.memory))
 
     def _seen_state(self, state: int) -> int:
         """The state the learner observes: the world state of a product state where it sees the world."""
@@ -414,6 +458,36 @@ def _decision_of(shield: Any) -> Any:
     if not callable(act_on) or owner("act_on") is not owner("act"):
         return None
     return act_on
+
+
+def _carries_memory(controller: Any, risk_budget: Any) -> bool:
+    """Whether the view's game will carry a memory (a risk budget, or a given memory controller)."""
+    return risk_budget is not None or has_memory(controller)
+
+
+def _seat_shield(game: Any, shield: Any, memory: bool) -> Any:
+    """The shield seat: ``shield``, or the fallback over the game's memory controller when none is given."""
+    return MemoryFallback(game.controller) if memory and shield is None else shield
+
+
+def _with_memory(game: Any, shield: Any, act_on: Any, memory: bool) -> Any:
+    """The one-call decision: ``act_on``, over a memory controller given the game's memory if the shield takes it."""
+    if not memory:
+        return act_on
+    if act_on is None or not getattr(shield, "takes_memory", False):
+        return None
+    return lambda state, proposed, t: act_on(state, proposed, t, game.memory)
+
+
+def _budget_view(game: Any, encoding: Encoding, observe: Any, bins: Any) -> BudgetObservation | None:
+    """The observation with the budget appended (``observe_budget=True``), or None."""
+    from shieldgame.arenas.base import boolean
+
+    if not boolean(observe, "observe_budget"):
+        return None
+    if not callable(getattr(game.controller, "risk", None)):
+        raise ValueError("observe_budget=True needs a risk budget (risk_budget=p or a RiskBudgetController)")
+    return BudgetObservation(encoding, game.controller.risk_budget, bins)
 
 
 def _action_index(action: Any, n_actions: int) -> int:
