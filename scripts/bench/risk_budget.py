@@ -68,7 +68,7 @@ def _view_ratio(actions: list[int], rounds: int) -> dict[str, Any]:
 def bench_risk_budget(quick: bool) -> dict[str, Any]:
     """The budget's tables and decision on a 256 x 256 lake (target <= 2 us a decision); the view's step (<= 1.5x)."""
     from shieldgame import SafetyModel, SafetySpec
-    from shieldgame.arenas import transition_probabilities
+    from shieldgame.arenas.base import transition_probabilities
     from shieldgame.risk_budget import RiskBudgetController
 
     arena = slippery_lake(256)

@@ -19,6 +19,7 @@ from shieldgame import ShieldedEnv
 from shieldgame.agents import DynaQ, DynaQConfig, FallbackShield, PredictiveConfig, PredictiveShield, make_shielded_env
 from shieldgame.agents.simple import RandomAgent
 from shieldgame.arenas.toy_text import ToyTextArena
+from shieldgame.play import Trace
 from shieldgame.risk_budget import RiskBudgetController
 
 
@@ -26,7 +27,7 @@ def _lake() -> ToyTextArena:
     return ToyTextArena("FrozenLake-v1", map_name="4x4", is_slippery=True, max_steps=40)
 
 
-def _every_step_within_the_budget(game, learner, shield, episodes: int) -> shieldgame.Trace:
+def _every_step_within_the_budget(game, learner, shield, episodes: int) -> Trace:
     trace = shieldgame.play(game, {"learner": learner, "shield": shield}, episodes=episodes, seed=0)
     assert not any(r.illegal for r in trace)
     assert all(r.verified_safe for r in trace)  # the applied action was in the budget's mask
