@@ -15,7 +15,7 @@ One module per section (or per pair of sections on one subject), in the
 order they run: :mod:`.training`, :mod:`.latency`, :mod:`.decision_glue`,
 :mod:`.deployment`, :mod:`.multi_synthesis`, :mod:`.probabilistic`,
 :mod:`.game_overhead`, :mod:`.multi_game`, :mod:`.shielded_env`,
-:mod:`.gated_world`, then ``sweep`` (:mod:`shieldgame.scripts.sweep_bench`).
+:mod:`.gated_world`, :mod:`.movers`, then ``sweep`` (:mod:`shieldgame.scripts.sweep_bench`).
 Beside them: :mod:`.registry` (the sections and output paths),
 :mod:`.timing` (medians, latency statistics, timed decisions),
 :mod:`.fixtures` (the worlds and learners measured), :mod:`.reference_dyna_q`
@@ -34,7 +34,7 @@ import numpy as np
 
 from shieldgame.scripts.console import parser as command_parser
 
-from . import (decision_glue, deployment, game_overhead, gated_world, latency, multi_game, multi_synthesis,
+from . import (decision_glue, deployment, game_overhead, gated_world, latency, movers, multi_game, multi_synthesis,
                probabilistic, registry, shielded_env, training)
 from .registry import RESULTS, SECTIONS, order_by_module, section
 from .report import print_table, read_results, results_set, write_results
@@ -43,7 +43,7 @@ __all__ = ["RESULTS", "SECTIONS", "section", "main"]
 
 #: the section modules, in the order their sections run (this module's own, ``sweep``, last)
 SECTION_MODULES = (training, latency, decision_glue, deployment, multi_synthesis, probabilistic, game_overhead,
-                   multi_game, shielded_env, gated_world)
+                   multi_game, shielded_env, gated_world, movers)
 
 
 @section("sweep")
