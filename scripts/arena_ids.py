@@ -19,7 +19,7 @@ from typing import Any
 
 import gymnasium
 
-from shieldgame import arenas
+from shieldgame import arenas, movers  # noqa: F401  (movers registers paper-patrol, paper-chaser)
 
 __all__ = ["ARENA_HELP", "DEFAULT_MAX_STEPS", "check", "make", "phases"]
 

@@ -63,6 +63,8 @@ __all__ = ["MoverComponent", "MoverArena", "POLICIES", "make", "names", "from_ma
 
 #: how a chaser moves when the world is stepped
 POLICIES = ("random", "chase")
+#: what the learner observes: its own cell, or the product state (its cell and the movers')
+LEARNER_VIEWS = ("cell", "product")
 
 
 @numba.njit(cache=True)
@@ -292,6 +294,13 @@ class MoverArena(ProductArena):
         if state is None:
             raise RuntimeError("mover_cells() called before reset()")
         return tuple(c.cell(v) for c, v in zip(self.components, self.values(state)) if isinstance(c, MoverComponent))
+
+    def learner_seat(self, learner: Any, sees: str = "cell") -> Any:
+        """``learner`` in this world's learner seat: it observes its own cell (``"cell"``, the paper's Dyna-Q)
+        or the product state, its cell and the movers' (``"product"``; a learner over :attr:`n_states` states)."""
+        if sees not in LEARNER_VIEWS:
+            raise ValueError(f"sees must be one of {list(LEARNER_VIEWS)}, got {sees!r}")
+        return self.world_learner(learner) if sees == "cell" else learner
 
     def safety_controller(self) -> Any:
         """The exact controller of this world (the movers' game), synthesised once and kept.
