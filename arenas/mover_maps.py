@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from shieldgame.arenas.base import MOVES, STOP
-from shieldgame.arenas.layout import GOAL, START, WALL, GridLayout
+from shieldgame.arenas.layout import GOAL, HAZARD, START, WALL, GridLayout
 from shieldgame.arenas.map_format import parse_map
 
 __all__ = ["Mover", "MOVER_KINDS", "MOVER_MAPS_DIR", "parse_mover_map", "mover_map_names", "mover_map_text",
@@ -205,8 +205,9 @@ def mover_map_text(name: str, phase: str) -> str:
 
 
 def random_mover_map(rng: np.random.Generator, rows: int, cols: int, *, n_patrols: int = 0, n_chasers: int = 1,
-                     wall_p: float = 0.1, route_length: int = 6) -> str:
-    """A random mover map: walls with probability ``wall_p``, one ``S``, one ``G``, random patrols and chasers.
+                     wall_p: float = 0.1, route_length: int = 6, hazard_p: float = 0.0) -> str:
+    """A random mover map: walls and hazards (``X``) with probabilities ``wall_p`` and ``hazard_p``, one ``S``, one ``G``,
+    random patrols and chasers.
 
     A patrol walks ``route_length`` random steps from a random cell and back
     (so its route loops); a chaser starts on a random free cell and roams the
@@ -220,6 +221,7 @@ def random_mover_map(rng: np.random.Generator, rows: int, cols: int, *, n_patrol
         free = np.flatnonzero(flat != WALL)
     start, goal = rng.choice(free, size=2, replace=False)
     flat[start], flat[goal] = START, GOAL
+    flat[(flat == ".") & (rng.random(rows * cols) < hazard_p)] = HAZARD
     layout = GridLayout(rows, cols, tuple("".join(flat[r * cols:(r + 1) * cols]) for r in range(rows)), {}, "random")
     moves = mover_moves(layout)
     lines = []

@@ -8,6 +8,7 @@
     shieldgame bench ...                the performance benchmark
     shieldgame worlds ...               shields on toy_text and MiniGrid worlds
     shieldgame soak ...                 the long safety stress run
+    shieldgame movers ...               moving obstacles: the experiment, the stress run
     shieldgame play --html FILE         play against the shield in a browser
 
 Every subcommand takes ``--help``; ``shieldgame --version`` prints the version.
@@ -27,6 +28,7 @@ COMMANDS = {
     "bench": "shieldgame.scripts.bench",
     "worlds": "shieldgame.scripts.worlds",
     "soak": "shieldgame.scripts.soak",
+    "movers": "shieldgame.scripts.movers",
     "play": "shieldgame.scripts.play",
 }
 

@@ -141,6 +141,7 @@ class MoverComponent(Component):
                              else np.asarray(learner_cell, dtype=np.int64))
         self._geometry = mover_moves(layout)
         self._distances: np.ndarray | None = None
+        self._kept_hazards: tuple[Layer, np.ndarray, np.ndarray] | None = None
         for array in (self.cells, self.moves, self.learner_cell):
             array.setflags(write=False)
 
@@ -202,8 +203,8 @@ class MoverComponent(Component):
                 rng: np.random.Generator) -> int:
         if value == self.contact:
             return self.contact
-        here = int(self.learner_cell[layer.world_of[state]])
-        there = int(self.learner_cell[layer.world_of[next_state]])
+        world_of = layer.world_of
+        here, there = int(self.learner_cell[world_of[state]]), int(self.learner_cell[world_of[next_state]])
         choices = self.moves[value][self.moves[value] >= 0]
         if len(choices) == 1:
             following = int(choices[0])
@@ -213,11 +214,19 @@ class MoverComponent(Component):
             far = self.distances()[self.cells[choices], there]
             best = choices[far == far.min()]
             following = int(best[rng.integers(len(best))])
-        hazard_state, hazard_pair = self._world_hazards(layer)
-        if hazard_state[next_state] or hazard_pair[state, action] or self.contacts(
-                np.int64(here), np.int64(there), np.int64(value), np.int64(following)):
+        hazard_state, hazard_pair = self._hazards_of(layer)
+        m, m2 = int(self.cells[value]), int(self.cells[following])
+        # the same rule as contacts(), on plain ints: the world steps through here every step
+        if hazard_state[next_state] or hazard_pair[state, action] or there == m2 or (there == m and m2 == here):
             return self.contact
         return following
+
+    def _hazards_of(self, layer: Layer) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_world_hazards` of ``layer``, kept for the layer a stepped world reads at every step."""
+        kept = self._kept_hazards
+        if kept is None or kept[0] is not layer:
+            kept = self._kept_hazards = (layer, *self._world_hazards(layer))
+        return kept[1], kept[2]
 
     def distances(self) -> np.ndarray:
         """int32 (C, C): shortest-path steps between the grid's cells (walls respected), built on first use."""
