@@ -93,37 +93,41 @@ def _bfs(moves: np.ndarray, source: int) -> np.ndarray:
     return out
 
 
-@numba.njit(cache=True)
-def _hazard(c, i, arrival, world, w_last, t0, routes, lengths, phases):
-    """Whether cell ``c`` is a hazard at time ``i`` from now (a mover may be there, or the world's hazard)."""
-    if arrival[c] <= i or world[min(t0 + i, w_last), c]:
-        return True
-    for j in range(routes.shape[0]):
-        if routes[j, (phases[j] + i) % lengths[j]] == c:
-            return True
-    return False
+def _hazard_table(arrival: np.ndarray, world: np.ndarray, t0: int, routes: np.ndarray, lengths: np.ndarray,
+                  phases: np.ndarray, n_layers: int) -> tuple[np.ndarray, np.ndarray]:
+    """(bool (L, S): a mover may be in the cell at time i, or it is the world's hazard then;
+    int64 (L, P, 2): each patrol's swap between i and i + 1, as (its cell at i + 1, its cell at i))."""
+    times = np.arange(n_layers)
+    hazards = arrival[None, :] <= times[:, None]
+    hazards |= world[np.minimum(t0 + times, len(world) - 1)]
+    swaps = np.empty((n_layers, len(lengths), 2), dtype=np.int64)
+    for j in range(len(lengths)):
+        at = routes[j, (phases[j] + times) % lengths[j]]
+        hazards[times, at] = True
+        swaps[:, j, 0] = routes[j, (phases[j] + times + 1) % lengths[j]]
+        swaps[:, j, 1] = at
+    return hazards, swaps
 
 
 @numba.njit(cache=True)
-def _step_ok(l, l2, i, routes, lengths, phases):
-    """The step l -> l2 between times i and i + 1 is no swap with a patrol."""
-    for j in range(routes.shape[0]):
-        p = phases[j] + i
-        if routes[j, p % lengths[j]] == l2 and routes[j, (p + 1) % lengths[j]] == l:
+def _step_ok(l, l2, swaps):
+    """The step l -> l2 is no swap with a patrol (``swaps``: the layer's (P, 2) rows of :func:`_hazard_table`)."""
+    for j in range(swaps.shape[0]):
+        if swaps[j, 0] == l and swaps[j, 1] == l2:
             return False
     return True
 
 
 @numba.njit(cache=True)
-def _layer(succ, inside_next, i, arrival, world, w_last, t0, routes, lengths, phases, out):
-    """``out[l]``: l is safe at time i and has a step into ``inside_next`` (D_{i+1}); returns whether ``out`` changed."""
+def _layer(succ, hazards, inside_next, swaps, out):
+    """``out[l]``: l is no hazard now and has a step into ``inside_next`` (D_{i+1}); returns whether ``out`` changed."""
     changed = False
     for l in range(succ.shape[0]):
         ok = False
-        if not _hazard(l, i, arrival, world, w_last, t0, routes, lengths, phases):
+        if not hazards[l]:
             for a in range(succ.shape[1]):
                 l2 = succ[l, a]
-                if l2 >= 0 and inside_next[l2] and _step_ok(l, l2, i, routes, lengths, phases):
+                if l2 >= 0 and inside_next[l2] and _step_ok(l, l2, swaps):
                     ok = True
                     break
         if out[l] != ok:
@@ -133,25 +137,24 @@ def _layer(succ, inside_next, i, arrival, world, w_last, t0, routes, lengths, ph
 
 
 @numba.njit(cache=True)
-def _domains(succ, arrival, world, w_last, t0, routes, lengths, phases, prefix, period):
-    """bool (prefix + period, S): D_i for i = 0 .. prefix + period - 1 (the last ``period`` layers repeat)."""
-    S = succ.shape[0]
-    L = prefix + period
+def _domains(succ, hazards, swaps, prefix):
+    """bool (L, S): D_i for i = 0 .. L - 1 (the layers from ``prefix`` on repeat; the last is followed by it)."""
+    L, S = hazards.shape
     inside = np.ones((L, S), dtype=np.bool_)
     changed = True
     while changed:  # the periodic tail: greatest fixed point around its cycle
         changed = False
         for i in range(L - 1, prefix - 1, -1):
             following = i + 1 if i + 1 < L else prefix
-            if _layer(succ, inside[following], i, arrival, world, w_last, t0, routes, lengths, phases, inside[i]):
+            if _layer(succ, hazards[i], inside[following], swaps[i], inside[i]):
                 changed = True
     for i in range(prefix - 1, -1, -1):
-        _layer(succ, inside[i + 1], i, arrival, world, w_last, t0, routes, lengths, phases, inside[i])
+        _layer(succ, hazards[i], inside[i + 1], swaps[i], inside[i])
     return inside
 
 
 @numba.njit(cache=True)
-def _allowed_now(succ, inside, routes, lengths, phases, learner):
+def _allowed_now(succ, inside, swaps, learner):
     """bool (A,): C(learner) now: a step that is no swap into D_1 (all False outside D_0)."""
     out = np.zeros(succ.shape[1], dtype=np.bool_)
     if not inside[0, learner]:
@@ -159,7 +162,7 @@ def _allowed_now(succ, inside, routes, lengths, phases, learner):
     following = 1 if inside.shape[0] > 1 else 0
     for a in range(succ.shape[1]):
         l2 = succ[learner, a]
-        out[a] = l2 >= 0 and inside[following, l2] and _step_ok(learner, l2, 0, routes, lengths, phases)
+        out[a] = l2 >= 0 and inside[following, l2] and _step_ok(learner, l2, swaps[0])
     return out
 
 
@@ -218,21 +221,24 @@ class OccupancyModel:
 
     def domains(self, positions: Sequence[int], t: int = 0) -> np.ndarray:
         """bool (L, S): the safe sets D_i, i = 0 .. L - 1 from now (time ``t``), the last :attr:`period` repeating."""
-        return self._domains(*self._positions(positions), time_step(t))
+        return self._tables(positions, t)[0]
 
-    def _domains(self, arrival: np.ndarray, phases: np.ndarray, t: int) -> np.ndarray:
+    def _tables(self, positions: Sequence[int], t: int) -> tuple[np.ndarray, np.ndarray]:
+        """(D_i over the horizon, each layer's patrol swaps) of a position seen at time ``t``."""
+        arrival, phases = self._positions(positions)
+        t = time_step(t)
         # the chasers' occupancy stops growing at their last arrival, the world's hazards at their constant time
         reach = arrival[arrival < _NEVER]
         prefix = max(int(reach.max()) if reach.size else 0, len(self._world) - 1 - t, 0)
-        return _domains(self.succ, arrival, self._world, len(self._world) - 1, t, self._routes, self._lengths,
-                        phases, prefix, self.period)
+        hazards, swaps = _hazard_table(arrival, self._world, t, self._routes, self._lengths, phases,
+                                       prefix + self.period)
+        return _domains(self.succ, hazards, swaps, prefix), swaps
 
     def allowed(self, learner: int, positions: Sequence[int], t: int = 0) -> np.ndarray:
         """bool (A,): the actions the occupancy shield allows the learner in cell ``learner`` now (time ``t``)."""
         learner = integer(learner, "the learner's cell", minimum=0, maximum=self.n_states - 1)
-        arrival, phases = self._positions(positions)
-        inside = self._domains(arrival, phases, time_step(t))
-        return _allowed_now(self.succ, inside, self._routes, self._lengths, phases, learner)
+        inside, swaps = self._tables(positions, t)
+        return _allowed_now(self.succ, inside, swaps, learner)
 
     def a_safe(self, learner: int, positions: Sequence[int], proposed: int, t: int = 0) -> int:
         """``proposed`` where allowed, else stop where allowed, else the first allowed action (ValueError: none)."""

@@ -21,7 +21,7 @@ UP, DOWN, LEFT, RIGHT, STOP = range(5)
 
 
 def _non_contact_states(ref: Reference) -> list[tuple[int, ...]]:
-    """The reference's states where no mover stands on the learner's cell (every other is a contact or never reached)."""
+    """The reference's states where no mover stands on the learner's cell (the others: contacts, never reached)."""
     return [s for s in ref.states() if all(ref.mover_cell(i, x) != s[0] for i, x in enumerate(s[1:]))]
 
 
