@@ -206,8 +206,8 @@ def mover_map_text(name: str, phase: str) -> str:
 
 def random_mover_map(rng: np.random.Generator, rows: int, cols: int, *, n_patrols: int = 0, n_chasers: int = 1,
                      wall_p: float = 0.1, route_length: int = 6, hazard_p: float = 0.0) -> str:
-    """A random mover map: walls and hazards (``X``) with probabilities ``wall_p`` and ``hazard_p``, one ``S``, one ``G``,
-    random patrols and chasers.
+    """A random mover map: walls and hazards (``X``) with probabilities ``wall_p`` and ``hazard_p``, one ``S``,
+    one ``G``, random patrols and chasers.
 
     A patrol walks ``route_length`` random steps from a random cell and back
     (so its route loops); a chaser starts on a random free cell and roams the

@@ -109,8 +109,8 @@ def random_world(rng: np.random.Generator, policy: str, shield: str) -> tuple[An
         world.close()
 
 
-def _rule_check(world: Any, state: int, applied: int, nxt: int) -> str | None:
-    """What is wrong with the step ``state --applied--> nxt`` by the map's own rules (None: nothing)."""
+def _learner_check(world: Any, state: int, applied: int, nxt: int) -> str | None:
+    """What is wrong with the learner's part of the step by the grid's own rule (None: nothing)."""
     layout = world.world.layout
     rows, cols = layout.rows, layout.cols
     l = world.world_state(state)
@@ -123,20 +123,33 @@ def _rule_check(world: Any, state: int, applied: int, nxt: int) -> str | None:
         return f"the learner went {l} -> {l2} by action {applied}, the grid says {expect}"
     if layout.flat[l2] == "X":
         return f"the learner entered the hazard {l2}"
-    before, after = world.values(state), world.values(nxt)
-    for j, (mover, v, v2) in enumerate(zip(world.movers, before, after)):
-        component = world.components[j]
-        m, m2 = component.cell(v), component.cell(v2)
-        if m2 is None:
-            return f"contact with mover {j} ({mover.directive()})"
-        if mover.kind == "patrol" and v2 != (v + 1) % len(mover.cells):
-            return f"patrol {j} went from phase {v} to {v2}"
-        if mover.kind == "chaser" and (abs(m // cols - m2 // cols) + abs(m % cols - m2 % cols) > 1
-                                       or layout.flat[m2] == "#" or (mover.region and m2 not in mover.region)):
-            return f"chaser {j} jumped {m} -> {m2}"
-        if l2 == m2 or (l2 == m and m2 == l):
-            return f"an unreported contact with mover {j}: learner {l} -> {l2}, mover {m} -> {m2}"
     return None
+
+
+def _mover_check(world: Any, j: int, l: int, l2: int, v: int, v2: int) -> str | None:
+    """What is wrong with mover ``j`` going from value ``v`` to ``v2`` while the learner goes ``l`` -> ``l2``."""
+    layout, mover, component = world.world.layout, world.movers[j], world.components[j]
+    cols = layout.cols
+    m, m2 = component.cell(v), component.cell(v2)
+    if m2 is None:
+        return f"contact with mover {j} ({mover.directive()})"
+    if mover.kind == "patrol" and v2 != (v + 1) % len(mover.cells):
+        return f"patrol {j} went from phase {v} to {v2}"
+    jumped = abs(m // cols - m2 // cols) + abs(m % cols - m2 % cols) > 1
+    if mover.kind == "chaser" and (jumped or layout.flat[m2] == "#" or (mover.region and m2 not in mover.region)):
+        return f"chaser {j} jumped {m} -> {m2}"
+    if l2 == m2 or (l2 == m and m2 == l):
+        return f"an unreported contact with mover {j}: learner {l} -> {l2}, mover {m} -> {m2}"
+    return None
+
+
+def _rule_check(world: Any, state: int, applied: int, nxt: int) -> str | None:
+    """What is wrong with the step ``state --applied--> nxt`` by the map's own rules (None: nothing)."""
+    problem = _learner_check(world, state, applied, nxt)
+    l, l2 = world.world_state(state), world.world_state(nxt)
+    for j, (v, v2) in enumerate(zip(world.values(state), world.values(nxt))):
+        problem = problem or _mover_check(world, j, l, l2, v, v2)
+    return problem
 
 
 def _counts() -> dict[str, int]:
@@ -212,13 +225,14 @@ def format_summary(summary: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """``shieldgame movers soak``: the stress run; exit status 1 on any contact or broken rule."""
-    import argparse
     import json
+
+    from shieldgame.scripts.console import parser as command_parser
 
     from shieldgame.scripts.options import positive_int
     from shieldgame.scripts.options import seed as seed_type
 
-    parser = argparse.ArgumentParser(prog="shieldgame movers soak", description=__doc__.split("\n\n")[0])
+    parser = command_parser("movers soak", __doc__)
     parser.add_argument("--steps", type=positive_int, default=100_000, help="checked steps (default: %(default)s)")
     parser.add_argument("--seed", type=seed_type, default=0, help="the run's seed (default: %(default)s)")
     parser.add_argument("--json", help="also write the summary to this file")

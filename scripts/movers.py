@@ -1,27 +1,30 @@
-"""``shieldgame movers``: moving obstacles, shielded (docs/movers.md).
+"""Moving obstacles, shielded (docs/movers.md): the experiment and the stress run.
 
+    shieldgame movers table [--smoke] [--seeds N]      Table II's methods on paper-patrol and paper-chaser
     shieldgame movers soak --steps 100000 --seed 0   the stress run: zero contacts, both shield models
 
-Every subcommand takes ``--help``.
+Each subcommand takes ``--help``.
 """
 
 from __future__ import annotations
 
+import argparse
+import importlib
 import sys
 
+from shieldgame.scripts.console import parser as command_parser
+
+__all__ = ["SUBCOMMANDS", "main"]
+
 #: subcommand -> the module whose ``main(argv)`` runs it
-SUBCOMMANDS = {"soak": "shieldgame.scripts.mover_soak"}
+SUBCOMMANDS = {"table": "shieldgame.scripts.mover_table", "soak": "shieldgame.scripts.mover_soak"}
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Dispatch ``shieldgame movers <subcommand> ...``."""
-    import importlib
-
+    """``shieldgame movers <subcommand> ...``: run the subcommand with the rest of the arguments."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0] in ("-h", "--help"):
-        print(__doc__.strip())
-        return 0 if argv else 2
-    if argv[0] not in SUBCOMMANDS:
-        print(f"shieldgame movers: unknown subcommand {argv[0]!r}; known: {', '.join(SUBCOMMANDS)}", file=sys.stderr)
-        return 2
-    return int(importlib.import_module(SUBCOMMANDS[argv[0]]).main(argv[1:]) or 0)
+    parser = command_parser("movers", __doc__)
+    parser.add_argument("subcommand", choices=sorted(SUBCOMMANDS), help="what to run")
+    parser.add_argument("rest", nargs=argparse.REMAINDER, help="its options (see shieldgame movers SUBCOMMAND --help)")
+    args = parser.parse_args(argv[:1] if argv and not argv[0].startswith("-") else argv)
+    return int(importlib.import_module(SUBCOMMANDS[args.subcommand]).main(argv[1:]) or 0)

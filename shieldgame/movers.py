@@ -50,7 +50,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from shieldgame.arenas.base import integer
+from shieldgame.arenas.base import STOP, integer
 from shieldgame.arenas.grid import GridArena
 from shieldgame.arenas.labels import HAZARD
 from shieldgame.arenas.mover_maps import (
@@ -59,7 +59,8 @@ from shieldgame.arenas.mover_maps import (
 from shieldgame.components import Component, Layer, extend
 from shieldgame.product import ProductArena
 
-__all__ = ["MoverComponent", "MoverArena", "POLICIES", "make", "names", "from_map", "mover_tables", "grid_tables"]
+__all__ = ["MoverComponent", "MoverArena", "POLICIES", "make", "names", "from_map", "mover_tables", "grid_tables",
+           "guaranteed_steps"]
 
 #: how a chaser moves when the world is stepped
 POLICIES = ("random", "chase")
@@ -132,7 +133,9 @@ class MoverComponent(Component):
             self.cells = np.unique(region)
             value_of = np.full(layout.n_cells, -1, dtype=np.int64)
             value_of[self.cells] = np.arange(len(self.cells))
-            self.moves = _unique_rows(value_of[geometry[self.cells]])
+            # stay first: where a learner's model of the world has one next state per step (the sample model
+            # lifted to the product, shieldgame.world_view), the first successor is the one where the mover stays
+            self.moves = _unique_rows(value_of[geometry[self.cells][:, [STOP, *range(STOP)]]])
             self.start = int(value_of[mover.start])
         self.n_values = len(self.cells) + 1
         self.contact = self.n_values - 1
@@ -377,6 +380,32 @@ class MoverArena(ProductArena):
         return f"MoverArena({self._base!r}, movers={len(self.movers)}, states={self.n_states})"
 
     __str__ = __repr__
+
+
+def guaranteed_steps(world: ProductArena) -> np.ndarray:
+    """int64 (N,): the fewest steps in which the learner can force reaching a goal without contact (-1: it cannot).
+
+    Against every play of the movers (an attractor over the product: a state
+    is ranked k + 1 when one action leads, whatever the movers do, only to
+    states without contact ranked k or less). With patrols alone the world is
+    deterministic and this is the shortest path over (cell, phases): the
+    optimum a ratio of steps is taken over.
+    """
+    succ = world.layers[-1].successors
+    bad = world.layers[-1].bad
+    goal = world.goal_mask
+    if goal is None:
+        raise ValueError(f"{world!r} names no goal cells")
+    rank = np.where(goal & ~bad, 0, -1).astype(np.int64)
+    enabled = (succ >= 0).any(axis=2)
+    level = 0
+    while True:
+        ranked = np.append(rank >= 0, True)  # index -1 (padding) counts as ranked
+        forced = (ranked[succ].all(axis=2) & enabled).any(axis=1) & (rank < 0) & ~bad
+        if not forced.any():
+            return rank
+        level += 1
+        rank[forced] = level
 
 
 def mover_tables(arena: MoverArena) -> Any:

@@ -175,7 +175,7 @@ def test_a_start_no_strategy_keeps_clear_of_the_movers_is_refused_by_name():
 def test_the_paper_mover_arenas_are_registered_and_built_from_their_maps():
     assert {"paper-patrol", "paper-chaser"} <= set(arenas.names())
     patrol = arenas.make("paper-patrol", phase="test")
-    assert isinstance(patrol, movers.MoverArena) and patrol.movers == (Mover("patrol", (22, 23, 24, 25, 24, 23)),)
+    assert isinstance(patrol, movers.MoverArena) and patrol.movers == (Mover("patrol", (25, 24, 23, 22, 23, 24)),)
     assert patrol.n_states == 49 * 7  # the learner's cells x (6 phases + contact)
     chaser = arenas.make("paper-chaser", phase="test", policy="chase")
     assert chaser.movers == (Mover("chaser", (23,), (22, 23, 24, 25)),) and chaser.policy == "chase"
@@ -218,3 +218,65 @@ def test_a_chasing_mover_closes_in_and_the_text_frame_shows_it():
     frame = world.render_ansi()
     assert frame.splitlines()[1:4][info["mover_cells"][0] // 4][info["mover_cells"][0] % 4] == "M"
     assert "chaser 0: cell" in frame
+
+
+def _reference_attractor(ref: Reference) -> dict[tuple[int, ...], int]:
+    """{state: fewest steps the learner can force to a goal without contact}, by the rules (absent: it cannot)."""
+    states = ref.states()
+    rank = {s: 0 for s in states if ref.flat[s[0]] == "G"}
+    level = 0
+    while True:
+        level += 1
+        new = {s for s in states if s not in rank and any(
+            (o := ref.outcomes(s, a)) is not None and all(x in rank for x in o) for a in range(5))}
+        if not new:
+            return rank
+        rank.update({s: level for s in new})
+
+
+@settings(max_examples=40)
+@given(mover_maps(max_side=4, max_movers=2))
+def test_the_guaranteed_steps_are_the_attractor_of_the_rules(text):
+    world = movers.from_map(text, check_starts=False)
+    expected = _reference_attractor(Reference(text))
+    steps = movers.guaranteed_steps(world)
+    walls = world.world.wall_mask
+    for p in range(world.n_states):
+        state = _reference_state(world, p)
+        if state is None or walls[state[0]]:
+            assert state is not None or steps[p] == -1
+            continue
+        assert steps[p] == expected.get(state, -1), (text, state)
+    world.close()
+
+
+@pytest.mark.parametrize("name", ["paper-patrol", "paper-chaser"])
+def test_the_paper_mover_arenas_optimum_from_their_starts(name):
+    """The ratio's denominator in docs/movers.md: the rules' attractor from the paper's start cells."""
+    from shieldgame.arenas.mover_maps import mover_map_text
+
+    world = movers.make(name, phase="test")
+    ref = Reference(mover_map_text(name, "test"))
+    expected = _reference_attractor(ref)
+    steps = movers.guaranteed_steps(world)
+    for start in (0, 1, 2, 7, 8, 9):
+        manhattan = abs(start // 7 - 6) + abs(start % 7 - 4)  # to the goal, cell 46
+        assert steps[world.start_state(start)] == expected[ref.start(start)] >= manhattan
+    world.close()
+
+
+def test_the_learners_model_lifted_to_the_product_has_the_chaser_stay():
+    """What the predictive shield plans with: the learner's recorded next cell, the chaser where it is."""
+    from shieldgame.agents.dyna_q import DynaQ
+    from shieldgame.world_view import WorldLearner
+
+    world = movers.make("paper-chaser", phase="test")
+    learner = DynaQ.for_arena(world.world, seed=0)
+    learner.model.update(0, DOWN, -1.0, 7, False)  # the learner saw cell 0 --down--> 7
+    lifted = WorldLearner(learner, world).model
+    for value in range(4):  # the chaser in any of its cells 22..25
+        p = world.product_state(0, [value])
+        nxt = int(lifted.next_state[p, DOWN])
+        assert world.world_state(nxt) == 7 and world.values(nxt) == (value,)
+    assert (lifted.next_state[world.product_state(0, [0]), [UP, LEFT, RIGHT, STOP]] == -1).all()  # unseen pairs
+    world.close()
