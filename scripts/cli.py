@@ -8,6 +8,7 @@
     shieldgame bench ...                the performance benchmark
     shieldgame worlds ...               shields on toy_text and MiniGrid worlds
     shieldgame soak ...                 the long safety stress run
+    shieldgame properties ...           safety properties over time on labelled worlds
     shieldgame movers ...               moving obstacles: the experiment, the stress run
     shieldgame play --html FILE         play against the shield in a browser
 
@@ -28,6 +29,7 @@ COMMANDS = {
     "bench": "shieldgame.scripts.bench",
     "worlds": "shieldgame.scripts.worlds",
     "soak": "shieldgame.scripts.soak",
+    "properties": "shieldgame.scripts.properties",
     "movers": "shieldgame.scripts.movers",
     "play": "shieldgame.scripts.play",
 }

@@ -44,7 +44,7 @@ from shieldgame.arenas.labels import Labelling, UserLabels, labelling_of
 from shieldgame.components import AutomatonComponent, Clock, Component, Layer, describe_values
 from shieldgame.safety_automaton import SafetyAutomaton
 
-__all__ = ["Product", "ProductArena", "Property", "safety_automaton", "base_layer"]
+__all__ = ["Product", "ProductArena", "Property", "safety_automaton", "base_layer", "with_property"]
 
 #: What ``ltl=`` accepts: a formula ``G φ`` or the automaton itself.
 Property = str | SafetyAutomaton
@@ -61,6 +61,15 @@ def safety_automaton(ltl: Property, labelling: Labelling) -> SafetyAutomaton:
     raise TypeError(f"ltl must be a formula 'G φ' (a str) or a SafetyAutomaton, got {ltl!r} ({type(ltl).__name__})")
 
 
+def with_property(arena: Any, ltl: Property | None, labels: UserLabels | None) -> Any:
+    """``arena``, or its :class:`Product` with the property ``ltl`` (and the user's ``labels``) when one is given."""
+    if ltl is None:
+        if labels is not None:
+            raise ValueError("labels= is read by a safety property; pass ltl= too (for example ltl='G !hazard')")
+        return arena
+    return Product(arena, ltl, labels)
+
+
 def base_layer(world: Any, labelling: Labelling) -> Layer:
     """The world itself as a layer: its F, its probabilities where it has them, its labels, nothing bad yet."""
     from shieldgame.arenas.base import transition_probabilities
@@ -75,8 +84,43 @@ def base_layer(world: Any, labelling: Labelling) -> Layer:
     except TypeError:  # set-valued without probabilities
         probabilities = None
     n = successors.shape[0]
-    return Layer(successors.copy(), probabilities, labelling, np.zeros(n, dtype=bool), np.arange(n, dtype=np.int64),
-                 np.arange(n, dtype=np.int64))
+    successors = successors.copy()
+    goal = getattr(base, "goal_mask", None)
+    final = np.zeros(n, dtype=bool) if goal is None else np.array(goal, dtype=bool).reshape(n)
+    if final.any():  # the episode ends at a goal: every enabled action stays there, nothing more is read
+        enabled = (successors[final] >= 0).any(axis=2)
+        successors[final] = -1
+        successors[final, :, 0] = np.where(enabled, np.flatnonzero(final)[:, None], -1)
+        if probabilities is not None:
+            probabilities = probabilities.copy()
+            probabilities[final] = 0.0
+            probabilities[final, :, 0] = enabled.astype(np.float64)
+    return Layer(successors, probabilities, labelling, np.zeros(n, dtype=bool), np.arange(n, dtype=np.int64),
+                 np.arange(n, dtype=np.int64), final)
+
+
+def _components(labelling: Labelling, automaton: SafetyAutomaton | None, given: Sequence[Component]
+                ) -> tuple[list[Component], Labelling]:
+    """The product's components in order (a clock where what is read changes with time, ``given``, the
+    automaton), and the labels its base layer carries (those the automaton reads, or all without one)."""
+    if automaton is not None:
+        missing = [atom for atom in automaton.atoms if atom not in labelling.names]
+        if missing:
+            raise ValueError(f"the safety property {automaton.formula or automaton!r} reads {missing!r}, which this "
+                             f"world does not label (its labels: {', '.join(labelling.names)})")
+    components = list(given)
+    for component in components:
+        if not isinstance(component, Component):
+            raise TypeError(f"components must be Component objects, got {type(component).__name__}")
+    # Time is a component only where what is read changes with it (the labels the property reads).
+    read = labelling if automaton is None else labelling.restricted(automaton.atoms)
+    if read.time_dependent and not any(isinstance(c, Clock) for c in components):
+        components.insert(0, Clock(read.constant_from, read.period))
+    if automaton is not None:
+        components.append(AutomatonComponent(automaton))
+    if not components:
+        raise ValueError("a product needs a property (ltl=) or components")
+    return components, read
 
 
 class Product:
@@ -106,19 +150,8 @@ class Product:
             raise ValueError("world is a product already; give all its components to one product")
         labelling = labelling_of(base, labels)
         automaton = None if ltl is None else safety_automaton(ltl, labelling)
-        components = list(components)
-        for component in components:
-            if not isinstance(component, Component):
-                raise TypeError(f"components must be Component objects, got {type(component).__name__}")
-        # Time is a component only where what is read changes with it (the labels the property reads).
-        read = labelling if automaton is None else labelling.restricted(automaton.atoms)
-        if read.time_dependent and not any(isinstance(c, Clock) for c in components):
-            components.insert(0, Clock(read.constant_from, read.period))
-        if automaton is not None:
-            components.append(AutomatonComponent(automaton))
-        if not components:
-            raise ValueError("a product needs a property (ltl=) or components")
-        layers = [base_layer(base, read if automaton is not None else labelling)]
+        components, read = _components(labelling, automaton, components)
+        layers = [base_layer(base, read)]
         for component in components:
             layers.append(component.extend(layers[-1]))
         self._base = base
@@ -309,7 +342,7 @@ class ProductArena(Product, gymnasium.Env):
         reward = float(reward)
         if violation and not world_collision:
             reward += self.violation_reward
-        terminated = bool(terminated) or (violation and self.end_on_violation)
+        terminated = bool(terminated) or (violation and self.end_on_violation) or bool(self.layers[-1].final[n2])
         self._state, self._values = n2, tuple(values)
         self._done = terminated or bool(truncated)
         return n2, reward, terminated, bool(truncated), self._info(info, violation)
