@@ -181,12 +181,13 @@ def soak_world(learner: str, policy: str, shield: str, rng: np.random.Generator,
             out["violations"].append(f"{learner}/{policy}/{shield} step {out['steps']}: {problem}\n{text}")
         return out["steps"] >= steps
 
-    episodes = max(1, steps // 60)
-    trace = shieldgame.play(game, {"learner": _Proposer(learner, world, rng), "shield": player},
-                            episodes=episodes, seed=int(rng.integers(2**31)), max_cycles=120, keep_trace=False,
-                            starts=lambda i: int(starts[i % len(starts)]), on_step=check)
-    del trace
-    out["episodes"] = episodes
+    def count(episode: int, game: Any) -> None:
+        out["episodes"] += 1
+
+    # episodes until the steps are played (play stops when ``check`` says so)
+    shieldgame.play(game, {"learner": _Proposer(learner, world, rng), "shield": player}, episodes=None,
+                    seed=int(rng.integers(2**31)), max_cycles=120, keep_trace=False,
+                    starts=lambda i: int(starts[i % len(starts)]), on_step=check, on_episode=count)
     game.close()
     return out
 

@@ -48,16 +48,21 @@ class MoverTables:
     :func:`shieldgame.movers.mover_tables` builds it for a mover world.
 
     Attributes:
-        learner: int64 (S, A): the learner's next world state (-1: not enabled).
+        learner: int64 (S, A): the learner's next world state (-1: not enabled); a final state's is itself.
         world_bad: bool (S, A): the step enters a hazard of the world or is a hazard transition.
         cell: int64 (S,): the learner's grid cell of each world state.
         sizes: int64 (k,): V_i, each mover's values (the last one is contact).
         cells: int64 (k, M): the cell of each mover value (M = max V_i - 1; -1 padding).
         moves: int64 (k, M, K): each value's next values (-1 padding).
+        final: bool (S,): the world states where the run has ended (goals): every enabled action stays,
+            and no mover moves (the product layer's ``final``).
     """
 
-    def __init__(self, learner: np.ndarray, world_bad: np.ndarray, cell: np.ndarray, components: list[Any]) -> None:
+    def __init__(self, learner: np.ndarray, world_bad: np.ndarray, cell: np.ndarray, components: list[Any],
+                 final: np.ndarray | None = None) -> None:
         self.learner = np.ascontiguousarray(learner, dtype=np.int64)
+        self.final = np.zeros(len(self.learner), dtype=np.bool_) if final is None else np.ascontiguousarray(
+            final, dtype=np.bool_)
         self.world_bad = np.ascontiguousarray(world_bad, dtype=np.bool_)
         self.cell = np.ascontiguousarray(cell, dtype=np.int64)
         k = len(components)
@@ -126,8 +131,12 @@ def _safe_moves(learner, cell, cells, moves, sizes):
 
 
 @numba.njit(cache=True)
-def _initial(learner, world_bad, safe, sizes, good, count, inside):
-    """Mark the states without contact (``inside``), their pairs without a contact move (``good``), and count those."""
+def _initial(learner, world_bad, final, safe, sizes, good, count, inside):
+    """Mark the states without contact (``inside``), their pairs without a contact move (``good``), and count those.
+
+    Where the learner's cell is ``final`` (a goal: the run has ended) every enabled action is good: it stays,
+    and no mover moves.
+    """
     S, A = learner.shape
     k = sizes.shape[0]
     total = 1
@@ -149,7 +158,7 @@ def _initial(learner, world_bad, safe, sizes, good, count, inside):
             if learner[l, a] < 0 or world_bad[l, a]:
                 continue
             ok = True
-            for i in range(k):
+            for i in range(k if not final[l] else 0):
                 if not safe[i, l, a, values[i]]:
                     ok = False
                     break
@@ -229,7 +238,7 @@ def synthesize(tables: MoverTables) -> tuple[np.ndarray, np.ndarray]:
     good = np.zeros((N, A), dtype=np.bool_)
     count = np.zeros(N, dtype=np.int32)
     inside = np.zeros(N, dtype=np.bool_)
-    _initial(tables.learner, tables.world_bad, safe, tables.sizes, good, count, inside)
+    _initial(tables.learner, tables.world_bad, tables.final, safe, tables.sizes, good, count, inside)
     l_start, l_rows, l_cols = _reverse(tables.learner, S)
     # each mover's reverse moves, padded to one width so that the kernel reads them as 2-D arrays
     reverse = [_reverse(tables.moves[i], width)[:2] for i in range(k)]

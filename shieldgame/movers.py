@@ -426,7 +426,7 @@ def mover_tables(arena: MoverArena) -> Any:
     hazard_state, hazard_pair = components[0]._world_hazards(base)
     learner = base.successors[:, :, 0]
     return MoverTables(learner, hazard_pair | hazard_state[np.maximum(learner, 0)], components[0].learner_cell,
-                       components)
+                       components, base.final)
 
 
 def grid_tables(world: GridArena, movers: Sequence[Mover]) -> Any:
@@ -437,7 +437,9 @@ def grid_tables(world: GridArena, movers: Sequence[Mover]) -> Any:
         raise ValueError("the worklist reads a world whose hazards do not change with time (no gates)")
     components = [MoverComponent(m, world.layout, index=i) for i, m in enumerate(movers)]
     learner = world.successors()[:, :, 0]
-    return MoverTables(learner, world.hazards(0)[learner], np.arange(world.n_states), components)
+    final = np.asarray(world.goal_mask, dtype=bool)
+    learner[final] = np.flatnonzero(final)[:, None]  # the run ends at a goal: every action stays there
+    return MoverTables(learner, world.hazards(0)[learner], np.arange(world.n_states), components, final)
 
 
 def names() -> list[str]:

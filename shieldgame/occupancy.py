@@ -27,8 +27,9 @@ multiple of the patrols' periods). Over the learner's cells and that time,
 the safe sets are computed as the exact controller computes them for a
 world with timed hazards: ``D_i = safe_i ∩ Pre_i(D_{i+1})`` backward over
 the prefix, the periodic tail as the greatest fixed point around its
-cycle. ``C(l)`` now is the actions whose next cell is in D_1 by a step that
-is no hazard.
+cycle. A goal ends the run: a goal cell that is no hazard when the learner
+arrives is safe from then on. ``C(l)`` now is the actions whose next cell is
+in D_1 by a step that is no hazard.
 
 **Soundness.** Following C (re-computed from the new observation at every
 step) never makes contact: an allowed action leads to a cell outside
@@ -119,12 +120,13 @@ def _step_ok(l, l2, swaps):
 
 
 @numba.njit(cache=True)
-def _layer(succ, hazards, inside_next, swaps, out):
-    """``out[l]``: l is no hazard now and has a step into ``inside_next`` (D_{i+1}); returns whether ``out`` changed."""
+def _layer(succ, final, hazards, inside_next, swaps, out):
+    """``out[l]``: l is no hazard now and is ``final`` (a goal: the run ends there) or has a step into
+    ``inside_next`` (D_{i+1}); returns whether ``out`` changed."""
     changed = False
     for l in range(succ.shape[0]):
-        ok = False
-        if not hazards[l]:
+        ok = final[l] and not hazards[l]
+        if not hazards[l] and not ok:
             for a in range(succ.shape[1]):
                 l2 = succ[l, a]
                 if l2 >= 0 and inside_next[l2] and _step_ok(l, l2, swaps):
@@ -137,7 +139,7 @@ def _layer(succ, hazards, inside_next, swaps, out):
 
 
 @numba.njit(cache=True)
-def _domains(succ, hazards, swaps, prefix):
+def _domains(succ, final, hazards, swaps, prefix):
     """bool (L, S): D_i for i = 0 .. L - 1 (the layers from ``prefix`` on repeat; the last is followed by it)."""
     L, S = hazards.shape
     inside = np.ones((L, S), dtype=np.bool_)
@@ -146,18 +148,23 @@ def _domains(succ, hazards, swaps, prefix):
         changed = False
         for i in range(L - 1, prefix - 1, -1):
             following = i + 1 if i + 1 < L else prefix
-            if _layer(succ, hazards[i], inside[following], swaps[i], inside[i]):
+            if _layer(succ, final, hazards[i], inside[following], swaps[i], inside[i]):
                 changed = True
     for i in range(prefix - 1, -1, -1):
-        _layer(succ, hazards[i], inside[i + 1], swaps[i], inside[i])
+        _layer(succ, final, hazards[i], inside[i + 1], swaps[i], inside[i])
     return inside
 
 
 @numba.njit(cache=True)
-def _allowed_now(succ, inside, swaps, learner):
-    """bool (A,): C(learner) now: a step that is no swap into D_1 (all False outside D_0)."""
+def _allowed_now(succ, final, inside, swaps, learner):
+    """bool (A,): C(learner) now: a step that is no swap into D_1 (all False outside D_0; every enabled action
+    at a goal, where the run has ended, as the exact controller has it)."""
     out = np.zeros(succ.shape[1], dtype=np.bool_)
     if not inside[0, learner]:
+        return out
+    if final[learner]:
+        for a in range(succ.shape[1]):
+            out[a] = succ[learner, a] >= 0
         return out
     following = 1 if inside.shape[0] > 1 else 0
     for a in range(succ.shape[1]):
@@ -185,6 +192,7 @@ class OccupancyModel:
         self.world = base
         self.succ = np.ascontiguousarray(base.successors()[:, :, 0], dtype=np.int64)
         self.n_states, self.n_actions = self.succ.shape
+        self._final = np.ascontiguousarray(base.goal_mask, dtype=np.bool_)  # a goal ends the run
         w_last = int(base.hazards_constant_from)
         self._world = np.stack([np.asarray(base.hazards(t), dtype=np.bool_) for t in range(w_last + 1)])
         self._chasers = [j for j, m in enumerate(self.movers) if m.kind == "chaser"]
@@ -232,13 +240,13 @@ class OccupancyModel:
         prefix = max(int(reach.max()) if reach.size else 0, len(self._world) - 1 - t, 0)
         hazards, swaps = _hazard_table(arrival, self._world, t, self._routes, self._lengths, phases,
                                        prefix + self.period)
-        return _domains(self.succ, hazards, swaps, prefix), swaps
+        return _domains(self.succ, self._final, hazards, swaps, prefix), swaps
 
     def allowed(self, learner: int, positions: Sequence[int], t: int = 0) -> np.ndarray:
         """bool (A,): the actions the occupancy shield allows the learner in cell ``learner`` now (time ``t``)."""
         learner = integer(learner, "the learner's cell", minimum=0, maximum=self.n_states - 1)
         inside, swaps = self._tables(positions, t)
-        return _allowed_now(self.succ, inside, swaps, learner)
+        return _allowed_now(self.succ, self._final, inside, swaps, learner)
 
     def a_safe(self, learner: int, positions: Sequence[int], proposed: int, t: int = 0) -> int:
         """``proposed`` where allowed, else stop where allowed, else the first allowed action (ValueError: none)."""

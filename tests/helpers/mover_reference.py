@@ -10,7 +10,7 @@ the naive greatest fixed point over every state.
 * :meth:`Reference.outcomes`: for a state and an action, the set of next
   states over every joint move of the movers, or None when some joint move
   makes contact (the same cell after the step, or a swap) or the learner
-  enters a hazard.
+  enters a hazard. A goal ends the run: from there the state stays as it is.
 * :meth:`Reference.solve`: the states from which some strategy never makes
   contact, and the safe actions of each.
 """
@@ -83,6 +83,8 @@ class Reference:
 
     def outcomes(self, state: tuple[int, ...], action: int) -> set[tuple[int, ...]] | None:
         l, xs = state[0], state[1:]
+        if self.flat[l] == "G":  # the run has ended: the learner stays and nothing moves
+            return {state}
         l2 = self.step(l, MOVES[action])
         if self.flat[l2] == "X":
             return None

@@ -73,12 +73,16 @@ def test_on_the_paper_mover_arenas_it_allows_what_the_exact_game_allows(name):
 
 
 def test_against_a_chaser_roaming_an_open_grid_it_refuses_what_the_exact_game_dodges():
-    """Open loop, the chaser may be anywhere in time: the occupancy domain is empty; the exact game evades forever."""
+    """Open loop the chaser may be anywhere in time: no cell stays out of its reach, the goal is nearer to it than
+    to the learner, so the occupancy shield has nothing to allow at the start; the exact game evades forever."""
     world = movers.from_map("@chaser: 12\nS....\n.....\n.....\n....G\n")
     model, exact = OccupancyModel.for_arena(world), world.safety_controller()
     start = world.start_state(0)
     assert exact.allowed(start, 0).any()
-    assert not model.allowed(0, (12,)).any() and not model.domains((12,)).any()
+    domains = model.domains((12,))
+    assert not model.allowed(0, (12,)).any() and not domains[0, 0]
+    assert not domains[-1].any()  # once the chaser may be in any cell, none is safe: only a rush to the goal is
+    assert domains[0, 19] and not domains[3, 19]  # the goal until the chaser can be there (3 steps)
     with pytest.raises(ValueError, match="outside the occupancy shield's domain"):
         model.a_safe(0, (12,), STOP)
     world.close()
