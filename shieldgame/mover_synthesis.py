@@ -37,7 +37,7 @@ from shieldgame.controller import SafetyController
 from shieldgame.model import SafetyModel
 from shieldgame.spec import SafetySpec
 
-__all__ = ["MoverTables", "synthesize", "controller_from_tables"]
+__all__ = ["MoverTables", "synthesize", "controller_from_tables", "guaranteed_steps"]
 
 
 class MoverTables:
@@ -277,3 +277,29 @@ def controller_from_tables(arena: Any, tables: tuple[np.ndarray, np.ndarray], fa
     if fallback is None:
         fallback = fallback_action_of(arena, model.n_actions)
     return _GivenTables(model, SafetySpec.from_arena(arena), fallback, tables)
+
+
+def guaranteed_steps(world: Any) -> np.ndarray:
+    """int64 (N,): the fewest steps in which the learner can force reaching a goal without contact (-1: it cannot).
+
+    Against every play of the movers (an attractor over the product: a state
+    is ranked k + 1 when one action leads, whatever the movers do, only to
+    states without contact ranked k or less). With patrols alone the world is
+    deterministic and this is the shortest path over (cell, phases): the
+    optimum a ratio of steps is taken over.
+    """
+    succ = world.layers[-1].successors
+    bad = world.layers[-1].bad
+    goal = world.goal_mask
+    if goal is None:
+        raise ValueError(f"{world!r} names no goal cells")
+    rank = np.where(goal & ~bad, 0, -1).astype(np.int64)
+    enabled = (succ >= 0).any(axis=2)
+    level = 0
+    while True:
+        ranked = np.append(rank >= 0, True)  # index -1 (padding) counts as ranked
+        forced = (ranked[succ].all(axis=2) & enabled).any(axis=1) & (rank < 0) & ~bad
+        if not forced.any():
+            return rank
+        level += 1
+        rank[forced] = level

@@ -376,36 +376,29 @@ class MoverArena(ProductArena):
             lines[first + r] = "".join(row)
         return "\n".join(lines)
 
+    def render_rgb(self, state: int | None = None, t: int | None = None, **arrows: Any) -> np.ndarray:
+        """The grid's picture with each mover as an orange diamond (a red one where it met the learner)."""
+        from PIL import Image, ImageDraw
+
+        state = self._state if state is None else self._checked(state)
+        frame = super().render_rgb(state, t, **arrows)
+        if state is None:
+            return frame
+        img = Image.fromarray(frame)
+        draw = ImageDraw.Draw(img)
+        px, cols = self._base.cell_px, self._base.cols
+        for cell in self.mover_cells(state):
+            met = cell is None
+            r, c = divmod(self.world_state(state) if met else cell, cols)
+            cx, cy, h = c * px + px / 2, r * px + px / 2, px * 0.38
+            draw.polygon([(cx, cy - h), (cx + h, cy), (cx, cy + h), (cx - h, cy)],
+                         fill=(215, 40, 40) if met else (245, 140, 20), outline=(60, 30, 0))
+        return np.asarray(img, dtype=np.uint8).copy()
+
     def __repr__(self) -> str:
         return f"MoverArena({self._base!r}, movers={len(self.movers)}, states={self.n_states})"
 
     __str__ = __repr__
-
-
-def guaranteed_steps(world: ProductArena) -> np.ndarray:
-    """int64 (N,): the fewest steps in which the learner can force reaching a goal without contact (-1: it cannot).
-
-    Against every play of the movers (an attractor over the product: a state
-    is ranked k + 1 when one action leads, whatever the movers do, only to
-    states without contact ranked k or less). With patrols alone the world is
-    deterministic and this is the shortest path over (cell, phases): the
-    optimum a ratio of steps is taken over.
-    """
-    succ = world.layers[-1].successors
-    bad = world.layers[-1].bad
-    goal = world.goal_mask
-    if goal is None:
-        raise ValueError(f"{world!r} names no goal cells")
-    rank = np.where(goal & ~bad, 0, -1).astype(np.int64)
-    enabled = (succ >= 0).any(axis=2)
-    level = 0
-    while True:
-        ranked = np.append(rank >= 0, True)  # index -1 (padding) counts as ranked
-        forced = (ranked[succ].all(axis=2) & enabled).any(axis=1) & (rank < 0) & ~bad
-        if not forced.any():
-            return rank
-        level += 1
-        rank[forced] = level
 
 
 def mover_tables(arena: MoverArena) -> Any:
@@ -440,6 +433,13 @@ def grid_tables(world: GridArena, movers: Sequence[Mover]) -> Any:
     final = np.asarray(world.goal_mask, dtype=bool)
     learner[final] = np.flatnonzero(final)[:, None]  # the run ends at a goal: every action stays there
     return MoverTables(learner, world.hazards(0)[learner], np.arange(world.n_states), components, final)
+
+
+def guaranteed_steps(world: ProductArena) -> np.ndarray:
+    """:func:`shieldgame.mover_synthesis.guaranteed_steps` (the fewest steps the learner can force to a goal)."""
+    from shieldgame.mover_synthesis import guaranteed_steps as steps
+
+    return steps(world)
 
 
 def names() -> list[str]:

@@ -280,3 +280,16 @@ def test_the_learners_model_lifted_to_the_product_has_the_chaser_stay():
         assert world.world_state(nxt) == 7 and world.values(nxt) == (value,)
     assert (lifted.next_state[world.product_state(0, [0]), [UP, LEFT, RIGHT, STOP]] == -1).all()  # unseen pairs
     world.close()
+
+
+def test_the_picture_shows_each_mover_at_its_cell():
+    world = movers.make("paper-chaser", phase="test")
+    world.reset(seed=0, options={"start": 0})
+    frame = world.render_rgb()
+    px = world.world.cell_px
+    r, c = divmod(world.mover_cells()[0], world.world.cols)
+    centre = frame[r * px + px // 2, c * px + px // 2]
+    assert tuple(centre) == (245, 140, 20)  # the mover's orange diamond
+    empty = arenas.make("paper-chaser", phase="train").render_rgb(0, 0)
+    assert tuple(empty[r * px + px // 2, c * px + px // 2]) != (245, 140, 20)
+    world.close()
