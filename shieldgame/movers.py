@@ -22,8 +22,8 @@ like any hazard. The episode ends on it.
 
 **The exact shield.** The product's state is (learner cell, each mover's
 value); the controller over it (:class:`shieldgame.SafetyController` of the
-product, or :func:`shieldgame.mover_synthesis.mover_controller`, the same
-tables from a compiled worklist that never builds F) is the maximal safe
+product, or :meth:`MoverArena.safety_controller`, the same tables from the
+compiled worklist of :mod:`shieldgame.mover_synthesis` that never builds F) is the maximal safe
 controller of the game in which the movers choose: its domain is the largest
 set of product states from which the learner can avoid contact forever
 against every choice of the movers. A start cell outside it (from which
