@@ -10,6 +10,7 @@
     shieldgame learn [--smoke] ...      learners x shields x credit rules, learning under the shield
     shieldgame soak ...                 the long safety stress run
     shieldgame properties ...           safety properties over time on labelled worlds
+    shieldgame movers ...               moving obstacles: the experiment, the stress run
     shieldgame play --html FILE         play against the shield in a browser
     shieldgame risk-budget ...          episode risk budgets against the per-decision δ-shield
 
@@ -32,6 +33,7 @@ COMMANDS = {
     "learn": "shieldgame.scripts.learn",
     "soak": "shieldgame.scripts.soak",
     "properties": "shieldgame.scripts.properties",
+    "movers": "shieldgame.scripts.movers",
     "play": "shieldgame.scripts.play",
     "risk-budget": "shieldgame.scripts.risk_budget",
 }
