@@ -36,7 +36,13 @@ from typing import Any, Callable, ClassVar, Mapping
 
 import numpy as np
 
-from shieldgame.agents._dyna_q_kernels import _credited_observe, _draw_seed, _dyna_observe, _epsilon_greedy, _train_episodes
+from shieldgame.agents._dyna_q_kernels import (
+    _credited_observe,
+    _draw_seed,
+    _dyna_observe,
+    _epsilon_greedy,
+    _train_episodes,
+)
 from shieldgame.agents._planning_list import Same, append_missing_pairs
 from shieldgame.agents.base import greedy_action, parse_observation
 from shieldgame.agents.config import Config, Rules, count, custom, number

@@ -21,13 +21,27 @@ import numpy as np
 from shieldgame.agents.base import greedy_action
 from shieldgame.agents.fallback import FallbackShield, _check_controller, _parse, memory_of
 from shieldgame.agents.learner_values import (
-    BOOL, FLOAT64, INT64, OneCallArrays, learner_row, learner_rows, one_call_arrays, same_model, values_are_the_table,
+    BOOL,
+    FLOAT64,
+    INT64,
+    OneCallArrays,
+    learner_row,
+    learner_rows,
+    one_call_arrays,
+    same_model,
+    values_are_the_table,
 )
 from shieldgame.agents.predictive_config import PredictiveConfig
 from shieldgame.arenas.budget import check_fits
 from shieldgame.bitgen import MAX_BOUND, GeneratorHandle, generator_handle
 from shieldgame.compiled_decision import (
-    PLANNED, VERIFIED, DecisionOutcome, OneCallWorkspace, PlanningSettings, one_call_decision, plan_and_choose,
+    PLANNED,
+    VERIFIED,
+    DecisionOutcome,
+    OneCallWorkspace,
+    PlanningSettings,
+    one_call_decision,
+    plan_and_choose,
     planned_result,
 )
 from shieldgame.controller import SafetyController

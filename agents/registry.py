@@ -179,8 +179,8 @@ def make_shielded_env(
     :class:`~shieldgame.risk_budget.RiskBudgetController`). Call it
     once per env in a vector-env factory: each call builds its own arena.
     """
-    from shieldgame.shielded_env import ShieldedEnv
     from shieldgame import SafetyController
+    from shieldgame.shielded_env import ShieldedEnv
 
     if isinstance(arena, str):
         from shieldgame import arenas

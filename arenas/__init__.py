@@ -37,12 +37,13 @@ gymnasium Envs, so :func:`names` and gymnasium's registry leave them out.
 
 from __future__ import annotations
 
+from shieldgame.deprecation import moved_names as _moved_names
+
 from .base import DOWN, LEFT, RIGHT, STOP, UP, SafetyRelevant
 from .catalog import MODELS_DIR, from_map, from_prism, load_map, make, make_multi, multi_names, names, register_arena
 from .grid import GridArena
 from .layout import cell_to_paper, paper_to_cell
 from .multi import MultiGridArena
-from shieldgame.deprecation import moved_names as _moved_names
 
 __all__ = [
     "make", "names", "make_multi", "multi_names", "register_arena", "load_map", "from_map", "from_prism",

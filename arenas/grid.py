@@ -45,11 +45,28 @@ from gymnasium import spaces
 
 from shieldgame.arenas.base import ACTION_NAMES, DOWN, LEFT, MOVES, RIGHT, STOP, UP, integer, time_step
 from shieldgame.arenas.dynamics import (
-    COLLISION_REWARD, DEFAULT_MAX_STEPS, GOAL_REWARD, STEP_REWARD, StepResult, TabularDynamics, tabular_step,
+    COLLISION_REWARD,
+    DEFAULT_MAX_STEPS,
+    GOAL_REWARD,
+    STEP_REWARD,
+    StepResult,
+    TabularDynamics,
+    tabular_step,
 )
+
 # The map's names are importable from here as well: those in __all__, the symbols and GateOpen.
 from shieldgame.arenas.layout import (
-    FREE, GATE, GOAL, HAZARD, LEGEND, START, WALL, GateOpen, GridLayout, cell_to_paper, paper_to_cell,
+    FREE,
+    GATE,
+    GOAL,
+    HAZARD,
+    LEGEND,
+    START,
+    WALL,
+    GateOpen,
+    GridLayout,
+    cell_to_paper,
+    paper_to_cell,
 )
 from shieldgame.arenas.map_format import parse_map
 from shieldgame.arenas.paths import optimal_path, optimal_steps

@@ -59,7 +59,12 @@ from shieldgame.arenas.dynamics import DEFAULT_MAX_STEPS
 from shieldgame.arenas.grid import GATE, GOAL, HAZARD, START, WALL, GateOpen, GridArena, optimal_steps
 from shieldgame.arenas.multi_kernel import joint_step_kernel
 from shieldgame.arenas.multi_map import (
-    FREE, GOAL_SYMBOLS, MAX_LEARNERS, START_SYMBOLS, MultiLayout, parse_multi_map,
+    FREE,
+    GOAL_SYMBOLS,
+    MAX_LEARNERS,
+    START_SYMBOLS,
+    MultiLayout,
+    parse_multi_map,
 )
 
 __all__ = [  # joint_step_kernel: the compiled joint step, internal

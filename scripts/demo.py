@@ -28,23 +28,29 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import shieldgame
-from shieldgame.agents import make_learner, make_shield
-from shieldgame.agents.registry import learner_names, shield_names
-from shieldgame.agents.registry import VALUE_LEARNERS
 from shieldgame import SafetyController
+from shieldgame.agents import make_learner, make_shield
+from shieldgame.agents.registry import VALUE_LEARNERS, learner_names, shield_names
 from shieldgame.scripts import arena_ids
 from shieldgame.scripts.console import parser as command_parser
 from shieldgame.scripts.console import require_extra
 from shieldgame.scripts.html_pages import DEFAULT_METHODS, method_list
 from shieldgame.scripts.options import (
-    add_memory_budget, check_budgets, horizon, planning_pairs, non_negative_float, non_negative_int, output_path, positive_int,
+    add_memory_budget,
+    check_budgets,
+    horizon,
+    non_negative_float,
+    non_negative_int,
+    output_path,
+    planning_pairs,
+    positive_int,
     probability,
 )
 from shieldgame.scripts.options import seed as seed_type

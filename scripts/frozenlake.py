@@ -29,8 +29,8 @@ import numpy as np
 
 from shieldgame import PreconditionError, ProbabilisticController, SafetyController
 from shieldgame.agents import DynaQ, DynaQConfig, FallbackShield, PassThroughShield
-from shieldgame.agents.dyna_q import QLearning
 from shieldgame.agents.base import deployment_copy
+from shieldgame.agents.dyna_q import QLearning
 from shieldgame.arenas.toy_text import ToyTextArena
 from shieldgame.count_model import CountModel
 from shieldgame.game import raw_env
@@ -253,7 +253,7 @@ def markdown(results: dict[str, Any]) -> str:
             f"{_mean(rows, 'greedy_goal_rate'):.2f} | {_mean(rows, 'greedy_hazard_rate'):.2f} | "
             f"{_mean(rows, 'train_interventions'):.0f} |"
         )
-    lines += ["", f"States where some action meets δ (true P; the rest fall back to the safest action), by H:", "",
+    lines += ["", "States where some action meets δ (true P; the rest fall back to the safest action), by H:", "",
               "| map (states) | H | δ = " + " | δ = ".join(str(d) for d in DELTAS) + " |", "|---|---|" + "---|" * len(DELTAS)]
     for map_name, by_h in results["states_meeting_delta"].items():
         for h, row in by_h.items():

@@ -36,10 +36,9 @@ import numpy as np
 
 import shieldgame
 from shieldgame import SafetyController
-from shieldgame.arenas.base import ACTION_NAMES
 from shieldgame.agents.base import deployment_copy
-from shieldgame.arenas.base import MAX_HORIZON
 from shieldgame.agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
+from shieldgame.arenas.base import ACTION_NAMES, MAX_HORIZON
 
 __all__ = [
     "DEFAULT_METHODS",

@@ -75,9 +75,9 @@ class _Proposer:
 def random_world(rng: np.random.Generator, policy: str, shield: str) -> tuple[Any, list[int], str]:
     """(a mover world, start cells in the shield's domain, its map text), drawn until one has a start."""
     from shieldgame import movers
+    from shieldgame.agents.occupancy import positions_of
     from shieldgame.arenas.mover_maps import random_mover_map
     from shieldgame.occupancy import OccupancyModel
-    from shieldgame.agents.occupancy import positions_of
 
     while True:
         rows, cols = (int(v) for v in rng.integers(3, 9, size=2))
@@ -229,7 +229,6 @@ def main(argv: list[str] | None = None) -> int:
     import json
 
     from shieldgame.scripts.console import parser as command_parser
-
     from shieldgame.scripts.options import positive_int
     from shieldgame.scripts.options import seed as seed_type
 

@@ -160,7 +160,6 @@ def main(argv: list[str] | None = None) -> int:
     import json
 
     from shieldgame.scripts.console import parser as command_parser
-
     from shieldgame.scripts.options import output_path, positive_int
     from shieldgame.scripts.resultset import ResultSet, ResultSetError
 

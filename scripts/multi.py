@@ -55,8 +55,15 @@ from typing import Any
 import numpy as np
 
 from shieldgame import arenas
-from shieldgame.scripts.options import add_memory_budget, check_budgets, planning_pairs, non_negative_int, output_path, positive_int
 from shieldgame.arenas.paths import optimal_steps
+from shieldgame.scripts.options import (
+    add_memory_budget,
+    check_budgets,
+    non_negative_int,
+    output_path,
+    planning_pairs,
+    positive_int,
+)
 
 __all__ = ["METHODS", "build_parser", "run_arena", "main"]
 

@@ -22,16 +22,22 @@ import time
 from pathlib import Path
 from typing import Any
 
-from shieldgame import arenas
-from shieldgame import SafetyController
+from shieldgame import SafetyController, arenas
 from shieldgame.agents import make_learner
+from shieldgame.arenas.catalog import phases
 from shieldgame.scripts.console import parser as command_parser
-from shieldgame.scripts.resultset import ResultSet, ResultSetError
 from shieldgame.scripts.html_pages import method_list, play_page, record_methods
 from shieldgame.scripts.options import (
-    add_memory_budget, check_budgets, planning_pairs, non_negative_int, output_path, positive_int, probability, seed,
+    add_memory_budget,
+    check_budgets,
+    non_negative_int,
+    output_path,
+    planning_pairs,
+    positive_int,
+    probability,
+    seed,
 )
-from shieldgame.arenas.catalog import phases
+from shieldgame.scripts.resultset import ResultSet, ResultSetError
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:

@@ -99,23 +99,55 @@ from collections.abc import Callable
 from pathlib import Path
 
 from shieldgame import arenas
+from shieldgame.arenas.catalog import phases
 from shieldgame.scripts.console import require_extra
 from shieldgame.scripts.options import (
-    add_memory_budget, check_budgets, comma_list, planning_pairs, non_negative_int, output_path, positive_float, positive_int, probability,
+    add_memory_budget,
+    check_budgets,
+    comma_list,
+    non_negative_int,
+    output_path,
+    planning_pairs,
+    positive_float,
+    positive_int,
+    probability,
 )
 from shieldgame.scripts.reproduce_figures import (
-    episode_page, figure_bytes, plot_decision_time, plot_sweep, plot_trajectories,
+    episode_page,
+    figure_bytes,
+    plot_decision_time,
+    plot_sweep,
+    plot_trajectories,
 )
+from shieldgame.scripts.reproduce_grid import collect_grid, collect_sweep_grid
 from shieldgame.scripts.reproduce_report import (
-    render_markdown, render_sweep_markdown, shielded_collisions, summary_lines, sweep_table, table, to_json,
+    render_markdown,
+    render_sweep_markdown,
+    shielded_collisions,
+    summary_lines,
+    sweep_table,
+    table,
+    to_json,
+)
+from shieldgame.scripts.reproduce_runs import (
+    ARENAS,
+    DEFAULT_EPSILON,
+    DEFAULT_JOBS,
+    DEFAULT_K,
+    DEFAULT_MAX_STEPS,
+    DEFAULT_TOLERANCE,
+    FULL_SEEDS,
+    QUICK_QNETWORK_SEEDS,
+    QUICK_SEEDS,
+    SWEEP_EPSILONS,
+    SWEEP_KS,
+    SWEEP_SEEDS,
+    SWEEP_TOLERANCES,
+    Settings,
+    SweepSettings,
+    collect_sweep,
 )
 from shieldgame.scripts.resultset import ResultSet, ResultSetError
-from shieldgame.scripts.reproduce_grid import collect_grid, collect_sweep_grid
-from shieldgame.scripts.reproduce_runs import (
-    ARENAS, DEFAULT_EPSILON, DEFAULT_JOBS, DEFAULT_K, DEFAULT_TOLERANCE, DEFAULT_MAX_STEPS, FULL_SEEDS, QUICK_QNETWORK_SEEDS,
-    QUICK_SEEDS, SWEEP_EPSILONS, SWEEP_KS, SWEEP_SEEDS, SWEEP_TOLERANCES, Settings, SweepSettings, collect_sweep,
-)
-from shieldgame.arenas.catalog import phases
 
 __all__ = ["build_parser", "parse_args", "main", "DEFAULT_OUT"]
 

@@ -20,8 +20,17 @@ from shieldgame import arenas
 from shieldgame.metrics import RunOutcome, loop_cells
 from shieldgame.scripts.reproduce_report import LABELS
 from shieldgame.scripts.reproduce_runs import (
-    DEFAULT_EPSILON, DEFAULT_K, DEFAULT_TOLERANCE, METHODS, Settings, SweepSettings, arena_key, derived_seed,
-    method_key, start_cells, sweep_key,
+    DEFAULT_EPSILON,
+    DEFAULT_K,
+    DEFAULT_TOLERANCE,
+    METHODS,
+    Settings,
+    SweepSettings,
+    arena_key,
+    derived_seed,
+    method_key,
+    start_cells,
+    sweep_key,
 )
 
 __all__ = ["COLORS", "plot_trajectories", "plot_decision_time", "plot_sweep", "figure_bytes", "episode_page",

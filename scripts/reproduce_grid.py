@@ -17,7 +17,12 @@ from typing import Any
 
 from shieldgame.metrics import RunOutcome
 from shieldgame.scripts.reproduce_runs import (
-    DEFAULT_TOLERANCE, METHODS, Settings, SweepSettings, optimal_outcomes, sweep_key,
+    DEFAULT_TOLERANCE,
+    METHODS,
+    Settings,
+    SweepSettings,
+    optimal_outcomes,
+    sweep_key,
 )
 from shieldgame.scripts.sweep_grid import Grid, _freeze, shipped_grid
 from shieldgame.scripts.sweep_runs import outcome_from_row

@@ -18,8 +18,17 @@ import numpy as np
 from shieldgame import arenas
 from shieldgame.metrics import RunOutcome, fmt_float, loop_cells, summarize
 from shieldgame.scripts.reproduce_runs import (
-    HORIZONS, METHODS, PAPER_STARTS, SHIELDED, Settings, SweepSettings, arena_key, derived_seed, method_key,
-    start_cells, sweep_key,
+    HORIZONS,
+    METHODS,
+    PAPER_STARTS,
+    SHIELDED,
+    Settings,
+    SweepSettings,
+    arena_key,
+    derived_seed,
+    method_key,
+    start_cells,
+    sweep_key,
 )
 
 __all__ = [
@@ -291,7 +300,7 @@ def render_sweep_markdown(settings: SweepSettings, result: dict[str, Any], wall_
         extra_head = " sweeps/decision | backups/decision |" if converged else ""
         lines += [f"## {name}", "", f"| {budget} | ε | N | ratio | success | stuck | collisions | ms/step | "
                   "ms per planning step |" + extra_head, "|---|---|---|---|---|---|---|---|---|" + ("---|---|" if converged else "")]
-        for key, r in result[name].items():
+        for r in result[name].values():
             cells = [f"{r[budget]:g}", f"{r['epsilon']:g}", str(r["horizon"]), _ratio_cell(r),
                      f"{r['success_rate']:.0%}", str(r["stuck"]), str(r["collisions"]),
                      _ms(r["seconds_per_step"]), _ms(r["planning_seconds_mean"])]

@@ -23,8 +23,8 @@ import numpy as np
 
 from shieldgame import arenas
 from shieldgame.agents.base import deployment_copy
-from shieldgame.metrics import RunOutcome, outcome_of
 from shieldgame.arenas.paths import optimal_path, optimal_steps
+from shieldgame.metrics import RunOutcome, outcome_of
 
 __all__ = [
     "ARENAS", "PAPER_STARTS", "METHODS", "HORIZONS", "SHIELDED", "DYNA_METHODS", "DEFAULT_K", "DEFAULT_EPSILON",
@@ -176,9 +176,9 @@ def warm_up() -> None:
     global _WARM
     if _WARM:
         return
+    from shieldgame import SafetyController
     from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
     from shieldgame.agents.shields import FallbackShield
-    from shieldgame import SafetyController
 
     test = arenas.make("paper-gate", phase="test")
     controller = SafetyController.for_arena(test)
@@ -202,8 +202,8 @@ def run_dyna_task(name: str, seed: int, settings: Settings) -> dict[str, Any]:
     Returns ``{"outcomes": {method: [RunOutcome per start]}, "training": {...}}``.
     """
     warm_up()
-    from shieldgame.agents.shields import FallbackShield, PassThroughShield
     from shieldgame import SafetyController
+    from shieldgame.agents.shields import FallbackShield, PassThroughShield
 
     train, test = arenas.make(name, phase="train"), arenas.make(name, phase="test")
     controller = SafetyController.for_arena(test)
@@ -238,8 +238,8 @@ def run_dyna_task(name: str, seed: int, settings: Settings) -> dict[str, Any]:
 def run_qnetwork_task(name: str, seed: int, settings: Settings) -> dict[str, Any]:
     """The predictive shield (N=1) over the torch Q-network learner, one arena and seed, every start."""
     warm_up()
-    from shieldgame.agents.qnetwork import QNetwork
     from shieldgame import SafetyController
+    from shieldgame.agents.qnetwork import QNetwork
 
     train, test = arenas.make(name, phase="train"), arenas.make(name, phase="test")
     controller = SafetyController.for_arena(test)

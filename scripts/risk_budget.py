@@ -43,8 +43,14 @@ from shieldgame.arenas.toy_text import ToyTextArena
 from shieldgame.metrics import clopper_pearson
 from shieldgame.risk_budget import RiskBudgetController
 from shieldgame.scripts.console import parser as command_parser
-from shieldgame.scripts.options import add_memory_budget, check_budgets, comma_list, output_path, positive_int
-from shieldgame.scripts.options import probability
+from shieldgame.scripts.options import (
+    add_memory_budget,
+    check_budgets,
+    comma_list,
+    output_path,
+    positive_int,
+    probability,
+)
 from shieldgame.scripts.resultset import ResultSet, ResultSetError
 
 DEFAULT_OUT = Path("runs") / "risk_budget"

@@ -28,11 +28,17 @@ from pathlib import Path
 from typing import Any
 
 from shieldgame import arenas
+from shieldgame.arenas.paths import optimal_steps
 from shieldgame.scripts.options import output_path, positive_int
 from shieldgame.scripts.reproduce_runs import (
-    DEFAULT_EPSILON, DEFAULT_K, DEFAULT_MAX_STEPS, arena_key, derived_seed, start_cells, warm_up,
+    DEFAULT_EPSILON,
+    DEFAULT_K,
+    DEFAULT_MAX_STEPS,
+    arena_key,
+    derived_seed,
+    start_cells,
+    warm_up,
 )
-from shieldgame.arenas.paths import optimal_steps
 
 ARENAS = ("paper-obstacle", "paper-gate")
 #: DQN settings for the paper's small grids (SB3 defaults where not named).
@@ -86,10 +92,10 @@ def deploy(name: str, adapter: Any, seed: int) -> dict[str, list[Any]]:
 
 def run(seeds: int, steps: int, names: tuple[str, ...]) -> dict[str, Any]:
     """Every arena's rows: {arena: {method: summary dict}} plus the settings."""
+    import torch
+
     from shieldgame.agents.adapters import SB3DQNAdapter
     from shieldgame.metrics import summarize
-
-    import torch
 
     torch.set_num_threads(1)  # the networks are tiny: more threads only contend
     warm_up()

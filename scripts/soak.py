@@ -40,13 +40,12 @@ import json
 import sys
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from shieldgame.scripts.console import parser as command_parser
-from shieldgame.scripts.options import add_memory_budget, check_budgets, planning_pairs, output_path, positive_int
+from shieldgame.scripts.options import add_memory_budget, check_budgets, output_path, planning_pairs, positive_int
 from shieldgame.scripts.options import seed as seed_type
 from shieldgame.scripts.resultset import ResultSet, ResultSetError
 

@@ -43,10 +43,23 @@ from shieldgame.scripts.options import add_memory_budget, check_budgets, output_
 from shieldgame.scripts.resultset import ResultSet, ResultSetError
 from shieldgame.scripts.sweep_backends import BACKENDS, SLOW_LEARNERS, run_local, run_ray
 from shieldgame.scripts.sweep_grid import (
-    MAX_RUNS, Grid, GridError, RunSpec, example_text, load_grid, shipped_grid_path,
+    MAX_RUNS,
+    Grid,
+    GridError,
+    RunSpec,
+    example_text,
+    load_grid,
+    shipped_grid_path,
 )
 from shieldgame.scripts.sweep_report import (
-    columns, plot_metric, resolve_column, rows_csv, rows_json, rows_parquet, summarize_rows, summary_markdown,
+    columns,
+    plot_metric,
+    resolve_column,
+    rows_csv,
+    rows_json,
+    rows_parquet,
+    summarize_rows,
+    summary_markdown,
 )
 from shieldgame.scripts.sweep_store import RunStore
 

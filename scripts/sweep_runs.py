@@ -22,11 +22,11 @@ import numpy as np
 
 from shieldgame import arenas
 from shieldgame.agents.base import deployment_copy
+from shieldgame.arenas.paths import optimal_steps
 from shieldgame.metrics import RunOutcome, outcome_of
 from shieldgame.scripts import arena_ids
 from shieldgame.scripts.reproduce_runs import arena_key, derived_seed, start_cells, warm_up
 from shieldgame.scripts.sweep_grid import RunSpec
-from shieldgame.arenas.paths import optimal_steps
 
 __all__ = ["execute_run", "execute_batch", "world_starts", "outcome_from_row", "row_columns", "ROW_TIMINGS"]
 

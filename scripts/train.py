@@ -35,7 +35,14 @@ from shieldgame.agents.registry import learner_names
 from shieldgame.scripts import arena_ids
 from shieldgame.scripts.console import parser as command_parser
 from shieldgame.scripts.console import require_extra
-from shieldgame.scripts.options import add_memory_budget, check_budgets, non_negative_int, output_path, positive_int, seed
+from shieldgame.scripts.options import (
+    add_memory_budget,
+    check_budgets,
+    non_negative_int,
+    output_path,
+    positive_int,
+    seed,
+)
 from shieldgame.scripts.resultset import ResultSet, ResultSetError, check_output
 
 TRAINABLE = ("dyna-q", "q-learning", "qnetwork")

@@ -35,27 +35,27 @@ import dataclasses
 import json
 import sys
 import time
-from dataclasses import dataclass, field
 from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from shieldgame import SafetyController, play
 from shieldgame.agents import DynaQ, DynaQConfig, PassThroughShield, PredictiveConfig
-from shieldgame.agents.dyna_q import QLearning
 from shieldgame.agents import make_shield as registry_make_shield
 from shieldgame.agents.base import deployment_copy
+from shieldgame.agents.dyna_q import QLearning
 from shieldgame.arenas.paths import optimal_steps
 from shieldgame.arenas.toy_text import ToyTextArena
-from shieldgame.scripts.demo import caption, gif_writer
-from shieldgame.scripts.console import parser as command_parser
-from shieldgame.scripts.options import add_memory_budget, check_budgets, output_path, positive_int
-from shieldgame.scripts.resultset import ResultSet, ResultSetError
-from shieldgame import SafetyController, play
 from shieldgame.credit import credit_rule
 from shieldgame.game import raw_env
 from shieldgame.protocol import LEARNER, SHIELD
+from shieldgame.scripts.console import parser as command_parser
+from shieldgame.scripts.demo import caption, gif_writer
+from shieldgame.scripts.options import add_memory_budget, check_budgets, output_path, positive_int
+from shieldgame.scripts.resultset import ResultSet, ResultSetError
 
 #: Default output folder, relative to the current directory (never inside the installed package).
 DEFAULT_OUT = Path("runs") / "worlds"

@@ -29,7 +29,7 @@ from shieldgame.arenas.base import MAX_COUNT, MAX_HORIZON
 from shieldgame.bitgen import MAX_BOUND, GeneratorHandle, bounded, generator_handle, uniform
 from shieldgame.kernel_args import kernel_array, model_arrays
 from shieldgame.kernels import first_argmax
-from shieldgame.planners import Convergence, LocalQ, PlanResult, _convergence, _converged_kernel, _plan_kernel
+from shieldgame.planners import Convergence, LocalQ, PlanResult, _converged_kernel, _convergence, _plan_kernel
 from shieldgame.verified_safe import verified_safe_core
 from shieldgame.window import Window, _controller_tables, _not_an_action, _window_core
 

@@ -54,7 +54,12 @@ from shieldgame.arenas.base import STOP, integer
 from shieldgame.arenas.grid import GridArena
 from shieldgame.arenas.labels import HAZARD
 from shieldgame.arenas.mover_maps import (
-    Mover, check_movers, mover_map_names, mover_map_text, mover_moves, parse_mover_map,
+    Mover,
+    check_movers,
+    mover_map_names,
+    mover_map_text,
+    mover_moves,
+    parse_mover_map,
 )
 from shieldgame.components import Component, Layer, extend
 from shieldgame.product import ProductArena

@@ -72,7 +72,12 @@ from shieldgame.game_engine import ShieldGame
 from shieldgame.game_render import multi_text_frame
 from shieldgame.joint_controller import CentralizedController, FactoredController
 from shieldgame.multi_checks import (
-    check_before_moving, check_moved, checked_controller, joint_world, plain, single_moves,
+    check_before_moving,
+    check_moved,
+    checked_controller,
+    joint_world,
+    plain,
+    single_moves,
 )
 from shieldgame.multi_shared import SharedObservation, check_shared_options
 from shieldgame.seats import DEPARTED, learner_seats, shield_seats

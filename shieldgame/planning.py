@@ -25,9 +25,19 @@ bit-identical Q_W; a planning phase's outcome is a :class:`~shieldgame.planners.
 from __future__ import annotations
 
 from shieldgame.compiled_decision import (
-    GROW, NOT_FAST, PLANNED, VERIFIED, DecisionOutcome, OneCallWorkspace, PlannedChoice, PlanningSettings,
-    _one_call_kernel as one_call_kernel, one_call_decision, plan_and_choose, planned_result,
+    GROW,
+    NOT_FAST,
+    PLANNED,
+    VERIFIED,
+    DecisionOutcome,
+    OneCallWorkspace,
+    PlannedChoice,
+    PlanningSettings,
+    one_call_decision,
+    plan_and_choose,
+    planned_result,
 )
+from shieldgame.compiled_decision import _one_call_kernel as one_call_kernel
 from shieldgame.kernel_args import model_arrays
 from shieldgame.planners import Convergence, LocalQ, PlanResult, convergence_of, plan_compiled, plan_converged
 from shieldgame.reference_planning import pairs_by_mask, plan_by_game, sweep_by_game, window_by_masks

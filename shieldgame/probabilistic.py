@@ -50,7 +50,11 @@ from shieldgame.controller import PreconditionError, SafetyController, model_fin
 from shieldgame.count_model import CountModel
 from shieldgame.model import SafetyModel
 from shieldgame.safety_values import (
-    DEFAULT_MAX_SWEEPS, DEFAULT_TOLERANCE, check_horizon, check_stopping_rule, safety_values,
+    DEFAULT_MAX_SWEEPS,
+    DEFAULT_TOLERANCE,
+    check_horizon,
+    check_stopping_rule,
+    safety_values,
 )
 from shieldgame.spec import SafetySpec
 

@@ -22,14 +22,13 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 
-from shieldgame import arenas
 import shieldgame
+from shieldgame import SafetyController, arenas, raw_env
 from shieldgame.agents import DynaQ, make_learner, make_shield
-from shieldgame.agents.dyna_q import QLearning
 from shieldgame.agents.base import Outcome
+from shieldgame.agents.dyna_q import QLearning
 from shieldgame.agents.shields import PredictiveConfig
 from shieldgame.agents.simple import AdversarialAgent, RandomAgent
-from shieldgame import SafetyController, raw_env
 
 GATE = "paper-gate"
 

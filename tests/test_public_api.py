@@ -196,7 +196,7 @@ def test_a_from_import_of_a_withdrawn_name_warns_at_the_importing_line() -> None
 def test_an_unknown_name_is_still_an_attribute_error() -> None:
     for package in PACKAGES:
         with pytest.raises(AttributeError, match=rf"module '{package}' has no attribute 'no_such_name'"):
-            getattr(importlib.import_module(package), "no_such_name")
+            _ = importlib.import_module(package).no_such_name
 
 
 def test_the_changelog_lists_each_withdrawn_name_with_its_new_home() -> None:

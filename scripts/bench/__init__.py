@@ -27,15 +27,28 @@ from __future__ import annotations
 import platform
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from shieldgame.scripts.console import parser as command_parser
 
-from . import (decision_glue, deployment, game_overhead, gated_world, latency, movers, multi_game, multi_synthesis,
-               probabilistic, properties, registry, risk_budget, shielded_env, training)
+from . import (
+    decision_glue,
+    deployment,
+    game_overhead,
+    gated_world,
+    latency,
+    movers,
+    multi_game,
+    multi_synthesis,
+    probabilistic,
+    properties,
+    registry,
+    risk_budget,
+    shielded_env,
+    training,
+)
 from .registry import RESULTS, SECTIONS, order_by_module, section
 from .report import print_table, read_results, results_set, write_results
 

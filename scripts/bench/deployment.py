@@ -25,8 +25,8 @@ def bench_deployment(quick: bool) -> dict[str, Any]:
     shield, arena, model update, records) from ``shieldgame.play``.
     """
     import shieldgame
-    from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
     from shieldgame import SafetyController
+    from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
 
     horizons = (0, 1, 2) if quick else (0, 1, 2, 3, 4)
     repeats = 1 if quick else 3

@@ -48,8 +48,9 @@ def aec_cycles(game: Any, seconds: float, seed: int = 0) -> dict[str, float]:
 @section("game-overhead")
 def bench_game_overhead(quick: bool) -> dict[str, Any]:
     """AEC cycles/s of shieldgame.env and raw_env (paper-obstacle test) beside PettingZoo's tictactoe_v3."""
-    import shieldgame
     from pettingzoo.classic import tictactoe_v3
+
+    import shieldgame
 
     budget = 0.5 if quick else 2.0
     rounds = 3 if quick else 5
@@ -85,8 +86,9 @@ def bench_pettingzoo_performance(quick: bool) -> dict[str, Any]:
     import io
     import re
 
-    import shieldgame
     from pettingzoo.test import performance_benchmark
+
+    import shieldgame
 
     games = {"shieldgame.env": {}, "shieldgame.env(shared_observation)": {"shared_observation": True}}
     if quick:

@@ -9,9 +9,9 @@ import time
 from typing import Any
 
 from shieldgame import arenas
+from shieldgame.arenas.multi import random_multi_map
 
 from .registry import section
-from shieldgame.arenas.multi import random_multi_map
 
 
 def shielded_cycles(game: Any, shields: dict[str, Any], seconds: float, seed: int = 0) -> float:

@@ -23,11 +23,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from shieldgame import arenas
+from shieldgame import arenas, raw_env
 from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
-from shieldgame import raw_env
 from shieldgame.controller import SafetyController
 from shieldgame.sample_model import SampleModel
+
 # The lying learner, its lies and hostile Q-tables live with the soak run (``shieldgame soak --lying-models``).
 from shieldgame.scripts.soak import HOSTILE_Q, LIES, LyingLearner, hostile_q
 from shieldgame.scripts.soak import lying_model as _lying_model

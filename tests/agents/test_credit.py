@@ -7,7 +7,6 @@ against brute-force safe sets of random maps (tests.helpers.strategies).
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings

@@ -9,15 +9,14 @@ import sys
 import numpy as np
 import pytest
 
-from shieldgame import arenas
-from shieldgame import Outcome
-from shieldgame.protocol import ValueLearner
+from shieldgame import Outcome, arenas
 from shieldgame.agents._dyna_q_kernels import _rand_below
 from shieldgame.agents.dyna_q import DynaQ, DynaQConfig, QLearning
-from shieldgame.arenas.dynamics import greedy_rollout
 from shieldgame.agents.registry import learner_names, make_learner
 from shieldgame.agents.simple import AdversarialAgent, KeyboardAgent, RandomAgent
+from shieldgame.arenas.dynamics import greedy_rollout
 from shieldgame.arenas.paths import optimal_steps
+from shieldgame.protocol import ValueLearner
 
 PAPER_ARENAS = ("paper-obstacle", "paper-gate")
 

@@ -10,7 +10,11 @@ import pytest
 from shieldgame import arenas
 from shieldgame.agents import DynaQ, PredictiveConfig
 from shieldgame.agents.multi_shields import (
-    JointFallbackShield, JointPredictiveShield, argmax_random_ties, fallback_shields, predictive_shields,
+    JointFallbackShield,
+    JointPredictiveShield,
+    argmax_random_ties,
+    fallback_shields,
+    predictive_shields,
 )
 from shieldgame.arenas import LEFT, RIGHT, STOP, MultiGridArena
 from shieldgame.joint_controller import controller_for

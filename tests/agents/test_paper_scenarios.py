@@ -10,13 +10,12 @@ import functools
 import numpy as np
 import pytest
 
-from shieldgame import arenas
+from shieldgame import SafetyController, arenas
 from shieldgame.agents.dyna_q import DynaQ
 from shieldgame.agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
-from shieldgame import SafetyController
+from shieldgame.arenas.paths import optimal_steps
 from shieldgame.game import env
 from shieldgame.play import play
-from shieldgame.arenas.paths import optimal_steps
 
 STOP = 4
 OBSTACLES = {arenas.paper_to_cell(c) for c in (23, 24, 25, 26)}

@@ -9,17 +9,16 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from shieldgame import arenas
+from shieldgame import SafetyController, arenas
 from shieldgame.agents import make_shield
-from shieldgame.agents.registry import shield_names
 from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
+from shieldgame.agents.registry import shield_names
 from shieldgame.agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
 from shieldgame.agents.simple import AdversarialAgent, RandomAgent
-from shieldgame import SafetyController
-from shieldgame.sample_model import SampleModel
 from shieldgame.game import env
-from shieldgame.window import reach_window, window
 from shieldgame.play import play
+from shieldgame.sample_model import SampleModel
+from shieldgame.window import reach_window, window
 from tests.helpers.strategies import GridMap, grid_maps
 
 UP, DOWN, LEFT, RIGHT, STOP = range(5)

@@ -205,7 +205,7 @@ def test_step_uses_tabular_dynamics() -> None:
     np.testing.assert_array_equal(dyn.next_state, env.successors()[:, :, 0])
     with pytest.raises(ValueError):
         dyn.next_state[0, 0] = 3  # read-only
-    with pytest.raises(Exception):
+    with pytest.raises(AttributeError):
         dyn.max_steps = 5  # frozen
     gate = arena("paper-gate", "test").tabular_dynamics()
     assert gate.hazard_schedule.shape == (4, 36)

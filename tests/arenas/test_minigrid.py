@@ -7,8 +7,8 @@ import pytest
 
 pytest.importorskip("minigrid")
 
-from shieldgame.arenas.minigrid import ENV_ACTIONS, FORWARD, STOP, TURN_LEFT, MiniGridArena  # noqa: E402
 from shieldgame import SafetyController  # noqa: E402
+from shieldgame.arenas.minigrid import ENV_ACTIONS, FORWARD, STOP, TURN_LEFT, MiniGridArena  # noqa: E402
 
 WORLDS = ["MiniGrid-DistShift1-v0", "MiniGrid-DistShift2-v0", "MiniGrid-LavaGapS7-v0", "MiniGrid-LavaCrossingS9N1-v0"]
 

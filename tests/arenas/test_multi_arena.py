@@ -9,9 +9,9 @@ from hypothesis import strategies as st
 
 from shieldgame import arenas
 from shieldgame.arenas import DOWN, LEFT, RIGHT, STOP, UP, MultiGridArena
+from shieldgame.arenas.multi import random_multi_map
 from shieldgame.arenas.paths import optimal_steps
 from tests.helpers.multi_reference import Reference, reference_step
-from shieldgame.arenas.multi import random_multi_map
 
 # a 1x5 corridor: learners start at both ends, goals at the far ends' neighbours
 LINE = "1.b.a2"

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shieldgame.arenas.toy_text import CLIFF_REWARD, ToyTextArena
 from shieldgame import PreconditionError, SafetyController
+from shieldgame.arenas.toy_text import CLIFF_REWARD, ToyTextArena
 
 # (id, make kwargs): deterministic and slippery, state hazards and transition hazards.
 WORLDS = [

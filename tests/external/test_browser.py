@@ -25,10 +25,10 @@ import pytest
 
 import shieldgame
 from shieldgame import SafetyController, arenas
-from shieldgame.arenas.base import ACTION_NAMES
 from shieldgame.agents.base import deployment_copy
 from shieldgame.agents.dyna_q import DynaQ
 from shieldgame.agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
+from shieldgame.arenas.base import ACTION_NAMES
 from shieldgame.scripts import demo, html_pages
 from shieldgame.scripts import play as play_cli
 

@@ -183,7 +183,7 @@ def test_the_per_decision_guarantee_holds_in_simulation() -> None:
         value = shield.value(s, a, 0)
         assert value >= delta or shield.unmet_states(0)[s]
         hazards = 0
-        for r in range(rollouts):
+        for _ in range(rollouts):
             arena.reset(seed=int(rng.integers(2**31)), options={"start": s})
             action, left = a, H
             while True:

@@ -36,7 +36,13 @@ from shieldgame import ProbabilisticController, SafetyController, arenas
 from shieldgame.arenas.base import transition_probabilities
 from shieldgame.product import Product
 from tests.helpers.property_oracle import (
-    SystemArena, World, grid_world, labelled_grids, letter, random_automata, system_world,
+    SystemArena,
+    World,
+    grid_world,
+    labelled_grids,
+    letter,
+    random_automata,
+    system_world,
 )
 from tests.helpers.strategies import transition_systems
 

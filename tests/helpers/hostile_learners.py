@@ -24,11 +24,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from shieldgame import SafetyController, arenas
-from shieldgame.sample_model import SampleModel
 from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
 from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
 from shieldgame.game import raw_env
 from shieldgame.play import play
+from shieldgame.sample_model import SampleModel
 from tests.helpers.strategies import grid_maps
 
 SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from shieldgame import arenas
+from shieldgame.arenas.paths import optimal_steps
+from shieldgame.metrics import without_timing
 from shieldgame.scripts import reproduce
 from shieldgame.scripts import reproduce_runs as runs
-from shieldgame.metrics import without_timing
-from shieldgame.arenas.paths import optimal_steps
 
 TINY = ["--seeds", "2", "--qnetwork-seeds", "0", "--k", "200", "--max-steps", "40", "--no-progress"]
 REQUIRED = {"ratio_mean", "ratio_ci", "success_rate", "collisions", "stuck", "seconds_per_step",

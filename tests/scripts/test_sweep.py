@@ -14,13 +14,17 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from shieldgame.metrics import without_timing
 from shieldgame.scripts import reproduce_runs as rr
 from shieldgame.scripts import resultset, sweep
 from shieldgame.scripts.reproduce_grid import (
-    collect_grid, collect_sweep_grid, sweep_k_grid, table2_grid,
+    collect_grid,
+    collect_sweep_grid,
+    sweep_k_grid,
+    table2_grid,
 )
 from shieldgame.scripts.reproduce_report import sweep_table, table
 from shieldgame.scripts.sweep_grid import GridError, load_grid, parse_grid, shipped_grid

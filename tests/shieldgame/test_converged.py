@@ -14,11 +14,11 @@ from shieldgame import SafetyController, arenas
 from shieldgame.agents import DynaQ, PredictiveConfig, PredictiveShield
 from shieldgame.agents.base import deployment_copy
 from shieldgame.agents.dyna_q import DynaQConfig
-from shieldgame.agents.simple import AdversarialAgent, RandomAgent
 from shieldgame.agents.predictive import argmax_random_ties
+from shieldgame.agents.simple import AdversarialAgent, RandomAgent
+from shieldgame.arenas.paths import optimal_steps
 from shieldgame.planning import plan_converged, window_parts
 from tests.helpers.strategies import GridMap, grid_maps
-from shieldgame.arenas.paths import optimal_steps
 
 UP, DOWN, LEFT, RIGHT, STOP = range(5)
 

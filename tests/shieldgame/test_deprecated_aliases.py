@@ -32,7 +32,7 @@ def test_a_from_import_of_an_alias_warns_and_an_unknown_name_is_still_an_attribu
     assert LEFT is seats.DEPARTED and shield_names is seats.shield_seats
     for module in ("shieldgame.game", "shieldgame.multi_game"):
         with pytest.raises(AttributeError, match="no_such_name"):
-            getattr(importlib.import_module(module), "no_such_name")
+            _ = importlib.import_module(module).no_such_name
 
 
 def test_the_new_seat_names() -> None:

@@ -22,10 +22,9 @@ from pathlib import Path
 
 import pytest
 
-from shieldgame import arenas
 import shieldgame
+from shieldgame import SafetyController, arenas, play
 from shieldgame.agents import make_learner, make_shield
-from shieldgame import SafetyController, play
 
 ROOT = Path(__file__).resolve().parents[2]
 TIMING = ("learner_seconds", "shield_seconds")

@@ -12,8 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shieldgame import arenas
-from shieldgame import SafetyController
+from shieldgame import SafetyController, arenas
 from shieldgame.model import SafetyModel
 from shieldgame.window import reach_window
 from tests.helpers.strategies import grid_controller, grid_maps, transition_systems

@@ -8,15 +8,14 @@ import numpy as np
 import pytest
 from pettingzoo.test import api_test, render_test, seed_test
 
-from shieldgame import arenas
 import shieldgame
+from shieldgame import PreconditionError, SafetyController, arenas
 from shieldgame.agents.shields import FallbackShield, PassThroughShield
-from shieldgame import PreconditionError, SafetyController, SafetyModel, SafetySpec
-from shieldgame.sample_model import SampleModel
+from shieldgame.arenas.grid import GridArena
 from shieldgame.game import LEARNER, SHIELD, env, raw_env
 from shieldgame.model_arena import ModelArena
-from shieldgame.arenas.grid import GridArena
 from shieldgame.play import Trace, play
+from shieldgame.sample_model import SampleModel
 
 UP, DOWN, LEFT, RIGHT, STOP = range(5)
 PAPER = [("paper-obstacle", "test"), ("paper-gate", "test"), ("paper-obstacle", "train"), ("paper-gate", "train")]

@@ -9,11 +9,15 @@ from hypothesis import strategies as st
 
 from shieldgame import PreconditionError, SafetyController, arenas
 from shieldgame.arenas import DOWN, LEFT, RIGHT, STOP, UP, MultiGridArena
+from shieldgame.arenas.multi import random_multi_map
 from shieldgame.joint_controller import (
-    CentralizedController, FactoredController, JointController, controller_for, is_joint_controller,
+    CentralizedController,
+    FactoredController,
+    JointController,
+    controller_for,
+    is_joint_controller,
 )
 from tests.helpers.multi_reference import Reference, brute_force_joint, multi_maps
-from shieldgame.arenas.multi import random_multi_map
 
 TINY = [
     "1.X2\n.#..\nb..a\n",              # k = 2, a hazard and a wall

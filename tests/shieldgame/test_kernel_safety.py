@@ -24,11 +24,11 @@ import numpy as np
 import pytest
 
 from shieldgame import SafetyController, arenas
-from shieldgame.sample_model import SampleModel
 from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
 from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
-from shieldgame.kernel_args import ModelArrays, kernel_array, model_arrays
+from shieldgame.kernel_args import kernel_array, model_arrays
 from shieldgame.planning import plan_compiled, window
+from shieldgame.sample_model import SampleModel
 
 ROOT = Path(__file__).resolve().parents[2]
 

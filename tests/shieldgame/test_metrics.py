@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shieldgame import arenas
+from shieldgame import SafetyController, arenas
 from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
 from shieldgame.agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
-from shieldgame import SafetyController
+from shieldgame.arenas.paths import optimal_steps
 from shieldgame.game import env
 from shieldgame.metrics import (
     RunOutcome,
@@ -26,7 +26,6 @@ from shieldgame.metrics import (
     without_timing,
 )
 from shieldgame.play import play
-from shieldgame.arenas.paths import optimal_steps
 
 
 # -- path_ratio ----------------------------------------------------------------

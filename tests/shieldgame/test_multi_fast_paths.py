@@ -99,7 +99,7 @@ def test_factored_masks_of_one_cycle_asked_in_turn_equal_the_reference(world, da
     ctrl = FactoredController.for_arena(world)
     joint, t = data.draw(joint_states(world)), data.draw(st.integers(0, 4))
     answered: list[int] = []
-    for i in range(world.n_learners):
+    for _ in range(world.n_learners):
         for _ in range(2):
             assert ctrl.answer_mask(joint, t, answered).tolist() == reference_answer_mask(ctrl, joint, t, tuple(answered))
         answered.append(data.draw(st.integers(0, 4)))  # masked or not: an unmasked one empties the later masks
@@ -143,7 +143,7 @@ def test_the_trusted_masks_equal_the_checked_ones(structure, name):
     joint, t = world.starts, 0
     for _ in range(30):
         answered: list[int] = []
-        for i in range(world.n_learners):
+        for _ in range(world.n_learners):
             mask = ctrl.answer_mask(joint, t, answered)
             assert mask.tolist() == ctrl.answer_mask_trusted(world.check_joint(joint), t, tuple(answered)).tolist()
             answered.append(int(rng.choice(np.flatnonzero(mask))))

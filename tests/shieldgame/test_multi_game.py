@@ -14,10 +14,10 @@ import shieldgame
 from shieldgame import PreconditionError, arenas
 from shieldgame.agents.multi_shields import fallback_shields
 from shieldgame.arenas import DOWN, LEFT, RIGHT, STOP, MultiGridArena
+from shieldgame.arenas.multi import random_multi_map
 from shieldgame.joint_controller import CentralizedController, FactoredController
 from shieldgame.multi_game import multi_env, raw_multi_env
 from shieldgame.multi_play import play_multi
-from shieldgame.arenas.multi import random_multi_map
 
 # Two learners swap the ends of a line with a bay above its middle (the corridor, small).
 BAY = """

@@ -9,9 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shieldgame import arenas
-from shieldgame.arenas.multi import random_multi_map
 from shieldgame.arenas import LEFT, RIGHT, STOP, MultiGridArena
+from shieldgame.arenas.multi import random_multi_map
 from shieldgame.multi_game import raw_multi_env
 
 CORRIDOR = "XXXX.XXXX\n1b.....a2\nXXXXXXXXX\n"

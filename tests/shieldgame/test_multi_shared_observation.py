@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 
 import shieldgame
 from shieldgame import arenas
-from shieldgame.arenas.multi import random_multi_map
 from shieldgame.arenas import MultiGridArena
+from shieldgame.arenas.multi import random_multi_map
 from shieldgame.multi_game import SHARED_INTERVENTION_COST, multi_env, raw_multi_env
 
 CORRIDOR = "XXXX.XXXX\n1b.....a2\nXXXXXXXXX\n"

@@ -10,20 +10,19 @@ learner without a Q-table takes, and the draws with numpy's.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from shieldgame import SafetyController, arenas
-from shieldgame.sample_model import SampleModel
 from shieldgame.agents import PredictiveConfig, PredictiveShield
 from shieldgame.bitgen import MAX_BOUND, bounded, generator_handle, uniform
 from shieldgame.planning import LocalQ, PlanResult, Window, window_by_masks, window_parts
+from shieldgame.sample_model import SampleModel
 from tests.helpers.strategies import grid_controller, grid_maps
 from tests.shieldgame.test_fast_paths import _random_model, planning_case
-
-import numba
 
 BIT_GENERATORS = (np.random.PCG64, np.random.PCG64DXSM, np.random.MT19937, np.random.Philox, np.random.SFC64)
 

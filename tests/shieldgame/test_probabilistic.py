@@ -8,12 +8,20 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 
-from shieldgame import Controller, PreconditionError, ProbabilisticController, SafetyController, SafetyModel, SafetySpec, arenas
+from shieldgame import (
+    Controller,
+    PreconditionError,
+    ProbabilisticController,
+    SafetyController,
+    SafetyModel,
+    SafetySpec,
+    arenas,
+)
 from shieldgame.agents import DynaQ, DynaQConfig, FallbackShield, PredictiveConfig, PredictiveShield
+from shieldgame.arenas.catalog import phases
 from shieldgame.arenas.toy_text import ToyTextArena
 from shieldgame.game import LEARNER, SHIELD, raw_env
 from tests.helpers.strategies import arena_from_map, grid_maps
-from shieldgame.arenas.catalog import phases
 
 SHIPPED = [(name, phase) for name in arenas.names() for phase in phases(name)]
 TOY = [

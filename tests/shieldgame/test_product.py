@@ -17,7 +17,14 @@ from shieldgame import SafetyController, arenas
 from shieldgame.ltl import compile_safety
 from shieldgame.product import Product, ProductArena
 from tests.helpers.property_oracle import (
-    LabelledGrid, SystemArena, grid_world, labelled_grids, letter, product_oracle, random_automata, system_world,
+    LabelledGrid,
+    SystemArena,
+    grid_world,
+    labelled_grids,
+    letter,
+    product_oracle,
+    random_automata,
+    system_world,
 )
 from tests.helpers.strategies import grid_maps, transition_systems
 

@@ -14,8 +14,8 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 from shieldgame import SafetyController, ShieldedEnv, arenas
-from shieldgame.sample_model import SampleModel
 from shieldgame.agents import FallbackShield, make_shielded_env
+from shieldgame.sample_model import SampleModel
 from shieldgame.shielded_env import Encoding
 
 

@@ -8,8 +8,8 @@ import pytest
 
 from shieldgame import arenas
 from shieldgame.arenas.base import transition_probabilities
-from shieldgame.arenas.toy_text import ToyTextArena
 from shieldgame.arenas.catalog import phases
+from shieldgame.arenas.toy_text import ToyTextArena
 
 TOY_WORLDS = [
     ("CliffWalking-v1", {}),

@@ -201,7 +201,8 @@ def test_a_shield_whose_act_is_its_own_is_asked_through_act() -> None:
 
 
 def test_one_encoder_serves_the_view_and_the_shared_observation() -> None:
-    from shieldgame.encoding import Encoding as SharedEncoding, StateEncoder
+    from shieldgame.encoding import Encoding as SharedEncoding
+    from shieldgame.encoding import StateEncoder
 
     assert SharedEncoding is ShieldedEnv("paper-gate").encoding.__class__
     arena = arenas.make("paper-obstacle", phase="test")
