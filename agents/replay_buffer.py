@@ -35,7 +35,7 @@ class ReplayBuffer:
         return self._size
 
     def push(self, state: int, action: int, reward: float, next_state: int, terminated: bool) -> None:
-        """Record a real transition in :attr:`model` and add it to the ring."""
+        """Record a real transition in ``model`` and add it to the ring."""
         self.model.update(state, action, reward, next_state, terminated)
         self.add(state, action, reward, next_state, terminated)
 
