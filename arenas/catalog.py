@@ -23,7 +23,7 @@ from shieldgame.arenas.multi import MultiGridArena
 
 __all__ = [
     "PHASES", "MAPS_DIR", "MULTI_MAPS_DIR", "names", "phases", "map_path", "from_map", "load_map", "multi_names",
-    "make_multi", "make", "gym_id", "register_arena",
+    "make_multi", "make", "gym_id", "register_arena", "MODELS_DIR", "from_prism",
 ]
 
 #: The phases an arena can have: ``"train"`` (where a learner learns) and ``"test"`` (where it is deployed).
@@ -32,6 +32,8 @@ PHASES: tuple[str, ...] = ("train", "test")
 MAPS_DIR: Path = Path(__file__).resolve().parent / "maps"
 #: The folder of the shipped multi-learner map files.
 MULTI_MAPS_DIR: Path = MAPS_DIR / "multi"
+#: The shipped PRISM models (``slippery-line.prism``, ``warehouse.prism``), for :func:`from_prism`
+MODELS_DIR: Path = Path(__file__).resolve().parent / "models"
 
 #: name -> factory(phase, **options) for arenas that are not map files
 _FACTORIES: dict[str, Callable[..., gymnasium.Env]] = {}
@@ -186,3 +188,14 @@ def register_arena(name: str, factory: Callable[..., gymnasium.Env], *, replace:
 for _name in names():
     _register_gym(_name)
 del _name
+
+
+def from_prism(path: str | os.PathLike[str], constants: Any = None, **options: Any) -> gymnasium.Env:
+    """A PRISM MDP as an arena, built by Storm (the ``verify`` extra): :func:`shieldgame.arenas.prism.from_prism`.
+
+    Options: ``avoid`` (the label to avoid, default ``'"bad"'``), ``goal``,
+    ``reward``, ``max_steps``, ``fallback``, ``name``.
+    """
+    from shieldgame.arenas.prism import from_prism as build
+
+    return build(path, constants, **options)

@@ -38,6 +38,8 @@ _LAZY = {
     "PreconditionError": "shieldgame.controller",
     "ProbabilisticController": "shieldgame.probabilistic",
     "ShieldedEnv": "shieldgame.shielded_env",
+    "ProductArena": "shieldgame.product",
+    "SafetyAutomaton": "shieldgame.safety_automaton",
 }
 __all__ = list(_LAZY)
 #: name withdrawn from the package's top -> the module it is imported from now (each access warns for one release)

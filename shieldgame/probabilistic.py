@@ -208,14 +208,24 @@ class ProbabilisticController:
         fallback: int | None = None,
         tolerance: float = DEFAULT_TOLERANCE,
         max_sweeps: int = DEFAULT_MAX_SWEEPS,
+        ltl: Any = None,
+        labels: Any = None,
     ) -> "ProbabilisticController":
         """Σ, S_t and P from an arena (:func:`shieldgame.arenas.base.transition_probabilities`), goals from its ``goal_mask``.
 
         ``fallback`` defaults to the arena's ``fallback_action`` if it has one.
+        ``ltl`` and ``labels`` as in :meth:`shieldgame.SafetyController.for_arena`:
+        the controller of the product of the arena and the property, where δ
+        bounds ``Pmax=? [G<=H !"bad"]``, the probability of no violation
+        within H steps.
         """
         check_horizon(horizon)
         check_stopping_rule(tolerance, max_sweeps)
         _check_delta(delta)
+        if ltl is not None or labels is not None:
+            from shieldgame.product import with_property
+
+            arena = with_property(arena, ltl, labels)
         base = getattr(arena, "unwrapped", arena)
         model = SafetyModel.from_arena(base)
         succ, probs = transition_probabilities(base)
