@@ -3,7 +3,9 @@
 ``train`` and ``demo`` take any of
 
 * a shieldgame arena name (``paper-obstacle``, ...; ``shieldgame.arenas.names()``),
-  with its train and test phases;
+  with its train and test phases, or a mover arena (``paper-patrol``,
+  ``paper-chaser``; ``shieldgame.movers.names()``: a train phase without
+  movers, a test phase whose state is the product with them);
 * a Gymnasium toy_text id (``CliffWalking-v1``, ``FrozenLake-v1``, ...),
   shielded through its own transition table (``shieldgame.arenas.toy_text``);
 * a MiniGrid id (``MiniGrid-LavaGapS7-v0``, ...; the minigrid extra),
@@ -19,7 +21,7 @@ from typing import Any
 
 import gymnasium
 
-from shieldgame import arenas, movers  # noqa: F401  (movers registers paper-patrol, paper-chaser)
+from shieldgame import arenas, movers
 
 __all__ = ["ARENA_HELP", "DEFAULT_MAX_STEPS", "check", "make", "phases"]
 
@@ -27,7 +29,7 @@ __all__ = ["ARENA_HELP", "DEFAULT_MAX_STEPS", "check", "make", "phases"]
 DEFAULT_MAX_STEPS = 200
 
 ARENA_HELP = (
-    f"a shieldgame arena ({', '.join(arenas.names())}), a Gymnasium toy_text id "
+    f"a shieldgame arena ({', '.join(arenas.names() + movers.names())}), a Gymnasium toy_text id "
     "(CliffWalking-v1, FrozenLake-v1, ...) or a MiniGrid id (MiniGrid-LavaGapS7-v0, ...; the minigrid extra)"
 )
 
@@ -38,7 +40,7 @@ def _is_minigrid(name: str) -> bool:
 
 def check(name: str) -> str | None:
     """Why ``name`` is not an arena ``--arena`` accepts, or None (MiniGrid ids need the minigrid extra)."""
-    if name in arenas.names():
+    if name in arenas.names() or name in movers.names():
         return None
     if _is_minigrid(name):
         try:
@@ -54,13 +56,15 @@ def check(name: str) -> str | None:
 
 def phases(name: str) -> list[str]:
     """The phases of ``name``: a shieldgame arena's own, both for a Gymnasium or MiniGrid world."""
-    return arenas.phases(name) if name in arenas.names() else list(arenas.PHASES)
+    return arenas.phases(name) if name in arenas.names() else list(arenas.PHASES)  # a mover arena has both
 
 
 def make(name: str, phase: str = "train", **options: Any) -> Any:
     """The arena ``name`` in ``phase`` (see the module docstring); ``options`` go to the arena's constructor."""
     if name in arenas.names():
         return arenas.make(name, phase=phase, **options)
+    if name in movers.names():
+        return movers.make(name, phase, **options)
     problem = check(name)
     if problem:
         raise ValueError(problem)

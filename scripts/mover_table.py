@@ -109,14 +109,16 @@ def run_case(arena: str, policy: str, seed: int, *, k: int = 3000, starts: tuple
     out = []
     for start in starts:
         best = int(optimum[world.start_state(start)])
-        for m, method in enumerate(METHODS):
+        for method in METHODS:
             if method == "optimal":
                 out.append({"method": method, "start": start, "seed": seed, "steps": best, "goal": best >= 0,
                             "collisions": 0, "stuck": best < 0, "interventions": 0, "planned_seconds": [],
                             "shield_seconds": []})
                 continue
             who = retrained if method == "retrained-dyna-q" else learner
-            run = _run(world, controller, who, method, start, _seed(case, seed, 2, m, start), k,
+            # one seed for every method of a (seed, start): the mover draws the same moves wherever the
+            # learner's path leaves them the same, so the methods are compared on the same play
+            run = _run(world, controller, who, method, start, _seed(case, seed, 2, start), k,
                        product_learner=method == "retrained-dyna-q")
             run["optimal"] = best
             out.append(run)

@@ -464,21 +464,3 @@ def from_map(text: str, *, name: str = "grid", phase: str | None = None, policy:
 def make(name: str, phase: str = "train", *, policy: str = "random", **options: Any) -> MoverArena | GridArena:
     """The shipped mover arena ``name`` in ``phase`` (its train phase has no movers: a grid arena)."""
     return from_map(mover_map_text(name, phase), name=name, phase=phase, policy=policy, **options)
-
-
-def _register() -> None:
-    """Make the shipped mover arenas known to :func:`shieldgame.arenas.make` and gymnasium."""
-    from functools import partial
-
-    from shieldgame import arenas
-
-    for name in names():
-        if name not in arenas.names():
-            arenas.register_arena(name, partial(_factory, name))
-
-
-def _factory(name: str, phase: str = "train", **options: Any) -> MoverArena | GridArena:
-    return make(name, phase, **options)
-
-
-_register()

@@ -172,15 +172,20 @@ def test_a_start_no_strategy_keeps_clear_of_the_movers_is_refused_by_name():
         movers.from_map("@chaser: 2\nS.S\n..G\n")  # only the start the chaser stands on; from 0 the learner evades
 
 
-def test_the_paper_mover_arenas_are_registered_and_built_from_their_maps():
-    assert {"paper-patrol", "paper-chaser"} <= set(arenas.names())
-    patrol = arenas.make("paper-patrol", phase="test")
+def test_the_paper_mover_arenas_are_known_to_the_command_line_and_built_from_their_maps():
+    from shieldgame.scripts import arena_ids
+
+    assert movers.names() == ["paper-chaser", "paper-patrol"] and arena_ids.check("paper-patrol") is None
+    assert "paper-chaser" in arena_ids.ARENA_HELP and arena_ids.phases("paper-chaser") == ["train", "test"]
+    # not among the grid arenas: arenas.make and what iterates arenas.names() build plain worlds only
+    assert "paper-patrol" not in arenas.names()
+    patrol = arena_ids.make("paper-patrol", phase="test")
     assert isinstance(patrol, movers.MoverArena) and patrol.movers == (Mover("patrol", (25, 24, 23, 22, 23, 24)),)
     assert patrol.n_states == 49 * 7  # the learner's cells x (6 phases + contact)
-    chaser = arenas.make("paper-chaser", phase="test", policy="chase")
+    chaser = arena_ids.make("paper-chaser", phase="test", policy="chase")
     assert chaser.movers == (Mover("chaser", (23,), (22, 23, 24, 25)),) and chaser.policy == "chase"
     assert chaser.n_states == 49 * 5
-    train = arenas.make("paper-patrol", phase="train")
+    train = arena_ids.make("paper-patrol", phase="train")
     assert isinstance(train, arenas.GridArena) and not train.hazards(0).any()
     obstacle = arenas.make("paper-obstacle", phase="test")
     freed = tuple(row.replace("X", ".") for row in obstacle.layout.symbols)  # the obstacle row, cells 22-25
@@ -290,6 +295,6 @@ def test_the_picture_shows_each_mover_at_its_cell():
     r, c = divmod(world.mover_cells()[0], world.world.cols)
     centre = frame[r * px + px // 2, c * px + px // 2]
     assert tuple(centre) == (245, 140, 20)  # the mover's orange diamond
-    empty = arenas.make("paper-chaser", phase="train").render_rgb(0, 0)
+    empty = movers.make("paper-chaser", phase="train").render_rgb(0, 0)
     assert tuple(empty[r * px + px // 2, c * px + px // 2]) != (245, 140, 20)
     world.close()
