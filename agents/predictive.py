@@ -263,7 +263,7 @@ class PredictiveShield:
         return self._decide_step_by_step(state, proposed, t)
 
     def decide_with_memory(self, state: int, proposed: int, t: int, memory: Any) -> tuple[int, dict[str, Any]]:
-        """:meth:`decide` with the game's ``memory``: the proposal if allowed and verified, else :meth:`_choose` among the allowed."""
+        """:meth:`decide` with the game's ``memory``: the proposal if allowed and verified, else ``_choose`` among the allowed."""
         allowed = np.flatnonzero(self.memory_controller.allowed(state, t, memory))
         if proposed in allowed and self._verified(self._value_table(), state, proposed, t):
             return proposed, _verified(proposed)
@@ -312,7 +312,7 @@ class PredictiveShield:
         Q_W copied from Q over the window, then the planner's backups,
         compiled or as the shield game over the model), and lines 14-15,
         ε-greedy on Q_W(s_t, .) corrected by a_safe at the real time t
-        (:meth:`_choose`). Where the learner's Q-table can be read in place,
+        (``_choose``). Where the learner's Q-table can be read in place,
         lines 7-15 are one compiled call after the controller's own check
         (:func:`~shieldgame.compiled_decision.plan_and_choose`, the same draws).
         """

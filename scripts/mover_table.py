@@ -92,7 +92,7 @@ def _run(world: Any, controller: Any, learner: Any, method: str, start: int, see
 
 def run_case(arena: str, policy: str, seed: int, *, k: int = 3000, starts: tuple[int, ...] = STARTS,
              retrain_episodes: int | None = None) -> list[dict[str, Any]]:
-    """Every method of :data:`METHODS` on one case (arena, mover policy) for one seed, from every start."""
+    """Every method of ``METHODS`` on one case (arena, mover policy) for one seed, from every start."""
     from shieldgame import movers
     from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
 

@@ -79,7 +79,7 @@ def pick_map(size: int, tries: int = 200) -> tuple[int, list[str], float]:
 
 
 def lake(desc: list[str]) -> ToyTextArena:
-    """The slippery lake ``desc``, episodes of at most :data:`MAX_STEPS` steps."""
+    """The slippery lake ``desc``, episodes of at most ``MAX_STEPS`` steps."""
     return ToyTextArena("FrozenLake-v1", desc=desc, is_slippery=True, max_episode_steps=MAX_STEPS)
 
 

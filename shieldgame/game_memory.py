@@ -62,7 +62,7 @@ def start_memory(game: Any, state: int, t: int) -> None:
 
 
 def check_some_start(controller: Any, base: Any) -> None:
-    """Raise :class:`PreconditionError` when the arena names its starts and none is in dom(C_0) of ``controller``."""
+    """Raise :class:`~shieldgame.controller.PreconditionError` when the arena names its starts and none is in dom(C_0) of ``controller``."""
     starts = known_starts(base)
     if not starts or any(controller.in_domain(s, 0) for s in starts):
         return
@@ -77,7 +77,7 @@ def refused_start(controller: Any, base: Any, state: int, t: int) -> Preconditio
 
 
 def build_risk_budget(arena: Any, controller: Any, risk_budget: Any) -> Any:
-    """The game's controller for ``risk_budget=p``: the arena's :class:`RiskBudgetController` (H = ∞)."""
+    """The game's controller for ``risk_budget=p``: the arena's :class:`~shieldgame.risk_budget.RiskBudgetController` (H = ∞)."""
     if controller is not None:
         raise ValueError("give controller or risk_budget, not both (a risk-budget controller is a controller)")
     from shieldgame.risk_budget import RiskBudgetController

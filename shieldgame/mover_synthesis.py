@@ -253,7 +253,7 @@ def synthesize(tables: MoverTables) -> tuple[np.ndarray, np.ndarray]:
 
 
 class _GivenTables(SafetyController):
-    """A :class:`SafetyController` whose dom(C) and C come from :func:`synthesize` (a world constant in time)."""
+    """A :class:`~shieldgame.controller.SafetyController` whose dom(C) and C come from :func:`synthesize` (a world constant in time)."""
 
     def __init__(self, model: SafetyModel, spec: SafetySpec, fallback: Any,
                  tables: tuple[np.ndarray, np.ndarray]) -> None:
@@ -270,7 +270,7 @@ class _GivenTables(SafetyController):
 
 
 def controller_from_tables(arena: Any, tables: tuple[np.ndarray, np.ndarray], fallback: Any = None) -> SafetyController:
-    """The :class:`SafetyController` of ``arena`` (a mover world) with the (dom(C), C) that :func:`synthesize` gave."""
+    """The :class:`~shieldgame.controller.SafetyController` of ``arena`` (a mover world) with the (dom(C), C) that :func:`synthesize` gave."""
     from shieldgame.arenas.base import fallback_action_of
 
     model = SafetyModel.from_arena(arena)

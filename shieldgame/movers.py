@@ -272,7 +272,7 @@ class MoverArena(ProductArena):
             (a contact is a collision: -50 and the episode ends, as a hazard).
 
     The state is the product state (learner cell, each mover's value);
-    :meth:`world_state` is the learner's cell, :meth:`mover_cells` where the
+    ``world_state`` is the learner's cell, :meth:`mover_cells` where the
     movers are. ``info["mover_cells"]`` carries them after every step.
     """
 
@@ -302,7 +302,7 @@ class MoverArena(ProductArena):
 
     @property
     def mover_components(self) -> tuple[MoverComponent, ...]:
-        """The movers' components, in the order of :attr:`movers`."""
+        """The movers' components, in the order of ``movers``."""
         return tuple(c for c in self.components if isinstance(c, MoverComponent))
 
     def mover_cells(self, state: int | None = None) -> tuple[int | None, ...]:
@@ -314,7 +314,7 @@ class MoverArena(ProductArena):
 
     def learner_seat(self, learner: Any, sees: str = "cell") -> Any:
         """``learner`` in this world's learner seat: it observes its own cell (``"cell"``, the paper's Dyna-Q)
-        or the product state, its cell and the movers' (``"product"``; a learner over :attr:`n_states` states)."""
+        or the product state, its cell and the movers' (``"product"``; a learner over ``n_states`` states)."""
         if sees not in LEARNER_VIEWS:
             raise ValueError(f"sees must be one of {list(LEARNER_VIEWS)}, got {sees!r}")
         return self.world_learner(learner) if sees == "cell" else learner

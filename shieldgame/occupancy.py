@@ -228,7 +228,7 @@ class OccupancyModel:
         return arrival, phases
 
     def domains(self, positions: Sequence[int], t: int = 0) -> np.ndarray:
-        """bool (L, S): the safe sets D_i, i = 0 .. L - 1 from now (time ``t``), the last :attr:`period` repeating."""
+        """bool (L, S): the safe sets D_i, i = 0 .. L - 1 from now (time ``t``), the last ``period`` repeating."""
         return self._tables(positions, t)[0]
 
     def _tables(self, positions: Sequence[int], t: int) -> tuple[np.ndarray, np.ndarray]:

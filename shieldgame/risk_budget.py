@@ -266,7 +266,7 @@ class RiskBudgetController:
             f"{shown(min(bad.values()), True)} would work there", risks)
 
     def memory_vector(self, memory: Memory) -> np.ndarray:
-        """The memory as a float64 vector of :attr:`memory_space` (exact: c is a float, h a small integer)."""
+        """The memory as a float64 vector of ``memory_space`` (exact: c is a float, h a small integer)."""
         return np.array(memory, dtype=np.float64)
 
     def memory_of(self, vector: Any) -> Memory:
