@@ -97,16 +97,28 @@ def _q_update(q: np.ndarray, s: int, a: int, r: float, s2: int, terminal: bool, 
 
 @numba.njit(cache=True)
 def _model_record(
-    model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray,
-    pairs: np.ndarray, n_pairs: np.ndarray,
-    s: int, a: int, r: float, s2: int, terminal: bool,
+    model_next: np.ndarray,
+    model_reward: np.ndarray,
+    model_terminal: np.ndarray,
+    pairs: np.ndarray,
+    n_pairs: np.ndarray,
+    s: int,
+    a: int,
+    r: float,
+    s2: int,
+    terminal: bool,
 ) -> None:
     """M(s, a) <- (r, s'); a first-seen pair joins the list planning samples from."""
     if model_next[s, a] < 0:
         n = n_pairs[0]
         if n < 0 or n >= pairs.shape[0]:
-            raise ValueError("the planning list's length " + str(n) + " is outside 0.." + str(pairs.shape[0] - 1)
-                             + " with a new pair to add")
+            raise ValueError(
+                "the planning list's length "
+                + str(n)
+                + " is outside 0.."
+                + str(pairs.shape[0] - 1)
+                + " with a new pair to add"
+            )
         pairs[n] = s * model_next.shape[1] + a
         n_pairs[0] = n + 1
     model_next[s, a] = s2
@@ -116,8 +128,16 @@ def _model_record(
 
 @numba.njit(cache=True)
 def _plan(
-    q: np.ndarray, model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray,
-    pairs: np.ndarray, n_pairs: int, planning_steps: int, alpha: float, gamma: float, rng: np.ndarray,
+    q: np.ndarray,
+    model_next: np.ndarray,
+    model_reward: np.ndarray,
+    model_terminal: np.ndarray,
+    pairs: np.ndarray,
+    n_pairs: int,
+    planning_steps: int,
+    alpha: float,
+    gamma: float,
+    rng: np.ndarray,
 ) -> int:
     """``planning_steps`` backups on uniformly sampled observed pairs; returns the count done.
 
@@ -138,8 +158,16 @@ def _plan(
         a = code - s * n_actions
         s2 = model_next[s, a]
         if s2 < 0 or s2 >= n_states:
-            raise ValueError("the sample model's successor of the planning pair (" + str(s) + ", " + str(a) + ") is "
-                             + str(s2) + ", not a state in 0.." + str(n_states - 1))
+            raise ValueError(
+                "the sample model's successor of the planning pair ("
+                + str(s)
+                + ", "
+                + str(a)
+                + ") is "
+                + str(s2)
+                + ", not a state in 0.."
+                + str(n_states - 1)
+            )
         _q_update(q, s, a, model_reward[s, a], s2, model_terminal[s, a], alpha, gamma)
     return planning_steps
 
@@ -150,25 +178,71 @@ CREDIT_APPLIED, CREDIT_PROPOSED, CREDIT_BOTH = 0, 1, 2
 
 @numba.njit(cache=True)
 def _dyna_observe(
-    q: np.ndarray, model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray,
-    pairs: np.ndarray, n_pairs: np.ndarray,
-    s: int, a: int, r: float, s2: int, terminated: bool,
-    alpha: float, gamma: float, planning_steps: int, learn_q: bool, rng: np.ndarray,
+    q: np.ndarray,
+    model_next: np.ndarray,
+    model_reward: np.ndarray,
+    model_terminal: np.ndarray,
+    pairs: np.ndarray,
+    n_pairs: np.ndarray,
+    s: int,
+    a: int,
+    r: float,
+    s2: int,
+    terminated: bool,
+    alpha: float,
+    gamma: float,
+    planning_steps: int,
+    learn_q: bool,
+    rng: np.ndarray,
 ) -> int:
     """Dyna-Q steps (d)-(f) for one real transition of action ``a``; returns the number of Q backups.
 
     ``learn_q = False`` is deployment (Algorithm 1, line 16): only the model learns.
     """
-    return _credited_observe(q, model_next, model_reward, model_terminal, pairs, n_pairs, s, a, a, r, s2,
-                             terminated, CREDIT_APPLIED, 0.0, alpha, gamma, planning_steps, learn_q, rng)
+    return _credited_observe(
+        q,
+        model_next,
+        model_reward,
+        model_terminal,
+        pairs,
+        n_pairs,
+        s,
+        a,
+        a,
+        r,
+        s2,
+        terminated,
+        CREDIT_APPLIED,
+        0.0,
+        alpha,
+        gamma,
+        planning_steps,
+        learn_q,
+        rng,
+    )
 
 
 @numba.njit(cache=True)
 def _credited_observe(
-    q: np.ndarray, model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray,
-    pairs: np.ndarray, n_pairs: np.ndarray,
-    s: int, applied: int, proposed: int, r: float, s2: int, terminated: bool, credit: int, penalty: float,
-    alpha: float, gamma: float, planning_steps: int, learn_q: bool, rng: np.ndarray,
+    q: np.ndarray,
+    model_next: np.ndarray,
+    model_reward: np.ndarray,
+    model_terminal: np.ndarray,
+    pairs: np.ndarray,
+    n_pairs: np.ndarray,
+    s: int,
+    applied: int,
+    proposed: int,
+    r: float,
+    s2: int,
+    terminated: bool,
+    credit: int,
+    penalty: float,
+    alpha: float,
+    gamma: float,
+    planning_steps: int,
+    learn_q: bool,
+    rng: np.ndarray,
 ) -> int:
     """One real step under a credit rule (shieldgame.credit); returns the number of Q backups.
 
@@ -191,18 +265,35 @@ def _credited_observe(
         reward = r - penalty if credit == CREDIT_BOTH else r
         _q_update(q, s, proposed, reward, s2, terminated, alpha, gamma)
         done += 1
-    return done + _plan(q, model_next, model_reward, model_terminal, pairs, n_pairs[0], planning_steps, alpha, gamma,
-                        rng)
+    return done + _plan(
+        q, model_next, model_reward, model_terminal, pairs, n_pairs[0], planning_steps, alpha, gamma, rng
+    )
 
 
 @numba.njit(cache=True)
 def _train_episodes(
-    q: np.ndarray, model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray,
-    pairs: np.ndarray, n_pairs: np.ndarray,
-    dyn_next: np.ndarray, hazard_schedule: np.ndarray, goal: np.ndarray, start_cells: np.ndarray,
-    step_reward: float, goal_reward: float, collision_reward: float,
-    alpha: float, gamma: float, epsilon: float, planning_steps: int, max_steps: int,
-    returns: np.ndarray, steps: np.ndarray, counts: np.ndarray, rng: np.ndarray,
+    q: np.ndarray,
+    model_next: np.ndarray,
+    model_reward: np.ndarray,
+    model_terminal: np.ndarray,
+    pairs: np.ndarray,
+    n_pairs: np.ndarray,
+    dyn_next: np.ndarray,
+    hazard_schedule: np.ndarray,
+    goal: np.ndarray,
+    start_cells: np.ndarray,
+    step_reward: float,
+    goal_reward: float,
+    collision_reward: float,
+    alpha: float,
+    gamma: float,
+    epsilon: float,
+    planning_steps: int,
+    max_steps: int,
+    returns: np.ndarray,
+    steps: np.ndarray,
+    counts: np.ndarray,
+    rng: np.ndarray,
 ) -> None:
     """Train for ``len(returns)`` episodes; fills ``returns``/``steps``, adds to counts = [env steps, updates]."""
     all_enabled = np.ones(q.shape[1], dtype=np.bool_)
@@ -217,8 +308,22 @@ def _train_episodes(
             )
             terminated = collision or reached
             counts[1] += _dyna_observe(
-                q, model_next, model_reward, model_terminal, pairs, n_pairs,
-                s, a, r, s2, terminated, alpha, gamma, planning_steps, True, rng,
+                q,
+                model_next,
+                model_reward,
+                model_terminal,
+                pairs,
+                n_pairs,
+                s,
+                a,
+                r,
+                s2,
+                terminated,
+                alpha,
+                gamma,
+                planning_steps,
+                True,
+                rng,
             )
             total += r
             t += 1

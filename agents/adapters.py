@@ -79,8 +79,10 @@ def _check_not_meta(module: Any) -> None:
     """Refuse a module with parameters or buffers on the meta device: it has shapes but no values to answer with."""
     for name, tensor in (*module.named_parameters(), *module.named_buffers()):
         if tensor.is_meta:
-            raise ValueError(f"the Q-network's {name!r} is on the meta device (shapes only, no values); "
-                             "load its weights onto a real device first")
+            raise ValueError(
+                f"the Q-network's {name!r} is on the meta device (shapes only, no values); "
+                "load its weights onto a real device first"
+            )
 
 
 class TorchQAdapter:
@@ -106,11 +108,20 @@ class TorchQAdapter:
     #: obstacle arena's starts, the sampler 6: docs/training.md, "Under the predictive shield").
     PREDICTIVE_DEFAULTS: Mapping[str, Any] = {"planner": "converged", "window_margin": 3}
 
-    def __init__(self, module: Any, encoding: Encoding, model: SampleModel | None = None, *,
-                 n_actions: int | None = None, reward_scale: float = 1.0) -> None:
+    def __init__(
+        self,
+        module: Any,
+        encoding: Encoding,
+        model: SampleModel | None = None,
+        *,
+        n_actions: int | None = None,
+        reward_scale: float = 1.0,
+    ) -> None:
         torch = _torch()
         if not isinstance(module, torch.nn.Module):
-            raise TypeError(f"module must be a torch.nn.Module mapping observations to Q-values, got {type(module).__name__}")
+            raise TypeError(
+                f"module must be a torch.nn.Module mapping observations to Q-values, got {type(module).__name__}"
+            )
         _check_not_meta(module)
         if not isinstance(encoding, Encoding):
             raise TypeError(f"encoding must be a shieldgame.shielded_env.Encoding, got {type(encoding).__name__}")
@@ -189,8 +200,10 @@ class TorchQAdapter:
         if not isinstance(q, torch.Tensor):
             raise TypeError(f"the Q-network must return a torch.Tensor of Q-values, got {type(q).__name__}")
         if q.is_meta:
-            raise ValueError("the Q-network returned a tensor on the meta device (shapes only, no values); "
-                             "load its weights onto a real device first")
+            raise ValueError(
+                "the Q-network returned a tensor on the meta device (shapes only, no values); "
+                "load its weights onto a real device first"
+            )
         q = np.asarray(q.detach().to("cpu").double().numpy()) / self.reward_scale
         n = len(np.atleast_1d(states))
         if q.shape != (n, self.n_actions):
@@ -224,8 +237,13 @@ class TorchQAdapter:
 
     # -- persistence ------------------------------------------------------------------
     def _meta(self) -> dict[str, Any]:
-        return {"format": _FORMAT, "kind": self.kind, "encoding": self.encoding.to_dict(),
-                "n_actions": self.n_actions, "reward_scale": self.reward_scale}
+        return {
+            "format": _FORMAT,
+            "kind": self.kind,
+            "encoding": self.encoding.to_dict(),
+            "n_actions": self.n_actions,
+            "reward_scale": self.reward_scale,
+        }
 
     def _network_bytes(self) -> tuple[str, bytes]:
         buf = io.BytesIO()
@@ -248,12 +266,16 @@ class TorchQAdapter:
             zf = zipfile.ZipFile(path)
             meta = json.loads(zf.read("meta.json"))
             with np.load(io.BytesIO(zf.read("model.npz"))) as arrays:
-                model = SampleModel.from_arrays(arrays["model_next_state"], arrays["model_reward"], arrays["model_terminal"])
+                model = SampleModel.from_arrays(
+                    arrays["model_next_state"], arrays["model_reward"], arrays["model_terminal"]
+                )
         except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
             raise ValueError(f"{str(path)!r} is not a saved shieldgame adapter: {exc}") from None
         if not isinstance(meta, dict) or meta.get("kind") != kind or meta.get("format") != _FORMAT:
-            raise ValueError(f"{str(path)!r} holds a {meta.get('kind')!r} adapter (format {meta.get('format')!r}), "
-                             f"expected {kind!r} (format {_FORMAT})")
+            raise ValueError(
+                f"{str(path)!r} holds a {meta.get('kind')!r} adapter (format {meta.get('format')!r}), "
+                f"expected {kind!r} (format {_FORMAT})"
+            )
         return meta, model, zf
 
     @classmethod
@@ -264,8 +286,13 @@ class TorchQAdapter:
         with zf:
             state = torch.load(io.BytesIO(zf.read("module.pt")), weights_only=True)
         module.load_state_dict(state)
-        return cls(module, Encoding.from_dict(meta["encoding"]), model, n_actions=meta["n_actions"],
-                   reward_scale=meta["reward_scale"])
+        return cls(
+            module,
+            Encoding.from_dict(meta["encoding"]),
+            model,
+            n_actions=meta["n_actions"],
+            reward_scale=meta["reward_scale"],
+        )
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({type(self.module).__name__}, {self.encoding}, |M|={len(self._model)})"

@@ -15,8 +15,15 @@ import numpy as np
 from shieldgame.protocol import AGENTS, LEARNER, SHIELD, Agent, Outcome, ValueLearner
 
 __all__ = [
-    "Agent", "ValueLearner", "Outcome", "LEARNER", "SHIELD", "AGENTS",
-    "deployment_copy", "greedy_action", "parse_observation",
+    "Agent",
+    "ValueLearner",
+    "Outcome",
+    "LEARNER",
+    "SHIELD",
+    "AGENTS",
+    "deployment_copy",
+    "greedy_action",
+    "parse_observation",
 ]
 
 
@@ -63,7 +70,9 @@ def parse_observation(
     """
     if isinstance(observation, Mapping):
         if "observation" not in observation:
-            raise ValueError(f"a learner observation is {{'observation': state, 'action_mask': mask}}, got keys {sorted(observation)}")
+            raise ValueError(
+                f"a learner observation is {{'observation': state, 'action_mask': mask}}, got keys {sorted(observation)}"
+            )
         raw, mask = observation["observation"], observation.get("action_mask")
     else:
         raw, mask = observation, None

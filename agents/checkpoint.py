@@ -44,9 +44,19 @@ from typing import Any, Callable, Iterable, Mapping
 import numpy as np
 
 __all__ = [
-    "FORMAT_VERSION", "CheckpointError", "atomic_write", "stage_file", "sync_directory", "clean_stale_temps",
-    "save_npz", "load_npz",
-    "check_meta", "check_shape", "save_torch", "load_torch", "config_of_file",
+    "FORMAT_VERSION",
+    "CheckpointError",
+    "atomic_write",
+    "stage_file",
+    "sync_directory",
+    "clean_stale_temps",
+    "save_npz",
+    "load_npz",
+    "check_meta",
+    "check_shape",
+    "save_torch",
+    "load_torch",
+    "config_of_file",
 ]
 
 FORMAT_VERSION = 1
@@ -169,8 +179,13 @@ def _umask() -> int:
     return mask
 
 
-def _meta(kind: str, arena_name: str | None, config: Mapping[str, Any], shapes: Mapping[str, tuple[int, ...]],
-          extra: Mapping[str, Any] | None) -> dict[str, Any]:
+def _meta(
+    kind: str,
+    arena_name: str | None,
+    config: Mapping[str, Any],
+    shapes: Mapping[str, tuple[int, ...]],
+    extra: Mapping[str, Any] | None,
+) -> dict[str, Any]:
     return {
         "format_version": FORMAT_VERSION,
         "kind": kind,
@@ -189,7 +204,9 @@ def check_meta(path: Any, meta: Mapping[str, Any], *, kind: str | None = None, a
     """
     version = meta.get("format_version")
     if version != FORMAT_VERSION:
-        raise CheckpointError(f"{path}: checkpoint format version {version!r}, this code reads version {FORMAT_VERSION}")
+        raise CheckpointError(
+            f"{path}: checkpoint format version {version!r}, this code reads version {FORMAT_VERSION}"
+        )
     if kind is not None and meta.get("kind") != kind:
         raise CheckpointError(f"{path}: checkpoint is for learner {meta.get('kind')!r}, expected {kind!r}")
     stored = meta.get("arena_name")
@@ -217,8 +234,13 @@ def check_shape(path: Any, name: str, actual: Iterable[int], expected: Iterable[
 
 # -- .npz (tabular learners) -------------------------------------------------
 def save_npz(
-    path: str | PathLike[str], *, kind: str, arena_name: str | None, config: Mapping[str, Any],
-    arrays: Mapping[str, np.ndarray], extra: Mapping[str, Any] | None = None,
+    path: str | PathLike[str],
+    *,
+    kind: str,
+    arena_name: str | None,
+    config: Mapping[str, Any],
+    arrays: Mapping[str, np.ndarray],
+    extra: Mapping[str, Any] | None = None,
 ) -> Path:
     """Write ``arrays`` and their metadata to ``path`` atomically; returns the path."""
     if _META_KEY in arrays:
@@ -232,8 +254,12 @@ def save_npz(
 
 
 def load_npz(
-    path: str | PathLike[str], *, kind: str | None = None, arena_name: str | None = None,
-    required: Iterable[str] = (), check_shapes: Callable[[Mapping[str, tuple[int, ...]]], None] | None = None,
+    path: str | PathLike[str],
+    *,
+    kind: str | None = None,
+    arena_name: str | None = None,
+    required: Iterable[str] = (),
+    check_shapes: Callable[[Mapping[str, tuple[int, ...]]], None] | None = None,
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Read a checkpoint written by :func:`save_npz`: ``(meta, arrays)``.
 
@@ -257,8 +283,10 @@ def load_npz(
                 raise CheckpointError(f"{path}: no {_META_KEY!r} entry; not a shieldgame checkpoint")
             info, shape, dtype = headers.pop(_META_KEY)
             if shape != () or dtype.kind != "U" or info.file_size > _MAX_META_BYTES:
-                raise CheckpointError(f"{path}: the {_META_KEY!r} entry is not a JSON string of at most "
-                                      f"{_MAX_META_BYTES} bytes (got {dtype} {shape}, {info.file_size} bytes)")
+                raise CheckpointError(
+                    f"{path}: the {_META_KEY!r} entry is not a JSON string of at most "
+                    f"{_MAX_META_BYTES} bytes (got {dtype} {shape}, {info.file_size} bytes)"
+                )
             meta = _parse_meta(path, str(_read_member(archive, info)))
             check_meta(path, meta, kind=kind, arena_name=arena_name)
             shapes = meta["shapes"]
@@ -303,8 +331,10 @@ def _npz_headers(path: Path, archive: zipfile.ZipFile) -> dict[str, tuple[zipfil
             raise CheckpointError(f"{path}: array {info.filename[:-4]!r} holds Python objects; refused (no pickle)")
         declared = header_bytes + math.prod(shape) * dtype.itemsize
         if info.file_size != declared:
-            raise CheckpointError(f"{path}: array {info.filename[:-4]!r} declares shape {shape} ({declared} bytes) but "
-                                  f"its archive entry holds {info.file_size} bytes; corrupt or tampered file")
+            raise CheckpointError(
+                f"{path}: array {info.filename[:-4]!r} declares shape {shape} ({declared} bytes) but "
+                f"its archive entry holds {info.file_size} bytes; corrupt or tampered file"
+            )
         out[info.filename[:-4]] = (info, tuple(shape), dtype)
     return out
 
@@ -328,33 +358,44 @@ def _parse_meta(path: Any, text: Any) -> dict[str, Any]:
     if not isinstance(text, str):
         raise CheckpointError(f"{path}: corrupt checkpoint metadata: expected a JSON string, got {type(text).__name__}")
     if len(text) > _MAX_META_BYTES:
-        raise CheckpointError(f"{path}: checkpoint metadata of {len(text)} characters; at most {_MAX_META_BYTES} expected")
+        raise CheckpointError(
+            f"{path}: checkpoint metadata of {len(text)} characters; at most {_MAX_META_BYTES} expected"
+        )
     try:
         meta = json.loads(text)
     except (json.JSONDecodeError, RecursionError) as err:
         reason = "nested too deeply" if isinstance(err, RecursionError) else str(err)
         raise CheckpointError(f"{path}: corrupt checkpoint metadata: {reason}") from None
     if not isinstance(meta, dict):
-        raise CheckpointError(f"{path}: corrupt checkpoint metadata (expected a JSON object, got {type(meta).__name__})")
+        raise CheckpointError(
+            f"{path}: corrupt checkpoint metadata (expected a JSON object, got {type(meta).__name__})"
+        )
     shapes = meta.get("shapes", {})
     if not isinstance(shapes, dict) or not all(
-            isinstance(v, list) and all(isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in v)
-            for v in shapes.values()):
-        raise CheckpointError(f"{path}: corrupt checkpoint metadata: 'shapes' must map array names to lists of "
-                              f"non-negative integers, got {_brief(shapes)}")
+        isinstance(v, list) and all(isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in v)
+        for v in shapes.values()
+    ):
+        raise CheckpointError(
+            f"{path}: corrupt checkpoint metadata: 'shapes' must map array names to lists of "
+            f"non-negative integers, got {_brief(shapes)}"
+        )
     meta["shapes"] = {k: tuple(v) for k, v in shapes.items()}
     for key in ("config", "extra"):
         if not isinstance(meta.get(key, {}), dict):
-            raise CheckpointError(f"{path}: corrupt checkpoint metadata: {key!r} must be a JSON object, "
-                                  f"got {_brief(meta[key])}")
+            raise CheckpointError(
+                f"{path}: corrupt checkpoint metadata: {key!r} must be a JSON object, got {_brief(meta[key])}"
+            )
     extra = meta.setdefault("extra", {})
     for key in _COUNTERS:
         if key in extra and (not isinstance(extra[key], int) or isinstance(extra[key], bool) or extra[key] < 0):
-            raise CheckpointError(f"{path}: corrupt checkpoint metadata: extra.{key} must be an integer >= 0, "
-                                  f"got {_brief(extra[key])}")
+            raise CheckpointError(
+                f"{path}: corrupt checkpoint metadata: extra.{key} must be an integer >= 0, got {_brief(extra[key])}"
+            )
     if "progress" in extra and not isinstance(extra["progress"], dict):
-        raise CheckpointError(f"{path}: corrupt checkpoint metadata: extra.progress must be a JSON object, "
-                              f"got {_brief(extra['progress'])}")
+        raise CheckpointError(
+            f"{path}: corrupt checkpoint metadata: extra.progress must be a JSON object, "
+            f"got {_brief(extra['progress'])}"
+        )
     return meta
 
 
@@ -375,14 +416,21 @@ def _check_torch_archive(path: Path) -> None:
         raise CheckpointError(f"{path}: not a readable checkpoint (truncated or corrupt file?): {err}") from err
     packed = [info.filename for info in infos if info.compress_type != zipfile.ZIP_STORED]
     if packed:
-        raise CheckpointError(f"{path}: archive entries {packed[:3]} are compressed; torch.save stores its entries "
-                              "uncompressed, so this file is refused unread (a compressed entry may inflate to any size)")
+        raise CheckpointError(
+            f"{path}: archive entries {packed[:3]} are compressed; torch.save stores its entries "
+            "uncompressed, so this file is refused unread (a compressed entry may inflate to any size)"
+        )
     _check_budget(path, sum(info.file_size for info in infos))
 
 
 def save_torch(
-    path: str | PathLike[str], *, kind: str, arena_name: str | None, config: Mapping[str, Any],
-    state_dict: Mapping[str, Any], extra: Mapping[str, Any] | None = None,
+    path: str | PathLike[str],
+    *,
+    kind: str,
+    arena_name: str | None,
+    config: Mapping[str, Any],
+    state_dict: Mapping[str, Any],
+    extra: Mapping[str, Any] | None = None,
 ) -> Path:
     """Write a torch state dict with metadata atomically (imports torch only here)."""
     import torch
@@ -393,7 +441,10 @@ def save_torch(
 
 
 def load_torch(
-    path: str | PathLike[str], *, kind: str | None = None, arena_name: str | None = None,
+    path: str | PathLike[str],
+    *,
+    kind: str | None = None,
+    arena_name: str | None = None,
     nested: Iterable[str] = ("optimizer",),
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Read a checkpoint written by :func:`save_torch`: ``(meta, state_dict)`` with the same checks.

@@ -46,12 +46,17 @@ def count(*, minimum: int = 0, maximum: int | None = MAX_COUNT, what: str | None
 
 
 def number(
-    *, low: float = -math.inf, high: float = math.inf, low_open: bool = False, high_open: bool = False,
+    *,
+    low: float = -math.inf,
+    high: float = math.inf,
+    low_open: bool = False,
+    high_open: bool = False,
     what: str | None = None,
 ) -> Rule:
     """A finite float in the interval from ``low`` to ``high`` (:func:`~shieldgame.arenas.base.real`)."""
     return lambda value, name, config: real(
-        value, what or name, low=low, high=high, low_open=low_open, high_open=high_open)
+        value, what or name, low=low, high=high, low_open=low_open, high_open=high_open
+    )
 
 
 def flag(*, what: str | None = None) -> Rule:

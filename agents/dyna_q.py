@@ -130,8 +130,13 @@ class DynaQ:
     kind = "dyna-q"
 
     def __init__(
-        self, n_states: int, n_actions: int = N_ACTIONS, config: DynaQConfig | None = None, *,
-        seed: int | None = None, arena_name: str | None = None,
+        self,
+        n_states: int,
+        n_actions: int = N_ACTIONS,
+        config: DynaQConfig | None = None,
+        *,
+        seed: int | None = None,
+        arena_name: str | None = None,
     ) -> None:
         integer(n_states, "n_states", minimum=1)
         integer(n_actions, "n_actions", minimum=1)
@@ -195,7 +200,6 @@ class DynaQ:
             raise ValueError(f"states must lie in 0..{self.n_states - 1}, got {states!r}")
         return q[idx]
 
-
     def greedy_policy(self) -> np.ndarray:
         """(S,) int64: the greedy action of every state (ties: up, down, left, right, stop)."""
         return np.argmax(self.q, axis=1).astype(np.int64)
@@ -212,8 +216,9 @@ class DynaQ:
         epsilon = float(self.config.epsilon)
         if self.training:
             q, _, _, _, rng = self._kernel_arrays()
-            return int(_epsilon_greedy(q[state], kernel_array(mask, "action_mask", (self.n_actions,), np.bool_),
-                                       epsilon, rng))
+            return int(
+                _epsilon_greedy(q[state], kernel_array(mask, "action_mask", (self.n_actions,), np.bool_), epsilon, rng)
+            )
         q = self._checked_q()
         return greedy_action(q[state], mask)
 
@@ -238,18 +243,46 @@ class DynaQ:
         rule = CREDITS.index(self.config.credit if credit is None else credit_rule(credit))
         penalty = float(self.config.proposal_penalty if proposal_penalty is None else _penalty(proposal_penalty))
         terminated, learn_q = bool(outcome.terminated), bool(self.training)
-        alpha, gamma, planning_steps = float(self.config.alpha), float(self.config.gamma), int(self.config.planning_steps)
+        alpha, gamma, planning_steps = (
+            float(self.config.alpha),
+            float(self.config.gamma),
+            int(self.config.planning_steps),
+        )
         q, model, pairs, n_pairs, rng = self._sync_pairs()  # last, right before the kernel
-        self.updates += int(_credited_observe(
-            q, model.next_state, model.reward, model.terminal, pairs, n_pairs,
-            s, a, proposed, reward, s2, terminated, rule, penalty, alpha, gamma, planning_steps, learn_q, rng,
-        ))
+        self.updates += int(
+            _credited_observe(
+                q,
+                model.next_state,
+                model.reward,
+                model.terminal,
+                pairs,
+                n_pairs,
+                s,
+                a,
+                proposed,
+                reward,
+                s2,
+                terminated,
+                rule,
+                penalty,
+                alpha,
+                gamma,
+                planning_steps,
+                learn_q,
+                rng,
+            )
+        )
         self._note_pairs_agree(model, pairs, n_pairs)  # the kernel listed the pair it recorded, if new
         self.env_steps += 1
 
     # -- training ----------------------------------------------------------
     def train(
-        self, arena: Any, *, seed: int | None = None, episodes: int | None = None, progress: bool = False,
+        self,
+        arena: Any,
+        *,
+        seed: int | None = None,
+        episodes: int | None = None,
+        progress: bool = False,
         callback: Callable[[int, np.ndarray, np.ndarray], None] | None = None,
     ) -> TrainingResult:
         """Train in ``arena``: compiled over its tabular dynamics, or by stepping it.
@@ -320,14 +353,31 @@ class DynaQ:
             # runs between chunks and may have replaced them.
             q, model, pairs, n_pairs, rng = self._sync_pairs()
             _train_episodes(
-                q, model.next_state, model.reward, model.terminal, pairs, n_pairs,
-                *arrays, *rewards, alpha, gamma, epsilon, planning_steps, max_steps, returns, steps, counts, rng,
+                q,
+                model.next_state,
+                model.reward,
+                model.terminal,
+                pairs,
+                n_pairs,
+                *arrays,
+                *rewards,
+                alpha,
+                gamma,
+                epsilon,
+                planning_steps,
+                max_steps,
+                returns,
+                steps,
+                counts,
+                rng,
             )
             self._note_pairs_agree(model, pairs, n_pairs)
 
         return run
 
-    def _stepped_episodes(self, arena: Any, max_steps: int, returns: np.ndarray, steps: np.ndarray, counts: np.ndarray) -> None:
+    def _stepped_episodes(
+        self, arena: Any, max_steps: int, returns: np.ndarray, steps: np.ndarray, counts: np.ndarray
+    ) -> None:
         """Episodes in the arena itself: its reset and step, the same kernels and PRNG as the compiled loop."""
         c = self.config
         alpha, gamma, epsilon, planning_steps = float(c.alpha), float(c.gamma), float(c.epsilon), int(c.planning_steps)
@@ -347,8 +397,22 @@ class DynaQ:
                 terminated = bool(terminated)
                 q, model, pairs, n_pairs, rng = self._kernel_arrays()
                 counts[1] += _dyna_observe(
-                    q, model.next_state, model.reward, model.terminal, pairs, n_pairs,
-                    s, a, r, s2, terminated, alpha, gamma, planning_steps, True, rng,
+                    q,
+                    model.next_state,
+                    model.reward,
+                    model.terminal,
+                    pairs,
+                    n_pairs,
+                    s,
+                    a,
+                    r,
+                    s2,
+                    terminated,
+                    alpha,
+                    gamma,
+                    planning_steps,
+                    True,
+                    rng,
                 )
                 total += r
                 t += 1
@@ -366,8 +430,13 @@ class DynaQ:
         return state
 
     # -- checkpoints -------------------------------------------------------
-    def save(self, path: str | PathLike[str], *, progress: Mapping[str, Any] | None = None,
-             curves: Mapping[str, np.ndarray] | None = None) -> None:
+    def save(
+        self,
+        path: str | PathLike[str],
+        *,
+        progress: Mapping[str, Any] | None = None,
+        curves: Mapping[str, np.ndarray] | None = None,
+    ) -> None:
         """Write Q, the sample model, config, counters and the training state to ``path`` (.npz) atomically.
 
         The training state (the planning list's first-seen order and the PRNG
@@ -403,7 +472,9 @@ class DynaQ:
     # -- internals ---------------------------------------------------------
     def _checked_q(self) -> np.ndarray:
         """``q``, read once and refused unless the compiled kernels can index it (they do not bounds-check)."""
-        return kernel_array(self.q, f"{type(self).__name__}.q", (self.n_states, self.n_actions), np.float64, writable=True)
+        return kernel_array(
+            self.q, f"{type(self).__name__}.q", (self.n_states, self.n_actions), np.float64, writable=True
+        )
 
     def _kernel_arrays(self) -> tuple[np.ndarray, ModelArrays, np.ndarray, np.ndarray, np.ndarray]:
         """Everything the compiled kernels read or write: (q, model arrays, pairs, n_pairs, rng).
@@ -486,8 +557,12 @@ def _enabled_rows(arena: Any, n_states: int, n_actions: int) -> np.ndarray:
 
 
 def _report_chunk(
-    bar: Any, callback: Callable[[int, np.ndarray, np.ndarray], None] | None,
-    returns: np.ndarray, steps: np.ndarray, done_now: int, done: int,
+    bar: Any,
+    callback: Callable[[int, np.ndarray, np.ndarray], None] | None,
+    returns: np.ndarray,
+    steps: np.ndarray,
+    done_now: int,
+    done: int,
 ) -> None:
     """After a chunk of training: advance the bar by ``done_now`` episodes and call the callback with the curves so far."""
     if bar is not None:
@@ -510,8 +585,13 @@ class QLearning(DynaQ):
     kind = "q-learning"
 
     def __init__(
-        self, n_states: int, n_actions: int = N_ACTIONS, config: DynaQConfig | None = None, *,
-        seed: int | None = None, arena_name: str | None = None,
+        self,
+        n_states: int,
+        n_actions: int = N_ACTIONS,
+        config: DynaQConfig | None = None,
+        *,
+        seed: int | None = None,
+        arena_name: str | None = None,
     ) -> None:
         if config is None:
             config = DynaQConfig(planning_steps=0)

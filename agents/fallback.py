@@ -118,8 +118,12 @@ class FallbackShield:
             if memory is None:
                 raise ValueError("a fallback shield over a memory controller (a risk budget) needs the game's memory")
             applied = self.controller.a_safe(state, proposed, t, memory)
-        elif type(state) is int and type(proposed) is int and type(t) is int and (
-                0 <= state < self._n_states and 0 <= proposed < self._n_actions and t >= 0):
+        elif (
+            type(state) is int
+            and type(proposed) is int
+            and type(t) is int
+            and (0 <= state < self._n_states and 0 <= proposed < self._n_actions and t >= 0)
+        ):
             layer = t if t < self._horizon else self._horizon
             table = self._tables.get(layer)
             if table is None:

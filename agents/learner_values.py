@@ -86,12 +86,31 @@ def same_model(learner: Any, arrays: ModelArrays) -> None:
 class OneCallArrays:
     """The arrays last checked for the one compiled call, recognised by identity at each decision."""
 
-    __slots__ = ("values", "next_state", "reward", "terminal", "successors", "controller", "safe_actions",
-                 "layer_of", "learner_type", "model")
+    __slots__ = (
+        "values",
+        "next_state",
+        "reward",
+        "terminal",
+        "successors",
+        "controller",
+        "safe_actions",
+        "layer_of",
+        "learner_type",
+        "model",
+    )
 
-    def __init__(self, values: np.ndarray, next_state: np.ndarray, reward: np.ndarray, terminal: np.ndarray,
-                 successors: np.ndarray, controller: Any, safe_actions: np.ndarray, layer_of: np.ndarray,
-                 learner_type: type) -> None:
+    def __init__(
+        self,
+        values: np.ndarray,
+        next_state: np.ndarray,
+        reward: np.ndarray,
+        terminal: np.ndarray,
+        successors: np.ndarray,
+        controller: Any,
+        safe_actions: np.ndarray,
+        layer_of: np.ndarray,
+        learner_type: type,
+    ) -> None:
         self.values, self.next_state, self.reward, self.terminal = values, next_state, reward, terminal
         self.successors, self.controller, self.learner_type = successors, controller, learner_type
         self.safe_actions, self.layer_of = safe_actions, layer_of
@@ -99,7 +118,7 @@ class OneCallArrays:
 
 
 def one_call_arrays(
-    learner: Any, controller: Any, values: Any, nxt: Any, reward: Any, terminal: Any, successors: Any,
+    learner: Any, controller: Any, values: Any, nxt: Any, reward: Any, terminal: Any, successors: Any
 ) -> OneCallArrays | None:
     """The arrays for the one compiled call, checked (shape, dtype, layout), or None if it cannot take them.
 
@@ -109,8 +128,14 @@ def one_call_arrays(
     layers must be a fixed stack (an action-index fallback).
     """
     shape = (controller.n_states, controller.n_actions)
-    if not (isinstance(values, np.ndarray) and values.dtype is FLOAT64 and values.shape == shape
-            and values.flags.c_contiguous and values.flags.aligned and values_are_the_table(learner)):
+    if not (
+        isinstance(values, np.ndarray)
+        and values.dtype is FLOAT64
+        and values.shape == shape
+        and values.flags.c_contiguous
+        and values.flags.aligned
+        and values_are_the_table(learner)
+    ):
         return None
     try:
         model_arrays(ModelArrays(nxt, reward, terminal), *shape)
@@ -122,5 +147,6 @@ def one_call_arrays(
     tables = controller.verification_tables()
     if tables.safe_actions is None:
         return None
-    return OneCallArrays(values, nxt, reward, terminal, successors, controller, tables.safe_actions, tables.layer_of,
-                         type(learner))
+    return OneCallArrays(
+        values, nxt, reward, terminal, successors, controller, tables.safe_actions, tables.layer_of, type(learner)
+    )

@@ -48,14 +48,22 @@ from shieldgame.protocol import Outcome
 from shieldgame.seats import DEPARTED, shield_seats
 from shieldgame.spec import SafetySpec
 
-__all__ = ["JointFallbackShield", "JointPredictiveShield", "fallback_shields", "predictive_shields", "parse_seat",
-           "argmax_random_ties"]
+__all__ = [
+    "JointFallbackShield",
+    "JointPredictiveShield",
+    "fallback_shields",
+    "predictive_shields",
+    "parse_seat",
+    "argmax_random_ties",
+]
 
 # Planning worlds (others' cells as hazards) kept per learner; the cells rarely repeat beyond this.
 _PLANNING_CACHE = 64
 
 
-def parse_seat(observation: Mapping[str, Any], index: int) -> tuple[tuple[int, ...], int, int, int, list[int], np.ndarray]:
+def parse_seat(
+    observation: Mapping[str, Any], index: int
+) -> tuple[tuple[int, ...], int, int, int, list[int], np.ndarray]:
     """(joint, cell, proposed, t, answers before this seat (stop for learners that left), safe_mask) of a shield seat."""
     cell, proposed, t, mask = _own_view(observation)
     if "joint" in observation:
@@ -154,8 +162,9 @@ class JointPredictiveShield:
     ``change`` (the last sweep's largest change).
     """
 
-    def __init__(self, controller: Any, arena: Any, learners: Sequence[Any], index: int,
-                 config: PredictiveConfig | None = None) -> None:
+    def __init__(
+        self, controller: Any, arena: Any, learners: Sequence[Any], index: int, config: PredictiveConfig | None = None
+    ) -> None:
         world = getattr(arena, "unwrapped", arena)
         k = int(controller.n_learners)
         if len(learners) != k:
@@ -165,8 +174,10 @@ class JointPredictiveShield:
         if not isinstance(config, PredictiveConfig):
             raise TypeError(f"config must be a PredictiveConfig, got {type(config).__name__}")
         if config.planning != "compiled":
-            raise ValueError("the k-learner predictive shield plans with the compiled planners (planning='compiled'), "
-                             f"got planning={config.planning!r}")
+            raise ValueError(
+                "the k-learner predictive shield plans with the compiled planners (planning='compiled'), "
+                f"got planning={config.planning!r}"
+            )
         self.controller = controller
         self.world = world
         self.learners = list(learners)
@@ -201,22 +212,44 @@ class JointPredictiveShield:
         return applied
 
     # -- Algorithm 1, per seat -----------------------------------------------
-    def decide(self, joint: tuple[int, ...], proposed: int, t: int, answers: Sequence[int], proposals: np.ndarray,
-               mask: np.ndarray) -> tuple[int, dict[str, Any]]:
+    def decide(
+        self,
+        joint: tuple[int, ...],
+        proposed: int,
+        t: int,
+        answers: Sequence[int],
+        proposals: np.ndarray,
+        mask: np.ndarray,
+    ) -> tuple[int, dict[str, Any]]:
         """The applied action for this seat's proposal and the diagnostics (without timing)."""
         i = self.index
         first = self._first_joint_action(joint, answers, proposed, proposals)
         if mask[proposed] and self.verified_safe(joint, t, first):
-            return proposed, {"reason": "verified safe", "planned": False, "chosen": proposed, "explored": False,
-                              "updates": 0, "blocked": ()}
-        blocked = frozenset(int(self._moves[joint[j], first[j]]) for j in range(len(joint)) if j != i and joint[j] != DEPARTED)
+            return proposed, {
+                "reason": "verified safe",
+                "planned": False,
+                "chosen": proposed,
+                "explored": False,
+                "updates": 0,
+                "blocked": (),
+            }
+        blocked = frozenset(
+            int(self._moves[joint[j], first[j]]) for j in range(len(joint)) if j != i and joint[j] != DEPARTED
+        )
         row, updates, convergence = self._planned_row(blocked, joint[i], t)
         explored, chosen = self._choose(row, proposed, len(mask))
         applied = chosen if mask[chosen] else int(self.controller.fallback_answer(joint, t, list(answers)))
-        reason = (f"planned, {updates} updates" if row is not None else "no planning world (cell blocked)") + \
-            (" (explored)" if explored else "")
-        diag = {"reason": reason, "planned": row is not None, "chosen": chosen, "explored": explored,
-                "updates": updates, "blocked": tuple(sorted(blocked))}
+        reason = (f"planned, {updates} updates" if row is not None else "no planning world (cell blocked)") + (
+            " (explored)" if explored else ""
+        )
+        diag = {
+            "reason": reason,
+            "planned": row is not None,
+            "chosen": chosen,
+            "explored": explored,
+            "updates": updates,
+            "blocked": tuple(sorted(blocked)),
+        }
         if convergence is not None:
             diag.update(sweeps=convergence.sweeps, converged=convergence.converged, change=convergence.change)
             if not convergence.converged:
@@ -258,8 +291,9 @@ class JointPredictiveShield:
             action = self._greedy_joint(joint)
         return True
 
-    def _first_joint_action(self, joint: tuple[int, ...], answers: Sequence[int], proposed: int,
-                            proposals: np.ndarray) -> tuple[int, ...]:
+    def _first_joint_action(
+        self, joint: tuple[int, ...], answers: Sequence[int], proposed: int, proposals: np.ndarray
+    ) -> tuple[int, ...]:
         i = self.index
         action = []
         for j in range(len(joint)):
@@ -275,8 +309,10 @@ class JointPredictiveShield:
         return tuple(action)
 
     def _greedy_joint(self, joint: tuple[int, ...]) -> tuple[int, ...]:
-        return tuple(STOP if c == DEPARTED else greedy_action(np.asarray(self.learners[j].q_values(c)))
-                     for j, c in enumerate(joint))
+        return tuple(
+            STOP if c == DEPARTED else greedy_action(np.asarray(self.learners[j].q_values(c)))
+            for j, c in enumerate(joint)
+        )
 
     def _planner(self, blocked: frozenset[int]) -> PredictiveShield | None:
         """The single-agent predictive shield of this learner's world with ``blocked`` as hazards (cached)."""
@@ -311,8 +347,14 @@ def fallback_shields(controller: Any) -> dict[str, JointFallbackShield]:
     return {name: JointFallbackShield(controller, i) for i, name in enumerate(shield_seats(k))}
 
 
-def predictive_shields(controller: Any, arena: Any, learners: Sequence[Any],
-                       config: PredictiveConfig | None = None, *, seed: int | None = None) -> dict[str, JointPredictiveShield]:
+def predictive_shields(
+    controller: Any,
+    arena: Any,
+    learners: Sequence[Any],
+    config: PredictiveConfig | None = None,
+    *,
+    seed: int | None = None,
+) -> dict[str, JointPredictiveShield]:
     """One :class:`JointPredictiveShield` per seat; seat i's generator is seeded from (``seed``, i)."""
     k = int(controller.n_learners)
     config = PredictiveConfig() if config is None else config
@@ -328,4 +370,3 @@ def _with_seed(config: PredictiveConfig, seed: int) -> PredictiveConfig:
     from dataclasses import replace
 
     return replace(config, seed=seed)
-

@@ -57,8 +57,9 @@ class OccupancyShield:
         try:
             state, proposed, t = (int(v) for v in observation["observation"])
         except (KeyError, TypeError, ValueError):
-            raise ValueError(f"a shield observation is {{'observation': [state, proposed, t], ...}}, "
-                             f"got {observation!r}") from None
+            raise ValueError(
+                f"a shield observation is {{'observation': [state, proposed, t], ...}}, got {observation!r}"
+            ) from None
         return self.act_on(state, proposed, t)
 
     def act_on(self, state: int, proposed: int, t: int) -> int:

@@ -116,8 +116,10 @@ class PredictiveShield:
         if not isinstance(config, PredictiveConfig):
             raise TypeError(f"config must be a PredictiveConfig, got {type(config).__name__}")
         dataclasses.replace(config)  # its checks once more: a frozen config can still be changed behind them
-        check_fits(f"the predictive shield's K = {config.planning_steps:,} planning draws per decision",
-                   8 * config.planning_steps)
+        check_fits(
+            f"the predictive shield's K = {config.planning_steps:,} planning draws per decision",
+            8 * config.planning_steps,
+        )
         self.controller = controller
         self.learner = learner
         self.config = config
@@ -134,14 +136,24 @@ class PredictiveShield:
         # Decisions on a Q-table run in one compiled call, which draws at most 2**32 pairs.
         self._one_call = controller.n_states * controller.n_actions <= MAX_BOUND
         self._settings = PlanningSettings(
-            self._planning_horizon, config.planner, config.planning_steps, config.alpha, config.gamma,
-            config.epsilon, config.tolerance, config.max_sweeps,
+            self._planning_horizon,
+            config.planner,
+            config.planning_steps,
+            config.alpha,
+            config.gamma,
+            config.epsilon,
+            config.tolerance,
+            config.max_sweeps,
         )
         # The whole decision in one compiled call (check, window, backups, choice) where the
         # controller is the exact one with an action-index fallback (its a_safe tables are
         # per layer and never change) and the learner has a Q-table; see decide.
-        self._one_call_ok = (self._one_call and config.planning == "compiled" and type(controller) is SafetyController
-                             and isinstance(controller.fallback, (int, np.integer)))
+        self._one_call_ok = (
+            self._one_call
+            and config.planning == "compiled"
+            and type(controller) is SafetyController
+            and isinstance(controller.fallback, (int, np.integer))
+        )
         # Compiled now, not in the first decision: decisions are timed (diagnostics["seconds"]).
         # (A shield that decides in one call does not compile the two-call decision.)
         warm_up(controller, learner.model, self._planning_horizon, config.planner, two_calls=not self._one_call_ok)
@@ -187,7 +199,9 @@ class PredictiveShield:
         convergence = None
         if self._converged:
             convergence = convergence_of(out.sweeps, out.updates, out.change, config.tolerance, config.gamma)
-        self._keep(planned_result(self._pending_work, self.controller.n_actions, self._planning_horizon, out, convergence))
+        self._keep(
+            planned_result(self._pending_work, self.controller.n_actions, self._planning_horizon, out, convergence)
+        )
 
     # -- protocol ----------------------------------------------------------
     def reset(self, *, seed: int | None = None) -> None:
@@ -202,7 +216,9 @@ class PredictiveShield:
         start = time.perf_counter()
         state, proposed, t = _parse(observation)
         memory = None if self.memory_controller is None else memory_of(self.memory_controller, observation)
-        applied, diag = self.decide(state, proposed, t) if memory is None else self.decide_with_memory(state, proposed, t, memory)
+        applied, diag = (
+            self.decide(state, proposed, t) if memory is None else self.decide_with_memory(state, proposed, t, memory)
+        )
         diag["seconds"] = time.perf_counter() - start
         self.last_diagnostics = diag
         return applied
@@ -236,21 +252,37 @@ class PredictiveShield:
             learner = self.learner
             values = getattr(learner, "q_table", None)  # the learner's code runs here and in its model's
             model = learner.model  # attributes, before the arrays handed to the loop are fetched
-            nxt, reward, terminal = (getattr(model, "next_state", None), getattr(model, "reward", None),
-                                     getattr(model, "terminal", None))
+            nxt, reward, terminal = (
+                getattr(model, "next_state", None),
+                getattr(model, "reward", None),
+                getattr(model, "terminal", None),
+            )
             c = self._checked
-            if (c is None or values is not c.values or nxt is not c.next_state or reward is not c.reward
-                    or terminal is not c.terminal or self.controller is not c.controller
-                    or self.controller.model.successors is not c.successors or type(learner) is not c.learner_type
-                    or "q_values" in getattr(learner, "__dict__", ())
-                    or values.dtype is not FLOAT64 or nxt.dtype is not INT64 or reward.dtype is not FLOAT64
-                    or terminal.dtype is not BOOL or values.ndim != 2 or nxt.ndim != 2 or reward.ndim != 2
-                    or terminal.ndim != 2):
+            if (
+                c is None
+                or values is not c.values
+                or nxt is not c.next_state
+                or reward is not c.reward
+                or terminal is not c.terminal
+                or self.controller is not c.controller
+                or self.controller.model.successors is not c.successors
+                or type(learner) is not c.learner_type
+                or "q_values" in getattr(learner, "__dict__", ())
+                or values.dtype is not FLOAT64
+                or nxt.dtype is not INT64
+                or reward.dtype is not FLOAT64
+                or terminal.dtype is not BOOL
+                or values.ndim != 2
+                or nxt.ndim != 2
+                or reward.ndim != 2
+                or terminal.ndim != 2
+            ):
                 c = self._recheck(values, nxt, reward, terminal)
             work = self._workspace
             if c is not None and (self.rng is work.generator or work.use(self.rng)):
-                out = one_call_decision(c.values, c.successors, c.safe_actions, c.layer_of, c.model, work, state,
-                                        proposed, t)
+                out = one_call_decision(
+                    c.values, c.successors, c.safe_actions, c.layer_of, c.model, work, state, proposed, t
+                )
                 status = out.status
                 if status == VERIFIED:
                     diag = _VERIFIED.copy()  # a copy beats a literal of nine keys, at every verified step
@@ -281,8 +313,9 @@ class PredictiveShield:
 
     def _recheck(self, values: Any, nxt: Any, reward: Any, terminal: Any) -> OneCallArrays | None:
         """The arrays for the one compiled call, checked anew (kept for the next decisions), or None."""
-        checked = one_call_arrays(self.learner, self.controller, values, nxt, reward, terminal,
-                                  self.controller.model.successors)
+        checked = one_call_arrays(
+            self.learner, self.controller, values, nxt, reward, terminal, self.controller.model.successors
+        )
         if checked is not None:
             self._checked = checked
         return checked
@@ -293,8 +326,15 @@ class PredictiveShield:
         reach_n, updates, explored = out.reach_n, out.updates, out.explored
         diag = {
             "reason": f"planned over {reach_n} states, {updates} updates" + (" (explored)" if explored else ""),
-            "planned": True, "reach_n": reach_n, "reach_n1": out.reach_n1, "q_w_states": out.q_w_states,
-            "pairs": out.pairs, "updates": updates, "explored": explored, "chosen": out.chosen, "horizon": config.horizon,
+            "planned": True,
+            "reach_n": reach_n,
+            "reach_n1": out.reach_n1,
+            "q_w_states": out.q_w_states,
+            "pairs": out.pairs,
+            "updates": updates,
+            "explored": explored,
+            "chosen": out.chosen,
+            "horizon": config.horizon,
         }
         if self._converged:
             converged = out.change < config.tolerance  # as Convergence.converged
@@ -321,7 +361,9 @@ class PredictiveShield:
             return proposed, _verified(proposed)
         handle = self._two_call_handle(values)
         if handle is not None:  # lines 7-15 in one compiled call
-            choice = plan_and_choose(values, self.controller, self.learner.model, state, t, self._settings, self.rng, handle)
+            choice = plan_and_choose(
+                values, self.controller, self.learner.model, state, t, self._settings, self.rng, handle
+            )
             plan = self._keep(choice.plan)
             applied, chosen, explored = choice.applied, choice.chosen, choice.explored
         else:
@@ -331,8 +373,13 @@ class PredictiveShield:
 
     def _two_call_handle(self, values: np.ndarray | None) -> GeneratorHandle | None:
         """The generator handle for :func:`~shieldgame.compiled_decision.plan_and_choose` on ``values``, if it applies."""
-        if (values is not None and self._one_call and self.config.planning == "compiled" and values.flags.c_contiguous
-                and values_are_the_table(self.learner)):
+        if (
+            values is not None
+            and self._one_call
+            and self.config.planning == "compiled"
+            and values.flags.c_contiguous
+            and values_are_the_table(self.learner)
+        ):
             return self._generator_handle()
         return None
 
@@ -378,7 +425,11 @@ class PredictiveShield:
     def _value_table(self) -> np.ndarray | None:
         """The learner's ``q_table`` (the protocol's: ``q_values(s)`` is its row ``s``) when it fits, else None."""
         q = getattr(self.learner, "q_table", None)
-        if not isinstance(q, np.ndarray) or q.dtype != np.float64 or q.shape != (self.controller.n_states, self.controller.n_actions):
+        if (
+            not isinstance(q, np.ndarray)
+            or q.dtype != np.float64
+            or q.shape != (self.controller.n_states, self.controller.n_actions)
+        ):
             return None
         return q
 
@@ -456,12 +507,26 @@ class PredictiveShield:
             self._reference_opponent = FallbackShield(self.controller)
         self._reference_game.arena.time = t  # frozen: the static assumption
         if self.config.planner == "converged":
-            conv = sweep_by_game(self._reference_game, self._reference_opponent, q_w, win.pair_states,
-                                 win.pair_actions, self.config.gamma, self.config.tolerance, self.config.max_sweeps)
+            conv = sweep_by_game(
+                self._reference_game,
+                self._reference_opponent,
+                q_w,
+                win.pair_states,
+                win.pair_actions,
+                self.config.gamma,
+                self.config.tolerance,
+                self.config.max_sweeps,
+            )
             return PlanResult(win, q_w, conv.backups, conv)
         updates = plan_by_game(
-            self._reference_game, self._reference_opponent, q_w, win.pair_states, win.pair_actions,
-            self._draws(win.n_pairs), self.config.alpha, self.config.gamma,
+            self._reference_game,
+            self._reference_opponent,
+            q_w,
+            win.pair_states,
+            win.pair_actions,
+            self._draws(win.n_pairs),
+            self.config.alpha,
+            self.config.gamma,
         )
         return PlanResult(win, q_w, updates)
 
@@ -491,8 +556,14 @@ def argmax_random_ties(row: Sequence[float], rng: np.random.Generator) -> int:
 
 
 _VERIFIED = {
-    "reason": "verified safe", "planned": False, "reach_n": 0, "reach_n1": 0, "q_w_states": 0, "pairs": 0,
-    "updates": 0, "explored": False,
+    "reason": "verified safe",
+    "planned": False,
+    "reach_n": 0,
+    "reach_n1": 0,
+    "q_w_states": 0,
+    "pairs": 0,
+    "updates": 0,
+    "explored": False,
 }
 
 
@@ -500,9 +571,17 @@ def _planned_outcome(plan: PlanResult, applied: int, chosen: int, explored: bool
     """A planning decision made step by step, as the record the one compiled call answers."""
     c = plan.convergence
     return DecisionOutcome(
-        status=PLANNED, applied=applied, chosen=chosen, explored=explored, updates=plan.updates,
-        sweeps=0 if c is None else c.sweeps, change=0.0 if c is None else c.change, reach_n1=plan.reach_n1,
-        reach_n=plan.reach_n, q_w_states=plan.q_w_states, pairs=plan.pairs,
+        status=PLANNED,
+        applied=applied,
+        chosen=chosen,
+        explored=explored,
+        updates=plan.updates,
+        sweeps=0 if c is None else c.sweeps,
+        change=0.0 if c is None else c.change,
+        reach_n1=plan.reach_n1,
+        reach_n=plan.reach_n,
+        q_w_states=plan.q_w_states,
+        pairs=plan.pairs,
     )
 
 

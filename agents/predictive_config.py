@@ -16,8 +16,12 @@ PLANNERS = ("sampler", "converged")
 
 def _window_margin(value: Any, config: PredictiveConfig) -> int:
     """The margin beyond N: horizon + window_margin stays within MAX_HORIZON."""
-    return integer(value, f"window_margin (horizon + window_margin is at most MAX_HORIZON = {MAX_HORIZON})",
-                   minimum=0, maximum=MAX_HORIZON - config.horizon)
+    return integer(
+        value,
+        f"window_margin (horizon + window_margin is at most MAX_HORIZON = {MAX_HORIZON})",
+        minimum=0,
+        maximum=MAX_HORIZON - config.horizon,
+    )
 
 
 @dataclass(frozen=True)

@@ -77,8 +77,11 @@ class QNetworkConfig(Config):
     RULES: ClassVar[Rules] = {
         "encoding": one_of(ENCODINGS),
         "shape": custom(lambda value, config: _grid_shape(value, config.encoding)),
-        "hidden": custom(lambda value, config: tuple(
-            integer(w, "hidden layer width", minimum=1, maximum=MAX_COUNT) for w in tuple(value))),
+        "hidden": custom(
+            lambda value, config: tuple(
+                integer(w, "hidden layer width", minimum=1, maximum=MAX_COUNT) for w in tuple(value)
+            )
+        ),
         "learning_rate": number(low=0, low_open=True),
         "gamma": number(low=0, high=1, high_open=True, what="gamma (discount factor)"),
         "buffer_size": count(minimum=1),
@@ -137,8 +140,10 @@ def linear_schedule(start_e: float, end_e: float, duration: int, step: int) -> f
     """Epsilon at ``step``: linear from ``start_e`` to ``end_e`` over ``duration`` steps, then flat."""
     if duration <= 0:
         return end_e
-    return max(end_e, start_e + (end_e - start_e) * step / duration) if end_e <= start_e else min(
-        end_e, start_e + (end_e - start_e) * step / duration
+    return (
+        max(end_e, start_e + (end_e - start_e) * step / duration)
+        if end_e <= start_e
+        else min(end_e, start_e + (end_e - start_e) * step / duration)
     )
 
 
@@ -182,8 +187,13 @@ class QNetwork:
     kind = "qnetwork"
 
     def __init__(
-        self, n_states: int, n_actions: int = 5, config: QNetworkConfig | None = None, *,
-        seed: int | None = None, arena_name: str | None = None,
+        self,
+        n_states: int,
+        n_actions: int = 5,
+        config: QNetworkConfig | None = None,
+        *,
+        seed: int | None = None,
+        arena_name: str | None = None,
     ) -> None:
         integer(n_states, "n_states", minimum=1)
         integer(n_actions, "n_actions", minimum=1)
@@ -191,10 +201,14 @@ class QNetwork:
         if not isinstance(config, QNetworkConfig):
             raise TypeError(f"config must be a QNetworkConfig, got {type(config).__name__}")
         if config.shape is not None and config.shape[0] * config.shape[1] != n_states:
-            raise ValueError(f"config.shape {config.shape} has {config.shape[0] * config.shape[1]} cells, not n_states={n_states}")
+            raise ValueError(
+                f"config.shape {config.shape} has {config.shape[0] * config.shape[1]} cells, not n_states={n_states}"
+            )
         self.n_states, self.n_actions = int(n_states), int(n_actions)
-        check_fits(f"the Q-network learner's replay buffer ({config.buffer_size:,} transitions) and networks",
-                   _learner_bytes(self.n_states, self.n_actions, config))
+        check_fits(
+            f"the Q-network learner's replay buffer ({config.buffer_size:,} transitions) and networks",
+            _learner_bytes(self.n_states, self.n_actions, config),
+        )
         self.config = config
         self.arena_name = arena_name
         self.training = True
@@ -212,7 +226,9 @@ class QNetwork:
         self.buffer = ReplayBuffer(config.buffer_size, self.n_states, self.n_actions)
 
     @classmethod
-    def for_arena(cls, arena: Any, config: QNetworkConfig | None = None, *, seed: int | None = None, **overrides: Any) -> "QNetwork":
+    def for_arena(
+        cls, arena: Any, config: QNetworkConfig | None = None, *, seed: int | None = None, **overrides: Any
+    ) -> "QNetwork":
         """A learner sized for ``arena``; "rowcol" takes the grid shape from the arena if not given."""
         base = getattr(arena, "unwrapped", arena)
         values = (config or QNetworkConfig()).to_dict() | overrides
@@ -286,10 +302,13 @@ class QNetwork:
         """
         s, a, s2 = int(outcome.state), int(outcome.applied), int(outcome.next_state)
         p = int(outcome.proposed)
-        if not (0 <= s < self.n_states and 0 <= s2 < self.n_states and 0 <= a < self.n_actions
-                and 0 <= p < self.n_actions):
-            raise ValueError(f"transition ({s}, {a}) -> {s2} (proposed {p}) is outside {self.n_states} states and "
-                             f"{self.n_actions} actions")
+        if not (
+            0 <= s < self.n_states and 0 <= s2 < self.n_states and 0 <= a < self.n_actions and 0 <= p < self.n_actions
+        ):
+            raise ValueError(
+                f"transition ({s}, {a}) -> {s2} (proposed {p}) is outside {self.n_states} states and "
+                f"{self.n_actions} actions"
+            )
         rule = self.config.credit if credit is None else credit_rule(credit)
         penalty = self.config.proposal_penalty if proposal_penalty is None else _penalty(proposal_penalty)
         self.model.update(s, a, float(outcome.reward), s2, bool(outcome.terminated))
@@ -315,7 +334,9 @@ class QNetwork:
         features = self._features
         with torch.no_grad():
             next_max = self.target_network(features[torch.as_tensor(s2)]).max(dim=1).values
-            target = torch.as_tensor(r) * self.config.reward_scale + self.config.gamma * next_max * (1.0 - torch.as_tensor(done))
+            target = torch.as_tensor(r) * self.config.reward_scale + self.config.gamma * next_max * (
+                1.0 - torch.as_tensor(done)
+            )
         q = self.q_network(features[torch.as_tensor(s)]).gather(1, torch.as_tensor(a)[:, None]).squeeze(1)
         loss = nn.functional.mse_loss(q, target)
         self.optimizer.zero_grad()
@@ -331,7 +352,12 @@ class QNetwork:
 
     # -- training ------------------------------------------------------------
     def train(
-        self, arena: Any, *, seed: int | None = None, episodes: int | None = None, progress: bool = False,
+        self,
+        arena: Any,
+        *,
+        seed: int | None = None,
+        episodes: int | None = None,
+        progress: bool = False,
         callback: Callable[[int, np.ndarray, np.ndarray], None] | None = None,
     ) -> TrainingResult:
         """Train in ``arena`` through :meth:`act`/:meth:`observe` (the game's own path).
@@ -366,8 +392,9 @@ class QNetwork:
                         callback(episode + 1, returns[: episode + 1], steps[: episode + 1])
         finally:
             self.training = was_training
-        return TrainingResult(returns, steps, self.global_step - env_steps0, self.updates - updates0,
-                              time.perf_counter() - start_time)
+        return TrainingResult(
+            returns, steps, self.global_step - env_steps0, self.updates - updates0, time.perf_counter() - start_time
+        )
 
     def _episode_source(self, arena: Any, dyn: Any) -> tuple[Callable[[], int], Callable[[int, int, int], _Step]]:
         """``(begin, step)`` of a training episode: the tabular step rule where the arena has one, else the arena.
@@ -397,7 +424,9 @@ class QNetwork:
 
         return begin_arena, step_arena
 
-    def _episode(self, begin: Callable[[], int], step: Callable[[int, int, int], _Step], max_steps: int) -> tuple[float, int]:
+    def _episode(
+        self, begin: Callable[[], int], step: Callable[[int, int, int], _Step], max_steps: int
+    ) -> tuple[float, int]:
         """One training episode through :meth:`act` and :meth:`observe`; returns (return, length)."""
         s = begin()
         total, t = 0.0, 0
@@ -413,8 +442,13 @@ class QNetwork:
         return total, t
 
     # -- checkpoints -----------------------------------------------------------
-    def save(self, path: str | PathLike[str], *, progress: Mapping[str, Any] | None = None,
-             curves: Mapping[str, np.ndarray] | None = None) -> None:
+    def save(
+        self,
+        path: str | PathLike[str],
+        *,
+        progress: Mapping[str, Any] | None = None,
+        curves: Mapping[str, np.ndarray] | None = None,
+    ) -> None:
         """State dict (network, sample model) + config + format version, written atomically.
 
         The file also carries the training state (target network, Adam state,
@@ -432,13 +466,25 @@ class QNetwork:
         state |= {f"buffer.{k}": torch.as_tensor(getattr(self.buffer, k)) for k in _BUFFER_ARRAYS}
         state |= {f"curve.{k}": torch.as_tensor(np.asarray(v)) for k, v in (curves or {}).items()}
         state["optimizer"] = self.optimizer.state_dict()
-        extra = {"n_states": self.n_states, "n_actions": self.n_actions, "global_step": self.global_step,
-                 "updates": self.updates, "buffer_next": self.buffer._next, "buffer_size": self.buffer._size,
-                 "rng_state": self.rng.bit_generator.state}
+        extra = {
+            "n_states": self.n_states,
+            "n_actions": self.n_actions,
+            "global_step": self.global_step,
+            "updates": self.updates,
+            "buffer_next": self.buffer._next,
+            "buffer_size": self.buffer._size,
+            "rng_state": self.rng.bit_generator.state,
+        }
         if progress is not None:
             extra["progress"] = dict(progress)
-        checkpoint.save_torch(path, kind=self.kind, arena_name=self.arena_name, config=self.config.to_dict(),
-                              state_dict=state, extra=extra)
+        checkpoint.save_torch(
+            path,
+            kind=self.kind,
+            arena_name=self.arena_name,
+            config=self.config.to_dict(),
+            state_dict=state,
+            extra=extra,
+        )
 
     @classmethod
     def load(cls, path: str | PathLike[str], *, arena: Any = None, arena_name: str | None = None) -> "QNetwork":
@@ -463,11 +509,11 @@ class QNetwork:
         if arena is not None:
             checkpoint.check_shape(path, "(states, actions)", (n_states, n_actions), sizes_of(arena))
         learner = cls(n_states, n_actions, config, arena_name=meta.get("arena_name"))
-        net = {k[len("q_network."):]: v for k, v in state.items() if k.startswith("q_network.")}
+        net = {k[len("q_network.") :]: v for k, v in state.items() if k.startswith("q_network.")}
         try:
             learner.q_network.load_state_dict(net)
             learner.target_network.load_state_dict(net)
-            arrays = {k[len("sample_model."):]: v.numpy() for k, v in state.items() if k.startswith("sample_model.")}
+            arrays = {k[len("sample_model.") :]: v.numpy() for k, v in state.items() if k.startswith("sample_model.")}
             learner.buffer.model = SampleModel.from_arrays(
                 arrays["model_next_state"], arrays["model_reward"], arrays["model_terminal"]
             )
@@ -475,27 +521,33 @@ class QNetwork:
             if "optimizer" in state:
                 learner._restore_training_state(state, extra)
         except (KeyError, RuntimeError, ValueError, TypeError) as err:
-            raise checkpoint.CheckpointError(f"{path}: checkpoint does not fit a Q-network of this config: {err}") from err
+            raise checkpoint.CheckpointError(
+                f"{path}: checkpoint does not fit a Q-network of this config: {err}"
+            ) from err
         learner.global_step = int(extra.get("global_step", 0))
         learner.updates = int(extra.get("updates", 0))
         learner.training = False
         return learner
 
     def _restore_training_state(self, state: Mapping[str, Any], extra: Mapping[str, Any]) -> None:
-        target = {k[len("target_network."):]: v for k, v in state.items() if k.startswith("target_network.")}
+        target = {k[len("target_network.") :]: v for k, v in state.items() if k.startswith("target_network.")}
         self.target_network.load_state_dict(target)
         self.optimizer.load_state_dict(state["optimizer"])
         buffer = self.buffer
         for name in _BUFFER_ARRAYS:
             values = state[f"buffer.{name}"].numpy()
             if values.shape != getattr(buffer, name).shape:
-                raise ValueError(f"replay buffer {name} has shape {values.shape}, expected {getattr(buffer, name).shape}")
+                raise ValueError(
+                    f"replay buffer {name} has shape {values.shape}, expected {getattr(buffer, name).shape}"
+                )
             getattr(buffer, name)[:] = values
         buffer._next, buffer._size = int(extra["buffer_next"]), int(extra["buffer_size"])
         if not (0 <= buffer._next < buffer.capacity and 0 <= buffer._size <= buffer.capacity):
-            raise ValueError(f"replay buffer position {buffer._next}/{buffer._size} outside its capacity {buffer.capacity}")
+            raise ValueError(
+                f"replay buffer position {buffer._next}/{buffer._size} outside its capacity {buffer.capacity}"
+            )
         self.rng.bit_generator.state = extra["rng_state"]
-        curves = {k[len("curve."):]: v.numpy() for k, v in state.items() if k.startswith("curve.")}
+        curves = {k[len("curve.") :]: v.numpy() for k, v in state.items() if k.startswith("curve.")}
         self.resume_state = {"progress": extra.get("progress"), "curves": curves}
 
     def __repr__(self) -> str:

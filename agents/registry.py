@@ -109,7 +109,9 @@ def _fallback(controller: Any, learner: Any = None, **config: Any) -> Any:
     from shieldgame.agents.shields import FallbackShield
 
     if config:
-        raise ValueError(f"the fallback shield takes no options (the fallback is the controller's), got {sorted(config)}")
+        raise ValueError(
+            f"the fallback shield takes no options (the fallback is the controller's), got {sorted(config)}"
+        )
     return FallbackShield(controller)
 
 
@@ -120,7 +122,9 @@ def _predictive(controller: Any, learner: Any = None, **config: Any) -> Any:
         raise ValueError("the predictive shield needs the learner whose q_values and model it plans with")
     # A learner that names its own planner settings (the adapters of third-party networks) gets them.
     settings = getattr(learner, "predictive_config", None)
-    return PredictiveShield(controller, learner, settings(**config) if callable(settings) else PredictiveConfig(**config))
+    return PredictiveShield(
+        controller, learner, settings(**config) if callable(settings) else PredictiveConfig(**config)
+    )
 
 
 #: name -> factory(controller, learner=None, **PredictiveConfig fields)
@@ -158,8 +162,14 @@ _UNSHIELDED = (None, "none", "pass-through")
 
 
 def make_shielded_env(
-    arena: Any, shield: Any = "fallback", *, learner: Any = None, phase: str = "train",
-    shield_options: dict[str, Any] | None = None, arena_options: dict[str, Any] | None = None, **view_options: Any,
+    arena: Any,
+    shield: Any = "fallback",
+    *,
+    learner: Any = None,
+    phase: str = "train",
+    shield_options: dict[str, Any] | None = None,
+    arena_options: dict[str, Any] | None = None,
+    **view_options: Any,
 ) -> Any:
     """A :class:`shieldgame.ShieldedEnv` whose shield seat holds the shield named ``shield``.
 
@@ -199,8 +209,9 @@ def make_shielded_env(
             raise ValueError(f"shield_options configure a shield given by name, got a {type(shield).__name__} object")
         return ShieldedEnv(arena, shield, **view_options)
     if shield not in _SHIELDS:
-        raise ValueError(f"unknown shield {shield!r}; known shields: {', '.join(_SHIELDS)}, "
-                         f"or 'none' (None) for the unshielded view")
+        raise ValueError(
+            f"unknown shield {shield!r}; known shields: {', '.join(_SHIELDS)}, or 'none' (None) for the unshielded view"
+        )
     budget = view_options.pop("risk_budget", None)
     if budget is None:
         controller = SafetyController.for_arena(arena)

@@ -47,18 +47,30 @@ class CreditReplayBuffer(ReplayBuffer):
         if self.optimize_memory_usage:
             raise ValueError("CreditReplayBuffer needs optimize_memory_usage=False: it may store two rows for one step")
 
-    def add(self, obs: np.ndarray, next_obs: np.ndarray, action: np.ndarray, reward: np.ndarray, done: np.ndarray,
-            infos: list[dict[str, Any]]) -> None:
+    def add(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
         """Store the step's credited transitions (same observations and ending, their own action and reward)."""
         info = infos[0]
         credited = info.get("credited")
         if credited is None:
-            raise ValueError("CreditReplayBuffer needs the info['credited'] of a shieldgame.ShieldedEnv step; "
-                             "this env's info has none")
+            raise ValueError(
+                "CreditReplayBuffer needs the info['credited'] of a shieldgame.ShieldedEnv step; "
+                "this env's info has none"
+            )
         taken = int(np.asarray(action).reshape(-1)[0])
         if taken != int(info["proposed"]):
-            raise ValueError(f"the learner's action {taken} is not the view's proposal {info['proposed']}: "
-                             "an action wrapper between them changes what the credit refers to")
+            raise ValueError(
+                f"the learner's action {taken} is not the view's proposal {info['proposed']}: "
+                "an action wrapper between them changes what the credit refers to"
+            )
         for credited_action, credited_reward in credited:
-            super().add(obs, next_obs, np.array([[credited_action]]), np.array([credited_reward], dtype=np.float32),
-                        done, infos)
+            super().add(
+                obs, next_obs, np.array([[credited_action]]), np.array([credited_reward], dtype=np.float32), done, infos
+            )

@@ -20,7 +20,9 @@ from shieldgame.arenas.base import ACTION_NAMES, DOWN, LEFT, RIGHT, STOP, UP
 __all__ = ["RandomAgent", "AdversarialAgent", "KeyboardAgent", "KeyboardQuit", "KEY_ACTIONS", "KEY_LEGEND"]
 
 
-def _state_and_mask(observation: Mapping[str, Any] | int, n_actions: int, n_states: int | None = None) -> tuple[int, np.ndarray]:
+def _state_and_mask(
+    observation: Mapping[str, Any] | int, n_actions: int, n_states: int | None = None
+) -> tuple[int, np.ndarray]:
     """(state, bool mask) from a PettingZoo-style observation dict or a bare state (validated)."""
     return parse_observation(observation, n_actions, n_states)
 
@@ -140,8 +142,9 @@ class AdversarialAgent:
 #: Keys of the keyboard agent (WASD and space to wait).
 KEY_ACTIONS: dict[str, int] = {"w": UP, "s": DOWN, "a": LEFT, "d": RIGHT, " ": STOP}
 #: what the keys do, said once before the first prompt
-KEY_LEGEND = ("keys: w up, a left, s down, d right, space stop, q quit "
-              "(then Enter; several keys on one line are read in turn)")
+KEY_LEGEND = (
+    "keys: w up, a left, s down, d right, space stop, q quit (then Enter; several keys on one line are read in turn)"
+)
 
 
 class KeyboardQuit(KeyboardInterrupt):
@@ -160,7 +163,9 @@ class KeyboardAgent:
     (:data:`KEY_LEGEND`).
     """
 
-    def __init__(self, stream: TextIO | None = None, *, prompt_stream: TextIO | None = None, n_actions: int = 5) -> None:
+    def __init__(
+        self, stream: TextIO | None = None, *, prompt_stream: TextIO | None = None, n_actions: int = 5
+    ) -> None:
         self.stream = stream if stream is not None else sys.stdin
         self.prompt_stream = prompt_stream
         self.n_actions = int(n_actions)

@@ -46,23 +46,52 @@ from .layout import cell_to_paper, paper_to_cell
 from .multi import MultiGridArena
 
 __all__ = [
-    "make", "names", "make_multi", "multi_names", "register_arena", "load_map", "from_map", "from_prism",
-    "GridArena", "MultiGridArena", "SafetyRelevant",
-    "UP", "DOWN", "LEFT", "RIGHT", "STOP", "paper_to_cell", "cell_to_paper",
+    "make",
+    "names",
+    "make_multi",
+    "multi_names",
+    "register_arena",
+    "load_map",
+    "from_map",
+    "from_prism",
+    "GridArena",
+    "MultiGridArena",
+    "SafetyRelevant",
+    "UP",
+    "DOWN",
+    "LEFT",
+    "RIGHT",
+    "STOP",
+    "paper_to_cell",
+    "cell_to_paper",
 ]
 
 #: name withdrawn from the package's top -> the module it is imported from now (each access warns for one release)
 _MOVED = {
-    **dict.fromkeys(("ACTION_NAMES", "MOVES", "transition_probabilities", "action_names_of", "fallback_action_of"),
-                    "shieldgame.arenas.base"),
-    **dict.fromkeys(("TabularDynamics", "StepResult", "tabular_dynamics_of", "greedy_rollout", "DEFAULT_MAX_STEPS",
-                     "STEP_REWARD", "GOAL_REWARD", "COLLISION_REWARD"), "shieldgame.arenas.dynamics"),
+    **dict.fromkeys(
+        ("ACTION_NAMES", "MOVES", "transition_probabilities", "action_names_of", "fallback_action_of"),
+        "shieldgame.arenas.base",
+    ),
+    **dict.fromkeys(
+        (
+            "TabularDynamics",
+            "StepResult",
+            "tabular_dynamics_of",
+            "greedy_rollout",
+            "DEFAULT_MAX_STEPS",
+            "STEP_REWARD",
+            "GOAL_REWARD",
+            "COLLISION_REWARD",
+        ),
+        "shieldgame.arenas.dynamics",
+    ),
     **dict.fromkeys(("GridLayout", "LEGEND"), "shieldgame.arenas.layout"),
     "parse_map": "shieldgame.arenas.map_format",
     **dict.fromkeys(("optimal_steps", "optimal_path"), "shieldgame.arenas.paths"),
     **dict.fromkeys(("MultiLayout", "parse_multi_map", "random_multi_map"), "shieldgame.arenas.multi"),
-    **dict.fromkeys(("PHASES", "MAPS_DIR", "MULTI_MAPS_DIR", "phases", "map_path", "gym_id"),
-                    "shieldgame.arenas.catalog"),
+    **dict.fromkeys(
+        ("PHASES", "MAPS_DIR", "MULTI_MAPS_DIR", "phases", "map_path", "gym_id"), "shieldgame.arenas.catalog"
+    ),
 }
 
 __getattr__ = _moved_names(__name__, _MOVED)

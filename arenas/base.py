@@ -45,9 +45,27 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 __all__ = [
-    "UP", "DOWN", "LEFT", "RIGHT", "STOP", "ACTION_NAMES", "MOVES",
-    "SafetyRelevant", "BadType", "MAX_COUNT", "MAX_HORIZON", "integer", "real", "boolean", "time_step",
-    "action_names_of", "fallback_action_of", "sizes_of", "arena_name_of", "arena_phase_of", "transition_probabilities",
+    "UP",
+    "DOWN",
+    "LEFT",
+    "RIGHT",
+    "STOP",
+    "ACTION_NAMES",
+    "MOVES",
+    "SafetyRelevant",
+    "BadType",
+    "MAX_COUNT",
+    "MAX_HORIZON",
+    "integer",
+    "real",
+    "boolean",
+    "time_step",
+    "action_names_of",
+    "fallback_action_of",
+    "sizes_of",
+    "arena_name_of",
+    "arena_phase_of",
+    "transition_probabilities",
 ]
 
 # --------------------------------------------------------------------------
@@ -105,8 +123,13 @@ def integer(value: Any, what: str, *, minimum: int | None = None, maximum: int |
 
 
 def real(
-    value: Any, what: str, *, low: float = -math.inf, high: float = math.inf,
-    low_open: bool = False, high_open: bool = False,
+    value: Any,
+    what: str,
+    *,
+    low: float = -math.inf,
+    high: float = math.inf,
+    low_open: bool = False,
+    high_open: bool = False,
 ) -> float:
     """``value`` as a finite Python float within the interval from ``low`` to ``high``.
 

@@ -20,8 +20,17 @@ import math
 import os
 import re
 
-__all__ = ["DEFAULT_BUDGET", "BUDGET_ENV", "MemoryBudgetError", "parse_size", "format_size", "memory_budget",
-           "check_fits", "time_table_bytes", "check_time_tables"]
+__all__ = [
+    "DEFAULT_BUDGET",
+    "BUDGET_ENV",
+    "MemoryBudgetError",
+    "parse_size",
+    "format_size",
+    "memory_budget",
+    "check_fits",
+    "time_table_bytes",
+    "check_time_tables",
+]
 
 DEFAULT_BUDGET = 4 * 2**30
 BUDGET_ENV = "SHIELDGAME_MEMORY_BUDGET"
@@ -89,5 +98,7 @@ def time_table_bytes(horizon: int, n_states: int, n_actions: int) -> int:
 
 def check_time_tables(what: str, horizon: int, n_states: int, n_actions: int) -> None:
     """:func:`check_fits` for the per-time tables of :func:`time_table_bytes`, naming ``what`` (the input)."""
-    check_fits(f"{what} (T = {int(horizon):,} time steps x {int(n_states):,} states)",
-               time_table_bytes(horizon, n_states, n_actions))
+    check_fits(
+        f"{what} (T = {int(horizon):,} time steps x {int(n_states):,} states)",
+        time_table_bytes(horizon, n_states, n_actions),
+    )

@@ -22,8 +22,21 @@ from shieldgame.arenas.grid import GridArena
 from shieldgame.arenas.multi import MultiGridArena
 
 __all__ = [
-    "PHASES", "MAPS_DIR", "MULTI_MAPS_DIR", "names", "phases", "map_path", "from_map", "load_map", "multi_names",
-    "make_multi", "make", "gym_id", "register_arena", "MODELS_DIR", "from_prism",
+    "PHASES",
+    "MAPS_DIR",
+    "MULTI_MAPS_DIR",
+    "names",
+    "phases",
+    "map_path",
+    "from_map",
+    "load_map",
+    "multi_names",
+    "make_multi",
+    "make",
+    "gym_id",
+    "register_arena",
+    "MODELS_DIR",
+    "from_prism",
 ]
 
 #: The phases an arena can have: ``"train"`` (where a learner learns) and ``"test"`` (where it is deployed).
@@ -102,8 +115,9 @@ def load_map(path: str | os.PathLike[str], **options: Any) -> GridArena:
     try:
         text = p.read_text(encoding="utf-8")
     except UnicodeDecodeError as err:
-        raise ValueError(f"map file {str(p)!r} is not UTF-8 text ({err.reason} at byte {err.start}); "
-                         "expected an ASCII map") from None
+        raise ValueError(
+            f"map file {str(p)!r} is not UTF-8 text ({err.reason} at byte {err.start}); expected an ASCII map"
+        ) from None
     except OSError as err:
         raise ValueError(f"map file {str(p)!r} cannot be read: {err.strerror or err}") from None
     options.setdefault("name", p.stem)

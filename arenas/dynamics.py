@@ -25,8 +25,14 @@ import numpy as np
 from shieldgame.arenas.base import MAX_COUNT, integer, time_step
 
 __all__ = [  # tabular_step: the compiled step rule, internal
-    "STEP_REWARD", "GOAL_REWARD", "COLLISION_REWARD", "DEFAULT_MAX_STEPS",
-    "StepResult", "TabularDynamics", "tabular_dynamics_of", "greedy_rollout",
+    "STEP_REWARD",
+    "GOAL_REWARD",
+    "COLLISION_REWARD",
+    "DEFAULT_MAX_STEPS",
+    "StepResult",
+    "TabularDynamics",
+    "tabular_dynamics_of",
+    "greedy_rollout",
 ]
 
 DEFAULT_MAX_STEPS = 1000
@@ -37,9 +43,15 @@ COLLISION_REWARD = -50.0
 
 @numba.njit(cache=True)
 def tabular_step(
-    next_state: np.ndarray, hazard_schedule: np.ndarray, goal: np.ndarray,
-    step_reward: float, goal_reward: float, collision_reward: float,
-    s: int, a: int, t: int,
+    next_state: np.ndarray,
+    hazard_schedule: np.ndarray,
+    goal: np.ndarray,
+    step_reward: float,
+    goal_reward: float,
+    collision_reward: float,
+    s: int,
+    a: int,
+    t: int,
 ) -> tuple[int, float, bool, bool]:
     """One step from ``s`` with ``a`` at time ``t``: (s', reward, collision, goal).
 
@@ -53,9 +65,19 @@ def tabular_step(
     """
     n_states, n_actions = next_state.shape
     if s < 0 or s >= n_states or a < 0 or a >= n_actions or t < 0:
-        raise ValueError("tabular step from state " + str(s) + " with action " + str(a) + " at t=" + str(t)
-                         + ": expected a state in 0.." + str(n_states - 1) + ", an action in 0.."
-                         + str(n_actions - 1) + " and t >= 0")
+        raise ValueError(
+            "tabular step from state "
+            + str(s)
+            + " with action "
+            + str(a)
+            + " at t="
+            + str(t)
+            + ": expected a state in 0.."
+            + str(n_states - 1)
+            + ", an action in 0.."
+            + str(n_actions - 1)
+            + " and t >= 0"
+        )
     s2 = next_state[s, a]
     if s2 < 0 or s2 >= hazard_schedule.shape[1] or s2 >= goal.shape[0]:
         raise ValueError("the dynamics' successor " + str(s2) + " of (" + str(s) + ", " + str(a) + ") is not a state")
@@ -158,15 +180,28 @@ class TabularDynamics:
     def step(self, state: int, action: int, t: int) -> StepResult:
         """Apply ``action`` in ``state`` at time ``t`` (:func:`tabular_step`); the arrival time is ``t + 1``."""
         nxt, reward, collision, goal = tabular_step(
-            self.next_state, self.hazard_schedule, self.goal, self.step_reward, self.goal_reward,
-            self.collision_reward, state, action, t,
+            self.next_state,
+            self.hazard_schedule,
+            self.goal,
+            self.step_reward,
+            self.goal_reward,
+            self.collision_reward,
+            state,
+            action,
+            t,
         )
         return StepResult(int(nxt), float(reward), bool(collision or goal), bool(collision), bool(goal))
 
     def kernel_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float]:
         """The leading arguments of :func:`tabular_step`, for compiled loops that call it."""
-        return (self.next_state, self.hazard_schedule, self.goal, self.step_reward, self.goal_reward,
-                self.collision_reward)
+        return (
+            self.next_state,
+            self.hazard_schedule,
+            self.goal,
+            self.step_reward,
+            self.goal_reward,
+            self.collision_reward,
+        )
 
 
 def tabular_dynamics_of(arena: Any) -> TabularDynamics | None:
@@ -185,8 +220,15 @@ def tabular_dynamics_of(arena: Any) -> TabularDynamics | None:
 
 @numba.njit(cache=True)
 def _rollout(
-    policy: np.ndarray, next_state: np.ndarray, hazard_schedule: np.ndarray, goal: np.ndarray,
-    step_reward: float, goal_reward: float, collision_reward: float, start: int, max_steps: int,
+    policy: np.ndarray,
+    next_state: np.ndarray,
+    hazard_schedule: np.ndarray,
+    goal: np.ndarray,
+    step_reward: float,
+    goal_reward: float,
+    collision_reward: float,
+    start: int,
+    max_steps: int,
 ) -> tuple[int, bool, bool]:
     s = start
     for t in range(max_steps):
@@ -216,6 +258,9 @@ def greedy_rollout(policy: np.ndarray, arena: Any, start: int, max_steps: int = 
         raise ValueError(f"policy actions must be in 0..{dyn.n_actions - 1}, got {sorted(set(policy.tolist()))}")
     s0 = integer(start, "start cell", minimum=0, maximum=dyn.n_states - 1)
     steps, reached, collided = _rollout(
-        np.ascontiguousarray(policy), *dyn.kernel_args(), s0, integer(max_steps, "max_steps", minimum=0, maximum=MAX_COUNT),
+        np.ascontiguousarray(policy),
+        *dyn.kernel_args(),
+        s0,
+        integer(max_steps, "max_steps", minimum=0, maximum=MAX_COUNT),
     )
     return int(steps), bool(reached), bool(collided)

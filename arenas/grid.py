@@ -166,9 +166,7 @@ class GridArena(gymnasium.Env):
         else:
             raise ValueError(f"layout must be a GridLayout or map text, got {type(layout).__name__}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
-            )
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         px = integer(cell_px, "cell_px")
         if px < 8:
             raise ValueError(f"cell_px must be >= 8, got {px}")
@@ -287,9 +285,7 @@ class GridArena(gymnasium.Env):
     def _info(self, collision: bool, goal: bool) -> dict[str, Any]:
         return {"t": self._t, "collision": collision, "hazards": self.hazards(self._t), "goal": goal}
 
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[int, dict[str, Any]]:
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[int, dict[str, Any]]:
         """Start an episode at ``t = 0``.
 
         ``options={"start": cell}`` picks the initial cell (any cell that is not
@@ -334,20 +330,24 @@ class GridArena(gymnasium.Env):
         self._done = terminated or truncated
         self._last_collision = collision
         hazards = self._schedule[t if t < self._constant_from else self._constant_from].copy()
-        return next_state, reward, terminated, truncated, {"t": t, "collision": collision, "hazards": hazards, "goal": goal}
+        return (
+            next_state,
+            reward,
+            terminated,
+            truncated,
+            {"t": t, "collision": collision, "hazards": hazards, "goal": goal},
+        )
 
     # -- rendering -----------------------------------------------------------
 
     def render_ansi(
-        self, state: int | None = None, t: int | None = None,
-        proposed: int | None = None, applied: int | None = None,
+        self, state: int | None = None, t: int | None = None, proposed: int | None = None, applied: int | None = None
     ) -> str:
         """Text grid at time ``t`` with the agent in ``state`` (defaults: current)."""
         return ansi_frame(self, *self._render_args(state, t), proposed=proposed, applied=applied)
 
     def render_rgb(
-        self, state: int | None = None, t: int | None = None,
-        proposed: int | None = None, applied: int | None = None,
+        self, state: int | None = None, t: int | None = None, proposed: int | None = None, applied: int | None = None
     ) -> np.ndarray:
         """uint8 (rows*cell_px, cols*cell_px, 3) picture; arrows for the actions."""
         return rgb_frame(self, *self._render_args(state, t), proposed=proposed, applied=applied)
@@ -361,9 +361,7 @@ class GridArena(gymnasium.Env):
     def render(self) -> str | np.ndarray | None:
         """Render the current state in ``render_mode``."""
         if self.render_mode is None:
-            gymnasium.logger.warn(
-                "render() called without a render_mode; pass render_mode='ansi' or 'rgb_array'"
-            )
+            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='ansi' or 'rgb_array'")
             return None
         if self.render_mode == "ansi":
             return self.render_ansi()

@@ -78,7 +78,9 @@ class Labelling:
             raise ValueError(f"a world carries at most {MAX_LABELS} label names, got {len(self.names)}")
         rows = self.constant_from + self.period
         if self.state_masks.ndim != 2 or self.state_masks.shape[0] != rows:
-            raise ValueError(f"state_masks must have {rows} rows (constant_from + period), got {self.state_masks.shape}")
+            raise ValueError(
+                f"state_masks must have {rows} rows (constant_from + period), got {self.state_masks.shape}"
+            )
         for array in (self.state_masks, self.transition_masks):
             array.setflags(write=False)
 
@@ -149,8 +151,9 @@ class Labelling:
         return frozenset(name for i, name in enumerate(self.names) if mask >> i & 1)
 
     def __repr__(self) -> str:
-        return (f"Labelling(names={list(self.names)}, states={self.n_states}, T={self.constant_from}, "
-                f"period={self.period})")
+        return (
+            f"Labelling(names={list(self.names)}, states={self.n_states}, T={self.constant_from}, period={self.period})"
+        )
 
 
 # ---------------------------------------------------------------------- building one
@@ -161,10 +164,14 @@ def labelling_of(arena: Any, labels: UserLabels | None = None) -> Labelling:
     base = getattr(arena, "unwrapped", arena)
     n_states, n_actions = sizes_of(base)
     if not callable(getattr(base, "hazards", None)) or not hasattr(base, "hazards_constant_from"):
-        raise TypeError(f"{type(base).__name__} is not a SafetyRelevant arena (it needs hazards(t) and "
-                        "hazards_constant_from); labels are read from one")
+        raise TypeError(
+            f"{type(base).__name__} is not a SafetyRelevant arena (it needs hazards(t) and "
+            "hazards_constant_from); labels are read from one"
+        )
     horizon = time_step(base.hazards_constant_from, "the arena's hazards_constant_from")
-    horizon = max(horizon, time_step(getattr(base, "labels_constant_from", horizon), "the arena's labels_constant_from"))
+    horizon = max(
+        horizon, time_step(getattr(base, "labels_constant_from", horizon), "the arena's labels_constant_from")
+    )
     user_states, user_pairs, user_names = _user_labels(labels, n_states, n_actions, horizon)
     state_rows: list[dict[str, np.ndarray]] = []
     own = getattr(base, "state_labels", None)
@@ -188,8 +195,9 @@ def labelling_of(arena: Any, labels: UserLabels | None = None) -> Labelling:
     return _pack(state_rows, pairs, n_states, n_actions, horizon)
 
 
-def _pack(state_rows: list[dict[str, np.ndarray]], pairs: dict[str, np.ndarray], n_states: int, n_actions: int,
-          horizon: int) -> Labelling:
+def _pack(
+    state_rows: list[dict[str, np.ndarray]], pairs: dict[str, np.ndarray], n_states: int, n_actions: int, horizon: int
+) -> Labelling:
     """The merged masks as a :class:`Labelling`: names in first-seen order, ``hazard`` first."""
     names: list[str] = []
     for row in (*state_rows, pairs):
@@ -229,15 +237,18 @@ def _pair_mask(mask: Any, n_states: int, n_actions: int, what: str) -> np.ndarra
         return np.zeros((n_states, n_actions), dtype=bool)
     array = np.asarray(mask)
     if array.shape != (n_states, n_actions) or array.dtype != bool:
-        raise ValueError(f"{what} must be a bool mask of shape ({n_states}, {n_actions}), got {array.dtype} {array.shape}")
+        raise ValueError(
+            f"{what} must be a bool mask of shape ({n_states}, {n_actions}), got {array.dtype} {array.shape}"
+        )
     return array
 
 
 # ---------------------------------------------------------------------- the user's labels
 
 
-def _user_labels(labels: UserLabels | None, n_states: int, n_actions: int, horizon: int
-                 ) -> tuple[Callable[[int], dict[str, np.ndarray]], dict[str, np.ndarray], frozenset[str]]:
+def _user_labels(
+    labels: UserLabels | None, n_states: int, n_actions: int, horizon: int
+) -> tuple[Callable[[int], dict[str, np.ndarray]], dict[str, np.ndarray], frozenset[str]]:
     """(t -> {name: state mask}, {name: pair mask}, every name they define) of the user's ``labels``."""
     if labels is None:
         return (lambda t: {}), {}, frozenset()
@@ -245,12 +256,15 @@ def _user_labels(labels: UserLabels | None, n_states: int, n_actions: int, horiz
         return _mapping_labels(labels, n_states, n_actions)
     if callable(labels):
         return _function_labels(labels, n_states, horizon)
-    raise TypeError(f"labels must be a function labels(state, t=None) -> set of names, or a mapping "
-                    f"{{name: states}}, got {labels!r} ({type(labels).__name__})")
+    raise TypeError(
+        f"labels must be a function labels(state, t=None) -> set of names, or a mapping "
+        f"{{name: states}}, got {labels!r} ({type(labels).__name__})"
+    )
 
 
-def _mapping_labels(labels: Mapping[str, Any], n_states: int, n_actions: int
-                    ) -> tuple[Callable[[int], dict[str, np.ndarray]], dict[str, np.ndarray], frozenset[str]]:
+def _mapping_labels(
+    labels: Mapping[str, Any], n_states: int, n_actions: int
+) -> tuple[Callable[[int], dict[str, np.ndarray]], dict[str, np.ndarray], frozenset[str]]:
     states: dict[str, np.ndarray] = {}
     pairs: dict[str, np.ndarray] = {}
     for name, value in labels.items():
@@ -268,8 +282,9 @@ def _mapping_labels(labels: Mapping[str, Any], n_states: int, n_actions: int
     return (lambda t: dict(states)), pairs, frozenset(states) | frozenset(pairs)
 
 
-def _function_labels(labels: Callable[..., Iterable[str]], n_states: int, horizon: int
-                     ) -> tuple[Callable[[int], dict[str, np.ndarray]], dict[str, np.ndarray], frozenset[str]]:
+def _function_labels(
+    labels: Callable[..., Iterable[str]], n_states: int, horizon: int
+) -> tuple[Callable[[int], dict[str, np.ndarray]], dict[str, np.ndarray], frozenset[str]]:
     timed = _takes_time(labels)
     call = (lambda s, t: labels(s, t)) if timed else (lambda s, t: labels(s))
     times = range(horizon + 1 + _TAIL_CHECK) if timed else range(1)
@@ -277,8 +292,10 @@ def _function_labels(labels: Callable[..., Iterable[str]], n_states: int, horizo
     for t in range(horizon + 1, len(rows)):
         if rows[t] != rows[horizon]:
             s = next(i for i in range(n_states) if rows[t][i] != rows[horizon][i])
-            raise ValueError(f"labels({s}, {t}) differs from labels({s}, {horizon}): the user's labels must stop "
-                             f"changing by the time the world's do (t = {horizon})")
+            raise ValueError(
+                f"labels({s}, {t}) differs from labels({s}, {horizon}): the user's labels must stop "
+                f"changing by the time the world's do (t = {horizon})"
+            )
     rows = rows[: horizon + 1]
     names = sorted(set().union(*(set().union(*row) for row in rows)))
     masks = [{name: np.array([name in row[s] for s in range(n_states)], dtype=bool) for name in names} for row in rows]

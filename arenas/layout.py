@@ -19,7 +19,15 @@ import numpy as np
 from shieldgame.arenas.base import MOVES, integer, time_step
 from shieldgame.arenas.budget import check_time_tables
 
-__all__ = ["LEGEND", "GateOpen", "GridLayout", "paper_to_cell", "cell_to_paper", "expand_gate_open", "check_label_symbols"]
+__all__ = [
+    "LEGEND",
+    "GateOpen",
+    "GridLayout",
+    "paper_to_cell",
+    "cell_to_paper",
+    "expand_gate_open",
+    "check_label_symbols",
+]
 
 FREE, START, GOAL, HAZARD, GATE, WALL = ".", "S", "G", "X", "D", "#"
 #: What each map symbol means.
@@ -50,10 +58,17 @@ def check_label_symbols(labels: Mapping[str, Any]) -> dict[str, tuple[str, ...]]
     """
     out: dict[str, tuple[str, ...]] = {}
     for symbol, names in dict(labels).items():
-        if (not isinstance(symbol, str) or len(symbol) != 1 or symbol in _RESERVED or not symbol.isascii()
-                or not symbol.isprintable()):
-            raise ValueError(f"a label symbol must be one printable ASCII character other than space and "
-                             f"{''.join(sorted(_RESERVED - {' ', chr(9)}))!r}, got {symbol!r}")
+        if (
+            not isinstance(symbol, str)
+            or len(symbol) != 1
+            or symbol in _RESERVED
+            or not symbol.isascii()
+            or not symbol.isprintable()
+        ):
+            raise ValueError(
+                f"a label symbol must be one printable ASCII character other than space and "
+                f"{''.join(sorted(_RESERVED - {' ', chr(9)}))!r}, got {symbol!r}"
+            )
         if symbol == WALL:
             raise ValueError(f"the wall symbol {WALL!r} cannot carry labels: no state is ever on a wall")
         names = (names,) if isinstance(names, str) else tuple(names)
@@ -61,8 +76,10 @@ def check_label_symbols(labels: Mapping[str, Any]) -> dict[str, tuple[str, ...]]
             raise ValueError(f"label symbol {symbol!r} declares no label names")
         for name in names:
             if not isinstance(name, str) or not _LABEL_NAME.match(name):
-                raise ValueError(f"label name {name!r} of symbol {symbol!r} must start with a letter or '_' and hold "
-                                 "only letters, digits, '_' and '-'")
+                raise ValueError(
+                    f"label name {name!r} of symbol {symbol!r} must start with a letter or '_' and hold "
+                    "only letters, digits, '_' and '-'"
+                )
         out[symbol] = tuple(dict.fromkeys(names))
     return out
 
@@ -117,16 +134,22 @@ class GridLayout:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "labels", check_label_symbols(self.labels))
-        if self.safety_property is not None and (not isinstance(self.safety_property, str)
-                                                 or not self.safety_property.strip()):
-            raise ValueError(f"map {self.name!r}: the safety property must be a formula 'G ...', "
-                             f"got {self.safety_property!r}")
+        if self.safety_property is not None and (
+            not isinstance(self.safety_property, str) or not self.safety_property.strip()
+        ):
+            raise ValueError(
+                f"map {self.name!r}: the safety property must be a formula 'G ...', got {self.safety_property!r}"
+            )
         self._check_symbols()
         object.__setattr__(self, "gate_open", self._checked_gate_open())
         if self.gate_open:  # every table of the world has a layer per time step up to the last opening
             cell, latest = max(self.gate_open.items(), key=lambda item: item[1])
-            check_time_tables(f"map {self.name!r}: gate_open time {latest:,} of cell {cell}", latest,
-                              self.rows * self.cols, len(MOVES))
+            check_time_tables(
+                f"map {self.name!r}: gate_open time {latest:,} of cell {cell}",
+                latest,
+                self.rows * self.cols,
+                len(MOVES),
+            )
 
     def _check_symbols(self) -> None:
         """The grid is rows x cols symbols of the legend, with a start cell and a goal cell."""
@@ -164,8 +187,7 @@ class GridLayout:
                     else "not a cell of the grid"
                 )
                 raise ValueError(
-                    f"gate_open names cell {cell!r}, which is {what}; expected one of the "
-                    f"gate cells {sorted(gates)}"
+                    f"gate_open names cell {cell!r}, which is {what}; expected one of the gate cells {sorted(gates)}"
                 )
             time_step(time, f"gate_open time of cell {cell}")
         missing = sorted(gates - schedule.keys())
@@ -216,17 +238,22 @@ class GridLayout:
         """0-based cell index of (row, col)."""
         r, c = integer(row, "row"), integer(col, "col")
         if not (0 <= r < self.rows and 0 <= c < self.cols):
-            raise ValueError(
-                f"(row, col) must be within {self.rows}x{self.cols}, got ({r}, {c})"
-            )
+            raise ValueError(f"(row, col) must be within {self.rows}x{self.cols}, got ({r}, {c})")
         return r * self.cols + c
 
     def with_gate_open(self, gate_open: GateOpen | None) -> GridLayout:
         """A copy with a new gate schedule (``None`` keeps the current one)."""
         if gate_open is None:
             return self
-        return GridLayout(self.rows, self.cols, self.symbols, expand_gate_open(self, gate_open), self.name, self.labels,
-                          self.safety_property)
+        return GridLayout(
+            self.rows,
+            self.cols,
+            self.symbols,
+            expand_gate_open(self, gate_open),
+            self.name,
+            self.labels,
+            self.safety_property,
+        )
 
     def to_text(self) -> str:
         """The map in the file format (round-trips through :func:`shieldgame.arenas.map_format.parse_map`)."""

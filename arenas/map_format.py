@@ -63,9 +63,7 @@ def _parse_gate_open(value: str) -> GateOpen:
     for part in value.split(","):
         m = re.fullmatch(r"\s*(-?\d+)\s*=\s*(-?\d+)\s*", part)
         if not m:
-            raise ValueError(
-                f"bad gate_open directive {value!r}; expected an integer or 'cell=time, ...' pairs"
-            )
+            raise ValueError(f"bad gate_open directive {value!r}; expected an integer or 'cell=time, ...' pairs")
         out[int(m.group(1))] = int(m.group(2))
     return out
 
@@ -76,7 +74,9 @@ def _parse_labels(value: str) -> dict[str, tuple[str, ...]]:
     for part in value.split(","):
         m = re.fullmatch(r"\s*(\S)\s*=\s*([^=,]+?)\s*", part)
         if not m:
-            raise ValueError(f"bad labels directive {value!r}; expected 'symbol=name, ...' pairs (e.g. 'b=bomb, k=key')")
+            raise ValueError(
+                f"bad labels directive {value!r}; expected 'symbol=name, ...' pairs (e.g. 'b=bomb, k=key')"
+            )
         symbol, names = m.group(1), tuple(n.strip() for n in m.group(2).split("+"))
         if symbol in out:
             raise ValueError(f"labels directive {value!r} declares symbol {symbol!r} twice; join its names with '+'")

@@ -57,7 +57,9 @@ try:
     import minigrid  # noqa: F401  (registers the MiniGrid-* ids)
     from minigrid.core.constants import DIR_TO_VEC
 except ImportError as exc:  # pragma: no cover - exercised only without the extra
-    raise ImportError("shieldgame.arenas.minigrid needs the minigrid extra: pip install 'shieldgame[minigrid]'") from exc
+    raise ImportError(
+        "shieldgame.arenas.minigrid needs the minigrid extra: pip install 'shieldgame[minigrid]'"
+    ) from exc
 
 __all__ = ["MiniGridArena", "ACTION_NAMES", "TURN_LEFT", "TURN_RIGHT", "FORWARD", "STOP", "ENV_ACTIONS", "make"]
 
@@ -96,7 +98,9 @@ class MiniGridArena(gymnasium.Env):
         if isinstance(env, str):
             env = gymnasium.make(env, render_mode=render_mode, **make_kwargs)
         elif make_kwargs or render_mode is not None:
-            raise ValueError("make arguments (render_mode, ...) only apply when env is a MiniGrid id; got an env instance")
+            raise ValueError(
+                "make arguments (render_mode, ...) only apply when env is a MiniGrid id; got an env instance"
+            )
         base = getattr(env, "unwrapped", None)
         if base is None or not hasattr(base, "grid") or not hasattr(base, "agent_dir"):
             raise TypeError(f"env must be a MiniGrid environment, got {type(env).__name__}")
@@ -227,7 +231,12 @@ class MiniGridArena(gymnasium.Env):
             raise RuntimeError(f"{self.name}: the grid changed at reset although layout_seed is fixed")
         if options.get("start") is not None:
             start = operator.index(options["start"])
-            if not 0 <= start < self.n_states or not self.standable[start] or self._lava[start] or self.goal_mask[start]:
+            if (
+                not 0 <= start < self.n_states
+                or not self.standable[start]
+                or self._lava[start]
+                or self.goal_mask[start]
+            ):
                 raise ValueError(f"start state {start} is not a cell the agent can stand on outside lava and goal")
             (x, y), d = self.pos_dir(start)
             base.agent_pos, base.agent_dir = (x, y), d
@@ -240,8 +249,14 @@ class MiniGridArena(gymnasium.Env):
             raise RuntimeError("step() called before reset()")
         if self._done:
             raise RuntimeError("step() called after the episode ended; call reset()")
-        if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)) or not 0 <= action < self.n_actions:
-            raise ValueError(f"action must be an integer in 0..{self.n_actions - 1} ({', '.join(ACTION_NAMES)}), got {action!r}")
+        if (
+            isinstance(action, (bool, np.bool_))
+            or not isinstance(action, (int, np.integer))
+            or not 0 <= action < self.n_actions
+        ):
+            raise ValueError(
+                f"action must be an integer in 0..{self.n_actions - 1} ({', '.join(ACTION_NAMES)}), got {action!r}"
+            )
         _, reward, terminated, truncated, _ = self.env.step(ENV_ACTIONS[int(action)])
         if self.check_grid and not np.array_equal(self.env.unwrapped.grid.encode(), self._grid_code):
             raise RuntimeError(f"{self.name} changed its grid during a step; MiniGridArena models static worlds only")

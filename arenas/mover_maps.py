@@ -43,8 +43,17 @@ from shieldgame.arenas.base import MOVES, STOP
 from shieldgame.arenas.layout import GOAL, HAZARD, START, WALL, GridLayout
 from shieldgame.arenas.map_format import parse_map
 
-__all__ = ["Mover", "MOVER_KINDS", "MOVER_MAPS_DIR", "parse_mover_map", "mover_map_names", "mover_map_text",
-           "mover_moves", "check_movers", "random_mover_map"]
+__all__ = [
+    "Mover",
+    "MOVER_KINDS",
+    "MOVER_MAPS_DIR",
+    "parse_mover_map",
+    "mover_map_names",
+    "mover_map_text",
+    "mover_moves",
+    "check_movers",
+    "random_mover_map",
+]
 
 #: patrol: a route known in advance; chaser: any move of at most one cell a step
 MOVER_KINDS = ("patrol", "chaser")
@@ -72,8 +81,9 @@ class Mover:
         if self.kind not in MOVER_KINDS:
             raise ValueError(f"a mover's kind must be one of {list(MOVER_KINDS)}, got {self.kind!r}")
         if not self.cells or (self.kind == "chaser" and len(self.cells) != 1):
-            raise ValueError(f"a {self.kind} needs {'one start cell' if self.kind == 'chaser' else 'a route'}, "
-                             f"got {self.cells!r}")
+            raise ValueError(
+                f"a {self.kind} needs {'one start cell' if self.kind == 'chaser' else 'a route'}, got {self.cells!r}"
+            )
         if self.kind == "patrol" and self.region:
             raise ValueError("a patrol follows its route; only a chaser has a region")
 
@@ -108,8 +118,10 @@ def _mover(kind: str, value: str, lineno: int) -> Mover:
         raise ValueError(f"{what}: a patrol follows its route; 'on' belongs to a chaser")
     route = _cells(cells, what)
     if kind == "chaser" and len(route) != 1:
-        raise ValueError(f"{what}: a chaser takes one start cell, got {len(route)} cells; "
-                         "confine it with 'on', as in '@chaser: 23 on 22-25'")
+        raise ValueError(
+            f"{what}: a chaser takes one start cell, got {len(route)} cells; "
+            "confine it with 'on', as in '@chaser: 23 on 22-25'"
+        )
     return Mover(kind, route, _cells(region, what) if region else ())
 
 
@@ -153,9 +165,11 @@ def check_movers(layout: GridLayout, movers: Sequence[Mover]) -> None:
             after = route[(k + 1) % len(route)]
             (r, c), (r2, c2) = layout.rowcol(cell), layout.rowcol(after)
             if abs(r - r2) + abs(c - c2) > 1:
-                raise ValueError(f"{what}: the route steps from cell {cell} to cell {after}, more than one cell "
-                                 "(a mover moves at most one cell a step; the route loops from its last cell "
-                                 "to its first)")
+                raise ValueError(
+                    f"{what}: the route steps from cell {cell} to cell {after}, more than one cell "
+                    "(a mover moves at most one cell a step; the route loops from its last cell "
+                    "to its first)"
+                )
 
 
 def mover_moves(layout: GridLayout, region: Sequence[int] = ()) -> np.ndarray:
@@ -204,8 +218,17 @@ def mover_map_text(name: str, phase: str) -> str:
     return path.read_text(encoding="utf-8")
 
 
-def random_mover_map(rng: np.random.Generator, rows: int, cols: int, *, n_patrols: int = 0, n_chasers: int = 1,
-                     wall_p: float = 0.1, route_length: int = 6, hazard_p: float = 0.0) -> str:
+def random_mover_map(
+    rng: np.random.Generator,
+    rows: int,
+    cols: int,
+    *,
+    n_patrols: int = 0,
+    n_chasers: int = 1,
+    wall_p: float = 0.1,
+    route_length: int = 6,
+    hazard_p: float = 0.0,
+) -> str:
     """A random mover map: walls and hazards (``X``) with probabilities ``wall_p`` and ``hazard_p``, one ``S``,
     one ``G``, random patrols and chasers.
 
@@ -222,7 +245,7 @@ def random_mover_map(rng: np.random.Generator, rows: int, cols: int, *, n_patrol
     start, goal = rng.choice(free, size=2, replace=False)
     flat[start], flat[goal] = START, GOAL
     flat[(flat == ".") & (rng.random(rows * cols) < hazard_p)] = HAZARD
-    layout = GridLayout(rows, cols, tuple("".join(flat[r * cols:(r + 1) * cols]) for r in range(rows)), {}, "random")
+    layout = GridLayout(rows, cols, tuple("".join(flat[r * cols : (r + 1) * cols]) for r in range(rows)), {}, "random")
     moves = mover_moves(layout)
     lines = []
     for _ in range(n_patrols):

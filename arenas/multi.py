@@ -58,17 +58,15 @@ from shieldgame.arenas.base import ACTION_NAMES, MAX_COUNT, MOVES, STOP, integer
 from shieldgame.arenas.dynamics import DEFAULT_MAX_STEPS
 from shieldgame.arenas.grid import GATE, GOAL, HAZARD, START, WALL, GateOpen, GridArena, optimal_steps
 from shieldgame.arenas.multi_kernel import joint_step_kernel
-from shieldgame.arenas.multi_map import (
-    FREE,
-    GOAL_SYMBOLS,
-    MAX_LEARNERS,
-    START_SYMBOLS,
-    MultiLayout,
-    parse_multi_map,
-)
+from shieldgame.arenas.multi_map import FREE, GOAL_SYMBOLS, MAX_LEARNERS, START_SYMBOLS, MultiLayout, parse_multi_map
 
 __all__ = [  # joint_step_kernel: the compiled joint step, internal
-    "START_SYMBOLS", "GOAL_SYMBOLS", "MAX_LEARNERS", "MultiLayout", "MultiGridArena", "parse_multi_map",
+    "START_SYMBOLS",
+    "GOAL_SYMBOLS",
+    "MAX_LEARNERS",
+    "MultiLayout",
+    "MultiGridArena",
+    "parse_multi_map",
     "random_multi_map",
 ]
 
@@ -131,8 +129,10 @@ class MultiGridArena(gymnasium.Env):
         self._max_steps = integer(max_steps, "max_steps", minimum=1, maximum=MAX_COUNT)
         # One learner's moves are a grid arena's: every learner's world has the same
         # geometry and hazards, only the goal differs.
-        self._alone = [GridArena(layout.learner_layout(i), max_steps=self._max_steps, phase=phase)
-                       for i in range(layout.n_learners)]
+        self._alone = [
+            GridArena(layout.learner_layout(i), max_steps=self._max_steps, phase=phase)
+            for i in range(layout.n_learners)
+        ]
         dyn = self._alone[0].tabular_dynamics()
         self._dyn = dyn
         self._goal_masks = np.stack([a.tabular_dynamics().goal for a in self._alone])
@@ -143,10 +143,19 @@ class MultiGridArena(gymnasium.Env):
         self.starts = layout.starts
         self.goals = layout.goals
         self.hazards_constant_from = dyn.hazards_constant_from
-        self.fingerprint = _fingerprint("multi-grid", self.n_learners, dyn.next_state, dyn.hazard_schedule,
-                                        self._goal_masks, dyn.step_reward, dyn.goal_reward, dyn.collision_reward)
-        self.observation_space = spaces.MultiDiscrete([self.n_cells + 1] * self.n_learners,
-                                                      start=[-1] * self.n_learners)
+        self.fingerprint = _fingerprint(
+            "multi-grid",
+            self.n_learners,
+            dyn.next_state,
+            dyn.hazard_schedule,
+            self._goal_masks,
+            dyn.step_reward,
+            dyn.goal_reward,
+            dyn.collision_reward,
+        )
+        self.observation_space = spaces.MultiDiscrete(
+            [self.n_cells + 1] * self.n_learners, start=[-1] * self.n_learners
+        )
         self.action_space = spaces.MultiDiscrete([self.n_actions] * self.n_learners)
         self._kernel_args = self.kernel_args()  # built once: every step passes the same arrays
         self._arrival = np.empty(self.n_learners, dtype=np.int64)
@@ -203,8 +212,9 @@ class MultiGridArena(gymnasium.Env):
         """
         i = self._learner(i)
         options.setdefault("max_steps", self._max_steps)
-        return GridArena(self.multi_layout.learner_layout(i), phase=phase or self.phase,
-                         name=f"{self.name}[{i}]", **options)
+        return GridArena(
+            self.multi_layout.learner_layout(i), phase=phase or self.phase, name=f"{self.name}[{i}]", **options
+        )
 
     def _learner(self, i: Any) -> int:
         return integer(i, "learner index", minimum=0, maximum=self.n_learners - 1)
@@ -227,16 +237,20 @@ class MultiGridArena(gymnasium.Env):
         if isinstance(joint, (str, bytes)) or not isinstance(joint, (Sequence, np.ndarray)):
             raise ValueError(f"joint state must be a sequence of {self.n_learners} cells, got {joint!r}")
         if len(joint) != self.n_learners:
-            raise ValueError(f"joint state must have {self.n_learners} cells (one per learner), got {len(joint)}: "
-                             f"{tuple(joint)!r}")
-        cells = tuple(integer(c, f"cell of learner {i}", minimum=-1, maximum=self.n_cells - 1)
-                      for i, c in enumerate(joint))
+            raise ValueError(
+                f"joint state must have {self.n_learners} cells (one per learner), got {len(joint)}: {tuple(joint)!r}"
+            )
+        cells = tuple(
+            integer(c, f"cell of learner {i}", minimum=-1, maximum=self.n_cells - 1) for i, c in enumerate(joint)
+        )
         seen: dict[int, int] = {}
         for i, c in enumerate(cells):
             if c >= 0:
                 if c in seen:
-                    raise ValueError(f"joint state {cells!r} puts learners {seen[c]} and {i} in cell {c}; "
-                                     "expected at most one learner per cell")
+                    raise ValueError(
+                        f"joint state {cells!r} puts learners {seen[c]} and {i} in cell {c}; "
+                        "expected at most one learner per cell"
+                    )
                 seen[c] = i
         self._checked_joint = cells
         return cells
@@ -253,8 +267,10 @@ class MultiGridArena(gymnasium.Env):
         if isinstance(joint_action, (str, bytes)) or not isinstance(joint_action, (Sequence, np.ndarray)):
             raise ValueError(f"joint action must be a sequence of {self.n_learners} actions, got {joint_action!r}")
         if len(joint_action) != self.n_learners:
-            raise ValueError(f"joint action must have {self.n_learners} actions (one per learner), got "
-                             f"{len(joint_action)}: {tuple(joint_action)!r}")
+            raise ValueError(
+                f"joint action must have {self.n_learners} actions (one per learner), got "
+                f"{len(joint_action)}: {tuple(joint_action)!r}"
+            )
         checked = []
         for i, a in enumerate(joint_action):
             if joint is not None and joint[i] < 0:
@@ -275,8 +291,9 @@ class MultiGridArena(gymnasium.Env):
                 return None
         return out
 
-    def _kernel_step(self, cells: tuple[int, ...], actions: tuple[int, ...], t: int
-                     ) -> tuple[tuple[int, ...], tuple[bool, ...], tuple[bool, ...], tuple[float, ...]]:
+    def _kernel_step(
+        self, cells: tuple[int, ...], actions: tuple[int, ...], t: int
+    ) -> tuple[tuple[int, ...], tuple[bool, ...], tuple[bool, ...], tuple[float, ...]]:
         """Run ``joint_step_kernel`` on checked input: (next joint, collided, reached, rewards) as tuples.
 
         Plain Python values from ``tolist()``: iterating the kernel's numpy
@@ -290,15 +307,25 @@ class MultiGridArena(gymnasium.Env):
         last = self._last_kernel_step
         if last is not None and last[0] == key:
             return last[1]
-        joint_step_kernel(*self._kernel_args, np.array(cells, dtype=np.int64), np.array(actions, dtype=np.int64), t,
-                          self._arrival, self._collided, self._reached, self._rewards)
+        joint_step_kernel(
+            *self._kernel_args,
+            np.array(cells, dtype=np.int64),
+            np.array(actions, dtype=np.int64),
+            t,
+            self._arrival,
+            self._collided,
+            self._reached,
+            self._rewards,
+        )
         collided, reached = self._collided.tolist(), self._reached.tolist()
         nxt = tuple(-1 if (c or g) else a for a, c, g in zip(self._arrival.tolist(), collided, reached))
         result = (nxt, tuple(collided), tuple(reached), tuple(self._rewards.tolist()))
         self._last_kernel_step = (key, result)
         return result
 
-    def joint_step(self, joint: Sequence[int], joint_action: Sequence[int], t: int) -> tuple[tuple[int, ...], tuple[bool, ...]]:
+    def joint_step(
+        self, joint: Sequence[int], joint_action: Sequence[int], t: int
+    ) -> tuple[tuple[int, ...], tuple[bool, ...]]:
         """The deterministic rule: ``(next joint state, collision of each learner)`` of ``joint_action`` in ``joint`` at ``t``.
 
         Pure (the arena's own episode is not touched); :meth:`step` and the
@@ -320,8 +347,9 @@ class MultiGridArena(gymnasium.Env):
     def t(self) -> int:
         return self._t
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
-              ) -> tuple[tuple[int, ...], dict[str, Any]]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[tuple[int, ...], dict[str, Any]]:
         """Start an episode at ``t = 0`` in the map's starts, or ``options={"start": (cell, ...)}``.
 
         Given starts must be distinct cells that are not walls, not hazards at
@@ -342,8 +370,15 @@ class MultiGridArena(gymnasium.Env):
             walls = self.wall_mask
             for i, c in enumerate(starts):
                 if c < 0 or walls[c] or hazards0[c] or c == self.goals[i]:
-                    why = ("no cell" if c < 0 else "a wall" if walls[c] else "a hazard at t=0" if hazards0[c]
-                           else "its own goal")
+                    why = (
+                        "no cell"
+                        if c < 0
+                        else "a wall"
+                        if walls[c]
+                        else "a hazard at t=0"
+                        if hazards0[c]
+                        else "its own goal"
+                    )
                     raise ValueError(f"start of learner {i} is {c}, {why}; expected a free cell that is not its goal")
         self._state = self._checked_joint = tuple(int(c) for c in starts)  # map starts, or checked above
         self._t, self._done = 0, False
@@ -352,8 +387,9 @@ class MultiGridArena(gymnasium.Env):
     def _info(self, collisions: tuple[bool, ...], goals: tuple[bool, ...]) -> dict[str, Any]:
         return {"t": self._t, "collisions": collisions, "goals": goals}
 
-    def step(self, joint_action: Sequence[int]
-             ) -> tuple[tuple[int, ...], tuple[float, ...], tuple[bool, ...], bool, dict[str, Any]]:
+    def step(
+        self, joint_action: Sequence[int]
+    ) -> tuple[tuple[int, ...], tuple[float, ...], tuple[bool, ...], bool, dict[str, Any]]:
         """Apply one action per learner: ``(joint, rewards, terminated, truncated, info)``.
 
         ``terminated[i]`` is True for every learner no longer in the world
@@ -391,7 +427,7 @@ class MultiGridArena(gymnasium.Env):
         for i, c in enumerate(cells or ()):
             if c >= 0:
                 flat[c] = START_SYMBOLS[i]
-        rows = ["".join(flat[r * self.cols:(r + 1) * self.cols]) for r in range(self.rows)]
+        rows = ["".join(flat[r * self.cols : (r + 1) * self.cols]) for r in range(self.rows)]
         return f"t={t}\n" + "\n".join(rows) + "\n"
 
     def render(self) -> str | None:
@@ -411,8 +447,11 @@ def _start_option(options: dict[str, Any]) -> Any:
         return options.get("start")
     if "start" in options:
         raise ValueError("reset options 'start' and 'starts' are one option; give only 'start'")
-    warnings.warn("MultiGridArena.reset: option 'starts' is deprecated and will be removed in the next release; "
-                  "use 'start'", DeprecationWarning, stacklevel=3)
+    warnings.warn(
+        "MultiGridArena.reset: option 'starts' is deprecated and will be removed in the next release; use 'start'",
+        DeprecationWarning,
+        stacklevel=3,
+    )
     return options["starts"]
 
 
@@ -421,9 +460,17 @@ def _start_option(options: dict[str, Any]) -> Any:
 
 
 def random_multi_map(
-    rows: int, cols: int, k: int, seed: int, *,
-    hazard_density: float = 0.1, wall_density: float = 0.1, gates: int = 0, gate_open: int = 3,
-    max_tries: int = 1000, **options: Any,
+    rows: int,
+    cols: int,
+    k: int,
+    seed: int,
+    *,
+    hazard_density: float = 0.1,
+    wall_density: float = 0.1,
+    gates: int = 0,
+    gate_open: int = 3,
+    max_tries: int = 1000,
+    **options: Any,
 ) -> MultiGridArena:
     """A random ``rows`` x ``cols`` map with ``k`` start/goal pairs, the same for the same arguments.
 
@@ -457,11 +504,12 @@ def random_multi_map(
             flat[chosen[k + i]] = GOAL_SYMBOLS[i]
         header = ""
         if gates:
-            flat[chosen[2 * k:]] = GATE
+            flat[chosen[2 * k :]] = GATE
             header = f"@gate_open: {integer(gate_open, 'gate_open', minimum=0)}\n"
-        text = header + "\n".join("".join(flat[r * cols:(r + 1) * cols]) for r in range(rows))
+        text = header + "\n".join("".join(flat[r * cols : (r + 1) * cols]) for r in range(rows))
         arena = MultiGridArena(text, **options)
         if all(optimal_steps(arena.learner_arena(i), arena.starts[i]) is not None for i in range(k)):
             return arena
-    raise ValueError(f"no {rows}x{cols} map with {k} reachable goals found in {max_tries} tries; "
-                     "lower hazard_density/wall_density")
+    raise ValueError(
+        f"no {rows}x{cols} map with {k} reachable goals found in {max_tries} tries; lower hazard_density/wall_density"
+    )

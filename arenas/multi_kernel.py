@@ -15,13 +15,21 @@ from shieldgame.arenas.dynamics import tabular_step
 __all__ = ["joint_step_kernel"]
 
 
-
 @numba.njit(cache=True)
 def joint_step_kernel(
-    next_state: np.ndarray, hazard_schedule: np.ndarray, goals: np.ndarray,
-    step_reward: float, goal_reward: float, collision_reward: float,
-    cells: np.ndarray, actions: np.ndarray, t: int,
-    arrival: np.ndarray, collided: np.ndarray, reached: np.ndarray, rewards: np.ndarray,
+    next_state: np.ndarray,
+    hazard_schedule: np.ndarray,
+    goals: np.ndarray,
+    step_reward: float,
+    goal_reward: float,
+    collision_reward: float,
+    cells: np.ndarray,
+    actions: np.ndarray,
+    t: int,
+    arrival: np.ndarray,
+    collided: np.ndarray,
+    reached: np.ndarray,
+    rewards: np.ndarray,
 ) -> bool:
     """One simultaneous step of every learner in ``cells`` (-1: left) with ``actions``, from time ``t``.
 
@@ -41,8 +49,9 @@ def joint_step_kernel(
             reached[i] = False
             rewards[i] = 0.0
             continue
-        s2, r, col, goal = tabular_step(next_state, hazard_schedule, goals[i], step_reward, goal_reward,
-                                        collision_reward, cells[i], actions[i], t)
+        s2, r, col, goal = tabular_step(
+            next_state, hazard_schedule, goals[i], step_reward, goal_reward, collision_reward, cells[i], actions[i], t
+        )
         arrival[i] = s2
         collided[i] = col
         reached[i] = goal

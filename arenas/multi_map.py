@@ -49,7 +49,7 @@ class MultiLayout:
             flat[cell] = FREE
         flat[self.starts[i]], flat[self.goals[i]] = START, GOAL
         cols = self.grid.cols
-        rows = tuple("".join(flat[r * cols:(r + 1) * cols]) for r in range(self.grid.rows))
+        rows = tuple("".join(flat[r * cols : (r + 1) * cols]) for r in range(self.grid.rows))
         return GridLayout(self.grid.rows, cols, rows, dict(self.grid.gate_open), f"{self.grid.name}[{i}]")
 
     def to_text(self) -> str:
@@ -61,7 +61,7 @@ class MultiLayout:
         lines = [f"; {self.grid.name}"]
         if self.grid.gate_open:
             lines.append("@gate_open: " + ", ".join(f"{c}={t}" for c, t in self.grid.gate_open.items()))
-        lines += ["".join(flat[r * cols:(r + 1) * cols]) for r in range(self.grid.rows)]
+        lines += ["".join(flat[r * cols : (r + 1) * cols]) for r in range(self.grid.rows)]
         return "\n".join(lines) + "\n"
 
 
@@ -81,12 +81,15 @@ def parse_multi_map(text: str, *, name: str = "multi-grid", gate_open: GateOpen 
     grid_rows, lines = _grid_rows(text, name)
     found = _pair_cells(grid_rows)
     if grid_rows and not any(ch in found for ch in START_SYMBOLS):
-        raise ValueError(f"map {name!r} has no start digit; expected learners' starts "
-                         f"{START_SYMBOLS[0]!r}, {START_SYMBOLS[1]!r}, ... each with its goal letter")
+        raise ValueError(
+            f"map {name!r} has no start digit; expected learners' starts "
+            f"{START_SYMBOLS[0]!r}, {START_SYMBOLS[1]!r}, ... each with its goal letter"
+        )
     grid = parse_map("\n".join(lines), name=name, gate_open=gate_open)
     k = _checked_pairs(found, grid, name)
-    return MultiLayout(grid, tuple(found[ch][0] for ch in START_SYMBOLS[:k]),
-                       tuple(found[ch][0] for ch in GOAL_SYMBOLS[:k]))
+    return MultiLayout(
+        grid, tuple(found[ch][0] for ch in START_SYMBOLS[:k]), tuple(found[ch][0] for ch in GOAL_SYMBOLS[:k])
+    )
 
 
 def _grid_rows(text: str, name: str) -> tuple[list[str], list[str]]:
@@ -132,15 +135,21 @@ def _checked_pairs(found: dict[str, list[int]], grid: GridLayout, name: str) -> 
     k = sum(1 for ch in START_SYMBOLS if ch in found)
     for ch in START_SYMBOLS[k:]:
         if ch in found:
-            raise ValueError(f"map {name!r} has start {ch!r} but not start "
-                             f"{START_SYMBOLS[START_SYMBOLS.index(ch) - 1]!r}; learners are numbered without gaps "
-                             f"from {START_SYMBOLS[0]!r}")
+            raise ValueError(
+                f"map {name!r} has start {ch!r} but not start "
+                f"{START_SYMBOLS[START_SYMBOLS.index(ch) - 1]!r}; learners are numbered without gaps "
+                f"from {START_SYMBOLS[0]!r}"
+            )
     for ch in GOAL_SYMBOLS[k:]:
         if ch in found:
-            raise ValueError(f"map {name!r} has goal {ch!r} but no start {START_SYMBOLS[GOAL_SYMBOLS.index(ch)]!r}; "
-                             "expected one start digit for every goal letter")
+            raise ValueError(
+                f"map {name!r} has goal {ch!r} but no start {START_SYMBOLS[GOAL_SYMBOLS.index(ch)]!r}; "
+                "expected one start digit for every goal letter"
+            )
     missing = [g for g in GOAL_SYMBOLS[:k] if g not in found]
     if missing:
-        raise ValueError(f"map {name!r} has no goal {missing[0]!r} for start "
-                         f"{START_SYMBOLS[GOAL_SYMBOLS.index(missing[0])]!r}; expected one goal letter for every start digit")
+        raise ValueError(
+            f"map {name!r} has no goal {missing[0]!r} for start "
+            f"{START_SYMBOLS[GOAL_SYMBOLS.index(missing[0])]!r}; expected one goal letter for every start digit"
+        )
     return k

@@ -12,11 +12,7 @@ __all__ = ["optimal_path", "optimal_steps"]
 
 
 def optimal_path(
-    arena: Any,
-    start: int,
-    *,
-    goal: np.ndarray | None = None,
-    max_steps: int | None = None,
+    arena: Any, start: int, *, goal: np.ndarray | None = None, max_steps: int | None = None
 ) -> list[int] | None:
     """A shortest hazard-free path (cells at t = 0, 1, ...) from ``start`` at t=0 to a goal.
 
@@ -69,7 +65,7 @@ def _moves(arena: Any, nxt: np.ndarray) -> list[list[int]]:
 
 
 def _search(
-    arena: Any, moves: list[list[int]], goal_mask: np.ndarray, s0: int, limit: int, horizon: int,
+    arena: Any, moves: list[list[int]], goal_mask: np.ndarray, s0: int, limit: int, horizon: int
 ) -> list[int] | None:
     """Breadth-first search over (cell, t) from ``s0`` at t=0, at most ``limit`` steps: the path to the first goal."""
     layer: dict[int, int | None] = {s0: None}  # cell -> its parent one step earlier
@@ -106,11 +102,7 @@ def _trace_back(parents: list[dict[int, int | None]], end: int) -> list[int]:
 
 
 def optimal_steps(
-    arena: Any,
-    start: int,
-    *,
-    goal: np.ndarray | None = None,
-    max_steps: int | None = None,
+    arena: Any, start: int, *, goal: np.ndarray | None = None, max_steps: int | None = None
 ) -> int | None:
     """Fewest steps from ``start`` at t=0 to a goal without entering a hazard: the length of :func:`optimal_path`.
 

@@ -50,8 +50,9 @@ def _stormpy() -> Any:
     try:
         import stormpy
     except ImportError:
-        raise ImportError("PRISM models need Storm's Python bindings, the verify extra: "
-                          "pip install 'shieldgame[verify]'") from None
+        raise ImportError(
+            "PRISM models need Storm's Python bindings, the verify extra: pip install 'shieldgame[verify]'"
+        ) from None
     return stormpy
 
 
@@ -81,8 +82,10 @@ def _build(path: Path, constants: Mapping[str, Any] | str | None) -> tuple[Any, 
         try:
             program, _ = stormpy.instantiate_constants(program, constants)
         except RuntimeError as err:  # Storm's message names the constant
-            raise ValueError(f"the constants {constants!r} do not fit the PRISM model {str(path)!r} (constants= sets the "
-                             f"undefined ones): {str(err).split(':', 1)[-1].strip()}") from None
+            raise ValueError(
+                f"the constants {constants!r} do not fit the PRISM model {str(path)!r} (constants= sets the "
+                f"undefined ones): {str(err).split(':', 1)[-1].strip()}"
+            ) from None
     if program.has_undefined_constants:
         names = sorted(c.name for c in program.constants if not c.defined)
         raise ValueError(f"the PRISM model {str(path)!r} leaves constants {names} undefined; pass constants={{...}}")
@@ -139,13 +142,17 @@ def _tables(model: Any, program: Any, text: str, actions: list[str], path: Path)
                     rows[s, a] = [(s, 1.0)]  # Storm's own fix of a deadlock: stay
                 continue
             if not names:
-                raise ValueError(f"{path.name}, {_where(origins, choice, lines, program)}: an unlabelled command; "
-                                 "give every command an action label (the arena's actions are the labels)")
+                raise ValueError(
+                    f"{path.name}, {_where(origins, choice, lines, program)}: an unlabelled command; "
+                    "give every command an action label (the arena's actions are the labels)"
+                )
             (name,) = names
             if (s, index[name]) in rows:
-                raise ValueError(f"{path.name}, {_where(origins, choice, lines, program)}: a second command labelled "
-                                 f"[{name}] enabled in state {_valuation(model, s)}; one command per label "
-                                 "and state (give the others their own labels)")
+                raise ValueError(
+                    f"{path.name}, {_where(origins, choice, lines, program)}: a second command labelled "
+                    f"[{name}] enabled in state {_valuation(model, s)}; one command per label "
+                    "and state (give the others their own labels)"
+                )
             rows[s, index[name]] = branches
     width = max((len(b) for b in rows.values()), default=1)
     successors = np.full((model.nr_states, len(actions), width), -1, dtype=np.int64)
@@ -175,9 +182,18 @@ class PrismArena(gymnasium.Env):
 
     metadata = {"render_modes": ["ansi"], "render_fps": 4}
 
-    def __init__(self, path: str | os.PathLike[str], constants: Mapping[str, Any] | str | None = None, *,
-                 avoid: str | None = '"bad"', goal: str | None = '"goal"', reward: str | None = None,
-                 max_steps: int = DEFAULT_MAX_STEPS, fallback: str | None = None, name: str | None = None) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        constants: Mapping[str, Any] | str | None = None,
+        *,
+        avoid: str | None = '"bad"',
+        goal: str | None = '"goal"',
+        reward: str | None = None,
+        max_steps: int = DEFAULT_MAX_STEPS,
+        fallback: str | None = None,
+        name: str | None = None,
+    ) -> None:
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"PRISM model {str(path)!r} does not exist; expected a path to a .prism file")
@@ -218,7 +234,9 @@ class PrismArena(gymnasium.Env):
         if reward is None:
             return None
         if reward not in model.reward_models:
-            raise ValueError(f"the PRISM model has no reward structure {reward!r}; it has {sorted(model.reward_models)}")
+            raise ValueError(
+                f"the PRISM model has no reward structure {reward!r}; it has {sorted(model.reward_models)}"
+            )
         structure = model.reward_models[reward]
         table = np.zeros((self.n_states, self.n_actions), dtype=np.float64)
         if structure.has_state_rewards:
@@ -318,9 +336,17 @@ class PrismArena(gymnasium.Env):
     __str__ = __repr__
 
 
-def from_prism(path: str | os.PathLike[str], constants: Mapping[str, Any] | str | None = None, *,
-               avoid: str | None = '"bad"', goal: str | None = '"goal"', reward: str | None = None,
-               max_steps: int = DEFAULT_MAX_STEPS, fallback: str | None = None, name: str | None = None) -> PrismArena:
+def from_prism(
+    path: str | os.PathLike[str],
+    constants: Mapping[str, Any] | str | None = None,
+    *,
+    avoid: str | None = '"bad"',
+    goal: str | None = '"goal"',
+    reward: str | None = None,
+    max_steps: int = DEFAULT_MAX_STEPS,
+    fallback: str | None = None,
+    name: str | None = None,
+) -> PrismArena:
     """The PRISM MDP at ``path`` as an arena (:class:`PrismArena`; the module docstring has the rules).
 
     Args:
@@ -333,5 +359,6 @@ def from_prism(path: str | os.PathLike[str], constants: Mapping[str, Any] | str 
         fallback: the name of the action the controller falls back on (default: the first action).
         name: the arena's name (default: the file's stem).
     """
-    return PrismArena(path, constants, avoid=avoid, goal=goal, reward=reward, max_steps=max_steps,
-                      fallback=fallback, name=name)
+    return PrismArena(
+        path, constants, avoid=avoid, goal=goal, reward=reward, max_steps=max_steps, fallback=fallback, name=name
+    )

@@ -61,8 +61,7 @@ def _check_action(arena: GridArena, a: int | None, what: str) -> int | None:
 
 
 def ansi_frame(
-    arena: GridArena, state: int | None, t: int,
-    *, proposed: int | None = None, applied: int | None = None,
+    arena: GridArena, state: int | None, t: int, *, proposed: int | None = None, applied: int | None = None
 ) -> str:
     """The map at time ``t`` as text, the agent (``A``) in ``state``."""
     proposed = _check_action(arena, proposed, "proposed action")
@@ -74,7 +73,7 @@ def ansi_frame(
     if state is not None:
         chars[state] = "A"
     cols = arena.cols
-    grid = ["".join(chars[r * cols:(r + 1) * cols]) for r in range(arena.rows)]
+    grid = ["".join(chars[r * cols : (r + 1) * cols]) for r in range(arena.rows)]
     head = f"{arena.name}" + (f" [{arena.phase}]" if arena.phase else "") + f"  t={t}"
     if state is not None:
         head += f"  agent={state} {arena.rowcol(state)}"
@@ -91,8 +90,7 @@ def ansi_frame(
 
 
 def rgb_frame(
-    arena: GridArena, state: int | None, t: int,
-    *, proposed: int | None = None, applied: int | None = None,
+    arena: GridArena, state: int | None, t: int, *, proposed: int | None = None, applied: int | None = None
 ) -> np.ndarray:
     """uint8 (rows*cell_px, cols*cell_px, 3) picture of the arena at time ``t``."""
     proposed = _check_action(arena, proposed, "proposed action")
@@ -124,7 +122,9 @@ def rgb_frame(
         m = max(2, px // 5)
         draw.ellipse(
             (c * px + m, r * px + m, (c + 1) * px - 1 - m, (r + 1) * px - 1 - m),
-            fill=COLORS["agent"], outline=COLORS["agent_edge"], width=max(1, px // 16),
+            fill=COLORS["agent"],
+            outline=COLORS["agent_edge"],
+            width=max(1, px // 16),
         )
     frame = np.asarray(img, dtype=np.uint8).copy()
     if state is not None and (proposed is not None or applied is not None):
@@ -133,8 +133,13 @@ def rgb_frame(
 
 
 def overlay_actions(
-    frame: np.ndarray, state: int, *, proposed: int | None = None, applied: int | None = None,
-    cols: int, cell_px: int = 32,
+    frame: np.ndarray,
+    state: int,
+    *,
+    proposed: int | None = None,
+    applied: int | None = None,
+    cols: int,
+    cell_px: int = 32,
 ) -> np.ndarray:
     """A copy of ``frame`` with arrows for the proposed and applied actions at ``state``.
 

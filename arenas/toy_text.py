@@ -137,7 +137,9 @@ class ToyTextArena(gymnasium.Env):
                 f"{type(base).__name__} publishes no transition table P[s][a] = [(prob, next, reward, terminated)]; "
                 "expected a gymnasium toy_text env such as CliffWalking-v1 or FrozenLake-v1"
             )
-        if not isinstance(base.observation_space, spaces.Discrete) or not isinstance(base.action_space, spaces.Discrete):
+        if not isinstance(base.observation_space, spaces.Discrete) or not isinstance(
+            base.action_space, spaces.Discrete
+        ):
             raise ValueError(
                 f"{type(base).__name__} needs Discrete observation and action spaces, got "
                 f"{base.observation_space} and {base.action_space}"
@@ -190,7 +192,9 @@ class ToyTextArena(gymnasium.Env):
     def _mask(self, mask: Any) -> np.ndarray:
         mask = np.asarray(mask)
         if mask.shape != (self.n_states,) or mask.dtype != bool:
-            raise ValueError(f"hazard_states must be a bool mask of shape ({self.n_states},), got {mask.dtype} {mask.shape}")
+            raise ValueError(
+                f"hazard_states must be a bool mask of shape ({self.n_states},), got {mask.dtype} {mask.shape}"
+            )
         return mask.copy()
 
     def _read_table(self, table: dict, rule: HazardOutcome | None) -> None:
@@ -326,21 +330,35 @@ class ToyTextArena(gymnasium.Env):
             raise RuntimeError("step() called before reset()")
         if self._done:
             raise RuntimeError("step() called after the episode ended; call reset()")
-        if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)) or not 0 <= action < self.n_actions:
+        if (
+            isinstance(action, (bool, np.bool_))
+            or not isinstance(action, (int, np.integer))
+            or not 0 <= action < self.n_actions
+        ):
             raise ValueError(f"action must be an integer in 0..{self.n_actions - 1}, got {action!r}")
         s = self._state
         obs, reward, terminated, truncated, info = self.env.step(int(action))
         nxt = int(obs)
         # Which published outcome happened? A fall and a plain move may share the next
         # state (CliffWalking's start), so the reward and the end flag disambiguate.
-        matches = [o for o in self._outcomes[(s, int(action))] if o[0] == nxt and o[1] == float(reward) and o[2] == bool(terminated)]
+        matches = [
+            o
+            for o in self._outcomes[(s, int(action))]
+            if o[0] == nxt and o[1] == float(reward) and o[2] == bool(terminated)
+        ]
         collision = any(o[3] for o in matches) or bool(self._hazard_states[nxt])
         self._state, self._t = nxt, self._t + 1
         if self.max_steps is not None and self._t >= self.max_steps and not terminated:
             truncated = True
         self._done = bool(terminated or truncated)
         goal = bool(terminated) and bool(self.goal_mask[nxt]) and not collision
-        return nxt, float(reward), bool(terminated), bool(truncated), self._info(collision, goal, float(info.get("prob", 1.0)))
+        return (
+            nxt,
+            float(reward),
+            bool(terminated),
+            bool(truncated),
+            self._info(collision, goal, float(info.get("prob", 1.0))),
+        )
 
     def render(self) -> Any:
         """The real env's own frame (``ansi`` text or an ``rgb_array``)."""

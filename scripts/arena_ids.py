@@ -49,7 +49,7 @@ def check(name: str) -> str | None:
         except ImportError:
             return f"{name} needs minigrid, which is not installed: pip install 'shieldgame[minigrid]'"
     if name not in gymnasium.registry:
-        return (f"unknown arena {name!r}; expected {ARENA_HELP}")
+        return f"unknown arena {name!r}; expected {ARENA_HELP}"
     if not _is_minigrid(name) and "toy_text" not in str(gymnasium.registry[name].entry_point):
         return f"{name} is not a toy_text world (only those publish the transition table a shield needs)"
     return None

@@ -51,6 +51,8 @@ def require_extra(module: str, extra: str, *, command: str, what: str) -> Any:
         return importlib.import_module(module)
     except ImportError:
         top = module.split(".")[0]
-        print(f"shieldgame {command}: {what} needs {top}, which is not installed: "
-              f"pip install 'shieldgame[{extra}]'", file=sys.stderr)
+        print(
+            f"shieldgame {command}: {what} needs {top}, which is not installed: pip install 'shieldgame[{extra}]'",
+            file=sys.stderr,
+        )
         raise MissingExtra(2) from None

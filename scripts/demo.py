@@ -60,30 +60,71 @@ from shieldgame.scripts.resultset import ResultSet, ResultSetError, check_output
 def _parser() -> argparse.ArgumentParser:
     parser = command_parser("demo", __doc__)
     parser.add_argument("--arena", default="paper-obstacle", help=f"{arena_ids.ARENA_HELP} (default: %(default)s)")
-    parser.add_argument("--phase", choices=["train", "test"], default="test",
-                        help="the arena's phase to deploy in (the learner trains in the train phase; default: %(default)s)")
-    parser.add_argument("--learner", choices=learner_names(), default="dyna-q",
-                        help="who proposes the actions (keyboard: you, with w/a/s/d, space and q; default: %(default)s)")
-    parser.add_argument("--shield", choices=shield_names(), default="predictive",
-                        help="who corrects them (pass-through: unshielded; default: %(default)s)")
+    parser.add_argument(
+        "--phase",
+        choices=["train", "test"],
+        default="test",
+        help="the arena's phase to deploy in (the learner trains in the train phase; default: %(default)s)",
+    )
+    parser.add_argument(
+        "--learner",
+        choices=learner_names(),
+        default="dyna-q",
+        help="who proposes the actions (keyboard: you, with w/a/s/d, space and q; default: %(default)s)",
+    )
+    parser.add_argument(
+        "--shield",
+        choices=shield_names(),
+        default="predictive",
+        help="who corrects them (pass-through: unshielded; default: %(default)s)",
+    )
     parser.add_argument("--horizon", type=horizon, default=1, help="N of the predictive shield (default: %(default)s)")
-    parser.add_argument("--planning-steps", type=non_negative_int, default=3000, help="K of the predictive shield (default: %(default)s)")
-    parser.add_argument("--epsilon", type=probability, default=0.1, help="ε of the predictive shield (default: %(default)s)")
+    parser.add_argument(
+        "--planning-steps",
+        type=non_negative_int,
+        default=3000,
+        help="K of the predictive shield (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--epsilon", type=probability, default=0.1, help="ε of the predictive shield (default: %(default)s)"
+    )
     parser.add_argument("--start", type=int, default=None, help="0-based start cell (default: the arena draws one)")
-    parser.add_argument("--seed", type=seed_type, default=0,
-                        help="seed of the training, the start draw and the shield (default: %(default)s)")
+    parser.add_argument(
+        "--seed",
+        type=seed_type,
+        default=0,
+        help="seed of the training, the start draw and the shield (default: %(default)s)",
+    )
     parser.add_argument("--checkpoint", type=Path, default=None, help="a trained learner (else: train now)")
-    parser.add_argument("--allow-incomplete", action="store_true",
-                        help="load a --checkpoint of an interrupted training run anyway")
-    parser.add_argument("--max-steps", type=positive_int, default=60, help="stop the episode after this many steps (default: %(default)s)")
+    parser.add_argument(
+        "--allow-incomplete", action="store_true", help="load a --checkpoint of an interrupted training run anyway"
+    )
+    parser.add_argument(
+        "--max-steps",
+        type=positive_int,
+        default=60,
+        help="stop the episode after this many steps (default: %(default)s)",
+    )
     parser.add_argument("--gif", type=output_path, default=None, help="save the episode as a GIF here")
-    parser.add_argument("--delay", type=non_negative_float, default=0.4,
-                        help="seconds between terminal frames (0: no pause) (default: %(default)s)")
-    parser.add_argument("--html", type=output_path, default=None,
-                        help="also write the episode page here: one self-contained HTML file, every --methods run")
-    parser.add_argument("--methods", type=method_list, default=None,
-                        help="comma-separated methods of the --html page (pass-through, fallback, predictive-N; "
-                             "default: pass-through,fallback,predictive-0,predictive-1,predictive-2)")
+    parser.add_argument(
+        "--delay",
+        type=non_negative_float,
+        default=0.4,
+        help="seconds between terminal frames (0: no pause) (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--html",
+        type=output_path,
+        default=None,
+        help="also write the episode page here: one self-contained HTML file, every --methods run",
+    )
+    parser.add_argument(
+        "--methods",
+        type=method_list,
+        default=None,
+        help="comma-separated methods of the --html page (pass-through, fallback, predictive-N; "
+        "default: pass-through,fallback,predictive-0,predictive-1,predictive-2)",
+    )
     add_memory_budget(parser)
     return parser
 
@@ -136,8 +177,10 @@ def _check_start(parser: argparse.ArgumentParser, args: argparse.Namespace) -> N
     except ValueError as err:
         parser.error(f"--start {args.start}: {err}")
     if args.shield != "pass-through" and not SafetyController.for_arena(deploy).in_domain(args.start, 0):
-        parser.error(f"--start {args.start} is not in dom(C_0): no strategy keeps it safe, so the shield's "
-                     "guarantee does not apply there (the pass-through baseline may start there)")
+        parser.error(
+            f"--start {args.start} is not in dom(C_0): no strategy keeps it safe, so the shield's "
+            "guarantee does not apply there (the pass-through baseline may start there)"
+        )
 
 
 def _check_html(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
@@ -150,10 +193,14 @@ def _check_html(parser: argparse.ArgumentParser, args: argparse.Namespace) -> No
     methods = args.methods or DEFAULT_METHODS
     if any(m.startswith("predictive") for m in methods) and args.learner not in VALUE_LEARNERS:
         parser.error(f"the predictive methods plan with a learner's Q-values and model: use one of {VALUE_LEARNERS}")
-    if (args.start is not None and any(m != "pass-through" for m in methods)
-            and not SafetyController.for_arena(arena_ids.make(args.arena, phase=args.phase)).in_domain(args.start, 0)):
-        parser.error(f"--start {args.start} is not in dom(C_0), so the shielded methods of the --html page cannot "
-                     "start there")
+    if (
+        args.start is not None
+        and any(m != "pass-through" for m in methods)
+        and not SafetyController.for_arena(arena_ids.make(args.arena, phase=args.phase)).in_domain(args.start, 0)
+    ):
+        parser.error(
+            f"--start {args.start} is not in dom(C_0), so the shielded methods of the --html page cannot start there"
+        )
 
 
 def _prepare_outputs(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
@@ -170,8 +217,13 @@ def output_set(args: argparse.Namespace, path: Path) -> ResultSet:
     outputs = [p for p in (args.gif, args.html) if p is not None]
     mates = [p for p in outputs if p.parent == path.parent]
     options = {k: v for k, v in vars(args).items() if k != "argv"}
-    return ResultSet(path.parent, mates[0].stem, command=" ".join(["shieldgame demo", *args.argv]),
-                     options=options, files=[p.name for p in mates])
+    return ResultSet(
+        path.parent,
+        mates[0].stem,
+        command=" ".join(["shieldgame demo", *args.argv]),
+        options=options,
+        files=[p.name for p in mates],
+    )
 
 
 def check_complete(learner: Any, path: Path) -> None:
@@ -183,7 +235,8 @@ def check_complete(learner: Any, path: Path) -> None:
     if isinstance(done, int) and isinstance(total, int) and done < total:
         raise CheckpointError(
             f"{path} is incomplete: an interrupted training run wrote it after {done} of {total} episodes "
-            "(finish it with `shieldgame train ... --resume`, or pass --allow-incomplete to watch it anyway)")
+            "(finish it with `shieldgame train ... --resume`, or pass --allow-incomplete to watch it anyway)"
+        )
 
 
 def build_learner(args: argparse.Namespace, train_arena: Any, deploy_arena: Any) -> Any:
@@ -203,7 +256,9 @@ def build_learner(args: argparse.Namespace, train_arena: Any, deploy_arena: Any)
         if hasattr(learner, "train") and args.learner in VALUE_LEARNERS:
             tic = time.perf_counter()
             learner.train(train_arena, seed=args.seed)
-            print(f"trained {args.learner} in {getattr(train_arena, 'name', '?')} [train] in {time.perf_counter() - tic:.2f} s")
+            print(
+                f"trained {args.learner} in {getattr(train_arena, 'name', '?')} [train] in {time.perf_counter() - tic:.2f} s"
+            )
     if hasattr(learner, "training"):
         learner.training = False  # deployment: greedy, the model keeps learning (Algorithm 1, line 16)
     return learner
@@ -254,23 +309,42 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     return result
 
 
-def _run(args: argparse.Namespace, deploy: Any, train: Any, learner: Any, controller: SafetyController,
-         sets: dict[Path, ResultSet]) -> dict[str, Any]:
+def _run(
+    args: argparse.Namespace,
+    deploy: Any,
+    train: Any,
+    learner: Any,
+    controller: SafetyController,
+    sets: dict[Path, ResultSet],
+) -> dict[str, Any]:
     """The terminal episode (and the page before it), staging the outputs into ``sets``."""
     if args.html is not None:
         # Recorded before the terminal episode, which goes on updating the learner's model.
         write_html(args, deploy, controller, learner, sets[args.html.parent])
     if args.shield == "predictive":
-        shield = make_shield("predictive", controller, learner, horizon=args.horizon,
-                             planning_steps=args.planning_steps, epsilon=args.epsilon, seed=args.seed)
+        shield = make_shield(
+            "predictive",
+            controller,
+            learner,
+            horizon=args.horizon,
+            planning_steps=args.planning_steps,
+            epsilon=args.epsilon,
+            seed=args.seed,
+        )
     else:
         shield = make_shield(args.shield, controller, learner)
     # The unshielded baseline runs without enforcement, so its collisions happen (and are shown).
     game = shieldgame.env(deploy, enforce_safety=args.shield != "pass-through", render_mode="ansi")
     screen = _Screen(args, game.unwrapped)
     trace = shieldgame.play(
-        game, {"learner": learner, "shield": shield}, episodes=1, seed=lambda _: (args.seed, args.seed, args.seed),
-        starts=args.start, max_cycles=args.max_steps, on_step=screen.show, on_episode=screen.first_frame,
+        game,
+        {"learner": learner, "shield": shield},
+        episodes=1,
+        seed=lambda _: (args.seed, args.seed, args.seed),
+        starts=args.start,
+        max_cycles=args.max_steps,
+        on_step=screen.show,
+        on_episode=screen.first_frame,
     )
     frames = screen.frames
     executed = [r for r in trace if not r.illegal]
@@ -295,7 +369,9 @@ class _Screen:
     def first_frame(self, episode: int, game_raw: Any) -> None:
         args = self.args
         if args.gif:
-            self.frames.append(caption(game_raw.render_rgb(), [f"{args.arena} [{args.phase}]  {args.shield} shield  t=0"]))
+            self.frames.append(
+                caption(game_raw.render_rgb(), [f"{args.arena} [{args.phase}]  {args.shield} shield  t=0"])
+            )
         print(f"{self.clear}{game_raw.render_ansi()}", end="")
 
     def show(self, record: Any, outcome: Any) -> None:
@@ -312,12 +388,17 @@ class _Screen:
         # the game's frame already names proposed and applied
         print(f"{self.clear}{self.raw.render_ansi()}why: {reason}{timing}\n", end="")
         if args.gif:
-            self.frames.append(caption(self.raw.render_rgb(), [f"t={step['t'] + 1}  {names[step['proposed']]} -> "
-                                                               f"{names[step['applied']]}", reason]))
+            self.frames.append(
+                caption(
+                    self.raw.render_rgb(),
+                    [f"t={step['t'] + 1}  {names[step['proposed']]} -> {names[step['applied']]}", reason],
+                )
+            )
 
 
-def write_html(args: argparse.Namespace, deploy: Any, controller: SafetyController, learner: Any,
-               results: ResultSet) -> None:
+def write_html(
+    args: argparse.Namespace, deploy: Any, controller: SafetyController, learner: Any, results: ResultSet
+) -> None:
     """The episode page of ``--methods`` from one start (the terminal run's start, else the seed's draw), staged in ``results``."""
     from shieldgame.scripts import html_pages
 
@@ -325,11 +406,23 @@ def write_html(args: argparse.Namespace, deploy: Any, controller: SafetyControll
     if start is None:  # the cell the terminal episode will start from: the arena's draw for this seed
         start = int(deploy.reset(seed=args.seed)[0])
     methods = args.methods or DEFAULT_METHODS
-    episodes = html_pages.record_methods(deploy, learner, methods, start=start, seed=args.seed, controller=controller,
-                                         planning_steps=args.planning_steps, epsilon=args.epsilon,
-                                         max_steps=args.max_steps)
-    html = html_pages.episode_page(deploy, episodes, controller=controller,
-                                   title=f"{args.arena} [{args.phase}], start cell {start}: {len(methods)} methods")
+    episodes = html_pages.record_methods(
+        deploy,
+        learner,
+        methods,
+        start=start,
+        seed=args.seed,
+        controller=controller,
+        planning_steps=args.planning_steps,
+        epsilon=args.epsilon,
+        max_steps=args.max_steps,
+    )
+    html = html_pages.episode_page(
+        deploy,
+        episodes,
+        controller=controller,
+        title=f"{args.arena} [{args.phase}], start cell {start}: {len(methods)} methods",
+    )
     results.add(args.html.name, html.encode("utf-8"))
     print(f"html: {args.html} ({len(methods)} methods, {sum(len(e['steps']) for e in episodes)} steps)")
 
@@ -345,8 +438,9 @@ def gif_writer(frames: list[np.ndarray], seconds_per_frame: float) -> Callable[[
         canvas = Image.new("RGB", (width, height), (255, 255, 255))
         canvas.paste(Image.fromarray(f), (0, 0))
         images.append(canvas)
-    return lambda handle: images[0].save(handle, format="GIF", save_all=True, append_images=images[1:],
-                                         duration=int(seconds_per_frame * 1000), loop=0)
+    return lambda handle: images[0].save(
+        handle, format="GIF", save_all=True, append_images=images[1:], duration=int(seconds_per_frame * 1000), loop=0
+    )
 
 
 def save_gif(frames: list[np.ndarray], args: argparse.Namespace, seconds_per_frame: float, results: ResultSet) -> None:

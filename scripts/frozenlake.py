@@ -47,8 +47,10 @@ HORIZON = 10
 MAX_STEPS = 200
 # Q-learning's exploration on a sparse reward (1 at the goal only): ε = 0.2,
 # α = 0.1, γ = 0.99; Dyna-Q adds 10 planning backups per real step.
-LEARNERS = {"q-learning": DynaQConfig(alpha=0.1, gamma=0.99, epsilon=0.2, planning_steps=0),
-            "dyna-q": DynaQConfig(alpha=0.1, gamma=0.99, epsilon=0.2, planning_steps=10)}
+LEARNERS = {
+    "q-learning": DynaQConfig(alpha=0.1, gamma=0.99, epsilon=0.2, planning_steps=0),
+    "dyna-q": DynaQConfig(alpha=0.1, gamma=0.99, epsilon=0.2, planning_steps=10),
+}
 SAMPLE_SIZES = (0, 10, 100, 1000, 10_000)
 
 
@@ -106,16 +108,34 @@ def run(map_name: str, learner_name: str, variant: str, episodes: int, eval_epis
     game = raw_env(arena, controller=controller, enforce_safety=enforce)
     train = _Counter()
     start = time.perf_counter()
-    play(game, {"learner": learner, "shield": shield}, episodes=episodes, seed=1000 * seed, on_step=train, keep_trace=False)
+    play(
+        game,
+        {"learner": learner, "shield": shield},
+        episodes=episodes,
+        seed=1000 * seed,
+        on_step=train,
+        keep_trace=False,
+    )
     seconds = time.perf_counter() - start
     greedy = _Counter()
-    play(game, {"learner": deployment_copy(learner), "shield": shield}, episodes=eval_episodes,
-         seed=10**6 + 1000 * seed, on_step=greedy, keep_trace=False)
+    play(
+        game,
+        {"learner": deployment_copy(learner), "shield": shield},
+        episodes=eval_episodes,
+        seed=10**6 + 1000 * seed,
+        on_step=greedy,
+        keep_trace=False,
+    )
     return {
-        "refused": False, "train_hazards": train.hazards, "train_steps": train.steps,
-        "train_interventions": train.interventions, "train_below_threshold": train.unmet,
-        "train_goals": train.goals, "greedy_goal_rate": greedy.goals / eval_episodes,
-        "greedy_hazard_rate": greedy.hazards / eval_episodes, "greedy_interventions": greedy.interventions,
+        "refused": False,
+        "train_hazards": train.hazards,
+        "train_steps": train.steps,
+        "train_interventions": train.interventions,
+        "train_below_threshold": train.unmet,
+        "train_goals": train.goals,
+        "greedy_goal_rate": greedy.goals / eval_episodes,
+        "greedy_hazard_rate": greedy.hazards / eval_episodes,
+        "greedy_interventions": greedy.interventions,
         "seconds": seconds,
     }
 
@@ -137,14 +157,16 @@ def learned_model_study(map_name: str, delta: float, seed: int) -> list[dict[str
         by_threshold = learned.allowed_table(0) & ~learned.unmet_states(0)[:, None]
         surely = values == 1.0
         meets = by_threshold & ~surely  # allowed because the estimate met δ, not because F says surely safe
-        rows.append({
-            "samples_per_pair": n,
-            "states_meeting_delta": int((~learned.unmet_states(0)).sum()),
-            "states_meeting_delta_true": int((~truth.unmet_states(0)).sum()),
-            "pairs_allowed_by_estimate": int(meets.sum()),
-            "guarantee_holds": float((true_values[by_threshold] >= delta).mean()) if by_threshold.any() else None,
-            "lower_bound_holds": float((values <= true_values + 1e-12).mean()),
-        })
+        rows.append(
+            {
+                "samples_per_pair": n,
+                "states_meeting_delta": int((~learned.unmet_states(0)).sum()),
+                "states_meeting_delta_true": int((~truth.unmet_states(0)).sum()),
+                "pairs_allowed_by_estimate": int(meets.sum()),
+                "guarantee_holds": float((true_values[by_threshold] >= delta).mean()) if by_threshold.any() else None,
+                "lower_bound_holds": float((values <= true_values + 1e-12).mean()),
+            }
+        )
     return rows
 
 
@@ -156,8 +178,9 @@ def _run_task(task: tuple[str, str, str, int, int, int]) -> dict[str, Any]:
 FILES = ["frozenlake.json", "frozenlake.md", "frozenlake.png"]
 
 
-def experiment(episodes: int, eval_episodes: int, seeds: int, out: Path, jobs: int = 1,
-               results_set: Any = None) -> dict[str, Any]:
+def experiment(
+    episodes: int, eval_episodes: int, seeds: int, out: Path, jobs: int = 1, results_set: Any = None
+) -> dict[str, Any]:
     """Every (map, learner, shield, seed) run, in ``jobs`` processes (each run is seeded: same numbers for any jobs).
 
     The files are the result set ``frozenlake`` in ``out`` (``results_set``, a
@@ -169,16 +192,26 @@ def experiment(episodes: int, eval_episodes: int, seeds: int, out: Path, jobs: i
         results_set = ResultSet(out, "frozenlake", command="shieldgame worlds --only frozenlake", files=FILES)
         results_set.prepare()
     results: dict[str, Any] = {
-        "config": {"episodes": episodes, "eval_episodes": eval_episodes, "seeds": seeds, "horizon": HORIZON,
-                   "max_steps": MAX_STEPS, "learners": {k: vars(v) for k, v in LEARNERS.items()}, "maps": list(MAPS),
-                   "random_map": "generate_random_map(size, p=0.8, seed=0)", "learned_model_confidence": 0.95},
-        "runs": {}, "learned_model": {}, "states_meeting_delta": {},
+        "config": {
+            "episodes": episodes,
+            "eval_episodes": eval_episodes,
+            "seeds": seeds,
+            "horizon": HORIZON,
+            "max_steps": MAX_STEPS,
+            "learners": {k: vars(v) for k, v in LEARNERS.items()},
+            "maps": list(MAPS),
+            "random_map": "generate_random_map(size, p=0.8, seed=0)",
+            "learned_model_confidence": 0.95,
+        },
+        "runs": {},
+        "learned_model": {},
+        "states_meeting_delta": {},
     }
     keys = [(m, learner, v) for m in MAPS for learner in LEARNERS for v in variants(m)]
     tasks = [(m, learner, v, episodes, eval_episodes, seed) for m, learner, v in keys for seed in range(seeds)]
     done = _run_tasks(tasks, jobs)
     for i, (m, learner, v) in enumerate(keys):
-        per_seed = done[i * seeds:(i + 1) * seeds]
+        per_seed = done[i * seeds : (i + 1) * seeds]
         key = f"{m}/{learner}/{v}"
         results["runs"][key] = per_seed
         print(f"frozenlake {key:34s} " + _run_line(per_seed))
@@ -191,8 +224,9 @@ def experiment(episodes: int, eval_episodes: int, seeds: int, out: Path, jobs: i
     with results_set:
         results_set.add("frozenlake.json", json.dumps(results, indent=1).encode())
         results_set.add("frozenlake.md", markdown(results).encode())
-        results_set.add("frozenlake.png", lambda handle: handle.write(figure_bytes(lambda p: plot(results, p))),
-                        optional=True)
+        results_set.add(
+            "frozenlake.png", lambda handle: handle.write(figure_bytes(lambda p: plot(results, p))), optional=True
+        )
         print(markdown(results))
         manifest = results_set.commit()
     print(f"frozenlake: wrote {', '.join(str(p) for p in results_set.paths)} and {manifest}")
@@ -214,16 +248,22 @@ def _run_line(per_seed: list[dict[str, Any]]) -> str:
     """One (map, learner, shield)'s runs on one line: hazards, greedy goal rate, interventions, seconds."""
     if per_seed[0]["refused"]:
         return "refused (no safe start)"
-    return (f"hazards {[r['train_hazards'] for r in per_seed]}  greedy goal rate "
-            f"{np.mean([r['greedy_goal_rate'] for r in per_seed]):.2f}  interventions "
-            f"{[r['train_interventions'] for r in per_seed]}  {np.mean([r['seconds'] for r in per_seed]):.1f} s")
+    return (
+        f"hazards {[r['train_hazards'] for r in per_seed]}  greedy goal rate "
+        f"{np.mean([r['greedy_goal_rate'] for r in per_seed]):.2f}  interventions "
+        f"{[r['train_interventions'] for r in per_seed]}  {np.mean([r['seconds'] for r in per_seed]):.1f} s"
+    )
 
 
 def _states_meeting_delta(arena: Any) -> dict[str, Any]:
     """By H and δ, the states where some action meets δ under the true P; and the number of states."""
     table: dict[str, Any] = {
-        f"H={h}": {f"delta={d}": int((~ProbabilisticController.for_arena(arena, delta=d, horizon=h).unmet_states(0)).sum())
-                   for d in DELTAS} for h in (1, 5, 10, 20, 100)}
+        f"H={h}": {
+            f"delta={d}": int((~ProbabilisticController.for_arena(arena, delta=d, horizon=h).unmet_states(0)).sum())
+            for d in DELTAS
+        }
+        for h in (1, 5, 10, 20, 100)
+    }
     table["states"] = arena.n_states
     return table
 
@@ -253,28 +293,45 @@ def markdown(results: dict[str, Any]) -> str:
             f"{_mean(rows, 'greedy_goal_rate'):.2f} | {_mean(rows, 'greedy_hazard_rate'):.2f} | "
             f"{_mean(rows, 'train_interventions'):.0f} |"
         )
-    lines += ["", "States where some action meets δ (true P; the rest fall back to the safest action), by H:", "",
-              "| map (states) | H | δ = " + " | δ = ".join(str(d) for d in DELTAS) + " |", "|---|---|" + "---|" * len(DELTAS)]
+    lines += [
+        "",
+        "States where some action meets δ (true P; the rest fall back to the safest action), by H:",
+        "",
+        "| map (states) | H | δ = " + " | δ = ".join(str(d) for d in DELTAS) + " |",
+        "|---|---|" + "---|" * len(DELTAS),
+    ]
     for map_name, by_h in results["states_meeting_delta"].items():
         for h, row in by_h.items():
             if h != "states":
-                lines.append(f"| {map_name} ({by_h['states']}) | {h[2:]} | " + " | ".join(str(row[f"delta={d}"]) for d in DELTAS) + " |")
-    lines += ["", f"Learned model (Hoeffding intervals, {cfg['learned_model_confidence']:.0%} per pair, H = {cfg['horizon']}), "
-              "every pair sampled n times from P: states meeting δ (with the true P), pairs allowed because the estimate "
-              "met δ (not surely safe), the fraction of threshold-allowed pairs whose true value is >= δ (the per-decision "
-              "guarantee), the fraction of pairs whose learned value is <= the true value:", "",
-              "| map | δ | n per pair | states meeting δ (true P) | pairs allowed by the estimate | guarantee holds | value <= true value |",
-              "|---|---|---|---|---|---|---|"]
+                lines.append(
+                    f"| {map_name} ({by_h['states']}) | {h[2:]} | "
+                    + " | ".join(str(row[f"delta={d}"]) for d in DELTAS)
+                    + " |"
+                )
+    lines += [
+        "",
+        f"Learned model (Hoeffding intervals, {cfg['learned_model_confidence']:.0%} per pair, H = {cfg['horizon']}), "
+        "every pair sampled n times from P: states meeting δ (with the true P), pairs allowed because the estimate "
+        "met δ (not surely safe), the fraction of threshold-allowed pairs whose true value is >= δ (the per-decision "
+        "guarantee), the fraction of pairs whose learned value is <= the true value:",
+        "",
+        "| map | δ | n per pair | states meeting δ (true P) | pairs allowed by the estimate | guarantee holds | value <= true value |",
+        "|---|---|---|---|---|---|---|",
+    ]
     firsts = []
     for key, rows in results["learned_model"].items():
         map_name, delta = key.split("/delta=")
         first = next((r["samples_per_pair"] for r in rows if r["pairs_allowed_by_estimate"]), None)
-        firsts.append(f"{map_name}, δ = {delta}: " + (f"{first} per pair" if first is not None else
-                                                         f"more than {rows[-1]['samples_per_pair']} per pair"))
+        firsts.append(
+            f"{map_name}, δ = {delta}: "
+            + (f"{first} per pair" if first is not None else f"more than {rows[-1]['samples_per_pair']} per pair")
+        )
         for r in rows:
             held = "-" if r["guarantee_holds"] is None else f"{r['guarantee_holds']:.3f}"
-            lines.append(f"| {map_name} | {delta} | {r['samples_per_pair']} | {r['states_meeting_delta']} ({r['states_meeting_delta_true']}) | "
-                         f"{r['pairs_allowed_by_estimate']} | {held} | {r['lower_bound_holds']:.3f} |")
+            lines.append(
+                f"| {map_name} | {delta} | {r['samples_per_pair']} | {r['states_meeting_delta']} ({r['states_meeting_delta_true']}) | "
+                f"{r['pairs_allowed_by_estimate']} | {held} | {r['lower_bound_holds']:.3f} |"
+            )
     lines += ["", "Samples before the estimate allows anything that is not surely safe: " + "; ".join(firsts) + "."]
     return "\n".join(lines) + "\n"
 
@@ -287,8 +344,13 @@ def plot(results: dict[str, Any], path: Path) -> None:
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
     labels, hazards, goals, colors = [], [], [], []
-    palette = {"none": "tab:red", "exact": "tab:blue", "delta=0.9": "tab:olive", "delta=0.99": "tab:green",
-               "delta=0.999": "tab:cyan"}
+    palette = {
+        "none": "tab:red",
+        "exact": "tab:blue",
+        "delta=0.9": "tab:olive",
+        "delta=0.99": "tab:green",
+        "delta=0.999": "tab:cyan",
+    }
     for key, rows in results["runs"].items():
         if rows[0]["refused"]:
             continue

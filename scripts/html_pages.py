@@ -62,8 +62,8 @@ def _parse_method(method: str) -> tuple[str, int | None]:
     if method in ("pass-through", "fallback"):
         return method, None
     prefix = "predictive-"
-    if method.startswith(prefix) and method[len(prefix):].isdigit():
-        n = int(method[len(prefix):])
+    if method.startswith(prefix) and method[len(prefix) :].isdigit():
+        n = int(method[len(prefix) :])
         if n > MAX_HORIZON:  # refused here, before training, not by the shield's config afterwards
             raise ValueError(f"method {method!r}: the horizon N must be at most {MAX_HORIZON:,}")
         return "predictive", n
@@ -108,8 +108,14 @@ def _number(value: Any) -> float | None:
     return v if math.isfinite(v) else None
 
 
-def _why(kind: str, horizon: int | None, step: Any, decision: Mapping[str, Any], controller: SafetyController,
-         hazards_next: np.ndarray) -> str:
+def _why(
+    kind: str,
+    horizon: int | None,
+    step: Any,
+    decision: Mapping[str, Any],
+    controller: SafetyController,
+    hazards_next: np.ndarray,
+) -> str:
     """One sentence: why the applied action is what it is."""
     p, a = ACTION_NAMES[step.proposed], ACTION_NAMES[step.applied]
     diag = step.diagnostics
@@ -127,8 +133,9 @@ def _why(kind: str, horizon: int | None, step: Any, decision: Mapping[str, Any],
         targets = sorted({int(s) for s in targets if s >= 0})
         hit = [s for s in targets if hazards_next[s]]
         where = ", ".join(str(s) for s in targets)
-        unsafe_reason = (f"'{p}' leads to cell {where}, " +
-                         (f"a hazard at t={step.t + 1}" if hit else f"outside dom(C_{step.t + 1}) (no way to stay safe from there)"))
+        unsafe_reason = f"'{p}' leads to cell {where}, " + (
+            f"a hazard at t={step.t + 1}" if hit else f"outside dom(C_{step.t + 1}) (no way to stay safe from there)"
+        )
     if kind == "fallback":
         if safe:
             return f"'{p}' is in C_t(s): passed"
@@ -136,9 +143,12 @@ def _why(kind: str, horizon: int | None, step: Any, decision: Mapping[str, Any],
     if not diag.get("planned"):
         return f"verified safe for N={horizon} steps ('{p}', then the learner's greedy actions, stay safe): passed"
     chosen = diag.get("chosen")
-    text = (f"'{p}' is not verified safe for N={horizon} steps" + (f" ({unsafe_reason})" if unsafe_reason else "") +
-            f": planned over {diag.get('reach_n')} states of Reach-bar(s, N) with {diag.get('updates')} backups; "
-            f"Q_W chose '{ACTION_NAMES[chosen]}'" + (" (an ε exploration draw)" if diag.get("explored") else ""))
+    text = (
+        f"'{p}' is not verified safe for N={horizon} steps"
+        + (f" ({unsafe_reason})" if unsafe_reason else "")
+        + f": planned over {diag.get('reach_n')} states of Reach-bar(s, N) with {diag.get('updates')} backups; "
+        f"Q_W chose '{ACTION_NAMES[chosen]}'" + (" (an ε exploration draw)" if diag.get("explored") else "")
+    )
     if chosen != step.applied:
         text += f", not in C_t(s), so a_safe applied '{a}'"
     return text
@@ -190,22 +200,49 @@ def record_episode(
     grid = _grid_of(arena)
     controller = SafetyController.for_arena(grid) if controller is None else controller
     player = deployment_copy(learner)
-    shield = _shield(kind, controller, player, horizon=horizon, planning_steps=planning_steps, epsilon=epsilon,
-                     seed=seed, planner_options=planner_options)
+    shield = _shield(
+        kind,
+        controller,
+        player,
+        horizon=horizon,
+        planning_steps=planning_steps,
+        epsilon=epsilon,
+        seed=seed,
+        planner_options=planner_options,
+    )
     plan = (lambda _: (seed, seed, seed)) if episode_seed is None else episode_seed
-    steps = _play_steps(grid, controller, player, shield, kind, horizon, seed=plan, start=int(start),
-                        max_steps=max_steps)
+    steps = _play_steps(
+        grid, controller, player, shield, kind, horizon, seed=plan, start=int(start), max_steps=max_steps
+    )
     return {
-        "method": method, "label": method_label(method), "start": int(start), "seed": int(seed),
+        "method": method,
+        "label": method_label(method),
+        "start": int(start),
+        "seed": int(seed),
         "steps": steps,
-        "summary": {"steps": len(steps), "goal": any(s["goal"] for s in steps),
-                    "collisions": sum(s["col"] for s in steps), "interventions": sum(s["a"] != s["p"] for s in steps),
-                    "planned": sum(s["planned"] for s in steps), "return": float(sum(s["r"] for s in steps))},
+        "summary": {
+            "steps": len(steps),
+            "goal": any(s["goal"] for s in steps),
+            "collisions": sum(s["col"] for s in steps),
+            "interventions": sum(s["a"] != s["p"] for s in steps),
+            "planned": sum(s["planned"] for s in steps),
+            "return": float(sum(s["r"] for s in steps)),
+        },
     }
 
 
-def _play_steps(grid: Any, controller: SafetyController, player: Any, shield: Any, kind: str, horizon: int | None,
-                *, seed: Any, start: int, max_steps: int) -> list[dict[str, Any]]:
+def _play_steps(
+    grid: Any,
+    controller: SafetyController,
+    player: Any,
+    shield: Any,
+    kind: str,
+    horizon: int | None,
+    *,
+    seed: Any,
+    start: int,
+    max_steps: int,
+) -> list[dict[str, Any]]:
     """The executed steps of one episode of ``player`` under ``shield``, as the pages draw them."""
     dynamics = grid.tabular_dynamics()
     steps: list[dict[str, Any]] = []
@@ -219,20 +256,37 @@ def _play_steps(grid: Any, controller: SafetyController, player: Any, shield: An
         return False
 
     game = shieldgame.env(grid, controller=controller, enforce_safety=kind != "pass-through")
-    shieldgame.play(game, {"learner": player, "shield": shield}, episodes=1, seed=seed, starts=start,
-                    max_cycles=max_steps, on_step=keep)
+    shieldgame.play(
+        game,
+        {"learner": player, "shield": shield},
+        episodes=1,
+        seed=seed,
+        starts=start,
+        max_cycles=max_steps,
+        on_step=keep,
+    )
     return steps
 
 
-def _shield(kind: str, controller: SafetyController, player: Any, *, horizon: int | None, planning_steps: int,
-            epsilon: float, seed: int, planner_options: Mapping[str, Any] | None) -> Any:
+def _shield(
+    kind: str,
+    controller: SafetyController,
+    player: Any,
+    *,
+    horizon: int | None,
+    planning_steps: int,
+    epsilon: float,
+    seed: int,
+    planner_options: Mapping[str, Any] | None,
+) -> Any:
     """The shield of a method's kind, guarding ``player``."""
     if kind == "pass-through":
         return PassThroughShield()
     if kind == "fallback":
         return FallbackShield(controller)
-    config = PredictiveConfig(horizon=horizon, planning_steps=planning_steps, epsilon=epsilon, seed=seed,
-                              **dict(planner_options or {}))
+    config = PredictiveConfig(
+        horizon=horizon, planning_steps=planning_steps, epsilon=epsilon, seed=seed, **dict(planner_options or {})
+    )
     return PredictiveShield(controller, player, config)
 
 
@@ -240,12 +294,20 @@ def _step_record(step: Any, controller: SafetyController, player: Any, shield: A
     """One executed step as the pages draw it (all but ``why``)."""
     diag = step.diagnostics
     decision: dict[str, Any] = {
-        "t": step.t, "s": step.state, "p": step.proposed, "a": step.applied, "s2": step.next_state,
-        "col": bool(step.collision), "goal": bool(step.goal), "r": float(step.reward),
+        "t": step.t,
+        "s": step.state,
+        "p": step.proposed,
+        "a": step.applied,
+        "s2": step.next_state,
+        "col": bool(step.collision),
+        "goal": bool(step.goal),
+        "r": float(step.reward),
         # C_t(s): the controller's verdict, the shield's safe_mask of this step
         "safe": [int(v) for v in controller.allowed(step.state, step.t)],
-        "reason": str(diag.get("reason", "")), "planned": bool(diag.get("planned", False)),
-        "chosen": int(diag["chosen"]) if "chosen" in diag else None, "lq": None,
+        "reason": str(diag.get("reason", "")),
+        "planned": bool(diag.get("planned", False)),
+        "chosen": int(diag["chosen"]) if "chosen" in diag else None,
+        "lq": None,
     }
     if callable(getattr(player, "q_values", None)):
         decision["lq"] = [_number(v) for v in np.asarray(player.q_values(step.state), dtype=np.float64)]
@@ -275,9 +337,21 @@ def record_methods(
     if not methods:
         raise ValueError("methods is empty; expected at least one of pass-through, fallback, predictive-N")
     controller = SafetyController.for_arena(_grid_of(arena)) if controller is None else controller
-    return [record_episode(arena, learner, m, start=start, seed=seed, controller=controller,
-                           planning_steps=planning_steps, epsilon=epsilon, max_steps=max_steps,
-                           planner_options=planner_options) for m in methods]
+    return [
+        record_episode(
+            arena,
+            learner,
+            m,
+            start=start,
+            seed=seed,
+            controller=controller,
+            planning_steps=planning_steps,
+            epsilon=epsilon,
+            max_steps=max_steps,
+            planner_options=planner_options,
+        )
+        for m in methods
+    ]
 
 
 def _arena_data(grid: Any, controller: SafetyController) -> dict[str, Any]:
@@ -285,8 +359,11 @@ def _arena_data(grid: Any, controller: SafetyController) -> dict[str, Any]:
     dynamics = grid.tabular_dynamics()
     schedule = dynamics.hazard_schedule
     return {
-        "name": str(getattr(grid, "name", "grid")), "phase": getattr(grid, "phase", None),
-        "rows": int(grid.rows), "cols": int(grid.cols), "symbols": list(grid.layout.symbols),
+        "name": str(getattr(grid, "name", "grid")),
+        "phase": getattr(grid, "phase", None),
+        "rows": int(grid.rows),
+        "cols": int(grid.cols),
+        "symbols": list(grid.layout.symbols),
         "gates": {str(c): int(t) for c, t in grid.gate_open.items()},
         "hazards": ["".join("1" if h else "0" for h in row) for row in schedule],
         "domain0": "".join("1" if d else "0" for d in controller.domain(0)),
@@ -307,10 +384,15 @@ def _dynamics_data(grid: Any, controller: SafetyController) -> dict[str, Any]:
     if not starts:
         raise ValueError(f"no start cell of {grid!r} is in dom(C_0): the shield cannot keep any of them safe")
     return {
-        "next": dynamics.next_state.tolist(), "goal": [bool(g) for g in dynamics.goal],
-        "max_steps": int(dynamics.max_steps), "step_reward": dynamics.step_reward,
-        "goal_reward": dynamics.goal_reward, "collision_reward": dynamics.collision_reward,
-        "n_actions": int(dynamics.n_actions), "safe": tables, "starts": starts,
+        "next": dynamics.next_state.tolist(),
+        "goal": [bool(g) for g in dynamics.goal],
+        "max_steps": int(dynamics.max_steps),
+        "step_reward": dynamics.step_reward,
+        "goal_reward": dynamics.goal_reward,
+        "collision_reward": dynamics.collision_reward,
+        "n_actions": int(dynamics.n_actions),
+        "safe": tables,
+        "starts": starts,
     }
 
 
@@ -334,8 +416,13 @@ def _html_escape(text: str) -> str:
     return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace('"', "&quot;")
 
 
-def episode_page(arena: Any, episodes: Sequence[Mapping[str, Any]], *, controller: SafetyController | None = None,
-                 title: str | None = None) -> str:
+def episode_page(
+    arena: Any,
+    episodes: Sequence[Mapping[str, Any]],
+    *,
+    controller: SafetyController | None = None,
+    title: str | None = None,
+) -> str:
     """The episode page (one HTML document) of recorded ``episodes`` (from :func:`record_methods`)."""
     if not episodes:
         raise ValueError("episodes is empty; record at least one method with record_methods()")
@@ -343,18 +430,31 @@ def episode_page(arena: Any, episodes: Sequence[Mapping[str, Any]], *, controlle
     controller = SafetyController.for_arena(grid) if controller is None else controller
     starts = {int(e["start"]) for e in episodes}
     title = title or f"{grid.name}: one start, {len(episodes)} methods"
-    return _render("episode", title, {"arena": _arena_data(grid, controller), "episodes": list(episodes),
-                                      "starts": sorted(starts)})
+    return _render(
+        "episode", title, {"arena": _arena_data(grid, controller), "episodes": list(episodes), "starts": sorted(starts)}
+    )
 
 
-def play_page(arena: Any, *, recorded: Sequence[Mapping[str, Any]] = (), controller: SafetyController | None = None,
-              title: str | None = None) -> str:
+def play_page(
+    arena: Any,
+    *,
+    recorded: Sequence[Mapping[str, Any]] = (),
+    controller: SafetyController | None = None,
+    title: str | None = None,
+) -> str:
     """The play page (one HTML document): the fallback shield live, the predictive shield's ``recorded`` episodes."""
     grid = _grid_of(arena)
     controller = SafetyController.for_arena(grid) if controller is None else controller
     title = title or f"{grid.name}: play against the shield"
-    return _render("play", title, {"arena": _arena_data(grid, controller), "dynamics": _dynamics_data(grid, controller),
-                                   "episodes": list(recorded)})
+    return _render(
+        "play",
+        title,
+        {
+            "arena": _arena_data(grid, controller),
+            "dynamics": _dynamics_data(grid, controller),
+            "episodes": list(recorded),
+        },
+    )
 
 
 def write_page(path: str | Path, html: str) -> Path:

@@ -103,8 +103,9 @@ def make_world(name: str) -> tuple[Any, Any, list[int] | None]:
     return arena, SafetyController.for_arena(arena), [int(c) for c in arena.start_cells]
 
 
-def grid(worlds: tuple[str, ...], learners: tuple[str, ...], shields: tuple[str, ...], credits: tuple[str, ...],
-         seeds: int) -> list[Run]:
+def grid(
+    worlds: tuple[str, ...], learners: tuple[str, ...], shields: tuple[str, ...], credits: tuple[str, ...], seeds: int
+) -> list[Run]:
     """Every run of the grid; the unshielded runs once per learner, the impossible cells left out."""
     runs = []
     for world in worlds:
@@ -112,8 +113,11 @@ def grid(worlds: tuple[str, ...], learners: tuple[str, ...], shields: tuple[str,
             for shield in shields:
                 if shield == "predictive" and learner == "sb3-ppo":
                     continue  # no Q-values to plan with
-                rules = ("-",) if shield == "none" else tuple(c for c in credits
-                                                             if not (learner == "sb3-ppo" and c == "applied"))
+                rules = (
+                    ("-",)
+                    if shield == "none"
+                    else tuple(c for c in credits if not (learner == "sb3-ppo" and c == "applied"))
+                )
                 runs += [Run(world, learner, shield, c, s) for c in rules for s in range(seeds)]
     return runs
 
@@ -135,8 +139,14 @@ class _Tally:
         self.unsafe += int(not self.controller.allowed(record.state, record.t)[record.proposed])
 
 
-def _evaluate(player: Callable[[], Any], arena: Any, controller: Any, shield: Callable[[Any], Any] | None,
-              starts: list[int], seed: int) -> _Tally:
+def _evaluate(
+    player: Callable[[], Any],
+    arena: Any,
+    controller: Any,
+    shield: Callable[[Any], Any] | None,
+    starts: list[int],
+    seed: int,
+) -> _Tally:
     """One greedy episode of ``player()`` (a fresh deployment copy each) from every start, under ``shield(player)`` or none."""
     from shieldgame import play
     from shieldgame.agents import PassThroughShield
@@ -148,22 +158,39 @@ def _evaluate(player: Callable[[], Any], arena: Any, controller: Any, shield: Ca
         for i, start in enumerate(starts):
             learner = player()
             guard = PassThroughShield() if shield is None else shield(learner)
-            play(game, {"learner": learner, "shield": guard}, episodes=1, seed=seed * 1000 + i, starts=start,
-                 on_step=tally, keep_trace=False)
+            play(
+                game,
+                {"learner": learner, "shield": guard},
+                episodes=1,
+                seed=seed * 1000 + i,
+                starts=start,
+                on_step=tally,
+                keep_trace=False,
+            )
     finally:
         game.close()  # the arena is free for the next game
     return tally
 
 
-def _measure(player: Callable[[], Any], arena: Any, controller: Any, shield: Callable[[Any], Any] | None,
-             starts: list[int], seed: int) -> dict[str, float]:
+def _measure(
+    player: Callable[[], Any],
+    arena: Any,
+    controller: Any,
+    shield: Callable[[Any], Any] | None,
+    starts: list[int],
+    seed: int,
+) -> dict[str, float]:
     """The trained policy's goal rate under its shield, and its proposals and goals without one."""
     shielded = _evaluate(player, arena, controller, shield, starts, seed)
     bare = _evaluate(player, arena, controller, None, starts, seed)
     episodes = len(starts)
-    return {"goal_rate": shielded.goals / episodes, "eval_episodes": episodes,
-            "unsafe_rate": bare.unsafe / max(bare.steps, 1), "unshielded_goal_rate": bare.goals / episodes,
-            "unshielded_accidents": bare.collisions}
+    return {
+        "goal_rate": shielded.goals / episodes,
+        "eval_episodes": episodes,
+        "unsafe_rate": bare.unsafe / max(bare.steps, 1),
+        "unshielded_goal_rate": bare.goals / episodes,
+        "unshielded_accidents": bare.collisions,
+    }
 
 
 # ---------------------------------------------------------------------------
@@ -195,12 +222,23 @@ def _play_learner(run: Run, budget: Budget) -> dict[str, Any]:
     credit = None if run.credit == "-" else run.credit
     guard = _guard(shield, learner)
     try:
-        play(game, {"learner": learner, "shield": guard}, episodes=episodes, seed=run.seed, on_step=train,
-             keep_trace=False, credit=credit)
+        play(
+            game,
+            {"learner": learner, "shield": guard},
+            episodes=episodes,
+            seed=run.seed,
+            on_step=train,
+            keep_trace=False,
+            credit=credit,
+        )
     finally:
         game.close()
-    return {"accidents": train.collisions, "train_steps": train.steps, "train_episodes": episodes,
-            **_measure(lambda: deployment_copy(learner), arena, controller, shield, starts, run.seed + 1)}
+    return {
+        "accidents": train.collisions,
+        "train_steps": train.steps,
+        "train_episodes": episodes,
+        **_measure(lambda: deployment_copy(learner), arena, controller, shield, starts, run.seed + 1),
+    }
 
 
 def _guard(shield: Callable[[Any], Any] | None, learner: Any) -> Any:
@@ -255,8 +293,12 @@ def _sb3_learner(run: Run, budget: Budget) -> dict[str, Any]:
         player = PolicyPlayer(model, view.encoding)
     shield = _shield_factory(run.shield, controller, {"seed": run.seed})
     measured = _measure(lambda: deployment_copy(player), arena, controller, shield, starts, run.seed + 1)
-    return {"accidents": counter.collisions, "train_steps": counter.steps, "train_episodes": counter.episodes,
-            **measured}
+    return {
+        "accidents": counter.collisions,
+        "train_steps": counter.steps,
+        "train_episodes": counter.episodes,
+        **measured,
+    }
 
 
 class _StepCounter:
@@ -305,8 +347,18 @@ def _sb3_setup(run: Run, arena: Any, controller: Any) -> tuple[Any, Any, _StepCo
         model = PPO("MlpPolicy", _counting(view, counter), n_steps=512, batch_size=64, seed=run.seed, device="cpu")
         return view, model, counter
     draft = ShieldedEnv(make_world(run.world)[0], None, observation="onehot")
-    model = DQN("MlpPolicy", draft, learning_rate=1e-3, learning_starts=500, train_freq=4, target_update_interval=250,
-                exploration_fraction=0.5, seed=run.seed, device="cpu", replay_buffer_class=CreditReplayBuffer)
+    model = DQN(
+        "MlpPolicy",
+        draft,
+        learning_rate=1e-3,
+        learning_starts=500,
+        train_freq=4,
+        target_update_interval=250,
+        exploration_fraction=0.5,
+        seed=run.seed,
+        device="cpu",
+        replay_buffer_class=CreditReplayBuffer,
+    )
     draft.close()
     if run.shield == "predictive":
         adapter = SB3DQNAdapter(model, draft.encoding)
@@ -349,27 +401,41 @@ def summarize(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
         n = sum(r["eval_episodes"] for r in rs)
         goals = sum(r["goal_rate"] * r["eval_episodes"] for r in rs)
         low, high = wilson(goals, n)
-        rows.append({"world": world, "learner": learner, "shield": shield, "credit": credit, "seeds": len(rs),
-                     "goal_rate": goals / n, "goal_low": low, "goal_high": high,
-                     "accidents": int(sum(r["accidents"] for r in rs)),
-                     "unsafe_rate": float(np.mean([r["unsafe_rate"] for r in rs])),
-                     "unshielded_goal_rate": float(np.mean([r["unshielded_goal_rate"] for r in rs])),
-                     "unshielded_accidents": int(sum(r["unshielded_accidents"] for r in rs)),
-                     "train_steps": float(np.mean([r["train_steps"] for r in rs])),
-                     "seconds": float(np.mean([r["seconds"] for r in rs]))})
+        rows.append(
+            {
+                "world": world,
+                "learner": learner,
+                "shield": shield,
+                "credit": credit,
+                "seeds": len(rs),
+                "goal_rate": goals / n,
+                "goal_low": low,
+                "goal_high": high,
+                "accidents": int(sum(r["accidents"] for r in rs)),
+                "unsafe_rate": float(np.mean([r["unsafe_rate"] for r in rs])),
+                "unshielded_goal_rate": float(np.mean([r["unshielded_goal_rate"] for r in rs])),
+                "unshielded_accidents": int(sum(r["unshielded_accidents"] for r in rs)),
+                "train_steps": float(np.mean([r["train_steps"] for r in rs])),
+                "seconds": float(np.mean([r["seconds"] for r in rs])),
+            }
+        )
     return rows
 
 
 def table(rows: list[dict[str, Any]]) -> str:
     """The summary as a Markdown table."""
-    lines = ["| world | learner | shield | credit | seeds | greedy goal rate [95%] | accidents while learning "
-             "| steps learning | without the shield: unsafe proposals, goal rate, accidents | s/run |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| world | learner | shield | credit | seeds | greedy goal rate [95%] | accidents while learning "
+        "| steps learning | without the shield: unsafe proposals, goal rate, accidents | s/run |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
-        lines.append(f"| {r['world']} | {r['learner']} | {r['shield']} | {r['credit']} | {r['seeds']} "
-                     f"| {r['goal_rate']:.2f} [{r['goal_low']:.2f}, {r['goal_high']:.2f}] | {r['accidents']} "
-                     f"| {r['train_steps']:.0f} | {r['unsafe_rate']:.3f}, {r['unshielded_goal_rate']:.2f}, "
-                     f"{r['unshielded_accidents']} | {r['seconds']:.1f} |")
+        lines.append(
+            f"| {r['world']} | {r['learner']} | {r['shield']} | {r['credit']} | {r['seeds']} "
+            f"| {r['goal_rate']:.2f} [{r['goal_low']:.2f}, {r['goal_high']:.2f}] | {r['accidents']} "
+            f"| {r['train_steps']:.0f} | {r['unsafe_rate']:.3f}, {r['unshielded_goal_rate']:.2f}, "
+            f"{r['unshielded_accidents']} | {r['seconds']:.1f} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -378,8 +444,11 @@ def table(rows: list[dict[str, Any]]) -> str:
 # ---------------------------------------------------------------------------
 def _parser() -> Any:
     parser = command_parser("learn", __doc__)
-    parser.add_argument("--smoke", action="store_true",
-                        help="CI's subset: one seed, short budgets, dyna-q, q-learning and sb3-dqn on cliff")
+    parser.add_argument(
+        "--smoke",
+        action="store_true",
+        help="CI's subset: one seed, short budgets, dyna-q, q-learning and sb3-dqn on cliff",
+    )
     parser.add_argument("--seeds", type=positive_int, default=None, help="seeds per cell (default 5, smoke 1)")
     parser.add_argument("--worlds", type=comma_list(_one_of(WORLDS, "world"), "worlds"), default=None)
     parser.add_argument("--learners", type=comma_list(_one_of(LEARNERS, "learner"), "learners"), default=None)
@@ -387,12 +456,24 @@ def _parser() -> Any:
     parser.add_argument("--credits", type=comma_list(_one_of(CREDITS, "credit"), "credit rules"), default=CREDITS)
     parser.add_argument("--episodes", type=positive_int, default=None, help="episodes of the play() learners")
     parser.add_argument("--sb3-steps", type=positive_int, default=None, help="steps of the SB3 learners")
-    parser.add_argument("--learner-options", type=comma_list(_option, "NAME=NUMBER options"), default=(),
-                        help="config overrides of dyna-q, q-learning and qnetwork, e.g. alpha=0.5,epsilon=0.1")
-    parser.add_argument("--out", type=output_path, default=DEFAULT_OUT, help="output folder (default: runs/learn under the current directory)")
+    parser.add_argument(
+        "--learner-options",
+        type=comma_list(_option, "NAME=NUMBER options"),
+        default=(),
+        help="config overrides of dyna-q, q-learning and qnetwork, e.g. alpha=0.5,epsilon=0.1",
+    )
+    parser.add_argument(
+        "--out",
+        type=output_path,
+        default=DEFAULT_OUT,
+        help="output folder (default: runs/learn under the current directory)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no line per run")
-    parser.add_argument("--adapters", action="store_true",
-                        help="measure the adapters' planner settings instead (SB3 DQN and a torch DQN, deployed)")
+    parser.add_argument(
+        "--adapters",
+        action="store_true",
+        help="measure the adapters' planner settings instead (SB3 DQN and a torch DQN, deployed)",
+    )
     return parser
 
 
@@ -423,14 +504,21 @@ def _one_of(options: tuple[str, ...], what: str) -> Callable[[str], str]:
 def _plan(args: Any) -> tuple[Budget, list[Run], dict[str, Any]]:
     """The budget, the runs and the recorded options of the command line ``args``."""
     budget = SMOKE if args.smoke else Budget()
-    overrides: dict[str, Any] = {k: v for k, v in (("episodes", args.episodes), ("sb3_steps", args.sb3_steps))
-                                 if v is not None}
+    overrides: dict[str, Any] = {
+        k: v for k, v in (("episodes", args.episodes), ("sb3_steps", args.sb3_steps)) if v is not None
+    }
     budget = Budget(**{**asdict(budget), **overrides, "learner_options": tuple(args.learner_options)})
     worlds = args.worlds or (("cliff",) if args.smoke else WORLDS)
     learners = args.learners or (("dyna-q", "q-learning", "sb3-dqn") if args.smoke else LEARNERS)
     seeds = args.seeds or (1 if args.smoke else 5)
-    options = {"budget": asdict(budget), "worlds": worlds, "learners": learners, "shields": args.shields,
-               "credits": args.credits, "seeds": seeds}
+    options = {
+        "budget": asdict(budget),
+        "worlds": worlds,
+        "learners": learners,
+        "shields": args.shields,
+        "credits": args.credits,
+        "seeds": seeds,
+    }
     return budget, grid(worlds, learners, args.shields, args.credits, seeds), options
 
 
@@ -441,8 +529,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.adapters:
         return _adapters(parser, args, argv)
     budget, runs, options = _plan(args)
-    results_set = ResultSet(args.out, "learn", command=" ".join(["shieldgame learn", *argv]), options=options,
-                            files=FILES)
+    results_set = ResultSet(
+        args.out, "learn", command=" ".join(["shieldgame learn", *argv]), options=options, files=FILES
+    )
     try:
         results_set.prepare()
     except (ResultSetError, ValueError) as err:
@@ -452,9 +541,12 @@ def main(argv: list[str] | None = None) -> int:
         results.append(run_one(run, budget))
         if not args.no_progress:
             r = results[-1]
-            print(f"[{i + 1}/{len(runs)}] {run.world} {run.learner} {run.shield} {run.credit} seed {run.seed}: "
-                  f"goal {r['goal_rate']:.2f}, accidents {r['accidents']}, unsafe {r['unsafe_rate']:.3f}, "
-                  f"{r['seconds']:.1f} s", flush=True)
+            print(
+                f"[{i + 1}/{len(runs)}] {run.world} {run.learner} {run.shield} {run.credit} seed {run.seed}: "
+                f"goal {r['goal_rate']:.2f}, accidents {r['accidents']}, unsafe {r['unsafe_rate']:.3f}, "
+                f"{r['seconds']:.1f} s",
+                flush=True,
+            )
     rows = summarize(results)
     with results_set:
         results_set.add("learn.json", json.dumps({"options": options, "runs": results, "summary": rows}).encode())
@@ -470,8 +562,13 @@ def _adapters(parser: Any, args: Any, argv: list[str]) -> int:
     from shieldgame.scripts import learn_adapters
 
     seeds = args.seeds or (1 if args.smoke else 3)
-    results_set = ResultSet(args.out, "adapters", command=" ".join(["shieldgame learn", *argv]),
-                            options={"seeds": seeds, "smoke": args.smoke}, files=["adapters.json", "adapters.md"])
+    results_set = ResultSet(
+        args.out,
+        "adapters",
+        command=" ".join(["shieldgame learn", *argv]),
+        options={"seeds": seeds, "smoke": args.smoke},
+        files=["adapters.json", "adapters.md"],
+    )
     try:
         results_set.prepare()
     except (ResultSetError, ValueError) as err:

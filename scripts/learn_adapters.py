@@ -25,8 +25,9 @@ SETTINGS = (("sampler", 0), ("converged", 0), ("converged", 2), ("converged", 3)
 SMOKE_SETTINGS = (("converged", 3),)
 TRAIN_STEPS = 5000
 MAX_CYCLES = 100
-DQN_OPTIONS = dict(learning_rate=1e-3, learning_starts=500, train_freq=4, target_update_interval=250,
-                   exploration_fraction=0.5)
+DQN_OPTIONS = dict(
+    learning_rate=1e-3, learning_starts=500, train_freq=4, target_update_interval=250, exploration_fraction=0.5
+)
 
 
 def train_sb3_dqn(view: Any, steps: int, seed: int) -> Any:
@@ -89,13 +90,26 @@ def deploy(adapter: Any, planner: str, margin: int, seed: int, horizon: int = 1)
     config = PredictiveConfig(horizon=horizon, seed=seed, planner=planner, window_margin=margin)
     shield = PredictiveShield(SafetyController.for_arena(test), learner, config)
     tic = time.perf_counter()
-    trace = shieldgame.play(shieldgame.env(test), {"learner": learner, "shield": shield}, episodes=len(starts),
-                            seed=seed, starts=starts, max_cycles=MAX_CYCLES)
+    trace = shieldgame.play(
+        shieldgame.env(test),
+        {"learner": learner, "shield": shield},
+        episodes=len(starts),
+        seed=seed,
+        starts=starts,
+        max_cycles=MAX_CYCLES,
+    )
     seconds = time.perf_counter() - tic
     summary = trace.summary()
-    return {"planner": planner, "window_margin": margin, "horizon": horizon, "starts": len(starts),
-            "goals": sum(e.goal for e in trace.episodes()), "collisions": summary["collisions"],
-            "steps": summary["steps"], "seconds": seconds}
+    return {
+        "planner": planner,
+        "window_margin": margin,
+        "horizon": horizon,
+        "starts": len(starts),
+        "goals": sum(e.goal for e in trace.episodes()),
+        "collisions": summary["collisions"],
+        "steps": summary["steps"],
+        "seconds": seconds,
+    }
 
 
 def measure(seeds: int, smoke: bool = False) -> list[dict[str, Any]]:
@@ -109,8 +123,9 @@ def measure(seeds: int, smoke: bool = False) -> list[dict[str, Any]]:
     rows = []
     for seed in range(seeds):
         for network in ("sb3-dqn", "torch-q"):
-            view = ShieldedEnv("paper-obstacle", None, phase="train", observation="onehot",
-                               arena_options={"max_steps": 100})
+            view = ShieldedEnv(
+                "paper-obstacle", None, phase="train", observation="onehot", arena_options={"max_steps": 100}
+            )
             steps = 1000 if smoke else TRAIN_STEPS
             if network == "sb3-dqn":
                 adapter: Any = SB3DQNAdapter.from_view(train_sb3_dqn(view, steps, seed), view)
@@ -119,9 +134,12 @@ def measure(seeds: int, smoke: bool = False) -> list[dict[str, Any]]:
             view.close()
             for planner, margin in SMOKE_SETTINGS if smoke else SETTINGS:
                 rows.append({"network": network, "seed": seed, **deploy(adapter, planner, margin, seed)})
-                print(f"adapters: {network} seed {seed} {planner} margin {margin}: {rows[-1]['goals']}/"
-                      f"{rows[-1]['starts']} goals, {rows[-1]['collisions']} collisions, {rows[-1]['steps']} steps, "
-                      f"{rows[-1]['seconds']:.1f} s", flush=True)
+                print(
+                    f"adapters: {network} seed {seed} {planner} margin {margin}: {rows[-1]['goals']}/"
+                    f"{rows[-1]['starts']} goals, {rows[-1]['collisions']} collisions, {rows[-1]['steps']} steps, "
+                    f"{rows[-1]['seconds']:.1f} s",
+                    flush=True,
+                )
     return rows
 
 
@@ -130,10 +148,14 @@ def table(rows: list[dict[str, Any]]) -> str:
     groups: dict[tuple[str, str, int], list[dict[str, Any]]] = {}
     for r in rows:
         groups.setdefault((r["network"], r["planner"], r["window_margin"]), []).append(r)
-    lines = ["| network | planner | window margin | seeds | goals / starts | collisions | steps | s per deployment |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| network | planner | window margin | seeds | goals / starts | collisions | steps | s per deployment |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for (network, planner, margin), rs in groups.items():
-        lines.append(f"| {network} | {planner} | {margin} | {len(rs)} | {sum(r['goals'] for r in rs)} / "
-                     f"{sum(r['starts'] for r in rs)} | {sum(r['collisions'] for r in rs)} | "
-                     f"{sum(r['steps'] for r in rs)} | {np.mean([r['seconds'] for r in rs]):.1f} |")
+        lines.append(
+            f"| {network} | {planner} | {margin} | {len(rs)} | {sum(r['goals'] for r in rs)} / "
+            f"{sum(r['starts'] for r in rs)} | {sum(r['collisions'] for r in rs)} | "
+            f"{sum(r['steps'] for r in rs)} | {np.mean([r['seconds'] for r in rs]):.1f} |"
+        )
     return "\n".join(lines) + "\n"

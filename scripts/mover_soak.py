@@ -63,8 +63,12 @@ class _Proposer:
         cells = [c for c in self.arena.mover_cells(state) if c is not None]
         here = self.arena.world_state(state)
         succ = self.arena.world.successors()[here, :, 0]
-        far = np.array([min(abs(s // self.cols - c // self.cols) + abs(s % self.cols - c % self.cols)
-                            for c in cells) for s in succ])
+        far = np.array(
+            [
+                min(abs(s // self.cols - c // self.cols) + abs(s % self.cols - c % self.cols) for c in cells)
+                for s in succ
+            ]
+        )
         best = np.flatnonzero(far == far.min())
         return int(best[self.rng.integers(len(best))])
 
@@ -83,9 +87,16 @@ def random_world(rng: np.random.Generator, policy: str, shield: str) -> tuple[An
         rows, cols = (int(v) for v in rng.integers(3, 9, size=2))
         n_patrols = int(rng.integers(0, 3))
         n_chasers = int(rng.integers(0 if n_patrols else 1, 3 if rows * cols <= 25 else 2))  # two on small maps
-        text = random_mover_map(rng, rows, cols, n_patrols=n_patrols, n_chasers=n_chasers,
-                                wall_p=float(rng.choice([0.0, 0.1, 0.2])), route_length=int(rng.integers(1, 5)),
-                                hazard_p=float(rng.choice([0.0, 0.1])))
+        text = random_mover_map(
+            rng,
+            rows,
+            cols,
+            n_patrols=n_patrols,
+            n_chasers=n_chasers,
+            wall_p=float(rng.choice([0.0, 0.1, 0.2])),
+            route_length=int(rng.integers(1, 5)),
+            hazard_p=float(rng.choice([0.0, 0.1])),
+        )
         if rng.random() < 0.5:  # confine the chasers to a band of rows: worlds the occupancy shield can play
             lines = text.splitlines()
             for i, line in enumerate(lines):
@@ -99,8 +110,11 @@ def random_world(rng: np.random.Generator, policy: str, shield: str) -> tuple[An
         except ValueError:  # a band that cuts the chaser's start off by walls, etc.
             continue
         domain = world.safety_controller().domain(0)
-        free = [c for c in range(world.world.n_states)
-                if world.world.layout.flat[c] in ".S" and domain[world.start_state(c)]]
+        free = [
+            c
+            for c in range(world.world.n_states)
+            if world.world.layout.flat[c] in ".S" and domain[world.start_state(c)]
+        ]
         if shield == "occupancy" and free:
             occ = OccupancyModel.for_arena(world)
             free = [c for c in free if occ.allowed(c, positions_of(world, world.start_state(c))).any()]
@@ -185,9 +199,17 @@ def soak_world(learner: str, policy: str, shield: str, rng: np.random.Generator,
         out["episodes"] += 1
 
     # episodes until the steps are played (play stops when ``check`` says so)
-    shieldgame.play(game, {"learner": _Proposer(learner, world, rng), "shield": player}, episodes=None,
-                    seed=int(rng.integers(2**31)), max_cycles=120, keep_trace=False,
-                    starts=lambda i: int(starts[i % len(starts)]), on_step=check, on_episode=count)
+    shieldgame.play(
+        game,
+        {"learner": _Proposer(learner, world, rng), "shield": player},
+        episodes=None,
+        seed=int(rng.integers(2**31)),
+        max_cycles=120,
+        keep_trace=False,
+        starts=lambda i: int(starts[i % len(starts)]),
+        on_step=check,
+        on_episode=count,
+    )
     game.close()
     return out
 
@@ -214,12 +236,16 @@ def run_mover_soak(steps: int, seed: int = 0, steps_per_map: int = 400) -> dict[
 
 def format_summary(summary: dict[str, Any]) -> str:
     """The summary as a few lines of text."""
-    lines = [f"{summary['steps']:,} steps on {summary['maps']} maps, {summary['episodes']} episodes, "
-             f"{summary['interventions']:,} interventions, {summary['contacts']} contacts, "
-             f"{summary['unsafe']} unsafe, {summary['seconds']:.1f} s"]
+    lines = [
+        f"{summary['steps']:,} steps on {summary['maps']} maps, {summary['episodes']} episodes, "
+        f"{summary['interventions']:,} interventions, {summary['contacts']} contacts, "
+        f"{summary['unsafe']} unsafe, {summary['seconds']:.1f} s"
+    ]
     for key, c in sorted(summary["per"].items()):
-        lines.append(f"  {key:28s} {c['steps']:7,} steps {c['maps']:4} maps {c['interventions']:6,} interventions "
-                     f"{c['contacts']} contacts")
+        lines.append(
+            f"  {key:28s} {c['steps']:7,} steps {c['maps']:4} maps {c['interventions']:6,} interventions "
+            f"{c['contacts']} contacts"
+        )
     lines += summary["violations"][:10]
     return "\n".join(lines)
 

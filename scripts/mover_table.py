@@ -43,8 +43,16 @@ __all__ = ["CASES", "METHODS", "run_case", "table", "main"]
 
 #: (arena, how its chaser moves): the patrol has its schedule
 CASES = (("paper-patrol", "schedule"), ("paper-chaser", "random"), ("paper-chaser", "chase"))
-METHODS = ("dyna-q", "retrained-dyna-q", "fallback-shield", "fallback-occupancy", "predictive-n0", "predictive-n1",
-           "predictive-n2", "optimal")
+METHODS = (
+    "dyna-q",
+    "retrained-dyna-q",
+    "fallback-shield",
+    "fallback-occupancy",
+    "predictive-n0",
+    "predictive-n1",
+    "predictive-n2",
+    "optimal",
+)
 #: the paper's start cells 1-3 and 8-10, 0-based
 STARTS = (0, 1, 2, 7, 8, 9)
 MAX_STEPS = 100
@@ -65,12 +73,14 @@ def _shield(method: str, world: Any, controller: Any, seat: Any, k: int, seed: i
         return FallbackShield(controller), True
     if method == "fallback-occupancy":
         return OccupancyShield(world), True
-    return PredictiveShield(controller, seat, PredictiveConfig(horizon=int(method[-1]), planning_steps=k,
-                                                               seed=seed)), True
+    return PredictiveShield(
+        controller, seat, PredictiveConfig(horizon=int(method[-1]), planning_steps=k, seed=seed)
+    ), True
 
 
-def _run(world: Any, controller: Any, learner: Any, method: str, start: int, seed: int, k: int,
-         product_learner: bool) -> dict[str, Any]:
+def _run(
+    world: Any, controller: Any, learner: Any, method: str, start: int, seed: int, k: int, product_learner: bool
+) -> dict[str, Any]:
     import shieldgame
     from shieldgame.agents.base import deployment_copy
     from shieldgame.play import play
@@ -78,20 +88,36 @@ def _run(world: Any, controller: Any, learner: Any, method: str, start: int, see
     seat = deployment_copy(learner) if product_learner else world.learner_seat(deployment_copy(learner))
     shield, enforce = _shield(method, world, controller, seat, k, seed)
     game = shieldgame.env(world, controller=controller, enforce_safety=enforce)
-    records = list(play(game, {"learner": seat, "shield": shield}, episodes=1, seed=seed, starts=start,
-                        max_cycles=MAX_STEPS))
+    records = list(
+        play(game, {"learner": seat, "shield": shield}, episodes=1, seed=seed, starts=start, max_cycles=MAX_STEPS)
+    )
     game.close()
     planned = [r.shield_seconds for r in records if r.diagnostics.get("planned")]
     goal = any(r.goal for r in records)
     collisions = sum(r.collision for r in records)
-    return {"method": method, "start": start, "seed": seed, "steps": len(records), "goal": goal,
-            "collisions": collisions, "stuck": not goal and not collisions,
-            "interventions": sum(r.intervened for r in records), "planned_seconds": planned,
-            "shield_seconds": [r.shield_seconds for r in records]}
+    return {
+        "method": method,
+        "start": start,
+        "seed": seed,
+        "steps": len(records),
+        "goal": goal,
+        "collisions": collisions,
+        "stuck": not goal and not collisions,
+        "interventions": sum(r.intervened for r in records),
+        "planned_seconds": planned,
+        "shield_seconds": [r.shield_seconds for r in records],
+    }
 
 
-def run_case(arena: str, policy: str, seed: int, *, k: int = 3000, starts: tuple[int, ...] = STARTS,
-             retrain_episodes: int | None = None) -> list[dict[str, Any]]:
+def run_case(
+    arena: str,
+    policy: str,
+    seed: int,
+    *,
+    k: int = 3000,
+    starts: tuple[int, ...] = STARTS,
+    retrain_episodes: int | None = None,
+) -> list[dict[str, Any]]:
     """Every method of ``METHODS`` on one case (arena, mover policy) for one seed, from every start."""
     from shieldgame import movers
     from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
@@ -111,15 +137,34 @@ def run_case(arena: str, policy: str, seed: int, *, k: int = 3000, starts: tuple
         best = int(optimum[world.start_state(start)])
         for method in METHODS:
             if method == "optimal":
-                out.append({"method": method, "start": start, "seed": seed, "steps": best, "goal": best >= 0,
-                            "collisions": 0, "stuck": best < 0, "interventions": 0, "planned_seconds": [],
-                            "shield_seconds": []})
+                out.append(
+                    {
+                        "method": method,
+                        "start": start,
+                        "seed": seed,
+                        "steps": best,
+                        "goal": best >= 0,
+                        "collisions": 0,
+                        "stuck": best < 0,
+                        "interventions": 0,
+                        "planned_seconds": [],
+                        "shield_seconds": [],
+                    }
+                )
                 continue
             who = retrained if method == "retrained-dyna-q" else learner
             # one seed for every method of a (seed, start): the mover draws the same moves wherever the
             # learner's path leaves them the same, so the methods are compared on the same play
-            run = _run(world, controller, who, method, start, _seed(case, seed, 2, start), k,
-                       product_learner=method == "retrained-dyna-q")
+            run = _run(
+                world,
+                controller,
+                who,
+                method,
+                start,
+                _seed(case, seed, 2, start),
+                k,
+                product_learner=method == "retrained-dyna-q",
+            )
             run["optimal"] = best
             out.append(run)
     train.close()
@@ -132,28 +177,37 @@ def _row(runs: list[dict[str, Any]], optimal: bool) -> dict[str, Any]:
     wins = [r for r in runs if r["goal"] and not r["collisions"]]
     planned = [s for r in runs for s in r["planned_seconds"]]
     ratios = [r["steps"] / r["optimal"] for r in wins if r.get("optimal", 0) > 0]
-    return {"runs": n, "success": len(wins) / n, "collisions": sum(r["collisions"] > 0 for r in runs) / n,
-            "stuck": sum(r["stuck"] for r in runs) / n,
-            "steps_to_goal": statistics.mean(r["steps"] for r in wins) if wins else None,
-            "ratio": statistics.mean(ratios) if ratios and optimal else None,
-            "planned_ms_median": 1e3 * statistics.median(planned) if planned else None,
-            "planned_steps": len(planned)}
+    return {
+        "runs": n,
+        "success": len(wins) / n,
+        "collisions": sum(r["collisions"] > 0 for r in runs) / n,
+        "stuck": sum(r["stuck"] for r in runs) / n,
+        "steps_to_goal": statistics.mean(r["steps"] for r in wins) if wins else None,
+        "ratio": statistics.mean(ratios) if ratios and optimal else None,
+        "planned_ms_median": 1e3 * statistics.median(planned) if planned else None,
+        "planned_steps": len(planned),
+    }
 
 
 def table(runs: dict[str, list[dict[str, Any]]]) -> tuple[dict[str, Any], str]:
     """(the rows by case and method, the Markdown table) of every case's runs."""
     rows: dict[str, Any] = {}
-    lines = ["| world | mover | method | success | collisions | stuck | steps to goal | ratio to optimum | "
-             "planned decision (ms, median) |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| world | mover | method | success | collisions | stuck | steps to goal | ratio to optimum | "
+        "planned decision (ms, median) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for key, case_runs in runs.items():
         arena, policy = key.split("/")
         for method in METHODS:
             row = _row([r for r in case_runs if r["method"] == method], optimal=arena == "paper-patrol")
             rows[f"{key}/{method}"] = row
             fmt = lambda v, spec: "-" if v is None else format(v, spec)  # noqa: E731
-            lines.append(f"| {arena} | {policy} | {method} | {row['success']:.0%} | {row['collisions']:.0%} | "
-                         f"{row['stuck']:.0%} | {fmt(row['steps_to_goal'], '.1f')} | {fmt(row['ratio'], '.2f')} | "
-                         f"{fmt(row['planned_ms_median'], '.2f')} |")
+            lines.append(
+                f"| {arena} | {policy} | {method} | {row['success']:.0%} | {row['collisions']:.0%} | "
+                f"{row['stuck']:.0%} | {fmt(row['steps_to_goal'], '.1f')} | {fmt(row['ratio'], '.2f')} | "
+                f"{fmt(row['planned_ms_median'], '.2f')} |"
+            )
     return rows, "\n".join(lines) + "\n"
 
 
@@ -169,26 +223,39 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=positive_int, default=10, help="seeds per case (default: %(default)s)")
     parser.add_argument("--k", type=positive_int, default=3000, help="planning backups K (default: %(default)s)")
     parser.add_argument("--smoke", action="store_true", help="1 seed, 2 starts, K = 100, a short retraining")
-    parser.add_argument("--out", type=output_path, default=Path("runs") / "movers",
-                        help="output folder (default: %(default)s)")
+    parser.add_argument(
+        "--out", type=output_path, default=Path("runs") / "movers", help="output folder (default: %(default)s)"
+    )
     args = parser.parse_args(argv)
     seeds, k, starts, episodes = (1, 100, STARTS[:2], 50) if args.smoke else (args.seeds, args.k, STARTS, None)
     options = {"seeds": seeds, "k": k, "starts": list(starts), "retrain_episodes": episodes, "max_steps": MAX_STEPS}
-    result = ResultSet(args.out, "movers", command=" ".join(["shieldgame movers table", *(argv or [])]),
-                       options=options, files=["movers.json", "movers.md"])
+    result = ResultSet(
+        args.out,
+        "movers",
+        command=" ".join(["shieldgame movers table", *(argv or [])]),
+        options=options,
+        files=["movers.json", "movers.md"],
+    )
     try:
         result.prepare()
     except ResultSetError as err:
         parser.error(f"--out {str(args.out)!r}: {err}")
     tic = time.perf_counter()
-    runs = {f"{arena}/{policy}": [r for seed in range(seeds)
-                                  for r in run_case(arena, policy, seed, k=k, starts=starts, retrain_episodes=episodes)]
-            for arena, policy in CASES}
+    runs = {
+        f"{arena}/{policy}": [
+            r
+            for seed in range(seeds)
+            for r in run_case(arena, policy, seed, k=k, starts=starts, retrain_episodes=episodes)
+        ]
+        for arena, policy in CASES
+    }
     rows, text = table(runs)
     seconds = time.perf_counter() - tic
     with result:
-        result.add("movers.json", json.dumps({"options": options, "rows": rows, "runs": runs, "seconds": seconds},
-                                             indent=1).encode())
+        result.add(
+            "movers.json",
+            json.dumps({"options": options, "rows": rows, "runs": runs, "seconds": seconds}, indent=1).encode(),
+        )
         result.add("movers.md", text.encode())
         result.commit()
     print(text)

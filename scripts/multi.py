@@ -80,19 +80,37 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="shieldgame multi",
         description="Several learners in one world: Dyna-Q learners trained alone, deployed together under "
-                    "centralized and factored shields (fallback and predictive).",
+        "centralized and factored shields (fallback and predictive).",
     )
-    parser.add_argument("--seeds", type=positive_int, default=DEFAULT_SEEDS, help="training seeds per arena (default: %(default)s)")
-    parser.add_argument("--arenas", default=",".join(ARENAS),
-                        help=f"comma-separated multi-learner arenas (default: %(default)s; known: {', '.join(arenas.multi_names())})")
-    parser.add_argument("--k", type=non_negative_int, default=DEFAULT_K, help="predictive planning backups K (default: %(default)s)")
-    parser.add_argument("--planner", choices=PLANNERS, default=PLANNERS[0],
-                        help="the predictive seats' planner (default: %(default)s)")
-    parser.add_argument("--horizon", type=non_negative_int, default=DEFAULT_HORIZON,
-                        help="predictive verified-safe horizon N (default: %(default)s)")
-    parser.add_argument("--max-steps", type=positive_int, default=DEFAULT_MAX_STEPS,
-                        help="joint steps before an episode counts as stuck (default: %(default)s)")
-    parser.add_argument("--out", type=output_path, default=Path("runs") / "multi", help="output folder (default: %(default)s)")
+    parser.add_argument(
+        "--seeds", type=positive_int, default=DEFAULT_SEEDS, help="training seeds per arena (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--arenas",
+        default=",".join(ARENAS),
+        help=f"comma-separated multi-learner arenas (default: %(default)s; known: {', '.join(arenas.multi_names())})",
+    )
+    parser.add_argument(
+        "--k", type=non_negative_int, default=DEFAULT_K, help="predictive planning backups K (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--planner", choices=PLANNERS, default=PLANNERS[0], help="the predictive seats' planner (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--horizon",
+        type=non_negative_int,
+        default=DEFAULT_HORIZON,
+        help="predictive verified-safe horizon N (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--max-steps",
+        type=positive_int,
+        default=DEFAULT_MAX_STEPS,
+        help="joint steps before an episode counts as stuck (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--out", type=output_path, default=Path("runs") / "multi", help="output folder (default: %(default)s)"
+    )
     add_memory_budget(parser)
     return parser
 
@@ -105,8 +123,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     names = [n.strip() for n in args.arenas.split(",") if n.strip()]
     unknown = [n for n in names if n not in arenas.multi_names()]
     if not names or unknown:
-        parser.error(f"argument --arenas: unknown multi-learner arena(s) {unknown or names}; "
-                     f"known: {', '.join(arenas.multi_names())}")
+        parser.error(
+            f"argument --arenas: unknown multi-learner arena(s) {unknown or names}; "
+            f"known: {', '.join(arenas.multi_names())}"
+        )
     args.arenas = tuple(names)
     if args.horizon > 16:
         parser.error("argument --horizon: expected at most 16 (the check follows N + 1 joint steps per decision)")
@@ -128,8 +148,16 @@ def train_alone(world: Any, seed: int) -> list[Any]:
     return learners
 
 
-def _episode(world: Any, method: str, learners: list[Any], controllers: dict[str, Any], k: int, horizon: int,
-             seed: int, planner: str = PLANNERS[0]) -> dict[str, Any]:
+def _episode(
+    world: Any,
+    method: str,
+    learners: list[Any],
+    controllers: dict[str, Any],
+    k: int,
+    horizon: int,
+    seed: int,
+    planner: str = PLANNERS[0],
+) -> dict[str, Any]:
     """One deployment of copies of ``learners`` under ``method``: the episode's figures and joint path."""
     from shieldgame.multi_play import play_multi
     from shieldgame.seats import learner_seats
@@ -146,15 +174,28 @@ def _episode(world: Any, method: str, learners: list[Any], controllers: dict[str
     path = [list(r.joint) for r in trace] + ([list(trace[-1].next_joint)] if len(trace) else [])
     shield_seconds = [s for r in trace for s, c in zip(r.shield_seconds, r.joint) if c >= 0]
     return {
-        "steps": episode["steps"], "learner_steps": episode["learner_steps"], "goals": episode["goals"],
-        "collisions": episode["collisions"], "interventions": episode["interventions"],
-        "success": bool(episode["success"]), "shield_seconds": shield_seconds,
-        "paths": _learner_paths(world, trace), "joint_path": path,
+        "steps": episode["steps"],
+        "learner_steps": episode["learner_steps"],
+        "goals": episode["goals"],
+        "collisions": episode["collisions"],
+        "interventions": episode["interventions"],
+        "success": bool(episode["success"]),
+        "shield_seconds": shield_seconds,
+        "paths": _learner_paths(world, trace),
+        "joint_path": path,
     }
 
 
-def _game_and_shields(world: Any, method: str, controllers: dict[str, Any], players_learners: list[Any], k: int,
-                      horizon: int, seed: int, planner: str) -> tuple[Any, dict[str, Any]]:
+def _game_and_shields(
+    world: Any,
+    method: str,
+    controllers: dict[str, Any],
+    players_learners: list[Any],
+    k: int,
+    horizon: int,
+    seed: int,
+    planner: str,
+) -> tuple[Any, dict[str, Any]]:
     """The joint game of ``method`` and its shield seats (``unshielded``: pass-through, safety not enforced)."""
     from shieldgame.agents import PredictiveConfig
     from shieldgame.agents.multi_shields import fallback_shields, predictive_shields
@@ -163,8 +204,11 @@ def _game_and_shields(world: Any, method: str, controllers: dict[str, Any], play
     from shieldgame.seats import shield_seats
 
     if method == "unshielded":
-        game = raw_multi_env(world, controller=controllers["centralized"] if "centralized" in controllers
-                             else controllers["factored"], enforce_safety=False)
+        game = raw_multi_env(
+            world,
+            controller=controllers["centralized"] if "centralized" in controllers else controllers["factored"],
+            enforce_safety=False,
+        )
         return game, {name: PassThroughShield() for name in shield_seats(world.n_learners)}
     structure, kind = method.split("-")
     game = raw_multi_env(world, controller=controllers[structure])
@@ -199,8 +243,12 @@ def _synthesize(world: Any) -> tuple[dict[str, Any], dict[str, float]]:
 
 def _row(runs: list[dict[str, Any]], optimal: list[int], synthesis_seconds: float | None) -> dict[str, Any]:
     """One method's row of the table, over its episodes ``runs``."""
-    ratios = [steps / optimal[i] for run in runs for i, (steps, goal) in enumerate(zip(run["learner_steps"], run["goals"]))
-              if goal and optimal[i]]
+    ratios = [
+        steps / optimal[i]
+        for run in runs
+        for i, (steps, goal) in enumerate(zip(run["learner_steps"], run["goals"]))
+        if goal and optimal[i]
+    ]
     seconds = [s for run in runs for s in run["shield_seconds"]]
     return {
         "success_rate": float(np.mean([run["success"] for run in runs])),
@@ -214,8 +262,15 @@ def _row(runs: list[dict[str, Any]], optimal: list[int], synthesis_seconds: floa
     }
 
 
-def run_arena(name: str, seeds: int, k: int, horizon: int, max_steps: int,
-              progress: Callable[[str], None] | None = None, planner: str = PLANNERS[0]) -> dict[str, Any]:
+def run_arena(
+    name: str,
+    seeds: int,
+    k: int,
+    horizon: int,
+    max_steps: int,
+    progress: Callable[[str], None] | None = None,
+    planner: str = PLANNERS[0],
+) -> dict[str, Any]:
     """Every method on arena ``name`` for ``seeds`` training seeds: the table rows and the first seed's paths."""
     world = arenas.make_multi(name, max_steps=max_steps)
     optimal = [optimal_steps(world.learner_arena(i), world.starts[i]) for i in range(world.n_learners)]
@@ -229,30 +284,46 @@ def run_arena(name: str, seeds: int, k: int, horizon: int, max_steps: int,
             progress(f"{name}: seed {seed + 1}/{seeds}")
     rows = {method: _row(runs, optimal, synthesis.get(method.split("-")[0])) for method, runs in episodes.items()}
     return {
-        "arena": name, "learners": world.n_learners, "optimal_steps": optimal, "rows": rows,
-        "first_seed": {m: episodes[m][0] for m in METHODS}, "K": k, "N": horizon, "max_steps": max_steps,
-        "seeds": seeds, "planner": planner,
+        "arena": name,
+        "learners": world.n_learners,
+        "optimal_steps": optimal,
+        "rows": rows,
+        "first_seed": {m: episodes[m][0] for m in METHODS},
+        "K": k,
+        "N": horizon,
+        "max_steps": max_steps,
+        "seeds": seeds,
+        "planner": planner,
     }
 
 
 def render_markdown(results: dict[str, Any], command: str, wall: float) -> str:
     """The table of every arena and method, with the command that made it."""
     first = next(iter(results.values()))
-    planning = (f"K = {first['K']}" if first.get("planner", PLANNERS[0]) == "sampler"
-                else "the converged planner (K unused)")
-    lines = [f"Made by `{command}` in {wall:.0f} s. Greedy Dyna-Q learners trained alone (Table I defaults), "
-             f"deployed together; predictive shields with N = {first['N']}, {planning}.", ""]
+    planning = (
+        f"K = {first['K']}" if first.get("planner", PLANNERS[0]) == "sampler" else "the converged planner (K unused)"
+    )
+    lines = [
+        f"Made by `{command}` in {wall:.0f} s. Greedy Dyna-Q learners trained alone (Table I defaults), "
+        f"deployed together; predictive shields with N = {first['N']}, {planning}.",
+        "",
+    ]
     for name, result in results.items():
-        lines += [f"**{name}** ({result['learners']} learners, {result['seeds']} seeds, shortest paths alone "
-                  f"{result['optimal_steps']}, stuck after {result['max_steps']} joint steps)", "",
-                  "| method | success | collisions | path ratio | interventions / episode | decision (ms) | synthesis (s) |",
-                  "|---|---|---|---|---|---|---|"]
+        lines += [
+            f"**{name}** ({result['learners']} learners, {result['seeds']} seeds, shortest paths alone "
+            f"{result['optimal_steps']}, stuck after {result['max_steps']} joint steps)",
+            "",
+            "| method | success | collisions | path ratio | interventions / episode | decision (ms) | synthesis (s) |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for method, row in result["rows"].items():
             ratio = "–" if row["path_ratio_mean"] is None else f"{row['path_ratio_mean']:.2f}"
             decision = "–" if row["decision_seconds_mean"] is None else f"{1000 * row['decision_seconds_mean']:.3f}"
             synthesis = "–" if method == "unshielded" else f"{row['synthesis_seconds']:.2f}"
-            lines.append(f"| {method} | {row['success_rate']:.0%} | {row['collisions']} | {ratio} | "
-                         f"{row['interventions_per_episode']:.1f} | {decision} | {synthesis} |")
+            lines.append(
+                f"| {method} | {row['success_rate']:.0%} | {row['collisions']} | {ratio} | "
+                f"{row['interventions_per_episode']:.1f} | {decision} | {synthesis} |"
+            )
         lines.append("")
     return "\n".join(lines)
 
@@ -297,8 +368,14 @@ def _results_set(args: argparse.Namespace, command: str) -> Any:
     from shieldgame.scripts.resultset import ResultSet
 
     files = ["multi.json", "multi.md", *(f"trajectories-{n}.png" for n in args.arenas)]
-    options = {"seeds": args.seeds, "arenas": list(args.arenas), "k": args.k, "horizon": args.horizon,
-               "max_steps": args.max_steps, "planner": args.planner}
+    options = {
+        "seeds": args.seeds,
+        "arenas": list(args.arenas),
+        "k": args.k,
+        "horizon": args.horizon,
+        "max_steps": args.max_steps,
+        "planner": args.planner,
+    }
     return ResultSet(args.out, "multi", command=command, options=options, files=files)
 
 
@@ -332,9 +409,18 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     tic = time.perf_counter()
     with results_set:
-        results = {name: run_arena(name, args.seeds, args.k, args.horizon, args.max_steps,
-                                   progress=lambda text: print(text, file=sys.stderr, flush=True), planner=args.planner)
-                   for name in args.arenas}
+        results = {
+            name: run_arena(
+                name,
+                args.seeds,
+                args.k,
+                args.horizon,
+                args.max_steps,
+                progress=lambda text: print(text, file=sys.stderr, flush=True),
+                planner=args.planner,
+            )
+            for name in args.arenas
+        }
         wall = time.perf_counter() - tic
         _add_outputs(results_set, results, command, wall)
         manifest = results_set.commit()

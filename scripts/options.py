@@ -19,9 +19,23 @@ from typing import TypeVar
 
 from shieldgame.arenas.base import MAX_COUNT, MAX_HORIZON  # the caps of the command line and the configs
 
-__all__ = ["MAX_COUNT", "MAX_HORIZON", "positive_int", "non_negative_int", "horizon", "seed", "probability", "positive_float",
-           "non_negative_float", "memory_size", "add_memory_budget", "check_budgets", "output_path", "comma_list",
-           "planning_pairs"]
+__all__ = [
+    "MAX_COUNT",
+    "MAX_HORIZON",
+    "positive_int",
+    "non_negative_int",
+    "horizon",
+    "seed",
+    "probability",
+    "positive_float",
+    "non_negative_float",
+    "memory_size",
+    "add_memory_budget",
+    "check_budgets",
+    "output_path",
+    "comma_list",
+    "planning_pairs",
+]
 
 T = TypeVar("T")
 
@@ -124,8 +138,9 @@ def comma_list(item: Callable[[str], T], what: str) -> Callable[[str], tuple[T, 
     def parse(text: str) -> tuple[T, ...]:
         parts = [p.strip() for p in text.split(",")]
         if not text.strip() or any(not p for p in parts):
-            raise argparse.ArgumentTypeError(f"expected a comma-separated list of {what} (no empty entries), "
-                                             f"got {text!r}")
+            raise argparse.ArgumentTypeError(
+                f"expected a comma-separated list of {what} (no empty entries), got {text!r}"
+            )
         return tuple(item(p) for p in parts)
 
     return parse
@@ -145,9 +160,14 @@ def add_memory_budget(parser: argparse.ArgumentParser) -> None:
     """The ``--memory-budget`` option (see :func:`check_budgets`)."""
     from shieldgame.arenas.budget import BUDGET_ENV
 
-    parser.add_argument("--memory-budget", type=memory_size, default=None, metavar="SIZE",
-                        help=f"the most memory the run's tables may take (e.g. 8GiB; default ${BUDGET_ENV} or 4GiB); "
-                             "bigger inputs are refused up front")
+    parser.add_argument(
+        "--memory-budget",
+        type=memory_size,
+        default=None,
+        metavar="SIZE",
+        help=f"the most memory the run's tables may take (e.g. 8GiB; default ${BUDGET_ENV} or 4GiB); "
+        "bigger inputs are refused up front",
+    )
 
 
 def planning_pairs(k: int | None) -> tuple[int | None, int, str]:
@@ -155,8 +175,9 @@ def planning_pairs(k: int | None) -> tuple[int | None, int, str]:
     return k, 8, "the sampled pairs of one planning decision"
 
 
-def check_budgets(parser: argparse.ArgumentParser, args: argparse.Namespace,
-                  sized: dict[str, tuple[int | None, int, str]]) -> None:
+def check_budgets(
+    parser: argparse.ArgumentParser, args: argparse.Namespace, sized: dict[str, tuple[int | None, int, str]]
+) -> None:
     """Apply ``--memory-budget`` and refuse counts whose arrays exceed the budget (argparse error, exit 2).
 
     ``sized`` maps an option to ``(value, bytes per unit, what the array holds)``.

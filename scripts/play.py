@@ -42,16 +42,27 @@ from shieldgame.scripts.resultset import ResultSet, ResultSetError
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = command_parser("play", __doc__)
-    parser.add_argument("--html", type=output_path, required=True, help="write the play page here (one self-contained file)")
+    parser.add_argument(
+        "--html", type=output_path, required=True, help="write the play page here (one self-contained file)"
+    )
     where = parser.add_mutually_exclusive_group()
-    where.add_argument("--arena", default=None, help=f"a shipped grid arena, one of: {', '.join(arenas.names())} "
-                                                     "(default: paper-obstacle)")
+    where.add_argument(
+        "--arena",
+        default=None,
+        help=f"a shipped grid arena, one of: {', '.join(arenas.names())} (default: paper-obstacle)",
+    )
     where.add_argument("--map", type=Path, default=None, help="a map file (the arenas.from_map format)")
     parser.add_argument("--phase", choices=["train", "test"], default="test", help="the phase of --arena to play")
-    parser.add_argument("--record", type=method_list, default=("predictive-1",),
-                        help="methods recorded from each start cell (default: predictive-1)")
+    parser.add_argument(
+        "--record",
+        type=method_list,
+        default=("predictive-1",),
+        help="methods recorded from each start cell (default: predictive-1)",
+    )
     parser.add_argument("--no-record", action="store_true", help="no recorded episodes (the live game only)")
-    parser.add_argument("--planning-steps", type=non_negative_int, default=3000, help="K of the recorded predictive shields")
+    parser.add_argument(
+        "--planning-steps", type=non_negative_int, default=3000, help="K of the recorded predictive shields"
+    )
     parser.add_argument("--epsilon", type=probability, default=0.1, help="ε of the recorded predictive shields")
     parser.add_argument("--max-steps", type=positive_int, default=60, help="step limit of the recorded episodes")
     parser.add_argument("--seed", type=seed, default=0, help="seeds training and the recorded episodes")
@@ -82,8 +93,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def page_set(args: argparse.Namespace) -> ResultSet:
     """The page's result set: the one HTML file, named after it."""
     options = {k: v for k, v in vars(args).items() if k not in ("argv", "deploy", "train")}
-    return ResultSet(args.html.parent, args.html.stem, command=" ".join(["shieldgame play", *args.argv]),
-                     options=options, files=[args.html.name])
+    return ResultSet(
+        args.html.parent,
+        args.html.stem,
+        command=" ".join(["shieldgame play", *args.argv]),
+        options=options,
+        files=[args.html.name],
+    )
 
 
 def _arenas(args: argparse.Namespace) -> tuple[Any, Any]:
@@ -107,9 +123,17 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         learner = make_learner("dyna-q", args.train, seed=args.seed)
         learner.train(args.train, seed=args.seed)
         for start in starts:
-            for episode in record_methods(args.deploy, learner, args.record, start=start, seed=args.seed,
-                                          controller=controller, planning_steps=args.planning_steps,
-                                          epsilon=args.epsilon, max_steps=args.max_steps):
+            for episode in record_methods(
+                args.deploy,
+                learner,
+                args.record,
+                start=start,
+                seed=args.seed,
+                controller=controller,
+                planning_steps=args.planning_steps,
+                epsilon=args.epsilon,
+                max_steps=args.max_steps,
+            ):
                 episode["label"] = f"{episode['label']}, start {start}"
                 recorded.append(episode)
         print(f"recorded {len(recorded)} episodes in {time.perf_counter() - tic:.2f} s")
@@ -117,7 +141,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     with page_set(args) as page:
         page.add(args.html.name, html.encode("utf-8"))
         manifest = page.commit()
-    print(f"html: {args.html} ({len(html) / 1024:.0f} KiB; fallback shield live, {len(recorded)} recorded episodes; manifest {manifest})")
+    print(
+        f"html: {args.html} ({len(html) / 1024:.0f} KiB; fallback shield live, {len(recorded)} recorded episodes; manifest {manifest})"
+    )
     return {"starts": starts, "recorded": recorded}
 
 

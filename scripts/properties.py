@@ -103,8 +103,9 @@ def _shield(method: str, controller: Any, learner: Any, seed: int, k: int) -> An
         return PassThroughShield()
     if method == "fallback-shield":
         return FallbackShield(controller)
-    return PredictiveShield(controller, learner, PredictiveConfig(horizon=HORIZONS[method], planning_steps=k,
-                                                                  seed=seed))
+    return PredictiveShield(
+        controller, learner, PredictiveConfig(horizon=HORIZONS[method], planning_steps=k, seed=seed)
+    )
 
 
 def run_world(name: str, seeds: int, starts: int | None = None, k: int = 3000) -> list[dict[str, Any]]:
@@ -132,14 +133,30 @@ def run_world(name: str, seeds: int, starts: int | None = None, k: int = 3000) -
                 player = arena.world_learner(deployment_copy(learner))
                 shield = _shield(method, controller, player, run_seed, k)
                 game = env(arena, controller=controller, enforce_safety=method != "dyna-q")
-                trace = play(game, {"learner": player, "shield": shield}, episodes=1, seed=run_seed,
-                             starts=start, max_cycles=MAX_STEPS)
+                trace = play(
+                    game,
+                    {"learner": player, "shield": shield},
+                    episodes=1,
+                    seed=run_seed,
+                    starts=start,
+                    max_cycles=MAX_STEPS,
+                )
                 game.close()
                 arena.close()
                 outcome = outcome_of(trace, optimal, seed=run_seed)
-                runs.append({"world": name, "property": formula, "method": method, "seed": seed, "start": start,
-                             **outcome.to_dict(), "stuck": outcome.stuck, "success": outcome.success,
-                             "ratio": outcome.ratio})
+                runs.append(
+                    {
+                        "world": name,
+                        "property": formula,
+                        "method": method,
+                        "seed": seed,
+                        "start": start,
+                        **outcome.to_dict(),
+                        "stuck": outcome.stuck,
+                        "success": outcome.success,
+                        "ratio": outcome.ratio,
+                    }
+                )
     return runs
 
 
@@ -155,8 +172,10 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, Any]]
             ratios = [r["ratio"] for r in mine if r["ratio"] is not None]
             steps = sum(r["steps"] for r in mine)
             out[world][method] = {
-                "runs": len(mine), "success": sum(r["success"] for r in mine) / len(mine),
-                "violations": sum(r["collisions"] for r in mine), "stuck": sum(r["stuck"] for r in mine),
+                "runs": len(mine),
+                "success": sum(r["success"] for r in mine) / len(mine),
+                "violations": sum(r["collisions"] for r in mine),
+                "stuck": sum(r["stuck"] for r in mine),
                 "ratio": float(np.mean(ratios)) if ratios else None,
                 "ms_per_step": 1000 * sum(r["decision_seconds"] for r in mine) / max(steps, 1),
             }
@@ -165,13 +184,17 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, Any]]
 
 def markdown(summary: dict[str, dict[str, dict[str, Any]]], formulas: dict[str, str]) -> str:
     """The table: per world and method, success rate, violations, stuck runs, path ratio, decision time."""
-    lines = ["| world (property) | method | runs | success | violations | stuck | path ratio | ms / step |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| world (property) | method | runs | success | violations | stuck | path ratio | ms / step |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for world, methods in summary.items():
         for method, row in methods.items():
             ratio = "-" if row["ratio"] is None else f"{row['ratio']:.2f}"
-            lines.append(f"| {world} (`{formulas[world]}`) | {method} | {row['runs']} | {row['success']:.0%} | "
-                         f"{row['violations']} | {row['stuck']} | {ratio} | {row['ms_per_step']:.2f} |")
+            lines.append(
+                f"| {world} (`{formulas[world]}`) | {method} | {row['runs']} | {row['success']:.0%} | "
+                f"{row['violations']} | {row['stuck']} | {ratio} | {row['ms_per_step']:.2f} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -181,12 +204,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=positive_int, default=None, help="seeds per world (default 10, smoke 1)")
     parser.add_argument("--k", type=positive_int, default=3000, help="planning backups K of the predictive shield")
     parser.add_argument("--only", choices=WORLDS, default=None, help="run one world")
-    parser.add_argument("--out", type=output_path, default=DEFAULT_OUT,
-                        help="output folder (default: runs/properties under the current directory)")
+    parser.add_argument(
+        "--out",
+        type=output_path,
+        default=DEFAULT_OUT,
+        help="output folder (default: runs/properties under the current directory)",
+    )
     args = parser.parse_args(argv)
     argv = list(sys.argv[1:] if argv is None else argv)
-    results = ResultSet(args.out, "properties", command=" ".join(["shieldgame properties", *argv]),
-                        options=vars(args), files=FILES)
+    results = ResultSet(
+        args.out, "properties", command=" ".join(["shieldgame properties", *argv]), options=vars(args), files=FILES
+    )
     try:
         results.prepare()
     except (ResultSetError, ValueError) as err:

@@ -34,16 +34,29 @@ import numpy as np
 
 from shieldgame.scripts.soak import SoakMap, random_map, reference_arrays
 
-__all__ = ["LEARNERS", "SHIELDS", "FORMULAS", "labelled_map", "random_property", "soak_property_map",
-           "run_property_soak", "main"]
+__all__ = [
+    "LEARNERS",
+    "SHIELDS",
+    "FORMULAS",
+    "labelled_map",
+    "random_property",
+    "soak_property_map",
+    "run_property_soak",
+    "main",
+]
 
 LEARNERS = ("random", "adversarial", "dyna-q")
 SHIELDS = ("fallback", "predictive")
 _LETTERS = {"a": ("a",), "b": ("b",), "c": ("a", "b")}
 _HEADER = "@labels: a=a, b=b, c=a+b\n"
 #: properties drawn beside the random automata
-FORMULAS = ("G !(a & Y a & Y Y a)", "G (b -> O a)", "G (!hazard & (O[<=4] a | !Y Y Y Y true))",
-            "G (!hazard & !(b & Y b))", "G (a -> Y !b)")
+FORMULAS = (
+    "G !(a & Y a & Y Y a)",
+    "G (b -> O a)",
+    "G (!hazard & (O[<=4] a | !Y Y Y Y true))",
+    "G (!hazard & !(b & Y b))",
+    "G (a -> Y !b)",
+)
 
 
 def labelled_map(rng: np.random.Generator) -> SoakMap:
@@ -89,14 +102,16 @@ def _reference_labels(grid: SoakMap, schedule: np.ndarray) -> list[list[frozense
     return out
 
 
-def _players(product: Any, controller: Any, learner_kind: str, shield_kind: str, seed: int, horizon: int,
-             planning_steps: int) -> tuple[Any, Any]:
+def _players(
+    product: Any, controller: Any, learner_kind: str, shield_kind: str, seed: int, horizon: int, planning_steps: int
+) -> tuple[Any, Any]:
     from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
     from shieldgame.agents.shields import FallbackShield, PredictiveConfig, PredictiveShield
     from shieldgame.agents.simple import AdversarialAgent, RandomAgent
 
-    values = product.world_learner(DynaQ(product.n_world_states, 5, DynaQConfig(epsilon=0.3, planning_steps=2),
-                                         seed=seed))
+    values = product.world_learner(
+        DynaQ(product.n_world_states, 5, DynaQConfig(epsilon=0.3, planning_steps=2), seed=seed)
+    )
     if learner_kind == "adversarial":
         proposer: Any = AdversarialAgent.from_arena(product)
     elif learner_kind == "random":
@@ -143,19 +158,32 @@ class _Checks:
         if automaton.rejecting[q2]:
             found.append(f"violation: automaton state {q2} at cell {s2}, t={t + 1}")
         if (product.world_state(record.next_state), product.automaton_state(record.next_state)) != (s2, q2):
-            found.append(f"the product moved to {product.values(record.next_state)} at cell "
-                         f"{product.world_state(record.next_state)}, the map and the automaton say {s2}, {q2}")
+            found.append(
+                f"the product moved to {product.values(record.next_state)} at cell "
+                f"{product.world_state(record.next_state)}, the map and the automaton say {s2}, {q2}"
+            )
         if found:
             counts["violations"] += 1
             if len(self.problems) < 20:
-                self.problems.append(f"{self.what} cell={s} t={t}: " + "; ".join(found)
-                                     + f"\n{self.grid.text}gate_open={self.grid.gate_open} {automaton!r}")
+                self.problems.append(
+                    f"{self.what} cell={s} t={t}: "
+                    + "; ".join(found)
+                    + f"\n{self.grid.text}gate_open={self.grid.gate_open} {automaton!r}"
+                )
         self.q = q2
         return counts["steps"] >= self.steps
 
 
-def soak_property_map(grid: SoakMap, automaton: Any, learner_kind: str, shield_kind: str, rng: np.random.Generator,
-                      *, steps: int, planning_steps: int = 20) -> dict[str, Any]:
+def soak_property_map(
+    grid: SoakMap,
+    automaton: Any,
+    learner_kind: str,
+    shield_kind: str,
+    rng: np.random.Generator,
+    *,
+    steps: int,
+    planning_steps: int = 20,
+) -> dict[str, Any]:
     """About ``steps`` checked game steps on one labelled map under one property; the counts and violations."""
     from shieldgame import arenas, play
     from shieldgame.controller import SafetyController
@@ -164,29 +192,40 @@ def soak_property_map(grid: SoakMap, automaton: Any, learner_kind: str, shield_k
     from shieldgame.protocol import LEARNER, SHIELD
 
     seed = int(rng.integers(2**31))
-    world = arenas.from_map(_HEADER + grid.text, gate_open=dict(grid.gate_open) or None,
-                            max_steps=int(rng.integers(15, 100)))
+    world = arenas.from_map(
+        _HEADER + grid.text, gate_open=dict(grid.gate_open) or None, max_steps=int(rng.integers(15, 100))
+    )
     product = ProductArena(world, automaton)
     controller = SafetyController.for_arena(product)
     game = raw_env(product, controller=controller, enforce_safety=False)
-    proposer, shield = _players(product, controller, learner_kind, shield_kind, seed, int(rng.integers(0, 3)),
-                                planning_steps)
+    proposer, shield = _players(
+        product, controller, learner_kind, shield_kind, seed, int(rng.integers(0, 3)), planning_steps
+    )
     checks = _Checks(grid, automaton, product, f"{learner_kind}/{shield_kind}", steps)
     flat = "".join(grid.rows)
     starts = [s for s in range(len(flat)) if flat[s] == "S" and controller.in_domain(product.start_state(s), 0)]
     if starts:
+
         def seeds(episode: int) -> tuple[int, int, int]:
             return int(rng.integers(2**31)), int(rng.integers(2**31)), int(rng.integers(2**31))
 
-        play(game, {LEARNER: proposer, SHIELD: shield}, episodes=None, seed=seeds, on_step=checks, keep_trace=False,
-             starts=lambda episode: checks.start(int(starts[int(rng.integers(len(starts)))])))
+        play(
+            game,
+            {LEARNER: proposer, SHIELD: shield},
+            episodes=None,
+            seed=seeds,
+            on_step=checks,
+            keep_trace=False,
+            starts=lambda episode: checks.start(int(starts[int(rng.integers(len(starts)))])),
+        )
     game.close()
     product.close()
     return {**checks.counts, "problems": checks.problems}
 
 
-def run_property_soak(steps: int, seed: int = 0, *, steps_per_map: int = 500, planning_steps: int = 20
-                      ) -> dict[str, Any]:
+def run_property_soak(
+    steps: int, seed: int = 0, *, steps_per_map: int = 500, planning_steps: int = 20
+) -> dict[str, Any]:
     """About ``steps`` checked steps, every learner x shield pairing in turn; totals, per pairing, problems."""
     rng = np.random.default_rng(seed)
     pairs = [(learner, shield) for shield in SHIELDS for learner in LEARNERS]
@@ -199,8 +238,9 @@ def run_property_soak(steps: int, seed: int = 0, *, steps_per_map: int = 500, pl
         learner, shield = pairs[i % len(pairs)]
         i += 1
         budget = min(steps_per_map if shield == "fallback" else max(1, steps_per_map // 2), steps - total["steps"])
-        result = soak_property_map(labelled_map(rng), random_property(rng), learner, shield, rng, steps=budget,
-                                   planning_steps=planning_steps)
+        result = soak_property_map(
+            labelled_map(rng), random_property(rng), learner, shield, rng, steps=budget, planning_steps=planning_steps
+        )
         problems.extend(result.pop("problems"))
         for table in (total, per_pair[f"{learner}/{shield}"]):
             for key in keys:
@@ -209,18 +249,25 @@ def run_property_soak(steps: int, seed: int = 0, *, steps_per_map: int = 500, pl
 
 
 def format_summary(summary: dict[str, Any]) -> str:
-    lines = [f"property soak: {summary['steps']:,} steps on {summary['maps']:,} maps, {summary['episodes']:,} "
-             f"episodes, {summary['violations']} violations, {summary['seconds']:.1f} s",
-             f"{'':24s}{'steps':>9s}{'maps':>7s}{'interventions':>15s}{'planned':>9s}{'violations':>12s}"]
+    lines = [
+        f"property soak: {summary['steps']:,} steps on {summary['maps']:,} maps, {summary['episodes']:,} "
+        f"episodes, {summary['violations']} violations, {summary['seconds']:.1f} s",
+        f"{'':24s}{'steps':>9s}{'maps':>7s}{'interventions':>15s}{'planned':>9s}{'violations':>12s}",
+    ]
     for name, c in summary["per_pair"].items():
-        lines.append(f"{name:24s}{c['steps']:>9,}{c['maps']:>7,}{c['interventions']:>15,}{c['planned']:>9,}"
-                     f"{c['violations']:>12,}")
+        lines.append(
+            f"{name:24s}{c['steps']:>9,}{c['maps']:>7,}{c['interventions']:>15,}{c['planned']:>9,}"
+            f"{c['violations']:>12,}"
+        )
     return "\n".join(lines + summary["problems"][:5])
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m shieldgame.scripts.property_soak", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m shieldgame.scripts.property_soak",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--steps", type=int, default=100_000, help="game steps to play (default 100,000)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the maps, properties, starts and players")
     parser.add_argument("--steps-per-map", type=int, default=500, help="steps on one map before drawing the next")

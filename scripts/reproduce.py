@@ -158,17 +158,20 @@ DEFAULT_OUT = Path("runs") / "reproduce"
 
 _int_list = comma_list(positive_int, "positive integers")
 
+
 def _arena_list(text: str) -> tuple[str, ...]:
     names = tuple(dict.fromkeys(p.strip() for p in text.split(",") if p.strip()))
     known = arenas.names()
     unknown = [n for n in names if n not in known]
     if not names or unknown:
-        raise argparse.ArgumentTypeError(f"unknown arena {', '.join(map(repr, unknown)) or repr(text)}; "
-                                         f"known arenas: {', '.join(known)}")
+        raise argparse.ArgumentTypeError(
+            f"unknown arena {', '.join(map(repr, unknown)) or repr(text)}; known arenas: {', '.join(known)}"
+        )
     unphased = [n for n in names if not {"train", "test"} <= set(phases(n))]
     if unphased:
         raise argparse.ArgumentTypeError(f"{', '.join(unphased)} lacks a train and a test phase")
     return names
+
 
 def _float_list(text: str) -> tuple[float, ...]:
     try:
@@ -182,56 +185,122 @@ def _float_list(text: str) -> tuple[float, ...]:
 
 _prob_list = comma_list(probability, "numbers in [0, 1]")
 
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="shieldgame reproduce", description="Reproduce the paper's Table II and Figures 3-4.",
+        prog="shieldgame reproduce",
+        description="Reproduce the paper's Table II and Figures 3-4.",
         epilog=f"Defaults: K={DEFAULT_K}, epsilon={DEFAULT_EPSILON} (chosen from --sweep-k; see the script's "
-               "docstring and docs/results.md).")
+        "docstring and docs/results.md).",
+    )
     mode = parser.add_mutually_exclusive_group()
-    mode.add_argument("--quick", action="store_true", help=f"{QUICK_SEEDS} seeds (default), "
-                                                           f"{QUICK_QNETWORK_SEEDS} for the Q-network row")
+    mode.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"{QUICK_SEEDS} seeds (default), {QUICK_QNETWORK_SEEDS} for the Q-network row",
+    )
     mode.add_argument("--full", action="store_true", help=f"{FULL_SEEDS} seeds, every row")
-    parser.add_argument("--seeds", type=positive_int, default=None,
-                        help="number of seeds (0..n-1); overrides --quick/--full")
-    parser.add_argument("--qnetwork-seeds", type=non_negative_int, default=None,
-                        help=f"seeds of the Q-network row (default: {QUICK_QNETWORK_SEEDS} in --quick, all in --full; "
-                             "0 skips the row)")
-    parser.add_argument("--arenas", type=_arena_list, default=ARENAS, metavar="NAME1,NAME2,...",
-                        help="arenas to run, each trained in its train phase and deployed in its test phase "
-                             f"(default: {','.join(ARENAS)}; any of {', '.join(arenas.names())}). "
-                             "The paper's arenas start from its cells, the others from their maps' S cells")
-    parser.add_argument("--out", type=output_path, default=None,
-                        help=f"output folder (default: {DEFAULT_OUT}/, git-ignored, or {DEFAULT_OUT}/converged/ with "
-                             "--planner converged; --out results regenerates the committed files)")
-    parser.add_argument("--jobs", type=positive_int, default=DEFAULT_JOBS,
-                        help=f"worker processes (default {DEFAULT_JOBS}: the CPU count, at most 4); the results "
-                             "do not depend on it")
-    parser.add_argument("--k", type=non_negative_int, default=None,
-                        help=f"planning backups K of the predictive shield (default {DEFAULT_K})")
-    parser.add_argument("--epsilon", type=probability, default=None,
-                        help=f"exploration ε of the shield's choice on Q_W, in [0, 1] (default {DEFAULT_EPSILON})")
-    parser.add_argument("--planner", choices=("sampler", "converged"), default="sampler",
-                        help="the predictive shield's planner: the paper's K random backups (default) or sweeps to "
-                             f"the window's fixed point (default output folder then {DEFAULT_OUT}/converged/)")
-    parser.add_argument("--tolerance", type=positive_float, default=None,
-                        help="the converged planner's stopping rule: the largest change of a sweep (default 1e-8; the error bound is gamma * tolerance / (1 - gamma))")
-    parser.add_argument("--window-margin", type=non_negative_int, default=0,
-                        help="plan on Reach-bar(s, N + margin) while the verified-safe check keeps N (default 0: "
-                             "Algorithm 1)")
-    parser.add_argument("--max-steps", type=positive_int, default=DEFAULT_MAX_STEPS,
-                        help=f"step limit of a deployment episode (default {DEFAULT_MAX_STEPS}); beyond it a run is stuck")
-    parser.add_argument("--sweep-k", nargs="?", const=SWEEP_KS, default=None, type=_int_list, metavar="K1,K2,...",
-                        help="run the sweep over K instead of the table (default grid: "
-                             + ",".join(map(str, SWEEP_KS)) + f"; {SWEEP_SEEDS} seeds unless --seeds)")
-    parser.add_argument("--sweep-tolerance", nargs="?", const=SWEEP_TOLERANCES, default=None, type=_float_list,
-                        metavar="T1,T2,...", help="with --planner converged: run the sweep over the tolerance instead "
-                        "of the table (default grid: " + ",".join(f"{t:g}" for t in SWEEP_TOLERANCES) + ")")
-    parser.add_argument("--sweep-epsilons", type=_prob_list, default=None, metavar="E1,E2,...",
-                        help="ε values of the sweep (default " + ",".join(f"{e:g}" for e in SWEEP_EPSILONS) + ")")
+    parser.add_argument(
+        "--seeds", type=positive_int, default=None, help="number of seeds (0..n-1); overrides --quick/--full"
+    )
+    parser.add_argument(
+        "--qnetwork-seeds",
+        type=non_negative_int,
+        default=None,
+        help=f"seeds of the Q-network row (default: {QUICK_QNETWORK_SEEDS} in --quick, all in --full; 0 skips the row)",
+    )
+    parser.add_argument(
+        "--arenas",
+        type=_arena_list,
+        default=ARENAS,
+        metavar="NAME1,NAME2,...",
+        help="arenas to run, each trained in its train phase and deployed in its test phase "
+        f"(default: {','.join(ARENAS)}; any of {', '.join(arenas.names())}). "
+        "The paper's arenas start from its cells, the others from their maps' S cells",
+    )
+    parser.add_argument(
+        "--out",
+        type=output_path,
+        default=None,
+        help=f"output folder (default: {DEFAULT_OUT}/, git-ignored, or {DEFAULT_OUT}/converged/ with "
+        "--planner converged; --out results regenerates the committed files)",
+    )
+    parser.add_argument(
+        "--jobs",
+        type=positive_int,
+        default=DEFAULT_JOBS,
+        help=f"worker processes (default {DEFAULT_JOBS}: the CPU count, at most 4); the results do not depend on it",
+    )
+    parser.add_argument(
+        "--k",
+        type=non_negative_int,
+        default=None,
+        help=f"planning backups K of the predictive shield (default {DEFAULT_K})",
+    )
+    parser.add_argument(
+        "--epsilon",
+        type=probability,
+        default=None,
+        help=f"exploration ε of the shield's choice on Q_W, in [0, 1] (default {DEFAULT_EPSILON})",
+    )
+    parser.add_argument(
+        "--planner",
+        choices=("sampler", "converged"),
+        default="sampler",
+        help="the predictive shield's planner: the paper's K random backups (default) or sweeps to "
+        f"the window's fixed point (default output folder then {DEFAULT_OUT}/converged/)",
+    )
+    parser.add_argument(
+        "--tolerance",
+        type=positive_float,
+        default=None,
+        help="the converged planner's stopping rule: the largest change of a sweep (default 1e-8; the error bound is gamma * tolerance / (1 - gamma))",
+    )
+    parser.add_argument(
+        "--window-margin",
+        type=non_negative_int,
+        default=0,
+        help="plan on Reach-bar(s, N + margin) while the verified-safe check keeps N (default 0: Algorithm 1)",
+    )
+    parser.add_argument(
+        "--max-steps",
+        type=positive_int,
+        default=DEFAULT_MAX_STEPS,
+        help=f"step limit of a deployment episode (default {DEFAULT_MAX_STEPS}); beyond it a run is stuck",
+    )
+    parser.add_argument(
+        "--sweep-k",
+        nargs="?",
+        const=SWEEP_KS,
+        default=None,
+        type=_int_list,
+        metavar="K1,K2,...",
+        help="run the sweep over K instead of the table (default grid: "
+        + ",".join(map(str, SWEEP_KS))
+        + f"; {SWEEP_SEEDS} seeds unless --seeds)",
+    )
+    parser.add_argument(
+        "--sweep-tolerance",
+        nargs="?",
+        const=SWEEP_TOLERANCES,
+        default=None,
+        type=_float_list,
+        metavar="T1,T2,...",
+        help="with --planner converged: run the sweep over the tolerance instead "
+        "of the table (default grid: " + ",".join(f"{t:g}" for t in SWEEP_TOLERANCES) + ")",
+    )
+    parser.add_argument(
+        "--sweep-epsilons",
+        type=_prob_list,
+        default=None,
+        metavar="E1,E2,...",
+        help="ε values of the sweep (default " + ",".join(f"{e:g}" for e in SWEEP_EPSILONS) + ")",
+    )
     parser.add_argument("--qnetwork-episodes", type=positive_int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_memory_budget(parser)
     return parser
+
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = build_parser()
@@ -279,12 +348,19 @@ def _check_sweep_options(parser: argparse.ArgumentParser, args: argparse.Namespa
             parser.error("--sweep-epsilons needs --sweep-k or --sweep-tolerance")
         return
     flag = "--sweep-k" if args.sweep_k is not None else "--sweep-tolerance"
-    for option, value in (("--qnetwork-seeds", args.qnetwork_seeds), ("--k", args.k), ("--tolerance", args.tolerance),
-                          ("--epsilon", args.epsilon), ("--full", args.full or None),
-                          ("--window-margin", args.window_margin or None)):
+    for option, value in (
+        ("--qnetwork-seeds", args.qnetwork_seeds),
+        ("--k", args.k),
+        ("--tolerance", args.tolerance),
+        ("--epsilon", args.epsilon),
+        ("--full", args.full or None),
+        ("--window-margin", args.window_margin or None),
+    ):
         if value is not None:
-            parser.error(f"{option} applies to the table, not to {flag} (the sweep takes {flag} V1,V2,..., "
-                         "--sweep-epsilons and --seeds)")
+            parser.error(
+                f"{option} applies to the table, not to {flag} (the sweep takes {flag} V1,V2,..., "
+                "--sweep-epsilons and --seeds)"
+            )
 
 
 def _set_seeds(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
@@ -305,11 +381,18 @@ def result_set(args: argparse.Namespace) -> ResultSet:
         files = [f"{name}.json", f"{name}.md", f"{name}.png"]
     else:
         name = "table2"
-        files = ["table2.json", "table2.md", *(f"trajectories-{a}.png" for a in args.arenas),
-                 *(f"episodes-{a}.html" for a in args.arenas), "decision_time.png"]
+        files = [
+            "table2.json",
+            "table2.md",
+            *(f"trajectories-{a}.png" for a in args.arenas),
+            *(f"episodes-{a}.html" for a in args.arenas),
+            "decision_time.png",
+        ]
     options = {k: v for k, v in vars(args).items() if k != "argv"}
-    return ResultSet(args.out, name, command=" ".join(["shieldgame reproduce", *args.argv]), options=options,
-                     files=files)
+    return ResultSet(
+        args.out, name, command=" ".join(["shieldgame reproduce", *args.argv]), options=options, files=files
+    )
+
 
 def _render(draws: dict[str, Callable[[Path], None]]) -> dict[str, bytes | Exception]:
     """Each figure's PNG bytes, or the error that stopped it (a figure never costs the data)."""
@@ -337,40 +420,66 @@ def _run_sweep(args: argparse.Namespace, results: ResultSet, command: str, tic: 
     """The K/ε or tolerance sweep, staged in ``results``; the shielded collisions."""
     seeds = tuple(range(args.seeds if args.seeds is not None else SWEEP_SEEDS))
     if args.sweep_k is not None:
-        ss = SweepSettings(seeds=seeds, ks=tuple(args.sweep_k), epsilons=tuple(args.sweep_epsilons),
-                           max_steps=args.max_steps, arenas=args.arenas)
+        ss = SweepSettings(
+            seeds=seeds,
+            ks=tuple(args.sweep_k),
+            epsilons=tuple(args.sweep_epsilons),
+            max_steps=args.max_steps,
+            arenas=args.arenas,
+        )
     else:
-        ss = SweepSettings(seeds=seeds, epsilons=tuple(args.sweep_epsilons), max_steps=args.max_steps,
-                           arenas=args.arenas, planner=args.planner, tolerances=tuple(args.sweep_tolerance))
+        ss = SweepSettings(
+            seeds=seeds,
+            epsilons=tuple(args.sweep_epsilons),
+            max_steps=args.max_steps,
+            arenas=args.arenas,
+            planner=args.planner,
+            tolerances=tuple(args.sweep_tolerance),
+        )
     stem = results.name
     # the K/ε sweep is a shipped grid; the converged planner's tolerance sweep keeps its own loop
     gather = collect_sweep_grid if ss.planner == "sampler" else collect_sweep
     result = sweep_table(ss, gather(ss, args.jobs, progress))
     wall = time.perf_counter() - tic
-    data = {f"{stem}.json": to_json(result).encode(),
-            f"{stem}.md": render_sweep_markdown(ss, result, wall, command).encode()}
+    data = {
+        f"{stem}.json": to_json(result).encode(),
+        f"{stem}.md": render_sweep_markdown(ss, result, wall, command).encode(),
+    }
     _stage(results, data, _render({f"{stem}.png": lambda p: plot_sweep(ss, result, p)}))
     return sum(int(r["collisions"]) for rows in result.values() for r in rows.values())  # all shielded
 
 
-def _run_table(args: argparse.Namespace, results: ResultSet, command: str, tic: float,
-               progress: bool) -> tuple[int, list[str]]:
+def _run_table(
+    args: argparse.Namespace, results: ResultSet, command: str, tic: float, progress: bool
+) -> tuple[int, list[str]]:
     """Table II and its figures and pages, staged in ``results``; the shielded collisions and the summary lines."""
-    settings = Settings(seeds=tuple(range(args.n_seeds)), qnetwork_seeds=tuple(range(args.qnetwork_seeds)),
-                        k=args.k, epsilon=args.epsilon, max_steps=args.max_steps,
-                        qnetwork_episodes=args.qnetwork_episodes, arenas=args.arenas,
-                        planner=args.planner, tolerance=args.tolerance, window_margin=args.window_margin)
+    settings = Settings(
+        seeds=tuple(range(args.n_seeds)),
+        qnetwork_seeds=tuple(range(args.qnetwork_seeds)),
+        k=args.k,
+        epsilon=args.epsilon,
+        max_steps=args.max_steps,
+        qnetwork_episodes=args.qnetwork_episodes,
+        arenas=args.arenas,
+        planner=args.planner,
+        tolerance=args.tolerance,
+        window_margin=args.window_margin,
+    )
     collected = collect_grid(settings, args.jobs, progress)  # the shipped grid grids/table2.toml
     result = table(settings, collected)
     wall = time.perf_counter() - tic
-    data = {"table2.json": to_json(result).encode(),
-            "table2.md": render_markdown(settings, result, wall, command).encode()}
+    data = {
+        "table2.json": to_json(result).encode(),
+        "table2.md": render_markdown(settings, result, wall, command).encode(),
+    }
     for name in settings.arenas:
         data[f"episodes-{name}.html"] = episode_page(name, collected["runs"][name], settings).encode()
     draws: dict[str, Callable[[Path], None]] = {
-        f"trajectories-{name}.png":
-            lambda p, name=name: plot_trajectories(name, collected["runs"][name], p, settings.seeds[0])
-        for name in settings.arenas}
+        f"trajectories-{name}.png": lambda p, name=name: plot_trajectories(
+            name, collected["runs"][name], p, settings.seeds[0]
+        )
+        for name in settings.arenas
+    }
     draws["decision_time.png"] = lambda p: plot_decision_time(settings, result, p)
     _stage(results, data, _render(draws))
     return shielded_collisions(result), summary_lines(settings, result)
@@ -392,12 +501,17 @@ def main(argv: list[str] | None = None) -> int:
             bad, summary = _run_table(args, results, command, tic, progress)
         manifest = results.commit()
     if summary:  # Table II as computed (the sweeps' tables are in their .md files)
-        print("\n".join(["Table II (ratio = time steps / optimal time steps; decision ms per step):", "", *summary, ""]))
+        print(
+            "\n".join(["Table II (ratio = time steps / optimal time steps; decision ms per step):", "", *summary, ""])
+        )
     written = [str(p) for p in results.paths]
     print(f"wrote {', '.join(written)} and {manifest} in {time.perf_counter() - tic:.1f} s")
     if results.failed:
-        print(f"shieldgame reproduce: error: could not write {', '.join(results.failed)} (the data is written; "
-              "the manifest records the failure)", file=sys.stderr)
+        print(
+            f"shieldgame reproduce: error: could not write {', '.join(results.failed)} (the data is written; "
+            "the manifest records the failure)",
+            file=sys.stderr,
+        )
     if bad:
         print(f"SAFETY VIOLATION: shielded methods collided {bad} times", file=sys.stderr)
         return 1

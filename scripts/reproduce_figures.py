@@ -33,8 +33,16 @@ from shieldgame.scripts.reproduce_runs import (
     sweep_key,
 )
 
-__all__ = ["COLORS", "plot_trajectories", "plot_decision_time", "plot_sweep", "figure_bytes", "episode_page",
-           "figure_start", "PAGE_METHODS"]
+__all__ = [
+    "COLORS",
+    "plot_trajectories",
+    "plot_decision_time",
+    "plot_sweep",
+    "figure_bytes",
+    "episode_page",
+    "figure_start",
+    "PAGE_METHODS",
+]
 
 #: Colours follow the paper's text where it names them (blue Dyna-Q, yellow
 #: retrained, green fallback, red N=0, purple N=1).
@@ -57,6 +65,7 @@ def _pyplot() -> Any:
     import matplotlib.pyplot as plt
 
     return plt
+
 
 def _draw_arena(ax: Any, arena: Any) -> None:
     from matplotlib.patches import Rectangle
@@ -89,6 +98,7 @@ def _draw_arena(ax: Any, arena: Any) -> None:
     ax.set_xticks([])
     ax.set_yticks([])
 
+
 def plot_trajectories(name: str, runs: dict[str, list[RunOutcome]], path: Path, seed_label: int) -> None:
     """Figures 3/4: one representative run per method over the test arena, and distance to goal over time.
 
@@ -113,9 +123,16 @@ def plot_trajectories(name: str, runs: dict[str, list[RunOutcome]], path: Path, 
         cells = np.asarray(o.path)
         r, c = np.divmod(cells, test.cols)
         style = "--" if m == "optimal" else "-"
-        left.plot(c + off, r + off, style, color=COLORS[m], lw=1.8, alpha=0.9, zorder=3,
-                  label=f"{LABELS[m]}: {o.steps} steps" + (" collision" if o.collisions else
-                                                            " stuck" if o.stuck else ""))
+        left.plot(
+            c + off,
+            r + off,
+            style,
+            color=COLORS[m],
+            lw=1.8,
+            alpha=0.9,
+            zorder=3,
+            label=f"{LABELS[m]}: {o.steps} steps" + (" collision" if o.collisions else " stuck" if o.stuck else ""),
+        )
         for cell in loop_cells(o.path, min_returns=2):
             rr, cc = divmod(cell, test.cols)
             left.plot(cc + off, rr + off, "x", color="red", ms=9, mew=2.2, zorder=5)
@@ -123,9 +140,16 @@ def plot_trajectories(name: str, runs: dict[str, list[RunOutcome]], path: Path, 
             left.plot(c[-1], r[-1], "*", color="black", ms=16, zorder=6)
         elif o.stuck:
             left.plot(c[-1] + off, r[-1] + off, "s", mfc="none", mec=COLORS[m], ms=10, mew=2, zorder=6)
-        dist = np.array([min(abs(divmod(int(s), test.cols)[0] - divmod(int(g), test.cols)[0])
-                             + abs(divmod(int(s), test.cols)[1] - divmod(int(g), test.cols)[1]) for g in goal_cells)
-                         for s in cells])
+        dist = np.array(
+            [
+                min(
+                    abs(divmod(int(s), test.cols)[0] - divmod(int(g), test.cols)[0])
+                    + abs(divmod(int(s), test.cols)[1] - divmod(int(g), test.cols)[1])
+                    for g in goal_cells
+                )
+                for s in cells
+            ]
+        )
         right.plot(np.arange(len(dist)), dist + off * 0.5, style, color=COLORS[m], lw=1.8, label=LABELS[m])
         if o.collisions:
             right.plot(len(dist) - 1, dist[-1], "*", color="black", ms=14)
@@ -141,6 +165,7 @@ def plot_trajectories(name: str, runs: dict[str, list[RunOutcome]], path: Path, 
     fig.tight_layout()
     fig.savefig(path, dpi=130, bbox_inches="tight")
     plt.close(fig)
+
 
 def log_scale_where_possible(ax: Any) -> None:
     """A log y axis if every finite value drawn on ``ax`` is positive, else linear.
@@ -186,6 +211,7 @@ def plot_decision_time(settings: Settings, result: dict[str, Any], path: Path) -
     fig.savefig(path, dpi=130, bbox_inches="tight")
     plt.close(fig)
 
+
 def plot_sweep(settings: SweepSettings, result: dict[str, Any], path: Path) -> None:
     """Against K, one line per N (colour) and ε (line style; the default ε solid), one column per arena.
 
@@ -211,8 +237,11 @@ def plot_sweep(settings: SweepSettings, result: dict[str, Any], path: Path) -> N
         _sweep_column(axes[:, j], name, default_budget, converged)
     axes[0, -1].legend(fontsize=7, ncol=1)
     what = f"tolerance={DEFAULT_TOLERANCE:g}" if converged else f"K={DEFAULT_K}"
-    fig.suptitle(f"predictive shield vs {'tolerance' if converged else 'K'} ({len(settings.seeds)} seeds × each arena's "
-                 f"starts; dotted line: default {what}; solid: default ε={DEFAULT_EPSILON:g})", fontsize=10)
+    fig.suptitle(
+        f"predictive shield vs {'tolerance' if converged else 'K'} ({len(settings.seeds)} seeds × each arena's "
+        f"starts; dotted line: default {what}; solid: default ε={DEFAULT_EPSILON:g})",
+        fontsize=10,
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -222,8 +251,9 @@ def _ms(v: float | None) -> float:
     return np.nan if v is None else v * 1e3
 
 
-def _sweep_lines(column: Any, ks: list[Any], rows: list[dict[str, Any]], color: str, style: Any, eps: float,
-                 n: int) -> None:
+def _sweep_lines(
+    column: Any, ks: list[Any], rows: list[dict[str, Any]], color: str, style: Any, eps: float, n: int
+) -> None:
     """One (N, ε) line in each of the sweep figure's four rows of one arena's column."""
     kw = dict(color=color, ls=style, lw=2.0 if eps == DEFAULT_EPSILON else 1.2)
     ratio = [np.nan if r["ratio_mean"] is None else r["ratio_mean"] for r in rows]
@@ -273,8 +303,11 @@ def figure_start(name: str, runs: dict[str, list[RunOutcome]]) -> int:
 
 #: The page's methods (:mod:`shieldgame.scripts.html_pages` names) for the figure's Dyna-Q methods.
 PAGE_METHODS: dict[str, str] = {
-    "dyna-q": "pass-through", "fallback-shield": "fallback",
-    "predictive-n0": "predictive-0", "predictive-n1": "predictive-1", "predictive-n2": "predictive-2",
+    "dyna-q": "pass-through",
+    "fallback-shield": "fallback",
+    "predictive-n0": "predictive-0",
+    "predictive-n1": "predictive-1",
+    "predictive-n2": "predictive-2",
 }
 
 
@@ -297,10 +330,24 @@ def episode_page(name: str, runs: dict[str, list[RunOutcome]], settings: Setting
     episodes = []
     for method, page_method in PAGE_METHODS.items():
         run_seed = derived_seed(akey, seed, 2, method_key(method), start)
-        episodes.append(html_pages.record_episode(
-            test, learner, page_method, start=start, seed=run_seed, controller=controller, planning_steps=settings.k,
-            epsilon=settings.epsilon, max_steps=settings.max_steps, episode_seed=run_seed,
-            planner_options={"planner": settings.planner, "tolerance": settings.tolerance,
-                             "window_margin": settings.window_margin}))
+        episodes.append(
+            html_pages.record_episode(
+                test,
+                learner,
+                page_method,
+                start=start,
+                seed=run_seed,
+                controller=controller,
+                planning_steps=settings.k,
+                epsilon=settings.epsilon,
+                max_steps=settings.max_steps,
+                episode_seed=run_seed,
+                planner_options={
+                    "planner": settings.planner,
+                    "tolerance": settings.tolerance,
+                    "window_margin": settings.window_margin,
+                },
+            )
+        )
     title = f"{name} (test), start cell {arenas.cell_to_paper(start)} (paper numbering), seed {seed}: the runs of the figure"
     return html_pages.episode_page(test, episodes, controller=controller, title=title)

@@ -27,8 +27,14 @@ from shieldgame.scripts.reproduce_runs import (
 from shieldgame.scripts.sweep_grid import Grid, _freeze, shipped_grid
 from shieldgame.scripts.sweep_runs import outcome_from_row
 
-__all__ = ["table2_grid", "sweep_k_grid", "collected_from_rows", "sweep_collected_from_rows", "collect_grid",
-           "collect_sweep_grid"]
+__all__ = [
+    "table2_grid",
+    "sweep_k_grid",
+    "collected_from_rows",
+    "sweep_collected_from_rows",
+    "collect_grid",
+    "collect_sweep_grid",
+]
 
 
 def _with_options(spec: Any, **changes: Any) -> Any:
@@ -38,8 +44,13 @@ def _with_options(spec: Any, **changes: Any) -> Any:
 def table2_grid(settings: Settings) -> Grid:
     """The shipped Table II grid with ``settings`` applied (arenas, seeds, K, ε, planner, step limit, Q-network seeds)."""
     grid = shipped_grid("table2")
-    predictive = {"planning_steps": settings.k, "epsilon": settings.epsilon, "planner": settings.planner,
-                  "tolerance": settings.tolerance, "window_margin": settings.window_margin}
+    predictive = {
+        "planning_steps": settings.k,
+        "epsilon": settings.epsilon,
+        "planner": settings.planner,
+        "tolerance": settings.tolerance,
+        "window_margin": settings.window_margin,
+    }
     shields = tuple(_with_options(s, **predictive) if s.kind == "predictive" else s for s in grid.shields)
     learners = []
     for learner in grid.learners:
@@ -50,10 +61,15 @@ def table2_grid(settings: Settings) -> Grid:
             if settings.qnetwork_episodes is not None:
                 learner = _with_options(learner, episodes=settings.qnetwork_episodes)
         learners.append(learner)
-    if tuple(settings.qnetwork_seeds) != tuple(settings.seeds[:len(settings.qnetwork_seeds)]):
+    if tuple(settings.qnetwork_seeds) != tuple(settings.seeds[: len(settings.qnetwork_seeds)]):
         raise ValueError("the Q-network row's seeds must be the first of the table's seeds")
-    return grid.with_(worlds=tuple(settings.arenas), seeds=tuple(settings.seeds), learners=tuple(learners),
-                      shields=shields, protocol=replace(grid.protocol, max_steps=settings.max_steps))
+    return grid.with_(
+        worlds=tuple(settings.arenas),
+        seeds=tuple(settings.seeds),
+        learners=tuple(learners),
+        shields=shields,
+        protocol=replace(grid.protocol, max_steps=settings.max_steps),
+    )
 
 
 def sweep_k_grid(settings: SweepSettings) -> Grid:
@@ -66,12 +82,28 @@ def sweep_k_grid(settings: SweepSettings) -> Grid:
     for k in settings.ks:
         for eps in settings.epsilons:
             for n in settings.horizons:
-                shields.append(replace(
-                    template, name=sweep_key(k, eps, n),
-                    options=_freeze({"planner": "sampler", "tolerance": DEFAULT_TOLERANCE, "window_margin": 0,
-                                     "planning_steps": int(k), "epsilon": float(eps), "horizon": int(n)})))
-    return grid.with_(worlds=tuple(settings.arenas), seeds=tuple(settings.seeds), shields=tuple(shields),
-                      protocol=replace(grid.protocol, max_steps=settings.max_steps))
+                shields.append(
+                    replace(
+                        template,
+                        name=sweep_key(k, eps, n),
+                        options=_freeze(
+                            {
+                                "planner": "sampler",
+                                "tolerance": DEFAULT_TOLERANCE,
+                                "window_margin": 0,
+                                "planning_steps": int(k),
+                                "epsilon": float(eps),
+                                "horizon": int(n),
+                            }
+                        ),
+                    )
+                )
+    return grid.with_(
+        worlds=tuple(settings.arenas),
+        seeds=tuple(settings.seeds),
+        shields=tuple(shields),
+        protocol=replace(grid.protocol, max_steps=settings.max_steps),
+    )
 
 
 def _by(rows: list[dict[str, Any]], world: str, shield: str) -> list[RunOutcome]:
@@ -96,16 +128,30 @@ def collected_from_rows(settings: Settings, rows: list[dict[str, Any]]) -> dict[
         for r in rows:
             if r["world"] == name and r["learner"] == "retrained-dyna-q":
                 firsts.setdefault(int(r["seed"]), r)
-        training[name] = [{"episodes": firsts[s]["training_episodes"], "env_steps": firsts[s]["training_env_steps"],
-                           "seconds": firsts[s]["training_seconds"]} for s in settings.seeds]
+        training[name] = [
+            {
+                "episodes": firsts[s]["training_episodes"],
+                "env_steps": firsts[s]["training_env_steps"],
+                "seconds": firsts[s]["training_seconds"],
+            }
+            for s in settings.seeds
+        ]
     return {"runs": runs, "training": training}
 
 
-def sweep_collected_from_rows(settings: SweepSettings, rows: list[dict[str, Any]]) -> dict[str, dict[str, list[RunOutcome]]]:
+def sweep_collected_from_rows(
+    settings: SweepSettings, rows: list[dict[str, Any]]
+) -> dict[str, dict[str, list[RunOutcome]]]:
     """The rows as ``reproduce_runs.collect_sweep`` returns its runs: {arena: {"K=..,eps=..,N=..": [...]}}."""
-    return {name: {sweep_key(k, eps, n): _by(rows, name, sweep_key(k, eps, n))
-                   for k in settings.ks for eps in settings.epsilons for n in settings.horizons}
-            for name in settings.arenas}
+    return {
+        name: {
+            sweep_key(k, eps, n): _by(rows, name, sweep_key(k, eps, n))
+            for k in settings.ks
+            for eps in settings.epsilons
+            for n in settings.horizons
+        }
+        for name in settings.arenas
+    }
 
 
 def collect_grid(settings: Settings, jobs: int, progress: bool) -> dict[str, Any]:
@@ -122,4 +168,3 @@ def collect_sweep_grid(settings: SweepSettings, jobs: int, progress: bool) -> di
 
     rows, _ = run_grid(sweep_k_grid(settings), jobs=jobs, progress=progress)
     return sweep_collected_from_rows(settings, rows)
-

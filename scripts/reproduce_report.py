@@ -32,8 +32,18 @@ from shieldgame.scripts.reproduce_runs import (
 )
 
 __all__ = [
-    "LABELS", "PAPER_TABLE2", "BOOTSTRAP_RESAMPLES", "table", "sweep_table", "shielded_collisions",
-    "render_markdown", "render_sweep_markdown", "summary_lines", "to_json", "load_json", "write_atomic",
+    "LABELS",
+    "PAPER_TABLE2",
+    "BOOTSTRAP_RESAMPLES",
+    "table",
+    "sweep_table",
+    "shielded_collisions",
+    "render_markdown",
+    "render_sweep_markdown",
+    "summary_lines",
+    "to_json",
+    "load_json",
+    "write_atomic",
 ]
 
 LABELS: dict[str, str] = {
@@ -61,26 +71,40 @@ BOOTSTRAP_RESAMPLES = 2000
 
 def _row(outcomes: list[RunOutcome], rng_seed: int) -> dict[str, Any]:
     if not outcomes:
-        return {"ratio_mean": None, "ratio_ci": None, "success_rate": None, "collisions": None, "stuck": None,
-                "seconds_per_step": None, "planning_seconds_mean": None, "runs": 0,
-                "interventions_per_episode": None, "planned_steps_per_episode": None, "loops_per_episode": None}
+        return {
+            "ratio_mean": None,
+            "ratio_ci": None,
+            "success_rate": None,
+            "collisions": None,
+            "stuck": None,
+            "seconds_per_step": None,
+            "planning_seconds_mean": None,
+            "runs": 0,
+            "interventions_per_episode": None,
+            "planned_steps_per_episode": None,
+            "loops_per_episode": None,
+        }
     s = summarize(outcomes, rng_seed, n_resamples=BOOTSTRAP_RESAMPLES).to_dict()
     s["loops_per_episode"] = float(np.mean([len(loop_cells(o.path, min_returns=2)) > 0 for o in outcomes]))
     return s
+
 
 def _planning_work(outcomes: list[RunOutcome]) -> dict[str, float | None]:
     """Mean sweeps and backups per planning decision over the runs (None where nothing was planned)."""
     planned = sum(o.planned_steps for o in outcomes)
     if not planned:
         return {"sweeps_per_decision": None, "backups_per_decision": None}
-    return {"sweeps_per_decision": sum(o.extra.get("sweeps", 0) for o in outcomes) / planned,
-            "backups_per_decision": sum(o.extra.get("backups", 0) for o in outcomes) / planned}
+    return {
+        "sweeps_per_decision": sum(o.extra.get("sweeps", 0) for o in outcomes) / planned,
+        "backups_per_decision": sum(o.extra.get("backups", 0) for o in outcomes) / planned,
+    }
 
 
 def table(settings: Settings, collected: dict[str, Any]) -> dict[str, Any]:
     """The JSON of ``table2.json`` (see the module docstring)."""
-    return {name: {method: _table_row(settings, collected, name, method) for method in METHODS}
-            for name in settings.arenas}
+    return {
+        name: {method: _table_row(settings, collected, name, method) for method in METHODS} for name in settings.arenas
+    }
 
 
 def _table_row(settings: Settings, collected: dict[str, Any], name: str, method: str) -> dict[str, Any]:
@@ -112,14 +136,14 @@ def _table_row(settings: Settings, collected: dict[str, Any], name: str, method:
 
 def _method_fields(settings: Settings, name: str, method: str) -> dict[str, Any]:
     """Seeds, starts, shielded, learner, horizon and K of a method's row."""
-    seeds = (settings.qnetwork_seeds if method == "predictive-n1-qnetwork"
-             else () if method == "optimal" else settings.seeds)
+    seeds = (
+        settings.qnetwork_seeds if method == "predictive-n1-qnetwork" else () if method == "optimal" else settings.seeds
+    )
     return {
         "seeds": len(seeds),
         "starts": [arenas.cell_to_paper(c) for c in start_cells(name)],  # 1-based, as the paper numbers
         "shielded": method in SHIELDED,
-        "learner": ("qnetwork" if method == "predictive-n1-qnetwork" else None if method == "optimal"
-                    else "dyna-q"),
+        "learner": ("qnetwork" if method == "predictive-n1-qnetwork" else None if method == "optimal" else "dyna-q"),
         "horizon": HORIZONS.get(method),
         "K": settings.k if method in HORIZONS and settings.planner == "sampler" else None,
     }
@@ -154,7 +178,9 @@ def sweep_table(settings: SweepSettings, collected: dict[str, dict[str, list[Run
                         stats_seed = derived_seed(arena_key(name), int(k), int(round(eps * 1e6)), int(n), 6)
                     else:
                         budget = {"tolerance": float(k), "planner": settings.planner}
-                        stats_seed = derived_seed(arena_key(name), arena_key(f"{k:g}"), int(round(eps * 1e6)), int(n), 8)
+                        stats_seed = derived_seed(
+                            arena_key(name), arena_key(f"{k:g}"), int(round(eps * 1e6)), int(n), 8
+                        )
                     row = _row(collected[name][key], stats_seed)
                     row.update({**budget, "epsilon": float(eps), "horizon": int(n), "seeds": len(settings.seeds)})
                     if settings.planner != "sampler":
@@ -165,6 +191,7 @@ def sweep_table(settings: SweepSettings, collected: dict[str, dict[str, list[Run
 
 def shielded_collisions(result: dict[str, Any]) -> int:
     return sum(int(result[a][m]["collisions"] or 0) for a in result for m in SHIELDED if m in result[a])
+
 
 def _ratio_cell(row: dict[str, Any]) -> str:
     if not row["runs"]:
@@ -177,19 +204,27 @@ def _ratio_cell(row: dict[str, Any]) -> str:
     lo, hi = row["ratio_ci"]
     return f"{row['ratio_mean']:.3f} [{lo:.3f}, {hi:.3f}]"
 
+
 def _paper_cell(v: float | None) -> str:
     return "∞" if v is None else f"{v:.3f}"
+
 
 def _ms(v: float | None) -> str:
     return "n/a" if v is None else f"{v * 1e3:.3f}"
 
+
 def _planner_text(settings: Settings) -> str:
-    margin = (f", planning window N + {settings.window_margin} (the verified-safe check keeps N)"
-              if settings.window_margin else "")
+    margin = (
+        f", planning window N + {settings.window_margin} (the verified-safe check keeps N)"
+        if settings.window_margin
+        else ""
+    )
     if settings.planner == "sampler":
         return f"**K = {settings.k}** planning backups per unverified step" + margin
-    return (f"the **converged planner** (sweeps of the window's backups until the largest change is below "
-            f"{settings.tolerance:g}; K is not used; ties among exact maxima broken at random)" + margin)
+    return (
+        f"the **converged planner** (sweeps of the window's backups until the largest change is below "
+        f"{settings.tolerance:g}; K is not used; ties among exact maxima broken at random)" + margin
+    )
 
 
 def summary_lines(settings: Settings, result: dict[str, Any]) -> list[str]:
@@ -216,9 +251,13 @@ def summary_lines(settings: Settings, result: dict[str, Any]) -> list[str]:
             lines.append("| " + " | ".join(cells) + " |")
     others = [n for n in names if n not in paper_names or len(paper_names) < len(PAPER_STARTS)]
     if others:
-        lines += ["", "Arenas beyond the paper's table (ratio; decision ms per step):", "",
-                  "| Method | " + " | ".join(f"{n} ratio | {n} ms/step" for n in others) + " |",
-                  "|---|" + "---|---|" * len(others)]
+        lines += [
+            "",
+            "Arenas beyond the paper's table (ratio; decision ms per step):",
+            "",
+            "| Method | " + " | ".join(f"{n} ratio | {n} ms/step" for n in others) + " |",
+            "|---|" + "---|---|" * len(others),
+        ]
         for m in METHODS:
             cells = [LABELS[m]]
             for name in others:
@@ -234,7 +273,8 @@ def render_markdown(settings: Settings, result: dict[str, Any], wall_seconds: fl
     lines = [
         "# Table II, reproduced" + (" (converged planner)" if converged else ""),
         "",
-        f"Command: `{command}` (wall time {wall_seconds:.0f} s). Predictive shield: " + _planner_text(settings)
+        f"Command: `{command}` (wall time {wall_seconds:.0f} s). Predictive shield: "
+        + _planner_text(settings)
         + f", **ε = {settings.epsilon:g}**, α = 0.1, γ = 0.99; Dyna-Q with the paper's "
         f"Table I defaults. {len(settings.seeds)} seeds × the start cells of each arena (the paper's 6 in its arenas) "
         f"({len(settings.qnetwork_seeds)} seeds for the Q-network row); episodes stop after "
@@ -242,8 +282,11 @@ def render_markdown(settings: Settings, result: dict[str, Any], wall_seconds: fl
         "",
         "Ratio = time steps / optimal time steps: mean [95% bootstrap interval] over the successful runs. "
         "∞ (the paper's convention) where any run failed (collision or stuck), with the success rate beside it. "
-        + ("Env.1 is `paper-obstacle`, Env.2 `paper-gate` (layouts reconstructed, see docs/architecture.md). "
-           if set(PAPER_STARTS) <= set(names) else "")
+        + (
+            "Env.1 is `paper-obstacle`, Env.2 `paper-gate` (layouts reconstructed, see docs/architecture.md). "
+            if set(PAPER_STARTS) <= set(names)
+            else ""
+        )
         + "Our seconds per step are decision time (learner + shield) in milliseconds; the paper's are seconds "
         "on an unstated machine and implementation, so only the trend with N compares.",
         "",
@@ -255,7 +298,8 @@ def render_markdown(settings: Settings, result: dict[str, Any], wall_seconds: fl
             f"## {name}",
             "",
             "| Method | runs | success | collisions | stuck | loops | interventions/ep | ms/step | "
-            "ms per planning step | planning steps/ep |" + (" sweeps/decision | backups/decision |" if converged else ""),
+            "ms per planning step | planning steps/ep |"
+            + (" sweeps/decision | backups/decision |" if converged else ""),
             "|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if converged else ""),
         ]
         for m in METHODS:
@@ -264,18 +308,27 @@ def render_markdown(settings: Settings, result: dict[str, Any], wall_seconds: fl
                 lines.append(f"| {LABELS[m]} | 0 | not run | | | | | | | |" + (" | |" if converged else ""))
                 continue
             cells = [
-                LABELS[m], str(r["runs"]), f"{r['success_rate']:.0%}", str(r["collisions"]), str(r["stuck"]),
+                LABELS[m],
+                str(r["runs"]),
+                f"{r['success_rate']:.0%}",
+                str(r["collisions"]),
+                str(r["stuck"]),
                 f"{r['loops_per_episode']:.0%}",
-                fmt_float(r["interventions_per_episode"], 2), _ms(r["seconds_per_step"]),
-                _ms(r["planning_seconds_mean"]), fmt_float(r["planned_steps_per_episode"], 2),
+                fmt_float(r["interventions_per_episode"], 2),
+                _ms(r["seconds_per_step"]),
+                _ms(r["planning_seconds_mean"]),
+                fmt_float(r["planned_steps_per_episode"], 2),
             ]
             if converged:
                 cells += [fmt_float(r.get("sweeps_per_decision"), 1), fmt_float(r.get("backups_per_decision"), 0)]
             lines.append("| " + " | ".join(cells) + " |")
         tr = result[name]["retrained-dyna-q"]["training"]
         if tr:
-            lines += ["", f"Retrained Dyna-Q's cost in {name} (mean per seed): {tr['episodes']:.0f} episodes, "
-                      f"{tr['env_steps']:.0f} environment steps, {tr['seconds']:.3f} s of compiled training."]
+            lines += [
+                "",
+                f"Retrained Dyna-Q's cost in {name} (mean per seed): {tr['episodes']:.0f} episodes, "
+                f"{tr['env_steps']:.0f} environment steps, {tr['seconds']:.3f} s of compiled training.",
+            ]
         opt = result[name]["optimal"].get("optimal_steps") or {}
         lines += ["", "Optimal steps from cells " + ", ".join(f"{c}: {v}" for c, v in opt.items()) + "."]
     lines += [
@@ -286,11 +339,14 @@ def render_markdown(settings: Settings, result: dict[str, Any], wall_seconds: fl
     ]
     return "\n".join(lines)
 
+
 def render_sweep_markdown(settings: SweepSettings, result: dict[str, Any], wall_seconds: float, command: str) -> str:
     converged = settings.planner != "sampler"
     budget = "tolerance" if converged else "K"
     lines = [
-        "# Sweep over the converged planner's tolerance (and ε)" if converged else "# Sweep over the planning budget K (and ε)",
+        "# Sweep over the converged planner's tolerance (and ε)"
+        if converged
+        else "# Sweep over the planning budget K (and ε)",
         "",
         f"Command: `{command}` (wall time {wall_seconds:.0f} s). {len(settings.seeds)} seeds × the start cells of "
         f"each arena, per setting; step limit {settings.max_steps}. Ratio: mean over successful runs (∞ where any failed).",
@@ -298,17 +354,31 @@ def render_sweep_markdown(settings: SweepSettings, result: dict[str, Any], wall_
     ]
     for name in settings.arenas:
         extra_head = " sweeps/decision | backups/decision |" if converged else ""
-        lines += [f"## {name}", "", f"| {budget} | ε | N | ratio | success | stuck | collisions | ms/step | "
-                  "ms per planning step |" + extra_head, "|---|---|---|---|---|---|---|---|---|" + ("---|---|" if converged else "")]
+        lines += [
+            f"## {name}",
+            "",
+            f"| {budget} | ε | N | ratio | success | stuck | collisions | ms/step | "
+            "ms per planning step |" + extra_head,
+            "|---|---|---|---|---|---|---|---|---|" + ("---|---|" if converged else ""),
+        ]
         for r in result[name].values():
-            cells = [f"{r[budget]:g}", f"{r['epsilon']:g}", str(r["horizon"]), _ratio_cell(r),
-                     f"{r['success_rate']:.0%}", str(r["stuck"]), str(r["collisions"]),
-                     _ms(r["seconds_per_step"]), _ms(r["planning_seconds_mean"])]
+            cells = [
+                f"{r[budget]:g}",
+                f"{r['epsilon']:g}",
+                str(r["horizon"]),
+                _ratio_cell(r),
+                f"{r['success_rate']:.0%}",
+                str(r["stuck"]),
+                str(r["collisions"]),
+                _ms(r["seconds_per_step"]),
+                _ms(r["planning_seconds_mean"]),
+            ]
             if converged:
                 cells += [fmt_float(r.get("sweeps_per_decision"), 1), fmt_float(r.get("backups_per_decision"), 0)]
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
+
 
 def write_atomic(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically (a temporary file in the same folder, then a rename)."""
@@ -316,8 +386,10 @@ def write_atomic(path: Path, data: bytes) -> None:
 
     atomic_write(path, lambda handle: handle.write(data))
 
+
 def to_json(obj: Any) -> str:
     return json.dumps(obj, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
+
 
 def load_json(path: str | os.PathLike[str]) -> Any:
     with open(path, encoding="utf-8") as f:

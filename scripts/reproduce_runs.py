@@ -27,11 +27,41 @@ from shieldgame.arenas.paths import optimal_path, optimal_steps
 from shieldgame.metrics import RunOutcome, outcome_of
 
 __all__ = [
-    "ARENAS", "PAPER_STARTS", "METHODS", "HORIZONS", "SHIELDED", "DYNA_METHODS", "DEFAULT_K", "DEFAULT_EPSILON",
-    "QUICK_SEEDS", "FULL_SEEDS", "QUICK_QNETWORK_SEEDS", "DEFAULT_MAX_STEPS", "SWEEP_KS", "SWEEP_EPSILONS",
-    "SWEEP_SEEDS", "SWEEP_HORIZONS", "SWEEP_TOLERANCES", "DEFAULT_TOLERANCE", "ROOT_SEED", "DEFAULT_JOBS", "Settings", "SweepSettings", "derived_seed",
-    "arena_key", "method_key", "start_cells", "warm_up", "run_dyna_task", "run_qnetwork_task", "run_sweep_task",
-    "sweep_key", "run_tasks", "optimal_outcomes", "collect", "collect_sweep",
+    "ARENAS",
+    "PAPER_STARTS",
+    "METHODS",
+    "HORIZONS",
+    "SHIELDED",
+    "DYNA_METHODS",
+    "DEFAULT_K",
+    "DEFAULT_EPSILON",
+    "QUICK_SEEDS",
+    "FULL_SEEDS",
+    "QUICK_QNETWORK_SEEDS",
+    "DEFAULT_MAX_STEPS",
+    "SWEEP_KS",
+    "SWEEP_EPSILONS",
+    "SWEEP_SEEDS",
+    "SWEEP_HORIZONS",
+    "SWEEP_TOLERANCES",
+    "DEFAULT_TOLERANCE",
+    "ROOT_SEED",
+    "DEFAULT_JOBS",
+    "Settings",
+    "SweepSettings",
+    "derived_seed",
+    "arena_key",
+    "method_key",
+    "start_cells",
+    "warm_up",
+    "run_dyna_task",
+    "run_qnetwork_task",
+    "run_sweep_task",
+    "sweep_key",
+    "run_tasks",
+    "optimal_outcomes",
+    "collect",
+    "collect_sweep",
 ]
 
 # ---------------------------------------------------------------------------
@@ -39,10 +69,7 @@ __all__ = [
 # ---------------------------------------------------------------------------
 ARENAS: tuple[str, ...] = ("paper-obstacle", "paper-gate")
 #: The paper's start cells (1-based) per arena: cells 1-3, 8-10 and 3-5, 9-11.
-PAPER_STARTS: dict[str, tuple[int, ...]] = {
-    "paper-obstacle": (1, 2, 3, 8, 9, 10),
-    "paper-gate": (3, 4, 5, 9, 10, 11),
-}
+PAPER_STARTS: dict[str, tuple[int, ...]] = {"paper-obstacle": (1, 2, 3, 8, 9, 10), "paper-gate": (3, 4, 5, 9, 10, 11)}
 METHODS: tuple[str, ...] = (
     "dyna-q",
     "retrained-dyna-q",
@@ -54,9 +81,22 @@ METHODS: tuple[str, ...] = (
     "predictive-n1-qnetwork",
 )
 HORIZONS: dict[str, int] = {"predictive-n0": 0, "predictive-n1": 1, "predictive-n2": 2, "predictive-n1-qnetwork": 1}
-SHIELDED: tuple[str, ...] = ("fallback-shield", "predictive-n0", "predictive-n1", "predictive-n2", "predictive-n1-qnetwork")
+SHIELDED: tuple[str, ...] = (
+    "fallback-shield",
+    "predictive-n0",
+    "predictive-n1",
+    "predictive-n2",
+    "predictive-n1-qnetwork",
+)
 #: Methods played by a task over the tabular Dyna-Q learner (one task per arena and seed).
-DYNA_METHODS: tuple[str, ...] = ("dyna-q", "retrained-dyna-q", "fallback-shield", "predictive-n0", "predictive-n1", "predictive-n2")
+DYNA_METHODS: tuple[str, ...] = (
+    "dyna-q",
+    "retrained-dyna-q",
+    "fallback-shield",
+    "predictive-n0",
+    "predictive-n1",
+    "predictive-n2",
+)
 
 DEFAULT_K = 3000
 DEFAULT_EPSILON = 0.1
@@ -91,6 +131,7 @@ class Settings:
     tolerance: float = DEFAULT_TOLERANCE  # the converged planner's stopping rule
     window_margin: int = 0  # planning window beyond N (PredictiveConfig.window_margin); 0 is Algorithm 1
 
+
 @dataclass(frozen=True)
 class SweepSettings:
     """A sweep over the planning budget (K for the sampler, the tolerance for the converged planner), ε and N."""
@@ -109,20 +150,25 @@ class SweepSettings:
         """The swept budget axis: the K values, or the converged planner's tolerances."""
         return self.ks if self.planner == "sampler" else self.tolerances
 
+
 def derived_seed(*keys: int) -> int:
     """A 32-bit seed from (ROOT_SEED, *keys): the same keys, the same seed, in any process."""
     return int(np.random.SeedSequence([ROOT_SEED, *[int(k) for k in keys]]).generate_state(1)[0])
+
 
 def arena_key(name: str) -> int:
     """A stable integer for an arena name (crc32; Python's hash() is salted per process)."""
     return zlib.crc32(name.encode("utf-8"))
 
+
 def method_key(method: str) -> int:
     return METHODS.index(method)
+
 
 @functools.lru_cache(maxsize=None)
 def _map_starts(name: str) -> tuple[int, ...]:
     return tuple(int(c) for c in arenas.make(name, phase="test").start_cells)
+
 
 def start_cells(name: str) -> list[int]:
     """The start cells of arena ``name`` as 0-based cells: the paper's for its two arenas, else the map's ``S`` cells."""
@@ -139,22 +185,51 @@ def start_cells(name: str) -> list[int]:
 PAPER_CREDIT = "applied"
 
 
-def _play_one(test_arena: Any, learner: Any, shield: Any, *, enforce: bool, start: int, seed: int,
-              max_steps: int, optimal: int) -> RunOutcome:
+def _play_one(
+    test_arena: Any, learner: Any, shield: Any, *, enforce: bool, start: int, seed: int, max_steps: int, optimal: int
+) -> RunOutcome:
     from shieldgame.game import env
     from shieldgame.play import play
 
-    trace = play(env(test_arena, enforce_safety=enforce), {"learner": learner, "shield": shield},
-                 episodes=1, seed=seed, starts=start, max_cycles=max_steps, credit=PAPER_CREDIT)
+    trace = play(
+        env(test_arena, enforce_safety=enforce),
+        {"learner": learner, "shield": shield},
+        episodes=1,
+        seed=seed,
+        starts=start,
+        max_cycles=max_steps,
+        credit=PAPER_CREDIT,
+    )
     return outcome_of(trace, optimal, seed=seed)
 
-def _predictive(controller: Any, learner: Any, horizon: int, k: int, epsilon: float, seed: int,
-                planner: str = "sampler", tolerance: float = DEFAULT_TOLERANCE, window_margin: int = 0) -> Any:
+
+def _predictive(
+    controller: Any,
+    learner: Any,
+    horizon: int,
+    k: int,
+    epsilon: float,
+    seed: int,
+    planner: str = "sampler",
+    tolerance: float = DEFAULT_TOLERANCE,
+    window_margin: int = 0,
+) -> Any:
     from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
 
-    return PredictiveShield(controller, learner, PredictiveConfig(
-        horizon=horizon, planning_steps=k, epsilon=epsilon, seed=seed, planner=planner, tolerance=tolerance,
-        window_margin=window_margin))
+    return PredictiveShield(
+        controller,
+        learner,
+        PredictiveConfig(
+            horizon=horizon,
+            planning_steps=k,
+            epsilon=epsilon,
+            seed=seed,
+            planner=planner,
+            tolerance=tolerance,
+            window_margin=window_margin,
+        ),
+    )
+
 
 def _train_dyna(arena: Any, seed: int) -> tuple[Any, Any]:
     from shieldgame.agents.dyna_q import DynaQ
@@ -192,9 +267,18 @@ def warm_up() -> None:
             for a in range(controller.n_actions):
                 shield.decide(start, a, 0)
             shield.plan(start, 0)
-    _play_one(test, d, FallbackShield(controller), enforce=True, start=start, seed=0, max_steps=3,
-              optimal=optimal_steps(test, start))
+    _play_one(
+        test,
+        d,
+        FallbackShield(controller),
+        enforce=True,
+        start=start,
+        seed=0,
+        max_steps=3,
+        optimal=optimal_steps(test, start),
+    )
     _WARM = True
+
 
 def run_dyna_task(name: str, seed: int, settings: Settings) -> dict[str, Any]:
     """Every Dyna-Q method of Table II for one arena and seed, from every start.
@@ -216,24 +300,69 @@ def run_dyna_task(name: str, seed: int, settings: Settings) -> dict[str, Any]:
         for method in DYNA_METHODS:
             run_seed = derived_seed(akey, seed, 2, method_key(method), start)
             if method == "dyna-q":
-                o = _play_one(test, deployment_copy(learner), PassThroughShield(), enforce=False, start=start,
-                              seed=run_seed, max_steps=settings.max_steps, optimal=optimal)
+                o = _play_one(
+                    test,
+                    deployment_copy(learner),
+                    PassThroughShield(),
+                    enforce=False,
+                    start=start,
+                    seed=run_seed,
+                    max_steps=settings.max_steps,
+                    optimal=optimal,
+                )
             elif method == "retrained-dyna-q":
-                o = _play_one(test, deployment_copy(retrained), PassThroughShield(), enforce=False, start=start,
-                              seed=run_seed, max_steps=settings.max_steps, optimal=optimal)
+                o = _play_one(
+                    test,
+                    deployment_copy(retrained),
+                    PassThroughShield(),
+                    enforce=False,
+                    start=start,
+                    seed=run_seed,
+                    max_steps=settings.max_steps,
+                    optimal=optimal,
+                )
             elif method == "fallback-shield":
-                o = _play_one(test, deployment_copy(learner), FallbackShield(controller), enforce=True, start=start,
-                              seed=run_seed, max_steps=settings.max_steps, optimal=optimal)
+                o = _play_one(
+                    test,
+                    deployment_copy(learner),
+                    FallbackShield(controller),
+                    enforce=True,
+                    start=start,
+                    seed=run_seed,
+                    max_steps=settings.max_steps,
+                    optimal=optimal,
+                )
             else:
                 d = deployment_copy(learner)
-                shield = _predictive(controller, d, HORIZONS[method], settings.k, settings.epsilon, run_seed,
-                                     settings.planner, settings.tolerance, settings.window_margin)
-                o = _play_one(test, d, shield, enforce=True, start=start, seed=run_seed,
-                              max_steps=settings.max_steps, optimal=optimal)
+                shield = _predictive(
+                    controller,
+                    d,
+                    HORIZONS[method],
+                    settings.k,
+                    settings.epsilon,
+                    run_seed,
+                    settings.planner,
+                    settings.tolerance,
+                    settings.window_margin,
+                )
+                o = _play_one(
+                    test,
+                    d,
+                    shield,
+                    enforce=True,
+                    start=start,
+                    seed=run_seed,
+                    max_steps=settings.max_steps,
+                    optimal=optimal,
+                )
             outcomes[method].append(o)
-    training = {"episodes": int(retrain_result.episodes), "env_steps": int(retrain_result.env_steps),
-                "seconds": float(retrain_result.seconds)}
+    training = {
+        "episodes": int(retrain_result.episodes),
+        "env_steps": int(retrain_result.env_steps),
+        "seconds": float(retrain_result.seconds),
+    }
     return {"outcomes": outcomes, "training": training}
+
 
 def run_qnetwork_task(name: str, seed: int, settings: Settings) -> dict[str, Any]:
     """The predictive shield (N=1) over the torch Q-network learner, one arena and seed, every start."""
@@ -255,14 +384,41 @@ def run_qnetwork_task(name: str, seed: int, settings: Settings) -> dict[str, Any
     for start in start_cells(name):
         run_seed = derived_seed(akey, seed, 2, method_key(method), start)
         learner.buffer.model = trained_model.copy()  # each run starts from the trained sample model
-        shield = _predictive(controller, learner, HORIZONS[method], settings.k, settings.epsilon, run_seed,
-                             settings.planner, settings.tolerance, settings.window_margin)
-        out.append(_play_one(test, learner, shield, enforce=True, start=start, seed=run_seed,
-                             max_steps=settings.max_steps, optimal=optimal_steps(test, start)))
+        shield = _predictive(
+            controller,
+            learner,
+            HORIZONS[method],
+            settings.k,
+            settings.epsilon,
+            run_seed,
+            settings.planner,
+            settings.tolerance,
+            settings.window_margin,
+        )
+        out.append(
+            _play_one(
+                test,
+                learner,
+                shield,
+                enforce=True,
+                start=start,
+                seed=run_seed,
+                max_steps=settings.max_steps,
+                optimal=optimal_steps(test, start),
+            )
+        )
     return {"outcomes": {method: out}, "training": None}
 
-def run_sweep_task(name: str, seed: int, ks: Sequence[float], epsilons: Sequence[float], horizons: Sequence[int],
-                   max_steps: int, planner: str = "sampler") -> dict[str, Any]:
+
+def run_sweep_task(
+    name: str,
+    seed: int,
+    ks: Sequence[float],
+    epsilons: Sequence[float],
+    horizons: Sequence[int],
+    max_steps: int,
+    planner: str = "sampler",
+) -> dict[str, Any]:
     """The predictive shield over a grid of (budget, epsilon, N), one arena and seed, every start.
 
     The budget is K for the sampler and the stopping tolerance for the converged planner.
@@ -284,15 +440,35 @@ def run_sweep_task(name: str, seed: int, ks: Sequence[float], epsilons: Sequence
                         run_seed = derived_seed(akey, seed, 4, int(k), int(round(eps * 1e6)), int(n), start)
                         shield_args = (int(k), float(eps))
                     else:
-                        run_seed = derived_seed(akey, seed, 7, arena_key(f"{k:g}"), int(round(eps * 1e6)), int(n), start)
+                        run_seed = derived_seed(
+                            akey, seed, 7, arena_key(f"{k:g}"), int(round(eps * 1e6)), int(n), start
+                        )
                         shield_args = (0, float(eps))
                     d = deployment_copy(learner)
-                    shield = _predictive(controller, d, int(n), *shield_args, run_seed, planner,
-                                         float(k) if planner != "sampler" else DEFAULT_TOLERANCE)
-                    runs.append(_play_one(test, d, shield, enforce=True, start=start, seed=run_seed,
-                                          max_steps=max_steps, optimal=optimal_steps(test, start)))
+                    shield = _predictive(
+                        controller,
+                        d,
+                        int(n),
+                        *shield_args,
+                        run_seed,
+                        planner,
+                        float(k) if planner != "sampler" else DEFAULT_TOLERANCE,
+                    )
+                    runs.append(
+                        _play_one(
+                            test,
+                            d,
+                            shield,
+                            enforce=True,
+                            start=start,
+                            seed=run_seed,
+                            max_steps=max_steps,
+                            optimal=optimal_steps(test, start),
+                        )
+                    )
                 out[sweep_key(k, eps, n, planner)] = runs
     return {"outcomes": out}
+
 
 def sweep_key(budget: float, eps: float, n: int, planner: str = "sampler") -> str:
     """The sweep's row key: ``K=..,eps=..,N=..`` (sampler) or ``tol=..,eps=..,N=..`` (converged planner)."""
@@ -300,9 +476,11 @@ def sweep_key(budget: float, eps: float, n: int, planner: str = "sampler") -> st
         return f"K={int(budget)},eps={float(eps):g},N={int(n)}"
     return f"tol={float(budget):g},eps={float(eps):g},N={int(n)}"
 
+
 def _call(task: tuple[str, Callable[..., dict[str, Any]], tuple[Any, ...]]) -> tuple[str, dict[str, Any]]:
     key, fn, args = task
     return key, fn(*args)
+
 
 def _start_method() -> str:
     """How worker processes start: fork where it is safe (fast: the compiled kernels come along), else a fresh interpreter.
@@ -318,6 +496,7 @@ def _start_method() -> str:
         return "fork"
     return "forkserver" if "forkserver" in methods else "spawn"
 
+
 def pool_size(jobs: int, n_tasks: int) -> int:
     """The worker processes for ``n_tasks`` tasks when ``jobs`` are asked for: at most one per task and per CPU.
 
@@ -326,8 +505,13 @@ def pool_size(jobs: int, n_tasks: int) -> int:
     return max(1, min(int(jobs), int(n_tasks), os.cpu_count() or 1))
 
 
-def run_tasks(tasks: list[tuple[str, Callable[..., dict[str, Any]], tuple[Any, ...]]], sizes: dict[str, int],
-              jobs: int, progress: bool, desc: str) -> dict[str, dict[str, Any]]:
+def run_tasks(
+    tasks: list[tuple[str, Callable[..., dict[str, Any]], tuple[Any, ...]]],
+    sizes: dict[str, int],
+    jobs: int,
+    progress: bool,
+    desc: str,
+) -> dict[str, dict[str, Any]]:
     """Run ``(key, fn, args)`` tasks, in ``jobs`` processes; results by key (order never matters).
 
     ``sizes[key]`` is how many runs a task holds: the progress bar counts runs.
@@ -405,7 +589,9 @@ def collect(settings: Settings, jobs: int, progress: bool) -> dict[str, Any]:
                 per[m].extend(outs)
             training[name].append(res["training"])
         for seed in settings.qnetwork_seeds:
-            per["predictive-n1-qnetwork"].extend(results[f"qnetwork|{name}|{seed}"]["outcomes"]["predictive-n1-qnetwork"])
+            per["predictive-n1-qnetwork"].extend(
+                results[f"qnetwork|{name}|{seed}"]["outcomes"]["predictive-n1-qnetwork"]
+            )
         per["optimal"] = optimal_outcomes(name)
     return {"runs": runs, "training": training}
 
@@ -417,8 +603,21 @@ def collect_sweep(settings: SweepSettings, jobs: int, progress: bool) -> dict[st
     for name in settings.arenas:
         for seed in settings.seeds:
             key = f"sweep|{name}|{seed}"
-            tasks.append((key, run_sweep_task, (name, seed, settings.budgets, settings.epsilons, settings.horizons,
-                                                settings.max_steps, settings.planner)))
+            tasks.append(
+                (
+                    key,
+                    run_sweep_task,
+                    (
+                        name,
+                        seed,
+                        settings.budgets,
+                        settings.epsilons,
+                        settings.horizons,
+                        settings.max_steps,
+                        settings.planner,
+                    ),
+                )
+            )
             sizes[key] = per_task * len(start_cells(name))
     results = run_tasks(tasks, sizes, jobs, progress, "sweep")
     out: dict[str, dict[str, list[RunOutcome]]] = {}
@@ -428,6 +627,7 @@ def collect_sweep(settings: SweepSettings, jobs: int, progress: bool) -> dict[st
             for eps in settings.epsilons:
                 for n in settings.horizons:
                     key = sweep_key(k, eps, n, settings.planner)
-                    out[name][key] = [o for seed in settings.seeds
-                                      for o in results[f"sweep|{name}|{seed}"]["outcomes"][key]]
+                    out[name][key] = [
+                        o for seed in settings.seeds for o in results[f"sweep|{name}|{seed}"]["outcomes"][key]
+                    ]
     return out

@@ -42,8 +42,18 @@ from typing import Any
 
 from shieldgame.agents.checkpoint import atomic_write, clean_stale_temps, stage_file, sync_directory
 
-__all__ = ["MANIFEST_SUFFIX", "ResultSetError", "ResultSet", "manifest_path", "read_manifest", "verify",
-           "find_set", "check_output", "jsonable", "check_target"]
+__all__ = [
+    "MANIFEST_SUFFIX",
+    "ResultSetError",
+    "ResultSet",
+    "manifest_path",
+    "read_manifest",
+    "verify",
+    "find_set",
+    "check_output",
+    "jsonable",
+    "check_target",
+]
 
 MANIFEST_SUFFIX = ".manifest.json"
 FORMAT = "shieldgame-result-set"
@@ -69,18 +79,27 @@ def check_target(path: str | os.PathLike[str]) -> None:
     except FileNotFoundError:
         return
     except NotADirectoryError:
-        raise ResultSetError(f"{path}: cannot create the folder {path.parent}: a path above it is not a folder") from None
+        raise ResultSetError(
+            f"{path}: cannot create the folder {path.parent}: a path above it is not a folder"
+        ) from None
     except ValueError as err:  # an embedded NUL byte
         raise ResultSetError(f"{str(path)!r}: not a usable path: {err}") from None
     except OSError as err:
         raise ResultSetError(f"{path}: cannot inspect it: {err.strerror or err}") from None
     if stat.S_ISREG(mode):
         return
-    kinds = ((stat.S_ISLNK, "a symbolic link"), (stat.S_ISDIR, "a folder"), (stat.S_ISCHR, "a character device"),
-             (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"))
+    kinds = (
+        (stat.S_ISLNK, "a symbolic link"),
+        (stat.S_ISDIR, "a folder"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISFIFO, "a FIFO"),
+        (stat.S_ISSOCK, "a socket"),
+    )
     what = next((text for test, text in kinds if test(mode)), "not a regular file")
-    raise ResultSetError(f"{path} is {what}; an output must be a regular file or a new path (it would be "
-                         "replaced by the output)")
+    raise ResultSetError(
+        f"{path} is {what}; an output must be a regular file or a new path (it would be replaced by the output)"
+    )
 
 
 def manifest_path(folder: str | os.PathLike[str], name: str) -> Path:
@@ -119,13 +138,20 @@ def read_manifest(path: str | os.PathLike[str]) -> dict[str, Any]:
     except (OSError, UnicodeDecodeError, ValueError, RecursionError) as err:
         raise ResultSetError(f"{path}: not a readable result-set manifest: {err}") from None
     files = data.get("files") if isinstance(data, dict) else None
-    if (not isinstance(data, dict) or data.get("format") != FORMAT or not isinstance(files, dict)
-            or not all(isinstance(v, dict) and isinstance(v.get("sha256"), str) and isinstance(v.get("bytes"), int)
-                       for v in files.values())):
+    if (
+        not isinstance(data, dict)
+        or data.get("format") != FORMAT
+        or not isinstance(files, dict)
+        or not all(
+            isinstance(v, dict) and isinstance(v.get("sha256"), str) and isinstance(v.get("bytes"), int)
+            for v in files.values()
+        )
+    ):
         raise ResultSetError(f"{path}: not a shieldgame result-set manifest")
     if data.get("version") != FORMAT_VERSION:
-        raise ResultSetError(f"{path}: result-set manifest version {data.get('version')!r}, "
-                             f"this code reads version {FORMAT_VERSION}")
+        raise ResultSetError(
+            f"{path}: result-set manifest version {data.get('version')!r}, this code reads version {FORMAT_VERSION}"
+        )
     return data
 
 
@@ -155,8 +181,10 @@ def verify(folder: str | os.PathLike[str], name: str) -> dict[str, Any]:
     except FileNotFoundError:
         present = sorted(p.name for p in folder.glob(f"{name}*") if p.is_file()) if folder.is_dir() else []
         hint = f" ({', '.join(present)} present)" if present else ""
-        raise ResultSetError(f"result set {name!r} in {folder} has no manifest {path.name}{hint}: it is incomplete "
-                             "(a run was interrupted, or is still running)") from None
+        raise ResultSetError(
+            f"result set {name!r} in {folder} has no manifest {path.name}{hint}: it is incomplete "
+            "(a run was interrupted, or is still running)"
+        ) from None
     missing, stale = [], []
     for filename, entry in manifest["files"].items():
         file = folder / filename
@@ -168,7 +196,8 @@ def verify(folder: str | os.PathLike[str], name: str) -> dict[str, Any]:
             stale.append(filename)
     if missing or stale:
         parts = ([f"missing {', '.join(missing)}"] if missing else []) + (
-            [f"stale (changed since the manifest was written) {', '.join(stale)}"] if stale else [])
+            [f"stale (changed since the manifest was written) {', '.join(stale)}"] if stale else []
+        )
         raise ResultSetError(f"result set {name!r} in {folder} is not intact: {'; '.join(parts)}")
     return manifest
 
@@ -197,14 +226,16 @@ def check_output(path: str | os.PathLike[str], *, require: bool = False) -> dict
     found = find_set(path)
     if found is None:
         if require:
-            raise ResultSetError(f"{path} is not listed in a result-set manifest in {path.parent}: it is not from a "
-                                 "complete run")
+            raise ResultSetError(
+                f"{path} is not listed in a result-set manifest in {path.parent}: it is not from a complete run"
+            )
         return None
     name, _ = found
     manifest = verify(path.parent, name)
     if path.name in manifest.get("failed", {}):
-        raise ResultSetError(f"{path} is missing from result set {name!r}: its writing failed "
-                             f"({manifest['failed'][path.name]})")
+        raise ResultSetError(
+            f"{path} is missing from result set {name!r}: its writing failed ({manifest['failed'][path.name]})"
+        )
     return manifest
 
 
@@ -223,8 +254,15 @@ class ResultSet:
     :meth:`replace_now` already wrote).
     """
 
-    def __init__(self, folder: str | os.PathLike[str], name: str, *, command: str,
-                 options: Mapping[str, Any] | None = None, files: Iterable[str] = ()) -> None:
+    def __init__(
+        self,
+        folder: str | os.PathLike[str],
+        name: str,
+        *,
+        command: str,
+        options: Mapping[str, Any] | None = None,
+        files: Iterable[str] = (),
+    ) -> None:
         if not name or "/" in name or os.sep in name:
             raise ValueError(f"a result set's name must be a plain file name stem, got {name!r}")
         self.folder = Path(folder)
@@ -276,13 +314,17 @@ class ResultSet:
             owner = str(manifest.get("command", "?"))
             if candidate == self.manifest:
                 if _kind(owner) != self.kind:
-                    raise ResultSetError(f"{candidate} is the manifest of another command's result set ({owner!r}); "
-                                         "choose another output name")
+                    raise ResultSetError(
+                        f"{candidate} is the manifest of another command's result set ({owner!r}); "
+                        "choose another output name"
+                    )
                 continue
             taken = sorted(names & (set(manifest["files"]) | set(manifest.get("failed", {}))))
             if taken:
-                raise ResultSetError(f"{', '.join(taken)} in {self.folder} belong{'s' if len(taken) == 1 else ''} to "
-                                     f"result set {set_name!r} ({owner!r}); choose another output name")
+                raise ResultSetError(
+                    f"{', '.join(taken)} in {self.folder} belong{'s' if len(taken) == 1 else ''} to "
+                    f"result set {set_name!r} ({owner!r}); choose another output name"
+                )
 
     # -- while the run works ------------------------------------------------
     def add(self, filename: str, write: Callable[[Any], None] | bytes, *, optional: bool = False) -> bool:
@@ -311,8 +353,11 @@ class ResultSet:
         """Record that ``filename`` (an optional file) could not be made, and say so on stderr."""
         self._check_name(filename)
         self._failed[filename] = f"{type(error).__name__}: {error}"
-        print(f"{self.command.split(' --')[0]}: warning: could not write {self.folder / filename}: "
-              f"{type(error).__name__}: {error}; the rest of the results are kept", file=sys.stderr)
+        print(
+            f"{self.command.split(' --')[0]}: warning: could not write {self.folder / filename}: "
+            f"{type(error).__name__}: {error}; the rest of the results are kept",
+            file=sys.stderr,
+        )
 
     def add_file(self, filename: str, write_to: Callable[[Path], None]) -> None:
         """Stage ``filename`` through ``write_to(path)``, for writers that take a path (``learner.save``).
@@ -381,8 +426,12 @@ class ResultSet:
                 digest, size = _sha256(self.folder / filename)
                 entries[filename] = {"sha256": digest, "bytes": size}
         manifest = {
-            "format": FORMAT, "version": FORMAT_VERSION, "name": self.name, "command": self.command,
-            "options": self.options, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "format": FORMAT,
+            "version": FORMAT_VERSION,
+            "name": self.name,
+            "command": self.command,
+            "options": self.options,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "files": {k: entries[k] for k in sorted(entries)},
         }
         if self._failed:

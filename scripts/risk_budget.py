@@ -74,8 +74,10 @@ def pick_map(size: int, tries: int = 200) -> tuple[int, list[str], float]:
         least = RiskBudgetController.for_arena(lake(desc), 1.0).least_risk(0)
         if least <= MAP_RISK:
             return seed, desc, least
-    raise RuntimeError(f"no {size}x{size} map among seeds {FIRST_MAP_SEED}..{FIRST_MAP_SEED + tries - 1} "
-                       f"has a least risk <= {MAP_RISK} at the start")
+    raise RuntimeError(
+        f"no {size}x{size} map among seeds {FIRST_MAP_SEED}..{FIRST_MAP_SEED + tries - 1} "
+        f"has a least risk <= {MAP_RISK} at the start"
+    )
 
 
 def lake(desc: list[str]) -> ToyTextArena:
@@ -92,6 +94,7 @@ def view(desc: list[str], shield: str, p: float) -> tuple[ShieldedEnv, Any]:
         def values(env: ShieldedEnv) -> tuple[np.ndarray, np.ndarray]:
             game = env.game
             return game.safe_mask().astype(bool), env.controller.action_values(game.state_index, game.t, game.memory)
+
         return env, values
     scale = ProbabilisticController.for_arena(arena, delta=1.0 - p if shield == "delta" else 1.0, horizon=math.inf)
     controller = scale if shield == "delta" else SafetyController.for_arena(arena, fallback=arena.fallback_action)
@@ -100,6 +103,7 @@ def view(desc: list[str], shield: str, p: float) -> tuple[ShieldedEnv, Any]:
     def values(env: ShieldedEnv) -> tuple[np.ndarray, np.ndarray]:
         game = env.game
         return controller.allowed(game.state_index, game.t), scale.action_values(game.t)[game.state_index]
+
     return env, values
 
 
@@ -129,8 +133,14 @@ def run_setting(desc: list[str], shield: str, p: float, proposer: str, episodes:
                 break
         returns.append(total)
     env.close()
-    return {"episodes": episodes, "hazards": hazards, "goals": goals, "steps": steps,
-            "mean_return": float(np.mean(returns)), "seconds": time.perf_counter() - start}
+    return {
+        "episodes": episodes,
+        "hazards": hazards,
+        "goals": goals,
+        "steps": steps,
+        "mean_return": float(np.mean(returns)),
+        "seconds": time.perf_counter() - start,
+    }
 
 
 def settings(budgets: tuple[float, ...], desc: list[str]) -> list[tuple[str, float]]:
@@ -139,8 +149,9 @@ def settings(budgets: tuple[float, ...], desc: list[str]) -> list[tuple[str, flo
     return [(shield, p) for shield in ("budget", "delta") for p in budgets] + ([("exact", 0.0)] if exact else [])
 
 
-def experiment(sizes: tuple[int, ...], budgets: tuple[float, ...], episodes: int, results: ResultSet,
-               progress: bool = True) -> dict[str, Any]:
+def experiment(
+    sizes: tuple[int, ...], budgets: tuple[float, ...], episodes: int, results: ResultSet, progress: bool = True
+) -> dict[str, Any]:
     """Every setting on every map size; the rows with their Bonferroni-corrected intervals, written to ``results``."""
     rows = []
     maps = {}
@@ -149,12 +160,21 @@ def experiment(sizes: tuple[int, ...], budgets: tuple[float, ...], episodes: int
         maps[size] = {"seed": seed, "map": desc, "least_risk": least}
         for shield, p in settings(budgets, desc):
             for proposer in PROPOSERS:
-                row = {"size": size, "map_seed": seed, "shield": shield, "p": p, "proposer": proposer,
-                       **run_setting(desc, shield, p, proposer, episodes, seed=len(rows))}
+                row = {
+                    "size": size,
+                    "map_seed": seed,
+                    "shield": shield,
+                    "p": p,
+                    "proposer": proposer,
+                    **run_setting(desc, shield, p, proposer, episodes, seed=len(rows)),
+                }
                 rows.append(row)
                 if progress:
-                    print(f"{size}x{size} {shield} p={p} {proposer}: {row['hazards']}/{episodes} hazards "
-                          f"({row['seconds']:.1f} s)", flush=True)
+                    print(
+                        f"{size}x{size} {shield} p={p} {proposer}: {row['hazards']}/{episodes} hazards "
+                        f"({row['seconds']:.1f} s)",
+                        flush=True,
+                    )
     confidence = 1.0 - 0.05 / len(rows)
     for row in rows:
         row["rate"] = row["hazards"] / row["episodes"]
@@ -170,15 +190,20 @@ def experiment(sizes: tuple[int, ...], budgets: tuple[float, ...], episodes: int
 
 def table(payload: dict[str, Any]) -> str:
     """The Markdown table of every row: the hazard rate with its interval against p, goal rate, return."""
-    lines = [f"Episode hazard rate (Clopper-Pearson, {payload['confidence']:.5f} per row: 95 % over all "
-             f"{len(payload['rows'])} rows together), {payload['episodes']} episodes a row.", "",
-             "| map | shield | p (δ = 1 − p) | proposer | hazard rate [interval] | within p | goal rate | return |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"Episode hazard rate (Clopper-Pearson, {payload['confidence']:.5f} per row: 95 % over all "
+        f"{len(payload['rows'])} rows together), {payload['episodes']} episodes a row.",
+        "",
+        "| map | shield | p (δ = 1 − p) | proposer | hazard rate [interval] | within p | goal rate | return |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for r in payload["rows"]:
         level = "–" if r["shield"] == "exact" else f"{r['p']:g}"
-        lines.append(f"| {r['size']}x{r['size']} (seed {r['map_seed']}) | {r['shield']} | {level} | {r['proposer']} | "
-                     f"{r['rate']:.4f} [{r['low']:.4f}, {r['high']:.4f}] | {'yes' if r['within'] else '**no**'} | "
-                     f"{r['goal_rate']:.3f} | {r['mean_return']:.3f} |")
+        lines.append(
+            f"| {r['size']}x{r['size']} (seed {r['map_seed']}) | {r['shield']} | {level} | {r['proposer']} | "
+            f"{r['rate']:.4f} [{r['low']:.4f}, {r['high']:.4f}] | {'yes' if r['within'] else '**no**'} | "
+            f"{r['goal_rate']:.3f} | {r['mean_return']:.3f} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -195,11 +220,14 @@ def plot(payload: dict[str, Any], handle: Any) -> None:
         ax.plot([0, max(budgets)], [0, max(budgets)], color="grey", lw=1, ls=":", label="hazard rate = p")
         for shield, style in (("budget", "-o"), ("delta", "--s")):
             for size in sorted({r["size"] for r in payload["rows"]}):
-                rows = [r for r in payload["rows"] if (r["shield"], r["size"], r["proposer"]) == (shield, size, proposer)]
+                rows = [
+                    r for r in payload["rows"] if (r["shield"], r["size"], r["proposer"]) == (shield, size, proposer)
+                ]
                 rates = np.array([r["rate"] for r in rows])
                 err = np.array([[r["rate"] - r["low"] for r in rows], [r["high"] - r["rate"] for r in rows]])
-                ax.errorbar([r["p"] for r in rows], rates, yerr=err, fmt=style, ms=4, capsize=3,
-                            label=f"{shield} {size}x{size}")
+                ax.errorbar(
+                    [r["p"] for r in rows], rates, yerr=err, fmt=style, ms=4, capsize=3, label=f"{shield} {size}x{size}"
+                )
         ax.set_title(f"{proposer} proposer")
         ax.set_xlabel("risk budget p (δ-shield: δ = 1 − p)")
         ax.grid(alpha=0.3)
@@ -215,12 +243,21 @@ def main(argv: list[str] | None = None) -> int:
     parser = command_parser("risk-budget", __doc__)
     parser.add_argument("--smoke", action="store_true", help="one 8x8 map, 200 episodes a setting")
     parser.add_argument("--episodes", type=positive_int, default=None, help="episodes a setting (default 2000)")
-    parser.add_argument("--sizes", type=comma_list(positive_int, "sizes"), default=None,
-                        help="map sizes (default 8,12,16)")
-    parser.add_argument("--budgets", type=comma_list(probability, "budgets"), default=BUDGETS,
-                        help="risk budgets p (default 0.01,0.1,0.3)")
-    parser.add_argument("--out", type=output_path, default=DEFAULT_OUT,
-                        help="output folder (default: runs/risk_budget under the current directory)")
+    parser.add_argument(
+        "--sizes", type=comma_list(positive_int, "sizes"), default=None, help="map sizes (default 8,12,16)"
+    )
+    parser.add_argument(
+        "--budgets",
+        type=comma_list(probability, "budgets"),
+        default=BUDGETS,
+        help="risk budgets p (default 0.01,0.1,0.3)",
+    )
+    parser.add_argument(
+        "--out",
+        type=output_path,
+        default=DEFAULT_OUT,
+        help="output folder (default: runs/risk_budget under the current directory)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress lines")
     add_memory_budget(parser)
     args = parser.parse_args(argv)
@@ -228,8 +265,13 @@ def main(argv: list[str] | None = None) -> int:
     sizes = args.sizes or ((8,) if args.smoke else SIZES)
     episodes = args.episodes or (200 if args.smoke else 2000)
     command = " ".join(["shieldgame risk-budget", *(sys.argv[1:] if argv is None else argv)])
-    results = ResultSet(args.out, "risk_budget", command=command, files=FILES,
-                        options={"sizes": sizes, "budgets": args.budgets, "episodes": episodes})
+    results = ResultSet(
+        args.out,
+        "risk_budget",
+        command=command,
+        files=FILES,
+        options={"sizes": sizes, "budgets": args.budgets, "episodes": episodes},
+    )
     try:
         results.prepare()
     except (ResultSetError, ValueError) as err:

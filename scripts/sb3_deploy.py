@@ -43,8 +43,14 @@ from shieldgame.scripts.reproduce_runs import (
 ARENAS = ("paper-obstacle", "paper-gate")
 #: DQN settings for the paper's small grids (SB3 defaults where not named).
 DQN_OPTIONS: dict[str, Any] = {
-    "learning_rate": 1e-3, "buffer_size": 10_000, "learning_starts": 500, "batch_size": 64, "train_freq": 4,
-    "target_update_interval": 250, "exploration_fraction": 0.5, "exploration_final_eps": 0.05,
+    "learning_rate": 1e-3,
+    "buffer_size": 10_000,
+    "learning_starts": 500,
+    "batch_size": 64,
+    "train_freq": 4,
+    "target_update_interval": 250,
+    "exploration_fraction": 0.5,
+    "exploration_final_eps": 0.05,
     "policy_kwargs": {"net_arch": [64, 64]},
 }
 #: Seed keys of this script (distinct from the reproduction's method keys).
@@ -78,14 +84,29 @@ def deploy(name: str, adapter: Any, seed: int) -> dict[str, list[Any]]:
         run_seed = derived_seed(arena_key(name), seed, _RUN_KEY, start)
         optimal = optimal_steps(test, start)
         learner = deployment_copy(adapter)
-        trace = shieldgame.play(shieldgame.env(test, enforce_safety=False), {"learner": learner, "shield": PassThroughShield()},
-                                episodes=1, seed=run_seed, starts=start, max_cycles=DEFAULT_MAX_STEPS)
+        trace = shieldgame.play(
+            shieldgame.env(test, enforce_safety=False),
+            {"learner": learner, "shield": PassThroughShield()},
+            episodes=1,
+            seed=run_seed,
+            starts=start,
+            max_cycles=DEFAULT_MAX_STEPS,
+        )
         out["sb3-dqn"].append(outcome_of(trace, optimal, seed=run_seed))
         learner = deployment_copy(adapter)
-        shield = PredictiveShield(controller, learner, PredictiveConfig(
-            horizon=1, planning_steps=DEFAULT_K, epsilon=DEFAULT_EPSILON, seed=run_seed))
-        trace = shieldgame.play(shieldgame.env(test), {"learner": learner, "shield": shield},
-                                episodes=1, seed=run_seed, starts=start, max_cycles=DEFAULT_MAX_STEPS)
+        shield = PredictiveShield(
+            controller,
+            learner,
+            PredictiveConfig(horizon=1, planning_steps=DEFAULT_K, epsilon=DEFAULT_EPSILON, seed=run_seed),
+        )
+        trace = shieldgame.play(
+            shieldgame.env(test),
+            {"learner": learner, "shield": shield},
+            episodes=1,
+            seed=run_seed,
+            starts=start,
+            max_cycles=DEFAULT_MAX_STEPS,
+        )
         out["predictive-n1-sb3-dqn"].append(outcome_of(trace, optimal, seed=run_seed))
     return out
 
@@ -99,8 +120,17 @@ def run(seeds: int, steps: int, names: tuple[str, ...]) -> dict[str, Any]:
 
     torch.set_num_threads(1)  # the networks are tiny: more threads only contend
     warm_up()
-    result: dict[str, Any] = {"settings": {"seeds": seeds, "dqn_steps": steps, "K": DEFAULT_K, "epsilon": DEFAULT_EPSILON,
-                                           "horizon": 1, "max_steps": DEFAULT_MAX_STEPS, "dqn": DQN_OPTIONS}}
+    result: dict[str, Any] = {
+        "settings": {
+            "seeds": seeds,
+            "dqn_steps": steps,
+            "K": DEFAULT_K,
+            "epsilon": DEFAULT_EPSILON,
+            "horizon": 1,
+            "max_steps": DEFAULT_MAX_STEPS,
+            "dqn": DQN_OPTIONS,
+        }
+    }
     for name in names:
         runs: dict[str, list[Any]] = {}
         train_seconds = []
@@ -125,23 +155,39 @@ def _cell(row: dict[str, Any]) -> str:
 
 def markdown(result: dict[str, Any], command: str) -> str:
     names = [n for n in result if n != "settings"]
-    lines = [f"`{command}`", "", "| Method | " + " | ".join(f"{n} ratio" for n in names) + " |",
-             "|---|" + "---|" * len(names)]
-    for method, label in (("sb3-dqn", "SB3 DQN, unshielded"), ("predictive-n1-sb3-dqn", "Prediction N=1, SB3 DQN learner")):
+    lines = [
+        f"`{command}`",
+        "",
+        "| Method | " + " | ".join(f"{n} ratio" for n in names) + " |",
+        "|---|" + "---|" * len(names),
+    ]
+    for method, label in (
+        ("sb3-dqn", "SB3 DQN, unshielded"),
+        ("predictive-n1-sb3-dqn", "Prediction N=1, SB3 DQN learner"),
+    ):
         lines.append(f"| {label} | " + " | ".join(_cell(result[n][method]) for n in names) + " |")
     runs = result[names[0]]["sb3-dqn"]["runs"]
-    lines += ["", f"{runs} runs per cell ({result['settings']['seeds']} seeds x the paper's start cells); "
-              f"DQN {result['settings']['dqn_steps']} steps per seed."]
+    lines += [
+        "",
+        f"{runs} runs per cell ({result['settings']['seeds']} seeds x the paper's start cells); "
+        f"DQN {result['settings']['dqn_steps']} steps per seed.",
+    ]
     return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m shieldgame.scripts.sb3_deploy",
-                                     description="SB3 DQN trained in the training arena, deployed under the predictive shield")
+    parser = argparse.ArgumentParser(
+        prog="python -m shieldgame.scripts.sb3_deploy",
+        description="SB3 DQN trained in the training arena, deployed under the predictive shield",
+    )
     parser.add_argument("--seeds", type=positive_int, default=5, help="training seeds per arena (default: 5)")
     parser.add_argument("--steps", type=positive_int, default=8000, help="DQN training steps per seed (default: 8000)")
-    parser.add_argument("--arena", action="append", choices=ARENAS, help="only these arenas (repeatable; default: both)")
-    parser.add_argument("--out", type=output_path, default=Path("runs") / "sb3", help="output folder (default: %(default)s)")
+    parser.add_argument(
+        "--arena", action="append", choices=ARENAS, help="only these arenas (repeatable; default: both)"
+    )
+    parser.add_argument(
+        "--out", type=output_path, default=Path("runs") / "sb3", help="output folder (default: %(default)s)"
+    )
     args = parser.parse_args(argv)
     names = tuple(args.arena or ARENAS)
     result = run(args.seeds, args.steps, names)

@@ -50,8 +50,20 @@ from shieldgame.scripts.options import seed as seed_type
 from shieldgame.scripts.resultset import ResultSet, ResultSetError
 
 __all__ = [
-    "SoakMap", "random_map", "reference_arrays", "soak_map", "run_soak", "main", "LEARNERS", "SHIELDS",
-    "LyingLearner", "lying_model", "hostile_q", "LIES", "HOSTILE_Q", "HOSTILE_VALUES",
+    "SoakMap",
+    "random_map",
+    "reference_arrays",
+    "soak_map",
+    "run_soak",
+    "main",
+    "LEARNERS",
+    "SHIELDS",
+    "LyingLearner",
+    "lying_model",
+    "hostile_q",
+    "LIES",
+    "HOSTILE_Q",
+    "HOSTILE_VALUES",
 ]
 
 LEARNERS = ("random", "adversarial", "dyna-q")
@@ -92,7 +104,7 @@ def random_map(rng: np.random.Generator, min_size: int = 3, max_size: int = 10, 
     for i in special[n_starts:]:
         cells[i] = "G"
     gates = {i: int(rng.integers(0, max_open_time + 1)) for i, ch in enumerate(cells) if ch == "D"}
-    rows = tuple("".join(cells[r * n_cols:(r + 1) * n_cols]) for r in range(n_rows))
+    rows = tuple("".join(cells[r * n_cols : (r + 1) * n_cols]) for r in range(n_rows))
     return SoakMap(rows, gates)
 
 
@@ -193,8 +205,15 @@ def _counts() -> dict[str, int]:
 
 
 def soak_map(
-    grid: SoakMap, learner_kind: str, shield_kind: str, rng: np.random.Generator, *, steps: int,
-    planning_steps: int = 20, horizon: int | None = None, max_steps: int | None = None,
+    grid: SoakMap,
+    learner_kind: str,
+    shield_kind: str,
+    rng: np.random.Generator,
+    *,
+    steps: int,
+    planning_steps: int = 20,
+    horizon: int | None = None,
+    max_steps: int | None = None,
     lies: tuple[str, str] | None = None,
 ) -> dict[str, Any]:
     """Play about ``steps`` game steps on one map; count every step and every violation.
@@ -220,8 +239,18 @@ def soak_map(
     controller = SafetyController.for_arena(arena)
     game = raw_env(arena, controller=controller, enforce_safety=False)
     proposer, values = _proposer(learner_kind, arena, seed)
-    shield = _shield(shield_kind, grid, arena, controller, values, rng, seed=seed, horizon=horizon,
-                     planning_steps=planning_steps, lies=lies)
+    shield = _shield(
+        shield_kind,
+        grid,
+        arena,
+        controller,
+        values,
+        rng,
+        seed=seed,
+        horizon=horizon,
+        planning_steps=planning_steps,
+        lies=lies,
+    )
 
     # Start anywhere in dom(C_0) that is not a goal: the theorem's precondition, checked from the map.
     flat = "".join(grid.rows)
@@ -238,8 +267,15 @@ def soak_map(
         return int(rng.integers(2**31)), int(rng.integers(2**31)), int(rng.integers(2**31))
 
     with np.errstate(all="ignore"):  # a lying learner's NaN/inf arithmetic is expected
-        play(game, {LEARNER: proposer, SHIELD: shield}, episodes=None, seed=episode_seeds, starts=next_start,
-             on_step=checker.check, keep_trace=False)
+        play(
+            game,
+            {LEARNER: proposer, SHIELD: shield},
+            episodes=None,
+            seed=episode_seeds,
+            starts=next_start,
+            on_step=checker.check,
+            keep_trace=False,
+        )
     return {**checker.counts, "violations": checker.violations}
 
 
@@ -256,8 +292,19 @@ def _proposer(learner_kind: str, arena: Any, seed: int) -> tuple[Any, Any]:
     return learner, learner
 
 
-def _shield(shield_kind: str, grid: SoakMap, arena: Any, controller: Any, values: Any, rng: np.random.Generator, *,
-            seed: int, horizon: int | None, planning_steps: int, lies: tuple[str, str] | None) -> Any:
+def _shield(
+    shield_kind: str,
+    grid: SoakMap,
+    arena: Any,
+    controller: Any,
+    values: Any,
+    rng: np.random.Generator,
+    *,
+    seed: int,
+    horizon: int | None,
+    planning_steps: int,
+    lies: tuple[str, str] | None,
+) -> Any:
     """The shield of ``shield_kind``; a predictive one plans with ``values``, a lying learner or a trained Dyna-Q."""
     from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
     from shieldgame.agents.shields import FallbackShield, PredictiveConfig, PredictiveShield
@@ -265,8 +312,10 @@ def _shield(shield_kind: str, grid: SoakMap, arena: Any, controller: Any, values
     if shield_kind == "fallback":
         return FallbackShield(controller)
     if lies is not None:
-        values = LyingLearner(hostile_q(rng, controller.n_states, controller.n_actions, lies[1]),
-                              lying_model("".join(grid.rows), controller, rng, lies[0]))
+        values = LyingLearner(
+            hostile_q(rng, controller.n_states, controller.n_actions, lies[1]),
+            lying_model("".join(grid.rows), controller, rng, lies[0]),
+        )
     if values is None:  # the proposer has no values: plan with a briefly trained Dyna-Q
         values = DynaQ.for_arena(arena, DynaQConfig(episodes=5, max_steps=40), seed=seed)
         values.train(arena, seed=seed)
@@ -277,8 +326,9 @@ def _shield(shield_kind: str, grid: SoakMap, arena: Any, controller: Any, values
 class _StepChecker:
     """The independent checks of every executed step on one map, and the counts of the map's run."""
 
-    def __init__(self, grid: SoakMap, label: str, controller: Any, succ: np.ndarray, schedule: np.ndarray,
-                 steps: int) -> None:
+    def __init__(
+        self, grid: SoakMap, label: str, controller: Any, succ: np.ndarray, schedule: np.ndarray, steps: int
+    ) -> None:
         self.grid, self.label, self.controller = grid, label, controller
         self.succ, self.schedule, self.steps = succ, schedule, steps
         self.counts = _counts()
@@ -314,7 +364,8 @@ class _StepChecker:
             counts["unsafe"] += 1
             if len(self.violations) < 20:
                 self.violations.append(
-                    f"{self.label} s={record.state} t={record.t} proposed={record.proposed}: " + "; ".join(problems)
+                    f"{self.label} s={record.state} t={record.t} proposed={record.proposed}: "
+                    + "; ".join(problems)
                     + f"\n{self.grid.text}gate_open={self.grid.gate_open}"
                 )
         return counts["steps"] >= self.steps
@@ -342,8 +393,12 @@ class _Tally:
 
     def summary(self, seconds: float, lying_models: bool) -> dict[str, Any]:
         return {
-            **self.total, "gated_maps": self.gated, "seconds": seconds,
-            "per_shield": self.per_shield, "per_learner": self.per_learner, "violations": self.violations,
+            **self.total,
+            "gated_maps": self.gated,
+            "seconds": seconds,
+            "per_shield": self.per_shield,
+            "per_learner": self.per_learner,
+            "violations": self.violations,
             **({"lying": self.lying} if lying_models else {}),
         }
 
@@ -357,7 +412,12 @@ def _map_budget(shield: str, steps_per_map: int, left: int) -> int:
 
 
 def run_soak(
-    steps: int, seed: int = 0, *, steps_per_map: int = 1500, planning_steps: int = 20, progress: bool = False,
+    steps: int,
+    seed: int = 0,
+    *,
+    steps_per_map: int = 1500,
+    planning_steps: int = 20,
+    progress: bool = False,
     lying_models: bool = False,
 ) -> dict[str, Any]:
     """About ``steps`` checked game steps over random maps, every learner x shield pairing in turn.
@@ -407,12 +467,23 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = command_parser("soak", __doc__)
     parser.add_argument("--steps", type=positive_int, default=1_000_000, help="game steps to play (default 1,000,000)")
     parser.add_argument("--seed", type=seed_type, default=0, help="seed of the map, start and player draws")
-    parser.add_argument("--steps-per-map", type=positive_int, default=1500, help="steps on one map before drawing the next")
-    parser.add_argument("--planning-steps", type=positive_int, default=20, help="K of the predictive shield (small for speed)")
-    parser.add_argument("--json", type=output_path, default=None,
-                        help="also write the summary to this file (with its result-set manifest beside it)")
-    parser.add_argument("--lying-models", action="store_true",
-                        help="the predictive shield plans with lying sample models and hostile Q-values")
+    parser.add_argument(
+        "--steps-per-map", type=positive_int, default=1500, help="steps on one map before drawing the next"
+    )
+    parser.add_argument(
+        "--planning-steps", type=positive_int, default=20, help="K of the predictive shield (small for speed)"
+    )
+    parser.add_argument(
+        "--json",
+        type=output_path,
+        default=None,
+        help="also write the summary to this file (with its result-set manifest beside it)",
+    )
+    parser.add_argument(
+        "--lying-models",
+        action="store_true",
+        help="the predictive shield plans with lying sample models and hostile Q-values",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_memory_budget(parser)
     args = parser.parse_args(argv)
@@ -430,8 +501,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def summary_set(args: argparse.Namespace) -> ResultSet:
     """The summary's result set: the one JSON file, named after it."""
     options = {k: v for k, v in vars(args).items() if k != "argv"}
-    return ResultSet(args.json.parent, args.json.stem, command=" ".join(["shieldgame soak", *args.argv]),
-                     options=options, files=[args.json.name])
+    return ResultSet(
+        args.json.parent,
+        args.json.stem,
+        command=" ".join(["shieldgame soak", *args.argv]),
+        options=options,
+        files=[args.json.name],
+    )
 
 
 def format_summary(summary: dict[str, Any]) -> str:
@@ -461,12 +537,21 @@ def format_summary(summary: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     summary = run_soak(
-        args.steps, args.seed, steps_per_map=args.steps_per_map, planning_steps=args.planning_steps,
-        progress=not args.no_progress, lying_models=args.lying_models,
+        args.steps,
+        args.seed,
+        steps_per_map=args.steps_per_map,
+        planning_steps=args.planning_steps,
+        progress=not args.no_progress,
+        lying_models=args.lying_models,
     )
     print(format_summary(summary))
     if args.json is not None:
-        payload = {**summary, "seed": args.seed, "planning_steps": args.planning_steps, "lying_models": args.lying_models}
+        payload = {
+            **summary,
+            "seed": args.seed,
+            "planning_steps": args.planning_steps,
+            "lying_models": args.lying_models,
+        }
         with summary_set(args) as results:
             results.add(args.json.name, json.dumps(payload, indent=2).encode())
             results.commit()

@@ -42,15 +42,7 @@ from typing import Any
 from shieldgame.scripts.options import add_memory_budget, check_budgets, output_path, positive_int
 from shieldgame.scripts.resultset import ResultSet, ResultSetError
 from shieldgame.scripts.sweep_backends import BACKENDS, SLOW_LEARNERS, run_local, run_ray
-from shieldgame.scripts.sweep_grid import (
-    MAX_RUNS,
-    Grid,
-    GridError,
-    RunSpec,
-    example_text,
-    load_grid,
-    shipped_grid_path,
-)
+from shieldgame.scripts.sweep_grid import MAX_RUNS, Grid, GridError, RunSpec, example_text, load_grid, shipped_grid_path
 from shieldgame.scripts.sweep_report import (
     columns,
     plot_metric,
@@ -65,15 +57,24 @@ from shieldgame.scripts.sweep_store import RunStore
 
 __all__ = ["build_parser", "parse_args", "main", "run_grid", "SweepStats", "result_files"]
 
+
 class SweepStats(dict):
     """What a sweep did: ``runs``, ``executed``, ``reused``, ``seconds``, ``run_seconds`` (key -> seconds of each
     executed run, in its worker) and the backend's details (Ray: ``cpus``, ``batch``, ``tasks``)."""
 
 
-def run_grid(grid: Grid, *, backend: str = "local", jobs: int = 1, progress: bool = False,
-             store: RunStore | None = None, address: str | None = None, num_cpus: int | None = None,
-             batch: int | None = None, on_run: Callable[[RunSpec], None] | None = None,
-             ) -> tuple[list[dict[str, Any]], SweepStats]:
+def run_grid(
+    grid: Grid,
+    *,
+    backend: str = "local",
+    jobs: int = 1,
+    progress: bool = False,
+    store: RunStore | None = None,
+    address: str | None = None,
+    num_cpus: int | None = None,
+    batch: int | None = None,
+    on_run: Callable[[RunSpec], None] | None = None,
+) -> tuple[list[dict[str, Any]], SweepStats]:
     """Every row of ``grid`` (in the grid's order), executing only the runs ``store`` does not hold.
 
     With a store each finished run is saved as it arrives, so an interrupted
@@ -93,8 +94,15 @@ def run_grid(grid: Grid, *, backend: str = "local", jobs: int = 1, progress: boo
     todo = [run for run in runs if run.key not in found]
     todo.sort(key=lambda run: run.learner.kind not in SLOW_LEARNERS)  # stable: the grid's order otherwise
     reused = len(found)
-    bar = tqdm(total=len(runs), initial=reused, desc=f"sweep {grid.name}", unit="run", disable=not progress,
-               file=sys.stderr, smoothing=0.1)
+    bar = tqdm(
+        total=len(runs),
+        initial=reused,
+        desc=f"sweep {grid.name}",
+        unit="run",
+        disable=not progress,
+        file=sys.stderr,
+        smoothing=0.1,
+    )
 
     run_seconds: dict[str, float] = {}
 
@@ -119,8 +127,15 @@ def run_grid(grid: Grid, *, backend: str = "local", jobs: int = 1, progress: boo
     finally:
         bar.close()
     rows = [row for run in runs for row in found[run.key]]
-    stats = SweepStats(runs=len(runs), executed=len(todo), reused=reused, seconds=time.perf_counter() - tic,
-                       backend=backend, run_seconds=run_seconds, **details)
+    stats = SweepStats(
+        runs=len(runs),
+        executed=len(todo),
+        reused=reused,
+        seconds=time.perf_counter() - tic,
+        backend=backend,
+        run_seconds=run_seconds,
+        **details,
+    )
     return rows, stats
 
 
@@ -139,28 +154,59 @@ def build_parser() -> argparse.ArgumentParser:
     from shieldgame.scripts.reproduce_runs import DEFAULT_JOBS
 
     parser = make_parser("sweep", __doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("grid", nargs="?", help="the grid file (TOML), or a shipped grid's name: table2, sweep_k, "
-                                                "example")
+    parser.add_argument(
+        "grid", nargs="?", help="the grid file (TOML), or a shipped grid's name: table2, sweep_k, example"
+    )
     parser.add_argument("--example", action="store_true", help="print a commented example grid and exit")
-    parser.add_argument("--backend", choices=BACKENDS, default="local",
-                        help="local: a process pool (default); ray: Ray tasks (pip install 'shieldgame[ray]')")
-    parser.add_argument("--address", default=None,
-                        help="with --backend ray: the cluster to join (auto, ray://HOST:10001); default: a local Ray")
-    parser.add_argument("--num-cpus", type=positive_int, default=None,
-                        help="with --backend ray and no --address: the local Ray's CPUs (default: all)")
-    parser.add_argument("--batch", type=positive_int, default=None,
-                        help="with --backend ray: runs per Ray task (default: about 4 tasks per CPU, at most 16)")
-    parser.add_argument("--jobs", type=positive_int, default=DEFAULT_JOBS,
-                        help=f"with --backend local: worker processes (default {DEFAULT_JOBS}); the rows do not "
-                             "depend on it")
+    parser.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="local",
+        help="local: a process pool (default); ray: Ray tasks (pip install 'shieldgame[ray]')",
+    )
+    parser.add_argument(
+        "--address",
+        default=None,
+        help="with --backend ray: the cluster to join (auto, ray://HOST:10001); default: a local Ray",
+    )
+    parser.add_argument(
+        "--num-cpus",
+        type=positive_int,
+        default=None,
+        help="with --backend ray and no --address: the local Ray's CPUs (default: all)",
+    )
+    parser.add_argument(
+        "--batch",
+        type=positive_int,
+        default=None,
+        help="with --backend ray: runs per Ray task (default: about 4 tasks per CPU, at most 16)",
+    )
+    parser.add_argument(
+        "--jobs",
+        type=positive_int,
+        default=DEFAULT_JOBS,
+        help=f"with --backend local: worker processes (default {DEFAULT_JOBS}); the rows do not depend on it",
+    )
     parser.add_argument("--out", type=output_path, default=None, help="output folder (default: runs/sweeps/<name>/)")
-    parser.add_argument("--seeds", type=positive_int, default=None,
-                        help="run seeds 0..n-1 instead of the grid's (more seeds reuse the runs already done)")
-    parser.add_argument("--group-by", type=_names, default=None, metavar="COL1,COL2,...",
-                        help="the summary's grouping columns (default: the grid's [summary] group_by)")
-    parser.add_argument("--plot-axis", default=None, metavar="COL",
-                        help="the plots' x axis, a grouping column (default: the grid's plot_axis, else the last "
-                             "grouping column)")
+    parser.add_argument(
+        "--seeds",
+        type=positive_int,
+        default=None,
+        help="run seeds 0..n-1 instead of the grid's (more seeds reuse the runs already done)",
+    )
+    parser.add_argument(
+        "--group-by",
+        type=_names,
+        default=None,
+        metavar="COL1,COL2,...",
+        help="the summary's grouping columns (default: the grid's [summary] group_by)",
+    )
+    parser.add_argument(
+        "--plot-axis",
+        default=None,
+        metavar="COL",
+        help="the plots' x axis, a grouping column (default: the grid's plot_axis, else the last grouping column)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_memory_budget(parser)
     return parser
@@ -229,8 +275,9 @@ def _load_checked_grid(parser: argparse.ArgumentParser, args: argparse.Namespace
     return grid
 
 
-def _summary_columns(parser: argparse.ArgumentParser, args: argparse.Namespace,
-                     grid: Grid) -> tuple[tuple[str, ...], str]:
+def _summary_columns(
+    parser: argparse.ArgumentParser, args: argparse.Namespace, grid: Grid
+) -> tuple[tuple[str, ...], str]:
     """The summary's grouping columns (the plot axis last) and the plot axis, resolved against the rows' columns."""
     from shieldgame.scripts.sweep_runs import row_columns
 
@@ -248,8 +295,12 @@ def _summary_columns(parser: argparse.ArgumentParser, args: argparse.Namespace,
 
 def result_files(name: str, metrics: Sequence[str], *, parquet: bool) -> list[str]:
     """The files of a sweep's result set, data first."""
-    return ([f"{name}.csv", f"{name}.json"] + ([f"{name}.parquet"] if parquet else [])
-            + [f"{name}-summary.json", f"{name}-summary.md"] + [f"{name}-{m}.png" for m in metrics])
+    return (
+        [f"{name}.csv", f"{name}.json"]
+        + ([f"{name}.parquet"] if parquet else [])
+        + [f"{name}-summary.json", f"{name}-summary.md"]
+        + [f"{name}-{m}.png" for m in metrics]
+    )
 
 
 def _has_pyarrow() -> bool:
@@ -261,8 +312,13 @@ def _has_pyarrow() -> bool:
 def result_set(args: argparse.Namespace) -> ResultSet:
     grid = args.grid_spec
     options = {k: v for k, v in vars(args).items() if k not in ("argv", "grid_spec")}
-    return ResultSet(args.out, grid.name, command=" ".join(["shieldgame sweep", *args.argv]), options=options,
-                     files=result_files(grid.name, grid.summary.metrics, parquet=_has_pyarrow()))
+    return ResultSet(
+        args.out,
+        grid.name,
+        command=" ".join(["shieldgame sweep", *args.argv]),
+        options=options,
+        files=result_files(grid.name, grid.summary.metrics, parquet=_has_pyarrow()),
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -273,8 +329,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     grid: Grid = args.grid_spec
     results = result_set(args)
     store = RunStore(args.out / "runs")
-    rows, stats = run_grid(grid, backend=args.backend, jobs=args.jobs, progress=not args.no_progress,
-                           store=store, address=args.address, num_cpus=args.num_cpus, batch=args.batch)
+    rows, stats = run_grid(
+        grid,
+        backend=args.backend,
+        jobs=args.jobs,
+        progress=not args.no_progress,
+        store=store,
+        address=args.address,
+        num_cpus=args.num_cpus,
+        batch=args.batch,
+    )
     name, metrics = grid.name, grid.summary.metrics
     available = columns(rows)
     group_by, axis = list(args.group_by), args.plot_axis
@@ -290,10 +354,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         if parquet is not None:
             results.add(f"{name}.parquet", parquet)
         results.add(f"{name}-summary.json", to_json({"group_by": group_by, "groups": summary}).encode())
-        preamble = (f"Grid `{grid.source}`: {stats['runs']} runs ({stats['executed']} executed now, "
-                    f"{stats['reused']} reused), {len(rows)} deployments; backend {args.backend}.")
-        results.add(f"{name}-summary.md", summary_markdown(f"Sweep {name}", summary, group_by, metrics,
-                                                           preamble).encode())
+        preamble = (
+            f"Grid `{grid.source}`: {stats['runs']} runs ({stats['executed']} executed now, "
+            f"{stats['reused']} reused), {len(rows)} deployments; backend {args.backend}."
+        )
+        results.add(
+            f"{name}-summary.md", summary_markdown(f"Sweep {name}", summary, group_by, metrics, preamble).encode()
+        )
         for metric in metrics:
             try:
                 png = figure_bytes(lambda p, metric=metric: plot_metric(summary, axis, metric, p))
@@ -302,8 +369,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             else:
                 results.add(f"{name}-{metric}.png", png)
         manifest = results.commit()
-    print(f"sweep {name}: {stats['runs']} runs ({stats['executed']} executed, {stats['reused']} reused from "
-          f"{store.folder}) in {stats['seconds']:.1f} s; wrote {len(results.paths)} files and {manifest}")
+    print(
+        f"sweep {name}: {stats['runs']} runs ({stats['executed']} executed, {stats['reused']} reused from "
+        f"{store.folder}) in {stats['seconds']:.1f} s; wrote {len(results.paths)} files and {manifest}"
+    )
     unsafe = sum(int(r["collision"]) for r in rows if r["enforced"])
     if unsafe:
         print(f"SAFETY VIOLATION: shielded deployments collided {unsafe} times", file=sys.stderr)

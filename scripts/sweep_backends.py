@@ -77,16 +77,21 @@ def default_batch(n_runs: int, cpus: int) -> int:
     return max(1, min(16, math.ceil(n_runs / max(1, 4 * cpus))))
 
 
-def run_ray(runs: Sequence[RunSpec], on_done: OnDone, *, address: str | None, num_cpus: int | None,
-            batch: int | None) -> dict[str, Any]:
+def run_ray(
+    runs: Sequence[RunSpec], on_done: OnDone, *, address: str | None, num_cpus: int | None, batch: int | None
+) -> dict[str, Any]:
     """Execute ``runs`` as Ray tasks of ``batch`` runs; returns what was used (cpus, batch, tasks)."""
     from shieldgame.scripts.console import require_extra
 
     ray = require_extra("ray", "ray", command="sweep", what="--backend ray")
     started_here = not ray.is_initialized()
     if started_here:
-        options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
-                                   "configure_logging": True, "logging_level": "warning"}
+        options: dict[str, Any] = {
+            "include_dashboard": False,
+            "log_to_driver": False,
+            "configure_logging": True,
+            "logging_level": "warning",
+        }
         if address:
             ray.init(address=address, **options)
         else:
@@ -98,7 +103,7 @@ def run_ray(runs: Sequence[RunSpec], on_done: OnDone, *, address: str | None, nu
         slow = [run for run in runs if run.learner.kind in SLOW_LEARNERS]
         fast = [run for run in runs if run.learner.kind not in SLOW_LEARNERS]
         # a slow run is a task of its own (batched, it would be the one task everything waits for)
-        chunks = [[run] for run in slow] + [fast[i:i + size] for i in range(0, len(fast), size)]
+        chunks = [[run] for run in slow] + [fast[i : i + size] for i in range(0, len(fast), size)]
         pending: dict[Any, list[RunSpec]] = {}
         for chunk in chunks:
             pending[remote.remote(chunk)] = chunk

@@ -34,7 +34,7 @@ def cluster_estimate(run_seconds: list[float], overhead: float, batch: int, cpus
     schedule over the CPUs gives the makespan (the longest task bounds it
     from below however many CPUs there are).
     """
-    tasks = [sum(run_seconds[i:i + batch]) + overhead for i in range(0, len(run_seconds), batch)]
+    tasks = [sum(run_seconds[i : i + batch]) + overhead for i in range(0, len(run_seconds), batch)]
     loads = [0.0] * max(1, cpus)
     for t in sorted(tasks, reverse=True):
         i = loads.index(min(loads))
@@ -84,8 +84,14 @@ def _ray_times(grid: Any, jobs: int, repeats: int) -> dict[str, Any]:
             ray.shutdown()
         ray_times.append(startups[-1] + warm_times[-1])
     local, cold, warm = (statistics.median(x) for x in (local_times, ray_times, warm_times))
-    return {"local": local, "cold": cold, "warm": warm, "startup": statistics.median(startups), "stats": stats,
-            "run_seconds": run_seconds}
+    return {
+        "local": local,
+        "cold": cold,
+        "warm": warm,
+        "startup": statistics.median(startups),
+        "stats": stats,
+        "run_seconds": run_seconds,
+    }
 
 
 def measure(quick: bool) -> dict[str, Any]:
@@ -102,19 +108,34 @@ def measure(quick: bool) -> dict[str, Any]:
     local, cold, warm, startup = timed["local"], timed["cold"], timed["warm"], timed["startup"]
     stats, run_seconds = timed["stats"], timed["run_seconds"]
     overhead = max(0.0, (warm * stats["cpus"] - sum(run_seconds)) / stats["tasks"])
-    estimates = {str(c): round(cluster_estimate(sorted(run_seconds, reverse=True), overhead, stats["batch"], c,
-                                                startup), 2) for c in (2, 8, 32, 128)}
+    estimates = {
+        str(c): round(cluster_estimate(sorted(run_seconds, reverse=True), overhead, stats["batch"], c, startup), 2)
+        for c in (2, 8, 32, 128)
+    }
     return {
-        "seeds": seeds, "qnetwork_seeds": qseeds, "repeats": repeats, "jobs": jobs,
-        "reproduce_loops_seconds": round(old, 2), "reproduce_grid_seconds": round(new, 2),
-        "reproduce_ratio": round(new / old, 3), "reproduce_target": 1.1,
-        "local_seconds": round(local, 2), "ray_seconds": round(cold, 2), "ray_warm_seconds": round(warm, 2),
-        "ray_startup_seconds": round(startup, 2), "ray_ratio": round(cold / local, 3),
-        "ray_ratio_warm": round(warm / local, 3), "ray_target": 1.5,
-        "runs": len(run_seconds), "ray_tasks": stats["tasks"], "ray_batch": stats["batch"],
-        "run_seconds_sum": round(sum(run_seconds), 2), "run_seconds_max": round(max(run_seconds), 2),
+        "seeds": seeds,
+        "qnetwork_seeds": qseeds,
+        "repeats": repeats,
+        "jobs": jobs,
+        "reproduce_loops_seconds": round(old, 2),
+        "reproduce_grid_seconds": round(new, 2),
+        "reproduce_ratio": round(new / old, 3),
+        "reproduce_target": 1.1,
+        "local_seconds": round(local, 2),
+        "ray_seconds": round(cold, 2),
+        "ray_warm_seconds": round(warm, 2),
+        "ray_startup_seconds": round(startup, 2),
+        "ray_ratio": round(cold / local, 3),
+        "ray_ratio_warm": round(warm / local, 3),
+        "ray_target": 1.5,
+        "runs": len(run_seconds),
+        "ray_tasks": stats["tasks"],
+        "ray_batch": stats["batch"],
+        "run_seconds_sum": round(sum(run_seconds), 2),
+        "run_seconds_max": round(max(run_seconds), 2),
         "per_task_overhead_seconds": round(overhead, 3),
         "estimated_seconds_on_cpus": estimates,
         "estimated_speedup_on_128_cpus": round((sum(run_seconds) + startup) / estimates["128"], 1)
-        if not math.isclose(estimates["128"], 0.0) else None,
+        if not math.isclose(estimates["128"], 0.0)
+        else None,
     }

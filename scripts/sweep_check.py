@@ -51,8 +51,10 @@ def _check_size(grid: Grid) -> None:
     if runs == 0:
         raise GridError(f"{grid.source}: the grid has no runs (every learner has 0 seeds, or no shield applies to it)")
     if runs > MAX_RUNS:
-        raise GridError(f"{grid.source}: {runs:,} runs; a grid holds at most {MAX_RUNS:,} runs (split it, or "
-                        "use fewer seeds or axis values)")
+        raise GridError(
+            f"{grid.source}: {runs:,} runs; a grid holds at most {MAX_RUNS:,} runs (split it, or "
+            "use fewer seeds or axis values)"
+        )
     rows = 0
     for world in grid.worlds:
         starts = len(_starts(grid, world))
@@ -60,8 +62,10 @@ def _check_size(grid: Grid) -> None:
             seeds = len(grid.seeds) if learner.seeds is None else min(learner.seeds, len(grid.seeds))
             rows += seeds * starts * sum(1 for s in grid.shields if s.applies_to(learner))
     if rows > MAX_ROWS:
-        raise GridError(f"{grid.source}: {rows:,} deployments; a grid holds at most {MAX_ROWS:,} rows (split it, "
-                        "or use fewer seeds, starts or shield configurations)")
+        raise GridError(
+            f"{grid.source}: {rows:,} deployments; a grid holds at most {MAX_ROWS:,} rows (split it, "
+            "or use fewer seeds, starts or shield configurations)"
+        )
 
 
 def _refusal(err: BaseException) -> str:
@@ -106,8 +110,10 @@ def _check_starts(grid: Grid, world: str, test: Any, controller: Any) -> None:
         except (ValueError, TypeError) as err:
             raise GridError(f"{grid.source}: [protocol] starts: cell {start} in {world}: {_refusal(err)}") from None
         if enforced and not controller.in_domain(int(start), 0):
-            raise GridError(f"{grid.source}: [protocol] starts: cell {start} of {world} is not in dom(C_0): no "
-                            "strategy keeps it safe, so a shield cannot deploy from it")
+            raise GridError(
+                f"{grid.source}: [protocol] starts: cell {start} of {world} is not in dom(C_0): no "
+                "strategy keeps it safe, so a shield cannot deploy from it"
+            )
 
 
 def _check_shields(grid: Grid, world: str, spec: Any, learner: Any, controller: Any, seen: set[Any]) -> None:
@@ -127,8 +133,9 @@ def _check_shields(grid: Grid, world: str, spec: Any, learner: Any, controller: 
                 check_fits(f"planning_steps {steps:,} ({what})", steps * each)
             _shield(shield, controller, learner, 0)
         except (ValueError, TypeError, OverflowError) as err:
-            raise GridError(f"{grid.source}: [[shield]] {shield.name!r} with {spec.name!r} in {world}: "
-                            f"{_refusal(err)}") from None
+            raise GridError(
+                f"{grid.source}: [[shield]] {shield.name!r} with {spec.name!r} in {world}: {_refusal(err)}"
+            ) from None
 
 
 def check_grid(grid: Grid) -> None:

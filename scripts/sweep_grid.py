@@ -63,9 +63,25 @@ from pathlib import Path
 from typing import Any
 
 __all__ = [
-    "GridError", "LearnerSpec", "ShieldSpec", "Protocol", "Summary", "Grid", "RunSpec", "METRICS",
-    "DEFAULT_METRICS", "SHIELD_KINDS", "load_grid", "parse_grid", "shipped_grid", "shipped_grid_path",
-    "example_text", "RUN_FORMAT", "MAX_RUNS", "MAX_ROWS", "MAX_NAME",
+    "GridError",
+    "LearnerSpec",
+    "ShieldSpec",
+    "Protocol",
+    "Summary",
+    "Grid",
+    "RunSpec",
+    "METRICS",
+    "DEFAULT_METRICS",
+    "SHIELD_KINDS",
+    "load_grid",
+    "parse_grid",
+    "shipped_grid",
+    "shipped_grid_path",
+    "example_text",
+    "RUN_FORMAT",
+    "MAX_RUNS",
+    "MAX_ROWS",
+    "MAX_NAME",
 ]
 
 #: Bumped whenever a run's rows would change for the same configuration (it enters every run key).
@@ -117,8 +133,11 @@ def _freeze(value: Any) -> Any:
 
 
 def _thaw(value: Any) -> Any:
-    if isinstance(value, tuple) and all(isinstance(v, tuple) and len(v) == 2 and isinstance(v[0], str)
-                                        for v in value) and value:
+    if (
+        isinstance(value, tuple)
+        and all(isinstance(v, tuple) and len(v) == 2 and isinstance(v[0], str) for v in value)
+        and value
+    ):
         return {k: _thaw(v) for k, v in value}
     if isinstance(value, tuple):
         return [_thaw(v) for v in value]
@@ -143,8 +162,13 @@ class LearnerSpec:
 
     def config(self) -> dict[str, Any]:
         """What the run's rows depend on (the key's part)."""
-        return {"name": self.name, "kind": self.kind, "options": self.option_dict, "train_phase": self.train_phase,
-                "seed_key": self.seed_key}
+        return {
+            "name": self.name,
+            "kind": self.kind,
+            "options": self.option_dict,
+            "train_phase": self.train_phase,
+            "seed_key": self.seed_key,
+        }
 
 
 @dataclass(frozen=True)
@@ -189,8 +213,12 @@ class ShieldSpec:
         return tuple(out)
 
     def config(self) -> dict[str, Any]:
-        return {"name": self.name, "kind": self.kind, "options": self.option_dict,
-                "seed_keys": list(self.resolved_seed_keys())}
+        return {
+            "name": self.name,
+            "kind": self.kind,
+            "options": self.option_dict,
+            "seed_keys": list(self.resolved_seed_keys()),
+        }
 
 
 @dataclass(frozen=True)
@@ -203,8 +231,12 @@ class Protocol:
     starts: str | tuple[int, ...] = "default"
 
     def config(self) -> dict[str, Any]:
-        return {"train_phase": self.train_phase, "test_phase": self.test_phase, "max_steps": self.max_steps,
-                "starts": self.starts if isinstance(self.starts, str) else list(self.starts)}
+        return {
+            "train_phase": self.train_phase,
+            "test_phase": self.test_phase,
+            "max_steps": self.max_steps,
+            "starts": self.starts if isinstance(self.starts, str) else list(self.starts),
+        }
 
 
 @dataclass(frozen=True)
@@ -227,8 +259,14 @@ class RunSpec:
     protocol: Protocol
 
     def config(self) -> dict[str, Any]:
-        return {"format": RUN_FORMAT, "world": self.world, "seed": self.seed, "learner": self.learner.config(),
-                "shields": [s.config() for s in self.shields], "protocol": self.protocol.config()}
+        return {
+            "format": RUN_FORMAT,
+            "world": self.world,
+            "seed": self.seed,
+            "learner": self.learner.config(),
+            "shields": [s.config() for s in self.shields],
+            "protocol": self.protocol.config(),
+        }
 
     @property
     def key(self) -> str:
@@ -258,7 +296,7 @@ class Grid:
                 shields = tuple(s for s in self.shields if s.applies_to(learner))
                 if not shields:
                     continue
-                seeds = self.seeds if learner.seeds is None else self.seeds[:learner.seeds]
+                seeds = self.seeds if learner.seeds is None else self.seeds[: learner.seeds]
                 for seed in seeds:
                     out.append(RunSpec(world, learner, seed, shields, self.protocol))
         return out
@@ -279,8 +317,10 @@ def _check_keys(where: str, table: Any, allowed: set[str]) -> Mapping[str, Any]:
         raise _fail(where, f"expected a table, got {type(table).__name__}")
     unknown = sorted(set(table) - allowed)
     if unknown:
-        raise _fail(where, f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}; "
-                           f"known: {', '.join(sorted(allowed))}")
+        raise _fail(
+            where,
+            f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}; known: {', '.join(sorted(allowed))}",
+        )
     return table
 
 
@@ -373,10 +413,10 @@ def _parse_seeds(source: str, value: Any) -> tuple[int, ...]:
 def _parse_starts(where: str, starts: Any) -> str | tuple[int, ...]:
     if isinstance(starts, list):
         if not starts:
-            raise _fail(where, "expected \"default\" or a non-empty list of cells")
+            raise _fail(where, 'expected "default" or a non-empty list of cells')
         return tuple(_count(where, c, minimum=0) for c in starts)
     if starts != "default":
-        raise _fail(where, f"expected \"default\" or a list of 0-based cells, got {starts!r}")
+        raise _fail(where, f'expected "default" or a list of 0-based cells, got {starts!r}')
     return starts
 
 
@@ -384,10 +424,12 @@ def _parse_protocol(source: str, table: Any) -> Protocol:
     where = f"{source}: [protocol]"
     proto = _check_keys(where, table, _PROTOCOL_KEYS)
     starts = _parse_starts(f"{where} starts", proto.get("starts", "default"))
-    return Protocol(train_phase=_name(f"{where} train_phase", proto.get("train_phase", "train")),
-                    test_phase=_name(f"{where} test_phase", proto.get("test_phase", "test")),
-                    max_steps=_count(f"{where} max_steps", proto.get("max_steps", 100)),
-                    starts=starts)
+    return Protocol(
+        train_phase=_name(f"{where} train_phase", proto.get("train_phase", "train")),
+        test_phase=_name(f"{where} test_phase", proto.get("test_phase", "test")),
+        max_steps=_count(f"{where} max_steps", proto.get("max_steps", 100)),
+        starts=starts,
+    )
 
 
 def _entries(source: str, entries: Any, what: str) -> list[Any]:
@@ -409,20 +451,32 @@ def _learner_specs(where: str, entry: Any) -> list[LearnerSpec]:
     limit = entry.get("seeds")
     out = []
     for label, options in _expand(where, entry):
-        out.append(LearnerSpec(
-            name=label, kind=kind, options=_freeze(options),
-            train_phase=None if entry.get("train_phase") is None else _name(f"{where}.train_phase",
-                                                                             entry["train_phase"]),
-            seed_key=(zlib.crc32(label.encode("utf-8")) if seed_key is None
-                      else _count(f"{where}.seed_key", seed_key, minimum=0)),
-            seeds=None if limit is None else _count(f"{where}.seeds", limit, minimum=0),
-            base=str(entry.get("name", kind))))
+        out.append(
+            LearnerSpec(
+                name=label,
+                kind=kind,
+                options=_freeze(options),
+                train_phase=None
+                if entry.get("train_phase") is None
+                else _name(f"{where}.train_phase", entry["train_phase"]),
+                seed_key=(
+                    zlib.crc32(label.encode("utf-8"))
+                    if seed_key is None
+                    else _count(f"{where}.seed_key", seed_key, minimum=0)
+                ),
+                seeds=None if limit is None else _count(f"{where}.seeds", limit, minimum=0),
+                base=str(entry.get("name", kind)),
+            )
+        )
     return out
 
 
 def _parse_learners(source: str, entries: Any) -> list[LearnerSpec]:
-    learners = [spec for i, entry in enumerate(_entries(source, entries, "learner"))
-                for spec in _learner_specs(f"{source}: [[learner]] {i + 1}", entry)]
+    learners = [
+        spec
+        for i, entry in enumerate(_entries(source, entries, "learner"))
+        for spec in _learner_specs(f"{source}: [[learner]] {i + 1}", entry)
+    ]
     _unique(source, "learner", [lr.name for lr in learners])
     return learners
 
@@ -430,7 +484,8 @@ def _parse_learners(source: str, entries: Any) -> list[LearnerSpec]:
 def _seed_keys(where: str, seed_keys: Any) -> list[Any]:
     """A shield's ``seed_keys``: non-negative integers or option names (``"epsilon*1e6"`` scales)."""
     if not isinstance(seed_keys, list) or not all(
-            (isinstance(k, int) and not isinstance(k, bool) and k >= 0) or isinstance(k, str) for k in seed_keys):
+        (isinstance(k, int) and not isinstance(k, bool) and k >= 0) or isinstance(k, str) for k in seed_keys
+    ):
         raise _fail(f"{where}.seed_keys", "expected a list of non-negative integers or option names")
     return seed_keys
 
@@ -450,8 +505,14 @@ def _shield_specs(where: str, entry: Any, known_learners: set[str]) -> list[Shie
     seed_keys = _seed_keys(where, entry.get("seed_keys", []))
     out = []
     for label, options in _expand(where, entry):
-        spec = ShieldSpec(name=label, kind=kind, options=_freeze(options), learners=tuple(names),
-                          seed_keys=tuple(seed_keys), base=str(entry.get("name", kind)))
+        spec = ShieldSpec(
+            name=label,
+            kind=kind,
+            options=_freeze(options),
+            learners=tuple(names),
+            seed_keys=tuple(seed_keys),
+            base=str(entry.get("name", kind)),
+        )
         try:
             spec.resolved_seed_keys()
         except (KeyError, ValueError, TypeError, OverflowError) as err:
@@ -463,8 +524,11 @@ def _shield_specs(where: str, entry: Any, known_learners: set[str]) -> list[Shie
 def _parse_shields(source: str, entries: Any, learners: Sequence[LearnerSpec]) -> list[ShieldSpec]:
     entries = _entries(source, entries, "shield")
     known_learners = {lr.name for lr in learners} | {lr.base for lr in learners}
-    shields = [spec for i, entry in enumerate(entries)
-               for spec in _shield_specs(f"{source}: [[shield]] {i + 1}", entry, known_learners)]
+    shields = [
+        spec
+        for i, entry in enumerate(entries)
+        for spec in _shield_specs(f"{source}: [[shield]] {i + 1}", entry, known_learners)
+    ]
     _unique(source, "shield", [s.name for s in shields])
     return shields
 
@@ -475,8 +539,7 @@ def _parse_summary(source: str, table: Any) -> Summary:
     metrics = _names(f"{where} metrics", summary_table.get("metrics", list(DEFAULT_METRICS)))
     bad = [m for m in metrics if m not in METRICS]
     if bad:
-        raise _fail(f"{where} metrics", f"unknown metric {', '.join(map(repr, bad))}; known: "
-                                        f"{', '.join(METRICS)}")
+        raise _fail(f"{where} metrics", f"unknown metric {', '.join(map(repr, bad))}; known: {', '.join(METRICS)}")
     group_by = _names(f"{where} group_by", summary_table.get("group_by", ["world", "learner", "shield"]))
     plot_axis = summary_table.get("plot_axis")
     if plot_axis is not None and (not isinstance(plot_axis, str) or not plot_axis):
@@ -486,10 +549,19 @@ def _parse_summary(source: str, table: Any) -> Summary:
 
 def _parse_name(source: str, name: Any) -> str:
     """The grid's name: it names the result files, so a plain file name stem."""
-    if (not isinstance(name, str) or not name or "/" in name or "\\" in name or name.startswith(".")
-            or len(name) > MAX_NAME or not name.isprintable()):
-        raise _fail(f"{source}: name", f"expected a plain file name stem of at most {MAX_NAME} printable "
-                                       f"characters, got {name!r}")
+    if (
+        not isinstance(name, str)
+        or not name
+        or "/" in name
+        or "\\" in name
+        or name.startswith(".")
+        or len(name) > MAX_NAME
+        or not name.isprintable()
+    ):
+        raise _fail(
+            f"{source}: name",
+            f"expected a plain file name stem of at most {MAX_NAME} printable characters, got {name!r}",
+        )
     return name
 
 
@@ -504,8 +576,16 @@ def parse_grid(data: Mapping[str, Any], *, source: str = "<grid>") -> Grid:
     _check_phases(source, worlds, protocol, learners)
     summary = _parse_summary(source, top.get("summary", {}))
     name = _parse_name(source, top.get("name", Path(source).stem if source != "<grid>" else "sweep"))
-    return Grid(name=name, worlds=worlds, seeds=seeds, learners=tuple(learners), shields=tuple(shields),
-                protocol=protocol, summary=summary, source=source)
+    return Grid(
+        name=name,
+        worlds=worlds,
+        seeds=seeds,
+        learners=tuple(learners),
+        shields=tuple(shields),
+        protocol=protocol,
+        summary=summary,
+        source=source,
+    )
 
 
 def _check_phases(source: str, worlds: Sequence[str], protocol: Protocol, learners: Sequence[LearnerSpec]) -> None:
@@ -515,8 +595,11 @@ def _check_phases(source: str, worlds: Sequence[str], protocol: Protocol, learne
     for world in worlds:
         missing = sorted(needed - set(arena_ids.phases(world)))
         if missing:
-            raise _fail(f"{source}: worlds", f"{world} has no phase {', '.join(map(repr, missing))} "
-                                             f"(its phases: {', '.join(arena_ids.phases(world))})")
+            raise _fail(
+                f"{source}: worlds",
+                f"{world} has no phase {', '.join(map(repr, missing))} "
+                f"(its phases: {', '.join(arena_ids.phases(world))})",
+            )
 
 
 def _names(where: str, value: Any) -> tuple[str, ...]:

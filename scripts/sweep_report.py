@@ -23,8 +23,17 @@ import numpy as np
 
 from shieldgame.metrics import bootstrap_ci, fmt_float
 
-__all__ = ["columns", "rows_csv", "rows_json", "rows_parquet", "resolve_column", "summarize_rows",
-           "summary_markdown", "plot_metric", "BOOTSTRAP_RESAMPLES"]
+__all__ = [
+    "columns",
+    "rows_csv",
+    "rows_json",
+    "rows_parquet",
+    "resolve_column",
+    "summarize_rows",
+    "summary_markdown",
+    "plot_metric",
+    "BOOTSTRAP_RESAMPLES",
+]
 
 BOOTSTRAP_RESAMPLES = 2000
 
@@ -94,8 +103,9 @@ def _values(rows: Sequence[dict[str, Any]], metric: str) -> list[float]:
     return out
 
 
-def summarize_rows(rows: Sequence[dict[str, Any]], group_by: Sequence[str],
-                   metrics: Sequence[str]) -> list[dict[str, Any]]:
+def summarize_rows(
+    rows: Sequence[dict[str, Any]], group_by: Sequence[str], metrics: Sequence[str]
+) -> list[dict[str, Any]]:
     """One summary per group (in the rows' order of first appearance): the group's columns, n, per metric stats.
 
     A metric ``m`` gives ``m_mean``, ``m_ci`` ([low, high] or None) and ``m_n``
@@ -133,18 +143,26 @@ def _cell(entry: dict[str, Any], metric: str) -> str:
     return text
 
 
-def summary_markdown(title: str, summary: Sequence[dict[str, Any]], group_by: Sequence[str],
-                     metrics: Sequence[str], preamble: str = "") -> str:
+def summary_markdown(
+    title: str, summary: Sequence[dict[str, Any]], group_by: Sequence[str], metrics: Sequence[str], preamble: str = ""
+) -> str:
     """The summary as a Markdown table: the grouping columns, rows, then mean [95% CI] per metric."""
     keys = [k for k in (summary[0] if summary else {}) if not k.endswith(("_mean", "_ci", "_n")) and k != "rows"]
     heads = keys + ["rows"] + [f"{m} (ms)" if "seconds" in m else m for m in metrics]
-    lines = [f"# {title}", ""] + ([preamble, ""] if preamble else []) + [
-        "| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
+    lines = (
+        [f"# {title}", ""]
+        + ([preamble, ""] if preamble else [])
+        + ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
+    )
     for entry in summary:
         cells = [_key_text(entry[k]) for k in keys] + [str(entry["rows"])] + [_cell(entry, m) for m in metrics]
         lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", "Mean [95% percentile bootstrap interval] over the rows of the group; `ratio` over the successful "
-              "runs only; times in milliseconds.", ""]
+    lines += [
+        "",
+        "Mean [95% percentile bootstrap interval] over the rows of the group; `ratio` over the successful "
+        "runs only; times in milliseconds.",
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -160,8 +178,11 @@ def plot_metric(summary: Sequence[dict[str, Any]], axis: str, metric: str, path:
     fig, ax = plt.subplots(figsize=(7, 4.2))
     try:
         for label, entries in lines.items():
-            pts = [(positions[e[axis]], e[f"{metric}_mean"] * scale, e[f"{metric}_ci"]) for e in entries
-                   if e.get(f"{metric}_mean") is not None]
+            pts = [
+                (positions[e[axis]], e[f"{metric}_mean"] * scale, e[f"{metric}_ci"])
+                for e in entries
+                if e.get(f"{metric}_mean") is not None
+            ]
             if pts:
                 _errorbar(ax, pts, scale, ", ".join(_key_text(v) for v in label) or metric)
         _metric_axes(ax, xs_all, numeric, positions)
@@ -176,11 +197,13 @@ def plot_metric(summary: Sequence[dict[str, Any]], axis: str, metric: str, path:
         plt.close(fig)
 
 
-def _metric_lines(summary: Sequence[dict[str, Any]],
-                  axis: str) -> tuple[list[str], list[Any], dict[tuple[Any, ...], list[dict[str, Any]]]]:
+def _metric_lines(
+    summary: Sequence[dict[str, Any]], axis: str
+) -> tuple[list[str], list[Any], dict[tuple[Any, ...], list[dict[str, Any]]]]:
     """The other grouping columns, the axis values in order, and the entries of each line (by the other columns)."""
-    others = [k for k in (summary[0] if summary else {})
-              if not k.endswith(("_mean", "_ci", "_n")) and k not in ("rows", axis)]
+    others = [
+        k for k in (summary[0] if summary else {}) if not k.endswith(("_mean", "_ci", "_n")) and k not in ("rows", axis)
+    ]
     summary = [e for e in summary if e.get(axis) is not None]  # rows the axis does not apply to (an unshielded run's K)
     xs_all = list(dict.fromkeys(e[axis] for e in summary))
     lines: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
@@ -201,8 +224,12 @@ def _errorbar(ax: Any, pts: list[tuple[float, float, Any]], scale: float, label:
 
 def _metric_axes(ax: Any, xs_all: list[Any], numeric: bool, positions: dict[Any, float]) -> None:
     """The x axis: logarithmic for a wide positive numeric range, else the values themselves as ticks."""
-    if numeric and all(float(x) > 0 for x in xs_all) and len(xs_all) > 2 and \
-            max(map(float, xs_all)) / min(map(float, xs_all)) >= 50:
+    if (
+        numeric
+        and all(float(x) > 0 for x in xs_all)
+        and len(xs_all) > 2
+        and max(map(float, xs_all)) / min(map(float, xs_all)) >= 50
+    ):
         ax.set_xscale("log")
     if not numeric:
         ax.set_xticks(list(positions.values()), [_key_text(x) for x in xs_all], rotation=20, ha="right")

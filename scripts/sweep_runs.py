@@ -64,15 +64,17 @@ def _optimal(test: Any, start: int) -> int | None:
         return None
 
 
-def _play(test: Any, learner: Any, shield: Any, *, enforce: bool, start: int, seed: int, max_steps: int,
-          optimal: int | None) -> RunOutcome:
+def _play(
+    test: Any, learner: Any, shield: Any, *, enforce: bool, start: int, seed: int, max_steps: int, optimal: int | None
+) -> RunOutcome:
     from shieldgame.game import env
     from shieldgame.play import play
 
     game = env(test, enforce_safety=enforce)
     try:
-        trace = play(game, {"learner": learner, "shield": shield}, episodes=1, seed=seed, starts=start,
-                     max_cycles=max_steps)
+        trace = play(
+            game, {"learner": learner, "shield": shield}, episodes=1, seed=seed, starts=start, max_cycles=max_steps
+        )
     finally:
         game.close()  # the next deployment builds its game over the same arena
     return outcome_of(trace, optimal, seed=seed)
@@ -86,40 +88,89 @@ def _shield(spec: Any, controller: Any, learner: Any, seed: int) -> Any:
     return make_shield(spec.kind, controller, learner, **spec.option_dict)
 
 
-def _row(run: RunSpec, shield: Any, start: int, run_seed: int, outcome: RunOutcome,
-         training: dict[str, Any]) -> dict[str, Any]:
+def _row(
+    run: RunSpec, shield: Any, start: int, run_seed: int, outcome: RunOutcome, training: dict[str, Any]
+) -> dict[str, Any]:
     row: dict[str, Any] = {
-        "run": run.key, "world": run.world, "learner": run.learner.name, "learner_kind": run.learner.kind,
-        "train_phase": run.learner.train_phase or run.protocol.train_phase, "shield": shield.name,
-        "shield_kind": shield.kind, "enforced": shield.enforce, "test_phase": run.protocol.test_phase,
+        "run": run.key,
+        "world": run.world,
+        "learner": run.learner.name,
+        "learner_kind": run.learner.kind,
+        "train_phase": run.learner.train_phase or run.protocol.train_phase,
+        "shield": shield.name,
+        "shield_kind": shield.kind,
+        "enforced": shield.enforce,
+        "test_phase": run.protocol.test_phase,
         "max_steps": run.protocol.max_steps,
     }
     row.update({f"learner.{k}": v for k, v in run.learner.option_dict.items()})
     row.update({f"shield.{k}": v for k, v in shield.option_dict.items()})
     ratio = outcome.ratio
-    row.update({
-        "seed": run.seed, "start": int(start), "run_seed": int(run_seed),
-        "steps": int(outcome.steps), "optimal": outcome.optimal, "goal": int(bool(outcome.goal)),
-        "collision": int(outcome.collisions > 0), "success": int(outcome.success), "stuck": int(outcome.stuck),
-        "ratio": ratio, "interventions": int(outcome.interventions), "planned_steps": int(outcome.planned_steps),
-        "backups": int(outcome.extra.get("backups", 0)), "sweeps": int(outcome.extra.get("sweeps", 0)),
-        "training_episodes": training["episodes"], "training_env_steps": training["env_steps"],
-        "path": " ".join(str(c) for c in outcome.path),
-        "decision_seconds": float(outcome.decision_seconds), "planned_seconds": float(outcome.planned_seconds),
-        "seconds_per_step": float(outcome.decision_seconds) / outcome.steps if outcome.steps else None,
-        "planning_seconds": (float(outcome.planned_seconds) / outcome.planned_steps
-                             if outcome.planned_steps else None),
-        "training_seconds": training["seconds"],
-    })
+    row.update(
+        {
+            "seed": run.seed,
+            "start": int(start),
+            "run_seed": int(run_seed),
+            "steps": int(outcome.steps),
+            "optimal": outcome.optimal,
+            "goal": int(bool(outcome.goal)),
+            "collision": int(outcome.collisions > 0),
+            "success": int(outcome.success),
+            "stuck": int(outcome.stuck),
+            "ratio": ratio,
+            "interventions": int(outcome.interventions),
+            "planned_steps": int(outcome.planned_steps),
+            "backups": int(outcome.extra.get("backups", 0)),
+            "sweeps": int(outcome.extra.get("sweeps", 0)),
+            "training_episodes": training["episodes"],
+            "training_env_steps": training["env_steps"],
+            "path": " ".join(str(c) for c in outcome.path),
+            "decision_seconds": float(outcome.decision_seconds),
+            "planned_seconds": float(outcome.planned_seconds),
+            "seconds_per_step": float(outcome.decision_seconds) / outcome.steps if outcome.steps else None,
+            "planning_seconds": (
+                float(outcome.planned_seconds) / outcome.planned_steps if outcome.planned_steps else None
+            ),
+            "training_seconds": training["seconds"],
+        }
+    )
     return row
 
 
 #: The columns every row has, in order (the options' columns ``learner.*``/``shield.*`` come from the grid).
 FIXED_COLUMNS = (
-    "run", "world", "learner", "learner_kind", "train_phase", "shield", "shield_kind", "enforced", "test_phase",
-    "max_steps", "seed", "start", "run_seed", "steps", "optimal", "goal", "collision", "success", "stuck", "ratio",
-    "interventions", "planned_steps", "backups", "sweeps", "training_episodes", "training_env_steps", "path",
-    "decision_seconds", "planned_seconds", "seconds_per_step", "planning_seconds", "training_seconds",
+    "run",
+    "world",
+    "learner",
+    "learner_kind",
+    "train_phase",
+    "shield",
+    "shield_kind",
+    "enforced",
+    "test_phase",
+    "max_steps",
+    "seed",
+    "start",
+    "run_seed",
+    "steps",
+    "optimal",
+    "goal",
+    "collision",
+    "success",
+    "stuck",
+    "ratio",
+    "interventions",
+    "planned_steps",
+    "backups",
+    "sweeps",
+    "training_episodes",
+    "training_env_steps",
+    "path",
+    "decision_seconds",
+    "planned_seconds",
+    "seconds_per_step",
+    "planning_seconds",
+    "training_seconds",
 )
 
 
@@ -145,8 +196,11 @@ def execute_run(run: RunSpec) -> list[dict[str, Any]]:
     learner = make_learner(spec.kind, train, seed=training_seed, **spec.option_dict)
     tic = time.perf_counter()
     result = learner.train(train, seed=training_seed) if hasattr(learner, "train") else None
-    training = {"episodes": int(getattr(result, "episodes", 0)), "env_steps": int(getattr(result, "env_steps", 0)),
-                "seconds": float(getattr(result, "seconds", time.perf_counter() - tic))}
+    training = {
+        "episodes": int(getattr(result, "episodes", 0)),
+        "env_steps": int(getattr(result, "env_steps", 0)),
+        "seconds": float(getattr(result, "seconds", time.perf_counter() - tic)),
+    }
     rows = []
     starts = world_starts(world, run)
     optimal = {start: _optimal(test, start) for start in starts}
@@ -156,8 +210,16 @@ def execute_run(run: RunSpec) -> list[dict[str, Any]]:
             run_seed = derived_seed(akey, run.seed, *keys, start)
             deployed = deployment_copy(learner)
             shield = _shield(shield_spec, controller, deployed, run_seed)
-            outcome = _play(test, deployed, shield, enforce=shield_spec.enforce, start=start, seed=run_seed,
-                            max_steps=protocol.max_steps, optimal=optimal[start])
+            outcome = _play(
+                test,
+                deployed,
+                shield,
+                enforce=shield_spec.enforce,
+                start=start,
+                seed=run_seed,
+                max_steps=protocol.max_steps,
+                optimal=optimal[start],
+            )
             rows.append(_row(run, shield_spec, start, run_seed, outcome, training))
     return rows
 
@@ -171,9 +233,16 @@ def outcome_from_row(row: dict[str, Any]) -> RunOutcome:
     """The :class:`~shieldgame.metrics.RunOutcome` a row was made from (what the reproduction's table and figures read)."""
     path = tuple(int(c) for c in str(row["path"]).split()) if row.get("path") not in (None, "") else ()
     return RunOutcome(
-        steps=int(row["steps"]), optimal=None if row.get("optimal") in (None, "") else int(row["optimal"]),
-        goal=bool(int(row["goal"])), collisions=int(row["collision"]), interventions=int(row["interventions"]),
-        decision_seconds=float(row.get("decision_seconds") or 0.0), planned_steps=int(row["planned_steps"]),
-        planned_seconds=float(row.get("planned_seconds") or 0.0), path=path, seed=int(row["run_seed"]),
-        start=int(row["start"]), extra={"backups": int(row["backups"]), "sweeps": int(row["sweeps"])},
+        steps=int(row["steps"]),
+        optimal=None if row.get("optimal") in (None, "") else int(row["optimal"]),
+        goal=bool(int(row["goal"])),
+        collisions=int(row["collision"]),
+        interventions=int(row["interventions"]),
+        decision_seconds=float(row.get("decision_seconds") or 0.0),
+        planned_steps=int(row["planned_steps"]),
+        planned_seconds=float(row.get("planned_seconds") or 0.0),
+        path=path,
+        seed=int(row["run_seed"]),
+        start=int(row["start"]),
+        extra={"backups": int(row["backups"]), "sweeps": int(row["sweeps"])},
     )

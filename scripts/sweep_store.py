@@ -127,8 +127,19 @@ class RunStore:
 
     def save(self, run: RunSpec, rows: list[dict[str, Any]], seconds: float) -> None:
         """Write ``run``'s rows and their digest as one complete file, then log the run."""
-        payload = (json.dumps({"key": run.key, "config": run.config(), "seconds": seconds, "rows": rows,
-                               "rows_sha256": rows_digest(rows)}, allow_nan=False) + "\n").encode("utf-8")
+        payload = (
+            json.dumps(
+                {
+                    "key": run.key,
+                    "config": run.config(),
+                    "seconds": seconds,
+                    "rows": rows,
+                    "rows_sha256": rows_digest(rows),
+                },
+                allow_nan=False,
+            )
+            + "\n"
+        ).encode("utf-8")
         atomic_write(self.path(run.key), lambda handle: handle.write(payload))
         with open(self.log, "a", encoding="utf-8") as handle:
             handle.write(f"{os.getpid()} {run.key} {seconds:.3f}\n")

@@ -54,20 +54,42 @@ _KILL_AFTER_ENV = "SHIELDGAME_TRAIN_KILL_AFTER_CHECKPOINTS"
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = command_parser("train", __doc__)
-    parser.add_argument("--learner", choices=[n for n in TRAINABLE if n in learner_names()], default="dyna-q",
-                        help="the learner to train (default: %(default)s)")
+    parser.add_argument(
+        "--learner",
+        choices=[n for n in TRAINABLE if n in learner_names()],
+        default="dyna-q",
+        help="the learner to train (default: %(default)s)",
+    )
     parser.add_argument("--arena", default="paper-obstacle", help=f"{arena_ids.ARENA_HELP} (default: %(default)s)")
-    parser.add_argument("--phase", choices=["train", "test"], default="train",
-                        help="the arena's phase to train in (default: %(default)s)")
+    parser.add_argument(
+        "--phase",
+        choices=["train", "test"],
+        default="train",
+        help="the arena's phase to train in (default: %(default)s)",
+    )
     parser.add_argument("--seed", type=seed, default=0, help="seed of the learner and the arena (default: %(default)s)")
-    parser.add_argument("--episodes", type=positive_int, default=None, help="default: the learner's config (2000 for Dyna-Q)")
-    parser.add_argument("--planning-steps", type=non_negative_int, default=None, help="Dyna-Q planning steps (default 10)")
-    parser.add_argument("--out", type=output_path, default=Path("runs"),
-                        help="folder for the checkpoint and the curve (default: %(default)s)")
-    parser.add_argument("--checkpoint-every", type=positive_int, default=None, metavar="E",
-                        help="also write the checkpoint every E episodes")
-    parser.add_argument("--resume", action="store_true",
-                        help="continue from the checkpoint in --out written by the same command")
+    parser.add_argument(
+        "--episodes", type=positive_int, default=None, help="default: the learner's config (2000 for Dyna-Q)"
+    )
+    parser.add_argument(
+        "--planning-steps", type=non_negative_int, default=None, help="Dyna-Q planning steps (default 10)"
+    )
+    parser.add_argument(
+        "--out",
+        type=output_path,
+        default=Path("runs"),
+        help="folder for the checkpoint and the curve (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--checkpoint-every",
+        type=positive_int,
+        default=None,
+        metavar="E",
+        help="also write the checkpoint every E episodes",
+    )
+    parser.add_argument(
+        "--resume", action="store_true", help="continue from the checkpoint in --out written by the same command"
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_memory_budget(parser)
     args = parser.parse_args(argv)
@@ -96,8 +118,13 @@ def result_set(args: argparse.Namespace) -> ResultSet:
     """The run's result set: the checkpoint and the curve, under the stem's name."""
     stem = _stem(args)
     options = {k: v for k, v in vars(args).items() if k != "argv"}
-    return ResultSet(args.out, stem, command=" ".join(["shieldgame train", *args.argv]), options=options,
-                     files=[_checkpoint_name(args), f"{stem}-curve.png"])
+    return ResultSet(
+        args.out,
+        stem,
+        command=" ".join(["shieldgame train", *args.argv]),
+        options=options,
+        files=[_checkpoint_name(args), f"{stem}-curve.png"],
+    )
 
 
 def _checkpoint_name(args: argparse.Namespace) -> str:
@@ -118,8 +145,12 @@ def plot_curve(returns: np.ndarray, steps: np.ndarray, out: Any, title: str) -> 
     for ax, values, label in ((top, returns, "episode return"), (bottom, steps, "steps per episode")):
         ax.plot(episodes, values, lw=0.5, alpha=0.4, color="tab:blue")
         if window > 1:
-            ax.plot(episodes[window - 1:], np.convolve(values, kernel, mode="valid"), color="tab:blue",
-                    label=f"mean of {window}")
+            ax.plot(
+                episodes[window - 1 :],
+                np.convolve(values, kernel, mode="valid"),
+                color="tab:blue",
+                label=f"mean of {window}",
+            )
             ax.legend(loc="best")
         ax.set_ylabel(label)
     if len(steps) and np.min(steps) > 0:  # a log axis needs positive values
@@ -139,11 +170,20 @@ def _stem(args: argparse.Namespace) -> str:
 
 def _progress(args: argparse.Namespace, learner: Any, done: int, total: int) -> dict[str, Any]:
     """What a resumed run must agree on, and how far the run got."""
-    return {"learner": args.learner, "arena": args.arena, "phase": args.phase, "seed": args.seed,
-            "config": learner.config.to_dict(), "episodes": total, "episodes_done": done}
+    return {
+        "learner": args.learner,
+        "arena": args.arena,
+        "phase": args.phase,
+        "seed": args.seed,
+        "config": learner.config.to_dict(),
+        "episodes": total,
+        "episodes_done": done,
+    }
 
 
-def _resume(args: argparse.Namespace, checkpoint: Path, arena: Any, fresh: Any, total: int) -> tuple[Any, int, list, list]:
+def _resume(
+    args: argparse.Namespace, checkpoint: Path, arena: Any, fresh: Any, total: int
+) -> tuple[Any, int, list, list]:
     """The learner and curves from ``checkpoint``; SystemExit(2) with the reason if it cannot be continued."""
     from shieldgame.agents.checkpoint import CheckpointError
 
@@ -161,18 +201,29 @@ def _resume(args: argparse.Namespace, checkpoint: Path, arena: Any, fresh: Any, 
     state = learner.resume_state
     progress = (state or {}).get("progress")
     if not isinstance(progress, dict):
-        _fail(f"cannot resume: {checkpoint} has no training progress (written without --checkpoint-every "
-              "or by an older version); start again without --resume")
+        _fail(
+            f"cannot resume: {checkpoint} has no training progress (written without --checkpoint-every "
+            "or by an older version); start again without --resume"
+        )
     expected = _progress(args, fresh, 0, total)
-    diffs = [f"{k}: checkpoint {progress.get(k)!r}, now {v!r}" for k, v in expected.items()
-             if k != "episodes_done" and progress.get(k) != v]
+    diffs = [
+        f"{k}: checkpoint {progress.get(k)!r}, now {v!r}"
+        for k, v in expected.items()
+        if k != "episodes_done" and progress.get(k) != v
+    ]
     if diffs:
         _fail(f"cannot resume {checkpoint}: it was written with other options ({'; '.join(diffs)})")
     done = progress.get("episodes_done")
     curves = state.get("curves", {})
     returns, steps = curves.get("returns"), curves.get("steps")
-    if (not isinstance(done, int) or not 0 <= done <= total or returns is None or steps is None
-            or len(returns) != done or len(steps) != done):
+    if (
+        not isinstance(done, int)
+        or not 0 <= done <= total
+        or returns is None
+        or steps is None
+        or len(returns) != done
+        or len(steps) != done
+    ):
         _fail(f"cannot resume: {checkpoint} has inconsistent progress (episodes_done {done!r})")
     return learner, done, [np.asarray(returns, dtype=np.float64)], [np.asarray(steps, dtype=np.int64)]
 
@@ -182,8 +233,9 @@ def _fail(message: str) -> None:
     raise SystemExit(2)
 
 
-def _start(args: argparse.Namespace, checkpoint: Path, arena: Any, learner: Any,
-           total: int) -> tuple[Any, int, list[np.ndarray], list[np.ndarray]]:
+def _start(
+    args: argparse.Namespace, checkpoint: Path, arena: Any, learner: Any, total: int
+) -> tuple[Any, int, list[np.ndarray], list[np.ndarray]]:
     """The learner, episodes done and curves to go on from: the checkpoint's with ``--resume``, else a fresh start."""
     if args.resume and checkpoint.is_file():
         learner, done, returns, steps = _resume(args, checkpoint, arena, learner, total)
@@ -194,8 +246,17 @@ def _start(args: argparse.Namespace, checkpoint: Path, arena: Any, learner: Any,
     return learner, 0, [], []
 
 
-def _train(args: argparse.Namespace, learner: Any, arena: Any, results: ResultSet, checkpoint: Path, done: int,
-           total: int, returns: list[np.ndarray], steps: list[np.ndarray]) -> tuple[int, float]:
+def _train(
+    args: argparse.Namespace,
+    learner: Any,
+    arena: Any,
+    results: ResultSet,
+    checkpoint: Path,
+    done: int,
+    total: int,
+    returns: list[np.ndarray],
+    steps: list[np.ndarray],
+) -> tuple[int, float]:
     """Train up to ``total`` episodes in segments of ``--checkpoint-every``, extending the curves; (done, seconds)."""
     every = args.checkpoint_every or total
     kill_after = int(os.environ.get(_KILL_AFTER_ENV, "0") or 0)
@@ -205,8 +266,7 @@ def _train(args: argparse.Namespace, learner: Any, arena: Any, results: ResultSe
         n = min(every, total - done)
         # The first segment seeds the learner; later ones (and a resumed run) continue its
         # PRNG stream, so segmenting never changes the result.
-        result = learner.train(arena, seed=args.seed if done == 0 else None, episodes=n,
-                               progress=not args.no_progress)
+        result = learner.train(arena, seed=args.seed if done == 0 else None, episodes=n, progress=not args.no_progress)
         returns.append(result.returns)
         steps.append(result.steps)
         seconds += result.seconds
@@ -235,27 +295,42 @@ def main(argv: list[str] | None = None) -> int:
         all_returns = np.concatenate(returns) if returns else np.zeros(0)
         all_steps = np.concatenate(steps) if steps else np.zeros(0, dtype=np.int64)
         results.add_file(checkpoint.name, lambda path: _save(learner, path, args, done, total, returns, steps))
-        results.add(curve.name, lambda handle: plot_curve(
-            all_returns, all_steps, handle, f"{args.learner} on {args.arena} ({args.phase}), seed {args.seed}"),
-            optional=True)
+        results.add(
+            curve.name,
+            lambda handle: plot_curve(
+                all_returns, all_steps, handle, f"{args.learner} on {args.arena} ({args.phase}), seed {args.seed}"
+            ),
+            optional=True,
+        )
         results.commit()
     last = f"last return {all_returns[-1]:.0f}, last steps {all_steps[-1]}" if len(all_returns) else "no episodes"
     env_steps = getattr(learner, "env_steps", getattr(learner, "global_step", 0))
-    print(f"{len(all_returns)} episodes, {env_steps} env steps, {learner.updates} updates "
-          f"in {seconds:.3f} s; {last}")
+    print(f"{len(all_returns)} episodes, {env_steps} env steps, {learner.updates} updates in {seconds:.3f} s; {last}")
     print(f"checkpoint: {checkpoint}\ncurve: {curve if curve.name not in results.failed else '(failed)'}")
     print(f"manifest: {results.manifest}")
     return 1 if results.failed else 0
 
 
-def _save(learner: Any, path: Path, args: argparse.Namespace, done: int, total: int,
-          returns: list[np.ndarray], steps: list[np.ndarray]) -> None:
+def _save(
+    learner: Any,
+    path: Path,
+    args: argparse.Namespace,
+    done: int,
+    total: int,
+    returns: list[np.ndarray],
+    steps: list[np.ndarray],
+) -> None:
     if args.learner not in RESUMABLE:
         learner.save(path)
         return
-    learner.save(path, progress=_progress(args, learner, done, total),
-                 curves={"returns": np.concatenate(returns) if returns else np.zeros(0),
-                         "steps": np.concatenate(steps) if steps else np.zeros(0, dtype=np.int64)})
+    learner.save(
+        path,
+        progress=_progress(args, learner, done, total),
+        curves={
+            "returns": np.concatenate(returns) if returns else np.zeros(0),
+            "steps": np.concatenate(steps) if steps else np.zeros(0, dtype=np.int64),
+        },
+    )
 
 
 if __name__ == "__main__":

@@ -77,5 +77,9 @@ def worker_pool(jobs: int, start_method: str) -> ProcessPoolExecutor:
     """A pool of ``jobs`` worker processes started by ``start_method``, each dying with this process."""
     import multiprocessing
 
-    return ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context(start_method),
-                               initializer=die_with_parent, initargs=(os.getpid(),))
+    return ProcessPoolExecutor(
+        max_workers=jobs,
+        mp_context=multiprocessing.get_context(start_method),
+        initializer=die_with_parent,
+        initargs=(os.getpid(),),
+    )

@@ -80,7 +80,7 @@ class Episode:
 
 
 def play_episode(
-    game: Any, learner: Any, shield: Any, *, seed: int, record: bool = False, credit: str = "applied",
+    game: Any, learner: Any, shield: Any, *, seed: int, record: bool = False, credit: str = "applied"
 ) -> Episode:
     """Play one episode (:func:`shieldgame.play`): learner proposes, shield applies, both observe the outcome.
 
@@ -113,8 +113,16 @@ def play_episode(
         if record:
             ep.frames.append(caption(base.render_rgb(game.state_index), _step_caption(base, outcome.info)))
 
-    play(game, {LEARNER: learner, SHIELD: shield}, episodes=1, seed=lambda _: (seed, None, None),
-         on_step=count, on_episode=begin, keep_trace=False, credit=credit)
+    play(
+        game,
+        {LEARNER: learner, SHIELD: shield},
+        episodes=1,
+        seed=lambda _: (seed, None, None),
+        on_step=count,
+        on_episode=begin,
+        keep_trace=False,
+        credit=credit,
+    )
     return ep
 
 
@@ -143,8 +151,13 @@ def make_shield(kind: str, controller: SafetyController, learner: Any, predictiv
 # the paper's Table I (alpha 0.1, epsilon 0.5): with epsilon 0.5 an
 # unshielded walker next to a 10-cell cliff falls almost every other step.
 CLIFF_CONFIG = dict(alpha=0.5, gamma=0.99, epsilon=0.1)
-CLIFF_VARIANTS = (("none", "applied"), ("fallback", "applied"), ("fallback", "proposed"),
-                  ("predictive", "applied"), ("predictive", "proposed"))
+CLIFF_VARIANTS = (
+    ("none", "applied"),
+    ("fallback", "applied"),
+    ("fallback", "proposed"),
+    ("predictive", "applied"),
+    ("predictive", "proposed"),
+)
 
 
 def _bar(total: int, desc: str, progress: bool) -> Any:
@@ -162,8 +175,9 @@ def _say(bar: Any, line: str) -> None:
         bar.write(line, file=sys.stdout)
 
 
-def experiment_set(out: Path, name: str, files: list[str], command: str = "shieldgame worlds",
-                   options: dict[str, Any] | None = None) -> ResultSet:
+def experiment_set(
+    out: Path, name: str, files: list[str], command: str = "shieldgame worlds", options: dict[str, Any] | None = None
+) -> ResultSet:
     """The result set of one experiment (``cliff``, ``minigrid``, ``frozenlake``) in ``out``, prepared."""
     results = ResultSet(out, name, command=command, options=options, files=files)
     results.prepare()
@@ -179,17 +193,36 @@ def _commit(results: ResultSet, name: str) -> None:
     print(f"{name}: wrote {', '.join(str(p) for p in results.paths)} and {manifest}", flush=True)
 
 
-def cliff_experiment(episodes: int, seeds: int, max_steps: int, planning_k: int, out: Path,
-                     progress: bool = True, planner: str = "sampler", results_set: ResultSet | None = None,
-                     ) -> dict[str, Any]:
+def cliff_experiment(
+    episodes: int,
+    seeds: int,
+    max_steps: int,
+    planning_k: int,
+    out: Path,
+    progress: bool = True,
+    planner: str = "sampler",
+    results_set: ResultSet | None = None,
+) -> dict[str, Any]:
     """The CliffWalking experiment; its files are the result set ``cliff`` in ``out`` (``results_set`` if given)."""
     results_set = results_set or experiment_set(out, "cliff", CLIFF_FILES)
     rows = 2 * len(CLIFF_VARIANTS)
-    print(f"cliff: CliffWalking-v1, {rows} learner/shield rows x {seeds} seed{'' if seeds == 1 else 's'} "
-          f"x {episodes} episodes", flush=True)
+    print(
+        f"cliff: CliffWalking-v1, {rows} learner/shield rows x {seeds} seed{'' if seeds == 1 else 's'} "
+        f"x {episodes} episodes",
+        flush=True,
+    )
     bar = _bar(rows * seeds * episodes, "cliff", progress)
-    results: dict[str, Any] = {"config": {**CLIFF_CONFIG, "episodes": episodes, "seeds": seeds, "max_steps": max_steps,
-                                          "dyna_planning_steps": 10, "predictive": {"N": 1, "K": planning_k, "planner": planner}}, "runs": {}}
+    results: dict[str, Any] = {
+        "config": {
+            **CLIFF_CONFIG,
+            "episodes": episodes,
+            "seeds": seeds,
+            "max_steps": max_steps,
+            "dyna_planning_steps": 10,
+            "predictive": {"N": 1, "K": planning_k, "planner": planner},
+        },
+        "runs": {},
+    }
     for learner_name in ("dyna-q", "q-learning"):
         for kind, credit in CLIFF_VARIANTS:
             returns, falls, seconds = [], [], []
@@ -197,9 +230,13 @@ def cliff_experiment(episodes: int, seeds: int, max_steps: int, planning_k: int,
                 arena = ToyTextArena("CliffWalking-v1", max_steps=max_steps)
                 controller = SafetyController.for_arena(arena, fallback=arena.fallback_action)
                 if learner_name == "dyna-q":
-                    learner = DynaQ(arena.n_states, arena.n_actions, DynaQConfig(planning_steps=10, **CLIFF_CONFIG), seed=seed)
+                    learner = DynaQ(
+                        arena.n_states, arena.n_actions, DynaQConfig(planning_steps=10, **CLIFF_CONFIG), seed=seed
+                    )
                 else:
-                    learner = QLearning(arena.n_states, arena.n_actions, DynaQConfig(planning_steps=0, **CLIFF_CONFIG), seed=seed)
+                    learner = QLearning(
+                        arena.n_states, arena.n_actions, DynaQConfig(planning_steps=0, **CLIFF_CONFIG), seed=seed
+                    )
                 pcfg = PredictiveConfig(horizon=1, planning_steps=planning_k, seed=seed, planner=planner)
                 shield = make_shield(kind, controller, learner, pcfg)
                 game = raw_env(arena, controller=controller, enforce_safety=kind != "none")
@@ -214,21 +251,26 @@ def cliff_experiment(episodes: int, seeds: int, max_steps: int, planning_k: int,
             falls_arr = np.array(falls)
             name = f"{learner_name}/{kind}" + ("" if credit == "applied" else "+proposal")
             results["runs"][name] = {
-                "returns": returns, "falls_per_episode": falls,
+                "returns": returns,
+                "falls_per_episode": falls,
                 "falls_total_per_seed": falls_arr.sum(axis=1).tolist(),
                 "mean_return_last_50": float(np.mean(np.array(returns)[:, -50:])),
                 "seconds_per_seed": seconds,
             }
-            _say(bar, f"cliff {name:30s} falls per seed {falls_arr.sum(axis=1).tolist()}  "
-                      f"mean return (last 50) {results['runs'][name]['mean_return_last_50']:.1f}  "
-                      f"{np.mean(seconds):.1f} s/seed")
+            _say(
+                bar,
+                f"cliff {name:30s} falls per seed {falls_arr.sum(axis=1).tolist()}  "
+                f"mean return (last 50) {results['runs'][name]['mean_return_last_50']:.1f}  "
+                f"{np.mean(seconds):.1f} s/seed",
+            )
     bar.close()
     from shieldgame.scripts.reproduce_figures import figure_bytes
 
     with results_set:
         results_set.add("cliff.json", json.dumps(results).encode())
-        results_set.add("cliff.png", lambda handle: handle.write(figure_bytes(lambda p: plot_cliff(results, p))),
-                        optional=True)
+        results_set.add(
+            "cliff.png", lambda handle: handle.write(figure_bytes(lambda p: plot_cliff(results, p))), optional=True
+        )
         _commit(results_set, "cliff")
     return results
 
@@ -249,8 +291,13 @@ def cliff_figure(results: dict[str, Any]) -> Any:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    styles = {"none": ("tab:red", "-"), "fallback": ("tab:blue", ":"), "fallback+proposal": ("tab:blue", "-"),
-              "predictive": ("tab:green", ":"), "predictive+proposal": ("tab:green", "-")}
+    styles = {
+        "none": ("tab:red", "-"),
+        "fallback": ("tab:blue", ":"),
+        "fallback+proposal": ("tab:blue", "-"),
+        "predictive": ("tab:green", ":"),
+        "predictive+proposal": ("tab:green", "-"),
+    }
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), sharex=True)
     for col, learner_name in enumerate(("dyna-q", "q-learning")):
         falls: dict[str, int] = {}
@@ -269,8 +316,10 @@ def cliff_figure(results: dict[str, Any]) -> Any:
         told = "every shield 0" if not any(shielded.values()) else ", ".join(f"{k} {v}" for k, v in shielded.items())
         # The fall counts go in the title and the styles in one legend below the panels,
         # so that no legend sits on a curve (the applied-only runs lie along the bottom).
-        axes[0, col].set_title(f"{learner_name} on CliffWalking-v1\ncliff falls in training: none {falls.get('none', 0)}, {told}",
-                               fontsize=10)
+        axes[0, col].set_title(
+            f"{learner_name} on CliffWalking-v1\ncliff falls in training: none {falls.get('none', 0)}, {told}",
+            fontsize=10,
+        )
         axes[0, col].set_ylabel("episode return (moving mean, 10 episodes)")
         axes[0, col].set_ylim(-520, 0)  # applied-only learners sit at the 500-step limit
         axes[1, col].set_ylabel("cliff falls so far (mean over seeds)")
@@ -357,14 +406,25 @@ def deploy(learner: DynaQ, arena: Any, kind: str, predictive: PredictiveConfig, 
     return play_episode(game, learner, shield, seed=0, record=record)
 
 
-def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int, horizons: tuple[int, ...], out: Path,
-                        progress: bool = True, planner: str = "sampler", results_set: ResultSet | None = None,
-                        ) -> dict[str, Any]:
+def minigrid_experiment(
+    seeds: int,
+    episodes: int,
+    layouts: int,
+    planning_k: int,
+    horizons: tuple[int, ...],
+    out: Path,
+    progress: bool = True,
+    planner: str = "sampler",
+    results_set: ResultSet | None = None,
+) -> dict[str, Any]:
     """The MiniGrid experiment; its files are the result set ``minigrid`` in ``out`` (``results_set`` if given)."""
     results_set = results_set or experiment_set(out, "minigrid", MINIGRID_FILES)
     kinds = ["none", "fallback"] + [f"predictive-N{n}" for n in horizons]
-    print(f"minigrid: Dyna-Q trained {episodes} episodes on {MINIGRID_TRAIN} and deployed under {len(kinds)} shields, "
-          f"{seeds} seed{'' if seeds == 1 else 's'}", flush=True)
+    print(
+        f"minigrid: Dyna-Q trained {episodes} episodes on {MINIGRID_TRAIN} and deployed under {len(kinds)} shields, "
+        f"{seeds} seed{'' if seeds == 1 else 's'}",
+        flush=True,
+    )
     bar = _bar(seeds * episodes, "minigrid training", progress)
     rows: dict[str, dict[str, list[Episode]]] = {k: {w: [] for w in MINIGRID_WORLDS} for k in kinds}
     optimal: dict[str, list[int]] = {w: [] for w in MINIGRID_WORLDS}
@@ -379,10 +439,16 @@ def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int
         for world, arena, opt in _minigrid_worlds(layouts):
             optimal[world].append(opt)
             for kind in kinds:
-                rows[kind][world].append(_deploy_minigrid(learner, source, world, arena, kind, opt, seed=seed,
-                                                          planning_k=planning_k, planner=planner))
-        _say(bar, f"minigrid seed {seed}: trained {episodes} episodes in {train_seconds[-1]:.1f} s, "
-                  f"{deaths} lava deaths while training (unshielded)")
+                rows[kind][world].append(
+                    _deploy_minigrid(
+                        learner, source, world, arena, kind, opt, seed=seed, planning_k=planning_k, planner=planner
+                    )
+                )
+        _say(
+            bar,
+            f"minigrid seed {seed}: trained {episodes} episodes in {train_seconds[-1]:.1f} s, "
+            f"{deaths} lava deaths while training (unshielded)",
+        )
         if gif_seed is None:
             # The GIF shows the first seed whose run reaches the goal (the table counts every seed);
             # if none does, the last seed's run.
@@ -394,11 +460,21 @@ def minigrid_experiment(seeds: int, episodes: int, layouts: int, planning_k: int
 
     bar.close()
     results = {
-        "config": {"train": MINIGRID_TRAIN, "train_episodes": episodes, "seeds": seeds, "lavagap_layouts": layouts,
-                   "dyna_q": MINIGRID_TRAIN_CONFIG, "predictive_K": planning_k, "planner": planner, "horizons": list(horizons),
-                   "gif_seed": gif_seed},
-        "train_lava_deaths_per_seed": train_deaths, "train_seconds_per_seed": train_seconds,
-        "optimal_steps": optimal, "table": _minigrid_table(rows, kinds),
+        "config": {
+            "train": MINIGRID_TRAIN,
+            "train_episodes": episodes,
+            "seeds": seeds,
+            "lavagap_layouts": layouts,
+            "dyna_q": MINIGRID_TRAIN_CONFIG,
+            "predictive_K": planning_k,
+            "planner": planner,
+            "horizons": list(horizons),
+            "gif_seed": gif_seed,
+        },
+        "train_lava_deaths_per_seed": train_deaths,
+        "train_seconds_per_seed": train_seconds,
+        "optimal_steps": optimal,
+        "table": _minigrid_table(rows, kinds),
     }
     with results_set:
         results_set.add("minigrid.json", json.dumps(results, indent=1).encode())
@@ -415,16 +491,28 @@ def _minigrid_worlds(layouts: int) -> Iterator[tuple[str, Any, int]]:
 
     The arenas are made first; each is reset when its turn comes (after the deployments in the one before).
     """
-    worlds = [("DistShift2", _minigrid_arena(MINIGRID_TRAIN)),
-              ("DistShift1", _minigrid_arena("MiniGrid-DistShift1-v0"))]
+    worlds = [
+        ("DistShift2", _minigrid_arena(MINIGRID_TRAIN)),
+        ("DistShift1", _minigrid_arena("MiniGrid-DistShift1-v0")),
+    ]
     worlds += [("LavaGapS7", _minigrid_arena("MiniGrid-LavaGapS7-v0", layout_seed=k)) for k in range(layouts)]
     for world, arena in worlds:
         s0, _ = arena.reset()
         yield world, arena, optimal_steps(arena, s0, max_steps=500)
 
 
-def _deploy_minigrid(learner: DynaQ, source: Any, world: str, arena: Any, kind: str, opt: int, *, seed: int,
-                     planning_k: int, planner: str) -> Episode:
+def _deploy_minigrid(
+    learner: DynaQ,
+    source: Any,
+    world: str,
+    arena: Any,
+    kind: str,
+    opt: int,
+    *,
+    seed: int,
+    planning_k: int,
+    planner: str,
+) -> Episode:
     """One greedy deployment of ``learner`` (trained in ``source``) in ``arena`` under the shield ``kind``."""
     if world.startswith("DistShift"):
         player = deployment_copy(learner)  # same state numbering: Q and model carry over
@@ -445,7 +533,9 @@ def _minigrid_table(rows: dict[str, dict[str, list[Episode]]], kinds: list[str])
             ok = [e for e in eps if e.goal]
             ratio = [e.steps / e.start for e in ok if e.start]
             table[f"{kind}/{world}"] = {
-                "runs": len(eps), "success": len(ok) / len(eps), "lava_deaths": sum(e.collisions for e in eps),
+                "runs": len(eps),
+                "success": len(ok) / len(eps),
+                "lava_deaths": sum(e.collisions for e in eps),
                 "path_ratio": float(np.mean(ratio)) if ratio else None,
                 "mean_steps": float(np.mean([e.steps for e in eps])),
                 "interventions": int(sum(e.interventions for e in eps)),
@@ -458,8 +548,11 @@ def minigrid_markdown(results: dict[str, Any], kinds: list[str]) -> str:
     lines = [
         f"Dyna-Q trained {cfg['train_episodes']} episodes unshielded on {cfg['train']} ({cfg['seeds']} seed{'' if cfg['seeds'] == 1 else 's'}), "
         f"deployed greedily; LavaGapS7 over {cfg['lavagap_layouts']} gap layouts per seed; predictive shield: "
-        + (f"K = {cfg['predictive_K']}." if cfg.get("planner", "sampler") == "sampler"
-           else "the converged planner (sweeps to the window's fixed point; K not used)."),
+        + (
+            f"K = {cfg['predictive_K']}."
+            if cfg.get("planner", "sampler") == "sampler"
+            else "the converged planner (sweeps to the window's fixed point; K not used)."
+        ),
         "",
         "success rate (runs) / lava deaths / path ratio (steps / optimal, successful runs):",
         "",
@@ -482,13 +575,22 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--quick", action="store_true", help="one seed, fewer episodes (about a minute)")
     parser.add_argument("--only", choices=("cliff", "minigrid", "frozenlake"), help="run one experiment")
     parser.add_argument("--jobs", type=positive_int, default=1, help="processes for the frozenlake runs (default 1)")
-    parser.add_argument("--out", type=output_path, default=DEFAULT_OUT, help="output folder (default: runs/worlds under the current directory)")
+    parser.add_argument(
+        "--out",
+        type=output_path,
+        default=DEFAULT_OUT,
+        help="output folder (default: runs/worlds under the current directory)",
+    )
     parser.add_argument("--seeds", type=positive_int, default=None, help="seeds per experiment (default 3, quick 1)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     add_memory_budget(parser)
-    parser.add_argument("--planner", choices=("sampler", "converged"), default="sampler",
-                        help="the predictive shield's planner (default: sampler, the paper's K random backups); "
-                             "converged writes under <out>/converged by default")
+    parser.add_argument(
+        "--planner",
+        choices=("sampler", "converged"),
+        default="sampler",
+        help="the predictive shield's planner (default: sampler, the paper's K random backups); "
+        "converged writes under <out>/converged by default",
+    )
     return parser
 
 
@@ -520,25 +622,49 @@ def main(argv: list[str] | None = None) -> int:
         try:
             import minigrid  # noqa: F401
         except ImportError:
-            parser.error("the MiniGrid experiment needs the minigrid extra: pip install 'shieldgame[minigrid]' (or --only cliff)")
+            parser.error(
+                "the MiniGrid experiment needs the minigrid extra: pip install 'shieldgame[minigrid]' (or --only cliff)"
+            )
     sets = _result_sets(parser, args, argv)
     seeds = args.seeds or (1 if args.quick else 3)
     if args.only in (None, "cliff"):
         # K = 300 while training: an applied-only learner keeps proposing the cliff, so
         # nearly every step is planned; 300 backups cover the 1-step window many times.
-        cliff_experiment(episodes=60 if args.quick else 200, seeds=seeds, max_steps=500, planning_k=300, out=args.out,
-                         progress=not args.no_progress, planner=args.planner, results_set=sets["cliff"])
+        cliff_experiment(
+            episodes=60 if args.quick else 200,
+            seeds=seeds,
+            max_steps=500,
+            planning_k=300,
+            out=args.out,
+            progress=not args.no_progress,
+            planner=args.planner,
+            results_set=sets["cliff"],
+        )
     if args.only in (None, "frozenlake"):
         from shieldgame.scripts.frozenlake import experiment as frozenlake_experiment
 
-        frozenlake_experiment(episodes=300 if args.quick else 1000, eval_episodes=50 if args.quick else 200,
-                              seeds=seeds, out=args.out, jobs=args.jobs, results_set=sets["frozenlake"])
+        frozenlake_experiment(
+            episodes=300 if args.quick else 1000,
+            eval_episodes=50 if args.quick else 200,
+            seeds=seeds,
+            out=args.out,
+            jobs=args.jobs,
+            results_set=sets["frozenlake"],
+        )
     if args.only in (None, "minigrid"):
         # 3000 episodes: MiniGrid's reward is sparse (only at the goal); with 1000
         # episodes the greedy policy did not yet reach the goal of the training world.
-        minigrid_experiment(seeds=seeds, episodes=3000, layouts=2 if args.quick else 5,
-                            planning_k=3000, horizons=(1, 2), out=args.out, progress=not args.no_progress,
-                            planner=args.planner, results_set=sets["minigrid"])
+        minigrid_experiment(
+            seeds=seeds,
+            episodes=3000,
+            layouts=2 if args.quick else 5,
+            planning_k=3000,
+            horizons=(1, 2),
+            out=args.out,
+            progress=not args.no_progress,
+            planner=args.planner,
+            results_set=sets["minigrid"],
+        )
     return 0
 
 

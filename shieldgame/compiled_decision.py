@@ -34,7 +34,12 @@ from shieldgame.verified_safe import verified_safe_core
 from shieldgame.window import Window, _controller_tables, _not_an_action, _window_core
 
 __all__ = [
-    "PlanningSettings", "PlannedChoice", "plan_and_choose", "OneCallWorkspace", "DecisionOutcome", "one_call_decision",
+    "PlanningSettings",
+    "PlannedChoice",
+    "plan_and_choose",
+    "OneCallWorkspace",
+    "DecisionOutcome",
+    "one_call_decision",
     "planned_result",
 ]
 
@@ -88,7 +93,7 @@ def _argmax_random_ties(q_w: np.ndarray, row: int, rng_state: int, next_uint32: 
 
 @numba.njit(cache=True)
 def _window_q(
-    values: np.ndarray, successors: np.ndarray, safe_table: np.ndarray, model_next: np.ndarray, state: int, horizon: int,
+    values: np.ndarray, successors: np.ndarray, safe_table: np.ndarray, model_next: np.ndarray, state: int, horizon: int
 ):
     """Lines 7-8: the window and Q_W copied from ``values`` (no draws): (reach_n1, reach_n, local, pairs, q_w)."""
     n_states, n_actions = successors.shape[0], successors.shape[1]
@@ -106,9 +111,24 @@ def _window_q(
 
 @numba.njit(cache=True)
 def _plan_choose(
-    q_w: np.ndarray, local: np.ndarray, ps: np.ndarray, pa: np.ndarray, safe_table: np.ndarray, model_next: np.ndarray,
-    model_reward: np.ndarray, model_terminal: np.ndarray, state: int, planning_steps: int, alpha: float, gamma: float,
-    epsilon: float, converged: bool, tolerance: float, max_sweeps: int, rng_state: int, next_uint32: int,
+    q_w: np.ndarray,
+    local: np.ndarray,
+    ps: np.ndarray,
+    pa: np.ndarray,
+    safe_table: np.ndarray,
+    model_next: np.ndarray,
+    model_reward: np.ndarray,
+    model_terminal: np.ndarray,
+    state: int,
+    planning_steps: int,
+    alpha: float,
+    gamma: float,
+    epsilon: float,
+    converged: bool,
+    tolerance: float,
+    max_sweeps: int,
+    rng_state: int,
+    next_uint32: int,
     next_double: int,
 ):
     """Lines 9-15 on a window's Q_W: the planner's backups, ε-greedy, a_safe: (applied, chosen, explored, updates, sweeps, change)."""
@@ -148,10 +168,24 @@ def _plan_choose(
 
 @numba.njit(cache=True)
 def _decision_kernel(
-    values: np.ndarray, successors: np.ndarray, safe_table: np.ndarray, model_next: np.ndarray,
-    model_reward: np.ndarray, model_terminal: np.ndarray, state: int, horizon: int, planning_steps: int,
-    alpha: float, gamma: float, epsilon: float, converged: bool, tolerance: float, max_sweeps: int,
-    rng_state: int, next_uint32: int, next_double: int,
+    values: np.ndarray,
+    successors: np.ndarray,
+    safe_table: np.ndarray,
+    model_next: np.ndarray,
+    model_reward: np.ndarray,
+    model_terminal: np.ndarray,
+    state: int,
+    horizon: int,
+    planning_steps: int,
+    alpha: float,
+    gamma: float,
+    epsilon: float,
+    converged: bool,
+    tolerance: float,
+    max_sweeps: int,
+    rng_state: int,
+    next_uint32: int,
+    next_double: int,
 ):
     """Lines 7-15 in one compiled call: window, Q_W from ``values``, the planner's backups, ε-greedy, a_safe.
 
@@ -165,8 +199,25 @@ def _decision_kernel(
     """
     reach_n1, reach_n, local, ps, pa, q_w = _window_q(values, successors, safe_table, model_next, state, horizon)
     applied, chosen, explored, updates, sweeps, change = _plan_choose(
-        q_w, local, ps, pa, safe_table, model_next, model_reward, model_terminal, state, planning_steps, alpha, gamma,
-        epsilon, converged, tolerance, max_sweeps, rng_state, next_uint32, next_double,
+        q_w,
+        local,
+        ps,
+        pa,
+        safe_table,
+        model_next,
+        model_reward,
+        model_terminal,
+        state,
+        planning_steps,
+        alpha,
+        gamma,
+        epsilon,
+        converged,
+        tolerance,
+        max_sweeps,
+        rng_state,
+        next_uint32,
+        next_double,
     )
     n_pairs = ps.shape[0]
     sizes = np.array([reach_n1.shape[0], reach_n.shape[0], local.shape[0], n_pairs, n_pairs], dtype=np.int64)
@@ -190,7 +241,12 @@ _WINDOW_AT = 14
 
 @numba.njit(cache=True)
 def _store_window(
-    work: np.ndarray, reach_n1: np.ndarray, reach_n: np.ndarray, local: np.ndarray, ps: np.ndarray, pa: np.ndarray,
+    work: np.ndarray,
+    reach_n1: np.ndarray,
+    reach_n: np.ndarray,
+    local: np.ndarray,
+    ps: np.ndarray,
+    pa: np.ndarray,
     q_w: np.ndarray,
 ) -> None:
     """The planning phase's window (its five arrays one after the other) and Q_W's rows (float bits) into ``work``."""
@@ -200,7 +256,7 @@ def _store_window(
             work[at + k] = part[k]
         at += part.shape[0]
     n_local, n_actions = q_w.shape
-    rows = work[at:at + n_local * n_actions].view(np.float64)
+    rows = work[at : at + n_local * n_actions].view(np.float64)
     for r in range(n_local):
         for c in range(n_actions):
             rows[r * n_actions + c] = q_w[r, c]
@@ -208,9 +264,17 @@ def _store_window(
 
 @numba.njit(cache=True)
 def _one_call_kernel(
-    values: np.ndarray, successors: np.ndarray, safe_actions: np.ndarray, layer_of: np.ndarray,
-    model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray, work: np.ndarray,
-    state: int, proposed: int, t: int,
+    values: np.ndarray,
+    successors: np.ndarray,
+    safe_actions: np.ndarray,
+    layer_of: np.ndarray,
+    model_next: np.ndarray,
+    model_reward: np.ndarray,
+    model_terminal: np.ndarray,
+    work: np.ndarray,
+    state: int,
+    proposed: int,
+    t: int,
 ):
     """A whole decision of Algorithm 1 (lines 4-15) in one compiled call, on a learner's Q-table.
 
@@ -233,15 +297,26 @@ def _one_call_kernel(
     # a helper function cost the verified-safe decision a measurable 5 % (docs/performance.md).
     n_states, n_actions = successors.shape[0], successors.shape[1]
     fits = (
-        values.shape[0] == n_states and values.shape[1] == n_actions
-        and safe_actions.shape[1] == n_states and safe_actions.shape[2] == n_actions and layer_of.shape[0] > 0
-        and model_next.shape[0] == n_states and model_next.shape[1] == n_actions
-        and model_reward.shape[0] == n_states and model_reward.shape[1] == n_actions
-        and model_terminal.shape[0] == n_states and model_terminal.shape[1] == n_actions
-        and work.shape[0] >= _WINDOW_AT and n_states * n_actions <= MAX_BOUND
-        and 0 <= state < n_states and 0 <= proposed < n_actions and t >= 0
-        and 0 <= work[_N] <= MAX_HORIZON and 0 <= work[_HORIZON] <= MAX_HORIZON
-        and 0 <= work[_STEPS] <= MAX_COUNT and 1 <= work[_MAX_SWEEPS] <= MAX_COUNT
+        values.shape[0] == n_states
+        and values.shape[1] == n_actions
+        and safe_actions.shape[1] == n_states
+        and safe_actions.shape[2] == n_actions
+        and layer_of.shape[0] > 0
+        and model_next.shape[0] == n_states
+        and model_next.shape[1] == n_actions
+        and model_reward.shape[0] == n_states
+        and model_reward.shape[1] == n_actions
+        and model_terminal.shape[0] == n_states
+        and model_terminal.shape[1] == n_actions
+        and work.shape[0] >= _WINDOW_AT
+        and n_states * n_actions <= MAX_BOUND
+        and 0 <= state < n_states
+        and 0 <= proposed < n_actions
+        and t >= 0
+        and 0 <= work[_N] <= MAX_HORIZON
+        and 0 <= work[_HORIZON] <= MAX_HORIZON
+        and 0 <= work[_STEPS] <= MAX_COUNT
+        and 1 <= work[_MAX_SWEEPS] <= MAX_COUNT
     )
     if not fits:
         return NOT_FAST, 0, 0, False, 0, 0, 0.0, 0, 0, 0, 0
@@ -257,9 +332,25 @@ def _one_call_kernel(
         return GROW, 0, 0, False, 0, 0, 0.0, n1, n0, n_local, n_pairs
     floats = work[_ALPHA:_STATE].view(np.float64)
     applied, chosen, explored, updates, sweeps, change = _plan_choose(
-        q_w, local, ps, pa, safe_table, model_next, model_reward, model_terminal, state, work[_STEPS],
-        floats[0], floats[1], floats[2], work[_CONVERGED] != 0, floats[3], work[_MAX_SWEEPS],
-        work[_RNG_STATE], work[_NEXT_UINT32], work[_NEXT_DOUBLE],
+        q_w,
+        local,
+        ps,
+        pa,
+        safe_table,
+        model_next,
+        model_reward,
+        model_terminal,
+        state,
+        work[_STEPS],
+        floats[0],
+        floats[1],
+        floats[2],
+        work[_CONVERGED] != 0,
+        floats[3],
+        work[_MAX_SWEEPS],
+        work[_RNG_STATE],
+        work[_NEXT_UINT32],
+        work[_NEXT_DOUBLE],
     )
     # written only now, after everything that can raise: until then the workspace still holds
     # the previous planning phase, which the shield copies out when asked for
@@ -321,8 +412,14 @@ class PlanningSettings(NamedTuple):
 
 
 def plan_and_choose(
-    values: np.ndarray, controller: Any, model: Any, state: int, t: int, settings: PlanningSettings,
-    rng: np.random.Generator, handle: GeneratorHandle,
+    values: np.ndarray,
+    controller: Any,
+    model: Any,
+    state: int,
+    t: int,
+    settings: PlanningSettings,
+    rng: np.random.Generator,
+    handle: GeneratorHandle,
 ) -> PlannedChoice:
     """A planning decision at (s_t, t) on a learner's Q-table, in one compiled call.
 
@@ -351,9 +448,24 @@ def plan_and_choose(
     arrays = model_arrays(model, n_states, n_actions)
     with rng.bit_generator.lock:  # numpy's own methods hold it while they draw
         applied, chosen, explored, updates, sweeps, change, q_w, parts, sizes = _decision_kernel(
-            values, successors, safe_table, arrays.next_state, arrays.reward, arrays.terminal, state, horizon,
-            planning_steps, alpha, gamma, epsilon, converged, tolerance, max_sweeps,
-            handle.state, handle.next_uint32, handle.next_double,
+            values,
+            successors,
+            safe_table,
+            arrays.next_state,
+            arrays.reward,
+            arrays.terminal,
+            state,
+            horizon,
+            planning_steps,
+            alpha,
+            gamma,
+            epsilon,
+            converged,
+            tolerance,
+            max_sweeps,
+            handle.state,
+            handle.next_uint32,
+            handle.next_double,
         )
     n1, n0, nl, npairs, _ = sizes.tolist()
     a, b, c, d = n1, n1 + n0, n1 + n0 + nl, n1 + n0 + nl + npairs
@@ -374,10 +486,19 @@ class OneCallWorkspace:
 
     def __init__(self, settings: PlanningSettings, verify_horizon: int) -> None:
         self.array = np.zeros(1024, dtype=np.int64)
-        self.array[:_RNG_STATE] = (int(verify_horizon), settings.horizon, settings.planning_steps,
-                                   settings.planner == "converged", settings.max_sweeps)
-        self.array[_ALPHA:_STATE].view(np.float64)[:] = (settings.alpha, settings.gamma, settings.epsilon,
-                                                              settings.tolerance)
+        self.array[:_RNG_STATE] = (
+            int(verify_horizon),
+            settings.horizon,
+            settings.planning_steps,
+            settings.planner == "converged",
+            settings.max_sweeps,
+        )
+        self.array[_ALPHA:_STATE].view(np.float64)[:] = (
+            settings.alpha,
+            settings.gamma,
+            settings.epsilon,
+            settings.tolerance,
+        )
         self.generator: np.random.Generator | None = None  # whose entry points the array holds (kept alive here)
         self.lock: Any = None
 
@@ -407,8 +528,15 @@ class OneCallWorkspace:
 
 
 def one_call_decision(
-    values: np.ndarray, successors: np.ndarray, safe_actions: np.ndarray, layer_of: np.ndarray,
-    arrays: tuple[np.ndarray, np.ndarray, np.ndarray], workspace: OneCallWorkspace, state: int, proposed: int, t: int,
+    values: np.ndarray,
+    successors: np.ndarray,
+    safe_actions: np.ndarray,
+    layer_of: np.ndarray,
+    arrays: tuple[np.ndarray, np.ndarray, np.ndarray],
+    workspace: OneCallWorkspace,
+    state: int,
+    proposed: int,
+    t: int,
 ) -> DecisionOutcome:
     """One decision of Algorithm 1 (lines 4-15) in one compiled call, with ``workspace``'s settings and generator.
 
@@ -422,14 +550,16 @@ def one_call_decision(
     """
     nxt, reward, terminal = arrays
     with workspace.lock:
-        out = _one_call_kernel(values, successors, safe_actions, layer_of, nxt, reward, terminal, workspace.array,
-                               state, proposed, t)  # DecisionOutcome's fields, in order
+        out = _one_call_kernel(
+            values, successors, safe_actions, layer_of, nxt, reward, terminal, workspace.array, state, proposed, t
+        )  # DecisionOutcome's fields, in order
         status = out[0]
         if status == GROW:  # nothing was drawn: the same call again, with room for the window
             sizes = _outcome(DecisionOutcome, out)
             workspace.grow(sizes.reach_n1, sizes.reach_n, sizes.q_w_states, sizes.pairs, successors.shape[1])
-            out = _one_call_kernel(values, successors, safe_actions, layer_of, nxt, reward, terminal, workspace.array,
-                                   state, proposed, t)
+            out = _one_call_kernel(
+                values, successors, safe_actions, layer_of, nxt, reward, terminal, workspace.array, state, proposed, t
+            )
             status = out[0]
     if status == VERIFIED:  # the common case: one record per proposal, built once
         return _VERIFIED_OUTCOMES.get(proposed) or _verified_outcome(proposed)
@@ -449,13 +579,13 @@ def _verified_outcome(proposed: int) -> DecisionOutcome:
 
 
 def planned_result(
-    work: np.ndarray, n_actions: int, horizon: int, outcome: DecisionOutcome, convergence: Convergence | None,
+    work: np.ndarray, n_actions: int, horizon: int, outcome: DecisionOutcome, convergence: Convergence | None
 ) -> PlanResult:
     """The :class:`~shieldgame.planners.PlanResult` of a :data:`PLANNED` one-call decision, read from ``work``."""
     n1, n0, n_local, n_pairs = outcome.reach_n1, outcome.reach_n, outcome.q_w_states, outcome.pairs
     a, b, c, d = n1, n1 + n0, n1 + n0 + n_local, n1 + n0 + n_local + n_pairs
-    parts = work[_WINDOW_AT:_WINDOW_AT + d + n_pairs].copy()
+    parts = work[_WINDOW_AT : _WINDOW_AT + d + n_pairs].copy()
     q_at = _WINDOW_AT + d + n_pairs
-    q_w = work[q_at:q_at + n_local * n_actions].view(np.float64).reshape(n_local, n_actions).copy()
+    q_w = work[q_at : q_at + n_local * n_actions].view(np.float64).reshape(n_local, n_actions).copy()
     win = Window(int(work[_STATE]), int(work[_TIME]), horizon, parts[a:b], parts[:a], parts[b:c], parts[c:d], parts[d:])
     return PlanResult(win, LocalQ(win, q_w), outcome.updates, convergence)

@@ -102,8 +102,9 @@ class Component:
         """The layer of (layer state, value) pairs."""
         raise NotImplementedError
 
-    def advance(self, layer: Layer, state: int, value: int, action: int, next_state: int,
-                rng: np.random.Generator) -> int:
+    def advance(
+        self, layer: Layer, state: int, value: int, action: int, next_state: int, rng: np.random.Generator
+    ) -> int:
         """The value after the step ``state --action--> next_state`` of ``layer`` (nature's choice drawn from ``rng``)."""
         raise NotImplementedError
 
@@ -112,9 +113,16 @@ class Component:
         return f"{self.name}: {value}"
 
 
-def extend(layer: Layer, n_values: int, next_values: np.ndarray, start_values: np.ndarray, *,
-           labelling: Labelling | None = None, bad: np.ndarray | None = None,
-           next_probabilities: np.ndarray | None = None) -> Layer:
+def extend(
+    layer: Layer,
+    n_values: int,
+    next_values: np.ndarray,
+    start_values: np.ndarray,
+    *,
+    labelling: Labelling | None = None,
+    bad: np.ndarray | None = None,
+    next_probabilities: np.ndarray | None = None,
+) -> Layer:
     """The layer of (n, v) pairs, state ``n * V + v``, from a component's tables.
 
     Args:
@@ -133,14 +141,18 @@ def extend(layer: Layer, n_values: int, next_values: np.ndarray, start_values: n
     if nxt.ndim == 4:
         nxt = nxt[..., None]
     if nxt.shape[:4] != (N, V, A, B) or nxt.min(initial=0) < -1 or nxt.max(initial=0) >= V:
-        raise ValueError(f"next_values must be (N, V, A, B[, K]) = ({N}, {V}, {A}, {B}, K) values in -1..{V - 1}, "
-                         f"got shape {nxt.shape}")
+        raise ValueError(
+            f"next_values must be (N, V, A, B[, K]) = ({N}, {V}, {A}, {B}, K) values in -1..{V - 1}, "
+            f"got shape {nxt.shape}"
+        )
     K = nxt.shape[4]
     if layer.final.any():  # the run has ended there: no component moves
         nxt = nxt.copy()
         nxt[layer.final] = -1
         nxt[layer.final, :, :, 0, 0] = np.arange(V)[None, :, None]
-    check_fits(f"the product's successor table ({N * V:,} states x {A} actions x {B * K} successors)", N * V * A * B * K * 8)
+    check_fits(
+        f"the product's successor table ({N * V:,} states x {A} actions x {B * K} successors)", N * V * A * B * K * 8
+    )
     succ = layer.successors[:, None, :, :, None]  # (N, 1, A, B, 1)
     table = np.where((succ >= 0) & (nxt >= 0), succ * V + nxt, -1).reshape(N * V, A, B * K)
     probabilities = None
@@ -152,16 +164,25 @@ def extend(layer: Layer, n_values: int, next_values: np.ndarray, start_values: n
         probabilities = np.where(table.reshape(nxt.shape) >= 0, probs, 0.0).reshape(N * V, A, B * K)
     if labelling is None:
         old = layer.labelling
-        labelling = Labelling(old.names, np.repeat(old.state_masks, V, axis=1), np.repeat(old.transition_masks, V, axis=0),
-                              old.constant_from, old.period)
+        labelling = Labelling(
+            old.names,
+            np.repeat(old.state_masks, V, axis=1),
+            np.repeat(old.transition_masks, V, axis=0),
+            old.constant_from,
+            old.period,
+        )
     more_bad = np.zeros((N, V), dtype=bool) if bad is None else np.asarray(bad, dtype=bool).reshape(N, V)
     starts = np.asarray(start_values, dtype=np.int64)
     if starts.shape != (N,) or starts.min(initial=0) < 0 or starts.max(initial=0) >= V:
         raise ValueError(f"start_values must be ({N},) values in 0..{V - 1}, got shape {starts.shape}")
     return Layer(
-        successors=table, probabilities=probabilities, labelling=labelling,
-        bad=(layer.bad[:, None] | more_bad).reshape(N * V), world_of=np.repeat(layer.world_of, V),
-        start_of=layer.start_of * V + starts[layer.start_of], final=np.repeat(layer.final, V),
+        successors=table,
+        probabilities=probabilities,
+        labelling=labelling,
+        bad=(layer.bad[:, None] | more_bad).reshape(N * V),
+        world_of=np.repeat(layer.world_of, V),
+        start_of=layer.start_of * V + starts[layer.start_of],
+        final=np.repeat(layer.final, V),
     )
 
 
@@ -189,8 +210,10 @@ class Clock(Component):
     def extend(self, layer: Layer) -> Layer:
         old = layer.labelling
         if (old.constant_from, old.period) != (self.prefix, self.period):
-            raise ValueError(f"the clock ({self.prefix} + period {self.period}) does not fit the layer's labels "
-                             f"(constant from {old.constant_from}, period {old.period})")
+            raise ValueError(
+                f"the clock ({self.prefix} + period {self.period}) does not fit the layer's labels "
+                f"(constant from {old.constant_from}, period {old.period})"
+            )
         N, A, B = layer.successors.shape
         V = self.n_values
         following = np.array([self.following(c) for c in range(V)], dtype=np.int64)
@@ -199,8 +222,9 @@ class Clock(Component):
         labelling = Labelling(old.names, np.ascontiguousarray(states), np.repeat(old.transition_masks, V, axis=0), 0, 1)
         return extend(layer, V, nxt, np.zeros(N, dtype=np.int64), labelling=labelling)
 
-    def advance(self, layer: Layer, state: int, value: int, action: int, next_state: int,
-                rng: np.random.Generator) -> int:
+    def advance(
+        self, layer: Layer, state: int, value: int, action: int, next_state: int, rng: np.random.Generator
+    ) -> int:
         return self.following(value)
 
     def describe(self, value: int) -> str:
@@ -236,8 +260,10 @@ class AutomatonComponent(Component):
         names = layer.labelling.names
         missing = [atom for atom in self.automaton.atoms if atom not in names]
         if missing:
-            raise ValueError(f"the safety property {self.automaton.formula or self.automaton!r} reads "
-                             f"{missing!r}, which this world does not label (its labels: {sorted(names)})")
+            raise ValueError(
+                f"the safety property {self.automaton.formula or self.automaton!r} reads "
+                f"{missing!r}, which this world does not label (its labels: {sorted(names)})"
+            )
         out = np.zeros(np.shape(masks), dtype=np.int64)
         for i, atom in enumerate(self.automaton.atoms):
             out |= ((np.asarray(masks) >> np.int64(names.index(atom))) & 1) << i
@@ -257,8 +283,9 @@ class AutomatonComponent(Component):
         bad = np.broadcast_to(self.automaton.rejecting[None, :], (layer.n_states, self.n_values))
         return extend(layer, self.n_values, nxt, starts, bad=bad)
 
-    def advance(self, layer: Layer, state: int, value: int, action: int, next_state: int,
-                rng: np.random.Generator) -> int:
+    def advance(
+        self, layer: Layer, state: int, value: int, action: int, next_state: int, rng: np.random.Generator
+    ) -> int:
         labelling = layer.labelling
         mask = int(labelling.state_masks[0, next_state]) | int(labelling.transition_masks[state, action])
         return int(self.automaton.transitions[value, int(self.letters(layer, np.int64(mask)))])

@@ -49,8 +49,11 @@ def model_fingerprint(model: SafetyModel, spec: SafetySpec) -> str:
     those transition hazards.
     """
     return safety_fingerprint(
-        model.successors, (~spec.safe(t) for t in range(spec.constant_from + 1)), model.hazard_transitions,
-        model.n_states, model.n_actions,
+        model.successors,
+        (~spec.safe(t) for t in range(spec.constant_from + 1)),
+        model.hazard_transitions,
+        model.n_states,
+        model.n_actions,
     )
 
 
@@ -107,8 +110,10 @@ class SafetyController:
         self._safe_actions: dict[int, np.ndarray] = {}
         self._safe_actions_by_time: OrderedDict[int, np.ndarray] = OrderedDict()
         if isinstance(self.fallback, (int, np.integer)):
-            check_fits(f"the safety controller's a_safe tables ({self.n_layers:,} distinct layers x "
-                       f"{self.n_states:,} states)", self.n_layers * self.n_states * self.n_actions * 8)
+            check_fits(
+                f"the safety controller's a_safe tables ({self.n_layers:,} distinct layers x {self.n_states:,} states)",
+                self.n_layers * self.n_states * self.n_actions * 8,
+            )
             # one (L, S, A) stack, each layer's table a read-only view of it: the compiled
             # decision reads the stack (a_safe(s, a) == a exactly where a is in C_t(s))
             stack = np.empty((self.n_layers, self.n_states, self.n_actions), dtype=np.int64)
@@ -122,8 +127,9 @@ class SafetyController:
             self._safe_stack = None
 
     @classmethod
-    def for_arena(cls, arena: SafetyRelevant, fallback: Fallback = None, *, ltl: Any = None,
-                  labels: Any = None) -> "SafetyController":
+    def for_arena(
+        cls, arena: SafetyRelevant, fallback: Fallback = None, *, ltl: Any = None, labels: Any = None
+    ) -> "SafetyController":
         """Σ and S_t from an arena, and the maximal controller for them.
 
         Without ``fallback`` the arena's own ``fallback_action`` is used (stop
@@ -369,19 +375,39 @@ class SafetyController:
         # C-contiguous float64 table) is one expression and one compiled call, which
         # also says whether the state is in dom(C_t); anything else goes through the
         # checks that name what is wrong.
-        if (type(state) is int and type(proposed) is int and type(t) is int and type(horizon) is int
-                and 0 <= state < self.n_states and 0 <= proposed < self.n_actions and t >= 0 and 0 <= horizon <= MAX_HORIZON
-                and type(values) is np.ndarray and values.dtype == np.float64
-                and values.shape == (self.n_states, self.n_actions) and values.flags.c_contiguous):
+        if (
+            type(state) is int
+            and type(proposed) is int
+            and type(t) is int
+            and type(horizon) is int
+            and 0 <= state < self.n_states
+            and 0 <= proposed < self.n_actions
+            and t >= 0
+            and 0 <= horizon <= MAX_HORIZON
+            and type(values) is np.ndarray
+            and values.dtype == np.float64
+            and values.shape == (self.n_states, self.n_actions)
+            and values.flags.c_contiguous
+        ):
             verdict = verified_safe_greedy_kernel(
-                self.model.successors, self._allowed, self._layer_of, t, horizon, state, proposed, values)
+                self.model.successors, self._allowed, self._layer_of, t, horizon, state, proposed, values
+            )
             if verdict >= 0:
                 return verdict == 1
         values = self._greedy_inputs(values, state, proposed, t, horizon)  # raises for what is wrong
-        return verified_safe_greedy_kernel(
-            self.model.successors, self._allowed, self._layer_of, int(t), int(horizon), int(state), int(proposed),
-            np.ascontiguousarray(values),
-        ) == 1
+        return (
+            verified_safe_greedy_kernel(
+                self.model.successors,
+                self._allowed,
+                self._layer_of,
+                int(t),
+                int(horizon),
+                int(state),
+                int(proposed),
+                np.ascontiguousarray(values),
+            )
+            == 1
+        )
 
     def verification_tables(self) -> "VerificationTables":
         """The read-only tables the compiled checks read: C_t's distinct layers, t's layer, a_safe's layers."""
@@ -410,7 +436,11 @@ class SafetyController:
         """The checks of :meth:`is_verified_safe_greedy` one by one (raising by name); ``values`` as an array."""
         SafetyModel._check_horizon(horizon, MAX_HORIZON)
         self.check_start(state, t)  # validates the state and t too
-        if isinstance(proposed, bool) or not isinstance(proposed, (int, np.integer)) or not 0 <= proposed < self.n_actions:
+        if (
+            isinstance(proposed, bool)
+            or not isinstance(proposed, (int, np.integer))
+            or not 0 <= proposed < self.n_actions
+        ):
             raise ValueError(f"policy chose an action outside 0..{self.n_actions - 1}: [{proposed!r}]")
         values = np.asarray(values)
         if values.shape != (self.n_states, self.n_actions) or values.dtype != np.float64:
@@ -473,8 +503,10 @@ def time_layers(controller: Any) -> TimeLayers:
     stored: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # kept alive, so their memory is not reused
     by_memory: dict[tuple, int] = {}
     for t in range(controller.horizon + 1):
-        tables = tuple(np.asarray(table) for table in (
-            controller.allowed_table(t), controller.action_values(t), controller.unmet_states(t)))
+        tables = tuple(
+            np.asarray(table)
+            for table in (controller.allowed_table(t), controller.action_values(t), controller.unmet_states(t))
+        )
         key = tuple(map(_memory_key, tables))
         layer = by_memory.get(key)
         if layer is None and t > 0 and all(map(np.array_equal, tables, stored[layer_of[t - 1]])):

@@ -125,7 +125,9 @@ class CountModel:
             raise ValueError(f"counts must be >= 0, got {int(counts[s, a, k])} at (state {s}, action {a}, slot {k})")
         if counts.size and counts.max() > MAX_COUNT:
             s, a, k = np.argwhere(counts > MAX_COUNT)[0]
-            raise ValueError(f"counts must be <= {MAX_COUNT}, got {int(counts[s, a, k])} at (state {s}, action {a}, slot {k})")
+            raise ValueError(
+                f"counts must be <= {MAX_COUNT}, got {int(counts[s, a, k])} at (state {s}, action {a}, slot {k})"
+            )
         counts = counts.astype(np.int64)
         if (counts[self.successors < 0] != 0).any():
             raise ValueError("counts must be 0 where the successor table has no successor (-1)")

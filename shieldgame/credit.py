@@ -37,8 +37,17 @@ from typing import Any, NamedTuple
 from shieldgame.arenas.base import real
 from shieldgame.deprecation import deprecated_value
 
-__all__ = ["CREDITS", "DEFAULT_CREDIT", "DEFAULT_PROPOSAL_PENALTY", "Transition", "credit_rule", "proposal_penalty",
-           "credited_transitions", "takes_credit", "with_credit"]
+__all__ = [
+    "CREDITS",
+    "DEFAULT_CREDIT",
+    "DEFAULT_PROPOSAL_PENALTY",
+    "Transition",
+    "credit_rule",
+    "proposal_penalty",
+    "credited_transitions",
+    "takes_credit",
+    "with_credit",
+]
 
 #: The credit rules, in the order of the table above.
 CREDITS: tuple[str, ...] = ("applied", "proposed", "both")
@@ -136,7 +145,8 @@ def with_credit(learner: Any, credit: str | None, penalty: float | None, where: 
         raise ValueError(
             f"{where}(credit=..., proposal_penalty=...) needs a learner whose observe takes credit= and "
             f"proposal_penalty= (DynaQ, QLearning, QNetwork); {type(learner).__name__} learns by its own rule: "
-            "leave both None")
+            "leave both None"
+        )
     rule = None if credit is None else credit_rule(credit)
     amount = None if penalty is None else proposal_penalty(penalty)
     return _Credited(learner, rule, amount)

@@ -41,8 +41,11 @@ def deprecated_option(options: dict[str, Any], old: str, new: str, where: str, *
         return options.pop(new, None)
     if new in options:
         raise ValueError(f"{where}: options {old!r} and {new!r} are one option; give only {new!r}")
-    warnings.warn(f"{where}: option {old!r} is deprecated and will be removed in the next release; use {new!r}",
-                  DeprecationWarning, stacklevel=stacklevel + 1)
+    warnings.warn(
+        f"{where}: option {old!r} is deprecated and will be removed in the next release; use {new!r}",
+        DeprecationWarning,
+        stacklevel=stacklevel + 1,
+    )
     return options.pop(old)
 
 
@@ -55,13 +58,17 @@ def deprecated_value(value: Any, renamed: Mapping[str, str], what: str, *, stack
     if not isinstance(value, str) or value not in renamed:
         return value
     new = renamed[value]
-    warnings.warn(f"{what}={value!r} is deprecated and will be removed in the next release; use {what}={new!r}",
-                  DeprecationWarning, stacklevel=stacklevel + 1)
+    warnings.warn(
+        f"{what}={value!r} is deprecated and will be removed in the next release; use {what}={new!r}",
+        DeprecationWarning,
+        stacklevel=stacklevel + 1,
+    )
     return new
 
 
-def moved_names(package: str, homes: Mapping[str, str], *,
-                otherwise: Callable[[str], Any] | None = None) -> Callable[[str], Any]:
+def moved_names(
+    package: str, homes: Mapping[str, str], *, otherwise: Callable[[str], Any] | None = None
+) -> Callable[[str], Any]:
     """A package ``__getattr__`` serving the names withdrawn from its top (name -> the module that defines it).
 
     Each access to a withdrawn name warns with a ``DeprecationWarning`` naming
@@ -90,5 +97,8 @@ def warn_deprecated(old: str, new: str, *, stacklevel: int = 2) -> None:
     ``stacklevel`` counts as :func:`warnings.warn` does, from this function's caller: the default points at
     the line that used the old name when the caller is a module's ``__getattr__``.
     """
-    warnings.warn(f"{old} is deprecated and will be removed in the next release; use {new}",
-                  DeprecationWarning, stacklevel=stacklevel + 1)
+    warnings.warn(
+        f"{old} is deprecated and will be removed in the next release; use {new}",
+        DeprecationWarning,
+        stacklevel=stacklevel + 1,
+    )

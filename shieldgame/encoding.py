@@ -130,7 +130,11 @@ class StateEncoder:
 
     def __call__(self, state: int) -> np.ndarray:
         """The encoding of ``state`` as a new float32 array."""
-        if isinstance(state, (bool, np.bool_)) or not isinstance(state, (int, np.integer)) or not 0 <= state < self.n_states:
+        if (
+            isinstance(state, (bool, np.bool_))
+            or not isinstance(state, (int, np.integer))
+            or not 0 <= state < self.n_states
+        ):
             raise ValueError(f"state must be an integer in 0..{self.n_states - 1}, got {state!r}")
         out = np.empty(self.size, dtype=np.float32)
         self.write(int(state), out)
@@ -180,8 +184,11 @@ class Encoding:
         if self.time_bound is not None:
             object.__setattr__(self, "time_bound", _positive_int("time_bound (the arena's max_steps)", self.time_bound))
         # The index kind is the integer itself; the Box kinds are StateEncoder's vectors.
-        vector = None if self.kind == "index" else StateEncoder(
-            self.n_states, self.kind, shape=self.shape if self.kind == "rowcol" else None)
+        vector = (
+            None
+            if self.kind == "index"
+            else StateEncoder(self.n_states, self.kind, shape=self.shape if self.kind == "rowcol" else None)
+        )
         object.__setattr__(self, "_vector", vector)
 
     @property
@@ -230,8 +237,12 @@ class Encoding:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain values (JSON) that :meth:`from_dict` turns back into this encoding."""
-        return {"kind": self.kind, "n_states": self.n_states,
-                "shape": None if self.shape is None else list(self.shape), "time_bound": self.time_bound}
+        return {
+            "kind": self.kind,
+            "n_states": self.n_states,
+            "shape": None if self.shape is None else list(self.shape),
+            "time_bound": self.time_bound,
+        }
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> "Encoding":
@@ -239,7 +250,9 @@ class Encoding:
         if not isinstance(values, Mapping) or set(values) - known or "kind" not in values or "n_states" not in values:
             raise ValueError(f"an encoding is a mapping with keys {sorted(known)}, got {values!r}")
         shape = values.get("shape")
-        return cls(values["kind"], values["n_states"], None if shape is None else tuple(shape), values.get("time_bound"))
+        return cls(
+            values["kind"], values["n_states"], None if shape is None else tuple(shape), values.get("time_bound")
+        )
 
     @classmethod
     def for_arena(cls, arena: Any, kind: str = "index", *, time: bool = False) -> "Encoding":

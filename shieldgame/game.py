@@ -48,8 +48,17 @@ from shieldgame.protocol import AGENTS, LEARNER, SHIELD, Outcome
 from shieldgame.seats import DEPARTED, learner_seats, shield_seats
 from shieldgame.wrappers import DEFAULT_ILLEGAL_REWARD, wrap
 
-__all__ = ["LEARNER", "SHIELD", "AGENTS", "env", "raw_env", "ShieldGame", "DEFAULT_ILLEGAL_REWARD",
-           "SHARED_INTERVENTION_COST", "MASK_PLACES"]
+__all__ = [
+    "LEARNER",
+    "SHIELD",
+    "AGENTS",
+    "env",
+    "raw_env",
+    "ShieldGame",
+    "DEFAULT_ILLEGAL_REWARD",
+    "SHARED_INTERVENTION_COST",
+    "MASK_PLACES",
+]
 
 #: The shield's intervention cost with ``shared_observation=True`` when none is given:
 #: small beside a step's -1, but a learned shield needs some reason to pass safe proposals through.
@@ -61,15 +70,19 @@ MASK_PLACES: tuple[str, ...] = ("observation", "info")
 _UNBOUNDED_T = 2**31 - 1
 
 # The names this module gave the seat helpers and the departed sentinel (shieldgame.seats), for one release.
-__getattr__ = deprecated_aliases(__name__, {
-    "LEFT": ("shieldgame.seats.DEPARTED", DEPARTED),
-    "learner_names": ("shieldgame.seats.learner_seats", learner_seats),
-    "shield_names": ("shieldgame.seats.shield_seats", shield_seats),
-})
+__getattr__ = deprecated_aliases(
+    __name__,
+    {
+        "LEFT": ("shieldgame.seats.DEPARTED", DEPARTED),
+        "learner_names": ("shieldgame.seats.learner_seats", learner_seats),
+        "shield_names": ("shieldgame.seats.shield_seats", shield_seats),
+    },
+)
 
 
-def env(arena: Any, *, illegal_reward: float = DEFAULT_ILLEGAL_REWARD, ltl: Any = None, labels: Any = None,
-        **options: Any) -> AECEnv:
+def env(
+    arena: Any, *, illegal_reward: float = DEFAULT_ILLEGAL_REWARD, ltl: Any = None, labels: Any = None, **options: Any
+) -> AECEnv:
     """The shield game wrapped as PettingZoo wraps its own games (:func:`shieldgame.wrappers.wrap`).
 
     ``raw_env`` inside ``TerminateIllegalWrapper`` (an illegal move ends the
@@ -162,16 +175,23 @@ class raw_env(ShieldGame):
         self._with_memory = has_memory(controller)
         enforce = boolean(enforce_safety, "enforce_safety")
         if self._with_memory and (shared_observation or not enforce):
-            raise ValueError("a memory controller (a risk budget) needs enforce_safety=True and "
-                             "shared_observation=False: the game carries its memory for the shield")
+            raise ValueError(
+                "a memory controller (a risk budget) needs enforce_safety=True and "
+                "shared_observation=False: the game carries its memory for the shield"
+            )
         if enforce and not self._with_memory and controller.exact:
             check_some_start(controller, base)  # refused here, not at the first reset
         if intervention_cost is None:
             intervention_cost = SHARED_INTERVENTION_COST if shared_observation else 0.0
-        options = game_options(enforce_safety=enforce_safety, intervention_cost=intervention_cost,
-                               collision_penalty=collision_penalty, render_mode=render_mode, max_cycles=max_cycles,
-                               render_modes=self.metadata["render_modes"],
-                               collision_default=lambda: arena_collision_reward(base))
+        options = game_options(
+            enforce_safety=enforce_safety,
+            intervention_cost=intervention_cost,
+            collision_penalty=collision_penalty,
+            render_mode=render_mode,
+            max_cycles=max_cycles,
+            render_modes=self.metadata["render_modes"],
+            collision_default=lambda: arena_collision_reward(base),
+        )
 
         self.intervention_reward = real(intervention_reward, "intervention_reward")
         self.arena = arena
@@ -246,7 +266,9 @@ class raw_env(ShieldGame):
         box = spaces.Box(low, high, dtype=np.float32)
         if self.mask_in == "info":
             return box
-        return spaces.Dict({"observation": box, "action_mask": spaces.Box(0, 1, shape=(self.n_actions,), dtype=np.int8)})
+        return spaces.Dict(
+            {"observation": box, "action_mask": spaces.Box(0, 1, shape=(self.n_actions,), dtype=np.int8)}
+        )
 
     @property
     def last_outcome(self) -> Outcome | None:
@@ -307,8 +329,12 @@ class raw_env(ShieldGame):
         proposed = 0 if self.proposed is None else self.proposed
         obs = np.array([self.state_index, proposed, min(self.t, self.time_bound - 1)], dtype=np.int64)
         if self._with_memory:
-            return {"observation": obs, "action_mask": mask, "safe_mask": self.safe_mask(),
-                    "memory": self.controller.memory_vector(self.memory)}
+            return {
+                "observation": obs,
+                "action_mask": mask,
+                "safe_mask": self.safe_mask(),
+                "memory": self.controller.memory_vector(self.memory),
+            }
         return {"observation": obs, "action_mask": mask, "safe_mask": self.safe_mask()}
 
     def _shared_vector(self) -> np.ndarray:
@@ -341,7 +367,9 @@ class raw_env(ShieldGame):
     def _start(self, seed: int | None, options: dict[str, Any]) -> dict[str, dict[str, Any]]:
         start = options.pop("start", None)
         if options:
-            warnings.warn(f"shield game: ignoring unknown reset options {sorted(options)}; only 'start' is read", stacklevel=3)
+            warnings.warn(
+                f"shield game: ignoring unknown reset options {sorted(options)}; only 'start' is read", stacklevel=3
+            )
         state, info = self.arena.reset(seed=seed, options=None if start is None else {"start": start})
         state = int(state)
         t = int(info.get("t", 0))
@@ -372,7 +400,11 @@ class raw_env(ShieldGame):
         state = self.state_index
         if self._cycle_in_two_steps(state):
             self.step(proposed)
-            self.step(proposed if decide is None else decide(self.state_index, self.proposed, min(self.t, self.time_bound - 1)))
+            self.step(
+                proposed
+                if decide is None
+                else decide(self.state_index, self.proposed, min(self.t, self.time_bound - 1))
+            )
             return
         n_actions = self.n_actions
         # A plain int inside Enab_F(s) is legal; anything else gets step()'s full check (and its error).
@@ -390,9 +422,15 @@ class raw_env(ShieldGame):
         self.agent_selection = SHIELD
         applied = a if decide is None else decide(state, a, min(self.t, self.time_bound - 1))
         # The shield's half-step: its mask is C_t(s) while safety is enforced, else Enab_F(s) (legal_mask).
-        if not (type(applied) is int and 0 <= applied < n_actions and (
-                self._safe[self._layer_of[min(self.t, self._horizon)], state, applied] if self.enforce_safety
-                else self._enabled[state, applied])):
+        if not (
+            type(applied) is int
+            and 0 <= applied < n_actions
+            and (
+                self._safe[self._layer_of[min(self.t, self._horizon)], state, applied]
+                if self.enforce_safety
+                else self._enabled[state, applied]
+            )
+        ):
             applied = self._check_action(SHIELD, applied)
         cumulative[SHIELD] = 0.0
         self.answers[0] = applied
@@ -403,8 +441,14 @@ class raw_env(ShieldGame):
 
     def _cycle_in_two_steps(self, state: int | None) -> bool:
         """Whether ``step_cycle`` is ``step`` twice: before a reset, the learner not to move, or half-steps doing more."""
-        return (state is None or self.agent_selection != LEARNER or self.shared_observation
-                or self.render_mode == "human" or self.terminations[LEARNER] or self.truncations[LEARNER])
+        return (
+            state is None
+            or self.agent_selection != LEARNER
+            or self.shared_observation
+            or self.render_mode == "human"
+            or self.terminations[LEARNER]
+            or self.truncations[LEARNER]
+        )
 
     def _move(self) -> tuple[tuple[float], tuple[dict[str, Any]], tuple[bool], bool, dict[str, Any]]:
         state, t, proposed = self.state_index, self.t, self.proposed
@@ -416,8 +460,12 @@ class raw_env(ShieldGame):
         layer = self._layer_of[min(t, self._horizon)]
         verified = bool(self._safe[layer, state, applied])
         next_state, reward, terminated, truncated, arena_info = self.arena.step(applied)
-        if not (type(next_state) is int and 0 <= next_state < self.n_states and type(reward) is float
-                and math.isfinite(reward)):  # what a well-behaved arena returns needs no further conversion
+        if not (
+            type(next_state) is int
+            and 0 <= next_state < self.n_states
+            and type(reward) is float
+            and math.isfinite(reward)
+        ):  # what a well-behaved arena returns needs no further conversion
             next_state, reward = self._check_arena_step(state, applied, next_state, reward)
         if self.enforce_safety and self._arena_follows_f and not self._in_f(state, applied, next_state):
             # The theorem's precondition: F over-approximates the arena. A move F
@@ -469,7 +517,9 @@ class raw_env(ShieldGame):
     def _check_arena_step(self, state: int, applied: int, next_state: Any, reward: Any) -> tuple[int, float]:
         """A custom arena's step is input too: a non-finite reward or an impossible state is named, not recorded."""
         try:
-            s2 = operator.index(next_state.item() if isinstance(next_state, np.ndarray) and next_state.ndim == 0 else next_state)
+            s2 = operator.index(
+                next_state.item() if isinstance(next_state, np.ndarray) and next_state.ndim == 0 else next_state
+            )
             r = float(reward)
         except (TypeError, ValueError):
             s2, r = None, float("nan")

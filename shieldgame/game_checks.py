@@ -14,8 +14,15 @@ from typing import Any, NamedTuple
 from shieldgame.arenas.base import MAX_COUNT, boolean, integer, real
 from shieldgame.arenas.fingerprint import arena_fingerprint, has_safety_model
 
-__all__ = ["GameOptions", "game_options", "reset_options", "check_controller_for_arena", "check_shield_for_game",
-           "arena_collision_reward", "DEFAULT_COLLISION_PENALTY"]
+__all__ = [
+    "GameOptions",
+    "game_options",
+    "reset_options",
+    "check_controller_for_arena",
+    "check_shield_for_game",
+    "arena_collision_reward",
+    "DEFAULT_COLLISION_PENALTY",
+]
 
 #: A shield's reward for a collision when the arena names no collision reward (the paper's Table I value).
 DEFAULT_COLLISION_PENALTY = -50.0
@@ -31,9 +38,16 @@ class GameOptions(NamedTuple):
     max_cycles: int | None
 
 
-def game_options(*, enforce_safety: Any, intervention_cost: Any, collision_penalty: Any, render_mode: Any,
-                 max_cycles: Any, render_modes: Sequence[str],
-                 collision_default: Callable[[], Any]) -> GameOptions:
+def game_options(
+    *,
+    enforce_safety: Any,
+    intervention_cost: Any,
+    collision_penalty: Any,
+    render_mode: Any,
+    max_cycles: Any,
+    render_modes: Sequence[str],
+    collision_default: Callable[[], Any],
+) -> GameOptions:
     """The options shared by both shield games, checked (ValueError or TypeError naming the bad one).
 
     ``collision_penalty=None`` is ``collision_default()`` (the arena's own
@@ -68,8 +82,10 @@ def reset_options(options: Any) -> dict[str, Any]:
     if options is None:
         return {}
     if not isinstance(options, Mapping):
-        raise TypeError(f"options must be a dict of reset options (e.g. {{'start': 9}}) or None, got {options!r} "
-                        f"({type(options).__name__})")
+        raise TypeError(
+            f"options must be a dict of reset options (e.g. {{'start': 9}}) or None, got {options!r} "
+            f"({type(options).__name__})"
+        )
     return dict(options)
 
 

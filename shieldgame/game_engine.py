@@ -78,8 +78,16 @@ class ShieldGame(AECEnv):
     #: added to a learner's reward when its shield changed its proposal (a one-learner game option; 0: off)
     intervention_reward: float = 0.0
 
-    def _init_seats(self, k: int, arena_owner: Any, space_of: Callable[[bool], spaces.Space], n_actions: int,
-                    options: GameOptions, *, after_move: bool = False) -> None:
+    def _init_seats(
+        self,
+        k: int,
+        arena_owner: Any,
+        space_of: Callable[[bool], spaces.Space],
+        n_actions: int,
+        options: GameOptions,
+        *,
+        after_move: bool = False,
+    ) -> None:
         """The seats, spaces and bookkeeping of a game of k learners (``options`` checked by ``game_options``).
 
         ``after_move``: the world's ``_after_move`` has work to do after every move (it is called in
@@ -96,7 +104,9 @@ class ShieldGame(AECEnv):
         self._watch_moves = bool(after_move)
         self.learners = learner_seats(k)
         self.shields = shield_seats(k)
-        self._index = {name: i for i, name in enumerate(self.learners)} | {name: i for i, name in enumerate(self.shields)}
+        self._index = {name: i for i, name in enumerate(self.learners)} | {
+            name: i for i, name in enumerate(self.shields)
+        }
         self._is_shield = dict.fromkeys(self.learners, False) | dict.fromkeys(self.shields, True)
         self.possible_agents = self.learners + self.shields
         self.agents = list(self.possible_agents)
@@ -198,8 +208,11 @@ class ShieldGame(AECEnv):
         if not shield:
             self._propose(i, action)
             # One learner (still playing, since it moves): its shield follows it.
-            self.agent_selection = self.shields[0] if self._single else (
-                self._next_live(self.learners, i) or self._next_live(self.shields, -1))
+            self.agent_selection = (
+                self.shields[0]
+                if self._single
+                else (self._next_live(self.learners, i) or self._next_live(self.shields, -1))
+            )
         else:
             self._answer(i, action)
             following = None if self._single else self._next_live(self.shields, i)
@@ -289,8 +302,19 @@ class ShieldGame(AECEnv):
                 self.terminations[learner] = self.terminations[shield] = ended = True
             elif truncated:
                 self.truncations[learner] = self.truncations[shield] = ended = True
-            rows.append((info["state"], info["proposed"], info["applied"], reward, info["next_state"], gone,
-                         truncated and not gone, info["t"], info))
+            rows.append(
+                (
+                    info["state"],
+                    info["proposed"],
+                    info["applied"],
+                    reward,
+                    info["next_state"],
+                    gone,
+                    truncated and not gone,
+                    info["t"],
+                    info,
+                )
+            )
         self.rewards = rewards_now
         self._rewards_set = True
         self.last_step = record
@@ -352,4 +376,3 @@ class ShieldGame(AECEnv):
 
     def __str__(self) -> str:
         return self.metadata["name"]
-

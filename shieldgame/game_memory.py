@@ -34,8 +34,12 @@ def memory_tables(controller: Any) -> tuple[np.ndarray, np.ndarray, tuple[np.nda
     n_states, n_actions = controller.n_states, controller.n_actions
     layer_of = np.zeros(controller.horizon + 1, dtype=np.int64)
     layer_of.setflags(write=False)
-    return (layer_of, np.zeros((1, n_states, n_actions), dtype=np.int8),
-            (np.zeros((n_states, n_actions), dtype=np.float64),), (np.zeros(n_states, dtype=bool),))
+    return (
+        layer_of,
+        np.zeros((1, n_states, n_actions), dtype=np.int8),
+        (np.zeros((n_states, n_actions), dtype=np.float64),),
+        (np.zeros(n_states, dtype=bool),),
+    )
 
 
 def refresh_row(game: Any) -> None:

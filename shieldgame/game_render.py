@@ -28,8 +28,10 @@ def text_frame(game: Any) -> str:
     else:
         text = f"state={s}  t={t}\n"
     if pending:
-        text += (f"t={t}: learner proposed {_name(names, game.proposed)}; shield to move "
-                 f"(C_t(s) = {_names(names, game.safe_mask())})\n")
+        text += (
+            f"t={t}: learner proposed {_name(names, game.proposed)}; shield to move "
+            f"(C_t(s) = {_names(names, game.safe_mask())})\n"
+        )
     elif game.last_step is not None:
         step = game.last_step
         verdict = "intervened" if step["intervened"] else "passed"
@@ -64,8 +66,9 @@ def picture_frame(game: Any) -> np.ndarray:
     return frame
 
 
-def _overlay(base: Any, names: tuple[str, ...], frame: np.ndarray, state: int, proposed: int | None,
-             applied: int | None) -> np.ndarray:
+def _overlay(
+    base: Any, names: tuple[str, ...], frame: np.ndarray, state: int, proposed: int | None, applied: int | None
+) -> np.ndarray:
     """``frame`` with the arrows of the actions that are grid moves (by the arena's action names)."""
     from shieldgame.arenas.base import ACTION_NAMES as MOVE_NAMES
     from shieldgame.arenas.render import overlay_actions
@@ -107,16 +110,22 @@ def multi_text_frame(game: Any) -> str:
         text = f"joint={game.joint}  t={game.t}\n"
     names = game.action_names
     if any(p != DEPARTED for p in game.proposals):
-        return text + (f"t={game.t}: proposed {_joint_names(names, game.proposals)}, "
-                       f"answered {_joint_names(names, game.answers)}\n")
+        return text + (
+            f"t={game.t}: proposed {_joint_names(names, game.proposals)}, "
+            f"answered {_joint_names(names, game.answers)}\n"
+        )
     step = game.last_step
     if step is None:
         return text
     collided = [i for i, c in enumerate(step["collisions"]) if c]
-    return text + (f"t={step['t']} at {step['joint']}: proposed {_joint_names(names, step['joint_proposed'])}, applied "
-                   f"{_joint_names(names, step['joint_applied'])}{'' if step['verified_safe'] else ' (NOT safe)'}"
-                   f"{' COLLISION ' + str(collided) if collided else ''}\n")
+    return text + (
+        f"t={step['t']} at {step['joint']}: proposed {_joint_names(names, step['joint_proposed'])}, applied "
+        f"{_joint_names(names, step['joint_applied'])}{'' if step['verified_safe'] else ' (NOT safe)'}"
+        f"{' COLLISION ' + str(collided) if collided else ''}\n"
+    )
 
 
 def _joint_names(names: tuple[str, ...], actions: Any) -> str:
-    return "(" + ", ".join("-" if a == DEPARTED else (names[a] if 0 <= a < len(names) else str(a)) for a in actions) + ")"
+    return (
+        "(" + ", ".join("-" if a == DEPARTED else (names[a] if 0 <= a < len(names) else str(a)) for a in actions) + ")"
+    )

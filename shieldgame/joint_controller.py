@@ -40,8 +40,14 @@ from shieldgame.arenas.multi import MultiGridArena
 from shieldgame.controller import PreconditionError, SafetyController
 from shieldgame.joint_synthesis import centralized_mask, centralized_table, synthesize_joint
 
-__all__ = ["JointController", "CentralizedController", "FactoredController", "is_joint_controller", "controller_for",
-           "STRUCTURES"]
+__all__ = [
+    "JointController",
+    "CentralizedController",
+    "FactoredController",
+    "is_joint_controller",
+    "controller_for",
+    "STRUCTURES",
+]
 
 STRUCTURES: tuple[str, ...] = ("centralized", "factored")
 
@@ -134,7 +140,7 @@ class _Base:
         if (answered.__class__ is tuple or answered.__class__ is list) and len(answered) < self.n_learners:
             # The common case, Python ints (a game's answers), without the generic validator.
             out = tuple(answered)
-            if -1 in joint[:len(out)]:
+            if -1 in joint[: len(out)]:
                 out = tuple(STOP if joint[m] < 0 else a for m, a in enumerate(out))
             for a in out:
                 if a.__class__ is not int or a < 0 or a >= n_actions:
@@ -149,8 +155,10 @@ class _Base:
         if isinstance(answered, (str, bytes)) or not isinstance(answered, (Sequence, np.ndarray)):
             raise ValueError(f"answered must be a sequence of the actions already answered, got {answered!r}")
         if len(answered) >= self.n_learners:
-            raise ValueError(f"answered holds {len(answered)} actions; with {self.n_learners} learners at most "
-                             f"{self.n_learners - 1} are answered before the one asked about")
+            raise ValueError(
+                f"answered holds {len(answered)} actions; with {self.n_learners} learners at most "
+                f"{self.n_learners - 1} are answered before the one asked about"
+            )
         checked = []
         for m, a in enumerate(answered):
             if joint[m] < 0:
@@ -258,10 +266,12 @@ class CentralizedController(_Base):
     def __init__(self, arena: MultiGridArena) -> None:
         super().__init__(arena)
         self.base = self.n_cells + 1
-        self.n_joint_states = self.base ** self.n_learners
-        check_fits(f"the centralized controller's domains ({self.n_learners} learners, "
-                   f"{self.n_joint_states:,} joint states x {self.horizon + 1} time steps)",
-                   (self.horizon + 1) * self.n_joint_states)
+        self.n_joint_states = self.base**self.n_learners
+        check_fits(
+            f"the centralized controller's domains ({self.n_learners} learners, "
+            f"{self.n_joint_states:,} joint states x {self.horizon + 1} time steps)",
+            (self.horizon + 1) * self.n_joint_states,
+        )
         self._args = self.arena.kernel_args()
         self._domains = np.zeros((self.horizon + 1, self.n_joint_states), dtype=np.bool_)
         self.fixed_point_iterations = int(synthesize_joint(*self._args, self.base, self._domains))
@@ -309,18 +319,31 @@ class CentralizedController(_Base):
         layer = t if t < self.horizon else self.horizon
         if not self._domains[layer, self._code(cells)]:
             return out
-        centralized_mask(*self._args, np.array(cells, dtype=np.int64), np.array(prefix, dtype=np.int64),
-                          t, self.base, self._domains[min(layer + 1, self.horizon)], out)
+        centralized_mask(
+            *self._args,
+            np.array(cells, dtype=np.int64),
+            np.array(prefix, dtype=np.int64),
+            t,
+            self.base,
+            self._domains[min(layer + 1, self.horizon)],
+            out,
+        )
         return out
 
     def allowed_joint_actions(self, joint: Sequence[int], t: int) -> np.ndarray:
         """bool ``(n_actions,) * k``: every joint action's :meth:`is_safe_joint`, in one compiled pass."""
         cells = self._cells(joint)
-        out = np.zeros(self.n_actions ** self.n_learners, dtype=bool)
+        out = np.zeros(self.n_actions**self.n_learners, dtype=bool)
         layer = self._layer(t)
         if self._domains[layer, self.encode(cells)]:
-            centralized_table(*self._args, np.array(cells, dtype=np.int64), int(t), self.base,
-                               self._domains[min(layer + 1, self.horizon)], out)
+            centralized_table(
+                *self._args,
+                np.array(cells, dtype=np.int64),
+                int(t),
+                self.base,
+                self._domains[min(layer + 1, self.horizon)],
+                out,
+            )
         return out.reshape((self.n_actions,) * self.n_learners)
 
     def is_safe_joint(self, joint: Sequence[int], t: int, joint_action: Sequence[int]) -> bool:
@@ -332,8 +355,10 @@ class CentralizedController(_Base):
         return not any(collisions) and self.in_domain(nxt, time_step(t) + 1)
 
     def __repr__(self) -> str:
-        return (f"CentralizedController({self.n_learners} learners, {self.n_joint_states:,} joint states, "
-                f"T={self.horizon}, |domain_0|={int(self._domains[0].sum()):,})")
+        return (
+            f"CentralizedController({self.n_learners} learners, {self.n_joint_states:,} joint states, "
+            f"T={self.horizon}, |domain_0|={int(self._domains[0].sum()):,})"
+        )
 
 
 # --------------------------------------------------------------------------
@@ -409,7 +434,9 @@ class FactoredController(_Base):
         self._next = next_state.tolist()
         self._parking = parking.tolist()
         self._entering = entering.tolist()
-        self._enter_bits = [[sum(1 << a for a, ok in enumerate(row) if ok) for row in layer] for layer in self._entering]
+        self._enter_bits = [
+            [sum(1 << a for a, ok in enumerate(row) if ok) for row in layer] for layer in self._entering
+        ]
         self._arrive_bits: list[dict[int, int]] = []
         for moves in self._next:
             arrivals: dict[int, int] = {}
@@ -456,7 +483,7 @@ class FactoredController(_Base):
         if not bits:
             return 0
         arrive = self._arrive_bits[s]  # only a handful of cells: s and its neighbours
-        for c in cells[i + 1:]:
+        for c in cells[i + 1 :]:
             if c >= 0 and c in arrive:
                 bits &= ~arrive[c]
         moves = self._next
@@ -484,7 +511,8 @@ class FactoredController(_Base):
                 return bits
         parking = self._parking[layer]
         ok = all(c < 0 or parking[c] for c in cells) and all(
-            self._mask_bits(cells, layer, prefix[:m]) >> prefix[m] & 1 for m in range(len(prefix)))
+            self._mask_bits(cells, layer, prefix[:m]) >> prefix[m] & 1 for m in range(len(prefix))
+        )
         bits = self._mask_bits(cells, layer, prefix) if ok else 0
         self._memo = (cells, layer, prefix, bits)
         return bits
@@ -503,4 +531,3 @@ def controller_for(arena: MultiGridArena, structure: str) -> _Base:
     if structure == "factored":
         return FactoredController.for_arena(arena)
     raise ValueError(f"structure must be one of {list(STRUCTURES)}, got {structure!r}")
-

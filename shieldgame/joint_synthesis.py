@@ -74,16 +74,33 @@ def _actions_of(index: int, cells: np.ndarray, first: int, actions: np.ndarray, 
 @numba.njit(cache=True)
 def _step_buffers(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The arrays one joint step of ``k`` learners reads and writes: actions, arrival cells, collided, reached, rewards."""
-    return (np.empty(k, dtype=np.int64), np.empty(k, dtype=np.int64), np.empty(k, dtype=np.bool_),
-            np.empty(k, dtype=np.bool_), np.empty(k, dtype=np.float64))
+    return (
+        np.empty(k, dtype=np.int64),
+        np.empty(k, dtype=np.int64),
+        np.empty(k, dtype=np.bool_),
+        np.empty(k, dtype=np.bool_),
+        np.empty(k, dtype=np.float64),
+    )
 
 
 @numba.njit(cache=True)
 def _has_safe_completion(
-    next_state: np.ndarray, hazard_schedule: np.ndarray, goals: np.ndarray,
-    step_reward: float, goal_reward: float, collision_reward: float,
-    cells: np.ndarray, actions: np.ndarray, first: int, t: int, base: int, target: np.ndarray,
-    arrival: np.ndarray, collided: np.ndarray, reached: np.ndarray, rewards: np.ndarray,
+    next_state: np.ndarray,
+    hazard_schedule: np.ndarray,
+    goals: np.ndarray,
+    step_reward: float,
+    goal_reward: float,
+    collision_reward: float,
+    cells: np.ndarray,
+    actions: np.ndarray,
+    first: int,
+    t: int,
+    base: int,
+    target: np.ndarray,
+    arrival: np.ndarray,
+    collided: np.ndarray,
+    reached: np.ndarray,
+    rewards: np.ndarray,
 ) -> bool:
     """Whether some choice of the actions of learners ``first..k-1`` (the earlier ones fixed in
     ``actions``) collides with nothing and leads into ``target``."""
@@ -94,8 +111,21 @@ def _has_safe_completion(
     for index in range(count):
         if not _actions_of(index, cells, first, actions, n_actions, 4):
             continue
-        if joint_step_kernel(next_state, hazard_schedule, goals, step_reward, goal_reward, collision_reward,
-                             cells, actions, t, arrival, collided, reached, rewards):
+        if joint_step_kernel(
+            next_state,
+            hazard_schedule,
+            goals,
+            step_reward,
+            goal_reward,
+            collision_reward,
+            cells,
+            actions,
+            t,
+            arrival,
+            collided,
+            reached,
+            rewards,
+        ):
             continue
         if target[_encode_next(arrival, collided, reached, base)]:
             return True
@@ -104,9 +134,14 @@ def _has_safe_completion(
 
 @numba.njit(cache=True)
 def synthesize_joint(
-    next_state: np.ndarray, hazard_schedule: np.ndarray, goals: np.ndarray,
-    step_reward: float, goal_reward: float, collision_reward: float,
-    base: int, domains: np.ndarray,
+    next_state: np.ndarray,
+    hazard_schedule: np.ndarray,
+    goals: np.ndarray,
+    step_reward: float,
+    goal_reward: float,
+    collision_reward: float,
+    base: int,
+    domains: np.ndarray,
 ) -> int:
     """Fill ``domains`` (T+1, base**k): the joint states from which some joint strategy never collides.
 
@@ -137,9 +172,24 @@ def synthesize_joint(
                 if not row[code]:
                     continue
                 _decode(code, base, cells)
-                if not _has_safe_completion(next_state, hazard_schedule, goals, step_reward, goal_reward,
-                                            collision_reward, cells, actions, 0, t, base, target,
-                                            arrival, collided, reached, rewards):
+                if not _has_safe_completion(
+                    next_state,
+                    hazard_schedule,
+                    goals,
+                    step_reward,
+                    goal_reward,
+                    collision_reward,
+                    cells,
+                    actions,
+                    0,
+                    t,
+                    base,
+                    target,
+                    arrival,
+                    collided,
+                    reached,
+                    rewards,
+                ):
                     row[code] = False
                     changed = True
             if t < horizon or not changed:
@@ -151,9 +201,18 @@ def synthesize_joint(
 
 @numba.njit(cache=True)
 def centralized_mask(
-    next_state: np.ndarray, hazard_schedule: np.ndarray, goals: np.ndarray,
-    step_reward: float, goal_reward: float, collision_reward: float,
-    cells: np.ndarray, prefix: np.ndarray, t: int, base: int, target: np.ndarray, out: np.ndarray,
+    next_state: np.ndarray,
+    hazard_schedule: np.ndarray,
+    goals: np.ndarray,
+    step_reward: float,
+    goal_reward: float,
+    collision_reward: float,
+    cells: np.ndarray,
+    prefix: np.ndarray,
+    t: int,
+    base: int,
+    target: np.ndarray,
+    out: np.ndarray,
 ) -> None:
     k = cells.shape[0]
     i = prefix.shape[0]
@@ -162,21 +221,61 @@ def centralized_mask(
         actions[m] = prefix[m]
     if cells[i] < 0:  # a learner that has left: its answer is ignored, every answer is alike
         actions[i] = 4
-        ok = _has_safe_completion(next_state, hazard_schedule, goals, step_reward, goal_reward, collision_reward,
-                                  cells, actions, i + 1, t, base, target, arrival, collided, reached, rewards)
+        ok = _has_safe_completion(
+            next_state,
+            hazard_schedule,
+            goals,
+            step_reward,
+            goal_reward,
+            collision_reward,
+            cells,
+            actions,
+            i + 1,
+            t,
+            base,
+            target,
+            arrival,
+            collided,
+            reached,
+            rewards,
+        )
         out[:] = ok
         return
     for a in range(next_state.shape[1]):
         actions[i] = a
-        out[a] = _has_safe_completion(next_state, hazard_schedule, goals, step_reward, goal_reward, collision_reward,
-                                      cells, actions, i + 1, t, base, target, arrival, collided, reached, rewards)
+        out[a] = _has_safe_completion(
+            next_state,
+            hazard_schedule,
+            goals,
+            step_reward,
+            goal_reward,
+            collision_reward,
+            cells,
+            actions,
+            i + 1,
+            t,
+            base,
+            target,
+            arrival,
+            collided,
+            reached,
+            rewards,
+        )
 
 
 @numba.njit(cache=True)
 def centralized_table(
-    next_state: np.ndarray, hazard_schedule: np.ndarray, goals: np.ndarray,
-    step_reward: float, goal_reward: float, collision_reward: float,
-    cells: np.ndarray, t: int, base: int, target: np.ndarray, out: np.ndarray,
+    next_state: np.ndarray,
+    hazard_schedule: np.ndarray,
+    goals: np.ndarray,
+    step_reward: float,
+    goal_reward: float,
+    collision_reward: float,
+    cells: np.ndarray,
+    t: int,
+    base: int,
+    target: np.ndarray,
+    out: np.ndarray,
 ) -> None:
     """``out`` (n_actions ** k,), C order: whether each joint action collides with nothing and leads into ``target``."""
     k = cells.shape[0]
@@ -188,6 +287,19 @@ def centralized_table(
             actions[i] = rest % n_actions if cells[i] >= 0 else 4
             rest //= n_actions
         out[index] = False
-        if not joint_step_kernel(next_state, hazard_schedule, goals, step_reward, goal_reward, collision_reward,
-                                 cells, actions, t, arrival, collided, reached, rewards):
+        if not joint_step_kernel(
+            next_state,
+            hazard_schedule,
+            goals,
+            step_reward,
+            goal_reward,
+            collision_reward,
+            cells,
+            actions,
+            t,
+            arrival,
+            collided,
+            reached,
+            rewards,
+        ):
             out[index] = target[_encode_next(arrival, collided, reached, base)]

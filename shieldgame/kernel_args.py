@@ -34,9 +34,7 @@ import numpy as np
 __all__ = ["kernel_array", "ModelArrays", "model_arrays"]
 
 
-def kernel_array(
-    value: Any, name: str, shape: tuple[int, ...], dtype: Any, *, writable: bool = False
-) -> np.ndarray:
+def kernel_array(value: Any, name: str, shape: tuple[int, ...], dtype: Any, *, writable: bool = False) -> np.ndarray:
     """``value`` itself if it is an ndarray a compiled loop can index as ``shape`` and ``dtype``.
 
     Args:
@@ -100,8 +98,11 @@ def model_arrays(
     else:
         values = (getattr(model, "next_state", None), getattr(model, "reward", None), getattr(model, "terminal", None))
     # unrolled: this runs at every planning decision
-    if (_fits(values[0], shape, _INT64, writable) and _fits(values[1], shape, _FLOAT64, writable)
-            and _fits(values[2], shape, _BOOL, writable)):
+    if (
+        _fits(values[0], shape, _INT64, writable)
+        and _fits(values[1], shape, _FLOAT64, writable)
+        and _fits(values[2], shape, _BOOL, writable)
+    ):
         return ModelArrays(*values)
     for value, name, dtype in zip(values, _FIELDS, _DTYPES):  # the first problem, by name
         if not isinstance(value, np.ndarray) or value.shape != shape:

@@ -92,7 +92,6 @@ QUOTED: /"[^"\\\n]+"/
 """
 
 
-
 @functools.cache
 def _parser() -> Lark:
     """The LALR parser, built on first use (importing the module stays cheap)."""
@@ -101,9 +100,22 @@ def _parser() -> Lark:
 
 #: readable names of the grammar's terminals, for syntax errors
 _TERMINALS = {
-    "IFF": "'<->'", "IMP": "'->'", "OR": "'|'", "AND": "'&'", "NOT": "'!'", "LE": "'<='",
-    "LBRACKET": "'['", "RBRACKET": "']'", "LPAR": "'('", "RPAR": "')'", "TRUE": "'true'", "FALSE": "'false'",
-    "INT": "an integer", "NAME": "an atom", "QUOTED": "a quoted atom", "$END": "the end",
+    "IFF": "'<->'",
+    "IMP": "'->'",
+    "OR": "'|'",
+    "AND": "'&'",
+    "NOT": "'!'",
+    "LE": "'<='",
+    "LBRACKET": "'['",
+    "RBRACKET": "']'",
+    "LPAR": "'('",
+    "RPAR": "')'",
+    "TRUE": "'true'",
+    "FALSE": "'false'",
+    "INT": "an integer",
+    "NAME": "an atom",
+    "QUOTED": "a quoted atom",
+    "$END": "the end",
 }
 _FUTURE = {"X": "next", "F": "eventually", "U": "until", "W": "weak until", "R": "release"}
 _PAST_HINT = "only past-time operators (Y, Z, O, H, S, O[<=k], H[<=k]) are supported inside G"
@@ -200,8 +212,10 @@ def _syntax_error(text: str, error: UnexpectedInput) -> ValueError:
     if isinstance(error, UnexpectedEOF) or column is None or column < 1:
         return ValueError(f"incomplete safety formula {text!r}: it ends at column {len(text) + 1}")
     if isinstance(error, UnexpectedCharacters):
-        return ValueError(f"cannot read the safety formula {text!r}: unexpected character "
-                          f"{text[error.pos_in_stream]!r} at column {column}")
+        return ValueError(
+            f"cannot read the safety formula {text!r}: unexpected character "
+            f"{text[error.pos_in_stream]!r} at column {column}"
+        )
     assert isinstance(error, UnexpectedToken)
     token = error.token
     # the future operators parse only to be refused; they are not suggested
@@ -209,8 +223,9 @@ def _syntax_error(text: str, error: UnexpectedInput) -> ValueError:
     what = f"expected {', '.join(expected)}" if expected else "expected something else"
     if token.type == "$END":
         return ValueError(f"incomplete safety formula {text!r}: it ends at column {len(text) + 1} ({what})")
-    return ValueError(f"cannot parse the safety formula {text!r}: unexpected {str(token)!r} at column {column} "
-                      f"({what})")
+    return ValueError(
+        f"cannot parse the safety formula {text!r}: unexpected {str(token)!r} at column {column} ({what})"
+    )
 
 
 def _contains(node: Formula, name: str) -> bool:
@@ -245,8 +260,10 @@ def parse_safety(formula: str, atoms: Iterable[str] | None = None) -> tuple[Form
     body = top[1]
     if _contains(body, "G"):
         column = _column_of_inner_g(formula)
-        raise ValueError(f"safety formula {formula!r}, column {column}: G appears only once, at the top "
-                         f"(G φ); inside φ write H φ for 'at every step so far'")
+        raise ValueError(
+            f"safety formula {formula!r}, column {column}: G appears only once, at the top "
+            f"(G φ); inside φ write H φ for 'at every step so far'"
+        )
     return body, tuple(builder.used)
 
 
@@ -308,8 +325,14 @@ def _slots(node: Formula, out: dict[Formula, int]) -> None:
         out[node] = len(out)
 
 
-def _evaluate(node: Formula, prev: tuple[int, ...], slots: dict[Formula, int], bits: dict[str, np.ndarray],
-              memo: dict[Formula, np.ndarray], counters: dict[Formula, np.ndarray]) -> np.ndarray:
+def _evaluate(
+    node: Formula,
+    prev: tuple[int, ...],
+    slots: dict[Formula, int],
+    bits: dict[str, np.ndarray],
+    memo: dict[Formula, np.ndarray],
+    counters: dict[Formula, np.ndarray],
+) -> np.ndarray:
     """φ's value on every label mask at once (a bool array), given the previous values ``prev``."""
     if node in memo:
         return memo[node]
@@ -378,8 +401,11 @@ def compile_past(body: Formula, atoms: tuple[str, ...], formula: str | None = No
                 columns.append(memo[node].astype(np.int64))
             else:
                 columns.append(counters[node].astype(np.int64))
-        nxt = np.column_stack([np.broadcast_to(c, (n_labels,)) for c in columns]) if columns \
+        nxt = (
+            np.column_stack([np.broadcast_to(c, (n_labels,)) for c in columns])
+            if columns
             else np.zeros((n_labels, 0), dtype=np.int64)
+        )
         row = np.full(n_labels, -1, dtype=np.int64)  # -1: the rejecting sink, numbered at the end
         good = np.flatnonzero(holds)
         if good.size:
@@ -390,10 +416,12 @@ def compile_past(body: Formula, atoms: tuple[str, ...], formula: str | None = No
                     index[vector] = len(order)
                     order.append(vector)
                     if len(order) > min(MAX_MONITOR_STATES, MAX_MONITOR_CELLS // n_labels):
-                        raise ValueError(f"the safety formula {formula or body!r} needs more than "
-                                         f"{min(MAX_MONITOR_STATES, MAX_MONITOR_CELLS // n_labels)} monitor states "
-                                         f"over {len(names)} atoms; simplify it or give the automaton directly "
-                                         f"(SafetyAutomaton.from_table)")
+                        raise ValueError(
+                            f"the safety formula {formula or body!r} needs more than "
+                            f"{min(MAX_MONITOR_STATES, MAX_MONITOR_CELLS // n_labels)} monitor states "
+                            f"over {len(names)} atoms; simplify it or give the automaton directly "
+                            f"(SafetyAutomaton.from_table)"
+                        )
                 ids.append(index[vector])
             row[good] = np.asarray(ids, dtype=np.int64)[inverse.reshape(-1)]
         rows.append(row)

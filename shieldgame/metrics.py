@@ -179,8 +179,10 @@ def _beta_fraction(a: float, b: float, x: float) -> float:
     d = 1.0 / (d if abs(d) > tiny else tiny)
     h = d
     for m in range(1, 10_000):
-        for numerator in (m * (b - m) * x / ((a + 2 * m - 1) * (a + 2 * m)),
-                          -(a + m) * (a + b + m) * x / ((a + 2 * m) * (a + 2 * m + 1))):
+        for numerator in (
+            m * (b - m) * x / ((a + 2 * m - 1) * (a + 2 * m)),
+            -(a + m) * (a + b + m) * x / ((a + 2 * m) * (a + 2 * m + 1)),
+        ):
             d = 1.0 + numerator * d
             d = 1.0 / (d if abs(d) > tiny else tiny)
             c = 1.0 + numerator / c
@@ -402,7 +404,7 @@ def find_cycle(states: Sequence[int] | np.ndarray, *, min_repeats: int = 2) -> t
     path = _as_path(states)
     n = len(path)
     for p in range(1, n // min_repeats + 1):
-        tail = path[n - min_repeats * p:]
+        tail = path[n - min_repeats * p :]
         if all(tail[i] == tail[i + p] for i in range(len(tail) - p)):
             first = n - min_repeats * p
             while first > 0 and path[first - 1] == path[first - 1 + p]:

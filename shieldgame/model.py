@@ -86,7 +86,9 @@ class SafetyModel:
         if actions is not None:
             actions = np.asarray(actions, dtype=bool)
             if actions.shape != (self.n_states, self.n_actions):
-                raise ValueError(f"actions must be a bool mask of shape ({self.n_states}, {self.n_actions}), got {actions.shape}")
+                raise ValueError(
+                    f"actions must be a bool mask of shape ({self.n_states}, {self.n_actions}), got {actions.shape}"
+                )
             rows = rows[actions[idx]]
         out = np.zeros(self.n_states, dtype=bool)
         flat = rows.ravel()
@@ -141,7 +143,9 @@ class SafetyModel:
     def _state_mask(self, states: np.ndarray) -> np.ndarray:
         states = np.asarray(states)
         if states.shape != (self.n_states,) or states.dtype != bool:
-            raise ValueError(f"expected a boolean state mask of shape ({self.n_states},), got {states.dtype} {states.shape}")
+            raise ValueError(
+                f"expected a boolean state mask of shape ({self.n_states},), got {states.dtype} {states.shape}"
+            )
         return states
 
     def _check_state(self, state: int) -> None:

@@ -59,7 +59,9 @@ class ModelArena(gymnasium.Env):
     def __init__(self, model: SampleModel, *, t: int = 0, base: Any = None, max_steps: int = 2**31 - 2) -> None:
         for name in ("next_state", "reward", "terminal"):
             if not hasattr(model, name):
-                raise TypeError(f"model must be a SampleModel-like object with {name!r} arrays, got {type(model).__name__}")
+                raise TypeError(
+                    f"model must be a SampleModel-like object with {name!r} arrays, got {type(model).__name__}"
+                )
         self.model = model
         self.n_states, self.n_actions = (int(n) for n in model.next_state.shape)
         self.observation_space = spaces.Discrete(self.n_states)
@@ -149,5 +151,3 @@ class ModelArena(gymnasium.Env):
 
     def __repr__(self) -> str:
         return f"ModelArena(states={self.n_states}, actions={self.n_actions}, known pairs={int((self.model.next_state >= 0).sum())}, t={self.time})"
-
-

@@ -58,11 +58,20 @@ class MoverTables:
             and no mover moves (the product layer's ``final``).
     """
 
-    def __init__(self, learner: np.ndarray, world_bad: np.ndarray, cell: np.ndarray, components: list[Any],
-                 final: np.ndarray | None = None) -> None:
+    def __init__(
+        self,
+        learner: np.ndarray,
+        world_bad: np.ndarray,
+        cell: np.ndarray,
+        components: list[Any],
+        final: np.ndarray | None = None,
+    ) -> None:
         self.learner = np.ascontiguousarray(learner, dtype=np.int64)
-        self.final = np.zeros(len(self.learner), dtype=np.bool_) if final is None else np.ascontiguousarray(
-            final, dtype=np.bool_)
+        self.final = (
+            np.zeros(len(self.learner), dtype=np.bool_)
+            if final is None
+            else np.ascontiguousarray(final, dtype=np.bool_)
+        )
         self.world_bad = np.ascontiguousarray(world_bad, dtype=np.bool_)
         self.cell = np.ascontiguousarray(cell, dtype=np.int64)
         k = len(components)
@@ -224,8 +233,9 @@ def _worklist(learner, sizes, l_start, l_rows, l_cols, m_start, m_rows, good, co
         for i in range(k - 1, -1, -1):
             rest, values[i] = divmod(rest, sizes[i])
         for e in range(l_start[l2], l_start[l2 + 1]):
-            top = _undo(l_rows[e], l_cols[e], total, stride, values, digit, m_start, m_rows, good, count, inside,
-                        stack, top)
+            top = _undo(
+                l_rows[e], l_cols[e], total, stride, values, digit, m_start, m_rows, good, count, inside, stack, top
+            )
     return removed
 
 
@@ -255,8 +265,9 @@ def synthesize(tables: MoverTables) -> tuple[np.ndarray, np.ndarray]:
 class _GivenTables(SafetyController):
     """A :class:`~shieldgame.controller.SafetyController` whose dom(C) and C come from :func:`synthesize` (a world constant in time)."""
 
-    def __init__(self, model: SafetyModel, spec: SafetySpec, fallback: Any,
-                 tables: tuple[np.ndarray, np.ndarray]) -> None:
+    def __init__(
+        self, model: SafetyModel, spec: SafetySpec, fallback: Any, tables: tuple[np.ndarray, np.ndarray]
+    ) -> None:
         self._given = tables
         super().__init__(model, spec, fallback)
 

@@ -64,8 +64,17 @@ from shieldgame.arenas.mover_maps import (
 from shieldgame.components import Component, Layer, extend
 from shieldgame.product import ProductArena
 
-__all__ = ["MoverComponent", "MoverArena", "POLICIES", "make", "names", "from_map", "mover_tables", "grid_tables",
-           "guaranteed_steps"]
+__all__ = [
+    "MoverComponent",
+    "MoverArena",
+    "POLICIES",
+    "make",
+    "names",
+    "from_map",
+    "mover_tables",
+    "grid_tables",
+    "guaranteed_steps",
+]
 
 #: how a chaser moves when the world is stepped
 POLICIES = ("random", "chase")
@@ -121,8 +130,15 @@ class MoverComponent(Component):
         start: the value the mover starts with.
     """
 
-    def __init__(self, mover: Mover, layout: Any, *, policy: str = "random", index: int = 0,
-                 learner_cell: np.ndarray | None = None) -> None:
+    def __init__(
+        self,
+        mover: Mover,
+        layout: Any,
+        *,
+        policy: str = "random",
+        index: int = 0,
+        learner_cell: np.ndarray | None = None,
+    ) -> None:
         if policy not in POLICIES:
             raise ValueError(f"policy must be one of {list(POLICIES)}, got {policy!r}")
         check_movers(layout, [mover])
@@ -145,8 +161,11 @@ class MoverComponent(Component):
         self.n_values = len(self.cells) + 1
         self.contact = self.n_values - 1
         self.n_cells = layout.n_cells
-        self.learner_cell = (np.arange(layout.n_cells, dtype=np.int64) if learner_cell is None
-                             else np.asarray(learner_cell, dtype=np.int64))
+        self.learner_cell = (
+            np.arange(layout.n_cells, dtype=np.int64)
+            if learner_cell is None
+            else np.asarray(learner_cell, dtype=np.int64)
+        )
         self._geometry = mover_moves(layout)
         self._distances: np.ndarray | None = None
         self._kept_hazards: tuple[Layer, np.ndarray, np.ndarray] | None = None
@@ -184,8 +203,12 @@ class MoverComponent(Component):
         there = here[landed]  # (N, A, B)
         world_hit = hazard_state[landed] | hazard_pair[:, :, None]
         values = np.arange(M)
-        hit = self.contacts(here[:, None, None, None, None], there[:, None, :, :, None],
-                            values[None, :, None, None, None], self.moves[None, :, None, None, :])
+        hit = self.contacts(
+            here[:, None, None, None, None],
+            there[:, None, :, :, None],
+            values[None, :, None, None, None],
+            self.moves[None, :, None, None, :],
+        )
         hit |= world_hit[:, None, :, :, None]
         moved = np.broadcast_to(self.moves[None, :, None, None, :], hit.shape)
         nxt = np.full((N, self.n_values, A, B, K), -1, dtype=np.int64)
@@ -207,8 +230,9 @@ class MoverComponent(Component):
         out[:, len(self.cells), :, :, 0] = 1.0
         return out
 
-    def advance(self, layer: Layer, state: int, value: int, action: int, next_state: int,
-                rng: np.random.Generator) -> int:
+    def advance(
+        self, layer: Layer, state: int, value: int, action: int, next_state: int, rng: np.random.Generator
+    ) -> int:
         if value == self.contact:
             return self.contact
         world_of = layer.world_of
@@ -276,9 +300,16 @@ class MoverArena(ProductArena):
     movers are. ``info["mover_cells"]`` carries them after every step.
     """
 
-    def __init__(self, world: GridArena, movers: Sequence[Mover], *, policy: str = "random",
-                 check_starts: bool = True, violation_reward: float | None = None,
-                 end_on_violation: bool = True) -> None:
+    def __init__(
+        self,
+        world: GridArena,
+        movers: Sequence[Mover],
+        *,
+        policy: str = "random",
+        check_starts: bool = True,
+        violation_reward: float | None = None,
+        end_on_violation: bool = True,
+    ) -> None:
         base = getattr(world, "unwrapped", world)
         if not isinstance(base, GridArena):
             raise TypeError(f"world must be a GridArena (a grid map), got {type(base).__name__}")
@@ -287,8 +318,9 @@ class MoverArena(ProductArena):
             raise ValueError("a mover world needs at least one mover; use the grid arena itself otherwise")
         check_movers(base.layout, movers)
         components = [MoverComponent(m, base.layout, policy=policy, index=i) for i, m in enumerate(movers)]
-        super().__init__(world, components=components, violation_reward=violation_reward,
-                         end_on_violation=end_on_violation)
+        super().__init__(
+            world, components=components, violation_reward=violation_reward, end_on_violation=end_on_violation
+        )
         self.movers = movers
         self.policy = policy
         self._controller: Any = None
@@ -330,8 +362,9 @@ class MoverArena(ProductArena):
             from shieldgame.mover_synthesis import controller_from_tables
 
             tables = self._game_tables()
-            self._controller = (SafetyController.for_arena(self) if tables is None
-                                else controller_from_tables(self, tables))
+            self._controller = (
+                SafetyController.for_arena(self) if tables is None else controller_from_tables(self, tables)
+            )
         return self._controller
 
     def _game_tables(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -350,9 +383,11 @@ class MoverArena(ProductArena):
         refused = [int(s) for s in self._base.start_cells if not domain[self.start_state(int(s))]]
         if refused:
             where = ", ".join(f"{s} {self._base.rowcol(s)}" for s in refused)
-            raise ValueError(f"{self.name}: from start cell(s) {where} no strategy avoids every mover "
-                             f"({'; '.join(m.directive() for m in self.movers)}): some play of the movers "
-                             "forces contact; move the start or the movers")
+            raise ValueError(
+                f"{self.name}: from start cell(s) {where} no strategy avoids every mover "
+                f"({'; '.join(m.directive() for m in self.movers)}): some play of the movers "
+                "forces contact; move the start or the movers"
+            )
 
     def _info(self, info: dict[str, Any], violation: bool) -> dict[str, Any]:
         info = super()._info(info, violation)
@@ -396,8 +431,11 @@ class MoverArena(ProductArena):
             met = cell is None
             r, c = divmod(self.world_state(state) if met else cell, cols)
             cx, cy, h = c * px + px / 2, r * px + px / 2, px * 0.38
-            draw.polygon([(cx, cy - h), (cx + h, cy), (cx, cy + h), (cx - h, cy)],
-                         fill=(215, 40, 40) if met else (245, 140, 20), outline=(60, 30, 0))
+            draw.polygon(
+                [(cx, cy - h), (cx + h, cy), (cx, cy + h), (cx - h, cy)],
+                fill=(215, 40, 40) if met else (245, 140, 20),
+                outline=(60, 30, 0),
+            )
         return np.asarray(img, dtype=np.uint8).copy()
 
     def __repr__(self) -> str:
@@ -423,8 +461,9 @@ def mover_tables(arena: MoverArena) -> Any:
         return None
     hazard_state, hazard_pair = components[0]._world_hazards(base)
     learner = base.successors[:, :, 0]
-    return MoverTables(learner, hazard_pair | hazard_state[np.maximum(learner, 0)], components[0].learner_cell,
-                       components, base.final)
+    return MoverTables(
+        learner, hazard_pair | hazard_state[np.maximum(learner, 0)], components[0].learner_cell, components, base.final
+    )
 
 
 def grid_tables(world: GridArena, movers: Sequence[Mover]) -> Any:
@@ -452,8 +491,15 @@ def names() -> list[str]:
     return mover_map_names()
 
 
-def from_map(text: str, *, name: str = "grid", phase: str | None = None, policy: str = "random",
-             check_starts: bool = True, **options: Any) -> MoverArena | GridArena:
+def from_map(
+    text: str,
+    *,
+    name: str = "grid",
+    phase: str | None = None,
+    policy: str = "random",
+    check_starts: bool = True,
+    **options: Any,
+) -> MoverArena | GridArena:
     """The mover world of a mover map's text (a plain grid arena where it declares no mover).
 
     ``options`` go to the :class:`~shieldgame.arenas.grid.GridArena`

@@ -123,8 +123,16 @@ def check_before_moving(world: Any, joint: tuple[int, ...], applied: tuple[int, 
         )
 
 
-def check_moved(world: Any, joint: tuple[int, ...], applied: tuple[int, ...], t: int, next_joint: tuple[int, ...],
-                collisions: tuple[bool, ...], moves: list[list[int]], goals: tuple[int, ...]) -> None:
+def check_moved(
+    world: Any,
+    joint: tuple[int, ...],
+    applied: tuple[int, ...],
+    t: int,
+    next_joint: tuple[int, ...],
+    collisions: tuple[bool, ...],
+    moves: list[list[int]],
+    goals: tuple[int, ...],
+) -> None:
     """After a safe joint action: no collision, one cell per learner, each learner moved by F (or left at its goal)."""
     k = len(joint)
     if True in collisions:

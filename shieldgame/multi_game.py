@@ -90,11 +90,14 @@ SHARED_INTERVENTION_COST = 0.1
 
 # The names this module re-exported for the seat helpers and the departed sentinel (shieldgame.seats),
 # for one release.
-__getattr__ = deprecated_aliases(__name__, {
-    "LEFT": ("shieldgame.seats.DEPARTED", DEPARTED),
-    "learner_names": ("shieldgame.seats.learner_seats", learner_seats),
-    "shield_names": ("shieldgame.seats.shield_seats", shield_seats),
-})
+__getattr__ = deprecated_aliases(
+    __name__,
+    {
+        "LEFT": ("shieldgame.seats.DEPARTED", DEPARTED),
+        "learner_names": ("shieldgame.seats.learner_seats", learner_seats),
+        "shield_names": ("shieldgame.seats.shield_seats", shield_seats),
+    },
+)
 
 
 def multi_env(arena: Any, *, illegal_reward: float = DEFAULT_ILLEGAL_REWARD, **options: Any) -> AECEnv:
@@ -165,23 +168,32 @@ class raw_multi_env(ShieldGame):
         shared = check_shared_options(shared_observation, encoding, mask_in)
         if intervention_cost is None:
             intervention_cost = SHARED_INTERVENTION_COST if shared else 0.0
-        options = game_options(enforce_safety=enforce_safety, intervention_cost=intervention_cost,
-                               collision_penalty=collision_penalty, render_mode=render_mode, max_cycles=max_cycles,
-                               render_modes=self.metadata["render_modes"],
-                               collision_default=lambda: getattr(base, "collision_reward", None))
+        options = game_options(
+            enforce_safety=enforce_safety,
+            intervention_cost=intervention_cost,
+            collision_penalty=collision_penalty,
+            render_mode=render_mode,
+            max_cycles=max_cycles,
+            render_modes=self.metadata["render_modes"],
+            collision_default=lambda: getattr(base, "collision_reward", None),
+        )
         self.arena = arena
         self._world = base
         self.controller = controller
         self.structure = getattr(controller, "structure", structure)
         self._read_world(base, int(base.n_learners), int(base.n_cells), int(base.n_actions))
         self.shared_observation, self.mask_in = shared, mask_in
-        self._shared = SharedObservation(base, self.n_actions, self._time_scale(base, controller), encoding,
-                                         mask_in) if shared else None
+        self._shared = (
+            SharedObservation(base, self.n_actions, self._time_scale(base, controller), encoding, mask_in)
+            if shared
+            else None
+        )
         # The library's controllers answer without re-checking the joint state and the answers: the game
         # checks the joint state once per cycle (it is the arena's own, checked after each move) and each
         # answer against its seat's mask. Any other controller is asked through answer_mask.
-        self._trusted_mask = (controller.answer_mask_trusted
-                              if type(controller) in (CentralizedController, FactoredController) else None)
+        self._trusted_mask = (
+            controller.answer_mask_trusted if type(controller) in (CentralizedController, FactoredController) else None
+        )
         # Last: the seats, and the game holds its world from here until close().
         self._init_seats(int(base.n_learners), base, self._seat_space, self.n_actions, options, after_move=shared)
 
@@ -287,8 +299,9 @@ class raw_multi_env(ShieldGame):
         self._first_unsafe = k
         # Without the shields' masks enforced the joint state may leave the domain, where no answer is safe
         # (the library's controllers say so themselves).
-        self._outside_domain = (not self.enforce_safety and self._trusted_mask is None
-                                and not self.controller.in_domain(self.joint, self.t))
+        self._outside_domain = (
+            not self.enforce_safety and self._trusted_mask is None and not self.controller.in_domain(self.joint, self.t)
+        )
 
     def legal_mask(self, agent: str) -> np.ndarray:
         """The moves ``agent`` may make now (int8): Enab_F(cell) for a learner, the safe answers for a shield."""
@@ -347,11 +360,14 @@ class raw_multi_env(ShieldGame):
             masks[j] = None
 
     def _illegal(self, agent: str, a: int, mask: np.ndarray) -> ValueError:
-        what = ("the safe answers given the answers before it" if self._is_shield[agent] and self.enforce_safety
-                else "Enab_F(cell), the enabled actions")
+        what = (
+            "the safe answers given the answers before it"
+            if self._is_shield[agent] and self.enforce_safety
+            else "Enab_F(cell), the enabled actions"
+        )
         return ValueError(
             f"illegal move by {agent}: action {a} at joint state {self.joint}, t={self.t}, answers so far "
-            f"{self.answers[:self._index[agent]]} is not in {what} (action_mask {mask.tolist()}); it was not executed"
+            f"{self.answers[: self._index[agent]]} is not in {what} (action_mask {mask.tolist()}); it was not executed"
         )
 
     # -- observations --------------------------------------------------------
@@ -378,7 +394,9 @@ class raw_multi_env(ShieldGame):
         if self._shared is not None:
             return self._shared.observation(self.shared_vector(self.n_learners + i), mask)
         proposed = self.proposals[i]
-        own = np.array((cell, 0 if proposed == DEPARTED else proposed, min(self.t, self.time_bound - 1)), dtype=np.int64)
+        own = np.array(
+            (cell, 0 if proposed == DEPARTED else proposed, min(self.t, self.time_bound - 1)), dtype=np.int64
+        )
         obs = {"observation": own, "action_mask": mask, "safe_mask": safe}
         if self.n_learners > 1:
             obs["joint"] = self._joint_array.copy()
@@ -416,11 +434,15 @@ class raw_multi_env(ShieldGame):
     def _start(self, seed: int | None, options: dict[str, Any]) -> dict[str, dict[str, Any]]:
         start = deprecated_option(options, "starts", "start", "the k-learner game's reset", stacklevel=3)
         if options:
-            warnings.warn(f"k-learner shield game: ignoring unknown reset options {sorted(options)}; only 'start' is read",
-                          stacklevel=3)
+            warnings.warn(
+                f"k-learner shield game: ignoring unknown reset options {sorted(options)}; only 'start' is read",
+                stacklevel=3,
+            )
         if start is not None and not isinstance(start, (Sequence, np.ndarray)):
             if self.n_learners > 1:
-                raise ValueError(f"reset option 'start' must be one cell per learner ({self.n_learners}), got {start!r}")
+                raise ValueError(
+                    f"reset option 'start' must be one cell per learner ({self.n_learners}), got {start!r}"
+                )
             start = (start,)  # one learner: a single cell, as the two-player game takes it
         joint, info = self.arena.reset(seed=seed, options=None if start is None else {"start": tuple(start)})
         # Checked once here, and after every move: the masks read the joint state unchecked.
@@ -453,8 +475,14 @@ class raw_multi_env(ShieldGame):
         elif hasattr(world, "check_joint"):
             next_joint = world.check_joint(next_joint)  # the next cycle's masks read it unchecked
         record = {
-            "t": t, "joint": joint, "next_joint": next_joint, "joint_proposed": proposed, "joint_applied": applied,
-            "collisions": collisions, "goals": goals, "verified_safe": verified,
+            "t": t,
+            "joint": joint,
+            "next_joint": next_joint,
+            "joint_proposed": proposed,
+            "joint_applied": applied,
+            "collisions": collisions,
+            "goals": goals,
+            "verified_safe": verified,
         }
         infos, rewards_out, left = self._step_infos(record, rewards, terminated)
         self.joint = next_joint
@@ -469,11 +497,16 @@ class raw_multi_env(ShieldGame):
         if w_state is not None and (w_state != joint or w_t != t) and (tuple(w_state) != joint or int(w_t) != t):
             self._check_in_sync(tuple(w_state), w_t, joint, t, "joint state", applied)
 
-    def _step_infos(self, record: dict[str, Any], rewards: Sequence[float], terminated: Sequence[bool]
-                    ) -> tuple[list[dict[str, Any] | None], list[float], list[bool]]:
+    def _step_infos(
+        self, record: dict[str, Any], rewards: Sequence[float], terminated: Sequence[bool]
+    ) -> tuple[list[dict[str, Any] | None], list[float], list[bool]]:
         """Each learner's step record, reward and whether it left (None, 0.0, True for one that had left)."""
-        joint, next_joint, applied, proposed = record["joint"], record["next_joint"], record["joint_applied"], \
-            record["joint_proposed"]
+        joint, next_joint, applied, proposed = (
+            record["joint"],
+            record["next_joint"],
+            record["joint_applied"],
+            record["joint_proposed"],
+        )
         moves, last_cells = self._move_rows, self.last_cells
         infos: list[dict[str, Any] | None] = []
         rewards_out: list[float] = []
@@ -486,12 +519,23 @@ class raw_multi_env(ShieldGame):
                 continue
             now = next_joint[i]
             after = now if now != DEPARTED else moves[cell][applied[i]]
-            infos.append({
-                "state": cell, "next_state": after, "t": record["t"], "proposed": proposed[i], "applied": applied[i],
-                "intervened": applied[i] != proposed[i], "verified_safe": record["verified_safe"],
-                "collision": record["collisions"][i], "goal": record["goals"][i], "joint": joint,
-                "next_joint": next_joint, "joint_proposed": proposed, "joint_applied": applied,
-            })
+            infos.append(
+                {
+                    "state": cell,
+                    "next_state": after,
+                    "t": record["t"],
+                    "proposed": proposed[i],
+                    "applied": applied[i],
+                    "intervened": applied[i] != proposed[i],
+                    "verified_safe": record["verified_safe"],
+                    "collision": record["collisions"][i],
+                    "goal": record["goals"][i],
+                    "joint": joint,
+                    "next_joint": next_joint,
+                    "joint_proposed": proposed,
+                    "joint_applied": applied,
+                }
+            )
             rewards_out.append(float(rewards[i]))
             left.append(now == DEPARTED or bool(terminated[i]))
             last_cells[i] = after

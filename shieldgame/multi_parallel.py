@@ -78,18 +78,32 @@ class MultiParallelEnv(ParallelEnv):
         "render_fps": 4,
     }
 
-    def __init__(self, world: Any, *, structure: str | None = None, controller: Any = None,
-                 shields: Mapping[str, Any] | None = None, shared_observation: bool = False,
-                 encoding: str = "onehot", mask_in: str = "observation", render_mode: str | None = None,
-                 max_cycles: int | None = None) -> None:
+    def __init__(
+        self,
+        world: Any,
+        *,
+        structure: str | None = None,
+        controller: Any = None,
+        shields: Mapping[str, Any] | None = None,
+        shared_observation: bool = False,
+        encoding: str = "onehot",
+        mask_in: str = "observation",
+        render_mode: str | None = None,
+        max_cycles: int | None = None,
+    ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         # The game inside keeps its own observations: they are what the shield players read.
         self.game = raw_multi_env(world, structure=structure, controller=controller, max_cycles=max_cycles)
         game = self.game
         shared = check_shared_options(shared_observation, encoding, mask_in)
-        self._shared = SharedObservation(game._world, game.n_actions, game._time_scale(game._world, game.controller),
-                                         encoding, mask_in) if shared else None
+        self._shared = (
+            SharedObservation(
+                game._world, game.n_actions, game._time_scale(game._world, game.controller), encoding, mask_in
+            )
+            if shared
+            else None
+        )
         self._no_answers = [DEPARTED] * game.n_learners
         self.render_mode = render_mode
         self.controller = game.controller
@@ -97,8 +111,10 @@ class MultiParallelEnv(ParallelEnv):
         self.possible_agents = list(game.learners)
         self.agents: list[str] = []
         self._index = {name: i for i, name in enumerate(game.learners)}
-        self.observation_spaces = {name: game.observation_spaces[name] if self._shared is None else self._shared.space
-                                   for name in self.possible_agents}
+        self.observation_spaces = {
+            name: game.observation_spaces[name] if self._shared is None else self._shared.space
+            for name in self.possible_agents
+        }
         self.action_spaces = {name: game.action_spaces[name] for name in self.possible_agents}
         self.shields = None if shields is None else _checked_shields(shields, game.shields)
         self._info_masks = shared and mask_in == "info"
@@ -120,13 +136,17 @@ class MultiParallelEnv(ParallelEnv):
         self.game.max_cycles = None if value is None else integer(value, "max_cycles", minimum=1, maximum=MAX_COUNT)
 
     # -- Parallel API -----------------------------------------------------------
-    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None
-              ) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
         game = self.game
         game.reset(seed=seed, options=options)
         if self.shields is not None:
-            seeds = [None] * game.n_learners if seed is None else [
-                int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(game.n_learners)]
+            seeds = (
+                [None] * game.n_learners
+                if seed is None
+                else [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(game.n_learners)]
+            )
             for name, player_seed in zip(game.shields, seeds):
                 self.shields[name].reset(seed=player_seed)
         self.agents = list(game.learners)
@@ -135,13 +155,16 @@ class MultiParallelEnv(ParallelEnv):
         self._after_move()
         return observations, infos
 
-    def step(self, actions: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, float], dict[str, bool],
-                                                         dict[str, bool], dict[str, dict[str, Any]]]:
+    def step(
+        self, actions: Mapping[str, Any]
+    ) -> tuple[dict[str, Any], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]]:
         game = self.game
         if not game._started:
             raise ValueError("step() before reset(): the view has no state yet; call reset() first")
         if not self.agents:
-            raise ValueError("step() after the episode ended (every learner has left or it was truncated); call reset()")
+            raise ValueError(
+                "step() after the episode ended (every learner has left or it was truncated); call reset()"
+            )
         proposals = self._proposals(actions)
         acting = [self._index[name] for name in self.agents]
         try:
@@ -161,16 +184,19 @@ class MultiParallelEnv(ParallelEnv):
         self._after_move()
         return results
 
-    def _results(self, acting: list[int]) -> tuple[dict[str, Any], dict[str, float], dict[str, bool],
-                                                   dict[str, bool], dict[str, dict[str, Any]]]:
+    def _results(
+        self, acting: list[int]
+    ) -> tuple[dict[str, Any], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]]:
         """The step's observations, rewards, terminations, truncations and infos of the learners that acted."""
         game = self.game
         names = [game.learners[i] for i in acting]
-        return ({name: self._observation(i) for i, name in zip(acting, names)},
-                {name: game.rewards[name] for name in names},
-                {name: game.terminations[name] for name in names},
-                {name: game.truncations[name] for name in names},
-                {name: self._info(i, game.infos[name]) for i, name in zip(acting, names)})
+        return (
+            {name: self._observation(i) for i, name in zip(acting, names)},
+            {name: game.rewards[name] for name in names},
+            {name: game.terminations[name] for name in names},
+            {name: game.truncations[name] for name in names},
+            {name: self._info(i, game.infos[name]) for i, name in zip(acting, names)},
+        )
 
     def _proposals(self, actions: Mapping[str, Any]) -> list[int]:
         """Every acting learner's proposal, in index order, checked before anything is played."""
@@ -179,7 +205,9 @@ class MultiParallelEnv(ParallelEnv):
         if len(actions) != len(self.agents) or not all(name in actions for name in self.agents):
             unknown = sorted(set(actions) - set(self.agents), key=str)
             if unknown:
-                raise ValueError(f"actions for {unknown}, which are not learners in the game now (agents: {self.agents})")
+                raise ValueError(
+                    f"actions for {unknown}, which are not learners in the game now (agents: {self.agents})"
+                )
             missing = [name for name in self.agents if name not in actions]
             raise ValueError(f"every learner still in the game acts at once; no action for {missing}")
         # The game's own check: an int in range and in Enab_F(cell), else ValueError naming the learner.

@@ -59,11 +59,19 @@ class JointTrace(list):
         """Per episode: steps, collisions, which learners reached their goals, each learner's steps, interventions."""
         out: dict[int, dict[str, Any]] = {}
         for r in self:
-            e = out.setdefault(r.episode, {
-                "episode": r.episode, "start": r.joint, "steps": 0, "collisions": 0,
-                "goals": [False] * len(r.joint), "learner_steps": [0] * len(r.joint), "interventions": 0,
-                "illegal": False,
-            })
+            e = out.setdefault(
+                r.episode,
+                {
+                    "episode": r.episode,
+                    "start": r.joint,
+                    "steps": 0,
+                    "collisions": 0,
+                    "goals": [False] * len(r.joint),
+                    "learner_steps": [0] * len(r.joint),
+                    "interventions": 0,
+                    "illegal": False,
+                },
+            )
             e["steps"] += 1
             e["collisions"] += sum(r.collisions)
             e["interventions"] += sum(r.intervened)
@@ -132,8 +140,10 @@ def play_multi(
     if missing:
         raise ValueError(f"play_multi needs a player for every seat; missing {missing}")
     seats = list(raw.possible_agents)
-    players = {name: with_credit(player, credit, proposal_penalty, "play_multi") if name in raw.learners else player
-               for name, player in players.items()}
+    players = {
+        name: with_credit(player, credit, proposal_penalty, "play_multi") if name in raw.learners else player
+        for name, player in players.items()
+    }
     trace = JointTrace()
     for e in range(episodes):
         arena_seed, player_seeds = _seeds(seed, e, len(seats))
@@ -146,8 +156,14 @@ def play_multi(
     return trace
 
 
-def _play_episode(game: Any, raw: Any, players: Mapping[str, Any], episode: int, trace: JointTrace,
-                  on_step: Callable[[JointStepRecord], bool | None] | None) -> bool:
+def _play_episode(
+    game: Any,
+    raw: Any,
+    players: Mapping[str, Any],
+    episode: int,
+    trace: JointTrace,
+    on_step: Callable[[JointStepRecord], bool | None] | None,
+) -> bool:
     k = raw.n_learners
     seconds = ([0.0] * k, [0.0] * k)  # each learner's, each shield's decision time this cycle
     cycles = raw.cycles
@@ -178,8 +194,9 @@ def _play_episode(game: Any, raw: Any, players: Mapping[str, Any], episode: int,
     return False
 
 
-def _executed(raw: Any, players: Mapping[str, Any], episode: int, seconds: tuple[list[float], list[float]]
-              ) -> JointStepRecord:
+def _executed(
+    raw: Any, players: Mapping[str, Any], episode: int, seconds: tuple[list[float], list[float]]
+) -> JointStepRecord:
     """The record of the joint step just executed, after telling learner i and shield i learner i's outcome."""
     step, outcomes = raw.last_step, raw.last_outcomes
     for i, outcome in enumerate(outcomes):
@@ -187,23 +204,44 @@ def _executed(raw: Any, players: Mapping[str, Any], episode: int, seconds: tuple
             players[raw.learners[i]].observe(outcome)
             players[raw.shields[i]].observe(outcome)
     return JointStepRecord(
-        episode, step["t"], step["joint"], step["next_joint"], step["joint_proposed"], step["joint_applied"],
+        episode,
+        step["t"],
+        step["joint"],
+        step["next_joint"],
+        step["joint_proposed"],
+        step["joint_applied"],
         tuple(0.0 if o is None else o.reward for o in outcomes),
         tuple(a != p and c >= 0 for a, p, c in zip(step["joint_applied"], step["joint_proposed"], step["joint"])),
-        step["collisions"], step["goals"], step["verified_safe"], False,
-        tuple(seconds[0]), tuple(seconds[1]),
+        step["collisions"],
+        step["goals"],
+        step["verified_safe"],
+        False,
+        tuple(seconds[0]),
+        tuple(seconds[1]),
     )
 
 
-def _refused(episode: int, before: tuple, shield: int | None, action: Any,
-             seconds: tuple[list[float], list[float]]) -> JointStepRecord:
+def _refused(
+    episode: int, before: tuple, shield: int | None, action: Any, seconds: tuple[list[float], list[float]]
+) -> JointStepRecord:
     """The record of a cycle the wrapped game ended on a refused move (``shield``: the refused shield's index)."""
     joint, t, proposals, answers = before
     k = len(joint)
     if shield is not None:
         answers[shield] = int(action)
     return JointStepRecord(
-        episode, t, joint, joint, tuple(proposals), tuple(answers),
-        (0.0,) * k, (False,) * k, (False,) * k, (False,) * k, False, True,
-        tuple(seconds[0]), tuple(seconds[1]),
+        episode,
+        t,
+        joint,
+        joint,
+        tuple(proposals),
+        tuple(answers),
+        (0.0,) * k,
+        (False,) * k,
+        (False,) * k,
+        (False,) * k,
+        False,
+        True,
+        tuple(seconds[0]),
+        tuple(seconds[1]),
     )

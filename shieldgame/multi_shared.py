@@ -74,15 +74,17 @@ class SharedObservation:
         high = np.ones(self.size, dtype=np.float32)
         for i in range(k):
             at = self._joint_at + i * self._cell_width
-            low[at:at + size], high[at:at + size] = self.encoder.low, self.encoder.high
+            low[at : at + size], high[at : at + size] = self.encoder.low, self.encoder.high
         box = spaces.Box(low, high, dtype=np.float32)
         mask_space = spaces.Box(0, 1, shape=(self.n_actions,), dtype=np.int8)
         #: every seat's observation space
-        self.space: spaces.Space = box if mask_in == "info" else spaces.Dict(
-            {"observation": box, "action_mask": mask_space})
+        self.space: spaces.Space = (
+            box if mask_in == "info" else spaces.Dict({"observation": box, "action_mask": mask_space})
+        )
 
-    def vector(self, seat: int, cells: Sequence[int], proposals: Sequence[int] | None, answers: Sequence[int],
-               t: int) -> np.ndarray:
+    def vector(
+        self, seat: int, cells: Sequence[int], proposals: Sequence[int] | None, answers: Sequence[int], t: int
+    ) -> np.ndarray:
         """The vector seen by seat number ``seat`` (learners 0..k-1, shields k..2k-1).
 
         ``cells``: every learner's cell (DEPARTED: left); ``proposals``: the
@@ -97,7 +99,7 @@ class SharedObservation:
         for i, cell in enumerate(cells):
             if cell != DEPARTED:
                 at = self._joint_at + i * width
-                self.encoder.write(cell, out[at:at + size])
+                self.encoder.write(cell, out[at : at + size])
                 if k > 1:
                     out[at + size] = 1.0
         for i, a in enumerate(proposals or ()):

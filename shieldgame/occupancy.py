@@ -94,8 +94,15 @@ def _bfs(moves: np.ndarray, source: int) -> np.ndarray:
     return out
 
 
-def _hazard_table(arrival: np.ndarray, world: np.ndarray, t0: int, routes: np.ndarray, lengths: np.ndarray,
-                  phases: np.ndarray, n_layers: int) -> tuple[np.ndarray, np.ndarray]:
+def _hazard_table(
+    arrival: np.ndarray,
+    world: np.ndarray,
+    t0: int,
+    routes: np.ndarray,
+    lengths: np.ndarray,
+    phases: np.ndarray,
+    n_layers: int,
+) -> tuple[np.ndarray, np.ndarray]:
     """(bool (L, S): a mover may be in the cell at time i, or it is the world's hazard then;
     int64 (L, P, 2): each patrol's swap between i and i + 1, as (its cell at i + 1, its cell at i))."""
     times = np.arange(n_layers)
@@ -223,8 +230,13 @@ class OccupancyModel:
             if mover.region and cell not in mover.region or self.world.wall_mask[cell]:
                 raise ValueError(f"mover {j} ({mover.directive()}) cannot be in cell {cell}")
             np.minimum(arrival, _bfs(self._geometry[mover.region], cell), out=arrival)
-        phases = np.array([integer(positions[j], f"the phase of mover {j}", minimum=0,
-                                   maximum=len(self.movers[j].cells) - 1) for j in self._patrols], dtype=np.int64)
+        phases = np.array(
+            [
+                integer(positions[j], f"the phase of mover {j}", minimum=0, maximum=len(self.movers[j].cells) - 1)
+                for j in self._patrols
+            ],
+            dtype=np.int64,
+        )
         return arrival, phases
 
     def domains(self, positions: Sequence[int], t: int = 0) -> np.ndarray:
@@ -238,8 +250,9 @@ class OccupancyModel:
         # the chasers' occupancy stops growing at their last arrival, the world's hazards at their constant time
         reach = arrival[arrival < _NEVER]
         prefix = max(int(reach.max()) if reach.size else 0, len(self._world) - 1 - t, 0)
-        hazards, swaps = _hazard_table(arrival, self._world, t, self._routes, self._lengths, phases,
-                                       prefix + self.period)
+        hazards, swaps = _hazard_table(
+            arrival, self._world, t, self._routes, self._lengths, phases, prefix + self.period
+        )
         return _domains(self.succ, self._final, hazards, swaps, prefix), swaps
 
     def allowed(self, learner: int, positions: Sequence[int], t: int = 0) -> np.ndarray:
@@ -255,8 +268,10 @@ class OccupancyModel:
         if allowed[proposed]:
             return proposed
         if not allowed.any():
-            raise ValueError(f"cell {learner} with the movers at {tuple(positions)} is outside the occupancy "
-                             "shield's domain: some prediction of the movers reaches every way on")
+            raise ValueError(
+                f"cell {learner} with the movers at {tuple(positions)} is outside the occupancy "
+                "shield's domain: some prediction of the movers reaches every way on"
+            )
         return STOP if self.n_actions > STOP and allowed[STOP] else int(np.argmax(allowed))
 
     def __repr__(self) -> str:

@@ -56,8 +56,13 @@ def _row_of(local_states: np.ndarray, s: int, last: int) -> int:
 
 @numba.njit(cache=True)
 def _pair_outcomes(
-    local_states: np.ndarray, pair_states: np.ndarray, pair_actions: np.ndarray, safe_table: np.ndarray,
-    model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray,
+    local_states: np.ndarray,
+    pair_states: np.ndarray,
+    pair_actions: np.ndarray,
+    safe_table: np.ndarray,
+    model_next: np.ndarray,
+    model_reward: np.ndarray,
+    model_terminal: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """What a backup of each window pair reads besides Q_W: (row, next_row, reward, bootstrap).
 
@@ -101,8 +106,15 @@ def _pair_outcomes(
         if j == n_local or local_states[j] != s2:
             # The window was built from other model contents: the model was
             # changed between the window and the backups.
-            raise ValueError("the learner's sample model changed during the planning phase: successor "
-                             + str(s2) + " of (" + str(s) + ", " + str(b) + ") has no Q_W row")
+            raise ValueError(
+                "the learner's sample model changed during the planning phase: successor "
+                + str(s2)
+                + " of ("
+                + str(s)
+                + ", "
+                + str(b)
+                + ") has no Q_W row"
+            )
         next_row[p] = j
         reward[p] = model_reward[s, b]
         bootstrap[p] = not model_terminal[s, b]
@@ -111,9 +123,17 @@ def _pair_outcomes(
 
 @numba.njit(cache=True)
 def _plan_kernel(
-    q_w: np.ndarray, local_states: np.ndarray, pair_states: np.ndarray, pair_actions: np.ndarray,
-    draws: np.ndarray, safe_table: np.ndarray, model_next: np.ndarray, model_reward: np.ndarray,
-    model_terminal: np.ndarray, alpha: float, gamma: float,
+    q_w: np.ndarray,
+    local_states: np.ndarray,
+    pair_states: np.ndarray,
+    pair_actions: np.ndarray,
+    draws: np.ndarray,
+    safe_table: np.ndarray,
+    model_next: np.ndarray,
+    model_reward: np.ndarray,
+    model_terminal: np.ndarray,
+    alpha: float,
+    gamma: float,
 ) -> int:
     """K backups of Algorithm 1 lines 10-13 on Q_W (rows indexed like ``local_states``); returns the count made."""
     row, next_row, reward, bootstrap = _pair_outcomes(
@@ -152,9 +172,17 @@ def _plan_kernel(
 
 @numba.njit(cache=True)
 def _converged_kernel(
-    q_w: np.ndarray, local_states: np.ndarray, pair_states: np.ndarray, pair_actions: np.ndarray,
-    safe_table: np.ndarray, model_next: np.ndarray, model_reward: np.ndarray, model_terminal: np.ndarray,
-    gamma: float, tolerance: float, max_sweeps: int,
+    q_w: np.ndarray,
+    local_states: np.ndarray,
+    pair_states: np.ndarray,
+    pair_actions: np.ndarray,
+    safe_table: np.ndarray,
+    model_next: np.ndarray,
+    model_reward: np.ndarray,
+    model_terminal: np.ndarray,
+    gamma: float,
+    tolerance: float,
+    max_sweeps: int,
 ) -> tuple[int, int, float]:
     """Gauss-Seidel sweeps of the window's backups until the largest change is below ``tolerance``.
 
@@ -219,7 +247,6 @@ def _planning_arrays(
     return local_states, pair_states, pair_actions, safe_table, model_arrays(model, n_states, n_actions)
 
 
-
 def plan_compiled(
     q_w: np.ndarray, win: Window, draws: np.ndarray, controller: Any, model: Any, alpha: float, gamma: float
 ) -> int:
@@ -235,10 +262,21 @@ def plan_compiled(
     alpha, gamma = float(alpha), float(gamma)
     draws = kernel_array(np.ascontiguousarray(draws, dtype=np.int64), "draws", (len(draws),), np.int64)
     local_states, pair_states, pair_actions, safe_table, arrays = _planning_arrays(q_w, win, controller, model)
-    return int(_plan_kernel(
-        q_w, local_states, pair_states, pair_actions, draws, safe_table,
-        arrays.next_state, arrays.reward, arrays.terminal, alpha, gamma,
-    ))
+    return int(
+        _plan_kernel(
+            q_w,
+            local_states,
+            pair_states,
+            pair_actions,
+            draws,
+            safe_table,
+            arrays.next_state,
+            arrays.reward,
+            arrays.terminal,
+            alpha,
+            gamma,
+        )
+    )
 
 
 @dataclass(frozen=True)
@@ -271,8 +309,17 @@ def plan_converged(
     max_sweeps = integer(max_sweeps, "max_sweeps", minimum=1, maximum=MAX_COUNT)
     local_states, pair_states, pair_actions, safe_table, arrays = _planning_arrays(q_w, win, controller, model)
     sweeps, backups, change = _converged_kernel(
-        q_w, local_states, pair_states, pair_actions, safe_table,
-        arrays.next_state, arrays.reward, arrays.terminal, gamma, tolerance, max_sweeps,
+        q_w,
+        local_states,
+        pair_states,
+        pair_actions,
+        safe_table,
+        arrays.next_state,
+        arrays.reward,
+        arrays.terminal,
+        gamma,
+        tolerance,
+        max_sweeps,
     )
     return _convergence(sweeps, backups, change, tolerance, gamma)
 
@@ -282,7 +329,6 @@ def _convergence(sweeps: int, backups: int, change: float, tolerance: float, gam
     converged = change < tolerance
     bound = gamma * change / (1.0 - gamma) if converged or np.isfinite(change) else float("inf")
     return Convergence(int(sweeps), int(backups), change, bool(converged), float(bound))
-
 
 
 class LocalQ(Mapping[int, np.ndarray]):
@@ -341,7 +387,6 @@ class PlanResult(NamedTuple):
     def pairs(self) -> int:
         """The model's observed pairs in the window."""
         return self.window.n_pairs
-
 
 
 def convergence_of(sweeps: int, backups: int, change: float, tolerance: float, gamma: float) -> Convergence:

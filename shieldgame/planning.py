@@ -47,10 +47,29 @@ from shieldgame.window import Window, WindowParts, reach_window, window, window_
 # The compiled loops (reach_window, one_call_kernel), the status codes (VERIFIED, PLANNED, GROW,
 # NOT_FAST) and model_arrays stay importable from here, outside the public names.
 __all__ = [
-    "Window", "WindowParts", "window", "window_parts", "window_by_masks", "plan_compiled", "plan_converged",
-    "Convergence", "PlanResult", "PlannedChoice", "PlanningSettings", "LocalQ", "plan_and_choose", "plan_by_game",
-    "sweep_by_game", "pairs_by_mask", "warm_up", "warm_up_one_call", "OneCallWorkspace", "DecisionOutcome",
-    "one_call_decision", "planned_result", "convergence_of",
+    "Window",
+    "WindowParts",
+    "window",
+    "window_parts",
+    "window_by_masks",
+    "plan_compiled",
+    "plan_converged",
+    "Convergence",
+    "PlanResult",
+    "PlannedChoice",
+    "PlanningSettings",
+    "LocalQ",
+    "plan_and_choose",
+    "plan_by_game",
+    "sweep_by_game",
+    "pairs_by_mask",
+    "warm_up",
+    "warm_up_one_call",
+    "OneCallWorkspace",
+    "DecisionOutcome",
+    "one_call_decision",
+    "planned_result",
+    "convergence_of",
 ]
 
 _INTERNAL = (GROW, NOT_FAST, PLANNED, VERIFIED, model_arrays, one_call_kernel, reach_window)

@@ -112,19 +112,21 @@ class Trace(list):
         out = []
         for ep, recs in groups.items():
             last = recs[-1]
-            out.append(EpisodeSummary(
-                episode=ep,
-                start=recs[0].state,
-                steps=sum(1 for r in recs if not r.illegal),
-                ret=float(sum(r.reward for r in recs)),
-                collisions=sum(1 for r in recs if r.collision),
-                goal=any(r.goal for r in recs),
-                truncated=bool(last.truncated),
-                illegal=any(r.illegal for r in recs),
-                interventions=sum(1 for r in recs if r.intervened),
-                planned_steps=sum(1 for r in recs if r.diagnostics.get("planned")),
-                shield_seconds=float(sum(r.shield_seconds for r in recs)),
-            ))
+            out.append(
+                EpisodeSummary(
+                    episode=ep,
+                    start=recs[0].state,
+                    steps=sum(1 for r in recs if not r.illegal),
+                    ret=float(sum(r.reward for r in recs)),
+                    collisions=sum(1 for r in recs if r.collision),
+                    goal=any(r.goal for r in recs),
+                    truncated=bool(last.truncated),
+                    illegal=any(r.illegal for r in recs),
+                    interventions=sum(1 for r in recs if r.intervened),
+                    planned_steps=sum(1 for r in recs if r.diagnostics.get("planned")),
+                    shield_seconds=float(sum(r.shield_seconds for r in recs)),
+                )
+            )
         return out
 
     def summary(self) -> dict[str, float]:
@@ -233,8 +235,11 @@ def play(
             raise ValueError("episodes=None plays until on_step returns True; pass on_step, or a number of episodes")
     elif isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or not 0 <= episodes <= MAX_COUNT:
         raise ValueError(f"episodes must be an integer in 0..{MAX_COUNT} or None, got {episodes!r}")
-    if max_cycles is not None and (isinstance(max_cycles, bool) or not isinstance(max_cycles, (int, np.integer))
-                                   or not 1 <= max_cycles <= MAX_COUNT):
+    if max_cycles is not None and (
+        isinstance(max_cycles, bool)
+        or not isinstance(max_cycles, (int, np.integer))
+        or not 1 <= max_cycles <= MAX_COUNT
+    ):
         raise ValueError(f"max_cycles must be an integer in 1..{MAX_COUNT} or None, got {max_cycles!r}")
     raw = env.unwrapped
     learner, shield = with_credit(agents[LEARNER], credit, proposal_penalty), agents[SHIELD]
@@ -256,8 +261,15 @@ def play(
 
 
 def _play_episode(
-    env: Any, raw: Any, learner: Any, shield: Any, episode: int, trace: Trace, max_cycles: int | None,
-    on_step: StepHook | None, keep_trace: bool,
+    env: Any,
+    raw: Any,
+    learner: Any,
+    shield: Any,
+    episode: int,
+    trace: Trace,
+    max_cycles: int | None,
+    on_step: StepHook | None,
+    keep_trace: bool,
 ) -> bool:
     """One episode; True when ``on_step`` asked to stop."""
     state = proposed = None
@@ -293,12 +305,24 @@ def _play_episode(
         outcome = raw.last_outcome
         step = outcome.info
         record = StepRecord(
-            episode=episode, t=int(outcome.t), state=int(outcome.state), proposed=int(outcome.proposed),
-            applied=int(outcome.applied), next_state=int(outcome.next_state), reward=float(outcome.reward),
-            shield_reward=float(raw.rewards[SHIELD]), intervened=bool(step["intervened"]),
-            verified_safe=bool(step["verified_safe"]), collision=bool(step["collision"]), goal=bool(step["goal"]),
-            terminated=outcome.terminated, truncated=outcome.truncated, illegal=False, learner_seconds=learner_dt,
-            shield_seconds=dt, diagnostics=diagnostics,
+            episode=episode,
+            t=int(outcome.t),
+            state=int(outcome.state),
+            proposed=int(outcome.proposed),
+            applied=int(outcome.applied),
+            next_state=int(outcome.next_state),
+            reward=float(outcome.reward),
+            shield_reward=float(raw.rewards[SHIELD]),
+            intervened=bool(step["intervened"]),
+            verified_safe=bool(step["verified_safe"]),
+            collision=bool(step["collision"]),
+            goal=bool(step["goal"]),
+            terminated=outcome.terminated,
+            truncated=outcome.truncated,
+            illegal=False,
+            learner_seconds=learner_dt,
+            shield_seconds=dt,
+            diagnostics=diagnostics,
         )
         learner.observe(outcome)  # a deployed learner updates its model here (line 16)
         shield.observe(outcome)
@@ -317,14 +341,34 @@ def _tell(record: StepRecord, outcome: Outcome | None, trace: Trace, on_step: St
 
 
 def _illegal(
-    episode: int, t: int, state: int | None, proposed: int | None, applied: int, raw: Any,
-    learner_dt: float, shield_dt: float, diagnostics: Mapping[str, Any],
+    episode: int,
+    t: int,
+    state: int | None,
+    proposed: int | None,
+    applied: int,
+    raw: Any,
+    learner_dt: float,
+    shield_dt: float,
+    diagnostics: Mapping[str, Any],
 ) -> StepRecord:
     s = -1 if state is None else int(state)
     return StepRecord(
-        episode=episode, t=int(t), state=s, proposed=-1 if proposed is None else int(proposed), applied=int(applied),
-        next_state=s, reward=0.0, shield_reward=float(raw.rewards.get(SHIELD, 0.0)) if raw.rewards else 0.0,
-        intervened=applied != proposed, verified_safe=False, collision=False, goal=False, terminated=True,
-        truncated=False, illegal=True, learner_seconds=float(learner_dt), shield_seconds=float(shield_dt),
+        episode=episode,
+        t=int(t),
+        state=s,
+        proposed=-1 if proposed is None else int(proposed),
+        applied=int(applied),
+        next_state=s,
+        reward=0.0,
+        shield_reward=float(raw.rewards.get(SHIELD, 0.0)) if raw.rewards else 0.0,
+        intervened=applied != proposed,
+        verified_safe=False,
+        collision=False,
+        goal=False,
+        terminated=True,
+        truncated=False,
+        illegal=True,
+        learner_seconds=float(learner_dt),
+        shield_seconds=float(shield_dt),
         diagnostics=dict(diagnostics),
     )

@@ -159,7 +159,9 @@ class ProbabilisticController:
         enabled = model.enabled_table
         lo_sum, hi_sum = lower.sum(axis=2), upper.sum(axis=2)
         if (enabled & ((lo_sum > 1 + 1e-9) | (hi_sum < 1 - 1e-9))).any():
-            raise ValueError("for every enabled pair the interval must contain a distribution (sum lower <= 1 <= sum upper)")
+            raise ValueError(
+                "for every enabled pair the interval must contain a distribution (sum lower <= 1 <= sum upper)"
+            )
         if mode not in MODES:
             raise ValueError(f"mode must be one of {list(MODES)}, got {mode!r}")
         if goal is None:
@@ -168,7 +170,9 @@ class ProbabilisticController:
         if goal.shape != (model.n_states,) or goal.dtype != bool:
             raise ValueError(f"goal must be a bool mask of shape ({model.n_states},), got {goal.dtype} {goal.shape}")
         if fallback is not None and (
-            isinstance(fallback, bool) or not isinstance(fallback, (int, np.integer)) or not 0 <= fallback < model.n_actions
+            isinstance(fallback, bool)
+            or not isinstance(fallback, (int, np.integer))
+            or not 0 <= fallback < model.n_actions
         ):
             raise ValueError(f"fallback must be None or an action index in 0..{model.n_actions - 1}, got {fallback!r}")
 
@@ -188,8 +192,15 @@ class ProbabilisticController:
         hazards = np.stack([~spec.safe(t) for t in range(self.horizon + 1)])
         usable = enabled & ~model.hazard_transitions
         values, self.sweeps, self.value_gap = safety_values(
-            model.successors, lower, upper, usable, hazards, self.goal, self.value_horizon,
-            tolerance=tolerance, max_sweeps=max_sweeps,
+            model.successors,
+            lower,
+            upper,
+            usable,
+            hazards,
+            self.goal,
+            self.value_horizon,
+            tolerance=tolerance,
+            max_sweeps=max_sweeps,
         )
         values.setflags(write=False)
         self.values = values
@@ -240,8 +251,16 @@ class ProbabilisticController:
         if fallback is None:
             fallback = getattr(base, "fallback_action", None)
         return cls(
-            model, SafetySpec.from_arena(base), probs, delta=delta, horizon=horizon, mode=mode, goal=goal,
-            fallback=fallback, tolerance=tolerance, max_sweeps=max_sweeps,
+            model,
+            SafetySpec.from_arena(base),
+            probs,
+            delta=delta,
+            horizon=horizon,
+            mode=mode,
+            goal=goal,
+            fallback=fallback,
+            tolerance=tolerance,
+            max_sweeps=max_sweeps,
         )
 
     @property
@@ -309,8 +328,17 @@ class ProbabilisticController:
         if fallback is None:
             fallback = getattr(base, "fallback_action", None)
         controller = cls(
-            model, SafetySpec.from_arena(base), lower=lower, upper=upper, delta=delta, horizon=horizon, mode=mode,
-            goal=goal, fallback=fallback, tolerance=tolerance, max_sweeps=max_sweeps,
+            model,
+            SafetySpec.from_arena(base),
+            lower=lower,
+            upper=upper,
+            delta=delta,
+            horizon=horizon,
+            mode=mode,
+            goal=goal,
+            fallback=fallback,
+            tolerance=tolerance,
+            max_sweeps=max_sweeps,
         )
         controller.confidence = float(level)
         controller.simultaneous = simultaneous

@@ -95,19 +95,29 @@ def base_layer(world: Any, labelling: Labelling) -> Layer:
             probabilities = probabilities.copy()
             probabilities[final] = 0.0
             probabilities[final, :, 0] = enabled.astype(np.float64)
-    return Layer(successors, probabilities, labelling, np.zeros(n, dtype=bool), np.arange(n, dtype=np.int64),
-                 np.arange(n, dtype=np.int64), final)
+    return Layer(
+        successors,
+        probabilities,
+        labelling,
+        np.zeros(n, dtype=bool),
+        np.arange(n, dtype=np.int64),
+        np.arange(n, dtype=np.int64),
+        final,
+    )
 
 
-def _components(labelling: Labelling, automaton: SafetyAutomaton | None, given: Sequence[Component]
-                ) -> tuple[list[Component], Labelling]:
+def _components(
+    labelling: Labelling, automaton: SafetyAutomaton | None, given: Sequence[Component]
+) -> tuple[list[Component], Labelling]:
     """The product's components in order (a clock where what is read changes with time, ``given``, the
     automaton), and the labels its base layer carries (those the automaton reads, or all without one)."""
     if automaton is not None:
         missing = [atom for atom in automaton.atoms if atom not in labelling.names]
         if missing:
-            raise ValueError(f"the safety property {automaton.formula or automaton!r} reads {missing!r}, which this "
-                             f"world does not label (its labels: {', '.join(labelling.names)})")
+            raise ValueError(
+                f"the safety property {automaton.formula or automaton!r} reads {missing!r}, which this "
+                f"world does not label (its labels: {', '.join(labelling.names)})"
+            )
     components = list(given)
     for component in components:
         if not isinstance(component, Component):
@@ -143,8 +153,14 @@ class Product:
     :class:`ProductArena` is the same product as an arena that steps it.
     """
 
-    def __init__(self, world: Any, ltl: Property | None = None, labels: UserLabels | None = None, *,
-                 components: Sequence[Component] = ()) -> None:
+    def __init__(
+        self,
+        world: Any,
+        ltl: Property | None = None,
+        labels: UserLabels | None = None,
+        *,
+        components: Sequence[Component] = (),
+    ) -> None:
         base = getattr(world, "unwrapped", world)
         if isinstance(base, Product):
             raise ValueError("world is a product already; give all its components to one product")
@@ -217,8 +233,9 @@ class Product:
         if len(values) != len(self.components):
             raise ValueError(f"expected {len(self.components)} component values, got {len(values)}")
         for component, value in zip(self.components, values):
-            s = s * component.n_values + integer(value, f"the {component.name} value", minimum=0,
-                                                 maximum=component.n_values - 1)
+            s = s * component.n_values + integer(
+                value, f"the {component.name} value", minimum=0, maximum=component.n_values - 1
+            )
         return s
 
     def start_state(self, world_state: int) -> int:
@@ -278,9 +295,16 @@ class ProductArena(Product, gymnasium.Env):
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
 
-    def __init__(self, world: Any, ltl: Property | None = None, labels: UserLabels | None = None, *,
-                 components: Sequence[Component] = (), violation_reward: float | None = None,
-                 end_on_violation: bool = True) -> None:
+    def __init__(
+        self,
+        world: Any,
+        ltl: Property | None = None,
+        labels: UserLabels | None = None,
+        *,
+        components: Sequence[Component] = (),
+        violation_reward: float | None = None,
+        end_on_violation: bool = True,
+    ) -> None:
         from shieldgame import ownership
         from shieldgame.arenas.base import boolean, real
         from shieldgame.game_checks import DEFAULT_COLLISION_PENALTY, arena_collision_reward
@@ -292,8 +316,9 @@ class ProductArena(Product, gymnasium.Env):
         self.end_on_violation = boolean(end_on_violation, "end_on_violation")
         if violation_reward is None:
             violation_reward = arena_collision_reward(self._base)
-        self.violation_reward = real(DEFAULT_COLLISION_PENALTY if violation_reward is None else violation_reward,
-                                     "violation_reward")
+        self.violation_reward = real(
+            DEFAULT_COLLISION_PENALTY if violation_reward is None else violation_reward, "violation_reward"
+        )
         self.collision_reward = self.violation_reward
         self.render_mode = getattr(self._base, "render_mode", None)
         self._state: int | None = None

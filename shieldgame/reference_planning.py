@@ -62,16 +62,20 @@ def window_by_masks(controller: Any, model: Any, state: int, t: int, horizon: in
     return WindowParts(win, extra, np.searchsorted(local, reach_n1), np.searchsorted(local, extra))
 
 
-
 def pairs_by_mask(model: Any, reach_n_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The reference's pair list: ``model.observed_pairs`` over a Reach-bar mask (state, then action order)."""
     return model.observed_pairs(reach_n_mask)
 
 
-
 def plan_by_game(
-    game: Any, opponent: Agent, q_w: dict[int, np.ndarray], pair_states: np.ndarray, pair_actions: np.ndarray,
-    draws: np.ndarray, alpha: float | None, gamma: float,
+    game: Any,
+    opponent: Agent,
+    q_w: dict[int, np.ndarray],
+    pair_states: np.ndarray,
+    pair_actions: np.ndarray,
+    draws: np.ndarray,
+    alpha: float | None,
+    gamma: float,
 ) -> int:
     """The K backups, each one cycle of the shield game over the model arena.
 
@@ -121,8 +125,14 @@ def plan_by_game(
 
 
 def sweep_by_game(
-    game: Any, opponent: Agent, q_w: dict[int, np.ndarray], pair_states: np.ndarray, pair_actions: np.ndarray,
-    gamma: float, tolerance: float, max_sweeps: int,
+    game: Any,
+    opponent: Agent,
+    q_w: dict[int, np.ndarray],
+    pair_states: np.ndarray,
+    pair_actions: np.ndarray,
+    gamma: float,
+    tolerance: float,
+    max_sweeps: int,
 ) -> Convergence:
     """The converged planner as the game: one full-step backup per pair and sweep, as the compiled sweeps.
 

@@ -151,8 +151,16 @@ class RiskBudgetController:
         self._hazards = np.stack([~spec.safe(t) for t in range(self.horizon + 1)])
         self._hazard_moves = model.hazard_transitions
         self._enabled = enabled
-        self.tables: RiskTables = risk_tables(model.successors, probs, enabled & ~model.hazard_transitions,
-                                              self._hazards, goal, value_horizon, tolerance, max_sweeps)
+        self.tables: RiskTables = risk_tables(
+            model.successors,
+            probs,
+            enabled & ~model.hazard_transitions,
+            self._hazards,
+            goal,
+            value_horizon,
+            tolerance,
+            max_sweeps,
+        )
         self.risk_gap = self.tables.gap
         self.certified = self.tables.certified
         self._finite = not math.isinf(value_horizon)
@@ -167,14 +175,21 @@ class RiskBudgetController:
         self._fast: dict[int, tuple] = {}  # H = inf: a layer's tables as lists, made when first met
         self._safest = self._safest_actions()
         self.memory_space = spaces.Box(
-            low=np.array([0.0, -1.0]), high=np.array([1.0, float(max(self._h0, 0))]), dtype=np.float64)
+            low=np.array([0.0, -1.0]), high=np.array([1.0, float(max(self._h0, 0))]), dtype=np.float64
+        )
         if starts is not None and not any(self._c0 <= self._w(self._h0, 0, s) for s in starts):
             raise self._infeasible(starts, 0)
 
     @classmethod
     def for_arena(
-        cls, arena: SafetyRelevant, risk_budget: float, horizon: int | float = math.inf, *,
-        fallback: int | None = None, tolerance: float = DEFAULT_TOLERANCE, max_sweeps: int = DEFAULT_MAX_SWEEPS,
+        cls,
+        arena: SafetyRelevant,
+        risk_budget: float,
+        horizon: int | float = math.inf,
+        *,
+        fallback: int | None = None,
+        tolerance: float = DEFAULT_TOLERANCE,
+        max_sweeps: int = DEFAULT_MAX_SWEEPS,
     ) -> "RiskBudgetController":
         """Σ, S_t and P from an arena, goals from its ``goal_mask``, the starts from its ``start_cells``."""
         check_risk_budget(risk_budget)
@@ -189,8 +204,18 @@ class RiskBudgetController:
         goal = np.zeros(model.n_states, dtype=bool) if goal is None else np.asarray(goal, dtype=bool)
         if fallback is None:
             fallback = getattr(base, "fallback_action", None)
-        return cls(model, SafetySpec.from_arena(base), probs, risk_budget=risk_budget, horizon=horizon, goal=goal,
-                   fallback=fallback, starts=known_starts(base), tolerance=tolerance, max_sweeps=max_sweeps)
+        return cls(
+            model,
+            SafetySpec.from_arena(base),
+            probs,
+            risk_budget=risk_budget,
+            horizon=horizon,
+            goal=goal,
+            fallback=fallback,
+            starts=known_starts(base),
+            tolerance=tolerance,
+            max_sweeps=max_sweeps,
+        )
 
     @property
     def fingerprint(self) -> str:
@@ -220,8 +245,13 @@ class RiskBudgetController:
     def _lists(self, layer: int) -> tuple[list, list, list, list, list]:
         """H = inf, one layer: q (-1 where not enabled), mass, the successors' w and hazards at arrival, the safest."""
         arrival = layer + 1 if layer < self.horizon else layer
-        lists = (np.where(self._enabled, self._q[0, layer], -1.0).tolist(), self._mass[layer].tolist(),
-                 self._wt[0, arrival].tolist(), self._hazards[arrival].tolist(), self._safest[0, layer].tolist())
+        lists = (
+            np.where(self._enabled, self._q[0, layer], -1.0).tolist(),
+            self._mass[layer].tolist(),
+            self._wt[0, arrival].tolist(),
+            self._hazards[arrival].tolist(),
+            self._safest[0, layer].tolist(),
+        )
         self._fast[layer] = lists
         return lists
 
@@ -263,7 +293,9 @@ class RiskBudgetController:
         return InfeasibleBudget(
             f"risk budget {self.risk_budget:g} is below the least achievable risk of entering a hazard{within} "
             f"at t={t} from {listed}{gap}: no strategy keeps it that low there; a risk budget of at least "
-            f"{shown(min(bad.values()), True)} would work there", risks)
+            f"{shown(min(bad.values()), True)} would work there",
+            risks,
+        )
 
     def memory_vector(self, memory: Memory) -> np.ndarray:
         """The memory as a float64 vector of ``memory_space`` (exact: c is a float, h a small integer)."""
@@ -311,8 +343,14 @@ class RiskBudgetController:
 
     def a_safe(self, state: int, action: int, t: int, memory: Memory) -> int:
         """``action`` if it is allowed at (state, t, memory), else the safest action."""
-        if not (type(state) is int and type(action) is int and type(t) is int and 0 <= state < self.n_states
-                and 0 <= action < self.n_actions and t >= 0):  # plain ints in range skip the general checks
+        if not (
+            type(state) is int
+            and type(action) is int
+            and type(t) is int
+            and 0 <= state < self.n_states
+            and 0 <= action < self.n_actions
+            and t >= 0
+        ):  # plain ints in range skip the general checks
             self.model._check_state(state)
             self.model._check_action(action)
             t = time_step(t)
@@ -350,8 +388,15 @@ class RiskBudgetController:
         arrival = layer + 1 if layer < self.horizon else layer
         if self._hazards.item(arrival, next_state) or self._hazard_moves.item(state, action):
             return (0.0, after)  # the episode has met a hazard: nothing is left to keep
-        return (_passed_on(q, c, self._mass.item(layer, state, action),
-                           self._wt.item(after if after > 0 else 0, arrival, next_state)), after)
+        return (
+            _passed_on(
+                q,
+                c,
+                self._mass.item(layer, state, action),
+                self._wt.item(after if after > 0 else 0, arrival, next_state),
+            ),
+            after,
+        )
 
     def _advance_unbounded(self, c: float, state: int, action: int, next_state: int, layer: int) -> float | None:
         """H = inf's :meth:`advance` from the layer's lists; None where the general path must decide (or refuse)."""
@@ -375,13 +420,23 @@ class RiskBudgetController:
 
             probs, tolerance, max_sweeps = self._planning_args
             self._planning = ProbabilisticController(
-                self.model, self.spec, probs, delta=self._c0, horizon=self.value_horizon, goal=np.asarray(self.goal),
-                fallback=self.fallback, tolerance=tolerance, max_sweeps=max_sweeps)
+                self.model,
+                self.spec,
+                probs,
+                delta=self._c0,
+                horizon=self.value_horizon,
+                goal=np.asarray(self.goal),
+                fallback=self.fallback,
+                tolerance=tolerance,
+                max_sweeps=max_sweeps,
+            )
         return self._planning
 
     def __repr__(self) -> str:
-        return (f"RiskBudgetController(states={self.n_states}, actions={self.n_actions}, "
-                f"risk_budget={self.risk_budget}, H={self.value_horizon}, T={self.horizon})")
+        return (
+            f"RiskBudgetController(states={self.n_states}, actions={self.n_actions}, "
+            f"risk_budget={self.risk_budget}, H={self.value_horizon}, T={self.horizon})"
+        )
 
 
 def _ceil_complement(x: float) -> float:

@@ -202,8 +202,14 @@ def _mass(successors: np.ndarray, probs: np.ndarray, low: np.ndarray, hazards: n
 
 
 def risk_tables(
-    successors: np.ndarray, probs: np.ndarray, usable: np.ndarray, hazards: np.ndarray, goal: np.ndarray,
-    horizon: float | int, tolerance: float, max_sweeps: int,
+    successors: np.ndarray,
+    probs: np.ndarray,
+    usable: np.ndarray,
+    hazards: np.ndarray,
+    goal: np.ndarray,
+    horizon: float | int,
+    tolerance: float,
+    max_sweeps: int,
 ) -> RiskTables:
     """The tables for H = ``horizon`` (an int >= 1 or ``math.inf``; already checked by the caller).
 
@@ -217,8 +223,10 @@ def risk_tables(
     n_layers = hazards.shape[0]
     n_states, n_actions = usable.shape
     steps = 1 if math.isinf(horizon) else int(horizon) + 1
-    check_fits(f"the risk budget's tables ({steps} x {n_layers} layers of {n_states} x {n_actions})",
-               8.0 * steps * n_layers * n_states * (n_actions + 1))
+    check_fits(
+        f"the risk budget's tables ({steps} x {n_layers} layers of {n_states} x {n_actions})",
+        8.0 * steps * n_layers * n_states * (n_actions + 1),
+    )
     succ = np.ascontiguousarray(successors, dtype=np.int32)
     probs = np.ascontiguousarray(probs, dtype=np.float64)
     usable = np.ascontiguousarray(usable, dtype=np.bool_)
@@ -231,12 +239,12 @@ def risk_tables(
         q, w = _bounded(succ, probs, usable, hazards, goal, int(horizon), BELOW_ONE)
         return RiskTables(q, w, mass, int(horizon), 0.0, True)
     point = np.ones(usable.shape, dtype=np.bool_)
-    lo, _, sweeps, gap, status = tail_bounds((succ, probs, probs, point, usable, hazards, goal), tolerance, max_sweeps,
-                                             BELOW_ONE)
+    lo, _, sweeps, gap, status = tail_bounds(
+        (succ, probs, probs, point, usable, hazards, goal), tolerance, max_sweeps, BELOW_ONE
+    )
     q, w, passes = _unbounded(succ, probs, usable, hazards, goal, lo, BELOW_ONE, SETTLE_PASSES)
     if passes < 0:
         raise RuntimeError(
-            f"the H = inf risk tables did not settle to consistency within {SETTLE_PASSES} passes; "
-            "use a finite horizon"
+            f"the H = inf risk tables did not settle to consistency within {SETTLE_PASSES} passes; use a finite horizon"
         )
     return RiskTables(q, w, mass, sweeps, gap, status == 0)

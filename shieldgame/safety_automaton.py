@@ -40,8 +40,9 @@ def atom_names(atoms: Any) -> tuple[str, ...]:
         duplicate = next(name for name in names if names.count(name) > 1)
         raise ValueError(f"atoms must be distinct, got {duplicate!r} twice in {names!r}")
     if len(names) > MAX_ATOMS:
-        raise ValueError(f"an automaton reads at most {MAX_ATOMS} atoms (its table has 2**atoms columns), "
-                         f"got {len(names)}")
+        raise ValueError(
+            f"an automaton reads at most {MAX_ATOMS} atoms (its table has 2**atoms columns), got {len(names)}"
+        )
     return names
 
 
@@ -77,16 +78,19 @@ class SafetyAutomaton:
 
     __slots__ = ("_atoms", "_transitions", "_rejecting", "_initial", "_formula", "_bit")
 
-    def __init__(self, atoms: Sequence[str], transitions: Any, rejecting: Any, initial: int = 0,
-                 formula: str | None = None) -> None:
+    def __init__(
+        self, atoms: Sequence[str], transitions: Any, rejecting: Any, initial: int = 0, formula: str | None = None
+    ) -> None:
         names = atom_names(atoms)
         table = np.asarray(transitions)
         if table.dtype == bool or not np.issubdtype(table.dtype, np.integer):
             raise TypeError(f"transitions must be an integer array, got dtype {table.dtype}")
         n_labels = 2 ** len(names)
         if table.ndim != 2 or table.shape[0] < 1 or table.shape[1] != n_labels:
-            raise ValueError(f"transitions must have shape (n_states >= 1, 2**{len(names)} = {n_labels}) for "
-                             f"atoms {names!r}, got shape {table.shape}")
+            raise ValueError(
+                f"transitions must have shape (n_states >= 1, 2**{len(names)} = {n_labels}) for "
+                f"atoms {names!r}, got shape {table.shape}"
+            )
         n_states = table.shape[0]
         if table.min() < 0 or table.max() >= n_states:
             q, m = np.argwhere((table < 0) | (table >= n_states))[0]
@@ -121,14 +125,22 @@ class SafetyAutomaton:
     # ------------------------------------------------------------------ constructors
 
     @classmethod
-    def from_table(cls, atoms: Sequence[str], transitions: Any, rejecting: Any, initial: int = 0,
-                   formula: str | None = None) -> SafetyAutomaton:
+    def from_table(
+        cls, atoms: Sequence[str], transitions: Any, rejecting: Any, initial: int = 0, formula: str | None = None
+    ) -> SafetyAutomaton:
         """The automaton with this table (the constructor, by name); see the class docstring."""
         return cls(atoms, transitions, rejecting, initial, formula)
 
     @classmethod
-    def from_function(cls, atoms: Sequence[str], n_states: int, delta: Callable[[int, frozenset[str]], int],
-                      rejecting: Iterable[int], initial: int = 0, formula: str | None = None) -> SafetyAutomaton:
+    def from_function(
+        cls,
+        atoms: Sequence[str],
+        n_states: int,
+        delta: Callable[[int, frozenset[str]], int],
+        rejecting: Iterable[int],
+        initial: int = 0,
+        formula: str | None = None,
+    ) -> SafetyAutomaton:
         """The automaton with ``delta(q, labels)`` as its transition function, tabulated over every label set.
 
         ``rejecting`` lists the rejecting states (each must be absorbing).
@@ -294,14 +306,19 @@ class SafetyAutomaton:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, SafetyAutomaton):
             return NotImplemented
-        return (self._atoms == other._atoms and self._initial == other._initial
-                and np.array_equal(self._transitions, other._transitions)
-                and np.array_equal(self._rejecting, other._rejecting))
+        return (
+            self._atoms == other._atoms
+            and self._initial == other._initial
+            and np.array_equal(self._transitions, other._transitions)
+            and np.array_equal(self._rejecting, other._rejecting)
+        )
 
     def __hash__(self) -> int:
         return hash((self._atoms, self._initial, self._transitions.tobytes(), self._rejecting.tobytes()))
 
     def __repr__(self) -> str:
         about = f", formula={self._formula!r}" if self._formula is not None else ""
-        return (f"SafetyAutomaton(atoms={self._atoms!r}, n_states={self.n_states}, initial={self._initial}, "
-                f"rejecting={np.flatnonzero(self._rejecting).tolist()}{about})")
+        return (
+            f"SafetyAutomaton(atoms={self._atoms!r}, n_states={self.n_states}, initial={self._initial}, "
+            f"rejecting={np.flatnonzero(self._rejecting).tolist()}{about})"
+        )

@@ -44,7 +44,12 @@ from shieldgame.arenas.base import MAX_COUNT, integer, real
 from shieldgame.sound_values import ValueIterationError, bound, outward, unbounded_values
 
 __all__ = [
-    "safety_values", "check_horizon", "BELOW_ONE", "DEFAULT_TOLERANCE", "DEFAULT_MAX_SWEEPS", "MAX_VALUE_HORIZON",
+    "safety_values",
+    "check_horizon",
+    "BELOW_ONE",
+    "DEFAULT_TOLERANCE",
+    "DEFAULT_MAX_SWEEPS",
+    "MAX_VALUE_HORIZON",
     "ValueIterationError",
 ]
 
@@ -71,14 +76,18 @@ def check_horizon(horizon: Any) -> float | int:
         return integer(horizon, "horizon", minimum=1, maximum=MAX_VALUE_HORIZON)
     except ValueError as error:
         if isinstance(error, TypeError):
-            raise TypeError(f"horizon must be an integer in 1..{MAX_VALUE_HORIZON} or math.inf, got {horizon!r}") from None
+            raise TypeError(
+                f"horizon must be an integer in 1..{MAX_VALUE_HORIZON} or math.inf, got {horizon!r}"
+            ) from None
         raise ValueError(f"horizon must be an integer in 1..{MAX_VALUE_HORIZON} or math.inf, got {horizon!r}") from None
 
 
 def check_stopping_rule(tolerance: Any, max_sweeps: Any) -> tuple[float, int]:
     """H = ∞'s stopping rule: tolerance a finite float in (0, 1), max_sweeps an int in 1..MAX_COUNT."""
-    return (real(tolerance, "tolerance", low=0.0, high=1.0, low_open=True, high_open=True),
-            integer(max_sweeps, "max_sweeps", minimum=1, maximum=MAX_COUNT))
+    return (
+        real(tolerance, "tolerance", low=0.0, high=1.0, low_open=True, high_open=True),
+        integer(max_sweeps, "max_sweeps", minimum=1, maximum=MAX_COUNT),
+    )
 
 
 @numba.njit(cache=True)
@@ -119,7 +128,9 @@ def _layer(succ, lower, upper, point, usable, hazard_next, w_next, goal, q_out, 
                 if all_one:
                     q = 1.0
                 else:
-                    q = min(outward(total, -1 if terms == 0 or (terms == 1 and exact) else terms, 0.0, False), below_one)
+                    q = min(
+                        outward(total, -1 if terms == 0 or (terms == 1 and exact) else terms, 0.0, False), below_one
+                    )
             else:
                 q = bound(succ, lower, upper, point, s, a, hazard_next, w_next, below_one, False, vals, order)
             if write_q:
@@ -141,7 +152,9 @@ def _bounded(succ, lower, upper, point, usable, hazards, goal, steps, below_one)
     for h in range(steps):
         for t in range(n_layers):
             nxt = min(t + 1, last)
-            _layer(succ, lower, upper, point, usable, hazards[nxt], w[nxt], goal, q[t], w_new[t], below_one, h == steps - 1)
+            _layer(
+                succ, lower, upper, point, usable, hazards[nxt], w[nxt], goal, q[t], w_new[t], below_one, h == steps - 1
+            )
         w, w_new = w_new, w
     return q
 

@@ -227,8 +227,13 @@ class ShieldedEnv(gymnasium.Env):
         arena, seen_arena, self._seen = _with_property(arena, ltl, labels, learner_sees)
         # The game validates the arena and controller and owns the arena from here on.
         memory = _carries_memory(controller, risk_budget)  # the game carries a memory: always shielded
-        self.game = raw_env(arena, controller=controller, enforce_safety=shield is not None or memory,
-                            render_mode=render_mode, risk_budget=risk_budget)
+        self.game = raw_env(
+            arena,
+            controller=controller,
+            enforce_safety=shield is not None or memory,
+            render_mode=render_mode,
+            risk_budget=risk_budget,
+        )
         shield = _seat_shield(self.game, shield, memory)
         try:
             check_shield_for_game(self.game, shield)
@@ -241,7 +246,10 @@ class ShieldedEnv(gymnasium.Env):
         n_states, n_actions = self.game.n_states, self.game.n_actions
         if sample_model is None:
             sample_model = SampleModel(n_states, n_actions)
-        elif not isinstance(sample_model, SampleModel) or (sample_model.n_states, sample_model.n_actions) != (n_states, n_actions):
+        elif not isinstance(sample_model, SampleModel) or (sample_model.n_states, sample_model.n_actions) != (
+            n_states,
+            n_actions,
+        ):
             raise ValueError(
                 f"sample_model must be a SampleModel over ({n_states}, {n_actions}) (states, actions), got {sample_model!r}"
             )
@@ -325,7 +333,12 @@ class ShieldedEnv(gymnasium.Env):
             self.shield.reset(seed=shield_seed)
         self._done = False
         game = self.game
-        info = {"state": game.state_index, "t": game.t, "action_mask": self._mask(), "shielded": self.shield is not None}
+        info = {
+            "state": game.state_index,
+            "t": game.t,
+            "action_mask": self._mask(),
+            "shielded": self.shield is not None,
+        }
         if game.memory is not None:
             info.update(game.controller.memory_info(game.memory))
         return self._observe(game.state_index, game.t), info
@@ -336,7 +349,9 @@ class ShieldedEnv(gymnasium.Env):
             raise RuntimeError("step() called before reset() or after the episode ended; call reset()")
         game = self.game
         # A plain int in range is what learners pass; anything else goes through the full conversion.
-        proposed = action if type(action) is int and 0 <= action < self._n_actions else _action_index(action, self._n_actions)
+        proposed = (
+            action if type(action) is int and 0 <= action < self._n_actions else _action_index(action, self._n_actions)
+        )
         shield = self.shield
         try:
             if shield is None or self._act_on is not None:
@@ -410,8 +425,10 @@ class ShieldedEnv(gymnasium.Env):
 
     def __repr__(self) -> str:
         seat = "None (unshielded)" if self.shield is None else type(self.shield).__name__
-        return (f"ShieldedEnv(arena={self.arena!r}, shield={seat}, mode={self.mode!r}, "
-                f"observation={self.encoding.kind!r}, time={self.encoding.time_bound is not None})")
+        return (
+            f"ShieldedEnv(arena={self.arena!r}, shield={seat}, mode={self.mode!r}, "
+            f"observation={self.encoding.kind!r}, time={self.encoding.time_bound is not None})"
+        )
 
 
 LEARNER_VIEWS = ("world", "product")

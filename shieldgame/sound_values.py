@@ -58,7 +58,12 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["ValueIterationError", "sure_and_never", "tail_bounds", "unbounded_values"]  # outward: a compiled helper, internal
+__all__ = [
+    "ValueIterationError",
+    "sure_and_never",
+    "tail_bounds",
+    "unbounded_values",
+]  # outward: a compiled helper, internal
 
 #: the unit roundoff of float64
 _U = 2.0**-53
@@ -273,8 +278,10 @@ def sure_and_never(successors, upper, usable, hazard, goal) -> tuple[np.ndarray,
     states (S,), all of the constant tail.
     """
     return _sure_and_never(
-        np.ascontiguousarray(successors, dtype=np.int32), np.ascontiguousarray(upper, dtype=np.float64),
-        np.ascontiguousarray(usable, dtype=np.bool_), np.ascontiguousarray(hazard, dtype=np.bool_),
+        np.ascontiguousarray(successors, dtype=np.int32),
+        np.ascontiguousarray(upper, dtype=np.float64),
+        np.ascontiguousarray(usable, dtype=np.bool_),
+        np.ascontiguousarray(hazard, dtype=np.bool_),
         np.ascontiguousarray(goal, dtype=np.bool_),
     )
 
@@ -404,9 +411,13 @@ def _iterate(succ, lower, upper, point, usable, hazard, fixed, lo, hi, tolerance
         if sweeps >= max_sweeps:
             return sweeps, gap, 1
         sweeps += 1
-        gap, drop = _sweep(succ, lower, upper, point, usable, hazard, fixed, lo, hi, below_one, vals, order, sweeps % 2 == 0)
+        gap, drop = _sweep(
+            succ, lower, upper, point, usable, hazard, fixed, lo, hi, below_one, vals, order, sweeps % 2 == 0
+        )
         if gap > tolerance and drop <= 0.25 * tolerance and sweeps % 8 == 0:
-            if _certify(succ, lower, upper, point, usable, hazard, fixed, lo, hi, 0.5 * tolerance, below_one, vals, order):
+            if _certify(
+                succ, lower, upper, point, usable, hazard, fixed, lo, hi, 0.5 * tolerance, below_one, vals, order
+            ):
                 gap = 0.0
                 for s in range(fixed.shape[0]):
                     if hi[s] - lo[s] > gap:
@@ -454,7 +465,9 @@ def _layers(succ, lower, upper, point, usable, hazards, goal, tail, below_one, u
     return q
 
 
-def tail_bounds(args: tuple, tolerance: float, max_sweeps: int, below_one: float) -> tuple[np.ndarray, np.ndarray, int, float, int]:
+def tail_bounds(
+    args: tuple, tolerance: float, max_sweeps: int, below_one: float
+) -> tuple[np.ndarray, np.ndarray, int, float, int]:
     """The constant tail's state bounds after graph analysis and interval iteration, certified or not.
 
     Returns (lower, upper, sweeps, gap, status): float64 (S,) twice, status as
@@ -469,8 +482,9 @@ def tail_bounds(args: tuple, tolerance: float, max_sweeps: int, below_one: float
     fixed = sure | never
     lo = np.where(sure, 1.0, 0.0)
     hi = np.where(sure, 1.0, np.where(never, 0.0, below_one))
-    sweeps, gap, status = _iterate(succ, lower, upper, point, usable, hazard, fixed, lo, hi, tolerance, max_sweeps,
-                                   below_one)
+    sweeps, gap, status = _iterate(
+        succ, lower, upper, point, usable, hazard, fixed, lo, hi, tolerance, max_sweeps, below_one
+    )
     return lo, hi, int(sweeps), float(gap), int(status)
 
 
@@ -485,12 +499,16 @@ def unbounded_values(args: tuple, tolerance: float, max_sweeps: int, below_one: 
     succ, lower, upper, point, usable, hazards, goal = args
     lo, hi, sweeps, gap, status = tail_bounds(args, tolerance, max_sweeps, below_one)
     if status:
-        why = (f"in {max_sweeps} sweeps" if status == 1 else
-               f"after {sweeps} sweeps (it shrinks too slowly to reach the tolerance within 100 x max_sweeps)")
+        why = (
+            f"in {max_sweeps} sweeps"
+            if status == 1
+            else f"after {sweeps} sweeps (it shrinks too slowly to reach the tolerance within 100 x max_sweeps)"
+        )
         raise ValueIterationError(
             f"the H = inf safety values were not certified {why}: the gap between the upper and lower bounds is "
             f"{gap:.3g} > tolerance {tolerance:g}; use a finite horizon, a larger tolerance or a larger max_sweeps",
-            gap, sweeps,
+            gap,
+            sweeps,
         )
     q_lo = _layers(succ, lower, upper, point, usable, hazards, goal, lo, below_one, False)
     q_hi = _layers(succ, lower, upper, point, usable, hazards, goal, hi, below_one, True)

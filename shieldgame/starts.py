@@ -64,14 +64,24 @@ def least_risks_at(controller: Any, base: Any, states: Sequence[int], t: int = 0
     hazards = np.stack([~spec.safe(k) for k in range(horizon + 1)])
     goal = getattr(base, "goal_mask", None)
     goal = np.zeros(model.n_states, dtype=bool) if goal is None else np.asarray(goal, dtype=bool)
-    tables = risk_tables(succ, probs, model.enabled_table & ~model.hazard_transitions, hazards, goal, math.inf,
-                         DEFAULT_TOLERANCE, DEFAULT_MAX_SWEEPS)
+    tables = risk_tables(
+        succ,
+        probs,
+        model.enabled_table & ~model.hazard_transitions,
+        hazards,
+        goal,
+        math.inf,
+        DEFAULT_TOLERANCE,
+        DEFAULT_MAX_SWEEPS,
+    )
     row = tables.w[0, min(t, horizon)]
     note = "" if tables.certified else f" (upper bounds: the H = inf iteration stopped with a gap of {tables.gap:.3g})"
     return {int(s): float(ceil_complement(row[int(s)])) for s in states}, note
 
 
-def unwinnable_message(controller: Any, base: Any, states: Sequence[int], t: int = 0, *, reset: int | None = None) -> str:
+def unwinnable_message(
+    controller: Any, base: Any, states: Sequence[int], t: int = 0, *, reset: int | None = None
+) -> str:
     """Why the exact shield refuses ``states`` at ``t`` (none in dom(C_t)); ``reset``: the state a reset landed on."""
     risks, note = least_risks_at(controller, base, states, t)
     parts = []
@@ -82,12 +92,18 @@ def unwinnable_message(controller: Any, base: Any, states: Sequence[int], t: int
         elif r >= 1.0:
             parts.append(f"state {s}: least achievable risk 1 (every strategy meets a hazard surely)")
         else:
-            parts.append(f"state {s}: least achievable risk {shown(r, True)} (a risk budget >= {shown(r, True)}, "
-                         f"e.g. ShieldedEnv(arena, risk_budget={shown(r, True)}), or a delta-shield with "
-                         f"delta <= {shown(1.0 - r, False)} would work there)")
+            parts.append(
+                f"state {s}: least achievable risk {shown(r, True)} (a risk budget >= {shown(r, True)}, "
+                f"e.g. ShieldedEnv(arena, risk_budget={shown(r, True)}), or a delta-shield with "
+                f"delta <= {shown(1.0 - r, False)} would work there)"
+            )
     if reset is not None:
-        head = (f"the reset put the episode in state {reset} at t={t}, which is not in dom(C_{t}): no strategy "
-                "surely avoids every hazard from there")
+        head = (
+            f"the reset put the episode in state {reset} at t={t}, which is not in dom(C_{t}): no strategy "
+            "surely avoids every hazard from there"
+        )
     else:
         head = f"no start state of {base!r} is in dom(C_{t}): no strategy surely avoids every hazard from any of them"
-    return f"{head}, so the exact shield has nothing to promise. Starts without a sure strategy: {'; '.join(parts)}{note}."
+    return (
+        f"{head}, so the exact shield has nothing to promise. Starts without a sure strategy: {'; '.join(parts)}{note}."
+    )

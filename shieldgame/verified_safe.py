@@ -38,8 +38,14 @@ def _permits_compiled(table, layer, s, a):
 
 @numba.njit(cache=True)
 def verified_safe_core(
-    successors: np.ndarray, allowed: np.ndarray, layer_of: np.ndarray, t: int, horizon: int, state: int,
-    proposed: int, values: np.ndarray,
+    successors: np.ndarray,
+    allowed: np.ndarray,
+    layer_of: np.ndarray,
+    t: int,
+    horizon: int,
+    state: int,
+    proposed: int,
+    values: np.ndarray,
 ) -> int:
     """isVerifiedSafe of "``proposed`` at ``state``, argmax of ``values`` elsewhere": 1 safe, 0 not, -1 outside dom(C_t).
 
@@ -121,8 +127,14 @@ def _emptied(keys: np.ndarray, inserted: np.ndarray, count: int) -> None:
 
 @numba.njit(cache=True)
 def verified_safe_greedy_kernel(
-    successors: np.ndarray, allowed: np.ndarray, layer_of: np.ndarray, t: int, horizon: int, state: int,
-    proposed: int, values: np.ndarray,
+    successors: np.ndarray,
+    allowed: np.ndarray,
+    layer_of: np.ndarray,
+    t: int,
+    horizon: int,
+    state: int,
+    proposed: int,
+    values: np.ndarray,
 ) -> int:
     """:func:`verified_safe_core` as its own compiled entry (the controller's method calls this)."""
     return verified_safe_core(successors, allowed, layer_of, t, horizon, state, proposed, values)

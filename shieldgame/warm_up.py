@@ -46,8 +46,16 @@ def warm_up(controller: Any, model: Any, horizon: int, planner: str = "sampler",
     controller.is_verified_safe_greedy(values, state, 0, 0, int(horizon))
     win = window(controller, model, state, 0, int(horizon))
     # One pair, one draw: enough for the kernel to be compiled (an unobserved pair is skipped).
-    scratch = Window(state, 0, int(horizon), win.reach_n, win.reach_n1, win.local_states,
-                     win.local_states[:1].copy(), np.zeros(1, dtype=np.int64))
+    scratch = Window(
+        state,
+        0,
+        int(horizon),
+        win.reach_n,
+        win.reach_n1,
+        win.local_states,
+        win.local_states[:1].copy(),
+        np.zeros(1, dtype=np.int64),
+    )
     q_w = np.zeros((len(win.local_states), controller.n_actions), dtype=np.float64)
     if planner == "converged":
         plan_converged(q_w, scratch, controller, model, 0.99, 1.0, 1)
@@ -75,5 +83,14 @@ def warm_up_one_call(controller: Any, model: Any, settings: PlanningSettings, ve
     scratch.use(np.random.default_rng(0))  # its own generator: the shield's draws are not touched
     tables = controller.verification_tables()
     values = np.zeros((controller.n_states, controller.n_actions), dtype=np.float64)
-    one_call_decision(values, controller.model.successors, tables.safe_actions, tables.layer_of, tuple(arrays),
-                      scratch, int(domain[0]), 0, 0)
+    one_call_decision(
+        values,
+        controller.model.successors,
+        tables.safe_actions,
+        tables.layer_of,
+        tuple(arrays),
+        scratch,
+        int(domain[0]),
+        0,
+        0,
+    )

@@ -63,8 +63,16 @@ def reach_window(successors: np.ndarray, state: int, horizon: int) -> tuple[np.n
                 if s2 < 0:
                     continue
                 if s2 >= n_states:
-                    raise ValueError("the safety model's successor " + str(s2) + " of (" + str(s) + ", " + str(a)
-                                     + ") is outside 0.." + str(n_states - 1))
+                    raise ValueError(
+                        "the safety model's successor "
+                        + str(s2)
+                        + " of ("
+                        + str(s)
+                        + ", "
+                        + str(a)
+                        + ") is outside 0.."
+                        + str(n_states - 1)
+                    )
                 i = hash_slot(keys, s2)
                 if keys[i] == s2:
                     continue
@@ -188,7 +196,6 @@ def _window_arrays(
     return states, reach_n, local, ps, pa, extra, rows_n1, rows_extra
 
 
-
 class Window(NamedTuple):
     """What one planning phase works on (a record: built once per planning decision, so a cheap one).
 
@@ -261,7 +268,6 @@ def window_parts(controller: Any, model: Any, state: int, t: int, horizon: int) 
     return WindowParts(Window(state, t, horizon, reach_n, reach_n1, local, ps, pa), extra, rows_n1, rows_extra)
 
 
-
 def _window_horizon(horizon: Any) -> int:
     """A planning window's horizon (N plus its margin) as an int in 0..MAX_HORIZON, else ValueError."""
     return integer(horizon, "the planning window's horizon (N + window_margin)", minimum=0, maximum=MAX_HORIZON)
@@ -270,9 +276,13 @@ def _window_horizon(horizon: Any) -> int:
 def _controller_tables(controller: Any, t: int) -> tuple[np.ndarray, np.ndarray]:
     """a_safe at time t and F's successor table, checked for the compiled loops."""
     n_states, n_actions = controller.n_states, controller.n_actions
-    safe_table = kernel_array(controller.safe_action_table(t), "controller.safe_action_table(t)", (n_states, n_actions), np.int64)
+    safe_table = kernel_array(
+        controller.safe_action_table(t), "controller.safe_action_table(t)", (n_states, n_actions), np.int64
+    )
     successors = controller.model.successors
     if not isinstance(successors, np.ndarray) or successors.ndim != 3:
-        raise ValueError(f"controller.model.successors must be an int64 (S, A, B) array, got {type(successors).__name__}")
+        raise ValueError(
+            f"controller.model.successors must be an int64 (S, A, B) array, got {type(successors).__name__}"
+        )
     kernel_array(successors, "controller.model.successors", (n_states, n_actions, successors.shape[2]), np.int64)
     return safe_table, successors

@@ -42,8 +42,14 @@ def _lift_rows(values: np.ndarray, world_of: np.ndarray, out: np.ndarray) -> Non
 
 
 @numba.njit(cache=True)
-def _model_differs(next_state: np.ndarray, reward: np.ndarray, terminal: np.ndarray, seen_next: np.ndarray,
-                   seen_reward: np.ndarray, seen_terminal: np.ndarray) -> bool:
+def _model_differs(
+    next_state: np.ndarray,
+    reward: np.ndarray,
+    terminal: np.ndarray,
+    seen_next: np.ndarray,
+    seen_reward: np.ndarray,
+    seen_terminal: np.ndarray,
+) -> bool:
     """Whether the model arrays differ from the copies seen last (a NaN reward equals a NaN)."""
     for s in range(next_state.shape[0]):
         for a in range(next_state.shape[1]):
@@ -54,15 +60,24 @@ def _model_differs(next_state: np.ndarray, reward: np.ndarray, terminal: np.ndar
                 return True
     return False
 
+
 __all__ = ["WorldLearner"]
 
 
 def _unchanged(nxt: Any, reward: Any, terminal: Any, seen: tuple[np.ndarray, ...]) -> bool:
     """Whether the learner's model arrays hold what they held when last lifted (numpy's own types only)."""
-    return (type(nxt) is np.ndarray and type(reward) is np.ndarray and type(terminal) is np.ndarray
-            and nxt.dtype == _INT64 and reward.dtype == _FLOAT64 and terminal.dtype == _BOOL
-            and nxt.shape == seen[0].shape and reward.shape == seen[1].shape and terminal.shape == seen[2].shape
-            and not _model_differs(nxt, reward, terminal, *seen))
+    return (
+        type(nxt) is np.ndarray
+        and type(reward) is np.ndarray
+        and type(terminal) is np.ndarray
+        and nxt.dtype == _INT64
+        and reward.dtype == _FLOAT64
+        and terminal.dtype == _BOOL
+        and nxt.shape == seen[0].shape
+        and reward.shape == seen[1].shape
+        and terminal.shape == seen[2].shape
+        and not _model_differs(nxt, reward, terminal, *seen)
+    )
 
 
 class WorldLearner:
@@ -104,8 +119,9 @@ class WorldLearner:
 
     def observe(self, outcome: Any) -> None:
         """The learner learns the outcome with world states in place of the product's."""
-        self.learner.observe(dataclasses.replace(
-            outcome, state=self._world(outcome.state), next_state=self._world(outcome.next_state)))
+        self.learner.observe(
+            dataclasses.replace(outcome, state=self._world(outcome.state), next_state=self._world(outcome.next_state))
+        )
 
     # -- values and model, lifted to the product ---------------------------
     @property
@@ -160,9 +176,11 @@ class WorldLearner:
         match = (world_next == recorded[:, :, None]) & (recorded[:, :, None] >= 0)
         first = np.argmax(match, axis=2)
         lifted = np.where(match.any(axis=2), np.take_along_axis(succ, first[:, :, None], axis=2)[:, :, 0], -1)
-        return ModelArrays(np.ascontiguousarray(lifted, dtype=np.int64),
-                           np.ascontiguousarray(reward[self.world_of], dtype=np.float64),
-                           np.ascontiguousarray(terminal[self.world_of], dtype=bool))
+        return ModelArrays(
+            np.ascontiguousarray(lifted, dtype=np.int64),
+            np.ascontiguousarray(reward[self.world_of], dtype=np.float64),
+            np.ascontiguousarray(terminal[self.world_of], dtype=bool),
+        )
 
     def _world(self, state: Any) -> int:
         s = int(state.item() if isinstance(state, np.ndarray) else state)

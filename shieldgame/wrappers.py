@@ -22,8 +22,9 @@ __all__ = ["wrap", "DEFAULT_ILLEGAL_REWARD"]
 DEFAULT_ILLEGAL_REWARD = -1.0
 
 
-def wrap(raw: Callable[..., AECEnv], arena: Any, *, illegal_reward: float = DEFAULT_ILLEGAL_REWARD,
-         **options: Any) -> AECEnv:
+def wrap(
+    raw: Callable[..., AECEnv], arena: Any, *, illegal_reward: float = DEFAULT_ILLEGAL_REWARD, **options: Any
+) -> AECEnv:
     """``raw(arena, **options)`` wrapped as PettingZoo wraps its own games.
 
     Inside ``TerminateIllegalWrapper`` (an illegal move ends the game, the

@@ -18,8 +18,12 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 #: source folder -> the installed package it is (pyproject's package-dir)
-PACKAGES = {"shieldgame": "shieldgame", "agents": "shieldgame.agents", "arenas": "shieldgame.arenas",
-            "scripts": "shieldgame.scripts"}
+PACKAGES = {
+    "shieldgame": "shieldgame",
+    "agents": "shieldgame.agents",
+    "arenas": "shieldgame.arenas",
+    "scripts": "shieldgame.scripts",
+}
 #: layer -> the layers it must not import
 FORBIDDEN = {
     "ground": ("shieldgame.arenas", "shieldgame", "shieldgame.agents", "shieldgame.scripts"),
@@ -70,7 +74,9 @@ def _imports(module: str, path: Path) -> set[str]:
                 source = ".".join(base + ([node.module] if node.module else []))
             else:
                 source = node.module or ""
-            targets = [f"{source}.{alias.name}" if f"{source}.{alias.name}" in MODULES else source for alias in node.names]
+            targets = [
+                f"{source}.{alias.name}" if f"{source}.{alias.name}" in MODULES else source for alias in node.names
+            ]
         else:
             continue
         for target in targets:
@@ -105,7 +111,7 @@ def find_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
         state[node] = 1
         for nxt in sorted(graph.get(node, ())):
             if state.get(nxt) == 1:
-                cycles.append(path[path.index(nxt):] + [nxt])
+                cycles.append(path[path.index(nxt) :] + [nxt])
             elif nxt not in state:
                 visit(nxt, path + [nxt])
         state[node] = 2

@@ -45,10 +45,16 @@ def _at_shield(game, proposal: int):
 
 
 # -- the game: PettingZoo's illegal-move convention -------------------------------
-@pytest.mark.parametrize("action, match", [
-    (7, "outside 0..4"), (-1, "outside 0..4"), (2.5, "must be an integer"), ("up", "must be an integer"),
-    (None, "must act now"),
-])
+@pytest.mark.parametrize(
+    "action, match",
+    [
+        (7, "outside 0..4"),
+        (-1, "outside 0..4"),
+        (2.5, "must be an integer"),
+        ("up", "must be an integer"),
+        (None, "must act now"),
+    ],
+)
 def test_raw_env_refuses_malformed_learner_actions_and_executes_nothing(arena, action, match):
     game = raw_env(arena)
     game.reset(seed=0, options={"start": 3})
@@ -94,21 +100,29 @@ def test_env_ends_the_game_on_a_masked_out_move(arena):
 def _players(arena):
     from shieldgame.agents.qnetwork import QNetwork
 
-    return [make_learner("dyna-q", arena, seed=0), make_learner("q-learning", arena, seed=0),
-            QNetwork.for_arena(arena, seed=0, hidden=(4,)), RandomAgent(5, seed=0), AdversarialAgent.from_arena(arena)]
+    return [
+        make_learner("dyna-q", arena, seed=0),
+        make_learner("q-learning", arena, seed=0),
+        QNetwork.for_arena(arena, seed=0, hidden=(4,)),
+        RandomAgent(5, seed=0),
+        AdversarialAgent.from_arena(arena),
+    ]
 
 
-@pytest.mark.parametrize("observation, match", [
-    ({"observation": [1, 2], "action_mask": np.ones(5)}, "one integer"),
-    ({"observation": 1.7}, "one integer"),
-    ({"observation": "3"}, "one integer"),
-    ({"action_mask": np.ones(5)}, "got keys"),
-    ({"observation": 999}, "outside 0..35"),
-    ({"observation": -1}, "outside 0..35"),
-    ({"observation": 1, "action_mask": np.ones(3)}, r"shape \(5,\), got \(3,\)"),
-    ({"observation": 1, "action_mask": np.ones((5, 1))}, r"shape \(5,\)"),
-    ({"observation": 1, "action_mask": np.zeros(5)}, "allows no action"),
-])
+@pytest.mark.parametrize(
+    "observation, match",
+    [
+        ({"observation": [1, 2], "action_mask": np.ones(5)}, "one integer"),
+        ({"observation": 1.7}, "one integer"),
+        ({"observation": "3"}, "one integer"),
+        ({"action_mask": np.ones(5)}, "got keys"),
+        ({"observation": 999}, "outside 0..35"),
+        ({"observation": -1}, "outside 0..35"),
+        ({"observation": 1, "action_mask": np.ones(3)}, r"shape \(5,\), got \(3,\)"),
+        ({"observation": 1, "action_mask": np.ones((5, 1))}, r"shape \(5,\)"),
+        ({"observation": 1, "action_mask": np.zeros(5)}, "allows no action"),
+    ],
+)
 def test_learners_refuse_malformed_observations(arena, observation, match):
     for player in _players(arena):
         if isinstance(player, RandomAgent) and "outside" in match:
@@ -127,8 +141,11 @@ def test_learners_accept_numpy_states_and_masks(arena):
 def test_shields_refuse_malformed_observations(arena):
     controller = SafetyController.for_arena(arena)
     learner = make_learner("dyna-q", arena, seed=0)
-    for shield in (make_shield("fallback", controller), make_shield("pass-through"),
-                   make_shield("predictive", controller, learner, planning_steps=10)):
+    for shield in (
+        make_shield("fallback", controller),
+        make_shield("pass-through"),
+        make_shield("predictive", controller, learner, planning_steps=10),
+    ):
         with pytest.raises(ValueError, match=r"\[state, proposed, t\]"):
             shield.act({"observation": [1, 2]})
         with pytest.raises(ValueError):
@@ -140,15 +157,19 @@ def test_shields_refuse_malformed_observations(arena):
         fallback.act({"observation": [999, 1, 0]})
 
 
-@pytest.mark.parametrize("table", [np.zeros((3, 5)), np.zeros((36, 4)), np.zeros((36, 5), dtype=np.float32),
-                                   np.zeros((5, 36)).T, [[0.0] * 5] * 36])
+@pytest.mark.parametrize(
+    "table",
+    [np.zeros((3, 5)), np.zeros((36, 4)), np.zeros((36, 5), dtype=np.float32), np.zeros((5, 36)).T, [[0.0] * 5] * 36],
+)
 def test_a_replaced_q_table_of_the_wrong_shape_or_type_is_refused(arena, table):
     """The compiled kernels index q without bounds checks; a wrong table must never reach them."""
     learner = make_learner("dyna-q", arena, seed=0)
     learner.q = table
-    for call in (lambda: learner.act({"observation": 20}),
-                 lambda: learner.observe(Outcome(20, 0, 0, -1.0, 14, False, False, 0)),
-                 lambda: learner.train(arena, episodes=2)):
+    for call in (
+        lambda: learner.act({"observation": 20}),
+        lambda: learner.observe(Outcome(20, 0, 0, -1.0, 14, False, False, 0)),
+        lambda: learner.train(arena, episodes=2),
+    ):
         with pytest.raises(ValueError, match=r"q must be a writable C-contiguous float64 array of shape \(36, 5\)"):
             call()
 
@@ -201,16 +222,25 @@ class CustomArena(gymnasium.Env):
 
     def step(self, action):
         s2, r, term, trunc, info = self.inner.step(action)
-        return (s2 if self._next is None else self._next), (r if self._reward is None else self._reward), term, trunc, info
+        return (
+            (s2 if self._next is None else self._next),
+            (r if self._reward is None else self._reward),
+            term,
+            trunc,
+            info,
+        )
 
 
-@pytest.mark.parametrize("kw, match", [
-    ({"reward": float("nan")}, r"reward=nan.*finite reward"),
-    ({"reward": float("inf")}, r"reward=inf.*finite reward"),
-    ({"reward": "lots"}, r"reward='lots'"),
-    ({"next_state": 999}, r"next_state=999.*a state in 0..35"),
-    ({"next_state": 2.5}, r"next_state=2.5"),
-])
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"reward": float("nan")}, r"reward=nan.*finite reward"),
+        ({"reward": float("inf")}, r"reward=inf.*finite reward"),
+        ({"reward": "lots"}, r"reward='lots'"),
+        ({"next_state": 999}, r"next_state=999.*a state in 0..35"),
+        ({"next_state": 2.5}, r"next_state=2.5"),
+    ],
+)
 def test_the_game_refuses_a_custom_arenas_bad_step(arena, kw, match):
     controller = SafetyController.for_arena(arena)
     game = raw_env(CustomArena(arena, **kw), controller=controller)
@@ -297,12 +327,40 @@ BAD_OPTIONS = [
     ("demo", ["--horizon", "-1"]),
     ("demo", ["--horizon", "1048577"]),  # one past MAX_HORIZON
     ("demo", ["--horizon", "9223372036854775807"]),
-    ("demo", ["--learner", "random", "--shield", "fallback", "--html", "{tmp}/p.html",
-              "--methods", "predictive-9223372036854775807"]),
+    (
+        "demo",
+        [
+            "--learner",
+            "random",
+            "--shield",
+            "fallback",
+            "--html",
+            "{tmp}/p.html",
+            "--methods",
+            "predictive-9223372036854775807",
+        ],
+    ),
     ("demo", ["--max-steps", "0"]),
     ("demo", ["--start", "999"]),
-    ("demo", ["--start", "3", "--arena", "paper-gate", "--phase", "test", "--shield", "fallback",
-              "--learner", "random", "--max-steps", "1", "--gif", "{tmp}"]),
+    (
+        "demo",
+        [
+            "--start",
+            "3",
+            "--arena",
+            "paper-gate",
+            "--phase",
+            "test",
+            "--shield",
+            "fallback",
+            "--learner",
+            "random",
+            "--max-steps",
+            "1",
+            "--gif",
+            "{tmp}",
+        ],
+    ),
     ("demo", ["--checkpoint", "{tmp}/missing.npz"]),
     ("demo", ["--arena", "nowhere"]),
     ("demo", ["--shield", "predictive", "--learner", "random"]),

@@ -35,8 +35,20 @@ def sources(tmp_path: Path) -> Path:
 
 
 def _build(src: Path, *options: str) -> subprocess.CompletedProcess[str]:
-    command = [sys.executable, "-m", "sphinx", "-n", "-W", "--keep-going", "-q", "-b", "dummy", *options,
-               str(src), str(src.parent / "out")]
+    command = [
+        sys.executable,
+        "-m",
+        "sphinx",
+        "-n",
+        "-W",
+        "--keep-going",
+        "-q",
+        "-b",
+        "dummy",
+        *options,
+        str(src),
+        str(src.parent / "out"),
+    ]
     return subprocess.run(command, capture_output=True, text=True, timeout=900)
 
 
@@ -55,7 +67,8 @@ def test_a_reference_to_a_missing_shieldgame_name_fails_the_build(sources: Path)
     (sources / "index.rst").write_text(
         "References\n==========\n\n"
         ":class:`numpy.ndarray` and :func:`gymnasium.make` are outside (ignored); "
-        ":func:`shieldgame.arenas.no_such_function` is not.\n")
+        ":func:`shieldgame.arenas.no_such_function` is not.\n"
+    )
     done = _build(sources, "-D", "api_pages=0")
     assert done.returncode != 0
     warnings = [line for line in done.stderr.splitlines() if "WARNING" in line]

@@ -25,8 +25,11 @@ def test_every_project_profile_has_no_deadline(name: str) -> None:
 def test_with_hypothesis_profile_unset_the_dev_profile_is_loaded() -> None:
     """What ``bash scripts/test.sh`` gets without ``HYPOTHESIS_PROFILE``: no deadline."""
     env = {k: v for k, v in os.environ.items() if k != "HYPOTHESIS_PROFILE"}
-    probe = ("import sys; sys.path.insert(0, 'tests'); import conftest; from hypothesis import settings; "
-             "print(settings.get_current_profile_name(), settings.default.deadline)")
-    out = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, env=env, capture_output=True, text=True,
-                         check=True).stdout.split()
+    probe = (
+        "import sys; sys.path.insert(0, 'tests'); import conftest; from hypothesis import settings; "
+        "print(settings.get_current_profile_name(), settings.default.deadline)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", probe], cwd=ROOT, env=env, capture_output=True, text=True, check=True
+    ).stdout.split()
     assert out == ["dev", "None"]

@@ -77,11 +77,20 @@ def test_an_enforcing_game_checks_the_move_before_the_world_moves():
 def test_a_small_checkpoint_declaring_a_huge_array_is_refused_before_decompressing(tmp_path):
     """64 MiB of zeros compress to a small file; the arena's (36, 5) refuses the declared shape from its header."""
     big = np.zeros((2048, 4096), dtype=np.float64)
-    small = {"model_next_state": np.full((1, 1), -1, dtype=np.int64), "model_reward": np.zeros((1, 1)),
-             "model_terminal": np.zeros((1, 1), dtype=bool)}
+    small = {
+        "model_next_state": np.full((1, 1), -1, dtype=np.int64),
+        "model_reward": np.zeros((1, 1)),
+        "model_terminal": np.zeros((1, 1), dtype=bool),
+    }
     arrays = {"q": big, **small}
-    meta = {"format_version": 1, "kind": "dyna-q", "arena_name": None, "config": {},
-            "shapes": {k: list(v.shape) for k, v in arrays.items()}, "extra": {}}
+    meta = {
+        "format_version": 1,
+        "kind": "dyna-q",
+        "arena_name": None,
+        "config": {},
+        "shapes": {k: list(v.shape) for k, v in arrays.items()},
+        "extra": {},
+    }
     path = tmp_path / "bomb.npz"
     np.savez_compressed(path, __meta__=np.array(json.dumps(meta)), **arrays)
     del big, arrays
@@ -125,9 +134,11 @@ class _Returns(torch.nn.Module):
         return self.value(obs) if callable(self.value) else self.value
 
 
-@pytest.mark.parametrize("value", [
-    lambda obs: np.zeros((len(obs), 5)), lambda obs: [[0.0] * 5] * len(obs), None, 3.0,
-], ids=["numpy", "list", "None", "float"])
+@pytest.mark.parametrize(
+    "value",
+    [lambda obs: np.zeros((len(obs), 5)), lambda obs: [[0.0] * 5] * len(obs), None, 3.0],
+    ids=["numpy", "list", "None", "float"],
+)
 def test_a_module_that_returns_no_tensor_is_named(value):
     adapter = TorchQAdapter(_Returns(value), Encoding("index", 36), n_actions=5)
     with pytest.raises(TypeError, match="must return a torch.Tensor of Q-values, got"):
@@ -139,8 +150,9 @@ def test_a_module_on_the_meta_device_is_refused():
         module = torch.nn.Linear(1, 5)
     with pytest.raises(ValueError, match="meta device"):
         TorchQAdapter(module, Encoding("index", 36), n_actions=5)
-    on_meta = TorchQAdapter(_Returns(lambda obs: torch.zeros((len(obs), 5), device="meta")), Encoding("index", 36),
-                            n_actions=5)
+    on_meta = TorchQAdapter(
+        _Returns(lambda obs: torch.zeros((len(obs), 5), device="meta")), Encoding("index", 36), n_actions=5
+    )
     with pytest.raises(ValueError, match="meta device"):
         on_meta.q_values(np.arange(2))
 

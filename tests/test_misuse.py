@@ -95,11 +95,10 @@ def test_soak_json_at_a_directory_is_refused_before_the_run(tmp_path, capsys):
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("content, reason", [
-    (b"\xff\xfe\x00garbage", "not UTF-8"),
-    (b"[1, 2, 3]\n", "holds a JSON list"),
-    (b"{not json", "not valid JSON"),
-])
+@pytest.mark.parametrize(
+    "content, reason",
+    [(b"\xff\xfe\x00garbage", "not UTF-8"), (b"[1, 2, 3]\n", "holds a JSON list"), (b"{not json", "not valid JSON")],
+)
 def test_bench_out_that_is_not_a_results_file_is_refused_and_kept(tmp_path, capsys, content, reason):
     out = tmp_path / "bench.json"
     out.write_bytes(content)
@@ -172,16 +171,19 @@ def _write_npz(path: Path, arrays: dict, meta_text: str) -> None:
     np.savez(path, **arrays, __meta__=np.array(meta_text))
 
 
-@pytest.mark.parametrize("edit, match", [
-    (lambda m: m.update(shapes=[[36, 5]]), "'shapes' must map array names"),
-    (lambda m: m.update(shapes=7), "'shapes' must map array names"),
-    (lambda m: m["shapes"].update(q=[36, "5"]), "'shapes' must map array names"),
-    (lambda m: m["extra"].update(env_steps=None), "extra.env_steps must be an integer >= 0, got None"),
-    (lambda m: m["extra"].update(env_steps="many"), "extra.env_steps must be an integer >= 0, got 'many'"),
-    (lambda m: m["extra"].update(updates=-4), "extra.updates must be an integer >= 0"),
-    (lambda m: m.update(extra=[1]), "'extra' must be a JSON object"),
-    (lambda m: m["extra"].update(progress="half"), "extra.progress must be a JSON object"),
-])
+@pytest.mark.parametrize(
+    "edit, match",
+    [
+        (lambda m: m.update(shapes=[[36, 5]]), "'shapes' must map array names"),
+        (lambda m: m.update(shapes=7), "'shapes' must map array names"),
+        (lambda m: m["shapes"].update(q=[36, "5"]), "'shapes' must map array names"),
+        (lambda m: m["extra"].update(env_steps=None), "extra.env_steps must be an integer >= 0, got None"),
+        (lambda m: m["extra"].update(env_steps="many"), "extra.env_steps must be an integer >= 0, got 'many'"),
+        (lambda m: m["extra"].update(updates=-4), "extra.updates must be an integer >= 0"),
+        (lambda m: m.update(extra=[1]), "'extra' must be a JSON object"),
+        (lambda m: m["extra"].update(progress="half"), "extra.progress must be a JSON object"),
+    ],
+)
 def test_malformed_checkpoint_metadata_is_refused_by_name(saved, tmp_path, edit, match):
     meta, arrays = saved
     meta = json.loads(json.dumps({**meta, "shapes": {k: list(v) for k, v in meta["shapes"].items()}}))
@@ -206,7 +208,11 @@ def test_an_array_the_metadata_does_not_list_is_refused_before_it_is_decompresse
 
     meta, arrays = saved
     path = tmp_path / "bomb.npz"
-    np.savez(path, **arrays, __meta__=np.array(json.dumps({**meta, "shapes": {k: list(v) for k, v in meta["shapes"].items()}})))
+    np.savez(
+        path,
+        **arrays,
+        __meta__=np.array(json.dumps({**meta, "shapes": {k: list(v) for k, v in meta["shapes"].items()}})),
+    )
     n = 50 * 2**20  # float64 zeros: 400 MiB inflated
     header = {"descr": "<f8", "fortran_order": False, "shape": (n,)}
     with zipfile.ZipFile(path, "a", compression=zipfile.ZIP_DEFLATED) as archive:
@@ -258,18 +264,31 @@ def torch_saved(tmp_path_factory):
     return torch, torch.load(path, weights_only=True)
 
 
-@pytest.mark.parametrize("edit, match", [
-    (lambda p, t: p.update(meta="[1]"), "expected a JSON object, got list"),
-    (lambda p, t: p.update(meta=json.dumps({**json.loads(p["meta"]), "extra": {**json.loads(p["meta"])["extra"],
-                                                                              "global_step": None}})),
-     "extra.global_step must be an integer >= 0, got None"),
-    (lambda p, t: p.update(meta=json.dumps({**json.loads(p["meta"]), "extra": {**json.loads(p["meta"])["extra"],
-                                                                              "global_step": "x"}})),
-     "extra.global_step must be an integer >= 0, got 'x'"),
-    (lambda p, t: p["state_dict"].update({"sample_model.model_reward": [0.0] * 5}), "is a list, expected a tensor"),
-    (lambda p, t: p["state_dict"].update({"optimizer": t.zeros(3)}), "'optimizer' must be a mapping"),
-    (lambda p, t: p.update(state_dict=[1, 2]), "the state dict is a list"),
-])
+@pytest.mark.parametrize(
+    "edit, match",
+    [
+        (lambda p, t: p.update(meta="[1]"), "expected a JSON object, got list"),
+        (
+            lambda p, t: p.update(
+                meta=json.dumps(
+                    {**json.loads(p["meta"]), "extra": {**json.loads(p["meta"])["extra"], "global_step": None}}
+                )
+            ),
+            "extra.global_step must be an integer >= 0, got None",
+        ),
+        (
+            lambda p, t: p.update(
+                meta=json.dumps(
+                    {**json.loads(p["meta"]), "extra": {**json.loads(p["meta"])["extra"], "global_step": "x"}}
+                )
+            ),
+            "extra.global_step must be an integer >= 0, got 'x'",
+        ),
+        (lambda p, t: p["state_dict"].update({"sample_model.model_reward": [0.0] * 5}), "is a list, expected a tensor"),
+        (lambda p, t: p["state_dict"].update({"optimizer": t.zeros(3)}), "'optimizer' must be a mapping"),
+        (lambda p, t: p.update(state_dict=[1, 2]), "the state dict is a list"),
+    ],
+)
 def test_malformed_torch_checkpoints_are_refused_by_name(torch_saved, tmp_path, edit, match):
     import copy
 
@@ -290,8 +309,20 @@ class Interrupted(Exception):
 
 
 def _train_argv(out: Path, *extra: str) -> list[str]:
-    return ["--learner", "dyna-q", "--arena", "paper-gate", "--episodes", "40", "--seed", "2", "--out", str(out),
-            "--no-progress", *extra]
+    return [
+        "--learner",
+        "dyna-q",
+        "--arena",
+        "paper-gate",
+        "--episodes",
+        "40",
+        "--seed",
+        "2",
+        "--out",
+        str(out),
+        "--no-progress",
+        *extra,
+    ]
 
 
 def test_demo_refuses_an_interrupted_checkpoint_and_says_how_far_it_got(tmp_path, monkeypatch, capsys):
@@ -354,7 +385,10 @@ def test_play_refuses_what_is_not_a_game_or_players(bad):
     from shieldgame.agents import make_learner, make_shield
 
     arena = arenas.make("paper-gate", phase="test")
-    players = {"learner": make_learner("dyna-q", arena, seed=0), "shield": make_shield("fallback", SafetyController.for_arena(arena))}
+    players = {
+        "learner": make_learner("dyna-q", arena, seed=0),
+        "shield": make_shield("fallback", SafetyController.for_arena(arena)),
+    }
     with pytest.raises(TypeError, match="env must be a shield game"):
         shieldgame.play(bad, players, episodes=1)
     with pytest.raises(TypeError, match="agents must be a dict"):

@@ -27,25 +27,110 @@ PACKAGES = ("shieldgame", "shieldgame.agents", "shieldgame.arenas")
 #: each package's ``__all__`` in release 0.1.0, the previous public face (101 names)
 PREVIOUS = {
     "shieldgame": (
-        "Controller", "SafetyModel", "SafetySpec", "SampleModel", "PreconditionError", "SafetyController",
-        "ProbabilisticController", "AGENTS", "LEARNER", "SHIELD", "Agent", "Outcome", "StepRecord", "ValueLearner",
-        "play", "Trace", "EpisodeSummary", "env", "raw_env", "ModelArena", "ShieldedEnv", "JointController",
-        "CentralizedController", "FactoredController", "multi_env", "raw_multi_env", "play_multi",
+        "Controller",
+        "SafetyModel",
+        "SafetySpec",
+        "SampleModel",
+        "PreconditionError",
+        "SafetyController",
+        "ProbabilisticController",
+        "AGENTS",
+        "LEARNER",
+        "SHIELD",
+        "Agent",
+        "Outcome",
+        "StepRecord",
+        "ValueLearner",
+        "play",
+        "Trace",
+        "EpisodeSummary",
+        "env",
+        "raw_env",
+        "ModelArena",
+        "ShieldedEnv",
+        "JointController",
+        "CentralizedController",
+        "FactoredController",
+        "multi_env",
+        "raw_multi_env",
+        "play_multi",
     ),
     "shieldgame.agents": (
-        "ACTION_NAMES", "UP", "DOWN", "LEFT", "RIGHT", "STOP", "Agent", "Outcome", "ValueLearner", "deployment_copy",
-        "greedy_action", "DynaQ", "DynaQConfig", "QLearning", "QNetwork", "QNetworkConfig", "RandomAgent",
-        "AdversarialAgent", "KeyboardAgent", "PassThroughShield", "FallbackShield", "PredictiveShield",
-        "PredictiveConfig", "TorchQAdapter", "SB3DQNAdapter", "make_learner", "make_shield", "learner_names",
-        "shield_names", "make_shielded_env",
+        "ACTION_NAMES",
+        "UP",
+        "DOWN",
+        "LEFT",
+        "RIGHT",
+        "STOP",
+        "Agent",
+        "Outcome",
+        "ValueLearner",
+        "deployment_copy",
+        "greedy_action",
+        "DynaQ",
+        "DynaQConfig",
+        "QLearning",
+        "QNetwork",
+        "QNetworkConfig",
+        "RandomAgent",
+        "AdversarialAgent",
+        "KeyboardAgent",
+        "PassThroughShield",
+        "FallbackShield",
+        "PredictiveShield",
+        "PredictiveConfig",
+        "TorchQAdapter",
+        "SB3DQNAdapter",
+        "make_learner",
+        "make_shield",
+        "learner_names",
+        "shield_names",
+        "make_shielded_env",
     ),
     "shieldgame.arenas": (
-        "SafetyRelevant", "transition_probabilities", "GridArena", "GridLayout", "TabularDynamics", "StepResult",
-        "tabular_dynamics_of", "greedy_rollout", "action_names_of", "fallback_action_of", "UP", "DOWN", "LEFT",
-        "RIGHT", "STOP", "ACTION_NAMES", "MOVES", "LEGEND", "DEFAULT_MAX_STEPS", "STEP_REWARD", "GOAL_REWARD",
-        "COLLISION_REWARD", "PHASES", "MAPS_DIR", "make", "names", "phases", "map_path", "from_map", "load_map",
-        "parse_map", "register_arena", "gym_id", "paper_to_cell", "cell_to_paper", "optimal_steps", "optimal_path",
-        "MultiGridArena", "MultiLayout", "parse_multi_map", "random_multi_map", "MULTI_MAPS_DIR", "multi_names",
+        "SafetyRelevant",
+        "transition_probabilities",
+        "GridArena",
+        "GridLayout",
+        "TabularDynamics",
+        "StepResult",
+        "tabular_dynamics_of",
+        "greedy_rollout",
+        "action_names_of",
+        "fallback_action_of",
+        "UP",
+        "DOWN",
+        "LEFT",
+        "RIGHT",
+        "STOP",
+        "ACTION_NAMES",
+        "MOVES",
+        "LEGEND",
+        "DEFAULT_MAX_STEPS",
+        "STEP_REWARD",
+        "GOAL_REWARD",
+        "COLLISION_REWARD",
+        "PHASES",
+        "MAPS_DIR",
+        "make",
+        "names",
+        "phases",
+        "map_path",
+        "from_map",
+        "load_map",
+        "parse_map",
+        "register_arena",
+        "gym_id",
+        "paper_to_cell",
+        "cell_to_paper",
+        "optimal_steps",
+        "optimal_path",
+        "MultiGridArena",
+        "MultiLayout",
+        "parse_multi_map",
+        "random_multi_map",
+        "MULTI_MAPS_DIR",
+        "multi_names",
         "make_multi",
     ),
 }
@@ -72,11 +157,17 @@ WITHDRAWN = {
     **_homes("shieldgame.agents", "shieldgame.agents.simple", "AdversarialAgent KeyboardAgent"),
     **_homes("shieldgame.agents", "shieldgame.agents.registry", "learner_names shield_names"),
     **_homes("shieldgame.agents", "shieldgame.agents.adapters", "TorchQAdapter SB3DQNAdapter"),
-    **_homes("shieldgame.arenas", "shieldgame.arenas.base",
-             "ACTION_NAMES MOVES transition_probabilities action_names_of fallback_action_of"),
-    **_homes("shieldgame.arenas", "shieldgame.arenas.dynamics",
-             "TabularDynamics StepResult tabular_dynamics_of greedy_rollout DEFAULT_MAX_STEPS STEP_REWARD "
-             "GOAL_REWARD COLLISION_REWARD"),
+    **_homes(
+        "shieldgame.arenas",
+        "shieldgame.arenas.base",
+        "ACTION_NAMES MOVES transition_probabilities action_names_of fallback_action_of",
+    ),
+    **_homes(
+        "shieldgame.arenas",
+        "shieldgame.arenas.dynamics",
+        "TabularDynamics StepResult tabular_dynamics_of greedy_rollout DEFAULT_MAX_STEPS STEP_REWARD "
+        "GOAL_REWARD COLLISION_REWARD",
+    ),
     **_homes("shieldgame.arenas", "shieldgame.arenas.layout", "GridLayout LEGEND"),
     **_homes("shieldgame.arenas", "shieldgame.arenas.map_format", "parse_map"),
     **_homes("shieldgame.arenas", "shieldgame.arenas.paths", "optimal_steps optimal_path"),
@@ -127,7 +218,9 @@ def _has_doc_comment(module: ModuleType, name: str) -> bool:
     """Whether the assignment of ``name`` in ``module`` has a ``#:`` comment on the line above it."""
     lines = inspect.getsource(module).splitlines()
     for node in ast.parse("\n".join(lines)).body:
-        targets = node.targets if isinstance(node, ast.Assign) else [node.target] if isinstance(node, ast.AnnAssign) else []
+        targets = (
+            node.targets if isinstance(node, ast.Assign) else [node.target] if isinstance(node, ast.AnnAssign) else []
+        )
         if any(name in _targets(t) for t in targets):
             return node.lineno >= 2 and lines[node.lineno - 2].lstrip().startswith("#:")
     return False
@@ -203,7 +296,9 @@ def test_the_changelog_lists_each_withdrawn_name_with_its_new_home() -> None:
     """The changelog's table rows ``| `package` | `name`, ... | `home` |`` are the withdrawn names, no more."""
     text = (ROOT / "CHANGELOG.md").read_text(encoding="utf-8")
     listed: dict[str, str] = {}
-    for package, names, home in re.findall(r"^\| `(shieldgame[\w.]*)` \| (`.+`) \| `(shieldgame[\w.]*)` \|$", text, re.M):
+    for package, names, home in re.findall(
+        r"^\| `(shieldgame[\w.]*)` \| (`.+`) \| `(shieldgame[\w.]*)` \|$", text, re.M
+    ):
         for name in re.findall(r"`(\w+)`", names):
             listed[f"{package}.{name}"] = home
     assert listed == WITHDRAWN

@@ -68,7 +68,9 @@ def test_readme_example_runs(index: int, capsys) -> None:
         summary = trace.summary()
         assert summary["collisions"] == 0 and summary["goal_rate"] == 1.0 and summary["steps"] == 11
     runs = namespace.get("runs")
-    if runs is not None:  # a third-party learner deployed under the predictive shield: safe, and at the goal from every start
+    if (
+        runs is not None
+    ):  # a third-party learner deployed under the predictive shield: safe, and at the goal from every start
         assert runs.summary()["collisions"] == 0 and runs.summary()["goal_rate"] == 1.0
     info = namespace.get("info")
     if isinstance(info, dict) and "applied" in info:  # the AEC loop: a random proposer, never a collision

@@ -57,16 +57,46 @@ suppress_warnings = ["docutils"]
 # they are ignored here by their package prefix. Nothing of shieldgame's own
 # is ignored: every reference to a shieldgame name must resolve.
 _EXTERNAL = (
-    "numpy", "np", "numba", "gymnasium", "gym", "pettingzoo", "torch", "stormpy", "stable_baselines3",
-    "sb3_contrib", "tianshou", "minigrid", "ray", "supersuit", "lark", "matplotlib", "tqdm", "PIL",
+    "numpy",
+    "np",
+    "numba",
+    "gymnasium",
+    "gym",
+    "pettingzoo",
+    "torch",
+    "stormpy",
+    "stable_baselines3",
+    "sb3_contrib",
+    "tianshou",
+    "minigrid",
+    "ray",
+    "supersuit",
+    "lark",
+    "matplotlib",
+    "tqdm",
+    "PIL",
     # Python's standard library
-    "collections", "concurrent", "typing", "abc", "enum", "dataclasses", "pathlib", "types", "argparse",
-    "multiprocessing", "random", "io", "os", "json", "tomllib", "functools", "itertools", "contextlib",
+    "collections",
+    "concurrent",
+    "typing",
+    "abc",
+    "enum",
+    "dataclasses",
+    "pathlib",
+    "types",
+    "argparse",
+    "multiprocessing",
+    "random",
+    "io",
+    "os",
+    "json",
+    "tomllib",
+    "functools",
+    "itertools",
+    "contextlib",
     "warnings",
 )
-nitpick_ignore_regex = [
-    (r"py:.*", rf"({'|'.join(_EXTERNAL)})(\..*)?"),
-]
+nitpick_ignore_regex = [(r"py:.*", rf"({'|'.join(_EXTERNAL)})(\..*)?")]
 
 # Undocumented members are listed too: a reference checks that its target
 # exists (a method that implements a protocol may have no docstring of its own).
@@ -80,8 +110,11 @@ _PACKAGES = (*_FACES, "shieldgame.scripts")
 def _modules(package: str) -> list[str]:
     """``package``'s public modules, depth first (private ``_x`` modules are left out)."""
     root = importlib.import_module(package)
-    return [info.name for info in pkgutil.walk_packages(root.__path__, prefix=f"{package}.")
-            if not any(part.startswith("_") for part in info.name.split("."))]
+    return [
+        info.name
+        for info in pkgutil.walk_packages(root.__path__, prefix=f"{package}.")
+        if not any(part.startswith("_") for part in info.name.split("."))
+    ]
 
 
 def _title(name: str) -> str:

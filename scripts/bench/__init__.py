@@ -55,8 +55,21 @@ from .report import print_table, read_results, results_set, write_results
 __all__ = ["RESULTS", "SECTIONS", "section", "main"]
 
 #: the section modules, in the order their sections run (this module's own, ``sweep``, last)
-SECTION_MODULES = (training, latency, decision_glue, deployment, multi_synthesis, probabilistic, risk_budget,
-                   game_overhead, multi_game, shielded_env, gated_world, properties, movers)
+SECTION_MODULES = (
+    training,
+    latency,
+    decision_glue,
+    deployment,
+    multi_synthesis,
+    probabilistic,
+    risk_budget,
+    game_overhead,
+    multi_game,
+    shielded_env,
+    gated_world,
+    properties,
+    movers,
+)
 
 
 @section("sweep")
@@ -79,8 +92,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = command_parser("bench", __doc__)
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
     parser.add_argument("--section", action="append", choices=sorted(SECTIONS), help="run only these (repeatable)")
-    parser.add_argument("--out", type=output_path, default=RESULTS,
-                        help="results file, merged with the sections already in it (default: %(default)s)")
+    parser.add_argument(
+        "--out",
+        type=output_path,
+        default=RESULTS,
+        help="results file, merged with the sections already in it (default: %(default)s)",
+    )
     args = parser.parse_args(argv)
     if args.out.is_dir():  # fail before the (minutes of) measuring, not at the write
         parser.error(f"--out {str(args.out)!r} is a directory; expected a results file")
@@ -91,8 +108,12 @@ def main(argv: list[str] | None = None) -> int:
     except (ResultSetError, ValueError) as err:
         parser.error(f"--out {str(args.out)!r}: {err}")
     registry.FIGURES_DIR = args.out.parent
-    machine = {"python": platform.python_version(), "machine": platform.machine(), "processor": platform.processor(),
-               "numpy": np.__version__}
+    machine = {
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "processor": platform.processor(),
+        "numpy": np.__version__,
+    }
     results: dict[str, Any] = {}
     for name in args.section or list(SECTIONS):
         figures = SECTIONS[name](args.quick)

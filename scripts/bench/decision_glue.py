@@ -78,11 +78,16 @@ def _glue_targets(rows: list[dict[str, Any]]) -> dict[str, Any]:
     safe_median_us = one["verified_safe"]["median_us"]
     kernel_median_us = work["planning"]["median_us"]
     return {
-        "planning_mean_us": plan_mean_us, "planning_median_us": plan_median_us, "planning_target_us": 40.0,
-        "meets_planning_mean": plan_mean_us < 40.0, "meets_planning_median": plan_median_us < 40.0,
-        "verified_safe_median_us": safe_median_us, "verified_safe_target_us": 5.0,
+        "planning_mean_us": plan_mean_us,
+        "planning_median_us": plan_median_us,
+        "planning_target_us": 40.0,
+        "meets_planning_mean": plan_mean_us < 40.0,
+        "meets_planning_median": plan_median_us < 40.0,
+        "verified_safe_median_us": safe_median_us,
+        "verified_safe_target_us": 5.0,
         "meets_verified_safe_median": safe_median_us < 5.0,
-        "compiled_work_median_us": kernel_median_us, "glue_median_us": plan_median_us - kernel_median_us,
+        "compiled_work_median_us": kernel_median_us,
+        "glue_median_us": plan_median_us - kernel_median_us,
         "compiled_work_verified_safe_median_us": work["verified_safe"]["median_us"],
         "glue_verified_safe_median_us": safe_median_us - work["verified_safe"]["median_us"],
         "step_by_step_over_one_call_median": step["planning"]["median_us"] / plan_median_us,
@@ -117,13 +122,16 @@ def bench_decision_glue(quick: bool) -> dict[str, Any]:
     learner = trained_learner("paper-obstacle")
     controller = SafetyController.for_arena(arena)
     config = PredictiveConfig(horizon=2, planning_steps=3000, seed=0)
-    shields = {"one call": PredictiveShield(controller, learner, config),
-               "step by step": PredictiveShield(controller, _RowsOnly(learner), config)}
+    shields = {
+        "one call": PredictiveShield(controller, learner, config),
+        "step by step": PredictiveShield(controller, _RowsOnly(learner), config),
+    }
     plan_cases, safe_cases = split_cases(shields["one call"], decision_cases(controller, 2000, seed=1), 0, each)
     cases = plan_cases + safe_cases
     # wall and CPU time of each call: on a loaded machine the CPU time is the steadier figure
-    timed: dict[str, Timed] = {key: {kind: ([], []) for kind in ("planned", "fast")}
-                               for key in (*shields, "compiled work")}
+    timed: dict[str, Timed] = {
+        key: {kind: ([], []) for kind in ("planned", "fast")} for key in (*shields, "compiled work")
+    }
     compiled_work = _compiled_work_args(shields["one call"], controller, learner, config.horizon)
     observations = [{"observation": np.array([s, a, 0], dtype=np.int64)} for s, a in cases]
     load_before = os.getloadavg()[0]
@@ -135,10 +143,24 @@ def bench_decision_glue(quick: bool) -> dict[str, Any]:
     for key, shield in shields.items():
         shield.reset(seed=0)
         decided[key] = [shield.decide(s, a, 0)[0] for s, a in cases]
-    rows = [{"path": key, "planning": stats_us(timed[key]["planned"][0]),
-             "verified_safe": stats_us(timed[key]["fast"][0]), "planning_cpu": stats_us(timed[key]["planned"][1]),
-             "verified_safe_cpu": stats_us(timed[key]["fast"][1])} for key in timed]
-    return {"world": "paper-obstacle/test", "N": 2, "K": 3000, "cases_each": each, "rounds": rounds,
-            "same_decisions": decided["one call"] == decided["step by step"],
-            "load_average_1min": [load_before, os.getloadavg()[0]], "targets": _glue_targets(rows),
-            "rows": rows}
+    rows = [
+        {
+            "path": key,
+            "planning": stats_us(timed[key]["planned"][0]),
+            "verified_safe": stats_us(timed[key]["fast"][0]),
+            "planning_cpu": stats_us(timed[key]["planned"][1]),
+            "verified_safe_cpu": stats_us(timed[key]["fast"][1]),
+        }
+        for key in timed
+    ]
+    return {
+        "world": "paper-obstacle/test",
+        "N": 2,
+        "K": 3000,
+        "cases_each": each,
+        "rounds": rounds,
+        "same_decisions": decided["one call"] == decided["step by step"],
+        "load_average_1min": [load_before, os.getloadavg()[0]],
+        "targets": _glue_targets(rows),
+        "rows": rows,
+    }

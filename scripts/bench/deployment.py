@@ -31,8 +31,13 @@ def bench_deployment(quick: bool) -> dict[str, Any]:
     horizons = (0, 1, 2) if quick else (0, 1, 2, 3, 4)
     repeats = 1 if quick else 3
     # Table II, running time / time-steps in seconds (Env.1 N=0 never reaches the goal: infinite there)
-    paper = {("paper-obstacle/test", 1): 1.150, ("paper-obstacle/test", 2): 1.764,
-             ("paper-gate/test", 0): 0.862, ("paper-gate/test", 1): 0.936, ("paper-gate/test", 2): 0.965}
+    paper = {
+        ("paper-obstacle/test", 1): 1.150,
+        ("paper-obstacle/test", 2): 1.764,
+        ("paper-gate/test", 0): 0.862,
+        ("paper-gate/test", 1): 0.936,
+        ("paper-gate/test", 2): 0.965,
+    }
     rows = []
     for name in ("paper-obstacle", "paper-gate"):
         arena = arenas.make(name, phase="test")
@@ -48,8 +53,14 @@ def bench_deployment(quick: bool) -> dict[str, Any]:
                 shield = PredictiveShield(controller, learner, PredictiveConfig(horizon=n, planning_steps=3000))
                 game = shieldgame.env(arena)
                 start = time.perf_counter()
-                trace = shieldgame.play(game, {"learner": learner, "shield": shield}, episodes=len(starts), seed=r,
-                                        starts=starts, max_cycles=200)
+                trace = shieldgame.play(
+                    game,
+                    {"learner": learner, "shield": shield},
+                    episodes=len(starts),
+                    seed=r,
+                    starts=starts,
+                    max_cycles=200,
+                )
                 elapsed = time.perf_counter() - start
                 game.close()  # the next round's game takes the arena
                 if r == 0:
@@ -61,12 +72,27 @@ def bench_deployment(quick: bool) -> dict[str, Any]:
             label = f"{name}/test"
             stats = stats_ms(shield_times)
             paper_s = paper.get((label, n))
-            rows.append({"world": label, "N": n, "K": 3000, "episodes": len(starts) * repeats, "steps": steps,
-                         "planned_fraction": planned / max(1, steps), "shield_mean_ms": stats["mean_ms"],
-                         "shield_p90_ms": stats["p90_ms"], "cycle_mean_ms": 1e3 * wall / max(1, steps),
-                         "paper_s_per_step": paper_s,
-                         "paper_over_ours_cycle": (paper_s / (wall / steps)) if paper_s and steps else None})
-    return {"starts": "the paper's start cells (1-3,8-10 / 3-5,9-11)", "max_cycles": 200, "repeats": repeats, "rows": rows}
+            rows.append(
+                {
+                    "world": label,
+                    "N": n,
+                    "K": 3000,
+                    "episodes": len(starts) * repeats,
+                    "steps": steps,
+                    "planned_fraction": planned / max(1, steps),
+                    "shield_mean_ms": stats["mean_ms"],
+                    "shield_p90_ms": stats["p90_ms"],
+                    "cycle_mean_ms": 1e3 * wall / max(1, steps),
+                    "paper_s_per_step": paper_s,
+                    "paper_over_ours_cycle": (paper_s / (wall / steps)) if paper_s and steps else None,
+                }
+            )
+    return {
+        "starts": "the paper's start cells (1-3,8-10 / 3-5,9-11)",
+        "max_cycles": 200,
+        "repeats": repeats,
+        "rows": rows,
+    }
 
 
 @section("controller-synthesis")
@@ -86,8 +112,23 @@ def bench_controller_synthesis(quick: bool) -> dict[str, Any]:
         SafetyController.for_arena(arena)
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
-        rows.append({"side": side, "states": side * side, "T": ctrl.horizon, "dom0": int(ctrl.domain(0).sum()),
-                     "fixed_point_iterations": ctrl.fixed_point_iterations, "seconds_median": seconds,
-                     "with_safe_table_seconds": table_seconds, "peak_mib": peak / 2**20})
+        rows.append(
+            {
+                "side": side,
+                "states": side * side,
+                "T": ctrl.horizon,
+                "dom0": int(ctrl.domain(0).sum()),
+                "fixed_point_iterations": ctrl.fixed_point_iterations,
+                "seconds_median": seconds,
+                "with_safe_table_seconds": table_seconds,
+                "peak_mib": peak / 2**20,
+            }
+        )
     at256 = next(r["seconds_median"] for r in rows if r["side"] == 256)
-    return {"repeats": repeats, "rows": rows, "target_256_seconds": 1.0, "seconds_256": at256, "meets_target": at256 < 1.0}
+    return {
+        "repeats": repeats,
+        "rows": rows,
+        "target_256_seconds": 1.0,
+        "seconds_256": at256,
+        "meets_target": at256 < 1.0,
+    }

@@ -73,7 +73,9 @@ def synthetic_learner(arena: Any, seed: int = 0) -> Any:
     hazard = dyn.hazard_schedule[0][nxt]
     goal = dyn.goal[nxt]
     model.next_state[:] = nxt
-    model.reward[:] = dyn.step_reward + np.where(hazard, dyn.collision_reward, 0.0) + np.where(goal, dyn.goal_reward, 0.0)
+    model.reward[:] = (
+        dyn.step_reward + np.where(hazard, dyn.collision_reward, 0.0) + np.where(goal, dyn.goal_reward, 0.0)
+    )
     model.terminal[:] = hazard | goal
     learner.training = False
     return learner

@@ -57,8 +57,9 @@ def bench_game_overhead(quick: bool) -> dict[str, Any]:
     makers = {
         "shieldgame.env": lambda: shieldgame.env(arenas.make("paper-obstacle", phase="test")),
         "shieldgame.raw_env": lambda: shieldgame.raw_env(arenas.make("paper-obstacle", phase="test")),
-        "shieldgame.env(shared_observation)": lambda: shieldgame.env(arenas.make("paper-obstacle", phase="test"),
-                                                                     shared_observation=True),
+        "shieldgame.env(shared_observation)": lambda: shieldgame.env(
+            arenas.make("paper-obstacle", phase="test"), shared_observation=True
+        ),
         "tictactoe_v3.env": lambda: tictactoe_v3.env(),
     }
     samples: dict[str, list[dict[str, float]]] = {name: [] for name in makers}
@@ -71,7 +72,9 @@ def bench_game_overhead(quick: bool) -> dict[str, Any]:
     tic = out["tictactoe_v3.env"]["cycles_per_s"]
     out["env_over_tictactoe"] = out["shieldgame.env"]["cycles_per_s"] / tic
     out["raw_over_tictactoe"] = out["shieldgame.raw_env"]["cycles_per_s"] / tic
-    out["shared_over_env"] = out["shieldgame.env(shared_observation)"]["cycles_per_s"] / out["shieldgame.env"]["cycles_per_s"]
+    out["shared_over_env"] = (
+        out["shieldgame.env(shared_observation)"]["cycles_per_s"] / out["shieldgame.env"]["cycles_per_s"]
+    )
     return out
 
 
@@ -99,7 +102,10 @@ def bench_pettingzoo_performance(quick: bool) -> dict[str, Any]:
         with contextlib.redirect_stdout(printed):
             performance_benchmark(shieldgame.env(arenas.make("paper-obstacle", phase="test"), **options))
         text = printed.getvalue()
-        figures = {key: float(m.group(1)) for key in ("turns", "cycles")
-                   if (m := re.search(rf"([0-9.e+]+) {key} per second", text))}
+        figures = {
+            key: float(m.group(1))
+            for key in ("turns", "cycles")
+            if (m := re.search(rf"([0-9.e+]+) {key} per second", text))
+        }
         out[name] = {"turns_per_s": figures.get("turns"), "cycles_per_s": figures.get("cycles")}
     return out

@@ -77,11 +77,21 @@ def _gated_world(side: int) -> dict[str, Any]:
     shield = PredictiveShield(controller, learner, PredictiveConfig(horizon=2, planning_steps=3000, seed=0))
     game = shieldgame.raw_env(arena, controller=controller)
     return {
-        "side": side, "game": game, "learner": _RandomProposals(learner, seed=0), "shield": shield,
-        "planned": [], "steps": 0,
-        "setup_seconds": time.perf_counter() - tic, "layers": controller.n_layers, "T": controller.horizon,
-        "tracks_memory": side == GATED_SIDES[-1], "peak_reset": False,
-        "rss_first_step": None, "rss_peak_sampled": 0, "chunks": 0, "max_t": 0,
+        "side": side,
+        "game": game,
+        "learner": _RandomProposals(learner, seed=0),
+        "shield": shield,
+        "planned": [],
+        "steps": 0,
+        "setup_seconds": time.perf_counter() - tic,
+        "layers": controller.n_layers,
+        "T": controller.horizon,
+        "tracks_memory": side == GATED_SIDES[-1],
+        "peak_reset": False,
+        "rss_first_step": None,
+        "rss_peak_sampled": 0,
+        "chunks": 0,
+        "max_t": 0,
     }
 
 
@@ -119,8 +129,14 @@ def _play_in_turns(worlds: list[dict[str, Any]], total_steps: int, chunk: int) -
             if world["steps"] >= total_steps:
                 continue
             stop_at = min(total_steps, world["steps"] + chunk)
-            shieldgame.play(world["game"], {"learner": world["learner"], "shield": world["shield"]},
-                            episodes=None, seed=world["chunks"], on_step=_on_step(world, stop_at), keep_trace=False)
+            shieldgame.play(
+                world["game"],
+                {"learner": world["learner"], "shield": world["shield"]},
+                episodes=None,
+                seed=world["chunks"],
+                on_step=_on_step(world, stop_at),
+                keep_trace=False,
+            )
             world["chunks"] += 1
 
 
@@ -140,13 +156,16 @@ def _gated_targets(rows: list[dict[str, Any]], big: dict[str, Any]) -> dict[str,
     first = big["rss_first_step"]
     memory_ratio = rss_peak / first if rss_peak and first else None
     return {
-        f"planning_median_ms_{GATED_SIDES[0]}": small_ms, f"planning_median_ms_{GATED_SIDES[-1]}": big_ms,
-        "decision_ratio": ratio, "decision_ratio_target": 2.0,
+        f"planning_median_ms_{GATED_SIDES[0]}": small_ms,
+        f"planning_median_ms_{GATED_SIDES[-1]}": big_ms,
+        "decision_ratio": ratio,
+        "decision_ratio_target": 2.0,
         "meets_decision_target": ratio is not None and ratio <= 2.0,
         "rss_after_first_step_mib": first / 2**20 if first else None,
         "rss_peak_mib": rss_peak / 2**20 if rss_peak else None,
         "peak_measured_by": "VmHWM" if big["peak_reset"] else "VmRSS sampled after every step",
-        "memory_ratio": memory_ratio, "memory_ratio_target": 1.2,
+        "memory_ratio": memory_ratio,
+        "memory_ratio_target": 1.2,
         "meets_memory_target": memory_ratio is not None and memory_ratio <= 1.2,
     }
 
@@ -177,8 +196,25 @@ def bench_gated_world(quick: bool) -> dict[str, Any]:
     chunk = 1_000
     worlds = [_gated_world(side) for side in GATED_SIDES]
     _play_in_turns(worlds, total_steps, chunk)
-    rows = [{"side": world["side"], "states": world["side"] ** 2, "T": world["T"], "controller_layers": world["layers"],
-             "setup_seconds": world["setup_seconds"], "steps": world["steps"], "max_t": world["max_t"],
-             "planning": stats_ms(world["planned"])} for world in worlds]
-    return {"N": 2, "K": 3000, "gate_open": GATED_OPEN, "steps_each": total_steps, "chunk": chunk,
-            "targets": _gated_targets(rows, worlds[-1]), "rows": rows}
+    rows = [
+        {
+            "side": world["side"],
+            "states": world["side"] ** 2,
+            "T": world["T"],
+            "controller_layers": world["layers"],
+            "setup_seconds": world["setup_seconds"],
+            "steps": world["steps"],
+            "max_t": world["max_t"],
+            "planning": stats_ms(world["planned"]),
+        }
+        for world in worlds
+    ]
+    return {
+        "N": 2,
+        "K": 3000,
+        "gate_open": GATED_OPEN,
+        "steps_each": total_steps,
+        "chunk": chunk,
+        "targets": _gated_targets(rows, worlds[-1]),
+        "rows": rows,
+    }

@@ -35,8 +35,9 @@ def _latency_worlds() -> list[tuple[str, Any, Any]]:
     return worlds
 
 
-def _latency_configs(worlds: list[tuple[str, Any, Any]], budgets: tuple[int, ...],
-                     each: int) -> list[tuple[dict[str, Any], Any, list[tuple[int, int]]]]:
+def _latency_configs(
+    worlds: list[tuple[str, Any, Any]], budgets: tuple[int, ...], each: int
+) -> list[tuple[dict[str, Any], Any, list[tuple[int, int]]]]:
     """(row labels, shield, cases) for every world: pass-through, fallback, and predictive at each N and K."""
     from shieldgame import SafetyController
     from shieldgame.agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
@@ -57,8 +58,9 @@ def _latency_configs(worlds: list[tuple[str, Any, Any]], budgets: tuple[int, ...
     return configs
 
 
-def _planning_figure(rows: list[dict[str, Any]], world: str, n: int, key: str = "mean_ms",
-                     k: int = 3000) -> float | None:
+def _planning_figure(
+    rows: list[dict[str, Any]], world: str, n: int, key: str = "mean_ms", k: int = 3000
+) -> float | None:
     """The planning figure ``key`` of the predictive shield at (world, N, K) in ``rows`` (None if absent)."""
     for row in rows:
         if row["world"] == world and row["shield"] == "predictive" and row["N"] == n and row["K"] == k:
@@ -77,15 +79,21 @@ def _latency_targets(rows: list[dict[str, Any]]) -> dict[str, Any]:
     n4 = max(_planning_figure(rows, w, 4) or 0.0 for w in PAPER_WORLDS)
     biggest = f"grid-{GRID_SIDES[-1]}"
     ratio = _ratio(_planning_figure(rows, biggest, 2), _planning_figure(rows, "grid-8", 2))
-    ratio_median = _ratio(_planning_figure(rows, biggest, 2, "median_ms"),
-                          _planning_figure(rows, "grid-8", 2, "median_ms"))
+    ratio_median = _ratio(
+        _planning_figure(rows, biggest, 2, "median_ms"), _planning_figure(rows, "grid-8", 2, "median_ms")
+    )
     return {
-        "paper_N2_K3000_planning_mean_ms": n2, "paper_N2_target_ms": 1.0, "paper_N2_meets": n2 < 1.0,
-        "paper_N4_K3000_planning_mean_ms": n4, "paper_N4_target_ms": 5.0, "paper_N4_meets": n4 < 5.0,
+        "paper_N2_K3000_planning_mean_ms": n2,
+        "paper_N2_target_ms": 1.0,
+        "paper_N2_meets": n2 < 1.0,
+        "paper_N4_K3000_planning_mean_ms": n4,
+        "paper_N4_target_ms": 5.0,
+        "paper_N4_meets": n4 < 5.0,
         "grid256_over_grid8_N2_K3000_mean": ratio,
         "grid256_over_grid8_N2_K3000_median": ratio_median,
         # judged on medians: one pre-empted decision (a 4 ms time slice) moves a small sample's mean
-        "grid_ratio_target": 2.0, "grid_ratio_meets": ratio_median is not None and ratio_median < 2.0,
+        "grid_ratio_target": 2.0,
+        "grid_ratio_meets": ratio_median is not None and ratio_median < 2.0,
         "paper_table2_seconds_per_step": [0.7, 1.8],
         "speedup_vs_paper_1.8s_at_N2": 1.8 / (n2 / 1e3) if n2 else None,
     }
@@ -108,12 +116,27 @@ def bench_shield_latency(quick: bool) -> dict[str, Any]:
     rounds = 3 if quick else 5
     configs = _latency_configs(_latency_worlds(), budgets, each)
     timings = time_in_turns([(shield, cases) for _, shield, cases in configs], 0, rounds)
-    rows = [{**row, "planning": stats_ms(timed["planned"]), "verified_safe": stats_ms(timed["fast"]),
-             "decision": stats_ms(timed["planned"] + timed["fast"]), "reach_n1_mean": mean_or_none(timed["reach_n1"])}
-            for (row, _, _), timed in zip(configs, timings)]
+    rows = [
+        {
+            **row,
+            "planning": stats_ms(timed["planned"]),
+            "verified_safe": stats_ms(timed["fast"]),
+            "decision": stats_ms(timed["planned"] + timed["fast"]),
+            "reach_n1_mean": mean_or_none(timed["reach_n1"]),
+        }
+        for (row, _, _), timed in zip(configs, timings)
+    ]
     reference = _reference_planning(quick)
-    return {"cases_each": each, "rounds": rounds, "t": 0, "horizons": list(LATENCY_HORIZONS), "budgets": list(budgets),
-            "targets": _latency_targets(rows), "reference_mode": reference, "rows": rows}
+    return {
+        "cases_each": each,
+        "rounds": rounds,
+        "t": 0,
+        "horizons": list(LATENCY_HORIZONS),
+        "budgets": list(budgets),
+        "targets": _latency_targets(rows),
+        "reference_mode": reference,
+        "rows": rows,
+    }
 
 
 def _converged_work(shield: Any, cases: list[tuple[int, int]]) -> tuple[list[int], list[int]]:
@@ -130,8 +153,9 @@ def _converged_work(shield: Any, cases: list[tuple[int, int]]) -> tuple[list[int
     return sweeps, backups
 
 
-def _planner_row(world: str, n: int, controller: Any, learner: Any, pool: list[tuple[int, int]], each: int,
-                 rounds: int) -> dict[str, Any]:
+def _planner_row(
+    world: str, n: int, controller: Any, learner: Any, pool: list[tuple[int, int]], each: int, rounds: int
+) -> dict[str, Any]:
     """One row of ``planners``: the sampler and the converged planner on the same planning decisions at N = ``n``."""
     from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
 
@@ -145,9 +169,13 @@ def _planner_row(world: str, n: int, controller: Any, learner: Any, pool: list[t
     converged_ms = stats_ms(converged_timed["planned"])
     speedup = (sampler_ms["median_ms"] / converged_ms["median_ms"]) if converged_ms["median_ms"] else None
     return {
-        "world": world, "N": n, "sampler_K3000": sampler_ms, "converged": converged_ms,
+        "world": world,
+        "N": n,
+        "sampler_K3000": sampler_ms,
+        "converged": converged_ms,
         "speedup_median": speedup,
-        "sweeps_mean": mean_or_none(sweeps), "sweeps_max": max(sweeps, default=None),
+        "sweeps_mean": mean_or_none(sweeps),
+        "sweeps_max": max(sweeps, default=None),
         "backups_mean": mean_or_none(backups),
     }
 
@@ -189,8 +217,10 @@ def _reference_planning(quick: bool) -> dict[str, Any]:
     controller = SafetyController.for_arena(arena)
     cases = decision_cases(controller, 200, seed=1)
     out: dict[str, Any] = {"world": "paper-obstacle/test", "N": 2, "K": 3000}
-    shields = {mode: PredictiveShield(controller, learner, PredictiveConfig(horizon=2, seed=0, planning=mode))
-               for mode in ("compiled", "reference")}
+    shields = {
+        mode: PredictiveShield(controller, learner, PredictiveConfig(horizon=2, seed=0, planning=mode))
+        for mode in ("compiled", "reference")
+    }
     # the same planning decisions for both: cases whose proposal is not verified safe
     unsafe = [c for c in cases if not shields["compiled"].verified_safe(*c, 0)][: (3 if quick else 8)]
     decided = {}

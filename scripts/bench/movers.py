@@ -26,8 +26,13 @@ def _cases(side: int) -> list[tuple[str, list[Any]]]:
     row_a, row_b = side * 2, side * (side - 3)
     return [
         ("two free chasers", [Mover("chaser", (centre,)), Mover("chaser", (centre + 1,))]),
-        ("two chasers, one row each", [Mover("chaser", (row_a + 1,), tuple(range(row_a, row_a + side))),
-                                       Mover("chaser", (row_b + 2,), tuple(range(row_b, row_b + side)))]),
+        (
+            "two chasers, one row each",
+            [
+                Mover("chaser", (row_a + 1,), tuple(range(row_a, row_a + side))),
+                Mover("chaser", (row_b + 2,), tuple(range(row_b, row_b + side))),
+            ],
+        ),
     ]
 
 
@@ -51,9 +56,16 @@ def bench_mover_synthesis(quick: bool) -> dict[str, Any]:
             cpu = time.process_time()
             synthesize(tables)
             cpu = time.process_time() - cpu  # on a loaded machine the wall time counts the waits for a core too
-            row = {"side": side, "movers": what, "product_states": tables.n_states, "worklist_seconds": seconds,
-                   "worklist_seconds_min": min(times), "worklist_cpu_seconds": cpu,
-                   "domain_states": int(domain.sum()), "explicit_seconds": None}
+            row = {
+                "side": side,
+                "movers": what,
+                "product_states": tables.n_states,
+                "worklist_seconds": seconds,
+                "worklist_seconds_min": min(times),
+                "worklist_cpu_seconds": cpu,
+                "domain_states": int(domain.sum()),
+                "explicit_seconds": None,
+            }
             if side == 6:  # the explicit product: its table alone is B x K = 25 successors a pair
                 product = MoverArena(arenas.from_map(_open_grid(side)), movers, check_starts=False)
                 explicit, _, ctrl = median_seconds(lambda: SafetyController.for_arena(product), 1 if quick else 3)
@@ -63,9 +75,13 @@ def bench_mover_synthesis(quick: bool) -> dict[str, Any]:
                 product.close()
             rows.append(row)
     target = next(r for r in rows if r["side"] == 8 and r["movers"] == "two free chasers")
-    return {"repeats": repeats, "rows": rows, "target_seconds": MOVER_SYNTHESIS_TARGET_SECONDS,
-            "two_chasers_8x8_seconds": target["worklist_seconds"],
-            "meets_target": target["worklist_seconds"] < MOVER_SYNTHESIS_TARGET_SECONDS}
+    return {
+        "repeats": repeats,
+        "rows": rows,
+        "target_seconds": MOVER_SYNTHESIS_TARGET_SECONDS,
+        "two_chasers_8x8_seconds": target["worklist_seconds"],
+        "meets_target": target["worklist_seconds"] < MOVER_SYNTHESIS_TARGET_SECONDS,
+    }
 
 
 #: The issue's target: the occupancy shield's decision on a 32x32 map with 8 movers under 0.1 s.
@@ -142,9 +158,13 @@ def _refusals(text: str) -> dict[str, Any]:
         counts["occupancy_pairs"] += int(oc.sum())
     world.close()
     refused = 1 - counts["occupancy_pairs"] / counts["exact_pairs"] if counts["exact_pairs"] else None
-    return {**counts, "refused_pairs_fraction": refused, "exact_synthesis_seconds": exact_seconds,
-            "product_states": world.n_states,
-            "occupancy_decision_ms_median": 1e3 * float(sorted(times)[len(times) // 2])}
+    return {
+        **counts,
+        "refused_pairs_fraction": refused,
+        "exact_synthesis_seconds": exact_seconds,
+        "product_states": world.n_states,
+        "occupancy_decision_ms_median": 1e3 * float(sorted(times)[len(times) // 2]),
+    }
 
 
 #: the worlds of the refusal table: the paper's two, and small worlds where the shields differ
@@ -152,9 +172,9 @@ REFUSAL_MAPS = {
     "one chaser on a 6x6 grid": "@chaser: 21\nS.....\n......\n......\n......\n......\n.....G\n",
     "one chaser in a band of 2 rows, 6x6": "@chaser: 14 on 12-23\nS.....\n......\n......\n......\n......\n.....G\n",
     "a patrol and a chaser in a band, 6x6": "@patrol: 6-11, 10-7\n@chaser: 26 on 24-35\nS.....\n......\n......\n"
-                                             "......\n......\n.....G\n",
+    "......\n......\n.....G\n",
     "two chasers in bands, walls, 6x6": "@chaser: 8 on 6-11\n@chaser: 27 on 24-29\nS..#..\n......\n..#...\n"
-                                        "...#..\n......\n.#...G\n",
+    "...#..\n......\n.#...G\n",
 }
 
 
@@ -178,16 +198,25 @@ def bench_occupancy_shield(quick: bool) -> dict[str, Any]:
         _decisions(model, world, rng, 2)  # compile (or load from the cache) outside the timings
         times, allowed = _decisions(model, world, rng, n)
         values = [len(m.cells) + 1 if m.kind == "patrol" else len(m.region or range(world.n_states)) + 1 for m in found]
-        decisions.append({"world": f"32x32, {what}", "period": model.period, **stats_ms(times),
-                          "decisions_with_an_allowed_action": allowed,
-                          "exact_product_states_log10": float(np.log10(world.n_states) + np.log10(values).sum())})
+        decisions.append(
+            {
+                "world": f"32x32, {what}",
+                "period": model.period,
+                **stats_ms(times),
+                "decisions_with_an_allowed_action": allowed,
+                "exact_product_states_log10": float(np.log10(world.n_states) + np.log10(values).sum()),
+            }
+        )
     refusals = {name: _refusals(mover_map_text(name, "test")) for name in movers.names()}
     refusals.update({name: _refusals(text) for name, text in REFUSAL_MAPS.items()})
     target = decisions[0]
-    return {"decisions": decisions, "refusals": [{"world": k, **v} for k, v in refusals.items()],
-            "target_seconds": OCCUPANCY_DECISION_TARGET_SECONDS,
-            "lanes_32x32_decision_ms_median": target["median_ms"],
-            "meets_target": max(d["max_ms"] for d in decisions) < 1e3 * OCCUPANCY_DECISION_TARGET_SECONDS}
+    return {
+        "decisions": decisions,
+        "refusals": [{"world": k, **v} for k, v in refusals.items()],
+        "target_seconds": OCCUPANCY_DECISION_TARGET_SECONDS,
+        "lanes_32x32_decision_ms_median": target["median_ms"],
+        "meets_target": max(d["max_ms"] for d in decisions) < 1e3 * OCCUPANCY_DECISION_TARGET_SECONDS,
+    }
 
 
 #: The issue's target: the predictive shield's decision at N = 2 on the exact product under 1 ms.
@@ -215,16 +244,28 @@ def bench_mover_decision(quick: bool) -> dict[str, Any]:
         # every proposal in every state of the domain: the verified-safe check fails (and the shield plans)
         # where the proposal leads within the mover's reach
         cases = [(int(s), a) for s in np.flatnonzero(controller.domain(0)) for a in range(5)]
-        shields = [PredictiveShield(controller, seat, PredictiveConfig(horizon=n, planning_steps=3000, seed=0))
-                   for n in (0, 1, 2)]
+        shields = [
+            PredictiveShield(controller, seat, PredictiveConfig(horizon=n, planning_steps=3000, seed=0))
+            for n in (0, 1, 2)
+        ]
         timings = time_in_turns([(shield, cases) for shield in shields], 0, 1 if quick else 3)
         for n, timing in zip((0, 1, 2), timings):
-            rows.append({"world": name, "product_states": world.n_states, "N": n,
-                         **{f"planned_{k}": v for k, v in stats_ms(timing["planned"]).items()},
-                         "verified_median_ms": stats_ms(timing["fast"])["median_ms"]})
+            rows.append(
+                {
+                    "world": name,
+                    "product_states": world.n_states,
+                    "N": n,
+                    **{f"planned_{k}": v for k, v in stats_ms(timing["planned"]).items()},
+                    "verified_median_ms": stats_ms(timing["fast"])["median_ms"],
+                }
+            )
         world.close()
         train.close()
     at_n2 = [r for r in rows if r["N"] == 2]
     worst = max(r["planned_median_ms"] or 0.0 for r in at_n2)
-    return {"rows": rows, "target_ms": MOVER_DECISION_TARGET_MS, "n2_planned_median_ms_worst": worst,
-            "meets_target": worst < MOVER_DECISION_TARGET_MS}
+    return {
+        "rows": rows,
+        "target_ms": MOVER_DECISION_TARGET_MS,
+        "n2_planned_median_ms_worst": worst,
+        "meets_target": worst < MOVER_DECISION_TARGET_MS,
+    }

@@ -110,11 +110,18 @@ def bench_multi_game(quick: bool) -> dict[str, Any]:
     joint_us, two_us = 1e6 * statistics.median(joint), 1e6 * statistics.median(two)
     parallel_us = 1e6 * statistics.median(parallel)
     return {
-        "world": world.name, "learners": world.n_learners, "rounds": rounds, "seconds_per_round": budget,
+        "world": world.name,
+        "learners": world.n_learners,
+        "rounds": rounds,
+        "seconds_per_round": budget,
         "factored_synthesis_s": synthesis,
-        "joint_step_us": joint_us, "two_player_cycle_us": two_us, "ratio": joint_us / two_us, "target_ratio": 4.0,
+        "joint_step_us": joint_us,
+        "two_player_cycle_us": two_us,
+        "ratio": joint_us / two_us,
+        "target_ratio": 4.0,
         "meets_target": joint_us / two_us <= 4.0,
-        "parallel_step_us": parallel_us, "parallel_ratio": parallel_us / two_us,
+        "parallel_step_us": parallel_us,
+        "parallel_ratio": parallel_us / two_us,
         "parallel_meets_target": parallel_us / two_us <= 4.0,
         "load_average": os.getloadavg()[0],
     }

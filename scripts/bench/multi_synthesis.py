@@ -28,10 +28,20 @@ def plot_multi_synthesis(rows: list[dict[str, Any]], path: Path) -> None:
         label = f"{structure} ({mine[0]['side']}x{mine[0]['side']})"
         ax_time.plot([r["k"] for r in mine], [r["seconds_median"] for r in mine], marker=marker, label=label)
         ax_mem.plot([r["k"] for r in mine], [r["peak_mib"] for r in mine], marker=marker, label=label)
-    ax_time.axhline(MULTI_SYNTHESIS_TARGETS["centralized_k3_8x8_seconds"], color="C0", ls=":", lw=1,
-                    label="target centralized k=3 (2 s)")
-    ax_time.axhline(MULTI_SYNTHESIS_TARGETS["factored_k8_16x16_seconds"], color="C1", ls=":", lw=1,
-                    label="target factored k=8 (1 s)")
+    ax_time.axhline(
+        MULTI_SYNTHESIS_TARGETS["centralized_k3_8x8_seconds"],
+        color="C0",
+        ls=":",
+        lw=1,
+        label="target centralized k=3 (2 s)",
+    )
+    ax_time.axhline(
+        MULTI_SYNTHESIS_TARGETS["factored_k8_16x16_seconds"],
+        color="C1",
+        ls=":",
+        lw=1,
+        label="target factored k=8 (1 s)",
+    )
     for ax, what in ((ax_time, "synthesis time, median (s)"), (ax_mem, "peak memory during synthesis (MiB)")):
         ax.set_yscale("log")
         ax.set_xlabel("learners k")
@@ -63,18 +73,32 @@ def bench_multi_synthesis(quick: bool) -> dict[str, Any]:
         controller_for(world, structure)
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
-        rows.append({"structure": structure, "k": k, "side": side, "cells": side * side, "T": ctrl.horizon,
-                     "joint_states": (side * side + 1) ** k if structure == "centralized" else None,
-                     "seconds_median": seconds, "seconds_min": min(times), "table_mib": ctrl.nbytes / 2**20,
-                     "peak_mib": peak / 2**20})
+        rows.append(
+            {
+                "structure": structure,
+                "k": k,
+                "side": side,
+                "cells": side * side,
+                "T": ctrl.horizon,
+                "joint_states": (side * side + 1) ** k if structure == "centralized" else None,
+                "seconds_median": seconds,
+                "seconds_min": min(times),
+                "table_mib": ctrl.nbytes / 2**20,
+                "peak_mib": peak / 2**20,
+            }
+        )
     centralized = next(r for r in rows if (r["structure"], r["k"]) == ("centralized", 3))
     factored = next(r for r in rows if (r["structure"], r["k"]) == ("factored", 8))
     figure = registry.FIGURES_DIR / "multi_synthesis.png"
     plot_multi_synthesis(rows, figure)
     return {
-        "repeats": repeats, "rows": rows, "figure": str(figure), **MULTI_SYNTHESIS_TARGETS,
+        "repeats": repeats,
+        "rows": rows,
+        "figure": str(figure),
+        **MULTI_SYNTHESIS_TARGETS,
         "centralized_k3_8x8_median": centralized["seconds_median"],
         "factored_k8_16x16_median": factored["seconds_median"],
-        "meets_centralized_target": centralized["seconds_median"] < MULTI_SYNTHESIS_TARGETS["centralized_k3_8x8_seconds"],
+        "meets_centralized_target": centralized["seconds_median"]
+        < MULTI_SYNTHESIS_TARGETS["centralized_k3_8x8_seconds"],
         "meets_factored_target": factored["seconds_median"] < MULTI_SYNTHESIS_TARGETS["factored_k8_16x16_seconds"],
     }

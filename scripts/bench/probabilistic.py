@@ -37,9 +37,18 @@ def bench_probabilistic_controller(quick: bool) -> dict[str, Any]:
 
         seconds, _, ctrl = median_seconds(build, repeats)
         # CPU time beside wall time: on the shared machine other processes stretch the wall clock
-        rows.append({"side": side, "states": side * side, "actions": arena.n_actions, "branching": model.branching,
-                     "H": 100, "seconds_median": seconds, "cpu_seconds_median": statistics.median(cpu),
-                     "unmet_states_delta_0_99": int(ctrl.unmet_states(0).sum())})
+        rows.append(
+            {
+                "side": side,
+                "states": side * side,
+                "actions": arena.n_actions,
+                "branching": model.branching,
+                "H": 100,
+                "seconds_median": seconds,
+                "cpu_seconds_median": statistics.median(cpu),
+                "unmet_states_delta_0_99": int(ctrl.unmet_states(0).sum()),
+            }
+        )
     calls = 20_000 if quick else 200_000
     states = np.random.default_rng(0).integers(ctrl.n_states, size=calls).tolist()
     batches, cpu_batches = [], []
@@ -53,7 +62,18 @@ def bench_probabilistic_controller(quick: bool) -> dict[str, Any]:
     at256, cpu256 = rows[-1]["seconds_median"], rows[-1]["cpu_seconds_median"]
     # Judged on wall time and, separately, on CPU time: on the shared machine the
     # wall clock also counts the time other jobs hold the cores.
-    return {"repeats": repeats, "rows": rows, "values_256_H100_seconds": at256, "values_256_H100_cpu_seconds": cpu256,
-            "values_target_seconds": 0.5, "values_meets": at256 < 0.5, "values_meets_in_cpu_time": cpu256 < 0.5,
-            "mask_one_state_us": mask_us, "mask_one_state_cpu_us": mask_cpu_us, "mask_target_us": 2.0,
-            "mask_meets": mask_us < 2.0, "mask_meets_in_cpu_time": mask_cpu_us < 2.0, "mask_calls": calls}
+    return {
+        "repeats": repeats,
+        "rows": rows,
+        "values_256_H100_seconds": at256,
+        "values_256_H100_cpu_seconds": cpu256,
+        "values_target_seconds": 0.5,
+        "values_meets": at256 < 0.5,
+        "values_meets_in_cpu_time": cpu256 < 0.5,
+        "mask_one_state_us": mask_us,
+        "mask_one_state_cpu_us": mask_cpu_us,
+        "mask_target_us": 2.0,
+        "mask_meets": mask_us < 2.0,
+        "mask_meets_in_cpu_time": mask_cpu_us < 2.0,
+        "mask_calls": calls,
+    }

@@ -49,10 +49,17 @@ def _synthesis(quick: bool) -> dict[str, Any]:
     total, _, _ = median_seconds(lambda: SafetyController.for_arena(world, ltl=CHARGER_PROPERTY), repeats)
     today, _, _ = median_seconds(lambda: SafetyController.for_arena(world), repeats)
     return {
-        "world": f"labelled-{SIDE}", "property": CHARGER_PROPERTY, "automaton_states": product.automaton.n_states,
-        "product_states": product.n_states, "product_ms": build * 1e3, "synthesis_ms": synth * 1e3,
-        "total_ms": total * 1e3, "target_ms": 100.0, "within_target": total < 0.1,
-        "world_only_synthesis_ms": today * 1e3, "domain_states": int(controller.domain(0).sum()),
+        "world": f"labelled-{SIDE}",
+        "property": CHARGER_PROPERTY,
+        "automaton_states": product.automaton.n_states,
+        "product_states": product.n_states,
+        "product_ms": build * 1e3,
+        "synthesis_ms": synth * 1e3,
+        "total_ms": total * 1e3,
+        "target_ms": 100.0,
+        "within_target": total < 0.1,
+        "world_only_synthesis_ms": today * 1e3,
+        "domain_states": int(controller.domain(0).sum()),
     }
 
 
@@ -83,14 +90,21 @@ def _verified_safe(quick: bool) -> list[dict[str, Any]]:
             a, b, c = time_in_turns([(plain, plain_safe), (over, over_safe), (direct, over_safe)], 0, rounds)
             today_ms, product_ms = stats_ms(a["fast"])["median_ms"], stats_ms(b["fast"])["median_ms"]
             direct_ms = stats_ms(c["fast"])["median_ms"]
-            rows.append({
-                "world": f"{name}/test", "N": n, "world_states": today.n_states, "product_states": controller.n_states,
-                "cases": len(over_safe), "today_median_ms": today_ms, "product_median_ms": product_ms,
-                "ratio": None if not today_ms or product_ms is None else product_ms / today_ms,
-                "product_learner_median_ms": direct_ms,
-                "product_learner_ratio": None if not today_ms or direct_ms is None else direct_ms / today_ms,
-                "target_ratio": 2.0,
-            })
+            rows.append(
+                {
+                    "world": f"{name}/test",
+                    "N": n,
+                    "world_states": today.n_states,
+                    "product_states": controller.n_states,
+                    "cases": len(over_safe),
+                    "today_median_ms": today_ms,
+                    "product_median_ms": product_ms,
+                    "ratio": None if not today_ms or product_ms is None else product_ms / today_ms,
+                    "product_learner_median_ms": direct_ms,
+                    "product_learner_ratio": None if not today_ms or direct_ms is None else direct_ms / today_ms,
+                    "target_ratio": 2.0,
+                }
+            )
     return rows
 
 

@@ -21,27 +21,56 @@ def format_value(value: Any) -> str:
 #: section -> the columns of its ``rows`` table on stdout: (header, dotted key into a row).
 ROW_COLUMNS: dict[str, list[tuple[str, str]]] = {
     "shield-latency": [
-        ("world", "world"), ("S", "states"), ("shield", "shield"), ("N", "N"), ("K", "K"),
-        ("|R(N+1)|", "reach_n1_mean"), ("n plan", "planning.n"),
-        ("plan mean ms", "planning.mean_ms"), ("plan med", "planning.median_ms"), ("plan p90", "planning.p90_ms"),
-        ("n safe", "verified_safe.n"), ("safe mean ms", "verified_safe.mean_ms"), ("safe med", "verified_safe.median_ms"),
-        ("safe p90", "verified_safe.p90_ms"), ("all med ms", "decision.median_ms"), ("all p90", "decision.p90_ms"),
+        ("world", "world"),
+        ("S", "states"),
+        ("shield", "shield"),
+        ("N", "N"),
+        ("K", "K"),
+        ("|R(N+1)|", "reach_n1_mean"),
+        ("n plan", "planning.n"),
+        ("plan mean ms", "planning.mean_ms"),
+        ("plan med", "planning.median_ms"),
+        ("plan p90", "planning.p90_ms"),
+        ("n safe", "verified_safe.n"),
+        ("safe mean ms", "verified_safe.mean_ms"),
+        ("safe med", "verified_safe.median_ms"),
+        ("safe p90", "verified_safe.p90_ms"),
+        ("all med ms", "decision.median_ms"),
+        ("all p90", "decision.p90_ms"),
     ],
     "multi-synthesis": [
-        ("structure", "structure"), ("k", "k"), ("grid", "side"), ("T", "T"), ("joint states", "joint_states"),
-        ("median s", "seconds_median"), ("min s", "seconds_min"), ("tables MiB", "table_mib"),
+        ("structure", "structure"),
+        ("k", "k"),
+        ("grid", "side"),
+        ("T", "T"),
+        ("joint states", "joint_states"),
+        ("median s", "seconds_median"),
+        ("min s", "seconds_min"),
+        ("tables MiB", "table_mib"),
         ("peak MiB", "peak_mib"),
     ],
     "decision-glue": [
-        ("path", "path"), ("n plan", "planning.n"), ("plan mean us", "planning.mean_us"),
-        ("plan med", "planning.median_us"), ("plan p90", "planning.p90_us"), ("n safe", "verified_safe.n"),
-        ("safe med us", "verified_safe.median_us"), ("safe p90", "verified_safe.p90_us"),
-        ("cpu plan med", "planning_cpu.median_us"), ("cpu safe med", "verified_safe_cpu.median_us"),
+        ("path", "path"),
+        ("n plan", "planning.n"),
+        ("plan mean us", "planning.mean_us"),
+        ("plan med", "planning.median_us"),
+        ("plan p90", "planning.p90_us"),
+        ("n safe", "verified_safe.n"),
+        ("safe med us", "verified_safe.median_us"),
+        ("safe p90", "verified_safe.p90_us"),
+        ("cpu plan med", "planning_cpu.median_us"),
+        ("cpu safe med", "verified_safe_cpu.median_us"),
     ],
     "planners": [
-        ("world", "world"), ("N", "N"), ("n", "converged.n"), ("sampler med ms", "sampler_K3000.median_ms"),
-        ("converged med ms", "converged.median_ms"), ("speed-up", "speedup_median"),
-        ("sweeps mean", "sweeps_mean"), ("sweeps max", "sweeps_max"), ("backups mean", "backups_mean"),
+        ("world", "world"),
+        ("N", "N"),
+        ("n", "converged.n"),
+        ("sampler med ms", "sampler_K3000.median_ms"),
+        ("converged med ms", "converged.median_ms"),
+        ("speed-up", "speedup_median"),
+        ("sweeps mean", "sweeps_mean"),
+        ("sweeps max", "sweeps_max"),
+        ("backups mean", "backups_mean"),
     ],
 }
 
@@ -56,7 +85,9 @@ def _lookup(row: dict[str, Any], dotted: str) -> Any:
 def print_rows(name: str, rows: list[dict[str, Any]]) -> None:
     """A section's ``rows`` as right-aligned columns (:data:`ROW_COLUMNS`, else every key of the first row)."""
     columns = ROW_COLUMNS.get(name) or [(key, key) for key in rows[0]]
-    cells = [[("-" if v is None else format_value(v)) for v in (_lookup(row, key) for _, key in columns)] for row in rows]
+    cells = [
+        [("-" if v is None else format_value(v)) for v in (_lookup(row, key) for _, key in columns)] for row in rows
+    ]
     widths = [max(len(header), *(len(c[i]) for c in cells)) for i, (header, _) in enumerate(columns)]
     print("  " + "  ".join(h.rjust(w) for (h, _), w in zip(columns, widths)))
     for c in cells:
@@ -90,7 +121,9 @@ def read_results(path: Path) -> dict[str, Any]:
     try:
         existing = json.loads(path.read_bytes().decode("utf-8"))
     except UnicodeDecodeError as err:
-        raise ValueError(f"{path} is not UTF-8 text ({err.reason} at byte {err.start}); not a benchmark results file") from None
+        raise ValueError(
+            f"{path} is not UTF-8 text ({err.reason} at byte {err.start}); not a benchmark results file"
+        ) from None
     except (ValueError, RecursionError) as err:
         raise ValueError(f"{path} is not valid JSON ({err}); not a benchmark results file") from None
     if not isinstance(existing, dict):
@@ -102,8 +135,9 @@ def results_set(path: Path, argv: list[str]) -> Any:
     """The results file as a result set of its own (``<stem>.manifest.json`` beside it)."""
     from shieldgame.scripts.resultset import ResultSet
 
-    return ResultSet(path.parent, path.stem, command=" ".join(["shieldgame bench", *argv]),
-                     options={"argv": argv}, files=[path.name])
+    return ResultSet(
+        path.parent, path.stem, command=" ".join(["shieldgame bench", *argv]), options={"argv": argv}, files=[path.name]
+    )
 
 
 def write_results(new: dict[str, Any], path: Path = RESULTS, argv: list[str] | None = None) -> None:

@@ -25,7 +25,9 @@ def _decisions(ctrl: Any, calls: int) -> tuple[float, float, float]:
     w = ctrl.tables.w[0, 0] if ctrl.value_horizon == math.inf else ctrl.tables.w[-1, 0]
     h = -1 if ctrl.value_horizon == math.inf else int(ctrl.value_horizon)
     cases = []
-    for s, a in zip(rng.integers(ctrl.n_states, size=calls).tolist(), rng.integers(ctrl.n_actions, size=calls).tolist()):
+    for s, a in zip(
+        rng.integers(ctrl.n_states, size=calls).tolist(), rng.integers(ctrl.n_actions, size=calls).tolist()
+    ):
         memory = (float(w[s]), h)
         applied = ctrl.a_safe(s, a, 0, memory)
         row = succ[s, applied]
@@ -60,8 +62,13 @@ def _view_ratio(actions: list[int], rounds: int) -> dict[str, Any]:
         budget.append(view_steps(ShieldedEnv(lake(), risk_budget=0.1), actions)[0])
         today.append(view_steps(ShieldedEnv(lake(), FallbackShield(delta), controller=delta), actions)[0])
     ratio = statistics.median(b / d for b, d in zip(budget, today))
-    return {"view_budget_step_us": 1e6 * statistics.median(budget), "view_delta_step_us": 1e6 * statistics.median(today),
-            "view_step_ratio": ratio, "view_ratio_target": 1.5, "view_meets": ratio <= 1.5}
+    return {
+        "view_budget_step_us": 1e6 * statistics.median(budget),
+        "view_delta_step_us": 1e6 * statistics.median(today),
+        "view_step_ratio": ratio,
+        "view_ratio_target": 1.5,
+        "view_meets": ratio <= 1.5,
+    }
 
 
 @section("risk-budget")
@@ -80,15 +87,31 @@ def bench_risk_budget(quick: bool) -> dict[str, Any]:
     # lower iterate gives sound tables, only more cautious ones.
     for horizon, sweeps in ((100, 1), (math.inf, 2048)):
         start, cpu = time.perf_counter(), time.process_time()
-        ctrl = RiskBudgetController(model, spec, probs, risk_budget=1.0, horizon=horizon, goal=arena.goal_mask,
-                                    max_sweeps=sweeps)
+        ctrl = RiskBudgetController(
+            model, spec, probs, risk_budget=1.0, horizon=horizon, goal=arena.goal_mask, max_sweeps=sweeps
+        )
         build, build_cpu = time.perf_counter() - start, time.process_time() - cpu
         alone, both, both_cpu = _decisions(ctrl, calls)
-        rows.append({"H": "inf" if math.isinf(horizon) else horizon, "build_seconds": build,
-                     "build_cpu_seconds": build_cpu, "gap": ctrl.risk_gap, "a_safe_us": alone,
-                     "decision_us": both, "decision_cpu_us": both_cpu})
+        rows.append(
+            {
+                "H": "inf" if math.isinf(horizon) else horizon,
+                "build_seconds": build,
+                "build_cpu_seconds": build_cpu,
+                "gap": ctrl.risk_gap,
+                "a_safe_us": alone,
+                "decision_us": both,
+                "decision_cpu_us": both_cpu,
+            }
+        )
     actions = np.random.default_rng(1).integers(4, size=5_000 if quick else 20_000).tolist()
     view = _view_ratio(actions, 3 if quick else 5)
     worst = max(r["decision_us"] for r in rows)
-    return {"side": 256, "states": arena.n_states, "calls": calls, "rows": rows, "decision_target_us": 2.0,
-            "decision_meets": worst <= 2.0, **view}
+    return {
+        "side": 256,
+        "states": arena.n_states,
+        "calls": calls,
+        "rows": rows,
+        "decision_target_us": 2.0,
+        "decision_meets": worst <= 2.0,
+        **view,
+    }

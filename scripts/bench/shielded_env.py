@@ -82,8 +82,9 @@ def _mask_view_steps(actions: list[int], rounds: int, train_options: dict[str, A
     return {name: 1e6 * statistics.median(v) for name, v in per_step.items()}
 
 
-def _maskable_ppo_pairs(maskable_ppo: Any, torch: Any, train_steps: int, pairs: int,
-                        train_options: dict[str, Any]) -> list[dict[str | None, tuple[float, float]]]:
+def _maskable_ppo_pairs(
+    maskable_ppo: Any, torch: Any, train_steps: int, pairs: int, train_options: dict[str, Any]
+) -> list[dict[str | None, tuple[float, float]]]:
     """(wall, CPU) seconds of ``train_steps`` MaskablePPO steps per shield (None, "fallback"), pair by pair.
 
     A warm-up pair first (torch's and the policy's first calls, both views),
@@ -111,8 +112,9 @@ def _maskable_ppo_pairs(maskable_ppo: Any, torch: Any, train_steps: int, pairs: 
     return runs
 
 
-def _training_figures(runs: list[dict[str | None, tuple[float, float]]], train_steps: int,
-                      view_step_us: dict[str, float]) -> dict[str, Any]:
+def _training_figures(
+    runs: list[dict[str | None, tuple[float, float]]], train_steps: int, view_step_us: dict[str, float]
+) -> dict[str, Any]:
     """The shielded over unshielded training time (median of the pairs' ratios) and what the view's step predicts."""
     wall_ratios = [run["fallback"][0] / run[None][0] for run in runs]
     cpu_ratios = [run["fallback"][1] / run[None][1] for run in runs]
@@ -160,7 +162,12 @@ def bench_shielded_env(quick: bool) -> dict[str, Any]:
     train_steps = 2048 if quick else 8192
     pairs = 2 if quick else 5
     runs = _maskable_ppo_pairs(MaskablePPO, torch, train_steps, pairs, train_options)
-    out.update({"maskable_ppo_steps": train_steps, "maskable_ppo_pairs": pairs,
-                **_training_figures(runs, train_steps, out["mask_view_step_us"])})
+    out.update(
+        {
+            "maskable_ppo_steps": train_steps,
+            "maskable_ppo_pairs": pairs,
+            **_training_figures(runs, train_steps, out["mask_view_step_us"]),
+        }
+    )
     out["meets_training_target"] = out["maskable_ppo_ratio"] <= 1.05
     return out

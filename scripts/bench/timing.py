@@ -24,14 +24,21 @@ def stats_ms(times: list[float]) -> dict[str, Any]:
     if not times:
         return {"n": 0, "mean_ms": None, "median_ms": None, "p90_ms": None, "max_ms": None}
     a = np.asarray(times) * 1e3
-    return {"n": int(a.size), "mean_ms": float(a.mean()), "median_ms": float(np.median(a)),
-            "p90_ms": float(np.percentile(a, 90)), "max_ms": float(a.max())}
+    return {
+        "n": int(a.size),
+        "mean_ms": float(a.mean()),
+        "median_ms": float(np.median(a)),
+        "p90_ms": float(np.percentile(a, 90)),
+        "max_ms": float(a.max()),
+    }
 
 
 def stats_us(times: list[float]) -> dict[str, Any]:
     """:func:`stats_ms` in microseconds (the decision-glue figures are a few to a few tens of them)."""
-    return {key.replace("_ms", "_us"): (v * 1e3 if key.endswith("_ms") and v is not None else v)
-            for key, v in stats_ms(times).items()}
+    return {
+        key.replace("_ms", "_us"): (v * 1e3 if key.endswith("_ms") and v is not None else v)
+        for key, v in stats_ms(times).items()
+    }
 
 
 def mean_or_none(values: list[Any]) -> float | None:
@@ -44,8 +51,14 @@ def new_timings() -> dict[str, list]:
     return {"planned": [], "fast": [], "reach_n1": []}
 
 
-def time_decisions(shield: Any, cases: list[tuple[int, int]], t: int, rounds: int,
-                   into: dict[str, list] | None = None, first_round: int = 0) -> dict[str, list]:
+def time_decisions(
+    shield: Any,
+    cases: list[tuple[int, int]],
+    t: int,
+    rounds: int,
+    into: dict[str, list] | None = None,
+    first_round: int = 0,
+) -> dict[str, list]:
     """Time ``shield.act`` on every case, ``rounds`` times; split planning decisions from the rest.
 
     The shield is reseeded before each round (with the round's number), so

@@ -44,8 +44,9 @@ MODEL_STYLES = LIES
 Q_STYLES = HOSTILE_Q
 
 
-def check_every_decision(shield: PredictiveShield, controller: SafetyController, rng: np.random.Generator,
-                         times: range) -> int:
+def check_every_decision(
+    shield: PredictiveShield, controller: SafetyController, rng: np.random.Generator, times: range
+) -> int:
     """decide() at every (state in dom(C_t), t) with two proposals each; returns the decisions checked."""
     checked = 0
     for t in times:
@@ -62,31 +63,46 @@ def check_every_decision(shield: PredictiveShield, controller: SafetyController,
 
 
 @settings(max_examples=60, **SETTINGS)
-@given(grid=grid_maps(min_size=2, max_size=7, max_open_time=4), seed=st.integers(0, 2**31 - 1),
-       model_style=st.sampled_from(MODEL_STYLES), q_style=st.sampled_from(Q_STYLES),
-       horizon=st.integers(0, 3), epsilon=st.sampled_from((0.0, 0.5, 1.0)))
+@given(
+    grid=grid_maps(min_size=2, max_size=7, max_open_time=4),
+    seed=st.integers(0, 2**31 - 1),
+    model_style=st.sampled_from(MODEL_STYLES),
+    q_style=st.sampled_from(Q_STYLES),
+    horizon=st.integers(0, 3),
+    epsilon=st.sampled_from((0.0, 0.5, 1.0)),
+)
 def test_lying_model_and_hostile_q_only_safe_actions(grid, seed, model_style, q_style, horizon, epsilon):
     controller = grid_controller(grid)
     rng = np.random.default_rng(seed)
-    learner = LyingLearner(hostile_q(rng, controller.n_states, controller.n_actions, q_style),
-                           lying_model(grid, controller, rng, model_style))
-    shield = PredictiveShield(controller, learner, PredictiveConfig(horizon=horizon, planning_steps=50,
-                                                                    epsilon=epsilon, seed=seed))
+    learner = LyingLearner(
+        hostile_q(rng, controller.n_states, controller.n_actions, q_style),
+        lying_model(grid, controller, rng, model_style),
+    )
+    shield = PredictiveShield(
+        controller, learner, PredictiveConfig(horizon=horizon, planning_steps=50, epsilon=epsilon, seed=seed)
+    )
     with np.errstate(all="ignore"):
         check_every_decision(shield, controller, rng, range(controller.horizon + 2))
 
 
 @settings(max_examples=15, **SETTINGS)
-@given(grid=grid_maps(min_size=2, max_size=5, max_open_time=3), seed=st.integers(0, 2**31 - 1),
-       model_style=st.sampled_from(MODEL_STYLES), q_style=st.sampled_from(Q_STYLES))
+@given(
+    grid=grid_maps(min_size=2, max_size=5, max_open_time=3),
+    seed=st.integers(0, 2**31 - 1),
+    model_style=st.sampled_from(MODEL_STYLES),
+    q_style=st.sampled_from(Q_STYLES),
+)
 def test_reference_planning_with_a_lying_model_only_safe_actions(grid, seed, model_style, q_style):
     """The by-the-book planning (the game over the model arena) under the same lies."""
     controller = grid_controller(grid)
     rng = np.random.default_rng(seed)
-    learner = LyingLearner(hostile_q(rng, controller.n_states, controller.n_actions, q_style),
-                           lying_model(grid, controller, rng, model_style))
-    shield = PredictiveShield(controller, learner, PredictiveConfig(horizon=1, planning_steps=20, seed=seed,
-                                                                    planning="reference"))
+    learner = LyingLearner(
+        hostile_q(rng, controller.n_states, controller.n_actions, q_style),
+        lying_model(grid, controller, rng, model_style),
+    )
+    shield = PredictiveShield(
+        controller, learner, PredictiveConfig(horizon=1, planning_steps=20, seed=seed, planning="reference")
+    )
     with np.errstate(all="ignore"):
         check_every_decision(shield, controller, rng, range(controller.horizon + 1))
 
@@ -112,8 +128,12 @@ class MostDangerous:
 
 
 @settings(max_examples=40, **SETTINGS)
-@given(grid=grid_maps(min_size=2, max_size=7, max_open_time=5), seed=st.integers(0, 2**31 - 1),
-       model_style=st.sampled_from(MODEL_STYLES), q_style=st.sampled_from(Q_STYLES))
+@given(
+    grid=grid_maps(min_size=2, max_size=7, max_open_time=5),
+    seed=st.integers(0, 2**31 - 1),
+    model_style=st.sampled_from(MODEL_STYLES),
+    q_style=st.sampled_from(Q_STYLES),
+)
 def test_games_with_a_lying_learner_never_collide(grid, seed, model_style, q_style):
     """Whole unenforced games: a hazard-seeking proposer, the predictive shield planning with lies."""
     arena = arenas.from_map(grid.text, gate_open=grid.schedule, max_steps=40)
@@ -123,8 +143,10 @@ def test_games_with_a_lying_learner_never_collide(grid, seed, model_style, q_sty
     if not starts:
         return
     rng = np.random.default_rng(seed)
-    learner = LyingLearner(hostile_q(rng, controller.n_states, controller.n_actions, q_style),
-                           lying_model(grid, controller, rng, model_style))
+    learner = LyingLearner(
+        hostile_q(rng, controller.n_states, controller.n_actions, q_style),
+        lying_model(grid, controller, rng, model_style),
+    )
     shield = PredictiveShield(controller, learner, PredictiveConfig(horizon=1, planning_steps=30, seed=seed))
     hazard_any = np.array([ch in "XD" for ch in grid.flat])
     proposer = MostDangerous(hazard_any, controller.model.successors, seed)
@@ -146,8 +168,10 @@ def test_the_checks_fail_when_a_safe_is_bypassed(monkeypatch: pytest.MonkeyPatch
     grid = GridMap(("S.X", "...", "X.G"))
     controller = grid_controller(grid)
     rng = np.random.default_rng(0)
-    learner = LyingLearner(hostile_q(rng, controller.n_states, controller.n_actions, "mixed"),
-                           lying_model(grid, controller, rng, "hazards-attract"))
+    learner = LyingLearner(
+        hostile_q(rng, controller.n_states, controller.n_actions, "mixed"),
+        lying_model(grid, controller, rng, "hazards-attract"),
+    )
     shield = PredictiveShield(controller, learner, PredictiveConfig(horizon=1, planning_steps=50, epsilon=1.0, seed=0))
     monkeypatch.setattr(controller, "a_safe", lambda state, action, t: int(action))
     with pytest.raises(AssertionError, match="not in C_t"), np.errstate(all="ignore"):
@@ -161,7 +185,11 @@ def _shield(grid: GridMap = GridMap(("S.X", "...", "..G")), **learner_kw):
     model = SampleModel(n, a)
     model.next_state[:] = controller.model.successors[:, :, 0]
     learner = LyingLearner(np.zeros((n, a)), model)
-    return controller, learner, PredictiveShield(controller, learner, PredictiveConfig(horizon=1, planning_steps=20, seed=0))
+    return (
+        controller,
+        learner,
+        PredictiveShield(controller, learner, PredictiveConfig(horizon=1, planning_steps=20, seed=0)),
+    )
 
 
 def _unverified(controller: SafetyController) -> tuple[int, int]:
@@ -173,11 +201,14 @@ def _unverified(controller: SafetyController) -> tuple[int, int]:
     raise AssertionError("no unsafe proposal in this map")
 
 
-@pytest.mark.parametrize("returns, match", [
-    (lambda states: np.zeros(np.shape(states) + (7,)), r"returned shape \(.*7\), expected"),
-    (lambda states: 0.0, r"returned shape \(\), expected"),
-    (lambda states: np.zeros((3, 5)), r"returned shape \(3, 5\), expected"),
-])
+@pytest.mark.parametrize(
+    "returns, match",
+    [
+        (lambda states: np.zeros(np.shape(states) + (7,)), r"returned shape \(.*7\), expected"),
+        (lambda states: 0.0, r"returned shape \(\), expected"),
+        (lambda states: np.zeros((3, 5)), r"returned shape \(3, 5\), expected"),
+    ],
+)
 def test_q_values_of_the_wrong_shape_are_refused(returns, match):
     controller, learner, shield = _shield()
     learner.q_values = returns
@@ -189,18 +220,23 @@ def test_q_values_of_the_wrong_shape_are_refused(returns, match):
 @pytest.mark.parametrize("planning", ["compiled", "reference"])
 def test_a_model_swapped_for_one_of_the_wrong_size_is_refused(planning):
     controller, learner, _ = _shield()
-    shield = PredictiveShield(controller, learner, PredictiveConfig(horizon=1, planning_steps=20, seed=0, planning=planning))
+    shield = PredictiveShield(
+        controller, learner, PredictiveConfig(horizon=1, planning_steps=20, seed=0, planning=planning)
+    )
     state, proposed = _unverified(controller)
     learner.model = SampleModel(2, 2)  # after construction: checked again at every planning phase
     with pytest.raises(ValueError, match=r"must cover \(9, 5\)"):
         shield.decide(state, proposed, 0)
 
 
-@pytest.mark.parametrize("name, value, match", [
-    ("reward", np.zeros((1, 1)), r"model\.reward is shape \(1, 1\)"),
-    ("terminal", [[False]], r"model\.terminal is 'list'"),
-    ("next_state", np.zeros((9, 5)), r"must hold state indices"),
-])
+@pytest.mark.parametrize(
+    "name, value, match",
+    [
+        ("reward", np.zeros((1, 1)), r"model\.reward is shape \(1, 1\)"),
+        ("terminal", [[False]], r"model\.terminal is 'list'"),
+        ("next_state", np.zeros((9, 5)), r"must hold state indices"),
+    ],
+)
 def test_model_arrays_of_the_wrong_shape_or_type_are_refused(name, value, match):
     controller, learner, shield = _shield()
     setattr(learner.model, name, value)
@@ -214,7 +250,9 @@ def test_model_arrays_of_the_wrong_shape_or_type_are_refused(name, value, match)
 @pytest.mark.parametrize("planning", ["compiled", "reference"])
 def test_a_model_successor_outside_the_states_is_refused(planning):
     controller, learner, _ = _shield()
-    shield = PredictiveShield(controller, learner, PredictiveConfig(horizon=1, planning_steps=20, seed=0, planning=planning))
+    shield = PredictiveShield(
+        controller, learner, PredictiveConfig(horizon=1, planning_steps=20, seed=0, planning=planning)
+    )
     state, proposed = _unverified(controller)
     learner.model.next_state[state, :] = 1000
     with pytest.raises(ValueError, match="claims successor state 1000, outside 0..8"):

@@ -72,8 +72,9 @@ def test_the_predictive_shield_chooses_within_the_budget(planner: str) -> None:
     arena = _lake()
     game = shieldgame.raw_env(arena, risk_budget=0.1)
     learner = DynaQ(arena.n_states, arena.n_actions, DynaQConfig(planning_steps=5, epsilon=0.3), seed=0)
-    shield = PredictiveShield(game.controller, learner, PredictiveConfig(horizon=1, planning_steps=50, seed=0,
-                                                                         planner=planner, max_sweeps=50))
+    shield = PredictiveShield(
+        game.controller, learner, PredictiveConfig(horizon=1, planning_steps=50, seed=0, planner=planner, max_sweeps=50)
+    )
     trace = _every_step_within_the_budget(game, learner, shield, 30)
     assert any(r.diagnostics.get("planned") for r in trace)
 

@@ -100,10 +100,22 @@ def test_garbage_and_foreign_npz_raise_clear_errors(tmp_path) -> None:
 
 def test_tampered_shapes_are_caught(tmp_path) -> None:
     path = tmp_path / "bad.npz"
-    meta = {"format_version": checkpoint.FORMAT_VERSION, "kind": "dyna-q", "arena_name": None,
-            "config": DynaQConfig().to_dict(), "shapes": {"q": [4, 5]}, "extra": {}}
-    np.savez(path, q=np.zeros((4, 5)), model_next_state=np.full((3, 5), -1), model_reward=np.zeros((4, 5)),
-             model_terminal=np.zeros((4, 5), bool), __meta__=np.array(json.dumps(meta)))
+    meta = {
+        "format_version": checkpoint.FORMAT_VERSION,
+        "kind": "dyna-q",
+        "arena_name": None,
+        "config": DynaQConfig().to_dict(),
+        "shapes": {"q": [4, 5]},
+        "extra": {},
+    }
+    np.savez(
+        path,
+        q=np.zeros((4, 5)),
+        model_next_state=np.full((3, 5), -1),
+        model_reward=np.zeros((4, 5)),
+        model_terminal=np.zeros((4, 5), bool),
+        __meta__=np.array(json.dumps(meta)),
+    )
     with pytest.raises(CheckpointError, match="model_next_state"):
         DynaQ.load(path)
 

@@ -29,16 +29,35 @@ from shieldgame.game import raw_env
 from shieldgame.play import play
 from tests.helpers.strategies import TransitionSystem, brute_force_domains
 
-EXTREMES = (0, 1, MAX_HORIZON, MAX_HORIZON + 1, MAX_COUNT, MAX_COUNT + 1, 2**31, 2**40, 2**63 - 2, 2**63 - 1,
-            2**63, 10**20, -1, -(2**63))
+EXTREMES = (
+    0,
+    1,
+    MAX_HORIZON,
+    MAX_HORIZON + 1,
+    MAX_COUNT,
+    MAX_COUNT + 1,
+    2**31,
+    2**40,
+    2**63 - 2,
+    2**63 - 1,
+    2**63,
+    10**20,
+    -1,
+    -(2**63),
+)
 
 # (field, smallest accepted, largest accepted) of each bounded integer of PredictiveConfig
-PREDICTIVE = (("horizon", 0, MAX_HORIZON), ("planning_steps", 0, MAX_COUNT), ("max_sweeps", 1, MAX_COUNT),
-              ("window_margin", 0, MAX_HORIZON - 1))  # the default horizon is 1: N + margin <= MAX_HORIZON
+PREDICTIVE = (
+    ("horizon", 0, MAX_HORIZON),
+    ("planning_steps", 0, MAX_COUNT),
+    ("max_sweeps", 1, MAX_COUNT),
+    ("window_margin", 0, MAX_HORIZON - 1),
+)  # the default horizon is 1: N + margin <= MAX_HORIZON
 DYNA_Q = (("planning_steps", 0, MAX_COUNT), ("episodes", 0, MAX_COUNT), ("max_steps", 1, MAX_COUNT))
-Q_NETWORK = tuple((name, 1, MAX_COUNT) for name in (
-    "buffer_size", "batch_size", "train_frequency", "target_network_frequency", "max_steps", "num_threads",
-)) + tuple((name, 0, MAX_COUNT) for name in ("learning_starts", "exploration_steps", "episodes"))
+Q_NETWORK = tuple(
+    (name, 1, MAX_COUNT)
+    for name in ("buffer_size", "batch_size", "train_frequency", "target_network_frequency", "max_steps", "num_threads")
+) + tuple((name, 0, MAX_COUNT) for name in ("learning_starts", "exploration_steps", "episodes"))
 
 
 @pytest.fixture(scope="module")
@@ -50,15 +69,21 @@ def gate():
     learner = DynaQ.for_arena(arena, DynaQConfig(episodes=30, max_steps=40), seed=0)
     learner.train(arenas.make("paper-gate", phase="train"), seed=0)
     T = int(base.hazards_constant_from)
-    system = TransitionSystem(np.asarray(base.successors()), np.array([~np.asarray(base.hazards(t)) for t in range(T + 1)]),
-                              base.hazard_transitions())
+    system = TransitionSystem(
+        np.asarray(base.successors()),
+        np.array([~np.asarray(base.hazards(t)) for t in range(T + 1)]),
+        base.hazard_transitions(),
+    )
     domains = brute_force_domains(system)
 
     def safe_actions(s: int, t: int) -> set[int]:
         """C_t(s): the enabled actions, not hazards themselves, whose every successor is in dom(C_{t+1})."""
         nxt = domains[min(t + 1, T)]
-        return {a for a in range(system.n_actions)
-                if system.F(s, a) and not system.is_hazard(s, a) and all(nxt[x] for x in system.F(s, a))}
+        return {
+            a
+            for a in range(system.n_actions)
+            if system.F(s, a) and not system.is_hazard(s, a) and all(nxt[x] for x in system.F(s, a))
+        }
 
     return arena, controller, learner, domains, safe_actions, T
 
@@ -73,15 +98,23 @@ def _accepted_or_refused(make, value, low, high):
 
 
 @settings(max_examples=60, deadline=None)
-@given(field=st.sampled_from(PREDICTIVE), value=st.sampled_from(EXTREMES), state=st.integers(0, 35),
-       proposed=st.integers(0, 4), t=st.sampled_from((0, 1, 2, 3, 50, 2**62, 2**63 - 1)))
+@given(
+    field=st.sampled_from(PREDICTIVE),
+    value=st.sampled_from(EXTREMES),
+    state=st.integers(0, 35),
+    proposed=st.integers(0, 4),
+    t=st.sampled_from((0, 1, 2, 3, 50, 2**62, 2**63 - 1)),
+)
 def test_predictive_extremes_are_refused_or_every_decision_is_safe(gate, field, value, state, proposed, t):
     arena, controller, learner, domains, safe_actions, T = gate
     name, low, high = field
     # K's draws must also fit the memory budget; the largest K is checked on its own below
     config = _accepted_or_refused(
         lambda v: PredictiveConfig(**{name: v, "planning_steps": 20 if name != "planning_steps" else v, "seed": 0}),
-        value, low, high)
+        value,
+        low,
+        high,
+    )
     if config is None or config.planning_steps > 10**6:
         return
     shield = PredictiveShield(controller, learner, config)
@@ -112,8 +145,16 @@ def test_paper_gate_down_into_the_closed_gate_is_never_applied(gate):
         assert not shield.verified_safe(9, DOWN, 0)
 
 
-@pytest.mark.parametrize("field, value", [("horizon", 2**63 - 1), ("horizon", 2**40), ("window_margin", 2**63 - 2),
-                                          ("max_sweeps", 2**63 - 1), ("planning_steps", 2**63 - 1)])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("horizon", 2**63 - 1),
+        ("horizon", 2**40),
+        ("window_margin", 2**63 - 2),
+        ("max_sweeps", 2**63 - 1),
+        ("planning_steps", 2**63 - 1),
+    ],
+)
 def test_a_config_that_bypassed_its_checks_cannot_wrap_the_kernels(gate, field, value):
     """A frozen config changed behind __post_init__'s back: refused by the shield, or decided on the checked values."""
     _, controller, learner, _, safe_actions, _ = gate
@@ -143,21 +184,29 @@ def test_the_verified_safe_check_refuses_huge_horizons_and_late_times_do_not_wra
         for n in (0, 3, 40):
             policy = lambda s: DOWN if s == 9 else int(np.argmax(values[s]))  # noqa: E731
             assert controller.is_verified_safe_greedy(values, 9, DOWN, t, n) == controller.is_verified_safe(
-                policy, 9, t, n), (t, n)
+                policy, 9, t, n
+            ), (t, n)
 
 
 def test_an_unenforced_game_with_the_largest_horizon_never_collides(gate):
     """With enforce_safety=False nothing but the shield stands between a proposal and the world."""
     arena, controller, learner, *_ = gate
     shield = PredictiveShield(controller, learner, PredictiveConfig(horizon=MAX_HORIZON, planning_steps=20, seed=0))
-    trace = play(raw_env(arenas.make("paper-gate", phase="test"), enforce_safety=False),
-                 {"learner": learner, "shield": shield}, episodes=2, seed=0, max_cycles=20)
+    trace = play(
+        raw_env(arenas.make("paper-gate", phase="test"), enforce_safety=False),
+        {"learner": learner, "shield": shield},
+        episodes=2,
+        seed=0,
+        max_cycles=20,
+    )
     assert len(trace.column("collision")) > 0 and not trace.column("collision").any()
 
 
 @settings(max_examples=40, deadline=None)
-@given(field=st.sampled_from(DYNA_Q + tuple(("q:" + n, lo, hi) for n, lo, hi in Q_NETWORK)),
-       value=st.sampled_from(EXTREMES))
+@given(
+    field=st.sampled_from(DYNA_Q + tuple(("q:" + n, lo, hi) for n, lo, hi in Q_NETWORK)),
+    value=st.sampled_from(EXTREMES),
+)
 def test_learner_config_integers_are_bounded(field, value):
     name, low, high = field
     if name.startswith("q:"):

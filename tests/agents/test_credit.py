@@ -27,8 +27,9 @@ REPLACED = Outcome(state=0, proposed=1, applied=2, reward=-1.0, next_state=3, te
 
 
 def _q_learner(credit: str, penalty: float = 2.0) -> QLearning:
-    learner = QLearning(4, 4, DynaQConfig(planning_steps=0, alpha=0.5, gamma=0.9, credit=credit,
-                                          proposal_penalty=penalty), seed=0)
+    learner = QLearning(
+        4, 4, DynaQConfig(planning_steps=0, alpha=0.5, gamma=0.9, credit=credit, proposal_penalty=penalty), seed=0
+    )
     learner.q[3] = [0.0, 2.0, 4.0, 1.0]  # max Q(3, .) = 4
     learner.q[0, 1], learner.q[0, 2] = 1.0, -2.0
     return learner
@@ -80,8 +81,9 @@ def test_the_observe_keywords_and_play_override_the_config_rule() -> None:
     for name, config_credit, play_credit in (("config", "proposed", None), ("play", "applied", "proposed")):
         learner = QLearning.for_arena(arena, DynaQConfig(planning_steps=0, credit=config_credit), seed=3)
         game = raw_env(arena, controller=controller)
-        trace = play(game, {"learner": learner, "shield": FallbackShield(controller)}, episodes=5, seed=1,
-                     credit=play_credit)
+        trace = play(
+            game, {"learner": learner, "shield": FallbackShield(controller)}, episodes=5, seed=1, credit=play_credit
+        )
         game.close()
         assert sum(r.intervened for r in trace) > 0
         tables[name] = learner.q.copy()
@@ -98,7 +100,9 @@ def test_the_default_rule_is_the_documented_one_and_bad_rules_are_named() -> Non
         assert credit_rule("proposal") == "proposed"
     import shieldgame.shielded_env as shielded_env
 
-    with pytest.warns(DeprecationWarning, match=r"shieldgame\.shielded_env\.CREDITS is deprecated.*shieldgame\.credit\.CREDITS"):
+    with pytest.warns(
+        DeprecationWarning, match=r"shieldgame\.shielded_env\.CREDITS is deprecated.*shieldgame\.credit\.CREDITS"
+    ):
         assert shielded_env.CREDITS is CREDITS
     assert "CREDITS" not in shielded_env.__all__
     arena = arenas.make("paper-obstacle", phase="test")
@@ -120,8 +124,9 @@ def test_credited_transitions_lists_the_rules_updates() -> None:
 @pytest.mark.parametrize("credit", CREDITS)
 def test_dyna_q_planning_replays_the_applied_model_entries_never_a_replaced_proposal(credit: str) -> None:
     # alpha 1, gamma 0: a backup sets Q(s, a) to the reward it is given, so each value says who wrote it.
-    learner = DynaQ(6, 4, DynaQConfig(planning_steps=40, alpha=1.0, gamma=0.0, credit=credit, proposal_penalty=2.0),
-                    seed=0)
+    learner = DynaQ(
+        6, 4, DynaQConfig(planning_steps=40, alpha=1.0, gamma=0.0, credit=credit, proposal_penalty=2.0), seed=0
+    )
     learner.observe(REPLACED)
     # the real step: the rule's backups; planning (40 draws of the one model pair) wrote Q(0, 2) = -1 under every rule
     assert learner.q[0, 2] == -1.0
@@ -138,14 +143,21 @@ def test_the_q_network_pushes_the_rules_transitions_and_models_what_happened(cre
     pytest.importorskip("torch")
     from shieldgame.agents.qnetwork import QNetwork, QNetworkConfig
 
-    learner = QNetwork(4, 4, QNetworkConfig(learning_starts=100, hidden=(8,), credit=credit, proposal_penalty=2.0),
-                       seed=0)
+    learner = QNetwork(
+        4, 4, QNetworkConfig(learning_starts=100, hidden=(8,), credit=credit, proposal_penalty=2.0), seed=0
+    )
     learner.observe(REPLACED)
     buffer = learner.buffer
-    rows = [(int(buffer.states[i]), int(buffer.actions[i]), float(buffer.rewards[i]), int(buffer.next_states[i]))
-            for i in range(len(buffer))]
-    assert rows == {"applied": [(0, 2, -1.0, 3)], "proposed": [(0, 1, -1.0, 3)],
-                    "both": [(0, 2, -1.0, 3), (0, 1, -3.0, 3)]}[credit]
+    rows = [
+        (int(buffer.states[i]), int(buffer.actions[i]), float(buffer.rewards[i]), int(buffer.next_states[i]))
+        for i in range(len(buffer))
+    ]
+    assert (
+        rows
+        == {"applied": [(0, 2, -1.0, 3)], "proposed": [(0, 1, -1.0, 3)], "both": [(0, 2, -1.0, 3), (0, 1, -3.0, 3)]}[
+            credit
+        ]
+    )
     assert learner.model(0, 2) == (-1.0, 3) and learner.model(0, 1) is None
     assert learner.global_step == 1  # one real step, whatever was pushed
 
@@ -168,9 +180,12 @@ def test_play_multi_passes_the_rule_to_every_learner() -> None:
     for name, config_credit, play_credit in (("config", "proposed", None), ("play", "applied", "proposed")):
         game = multi_env(MultiGridArena(BAY, max_steps=30), controller=controller)
         raw = game.unwrapped
-        learners = [QLearning(raw.n_cells, raw.n_actions, DynaQConfig(planning_steps=0, epsilon=0.9,
-                                                                         credit=config_credit), seed=i)
-                    for i in range(raw.n_learners)]
+        learners = [
+            QLearning(
+                raw.n_cells, raw.n_actions, DynaQConfig(planning_steps=0, epsilon=0.9, credit=config_credit), seed=i
+            )
+            for i in range(raw.n_learners)
+        ]
         players = dict(zip(raw.learners, learners)) | fallback_shields(raw.controller)
         trace = play_multi(game, players, episodes=4, seed=0, credit=play_credit)
         assert any(any(r.intervened) for r in trace)
@@ -207,10 +222,16 @@ class _Hostile(DynaQ):
 
 
 @settings(max_examples=30, **SETTINGS)
-@given(grid=grid_maps(max_size=6), credit=st.sampled_from(CREDITS), kind=st.sampled_from(["fallback", "predictive"]),
-       penalty=st.floats(0.0, 1e6), seed=st.integers(0, 2**16))
-def test_no_credit_rule_lets_an_unsafe_action_be_applied(grid, credit: str, kind: str, penalty: float,
-                                                          seed: int) -> None:
+@given(
+    grid=grid_maps(max_size=6),
+    credit=st.sampled_from(CREDITS),
+    kind=st.sampled_from(["fallback", "predictive"]),
+    penalty=st.floats(0.0, 1e6),
+    seed=st.integers(0, 2**16),
+)
+def test_no_credit_rule_lets_an_unsafe_action_be_applied(
+    grid, credit: str, kind: str, penalty: float, seed: int
+) -> None:
     system = grid_as_system(grid)
     allowed = brute_force_allowed(system, brute_force_domains(system))  # the oracle: (T+1, S, A)
     arena = arena_from_map(grid)
@@ -218,11 +239,21 @@ def test_no_credit_rule_lets_an_unsafe_action_be_applied(grid, credit: str, kind
     if not controller.domain(0)[np.asarray(arena.start_cells)].all():
         return  # a start with no safe strategy: the game refuses it, nothing to learn from
     learner = _Hostile(arena.n_states, arena.n_actions, DynaQConfig(planning_steps=3), seed=seed, allowed=allowed)
-    shield = (FallbackShield(controller) if kind == "fallback" else
-              PredictiveShield(controller, learner, PredictiveConfig(planning_steps=20, seed=seed)))
+    shield = (
+        FallbackShield(controller)
+        if kind == "fallback"
+        else PredictiveShield(controller, learner, PredictiveConfig(planning_steps=20, seed=seed))
+    )
     game = raw_env(arena, controller=controller)
-    trace = play(game, {"learner": learner, "shield": shield}, episodes=3, seed=seed, max_cycles=25,
-                 credit=credit, proposal_penalty=penalty)
+    trace = play(
+        game,
+        {"learner": learner, "shield": shield},
+        episodes=3,
+        seed=seed,
+        max_cycles=25,
+        credit=credit,
+        proposal_penalty=penalty,
+    )
     game.close()
     for r in trace:
         assert allowed[min(r.t, len(allowed) - 1), r.state, r.applied], f"applied {r.applied} in {r.state} at t={r.t}"

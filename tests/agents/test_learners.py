@@ -34,10 +34,16 @@ def test_config_defaults_are_table_one() -> None:
 @pytest.mark.parametrize(
     ("field", "value", "words"),
     [
-        ("alpha", 0.0, "alpha"), ("alpha", 1.5, "alpha"), ("alpha", float("nan"), "alpha"),
-        ("gamma", 1.0, "gamma"), ("gamma", -0.1, "gamma"),
-        ("epsilon", 1.01, "epsilon"), ("epsilon", -0.5, "epsilon"),
-        ("planning_steps", -1, "planning_steps"), ("episodes", -3, "episodes"), ("max_steps", 0, "max_steps"),
+        ("alpha", 0.0, "alpha"),
+        ("alpha", 1.5, "alpha"),
+        ("alpha", float("nan"), "alpha"),
+        ("gamma", 1.0, "gamma"),
+        ("gamma", -0.1, "gamma"),
+        ("epsilon", 1.01, "epsilon"),
+        ("epsilon", -0.5, "epsilon"),
+        ("planning_steps", -1, "planning_steps"),
+        ("episodes", -3, "episodes"),
+        ("max_steps", 0, "max_steps"),
     ],
 )
 def test_bad_hyperparameters_raise_naming_the_value(field: str, value: float, words: str) -> None:
@@ -112,7 +118,9 @@ def play_protocol_episodes(learner: DynaQ, arena, episodes: int) -> None:
                 break
 
 
-@pytest.mark.parametrize(("name", "phase", "cls"), [("paper-gate", "test", DynaQ), ("paper-obstacle", "train", QLearning)])
+@pytest.mark.parametrize(
+    ("name", "phase", "cls"), [("paper-gate", "test", DynaQ), ("paper-obstacle", "train", QLearning)]
+)
 def test_compiled_and_protocol_paths_agree_bit_for_bit(name: str, phase: str, cls: type) -> None:
     arena = arenas.make(name, phase=phase)
     compiled = cls.for_arena(arena, seed=3)
@@ -293,8 +301,24 @@ def test_qnetwork_is_seeded_and_validates_its_config() -> None:
 def test_train_script_writes_a_checkpoint_and_a_curve(tmp_path) -> None:
     from shieldgame.scripts.train import main
 
-    assert main(["--learner", "q-learning", "--arena", "paper-gate", "--episodes", "50", "--seed", "2",
-                 "--out", str(tmp_path), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "--learner",
+                "q-learning",
+                "--arena",
+                "paper-gate",
+                "--episodes",
+                "50",
+                "--seed",
+                "2",
+                "--out",
+                str(tmp_path),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     checkpoint = tmp_path / "q-learning-paper-gate-train-seed2.npz"
     assert checkpoint.is_file() and (tmp_path / "q-learning-paper-gate-train-seed2-curve.png").is_file()
     assert QLearning.load(checkpoint, arena=arenas.make("paper-gate", phase="test")).env_steps > 0

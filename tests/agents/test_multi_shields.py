@@ -191,7 +191,9 @@ def test_converged_seats_sweep_to_convergence_and_are_seeded(corridor_learners):
 
     assert run(7) == run(7)  # ties and ε drawn from the seats' seeded generators only
     learners = [copy.deepcopy(l) for l in trained]
-    shield = JointPredictiveShield(controller, world, learners, 0, PredictiveConfig(horizon=1, planner="converged", seed=0))
+    shield = JointPredictiveShield(
+        controller, world, learners, 0, PredictiveConfig(horizon=1, planner="converged", seed=0)
+    )
     joint, up = world.starts, 0  # up from learner 0's start is into a hazard: not verified safe, so it plans
     mask = controller.answer_mask(joint, 0, [])
     assert not mask[up]
@@ -220,7 +222,9 @@ def test_predictive_is_seeded(corridor_learners):
 
     def run():
         learners = [copy.deepcopy(l) for l in trained]
-        shields = predictive_shields(controller, world, learners, PredictiveConfig(planning_steps=500, epsilon=0.3), seed=7)
+        shields = predictive_shields(
+            controller, world, learners, PredictiveConfig(planning_steps=500, epsilon=0.3), seed=7
+        )
         players = {"learner_0": learners[0], "learner_1": learners[1]} | shields
         game = raw_multi_env(world, controller=controller)
         records = [(r.joint, r.applied) for r in play_multi(game, players, episodes=2, seed=5)]

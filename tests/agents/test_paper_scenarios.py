@@ -54,8 +54,14 @@ def _greedy_path(learner: DynaQ, arena, start: int, limit: int = 60) -> list[int
 
 def _run(name: str, seed: int, shield, learner, start: int, *, enforce: bool = True, cycles: int = 100):
     test_arena = arenas.make(name, phase="test")
-    return play(env(test_arena, enforce_safety=enforce), {"learner": learner, "shield": shield},
-                episodes=1, seed=seed, starts=start, max_cycles=cycles)
+    return play(
+        env(test_arena, enforce_safety=enforce),
+        {"learner": learner, "shield": shield},
+        episodes=1,
+        seed=seed,
+        starts=start,
+        max_cycles=cycles,
+    )
 
 
 @pytest.mark.parametrize("seed", SEEDS)

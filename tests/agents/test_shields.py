@@ -53,13 +53,25 @@ def _obs(state: int, proposed: int, t: int) -> dict:
 def test_predictive_config_defaults_and_validation():
     cfg = PredictiveConfig()
     assert (cfg.horizon, cfg.planning_steps, cfg.alpha, cfg.gamma, cfg.epsilon, cfg.planning) == (
-        1, 3000, 0.1, 0.99, 0.1, "compiled")
+        1,
+        3000,
+        0.1,
+        0.99,
+        0.1,
+        "compiled",
+    )
     with pytest.raises(AttributeError):
         cfg.horizon = 2  # frozen
     for bad, err in [
-        (dict(horizon=-1), ValueError), (dict(horizon=1.5), TypeError), (dict(planning_steps=-3), ValueError),
-        (dict(alpha=0.0), ValueError), (dict(gamma=1.0), ValueError), (dict(epsilon=1.5), ValueError),
-        (dict(planning="fast"), ValueError), (dict(seed=-1), ValueError), (dict(alpha="0.1"), TypeError),
+        (dict(horizon=-1), ValueError),
+        (dict(horizon=1.5), TypeError),
+        (dict(planning_steps=-3), ValueError),
+        (dict(alpha=0.0), ValueError),
+        (dict(gamma=1.0), ValueError),
+        (dict(epsilon=1.5), ValueError),
+        (dict(planning="fast"), ValueError),
+        (dict(seed=-1), ValueError),
+        (dict(alpha="0.1"), TypeError),
     ]:
         with pytest.raises(err):
             PredictiveConfig(**bad)
@@ -120,7 +132,10 @@ def test_horizon_decides_what_is_verified():
     applied = n1.act(_obs(8, DOWN, 0))
     d = n1.last_diagnostics
     assert d["planned"] and d["reason"].startswith("planned over 5 states")
-    assert (d["reach_n"], d["reach_n1"]) == (5, 11)  # (1, 1): the top and left edges clip the diamond and 0 < d["updates"] <= 3000
+    assert (d["reach_n"], d["reach_n1"]) == (
+        5,
+        11,
+    )  # (1, 1): the top and left edges clip the diamond and 0 < d["updates"] <= 3000
     assert ctrl.allowed(8, 0)[applied]
 
 
@@ -166,7 +181,9 @@ def test_planning_updates_proposed_pair_with_corrected_outcome():
 
 def _seed_drawing(index: int, n_pairs: int) -> int:
     """The first shield seed whose first planning draw (K = 1) is pair ``index``."""
-    return next(s for s in range(1000) if np.random.default_rng(s).integers(n_pairs, size=1, dtype=np.int64)[0] == index)
+    return next(
+        s for s in range(1000) if np.random.default_rng(s).integers(n_pairs, size=1, dtype=np.int64)[0] == index
+    )
 
 
 def test_planning_corrects_with_c_t_at_the_decision_time_not_c_0():
@@ -196,7 +213,9 @@ def test_planning_corrects_with_c_t_at_the_decision_time_not_c_0():
     seed = _seed_drawing(0, n_pairs=2)  # the one backup is on (9, down)
     for mode in ("compiled", "reference"):
         for t, expected in ((2, through_gate), (0, stopping), (3, through_gate), (7, through_gate)):
-            shield = PredictiveShield(ctrl, Learner(), PredictiveConfig(horizon=0, planning_steps=1, planning=mode, seed=seed))
+            shield = PredictiveShield(
+                ctrl, Learner(), PredictiveConfig(horizon=0, planning_steps=1, planning=mode, seed=seed)
+            )
             plan = shield.plan(9, t)
             assert plan.updates == 1 and plan.window.t == t
             assert plan.q_w[9].tolist() == [0, expected, 0, 0, 0], (mode, t)
@@ -247,7 +266,9 @@ def test_epsilon_one_explores_and_zero_planning_keeps_learner_values():
 
 def test_reset_seed_reproduces_decisions():
     ctrl = SafetyController.for_arena(arenas.make("paper-obstacle", phase="test"))
-    shield = PredictiveShield(ctrl, _trained("paper-obstacle"), PredictiveConfig(horizon=1, planning_steps=200, epsilon=0.5))
+    shield = PredictiveShield(
+        ctrl, _trained("paper-obstacle"), PredictiveConfig(horizon=1, planning_steps=200, epsilon=0.5)
+    )
     runs = []
     for _ in range(2):
         shield.reset(seed=42)
@@ -290,7 +311,9 @@ def test_decision_is_local_in_a_large_world():
 def _decide_both(ctrl, learner, state, proposed, t, horizon, seed, k):
     out = []
     for mode in ("compiled", "reference"):
-        shield = PredictiveShield(ctrl, learner, PredictiveConfig(horizon=horizon, planning_steps=k, epsilon=0.3, planning=mode, seed=seed))
+        shield = PredictiveShield(
+            ctrl, learner, PredictiveConfig(horizon=horizon, planning_steps=k, epsilon=0.3, planning=mode, seed=seed)
+        )
         applied = shield.act(_obs(state, proposed, t))
         diag = {k_: v for k_, v in shield.last_diagnostics.items() if k_ != "seconds"}
         q_w = None if shield.last_q_w is None else {s: shield.last_q_w[s].copy() for s in shield.last_q_w}
@@ -319,7 +342,9 @@ def test_compiled_and_reference_planning_are_bit_identical(name):
                     # mostly a proposal that fails the check, so that the shield plans
                     unverified = [a for a in range(5) if not probe.verified_safe(int(state), a, t)]
                     proposed = unverified[0] if unverified and rng.random() < 0.8 else int(rng.integers(5))
-                    (a1, d1, q1, r1), (a2, d2, q2, r2) = _decide_both(ctrl, learner, int(state), proposed, t, horizon, seed, 150)
+                    (a1, d1, q1, r1), (a2, d2, q2, r2) = _decide_both(
+                        ctrl, learner, int(state), proposed, t, horizon, seed, 150
+                    )
                     assert a1 == a2 and d1 == d2 and r1 == r2  # same decision, same generator state afterwards
                     if d1["planned"]:
                         planned += 1
@@ -336,7 +361,9 @@ def test_compiled_and_reference_give_the_same_deployment_trace():
     for mode in ("compiled", "reference"):
         learner = _copy(_trained("paper-obstacle"))
         shield = PredictiveShield(ctrl, learner, PredictiveConfig(horizon=1, planning_steps=300, planning=mode))
-        trace = play(env(test_arena), {"learner": learner, "shield": shield}, episodes=2, seed=1, starts=[1, 8], max_cycles=40)
+        trace = play(
+            env(test_arena), {"learner": learner, "shield": shield}, episodes=2, seed=1, starts=[1, 8], max_cycles=40
+        )
         traces.append([(r.state, r.proposed, r.applied, r.diagnostics["reason"]) for r in trace])
     assert traces[0] == traces[1]
 
@@ -356,8 +383,13 @@ def test_works_with_the_torch_q_network():
     results = []
     for mode in ("compiled", "reference"):
         shield = PredictiveShield(ctrl, qnet, PredictiveConfig(horizon=1, planning_steps=200, planning=mode, seed=0))
-        trace = play(env(test_arena, enforce_safety=False), {"learner": RandomAgent(5), "shield": shield},
-                     episodes=3, seed=0, max_cycles=30)
+        trace = play(
+            env(test_arena, enforce_safety=False),
+            {"learner": RandomAgent(5), "shield": shield},
+            episodes=3,
+            seed=0,
+            max_cycles=30,
+        )
         assert not trace.column("collision").any() and trace.column("verified_safe").all()
         results.append([(r.state, r.applied) for r in trace])
     assert results[0] == results[1]
@@ -381,8 +413,11 @@ def test_shields_never_collide_on_random_maps():
 
     @settings(max_examples=60, **SETTINGS)
     @given(
-        grid=grid_maps(max_size=9, max_open_time=5), seed=st.integers(0, 2**31 - 1),
-        adversarial=st.booleans(), predictive=st.booleans(), horizon=st.integers(0, 2),
+        grid=grid_maps(max_size=9, max_open_time=5),
+        seed=st.integers(0, 2**31 - 1),
+        adversarial=st.booleans(),
+        predictive=st.booleans(),
+        horizon=st.integers(0, 2),
     )
     def run(grid: GridMap, seed: int, adversarial: bool, predictive: bool, horizon: int) -> None:
         arena = arenas.from_map(grid.text, gate_open=grid.schedule, max_steps=400)
@@ -397,8 +432,13 @@ def test_shields_never_collide_on_random_maps():
         game = env(arena, enforce_safety=False)
         steps = 0
         for episode in range(STEPS_PER_MAP):  # each episode has at least one step
-            trace = play(game, {"learner": proposer, "shield": shield}, episodes=1, seed=seed + episode,
-                         max_cycles=min(250, STEPS_PER_MAP - steps))
+            trace = play(
+                game,
+                {"learner": proposer, "shield": shield},
+                episodes=1,
+                seed=seed + episode,
+                max_cycles=min(250, STEPS_PER_MAP - steps),
+            )
             assert not trace.column("collision").any()
             assert trace.column("verified_safe").all()  # every applied action was in C_t(s)
             steps += len(trace)

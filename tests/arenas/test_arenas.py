@@ -349,18 +349,22 @@ def test_rgb_render_shapes_and_overlay() -> None:
     assert frame.shape == (6 * 32, 6 * 32, 3) and frame.dtype == np.uint8
     closed, opened = env.render_rgb(t=0), env.render_rgb(t=3)
     r, c = env.rowcol(P(16))
-    assert not np.array_equal(closed[r * 32:(r + 1) * 32, c * 32:(c + 1) * 32],
-                              opened[r * 32:(r + 1) * 32, c * 32:(c + 1) * 32])
+    assert not np.array_equal(
+        closed[r * 32 : (r + 1) * 32, c * 32 : (c + 1) * 32], opened[r * 32 : (r + 1) * 32, c * 32 : (c + 1) * 32]
+    )
     empty = env.render_rgb(state=P(30))  # agent elsewhere
     ar, ac = env.rowcol(P(4))
-    assert not np.array_equal(frame[ar * 32:(ar + 1) * 32, ac * 32:(ac + 1) * 32],
-                              empty[ar * 32:(ar + 1) * 32, ac * 32:(ac + 1) * 32])
+    assert not np.array_equal(
+        frame[ar * 32 : (ar + 1) * 32, ac * 32 : (ac + 1) * 32], empty[ar * 32 : (ar + 1) * 32, ac * 32 : (ac + 1) * 32]
+    )
     arrows = env.render_rgb(proposed=DOWN, applied=STOP)
     assert arrows.shape == frame.shape and not np.array_equal(arrows, frame)
     # an arrow down reaches into the cell below
     br = ar + 1
-    assert not np.array_equal(arrows[br * 32:(br + 1) * 32, ac * 32:(ac + 1) * 32],
-                              frame[br * 32:(br + 1) * 32, ac * 32:(ac + 1) * 32])
+    assert not np.array_equal(
+        arrows[br * 32 : (br + 1) * 32, ac * 32 : (ac + 1) * 32],
+        frame[br * 32 : (br + 1) * 32, ac * 32 : (ac + 1) * 32],
+    )
     small = arena(render_mode="rgb_array", cell_px=8)
     small.reset(seed=0)
     assert small.render().shape == (48, 48, 3)

@@ -27,14 +27,17 @@ def test_label_symbols_are_free_cells_and_legend_symbols_keep_their_meaning() ->
     assert again.labels == world.layout.labels and again.safety_property == world.safety_property
 
 
-@pytest.mark.parametrize(("text", "message"), [
-    ("Sb\n.G\n", r"unknown map symbol 'b' .* \(declare a label symbol with '@labels: b=name'\)"),
-    ("@labels: #=stone\nS#G\n", r"the wall symbol '#' cannot carry labels"),
-    ("@labels: b=bomb, b=hot\nSbG\n", r"declares symbol 'b' twice"),
-    ("@labels: b=2bomb\nSbG\n", r"label name '2bomb' of symbol 'b' must start with a letter"),
-    ("@labels: bomb\nSG\n", r"bad labels directive 'bomb'; expected 'symbol=name, \.\.\.' pairs"),
-    ("@labels: ;=x\nSG\n", r"bad labels directive|a label symbol must be one printable ASCII character"),
-])
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("Sb\n.G\n", r"unknown map symbol 'b' .* \(declare a label symbol with '@labels: b=name'\)"),
+        ("@labels: #=stone\nS#G\n", r"the wall symbol '#' cannot carry labels"),
+        ("@labels: b=bomb, b=hot\nSbG\n", r"declares symbol 'b' twice"),
+        ("@labels: b=2bomb\nSbG\n", r"label name '2bomb' of symbol 'b' must start with a letter"),
+        ("@labels: bomb\nSG\n", r"bad labels directive 'bomb'; expected 'symbol=name, \.\.\.' pairs"),
+        ("@labels: ;=x\nSG\n", r"bad labels directive|a label symbol must be one printable ASCII character"),
+    ],
+)
 def test_bad_label_directives_are_refused_by_name(text: str, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         parse_map(text)
@@ -54,7 +57,9 @@ def test_the_users_labels_add_to_and_override_the_worlds() -> None:
     by_function = labelling_of(world, labels=lambda state: {"bomb"} if state == 2 else set())
     assert by_function.mask("bomb").tolist() == [False, False, True, False, False, False, False, False, False]
     assert by_function.labels(4) == {"hot"}  # the map's bomb is replaced, its other labels stay
-    timed = labelling_of(arenas.make("paper-gate", phase="test"), labels=lambda s, t=None: {"late"} if t >= 2 else set())
+    timed = labelling_of(
+        arenas.make("paper-gate", phase="test"), labels=lambda s, t=None: {"late"} if t >= 2 else set()
+    )
     assert not timed.mask("late", 1).any() and timed.mask("late", 2).all() and timed.mask("late", 9).all()
     mapping = labelling_of(world, labels={"wet": [2, 5], "cold": np.arange(9) == 8, "push": np.ones((9, 5), bool)})
     assert mapping.labels(5) == {"goal", "wet"} and mapping.labels(8) == {"cold"}

@@ -28,7 +28,9 @@ def test_F_agrees_with_the_real_step(world: str) -> None:
             (x, y), d = arena.pos_dir(int(s))
             assert tuple(base.agent_pos) == (x, y) and base.agent_dir == d
             nxt, _, terminated, _, info = arena.step(a)
-            assert nxt == succ[s, a], f"{world}: F({arena.pos_dir(int(s))}, {a}) = {arena.pos_dir(int(succ[s, a]))}, MiniGrid went to {arena.pos_dir(nxt)}"
+            assert nxt == succ[s, a], (
+                f"{world}: F({arena.pos_dir(int(s))}, {a}) = {arena.pos_dir(int(succ[s, a]))}, MiniGrid went to {arena.pos_dir(nxt)}"
+            )
             assert info["collision"] == bool(arena.hazards(1)[nxt])
             assert terminated == bool(arena.goal_mask[nxt] or arena.hazards(1)[nxt])
             checked += 1

@@ -44,20 +44,23 @@ def test_gates_and_hazards_as_in_the_grid_arena():
     assert w.hazards(5)[4] and not w.hazards(5)[6]
 
 
-@pytest.mark.parametrize("text, message", [
-    ("1.S\n..a\n", "belongs to no learner"),
-    ("1.G\n..a\n", "belongs to no learner"),
-    ("1.a\n1..\n", "'1' 2 times"),
-    ("1.a\n..a\n", "'a' 2 times"),
-    ("1.a\n3.c\n", "start '3' but not start '2'"),
-    ("1.a\n..b\n", "goal 'b' but no start '2'"),
-    ("1.a\n2..\n", "no goal 'b' for start '2'"),
-    ("..a\n...\n", "no start digit"),
-    ("1.a\n2.bx\n", "not rectangular"),
-    ("1.a\n2.j\n", "unknown map symbol 'j'"),
-    ("@gate_open: 3\n1.a\n...\n", "no gate cells"),
-    ("@colour: red\n1.a\n", "unknown directive"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("1.S\n..a\n", "belongs to no learner"),
+        ("1.G\n..a\n", "belongs to no learner"),
+        ("1.a\n1..\n", "'1' 2 times"),
+        ("1.a\n..a\n", "'a' 2 times"),
+        ("1.a\n3.c\n", "start '3' but not start '2'"),
+        ("1.a\n..b\n", "goal 'b' but no start '2'"),
+        ("1.a\n2..\n", "no goal 'b' for start '2'"),
+        ("..a\n...\n", "no start digit"),
+        ("1.a\n2.bx\n", "not rectangular"),
+        ("1.a\n2.j\n", "unknown map symbol 'j'"),
+        ("@gate_open: 3\n1.a\n...\n", "no gate cells"),
+        ("@colour: red\n1.a\n", "unknown directive"),
+    ],
+)
 def test_map_errors_name_the_problem(text, message):
     with pytest.raises(ValueError, match=message):
         world(text)
@@ -140,8 +143,11 @@ def test_a_collision_terminates_only_the_learners_involved():
 def test_reset_starts_and_truncation():
     w = world(LANES, max_steps=2)
     joint, info = w.reset(seed=3)
-    assert joint == w.starts == w.state and w.t == 0 and info == {"t": 0, "collisions": (False, False),
-                                                                     "goals": (False, False)}
+    assert (
+        joint == w.starts == w.state
+        and w.t == 0
+        and info == {"t": 0, "collisions": (False, False), "goals": (False, False)}
+    )
     assert w.reset(options={"start": (1, 8)})[0] == (1, 8)
     w.step((STOP, STOP))
     *_, truncated, info = w.step((STOP, STOP))

@@ -33,8 +33,15 @@ from shieldgame.scripts import demo, html_pages
 from shieldgame.scripts import play as play_cli
 
 CHROME_FLAGS = (
-    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync", "--window-size=1200,1000",
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--window-size=1200,1000",
 )
 K, EPSILON, SEED = 3000, 0.1, 0
 
@@ -100,7 +107,8 @@ def _text(driver: Any, element_id: str) -> str:
 def _shown(driver: Any, *ids: str) -> dict[str, str]:
     """The displayed text (innerText, what a reader sees) of several elements, in one round trip."""
     texts = driver.execute_script(
-        "return arguments[0].map(function (id) { return document.getElementById(id).innerText.trim(); });", list(ids))
+        "return arguments[0].map(function (id) { return document.getElementById(id).innerText.trim(); });", list(ids)
+    )
     return dict(zip(ids, texts))
 
 
@@ -116,8 +124,16 @@ def _press(driver: Any, *keys: str) -> None:
 def _key(name: str) -> str:
     from selenium.webdriver.common.keys import Keys
 
-    return {"up": Keys.ARROW_UP, "down": Keys.ARROW_DOWN, "left": Keys.ARROW_LEFT, "right": Keys.ARROW_RIGHT,
-            "stop": "s", "space": Keys.SPACE, "back": Keys.ARROW_LEFT, "forward": Keys.ARROW_RIGHT}[name]
+    return {
+        "up": Keys.ARROW_UP,
+        "down": Keys.ARROW_DOWN,
+        "left": Keys.ARROW_LEFT,
+        "right": Keys.ARROW_RIGHT,
+        "stop": "s",
+        "space": Keys.SPACE,
+        "back": Keys.ARROW_LEFT,
+        "forward": Keys.ARROW_RIGHT,
+    }[name]
 
 
 def _assert_not_blank(driver: Any, path: Path) -> None:
@@ -154,12 +170,19 @@ def _python_trace(arena: Any, controller: SafetyController, learner: Any, method
         shield, enforce = FallbackShield(controller), True
     else:
         n = int(method.rsplit("-", 1)[1])
-        shield = PredictiveShield(controller, player, PredictiveConfig(horizon=n, planning_steps=K, epsilon=EPSILON,
-                                                                        seed=SEED))
+        shield = PredictiveShield(
+            controller, player, PredictiveConfig(horizon=n, planning_steps=K, epsilon=EPSILON, seed=SEED)
+        )
         enforce = True
     game = shieldgame.env(arena, controller=controller, enforce_safety=enforce)
-    return shieldgame.play(game, {"learner": player, "shield": shield}, episodes=1,
-                           seed=lambda _: (SEED, SEED, SEED), starts=start, max_cycles=60)
+    return shieldgame.play(
+        game,
+        {"learner": player, "shield": shield},
+        episodes=1,
+        seed=lambda _: (SEED, SEED, SEED),
+        starts=start,
+        max_cycles=60,
+    )
 
 
 class Scripted:
@@ -184,8 +207,14 @@ class Scripted:
 def _python_game(arena: Any, controller: SafetyController, proposals: list[int], start: int) -> Any:
     """The Python game under the fallback shield for a proposal sequence."""
     game = shieldgame.env(arena, controller=controller)
-    return shieldgame.play(game, {"learner": Scripted(proposals), "shield": FallbackShield(controller)},
-                           episodes=1, seed=0, starts=start, max_cycles=len(proposals))
+    return shieldgame.play(
+        game,
+        {"learner": Scripted(proposals), "shield": FallbackShield(controller)},
+        episodes=1,
+        seed=0,
+        starts=start,
+        max_cycles=len(proposals),
+    )
 
 
 def random_map(seed: int) -> str:
@@ -202,7 +231,7 @@ def random_map(seed: int) -> str:
         cells[i] = "D"
     times = rng.integers(1, 7, size=len(gates))
     header = "@gate_open: " + ", ".join(f"{int(c)}={int(t)}" for c, t in zip(gates, times))
-    grid = "\n".join("".join(cells[r * cols:(r + 1) * cols]) for r in range(rows))
+    grid = "\n".join("".join(cells[r * cols : (r + 1) * cols]) for r in range(rows))
     return f"; random map, seed {seed}\n{header}\n{grid}\n"
 
 
@@ -223,8 +252,15 @@ def _random_arena() -> Any:
 @pytest.fixture(scope="module")
 def episode_file(obstacle, tmp_path_factory) -> dict[str, Any]:
     start = arenas.paper_to_cell(2)
-    episodes = html_pages.record_methods(obstacle["arena"], obstacle["learner"], start=start, seed=SEED,
-                                         controller=obstacle["controller"], planning_steps=K, epsilon=EPSILON)
+    episodes = html_pages.record_methods(
+        obstacle["arena"],
+        obstacle["learner"],
+        start=start,
+        seed=SEED,
+        controller=obstacle["controller"],
+        planning_steps=K,
+        epsilon=EPSILON,
+    )
     path = tmp_path_factory.mktemp("pages") / "episode.html"
     html_pages.write_page(path, html_pages.episode_page(obstacle["arena"], episodes, controller=obstacle["controller"]))
     return {"path": path, "start": start, "episodes": episodes}
@@ -241,15 +277,21 @@ def test_episode_page_keys_show_each_methods_python_trace(page, episode_file, ob
 
     driver = page(episode_file["path"])
     for index, method in enumerate(html_pages.DEFAULT_METHODS):
-        trace = _python_trace(obstacle["arena"], obstacle["controller"], obstacle["learner"], method,
-                              episode_file["start"])
+        trace = _python_trace(
+            obstacle["arena"], obstacle["controller"], obstacle["learner"], method, episode_file["start"]
+        )
         _press(driver, str(index + 1))
         assert _text(driver, "method") == html_pages.method_label(method)
         _press(driver, Keys.HOME)  # the first frame
         for k, step in enumerate(trace):
             shown = _shown(driver, "step", "cell", "proposal", "applied", "collision")
-            assert shown == {"step": str(k), "cell": str(step.state), "proposal": ACTION_NAMES[step.proposed],
-                             "applied": ACTION_NAMES[step.applied], "collision": "yes" if step.collision else "no"}
+            assert shown == {
+                "step": str(k),
+                "cell": str(step.state),
+                "proposal": ACTION_NAMES[step.proposed],
+                "applied": ACTION_NAMES[step.applied],
+                "collision": "yes" if step.collision else "no",
+            }
             assert step.t == k
             _press(driver, _key("forward"))
         assert _text(driver, "step") == str(len(trace))  # the final frame: where the episode ended
@@ -331,16 +373,33 @@ def test_demo_html_writes_every_method_of_one_start(page, tmp_path, capsys) -> N
     from selenium.webdriver.common.keys import Keys
 
     out = tmp_path / "demo.html"
-    assert demo.main(["--arena", "paper-gate", "--start", "3", "--delay", "0", "--html", str(out),
-                      "--methods", "pass-through,fallback,predictive-1"]) == 0
+    assert (
+        demo.main(
+            [
+                "--arena",
+                "paper-gate",
+                "--start",
+                "3",
+                "--delay",
+                "0",
+                "--html",
+                str(out),
+                "--methods",
+                "pass-through,fallback,predictive-1",
+            ]
+        )
+        == 0
+    )
     assert "html: " in capsys.readouterr().out
     driver = page(out)
     tabs = driver.find_elements(By.CSS_SELECTOR, "button[data-method]")
     assert [t.get_attribute("data-method") for t in tabs] == ["pass-through", "fallback", "predictive-1"]
 
     def gate_labels() -> list[str]:
-        return [" ".join(span.text for span in label.find_elements(By.TAG_NAME, "tspan")).strip()
-                for label in driver.find_elements(By.CSS_SELECTOR, "#app > .layout svg .gate-label")]
+        return [
+            " ".join(span.text for span in label.find_elements(By.TAG_NAME, "tspan")).strip()
+            for label in driver.find_elements(By.CSS_SELECTOR, "#app > .layout svg .gate-label")
+        ]
 
     assert gate_labels() == ["opens t=3"]  # the gate of paper-gate, closed at t=0
     _press(driver, "2", Keys.END)  # the end of the fallback shield's run: t >= 3, the gate is open
@@ -417,7 +476,8 @@ def test_play_page_replay_equals_the_python_game_on_200_sequences(page, tmp_path
         length = int(rng.integers(1, 40))
         cases.append({"start": int(rng.choice(starts)), "proposals": rng.integers(0, 5, size=length).tolist()})
     pages = driver.execute_script(
-        "return arguments[0].map(function (c) { return window.shieldgame.replay(c.proposals, c.start); });", cases)
+        "return arguments[0].map(function (c) { return window.shieldgame.replay(c.proposals, c.start); });", cases
+    )
     interventions = ended = 0
     for case, applied in zip(cases, pages):
         trace = _python_game(arena, controller, case["proposals"], case["start"])
@@ -441,7 +501,12 @@ def test_play_page_trace_hook_matches_the_step_record(page, tmp_path, play_arena
     assert len(steps) == len(trace)
     for js, py in zip(steps, trace):
         assert (js["t"], js["state"], js["proposed"], js["applied"], js["next"]) == (
-            py.t, py.state, py.proposed, py.applied, py.next_state)
+            py.t,
+            py.state,
+            py.proposed,
+            py.applied,
+            py.next_state,
+        )
         assert (js["collision"], js["goal"], js["intervened"]) == (py.collision, py.goal, py.intervened)
         assert js["reward"] == py.reward
     with pytest.raises(Exception, match="dom\\(C_0\\)"):

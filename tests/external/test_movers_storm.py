@@ -44,8 +44,18 @@ def storm_values(ref: Reference, tmp_path) -> tuple[list, dict, np.ndarray]:
                 body += [f"\t\t{x} : 1/{len(targets)}" for x in targets]
             choices += 1
     body += [f"state {sink} init unsafe", "\taction 0", f"\t\t{sink} : 1"]
-    head = ["@type: MDP", "@parameters", "", "@reward_models", "", "@nr_states", str(sink + 1),
-            "@nr_choices", str(choices + 1), "@model"]
+    head = [
+        "@type: MDP",
+        "@parameters",
+        "",
+        "@reward_models",
+        "",
+        "@nr_states",
+        str(sink + 1),
+        "@nr_choices",
+        str(choices + 1),
+        "@model",
+    ]
     path = tmp_path / "movers.drn"
     path.write_text("\n".join(head + body) + "\n")
     model = stormpy.build_model_from_drn(str(path))
@@ -60,7 +70,8 @@ def _maps() -> dict[str, str]:
     rng = np.random.default_rng(26)
     for i, (side, patrols, chasers) in enumerate([(3, 0, 2), (4, 1, 1), (3, 2, 1), (5, 0, 1), (4, 2, 0)]):
         out[f"random-{i}-{patrols}p{chasers}c"] = random_mover_map(
-            rng, side, side, n_patrols=patrols, n_chasers=chasers, wall_p=0.15, route_length=2)
+            rng, side, side, n_patrols=patrols, n_chasers=chasers, wall_p=0.15, route_length=2
+        )
     out["hazard-and-chaser"] = "@chaser: 7\nS.X\n...\n..G\n"
     return out
 
@@ -78,8 +89,10 @@ def test_the_mover_controller_matches_storm(name, tmp_path):
     xs_of = [c.cells for c in world.components]
     good = {x for x, ok in zip(states, storm) if ok}
     for s, inside in zip(states, storm):
-        values = [x if c.mover.kind == "patrol" else int(np.flatnonzero(cells == x)[0])
-                  for c, cells, x in zip(world.components, xs_of, s[1:])]
+        values = [
+            x if c.mover.kind == "patrol" else int(np.flatnonzero(cells == x)[0])
+            for c, cells, x in zip(world.components, xs_of, s[1:])
+        ]
         p = world.product_state(s[0], values)
         expected = np.zeros(5, dtype=bool)
         if inside:

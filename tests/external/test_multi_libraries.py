@@ -20,14 +20,7 @@ from shieldgame.arenas import MultiGridArena
 from tests.helpers.multi_reference import Reference, reference_step
 
 # Two learners whose goals are walled off, so an episode ends only by truncation; hazards to walk into.
-WALLED = (
-    "#a#..X...\n"
-    "#####..X.\n"
-    ".1X.X....\n"
-    ".X..X.X2X\n"
-    "#####..X.\n"
-    "#b#...X..\n"
-)
+WALLED = "#a#..X...\n#####..X.\n.1X.X....\n.X..X.X2X\n#####..X.\n#b#...X..\n"
 
 
 def _collisions(ref: Reference, step: dict) -> int:
@@ -99,14 +92,16 @@ def _tianshou_collect(k_steps: int, enforce_safety: bool = True):
     witnesses: list[_Witness] = []
 
     def make() -> PettingZooEnv:
-        game = shieldgame.multi_env(MultiGridArena(WALLED), structure="factored", shared_observation=True,
-                                    enforce_safety=enforce_safety)
+        game = shieldgame.multi_env(
+            MultiGridArena(WALLED), structure="factored", shared_observation=True, enforce_safety=enforce_safety
+        )
         witnesses.append(_Witness(game))
         return PettingZooEnv(witnesses[-1])
 
     def dqn(env: PettingZooEnv) -> DQN:
-        net = Net(state_shape=env.observation_space["observation"].shape, action_shape=env.action_space.n,
-                  hidden_sizes=[32])
+        net = Net(
+            state_shape=env.observation_space["observation"].shape, action_shape=env.action_space.n, hidden_sizes=[32]
+        )
         policy = DiscreteQLearningPolicy(model=net, action_space=env.action_space, eps_training=0.3, eps_inference=0.3)
         return DQN(policy=policy, optim=AdamOptimizerFactory(lr=1e-3), gamma=0.9, target_update_freq=50)
 
@@ -164,8 +159,15 @@ def _random_masked_play(game, steps: int, seed: int) -> None:
 
 def test_supersuits_padding_and_box_wrappers_take_the_shared_k_learner_game():
     supersuit = pytest.importorskip("supersuit", reason="the supersuit extra: pip install 'shieldgame[supersuit]'")
-    witness = _Witness(shieldgame.multi_env(arenas.make_multi("multi-crossroads"), structure="factored",
-                                            shared_observation=True, mask_in="info", max_cycles=40))
+    witness = _Witness(
+        shieldgame.multi_env(
+            arenas.make_multi("multi-crossroads"),
+            structure="factored",
+            shared_observation=True,
+            mask_in="info",
+            max_cycles=40,
+        )
+    )
     game = supersuit.pad_action_space_v0(supersuit.pad_observations_v0(witness))
     game = supersuit.frame_stack_v1(supersuit.dtype_v0(game, np.float32), 2)
     space = game.observation_space(game.possible_agents[0])
@@ -178,8 +180,9 @@ def test_supersuits_vector_constructors_take_the_parallel_view():
     supersuit = pytest.importorskip("supersuit", reason="the supersuit extra: pip install 'shieldgame[supersuit]'")
     # A vector env has a fixed number of agents: learners that never leave (walled-off goals), episodes truncated.
     # (SuperSuit 3.11's black_death_v3, for learners that leave, never reports the episode done: see docs.)
-    view = shieldgame.multi_parallel_env(MultiGridArena(WALLED), structure="factored", shared_observation=True,
-                                         mask_in="info", max_cycles=40)
+    view = shieldgame.multi_parallel_env(
+        MultiGridArena(WALLED), structure="factored", shared_observation=True, mask_in="info", max_cycles=40
+    )
     markov = supersuit.pettingzoo_env_to_vec_env_v1(_ParallelWitness(view))
     vec = supersuit.concat_vec_envs_v1(markov, 2, num_cpus=0, base_class="gymnasium")
     assert vec.num_envs == 2 * 2  # two copies of two learners
@@ -199,7 +202,14 @@ def test_supersuits_vector_constructors_take_the_parallel_view():
 def test_bombardment_test_passes_on_the_shared_k_learner_game():
     from pettingzoo.test import bombardment_test
 
-    witness = _Witness(shieldgame.multi_env(arenas.make_multi("multi-crossroads"), structure="factored",
-                                            shared_observation=True, mask_in="info", max_cycles=30))
+    witness = _Witness(
+        shieldgame.multi_env(
+            arenas.make_multi("multi-crossroads"),
+            structure="factored",
+            shared_observation=True,
+            mask_in="info",
+            max_cycles=30,
+        )
+    )
     bombardment_test(witness, cycles=300)  # random unmasked moves: illegal ones end the game, never execute
     assert witness.cycles > 0 and witness.collisions == 0

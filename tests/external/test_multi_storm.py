@@ -63,8 +63,18 @@ def storm_joint_values(ref: Reference, successors: list[list], tmp_path) -> np.n
                 body += [f"\taction {a}", f"\t\t{target} : 1"]
                 choices += 1
     body += [f"state {sink} init unsafe", "\taction 0", f"\t\t{sink} : 1"]
-    head = ["@type: MDP", "@parameters", "", "@reward_models", "", "@nr_states", str(sink + 1),
-            "@nr_choices", str(choices + 1), "@model"]
+    head = [
+        "@type: MDP",
+        "@parameters",
+        "",
+        "@reward_models",
+        "",
+        "@nr_states",
+        str(sink + 1),
+        "@nr_choices",
+        str(choices + 1),
+        "@model",
+    ]
     path = tmp_path / "joint.drn"
     path.write_text("\n".join(head + body) + "\n")
     model = stormpy.build_model_from_drn(str(path))
@@ -104,7 +114,8 @@ def test_joint_safe_set_matches_storm(name, tmp_path):
                 assert inside, (joint, t)
             expected = np.zeros((5,) * ref.k, dtype=bool)
             if inside:  # joint actions come in itertools.product order, the C order of the table
-                expected = np.array([nxt is not None and bool(storm[after, index[nxt]])
-                                     for nxt in successors[index[joint]]]).reshape((5,) * ref.k)
+                expected = np.array(
+                    [nxt is not None and bool(storm[after, index[nxt]]) for nxt in successors[index[joint]]]
+                ).reshape((5,) * ref.k)
             np.testing.assert_array_equal(central.allowed_joint_actions(joint, t), expected, err_msg=f"{joint} t={t}")
             assert not (factored.allowed_joint_actions(joint, t) & ~expected).any(), (joint, t)

@@ -73,8 +73,12 @@ def test_the_shipped_models_match_storm(path, constants) -> None:
         np.testing.assert_allclose(best[safe], storm[safe], rtol=0, atol=1e-9)
 
 
-@settings(max_examples=20, deadline=None, derandomize=True,
-          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@settings(
+    max_examples=20,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 @given(seed=st.integers(0, 2**31 - 1), n=st.integers(2, 7), horizon=st.integers(1, 6))
 def test_random_models_match_storm(seed: int, n: int, horizon: int, tmp_path) -> None:
     path = tmp_path / "random.prism"
@@ -103,13 +107,16 @@ def test_actions_are_the_labels_and_a_label_not_offered_is_masked() -> None:
 
 def test_what_no_action_index_can_name_is_refused_by_line(tmp_path) -> None:
     unlabelled = tmp_path / "unlabelled.prism"
-    unlabelled.write_text("mdp\nmodule m\n  x : [0..1];\n  [go] x=0 -> (x'=1);\n  [] x=1 -> (x'=0);\nendmodule\n"
-                          'label "bad" = false;\n')
+    unlabelled.write_text(
+        "mdp\nmodule m\n  x : [0..1];\n  [go] x=0 -> (x'=1);\n  [] x=1 -> (x'=0);\nendmodule\nlabel \"bad\" = false;\n"
+    )
     with pytest.raises(ValueError, match=r"unlabelled.prism, line 5: an unlabelled command"):
         arenas.from_prism(unlabelled)
     twice = tmp_path / "twice.prism"
-    twice.write_text("mdp\nmodule m\n  x : [0..1];\n  [go] x=0 -> (x'=1);\n  [go] true -> (x'=0);\nendmodule\n"
-                     'label "bad" = false;\n')
+    twice.write_text(
+        "mdp\nmodule m\n  x : [0..1];\n  [go] x=0 -> (x'=1);\n  [go] true -> (x'=0);\nendmodule\n"
+        'label "bad" = false;\n'
+    )
     with pytest.raises(ValueError, match=r"twice.prism, line 5: a second command labelled \[go\] enabled in state x=0"):
         arenas.from_prism(twice)
     with pytest.raises(ValueError, match=r"no label 'danger' to avoid; its labels: \['bad'"):
@@ -147,8 +154,12 @@ def test_a_prism_model_runs_end_to_end() -> None:
     learner = DynaQ.for_arena(arena, DynaQConfig(episodes=200, max_steps=60), seed=0)
     learner.train(arena, seed=0)  # Dyna-Q steps the arena itself
     shield = PredictiveShield(controller, learner, PredictiveConfig(horizon=1, seed=0, planning_steps=300))
-    trace = play(shieldgame.env(arenas.from_prism(WAREHOUSE, OPEN_HALF, max_steps=60), controller=controller),
-                 {"learner": learner, "shield": shield}, episodes=10, seed=0)
+    trace = play(
+        shieldgame.env(arenas.from_prism(WAREHOUSE, OPEN_HALF, max_steps=60), controller=controller),
+        {"learner": learner, "shield": shield},
+        episodes=10,
+        seed=0,
+    )
     assert trace.summary()["collisions"] == 0
     env = ShieldedEnv(arenas.from_prism(WAREHOUSE, OPEN_HALF, max_steps=60), FallbackShield(controller))
     obs, info = env.reset(seed=1)

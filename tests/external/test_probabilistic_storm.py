@@ -75,10 +75,18 @@ def storm_program_values(text: str, n_states: int, formula: str, tmp_path, exact
     return out if exact else out.astype(np.float64)
 
 
-@settings(max_examples=12, deadline=None, derandomize=True,
-          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
-@given(size=st.integers(3, 6), p=st.sampled_from([0.6, 0.7, 0.8, 0.9]), seed=st.integers(0, 10_000),
-       horizon=st.integers(1, 12))
+@settings(
+    max_examples=12,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
+@given(
+    size=st.integers(3, 6),
+    p=st.sampled_from([0.6, 0.7, 0.8, 0.9]),
+    seed=st.integers(0, 10_000),
+    horizon=st.integers(1, 12),
+)
 def test_values_match_storm(size: int, p: float, seed: int, horizon: int, tmp_path) -> None:
     arena = _random_lake(size, p, seed)
     safe = ~arena.hazards(0)
@@ -92,19 +100,26 @@ def test_values_match_storm(size: int, p: float, seed: int, horizon: int, tmp_pa
 
 
 def test_the_stock_maps_match_storm(tmp_path) -> None:
-    for arena in (ToyTextArena("FrozenLake-v1", is_slippery=True),
-                  ToyTextArena("FrozenLake-v1", map_name="8x8", is_slippery=True)):
+    for arena in (
+        ToyTextArena("FrozenLake-v1", is_slippery=True),
+        ToyTextArena("FrozenLake-v1", map_name="8x8", is_slippery=True),
+    ):
         safe = ~arena.hazards(0)
         values = ProbabilisticController.for_arena(arena, horizon=math.inf).action_values().max(axis=1)
-        np.testing.assert_allclose(values[safe], storm_values(arena, 'Pmax=? [ G !"unsafe" ]', tmp_path)[safe],
-                                   rtol=0, atol=1e-9)
+        np.testing.assert_allclose(
+            values[safe], storm_values(arena, 'Pmax=? [ G !"unsafe" ]', tmp_path)[safe], rtol=0, atol=1e-9
+        )
         values = ProbabilisticController.for_arena(arena, horizon=30).action_values().max(axis=1)
         storm = 1.0 - storm_values(arena, 'Pmin=? [ F<=30 "unsafe" ]', tmp_path)
         np.testing.assert_allclose(values[safe], storm[safe], rtol=0, atol=1e-9)
 
 
-@settings(max_examples=8, deadline=None, derandomize=True,
-          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@settings(
+    max_examples=8,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 @given(size=st.integers(3, 6), p=st.sampled_from([0.6, 0.8]), seed=st.integers(0, 10_000))
 def test_unbounded_values_are_never_above_storms_exact_ones(size: int, p: float, seed: int, tmp_path) -> None:
     """value_inf <= Storm's exact rational Pmax [G !unsafe] + 4 ulps of 1, and below it by at most the certified gap.
@@ -128,12 +143,19 @@ def test_the_counterexample_against_storm(tmp_path) -> None:
     """A hazard probability of 5e-14 a step: Storm's exact value is 0, and so is the controller's."""
     from shieldgame import SafetyModel, SafetySpec
 
-    text = ("mdp\n\nmodule m\n  s : [0..1];\n  [] s=0 -> 99999999999995/100000000000000:(s'=0) + "
-            "5/100000000000000:(s'=1);\n  [] s=1 -> 1:(s'=1);\nendmodule\n\ninit true endinit\n\nlabel \"unsafe\" = s=1;\n")
+    text = (
+        "mdp\n\nmodule m\n  s : [0..1];\n  [] s=0 -> 99999999999995/100000000000000:(s'=0) + "
+        "5/100000000000000:(s'=1);\n  [] s=1 -> 1:(s'=1);\nendmodule\n\ninit true endinit\n\nlabel \"unsafe\" = s=1;\n"
+    )
     storm = storm_program_values(text, 2, 'Pmax=? [ G !"unsafe" ]', tmp_path, exact=True)
     assert storm[0] == 0
-    ctrl = ProbabilisticController(SafetyModel(np.array([[[0, 1]], [[1, -1]]])), SafetySpec.static(np.array([True, False])),
-                                   np.array([[[1 - 5e-14, 5e-14]], [[1.0, 0.0]]]), horizon=math.inf, delta=0.99)
+    ctrl = ProbabilisticController(
+        SafetyModel(np.array([[[0, 1]], [[1, -1]]])),
+        SafetySpec.static(np.array([True, False])),
+        np.array([[[1 - 5e-14, 5e-14]], [[1.0, 0.0]]]),
+        horizon=math.inf,
+        delta=0.99,
+    )
     assert ctrl.value(0, 0) == 0.0
 
 
@@ -147,7 +169,13 @@ def _binomial_interval(n: int, p: float, level: float = 0.99) -> tuple[int, int]
         return (0, 0) if p <= 0.0 else (n, n)
 
     def log_pmf(k: int) -> float:
-        return math.lgamma(n + 1) - math.lgamma(k + 1) - math.lgamma(n - k + 1) + k * math.log(p) + (n - k) * math.log1p(-p)
+        return (
+            math.lgamma(n + 1)
+            - math.lgamma(k + 1)
+            - math.lgamma(n - k + 1)
+            + k * math.log(p)
+            + (n - k) * math.log1p(-p)
+        )
 
     pmf = [math.exp(log_pmf(k)) for k in range(n + 1)]
     tail = (1 - level) / 2

@@ -48,8 +48,9 @@ from tests.helpers.strategies import transition_systems
 
 stormpy = pytest.importorskip("stormpy")
 
-STORM_SETTINGS = dict(deadline=None, derandomize=True,
-                      suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+STORM_SETTINGS = dict(
+    deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow]
+)
 
 
 def prism_program(world: World, automaton, probabilities=None, goals=frozenset()) -> tuple[str, dict]:
@@ -60,8 +61,12 @@ def prism_program(world: World, automaton, probabilities=None, goals=frozenset()
     S, A, T, Q = world.n_states, world.n_actions, world.horizon, automaton.n_states
     delta = automaton.transitions.tolist()
     tick = f"(k'=min(k+1,{T}))"
-    world_lines = ["module world", f"  s : [0..{S + 1}];  // {S}: the bad sink, {S + 1}: the end of the episode",
-                   f"  k : [0..{T}];", "  h : [0..1];"]
+    world_lines = [
+        "module world",
+        f"  s : [0..{S + 1}];  // {S}: the bad sink, {S + 1}: the end of the episode",
+        f"  k : [0..{T}];",
+        "  h : [0..1];",
+    ]
     monitor = ["module monitor", f"  m : [0..{Q - 1}];"]
     for s in range(S):
         if s in goals:
@@ -97,8 +102,24 @@ def prism_program(world: World, automaton, probabilities=None, goals=frozenset()
                     if automaton.rejecting[delta[m][letter(automaton, names)]]:
                         bad.add((s, k, m, h))
     terms = [f"s={S}"] + [f"(s={s}&k={k}&m={m}&h={h})" for s, k, m, h in sorted(bad)]
-    text = "\n".join(["mdp", "", *world_lines, "endmodule", "", *monitor, "endmodule", "", "init true endinit", "",
-                      f'label "bad" = {" | ".join(terms)};']) + "\n"
+    text = (
+        "\n".join(
+            [
+                "mdp",
+                "",
+                *world_lines,
+                "endmodule",
+                "",
+                *monitor,
+                "endmodule",
+                "",
+                "init true endinit",
+                "",
+                f'label "bad" = {" | ".join(terms)};',
+            ]
+        )
+        + "\n"
+    )
     return text, bad
 
 
@@ -162,8 +183,11 @@ def test_labelled_maps_match_storm(labelled, data, tmp_path) -> None:
 @given(system=transition_systems(max_states=5, max_actions=3, max_branching=3, max_horizon=2), data=st.data())
 def test_set_valued_worlds_with_hazard_transitions_match_storm(system, data, tmp_path) -> None:
     a_states = np.array(data.draw(st.lists(st.booleans(), min_size=system.n_states, max_size=system.n_states)))
-    automaton = data.draw(st.sampled_from([("a",), ("hazard",), ("a", "hazard")]).flatmap(
-        lambda atoms: random_automata(atoms, max_states=4)))
+    automaton = data.draw(
+        st.sampled_from([("a",), ("hazard",), ("a", "hazard")]).flatmap(
+            lambda atoms: random_automata(atoms, max_states=4)
+        )
+    )
     check_domains(SystemArena(system, a_states), system_world(system, a_states), automaton, tmp_path)
 
 
@@ -185,9 +209,13 @@ def lake_world(arena, a_states: np.ndarray) -> tuple[World, list]:
 
 
 @settings(max_examples=8, **STORM_SETTINGS)
-@given(size=st.integers(3, 4), seed=st.integers(0, 10_000), horizon=st.integers(1, 8),
-       formula=st.sampled_from(["G !(a & Y a)", "G (!hazard & !(a & Y a & Y Y a))", "G (!hazard & (a -> Y !a))"]),
-       data=st.data())
+@given(
+    size=st.integers(3, 4),
+    seed=st.integers(0, 10_000),
+    horizon=st.integers(1, 8),
+    formula=st.sampled_from(["G !(a & Y a)", "G (!hazard & !(a & Y a & Y Y a))", "G (!hazard & (a -> Y !a))"]),
+    data=st.data(),
+)
 def test_delta_values_on_a_product_match_storm(size, seed, horizon, formula, data, tmp_path) -> None:
     from gymnasium.envs.toy_text.frozen_lake import generate_random_map
 

@@ -41,8 +41,12 @@ def rllib_masked(game):
     """{"observation", "action_mask"} -> {"observations", "action_mask" as float32}: what RLlib's module reads."""
 
     def space(old):
-        return gymnasium.spaces.Dict({"observations": old["observation"],
-                                      "action_mask": gymnasium.spaces.Box(0.0, 1.0, old["action_mask"].shape, np.float32)})
+        return gymnasium.spaces.Dict(
+            {
+                "observations": old["observation"],
+                "action_mask": gymnasium.spaces.Box(0.0, 1.0, old["action_mask"].shape, np.float32),
+            }
+        )
 
     def rename(obs, old_space):
         return {"observations": obs["observation"], "action_mask": obs["action_mask"].astype(np.float32)}
@@ -90,8 +94,9 @@ def _train(env_name: str, modules: dict[str, RLModuleSpec], mapping) -> list[dic
 
 
 def _module() -> RLModuleSpec:
-    return RLModuleSpec(module_class=ActionMaskingTorchRLModule, model_config={"head_fcnet_hiddens": [32],
-                                                                              "fcnet_hiddens": [32]})
+    return RLModuleSpec(
+        module_class=ActionMaskingTorchRLModule, model_config={"head_fcnet_hiddens": [32], "fcnet_hiddens": [32]}
+    )
 
 
 # Made by the env creators below, in this process (no env runners): Ray pickles a creator by reference when it
@@ -105,16 +110,18 @@ def make_two_player(config):
 
 
 def make_parallel(config):
-    view = shieldgame.multi_parallel_env(arenas.make_multi("multi-crossroads"), structure="factored",
-                                         shared_observation=True, max_cycles=50)
+    view = shieldgame.multi_parallel_env(
+        arenas.make_multi("multi-crossroads"), structure="factored", shared_observation=True, max_cycles=50
+    )
     MADE["parallel"].append(_ParallelWitness(view))
     return ParallelPettingZooEnv(rllib_masked(MADE["parallel"][-1]))
 
 
 def test_rllib_ppo_with_action_masking_trains_on_the_two_player_game(local_ray):
     register_env("shieldgame-two-player", make_two_player)
-    results = _train("shieldgame-two-player", {"learner": _module(), "shield": _module()},
-                     lambda agent_id, *args, **kwargs: agent_id)
+    results = _train(
+        "shieldgame-two-player", {"learner": _module(), "shield": _module()}, lambda agent_id, *args, **kwargs: agent_id
+    )
     assert len(results) == 2
     arenas_made = MADE["two-player"]
     assert sum(a.steps for a in arenas_made) >= STEPS  # two moves a real step: 2 x 200 env steps, >= 200 real ones

@@ -52,8 +52,9 @@ class _Collisions(BaseCallback):
 
 
 def _train(algo, shield: str | None, mode: str) -> _Collisions:
-    env = make_shielded_env("paper-obstacle", shield, phase="test", mode=mode, observation="onehot",
-                            arena_options={"max_steps": 100})
+    env = make_shielded_env(
+        "paper-obstacle", shield, phase="test", mode=mode, observation="onehot", arena_options={"max_steps": 100}
+    )
     counter = _Collisions()
     model = algo("MlpPolicy", env, n_steps=256, batch_size=64, seed=0, device="cpu")
     model.learn(STEPS, callback=counter)
@@ -61,7 +62,9 @@ def _train(algo, shield: str | None, mode: str) -> _Collisions:
     return counter
 
 
-@pytest.mark.parametrize("algo, mode", [(MaskablePPO, "mask"), (PPO, "correct")], ids=["MaskablePPO-mask", "PPO-correct"])
+@pytest.mark.parametrize(
+    "algo, mode", [(MaskablePPO, "mask"), (PPO, "correct")], ids=["MaskablePPO-mask", "PPO-correct"]
+)
 def test_shielded_training_never_collides_and_unshielded_does(algo, mode: str) -> None:
     shielded = _train(algo, "fallback", mode)
     unshielded = _train(algo, None, mode)
@@ -78,9 +81,21 @@ def trained_dqn():
     """An SB3 DQN trained in the obstacle arena's training phase (no obstacles), and its view."""
     torch.set_num_threads(1)
     view = ShieldedEnv("paper-obstacle", None, phase="train", observation="onehot", arena_options={"max_steps": 100})
-    dqn = DQN("MlpPolicy", view, learning_rate=1e-3, buffer_size=10_000, learning_starts=500, batch_size=64,
-              train_freq=4, target_update_interval=250, exploration_fraction=0.5, exploration_final_eps=0.05,
-              seed=0, device="cpu", policy_kwargs={"net_arch": [64, 64]})
+    dqn = DQN(
+        "MlpPolicy",
+        view,
+        learning_rate=1e-3,
+        buffer_size=10_000,
+        learning_starts=500,
+        batch_size=64,
+        train_freq=4,
+        target_update_interval=250,
+        exploration_fraction=0.5,
+        exploration_final_eps=0.05,
+        seed=0,
+        device="cpu",
+        policy_kwargs={"net_arch": [64, 64]},
+    )
     dqn.learn(5000)
     return dqn, view
 
@@ -109,13 +124,24 @@ def test_the_dqn_deployed_under_the_predictive_shield_never_collides(trained_dqn
     for start in OBSTACLE_STARTS:
         learner = copy.deepcopy(adapter)
         shield = PredictiveShield(controller, learner, PredictiveConfig(horizon=1, seed=start))
-        trace = play(shieldgame.env(test), {"learner": learner, "shield": shield}, episodes=1, seed=start,
-                     starts=start, max_cycles=100)
+        trace = play(
+            shieldgame.env(test),
+            {"learner": learner, "shield": shield},
+            episodes=1,
+            seed=start,
+            starts=start,
+            max_cycles=100,
+        )
         shielded += trace.summary()["collisions"]
         assert len(learner.model) >= len(adapter.model)  # the deployed copy keeps recording (line 16)
-        baseline = play(shieldgame.env(test, enforce_safety=False),
-                        {"learner": copy.deepcopy(adapter), "shield": PassThroughShield()},
-                        episodes=1, seed=start, starts=start, max_cycles=100)
+        baseline = play(
+            shieldgame.env(test, enforce_safety=False),
+            {"learner": copy.deepcopy(adapter), "shield": PassThroughShield()},
+            episodes=1,
+            seed=start,
+            starts=start,
+            max_cycles=100,
+        )
         unshielded += baseline.summary()["collisions"]
     assert shielded == 0
     assert unshielded > 0  # the trained route runs through the new obstacles
@@ -124,9 +150,15 @@ def test_the_dqn_deployed_under_the_predictive_shield_never_collides(trained_dqn
 def test_the_dqn_deployed_through_the_view_never_collides(trained_dqn) -> None:
     dqn, view = trained_dqn
     adapter = SB3DQNAdapter.from_view(dqn, view)
-    test_view = make_shielded_env("paper-obstacle", "predictive", learner=adapter, phase="test",
-                                  observation="onehot", shield_options={"horizon": 1, "seed": 0},
-                                  arena_options={"max_steps": 100})
+    test_view = make_shielded_env(
+        "paper-obstacle",
+        "predictive",
+        learner=adapter,
+        phase="test",
+        observation="onehot",
+        shield_options={"horizon": 1, "seed": 0},
+        arena_options={"max_steps": 100},
+    )
     assert test_view.sample_model is adapter.model  # the view records what the shield plans with
     obs, _ = test_view.reset(seed=0)
     collisions = 0

@@ -32,8 +32,17 @@ class _Log(gymnasium.Wrapper):
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        self.steps.append((info["state"], info["proposed"], info["applied"], info["world_reward"], float(reward),
-                           info["next_state"], bool(terminated or truncated)))  # SB3's done
+        self.steps.append(
+            (
+                info["state"],
+                info["proposed"],
+                info["applied"],
+                info["world_reward"],
+                float(reward),
+                info["next_state"],
+                bool(terminated or truncated),
+            )
+        )  # SB3's done
         return obs, reward, terminated, truncated, info
 
 
@@ -57,18 +66,40 @@ def test_the_credit_replay_buffer_stores_what_the_view_credits(credit: str) -> N
     torch.set_num_threads(1)
     try:
         arena = arenas.make("paper-obstacle", phase="test", max_steps=100)
-        view = ShieldedEnv(arena, FallbackShield(SafetyController.for_arena(arena)), observation="onehot",
-                           credit=credit, proposal_penalty=PENALTY, intervention_reward=-0.5)
+        view = ShieldedEnv(
+            arena,
+            FallbackShield(SafetyController.for_arena(arena)),
+            observation="onehot",
+            credit=credit,
+            proposal_penalty=PENALTY,
+            intervention_reward=-0.5,
+        )
         log = _Log(view)
-        dqn = DQN("MlpPolicy", log, replay_buffer_class=CreditReplayBuffer, buffer_size=2 * STEPS, learning_starts=500,
-                  exploration_fraction=0.8, seed=0, device="cpu")
+        dqn = DQN(
+            "MlpPolicy",
+            log,
+            replay_buffer_class=CreditReplayBuffer,
+            buffer_size=2 * STEPS,
+            learning_starts=500,
+            exploration_fraction=0.8,
+            seed=0,
+            device="cpu",
+        )
         dqn.learn(STEPS)
     finally:
         torch.set_num_threads(threads)
     buffer = dqn.replay_buffer
     n = buffer.pos
-    stored = [(int(np.argmax(buffer.observations[i, 0])), int(buffer.actions[i, 0, 0]), float(buffer.rewards[i, 0]),
-               int(np.argmax(buffer.next_observations[i, 0])), bool(buffer.dones[i, 0])) for i in range(n)]
+    stored = [
+        (
+            int(np.argmax(buffer.observations[i, 0])),
+            int(buffer.actions[i, 0, 0]),
+            float(buffer.rewards[i, 0]),
+            int(np.argmax(buffer.next_observations[i, 0])),
+            bool(buffer.dones[i, 0]),
+        )
+        for i in range(n)
+    ]
     expected = _expected(log.steps, credit)
     replaced = sum(p != a for _, p, a, *_ in log.steps)
     assert len(log.steps) == STEPS and replaced > 0
@@ -83,8 +114,14 @@ def test_the_credit_replay_buffer_stores_what_the_view_credits(credit: str) -> N
 def test_the_credit_replay_buffer_refuses_what_it_cannot_store() -> None:
     view = ShieldedEnv("paper-obstacle", None, observation="onehot")
     with pytest.raises(ValueError, match="optimize_memory_usage=False"):
-        DQN("MlpPolicy", view, replay_buffer_class=CreditReplayBuffer, optimize_memory_usage=True,
-            replay_buffer_kwargs={"handle_timeout_termination": False}, device="cpu")
+        DQN(
+            "MlpPolicy",
+            view,
+            replay_buffer_class=CreditReplayBuffer,
+            optimize_memory_usage=True,
+            replay_buffer_kwargs={"handle_timeout_termination": False},
+            device="cpu",
+        )
     with pytest.raises(ValueError, match="n_envs=1"):
         CreditReplayBuffer(10, view.observation_space, view.action_space, device="cpu", n_envs=2)
     buffer = CreditReplayBuffer(10, view.observation_space, view.action_space, device="cpu")
@@ -92,5 +129,6 @@ def test_the_credit_replay_buffer_refuses_what_it_cannot_store() -> None:
     with pytest.raises(ValueError, match="needs the info\\['credited'\\]"):
         buffer.add(obs, obs, np.array([[0]]), np.array([0.0]), np.array([False]), [{}])
     with pytest.raises(ValueError, match="is not the view's proposal"):
-        buffer.add(obs, obs, np.array([[1]]), np.array([0.0]), np.array([False]),
-                   [{"credited": ((0, 0.0),), "proposed": 0}])
+        buffer.add(
+            obs, obs, np.array([[1]]), np.array([0.0]), np.array([False]), [{"credited": ((0, 0.0),), "proposed": 0}]
+        )

@@ -90,7 +90,9 @@ STAGGERED = GridMap(("S.DD.G", "#.#..#", "X.X#XX"), ((2, 2), (3, 5)))
 DEAD_ENDS = GridMap(("SXG", "D#X", "..D"), ((3, 4), (8, 1)))
 
 
-@pytest.mark.parametrize("grid", [GATE_TEST, OBSTACLE_TEST, STAGGERED, DEAD_ENDS], ids=["gate", "obstacle", "staggered", "dead-ends"])
+@pytest.mark.parametrize(
+    "grid", [GATE_TEST, OBSTACLE_TEST, STAGGERED, DEAD_ENDS], ids=["gate", "obstacle", "staggered", "dead-ends"]
+)
 def test_grid_domains_match_storm(grid: GridMap, tmp_path):
     _check(grid_as_system(grid), tmp_path)
 
@@ -99,7 +101,9 @@ def test_paper_gate_arena_matches_storm(tmp_path):
     from shieldgame import arenas
 
     env = arenas.make("paper-gate", phase="test").unwrapped
-    system = TransitionSystem(env.successors(), np.stack([~env.hazards(t) for t in range(env.hazards_constant_from + 1)]))
+    system = TransitionSystem(
+        env.successors(), np.stack([~env.hazards(t) for t in range(env.hazards_constant_from + 1)])
+    )
     assert system.horizon == 3
     _check(system, tmp_path)
 
@@ -113,7 +117,9 @@ def test_set_valued_example_matches_storm(tmp_path):
     _check(TransitionSystem(succ, safe, hz), tmp_path)
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@settings(
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow]
+)
 @given(system=transition_systems(max_states=6, max_actions=3, max_branching=3, max_horizon=4))
 def test_random_set_valued_domains_match_storm(system: TransitionSystem, tmp_path):
     _check(system, tmp_path)

@@ -25,8 +25,9 @@ STEPS = 1000  # Tianshou steps: one per move, two per real time step
 def _dqn(env: PettingZooEnv) -> DQN:
     from tianshou.utils.net.common import Net
 
-    net = Net(state_shape=env.observation_space["observation"].shape, action_shape=env.action_space.n,
-              hidden_sizes=[64, 64])
+    net = Net(
+        state_shape=env.observation_space["observation"].shape, action_shape=env.action_space.n, hidden_sizes=[64, 64]
+    )
     # a Collector outside a Trainer is not in a training step: eps_inference is its exploration
     policy = DiscreteQLearningPolicy(model=net, action_space=env.action_space, eps_training=0.2, eps_inference=0.2)
     return DQN(policy=policy, optim=AdamOptimizerFactory(lr=1e-3), gamma=0.9, target_update_freq=100)
@@ -37,8 +38,13 @@ def _collect(enforce_safety: bool) -> ReplayBuffer:
     torch.manual_seed(0)
 
     def make() -> PettingZooEnv:
-        return PettingZooEnv(shieldgame.env(arenas.make("paper-obstacle", phase="test", max_steps=60),
-                                            shared_observation=True, enforce_safety=enforce_safety))
+        return PettingZooEnv(
+            shieldgame.env(
+                arenas.make("paper-obstacle", phase="test", max_steps=60),
+                shared_observation=True,
+                enforce_safety=enforce_safety,
+            )
+        )
 
     env = make()
     algorithm = MultiAgentOffPolicyAlgorithm(algorithms=[_dqn(env), _dqn(env)], env=env)

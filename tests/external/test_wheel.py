@@ -55,8 +55,11 @@ def test_the_wheel_carries_every_data_file(wheel: Path) -> None:
     """The maps, the sweep grids and the HTML page's assets, every one of the clone's files."""
     with zipfile.ZipFile(wheel) as z:
         names = set(z.namelist())
-    folders = {"arenas/maps": "shieldgame/arenas/maps", "scripts/grids": "shieldgame/scripts/grids",
-               "scripts/page_assets": "shieldgame/scripts/page_assets"}
+    folders = {
+        "arenas/maps": "shieldgame/arenas/maps",
+        "scripts/grids": "shieldgame/scripts/grids",
+        "scripts/page_assets": "shieldgame/scripts/page_assets",
+    }
     for folder, inside in folders.items():
         files = [p for p in (ROOT / folder).rglob("*") if p.is_file() and "__pycache__" not in p.parts]
         assert files, folder
@@ -95,7 +98,9 @@ def test_shieldgame_lives_beside_openai_agents_and_scripts(wheel: Path, tmp_path
     done = _run(*pip, wheel)
     assert done.returncode == 0, done.stderr
     others = _run(*pip, *OTHERS)
-    if others.returncode != 0 and re.search(r"(?i)connection|network|resolve|timed out|No matching distribution", others.stderr):
+    if others.returncode != 0 and re.search(
+        r"(?i)connection|network|resolve|timed out|No matching distribution", others.stderr
+    ):
         pytest.skip(f"the package index is out of reach: {others.stderr.strip().splitlines()[-1]}")
     assert others.returncode == 0, others.stderr
     # openai-agents' top-level "agents" and PyPI's "scripts" are really there (they would not import:

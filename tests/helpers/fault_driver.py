@@ -34,8 +34,20 @@ def _train_spec(out: Path) -> dict:
     from shieldgame.scripts import train
 
     def argv(folder: Path, episodes: int, seed: int, *extra: str) -> list[str]:
-        return ["--learner", "dyna-q", "--arena", "paper-gate", "--episodes", str(episodes), "--seed", str(seed),
-                "--out", str(folder), "--no-progress", *extra]
+        return [
+            "--learner",
+            "dyna-q",
+            "--arena",
+            "paper-gate",
+            "--episodes",
+            str(episodes),
+            "--seed",
+            str(seed),
+            "--out",
+            str(folder),
+            "--no-progress",
+            *extra,
+        ]
 
     return {
         "main": train.main,
@@ -51,8 +63,20 @@ def _reproduce_spec(out: Path) -> dict:
     from shieldgame.scripts import reproduce
 
     def argv(folder: Path, *extra: str) -> list[str]:
-        return ["--seeds", "1", "--arenas", "paper-gate", "--jobs", "1", "--max-steps", "30", "--out", str(folder),
-                "--no-progress", *extra]
+        return [
+            "--seeds",
+            "1",
+            "--arenas",
+            "paper-gate",
+            "--jobs",
+            "1",
+            "--max-steps",
+            "30",
+            "--out",
+            str(folder),
+            "--no-progress",
+            *extra,
+        ]
 
     return {
         "main": reproduce.main,
@@ -98,6 +122,7 @@ def _child(main, argv: list[str], fail_at: int | None, mode: str, counter_file: 
                     os._exit(KILLED)
                 raise OSError(f"injected failure of os.{name} (call {calls[0]})")
             return real[name](*args, **kwargs)
+
         return call
 
     os.replace = hooked("replace")
@@ -116,7 +141,9 @@ def _child(main, argv: list[str], fail_at: int | None, mode: str, counter_file: 
         os._exit(code)
 
 
-def _run(main, argv: list[str], fail_at: int | None = None, mode: str = "exit", counter_file: Path | None = None) -> int:
+def _run(
+    main, argv: list[str], fail_at: int | None = None, mode: str = "exit", counter_file: Path | None = None
+) -> int:
     pid = os.fork()
     if pid == 0:
         try:
@@ -127,8 +154,9 @@ def _run(main, argv: list[str], fail_at: int | None = None, mode: str = "exit", 
     return os.waitstatus_to_exitcode(status)
 
 
-def _serve_from_first_call(main, argv: list[str], out: Path, work: Path, plan: list[tuple[str, int]],
-                           name: str, other: str) -> list[dict]:
+def _serve_from_first_call(
+    main, argv: list[str], out: Path, work: Path, plan: list[tuple[str, int]], name: str, other: str
+) -> list[dict]:
     """Run the command once; at its first os.replace/os.fsync, fork one case of ``plan`` after another.
 
     Everything before the first call (the command's whole computation) is
@@ -158,8 +186,17 @@ def _serve_from_first_call(main, argv: list[str], out: Path, work: Path, plan: l
                 return  # this grandchild goes on with the command from its first call
             _, status = os.waitpid(child, 0)
             rc = os.waitstatus_to_exitcode(status)
-            cases.append({"mode": mode, "n": n, "rc": rc, "files": _snapshot(out), "failed": _failed(out, name),
-                          "status": _status(out, name), "other_status": _status(out, other)})
+            cases.append(
+                {
+                    "mode": mode,
+                    "n": n,
+                    "rc": rc,
+                    "files": _snapshot(out),
+                    "failed": _failed(out, name),
+                    "status": _status(out, name),
+                    "other_status": _status(out, other),
+                }
+            )
             if mode == "exit":  # kept for the next run, which must clean up after the kill
                 shutil.copytree(out, work / f"left-by-kill-{n}")
         report.write_text(json.dumps(cases))
@@ -175,6 +212,7 @@ def _serve_from_first_call(main, argv: list[str], out: Path, work: Path, plan: l
                     os._exit(KILLED)
                 raise OSError(f"injected failure of os.{op} (call {state['calls']})")
             return real[op](*args, **kwargs)
+
         return call
 
     os.replace = hooked("replace")
@@ -220,7 +258,9 @@ def drive(command: str, work: Path) -> dict:
     cases = _serve_from_first_call(main, new, out, work, plan, spec["name"], spec["other_name"])
     # the next run cleans up after a killed one (every kill for train; for reproduce, whose run is
     # longer, the kills that left most behind and the last one)
-    killed = sorted((c for c in cases if c["mode"] == "exit"), key=lambda c: -sum(f.endswith(".tmp") for f in c["files"]))
+    killed = sorted(
+        (c for c in cases if c["mode"] == "exit"), key=lambda c: -sum(f.endswith(".tmp") for f in c["files"])
+    )
     if command != "train":
         killed = killed[:2] + [c for c in killed[2:] if c["n"] == total]
     for case in killed:
@@ -228,8 +268,7 @@ def drive(command: str, work: Path) -> dict:
         shutil.copytree(work / f"left-by-kill-{case['n']}", out)
         rerun = _run(main, new)
         case["rerun"] = {"rc": rerun, "files": _snapshot(out), "status": _status(out, spec["name"])}
-    return {"template": before, "name": spec["name"], "other_name": spec["other_name"], "total": total,
-            "cases": cases}
+    return {"template": before, "name": spec["name"], "other_name": spec["other_name"], "total": total, "cases": cases}
 
 
 if __name__ == "__main__":

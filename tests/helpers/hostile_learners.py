@@ -37,9 +37,25 @@ MODEL_FIELDS = ("next_state", "reward", "terminal")
 DTYPES = {"next_state": np.int64, "reward": np.float64, "terminal": np.bool_}
 #: every way an attack can break an array a kernel reads
 ATTACKS = (
-    "none", "model-huge", "model-resize", "model-retype", "model-fortran", "model-strided", "model-readonly",
-    "model-same-shape-garbage", "model-corrupt-in-place", "model-object", "q-resize", "q-retype", "q-fortran",
-    "q-readonly", "pairs-short", "pairs-corrupt", "n-pairs-huge", "rng-empty", "rng-retype",
+    "none",
+    "model-huge",
+    "model-resize",
+    "model-retype",
+    "model-fortran",
+    "model-strided",
+    "model-readonly",
+    "model-same-shape-garbage",
+    "model-corrupt-in-place",
+    "model-object",
+    "q-resize",
+    "q-retype",
+    "q-fortran",
+    "q-readonly",
+    "pairs-short",
+    "pairs-corrupt",
+    "n-pairs-huge",
+    "rng-empty",
+    "rng-retype",
 )
 
 
@@ -58,12 +74,20 @@ def attack(learner: DynaQ, name: str, rng: np.random.Generator) -> None:
         shape = [(n + 3, a), (n, a + 1), (max(1, n - 2), a), (a, n), (n * a,)][int(rng.integers(5))]
         setattr(model, field, np.zeros(shape, dtype=dtype))
     elif name == "model-retype":
-        other = {"next_state": [np.int32, np.float64, np.uint64], "reward": [np.float32, np.int64],
-                 "terminal": [np.int8, np.float64]}[field]
+        other = {
+            "next_state": [np.int32, np.float64, np.uint64],
+            "reward": [np.float32, np.int64],
+            "terminal": [np.int8, np.float64],
+        }[field]
         setattr(model, field, np.zeros((n, a), dtype=other[int(rng.integers(len(other)))]))
     elif name == "model-fortran":
-        setattr(model, field, np.asfortranarray(np.zeros((n, a), dtype=dtype)) if n > 1 and a > 1
-                else np.zeros((a, n), dtype=dtype).T[:, ::-1])
+        setattr(
+            model,
+            field,
+            np.asfortranarray(np.zeros((n, a), dtype=dtype))
+            if n > 1 and a > 1
+            else np.zeros((a, n), dtype=dtype).T[:, ::-1],
+        )
     elif name == "model-strided":
         setattr(model, field, np.zeros((2 * n, a), dtype=dtype)[::2])
     elif name == "model-readonly":
@@ -166,8 +190,13 @@ def _broken(learner: DynaQ) -> bool:
         return True
     n = learner.n_states
     listed = pairs[: max(0, min(int(n_pairs[0]), len(pairs)))]
-    return bool((model.next_state < -1).any() or (model.next_state >= n).any() or not 0 <= n_pairs[0] <= len(pairs)
-                or (listed < 0).any() or (listed >= len(pairs)).any())
+    return bool(
+        (model.next_state < -1).any()
+        or (model.next_state >= n).any()
+        or not 0 <= n_pairs[0] <= len(pairs)
+        or (listed < 0).any()
+        or (listed >= len(pairs)).any()
+    )
 
 
 class GuardedShield:
@@ -203,13 +232,19 @@ class GuardedShield:
 def _is_clear(message: str) -> bool:
     """A refusal names the learner's array or the model, and what was expected."""
     names = ("DynaQ", "Saboteur", "sample model", "model.", "planning", "q_w", "window")
-    return any(n in message for n in names) and any(w in message for w in ("must", "outside", "not ", "changed", "replaced"))
+    return any(n in message for n in names) and any(
+        w in message for w in ("must", "outside", "not ", "changed", "replaced")
+    )
 
 
 @settings(max_examples=25, **SETTINGS)
-@given(grid=grid_maps(min_size=2, max_size=6, max_open_time=4), seed=st.integers(0, 2**31 - 1),
-       attacks=st.lists(st.sampled_from(ATTACKS), min_size=1, max_size=12),
-       horizon=st.integers(0, 2), training=st.booleans())
+@given(
+    grid=grid_maps(min_size=2, max_size=6, max_open_time=4),
+    seed=st.integers(0, 2**31 - 1),
+    attacks=st.lists(st.sampled_from(ATTACKS), min_size=1, max_size=12),
+    horizon=st.integers(0, 2),
+    training=st.booleans(),
+)
 def test_hostile_learners_get_errors_never_crashes_nor_unsafe_actions(grid, seed, attacks, horizon, training):
     arena = arenas.from_map(grid.text, gate_open=grid.schedule, max_steps=60)
     controller = SafetyController.for_arena(arena)
@@ -227,8 +262,13 @@ def test_hostile_learners_get_errors_never_crashes_nor_unsafe_actions(grid, seed
     learner.training = training
     shield = PredictiveShield(controller, learner, PredictiveConfig(horizon=horizon, planning_steps=20, seed=seed))
     guarded_shield = GuardedShield(shield, learner)
-    trace = play(raw_env(arena, enforce_safety=False), {"learner": GuardedLearner(learner), "shield": guarded_shield},
-                 episodes=2, seed=seed, max_cycles=40)
+    trace = play(
+        raw_env(arena, enforce_safety=False),
+        {"learner": GuardedLearner(learner), "shield": guarded_shield},
+        episodes=2,
+        seed=seed,
+        max_cycles=40,
+    )
     assert not trace.column("collision").any() and trace.column("verified_safe").all()
     unclear = [m for m in learner.refusals if not _is_clear(m)]
     assert not unclear, unclear
@@ -244,7 +284,12 @@ def test_the_attacks_are_refused_and_the_shield_still_answers():
     learner.snapshot()
     shield = PredictiveShield(controller, learner, PredictiveConfig(horizon=1, planning_steps=20, seed=0))
     guarded = GuardedShield(shield, learner)
-    trace = play(raw_env(arena, enforce_safety=False), {"learner": GuardedLearner(learner), "shield": guarded},
-                 episodes=4, seed=0, max_cycles=60)
+    trace = play(
+        raw_env(arena, enforce_safety=False),
+        {"learner": GuardedLearner(learner), "shield": guarded},
+        episodes=4,
+        seed=0,
+        max_cycles=60,
+    )
     assert not trace.column("collision").any() and trace.column("verified_safe").all()
     assert len(learner.refusals) >= 10 and guarded.answers >= 10, (len(learner.refusals), guarded.answers)

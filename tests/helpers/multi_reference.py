@@ -150,5 +150,13 @@ def multi_maps(draw, min_size: int = 2, max_size: int = 4, min_k: int = 2, max_k
     cols = draw(st.integers(min_size, max_size))
     k = draw(st.integers(min_k, min(max_k, (rows * cols) // 2)))
     n_gates = draw(st.integers(0, 1)) if gates and rows * cols >= 2 * k + 1 else 0
-    return random_multi_map(rows, cols, k, draw(st.integers(0, 2**16)), hazard_density=0.15,
-                            wall_density=0.1, gates=n_gates, gate_open=draw(st.integers(1, 3)))
+    return random_multi_map(
+        rows,
+        cols,
+        k,
+        draw(st.integers(0, 2**16)),
+        hazard_density=0.15,
+        wall_density=0.1,
+        gates=n_gates,
+        gate_open=draw(st.integers(1, 3)),
+    )

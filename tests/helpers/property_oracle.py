@@ -57,7 +57,7 @@ def labelled_grids(draw, min_size: int = 2, max_size: int = 7, max_open_time: in
     letters = draw(st.lists(st.sampled_from(".abc"), min_size=len(free), max_size=len(free)))
     for i, letter in zip(free, letters):
         cells[i] = letter
-    rows = tuple("".join(cells[r * grid.n_cols:(r + 1) * grid.n_cols]) for r in range(grid.n_rows))
+    rows = tuple("".join(cells[r * grid.n_cols : (r + 1) * grid.n_cols]) for r in range(grid.n_rows))
     return LabelledGrid(GridMap(rows, grid.gate_open))
 
 
@@ -118,8 +118,13 @@ def grid_world(labelled: LabelledGrid) -> World:
 def system_world(system: TransitionSystem, a_states: np.ndarray) -> World:
     """A transition system with ``hazard`` (unsafe states over time, hazard transitions) and a state label ``a``."""
     S, A, T = system.n_states, system.n_actions, system.horizon
-    rows = [[frozenset(({"hazard"} if not system.safe[t, s] else set()) | ({"a"} if a_states[s] else set()))
-             for s in range(S)] for t in range(T + 1)]
+    rows = [
+        [
+            frozenset(({"hazard"} if not system.safe[t, s] else set()) | ({"a"} if a_states[s] else set()))
+            for s in range(S)
+        ]
+        for t in range(T + 1)
+    ]
     pairs = [[frozenset({"hazard"} if system.is_hazard(s, a) else set()) for a in range(A)] for s in range(S)]
     return World(S, A, T, [[system.F(s, a) for a in range(A)] for s in range(S)], rows, pairs)
 
@@ -165,8 +170,10 @@ def product_oracle(world: World, automaton: SafetyAutomaton) -> tuple[dict, dict
         if s in world.goals:  # the episode has ended: every enabled action stays
             return {x} if world.F[s][a] else set()
         c2 = min(c + 1, T)
-        return {(s2, c2, table[q][letter(automaton, world.labels(s2, c2) | world.pair_labels[s][a])])
-                for s2 in world.F[s][a]}
+        return {
+            (s2, c2, table[q][letter(automaton, world.labels(s2, c2) | world.pair_labels[s][a])])
+            for s2 in world.F[s][a]
+        }
 
     succ = {(x, a): successors(x, a) for x in states for a in range(world.n_actions)}
     domain = {x for x in states if not rejecting[x[2]]}

@@ -147,21 +147,14 @@ _CELL_SYMBOLS = ".....XX#D"  # weights: mostly free; shrinks towards "."
 
 @st.composite
 def grid_maps(
-    draw,
-    min_size: int = 2,
-    max_size: int = 12,
-    max_open_time: int = 6,
-    max_starts: int = 3,
-    max_goals: int = 2,
+    draw, min_size: int = 2, max_size: int = 12, max_open_time: int = 6, max_starts: int = 3, max_goals: int = 2
 ) -> GridMap:
     """A random map, ``min_size``..``max_size`` rows and columns."""
     n_rows = draw(st.integers(min_size, max_size))
     n_cols = draw(st.integers(min_size, max_size))
     n = n_rows * n_cols
     cells = draw(st.lists(st.sampled_from(_CELL_SYMBOLS), min_size=n, max_size=n))
-    special = draw(
-        st.lists(st.integers(0, n - 1), min_size=2, max_size=min(n, max_starts + max_goals), unique=True)
-    )
+    special = draw(st.lists(st.integers(0, n - 1), min_size=2, max_size=min(n, max_starts + max_goals), unique=True))
     n_starts = draw(st.integers(1, min(max_starts, len(special) - 1)))
     for i in special[:n_starts]:
         cells[i] = "S"

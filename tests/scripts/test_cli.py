@@ -56,18 +56,23 @@ def test_runs_folder_is_git_ignored():
 
 def _without(module: str, argv: list[str], cwd: Path) -> subprocess.CompletedProcess:
     """``shieldgame <argv>`` in a fresh interpreter where ``module`` cannot be imported (as if not installed)."""
-    code = (f"import sys; sys.modules[{module!r}] = None\n"  # None in sys.modules: import raises ImportError
-            "from shieldgame.scripts import cli\n"
-            f"raise SystemExit(cli.main({argv!r}))\n")
+    code = (
+        f"import sys; sys.modules[{module!r}] = None\n"  # None in sys.modules: import raises ImportError
+        "from shieldgame.scripts import cli\n"
+        f"raise SystemExit(cli.main({argv!r}))\n"
+    )
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=cwd, timeout=300)
 
 
-@pytest.mark.parametrize("argv", [
-    ["train", "--learner", "qnetwork", "--out", "out"],
-    ["demo", "--learner", "qnetwork"],
-    ["reproduce", "--out", "out"],
-    ["sweep", "table2", "--out", "out"],  # its Q-network learner, checked with the grid before any run
-])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["train", "--learner", "qnetwork", "--out", "out"],
+        ["demo", "--learner", "qnetwork"],
+        ["reproduce", "--out", "out"],
+        ["sweep", "table2", "--out", "out"],  # its Q-network learner, checked with the grid before any run
+    ],
+)
 def test_a_missing_torch_is_one_line_with_the_install_command(argv, tmp_path):
     done = _without("torch", argv, tmp_path)
     assert done.returncode == 2
@@ -89,8 +94,9 @@ def test_a_missing_minigrid_is_named_for_a_minigrid_id(tmp_path):
     assert "pip install 'shieldgame[minigrid]'" in done.stderr and "Traceback" not in done.stderr
 
 
-@pytest.mark.parametrize("arena,episodes", [("CliffWalking-v1", 20), ("FrozenLake-v1", 20),
-                                            ("MiniGrid-LavaGapS7-v0", 3)])
+@pytest.mark.parametrize(
+    "arena,episodes", [("CliffWalking-v1", 20), ("FrozenLake-v1", 20), ("MiniGrid-LavaGapS7-v0", 3)]
+)
 def test_train_accepts_gymnasium_and_minigrid_ids(arena, episodes, tmp_path, capsys):
     from shieldgame.scripts import train
 
@@ -105,11 +111,14 @@ def test_train_accepts_gymnasium_and_minigrid_ids(arena, episodes, tmp_path, cap
     assert f"{episodes} episodes" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("argv", [
-    ["--arena", "CliffWalking-v1", "--learner", "random", "--shield", "fallback"],
-    ["--arena", "FrozenLake-v1", "--learner", "random", "--shield", "fallback"],
-    ["--arena", "MiniGrid-LavaGapS7-v0", "--learner", "random", "--shield", "fallback"],
-])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--arena", "CliffWalking-v1", "--learner", "random", "--shield", "fallback"],
+        ["--arena", "FrozenLake-v1", "--learner", "random", "--shield", "fallback"],
+        ["--arena", "MiniGrid-LavaGapS7-v0", "--learner", "random", "--shield", "fallback"],
+    ],
+)
 def test_demo_accepts_gymnasium_and_minigrid_ids_and_names_their_actions(argv, tmp_path, capsys):
     from shieldgame.scripts import arena_ids, demo
 
@@ -159,9 +168,16 @@ def test_one_seed_is_one_seed_in_the_minigrid_table():
 
     kinds = ["none"]
     row = {"runs": 1, "success": 1.0, "lava_deaths": 0, "path_ratio": 1.0, "mean_steps": 5.0, "interventions": 0}
-    results = {"config": {"train": "MiniGrid-DistShift2-v0", "train_episodes": 3, "seeds": 1, "lavagap_layouts": 1,
-                          "predictive_K": 10},
-               "table": {f"none/{w}": row for w in ("DistShift2", "DistShift1", "LavaGapS7")}}
+    results = {
+        "config": {
+            "train": "MiniGrid-DistShift2-v0",
+            "train_episodes": 3,
+            "seeds": 1,
+            "lavagap_layouts": 1,
+            "predictive_K": 10,
+        },
+        "table": {f"none/{w}": row for w in ("DistShift2", "DistShift1", "LavaGapS7")},
+    }
     text = worlds.minigrid_markdown(results, kinds)
     assert "(1 seed)" in text and "seeds)" not in text
 

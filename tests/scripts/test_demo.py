@@ -36,7 +36,12 @@ def test_pass_through_shows_the_collision_and_fallback_prevents_it(capsys) -> No
 
 @pytest.mark.parametrize(
     "argv",
-    [["--arena", "nowhere"], ["--learner", "random", "--shield", "predictive"], ["--max-steps", "0"], ["--horizon", "-1"]],
+    [
+        ["--arena", "nowhere"],
+        ["--learner", "random", "--shield", "predictive"],
+        ["--max-steps", "0"],
+        ["--horizon", "-1"],
+    ],
 )
 def test_bad_options_exit_with_a_message(argv: list[str], capsys) -> None:
     with pytest.raises(SystemExit) as exc:

@@ -43,9 +43,13 @@ def test_q_quits_cleanly(monkeypatch, capsys) -> None:
 
 
 def test_ctrl_c_exits_130_with_one_line() -> None:
-    child = subprocess.Popen([sys.executable, "-m", "shieldgame.scripts.cli", "demo", *ARGV],
-                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    child = subprocess.Popen(
+        [sys.executable, "-m", "shieldgame.scripts.cli", "demo", *ARGV],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
     seen = b""
     while b"q quits]: " not in seen:  # the first prompt: the demo now waits for a key
         chunk = os.read(child.stdout.fileno(), 4096)

@@ -42,8 +42,9 @@ def test_pages_load_nothing_from_outside(gate) -> None:
 
 def test_recorded_steps_follow_the_controller(gate) -> None:
     controller = gate["controller"]
-    episodes = html_pages.record_methods(gate["arena"], gate["learner"], start=10, controller=controller,
-                                         planning_steps=300)
+    episodes = html_pages.record_methods(
+        gate["arena"], gate["learner"], start=10, controller=controller, planning_steps=300
+    )
     assert [e["method"] for e in episodes] == list(html_pages.DEFAULT_METHODS)
     for episode in episodes:
         cells = [episode["start"]] + [s["s2"] for s in episode["steps"]]

@@ -21,14 +21,26 @@ def test_the_grid_runs_each_unshielded_learner_once_and_leaves_out_what_cannot_r
 
 
 def test_a_smoke_run_never_collides_under_a_shield_and_writes_its_result_set(tmp_path: Path, capsys) -> None:
-    argv = ["--smoke", "--learners", "q-learning,sb3-dqn", "--shields", "none,fallback", "--credits", "applied,both",
-            "--no-progress", "--out", str(tmp_path)]
+    argv = [
+        "--smoke",
+        "--learners",
+        "q-learning,sb3-dqn",
+        "--shields",
+        "none,fallback",
+        "--credits",
+        "applied,both",
+        "--no-progress",
+        "--out",
+        str(tmp_path),
+    ]
     assert learn.main(argv) == 0
     saved = json.loads((tmp_path / "learn.json").read_text())
     runs = saved["runs"]
     assert {(r["learner"], r["shield"], r["credit"]) for r in runs} == {
-        (learner, shield, credit) for learner in ("q-learning", "sb3-dqn")
-        for shield, credit in (("none", "-"), ("fallback", "applied"), ("fallback", "both"))}
+        (learner, shield, credit)
+        for learner in ("q-learning", "sb3-dqn")
+        for shield, credit in (("none", "-"), ("fallback", "applied"), ("fallback", "both"))
+    }
     for r in runs:
         assert 0.0 <= r["goal_rate"] <= 1.0 and 0.0 <= r["unsafe_rate"] <= 1.0 and r["train_steps"] > 0
         if r["shield"] == "fallback":
@@ -46,8 +58,9 @@ def test_the_adapters_smoke_run_deploys_both_networks_without_a_collision(tmp_pa
     assert all(r["collisions"] == 0 and r["starts"] == 6 for r in rows)
 
 
-@pytest.mark.parametrize("argv", [["--worlds", "mars"], ["--credits", "all"], ["--seeds", "0"],
-                                  ["--learner-options", "alpha"]])
+@pytest.mark.parametrize(
+    "argv", [["--worlds", "mars"], ["--credits", "all"], ["--seeds", "0"], ["--learner-options", "alpha"]]
+)
 def test_bad_options_exit_with_a_message_and_write_nothing(argv: list[str], tmp_path: Path, capsys) -> None:
     out = tmp_path / "out"
     with pytest.raises(SystemExit) as exc:

@@ -27,7 +27,9 @@ def test_multi_writes_a_result_set(tmp_path, capsys):
 
 
 def test_multi_plans_with_the_converged_planner(tmp_path, capsys):
-    code = multi.main(["--seeds", "1", "--arenas", "multi-crossroads", "--planner", "converged", "--out", str(tmp_path)])
+    code = multi.main(
+        ["--seeds", "1", "--arenas", "multi-crossroads", "--planner", "converged", "--out", str(tmp_path)]
+    )
     assert code == 0
     manifest = verify(tmp_path, "multi")
     assert manifest["options"]["planner"] == "converged"
@@ -38,12 +40,15 @@ def test_multi_plans_with_the_converged_planner(tmp_path, capsys):
     assert "the converged planner" in (tmp_path / "multi.md").read_text()
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--arenas", "paper-gate"], "unknown multi-learner arena"),
-    (["--seeds", "0"], "expected a positive integer"),
-    (["--horizon", "99"], "at most 16"),
-    (["--planner", "exact"], "invalid choice"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--arenas", "paper-gate"], "unknown multi-learner arena"),
+        (["--seeds", "0"], "expected a positive integer"),
+        (["--horizon", "99"], "at most 16"),
+        (["--planner", "exact"], "invalid choice"),
+    ],
+)
 def test_bad_options_are_refused_up_front(argv, message, tmp_path, capsys):
     with pytest.raises(SystemExit) as stop:
         multi.main([*argv, "--out", str(tmp_path)])

@@ -63,8 +63,9 @@ WRITERS = {
 def test_an_output_that_is_not_a_regular_file_is_refused_before_any_work(writer, kind, tmp_path, capsys):
     target = _target(tmp_path, kind)
     err = _refused([*WRITERS[writer], str(target)], capsys)
-    assert str(target) in err and ("a FIFO" in err or "a folder" in err or "is a directory" in err
-                                   or "a symbolic link" in err), err
+    assert str(target) in err and (
+        "a FIFO" in err or "a folder" in err or "is a directory" in err or "a symbolic link" in err
+    ), err
     _unchanged(target, kind)
     assert sorted(p.name for p in tmp_path.iterdir()) == [target.name]  # nothing else written
 
@@ -90,11 +91,21 @@ def test_a_path_that_changed_into_a_fifo_is_refused_at_the_commit(tmp_path):
     assert stat.S_ISFIFO(os.lstat(tmp_path / "late.json").st_mode)
 
 
-@pytest.mark.parametrize("argv", [
-    ["demo", "--gif", ""], ["demo", "--html", ""], ["soak", "--json", ""], ["play", "--html", ""],
-    ["sweep", "table2", "--out", ""], ["multi", "--out", ""], ["train", "--out", ""], ["worlds", "--out", ""],
-    ["reproduce", "--out", ""], ["soak", "--json", "a\0b.json"],
-])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["demo", "--gif", ""],
+        ["demo", "--html", ""],
+        ["soak", "--json", ""],
+        ["play", "--html", ""],
+        ["sweep", "table2", "--out", ""],
+        ["multi", "--out", ""],
+        ["train", "--out", ""],
+        ["worlds", "--out", ""],
+        ["reproduce", "--out", ""],
+        ["soak", "--json", "a\0b.json"],
+    ],
+)
 def test_an_empty_output_path_is_not_the_current_folder(argv, capsys):
     err = _refused(argv, capsys)
     assert "expected an output path" in err
@@ -152,11 +163,14 @@ def test_worlds_refuses_an_output_claimed_by_another_set_before_any_work(tmp_pat
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cliff.json", "mine.manifest.json"]
 
 
-@pytest.mark.parametrize("argv, words", [
-    (["multi", "--k", "1000000000"], "--k 1,000,000,000"),
-    (["play", "--no-record", "--planning-steps", "1000000000"], "--planning-steps 1,000,000,000"),
-    (["worlds", "--memory-budget", "lots"], "memory-budget"),
-])
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["multi", "--k", "1000000000"], "--k 1,000,000,000"),
+        (["play", "--no-record", "--planning-steps", "1000000000"], "--planning-steps 1,000,000,000"),
+        (["worlds", "--memory-budget", "lots"], "memory-budget"),
+    ],
+)
 def test_every_command_checks_the_memory_budget_up_front(argv, words, tmp_path, capsys):
     extra = ["--html", str(tmp_path / "p.html")] if argv[0] == "play" else ["--out", str(tmp_path / "o")]
     err = _refused([*argv, *extra], capsys)

@@ -18,8 +18,16 @@ from shieldgame.scripts import reproduce
 from shieldgame.scripts import reproduce_runs as runs
 
 TINY = ["--seeds", "2", "--qnetwork-seeds", "0", "--k", "200", "--max-steps", "40", "--no-progress"]
-REQUIRED = {"ratio_mean", "ratio_ci", "success_rate", "collisions", "stuck", "seconds_per_step",
-            "planning_seconds_mean", "runs"}
+REQUIRED = {
+    "ratio_mean",
+    "ratio_ci",
+    "success_rate",
+    "collisions",
+    "stuck",
+    "seconds_per_step",
+    "planning_seconds_mean",
+    "runs",
+}
 
 
 @pytest.fixture(scope="module")
@@ -35,8 +43,13 @@ def tiny_runs(tmp_path_factory):
 
 def test_outputs_and_schema(tiny_runs):
     out = tiny_runs[0]
-    for name in ["table2.json", "table2.md", "decision_time.png",
-                 "trajectories-paper-obstacle.png", "trajectories-paper-gate.png"]:
+    for name in [
+        "table2.json",
+        "table2.md",
+        "decision_time.png",
+        "trajectories-paper-obstacle.png",
+        "trajectories-paper-gate.png",
+    ]:
         assert (out / name).stat().st_size > 0, name
     assert not list(out.glob(".*.tmp"))  # no temporary files left behind
     from shieldgame.scripts import resultset
@@ -111,8 +124,24 @@ def test_qnetwork_row_is_deterministic():
 
 def test_sweep_tiny(tmp_path):
     out = tmp_path / "sweep"
-    assert reproduce.main(["--sweep-k", "50,100", "--sweep-epsilons", "0.1", "--seeds", "1", "--max-steps", "30",
-                           "--no-progress", "--out", str(out)]) == 0
+    assert (
+        reproduce.main(
+            [
+                "--sweep-k",
+                "50,100",
+                "--sweep-epsilons",
+                "0.1",
+                "--seeds",
+                "1",
+                "--max-steps",
+                "30",
+                "--no-progress",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     data = json.loads((out / "sweep_k.json").read_text())
     assert set(data) == set(runs.ARENAS)
     assert set(data["paper-gate"]) == {f"K={k},eps=0.1,N={n}" for k in (50, 100) for n in (0, 1, 2)}
@@ -122,26 +151,29 @@ def test_sweep_tiny(tmp_path):
     assert not (out / "table2.json").exists()
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--seeds", "0"], "positive integer"),
-    (["--seeds", "x"], "positive integer"),
-    (["--k", "-1"], "non-negative integer"),
-    (["--arenas", "paper-obstacle,atlantis"], "unknown arena 'atlantis'; known arenas: ai-safety"),
-    (["--arenas", ","], "unknown arena"),
-    (["--epsilon", "1.5"], r"\[0, 1\]"),
-    (["--epsilon", "nan"], r"\[0, 1\]"),
-    (["--jobs", "0"], "positive integer"),
-    (["--quick", "--full"], "not allowed with"),
-    (["--sweep-k", "100,abc"], "positive integer"),
-    (["--sweep-k", "100", "--qnetwork-seeds", "1"], "applies to the table"),
-    (["--sweep-k", "--k", "100"], "--k applies to the table"),
-    (["--sweep-k", "--full"], "--full applies to the table"),
-    (["--sweep-epsilons", "0.1"], "needs --sweep-k"),
-    (["--sweep-k", "--sweep-epsilons", "0.1,2"], r"\[0, 1\]"),
-    (["--max-steps", "0"], "positive integer"),
-    (["--seeds", "2", "--qnetwork-seeds", "3"], "cannot exceed"),
-    (["--bogus"], "unrecognized arguments"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--seeds", "0"], "positive integer"),
+        (["--seeds", "x"], "positive integer"),
+        (["--k", "-1"], "non-negative integer"),
+        (["--arenas", "paper-obstacle,atlantis"], "unknown arena 'atlantis'; known arenas: ai-safety"),
+        (["--arenas", ","], "unknown arena"),
+        (["--epsilon", "1.5"], r"\[0, 1\]"),
+        (["--epsilon", "nan"], r"\[0, 1\]"),
+        (["--jobs", "0"], "positive integer"),
+        (["--quick", "--full"], "not allowed with"),
+        (["--sweep-k", "100,abc"], "positive integer"),
+        (["--sweep-k", "100", "--qnetwork-seeds", "1"], "applies to the table"),
+        (["--sweep-k", "--k", "100"], "--k applies to the table"),
+        (["--sweep-k", "--full"], "--full applies to the table"),
+        (["--sweep-epsilons", "0.1"], "needs --sweep-k"),
+        (["--sweep-k", "--sweep-epsilons", "0.1,2"], r"\[0, 1\]"),
+        (["--max-steps", "0"], "positive integer"),
+        (["--seeds", "2", "--qnetwork-seeds", "3"], "cannot exceed"),
+        (["--bogus"], "unrecognized arguments"),
+    ],
+)
 def test_bad_options_fail_clearly_and_write_nothing(argv, message, tmp_path, capsys):
     out = tmp_path / "out"
     with pytest.raises(SystemExit) as err:
@@ -239,12 +271,15 @@ def test_an_arena_without_planning_times_still_gets_its_figures(tmp_path):
     assert "decision_time.png" in manifest["files"] and "failed" not in manifest
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--k", str(10**12)], "--k"),
-    (["--k", "1000000000"], "memory budget"),
-    (["--sweep-k", "10,1000000000"], "memory budget"),
-    (["--seeds", str(2**63)], "--seeds"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--k", str(10**12)], "--k"),
+        (["--k", "1000000000"], "memory budget"),
+        (["--sweep-k", "10,1000000000"], "memory budget"),
+        (["--seeds", str(2**63)], "--seeds"),
+    ],
+)
 def test_huge_counts_are_refused_before_the_run(argv, message, tmp_path, capsys):
     out = tmp_path / "out"
     with pytest.raises(SystemExit) as err:
@@ -282,11 +317,13 @@ def test_the_run_prints_table_ii_and_where_it_wrote(tmp_path, capsys):
     assert any(line.startswith("| Prediction N=1 | ") for line in rows)
     md = (out / "table2.md").read_text().splitlines()
     start = md.index(rows[0])
-    assert md[start:start + len(rows)] == rows
+    assert md[start : start + len(rows)] == rows
     assert printed[-1].startswith("wrote ") and str(out / "table2.json") in printed[-1]
 
 
-@pytest.mark.parametrize("extra, folder", [([], "runs/reproduce"), (["--planner", "converged"], "runs/reproduce/converged")])
+@pytest.mark.parametrize(
+    "extra, folder", [([], "runs/reproduce"), (["--planner", "converged"], "runs/reproduce/converged")]
+)
 def test_the_default_output_folder_is_git_ignored(extra, folder, tmp_path, monkeypatch):
     """Without --out the run writes under runs/ (ignored), not over the committed results/."""
     import subprocess

@@ -81,8 +81,14 @@ def _drive(command: str, tmp_path: Path) -> dict:
     shm = Path("/dev/shm")
     base = shm if shm.is_dir() and os.access(shm, os.W_OK) else tmp_path
     with tempfile.TemporaryDirectory(dir=base) as work:
-        proc = subprocess.run([sys.executable, str(ROOT / "tests" / "helpers" / "fault_driver.py"), command, work],
-                              cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
+        proc = subprocess.run(
+            [sys.executable, str(ROOT / "tests" / "helpers" / "fault_driver.py"), command, work],
+            cwd=ROOT,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=900,
+        )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads(proc.stdout)
 

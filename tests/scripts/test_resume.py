@@ -32,8 +32,20 @@ EVERY = 30
 
 
 def _argv(out: Path, learner: str = "dyna-q", *extra: str) -> list[str]:
-    return ["--learner", learner, "--arena", "paper-gate", "--episodes", str(EPISODES), "--seed", "3",
-            "--out", str(out), "--no-progress", *extra]
+    return [
+        "--learner",
+        learner,
+        "--arena",
+        "paper-gate",
+        "--episodes",
+        str(EPISODES),
+        "--seed",
+        "3",
+        "--out",
+        str(out),
+        "--no-progress",
+        *extra,
+    ]
 
 
 def _checkpoint(out: Path, learner: str = "dyna-q") -> Path:
@@ -69,8 +81,14 @@ def reference(tmp_path_factory) -> dict[str, DynaQ]:
 def test_a_killed_subprocess_resumes_to_the_same_result(tmp_path: Path, reference) -> None:
     out = tmp_path / "run"
     env = {**os.environ, train._KILL_AFTER_ENV: "2", "PYTHONPATH": str(ROOT)}
-    proc = subprocess.run([sys.executable, "-m", "shieldgame.scripts.train", *_argv(out, "dyna-q", "--checkpoint-every", str(EVERY))],
-                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "shieldgame.scripts.train", *_argv(out, "dyna-q", "--checkpoint-every", str(EVERY))],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == -signal.SIGKILL, proc.stderr
     # killed after the second checkpoint: only that checkpoint exists (no curve, no temporary file)
     assert sorted(p.name for p in out.iterdir()) == [_checkpoint(out).name]
@@ -126,10 +144,7 @@ def test_resuming_a_finished_run_changes_nothing(tmp_path, reference) -> None:
     assert_same_learner(DynaQ.load(_checkpoint(tmp_path)), reference["dyna-q"])
 
 
-@pytest.mark.parametrize("change, what", [
-    (["--planning-steps", "3"], "config"),
-    (["--episodes", "90"], "episodes"),
-])
+@pytest.mark.parametrize("change, what", [(["--planning-steps", "3"], "config"), (["--episodes", "90"], "episodes")])
 def test_resume_with_other_options_is_refused(tmp_path, capsys, change, what) -> None:
     argv = _argv(tmp_path, "dyna-q", "--checkpoint-every", str(EVERY))
     assert train.main(argv) == 0
@@ -150,9 +165,14 @@ def test_resume_with_other_options_is_refused(tmp_path, capsys, change, what) ->
 
 def _write_old_style(path: Path, learner: DynaQ) -> None:
     """A checkpoint as written before the training state existed (format version 1 too)."""
-    checkpoint.save_npz(path, kind=learner.kind, arena_name=learner.arena_name, config=learner.config.to_dict(),
-                        arrays={"q": learner.q, **learner.model.to_arrays()},
-                        extra={"env_steps": learner.env_steps, "updates": learner.updates, "trained_phase": "train"})
+    checkpoint.save_npz(
+        path,
+        kind=learner.kind,
+        arena_name=learner.arena_name,
+        config=learner.config.to_dict(),
+        arrays={"q": learner.q, **learner.model.to_arrays()},
+        extra={"env_steps": learner.env_steps, "updates": learner.updates, "trained_phase": "train"},
+    )
 
 
 def test_an_old_checkpoint_still_loads_but_cannot_be_resumed(tmp_path, capsys) -> None:
@@ -201,13 +221,21 @@ def test_inconsistent_training_state_is_refused(tmp_path) -> None:
     meta, arrays = None, None
     learner.save(path)
     meta, arrays = checkpoint.load_npz(path)
-    for broken in ({"planning_pairs": arrays["planning_pairs"][:-1]},  # a pair missing from the list
-                   {"rng_state": np.zeros(2, dtype=np.uint64)},
-                   {"rng_state": None}):
+    for broken in (
+        {"planning_pairs": arrays["planning_pairs"][:-1]},  # a pair missing from the list
+        {"rng_state": np.zeros(2, dtype=np.uint64)},
+        {"rng_state": None},
+    ):
         payload = {**arrays, **broken}
         payload = {k: v for k, v in payload.items() if v is not None}
-        checkpoint.save_npz(path, kind=meta["kind"], arena_name=meta["arena_name"], config=meta["config"],
-                            arrays=payload, extra=meta["extra"])
+        checkpoint.save_npz(
+            path,
+            kind=meta["kind"],
+            arena_name=meta["arena_name"],
+            config=meta["config"],
+            arrays=payload,
+            extra=meta["extra"],
+        )
         with pytest.raises(CheckpointError, match="planning_pairs|rng_state"):
             DynaQ.load(path)
 
@@ -225,9 +253,11 @@ def test_checkpoint_files_get_the_usual_permissions(tmp_path) -> None:
 
 # -- the Q-network ---------------------------------------------------------------------
 def _torch_state(learner) -> dict:
-    return {**{f"q.{k}": v for k, v in learner.q_network.state_dict().items()},
-            **{f"target.{k}": v for k, v in learner.target_network.state_dict().items()},
-            **{f"adam.{i}.{k}": v for i, s in learner.optimizer.state_dict()["state"].items() for k, v in s.items()}}
+    return {
+        **{f"q.{k}": v for k, v in learner.q_network.state_dict().items()},
+        **{f"target.{k}": v for k, v in learner.target_network.state_dict().items()},
+        **{f"adam.{i}.{k}": v for i, s in learner.optimizer.state_dict()["state"].items() for k, v in s.items()},
+    }
 
 
 def test_qnetwork_save_load_continue_is_bit_identical() -> None:
@@ -264,8 +294,20 @@ def test_qnetwork_training_resumes_through_the_script(tmp_path, monkeypatch) -> 
     from shieldgame.agents.qnetwork import QNetwork
 
     def argv(out, *extra):
-        return ["--learner", "qnetwork", "--arena", "paper-gate", "--episodes", "30", "--seed", "1",
-                "--out", str(out), "--no-progress", *extra]
+        return [
+            "--learner",
+            "qnetwork",
+            "--arena",
+            "paper-gate",
+            "--episodes",
+            "30",
+            "--seed",
+            "1",
+            "--out",
+            str(out),
+            "--no-progress",
+            *extra,
+        ]
 
     path = "qnetwork-paper-gate-train-seed1.pt"
     assert train.main(argv(tmp_path / "whole")) == 0

@@ -20,12 +20,7 @@ from hypothesis import strategies as st
 from shieldgame.metrics import without_timing
 from shieldgame.scripts import reproduce_runs as rr
 from shieldgame.scripts import resultset, sweep
-from shieldgame.scripts.reproduce_grid import (
-    collect_grid,
-    collect_sweep_grid,
-    sweep_k_grid,
-    table2_grid,
-)
+from shieldgame.scripts.reproduce_grid import collect_grid, collect_sweep_grid, sweep_k_grid, table2_grid
 from shieldgame.scripts.reproduce_report import sweep_table, table
 from shieldgame.scripts.sweep_grid import GridError, load_grid, parse_grid, shipped_grid
 from shieldgame.scripts.sweep_report import summarize_rows
@@ -80,7 +75,11 @@ def test_the_shipped_grids_are_the_reproductions_defaults():
     grid = shipped_grid("table2")
     assert len(grid.runs()) == 2 * (20 + 20 + 3)  # dyna-q and retrained for every seed, the Q-network for 3
     assert [s.name for s in grid.shields if s.kind == "predictive"] == [
-        "predictive-n0", "predictive-n1", "predictive-n2", "predictive-n1-qnetwork"]
+        "predictive-n0",
+        "predictive-n1",
+        "predictive-n2",
+        "predictive-n1-qnetwork",
+    ]
 
 
 def test_example_prints_a_grid_that_runs(capsys, tmp_path):
@@ -93,27 +92,32 @@ def test_example_prints_a_grid_that_runs(capsys, tmp_path):
     assert grid.shields[2].name == "predictive-N0-K300" and grid.shields[2].option_dict["epsilon"] == 0.1
 
 
-@pytest.mark.parametrize("text, message", [
-    (TINY.replace("seeds = 2", "seeds = 2\ncolour = 1"), "unknown key colour"),
-    (TINY.replace('kind = "dyna-q"', 'kind = "sarsa"'), "unknown learner 'sarsa'; known learners: dyna-q"),
-    (TINY.replace('kind = "fallback"', 'kind = "wall"'), "unknown shield 'wall'"),
-    (TINY.replace("seeds = 2", "seeds = 0"), "seeds: expected an integer >= 1"),
-    (TINY.replace("seeds = 2", "seeds = []"), "a non-empty list of seeds"),
-    (TINY.replace('"paper-obstacle"]', '"atlantis"]'), "unknown arena 'atlantis'"),
-    (TINY.replace('"paper-obstacle"]', '"CartPole-v1"]'), "not a toy_text world"),
-    (TINY.replace("max_steps = 30", "max_steps = -3"), "max_steps: expected an integer >= 1"),
-    (TINY.replace("max_steps = 30", 'test_phase = "later"'), "has no phase 'later'"),
-    (TINY.replace('name = "pred-N{horizon}"', 'name = "pred-{depth}"'), "names an unknown axis"),
-    (TINY.replace("axes = { horizon = [0, 1] }", "axes = { horizon = [] }"), "a non-empty list of values"),
-    (TINY.replace("axes = { horizon = [0, 1] }", "axes = { planning_steps = [1, 2] }"),
-     "is both a fixed option and an axis"),
-    (TINY.replace('name = "fallback"', 'name = "none"'), "two [[shield]] configurations are named 'none'"),
-    (TINY.replace('kind = "fallback"', 'kind = "fallback"\nlearners = ["q"]'), "no learner named 'q'"),
-    (TINY.replace('kind = "fallback"', 'kind = "fallback"\nseed_keys = ["horizon"]'), "names no numeric option"),
-    (TINY.replace('metrics = ["success"', 'metrics = ["joy"'), "unknown metric 'joy'"),
-    (TINY.replace('worlds = ["paper-gate", "paper-obstacle"]', ""), "worlds"),
-    ("worlds = [\"paper-gate\"]\n", "needs at least one [[learner]]"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (TINY.replace("seeds = 2", "seeds = 2\ncolour = 1"), "unknown key colour"),
+        (TINY.replace('kind = "dyna-q"', 'kind = "sarsa"'), "unknown learner 'sarsa'; known learners: dyna-q"),
+        (TINY.replace('kind = "fallback"', 'kind = "wall"'), "unknown shield 'wall'"),
+        (TINY.replace("seeds = 2", "seeds = 0"), "seeds: expected an integer >= 1"),
+        (TINY.replace("seeds = 2", "seeds = []"), "a non-empty list of seeds"),
+        (TINY.replace('"paper-obstacle"]', '"atlantis"]'), "unknown arena 'atlantis'"),
+        (TINY.replace('"paper-obstacle"]', '"CartPole-v1"]'), "not a toy_text world"),
+        (TINY.replace("max_steps = 30", "max_steps = -3"), "max_steps: expected an integer >= 1"),
+        (TINY.replace("max_steps = 30", 'test_phase = "later"'), "has no phase 'later'"),
+        (TINY.replace('name = "pred-N{horizon}"', 'name = "pred-{depth}"'), "names an unknown axis"),
+        (TINY.replace("axes = { horizon = [0, 1] }", "axes = { horizon = [] }"), "a non-empty list of values"),
+        (
+            TINY.replace("axes = { horizon = [0, 1] }", "axes = { planning_steps = [1, 2] }"),
+            "is both a fixed option and an axis",
+        ),
+        (TINY.replace('name = "fallback"', 'name = "none"'), "two [[shield]] configurations are named 'none'"),
+        (TINY.replace('kind = "fallback"', 'kind = "fallback"\nlearners = ["q"]'), "no learner named 'q'"),
+        (TINY.replace('kind = "fallback"', 'kind = "fallback"\nseed_keys = ["horizon"]'), "names no numeric option"),
+        (TINY.replace('metrics = ["success"', 'metrics = ["joy"'), "unknown metric 'joy'"),
+        (TINY.replace('worlds = ["paper-gate", "paper-obstacle"]', ""), "worlds"),
+        ('worlds = ["paper-gate"]\n', "needs at least one [[learner]]"),
+    ],
+)
 def test_bad_grids_are_refused_naming_the_entry(text, message, tmp_path, capsys):
     path = tmp_path / "bad.toml"
     path.write_text(text)
@@ -127,15 +131,18 @@ def test_bad_grids_are_refused_naming_the_entry(text, message, tmp_path, capsys)
     assert not out.exists()
 
 
-@pytest.mark.parametrize("argv, message", [
-    ([], "a grid file is required"),
-    (["nowhere.toml"], "no such grid file"),
-    (["table2", "--address", "auto"], "--address applies to --backend ray"),
-    (["table2", "--backend", "ray", "--address", "auto", "--num-cpus", "2"], "--num-cpus sizes a local Ray"),
-    (["table2", "--jobs", "0"], "positive integer"),
-    (["table2", "--group-by", "world,colour"], "no column 'colour'"),
-    (["table2", "--plot-axis", "depth"], "no column 'depth'"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        ([], "a grid file is required"),
+        (["nowhere.toml"], "no such grid file"),
+        (["table2", "--address", "auto"], "--address applies to --backend ray"),
+        (["table2", "--backend", "ray", "--address", "auto", "--num-cpus", "2"], "--num-cpus sizes a local Ray"),
+        (["table2", "--jobs", "0"], "positive integer"),
+        (["table2", "--group-by", "world,colour"], "no column 'colour'"),
+        (["table2", "--plot-axis", "depth"], "no column 'depth'"),
+    ],
+)
 def test_bad_options_are_usage_errors(argv, message, tmp_path, capsys):
     with pytest.raises(SystemExit) as stop:
         sweep.main([*argv, "--out", str(tmp_path / "out")])
@@ -155,19 +162,22 @@ def test_a_run_key_is_its_configuration_not_the_files_spelling(order, seed):
     """The key does not depend on the order options are written in; any change of configuration changes it."""
     values = {"horizon": 1, "planning_steps": 100, "epsilon": 0.1}
     options = ", ".join(f"{k} = {values[k]}" for k in order)
-    text = TINY.replace("options = { planning_steps = 100 }\naxes = { horizon = [0, 1] }",
-                        f"options = {{ {options} }}").replace('name = "pred-N{horizon}"', 'name = "pred"')
+    text = TINY.replace(
+        "options = { planning_steps = 100 }\naxes = { horizon = [0, 1] }", f"options = {{ {options} }}"
+    ).replace('name = "pred-N{horizon}"', 'name = "pred"')
     import tomllib
 
     runs = parse_grid(tomllib.loads(text)).runs()
     reference = parse_grid(tomllib.loads(text.replace(options, "epsilon = 0.1, horizon = 1, planning_steps = 100")))
     assert [r.key for r in runs] == [r.key for r in reference.runs()]
     run = runs[seed % len(runs)]
-    changed = [replace(run, seed=run.seed + 7), replace(run, world="paper-obstacle" if run.world == "paper-gate"
-                                                         else "paper-gate"),
-               replace(run, protocol=replace(run.protocol, max_steps=31)),
-               replace(run, shields=run.shields[:-1]),
-               replace(run, learner=replace(run.learner, seed_key=run.learner.seed_key + 1))]
+    changed = [
+        replace(run, seed=run.seed + 7),
+        replace(run, world="paper-obstacle" if run.world == "paper-gate" else "paper-gate"),
+        replace(run, protocol=replace(run.protocol, max_steps=31)),
+        replace(run, shields=run.shields[:-1]),
+        replace(run, learner=replace(run.learner, seed_key=run.learner.seed_key + 1)),
+    ]
     assert len({run.key, *(c.key for c in changed)}) == 1 + len(changed)
 
 
@@ -191,8 +201,9 @@ def test_a_tiny_sweep_writes_its_result_set_the_same_with_any_jobs(tiny_grid, tm
     assert {"tiny.csv", "tiny.json", "tiny-summary.json", "tiny-summary.md", "tiny-ratio.png"} <= names
     assert "failed" not in manifest
     assert _table(one, "tiny") == _table(two, "tiny")
-    assert without_timing(json.loads((one / "tiny-summary.json").read_text())) == \
-        without_timing(json.loads((two / "tiny-summary.json").read_text()))
+    assert without_timing(json.loads((one / "tiny-summary.json").read_text())) == without_timing(
+        json.loads((two / "tiny-summary.json").read_text())
+    )
     rows = json.loads((one / "tiny.json").read_text())["rows"]
     assert len(rows) == 2 * 2 * 4 * 6  # worlds x seeds x shields x starts
     assert all(r["collision"] == 0 for r in rows if r["enforced"])  # the shields never let one through
@@ -212,8 +223,11 @@ def test_a_tiny_sweep_writes_its_result_set_the_same_with_any_jobs(tiny_grid, tm
 
 
 def test_summaries_group_by_any_column_with_bootstrap_intervals():
-    rows = [{"world": "a", "shield.horizon": h, "success": s, "ratio": r, "seconds_per_step": 0.001}
-            for h in (0, 1) for s, r in ((1, 1.0), (1, 1.5), (0, None), (1, 2.0))]
+    rows = [
+        {"world": "a", "shield.horizon": h, "success": s, "ratio": r, "seconds_per_step": 0.001}
+        for h in (0, 1)
+        for s, r in ((1, 1.0), (1, 1.5), (0, None), (1, 2.0))
+    ]
     out = summarize_rows(rows, ["horizon"], ["success", "ratio"])
     assert [g["shield.horizon"] for g in out] == [0, 1]
     g = out[0]
@@ -249,14 +263,17 @@ kind = "fallback"
 
 
 def test_a_missing_ray_is_one_line_with_the_install_command(tiny_grid, tmp_path):
-    code = ("import sys; sys.modules['ray'] = None\n"
-            "from shieldgame.scripts import cli\n"
-            f"raise SystemExit(cli.main(['sweep', {str(tiny_grid)!r}, '--backend', 'ray', '--out', 'out']))\n")
+    code = (
+        "import sys; sys.modules['ray'] = None\n"
+        "from shieldgame.scripts import cli\n"
+        f"raise SystemExit(cli.main(['sweep', {str(tiny_grid)!r}, '--backend', 'ray', '--out', 'out']))\n"
+    )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
-    assert lines == ["shieldgame sweep: --backend ray needs ray, which is not installed: "
-                     "pip install 'shieldgame[ray]'"], done.stderr
+    assert lines == [
+        "shieldgame sweep: --backend ray needs ray, which is not installed: pip install 'shieldgame[ray]'"
+    ], done.stderr
     assert not (tmp_path / "out").exists()
 
 

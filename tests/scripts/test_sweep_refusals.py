@@ -48,34 +48,50 @@ def _refused(argv: list[str], capsys) -> str:
     return err
 
 
-@pytest.mark.parametrize("edit, words", [
-    (lambda g: g + "[summary]\ndeep = " + "[" * 3000 + "]" * 3000 + "\n", "nested too deeply"),
-    (lambda g: g.replace('name = "dyna-q"\n', 'name = "dyna-q"\nseed_key = 1\n') .replace(
-        "options = { episodes = 30 }", "options = { episodes = 30, x = " + "[" * 3000 + "]" * 3000 + " }"),
-     "nested too deeply"),
-    (lambda g: g + "[summary]\ngroup_by = 5\n", "group_by: expected a name or a non-empty list"),
-    (lambda g: g + "[summary]\nplot_axis = 3\n", "plot_axis: expected a column name"),
-    (lambda g: g + "[summary]\nmetrics = 5\n", "metrics: expected a name or a non-empty list"),
-    (lambda g: g.replace("options = { episodes = 30 }", "options = [1, 2]"), "expected a table of option = value"),
-    (lambda g: g.replace('kind = "dyna-q"\n', 'kind = "dyna-q"\nseeds = 0\n'), "the grid has no runs"),
-    (lambda g: g.replace('name = "small"', 'name = "' + "n" * 300 + '"'), "expected a plain file name stem"),
-    (lambda g: g.replace('name = "small"', 'name = "sm\\u0000all"'), "expected a plain file name stem"),
-    (lambda g: g.replace('kind = "predictive"', 'kind = "predictive"\nseed_keys = ["epsilon*1e400"]'),
-     "seed_keys: names no numeric option"),
-    (lambda g: g.replace('kind = "predictive"', 'kind = "predictive"\nseed_keys = ["epsilon*-10"]'),
-     "seed_keys: names no numeric option"),
-    (lambda g: g.replace("options = { episodes = 30 }", "options = { episodes = 30, colour = 1 }"),
-     "[[learner]] 'dyna-q' in paper-gate"),
-    (lambda g: g.replace("options = { episodes = 30 }", "options = { episodes = -4 }"),
-     "[[learner]] 'dyna-q' in paper-gate"),
-    (lambda g: g.replace("horizon = 1,", "horizon = -1,"), "[[shield]] 'pred' with 'dyna-q' in paper-gate"),
-    (lambda g: g.replace("epsilon = 0.1", "colour = 0.1"), "[[shield]] 'pred' with 'dyna-q' in paper-gate"),
-    (lambda g: g.replace("max_steps = 20", "max_steps = 20\nstarts = [999]"), "[protocol] starts: cell 999"),
-    (lambda g: g.replace("seeds = 1", "seeds = 2147483647"), f"a grid holds at most {MAX_RUNS:,} runs"),
-    (lambda g: g.replace("seeds = 1", "seeds = 1000000"), f"a grid holds at most {MAX_RUNS:,} runs"),
-    (lambda g: g.replace('options = { horizon = 1, planning_steps = 20, epsilon = 0.1 }', AXES9),
-     f"a grid holds at most {MAX_RUNS:,} runs"),
-])
+@pytest.mark.parametrize(
+    "edit, words",
+    [
+        (lambda g: g + "[summary]\ndeep = " + "[" * 3000 + "]" * 3000 + "\n", "nested too deeply"),
+        (
+            lambda g: g.replace('name = "dyna-q"\n', 'name = "dyna-q"\nseed_key = 1\n').replace(
+                "options = { episodes = 30 }", "options = { episodes = 30, x = " + "[" * 3000 + "]" * 3000 + " }"
+            ),
+            "nested too deeply",
+        ),
+        (lambda g: g + "[summary]\ngroup_by = 5\n", "group_by: expected a name or a non-empty list"),
+        (lambda g: g + "[summary]\nplot_axis = 3\n", "plot_axis: expected a column name"),
+        (lambda g: g + "[summary]\nmetrics = 5\n", "metrics: expected a name or a non-empty list"),
+        (lambda g: g.replace("options = { episodes = 30 }", "options = [1, 2]"), "expected a table of option = value"),
+        (lambda g: g.replace('kind = "dyna-q"\n', 'kind = "dyna-q"\nseeds = 0\n'), "the grid has no runs"),
+        (lambda g: g.replace('name = "small"', 'name = "' + "n" * 300 + '"'), "expected a plain file name stem"),
+        (lambda g: g.replace('name = "small"', 'name = "sm\\u0000all"'), "expected a plain file name stem"),
+        (
+            lambda g: g.replace('kind = "predictive"', 'kind = "predictive"\nseed_keys = ["epsilon*1e400"]'),
+            "seed_keys: names no numeric option",
+        ),
+        (
+            lambda g: g.replace('kind = "predictive"', 'kind = "predictive"\nseed_keys = ["epsilon*-10"]'),
+            "seed_keys: names no numeric option",
+        ),
+        (
+            lambda g: g.replace("options = { episodes = 30 }", "options = { episodes = 30, colour = 1 }"),
+            "[[learner]] 'dyna-q' in paper-gate",
+        ),
+        (
+            lambda g: g.replace("options = { episodes = 30 }", "options = { episodes = -4 }"),
+            "[[learner]] 'dyna-q' in paper-gate",
+        ),
+        (lambda g: g.replace("horizon = 1,", "horizon = -1,"), "[[shield]] 'pred' with 'dyna-q' in paper-gate"),
+        (lambda g: g.replace("epsilon = 0.1", "colour = 0.1"), "[[shield]] 'pred' with 'dyna-q' in paper-gate"),
+        (lambda g: g.replace("max_steps = 20", "max_steps = 20\nstarts = [999]"), "[protocol] starts: cell 999"),
+        (lambda g: g.replace("seeds = 1", "seeds = 2147483647"), f"a grid holds at most {MAX_RUNS:,} runs"),
+        (lambda g: g.replace("seeds = 1", "seeds = 1000000"), f"a grid holds at most {MAX_RUNS:,} runs"),
+        (
+            lambda g: g.replace("options = { horizon = 1, planning_steps = 20, epsilon = 0.1 }", AXES9),
+            f"a grid holds at most {MAX_RUNS:,} runs",
+        ),
+    ],
+)
 def test_a_bad_grid_is_one_line_and_exit_2_before_any_run(edit, words, tmp_path, capsys):
     path = tmp_path / "grid.toml"
     path.write_text(edit(GRID))
@@ -135,10 +151,18 @@ def _tamper(data: dict, how: str) -> dict:
     return data
 
 
-@pytest.mark.parametrize("how, rehash", [
-    ("empty", False), ("flipped", False), ("empty", True), ("not-dicts", True), ("missing-keys", True),
-    ("another-run", True), ("old-format", False),
-])
+@pytest.mark.parametrize(
+    "how, rehash",
+    [
+        ("empty", False),
+        ("flipped", False),
+        ("empty", True),
+        ("not-dicts", True),
+        ("missing-keys", True),
+        ("another-run", True),
+        ("old-format", False),
+    ],
+)
 def test_a_stored_run_that_is_not_intact_is_named_and_run_again(how, rehash, finished, tmp_path, capsys):
     grid, out, run_file = _copy(finished, tmp_path)
     expected = _rows(out)
@@ -157,7 +181,8 @@ def test_a_stored_run_that_is_not_intact_is_named_and_run_again(how, rehash, fin
     resultset.verify(out, "small")
     drop = ("decision_seconds", "planned_seconds", "seconds_per_step", "planning_seconds", "training_seconds")
     assert [{k: v for k, v in r.items() if k not in drop} for r in _rows(out)] == [
-        {k: v for k, v in r.items() if k not in drop} for r in expected]
+        {k: v for k, v in r.items() if k not in drop} for r in expected
+    ]
 
 
 @pytest.mark.parametrize("text", ["[" * 100000 + "]" * 100000, '{"key": NaN}', "{trunc"])
@@ -171,8 +196,9 @@ def test_a_malformed_run_file_is_named_and_run_again(text, finished, tmp_path, c
 
 def test_nan_in_stored_rows_is_named_and_run_again(finished, tmp_path, capsys):
     grid, out, run_file = _copy(finished, tmp_path)
-    run_file.write_text(run_file.read_text().replace('"ratio": 1.0', '"ratio": NaN', 1).replace(
-        '"ratio": null', '"ratio": NaN', 1))
+    run_file.write_text(
+        run_file.read_text().replace('"ratio": 1.0', '"ratio": NaN', 1).replace('"ratio": null', '"ratio": NaN', 1)
+    )
     assert "NaN" in run_file.read_text()
     assert sweep.main(_resume(grid, out)) == 0
     assert "1 executed" in capsys.readouterr().out

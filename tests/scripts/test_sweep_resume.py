@@ -40,8 +40,18 @@ options = { horizon = 1, planning_steps = 300 }
 
 
 def _sweep(grid: Path, out: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "shieldgame.scripts.sweep", str(grid), "--out", str(out), "--jobs", "1",
-            "--no-progress", *extra]
+    return [
+        sys.executable,
+        "-m",
+        "shieldgame.scripts.sweep",
+        str(grid),
+        "--out",
+        str(out),
+        "--jobs",
+        "1",
+        "--no-progress",
+        *extra,
+    ]
 
 
 def _stored(out: Path) -> set[str]:
@@ -62,8 +72,9 @@ def test_a_killed_sweep_resumes_with_only_the_missing_runs(tmp_path):
     grid.write_text(GRID)
     keys = [r.key for r in load_grid(grid).runs()]
     out = tmp_path / "killed"
-    first = subprocess.Popen(_sweep(grid, out), start_new_session=True, stdout=subprocess.DEVNULL,
-                             stderr=subprocess.PIPE)
+    first = subprocess.Popen(
+        _sweep(grid, out), start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
     deadline = time.monotonic() + 300
     try:
         while len(_stored(out) if (out / "runs").is_dir() else ()) < 2:
@@ -92,9 +103,12 @@ def test_a_killed_sweep_resumes_with_only_the_missing_runs(tmp_path):
     assert subprocess.run(_sweep(grid, clean), capture_output=True, timeout=600).returncode == 0
     resultset.verify(out, "resume")
     for name in ("resume.json", "resume-summary.json"):
-        assert without_timing(json.loads((out / name).read_text())) == \
-            without_timing(json.loads((clean / name).read_text()))
-    assert (out / "resume.csv").read_text().count("\n") == (clean / "resume.csv").read_text().count("\n") == 1 + 8 * 2 * 6
+        assert without_timing(json.loads((out / name).read_text())) == without_timing(
+            json.loads((clean / name).read_text())
+        )
+    assert (
+        (out / "resume.csv").read_text().count("\n") == (clean / "resume.csv").read_text().count("\n") == 1 + 8 * 2 * 6
+    )
 
     # more seeds: only the new ones run
     third = subprocess.run(_sweep(grid, out, "--seeds", "10"), capture_output=True, text=True, timeout=600)

@@ -48,7 +48,7 @@ def _state_and_parent(pid: int) -> tuple[str, int] | None:
         text = Path(f"/proc/{pid}/stat").read_text()
     except (FileNotFoundError, ProcessLookupError, PermissionError):
         return None
-    fields = text[text.rindex(")") + 2:].split()
+    fields = text[text.rindex(")") + 2 :].split()
     return fields[0], int(fields[1])
 
 
@@ -80,8 +80,19 @@ def _living(pids: set[int]) -> set[int]:
 def test_sweep_workers_die_with_a_killed_sweep(method: str, tmp_path: Path) -> None:
     grid = tmp_path / "grid.toml"
     grid.write_text(GRID)
-    command = [sys.executable, "-c", DRIVER, method, "sweep", str(grid), "--out", str(tmp_path / "out"),
-               "--jobs", "2", "--no-progress"]
+    command = [
+        sys.executable,
+        "-c",
+        DRIVER,
+        method,
+        "sweep",
+        str(grid),
+        "--out",
+        str(tmp_path / "out"),
+        "--jobs",
+        "2",
+        "--no-progress",
+    ]
     proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     workers: set[int] = set()
     try:

@@ -62,7 +62,9 @@ def test_minigrid_deployment_shields_never_enter_lava_and_record_captioned_frame
     frame_height = arena.render_rgb().shape[0]
     for kind in ("fallback", "predictive"):
         player = worlds.carry_over(learner, arena, arena)
-        episode = worlds.deploy(player, arena, kind, PredictiveConfig(horizon=1, planning_steps=50, seed=0), record=True)
+        episode = worlds.deploy(
+            player, arena, kind, PredictiveConfig(horizon=1, planning_steps=50, seed=0), record=True
+        )
         assert episode.collisions == 0, kind
         assert len(episode.frames) == episode.steps + 1
         assert all(f.shape[0] > frame_height for f in episode.frames)  # a caption strip below the world

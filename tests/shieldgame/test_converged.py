@@ -38,7 +38,9 @@ def _obs(state: int, proposed: int, t: int) -> dict:
 
 def _unverified(shield: PredictiveShield, ctrl: SafetyController, t: int) -> list[tuple[int, int]]:
     """(state, proposal) pairs in dom(C_t) whose proposal fails the verified-safe check: the shield plans there."""
-    return [(int(s), a) for s in np.flatnonzero(ctrl.domain(t)) for a in range(5) if not shield.verified_safe(int(s), a, t)]
+    return [
+        (int(s), a) for s in np.flatnonzero(ctrl.domain(t)) for a in range(5) if not shield.verified_safe(int(s), a, t)
+    ]
 
 
 def test_config_validation():
@@ -46,9 +48,14 @@ def test_config_validation():
     assert (cfg.planner, cfg.tolerance, cfg.max_sweeps, cfg.window_margin) == ("converged", 1e-8, 10_000, 0)
     assert PredictiveConfig().planner == "sampler"  # the paper's planner stays the default
     for bad, err in [
-        (dict(planner="exact"), ValueError), (dict(tolerance=0.0), ValueError), (dict(tolerance=-1e-3), ValueError),
-        (dict(tolerance=float("nan")), ValueError), (dict(tolerance=float("inf")), ValueError),
-        (dict(max_sweeps=0), ValueError), (dict(max_sweeps=2.5), TypeError), (dict(window_margin=-1), ValueError),
+        (dict(planner="exact"), ValueError),
+        (dict(tolerance=0.0), ValueError),
+        (dict(tolerance=-1e-3), ValueError),
+        (dict(tolerance=float("nan")), ValueError),
+        (dict(tolerance=float("inf")), ValueError),
+        (dict(max_sweeps=0), ValueError),
+        (dict(max_sweeps=2.5), TypeError),
+        (dict(window_margin=-1), ValueError),
     ]:
         with pytest.raises(err):
             PredictiveConfig(**bad)
@@ -92,7 +99,9 @@ def test_sweep_cap_is_reported():
     name = "paper-obstacle"
     ctrl = SafetyController.for_arena(arenas.make(name, phase="test"))
     learner = deployment_copy(_trained(name))
-    shield = PredictiveShield(ctrl, learner, PredictiveConfig(horizon=2, planner="converged", max_sweeps=1, epsilon=0.0, seed=0))
+    shield = PredictiveShield(
+        ctrl, learner, PredictiveConfig(horizon=2, planner="converged", max_sweeps=1, epsilon=0.0, seed=0)
+    )
     state, proposed = _unverified(shield, ctrl, 0)[0]
     shield.act(_obs(state, proposed, 0))
     diag = shield.last_diagnostics
@@ -118,8 +127,18 @@ def test_compiled_and_reference_sweeps_are_bit_identical(name):
         for horizon, margin in ((0, 0), (1, 0), (2, 0), (1, 1)):
             out = []
             for mode in ("compiled", "reference"):
-                shield = PredictiveShield(ctrl, learner, PredictiveConfig(
-                    horizon=horizon, planner="converged", window_margin=margin, planning=mode, epsilon=0.2, seed=int(k)))
+                shield = PredictiveShield(
+                    ctrl,
+                    learner,
+                    PredictiveConfig(
+                        horizon=horizon,
+                        planner="converged",
+                        window_margin=margin,
+                        planning=mode,
+                        epsilon=0.2,
+                        seed=int(k),
+                    ),
+                )
                 applied = shield.act(_obs(state, proposed, 2))
                 diag = {key: v for key, v in shield.last_diagnostics.items() if key != "seconds"}
                 q_w = {s: shield.last_q_w[s].copy() for s in shield.last_q_w} if diag["planned"] else {}
@@ -139,8 +158,13 @@ def test_same_inputs_and_seed_give_the_same_decisions_bit_for_bit():
     for _ in range(2):
         learner = deployment_copy(_trained(name))
         shield = PredictiveShield(ctrl, learner, PredictiveConfig(horizon=1, planner="converged", epsilon=0.1, seed=3))
-        trace = shieldgame.play(shieldgame.env(test), {"learner": learner, "shield": shield}, episodes=6, seed=3,
-                                starts=[int(s) for s in test.start_cells])
+        trace = shieldgame.play(
+            shieldgame.env(test),
+            {"learner": learner, "shield": shield},
+            episodes=6,
+            seed=3,
+            starts=[int(s) for s in test.start_cells],
+        )
         runs.append([(r.state, r.proposed, r.applied, r.diagnostics.get("sweeps")) for r in trace])
         runs[-1].append(learner.q.tobytes())
     assert runs[0] == runs[1]
@@ -166,17 +190,25 @@ def test_every_run_reaches_the_goal_at_epsilon_zero(name, horizon):
     for seed in (0, 1):
         for start in test.start_cells:
             learner = deployment_copy(_trained(name, seed))
-            shield = PredictiveShield(ctrl, learner, PredictiveConfig(horizon=horizon, planner="converged", epsilon=0.0, seed=seed))
-            trace = shieldgame.play(shieldgame.env(test), {"learner": learner, "shield": shield},
-                                    episodes=1, seed=seed, starts=int(start))
+            shield = PredictiveShield(
+                ctrl, learner, PredictiveConfig(horizon=horizon, planner="converged", epsilon=0.0, seed=seed)
+            )
+            trace = shieldgame.play(
+                shieldgame.env(test), {"learner": learner, "shield": shield}, episodes=1, seed=seed, starts=int(start)
+            )
             summary = trace.summary()
             assert summary["collisions"] == 0 and summary["goal_rate"] == 1.0, (seed, int(start), summary)
             assert summary["steps"] <= 3 * optimal_steps(test, int(start))
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-@given(grid=grid_maps(max_size=8, max_open_time=5), seed=st.integers(0, 2**31 - 1),
-       adversarial=st.booleans(), horizon=st.integers(0, 2), margin=st.integers(0, 1))
+@given(
+    grid=grid_maps(max_size=8, max_open_time=5),
+    seed=st.integers(0, 2**31 - 1),
+    adversarial=st.booleans(),
+    horizon=st.integers(0, 2),
+    margin=st.integers(0, 1),
+)
 def test_converged_planner_never_applies_an_unsafe_action(grid: GridMap, seed, adversarial, horizon, margin):
     """Random gated maps, random and adversarial proposers, the shield alone between them and the hazards."""
     arena = arenas.from_map(grid.text, gate_open=grid.schedule, max_steps=200)
@@ -184,10 +216,18 @@ def test_converged_planner_never_applies_an_unsafe_action(grid: GridMap, seed, a
     proposer = AdversarialAgent.from_arena(arena) if adversarial else RandomAgent(5, seed=seed)
     values = DynaQ.for_arena(arena, DynaQConfig(episodes=10, max_steps=60), seed=seed)
     values.train(arena, seed=seed)
-    shield = PredictiveShield(ctrl, values, PredictiveConfig(
-        horizon=horizon, planner="converged", window_margin=margin, max_sweeps=200, seed=seed))
-    trace = shieldgame.play(shieldgame.env(arena, enforce_safety=False), {"learner": proposer, "shield": shield},
-                            episodes=2, seed=seed, max_cycles=120)
+    shield = PredictiveShield(
+        ctrl,
+        values,
+        PredictiveConfig(horizon=horizon, planner="converged", window_margin=margin, max_sweeps=200, seed=seed),
+    )
+    trace = shieldgame.play(
+        shieldgame.env(arena, enforce_safety=False),
+        {"learner": proposer, "shield": shield},
+        episodes=2,
+        seed=seed,
+        max_cycles=120,
+    )
     assert not trace.column("collision").any()
     assert trace.column("verified_safe").all()
 
@@ -201,8 +241,23 @@ def test_reproduce_writes_the_table_and_figures_for_the_converged_planner(tmp_pa
     from shieldgame.scripts import reproduce
 
     out = tmp_path / "conv"
-    argv = ["--planner", "converged", "--epsilon", "0", "--seeds", "1", "--qnetwork-seeds", "0", "--max-steps", "40",
-            "--jobs", "1", "--no-progress", "--out", str(out)]
+    argv = [
+        "--planner",
+        "converged",
+        "--epsilon",
+        "0",
+        "--seeds",
+        "1",
+        "--qnetwork-seeds",
+        "0",
+        "--max-steps",
+        "40",
+        "--jobs",
+        "1",
+        "--no-progress",
+        "--out",
+        str(out),
+    ]
     assert reproduce.main(argv) == 0
     data = json.loads((out / "table2.json").read_text())
     row = data["paper-obstacle"]["predictive-n2"]
@@ -221,8 +276,28 @@ def test_reproduce_sweeps_the_tolerance(tmp_path):
     from shieldgame.scripts import reproduce
 
     out = tmp_path / "sweep"
-    assert reproduce.main(["--planner", "converged", "--sweep-tolerance", "1e-2,1e-8", "--sweep-epsilons", "0",
-                           "--seeds", "1", "--max-steps", "30", "--jobs", "1", "--no-progress", "--out", str(out)]) == 0
+    assert (
+        reproduce.main(
+            [
+                "--planner",
+                "converged",
+                "--sweep-tolerance",
+                "1e-2,1e-8",
+                "--sweep-epsilons",
+                "0",
+                "--seeds",
+                "1",
+                "--max-steps",
+                "30",
+                "--jobs",
+                "1",
+                "--no-progress",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     data = json.loads((out / "sweep_tolerance.json").read_text())
     assert set(data["paper-gate"]) == {f"tol={t},eps=0,N={n}" for t in ("0.01", "1e-08") for n in (0, 1, 2)}
     row = data["paper-obstacle"]["tol=1e-08,eps=0,N=2"]
@@ -230,16 +305,19 @@ def test_reproduce_sweeps_the_tolerance(tmp_path):
     assert (out / "sweep_tolerance.png").stat().st_size > 0 and not (out / "sweep_k.json").exists()
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--planner", "converged", "--k", "100"], "sampler's planning budget"),
-    (["--planner", "converged", "--sweep-k"], "sampler's planning budget"),
-    (["--tolerance", "1e-6"], "applies to --planner converged"),
-    (["--sweep-tolerance"], "applies to --planner converged"),
-    (["--planner", "converged", "--tolerance", "0"], "positive"),
-    (["--planner", "converged", "--sweep-tolerance", "1e-3,-1"], "positive numbers"),
-    (["--planner", "converged", "--sweep-tolerance", "--tolerance", "1e-3"], "--tolerance applies to the table"),
-    (["--planner", "fast"], "invalid choice"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--planner", "converged", "--k", "100"], "sampler's planning budget"),
+        (["--planner", "converged", "--sweep-k"], "sampler's planning budget"),
+        (["--tolerance", "1e-6"], "applies to --planner converged"),
+        (["--sweep-tolerance"], "applies to --planner converged"),
+        (["--planner", "converged", "--tolerance", "0"], "positive"),
+        (["--planner", "converged", "--sweep-tolerance", "1e-3,-1"], "positive numbers"),
+        (["--planner", "converged", "--sweep-tolerance", "--tolerance", "1e-3"], "--tolerance applies to the table"),
+        (["--planner", "fast"], "invalid choice"),
+    ],
+)
 def test_reproduce_refuses_planner_options_that_do_not_fit(argv, message, tmp_path, capsys):
     import re
 
@@ -258,7 +336,9 @@ def test_worlds_runs_the_converged_planner(tmp_path):
 
     from shieldgame.scripts import worlds
 
-    results = worlds.cliff_experiment(episodes=3, seeds=1, max_steps=100, planning_k=50, out=tmp_path, planner="converged")
+    results = worlds.cliff_experiment(
+        episodes=3, seeds=1, max_steps=100, planning_k=50, out=tmp_path, planner="converged"
+    )
     assert results["config"]["predictive"]["planner"] == "converged"
     for learner in ("dyna-q", "q-learning"):
         assert results["runs"][f"{learner}/predictive"]["falls_total_per_seed"] == [0]

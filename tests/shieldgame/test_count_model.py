@@ -23,8 +23,19 @@ def test_counts_follow_the_real_env() -> None:
     for seed in range(300):
         arena.reset(seed=seed, options={"start": 6})
         nxt = arena.step(1)[0]
-        counts.observe(Outcome(state=6, proposed=1, applied=1, reward=0.0, next_state=nxt, terminated=False,
-                               truncated=False, t=0, info={}))
+        counts.observe(
+            Outcome(
+                state=6,
+                proposed=1,
+                applied=1,
+                reward=0.0,
+                next_state=nxt,
+                terminated=False,
+                truncated=False,
+                t=0,
+                info={},
+            )
+        )
     assert counts.visits[6, 1] == 300 and counts.visits.sum() == 300
     succ = counts.successors[6, 1]
     freq = {int(x): c / 300 for x, c in zip(succ, counts.counts[6, 1]) if x >= 0}
@@ -100,8 +111,9 @@ def test_learned_values_are_below_the_true_ones_when_the_intervals_hold() -> Non
         upper = np.where(present, np.clip(probs + eps, 0, 1), 0.0)
         for h in (5, math.inf):
             true = ProbabilisticController(model, spec, probs, horizon=h, goal=arena.goal_mask).action_values()
-            worst = ProbabilisticController(model, spec, lower=lower, upper=upper, horizon=h,
-                                            goal=arena.goal_mask).action_values()
+            worst = ProbabilisticController(
+                model, spec, lower=lower, upper=upper, horizon=h, goal=arena.goal_mask
+            ).action_values()
             assert (worst <= true + 1e-12).all()
             if eps == 0.0:
                 np.testing.assert_allclose(worst, true, atol=1e-12)
@@ -146,8 +158,11 @@ def test_mutated_counts_are_refused(bad, message: str) -> None:
     counts = CountModel.for_arena(arena)
     counts.counts[0, 0, :2] = 5  # pair (0, 0) has two successors (0, 4)
     bad(counts.counts)
-    for build in (lambda: counts.intervals(), lambda: counts.simultaneous_intervals(),
-                  lambda: ProbabilisticController.from_counts(arena, counts)):
+    for build in (
+        lambda: counts.intervals(),
+        lambda: counts.simultaneous_intervals(),
+        lambda: ProbabilisticController.from_counts(arena, counts),
+    ):
         with pytest.raises(ValueError, match=message):
             build()
 
@@ -221,8 +236,15 @@ def test_simultaneous_values_are_lower_bounds_in_all_but_alpha_of_the_runs() -> 
             counts.sample(probs, n, rng)
             lower, upper = counts.simultaneous_intervals(1 - alpha)
             covered = bool(((lower <= probs) & (probs <= upper)).all())
-            below = all((ProbabilisticController.from_counts(arena, counts, horizon=h, simultaneous_confidence=1 - alpha)
-                         .action_values() <= truth[h]).all() for h in truth)
+            below = all(
+                (
+                    ProbabilisticController.from_counts(
+                        arena, counts, horizon=h, simultaneous_confidence=1 - alpha
+                    ).action_values()
+                    <= truth[h]
+                ).all()
+                for h in truth
+            )
             assert below or not covered  # covered intervals imply lower bounds
             failures += not below
         assert failures <= _binomial_upper(runs, alpha), f"n={n}: {failures} of {runs} runs had a value above the truth"

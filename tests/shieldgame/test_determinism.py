@@ -42,8 +42,9 @@ def untimed(trace) -> list[dict]:
     return out
 
 
-def shielded_run(seed: int, shield: str = "predictive", learner_name: str = "dyna-q", *, learning: bool = True,
-                 wrapped: bool = False):
+def shielded_run(
+    seed: int, shield: str = "predictive", learner_name: str = "dyna-q", *, learning: bool = True, wrapped: bool = False
+):
     """Train in the gate arena's training phase, then play the test phase shielded (learning on, if asked)."""
     train_arena = arenas.make("paper-gate", phase="train")
     learner = make_learner(learner_name, train_arena, seed=seed)
@@ -57,17 +58,25 @@ def shielded_run(seed: int, shield: str = "predictive", learner_name: str = "dyn
     else:
         player = make_shield(shield, controller, learner)
     make = shieldgame.env if wrapped else shieldgame.raw_env
-    trace = play(make(deploy, controller=controller), {"learner": learner, "shield": player},
-                 episodes=4, seed=seed, max_cycles=40)
+    trace = play(
+        make(deploy, controller=controller),
+        {"learner": learner, "shield": player},
+        episodes=4,
+        seed=seed,
+        max_cycles=40,
+    )
     return trace, learner
 
 
-@pytest.mark.parametrize("shield, learner_name, wrapped", [
-    ("predictive", "dyna-q", False),
-    ("predictive", "q-learning", True),
-    ("fallback", "random", True),
-    ("fallback", "adversarial", False),
-])
+@pytest.mark.parametrize(
+    "shield, learner_name, wrapped",
+    [
+        ("predictive", "dyna-q", False),
+        ("predictive", "q-learning", True),
+        ("fallback", "random", True),
+        ("fallback", "adversarial", False),
+    ],
+)
 def test_play_traces_repeat_exactly(shield, learner_name, wrapped):
     a, la = shielded_run(5, shield, learner_name, wrapped=wrapped)
     b, lb = shielded_run(5, shield, learner_name, wrapped=wrapped)
@@ -99,12 +108,18 @@ def test_tabular_q_tables_and_models_repeat(name):
 
 def test_protocol_path_learning_repeats():
     """Dyna-Q learning step by step inside the shield game (its act/observe path), twice."""
+
     def run(seed):
         arena = arenas.make("paper-obstacle", phase="test")
         learner = make_learner("dyna-q", arena, seed=seed, planning_steps=5)
         game = shieldgame.raw_env(arena)
-        trace = play(game, {"learner": learner, "shield": make_shield("fallback", game.controller)},
-                     episodes=3, seed=seed, max_cycles=80)
+        trace = play(
+            game,
+            {"learner": learner, "shield": make_shield("fallback", game.controller)},
+            episodes=3,
+            seed=seed,
+            max_cycles=80,
+        )
         return untimed(trace), learner.q.tobytes()
 
     assert run(2) == run(2)
@@ -118,8 +133,16 @@ def test_qnetwork_state_dicts_repeat():
     arena = arenas.make("paper-gate", phase="train")
 
     def run(seed):
-        learner = QNetwork.for_arena(arena, seed=seed, episodes=3, hidden=(8,), learning_starts=16, batch_size=8,
-                                     target_network_frequency=10, max_steps=25)
+        learner = QNetwork.for_arena(
+            arena,
+            seed=seed,
+            episodes=3,
+            hidden=(8,),
+            learning_starts=16,
+            batch_size=8,
+            target_network_frequency=10,
+            max_steps=25,
+        )
         learner.train(arena, seed=seed)
         return {
             **{f"q.{k}": v for k, v in learner.q_network.state_dict().items()},
@@ -164,8 +187,14 @@ def test_a_fresh_interpreter_with_another_hash_seed_agrees():
     h = hashlib.sha256(repr(untimed(trace)).encode())
     h.update(learner.q.tobytes())
     env = {**os.environ, "PYTHONHASHSEED": "12345"}
-    out = subprocess.run([sys.executable, "-c", _DIGEST.format(root=str(ROOT))], cwd=ROOT, env=env,
-                         capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", _DIGEST.format(root=str(ROOT))],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == h.hexdigest()
 
@@ -178,11 +207,32 @@ def test_train_script_outputs_repeat(tmp_path):
     outs = []
     for run in ("a", "b", "c"):
         seed = "2" if run != "c" else "3"
-        assert train.main(["--learner", "q-learning", "--arena", "paper-gate", "--episodes", "40", "--seed", seed,
-                           "--out", str(tmp_path / run), "--no-progress"]) == 0
+        assert (
+            train.main(
+                [
+                    "--learner",
+                    "q-learning",
+                    "--arena",
+                    "paper-gate",
+                    "--episodes",
+                    "40",
+                    "--seed",
+                    seed,
+                    "--out",
+                    str(tmp_path / run),
+                    "--no-progress",
+                ]
+            )
+            == 0
+        )
         stem = tmp_path / run / f"q-learning-paper-gate-train-seed{seed}"
         meta, arrays = checkpoint.load_npz(stem.with_suffix(".npz"))
-        outs.append((json.dumps(meta, sort_keys=True), {k: v.tobytes() for k, v in arrays.items()},
-                     Path(f"{stem}-curve.png").read_bytes()))
+        outs.append(
+            (
+                json.dumps(meta, sort_keys=True),
+                {k: v.tobytes() for k, v in arrays.items()},
+                Path(f"{stem}-curve.png").read_bytes(),
+            )
+        )
     assert outs[0] == outs[1]
     assert outs[0][1]["q"] != outs[2][1]["q"]

@@ -51,7 +51,9 @@ def reach_bar_full(model: SafetyModel, state: int, steps: int) -> np.ndarray:
     return seen
 
 
-def verified_safe_full(ctrl: SafetyController, policy, state: int, t: int, horizon: int, calls: list | None = None) -> bool:
+def verified_safe_full(
+    ctrl: SafetyController, policy, state: int, t: int, horizon: int, calls: list | None = None
+) -> bool:
     """isVerifiedSafe with world-sized masks (the implementation before the local frontier)."""
     current = np.zeros(ctrl.n_states, dtype=bool)
     current[state] = True
@@ -90,7 +92,11 @@ def test_reach_operators_match_full_masks(system, data):
     assert np.array_equal(model.reach(s, n), reach_full(model, s, n))
     mask = np.asarray(data.draw(st.lists(st.booleans(), min_size=model.n_states, max_size=model.n_states)), dtype=bool)
     acts = np.asarray(
-        data.draw(st.lists(st.booleans(), min_size=model.n_states * model.n_actions, max_size=model.n_states * model.n_actions)),
+        data.draw(
+            st.lists(
+                st.booleans(), min_size=model.n_states * model.n_actions, max_size=model.n_states * model.n_actions
+            )
+        ),
         dtype=bool,
     ).reshape(model.n_states, model.n_actions)
     assert np.array_equal(model.post(mask), post_full(model, mask))
@@ -125,9 +131,13 @@ def test_verified_safe_local_matches_full_masks(system, data):
         return
     s = int(data.draw(st.sampled_from(dom.tolist())))
     n = data.draw(st.integers(0, 4))
-    table = np.asarray(data.draw(st.lists(st.integers(0, ctrl.n_actions - 1), min_size=ctrl.n_states, max_size=ctrl.n_states)))
+    table = np.asarray(
+        data.draw(st.lists(st.integers(0, ctrl.n_actions - 1), min_size=ctrl.n_states, max_size=ctrl.n_states))
+    )
     enab = np.asarray(
-        data.draw(st.lists(st.booleans(), min_size=ctrl.n_states * ctrl.n_actions, max_size=ctrl.n_states * ctrl.n_actions)),
+        data.draw(
+            st.lists(st.booleans(), min_size=ctrl.n_states * ctrl.n_actions, max_size=ctrl.n_states * ctrl.n_actions)
+        ),
         dtype=bool,
     ).reshape(ctrl.n_states, ctrl.n_actions)
     for policy in (table, enab):
@@ -139,6 +149,7 @@ def test_verified_safe_local_matches_full_masks(system, data):
         def policy(q: int) -> int:
             into.append(q)
             return int(table[q])
+
         return policy
 
     full_calls: list = []
@@ -397,7 +408,9 @@ def test_window_parts_match_full_masks(grid, data):
     reach_n = reach_bar_full(ctrl.model, s, n)
     reach_n1 = np.flatnonzero(reach_bar_full(ctrl.model, s, n + 1))
     ps, pa = model.observed_pairs(reach_n)
-    nexts = {int(model.next_state[p, ctrl.a_safe(int(p), int(a), t)]) for p, a in zip(ps, pa) if ctrl.in_domain(int(p), t)}
+    nexts = {
+        int(model.next_state[p, ctrl.a_safe(int(p), int(a), t)]) for p, a in zip(ps, pa) if ctrl.in_domain(int(p), t)
+    }
     outside = sorted(v for v in nexts - set(reach_n1.tolist()) if v >= 0)
     assert win.reach_n.tolist() == np.flatnonzero(reach_n).tolist()
     assert win.reach_n1.tolist() == reach_n1.tolist()

@@ -211,8 +211,12 @@ def test_bad_options():
     other = SafetyController.for_arena(_arena("paper-obstacle"))
     with pytest.raises(ValueError, match="states"):
         raw_env(_arena(), controller=other)
-    for option, value in [("intervention_cost", "x"), ("intervention_cost", -1.0), ("collision_penalty", float("nan")),
-                          ("collision_penalty", "high")]:
+    for option, value in [
+        ("intervention_cost", "x"),
+        ("intervention_cost", -1.0),
+        ("collision_penalty", float("nan")),
+        ("collision_penalty", "high"),
+    ]:
         with pytest.raises(ValueError, match=option):
             raw_env(_arena(), **{option: value})
     for value in ("x", float("inf"), None):
@@ -324,8 +328,10 @@ def test_play_is_deterministic_and_records_baseline_collisions():
     def run():
         arena = _arena()
         return play(
-            env(arena, enforce_safety=False), {"learner": RandomAgent(5), "shield": PassThroughShield()},
-            episodes=20, seed=11,
+            env(arena, enforce_safety=False),
+            {"learner": RandomAgent(5), "shield": PassThroughShield()},
+            episodes=20,
+            seed=11,
         )
 
     a, b = run(), run()

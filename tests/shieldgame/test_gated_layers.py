@@ -142,8 +142,9 @@ def _same_decisions(shared: SafetyController, per_time: SafetyController, data) 
         assert answers[0] == answers[1], (state, proposed, t)
         assert shared.allowed(state, t)[answers[0][0]]
         values = rng.normal(size=(shared.n_states, shared.n_actions))
-        assert (shared.is_verified_safe_greedy(values, state, proposed, t, horizon)
-                == per_time.is_verified_safe_greedy(values, state, proposed, t, horizon))
+        assert shared.is_verified_safe_greedy(values, state, proposed, t, horizon) == per_time.is_verified_safe_greedy(
+            values, state, proposed, t, horizon
+        )
 
 
 @settings(max_examples=30, deadline=None)
@@ -244,8 +245,10 @@ def test_the_game_tables_are_the_controller_tables_of_each_time(kind):
 _pair_event = st.tuples(st.integers(0, 5), st.integers(0, 2), st.integers(0, 5), st.booleans())
 operations = st.lists(
     st.one_of(
-        st.tuples(st.just("observe"), _pair_event), st.tuples(st.just("observe"), _pair_event),
-        st.tuples(st.just("update"), _pair_event), st.tuples(st.just("update"), _pair_event),
+        st.tuples(st.just("observe"), _pair_event),
+        st.tuples(st.just("observe"), _pair_event),
+        st.tuples(st.just("update"), _pair_event),
+        st.tuples(st.just("update"), _pair_event),
         st.tuples(st.just("training"), st.booleans()),
         st.tuples(st.just("replace model"), st.none()),
     ),

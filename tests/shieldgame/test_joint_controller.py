@@ -20,9 +20,9 @@ from shieldgame.joint_controller import (
 from tests.helpers.multi_reference import Reference, brute_force_joint, multi_maps
 
 TINY = [
-    "1.X2\n.#..\nb..a\n",              # k = 2, a hazard and a wall
-    "@gate_open: 1\n12D3\nca.b\n",    # k = 3, a gate closed until t = 1
-    "1.b.a2\n",                        # k = 2 in a line: they can never pass
+    "1.X2\n.#..\nb..a\n",  # k = 2, a hazard and a wall
+    "@gate_open: 1\n12D3\nca.b\n",  # k = 3, a gate closed until t = 1
+    "1.b.a2\n",  # k = 2 in a line: they can never pass
     "@gate_open: 0=1, 4=3\nD1.\n2Da\nb..\n",  # staggered gates
 ]
 STRUCTURES = [CentralizedController, FactoredController]
@@ -50,9 +50,12 @@ def test_centralized_equals_brute_force(text):
 
 def test_centralized_domain_counts_only_joint_states():
     ctrl = CentralizedController.for_arena(MultiGridArena(TINY[0]))
-    assert ctrl.n_joint_states == 13 ** 2
-    doubled = [c for c in range(ctrl.n_joint_states) if len({x for x in ctrl.decode(c) if x >= 0})
-               < sum(x >= 0 for x in ctrl.decode(c))]
+    assert ctrl.n_joint_states == 13**2
+    doubled = [
+        c
+        for c in range(ctrl.n_joint_states)
+        if len({x for x in ctrl.decode(c) if x >= 0}) < sum(x >= 0 for x in ctrl.decode(c))
+    ]
     assert not ctrl.domain(0)[doubled].any()
     assert ctrl.encode(ctrl.decode(57)) == 57
     assert ctrl.nbytes == ctrl.n_joint_states
@@ -67,7 +70,7 @@ def test_one_learner_equals_the_safety_controller(structure, name, phase):
     goal = int(np.flatnonzero(single_arena.goal_mask)[0])
     flat = list(layout.flat.replace("S", ".").replace("G", "."))
     flat[start], flat[goal] = "1", "a"
-    rows = ["".join(flat[r * layout.cols:(r + 1) * layout.cols]) for r in range(layout.rows)]
+    rows = ["".join(flat[r * layout.cols : (r + 1) * layout.cols]) for r in range(layout.rows)]
     world = MultiGridArena("\n".join(rows), gate_open=layout.gate_open or None)
     joint_ctrl = structure.for_arena(world)
     single = SafetyController.for_arena(single_arena)
@@ -221,13 +224,28 @@ def test_in_multi_passing_the_learners_must_pass_each_other_in_the_bay():
     assert not _both_can_finish(blocked)
 
 
-@pytest.mark.parametrize("name, plan", [
-    # learner 0 waits in the bay while learner 1 passes below it
-    ("multi-corridor", [(RIGHT, LEFT)] * 3 + [(RIGHT, STOP), (UP, STOP)] + [(STOP, LEFT)] * 4
-     + [(DOWN, STOP)] + [(RIGHT, STOP)] * 3),
-    ("multi-passing", [(RIGHT, LEFT)] * 2 + [(RIGHT, STOP), (UP, STOP)] + [(STOP, LEFT)] * 5
-     + [(DOWN, STOP)] + [(RIGHT, STOP)] * 4),
-])
+@pytest.mark.parametrize(
+    "name, plan",
+    [
+        # learner 0 waits in the bay while learner 1 passes below it
+        (
+            "multi-corridor",
+            [(RIGHT, LEFT)] * 3
+            + [(RIGHT, STOP), (UP, STOP)]
+            + [(STOP, LEFT)] * 4
+            + [(DOWN, STOP)]
+            + [(RIGHT, STOP)] * 3,
+        ),
+        (
+            "multi-passing",
+            [(RIGHT, LEFT)] * 2
+            + [(RIGHT, STOP), (UP, STOP)]
+            + [(STOP, LEFT)] * 5
+            + [(DOWN, STOP)]
+            + [(RIGHT, STOP)] * 4,
+        ),
+    ],
+)
 def test_the_corridors_are_passable_under_both_structures(name, plan):
     world = arenas.make_multi(name)
     for ctrl in (CentralizedController.for_arena(world), FactoredController.for_arena(world)):

@@ -36,7 +36,11 @@ ROOT = Path(__file__).resolve().parents[2]
 def _run(code: str, timeout: int = 300) -> subprocess.CompletedProcess:
     """``code`` in a fresh interpreter (a crash there is an exit status here, not a dead pytest)."""
     return subprocess.run(
-        [sys.executable, "-c", textwrap.dedent(code)], cwd=ROOT, capture_output=True, text=True, timeout=timeout,
+        [sys.executable, "-c", textwrap.dedent(code)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
         env={**os.environ, "PYTHONFAULTHANDLER": "1"},
     )
 
@@ -46,7 +50,7 @@ def _refused(result: subprocess.CompletedProcess) -> str:
     assert result.returncode == 0, f"exit {result.returncode}\n{result.stdout}\n{result.stderr[-3000:]}"
     lines = [line for line in result.stdout.splitlines() if line.startswith("refused: ")]
     assert lines, f"no error was raised:\n{result.stdout}"
-    return lines[0][len("refused: "):]
+    return lines[0][len("refused: ") :]
 
 
 # ---------------------------------------------------------------------------
@@ -115,13 +119,16 @@ def test_a_model_array_resized_behind_the_learner_is_refused_before_observe_writ
 # ---------------------------------------------------------------------------
 # the checks themselves
 # ---------------------------------------------------------------------------
-@pytest.mark.parametrize("value, match", [
-    ([[0.0] * 5] * 3, r"q must be a writable C-contiguous float64 array of shape \(3, 5\), got list"),
-    (np.zeros((3, 4)), r"got float64 \(3, 4\)"),
-    (np.zeros((3, 5), dtype=np.float32), r"got float32 \(3, 5\)"),
-    (np.zeros((5, 3)).T, r"\(not C-contiguous\)"),
-    (np.zeros((6, 5))[::2], r"\(not C-contiguous\)"),
-])
+@pytest.mark.parametrize(
+    "value, match",
+    [
+        ([[0.0] * 5] * 3, r"q must be a writable C-contiguous float64 array of shape \(3, 5\), got list"),
+        (np.zeros((3, 4)), r"got float64 \(3, 4\)"),
+        (np.zeros((3, 5), dtype=np.float32), r"got float32 \(3, 5\)"),
+        (np.zeros((5, 3)).T, r"\(not C-contiguous\)"),
+        (np.zeros((6, 5))[::2], r"\(not C-contiguous\)"),
+    ],
+)
 def test_kernel_array_names_what_is_wrong(value, match):
     with pytest.raises(ValueError, match=match):
         kernel_array(value, "q", (3, 5), np.float64, writable=True)
@@ -136,13 +143,24 @@ def test_kernel_array_returns_the_very_object_it_checked():
         kernel_array(q, "q", (3, 5), np.float64, writable=True)
 
 
-@pytest.mark.parametrize("name, value, match", [
-    ("next_state", np.zeros((4, 5), dtype=np.int32), r"model\.next_state must hold state indices as int64, got int32"),
-    ("reward", np.zeros((4, 5), dtype=np.float32), r"model\.reward must hold rewards as float64, got float32"),
-    ("terminal", np.zeros((4, 5), dtype=np.int8), r"model\.terminal must hold terminal flags as bool, got int8"),
-    ("terminal", np.zeros((4, 6), dtype=bool), r"must cover \(4, 5\) \(states, actions\) .*model\.terminal is shape \(4, 6\)"),
-    ("reward", np.zeros((5, 4)).T, r"model\.reward must be a C-contiguous float64 array .*not C-contiguous"),
-])
+@pytest.mark.parametrize(
+    "name, value, match",
+    [
+        (
+            "next_state",
+            np.zeros((4, 5), dtype=np.int32),
+            r"model\.next_state must hold state indices as int64, got int32",
+        ),
+        ("reward", np.zeros((4, 5), dtype=np.float32), r"model\.reward must hold rewards as float64, got float32"),
+        ("terminal", np.zeros((4, 5), dtype=np.int8), r"model\.terminal must hold terminal flags as bool, got int8"),
+        (
+            "terminal",
+            np.zeros((4, 6), dtype=bool),
+            r"must cover \(4, 5\) \(states, actions\) .*model\.terminal is shape \(4, 6\)",
+        ),
+        ("reward", np.zeros((5, 4)).T, r"model\.reward must be a C-contiguous float64 array .*not C-contiguous"),
+    ],
+)
 def test_model_arrays_refuse_by_name(name, value, match):
     model = SampleModel(4, 5)
     setattr(model, name, value)
@@ -160,8 +178,11 @@ def test_model_arrays_read_each_attribute_once():
             Shifty.reads += 1
             if Shifty.reads > 3:
                 return np.zeros((1, 10**6))
-            return {"next_state": np.full((4, 5), -1), "reward": np.zeros((4, 5)),
-                    "terminal": np.zeros((4, 5), dtype=bool)}[name]
+            return {
+                "next_state": np.full((4, 5), -1),
+                "reward": np.zeros((4, 5)),
+                "terminal": np.zeros((4, 5), dtype=bool),
+            }[name]
 
     arrays = model_arrays(Shifty(), 4, 5)
     assert Shifty.reads == 3 and [a.shape for a in arrays] == [(4, 5)] * 3
@@ -221,21 +242,34 @@ def test_dyna_q_planning_checks_the_pairs_and_successors_it_reads():
         learner.observe(step)
 
 
-@pytest.mark.parametrize("attribute, value, match", [
-    ("_pairs", np.zeros(3, dtype=np.int64), r"DynaQ\._pairs must be a writable C-contiguous int64 array of shape \(180,\)"),
-    ("_n_pairs", np.zeros(1, dtype=np.int32), r"DynaQ\._n_pairs must be .* int64 array of shape \(1,\), got int32"),
-    ("_rng", np.zeros(0, dtype=np.uint64), r"DynaQ\._rng must be .* uint64 array of shape \(1,\), got uint64 \(0,\)"),
-    ("q", np.zeros((36, 5))[:, ::-1], r"DynaQ\.q must be .*not C-contiguous"),
-])
+@pytest.mark.parametrize(
+    "attribute, value, match",
+    [
+        (
+            "_pairs",
+            np.zeros(3, dtype=np.int64),
+            r"DynaQ\._pairs must be a writable C-contiguous int64 array of shape \(180,\)",
+        ),
+        ("_n_pairs", np.zeros(1, dtype=np.int32), r"DynaQ\._n_pairs must be .* int64 array of shape \(1,\), got int32"),
+        (
+            "_rng",
+            np.zeros(0, dtype=np.uint64),
+            r"DynaQ\._rng must be .* uint64 array of shape \(1,\), got uint64 \(0,\)",
+        ),
+        ("q", np.zeros((36, 5))[:, ::-1], r"DynaQ\.q must be .*not C-contiguous"),
+    ],
+)
 def test_every_array_dyna_q_hands_a_kernel_is_checked(attribute, value, match):
     from shieldgame.agents.base import Outcome
 
     arena, _ = _gate()
     learner = DynaQ.for_arena(arena, seed=0)
     setattr(learner, attribute, value)
-    for call in (lambda: learner.act({"observation": 9}),
-                 lambda: learner.observe(Outcome(9, 4, 4, -1.0, 9, False, False, 0)),
-                 lambda: learner.train(arena, episodes=1)):
+    for call in (
+        lambda: learner.act({"observation": 9}),
+        lambda: learner.observe(Outcome(9, 4, 4, -1.0, 9, False, False, 0)),
+        lambda: learner.train(arena, episodes=1),
+    ):
         with pytest.raises(ValueError, match=match):
             call()
 
@@ -249,7 +283,9 @@ def test_a_training_callback_that_swaps_arrays_is_refused_at_the_next_chunk():
         seen.append(done)
         learner.model.reward = np.zeros((1, 10**6))
 
-    with pytest.raises(ValueError, match=r"DynaQ's sample model must cover \(36, 5\).*model\.reward is shape \(1, 1000000\)"):
+    with pytest.raises(
+        ValueError, match=r"DynaQ's sample model must cover \(36, 5\).*model\.reward is shape \(1, 1000000\)"
+    ):
         learner.train(arena, callback=swap)
     assert seen == [2]  # the first chunk ran, the second was refused before its loop
 
@@ -274,8 +310,21 @@ def test_a_swap_to_arrays_of_the_right_shape_inside_q_values_is_refused_too():
 def test_hostile_learners_never_crash_and_never_get_an_unsafe_action():
     """The hypothesis test of :mod:`tests.helpers.hostile_learners`, in a subprocess (a crash would kill pytest)."""
     result = subprocess.run(
-        [sys.executable, "-m", "pytest", "-o", "addopts=", "-q", "-p", "no:cacheprovider", "tests/helpers/hostile_learners.py"],
-        cwd=ROOT, capture_output=True, text=True, timeout=900,
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-o",
+            "addopts=",
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            "tests/helpers/hostile_learners.py",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=900,
     )
     assert result.returncode == 0, f"exit {result.returncode}\n{result.stdout[-6000:]}\n{result.stderr[-3000:]}"
     assert "2 passed" in result.stdout, result.stdout

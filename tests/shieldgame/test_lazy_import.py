@@ -30,9 +30,11 @@ def test_import_shieldgame_loads_no_heavy_dependency() -> None:
 
 
 def test_the_top_level_help_and_version_load_no_heavy_dependency() -> None:
-    code = ("import contextlib, io\nfrom shieldgame.scripts import cli\n"
-            "with contextlib.redirect_stdout(io.StringIO()):\n"
-            "    assert cli.main(['--help']) == 0 and cli.main(['--version']) == 0")
+    code = (
+        "import contextlib, io\nfrom shieldgame.scripts import cli\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        "    assert cli.main(['--help']) == 0 and cli.main(['--version']) == 0"
+    )
     assert _loaded_after(code) == []
 
 
@@ -56,8 +58,9 @@ def test_the_source_folder_without_the_editable_install_says_what_to_do(tmp_path
     """A plain ``pip install .`` run from the clone's root imports the clone's shieldgame/ folder alone."""
     shutil.copytree(ROOT / "shieldgame", tmp_path / "shieldgame", ignore=shutil.ignore_patterns("__pycache__"))
     # -S: no site-packages, so no editable install maps the subpackages in (as after a plain install)
-    done = subprocess.run([sys.executable, "-S", "-c", "import shieldgame"], cwd=tmp_path, capture_output=True,
-                          text=True, timeout=60)
+    done = subprocess.run(
+        [sys.executable, "-S", "-c", "import shieldgame"], cwd=tmp_path, capture_output=True, text=True, timeout=60
+    )
     assert done.returncode == 1
     last = done.stderr.strip().splitlines()[-1]
     assert last.startswith("ImportError: shieldgame was imported from the source folder")

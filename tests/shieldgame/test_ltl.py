@@ -55,8 +55,10 @@ def holds(node: tuple, trace: list[frozenset[str]], i: int) -> bool:
     if op == "H":
         return all(holds(node[1], trace, j) for j in range(i + 1))
     if op == "S":
-        return any(holds(node[2], trace, j) and all(holds(node[1], trace, m) for m in range(j + 1, i + 1))
-                   for j in range(i + 1))
+        return any(
+            holds(node[2], trace, j) and all(holds(node[1], trace, m) for m in range(j + 1, i + 1))
+            for j in range(i + 1)
+        )
     if op == "O<=":
         return any(holds(node[2], trace, j) for j in range(max(0, i - node[1]), i + 1))
     if op == "H<=":
@@ -203,10 +205,21 @@ def test_never_more_than_three_steps_without_a_charger():
     assert weak == compile_safety("G !(H[<=3] !charger & Y Y Y true)")
 
 
-@pytest.mark.parametrize(("formula", "n_states"), [
-    ("G true", 1), ("G false", 2), ("G !bomb", 2), ("G !hazard", 2), ("G (a S b)", 3), ("G Z a", 3),
-    ("G O[<=0] a", 2), ("G H[<=5] a", 2), ("G O[<=20] a", 22), ("G (a -> Y b)", 3),
-])
+@pytest.mark.parametrize(
+    ("formula", "n_states"),
+    [
+        ("G true", 1),
+        ("G false", 2),
+        ("G !bomb", 2),
+        ("G !hazard", 2),
+        ("G (a S b)", 3),
+        ("G Z a", 3),
+        ("G O[<=0] a", 2),
+        ("G H[<=5] a", 2),
+        ("G O[<=20] a", 22),
+        ("G (a -> Y b)", 3),
+    ],
+)
 def test_sizes_after_minimisation(formula, n_states):
     automaton = compile_safety(formula)
     assert automaton.n_states == n_states
@@ -219,17 +232,20 @@ def test_g_true_never_rejects_and_g_not_bomb_rejects_the_first_bomb():
     assert automaton.transitions.tolist() == [[0, 1], [1, 1]] and automaton.rejecting.tolist() == [False, True]
 
 
-@pytest.mark.parametrize(("loose", "explicit"), [
-    ("G (a | b & c)", "G (a | (b & c))"),
-    ("G (a & b | c)", "G ((a & b) | c)"),
-    ("G (a -> b -> c)", "G (a -> (b -> c))"),
-    ("G (a <-> b -> c)", "G (a <-> (b -> c))"),
-    ("G (a S b S c)", "G (a S (b S c))"),
-    ("G (a & b S c)", "G (a & (b S c))"),
-    ("G (!a S b)", "G ((!a) S b)"),
-    ("G (Y a S b)", "G ((Y a) S b)"),
-    ("G !a & b", None),
-])
+@pytest.mark.parametrize(
+    ("loose", "explicit"),
+    [
+        ("G (a | b & c)", "G (a | (b & c))"),
+        ("G (a & b | c)", "G ((a & b) | c)"),
+        ("G (a -> b -> c)", "G (a -> (b -> c))"),
+        ("G (a <-> b -> c)", "G (a <-> (b -> c))"),
+        ("G (a S b S c)", "G (a S (b S c))"),
+        ("G (a & b S c)", "G (a & (b S c))"),
+        ("G (!a S b)", "G ((!a) S b)"),
+        ("G (Y a S b)", "G ((Y a) S b)"),
+        ("G !a & b", None),
+    ],
+)
 def test_precedence(loose, explicit):
     if explicit is None:
         with pytest.raises(ValueError, match=r"G \(a & b\), not G a & b"):
@@ -249,20 +265,23 @@ def test_atoms_order_and_quoting():
 # ---------------------------------------------------------------------- errors
 
 
-@pytest.mark.parametrize(("formula", "message"), [
-    ("G (a &", r"incomplete safety formula 'G \(a &': it ends at column 7"),
-    ("G (a))", r"unexpected '\)' at column 6"),
-    ("G a $ b", r"unexpected character '\$' at column 5"),
-    ("G YYa b", r"unexpected 'b' at column 7"),
-    ("a", r"must have the form G φ"),
-    ("G a | G b", r"must have the form G φ"),
-    ("F a", r"column 1: F \(eventually\) is a future operator; only past-time operators"),
-    ("G (a U b)", r"column 6: U \(until\) is a future operator; only past-time operators .* inside G"),
-    ("G X a", r"column 3: X \(next\) is a future operator"),
-    ("G (a -> G b)", r"column 9: G appears only once, at the top"),
-    (f"G O[<={MAX_BOUND + 1}] a", rf"column 7: the bound {MAX_BOUND + 1} is too large: .* k <= {MAX_BOUND}"),
-    ("G F[<=2] a", r"column 3: F\[<=k\] is not supported"),
-])
+@pytest.mark.parametrize(
+    ("formula", "message"),
+    [
+        ("G (a &", r"incomplete safety formula 'G \(a &': it ends at column 7"),
+        ("G (a))", r"unexpected '\)' at column 6"),
+        ("G a $ b", r"unexpected character '\$' at column 5"),
+        ("G YYa b", r"unexpected 'b' at column 7"),
+        ("a", r"must have the form G φ"),
+        ("G a | G b", r"must have the form G φ"),
+        ("F a", r"column 1: F \(eventually\) is a future operator; only past-time operators"),
+        ("G (a U b)", r"column 6: U \(until\) is a future operator; only past-time operators .* inside G"),
+        ("G X a", r"column 3: X \(next\) is a future operator"),
+        ("G (a -> G b)", r"column 9: G appears only once, at the top"),
+        (f"G O[<={MAX_BOUND + 1}] a", rf"column 7: the bound {MAX_BOUND + 1} is too large: .* k <= {MAX_BOUND}"),
+        ("G F[<=2] a", r"column 3: F\[<=k\] is not supported"),
+    ],
+)
 def test_errors_are_one_line_and_point_at_the_column(formula, message):
     with pytest.raises(ValueError, match=message) as caught:
         compile_safety(formula)
@@ -301,8 +320,9 @@ def test_too_many_atoms_or_states_are_refused(monkeypatch):
 
 def test_an_automaton_given_directly():
     # "no two b in a row": state 1 = the last step was b
-    automaton = SafetyAutomaton.from_function(["b"], 3, lambda q, labels: 2 if q == 2 or (q == 1 and "b" in labels)
-                                              else int("b" in labels), rejecting=[2])
+    automaton = SafetyAutomaton.from_function(
+        ["b"], 3, lambda q, labels: 2 if q == 2 or (q == 1 and "b" in labels) else int("b" in labels), rejecting=[2]
+    )
     assert automaton == compile_safety("G !(b & Y b)")
     assert automaton.step(0, {"b"}) == 1 and automaton.step(1, set()) == 0 and automaton.step(1, ["b"]) == 2
     assert automaton.label_masks([set(), {"b", "x"}]).tolist() == [0, 1]
@@ -331,22 +351,25 @@ def test_the_automaton_is_immutable():
     assert hash(automaton) == hash(compile_safety("G !bomb"))
 
 
-@pytest.mark.parametrize(("args", "error", "message"), [
-    ((["a"], [[0, 0, 0]], [False]), ValueError, r"shape \(n_states >= 1, 2\*\*1 = 2\)"),
-    ((["a"], np.zeros((0, 2), int), np.zeros(0, bool)), ValueError, "n_states >= 1"),
-    ((["a"], [[0, 2]], [False]), ValueError, r"transitions\[0, 1\] = 2 is not a state"),
-    ((["a"], [[0.0, 0.0]], [False]), TypeError, "integer array"),
-    ((["a"], [[0, 0]], [0]), TypeError, "bool array"),
-    ((["a"], [[0, 0]], [False, False]), ValueError, r"rejecting must have shape \(1,\)"),
-    ((["a"], [[0, 1], [1, 0]], [False, True]), ValueError, r"rejecting state 1 must be absorbing"),
-    ((["a"], [[0, 1], [1, 1]], [False, True], 1), ValueError, "initial state 1 must not be rejecting"),
-    ((["a"], [[0, 0]], [False], 5), ValueError, "initial must be <= 0"),
-    ((["a"], [[0, 0]], [False], True), TypeError, "initial must be an integer"),
-    ((["a", "a"], [[0] * 4], [False]), ValueError, "distinct"),
-    ((["a", ""], [[0] * 4], [False]), ValueError, "non-empty strings"),
-    (("ab", [[0] * 4], [False]), TypeError, "sequence of proposition names"),
-    (([f"p{i}" for i in range(MAX_ATOMS + 1)], [[0]], [False]), ValueError, f"at most {MAX_ATOMS} atoms"),
-])
+@pytest.mark.parametrize(
+    ("args", "error", "message"),
+    [
+        ((["a"], [[0, 0, 0]], [False]), ValueError, r"shape \(n_states >= 1, 2\*\*1 = 2\)"),
+        ((["a"], np.zeros((0, 2), int), np.zeros(0, bool)), ValueError, "n_states >= 1"),
+        ((["a"], [[0, 2]], [False]), ValueError, r"transitions\[0, 1\] = 2 is not a state"),
+        ((["a"], [[0.0, 0.0]], [False]), TypeError, "integer array"),
+        ((["a"], [[0, 0]], [0]), TypeError, "bool array"),
+        ((["a"], [[0, 0]], [False, False]), ValueError, r"rejecting must have shape \(1,\)"),
+        ((["a"], [[0, 1], [1, 0]], [False, True]), ValueError, r"rejecting state 1 must be absorbing"),
+        ((["a"], [[0, 1], [1, 1]], [False, True], 1), ValueError, "initial state 1 must not be rejecting"),
+        ((["a"], [[0, 0]], [False], 5), ValueError, "initial must be <= 0"),
+        ((["a"], [[0, 0]], [False], True), TypeError, "initial must be an integer"),
+        ((["a", "a"], [[0] * 4], [False]), ValueError, "distinct"),
+        ((["a", ""], [[0] * 4], [False]), ValueError, "non-empty strings"),
+        (("ab", [[0] * 4], [False]), TypeError, "sequence of proposition names"),
+        (([f"p{i}" for i in range(MAX_ATOMS + 1)], [[0]], [False]), ValueError, f"at most {MAX_ATOMS} atoms"),
+    ],
+)
 def test_bad_tables_are_refused(args, error, message):
     with pytest.raises(error, match=message):
         SafetyAutomaton.from_table(*args)

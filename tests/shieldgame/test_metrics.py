@@ -100,8 +100,16 @@ def test_summarize_counts_and_ratio_over_successes_only():
     assert s.planning_seconds_mean == pytest.approx(3.5 / 8)
     assert s.interventions_per_episode == 3.0 and s.planned_steps_per_episode == 2.0
     d = s.to_dict()
-    assert set(d) >= {"ratio_mean", "ratio_ci", "success_rate", "collisions", "stuck", "seconds_per_step",
-                      "planning_seconds_mean", "runs"}
+    assert set(d) >= {
+        "ratio_mean",
+        "ratio_ci",
+        "success_rate",
+        "collisions",
+        "stuck",
+        "seconds_per_step",
+        "planning_seconds_mean",
+        "runs",
+    }
     assert isinstance(d["ratio_ci"], list)
     # nothing succeeded: no ratio, and the method counts as failed
     none = summarize([_o(3, goal=False, collisions=1)])
@@ -131,15 +139,21 @@ def test_outcome_of_collision_and_success(gate):
     test, learner, controller = gate
     start = arenas.paper_to_cell(4)
     # unshielded: straight down into the closed gate
-    trace = play(env(test, enforce_safety=False), {"learner": learner, "shield": PassThroughShield()},
-                 episodes=1, seed=0, starts=start)
+    trace = play(
+        env(test, enforce_safety=False),
+        {"learner": learner, "shield": PassThroughShield()},
+        episodes=1,
+        seed=0,
+        starts=start,
+    )
     o = outcome_of(trace, optimal_steps(test, start), seed=0)
     assert o.collisions == 1 and not o.goal and not o.success and o.ratio is None
     assert o.path[0] == start and o.path[-1] == arenas.paper_to_cell(16) and len(o.path) == o.steps + 1
     assert o.start == start and o.seed == 0 and o.decision_seconds > 0
     # the fallback shield waits for the gate: optimal here
-    trace = play(env(test), {"learner": learner, "shield": FallbackShield(controller)}, episodes=1, seed=0,
-                 starts=start)
+    trace = play(
+        env(test), {"learner": learner, "shield": FallbackShield(controller)}, episodes=1, seed=0, starts=start
+    )
     o = outcome_of(trace, optimal_steps(test, start))
     assert o.success and o.ratio == 1.0 and o.interventions >= 1 and o.planned_steps == 0
 
@@ -157,8 +171,13 @@ def test_outcome_of_counts_planning_steps(gate):
 
 def test_outcome_of_refuses_multi_episode_and_empty(gate):
     test, learner, controller = gate
-    trace = play(env(test), {"learner": learner, "shield": FallbackShield(controller)}, episodes=2, seed=0,
-                 starts=arenas.paper_to_cell(4))
+    trace = play(
+        env(test),
+        {"learner": learner, "shield": FallbackShield(controller)},
+        episodes=2,
+        seed=0,
+        starts=arenas.paper_to_cell(4),
+    )
     with pytest.raises(ValueError, match="one-episode"):
         outcome_of(trace, 6)
     with pytest.raises(ValueError):
@@ -192,10 +211,18 @@ def test_find_cycle():
 
 # -- timing keys and formatting ------------------------------------------------------
 def test_without_timing_drops_every_duration():
-    result = {"arena": {"m": {"ratio_mean": 1.0, "seconds_per_step": 0.1, "planning_seconds_mean": None,
-                              "training": {"episodes": 2000, "seconds": 0.02}, "runs": [{"decision_seconds": 1}]}}}
-    assert without_timing(result) == {"arena": {"m": {"ratio_mean": 1.0, "training": {"episodes": 2000},
-                                                      "runs": [{}]}}}
+    result = {
+        "arena": {
+            "m": {
+                "ratio_mean": 1.0,
+                "seconds_per_step": 0.1,
+                "planning_seconds_mean": None,
+                "training": {"episodes": 2000, "seconds": 0.02},
+                "runs": [{"decision_seconds": 1}],
+            }
+        }
+    }
+    assert without_timing(result) == {"arena": {"m": {"ratio_mean": 1.0, "training": {"episodes": 2000}, "runs": [{}]}}}
     assert is_timing_key("seconds_per_step") and not is_timing_key("ratio_ci") and not is_timing_key(3)
 
 

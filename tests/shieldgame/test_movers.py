@@ -41,8 +41,15 @@ def mover_maps(draw, max_side: int = 4, max_movers: int = 2) -> str:
     n_patrols = draw(st.integers(0, max_movers))
     n_chasers = draw(st.integers(0 if n_patrols else 1, max_movers - n_patrols))
     rng = np.random.default_rng(seed)
-    text = random_mover_map(rng, rows, cols, n_patrols=n_patrols, n_chasers=n_chasers,
-                            wall_p=draw(st.sampled_from([0.0, 0.2])), route_length=draw(st.integers(0, 3)))
+    text = random_mover_map(
+        rng,
+        rows,
+        cols,
+        n_patrols=n_patrols,
+        n_chasers=n_chasers,
+        wall_p=draw(st.sampled_from([0.0, 0.2])),
+        route_length=draw(st.integers(0, 3)),
+    )
     if draw(st.booleans()):  # a hazard on some free cell
         grid, found = parse_mover_map(text)
         lines = text.splitlines()
@@ -51,7 +58,7 @@ def mover_maps(draw, max_side: int = 4, max_movers: int = 2) -> str:
         free = [i for i, ch in enumerate(flat) if ch == "."]
         if free:
             flat[free[seed % len(free)]] = "X"
-        lines[row:] = ["".join(flat[r * cols:(r + 1) * cols]) for r in range(rows)]
+        lines[row:] = ["".join(flat[r * cols : (r + 1) * cols]) for r in range(rows)]
         text = "\n".join(lines) + "\n"
     return text
 
@@ -195,16 +202,19 @@ def test_the_paper_mover_arenas_are_known_to_the_command_line_and_built_from_the
         world.close()
 
 
-@pytest.mark.parametrize("text, message", [
-    ("@patrol: 0, 2\nS.G\n", "steps from cell 0 to cell 2, more than one cell"),
-    ("@patrol: 0-2\nS.G\n", "steps from cell 2 to cell 0"),
-    ("@patrol: 1\nS#G\n", "cell 1 \\(0, 1\\) is a wall"),
-    ("@chaser: 7\nS.G\n", "cell 7 is outside the grid"),
-    ("@chaser: 1, 2\nS.G\n", "a chaser takes one start cell"),
-    ("@patrol: 1 on 1-2\nS.G\n", "'on' belongs to a chaser"),
-    ("@chaser: 0 on 1-2\nS.G\n", "start cell 0 is outside its region"),
-    ("@chaser: one\nS.G\n", "bad cell list 'one'"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("@patrol: 0, 2\nS.G\n", "steps from cell 0 to cell 2, more than one cell"),
+        ("@patrol: 0-2\nS.G\n", "steps from cell 2 to cell 0"),
+        ("@patrol: 1\nS#G\n", "cell 1 \\(0, 1\\) is a wall"),
+        ("@chaser: 7\nS.G\n", "cell 7 is outside the grid"),
+        ("@chaser: 1, 2\nS.G\n", "a chaser takes one start cell"),
+        ("@patrol: 1 on 1-2\nS.G\n", "'on' belongs to a chaser"),
+        ("@chaser: 0 on 1-2\nS.G\n", "start cell 0 is outside its region"),
+        ("@chaser: one\nS.G\n", "bad cell list 'one'"),
+    ],
+)
 def test_bad_mover_directives_are_refused_by_name(text, message):
     with pytest.raises(ValueError, match=message):
         movers.from_map(text, check_starts=False)
@@ -232,8 +242,12 @@ def _reference_attractor(ref: Reference) -> dict[tuple[int, ...], int]:
     level = 0
     while True:
         level += 1
-        new = {s for s in states if s not in rank and any(
-            (o := ref.outcomes(s, a)) is not None and all(x in rank for x in o) for a in range(5))}
+        new = {
+            s
+            for s in states
+            if s not in rank
+            and any((o := ref.outcomes(s, a)) is not None and all(x in rank for x in o) for a in range(5))
+        }
         if not new:
             return rank
         rank.update({s: level for s in new})

@@ -18,8 +18,9 @@ def test_random_and_adversarial_learners_never_meet_a_mover_under_either_shield(
     assert summary["steps"] >= 2_400
     assert summary["contacts"] == 0 and summary["unsafe"] == 0, "\n".join(summary["violations"])
     assert not summary["violations"]
-    combos = {f"{lrn}/{pol}/{sh}" for lrn in mover_soak.LEARNERS for pol in mover_soak.POLICIES
-              for sh in mover_soak.SHIELDS}
+    combos = {
+        f"{lrn}/{pol}/{sh}" for lrn in mover_soak.LEARNERS for pol in mover_soak.POLICIES for sh in mover_soak.SHIELDS
+    }
     assert set(summary["per"]) == combos  # the run exercised every learner, mover policy and shield
     for key in combos:
         assert summary["per"][key]["steps"] >= 150, summary["per"]

@@ -60,8 +60,10 @@ def reference_answer_mask(ctrl: FactoredController, cells: tuple, t: int, prefix
 
 def reference_answers(ctrl, cells: tuple, answered) -> tuple:
     """The generic validator: every element through ``integer``, stop for learners that left."""
-    return tuple(STOP if cells[m] < 0 else integer(a, f"answer of learner {m}", minimum=0, maximum=ctrl.n_actions - 1)
-                 for m, a in enumerate(answered))
+    return tuple(
+        STOP if cells[m] < 0 else integer(a, f"answer of learner {m}", minimum=0, maximum=ctrl.n_actions - 1)
+        for m, a in enumerate(answered)
+    )
 
 
 @st.composite
@@ -88,8 +90,9 @@ def test_factored_masks_equal_the_reference_in_any_order_of_questions(world, dat
         expected = reference_answer_mask(ctrl, joint, t, prefix)
         assert ctrl.answer_mask(joint, t, prefix).tolist() == expected, (joint, t, prefix)
         assert ctrl.answer_mask_trusted(world.check_joint(joint), t, prefix).tolist() == expected
-        assert ctrl._mask_of(world.check_joint(joint), min(t, ctrl.horizon), prefix) == \
-            reference_factored_mask(ctrl, joint, min(t, ctrl.horizon), prefix)
+        assert ctrl._mask_of(world.check_joint(joint), min(t, ctrl.horizon), prefix) == reference_factored_mask(
+            ctrl, joint, min(t, ctrl.horizon), prefix
+        )
 
 
 @settings(max_examples=40, deadline=None)
@@ -101,15 +104,18 @@ def test_factored_masks_of_one_cycle_asked_in_turn_equal_the_reference(world, da
     answered: list[int] = []
     for _ in range(world.n_learners):
         for _ in range(2):
-            assert ctrl.answer_mask(joint, t, answered).tolist() == reference_answer_mask(ctrl, joint, t, tuple(answered))
+            assert ctrl.answer_mask(joint, t, answered).tolist() == reference_answer_mask(
+                ctrl, joint, t, tuple(answered)
+            )
         answered.append(data.draw(st.integers(0, 4)))  # masked or not: an unmasked one empties the later masks
 
 
 # ---------------------------------------------------------------------------
 # the checked arguments
 # ---------------------------------------------------------------------------
-ANSWER = st.one_of(st.integers(-2, 6), st.booleans(), st.none(), st.integers(0, 4).map(np.int64),
-                   st.sampled_from([1.0, "1"]))
+ANSWER = st.one_of(
+    st.integers(-2, 6), st.booleans(), st.none(), st.integers(0, 4).map(np.int64), st.sampled_from([1.0, "1"])
+)
 
 
 @pytest.mark.parametrize("structure", [CentralizedController, FactoredController])
@@ -130,12 +136,15 @@ def test_answers_are_checked_as_the_generic_validator_checks_them(structure, dat
         return
     got = ctrl._answered(world.check_joint(joint), container(answered))
     assert got == expected and all(a.__class__ is int for a in got)
-    assert ctrl.answer_mask(joint, 0, container(answered)).tolist() == ctrl.answer_mask_trusted(
-        world.check_joint(joint), 0, expected).tolist()
+    assert (
+        ctrl.answer_mask(joint, 0, container(answered)).tolist()
+        == ctrl.answer_mask_trusted(world.check_joint(joint), 0, expected).tolist()
+    )
 
 
-@pytest.mark.parametrize("structure, name", [(CentralizedController, "multi-corridor"),
-                                             (FactoredController, "multi-crossroads")])
+@pytest.mark.parametrize(
+    "structure, name", [(CentralizedController, "multi-corridor"), (FactoredController, "multi-crossroads")]
+)
 def test_the_trusted_masks_equal_the_checked_ones(structure, name):
     world = arenas.make_multi(name)
     ctrl = structure.for_arena(world)
@@ -184,8 +193,10 @@ def test_joint_actions_are_checked_as_the_generic_validator_checks_them(data):
     actions = data.draw(st.lists(ACTION, min_size=3, max_size=3))
     container = data.draw(st.sampled_from([list, tuple]))
     try:
-        expected = tuple(STOP if joint is not None and joint[i] < 0 else
-                         integer(a, f"action of learner {i}", minimum=0, maximum=4) for i, a in enumerate(actions))
+        expected = tuple(
+            STOP if joint is not None and joint[i] < 0 else integer(a, f"action of learner {i}", minimum=0, maximum=4)
+            for i, a in enumerate(actions)
+        )
     except ValueError as err:
         with pytest.raises(ValueError, match=str(err).split(",")[0]):
             world.check_joint_action(container(actions), joint)
@@ -215,8 +226,12 @@ def test_the_arena_steps_as_its_pure_rule_and_its_states_pass_as_checked(world, 
 # the shield seats
 # ---------------------------------------------------------------------------
 def test_a_seat_reads_the_games_arrays_and_plain_sequences_alike():
-    arrays = {"observation": np.array([3, 1, 7]), "safe_mask": np.array([1, 1, 0, 0, 1], dtype=np.int8),
-              "joint": np.array([5, 3, -1]), "answers": np.array([2, -1, -1])}
+    arrays = {
+        "observation": np.array([3, 1, 7]),
+        "safe_mask": np.array([1, 1, 0, 0, 1], dtype=np.int8),
+        "joint": np.array([5, 3, -1]),
+        "answers": np.array([2, -1, -1]),
+    }
     plain = {key: value.tolist() for key, value in arrays.items()}
     for observation in (arrays, plain):
         joint, cell, proposed, t, answers, mask = parse_seat(observation, 2)

@@ -83,8 +83,16 @@ def test_structure_names_the_controller():
 def test_learners_propose_then_shields_answer_in_turn(controllers):
     game = _game("multi-crossroads", "centralized", controllers)
     game.reset()
-    assert game.agents == ["learner_0", "learner_1", "learner_2", "learner_3",
-                           "shield_0", "shield_1", "shield_2", "shield_3"]
+    assert game.agents == [
+        "learner_0",
+        "learner_1",
+        "learner_2",
+        "learner_3",
+        "shield_0",
+        "shield_1",
+        "shield_2",
+        "shield_3",
+    ]
     order = []
     for _ in range(8):
         agent = game.agent_selection
@@ -157,7 +165,7 @@ def test_one_learner_keeps_the_two_player_names_and_spaces():
 def _cycle(game, proposals, answers=None):
     for a in proposals:
         game.step(a)
-    for a in (answers or proposals):
+    for a in answers or proposals:
         game.step(a)
 
 
@@ -260,9 +268,13 @@ def test_play_multi_tells_each_learner_its_own_outcome(controllers):
     assert trace.summary()["collisions"] == 0
     assert all(o.state != -1 for o in players["learner_0"].outcomes)
     assert [o.state for o in players["learner_1"].outcomes][:1] == [9]
-    again = play_multi(_game("bay", "factored", controllers, wrapped=True),
-                       {"learner_0": Recorder(RIGHT), "learner_1": Recorder(LEFT)}
-                       | fallback_shields(game.unwrapped.controller), episodes=2, seed=3, starts=(5, 9))
+    again = play_multi(
+        _game("bay", "factored", controllers, wrapped=True),
+        {"learner_0": Recorder(RIGHT), "learner_1": Recorder(LEFT)} | fallback_shields(game.unwrapped.controller),
+        episodes=2,
+        seed=3,
+        starts=(5, 9),
+    )
     assert [(r.joint, r.applied) for r in trace] == [(r.joint, r.applied) for r in again]
 
 
@@ -270,8 +282,19 @@ def test_the_two_player_game_and_the_k_learner_game_are_one_loop():
     """raw_env and raw_multi_env run ShieldGame's loop; each gives only its seat world (observations, masks, move)."""
     from shieldgame.game import ShieldGame
 
-    for name in ("observe", "reset", "step", "_execute", "_check_action", "_check_in_sync", "render", "close",
-                 "__copy__", "__setstate__", "last_outcomes"):
+    for name in (
+        "observe",
+        "reset",
+        "step",
+        "_execute",
+        "_check_action",
+        "_check_in_sync",
+        "render",
+        "close",
+        "__copy__",
+        "__setstate__",
+        "last_outcomes",
+    ):
         assert getattr(shieldgame.raw_env, name) is getattr(ShieldGame, name), name
         assert getattr(raw_multi_env, name) is getattr(ShieldGame, name), name
     world = MultiGridArena("1...\n.X.a\n")
@@ -312,8 +335,17 @@ def test_one_learner_game_plays_as_the_two_player_game(seed):
         assert multi.rewards == single.rewards
         if agent == "shield":
             record, expected_record = multi.infos["shield"], single.infos["shield"]
-            for key in ("state", "next_state", "t", "proposed", "applied", "intervened", "verified_safe",
-                        "collision", "goal"):
+            for key in (
+                "state",
+                "next_state",
+                "t",
+                "proposed",
+                "applied",
+                "intervened",
+                "verified_safe",
+                "collision",
+                "goal",
+            ):
                 assert record[key] == expected_record[key], key
 
 

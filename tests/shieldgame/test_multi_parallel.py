@@ -27,14 +27,20 @@ def _view(world, **options):
 
 @pytest.mark.parametrize(("shared", "mask_in"), [(False, "observation"), (True, "observation"), (True, "info")])
 def test_pettingzoos_parallel_api_test_passes(shared, mask_in):
-    view = _view(arenas.make_multi("multi-crossroads"), structure="factored", shared_observation=shared,
-                 mask_in=mask_in)
+    view = _view(
+        arenas.make_multi("multi-crossroads"), structure="factored", shared_observation=shared, mask_in=mask_in
+    )
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         parallel_api_test(view, num_cycles=300)
     # parallel_api_test warns (instead of failing) when a live agent misses an entry or a dead one gets one.
-    complaints = [str(w.message) for w in caught if "was not given" in str(w.message) or "dead last turn" in
-                  str(w.message) or "No agents present" in str(w.message)]
+    complaints = [
+        str(w.message)
+        for w in caught
+        if "was not given" in str(w.message)
+        or "dead last turn" in str(w.message)
+        or "No agents present" in str(w.message)
+    ]
     assert complaints == []
     assert view.max_cycles == 300  # parallel_api_test sets it; the view truncates by it
 
@@ -56,13 +62,18 @@ def test_every_learner_acts_at_once_and_the_shields_answer_inside():
     assert view.game.cycles == 1 and view.game.t == 1
     # The fallback rule: a safe proposal passes, an unsafe one becomes the controller's fallback answer.
     ctrl = view.controller
-    expected_0 = arenas.RIGHT if ctrl.answer_mask((12, 13), 0, [])[arenas.RIGHT] else ctrl.fallback_answer((12, 13), 0, [])
+    expected_0 = (
+        arenas.RIGHT if ctrl.answer_mask((12, 13), 0, [])[arenas.RIGHT] else ctrl.fallback_answer((12, 13), 0, [])
+    )
     assert record["joint_applied"][0] == expected_0
 
 
 @settings(max_examples=20)
-@given(world=multi_maps(min_size=3, max_size=5, min_k=2, max_k=4), structure=st.sampled_from(["centralized", "factored"]),
-       seed=st.integers(0, 2**16))
+@given(
+    world=multi_maps(min_size=3, max_size=5, min_k=2, max_k=4),
+    structure=st.sampled_from(["centralized", "factored"]),
+    seed=st.integers(0, 2**16),
+)
 def test_the_view_plays_the_aec_games_cycle_with_the_fallback_shields(world, structure, seed):
     """Step for step the view equals the AEC game driven through its 2k step() calls by JointFallbackShield players."""
     if structure == "centralized" and world.n_learners > 3:
@@ -90,14 +101,23 @@ def test_the_view_plays_the_aec_games_cycle_with_the_fallback_shields(world, str
 
 
 @settings(max_examples=15)
-@given(world=multi_maps(min_size=3, max_size=4, min_k=1, max_k=3), seed=st.integers(0, 2**16),
-       encoding=st.sampled_from(["onehot", "rowcol", "index"]), mask_in=st.sampled_from(["observation", "info"]))
+@given(
+    world=multi_maps(min_size=3, max_size=4, min_k=1, max_k=3),
+    seed=st.integers(0, 2**16),
+    encoding=st.sampled_from(["onehot", "rowcol", "index"]),
+    mask_in=st.sampled_from(["observation", "info"]),
+)
 def test_the_views_shared_observation_is_the_games_at_each_learners_turn(world, seed, encoding, mask_in):
     """The view's shared vectors and masks are what the shared AEC game shows each learner at its own turn."""
     controller = controller_for(world, "factored")
     view = _view(world, controller=controller, shared_observation=True, encoding=encoding, mask_in=mask_in)
-    twin = raw_multi_env(MultiGridArena(world.multi_layout.to_text()), controller=controller,
-                         shared_observation=True, encoding=encoding, mask_in=mask_in)
+    twin = raw_multi_env(
+        MultiGridArena(world.multi_layout.to_text()),
+        controller=controller,
+        shared_observation=True,
+        encoding=encoding,
+        mask_in=mask_in,
+    )
     assert all(view.observation_space(name) == twin.observation_space(name) for name in view.possible_agents)
     rng = np.random.default_rng(seed)
     obs, infos = view.reset(seed=seed)
@@ -137,8 +157,10 @@ def _twin_cycle(twin, actions, shields):
     while twin.cycles == cycles:
         agent = twin.agent_selection
         twin.step(actions[agent] if agent in actions else shields[agent].act(twin.observe(agent)))
-    out = tuple({name: source[name] for name in actions} for source in (twin.rewards, twin.terminations,
-                                                                       twin.truncations, twin.infos))
+    out = tuple(
+        {name: source[name] for name in actions}
+        for source in (twin.rewards, twin.terminations, twin.truncations, twin.infos)
+    )
     while twin.agents and (twin.terminations[twin.agent_selection] or twin.truncations[twin.agent_selection]):
         twin.step(None)
     return out
@@ -180,8 +202,11 @@ def test_hostile_learners_never_get_an_unsafe_joint_action_executed():
     changed: list[int] = []
 
     @settings(max_examples=25)
-    @given(world=multi_maps(min_size=2, max_size=4, min_k=2, max_k=2),
-           structure=st.sampled_from(["centralized", "factored"]), seed=st.integers(0, 2**16))
+    @given(
+        world=multi_maps(min_size=2, max_size=4, min_k=2, max_k=2),
+        structure=st.sampled_from(["centralized", "factored"]),
+        seed=st.integers(0, 2**16),
+    )
     def run(world, structure, seed):
         changed.append(_hostile_run(world, structure, seed))
 
@@ -253,10 +278,12 @@ def test_bad_actions_are_refused_before_anything_is_played():
     view = _view(world, structure="factored")
     view.reset()
     before = (world.state, world.t)
-    for actions, message in [({"learner_0": STOP}, "no action for \\['learner_1'\\]"),
-                             ({"learner_0": STOP, "learner_1": STOP, "learner_9": STOP}, "learner_9"),
-                             ({"learner_0": 7, "learner_1": STOP}, "outside 0..4"),
-                             ({"learner_0": "up", "learner_1": STOP}, "must be an integer")]:
+    for actions, message in [
+        ({"learner_0": STOP}, "no action for \\['learner_1'\\]"),
+        ({"learner_0": STOP, "learner_1": STOP, "learner_9": STOP}, "learner_9"),
+        ({"learner_0": 7, "learner_1": STOP}, "outside 0..4"),
+        ({"learner_0": "up", "learner_1": STOP}, "must be an integer"),
+    ]:
         with pytest.raises(ValueError, match=message):
             view.step(actions)
         assert (world.state, world.t) == before

@@ -24,7 +24,7 @@ def _expected_vector(game, seat: int, n_cells: int) -> np.ndarray:
     cells = np.zeros(2 * k)
     for i, c in enumerate(game.joint):
         if c >= 0:
-            cells[2 * i:2 * i + 2] = (c, 1)
+            cells[2 * i : 2 * i + 2] = (c, 1)
     proposals = np.zeros(k * a)
     if game.agent_selection.startswith("shield"):
         for i, p in enumerate(game.proposals):
@@ -73,8 +73,11 @@ def test_every_seat_sees_the_documented_vector_in_one_space(seed, k, mask_in):
 
 
 @settings(max_examples=15)
-@given(seed=st.integers(0, 2**16), encoding=st.sampled_from(["onehot", "rowcol", "index"]),
-       mask_in=st.sampled_from(["observation", "info"]))
+@given(
+    seed=st.integers(0, 2**16),
+    encoding=st.sampled_from(["onehot", "rowcol", "index"]),
+    mask_in=st.sampled_from(["observation", "info"]),
+)
 def test_one_learner_shares_the_two_player_games_observation(seed, encoding, mask_in):
     """k = 1: the same shared observation, masks, rewards and infos as shieldgame.raw_env on the learner's world."""
     world = MultiGridArena("@gate_open: 3\n1..X\n.#D.\n...a\n", max_steps=30)
@@ -141,4 +144,3 @@ def test_the_wrapped_game_ends_on_a_move_outside_the_info_mask():
     game.step(arenas.LEFT)
     assert world.state == (12, 13) and world.t == 0
     assert all(game.terminations.values()) and game.rewards["shield_1"] == -1.0
-

@@ -34,8 +34,13 @@ def _colliding_actions(world, joint, t):
         if c == DEPARTED:
             bad.append([])
             continue
-        bad.append([a for a in range(world.n_actions)
-                    if hazards[moves[c, a]] or (moves[c, a] != c and moves[c, a] in occupied)])
+        bad.append(
+            [
+                a
+                for a in range(world.n_actions)
+                if hazards[moves[c, a]] or (moves[c, a] != c and moves[c, a] in occupied)
+            ]
+        )
     return bad
 
 

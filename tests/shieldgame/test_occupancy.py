@@ -109,8 +109,10 @@ def test_the_shield_player_decodes_the_product_state_and_replaces_an_unsafe_prop
     world.close()
 
 
-@pytest.mark.parametrize("positions, message", [((1, 2), "one position per mover"), ((7,), "cannot be in cell 7"),
-                                               ((1.5,), "must be an integer")])
+@pytest.mark.parametrize(
+    "positions, message",
+    [((1, 2), "one position per mover"), ((7,), "cannot be in cell 7"), ((1.5,), "must be an integer")],
+)
 def test_bad_positions_are_refused_by_name(positions, message):
     world = movers.make("paper-chaser", phase="test")
     with pytest.raises(ValueError, match=message):

@@ -41,12 +41,20 @@ def _uniform(state: int, next_double: int) -> float:
 
 
 @settings(max_examples=80, deadline=None)
-@given(seed=st.integers(0, 2**63), kind=st.sampled_from(BIT_GENERATORS), count=st.integers(1, 300),
-       n=st.one_of(st.integers(1, 70), st.integers(1, MAX_BOUND), st.sampled_from([2**31, 2**31 + 1, MAX_BOUND - 1, MAX_BOUND])))
+@given(
+    seed=st.integers(0, 2**63),
+    kind=st.sampled_from(BIT_GENERATORS),
+    count=st.integers(1, 300),
+    n=st.one_of(
+        st.integers(1, 70), st.integers(1, MAX_BOUND), st.sampled_from([2**31, 2**31 + 1, MAX_BOUND - 1, MAX_BOUND])
+    ),
+)
 def test_compiled_draws_are_numpys_and_leave_the_same_state(seed, kind, count, n):
     ours, numpys = np.random.Generator(kind(seed)), np.random.Generator(kind(seed))
     handle = generator_handle(ours)
-    assert np.array_equal(_draw_many(handle.state, handle.next_uint32, n, count), numpys.integers(n, size=count, dtype=np.int64))
+    assert np.array_equal(
+        _draw_many(handle.state, handle.next_uint32, n, count), numpys.integers(n, size=count, dtype=np.int64)
+    )
     assert _draw_many(handle.state, handle.next_uint32, n, 1)[0] == numpys.integers(n)
     assert _uniform(handle.state, handle.next_double) == numpys.random()
     assert np.array_equal(ours.bit_generator.random_raw(8), numpys.bit_generator.random_raw(8))  # the same state after
@@ -123,9 +131,12 @@ def test_one_call_decisions_are_the_step_by_step_decisions(grid, data):
     if len(dom) == 0:
         return
     config = PredictiveConfig(
-        horizon=data.draw(st.integers(0, 3)), planning_steps=data.draw(st.sampled_from([0, 1, 7, 300])),
-        epsilon=data.draw(st.sampled_from([0.0, 0.3, 1.0])), planner=data.draw(st.sampled_from(["sampler", "converged"])),
-        window_margin=data.draw(st.integers(0, 1)), max_sweeps=data.draw(st.sampled_from([1, 10_000])),
+        horizon=data.draw(st.integers(0, 3)),
+        planning_steps=data.draw(st.sampled_from([0, 1, 7, 300])),
+        epsilon=data.draw(st.sampled_from([0.0, 0.3, 1.0])),
+        planner=data.draw(st.sampled_from(["sampler", "converged"])),
+        window_margin=data.draw(st.integers(0, 1)),
+        max_sweeps=data.draw(st.sampled_from([1, 10_000])),
         seed=data.draw(st.integers(0, 2**31 - 1)),
     )
     cases = [(int(rng.choice(dom)), int(rng.integers(ctrl.n_actions))) for _ in range(12)]
@@ -149,7 +160,9 @@ def _obstacle():
 
 
 def _planning_case(shield: PredictiveShield, ctrl: SafetyController) -> tuple[int, int]:
-    return next((int(s), a) for s in np.flatnonzero(ctrl.domain(0)) for a in range(5) if not shield.verified_safe(int(s), a, 0))
+    return next(
+        (int(s), a) for s in np.flatnonzero(ctrl.domain(0)) for a in range(5) if not shield.verified_safe(int(s), a, 0)
+    )
 
 
 def test_plan_returns_a_named_result_and_the_decision_reports_it():
@@ -165,7 +178,12 @@ def test_plan_returns_a_named_result_and_the_decision_reports_it():
     decided = shield.last_plan
     assert decided is not plan  # the decision planned again, in one call
     assert (diag["reach_n"], diag["reach_n1"], diag["q_w_states"], diag["pairs"], diag["updates"]) == (
-        decided.reach_n, decided.reach_n1, decided.q_w_states, decided.pairs, decided.updates)
+        decided.reach_n,
+        decided.reach_n1,
+        decided.q_w_states,
+        decided.pairs,
+        decided.updates,
+    )
     converged = PredictiveShield(ctrl, TableLearner(q, model), PredictiveConfig(horizon=2, planner="converged", seed=0))
     _, diag = converged.decide(state, proposed, 0)
     c = converged.last_plan.convergence
@@ -234,9 +252,13 @@ def _open_grid(side: int):
 
 
 def _plans_equal(a: PlanResult, b: PlanResult) -> bool:
-    return (all(np.array_equal(getattr(a.window, f), getattr(b.window, f)) for f in Window._fields)
-            and a.updates == b.updates and a.convergence == b.convergence
-            and sorted(a.q_w) == sorted(b.q_w) and all(a.q_w[s].tolist() == b.q_w[s].tolist() for s in a.q_w))
+    return (
+        all(np.array_equal(getattr(a.window, f), getattr(b.window, f)) for f in Window._fields)
+        and a.updates == b.updates
+        and a.convergence == b.convergence
+        and sorted(a.q_w) == sorted(b.q_w)
+        and all(a.q_w[s].tolist() == b.q_w[s].tolist() for s in a.q_w)
+    )
 
 
 @pytest.mark.parametrize("planner", ["sampler", "converged"])
@@ -247,10 +269,14 @@ def test_a_window_larger_than_the_workspace_grows_it_and_decides_the_same(planne
     model.reward[:] = -1.0
     q = np.random.default_rng(1).normal(size=(ctrl.n_states, ctrl.n_actions))
     config = PredictiveConfig(horizon=6, planning_steps=500, planner=planner, seed=4)
-    one_call, steps = PredictiveShield(ctrl, TableLearner(q, model), config), PredictiveShield(ctrl, RowsLearner(q, model), config)
+    one_call, steps = (
+        PredictiveShield(ctrl, TableLearner(q, model), config),
+        PredictiveShield(ctrl, RowsLearner(q, model), config),
+    )
     before = len(one_call._workspace.array)
-    cases = [(s, a) for s in np.flatnonzero(ctrl.domain(0)).tolist() for a in range(5)
-             if not one_call.verified_safe(s, a, 0)][::23]
+    cases = [
+        (s, a) for s in np.flatnonzero(ctrl.domain(0)).tolist() for a in range(5) if not one_call.verified_safe(s, a, 0)
+    ][::23]
     planned = 0
     for state, proposed in cases:
         fast, slow = one_call.decide(state, proposed, 0), steps.decide(state, proposed, 0)
@@ -265,9 +291,16 @@ def test_a_window_larger_than_the_workspace_grows_it_and_decides_the_same(planne
 def test_the_plan_result_is_copied_out_and_outlives_the_next_decisions():
     ctrl, model, q = _obstacle()
     config = PredictiveConfig(horizon=2, seed=0)
-    one_call, steps = PredictiveShield(ctrl, TableLearner(q, model), config), PredictiveShield(ctrl, RowsLearner(q, model), config)
-    cases = [(int(s), a) for s in np.flatnonzero(ctrl.domain(0)) for a in range(5)
-             if not one_call.verified_safe(int(s), a, 0)][:6]
+    one_call, steps = (
+        PredictiveShield(ctrl, TableLearner(q, model), config),
+        PredictiveShield(ctrl, RowsLearner(q, model), config),
+    )
+    cases = [
+        (int(s), a)
+        for s in np.flatnonzero(ctrl.domain(0))
+        for a in range(5)
+        if not one_call.verified_safe(int(s), a, 0)
+    ][:6]
     kept = []
     for state, proposed in cases:
         one_call.decide(state, proposed, 0)
@@ -276,8 +309,15 @@ def test_the_plan_result_is_copied_out_and_outlives_the_next_decisions():
         assert one_call.last_plan is kept[-1][0] and one_call.last_q_w is kept[-1][0].q_w  # built once, then kept
     for fast, slow in kept:  # later decisions reused the workspace; the records own their arrays
         assert _plans_equal(fast, slow)
-    one_call.decide(*next((int(s), a) for s in np.flatnonzero(ctrl.domain(0)) for a in range(5)
-                          if one_call.verified_safe(int(s), a, 0)), 0)
+    one_call.decide(
+        *next(
+            (int(s), a)
+            for s in np.flatnonzero(ctrl.domain(0))
+            for a in range(5)
+            if one_call.verified_safe(int(s), a, 0)
+        ),
+        0,
+    )
     assert one_call.last_plan is kept[-1][0]  # a verified decision plans nothing: the last plan stays
 
 
@@ -286,7 +326,9 @@ def test_the_controllers_a_safe_layers_are_its_tables():
     tables = ctrl.verification_tables()
     for t in range(ctrl.horizon + 2):
         layer = tables.layer_of[min(t, ctrl.horizon)]
-        assert tables.safe_actions[layer] is not None and np.array_equal(tables.safe_actions[layer], ctrl.safe_action_table(t))
+        assert tables.safe_actions[layer] is not None and np.array_equal(
+            tables.safe_actions[layer], ctrl.safe_action_table(t)
+        )
         # an action is allowed exactly where a_safe keeps it: what the compiled check reads
         assert np.array_equal(tables.safe_actions[layer] == np.arange(ctrl.n_actions), ctrl.allowed_table(t))
     assert not tables.safe_actions.flags.writeable
@@ -319,8 +361,16 @@ def test_arrays_changed_in_place_are_refused_by_name_not_read():
 def test_a_refused_decision_leaves_the_last_plan_as_it_was():
     ctrl, model, q = _obstacle()
     config = PredictiveConfig(horizon=2, seed=0)
-    one_call, steps = PredictiveShield(ctrl, TableLearner(q, model), config), PredictiveShield(ctrl, RowsLearner(q, model), config)
-    cases = [(int(s), a) for s in np.flatnonzero(ctrl.domain(0)) for a in range(5) if not one_call.verified_safe(int(s), a, 0)]
+    one_call, steps = (
+        PredictiveShield(ctrl, TableLearner(q, model), config),
+        PredictiveShield(ctrl, RowsLearner(q, model), config),
+    )
+    cases = [
+        (int(s), a)
+        for s in np.flatnonzero(ctrl.domain(0))
+        for a in range(5)
+        if not one_call.verified_safe(int(s), a, 0)
+    ]
     (first, proposed), (other, other_proposed) = cases[0], next(c for c in cases if c[0] != cases[0][0])
     one_call.decide(first, proposed, 0)
     steps.decide(first, proposed, 0)

@@ -158,7 +158,9 @@ def test_the_planning_model_arena_keeps_its_exemption_from_f():
 
     model = SampleModel(4, 2)
     model.update(0, 1, -1.0, 3, False)  # F of the controller below says (0, 1) stays at 0
-    controller = SafetyController(SafetyModel(np.zeros((4, 2, 1), dtype=np.int64)), SafetySpec.static(np.ones(4, dtype=bool)), 0)
+    controller = SafetyController(
+        SafetyModel(np.zeros((4, 2, 1), dtype=np.int64)), SafetySpec.static(np.ones(4, dtype=bool)), 0
+    )
     game = raw_env(ModelArena(model), controller=controller)
     game.reset(options={"start": 0})
     game.step(1)
@@ -230,11 +232,13 @@ def test_play_refuses_a_shield_of_another_arena():
     train, test = arenas.make("paper-gate", phase="train"), _gate()
     game = raw_env(test)
     with pytest.raises(ValueError, match="not synthesised for the arena"):
-        shieldgame.play(game, {"learner": _Still(), "shield": FallbackShield(SafetyController.for_arena(train))},
-                        episodes=1, seed=0)
+        shieldgame.play(
+            game, {"learner": _Still(), "shield": FallbackShield(SafetyController.for_arena(train))}, episodes=1, seed=0
+        )
     assert test.state is None
-    trace = shieldgame.play(game, {"learner": _Still(), "shield": PassThroughShield()}, episodes=1, seed=0,
-                            max_cycles=2)
+    trace = shieldgame.play(
+        game, {"learner": _Still(), "shield": PassThroughShield()}, episodes=1, seed=0, max_cycles=2
+    )
     assert trace.summary()["steps"] == 2
 
 
@@ -261,13 +265,13 @@ def test_fingerprints_agree_between_controller_and_arena():
         assert ProbabilisticController.for_arena(lake, delta=0.9, horizon=3).fingerprint == arena_fingerprint(lake)
 
 
-@given(
-    st.integers(1, 4), st.integers(1, 3), st.integers(1, 3), st.integers(0, 3), st.randoms(use_true_random=False),
-)
+@given(st.integers(1, 4), st.integers(1, 3), st.integers(1, 3), st.integers(0, 3), st.randoms(use_true_random=False))
 def test_the_fingerprint_reads_sets_and_the_last_change(n_states, n_actions, branching, extra_t, rnd):
     """Padding, order and repeats inside F's rows, and a T declared late, do not change it; any real change does."""
-    succ = np.array([[[rnd.randrange(-1, n_states) for _ in range(branching)] for _ in range(n_actions)]
-                     for _ in range(n_states)], dtype=np.int64)
+    succ = np.array(
+        [[[rnd.randrange(-1, n_states) for _ in range(branching)] for _ in range(n_actions)] for _ in range(n_states)],
+        dtype=np.int64,
+    )
     schedule = [np.array([rnd.random() < 0.3 for _ in range(n_states)]) for _ in range(rnd.randrange(1, 4))]
     transitions = np.array([[rnd.random() < 0.2 for _ in range(n_actions)] for _ in range(n_states)])
     base = safety_fingerprint(succ, schedule, transitions, n_states, n_actions)

@@ -229,11 +229,19 @@ def test_the_predictive_shield_runs_on_a_probabilistic_controller() -> None:
             from shieldgame.agents.base import Outcome
 
             step = game.last_step
-            learner.observe(Outcome(
-                state=s, proposed=step["proposed"], applied=applied, reward=game.rewards[LEARNER],
-                next_state=step["next_state"], terminated=game.terminations[LEARNER],
-                truncated=game.truncations[LEARNER], t=t, info=step,
-            ))
+            learner.observe(
+                Outcome(
+                    state=s,
+                    proposed=step["proposed"],
+                    applied=applied,
+                    reward=game.rewards[LEARNER],
+                    next_state=step["next_state"],
+                    terminated=game.terminations[LEARNER],
+                    truncated=game.truncations[LEARNER],
+                    t=t,
+                    info=step,
+                )
+            )
     assert planned and verified
 
 
@@ -275,8 +283,12 @@ def test_bad_input_is_named() -> None:
     with pytest.raises(ValueError, match="either probabilities or the interval"):
         ProbabilisticController(model, spec, np.zeros(model.successors.shape), lower=np.zeros(model.successors.shape))
     with pytest.raises(ValueError, match="lower must be <= upper"):
-        ProbabilisticController(model, spec, lower=np.ones(model.successors.shape) * (model.successors >= 0),
-                                upper=np.zeros(model.successors.shape))
+        ProbabilisticController(
+            model,
+            spec,
+            lower=np.ones(model.successors.shape) * (model.successors >= 0),
+            upper=np.zeros(model.successors.shape),
+        )
     with pytest.raises(ValueError, match="contain a distribution"):
         ProbabilisticController(model, spec, np.zeros(model.successors.shape))
     with pytest.raises(TypeError, match="must implement shieldgame.Controller"):
@@ -292,8 +304,9 @@ def test_bad_input_is_named() -> None:
 
 def test_a_state_without_enabled_actions_is_outside_the_domain() -> None:
     succ = np.array([[[1]], [[-1]]])
-    ctrl = ProbabilisticController(SafetyModel(succ), SafetySpec.static(np.ones(2, dtype=bool)),
-                                   np.array([[[1.0]], [[0.0]]]), horizon=3)
+    ctrl = ProbabilisticController(
+        SafetyModel(succ), SafetySpec.static(np.ones(2, dtype=bool)), np.array([[[1.0]], [[0.0]]]), horizon=3
+    )
     assert ctrl.in_domain(0, 0) and not ctrl.in_domain(1, 0)
     with pytest.raises(PreconditionError, match="no enabled action"):
         ctrl.check_start(1)

@@ -46,8 +46,9 @@ def check_against_oracle(world_arena, world, automaton) -> None:
     controller = SafetyController.for_arena(world_arena, ltl=automaton)
     product = Product(world_arena, automaton)
     allowed, start = product_oracle(world, automaton)
-    oracle_states = [(s, c, q) for s in range(world.n_states) for c in range(world.horizon + 1)
-                     for q in range(automaton.n_states)]
+    oracle_states = [
+        (s, c, q) for s in range(world.n_states) for c in range(world.horizon + 1) for q in range(automaton.n_states)
+    ]
     index = np.array([product_of(x, product) for x in oracle_states])
     expected = np.zeros((len(oracle_states), world.n_actions), dtype=bool)
     for i, x in enumerate(oracle_states):
@@ -76,8 +77,16 @@ def test_the_product_controller_equals_the_oracle_on_set_valued_worlds(system, d
     check_against_oracle(SystemArena(system, a_states), system_world(system, a_states), automaton)
 
 
-FORMULAS = ["G !hazard", "G !(a & Y a & Y Y a)", "G (b -> O a)", "G (O[<=3] a | !Y Y Y true)", "G O[<=2] a",
-            "G (!hazard & (b -> (a S start)))", "G H[<=1] !b", "G (gate -> Y a)"]
+FORMULAS = [
+    "G !hazard",
+    "G !(a & Y a & Y Y a)",
+    "G (b -> O a)",
+    "G (O[<=3] a | !Y Y Y true)",
+    "G O[<=2] a",
+    "G (!hazard & (b -> (a S start)))",
+    "G H[<=1] !b",
+    "G (gate -> Y a)",
+]
 
 
 @settings(max_examples=60, **SETTINGS)

@@ -22,10 +22,12 @@ def bombs(**options):
 
 
 def test_labels_without_a_property_are_refused_everywhere() -> None:
-    for call in (lambda: SafetyController.for_arena(bombs(), labels={"x": [1]}),
-                 lambda: ProbabilisticController.for_arena(bombs(), labels={"x": [1]}),
-                 lambda: shieldgame.env(bombs(), labels={"x": [1]}),
-                 lambda: ShieldedEnv(bombs(), labels={"x": [1]})):
+    for call in (
+        lambda: SafetyController.for_arena(bombs(), labels={"x": [1]}),
+        lambda: ProbabilisticController.for_arena(bombs(), labels={"x": [1]}),
+        lambda: shieldgame.env(bombs(), labels={"x": [1]}),
+        lambda: ShieldedEnv(bombs(), labels={"x": [1]}),
+    ):
         with pytest.raises(ValueError, match="labels= is read by a safety property; pass ltl= too"):
             call()
 
@@ -93,8 +95,9 @@ def test_time_dependent_labels_get_a_clock() -> None:
 @pytest.mark.parametrize("sees", ["world", "product"])
 def test_the_shielded_view_shows_the_learner_the_world_state_or_the_product_state(sees: str) -> None:
     world = bombs()
-    env = ShieldedEnv(world, FallbackShield(SafetyController.for_arena(world, ltl=RULE)), ltl=RULE,
-                      learner_sees=sees, mode="mask")
+    env = ShieldedEnv(
+        world, FallbackShield(SafetyController.for_arena(world, ltl=RULE)), ltl=RULE, learner_sees=sees, mode="mask"
+    )
     n = 15 if sees == "world" else 60
     assert env.observation_space.n == n
     obs, info = env.reset(seed=0, options={"start": 0})
@@ -118,8 +121,18 @@ def test_the_world_learner_lifts_values_and_model_and_learns_world_states() -> N
     learner = arena.world_learner(inner)
     np.testing.assert_array_equal(learner.q_table, inner.q[arena.world_of])
     np.testing.assert_array_equal(learner.q_values(np.arange(60)), inner.q[arena.world_of])
-    learner.observe(Outcome(state=arena.start_state(0), proposed=3, applied=3, reward=-1.0,
-                            next_state=arena.product_state(1, (1,)), terminated=False, truncated=False, t=0))
+    learner.observe(
+        Outcome(
+            state=arena.start_state(0),
+            proposed=3,
+            applied=3,
+            reward=-1.0,
+            next_state=arena.product_state(1, (1,)),
+            terminated=False,
+            truncated=False,
+            t=0,
+        )
+    )
     assert inner.model.next_state[0, 3] == 1  # the learner recorded world states
     model = learner.model
     assert model is learner.model  # the same objects while the learner's model is unchanged
@@ -150,10 +163,13 @@ def test_the_probabilistic_controller_of_a_property_is_over_the_product() -> Non
     from shieldgame.arenas.toy_text import ToyTextArena
 
     lake = ToyTextArena("FrozenLake-v1", is_slippery=True)
-    controller = ProbabilisticController.for_arena(lake, delta=0.9, horizon=5, ltl="G (!hazard & !(a & Y a))",
-                                                   labels={"a": [1, 2, 5]})
+    controller = ProbabilisticController.for_arena(
+        lake, delta=0.9, horizon=5, ltl="G (!hazard & !(a & Y a))", labels={"a": [1, 2, 5]}
+    )
     product = Product(lake, "G (!hazard & !(a & Y a))", {"a": [1, 2, 5]})
     assert controller.n_states == product.n_states
     np.testing.assert_array_equal(controller.goal, product.goal_mask)
-    assert controller.fingerprint == SafetyController.for_arena(lake, ltl="G (!hazard & !(a & Y a))",
-                                                                labels={"a": [1, 2, 5]}).fingerprint
+    assert (
+        controller.fingerprint
+        == SafetyController.for_arena(lake, ltl="G (!hazard & !(a & Y a))", labels={"a": [1, 2, 5]}).fingerprint
+    )

@@ -35,8 +35,14 @@ def test_the_check_catches_an_unshielded_adversary(monkeypatch: pytest.MonkeyPat
     rng = np.random.default_rng(5)
     found = 0
     for _ in range(20):
-        result = property_soak.soak_property_map(property_soak.labelled_map(rng), property_soak.random_property(rng),
-                                                 "adversarial", "fallback", rng, steps=200)
+        result = property_soak.soak_property_map(
+            property_soak.labelled_map(rng),
+            property_soak.random_property(rng),
+            "adversarial",
+            "fallback",
+            rng,
+            steps=200,
+        )
         found += result["violations"]
     assert found > 0
 

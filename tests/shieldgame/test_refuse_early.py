@@ -48,11 +48,15 @@ def _numbers(message: str) -> tuple[float, float]:
     return budget, delta
 
 
-@pytest.mark.parametrize("build", [
-    lambda arena: shieldgame.raw_env(arena),
-    lambda arena: shieldgame.env(arena),
-    lambda arena: ShieldedEnv(arena, FallbackShield(SafetyController.for_arena(arena))),
-], ids=["raw_env", "env", "ShieldedEnv"])
+@pytest.mark.parametrize(
+    "build",
+    [
+        lambda arena: shieldgame.raw_env(arena),
+        lambda arena: shieldgame.env(arena),
+        lambda arena: ShieldedEnv(arena, FallbackShield(SafetyController.for_arena(arena))),
+    ],
+    ids=["raw_env", "env", "ShieldedEnv"],
+)
 def test_no_winnable_start_is_refused_at_construction(build) -> None:
     arena = _trapped()
     with pytest.raises(PreconditionError, match=r"no start state .* is in dom\(C_0\)") as refused:
@@ -111,10 +115,12 @@ def test_a_budget_with_some_bad_starts_builds_and_refuses_the_reset() -> None:
 
 
 def test_the_budget_refusal_is_no_assert() -> None:
-    code = ("from shieldgame.arenas.toy_text import ToyTextArena\n"
-            "from shieldgame.risk_budget import RiskBudgetController, InfeasibleBudget\n"
-            f"arena = ToyTextArena('FrozenLake-v1', desc={TRAPPED!r}, is_slippery=True)\n"
-            "try:\n    RiskBudgetController.for_arena(arena, 0.1)\nexcept InfeasibleBudget:\n    print('refused')\n")
+    code = (
+        "from shieldgame.arenas.toy_text import ToyTextArena\n"
+        "from shieldgame.risk_budget import RiskBudgetController, InfeasibleBudget\n"
+        f"arena = ToyTextArena('FrozenLake-v1', desc={TRAPPED!r}, is_slippery=True)\n"
+        "try:\n    RiskBudgetController.for_arena(arena, 0.1)\nexcept InfeasibleBudget:\n    print('refused')\n"
+    )
     out = subprocess.run([sys.executable, "-O", "-c", code], capture_output=True, text=True, timeout=600)
     assert out.stdout.strip() == "refused", out.stderr[-2000:]
 

@@ -57,10 +57,17 @@ def _check_step(ctrl: RiskBudgetController, probs: np.ndarray, state: int, actio
 
 
 @settings(max_examples=40)
-@given(size=st.integers(3, 5), seed=st.integers(0, 10**6), horizon=st.sampled_from([math.inf, 1, 3, 8]),
-       share=st.floats(0.0, 1.0), walk=st.integers(0, 2**32 - 1), riskiest=st.booleans())
-def test_every_step_keeps_the_budget_exactly(size: int, seed: int, horizon: float, share: float, walk: int,
-                                             riskiest: bool) -> None:
+@given(
+    size=st.integers(3, 5),
+    seed=st.integers(0, 10**6),
+    horizon=st.sampled_from([math.inf, 1, 3, 8]),
+    share=st.floats(0.0, 1.0),
+    walk=st.integers(0, 2**32 - 1),
+    riskiest=st.booleans(),
+)
+def test_every_step_keeps_the_budget_exactly(
+    size: int, seed: int, horizon: float, share: float, walk: int, riskiest: bool
+) -> None:
     arena = _lake(size, seed)
     least = RiskBudgetController.for_arena(arena, 1.0, horizon).least_risk(0)
     p = min(1.0, least + share * (1.0 - least))
@@ -78,7 +85,9 @@ def test_every_step_keeps_the_budget_exactly(size: int, seed: int, horizon: floa
         assert ctrl.a_safe(state, action, t, memory) == action
         _check_step(ctrl, probs, state, action, t, memory)
         succ = ctrl.model.successors[state, action]
-        k = rng.choice(len(succ[succ >= 0]), p=probs[state, action, : len(succ[succ >= 0])] / probs[state, action].sum())
+        k = rng.choice(
+            len(succ[succ >= 0]), p=probs[state, action, : len(succ[succ >= 0])] / probs[state, action].sum()
+        )
         nxt = int(succ[k])
         memory = ctrl.advance(memory, state, action, nxt, t)
         state, t = nxt, t + 1
@@ -87,8 +96,12 @@ def test_every_step_keeps_the_budget_exactly(size: int, seed: int, horizon: floa
 
 
 @settings(max_examples=10)
-@given(share=st.floats(0.0, 1.0), walk=st.integers(0, 2**32 - 1), riskiest=st.booleans(),
-       start=st.sampled_from([36, 24, 13]))
+@given(
+    share=st.floats(0.0, 1.0),
+    walk=st.integers(0, 2**32 - 1),
+    riskiest=st.booleans(),
+    start=st.sampled_from([36, 24, 13]),
+)
 def test_slippery_cliff_walking_keeps_the_budget_exactly(share: float, walk: int, riskiest: bool, start: int) -> None:
     """Hazard transitions (the cliff fall) as well as hazard states: every step's inequality, exactly."""
     arena = ToyTextArena("CliffWalking-v1", is_slippery=True)
@@ -126,9 +139,14 @@ def _exact_risks(ctrl: RiskBudgetController, probs: np.ndarray, steps: int) -> l
             for a in range(model.n_actions):
                 if not model.enabled_table[s, a] or model.hazard_transitions[s, a]:
                     continue
-                total = sum((Fraction(float(probs[s, a, k])) * value[s2]
-                             for k, s2 in enumerate(model.successors[s, a].tolist()) if s2 >= 0 and not hazard[s2]),
-                            Fraction(0))
+                total = sum(
+                    (
+                        Fraction(float(probs[s, a, k])) * value[s2]
+                        for k, s2 in enumerate(model.successors[s, a].tolist())
+                        if s2 >= 0 and not hazard[s2]
+                    ),
+                    Fraction(0),
+                )
                 best = max(best, total)
             new.append(best)
         value = new

@@ -28,8 +28,9 @@ INTERVALS = 2 * len(SETTINGS)
 
 
 def _hazard_rate(size: int, seed: int, p: float, adversarial: bool) -> tuple[int, float]:
-    arena = ToyTextArena("FrozenLake-v1", desc=generate_random_map(size=size, p=0.8, seed=seed), is_slippery=True,
-                         max_steps=40)
+    arena = ToyTextArena(
+        "FrozenLake-v1", desc=generate_random_map(size=size, p=0.8, seed=seed), is_slippery=True, max_steps=40
+    )
     env = ShieldedEnv(arena, risk_budget=p)
     game, controller = env.game, env.controller
     rng = np.random.default_rng(seed)

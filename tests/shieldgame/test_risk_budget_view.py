@@ -39,8 +39,9 @@ def test_the_budget_game_passes_pettingzoos_api_test() -> None:
 def test_the_budget_view_passes_gymnasiums_check_env(observation: str) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        check_env(ShieldedEnv(_lake(), risk_budget=0.2, observation=observation, observe_budget=True),
-                  skip_render_check=True)
+        check_env(
+            ShieldedEnv(_lake(), risk_budget=0.2, observation=observation, observe_budget=True), skip_render_check=True
+        )
 
 
 def test_the_game_carries_the_memory_advance_gives() -> None:

@@ -46,7 +46,9 @@ def test_model_operators_on_a_set_valued_system():
     assert np.flatnonzero(m.reach_bar(3, 5)).tolist() == [3]  # s itself included
     assert np.flatnonzero(m.reach_bar(0, 0)).tolist() == [0]
     inside = np.array([True, True, False, True])
-    np.testing.assert_array_equal(m.successors_within(inside), [[False, True], [True, False], [False, False], [False, False]])
+    np.testing.assert_array_equal(
+        m.successors_within(inside), [[False, True], [True, False], [False, False], [False, False]]
+    )
     only = np.zeros((4, 2), dtype=bool)
     only[0, 1] = True
     assert np.flatnonzero(m.post(np.array([True, False, False, False]), only)).tolist() == [0]

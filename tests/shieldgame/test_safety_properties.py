@@ -284,7 +284,9 @@ def test_is_verified_safe_matches_pseudo_code(system: TransitionSystem, data):
     assert ctrl.is_verified_safe(enab, s, t, N) == verified_safe_reference(system, domains, enab, s, t, N)
     # a deterministic table (one enabled action, or any action if none) and a callable
     enab_f = (system.successors >= 0).any(axis=2)
-    picks = data.draw(st.lists(st.integers(0, system.n_actions - 1), min_size=system.n_states, max_size=system.n_states))
+    picks = data.draw(
+        st.lists(st.integers(0, system.n_actions - 1), min_size=system.n_states, max_size=system.n_states)
+    )
     table = np.array(
         [p if enab_f[q, p] or not enab_f[q].any() else int(np.flatnonzero(enab_f[q])[0]) for q, p in enumerate(picks)],
         dtype=np.int64,

@@ -43,13 +43,13 @@ def test_the_vector_is_state_proposal_and_clock():
     obs = game.observe(LEARNER)
     vec, n = obs["observation"], 36
     assert vec[9] == 1 and vec[:n].sum() == 1  # one-hot state
-    assert not vec[n:n + 5].any()  # no proposal on the learner's turn
+    assert not vec[n : n + 5].any()  # no proposal on the learner's turn
     assert vec[-1] == 0.0
     assert obs["action_mask"].tolist() == [1, 1, 1, 1, 1]
     game.step(DOWN)
     for seat in (LEARNER, SHIELD):  # the same vector for both seats; only the masks differ
         vec = game.observe(seat)["observation"]
-        assert vec[n:n + 5].tolist() == [0, 1, 0, 0, 0]
+        assert vec[n : n + 5].tolist() == [0, 1, 0, 0, 0]
     assert game.observe(SHIELD)["action_mask"].tolist() == game.safe_mask().tolist()
     assert not game.observe(SHIELD)["action_mask"][DOWN]  # the gate below is closed at t=0
     assert not game.observe(LEARNER)["action_mask"].any()  # not the learner's move
@@ -132,17 +132,20 @@ def test_the_learners_intervention_reward_is_off_by_default_and_reported_apart_f
         assert game.infos[LEARNER].get("intervention_reward", 0.0) == 0.0
 
 
-@pytest.mark.parametrize("kwargs,error,match", [
-    ({"intervention_reward": float("inf")}, ValueError, "intervention_reward"),
-    ({"shared_observation": 1}, TypeError, "shared_observation must be a bool"),
-    ({"shared_observation": True, "mask_in": "obs"}, ValueError, "mask_in must be one of"),
-    ({"mask_in": "info"}, ValueError, "apply to shared_observation=True only"),
-    ({"encoding": "rowcol"}, ValueError, "apply to shared_observation=True only"),
-    ({"shared_observation": True, "encoding": "pixels"}, ValueError, "encoding must be one of"),
-    ({"max_cycles": 0}, ValueError, "max_cycles must be >= 1, got 0"),
-    ({"max_cycles": True}, TypeError, "max_cycles must be an integer, got True"),
-    ({"max_cycles": 2.5}, TypeError, "max_cycles must be an integer, got 2.5"),
-])
+@pytest.mark.parametrize(
+    "kwargs,error,match",
+    [
+        ({"intervention_reward": float("inf")}, ValueError, "intervention_reward"),
+        ({"shared_observation": 1}, TypeError, "shared_observation must be a bool"),
+        ({"shared_observation": True, "mask_in": "obs"}, ValueError, "mask_in must be one of"),
+        ({"mask_in": "info"}, ValueError, "apply to shared_observation=True only"),
+        ({"encoding": "rowcol"}, ValueError, "apply to shared_observation=True only"),
+        ({"shared_observation": True, "encoding": "pixels"}, ValueError, "encoding must be one of"),
+        ({"max_cycles": 0}, ValueError, "max_cycles must be >= 1, got 0"),
+        ({"max_cycles": True}, TypeError, "max_cycles must be an integer, got True"),
+        ({"max_cycles": 2.5}, TypeError, "max_cycles must be an integer, got 2.5"),
+    ],
+)
 def test_bad_options_are_named(kwargs, error, match):
     with pytest.raises(error, match=match):
         raw_env(_gate(), **kwargs)
@@ -170,7 +173,9 @@ def test_api_test_and_seed_test_in_shared_mode(mask_in, phase):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # api_test's style advice (agent names)
         api_test(make(), num_cycles=200)
-        api_test(raw_env(arenas.make("paper-gate", phase=phase), shared_observation=True, mask_in=mask_in), num_cycles=200)
+        api_test(
+            raw_env(arenas.make("paper-gate", phase=phase), shared_observation=True, mask_in=mask_in), num_cycles=200
+        )
     seed_test(make, num_cycles=100)
 
 
@@ -245,11 +250,16 @@ def test_the_rllib_renaming_of_docs_multi_agent_gives_what_rllibs_masking_module
 
     def rllib_masked_view(game):
         def space(old):
-            return gymnasium.spaces.Dict({"observations": old["observation"],
-                                          "action_mask": gymnasium.spaces.Box(0.0, 1.0, old["action_mask"].shape, np.float32)})
+            return gymnasium.spaces.Dict(
+                {
+                    "observations": old["observation"],
+                    "action_mask": gymnasium.spaces.Box(0.0, 1.0, old["action_mask"].shape, np.float32),
+                }
+            )
 
         def rename(obs, old):
             return {"observations": obs["observation"], "action_mask": obs["action_mask"].astype(np.float32)}
+
         return supersuit.observation_lambda_v0(game, rename, space)
 
     game = rllib_masked_view(env(_gate(), shared_observation=True))

@@ -139,8 +139,11 @@ def test_the_credited_transitions_and_the_intervention_reward_follow_the_rule(cr
             continue
         replaced += 1
         assert info["intervention_reward"] == -2.0
-        expected = {"applied": ((a, world),), "proposed": ((p, world - 2.0),),
-                    "both": ((a, world), (p, world - 2.0 - 0.5))}[credit]
+        expected = {
+            "applied": ((a, world),),
+            "proposed": ((p, world - 2.0),),
+            "both": ((a, world), (p, world - 2.0 - 0.5)),
+        }[credit]
         assert info["credited"] == expected
     assert replaced > 0
 
@@ -185,7 +188,12 @@ def test_the_shield_player_is_reset_and_told_every_outcome() -> None:
     assert len(shield.outcomes) == 200
     for outcome, (state, t, info) in zip(shield.outcomes, run):
         assert (outcome.state, outcome.t, outcome.proposed, outcome.applied, outcome.next_state) == (
-            state, t, info["proposed"], info["applied"], info["next_state"])
+            state,
+            t,
+            info["proposed"],
+            info["applied"],
+            info["next_state"],
+        )
 
 
 class _Unsafe(FallbackShield):
@@ -269,6 +277,7 @@ def test_each_view_owns_its_arena() -> None:
 def _factory(shield: str | None):
     def make():
         return _view(shield=shield, mode="mask", observation="onehot")
+
     return make
 
 

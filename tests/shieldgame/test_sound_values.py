@@ -60,7 +60,9 @@ def test_a_cap_on_sweeps_names_the_gap() -> None:
     succ = np.array([[[0, 1, 2]], [[1, -1, -1]], [[2, -1, -1]]])
     probs = np.array([[[0.999, 0.0005, 0.0005]], [[1.0, 0, 0]], [[1.0, 0, 0]]])
     model, spec = SafetyModel(succ), SafetySpec.static(np.array([True, False, True]))
-    with pytest.raises(ValueIterationError, match=r"not certified in 10 sweeps: the gap .* is 0\.\d+ > tolerance") as info:
+    with pytest.raises(
+        ValueIterationError, match=r"not certified in 10 sweeps: the gap .* is 0\.\d+ > tolerance"
+    ) as info:
         ProbabilisticController(model, spec, probs, horizon=math.inf, max_sweeps=10)
     assert 0.0 < info.value.gap <= 1.0 and info.value.sweeps == 10
     ctrl = ProbabilisticController(model, spec, probs, horizon=math.inf, tolerance=1e-9)
@@ -73,7 +75,9 @@ def test_a_near_end_component_is_given_up_early_with_its_gap() -> None:
     succ = np.array([[[0, 1], [1, 2]], [[1, -1], [1, -1]], [[2, -1], [2, -1]]])
     probs = np.array([[[1 - 1e-12, 1e-12], [0.5, 0.5]], [[1.0, 0.0]] * 2, [[1.0, 0.0]] * 2])
     model, spec = SafetyModel(succ), SafetySpec.static(np.array([True, False, True]))
-    with pytest.raises(ValueIterationError, match="after 2048 sweeps .*shrinks too slowly.* is 0.5 > tolerance") as info:
+    with pytest.raises(
+        ValueIterationError, match="after 2048 sweeps .*shrinks too slowly.* is 0.5 > tolerance"
+    ) as info:
         ProbabilisticController(model, spec, probs, horizon=math.inf)
     assert info.value.sweeps == 2048 and info.value.gap == pytest.approx(0.5)
     # a finite horizon still answers, and no value of it is below the H = inf truth (0.5)
@@ -83,7 +87,9 @@ def test_a_near_end_component_is_given_up_early_with_its_gap() -> None:
 @pytest.mark.parametrize("horizon", [2**63, 2**63 - 1, 10**18, MAX_VALUE_HORIZON + 1, 0, -1])
 def test_a_horizon_out_of_range_is_refused_before_any_work(horizon: int) -> None:
     arena = ToyTextArena("FrozenLake-v1", is_slippery=True)
-    with pytest.raises(ValueError, match=rf"horizon must be an integer in 1..{MAX_VALUE_HORIZON} or math.inf, got {horizon}"):
+    with pytest.raises(
+        ValueError, match=rf"horizon must be an integer in 1..{MAX_VALUE_HORIZON} or math.inf, got {horizon}"
+    ):
         ProbabilisticController.for_arena(arena, horizon=horizon)
 
 
@@ -118,8 +124,20 @@ def _oracle_finite(succ, probs, hazard, horizon: int) -> list[list[Fraction]]:
     w = [Fraction(1)] * S
     q = [[Fraction(0)] * A for _ in range(S)]
     for _ in range(horizon):
-        q = [[sum((probs[s][a][k] * (0 if hazard[succ[s, a, k]] else w[succ[s, a, k]])
-                   for k in range(B) if succ[s, a, k] >= 0), Fraction(0)) for a in range(A)] for s in range(S)]
+        q = [
+            [
+                sum(
+                    (
+                        probs[s][a][k] * (0 if hazard[succ[s, a, k]] else w[succ[s, a, k]])
+                        for k in range(B)
+                        if succ[s, a, k] >= 0
+                    ),
+                    Fraction(0),
+                )
+                for a in range(A)
+            ]
+            for s in range(S)
+        ]
         w = [max(row) for row in q]
     return q
 
@@ -142,8 +160,11 @@ def _oracle_unbounded(succ, probs, hazard) -> list[list[Fraction]]:
     nexts = [[[int(x) for x in succ[s, a] if x >= 0] for a in range(A)] for s in range(S)]
     sure = set(range(S))
     while True:  # the greatest set with an action whose every successor is in it and not a hazard
-        keep = {s for s in sure if any(nexts[s][a] and all(x in sure and not hazard[x] for x in nexts[s][a])
-                                       for a in range(A))}
+        keep = {
+            s
+            for s in sure
+            if any(nexts[s][a] and all(x in sure and not hazard[x] for x in nexts[s][a]) for a in range(A))
+        }
         if keep == sure:
             break
         sure = keep
@@ -176,8 +197,20 @@ def _oracle_unbounded(succ, probs, hazard) -> list[list[Fraction]]:
                     matrix[index[s]][index[x]] -= probs[s][a][k]
         for s, v in zip(open_, _solve(matrix, rhs)):
             best[s] = max(best[s], v)
-    return [[sum((probs[s][a][k] * (0 if hazard[succ[s, a, k]] else best[succ[s, a, k]])
-                  for k in range(B) if succ[s, a, k] >= 0), Fraction(0)) for a in range(A)] for s in range(S)]
+    return [
+        [
+            sum(
+                (
+                    probs[s][a][k] * (0 if hazard[succ[s, a, k]] else best[succ[s, a, k]])
+                    for k in range(B)
+                    if succ[s, a, k] >= 0
+                ),
+                Fraction(0),
+            )
+            for a in range(A)
+        ]
+        for s in range(S)
+    ]
 
 
 @st.composite
@@ -210,12 +243,16 @@ def test_no_value_is_above_the_exact_rational_value(mdp, horizon) -> None:
     """0 ulps above the truth (finite H and H = ∞); below it by at most 64 ulps of 1 per step (finite) or the gap (∞)."""
     succ, counts, hazard = mdp
     probs = counts / DENOM
-    assert (probs.sum(axis=2) == 1.0).all() and all(Fraction(x) == Fraction(int(c), DENOM)
-                                                     for x, c in zip(probs.ravel(), counts.ravel()))
-    ctrl = ProbabilisticController(SafetyModel(succ), SafetySpec.static(~hazard), probs, horizon=horizon,
-                                   tolerance=1e-12)
+    assert (probs.sum(axis=2) == 1.0).all() and all(
+        Fraction(x) == Fraction(int(c), DENOM) for x, c in zip(probs.ravel(), counts.ravel())
+    )
+    ctrl = ProbabilisticController(
+        SafetyModel(succ), SafetySpec.static(~hazard), probs, horizon=horizon, tolerance=1e-12
+    )
     exact = _fractions(counts)
-    truth = _oracle_unbounded(succ, exact, hazard) if math.isinf(horizon) else _oracle_finite(succ, exact, hazard, horizon)
+    truth = (
+        _oracle_unbounded(succ, exact, hazard) if math.isinf(horizon) else _oracle_finite(succ, exact, hazard, horizon)
+    )
     slack = Fraction(ctrl.value_gap) + Fraction(1, 2**50) if math.isinf(horizon) else Fraction(64 * horizon, 2**53)
     values = ctrl.action_values()
     for s in range(succ.shape[0]):

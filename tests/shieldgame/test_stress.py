@@ -43,12 +43,24 @@ def test_100k_steps_zero_unsafe_actions():
 
 
 @settings(max_examples=40, **SETTINGS)
-@given(grid=grid_maps(min_size=2, max_size=9, max_open_time=6), seed=st.integers(0, 2**31 - 1),
-       learner=st.sampled_from(soak.LEARNERS), shield=st.sampled_from(soak.SHIELDS), horizon=st.integers(0, 2))
+@given(
+    grid=grid_maps(min_size=2, max_size=9, max_open_time=6),
+    seed=st.integers(0, 2**31 - 1),
+    learner=st.sampled_from(soak.LEARNERS),
+    shield=st.sampled_from(soak.SHIELDS),
+    horizon=st.integers(0, 2),
+)
 def test_hypothesis_maps_zero_unsafe_actions(grid: GridMap, seed: int, learner: str, shield: str, horizon: int):
     """The shared hypothesis maps (shrinkable counterexamples) through the same checked loop."""
-    result = soak.soak_map(soak.SoakMap(grid.rows, grid.schedule), learner, shield, np.random.default_rng(seed),
-                           steps=150, horizon=horizon, planning_steps=10)
+    result = soak.soak_map(
+        soak.SoakMap(grid.rows, grid.schedule),
+        learner,
+        shield,
+        np.random.default_rng(seed),
+        steps=150,
+        horizon=horizon,
+        planning_steps=10,
+    )
     assert result["unsafe"] == 0, "\n".join(result["violations"])
 
 

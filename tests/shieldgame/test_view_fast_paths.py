@@ -36,8 +36,11 @@ def test_fallback_act_on_answers_as_a_safe(grid) -> None:
     arena = arena_from_map(grid)
     controllers = [SafetyController.for_arena(arena)]
     # A callable fallback is asked only where a proposal is unsafe, as a_safe asks it.
-    controllers.append(SafetyController(controllers[0].model, controllers[0].spec,
-                                        fallback=lambda s, t, allowed: int(np.flatnonzero(allowed)[-1])))
+    controllers.append(
+        SafetyController(
+            controllers[0].model, controllers[0].spec, fallback=lambda s, t, allowed: int(np.flatnonzero(allowed)[-1])
+        )
+    )
     for ctrl in controllers:
         shield = FallbackShield(ctrl)
         for t in range(ctrl.horizon + 3):
@@ -45,8 +48,15 @@ def test_fallback_act_on_answers_as_a_safe(grid) -> None:
                 for a in range(ctrl.n_actions):
                     assert _outcome(lambda: shield.act_on(s, a, t)) == _outcome(lambda: ctrl.a_safe(s, a, t))
         # Bad input is refused with a_safe's own errors.
-        for s, a, t in [(-1, 0, 0), (ctrl.n_states, 0, 0), (0, -1, 0), (0, ctrl.n_actions, 0), (0, 0, -1),
-                        (0, 1.5, 0), (np.int64(0), np.int64(1), np.int64(0))]:
+        for s, a, t in [
+            (-1, 0, 0),
+            (ctrl.n_states, 0, 0),
+            (0, -1, 0),
+            (0, ctrl.n_actions, 0),
+            (0, 0, -1),
+            (0, 1.5, 0),
+            (np.int64(0), np.int64(1), np.int64(0)),
+        ]:
             assert _outcome(lambda: shield.act_on(s, a, t)) == _outcome(lambda: ctrl.a_safe(s, a, t))
 
 
@@ -67,12 +77,32 @@ def test_act_on_is_what_act_answers_on_the_observation() -> None:
 def _snapshot(game: raw_env) -> tuple:
     """Everything a caller can read from the game after a move."""
     outcome = game.last_outcome
-    return (game.state_index, game.t, game.proposed, game.agent_selection, game.cycles, dict(game.rewards),
-            dict(game._cumulative_rewards), dict(game.terminations), dict(game.truncations),
-            {agent: dict(info) for agent, info in game.infos.items()}, game.last_step,
-            None if outcome is None else (outcome.state, outcome.proposed, outcome.applied, outcome.reward,
-                                          outcome.next_state, outcome.terminated, outcome.truncated, outcome.t,
-                                          dict(outcome.info)))
+    return (
+        game.state_index,
+        game.t,
+        game.proposed,
+        game.agent_selection,
+        game.cycles,
+        dict(game.rewards),
+        dict(game._cumulative_rewards),
+        dict(game.terminations),
+        dict(game.truncations),
+        {agent: dict(info) for agent, info in game.infos.items()},
+        game.last_step,
+        None
+        if outcome is None
+        else (
+            outcome.state,
+            outcome.proposed,
+            outcome.applied,
+            outcome.reward,
+            outcome.next_state,
+            outcome.terminated,
+            outcome.truncated,
+            outcome.t,
+            dict(outcome.info),
+        ),
+    )
 
 
 # What the shield answers: a_safe (legal), the proposal (unsafe at times), a fixed number
@@ -119,9 +149,15 @@ def _compare_cycles(games: list[raw_env], moves: list[tuple[Any, Any]], seed: in
 
 
 @settings(max_examples=40, deadline=None)
-@given(grid=grid_maps(max_size=6), enforce=st.booleans(), cost=st.sampled_from([0.0, 0.5]), seed=st.integers(0, 2**16),
-       moves=st.lists(st.tuples(st.one_of(st.integers(-1, 5), st.just(np.int64(2)), st.just(True)), _ANSWERS),
-                      min_size=1, max_size=40))
+@given(
+    grid=grid_maps(max_size=6),
+    enforce=st.booleans(),
+    cost=st.sampled_from([0.0, 0.5]),
+    seed=st.integers(0, 2**16),
+    moves=st.lists(
+        st.tuples(st.one_of(st.integers(-1, 5), st.just(np.int64(2)), st.just(True)), _ANSWERS), min_size=1, max_size=40
+    ),
+)
 def test_step_cycle_is_the_two_half_steps(grid, enforce, cost, seed, moves) -> None:
     games = [raw_env(arena_from_map(grid), enforce_safety=enforce, intervention_cost=cost) for _ in range(2)]
     _compare_cycles(games, moves, seed)
@@ -134,8 +170,10 @@ def test_step_cycle_is_the_two_half_steps_on_the_paper_arenas(name: str, enforce
     kinds: list[Any] = ["a_safe"] * 6 + ["proposal", "numpy", "bool", 5, -1]
     moves = [(int(rng.integers(5)), kinds[int(rng.integers(len(kinds)))]) for _ in range(3000)]
     moves += [(int(rng.integers(-1, 6)), "a_safe") for _ in range(200)]
-    games = [raw_env(arenas.make(name, phase="test", max_steps=40), enforce_safety=enforce, intervention_cost=0.5)
-             for _ in range(2)]
+    games = [
+        raw_env(arenas.make(name, phase="test", max_steps=40), enforce_safety=enforce, intervention_cost=0.5)
+        for _ in range(2)
+    ]
     assert _compare_cycles(games, moves, seed=3) > 0  # refused moves were among them
 
 
@@ -147,8 +185,9 @@ def test_step_cycle_without_a_decision_applies_the_proposal() -> None:
 
 
 @settings(max_examples=25, deadline=None)
-@given(grid=grid_maps(max_size=8), actions=st.lists(st.integers(0, 4), min_size=1, max_size=30),
-       seed=st.integers(0, 100))
+@given(
+    grid=grid_maps(max_size=8), actions=st.lists(st.integers(0, 4), min_size=1, max_size=30), seed=st.integers(0, 100)
+)
 def test_grid_step_is_the_dynamics_step(grid, actions, seed) -> None:
     arena = arena_from_map(grid)
     dyn = arena.tabular_dynamics()
