@@ -97,6 +97,22 @@ def _glue_targets(rows: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def _time_rounds(
+    shields: dict[str, Any], compiled_work: tuple[Any, ...], cases: list[tuple[int, int]], rounds: int
+) -> dict[str, Timed]:
+    """Each shield's ``act`` and the compiled work alone over all cases, ``rounds`` times after an untimed round 0."""
+    # wall and CPU time of each call: on a loaded machine the CPU time is the steadier figure
+    timed: dict[str, Timed] = {
+        key: {kind: ([], []) for kind in ("planned", "fast")} for key in (*shields, "compiled work")
+    }
+    observations = [{"observation": np.array([s, a, 0], dtype=np.int64)} for s, a in cases]
+    for r in range(rounds + 1):
+        for key, shield in shields.items():
+            _time_acts(shield, observations, r, timed[key] if r else None)
+        _time_compiled_work(compiled_work, cases, timed["compiled work"] if r else None)
+    return timed
+
+
 @section("decision-glue")
 def bench_decision_glue(quick: bool) -> dict[str, Any]:
     """One predictive decision end to end against its compiled work (paper-obstacle/test, N = 2, K = 3000).
@@ -128,17 +144,9 @@ def bench_decision_glue(quick: bool) -> dict[str, Any]:
     }
     plan_cases, safe_cases = split_cases(shields["one call"], decision_cases(controller, 2000, seed=1), 0, each)
     cases = plan_cases + safe_cases
-    # wall and CPU time of each call: on a loaded machine the CPU time is the steadier figure
-    timed: dict[str, Timed] = {
-        key: {kind: ([], []) for kind in ("planned", "fast")} for key in (*shields, "compiled work")
-    }
     compiled_work = _compiled_work_args(shields["one call"], controller, learner, config.horizon)
-    observations = [{"observation": np.array([s, a, 0], dtype=np.int64)} for s, a in cases]
     load_before = os.getloadavg()[0]
-    for r in range(rounds + 1):
-        for key, shield in shields.items():
-            _time_acts(shield, observations, r, timed[key] if r else None)
-        _time_compiled_work(compiled_work, cases, timed["compiled work"] if r else None)
+    timed = _time_rounds(shields, compiled_work, cases, rounds)
     decided = {}
     for key, shield in shields.items():
         shield.reset(seed=0)
