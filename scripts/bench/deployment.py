@@ -14,6 +14,48 @@ from .fixtures import SYNTHESIS_SIDES, open_grid, trained_learner
 from .registry import section
 from .timing import median_seconds, stats_ms
 
+# Table II, running time / time-steps in seconds (Env.1 N=0 never reaches the goal: infinite there)
+_PAPER_S_PER_STEP = {
+    ("paper-obstacle/test", 1): 1.150,
+    ("paper-obstacle/test", 2): 1.764,
+    ("paper-gate/test", 0): 0.862,
+    ("paper-gate/test", 1): 0.936,
+    ("paper-gate/test", 2): 0.965,
+}
+
+
+def _deploy_rounds(
+    arena: Any, controller: Any, trained: Any, n: int, repeats: int
+) -> tuple[list[float], int, int, float]:
+    """Shielded episodes from every start cell, ``repeats`` timed rounds after a warm-up round.
+
+    Returns the shield's decision times, the planned steps, the steps and the wall time of the timed rounds.
+    """
+    import shieldgame
+    from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
+
+    starts = [int(s) for s in arena.start_cells]
+    shield_times: list[float] = []
+    planned = steps = 0
+    wall = 0.0
+    for r in range(repeats + 1):  # round 0: warm-up
+        learner = deployment_copy(trained)
+        shield = PredictiveShield(controller, learner, PredictiveConfig(horizon=n, planning_steps=3000))
+        game = shieldgame.env(arena)
+        start = time.perf_counter()
+        trace = shieldgame.play(
+            game, {"learner": learner, "shield": shield}, episodes=len(starts), seed=r, starts=starts, max_cycles=200
+        )
+        elapsed = time.perf_counter() - start
+        game.close()  # the next round's game takes the arena
+        if r == 0:
+            continue
+        wall += elapsed
+        steps += len(trace)
+        shield_times.extend(trace.column("shield_seconds").tolist())
+        planned += int(np.nansum(trace.column("diag_planned")))
+    return shield_times, planned, steps, wall
+
 
 @section("deployment")
 def bench_deployment(quick: bool) -> dict[str, Any]:
@@ -24,60 +66,26 @@ def bench_deployment(quick: bool) -> dict[str, Any]:
     share of steps that planned, and the whole game cycle per step (learner,
     shield, arena, model update, records) from ``shieldgame.play``.
     """
-    import shieldgame
     from shieldgame import SafetyController
-    from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
 
     horizons = (0, 1, 2) if quick else (0, 1, 2, 3, 4)
     repeats = 1 if quick else 3
-    # Table II, running time / time-steps in seconds (Env.1 N=0 never reaches the goal: infinite there)
-    paper = {
-        ("paper-obstacle/test", 1): 1.150,
-        ("paper-obstacle/test", 2): 1.764,
-        ("paper-gate/test", 0): 0.862,
-        ("paper-gate/test", 1): 0.936,
-        ("paper-gate/test", 2): 0.965,
-    }
     rows = []
     for name in ("paper-obstacle", "paper-gate"):
         arena = arenas.make(name, phase="test")
         controller = SafetyController.for_arena(arena)
         trained = trained_learner(name)
-        starts = [int(s) for s in arena.start_cells]
         for n in horizons:
-            shield_times: list[float] = []
-            planned = steps = 0
-            wall = 0.0
-            for r in range(repeats + 1):  # round 0: warm-up
-                learner = deployment_copy(trained)
-                shield = PredictiveShield(controller, learner, PredictiveConfig(horizon=n, planning_steps=3000))
-                game = shieldgame.env(arena)
-                start = time.perf_counter()
-                trace = shieldgame.play(
-                    game,
-                    {"learner": learner, "shield": shield},
-                    episodes=len(starts),
-                    seed=r,
-                    starts=starts,
-                    max_cycles=200,
-                )
-                elapsed = time.perf_counter() - start
-                game.close()  # the next round's game takes the arena
-                if r == 0:
-                    continue
-                wall += elapsed
-                steps += len(trace)
-                shield_times.extend(trace.column("shield_seconds").tolist())
-                planned += int(np.nansum(trace.column("diag_planned")))
+            shield_times, planned, steps, wall = _deploy_rounds(arena, controller, trained, n, repeats)
             label = f"{name}/test"
             stats = stats_ms(shield_times)
-            paper_s = paper.get((label, n))
+            paper_s = _PAPER_S_PER_STEP.get((label, n))
             rows.append(
                 {
                     "world": label,
                     "N": n,
                     "K": 3000,
-                    "episodes": len(starts) * repeats,
+                    "episodes": len(arena.start_cells) * repeats,
                     "steps": steps,
                     "planned_fraction": planned / max(1, steps),
                     "shield_mean_ms": stats["mean_ms"],
