@@ -57,8 +57,8 @@ from shieldgame.scripts.options import seed as seed_type
 from shieldgame.scripts.resultset import ResultSet, ResultSetError, check_output
 
 
-def _parser() -> argparse.ArgumentParser:
-    parser = command_parser("demo", __doc__)
+def _add_episode_options(parser: argparse.ArgumentParser) -> None:
+    """Who plays where: the arena and its phase, the learner, the shield and its settings, the start, the seed."""
     parser.add_argument("--arena", default="paper-obstacle", help=f"{arena_ids.ARENA_HELP} (default: %(default)s)")
     parser.add_argument(
         "--phase",
@@ -95,6 +95,10 @@ def _parser() -> argparse.ArgumentParser:
         default=0,
         help="seed of the training, the start draw and the shield (default: %(default)s)",
     )
+
+
+def _add_run_options(parser: argparse.ArgumentParser) -> None:
+    """The learner to load, the episode's length and pace, and what is written (GIF, episode page)."""
     parser.add_argument("--checkpoint", type=Path, default=None, help="a trained learner (else: train now)")
     parser.add_argument(
         "--allow-incomplete", action="store_true", help="load a --checkpoint of an interrupted training run anyway"
@@ -125,6 +129,12 @@ def _parser() -> argparse.ArgumentParser:
         help="comma-separated methods of the --html page (pass-through, fallback, predictive-N; "
         "default: pass-through,fallback,predictive-0,predictive-1,predictive-2)",
     )
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = command_parser("demo", __doc__)
+    _add_episode_options(parser)
+    _add_run_options(parser)
     add_memory_budget(parser)
     return parser
 
