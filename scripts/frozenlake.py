@@ -272,7 +272,8 @@ def _mean(rows: list[dict[str, Any]], key: str) -> float:
     return float(np.mean([r[key] for r in rows]))
 
 
-def markdown(results: dict[str, Any]) -> str:
+def _runs_table(results: dict[str, Any]) -> list[str]:
+    """The training runs: hazard entries, greedy goal and hazard rates, interventions, by map, learner and shield."""
     cfg = results["config"]
     lines = [
         f"Slippery FrozenLake, {cfg['episodes']} training episodes, {cfg['seeds']} seed(s), greedy policy over "
@@ -293,7 +294,12 @@ def markdown(results: dict[str, Any]) -> str:
             f"{_mean(rows, 'greedy_goal_rate'):.2f} | {_mean(rows, 'greedy_hazard_rate'):.2f} | "
             f"{_mean(rows, 'train_interventions'):.0f} |"
         )
-    lines += [
+    return lines
+
+
+def _delta_table(results: dict[str, Any]) -> list[str]:
+    """The states where some action meets δ under the true P, by map, H and δ."""
+    lines = [
         "",
         "States where some action meets δ (true P; the rest fall back to the safest action), by H:",
         "",
@@ -308,7 +314,13 @@ def markdown(results: dict[str, Any]) -> str:
                     + " | ".join(str(row[f"delta={d}"]) for d in DELTAS)
                     + " |"
                 )
-    lines += [
+    return lines
+
+
+def _learned_model_table(results: dict[str, Any]) -> list[str]:
+    """The learned-model study by map, δ and samples per pair, and the samples before anything unsure is allowed."""
+    cfg = results["config"]
+    lines = [
         "",
         f"Learned model (Hoeffding intervals, {cfg['learned_model_confidence']:.0%} per pair, H = {cfg['horizon']}), "
         "every pair sampled n times from P: states meeting δ (with the true P), pairs allowed because the estimate "
@@ -332,7 +344,15 @@ def markdown(results: dict[str, Any]) -> str:
                 f"| {map_name} | {delta} | {r['samples_per_pair']} | {r['states_meeting_delta']} ({r['states_meeting_delta_true']}) | "
                 f"{r['pairs_allowed_by_estimate']} | {held} | {r['lower_bound_holds']:.3f} |"
             )
-    lines += ["", "Samples before the estimate allows anything that is not surely safe: " + "; ".join(firsts) + "."]
+    return lines + [
+        "",
+        "Samples before the estimate allows anything that is not surely safe: " + "; ".join(firsts) + ".",
+    ]
+
+
+def markdown(results: dict[str, Any]) -> str:
+    """The experiment's report: the training runs, the states meeting δ, the learned-model study."""
+    lines = _runs_table(results) + _delta_table(results) + _learned_model_table(results)
     return "\n".join(lines) + "\n"
 
 
