@@ -223,10 +223,9 @@ def soak_map(
 
     Returns the counts and, under ``"violations"``, a description of each unsafe step (empty when safe).
     """
-    from shieldgame import arenas, play
+    from shieldgame import arenas
     from shieldgame.controller import SafetyController
     from shieldgame.game import raw_env
-    from shieldgame.protocol import LEARNER, SHIELD
 
     if learner_kind not in LEARNERS:
         raise ValueError(f"unknown learner {learner_kind!r}; known: {', '.join(LEARNERS)}")
@@ -259,6 +258,17 @@ def soak_map(
     if not starts or steps < 1:
         return {**checker.counts, "violations": checker.violations}
 
+    _play_checked(game, proposer, shield, starts, checker, rng)
+    return {**checker.counts, "violations": checker.violations}
+
+
+def _play_checked(
+    game: Any, proposer: Any, shield: Any, starts: list[Any], checker: _StepChecker, rng: np.random.Generator
+) -> None:
+    """Episodes from random ``starts`` (seeds drawn from ``rng``), every step checked, until ``checker`` stops them."""
+    from shieldgame import play
+    from shieldgame.protocol import LEARNER, SHIELD
+
     def next_start(episode: int) -> int:
         checker.counts["episodes"] += 1
         return int(starts[int(rng.integers(len(starts)))])
@@ -276,7 +286,6 @@ def soak_map(
             on_step=checker.check,
             keep_trace=False,
         )
-    return {**checker.counts, "violations": checker.violations}
 
 
 def _proposer(learner_kind: str, arena: Any, seed: int) -> tuple[Any, Any]:
