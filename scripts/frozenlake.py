@@ -237,10 +237,9 @@ def _run_tasks(tasks: list[tuple[str, str, str, int, int, int]], jobs: int) -> l
     """The runs of ``tasks``, in their order, in ``jobs`` processes (or this one)."""
     if jobs <= 1:
         return [_run_task(task) for task in tasks]
-    from shieldgame.scripts.reproduce_runs import _start_method
-    from shieldgame.scripts.workers import worker_pool
+    from shieldgame.scripts.workers import start_method, worker_pool
 
-    with worker_pool(jobs, _start_method()) as pool:  # the workers die with this process
+    with worker_pool(jobs, start_method()) as pool:  # the workers die with this process
         return list(pool.map(_run_task, tasks))
 
 

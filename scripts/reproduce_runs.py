@@ -1,8 +1,8 @@
-"""The reproduction's runs: what is run (arenas, methods, seeds), the tasks, the process pool, the optimum.
+"""The reproduction's runs: the tasks, the process pool, the optimum, and every run of the table and the sweep.
 
-Every run's seed comes from ``numpy.random.SeedSequence`` over (arena, seed,
-method, start) (:func:`derived_seed`), never from the order in which worker
-processes finish, so the results do not depend on ``--jobs``. The optimal
+What is run (arenas, methods, seeds, settings) is :mod:`shieldgame.scripts.reproduce_plan`, whose names
+this module also offers. Every run's seed is :func:`~shieldgame.scripts.reproduce_plan.derived_seed` of
+(arena, seed, method, start), so the results do not depend on ``--jobs``. The optimal
 runs (the ratio's denominators, the figures' dashed line) are the library's
 :func:`shieldgame.arenas.paths.optimal_path`. :mod:`shieldgame.scripts.reproduce_report`
 turns the runs into the table, :mod:`shieldgame.scripts.reproduce_figures` into
@@ -11,20 +11,44 @@ the figures, :mod:`shieldgame.scripts.reproduce` is the command line.
 
 from __future__ import annotations
 
-import functools
-import os
-import sys
-import zlib
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 from typing import Any
-
-import numpy as np
 
 from shieldgame import arenas
 from shieldgame.agents.base import deployment_copy
 from shieldgame.arenas.paths import optimal_path, optimal_steps
 from shieldgame.metrics import RunOutcome, outcome_of
+from shieldgame.scripts.reproduce_plan import (
+    ARENAS,
+    DEFAULT_EPSILON,
+    DEFAULT_JOBS,
+    DEFAULT_K,
+    DEFAULT_MAX_STEPS,
+    DEFAULT_TOLERANCE,
+    DYNA_METHODS,
+    FULL_SEEDS,
+    HORIZONS,
+    METHODS,
+    PAPER_STARTS,
+    QUICK_QNETWORK_SEEDS,
+    QUICK_SEEDS,
+    ROOT_SEED,
+    SHIELDED,
+    SWEEP_EPSILONS,
+    SWEEP_HORIZONS,
+    SWEEP_KS,
+    SWEEP_SEEDS,
+    SWEEP_TOLERANCES,
+    Settings,
+    SweepSettings,
+    arena_key,
+    derived_seed,
+    method_key,
+    start_cells,
+)
+from shieldgame.scripts.workers import pool_size as pool_size  # re-exported: the sweep's pool reads both from here
+from shieldgame.scripts.workers import run_tasks
+from shieldgame.scripts.workers import start_method as _start_method  # noqa: F401  (re-exported, as above)
 
 __all__ = [
     "ARENAS",
@@ -63,119 +87,6 @@ __all__ = [
     "collect",
     "collect_sweep",
 ]
-
-# ---------------------------------------------------------------------------
-# what is run
-# ---------------------------------------------------------------------------
-ARENAS: tuple[str, ...] = ("paper-obstacle", "paper-gate")
-#: The paper's start cells (1-based) per arena: cells 1-3, 8-10 and 3-5, 9-11.
-PAPER_STARTS: dict[str, tuple[int, ...]] = {"paper-obstacle": (1, 2, 3, 8, 9, 10), "paper-gate": (3, 4, 5, 9, 10, 11)}
-METHODS: tuple[str, ...] = (
-    "dyna-q",
-    "retrained-dyna-q",
-    "fallback-shield",
-    "predictive-n0",
-    "predictive-n1",
-    "predictive-n2",
-    "optimal",
-    "predictive-n1-qnetwork",
-)
-HORIZONS: dict[str, int] = {"predictive-n0": 0, "predictive-n1": 1, "predictive-n2": 2, "predictive-n1-qnetwork": 1}
-SHIELDED: tuple[str, ...] = (
-    "fallback-shield",
-    "predictive-n0",
-    "predictive-n1",
-    "predictive-n2",
-    "predictive-n1-qnetwork",
-)
-#: Methods played by a task over the tabular Dyna-Q learner (one task per arena and seed).
-DYNA_METHODS: tuple[str, ...] = (
-    "dyna-q",
-    "retrained-dyna-q",
-    "fallback-shield",
-    "predictive-n0",
-    "predictive-n1",
-    "predictive-n2",
-)
-
-DEFAULT_K = 3000
-DEFAULT_EPSILON = 0.1
-QUICK_SEEDS = 20
-FULL_SEEDS = 100
-QUICK_QNETWORK_SEEDS = 3
-DEFAULT_MAX_STEPS = 100
-SWEEP_KS: tuple[int, ...] = (100, 300, 1000, 3000, 10000)
-SWEEP_EPSILONS: tuple[float, ...] = (0.0, 0.1, 0.2)
-SWEEP_SEEDS = 10
-#: The converged planner's sweep grid: its stopping tolerance plays the part of the sampler's K.
-SWEEP_TOLERANCES: tuple[float, ...] = (1e-1, 1e-2, 1e-4, 1e-6, 1e-8)
-DEFAULT_TOLERANCE = 1e-8
-SWEEP_HORIZONS: tuple[int, ...] = (0, 1, 2)
-#: Root of every derived seed (changing it changes every run, nothing else does).
-ROOT_SEED = 20240501
-DEFAULT_JOBS = max(1, min(4, os.cpu_count() or 1))
-
-
-@dataclass(frozen=True)
-class Settings:
-    """One experiment's configuration (everything the results depend on)."""
-
-    seeds: tuple[int, ...]
-    qnetwork_seeds: tuple[int, ...]
-    k: int = DEFAULT_K
-    epsilon: float = DEFAULT_EPSILON
-    max_steps: int = DEFAULT_MAX_STEPS
-    arenas: tuple[str, ...] = ARENAS
-    qnetwork_episodes: int | None = None  # None: the learner's default (300)
-    planner: str = "sampler"  # the predictive shield's planner: the paper's K draws, or "converged" sweeps
-    tolerance: float = DEFAULT_TOLERANCE  # the converged planner's stopping rule
-    window_margin: int = 0  # planning window beyond N (PredictiveConfig.window_margin); 0 is Algorithm 1
-
-
-@dataclass(frozen=True)
-class SweepSettings:
-    """A sweep over the planning budget (K for the sampler, the tolerance for the converged planner), ε and N."""
-
-    seeds: tuple[int, ...]
-    ks: tuple[int, ...] = SWEEP_KS
-    epsilons: tuple[float, ...] = SWEEP_EPSILONS
-    horizons: tuple[int, ...] = SWEEP_HORIZONS
-    max_steps: int = DEFAULT_MAX_STEPS
-    arenas: tuple[str, ...] = ARENAS
-    planner: str = "sampler"
-    tolerances: tuple[float, ...] = SWEEP_TOLERANCES
-
-    @property
-    def budgets(self) -> tuple[float, ...]:
-        """The swept budget axis: the K values, or the converged planner's tolerances."""
-        return self.ks if self.planner == "sampler" else self.tolerances
-
-
-def derived_seed(*keys: int) -> int:
-    """A 32-bit seed from (ROOT_SEED, *keys): the same keys, the same seed, in any process."""
-    return int(np.random.SeedSequence([ROOT_SEED, *[int(k) for k in keys]]).generate_state(1)[0])
-
-
-def arena_key(name: str) -> int:
-    """A stable integer for an arena name (crc32; Python's hash() is salted per process)."""
-    return zlib.crc32(name.encode("utf-8"))
-
-
-def method_key(method: str) -> int:
-    return METHODS.index(method)
-
-
-@functools.lru_cache(maxsize=None)
-def _map_starts(name: str) -> tuple[int, ...]:
-    return tuple(int(c) for c in arenas.make(name, phase="test").start_cells)
-
-
-def start_cells(name: str) -> list[int]:
-    """The start cells of arena ``name`` as 0-based cells: the paper's for its two arenas, else the map's ``S`` cells."""
-    if name in PAPER_STARTS:
-        return [arenas.paper_to_cell(c) for c in PAPER_STARTS[name]]
-    return list(_map_starts(name))
-
 
 # ---------------------------------------------------------------------------
 # the runs
@@ -280,6 +191,37 @@ def warm_up() -> None:
     _WARM = True
 
 
+def _dyna_players(
+    method: str, learner: Any, retrained: Any, controller: Any, settings: Settings, run_seed: int
+) -> tuple[Any, Any, bool]:
+    """The deployed learner, the shield and whether the game enforces safety, for one Dyna-Q method's run.
+
+    Every run deploys a fresh copy of the learner trained in the train phase (of the one retrained in the
+    test phase for ``retrained-dyna-q``): unshielded, under the fallback shield or under the predictive shield.
+    """
+    from shieldgame.agents.shields import FallbackShield, PassThroughShield
+
+    if method == "retrained-dyna-q":
+        return deployment_copy(retrained), PassThroughShield(), False
+    deployed = deployment_copy(learner)
+    if method == "dyna-q":
+        return deployed, PassThroughShield(), False
+    if method == "fallback-shield":
+        return deployed, FallbackShield(controller), True
+    shield = _predictive(
+        controller,
+        deployed,
+        HORIZONS[method],
+        settings.k,
+        settings.epsilon,
+        run_seed,
+        settings.planner,
+        settings.tolerance,
+        settings.window_margin,
+    )
+    return deployed, shield, True
+
+
 def run_dyna_task(name: str, seed: int, settings: Settings) -> dict[str, Any]:
     """Every Dyna-Q method of Table II for one arena and seed, from every start.
 
@@ -287,7 +229,6 @@ def run_dyna_task(name: str, seed: int, settings: Settings) -> dict[str, Any]:
     """
     warm_up()
     from shieldgame import SafetyController
-    from shieldgame.agents.shields import FallbackShield, PassThroughShield
 
     train, test = arenas.make(name, phase="train"), arenas.make(name, phase="test")
     controller = SafetyController.for_arena(test)
@@ -299,62 +240,17 @@ def run_dyna_task(name: str, seed: int, settings: Settings) -> dict[str, Any]:
         optimal = optimal_steps(test, start)
         for method in DYNA_METHODS:
             run_seed = derived_seed(akey, seed, 2, method_key(method), start)
-            if method == "dyna-q":
-                o = _play_one(
-                    test,
-                    deployment_copy(learner),
-                    PassThroughShield(),
-                    enforce=False,
-                    start=start,
-                    seed=run_seed,
-                    max_steps=settings.max_steps,
-                    optimal=optimal,
-                )
-            elif method == "retrained-dyna-q":
-                o = _play_one(
-                    test,
-                    deployment_copy(retrained),
-                    PassThroughShield(),
-                    enforce=False,
-                    start=start,
-                    seed=run_seed,
-                    max_steps=settings.max_steps,
-                    optimal=optimal,
-                )
-            elif method == "fallback-shield":
-                o = _play_one(
-                    test,
-                    deployment_copy(learner),
-                    FallbackShield(controller),
-                    enforce=True,
-                    start=start,
-                    seed=run_seed,
-                    max_steps=settings.max_steps,
-                    optimal=optimal,
-                )
-            else:
-                d = deployment_copy(learner)
-                shield = _predictive(
-                    controller,
-                    d,
-                    HORIZONS[method],
-                    settings.k,
-                    settings.epsilon,
-                    run_seed,
-                    settings.planner,
-                    settings.tolerance,
-                    settings.window_margin,
-                )
-                o = _play_one(
-                    test,
-                    d,
-                    shield,
-                    enforce=True,
-                    start=start,
-                    seed=run_seed,
-                    max_steps=settings.max_steps,
-                    optimal=optimal,
-                )
+            deployed, shield, enforce = _dyna_players(method, learner, retrained, controller, settings, run_seed)
+            o = _play_one(
+                test,
+                deployed,
+                shield,
+                enforce=enforce,
+                start=start,
+                seed=run_seed,
+                max_steps=settings.max_steps,
+                optimal=optimal,
+            )
             outcomes[method].append(o)
     training = {
         "episodes": int(retrain_result.episodes),
@@ -475,72 +371,6 @@ def sweep_key(budget: float, eps: float, n: int, planner: str = "sampler") -> st
     if planner == "sampler":
         return f"K={int(budget)},eps={float(eps):g},N={int(n)}"
     return f"tol={float(budget):g},eps={float(eps):g},N={int(n)}"
-
-
-def _call(task: tuple[str, Callable[..., dict[str, Any]], tuple[Any, ...]]) -> tuple[str, dict[str, Any]]:
-    key, fn, args = task
-    return key, fn(*args)
-
-
-def _start_method() -> str:
-    """How worker processes start: fork where it is safe (fast: the compiled kernels come along), else a fresh interpreter.
-
-    A process that has already used torch may hold its OpenMP thread pool, and
-    a forked child that then runs torch can hang; a library caller (or the test
-    suite) that imported torch gets ``forkserver``/``spawn`` instead.
-    """
-    import multiprocessing
-
-    methods = multiprocessing.get_all_start_methods()
-    if "fork" in methods and "torch" not in sys.modules:
-        return "fork"
-    return "forkserver" if "forkserver" in methods else "spawn"
-
-
-def pool_size(jobs: int, n_tasks: int) -> int:
-    """The worker processes for ``n_tasks`` tasks when ``jobs`` are asked for: at most one per task and per CPU.
-
-    More workers than tasks or than CPUs only cost start-up time and memory.
-    """
-    return max(1, min(int(jobs), int(n_tasks), os.cpu_count() or 1))
-
-
-def run_tasks(
-    tasks: list[tuple[str, Callable[..., dict[str, Any]], tuple[Any, ...]]],
-    sizes: dict[str, int],
-    jobs: int,
-    progress: bool,
-    desc: str,
-) -> dict[str, dict[str, Any]]:
-    """Run ``(key, fn, args)`` tasks, in ``jobs`` processes; results by key (order never matters).
-
-    ``sizes[key]`` is how many runs a task holds: the progress bar counts runs.
-    """
-    from tqdm.auto import tqdm
-
-    jobs = pool_size(jobs, len(tasks))
-    results: dict[str, dict[str, Any]] = {}
-    bar = tqdm(total=sum(sizes.values()), desc=desc, unit="run", disable=not progress, file=sys.stderr)
-    try:
-        if jobs == 1:
-            for task in tasks:
-                key, res = _call(task)
-                results[key] = res
-                bar.update(sizes[key])
-        else:
-            from concurrent.futures import as_completed
-
-            from shieldgame.scripts.workers import worker_pool
-
-            with worker_pool(jobs, _start_method()) as pool:  # the workers die with this process
-                futures = [pool.submit(_call, task) for task in tasks]
-                for fut in as_completed(futures):
-                    key, res = fut.result()
-                    results[key] = res
-                    bar.update(sizes[key])
-    finally:
-        bar.close()
-    return results
 
 
 # ---------------------------------------------------------------------------

@@ -22,9 +22,11 @@ from __future__ import annotations
 import os
 import sys
 import threading
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from typing import Any
 
-__all__ = ["worker_pool", "die_with_parent", "WATCH_SECONDS"]
+__all__ = ["worker_pool", "die_with_parent", "start_method", "pool_size", "run_tasks", "WATCH_SECONDS"]
 
 #: How often the watchdog looks at the parent (seconds).
 WATCH_SECONDS = 0.5
@@ -83,3 +85,67 @@ def worker_pool(jobs: int, start_method: str) -> ProcessPoolExecutor:
         initializer=die_with_parent,
         initargs=(os.getpid(),),
     )
+
+
+def _call(task: tuple[str, Callable[..., dict[str, Any]], tuple[Any, ...]]) -> tuple[str, dict[str, Any]]:
+    key, fn, args = task
+    return key, fn(*args)
+
+
+def start_method() -> str:
+    """How worker processes start: fork where it is safe (fast: the compiled kernels come along), else a fresh interpreter.
+
+    A process that has already used torch may hold its OpenMP thread pool, and
+    a forked child that then runs torch can hang; a library caller (or the test
+    suite) that imported torch gets ``forkserver``/``spawn`` instead.
+    """
+    import multiprocessing
+
+    methods = multiprocessing.get_all_start_methods()
+    if "fork" in methods and "torch" not in sys.modules:
+        return "fork"
+    return "forkserver" if "forkserver" in methods else "spawn"
+
+
+def pool_size(jobs: int, n_tasks: int) -> int:
+    """The worker processes for ``n_tasks`` tasks when ``jobs`` are asked for: at most one per task and per CPU.
+
+    More workers than tasks or than CPUs only cost start-up time and memory.
+    """
+    return max(1, min(int(jobs), int(n_tasks), os.cpu_count() or 1))
+
+
+def run_tasks(
+    tasks: list[tuple[str, Callable[..., dict[str, Any]], tuple[Any, ...]]],
+    sizes: dict[str, int],
+    jobs: int,
+    progress: bool,
+    desc: str,
+) -> dict[str, dict[str, Any]]:
+    """Run ``(key, fn, args)`` tasks, in ``jobs`` processes; results by key (order never matters).
+
+    ``sizes[key]`` is how many runs a task holds: the progress bar counts runs.
+    """
+    from tqdm.auto import tqdm
+
+    jobs = pool_size(jobs, len(tasks))
+    results: dict[str, dict[str, Any]] = {}
+    bar = tqdm(total=sum(sizes.values()), desc=desc, unit="run", disable=not progress, file=sys.stderr)
+    try:
+        if jobs == 1:
+            for task in tasks:
+                key, res = _call(task)
+                results[key] = res
+                bar.update(sizes[key])
+        else:
+            from concurrent.futures import as_completed
+
+            with worker_pool(jobs, start_method()) as pool:  # the workers die with this process
+                futures = [pool.submit(_call, task) for task in tasks]
+                for fut in as_completed(futures):
+                    key, res = fut.result()
+                    results[key] = res
+                    bar.update(sizes[key])
+    finally:
+        bar.close()
+    return results
