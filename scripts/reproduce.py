@@ -186,13 +186,8 @@ def _float_list(text: str) -> tuple[float, ...]:
 _prob_list = comma_list(probability, "numbers in [0, 1]")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="shieldgame reproduce",
-        description="Reproduce the paper's Table II and Figures 3-4.",
-        epilog=f"Defaults: K={DEFAULT_K}, epsilon={DEFAULT_EPSILON} (chosen from --sweep-k; see the script's "
-        "docstring and docs/results.md).",
-    )
+def _add_run_options(parser: argparse.ArgumentParser) -> None:
+    """What is run and where it goes: seeds, arenas, output folder, worker processes."""
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument(
         "--quick",
@@ -231,6 +226,10 @@ def build_parser() -> argparse.ArgumentParser:
         default=DEFAULT_JOBS,
         help=f"worker processes (default {DEFAULT_JOBS}: the CPU count, at most 4); the results do not depend on it",
     )
+
+
+def _add_shield_options(parser: argparse.ArgumentParser) -> None:
+    """The predictive shield's settings and the deployment's step limit."""
     parser.add_argument(
         "--k",
         type=non_negative_int,
@@ -268,6 +267,10 @@ def build_parser() -> argparse.ArgumentParser:
         default=DEFAULT_MAX_STEPS,
         help=f"step limit of a deployment episode (default {DEFAULT_MAX_STEPS}); beyond it a run is stuck",
     )
+
+
+def _add_sweep_options(parser: argparse.ArgumentParser) -> None:
+    """The sweeps run instead of the table: over K, over the converged planner's tolerance, and their ε values."""
     parser.add_argument(
         "--sweep-k",
         nargs="?",
@@ -296,6 +299,19 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="E1,E2,...",
         help="ε values of the sweep (default " + ",".join(f"{e:g}" for e in SWEEP_EPSILONS) + ")",
     )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``shieldgame reproduce``."""
+    parser = argparse.ArgumentParser(
+        prog="shieldgame reproduce",
+        description="Reproduce the paper's Table II and Figures 3-4.",
+        epilog=f"Defaults: K={DEFAULT_K}, epsilon={DEFAULT_EPSILON} (chosen from --sweep-k; see the script's "
+        "docstring and docs/results.md).",
+    )
+    _add_run_options(parser)
+    _add_shield_options(parser)
+    _add_sweep_options(parser)
     parser.add_argument("--qnetwork-episodes", type=positive_int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_memory_budget(parser)
