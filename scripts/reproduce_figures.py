@@ -99,6 +99,48 @@ def _draw_arena(ax: Any, arena: Any) -> None:
     ax.set_yticks([])
 
 
+def _goal_distances(cells: np.ndarray, goal_cells: np.ndarray, cols: int) -> np.ndarray:
+    """The Manhattan distance from each of ``cells`` to the nearest goal cell."""
+    return np.array(
+        [
+            min(
+                abs(divmod(int(s), cols)[0] - divmod(int(g), cols)[0])
+                + abs(divmod(int(s), cols)[1] - divmod(int(g), cols)[1])
+                for g in goal_cells
+            )
+            for s in cells
+        ]
+    )
+
+
+def _draw_run(left: Any, right: Any, test: Any, m: str, o: RunOutcome, off: float) -> None:
+    """One method's run: its path over the arena (``left``, shifted by ``off``) and its distance to goal (``right``)."""
+    cells = np.asarray(o.path)
+    r, c = np.divmod(cells, test.cols)
+    style = "--" if m == "optimal" else "-"
+    left.plot(
+        c + off,
+        r + off,
+        style,
+        color=COLORS[m],
+        lw=1.8,
+        alpha=0.9,
+        zorder=3,
+        label=f"{LABELS[m]}: {o.steps} steps" + (" collision" if o.collisions else " stuck" if o.stuck else ""),
+    )
+    for cell in loop_cells(o.path, min_returns=2):
+        rr, cc = divmod(cell, test.cols)
+        left.plot(cc + off, rr + off, "x", color="red", ms=9, mew=2.2, zorder=5)
+    if o.collisions:
+        left.plot(c[-1], r[-1], "*", color="black", ms=16, zorder=6)
+    elif o.stuck:
+        left.plot(c[-1] + off, r[-1] + off, "s", mfc="none", mec=COLORS[m], ms=10, mew=2, zorder=6)
+    dist = _goal_distances(cells, np.flatnonzero(test.goal_mask), test.cols)
+    right.plot(np.arange(len(dist)), dist + off * 0.5, style, color=COLORS[m], lw=1.8, label=LABELS[m])
+    if o.collisions:
+        right.plot(len(dist) - 1, dist[-1], "*", color="black", ms=14)
+
+
 def plot_trajectories(name: str, runs: dict[str, list[RunOutcome]], path: Path, seed_label: int) -> None:
     """Figures 3/4: one representative run per method over the test arena, and distance to goal over time.
 
@@ -113,46 +155,12 @@ def plot_trajectories(name: str, runs: dict[str, list[RunOutcome]], path: Path, 
     starts = start_cells(name)
     first = {m: {o.start: o for o in runs[m][: len(starts)]} for m in METHODS if runs[m]}
     start = figure_start(name, runs)
-    goal_cells = np.flatnonzero(test.goal_mask)
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 5), gridspec_kw={"width_ratios": [1, 1.25]})
     _draw_arena(left, test)
     shown = [m for m in METHODS if m in first and start in first[m]]
     offsets = np.linspace(-0.22, 0.22, len(shown))
     for off, m in zip(offsets, shown):
-        o = first[m][start]
-        cells = np.asarray(o.path)
-        r, c = np.divmod(cells, test.cols)
-        style = "--" if m == "optimal" else "-"
-        left.plot(
-            c + off,
-            r + off,
-            style,
-            color=COLORS[m],
-            lw=1.8,
-            alpha=0.9,
-            zorder=3,
-            label=f"{LABELS[m]}: {o.steps} steps" + (" collision" if o.collisions else " stuck" if o.stuck else ""),
-        )
-        for cell in loop_cells(o.path, min_returns=2):
-            rr, cc = divmod(cell, test.cols)
-            left.plot(cc + off, rr + off, "x", color="red", ms=9, mew=2.2, zorder=5)
-        if o.collisions:
-            left.plot(c[-1], r[-1], "*", color="black", ms=16, zorder=6)
-        elif o.stuck:
-            left.plot(c[-1] + off, r[-1] + off, "s", mfc="none", mec=COLORS[m], ms=10, mew=2, zorder=6)
-        dist = np.array(
-            [
-                min(
-                    abs(divmod(int(s), test.cols)[0] - divmod(int(g), test.cols)[0])
-                    + abs(divmod(int(s), test.cols)[1] - divmod(int(g), test.cols)[1])
-                    for g in goal_cells
-                )
-                for s in cells
-            ]
-        )
-        right.plot(np.arange(len(dist)), dist + off * 0.5, style, color=COLORS[m], lw=1.8, label=LABELS[m])
-        if o.collisions:
-            right.plot(len(dist) - 1, dist[-1], "*", color="black", ms=14)
+        _draw_run(left, right, test, m, first[m][start], off)
     left.plot([], [], "x", color="red", ms=9, mew=2.2, label="loop (cell revisited twice)")
     left.plot([], [], "*", color="black", ms=12, label="collision")
     left.set_title(f"{name} (test), start cell {arenas.cell_to_paper(start)}, seed {seed_label}", fontsize=9)
