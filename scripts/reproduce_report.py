@@ -266,6 +266,49 @@ def summary_lines(settings: Settings, result: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _method_row(m: str, r: dict[str, Any], converged: bool) -> str:
+    """One method's row of an arena's details table (``r`` its results)."""
+    if not r["runs"]:
+        return f"| {LABELS[m]} | 0 | not run | | | | | | | |" + (" | |" if converged else "")
+    cells = [
+        LABELS[m],
+        str(r["runs"]),
+        f"{r['success_rate']:.0%}",
+        str(r["collisions"]),
+        str(r["stuck"]),
+        f"{r['loops_per_episode']:.0%}",
+        fmt_float(r["interventions_per_episode"], 2),
+        _ms(r["seconds_per_step"]),
+        _ms(r["planning_seconds_mean"]),
+        fmt_float(r["planned_steps_per_episode"], 2),
+    ]
+    if converged:
+        cells += [fmt_float(r.get("sweeps_per_decision"), 1), fmt_float(r.get("backups_per_decision"), 0)]
+    return "| " + " | ".join(cells) + " |"
+
+
+def _arena_details(name: str, per_method: dict[str, Any], converged: bool) -> list[str]:
+    """An arena's section of ``table2.md``: every method's row, the retraining's cost, the optimal steps."""
+    lines = [
+        "",
+        f"## {name}",
+        "",
+        "| Method | runs | success | collisions | stuck | loops | interventions/ep | ms/step | "
+        "ms per planning step | planning steps/ep |" + (" sweeps/decision | backups/decision |" if converged else ""),
+        "|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if converged else ""),
+    ]
+    lines += [_method_row(m, per_method[m], converged) for m in METHODS]
+    tr = per_method["retrained-dyna-q"]["training"]
+    if tr:
+        lines += [
+            "",
+            f"Retrained Dyna-Q's cost in {name} (mean per seed): {tr['episodes']:.0f} episodes, "
+            f"{tr['env_steps']:.0f} environment steps, {tr['seconds']:.3f} s of compiled training.",
+        ]
+    opt = per_method["optimal"].get("optimal_steps") or {}
+    return lines + ["", "Optimal steps from cells " + ", ".join(f"{c}: {v}" for c, v in opt.items()) + "."]
+
+
 def render_markdown(settings: Settings, result: dict[str, Any], wall_seconds: float, command: str) -> str:
     """``table2.md``: the paper's Table II beside ours, then the details per arena."""
     names = settings.arenas
@@ -293,44 +336,7 @@ def render_markdown(settings: Settings, result: dict[str, Any], wall_seconds: fl
     ]
     lines += summary_lines(settings, result)
     for name in names:
-        lines += [
-            "",
-            f"## {name}",
-            "",
-            "| Method | runs | success | collisions | stuck | loops | interventions/ep | ms/step | "
-            "ms per planning step | planning steps/ep |"
-            + (" sweeps/decision | backups/decision |" if converged else ""),
-            "|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if converged else ""),
-        ]
-        for m in METHODS:
-            r = result[name][m]
-            if not r["runs"]:
-                lines.append(f"| {LABELS[m]} | 0 | not run | | | | | | | |" + (" | |" if converged else ""))
-                continue
-            cells = [
-                LABELS[m],
-                str(r["runs"]),
-                f"{r['success_rate']:.0%}",
-                str(r["collisions"]),
-                str(r["stuck"]),
-                f"{r['loops_per_episode']:.0%}",
-                fmt_float(r["interventions_per_episode"], 2),
-                _ms(r["seconds_per_step"]),
-                _ms(r["planning_seconds_mean"]),
-                fmt_float(r["planned_steps_per_episode"], 2),
-            ]
-            if converged:
-                cells += [fmt_float(r.get("sweeps_per_decision"), 1), fmt_float(r.get("backups_per_decision"), 0)]
-            lines.append("| " + " | ".join(cells) + " |")
-        tr = result[name]["retrained-dyna-q"]["training"]
-        if tr:
-            lines += [
-                "",
-                f"Retrained Dyna-Q's cost in {name} (mean per seed): {tr['episodes']:.0f} episodes, "
-                f"{tr['env_steps']:.0f} environment steps, {tr['seconds']:.3f} s of compiled training.",
-            ]
-        opt = result[name]["optimal"].get("optimal_steps") or {}
-        lines += ["", "Optimal steps from cells " + ", ".join(f"{c}: {v}" for c, v in opt.items()) + "."]
+        lines += _arena_details(name, result[name], converged)
     lines += [
         "",
         "`loops`: share of runs whose path returned to some cell at least twice after leaving it (the red crosses "
