@@ -82,6 +82,12 @@ def bench_sweep(quick: bool) -> dict[str, Any]:
 
 order_by_module(SECTION_MODULES)
 
+#: why ``bench`` has no ``--memory-budget`` (its help's last line)
+NO_MEMORY_BUDGET = (
+    "No --memory-budget: every section measures the same built-in worlds and learners, so no option or input "
+    "sizes what it allocates."
+)
+
 
 def main(argv: list[str] | None = None) -> int:
     """``shieldgame bench``: run the chosen sections, print each, merge them into the results file."""
@@ -89,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     from shieldgame.scripts.resultset import ResultSetError, check_target
 
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = command_parser("bench", __doc__)
+    parser = command_parser("bench", __doc__, epilog=NO_MEMORY_BUDGET)
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
     parser.add_argument("--section", action="append", choices=sorted(SECTIONS), help="run only these (repeatable)")
     parser.add_argument(

@@ -1,4 +1,5 @@
-"""Every option of ``shieldgame demo`` and ``shieldgame train`` that has a default says what it does and its default."""
+"""The help texts: every option of ``demo`` and ``train`` with a default says what it does and its default,
+and the long commands bound their memory or say why they need no bound."""
 
 from __future__ import annotations
 
@@ -34,3 +35,17 @@ def test_every_option_with_a_default_has_a_help_text_naming_it(module, monkeypat
         if action.default not in (None, False):
             text = action.help % {"default": action.default}
             assert "default" in text and str(action.default) in text, (action.option_strings[0], text)
+
+
+@pytest.mark.parametrize("command", ["bench", "demo", "multi", "reproduce", "soak", "train"])
+def test_a_long_command_takes_a_memory_budget_or_says_why_not(command: str, capsys) -> None:
+    from shieldgame.scripts.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main([command, "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert exc.value.code == 0
+    takes_it = "--memory-budget SIZE the most memory the run's tables may take" in text
+    says_why = "No --memory-budget: every section measures the same built-in worlds and learners" in text
+    assert takes_it != says_why, text  # exactly one of the two
+    assert says_why == (command == "bench")
