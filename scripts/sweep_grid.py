@@ -14,7 +14,7 @@ not find.
 
 Seeds. Training uses ``derived_seed(arena_key(world), seed, learner.seed_key)``
 and a deployment ``derived_seed(arena_key(world), seed, *shield.seed_keys,
-start)`` (:func:`shieldgame.scripts.reproduce_runs.derived_seed`): a
+start)`` (:func:`shieldgame.scripts.reproduce_plan.derived_seed`): a
 function of the configuration alone, never of the order in which runs
 finish, so every backend and every ``--jobs`` give the same rows. The shipped
 ``table2.toml`` gives each method the keys the reproduction has always used.
