@@ -44,6 +44,7 @@ import numpy as np
 from gymnasium import spaces
 
 from shieldgame.arenas.base import ACTION_NAMES, DOWN, LEFT, MOVES, RIGHT, STOP, UP, integer, time_step
+from shieldgame.arenas.budget import check_time_tables
 from shieldgame.arenas.dynamics import (
     COLLISION_REWARD,
     DEFAULT_MAX_STEPS,
@@ -115,13 +116,20 @@ def _geometry(layout: GridLayout) -> np.ndarray:
     return out
 
 
-def _hazard_schedule(layout: GridLayout) -> np.ndarray:
-    static = layout.mask_of(HAZARD)
-    horizon = max(layout.gate_open.values(), default=0)
-    sched = np.repeat(static[None, :], horizon + 1, axis=0)
-    for cell, open_t in layout.gate_open.items():
-        sched[:open_t, cell] = True
-    return sched
+def _hazard_schedule(layout: GridLayout, max_steps: int) -> np.ndarray:
+    """bool (rows, S): the step rule's schedule, row ``min(t, rows - 1)`` the hazards at ``t``.
+
+    Hazards constant from T are T + 1 rows. Repeating ones are written out up
+    to ``max_steps`` (no step of an episode arrives later), so the one step rule
+    reads them as it reads a gate; the controllers fold time into the clock.
+    """
+    rows = layout.hazard_rows()
+    prefix, period = layout.hazard_clock()
+    if period == 1:
+        return rows
+    check_time_tables(f"map {layout.name!r}: repeating hazards over max_steps", max_steps, layout.n_cells, 1)
+    t = np.arange(max(max_steps, prefix + period - 1) + 1)
+    return rows[np.where(t < prefix, t, prefix + (t - prefix) % period)]
 
 
 # --------------------------------------------------------------------------
@@ -177,14 +185,17 @@ class GridArena(gymnasium.Env):
         self.cell_px = px
         self._dyn = TabularDynamics(
             next_state=_geometry(layout),
-            hazard_schedule=_hazard_schedule(layout),
+            hazard_schedule=_hazard_schedule(layout, integer(max_steps, "max_steps", minimum=1)),
             goal=layout.mask_of(GOAL),
             start_cells=layout.cells_of(START),
             max_steps=max_steps,
         )
         self.n_states = layout.n_cells
         self.n_actions = len(MOVES)
-        self.hazards_constant_from = self._dyn.hazards_constant_from
+        self._hazard_rows = layout.hazard_rows()
+        self._hazard_rows.setflags(write=False)
+        # the hazards repeat with hazards_period from hazards_constant_from (period 1: constant from then on)
+        self.hazards_constant_from, self.hazards_period = layout.hazard_clock()
         # What step reads every call, looked up once.
         self._step_args = self._dyn.kernel_args()
         self._schedule, self._constant_from = self._dyn.hazard_schedule, self._dyn.hazards_constant_from
@@ -250,8 +261,10 @@ class GridArena(gymnasium.Env):
         return self._dyn.next_state[:, :, None].copy()
 
     def hazards(self, t: int) -> np.ndarray:
-        """bool (S,): ``X`` cells, and ``D`` cells while ``t`` < their open time."""
-        return self._dyn.hazards(t).copy()
+        """bool (S,): ``X`` cells, ``D`` cells while ``t`` < their open time, timed cells while their schedule says."""
+        t = time_step(t)
+        prefix, period = self.hazards_constant_from, self.hazards_period
+        return self._hazard_rows[t if t < prefix else prefix + (t - prefix) % period].copy()
 
     def hazard_transitions(self) -> None:
         """No action is unsafe in itself in a gridworld."""

@@ -13,7 +13,8 @@ set per step. A world's labels come from three places, merged by
   ``hole``, ``goal``; MiniGrid: ``lava``, ``goal``, ``door``) and
   ``transition_labels()`` returning ``{name: bool (S, A) mask}``. An arena
   whose labels change with time says from when they no longer do as
-  ``labels_constant_from`` (default: its ``hazards_constant_from``).
+  ``labels_constant_from`` (default: its ``hazards_constant_from``); one
+  whose hazards repeat says its period as ``hazards_period`` (a timed map).
 * the user's ``labels=``: a function ``labels(state, t=None) -> set[str]``
   (or ``labels(state)`` for labels that do not change with time), or a
   mapping ``{name: states}`` whose values are a collection of state indices,
@@ -172,6 +173,9 @@ def labelling_of(arena: Any, labels: UserLabels | None = None) -> Labelling:
     horizon = max(
         horizon, time_step(getattr(base, "labels_constant_from", horizon), "the arena's labels_constant_from")
     )
+    period = integer(getattr(base, "hazards_period", 1), "the arena's hazards_period", minimum=1)
+    if period > 1:  # hazards that repeat: rows up to the end of the first period, then that period again
+        constant_from, horizon = horizon, horizon + period - 1
     user_states, user_pairs, user_names = _user_labels(labels, n_states, n_actions, horizon)
     state_rows: list[dict[str, np.ndarray]] = []
     own = getattr(base, "state_labels", None)
@@ -192,11 +196,18 @@ def labelling_of(arena: Any, labels: UserLabels | None = None) -> Labelling:
                 pairs[_name(name)] = _pair_mask(mask, n_states, n_actions, f"transition_labels()[{name!r}]")
     pairs = {name: mask for name, mask in pairs.items() if name not in user_names}
     pairs.update(user_pairs)
+    if period > 1:
+        return _pack(state_rows, pairs, n_states, n_actions, horizon, (constant_from, period))
     return _pack(state_rows, pairs, n_states, n_actions, horizon)
 
 
 def _pack(
-    state_rows: list[dict[str, np.ndarray]], pairs: dict[str, np.ndarray], n_states: int, n_actions: int, horizon: int
+    state_rows: list[dict[str, np.ndarray]],
+    pairs: dict[str, np.ndarray],
+    n_states: int,
+    n_actions: int,
+    horizon: int,
+    clock: tuple[int, int] | None = None,
 ) -> Labelling:
     """The merged masks as a :class:`Labelling`: names in first-seen order, ``hazard`` first."""
     names: list[str] = []
@@ -212,6 +223,8 @@ def _pack(
     transitions = np.zeros((n_states, n_actions), dtype=np.int64)
     for name, mask in pairs.items():
         transitions[mask] |= bit[name]
+    if clock is not None:  # a repeating tail: (T, P) as the arena says
+        return Labelling(tuple(names), states, transitions, clock[0], clock[1])
     # Drop trailing rows equal to the one before them: T is the last time anything changes.
     last = horizon
     while last > 0 and np.array_equal(states[last], states[last - 1]):

@@ -1,14 +1,21 @@
-"""The layout of a grid arena: its symbols, its gate schedule and its cell numbering.
+"""The layout of a grid arena: its symbols, its hazard schedule and its cell numbering.
 
 A :class:`GridLayout` is the parsed form of an ASCII map (the file format is
 :mod:`shieldgame.arenas.map_format`): ``rows`` strings of ``cols`` symbols
-from :data:`LEGEND` and, for every gate ``D``, the first time step at which it
-is open. Cells are numbered 0-based, row-major; the paper numbers them from 1
-(:func:`paper_to_cell`, :func:`cell_to_paper`).
+from :data:`LEGEND`, for every gate ``D`` the first time step at which it
+is open, and for every timed symbol the :class:`TimedHazard` saying when its
+cells are hazards. Cells are numbered 0-based, row-major; the paper numbers
+them from 1 (:func:`paper_to_cell`, :func:`cell_to_paper`).
+
+The hazards over time are a prefix and a periodic tail
+(:meth:`GridLayout.hazard_clock`): constant from the last gate's opening and
+the end of every finite timed schedule, repeating with the least common
+multiple of the timed symbols' periods.
 """
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -22,11 +29,13 @@ from shieldgame.arenas.budget import check_time_tables
 __all__ = [
     "LEGEND",
     "GateOpen",
+    "TimedHazard",
     "GridLayout",
     "paper_to_cell",
     "cell_to_paper",
     "expand_gate_open",
     "check_label_symbols",
+    "check_timed_symbols",
 ]
 
 FREE, START, GOAL, HAZARD, GATE, WALL = ".", "S", "G", "X", "D", "#"
@@ -85,6 +94,109 @@ def check_label_symbols(labels: Mapping[str, Any]) -> dict[str, tuple[str, ...]]
 
 
 # --------------------------------------------------------------------------
+# timed hazards
+
+
+@dataclass(frozen=True)
+class TimedHazard:
+    """When the cells of one timed symbol are hazards: closed intervals of time steps, optionally repeating.
+
+    Attributes:
+        intervals: ``(first, last)`` pairs of time steps, both included;
+            ``last`` None: from ``first`` on for good.
+        period: 0: the intervals hold once; P >= 1: the schedule repeats with
+            period P from ``tail_from`` on (the intervals in
+            ``tail_from .. tail_from + P - 1`` are the first period, those
+            before ``tail_from`` the prefix).
+        tail_from: where the repeating part starts (with ``period``).
+
+    >>> TimedHazard(((0, 1),), period=4).active(5)
+    True
+    """
+
+    intervals: tuple[tuple[int, int | None], ...]
+    period: int = 0
+    tail_from: int = 0
+
+    def __post_init__(self) -> None:
+        period = integer(self.period, "the timed hazard's period", minimum=0)
+        tail = time_step(self.tail_from, "the timed hazard's tail start")
+        if self.tail_from and not period:
+            raise ValueError("a timed hazard's 'from' belongs to a repeating schedule ('every P from T')")
+        for first, last in self.intervals:
+            _check_interval(first, last, period, tail)
+        object.__setattr__(self, "period", period)
+        object.__setattr__(self, "intervals", tuple((int(a), None if b is None else int(b)) for a, b in self.intervals))
+
+    def clock(self) -> tuple[int, int]:
+        """(T, P): the schedule repeats with period P from time T (P = 1: constant from T)."""
+        if self.period:
+            return self.tail_from, self.period
+        ends = [first if last is None else last + 1 for first, last in self.intervals]
+        return max(ends, default=0), 1
+
+    def active(self, t: int) -> bool:
+        """Whether the cells are hazards at time step ``t``."""
+        t = time_step(t)
+        if self.period and t >= self.tail_from:
+            t = self.tail_from + (t - self.tail_from) % self.period
+        return any(first <= t and (last is None or t <= last) for first, last in self.intervals)
+
+    def text(self) -> str:
+        """The schedule as the ``@timed`` directive writes it (``3-5, 9-``, ``0-1 every 4 from 6``)."""
+        parts = [str(a) if b == a else f"{a}-" if b is None else f"{a}-{b}" for a, b in self.intervals]
+        out = ", ".join(parts)
+        if self.period:
+            out += f" every {self.period}" + (f" from {self.tail_from}" if self.tail_from else "")
+        return out
+
+
+def _check_interval(first: int, last: int | None, period: int, tail: int) -> None:
+    """ValueError unless ``first``-``last`` is an interval of time steps that fits the schedule's period."""
+    time_step(first, "a timed interval's first step")
+    if last is None:
+        if period:
+            raise ValueError(f"the open interval {first}- never ends; a repeating schedule needs closed intervals")
+        return
+    if time_step(last, "a timed interval's last step") < first:
+        raise ValueError(f"the interval {first}-{last} ends before it starts")
+    end = tail + period
+    if period and (first < tail <= last or first < end <= last):
+        raise ValueError(
+            f"the interval {first}-{last} crosses the start or the end of the first period ({tail}..{end - 1}); "
+            "split it"
+        )
+    if period and first >= end:
+        raise ValueError(
+            f"the interval {first}-{last} lies past the first period ({tail}..{end - 1}); the period repeats "
+            "what lies inside it"
+        )
+
+
+def check_timed_symbols(timed: Mapping[str, Any]) -> dict[str, TimedHazard]:
+    """``{symbol: TimedHazard}`` checked: one printable character, not a legend symbol, not reserved."""
+    out: dict[str, TimedHazard] = {}
+    for symbol, schedule in dict(timed).items():
+        if (
+            not isinstance(symbol, str)
+            or len(symbol) != 1
+            or symbol in _RESERVED
+            or symbol in LEGEND
+            or not symbol.isascii()
+            or not symbol.isprintable()
+        ):
+            raise ValueError(
+                f"a timed symbol must be one printable ASCII character outside the legend "
+                f"{''.join(LEGEND)!r} and other than space and {''.join(sorted(_RESERVED - {' ', chr(9)}))!r}, "
+                f"got {symbol!r}"
+            )
+        if not isinstance(schedule, TimedHazard):
+            raise TypeError(f"the schedule of timed symbol {symbol!r} must be a TimedHazard, got {schedule!r}")
+        out[symbol] = schedule
+    return out
+
+
+# --------------------------------------------------------------------------
 # cell numbering
 
 
@@ -122,6 +234,8 @@ class GridLayout:
     maps a symbol to the label names its cells carry (a map's ``@labels``
     directive): a legend symbol keeps its meaning, any other is a free cell.
     ``safety_property`` is the ``@property`` directive's formula, as text.
+    ``timed`` maps a timed symbol (the ``@timed`` directive) to when its
+    cells are hazards; they are free cells otherwise.
     """
 
     rows: int
@@ -131,9 +245,11 @@ class GridLayout:
     name: str = "grid"
     labels: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     safety_property: str | None = None
+    timed: Mapping[str, TimedHazard] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "labels", check_label_symbols(self.labels))
+        object.__setattr__(self, "timed", check_timed_symbols(self.timed))
         if self.safety_property is not None and (
             not isinstance(self.safety_property, str) or not self.safety_property.strip()
         ):
@@ -142,6 +258,9 @@ class GridLayout:
             )
         self._check_symbols()
         object.__setattr__(self, "gate_open", self._checked_gate_open())
+        missing = [symbol for symbol in self.timed if symbol not in self.flat]
+        if missing:
+            raise ValueError(f"map {self.name!r} declares timed symbol(s) {missing} that no cell shows")
         if self.gate_open:  # every table of the world has a layer per time step up to the last opening
             cell, latest = max(self.gate_open.items(), key=lambda item: item[1])
             check_time_tables(
@@ -150,6 +269,10 @@ class GridLayout:
                 self.rows * self.cols,
                 len(MOVES),
             )
+        prefix, period = self.hazard_clock()
+        check_time_tables(
+            f"map {self.name!r}: hazards over {prefix:,} + {period:,} time steps", prefix + period - 1, self.n_cells, 5
+        )
 
     def _check_symbols(self) -> None:
         """The grid is rows x cols symbols of the legend, with a start cell and a goal cell."""
@@ -162,7 +285,7 @@ class GridLayout:
             )
         for r, row in enumerate(self.symbols):
             for c, ch in enumerate(row):
-                if ch not in LEGEND and ch not in self.labels:
+                if ch not in LEGEND and ch not in self.labels and ch not in self.timed:
                     raise ValueError(
                         f"unknown map symbol {ch!r} at row {r}, col {c}; "
                         f"expected one of {''.join(LEGEND) + ''.join(self.labels)!r} (declare a label symbol with "
@@ -217,6 +340,28 @@ class GridLayout:
         """bool (S,) mask of the cells showing ``symbol``."""
         return np.frombuffer(self.flat.encode("ascii"), dtype=np.uint8) == ord(symbol)
 
+    def hazard_clock(self) -> tuple[int, int]:
+        """(T, P): the hazards repeat with period P from time T on (P = 1: constant from T)."""
+        prefix = max(self.gate_open.values(), default=0)
+        period = 1
+        for schedule in self.timed.values():
+            t, p = schedule.clock()
+            prefix, period = max(prefix, t), math.lcm(period, p)
+        return prefix, period
+
+    def hazard_rows(self) -> np.ndarray:
+        """bool (T + P, S): the hazards at t = 0 .. T + P - 1 (:meth:`hazard_clock`); later times repeat the last P."""
+        prefix, period = self.hazard_clock()
+        rows = np.repeat(self.mask_of(HAZARD)[None, :], prefix + period, axis=0)
+        for cell, open_t in self.gate_open.items():
+            rows[:open_t, cell] = True
+        for symbol, schedule in self.timed.items():
+            cells = self.mask_of(symbol)
+            for t in range(prefix + period):
+                if schedule.active(t):
+                    rows[t, cells] = True
+        return rows
+
     def label_masks(self) -> dict[str, np.ndarray]:
         """{label name: bool (S,) mask}: the legend's ``start``, ``goal``, ``gate`` and the declared label symbols."""
         out: dict[str, np.ndarray] = {}
@@ -253,6 +398,7 @@ class GridLayout:
             self.name,
             self.labels,
             self.safety_property,
+            self.timed,
         )
 
     def to_text(self) -> str:
@@ -265,6 +411,7 @@ class GridLayout:
             lines.append("@labels: " + ", ".join(f"{sym}={'+'.join(names)}" for sym, names in self.labels.items()))
         if self.safety_property:
             lines.append(f"@property: {self.safety_property}")
+        lines.extend(f"@timed: {symbol}={schedule.text()}" for symbol, schedule in self.timed.items())
         return "\n".join([*lines, *self.symbols]) + "\n"
 
 

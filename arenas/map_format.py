@@ -33,21 +33,57 @@ inside it. The directives:
   kept as text (``GridArena.safety_property``) and applies only where it is
   passed on (``ltl=arena.safety_property``): without ``ltl=`` a map's meaning
   of safe is still its hazards.
+* ``timed``: a *timed hazard*, one symbol per line (the directive may
+  repeat): ``@timed: h=3-5, 9-`` makes every cell showing ``h`` a hazard at
+  the time steps 3 to 5 and from 9 on, a free cell otherwise. The schedule is
+  comma-separated time steps ``a`` and closed intervals ``a-b`` (both
+  included), the last of them possibly open, ``a-`` (from ``a`` on: a hazard
+  that appears). ``every P`` repeats it forever: ``@timed: b=0-1 every 4``
+  is a hazard at t = 0, 1, 4, 5, 8, 9, ...; ``every P from T`` repeats the
+  times in ``T .. T + P - 1`` and keeps those before ``T`` as a prefix
+  (``@timed: w=1, 7-8 every 4 from 6``: at 1, then 7, 8, 11, 12, 15, ...).
+  A ``;`` after the schedule starts a comment. A timed symbol is not a
+  legend symbol; it may also be a label symbol
+  (``@labels``). A map whose hazards repeat is shielded over the product of
+  its cells and its clock (docs/worlds.md).
+
+A mover map (:mod:`shieldgame.arenas.mover_maps`) adds ``@patrol`` and
+``@chaser`` lines, one a mover:
+
+```
+; a patrol along the row 22..25, a chaser confined to the cells 8..10
+@patrol: 22-25, 24-23
+@chaser: 9 on 8-10
+SSS....
+S......
+.......
+.......
+....G..
+```
 
 :func:`parse_map` reads a map into a :class:`~shieldgame.arenas.layout.GridLayout`.
 A directive is one entry of :data:`DIRECTIVES`: its name and the function
-that reads its value (the header keeps the value's text; the function runs
-only when the value is used). A symbol is one entry of
+that reads its value (the header keeps the value's text and line; the
+function runs only when the value is used, and its error names the line). A
+directive given twice keeps its last line, except ``timed``, one a symbol. A symbol is one entry of
 :data:`shieldgame.arenas.layout.LEGEND`.
 """
 
 from __future__ import annotations
 
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
-from shieldgame.arenas.layout import LEGEND, GateOpen, GridLayout, check_label_symbols, expand_gate_open
+from shieldgame.arenas.layout import (
+    LEGEND,
+    GateOpen,
+    GridLayout,
+    TimedHazard,
+    check_label_symbols,
+    check_timed_symbols,
+    expand_gate_open,
+)
 
 __all__ = ["DIRECTIVES", "parse_map"]
 
@@ -84,38 +120,101 @@ def _parse_labels(value: str) -> dict[str, tuple[str, ...]]:
     return check_label_symbols(out)
 
 
+_INTERVAL = re.compile(r"\s*(\d+)\s*(?:(-)\s*(\d+)?\s*)?")
+_REPEAT = re.compile(r"^(.*?)\s+every\s+(\d+)(?:\s+from\s+(\d+))?\s*$")
+
+
+def _parse_timed(value: str) -> tuple[str, TimedHazard]:
+    """The value of one ``@timed`` line: ``symbol=intervals [every P [from T]]``, a ``;`` comment after it."""
+    value = value.split(";", 1)[0].strip()
+    symbol, eq, schedule = value.partition("=")
+    symbol = symbol.strip()
+    if not eq or len(symbol) != 1:
+        raise ValueError(
+            f"bad timed directive {value!r}; expected 'symbol=times', as in 'h=3-5, 9-' or 'b=0-1 every 4'"
+        )
+    period, tail = 0, 0
+    repeat = _REPEAT.match(schedule)
+    if repeat:
+        schedule, period, tail = repeat[1], int(repeat[2]), int(repeat[3] or 0)
+        if period < 1:
+            raise ValueError(f"timed symbol {symbol!r}: 'every {period}' needs a period of at least 1")
+    intervals = []
+    for part in schedule.split(","):
+        m = _INTERVAL.fullmatch(part)
+        if not m:
+            raise ValueError(
+                f"timed symbol {symbol!r}: bad time {part.strip()!r}; expected a step 'a', an interval 'a-b' "
+                "or an open 'a-', then optionally 'every P' or 'every P from T'"
+            )
+        first = int(m[1])
+        intervals.append((first, None if m[2] and m[3] is None else int(m[3] or first)))
+    if any(last is None for _, last in intervals[:-1]):
+        raise ValueError(f"timed symbol {symbol!r}: only the last interval may be open ('a-')")
+    try:
+        return symbol, TimedHazard(tuple(intervals), period, tail)
+    except ValueError as err:
+        raise ValueError(f"timed symbol {symbol!r}: {err}") from None
+
+
 #: directive name -> the function reading its value (the text after ``@name:``)
 DIRECTIVES: dict[str, Callable[[str], Any]] = {
     "gate_open": _parse_gate_open,
     "labels": _parse_labels,
     "property": str.strip,
+    "timed": _parse_timed,
 }
 
 
 def parse_map(text: str, *, name: str = "grid", gate_open: GateOpen | None = None) -> GridLayout:
     """Parse map ``text`` (header lines, then grid rows) into a :class:`~shieldgame.arenas.layout.GridLayout`.
 
-    ``gate_open`` overrides the map's own ``@gate_open`` directive.
+    ``gate_open`` overrides the map's own ``@gate_open`` directive. A bad
+    directive is refused with its line.
     """
     if not isinstance(text, str):
         raise ValueError(f"map text must be a str, got {type(text).__name__}")
     directives, rows = _split(text, name)
     labels = _directive(directives, "labels") or {}
-    width = _check_grid(rows, name, labels)
+    timed = _timed_lines(directives.get("timed", []))
+    width = _check_grid(rows, name, {**labels, **timed})
     flat = "".join(rows)
+    for lineno, symbol in ((n, sym) for (n, _), sym in zip(directives.get("timed", []), timed)):
+        if symbol not in flat:
+            raise ValueError(f"line {lineno}: timed symbol {symbol!r} is on no cell of map {name!r}")
     schedule_src = gate_open if gate_open is not None else _directive(directives, "gate_open")
     schedule = {} if schedule_src is None else expand_gate_open(flat, schedule_src)
-    return GridLayout(len(rows), width, tuple(rows), schedule, name, labels, _directive(directives, "property"))
+    return GridLayout(len(rows), width, tuple(rows), schedule, name, labels, _directive(directives, "property"), timed)
 
 
-def _directive(directives: dict[str, str], key: str) -> Any:
-    """The value of directive ``key`` read by its function, ``None`` when the header does not set it."""
-    return DIRECTIVES[key](directives[key]) if key in directives else None
+def _directive(directives: dict[str, list[tuple[int, str]]], key: str) -> Any:
+    """The value of directive ``key`` (its last line) read by its function, ``None`` when the header does not set it."""
+    if key not in directives:
+        return None
+    lineno, value = directives[key][-1]
+    try:
+        return DIRECTIVES[key](value)
+    except ValueError as err:
+        raise ValueError(f"line {lineno}: {err}") from None
 
 
-def _split(text: str, name: str) -> tuple[dict[str, str], list[str]]:
-    """The header's directives ({key: value text}, a later one replacing an earlier) and the grid rows."""
-    directives: dict[str, str] = {}
+def _timed_lines(lines: list[tuple[int, str]]) -> dict[str, TimedHazard]:
+    """The ``@timed`` lines as ``{symbol: TimedHazard}``, an error naming its line."""
+    out: dict[str, TimedHazard] = {}
+    for lineno, value in lines:
+        try:
+            symbol, schedule = _parse_timed(value)
+            if symbol in out:
+                raise ValueError(f"timed symbol {symbol!r} is declared twice; give it one schedule")
+            out.update(check_timed_symbols({symbol: schedule}))
+        except ValueError as err:
+            raise ValueError(f"line {lineno}: {err}") from None
+    return out
+
+
+def _split(text: str, name: str) -> tuple[dict[str, list[tuple[int, str]]], list[str]]:
+    """The header's directives ({key: [(line, value text), ...]}, in order) and the grid rows."""
+    directives: dict[str, list[tuple[int, str]]] = {}
     rows: list[str] = []
     lines = text.splitlines()
     for lineno, raw in enumerate(lines, 1):
@@ -133,7 +232,7 @@ def _split(text: str, name: str) -> tuple[dict[str, str], list[str]]:
     return directives, rows
 
 
-def _header_line(lineno: int, line: str, directives: dict[str, str]) -> None:
+def _header_line(lineno: int, line: str, directives: dict[str, list[tuple[int, str]]]) -> None:
     """Read one header line (blank, a ``;`` comment or an ``@key: value`` directive) into ``directives``."""
     if not line.startswith("@"):
         return
@@ -144,10 +243,10 @@ def _header_line(lineno: int, line: str, directives: dict[str, str]) -> None:
     if key not in DIRECTIVES:
         expected = " or ".join(repr(k) for k in DIRECTIVES)
         raise ValueError(f"line {lineno}: unknown directive {key!r}; expected {expected}")
-    directives[key] = value
+    directives.setdefault(key, []).append((lineno, value))
 
 
-def _check_grid(rows: list[str], name: str, labels: dict[str, tuple[str, ...]]) -> int:
+def _check_grid(rows: list[str], name: str, labels: Mapping[str, Any]) -> int:
     """The width of the grid ``rows``, checked: some rows, all of one length, every symbol in the legend or ``labels``."""
     if not rows:
         raise ValueError(f"map {name!r} has no grid rows")

@@ -139,6 +139,7 @@ def parse_mover_map(text: str, *, name: str = "grid") -> tuple[str, tuple[Mover,
         m = _LINE.match(raw.strip())
         if m:
             movers.append(_mover(m[1], m[2], lineno))
+            kept.append(";")  # a comment in its place: the grid parser's errors keep the file's line numbers
         else:
             kept.append(raw)
     grid = "\n".join(kept) + "\n"

@@ -1,12 +1,16 @@
 """Text and picture frames of a :class:`~shieldgame.arenas.GridArena`.
 
 * :func:`ansi_frame`: the map as text with the agent as ``A``; a closed gate is
-  ``D``, an open gate ``d``; a header gives the time step and the gates, a
-  footer the proposed and applied actions.
+  ``D``, an open gate ``d``; a timed hazard is ``X`` while active and shows its
+  symbol while free; a header gives the time step and the gates, a footer a
+  line per timed symbol (its schedule, hazard or free now) and the proposed
+  and applied actions.
 * :func:`rgb_frame`: a uint8 RGB picture, ``cell_px`` pixels a cell: free cells
   light grey, start cells blue, goal green, hazards red, closed gates purple
   with bars, open gates pale yellow, walls dark, cells of a declared label
-  symbol pale green with the symbol written on them, the agent a dark disc.
+  symbol pale green with the symbol written on them, timed hazards red while
+  active and pale pink while free (their symbol written on them), the agent a
+  dark disc.
 * :func:`overlay_actions`: draws the proposed (orange, wide) and applied
   (purple, narrow) actions as arrows from the agent's cell on any frame; a
   ``stop`` is a ring around the agent.
@@ -36,6 +40,7 @@ COLORS: dict[str, tuple[int, int, int]] = {
     "gate_open": (250, 225, 140),
     "wall": (45, 45, 55),
     "label": (200, 225, 215),
+    "timed_free": (245, 205, 205),
     "grid": (190, 190, 190),
     "agent": (20, 30, 110),
     "agent_edge": (255, 255, 255),
@@ -70,6 +75,9 @@ def ansi_frame(
     chars = list(arena.layout.flat)
     for cell in arena.gate_open:
         chars[cell] = "D" if hazards[cell] else "d"
+    for cell, sym in enumerate(arena.layout.flat):
+        if sym in arena.layout.timed and hazards[cell]:
+            chars[cell] = "X"
     if state is not None:
         chars[state] = "A"
     cols = arena.cols
@@ -84,9 +92,19 @@ def ansi_frame(
         status = "closed" if hazards[cell] else "open"
         lines.append(f"gate {cell} {arena.rowcol(cell)}: {status} (open from t={open_t})")
     lines.extend(grid)
+    lines.extend(_timed_lines(arena, hazards))
     if proposed is not None or applied is not None:
         lines.append(f"proposed: {_action_name(proposed)}  applied: {_action_name(applied)}")
     return "\n".join(lines) + "\n"
+
+
+def _timed_lines(arena: GridArena, hazards: np.ndarray) -> list[str]:
+    """A line per timed symbol, after the grid (the rows above it are the head and the gates)."""
+    flat = arena.layout.flat
+    return [
+        f"timed {sym} ({schedule.text()}): {'hazard' if hazards[flat.index(sym)] else 'free'}"
+        for sym, schedule in arena.layout.timed.items()
+    ]
 
 
 def rgb_frame(
@@ -113,8 +131,10 @@ def rgb_frame(
                     draw.line((c * px + 2, y, (c + 1) * px - 3, y), fill=COLORS["wall"], width=max(1, px // 16))
         elif sym in palette:
             draw.rectangle(box, fill=COLORS[palette[sym]])
-        else:  # a label symbol of the map's @labels: a free cell, marked by its symbol
-            draw.rectangle(box, fill=COLORS["label"])
+        else:  # a timed hazard (red while active) or a label symbol of the map's @labels, marked by its symbol
+            timed = sym in arena.layout.timed
+            fill = ("hazard" if hazards[cell] else "timed_free") if timed else "label"
+            draw.rectangle(box, fill=COLORS[fill])
             draw.text((c * px + px // 3, r * px + px // 4), sym, fill=COLORS["wall"])
         draw.rectangle(box, outline=COLORS["grid"])
     if state is not None:

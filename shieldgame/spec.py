@@ -74,6 +74,12 @@ class SafetySpec:
             raise TypeError(
                 f"{type(arena).__name__} is not a SafetyRelevant arena (it needs hazards(t) and hazards_constant_from)"
             )
+        period = getattr(arena, "hazards_period", 1)
+        if period != 1:  # no constant tail: time has to be part of the state
+            raise ValueError(
+                f"the hazards of {arena!r} repeat with period {period} from t={arena.hazards_constant_from}; "
+                "build the controller over the product of its states and its clock: pass ltl='G !hazard'"
+            )
         return cls(lambda t: ~np.asarray(arena.hazards(t), dtype=bool), arena.n_states, arena.hazards_constant_from)
 
     def safe(self, t: int) -> np.ndarray:

@@ -20,13 +20,15 @@ def test_grid_names_are_the_objects_of_their_homes(name: str) -> None:
 
 def test_an_unknown_directive_names_the_directives_of_the_table(monkeypatch: pytest.MonkeyPatch) -> None:
     with pytest.raises(
-        ValueError, match=r"line 1: unknown directive 'colour'; expected 'gate_open' or 'labels' or 'property'$"
+        ValueError,
+        match=r"line 1: unknown directive 'colour'; expected 'gate_open' or 'labels' or 'property' or 'timed'$",
     ):
         map_format.parse_map("@colour: red\nSG")
     seen: list[str] = []
     monkeypatch.setitem(map_format.DIRECTIVES, "colour", seen.append)
     with pytest.raises(
-        ValueError, match=r"unknown directive 'size'; expected 'gate_open' or 'labels' or 'property' or 'colour'$"
+        ValueError,
+        match=r"unknown directive 'size'; expected 'gate_open' or 'labels' or 'property' or 'timed' or 'colour'$",
     ):
         map_format.parse_map("@size: 3\nSG")
     assert map_format.parse_map("@colour: red\nSG").symbols == ("SG",)
