@@ -39,6 +39,7 @@ from shieldgame import SafetyController
 from shieldgame.agents.base import deployment_copy
 from shieldgame.agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
 from shieldgame.arenas.base import ACTION_NAMES, MAX_HORIZON
+from shieldgame.scripts.page_worlds import PageWorld, page_world
 
 __all__ = [
     "DEFAULT_METHODS",
@@ -95,42 +96,35 @@ def method_label(method: str) -> str:
     return f"predictive N={horizon}"
 
 
-def _grid_of(arena: Any) -> Any:
-    base = getattr(arena, "unwrapped", arena)
-    if not hasattr(base, "layout") or not hasattr(base, "tabular_dynamics"):
-        raise TypeError(f"the HTML pages draw grid arenas (with a layout and tabular dynamics), got {base!r}")
-    return base
-
-
 def _number(value: Any) -> float | None:
     """A float for JSON; NaN and infinities (a learner may report them) become null."""
     v = float(value)
     return v if math.isfinite(v) else None
 
 
-def _why(
-    kind: str,
-    horizon: int | None,
-    step: Any,
-    decision: Mapping[str, Any],
-    controller: SafetyController,
-    hazards_next: np.ndarray,
-) -> str:
+def _why_unshielded(step: Any, decision: Mapping[str, Any], hazards_next: np.ndarray) -> str:
+    """Why an unshielded step is what it is: applied as proposed, and what that led to."""
+    text = f"unshielded: '{ACTION_NAMES[step.proposed]}' is applied as proposed"
+    if step.collision:
+        what = f"a hazard at t={step.t + 1}" if hazards_next[decision["s2"]] else "where it meets a mover"
+        return text + f"; it enters cell {decision['s2']}, {what}: COLLISION"
+    if not decision["safe"][step.proposed]:
+        return text + " although it is not in C_t(s): a shield would have replaced it"
+    return text
+
+
+def _why(kind: str, horizon: int | None, step: Any, decision: Mapping[str, Any], world: PageWorld) -> str:
     """One sentence: why the applied action is what it is."""
     p, a = ACTION_NAMES[step.proposed], ACTION_NAMES[step.applied]
     diag = step.diagnostics
     safe = bool(decision["safe"][step.proposed])
+    hazards_next = world.grid.hazards(step.t + 1)
     if kind == "pass-through":
-        text = f"unshielded: '{p}' is applied as proposed"
-        if step.collision:
-            return text + f"; it enters cell {step.next_state}, a hazard at t={step.t + 1}: COLLISION"
-        if not safe:
-            return text + " although it is not in C_t(s): a shield would have replaced it"
-        return text
+        return _why_unshielded(step, decision, hazards_next)
     unsafe_reason = ""
     if not safe:
-        targets = controller.model.successors[step.state, step.proposed]
-        targets = sorted({int(s) for s in targets if s >= 0})
+        targets = world.controller.model.successors[step.state, step.proposed]
+        targets = sorted({world.cell(int(s)) for s in targets if s >= 0})
         hit = [s for s in targets if hazards_next[s]]
         where = ", ".join(str(s) for s in targets)
         unsafe_reason = f"'{p}' leads to cell {where}, " + (
@@ -171,7 +165,9 @@ def record_episode(
     """Play one episode of ``method`` from ``start`` and keep every step as the pages draw it.
 
     Args:
-        arena: the grid arena to deploy in (its test phase, usually).
+        arena: the arena to deploy in (its test phase, usually): a grid, a
+            mover world, a product over a grid, or a
+            :class:`~shieldgame.scripts.page_worlds.PageWorld`.
         learner: a trained learner; a greedy deployment copy is played, so
             ``learner`` itself is left as it was.
         method: ``"pass-through"`` (unshielded, collisions happen),
@@ -194,32 +190,26 @@ def record_episode(
     ``col``, ``goal``, ``safe`` C_t(s) as 0/1 per action, ``why``,
     ``reason``, ``planned``, ``chosen``; on planning steps ``win``
     Reach-bar(s_t, N), ``q`` Q_W(s_t, .) and ``wq`` [cell, max Q_W] over the
-    window; ``lq`` the learner's Q(s_t, .)) and ``summary``.
+    window; ``lq`` the learner's Q(s_t, .); in a mover world ``m`` and
+    ``m2``, the movers' cells before and after the step) and ``summary``.
+    Cells, not product states: ``s``, ``s2``, ``win`` are the learner's.
     """
     kind, horizon = _parse_method(method)
-    grid = _grid_of(arena)
-    controller = SafetyController.for_arena(grid) if controller is None else controller
+    world = page_world(arena, controller)
     player = deployment_copy(learner)
-    shield = _shield(
-        kind,
-        controller,
-        player,
-        horizon=horizon,
-        planning_steps=planning_steps,
-        epsilon=epsilon,
-        seed=seed,
-        planner_options=planner_options,
-    )
+    options = dict(planning_steps=planning_steps, epsilon=epsilon, seed=seed, planner_options=planner_options)
+    seat = world.seat(player)  # the learner observes its cell, in a product too
+    shield = _shield(kind, world.controller, seat, horizon=horizon, **options)
     plan = (lambda _: (seed, seed, seed)) if episode_seed is None else episode_seed
-    steps = _play_steps(
-        grid, controller, player, shield, kind, horizon, seed=plan, start=int(start), max_steps=max_steps
-    )
+    players = {"learner": seat, "shield": shield}
+    steps = _play_steps(world, player, players, kind, horizon, seed=plan, start=int(start), max_steps=max_steps)
+    label = method_label(method)
+    return {"method": method, "label": label, "start": int(start), "seed": int(seed), "steps": steps, **_summary(steps)}
+
+
+def _summary(steps: list[dict[str, Any]]) -> dict[str, Any]:
+    """The ``summary`` of an episode's recorded steps."""
     return {
-        "method": method,
-        "label": method_label(method),
-        "start": int(start),
-        "seed": int(seed),
-        "steps": steps,
         "summary": {
             "steps": len(steps),
             "goal": any(s["goal"] for s in steps),
@@ -227,15 +217,14 @@ def record_episode(
             "interventions": sum(s["a"] != s["p"] for s in steps),
             "planned": sum(s["planned"] for s in steps),
             "return": float(sum(s["r"] for s in steps)),
-        },
+        }
     }
 
 
 def _play_steps(
-    grid: Any,
-    controller: SafetyController,
+    world: PageWorld,
     player: Any,
-    shield: Any,
+    players: dict[str, Any],
     kind: str,
     horizon: int | None,
     *,
@@ -243,28 +232,22 @@ def _play_steps(
     start: int,
     max_steps: int,
 ) -> list[dict[str, Any]]:
-    """The executed steps of one episode of ``player`` under ``shield``, as the pages draw them."""
-    dynamics = grid.tabular_dynamics()
+    """The executed steps of one episode of ``players`` (``player`` in the learner's seat), as the pages draw them."""
     steps: list[dict[str, Any]] = []
+    shield = players["shield"]
 
     def keep(step: Any, outcome: Any) -> bool:
         if outcome is None:  # the game refused the move: nothing was executed, nothing to draw
             return True
-        decision = _step_record(step, controller, player, shield)
-        decision["why"] = _why(kind, horizon, step, decision, controller, dynamics.hazards(step.t + 1))
+        decision = _step_record(step, world, player, shield)
+        decision["why"] = _why(kind, horizon, step, decision, world)
         steps.append(decision)
         return False
 
-    game = shieldgame.env(grid, controller=controller, enforce_safety=kind != "pass-through")
-    shieldgame.play(
-        game,
-        {"learner": player, "shield": shield},
-        episodes=1,
-        seed=seed,
-        starts=start,
-        max_cycles=max_steps,
-        on_step=keep,
-    )
+    game = shieldgame.env(world.world, controller=world.controller, enforce_safety=kind != "pass-through")
+    shieldgame.play(game, players, episodes=1, seed=seed, starts=start, max_cycles=max_steps, on_step=keep)
+    if world.product:
+        game.close()  # the product is free for the next episode
     return steps
 
 
@@ -290,33 +273,40 @@ def _shield(
     return PredictiveShield(controller, player, config)
 
 
-def _step_record(step: Any, controller: SafetyController, player: Any, shield: Any) -> dict[str, Any]:
-    """One executed step as the pages draw it (all but ``why``)."""
+def _step_record(step: Any, world: PageWorld, player: Any, shield: Any) -> dict[str, Any]:
+    """One executed step as the pages draw it (all but ``why``): cells, and the movers' cells before and after."""
     diag = step.diagnostics
+    cell = world.cell(step.state)
     decision: dict[str, Any] = {
         "t": step.t,
-        "s": step.state,
+        "s": cell,
         "p": step.proposed,
         "a": step.applied,
-        "s2": step.next_state,
+        "s2": world.cell(step.next_state),
         "col": bool(step.collision),
         "goal": bool(step.goal),
         "r": float(step.reward),
         # C_t(s): the controller's verdict, the shield's safe_mask of this step
-        "safe": [int(v) for v in controller.allowed(step.state, step.t)],
+        "safe": [int(v) for v in world.controller.allowed(step.state, step.t)],
         "reason": str(diag.get("reason", "")),
         "planned": bool(diag.get("planned", False)),
         "chosen": int(diag["chosen"]) if "chosen" in diag else None,
         "lq": None,
     }
+    if world.movers(step.state):
+        decision["m"], decision["m2"] = world.movers(step.state), world.movers(step.next_state)
     if callable(getattr(player, "q_values", None)):
-        decision["lq"] = [_number(v) for v in np.asarray(player.q_values(step.state), dtype=np.float64)]
+        decision["lq"] = [_number(v) for v in np.asarray(player.q_values(cell), dtype=np.float64)]
     plan = getattr(shield, "last_plan", None)
     if decision["planned"] and plan is not None:  # this decision's planning phase (the shield's last)
-        window = [int(c) for c in plan.window.reach_n]  # Reach-bar(s_t, N + window_margin)
-        decision["win"] = window
+        best: dict[int, float | None] = {}  # Reach-bar(s_t, N + window_margin), by cell: the best Q_W there
+        for state in plan.window.reach_n:
+            value = _number(np.max(plan.q_w[int(state)]))
+            here = best.get(world.cell(int(state)))
+            best[world.cell(int(state))] = value if here is None or (value is not None and value > here) else here
+        decision["win"] = list(best)
         decision["q"] = [_number(v) for v in plan.q_w[step.state]]
-        decision["wq"] = [[c, _number(np.max(plan.q_w[c]))] for c in window]
+        decision["wq"] = [[c, v] for c, v in best.items()]
     return decision
 
 
@@ -336,15 +326,14 @@ def record_methods(
     """:func:`record_episode` for each of ``methods``, from the same start and trained learner."""
     if not methods:
         raise ValueError("methods is empty; expected at least one of pass-through, fallback, predictive-N")
-    controller = SafetyController.for_arena(_grid_of(arena)) if controller is None else controller
+    world = page_world(arena, controller)
     return [
         record_episode(
-            arena,
+            world,
             learner,
             m,
             start=start,
             seed=seed,
-            controller=controller,
             planning_steps=planning_steps,
             epsilon=epsilon,
             max_steps=max_steps,
@@ -354,10 +343,10 @@ def record_methods(
     ]
 
 
-def _arena_data(grid: Any, controller: SafetyController) -> dict[str, Any]:
-    """What the pages draw of the arena: symbols, gate times, the hazard schedule, dom(C_0)."""
-    dynamics = grid.tabular_dynamics()
-    schedule = dynamics.hazard_schedule
+def _arena_data(world: PageWorld) -> dict[str, Any]:
+    """What the pages draw of the arena: symbols, gate times, the hazards (a prefix, then a period), dom(C_0)."""
+    grid = world.grid
+    rows = grid.layout.hazard_rows()
     return {
         "name": str(getattr(grid, "name", "grid")),
         "phase": getattr(grid, "phase", None),
@@ -365,25 +354,25 @@ def _arena_data(grid: Any, controller: SafetyController) -> dict[str, Any]:
         "cols": int(grid.cols),
         "symbols": list(grid.layout.symbols),
         "gates": {str(c): int(t) for c, t in grid.gate_open.items()},
-        "hazards": ["".join("1" if h else "0" for h in row) for row in schedule],
-        "domain0": "".join("1" if d else "0" for d in controller.domain(0)),
+        "timed": {sym: schedule.text() for sym, schedule in grid.layout.timed.items()},
+        "hazards": ["".join("1" if h else "0" for h in row) for row in rows],
+        "period": int(grid.hazards_period),
+        "domain0": world.domain0(),
+        "movers": len(getattr(world.world, "movers", ())),
         "actions": list(ACTION_NAMES),
     }
 
 
-def _dynamics_data(grid: Any, controller: SafetyController) -> dict[str, Any]:
-    """What the play page needs to run the fallback shield: the step rule's tables and a_safe for t = 0..T."""
-    dynamics = grid.tabular_dynamics()
+def _dynamics_data(world: PageWorld) -> dict[str, Any]:
+    """What the play page needs to run the fallback shield: the step rule's tables and a_safe for t = 0..T
+    (over a product: its successors and a_safe over its states)."""
+    dynamics, controller = world.grid.tabular_dynamics(), world.controller
     if dynamics.n_actions > 10:
         raise ValueError(f"the play page encodes actions as digits; this arena has {dynamics.n_actions} actions")
-    tables = []
-    for t in range(controller.horizon + 1):
-        table = controller.safe_action_table(t)
-        tables.append("".join("x" if a < 0 else str(int(a)) for a in table.reshape(-1)))
-    starts = [int(s) for s in dynamics.start_cells if controller.in_domain(int(s), 0)]
+    starts = world.starts()
     if not starts:
-        raise ValueError(f"no start cell of {grid!r} is in dom(C_0): the shield cannot keep any of them safe")
-    return {
+        raise ValueError(f"no start cell of {world.grid!r} is in dom(C_0): the shield cannot keep any of them safe")
+    out = {
         "next": dynamics.next_state.tolist(),
         "goal": [bool(g) for g in dynamics.goal],
         "max_steps": int(dynamics.max_steps),
@@ -391,9 +380,16 @@ def _dynamics_data(grid: Any, controller: SafetyController) -> dict[str, Any]:
         "goal_reward": dynamics.goal_reward,
         "collision_reward": dynamics.collision_reward,
         "n_actions": int(dynamics.n_actions),
-        "safe": tables,
         "starts": starts,
+        "product": False,
     }
+    if world.product:
+        return {**out, **world.product_dynamics()}
+    tables = []
+    for t in range(controller.horizon + 1):
+        table = controller.safe_action_table(t)
+        tables.append("".join("x" if a < 0 else str(int(a)) for a in table.reshape(-1)))
+    return {**out, "safe": tables}
 
 
 def _render(kind: str, title: str, data: Mapping[str, Any]) -> str:
@@ -426,12 +422,11 @@ def episode_page(
     """The episode page (one HTML document) of recorded ``episodes`` (from :func:`record_methods`)."""
     if not episodes:
         raise ValueError("episodes is empty; record at least one method with record_methods()")
-    grid = _grid_of(arena)
-    controller = SafetyController.for_arena(grid) if controller is None else controller
+    world = page_world(arena, controller)
     starts = {int(e["start"]) for e in episodes}
-    title = title or f"{grid.name}: one start, {len(episodes)} methods"
+    title = title or f"{world.grid.name}: one start, {len(episodes)} methods"
     return _render(
-        "episode", title, {"arena": _arena_data(grid, controller), "episodes": list(episodes), "starts": sorted(starts)}
+        "episode", title, {"arena": _arena_data(world), "episodes": list(episodes), "starts": sorted(starts)}
     )
 
 
@@ -443,18 +438,10 @@ def play_page(
     title: str | None = None,
 ) -> str:
     """The play page (one HTML document): the fallback shield live, the predictive shield's ``recorded`` episodes."""
-    grid = _grid_of(arena)
-    controller = SafetyController.for_arena(grid) if controller is None else controller
-    title = title or f"{grid.name}: play against the shield"
-    return _render(
-        "play",
-        title,
-        {
-            "arena": _arena_data(grid, controller),
-            "dynamics": _dynamics_data(grid, controller),
-            "episodes": list(recorded),
-        },
-    )
+    world = page_world(arena, controller)
+    title = title or f"{world.grid.name}: play against the shield"
+    data = {"arena": _arena_data(world), "dynamics": _dynamics_data(world), "episodes": list(recorded)}
+    return _render("play", title, data)
 
 
 def write_page(path: str | Path, html: str) -> Path:

@@ -11,7 +11,9 @@ needs the planner and a learner's sample model, so the page shows its
 answers for recorded episodes only: a Dyna-Q learner trained in the arena's
 training phase (or in the arena itself when it has none), deployed greedily
 from each start cell under each of ``--record`` (default: predictive-1).
-Grid arenas only: the shipped maps (``--arena``) or any map file (``--map``).
+Grid arenas: the shipped maps and mover arenas (``--arena``) or any map
+file (``--map``, movers and timed hazards included); the page draws the
+movers and the timed hazards at every step.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from shieldgame import SafetyController, arenas
+from shieldgame import arenas
 from shieldgame.agents import make_learner
 from shieldgame.arenas.catalog import phases
 from shieldgame.scripts.console import parser as command_parser
@@ -37,6 +39,7 @@ from shieldgame.scripts.options import (
     probability,
     seed,
 )
+from shieldgame.scripts.page_worlds import PageWorld
 from shieldgame.scripts.resultset import ResultSet, ResultSetError
 
 
@@ -71,8 +74,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args.argv = list(sys.argv[1:] if argv is None else argv)
     # the recorded predictive shields draw their K sampled pairs as one int64 array per planning decision
     check_budgets(parser, args, {"--planning-steps": planning_pairs(args.planning_steps)})
-    if args.arena is not None and args.arena not in arenas.names():
-        parser.error(f"unknown arena {args.arena!r}; known arenas: {', '.join(arenas.names())}")
+    from shieldgame import movers
+
+    known = [*arenas.names(), *movers.names()]
+    if args.arena is not None and args.arena not in known:
+        parser.error(f"unknown arena {args.arena!r}; known arenas: {', '.join(known)}")
     if args.map is not None and not args.map.is_file():
         parser.error(f"--map {str(args.map)!r}: no such file")
     try:
@@ -81,7 +87,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error(str(err))
     from shieldgame.arenas.grid import GridArena
 
-    if not isinstance(args.deploy, GridArena):
+    if not isinstance(getattr(args.deploy, "world", args.deploy), GridArena):
         parser.error(f"the play page draws grid arenas; {args.deploy!r} is not one")
     try:  # last, before any work: it makes the folder
         page_set(args).prepare()
@@ -103,20 +109,35 @@ def page_set(args: argparse.Namespace) -> ResultSet:
 
 
 def _arenas(args: argparse.Namespace) -> tuple[Any, Any]:
-    """(the arena to play, the arena the recorded learner trains in)."""
+    """(the arena to play, the arena the recorded learner trains in): a grid, or a mover world and its grid."""
+    from shieldgame import movers
+
     if args.map is not None:
-        deploy = arenas.load_map(args.map)
-        return deploy, deploy
+        text = _map_text(args.map)
+        deploy = movers.from_map(text, name=args.map.stem)
+        return deploy, getattr(deploy, "world", deploy)
     name = args.arena or "paper-obstacle"
+    if name in movers.names():
+        return movers.make(name, args.phase), movers.make(name, "train")
     deploy = arenas.make(name, phase=args.phase)
     train = arenas.make(name, phase="train") if "train" in phases(name) else deploy
     return deploy, train
 
 
+def _map_text(path: Path) -> str:
+    """The text of map file ``path`` (a one-line error where it cannot be read)."""
+    if not path.is_file():
+        raise ValueError(f"map file {str(path)!r} does not exist; expected a path to a .txt map")
+    try:
+        return path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise ValueError(f"map file {str(path)!r} cannot be read as UTF-8 text: {err}") from None
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Write the page; returns what it holds (starts, recorded episodes)."""
-    controller = SafetyController.for_arena(args.deploy)
-    starts = [int(s) for s in args.deploy.start_cells if controller.in_domain(int(s), 0)]
+    world = PageWorld(args.deploy)
+    starts = world.starts()
     recorded: list[dict[str, Any]] = []
     if not args.no_record and starts:
         tic = time.perf_counter()
@@ -124,12 +145,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         learner.train(args.train, seed=args.seed)
         for start in starts:
             for episode in record_methods(
-                args.deploy,
+                world,
                 learner,
                 args.record,
                 start=start,
                 seed=args.seed,
-                controller=controller,
                 planning_steps=args.planning_steps,
                 epsilon=args.epsilon,
                 max_steps=args.max_steps,
@@ -137,7 +157,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 episode["label"] = f"{episode['label']}, start {start}"
                 recorded.append(episode)
         print(f"recorded {len(recorded)} episodes in {time.perf_counter() - tic:.2f} s")
-    html = play_page(args.deploy, recorded=recorded, controller=controller)
+    html = play_page(world, recorded=recorded)
+    world.close()
     with page_set(args) as page:
         page.add(args.html.name, html.encode("utf-8"))
         manifest = page.commit()

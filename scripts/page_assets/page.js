@@ -14,8 +14,10 @@
   var COLORS = {
     free: "#eeeeee", start: "#96befa", goal: "#3caf4b", hazard: "#d72828", gateClosed: "#7d238c",
     gateOpen: "#fae18c", wall: "#2d2d37", line: "#bebebe", agent: "#141e6e", proposed: "#ff8c00",
-    applied: "#6e00aa", window: "#1f77ff", path: "#2c3e8c"
+    applied: "#6e00aa", window: "#1f77ff", path: "#2c3e8c", timedFree: "#f5cdcd", mover: "#f58c14",
+    moverMet: "#d72828"
   };
+  var TIMED = ARENA.timed || {};
 
   // -- small DOM helpers ------------------------------------------------------
   function el(tag, attrs, parent, text) {
@@ -39,10 +41,12 @@
   function name(a) { return a === null || a === undefined || a < 0 ? "\u2014" : NAMES[a]; }
   function fmt(v) { return v === null || v === undefined ? "\u2014" : (Math.abs(v) >= 100 ? v.toFixed(0) : v.toFixed(2)); }
   function symbol(cell) { return ARENA.symbols[Math.floor(cell / COLS)].charAt(cell % COLS); }
-  function hazardAt(t, cell) {
-    var h = ARENA.hazards;
-    return h[Math.min(t, h.length - 1)].charAt(cell) === "1";
+  /* The hazards' rows are a prefix and a period (ARENA.period, 1: constant after the prefix). */
+  function hazardRow(t) {
+    var n = ARENA.hazards.length, period = ARENA.period || 1, prefix = n - period;
+    return t < n ? t : prefix + ((t - prefix) % period);
   }
+  function hazardAt(t, cell) { return ARENA.hazards[hazardRow(t)].charAt(cell) === "1"; }
   function rowcol(cell) { return [Math.floor(cell / COLS), cell % COLS]; }
 
   // -- the grid ---------------------------------------------------------------
@@ -61,6 +65,11 @@
       if (s === "G") {
         svg("text", { x: (rc[1] + 0.5) * px, y: (rc[0] + 0.62) * px, "text-anchor": "middle",
           "font-size": Math.max(9, px * 0.38), fill: "#fff", "font-weight": "bold" }, base, "G");
+      }
+      if (TIMED[s] !== undefined) {  // a timed hazard: its symbol, and its schedule as the tooltip
+        svg("text", { x: (rc[1] + 0.5) * px, y: (rc[0] + 0.62) * px, "text-anchor": "middle",
+          "font-size": Math.max(9, px * 0.38), fill: "#333", "class": "timed-label" }, base, s);
+        svg("title", {}, this.cells[c], "timed hazard " + s + ": " + TIMED[s]);
       }
       if (s === "D") {  // two lines: "opens" over "t=3" (or "open" once it is)
         var label = svg("text", { x: (rc[1] + 0.5) * px, y: (rc[0] + 0.45) * px, "text-anchor": "middle",
@@ -81,7 +90,9 @@
       else if (s === "X") fill = COLORS.hazard;
       else if (s === "D") fill = hazardAt(t, c) ? COLORS.gateClosed : COLORS.gateOpen;
       else if (s === "S") fill = COLORS.start;
+      else if (TIMED[s] !== undefined) fill = hazardAt(t, c) ? COLORS.hazard : COLORS.timedFree;
       this.cells[c].setAttribute("fill", fill);
+      if (TIMED[s] !== undefined) this.cells[c].setAttribute("data-timed", hazardAt(t, c) ? "hazard" : "free");
       if (s === "D") {
         var open = ARENA.gates[String(c)];
         var lines = this.gateLabels[c], closed = hazardAt(t, c);
@@ -151,6 +162,12 @@
     if (frame.applied !== null && frame.applied !== undefined && frame.applied >= 0) {
       this.arrow(from, frame.applied, COLORS.applied, Math.max(2, px * 0.06), 0.4);
     }
+    (frame.movers || []).forEach(function (cell, i) {  // a diamond per mover; red where it met the learner
+      var met = cell === null, m = self.centre(met ? frame.state : cell), h = px * 0.36;
+      svg("polygon", { points: [m[0], m[1] - h, m[0] + h, m[1], m[0], m[1] + h, m[0] - h, m[1]].join(","),
+        fill: met ? COLORS.moverMet : COLORS.mover, stroke: "#3c1e00", "stroke-width": 1.5, "class": "mover",
+        "data-mover": i, "data-cell": met ? frame.state : cell }, g);
+    });
     if (frame.collisionAt !== undefined && frame.collisionAt !== null) {
       var s = this.centre(frame.collisionAt);
       svg("text", { x: s[0], y: s[1] + px * 0.2, "text-anchor": "middle", "font-size": px * 0.7, fill: "#000" }, g, "\u2605");
@@ -161,7 +178,9 @@
     var box = el("div", { "class": "legend" }, parent);
     [["free", COLORS.free], ["start", COLORS.start], ["goal", COLORS.goal], ["hazard", COLORS.hazard],
       ["gate, closed", COLORS.gateClosed], ["gate, open", COLORS.gateOpen], ["wall", COLORS.wall],
-      ["planning window", "rgba(31,119,255,0.3)"]].forEach(function (item) {
+      ["planning window", "rgba(31,119,255,0.3)"]].concat(
+      Object.keys(TIMED).length ? [["timed hazard, free now", COLORS.timedFree]] : [],
+      ARENA.movers ? [["mover", COLORS.mover]] : []).forEach(function (item) {
       el("span", { style: "background:" + item[1] }, box);
       box.appendChild(document.createTextNode(item[0]));
     });
@@ -199,12 +218,13 @@
     for (var i = 0; i < Math.min(k, steps.length); i++) path.push(steps[i].s2);
     if (k < steps.length) {
       var st = steps[k];
-      return { t: st.t, state: st.s, proposed: st.p, applied: st.a, safe: st.safe, window: st.win || null,
+      return { t: st.t, state: st.s, movers: st.m || null, proposed: st.p, applied: st.a, safe: st.safe, window: st.win || null,
         wq: st.wq || null, q: st.q || null, lq: st.lq || null, planned: st.planned, collision: st.col,
         why: st.why, reason: st.reason, path: path, collisionAt: st.col ? st.s2 : null, step: st };
     }
     var last = steps.length ? steps[steps.length - 1] : null;
-    return { t: last ? last.t + 1 : 0, state: last ? last.s2 : ep.start, proposed: null, applied: null, safe: null,
+    return { t: last ? last.t + 1 : 0, state: last ? last.s2 : ep.start, movers: last ? last.m2 || null : null,
+      proposed: null, applied: null, safe: null,
       window: null, path: path, collision: last ? last.col : false, collisionAt: last && last.col ? last.s2 : null,
       why: "end of the episode: " + verdict(ep), final: true };
   }
@@ -355,6 +375,15 @@
 
   // -- the play page: the fallback shield, live ---------------------------------
   var DYN = DATA.dynamics;
+  /* Over a product (movers, a clock) a state is a product state: its cell, its movers' cells. */
+  var PRODUCT = !!(DYN && DYN.product);
+  function cellOf(state) { return PRODUCT ? DYN.cell[state] : state; }
+  function moversOf(state) { return PRODUCT ? DYN.mcells[state] : null; }
+  /* A chaser's move is nature's choice: drawn uniformly, as the Python world's "random" policy draws it. */
+  function productNext(state, action) {
+    var succ = DYN.pnext[state][action];
+    return succ.length === 1 ? succ[0] : succ[Math.floor(Math.random() * succ.length)];
+  }
 
   function fallbackApplied(state, t, proposed) {
     var tables = DYN.safe, table = tables[Math.min(t, tables.length - 1)];
@@ -367,7 +396,16 @@
     for (var a = 0; a < DYN.n_actions; a++) out.push(fallbackApplied(state, t, a) === a ? 1 : 0);
     return out;
   }
+  function productStep(state, action, t) {
+    var next = productNext(state, action), collision = DYN.bad.charAt(next) === "1";
+    var goal = DYN.final.charAt(next) === "1" && !collision;
+    var reward = DYN.step_reward + (collision ? DYN.collision_reward : (goal ? DYN.goal_reward : 0));
+    var terminated = collision || goal;
+    return { next: next, collision: collision, goal: goal, reward: reward, terminated: terminated,
+      truncated: !terminated && t + 1 >= DYN.max_steps };
+  }
   function arenaStep(state, action, t) {
+    if (PRODUCT) return productStep(state, action, t);
     var next = DYN.next[state][action];
     var collision = hazardAt(t + 1, next);
     var goal = DYN.goal[next] && !collision;
@@ -383,6 +421,12 @@
   }
   function whyFallback(state, t, proposed, applied) {
     if (applied === proposed) return "'" + NAMES[proposed] + "' is in C_t(s): passed";
+    if (PRODUCT) {
+      var cells = DYN.pnext[state][proposed].map(cellOf).filter(function (c, i, all) { return all.indexOf(c) === i; });
+      return "'" + NAMES[proposed] + "' leads to cell " + cells.join(", ") + ", where a hazard or a mover can " +
+        "meet it or from where some move of the movers forces contact: not in C(s), so the fallback '" +
+        NAMES[applied] + "' is applied";
+    }
     var next = DYN.next[state][proposed];
     var reason = hazardAt(t + 1, next) ? "a hazard at t=" + (t + 1) :
       "outside dom(C_" + (t + 1) + ") (no way to stay safe from there)";
@@ -394,16 +438,17 @@
     checkProposal(proposed);
     var applied = fallbackApplied(state, t, proposed);
     var r = arenaStep(state, applied, t);
-    return { t: t, state: state, proposed: proposed, applied: applied, next: r.next, collision: r.collision,
+    return { t: t, state: state, cell: cellOf(state), nextCell: cellOf(r.next), movers: moversOf(r.next),
+      proposed: proposed, applied: applied, next: r.next, collision: r.collision,
       goal: r.goal, reward: r.reward, terminated: r.terminated, truncated: r.truncated,
       intervened: applied !== proposed, why: whyFallback(state, t, proposed, applied) };
   }
   function checkStart(start) {
-    if (start === undefined || start === null) return DYN.starts[0];
+    if (start === undefined || start === null) return PRODUCT ? DYN.start_of[DYN.starts[0]] : DYN.starts[0];
     if (typeof start !== "number" || start < 0 || start >= ROWS * COLS || ARENA.domain0.charAt(start) !== "1") {
       throw new Error("start must be a cell in dom(C_0), got " + JSON.stringify(start));
     }
-    return start;
+    return PRODUCT ? DYN.start_of[start] : start;
   }
   /* The whole episode for a proposal sequence; stops at the goal, a collision or the step limit. */
   function simulate(proposals, start) {
@@ -469,7 +514,7 @@
   }
   Live.prototype.reset = function () {
     this.start = parseInt(this.startSel.value, 10);
-    this.state = this.start;
+    this.state = PRODUCT ? DYN.start_of[this.start] : this.start;
     this.t = 0;
     this.steps = [];
     this.done = false;
@@ -491,12 +536,13 @@
   };
   Live.prototype.render = function () {
     var last = this.steps.length ? this.steps[this.steps.length - 1] : null;
-    var path = [this.start].concat(this.steps.map(function (s) { return s.next; }));
+    var path = [this.start].concat(this.steps.map(function (s) { return s.nextCell; }));
     // The arrows of the last decision start where it was taken; the disc is where the agent is now.
-    this.grid.draw({ t: this.t, state: this.state, from: last ? last.state : null, proposed: last ? last.proposed : null,
-      applied: last ? last.applied : null, path: path, collisionAt: last && last.collision ? last.next : null });
+    this.grid.draw({ t: this.t, state: cellOf(this.state), from: last ? last.cell : null, movers: moversOf(this.state),
+      proposed: last ? last.proposed : null, applied: last ? last.applied : null, path: path,
+      collisionAt: last && last.collision ? last.nextCell : null });
     this.fStep.textContent = String(this.t);
-    this.fState.textContent = String(this.state);
+    this.fState.textContent = String(cellOf(this.state));
     this.fProposal.textContent = last ? NAMES[last.proposed] : "\u2014";
     this.fApplied.textContent = last ? NAMES[last.applied] : "\u2014";
     this.fCollision.textContent = last && last.collision ? "yes" : "no";
@@ -528,9 +574,11 @@
   } else if (DATA.kind === "play") {
     var intro = el("div", { "class": "notice", id: "notice" }, app);
     intro.textContent = "You are the learner: propose moves with the arrow keys or the buttons. The fallback shield " +
-      "runs in this page: the arena's dynamics and the controller's safe-action tables for every time step up to " +
-      "the constant tail (t=" + (DYN.safe.length - 1) + (DYN.safe.length === 1 ? ": this arena's safe sets never change" : "") +
-      ") are inside it, no server. The predictive shield needs the planner and a " +
+      "runs in this page: " + (PRODUCT ? "the successors and the safe-action table of the product the shield " +
+      "is computed over (your cell" + (ARENA.movers ? ", the movers'" : "") + (ARENA.period > 1 ? ", the hazards' clock" : "") +
+      "; time is in the state, so one table serves every step)" : "the arena's dynamics and the controller's " +
+      "safe-action tables for every time step up to the constant tail (t=" + (DYN.safe.length - 1) +
+      (DYN.safe.length === 1 ? ": this arena's safe sets never change" : "") + ")") + " are inside it, no server. The predictive shield needs the planner and a " +
       "learner's model, so its answers are shown for recorded episodes only" +
       (DATA.episodes.length ? " (the second tab)." : "; this page has none.");
     var tabs = el("div", { "class": "toolbar" }, app);

@@ -556,3 +556,91 @@ def test_play_cli_map_file_and_bad_options(tmp_path, capsys) -> None:
     for t, table in enumerate(data["dynamics"]["safe"]):
         expected = controller.safe_action_table(t).reshape(-1)
         assert [(-1 if c == "x" else int(c)) for c in table] == expected.tolist()
+
+
+# ---------------------------------------------------------------------------
+# movers and timed hazards on the pages
+
+
+def _movers_drawn(driver: Any) -> list[int]:
+    """The cells of the mover diamonds the visible grid draws."""
+    return driver.execute_script(
+        "var out = []; document.querySelectorAll('#app .mover').forEach(function (m) {"
+        " if (m.getBoundingClientRect().width > 0) out.push(parseInt(m.getAttribute('data-cell'), 10)); });"
+        " return out;"
+    )
+
+
+def test_episode_page_draws_the_patrol_at_every_step(page, tmp_path) -> None:
+    from shieldgame import movers
+
+    world = movers.make("paper-patrol", "test")
+    learner = DynaQ.for_arena(movers.make("paper-patrol", "train"), seed=SEED)  # untrained: the patrol moves anyway
+    episodes = html_pages.record_methods(world, learner, ["fallback"], start=0, planning_steps=100, max_steps=12)
+    path = tmp_path / "patrol.html"
+    html_pages.write_page(path, html_pages.episode_page(world, episodes))
+    driver = page(path)
+    steps = episodes[0]["steps"]
+    assert len(steps) >= 4
+    seen = []
+    for k, step in enumerate(steps):
+        assert _movers_drawn(driver) == step["m"], k  # where the Python world had it before step k
+        seen.append(step["m"][0])
+        _press(driver, _key("forward"))
+    assert _movers_drawn(driver) == steps[-1]["m2"]
+    assert len(set(seen)) >= 3  # it moved along its route
+    assert [m[0] for m in (s["m"] for s in steps)] == [world.movers[0].cells[t % 6] for t in range(len(steps))]
+
+
+def test_play_page_mover_moves_as_the_python_world(page, tmp_path) -> None:
+    from shieldgame import movers
+
+    world = movers.make("paper-patrol", "test")
+    controller = world.safety_controller()
+    driver = page(_play_page(world, tmp_path / "play-patrol.html"))
+    start = int(_text(driver, "cell"))
+    before = _movers_drawn(driver)
+    _press(driver, _key("right"))
+    after = _movers_drawn(driver)
+    assert before == [world.movers[0].cells[0]] and after == [world.movers[0].cells[1]]  # drawn, and it moved
+    rng = np.random.default_rng(26)
+    cases = [
+        {"start": start, "proposals": rng.integers(0, 5, size=int(rng.integers(5, 30))).tolist()} for _ in range(40)
+    ]
+    pages = driver.execute_script(
+        "return arguments[0].map(function (c) { return window.shieldgame.trace(c.proposals, c.start); });", cases
+    )
+    interventions = 0
+    for case, steps in zip(cases, pages):
+        trace = _python_game(world, controller, case["proposals"], case["start"])
+        assert [s["applied"] for s in steps] == [s.applied for s in trace], case
+        assert [s["next"] for s in steps] == [s.next_state for s in trace]
+        assert [s["movers"] for s in steps] == [list(world.mover_cells(s.next_state)) for s in trace]
+        assert not any(s.collision for s in trace)
+        interventions += sum(s.intervened for s in trace)
+    assert interventions > 0
+
+
+def test_play_page_blinks_a_timed_hazard_and_follows_the_python_game(page, tmp_path) -> None:
+    from shieldgame.product import ProductArena
+
+    text = "@timed: b=0-1 every 3\nS.b..\n..b.G\n"
+    driver = page(_play_page(arenas.from_map(text, max_steps=30), tmp_path / "timed.html"))
+    states = []
+    for _ in range(4):
+        states.append(
+            driver.execute_script("return document.querySelector('[data-timed]').getAttribute('data-timed');")
+        )
+        _press(driver, _key("stop"))
+    assert states == ["hazard", "hazard", "free", "hazard"]  # t = 0, 1, 2, 3 (3 = 0 mod 3)
+    world = ProductArena(arenas.from_map(text, max_steps=30), "G !hazard")
+    controller = SafetyController.for_arena(world)
+    rng = np.random.default_rng(3)
+    cases = [rng.integers(0, 5, size=int(rng.integers(3, 25))).tolist() for _ in range(40)]
+    pages = driver.execute_script(
+        "return arguments[0].map(function (p) { return window.shieldgame.replay(p, 0); });", cases
+    )
+    for proposals, applied in zip(cases, pages):
+        trace = _python_game(world, controller, proposals, 0)
+        assert applied == [s.applied for s in trace] and not any(s.collision for s in trace), proposals
+    assert any(a != p for proposals, applied in zip(cases, pages) for a, p in zip(applied, proposals))
