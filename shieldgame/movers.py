@@ -470,7 +470,7 @@ def grid_tables(world: GridArena, movers: Sequence[Mover]) -> Any:
     """The factored game of a grid and movers straight from the grid, no product built (the product's state order)."""
     from shieldgame.mover_synthesis import MoverTables
 
-    if world.hazards_constant_from != 0:
+    if world.hazards_constant_from != 0 or getattr(world, "hazards_period", 1) != 1:
         raise ValueError("the worklist reads a world whose hazards do not change with time (no gates)")
     components = [MoverComponent(m, world.layout, index=i) for i, m in enumerate(movers)]
     learner = world.successors()[:, :, 0]

@@ -200,6 +200,11 @@ class OccupancyModel:
         self.succ = np.ascontiguousarray(base.successors()[:, :, 0], dtype=np.int64)
         self.n_states, self.n_actions = self.succ.shape
         self._final = np.ascontiguousarray(base.goal_mask, dtype=np.bool_)  # a goal ends the run
+        if getattr(base, "hazards_period", 1) != 1:  # the horizon below needs hazards that stop changing
+            raise ValueError(
+                f"the hazards of {base!r} repeat with period {base.hazards_period}; the occupancy model reads "
+                "hazards constant from a time on: use the exact shield (world.safety_controller())"
+            )
         w_last = int(base.hazards_constant_from)
         self._world = np.stack([np.asarray(base.hazards(t), dtype=np.bool_) for t in range(w_last + 1)])
         self._chasers = [j for j, m in enumerate(self.movers) if m.kind == "chaser"]

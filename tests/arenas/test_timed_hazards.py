@@ -353,3 +353,30 @@ def test_a_periodic_schedule_over_an_episode_longer_than_any_horizon() -> None:
     game.close()
     assert seen["steps"] == 2_000 and seen["entries"] == 0 and hostile.aimed > 50
     assert seen["clock"] == [t if t < 2 else 2 + (t - 2) % 5 for t in range(1, 2_001)]
+
+
+def test_a_mover_world_with_repeating_hazards_keeps_its_clock_ahead_of_the_movers() -> None:
+    from shieldgame import movers
+    from shieldgame.agents.occupancy import OccupancyShield
+
+    text = "@chaser: 9 on 8-11\n@timed: b=0-1 every 3\nS.b...\n..b..G\n......\n"
+    world = movers.from_map(text, max_steps=100, policy="chase")
+    assert isinstance(world.components[0], Clock) and world.components[0].period == 3
+    controller = world.safety_controller()
+    grid = world.world
+    hostile = Hostile(grid, np.random.default_rng(1))
+    game = shieldgame.raw_env(world, controller=controller, enforce_safety=False)
+    seen = {"steps": 0, "entries": 0, "collisions": 0}
+
+    def check(record, outcome) -> bool:
+        seen["steps"] += 1
+        seen["entries"] += int(bool(grid.hazards(record.t + 1)[world.world_state(record.next_state)]))
+        seen["collisions"] += int(record.collision)
+        return seen["steps"] >= 600
+
+    players = {"learner": hostile, "shield": FallbackShield(controller)}
+    shieldgame.play(game, players, episodes=None, seed=2, starts=0, keep_trace=False, on_step=check)
+    game.close()
+    assert seen["entries"] == seen["collisions"] == 0 and hostile.aimed > 50
+    with pytest.raises(ValueError, match="repeat with period 3; the occupancy model"):
+        OccupancyShield(world)
