@@ -43,7 +43,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from shieldgame.arenas.base import ACTION_NAMES, DOWN, LEFT, MOVES, RIGHT, STOP, UP, integer, time_step
+from shieldgame.arenas.base import ACTION_NAMES, DOWN, LEFT, MAX_COUNT, MOVES, RIGHT, STOP, UP, integer, time_step
 from shieldgame.arenas.budget import check_time_tables
 from shieldgame.arenas.dynamics import (
     COLLISION_REWARD,
@@ -127,6 +127,7 @@ def _hazard_schedule(layout: GridLayout, max_steps: int) -> np.ndarray:
     prefix, period = layout.hazard_clock()
     if period == 1:
         return rows
+    max_steps = integer(max_steps, "max_steps", minimum=1, maximum=MAX_COUNT)
     check_time_tables(f"map {layout.name!r}: repeating hazards over max_steps", max_steps, layout.n_cells, 1)
     t = np.arange(max(max_steps, prefix + period - 1) + 1)
     return rows[np.where(t < prefix, t, prefix + (t - prefix) % period)]
@@ -185,7 +186,7 @@ class GridArena(gymnasium.Env):
         self.cell_px = px
         self._dyn = TabularDynamics(
             next_state=_geometry(layout),
-            hazard_schedule=_hazard_schedule(layout, integer(max_steps, "max_steps", minimum=1)),
+            hazard_schedule=_hazard_schedule(layout, max_steps),
             goal=layout.mask_of(GOAL),
             start_cells=layout.cells_of(START),
             max_steps=max_steps,
