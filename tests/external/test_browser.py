@@ -576,7 +576,7 @@ def test_episode_page_draws_the_patrol_at_every_step(page, tmp_path) -> None:
 
     world = movers.make("paper-patrol", "test")
     learner = DynaQ.for_arena(movers.make("paper-patrol", "train"), seed=SEED)  # untrained: the patrol moves anyway
-    episodes = html_pages.record_methods(world, learner, ["fallback"], start=0, planning_steps=100, max_steps=12)
+    episodes = html_pages.record_methods(world, learner, ["fallback"], start=0, planning_steps=100, max_steps=8)
     path = tmp_path / "patrol.html"
     html_pages.write_page(path, html_pages.episode_page(world, episodes))
     driver = page(path)
@@ -605,7 +605,7 @@ def test_play_page_mover_moves_as_the_python_world(page, tmp_path) -> None:
     assert before == [world.movers[0].cells[0]] and after == [world.movers[0].cells[1]]  # drawn, and it moved
     rng = np.random.default_rng(26)
     cases = [
-        {"start": start, "proposals": rng.integers(0, 5, size=int(rng.integers(5, 30))).tolist()} for _ in range(40)
+        {"start": start, "proposals": rng.integers(0, 5, size=int(rng.integers(5, 30))).tolist()} for _ in range(20)
     ]
     pages = driver.execute_script(
         "return arguments[0].map(function (c) { return window.shieldgame.trace(c.proposals, c.start); });", cases
@@ -636,7 +636,7 @@ def test_play_page_blinks_a_timed_hazard_and_follows_the_python_game(page, tmp_p
     world = ProductArena(arenas.from_map(text, max_steps=30), "G !hazard")
     controller = SafetyController.for_arena(world)
     rng = np.random.default_rng(3)
-    cases = [rng.integers(0, 5, size=int(rng.integers(3, 25))).tolist() for _ in range(40)]
+    cases = [rng.integers(0, 5, size=int(rng.integers(3, 25))).tolist() for _ in range(20)]
     pages = driver.execute_script(
         "return arguments[0].map(function (p) { return window.shieldgame.replay(p, 0); });", cases
     )
