@@ -86,6 +86,10 @@ def parse_multi_map(text: str, *, name: str = "multi-grid", gate_open: GateOpen 
             f"{START_SYMBOLS[0]!r}, {START_SYMBOLS[1]!r}, ... each with its goal letter"
         )
     grid = parse_map("\n".join(lines), name=name, gate_open=gate_open)
+    if grid.timed:  # the joint controller reads hazards by time up to a constant tail, one learner's world each
+        raise ValueError(
+            f"multi-learner map {name!r} declares timed hazards ({', '.join(grid.timed)}); they are for grid maps"
+        )
     k = _checked_pairs(found, grid, name)
     return MultiLayout(
         grid, tuple(found[ch][0] for ch in START_SYMBOLS[:k]), tuple(found[ch][0] for ch in GOAL_SYMBOLS[:k])

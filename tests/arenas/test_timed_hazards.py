@@ -380,3 +380,10 @@ def test_a_mover_world_with_repeating_hazards_keeps_its_clock_ahead_of_the_mover
     assert seen["entries"] == seen["collisions"] == 0 and hostile.aimed > 50
     with pytest.raises(ValueError, match="repeat with period 3; the occupancy model"):
         OccupancyShield(world)
+
+
+def test_a_multi_learner_map_refuses_timed_hazards_in_one_line() -> None:
+    from shieldgame.arenas.multi import MultiGridArena
+
+    with pytest.raises(ValueError, match=r"^multi-learner map 'multi-grid' declares timed hazards \(z\); they are for"):
+        MultiGridArena("@timed: z=0 every 2\n1.z.a\n2...b\n")
