@@ -582,14 +582,21 @@ def test_episode_page_draws_the_patrol_at_every_step(page, tmp_path) -> None:
     driver = page(path)
     steps = episodes[0]["steps"]
     assert len(steps) >= 4
-    seen = []
-    for k, step in enumerate(steps):
-        assert _movers_drawn(driver) == step["m"], k  # where the Python world had it before step k
-        seen.append(step["m"][0])
+    for k in range(2):  # the keys step the page: the diamond moves with the recorded world
+        assert _movers_drawn(driver) == steps[k]["m"], k
         _press(driver, _key("forward"))
-    assert _movers_drawn(driver) == steps[-1]["m2"]
-    assert len(set(seen)) >= 3  # it moved along its route
-    assert [m[0] for m in (s["m"] for s in steps)] == [world.movers[0].cells[t % 6] for t in range(len(steps))]
+    drawn = driver.execute_script(  # every frame, drawn by the viewer itself, read in one round trip
+        "var v = window.shieldgame.viewer, out = [];"
+        " for (var k = 0; k <= arguments[0]; k++) { v.go(k); var f = [];"
+        " document.querySelectorAll('#app .mover').forEach(function (m) {"
+        " if (m.getBoundingClientRect().width > 0) f.push(parseInt(m.getAttribute('data-cell'), 10)); });"
+        " out.push(f); } return out;",
+        len(steps),
+    )
+    assert drawn == [s["m"] for s in steps] + [steps[-1]["m2"]]  # where the Python world had it before each step
+    route = world.movers[0].cells
+    assert [s["m"][0] for s in steps] == [route[t % len(route)] for t in range(len(steps))]
+    assert len({s["m"][0] for s in steps}) >= 3  # it moved along its route
 
 
 def test_play_page_mover_moves_as_the_python_world(page, tmp_path) -> None:
