@@ -8,14 +8,19 @@ learner the world state of every observation and outcome, and shows the
 shield the learner's values and model lifted to the product, so a predictive
 shield verifies and plans over the product with the learner's own values:
 
-* ``q_table[p] = learner.q_table[world_of[p]]`` (one array, refilled each
-  time it is read: the learner's values change every step);
+* ``q_table[p] = learner.q_table[world_of[p]]`` (one array);
 * the sample model's ``next_state[p, a]`` is the product successor of
   (p, a) whose world state is the one the learner recorded for
   (world_of[p], a), or -1 (unknown) where F has none such; reward and
-  terminal flag are the learner's. The lifted arrays are refilled when the
-  learner's model arrays change, and stay the same objects from one read to
-  the next.
+  terminal flag are the learner's.
+
+The lift is made once and kept in step: each read compares the learner's
+arrays with what they held at the last lift (the same objects, shapes,
+dtypes and bytes: a copy and a comparison, far cheaper than the lift and
+its compiled call) and lifts again only where they differ, into the same
+lifted arrays, so a shield that recognises them by identity keeps doing so.
+A deployed learner whose table and model stand still costs a decision that
+comparison only.
 """
 
 from __future__ import annotations
@@ -29,7 +34,9 @@ import numpy as np
 
 from shieldgame.kernel_args import ModelArrays
 
-_INT64, _FLOAT64, _BOOL = np.dtype(np.int64), np.dtype(np.float64), np.dtype(np.bool_)
+_FLOAT64 = np.dtype(np.float64)
+#: Stands for learner arrays that are not numpy arrays: no array is it, so they are lifted anew at every read.
+_NONE = (object(), object(), object())
 
 
 @numba.njit(cache=True)
@@ -41,43 +48,17 @@ def _lift_rows(values: np.ndarray, world_of: np.ndarray, out: np.ndarray) -> Non
             out[p, a] = values[s, a]
 
 
-@numba.njit(cache=True)
-def _model_differs(
-    next_state: np.ndarray,
-    reward: np.ndarray,
-    terminal: np.ndarray,
-    seen_next: np.ndarray,
-    seen_reward: np.ndarray,
-    seen_terminal: np.ndarray,
-) -> bool:
-    """Whether the model arrays differ from the copies seen last (a NaN reward equals a NaN)."""
-    for s in range(next_state.shape[0]):
-        for a in range(next_state.shape[1]):
-            if next_state[s, a] != seen_next[s, a] or terminal[s, a] != seen_terminal[s, a]:
-                return True
-            r, seen = reward[s, a], seen_reward[s, a]
-            if r != seen and not (np.isnan(r) and np.isnan(seen)):
-                return True
-    return False
-
-
 __all__ = ["WorldLearner"]
 
 
-def _unchanged(nxt: Any, reward: Any, terminal: Any, seen: tuple[np.ndarray, ...]) -> bool:
-    """Whether the learner's model arrays hold what they held when last lifted (numpy's own types only)."""
-    return (
-        type(nxt) is np.ndarray
-        and type(reward) is np.ndarray
-        and type(terminal) is np.ndarray
-        and nxt.dtype == _INT64
-        and reward.dtype == _FLOAT64
-        and terminal.dtype == _BOOL
-        and nxt.shape == seen[0].shape
-        and reward.shape == seen[1].shape
-        and terminal.shape == seen[2].shape
-        and not _model_differs(nxt, reward, terminal, *seen)
-    )
+def _held(array: np.ndarray) -> tuple[Any, ...]:
+    """What ``array`` holds: its shape, dtype and bytes (bytes, so a NaN equals itself)."""
+    return array.shape, array.dtype, array.tobytes()
+
+
+def _arrays(*objects: Any) -> bool:
+    """Whether every object is a numpy array (numpy's own type)."""
+    return all(type(o) is np.ndarray for o in objects)
 
 
 class WorldLearner:
@@ -104,6 +85,8 @@ class WorldLearner:
         object.__setattr__(self, "n_actions", int(product.n_actions))
         object.__setattr__(self, "_top", n_world - 1)
         object.__setattr__(self, "_lifted", None)
+        object.__setattr__(self, "_q_seen", None)
+        object.__setattr__(self, "_q_buffer", None)
 
     # -- the player protocol ------------------------------------------------
     def reset(self, *, seed: int | None = None) -> None:
@@ -128,21 +111,26 @@ class WorldLearner:
     def q_table(self) -> np.ndarray | None:
         """The learner's Q-table lifted to the product's states, or None when it keeps none.
 
-        One array, refilled from the learner's table at every read (the
-        learner's values change every step), so a shield that recognises the
-        table by identity keeps recognising it.
+        One array, so a shield that recognises the table by identity keeps
+        recognising it. It is refilled when the learner's table is not what
+        it was at the last refill (another object, shape, dtype or byte), and
+        so always equals ``learner.q_table[world_of]`` when read.
         """
         q = getattr(self.learner, "q_table", None)
+        seen = self._q_seen  # (the learner's table, what it held) at the last refill
+        if seen is not None and q is seen[0] and (q.shape, q.dtype, q.tobytes()) == seen[1]:
+            return self._q_buffer  # the common case, at every decision: the table is unchanged
         if not isinstance(q, np.ndarray) or q.ndim != 2 or q.shape[0] <= self._top:
             return None
-        buffer = self.__dict__.get("_q_buffer")
+        buffer = self._q_buffer
         if buffer is None or buffer.shape != (self.n_states, q.shape[1]) or buffer.dtype != q.dtype:
             buffer = np.empty((self.n_states, q.shape[1]), dtype=q.dtype)
             object.__setattr__(self, "_q_buffer", buffer)
-        if q.dtype == np.float64:
+        if _arrays(q) and q.dtype == _FLOAT64 and q.flags.c_contiguous:
             _lift_rows(q, self.world_of, buffer)
         else:
             np.take(q, self.world_of, axis=0, out=buffer)
+        object.__setattr__(self, "_q_seen", (q, _held(q)) if _arrays(q) else None)
         return buffer
 
     def q_values(self, states: int | np.ndarray) -> np.ndarray:
@@ -156,17 +144,29 @@ class WorldLearner:
         """The learner's sample model lifted to the product: the same arrays, refilled when the learner's change."""
         inner = self.learner.model
         nxt, reward, terminal = inner.next_state, inner.reward, inner.terminal
-        cached = self._lifted
-        if cached is not None and _unchanged(nxt, reward, terminal, cached[0]):
-            return cached[1]  # the common case, at every decision: one compiled comparison
-        lifted = None if cached is None else cached[1]
+        cached = self._lifted  # (the learner's arrays, what they held, the lifted arrays) at the last lift
+        if (
+            cached is not None
+            and nxt is cached[0][0]
+            and reward is cached[0][1]
+            and terminal is cached[0][2]
+            and (nxt.shape, nxt.dtype, nxt.tobytes(), reward.shape, reward.dtype, reward.tobytes())
+            + (terminal.shape, terminal.dtype, terminal.tobytes())
+            == cached[1]
+        ):
+            return cached[2]  # the common case, at every decision: the model is unchanged
+        lifted = None if cached is None else cached[2]
         arrays = (np.asarray(nxt), np.asarray(reward), np.asarray(terminal))
         fresh = self._lift(*arrays)
         if lifted is not None and all(a.shape == b.shape and a.dtype == b.dtype for a, b in zip(fresh, lifted)):
             for old, new in zip(lifted, fresh):
                 old[...] = new  # in place: the lifted arrays stay the same objects
             fresh = lifted
-        object.__setattr__(self, "_lifted", (tuple(a.copy() for a in arrays), fresh))
+        if _arrays(nxt, reward, terminal):
+            held = _held(nxt) + _held(reward) + _held(terminal)
+            object.__setattr__(self, "_lifted", ((nxt, reward, terminal), held, fresh))
+        else:  # not numpy's own arrays: lifted anew at every read
+            object.__setattr__(self, "_lifted", (_NONE, (), fresh))
         return fresh
 
     def _lift(self, next_state: np.ndarray, reward: np.ndarray, terminal: np.ndarray) -> ModelArrays:
