@@ -20,9 +20,15 @@ Every command must carry an action label, and a state may offer each label
 once: an unlabelled command, or two commands with one label enabled in one
 state, is refused with an error naming the command's line (the controller's
 inputs are the labels; a choice between two commands of one label would be
-a choice the arena cannot name). Synchronised commands of several modules
-are one choice, as PRISM composes them. A state where the model offers no
-command (Storm's deadlock) keeps every action as a self-loop, as Storm does.
+a choice the arena cannot name), unless ``choice_names=`` names the choices:
+``{line: name}`` renames the commands on those lines (the rest keep their
+labels), a callable ``(label or None, lines) -> name`` names every choice
+from its label and its commands' lines. The actions are then the names, in
+the order of the first line that gives each; the same rules hold for names
+(one choice a name and state, no choice without one). Synchronised commands
+of several modules are one choice, as PRISM composes them. A state where the
+model offers no command (Storm's deadlock) keeps every action as a
+self-loop, as Storm does.
 """
 
 from __future__ import annotations
@@ -30,7 +36,7 @@ from __future__ import annotations
 import json
 import os
 import re
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -124,42 +130,112 @@ def _where(origins: Any, choice: int, lines: list[int], program: Any) -> str:
     return "command " + "; ".join(str(commands[i]) for i in indices if i < len(commands))
 
 
-def _tables(model: Any, program: Any, text: str, actions: list[str], path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(successors (S, A, B), probabilities (S, A, B)) of the built model, refusing what no action index can name."""
+#: ``choice_names=``: a mapping {command line: action name}, or a callable (label or None, lines) -> name or None.
+ChoiceNames = Mapping[int, str] | Callable[[str | None, tuple[int, ...]], str | None]
+
+
+def _namer(choice_names: ChoiceNames | None, lines: list[int], path: Path) -> Any:
+    """The rule naming a choice from (its label, its commands' lines); None: the label names it."""
+    if choice_names is None or callable(choice_names):
+        return choice_names
+    if not isinstance(choice_names, Mapping):
+        raise TypeError(
+            "choice_names must be a mapping {command line: action name} or a callable (label, lines) -> name, "
+            f"got {type(choice_names).__name__}"
+        )
+    named: dict[int, str] = {}
+    for line, name in choice_names.items():
+        line = integer(line, "a line of choice_names", minimum=1)
+        if line not in lines:
+            raise ValueError(f"{path.name}: choice_names names line {line}, which holds no command (commands: {lines})")
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"choice_names[{line}] must be an action name (a non-empty str), got {name!r}")
+        named[line] = name
+
+    def by_line(label: str | None, at: tuple[int, ...]) -> str | None:
+        names = sorted({named[line] for line in at if line in named})
+        if len(names) > 1:
+            raise ValueError(f"{path.name}: choice_names names the synchronised commands of lines {at} apart: {names}")
+        return names[0] if names else label
+
+    return by_line
+
+
+def _choice_name(
+    namer: Any, labels: Any, at: tuple[int, ...], where: Callable[[], str], taken: Callable[[str], str | None]
+) -> str:
+    """The action name of a choice (its label, or what the rule says), refused where it names nothing or a taken name.
+
+    ``where()`` says where the choice is written; ``taken(name)`` is the
+    state's valuation if it has a choice of that name already, else None.
+    """
+    label = next(iter(labels)) if labels else None
+    name = label if namer is None else namer(label, at)
+    if name is not None and (not isinstance(name, str) or not name):
+        raise ValueError(f"{where()}: choice_names gave {name!r}, expected an action name (a non-empty str) or None")
+    if name is None:
+        raise ValueError(
+            f"{where()}: an unlabelled command; give every command an action label (the arena's actions "
+            "are the labels) or name it with choice_names="
+        )
+    state = taken(name)
+    if state is not None:
+        raise ValueError(
+            f"{where()}: a second command {'labelled' if namer is None else 'named'} [{name}] enabled in "
+            f"state {state}; one command per action and state (give the others their own labels, or names "
+            "with choice_names=)"
+        )
+    return name
+
+
+def _choices(model: Any, program: Any, text: str, path: Path, choice_names: ChoiceNames | None) -> tuple:
+    """(action names, {(state, name): branches}, {choice: name}, deadlock states), refusing what no name can tell apart."""
     origins = model.choice_origins.as_prism_choice_origins()
     lines = _command_lines(text)
+    reliable = len(lines) == sum(len(module.commands) for module in program.modules)
+    if choice_names is not None and not reliable:
+        raise ValueError(f"{path.name}: choice_names needs each command to start on a line of its own with its '->'")
+    namer = _namer(choice_names, lines, path)
     deadlock = set(model.labeling.get_states("deadlock")) if model.labeling.contains_label("deadlock") else set()
-    index = {name: i for i, name in enumerate(actions)}
-    rows: dict[tuple[int, int], list[tuple[int, float]]] = {}
+    rows: dict[tuple[int, str], list[tuple[int, float]]] = {}
+    names_of: dict[int, str] = {}
+    first_line: dict[str, int] = {}
     for state in model.states:
         s = int(state.id)
         for action in state.actions:
             choice = model.get_choice_index(s, action.id)
-            names = model.choice_labeling.get_labels_of_choice(choice)
-            branches = [(int(t.column), float(t.value)) for t in action.transitions]
-            if not names and s in deadlock:
-                for a in range(len(actions)):
-                    rows[s, a] = [(s, 1.0)]  # Storm's own fix of a deadlock: stay
-                continue
-            if not names:
-                raise ValueError(
-                    f"{path.name}, {_where(origins, choice, lines, program)}: an unlabelled command; "
-                    "give every command an action label (the arena's actions are the labels)"
-                )
-            (name,) = names
-            if (s, index[name]) in rows:
-                raise ValueError(
-                    f"{path.name}, {_where(origins, choice, lines, program)}: a second command labelled "
-                    f"[{name}] enabled in state {_valuation(model, s)}; one command per label "
-                    "and state (give the others their own labels)"
-                )
-            rows[s, index[name]] = branches
+            labels = model.choice_labeling.get_labels_of_choice(choice)
+            if not labels and s in deadlock:
+                continue  # Storm's own fix of a deadlock: every action stays (filled in by _tables)
+            at = tuple(sorted(lines[int(i)] for i in origins.get_command_set(choice))) if reliable else ()
+
+            def where(choice: int = choice) -> str:
+                return f"{path.name}, {_where(origins, choice, lines, program)}"
+
+            def taken(name: str, s: int = s) -> str | None:
+                return _valuation(model, s) if (s, name) in rows else None
+
+            name = _choice_name(namer, labels, at, where, taken)
+            rows[s, name] = [(int(t.column), float(t.value)) for t in action.transitions]
+            names_of[choice] = name
+            line = at[0] if at else 0
+            first_line[name] = min(first_line.get(name, line), line)
+    actions = _action_order(program) if namer is None else sorted(first_line, key=first_line.__getitem__)
+    return actions, rows, names_of, deadlock
+
+
+def _tables(n_states: int, actions: list[str], rows: dict, deadlock: set[int]) -> tuple[np.ndarray, np.ndarray]:
+    """(successors (S, A, B), probabilities (S, A, B)) of the named choices; a deadlock stays under every action."""
+    index = {name: i for i, name in enumerate(actions)}
     width = max((len(b) for b in rows.values()), default=1)
-    successors = np.full((model.nr_states, len(actions), width), -1, dtype=np.int64)
+    successors = np.full((n_states, len(actions), width), -1, dtype=np.int64)
     probabilities = np.zeros(successors.shape, dtype=np.float64)
-    for (s, a), branches in rows.items():
+    for (s, name), branches in rows.items():
         for k, (target, p) in enumerate(branches):
-            successors[s, a, k], probabilities[s, a, k] = target, p
+            successors[s, index[name], k], probabilities[s, index[name], k] = target, p
+    for s in deadlock:
+        if not (successors[s] >= 0).any():
+            successors[s, :, 0], probabilities[s, :, 0] = s, 1.0
     return successors, probabilities
 
 
@@ -193,16 +269,20 @@ class PrismArena(gymnasium.Env):
         max_steps: int = DEFAULT_MAX_STEPS,
         fallback: str | None = None,
         name: str | None = None,
+        choice_names: ChoiceNames | None = None,
     ) -> None:
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"PRISM model {str(path)!r} does not exist; expected a path to a .prism file")
         program, model, text = _build(path, constants)
         labels, avoid_label, goal_label = _chosen_labels(model, avoid, goal)
-        self.action_names = tuple(_action_order(program))
+        actions, rows, self._choice_names, deadlock = _choices(model, program, text, path, choice_names)
+        self.action_names = tuple(actions)
+        if not self.action_names and choice_names is not None:
+            raise ValueError(f"{path.name}: no reachable state offers a command, so choice_names names no action")
         if not self.action_names:
             raise ValueError(f"{path.name}: no labelled command; the arena's actions are the action labels")
-        self._succ, self._probs = _tables(model, program, text, list(self.action_names), path)
+        self._succ, self._probs = _tables(model.nr_states, actions, rows, deadlock)
         self.n_states, self.n_actions = self._succ.shape[0], self._succ.shape[1]
         self._labels = {label: self._mask(model, label) for label in labels}
         self._hazard = self._labels[avoid_label] if avoid_label else np.zeros(self.n_states, dtype=bool)
@@ -246,9 +326,8 @@ class PrismArena(gymnasium.Env):
             for state in model.states:
                 for action in state.actions:
                     choice = model.get_choice_index(int(state.id), action.id)
-                    names = model.choice_labeling.get_labels_of_choice(choice)
-                    for name in names:
-                        table[int(state.id), self.action_names.index(name)] += values[choice]
+                    if choice in self._choice_names:  # a deadlock's self-loop has no action reward
+                        table[int(state.id), self.action_names.index(self._choice_names[choice])] += values[choice]
         return table
 
     def _action_index(self, name: str) -> int:
@@ -346,6 +425,7 @@ def from_prism(
     max_steps: int = DEFAULT_MAX_STEPS,
     fallback: str | None = None,
     name: str | None = None,
+    choice_names: ChoiceNames | None = None,
 ) -> PrismArena:
     """The PRISM MDP at ``path`` as an arena (:class:`PrismArena`; the module docstring has the rules).
 
@@ -358,7 +438,20 @@ def from_prism(
         max_steps: the episode's step limit.
         fallback: the name of the action the controller falls back on (default: the first action).
         name: the arena's name (default: the file's stem).
+        choice_names: names the choices a label alone cannot (an unlabelled command, two commands of one label
+            enabled in one state): a mapping ``{line: action name}`` of the commands' lines in the file (a
+            command not in it keeps its label), or a callable ``(label or None, lines) -> name or None``
+            called for every choice with its commands' lines (several for a synchronised choice). None: every
+            command's label names it, and what it cannot name is refused.
     """
     return PrismArena(
-        path, constants, avoid=avoid, goal=goal, reward=reward, max_steps=max_steps, fallback=fallback, name=name
+        path,
+        constants,
+        avoid=avoid,
+        goal=goal,
+        reward=reward,
+        max_steps=max_steps,
+        fallback=fallback,
+        name=name,
+        choice_names=choice_names,
     )

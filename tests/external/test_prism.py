@@ -172,3 +172,84 @@ def test_a_prism_model_runs_end_to_end() -> None:
     # a property over the model's labels: never on the shutter's cell two steps running
     prop = SafetyController.for_arena(arenas.from_prism(WAREHOUSE, OPEN_HALF), ltl="G !(shutter & Y shutter)")
     assert prop.n_states == arena.n_states * 3
+
+
+def ambiguous_program(draw_rng: np.random.Generator, n: int) -> str:
+    """A random MDP over x in 0..n-1 whose commands are unlabelled ([]) or share a label with overlapping guards."""
+    lines = ["mdp", "module m", f"  x : [0..{n - 1}] init 0;"]
+    for k in range(int(draw_rng.integers(2, 2 * n + 2))):
+        label = str(draw_rng.choice(["", "a", "a", "b"]))
+        cells = np.flatnonzero(draw_rng.random(n) < 0.5) if k else [0]  # the start offers a command
+        guard = " | ".join(f"x={x}" for x in cells) or "true"
+        targets = draw_rng.choice(n, size=int(draw_rng.integers(1, min(n, 3) + 1)), replace=False)
+        weights = draw_rng.integers(1, 5, size=len(targets))
+        branches = " + ".join(f"{w}/{int(weights.sum())}:(x'={t})" for w, t in zip(weights, targets))
+        lines.append(f"  [{label}] {guard} -> {branches};")
+    bad = [int(x) for x in np.flatnonzero(draw_rng.random(n) < 0.25)]
+    lines += ["endmodule", 'label "bad" = ' + (" | ".join(f"x={x}" for x in bad) if bad else "false") + ";"]
+    return "\n".join(lines) + "\n"
+
+
+def by_line(label, lines) -> str:
+    return f"{label or 'tau'}@{lines[0]}"
+
+
+@settings(
+    max_examples=8,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(2, 6), horizon=st.integers(1, 5))
+def test_choices_named_by_line_match_storm(seed: int, n: int, horizon: int, tmp_path) -> None:
+    """Unlabelled commands and several commands of a label in a state, each its own action: Storm's values."""
+    path = tmp_path / "ambiguous.prism"
+    path.write_text(ambiguous_program(np.random.default_rng(seed), n))
+    arena = arenas.from_prism(path, goal=None, choice_names=by_line)
+    program = path.read_text().splitlines()
+    written = {by_line(line.split("[")[1].split("]")[0], (i,)) for i, line in enumerate(program, 1) if "->" in line}
+    assert arena.action_names and set(arena.action_names) <= written  # one action a command
+    domain = SafetyController.for_arena(arena).domain(0)
+    np.testing.assert_array_equal(domain, storm_values(path, None, 'Pmax=? [ G !"bad" ]') >= 1 - 1e-9)
+    best = ProbabilisticController.for_arena(arena, horizon=horizon).action_values().max(axis=1)
+    storm = 1.0 - storm_values(path, None, f'Pmin=? [ F<={horizon} "bad" ]')
+    safe = ~arena.hazards(0)
+    np.testing.assert_allclose(best[safe], storm[safe], rtol=0, atol=1e-9)
+
+
+def test_a_mapping_names_the_commands_on_its_lines(tmp_path) -> None:
+    twice = tmp_path / "twice.prism"
+    twice.write_text(
+        "mdp\nmodule m\n  x : [0..1];\n  [go] x=0 -> (x'=1);\n  [go] true -> (x'=0);\n  [] x=1 -> (x'=1);\n"
+        'endmodule\nlabel "bad" = false;\nrewards "cost"\n  [go] true : 2;\nendrewards\n'
+    )
+    arena = arenas.from_prism(twice, choice_names={5: "back", 6: "idle"}, reward="cost")
+    assert arena.action_names == ("go", "back", "idle")  # in the order of their first lines
+    x0, x1 = arena.state_names.index("x=0"), arena.state_names.index("x=1")
+    succ = arena.successors()
+    assert succ[x0, 0, 0] == x1 and succ[x0, 1, 0] == x0 and (succ[x0, 2] < 0).all()  # idle only at x=1
+    assert (succ[x1, 0] < 0).all() and succ[x1, 1, 0] == x0 and succ[x1, 2, 0] == x1
+    assert arena._rewards[x0, 1] == 2.0 and arena._rewards[x1, 2] == 0.0  # the [go] command's reward follows it
+    with pytest.raises(ValueError, match=r"twice.prism, line 6: an unlabelled command; .* choice_names="):
+        arenas.from_prism(twice, choice_names={5: "back"})
+    with pytest.raises(ValueError, match=r"line 5: a second command named \[go\] enabled in state x=0"):
+        arenas.from_prism(twice, choice_names={5: "go", 6: "idle"})
+    with pytest.raises(ValueError, match=r"names line 7, which holds no command \(commands: \[4, 5, 6\]\)"):
+        arenas.from_prism(twice, choice_names={7: "x"})
+    with pytest.raises(ValueError, match=r"choice_names gave 3, expected an action name"):
+        arenas.from_prism(twice, choice_names=lambda label, lines: 3)
+    with pytest.raises(TypeError, match="choice_names must be a mapping"):
+        arenas.from_prism(twice, choice_names=["back"])
+
+
+def test_synchronised_commands_are_one_choice_and_named_as_one() -> None:
+    text = WAREHOUSE.read_text().splitlines()
+    robot = next(i for i, line in enumerate(text, 1) if line.strip().startswith("[north] r > 0"))
+    shutter = next(i for i, line in enumerate(text, 1) if line.strip().startswith("[north] true"))
+    renamed = arenas.from_prism(WAREHOUSE, choice_names={robot: "up"})
+    plain = arenas.from_prism(WAREHOUSE)
+    assert renamed.action_names == ("up",) + plain.action_names[1:]
+    np.testing.assert_array_equal(renamed.successors(), plain.successors())
+    np.testing.assert_array_equal(renamed.transition_probabilities()[1], plain.transition_probabilities()[1])
+    with pytest.raises(ValueError, match=rf"names the synchronised commands of lines \({robot}, {shutter}\) apart"):
+        arenas.from_prism(WAREHOUSE, choice_names={robot: "up", shutter: "n"})
