@@ -20,6 +20,11 @@ set per step. A world's labels come from three places, merged by
   a bool (S,) mask (a state label) or a bool (S, A) mask (a transition label).
   A name the user labels anywhere is the user's: it replaces the arena's
   label of that name (``hazard`` included); every other arena label stays.
+  A function's labels must stop changing by the time the world's do, unless
+  it is declared periodic: ``PeriodicLabels(labels, period, prefix=0)``
+  promises ``labels(s, t + period) == labels(s, t)`` for every ``t >= prefix``,
+  and the labels then repeat for ever (a product folds time into a
+  :class:`~shieldgame.components.Clock` of prefix + period values).
 
 The result is a :class:`Labelling`: the label names and, per time step, one
 int64 bitmask per state (bit ``i`` set iff ``names[i]`` holds), constant from
@@ -41,7 +46,7 @@ import numpy as np
 
 from shieldgame.arenas.base import integer, sizes_of, time_step
 
-__all__ = ["HAZARD", "MAX_LABELS", "Labelling", "labelling_of", "UserLabels"]
+__all__ = ["HAZARD", "MAX_LABELS", "MAX_PERIOD", "Labelling", "PeriodicLabels", "labelling_of", "UserLabels"]
 
 #: The label every world has: the states and transitions that are hazards today.
 HAZARD = "hazard"
@@ -49,9 +54,41 @@ HAZARD = "hazard"
 MAX_LABELS = 62
 #: How far past the declared constant time a labels function is checked for being constant.
 _TAIL_CHECK = 8
+#: The longest period (and prefix) of :class:`PeriodicLabels`: a product carries prefix + period clock values.
+MAX_PERIOD = 4096
 
-#: What ``labels=`` accepts: a function of (state, t) or of state, or {name: states or a mask}.
-UserLabels = Callable[..., Iterable[str]] | Mapping[str, Any]
+
+@dataclass(frozen=True)
+class PeriodicLabels:
+    """A labels function ``labels(state, t) -> set[str]`` that repeats with ``period`` from ``prefix`` on.
+
+    The promise, checked over ``prefix .. prefix + 2 * period + 8``:
+    ``labels(s, t + period) == labels(s, t)`` for every state s and every
+    ``t >= prefix``. The labels are then known at every time step, so an
+    episode of any length reads them (``labels(s, t)`` is called for ``t <
+    max(prefix, T) + period`` only, T the time the world's own labels stop
+    changing); without the declaration, a function's labels must stop
+    changing by T.
+
+    Args:
+        labels: a function of (state, t) returning the label names that hold.
+        period: the period, 1 .. MAX_PERIOD.
+        prefix: the time from which the labels repeat, 0 .. MAX_PERIOD.
+    """
+
+    labels: Callable[..., Iterable[str]]
+    period: int
+    prefix: int = 0
+
+    def __post_init__(self) -> None:
+        if not callable(self.labels) or not _takes_time(self.labels):
+            raise TypeError(f"PeriodicLabels needs a function labels(state, t), got {self.labels!r}")
+        object.__setattr__(self, "period", integer(self.period, "the labels' period", minimum=1, maximum=MAX_PERIOD))
+        object.__setattr__(self, "prefix", integer(self.prefix, "the labels' prefix", minimum=0, maximum=MAX_PERIOD))
+
+
+#: What ``labels=`` accepts: a function of (state, t) or of state, its periodic declaration, or {name: states or a mask}.
+UserLabels = Callable[..., Iterable[str]] | PeriodicLabels | Mapping[str, Any]
 
 
 @dataclass(frozen=True, eq=False)
@@ -143,9 +180,8 @@ class Labelling:
             states |= ((self.state_masks >> i) & 1) << j
             pairs |= ((self.transition_masks >> i) & 1) << j
         names_kept = tuple(self.names[i] for i in keep)
-        if (states == states[:1]).all():
-            return Labelling(names_kept, states[:1].copy(), pairs, 0, 1)
-        return Labelling(names_kept, states, pairs, self.constant_from, self.period)
+        prefix, period = _fold(states, self.constant_from, self.period)
+        return Labelling(names_kept, states[: prefix + period].copy(), pairs, prefix, period)
 
     def _names_of(self, mask: int) -> frozenset[str]:
         return frozenset(name for i, name in enumerate(self.names) if mask >> i & 1)
@@ -172,10 +208,10 @@ def labelling_of(arena: Any, labels: UserLabels | None = None) -> Labelling:
     horizon = max(
         horizon, time_step(getattr(base, "labels_constant_from", horizon), "the arena's labels_constant_from")
     )
-    user_states, user_pairs, user_names = _user_labels(labels, n_states, n_actions, horizon)
+    user_states, user_pairs, user_names, (prefix, period) = _user_labels(labels, n_states, n_actions, horizon)
     state_rows: list[dict[str, np.ndarray]] = []
     own = getattr(base, "state_labels", None)
-    for t in range(horizon + 1):
+    for t in range(prefix + period):
         row = {HAZARD: _state_mask(base.hazards(t), n_states, f"hazards({t})")}
         if callable(own):
             for name, mask in dict(own(t)).items():
@@ -192,31 +228,44 @@ def labelling_of(arena: Any, labels: UserLabels | None = None) -> Labelling:
                 pairs[_name(name)] = _pair_mask(mask, n_states, n_actions, f"transition_labels()[{name!r}]")
     pairs = {name: mask for name, mask in pairs.items() if name not in user_names}
     pairs.update(user_pairs)
-    return _pack(state_rows, pairs, n_states, n_actions, horizon)
+    return _pack(state_rows, pairs, n_states, n_actions, period)
+
+
+def _fold(states: np.ndarray, prefix: int, period: int) -> tuple[int, int]:
+    """The shortest (prefix, period) that rows ``states`` (repeating with ``period`` from ``prefix``) repeat with.
+
+    The smallest divisor of the period the tail repeats with, then the
+    earliest time from which it does.
+    """
+    tail = states[prefix : prefix + period]
+    period = next(d for d in range(1, period + 1) if period % d == 0 and np.array_equal(tail, np.roll(tail, d, 0)))
+    while prefix > 0 and np.array_equal(states[prefix - 1], states[prefix - 1 + period]):
+        prefix -= 1
+    return prefix, period
 
 
 def _pack(
-    state_rows: list[dict[str, np.ndarray]], pairs: dict[str, np.ndarray], n_states: int, n_actions: int, horizon: int
+    state_rows: list[dict[str, np.ndarray]], pairs: dict[str, np.ndarray], n_states: int, n_actions: int, period: int
 ) -> Labelling:
-    """The merged masks as a :class:`Labelling`: names in first-seen order, ``hazard`` first."""
+    """The merged masks as a :class:`Labelling`: names in first-seen order, ``hazard`` first.
+
+    ``state_rows`` are the times 0 .. R + period - 1, repeating with ``period`` from R on.
+    """
     names: list[str] = []
     for row in (*state_rows, pairs):
         names.extend(name for name in row if name not in names)
     if len(names) > MAX_LABELS:
         raise ValueError(f"the world carries {len(names)} label names; at most {MAX_LABELS} are supported")
     bit = {name: np.int64(1) << np.int64(i) for i, name in enumerate(names)}
-    states = np.zeros((horizon + 1, n_states), dtype=np.int64)
+    states = np.zeros((len(state_rows), n_states), dtype=np.int64)
     for t, row in enumerate(state_rows):
         for name, mask in row.items():
             states[t, mask] |= bit[name]
     transitions = np.zeros((n_states, n_actions), dtype=np.int64)
     for name, mask in pairs.items():
         transitions[mask] |= bit[name]
-    # Drop trailing rows equal to the one before them: T is the last time anything changes.
-    last = horizon
-    while last > 0 and np.array_equal(states[last], states[last - 1]):
-        last -= 1
-    return Labelling(tuple(names), states[: last + 1].copy(), transitions, last, 1)
+    prefix, period = _fold(states, len(state_rows) - period, period)
+    return Labelling(tuple(names), states[: prefix + period].copy(), transitions, prefix, period)
 
 
 def _name(name: Any) -> str:
@@ -246,25 +295,32 @@ def _pair_mask(mask: Any, n_states: int, n_actions: int, what: str) -> np.ndarra
 # ---------------------------------------------------------------------- the user's labels
 
 
+_Tables = tuple[Callable[[int], dict[str, np.ndarray]], dict[str, np.ndarray], frozenset[str]]
+
+
 def _user_labels(
     labels: UserLabels | None, n_states: int, n_actions: int, horizon: int
-) -> tuple[Callable[[int], dict[str, np.ndarray]], dict[str, np.ndarray], frozenset[str]]:
-    """(t -> {name: state mask}, {name: pair mask}, every name they define) of the user's ``labels``."""
+) -> tuple[Callable[[int], dict[str, np.ndarray]], dict[str, np.ndarray], frozenset[str], tuple[int, int]]:
+    """(t -> {name: state mask}, {name: pair mask}, every name they define, (R, period)) of the user's ``labels``.
+
+    The labels of every time repeat with ``period`` from R on (R >= ``horizon``, the world's T).
+    """
     if labels is None:
-        return (lambda t: {}), {}, frozenset()
+        return (lambda t: {}), {}, frozenset(), (horizon, 1)
     if isinstance(labels, Mapping):
-        return _mapping_labels(labels, n_states, n_actions)
+        return *_mapping_labels(labels, n_states, n_actions), (horizon, 1)
+    if isinstance(labels, PeriodicLabels):
+        start = max(horizon, labels.prefix)
+        return *_function_labels(labels.labels, n_states, start, labels.period, labels.prefix), (start, labels.period)
     if callable(labels):
-        return _function_labels(labels, n_states, horizon)
+        return *_function_labels(labels, n_states, horizon), (horizon, 1)
     raise TypeError(
-        f"labels must be a function labels(state, t=None) -> set of names, or a mapping "
+        f"labels must be a function labels(state, t=None) -> set of names, PeriodicLabels, or a mapping "
         f"{{name: states}}, got {labels!r} ({type(labels).__name__})"
     )
 
 
-def _mapping_labels(
-    labels: Mapping[str, Any], n_states: int, n_actions: int
-) -> tuple[Callable[[int], dict[str, np.ndarray]], dict[str, np.ndarray], frozenset[str]]:
+def _mapping_labels(labels: Mapping[str, Any], n_states: int, n_actions: int) -> _Tables:
     states: dict[str, np.ndarray] = {}
     pairs: dict[str, np.ndarray] = {}
     for name, value in labels.items():
@@ -283,20 +339,30 @@ def _mapping_labels(
 
 
 def _function_labels(
-    labels: Callable[..., Iterable[str]], n_states: int, horizon: int
-) -> tuple[Callable[[int], dict[str, np.ndarray]], dict[str, np.ndarray], frozenset[str]]:
+    labels: Callable[..., Iterable[str]], n_states: int, start: int, period: int = 1, prefix: int | None = None
+) -> _Tables:
+    """The tables of a labels function whose labels repeat with ``period`` from ``start`` on (checked past it).
+
+    ``prefix`` is the time the user declared the repetition from (None: a
+    function not declared periodic, whose labels must stop changing by ``start``).
+    """
     timed = _takes_time(labels)
     call = (lambda s, t: labels(s, t)) if timed else (lambda s, t: labels(s))
-    times = range(horizon + 1 + _TAIL_CHECK) if timed else range(1)
+    times = range(start + 2 * period + _TAIL_CHECK) if timed else range(1)
     rows = [[_label_set(call(s, t), s, t) for s in range(n_states)] for t in times]
-    for t in range(horizon + 1, len(rows)):
-        if rows[t] != rows[horizon]:
-            s = next(i for i in range(n_states) if rows[t][i] != rows[horizon][i])
+    for t in range((start if prefix is None else prefix) + period, len(rows)):
+        if rows[t] != rows[t - period]:
+            s = next(i for i in range(n_states) if rows[t][i] != rows[t - period][i])
+            if prefix is None:
+                raise ValueError(
+                    f"labels({s}, {t}) differs from labels({s}, {start}): the user's labels must stop "
+                    f"changing by the time the world's do (t = {start}), or be declared periodic (PeriodicLabels)"
+                )
             raise ValueError(
-                f"labels({s}, {t}) differs from labels({s}, {horizon}): the user's labels must stop "
-                f"changing by the time the world's do (t = {horizon})"
+                f"labels({s}, {t}) differs from labels({s}, {t - period}): the labels declared periodic "
+                f"(period {period} from t = {prefix}) must repeat"
             )
-    rows = rows[: horizon + 1]
+    rows = rows[: start + period] if timed else rows
     names = sorted(set().union(*(set().union(*row) for row in rows)))
     masks = [{name: np.array([name in row[s] for s in range(n_states)], dtype=bool) for name in names} for row in rows]
     return (lambda t: dict(masks[min(t, len(masks) - 1)])), {}, frozenset(names)
