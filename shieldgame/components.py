@@ -137,19 +137,8 @@ def extend(
     """
     V = integer(n_values, "n_values", minimum=1)
     N, A, B = layer.successors.shape
-    nxt = np.asarray(next_values, dtype=np.int64)
-    if nxt.ndim == 4:
-        nxt = nxt[..., None]
-    if nxt.shape[:4] != (N, V, A, B) or nxt.min(initial=0) < -1 or nxt.max(initial=0) >= V:
-        raise ValueError(
-            f"next_values must be (N, V, A, B[, K]) = ({N}, {V}, {A}, {B}, K) values in -1..{V - 1}, "
-            f"got shape {nxt.shape}"
-        )
+    nxt = _next_values(layer, V, next_values)
     K = nxt.shape[4]
-    if layer.final.any():  # the run has ended there: no component moves
-        nxt = nxt.copy()
-        nxt[layer.final] = -1
-        nxt[layer.final, :, :, 0, 0] = np.arange(V)[None, :, None]
     check_fits(
         f"the product's successor table ({N * V:,} states x {A} actions x {B * K} successors)", N * V * A * B * K * 8
     )
@@ -163,14 +152,7 @@ def extend(
         probs = layer.probabilities[:, None, :, :, None] * nature
         probabilities = np.where(table.reshape(nxt.shape) >= 0, probs, 0.0).reshape(N * V, A, B * K)
     if labelling is None:
-        old = layer.labelling
-        labelling = Labelling(
-            old.names,
-            np.repeat(old.state_masks, V, axis=1),
-            np.repeat(old.transition_masks, V, axis=0),
-            old.constant_from,
-            old.period,
-        )
+        labelling = _repeated(layer.labelling, V)
     more_bad = np.zeros((N, V), dtype=bool) if bad is None else np.asarray(bad, dtype=bool).reshape(N, V)
     starts = np.asarray(start_values, dtype=np.int64)
     if starts.shape != (N,) or starts.min(initial=0) < 0 or starts.max(initial=0) >= V:
@@ -183,6 +165,35 @@ def extend(
         world_of=np.repeat(layer.world_of, V),
         start_of=layer.start_of * V + starts[layer.start_of],
         final=np.repeat(layer.final, V),
+    )
+
+
+def _next_values(layer: Layer, V: int, next_values: np.ndarray) -> np.ndarray:
+    """``next_values`` as int64 (N, V, A, B, K), checked; at the layer's final states no value moves."""
+    N, A, B = layer.successors.shape
+    nxt = np.asarray(next_values, dtype=np.int64)
+    if nxt.ndim == 4:
+        nxt = nxt[..., None]
+    if nxt.shape[:4] != (N, V, A, B) or nxt.min(initial=0) < -1 or nxt.max(initial=0) >= V:
+        raise ValueError(
+            f"next_values must be (N, V, A, B[, K]) = ({N}, {V}, {A}, {B}, K) values in -1..{V - 1}, "
+            f"got shape {nxt.shape}"
+        )
+    if layer.final.any():  # the run has ended there: no component moves
+        nxt = nxt.copy()
+        nxt[layer.final] = -1
+        nxt[layer.final, :, :, 0, 0] = np.arange(V)[None, :, None]
+    return nxt
+
+
+def _repeated(labelling: Labelling, V: int) -> Labelling:
+    """``labelling`` over (n, v) pairs: each carries n's labels."""
+    return Labelling(
+        labelling.names,
+        np.repeat(labelling.state_masks, V, axis=1),
+        np.repeat(labelling.transition_masks, V, axis=0),
+        labelling.constant_from,
+        labelling.period,
     )
 
 

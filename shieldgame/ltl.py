@@ -373,6 +373,44 @@ def _evaluate(
     return value
 
 
+def _next_vectors(
+    slots: dict[Formula, int], memo: dict[Formula, np.ndarray], counters: dict[Formula, np.ndarray], n_labels: int
+) -> np.ndarray:
+    """int64 (n_labels, len(slots)): the next monitor vector on every label set (``Y ψ`` keeps ψ, ``S`` itself,
+    ``O[<=k]`` its counter)."""
+    columns = []
+    for node in slots:
+        value = memo[node[1]] if node[0] == "Y" else memo[node] if node[0] == "S" else counters[node]
+        columns.append(np.broadcast_to(value.astype(np.int64), (n_labels,)))
+    return np.column_stack(columns) if columns else np.zeros((n_labels, 0), dtype=np.int64)
+
+
+def _numbered(
+    nxt: np.ndarray,
+    holds: np.ndarray,
+    index: dict[tuple[int, ...], int],
+    order: list[tuple[int, ...]],
+    limit: int,
+    too_many: str,
+) -> np.ndarray:
+    """One table row: the number of the next vector where φ holds (new vectors numbered in order), -1 elsewhere."""
+    row = np.full(nxt.shape[0], -1, dtype=np.int64)  # -1: the rejecting sink, numbered at the end
+    good = np.flatnonzero(holds)
+    if not good.size:
+        return row
+    unique, inverse = np.unique(nxt[good], axis=0, return_inverse=True)
+    ids = []
+    for vector in map(tuple, unique.tolist()):
+        if vector not in index:
+            index[vector] = len(order)
+            order.append(vector)
+            if len(order) > limit:
+                raise ValueError(too_many)
+        ids.append(index[vector])
+    row[good] = np.asarray(ids, dtype=np.int64)[inverse.reshape(-1)]
+    return row
+
+
 def compile_past(body: Formula, atoms: tuple[str, ...], formula: str | None = None) -> SafetyAutomaton:
     """The minimal safety automaton of ``G body`` (``body`` an AST of :func:`parse_safety`) over ``atoms``."""
     names = atom_names(atoms)
@@ -388,43 +426,17 @@ def compile_past(body: Formula, atoms: tuple[str, ...], formula: str | None = No
     initial = tuple(node[1] + 1 if node[0] == "O<=" else 0 for node in slots)
     index = {initial: 0}
     order = [initial]
+    limit = min(MAX_MONITOR_STATES, MAX_MONITOR_CELLS // n_labels)
+    too_many = (
+        f"the safety formula {formula or body!r} needs more than {limit} monitor states over {len(names)} "
+        "atoms; simplify it or give the automaton directly (SafetyAutomaton.from_table)"
+    )
     rows = []
     for prev in order:  # grows while it is read: breadth-first over the reachable vectors
         memo: dict[Formula, np.ndarray] = {}
         counters: dict[Formula, np.ndarray] = {}
         holds = _evaluate(core, prev, slots, bits, memo, counters)
-        columns = []
-        for node in slots:
-            if node[0] == "Y":
-                columns.append(memo[node[1]].astype(np.int64))
-            elif node[0] == "S":
-                columns.append(memo[node].astype(np.int64))
-            else:
-                columns.append(counters[node].astype(np.int64))
-        nxt = (
-            np.column_stack([np.broadcast_to(c, (n_labels,)) for c in columns])
-            if columns
-            else np.zeros((n_labels, 0), dtype=np.int64)
-        )
-        row = np.full(n_labels, -1, dtype=np.int64)  # -1: the rejecting sink, numbered at the end
-        good = np.flatnonzero(holds)
-        if good.size:
-            unique, inverse = np.unique(nxt[good], axis=0, return_inverse=True)
-            ids = []
-            for vector in map(tuple, unique.tolist()):
-                if vector not in index:
-                    index[vector] = len(order)
-                    order.append(vector)
-                    if len(order) > min(MAX_MONITOR_STATES, MAX_MONITOR_CELLS // n_labels):
-                        raise ValueError(
-                            f"the safety formula {formula or body!r} needs more than "
-                            f"{min(MAX_MONITOR_STATES, MAX_MONITOR_CELLS // n_labels)} monitor states "
-                            f"over {len(names)} atoms; simplify it or give the automaton directly "
-                            f"(SafetyAutomaton.from_table)"
-                        )
-                ids.append(index[vector])
-            row[good] = np.asarray(ids, dtype=np.int64)[inverse.reshape(-1)]
-        rows.append(row)
+        rows.append(_numbered(_next_vectors(slots, memo, counters, n_labels), holds, index, order, limit, too_many))
     sink = len(order)
     table = np.vstack(rows + [np.full(n_labels, sink, dtype=np.int64)])
     table[table < 0] = sink

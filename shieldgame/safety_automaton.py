@@ -57,6 +57,40 @@ def _label_set(labels: Any) -> frozenset[str]:
     return out
 
 
+def _checked_table(transitions: Any, names: tuple[str, ...]) -> np.ndarray:
+    """``transitions`` as an integer array of shape (n_states >= 1, 2**len(names)) of states, refused by entry."""
+    table = np.asarray(transitions)
+    if table.dtype == bool or not np.issubdtype(table.dtype, np.integer):
+        raise TypeError(f"transitions must be an integer array, got dtype {table.dtype}")
+    n_labels = 2 ** len(names)
+    if table.ndim != 2 or table.shape[0] < 1 or table.shape[1] != n_labels:
+        raise ValueError(
+            f"transitions must have shape (n_states >= 1, 2**{len(names)} = {n_labels}) for "
+            f"atoms {names!r}, got shape {table.shape}"
+        )
+    n_states = table.shape[0]
+    if table.min() < 0 or table.max() >= n_states:
+        q, m = np.argwhere((table < 0) | (table >= n_states))[0]
+        raise ValueError(f"transitions[{q}, {m}] = {table[q, m]} is not a state (expected 0..{n_states - 1})")
+    return table
+
+
+def _checked_rejecting(rejecting: Any, table: np.ndarray) -> np.ndarray:
+    """``rejecting`` as a bool array of one flag per state of ``table``, every rejecting state absorbing."""
+    n_states = table.shape[0]
+    bad = np.asarray(rejecting)
+    if bad.dtype != bool:
+        raise TypeError(f"rejecting must be a bool array, got dtype {bad.dtype}")
+    if bad.shape != (n_states,):
+        raise ValueError(f"rejecting must have shape ({n_states},) (one flag per state), got {bad.shape}")
+    for q in np.flatnonzero(bad):
+        leaves = np.flatnonzero(table[q] != q)
+        if leaves.size:
+            m = leaves[0]
+            raise ValueError(f"rejecting state {q} must be absorbing, but transitions[{q}, {m}] = {table[q, m]}")
+    return bad
+
+
 class SafetyAutomaton:
     """A deterministic safety automaton over label sets (immutable).
 
@@ -82,29 +116,9 @@ class SafetyAutomaton:
         self, atoms: Sequence[str], transitions: Any, rejecting: Any, initial: int = 0, formula: str | None = None
     ) -> None:
         names = atom_names(atoms)
-        table = np.asarray(transitions)
-        if table.dtype == bool or not np.issubdtype(table.dtype, np.integer):
-            raise TypeError(f"transitions must be an integer array, got dtype {table.dtype}")
-        n_labels = 2 ** len(names)
-        if table.ndim != 2 or table.shape[0] < 1 or table.shape[1] != n_labels:
-            raise ValueError(
-                f"transitions must have shape (n_states >= 1, 2**{len(names)} = {n_labels}) for "
-                f"atoms {names!r}, got shape {table.shape}"
-            )
+        table = _checked_table(transitions, names)
         n_states = table.shape[0]
-        if table.min() < 0 or table.max() >= n_states:
-            q, m = np.argwhere((table < 0) | (table >= n_states))[0]
-            raise ValueError(f"transitions[{q}, {m}] = {table[q, m]} is not a state (expected 0..{n_states - 1})")
-        bad = np.asarray(rejecting)
-        if bad.dtype != bool:
-            raise TypeError(f"rejecting must be a bool array, got dtype {bad.dtype}")
-        if bad.shape != (n_states,):
-            raise ValueError(f"rejecting must have shape ({n_states},) (one flag per state), got {bad.shape}")
-        for q in np.flatnonzero(bad):
-            leaves = np.flatnonzero(table[q] != q)
-            if leaves.size:
-                m = leaves[0]
-                raise ValueError(f"rejecting state {q} must be absorbing, but transitions[{q}, {m}] = {table[q, m]}")
+        bad = _checked_rejecting(rejecting, table)
         start = integer(initial, "initial", minimum=0, maximum=n_states - 1)
         if bad[start]:
             raise ValueError(f"the initial state {start} must not be rejecting (the empty trace violates nothing)")
