@@ -58,7 +58,15 @@ from shieldgame.arenas.base import ACTION_NAMES, MAX_COUNT, MOVES, STOP, integer
 from shieldgame.arenas.dynamics import DEFAULT_MAX_STEPS
 from shieldgame.arenas.grid import GATE, GOAL, HAZARD, START, WALL, GateOpen, GridArena, optimal_steps
 from shieldgame.arenas.multi_kernel import joint_step_kernel
-from shieldgame.arenas.multi_map import FREE, GOAL_SYMBOLS, MAX_LEARNERS, START_SYMBOLS, MultiLayout, parse_multi_map
+from shieldgame.arenas.multi_map import (
+    FREE,
+    GOAL_SYMBOLS,
+    MAX_LEARNERS,
+    START_SYMBOLS,
+    MultiLayout,
+    multi_layout_of,
+    parse_multi_map,
+)
 
 __all__ = [  # joint_step_kernel: the compiled joint step, internal
     "START_SYMBOLS",
@@ -112,13 +120,7 @@ class MultiGridArena(gymnasium.Env):
         phase: str | None = None,
         render_mode: str | None = None,
     ) -> None:
-        if isinstance(layout, str):
-            layout = parse_multi_map(layout, name=name or "multi-grid", gate_open=gate_open)
-        elif isinstance(layout, MultiLayout):
-            if gate_open is not None:
-                layout = MultiLayout(layout.grid.with_gate_open(gate_open), layout.starts, layout.goals)
-        else:
-            raise ValueError(f"layout must be a MultiLayout or map text, got {type(layout).__name__}")
+        layout = multi_layout_of(layout, gate_open, name)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.multi_layout = layout
@@ -158,6 +160,10 @@ class MultiGridArena(gymnasium.Env):
         )
         self.action_space = spaces.MultiDiscrete([self.n_actions] * self.n_learners)
         self._kernel_args = self.kernel_args()  # built once: every step passes the same arrays
+        self._new_episode_state()
+
+    def _new_episode_state(self) -> None:
+        """The step's scratch arrays and the state before the first reset."""
         self._arrival = np.empty(self.n_learners, dtype=np.int64)
         self._collided = np.empty(self.n_learners, dtype=np.bool_)
         self._reached = np.empty(self.n_learners, dtype=np.bool_)
@@ -198,6 +204,20 @@ class MultiGridArena(gymnasium.Env):
     def hazards(self, t: int) -> np.ndarray:
         """bool (S,): the hazard cells at time ``t`` (``X``, and ``D`` while closed)."""
         return self._dyn.hazards(t).copy()
+
+    def state_labels(self, t: int = 0) -> dict[str, np.ndarray]:
+        """{label: bool (S,)} over the cells: ``gate`` and the map's ``@labels`` symbols, the same for every learner.
+
+        Each learner's own world (:meth:`learner_arena`) has these and its
+        ``start`` and ``goal``; a property over them applies to a learner there.
+        """
+        time_step(t)
+        return {name: mask for name, mask in self.layout.label_masks().items() if name not in ("start", "goal")}
+
+    @property
+    def safety_property(self) -> str | None:
+        """The map's ``@property`` (what each learner's world is meant for), or None."""
+        return self.layout.safety_property
 
     def kernel_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float]:
         """The leading arguments of ``joint_step_kernel`` (read-only arrays)."""

@@ -8,6 +8,12 @@ with ``k`` learners uses exactly the digits ``1`` .. ``k`` and the letters
 ``a`` .. the k-th letter, each once; the plain ``S`` and ``G`` of
 single-learner maps are refused (they belong to no learner). The joint world
 on such a map is :class:`shieldgame.arenas.multi.MultiGridArena`.
+
+``@labels`` and ``@property`` are those of the grid format, for every
+learner alike: a label symbol marks cells (not a start digit, goal letter,
+``S`` or ``G``: a learner's start and goal are its own), and each learner's
+world (:meth:`MultiLayout.learner_layout`) carries the labels and the
+property, so a property over them applies to each learner in its own world.
 """
 
 from __future__ import annotations
@@ -50,7 +56,15 @@ class MultiLayout:
         flat[self.starts[i]], flat[self.goals[i]] = START, GOAL
         cols = self.grid.cols
         rows = tuple("".join(flat[r * cols : (r + 1) * cols]) for r in range(self.grid.rows))
-        return GridLayout(self.grid.rows, cols, rows, dict(self.grid.gate_open), f"{self.grid.name}[{i}]")
+        return GridLayout(
+            self.grid.rows,
+            cols,
+            rows,
+            dict(self.grid.gate_open),
+            f"{self.grid.name}[{i}]",
+            labels=dict(self.grid.labels),
+            safety_property=self.grid.safety_property,
+        )
 
     def to_text(self) -> str:
         """The map in the file format (round-trips through :func:`parse_multi_map`)."""
@@ -61,6 +75,10 @@ class MultiLayout:
         lines = [f"; {self.grid.name}"]
         if self.grid.gate_open:
             lines.append("@gate_open: " + ", ".join(f"{c}={t}" for c, t in self.grid.gate_open.items()))
+        if self.grid.labels:
+            lines.append("@labels: " + ", ".join(f"{c}={'+'.join(n)}" for c, n in self.grid.labels.items()))
+        if self.grid.safety_property:
+            lines.append(f"@property: {self.grid.safety_property}")
         lines += ["".join(flat[r * cols : (r + 1) * cols]) for r in range(self.grid.rows)]
         return "\n".join(lines) + "\n"
 
@@ -86,6 +104,12 @@ def parse_multi_map(text: str, *, name: str = "multi-grid", gate_open: GateOpen 
             f"{START_SYMBOLS[0]!r}, {START_SYMBOLS[1]!r}, ... each with its goal letter"
         )
     grid = parse_map("\n".join(lines), name=name, gate_open=gate_open)
+    taken = sorted(set(grid.labels) & set(START_SYMBOLS + GOAL_SYMBOLS + START + GOAL))
+    if taken:
+        raise ValueError(
+            f"map {name!r}: label symbols {taken} are learners' starts or goals; label other symbols "
+            "(a learner's start and goal are its own, not cells every learner shares)"
+        )
     k = _checked_pairs(found, grid, name)
     return MultiLayout(
         grid, tuple(found[ch][0] for ch in START_SYMBOLS[:k]), tuple(found[ch][0] for ch in GOAL_SYMBOLS[:k])
@@ -153,3 +177,14 @@ def _checked_pairs(found: dict[str, list[int]], grid: GridLayout, name: str) -> 
             f"{START_SYMBOLS[GOAL_SYMBOLS.index(missing[0])]!r}; expected one goal letter for every start digit"
         )
     return k
+
+
+def multi_layout_of(layout: MultiLayout | str, gate_open: GateOpen | None, name: str | None) -> MultiLayout:
+    """``layout`` as a :class:`MultiLayout` (map text parsed), with ``gate_open`` applied."""
+    if isinstance(layout, str):
+        return parse_multi_map(layout, name=name or "multi-grid", gate_open=gate_open)
+    if not isinstance(layout, MultiLayout):
+        raise ValueError(f"layout must be a MultiLayout or map text, got {type(layout).__name__}")
+    if gate_open is not None:
+        return MultiLayout(layout.grid.with_gate_open(gate_open), layout.starts, layout.goals)
+    return layout

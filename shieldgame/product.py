@@ -164,6 +164,12 @@ class Product:
         base = getattr(world, "unwrapped", world)
         if isinstance(base, Product):
             raise ValueError("world is a product already; give all its components to one product")
+        if callable(getattr(base, "learner_arena", None)) and hasattr(base, "n_learners"):
+            raise ValueError(
+                f"{base!r} is a k-learner world: a safety property applies to one learner's world, "
+                "world.learner_arena(i) (its labels are the map's); the joint controllers keep every learner "
+                "off hazards and collisions, and read no property"
+            )
         labelling = labelling_of(base, labels)
         automaton = None if ltl is None else safety_automaton(ltl, labelling)
         components, read = _components(labelling, automaton, components)
