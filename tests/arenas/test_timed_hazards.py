@@ -328,7 +328,9 @@ def test_a_periodic_schedule_over_an_episode_longer_than_any_horizon() -> None:
     world = arenas.from_map(text, max_steps=5_000)
     arena = ProductArena(world, "G !hazard")
     controller = SafetyController.for_arena(arena)
-    assert controller.horizon == 0 and arena.n_states == world.n_states * (2 + 5) * 2
+    # b's prefix (times before 2) holds no hazard the period would not repeat, so the schedule repeats
+    # with period 5 from t = 0 and the clock counts t mod 5: 5 clock values, not 2 + 5.
+    assert controller.horizon == 0 and arena.n_states == world.n_states * 5 * 2
     game = shieldgame.raw_env(arena, controller=controller, enforce_safety=False)
     hostile = Hostile(world, np.random.default_rng(26))
     seen = {"steps": 0, "entries": 0, "clock": []}
@@ -352,7 +354,7 @@ def test_a_periodic_schedule_over_an_episode_longer_than_any_horizon() -> None:
     )
     game.close()
     assert seen["steps"] == 2_000 and seen["entries"] == 0 and hostile.aimed > 50
-    assert seen["clock"] == [t if t < 2 else 2 + (t - 2) % 5 for t in range(1, 2_001)]
+    assert seen["clock"] == [t % 5 for t in range(1, 2_001)]
 
 
 def test_a_mover_world_with_repeating_hazards_keeps_its_clock_ahead_of_the_movers() -> None:
