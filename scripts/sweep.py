@@ -80,30 +80,13 @@ def run_grid(
     With a store each finished run is saved as it arrives, so an interrupted
     call loses only the runs in flight.
     """
-    from tqdm.auto import tqdm
-
     tic = time.perf_counter()
     runs = grid.runs()
-    found: dict[str, list[dict[str, Any]]] = {}
-    if store is not None:
-        store.prepare()
-        for run in runs:
-            rows = store.load(run)
-            if rows is not None:
-                found[run.key] = rows
+    found = _stored_rows(store, runs)
     todo = [run for run in runs if run.key not in found]
     todo.sort(key=lambda run: run.learner.kind not in SLOW_LEARNERS)  # stable: the grid's order otherwise
     reused = len(found)
-    bar = tqdm(
-        total=len(runs),
-        initial=reused,
-        desc=f"sweep {grid.name}",
-        unit="run",
-        disable=not progress,
-        file=sys.stderr,
-        smoothing=0.1,
-    )
-
+    bar = _progress_bar(grid, len(runs), reused, progress)
     run_seconds: dict[str, float] = {}
 
     def on_done(run: RunSpec, rows: list[dict[str, Any]], seconds: float) -> None:
@@ -118,12 +101,7 @@ def run_grid(
     details: dict[str, Any] = {}
     try:
         if todo:
-            if backend == "local":
-                run_local(todo, on_done, jobs=jobs)
-            elif backend == "ray":
-                details = run_ray(todo, on_done, address=address, num_cpus=num_cpus, batch=batch)
-            else:
-                raise ValueError(f"unknown backend {backend!r}; expected one of {', '.join(BACKENDS)}")
+            details = _execute(todo, on_done, backend, jobs=jobs, address=address, num_cpus=num_cpus, batch=batch)
     finally:
         bar.close()
     rows = [row for run in runs for row in found[run.key]]
@@ -139,6 +117,44 @@ def run_grid(
     return rows, stats
 
 
+def _stored_rows(store: RunStore | None, runs: Sequence[RunSpec]) -> dict[str, list[dict[str, Any]]]:
+    """The rows of every run ``store`` holds, by key (the store prepared first)."""
+    found: dict[str, list[dict[str, Any]]] = {}
+    if store is not None:
+        store.prepare()
+        for run in runs:
+            rows = store.load(run)
+            if rows is not None:
+                found[run.key] = rows
+    return found
+
+
+def _progress_bar(grid: Grid, total: int, done: int, progress: bool) -> Any:
+    from tqdm.auto import tqdm
+
+    return tqdm(
+        total=total,
+        initial=done,
+        desc=f"sweep {grid.name}",
+        unit="run",
+        disable=not progress,
+        file=sys.stderr,
+        smoothing=0.1,
+    )
+
+
+def _execute(
+    todo: list[RunSpec], on_done: Callable[..., None], backend: str, *, jobs: int, **ray: Any
+) -> dict[str, Any]:
+    """Run ``todo`` on ``backend``, ``on_done`` per finished run; the backend's details (Ray's: cpus, batch, tasks)."""
+    if backend == "local":
+        run_local(todo, on_done, jobs=jobs)
+        return {}
+    if backend == "ray":
+        return run_ray(todo, on_done, **ray)
+    raise ValueError(f"unknown backend {backend!r}; expected one of {', '.join(BACKENDS)}")
+
+
 # ---------------------------------------------------------------------------
 # the command line
 # ---------------------------------------------------------------------------
@@ -149,21 +165,8 @@ def _names(text: str) -> tuple[str, ...]:
     return names
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from shieldgame.scripts.console import parser as make_parser
-    from shieldgame.scripts.reproduce_runs import DEFAULT_JOBS
-
-    parser = make_parser("sweep", __doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument(
-        "grid", nargs="?", help="the grid file (TOML), or a shipped grid's name: table2, sweep_k, example"
-    )
-    parser.add_argument("--example", action="store_true", help="print a commented example grid and exit")
-    parser.add_argument(
-        "--backend",
-        choices=BACKENDS,
-        default="local",
-        help="local: a process pool (default); ray: Ray tasks (pip install 'shieldgame[ray]')",
-    )
+def _add_ray_options(parser: argparse.ArgumentParser) -> None:
+    """The options of ``--backend ray``: the cluster, a local Ray's CPUs, the runs per task."""
     parser.add_argument(
         "--address",
         default=None,
@@ -181,6 +184,24 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="with --backend ray: runs per Ray task (default: about 4 tasks per CPU, at most 16)",
     )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from shieldgame.scripts.console import parser as make_parser
+    from shieldgame.scripts.reproduce_runs import DEFAULT_JOBS
+
+    parser = make_parser("sweep", __doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument(
+        "grid", nargs="?", help="the grid file (TOML), or a shipped grid's name: table2, sweep_k, example"
+    )
+    parser.add_argument("--example", action="store_true", help="print a commented example grid and exit")
+    parser.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="local",
+        help="local: a process pool (default); ray: Ray tasks (pip install 'shieldgame[ray]')",
+    )
+    _add_ray_options(parser)
     parser.add_argument(
         "--jobs",
         type=positive_int,
