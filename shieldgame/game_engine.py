@@ -207,6 +207,7 @@ class ShieldGame(AECEnv):
             self._rewards_set = False
         if not shield:
             self._propose(i, action)
+            self._record_read(i)
             # One learner (still playing, since it moves): its shield follows it.
             self.agent_selection = (
                 self.shields[0]
@@ -226,6 +227,40 @@ class ShieldGame(AECEnv):
 
     def _propose(self, i: int, a: int) -> None:
         self.proposals[i] = a
+
+    def _idle_info(self, i: int) -> dict[str, Any]:
+        """Learner i's seats' info between its step records: the form ``reset`` gives.
+
+        This is the one-arena world's (its state, clock and a memory controller's memory); the joint
+        world adds the joint state.
+        """
+        info = {"state": self.state_index, "t": self.t}
+        if getattr(self, "_with_memory", False):
+            info.update(self.controller.memory_info(self.memory))
+        return info
+
+    def _record_read(self, i: int) -> None:
+        """Learner i has moved on from the last step: its seats' infos drop that step's record.
+
+        The learner read the record in ``last()`` before its move, so a loop that reads ``last()`` before
+        every move (PettingZoo's ``agent_iter``, Tianshou's collector) sees each record once.
+        """
+        info = self._idle_info(i)
+        self.infos[self.learners[i]] = info
+        self.infos[self.shields[i]] = info.copy()
+
+    def _was_dead_step(self, action: Any) -> None:
+        """A finished seat steps out; a learner's shield then forgets the learner's last record too (read once)."""
+        agent = self.agent_selection
+        super()._was_dead_step(action)
+        if self._is_shield[agent]:
+            return
+        i = self._index[agent]
+        old = self.infos.get(self.shields[i])
+        if old is not None:
+            info = self._idle_info(i)
+            info.update({key: old[key] for key in ("action_mask", "safe_mask") if key in old})
+            self.infos[self.shields[i]] = info
 
     def _answer(self, i: int, a: int) -> None:
         self.answers[i] = a

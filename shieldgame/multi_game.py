@@ -333,20 +333,12 @@ class raw_multi_env(ShieldGame):
     def _propose(self, i: int, a: int) -> None:
         self.proposals[i] = a
         self._proposals_array[i] = a
-        info = {"state": self.joint[i], "t": self.t, "joint": self.joint}  # learner i's record ends with its move
-        self.infos[self.learners[i]] = info
-        self.infos[self.shields[i]] = info.copy()
 
-    def _end_record(self, i: int) -> None:
-        """Learner i has stepped out: its shield's info no longer carries its last step record."""
-        if self.shields[i] in self.infos:
-            self.infos[self.shields[i]] = {"state": self._cell(i), "t": self.t, "joint": self.joint}
+    def _idle_info(self, i: int) -> dict[str, Any]:
+        return {"state": self._cell(i), "t": self.t, "joint": self.joint}
 
     def _was_dead_step(self, action: Any) -> None:
-        agent = self.agent_selection
         super()._was_dead_step(action)
-        if not self._is_shield[agent]:  # a learner stepped out: its shield's info forgets its record too
-            self._end_record(self._index[agent])
         if self._shared is not None:  # the seat to move has changed
             self._refresh_info_masks()
 
