@@ -75,7 +75,7 @@ class ShieldGame(AECEnv):
     #: every learner's seat, then every shield's (set by _init_seats)
     learners: list[str]
     shields: list[str]
-    #: added to a learner's reward when its shield changed its proposal (a one-learner game option; 0: off)
+    #: added to a learner's reward when its shield changed its proposal (0: off)
     intervention_reward: float = 0.0
 
     def _init_seats(
@@ -332,7 +332,7 @@ class ShieldGame(AECEnv):
             # learner keeps the one the world made unless that is also the step record.
             seat_infos[learner] = info.copy() if info is record else info
             seat_infos[shield] = info.copy()
-            rewards_now[learner] = reward + self._intervention_term(seat_infos[learner], info)
+            rewards_now[learner] = reward + self._intervention_term(seat_infos[learner], info, reward)
             if gone:
                 self.terminations[learner] = self.terminations[shield] = ended = True
             elif truncated:
@@ -363,11 +363,17 @@ class ShieldGame(AECEnv):
         if ended:  # earlier finished seats have all stepped out before this cycle could be played
             self._deads_step_first()
 
-    def _intervention_term(self, learner_info: dict[str, Any], info: Mapping[str, Any]) -> float:
-        """The learner's ``intervention_reward`` for this step (0 unless its proposal was replaced), told in its info when set."""
+    def _intervention_term(self, learner_info: dict[str, Any], info: Mapping[str, Any], world_reward: float) -> float:
+        """The learner's ``intervention_reward`` for this step (0 unless its proposal was replaced).
+
+        When the option is set the learner's info tells it apart from the world's reward
+        (``intervention_reward``, ``world_reward``), as :class:`shieldgame.ShieldedEnv`'s info does; the
+        learner's reward is their sum, its ``Outcome`` keeps the world's.
+        """
         term = self.intervention_reward if info["intervened"] else 0.0
         if self.intervention_reward:
             learner_info["intervention_reward"] = term
+            learner_info["world_reward"] = world_reward
         return term
 
     def _new_cycle(self) -> None:

@@ -15,7 +15,7 @@ state safe. A PettingZoo AEC game:
 | Learner observation| ``{"observation": own cell (Discrete(S)), "joint": every learner's cell (-1: left), "action_mask": Enab_F(cell)}`` |
 | Shield observation | ``{"observation": [own cell, own proposal, t], "joint", "proposals", "answers" (-1: not yet, or left), "action_mask", "safe_mask"}`` |
 | Shared observation | ``shared_observation=True``: one ``Box`` for every seat (:mod:`shieldgame.multi_shared`), the mask beside it or in the info (``mask_in``) |
-| Learner reward     | the arena's reward of that learner in the executed step               |
+| Learner reward     | the arena's reward of that learner in the executed step, plus ``intervention_reward`` (off by default) when its shield replaced its proposal |
 | Shield reward      | ``collision_penalty`` if its learner collided (else 0) minus ``intervention_cost`` if it changed its learner's proposal |
 | Termination        | a learner reaches its goal or collides: it leaves, and its shield with it |
 | Truncation         | the arena truncates (its ``max_steps``), or after ``max_cycles`` cycles |
@@ -65,7 +65,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import AECEnv
 
-from shieldgame.arenas.base import STOP
+from shieldgame.arenas.base import STOP, real
 from shieldgame.deprecation import deprecated_aliases, deprecated_option
 from shieldgame.game_checks import game_options
 from shieldgame.game_engine import ShieldGame
@@ -128,6 +128,12 @@ class raw_multi_env(ShieldGame):
         intervention_cost: subtracted from a shield's reward when it changes
             its learner's proposal (>= 0; default 0, or
             :data:`SHARED_INTERVENTION_COST` with ``shared_observation=True``).
+        intervention_reward: added to a learner's reward when its shield
+            changed its proposal (default 0.0: off; a negative one tells a
+            learning learner, an SB3 or Tianshou one say, that its proposal was
+            replaced); reported in the learner's info as ``intervention_reward``
+            beside the world's ``world_reward`` when set. The learner's
+            ``Outcome`` keeps the world's reward.
         collision_penalty: a shield's reward when its learner collides
             (default: the arena's ``collision_reward``, else -50).
         render_mode: ``None``, ``"human"`` or ``"ansi"``.
@@ -155,6 +161,7 @@ class raw_multi_env(ShieldGame):
         controller: Any = None,
         enforce_safety: bool = True,
         intervention_cost: float | None = None,
+        intervention_reward: float = 0.0,
         collision_penalty: float | None = None,
         render_mode: str | None = None,
         shared_observation: bool = False,
@@ -177,6 +184,7 @@ class raw_multi_env(ShieldGame):
             render_modes=self.metadata["render_modes"],
             collision_default=lambda: getattr(base, "collision_reward", None),
         )
+        self.intervention_reward = real(intervention_reward, "intervention_reward")
         self.arena = arena
         self._world = base
         self.controller = controller

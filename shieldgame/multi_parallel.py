@@ -67,6 +67,9 @@ class MultiParallelEnv(ParallelEnv):
             (:mod:`shieldgame.multi_shared`) for the learner seats.
         render_mode: ``None``, ``"human"`` (prints each frame) or ``"ansi"``.
         max_cycles: truncate after this many steps, or ``None`` (an attribute too).
+        intervention_reward: added to a learner's reward when its shield
+            replaced its proposal (default 0.0: off), reported in its info
+            beside ``world_reward`` (as :class:`~shieldgame.multi_game.raw_multi_env`).
 
     The view holds its own game (``game``), which holds the world until ``close()``.
     """
@@ -90,11 +93,18 @@ class MultiParallelEnv(ParallelEnv):
         mask_in: str = "observation",
         render_mode: str | None = None,
         max_cycles: int | None = None,
+        intervention_reward: float = 0.0,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         # The game inside keeps its own observations: they are what the shield players read.
-        self.game = raw_multi_env(world, structure=structure, controller=controller, max_cycles=max_cycles)
+        self.game = raw_multi_env(
+            world,
+            structure=structure,
+            controller=controller,
+            max_cycles=max_cycles,
+            intervention_reward=intervention_reward,
+        )
         game = self.game
         shared = check_shared_options(shared_observation, encoding, mask_in)
         self._shared = (
