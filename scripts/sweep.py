@@ -44,7 +44,10 @@ from shieldgame.scripts.resultset import ResultSet, ResultSetError
 from shieldgame.scripts.sweep_backends import BACKENDS, SLOW_LEARNERS, run_local, run_ray
 from shieldgame.scripts.sweep_grid import MAX_RUNS, Grid, GridError, RunSpec, example_text, load_grid, shipped_grid_path
 from shieldgame.scripts.sweep_report import (
+    budget_markdown,
+    budget_table,
     columns,
+    credit_text,
     plot_metric,
     resolve_column,
     rows_csv,
@@ -55,7 +58,7 @@ from shieldgame.scripts.sweep_report import (
 )
 from shieldgame.scripts.sweep_store import RunStore
 
-__all__ = ["build_parser", "parse_args", "main", "run_grid", "SweepStats", "result_files"]
+__all__ = ["build_parser", "parse_args", "main", "run_grid", "SweepStats", "result_files", "unsafe_steps"]
 
 
 class SweepStats(dict):
@@ -360,28 +363,55 @@ def main(argv: Sequence[str] | None = None) -> int:
         num_cpus=args.num_cpus,
         batch=args.batch,
     )
-    name, metrics = grid.name, grid.summary.metrics
-    available = columns(rows)
-    group_by, axis = list(args.group_by), args.plot_axis
-    summary = summarize_rows(rows, group_by, metrics)
-    meta = {"grid": name, "source": grid.source, "runs": stats["runs"], "columns": available}
+    manifest = _write_results(results, args, grid, rows, stats)
+    print(
+        f"sweep {grid.name}: {stats['runs']} runs ({stats['executed']} executed, {stats['reused']} reused from "
+        f"{store.folder}) in {stats['seconds']:.1f} s; wrote {len(results.paths)} files and {manifest}"
+    )
+    unsafe = unsafe_steps(rows)
+    if unsafe:
+        print(f"SAFETY VIOLATION: exact shields let {unsafe} collisions happen", file=sys.stderr)
+        return 1
+    return 1 if results.failed else 0
+
+
+def unsafe_steps(rows: Sequence[dict[str, Any]]) -> int:
+    """Collisions an exact shield let happen: in deployments it enforced, and while learning under it (once a run).
+
+    A risk-budget shield's collisions are its hazards, which its budget bounds in probability only
+    (the report compares their rate with p).
+    """
+    deployed = sum(int(r["collision"]) for r in rows if r["enforced"] and r.get("shield.risk_budget") in (None, ""))
+    trained = {r["run"]: int(r.get("training_collisions") or 0) for r in rows if r.get("train_shield") != "none"}
+    return deployed + sum(trained.values())
+
+
+def _write_results(
+    results: ResultSet, args: argparse.Namespace, grid: Grid, rows: list[dict[str, Any]], stats: SweepStats
+) -> Path:
+    """The result set's files (rows, summaries with the risk budgets' hazard rates, plots); the manifest's path."""
     from shieldgame.scripts.reproduce_figures import figure_bytes
     from shieldgame.scripts.reproduce_report import to_json
 
+    name, metrics = grid.name, grid.summary.metrics
+    group_by, axis = list(args.group_by), args.plot_axis
+    summary = summarize_rows(rows, group_by, metrics)
+    budgets = budget_table(rows)
+    meta = {"grid": name, "source": grid.source, "runs": stats["runs"], "columns": columns(rows)}
     with results:
         results.add(f"{name}.csv", rows_csv(rows))
         results.add(f"{name}.json", rows_json(rows, meta))
         parquet = rows_parquet(rows)
         if parquet is not None:
             results.add(f"{name}.parquet", parquet)
-        results.add(f"{name}-summary.json", to_json({"group_by": group_by, "groups": summary}).encode())
+        summary_json = {"group_by": group_by, "groups": summary} | ({"risk_budgets": budgets} if budgets else {})
+        results.add(f"{name}-summary.json", to_json(summary_json).encode())
         preamble = (
             f"Grid `{grid.source}`: {stats['runs']} runs ({stats['executed']} executed now, "
-            f"{stats['reused']} reused), {len(rows)} deployments; backend {args.backend}."
+            f"{stats['reused']} reused), {len(rows)} deployments; backend {args.backend}." + credit_text(rows)
         )
-        results.add(
-            f"{name}-summary.md", summary_markdown(f"Sweep {name}", summary, group_by, metrics, preamble).encode()
-        )
+        text = summary_markdown(f"Sweep {name}", summary, group_by, metrics, preamble) + budget_markdown(budgets)
+        results.add(f"{name}-summary.md", text.encode())
         for metric in metrics:
             try:
                 png = figure_bytes(lambda p, metric=metric: plot_metric(summary, axis, metric, p))
@@ -389,16 +419,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 results.record_failure(f"{name}-{metric}.png", err)
             else:
                 results.add(f"{name}-{metric}.png", png)
-        manifest = results.commit()
-    print(
-        f"sweep {name}: {stats['runs']} runs ({stats['executed']} executed, {stats['reused']} reused from "
-        f"{store.folder}) in {stats['seconds']:.1f} s; wrote {len(results.paths)} files and {manifest}"
-    )
-    unsafe = sum(int(r["collision"]) for r in rows if r["enforced"])
-    if unsafe:
-        print(f"SAFETY VIOLATION: shielded deployments collided {unsafe} times", file=sys.stderr)
-        return 1
-    return 1 if results.failed else 0
+        return results.commit()
 
 
 if __name__ == "__main__":

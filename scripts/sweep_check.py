@@ -15,7 +15,10 @@ others have run):
   memory budget);
 * every start cell is a cell of the world's test phase, and, for the shields
   the game enforces, in dom(C_0) (elsewhere no strategy keeps the learner
-  safe, and the game refuses the deployment).
+  safe, and the game refuses the deployment); for a ``risk_budget`` shield,
+  a start whose least achievable risk fits the budget instead;
+* a learner that trains under a shield (``train_shield``) has a training
+  phase whose known start cells are all in dom(C_0) there.
 """
 
 from __future__ import annotations
@@ -80,6 +83,7 @@ def _check_world(grid: Grid, world: str) -> None:
     test = arena_ids.make(world, phase=grid.protocol.test_phase)
     controller = SafetyController.for_arena(test)
     _check_starts(grid, world, test, controller)
+    budgets = _check_budgets(grid, world, test)
     trains: dict[str, Any] = {}
     learners_seen: set[Any] = set()
     shields_seen: set[Any] = set()
@@ -90,6 +94,8 @@ def _check_world(grid: Grid, world: str) -> None:
         learners_seen.add((spec.kind, spec.options, phase))
         if phase not in trains:
             trains[phase] = arena_ids.make(world, phase=phase)
+        if (spec.train_shield or grid.protocol.train_shield) != "none":
+            _check_training_starts(grid, world, spec, trains[phase])
         if spec.kind == "qnetwork":  # one line naming the extra, not an ImportError
             from shieldgame.scripts.console import require_extra
 
@@ -98,12 +104,12 @@ def _check_world(grid: Grid, world: str) -> None:
             learner = make_learner(spec.kind, trains[phase], seed=0, **spec.option_dict)
         except (ValueError, TypeError, OverflowError) as err:
             raise GridError(f"{grid.source}: [[learner]] {spec.name!r} in {world}: {_refusal(err)}") from None
-        _check_shields(grid, world, spec, learner, controller, shields_seen)
+        _check_shields(grid, world, spec, learner, controller, budgets, shields_seen)
 
 
 def _check_starts(grid: Grid, world: str, test: Any, controller: Any) -> None:
     """Every start cell exists in ``world`` and, when a shield is enforced, lies in dom(C_0)."""
-    enforced = any(s.enforce for s in grid.shields)
+    enforced = any(s.enforce and s.risk_budget is None for s in grid.shields)
     for start in _starts(grid, world):
         try:
             test.reset(options={"start": int(start)})
@@ -116,7 +122,42 @@ def _check_starts(grid: Grid, world: str, test: Any, controller: Any) -> None:
             )
 
 
-def _check_shields(grid: Grid, world: str, spec: Any, learner: Any, controller: Any, seen: set[Any]) -> None:
+def _check_budgets(grid: Grid, world: str, test: Any) -> dict[float, Any]:
+    """Each ``risk_budget`` shield's controller over the test world; a start it cannot afford is refused."""
+    from shieldgame.scripts.sweep_runs import deployment_controller
+
+    budgets: dict[float, Any] = {}
+    for shield in grid.shields:
+        if shield.risk_budget is None:
+            continue
+        try:
+            controller = deployment_controller(shield, test, None, budgets)
+            for start in _starts(grid, world):
+                controller.check_start(int(start), 0)
+        except (ValueError, TypeError) as err:
+            raise GridError(f"{grid.source}: [[shield]] {shield.name!r} in {world}: {_refusal(err)}") from None
+    return budgets
+
+
+def _check_training_starts(grid: Grid, world: str, spec: Any, train: Any) -> None:
+    """A learner trained under a shield starts its episodes where one keeps it safe (every known start in dom(C_0))."""
+    from shieldgame import SafetyController
+    from shieldgame.starts import known_starts
+
+    controller = SafetyController.for_arena(train)
+    bad = [
+        int(s) for s in known_starts(getattr(train, "unwrapped", train)) or () if not controller.in_domain(int(s), 0)
+    ]
+    if bad:
+        raise GridError(
+            f"{grid.source}: [[learner]] {spec.name!r} in {world}: it trains under a shield, and the training "
+            f"phase's start cells {bad} are not in dom(C_0): no strategy keeps a learner safe from them"
+        )
+
+
+def _check_shields(
+    grid: Grid, world: str, spec: Any, learner: Any, controller: Any, budgets: dict[float, Any], seen: set[Any]
+) -> None:
     """Every shield configuration that deploys after ``spec`` can be made (once per configuration and learner kind)."""
     from shieldgame.arenas.budget import check_fits
     from shieldgame.scripts.options import planning_pairs
@@ -131,7 +172,8 @@ def _check_shields(grid: Grid, world: str, spec: Any, learner: Any, controller: 
             if shield.kind == "predictive" and isinstance(steps, int) and not isinstance(steps, bool):
                 _, each, what = planning_pairs(steps)
                 check_fits(f"planning_steps {steps:,} ({what})", steps * each)
-            _shield(shield, controller, learner, 0)
+            over = controller if shield.risk_budget is None else budgets[shield.risk_budget]
+            _shield(shield, over, learner, 0)
         except (ValueError, TypeError, OverflowError) as err:
             raise GridError(
                 f"{grid.source}: [[shield]] {shield.name!r} with {spec.name!r} in {world}: {_refusal(err)}"

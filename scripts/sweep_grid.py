@@ -24,12 +24,15 @@ The grid file (``shieldgame sweep --example`` prints a commented one)::
     name = "mine"                     # the result set's name (files mine.csv, ...)
     worlds = ["paper-obstacle", "CliffWalking-v1"]
     seeds = 10                        # 0..9, or a list [0, 4, 7]
+    credit = ["applied", "both"]      # credit rules: an axis of every learner that learns by one
+    proposal_penalty = 1.0            # under "both" (a number or a list: an axis too)
 
     [protocol]
     train_phase = "train"             # where learners train (a learner may override)
     test_phase = "test"               # where shields deploy
     max_steps = 100                   # a deployment episode's step limit (beyond it: stuck)
     starts = "default"                # the paper's cells, else the map's S cells; or a list of 0-based cells
+    train_shield = "fallback"         # learners train inside the shield game under it (default "none")
 
     [[learner]]
     name = "dyna-q"
@@ -42,10 +45,30 @@ The grid file (``shieldgame sweep --example`` prints a commented one)::
     options = { epsilon = 0.1 }       # PredictiveConfig fields
     axes = { horizon = [0, 1, 2], planning_steps = [300, 3000] }
 
+    [[shield]]
+    name = "budget-{risk_budget}"
+    kind = "fallback"                 # over the episode risk budget's controller
+    axes = { risk_budget = [0.01, 0.1] }
+
     [summary]
     group_by = ["world", "shield.horizon", "shield.planning_steps"]
     plot_axis = "shield.planning_steps"
     metrics = ["success", "ratio", "seconds_per_step"]
+
+Credit and risk budgets. A learner's credit rule (:mod:`shieldgame.credit`)
+says what it learns from a step whose proposal its shield replaced, so it
+only matters where a learner learns under a shield: ``train_shield``
+(``[protocol]``, or a ``[[learner]]``'s own) trains it inside the shield
+game of its training phase (:func:`shieldgame.play` under that shield, the
+learner's config episodes and step limit) instead of unshielded. The grid's
+``credit`` and ``proposal_penalty`` are axes added to every learner whose
+kind learns by a rule (``dyna-q``, ``q-learning``, ``qnetwork``); the
+learner's default seed key leaves them out, so every rule trains from the
+same seeds. A shield's ``risk_budget = p`` option deploys it over the test
+world's :class:`~shieldgame.risk_budget.RiskBudgetController` (P(the episode
+ever enters a hazard) <= p), the game carrying the remaining budget; its
+rows' ``collision`` is the hazard, and the report gives each budget's
+hazard rate with its Clopper-Pearson interval against p.
 """
 
 from __future__ import annotations
@@ -71,6 +94,7 @@ __all__ = [
     "METRICS",
     "DEFAULT_METRICS",
     "SHIELD_KINDS",
+    "TRAIN_SHIELDS",
     "load_grid",
     "parse_grid",
     "shipped_grid",
@@ -83,9 +107,11 @@ __all__ = [
 ]
 
 #: Bumped whenever a run's rows would change for the same configuration (it enters every run key).
-RUN_FORMAT = 1
+RUN_FORMAT = 2
 
 SHIELD_KINDS = ("pass-through", "fallback", "predictive")
+#: The shields a learner can train under (``train_shield``): none (unshielded, the paper's protocol) or a shield kind.
+TRAIN_SHIELDS = ("none", "fallback", "predictive")
 
 #: The most runs (trainings) a grid may hold: counted before any run is made, a larger grid is refused.
 MAX_RUNS = 100_000
@@ -146,6 +172,7 @@ class LearnerSpec:
     train_phase: str | None = None  # None: the protocol's
     seed_key: int = 0
     seeds: int | None = None  # at most this many of the grid's seeds (the first ones)
+    train_shield: str | None = None  # None: the protocol's
     base: str = ""  # the grid entry's name before its axes were expanded
 
     @property
@@ -160,6 +187,7 @@ class LearnerSpec:
             "options": self.option_dict,
             "train_phase": self.train_phase,
             "seed_key": self.seed_key,
+            "train_shield": self.train_shield,
         }
 
 
@@ -182,6 +210,11 @@ class ShieldSpec:
     def enforce(self) -> bool:
         """The game refuses unsafe actions for every shield but the pass-through one (whose collisions are recorded)."""
         return self.kind != "pass-through"
+
+    @property
+    def risk_budget(self) -> float | None:
+        """The episode risk budget p it deploys under (the ``risk_budget`` option), or None."""
+        return self.option_dict.get("risk_budget")
 
     def applies_to(self, learner: LearnerSpec) -> bool:
         return not self.learners or learner.name in self.learners or learner.base in self.learners
@@ -221,6 +254,7 @@ class Protocol:
     test_phase: str = "test"
     max_steps: int = 100
     starts: str | tuple[int, ...] = "default"
+    train_shield: str = "none"
 
     def config(self) -> dict[str, Any]:
         return {
@@ -228,6 +262,7 @@ class Protocol:
             "test_phase": self.test_phase,
             "max_steps": self.max_steps,
             "starts": self.starts if isinstance(self.starts, str) else list(self.starts),
+            "train_shield": self.train_shield,
         }
 
 
@@ -249,6 +284,11 @@ class RunSpec:
     seed: int
     shields: tuple[ShieldSpec, ...]
     protocol: Protocol
+
+    @property
+    def train_shield(self) -> str:
+        """The shield the learner trains under: its own, else the protocol's (``"none"``: unshielded)."""
+        return self.learner.train_shield or self.protocol.train_shield
 
     def config(self) -> dict[str, Any]:
         return {

@@ -23,6 +23,7 @@ from shieldgame.scripts.sweep_grid import (
     MAX_RUNS,
     METRICS,
     SHIELD_KINDS,
+    TRAIN_SHIELDS,
     Grid,
     GridError,
     LearnerSpec,
@@ -34,10 +35,12 @@ from shieldgame.scripts.sweep_grid import (
 
 __all__ = ["parse"]
 
-_TOP_KEYS = {"name", "worlds", "seeds", "protocol", "learner", "shield", "summary"}
-_LEARNER_KEYS = {"name", "kind", "options", "axes", "train_phase", "seed_key", "seeds"}
+_TOP_KEYS = {"name", "worlds", "seeds", "credit", "proposal_penalty", "protocol", "learner", "shield", "summary"}
+_LEARNER_KEYS = {"name", "kind", "options", "axes", "train_phase", "train_shield", "seed_key", "seeds"}
 _SHIELD_KEYS = {"name", "kind", "options", "axes", "learners", "seed_keys"}
-_PROTOCOL_KEYS = {"train_phase", "test_phase", "max_steps", "starts"}
+_PROTOCOL_KEYS = {"train_phase", "test_phase", "max_steps", "starts", "train_shield"}
+#: The grid-level keys that become axes of every learner that learns by a credit rule.
+_CREDIT_KEYS = ("credit", "proposal_penalty")
 _SUMMARY_KEYS = {"group_by", "plot_axis", "metrics"}
 
 
@@ -92,23 +95,80 @@ def _label(where: str, name: str, values: Mapping[str, Any]) -> str:
         raise _fail(f"{where}.name", f"{name!r} names an unknown axis: {err}") from None
 
 
-def _expand(where: str, entry: Mapping[str, Any]) -> list[tuple[str, dict[str, Any]]]:
-    """(name, options) for every point of the entry's axes (the product, in the file's order)."""
+def _expand(
+    where: str, entry: Mapping[str, Any], extra: Mapping[str, list[Any]] | None = None
+) -> list[tuple[str, dict[str, Any], str]]:
+    """(name, options, seed text) for every point of the entry's axes and then ``extra``'s (the product, in order).
+
+    The seed text is the point's name over the entry's own axes only: a learner's default seed key hashes
+    it, so the points of the grid's credit axes (``extra``) train from the same seeds.
+    """
     name = _name(f"{where}.name", entry.get("name", entry.get("kind")))
     if not isinstance(entry.get("options", {}), Mapping):
         raise _fail(f"{where}.options", f"expected a table of option = value, got {entry.get('options')!r}")
     options = dict(entry.get("options", {}) or {})
-    axes = _axes(where, entry, options)
+    own = dict(_axes(where, entry, options))
+    for axis in extra or {}:
+        if axis in options or axis in own:
+            raise _fail(f"{where}.options", f"{axis} is given for the whole grid; the learner may not set it too")
+    # One value of the grid's is a fixed option of every point; a list of them is an axis.
+    options |= {axis: values[0] for axis, values in (extra or {}).items() if len(values) == 1}
+    extra = {axis: values for axis, values in (extra or {}).items() if len(values) > 1}
+    axes = {**own, **extra}
     if not axes:
-        return [(name, options)]
+        return [(name, options, name)]
     points = math.prod(len(values) for values in axes.values())
     if points > MAX_RUNS:  # counted before the product is made
         raise _fail(f"{where}.axes", f"{points:,} configurations; a grid holds at most {MAX_RUNS:,} runs")
     out = []
     for point in itertools.product(*axes.values()):
         values = dict(zip(axes, point))
-        out.append((_label(where, name, values), {**options, **values}))
+        own_values = {k: v for k, v in values.items() if k in own}
+        seed_text = _seed_text(name, own_values) if extra else _label(where, name, values)
+        out.append((_label(where, name, values), {**options, **values}, seed_text))
     return out
+
+
+class _Kept(dict):
+    """Format fields of the grid's axes kept as written (``{credit}``) when a name is formatted without them."""
+
+    def __missing__(self, key: str) -> str:
+        return "{" + key + "}"
+
+
+def _seed_text(name: str, own: Mapping[str, Any]) -> str:
+    """A learner point's name over its own axes only (the text its default seed key hashes)."""
+    if "{" in name:
+        try:
+            return name.format_map(_Kept(own))
+        except (IndexError, ValueError):  # a format spec on a missing field: the name as written
+            return name
+    return f"{name}[" + ",".join(f"{k}={v}" for k, v in own.items()) + "]" if own else name
+
+
+def _parse_credit(source: str, top: Mapping[str, Any]) -> dict[str, list[Any]]:
+    """The grid's ``credit`` and ``proposal_penalty``: each a value or a non-empty list, checked, as axes."""
+    from shieldgame.credit import credit_rule, proposal_penalty
+
+    check = {"credit": credit_rule, "proposal_penalty": proposal_penalty}
+    axes: dict[str, list[Any]] = {}
+    for key in _CREDIT_KEYS:
+        if key not in top:
+            continue
+        values = top[key] if isinstance(top[key], list) else [top[key]]
+        if not values:
+            raise _fail(f"{source}: {key}", "expected a value or a non-empty list of values")
+        try:
+            axes[key] = list(dict.fromkeys(check[key](v) for v in values))
+        except (ValueError, TypeError) as err:
+            raise _fail(f"{source}: {key}", str(err)) from None
+    return axes
+
+
+def _train_shield(where: str, value: Any) -> str:
+    if value not in TRAIN_SHIELDS:
+        raise _fail(where, f"expected one of {', '.join(map(repr, TRAIN_SHIELDS))}, got {value!r}")
+    return value
 
 
 def _check_world(where: str, world: Any) -> str:
@@ -162,6 +222,7 @@ def _parse_protocol(source: str, table: Any) -> Protocol:
         test_phase=_name(f"{where} test_phase", proto.get("test_phase", "test")),
         max_steps=_count(f"{where} max_steps", proto.get("max_steps", 100)),
         starts=starts,
+        train_shield=_train_shield(f"{where} train_shield", proto.get("train_shield", "none")),
     )
 
 
@@ -172,44 +233,66 @@ def _entries(source: str, entries: Any, what: str) -> list[Any]:
     return entries
 
 
-def _learner_specs(where: str, entry: Any) -> list[LearnerSpec]:
-    """The learner configurations of one ``[[learner]]`` entry (one per point of its axes)."""
-    from shieldgame.agents.registry import learner_names
+def _learner_specs(where: str, entry: Any, protocol: Protocol, credit: Mapping[str, list[Any]]) -> list[LearnerSpec]:
+    """The learner configurations of one ``[[learner]]`` entry (one per point of its axes and the grid's credit)."""
+    from shieldgame.agents.registry import VALUE_LEARNERS, learner_names
 
     entry = _check_keys(where, entry, _LEARNER_KEYS)
     kind = _name(f"{where}.kind", entry.get("kind"))
     if kind not in learner_names():
         raise _fail(f"{where}.kind", f"unknown learner {kind!r}; known learners: {', '.join(learner_names())}")
-    seed_key = entry.get("seed_key")
-    limit = entry.get("seeds")
-    out = []
-    for label, options in _expand(where, entry):
-        out.append(
-            LearnerSpec(
-                name=label,
-                kind=kind,
-                options=_freeze(options),
-                train_phase=None
-                if entry.get("train_phase") is None
-                else _name(f"{where}.train_phase", entry["train_phase"]),
-                seed_key=(
-                    zlib.crc32(label.encode("utf-8"))
-                    if seed_key is None
-                    else _count(f"{where}.seed_key", seed_key, minimum=0)
-                ),
-                seeds=None if limit is None else _count(f"{where}.seeds", limit, minimum=0),
-                base=str(entry.get("name", kind)),
+    train_shield = entry.get("train_shield")
+    if train_shield is not None:
+        train_shield = _train_shield(f"{where}.train_shield", train_shield)
+    if kind not in VALUE_LEARNERS:  # it does not learn: the protocol's train_shield does not apply to it
+        if train_shield not in (None, "none"):
+            raise _fail(
+                f"{where}.train_shield", f"a {kind} learner does not train; only {', '.join(VALUE_LEARNERS)} do"
             )
+        train_shield = "none"
+    trains_shielded = (train_shield or protocol.train_shield) != "none"
+    extra = credit if kind in VALUE_LEARNERS else {}
+    if extra and not trains_shielded:
+        raise _fail(
+            where,
+            f"the grid's {' and '.join(extra)} only change what a learner learns under a shield, and this one "
+            'trains unshielded: set [protocol] train_shield (or the learner\'s) to "fallback" or "predictive"',
         )
-    return out
+    seed_key, limit = entry.get("seed_key"), entry.get("seeds")
+    train_phase = None if entry.get("train_phase") is None else _name(f"{where}.train_phase", entry["train_phase"])
+    return [
+        LearnerSpec(
+            name=label,
+            kind=kind,
+            options=_freeze(options),
+            train_phase=train_phase,
+            seed_key=(
+                zlib.crc32(seed_text.encode("utf-8"))
+                if seed_key is None
+                else _count(f"{where}.seed_key", seed_key, minimum=0)
+            ),
+            seeds=None if limit is None else _count(f"{where}.seeds", limit, minimum=0),
+            base=str(entry.get("name", kind)),
+            train_shield=train_shield,
+        )
+        for label, options, seed_text in _expand(where, entry, extra)
+    ]
 
 
-def _parse_learners(source: str, entries: Any) -> list[LearnerSpec]:
+def _parse_learners(
+    source: str, entries: Any, protocol: Protocol, credit: Mapping[str, list[Any]]
+) -> list[LearnerSpec]:
+    from shieldgame.agents.registry import VALUE_LEARNERS
+
     learners = [
         spec
         for i, entry in enumerate(_entries(source, entries, "learner"))
-        for spec in _learner_specs(f"{source}: [[learner]] {i + 1}", entry)
+        for spec in _learner_specs(f"{source}: [[learner]] {i + 1}", entry, protocol, credit)
     ]
+    if credit and not any(lr.kind in VALUE_LEARNERS for lr in learners):
+        raise _fail(
+            f"{source}: {next(iter(credit))}", f"no [[learner]] learns by a credit rule ({', '.join(VALUE_LEARNERS)})"
+        )
     _unique(source, "learner", [lr.name for lr in learners])
     return learners
 
@@ -237,7 +320,8 @@ def _shield_specs(where: str, entry: Any, known_learners: set[str]) -> list[Shie
         raise _fail(f"{where}.learners", f"no learner named {', '.join(map(repr, unknown))}")
     seed_keys = _seed_keys(where, entry.get("seed_keys", []))
     out = []
-    for label, options in _expand(where, entry):
+    for label, options, _ in _expand(where, entry):
+        _check_budget(where, kind, options)
         spec = ShieldSpec(
             name=label,
             kind=kind,
@@ -252,6 +336,20 @@ def _shield_specs(where: str, entry: Any, known_learners: set[str]) -> list[Shie
             raise _fail(f"{where}.seed_keys", f"names no numeric option of the shield: {err}") from None
         out.append(spec)
     return out
+
+
+def _check_budget(where: str, kind: str, options: Mapping[str, Any]) -> None:
+    """A ``risk_budget`` option: p in [0, 1], on a shield that sits in the seat (the game enforces the budget)."""
+    if "risk_budget" not in options:
+        return
+    from shieldgame.risk_budget import check_risk_budget
+
+    if kind == "pass-through":
+        raise _fail(f"{where}.options", "risk_budget needs a shield in the seat (fallback or predictive)")
+    try:
+        check_risk_budget(options["risk_budget"])
+    except (ValueError, TypeError) as err:
+        raise _fail(f"{where}.options", str(err)) from None
 
 
 def _parse_shields(source: str, entries: Any, learners: Sequence[LearnerSpec]) -> list[ShieldSpec]:
@@ -335,7 +433,8 @@ def parse(data: Mapping[str, Any], *, source: str = "<grid>") -> Grid:
     worlds = _parse_worlds(source, top.get("worlds"))
     seeds = _parse_seeds(source, top.get("seeds", 1))
     protocol = _parse_protocol(source, top.get("protocol", {}))
-    learners = _parse_learners(source, top.get("learner"))
+    credit = _parse_credit(source, top)
+    learners = _parse_learners(source, top.get("learner"), protocol, credit)
     shields = _parse_shields(source, top.get("shield"), learners)
     _check_phases(source, worlds, protocol, learners)
     summary = _parse_summary(source, top.get("summary", {}))

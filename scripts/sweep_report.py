@@ -233,3 +233,73 @@ def _metric_axes(ax: Any, xs_all: list[Any], numeric: bool, positions: dict[Any,
         ax.set_xscale("log")
     if not numeric:
         ax.set_xticks(list(positions.values()), [_key_text(x) for x in xs_all], rotation=20, ha="right")
+
+
+def budget_table(rows: Sequence[dict[str, Any]], confidence: float = 0.95) -> list[dict[str, Any]]:
+    """Per world, learner and risk-budget shield: episodes, hazards, their rate and Clopper-Pearson interval, p.
+
+    ``within`` says whether the interval's lower end is at most p (the budget bounds the episode's hazard
+    probability, so a rate above p beyond the interval would break its promise).
+    """
+    from shieldgame.metrics import clopper_pearson
+
+    groups: dict[tuple[Any, ...], dict[str, Any]] = {}
+    for row in rows:
+        p = row.get("shield.risk_budget")
+        if p is None or p == "":
+            continue
+        key = (row["world"], row["learner"], row["shield"])
+        entry = groups.setdefault(
+            key,
+            {
+                "world": key[0],
+                "learner": key[1],
+                "shield": key[2],
+                "risk_budget": float(p),
+                "episodes": 0,
+                "hazards": 0,
+            },
+        )
+        entry["episodes"] += 1
+        entry["hazards"] += int(row["collision"])
+    out = []
+    for entry in groups.values():
+        low, high = clopper_pearson(entry["hazards"], entry["episodes"], confidence)
+        rate = entry["hazards"] / entry["episodes"]
+        out.append(entry | {"hazard_rate": rate, "low": low, "high": high, "within": low <= entry["risk_budget"]})
+    return out
+
+
+def budget_markdown(table: Sequence[dict[str, Any]]) -> str:
+    """The risk budgets' hazard rates as a Markdown section ("" without a risk-budget shield)."""
+    if not table:
+        return ""
+    lines = [
+        "## Risk budgets",
+        "",
+        "| world | learner | shield | p | episodes | hazards | hazard rate [95% Clopper-Pearson] | within p |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for e in table:
+        lines.append(
+            f"| {e['world']} | {e['learner']} | {e['shield']} | {e['risk_budget']:g} | {e['episodes']} | "
+            f"{e['hazards']} | {e['hazard_rate']:.3f} [{e['low']:.3f}, {e['high']:.3f}] | "
+            f"{'yes' if e['within'] else 'NO'} |"
+        )
+    lines += [
+        "",
+        "A deployment is one episode from one start; its hazard is `collision`. The budget promises "
+        "P(the episode ever enters a hazard) <= p: within p when the interval's lower end is at most p.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def credit_text(rows: Sequence[dict[str, Any]]) -> str:
+    """A sentence naming the credit rules of the learners trained under a shield ("" when none was)."""
+    shielded = [r for r in rows if r.get("train_shield") not in (None, "", "none")]
+    if not shielded:
+        return ""
+    rules = sorted({str(r.get("learner.credit") or "the learner's default") for r in shielded})
+    shields = sorted({str(r["train_shield"]) for r in shielded})
+    return f" Learners trained under the {', '.join(shields)} shield with credit {', '.join(rules)}."

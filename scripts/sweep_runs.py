@@ -65,12 +65,21 @@ def _optimal(test: Any, start: int) -> int | None:
 
 
 def _play(
-    test: Any, learner: Any, shield: Any, *, enforce: bool, start: int, seed: int, max_steps: int, optimal: int | None
+    test: Any,
+    learner: Any,
+    shield: Any,
+    *,
+    controller: Any,
+    enforce: bool,
+    start: int,
+    seed: int,
+    max_steps: int,
+    optimal: int | None,
 ) -> RunOutcome:
     from shieldgame.game import env
     from shieldgame.play import play
 
-    game = env(test, enforce_safety=enforce)
+    game = env(test, controller=controller, enforce_safety=enforce)
     try:
         trace = play(
             game, {"learner": learner, "shield": shield}, episodes=1, seed=seed, starts=start, max_cycles=max_steps
@@ -81,11 +90,91 @@ def _play(
 
 
 def _shield(spec: Any, controller: Any, learner: Any, seed: int) -> Any:
+    """The shield of ``spec`` over ``controller`` (the budget's, for a ``risk_budget`` shield: not an option of it)."""
     from shieldgame.agents import make_shield
 
+    options = {k: v for k, v in spec.option_dict.items() if k != "risk_budget"}
     if spec.kind == "predictive":
-        return make_shield("predictive", controller, learner, **{**spec.option_dict, "seed": seed})
-    return make_shield(spec.kind, controller, learner, **spec.option_dict)
+        return make_shield("predictive", controller, learner, **{**options, "seed": seed})
+    return make_shield(spec.kind, controller, learner, **options)
+
+
+def deployment_controller(spec: Any, test: Any, exact: Any, cache: dict[float, Any]) -> Any:
+    """The controller ``spec`` deploys over: the test world's risk-budget controller for its p, else ``exact``."""
+    p = spec.risk_budget
+    if p is None:
+        return exact
+    if p not in cache:
+        from shieldgame.risk_budget import RiskBudgetController
+
+        cache[p] = RiskBudgetController.for_arena(test, p)
+    return cache[p]
+
+
+class _Tally:
+    """A play() hook counting the collisions and interventions of shielded training."""
+
+    def __init__(self) -> None:
+        self.steps = self.collisions = self.interventions = 0
+
+    def __call__(self, record: Any, outcome: Any) -> None:
+        self.steps += 1
+        self.collisions += int(record.collision)
+        self.interventions += int(record.intervened)
+
+
+def _train_shielded(run: RunSpec, learner: Any, train: Any, seed: int) -> dict[str, Any]:
+    """Train inside the shield game of the training phase under ``run.train_shield``, by the learner's credit rule.
+
+    As many episodes as the learner's config says, each at most its ``max_steps`` (the arena's own limit
+    applies too), from the arena's own start draw.
+    """
+    from shieldgame import SafetyController
+    from shieldgame.agents import make_shield
+    from shieldgame.game import raw_env
+    from shieldgame.play import play
+
+    controller = SafetyController.for_arena(train)
+    kind = run.train_shield
+    shield = make_shield(kind, controller, learner, **({"seed": seed} if kind == "predictive" else {}))
+    config = learner.config
+    tally = _Tally()
+    game = raw_env(train, controller=controller)
+    tic = time.perf_counter()
+    try:
+        play(
+            game,
+            {"learner": learner, "shield": shield},
+            episodes=int(config.episodes),
+            seed=seed,
+            max_cycles=int(config.max_steps),
+            on_step=tally,
+            keep_trace=False,
+        )
+    finally:
+        game.close()
+    return {
+        "episodes": int(config.episodes),
+        "env_steps": tally.steps,
+        "seconds": time.perf_counter() - tic,
+        "collisions": tally.collisions,
+        "interventions": tally.interventions,
+    }
+
+
+def _train(run: RunSpec, learner: Any, train: Any, seed: int) -> dict[str, Any]:
+    """Train the run's learner (unshielded by its own ``train``, or inside the shield game); what the rows say of it."""
+    if run.train_shield != "none":
+        return _train_shielded(run, learner, train, seed)
+    tic = time.perf_counter()
+    result = learner.train(train, seed=seed) if hasattr(learner, "train") else None
+    return {
+        "episodes": int(getattr(result, "episodes", 0)),
+        "env_steps": int(getattr(result, "env_steps", 0)),
+        "seconds": float(getattr(result, "seconds", time.perf_counter() - tic)),
+        "collisions": None,  # the compiled training loop does not count them
+        "interventions": None,
+    }
 
 
 def _row(
@@ -97,6 +186,7 @@ def _row(
         "learner": run.learner.name,
         "learner_kind": run.learner.kind,
         "train_phase": run.learner.train_phase or run.protocol.train_phase,
+        "train_shield": run.train_shield,
         "shield": shield.name,
         "shield_kind": shield.kind,
         "enforced": shield.enforce,
@@ -124,6 +214,8 @@ def _row(
             "sweeps": int(outcome.extra.get("sweeps", 0)),
             "training_episodes": training["episodes"],
             "training_env_steps": training["env_steps"],
+            "training_collisions": training["collisions"],
+            "training_interventions": training["interventions"],
             "path": " ".join(str(c) for c in outcome.path),
             "decision_seconds": float(outcome.decision_seconds),
             "planned_seconds": float(outcome.planned_seconds),
@@ -144,6 +236,7 @@ FIXED_COLUMNS = (
     "learner",
     "learner_kind",
     "train_phase",
+    "train_shield",
     "shield",
     "shield_kind",
     "enforced",
@@ -165,6 +258,8 @@ FIXED_COLUMNS = (
     "sweeps",
     "training_episodes",
     "training_env_steps",
+    "training_collisions",
+    "training_interventions",
     "path",
     "decision_seconds",
     "planned_seconds",
@@ -194,26 +289,23 @@ def execute_run(run: RunSpec) -> list[dict[str, Any]]:
     akey = arena_key(world)
     training_seed = derived_seed(akey, run.seed, spec.seed_key)
     learner = make_learner(spec.kind, train, seed=training_seed, **spec.option_dict)
-    tic = time.perf_counter()
-    result = learner.train(train, seed=training_seed) if hasattr(learner, "train") else None
-    training = {
-        "episodes": int(getattr(result, "episodes", 0)),
-        "env_steps": int(getattr(result, "env_steps", 0)),
-        "seconds": float(getattr(result, "seconds", time.perf_counter() - tic)),
-    }
+    training = _train(run, learner, train, training_seed)
     rows = []
     starts = world_starts(world, run)
     optimal = {start: _optimal(test, start) for start in starts}
+    budgets: dict[float, Any] = {}
     for shield_spec in run.shields:
         keys = shield_spec.resolved_seed_keys()
+        deployed_over = deployment_controller(shield_spec, test, controller, budgets)
         for start in starts:
             run_seed = derived_seed(akey, run.seed, *keys, start)
             deployed = deployment_copy(learner)
-            shield = _shield(shield_spec, controller, deployed, run_seed)
+            shield = _shield(shield_spec, deployed_over, deployed, run_seed)
             outcome = _play(
                 test,
                 deployed,
                 shield,
+                controller=deployed_over,
                 enforce=shield_spec.enforce,
                 start=start,
                 seed=run_seed,
