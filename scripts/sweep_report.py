@@ -32,6 +32,9 @@ __all__ = [
     "summarize_rows",
     "summary_markdown",
     "plot_metric",
+    "budget_table",
+    "budget_markdown",
+    "credit_text",
     "BOOTSTRAP_RESAMPLES",
 ]
 

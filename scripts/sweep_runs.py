@@ -28,7 +28,15 @@ from shieldgame.scripts import arena_ids
 from shieldgame.scripts.reproduce_runs import arena_key, derived_seed, start_cells, warm_up
 from shieldgame.scripts.sweep_grid import RunSpec
 
-__all__ = ["execute_run", "execute_batch", "world_starts", "outcome_from_row", "row_columns", "ROW_TIMINGS"]
+__all__ = [
+    "execute_run",
+    "execute_batch",
+    "world_starts",
+    "outcome_from_row",
+    "row_columns",
+    "deployment_controller",
+    "ROW_TIMINGS",
+]
 
 #: The timing columns of a row (what differs between two executions of the same run).
 ROW_TIMINGS = ("decision_seconds", "planned_seconds", "seconds_per_step", "planning_seconds", "training_seconds")
