@@ -108,12 +108,8 @@ def _expand(
         raise _fail(f"{where}.options", f"expected a table of option = value, got {entry.get('options')!r}")
     options = dict(entry.get("options", {}) or {})
     own = dict(_axes(where, entry, options))
-    for axis in extra or {}:
-        if axis in options or axis in own:
-            raise _fail(f"{where}.options", f"{axis} is given for the whole grid; the learner may not set it too")
-    # One value of the grid's is a fixed option of every point; a list of them is an axis.
-    options |= {axis: values[0] for axis, values in (extra or {}).items() if len(values) == 1}
-    extra = {axis: values for axis, values in (extra or {}).items() if len(values) > 1}
+    fixed, extra = _grid_axes(where, extra or {}, options, own)
+    options |= fixed
     axes = {**own, **extra}
     if not axes:
         return [(name, options, name)]
@@ -127,6 +123,20 @@ def _expand(
         seed_text = _seed_text(name, own_values) if extra else _label(where, name, values)
         out.append((_label(where, name, values), {**options, **values}, seed_text))
     return out
+
+
+def _grid_axes(
+    where: str, extra: Mapping[str, list[Any]], options: Mapping[str, Any], own: Mapping[str, Any]
+) -> tuple[dict[str, Any], dict[str, list[Any]]]:
+    """The grid's axes for one entry as (fixed options, axes): one value is a fixed option, a list an axis.
+
+    An entry that sets one of them itself is refused.
+    """
+    for axis in extra:
+        if axis in options or axis in own:
+            raise _fail(f"{where}.options", f"{axis} is given for the whole grid; the learner may not set it too")
+    fixed = {axis: values[0] for axis, values in extra.items() if len(values) == 1}
+    return fixed, {axis: values for axis, values in extra.items() if len(values) > 1}
 
 
 class _Kept(dict):
