@@ -3,7 +3,7 @@
     shieldgame sweep GRID.toml                          # a local process pool
     shieldgame sweep GRID.toml --backend ray            # Ray tasks on a local Ray
     shieldgame sweep GRID.toml --backend ray --address auto   # ... on a running cluster
-    shieldgame sweep table2                             # a shipped grid (table2, sweep_k, example) by name
+    shieldgame sweep table2                             # a shipped grid (table2, sweep_k, credit, example) by name
     shieldgame sweep --example                          # print a commented grid file
 
 The grid (:mod:`shieldgame.scripts.sweep_grid`) names the worlds, seeds,
@@ -195,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = make_parser("sweep", __doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument(
-        "grid", nargs="?", help="the grid file (TOML), or a shipped grid's name: table2, sweep_k, example"
+        "grid", nargs="?", help="the grid file (TOML), or a shipped grid's name: table2, sweep_k, credit, example"
     )
     parser.add_argument("--example", action="store_true", help="print a commented example grid and exit")
     parser.add_argument(
