@@ -1,7 +1,7 @@
 """Where a sweep's runs execute: a local process pool, or Ray tasks on a local Ray or a cluster.
 
 Both call :func:`shieldgame.scripts.sweep_runs.execute_run` on the same
-:class:`~shieldgame.scripts.sweep_grid.RunSpec` objects and hand each
+:class:`~shieldgame.scripts.sweep_spec.RunSpec` objects and hand each
 finished run to ``on_done(run, rows, seconds)`` in the driver, in whatever
 order they finish; the rows depend only on the run, so the backends agree
 once timings are dropped.

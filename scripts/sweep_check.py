@@ -7,8 +7,8 @@ others have run):
 
 * the size: the runs (trainings) and the deployments (rows) are counted from
   the grid's entries, without making them, and refused past
-  :data:`~shieldgame.scripts.sweep_grid.MAX_RUNS` and
-  :data:`~shieldgame.scripts.sweep_grid.MAX_ROWS`;
+  :data:`~shieldgame.scripts.sweep_spec.MAX_RUNS` and
+  :data:`~shieldgame.scripts.sweep_spec.MAX_ROWS`;
 * every learner configuration is built for every world (its options checked
   by the learner's own config), and every shield configuration with it (the
   shield's options, and the predictive shield's K sampled pairs against the

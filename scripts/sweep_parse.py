@@ -3,7 +3,7 @@
 :func:`parse` is what :func:`shieldgame.scripts.sweep_grid.parse_grid` runs:
 one function a section of the file, called in a fixed order (the first
 problem found is the one reported), each raising a
-:class:`~shieldgame.scripts.sweep_grid.GridError` that names the file and the
+:class:`~shieldgame.scripts.sweep_spec.GridError` that names the file and the
 entry. What only the worlds can tell (a learner's options, the start cells,
 the size) is :mod:`shieldgame.scripts.sweep_check`'s.
 """
@@ -17,7 +17,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from shieldgame.scripts.sweep_grid import (
+from shieldgame.scripts.sweep_spec import (
     DEFAULT_METRICS,
     MAX_NAME,
     MAX_RUNS,
@@ -438,7 +438,8 @@ def _unique(source: str, what: str, names: Sequence[str]) -> None:
 
 
 def parse(data: Mapping[str, Any], *, source: str = "<grid>") -> Grid:
-    """A :class:`Grid` from the parsed TOML ``data``; GridError naming ``source`` and the entry otherwise."""
+    """A :class:`~shieldgame.scripts.sweep_spec.Grid` from the parsed TOML ``data``; GridError naming ``source``
+    and the entry otherwise."""
     top = _check_keys(source, data, _TOP_KEYS)
     worlds = _parse_worlds(source, top.get("worlds"))
     seeds = _parse_seeds(source, top.get("seeds", 1))
