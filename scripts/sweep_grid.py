@@ -7,7 +7,8 @@ training (world, learner configuration, seed) followed by the deployments of
 every shield configuration that shares that learner, from every start cell;
 each deployment is one row of the results table.
 
-Every run is keyed by a hash of its configuration (:attr:`~shieldgame.scripts.sweep_spec.RunSpec.key`), so a
+Every run is keyed by a hash of its configuration
+(:attr:`~shieldgame.scripts.sweep_spec.RunSpec.key`), so a
 result stored under that key belongs to exactly that configuration: a sweep
 resumed or extended (more seeds, another world) reruns only the keys it does
 not find.
