@@ -3,7 +3,7 @@
     shieldgame sweep GRID.toml                          # a local process pool
     shieldgame sweep GRID.toml --backend ray            # Ray tasks on a local Ray
     shieldgame sweep GRID.toml --backend ray --address auto   # ... on a running cluster
-    shieldgame sweep table2                             # a shipped grid (table2, sweep_k, example) by name
+    shieldgame sweep table2                             # a shipped grid (table2, sweep_k, credit, example) by name
     shieldgame sweep --example                          # print a commented grid file
 
 The grid (:mod:`shieldgame.scripts.sweep_grid`) names the worlds, seeds,
@@ -44,7 +44,10 @@ from shieldgame.scripts.resultset import ResultSet, ResultSetError
 from shieldgame.scripts.sweep_backends import BACKENDS, SLOW_LEARNERS, run_local, run_ray
 from shieldgame.scripts.sweep_grid import MAX_RUNS, Grid, GridError, RunSpec, example_text, load_grid, shipped_grid_path
 from shieldgame.scripts.sweep_report import (
+    budget_markdown,
+    budget_table,
     columns,
+    credit_text,
     plot_metric,
     resolve_column,
     rows_csv,
@@ -55,7 +58,7 @@ from shieldgame.scripts.sweep_report import (
 )
 from shieldgame.scripts.sweep_store import RunStore
 
-__all__ = ["build_parser", "parse_args", "main", "run_grid", "SweepStats", "result_files"]
+__all__ = ["build_parser", "parse_args", "main", "run_grid", "SweepStats", "result_files", "unsafe_steps"]
 
 
 class SweepStats(dict):
@@ -80,30 +83,13 @@ def run_grid(
     With a store each finished run is saved as it arrives, so an interrupted
     call loses only the runs in flight.
     """
-    from tqdm.auto import tqdm
-
     tic = time.perf_counter()
     runs = grid.runs()
-    found: dict[str, list[dict[str, Any]]] = {}
-    if store is not None:
-        store.prepare()
-        for run in runs:
-            rows = store.load(run)
-            if rows is not None:
-                found[run.key] = rows
+    found = _stored_rows(store, runs)
     todo = [run for run in runs if run.key not in found]
     todo.sort(key=lambda run: run.learner.kind not in SLOW_LEARNERS)  # stable: the grid's order otherwise
     reused = len(found)
-    bar = tqdm(
-        total=len(runs),
-        initial=reused,
-        desc=f"sweep {grid.name}",
-        unit="run",
-        disable=not progress,
-        file=sys.stderr,
-        smoothing=0.1,
-    )
-
+    bar = _progress_bar(grid, len(runs), reused, progress)
     run_seconds: dict[str, float] = {}
 
     def on_done(run: RunSpec, rows: list[dict[str, Any]], seconds: float) -> None:
@@ -118,12 +104,7 @@ def run_grid(
     details: dict[str, Any] = {}
     try:
         if todo:
-            if backend == "local":
-                run_local(todo, on_done, jobs=jobs)
-            elif backend == "ray":
-                details = run_ray(todo, on_done, address=address, num_cpus=num_cpus, batch=batch)
-            else:
-                raise ValueError(f"unknown backend {backend!r}; expected one of {', '.join(BACKENDS)}")
+            details = _execute(todo, on_done, backend, jobs=jobs, address=address, num_cpus=num_cpus, batch=batch)
     finally:
         bar.close()
     rows = [row for run in runs for row in found[run.key]]
@@ -139,6 +120,44 @@ def run_grid(
     return rows, stats
 
 
+def _stored_rows(store: RunStore | None, runs: Sequence[RunSpec]) -> dict[str, list[dict[str, Any]]]:
+    """The rows of every run ``store`` holds, by key (the store prepared first)."""
+    found: dict[str, list[dict[str, Any]]] = {}
+    if store is not None:
+        store.prepare()
+        for run in runs:
+            rows = store.load(run)
+            if rows is not None:
+                found[run.key] = rows
+    return found
+
+
+def _progress_bar(grid: Grid, total: int, done: int, progress: bool) -> Any:
+    from tqdm.auto import tqdm
+
+    return tqdm(
+        total=total,
+        initial=done,
+        desc=f"sweep {grid.name}",
+        unit="run",
+        disable=not progress,
+        file=sys.stderr,
+        smoothing=0.1,
+    )
+
+
+def _execute(
+    todo: list[RunSpec], on_done: Callable[..., None], backend: str, *, jobs: int, **ray: Any
+) -> dict[str, Any]:
+    """Run ``todo`` on ``backend``, ``on_done`` per finished run; the backend's details (Ray's: cpus, batch, tasks)."""
+    if backend == "local":
+        run_local(todo, on_done, jobs=jobs)
+        return {}
+    if backend == "ray":
+        return run_ray(todo, on_done, **ray)
+    raise ValueError(f"unknown backend {backend!r}; expected one of {', '.join(BACKENDS)}")
+
+
 # ---------------------------------------------------------------------------
 # the command line
 # ---------------------------------------------------------------------------
@@ -149,21 +168,8 @@ def _names(text: str) -> tuple[str, ...]:
     return names
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from shieldgame.scripts.console import parser as make_parser
-    from shieldgame.scripts.reproduce_runs import DEFAULT_JOBS
-
-    parser = make_parser("sweep", __doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument(
-        "grid", nargs="?", help="the grid file (TOML), or a shipped grid's name: table2, sweep_k, example"
-    )
-    parser.add_argument("--example", action="store_true", help="print a commented example grid and exit")
-    parser.add_argument(
-        "--backend",
-        choices=BACKENDS,
-        default="local",
-        help="local: a process pool (default); ray: Ray tasks (pip install 'shieldgame[ray]')",
-    )
+def _add_ray_options(parser: argparse.ArgumentParser) -> None:
+    """The options of ``--backend ray``: the cluster, a local Ray's CPUs, the runs per task."""
     parser.add_argument(
         "--address",
         default=None,
@@ -181,6 +187,24 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="with --backend ray: runs per Ray task (default: about 4 tasks per CPU, at most 16)",
     )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from shieldgame.scripts.console import parser as make_parser
+    from shieldgame.scripts.reproduce_runs import DEFAULT_JOBS
+
+    parser = make_parser("sweep", __doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument(
+        "grid", nargs="?", help="the grid file (TOML), or a shipped grid's name: table2, sweep_k, credit, example"
+    )
+    parser.add_argument("--example", action="store_true", help="print a commented example grid and exit")
+    parser.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="local",
+        help="local: a process pool (default); ray: Ray tasks (pip install 'shieldgame[ray]')",
+    )
+    _add_ray_options(parser)
     parser.add_argument(
         "--jobs",
         type=positive_int,
@@ -339,28 +363,55 @@ def main(argv: Sequence[str] | None = None) -> int:
         num_cpus=args.num_cpus,
         batch=args.batch,
     )
-    name, metrics = grid.name, grid.summary.metrics
-    available = columns(rows)
-    group_by, axis = list(args.group_by), args.plot_axis
-    summary = summarize_rows(rows, group_by, metrics)
-    meta = {"grid": name, "source": grid.source, "runs": stats["runs"], "columns": available}
+    manifest = _write_results(results, args, grid, rows, stats)
+    print(
+        f"sweep {grid.name}: {stats['runs']} runs ({stats['executed']} executed, {stats['reused']} reused from "
+        f"{store.folder}) in {stats['seconds']:.1f} s; wrote {len(results.paths)} files and {manifest}"
+    )
+    unsafe = unsafe_steps(rows)
+    if unsafe:
+        print(f"SAFETY VIOLATION: exact shields let {unsafe} collisions happen", file=sys.stderr)
+        return 1
+    return 1 if results.failed else 0
+
+
+def unsafe_steps(rows: Sequence[dict[str, Any]]) -> int:
+    """Collisions an exact shield let happen: in deployments it enforced, and while learning under it (once a run).
+
+    A risk-budget shield's collisions are its hazards, which its budget bounds in probability only
+    (the report compares their rate with p).
+    """
+    deployed = sum(int(r["collision"]) for r in rows if r["enforced"] and r.get("shield.risk_budget") in (None, ""))
+    trained = {r["run"]: int(r.get("training_collisions") or 0) for r in rows if r.get("train_shield") != "none"}
+    return deployed + sum(trained.values())
+
+
+def _write_results(
+    results: ResultSet, args: argparse.Namespace, grid: Grid, rows: list[dict[str, Any]], stats: SweepStats
+) -> Path:
+    """The result set's files (rows, summaries with the risk budgets' hazard rates, plots); the manifest's path."""
     from shieldgame.scripts.reproduce_figures import figure_bytes
     from shieldgame.scripts.reproduce_report import to_json
 
+    name, metrics = grid.name, grid.summary.metrics
+    group_by, axis = list(args.group_by), args.plot_axis
+    summary = summarize_rows(rows, group_by, metrics)
+    budgets = budget_table(rows)
+    meta = {"grid": name, "source": grid.source, "runs": stats["runs"], "columns": columns(rows)}
     with results:
         results.add(f"{name}.csv", rows_csv(rows))
         results.add(f"{name}.json", rows_json(rows, meta))
         parquet = rows_parquet(rows)
         if parquet is not None:
             results.add(f"{name}.parquet", parquet)
-        results.add(f"{name}-summary.json", to_json({"group_by": group_by, "groups": summary}).encode())
+        summary_json = {"group_by": group_by, "groups": summary} | ({"risk_budgets": budgets} if budgets else {})
+        results.add(f"{name}-summary.json", to_json(summary_json).encode())
         preamble = (
             f"Grid `{grid.source}`: {stats['runs']} runs ({stats['executed']} executed now, "
-            f"{stats['reused']} reused), {len(rows)} deployments; backend {args.backend}."
+            f"{stats['reused']} reused), {len(rows)} deployments; backend {args.backend}." + credit_text(rows)
         )
-        results.add(
-            f"{name}-summary.md", summary_markdown(f"Sweep {name}", summary, group_by, metrics, preamble).encode()
-        )
+        text = summary_markdown(f"Sweep {name}", summary, group_by, metrics, preamble) + budget_markdown(budgets)
+        results.add(f"{name}-summary.md", text.encode())
         for metric in metrics:
             try:
                 png = figure_bytes(lambda p, metric=metric: plot_metric(summary, axis, metric, p))
@@ -368,16 +419,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 results.record_failure(f"{name}-{metric}.png", err)
             else:
                 results.add(f"{name}-{metric}.png", png)
-        manifest = results.commit()
-    print(
-        f"sweep {name}: {stats['runs']} runs ({stats['executed']} executed, {stats['reused']} reused from "
-        f"{store.folder}) in {stats['seconds']:.1f} s; wrote {len(results.paths)} files and {manifest}"
-    )
-    unsafe = sum(int(r["collision"]) for r in rows if r["enforced"])
-    if unsafe:
-        print(f"SAFETY VIOLATION: shielded deployments collided {unsafe} times", file=sys.stderr)
-        return 1
-    return 1 if results.failed else 0
+        return results.commit()
 
 
 if __name__ == "__main__":

@@ -75,7 +75,7 @@ class ShieldGame(AECEnv):
     #: every learner's seat, then every shield's (set by _init_seats)
     learners: list[str]
     shields: list[str]
-    #: added to a learner's reward when its shield changed its proposal (a one-learner game option; 0: off)
+    #: added to a learner's reward when its shield changed its proposal (0: off)
     intervention_reward: float = 0.0
 
     def _init_seats(
@@ -207,6 +207,7 @@ class ShieldGame(AECEnv):
             self._rewards_set = False
         if not shield:
             self._propose(i, action)
+            self._record_read(i)
             # One learner (still playing, since it moves): its shield follows it.
             self.agent_selection = (
                 self.shields[0]
@@ -226,6 +227,40 @@ class ShieldGame(AECEnv):
 
     def _propose(self, i: int, a: int) -> None:
         self.proposals[i] = a
+
+    def _idle_info(self, i: int) -> dict[str, Any]:
+        """Learner i's seats' info between its step records: the form ``reset`` gives.
+
+        This is the one-arena world's (its state, clock and a memory controller's memory); the joint
+        world adds the joint state.
+        """
+        info = {"state": self.state_index, "t": self.t}
+        if getattr(self, "_with_memory", False):
+            info.update(self.controller.memory_info(self.memory))
+        return info
+
+    def _record_read(self, i: int) -> None:
+        """Learner i has moved on from the last step: its seats' infos drop that step's record.
+
+        The learner read the record in ``last()`` before its move, so a loop that reads ``last()`` before
+        every move (PettingZoo's ``agent_iter``, Tianshou's collector) sees each record once.
+        """
+        info = self._idle_info(i)
+        self.infos[self.learners[i]] = info
+        self.infos[self.shields[i]] = info.copy()
+
+    def _was_dead_step(self, action: Any) -> None:
+        """A finished seat steps out; a learner's shield then forgets the learner's last record too (read once)."""
+        agent = self.agent_selection
+        super()._was_dead_step(action)
+        if self._is_shield[agent]:
+            return
+        i = self._index[agent]
+        old = self.infos.get(self.shields[i])
+        if old is not None:
+            info = self._idle_info(i)
+            info.update({key: old[key] for key in ("action_mask", "safe_mask") if key in old})
+            self.infos[self.shields[i]] = info
 
     def _answer(self, i: int, a: int) -> None:
         self.answers[i] = a
@@ -297,7 +332,7 @@ class ShieldGame(AECEnv):
             # learner keeps the one the world made unless that is also the step record.
             seat_infos[learner] = info.copy() if info is record else info
             seat_infos[shield] = info.copy()
-            rewards_now[learner] = reward + self._intervention_term(seat_infos[learner], info)
+            rewards_now[learner] = reward + self._intervention_term(seat_infos[learner], info, reward)
             if gone:
                 self.terminations[learner] = self.terminations[shield] = ended = True
             elif truncated:
@@ -328,11 +363,17 @@ class ShieldGame(AECEnv):
         if ended:  # earlier finished seats have all stepped out before this cycle could be played
             self._deads_step_first()
 
-    def _intervention_term(self, learner_info: dict[str, Any], info: Mapping[str, Any]) -> float:
-        """The learner's ``intervention_reward`` for this step (0 unless its proposal was replaced), told in its info when set."""
+    def _intervention_term(self, learner_info: dict[str, Any], info: Mapping[str, Any], world_reward: float) -> float:
+        """The learner's ``intervention_reward`` for this step (0 unless its proposal was replaced).
+
+        When the option is set the learner's info tells it apart from the world's reward
+        (``intervention_reward``, ``world_reward``), as :class:`shieldgame.ShieldedEnv`'s info does; the
+        learner's reward is their sum, its ``Outcome`` keeps the world's.
+        """
         term = self.intervention_reward if info["intervened"] else 0.0
         if self.intervention_reward:
             learner_info["intervention_reward"] = term
+            learner_info["world_reward"] = world_reward
         return term
 
     def _new_cycle(self) -> None:
