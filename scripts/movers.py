@@ -2,6 +2,7 @@
 
     shieldgame movers table [--smoke] [--seeds N]      Table II's methods on paper-patrol and paper-chaser
     shieldgame movers soak --steps 100000 --seed 0   the stress run: zero contacts, both shield models
+    shieldgame movers minigrid [--smoke]             MiniGrid's Dynamic-Obstacles rooms, shielded and not
 
 Each subcommand takes ``--help``.
 """
@@ -17,7 +18,11 @@ from shieldgame.scripts.console import parser as command_parser
 __all__ = ["SUBCOMMANDS", "main"]
 
 #: subcommand -> the module whose ``main(argv)`` runs it
-SUBCOMMANDS = {"table": "shieldgame.scripts.mover_table", "soak": "shieldgame.scripts.mover_soak"}
+SUBCOMMANDS = {
+    "table": "shieldgame.scripts.mover_table",
+    "soak": "shieldgame.scripts.mover_soak",
+    "minigrid": "shieldgame.scripts.mover_minigrid",
+}
 
 
 def main(argv: list[str] | None = None) -> int:
