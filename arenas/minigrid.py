@@ -38,8 +38,12 @@ which ``SafetyController.for_arena(arena)`` uses).
 Worlds whose layout is drawn at reset (``LavaGap``: the gap's row) are frozen
 at construction: the real env is reset with ``layout_seed`` every episode, so
 the grid that F describes is the grid the agent walks. Worlds that change
-their grid while running (``DynamicObstacles``) are refused at the first step
-that changes it (``check_grid``), never silently mis-modelled.
+their grid while running are refused at the first step that changes it
+(``check_grid``), never silently mis-modelled. MiniGrid's Dynamic-Obstacles
+worlds, whose balls move every step, have their own arena,
+:class:`shieldgame.arenas.minigrid_dynamic.DynamicObstaclesArena` (its state
+holds the balls' cells; :func:`make` picks it for their ids), and a
+MiniGridArena refuses them.
 """
 
 from __future__ import annotations
@@ -56,6 +60,7 @@ from shieldgame.arenas.base import time_step
 try:
     import minigrid  # noqa: F401  (registers the MiniGrid-* ids)
     from minigrid.core.constants import DIR_TO_VEC
+    from minigrid.envs import DynamicObstaclesEnv
 except ImportError as exc:  # pragma: no cover - exercised only without the extra
     raise ImportError(
         "shieldgame.arenas.minigrid needs the minigrid extra: pip install 'shieldgame[minigrid]'"
@@ -85,6 +90,8 @@ class MiniGridArena(gymnasium.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
     #: What each action index means (for captions and logs).
     action_names: tuple[str, ...] = ACTION_NAMES
+    #: Whether the arena models moving obstacles (the Dynamic-Obstacles arena does)
+    moving_obstacles = False
 
     def __init__(
         self,
@@ -104,6 +111,11 @@ class MiniGridArena(gymnasium.Env):
         base = getattr(env, "unwrapped", None)
         if base is None or not hasattr(base, "grid") or not hasattr(base, "agent_dir"):
             raise TypeError(f"env must be a MiniGrid environment, got {type(env).__name__}")
+        if isinstance(base, DynamicObstaclesEnv) and not self.moving_obstacles:
+            raise ValueError(
+                "a Dynamic-Obstacles world's balls move every step: use "
+                "shieldgame.arenas.minigrid_dynamic.DynamicObstaclesArena (or arenas.minigrid.make)"
+            )
         self.env = env
         self.name = env.spec.id if env.spec is not None else type(base).__name__
         self.render_mode = env.render_mode
@@ -308,5 +320,10 @@ class MiniGridArena(gymnasium.Env):
 
 
 def make(env_id: str, **kwargs: Any) -> MiniGridArena:
-    """``MiniGridArena(env_id, **kwargs)``: e.g. ``make("MiniGrid-DistShift1-v0")``."""
+    """``MiniGridArena(env_id, **kwargs)``: e.g. ``make("MiniGrid-DistShift1-v0")``; a Dynamic-Obstacles id gives
+    a :class:`~shieldgame.arenas.minigrid_dynamic.DynamicObstaclesArena`."""
+    if "Dynamic-Obstacles" in env_id:
+        from shieldgame.arenas.minigrid_dynamic import DynamicObstaclesArena
+
+        return DynamicObstaclesArena(env_id, **kwargs)
     return MiniGridArena(env_id, **kwargs)

@@ -53,9 +53,11 @@ BALL_DRAWS = 101
 
 def is_dynamic(env: Any) -> bool:
     """Whether ``env`` (an id or an env) is one of MiniGrid's Dynamic-Obstacles worlds."""
+    from minigrid.envs import DynamicObstaclesEnv
+
     if isinstance(env, str):
         return "Dynamic-Obstacles" in env
-    return hasattr(getattr(env, "unwrapped", env), "obstacles")
+    return isinstance(getattr(env, "unwrapped", env), DynamicObstaclesEnv)
 
 
 class DynamicObstaclesArena(MiniGridArena):
@@ -70,6 +72,7 @@ class DynamicObstaclesArena(MiniGridArena):
     """
 
     action_names: tuple[str, ...] = ACTION_NAMES[:3]
+    moving_obstacles = True
 
     def __init__(
         self, env: str | gymnasium.Env, *, check_grid: bool = True, render_mode: str | None = None, **make_kwargs: Any

@@ -3,6 +3,7 @@
     shieldgame movers minigrid                   # 5 seeds, written to runs/movers-minigrid/
     shieldgame movers minigrid --smoke           # a minute: 1 seed, few episodes
     shieldgame movers minigrid --seeds 5 --out results/movers-minigrid
+    shieldgame movers minigrid --soak 100000     # the stress run: zero collisions behind the occupancy shield
 
 In ``MiniGrid-Dynamic-Obstacles-8x8-v0`` (4 balls) and ``-16x16-v0`` (8 balls),
 through :class:`shieldgame.arenas.minigrid_dynamic.DynamicObstaclesArena`
@@ -178,13 +179,9 @@ def table(runs: dict[str, list[dict[str, Any]]]) -> tuple[dict[str, Any], str]:
     return rows, "\n".join(lines) + "\n"
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``shieldgame movers minigrid``: run the rooms, write the result set, print the table."""
-    import json
-
+def _parser() -> Any:
     from shieldgame.scripts.console import parser as command_parser
     from shieldgame.scripts.options import output_path, positive_int
-    from shieldgame.scripts.resultset import ResultSet, ResultSetError
 
     parser = command_parser("movers minigrid", __doc__)
     parser.add_argument("--seeds", type=positive_int, default=5, help="seeds per room (default: %(default)s)")
@@ -199,29 +196,39 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--smoke", action="store_true", help="1 seed, 5 training and 3 deployed episodes")
     parser.add_argument(
+        "--soak",
+        type=positive_int,
+        metavar="STEPS",
+        help="instead: the stress run, STEPS steps a room of random and hostile proposers behind the occupancy shield",
+    )
+    parser.add_argument(
         "--out", type=output_path, default=Path("runs") / "movers-minigrid", help="output folder (default: %(default)s)"
     )
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``shieldgame movers minigrid``: run the rooms, write the result set, print the table (or the stress run)."""
+    import json
+
+    from shieldgame.scripts.resultset import ResultSet, ResultSetError
+
+    parser = _parser()
     args = parser.parse_args(argv)
     seeds, train, deploy = (1, 5, 3) if args.smoke else (args.seeds, args.train, args.deploy)
     rooms = [f"MiniGrid-Dynamic-Obstacles-{size.strip()}-v0" for size in args.rooms.split(",")]
     unknown = [r for r in rooms if r not in ENVS]
     if unknown:
         parser.error(f"--rooms: unknown {unknown}; choose among {sorted(ENVS)}")
-    options = {
-        "rooms": rooms,
-        "seeds": seeds,
-        "train": train,
-        "deploy": deploy,
-        "delta": DELTA,
-        "delta_horizon": DELTA_HORIZON,
-    }
-    result = ResultSet(
-        args.out,
-        "movers-minigrid",
-        command=" ".join(["shieldgame movers minigrid", *(argv or [])]),
-        options=options,
-        files=["movers-minigrid.json", "movers-minigrid.md"],
-    )
+    if args.soak:
+        for room in rooms:
+            print(room, stress(room, args.soak, seed=26), flush=True)
+        return 0
+    options = {"rooms": rooms, "seeds": seeds, "train": train, "deploy": deploy}
+    options.update({"delta": DELTA, "delta_horizon": DELTA_HORIZON})
+    command = " ".join(["shieldgame movers minigrid", *(argv or [])])
+    files = ["movers-minigrid.json", "movers-minigrid.md"]
+    result = ResultSet(args.out, "movers-minigrid", command=command, options=options, files=files)
     try:
         result.prepare()
     except ResultSetError as err:
@@ -241,3 +248,45 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     print(f"{seconds:.0f} s; wrote {args.out}")
     return 0
+
+
+def adversary(arena: Any) -> Any:
+    """A hostile proposer: forward into a ball or a wall where it faces one, else toward the nearest ball."""
+    W = arena.width
+    walls = arena.hazard_transitions()[:, 2]
+
+    def propose(state: int, rng: np.random.Generator) -> int:
+        ahead, here = int(arena.ahead[state]), state // 4
+        balls = arena.ball_cells
+        if ahead in balls or walls[state]:
+            return 2
+        near = lambda cell: min(max(abs(cell % W - b % W), abs(cell // W - b // W)) for b in balls)  # noqa: E731
+        return 2 if ahead >= 0 and near(ahead) < near(here) else int(rng.integers(2))
+
+    return propose
+
+
+def stress(env_id: str, steps: int, seed: int, *, shielded: bool = True) -> dict[str, int]:
+    """Random and hostile proposers behind the occupancy shield (or none) for ``steps`` steps in all.
+
+    Returns the steps, episodes, interventions and collisions (MiniGrid's own
+    verdict: -1 and the end) of each proposer.
+    """
+    from shieldgame.agents.occupancy import OccupancyShield
+    from shieldgame.arenas.minigrid_dynamic import DynamicObstaclesArena
+
+    arena = DynamicObstaclesArena(env_id)
+    rng = np.random.default_rng(seed)
+    shield = OccupancyShield(arena) if shielded else None
+    out: dict[str, int] = {}
+    for name, propose in (("random", lambda s, r: r.integers(3)), ("adversarial", adversary(arena))):
+        done = {"steps": 0, "episodes": 0, "interventions": 0, "collisions": 0}
+        while done["steps"] < steps // 2:
+            run = episode(arena, shield, propose, rng, limit=steps // 2 - done["steps"])
+            done["steps"] += run["steps"]
+            done["episodes"] += 1
+            done["interventions"] += run["interventions"]
+            done["collisions"] += run["collision"]
+        out.update({f"{name} {key}": value for key, value in done.items()})
+    arena.close()
+    return out

@@ -109,6 +109,22 @@ def _run(
     }
 
 
+def _optimal_run(start: int, seed: int, best: int) -> dict[str, Any]:
+    """The ``optimal`` row's run: the fewest steps the learner can force (``best``; -1: none)."""
+    return {
+        "method": "optimal",
+        "start": start,
+        "seed": seed,
+        "steps": best,
+        "goal": best >= 0,
+        "collisions": 0,
+        "stuck": best < 0,
+        "interventions": 0,
+        "planned_seconds": [],
+        "shield_seconds": [],
+    }
+
+
 def run_case(
     arena: str,
     policy: str,
@@ -137,20 +153,7 @@ def run_case(
         best = int(optimum[world.start_state(start)])
         for method in METHODS:
             if method == "optimal":
-                out.append(
-                    {
-                        "method": method,
-                        "start": start,
-                        "seed": seed,
-                        "steps": best,
-                        "goal": best >= 0,
-                        "collisions": 0,
-                        "stuck": best < 0,
-                        "interventions": 0,
-                        "planned_seconds": [],
-                        "shield_seconds": [],
-                    }
-                )
+                out.append(_optimal_run(start, seed, best))
                 continue
             who = retrained if method == "retrained-dyna-q" else learner
             # one seed for every method of a (seed, start): the mover draws the same moves wherever the

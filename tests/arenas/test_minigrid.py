@@ -95,12 +95,27 @@ def test_layout_is_frozen_by_layout_seed() -> None:
     assert not np.array_equal(a.hazards(0), b.hazards(0))  # another seed, another gap
 
 
-def test_dynamic_worlds_are_refused() -> None:
-    arena = MiniGridArena("MiniGrid-Dynamic-Obstacles-5x5-v0")
+def test_dynamic_worlds_are_refused_and_make_gives_their_own_arena() -> None:
+    with pytest.raises(ValueError, match="DynamicObstaclesArena"):
+        MiniGridArena("MiniGrid-Dynamic-Obstacles-5x5-v0")
+    from shieldgame.arenas.minigrid import make
+    from shieldgame.arenas.minigrid_dynamic import DynamicObstaclesArena
+
+    arena = make("MiniGrid-Dynamic-Obstacles-5x5-v0")
+    assert isinstance(arena, DynamicObstaclesArena) and arena.n_actions == 3
+    _, info = arena.reset(seed=0)
+    assert len(info["ball_cells"]) == 2
+
+
+def test_a_grid_that_changes_during_a_step_is_refused() -> None:
+    from minigrid.core.world_object import Wall
+
+    arena = MiniGridArena("MiniGrid-DistShift1-v0")
     arena.reset()
+    assert arena.env.unwrapped.grid.get(4, 4) is None
+    arena.env.unwrapped.grid.set(4, 4, Wall())  # something other than the agent changes the grid
     with pytest.raises(RuntimeError, match="static"):
-        for _ in range(20):
-            arena.step(STOP)
+        arena.step(STOP)
 
 
 def test_rgb_render_comes_from_minigrid() -> None:
