@@ -21,7 +21,7 @@ the end on a collision; its step limit, 4 size²), each seed runs:
 
 with two learners: ``dyna-q`` (Dyna-Q over the agent's own state, the
 paper's Table I hyperparameters, trained in the room behind the method's
-shield, each training episode cut at size² steps, then deployed greedily
+shield (``--train-steps`` cuts its episodes short), then deployed greedily
 behind it) and ``random`` (uniform
 proposals). Per row: success (the goal), collisions, stuck (the step limit
 ran out), steps to the goal, the collisions during Dyna-Q's training, and
@@ -103,7 +103,7 @@ def episode(
 
 
 def _learner_runs(
-    arena: Any, shield: Any, learner: str, seed: int, train: int, deploy: int
+    arena: Any, shield: Any, learner: str, seed: int, train: int, deploy: int, train_steps: int = 0
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """(training episodes, deployed episodes) of one learner behind one shield."""
     from shieldgame.agents.dyna_q import DynaQ
@@ -112,13 +112,13 @@ def _learner_runs(
     if learner == "random":
         return [], [episode(arena, shield, lambda s, r: r.integers(3), rng) for _ in range(deploy)]
     agent = DynaQ(arena.n_states, 3, seed=seed)
-    cap = arena.width * arena.height  # training episodes: a quarter of the room's own limit, 4 size²
+    cap = train_steps or None  # None: the room's own limit
     trained = [episode(arena, shield, lambda s, r: agent.act(s), rng, agent.observe, cap) for _ in range(train)]
     agent.training = False
     return trained, [episode(arena, shield, lambda s, r: agent.act(s), rng) for _ in range(deploy)]
 
 
-def run_seed(env_id: str, seed: int, *, train: int, deploy: int) -> list[dict[str, Any]]:
+def run_seed(env_id: str, seed: int, *, train: int, deploy: int, train_steps: int = 0) -> list[dict[str, Any]]:
     """Every method and learner of ``env_id`` for one seed: one record per episode."""
     from shieldgame.arenas.minigrid_dynamic import DynamicObstaclesArena
 
@@ -130,7 +130,7 @@ def run_seed(env_id: str, seed: int, *, train: int, deploy: int) -> list[dict[st
         shield = _shield(method, arena, product)
         for k, learner in enumerate(LEARNERS):
             # one stream per (seed, learner) for every method: the rooms draw the same balls wherever the play allows
-            trained, deployed = _learner_runs(arena, shield, learner, _seed(seed, k), train, deploy)
+            trained, deployed = _learner_runs(arena, shield, learner, _seed(seed, k), train, deploy, train_steps)
             for phase, runs in (("train", trained), ("deploy", deployed)):
                 out.extend({"method": method, "learner": learner, "seed": seed, "phase": phase, **r} for r in runs)
     arena.close()
@@ -194,6 +194,11 @@ def _parser() -> Any:
     parser.add_argument(
         "--rooms", default="5x5,8x8,16x16", help="the rooms, comma-separated sizes (default: %(default)s)"
     )
+    parser.add_argument(
+        "--train-steps",
+        type=positive_int,
+        help="cut each training episode at this many steps (default: the room's own limit, 4 size²)",
+    )
     parser.add_argument("--smoke", action="store_true", help="1 seed, 5 training and 3 deployed episodes")
     parser.add_argument(
         "--soak",
@@ -224,7 +229,8 @@ def main(argv: list[str] | None = None) -> int:
         for room in rooms:
             print(room, stress(room, args.soak, seed=26), flush=True)
         return 0
-    options = {"rooms": rooms, "seeds": seeds, "train": train, "deploy": deploy}
+    train_steps = args.train_steps or 0
+    options = {"rooms": rooms, "seeds": seeds, "train": train, "deploy": deploy, "train_steps": train_steps or None}
     options.update({"delta": DELTA, "delta_horizon": DELTA_HORIZON})
     command = " ".join(["shieldgame movers minigrid", *(argv or [])])
     files = ["movers-minigrid.json", "movers-minigrid.md"]
@@ -235,7 +241,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--out {str(args.out)!r}: {err}")
     tic = time.perf_counter()
     runs = {
-        env_id: [r for seed in range(seeds) for r in run_seed(env_id, seed, train=train, deploy=deploy)]
+        env_id: [
+            r
+            for seed in range(seeds)
+            for r in run_seed(env_id, seed, train=train, deploy=deploy, train_steps=train_steps)
+        ]
         for env_id in rooms
     }
     rows, text = table(runs)
