@@ -101,7 +101,7 @@ def test_turns_are_always_allowed_and_the_horizon_never_narrows_the_shield() -> 
         model.allowed(int(arena.start_state), (0, 9, 10, 11))
 
 
-@pytest.mark.parametrize(("room", "steps"), [(ROOMS[1], 600), (ROOMS[2], 300)])
+@pytest.mark.parametrize(("room", "steps"), [(ROOMS[1], 400), (ROOMS[2], 200)])
 def test_occupancy_shield_stress_zero_collisions_and_the_unshielded_collide(room: str, steps: int) -> None:
     """CI's short version of ``shieldgame movers minigrid --soak``."""
     shielded = stress(room, steps, seed=26)

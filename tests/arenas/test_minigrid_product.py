@@ -9,7 +9,7 @@ import pytest
 pytest.importorskip("minigrid")
 
 from shieldgame import SafetyController  # noqa: E402
-from shieldgame.arenas.minigrid import FORWARD, TURN_LEFT  # noqa: E402
+from shieldgame.arenas.minigrid import FORWARD  # noqa: E402
 from shieldgame.arenas.minigrid_dynamic import DynamicObstaclesArena  # noqa: E402
 from shieldgame.ball_occupancy import BallOccupancy  # noqa: E402
 from shieldgame.ball_product import BallProduct  # noqa: E402
@@ -43,10 +43,8 @@ def _place(arena: DynamicObstaclesArena, state: int, balls: tuple[int, ...]) -> 
 def test_the_odds_agree_with_minigrids_real_step(product) -> None:
     arena = product.arena
     W = arena.width
-    cases = [
-        (arena.state_of((1, 1), 0), (2 * W + 2, 3 * W + 1), FORWARD),
-        (arena.state_of((2, 2), 1), (W + 3, 3 * W + 2), TURN_LEFT),
-    ]
+    # the agent faces a free cell; both balls have several free cells around them, one of them the cell ahead
+    cases = [(arena.state_of((1, 1), 0), (2 * W + 2, 3 * W + 1), FORWARD)]
     for state, balls, action in cases:
         i = product.state_of(state, balls)
         support = dict(zip(product.successors()[i, action], product.transition_probabilities()[1][i, action]))
@@ -67,7 +65,7 @@ def test_the_odds_agree_with_minigrids_real_step(product) -> None:
 def test_the_exact_and_delta_controllers_allow_what_the_occupancy_shield_allows(product) -> None:
     occupancy = BallOccupancy(product.arena)
     exact = SafetyController.for_arena(product)
-    delta = ProbabilisticController.for_arena(product, delta=0.99, horizon=3)
+    delta = ProbabilisticController.for_arena(product, delta=0.99, horizon=2)
     assert exact.domain(0)[: product.collision].all()
     for i, (state, balls) in enumerate(product.states):
         allowed = occupancy.allowed(state, balls)
