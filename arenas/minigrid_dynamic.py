@@ -21,7 +21,7 @@ MiniGrid's own ``DynamicObstaclesEnv.step``:
 
 The actions are MiniGrid's three (0 turn left, 1 turn right, 2 forward): the
 world has no no-op (it maps every other action to turn left), and a turn is
-never a collision, so turn left is the fallback. F (:meth:`DynamicObstaclesArena.successors`) is
+never a collision, so turn left is the fallback. F (``successors()``) is
 the agent's move in the room without the balls; forward into a wall is a
 hazard transition (it ends the episode), and the balls are movers the
 occupancy shield (:class:`shieldgame.ball_occupancy.BallOccupancy`) reads at every step.
