@@ -174,23 +174,24 @@ class BallOccupancy:
         inside = _domains(self.succ, self.standable, self.goal, self.wall_ahead, self.ahead, arrival, last)
         return arrival, inside
 
+    def allowed_table(self, positions: Sequence[int]) -> np.ndarray:
+        """bool (S, A): what the shield allows in every agent state with the balls at ``positions``."""
+        arrival, inside = self._tables(positions)
+        enabled = self.succ >= 0
+        hazard = self.wall_ahead.copy()
+        hazard[:, FORWARD] |= (self.ahead >= 0) & (arrival[np.maximum(self.ahead, 0)] == 0)
+        out = enabled & ~hazard & inside[1][np.maximum(self.succ, 0)]
+        out[self.goal] = enabled[self.goal]  # the run has ended there: every enabled action, as the exact controller
+        out[~inside[0]] = False
+        return out
+
     def allowed(self, state: int, positions: Sequence[int], t: int = 0) -> np.ndarray:
         """bool (A,): the actions the occupancy shield allows in agent state ``state`` with the balls at ``positions``.
 
         ``t`` is accepted for the shields' common signature; the room's rules do not change with time.
         """
         state = integer(state, "the agent's state", minimum=0, maximum=self.n_states - 1)
-        arrival, inside = self._tables(positions)
-        out = np.zeros(self.n_actions, dtype=bool)
-        if not inside[0, state]:
-            return out
-        enabled = self.succ[state] >= 0
-        if self.goal[state]:
-            return enabled
-        hazard = self.wall_ahead[state].copy()
-        front = self.ahead[state]
-        hazard[FORWARD] |= front >= 0 and arrival[front] == 0
-        return enabled & ~hazard & inside[1, np.maximum(self.succ[state], 0)]
+        return self.allowed_table(positions)[state]
 
     def a_safe(self, state: int, positions: Sequence[int], proposed: int, t: int = 0) -> int:
         """``proposed`` where allowed, else the fallback (turn left) where allowed, else the first allowed action."""

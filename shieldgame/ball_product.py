@@ -76,6 +76,8 @@ class BallProduct:
         self.fallback_action = int(base.fallback_action)
         self.goal_mask = np.zeros(self.n_states, dtype=bool)
         self.goal_mask[: self.collision] = [base.goal_mask[s] for s, _ in self.states]
+        self._moves = base.successors()[:, :, 0]
+        self._wall_ahead = base.hazard_transitions()[:, FORWARD]
         self._succ, self._probs = self._tables()
 
     def _ball_moves(self, agent_cell: int, balls: tuple[int, ...]) -> dict[tuple[int, ...], float]:
@@ -101,23 +103,26 @@ class BallProduct:
             out = nxt
         return out
 
-    def _step(self, s: int, balls: tuple[int, ...], a: int) -> dict[int, float]:
-        """{successor index: probability} of (agent state s, balls) under action a."""
+    def _step(self, s: int, balls: tuple[int, ...], a: int, placed: dict[tuple[int, ...], float]) -> dict[int, float]:
+        """{successor index: probability} of (agent state s, balls) under action a (``placed``: the balls' moves)."""
         base = self.arena
         if base.goal_mask[s]:
             return {self.index[(s, balls)]: 1.0}
-        if a == FORWARD and (base.hazard_transitions()[s, a] or int(base.ahead[s]) in balls):
+        if a == FORWARD and (self._wall_ahead[s] or int(base.ahead[s]) in balls):
             return {self.collision: 1.0}
         out: dict[int, float] = {}
-        moved = int(base.successors()[s, a, 0])
-        for placed, p in self._ball_moves(s // 4, balls).items():
-            s2 = s if a == FORWARD and int(base.ahead[s]) in placed else moved
-            k = self.index[(s2, placed)]
+        moved = int(self._moves[s, a])
+        for cells, p in placed.items():
+            s2 = s if a == FORWARD and int(base.ahead[s]) in cells else moved
+            k = self.index[(s2, cells)]
             out[k] = out.get(k, 0.0) + p
         return out
 
     def _tables(self) -> tuple[np.ndarray, np.ndarray]:
-        rows = [[self._step(s, balls, a) for a in range(3)] for s, balls in self.states]
+        rows = []
+        for s, balls in self.states:
+            placed = self._ball_moves(s // 4, balls)  # the balls move before the agent, whatever it does
+            rows.append([self._step(s, balls, a, placed) for a in range(3)])
         width = max(len(r) for row in rows for r in row)
         succ = np.full((self.n_states, 3, width), -1, dtype=np.int64)
         probs = np.zeros((self.n_states, 3, width), dtype=np.float64)

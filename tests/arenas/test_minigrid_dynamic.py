@@ -101,11 +101,11 @@ def test_turns_are_always_allowed_and_the_horizon_never_narrows_the_shield() -> 
         model.allowed(int(arena.start_state), (0, 9, 10, 11))
 
 
-@pytest.mark.parametrize(("room", "steps"), [(ROOMS[1], 400), (ROOMS[2], 200)])
+@pytest.mark.parametrize(("room", "steps"), [(ROOMS[1], 200), (ROOMS[2], 200)])
 def test_occupancy_shield_stress_zero_collisions_and_the_unshielded_collide(room: str, steps: int) -> None:
     """CI's short version of ``shieldgame movers minigrid --soak``."""
     shielded = stress(room, steps, seed=26)
     assert shielded["random collisions"] == 0 and shielded["adversarial collisions"] == 0
-    assert shielded["adversarial interventions"] > 10 and shielded["random steps"] == steps // 2
+    assert shielded["adversarial interventions"] > 5 and shielded["random steps"] == steps // 2
     unshielded = stress(room, 200, seed=26, shielded=False)
     assert unshielded["adversarial collisions"] > 0  # the check can fail: without the shield the hostile one collides

@@ -67,8 +67,12 @@ def test_the_exact_and_delta_controllers_allow_what_the_occupancy_shield_allows(
     exact = SafetyController.for_arena(product)
     delta = ProbabilisticController.for_arena(product, delta=0.99, horizon=2)
     assert exact.domain(0)[: product.collision].all()
+    tables: dict[tuple[int, ...], np.ndarray] = {}
     for i, (state, balls) in enumerate(product.states):
-        allowed = occupancy.allowed(state, balls)
+        if balls not in tables:
+            tables[balls] = occupancy.allowed_table(balls)
+        allowed = tables[balls][state]
+        np.testing.assert_array_equal(allowed, occupancy.allowed(state, balls))
         np.testing.assert_array_equal(exact.allowed(i, 0), allowed, err_msg=f"{state} {balls}")
         np.testing.assert_array_equal(delta.allowed(i, 0), allowed, err_msg=f"{state} {balls}")
     assert {0.0, 1.0} == set(np.unique(delta.values[0][: product.collision]))

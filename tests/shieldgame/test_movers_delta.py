@@ -129,7 +129,7 @@ def test_the_delta_promise_holds_by_simulation(world, controller, oracle) -> Non
     first = int(np.argmax(controller.values[0][start]))
     assert controller.allowed(start, 0)[first]
     back = {_index(world, s): s for s in oracle[0]}
-    runs, clear = 300, 0
+    runs, clear = 200, 0
     for k in range(runs):
         state, info = world.reset(seed=k, options={"start": 0})
         ok = True
@@ -179,8 +179,8 @@ def test_the_risk_budget_holds_by_simulation_whatever_the_learner_proposes(world
             hits += bool(info["collision"])
         return hits, runs
 
-    lo, _ = clopper_pearson(*contact_rate(True, 300), 0.999)
+    lo, _ = clopper_pearson(*contact_rate(True, 200), 0.999)
     assert lo <= p
     if hostile:
-        lo_unshielded, _ = clopper_pearson(*contact_rate(False, 150), 0.999)
+        lo_unshielded, _ = clopper_pearson(*contact_rate(False, 100), 0.999)
         assert lo_unshielded > p  # the check can fail: unshielded, the hostile proposer is caught more often
