@@ -42,8 +42,7 @@ their grid while running are refused at the first step that changes it
 (``check_grid``), never silently mis-modelled. MiniGrid's Dynamic-Obstacles
 worlds, whose balls move every step, have their own arena,
 :class:`shieldgame.arenas.minigrid_dynamic.DynamicObstaclesArena` (its state
-holds the balls' cells; :func:`make` picks it for their ids), and a
-MiniGridArena refuses them.
+holds the balls' cells), and a MiniGridArena refuses them by name.
 """
 
 from __future__ import annotations
@@ -114,7 +113,7 @@ class MiniGridArena(gymnasium.Env):
         if isinstance(base, DynamicObstaclesEnv) and not self.moving_obstacles:
             raise ValueError(
                 "a Dynamic-Obstacles world's balls move every step: use "
-                "shieldgame.arenas.minigrid_dynamic.DynamicObstaclesArena (or arenas.minigrid.make)"
+                "shieldgame.arenas.minigrid_dynamic.DynamicObstaclesArena (or minigrid_dynamic.make)"
             )
         self.env = env
         self.name = env.spec.id if env.spec is not None else type(base).__name__
@@ -320,10 +319,6 @@ class MiniGridArena(gymnasium.Env):
 
 
 def make(env_id: str, **kwargs: Any) -> MiniGridArena:
-    """``MiniGridArena(env_id, **kwargs)``: e.g. ``make("MiniGrid-DistShift1-v0")``; a Dynamic-Obstacles id gives
-    a :class:`~shieldgame.arenas.minigrid_dynamic.DynamicObstaclesArena`."""
-    if "Dynamic-Obstacles" in env_id:
-        from shieldgame.arenas.minigrid_dynamic import DynamicObstaclesArena
-
-        return DynamicObstaclesArena(env_id, **kwargs)
+    """``MiniGridArena(env_id, **kwargs)``: e.g. ``make("MiniGrid-DistShift1-v0")`` (a Dynamic-Obstacles id is
+    refused, naming its own arena)."""
     return MiniGridArena(env_id, **kwargs)

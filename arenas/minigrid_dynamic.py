@@ -43,7 +43,7 @@ from gymnasium import spaces
 
 from shieldgame.arenas.minigrid import ACTION_NAMES, FORWARD, TURN_LEFT, MiniGridArena
 
-__all__ = ["DynamicObstaclesArena", "KING_MOVES", "BALL_DRAWS", "is_dynamic"]
+__all__ = ["DynamicObstaclesArena", "KING_MOVES", "BALL_DRAWS", "is_dynamic", "make"]
 
 #: a ball's jumps: the 3x3 neighbourhood, its own cell first (it stays only when no draw finds an empty cell)
 KING_MOVES: tuple[tuple[int, int], ...] = tuple((dx, dy) for dy in (0, -1, 1) for dx in (0, -1, 1))
@@ -192,3 +192,8 @@ class DynamicObstaclesArena(MiniGridArena):
 
     def __repr__(self) -> str:
         return f"DynamicObstaclesArena({self.name!r}, {self.width}x{self.height}, balls={len(self.ball_cells)})"
+
+
+def make(env_id: str, **kwargs: Any) -> DynamicObstaclesArena:
+    """``DynamicObstaclesArena(env_id, **kwargs)``: e.g. ``make("MiniGrid-Dynamic-Obstacles-8x8-v0")``."""
+    return DynamicObstaclesArena(env_id, **kwargs)

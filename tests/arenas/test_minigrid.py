@@ -95,11 +95,13 @@ def test_layout_is_frozen_by_layout_seed() -> None:
     assert not np.array_equal(a.hazards(0), b.hazards(0))  # another seed, another gap
 
 
-def test_dynamic_worlds_are_refused_and_make_gives_their_own_arena() -> None:
-    with pytest.raises(ValueError, match="DynamicObstaclesArena"):
-        MiniGridArena("MiniGrid-Dynamic-Obstacles-5x5-v0")
-    from shieldgame.arenas.minigrid import make
-    from shieldgame.arenas.minigrid_dynamic import DynamicObstaclesArena
+def test_dynamic_worlds_are_refused_by_name_and_have_their_own_arena() -> None:
+    from shieldgame.arenas.minigrid import make as make_static
+    from shieldgame.arenas.minigrid_dynamic import DynamicObstaclesArena, make
+
+    for build in (MiniGridArena, make_static):
+        with pytest.raises(ValueError, match="DynamicObstaclesArena"):
+            build("MiniGrid-Dynamic-Obstacles-5x5-v0")
 
     arena = make("MiniGrid-Dynamic-Obstacles-5x5-v0")
     assert isinstance(arena, DynamicObstaclesArena) and arena.n_actions == 3
