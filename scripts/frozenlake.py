@@ -33,8 +33,8 @@ from shieldgame.agents.base import deployment_copy
 from shieldgame.agents.dyna_q import QLearning
 from shieldgame.arenas.toy_text import ToyTextArena
 from shieldgame.count_model import CountModel
+from shieldgame.episode_loop import play
 from shieldgame.game import raw_env
-from shieldgame.play import play
 
 #: The lakes: Gymnasium's 8x8 map and random maps of side 12 and 16.
 MAPS = ("8x8", "random-12", "random-16")

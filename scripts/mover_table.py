@@ -83,7 +83,7 @@ def _run(
 ) -> dict[str, Any]:
     import shieldgame
     from shieldgame.agents.base import deployment_copy
-    from shieldgame.play import play
+    from shieldgame.episode_loop import play
 
     seat = deployment_copy(learner) if product_learner else world.learner_seat(deployment_copy(learner))
     shield, enforce = _shield(method, world, controller, seat, k, seed)

@@ -188,8 +188,8 @@ PAPER_CREDIT = "applied"
 def _play_one(
     test_arena: Any, learner: Any, shield: Any, *, enforce: bool, start: int, seed: int, max_steps: int, optimal: int
 ) -> RunOutcome:
+    from shieldgame.episode_loop import play
     from shieldgame.game import env
-    from shieldgame.play import play
 
     trace = play(
         env(test_arena, enforce_safety=enforce),

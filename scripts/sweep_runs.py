@@ -67,8 +67,8 @@ def _optimal(test: Any, start: int) -> int | None:
 def _play(
     test: Any, learner: Any, shield: Any, *, enforce: bool, start: int, seed: int, max_steps: int, optimal: int | None
 ) -> RunOutcome:
+    from shieldgame.episode_loop import play
     from shieldgame.game import env
-    from shieldgame.play import play
 
     game = env(test, enforce_safety=enforce)
     try:

@@ -5,7 +5,7 @@ modules) follows Sections IV-V of Jin, Krasowski and Vanneaux, "Predictive
 Safety Shield for Dyna-Q Reinforcement Learning". The game's contract (agent
 names, player protocol, :class:`Outcome`, :class:`StepRecord`) is
 :mod:`shieldgame.protocol`; the game is :mod:`shieldgame.game`, its one
-episode loop :func:`play`.
+episode loop :func:`play` (in :mod:`shieldgame.episode_loop`).
 
 Every name below loads on first use, so ``import shieldgame`` (and
 ``shieldgame --help``) imports neither numba (the compiled arenas and
@@ -18,6 +18,7 @@ import importlib
 import importlib.util
 import types
 
+from shieldgame.deprecation import moved_module as _moved_module
 from shieldgame.deprecation import moved_names as _moved_names
 
 __version__ = "0.1.0"
@@ -27,7 +28,7 @@ _LAZY = {
     "env": "shieldgame.game",
     "raw_env": "shieldgame.game",
     "multi_env": "shieldgame.multi_game",
-    "play": "shieldgame.play",
+    "play": "shieldgame.episode_loop",
     "multi_parallel_env": "shieldgame.multi_parallel",
     "play_multi": "shieldgame.multi_play",
     **dict.fromkeys(("Agent", "Outcome", "StepRecord"), "shieldgame.protocol"),
@@ -46,7 +47,7 @@ __all__ = list(_LAZY)
 _MOVED = {
     **dict.fromkeys(("AGENTS", "LEARNER", "SHIELD", "ValueLearner"), "shieldgame.protocol"),
     "SampleModel": "shieldgame.sample_model",
-    **dict.fromkeys(("Trace", "EpisodeSummary"), "shieldgame.play"),
+    **dict.fromkeys(("Trace", "EpisodeSummary"), "shieldgame.episode_loop"),
     **dict.fromkeys(("JointController", "CentralizedController", "FactoredController"), "shieldgame.joint_controller"),
     "raw_multi_env": "shieldgame.multi_game",
     "ModelArena": "shieldgame.model_arena",
@@ -68,18 +69,7 @@ if importlib.util.find_spec("shieldgame.arenas") is None:
 
 
 class _Package(types.ModuleType):
-    """The package's module type: ``shieldgame.play`` stays the function when its submodule is imported.
-
-    The episode loop :func:`play` shares its name with its module; the
-    import system sets a package attribute for every submodule it loads, which
-    would replace the function by the module (``sys.modules["shieldgame.play"]``
-    is the module either way).
-    """
-
-    def __setattr__(self, name: str, value: object) -> None:
-        if name == "play" and isinstance(value, types.ModuleType):
-            return
-        super().__setattr__(name, value)
+    """The package's module type, so that the package pickles by name."""
 
     def __reduce__(self) -> tuple:
         # Pickled by name, as cloudpickle pickles a plain module: Ray, RLlib and SuperSuit's vector envs
@@ -109,6 +99,9 @@ def __dir__() -> list[str]:
 import sys as _sys  # noqa: E402
 
 _sys.modules[__name__].__class__ = _Package
+# The episode loop's module was shieldgame.play, the name of the function: its old imports
+# (``from shieldgame.play import Trace``) work for one release and warn.
+_sys.modules.setdefault(f"{__name__}.play", _moved_module(f"{__name__}.play", f"{__name__}.episode_loop"))
 del _sys
 
 # The shielded view is in Gymnasium's registry too (entry point string: nothing

@@ -3,11 +3,20 @@
 from __future__ import annotations
 
 import importlib
+import importlib.machinery
+import types
 import warnings
 from collections.abc import Callable, Mapping
 from typing import Any
 
-__all__ = ["deprecated_aliases", "deprecated_option", "deprecated_value", "moved_names", "warn_deprecated"]
+__all__ = [
+    "deprecated_aliases",
+    "deprecated_option",
+    "deprecated_value",
+    "moved_module",
+    "moved_names",
+    "warn_deprecated",
+]
 
 
 def deprecated_aliases(module: str, aliases: Mapping[str, tuple[str, Any]]) -> Callable[[str], Any]:
@@ -64,6 +73,31 @@ def deprecated_value(value: Any, renamed: Mapping[str, str], what: str, *, stack
         stacklevel=stacklevel + 1,
     )
     return new
+
+
+def moved_module(old: str, new: str) -> types.ModuleType:
+    """A stand-in for the renamed module ``old``, to put in ``sys.modules``: its names are ``new``'s, and each warns.
+
+    ``from <old> import name`` and ``<old>.name`` warn with a ``DeprecationWarning``
+    naming ``<new>.name`` and return that object; ``new`` is imported only then,
+    so registering the stand-in costs nothing. It is a module of its own
+    and no file, so the package never gets it as an attribute.
+    """
+    module = types.ModuleType(old, f"Deprecated: the module {old} is now {new}.")
+    module.__spec__ = importlib.machinery.ModuleSpec(old, None)
+
+    def __getattr__(name: str) -> Any:
+        if name == "__all__":  # ``from <old> import *``: the new module's names, each of which warns
+            warn_deprecated(old, new)
+            return list(getattr(importlib.import_module(new), "__all__", ()))
+        if name.startswith("__"):
+            raise AttributeError(f"module {old!r} has no attribute {name!r}")
+        value = getattr(importlib.import_module(new), name)  # AttributeError as the new module raises it
+        warn_deprecated(f"{old}.{name}", f"{new}.{name}")
+        return value
+
+    module.__getattr__ = __getattr__  # type: ignore[method-assign]
+    return module
 
 
 def moved_names(

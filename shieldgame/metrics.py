@@ -9,7 +9,7 @@ statistics around them:
 * :func:`bootstrap_ci`: a percentile bootstrap interval of the mean, drawn from
   a seeded :class:`numpy.random.Generator` (the same seed, the same interval).
 * :class:`RunOutcome` and :func:`outcome_of`: one run (one episode from one
-  start) reduced to what the tables need, from a :class:`shieldgame.play.Trace`.
+  start) reduced to what the tables need, from a :class:`shieldgame.episode_loop.Trace`.
 * :func:`seconds_per_step`: the paper's definition, total decision time over
   the total number of time steps; :func:`planning_seconds_mean`: the mean
   decision time of the steps on which a predictive shield ran its planning loop.
@@ -240,7 +240,7 @@ def clopper_pearson(successes: int, trials: int, confidence: float = 0.95) -> tu
 
 
 def outcome_of(trace: Any, optimal: int | None, *, seed: int | None = None) -> RunOutcome:
-    """The :class:`RunOutcome` of a one-episode :class:`shieldgame.play.Trace`.
+    """The :class:`RunOutcome` of a one-episode :class:`shieldgame.episode_loop.Trace`.
 
     Decision time is the learner's plus the shield's time of each step (what
     the paper's "running time" per time step covers: deciding, not the

@@ -1,7 +1,7 @@
 """The game's contract: the agent names, the player protocol, the outcome of a step and its record.
 
 Everything the shield game (:mod:`shieldgame.game`), its episode loop
-(:func:`shieldgame.play`) and the players (:mod:`shieldgame.agents`) agree
+(:func:`shieldgame.play`, in :mod:`shieldgame.episode_loop`) and the players (:mod:`shieldgame.agents`) agree
 on lives here, on the floor that defines the game:
 
 * :data:`LEARNER`, :data:`SHIELD`, :data:`AGENTS`: the two agent names, in
@@ -14,7 +14,7 @@ on lives here, on the floor that defines the game:
 * :class:`ValueLearner`: a learner a predictive shield can plan with.
 * :class:`Outcome`: what one real time step did, built once by the game
   (``raw_env.last_outcome``) and told to both players.
-* :class:`StepRecord`: one row of a :class:`shieldgame.play.Trace`.
+* :class:`StepRecord`: one row of a :class:`shieldgame.episode_loop.Trace`.
 """
 
 from __future__ import annotations

@@ -132,6 +132,6 @@ def test_the_checker_sees_a_planted_cycle_and_resolves_imports() -> None:
     cycles = find_cycles(planted)
     assert len(cycles) == 1 and set(cycles[0]) == {"shieldgame.arenas.grid", "shieldgame.arenas.render"}
     assert "shieldgame.arenas.grid" in GRAPH["shieldgame.arenas"]  # ``from .grid import ...`` resolved
-    assert "shieldgame.protocol" in GRAPH["shieldgame.play"]
+    assert "shieldgame.protocol" in GRAPH["shieldgame.episode_loop"]
     assert "shieldgame.arenas" in GRAPH["shieldgame.scripts.bench.fixtures"]  # ``from shieldgame import arenas``
     assert "shieldgame.scripts.bench.training" in GRAPH["shieldgame.scripts.bench"]  # ``from . import training``

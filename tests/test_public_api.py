@@ -144,7 +144,7 @@ def _homes(package: str, home: str, names: str) -> dict[str, str]:
 WITHDRAWN = {
     **_homes("shieldgame", "shieldgame.protocol", "AGENTS LEARNER SHIELD ValueLearner"),
     **_homes("shieldgame", "shieldgame.sample_model", "SampleModel"),
-    **_homes("shieldgame", "shieldgame.play", "Trace EpisodeSummary"),
+    **_homes("shieldgame", "shieldgame.episode_loop", "Trace EpisodeSummary"),
     **_homes("shieldgame", "shieldgame.joint_controller", "JointController CentralizedController FactoredController"),
     **_homes("shieldgame", "shieldgame.multi_game", "raw_multi_env"),
     **_homes("shieldgame", "shieldgame.model_arena", "ModelArena"),

@@ -125,9 +125,8 @@ def _title(name: str) -> str:
 def _face_page(package: str, modules: set[str]) -> str:
     """The package's docstring, then each public name documented as ``package.name`` (its home is its canonical name).
 
-    A public name that is also a submodule's name (``shieldgame.play``, the
-    episode loop and its module) is shown but not indexed here: the module
-    keeps the name, and the function is documented in its module.
+    A public name that is also a submodule's name is shown but not indexed
+    here: the module keeps the name, and the object is documented in its module.
     """
     module = importlib.import_module(package)
     lines = [_title(package), f".. automodule:: {package}\n\n", "Public names\n------------\n\n"]

@@ -19,7 +19,7 @@ from shieldgame import ShieldedEnv
 from shieldgame.agents import DynaQ, DynaQConfig, FallbackShield, PredictiveConfig, PredictiveShield, make_shielded_env
 from shieldgame.agents.simple import RandomAgent
 from shieldgame.arenas.toy_text import ToyTextArena
-from shieldgame.play import Trace
+from shieldgame.episode_loop import Trace
 from shieldgame.risk_budget import RiskBudgetController
 
 

@@ -25,8 +25,8 @@ from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
 from shieldgame.arenas.base import DOWN, MAX_COUNT, MAX_HORIZON
 from shieldgame.arenas.budget import MemoryBudgetError
 from shieldgame.controller import SafetyController
+from shieldgame.episode_loop import play
 from shieldgame.game import raw_env
-from shieldgame.play import play
 from tests.helpers.strategies import TransitionSystem, brute_force_domains
 
 EXTREMES = (

@@ -14,8 +14,8 @@ from shieldgame import SafetyController, arenas
 from shieldgame.agents.dyna_q import DynaQ
 from shieldgame.agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
 from shieldgame.arenas.paths import optimal_steps
+from shieldgame.episode_loop import play
 from shieldgame.game import env
-from shieldgame.play import play
 
 STOP = 4
 OBSTACLES = {arenas.paper_to_cell(c) for c in (23, 24, 25, 26)}

@@ -15,8 +15,8 @@ from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
 from shieldgame.agents.registry import shield_names
 from shieldgame.agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
 from shieldgame.agents.simple import AdversarialAgent, RandomAgent
+from shieldgame.episode_loop import play
 from shieldgame.game import env
-from shieldgame.play import play
 from shieldgame.sample_model import SampleModel
 from shieldgame.window import reach_window, window
 from tests.helpers.strategies import GridMap, grid_maps

@@ -21,7 +21,7 @@ import shieldgame
 from shieldgame import SafetyController, ShieldedEnv, arenas
 from shieldgame.agents import PassThroughShield, PredictiveConfig, PredictiveShield, make_shielded_env
 from shieldgame.agents.adapters import SB3DQNAdapter, TorchQAdapter
-from shieldgame.play import play
+from shieldgame.episode_loop import play
 
 STEPS = 2048
 OBSTACLE_STARTS = [arenas.paper_to_cell(c) for c in (1, 2, 3, 8, 9, 10)]

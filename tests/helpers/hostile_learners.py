@@ -26,8 +26,8 @@ from hypothesis import strategies as st
 from shieldgame import SafetyController, arenas
 from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
 from shieldgame.agents.shields import PredictiveConfig, PredictiveShield
+from shieldgame.episode_loop import play
 from shieldgame.game import raw_env
-from shieldgame.play import play
 from shieldgame.sample_model import SampleModel
 from tests.helpers.strategies import grid_maps
 

@@ -12,9 +12,9 @@ import shieldgame
 from shieldgame import PreconditionError, SafetyController, arenas
 from shieldgame.agents.shields import FallbackShield, PassThroughShield
 from shieldgame.arenas.grid import GridArena
+from shieldgame.episode_loop import Trace, play
 from shieldgame.game import LEARNER, SHIELD, env, raw_env
 from shieldgame.model_arena import ModelArena
-from shieldgame.play import Trace, play
 from shieldgame.sample_model import SampleModel
 
 UP, DOWN, LEFT, RIGHT, STOP = range(5)

@@ -40,18 +40,44 @@ def test_the_top_level_help_and_version_load_no_heavy_dependency() -> None:
 
 def test_the_lazy_names_resolve_and_play_stays_the_function() -> None:
     import shieldgame
-    import shieldgame.game  # imports the submodule shieldgame.play
+    import shieldgame.episode_loop
+    import shieldgame.game
     from shieldgame.controller import SafetyController
 
     assert shieldgame.SafetyController is SafetyController
-    assert callable(shieldgame.play) and shieldgame.play.__module__ == "shieldgame.play"
-    assert sys.modules["shieldgame.play"].play is shieldgame.play
+    assert callable(shieldgame.play) and shieldgame.play.__module__ == "shieldgame.episode_loop"
+    assert shieldgame.episode_loop.play is shieldgame.play
     assert shieldgame.controller is sys.modules["shieldgame.controller"]  # a submodule by attribute
     assert set(shieldgame.__all__) <= set(dir(shieldgame))
     for name in shieldgame.__all__:
         assert getattr(shieldgame, name) is not None
     with pytest.raises(AttributeError, match="no_such_name"):
         shieldgame.no_such_name  # noqa: B018
+
+
+def test_the_old_module_name_of_the_episode_loop_warns_and_means_the_new_one() -> None:
+    import shieldgame
+    import shieldgame.episode_loop as loop
+
+    with pytest.warns(
+        DeprecationWarning, match=r"^shieldgame.play.Trace is deprecated .*; use shieldgame.episode_loop.Trace$"
+    ) as record:
+        from shieldgame.play import Trace
+    assert Trace is loop.Trace and {w.filename for w in record} == {__file__}
+    with pytest.warns(DeprecationWarning, match=r"use shieldgame.episode_loop.play$"):
+        from shieldgame.play import play  # every access warns
+    assert play is loop.play is shieldgame.play  # the package's name stays the function
+    with pytest.raises(ImportError, match="no_such_name"):
+        from shieldgame.play import no_such_name  # noqa: F401
+
+
+def test_a_star_import_of_the_old_module_name_warns_and_brings_the_new_names() -> None:
+    import shieldgame.episode_loop as loop
+
+    names: dict[str, object] = {}
+    with pytest.warns(DeprecationWarning, match="use shieldgame.episode_loop"):
+        exec("from shieldgame.play import *", names)
+    assert {name: names[name] for name in loop.__all__} == {name: getattr(loop, name) for name in loop.__all__}
 
 
 def test_the_source_folder_without_the_editable_install_says_what_to_do(tmp_path: Path) -> None:

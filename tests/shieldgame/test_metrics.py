@@ -9,6 +9,7 @@ from shieldgame import SafetyController, arenas
 from shieldgame.agents.dyna_q import DynaQ, DynaQConfig
 from shieldgame.agents.shields import FallbackShield, PassThroughShield, PredictiveConfig, PredictiveShield
 from shieldgame.arenas.paths import optimal_steps
+from shieldgame.episode_loop import play
 from shieldgame.game import env
 from shieldgame.metrics import (
     RunOutcome,
@@ -25,7 +26,6 @@ from shieldgame.metrics import (
     summarize,
     without_timing,
 )
-from shieldgame.play import play
 
 
 # -- path_ratio ----------------------------------------------------------------

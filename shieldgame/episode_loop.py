@@ -209,7 +209,7 @@ def play(
         agents: ``{"learner": player, "shield": player}`` (players follow
             :class:`shieldgame.protocol.Agent`: ``reset``, ``act``, ``observe``).
         episodes: how many episodes; ``None`` plays until ``on_step`` returns True.
-        seed: an int, a :data:`~shieldgame.play.SeedPlan` or None (unseeded); see the module docstring.
+        seed: an int, a :data:`~shieldgame.episode_loop.SeedPlan` or None (unseeded); see the module docstring.
         starts: start state of every episode (an int), one per episode
             (cycled), a callable ``episode -> start``, or None for the arena's own draw.
         max_cycles: stop an episode after this many real steps (the arena's
