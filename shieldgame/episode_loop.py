@@ -132,26 +132,31 @@ class Trace(list):
     def summary(self) -> dict[str, float]:
         """Totals and rates over the whole trace (decision times in seconds)."""
         eps = self.episodes()
-        shield_t = np.array([r.shield_seconds for r in self], dtype=np.float64)
-        planned = np.array([r.shield_seconds for r in self if r.diagnostics.get("planned")], dtype=np.float64)
+        shield_t = [r.shield_seconds for r in self]
+        planned = [r.shield_seconds for r in self if r.diagnostics.get("planned")]
         return {
             "episodes": len(eps),
             "steps": sum(e.steps for e in eps),
             "collisions": sum(e.collisions for e in eps),
-            "goal_rate": float(np.mean([e.goal for e in eps])) if eps else float("nan"),
-            "mean_return": float(np.mean([e.ret for e in eps])) if eps else float("nan"),
-            "mean_steps": float(np.mean([e.steps for e in eps])) if eps else float("nan"),
+            "goal_rate": _statistic(np.mean, [e.goal for e in eps]),
+            "mean_return": _statistic(np.mean, [e.ret for e in eps]),
+            "mean_steps": _statistic(np.mean, [e.steps for e in eps]),
             "interventions": sum(e.interventions for e in eps),
             "illegal": sum(1 for e in eps if e.illegal),
             "planned_steps": sum(e.planned_steps for e in eps),
-            "shield_seconds_mean": float(shield_t.mean()) if len(shield_t) else float("nan"),
-            "shield_seconds_max": float(shield_t.max()) if len(shield_t) else float("nan"),
-            "planned_seconds_median": float(np.median(planned)) if len(planned) else float("nan"),
+            "shield_seconds_mean": _statistic(np.mean, shield_t),
+            "shield_seconds_max": _statistic(np.max, shield_t),
+            "planned_seconds_median": _statistic(np.median, planned),
         }
 
     def to_dicts(self) -> list[dict[str, Any]]:
         """The records as plain dicts (for JSON/CSV writers)."""
         return [asdict(r) for r in self]
+
+
+def _statistic(reduce: Callable[[np.ndarray], Any], values: Sequence[float]) -> float:
+    """``reduce`` of ``values`` as a float, NaN for no values."""
+    return float(reduce(np.asarray(values, dtype=np.float64))) if len(values) else float("nan")
 
 
 def _dtype_of(name: str) -> Any:
@@ -224,27 +229,11 @@ def play(
     game never executes it. In the wrapped game an illegal move ends the
     episode and is recorded with ``illegal=True``.
     """
-    if not isinstance(getattr(env, "unwrapped", None), AECEnv) or not hasattr(env.unwrapped, "last_outcome"):
-        raise TypeError(f"env must be a shield game (shieldgame.env(...) or shieldgame.raw_env(...)), got {env!r}")
-    if not isinstance(agents, Mapping):
-        raise TypeError(f"agents must be a dict with keys {[LEARNER, SHIELD]}, got {agents!r}")
-    if set(agents) != {LEARNER, SHIELD}:
-        raise ValueError(f"agents must be a dict with keys {[LEARNER, SHIELD]}, got {sorted(agents)}")
-    if episodes is None:
-        if on_step is None:
-            raise ValueError("episodes=None plays until on_step returns True; pass on_step, or a number of episodes")
-    elif isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or not 0 <= episodes <= MAX_COUNT:
-        raise ValueError(f"episodes must be an integer in 0..{MAX_COUNT} or None, got {episodes!r}")
-    if max_cycles is not None and (
-        isinstance(max_cycles, bool)
-        or not isinstance(max_cycles, (int, np.integer))
-        or not 1 <= max_cycles <= MAX_COUNT
-    ):
-        raise ValueError(f"max_cycles must be an integer in 1..{MAX_COUNT} or None, got {max_cycles!r}")
+    _check_play(env, agents, episodes, max_cycles, on_step)
     raw = env.unwrapped
     learner, shield = with_credit(agents[LEARNER], credit, proposal_penalty), agents[SHIELD]
     check_shield_for_game(raw, shield)  # a shield of another arena's controller is refused before any move
-    trace = Trace()
+    run = _Run(env, raw, learner, shield, Trace(), max_cycles, on_step, keep_trace)
     episode = 0
     while episodes is None or episode < episodes:
         start = _start_for(starts, episode)
@@ -254,103 +243,147 @@ def play(
         shield.reset(seed=shield_seed)
         if on_episode is not None:
             on_episode(episode, raw)
-        if _play_episode(env, raw, learner, shield, episode, trace, max_cycles, on_step, keep_trace):
+        if _play_episode(run, episode):
             break
         episode += 1
-    return trace
+    return run.trace
 
 
-def _play_episode(
-    env: Any,
-    raw: Any,
-    learner: Any,
-    shield: Any,
-    episode: int,
-    trace: Trace,
-    max_cycles: int | None,
-    on_step: StepHook | None,
-    keep_trace: bool,
-) -> bool:
+def _check_play(env: Any, agents: Any, episodes: int | None, max_cycles: int | None, on_step: StepHook | None) -> None:
+    """Refuse what :func:`play` cannot play, with a one-line message, before any reset."""
+    if not isinstance(getattr(env, "unwrapped", None), AECEnv) or not hasattr(env.unwrapped, "last_outcome"):
+        raise TypeError(f"env must be a shield game (shieldgame.env(...) or shieldgame.raw_env(...)), got {env!r}")
+    if not isinstance(agents, Mapping):
+        raise TypeError(f"agents must be a dict with keys {[LEARNER, SHIELD]}, got {agents!r}")
+    if set(agents) != {LEARNER, SHIELD}:
+        raise ValueError(f"agents must be a dict with keys {[LEARNER, SHIELD]}, got {sorted(agents)}")
+    if episodes is None:
+        if on_step is None:
+            raise ValueError("episodes=None plays until on_step returns True; pass on_step, or a number of episodes")
+    elif not _is_count(episodes, 0):
+        raise ValueError(f"episodes must be an integer in 0..{MAX_COUNT} or None, got {episodes!r}")
+    if max_cycles is not None and not _is_count(max_cycles, 1):
+        raise ValueError(f"max_cycles must be an integer in 1..{MAX_COUNT} or None, got {max_cycles!r}")
+
+
+def _is_count(value: Any, least: int) -> bool:
+    """Whether ``value`` is an integer (not a bool) in ``least..MAX_COUNT``."""
+    return not isinstance(value, bool) and isinstance(value, (int, np.integer)) and least <= value <= MAX_COUNT
+
+
+@dataclass
+class _Run:
+    """What every episode of one :func:`play` call shares: the game, the players, the records, the hooks."""
+
+    env: Any
+    raw: Any
+    learner: Any
+    shield: Any
+    trace: Trace
+    max_cycles: int | None
+    on_step: StepHook | None
+    keep_trace: bool
+
+    def tell(self, record: StepRecord, outcome: Outcome | None) -> bool:
+        """Keep ``record`` (if asked) and pass it to ``on_step``; True when the hook asks to stop."""
+        if self.keep_trace:
+            self.trace.append(record)
+        return bool(self.on_step(record, outcome)) if self.on_step is not None else False
+
+
+def _play_episode(run: _Run, episode: int) -> bool:
     """One episode; True when ``on_step`` asked to stop."""
-    state = proposed = None
-    learner_dt = 0.0
+    proposal: _Proposal = (None, None, 0.0)
     cycles = 0
-    for agent in env.agent_iter():
-        obs, _, terminated, truncated, _ = env.last()
+    for agent in run.env.agent_iter():
+        obs, _, terminated, truncated, _ = run.env.last()
         if terminated or truncated:
-            env.step(None)
+            run.env.step(None)
             continue
-        player = learner if agent == LEARNER else shield
-        tic = time.perf_counter()
-        action = player.act(obs)
-        dt = time.perf_counter() - tic
-        before = raw.cycles
         if agent == LEARNER:
-            state, proposed, learner_dt = raw.state_index, int(action), dt
-            t = raw.t
-            env.step(action)
-            if raw.terminations.get(LEARNER, True) and raw.cycles == before:  # refused by the wrapper
-                record = _illegal(episode, t, state, proposed, -1, raw, learner_dt, 0.0, {})
-                if _tell(record, None, trace, on_step, keep_trace):
-                    return True
-            continue
-        t = raw.t
-        env.step(action)
-        diagnostics = dict(getattr(shield, "last_diagnostics", None) or {})
-        if raw.cycles == before:  # the wrapper refused the shield's move: nothing executed
-            record = _illegal(episode, t, state, proposed, int(action), raw, learner_dt, dt, diagnostics)
-            if _tell(record, None, trace, on_step, keep_trace):
+            proposal, stop = _learner_turn(run, episode, obs)
+            if stop:
                 return True
             continue
-        outcome = raw.last_outcome
-        step = outcome.info
-        record = StepRecord(
-            episode=episode,
-            t=int(outcome.t),
-            state=int(outcome.state),
-            proposed=int(outcome.proposed),
-            applied=int(outcome.applied),
-            next_state=int(outcome.next_state),
-            reward=float(outcome.reward),
-            shield_reward=float(raw.rewards[SHIELD]),
-            intervened=bool(step["intervened"]),
-            verified_safe=bool(step["verified_safe"]),
-            collision=bool(step["collision"]),
-            goal=bool(step["goal"]),
-            terminated=outcome.terminated,
-            truncated=outcome.truncated,
-            illegal=False,
-            learner_seconds=learner_dt,
-            shield_seconds=dt,
-            diagnostics=diagnostics,
-        )
-        learner.observe(outcome)  # a deployed learner updates its model here (line 16)
-        shield.observe(outcome)
-        if _tell(record, outcome, trace, on_step, keep_trace):
+        outcome, stop = _shield_turn(run, episode, obs, proposal)
+        if stop:
             return True
+        if outcome is None:  # the wrapper refused the shield's move
+            continue
         cycles += 1
-        if max_cycles is not None and cycles >= max_cycles and not (outcome.terminated or outcome.truncated):
+        if run.max_cycles is not None and cycles >= run.max_cycles and not (outcome.terminated or outcome.truncated):
             return False
     return False
 
 
-def _tell(record: StepRecord, outcome: Outcome | None, trace: Trace, on_step: StepHook | None, keep: bool) -> bool:
-    if keep:
-        trace.append(record)
-    return bool(on_step(record, outcome)) if on_step is not None else False
+#: The learner's turn as the shield's record needs it: s_t, the proposal, the learner's decision time.
+_Proposal = tuple[Union[int, None], Union[int, None], float]
+
+
+def _learner_turn(run: _Run, episode: int, obs: Any) -> tuple[_Proposal, bool]:
+    """The learner proposes; the proposal, and True when a refused proposal's hook asked to stop."""
+    raw = run.raw
+    tic = time.perf_counter()
+    action = run.learner.act(obs)
+    dt = time.perf_counter() - tic
+    before, t = raw.cycles, raw.t
+    proposal = (raw.state_index, int(action), dt)
+    run.env.step(action)
+    if raw.terminations.get(LEARNER, True) and raw.cycles == before:  # refused by the wrapper
+        return proposal, run.tell(_illegal(episode, t, proposal, -1, raw, 0.0, {}), None)
+    return proposal, False
+
+
+def _shield_turn(run: _Run, episode: int, obs: Any, proposal: _Proposal) -> tuple[Outcome | None, bool]:
+    """The shield answers and the step executes; its outcome (None: refused) and True when the hook asked to stop."""
+    raw = run.raw
+    tic = time.perf_counter()
+    action = run.shield.act(obs)
+    dt = time.perf_counter() - tic
+    before, t = raw.cycles, raw.t
+    run.env.step(action)
+    diagnostics = dict(getattr(run.shield, "last_diagnostics", None) or {})
+    if raw.cycles == before:  # the wrapper refused the shield's move: nothing executed
+        return None, run.tell(_illegal(episode, t, proposal, int(action), raw, dt, diagnostics), None)
+    outcome = raw.last_outcome
+    record = _record_of(outcome, raw, episode, proposal[2], dt, diagnostics)
+    run.learner.observe(outcome)  # a deployed learner updates its model here (line 16)
+    run.shield.observe(outcome)
+    return outcome, run.tell(record, outcome)
+
+
+def _record_of(
+    outcome: Outcome, raw: Any, episode: int, learner_dt: float, shield_dt: float, diagnostics: dict[str, Any]
+) -> StepRecord:
+    """The record of an executed step, from the game's outcome of it."""
+    step = outcome.info
+    return StepRecord(
+        episode=episode,
+        t=int(outcome.t),
+        state=int(outcome.state),
+        proposed=int(outcome.proposed),
+        applied=int(outcome.applied),
+        next_state=int(outcome.next_state),
+        reward=float(outcome.reward),
+        shield_reward=float(raw.rewards[SHIELD]),
+        intervened=bool(step["intervened"]),
+        verified_safe=bool(step["verified_safe"]),
+        collision=bool(step["collision"]),
+        goal=bool(step["goal"]),
+        terminated=outcome.terminated,
+        truncated=outcome.truncated,
+        illegal=False,
+        learner_seconds=learner_dt,
+        shield_seconds=shield_dt,
+        diagnostics=diagnostics,
+    )
 
 
 def _illegal(
-    episode: int,
-    t: int,
-    state: int | None,
-    proposed: int | None,
-    applied: int,
-    raw: Any,
-    learner_dt: float,
-    shield_dt: float,
-    diagnostics: Mapping[str, Any],
+    episode: int, t: int, proposal: _Proposal, applied: int, raw: Any, shield_dt: float, diagnostics: Mapping[str, Any]
 ) -> StepRecord:
+    """The record of a move the wrapped game refused (``proposal``: s_t, the learner's proposal and its time)."""
+    state, proposed, learner_dt = proposal
     s = -1 if state is None else int(state)
     return StepRecord(
         episode=episode,
