@@ -246,15 +246,7 @@ def outcome_of(trace: Any, optimal: int | None, *, seed: int | None = None) -> R
     the paper's "running time" per time step covers: deciding, not the
     arena's own simulation). A trace with several episodes is an error.
     """
-    records = list(trace)
-    if not records:
-        raise ValueError("outcome_of needs a trace with at least one step")
-    episodes = {r.episode for r in records}
-    if len(episodes) != 1:
-        raise ValueError(f"outcome_of needs a one-episode trace, got episodes {sorted(episodes)}")
-    executed = [r for r in records if not r.illegal]
-    if len(executed) != len(records):
-        raise ValueError("the trace holds an illegal (refused) move: a shield applied an action outside C_t(s)")
+    records = _one_episode(trace)
     planned = [r for r in records if r.diagnostics.get("planned")]
     path = (int(records[0].state),) + tuple(int(r.next_state) for r in records)
     return RunOutcome(
@@ -274,6 +266,19 @@ def outcome_of(trace: Any, optimal: int | None, *, seed: int | None = None) -> R
             "sweeps": int(sum(r.diagnostics.get("sweeps", 0) for r in planned)),
         },
     )
+
+
+def _one_episode(trace: Any) -> list[Any]:
+    """The records of ``trace``, refused unless they are one episode's executed steps."""
+    records = list(trace)
+    if not records:
+        raise ValueError("outcome_of needs a trace with at least one step")
+    episodes = {r.episode for r in records}
+    if len(episodes) != 1:
+        raise ValueError(f"outcome_of needs a one-episode trace, got episodes {sorted(episodes)}")
+    if any(r.illegal for r in records):
+        raise ValueError("the trace holds an illegal (refused) move: a shield applied an action outside C_t(s)")
+    return records
 
 
 def seconds_per_step(outcomes: Iterable[RunOutcome]) -> float | None:
