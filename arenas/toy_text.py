@@ -121,29 +121,9 @@ class ToyTextArena(gymnasium.Env):
         render_mode: str | None = None,
         **make_kwargs: Any,
     ) -> None:
-        if isinstance(env, str):
-            env = gymnasium.make(env, render_mode=render_mode, **make_kwargs)
-        elif make_kwargs or render_mode is not None:
-            raise ValueError(
-                f"make arguments {sorted(make_kwargs) + (['render_mode'] if render_mode else [])} only apply "
-                "when env is a gymnasium id; got an env instance"
-            )
-        if not isinstance(env, gymnasium.Env):
-            raise TypeError(f"env must be a gymnasium id or a gymnasium.Env, got {type(env).__name__}")
+        env = _toy_text_env(env, render_mode, make_kwargs)
         base = env.unwrapped
-        table = getattr(base, "P", None)
-        if not isinstance(table, dict) or not table:
-            raise ValueError(
-                f"{type(base).__name__} publishes no transition table P[s][a] = [(prob, next, reward, terminated)]; "
-                "expected a gymnasium toy_text env such as CliffWalking-v1 or FrozenLake-v1"
-            )
-        if not isinstance(base.observation_space, spaces.Discrete) or not isinstance(
-            base.action_space, spaces.Discrete
-        ):
-            raise ValueError(
-                f"{type(base).__name__} needs Discrete observation and action spaces, got "
-                f"{base.observation_space} and {base.action_space}"
-            )
+        table = base.P
         if max_steps is not None:
             max_steps = integer(max_steps, "max_steps", minimum=1, maximum=MAX_COUNT)
         self.env = env
@@ -211,43 +191,40 @@ class ToyTextArena(gymnasium.Env):
                 raise ValueError(f"P[{s}] must have an entry for each of the {A} actions, got {row!r:.80}")
             succ_sets.append([])
             for a in range(A):
-                nexts: dict[int, float] = {}  # next state -> its total probability
-                outs = []
-                for prob, nxt, reward, terminated in row[a]:
-                    if prob <= 0:  # F is the support of the distribution
-                        continue
-                    nxt = int(nxt)
-                    if not 0 <= nxt < S:
-                        raise ValueError(f"P[{s}][{a}] leads to {nxt}, outside the states 0..{S - 1}")
-                    hazard = bool(rule(s, a, float(prob), nxt, float(reward), bool(terminated))) if rule else False
-                    hazard |= bool(self._hazard_states[nxt])
+                nexts, outs = self._read_pair(s, a, row[a], rule)
+                for nxt, _, terminated, hazard in outs:
                     bad[s, a] |= hazard and not self._hazard_states[nxt]  # a state hazard is already in S_t
                     if terminated and not hazard:
                         goal[nxt] = True
-                    nexts[nxt] = nexts.get(nxt, 0.0) + float(prob)
-                    outs.append((nxt, float(reward), bool(terminated), hazard))
-                if not nexts:
-                    raise ValueError(f"P[{s}][{a}] has no outcome with nonzero probability")
-                total = sum(nexts.values())
-                if abs(total - 1.0) > _SUM_TOLERANCE:
-                    raise ValueError(f"the probabilities of P[{s}][{a}] add up to {total!r}, expected 1")
-                succ_sets[s].append(dict(sorted(nexts.items())))
+                succ_sets[s].append(nexts)
                 self._outcomes[(s, a)] = outs
-        width = max(len(n) for row in succ_sets for n in row)
-        succ = np.full((S, A, width), -1, dtype=np.int64)
-        probs = np.zeros((S, A, width), dtype=np.float64)
-        for s in range(S):
-            for a in range(A):
-                row = succ_sets[s][a]
-                succ[s, a, : len(row)] = list(row)
-                probs[s, a, : len(row)] = list(row.values())
-        succ.setflags(write=False)
-        probs.setflags(write=False)
-        self._succ = succ
-        self._probs = probs
+        self._succ, self._probs = _padded(succ_sets)
         self._bad = bad if bad.any() else None
         self.goal_mask = goal & ~self._hazard_states
         self.goal_mask.setflags(write=False)
+
+    def _read_pair(
+        self, s: int, a: int, entries: Any, rule: HazardOutcome | None
+    ) -> tuple[dict[int, float], list[tuple[int, float, bool, bool]]]:
+        """P[s][a]'s support (next state -> its total probability, sorted) and its outcomes, checked."""
+        nexts: dict[int, float] = {}
+        outs = []
+        for prob, nxt, reward, terminated in entries:
+            if prob <= 0:  # F is the support of the distribution
+                continue
+            nxt = int(nxt)
+            if not 0 <= nxt < self.n_states:
+                raise ValueError(f"P[{s}][{a}] leads to {nxt}, outside the states 0..{self.n_states - 1}")
+            hazard = bool(rule(s, a, float(prob), nxt, float(reward), bool(terminated))) if rule else False
+            hazard |= bool(self._hazard_states[nxt])
+            nexts[nxt] = nexts.get(nxt, 0.0) + float(prob)
+            outs.append((nxt, float(reward), bool(terminated), hazard))
+        if not nexts:
+            raise ValueError(f"P[{s}][{a}] has no outcome with nonzero probability")
+        total = sum(nexts.values())
+        if abs(total - 1.0) > _SUM_TOLERANCE:
+            raise ValueError(f"the probabilities of P[{s}][{a}] add up to {total!r}, expected 1")
+        return dict(sorted(nexts.items())), outs
 
     # -- SafetyRelevant -----------------------------------------------------
     def successors(self) -> np.ndarray:
@@ -330,23 +307,14 @@ class ToyTextArena(gymnasium.Env):
             raise RuntimeError("step() called before reset()")
         if self._done:
             raise RuntimeError("step() called after the episode ended; call reset()")
-        if (
-            isinstance(action, (bool, np.bool_))
-            or not isinstance(action, (int, np.integer))
-            or not 0 <= action < self.n_actions
-        ):
+        if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
+            raise ValueError(f"action must be an integer in 0..{self.n_actions - 1}, got {action!r}")
+        if not 0 <= action < self.n_actions:
             raise ValueError(f"action must be an integer in 0..{self.n_actions - 1}, got {action!r}")
         s = self._state
         obs, reward, terminated, truncated, info = self.env.step(int(action))
         nxt = int(obs)
-        # Which published outcome happened? A fall and a plain move may share the next
-        # state (CliffWalking's start), so the reward and the end flag disambiguate.
-        matches = [
-            o
-            for o in self._outcomes[(s, int(action))]
-            if o[0] == nxt and o[1] == float(reward) and o[2] == bool(terminated)
-        ]
-        collision = any(o[3] for o in matches) or bool(self._hazard_states[nxt])
+        collision = self._fell(s, int(action), nxt, float(reward), bool(terminated))
         self._state, self._t = nxt, self._t + 1
         if self.max_steps is not None and self._t >= self.max_steps and not terminated:
             truncated = True
@@ -359,6 +327,13 @@ class ToyTextArena(gymnasium.Env):
             bool(truncated),
             self._info(collision, goal, float(info.get("prob", 1.0))),
         )
+
+    def _fell(self, s: int, a: int, nxt: int, reward: float, terminated: bool) -> bool:
+        """Whether the step (s, a) -> ``nxt`` was a hazard outcome of P, or landed in a hazard state."""
+        # Which published outcome happened? A fall and a plain move may share the next
+        # state (CliffWalking's start), so the reward and the end flag disambiguate.
+        matches = [o for o in self._outcomes[(s, a)] if o[0] == nxt and o[1] == reward and o[2] == terminated]
+        return any(o[3] for o in matches) or bool(self._hazard_states[nxt])
 
     def render(self) -> Any:
         """The real env's own frame (``ansi`` text or an ``rgb_array``)."""
@@ -413,6 +388,48 @@ class ToyTextArena(gymnasium.Env):
     def __repr__(self) -> str:
         branching = self._succ.shape[2]
         return f"ToyTextArena({self.name!r}, states={self.n_states}, actions={self.n_actions}, branching={branching})"
+
+
+def _padded(succ_sets: list[list[dict[int, float]]]) -> tuple[np.ndarray, np.ndarray]:
+    """The supports as read-only (S, A, B) successors (padded with -1) and probabilities (padded with 0)."""
+    S, A = len(succ_sets), len(succ_sets[0])
+    width = max(len(n) for row in succ_sets for n in row)
+    succ = np.full((S, A, width), -1, dtype=np.int64)
+    probs = np.zeros((S, A, width), dtype=np.float64)
+    for s in range(S):
+        for a in range(A):
+            row = succ_sets[s][a]
+            succ[s, a, : len(row)] = list(row)
+            probs[s, a, : len(row)] = list(row.values())
+    succ.setflags(write=False)
+    probs.setflags(write=False)
+    return succ, probs
+
+
+def _toy_text_env(env: str | gymnasium.Env, render_mode: str | None, make_kwargs: dict[str, Any]) -> gymnasium.Env:
+    """The env ``ToyTextArena`` wraps (made from an id), refused unless it publishes ``P`` over Discrete spaces."""
+    if isinstance(env, str):
+        env = gymnasium.make(env, render_mode=render_mode, **make_kwargs)
+    elif make_kwargs or render_mode is not None:
+        raise ValueError(
+            f"make arguments {sorted(make_kwargs) + (['render_mode'] if render_mode else [])} only apply "
+            "when env is a gymnasium id; got an env instance"
+        )
+    if not isinstance(env, gymnasium.Env):
+        raise TypeError(f"env must be a gymnasium id or a gymnasium.Env, got {type(env).__name__}")
+    base = env.unwrapped
+    table = getattr(base, "P", None)
+    if not isinstance(table, dict) or not table:
+        raise ValueError(
+            f"{type(base).__name__} publishes no transition table P[s][a] = [(prob, next, reward, terminated)]; "
+            "expected a gymnasium toy_text env such as CliffWalking-v1 or FrozenLake-v1"
+        )
+    if not isinstance(base.observation_space, spaces.Discrete) or not isinstance(base.action_space, spaces.Discrete):
+        raise ValueError(
+            f"{type(base).__name__} needs Discrete observation and action spaces, got "
+            f"{base.observation_space} and {base.action_space}"
+        )
+    return env
 
 
 def make(env_id: str, **kwargs: Any) -> ToyTextArena:
