@@ -30,18 +30,16 @@ learner used then, ``"applied"``, not with today's default.
 
 from __future__ import annotations
 
-import errno
 import json
 import math
-import os
-import re
-import tempfile
 import zipfile
 from os import PathLike
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
+
+from shieldgame.agents.atomic_files import atomic_write, clean_stale_temps, stage_file, sync_directory
 
 __all__ = [
     "FORMAT_VERSION",
@@ -67,116 +65,6 @@ _CREDIT_BEFORE_IT_WAS_STORED = "applied"
 
 class CheckpointError(ValueError):
     """A checkpoint that cannot be used: unreadable, wrong version, or not for this learner/arena."""
-
-
-#: a temporary file of :func:`stage_file`/:func:`atomic_write`: ``.<name>.<pid>-<random>.tmp``
-_TEMP_NAME = re.compile(r"^\..+\.(?P<pid>[0-9]+)-[A-Za-z0-9_]+\.tmp$")
-
-
-def stage_file(path: str | PathLike[str], write: Callable[[Any], None]) -> Path:
-    """Call ``write(binary_file)`` on a new temporary file beside ``path``, flushed to disk; returns its path.
-
-    The temporary name (``.<name>.<pid>-<random>.tmp``) carries the writer's
-    process id, so :func:`clean_stale_temps` can tell a killed writer's
-    leftovers from a live one's. On any error the temporary file is removed.
-    The caller moves it into place (``os.replace``) or removes it.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}-", suffix=".tmp", dir=path.parent)
-    try:
-        # mkstemp makes the file private (0600); give it the mode a plain open() would.
-        os.chmod(tmp_name, 0o666 & ~_umask())
-        with os.fdopen(fd, "wb") as handle:
-            write(handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-    except BaseException:
-        _unlink_quietly(tmp_name)
-        raise
-    return Path(tmp_name)
-
-
-def atomic_write(path: str | PathLike[str], write: Callable[[Any], None]) -> Path:
-    """Call ``write(binary_file)`` on a temporary file, then rename it onto ``path``.
-
-    The temporary file lives in the same directory so the rename never
-    crosses file systems. On any error the temporary file is removed and the
-    old ``path`` (if any) is untouched.
-    """
-    path = Path(path)
-    tmp = stage_file(path, write)
-    try:
-        os.replace(tmp, path)
-    except BaseException:
-        _unlink_quietly(tmp)
-        raise
-    sync_directory(path.parent)
-    return path
-
-
-def sync_directory(folder: str | PathLike[str]) -> None:
-    """Flush a directory's entries (renames, new files) to disk where the platform allows it."""
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:  # Windows cannot open a directory; its renames are durable without this
-        return
-    try:
-        os.fsync(fd)
-    except OSError as err:
-        if err.errno not in (errno.EINVAL, errno.ENOTSUP, errno.EBADF):  # file systems that cannot sync a directory
-            raise
-    finally:
-        os.close(fd)
-
-
-def clean_stale_temps(folder: str | PathLike[str]) -> list[Path]:
-    """Remove the temporary files that killed writers left in ``folder``; returns what was removed.
-
-    Only names made by :func:`stage_file` whose process is no longer running
-    are removed (a live writer's, this process's included, are kept).
-    """
-    removed = []
-    try:
-        entries = list(Path(folder).iterdir())
-    except OSError:
-        return removed
-    for entry in entries:
-        match = _TEMP_NAME.match(entry.name)
-        if match is None or _alive(int(match["pid"])):
-            continue
-        try:
-            if entry.is_file() and not entry.is_symlink():
-                entry.unlink()
-                removed.append(entry)
-        except OSError:
-            pass
-    return removed
-
-
-def _alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except (PermissionError, OverflowError, OSError):
-        return True  # someone else's process, or a pid we cannot ask about: keep its files
-    return True
-
-
-def _unlink_quietly(name: str | PathLike[str]) -> None:
-    try:
-        os.unlink(name)
-    except FileNotFoundError:
-        pass
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def _meta(
@@ -279,27 +167,9 @@ def load_npz(
     try:
         with zipfile.ZipFile(path) as archive:
             headers = _npz_headers(path, archive)
-            if _META_KEY not in headers:
-                raise CheckpointError(f"{path}: no {_META_KEY!r} entry; not a shieldgame checkpoint")
-            info, shape, dtype = headers.pop(_META_KEY)
-            if shape != () or dtype.kind != "U" or info.file_size > _MAX_META_BYTES:
-                raise CheckpointError(
-                    f"{path}: the {_META_KEY!r} entry is not a JSON string of at most "
-                    f"{_MAX_META_BYTES} bytes (got {dtype} {shape}, {info.file_size} bytes)"
-                )
-            meta = _parse_meta(path, str(_read_member(archive, info)))
+            meta = _npz_meta(path, archive, headers)
             check_meta(path, meta, kind=kind, arena_name=arena_name)
-            shapes = meta["shapes"]
-            missing = [k for k in required if k not in headers]
-            if missing:
-                raise CheckpointError(f"{path}: checkpoint lacks arrays {missing}")
-            for key in shapes:
-                if key not in headers:
-                    raise CheckpointError(f"{path}: checkpoint lacks array {key!r} listed in its metadata")
-            for key, (_, shape, _) in headers.items():
-                if key not in shapes:
-                    raise CheckpointError(f"{path}: array {key!r} is not listed in the checkpoint's metadata")
-                check_shape(path, key, shape, shapes[key])
+            _check_npz_arrays(path, headers, meta["shapes"], required)
             if check_shapes is not None:
                 check_shapes({key: shape for key, (_, shape, _) in headers.items()})
             _check_budget(path, sum(info.file_size for info, _, _ in headers.values()))
@@ -339,6 +209,35 @@ def _npz_headers(path: Path, archive: zipfile.ZipFile) -> dict[str, tuple[zipfil
     return out
 
 
+def _npz_meta(path: Path, archive: zipfile.ZipFile, headers: dict[str, Any]) -> dict[str, Any]:
+    """The checkpoint's metadata, its entry popped from ``headers`` (checked to be a bounded JSON string first)."""
+    if _META_KEY not in headers:
+        raise CheckpointError(f"{path}: no {_META_KEY!r} entry; not a shieldgame checkpoint")
+    info, shape, dtype = headers.pop(_META_KEY)
+    if shape != () or dtype.kind != "U" or info.file_size > _MAX_META_BYTES:
+        raise CheckpointError(
+            f"{path}: the {_META_KEY!r} entry is not a JSON string of at most "
+            f"{_MAX_META_BYTES} bytes (got {dtype} {shape}, {info.file_size} bytes)"
+        )
+    return _parse_meta(path, str(_read_member(archive, info)))
+
+
+def _check_npz_arrays(
+    path: Path, headers: dict[str, Any], shapes: Mapping[str, tuple[int, ...]], required: Iterable[str]
+) -> None:
+    """The archive's arrays are the ``required`` ones and those its metadata lists, each of its listed shape."""
+    missing = [k for k in required if k not in headers]
+    if missing:
+        raise CheckpointError(f"{path}: checkpoint lacks arrays {missing}")
+    for key in shapes:
+        if key not in headers:
+            raise CheckpointError(f"{path}: checkpoint lacks array {key!r} listed in its metadata")
+    for key, (_, shape, _) in headers.items():
+        if key not in shapes:
+            raise CheckpointError(f"{path}: array {key!r} is not listed in the checkpoint's metadata")
+        check_shape(path, key, shape, shapes[key])
+
+
 def _read_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo) -> np.ndarray:
     with archive.open(info) as handle:
         return np.lib.format.read_array(handle, allow_pickle=False)
@@ -355,6 +254,19 @@ def _check_budget(path: Path, n_bytes: int) -> None:
 
 def _parse_meta(path: Any, text: Any) -> dict[str, Any]:
     """The metadata JSON as a dict with well-formed ``shapes``, ``config`` and ``extra``; CheckpointError otherwise."""
+    meta = _json_object(path, text)
+    meta["shapes"] = _shapes_of(path, meta.get("shapes", {}))
+    for key in ("config", "extra"):
+        if not isinstance(meta.get(key, {}), dict):
+            raise CheckpointError(
+                f"{path}: corrupt checkpoint metadata: {key!r} must be a JSON object, got {_brief(meta[key])}"
+            )
+    _check_extra(path, meta.setdefault("extra", {}))
+    return meta
+
+
+def _json_object(path: Any, text: Any) -> dict[str, Any]:
+    """``text`` read as a JSON object, refused when it is not a string, too long, not JSON or not an object."""
     if not isinstance(text, str):
         raise CheckpointError(f"{path}: corrupt checkpoint metadata: expected a JSON string, got {type(text).__name__}")
     if len(text) > _MAX_META_BYTES:
@@ -370,7 +282,11 @@ def _parse_meta(path: Any, text: Any) -> dict[str, Any]:
         raise CheckpointError(
             f"{path}: corrupt checkpoint metadata (expected a JSON object, got {type(meta).__name__})"
         )
-    shapes = meta.get("shapes", {})
+    return meta
+
+
+def _shapes_of(path: Any, shapes: Any) -> dict[str, tuple[int, ...]]:
+    """The metadata's ``shapes`` as ``{name: shape tuple}``, refused unless they are lists of integers >= 0."""
     if not isinstance(shapes, dict) or not all(
         isinstance(v, list) and all(isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in v)
         for v in shapes.values()
@@ -379,13 +295,11 @@ def _parse_meta(path: Any, text: Any) -> dict[str, Any]:
             f"{path}: corrupt checkpoint metadata: 'shapes' must map array names to lists of "
             f"non-negative integers, got {_brief(shapes)}"
         )
-    meta["shapes"] = {k: tuple(v) for k, v in shapes.items()}
-    for key in ("config", "extra"):
-        if not isinstance(meta.get(key, {}), dict):
-            raise CheckpointError(
-                f"{path}: corrupt checkpoint metadata: {key!r} must be a JSON object, got {_brief(meta[key])}"
-            )
-    extra = meta.setdefault("extra", {})
+    return {k: tuple(v) for k, v in shapes.items()}
+
+
+def _check_extra(path: Any, extra: dict[str, Any]) -> None:
+    """The counters of ``extra`` are integers >= 0 and its ``progress`` an object."""
     for key in _COUNTERS:
         if key in extra and (not isinstance(extra[key], int) or isinstance(extra[key], bool) or extra[key] < 0):
             raise CheckpointError(
@@ -396,7 +310,6 @@ def _parse_meta(path: Any, text: Any) -> dict[str, Any]:
             f"{path}: corrupt checkpoint metadata: extra.progress must be a JSON object, "
             f"got {_brief(extra['progress'])}"
         )
-    return meta
 
 
 def _brief(value: Any) -> str:
