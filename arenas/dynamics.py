@@ -105,6 +105,20 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def _start_cells(cells: Any, hazards_at_0: np.ndarray) -> np.ndarray:
+    """``cells`` as an int64 vector of states, refused when empty, out of range or on a hazard at t = 0."""
+    n_states = hazards_at_0.shape[0]
+    starts = np.asarray(cells, dtype=np.int64).reshape(-1)
+    if starts.size == 0:
+        raise ValueError("start_cells is empty; expected at least one start cell")
+    if starts.min() < 0 or starts.max() >= n_states:
+        raise ValueError(f"start_cells must be in 0..{n_states - 1}, got {starts.tolist()}")
+    on_hazard = starts[hazards_at_0[starts]]
+    if on_hazard.size:
+        raise ValueError(f"start cells {on_hazard.tolist()} are hazards at t=0; expected safe start cells")
+    return starts
+
+
 @dataclass(frozen=True, eq=False)
 class TabularDynamics:
     """A deterministic arena as plain arrays, for compiled trainers and for :class:`~shieldgame.arenas.grid.GridArena`.
@@ -140,14 +154,7 @@ class TabularDynamics:
         goal = np.asarray(self.goal, dtype=bool)
         if goal.shape != (n_states,):
             raise ValueError(f"goal must be bool ({n_states},), got {goal.shape}")
-        starts = np.asarray(self.start_cells, dtype=np.int64).reshape(-1)
-        if starts.size == 0:
-            raise ValueError("start_cells is empty; expected at least one start cell")
-        if starts.min() < 0 or starts.max() >= n_states:
-            raise ValueError(f"start_cells must be in 0..{n_states - 1}, got {starts.tolist()}")
-        on_hazard = starts[hz[0, starts]]
-        if on_hazard.size:
-            raise ValueError(f"start cells {on_hazard.tolist()} are hazards at t=0; expected safe start cells")
+        starts = _start_cells(self.start_cells, hz[0])
         steps = integer(self.max_steps, "max_steps", maximum=MAX_COUNT)
         if steps < 1:
             raise ValueError(f"max_steps must be >= 1, got {steps}")
