@@ -85,6 +85,30 @@ def _check_not_meta(module: Any) -> None:
             )
 
 
+def _n_actions(n_actions: Any, encoding: Encoding, model: SampleModel | None) -> int:
+    """The adapter's number of actions (default: the model's), checked against the encoding and the model."""
+    if n_actions is None:
+        if model is None:
+            raise ValueError("give the number of actions (n_actions=...) or a sample model to take it from")
+        n_actions = model.n_actions
+    if isinstance(n_actions, bool) or not isinstance(n_actions, (int, np.integer)) or n_actions < 1:
+        raise ValueError(f"n_actions must be a positive integer, got {n_actions!r}")
+    if model is not None and (model.n_states, model.n_actions) != (encoding.n_states, int(n_actions)):
+        raise ValueError(
+            f"the sample model covers ({model.n_states}, {model.n_actions}) (states, actions), "
+            f"the encoding and n_actions ({encoding.n_states}, {n_actions})"
+        )
+    return n_actions
+
+
+def _reward_scale(reward_scale: Any) -> float:
+    """``reward_scale`` as a float, refused unless it is a finite number > 0."""
+    scale = float(reward_scale) if isinstance(reward_scale, (int, float, np.integer, np.floating)) else float("nan")
+    if not np.isfinite(scale) or scale <= 0 or isinstance(reward_scale, bool):
+        raise ValueError(f"reward_scale must be a finite number > 0, got {reward_scale!r}")
+    return scale
+
+
 class TorchQAdapter:
     """A :class:`~shieldgame.protocol.ValueLearner` over a torch module mapping observations to Q-values.
 
@@ -127,20 +151,8 @@ class TorchQAdapter:
             raise TypeError(f"encoding must be a shieldgame.shielded_env.Encoding, got {type(encoding).__name__}")
         if model is not None and not isinstance(model, SampleModel):
             raise TypeError(f"model must be a SampleModel or None, got {type(model).__name__}")
-        if n_actions is None:
-            if model is None:
-                raise ValueError("give the number of actions (n_actions=...) or a sample model to take it from")
-            n_actions = model.n_actions
-        if isinstance(n_actions, bool) or not isinstance(n_actions, (int, np.integer)) or n_actions < 1:
-            raise ValueError(f"n_actions must be a positive integer, got {n_actions!r}")
-        if model is not None and (model.n_states, model.n_actions) != (encoding.n_states, int(n_actions)):
-            raise ValueError(
-                f"the sample model covers ({model.n_states}, {model.n_actions}) (states, actions), "
-                f"the encoding and n_actions ({encoding.n_states}, {n_actions})"
-            )
-        scale = float(reward_scale) if isinstance(reward_scale, (int, float, np.integer, np.floating)) else float("nan")
-        if not np.isfinite(scale) or scale <= 0 or isinstance(reward_scale, bool):
-            raise ValueError(f"reward_scale must be a finite number > 0, got {reward_scale!r}")
+        n_actions = _n_actions(n_actions, encoding, model)
+        scale = _reward_scale(reward_scale)
         self.module = module
         self.encoding = encoding
         self.n_states, self.n_actions = encoding.n_states, int(n_actions)
