@@ -104,6 +104,18 @@ def env(
     return wrap(raw_env, arena, illegal_reward=illegal_reward, **options)
 
 
+def _check_enforcement(controller: Controller, base: Any, enforce: bool, shared_observation: bool) -> None:
+    """Refuse a memory controller the game cannot carry, and an exact one with no safe start (here, not at reset)."""
+    with_memory = has_memory(controller)
+    if with_memory and (shared_observation or not enforce):
+        raise ValueError(
+            "a memory controller (a risk budget) needs enforce_safety=True and "
+            "shared_observation=False: the game carries its memory for the shield"
+        )
+    if enforce and not with_memory and controller.exact:
+        check_some_start(controller, base)
+
+
 class raw_env(ShieldGame):
     """The unwrapped shield game (cheap: planning loops play it thousands of times).
 
@@ -173,14 +185,7 @@ class raw_env(ShieldGame):
         shared_observation = boolean(shared_observation, "shared_observation")
         _check_shared_view(shared_observation, encoding, mask_in)
         self._with_memory = has_memory(controller)
-        enforce = boolean(enforce_safety, "enforce_safety")
-        if self._with_memory and (shared_observation or not enforce):
-            raise ValueError(
-                "a memory controller (a risk budget) needs enforce_safety=True and "
-                "shared_observation=False: the game carries its memory for the shield"
-            )
-        if enforce and not self._with_memory and controller.exact:
-            check_some_start(controller, base)  # refused here, not at the first reset
+        _check_enforcement(controller, base, boolean(enforce_safety, "enforce_safety"), shared_observation)
         if intervention_cost is None:
             intervention_cost = SHARED_INTERVENTION_COST if shared_observation else 0.0
         options = game_options(
@@ -211,13 +216,17 @@ class raw_env(ShieldGame):
         #: a memory controller's memory now (None for a memoryless controller, or before a reset)
         self.memory: Any = None
         if shared_observation:
-            from shieldgame.encoding import StateEncoder
-
-            self._encoder = StateEncoder.for_arena(arena, encoding)
-            # The clock is read as a fraction of the episode (C_t depends on t only up to the horizon).
-            self._time_scale = float(max_steps) if max_steps else float(max(controller.horizon, 1))
+            self._init_shared_view(arena, encoding, max_steps)
         # Last: the seats, and the game holds its arena from here until close().
         self._init_seats(1, base, self._seat_space, n_actions, options, after_move=shared_observation)
+
+    def _init_shared_view(self, arena: Any, encoding: str, max_steps: int | None) -> None:
+        """The shared observation's state encoder and clock scale."""
+        from shieldgame.encoding import StateEncoder
+
+        self._encoder = StateEncoder.for_arena(arena, encoding)
+        # The clock is read as a fraction of the episode (C_t depends on t only up to the horizon).
+        self._time_scale = float(max_steps) if max_steps else float(max(self.controller.horizon, 1))
 
     def _read_tables(self, controller: Controller, base: Any) -> None:
         """The controller's tables as the game reads them every cycle, and what the move checks need."""
