@@ -131,6 +131,42 @@ MODES = ("correct", "mask")
 __getattr__ = deprecated_aliases(__name__, {"CREDITS": ("shieldgame.credit.CREDITS", _CREDITS)})
 
 
+def _check_view_args(shield: Any, render_mode: str | None, render_modes: list[str]) -> None:
+    """Refuse a render mode the view has not and a shield that is not a player."""
+    if render_mode is not None and render_mode not in render_modes:
+        raise ValueError(f"render_mode must be None or one of {render_modes}, got {render_mode!r}")
+    if shield is not None and not all(callable(getattr(shield, m, None)) for m in ("reset", "act", "observe")):
+        raise TypeError(
+            f"shield must be a player with reset, act and observe (for example FallbackShield(controller)) "
+            f"or None for the unshielded baseline, got {type(shield).__name__}"
+        )
+
+
+def _named_arena(arena: Any, phase: str, arena_options: Mapping[str, Any] | None) -> Any:
+    """The arena of a name (with its phase and options), or the arena object itself (no options)."""
+    if isinstance(arena, str):
+        from shieldgame import arenas
+
+        return arenas.make(arena, phase=phase, **dict(arena_options or {}))
+    if arena_options:
+        raise ValueError("arena_options apply to a named arena; configure an arena object when building it")
+    return arena
+
+
+def _checked_sample_model(sample_model: SampleModel | None, n_states: int, n_actions: int) -> SampleModel:
+    """The view's sample model: a new one, or the given one if it is over (n_states, n_actions)."""
+    if sample_model is None:
+        return SampleModel(n_states, n_actions)
+    if not isinstance(sample_model, SampleModel) or (sample_model.n_states, sample_model.n_actions) != (
+        n_states,
+        n_actions,
+    ):
+        raise ValueError(
+            f"sample_model must be a SampleModel over ({n_states}, {n_actions}) (states, actions), got {sample_model!r}"
+        )
+    return sample_model
+
+
 class ShieldedEnv(gymnasium.Env):
     """The shield game as a single-agent ``gymnasium.Env`` for the learner's seat.
 
@@ -211,19 +247,8 @@ class ShieldedEnv(gymnasium.Env):
         self.proposal_penalty = _penalty(proposal_penalty)
         self.intervention_reward = real(intervention_reward, "intervention_reward")
         _choice("observation", observation, OBSERVATIONS)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
-        if shield is not None and not all(callable(getattr(shield, m, None)) for m in ("reset", "act", "observe")):
-            raise TypeError(
-                f"shield must be a player with reset, act and observe (for example FallbackShield(controller)) "
-                f"or None for the unshielded baseline, got {type(shield).__name__}"
-            )
-        if isinstance(arena, str):
-            from shieldgame import arenas
-
-            arena = arenas.make(arena, phase=phase, **dict(arena_options or {}))
-        elif arena_options:
-            raise ValueError("arena_options apply to a named arena; configure an arena object when building it")
+        _check_view_args(shield, render_mode, self.metadata["render_modes"])
+        arena = _named_arena(arena, phase, arena_options)
         arena, seen_arena, self._seen = _with_property(arena, ltl, labels, learner_sees)
         # The game validates the arena and controller and owns the arena from here on.
         memory = _carries_memory(controller, risk_budget)  # the game carries a memory: always shielded
@@ -243,20 +268,10 @@ class ShieldedEnv(gymnasium.Env):
             self.game.close()  # refused: the arena is free again
             raise
         self.shield = shield
-        n_states, n_actions = self.game.n_states, self.game.n_actions
-        if sample_model is None:
-            sample_model = SampleModel(n_states, n_actions)
-        elif not isinstance(sample_model, SampleModel) or (sample_model.n_states, sample_model.n_actions) != (
-            n_states,
-            n_actions,
-        ):
-            raise ValueError(
-                f"sample_model must be a SampleModel over ({n_states}, {n_actions}) (states, actions), got {sample_model!r}"
-            )
-        self.sample_model = sample_model
+        n_actions = self.game.n_actions
+        self.sample_model = _checked_sample_model(sample_model, self.game.n_states, n_actions)
         self.observation_space = (self._budget_view or self.encoding).space
-        self.action_space = spaces.Discrete(n_actions)
-        self.render_mode = render_mode
+        self.action_space, self.render_mode = spaces.Discrete(n_actions), render_mode
         self._read_masks(shield is not None, memory)
         self._act_on = _with_memory(self.game, shield, _decision_of(shield), memory)
         self._n_actions = n_actions
