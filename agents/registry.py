@@ -189,7 +189,6 @@ def make_shielded_env(
     :class:`~shieldgame.risk_budget.RiskBudgetController`). Call it
     once per env in a vector-env factory: each call builds its own arena.
     """
-    from shieldgame import SafetyController
     from shieldgame.shielded_env import ShieldedEnv
 
     if isinstance(arena, str):
@@ -212,14 +211,19 @@ def make_shielded_env(
         raise ValueError(
             f"unknown shield {shield!r}; known shields: {', '.join(_SHIELDS)}, or 'none' (None) for the unshielded view"
         )
-    budget = view_options.pop("risk_budget", None)
-    if budget is None:
-        controller = SafetyController.for_arena(arena)
-    else:
-        from shieldgame.risk_budget import RiskBudgetController
-
-        controller = RiskBudgetController.for_arena(arena, budget)
+    controller = _controller_for(arena, view_options.pop("risk_budget", None))
     player = make_shield(shield, controller, learner, **dict(shield_options or {}))
     if learner is not None and "sample_model" not in view_options and shield == "predictive":
         view_options["sample_model"] = learner.model
     return ShieldedEnv(arena, player, controller=controller, **view_options)
+
+
+def _controller_for(arena: Any, risk_budget: float | None) -> Any:
+    """The named shield's controller: the arena's maximal one, or its risk-budget controller for p = ``risk_budget``."""
+    if risk_budget is None:
+        from shieldgame import SafetyController
+
+        return SafetyController.for_arena(arena)
+    from shieldgame.risk_budget import RiskBudgetController
+
+    return RiskBudgetController.for_arena(arena, risk_budget)
