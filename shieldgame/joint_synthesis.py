@@ -72,10 +72,10 @@ def _actions_of(index: int, cells: np.ndarray, first: int, actions: np.ndarray, 
 
 
 @numba.njit(cache=True)
-def _step_buffers(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The arrays one joint step of ``k`` learners reads and writes: actions, arrival cells, collided, reached, rewards."""
-    return (
-        np.empty(k, dtype=np.int64),
+def _step_buffers(k: int) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """The arrays one joint step of ``k`` learners reads and writes: the actions, then (arrival cells,
+    collided, reached, rewards), as :func:`~shieldgame.arenas.multi_kernel.joint_step_kernel` takes them."""
+    return np.empty(k, dtype=np.int64), (
         np.empty(k, dtype=np.int64),
         np.empty(k, dtype=np.bool_),
         np.empty(k, dtype=np.bool_),
@@ -85,47 +85,30 @@ def _step_buffers(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarra
 
 @numba.njit(cache=True)
 def _has_safe_completion(
-    next_state: np.ndarray,
-    hazard_schedule: np.ndarray,
-    goals: np.ndarray,
-    step_reward: float,
-    goal_reward: float,
-    collision_reward: float,
+    world: tuple,
     cells: np.ndarray,
     actions: np.ndarray,
     first: int,
     t: int,
     base: int,
     target: np.ndarray,
-    arrival: np.ndarray,
-    collided: np.ndarray,
-    reached: np.ndarray,
-    rewards: np.ndarray,
+    buffers: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
 ) -> bool:
     """Whether some choice of the actions of learners ``first..k-1`` (the earlier ones fixed in
-    ``actions``) collides with nothing and leads into ``target``."""
-    n_actions = next_state.shape[1]
+    ``actions``) collides with nothing and leads into ``target``.
+
+    ``world`` is the world's leading kernel arguments (next_state, hazard_schedule, goals and the
+    three rewards), ``buffers`` the step's outputs (:func:`_step_buffers`).
+    """
+    n_actions = world[0].shape[1]
     count = 1
     for _ in range(first, cells.shape[0]):
         count *= n_actions
+    arrival, collided, reached, _ = buffers
     for index in range(count):
         if not _actions_of(index, cells, first, actions, n_actions, 4):
             continue
-        if joint_step_kernel(
-            next_state,
-            hazard_schedule,
-            goals,
-            step_reward,
-            goal_reward,
-            collision_reward,
-            cells,
-            actions,
-            t,
-            arrival,
-            collided,
-            reached,
-            rewards,
-        ):
+        if joint_step_kernel(*world, cells, actions, t, *buffers):
             continue
         if target[_encode_next(arrival, collided, reached, base)]:
             return True
@@ -153,8 +136,9 @@ def synthesize_joint(
     k = goals.shape[0]
     horizon = domains.shape[0] - 1
     n_joint = domains.shape[1]
+    world = (next_state, hazard_schedule, goals, step_reward, goal_reward, collision_reward)
     cells = np.empty(k, dtype=np.int64)
-    actions, arrival, collided, reached, rewards = _step_buffers(k)
+    actions, buffers = _step_buffers(k)
     last = hazard_schedule.shape[0] - 1
     tail_passes = 0
     for t in range(horizon, -1, -1):
@@ -172,24 +156,7 @@ def synthesize_joint(
                 if not row[code]:
                     continue
                 _decode(code, base, cells)
-                if not _has_safe_completion(
-                    next_state,
-                    hazard_schedule,
-                    goals,
-                    step_reward,
-                    goal_reward,
-                    collision_reward,
-                    cells,
-                    actions,
-                    0,
-                    t,
-                    base,
-                    target,
-                    arrival,
-                    collided,
-                    reached,
-                    rewards,
-                ):
+                if not _has_safe_completion(world, cells, actions, 0, t, base, target, buffers):
                     row[code] = False
                     changed = True
             if t < horizon or not changed:
@@ -216,51 +183,17 @@ def centralized_mask(
 ) -> None:
     k = cells.shape[0]
     i = prefix.shape[0]
-    actions, arrival, collided, reached, rewards = _step_buffers(k)
+    world = (next_state, hazard_schedule, goals, step_reward, goal_reward, collision_reward)
+    actions, buffers = _step_buffers(k)
     for m in range(i):
         actions[m] = prefix[m]
     if cells[i] < 0:  # a learner that has left: its answer is ignored, every answer is alike
         actions[i] = 4
-        ok = _has_safe_completion(
-            next_state,
-            hazard_schedule,
-            goals,
-            step_reward,
-            goal_reward,
-            collision_reward,
-            cells,
-            actions,
-            i + 1,
-            t,
-            base,
-            target,
-            arrival,
-            collided,
-            reached,
-            rewards,
-        )
-        out[:] = ok
+        out[:] = _has_safe_completion(world, cells, actions, i + 1, t, base, target, buffers)
         return
     for a in range(next_state.shape[1]):
         actions[i] = a
-        out[a] = _has_safe_completion(
-            next_state,
-            hazard_schedule,
-            goals,
-            step_reward,
-            goal_reward,
-            collision_reward,
-            cells,
-            actions,
-            i + 1,
-            t,
-            base,
-            target,
-            arrival,
-            collided,
-            reached,
-            rewards,
-        )
+        out[a] = _has_safe_completion(world, cells, actions, i + 1, t, base, target, buffers)
 
 
 @numba.njit(cache=True)
@@ -280,7 +213,8 @@ def centralized_table(
     """``out`` (n_actions ** k,), C order: whether each joint action collides with nothing and leads into ``target``."""
     k = cells.shape[0]
     n_actions = next_state.shape[1]
-    actions, arrival, collided, reached, rewards = _step_buffers(k)
+    actions, buffers = _step_buffers(k)
+    arrival, collided, reached, rewards = buffers
     for index in range(out.shape[0]):
         rest = index
         for i in range(k - 1, -1, -1):  # learner k-1 is the last (fastest) digit
