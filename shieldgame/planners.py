@@ -55,6 +55,19 @@ def _row_of(local_states: np.ndarray, s: int, last: int) -> int:
 
 
 @numba.njit(cache=True)
+def _model_changed(s: int, b: int, s2: int) -> str:
+    return (
+        "the learner's sample model changed during the planning phase: successor "
+        + str(s2)
+        + " of ("
+        + str(s)
+        + ", "
+        + str(b)
+        + ") has no Q_W row"
+    )
+
+
+@numba.njit(cache=True)
 def _pair_outcomes(
     local_states: np.ndarray,
     pair_states: np.ndarray,
@@ -106,15 +119,7 @@ def _pair_outcomes(
         if j == n_local or local_states[j] != s2:
             # The window was built from other model contents: the model was
             # changed between the window and the backups.
-            raise ValueError(
-                "the learner's sample model changed during the planning phase: successor "
-                + str(s2)
-                + " of ("
-                + str(s)
-                + ", "
-                + str(b)
-                + ") has no Q_W row"
-            )
+            raise ValueError(_model_changed(s, b, s2))
         next_row[p] = j
         reward[p] = model_reward[s, b]
         bootstrap[p] = not model_terminal[s, b]
