@@ -87,18 +87,8 @@ def verified_safe_core(
                 continue  # the last step's successors are not checked
             for k in range(branching):
                 s2 = successors[s, a, k]
-                if s2 < 0:
-                    continue
-                slot = hash_slot(keys, s2)
-                if keys[slot] != -1:
-                    continue
-                keys[slot] = s2
-                if found == following.shape[0]:
-                    following = doubled(following, found)
-                following[found] = s2
-                found += 1
-                if 2 * found > keys.shape[0]:  # at most half full: short probes
-                    keys = rehashed(following, found, 4 * keys.shape[0])
+                if s2 >= 0:
+                    keys, following, found = _pushed(keys, following, found, s2)
         _emptied(keys, following, found)
         frontier, following = following, frontier
         count = found
@@ -112,6 +102,23 @@ def _in_domain(allowed: np.ndarray, layer: int, state: int, n_actions: int) -> b
         if _permits(allowed, layer, state, c):
             return True
     return False
+
+
+@numba.njit(cache=True, inline="always")
+def _pushed(keys: np.ndarray, following: np.ndarray, found: int, s2: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Add ``s2`` to the next step's states unless the set ``keys`` has it: the set, the list (either
+    grown when full) and the new count."""
+    slot = hash_slot(keys, s2)
+    if keys[slot] != -1:
+        return keys, following, found
+    keys[slot] = s2
+    if found == following.shape[0]:
+        following = doubled(following, found)
+    following[found] = s2
+    found += 1
+    if 2 * found > keys.shape[0]:  # at most half full: short probes
+        keys = rehashed(following, found, 4 * keys.shape[0])
+    return keys, following, found
 
 
 @numba.njit(cache=True, inline="always")
