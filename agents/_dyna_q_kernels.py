@@ -297,6 +297,7 @@ def _train_episodes(
 ) -> None:
     """Train for ``len(returns)`` episodes; fills ``returns``/``steps``, adds to counts = [env steps, updates]."""
     all_enabled = np.ones(q.shape[1], dtype=np.bool_)
+    model = (model_next, model_reward, model_terminal, pairs, n_pairs)  # the sample model, as _dyna_observe reads it
     for episode in range(returns.shape[0]):
         s = start_cells[_rand_below(rng, start_cells.shape[0])]
         total = 0.0
@@ -307,24 +308,7 @@ def _train_episodes(
                 dyn_next, hazard_schedule, goal, step_reward, goal_reward, collision_reward, s, a, t
             )
             terminated = collision or reached
-            counts[1] += _dyna_observe(
-                q,
-                model_next,
-                model_reward,
-                model_terminal,
-                pairs,
-                n_pairs,
-                s,
-                a,
-                r,
-                s2,
-                terminated,
-                alpha,
-                gamma,
-                planning_steps,
-                True,
-                rng,
-            )
+            counts[1] += _dyna_observe(q, *model, s, a, r, s2, terminated, alpha, gamma, planning_steps, True, rng)
             total += r
             t += 1
             s = s2
