@@ -39,11 +39,10 @@ from shieldgame.compiled_decision import (
     VERIFIED,
     DecisionOutcome,
     OneCallWorkspace,
-    PlanningSettings,
     one_call_decision,
-    plan_and_choose,
     planned_result,
 )
+from shieldgame.compiled_planning import PlanningSettings, plan_and_choose
 from shieldgame.controller import SafetyController
 from shieldgame.controller_protocol import Controller, has_memory
 from shieldgame.kernel_args import model_arrays
@@ -354,7 +353,7 @@ class PredictiveShield:
         ε-greedy on Q_W(s_t, .) corrected by a_safe at the real time t
         (``_choose``). Where the learner's Q-table can be read in place,
         lines 7-15 are one compiled call after the controller's own check
-        (:func:`~shieldgame.compiled_decision.plan_and_choose`, the same draws).
+        (:func:`~shieldgame.compiled_planning.plan_and_choose`, the same draws).
         """
         values = self._value_table()
         if self._verified(values, state, proposed, t):  # lines 4-5
@@ -372,7 +371,7 @@ class PredictiveShield:
         return applied, self._planned(_planned_outcome(plan, applied, chosen, explored))
 
     def _two_call_handle(self, values: np.ndarray | None) -> GeneratorHandle | None:
-        """The generator handle for :func:`~shieldgame.compiled_decision.plan_and_choose` on ``values``, if it applies."""
+        """The generator handle for :func:`~shieldgame.compiled_planning.plan_and_choose` on ``values``, if it applies."""
         if (
             values is not None
             and self._one_call

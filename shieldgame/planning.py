@@ -13,7 +13,7 @@ corrects the choice (line 15). The parts, one idea a module:
 * :mod:`shieldgame.compiled_decision`: the whole decision in one compiled
   call (:func:`~shieldgame.compiled_decision.one_call_decision` with its
   :class:`~shieldgame.compiled_decision.OneCallWorkspace`,
-  :func:`~shieldgame.compiled_decision.plan_and_choose`), and :mod:`shieldgame.warm_up` that compiles it;
+  :func:`~shieldgame.compiled_planning.plan_and_choose`), and :mod:`shieldgame.warm_up` that compiles it;
 * :mod:`shieldgame.reference_planning`: the reference, by the book
   (:func:`~shieldgame.reference_planning.window_by_masks`,
   :func:`~shieldgame.reference_planning.plan_by_game`), the tests' oracle.
@@ -31,13 +31,11 @@ from shieldgame.compiled_decision import (
     VERIFIED,
     DecisionOutcome,
     OneCallWorkspace,
-    PlannedChoice,
-    PlanningSettings,
     one_call_decision,
-    plan_and_choose,
     planned_result,
 )
 from shieldgame.compiled_decision import _one_call_kernel as one_call_kernel
+from shieldgame.compiled_planning import PlannedChoice, PlanningSettings, plan_and_choose
 from shieldgame.kernel_args import model_arrays
 from shieldgame.planners import Convergence, LocalQ, PlanResult, convergence_of, plan_compiled, plan_converged
 from shieldgame.reference_planning import pairs_by_mask, plan_by_game, sweep_by_game, window_by_masks

@@ -4,7 +4,7 @@ numba compiles a loop at its first call (about 15 s for all of them on a
 fresh install, a fraction of a second when its on-disk cache is warm).
 :func:`warm_up` compiles the verified-safe check, the window and the
 shield's planner (and, for a shield that decides in two calls,
-:func:`~shieldgame.compiled_decision.plan_and_choose`);
+:func:`~shieldgame.compiled_planning.plan_and_choose`);
 :func:`warm_up_one_call` compiles
 :func:`~shieldgame.compiled_decision.one_call_decision`. Neither changes
 the controller or the model, nor draws from a shield's generator.
@@ -17,7 +17,8 @@ from typing import Any
 import numpy as np
 
 from shieldgame.bitgen import MAX_BOUND, generator_handle
-from shieldgame.compiled_decision import OneCallWorkspace, PlanningSettings, one_call_decision, plan_and_choose
+from shieldgame.compiled_decision import OneCallWorkspace, one_call_decision
+from shieldgame.compiled_planning import PlanningSettings, plan_and_choose
 from shieldgame.kernel_args import model_arrays
 from shieldgame.planners import plan_compiled, plan_converged
 from shieldgame.window import Window, window
@@ -33,7 +34,7 @@ def warm_up(controller: Any, model: Any, horizon: int, planner: str = "sampler",
     shield calls this when it is built, so no decision it times pays for
     compilation. ``planner`` is the shield's (``"sampler"``: :func:`~shieldgame.planners.plan_compiled`,
     ``"converged"``: :func:`~shieldgame.planners.plan_converged`); ``two_calls`` compiles the
-    verified-safe check followed by :func:`~shieldgame.compiled_decision.plan_and_choose` too (a shield
+    verified-safe check followed by :func:`~shieldgame.compiled_planning.plan_and_choose` too (a shield
     that decides in :func:`~shieldgame.compiled_decision.one_call_decision` compiles that with
     :func:`warm_up_one_call`). Nothing of
     ``controller`` or ``model`` is changed.
