@@ -55,6 +55,23 @@ from shieldgame.window import window_parts
 __all__ = ["PredictiveShield", "argmax_random_ties"]
 
 
+def _checked_setup(controller: Controller, learner: Any, config: PredictiveConfig | None) -> PredictiveConfig:
+    """The shield's config (default: PredictiveConfig()), once the learner and the config are checked."""
+    if not callable(getattr(learner, "q_values", None)) or not hasattr(learner, "model"):
+        raise TypeError(
+            f"the predictive shield plans with a learner exposing q_values(states) and model, got {type(learner).__name__}"
+        )
+    model_arrays(learner.model, controller.n_states, controller.n_actions)
+    config = PredictiveConfig() if config is None else config
+    if not isinstance(config, PredictiveConfig):
+        raise TypeError(f"config must be a PredictiveConfig, got {type(config).__name__}")
+    dataclasses.replace(config)  # its checks once more: a frozen config can still be changed behind them
+    check_fits(
+        f"the predictive shield's K = {config.planning_steps:,} planning draws per decision", 8 * config.planning_steps
+    )
+    return config
+
+
 class PredictiveShield:
     """Algorithm 1: verify the proposal for N steps; if that fails, plan on a local copy of Q and choose.
 
@@ -106,19 +123,7 @@ class PredictiveShield:
         self.memory_controller = controller if has_memory(controller) else None
         if self.memory_controller is not None:
             controller = self.memory_controller.planning_controller()
-        if not callable(getattr(learner, "q_values", None)) or not hasattr(learner, "model"):
-            raise TypeError(
-                f"the predictive shield plans with a learner exposing q_values(states) and model, got {type(learner).__name__}"
-            )
-        model_arrays(learner.model, controller.n_states, controller.n_actions)
-        config = PredictiveConfig() if config is None else config
-        if not isinstance(config, PredictiveConfig):
-            raise TypeError(f"config must be a PredictiveConfig, got {type(config).__name__}")
-        dataclasses.replace(config)  # its checks once more: a frozen config can still be changed behind them
-        check_fits(
-            f"the predictive shield's K = {config.planning_steps:,} planning draws per decision",
-            8 * config.planning_steps,
-        )
+        config = _checked_setup(controller, learner, config)
         self.controller = controller
         self.learner = learner
         self.config = config
@@ -227,35 +232,26 @@ class PredictiveShield:
         """The applied action for ``proposed`` at (state, t) and the diagnostics (without timing).
 
         With a learner's Q-table (read in place), the compiled planning and a
-        :class:`~shieldgame.SafetyController` with an action-index fallback, a
-        decision is one compiled call: the verified-safe check and, if it
-        fails, the whole planning phase with its ε-greedy choice
-        (:func:`shieldgame.compiled_decision.one_call_decision`, whose answer
-        is a named :class:`~shieldgame.compiled_decision.DecisionOutcome`).
-        The learner's arrays are checked when they are new objects (shape,
-        dtype, layout: ``learner_values.one_call_arrays``) and recognised by
-        identity afterwards, their dtype and rank read again (what can change
-        in place); the compiled call checks every shape, so
-        an array resized in place is refused there, never read out of bounds.
-        Anything that call does not take (no Q-table, arrays it cannot read, a
-        generator that is not numpy's, a state outside dom(C_t): nothing
-        drawn) is decided, or refused by name, by ``_decide_step_by_step``.
-        All make the same decisions, bit for bit, from the same draws.
-
-        This runs at every step and is written for the interpreter: the
-        recognition is inline, one condition (a method call, or a tuple of
-        the eight dtypes and ranks, costs a verified-safe decision a
-        measurable few per cent).
+        :class:`~shieldgame.SafetyController` with an action-index fallback, a decision is one compiled
+        call, :func:`shieldgame.compiled_decision.one_call_decision` (the verified-safe check and, if it
+        fails, the whole planning phase with its ε-greedy choice), answering a named
+        :class:`~shieldgame.compiled_decision.DecisionOutcome`. The learner's arrays are checked when they
+        are new objects (shape, dtype, layout: ``learner_values.one_call_arrays``), then recognised by
+        identity, their dtype and rank read again (what can change in place); the compiled call checks
+        every shape, so an array resized in place is refused there, never read out of bounds. Anything
+        that call does not take (no Q-table, arrays it cannot read, a generator that is not numpy's, a
+        state outside dom(C_t): nothing drawn) is decided, or refused by name, by ``_decide_step_by_step``.
+        All make the same decisions, bit for bit, from the same draws. This runs at every step and is
+        written for the interpreter: the recognition is one inline condition (a method call, or a tuple
+        of the eight dtypes and ranks, costs a verified-safe decision a measurable few per cent).
         """
         if self._one_call_ok and type(state) is int and type(proposed) is int and type(t) is int:
             learner = self.learner
             values = getattr(learner, "q_table", None)  # the learner's code runs here and in its model's
             model = learner.model  # attributes, before the arrays handed to the loop are fetched
-            nxt, reward, terminal = (
-                getattr(model, "next_state", None),
-                getattr(model, "reward", None),
-                getattr(model, "terminal", None),
-            )
+            nxt = getattr(model, "next_state", None)
+            reward = getattr(model, "reward", None)
+            terminal = getattr(model, "terminal", None)
             c = self._checked
             if (
                 c is None
