@@ -36,13 +36,8 @@ from typing import Any, Callable, ClassVar, Mapping
 
 import numpy as np
 
-from shieldgame.agents._dyna_q_kernels import (
-    _credited_observe,
-    _draw_seed,
-    _dyna_observe,
-    _epsilon_greedy,
-    _train_episodes,
-)
+from shieldgame.agents._dyna_q_kernels import _credited_observe, _epsilon_greedy
+from shieldgame.agents._dyna_q_training import compiled_episodes, report_chunk, stepped_episodes
 from shieldgame.agents._planning_list import Same, append_missing_pairs
 from shieldgame.agents.base import greedy_action, parse_observation
 from shieldgame.agents.config import Config, Rules, count, custom, number
@@ -309,9 +304,9 @@ class DynaQ:
         n_episodes = episode_count(self.config.episodes, episodes)
         max_steps = step_limit(self.config.max_steps, dyn, arena)
         if dyn is not None:
-            run = self._compiled_episodes(dyn, max_steps)
+            run = compiled_episodes(self, dyn, max_steps)
         else:
-            run = functools.partial(self._stepped_episodes, arena, max_steps)
+            run = functools.partial(stepped_episodes, self, arena, max_steps)
         self._kernel_arrays()  # refuse a broken learner before any work
         check_fits(f"the learning curve of {n_episodes:,} episodes (return and length of each)", 16 * n_episodes)
         returns = np.zeros(n_episodes, dtype=np.float64)
@@ -325,103 +320,11 @@ class DynaQ:
             for lo in range(0, n_episodes, chunk):
                 hi = min(n_episodes, lo + chunk)
                 run(returns[lo:hi], steps[lo:hi], counts)
-                _report_chunk(bar, callback, returns, steps, hi - lo, hi)
+                report_chunk(bar, callback, returns, steps, hi - lo, hi)
         seconds = time.perf_counter() - start_time
         self.env_steps += int(counts[0])
         self.updates += int(counts[1])
         return TrainingResult(returns, steps, int(counts[0]), int(counts[1]), seconds)
-
-    def _compiled_episodes(self, dyn: Any, max_steps: int) -> Callable[[np.ndarray, np.ndarray, np.ndarray], None]:
-        """The compiled loop over tabular dynamics, as ``run(returns, steps, counts)``."""
-        arrays = (
-            np.ascontiguousarray(dyn.next_state, dtype=np.int64),
-            np.ascontiguousarray(dyn.hazard_schedule, dtype=np.bool_),
-            np.ascontiguousarray(dyn.goal, dtype=np.bool_),
-            np.ascontiguousarray(dyn.start_cells, dtype=np.int64),
-        )
-        if len(arrays[3]) == 0:
-            raise ValueError("the arena has no start cells to train from")
-        rewards = (float(dyn.step_reward), float(dyn.goal_reward), float(dyn.collision_reward))
-        if not np.isfinite(rewards).all():
-            raise ValueError(f"the arena's rewards (step, goal, collision) must be finite, got {rewards}")
-
-        alpha, gamma, epsilon = float(self.config.alpha), float(self.config.gamma), float(self.config.epsilon)
-        planning_steps = int(self.config.planning_steps)
-
-        def run(returns: np.ndarray, steps: np.ndarray, counts: np.ndarray) -> None:
-            # Fetched and checked for every chunk: the callback (or the bar)
-            # runs between chunks and may have replaced them.
-            q, model, pairs, n_pairs, rng = self._sync_pairs()
-            _train_episodes(
-                q,
-                model.next_state,
-                model.reward,
-                model.terminal,
-                pairs,
-                n_pairs,
-                *arrays,
-                *rewards,
-                alpha,
-                gamma,
-                epsilon,
-                planning_steps,
-                max_steps,
-                returns,
-                steps,
-                counts,
-                rng,
-            )
-            self._note_pairs_agree(model, pairs, n_pairs)
-
-        return run
-
-    def _stepped_episodes(
-        self, arena: Any, max_steps: int, returns: np.ndarray, steps: np.ndarray, counts: np.ndarray
-    ) -> None:
-        """Episodes in the arena itself: its reset and step, the same kernels and PRNG as the compiled loop."""
-        c = self.config
-        alpha, gamma, epsilon, planning_steps = float(c.alpha), float(c.gamma), float(c.epsilon), int(c.planning_steps)
-        enabled = _enabled_rows(arena, self.n_states, self.n_actions)
-        self._sync_pairs()
-        for episode in range(returns.shape[0]):
-            _, _, _, _, rng = self._kernel_arrays()
-            s = self._arena_state(arena.reset(seed=int(_draw_seed(rng)))[0])
-            total, t = 0.0, 0
-            while t < max_steps:
-                q, _, _, _, rng = self._kernel_arrays()  # after the arena's code, right before the kernel
-                a = int(_epsilon_greedy(q[s], enabled[s], epsilon, rng))
-                obs, reward, terminated, truncated, _ = arena.step(a)
-                s2, r = self._arena_state(obs), float(reward)
-                if not np.isfinite(r):
-                    raise ValueError(f"the arena returned a non-finite reward {reward!r} for ({s}, {a}) -> {s2}")
-                terminated = bool(terminated)
-                q, model, pairs, n_pairs, rng = self._kernel_arrays()
-                counts[1] += _dyna_observe(
-                    q,
-                    model.next_state,
-                    model.reward,
-                    model.terminal,
-                    pairs,
-                    n_pairs,
-                    s,
-                    a,
-                    r,
-                    s2,
-                    terminated,
-                    alpha,
-                    gamma,
-                    planning_steps,
-                    True,
-                    rng,
-                )
-                total += r
-                t += 1
-                s = s2
-                if terminated or truncated:
-                    break
-            counts[0] += t
-            returns[episode] = total
-            steps[episode] = t
 
     def _arena_state(self, obs: Any) -> int:
         state = integer(obs.item() if isinstance(obs, np.ndarray) else obs, "the arena's state")
@@ -540,36 +443,6 @@ class DynaQ:
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(n_states={self.n_states}, n_actions={self.n_actions}, config={self.config})"
-
-
-def _enabled_rows(arena: Any, n_states: int, n_actions: int) -> np.ndarray:
-    """bool (S, A): the actions an arena offers in each state (its F's enabled pairs), every action where it has no F.
-
-    A state that offers none keeps every action (the arena's step decides what they do there).
-    """
-    base = getattr(arena, "unwrapped", arena)
-    succ = np.asarray(base.successors()) if callable(getattr(base, "successors", None)) else None
-    if succ is None or succ.ndim != 3 or succ.shape[:2] != (n_states, n_actions):
-        return np.ones((n_states, n_actions), dtype=np.bool_)
-    enabled = (succ >= 0).any(axis=2)
-    enabled[~enabled.any(axis=1)] = True
-    return np.ascontiguousarray(enabled)
-
-
-def _report_chunk(
-    bar: Any,
-    callback: Callable[[int, np.ndarray, np.ndarray], None] | None,
-    returns: np.ndarray,
-    steps: np.ndarray,
-    done_now: int,
-    done: int,
-) -> None:
-    """After a chunk of training: advance the bar by ``done_now`` episodes and call the callback with the curves so far."""
-    if bar is not None:
-        bar.update(done_now)
-        bar.set_postfix(episode=done, ret=f"{returns[done - 1]:.0f}", steps=int(steps[done - 1]))
-    if callback is not None:
-        callback(done, returns[:done], steps[:done])
 
 
 _Same = Same  # the name a learner pickled with its planning-list record refers to
