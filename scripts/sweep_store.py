@@ -2,7 +2,7 @@
 
 ``<out>/runs/<key>.json`` holds a run's configuration, its rows and the
 SHA-256 of its rows; it is written to a temporary file, flushed and renamed
-into place (:func:`shieldgame.agents.checkpoint.atomic_write`), so a file
+into place (:func:`shieldgame.agents.atomic_files.atomic_write`), so a file
 under a run's key is always a complete run, and a sweep killed at any moment
 loses at most the runs it was executing. A stored run is reused only when
 its configuration matches its key and its rows match their digest and have
