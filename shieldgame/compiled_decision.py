@@ -74,35 +74,6 @@ def _store_window(
             rows[r * n_actions + c] = q_w[r, c]
 
 
-@numba.njit(cache=True, inline="always")
-def _arrays_fit(
-    values: np.ndarray,
-    successors: np.ndarray,
-    safe_actions: np.ndarray,
-    layer_of: np.ndarray,
-    model_next: np.ndarray,
-    model_reward: np.ndarray,
-    model_terminal: np.ndarray,
-    work: np.ndarray,
-) -> bool:
-    """Whether the one call's arrays have the controller's (states, actions) and the workspace its settings."""
-    n_states, n_actions = successors.shape[0], successors.shape[1]
-    return (
-        values.shape[0] == n_states
-        and values.shape[1] == n_actions
-        and safe_actions.shape[1] == n_states
-        and safe_actions.shape[2] == n_actions
-        and layer_of.shape[0] > 0
-        and model_next.shape[0] == n_states
-        and model_next.shape[1] == n_actions
-        and model_reward.shape[0] == n_states
-        and model_reward.shape[1] == n_actions
-        and model_terminal.shape[0] == n_states
-        and model_terminal.shape[1] == n_actions
-        and work.shape[0] >= _WINDOW_AT
-    )
-
-
 @numba.njit(cache=True)
 def _one_call_kernel(
     values: np.ndarray,
@@ -121,25 +92,33 @@ def _one_call_kernel(
 
     The verified-safe check (:func:`shieldgame.verified_safe.verified_safe_core`
     on the controller's a_safe layers ``safe_actions``, (L, S, A), and
-    ``layer_of``) and, when it fails, :func:`_plan_into`'s planning with
-    a_safe of time t. ``work`` (see :class:`OneCallWorkspace`) holds the packed
-    settings and receives the planning phase's window and Q_W's rows, so the
-    call takes few arguments and hands Python no new arrays.
-
-    Every shape is checked here, first (an array changed in place since
-    the caller checked it is refused, not read out of bounds),
-    then the indices read from the arrays as in the separate kernels.
-    Returns the fields of :class:`DecisionOutcome`, in its order.
+    ``layer_of``) and, when it fails, :func:`_plan_into`'s planning with a_safe
+    of time t. ``work`` (see :class:`OneCallWorkspace`) holds the packed settings
+    and receives the planning phase's window and Q_W's rows, so the call takes
+    few arguments and hands Python no new arrays. Every shape is checked here,
+    first (an array changed in place since the caller checked it is refused,
+    not read out of bounds). Returns the fields of :class:`DecisionOutcome`, in its order.
     """
     # Every shape, the workspace's settings, the ranges (the controller's own tables, safe_actions and
-    # layer_of, are read as its method reads them), in one expression: the shapes' check is inlined
-    # (inline="always"), as a call into a separate compiled check costs the verified-safe decision a
-    # measurable 5 % (docs/performance.md).
+    # layer_of, are read as its method reads them). One expression in the kernel: the same checks in
+    # a helper function, even inlined, cost the verified-safe decision a measurable 5 % (docs/performance.md).
+    n_states, n_actions = successors.shape[0], successors.shape[1]
     fits = (
-        _arrays_fit(values, successors, safe_actions, layer_of, model_next, model_reward, model_terminal, work)
-        and successors.shape[0] * successors.shape[1] <= MAX_BOUND
-        and 0 <= state < successors.shape[0]
-        and 0 <= proposed < successors.shape[1]
+        values.shape[0] == n_states
+        and values.shape[1] == n_actions
+        and safe_actions.shape[1] == n_states
+        and safe_actions.shape[2] == n_actions
+        and layer_of.shape[0] > 0
+        and model_next.shape[0] == n_states
+        and model_next.shape[1] == n_actions
+        and model_reward.shape[0] == n_states
+        and model_reward.shape[1] == n_actions
+        and model_terminal.shape[0] == n_states
+        and model_terminal.shape[1] == n_actions
+        and work.shape[0] >= _WINDOW_AT
+        and n_states * n_actions <= MAX_BOUND
+        and 0 <= state < n_states
+        and 0 <= proposed < n_actions
         and t >= 0
         and 0 <= work[_N] <= MAX_HORIZON
         and 0 <= work[_HORIZON] <= MAX_HORIZON
