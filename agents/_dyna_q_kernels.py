@@ -297,26 +297,40 @@ def _train_episodes(
 ) -> None:
     """Train for ``len(returns)`` episodes; fills ``returns``/``steps``, adds to counts = [env steps, updates]."""
     all_enabled = np.ones(q.shape[1], dtype=np.bool_)
-    model = (model_next, model_reward, model_terminal, pairs, n_pairs)  # the sample model, as _dyna_observe reads it
     for episode in range(returns.shape[0]):
         s = start_cells[_rand_below(rng, start_cells.shape[0])]
-        total = 0.0
-        t = 0
+        total, t = 0.0, 0
         while t < max_steps:
             a = _epsilon_greedy(q[s], all_enabled, epsilon, rng)
             s2, r, collision, reached = tabular_step(
                 dyn_next, hazard_schedule, goal, step_reward, goal_reward, collision_reward, s, a, t
             )
             terminated = collision or reached
-            counts[1] += _dyna_observe(q, *model, s, a, r, s2, terminated, alpha, gamma, planning_steps, True, rng)
+            # The model's arrays one by one: handed on as one tuple, they cost the loop 5-15 %.
+            counts[1] += _dyna_observe(
+                q,
+                model_next,
+                model_reward,
+                model_terminal,
+                pairs,
+                n_pairs,
+                s,
+                a,
+                r,
+                s2,
+                terminated,
+                alpha,
+                gamma,
+                planning_steps,
+                True,
+                rng,
+            )
             total += r
-            t += 1
-            s = s2
+            s, t = s2, t + 1
             if terminated:
                 break
         counts[0] += t
-        returns[episode] = total
-        steps[episode] = t
+        returns[episode], steps[episode] = total, t
 
 
 @numba.njit(cache=True)
