@@ -72,10 +72,10 @@ def _actions_of(index: int, cells: np.ndarray, first: int, actions: np.ndarray, 
 
 
 @numba.njit(cache=True)
-def _step_buffers(k: int) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
-    """The arrays one joint step of ``k`` learners reads and writes: the actions, then (arrival cells,
-    collided, reached, rewards), as :func:`~shieldgame.arenas.multi_kernel.joint_step_kernel` takes them."""
-    return np.empty(k, dtype=np.int64), (
+def _step_buffers(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The arrays one joint step of ``k`` learners reads and writes: actions, arrival cells, collided, reached, rewards."""
+    return (
+        np.empty(k, dtype=np.int64),
         np.empty(k, dtype=np.int64),
         np.empty(k, dtype=np.bool_),
         np.empty(k, dtype=np.bool_),
@@ -85,30 +85,47 @@ def _step_buffers(k: int) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.
 
 @numba.njit(cache=True)
 def _has_safe_completion(
-    world: tuple,
+    next_state: np.ndarray,
+    hazard_schedule: np.ndarray,
+    goals: np.ndarray,
+    step_reward: float,
+    goal_reward: float,
+    collision_reward: float,
     cells: np.ndarray,
     actions: np.ndarray,
     first: int,
     t: int,
     base: int,
     target: np.ndarray,
-    buffers: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    arrival: np.ndarray,
+    collided: np.ndarray,
+    reached: np.ndarray,
+    rewards: np.ndarray,
 ) -> bool:
     """Whether some choice of the actions of learners ``first..k-1`` (the earlier ones fixed in
-    ``actions``) collides with nothing and leads into ``target``.
-
-    ``world`` is the world's leading kernel arguments (next_state, hazard_schedule, goals and the
-    three rewards), ``buffers`` the step's outputs (:func:`_step_buffers`).
-    """
-    n_actions = world[0].shape[1]
+    ``actions``) collides with nothing and leads into ``target``."""
+    n_actions = next_state.shape[1]
     count = 1
     for _ in range(first, cells.shape[0]):
         count *= n_actions
-    arrival, collided, reached, _ = buffers
     for index in range(count):
         if not _actions_of(index, cells, first, actions, n_actions, 4):
             continue
-        if joint_step_kernel(*world, cells, actions, t, *buffers):
+        if joint_step_kernel(
+            next_state,
+            hazard_schedule,
+            goals,
+            step_reward,
+            goal_reward,
+            collision_reward,
+            cells,
+            actions,
+            t,
+            arrival,
+            collided,
+            reached,
+            rewards,
+        ):
             continue
         if target[_encode_next(arrival, collided, reached, base)]:
             return True
@@ -133,14 +150,10 @@ def synthesize_joint(
     superset of the final domain); rows T-1 .. 0 are one backward step each.
     Returns the number of passes over the tail.
     """
-    k = goals.shape[0]
-    horizon = domains.shape[0] - 1
-    n_joint = domains.shape[1]
-    world = (next_state, hazard_schedule, goals, step_reward, goal_reward, collision_reward)
+    k, horizon, n_joint = goals.shape[0], domains.shape[0] - 1, domains.shape[1]
     cells = np.empty(k, dtype=np.int64)
-    actions, buffers = _step_buffers(k)
-    last = hazard_schedule.shape[0] - 1
-    tail_passes = 0
+    actions, arrival, collided, reached, rewards = _step_buffers(k)
+    last, tail_passes = hazard_schedule.shape[0] - 1, 0
     for t in range(horizon, -1, -1):
         hazards = hazard_schedule[min(t, last)]
         row = domains[t]
@@ -156,9 +169,25 @@ def synthesize_joint(
                 if not row[code]:
                     continue
                 _decode(code, base, cells)
-                if not _has_safe_completion(world, cells, actions, 0, t, base, target, buffers):
-                    row[code] = False
-                    changed = True
+                if not _has_safe_completion(
+                    next_state,
+                    hazard_schedule,
+                    goals,
+                    step_reward,
+                    goal_reward,
+                    collision_reward,
+                    cells,
+                    actions,
+                    0,
+                    t,
+                    base,
+                    target,
+                    arrival,
+                    collided,
+                    reached,
+                    rewards,
+                ):
+                    row[code], changed = False, True
             if t < horizon or not changed:
                 break
         if t == horizon:
@@ -183,17 +212,33 @@ def centralized_mask(
 ) -> None:
     k = cells.shape[0]
     i = prefix.shape[0]
-    world = (next_state, hazard_schedule, goals, step_reward, goal_reward, collision_reward)
-    actions, buffers = _step_buffers(k)
+    actions, arrival, collided, reached, rewards = _step_buffers(k)
     for m in range(i):
         actions[m] = prefix[m]
-    if cells[i] < 0:  # a learner that has left: its answer is ignored, every answer is alike
-        actions[i] = 4
-        out[:] = _has_safe_completion(world, cells, actions, i + 1, t, base, target, buffers)
-        return
-    for a in range(next_state.shape[1]):
-        actions[i] = a
-        out[a] = _has_safe_completion(world, cells, actions, i + 1, t, base, target, buffers)
+    # A learner that has left: its answer is ignored, so every answer is alike; one check decides them all.
+    left = cells[i] < 0
+    for a in range(1 if left else next_state.shape[1]):
+        actions[i] = 4 if left else a
+        out[a] = _has_safe_completion(
+            next_state,
+            hazard_schedule,
+            goals,
+            step_reward,
+            goal_reward,
+            collision_reward,
+            cells,
+            actions,
+            i + 1,
+            t,
+            base,
+            target,
+            arrival,
+            collided,
+            reached,
+            rewards,
+        )
+    if left:
+        out[:] = out[0]
 
 
 @numba.njit(cache=True)
@@ -213,8 +258,7 @@ def centralized_table(
     """``out`` (n_actions ** k,), C order: whether each joint action collides with nothing and leads into ``target``."""
     k = cells.shape[0]
     n_actions = next_state.shape[1]
-    actions, buffers = _step_buffers(k)
-    arrival, collided, reached, rewards = buffers
+    actions, arrival, collided, reached, rewards = _step_buffers(k)
     for index in range(out.shape[0]):
         rest = index
         for i in range(k - 1, -1, -1):  # learner k-1 is the last (fastest) digit
