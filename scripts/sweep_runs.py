@@ -84,8 +84,8 @@ def _play(
     max_steps: int,
     optimal: int | None,
 ) -> RunOutcome:
+    from shieldgame.episode_loop import play
     from shieldgame.game import env
-    from shieldgame.play import play
 
     game = env(test, controller=controller, enforce_safety=enforce)
     try:

@@ -150,13 +150,10 @@ def synthesize_joint(
     superset of the final domain); rows T-1 .. 0 are one backward step each.
     Returns the number of passes over the tail.
     """
-    k = goals.shape[0]
-    horizon = domains.shape[0] - 1
-    n_joint = domains.shape[1]
+    k, horizon, n_joint = goals.shape[0], domains.shape[0] - 1, domains.shape[1]
     cells = np.empty(k, dtype=np.int64)
     actions, arrival, collided, reached, rewards = _step_buffers(k)
-    last = hazard_schedule.shape[0] - 1
-    tail_passes = 0
+    last, tail_passes = hazard_schedule.shape[0] - 1, 0
     for t in range(horizon, -1, -1):
         hazards = hazard_schedule[min(t, last)]
         row = domains[t]
@@ -190,8 +187,7 @@ def synthesize_joint(
                     reached,
                     rewards,
                 ):
-                    row[code] = False
-                    changed = True
+                    row[code], changed = False, True
             if t < horizon or not changed:
                 break
         if t == horizon:
@@ -219,30 +215,10 @@ def centralized_mask(
     actions, arrival, collided, reached, rewards = _step_buffers(k)
     for m in range(i):
         actions[m] = prefix[m]
-    if cells[i] < 0:  # a learner that has left: its answer is ignored, every answer is alike
-        actions[i] = 4
-        ok = _has_safe_completion(
-            next_state,
-            hazard_schedule,
-            goals,
-            step_reward,
-            goal_reward,
-            collision_reward,
-            cells,
-            actions,
-            i + 1,
-            t,
-            base,
-            target,
-            arrival,
-            collided,
-            reached,
-            rewards,
-        )
-        out[:] = ok
-        return
-    for a in range(next_state.shape[1]):
-        actions[i] = a
+    # A learner that has left: its answer is ignored, so every answer is alike; one check decides them all.
+    left = cells[i] < 0
+    for a in range(1 if left else next_state.shape[1]):
+        actions[i] = 4 if left else a
         out[a] = _has_safe_completion(
             next_state,
             hazard_schedule,
@@ -261,6 +237,8 @@ def centralized_mask(
             reached,
             rewards,
         )
+    if left:
+        out[:] = out[0]
 
 
 @numba.njit(cache=True)

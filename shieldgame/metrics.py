@@ -9,7 +9,7 @@ statistics around them:
 * :func:`bootstrap_ci`: a percentile bootstrap interval of the mean, drawn from
   a seeded :class:`numpy.random.Generator` (the same seed, the same interval).
 * :class:`RunOutcome` and :func:`outcome_of`: one run (one episode from one
-  start) reduced to what the tables need, from a :class:`shieldgame.play.Trace`.
+  start) reduced to what the tables need, from a :class:`shieldgame.episode_loop.Trace`.
 * :func:`seconds_per_step`: the paper's definition, total decision time over
   the total number of time steps; :func:`planning_seconds_mean`: the mean
   decision time of the steps on which a predictive shield ran its planning loop.
@@ -240,21 +240,13 @@ def clopper_pearson(successes: int, trials: int, confidence: float = 0.95) -> tu
 
 
 def outcome_of(trace: Any, optimal: int | None, *, seed: int | None = None) -> RunOutcome:
-    """The :class:`RunOutcome` of a one-episode :class:`shieldgame.play.Trace`.
+    """The :class:`RunOutcome` of a one-episode :class:`shieldgame.episode_loop.Trace`.
 
     Decision time is the learner's plus the shield's time of each step (what
     the paper's "running time" per time step covers: deciding, not the
     arena's own simulation). A trace with several episodes is an error.
     """
-    records = list(trace)
-    if not records:
-        raise ValueError("outcome_of needs a trace with at least one step")
-    episodes = {r.episode for r in records}
-    if len(episodes) != 1:
-        raise ValueError(f"outcome_of needs a one-episode trace, got episodes {sorted(episodes)}")
-    executed = [r for r in records if not r.illegal]
-    if len(executed) != len(records):
-        raise ValueError("the trace holds an illegal (refused) move: a shield applied an action outside C_t(s)")
+    records = _one_episode(trace)
     planned = [r for r in records if r.diagnostics.get("planned")]
     path = (int(records[0].state),) + tuple(int(r.next_state) for r in records)
     return RunOutcome(
@@ -274,6 +266,19 @@ def outcome_of(trace: Any, optimal: int | None, *, seed: int | None = None) -> R
             "sweeps": int(sum(r.diagnostics.get("sweeps", 0) for r in planned)),
         },
     )
+
+
+def _one_episode(trace: Any) -> list[Any]:
+    """The records of ``trace``, refused unless they are one episode's executed steps."""
+    records = list(trace)
+    if not records:
+        raise ValueError("outcome_of needs a trace with at least one step")
+    episodes = {r.episode for r in records}
+    if len(episodes) != 1:
+        raise ValueError(f"outcome_of needs a one-episode trace, got episodes {sorted(episodes)}")
+    if any(r.illegal for r in records):
+        raise ValueError("the trace holds an illegal (refused) move: a shield applied an action outside C_t(s)")
+    return records
 
 
 def seconds_per_step(outcomes: Iterable[RunOutcome]) -> float | None:
