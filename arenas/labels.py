@@ -369,10 +369,18 @@ def _function_labels(
     rows = rows[: start + period] if timed else rows
     names = sorted(set().union(*(set().union(*row) for row in rows)))
     masks = [{name: np.array([name in row[s] for s in range(n_states)], dtype=bool) for name in names} for row in rows]
+    return _periodic_rows(masks, start, period), {}, frozenset(names)
+
+
+def _periodic_rows(masks: list[dict[str, np.ndarray]], start: int, period: int) -> Callable[[int], dict]:
+    """t -> the masks of time t: one row for all times, or the rows with a tail repeating with ``period`` from ``start``.
+
+    A caller may read past the rows (a common period of the world's and the
+    user's schedules can be longer than the user's own).
+    """
     if len(masks) == 1:
-        return (lambda t: dict(masks[0])), {}, frozenset(names)
-    # Past the rows, the labels repeat with ``period`` from ``start`` (a common period may be longer than it).
-    return (lambda t: dict(masks[t if t < len(masks) else start + (t - start) % period])), {}, frozenset(names)
+        return lambda t: dict(masks[0])
+    return lambda t: dict(masks[t if t < len(masks) else start + (t - start) % period])
 
 
 def _takes_time(function: Callable[..., Any]) -> bool:

@@ -139,8 +139,8 @@ def _train_shielded(run: RunSpec, learner: Any, train: Any, seed: int) -> dict[s
     """
     from shieldgame import SafetyController
     from shieldgame.agents import make_shield
+    from shieldgame.episode_loop import play
     from shieldgame.game import raw_env
-    from shieldgame.play import play
 
     controller = SafetyController.for_arena(train)
     kind = run.train_shield
