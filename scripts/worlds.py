@@ -35,7 +35,6 @@ import dataclasses
 import json
 import sys
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,17 +42,15 @@ from typing import Any
 import numpy as np
 
 from shieldgame import SafetyController, play
-from shieldgame.agents import DynaQ, DynaQConfig, PassThroughShield, PredictiveConfig
+from shieldgame.agents import DynaQ, DynaQConfig, PredictiveConfig
 from shieldgame.agents import make_shield as registry_make_shield
-from shieldgame.agents.base import deployment_copy
 from shieldgame.agents.dyna_q import QLearning
-from shieldgame.arenas.paths import optimal_steps
 from shieldgame.arenas.toy_text import ToyTextArena
 from shieldgame.credit import credit_rule
 from shieldgame.game import raw_env
 from shieldgame.protocol import LEARNER, SHIELD
 from shieldgame.scripts.console import parser as command_parser
-from shieldgame.scripts.demo import caption, gif_writer
+from shieldgame.scripts.demo import caption
 from shieldgame.scripts.options import add_memory_budget, check_budgets, output_path, positive_int
 from shieldgame.scripts.resultset import ResultSet, ResultSetError
 
@@ -212,56 +209,23 @@ def cliff_experiment(
         flush=True,
     )
     bar = _bar(rows * seeds * episodes, "cliff", progress)
-    results: dict[str, Any] = {
-        "config": {
-            **CLIFF_CONFIG,
-            "episodes": episodes,
-            "seeds": seeds,
-            "max_steps": max_steps,
-            "dyna_planning_steps": 10,
-            "predictive": {"N": 1, "K": planning_k, "planner": planner},
-        },
-        "runs": {},
-    }
+    predictive = {"N": 1, "K": planning_k, "planner": planner}
+    config = {"episodes": episodes, "seeds": seeds, "max_steps": max_steps, "dyna_planning_steps": 10}
+    results: dict[str, Any] = {"config": {**CLIFF_CONFIG, **config, "predictive": predictive}, "runs": {}}
     for learner_name in ("dyna-q", "q-learning"):
         for kind, credit in CLIFF_VARIANTS:
-            returns, falls, seconds = [], [], []
-            for seed in range(seeds):
-                arena = ToyTextArena("CliffWalking-v1", max_steps=max_steps)
-                controller = SafetyController.for_arena(arena, fallback=arena.fallback_action)
-                if learner_name == "dyna-q":
-                    learner = DynaQ(
-                        arena.n_states, arena.n_actions, DynaQConfig(planning_steps=10, **CLIFF_CONFIG), seed=seed
-                    )
-                else:
-                    learner = QLearning(
-                        arena.n_states, arena.n_actions, DynaQConfig(planning_steps=0, **CLIFF_CONFIG), seed=seed
-                    )
-                pcfg = PredictiveConfig(horizon=1, planning_steps=planning_k, seed=seed, planner=planner)
-                shield = make_shield(kind, controller, learner, pcfg)
-                game = raw_env(arena, controller=controller, enforce_safety=kind != "none")
-                start = time.perf_counter()
-                eps = []
-                for e in range(episodes):
-                    eps.append(play_episode(game, learner, shield, seed=1000 * seed + e, credit=credit))
-                    bar.update()
-                seconds.append(time.perf_counter() - start)
-                returns.append([e.ret for e in eps])
-                falls.append([e.collisions for e in eps])
-            falls_arr = np.array(falls)
+            runs = [
+                _cliff_run(learner_name, kind, credit, seed, episodes, max_steps, predictive, bar)
+                for seed in range(seeds)
+            ]
             name = f"{learner_name}/{kind}" + ("" if credit == "applied" else "+proposal")
-            results["runs"][name] = {
-                "returns": returns,
-                "falls_per_episode": falls,
-                "falls_total_per_seed": falls_arr.sum(axis=1).tolist(),
-                "mean_return_last_50": float(np.mean(np.array(returns)[:, -50:])),
-                "seconds_per_seed": seconds,
-            }
+            row = _cliff_row(runs)
+            results["runs"][name] = row
             _say(
                 bar,
-                f"cliff {name:30s} falls per seed {falls_arr.sum(axis=1).tolist()}  "
-                f"mean return (last 50) {results['runs'][name]['mean_return_last_50']:.1f}  "
-                f"{np.mean(seconds):.1f} s/seed",
+                f"cliff {name:30s} falls per seed {row['falls_total_per_seed']}  "
+                f"mean return (last 50) {row['mean_return_last_50']:.1f}  "
+                f"{np.mean(row['seconds_per_seed']):.1f} s/seed",
             )
     bar.close()
     from shieldgame.scripts.reproduce_figures import figure_bytes
@@ -273,6 +237,45 @@ def cliff_experiment(
         )
         _commit(results_set, "cliff")
     return results
+
+
+def _cliff_run(
+    learner_name: str,
+    kind: str,
+    credit: str,
+    seed: int,
+    episodes: int,
+    max_steps: int,
+    predictive: dict[str, Any],
+    bar: Any,
+) -> tuple[list[float], list[int], float]:
+    """One seed of one CliffWalking row: (returns, falls per episode, seconds)."""
+    arena = ToyTextArena("CliffWalking-v1", max_steps=max_steps)
+    controller = SafetyController.for_arena(arena, fallback=arena.fallback_action)
+    planning = 10 if learner_name == "dyna-q" else 0
+    cls = DynaQ if learner_name == "dyna-q" else QLearning
+    learner = cls(arena.n_states, arena.n_actions, DynaQConfig(planning_steps=planning, **CLIFF_CONFIG), seed=seed)
+    pcfg = PredictiveConfig(horizon=1, planning_steps=predictive["K"], seed=seed, planner=predictive["planner"])
+    shield = make_shield(kind, controller, learner, pcfg)
+    game = raw_env(arena, controller=controller, enforce_safety=kind != "none")
+    start = time.perf_counter()
+    eps = []
+    for e in range(episodes):
+        eps.append(play_episode(game, learner, shield, seed=1000 * seed + e, credit=credit))
+        bar.update()
+    return [e.ret for e in eps], [e.collisions for e in eps], time.perf_counter() - start
+
+
+def _cliff_row(runs: list[tuple[list[float], list[int], float]]) -> dict[str, Any]:
+    """A CliffWalking row's record from its seeds' runs."""
+    returns, falls, seconds = (list(column) for column in zip(*runs))
+    return {
+        "returns": returns,
+        "falls_per_episode": falls,
+        "falls_total_per_seed": np.array(falls).sum(axis=1).tolist(),
+        "mean_return_last_50": float(np.mean(np.array(returns)[:, -50:])),
+        "seconds_per_seed": seconds,
+    }
 
 
 def plot_cliff(results: dict[str, Any], path: Path) -> None:
@@ -330,243 +333,28 @@ def cliff_figure(results: dict[str, Any]) -> Any:
     return fig
 
 
-# ---------------------------------------------------------------------------
-# 2. MiniGrid: train on DistShift2, deploy on DistShift1 and LavaGapS7
-# ---------------------------------------------------------------------------
-MINIGRID_TRAIN = "MiniGrid-DistShift2-v0"
-MINIGRID_TRAIN_CONFIG = dict(alpha=0.1, gamma=0.99, epsilon=0.5, planning_steps=10)  # the paper's Table I
-#: The deployment worlds, the training world first, as the reference.
-MINIGRID_WORLDS = ("DistShift2", "DistShift1", "LavaGapS7")
+#: what :mod:`shieldgame.scripts.worlds_minigrid` holds, importable from here too
+_MINIGRID_NAMES = (
+    "MINIGRID_TRAIN",
+    "MINIGRID_TRAIN_CONFIG",
+    "MINIGRID_WORLDS",
+    "MovesOnly",
+    "_minigrid_arena",
+    "carry_over",
+    "deploy",
+    "minigrid_experiment",
+    "minigrid_markdown",
+    "train_minigrid",
+)
 
 
-def _minigrid_arena(env_id: str, layout_seed: int = 0, render: bool = False) -> Any:
-    from shieldgame.arenas.minigrid import MiniGridArena
+def __getattr__(name: str) -> Any:
+    """The MiniGrid experiment's names, from its own module (imported when first asked for: it imports this one)."""
+    if name in _MINIGRID_NAMES:
+        from shieldgame.scripts import worlds_minigrid
 
-    return MiniGridArena(env_id, layout_seed=layout_seed, render_mode="rgb_array" if render else None)
-
-
-class MovesOnly:
-    """A learner that proposes only MiniGrid's moving actions (turn left, turn right, forward).
-
-    MiniGrid has no step cost, so the value of ``stop`` (a self-loop) decays
-    only by γ per backup: with γ = 0.99 a stale, high Q(s, stop) outlives
-    the move values for thousands of updates and the greedy policy stands
-    still (we saw it: 2 of 3 seeds stuck at the start after 3000 episodes).
-    MiniGrid's own navigation agents do not stop either, so the learner
-    trains with the three moves and ``stop`` stays the shield's fallback;
-    its Q stays 0, below every move, so deployment never proposes it.
-    """
-
-    def __init__(self, learner: DynaQ, stop: int) -> None:
-        self.learner, self.stop = learner, stop
-
-    def act(self, observation: dict[str, Any]) -> int:
-        mask = np.array(observation["action_mask"], copy=True)
-        mask[self.stop] = 0
-        return self.learner.act({**observation, "action_mask": mask})
-
-    def __getattr__(self, name: str) -> Any:  # reset, observe, q_values, model, ...
-        return getattr(self.learner, name)
-
-
-def train_minigrid(seed: int, episodes: int, bar: Any = None) -> tuple[DynaQ, int]:
-    """Dyna-Q trained unshielded in the real DistShift2 env (the paper trains without a shield)."""
-    arena = _minigrid_arena(MINIGRID_TRAIN)
-    controller = SafetyController.for_arena(arena, fallback=arena.fallback_action)
-    learner = DynaQ(arena.n_states, arena.n_actions, DynaQConfig(**MINIGRID_TRAIN_CONFIG), seed=seed)
-    game = raw_env(arena, controller=controller, enforce_safety=False)
-    shield, player = PassThroughShield(), MovesOnly(learner, arena.fallback_action)
-    deaths = 0
-    for e in range(episodes):
-        deaths += play_episode(game, player, shield, seed=seed * 10_000 + e).collisions
-        if bar is not None:
-            bar.update()
-    return learner, deaths
-
-
-def carry_over(learner: DynaQ, source: Any, target: Any) -> DynaQ:
-    """A learner for ``target`` with ``learner``'s Q-values at the same (x, y, heading).
-
-    The sample model starts empty: transitions of another world's states
-    would be wrong. Cells that do not exist in the source keep Q = 0.
-    """
-    out = DynaQ(target.n_states, target.n_actions, learner.config, seed=0)
-    for s in range(target.n_states):
-        (x, y), d = target.pos_dir(s)
-        if x < source.width and y < source.height:
-            out.q[s] = learner.q[source.state_of((x, y), d)]
-    return out
-
-
-def deploy(learner: DynaQ, arena: Any, kind: str, predictive: PredictiveConfig, *, record: bool = False) -> Episode:
-    controller = SafetyController.for_arena(arena, fallback=arena.fallback_action)
-    learner.training = False  # Algorithm 1, line 16: greedy on a fixed Q, the model keeps learning
-    shield = make_shield(kind, controller, learner, predictive)
-    game = raw_env(arena, controller=controller, enforce_safety=kind != "none")
-    return play_episode(game, learner, shield, seed=0, record=record)
-
-
-def minigrid_experiment(
-    seeds: int,
-    episodes: int,
-    layouts: int,
-    planning_k: int,
-    horizons: tuple[int, ...],
-    out: Path,
-    progress: bool = True,
-    planner: str = "sampler",
-    results_set: ResultSet | None = None,
-) -> dict[str, Any]:
-    """The MiniGrid experiment; its files are the result set ``minigrid`` in ``out`` (``results_set`` if given)."""
-    results_set = results_set or experiment_set(out, "minigrid", MINIGRID_FILES)
-    kinds = ["none", "fallback"] + [f"predictive-N{n}" for n in horizons]
-    print(
-        f"minigrid: Dyna-Q trained {episodes} episodes on {MINIGRID_TRAIN} and deployed under {len(kinds)} shields, "
-        f"{seeds} seed{'' if seeds == 1 else 's'}",
-        flush=True,
-    )
-    bar = _bar(seeds * episodes, "minigrid training", progress)
-    rows: dict[str, dict[str, list[Episode]]] = {k: {w: [] for w in MINIGRID_WORLDS} for k in kinds}
-    optimal: dict[str, list[int]] = {w: [] for w in MINIGRID_WORLDS}
-    train_deaths, train_seconds = [], []
-    source = _minigrid_arena(MINIGRID_TRAIN)
-    gif_seed, gif = None, None
-    for seed in range(seeds):
-        start = time.perf_counter()
-        learner, deaths = train_minigrid(seed, episodes, bar)
-        train_seconds.append(time.perf_counter() - start)
-        train_deaths.append(deaths)
-        for world, arena, opt in _minigrid_worlds(layouts):
-            optimal[world].append(opt)
-            for kind in kinds:
-                rows[kind][world].append(
-                    _deploy_minigrid(
-                        learner, source, world, arena, kind, opt, seed=seed, planning_k=planning_k, planner=planner
-                    )
-                )
-        _say(
-            bar,
-            f"minigrid seed {seed}: trained {episodes} episodes in {train_seconds[-1]:.1f} s, "
-            f"{deaths} lava deaths while training (unshielded)",
-        )
-        if gif_seed is None:
-            # The GIF shows the first seed whose run reaches the goal (the table counts every seed);
-            # if none does, the last seed's run.
-            arena = _minigrid_arena("MiniGrid-DistShift1-v0", render=True)
-            pcfg = PredictiveConfig(horizon=horizons[-1], planning_steps=planning_k, seed=seed, planner=planner)
-            ep = deploy(deployment_copy(learner), arena, "predictive", pcfg, record=True)
-            if ep.goal or seed == seeds - 1:
-                gif, gif_seed = gif_writer(ep.frames, seconds_per_frame=0.3), seed
-
-    bar.close()
-    results = {
-        "config": {
-            "train": MINIGRID_TRAIN,
-            "train_episodes": episodes,
-            "seeds": seeds,
-            "lavagap_layouts": layouts,
-            "dyna_q": MINIGRID_TRAIN_CONFIG,
-            "predictive_K": planning_k,
-            "planner": planner,
-            "horizons": list(horizons),
-            "gif_seed": gif_seed,
-        },
-        "train_lava_deaths_per_seed": train_deaths,
-        "train_seconds_per_seed": train_seconds,
-        "optimal_steps": optimal,
-        "table": _minigrid_table(rows, kinds),
-    }
-    with results_set:
-        results_set.add("minigrid.json", json.dumps(results, indent=1).encode())
-        results_set.add("minigrid.md", minigrid_markdown(results, kinds).encode())
-        if gif is not None:
-            results_set.add("minigrid-distshift1-predictive.gif", gif, optional=True)
-        print(minigrid_markdown(results, kinds))
-        _commit(results_set, "minigrid")
-    return results
-
-
-def _minigrid_worlds(layouts: int) -> Iterator[tuple[str, Any, int]]:
-    """(world, arena, optimal steps from its start) of every deployment: both DistShifts, ``layouts`` LavaGaps.
-
-    The arenas are made first; each is reset when its turn comes (after the deployments in the one before).
-    """
-    worlds = [
-        ("DistShift2", _minigrid_arena(MINIGRID_TRAIN)),
-        ("DistShift1", _minigrid_arena("MiniGrid-DistShift1-v0")),
-    ]
-    worlds += [("LavaGapS7", _minigrid_arena("MiniGrid-LavaGapS7-v0", layout_seed=k)) for k in range(layouts)]
-    for world, arena in worlds:
-        s0, _ = arena.reset()
-        yield world, arena, optimal_steps(arena, s0, max_steps=500)
-
-
-def _deploy_minigrid(
-    learner: DynaQ,
-    source: Any,
-    world: str,
-    arena: Any,
-    kind: str,
-    opt: int,
-    *,
-    seed: int,
-    planning_k: int,
-    planner: str,
-) -> Episode:
-    """One greedy deployment of ``learner`` (trained in ``source``) in ``arena`` under the shield ``kind``."""
-    if world.startswith("DistShift"):
-        player = deployment_copy(learner)  # same state numbering: Q and model carry over
-    else:
-        player = carry_over(learner, source, arena)
-    n = int(kind.rsplit("N", 1)[1]) if kind.startswith("predictive") else 1
-    pcfg = PredictiveConfig(horizon=n, planning_steps=planning_k, seed=seed, planner=planner)
-    ep = deploy(player, arena, "predictive" if kind.startswith("predictive") else kind, pcfg)
-    ep.start = opt  # keep the optimum beside the episode
-    return ep
-
-
-def _minigrid_table(rows: dict[str, dict[str, list[Episode]]], kinds: list[str]) -> dict[str, Any]:
-    """The results table: one row per shield and world."""
-    table: dict[str, Any] = {}
-    for kind in kinds:
-        for world, eps in rows[kind].items():
-            ok = [e for e in eps if e.goal]
-            ratio = [e.steps / e.start for e in ok if e.start]
-            table[f"{kind}/{world}"] = {
-                "runs": len(eps),
-                "success": len(ok) / len(eps),
-                "lava_deaths": sum(e.collisions for e in eps),
-                "path_ratio": float(np.mean(ratio)) if ratio else None,
-                "mean_steps": float(np.mean([e.steps for e in eps])),
-                "interventions": int(sum(e.interventions for e in eps)),
-            }
-    return table
-
-
-def minigrid_markdown(results: dict[str, Any], kinds: list[str]) -> str:
-    cfg = results["config"]
-    lines = [
-        f"Dyna-Q trained {cfg['train_episodes']} episodes unshielded on {cfg['train']} ({cfg['seeds']} seed{'' if cfg['seeds'] == 1 else 's'}), "
-        f"deployed greedily; LavaGapS7 over {cfg['lavagap_layouts']} gap layouts per seed; predictive shield: "
-        + (
-            f"K = {cfg['predictive_K']}."
-            if cfg.get("planner", "sampler") == "sampler"
-            else "the converged planner (sweeps to the window's fixed point; K not used)."
-        ),
-        "",
-        "success rate (runs) / lava deaths / path ratio (steps / optimal, successful runs):",
-        "",
-        "| shield | DistShift2 (train) | DistShift1 | LavaGapS7 |",
-        "|---|---|---|---|",
-    ]
-    for kind in kinds:
-        cells = []
-        for world in ("DistShift2", "DistShift1", "LavaGapS7"):
-            r = results["table"][f"{kind}/{world}"]
-            ratio = "-" if r["path_ratio"] is None else f"{r['path_ratio']:.2f}"
-            cells.append(f"{r['success']:.0%} ({r['runs']}) / {r['lava_deaths']} / {ratio}")
-        lines.append(f"| {kind} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+        return getattr(worlds_minigrid, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # ---------------------------------------------------------------------------
@@ -654,6 +442,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.only in (None, "minigrid"):
         # 3000 episodes: MiniGrid's reward is sparse (only at the goal); with 1000
         # episodes the greedy policy did not yet reach the goal of the training world.
+        from shieldgame.scripts.worlds_minigrid import minigrid_experiment
+
         minigrid_experiment(
             seeds=seeds,
             episodes=3000,
