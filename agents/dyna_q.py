@@ -572,14 +572,20 @@ def _report_chunk(
         callback(done, returns[:done], steps[:done])
 
 
+#: Q-learning's own defaults (Sutton and Barto's Example 6.6), chosen by ``shieldgame learn``
+#: (docs/training.md); DynaQConfig's are the paper's Table I, which Dyna-Q keeps.
+QLEARNING_DEFAULTS = {"alpha": 0.5, "epsilon": 0.1, "planning_steps": 0}
+
 _Same = Same  # the name a learner pickled with its planning-list record refers to
 
 
 class QLearning(DynaQ):
     """Plain Q-learning: Dyna-Q with ``planning_steps = 0`` (the model is still recorded).
 
-    Pass a config only to change the other hyperparameters; one with planning
-    steps is refused rather than silently changed.
+    Without a config it learns with :data:`QLEARNING_DEFAULTS` (alpha 0.5,
+    epsilon 0.1; the other fields are DynaQConfig's). Pass a config only to
+    change the other hyperparameters; one with planning steps is refused
+    rather than silently changed.
     """
 
     kind = "q-learning"
@@ -594,7 +600,7 @@ class QLearning(DynaQ):
         arena_name: str | None = None,
     ) -> None:
         if config is None:
-            config = DynaQConfig(planning_steps=0)
+            config = DynaQConfig(**QLEARNING_DEFAULTS)
         elif isinstance(config, DynaQConfig) and config.planning_steps != 0:
             raise ValueError(
                 f"QLearning is Dyna-Q without planning: config.planning_steps must be 0, got {config.planning_steps}"

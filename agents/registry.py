@@ -28,9 +28,9 @@ def _dyna_q(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any:
 
 
 def _q_learning(arena: Any, seed: int | None, overrides: dict[str, Any]) -> Any:
-    from shieldgame.agents.dyna_q import DynaQConfig, QLearning
+    from shieldgame.agents.dyna_q import QLEARNING_DEFAULTS, DynaQConfig, QLearning
 
-    overrides = {"planning_steps": 0, **overrides}
+    overrides = {**QLEARNING_DEFAULTS, **overrides}
     return QLearning.for_arena(arena, DynaQConfig.from_dict(overrides), seed=seed)
 
 

@@ -312,6 +312,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.adapters:
         return _adapters(parser, args, argv)
     budget, runs, options = plan(args)
+    earlier = None
+    if args.sources:
+        options = {"from": [str(p) for p in args.sources]}
+        try:
+            earlier = _earlier(args.sources)
+        except ValueError as err:
+            parser.error(f"--from: {err}")
     results_set = ResultSet(
         args.out, "learn", command=" ".join(["shieldgame learn", *argv]), options=options, files=FILES
     )
@@ -319,7 +326,7 @@ def main(argv: list[str] | None = None) -> int:
         results_set.prepare()
     except (ResultSetError, ValueError) as err:
         parser.error(f"--out {str(args.out)!r}: {err}")
-    results = run_all(runs, budget, args.jobs, not args.no_progress)
+    results = earlier if earlier is not None else run_all(runs, budget, args.jobs, not args.no_progress)
     rows = summarize(results)
     with results_set:
         results_set.add("learn.json", json.dumps({"options": options, "runs": results, "summary": rows}).encode())
@@ -329,6 +336,21 @@ def main(argv: list[str] | None = None) -> int:
     print(table(rows), end="")
     print(f"learn: wrote {', '.join(str(p) for p in results_set.paths)} and {manifest}", flush=True)
     return 0
+
+
+def _earlier(sources: tuple[Any, ...]) -> list[dict[str, Any]]:
+    """The runs of the learn result sets in the folders ``sources``, each checked against its manifest."""
+    from shieldgame.scripts.resultset import check_output
+
+    runs = []
+    for folder in sources:
+        path = folder / "learn.json"
+        try:
+            check_output(path, require=True)
+        except (ResultSetError, OSError) as err:
+            raise ValueError(f"{str(folder)!r} holds no complete learn result set ({err})") from None
+        runs += json.loads(path.read_text())["runs"]
+    return runs
 
 
 def _adapters(parser: Any, args: Any, argv: list[str]) -> int:

@@ -61,6 +61,13 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--no-progress", action="store_true", help="no line per run")
     parser.add_argument(
+        "--from",
+        dest="sources",
+        type=comma_list(Path, "result set folders"),
+        default=(),
+        help="run nothing: one set of the runs of these learn result sets (their table and curves together)",
+    )
+    parser.add_argument(
         "--adapters",
         action="store_true",
         help="measure the adapters' planner settings instead (SB3 DQN and a torch DQN, deployed)",

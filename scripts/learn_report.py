@@ -172,7 +172,7 @@ def _draw(results: list[dict[str, Any]], path: Any) -> None:
         ax.axis("off")
     handles = {label: h for ax in axes.flat for h, label in zip(*ax.get_legend_handles_labels())}
     fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=4, frameon=False, fontsize=8)
-    fig.suptitle(f"learning under the shield (shielded runs at the default credit, {DEFAULT_CREDIT!r})", fontsize=11)
-    fig.tight_layout(rect=(0, 0.1, 1, 0.97))
+    fig.suptitle(f"learning under the shield\n(shielded runs at the default credit, {DEFAULT_CREDIT!r})", fontsize=10)
+    fig.tight_layout(rect=(0, 0.1, 1, 0.95))
     fig.savefig(path, dpi=100)
     plt.close(fig)
