@@ -39,6 +39,7 @@ import json
 import sys
 import time
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any, Callable
 
 from shieldgame.scripts.learn_worlds import WORLDS, World, make_world, optimal_return  # noqa: F401 (WORLDS: the grid's worlds)
@@ -343,13 +344,16 @@ def _earlier(sources: tuple[Any, ...]) -> list[dict[str, Any]]:
     from shieldgame.scripts.resultset import check_output
 
     runs = []
-    for folder in sources:
+    for source in sources:
+        # FOLDER@LEARNER keeps one learner's runs (a set that ran others at settings not to be pooled)
+        folder_text, _, learner = str(source).partition("@")
+        folder = Path(folder_text)
         path = folder / "learn.json"
         try:
             check_output(path, require=True)
         except (ResultSetError, OSError) as err:
             raise ValueError(f"{str(folder)!r} holds no complete learn result set ({err})") from None
-        runs += json.loads(path.read_text())["runs"]
+        runs += [r for r in json.loads(path.read_text())["runs"] if learner in ("", r["learner"])]
     return runs
 
 

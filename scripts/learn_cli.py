@@ -65,7 +65,8 @@ def _parser() -> argparse.ArgumentParser:
         dest="sources",
         type=comma_list(Path, "result set folders"),
         default=(),
-        help="run nothing: one set of the runs of these learn result sets (their table and curves together)",
+        help="run nothing: one set of the runs of these learn result sets (their table and curves together); "
+        "FOLDER@LEARNER takes one learner's runs of a set",
     )
     parser.add_argument(
         "--adapters",
