@@ -1,4 +1,4 @@
-"""Tabular Dyna-Q and Q-learning (Sutton & Barto, ch. 8) with the paper's Table I defaults.
+"""Tabular Dyna-Q (the paper's Table I defaults) and Q-learning (its own: ``QLEARNING_DEFAULTS``), Sutton & Barto ch. 8.
 
 One algorithm, two ways to drive it:
 
@@ -22,7 +22,9 @@ rule exists exactly once, and an identical sequence of transitions gives an
 identical Q-table bit for bit, whichever path fed it.
 
 Q-learning is Dyna-Q with ``planning_steps = 0``: :class:`QLearning` is the
-same class with that one setting enforced. It still records its sample model,
+same class with that setting enforced and, unless given a config, alpha 0.5 and
+epsilon 0.1 (Dyna-Q's 10 planning backups make up for Table I's slow alpha;
+plain Q-learning has none). It still records its sample model,
 so a predictive shield can plan with a Q-learning agent too.
 """
 
@@ -572,8 +574,7 @@ def _report_chunk(
         callback(done, returns[:done], steps[:done])
 
 
-#: Q-learning's own defaults (Sutton and Barto's Example 6.6), chosen by ``shieldgame learn``
-#: (docs/training.md); DynaQConfig's are the paper's Table I, which Dyna-Q keeps.
+#: Q-learning's own defaults (Sutton and Barto's Example 6.6; docs/training.md); DynaQConfig keeps Table I
 QLEARNING_DEFAULTS = {"alpha": 0.5, "epsilon": 0.1, "planning_steps": 0}
 
 _Same = Same  # the name a learner pickled with its planning-list record refers to
@@ -582,10 +583,9 @@ _Same = Same  # the name a learner pickled with its planning-list record refers 
 class QLearning(DynaQ):
     """Plain Q-learning: Dyna-Q with ``planning_steps = 0`` (the model is still recorded).
 
-    Without a config it learns with :data:`QLEARNING_DEFAULTS` (alpha 0.5,
-    epsilon 0.1; the other fields are DynaQConfig's). Pass a config only to
-    change the other hyperparameters; one with planning steps is refused
-    rather than silently changed.
+    Without a config it learns with :data:`shieldgame.agents.dyna_q.QLEARNING_DEFAULTS`.
+    Pass a config only to change the other hyperparameters; one with planning
+    steps is refused rather than silently changed.
     """
 
     kind = "q-learning"
