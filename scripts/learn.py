@@ -38,195 +38,22 @@ from __future__ import annotations
 import json
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
-from shieldgame.scripts.learn_worlds import WORLDS, World, make_world, optimal_return  # noqa: F401 (WORLDS: the grid's worlds)
+# the grid and the measures, importable from here (the command's one module)
+from shieldgame.scripts.learn_grid import LEARNERS, SHIELDS, SMOKE, Budget, Run, grid  # noqa: F401
+from shieldgame.scripts.learn_measure import Tally, checkpoint, episodes_to, guard, measure, shield_factory
+from shieldgame.scripts.learn_worlds import WORLDS, make_world, optimal_return  # noqa: F401
 from shieldgame.scripts.resultset import ResultSet, ResultSetError
 
-LEARNERS = ("dyna-q", "q-learning", "qnetwork", "sb3-dqn", "sb3-ppo", "sb3-maskppo")
-SHIELDS = ("none", "fallback", "predictive")
 FILES = ["learn.json", "learn.md", "learn.png"]
-#: a checkpoint's greedy episode stops after this many steps (the final deployment runs to the world's cap)
-CHECKPOINT_STEPS = 100
-
-
-@dataclass(frozen=True)
-class Budget:
-    """How long each kind of learner learns: episodes for the play() learners, steps for SB3."""
-
-    episodes: int = 200
-    qnetwork_episodes: int = 200
-    #: the stochastic lake's sparse reward needs more episodes
-    lake_episodes: int = 1000
-    sb3_steps: int = 20_000
-    #: greedy deployments along the way (the learning curve's points)
-    checkpoints: int = 5
-    #: overrides of the play() learners' configs (``DynaQConfig`` / ``QNetworkConfig`` fields), as (name, value) pairs
-    learner_options: tuple[tuple[str, float], ...] = ()
-
-    def episodes_of(self, run: "Run") -> int:
-        """The training episodes of a play() learner's run."""
-        if run.learner == "qnetwork":
-            return self.qnetwork_episodes
-        return self.lake_episodes if run.world == "lake" else self.episodes
-
-
-SMOKE = Budget(episodes=30, qnetwork_episodes=10, lake_episodes=30, sb3_steps=1_000, checkpoints=1)
-
-
-@dataclass(frozen=True)
-class Run:
-    """One cell of the grid, one seed."""
-
-    world: str
-    learner: str
-    shield: str
-    credit: str  # "-" without a shield, "mask" for the masked PPO
-    seed: int
-
-
-def _rules(learner: str, shield: str, credits: tuple[str, ...]) -> tuple[str, ...]:
-    """The credit rules a (learner, shield) cell runs with; none where it cannot run."""
-    if shield == "none":
-        return ("-",)
-    if not credits:
-        return ()
-    if learner in ("sb3-ppo", "sb3-maskppo") and shield == "predictive":
-        return ()  # no Q-values to plan with
-    if learner == "sb3-maskppo":
-        return ("mask",)  # the shield is its action mask: it never proposes outside C_t(s)
-    if learner == "sb3-ppo":
-        return tuple(c for c in credits if c != "applied")  # on-policy: it stores its own proposal
-    return credits
-
-
-def grid(
-    worlds: tuple[str, ...],
-    learners: tuple[str, ...],
-    shields: tuple[str, ...],
-    credits: tuple[str, ...],
-    seeds: int,
-    predictive_credits: tuple[str, ...] | None = None,
-) -> list[Run]:
-    """Every run of the grid; the unshielded runs once per learner, the impossible cells left out.
-
-    ``predictive_credits``: the predictive shield's credit rules, where they differ from ``credits``.
-    """
-    by_shield = {"predictive": credits if predictive_credits is None else predictive_credits}
-    return [
-        Run(world, learner, shield, credit, seed)
-        for world in worlds
-        for learner in learners
-        for shield in shields
-        for credit in _rules(learner, shield, by_shield.get(shield, credits))
-        for seed in range(seeds)
-    ]
-
-
-# ---------------------------------------------------------------------------
-# measuring a trained policy
-# ---------------------------------------------------------------------------
-class Tally:
-    """A play() hook counting steps, hazards, goals, return and proposals outside C_t(s)."""
-
-    def __init__(self, controller: Any) -> None:
-        self.controller = controller
-        self.steps = self.collisions = self.goals = self.unsafe = 0
-        self.ret = 0.0
-
-    def __call__(self, record: Any, outcome: Any) -> None:
-        self.steps += 1
-        self.collisions += int(record.collision)
-        self.goals += int(record.goal)
-        self.ret += float(outcome.reward)
-        self.unsafe += int(not self.controller.allowed(record.state, record.t)[record.proposed])
-
-
-def evaluate(
-    player: Callable[[], Any],
-    world: World,
-    shield: Callable[[Any], Any] | None,
-    seed: int,
-    repeats: int,
-    max_steps: int | None = None,
-) -> Tally:
-    """``repeats`` greedy episodes of ``player()`` (a fresh deployment copy each) from every start,
-    under ``shield(player)`` or none."""
-    from shieldgame import play
-    from shieldgame.game import raw_env
-
-    tally = Tally(world.controller)
-    game = raw_env(world.arena, controller=world.controller, enforce_safety=shield is not None)
-    try:
-        for i, start in enumerate(s for s in world.starts for _ in range(repeats)):
-            learner = player()
-            play(
-                game,
-                {"learner": learner, "shield": _guard(shield, learner)},
-                episodes=1,
-                seed=seed * 1000 + i,
-                starts=start,
-                on_step=tally,
-                keep_trace=False,
-                max_cycles=max_steps,
-            )
-    finally:
-        game.close()  # the arena is free for the next game
-    return tally
-
-
-def checkpoint(player: Callable[[], Any], world: World, shield: Any, seed: int, episodes: int) -> list[float]:
-    """One point of the learning curve: [training episodes so far, mean greedy return, greedy goal rate]."""
-    repeats = max(1, world.repeats // 5)
-    tally = evaluate(player, world, shield, seed, repeats, CHECKPOINT_STEPS)
-    n = len(world.starts) * repeats
-    return [float(episodes), tally.ret / n, tally.goals / n]
-
-
-def measure(player: Callable[[], Any], world: World, shield: Any, seed: int) -> dict[str, float]:
-    """The trained policy's goal rate under its shield, and its proposals and goals without one."""
-    shielded = evaluate(player, world, shield, seed, world.repeats)
-    bare = evaluate(player, world, None, seed, world.repeats)
-    episodes = len(world.starts) * world.repeats
-    return {
-        "goal_rate": shielded.goals / episodes,
-        "eval_episodes": episodes,
-        "eval_accidents": shielded.collisions,
-        "unsafe_rate": bare.unsafe / max(bare.steps, 1),
-        "unshielded_goal_rate": bare.goals / episodes,
-        "unshielded_accidents": bare.collisions,
-    }
-
-
-def episodes_to(curve: list[list[float]], optimum: float, share: float = 0.95) -> float | None:
-    """The first checkpoint's episodes whose greedy return is within ``1 - share`` of ``|optimum|`` of it."""
-    goal = optimum - (1 - share) * abs(optimum)
-    return next((point[0] for point in curve if point[1] >= goal - 1e-9), None)
 
 
 # ---------------------------------------------------------------------------
 # the play() learners
 # ---------------------------------------------------------------------------
-def shield_factory(kind: str, controller: Any, seed: int) -> Callable[[Any], Any] | None:
-    """``learner -> shield`` for the shield ``kind``; None for no shield."""
-    from shieldgame.agents import make_shield
-
-    if kind == "none":
-        return None
-    if kind == "fallback":
-        return lambda learner: make_shield("fallback", controller)
-    return lambda learner: make_shield("predictive", controller, learner, seed=seed)
-
-
-def _guard(shield: Callable[[Any], Any] | None, learner: Any) -> Any:
-    """The shield seat's player for ``learner``: the pass-through one where there is no shield."""
-    from shieldgame.agents import PassThroughShield
-
-    return PassThroughShield() if shield is None else shield(learner)
-
-
 def _play_learner(run: Run, budget: Budget) -> dict[str, Any]:
     """Dyna-Q, Q-learning or the Q-network, learning inside the game through play(credit=...), in chunks between the checkpoints."""
     from shieldgame import play
@@ -240,13 +67,13 @@ def _play_learner(run: Run, budget: Budget) -> dict[str, Any]:
     train = Tally(world.controller)
     game = raw_env(world.arena, controller=world.controller, enforce_safety=run.shield != "none")
     episodes = budget.episodes_of(run)
-    guard, curve, done = _guard(shield, learner), [], 0
+    player, curve, done = guard(shield, learner), [], 0
     try:
         for k in range(budget.checkpoints):
             chunk = (k + 1) * episodes // budget.checkpoints - done
             seed = run.seed * 100_003 + k
             opts = dict(seed=seed, on_step=train, keep_trace=False, credit=None if run.credit == "-" else run.credit)
-            play(game, {"learner": learner, "shield": guard}, episodes=chunk, **opts)
+            play(game, {"learner": learner, "shield": player}, episodes=chunk, **opts)
             done += chunk
             curve.append(checkpoint(lambda: deployment_copy(learner), probe, shield, run.seed + 1, done))
     finally:
@@ -308,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     from shieldgame.scripts.learn_cli import parse, plan
     from shieldgame.scripts.learn_report import figure_png, summarize, table
 
-    parser, args = parse(argv)
+    parser, args = parse(argv, __doc__)
     argv = list(sys.argv[1:] if argv is None else argv)
     if args.adapters:
         return _adapters(parser, args, argv)

@@ -10,7 +10,7 @@ from typing import Any, Callable
 import numpy as np
 
 from shieldgame.credit import CREDITS
-from shieldgame.scripts import learn
+from shieldgame.scripts import learn_grid as learn
 from shieldgame.scripts.console import parser as command_parser
 from shieldgame.scripts.learn_worlds import WORLDS
 from shieldgame.scripts.options import comma_list, output_path, positive_int
@@ -21,8 +21,8 @@ SMOKE_WORLDS = ("cliff",)
 SMOKE_LEARNERS = ("dyna-q", "q-learning", "sb3-dqn")
 
 
-def _parser() -> argparse.ArgumentParser:
-    parser = command_parser("learn", learn.__doc__)
+def _parser(doc: str | None) -> argparse.ArgumentParser:
+    parser = command_parser("learn", doc)
     parser.add_argument(
         "--smoke",
         action="store_true",
@@ -76,9 +76,9 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def parse(argv: list[str] | None) -> tuple[argparse.ArgumentParser, argparse.Namespace]:
-    """The parser and the parsed ``argv`` (an argparse error exits with status 2)."""
-    parser = _parser()
+def parse(argv: list[str] | None, doc: str | None) -> tuple[argparse.ArgumentParser, argparse.Namespace]:
+    """The parser (its help from ``doc``) and the parsed ``argv`` (an argparse error exits with status 2)."""
+    parser = _parser(doc)
     return parser, parser.parse_args(argv)
 
 

@@ -20,7 +20,8 @@ from __future__ import annotations
 from typing import Any
 
 from shieldgame.credit import DEFAULT_PROPOSAL_PENALTY
-from shieldgame.scripts.learn import Budget, Run, checkpoint, measure, shield_factory
+from shieldgame.scripts.learn_grid import Budget, Run
+from shieldgame.scripts.learn_measure import checkpoint, measure, shield_factory
 from shieldgame.scripts.learn_worlds import make_world
 
 DQN_OPTIONS = dict(learning_rate=1e-3, learning_starts=500, train_freq=4, target_update_interval=250)

@@ -32,6 +32,7 @@ WORLDS = ("cliff", "paper-obstacle", "paper-gate", "gated-corridor", "lavagap", 
 MAX_STEPS = 200
 #: the lake's δ-shield: P(no hole within H steps) >= δ for every applied action
 LAKE_DELTA = 0.99
+#: the δ-shield's horizon H
 LAKE_HORIZON = 10
 #: the lake is stochastic: its greedy policy is measured over this many episodes (checkpoints: a tenth)
 LAKE_EVAL_EPISODES = 50

@@ -25,7 +25,7 @@ from shieldgame.arenas.paths import optimal_steps
 from shieldgame.game import raw_env
 from shieldgame.scripts.demo import gif_writer
 from shieldgame.scripts.resultset import ResultSet
-from shieldgame.scripts.worlds import (
+from shieldgame.scripts.worlds_common import (
     MINIGRID_FILES,
     Episode,
     _bar,
