@@ -23,7 +23,7 @@ Without a shield the credit rules coincide and each learner runs once (credit ``
 
 Usage::
 
-    shieldgame learn --smoke                  # CI's subset: a few seconds
+    shieldgame learn --smoke                  # the smoke subset: one seed, short budgets, CliffWalking
     shieldgame learn                          # the full grid, into runs/learn/ (git-ignored)
     shieldgame learn --learners q-learning --worlds cliff --seeds 10 --jobs 2
     shieldgame learn --adapters               # the adapters' planner settings (scripts/learn_adapters.py)
