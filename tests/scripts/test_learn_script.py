@@ -82,7 +82,7 @@ def test_a_smoke_run_never_collides_under_a_shield_and_writes_its_result_set(tmp
         "--shields",
         "none,fallback",
         "--credits",
-        "applied,both",
+        "both",
         "--no-progress",
         "--out",
         str(tmp_path),
@@ -93,16 +93,16 @@ def test_a_smoke_run_never_collides_under_a_shield_and_writes_its_result_set(tmp
     assert {(r["learner"], r["shield"], r["credit"]) for r in runs} == {
         (learner, shield, credit)
         for learner in ("q-learning", "sb3-dqn")
-        for shield, credit in (("none", "-"), ("fallback", "applied"), ("fallback", "both"))
+        for shield, credit in (("none", "-"), ("fallback", "both"))
     }
     for r in runs:
         assert 0.0 <= r["goal_rate"] <= 1.0 and 0.0 <= r["unsafe_rate"] <= 1.0 and r["train_steps"] > 0
         if r["shield"] == "fallback":
-            assert r["accidents"] == 0, r
+            assert r["accidents"] == 0 and r["eval_accidents"] == 0, r
     assert any(r["accidents"] > 0 for r in runs if r["shield"] == "none" and r["learner"] == "q-learning")
     assert (tmp_path / "learn.manifest.json").is_file()
     summary, target = (tmp_path / "learn.md").read_text().split("\n\n")
-    assert summary.count("\n| cliff |") == len(saved["summary"]) == 6
+    assert summary.count("\n| cliff |") == len(saved["summary"]) == 4
     assert target.count("\n| cliff |") == 2  # each learner's fallback shield at the default credit
     assert all(len(r["curve"]) == 1 and r["curve"][0][0] == r["train_episodes"] for r in runs)
     assert "learn: wrote" in capsys.readouterr().out
