@@ -1,4 +1,4 @@
-"""Tabular Dyna-Q and Q-learning (Sutton & Barto, ch. 8) with the paper's Table I defaults.
+"""Tabular Dyna-Q (the paper's Table I defaults) and Q-learning (its own: ``QLEARNING_DEFAULTS``), Sutton & Barto ch. 8.
 
 One algorithm, two ways to drive it:
 
@@ -22,7 +22,9 @@ rule exists exactly once, and an identical sequence of transitions gives an
 identical Q-table bit for bit, whichever path fed it.
 
 Q-learning is Dyna-Q with ``planning_steps = 0``: :class:`QLearning` is the
-same class with that one setting enforced. It still records its sample model,
+same class with that setting enforced and, unless given a config, alpha 0.5 and
+epsilon 0.1 (Dyna-Q's 10 planning backups make up for Table I's slow alpha;
+plain Q-learning has none). It still records its sample model,
 so a predictive shield can plan with a Q-learning agent too.
 """
 
@@ -445,12 +447,16 @@ class DynaQ:
         return f"{type(self).__name__}(n_states={self.n_states}, n_actions={self.n_actions}, config={self.config})"
 
 
+#: Q-learning's own defaults (Sutton and Barto's Example 6.6; docs/training.md); DynaQConfig keeps Table I
+QLEARNING_DEFAULTS = {"alpha": 0.5, "epsilon": 0.1, "planning_steps": 0}
+
 _Same = Same  # the name a learner pickled with its planning-list record refers to
 
 
 class QLearning(DynaQ):
     """Plain Q-learning: Dyna-Q with ``planning_steps = 0`` (the model is still recorded).
 
+    Without a config it learns with :data:`shieldgame.agents.dyna_q.QLEARNING_DEFAULTS`.
     Pass a config only to change the other hyperparameters; one with planning
     steps is refused rather than silently changed.
     """
@@ -467,7 +473,7 @@ class QLearning(DynaQ):
         arena_name: str | None = None,
     ) -> None:
         if config is None:
-            config = DynaQConfig(planning_steps=0)
+            config = DynaQConfig(**QLEARNING_DEFAULTS)
         elif isinstance(config, DynaQConfig) and config.planning_steps != 0:
             raise ValueError(
                 f"QLearning is Dyna-Q without planning: config.planning_steps must be 0, got {config.planning_steps}"
