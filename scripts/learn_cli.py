@@ -13,7 +13,7 @@ from shieldgame.credit import CREDITS
 from shieldgame.scripts import learn_grid as learn
 from shieldgame.scripts.console import parser as command_parser
 from shieldgame.scripts.learn_worlds import WORLDS
-from shieldgame.scripts.options import comma_list, output_path, positive_int
+from shieldgame.scripts.options import add_memory_budget, check_budgets, comma_list, output_path, positive_int
 
 DEFAULT_OUT = Path("runs") / "learn"
 #: the smoke subset: what CI runs (a few seconds of learning per run)
@@ -73,13 +73,16 @@ def _parser(doc: str | None) -> argparse.ArgumentParser:
         action="store_true",
         help="measure the adapters' planner settings instead (SB3 DQN and a torch DQN, deployed)",
     )
+    add_memory_budget(parser)
     return parser
 
 
 def parse(argv: list[str] | None, doc: str | None) -> tuple[argparse.ArgumentParser, argparse.Namespace]:
     """The parser (its help from ``doc``) and the parsed ``argv`` (an argparse error exits with status 2)."""
     parser = _parser(doc)
-    return parser, parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    check_budgets(parser, args, {})
+    return parser, args
 
 
 def _option(text: str) -> tuple[str, float]:

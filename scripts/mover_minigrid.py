@@ -216,10 +216,13 @@ def main(argv: list[str] | None = None) -> int:
     """``shieldgame movers minigrid``: run the rooms, write the result set, print the table (or the stress run)."""
     import json
 
+    from shieldgame.scripts.options import add_memory_budget, check_budgets
     from shieldgame.scripts.resultset import ResultSet, ResultSetError
 
     parser = _parser()
+    add_memory_budget(parser)
     args = parser.parse_args(argv)
+    check_budgets(parser, args, {})
     seeds, train, deploy = (1, 5, 3) if args.smoke else (args.seeds, args.train, args.deploy)
     rooms = [f"MiniGrid-Dynamic-Obstacles-{size.strip()}-v0" for size in args.rooms.split(",")]
     unknown = [r for r in rooms if r not in ENVS]

@@ -255,14 +255,16 @@ def main(argv: list[str] | None = None) -> int:
     import json
 
     from shieldgame.scripts.console import parser as command_parser
-    from shieldgame.scripts.options import positive_int
+    from shieldgame.scripts.options import add_memory_budget, check_budgets, positive_int
     from shieldgame.scripts.options import seed as seed_type
 
     parser = command_parser("movers soak", __doc__)
     parser.add_argument("--steps", type=positive_int, default=100_000, help="checked steps (default: %(default)s)")
     parser.add_argument("--seed", type=seed_type, default=0, help="the run's seed (default: %(default)s)")
     parser.add_argument("--json", help="also write the summary to this file")
+    add_memory_budget(parser)
     args = parser.parse_args(argv)
+    check_budgets(parser, args, {})
     summary = run_mover_soak(args.steps, args.seed)
     print(format_summary(summary))
     if args.json:

@@ -219,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     import json
 
     from shieldgame.scripts.console import parser as command_parser
-    from shieldgame.scripts.options import output_path, positive_int
+    from shieldgame.scripts.options import add_memory_budget, check_budgets, output_path, planning_pairs, positive_int
     from shieldgame.scripts.resultset import ResultSet, ResultSetError
 
     parser = command_parser("movers table", __doc__)
@@ -229,7 +229,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--out", type=output_path, default=Path("runs") / "movers", help="output folder (default: %(default)s)"
     )
+    add_memory_budget(parser)
     args = parser.parse_args(argv)
+    check_budgets(parser, args, {"--k": planning_pairs(args.k)})
     seeds, k, starts, episodes = (1, 100, STARTS[:2], 50) if args.smoke else (args.seeds, args.k, STARTS, None)
     options = {"seeds": seeds, "k": k, "starts": list(starts), "retrain_episodes": episodes, "max_steps": MAX_STEPS}
     result = ResultSet(

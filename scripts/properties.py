@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from shieldgame.scripts.console import parser as command_parser
-from shieldgame.scripts.options import output_path, positive_int
+from shieldgame.scripts.options import add_memory_budget, check_budgets, output_path, planning_pairs, positive_int
 from shieldgame.scripts.resultset import ResultSet, ResultSetError
 
 __all__ = ["WORLDS", "METHODS", "DEFAULT_OUT", "product_optimum", "run_world", "summarise", "markdown", "main"]
@@ -210,7 +210,9 @@ def main(argv: list[str] | None = None) -> int:
         default=DEFAULT_OUT,
         help="output folder (default: runs/properties under the current directory)",
     )
+    add_memory_budget(parser)
     args = parser.parse_args(argv)
+    check_budgets(parser, args, {"--k": planning_pairs(args.k)})
     argv = list(sys.argv[1:] if argv is None else argv)
     results = ResultSet(
         args.out, "properties", command=" ".join(["shieldgame properties", *argv]), options=vars(args), files=FILES

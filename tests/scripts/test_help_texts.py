@@ -37,12 +37,27 @@ def test_every_option_with_a_default_has_a_help_text_naming_it(module, monkeypat
             assert "default" in text and str(action.default) in text, (action.option_strings[0], text)
 
 
-@pytest.mark.parametrize("command", ["bench", "demo", "multi", "reproduce", "soak", "train"])
+@pytest.mark.parametrize(
+    "command",
+    [
+        "bench",
+        "demo",
+        "multi",
+        "reproduce",
+        "soak",
+        "train",
+        "learn",
+        "properties",
+        "movers table",
+        "movers soak",
+        "movers minigrid",
+    ],
+)
 def test_a_long_command_takes_a_memory_budget_or_says_why_not(command: str, capsys) -> None:
     from shieldgame.scripts.cli import main
 
     with pytest.raises(SystemExit) as exc:
-        main([command, "--help"])
+        main([*command.split(), "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert exc.value.code == 0
     takes_it = "--memory-budget SIZE the most memory the run's tables may take" in text
