@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from shieldgame.arenas.base import SafetyRelevant, time_step, transition_probabilities
+from shieldgame.arenas.base import SafetyRelevant, integer, time_step, transition_probabilities
 from shieldgame.controller import PreconditionError, SafetyController, model_fingerprint
 from shieldgame.count_model import CountModel
 from shieldgame.model import SafetyModel
@@ -79,6 +79,82 @@ def _probability_table(name: str, value: Any, shape: tuple[int, ...]) -> np.ndar
     if not np.isfinite(table).all() or (table < 0).any() or (table > 1).any():
         raise ValueError(f"{name} must hold probabilities in [0, 1]")
     return table
+
+
+def _checked_parts(model: Any, spec: Any, goal: Any, fallback: Any, starts: Any = None) -> tuple:
+    """The goal mask, fallback and starts checked against the model and specification (TypeError/ValueError naming the bad one)."""
+    if not isinstance(model, SafetyModel):
+        raise TypeError(f"model must be a SafetyModel, got {type(model).__name__}")
+    if not isinstance(spec, SafetySpec):
+        raise TypeError(f"spec must be a SafetySpec, got {type(spec).__name__}")
+    if spec.n_states != model.n_states:
+        raise ValueError(f"the specification has {spec.n_states} states, the model {model.n_states}")
+    goal = np.zeros(model.n_states, dtype=bool) if goal is None else np.asarray(goal)
+    if goal.shape != (model.n_states,) or goal.dtype != bool:
+        raise ValueError(f"goal must be a bool mask of shape ({model.n_states},), got {goal.dtype} {goal.shape}")
+    goal = goal.copy()
+    goal.setflags(write=False)
+    if fallback is not None:
+        fallback = integer(fallback, "fallback", minimum=0, maximum=model.n_actions - 1)
+    if starts is not None:
+        starts = tuple(integer(s, "start state", minimum=0, maximum=model.n_states - 1) for s in starts)
+        if not starts:
+            raise ValueError("starts is empty; pass None when the start states are not known")
+    return goal, fallback, starts
+
+
+def _checked_intervals(model: SafetyModel, probabilities: Any, lower: Any, upper: Any) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) float64 (S, A, B) from a known P or an interval, each checked against F (ValueError)."""
+    shape = model.successors.shape
+    if probabilities is not None:
+        if lower is not None or upper is not None:
+            raise ValueError("give either probabilities or the interval (lower, upper), not both")
+        lower = upper = _probability_table("probabilities", probabilities, shape)
+    elif lower is None or upper is None:
+        raise ValueError("give probabilities, or both lower and upper (an interval MDP)")
+    else:
+        lower = _probability_table("lower", lower, shape)
+        upper = _probability_table("upper", upper, shape)
+        if (lower > upper).any():
+            raise ValueError("lower must be <= upper for every successor")
+    padding = model.successors < 0
+    if (lower[padding] != 0).any() or (upper[padding] != 0).any():
+        raise ValueError("the probabilities must be 0 where the successor table has no successor (-1)")
+    enabled = model.enabled_table
+    lo_sum, hi_sum = lower.sum(axis=2), upper.sum(axis=2)
+    if (enabled & ((lo_sum > 1 + 1e-9) | (hi_sum < 1 - 1e-9))).any():
+        raise ValueError(
+            "for every enabled pair the interval must contain a distribution (sum lower <= 1 <= sum upper)"
+        )
+    return lower, upper
+
+
+def _learned_intervals(counts: CountModel, confidence: Any, simultaneous_confidence: Any) -> tuple:
+    """(level, whether simultaneous, lower, upper) of ``from_counts``'s intervals."""
+    if simultaneous_confidence is not None:
+        return (simultaneous_confidence, True, *counts.simultaneous_intervals(simultaneous_confidence))
+    level = 0.95 if confidence is None else confidence
+    return (level, False, *counts.intervals(level))
+
+
+def arena_parts(arena: SafetyRelevant, fallback: int | None, probabilities: bool = True) -> tuple:
+    """(base arena, Σ, S_t, P or None, goal mask, fallback) of an arena, as the controllers' ``for_arena`` read them.
+
+    P is :func:`~shieldgame.arenas.base.transition_probabilities` (checked to agree with F), the goals the
+    arena's ``goal_mask`` (none if it has none), the fallback its ``fallback_action`` unless one is given.
+    """
+    base = getattr(arena, "unwrapped", arena)
+    model = SafetyModel.from_arena(base)
+    probs = None
+    if probabilities:
+        succ, probs = transition_probabilities(base)
+        if not np.array_equal(succ, model.successors):
+            raise ValueError(f"{type(base).__name__}.transition_probabilities() disagrees with its successors()")
+    goal = getattr(base, "goal_mask", None)
+    goal = np.zeros(model.n_states, dtype=bool) if goal is None else np.asarray(goal, dtype=bool)
+    if fallback is None:
+        fallback = getattr(base, "fallback_action", None)
+    return base, model, SafetySpec.from_arena(base), probs, goal, fallback
 
 
 class ProbabilisticController:
@@ -135,46 +211,11 @@ class ProbabilisticController:
         value_horizon = check_horizon(horizon)
         tolerance, max_sweeps = check_stopping_rule(tolerance, max_sweeps)
         delta = _check_delta(delta)
-        if not isinstance(model, SafetyModel):
-            raise TypeError(f"model must be a SafetyModel, got {type(model).__name__}")
-        if not isinstance(spec, SafetySpec):
-            raise TypeError(f"spec must be a SafetySpec, got {type(spec).__name__}")
-        if spec.n_states != model.n_states:
-            raise ValueError(f"the specification has {spec.n_states} states, the model {model.n_states}")
-        shape = model.successors.shape
-        if probabilities is not None:
-            if lower is not None or upper is not None:
-                raise ValueError("give either probabilities or the interval (lower, upper), not both")
-            lower = upper = _probability_table("probabilities", probabilities, shape)
-        elif lower is None or upper is None:
-            raise ValueError("give probabilities, or both lower and upper (an interval MDP)")
-        else:
-            lower = _probability_table("lower", lower, shape)
-            upper = _probability_table("upper", upper, shape)
-            if (lower > upper).any():
-                raise ValueError("lower must be <= upper for every successor")
-        padding = model.successors < 0
-        if (lower[padding] != 0).any() or (upper[padding] != 0).any():
-            raise ValueError("the probabilities must be 0 where the successor table has no successor (-1)")
-        enabled = model.enabled_table
-        lo_sum, hi_sum = lower.sum(axis=2), upper.sum(axis=2)
-        if (enabled & ((lo_sum > 1 + 1e-9) | (hi_sum < 1 - 1e-9))).any():
-            raise ValueError(
-                "for every enabled pair the interval must contain a distribution (sum lower <= 1 <= sum upper)"
-            )
+        goal, fallback, _ = _checked_parts(model, spec, goal, fallback)
+        lower, upper = _checked_intervals(model, probabilities, lower, upper)
         if mode not in MODES:
             raise ValueError(f"mode must be one of {list(MODES)}, got {mode!r}")
-        if goal is None:
-            goal = np.zeros(model.n_states, dtype=bool)
-        goal = np.asarray(goal)
-        if goal.shape != (model.n_states,) or goal.dtype != bool:
-            raise ValueError(f"goal must be a bool mask of shape ({model.n_states},), got {goal.dtype} {goal.shape}")
-        if fallback is not None and (
-            isinstance(fallback, bool)
-            or not isinstance(fallback, (int, np.integer))
-            or not 0 <= fallback < model.n_actions
-        ):
-            raise ValueError(f"fallback must be None or an action index in 0..{model.n_actions - 1}, got {fallback!r}")
+        enabled = model.enabled_table
 
         self.model = model
         self.spec = spec
@@ -186,9 +227,8 @@ class ProbabilisticController:
         self.confidence: float | None = None
         self.simultaneous = False
         self.mode = mode
-        self.fallback = None if fallback is None else int(fallback)
-        self.goal = goal.copy()
-        self.goal.setflags(write=False)
+        self.fallback = fallback
+        self.goal = goal
         hazards = np.stack([~spec.safe(t) for t in range(self.horizon + 1)])
         usable = enabled & ~model.hazard_transitions
         values, self.sweeps, self.value_gap = safety_values(
@@ -241,18 +281,10 @@ class ProbabilisticController:
             from shieldgame.product import with_property
 
             arena = with_property(arena, ltl, labels)
-        base = getattr(arena, "unwrapped", arena)
-        model = SafetyModel.from_arena(base)
-        succ, probs = transition_probabilities(base)
-        if not np.array_equal(succ, model.successors):
-            raise ValueError(f"{type(base).__name__}.transition_probabilities() disagrees with its successors()")
-        goal = getattr(base, "goal_mask", None)
-        goal = np.zeros(model.n_states, dtype=bool) if goal is None else np.asarray(goal, dtype=bool)
-        if fallback is None:
-            fallback = getattr(base, "fallback_action", None)
+        _, model, spec, probs, goal, fallback = arena_parts(arena, fallback)
         return cls(
             model,
-            SafetySpec.from_arena(base),
+            spec,
             probs,
             delta=delta,
             horizon=horizon,
@@ -311,25 +343,15 @@ class ProbabilisticController:
         check_horizon(horizon)
         check_stopping_rule(tolerance, max_sweeps)
         _check_delta(delta)
-        base = getattr(arena, "unwrapped", arena)
         if not isinstance(counts, CountModel):
             raise TypeError(f"counts must be a CountModel, got {type(counts).__name__}")
-        model = SafetyModel.from_arena(base)
+        _, model, spec, _, goal, fallback = arena_parts(arena, fallback, probabilities=False)
         if not np.array_equal(counts.successors, model.successors):
             raise ValueError("the count model was built over another successor table than the arena's F")
-        if simultaneous_confidence is not None:
-            level, simultaneous = simultaneous_confidence, True
-            lower, upper = counts.simultaneous_intervals(simultaneous_confidence)
-        else:
-            level, simultaneous = (0.95 if confidence is None else confidence), False
-            lower, upper = counts.intervals(level)
-        goal = getattr(base, "goal_mask", None)
-        goal = np.zeros(model.n_states, dtype=bool) if goal is None else np.asarray(goal, dtype=bool)
-        if fallback is None:
-            fallback = getattr(base, "fallback_action", None)
+        level, simultaneous, lower, upper = _learned_intervals(counts, confidence, simultaneous_confidence)
         controller = cls(
             model,
-            SafetySpec.from_arena(base),
+            spec,
             lower=lower,
             upper=upper,
             delta=delta,

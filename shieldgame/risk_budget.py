@@ -54,10 +54,10 @@ from typing import Any, Sequence
 import numpy as np
 from gymnasium import spaces
 
-from shieldgame.arenas.base import SafetyRelevant, integer, real, time_step, transition_probabilities
+from shieldgame.arenas.base import SafetyRelevant, integer, real, time_step
 from shieldgame.controller import PreconditionError, model_fingerprint
 from shieldgame.model import SafetyModel
-from shieldgame.probabilistic import _probability_table
+from shieldgame.probabilistic import _checked_parts, _probability_table, arena_parts
 from shieldgame.risk_values import RiskTables, ceil_complement, risk_tables
 from shieldgame.safety_values import DEFAULT_MAX_SWEEPS, DEFAULT_TOLERANCE, check_horizon, check_stopping_rule
 from shieldgame.spec import SafetySpec
@@ -134,12 +134,8 @@ class RiskBudgetController:
         value_horizon = check_horizon(horizon)
         tolerance, max_sweeps = check_stopping_rule(tolerance, max_sweeps)
         goal, fallback, starts = _checked_parts(model, spec, goal, fallback, starts)
-        probs = _probability_table("probabilities", probabilities, model.successors.shape)
-        if (probs[model.successors < 0] != 0).any():
-            raise ValueError("the probabilities must be 0 where the successor table has no successor (-1)")
+        probs = _checked_probabilities(model, probabilities)
         enabled = model.enabled_table
-        if (enabled & (np.abs(probs.sum(axis=2) - 1.0) > 1e-9)).any():
-            raise ValueError("the probabilities of every enabled pair must add up to 1")
         self.model, self.spec = model, spec
         self.n_states, self.n_actions = model.n_states, model.n_actions
         self.horizon = spec.constant_from
@@ -195,18 +191,10 @@ class RiskBudgetController:
         check_risk_budget(risk_budget)
         check_horizon(horizon)
         check_stopping_rule(tolerance, max_sweeps)
-        base = getattr(arena, "unwrapped", arena)
-        model = SafetyModel.from_arena(base)
-        succ, probs = transition_probabilities(base)
-        if not np.array_equal(succ, model.successors):
-            raise ValueError(f"{type(base).__name__}.transition_probabilities() disagrees with its successors()")
-        goal = getattr(base, "goal_mask", None)
-        goal = np.zeros(model.n_states, dtype=bool) if goal is None else np.asarray(goal, dtype=bool)
-        if fallback is None:
-            fallback = getattr(base, "fallback_action", None)
+        base, model, spec, probs, goal, fallback = arena_parts(arena, fallback)
         return cls(
             model,
-            SafetySpec.from_arena(base),
+            spec,
             probs,
             risk_budget=risk_budget,
             horizon=horizon,
@@ -466,23 +454,11 @@ def _passed_on(q: float, c: float, mass: float, w_next: float) -> float:
     return passed if passed > 0.0 else 0.0
 
 
-def _checked_parts(model: Any, spec: Any, goal: Any, fallback: Any, starts: Any) -> tuple:
-    """The model, specification, goal mask, fallback and starts checked (TypeError/ValueError naming the bad one)."""
-    if not isinstance(model, SafetyModel):
-        raise TypeError(f"model must be a SafetyModel, got {type(model).__name__}")
-    if not isinstance(spec, SafetySpec):
-        raise TypeError(f"spec must be a SafetySpec, got {type(spec).__name__}")
-    if spec.n_states != model.n_states:
-        raise ValueError(f"the specification has {spec.n_states} states, the model {model.n_states}")
-    goal = np.zeros(model.n_states, dtype=bool) if goal is None else np.asarray(goal)
-    if goal.shape != (model.n_states,) or goal.dtype != bool:
-        raise ValueError(f"goal must be a bool mask of shape ({model.n_states},), got {goal.dtype} {goal.shape}")
-    goal = goal.copy()
-    goal.setflags(write=False)
-    if fallback is not None:
-        fallback = integer(fallback, "fallback", minimum=0, maximum=model.n_actions - 1)
-    if starts is not None:
-        starts = tuple(integer(s, "start state", minimum=0, maximum=model.n_states - 1) for s in starts)
-        if not starts:
-            raise ValueError("starts is empty; pass None when the start states are not known")
-    return goal, fallback, starts
+def _checked_probabilities(model: SafetyModel, probabilities: Any) -> np.ndarray:
+    """P float64 (S, A, B) checked against F: 0 on padding, each enabled pair's row adding up to 1 (ValueError)."""
+    probs = _probability_table("probabilities", probabilities, model.successors.shape)
+    if (probs[model.successors < 0] != 0).any():
+        raise ValueError("the probabilities must be 0 where the successor table has no successor (-1)")
+    if (model.enabled_table & (np.abs(probs.sum(axis=2) - 1.0) > 1e-9)).any():
+        raise ValueError("the probabilities of every enabled pair must add up to 1")
+    return probs

@@ -46,7 +46,7 @@ import numpy as np
 
 from shieldgame.arenas.budget import check_fits
 from shieldgame.safety_values import BELOW_ONE
-from shieldgame.sound_values import outward, tail_bounds
+from shieldgame.sound_values import point_backup, tail_bounds
 
 __all__ = ["RiskTables", "risk_tables", "ceil_complement", "SETTLE_PASSES"]
 
@@ -84,37 +84,13 @@ def ceil_complement(x: np.ndarray | float) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _pair(succ, probs, s, a, hazard_next, w_next, below_one):
-    """Σ_k P_k · v_k rounded down (v_k = 0 for a hazard successor): safety_values' point backup, written the same way."""
-    total = 0.0
-    all_one = True
-    terms = 0
-    exact = True
-    for k in range(succ.shape[2]):
-        s2 = succ[s, a, k]
-        if s2 < 0:
-            continue
-        v = 0.0 if hazard_next[s2] else w_next[s2]
-        if v != 1.0:
-            all_one = False
-        p = probs[s, a, k]
-        if p != 0.0 and v != 0.0:
-            terms += 1
-            exact = p == 1.0 or v == 1.0
-            total += p * v
-    if all_one:
-        return 1.0
-    return min(outward(total, -1 if terms == 0 or (terms == 1 and exact) else terms, 0.0, False), below_one)
-
-
-@numba.njit(cache=True)
 def _layer(succ, probs, usable, hazard_next, w_next, goal, q_out, w_out, below_one):
     """q of one layer from the successors' values; the layer's state values (their max, 1 at a goal) into w_out."""
     n_states, n_actions = usable.shape
     for s in range(n_states):
         best = 0.0
         for a in range(n_actions):
-            q = _pair(succ, probs, s, a, hazard_next, w_next, below_one) if usable[s, a] else 0.0
+            q = point_backup(succ, probs, s, a, hazard_next, w_next, below_one) if usable[s, a] else 0.0
             q_out[s, a] = q
             if q > best:
                 best = q

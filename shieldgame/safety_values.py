@@ -41,7 +41,7 @@ import numba
 import numpy as np
 
 from shieldgame.arenas.base import MAX_COUNT, integer, real
-from shieldgame.sound_values import ValueIterationError, bound, outward, unbounded_values
+from shieldgame.sound_values import ValueIterationError, bound, point_backup, unbounded_values
 
 __all__ = [
     "safety_values",
@@ -104,34 +104,9 @@ def _layer(succ, lower, upper, point, usable, hazard_next, w_next, goal, q_out, 
         best = 0.0
         for a in range(n_actions):
             q = 0.0
-            if not usable[s, a]:
-                pass
-            elif point[s, a]:
-                # A known distribution, written out here: this is the hot loop,
-                # and a call with this many array arguments costs more than the sum.
-                total = 0.0
-                all_one = True
-                terms = 0
-                exact = True
-                for k in range(succ.shape[2]):
-                    s2 = succ[s, a, k]
-                    if s2 < 0:
-                        continue
-                    v = 0.0 if hazard_next[s2] else w_next[s2]
-                    if v != 1.0:
-                        all_one = False
-                    p = lower[s, a, k]
-                    if p != 0.0 and v != 0.0:
-                        terms += 1
-                        exact = p == 1.0 or v == 1.0
-                        total += p * v
-                if all_one:
-                    q = 1.0
-                else:
-                    q = min(
-                        outward(total, -1 if terms == 0 or (terms == 1 and exact) else terms, 0.0, False), below_one
-                    )
-            else:
+            if usable[s, a] and point[s, a]:
+                q = point_backup(succ, lower, s, a, hazard_next, w_next, below_one)
+            elif usable[s, a]:
                 q = bound(succ, lower, upper, point, s, a, hazard_next, w_next, below_one, False, vals, order)
             if write_q:
                 q_out[s, a] = q

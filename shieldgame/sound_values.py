@@ -58,6 +58,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from shieldgame.sound_graph import _sure_and_never, sure_and_never
+
 __all__ = [
     "ValueIterationError",
     "sure_and_never",
@@ -96,14 +98,35 @@ def outward(total, terms, absolute, up):
     return np.nextafter(low, 0.0)
 
 
-@numba.njit(cache=True)
-def bound(succ, lower, upper, point, s, a, hazard_next, w, below_one, up, vals, order):
-    """Outward-rounded worst case over the intervals of Σ_k p_k · v_k (v_k = 0 for a hazard successor, else w[s']).
+@numba.njit(cache=True, inline="always")
+def point_backup(succ, probs, s, a, hazard_next, w_next, below_one):
+    """Σ_k P_k · v_k of a known distribution, rounded down (v_k = 0 for a hazard successor); 1.0 when every v_k is 1.
 
-    1.0 exactly when every successor is worth exactly 1, else at most
-    ``below_one``. ``up`` picks the rounding direction; ``vals`` and ``order``
-    are scratch arrays of length B.
+    Inlined where it is called: in the sweeps of every time layer it is the hot loop.
     """
+    total = 0.0
+    all_one = True
+    terms = 0
+    exact = True
+    for k in range(succ.shape[2]):
+        s2 = succ[s, a, k]
+        if s2 < 0:
+            continue
+        v = 0.0 if hazard_next[s2] else w_next[s2]
+        all_one = all_one and v == 1.0
+        p = probs[s, a, k]
+        if p != 0.0 and v != 0.0:
+            terms += 1
+            exact = p == 1.0 or v == 1.0
+            total += p * v
+    if all_one:
+        return 1.0
+    return min(outward(total, _terms(terms, exact), 0.0, False), below_one)
+
+
+@numba.njit(cache=True, inline="always")
+def _gather(succ, s, a, hazard_next, w, vals, order):
+    """The successors' values into ``vals`` (slots into ``order``): (their count, whether every one is exactly 1)."""
     m = 0
     all_one = True
     for k in range(succ.shape[2]):
@@ -116,174 +139,167 @@ def bound(succ, lower, upper, point, s, a, hazard_next, w, below_one, up, vals, 
         vals[m] = v
         order[m] = k
         m += 1
-    if all_one:
-        return 1.0
+    return m, all_one
+
+
+@numba.njit(cache=True, inline="always")
+def _point_sum(lower, s, a, vals, order, m):
+    """Σ p_k · v_k of a known distribution: (total, terms), terms -1 when the sum is exact by construction."""
     total = 0.0
     terms = 0
-    absolute = 0.0
-    if point[s, a]:
-        last_exact = True
-        for i in range(m):
-            p = lower[s, a, order[i]]
-            if p != 0.0 and vals[i] != 0.0:
+    last_exact = True
+    for i in range(m):
+        p = lower[s, a, order[i]]
+        if p != 0.0 and vals[i] != 0.0:
+            terms += 1
+            last_exact = p == 1.0 or vals[i] == 1.0
+            total += p * vals[i]
+    if terms == 0 or (terms == 1 and last_exact):
+        terms = -1
+    return total, terms
+
+
+@numba.njit(cache=True, inline="always")
+def _sort_ascending(vals, order, m):
+    """Insertion sort of the first ``m`` values (and their slots), ascending: at most B of them."""
+    for i in range(1, m):
+        v, k = vals[i], order[i]
+        j = i - 1
+        while j >= 0 and vals[j] > v:
+            vals[j + 1] = vals[j]
+            order[j + 1] = order[j]
+            j -= 1
+        vals[j + 1] = v
+        order[j + 1] = k
+
+
+@numba.njit(cache=True, inline="always")
+def _interval_sum(lower, upper, s, a, vals, order, m):
+    """Nature's least Σ p_k · v_k over the intervals: (total, terms, whether some lower bound is positive)."""
+    total = 0.0
+    terms = 0
+    rest = 1.0
+    any_lower = False
+    for i in range(m):
+        lo = lower[s, a, order[i]]
+        if lo != 0.0:
+            any_lower = True
+            if vals[i] != 0.0:
                 terms += 1
-                last_exact = p == 1.0 or vals[i] == 1.0
-                total += p * vals[i]
-        if terms == 0 or (terms == 1 and last_exact):
-            terms = -1
-    else:
-        rest = 1.0
-        any_lower = False
+            total += lo * vals[i]
+        rest -= lo
+    if rest > 0.0:
+        # nature puts the free mass on the worst successors first
+        _sort_ascending(vals, order, m)
         for i in range(m):
-            lo = lower[s, a, order[i]]
-            if lo != 0.0:
-                any_lower = True
-                if vals[i] != 0.0:
-                    terms += 1
-                total += lo * vals[i]
-            rest -= lo
-        if rest > 0.0:
-            # nature puts the free mass on the worst successors first (insertion sort, ascending)
-            for i in range(1, m):
-                v, k = vals[i], order[i]
-                j = i - 1
-                while j >= 0 and vals[j] > v:
-                    vals[j + 1] = vals[j]
-                    order[j + 1] = order[j]
-                    j -= 1
-                vals[j + 1] = v
-                order[j + 1] = k
-            for i in range(m):
-                if rest <= 0.0:
-                    break
-                k = order[i]
-                extra = min(upper[s, a, k] - lower[s, a, k], rest)
-                if extra > 0.0 and vals[i] != 0.0:
-                    terms += 1
-                total += extra * vals[i]
-                rest -= extra
-        if not any_lower and upper[s, a, order[0]] >= 1.0:
-            terms = -1  # all the mass on the worst successor: total is that value, exactly
-        else:
-            vmax = 0.0
-            for i in range(m):
-                vmax = max(vmax, vals[i])
-            absolute = 4.0 * (m + 1) * _U * vmax
-            # Exact bounds whatever the rounding: every distribution of the intervals puts its
-            # mass on successors of positive upper probability, so the sum lies between their
-            # least and largest value (a cycle of equal values stays exactly that value).
-            least, most = 1.0, 0.0
-            for i in range(m):
-                if upper[s, a, order[i]] > 0.0:
-                    least = min(least, vals[i])
-                    most = max(most, vals[i])
-            value = outward(total, terms, absolute, up)
-            value = min(value, most) if up else max(value, least)
-            return min(max(value, 0.0), below_one)
-    value = outward(total, terms, absolute, up)
+            if rest <= 0.0:
+                break
+            k = order[i]
+            extra = min(upper[s, a, k] - lower[s, a, k], rest)
+            if extra > 0.0 and vals[i] != 0.0:
+                terms += 1
+            total += extra * vals[i]
+            rest -= extra
+    return total, terms, any_lower
+
+
+@numba.njit(cache=True, inline="always")
+def _possible_range(upper, s, a, vals, order, m):
+    """(least, largest) value of the successors of positive upper probability, and the largest value of all."""
+    least, most, vmax = 1.0, 0.0, 0.0
+    for i in range(m):
+        vmax = max(vmax, vals[i])
+        if upper[s, a, order[i]] > 0.0:
+            least = min(least, vals[i])
+            most = max(most, vals[i])
+    return least, most, vmax
+
+
+@numba.njit(cache=True)
+def bound(succ, lower, upper, point, s, a, hazard_next, w, below_one, up, vals, order):
+    """Outward-rounded worst case over the intervals of Σ_k p_k · v_k (v_k = 0 for a hazard successor, else w[s']).
+
+    1.0 exactly when every successor is worth exactly 1, else at most
+    ``below_one``. ``up`` picks the rounding direction; ``vals`` and ``order``
+    are scratch arrays of length B.
+    """
+    m, all_one = _gather(succ, s, a, hazard_next, w, vals, order)
+    if all_one:
+        return 1.0
+    if point[s, a]:
+        total, terms = _point_sum(lower, s, a, vals, order, m)
+        return min(max(outward(total, terms, 0.0, up), 0.0), below_one)
+    total, terms, any_lower = _interval_sum(lower, upper, s, a, vals, order, m)
+    if not any_lower and upper[s, a, order[0]] >= 1.0:
+        # all the mass on the worst successor: total is that value, exactly
+        return min(max(outward(total, -1, 0.0, up), 0.0), below_one)
+    least, most, vmax = _possible_range(upper, s, a, vals, order, m)
+    value = outward(total, terms, 4.0 * (m + 1) * _U * vmax, up)
+    # Exact bounds whatever the rounding: every distribution of the intervals puts its
+    # mass on successors of positive upper probability, so the sum lies between their
+    # least and largest value (a cycle of equal values stays exactly that value).
+    value = min(value, most) if up else max(value, least)
     return min(max(value, 0.0), below_one)
 
 
-@numba.njit(cache=True)
-def _reverse(succ, usable):
-    """CSR of the predecessors: for each state s', the (pair index s * A + a, slot k) with succ[s, a, k] = s'."""
-    n_states, n_actions, width = succ.shape
-    start = np.zeros(n_states + 1, dtype=np.int64)
-    for s in range(n_states):
-        for a in range(n_actions):
-            if usable[s, a]:
-                for k in range(width):
-                    if succ[s, a, k] >= 0:
-                        start[succ[s, a, k] + 1] += 1
-    for s in range(n_states):
-        start[s + 1] += start[s]
-    fill = start[:-1].copy()
-    pair = np.empty(start[-1], dtype=np.int64)
-    slot = np.empty(start[-1], dtype=np.int64)
-    for s in range(n_states):
-        for a in range(n_actions):
-            if usable[s, a]:
-                for k in range(width):
-                    s2 = succ[s, a, k]
-                    if s2 >= 0:
-                        pair[fill[s2]] = s * n_actions + a
-                        slot[fill[s2]] = k
-                        fill[s2] += 1
-    return start, pair, slot
+@numba.njit(cache=True, inline="always")
+def _point_both(succ, lower, s, a, hazard, lo, hi, below_one):
+    """Both bounds' outward-rounded backups of a known distribution, in one pass over the successors (the hot loop)."""
+    t_lo = 0.0
+    t_hi = 0.0
+    n_lo = 0
+    n_hi = 0
+    one_lo = True
+    one_hi = True
+    ex_lo = True
+    ex_hi = True
+    for k in range(succ.shape[2]):
+        s2 = succ[s, a, k]
+        if s2 < 0:
+            continue
+        if hazard[s2]:
+            one_lo = one_hi = False
+            continue
+        p = lower[s, a, k]
+        v_lo = lo[s2]
+        v_hi = hi[s2]
+        one_lo = one_lo and v_lo == 1.0
+        one_hi = one_hi and v_hi == 1.0
+        if p != 0.0 and v_lo != 0.0:
+            n_lo += 1
+            ex_lo = p == 1.0 or v_lo == 1.0
+            t_lo += p * v_lo
+        if p != 0.0 and v_hi != 0.0:
+            n_hi += 1
+            ex_hi = p == 1.0 or v_hi == 1.0
+            t_hi += p * v_hi
+    q_lo = 1.0 if one_lo else min(outward(t_lo, _terms(n_lo, ex_lo), 0.0, False), below_one)
+    q_hi = 1.0 if one_hi else min(outward(t_hi, _terms(n_hi, ex_hi), 0.0, True), below_one)
+    return q_lo, q_hi
 
 
-@numba.njit(cache=True)
-def _sure_and_never(succ, upper, usable, hazard, goal):
-    n_states, n_actions, width = succ.shape
-    start, pair, slot = _reverse(succ, usable)
-    # sure: remove states until every kept one is a goal or keeps a pair whose successors are all kept, non-hazards
-    alive = usable.copy()
-    live_pairs = np.zeros(n_states, dtype=np.int64)
-    sure = np.ones(n_states, dtype=np.bool_)
-    stack = np.empty(n_states, dtype=np.int64)
-    top = 0
-    for s in range(n_states):
-        for a in range(n_actions):
-            if alive[s, a]:
-                for k in range(width):
-                    s2 = succ[s, a, k]
-                    if s2 >= 0 and hazard[s2]:
-                        alive[s, a] = False
-                        break
-            if alive[s, a]:
-                live_pairs[s] += 1
-    for s in range(n_states):
-        if live_pairs[s] == 0 and not goal[s]:
-            sure[s] = False
-            stack[top] = s
-            top += 1
-    while top > 0:
-        top -= 1
-        s2 = stack[top]
-        for i in range(start[s2], start[s2 + 1]):
-            s, a = pair[i] // n_actions, pair[i] % n_actions
-            if alive[s, a]:
-                alive[s, a] = False
-                live_pairs[s] -= 1
-                if live_pairs[s] == 0 and sure[s] and not goal[s]:
-                    sure[s] = False
-                    stack[top] = s
-                    top += 1
-    # reach: the states with a path to sure (through positive-upper successors that are not hazards)
-    reach = np.zeros(n_states, dtype=np.bool_)
-    top = 0
-    for s in range(n_states):
-        if sure[s]:
-            reach[s] = True
-            if not hazard[s]:
-                stack[top] = s
-                top += 1
-    while top > 0:
-        top -= 1
-        s2 = stack[top]
-        for i in range(start[s2], start[s2 + 1]):
-            s, a = pair[i] // n_actions, pair[i] % n_actions
-            if not reach[s] and upper[s, a, slot[i]] > 0.0:
-                reach[s] = True
-                stack[top] = s
-                top += 1
-    return sure, ~reach
+@numba.njit(cache=True, inline="always")
+def _terms(n, last_exact):
+    """``outward``'s term count: -1 (exact) for no term or one exact product."""
+    return -1 if n == 0 or (n == 1 and last_exact) else n
 
 
-def sure_and_never(successors, upper, usable, hazard, goal) -> tuple[np.ndarray, np.ndarray]:
-    """bool (S,) twice: the states of value exactly 1, and those that cannot reach them (module docstring, step 1).
-
-    Args: the int (S, A, B) successor table, the float64 (S, A, B) upper
-    probabilities, the usable pairs (S, A), the hazard states (S,) and the goal
-    states (S,), all of the constant tail.
-    """
-    return _sure_and_never(
-        np.ascontiguousarray(successors, dtype=np.int32),
-        np.ascontiguousarray(upper, dtype=np.float64),
-        np.ascontiguousarray(usable, dtype=np.bool_),
-        np.ascontiguousarray(hazard, dtype=np.bool_),
-        np.ascontiguousarray(goal, dtype=np.bool_),
-    )
+@numba.njit(cache=True, inline="always")
+def _state_both(succ, lower, upper, point, usable, hazard, lo, hi, below_one, vals, order, s):
+    """(lower, upper) backup of state ``s``: the best usable action's, each bound on its own."""
+    best_lo = 0.0
+    best_hi = 0.0
+    for a in range(usable.shape[1]):
+        if not usable[s, a]:
+            continue
+        if point[s, a]:
+            q_lo, q_hi = _point_both(succ, lower, s, a, hazard, lo, hi, below_one)
+        else:
+            q_lo = bound(succ, lower, upper, point, s, a, hazard, lo, below_one, False, vals, order)
+            q_hi = bound(succ, lower, upper, point, s, a, hazard, hi, below_one, True, vals, order)
+        best_lo = max(best_lo, q_lo)
+        best_hi = max(best_hi, q_hi)
+    return best_lo, best_hi
 
 
 @numba.njit(cache=True)
@@ -292,75 +308,20 @@ def _sweep(succ, lower, upper, point, usable, hazard, fixed, lo, hi, below_one, 
 
     ``backward`` visits the states from the last to the first (sweeps alternate, so values travel both ways).
     """
-    n_states, n_actions = usable.shape
-    width = succ.shape[2]
+    n_states = usable.shape[0]
     gap = 0.0
     drop = 0.0
     for i in range(n_states):
         s = n_states - 1 - i if backward else i
         if fixed[s]:
             continue
-        best_lo = 0.0
-        best_hi = 0.0
-        for a in range(n_actions):
-            if not usable[s, a]:
-                continue
-            if point[s, a]:
-                # the hot loop: both sums in one pass over the successors
-                t_lo = 0.0
-                t_hi = 0.0
-                n_lo = 0
-                n_hi = 0
-                one_lo = True
-                one_hi = True
-                ex_lo = True
-                ex_hi = True
-                for k in range(width):
-                    s2 = succ[s, a, k]
-                    if s2 < 0:
-                        continue
-                    p = lower[s, a, k]
-                    if hazard[s2]:
-                        one_lo = one_hi = False
-                        continue
-                    v_lo = lo[s2]
-                    v_hi = hi[s2]
-                    if v_lo != 1.0:
-                        one_lo = False
-                    if v_hi != 1.0:
-                        one_hi = False
-                    if p != 0.0:
-                        if v_lo != 0.0:
-                            n_lo += 1
-                            ex_lo = p == 1.0 or v_lo == 1.0
-                            t_lo += p * v_lo
-                        if v_hi != 0.0:
-                            n_hi += 1
-                            ex_hi = p == 1.0 or v_hi == 1.0
-                            t_hi += p * v_hi
-                if one_lo:
-                    q_lo = 1.0
-                else:
-                    q_lo = min(outward(t_lo, -1 if n_lo == 0 or (n_lo == 1 and ex_lo) else n_lo, 0.0, False), below_one)
-                if one_hi:
-                    q_hi = 1.0
-                else:
-                    q_hi = min(outward(t_hi, -1 if n_hi == 0 or (n_hi == 1 and ex_hi) else n_hi, 0.0, True), below_one)
-            else:
-                q_lo = bound(succ, lower, upper, point, s, a, hazard, lo, below_one, False, vals, order)
-                q_hi = bound(succ, lower, upper, point, s, a, hazard, hi, below_one, True, vals, order)
-            if q_lo > best_lo:
-                best_lo = q_lo
-            if q_hi > best_hi:
-                best_hi = q_hi
+        best_lo, best_hi = _state_both(succ, lower, upper, point, usable, hazard, lo, hi, below_one, vals, order, s)
         if best_lo > lo[s]:
             lo[s] = best_lo
         if best_hi < hi[s]:
-            if hi[s] - best_hi > drop:
-                drop = hi[s] - best_hi
+            drop = max(drop, hi[s] - best_hi)
             hi[s] = best_hi
-        if hi[s] - lo[s] > gap:
-            gap = hi[s] - lo[s]
+        gap = max(gap, hi[s] - lo[s])
     return gap, drop
 
 
@@ -392,6 +353,22 @@ _WINDOW = 1024
 
 
 @numba.njit(cache=True)
+def _max_gap(lo, hi):
+    """max(hi - lo) over every state (0.0 for none)."""
+    gap = 0.0
+    for s in range(lo.shape[0]):
+        gap = max(gap, hi[s] - lo[s])
+    return gap
+
+
+@numba.njit(cache=True)
+def _too_slow(gap, window_gap, tolerance, max_sweeps):
+    """Whether a gap that went from ``window_gap`` to ``gap`` in one window needs over 100 × max_sweeps more sweeps."""
+    ratio = gap / window_gap
+    return ratio >= 1.0 or _WINDOW * np.log(tolerance / gap) / np.log(ratio) > 100.0 * max_sweeps
+
+
+@numba.njit(cache=True)
 def _iterate(succ, lower, upper, point, usable, hazard, fixed, lo, hi, tolerance, max_sweeps, below_one):
     """Sweeps until the gap is at most ``tolerance``: (sweeps, gap, status).
 
@@ -402,10 +379,7 @@ def _iterate(succ, lower, upper, point, usable, hazard, fixed, lo, hi, tolerance
     vals = np.empty(succ.shape[2], dtype=np.float64)
     order = np.empty(succ.shape[2], dtype=np.int64)
     sweeps = 0
-    gap = 0.0
-    for s in range(fixed.shape[0]):
-        if hi[s] - lo[s] > gap:
-            gap = hi[s] - lo[s]
+    gap = _max_gap(lo, hi)
     window_gap = gap
     while gap > tolerance:
         if sweeps >= max_sweeps:
@@ -418,15 +392,10 @@ def _iterate(succ, lower, upper, point, usable, hazard, fixed, lo, hi, tolerance
             if _certify(
                 succ, lower, upper, point, usable, hazard, fixed, lo, hi, 0.5 * tolerance, below_one, vals, order
             ):
-                gap = 0.0
-                for s in range(fixed.shape[0]):
-                    if hi[s] - lo[s] > gap:
-                        gap = hi[s] - lo[s]
+                gap = _max_gap(lo, hi)
         if sweeps % _WINDOW == 0 and gap > tolerance:
-            if sweeps >= 2 * _WINDOW:
-                ratio = gap / window_gap
-                if ratio >= 1.0 or _WINDOW * np.log(tolerance / gap) / np.log(ratio) > 100.0 * max_sweeps:
-                    return sweeps, gap, 2
+            if sweeps >= 2 * _WINDOW and _too_slow(gap, window_gap, tolerance, max_sweeps):
+                return sweeps, gap, 2
             window_gap = gap
     return sweeps, gap, 0
 

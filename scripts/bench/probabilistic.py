@@ -13,6 +13,19 @@ from .registry import section
 from .timing import median_seconds
 
 
+def _mask_us(ctrl: Any, calls: int) -> tuple[float, float]:
+    """Median µs of ``ctrl.allowed(s, 0)`` over 5 batches of ``calls`` random states: wall and CPU time."""
+    states = np.random.default_rng(0).integers(ctrl.n_states, size=calls).tolist()
+    batches, cpu_batches = [], []
+    for _ in range(5):
+        start, cpu_start = time.perf_counter(), time.process_time()
+        for s in states:
+            ctrl.allowed(s, 0)
+        batches.append((time.perf_counter() - start) / calls)
+        cpu_batches.append((time.process_time() - cpu_start) / calls)
+    return 1e6 * statistics.median(batches), 1e6 * statistics.median(cpu_batches)
+
+
 @section("probabilistic-controller")
 def bench_probabilistic_controller(quick: bool) -> dict[str, Any]:
     """value_H for a 256 x 256 slippery lake at H = 100 (target < 0.5 s) and allowed_t(s) of one state (< 2 us)."""
@@ -50,15 +63,7 @@ def bench_probabilistic_controller(quick: bool) -> dict[str, Any]:
             }
         )
     calls = 20_000 if quick else 200_000
-    states = np.random.default_rng(0).integers(ctrl.n_states, size=calls).tolist()
-    batches, cpu_batches = [], []
-    for _ in range(5):
-        start, cpu_start = time.perf_counter(), time.process_time()
-        for s in states:
-            ctrl.allowed(s, 0)
-        batches.append((time.perf_counter() - start) / calls)
-        cpu_batches.append((time.process_time() - cpu_start) / calls)
-    mask_us, mask_cpu_us = 1e6 * statistics.median(batches), 1e6 * statistics.median(cpu_batches)
+    mask_us, mask_cpu_us = _mask_us(ctrl, calls)
     at256, cpu256 = rows[-1]["seconds_median"], rows[-1]["cpu_seconds_median"]
     # Judged on wall time and, separately, on CPU time: on the shared machine the
     # wall clock also counts the time other jobs hold the cores.
