@@ -195,7 +195,12 @@ def _key(row: dict[str, Any]) -> tuple:
 
 
 def play_all(
-    todo: list[dict[str, Any]], jobs: int, log: Path | None, done: dict[tuple, dict], play: bool = True
+    todo: list[dict[str, Any]],
+    jobs: int,
+    log: Path | None,
+    done: dict[tuple, dict],
+    play: bool = True,
+    progress: bool = True,
 ) -> list[dict[str, Any]]:
     """The rows of every task, in task order: resumed ones from ``done``, the others played on ``jobs`` workers.
 
@@ -223,11 +228,12 @@ def play_all(
             if log is not None:
                 with open(log, "a") as handle:
                     handle.write(json.dumps(row) + "\n")
-            print(
-                f"{row['world']} {row['shield']} p={row['p']} {row['proposer']}: "
-                f"{row['hazards']}/{row['episodes']} hazards ({row['seconds']:.1f} s)",
-                flush=True,
-            )
+            if progress:
+                print(
+                    f"{row['world']} {row['shield']} p={row['p']} {row['proposer']}: "
+                    f"{row['hazards']}/{row['episodes']} hazards ({row['seconds']:.1f} s)",
+                    flush=True,
+                )
     return [rows[index] for index in range(len(todo)) if index in rows]
 
 
@@ -264,7 +270,7 @@ def experiment(
         with open(log, "a") as handle:
             handle.write(json.dumps({"worlds": found}) + "\n")
     todo = tasks(found, plan["budgets"], plan)
-    rows = play_all(todo, plan["jobs"], log, earlier, play=plan["play"])
+    rows = play_all(todo, plan["jobs"], log, earlier, play=plan["play"], progress=plan.get("progress", True))
     payload = summarise(rows, found, plan)
     results.add("risk_budget.json", json.dumps(payload, indent=2).encode())
     results.add("risk_budget.md", table(payload).encode())
@@ -387,6 +393,7 @@ def _plan(args: Any) -> dict[str, Any]:
         "dqn_episodes": args.dqn_episodes,
         "jobs": args.jobs,
         "play": not args.no_play,
+        "progress": not args.no_progress,
         "max_steps": MAX_STEPS,
     }
 
