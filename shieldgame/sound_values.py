@@ -243,63 +243,9 @@ def bound(succ, lower, upper, point, s, a, hazard_next, w, below_one, up, vals, 
 
 
 @numba.njit(cache=True, inline="always")
-def _point_both(succ, lower, s, a, hazard, lo, hi, below_one):
-    """Both bounds' outward-rounded backups of a known distribution, in one pass over the successors (the hot loop)."""
-    t_lo = 0.0
-    t_hi = 0.0
-    n_lo = 0
-    n_hi = 0
-    one_lo = True
-    one_hi = True
-    ex_lo = True
-    ex_hi = True
-    for k in range(succ.shape[2]):
-        s2 = succ[s, a, k]
-        if s2 < 0:
-            continue
-        if hazard[s2]:
-            one_lo = one_hi = False
-            continue
-        p = lower[s, a, k]
-        v_lo = lo[s2]
-        v_hi = hi[s2]
-        one_lo = one_lo and v_lo == 1.0
-        one_hi = one_hi and v_hi == 1.0
-        if p != 0.0 and v_lo != 0.0:
-            n_lo += 1
-            ex_lo = p == 1.0 or v_lo == 1.0
-            t_lo += p * v_lo
-        if p != 0.0 and v_hi != 0.0:
-            n_hi += 1
-            ex_hi = p == 1.0 or v_hi == 1.0
-            t_hi += p * v_hi
-    q_lo = 1.0 if one_lo else min(outward(t_lo, _terms(n_lo, ex_lo), 0.0, False), below_one)
-    q_hi = 1.0 if one_hi else min(outward(t_hi, _terms(n_hi, ex_hi), 0.0, True), below_one)
-    return q_lo, q_hi
-
-
-@numba.njit(cache=True, inline="always")
 def _terms(n, last_exact):
     """``outward``'s term count: -1 (exact) for no term or one exact product."""
     return -1 if n == 0 or (n == 1 and last_exact) else n
-
-
-@numba.njit(cache=True, inline="always")
-def _state_both(succ, lower, upper, point, usable, hazard, lo, hi, below_one, vals, order, s):
-    """(lower, upper) backup of state ``s``: the best usable action's, each bound on its own."""
-    best_lo = 0.0
-    best_hi = 0.0
-    for a in range(usable.shape[1]):
-        if not usable[s, a]:
-            continue
-        if point[s, a]:
-            q_lo, q_hi = _point_both(succ, lower, s, a, hazard, lo, hi, below_one)
-        else:
-            q_lo = bound(succ, lower, upper, point, s, a, hazard, lo, below_one, False, vals, order)
-            q_hi = bound(succ, lower, upper, point, s, a, hazard, hi, below_one, True, vals, order)
-        best_lo = max(best_lo, q_lo)
-        best_hi = max(best_hi, q_hi)
-    return best_lo, best_hi
 
 
 @numba.njit(cache=True)
@@ -307,21 +253,78 @@ def _sweep(succ, lower, upper, point, usable, hazard, fixed, lo, hi, below_one, 
     """One Gauss-Seidel sweep of both bounds over the undecided states; returns (gap, largest drop of the upper bound).
 
     ``backward`` visits the states from the last to the first (sweeps alternate, so values travel both ways).
+    One function on purpose: split into inlined helpers (as ``bound`` is) the same sweep measured 1.7x
+    slower (0.85 -> 1.44 ms a sweep on the 64 x 64 bench lake), so the hot loop stays written out.
     """
-    n_states = usable.shape[0]
+    n_states, n_actions = usable.shape
+    width = succ.shape[2]
     gap = 0.0
     drop = 0.0
     for i in range(n_states):
         s = n_states - 1 - i if backward else i
         if fixed[s]:
             continue
-        best_lo, best_hi = _state_both(succ, lower, upper, point, usable, hazard, lo, hi, below_one, vals, order, s)
+        best_lo = 0.0
+        best_hi = 0.0
+        for a in range(n_actions):
+            if not usable[s, a]:
+                continue
+            if point[s, a]:
+                # the hot loop: both sums in one pass over the successors
+                t_lo = 0.0
+                t_hi = 0.0
+                n_lo = 0
+                n_hi = 0
+                one_lo = True
+                one_hi = True
+                ex_lo = True
+                ex_hi = True
+                for k in range(width):
+                    s2 = succ[s, a, k]
+                    if s2 < 0:
+                        continue
+                    p = lower[s, a, k]
+                    if hazard[s2]:
+                        one_lo = one_hi = False
+                        continue
+                    v_lo = lo[s2]
+                    v_hi = hi[s2]
+                    if v_lo != 1.0:
+                        one_lo = False
+                    if v_hi != 1.0:
+                        one_hi = False
+                    if p != 0.0:
+                        if v_lo != 0.0:
+                            n_lo += 1
+                            ex_lo = p == 1.0 or v_lo == 1.0
+                            t_lo += p * v_lo
+                        if v_hi != 0.0:
+                            n_hi += 1
+                            ex_hi = p == 1.0 or v_hi == 1.0
+                            t_hi += p * v_hi
+                if one_lo:
+                    q_lo = 1.0
+                else:
+                    q_lo = min(outward(t_lo, -1 if n_lo == 0 or (n_lo == 1 and ex_lo) else n_lo, 0.0, False), below_one)
+                if one_hi:
+                    q_hi = 1.0
+                else:
+                    q_hi = min(outward(t_hi, -1 if n_hi == 0 or (n_hi == 1 and ex_hi) else n_hi, 0.0, True), below_one)
+            else:
+                q_lo = bound(succ, lower, upper, point, s, a, hazard, lo, below_one, False, vals, order)
+                q_hi = bound(succ, lower, upper, point, s, a, hazard, hi, below_one, True, vals, order)
+            if q_lo > best_lo:
+                best_lo = q_lo
+            if q_hi > best_hi:
+                best_hi = q_hi
         if best_lo > lo[s]:
             lo[s] = best_lo
         if best_hi < hi[s]:
-            drop = max(drop, hi[s] - best_hi)
+            if hi[s] - best_hi > drop:
+                drop = hi[s] - best_hi
             hi[s] = best_hi
-        gap = max(gap, hi[s] - lo[s])
+        if hi[s] - lo[s] > gap:
+            gap = hi[s] - lo[s]
     return gap, drop
 
 
