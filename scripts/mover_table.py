@@ -27,7 +27,7 @@ Per method: success, collisions, stuck (the 100-step limit ran out), steps
 to the goal over the successful runs, the ratio of those steps over the
 optimum (the patrol: the product world's optimum), and the decision time of
 the predictive shield's planned steps. The result set holds
-``movers.json`` (every run) and ``movers.md`` (the table).
+``movers.json`` (every run), ``movers.md`` (the table) and ``movers.png`` (its figure).
 """
 
 from __future__ import annotations
@@ -219,6 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     import json
 
     from shieldgame.scripts.console import parser as command_parser
+    from shieldgame.scripts.mover_figure import figure
     from shieldgame.scripts.options import add_memory_budget, check_budgets, output_path, planning_pairs, positive_int
     from shieldgame.scripts.resultset import ResultSet, ResultSetError
 
@@ -239,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
         "movers",
         command=" ".join(["shieldgame movers table", *(argv or [])]),
         options=options,
-        files=["movers.json", "movers.md"],
+        files=["movers.json", "movers.md", "movers.png"],
     )
     try:
         result.prepare()
@@ -262,6 +263,7 @@ def main(argv: list[str] | None = None) -> int:
             json.dumps({"options": options, "rows": rows, "runs": runs, "seconds": seconds}, indent=1).encode(),
         )
         result.add("movers.md", text.encode())
+        result.add("movers.png", lambda handle: figure(rows, handle), optional=True)
         result.commit()
     print(text)
     print(f"{seconds:.0f} s; wrote {args.out}")

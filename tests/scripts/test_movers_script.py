@@ -13,7 +13,8 @@ from shieldgame.scripts.resultset import verify
 def test_the_movers_table_writes_a_result_set_and_its_shields_never_meet_a_mover(tmp_path, capsys):
     assert cli.main(["movers", "table", "--smoke", "--out", str(tmp_path)]) == 0
     manifest = verify(tmp_path, "movers")
-    assert set(manifest["files"]) == {"movers.json", "movers.md"}
+    assert set(manifest["files"]) == {"movers.json", "movers.md", "movers.png"}
+    assert (tmp_path / "movers.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     data = json.loads((tmp_path / "movers.json").read_text())
     assert set(data["runs"]) == {f"{a}/{p}" for a, p in mover_table.CASES}
     for key, runs in data["runs"].items():
