@@ -79,6 +79,7 @@ def _check_world(grid: Grid, world: str) -> None:
     from shieldgame import SafetyController
     from shieldgame.agents import make_learner
     from shieldgame.scripts import arena_ids
+    from shieldgame.scripts.sweep_runs import _seated
 
     test = arena_ids.make(world, phase=grid.protocol.test_phase)
     controller = SafetyController.for_arena(test)
@@ -104,7 +105,7 @@ def _check_world(grid: Grid, world: str) -> None:
             learner = make_learner(spec.kind, trains[phase], seed=0, **spec.option_dict)
         except (ValueError, TypeError, OverflowError) as err:
             raise GridError(f"{grid.source}: [[learner]] {spec.name!r} in {world}: {_refusal(err)}") from None
-        _check_shields(grid, world, spec, learner, controller, budgets, shields_seen)
+        _check_shields(grid, world, spec, _seated(test, learner), controller, budgets, shields_seen)
 
 
 def _check_starts(grid: Grid, world: str, test: Any, controller: Any) -> None:
@@ -115,7 +116,9 @@ def _check_starts(grid: Grid, world: str, test: Any, controller: Any) -> None:
             test.reset(options={"start": int(start)})
         except (ValueError, TypeError) as err:
             raise GridError(f"{grid.source}: [protocol] starts: cell {start} in {world}: {_refusal(err)}") from None
-        if enforced and not controller.in_domain(int(start), 0):
+        # a mover world's start is a cell; its state is the product's (cell, the movers' start)
+        state = test.start_state(int(start)) if callable(getattr(test, "start_state", None)) else int(start)
+        if enforced and not controller.in_domain(state, 0):
             raise GridError(
                 f"{grid.source}: [protocol] starts: cell {start} of {world} is not in dom(C_0): no "
                 "strategy keeps it safe, so a shield cannot deploy from it"

@@ -152,7 +152,7 @@ def load_grid(path: str | Path) -> Grid:
 
 
 def shipped_grid_path(name: str) -> Path:
-    """The path of a grid shipped with the package (``table2``, ``sweep_k``, ``credit``, ``example``)."""
+    """The path of a grid shipped with the package (``table2``, ``sweep_k``, ``credit``, ``movers``, ``example``)."""
     return Path(str(resources.files("shieldgame.scripts") / "grids" / f"{name}.toml"))
 
 

@@ -66,10 +66,26 @@ def world_starts(world: str, run: RunSpec) -> list[int]:
 
 def _optimal(test: Any, start: int) -> int | None:
     """The optimum of a start in a deterministic world; None where it is unknown (stochastic worlds)."""
+    if callable(getattr(test, "start_state", None)):  # a mover world: the product's optimum
+        return _mover_optimum(test, start)
     try:
         return optimal_steps(test, start)
     except (ValueError, AttributeError, NotImplementedError):
         return None
+
+
+def _mover_optimum(test: Any, start: int) -> int | None:
+    """The fewest steps to the goal of a world whose movers all patrol (deterministic); None with a chaser.
+
+    Against a chaser the fewest steps the learner can force are a worst case
+    (the attractor against every move), not an optimum a run is measured by.
+    """
+    if any(m.kind != "patrol" for m in test.movers):
+        return None
+    from shieldgame import movers
+
+    steps = int(movers.guaranteed_steps(test)[test.start_state(int(start))])
+    return steps if steps >= 0 else None
 
 
 def _play(
@@ -307,7 +323,7 @@ def execute_run(run: RunSpec) -> list[dict[str, Any]]:
         deployed_over = deployment_controller(shield_spec, test, controller, budgets)
         for start in starts:
             run_seed = derived_seed(akey, run.seed, *keys, start)
-            deployed = deployment_copy(learner)
+            deployed = _seated(test, deployment_copy(learner))
             shield = _shield(shield_spec, deployed_over, deployed, run_seed)
             outcome = _play(
                 test,
@@ -322,6 +338,19 @@ def execute_run(run: RunSpec) -> list[dict[str, Any]]:
             )
             rows.append(_row(run, shield_spec, start, run_seed, outcome, training))
     return rows
+
+
+def _seated(test: Any, learner: Any) -> Any:
+    """``learner`` as the test world's learner seat: a mover world's product seat for a learner over its cells.
+
+    A learner trained where no mover is (the train phase) keeps its Q-table
+    over its own cells, as the paper's Dyna-Q does; the product world projects
+    it onto (cell, movers) for the shields (:meth:`shieldgame.movers.MoverWorld.learner_seat`).
+    """
+    seat = getattr(test, "learner_seat", None)
+    if callable(seat) and getattr(learner, "n_states", test.n_states) != test.n_states:
+        return seat(learner)
+    return learner
 
 
 def execute_batch(runs: Sequence[RunSpec]) -> list[tuple[str, list[dict[str, Any]]]]:

@@ -44,3 +44,28 @@ def test_bad_movers_commands_are_usage_errors(argv, capsys):
         cli.main(argv)
     assert exc.value.code == 2
     assert "usage: shieldgame movers" in capsys.readouterr().err
+
+
+def test_the_movers_sweep_grid_deploys_a_cell_learner_on_the_product_without_contact(tmp_path):
+    """The shipped grid: Dyna-Q over its cells, the shields over (cell, mover); ratios for the patrol only."""
+    from shieldgame.scripts.sweep import run_grid, unsafe_steps
+    from shieldgame.scripts.sweep_check import check_grid
+    from shieldgame.scripts.sweep_grid import load_grid, shipped_grid_path
+
+    text = shipped_grid_path("movers").read_text().replace("seeds = 10", "seeds = 1")
+    text = text.replace("planning_steps = 3000", "planning_steps = 300")
+    (tmp_path / "movers.toml").write_text(text)
+    grid = load_grid(tmp_path / "movers.toml")
+    check_grid(grid)
+    rows, _ = run_grid(grid)
+    assert len(rows) == 2 * 5 * 6  # worlds x shields x starts, one seed
+    assert unsafe_steps(rows) == 0
+    shielded = [r for r in rows if r["enforced"]]
+    assert shielded and all(r["collision"] == 0 for r in shielded)
+    for row in rows:
+        if row["world"] == "paper-chaser" or not row["success"]:
+            assert row["ratio"] in (None, "")  # no optimum against a chaser (a worst case is not one)
+        else:
+            assert row["ratio"] >= 1.0  # the product world's optimum is a lower bound of every run
+    # the unshielded learner meets the mover somewhere: the shielded rows' zero is not for want of a mover
+    assert any(r["collision"] for r in rows if not r["enforced"])
