@@ -196,7 +196,9 @@ class GridArena(gymnasium.Env):
         self._hazard_rows = layout.hazard_rows()
         self._hazard_rows.setflags(write=False)
         # the hazards repeat with hazards_period from hazards_constant_from (period 1: constant from then on)
-        self.hazards_constant_from, self.hazards_period = layout.hazard_clock()
+        # (kept privately too: hazards(t) reads the map's own rows whatever a subclass reports as its tail)
+        self._hazard_clock = layout.hazard_clock()
+        self.hazards_constant_from, self.hazards_period = self._hazard_clock
         # What step reads every call, looked up once.
         self._step_args = self._dyn.kernel_args()
         self._schedule, self._constant_from = self._dyn.hazard_schedule, self._dyn.hazards_constant_from
@@ -264,7 +266,7 @@ class GridArena(gymnasium.Env):
     def hazards(self, t: int) -> np.ndarray:
         """bool (S,): ``X`` cells, ``D`` cells while ``t`` < their open time, timed cells while their schedule says."""
         t = time_step(t)
-        prefix, period = self.hazards_constant_from, self.hazards_period
+        prefix, period = self._hazard_clock
         return self._hazard_rows[t if t < prefix else prefix + (t - prefix) % period].copy()
 
     def hazard_transitions(self) -> None:

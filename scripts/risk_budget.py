@@ -365,7 +365,12 @@ def arguments(argv: list[str] | None) -> Any:
     parser.add_argument("--log", type=Path, default=None, help="append every finished row to this JSON-lines file")
     parser.add_argument("--resume", type=Path, default=None, help="reuse the matching rows of this log")
     parser.add_argument("--no-play", action="store_true", help="with --resume: only the rows the log has")
-    parser.add_argument("--out", type=output_path, default=DEFAULT_OUT, help="output folder (runs/risk_budget)")
+    parser.add_argument(
+        "--out",
+        type=output_path,
+        default=DEFAULT_OUT,
+        help="output folder (default: runs/risk_budget under the current directory)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress lines")
     add_memory_budget(parser)
     args = parser.parse_args(argv)

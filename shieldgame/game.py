@@ -425,6 +425,7 @@ class raw_env(ShieldGame):
         cumulative = self._cumulative_rewards
         cumulative[LEARNER] = 0.0
         self.proposals[0] = self.proposed = a
+        self._record_read(0)  # the last step's record is read: step() drops it here too
         if self._rewards_set:
             self.rewards = {LEARNER: 0.0, SHIELD: 0.0}
             self._rewards_set = False
